@@ -1,0 +1,300 @@
+"""Fixed-point primitives on integer codes: the Python third of ``mc_fix``.
+
+The same functions, with the same names, argument order and integer
+encodings of the modes, exist in C (``dsp_c/include/mc_fix.h``) and in VHDL
+(``fpga_vhdl/mc_fix_pkg.vhd``); the cross-check tests prove the three equal.
+
+A format ``(S, I, F)`` has ``S`` sign bits (0 or 1), ``I`` integer bits and
+``F`` fractional bits; its width is ``S + I + F`` and code ``c`` means the
+value ``c * 2**-F``.  What 1.0 means physically (a per-unit base) is said
+where the format is declared, in the spec.
+
+Scaling and overflow (identical paragraph in all three languages):
+    Every primitive first computes its exact result in a full-precision
+    format (``mc_fix_*_fmt``), then resizes it to ``r_fmt``: the dropped
+    fractional bits are rounded by ``rnd`` (FLOOR toward -inf, ZERO toward
+    zero, HALF_UP ties toward +inf, HALF_EVEN ties to even), then values
+    outside ``r_fmt`` are saturated (SAT) or wrapped to its width (WRAP).
+    Rounding and overflow are always passed explicitly, never defaulted.
+    The full-precision intermediate of every call, and ``r_fmt``, must fit
+    63 bits (sign included); this is checked from the formats alone, so a call that
+    passes the check never overflows int64, for any input codes.  Input
+    codes must be valid codes of their formats.
+
+Functions take Python ints or numpy int64 arrays in one code path and return
+an ``int`` when every code argument was a scalar, else an int64 array.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from fractions import Fraction
+
+import numpy as np
+
+#: The widest intermediate any primitive may form, sign bit included.
+BUDGET_BITS = 63
+
+
+class Rnd(IntEnum):
+    """Rounding of dropped fractional bits (codes shared with C and VHDL)."""
+
+    FLOOR = 0
+    ZERO = 1
+    HALF_UP = 2
+    HALF_EVEN = 3
+
+
+class Ovf(IntEnum):
+    """Overflow handling (codes shared with C and VHDL)."""
+
+    WRAP = 0
+    SAT = 1
+
+
+class FixBudgetError(ValueError):
+    """An operation whose full-precision intermediate exceeds 63 bits."""
+
+
+@dataclass(frozen=True, order=True)
+class FixFmt:
+    """Fixed-point format ``(S, I, F)``; ``S`` is 0 (unsigned) or 1 (signed)."""
+
+    s: int
+    i: int
+    f: int
+
+    def __post_init__(self) -> None:
+        if self.s not in (0, 1):
+            raise ValueError(f"format {self}: sign bits must be 0 or 1")
+        if self.width < 1:
+            raise ValueError(f"format {self}: width S+I+F must be at least 1")
+
+    @property
+    def width(self) -> int:
+        return self.s + self.i + self.f
+
+    @property
+    def min_code(self) -> int:
+        return -(1 << (self.i + self.f)) if self.s else 0
+
+    @property
+    def max_code(self) -> int:
+        return (1 << (self.i + self.f)) - 1
+
+    @property
+    def lsb(self) -> Fraction:
+        """Value of one code step, exactly."""
+        return Fraction(2) ** -self.f
+
+    def __str__(self) -> str:
+        return f"({self.s},{self.i},{self.f})"
+
+
+def _check_budget(fmt: FixFmt, op: str) -> None:
+    if fmt.width > BUDGET_BITS:
+        raise FixBudgetError(
+            f"{op}: full-precision intermediate {fmt} is {fmt.width} bits, "
+            f"over the {BUDGET_BITS}-bit budget"
+        )
+
+
+# --- full-precision formats (exact results) --------------------------------
+
+
+def mc_fix_add_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
+    """Format that holds ``a + b`` exactly."""
+    return FixFmt(max(a_fmt.s, b_fmt.s), max(a_fmt.i, b_fmt.i) + 1, max(a_fmt.f, b_fmt.f))
+
+
+def mc_fix_sub_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
+    """Format that holds ``a - b`` exactly (always signed)."""
+    return FixFmt(1, max(a_fmt.i, b_fmt.i) + 1, max(a_fmt.f, b_fmt.f))
+
+
+def mc_fix_mult_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
+    """Format that holds ``a * b`` exactly (the extra bit: min * min > 0)."""
+    return FixFmt(max(a_fmt.s, b_fmt.s), a_fmt.i + b_fmt.i + (a_fmt.s & b_fmt.s), a_fmt.f + b_fmt.f)
+
+
+def mc_fix_neg_fmt(a_fmt: FixFmt) -> FixFmt:
+    """Format that holds ``-a`` exactly."""
+    return FixFmt(1, a_fmt.i + a_fmt.s, a_fmt.f)
+
+
+def mc_fix_abs_fmt(a_fmt: FixFmt) -> FixFmt:
+    """Format that holds ``|a|`` exactly (``|min|`` needs one more bit)."""
+    return FixFmt(a_fmt.s, a_fmt.i + a_fmt.s, a_fmt.f)
+
+
+def mc_fix_shift_fmt(a_fmt: FixFmt, n: int) -> FixFmt:
+    """Format in which the code of ``a`` means ``a * 2**n``."""
+    return FixFmt(a_fmt.s, a_fmt.i + n, a_fmt.f - n)
+
+
+# --- helpers -----------------------------------------------------------------
+
+
+def _codes(*xs):
+    """int64 views of the code arguments and whether all were scalars."""
+    scalar = all(np.ndim(x) == 0 for x in xs)
+    return [np.asarray(x, dtype=np.int64) for x in xs], scalar
+
+
+def _out(x: np.ndarray, scalar: bool):
+    return int(x) if scalar else x
+
+
+def _round_shift(x: np.ndarray, sh: int, rnd: Rnd) -> np.ndarray:
+    """``x * 2**-sh`` rounded to an integer by ``rnd`` (``sh >= 1``)."""
+    fl = x >> sh
+    if rnd == Rnd.FLOOR:
+        return fl
+    rem = x & ((1 << sh) - 1)  # non-negative remainder, also for x < 0
+    if rnd == Rnd.ZERO:
+        return fl + ((x < 0) & (rem != 0))
+    half = 1 << (sh - 1)
+    if rnd == Rnd.HALF_UP:
+        return (x + half) >> sh
+    if rnd == Rnd.HALF_EVEN:
+        return fl + ((rem > half) | ((rem == half) & ((fl & 1) == 1)))
+    raise ValueError(f"unknown rounding mode {rnd!r}")
+
+
+def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf) -> np.ndarray:
+    if ovf == Ovf.SAT:
+        return np.clip(x, r_fmt.min_code, r_fmt.max_code)
+    if ovf == Ovf.WRAP:
+        lo = r_fmt.min_code
+        return ((x - lo) & ((1 << r_fmt.width) - 1)) + lo
+    raise ValueError(f"unknown overflow mode {ovf!r}")
+
+
+def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str) -> np.ndarray:
+    _check_budget(x_fmt, op)
+    _check_budget(r_fmt, op)
+    sh = x_fmt.f - r_fmt.f
+    if sh > 0:
+        x = _round_shift(x, sh, rnd)
+    elif sh < 0:
+        _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
+        x = x << -sh
+    return _overflow(x, r_fmt, ovf)
+
+
+def _align(x: np.ndarray, x_fmt: FixFmt, f: int) -> np.ndarray:
+    """Exact code of ``x`` with ``f`` fractional bits (``f >= x_fmt.f``)."""
+    return x << (f - x_fmt.f) if f > x_fmt.f else x
+
+
+# --- the primitives ----------------------------------------------------------
+
+
+def mc_fix_resize(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``a`` converted to ``r_fmt``: rounded by ``rnd``, then ``ovf``."""
+    (a,), scalar = _codes(a)
+    return _out(_resize(a, a_fmt, r_fmt, rnd, ovf, "mc_fix_resize"), scalar)
+
+
+def mc_fix_round(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd):
+    """``a`` rounded to ``r_fmt.f`` fractional bits; the integer part wraps
+    to ``r_fmt`` (use a ``r_fmt`` one integer bit wider than ``a_fmt`` when a
+    carry out of the rounding must be kept)."""
+    return mc_fix_resize(a, a_fmt, r_fmt, rnd, Ovf.WRAP)
+
+
+def mc_fix_saturate(a, a_fmt: FixFmt, r_fmt: FixFmt, ovf: Ovf):
+    """``a`` limited (SAT) or wrapped (WRAP) to ``r_fmt``; fractional bits
+    that ``r_fmt`` drops are floored."""
+    return mc_fix_resize(a, a_fmt, r_fmt, Rnd.FLOOR, ovf)
+
+
+def mc_fix_add(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``a + b`` in ``r_fmt``."""
+    (a, b), scalar = _codes(a, b)
+    full = mc_fix_add_fmt(a_fmt, b_fmt)
+    _check_budget(full, "mc_fix_add")
+    x = _align(a, a_fmt, full.f) + _align(b, b_fmt, full.f)
+    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_add"), scalar)
+
+
+def mc_fix_sub(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``a - b`` in ``r_fmt``."""
+    (a, b), scalar = _codes(a, b)
+    full = mc_fix_sub_fmt(a_fmt, b_fmt)
+    _check_budget(full, "mc_fix_sub")
+    x = _align(a, a_fmt, full.f) - _align(b, b_fmt, full.f)
+    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_sub"), scalar)
+
+
+def mc_fix_mult(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``a * b`` in ``r_fmt``."""
+    (a, b), scalar = _codes(a, b)
+    full = mc_fix_mult_fmt(a_fmt, b_fmt)
+    _check_budget(full, "mc_fix_mult")
+    return _out(_resize(a * b, full, r_fmt, rnd, ovf, "mc_fix_mult"), scalar)
+
+
+def mc_fix_neg(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``-a`` in ``r_fmt``."""
+    (a,), scalar = _codes(a)
+    full = mc_fix_neg_fmt(a_fmt)
+    return _out(_resize(-a, full, r_fmt, rnd, ovf, "mc_fix_neg"), scalar)
+
+
+def mc_fix_abs(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``|a|`` in ``r_fmt``."""
+    (a,), scalar = _codes(a)
+    full = mc_fix_abs_fmt(a_fmt)
+    return _out(_resize(np.abs(a), full, r_fmt, rnd, ovf, "mc_fix_abs"), scalar)
+
+
+def mc_fix_shift(a, a_fmt: FixFmt, n: int, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """``a * 2**n`` in ``r_fmt`` (``n`` may be negative)."""
+    (a,), scalar = _codes(a)
+    full = mc_fix_shift_fmt(a_fmt, n)
+    return _out(_resize(a, full, r_fmt, rnd, ovf, "mc_fix_shift"), scalar)
+
+
+# --- the edges: real numbers <-> codes (generation time, plots) -------------
+
+
+def mc_fix_quantise(x, fmt: FixFmt, rnd: Rnd, ovf: Ovf):
+    """Code of the real ``x`` in ``fmt``, exact for any float (no float64
+    rounding on the way: each value goes through ``Fraction``)."""
+    scalar = np.ndim(x) == 0
+    flat = np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel()
+    if not np.all(np.isfinite(flat)):
+        raise ValueError("mc_fix_quantise: value is not finite")
+    codes = [quantise_exact(Fraction(float(v)), fmt, rnd) for v in flat]
+    out = _overflow(np.array(codes, dtype=object), fmt, ovf)
+    if scalar:
+        return int(out[0])
+    return np.array(out, dtype=np.int64).reshape(np.shape(x))
+
+
+def quantise_exact(v: Fraction, fmt: FixFmt, rnd: Rnd) -> int:
+    """Unbounded integer code of the exact rational ``v`` rounded to ``fmt.f``
+    fractional bits (no overflow handling: callers decide)."""
+    scaled = v / fmt.lsb
+    fl = scaled.numerator // scaled.denominator
+    frac = scaled - fl
+    if frac == 0 or rnd == Rnd.FLOOR:
+        return fl
+    if rnd == Rnd.ZERO:
+        return fl + 1 if scaled < 0 else fl
+    if frac > Fraction(1, 2):
+        return fl + 1
+    if frac < Fraction(1, 2):
+        return fl
+    if rnd == Rnd.HALF_UP:
+        return fl + 1
+    if rnd == Rnd.HALF_EVEN:
+        return fl + (fl & 1)
+    raise ValueError(f"unknown rounding mode {rnd!r}")
+
+
+def mc_fix_to_real(code, fmt: FixFmt):
+    """Value of ``code`` as float64 (for plots and comparisons at the edges)."""
+    return np.asarray(code, dtype=np.float64) * 2.0**-fmt.f
