@@ -146,41 +146,87 @@ def _out(x: np.ndarray, scalar: bool):
     return int(x) if scalar else x
 
 
-def _round_shift(x: np.ndarray, sh: int, rnd: Rnd) -> np.ndarray:
-    """``x * 2**-sh`` rounded to an integer by ``rnd`` (``sh >= 1``)."""
-    fl = x >> sh
+def _round_shift(x: np.ndarray, x_fmt: FixFmt, sh: int, rnd: Rnd, owned: bool = False) -> np.ndarray:
+    """``x * 2**-sh`` rounded to an integer by ``rnd`` (``sh >= 1``).
+
+    Each mode computes only the terms it needs; ``owned=True`` says ``x`` is
+    a temporary of the caller that FLOOR and HALF_UP may overwrite (fewer
+    1e6-element temporaries: the hot path of the vectorised model)."""
+    inplace = owned and isinstance(x, np.ndarray) and x.ndim > 0
+    if sh > BUDGET_BITS:
+        # |x| < 2**63 < 2**(sh-1) (int64 shifts stop at 63): floor is the
+        # sign, every other mode rounds |value| < 1/2 to 0
+        return x >> BUDGET_BITS if rnd == Rnd.FLOOR else np.zeros_like(x)
     if rnd == Rnd.FLOOR:
-        return fl
-    rem = x & ((1 << sh) - 1)  # non-negative remainder, also for x < 0
-    if rnd == Rnd.ZERO:
-        return fl + ((x < 0) & (rem != 0))
+        if inplace:
+            x >>= sh
+            return x
+        return x >> sh
     half = 1 << (sh - 1)
+    if rnd == Rnd.HALF_UP and x_fmt.max_code <= (1 << BUDGET_BITS) - 1 - half:
+        # (x + half) >> sh cannot pass int64 for any code of x_fmt
+        if inplace:
+            x += half
+            x >>= sh
+            return x
+        y = x + half
+        y >>= sh
+        return y
+    fl = x >> sh
+    rem = x & ((1 << sh) - 1)  # non-negative remainder, also for x < 0
     if rnd == Rnd.HALF_UP:
-        return (x + half) >> sh
+        fl += rem >= half
+        return fl
+    if rnd == Rnd.ZERO:
+        fl += (x < 0) & (rem != 0)
+        return fl
     if rnd == Rnd.HALF_EVEN:
-        return fl + ((rem > half) | ((rem == half) & ((fl & 1) == 1)))
+        fl += (rem > half) | ((rem == half) & ((fl & 1) == 1))
+        return fl
     raise ValueError(f"unknown rounding mode {rnd!r}")
 
 
-def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf) -> np.ndarray:
+def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf, owned: bool = False) -> np.ndarray:
+    """``x`` saturated or wrapped to ``r_fmt``; ``owned=True``: ``x`` is a
+    temporary that may be overwritten.  Wrap keeps the low ``width`` bits and
+    gives the top one its two's-complement weight, with no intermediate
+    beyond ``x`` itself (so no int64 overflow at width 63)."""
+    inplace = owned and isinstance(x, np.ndarray) and x.ndim > 0 and x.dtype == np.int64
     if ovf == Ovf.SAT:
+        if inplace:
+            return np.clip(x, r_fmt.min_code, r_fmt.max_code, out=x)
         return np.clip(x, r_fmt.min_code, r_fmt.max_code)
     if ovf == Ovf.WRAP:
-        lo = r_fmt.min_code
-        return ((x - lo) & ((1 << r_fmt.width) - 1)) + lo
+        low = (1 << (r_fmt.width - r_fmt.s)) - 1  # value bits below the sign
+        if not r_fmt.s:
+            if inplace:
+                x &= low
+                return x
+            return x & low
+        sign = x & (1 << (r_fmt.width - 1))
+        if inplace:
+            x &= low
+            x -= sign
+            return x
+        return (x & low) - sign
     raise ValueError(f"unknown overflow mode {ovf!r}")
 
 
-def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str) -> np.ndarray:
+def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str,
+            owned: bool = False) -> np.ndarray:
+    """``owned=True``: ``x`` is the caller's temporary (never a user's array)
+    and may be overwritten."""
     _check_budget(x_fmt, op)
     _check_budget(r_fmt, op)
     sh = x_fmt.f - r_fmt.f
     if sh > 0:
-        x = _round_shift(x, sh, rnd)
+        x = _round_shift(x, x_fmt, sh, rnd, owned)
+        owned = True
     elif sh < 0:
         _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
         x = x << -sh
-    return _overflow(x, r_fmt, ovf)
+        owned = True
+    return _overflow(x, r_fmt, ovf, owned)
 
 
 def _align(x: np.ndarray, x_fmt: FixFmt, f: int) -> np.ndarray:
@@ -193,21 +239,25 @@ def _align(x: np.ndarray, x_fmt: FixFmt, f: int) -> np.ndarray:
 
 def mc_fix_resize(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``a`` converted to ``r_fmt``: rounded by ``rnd``, then ``ovf``."""
+    return _resize_as("mc_fix_resize", a, a_fmt, r_fmt, rnd, ovf)
+
+
+def _resize_as(op: str, a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     (a,), scalar = _codes(a)
-    return _out(_resize(a, a_fmt, r_fmt, rnd, ovf, "mc_fix_resize"), scalar)
+    return _out(_resize(a, a_fmt, r_fmt, rnd, ovf, op), scalar)
 
 
 def mc_fix_round(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd):
     """``a`` rounded to ``r_fmt.f`` fractional bits; the integer part wraps
     to ``r_fmt`` (use a ``r_fmt`` one integer bit wider than ``a_fmt`` when a
     carry out of the rounding must be kept)."""
-    return mc_fix_resize(a, a_fmt, r_fmt, rnd, Ovf.WRAP)
+    return _resize_as("mc_fix_round", a, a_fmt, r_fmt, rnd, Ovf.WRAP)
 
 
 def mc_fix_saturate(a, a_fmt: FixFmt, r_fmt: FixFmt, ovf: Ovf):
     """``a`` limited (SAT) or wrapped (WRAP) to ``r_fmt``; fractional bits
     that ``r_fmt`` drops are floored."""
-    return mc_fix_resize(a, a_fmt, r_fmt, Rnd.FLOOR, ovf)
+    return _resize_as("mc_fix_saturate", a, a_fmt, r_fmt, Rnd.FLOOR, ovf)
 
 
 def mc_fix_add(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
@@ -216,7 +266,7 @@ def mc_fix_add(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf:
     full = mc_fix_add_fmt(a_fmt, b_fmt)
     _check_budget(full, "mc_fix_add")
     x = _align(a, a_fmt, full.f) + _align(b, b_fmt, full.f)
-    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_add"), scalar)
+    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_add", owned=True), scalar)
 
 
 def mc_fix_sub(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
@@ -225,7 +275,7 @@ def mc_fix_sub(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf:
     full = mc_fix_sub_fmt(a_fmt, b_fmt)
     _check_budget(full, "mc_fix_sub")
     x = _align(a, a_fmt, full.f) - _align(b, b_fmt, full.f)
-    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_sub"), scalar)
+    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_sub", owned=True), scalar)
 
 
 def mc_fix_mult(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
@@ -233,21 +283,21 @@ def mc_fix_mult(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf
     (a, b), scalar = _codes(a, b)
     full = mc_fix_mult_fmt(a_fmt, b_fmt)
     _check_budget(full, "mc_fix_mult")
-    return _out(_resize(a * b, full, r_fmt, rnd, ovf, "mc_fix_mult"), scalar)
+    return _out(_resize(a * b, full, r_fmt, rnd, ovf, "mc_fix_mult", owned=True), scalar)
 
 
 def mc_fix_neg(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``-a`` in ``r_fmt``."""
     (a,), scalar = _codes(a)
     full = mc_fix_neg_fmt(a_fmt)
-    return _out(_resize(-a, full, r_fmt, rnd, ovf, "mc_fix_neg"), scalar)
+    return _out(_resize(-a, full, r_fmt, rnd, ovf, "mc_fix_neg", owned=True), scalar)
 
 
 def mc_fix_abs(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``|a|`` in ``r_fmt``."""
     (a,), scalar = _codes(a)
     full = mc_fix_abs_fmt(a_fmt)
-    return _out(_resize(np.abs(a), full, r_fmt, rnd, ovf, "mc_fix_abs"), scalar)
+    return _out(_resize(np.abs(a), full, r_fmt, rnd, ovf, "mc_fix_abs", owned=True), scalar)
 
 
 def mc_fix_shift(a, a_fmt: FixFmt, n: int, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
@@ -263,6 +313,7 @@ def mc_fix_shift(a, a_fmt: FixFmt, n: int, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
 def mc_fix_quantise(x, fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """Code of the real ``x`` in ``fmt``, exact for any float (no float64
     rounding on the way: each value goes through ``Fraction``)."""
+    _check_budget(fmt, "mc_fix_quantise")
     scalar = np.ndim(x) == 0
     flat = np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel()
     if not np.all(np.isfinite(flat)):
