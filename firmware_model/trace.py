@@ -1,0 +1,93 @@
+"""Trace: every recorded signal of a run on one time axis, with units.
+
+The simulator writes it; comparisons, plots and the HIL logs read it.  It
+saves to ``.npz`` (lossless, with units and metadata) and to CSV (a header
+row ``name [unit]``; metadata as ``# key: value`` comment lines).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class Trace:
+    """``t`` (s) and named signals of shape (n,) or (n, batch)."""
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    units: dict[str, str]
+    meta: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.signals
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.signals)
+
+    def drive(self, k: int) -> "Trace":
+        """The trace of drive ``k`` of a batch."""
+        sig = {n: (v[:, k] if v.ndim == 2 else v) for n, v in self.signals.items()}
+        return Trace(self.t, sig, dict(self.units), {**self.meta, "drive": k})
+
+    # --- files -------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        if path.suffix == ".csv":
+            return self._save_csv(path)
+        arrays = {"t": self.t, **{f"s_{n}": v for n, v in self.signals.items()}}
+        np.savez_compressed(path, **arrays, _units=json.dumps(self.units), _meta=json.dumps(self.meta))
+        return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+
+    def _save_csv(self, path: Path) -> Path:
+        tr = self if all(v.ndim == 1 for v in self.signals.values()) else self.drive(0)
+        cols = ["t"] + tr.names
+        with open(path, "w", encoding="utf-8") as f:
+            for k, v in tr.meta.items():
+                f.write(f"# {k}: {json.dumps(v)}\n")
+            f.write(",".join(f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols) + "\n")
+            data = np.column_stack([tr.t] + [tr.signals[n] for n in tr.names])
+            np.savetxt(f, data, delimiter=",", fmt="%.10g")
+        return path
+
+    @staticmethod
+    def load(path: str | Path) -> "Trace":
+        path = Path(path)
+        if path.suffix == ".csv":
+            return Trace._load_csv(path)
+        with np.load(path, allow_pickle=False) as z:
+            units = json.loads(str(z["_units"]))
+            meta = json.loads(str(z["_meta"]))
+            sig = {k[2:]: z[k] for k in z.files if k.startswith("s_")}
+            return Trace(z["t"], sig, units, meta)
+
+    @staticmethod
+    def _load_csv(path: Path) -> "Trace":
+        meta, header = {}, None
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("# "):
+                    k, _, v = line[2:].partition(": ")
+                    meta[k] = json.loads(v)
+                else:
+                    header = line.rstrip("\n")
+                    break
+        if header is None:
+            raise ValueError(f"{path}: no header row")
+        names, units = [], {}
+        for col in header.split(","):
+            name, _, unit = col.partition(" [")
+            names.append(name)
+            units[name] = unit.rstrip("]")
+        data = np.loadtxt(path, delimiter=",", comments="#", skiprows=1, ndmin=2)
+        sig = {n: data[:, i] for i, n in enumerate(names) if n != "t"}
+        units.pop("t", None)
+        return Trace(data[:, 0], sig, units, meta)
