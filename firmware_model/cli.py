@@ -92,6 +92,37 @@ def cmd_spec_show(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    from . import check, spec as spec_mod
+
+    text, warnings = check.report(spec_mod.load(args.spec), step_rpm=args.step_rpm)
+    print(text)
+    return 1 if (args.strict and warnings) else 0
+
+
+def cmd_sim(args) -> int:
+    from . import experiments, scenario, sim, spec as spec_mod
+
+    sp = spec_mod.load(args.spec)
+    out = Path(args.out)
+    if args.scenario == "paper":
+        experiments.run_paper(lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress), out)
+        print(f"wrote {out}/metrics.json, {out}/metrics.md, figures and traces")
+        return 0
+    sc = scenario.load(args.scenario)
+    ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
+    out.mkdir(parents=True, exist_ok=True)
+    traces = {}
+    for c in ctrls:
+        tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress)
+        traces[c] = tr
+        for ext in ("npz", "csv"):
+            print(f"wrote {tr.save(out / f'{sc.name}_{c}.{ext}')}")
+    if args.batch == 1:
+        print(f"wrote {experiments.figure(sc.name, traces, out / f'{sc.name}.png')}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hilkit", description=(
         "Hardware-in-the-loop firmware co-design for servo drives: one spec -> C header + VHDL "
@@ -118,6 +149,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_spec(show)
     show.add_argument("--json", action="store_true", help="machine-readable output")
     show.set_defaults(func=cmd_spec_show)
+
+    ck = sub.add_parser("check", help="stability and design checks of the spec's gains at its rates",
+                        description="Closed-loop poles and margins of each loop at its rate, the ESO poles "
+                                    "(continuous and discretised), the sampled limit cycle of the terminal "
+                                    "term and the finite-time bound of eq. (40), with warnings.")
+    _add_spec(ck)
+    ck.add_argument("--step-rpm", type=float, default=1000.0, help="error for the finite-time bound (rpm)")
+    ck.add_argument("--strict", action="store_true", help="exit 1 when there are warnings")
+    ck.set_defaults(func=cmd_check)
+
+    sm = sub.add_parser("sim", help="simulate a scenario (or 'paper': the paper's three experiments)",
+                        description="Simulate a scenario file (or a built-in name: step, load, noise) in "
+                                    "closed loop; 'paper' runs the three experiments for the three "
+                                    "controllers and writes metrics.json, metrics.md, figures and traces.")
+    _add_spec(sm)
+    sm.add_argument("scenario", help="scenario TOML file, a built-in name, or 'paper'")
+    sm.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
+                    help="velocity controller (default: the scenario's)")
+    sm.add_argument("--mode", choices=["float"], default="float", help="simulation mode")
+    sm.add_argument("--out", default="out", help="output folder (default: out)")
+    sm.add_argument("--batch", type=int, default=1, help="number of identical drives stepped together")
+    sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    sm.set_defaults(func=cmd_sim)
     return ap
 
 
@@ -126,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except SpecError as e:
-        print(f"hilkit: spec error: {e}", file=sys.stderr)
+        kind = "scenario" if type(e).__name__ == "ScenarioError" else "spec"
+        print(f"hilkit: {kind} error: {e}", file=sys.stderr)
         return 2
 
 

@@ -55,7 +55,7 @@ class Trace:
                 f.write(f"# {k}: {json.dumps(v)}\n")
             f.write(",".join(f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols) + "\n")
             data = np.column_stack([tr.t] + [tr.signals[n] for n in tr.names])
-            np.savetxt(f, data, delimiter=",", fmt="%.10g")
+            np.savetxt(f, data, delimiter=",", fmt="%.17g")
         return path
 
     @staticmethod
@@ -71,10 +71,11 @@ class Trace:
 
     @staticmethod
     def _load_csv(path: Path) -> "Trace":
-        meta, header = {}, None
+        meta, header, skip = {}, None, 1
         with open(path, encoding="utf-8") as f:
             for line in f:
                 if line.startswith("# "):
+                    skip += 1
                     k, _, v = line[2:].partition(": ")
                     meta[k] = json.loads(v)
                 else:
@@ -87,7 +88,7 @@ class Trace:
             name, _, unit = col.partition(" [")
             names.append(name)
             units[name] = unit.rstrip("]")
-        data = np.loadtxt(path, delimiter=",", comments="#", skiprows=1, ndmin=2)
+        data = np.loadtxt(path, delimiter=",", comments="#", skiprows=skip, ndmin=2)
         sig = {n: data[:, i] for i, n in enumerate(names) if n != "t"}
         units.pop("t", None)
         return Trace(data[:, 0], sig, units, meta)

@@ -1,0 +1,160 @@
+"""The paper's three experiments (§IV, Figs. 5-7) for the three velocity
+controllers: traces, figures, metrics.json and a markdown table beside the
+paper's numbers.
+
+Metric definitions (the paper names its metrics but does not define them;
+these are the usual ones, stated so they can be checked):
+
+- step: ``overshoot_pct`` = (max w - w_ref) / w_ref * 100 after the step;
+  ``settling_time_s`` = time from the step until w stays within 2 % of w_ref.
+- load: ``max_drop_rpm`` = w_ref - min w after the load step;
+  ``restabilized_at_s`` = the time (absolute, as the paper gives it) after
+  which w stays within ``BAND_RPM`` of w_ref; ``fluctuation_rpm`` = peak to
+  peak of w from then to the end.
+- noise: over the steady window (after ``NOISE_WINDOW_S``), ``max_error_rpm``
+  = max |w_ref - w| and ``std_error_rpm`` = its standard deviation, with w
+  the true speed (the noise is on the feedback only).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import scenario as scen
+from .trace import Trace
+
+PAPER = {
+    "step": {"rcsmc": {"overshoot_pct": 1.8, "settling_time_s": 0.003},
+             "csmc": {"overshoot_pct": 3.4, "settling_time_s": 0.006},
+             "pi": {"overshoot_pct": 5.5, "settling_time_s": 0.008}},
+    "load": {"rcsmc": {"max_drop_rpm": 8, "restabilized_at_s": 0.0134, "fluctuation_rpm": 6},
+             "csmc": {"max_drop_rpm": 15, "restabilized_at_s": 0.0138, "fluctuation_rpm": 9},
+             "pi": {"max_drop_rpm": 27, "restabilized_at_s": 0.0175, "fluctuation_rpm": 11}},
+    "noise": {"rcsmc": {"max_error_rpm": 21, "std_error_rpm": 16},
+              "csmc": {"max_error_rpm": 37, "std_error_rpm": 22},
+              "pi": {"max_error_rpm": 56, "std_error_rpm": 34}},
+}
+CONTROLLERS = ("rcsmc", "csmc", "pi")
+SETTLE_FRAC = 0.02
+BAND_RPM = 10.0
+NOISE_WINDOW_S = 0.015
+
+
+def _stays_within(t, err, band, t_from):
+    """First time >= t_from after which |err| <= band until the end (nan if never)."""
+    after = t >= t_from
+    bad = np.flatnonzero(after & (np.abs(err) > band))
+    if len(bad) == 0:
+        return float(t[np.flatnonzero(after)[0]])
+    if bad[-1] + 1 >= len(t):
+        return float("nan")
+    return float(t[bad[-1] + 1])
+
+
+def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
+    t, w, w_ref = tr.t, tr["omega"], tr["w_ref"]
+    if name == "step":
+        t0 = float(sc.reference.t[0])
+        ref = float(sc.reference.v[-1])
+        after = t >= t0
+        return {"overshoot_pct": float((w[after].max() - ref) / ref * 100.0),
+                "settling_time_s": _stays_within(t, w - ref, SETTLE_FRAC * abs(ref), t0) - t0}
+    if name == "load":
+        t0 = float(sc.load.t[0])
+        after = t >= t0
+        ref = w_ref[after]
+        stab = _stays_within(t, w - w_ref, BAND_RPM, t0)
+        tail = t >= stab if np.isfinite(stab) else after
+        return {"max_drop_rpm": float(np.max(ref - w[after])), "restabilized_at_s": stab,
+                "fluctuation_rpm": float(np.ptp(w[tail]))}
+    if name == "noise":
+        win = t >= NOISE_WINDOW_S
+        err = w_ref[win] - w[win]
+        return {"max_error_rpm": float(np.max(np.abs(err))), "std_error_rpm": float(np.std(err))}
+    raise ValueError(f"no metrics for scenario {name!r}")
+
+
+def figure(name: str, traces: dict[str, Trace], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_w, ax_i) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    styles = {"rcsmc": ("C3", "-"), "csmc": ("C0", "--"), "pi": ("C2", "-.")}
+    first = next(iter(traces.values()))
+    ax_w.plot(first.t * 1e3, first["w_ref"], "k:", lw=1, label="reference")
+    for c, tr in traces.items():
+        col, ls = styles.get(c, (None, "-"))
+        ax_w.plot(tr.t * 1e3, tr["omega"], color=col, ls=ls, lw=1.2, label=c.upper())
+        ax_i.plot(tr.t * 1e3, tr["i_q"], color=col, ls=ls, lw=1.0, label=c.upper())
+    ax_w.set_ylabel("speed [rpm]")
+    ax_i.set_ylabel("i_q [A]")
+    ax_i.set_xlabel("time [ms]")
+    ax_w.set_title({"step": "Velocity step (paper Fig. 5)", "load": "Load step 1.2 N·m (paper Fig. 6)",
+                    "noise": "Noise on the velocity feedback (paper Fig. 7)"}.get(name, name))
+    for ax in (ax_w, ax_i):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
+    """Table: scenario | metric | controller | each result column | paper."""
+    columns = columns or {"hilkit": results}
+    head = "| scenario | metric | controller | " + " | ".join(columns) + " | paper |"
+    lines = [head, "|" + "---|" * (4 + len(columns))]
+    for s, per_c in PAPER.items():
+        for m in next(iter(per_c.values())):
+            for c in CONTROLLERS:
+                vals = []
+                for col in columns.values():
+                    v = col.get(s, {}).get(c, {}).get(m)
+                    vals.append("—" if v is None else f"{v:.4g}")
+                lines.append(f"| {s} | {m} | {c} | " + " | ".join(vals) + f" | {per_c[c][m]:g} |")
+    return "\n".join(lines) + "\n"
+
+
+def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
+    """Per scenario and metric: RCSMC < CSMC < PI (smaller is better)?"""
+    out = {}
+    for s, per_c in results.items():
+        out[s] = {}
+        for m in per_c["rcsmc"]:
+            v = [per_c[c][m] for c in CONTROLLERS]
+            out[s][m] = bool(np.all(np.isfinite(v)) and v[0] < v[1] < v[2])
+    return out
+
+
+def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print) -> dict:
+    """Run the experiments with ``run(scenario, controller) -> Trace`` and
+    write traces, figures, metrics.json and metrics.md under ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results: dict = {}
+    for s in scenarios:
+        sc = scen.load(s)
+        traces = {}
+        results[s] = {}
+        for c in CONTROLLERS:
+            tr = run(sc, c)
+            traces[c] = tr
+            tr.save(out_dir / f"{s}_{c}.npz")
+            tr.save(out_dir / f"{s}_{c}.csv")
+            results[s][c] = metrics(s, tr, sc)
+        figure(s, traces, out_dir / f"{s}.png")
+        log(f"{s}: " + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items())
+                                 for c in CONTROLLERS))
+    (out_dir / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
+    rank = ranking_holds(results)
+    md = ["# The paper's experiments", "", markdown(results), "",
+          "Ranking RCSMC < CSMC < PI per metric: " + ", ".join(
+              f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()), ""]
+    (out_dir / "metrics.md").write_text("\n".join(md))
+    return results
