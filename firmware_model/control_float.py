@@ -2,9 +2,10 @@
 says (same order of operations, same anti-windup), in SI units.
 
 They are the yardstick for the bit-true model: the same discrete algorithm
-with real numbers instead of codes.  Every controller works on a batch of
-drives (state arrays of shape (batch,)), has ``reset()`` and ``step()``, and
-exposes its state as ``state()`` (a dict of arrays) for logging.
+with real numbers instead of codes.  Each controller is a numba-compiled
+step function on one drive's state row (so the simulator runs a whole
+closed loop compiled), wrapped by a class over a batch of drives with
+``reset()``, ``step()`` and ``state()`` (a dict of arrays, for logging).
 
 Units: speeds in mechanical rad/s, currents in A, voltages in V, angles in
 mechanical rad, time in s.
@@ -15,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .spec import Spec
 
@@ -52,204 +54,210 @@ class Gains:
             spec["inverter"]["modulation_limit"] * spec["inverter"]["vdc_v"] / np.sqrt(3.0),
             spec["base"]["speed_rpm"] * 2 * np.pi / 60, spec["dsp"]["moving_average_len"])
 
+    def velocity_params(self, ts: float) -> np.ndarray:
+        return np.array([self.c0, self.c1, self.c2, self.c3, self.c4, self.c5, self.lambda1, self.lambda2,
+                         self.alpha, self.g, self.i_limit_a, float(self.ma_len), ts])
 
+    def current_params(self, ts: float) -> np.ndarray:
+        return np.array([self.current_kp, self.current_ki, self.v_limit_v, ts])
+
+    def position_params(self, ts: float) -> np.ndarray:
+        return np.array([self.position_kp, self.position_ki, self.w_limit_rad_s, ts])
+
+
+# --- one drive: compiled step functions ---------------------------------------------
+
+KIND = {"rcsmc": 0, "csmc": 1, "pi": 2}
+# velocity-state columns (one row per drive); the moving-average history follows
+V_S1, V_WPREV, V_HAVE, V_E, V_SIGMA, V_U, V_Z1, V_Z2, V_MAPOS, V_HIST = range(10)
+VELOCITY_STATE = ("s1", "w_ref_prev", "have_prev", "e", "sigma", "u", "eso_z1", "eso_z2", "ma_pos")
+
+
+@njit(cache=True)
 def _sgn(x):
-    return np.sign(x)
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 
-def conditional_integration(others, s_prev, inc, limit):
+@njit(cache=True)
+def _clamp(x, lim):
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+@njit(cache=True)
+def cond_int(others, s_prev, inc, limit):
     """The anti-windup of docs/algorithms.md: drop the increment when the
     unlimited output is beyond ``limit`` and the increment points outward.
     Returns (s_new, u_limited)."""
     u_try = others + s_prev + inc
-    hold = (np.abs(u_try) > limit) & (_sgn(inc) == _sgn(u_try))
-    s_new = np.where(hold, s_prev, s_prev + inc)
-    return s_new, np.clip(others + s_new, -limit, limit)
+    s_new = s_prev if (abs(u_try) > limit and _sgn(inc) == _sgn(u_try)) else s_prev + inc
+    return s_new, _clamp(others + s_new, limit)
 
 
-class MaDeriv:
-    """Moving-average derivative of Note 4: (e[k] - e[k-N]) / (N Ts)."""
-
-    def __init__(self, n: int, ts: float, batch: int):
-        self.n, self.ts, self.batch = n, ts, batch
-        self.reset()
-
-    def reset(self):
-        self.hist = np.zeros((self.n, self.batch))
-        self.pos = 0
-
-    def step(self, e):
-        old = self.hist[self.pos].copy()
-        self.hist[self.pos] = e
-        self.pos = (self.pos + 1) % self.n
-        return (e - old) / (self.n * self.ts)
+@njit(cache=True)
+def eso_update(prm, st, omega, iq_ref):
+    """Eq. (15), forward Euler, with the realised current reference."""
+    ts = prm[12]
+    err = st[V_Z1] - omega
+    z1 = st[V_Z1] + ts * (st[V_Z2] - prm[7] * err + prm[9] * iq_ref)
+    st[V_Z2] = st[V_Z2] - ts * prm[6] * err
+    st[V_Z1] = z1
 
 
-class Eso:
-    """Extended state observer, eq. (15), forward Euler at Ts."""
+@njit(cache=True)
+def velocity_step(kind, prm, st, w_ref, omega):
+    """One velocity-loop step of RCSMC (0), CSMC (1) or PI (2); returns iq_ref (A)."""
+    c0, c1, c2, c3, c4, c5 = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
+    alpha, g, ilim, n, ts = prm[8], prm[9], prm[10], int(prm[11]), prm[12]
+    e = w_ref - omega
+    pos = int(st[V_MAPOS])
+    de = (e - st[V_HIST + pos]) / (n * ts)  # Note 4: (e[k] - e[k-N]) / (N Ts)
+    st[V_HIST + pos] = e
+    st[V_MAPOS] = (pos + 1) % n
+    dw_ref = (w_ref - st[V_WPREV]) / ts if st[V_HAVE] else 0.0
+    st[V_WPREV] = w_ref
+    st[V_HAVE] = 1.0
+    if kind == 0:
+        term = c0 * _sgn(e) * abs(e) ** alpha
+        sigma = term + de
+        others, inc = dw_ref + term - st[V_Z2], ts * c1 * _sgn(sigma)
+    elif kind == 1:
+        sigma = c2 * e + de
+        others, inc = dw_ref + c2 * e, ts * c3 * _sgn(sigma)
+    else:
+        sigma = 0.0
+        others, inc = dw_ref + c4 * e, ts * c5 * e
+    # the limit is on the current: compare in A (others/g), keep s1 in rad/s^2
+    s_new, iq = cond_int(others / g, st[V_S1] / g, inc / g, ilim)
+    st[V_S1] = s_new * g
+    st[V_E], st[V_SIGMA], st[V_U] = e, sigma, iq
+    if kind == 0:
+        eso_update(prm, st, omega, iq)
+    return iq
+
+
+@njit(cache=True)
+def position_step(prm, st, theta_ref, theta):
+    """Position PI; st = [s, w_ref]; returns the speed reference (rad/s)."""
+    e = theta_ref - theta
+    st[0], st[1] = cond_int(prm[0] * e, st[0], prm[3] * prm[1] * e, prm[2])
+    return st[1]
+
+
+@njit(cache=True)
+def current_step(prm, st, id_ref, iq_ref, i_d, i_q):
+    """d/q PI with the voltage-circle limit; st = [s_d, s_q, v_d, v_q]."""
+    kp, ki, vl, ts = prm[0], prm[1], prm[2], prm[3]
+    e_d, e_q = id_ref - i_d, iq_ref - i_q
+    inc_d, inc_q = ts * ki * e_d, ts * ki * e_q
+    ud_try, uq_try = kp * e_d + st[0] + inc_d, kp * e_q + st[1] + inc_q
+    over = np.hypot(ud_try, uq_try) > vl
+    if not (over and _sgn(inc_d) == _sgn(ud_try)):
+        st[0] += inc_d
+    if not (over and _sgn(inc_q) == _sgn(uq_try)):
+        st[1] += inc_q
+    v_d, v_q = kp * e_d + st[0], kp * e_q + st[1]
+    mag = np.hypot(v_d, v_q)
+    if mag > vl:
+        v_d, v_q = v_d * vl / mag, v_q * vl / mag
+    st[2], st[3] = v_d, v_q
+    return v_d, v_q
+
+
+@njit(cache=True)
+def svpwm_one(v_alpha, v_beta, vdc, duty):
+    """Duty cycles by min-max (zero-sequence) injection; linear up to
+    |v| = vdc/sqrt(3) (the voltage base)."""
+    r3 = np.sqrt(3.0) / 2
+    va, vb, vc = v_alpha, -0.5 * v_alpha + r3 * v_beta, -0.5 * v_alpha - r3 * v_beta
+    off = -(max(va, vb, vc) + min(va, vb, vc)) / 2
+    duty[0] = min(1.0, max(0.0, 0.5 + (va + off) / vdc))
+    duty[1] = min(1.0, max(0.0, 0.5 + (vb + off) / vdc))
+    duty[2] = min(1.0, max(0.0, 0.5 + (vc + off) / vdc))
+
+
+# --- batch wrappers -------------------------------------------------------------------
+
+
+def conditional_integration(others, s_prev, inc, limit):
+    """Array form of :func:`cond_int` (one element per drive)."""
+    out = [cond_int(float(o), float(s), float(i), float(limit)) for o, s, i in
+           zip(np.atleast_1d(others), np.atleast_1d(s_prev), np.atleast_1d(inc))]
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+@njit(cache=True)
+def _velocity_batch(kind, prm, st, w_ref, omega, out):
+    for b in range(st.shape[0]):
+        out[b] = velocity_step(kind, prm, st[b], w_ref[b], omega[b])
+
+
+@njit(cache=True)
+def _eso_batch(prm, st, omega, iq_ref):
+    for b in range(st.shape[0]):
+        eso_update(prm, st[b], omega[b], iq_ref[b])
+
+
+class _VelocityController:
+    kind = -1
 
     def __init__(self, g: Gains, ts: float, batch: int):
-        self.gn, self.ts, self.batch = g, ts, batch
-        self.reset()
+        self.prm = g.velocity_params(ts)
+        self.st = np.zeros((batch, V_HIST + g.ma_len))
+        self.batch = batch
 
     def reset(self):
-        self.z1 = np.zeros(self.batch)
-        self.z2 = np.zeros(self.batch)
+        self.st[:] = 0.0
 
-    def update(self, omega, iq_ref):
-        """Advance with the measured speed and the realised current reference."""
-        err = self.z1 - omega
-        z1 = self.z1 + self.ts * (self.z2 - self.gn.lambda2 * err + self.gn.g * iq_ref)
-        self.z2 = self.z2 - self.ts * self.gn.lambda1 * err
-        self.z1 = z1
-
-    def state(self):
-        return {"eso_z1": self.z1.copy(), "eso_z2": self.z2.copy()}
-
-
-class _VelocityBase:
-    """Shared parts of the three velocity controllers: error, its moving-
-    average derivative, the reference feed-forward and the switching integral."""
-
-    def __init__(self, g: Gains, ts: float, batch: int):
-        self.gn, self.ts, self.batch = g, ts, batch
-        self.deriv = MaDeriv(g.ma_len, ts, batch)
-        self.reset()
-
-    def reset(self):
-        self.deriv.reset()
-        self.s1 = np.zeros(self.batch)
-        self.w_ref_prev = None
-        self.e = np.zeros(self.batch)
-        self.sigma = np.zeros(self.batch)
-        self.u = np.zeros(self.batch)
-
-    def _common(self, w_ref, omega):
-        w_ref = np.broadcast_to(np.asarray(w_ref, dtype=np.float64), (self.batch,))
-        e = w_ref - omega
-        de = self.deriv.step(e)
-        prev = w_ref if self.w_ref_prev is None else self.w_ref_prev
-        dw_ref = (w_ref - prev) / self.ts
-        self.w_ref_prev = w_ref.copy()
-        self.e = e
-        return e, de, dw_ref
-
-    def _finish(self, others_acc, inc_acc):
-        """``others_acc``/``inc_acc`` in rad/s^2; output in A."""
-        g = self.gn.g
-        s_new, iq = conditional_integration(others_acc / g, self.s1 / g, inc_acc / g, self.gn.i_limit_a)
-        self.s1 = s_new * g
-        self.u = iq
-        return iq
+    def step(self, w_ref, omega):
+        out = np.empty(self.batch)
+        _velocity_batch(self.kind, self.prm, self.st,
+                        np.ascontiguousarray(np.broadcast_to(np.asarray(w_ref, np.float64), (self.batch,))),
+                        np.ascontiguousarray(np.broadcast_to(np.asarray(omega, np.float64), (self.batch,))), out)
+        return out
 
     def state(self):
-        return {"e": self.e.copy(), "sigma": self.sigma.copy(), "s1": self.s1.copy()}
+        return {name: self.st[:, k].copy() for k, name in enumerate(VELOCITY_STATE)}
 
 
-class Rcsmc(_VelocityBase):
+class Rcsmc(_VelocityController):
     """RCSMC, eqs. (33)-(34): TCSMC plus ESO feed-forward."""
-
-    def __init__(self, g: Gains, ts: float, batch: int):
-        self.eso = Eso(g, ts, batch)
-        super().__init__(g, ts, batch)
-
-    def reset(self):
-        super().reset()
-        self.eso.reset()
-
-    def step(self, w_ref, omega):
-        e, de, dw_ref = self._common(w_ref, omega)
-        term = self.gn.c0 * _sgn(e) * np.abs(e) ** self.gn.alpha
-        self.sigma = term + de
-        iq = self._finish(dw_ref + term - self.eso.z2, self.ts * self.gn.c1 * _sgn(self.sigma))
-        self.eso.update(omega, iq)
-        return iq
-
-    def state(self):
-        return {**super().state(), **self.eso.state()}
+    kind = KIND["rcsmc"]
 
 
-class Csmc(_VelocityBase):
+class Csmc(_VelocityController):
     """CSMC baseline, eq. (48), sliding variable c2 e + e'."""
-
-    def step(self, w_ref, omega):
-        e, de, dw_ref = self._common(w_ref, omega)
-        self.sigma = self.gn.c2 * e + de
-        return self._finish(dw_ref + self.gn.c2 * e, self.ts * self.gn.c3 * _sgn(self.sigma))
+    kind = KIND["csmc"]
 
 
-class VelPi(_VelocityBase):
+class VelPi(_VelocityController):
     """PI baseline, eq. (49)."""
-
-    def step(self, w_ref, omega):
-        e, _de, dw_ref = self._common(w_ref, omega)
-        self.sigma = np.zeros(self.batch)
-        return self._finish(dw_ref + self.gn.c4 * e, self.ts * self.gn.c5 * e)
+    kind = KIND["pi"]
 
 
 VELOCITY_CONTROLLERS = {"rcsmc": Rcsmc, "csmc": Csmc, "pi": VelPi}
 
 
-class PosPi:
-    """Position PI: mechanical rad -> speed reference rad/s, limited."""
+class Eso(_VelocityController):
+    """The ESO of eq. (15) alone (its columns of the velocity state)."""
 
-    def __init__(self, g: Gains, ts: float, batch: int):
-        self.gn, self.ts, self.batch = g, ts, batch
-        self.reset()
+    def update(self, omega, iq_ref):
+        _eso_batch(self.prm, self.st, np.asarray(omega, np.float64), np.asarray(iq_ref, np.float64))
 
-    def reset(self):
-        self.s = np.zeros(self.batch)
-        self.w_ref = np.zeros(self.batch)
+    @property
+    def z1(self):
+        return self.st[:, V_Z1]
 
-    def step(self, theta_ref, theta):
-        e = theta_ref - theta
-        self.s, self.w_ref = conditional_integration(self.gn.position_kp * e, self.s,
-                                                     self.ts * self.gn.position_ki * e, self.gn.w_limit_rad_s)
-        return self.w_ref
-
-    def state(self):
-        return {"pos_s": self.s.copy(), "w_ref": self.w_ref.copy()}
-
-
-class CurrentPi:
-    """d and q current PI with the voltage-circle limit; conditional
-    integration per axis on the realised (limited) vector."""
-
-    def __init__(self, g: Gains, ts: float, batch: int):
-        self.gn, self.ts, self.batch = g, ts, batch
-        self.reset()
-
-    def reset(self):
-        self.s_d = np.zeros(self.batch)
-        self.s_q = np.zeros(self.batch)
-        self.v_d = np.zeros(self.batch)
-        self.v_q = np.zeros(self.batch)
-
-    def step(self, id_ref, iq_ref, i_d, i_q):
-        kp, ki, vl = self.gn.current_kp, self.gn.current_ki, self.gn.v_limit_v
-        e_d, e_q = id_ref - i_d, iq_ref - i_q
-        inc_d, inc_q = self.ts * ki * e_d, self.ts * ki * e_q
-        ud_try, uq_try = kp * e_d + self.s_d + inc_d, kp * e_q + self.s_q + inc_q
-        over = np.hypot(ud_try, uq_try) > vl
-        self.s_d = np.where(over & (_sgn(inc_d) == _sgn(ud_try)), self.s_d, self.s_d + inc_d)
-        self.s_q = np.where(over & (_sgn(inc_q) == _sgn(uq_try)), self.s_q, self.s_q + inc_q)
-        v_d, v_q = kp * e_d + self.s_d, kp * e_q + self.s_q
-        mag = np.hypot(v_d, v_q)
-        scale = np.where(mag > vl, vl / np.maximum(mag, 1e-300), 1.0)
-        self.v_d, self.v_q = v_d * scale, v_q * scale
-        return self.v_d, self.v_q
-
-    def state(self):
-        return {"cur_s_d": self.s_d.copy(), "cur_s_q": self.s_q.copy(), "v_d": self.v_d.copy(),
-                "v_q": self.v_q.copy()}
+    @property
+    def z2(self):
+        return self.st[:, V_Z2]
 
 
 def svpwm_minmax(v_alpha, v_beta, vdc):
-    """Duty cycles by min-max (zero-sequence) injection; linear up to
-    |v| = vdc/sqrt(3) (the voltage base)."""
-    v_a = v_alpha
-    v_b = -0.5 * v_alpha + (np.sqrt(3) / 2) * v_beta
-    v_c = -0.5 * v_alpha - (np.sqrt(3) / 2) * v_beta
-    v = np.stack([v_a, v_b, v_c])
-    off = -(v.max(axis=0) + v.min(axis=0)) / 2
-    return np.clip(0.5 + (v + off) / vdc, 0.0, 1.0)
+    """Array form of :func:`svpwm_one`: duties of shape (3, batch)."""
+    va, vb = np.atleast_1d(v_alpha), np.atleast_1d(v_beta)
+    d = np.empty((3, len(va)))
+    tmp = np.empty(3)
+    for k in range(len(va)):
+        svpwm_one(float(va[k]), float(vb[k]), float(vdc), tmp)
+        d[:, k] = tmp
+    return d

@@ -12,7 +12,13 @@ the iq reference of velocity step k reaches the current loop at step k+1.
 Sensors are the hardware's: the ADC quantises the phase currents (its
 span and bits from the spec), the absolute encoder quantises the angle, and
 the measured speed is the encoder difference over one velocity period
-(plus the scenario's band-limited white noise).
+(plus the scenario's band-limited white noise, sampled and held at twice
+its bandwidth).
+
+The whole loop -- plant, inverter, sensors, controllers -- is one compiled
+kernel stepping a batch of drives; the controllers are the step functions
+of ``control_float`` and the plant's RK4 of ``plant``, so there is one
+implementation of each.
 """
 
 from __future__ import annotations
@@ -21,147 +27,165 @@ import sys
 import time
 
 import numpy as np
+from numba import njit, prange
 
 from . import control_float as cf
-from .plant import PlantParams, PmsmPlant, inverter_voltages
+from .plant import PlantParams, plant_rows, rk4_one, inverter_one, P_POLES
 from .scenario import Scenario
 from .spec import Spec
 from .trace import Trace
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
 
-#: signal -> unit, in the order they are recorded
+#: recorded signal -> unit (the kernel's record columns, in this order)
 SIGNALS = {
     "w_ref": "rpm", "omega": "rpm", "omega_meas": "rpm", "iq_ref": "A", "i_d": "A", "i_q": "A",
     "v_d": "V", "v_q": "V", "t_load": "N*m", "t_e": "N*m", "theta": "deg", "e": "rpm",
     "sigma": "rad/s^2", "s1": "rad/s^2", "eso_z1": "rpm", "eso_z2": "rad/s^2",
 }
+N_SIG = len(SIGNALS)
 
 
-class _Progress:
-    def __init__(self, total: int, enabled: bool, label: str):
-        self.total, self.enabled, self.label = total, enabled, label
-        self.t0, self.last = time.monotonic(), 0.0
-
-    def __call__(self, n: int) -> None:
-        now = time.monotonic()
-        if self.enabled and (now - self.last > 0.5 or n == self.total):
-            self.last = now
-            frac = n / self.total
-            bar = "#" * int(30 * frac)
-            sys.stderr.write(f"\r{self.label} [{bar:<30s}] {100 * frac:5.1f}%  {now - self.t0:6.1f} s")
-            if n == self.total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
+@njit(cache=True)
+def _adc(i, bits, full_scale):
+    """Ideal bipolar ADC: code = floor(i / FS * 2**(bits-1) + 1/2) + mid, clipped; returns amperes."""
+    mid = 2.0 ** (bits - 1)
+    code = min(2.0 ** bits - 1, max(0.0, np.floor(i / full_scale * mid + 0.5) + mid))
+    return (code - mid) * full_scale / mid
 
 
-def _quantise_adc(i, bits: int, full_scale: float):
-    """Ideal ADC of a bipolar current: code = round(i / FS * 2**(bits-1)) + mid, clipped."""
-    mid = 2 ** (bits - 1)
-    return np.clip(np.floor(i / full_scale * mid + 0.5) + mid, 0, 2 ** bits - 1)
+def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sens, prm_v, prm_i, prm_p, prm_plant,
+            inv, substeps, x, st_v, st_i, st_p, io, rec):
+    """Periods n0..n1-1 for every drive.  ``io`` holds each drive's loop
+    registers between calls: [v_alpha_next, v_beta_next, iq_active, iq_next,
+    w_active, w_next, theta_enc_prev, omega_meas, noise]."""
+    cur_div, vel_div, pos_div = div[0], div[1], div[2]
+    adc_bits, adc_fs, enc_lsb, ts_v = sens[0], sens[1], sens[2], sens[3]
+    vdc, dead, t_pwm = inv[0], inv[1], inv[2]
+    r3 = np.sqrt(3.0)
+    for b in prange(x.shape[0]):  # drives are independent: one core each
+        duty = np.empty(3)
+        xs, reg = x[b], io[b]
+        p = prm_plant[b, P_POLES]
+        for n in range(n0, n1):
+            # --- sample the sensors ---------------------------------------------
+            th_e_true = p * xs[3]
+            c0, s0 = np.cos(th_e_true), np.sin(th_e_true)
+            i_alpha_t = xs[0] * c0 - xs[1] * s0
+            i_beta_t = xs[0] * s0 + xs[1] * c0
+            i_a = i_alpha_t
+            i_b = -0.5 * i_alpha_t + 0.5 * r3 * i_beta_t
+            i_c = -i_a - i_b
+            i_a_m, i_b_m = _adc(i_a, adc_bits, adc_fs), _adc(i_b, adc_bits, adc_fs)
+            theta_enc = np.floor(xs[3] / enc_lsb) * enc_lsb
+            # --- position and velocity loops (DSP) --------------------------------
+            if n % vel_div == 0:
+                reg[2], reg[4] = reg[3], reg[5]  # last step's outputs take effect now
+                if n > 0:
+                    reg[7] = (theta_enc - reg[6]) / ts_v
+                reg[6] = theta_enc
+                k = n // vel_div
+                if k % noise_hold == 0:
+                    reg[8] = noise[k // noise_hold, b]
+                if is_position:
+                    if n % pos_div == 0:
+                        reg[5] = cf.position_step(prm_p, st_p[b], ref[n], theta_enc)
+                    w_cmd = reg[4]
+                else:
+                    w_cmd = ref[n]
+                    reg[4] = w_cmd
+                reg[3] = cf.velocity_step(kind, prm_v, st_v[b], w_cmd, reg[7] + reg[8])
+            # --- current loop (FPGA) -------------------------------------------------
+            v_alpha, v_beta = reg[0], reg[1]  # computed last period: applied now
+            if n % cur_div == 0:
+                th_e = p * theta_enc
+                c, s = np.cos(th_e), np.sin(th_e)
+                i_alpha = i_a_m
+                i_beta = (i_a_m + 2.0 * i_b_m) / r3
+                v_d, v_q = cf.current_step(prm_i, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s,
+                                           -i_alpha * s + i_beta * c)
+                reg[0] = v_d * c - v_q * s
+                reg[1] = v_d * s + v_q * c
+            cf.svpwm_one(v_alpha, v_beta, vdc, duty)
+            va, vb = inverter_one(duty, i_a, i_b, i_c, vdc, dead, t_pwm)
+            tl = load[n]
+            # --- record (values during this period) ---------------------------------
+            r = rec[b, n]
+            r[0] = reg[4] / (2 * np.pi / 60)
+            r[1] = xs[2] / (2 * np.pi / 60)
+            r[2] = reg[7] / (2 * np.pi / 60)
+            r[3] = reg[2]
+            r[4], r[5] = xs[0], xs[1]
+            r[6], r[7] = st_i[b, 2], st_i[b, 3]
+            r[8] = tl
+            r[9] = p * (prm_plant[b, 4] * xs[1] + (prm_plant[b, 1] - prm_plant[b, 2]) * xs[0] * xs[1])
+            r[10] = xs[3] * 180.0 / np.pi
+            r[11] = st_v[b, cf.V_E] / (2 * np.pi / 60)
+            r[12], r[13] = st_v[b, cf.V_SIGMA], st_v[b, cf.V_S1]
+            r[14] = st_v[b, cf.V_Z1] / (2 * np.pi / 60)
+            r[15] = st_v[b, cf.V_Z2]
+            # --- the plant over this period -------------------------------------------
+            rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])
+
+
+# one loop, compiled twice: serially (a thread pool costs more than it saves for
+# a few drives) and across the cores for batches
+_kernel = njit(cache=True)(_kernel_py)
+_kernel_parallel = njit(cache=True, parallel=True)(_kernel_py)
+PARALLEL_FROM = 16
+
+
+def _progress(label: str, frac: float, t0: float) -> None:
+    bar = "#" * int(30 * frac)
+    sys.stderr.write(f"\r{label} [{bar:<30s}] {100 * frac:5.1f}%  {time.monotonic() - t0:6.1f} s")
+    if frac >= 1.0:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
 
 
 def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, batch: int = 1,
-              progress: bool = False, gains: cf.Gains | None = None) -> Trace:
-    """Simulate ``scenario`` with the float controllers; returns the trace."""
+              progress: bool = False, gains: cf.Gains | None = None, substeps: int = 2) -> Trace:
+    """Simulate ``scenario`` with the float controllers; returns the trace
+    (signals of shape (n,) for one drive, (n, batch) for a batch)."""
     controller = controller or scenario.controller
     r, sens = spec["rates"], spec["sensors"]
     t_pwm = 1.0 / r["pwm_hz"]
-    cur_div = r["pwm_hz"] // r["current_loop_hz"]
     vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
-    pos_div = r["pwm_hz"] // r["position_loop_hz"]
+    div = np.array([r["pwm_hz"] // r["current_loop_hz"], vel_div, r["pwm_hz"] // r["position_loop_hz"]])
     ts_v = 1.0 / r["velocity_loop_hz"]
     gn = gains or cf.Gains.of(spec)
     pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
-    plant = PmsmPlant(pp, batch=batch)
-    plant.reset()
-    cur = cf.CurrentPi(gn, cur_div * t_pwm, batch)
-    vel = cf.VELOCITY_CONTROLLERS[controller](gn, ts_v, batch)
-    pos = cf.PosPi(gn, 1.0 / r["position_loop_hz"], batch)
-    adc_bits, adc_fs = sens["adc_bits"], sens["adc_full_scale_a"]
-    adc_lsb = adc_fs / 2 ** (adc_bits - 1)
-    enc_lsb = 2 * np.pi / 2 ** sens["encoder_bits"]
-    rng = np.random.default_rng(scenario.noise_seed)
-    noise_hold = max(1, int(round(r["pwm_hz"] / (2 * scenario.noise_bandwidth_hz))))
-    noise = np.zeros(batch)
-
     n_steps = int(round(scenario.duration_s / t_pwm))
-    rec = {name: np.zeros((n_steps, batch)) for name in SIGNALS}
     t_axis = np.arange(n_steps) * t_pwm
-
-    v_alpha_next = np.zeros(batch)
-    v_beta_next = np.zeros(batch)
-    iq_ref_active = np.zeros(batch)
-    iq_ref_next = np.zeros(batch)
-    w_ref_active = np.zeros(batch)
-    w_ref_next = np.zeros(batch)
-    theta_enc_prev = np.zeros(batch)
-    omega_meas = np.zeros(batch)
-    v_d = np.zeros(batch)
-    v_q = np.zeros(batch)
-    show = _Progress(n_steps, progress, f"{scenario.name}/{controller}")
-    for n in range(n_steps):
-        t = n * t_pwm
-        # --- sample the sensors ---------------------------------------------
-        i_a, i_b, i_c = plant.i_abc()
-        i_a_m = (_quantise_adc(i_a, adc_bits, adc_fs) - 2 ** (adc_bits - 1)) * adc_lsb
-        i_b_m = (_quantise_adc(i_b, adc_bits, adc_fs) - 2 ** (adc_bits - 1)) * adc_lsb
-        theta_enc = np.floor(plant.theta / enc_lsb) * enc_lsb
-        # --- position and velocity loops (DSP) --------------------------------
-        if n % vel_div == 0:
-            iq_ref_active = iq_ref_next
-            w_ref_active = w_ref_next
-            if n > 0:
-                omega_meas = (theta_enc - theta_enc_prev) / ts_v
-            theta_enc_prev = theta_enc
-            if scenario.noise_std_rpm > 0 and (n // vel_div) % max(1, noise_hold // vel_div) == 0:
-                noise = rng.normal(0.0, scenario.noise_std_rpm * RPM, batch)
-            w_fb = omega_meas + noise
-            if scenario.kind == "position":
-                if n % pos_div == 0:
-                    w_ref_next = pos.step(np.deg2rad(scenario.reference(t)), theta_enc)
-                w_cmd = w_ref_active
-            else:
-                w_cmd = np.full(batch, scenario.reference(t) * RPM)
-                w_ref_active = w_cmd
-            iq_ref_next = vel.step(w_cmd, w_fb).copy()
-        # --- current loop (FPGA) -------------------------------------------------
-        v_alpha, v_beta = v_alpha_next, v_beta_next  # computed last period: applied now
-        if n % cur_div == 0:
-            th_e = pp.pole_pairs * (theta_enc)
-            c, s = np.cos(th_e), np.sin(th_e)
-            i_alpha = i_a_m
-            i_beta = (i_a_m + 2 * i_b_m) / np.sqrt(3)
-            i_d_m = i_alpha * c + i_beta * s
-            i_q_m = -i_alpha * s + i_beta * c
-            v_d, v_q = cur.step(0.0, iq_ref_active, i_d_m, i_q_m)
-            v_alpha_next = v_d * c - v_q * s
-            v_beta_next = v_d * s + v_q * c
-        duty = cf.svpwm_minmax(v_alpha, v_beta, pp.vdc_v)
-        va, vb = inverter_voltages(duty, np.stack([i_a, i_b, i_c]), pp.vdc_v, pp.dead_time_s, pp.t_pwm_s)
-        t_load = np.full(batch, scenario.load(t))
-        # --- record (values during this period) ---------------------------------
-        vs = vel.state()
-        rec["w_ref"][n] = w_ref_active / RPM
-        rec["omega"][n] = plant.omega / RPM
-        rec["omega_meas"][n] = omega_meas / RPM
-        rec["iq_ref"][n] = iq_ref_active
-        rec["i_d"][n] = plant.i_d
-        rec["i_q"][n] = plant.i_q
-        rec["v_d"][n] = v_d
-        rec["v_q"][n] = v_q
-        rec["t_load"][n] = t_load
-        rec["t_e"][n] = plant.torque()
-        rec["theta"][n] = np.rad2deg(plant.theta)
-        rec["e"][n] = vs["e"] / RPM
-        rec["sigma"][n] = vs["sigma"]
-        rec["s1"][n] = vs["s1"]
-        rec["eso_z1"][n] = vs.get("eso_z1", np.zeros(batch)) / RPM
-        rec["eso_z2"][n] = vs.get("eso_z2", np.zeros(batch))
-        # --- the plant over this period -------------------------------------------
-        plant.step(va, vb, t_load, t_pwm)
-        show(n + 1)
-    sig = {k: (v[:, 0] if batch == 1 else v) for k, v in rec.items()}
+    if scenario.kind == "position":
+        ref = np.deg2rad(scenario.reference(t_axis))
+    else:
+        ref = scenario.reference(t_axis) * RPM
+    load = scenario.load(t_axis).astype(np.float64)
+    # band-limited white noise: Gaussian samples held for noise_hold velocity periods
+    noise_hold = max(1, int(round(r["velocity_loop_hz"] / (2 * scenario.noise_bandwidth_hz))))
+    n_noise = n_steps // vel_div // noise_hold + 2
+    rng = np.random.default_rng(scenario.noise_seed)
+    noise = rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, batch)) if scenario.noise_std_rpm > 0 \
+        else np.zeros((n_noise, batch))
+    sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v])
+    inv = np.array([pp.vdc_v, pp.dead_time_s, t_pwm])
+    x = np.zeros((batch, 4))
+    st_v = np.zeros((batch, cf.V_HIST + gn.ma_len))
+    st_i = np.zeros((batch, 4))
+    st_p = np.zeros((batch, 2))
+    io = np.zeros((batch, 9))
+    rec = np.zeros((batch, n_steps, N_SIG))  # one drive's periods contiguous
+    args = (cf.KIND[controller], scenario.kind == "position", ref, load, noise, noise_hold, div, sensors,
+            gn.velocity_params(ts_v), gn.current_params(div[0] * t_pwm), gn.position_params(div[2] * t_pwm),
+            plant_rows([pp] * batch), inv, substeps, x, st_v, st_i, st_p, io, rec)
+    label, t0 = f"{scenario.name}/{controller}", time.monotonic()
+    chunk = max(1, n_steps // 50) if progress else n_steps
+    for n0 in range(0, n_steps, chunk):
+        (_kernel_parallel if batch >= PARALLEL_FROM else _kernel)(n0, min(n_steps, n0 + chunk), *args)
+        if progress:
+            _progress(label, min(n_steps, n0 + chunk) / n_steps, t0)
+    sig = {name: (rec[0, :, k].copy() if batch == 1 else rec[:, :, k].T.copy()) for k, name in enumerate(SIGNALS)}
     meta = {"mode": "float", "scenario": scenario.name, "controller": controller, "batch": batch,
             "spec": spec.path, "t_pwm_s": t_pwm}
     return Trace(t_axis, sig, dict(SIGNALS), meta)

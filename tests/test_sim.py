@@ -84,9 +84,9 @@ def test_closed_loop_tracks_the_step_and_rejects_the_load(tmp_path):
 def test_batch_of_drives_matches_single_runs():
     sc = scenario.load("step")
     one = sim.run_float(SPEC, sc, "csmc", gains=STABLE)
-    many = sim.run_float(SPEC, sc, "csmc", gains=STABLE, batch=3)
-    for k in range(3):
-        assert np.allclose(many["omega"][:, k], one["omega"], rtol=0, atol=1e-9)
+    many = sim.run_float(SPEC, sc, "csmc", gains=STABLE, batch=sim.PARALLEL_FROM)  # the parallel kernel
+    for k in (0, sim.PARALLEL_FROM - 1):
+        assert np.array_equal(many["omega"][:, k], one["omega"])  # same compiled step, same floats
 
 
 def test_check_reports_the_paper_gains_with_numbers():

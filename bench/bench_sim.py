@@ -1,0 +1,81 @@
+"""Float-reference simulation speed: simulated seconds per wall second.
+
+Prints, in one run, for the paper's load experiment (RCSMC, 20 kHz current
+loop): one drive, a batch of 64 drives, and a solve_ivp-per-PWM-period
+baseline of the same plant (the motulator approach: scipy's RK45 over each
+period with the inverter voltage held).  Best of several repeats; the
+machine is shared, so read the ratios in one run, not across runs.
+
+    python bench/bench_sim.py [--repeats N]
+
+Targets: one drive >= 5x real time; a batch of 64 >= 100 drive-seconds per
+wall second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from firmware_model import scenario, sim, spec
+from firmware_model.plant import PlantParams, _deriv_one, plant_rows
+
+
+def best_of(fn, repeats):
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def solve_ivp_baseline(sp, sc, periods: int) -> float:
+    """Wall seconds for ``periods`` PWM periods of the plant alone, one
+    solve_ivp call per period (voltage held, a fixed q-axis voltage)."""
+    from scipy.integrate import solve_ivp
+
+    pp = PlantParams.of(sp)
+    prm = plant_rows([pp])[0]
+    out = np.empty(4)
+    t_pwm = 1.0 / sp["rates"]["pwm_hz"]
+
+    def f(_t, x, va, vb):
+        _deriv_one(x, va, vb, 0.0, prm, out)
+        return out.copy()
+
+    x = np.zeros(4)
+    t0 = time.perf_counter()
+    for _ in range(periods):
+        th = pp.pole_pairs * x[3]
+        va, vb = -20.0 * np.sin(th), 20.0 * np.cos(th)
+        x = solve_ivp(f, (0.0, t_pwm), x, args=(va, vb), rtol=1e-8, atol=1e-10).y[:, -1]
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    sp, sc = spec.load(), scenario.load("load")
+    sim.run_float(sp, sc, "rcsmc", batch=2)  # compile
+    dur = sc.duration_s
+    one = best_of(lambda: sim.run_float(sp, sc, "rcsmc"), args.repeats)
+    many = best_of(lambda: sim.run_float(sp, sc, "rcsmc", batch=64), args.repeats)
+    periods = 200
+    ivp = solve_ivp_baseline(sp, sc, periods) / periods * round(dur * sp["rates"]["pwm_hz"])
+    print(f"paper load experiment: {dur * 1e3:g} ms simulated, {round(dur * sp['rates']['pwm_hz'])} PWM periods, "
+          f"RK4 x2 per period; best of {args.repeats}")
+    print(f"{'run':34s} {'wall [s]':>10s} {'sim-s/wall-s':>14s} {'drive-s/wall-s':>15s}")
+    print(f"{'one drive (compiled loop)':34s} {one:10.4f} {dur / one:14.1f} {dur / one:15.1f}")
+    print(f"{'batch of 64 (compiled, 2 cores)':34s} {many:10.4f} {dur / many:14.2f} {64 * dur / many:15.1f}")
+    print(f"{'solve_ivp per period (plant only)':34s} {ivp:10.4f} {dur / ivp:14.3f} {dur / ivp:15.3f}")
+    print(f"one drive vs solve_ivp: x{ivp / one:.0f};  targets: one drive >= 5x real time "
+          f"({'met' if dur / one >= 5 else 'NOT met'}), batch of 64 >= 100 drive-s/s "
+          f"({'met' if 64 * dur / many >= 100 else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()
