@@ -226,7 +226,23 @@ def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op:
         _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
         x = x << -sh
         owned = True
+    if _fits(x_fmt, r_fmt, rnd, sh):
+        # every rounded code of x_fmt is a code of r_fmt: SAT and WRAP are the
+        # identity (input codes are valid codes of their formats), skip the pass
+        return x if owned or not isinstance(x, np.ndarray) else x.copy()
     return _overflow(x, r_fmt, ovf, owned)
+
+
+def _fits(x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, sh: int) -> bool:
+    """Whether every code of ``x_fmt``, rounded by ``rnd`` to ``r_fmt.f``
+    fractional bits, is a code of ``r_fmt`` (so overflow handling is the
+    identity): FLOOR and ZERO never leave [min, max] of the integer range,
+    nearest rounding can carry max up to 2**i."""
+    if x_fmt.s > r_fmt.s:
+        return False
+    if r_fmt.i > x_fmt.i:
+        return True
+    return r_fmt.i == x_fmt.i and (sh <= 0 or rnd in (Rnd.FLOOR, Rnd.ZERO))
 
 
 def _align(x: np.ndarray, x_fmt: FixFmt, f: int) -> np.ndarray:

@@ -147,6 +147,8 @@ REQUIRED_SIGNALS = (
     "adc_code", "i_phase", "i_alpha_beta", "i_dq", "v_dq", "v_alpha_beta", "theta_mech",
     "theta_elec", "sin_cos", "pwm_compare", "position", "omega", "iq_ref", "eso_z1", "eso_z2",
     "integrator",
+    # DSP outer-loop internals (firmware_model/dsp, dsp_c/src/mc_*.c)
+    "omega_err", "omega_delta", "power_term", "omega_ff", "iq_sum", "omega_integrator",
 )
 
 

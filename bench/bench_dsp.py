@@ -1,0 +1,108 @@
+"""Throughput of the DSP blocks: vectorised bit-true model vs C (gcc -O2),
+and host instructions per axis step (position PI + RCSMC + ESO) under
+callgrind.
+
+    /work/venv/bin/python bench/bench_dsp.py [--n 1000000] [--repeat 5] [--no-callgrind]
+
+* model: one batched ``step`` of the block's class over n states and input
+  vectors (random states, random + corner inputs; the state already in model
+  form, as C's is in struct form).  Best of --repeat runs (the state is
+  restored before each run).
+* C:     ``mc_<block>_run`` over the same n states x 1 step, one ctypes call,
+  no trace; best of --repeat runs.  Outputs and final states are compared with
+  the model's (must be identical).
+* callgrind: ``dsp_c/src/mc_axis_bench.c`` built with gcc -O2, run for S1 and
+  S2 steps; instructions per axis step = (Ir(S2) - Ir(S1)) / (S2 - S1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from firmware_model import cbuild  # noqa: E402
+from firmware_model.dsp import BLOCKS, cbridge  # noqa: E402
+from firmware_model.dsp._common import state_to_words, words_to_state  # noqa: E402
+from firmware_model.dsp.verify import random_inputs, random_state  # noqa: E402
+
+
+def bench_block(name: str, n: int, repeat: int, handle) -> dict:
+    m = BLOCKS[name]()
+    rng = np.random.default_rng(1)
+    st0, ins = random_state(m, rng, n), random_inputs(m, rng, n)
+    args = [np.ascontiguousarray(x) for x in ins[:, 0]]
+    t_model, t_c = [], []
+    for _ in range(repeat):
+        st = None if st0 is None else words_to_state(m.reset(1), st0)
+        t0 = time.perf_counter()
+        res = m.step(st, *args)
+        t_model.append(time.perf_counter() - t0)
+        sc = None if st0 is None else st0.copy()
+        t0 = time.perf_counter()
+        out, _ = cbridge.run_c(m, sc, ins, trace=False, handle=handle)
+        t_c.append(time.perf_counter() - t0)
+    same = all(np.array_equal(out[j, 0], res[o]) for j, o in enumerate(m.outputs))
+    if st0 is not None:
+        same &= np.array_equal(sc, state_to_words(st))
+    return {"block": name, "n": n, "model_s": min(t_model), "c_s": min(t_c), "identical": bool(same)}
+
+
+def callgrind(steps=(2000, 12000)) -> float | None:
+    if shutil.which("valgrind") is None:
+        return None
+    exe = cbuild.build_exe([cbuild.DSP_C / "src" / "mc_axis_bench.c",
+                            *(cbuild.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
+                                                                         "mc_ma_deriv", "mc_power"))],
+                           "mc_axis_bench")
+    ir = []
+    with tempfile.TemporaryDirectory() as d:
+        for s in steps:
+            out = Path(d) / f"cg.{s}"
+            p = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(s)],
+                               capture_output=True, text=True)
+            m = re.search(r"Collected\s*:\s*(\d+)", p.stderr)
+            if p.returncode != 0 or not m:
+                raise RuntimeError(p.stderr[-2000:])
+            ir.append(int(m.group(1)))
+    return (ir[1] - ir[0]) / (steps[1] - steps[0])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--no-callgrind", action="store_true")
+    a = ap.parse_args(argv)
+    handle = cbridge.lib()
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"numpy {np.__version__}, n = {a.n}, best of {a.repeat}")
+    print(f"{'block':12s} {'model Msteps/s':>15s} {'C Msteps/s':>11s} {'model/C':>8s}  identical")
+    ok = True
+    for name in BLOCKS:
+        r = bench_block(name, a.n, a.repeat, handle)
+        ms, cs = r["n"] / r["model_s"], r["n"] / r["c_s"]
+        ok &= r["identical"]
+        print(f"{name:12s} {ms / 1e6:15.2f} {cs / 1e6:11.2f} {ms / cs:8.1%}  {r['identical']}")
+    if not a.no_callgrind:
+        ipc = callgrind()
+        if ipc is None:
+            print("callgrind: valgrind not found")
+        else:
+            print(f"callgrind: {ipc:.0f} host instructions per axis step (position PI + RCSMC + ESO, gcc -O2; "
+                  f"target < 2000)")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+/*
+ * mc_eso.h -- the extended state observer of eq. (15), forward Euler, z2
+ * held per period.  Python twin (the reference semantics):
+ * firmware_model/dsp/mc_eso.py; algorithm: docs/algorithms.md.
+ *
+ * Inputs omega (MC_FMT_OMEGA), iq_ref (MC_FMT_IQ_REF, the realised output of
+ * this step); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2).  Call after the
+ * controller of the same step, which reads z2[k].
+ *
+ * Scaling and overflow:
+ *     eps = z1 - omega is exact.  Each product (eso_l2_ts*eps,
+ *     eso_g_ts*iq_ref, eso_l1_ts2*eps) is formed exactly and rounded HALF_UP
+ *     to the fractional bits of its state (saturating, SAT, at the product's
+ *     own integer range); the sums are exact and saturated (SAT) once to
+ *     eso_z1 and eso_z2.  No intermediate exceeds 63 bits (checked from the
+ *     formats when the block is built).
+ */
+#ifndef MC_ESO_H
+#define MC_ESO_H
+
+#include <stdint.h>
+
+#include "mc_fix.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct {
+    int64_t z1; /**< estimated speed, eso_z1 */
+    int64_t z2; /**< estimated disturbance per period, eso_z2 */
+} mc_eso_t;
+
+void mc_eso_reset(mc_eso_t *state);
+void mc_eso_step(mc_eso_t *state, int64_t omega, int64_t iq_ref);
+
+/** Check entry point (layout as mc_ma_deriv_run): in[(i*n_steps + t)*n_batch
+ * + b] for inputs i = omega, iq_ref; no outputs (out unused, may be null). */
+int32_t mc_eso_run(mc_eso_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
+                   mc_eso_t *trace);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* MC_ESO_H */

@@ -1,0 +1,45 @@
+/* mc_ma_deriv.c -- see mc_ma_deriv.h. */
+#include "mc_ma_deriv.h"
+
+#include "mc_dsp_util.h"
+
+void mc_ma_deriv_reset(mc_ma_deriv_t *state)
+{
+    int32_t j;
+    for (j = 0; j < MC_MOVING_AVERAGE_LEN; j++) {
+        state->e_hist[j] = 0;
+    }
+}
+
+void mc_ma_deriv_step(mc_ma_deriv_t *state, int64_t e, int64_t *de)
+{
+    const mc_fix_fmt_t e_fmt = MC_FMT_OMEGA_ERR;
+    const mc_fix_fmt_t diff_fmt = mc_fix_sub_fmt(e_fmt, e_fmt);
+    int32_t j;
+    int64_t diff = mc_fix_sub(e, e_fmt, state->e_hist[MC_MOVING_AVERAGE_LEN - 1], e_fmt, diff_fmt,
+                              MC_FLOOR, MC_WRAP);
+    *de = mc_fix_shift(diff, diff_fmt, -MC_MA_DERIV_SHIFT, MC_FMT_OMEGA_DELTA, MC_HALF_UP, MC_SAT);
+    for (j = MC_MOVING_AVERAGE_LEN - 1; j > 0; j--) {
+        state->e_hist[j] = state->e_hist[j - 1];
+    }
+    state->e_hist[0] = e;
+}
+
+int32_t mc_ma_deriv_run(mc_ma_deriv_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in,
+                        int64_t *out, mc_ma_deriv_t *trace)
+{
+    int64_t t, b;
+    if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
+        return -3;
+    }
+    for (t = 0; t < n_steps; t++) {
+        for (b = 0; b < n_batch; b++) {
+            int64_t k = t * n_batch + b;
+            mc_ma_deriv_step(&state[b], in[k], &out[k]);
+            if (trace != 0) {
+                trace[k] = state[b];
+            }
+        }
+    }
+    return 0;
+}

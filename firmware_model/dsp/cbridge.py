@@ -1,0 +1,160 @@
+"""The C twins of the DSP blocks (dsp_c/src/mc_<block>.c), built by gcc and
+called through their arrays-in/arrays-out check entry points
+``mc_<block>_run`` (ctypes, one call per batch of sequences), and the
+standalone runner ``mc_dsp_runner`` for sanitizer builds.
+
+Array layout (also the model side of :func:`run_model`): ``state`` is the C
+array of structs as int64 ``(batch, words)``; ``inputs`` ``(n_in, steps,
+batch)``; ``outputs`` ``(n_out, steps, batch)``; ``trace`` ``(steps, batch,
+words)`` = every state after every step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from .. import cbuild
+from . import BLOCKS
+from ._common import state_to_words, state_words, words_to_state
+
+SRC = cbuild.DSP_C / "src"
+#: Firmware sources of the blocks (portable C99).
+DSP_SOURCES = tuple(SRC / f"{name}.c" for name in BLOCKS)
+RUNNER_SOURCES = (SRC / "mc_dsp_runner.c", *DSP_SOURCES)
+#: Block ids of the runner (mc_dsp_runner.c).
+RUNNER_ID = {name: k for k, name in enumerate(BLOCKS)}
+
+_I64P = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
+_libs: dict[Path, ctypes.CDLL] = {}
+
+
+def build_lib(extra_flags=(), sources=DSP_SOURCES, name: str = "mc_dsp") -> Path:
+    return cbuild.build_shared(sources, name, extra_flags=extra_flags)
+
+
+def lib(path: Path | None = None) -> ctypes.CDLL:
+    """ctypes handle of the DSP blocks' shared library (built on demand)."""
+    path = path or build_lib()
+    h = _libs.get(path)
+    if h is None:
+        h = ctypes.CDLL(str(path))
+        h.mc_power_run.restype = ctypes.c_int32
+        h.mc_power_run.argtypes = [ctypes.c_int64, _I64P, _I64P]
+        for name in BLOCKS:
+            if name == "mc_power":
+                continue
+            fn = getattr(h, f"{name}_run")
+            fn.restype = ctypes.c_int32
+            fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, _I64P, ctypes.c_void_p,
+                           ctypes.c_void_p]
+        _libs[path] = h
+    return h
+
+
+def _ptr(a: np.ndarray | None):
+    return None if a is None else a.ctypes.data_as(ctypes.c_void_p)
+
+
+def _words(model) -> int:
+    return state_words(model.reset(1)) if model.stateful else 0
+
+
+def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = True, handle=None):
+    """The C block over ``inputs`` (n_in, steps, batch) from ``state``
+    (batch, words) -- updated in place.  Returns (outputs, trace or None)."""
+    h = handle or lib()
+    inputs = np.ascontiguousarray(inputs, dtype=np.int64)
+    n_in, steps, batch = inputs.shape
+    if n_in != len(model.inputs):
+        raise ValueError(f"{model.name}: {n_in} inputs, expected {len(model.inputs)}")
+    out = np.zeros((max(len(model.outputs), 1), steps, batch), dtype=np.int64)
+    if model.name == "mc_power":
+        status = h.mc_power_run(steps * batch, inputs.reshape(-1), out.reshape(-1))
+        if status:
+            raise RuntimeError(f"mc_power_run returned {status}")
+        return out[: len(model.outputs)], None
+    w = _words(model)
+    if state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
+        raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
+    tr = np.zeros((steps, batch, w), dtype=np.int64) if trace else None
+    status = getattr(h, f"{model.name}_run")(_ptr(state), batch, steps, inputs.reshape(-1), _ptr(out), _ptr(tr))
+    if status:
+        raise RuntimeError(f"{model.name}_run returned {status}")
+    return out[: len(model.outputs)], tr
+
+
+def run_model(model, state_words_: np.ndarray | None, inputs: np.ndarray, trace: bool = True):
+    """The model over the same arrays as :func:`run_c` (state updated in place)."""
+    inputs = np.asarray(inputs, dtype=np.int64)
+    n_in, steps, batch = inputs.shape
+    out = np.zeros((len(model.outputs), steps, batch), dtype=np.int64)
+    if not model.stateful:
+        res = model.step(None, *inputs.reshape(n_in, -1))
+        for j, name in enumerate(model.outputs):
+            out[j] = res[name].reshape(steps, batch)
+        return out, None
+    st = words_to_state(model.reset(batch), state_words_)
+    tr = np.zeros((steps, batch, state_words_.shape[1]), dtype=np.int64) if trace else None
+    for t in range(steps):
+        res = model.step(st, *inputs[:, t])
+        for j, name in enumerate(model.outputs):
+            out[j, t] = res[name]
+        if trace:
+            tr[t] = state_to_words(st)
+    state_words_[...] = state_to_words(st)
+    return out, tr
+
+
+# --- the sanitizer runner ---------------------------------------------------------
+
+_MARKER = 0x0102030405060708
+
+
+def build_runner(sanitize: bool = True, extra_flags=()) -> Path:
+    return cbuild.build_exe(RUNNER_SOURCES, "mc_dsp_runner", sanitize=sanitize, extra_flags=extra_flags)
+
+
+def run_runner(exe, records, workdir, env=None, timeout: float = 600):
+    """``records``: list of (model, state (batch, words) or None, inputs).
+    Returns (process, [(status, outputs, trace, final state)])."""
+    workdir = Path(workdir)
+    fin, fout = workdir / "dsp_in.bin", workdir / "dsp_out.bin"
+    shapes = []
+    with open(fin, "wb") as fp:
+        fp.write(b"MCDSPIN1")
+        np.array([_MARKER, len(records)], dtype=np.int64).tofile(fp)
+        for model, state, inputs in records:
+            inputs = np.ascontiguousarray(inputs, dtype=np.int64)
+            n_in, steps, batch = inputs.shape
+            w = _words(model)
+            st = np.zeros((batch, 0), dtype=np.int64) if state is None else np.ascontiguousarray(state)
+            n_out = len(model.outputs)
+            np.array([RUNNER_ID[model.name], batch, steps, w, n_in, n_out, 1], dtype=np.int64).tofile(fp)
+            st.tofile(fp)
+            inputs.tofile(fp)
+            shapes.append((n_out, steps, batch, w))
+    proc = subprocess.run([str(exe), str(fin), str(fout)], capture_output=True, text=True, env=env,
+                          timeout=timeout)
+    results = []
+    try:
+        data = np.fromfile(fout, dtype=np.int64, offset=8)
+        pos = 2
+        for n_out, steps, batch, w in shapes:
+            status = int(data[pos]); pos += 1
+            o = data[pos: pos + n_out * steps * batch].reshape(n_out, steps, batch); pos += o.size
+            t = data[pos: pos + steps * batch * w].reshape(steps, batch, w); pos += t.size
+            s = data[pos: pos + batch * w].reshape(batch, w); pos += s.size
+            results.append((status, o, t, s))
+    except (OSError, ValueError, IndexError):
+        results = []
+    return proc, results
+
+
+def sanitizer_env() -> dict:
+    return dict(os.environ, ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
+                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")

@@ -1,0 +1,76 @@
+"""mc_eso: the extended state observer of eq. (15), forward Euler, with z2
+held per period (z2 = h Ts / W_BASE):
+
+    eps     = z1[k] - omega[k]
+    z1[k+1] = z1[k] + z2[k] - eso_l2_ts*eps + eso_g_ts*iq_ref[k]
+    z2[k+1] = z2[k] - eso_l1_ts2*eps
+
+Inputs ``omega`` (``omega``) and ``iq_ref`` (``iq_ref``, the realised,
+limited output of this step); state ``z1`` (``eso_z1``), ``z2``
+(``eso_z2``), zero after reset.  Called after the controller of the same
+step, which reads z2[k].
+
+Scaling and overflow:
+    eps = z1 - omega is exact.  Each product (eso_l2_ts*eps,
+    eso_g_ts*iq_ref, eso_l1_ts2*eps) is formed exactly and rounded HALF_UP
+    to the fractional bits of its state (saturating, SAT, at the product's
+    own integer range); the sums are exact and saturated (SAT) once to
+    eso_z1 and eso_z2.  No intermediate exceeds 63 bits (checked from the
+    formats when the block is built).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..mc_fix import (FixFmt, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub,
+                      mc_fix_sub_fmt)
+from ..params import Params
+from ._common import FLOOR, HALF_UP, SAT, WRAP, coef, default_params, sig, zeros
+
+
+@dataclass
+class McEsoState:
+    z1: np.ndarray  # eso_z1 codes
+    z2: np.ndarray  # eso_z2 codes
+
+
+class McEso:
+    """Bit-true model of ``mc_eso``."""
+
+    name = "mc_eso"
+    inputs = ("omega", "iq_ref")
+    outputs = ()
+    stateful = True
+
+    def __init__(self, params: Params | None = None):
+        p = self.params = params or default_params()
+        self.w_fmt, self.iq_fmt = sig(p, "omega"), sig(p, "iq_ref")
+        self.z1_fmt, self.z2_fmt = sig(p, "eso_z1"), sig(p, "eso_z2")
+        self.l1, self.l1_fmt = coef(p, "eso_l1_ts2")
+        self.l2, self.l2_fmt = coef(p, "eso_l2_ts")
+        self.g, self.g_fmt = coef(p, "eso_g_ts")
+        self.eps_fmt = mc_fix_sub_fmt(self.z1_fmt, self.w_fmt)
+        self.a_fmt = FixFmt(1, mc_fix_mult_fmt(self.l2_fmt, self.eps_fmt).i, self.z1_fmt.f)
+        self.b_fmt = FixFmt(1, mc_fix_mult_fmt(self.g_fmt, self.iq_fmt).i, self.z1_fmt.f)
+        self.c_fmt = FixFmt(1, mc_fix_mult_fmt(self.l1_fmt, self.eps_fmt).i, self.z2_fmt.f)
+        self.s1_fmt = mc_fix_add_fmt(self.z1_fmt, self.z2_fmt)
+        self.s2_fmt = mc_fix_sub_fmt(self.s1_fmt, self.a_fmt)
+        self.step(self.reset(1), zeros(1), zeros(1))
+
+    def reset(self, batch: int) -> McEsoState:
+        return McEsoState(zeros(batch), zeros(batch))
+
+    def step(self, st: McEsoState, omega, iq_ref) -> dict:
+        eps = mc_fix_sub(st.z1, self.z1_fmt, omega, self.w_fmt, self.eps_fmt, FLOOR, WRAP)
+        a = mc_fix_mult(self.l2, self.l2_fmt, eps, self.eps_fmt, self.a_fmt, HALF_UP, SAT)
+        b = mc_fix_mult(self.g, self.g_fmt, iq_ref, self.iq_fmt, self.b_fmt, HALF_UP, SAT)
+        c = mc_fix_mult(self.l1, self.l1_fmt, eps, self.eps_fmt, self.c_fmt, HALF_UP, SAT)
+        s1 = mc_fix_add(st.z1, self.z1_fmt, st.z2, self.z2_fmt, self.s1_fmt, FLOOR, WRAP)
+        s2 = mc_fix_sub(s1, self.s1_fmt, a, self.a_fmt, self.s2_fmt, FLOOR, WRAP)
+        z1 = mc_fix_add(s2, self.s2_fmt, b, self.b_fmt, self.z1_fmt, FLOOR, SAT)
+        z2 = mc_fix_sub(st.z2, self.z2_fmt, c, self.c_fmt, self.z2_fmt, FLOOR, SAT)
+        st.z1, st.z2 = z1, z2
+        return {}

@@ -1,0 +1,66 @@
+"""mc_ma_deriv: the moving-average derivative of the speed error (Note 4).
+
+    de[k] = (e[k] - e[k-N]) / N        (per velocity-loop period)
+
+which is the mean of the last N first differences.  N = ``moving_average_len``
+must be a power of two (the division is a shift).  State ``e_hist`` holds
+e[k-1] .. e[k-N] (``e_hist[0]`` the newest), zero after reset.  Input ``e``
+(``omega_err``), output ``de`` (``omega_delta``).
+
+Scaling and overflow:
+    e[k] - e[k-N] is exact (one more integer bit than omega_err); the
+    division by N = 2**n is a shift by -n, rounded HALF_UP to the fractional
+    bits of omega_delta and saturated (SAT) to its range.  With the paper's
+    formats (omega_err (1,2,30), N = 8, omega_delta (1,1,40)) it is exact and
+    never saturates.  No intermediate exceeds 63 bits (checked from the
+    formats when the block is built).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..mc_fix import mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
+from ..params import Params
+from ._common import FLOOR, HALF_UP, SAT, WRAP, default_params, sig
+
+
+@dataclass
+class McMaDerivState:
+    e_hist: np.ndarray  # (N, batch): e[k-1-j] at row j, omega_err codes
+
+
+class McMaDeriv:
+    """Bit-true model of ``mc_ma_deriv``."""
+
+    name = "mc_ma_deriv"
+    inputs = ("e",)
+    outputs = ("de",)
+    stateful = True
+
+    def __init__(self, params: Params | None = None):
+        p = self.params = params or default_params()
+        self.n = int(p.spec["dsp"]["moving_average_len"])
+        if self.n & (self.n - 1):
+            raise ValueError(f"dsp.moving_average_len = {self.n}: mc_ma_deriv needs a power of two "
+                             "(the division by N is a shift)")
+        self.shift = self.n.bit_length() - 1
+        self.e_fmt = sig(p, "omega_err")
+        self.de_fmt = sig(p, "omega_delta")
+        self.diff_fmt = mc_fix_sub_fmt(self.e_fmt, self.e_fmt)
+        self.step(self.reset(1), np.zeros(1, dtype=np.int64))  # budget check of every call
+
+    def reset(self, batch: int) -> McMaDerivState:
+        return McMaDerivState(np.zeros((self.n, batch), dtype=np.int64))
+
+    def step(self, st: McMaDerivState, e) -> dict:
+        e = np.asarray(e, dtype=np.int64)
+        h = st.e_hist
+        diff = mc_fix_sub(e, self.e_fmt, h[-1], self.e_fmt, self.diff_fmt, FLOOR, WRAP)
+        de = mc_fix_shift(diff, self.diff_fmt, -self.shift, self.de_fmt, HALF_UP, SAT)
+        if self.n > 1:
+            h[1:] = h[:-1]
+        h[0] = e
+        return {"de": de}
