@@ -123,6 +123,41 @@ def cmd_sim(args) -> int:
     return 0
 
 
+def cmd_verify(args) -> int:
+    """C or VHDL against the bit-true model, per block; exit 1 on any mismatch."""
+    try:
+        return _verify(args)
+    except (KeyError, ValueError) as e:  # unknown block
+        print(f"hilkit: verify {args.target}: {e.args[0]}", file=sys.stderr)
+        return 2
+
+
+def _verify(args) -> int:
+    if args.target == "c":
+        from .dsp.verify import verify_c
+
+        rows = verify_c(args.block, args.vectors)
+        print(f"{'block':14s} {'vectors':>9s} {'steps':>8s} {'mismatches':>10s} {'model steps/s':>14s} "
+              f"{'C steps/s':>12s}")
+        for r in rows:
+            print(f"{r['block']:14s} {r['vectors']:9d} {r['steps']:8d} {r['mismatches']:10d} "
+                  f"{r['model_steps_per_s']:14.3g} {r['c_steps_per_s']:12.3g}")
+            if r["mismatches"]:
+                print(r["report"])
+    else:
+        from .fpga.verify import verify_vhdl
+
+        rows = verify_vhdl(args.block, args.vectors)
+        print(f"{'block':14s} {'vectors':>9s} {'mismatches':>10s} {'latency':>8s} {'sim [s]':>8s} "
+              f"{'vectors/s':>10s} backend")
+        for r in rows:
+            print(f"{r['block']:14s} {r['vectors']:9d} {r['mismatches']:10d} {r['latency']!s:>8s} "
+                  f"{r['sim_s']:8.1f} {r['vectors_per_s']:10.3g} {r['backend']}")
+            for e in r.get("errors") or []:
+                print(e)
+    return 0 if all(r["mismatches"] == 0 for r in rows) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hilkit", description=(
         "Hardware-in-the-loop firmware co-design for servo drives: one spec -> C header + VHDL "
@@ -172,6 +207,14 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--batch", type=int, default=1, help="number of identical drives stepped together")
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     sm.set_defaults(func=cmd_sim)
+
+    vf = sub.add_parser("verify", help="cross-check the C (gcc) or the VHDL (GHDL) against the model",
+                        description="Run the bit-true cross-checks from the command line: per block, the "
+                                    "vectors, the mismatches (0 means ==) and the throughput.")
+    vf.add_argument("target", choices=["c", "vhdl"], help="c: DSP blocks built with gcc; vhdl: FPGA blocks in GHDL")
+    vf.add_argument("--block", default=None, help="one block (default: all)")
+    vf.add_argument("--vectors", type=int, default=100_000, help="random vectors per block (default: 1e5)")
+    vf.set_defaults(func=cmd_verify)
     return ap
 
 

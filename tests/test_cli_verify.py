@@ -1,0 +1,16 @@
+"""`hilkit verify c` runs the gcc cross-check from the command line."""
+
+from firmware_model import cli
+
+
+def test_verify_c_one_block(capsys):
+    assert cli.main(["verify", "c", "--block", "mc_eso", "--vectors", "5000"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:4] == ["block", "vectors", "steps", "mismatches"]
+    row = out[1].split()
+    assert row[0] == "mc_eso" and row[1] == "5000" and row[3] == "0"
+
+
+def test_verify_unknown_block_is_refused(capsys):
+    assert cli.main(["verify", "c", "--block", "mc_nope", "--vectors", "10"]) == 2
+    assert "hilkit: verify c: unknown block 'mc_nope' (known: mc_power" in capsys.readouterr().err
