@@ -151,7 +151,10 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
         figure(s, traces, out_dir / f"{s}.png")
         log(f"{s}: " + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items())
                                  for c in CONTROLLERS))
-    (out_dir / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
+    # strict JSON: a metric that never happened (e.g. never re-stabilised) is null
+    clean = {s: {c: {m: (v if np.isfinite(v) else None) for m, v in ms.items()} for c, ms in per_c.items()}
+             for s, per_c in results.items()}
+    (out_dir / "metrics.json").write_text(json.dumps(clean, indent=2, allow_nan=False) + "\n")
     rank = ranking_holds(results)
     md = ["# The paper's experiments", "", markdown(results), "",
           "Ranking RCSMC < CSMC < PI per metric: " + ", ".join(
