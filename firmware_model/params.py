@@ -122,6 +122,9 @@ COEFFICIENTS: tuple[CoefDef, ...] = (
             lambda s, d: s["gains"]["current_kp"] * d.i_base_a / d.v_base_v),
     CoefDef("cur_ki_ts", "fpga", "pu V/pu A per period", "current PI integral gain per period: ki Ts_i I_BASE / V_BASE",
             lambda s, d: s["gains"]["current_ki"] * d.ts_current_s * d.i_base_a / d.v_base_v),
+    CoefDef("clarke_inv_sqrt3", "fpga", "", "1/sqrt(3) of the amplitude-invariant Clarke transform "
+            "i_beta = (i_a + 2 i_b) / sqrt(3)",
+            lambda s, d: 1.0 / math.sqrt(3.0)),
     CoefDef("cur_limit", "dsp", "pu A", "iq reference limit: current_limit / I_BASE",
             lambda s, d: s["inverter"]["current_limit_a"] / d.i_base_a),
     CoefDef("v_limit", "fpga", "pu V", "voltage-circle limit (1.0 = vdc/sqrt(3), the SVPWM linear limit)",

@@ -1,0 +1,98 @@
+"""pytest helpers shared by ``test_mc_<block>.py`` (one FPGA block each).
+
+Every block gets the same four GHDL checks, so they live here:
+
+* :func:`bulk` -- the file-streaming check of ``HILKIT_VECTORS`` vectors
+  (default 100 000; corners + random over the full input ranges, random
+  bubbles of ``in_valid``), sharded over the cores
+  (:func:`firmware_model.fpga.verify.run_stream`): zero mismatches, and every
+  output exactly ``LATENCY`` cycles after its input;
+* :func:`per_vector` -- cocotb drives the entity itself one vector per
+  clock (``cocotb_tests/mc_stream.py:mc_per_vector``): latency, one result
+  per clock back to back, the valid strobe, held outputs, values;
+* :func:`bench_can_fail` -- expected codes off by one lsb, a wrong stated
+  latency and a truncated file are each caught by the streaming bench;
+* :func:`synthesises` -- ``ghdl --synth`` of the entity.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+import numpy as np
+
+from firmware_model.fpga import BLOCKS
+from firmware_model.fpga import verify
+
+try:
+    from . import ghdl
+except ImportError:  # imported as a top-level module
+    import ghdl
+
+#: the vectors per block of the bulk check when HILKIT_VECTORS is unset
+DEFAULT_VECTORS = verify.DEFAULT_VECTORS
+
+
+def n_vectors() -> int:
+    return int(float(os.environ.get("HILKIT_VECTORS", DEFAULT_VECTORS)))
+
+
+def _generics(model) -> dict:
+    return model.vhdl_generics() if hasattr(model, "vhdl_generics") else {}
+
+
+def bulk(block: str) -> dict:
+    res = verify.run_stream(block, n_vectors())
+    print(f"\n{block}: {res['vectors']} vectors on {res['backend']}, {res['shards']} sims: "
+          f"{res['mismatches']} mismatches, gen {res['gen_s']:.1f} s, sim {res['sim_s']:.1f} s "
+          f"({res['vectors_per_s']:,} vectors/s)")
+    assert res["ok"], "\n".join(res["errors"]) or res
+    assert res["mismatches"] == 0 and res["checked"] == res["vectors"] >= min(n_vectors(), 1)
+    return res
+
+
+def per_vector(block: str) -> None:
+    model = BLOCKS[block]()
+    b = ghdl.build(block, [])
+    r = ghdl.run(b, verify.COCOTB_MODULE, "per-vector", parameters=_generics(model),
+                 extra_env={"HILKIT_BLOCK": block}, testcase="mc_per_vector")
+    ghdl.check([r])
+    print("\n" + "\n".join(s for s in r.log.read_text(errors="replace").splitlines() if "latency:" in s))
+
+
+def bench_can_fail(block: str) -> None:
+    """The bench reports what is wrong: off-by-one expected codes (each once),
+    a wrong latency (every vector), a truncated file (one error)."""
+    model = BLOCKS[block]()
+    bench = verify.build_bench(block)
+    ((valid, ins, exp),) = verify.stream_vectors(model, 3000, seed=5, shards=1)
+    rng = np.random.default_rng(3)
+    bad = {k: v.copy() for k, v in exp.items()}
+    rows = np.flatnonzero(valid == 1)
+    hit = rng.choice(rows, 7, replace=False)
+    port, _ = model.OUTPUTS[-1]
+    f = model.out_fmts()[port]
+    bad[port][hit] = np.where(bad[port][hit] < f.max_code, bad[port][hit] + 1, bad[port][hit] - 1)
+    runs, paths = [], []
+    for name, e, end, lat, want in (("mutated", bad, True, model.LATENCY, len(hit)),
+                                    ("latency", exp, True, model.LATENCY + 1, None),
+                                    ("truncated", exp, False, model.LATENCY, 1)):
+        path = bench.build_dir / name / "vectors.txt"
+        count = verify.write_stream_file(path, model, valid, ins, e, end=end)
+        kw = verify.stream_run_kwargs(model, name, path, count, errors=count if want is None else want)
+        kw["parameters"]["latency_g"] = lat
+        runs.append(kw)
+        paths.append(path)
+    ghdl.check(ghdl.run_many(bench, verify.COCOTB_MODULE, runs))
+    for p in paths:
+        p.unlink()
+
+
+def synthesises(block: str, tmp_path) -> None:
+    _, binary = ghdl.choose_backend()
+    sources = [str(p) for p in ghdl.compile_order()]
+    proc = subprocess.run([binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", block],
+                          cwd=tmp_path, text=True, capture_output=True)
+    assert proc.returncode == 0, f"ghdl --synth {block} failed:\n{proc.stderr[-4000:]}"
+    assert f"entity {block}" in proc.stdout

@@ -1,0 +1,124 @@
+"""cocotb tests (run inside GHDL) shared by the FPGA block benches.
+
+* :func:`mc_stream` -- toplevel ``tb_mc_<block>``: raise ``start``, wait for
+  ``done`` (the VHDL bench clocks itself and streams the vector file), write
+  the counters to ``mc_stream.json`` in the test directory, check them.
+* :func:`mc_per_vector` -- toplevel ``mc_<block>`` (the entity itself):
+  cocotb drives the clock and the ports named like the model's arguments,
+  one vector per await, and checks latency, throughput (back-to-back input
+  gives one result per clock), the valid strobe, held outputs and every
+  value against the model (block from ``HILKIT_BLOCK``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+import cocotb
+from cocotb.clock import Clock
+from cocotb.triggers import ClockCycles, FallingEdge, ReadOnly, RisingEdge, Timer
+
+from firmware_model.fpga import BLOCKS
+
+CLK_NS = 10
+
+
+@cocotb.test()
+async def mc_stream(dut):
+    """Start the streaming bench, wait for done, check the counters."""
+    want_vectors = int(os.environ["HILKIT_EXPECTED_VECTORS"])
+    want_errors = int(os.environ.get("HILKIT_EXPECTED_ERRORS", "0"))
+    dut.start.value = 0
+    await Timer(1, unit="ns")
+    dut.start.value = 1
+    await RisingEdge(dut.done)
+    await ReadOnly()
+    errors = dut.errors.value.to_unsigned()
+    checked = dut.vectors_checked.value.to_unsigned()
+    with open("mc_stream.json", "w") as fh:
+        json.dump({"errors": errors, "checked": checked}, fh)
+    dut._log.info("%d vectors checked, %d mismatches", checked, errors)
+    assert checked == want_vectors, f"bench checked {checked} vectors, Python wrote {want_vectors}"
+    assert errors == want_errors, f"{errors} mismatches (expected {want_errors}); see the reports above"
+
+
+def _code(handle, fmt) -> int:
+    v = handle.value
+    return v.to_signed() if fmt.s else v.to_unsigned()
+
+
+def per_vector_schedule(model, rng: np.random.Generator):
+    """(valid per cycle, inputs per cycle): isolated pulses, a back-to-back
+    burst, random bubbles, and idle cycles to drain."""
+    pulses = np.zeros(40, dtype=np.int64)
+    pulses[[2, 13, 25]] = 1                                  # single vectors: the latency
+    burst = np.ones(400, dtype=np.int64)                     # full rate: the throughput
+    rand = (rng.random(400) < 0.5).astype(np.int64)          # bubbles
+    valid = np.concatenate([pulses, burst, rand, np.zeros(model.LATENCY + 8, dtype=np.int64)])
+    stim = model.stimulus(0, seed=int(rng.integers(1 << 30)))
+    nc = len(next(iter(stim.values())))
+    pick = rng.integers(0, nc, len(valid))
+    rnd = model.random_inputs(rng, len(valid))
+    half = rng.random(len(valid)) < 0.5                      # half corners, half random
+    inputs = {k: np.where(half, stim[k][pick], rnd[k]) for k in stim}
+    return valid, inputs
+
+
+@cocotb.test()
+async def mc_per_vector(dut):
+    """Latency, throughput, valid strobe and values, one vector per clock from Python."""
+    model = BLOCKS[os.environ["HILKIT_BLOCK"]]()
+    rng = np.random.default_rng(int(os.environ.get("HILKIT_SEED", "1")))
+    valid, inputs = per_vector_schedule(model, rng)
+    in_fmts, out_fmts = model.in_fmts(), model.out_fmts()
+    sel = np.flatnonzero(valid == 1)
+    expected = model.run({k: v[sel] for k, v in inputs.items()})  # stateful: bubbles hold the state
+    lat = model.LATENCY
+
+    Clock(dut.clk, CLK_NS, unit="ns").start()
+    dut.rst.value = 1
+    dut.in_valid.value = 0
+    for port in in_fmts:
+        getattr(dut, port).value = 0
+    await ClockCycles(dut.clk, 3)
+    await FallingEdge(dut.clk)
+    dut.rst.value = 0
+
+    n = len(valid)
+    seen_valid = np.zeros(n + lat + 1, dtype=np.int64)
+    seen = {p: np.zeros(n + lat + 1, dtype=np.int64) for p in out_fmts}
+    for t in range(n):
+        # cycle t: inputs written here are sampled at the rising edge ending cycle t
+        dut.in_valid.value = int(valid[t])
+        for port, f in in_fmts.items():
+            getattr(dut, port).value = int(inputs[port][t]) & ((1 << f.width) - 1)
+        await RisingEdge(dut.clk)
+        await ReadOnly()
+        # what the outputs show in cycle t + 1
+        seen_valid[t + 1] = int(dut.out_valid.value)
+        for port, f in out_fmts.items():
+            seen[port][t + 1] = _code(getattr(dut, port), f)
+        await FallingEdge(dut.clk)
+
+    want_valid = np.zeros_like(seen_valid)
+    want_valid[sel + lat] = 1
+    bad = np.flatnonzero(want_valid[: n] != seen_valid[: n])
+    assert len(bad) == 0, (f"out_valid differs from in_valid delayed by the stated latency {lat} at cycles "
+                           f"{bad[:10].tolist()} (in_valid {valid[:60].tolist()}, out_valid {seen_valid[:60].tolist()})")
+    first = int(sel[0])
+    dut._log.info("latency: input in cycle %d, out_valid in cycle %d: %d cycles (stated %d); "
+                  "%d back-to-back inputs gave %d consecutive outputs", first,
+                  first + lat, lat, lat, 400, int(np.sum(seen_valid[40 + lat: 440 + lat])))
+    for port in out_fmts:
+        got = seen[port][sel + lat]
+        diff = np.flatnonzero(got != expected[port])
+        assert len(diff) == 0, (f"{port}: {len(diff)} mismatches, first at vector {diff[0]}: "
+                                f"inputs { {k: int(v[sel][diff[0]]) for k, v in inputs.items()} } "
+                                f"expected {int(expected[port][diff[0]])} got {int(got[diff[0]])}")
+        # outputs hold while out_valid = '0'
+        last = np.maximum.accumulate(np.where(want_valid[: n] == 1, np.arange(n), -1))
+        held = np.flatnonzero((want_valid[: n] == 0) & (last >= 0))
+        assert np.array_equal(seen[port][held], seen[port][last[held]]), f"{port} changed while out_valid = '0'"

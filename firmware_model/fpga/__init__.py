@@ -1,0 +1,28 @@
+"""Bit-true models of the FPGA current-loop blocks, one class per VHDL entity.
+
+Each module ``firmware_model/fpga/mc_<block>.py`` holds the class
+``mc_<block>`` that models ``fpga_vhdl/mc_<block>.vhd`` on integer codes
+(vectorised numpy int64), with the entity's port names as argument names;
+``cocotb_tests/test_mc_<block>.py`` proves the two equal in GHDL.
+:func:`firmware_model.fpga.verify.verify_vhdl` runs the bulk checks.
+"""
+
+from __future__ import annotations
+
+from ._block import FpgaBlock
+from .mc_adc_scale import mc_adc_scale
+from .mc_clarke import mc_clarke
+from .mc_ipark import mc_ipark
+from .mc_park import mc_park
+from .mc_sincos import mc_sincos
+
+#: block name (= VHDL entity) -> model class, in pipeline order
+BLOCKS: dict[str, type[FpgaBlock]] = {
+    "mc_sincos": mc_sincos,
+    "mc_adc_scale": mc_adc_scale,
+    "mc_clarke": mc_clarke,
+    "mc_park": mc_park,
+    "mc_ipark": mc_ipark,
+}
+
+__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_ipark", "mc_park", "mc_sincos"]

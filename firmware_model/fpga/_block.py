@@ -1,0 +1,122 @@
+"""What every bit-true FPGA block model shares.
+
+One class per VHDL entity, with the entity's name (``mc_park`` models
+``fpga_vhdl/mc_park.vhd``), as in en_cl_fix / open-logic ``olo_fix``.  A block
+computes on integer codes only (numpy int64, vectorised over a batch); its
+ports, their formats (spec signal names) and its pipeline timing are class
+attributes, so the benches drive and read the VHDL ports by the same names as
+the model's arguments, in the same order.
+
+Timing contract of every block entity (stated here once, tested per block):
+    ``clk`` rising edge, synchronous active-high ``rst``.  The entity samples
+    its inputs in every cycle in which ``in_valid = '1'`` and presents the
+    result ``LATENCY`` cycles later, with ``out_valid = '1'`` for exactly that
+    one cycle (a valid-strobe pipeline without back-pressure: the current loop
+    needs one result per PWM period, thousands of clocks apart).  It accepts a
+    new input every ``II`` cycles (``II = 1``: one result per clock when fed
+    back to back).  Outputs hold their last value while ``out_valid = '0'``.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..mc_fix import FixFmt
+from ..params import Params, load_params
+
+_DEFAULT_PARAMS: Params | None = None
+
+
+def default_params() -> Params:
+    """Parameters of the shipped spec (the one ``fpga_vhdl/mc_params_pkg.vhd`` is generated from)."""
+    global _DEFAULT_PARAMS
+    if _DEFAULT_PARAMS is None:
+        _DEFAULT_PARAMS = load_params()
+    return _DEFAULT_PARAMS
+
+
+def corner_codes(fmt: FixFmt) -> list[int]:
+    """Interesting codes of ``fmt``: the extremes, their neighbours, around zero."""
+    c = {fmt.min_code, fmt.min_code + 1, fmt.max_code, fmt.max_code - 1, 0, 1,
+         fmt.max_code // 2, fmt.max_code // 2 + 1}
+    if fmt.s:
+        c |= {-1, fmt.min_code // 2, fmt.min_code // 2 - 1}
+    return sorted(x for x in c if fmt.min_code <= x <= fmt.max_code)
+
+
+class FpgaBlock:
+    """Base of the block models.  Subclasses set the class attributes and
+    implement :meth:`process` with positional arguments named like ``INPUTS``
+    (the VHDL input ports) returning a tuple ordered like ``OUTPUTS``."""
+
+    #: (port name, spec signal format name) of the data inputs, in order
+    INPUTS: tuple[tuple[str, str], ...] = ()
+    #: (port name, spec signal format name) of the data outputs, in order
+    OUTPUTS: tuple[tuple[str, str], ...] = ()
+    #: clock cycles from an input cycle (in_valid = '1') to its output cycle (out_valid = '1')
+    LATENCY: int = 1
+    #: initiation interval: clock cycles between accepted inputs at full rate
+    II: int = 1
+    #: True when outputs depend on earlier inputs (state reset by rst)
+    STATEFUL: bool = False
+
+    def __init__(self, params: Params | None = None) -> None:
+        self.params = params if params is not None else default_params()
+
+    # --- formats -----------------------------------------------------------------
+
+    def signal_fmt(self, name: str) -> FixFmt:
+        return self.params.signals[name].fmt
+
+    def in_fmts(self) -> dict[str, FixFmt]:
+        return {port: self.signal_fmt(sig) for port, sig in self.INPUTS}
+
+    def out_fmts(self) -> dict[str, FixFmt]:
+        return {port: self.signal_fmt(sig) for port, sig in self.OUTPUTS}
+
+    # --- computing -------------------------------------------------------------------
+
+    def process(self, *inputs):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def run(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """:meth:`process` on a dict of named input codes; returns named output codes."""
+        args = [np.asarray(inputs[port], dtype=np.int64) for port, _ in self.INPUTS]
+        out = self.process(*args)
+        return {port: np.asarray(o, dtype=np.int64) for (port, _), o in zip(self.OUTPUTS, out)}
+
+    # --- stimulus ----------------------------------------------------------------------
+
+    def random_inputs(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+        """``n`` input vectors, every port uniform over its format's full code range."""
+        return {port: rng.integers(f.min_code, f.max_code, n, endpoint=True, dtype=np.int64)
+                for port, f in self.in_fmts().items()}
+
+    def corner_inputs(self) -> dict[str, np.ndarray]:
+        """Every combination of the corner codes of the inputs (extremes,
+        most negative code, zero)."""
+        fmts = list(self.in_fmts().values())
+        rows = np.array(list(itertools.product(*[corner_codes(f) for f in fmts])), dtype=np.int64)
+        return {port: rows[:, k].copy() for k, (port, _) in enumerate(self.INPUTS)}
+
+    def tie_inputs(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray] | None:
+        """``n`` random vectors whose exact results fall on (or next to) a
+        rounding tie, where HALF_UP differs from HALF_EVEN or a wrong
+        constant -- uniform random codes reach ties only about once in
+        2**(dropped bits).  None when the block has no reachable ties."""
+        return None
+
+    def stimulus(self, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+        """Corners first, then rounding ties (1/8 of ``n``), then uniform
+        random vectors: ``max(n, corners)`` vectors."""
+        rng = np.random.default_rng([seed, 0x4D43])
+        parts = [self.corner_inputs()]
+        left = n - len(next(iter(parts[0].values())))
+        ties = self.tie_inputs(rng, max(0, left) // 8) if left > 0 else None
+        if ties is not None:
+            parts.append(ties)
+            left -= len(next(iter(ties.values())))
+        parts.append(self.random_inputs(rng, max(0, left)))
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
