@@ -17,18 +17,16 @@ from pathlib import Path
 from . import __version__
 from .mc_fix import FixFmt
 from .params import Params
+from .spec import default_spec_path
 
 C_HEADER = Path("dsp_c/include/mc_params.h")
 VHDL_PACKAGE = Path("fpga_vhdl/mc_params_pkg.vhd")
 
 
 def _regen_command(params: Params) -> str:
-    name = Path(params.spec.path).name
-    from .spec import DEFAULT_SPEC, default_spec_path
-
-    if Path(params.spec.path) == default_spec_path() and name == DEFAULT_SPEC:
+    if Path(params.spec.path) == default_spec_path():
         return "hilkit gen"
-    return f"hilkit gen --spec {name}"
+    return f"hilkit gen --spec {Path(params.spec.path).name}"
 
 
 def _banner_lines(params: Params) -> list[str]:

@@ -14,7 +14,7 @@ import json
 import keyword
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Callable
 
@@ -103,10 +103,6 @@ class CoefDef:
     unit: str
     doc: str
     ideal: Callable[[Spec, Derived], float]
-
-
-def _sec(spec: Spec, s: str, k: str) -> float:
-    return spec[s][k]
 
 
 COEFFICIENTS: tuple[CoefDef, ...] = (

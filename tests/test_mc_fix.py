@@ -38,7 +38,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from apytypes import APyFixed, APyFixedArray, OverflowMode, QuantizationMode
+from apytypes import APyFixedArray, OverflowMode, QuantizationMode
 from fxpmath import Fxp
 
 from firmware_model import mc_fix as M
