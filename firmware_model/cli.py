@@ -39,7 +39,7 @@ def cmd_gen(args) -> int:
     if args.check:
         stale = [g.path for g in files if g.stale]
         for path in stale:
-            print(f"stale: {path} (regenerate with: {codegen._regen_command(params)})", file=sys.stderr)
+            print(f"stale: {path} (regenerate with: {codegen.regen_command(params)})", file=sys.stderr)
         if not stale:
             print(f"up to date: {c_out}, {v_out} (spec sha256 {params.spec_hash[:16]}...)")
         return 1 if stale else 0
