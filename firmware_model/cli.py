@@ -215,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--block", default=None, help="one block (default: all)")
     vf.add_argument("--vectors", type=int, default=100_000, help="random vectors per block (default: 1e5)")
     vf.set_defaults(func=cmd_verify)
+    from hil.cli import add_board_parser
+    add_board_parser(sub)
     return ap
 
 

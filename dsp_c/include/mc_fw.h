@@ -1,0 +1,120 @@
+/*
+ * mc_fw.h -- the bench firmware of one axis: protocol handler, parameter table, triggered
+ * capture into a RAM ring, event log, and the outer loops (position PI, RCSMC / CSMC / PI
+ * velocity controller, ESO) calling the mc_* DSP blocks.
+ *
+ * Everything lives in one mc_fw_t the caller owns (no malloc, no globals); the board
+ * reaches the outside world only through the HAL seam of mc_fw_hal.h (bytes out on RS485,
+ * frames out on CAN, time).  The board's main loop calls
+ *     mc_fw_rx_uart() / mc_fw_rx_can()   for received bytes / frames (any context that
+ *                                        does not preempt mc_fw_control_step),
+ *     mc_fw_control_step()               once per velocity-loop period (10 kHz).
+ * On the emulated board (dsp_c/src/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
+ * owns simulated time.
+ *
+ * The parameter table holds the generated coefficient codes (mc_params.h, order of
+ * mc_proto_defs.h MC_PROTO_PARAMS).  Writes are checked (spec hash, format range, not while
+ * a motion runs).  In this first slice the DSP blocks still take their coefficients from
+ * the compiled-in mc_params.h macros, so a written table is stored and read back but does
+ * not retune the running loops.
+ */
+#ifndef MC_FW_H
+#define MC_FW_H
+
+#include <stdint.h>
+
+#include "mc_csmc.h"
+#include "mc_eso.h"
+#include "mc_pos_pi.h"
+#include "mc_proto.h"
+#include "mc_rcsmc.h"
+#include "mc_vel_pi.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define MC_FW_VERSION_MAJOR 0u
+#define MC_FW_VERSION_MINOR 1u
+#define MC_FW_VERSION_PATCH 0u
+
+/** Capture RAM: 32-bit words (channels interleaved). */
+#define MC_FW_RING_WORDS 16384u
+/** Event log entries kept (a ring). */
+#define MC_FW_LOG_LEN 64u
+/** A repeated (seq, crc) is answered from the reply cache only this soon after the
+ * first answer (a host retries within its timeout; a new host may reuse a seq later). */
+#define MC_FW_REPLY_CACHE_US UINT64_C(1000000)
+/** Links a request can arrive on (the answer goes back on the same one). */
+#define MC_FW_LINK_UART 0u
+#define MC_FW_LINK_CAN 1u
+
+typedef struct {
+    uint32_t t_us;
+    uint32_t event;
+    uint32_t arg16;
+    int32_t arg;
+} mc_fw_log_t;
+
+typedef struct {
+    void *hal;    /**< passed to every mc_fw_hal_* call */
+    uint32_t node;
+    uint32_t sample_hz; /**< rate of mc_fw_control_step (the velocity loop) */
+
+    /* links */
+    mc_proto_cobs_rx_t cobs;
+    mc_proto_can_rx_t can;
+    mc_proto_byte_t pkt[MC_PROTO_COBS_MAX];
+    mc_proto_byte_t rsp[MC_PROTO_MAX_PACKET];
+    mc_proto_byte_t frame[MC_PROTO_COBS_MAX + 1u];
+    uint32_t rx_packets, rx_crc_errors, rx_framing_errors, tx_packets;
+    /* reply cache: the last answer, for a repeated (seq, crc) */
+    uint32_t last_valid, last_seq, last_crc, last_len;
+    uint64_t last_t_us;
+
+    /* parameters */
+    int64_t param[MC_PROTO_N_PARAMS];
+
+    /* motion and outer loops */
+    uint32_t motion;     /**< 0 off, 1 position step, 2 velocity step */
+    uint32_t controller; /**< 0 rcsmc, 1 csmc, 2 pi */
+    uint32_t pos_div;
+    int64_t theta_ref, omega_ref, theta, omega, iq_ref, sat;
+    mc_pos_pi_t pos;
+    mc_rcsmc_t rcsmc;
+    mc_csmc_t csmc;
+    mc_vel_pi_t vel_pi;
+    mc_eso_t eso;
+
+    /* capture */
+    uint32_t cap_state; /**< 0 idle, 1 armed, 2 triggered, 3 done */
+    uint32_t cap_ch[MC_PROTO_N_CHANNELS];
+    uint32_t cap_n_ch, cap_trig_ch, cap_edge, cap_decimation, cap_dec_count;
+    uint32_t cap_pre, cap_len, cap_wr, cap_filled, cap_post_left, cap_start, cap_crc32;
+    int32_t cap_prev_valid;
+    int64_t cap_level, cap_prev;
+    uint64_t cap_trig_t_us;
+    int32_t ring[MC_FW_RING_WORDS];
+
+    /* log */
+    mc_fw_log_t log[MC_FW_LOG_LEN];
+    uint32_t log_next;
+} mc_fw_t;
+
+/** Power-on state: default parameter table, loops off, capture idle, a boot log entry. */
+void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz);
+/** Bytes received on the RS485 link. */
+void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
+/** One classical CAN frame received (frames on other ids are ignored). */
+void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
+/** One velocity-loop period: theta (MC_FMT_POSITION) and omega (MC_FMT_OMEGA) measured;
+ * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture. */
+int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
+/** Handle one raw packet from link (exposed for the fuzz runner). */
+void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* MC_FW_H */

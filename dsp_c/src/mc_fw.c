@@ -1,0 +1,642 @@
+/*
+ * mc_fw.c -- the bench firmware of one axis (see mc_fw.h).  Packet layouts, codes and
+ * offsets come from the generated mc_proto_defs.h (hil/protocol.toml); nothing here
+ * restates them.
+ */
+#include "mc_fw.h"
+
+#include "mc_dsp_util.h"
+#include "mc_fw_hal.h"
+#include "mc_params.h"
+
+/* --- tables from the generated lists ------------------------------------------------ */
+
+#define MC_FW_PARAM_CODE(k, NAME) MC_##NAME,
+static const int64_t mc_fw_param_default[MC_PROTO_N_PARAMS] = { MC_PROTO_PARAMS(MC_FW_PARAM_CODE) };
+#undef MC_FW_PARAM_CODE
+
+/* the formats are compound literals (not constant initialisers): a switch instead of a table */
+#define MC_FW_PARAM_FMT(k, NAME) case k: return MC_##NAME##_FMT;
+static mc_fix_fmt_t mc_fw_param_fmt(uint32_t k)
+{
+    switch (k) {
+    MC_PROTO_PARAMS(MC_FW_PARAM_FMT)
+    default: return mc_fix_fmt(0, 0, 0);
+    }
+}
+#undef MC_FW_PARAM_FMT
+
+#define MC_FW_CH_SHIFT(id, NAME, shift) shift,
+static const uint32_t mc_fw_ch_shift[MC_PROTO_N_CHANNELS] = { MC_PROTO_CHANNELS(MC_FW_CH_SHIFT) };
+#undef MC_FW_CH_SHIFT
+
+/* --- log ------------------------------------------------------------------------------ */
+
+static void mc_fw_log(mc_fw_t *fw, uint32_t event, uint32_t arg16, int32_t arg)
+{
+    mc_fw_log_t *e = &fw->log[fw->log_next % MC_FW_LOG_LEN];
+    e->t_us = (uint32_t)(mc_fw_hal_time_us(fw->hal) & 0xFFFFFFFFu);
+    e->event = event;
+    e->arg16 = arg16 & 0xFFFFu;
+    e->arg = arg;
+    fw->log_next++;
+}
+
+static int32_t mc_fw_u32_to_i32(uint32_t u)
+{
+    return u <= (uint32_t)INT32_MAX ? (int32_t)u : -(int32_t)(~u) - 1;
+}
+
+/* --- init ----------------------------------------------------------------------------- */
+
+static void mc_fw_loops_reset(mc_fw_t *fw)
+{
+    mc_pos_pi_reset(&fw->pos);
+    mc_rcsmc_reset(&fw->rcsmc);
+    mc_csmc_reset(&fw->csmc);
+    mc_vel_pi_reset(&fw->vel_pi);
+    mc_eso_reset(&fw->eso);
+    fw->pos_div = 0;
+    fw->iq_ref = 0;
+    fw->sat = 0;
+}
+
+void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
+{
+    uint32_t k;
+    fw->hal = hal;
+    fw->node = node & 0xFFu;
+    fw->sample_hz = sample_hz;
+    mc_proto_cobs_rx_reset(&fw->cobs);
+    mc_proto_can_rx_reset(&fw->can);
+    fw->rx_packets = fw->rx_crc_errors = fw->rx_framing_errors = fw->tx_packets = 0;
+    fw->last_valid = fw->last_seq = fw->last_crc = fw->last_len = 0;
+    fw->last_t_us = 0;
+    for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
+        fw->param[k] = mc_fw_param_default[k];
+    }
+    fw->motion = 0;
+    fw->controller = 0;
+    fw->theta_ref = fw->omega_ref = fw->theta = fw->omega = 0;
+    mc_fw_loops_reset(fw);
+    fw->cap_state = 0;
+    fw->cap_n_ch = 0;
+    for (k = 0; k < MC_PROTO_N_CHANNELS; k++) {
+        fw->cap_ch[k] = 0;
+    }
+    fw->cap_trig_ch = fw->cap_edge = fw->cap_dec_count = 0;
+    fw->cap_decimation = 1;
+    fw->cap_pre = fw->cap_len = fw->cap_wr = fw->cap_filled = fw->cap_post_left = 0;
+    fw->cap_start = fw->cap_crc32 = 0;
+    fw->cap_prev_valid = 0;
+    fw->cap_level = fw->cap_prev = 0;
+    fw->cap_trig_t_us = 0;
+    fw->log_next = 0;
+    mc_fw_log(fw, MC_PROTO_EV_BOOT, (MC_FW_VERSION_MAJOR << 8) | MC_FW_VERSION_MINOR,
+              mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
+}
+
+/* --- transmit --------------------------------------------------------------------------- */
+
+static void mc_fw_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n)
+{
+    if (link == MC_FW_LINK_UART) {
+        uint32_t m = mc_proto_cobs_encode(pkt, n, fw->frame, (uint32_t)sizeof fw->frame);
+        if (m > 0u) {
+            mc_fw_hal_uart_tx(fw->hal, fw->frame, m);
+        }
+    } else {
+        mc_proto_byte_t f[8];
+        uint32_t k, dlc;
+        for (k = 0; (dlc = mc_proto_can_segment(pkt, n, k, f)) > 0u; k++) {
+            mc_fw_hal_can_tx(fw->hal, MC_PROTO_CAN_RESPONSE_BASE + fw->node, f, dlc);
+        }
+    }
+    fw->tx_packets++;
+}
+
+/* --- command handlers: each fills the payload at p and returns its length, or sets *err --- */
+
+#define MC_FW_RSP_ROOM (MC_PROTO_MAX_PACKET - MC_PROTO_RSP_HEADER - MC_PROTO_CRC_SIZE)
+
+static uint32_t mc_fw_cmd_identify(mc_fw_t *fw, mc_proto_byte_t *p)
+{
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_PROTO_VERSION, MC_PROTO_VERSION);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_FW_MAJOR, MC_FW_VERSION_MAJOR);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_FW_MINOR, MC_FW_VERSION_MINOR);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_FW_PATCH, MC_FW_VERSION_PATCH);
+    mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_SPEC_HASH32, MC_PARAMS_SPEC_HASH32);
+    mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_N_PARAMS, MC_PROTO_N_PARAMS);
+    mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_N_CHANNELS, MC_PROTO_N_CHANNELS);
+    mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_RING_WORDS, MC_FW_RING_WORDS);
+    mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_SAMPLE_HZ, fw->sample_hz);
+    mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_MAX_PACKET, MC_PROTO_MAX_PACKET);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE, fw->node);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE + 1u, 0);
+    return MC_PROTO_IDENTIFY_RSP_SIZE;
+}
+
+static uint32_t mc_fw_cmd_status(mc_fw_t *fw, mc_proto_byte_t *p)
+{
+    uint64_t t = mc_fw_hal_time_us(fw->hal);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_LO, (uint32_t)(t & 0xFFFFFFFFu));
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_HI, (uint32_t)(t >> 32));
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_MOTION, fw->motion);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CONTROLLER, fw->controller);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE, fw->cap_state);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE + 1u, 0);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_PACKETS, fw->rx_packets);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_CRC_ERRORS, fw->rx_crc_errors);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_FRAMING_ERRORS, fw->rx_framing_errors);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_TX_PACKETS, fw->tx_packets);
+    mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_LOG_NEXT, fw->log_next);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_THETA, fw->theta);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_OMEGA, fw->omega);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_IQ_REF, fw->iq_ref);
+    return MC_PROTO_STATUS_RSP_SIZE;
+}
+
+static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                     uint32_t *err)
+{
+    uint32_t first, count, k;
+    if (qn != MC_PROTO_PARAM_READ_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    first = mc_proto_get_u16(q + MC_PROTO_PARAM_READ_REQ_FIRST);
+    count = mc_proto_get_u16(q + MC_PROTO_PARAM_READ_REQ_COUNT);
+    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first ||
+        MC_PROTO_PARAM_READ_RSP_SIZE + count * 8u > MC_FW_RSP_ROOM) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    mc_proto_put_u32(p + MC_PROTO_PARAM_READ_RSP_SPEC_HASH32, MC_PARAMS_SPEC_HASH32);
+    mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_FIRST, first);
+    mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_COUNT, count);
+    for (k = 0; k < count; k++) {
+        mc_proto_put_i64(p + MC_PROTO_PARAM_READ_RSP_CODES + 8u * k, fw->param[first + k]);
+    }
+    return MC_PROTO_PARAM_READ_RSP_SIZE + 8u * count;
+}
+
+static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                      uint32_t *err)
+{
+    uint32_t hash, first, count, k;
+    if (qn < MC_PROTO_PARAM_WRITE_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    hash = mc_proto_get_u32(q + MC_PROTO_PARAM_WRITE_REQ_SPEC_HASH32);
+    first = mc_proto_get_u16(q + MC_PROTO_PARAM_WRITE_REQ_FIRST);
+    count = mc_proto_get_u16(q + MC_PROTO_PARAM_WRITE_REQ_COUNT);
+    if (qn != MC_PROTO_PARAM_WRITE_REQ_SIZE + 8u * count) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    if (hash != MC_PARAMS_SPEC_HASH32) {
+        *err = MC_PROTO_ERR_HASH_MISMATCH;
+        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, mc_fw_u32_to_i32(hash));
+        return 0;
+    }
+    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    if (fw->motion != 0u) {
+        *err = MC_PROTO_ERR_BUSY;
+        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, mc_fw_u32_to_i32(hash));
+        return 0;
+    }
+    for (k = 0; k < count; k++) { /* all or nothing: check every code first */
+        mc_fix_fmt_t f = mc_fw_param_fmt(first + k);
+        int64_t c = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
+        if (c < mc_fix_min_code(f) || c > mc_fix_max_code(f)) {
+            *err = MC_PROTO_ERR_RANGE;
+            mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, (int32_t)(first + k));
+            return 0;
+        }
+    }
+    for (k = 0; k < count; k++) {
+        fw->param[first + k] = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
+    }
+    mc_fw_log(fw, MC_PROTO_EV_PARAM_WRITE, count, (int32_t)first);
+    mc_proto_put_u16(p + MC_PROTO_PARAM_WRITE_RSP_WRITTEN, count);
+    return MC_PROTO_PARAM_WRITE_RSP_SIZE;
+}
+
+static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+{
+    uint32_t mode, ctrl;
+    int64_t target;
+    if (qn != MC_PROTO_MOTION_START_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    mode = mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE);
+    ctrl = mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER);
+    target = mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET);
+    if (mode > 1u || ctrl > 2u) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    if (mode == 0u ? (target < mc_fix_min_code(MC_FMT_POSITION) || target > mc_fix_max_code(MC_FMT_POSITION))
+                   : (target < -mc_fix_max_code(MC_FMT_OMEGA) || target > mc_fix_max_code(MC_FMT_OMEGA))) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    mc_fw_loops_reset(fw);
+    fw->controller = ctrl;
+    if (mode == 0u) {
+        fw->theta_ref = target;
+        fw->omega_ref = 0;
+    } else {
+        fw->theta_ref = fw->theta;
+        fw->omega_ref = target;
+    }
+    fw->motion = mode + 1u;
+    mc_fw_log(fw, MC_PROTO_EV_MOTION_START, mode,
+              (int32_t)(target > INT32_MAX ? INT32_MAX : (target < INT32_MIN ? INT32_MIN : target)));
+    return 0;
+}
+
+static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                      uint32_t *err)
+{
+    uint32_t n_ch, trig, edge, dec, pre, len, k;
+    if (qn < MC_PROTO_CAPTURE_ARM_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    n_ch = qn - MC_PROTO_CAPTURE_ARM_REQ_SIZE;
+    trig = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_TRIG_CHANNEL);
+    edge = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_EDGE);
+    dec = mc_proto_get_u16(q + MC_PROTO_CAPTURE_ARM_REQ_DECIMATION);
+    pre = mc_proto_get_u32(q + MC_PROTO_CAPTURE_ARM_REQ_PRE_TRIGGER);
+    len = mc_proto_get_u32(q + MC_PROTO_CAPTURE_ARM_REQ_LENGTH);
+    if (n_ch == 0u || n_ch > MC_PROTO_N_CHANNELS || trig >= MC_PROTO_N_CHANNELS || edge > 3u || dec == 0u ||
+        len == 0u || len > MC_FW_RING_WORDS / n_ch || pre >= len) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    for (k = 0; k < n_ch; k++) {
+        uint32_t c = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_CHANNELS + k);
+        if (c >= MC_PROTO_N_CHANNELS) {
+            *err = MC_PROTO_ERR_BAD_ARGUMENT;
+            return 0;
+        }
+        fw->cap_ch[k] = c;
+    }
+    fw->cap_n_ch = n_ch;
+    fw->cap_trig_ch = trig;
+    fw->cap_edge = edge;
+    fw->cap_decimation = dec;
+    fw->cap_dec_count = 0;
+    fw->cap_pre = pre;
+    fw->cap_len = len;
+    fw->cap_wr = fw->cap_filled = fw->cap_post_left = fw->cap_start = fw->cap_crc32 = 0;
+    fw->cap_prev_valid = 0;
+    fw->cap_level = mc_proto_get_i64(q + MC_PROTO_CAPTURE_ARM_REQ_LEVEL);
+    fw->cap_trig_t_us = 0;
+    fw->cap_state = 1;
+    mc_fw_log(fw, MC_PROTO_EV_CAPTURE_ARMED, n_ch, (int32_t)len);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_ARM_RSP_LENGTH, len);
+    return MC_PROTO_CAPTURE_ARM_RSP_SIZE;
+}
+
+static uint32_t mc_fw_cmd_capture_status(mc_fw_t *fw, mc_proto_byte_t *p)
+{
+    uint32_t k;
+    mc_proto_put_u8(p + MC_PROTO_CAPTURE_STATUS_RSP_STATE, fw->cap_state);
+    mc_proto_put_u8(p + MC_PROTO_CAPTURE_STATUS_RSP_N_CHANNELS, fw->cap_n_ch);
+    mc_proto_put_u16(p + MC_PROTO_CAPTURE_STATUS_RSP_DECIMATION, fw->cap_decimation);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_LENGTH, fw->cap_len);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_PRE_TRIGGER, fw->cap_pre);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_TRIGGER_T_US_LO, (uint32_t)(fw->cap_trig_t_us & 0xFFFFFFFFu));
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_TRIGGER_T_US_HI, (uint32_t)(fw->cap_trig_t_us >> 32));
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_SAMPLE_HZ, fw->sample_hz);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_N_BYTES, fw->cap_state == 3u ? fw->cap_len * fw->cap_n_ch * 4u : 0u);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_STATUS_RSP_CRC32, fw->cap_crc32);
+    for (k = 0; k < fw->cap_n_ch; k++) {
+        mc_proto_put_u8(p + MC_PROTO_CAPTURE_STATUS_RSP_CHANNELS + k, fw->cap_ch[k]);
+    }
+    return MC_PROTO_CAPTURE_STATUS_RSP_SIZE + fw->cap_n_ch;
+}
+
+/** Byte b of the capture in time order (samples oldest first, channels interleaved, i32 LE). */
+static uint32_t mc_fw_cap_byte(const mc_fw_t *fw, uint32_t b)
+{
+    uint32_t word = b / 4u, sample = word / fw->cap_n_ch, ch = word % fw->cap_n_ch;
+    uint32_t slot = (fw->cap_start + sample) % fw->cap_len;
+    uint32_t v = (uint32_t)fw->ring[slot * fw->cap_n_ch + ch];
+    return (v >> (8u * (b % 4u))) & 0xFFu;
+}
+
+static uint32_t mc_fw_cmd_capture_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                       uint32_t *err)
+{
+    uint32_t off, max_len, total, n, k;
+    if (qn != MC_PROTO_CAPTURE_READ_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    if (fw->cap_state != 3u) {
+        *err = MC_PROTO_ERR_NOT_READY;
+        return 0;
+    }
+    off = mc_proto_get_u32(q + MC_PROTO_CAPTURE_READ_REQ_OFFSET);
+    max_len = mc_proto_get_u16(q + MC_PROTO_CAPTURE_READ_REQ_MAX_LEN);
+    total = fw->cap_len * fw->cap_n_ch * 4u;
+    if (off > total) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    n = total - off;
+    if (n > max_len) {
+        n = max_len;
+    }
+    if (n > MC_FW_RSP_ROOM - MC_PROTO_CAPTURE_READ_RSP_SIZE) {
+        n = MC_FW_RSP_ROOM - MC_PROTO_CAPTURE_READ_RSP_SIZE;
+    }
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_READ_RSP_OFFSET, off);
+    mc_proto_put_u32(p + MC_PROTO_CAPTURE_READ_RSP_N_BYTES, total);
+    for (k = 0; k < n; k++) {
+        mc_proto_put_u8(p + MC_PROTO_CAPTURE_READ_RSP_DATA + k, mc_fw_cap_byte(fw, off + k));
+    }
+    return MC_PROTO_CAPTURE_READ_RSP_SIZE + n;
+}
+
+static uint32_t mc_fw_cmd_log_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                   uint32_t *err)
+{
+    uint32_t first, s, n = 0;
+    if (qn != MC_PROTO_LOG_READ_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    first = mc_proto_get_u32(q + MC_PROTO_LOG_READ_REQ_FIRST);
+    if (fw->log_next > MC_FW_LOG_LEN && first < fw->log_next - MC_FW_LOG_LEN) {
+        first = fw->log_next - MC_FW_LOG_LEN; /* older entries were overwritten */
+    }
+    if (first > fw->log_next) {
+        first = fw->log_next;
+    }
+    for (s = first; s < fw->log_next; s++) {
+        const mc_fw_log_t *e = &fw->log[s % MC_FW_LOG_LEN];
+        mc_proto_byte_t *r = p + MC_PROTO_LOG_READ_RSP_ENTRIES + n * MC_PROTO_LOG_SIZE;
+        if (MC_PROTO_LOG_READ_RSP_SIZE + (n + 1u) * MC_PROTO_LOG_SIZE > MC_FW_RSP_ROOM) {
+            break;
+        }
+        mc_proto_put_u32(r + MC_PROTO_LOG_T_US, e->t_us);
+        mc_proto_put_u16(r + MC_PROTO_LOG_EVENT, e->event);
+        mc_proto_put_u16(r + MC_PROTO_LOG_ARG16, e->arg16);
+        mc_proto_put_i32(r + MC_PROTO_LOG_ARG, e->arg);
+        n++;
+    }
+    mc_proto_put_u32(p + MC_PROTO_LOG_READ_RSP_FIRST, first);
+    mc_proto_put_u32(p + MC_PROTO_LOG_READ_RSP_NEXT, first + n);
+    return MC_PROTO_LOG_READ_RSP_SIZE + n * MC_PROTO_LOG_SIZE;
+}
+
+/* --- dispatch --------------------------------------------------------------------------- */
+
+void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n)
+{
+    uint32_t node, seq, cmd, qn, len = 0, err = MC_PROTO_ERR_OK, crc;
+    uint64_t now;
+    const mc_proto_byte_t *q;
+    mc_proto_byte_t *p = fw->rsp + MC_PROTO_RSP_HEADER;
+    int32_t chk = mc_proto_check(pkt, n);
+    if (chk != 0) {
+        if (chk == -2) {
+            fw->rx_crc_errors++;
+            mc_fw_log(fw, MC_PROTO_EV_CRC_ERROR, link, (int32_t)fw->rx_crc_errors);
+        } else {
+            fw->rx_framing_errors++;
+            mc_fw_log(fw, MC_PROTO_EV_FRAMING_ERROR, link, (int32_t)fw->rx_framing_errors);
+        }
+        return;
+    }
+    node = mc_proto_get_u8(pkt);
+    seq = mc_proto_get_u8(pkt + 1);
+    cmd = mc_proto_get_u8(pkt + 2);
+    if (node != fw->node || (cmd & 0x80u) != 0u) {
+        return; /* another board's request, or a response: not ours to answer */
+    }
+    fw->rx_packets++;
+    crc = mc_proto_get_u16(pkt + n - 2u);
+    now = mc_fw_hal_time_us(fw->hal);
+    if (fw->last_valid && seq == fw->last_seq && crc == fw->last_crc && now - fw->last_t_us <= MC_FW_REPLY_CACHE_US) {
+        mc_fw_log(fw, MC_PROTO_EV_RETRY_ANSWERED, seq, (int32_t)cmd);
+        mc_fw_send(fw, link, fw->rsp, fw->last_len);
+        return;
+    }
+    q = pkt + MC_PROTO_REQ_HEADER;
+    qn = n - MC_PROTO_REQ_HEADER - MC_PROTO_CRC_SIZE;
+    switch (cmd) {
+    case MC_PROTO_CMD_IDENTIFY:
+        if (qn != MC_PROTO_IDENTIFY_REQ_SIZE) {
+            err = MC_PROTO_ERR_BAD_LENGTH;
+        } else {
+            len = mc_fw_cmd_identify(fw, p);
+        }
+        break;
+    case MC_PROTO_CMD_STATUS:
+        if (qn != MC_PROTO_STATUS_REQ_SIZE) {
+            err = MC_PROTO_ERR_BAD_LENGTH;
+        } else {
+            len = mc_fw_cmd_status(fw, p);
+        }
+        break;
+    case MC_PROTO_CMD_PARAM_READ:
+        len = mc_fw_cmd_param_read(fw, q, qn, p, &err);
+        break;
+    case MC_PROTO_CMD_PARAM_WRITE:
+        len = mc_fw_cmd_param_write(fw, q, qn, p, &err);
+        break;
+    case MC_PROTO_CMD_MOTION_START:
+        len = mc_fw_cmd_motion_start(fw, q, qn, &err);
+        break;
+    case MC_PROTO_CMD_MOTION_STOP:
+        if (qn != MC_PROTO_MOTION_STOP_REQ_SIZE) {
+            err = MC_PROTO_ERR_BAD_LENGTH;
+        } else {
+            fw->motion = 0;
+            mc_fw_loops_reset(fw);
+            mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, 0, 0);
+        }
+        break;
+    case MC_PROTO_CMD_CAPTURE_ARM:
+        len = mc_fw_cmd_capture_arm(fw, q, qn, p, &err);
+        break;
+    case MC_PROTO_CMD_CAPTURE_STATUS:
+        if (qn != MC_PROTO_CAPTURE_STATUS_REQ_SIZE) {
+            err = MC_PROTO_ERR_BAD_LENGTH;
+        } else {
+            len = mc_fw_cmd_capture_status(fw, p);
+        }
+        break;
+    case MC_PROTO_CMD_CAPTURE_READ:
+        len = mc_fw_cmd_capture_read(fw, q, qn, p, &err);
+        break;
+    case MC_PROTO_CMD_LOG_READ:
+        len = mc_fw_cmd_log_read(fw, q, qn, p, &err);
+        break;
+    default:
+        err = MC_PROTO_ERR_UNKNOWN_COMMAND;
+        break;
+    }
+    if (err != MC_PROTO_ERR_OK) {
+        len = 0;
+    }
+    mc_proto_put_u8(fw->rsp, fw->node);
+    mc_proto_put_u8(fw->rsp + 1, seq);
+    mc_proto_put_u8(fw->rsp + 2, cmd | 0x80u);
+    mc_proto_put_u8(fw->rsp + 3, err);
+    fw->last_len = mc_proto_seal(fw->rsp, MC_PROTO_RSP_HEADER + len);
+    fw->last_valid = 1;
+    fw->last_seq = seq;
+    fw->last_crc = crc;
+    fw->last_t_us = now;
+    mc_fw_send(fw, link, fw->rsp, fw->last_len);
+}
+
+void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
+{
+    uint32_t i, m = 0;
+    for (i = 0; i < n; i++) {
+        int32_t r = mc_proto_cobs_rx_byte(&fw->cobs, d[i], fw->pkt, &m);
+        if (r == 1) {
+            mc_fw_handle_packet(fw, MC_FW_LINK_UART, fw->pkt, m);
+        } else if (r < 0) {
+            fw->rx_framing_errors++;
+            mc_fw_log(fw, MC_PROTO_EV_FRAMING_ERROR, MC_FW_LINK_UART, (int32_t)fw->rx_framing_errors);
+        }
+    }
+}
+
+void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+{
+    int32_t r;
+    if (id != MC_PROTO_CAN_REQUEST_BASE + fw->node) {
+        return;
+    }
+    r = mc_proto_can_rx_frame(&fw->can, d, dlc);
+    if (r == 1) {
+        mc_fw_handle_packet(fw, MC_FW_LINK_CAN, fw->can.buf, fw->can.len);
+    } else if (r < 0) {
+        fw->rx_framing_errors++;
+        mc_fw_log(fw, MC_PROTO_EV_FRAMING_ERROR, MC_FW_LINK_CAN, (int32_t)fw->rx_framing_errors);
+    }
+}
+
+/* --- control and capture ------------------------------------------------------------------ */
+
+static int64_t mc_fw_channel_code(const mc_fw_t *fw, uint32_t ch)
+{
+    switch (ch) {
+    case 0: return fw->theta;
+    case 1: return fw->theta_ref;
+    case 2: return fw->omega;
+    case 3: return fw->omega_ref;
+    case 4: return fw->iq_ref;
+    case 5: return fw->eso.z1;
+    case 6: return fw->eso.z2;
+    default: return fw->sat;
+    }
+}
+
+static int32_t mc_fw_to_word(int64_t code, uint32_t shift)
+{
+    int64_t v = code >> shift; /* floor (mc_fix.h checks >> is arithmetic) */
+    return v > INT32_MAX ? INT32_MAX : (v < INT32_MIN ? INT32_MIN : (int32_t)v);
+}
+
+static void mc_fw_capture_sample(mc_fw_t *fw)
+{
+    uint32_t k, base;
+    int64_t x;
+    if (fw->cap_state != 1u && fw->cap_state != 2u) {
+        return;
+    }
+    if (++fw->cap_dec_count < fw->cap_decimation) {
+        return;
+    }
+    fw->cap_dec_count = 0;
+    base = fw->cap_wr * fw->cap_n_ch;
+    for (k = 0; k < fw->cap_n_ch; k++) {
+        uint32_t c = fw->cap_ch[k];
+        fw->ring[base + k] = mc_fw_to_word(mc_fw_channel_code(fw, c), mc_fw_ch_shift[c]);
+    }
+    x = mc_fw_channel_code(fw, fw->cap_trig_ch);
+    if (fw->cap_state == 1u) {
+        if (fw->cap_filled < fw->cap_len) {
+            fw->cap_filled++;
+        }
+        if (fw->cap_filled > fw->cap_pre) { /* the pre-trigger history is complete */
+            int32_t hit = 0;
+            if (fw->cap_edge == 3u) {
+                hit = 1;
+            } else if (fw->cap_prev_valid) {
+                int32_t up = fw->cap_prev < fw->cap_level && x >= fw->cap_level;
+                int32_t down = fw->cap_prev > fw->cap_level && x <= fw->cap_level;
+                hit = fw->cap_edge == 0u ? up : (fw->cap_edge == 1u ? down : (up || down));
+            }
+            if (hit) {
+                fw->cap_state = 2;
+                fw->cap_trig_t_us = mc_fw_hal_time_us(fw->hal);
+                fw->cap_start = (fw->cap_wr + fw->cap_len - fw->cap_pre) % fw->cap_len;
+                fw->cap_post_left = fw->cap_len - fw->cap_pre; /* this sample included */
+                mc_fw_log(fw, MC_PROTO_EV_CAPTURE_TRIGGERED, fw->cap_trig_ch, 0);
+            }
+        }
+    }
+    fw->cap_prev = x;
+    fw->cap_prev_valid = 1;
+    fw->cap_wr = (fw->cap_wr + 1u) % fw->cap_len;
+    if (fw->cap_state == 2u && --fw->cap_post_left == 0u) {
+        uint32_t total = fw->cap_len * fw->cap_n_ch * 4u, b, crc = UINT32_C(0xFFFFFFFF);
+        for (b = 0; b < total; b++) {
+            mc_proto_byte_t by = (mc_proto_byte_t)mc_fw_cap_byte(fw, b);
+            crc = mc_proto_crc32_update(crc, &by, 1u);
+        }
+        fw->cap_crc32 = ~crc;
+        fw->cap_state = 3;
+        mc_fw_log(fw, MC_PROTO_EV_CAPTURE_DONE, 0, (int32_t)total);
+    }
+}
+
+int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega)
+{
+    fw->theta = theta;
+    fw->omega = omega;
+    if (fw->motion == 0u) {
+        fw->iq_ref = 0;
+        fw->sat = 0;
+    } else {
+        int64_t iq = 0, sat = 0, psat = 0;
+        if (fw->motion == 1u) {
+            if (fw->pos_div == 0u) {
+                mc_pos_pi_step(&fw->pos, fw->theta_ref, theta, &fw->omega_ref, &psat);
+            }
+            fw->pos_div = (fw->pos_div + 1u) % (uint32_t)MC_POSITION_PER_VELOCITY;
+        }
+        switch (fw->controller) {
+        case 1u:
+            mc_csmc_step(&fw->csmc, fw->omega_ref, omega, &iq, &sat);
+            break;
+        case 2u:
+            mc_vel_pi_step(&fw->vel_pi, fw->omega_ref, omega, &iq, &sat);
+            break;
+        default:
+            mc_rcsmc_step(&fw->rcsmc, fw->omega_ref, omega, fw->eso.z2, &iq, &sat);
+            break;
+        }
+        mc_eso_step(&fw->eso, omega, iq);
+        fw->iq_ref = iq;
+        fw->sat = sat;
+    }
+    mc_fw_capture_sample(fw);
+    return fw->iq_ref;
+}

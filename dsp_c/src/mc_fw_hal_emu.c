@@ -1,0 +1,162 @@
+/*
+ * mc_fw_hal_emu.c -- the HAL of the emulated board: transmitted bytes and CAN frames go to
+ * buffers that the host process (hil/emulator.py, ctypes) drains, and time is whatever the
+ * host sets (simulated time).  Also the ctypes entry points of the emulated board.
+ *
+ * Host-only file (it is the board's "hardware"); the firmware proper is mc_fw.c + the DSP
+ * blocks, unchanged.
+ */
+#include <stdint.h>
+
+#include "mc_fw.h"
+#include "mc_fw_hal.h"
+
+#define MC_FW_EMU_UART_BUF 16384u
+#define MC_FW_EMU_CAN_BUF 1024u
+
+typedef struct {
+    mc_fw_t fw;
+    uint64_t t_us;
+    mc_proto_byte_t uart[MC_FW_EMU_UART_BUF];
+    uint32_t uart_len;
+    uint32_t can_id[MC_FW_EMU_CAN_BUF];
+    uint32_t can_dlc[MC_FW_EMU_CAN_BUF];
+    mc_proto_byte_t can_data[MC_FW_EMU_CAN_BUF * 8u];
+    uint32_t can_n;
+    uint32_t overflows; /**< bytes / frames the host did not drain in time */
+} mc_fw_emu_t;
+
+void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+{
+    mc_fw_emu_t *e = (mc_fw_emu_t *)hal;
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        if (e->uart_len < MC_FW_EMU_UART_BUF) {
+            e->uart[e->uart_len++] = d[i];
+        } else {
+            e->overflows++;
+        }
+    }
+}
+
+void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+{
+    mc_fw_emu_t *e = (mc_fw_emu_t *)hal;
+    uint32_t i;
+    if (e->can_n >= MC_FW_EMU_CAN_BUF || dlc > 8u) {
+        e->overflows++;
+        return;
+    }
+    e->can_id[e->can_n] = id;
+    e->can_dlc[e->can_n] = dlc;
+    for (i = 0; i < dlc; i++) {
+        e->can_data[e->can_n * 8u + i] = d[i];
+    }
+    e->can_n++;
+}
+
+uint64_t mc_fw_hal_time_us(void *hal)
+{
+    return ((mc_fw_emu_t *)hal)->t_us;
+}
+
+/* --- ctypes entry points ------------------------------------------------------------------ */
+
+uint32_t mc_fw_emu_sizeof(void);
+void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz);
+void mc_fw_emu_set_time_us(mc_fw_emu_t *e, uint64_t t_us);
+void mc_fw_emu_rx_uart(mc_fw_emu_t *e, const mc_proto_byte_t *d, uint32_t n);
+void mc_fw_emu_rx_can(mc_fw_emu_t *e, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
+int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega);
+uint32_t mc_fw_emu_take_uart(mc_fw_emu_t *e, mc_proto_byte_t *out, uint32_t max);
+uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_proto_byte_t *data, uint32_t max);
+uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e);
+void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out);
+uint32_t mc_fw_emu_n_params(void);
+
+uint32_t mc_fw_emu_sizeof(void)
+{
+    return (uint32_t)sizeof(mc_fw_emu_t);
+}
+
+void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz)
+{
+    e->t_us = 0;
+    e->uart_len = 0;
+    e->can_n = 0;
+    e->overflows = 0;
+    mc_fw_init(&e->fw, e, node, sample_hz);
+}
+
+void mc_fw_emu_set_time_us(mc_fw_emu_t *e, uint64_t t_us)
+{
+    e->t_us = t_us;
+}
+
+void mc_fw_emu_rx_uart(mc_fw_emu_t *e, const mc_proto_byte_t *d, uint32_t n)
+{
+    mc_fw_rx_uart(&e->fw, d, n);
+}
+
+void mc_fw_emu_rx_can(mc_fw_emu_t *e, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+{
+    mc_fw_rx_can(&e->fw, id, d, dlc);
+}
+
+int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega)
+{
+    e->t_us = t_us;
+    return mc_fw_control_step(&e->fw, theta, omega);
+}
+
+uint32_t mc_fw_emu_take_uart(mc_fw_emu_t *e, mc_proto_byte_t *out, uint32_t max)
+{
+    uint32_t n = e->uart_len < max ? e->uart_len : max, i;
+    for (i = 0; i < n; i++) {
+        out[i] = e->uart[i];
+    }
+    for (i = n; i < e->uart_len; i++) {
+        e->uart[i - n] = e->uart[i];
+    }
+    e->uart_len -= n;
+    return n;
+}
+
+uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_proto_byte_t *data, uint32_t max)
+{
+    uint32_t n = e->can_n < max ? e->can_n : max, i, k;
+    for (i = 0; i < n; i++) {
+        ids[i] = e->can_id[i];
+        dlcs[i] = e->can_dlc[i];
+        for (k = 0; k < 8u; k++) {
+            data[i * 8u + k] = e->can_data[i * 8u + k];
+        }
+    }
+    for (i = n; i < e->can_n; i++) {
+        e->can_id[i - n] = e->can_id[i];
+        e->can_dlc[i - n] = e->can_dlc[i];
+        for (k = 0; k < 8u; k++) {
+            e->can_data[(i - n) * 8u + k] = e->can_data[i * 8u + k];
+        }
+    }
+    e->can_n -= n;
+    return n;
+}
+
+uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e)
+{
+    return e->overflows;
+}
+
+void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out)
+{
+    uint32_t k;
+    for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
+        out[k] = e->fw.param[k];
+    }
+}
+
+uint32_t mc_fw_emu_n_params(void)
+{
+    return MC_PROTO_N_PARAMS;
+}

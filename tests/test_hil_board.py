@@ -1,0 +1,243 @@
+"""The host talking to the emulated board (the real firmware C, gcc) over real links: a pty
+pair for RS485 (pyserial on the slave) and a python-can ``virtual`` bus for CAN; the
+``udp_multicast`` bus (separate processes) when msgpack is installed.
+
+Identify, parameter round trip (equal codes), hash mismatch refused (host and board),
+a triggered capture read out in CRC-checked blocks and saved as a Trace, corrupted frames
+detected and retried, a silent board giving a bounded, clear timeout."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import select
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from firmware_model.params import load_params
+from firmware_model.trace import Trace
+from hil import protocol as P
+from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+from hil.host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
+from hil.transport import TransportError, open_transport
+
+PARAMS = load_params(None)
+_bus_names = itertools.count()
+
+
+def _start(kind: str, **link_kw):
+    board = EmulatedBoard(PARAMS)
+    if kind == "rs485":
+        link, path = PtyLink.open_pty(**link_kw)
+        url = f"rs485:{path}"
+    else:
+        chan = f"hil_test_{os.getpid()}_{next(_bus_names)}"
+        link = CanLink("virtual", chan, **link_kw)
+        url = f"can:virtual:{chan}"
+    return board, link, url
+
+
+@pytest.fixture(params=["rs485", "can"])
+def kind(request):
+    return request.param
+
+
+@pytest.fixture
+def rig(kind):
+    board, link, url = _start(kind)
+    with BoardThread(board, [link], speed=2.0):
+        with Board(open_transport(url), timeout=0.2, retries=3) as host:
+            yield board, link, host
+
+
+def test_identify(rig):
+    board, _, host = rig
+    ident = host.identify()
+    assert ident["spec_hash32"] == PARAMS.spec_hash32
+    assert ident["proto_version"] == P.PROTO.version
+    assert ident["n_params"] == len(PARAMS.coefs)
+    assert ident["n_channels"] == len(P.PROTO.channels)
+    assert ident["sample_hz"] == PARAMS.spec["rates"]["velocity_loop_hz"]
+    assert host.last_rtt_s < 0.1
+
+
+def test_param_roundtrip_equal_codes(rig):
+    board, _, host = rig
+    h, codes = host.read_params()
+    assert h == PARAMS.spec_hash32
+    assert codes == [c.code for c in PARAMS.coefs.values()]
+    # write a changed (in-format) set, read back equal codes, then restore the spec's set
+    changed = list(codes)
+    changed[10] -= 1
+    changed[16] //= 2
+    assert host.write_params(changed, PARAMS.spec_hash32) == len(codes)
+    assert host.read_params()[1] == changed
+    assert board.params_table() == changed
+    assert host.write_param_set(PARAMS) == len(codes)
+    assert host.read_params()[1] == codes
+
+
+def test_hash_mismatch_refused(rig):
+    board, _, host = rig
+    before = host.status()["rx_packets"]
+    with pytest.raises(HashMismatch, match="spec hash"):
+        host.write_params([1] * 3, PARAMS.spec_hash32 ^ 1)
+    # the host sent identify only, never the write
+    log = [e["name"] for e in host.read_log()]
+    assert "param_write" not in log and "param_refused" not in log
+    assert host.status()["rx_packets"] >= before
+    # the board refuses it too (a host that skips the check)
+    with pytest.raises(BoardError) as e:
+        host.request("param_write", spec_hash32=PARAMS.spec_hash32 ^ 1, first=0, count=1, codes=[5])
+    assert e.value.name == "hash_mismatch"
+    with pytest.raises(BoardError) as e:  # a code outside its format
+        host.request("param_write", spec_hash32=PARAMS.spec_hash32, first=0, count=1, codes=[-1])
+    assert e.value.name == "range"
+    assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
+
+
+def test_errors_are_answered(rig):
+    _, _, host = rig
+    with pytest.raises(BoardError) as e:
+        host.request("capture_read", offset=0, max_len=64)
+    assert e.value.name == "not_ready"
+    with pytest.raises(BoardError) as e:
+        host.request("param_read", first=20, count=10)
+    assert e.value.name == "bad_argument"
+    with pytest.raises(BoardError) as e:
+        host.request("capture_arm", trig_channel=99, edge=0, decimation=1, pre_trigger=0, length=10, level=0,
+                     channels=b"\x00")
+    assert e.value.name == "bad_argument"
+    # an unknown command id, sent raw
+    host.seq = (host.seq + 1) & 0xFF
+    host.t.send(P.build_response(0, 0, 0, 0)[:0] or bytes([host.node, host.seq, 0x7E]) +
+                P.crc16(bytes([host.node, host.seq, 0x7E])).to_bytes(2, "big"))
+    rsp = P.parse_response(host.t.recv(1.0))
+    assert rsp.status == P.PROTO.errors["unknown_command"] and rsp.seq == host.seq
+
+
+def test_triggered_capture_to_trace(rig, tmp_path):
+    board, _, host = rig
+    chans = ["theta", "omega", "omega_ref", "iq_ref", "eso_z2", "sat"]
+    level = round(50.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** PARAMS.signals["omega"].fmt.f)
+    n = host.arm(chans, trigger="omega", level_code=level, edge="rising", pre_trigger=200, length=1500,
+                 decimation=2)
+    assert n == 1500
+    time.sleep(0.3)  # let the pre-trigger history fill (400 periods = 40 ms of board time)
+    assert host.capture_status()["state_name"] == "armed"
+    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** 30))
+    st = host.wait_capture(timeout=5.0)
+    cap = host.read_capture(st)  # CRC-16 per block, then CRC-32 of the whole
+    host.stop()
+    assert cap.words.shape == (1500, len(chans))
+    assert cap.crc32 == P.crc32(cap.words.astype("<i4").tobytes())
+    tr = capture_to_trace(cap, PARAMS, {"link": str(host.t)})
+    # the trigger sample is the first at or above the level, its predecessor below
+    w = tr["omega_code"]
+    assert w[200] >= level > w[199]
+    assert tr.t[200] == 0.0 and np.isclose(tr.t[1] - tr.t[0], 2 / PARAMS.spec["rates"]["velocity_loop_hz"])
+    # the step reaches the board between two samples: the speed crosses 50 rpm a few samples later
+    k_step = int(np.flatnonzero(tr["omega_ref"] != 0)[0])
+    assert 190 <= k_step <= 200 and np.all(tr["omega_ref"][:k_step] == 0)
+    assert tr["omega_ref"][-1] == pytest.approx(300.0, abs=1e-3)
+    assert np.max(np.abs(tr["iq_ref"])) <= PARAMS.spec["inverter"]["current_limit_a"] + 1e-6
+    assert tr["omega"][-1] > 100  # the ideal-current plant really turned
+    saved = Trace.load(tr.save(tmp_path / "capture.npz"))
+    assert saved.names == tr.names and np.array_equal(saved["omega_code"], w)
+    assert saved.meta["crc32"] == f"{cap.crc32:#010x}"
+    ev = [e["name"] for e in host.read_log()]
+    assert ev.index("capture_armed") < ev.index("capture_triggered") < ev.index("capture_done")
+
+
+def test_corrupted_request_and_response_retried(kind):
+    hits = {"rx": 0, "tx": 0}
+
+    def flip_first(key):
+        def f(data: bytes) -> bytes:
+            if hits[key] == 0 and len(data) > 2:
+                hits[key] += 1
+                b = bytearray(data)
+                b[2] ^= 0x10 if b[2] not in (0x10, 0x00) else 0x01  # never create or remove a delimiter
+                return bytes(b)
+            return data
+        return f
+
+    board, link, url = _start(kind, mangle_rx=flip_first("rx"))
+    with BoardThread(board, [link], speed=2.0), Board(open_transport(url), timeout=0.15, retries=3) as host:
+        assert host.identify()["spec_hash32"] == PARAMS.spec_hash32
+        assert hits["rx"] == 1 and host.stats["retries"] >= 1
+        st = host.status()
+        assert st["rx_crc_errors"] + st["rx_framing_errors"] >= 1
+        # now corrupt one answer: the host sees a bad packet, repeats the seq, the board
+        # answers from its reply cache without executing the write again
+        link.mangle_tx = flip_first("tx")
+        retries = host.stats["retries"]
+        assert host.write_param_set(PARAMS) == len(PARAMS.coefs)
+        assert hits["tx"] == 1 and host.stats["retries"] > retries
+        names = [e["name"] for e in host.read_log()]
+        assert "retry_answered" in names and names.count("param_write") == 1
+
+
+def test_silent_board_times_out_bounded(kind):
+    board, link, url = _start(kind)
+    link.silent = True
+    with BoardThread(board, [link]), Board(open_transport(url), timeout=0.1, retries=2) as host:
+        t0 = time.monotonic()
+        with pytest.raises(BoardTimeout, match=r"no valid answer from node 1 .* identify \(3 attempts x 0.1 s"):
+            host.identify()
+        assert time.monotonic() - t0 < 0.6
+
+
+def test_transport_close_and_reconnect():
+    board, link, url = _start("rs485")
+    with BoardThread(board, [link]):
+        t = open_transport(url)
+        host = Board(t)
+        assert host.identify()["node"] == 1
+        t.reconnect()
+        assert host.identify()["node"] == 1 and t.stats["reconnects"] == 1
+        t.close()
+        with pytest.raises(TransportError, match="closed"):
+            host.identify()
+        t.close()  # idempotent
+    with pytest.raises(TransportError, match="cannot open"):
+        open_transport("rs485:/nonexistent/tty")
+    with pytest.raises(ValueError):
+        open_transport("spi:0")
+
+
+def test_rs485_mode_profile():
+    # a pty refuses the RS485 ioctls: "auto" falls back, "on" fails with a clear message
+    link, path = PtyLink.open_pty()
+    try:
+        with open_transport(f"rs485:{path}") as t:
+            assert t.rs485_active is False
+        with pytest.raises(TransportError, match="RS485 mode requested"):
+            open_transport(f"rs485:{path}", rs485="on")
+    finally:
+        link.close()
+
+
+def test_udp_multicast_other_process():
+    chan = "239.74.163.%d" % (os.getpid() % 200 + 10)
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli", "board", "emulate", "--can",
+                             f"udp_multicast:{chan}"], stdout=subprocess.PIPE, text=True)
+    try:
+        # the board process may build the firmware first: wait (bounded) for its "ready" line
+        deadline, seen = time.monotonic() + 60, []
+        while time.monotonic() < deadline and not any("ready" in ln for ln in seen):
+            if select.select([proc.stdout], [], [], 1.0)[0]:
+                line = proc.stdout.readline()
+                assert line, f"board process ended before ready: {seen}"
+                seen.append(line)
+        assert any("ready" in ln for ln in seen), f"board not ready within 60 s: {seen}"
+        with Board(open_transport(f"can:udp_multicast:{chan}", frame_gap_s=0.0002), timeout=0.5) as host:
+            assert host.identify()["spec_hash32"] == PARAMS.spec_hash32
+            assert host.read_params()[1] == [c.code for c in PARAMS.coefs.values()]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
