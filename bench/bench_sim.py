@@ -3,7 +3,9 @@
 Prints, in one run, for the paper's load experiment (RCSMC, 20 kHz current
 loop): one drive, a batch of 64 drives, and a solve_ivp-per-PWM-period
 baseline of the same plant (the motulator approach: scipy's RK45 over each
-period with the inverter voltage held).  Best of several repeats; the
+period with the inverter voltage held); and the near-continuous mode
+(``run_float(continuous=True)``: every loop at 200 MHz, the paper's printed
+gains) on the first 2 ms of the same experiment.  Best of several repeats; the
 machine is shared, so read the ratios in one run, not across runs.
 
     python bench/bench_sim.py [--repeats N]
@@ -72,6 +74,17 @@ def main() -> None:
     print(f"{'one drive (compiled loop)':34s} {one:10.4f} {dur / one:14.1f} {dur / one:15.1f}")
     print(f"{'batch of 64 (compiled, 2 cores)':34s} {many:10.4f} {dur / many:14.2f} {64 * dur / many:15.1f}")
     print(f"{'solve_ivp per period (plant only)':34s} {ivp:10.4f} {dur / ivp:14.3f} {dur / ivp:15.3f}")
+    import dataclasses
+
+    from firmware_model.control_float import Gains
+
+    short = dataclasses.replace(sc, duration_s=0.002)
+    printed = Gains.of(sp, printed=True)
+    sim.run_float(sp, dataclasses.replace(sc, duration_s=1e-5), "pi", gains=printed, continuous=True)  # compile
+    cont = best_of(lambda: sim.run_float(sp, short, "pi", gains=printed, continuous=True), max(1, args.repeats // 3))
+    n_cont = round(short.duration_s * sim.CONTINUOUS_HZ)
+    print(f"{'continuous 200 MHz (one drive, 2 ms)':34s} {cont:10.4f} {short.duration_s / cont:14.4f} "
+          f"{short.duration_s / cont:15.4f}   ({n_cont / cont / 1e6:.1f} M periods/s)")
     print(f"one drive vs solve_ivp: x{ivp / one:.0f};  targets: one drive >= 5x real time "
           f"({'met' if dur / one >= 5 else 'NOT met'}), batch of 64 >= 100 drive-s/s "
           f"({'met' if 64 * dur / many >= 100 else 'NOT met'})")

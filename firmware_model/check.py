@@ -1,15 +1,29 @@
 """Design checks of a spec's gains at its loop rates (``hilkit check``).
 
 Each loop is linearised and discretised as it runs (docs/algorithms.md):
-the current PI against the R-L plant held by the PWM (exact ZOH) with one
-period of computation delay; the velocity controllers against an ideal
-current loop (w[k+1] = w[k] + Ts g iq[k]) with one velocity period of
-delay; the position PI against an ideal velocity loop.  Reported: the
-closed-loop poles (max |z|), the gain margin (the factor on the loop gain
-that reaches |z| = 1) and the phase margin; the ESO poles continuous and
-discretised (forward Euler); the sampled limit cycle of the terminal term;
-the finite-time bound of eq. (40).  Warnings say, with numbers, what is
-unstable or suspicious.
+
+- the current PI against the q-axis R-L plant held by the PWM (exact ZOH)
+  with one period of computation delay;
+- the velocity controllers in the sampled cascade as the simulator runs
+  them: the closed current loop above (two current periods per velocity
+  period, with the back-EMF coupling), the speed measured as the encoder
+  difference over one velocity period, one velocity period of computation
+  delay.  PI (eq. 49) as it is; CSMC (eq. 48) by its linear part c2*e (the
+  switching integral is a relay on top); RCSMC (eq. 33) with its terminal
+  term replaced by the equivalent gain c0*|e0|^(alpha-1) at |e0| = 1 rad/s
+  (= c0) and the ESO feed-forward in the loop.  When the current loop is
+  itself unstable the velocity loops are analysed against an ideal current
+  loop (iq = iq_ref held), so their own numbers still show;
+- the position PI against an ideal velocity loop.
+
+Reported: the closed-loop poles (max |z|), the gain margin (the factor on
+the controller gain that reaches |z| = 1) and the phase margin with its
+crossover; the ESO poles continuous and discretised (forward Euler); the
+sampled limit cycle of the terminal term; the finite-time bound of
+eq. (40).  When the spec carries the source's printed gains
+(``[gains.paper]``) the same numbers are printed for them beside the
+spec's.  Warnings say, with numbers, what is unstable or suspicious in the
+spec's gains.
 """
 
 from __future__ import annotations
@@ -30,6 +44,7 @@ class LoopReport:
     gain_margin: float  # factor on the loop gain; < 1 means unstable as designed
     phase_margin_deg: float
     notes: list[str] = field(default_factory=list)
+    crossover_rad_s: float = float("nan")
 
     @property
     def max_abs_pole(self) -> float:
@@ -68,8 +83,10 @@ def _margins(num_l, den_l, ts):
     z = np.exp(1j * w * ts)
     L = np.polyval(num_l, z) / np.polyval(den_l, z)
     idx = np.flatnonzero(np.diff(np.sign(np.abs(L) - 1.0)) != 0)
-    pm = float("nan") if len(idx) == 0 else float(180.0 + np.degrees(np.angle(L[idx[0]])))
-    return gm, pm
+    if len(idx) == 0:
+        return gm, float("nan"), float("nan")
+    pm = float((180.0 + np.degrees(np.angle(L[idx[0]])) + 180.0) % 360.0 - 180.0)
+    return gm, pm, float(w[idx[0]])
 
 
 def current_loop(spec: Spec, gn: Gains) -> LoopReport:
@@ -81,41 +98,189 @@ def current_loop(spec: Spec, gn: Gains) -> LoopReport:
     # C(z) = kp + ki Ts z/(z-1) = ((kp + ki Ts) z - kp) / (z - 1); plant b/(z - a); delay 1/z
     num = np.polymul([gn.current_kp + gn.current_ki * ts, -gn.current_kp], [b])
     den = np.polymul(np.polymul([1.0, -1.0], [1.0, -a]), [1.0, 0.0])
-    gm, pm = _margins(num, den, ts)
-    rep = LoopReport("current PI (q axis)", 1 / ts, _closed_loop(num, den), gm, pm)
+    gm, pm, wc = _margins(num, den, ts)
+    rep = LoopReport("current PI (q axis)", 1 / ts, _closed_loop(num, den), gm, pm, crossover_rad_s=wc)
     rep.notes.append(f"kp*Ts/L = {gn.current_kp * ts / L:.4g} (a deadbeat current loop has ~1); "
                      f"bandwidth kp/L = {gn.current_kp / L:.4g} rad/s vs Nyquist {np.pi / ts:.4g} rad/s")
     return rep
 
 
-def _velocity_linear(name, kp_acc, ki_acc, ts, g):
-    """Linear velocity loop: C(z) = (kp + ki Ts z/(z-1)) / g, plant g Ts/(z-1), delay 1/z."""
-    if ki_acc:
-        num = np.array([kp_acc + ki_acc * ts, -kp_acc]) * ts
-        den = np.polymul(np.polymul([1.0, -1.0], [1.0, -1.0]), [1.0, 0.0])
+# --- the sampled cascade (state space) ----------------------------------------------
+
+
+def _expm(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of the Taylor series (small, well-scaled
+    matrices: the plant over one PWM period)."""
+    nrm = float(np.linalg.norm(m, 1))
+    sq = max(0, int(np.ceil(np.log2(nrm))) + 1) if nrm > 0.5 else 0
+    a = m / 2.0 ** sq
+    out, term = np.eye(len(m)), np.eye(len(m))
+    for k in range(1, 30):
+        term = term @ a / k
+        out = out + term
+    for _ in range(sq):
+        out = out @ out
+    return out
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    n, m = a.shape[0], b.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = a, b
+    e = _expm(aug * h)
+    return e[:n, :n], e[:n, n:]
+
+
+def _mech(spec: Spec):
+    m = spec["motor"]
+    kt = m["pole_pairs"] * m["psi_f_wb"]
+    return m["rs_ohm"], m["lq_h"], kt, m["j_kgm2"], m["b_nms_per_rad"]
+
+
+def current_closed(spec: Spec, gn: Gains) -> tuple[np.ndarray, np.ndarray, int]:
+    """The current loop over one current period: states [iq, w, theta, s, v_pending]
+    (v_pending: the voltage computed last period, applied in this one), input iq_ref.
+    Returns (A, B, index of theta)."""
+    rs, lq, kt, j, b = _mech(spec)
+    ts = 1.0 / spec["rates"]["current_loop_hz"]
+    ap = np.array([[-rs / lq, -kt / lq, 0.0], [kt / j, -b / j, 0.0], [0.0, 1.0, 0.0]])
+    ad, bd = _zoh(ap, np.array([[1.0 / lq], [0.0], [0.0]]), ts)
+    kp, kits = gn.current_kp, gn.current_ki * ts
+    a, bv = np.zeros((5, 5)), np.zeros((5, 1))
+    a[:3, :3], a[:3, 4:5] = ad, bd
+    a[3, 0], a[3, 3], bv[3] = -kits, 1.0, kits                  # s += ki Ts (iq_ref - iq)
+    a[4, 0], a[4, 3], bv[4] = -(kp + kits), 1.0, kp + kits      # v = kp e + s (after the increment)
+    return a, bv, 2
+
+
+def _ideal_current(spec: Spec) -> tuple[np.ndarray, np.ndarray, int]:
+    """iq = iq_ref, held over one current period: states [w, theta]."""
+    _rs, _lq, kt, j, b = _mech(spec)
+    ts = 1.0 / spec["rates"]["current_loop_hz"]
+    a, bb = _zoh(np.array([[-b / j, 0.0], [1.0, 0.0]]), np.array([[kt / j], [0.0]]), ts)
+    return a, bb, 1
+
+
+def _lift(a, b, th, n):
+    """``n`` periods with the input held; theta replaced by its increment d over them (it
+    feeds nothing back).  Returns (A, B, Cd, Dd) on the other states."""
+    al, bl = np.eye(len(a)), np.zeros_like(b)
+    for _ in range(n):
+        al, bl = a @ al, a @ bl + b
+    keep = [i for i in range(len(a)) if i != th]
+    cd = (al - np.eye(len(a)))[th:th + 1, :]
+    return al[np.ix_(keep, keep)], bl[keep], cd[:, keep], bl[th:th + 1]
+
+
+def _velocity_open(lifted, g, ts, kp, ki, eso=None):
+    """Open loop at the velocity rate from the applied iq_ref v to the controller output u
+    (before the one-period delay).  States [plant..., w_meas, (s1), (z1, z2)]; w_meas is the
+    encoder difference over the last period; u = (kp e + s1 + ki Ts e - z2) / g with
+    e = -w_meas (reference 0)."""
+    a4, b4, cd, dd = lifted
+    nz = a4.shape[0]
+    n = nz + 1 + (1 if ki else 0) + (2 if eso else 0)
+    a, bm, c = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
+    a[:nz, :nz], bm[:nz] = a4, b4
+    iw = nz
+    a[iw, :nz], bm[iw] = cd[0] / ts, dd[0] / ts
+    e = np.zeros(n)
+    e[iw] = -1.0
+    c[0, :] = (kp + ki * ts) * e / g
+    k = nz + 1
+    if ki:
+        a[k, :] += ki * ts * e
+        a[k, k] += 1.0
+        c[0, k] += 1.0 / g
+        k += 1
+    if eso:
+        l1, l2 = eso
+        iz1, iz2 = k, k + 1
+        c[0, iz2] -= 1.0 / g
+        # eq. (15), forward Euler, with this step's output u (docs/algorithms.md)
+        a[iz1, :] += ts * (-l2 * e + g * c[0, :])
+        a[iz1, iz1] += 1.0 - ts * l2
+        a[iz1, iz2] += ts
+        a[iz2, :] += -ts * l1 * e
+        a[iz2, iz1] += -ts * l1
+        a[iz2, iz2] += 1.0
+    return a, bm, c
+
+
+def _close(a, b, c, k=1.0):
+    """Close v = z^-1 (k u): the pending output is one more state."""
+    n = a.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n], m[:n, n:], m[n, :n] = a, b, k * c
+    return m
+
+
+def _ss_margins(a, b, c, ts):
+    """(closed-loop poles, gain margin, phase margin [deg], crossover [rad/s])."""
+    def rho(k):
+        return float(np.max(np.abs(np.linalg.eigvals(_close(a, b, c, k)))))
+
+    if rho(1.0) >= 1.0:
+        lo, hi = 0.0, 1.0
     else:
-        num = np.array([kp_acc * ts])
-        den = np.polymul([1.0, -1.0], [1.0, 0.0])
-    gm, pm = _margins(num, den, ts)
-    return LoopReport(name, 1 / ts, _closed_loop(num, den), gm, pm)
+        lo, hi = 1.0, 2.0
+        while rho(hi) < 1.0 and hi < 1e9:
+            lo, hi = hi, hi * 2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid) < 1.0 else (lo, mid)
+    w = np.geomspace(1.0, np.pi / ts, 6000)
+    eye = np.eye(a.shape[0])
+    z = np.exp(1j * w * ts)
+    loop = np.array([-(c @ np.linalg.solve(zk * eye - a, b))[0, 0] / zk for zk in z])
+    idx = np.flatnonzero(np.diff(np.sign(np.abs(loop) - 1.0)) != 0)
+    if len(idx) == 0:
+        pm, wc = float("nan"), float("nan")
+    else:
+        pm = float((180.0 + np.degrees(np.angle(loop[idx[0]])) + 180.0) % 360.0 - 180.0)
+        wc = float(w[idx[0]])
+    return np.linalg.eigvals(_close(a, b, c)), lo, pm, wc
 
 
 def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
-    ts = 1.0 / spec["rates"]["velocity_loop_hz"]
-    pi = _velocity_linear("velocity PI (eq. 49)", gn.c4, gn.c5, ts, gn.g)
-    pi.notes.append(f"c4*Ts = {gn.c4 * ts:.4g}: with one period of delay the proportional loop needs "
-                    "c4*Ts < 1 (and ~0.2 for a well-damped response)")
-    cs = _velocity_linear("CSMC linear part c2*e (eq. 48)", gn.c2, 0.0, ts, gn.g)
-    cs.notes.append(f"c2*Ts = {gn.c2 * ts:.4g}; the switching integral c3*sgn is a relay on top")
-    return [pi, cs]
+    """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade."""
+    r = spec["rates"]
+    ts = 1.0 / r["velocity_loop_hz"]
+    per = r["current_loop_hz"] // r["velocity_loop_hz"]
+    cur = current_loop(spec, gn)
+    ideal = not cur.stable
+    lifted = _lift(*(_ideal_current(spec) if ideal else current_closed(spec, gn)), per)
+    against = ("against an IDEAL current loop (the spec's is unstable)" if ideal else
+               "with the current loop, the encoder-difference speed and one period of delay")
+    out = []
+    for name, kp, ki, eso, note in (
+        ("velocity PI (eq. 49)", gn.c4, gn.c5, None,
+         (f"c4*Ts = {gn.c4 * ts:.4g}: with one period of delay the proportional loop needs c4*Ts < 1 "
+          f"(and ~0.2 for a well-damped response); integral corner c5/c4 = {gn.c5 / gn.c4:.4g} rad/s")),
+        ("CSMC linear part c2*e (eq. 48)", gn.c2, 0.0, None,
+         (f"c2*Ts = {gn.c2 * ts:.4g}; the switching integral c3*sgn is a relay on top: "
+          f"{gn.c3 * ts / gn.g:.3g} A per period, {gn.c3 / gn.g:.4g} A/s")),
+        ("RCSMC linearised (eq. 33, ESO in the loop)", gn.c0, 0.0, (gn.lambda1, gn.lambda2),
+         (f"terminal term at its equivalent gain c0*|e0|^(alpha-1) = c0 = {gn.c0:.4g} 1/s at |e0| = 1 rad/s; "
+          f"switching integral c1: {gn.c1 * ts / gn.g:.3g} A per period")),
+    ):
+        poles, gm, pm, wc = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, eso), ts)
+        rep = LoopReport(name, 1 / ts, poles, gm, pm, [note, against], crossover_rad_s=wc)
+        if eso and gm > 0:
+            amp = gm ** (1.0 / (gn.alpha - 1.0))
+            rep.notes.append(f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
+                             f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
+                             "(describing-function estimate of the chatter)")
+        out.append(rep)
+    return out
 
 
 def position_loop(spec: Spec, gn: Gains) -> LoopReport:
     ts = 1.0 / spec["rates"]["position_loop_hz"]
     num = np.array([gn.position_kp + gn.position_ki * ts, -gn.position_kp]) * ts
     den = np.polymul(np.polymul([1.0, -1.0], [1.0, -1.0]), [1.0, 0.0])
-    gm, pm = _margins(num, den, ts)
-    return LoopReport("position PI", 1 / ts, _closed_loop(num, den), gm, pm)
+    gm, pm, wc = _margins(num, den, ts)
+    return LoopReport("position PI", 1 / ts, _closed_loop(num, den), gm, pm, crossover_rad_s=wc)
 
 
 def eso(spec: Spec, gn: Gains) -> dict:
@@ -143,15 +308,45 @@ def finite_time_bound(gn: Gains, e0_rad_s: float, sigma0: float, k_eh: float = 0
     return {"t_r": t_r, "t_slide": t_slide, "t_s": t_r + t_slide}
 
 
+def _verdict(rep: LoopReport) -> str:
+    if not rep.stable:
+        return (f"max |z| = {rep.max_abs_pole:.4g} UNSTABLE (loop gain x{1 / max(rep.gain_margin, 1e-300):.4g} "
+                "too high)")
+    return (f"max |z| = {rep.max_abs_pole:.4g} stable, gain margin x{rep.gain_margin:.3g}, "
+            f"phase margin {rep.phase_margin_deg:.1f} deg at {rep.crossover_rad_s:.4g} rad/s")
+
+
+def _loops(spec: Spec, gn: Gains) -> list[LoopReport]:
+    return [current_loop(spec, gn), *velocity_loops(spec, gn), position_loop(spec, gn)]
+
+
+def comparison(spec: Spec, gn: Gains, printed: Gains) -> list[str]:
+    """Lines comparing the source's printed gains with ``gn``, loop by loop."""
+    out = ["The paper's printed gains ([gains.paper]) beside the spec's, at the same rates:"]
+    ts_i, ts_v = 1.0 / spec["rates"]["current_loop_hz"], 1.0 / spec["rates"]["velocity_loop_hz"]
+    lq = spec["motor"]["lq_h"]
+    for a, b in zip(_loops(spec, printed), _loops(spec, gn)):
+        ideal = " [against an ideal current loop]" if any("IDEAL" in n for n in a.notes) else ""
+        out += [f"  {a.name}:", f"      printed: {_verdict(a)}{ideal}", f"      spec:    {_verdict(b)}"]
+    out.append(f"  per-period gains: current kp*Ts/L {printed.current_kp * ts_i / lq:.4g} -> "
+               f"{gn.current_kp * ts_i / lq:.4g}; c4*Ts = c2*Ts {printed.c4 * ts_v:.4g} -> {gn.c4 * ts_v:.4g}; "
+               f"c0*Ts {printed.c0 * ts_v:.4g} -> {gn.c0 * ts_v:.4g}")
+    ep, es = eso(spec, printed), eso(spec, gn)
+    out.append("  ESO poles: printed " + ", ".join(f"{p.real:.4g}" for p in ep["continuous"]) + " rad/s -> spec "
+               + ", ".join(f"{p.real:.4g}" for p in es["continuous"]) + " rad/s")
+    lp, ls = terminal_limit_cycle(spec, printed), terminal_limit_cycle(spec, gn)
+    out.append(f"  terminal-term limit cycle: printed {lp * 60 / (2 * np.pi):.4g} rpm -> spec "
+               f"{ls * 60 / (2 * np.pi):.3g} rpm")
+    return out
+
+
 def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> tuple[str, list[str]]:
-    """The check as text, and the list of warnings."""
+    """The check as text, and the list of warnings (about ``gains``, by default the spec's)."""
     gn = gains or Gains.of(spec)
     out, warn = [f"hilkit check: {spec.path}", ""], []
 
     def loop(rep: LoopReport):
-        out.append(f"{rep.name} at {rep.rate_hz:g} Hz: max |z| = {rep.max_abs_pole:.4g} "
-                   f"({'stable' if rep.stable else 'UNSTABLE'}), gain margin x{rep.gain_margin:.4g}, "
-                   f"phase margin {rep.phase_margin_deg:.1f} deg")
+        out.append(f"{rep.name} at {rep.rate_hz:g} Hz: {_verdict(rep)}")
         for n in rep.notes:
             out.append(f"    {n}")
         if not rep.stable:
@@ -159,16 +354,17 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
                         f"its loop gain would have to shrink by x{1 / max(rep.gain_margin, 1e-300):.4g}")
         elif rep.gain_margin < 2.0:
             warn.append(f"{rep.name}: gain margin only x{rep.gain_margin:.3g}")
+        elif rep.phase_margin_deg < 30.0:
+            warn.append(f"{rep.name}: phase margin only {rep.phase_margin_deg:.1f} deg")
 
-    loop(current_loop(spec, gn))
-    for rep in velocity_loops(spec, gn):
+    for rep in _loops(spec, gn):
         loop(rep)
-    loop(position_loop(spec, gn))
 
     e = eso(spec, gn)
     out += ["", f"ESO (eq. 15) lambda1 = {gn.lambda1:g}, lambda2 = {gn.lambda2:g}:",
             "    continuous poles: " + ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in e["continuous"]) + " rad/s",
-            f"    forward Euler at Ts = {e['ts']:g} s: |z| = " + ", ".join(f"{abs(z):.6g}" for z in e["discrete"])]
+            f"    forward Euler at Ts = {e['ts']:g} s: |z| = " + ", ".join(f"{abs(z):.6g}" for z in e["discrete"]),
+            f"    z2 tracks a load step in ~3/{e['slowest_rad_s']:.4g} = {3 / e['slowest_rad_s'] * 1e3:.3g} ms"]
     if np.max(np.abs(e["discrete"])) >= 1:
         warn.append("ESO discretised by forward Euler is unstable at the velocity-loop rate")
     vel_bw = min(gn.c4, gn.c2)
@@ -188,5 +384,7 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
     ft = finite_time_bound(gn, e0, gn.c0 * e0 ** gn.alpha)
     out += [f"Finite-time bound eq. (40) for a {step_rpm:g} rpm error (sigma(0) = c0 |e0|^alpha, ideal ESO): "
             f"t_r <= {ft['t_r']:.4g} s, sliding {ft['t_slide']:.4g} s, t_s <= {ft['t_s']:.4g} s"]
+    if gains is None and spec["gains_paper"]:
+        out += [""] + comparison(spec, gn, Gains.of(spec, printed=True))
     out += ["", f"{len(warn)} warning(s)"] + [f"WARNING: {w}" for w in warn]
     return "\n".join(out), warn

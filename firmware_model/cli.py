@@ -103,10 +103,15 @@ def cmd_check(args) -> int:
 def cmd_sim(args) -> int:
     from . import experiments, scenario, sim, spec as spec_mod
 
+    from .control_float import Gains
+
     sp = spec_mod.load(args.spec)
     out = Path(args.out)
+    gains = Gains.of(sp, printed=args.gains == "paper")
+    opts = {"gains": gains, "continuous": args.continuous}
     if args.scenario == "paper":
-        experiments.run_paper(lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress), out)
+        experiments.run_paper(lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress, **opts), out,
+                              about=experiments.describe(sp, args.gains, args.continuous))
         print(f"wrote {out}/metrics.json, {out}/metrics.md, figures and traces")
         return 0
     sc = scenario.load(args.scenario)
@@ -114,7 +119,7 @@ def cmd_sim(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     traces = {}
     for c in ctrls:
-        tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress)
+        tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress, **opts)
         traces[c] = tr
         for ext in ("npz", "csv"):
             print(f"wrote {tr.save(out / f'{sc.name}_{c}.{ext}')}")
@@ -203,6 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
                     help="velocity controller (default: the scenario's)")
     sm.add_argument("--mode", choices=["float"], default="float", help="simulation mode")
+    sm.add_argument("--gains", choices=["spec", "paper"], default="spec",
+                    help="the spec's [gains] (default) or the paper's printed values ([gains.paper])")
+    sm.add_argument("--continuous", action="store_true",
+                    help="near-continuous time: ideal sensors, no dead time, every loop at "
+                         "200 MHz (tests how the paper simulated; ~3 s per 30 ms run)")
     sm.add_argument("--out", default="out", help="output folder (default: out)")
     sm.add_argument("--batch", type=int, default=1, help="number of identical drives stepped together")
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")

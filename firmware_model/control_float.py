@@ -45,8 +45,13 @@ class Gains:
     ma_len: int
 
     @staticmethod
-    def of(spec: Spec) -> "Gains":
+    def of(spec: Spec, printed: bool = False) -> "Gains":
+        """The spec's gains; ``printed``: the source's printed values of the
+        ``[gains.paper]`` record instead, where it gives them (the paper
+        gives no alpha or position gains: those stay the spec's)."""
         gn, m = spec["gains"], spec["motor"]
+        if printed:
+            gn = {**gn, **spec["gains_paper"]}
         return Gains(
             gn["c0"], gn["c1"], gn["c2"], gn["c3"], gn["c4"], gn["c5"], gn["lambda1"], gn["lambda2"],
             gn["alpha"], gn["current_kp"], gn["current_ki"], gn["position_kp"], gn["position_ki"],

@@ -132,9 +132,24 @@ def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
     return out
 
 
-def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print) -> dict:
+def describe(spec, gains: str = "spec", continuous: bool = False) -> str:
+    """One paragraph for metrics.md: which gains and which time model a run used."""
+    g = spec["gains_paper"] if gains == "paper" else spec["gains"]
+    which = ("the paper's printed gains ([gains.paper])" if gains == "paper" else
+             "the spec's gains ([gains]: the sampled reading of docs/paper_gains.md)")
+    r = spec["rates"]
+    when = ("near-continuous time (ideal sensors, no dead time, every loop at 200 MHz)" if continuous else
+            f"the hardware rates (PWM and current loop {r['current_loop_hz'] / 1e3:g} kHz, velocity "
+            f"{r['velocity_loop_hz'] / 1e3:g} kHz), ADC and encoder quantisation, dead time")
+    vals = ", ".join(f"{k} = {g[k]:g}" for k in ("c0", "c1", "c2", "c3", "c4", "c5", "lambda1", "lambda2",
+                                                  "current_kp", "current_ki") if k in g)
+    return f"Run with {which} in {when}: {vals}."
+
+
+def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print, about: str = "") -> dict:
     """Run the experiments with ``run(scenario, controller) -> Trace`` and
-    write traces, figures, metrics.json and metrics.md under ``out_dir``."""
+    write traces, figures, metrics.json and metrics.md under ``out_dir``
+    (``about``: a paragraph saying which gains and time model were used)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results: dict = {}
@@ -156,7 +171,10 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
              for s, per_c in results.items()}
     (out_dir / "metrics.json").write_text(json.dumps(clean, indent=2, allow_nan=False) + "\n")
     rank = ranking_holds(results)
-    md = ["# The paper's experiments", "", markdown(results), "",
+    md = ["# The paper's experiments", ""] + ([about, ""] if about else []) + [
+          "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "
+          "Metric definitions: firmware_model/experiments.py; the analysis: docs/paper_gains.md.", "",
+          markdown(results), "",
           "Ranking RCSMC < CSMC < PI per metric: " + ", ".join(
               f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()), ""]
     (out_dir / "metrics.md").write_text("\n".join(md))

@@ -15,6 +15,17 @@ the measured speed is the encoder difference over one velocity period
 (plus the scenario's band-limited white noise, sampled and held at twice
 its bandwidth).
 
+``continuous=True`` is the near-continuous-time reference used to test how
+the paper simulated (docs/paper_gains.md): ideal sensors (no ADC or encoder
+quantisation; the velocity feedback is the true speed plus the scenario's
+noise), no dead time, and every loop -- PWM average, current, velocity,
+position -- at one high rate (``CONTINUOUS_HZ``, or ``rates=``).  The loop
+structure is unchanged (zero-order hold and one period of computation delay,
+now a few nanoseconds).  Rates given by ``rates=`` bypass the spec's FPGA-clock
+validation (they need only integer ratios), so a spec keeps its hardware
+rates; the trace records every ``record_div``-th period (by default a record
+rate of at most ``RECORD_MAX_HZ``) so a 10^8 Hz run does not store 10^8 rows.
+
 The whole loop -- plant, inverter, sensors, controllers -- is one compiled
 kernel stepping a batch of drives; the controllers are the step functions
 of ``control_float`` and the plant's RK4 of ``plant``, so there is one
@@ -25,6 +36,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 from numba import njit, prange
@@ -36,6 +48,13 @@ from .spec import Spec
 from .trace import Trace
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
+
+#: loop rate of the near-continuous mode: the paper's current PI has
+#: kp*Ts/L = 0.29 there (one period of delay needs < 1), its c2*Ts = 1.5e-3
+CONTINUOUS_HZ = 200_000_000
+#: default ceiling of the record rate (one record every record_div periods)
+RECORD_MAX_HZ = 1_000_000
+RATE_KEYS = ("pwm_hz", "current_loop_hz", "velocity_loop_hz", "position_loop_hz")
 
 #: recorded signal -> unit (the kernel's record columns, in this order)
 SIGNALS = {
@@ -58,9 +77,12 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
             inv, substeps, x, st_v, st_i, st_p, io, rec):
     """Periods n0..n1-1 for every drive.  ``io`` holds each drive's loop
     registers between calls: [v_alpha_next, v_beta_next, iq_active, iq_next,
-    w_active, w_next, theta_enc_prev, omega_meas, noise]."""
-    cur_div, vel_div, pos_div = div[0], div[1], div[2]
+    w_active, w_next, theta_enc_prev, omega_meas, noise].  ``div`` =
+    [current, velocity, position, record] divisors of the PWM rate;
+    ``sens[4]`` = 1 for ideal sensors (true currents, angle and speed)."""
+    cur_div, vel_div, pos_div, rec_div = div[0], div[1], div[2], div[3]
     adc_bits, adc_fs, enc_lsb, ts_v = sens[0], sens[1], sens[2], sens[3]
+    ideal = sens[4] != 0.0
     vdc, dead, t_pwm = inv[0], inv[1], inv[2]
     r3 = np.sqrt(3.0)
     for b in prange(x.shape[0]):  # drives are independent: one core each
@@ -76,12 +98,17 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
             i_a = i_alpha_t
             i_b = -0.5 * i_alpha_t + 0.5 * r3 * i_beta_t
             i_c = -i_a - i_b
-            i_a_m, i_b_m = _adc(i_a, adc_bits, adc_fs), _adc(i_b, adc_bits, adc_fs)
-            theta_enc = np.floor(xs[3] / enc_lsb) * enc_lsb
+            if ideal:
+                i_a_m, i_b_m, theta_enc = i_a, i_b, xs[3]
+            else:
+                i_a_m, i_b_m = _adc(i_a, adc_bits, adc_fs), _adc(i_b, adc_bits, adc_fs)
+                theta_enc = np.floor(xs[3] / enc_lsb) * enc_lsb
             # --- position and velocity loops (DSP) --------------------------------
             if n % vel_div == 0:
                 reg[2], reg[4] = reg[3], reg[5]  # last step's outputs take effect now
-                if n > 0:
+                if ideal:
+                    reg[7] = xs[2]
+                elif n > 0:
                     reg[7] = (theta_enc - reg[6]) / ts_v
                 reg[6] = theta_enc
                 k = n // vel_div
@@ -110,7 +137,10 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
             va, vb = inverter_one(duty, i_a, i_b, i_c, vdc, dead, t_pwm)
             tl = load[n]
             # --- record (values during this period) ---------------------------------
-            r = rec[b, n]
+            if n % rec_div != 0:
+                rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])
+                continue
+            r = rec[b, n // rec_div]
             r[0] = reg[4] / (2 * np.pi / 60)
             r[1] = xs[2] / (2 * np.pi / 60)
             r[2] = reg[7] / (2 * np.pi / 60)
@@ -143,18 +173,48 @@ def _progress(label: str, frac: float, t0: float) -> None:
     sys.stderr.flush()
 
 
+def loop_rates(spec: Spec, continuous: bool = False, rates: dict | None = None) -> dict[str, int]:
+    """The four loop rates a run uses: the spec's, or all ``CONTINUOUS_HZ``
+    when ``continuous``, each overridden by ``rates`` (keys ``RATE_KEYS``).
+    Each slower loop must be an integer divisor of the faster one; the
+    FPGA-clock rule of the spec is not applied (the rates of a
+    near-continuous run are no hardware's)."""
+    base = {k: CONTINUOUS_HZ for k in RATE_KEYS} if continuous else {k: spec["rates"][k] for k in RATE_KEYS}
+    for k, v in (rates or {}).items():
+        if k not in RATE_KEYS:
+            raise ValueError(f"unknown rate {k!r} (known: {', '.join(RATE_KEYS)})")
+        base[k] = int(v)
+    chain = [base[k] for k in RATE_KEYS]
+    for (kf, f), (ks, sl) in zip(zip(RATE_KEYS, chain), zip(RATE_KEYS[1:], chain[1:])):
+        if sl <= 0 or f % sl:
+            raise ValueError(f"{ks} = {sl} Hz is not an integer divisor of {kf} = {f} Hz")
+    return base
+
+
 def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, batch: int = 1,
-              progress: bool = False, gains: cf.Gains | None = None, substeps: int = 2) -> Trace:
+              progress: bool = False, gains: cf.Gains | None = None, substeps: int | None = None,
+              continuous: bool = False, rates: dict | None = None, record_div: int | None = None) -> Trace:
     """Simulate ``scenario`` with the float controllers; returns the trace
-    (signals of shape (n,) for one drive, (n, batch) for a batch)."""
+    (signals of shape (n,) for one drive, (n, batch) for a batch).
+
+    ``continuous``: ideal sensors, no dead time, all loops at
+    ``CONTINUOUS_HZ`` (see the module doc); ``rates`` overrides any of the
+    four loop rates (``RATE_KEYS``); ``record_div`` records every n-th PWM
+    period (default: every period up to ``RECORD_MAX_HZ``); ``substeps``:
+    RK4 steps per PWM period (default 2, 1 above 1 MHz where h is already
+    far below every plant time constant)."""
     controller = controller or scenario.controller
-    r, sens = spec["rates"], spec["sensors"]
+    r, sens = loop_rates(spec, continuous, rates), spec["sensors"]
     t_pwm = 1.0 / r["pwm_hz"]
+    substeps = substeps or (2 if r["pwm_hz"] <= 1_000_000 else 1)
+    rec_div = int(record_div) if record_div else max(1, r["pwm_hz"] // RECORD_MAX_HZ)
     vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
-    div = np.array([r["pwm_hz"] // r["current_loop_hz"], vel_div, r["pwm_hz"] // r["position_loop_hz"]])
+    div = np.array([r["pwm_hz"] // r["current_loop_hz"], vel_div, r["pwm_hz"] // r["position_loop_hz"], rec_div])
     ts_v = 1.0 / r["velocity_loop_hz"]
     gn = gains or cf.Gains.of(spec)
     pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
+    if continuous:
+        pp = replace(pp, dead_time_s=0.0)
     n_steps = int(round(scenario.duration_s / t_pwm))
     t_axis = np.arange(n_steps) * t_pwm
     if scenario.kind == "position":
@@ -163,19 +223,22 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
         ref = scenario.reference(t_axis) * RPM
     load = scenario.load(t_axis).astype(np.float64)
     # band-limited white noise: Gaussian samples held for noise_hold velocity periods
+    # (the same samples at the same times whatever the rates, for one seed and band)
     noise_hold = max(1, int(round(r["velocity_loop_hz"] / (2 * scenario.noise_bandwidth_hz))))
     n_noise = n_steps // vel_div // noise_hold + 2
     rng = np.random.default_rng(scenario.noise_seed)
     noise = rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, batch)) if scenario.noise_std_rpm > 0 \
         else np.zeros((n_noise, batch))
-    sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v])
+    sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v,
+                        1.0 if continuous else 0.0])
     inv = np.array([pp.vdc_v, pp.dead_time_s, t_pwm])
     x = np.zeros((batch, 4))
     st_v = np.zeros((batch, cf.V_HIST + gn.ma_len))
     st_i = np.zeros((batch, 4))
     st_p = np.zeros((batch, 2))
     io = np.zeros((batch, 9))
-    rec = np.zeros((batch, n_steps, N_SIG))  # one drive's periods contiguous
+    n_rec = (n_steps + rec_div - 1) // rec_div
+    rec = np.zeros((batch, n_rec, N_SIG))  # one drive's periods contiguous
     args = (cf.KIND[controller], scenario.kind == "position", ref, load, noise, noise_hold, div, sensors,
             gn.velocity_params(ts_v), gn.current_params(div[0] * t_pwm), gn.position_params(div[2] * t_pwm),
             plant_rows([pp] * batch), inv, substeps, x, st_v, st_i, st_p, io, rec)
@@ -186,6 +249,6 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
         if progress:
             _progress(label, min(n_steps, n0 + chunk) / n_steps, t0)
     sig = {name: (rec[0, :, k].copy() if batch == 1 else rec[:, :, k].T.copy()) for k, name in enumerate(SIGNALS)}
-    meta = {"mode": "float", "scenario": scenario.name, "controller": controller, "batch": batch,
-            "spec": spec.path, "t_pwm_s": t_pwm}
-    return Trace(t_axis, sig, dict(SIGNALS), meta)
+    meta = {"mode": "continuous" if continuous else "float", "scenario": scenario.name, "controller": controller,
+            "batch": batch, "spec": spec.path, "t_pwm_s": t_pwm, "rates_hz": dict(r), "record_div": rec_div}
+    return Trace(t_axis[::rec_div].copy(), sig, dict(SIGNALS), meta)

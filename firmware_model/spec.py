@@ -142,6 +142,12 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
     },
 }
 
+#: Optional record of a source's printed gains beside the gains a spec runs with
+#: (``[gains.paper]``: any subset of the ``gains`` keys, same types).  Nothing is
+#: generated from it; ``hilkit check`` compares both, ``hilkit sim --gains paper``
+#: runs it.  Resolved as the pseudo-section ``gains_paper`` (part of the hash).
+GAINS_RECORD = "paper"
+
 #: Signal formats every spec must define (blocks in all three languages use them).
 REQUIRED_SIGNALS = (
     "adc_code", "i_phase", "i_alpha_beta", "i_dq", "v_dq", "v_alpha_beta", "theta_mech",
@@ -209,9 +215,10 @@ def validate(doc: dict[str, Any], file: str | Path) -> Spec:
             if err:
                 raise SpecError(file, f"{section}.{key}", err)
         for key in table:
-            if key not in keys:
+            if key not in keys and not (section == "gains" and key == GAINS_RECORD):
                 raise SpecError(file, f"{section}.{key}", f"unknown key (known: {', '.join(keys)})")
         values[section] = {k: table[k] for k in keys}
+    values["gains_paper"] = _gains_record(doc["gains"].get(GAINS_RECORD, {}), file)
     for section in doc:
         if section not in SCHEMA and section != "formats":
             raise SpecError(file, section, f"unknown section (known: {', '.join([*SCHEMA, 'formats'])})")
@@ -219,6 +226,20 @@ def validate(doc: dict[str, Any], file: str | Path) -> Spec:
     _check_consistency(values, file)
     signals, coefs = _formats(doc.get("formats"), file)
     return Spec(str(file), values, signals, coefs)
+
+
+def _gains_record(rec: Any, file) -> dict[str, Any]:
+    where = f"gains.{GAINS_RECORD}"
+    if not isinstance(rec, dict):
+        raise SpecError(file, where, "must be a table")
+    keys = SCHEMA["gains"]
+    for key, v in rec.items():
+        if key not in keys:
+            raise SpecError(file, f"{where}.{key}", f"unknown key (known: {', '.join(keys)})")
+        err = keys[key][0].check(v)
+        if err:
+            raise SpecError(file, f"{where}.{key}", err)
+    return dict(rec)
 
 
 def _check_rates(r: dict[str, int], file) -> None:

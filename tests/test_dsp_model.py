@@ -103,9 +103,13 @@ def test_velocity_anti_windup_holds_at_the_limit_and_releases(cls):
     wr = code([0.5, -0.5], S["omega"])
     w0 = np.zeros(2, dtype=np.int64)
     extra = (np.zeros(2, dtype=np.int64),) if cls is McRcsmc else ()
+    # The RCSMC terminal term alone reaches at most rcsmc_c0 (|T| <= 1: 8.4 A with the spec's
+    # c0 = 1000) < cur_limit: a disturbance estimate z2 (feed-forward -z2/g) drives it into the
+    # limit, and is gone (0) for the release below.
+    sat_extra = (code([-0.01, 0.01], S["eso_z2"]),) if cls is McRcsmc else ()
     s1 = []
     for k in range(5000):  # long saturation: the speed is stuck at 0
-        out = m.step(st, wr, w0, *extra)
+        out = m.step(st, wr, w0, *sat_extra)
         s1.append(st.s1.copy())
     assert np.array_equal(out["iq_ref"], [lim_iq, -lim_iq]) and np.array_equal(out["sat"], [1, -1])
     s1 = np.array(s1)

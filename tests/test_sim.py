@@ -89,20 +89,113 @@ def test_batch_of_drives_matches_single_runs():
         assert np.array_equal(many["omega"][:, k], one["omega"])  # same compiled step, same floats
 
 
-def test_check_reports_the_paper_gains_with_numbers():
-    text, warnings = check.report(SPEC)
-    e = check.eso(SPEC, cf.Gains.of(SPEC))
+PRINTED = cf.Gains.of(SPEC, printed=True)
+
+
+def test_check_reports_the_paper_printed_gains_with_numbers():
+    assert (PRINTED.c2, PRINTED.c5, PRINTED.lambda2, PRINTED.current_kp) == (300000.0, 30000.0, 4000.0, 200000.0)
+    text, warnings = check.report(SPEC, gains=PRINTED)
+    e = check.eso(SPEC, PRINTED)
     assert sorted(np.round(e["continuous"].real, 2)) == [-3989.97, -10.03]
     assert "lambda2 = 4000 may be a typo" in text and "lambda2 = 2 w0 = 400" in text
+    assert any("current PI (q axis) is unstable at 20000 Hz" in w for w in warnings)
     assert any("velocity PI (eq. 49) is unstable at 10000 Hz" in w for w in warnings)
-    assert "c4*Ts = 30" in text
-    assert check.terminal_limit_cycle(SPEC, cf.Gains.of(SPEC)) == pytest.approx(56.25)
+    assert "c4*Ts = 30" in text and "kp*Ts/L = 2857" in text
+    assert "against an IDEAL current loop" in text  # the velocity numbers are the velocity gains' own
+    assert check.terminal_limit_cycle(SPEC, PRINTED) == pytest.approx(56.25)
+
+
+def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_ones():
+    text, warnings = check.report(SPEC)
+    assert warnings == []
+    reps = [check.current_loop(SPEC, cf.Gains.of(SPEC)), *check.velocity_loops(SPEC, cf.Gains.of(SPEC))]
+    for rep in reps:
+        assert rep.stable and rep.gain_margin > 2 and rep.phase_margin_deg > 45, rep
+    assert "with the current loop, the encoder-difference speed and one period of delay" in reps[1].notes
+    assert "The paper's printed gains ([gains.paper]) beside the spec's" in text
+    assert "printed: max |z| = 53.22 UNSTABLE" in text
+    assert "current kp*Ts/L 2857 -> 0.3141; c4*Ts = c2*Ts 30 -> 0.2" in text
+    assert "ESO poles: printed -3990, -10.03 rad/s -> spec -200, -200 rad/s" in text
+    assert "terminal-term limit cycle: printed 537.1 rpm" in text
 
 
 def test_check_passes_a_stable_design():
     for rep in (check.current_loop(SPEC, STABLE), *check.velocity_loops(SPEC, STABLE),
                 check.position_loop(SPEC, STABLE)):
         assert rep.stable and rep.gain_margin > 2 and rep.phase_margin_deg > 30, rep
+
+
+def test_cascade_model_matches_the_textbook_bound_for_an_ideal_current_loop():
+    """Velocity P loop against an ideal current loop with one period of delay: the speed is
+    w[k+1] = w[k] - c Ts w_meas[k-1], w_meas[k] = (w[k] + w[k-1]) / 2 the mean speed over the
+    last period (encoder difference), so z^3 - z^2 + (c Ts / 2)(z + 1) = 0 reaches |z| = 1 at
+    c Ts = 2 (sqrt(2) - 1) = 0.828."""
+    ts = 1.0 / SPEC["rates"]["velocity_loop_hz"]
+    lifted = check._lift(*check._ideal_current(SPEC), 2)
+    _, gm, _, _ = check._ss_margins(*check._velocity_open(lifted, STABLE.g, ts, 0.1 / ts, 0.0), ts)
+    assert gm * 0.1 == pytest.approx(2 * (np.sqrt(2) - 1), rel=1e-3)  # friction B/J shifts it by ~1e-4
+
+
+def test_continuous_mode_has_ideal_sensors_and_decimated_records(tmp_path):
+    sc = tmp_path / "c.toml"
+    sc.write_text('[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 100.0]]\n'
+                  '[load]\npoints = [[0.001, 0.5]]\n')
+    rates = {k: 2_000_000 for k in sim.RATE_KEYS}
+    tr = sim.run_float(SPEC, scenario.load(sc), "pi", gains=STABLE, continuous=True, rates=rates, record_div=10)
+    assert tr.meta["mode"] == "continuous" and tr.meta["rates_hz"] == rates and len(tr.t) == 400
+    assert tr.t[1] == pytest.approx(5e-6)
+    assert np.array_equal(tr["omega_meas"][1:], tr["omega"][1:])  # the true speed, sampled this period
+    sampled = sim.run_float(SPEC, scenario.load(sc), "pi", gains=STABLE)
+    assert not np.array_equal(sampled["omega_meas"], sampled["omega"])  # encoder difference
+    with pytest.raises(ValueError, match="velocity_loop_hz = 3000000 Hz is not an integer divisor"):
+        sim.run_float(SPEC, scenario.load(sc), "pi", continuous=True, rates={"velocity_loop_hz": 3_000_000})
+
+
+def test_printed_gains_in_continuous_time_make_csmc_and_pi_one_controller(tmp_path):
+    """The paper's hypothesis of a (near) continuous-time simulation: with its gains, the
+    integral terms of CSMC (c3 sgn) and PI (c5 e) add < 0.3 A over a whole experiment, so the
+    two react to a load step identically (docs/paper_gains.md)."""
+    sc = tmp_path / "short_load.toml"
+    sc.write_text('[scenario]\nduration_s = 0.0025\n[reference]\npoints = [[0.0, 50.0]]\n'
+                  '[load]\npoints = [[0.0015, 1.2]]\n')
+    s = scenario.load(sc)
+    drop = {}
+    for c in ("csmc", "pi"):
+        tr = sim.run_float(SPEC, s, c, gains=PRINTED, continuous=True)
+        after = tr.t >= 0.0015
+        drop[c] = float(np.max(50.0 - tr["omega"][after]))
+    assert drop["csmc"] == pytest.approx(drop["pi"], rel=0.01)
+    assert 0.5 < drop["pi"] < 20.0
+
+
+#: RCSMC < CSMC < PI per metric with the spec's gains at the hardware rates, as
+#: docs/paper_gains.md reports it (True where the paper's ranking holds).
+RANKING = {"step": {"overshoot_pct": True, "settling_time_s": False},
+           "load": {"max_drop_rpm": False, "restabilized_at_s": False, "fluctuation_rpm": False},
+           "noise": {"max_error_rpm": True, "std_error_rpm": True}}
+
+
+def test_paper_experiments_with_the_spec_gains(tmp_path):
+    res = experiments.run_paper(lambda sc, c: sim.run_float(SPEC, sc, c), tmp_path, log=lambda *_: None,
+                                about=experiments.describe(SPEC))
+    for f in ("metrics.json", "metrics.md", "step.png", "load.png", "noise.png"):
+        assert (tmp_path / f).stat().st_size > 100
+    assert json.loads((tmp_path / "metrics.json").read_text())["step"]["rcsmc"]["overshoot_pct"] == pytest.approx(
+        res["step"]["rcsmc"]["overshoot_pct"])
+    md = (tmp_path / "metrics.md").read_text()
+    assert "c2 = 2000" in md and "| noise | std_error_rpm | pi |" in md
+    rank = experiments.ranking_holds(res)
+    assert rank == RANKING
+    # where the ranking holds it is not a tie: each step at least 5 %
+    for s, ms in RANKING.items():
+        for m, ok in ms.items():
+            if ok:
+                v = [res[s][c][m] for c in experiments.CONTROLLERS]
+                assert v[0] < 0.95 * v[1] and v[1] < 0.95 * v[2], (s, m, v)
+    # same order of magnitude as the paper where the noise was calibrated on the PI
+    assert res["noise"]["pi"]["std_error_rpm"] == pytest.approx(34, rel=0.1)
+    for c in experiments.CONTROLLERS:
+        assert 0.3 < res["noise"][c]["std_error_rpm"] / experiments.PAPER["noise"][c]["std_error_rpm"] < 3
 
 
 def test_sim_cli_writes_trace_and_figure(tmp_path):
@@ -114,6 +207,16 @@ def test_sim_cli_writes_trace_and_figure(tmp_path):
         assert tr.meta["controller"] == c and len(tr.t) == 40
         assert Trace.load(tmp_path / f"short_{c}.csv").names == tr.names
     assert (tmp_path / "short.png").stat().st_size > 10_000
+
+
+def test_sim_cli_runs_the_printed_gains_near_continuously(tmp_path):
+    sc = tmp_path / "tiny.toml"
+    sc.write_text('[scenario]\nname = "tiny"\nduration_s = 0.0005\n[reference]\npoints = [[0.0, 100.0]]\n')
+    assert cli.main(["sim", str(sc), "--controller", "pi", "--gains", "paper", "--continuous", "--out",
+                     str(tmp_path), "--no-progress"]) == 0
+    tr = Trace.load(tmp_path / "tiny_pi.npz")
+    assert tr.meta["mode"] == "continuous" and tr.meta["rates_hz"]["velocity_loop_hz"] == sim.CONTINUOUS_HZ
+    assert len(tr.t) == 500  # 0.5 ms recorded at 1 MHz
 
 
 def test_markdown_table_has_the_paper_column():

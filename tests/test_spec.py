@@ -66,12 +66,12 @@ BAD = [
      "formats.signals.omega.sif", "must be three integers [S, I, F], got [1, 1.5, 30]"),
     ("signal format says nothing of 1.0", lambda: _sub(r',  one = "one electrical turn" \}', " }"),
      "formats.signals.theta_elec.one", "must say what 1.0 means"),
-    ("coefficient does not fit", lambda: _sub(r"^cur_kp         = \{ sif = \[0, 16, 8\]", "cur_kp         = { sif = [0, 12, 8]"),
-     "formats.coefficients.cur_kp", "cur_kp = 22349.0427 does not fit format (0,12,8) (range 0 .. 4095.99609"),
+    ("coefficient does not fit", lambda: _sub(r"^cur_kp         = \{ sif = \[0, 16, 8\]", "cur_kp         = { sif = [0, 1, 8]"),
+     "formats.coefficients.cur_kp", "cur_kp = 2.45727724 does not fit format (0,1,8) (range 0 .. 1.99609375"),
     ("negative ideal in unsigned format", lambda: _sub(r"^adc_offset     = \{ sif = \[0, 12, 0\]", "adc_offset     = { sif = [0, 11, 0]"),
      "formats.coefficients.adc_offset", "does not fit format (0,11,0)"),
-    ("coefficient underflows to zero", lambda: _sub(r"^rcsmc_c1_ts    = \{ sif = \[0, 1, 40\]", "rcsmc_c1_ts    = { sif = [0, 1, 12]"),
-     "formats.coefficients.rcsmc_c1_ts", "quantises to 0 in format (0,1,12)"),
+    ("coefficient underflows to zero", lambda: _sub(r"^rcsmc_c1_ts    = \{ sif = \[0, 1, 40\]", "rcsmc_c1_ts    = { sif = [0, 1, 10]"),
+     "formats.coefficients.rcsmc_c1_ts", "quantises to 0 in format (0,1,10)"),
     ("table does not fit", lambda: _sub(r"^sin_table      = \{ sif = \[1, 1, 16\]", "sin_table      = { sif = [1, 0, 16]"),
      "formats.coefficients.sin_table", "does not fit format (1,0,16)"),
     ("missing coefficient format", lambda: _sub(r"^eso_g_ts .*\n", ""), "formats.coefficients.eso_g_ts",
@@ -90,6 +90,8 @@ BAD = [
      "formats.signals.i__q", "must be lower_snake_case"),
     ("current limit above ADC span", lambda: _sub(r"^current_limit_a = 9.7", "current_limit_a = 25.0"),
      "inverter.current_limit_a", "exceeds the ADC span"),
+    ("unknown key in the printed-gains record", lambda: _sub(r"^\[gains\.paper\]\n", "[gains.paper]\nc9 = 1.0\n"),
+     "gains.paper.c9", "unknown key"),
     ("TOML syntax", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = = 1.2"), "", "not valid TOML"),
 ]
 
@@ -120,9 +122,13 @@ def test_missing_file(capsys, tmp_path):
 def test_paper_spec_loads_with_its_values():
     s = load()
     assert s["inverter"]["current_limit_a"] == 9.7
-    assert (s["gains"]["c0"], s["gains"]["c1"], s["gains"]["lambda1"], s["gains"]["lambda2"]) == (
-        150000.0, 15000.0, 40000.0, 4000.0)
-    assert (s["gains"]["current_kp"], s["gains"]["current_ki"]) == (200000.0, 25000.0)
+    # the paper's printed gains are kept verbatim in [gains.paper]; [gains] holds the sampled
+    # reading the drive runs with (docs/paper_gains.md)
+    pg = s["gains_paper"]
+    assert (pg["c0"], pg["c1"], pg["c2"], pg["c3"], pg["c4"], pg["c5"], pg["lambda1"], pg["lambda2"]) == (
+        150000.0, 15000.0, 300000.0, 30000.0, 300000.0, 30000.0, 40000.0, 4000.0)
+    assert (pg["current_kp"], pg["current_ki"]) == (200000.0, 25000.0)
+    assert (s["gains"]["c0"], s["gains"]["c2"], s["gains"]["lambda2"]) == (1000.0, 2000.0, 400.0)
     assert s.signals["i_phase"].fmt.width == 18
 
 
