@@ -63,24 +63,40 @@ def per_vector(block: str) -> None:
 
 def bench_can_fail(block: str) -> None:
     """The bench reports what is wrong: off-by-one expected codes (each once),
-    a wrong latency (every vector), a truncated file (one error)."""
+    a wrong latency (every vector), a truncated file (one error); for a
+    stateful block also a state that leaks across a reset (the expected
+    codes of the next sequences computed without the reset: at least one
+    error) -- so the bench checks every step, not only the first."""
     model = BLOCKS[block]()
     bench = verify.build_bench(block)
-    ((valid, ins, exp),) = verify.stream_vectors(model, 3000, seed=5, shards=1)
+    (st,) = verify.stream_vectors(model, 6000 if model.STATEFUL else 3000, seed=5, shards=1)
     rng = np.random.default_rng(3)
-    bad = {k: v.copy() for k, v in exp.items()}
-    rows = np.flatnonzero(valid == 1)
+    rows = np.flatnonzero(st.valid == 1)
     hit = rng.choice(rows, 7, replace=False)
     port, _ = model.OUTPUTS[-1]
     f = model.out_fmts()[port]
+    bad = {k: v.copy() for k, v in st.expected.items()}
     bad[port][hit] = np.where(bad[port][hit] < f.max_code, bad[port][hit] + 1, bad[port][hit] - 1)
+    cases = [("mutated", bad, True, model.LATENCY, len(hit)),
+             ("latency", st.expected, True, model.LATENCY + 1, None),
+             ("truncated", st.expected, False, model.LATENCY, 1)]
+    if model.STATEFUL:
+        # the model run over the whole stream as one sequence: the state of
+        # each sequence carried into the next, as if rst were ignored
+        leak = model.run(st.valid_inputs())
+        e = {k: v.copy() for k, v in st.expected.items()}
+        for k in e:
+            e[k][st.valid == 1] = leak[k]
+        n_diff = int(np.sum(np.any([leak[k] != st.valid_expected()[k] for k in leak], axis=0)))
+        assert n_diff > 0, "stimulus too weak: a leaking state would not be noticed"
+        cases.append(("no-reset", e, True, model.LATENCY, -n_diff))
     runs, paths = [], []
-    for name, e, end, lat, want in (("mutated", bad, True, model.LATENCY, len(hit)),
-                                    ("latency", exp, True, model.LATENCY + 1, None),
-                                    ("truncated", exp, False, model.LATENCY, 1)):
+    for name, e, end, lat, want in cases:
         path = bench.build_dir / name / "vectors.txt"
-        count = verify.write_stream_file(path, model, valid, ins, e, end=end)
-        kw = verify.stream_run_kwargs(model, name, path, count, errors=count if want is None else want)
+        mutated = verify.Stream(st.valid, st.inputs, e, st.reset, st.wait)
+        count = verify.write_stream_file(path, model, mutated, end=end)
+        errors = count if want is None else abs(want)
+        kw = verify.stream_run_kwargs(model, name, path, count, errors=errors)
         kw["parameters"]["latency_g"] = lat
         runs.append(kw)
         paths.append(path)

@@ -51,19 +51,36 @@ def _code(handle, fmt) -> int:
 
 
 def per_vector_schedule(model, rng: np.random.Generator):
-    """(valid per cycle, inputs per cycle): isolated pulses, a back-to-back
-    burst, random bubbles, and idle cycles to drain."""
-    pulses = np.zeros(40, dtype=np.int64)
-    pulses[[2, 13, 25]] = 1                                  # single vectors: the latency
-    burst = np.ones(400, dtype=np.int64)                     # full rate: the throughput
-    rand = (rng.random(400) < 0.5).astype(np.int64)          # bubbles
+    """(valid per cycle, inputs per cycle): isolated pulses, a burst at the
+    full rate (back to back, or every ``II`` cycles), random bubbles, and
+    idle cycles to drain.  Inputs change every cycle, also while a block
+    with ``II > 1`` is busy."""
+    ii = model.II
+    pulses = np.zeros(40 * ii, dtype=np.int64)
+    pulses[[2 * ii, 13 * ii + 1, 25 * ii + 3]] = 1                # single vectors: the latency
+    burst = np.zeros(400 * ii, dtype=np.int64)
+    burst[::ii] = 1                                              # full rate: the throughput
+    if ii == 1:
+        rand = (rng.random(400) < 0.5).astype(np.int64)          # bubbles
+    else:
+        gaps = ii + rng.integers(0, 2 * ii, 60) * (rng.random(60) < 0.5)
+        rand = np.zeros(int(gaps.sum()), dtype=np.int64)
+        rand[np.cumsum(gaps) - gaps] = 1
     valid = np.concatenate([pulses, burst, rand, np.zeros(model.LATENCY + 8, dtype=np.int64)])
-    stim = model.stimulus(0, seed=int(rng.integers(1 << 30)))
+    if model.STATEFUL:
+        seq = model.sequences(len(valid), seed=int(rng.integers(1 << 30)))
+        stim = {k: v.ravel() for k, v in seq.items()}
+    else:
+        stim = model.stimulus(0, seed=int(rng.integers(1 << 30)))
     nc = len(next(iter(stim.values())))
-    pick = rng.integers(0, nc, len(valid))
     rnd = model.random_inputs(rng, len(valid))
-    half = rng.random(len(valid)) < 0.5                      # half corners, half random
-    inputs = {k: np.where(half, stim[k][pick], rnd[k]) for k in stim}
+    if model.STATEFUL:   # the steps of sequences in order at the valid cycles, junk between
+        pick = np.minimum(np.cumsum(valid) - 1, nc - 1).clip(0)
+        use = valid == 1
+    else:                # half corners, half random
+        pick = rng.integers(0, nc, len(valid))
+        use = rng.random(len(valid)) < 0.5
+    inputs = {k: np.where(use, stim[k][pick], rnd[k]) for k in stim}
     return valid, inputs
 
 
@@ -109,9 +126,10 @@ async def mc_per_vector(dut):
     assert len(bad) == 0, (f"out_valid differs from in_valid delayed by the stated latency {lat} at cycles "
                            f"{bad[:10].tolist()} (in_valid {valid[:60].tolist()}, out_valid {seen_valid[:60].tolist()})")
     first = int(sel[0])
+    ii = model.II
     dut._log.info("latency: input in cycle %d, out_valid in cycle %d: %d cycles (stated %d); "
-                  "%d back-to-back inputs gave %d consecutive outputs", first,
-                  first + lat, lat, lat, 400, int(np.sum(seen_valid[40 + lat: 440 + lat])))
+                  "%d inputs every %d cycles gave %d outputs every %d cycles", first,
+                  first + lat, lat, lat, 400, ii, int(np.sum(seen_valid[40 * ii + lat: 440 * ii + lat])), ii)
     for port in out_fmts:
         got = seen[port][sel + lat]
         diff = np.flatnonzero(got != expected[port])

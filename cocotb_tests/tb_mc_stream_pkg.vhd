@@ -1,5 +1,6 @@
--- tb_mc_stream_pkg: what the file-streaming benches of the FPGA blocks share
--- (cocotb_tests/tb_mc_<block>.vhd).  Simulation only.
+-- tb_mc_stream_pkg: what the file-streaming benches of the FPGA blocks share:
+-- the vector-file reader and the scoreboard, used by the streaming bench
+-- entity tb_mc_stream (cocotb_tests/tb_mc_stream.vhd).  Simulation only.
 --
 -- Vector file, written by firmware_model/fpga/verify.py from the Python
 -- model (the benches never hold expected values of their own):
@@ -9,12 +10,19 @@
 --                             (decimal integers, the codes of the formats;
 --                             for v = 0 the inputs are arbitrary and the
 --                             expected codes 0, unused)
+--   W n                       n clock cycles with in_valid = '0', inputs held
+--                             (the gaps a block with II > 1 needs, without
+--                             a row per clock)
+--   R n                       n clock cycles with rst = '1', in_valid = '0':
+--                             a stateful block starts a new sequence (the
+--                             writer drains first: nothing may be in flight)
 --   E count                   end: number of rows with v = 1
 -- A bench applies one row per clock, pushes the expected codes of valid rows
 -- into a scoreboard and pops one entry for every cycle with out_valid = '1',
 -- checking the codes and that the output came exactly latency_g cycles after
--- its input.  Outputs without an input, inputs without an output, a count
--- that disagrees with the end line and a file without end line are errors.
+-- its input.  Outputs without an input, inputs without an output (also at a
+-- reset), a count that disagrees with the end line and a file without end
+-- line are errors.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -37,11 +45,11 @@ package tb_mc_stream_pkg is
   function tb_to_int(x : std_logic_vector; fmt : mc_fix_fmt_t) return integer;
   function tb_word32(n : natural) return std_logic_vector;  -- for the counter ports
 
-  -- Next data row of the file into row (v'length integers); skips comments.
-  -- ended is true (and row untouched) at the end line or the end of file;
-  -- total is the count of the end line (-1 when the file has none).
-  procedure tb_read_row(file f : text; variable row : out int_vec_t;
-                        variable ended : out boolean; variable total : out integer);
+  -- Next line of the file that is not a comment: kind is 'v' (a data row,
+  -- read into row: v'length integers), 'W' or 'R' (n = its count), 'E' (the
+  -- end line, n = its count) or 'X' (end of file without an end line).
+  procedure tb_read_line(file f : text; variable kind : out character; variable row : out int_vec_t;
+                         variable n : out integer);
 
   function tb_image(v : int_vec_t) return string;
 
@@ -83,32 +91,34 @@ package body tb_mc_stream_pkg is
     return std_logic_vector(to_unsigned(n, 32));
   end function;
 
-  procedure tb_read_row(file f : text; variable row : out int_vec_t;
-                        variable ended : out boolean; variable total : out integer) is
+  procedure tb_read_line(file f : text; variable kind : out character; variable row : out int_vec_t;
+                         variable n : out integer) is
     variable l_v  : line;
     variable ch_v : character;
     variable n_v  : integer;
   begin
-    ended := true;
-    total := -1;
+    kind := 'X';
+    n := -1;
     while not endfile(f) loop
       readline(f, l_v);
       if l_v'length = 0 or l_v(l_v'left) = '#' then
+        deallocate(l_v);
         next;
       end if;
-      if l_v(l_v'left) = 'E' then
+      ch_v := l_v(l_v'left);
+      if ch_v = 'E' or ch_v = 'W' or ch_v = 'R' then
         read(l_v, ch_v);
         read(l_v, n_v);
-        total := n_v;
-        deallocate(l_v);
-        return;
+        kind := ch_v;
+        n := n_v;
+      else
+        for k in row'range loop
+          read(l_v, n_v);
+          row(k) := n_v;
+        end loop;
+        kind := 'v';
       end if;
-      for k in row'range loop
-        read(l_v, n_v);
-        row(k) := n_v;
-      end loop;
       deallocate(l_v);
-      ended := false;
       return;
     end loop;
   end procedure;

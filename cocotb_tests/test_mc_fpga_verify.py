@@ -28,10 +28,10 @@ def test_streams_cover_every_vector_once_with_bubbles():
     streams = verify.stream_vectors(m, 30_000, seed=2, shards=3)
     stim = m.stimulus(30_000, seed=2)
     got = {k: [] for k in stim}
-    for valid, ins, exp in streams:
-        assert (valid == 0).any() and valid[:64].all()
+    for st in streams:
+        assert (st.valid == 0).any() and st.valid[:64].all() and not st.reset.any() and not st.wait.any()
         for k in stim:
-            got[k].append(ins[k][valid == 1])
-        ref = m.run({k: ins[k][valid == 1] for k in stim})
-        assert all((ref[k] == exp[k][valid == 1]).all() for k in ref)
+            got[k].append(st.valid_inputs()[k])
+        ref = m.run(st.valid_inputs())
+        assert all((ref[k] == st.valid_expected()[k]).all() for k in ref)
     assert all(np.array_equal(np.concatenate(got[k]), stim[k]) for k in stim)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from ._block import FpgaBlock
 from .mc_adc_scale import mc_adc_scale
 from .mc_clarke import mc_clarke
+from .mc_current_pi import mc_current_pi
 from .mc_ipark import mc_ipark
 from .mc_park import mc_park
 from .mc_sincos import mc_sincos
@@ -22,7 +23,8 @@ BLOCKS: dict[str, type[FpgaBlock]] = {
     "mc_adc_scale": mc_adc_scale,
     "mc_clarke": mc_clarke,
     "mc_park": mc_park,
+    "mc_current_pi": mc_current_pi,
     "mc_ipark": mc_ipark,
 }
 
-__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_ipark", "mc_park", "mc_sincos"]
+__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_pi", "mc_ipark", "mc_park", "mc_sincos"]

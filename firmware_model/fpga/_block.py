@@ -14,7 +14,14 @@ Timing contract of every block entity (stated here once, tested per block):
     one cycle (a valid-strobe pipeline without back-pressure: the current loop
     needs one result per PWM period, thousands of clocks apart).  It accepts a
     new input every ``II`` cycles (``II = 1``: one result per clock when fed
-    back to back).  Outputs hold their last value while ``out_valid = '0'``.
+    back to back; a block with ``II > 1`` ignores ``in_valid`` while busy).
+    Outputs hold their last value while ``out_valid = '0'``.
+
+    A stateful block (``STATEFUL``: the current PI) computes one step per
+    accepted input from its state, which ``rst`` clears; its model holds the
+    state explicitly (:meth:`FpgaBlock.reset_state`, :meth:`FpgaBlock.step`)
+    and runs a batch of independent sequences side by side, each from reset
+    (:meth:`FpgaBlock.run_sequences`, vectorised over the sequences).
 """
 
 from __future__ import annotations
@@ -82,10 +89,47 @@ class FpgaBlock:
         raise NotImplementedError
 
     def run(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """:meth:`process` on a dict of named input codes; returns named output codes."""
+        """:meth:`process` on a dict of named input codes; returns named output
+        codes.  A stateful block runs the vectors as one sequence of steps
+        from reset."""
+        if self.STATEFUL:
+            out = self.run_sequences({k: np.asarray(v, dtype=np.int64)[None, :] for k, v in inputs.items()})
+            return {k: v[0] for k, v in out.items()}
         args = [np.asarray(inputs[port], dtype=np.int64) for port, _ in self.INPUTS]
         out = self.process(*args)
         return {port: np.asarray(o, dtype=np.int64) for (port, _), o in zip(self.OUTPUTS, out)}
+
+    # --- stateful blocks -------------------------------------------------------------
+
+    def reset_state(self, batch: int):  # pragma: no cover - abstract
+        """The state after ``rst`` for ``batch`` independent sequences."""
+        raise NotImplementedError
+
+    def step(self, state, *inputs):  # pragma: no cover - abstract
+        """One step of every sequence (inputs of shape (batch,)): updates
+        ``state`` in place, returns the outputs ordered like ``OUTPUTS``."""
+        raise NotImplementedError
+
+    def run_sequences(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Input codes of shape (sequences, steps), each sequence from reset:
+        the output codes, same shape (a loop over steps, numpy over sequences)."""
+        args = [np.asarray(inputs[port], dtype=np.int64) for port, _ in self.INPUTS]
+        n_seq, n_steps = args[0].shape
+        st = self.reset_state(n_seq)
+        out = {port: np.zeros((n_seq, n_steps), dtype=np.int64) for port, _ in self.OUTPUTS}
+        for t in range(n_steps):
+            res = self.step(st, *[a[:, t] for a in args])
+            for (port, _), o in zip(self.OUTPUTS, res):
+                out[port][:, t] = o
+        return out
+
+    def sequences(self, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+        """About ``n`` steps of stimulus for a stateful block as (sequences,
+        steps) arrays; by default random codes in sequences of 500."""
+        rng = np.random.default_rng([seed, 0x5E9])
+        n_seq = max(1, -(-n // 500))
+        flat = self.random_inputs(rng, n_seq * 500)
+        return {k: v.reshape(n_seq, 500) for k, v in flat.items()}
 
     # --- stimulus ----------------------------------------------------------------------
 

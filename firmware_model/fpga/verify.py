@@ -2,12 +2,16 @@
 
 For a block, :func:`stream_vectors` makes the stimulus (the model's corners,
 then random codes over every input's full range, with random bubbles of
-``in_valid = '0'``) and the model -- only the model -- the expected codes;
+``in_valid = '0'``; for a stateful block, sequences of steps each from reset)
+and the model -- only the model -- the expected codes;
 :func:`write_stream_file` writes them one row per clock
 (``cocotb_tests/tb_mc_stream_pkg.vhd`` documents the format), sharded over
-the cores; ``cocotb_tests/tb_mc_<block>.vhd`` streams each file through the
-entity in GHDL, checks every output and its latency, and cocotb
-(``cocotb_tests/mc_stream.py``) waits for ``done`` and records the counters.
+the cores.  The bench ``tb_mc_<block>`` is generated from the model's
+``INPUTS``/``OUTPUTS`` (:func:`bench_vhdl`: the entity, the shared streaming
+entity ``cocotb_tests/tb_mc_stream.vhd`` and the port mapping, nothing
+else); it streams each file through the entity in GHDL, checks every output
+and its latency, and cocotb (``cocotb_tests/mc_stream.py``) waits for
+``done`` and records the counters.
 
 Needs a source checkout (``fpga_vhdl/``, ``cocotb_tests/``) and GHDL; the
 runner and its environment variables (``HILKIT_GHDL_BACKEND``,
@@ -20,6 +24,7 @@ import json
 import re
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +35,16 @@ from ._block import FpgaBlock, default_params
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: the cocotb module (inside the simulator) with the mc_stream / mc_per_vector tests
 COCOTB_MODULE = "cocotb_tests.mc_stream"
-#: bench-only VHDL shared by the streaming benches
+#: bench-only VHDL shared by the streaming benches: the reader/scoreboard
+#: package and the streaming entity every generated bench instantiates
 STREAM_PKG = REPO_ROOT / "cocotb_tests" / "tb_mc_stream_pkg.vhd"
+STREAM_ENTITY = REPO_ROOT / "cocotb_tests" / "tb_mc_stream.vhd"
 #: default vectors per block (CI)
 DEFAULT_VECTORS = 100_000
 #: fraction of rows with in_valid = '0' in the streams (exercises the valid strobe)
 BUBBLE_RATE = 1 / 16
+#: reset cycles before each sequence of a stateful block
+RESET_CYCLES = 2
 
 
 def ghdl_runner():
@@ -74,54 +83,203 @@ def bubbles(n: int, rng: np.random.Generator, rate: float = BUBBLE_RATE) -> np.n
     return valid
 
 
-def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1):
-    """``shards`` independent streams covering ``max(n, corners)`` vectors:
-    a list of (valid, inputs per row, expected per row).  A stateful block
-    starts every stream from reset (the bench resets before each)."""
-    stim = model.stimulus(n, seed)
-    total = len(next(iter(stim.values())))
+@dataclass
+class Stream:
+    """One vector file: per row ``valid``, the input codes (junk where
+    ``valid = 0``) and the expected codes, ``reset`` cycles of ``rst = '1'``
+    before the row (an ``R`` line) and ``wait`` idle cycles after it (a ``W``
+    line, inputs held)."""
+
+    valid: np.ndarray
+    inputs: dict
+    expected: dict
+    reset: np.ndarray
+    wait: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(np.sum(self.valid))
+
+    def valid_inputs(self) -> dict:
+        return {k: v[self.valid == 1] for k, v in self.inputs.items()}
+
+    def valid_expected(self) -> dict:
+        return {k: v[self.valid == 1] for k, v in self.expected.items()}
+
+
+def _rows(model: FpgaBlock, vin: dict, vexp: dict, rng: np.random.Generator):
+    """Rows for consecutive valid vectors (one sequence): bubbles (junk
+    inputs with ``in_valid = '0'``) at :data:`BUBBLE_RATE`, and for a block
+    with ``II > 1`` one junk row and then a ``W`` run after every vector, so
+    inputs change while the block is busy but arrive every ``II`` cycles at
+    the fastest (and a little later at random)."""
+    n = len(next(iter(vin.values())))
+    if model.II == 1:
+        valid = bubbles(n, rng)
+    else:
+        valid = np.ones(n, dtype=np.int64)
+    rows = len(valid)
+    idx = np.clip(np.cumsum(valid) - 1, 0, None)
+    junk = model.random_inputs(rng, rows)
+    ins = {k: np.where(valid == 1, vin[k][idx] if n else 0, junk[k]) for k in vin}
+    exps = {k: np.where(valid == 1, vexp[k][idx] if n else 0, 0) for k in vexp}
+    wait = np.zeros(rows, dtype=np.int64)
+    if model.II > 1:
+        # a junk row after each vector, then the rest of II, sometimes more
+        j_ins = model.random_inputs(rng, rows)
+        ins = {k: np.stack([ins[k], j_ins[k]], axis=1).ravel() for k in ins}
+        exps = {k: np.stack([exps[k], np.zeros(rows, np.int64)], axis=1).ravel() for k in exps}
+        valid = np.stack([valid, np.zeros(rows, np.int64)], axis=1).ravel()
+        extra = np.where(rng.random(rows) < BUBBLE_RATE, rng.integers(1, 2 * model.II, rows), 0)
+        wait = np.stack([np.zeros(rows, np.int64), model.II - 2 + extra], axis=1).ravel()
+    return valid, ins, exps, wait
+
+
+def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1) -> list[Stream]:
+    """``shards`` independent streams covering ``max(n, corners)`` vectors
+    (a stateless block) or the model's :meth:`~FpgaBlock.sequences` of
+    about ``n`` steps (a stateful block: every sequence starts from reset,
+    ``R`` lines, and is drained before the next)."""
     out = []
+    if not model.STATEFUL:
+        stim = model.stimulus(n, seed)
+        total = len(next(iter(stim.values())))
+        for j in range(shards):
+            lo, hi = j * total // shards, (j + 1) * total // shards
+            part = {k: v[lo:hi] for k, v in stim.items()}
+            rng = np.random.default_rng([seed, j, 0xB0B])
+            valid, ins, exps, wait = _rows(model, part, model.run(part), rng)
+            out.append(Stream(valid, ins, exps, np.zeros(len(valid), np.int64), wait))
+        return out
+    seqs = model.sequences(n, seed)
+    exp = model.run_sequences(seqs)
+    n_seq = len(next(iter(seqs.values())))
     for j in range(shards):
-        lo, hi = j * total // shards, (j + 1) * total // shards
-        part = {k: v[lo:hi] for k, v in stim.items()}
-        exp = model.run(part)
         rng = np.random.default_rng([seed, j, 0xB0B])
-        valid = bubbles(hi - lo, rng)
-        rows = len(valid)
-        idx = np.cumsum(valid) - 1  # vector of each valid row
-        ins, exps = {}, {}
-        junk = model.random_inputs(rng, rows)
-        for k in part:
-            ins[k] = np.where(valid == 1, part[k][np.clip(idx, 0, None)] if hi > lo else 0, junk[k])
-        for k in exp:
-            exps[k] = np.where(valid == 1, exp[k][np.clip(idx, 0, None)] if hi > lo else 0, 0)
-        out.append((valid, ins, exps))
+        parts = []
+        for q in range(j * n_seq // shards, (j + 1) * n_seq // shards):
+            valid, ins, exps, wait = _rows(model, {k: v[q] for k, v in seqs.items()},
+                                           {k: v[q] for k, v in exp.items()}, rng)
+            reset = np.zeros(len(valid), np.int64)
+            reset[0] = RESET_CYCLES
+            wait[-1] = max(wait[-1], model.LATENCY + 1)  # drained before the next reset
+            parts.append((valid, ins, exps, reset, wait))
+        cat = lambda i: np.concatenate([p[i] for p in parts])  # noqa: E731
+        dcat = lambda i: {k: np.concatenate([p[i][k] for p in parts]) for k in parts[0][i]}  # noqa: E731
+        out.append(Stream(cat(0), dcat(1), dcat(2), cat(3), cat(4)))
     return out
 
 
-def write_stream_file(path: Path, model: FpgaBlock, valid, inputs, expected, end: bool = True) -> int:
-    """Rows ``v inputs... expected...`` (decimal codes) and the end line;
-    returns the number of valid rows."""
-    cols = [valid] + [inputs[p] for p, _ in model.INPUTS] + [expected[p] for p, _ in model.OUTPUTS]
+def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = True) -> int:
+    """Rows ``v inputs... expected...`` (decimal codes), ``R``/``W`` lines
+    and the end line; returns the number of valid rows."""
+    cols = [stream.valid] + [stream.inputs[p] for p, _ in model.INPUTS] + [stream.expected[p] for p, _ in model.OUTPUTS]
     mat = np.stack([np.asarray(c, dtype=np.int64) for c in cols], axis=1)
-    count = int(np.sum(valid))
+    lines = np.array([" ".join(map(str, r)) for r in mat.tolist()], dtype=object)
+    if stream.reset.any():
+        pre = np.where(stream.reset > 0, np.char.add("R ", stream.reset.astype(str)).astype(object) + "\n", "")
+        lines = pre + lines
+    if stream.wait.any():
+        post = np.where(stream.wait > 0, "\nW " + stream.wait.astype(str).astype(object), "")
+        lines = lines + post
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w") as fh:
         names = " ".join(["v"] + [p for p, _ in model.INPUTS] + [p for p, _ in model.OUTPUTS])
         fh.write(f"# {type(model).__name__} vectors from firmware_model.fpga: {names}\n")
-        np.savetxt(fh, mat, fmt="%d")
+        fh.write("\n".join(lines))
+        fh.write("\n")
         if end:
-            fh.write(f"E {count}\n")
-    return count
+            fh.write(f"E {stream.count}\n")
+    return stream.count
+
+
+# --- benches ----------------------------------------------------------------------------
+
+
+def bench_vhdl(model: FpgaBlock) -> str:
+    """The streaming bench of a block, from its ports: the block's entity,
+    ``tb_mc_stream`` (cocotb_tests/tb_mc_stream.vhd) and the mapping between
+    them (x(k) / y(k) = the code of the k-th input / output port)."""
+    name = type(model).__name__
+    tb = f"tb_{name}"
+    ports = [(p, s, "x", k) for k, (p, s) in enumerate(model.INPUTS)] + \
+            [(p, s, "y", k) for k, (p, s) in enumerate(model.OUTPUTS)]
+    w = max(len(p) for p, *_ in ports)
+    sigs = "\n".join(f"  signal {p:<{w}} : std_logic_vector(mc_fix_width(mc_fmt_{s}_c) - 1 downto 0);"
+                     for p, s, *_ in ports)
+    drive = "\n".join(f"  {p:<{w}} <= tb_to_slv(x({k}), mc_fmt_{s}_c);" for p, s, v, k in ports if v == "x")
+    read = ",\n".join(f"         {k} => tb_to_int({p}, mc_fmt_{s}_c)" for p, s, v, k in ports if v == "y")
+    pmap = ",\n".join(f"              {p} => {p}" for p, *_ in ports)
+    return f"""-- {tb}: streaming bench of {name} against the Python model.
+-- GENERATED by firmware_model/fpga/verify.py (bench_vhdl) from {name}.INPUTS/OUTPUTS;
+-- do not edit.  The bench logic is cocotb_tests/tb_mc_stream.vhd.
+
+library ieee;
+use ieee.std_logic_1164.all;
+
+use work.mc_fix_pkg.all;
+use work.mc_params_pkg.all;
+use work.tb_mc_stream_pkg.all;
+
+entity {tb} is
+  generic (
+    vector_file_g : string  := "vectors.txt";
+    latency_g     : natural := {model.LATENCY};
+    max_reports_g : natural := 10
+  );
+  port (
+    start           : in  std_logic;
+    done            : out std_logic;
+    errors          : out std_logic_vector(31 downto 0);
+    vectors_checked : out std_logic_vector(31 downto 0)
+  );
+end entity {tb};
+
+architecture sim of {tb} is
+  signal clk, rst, in_valid, out_valid : std_logic;
+  signal x : int_vec_t(0 to {len(model.INPUTS) - 1});
+  signal y : int_vec_t(0 to {len(model.OUTPUTS) - 1});
+{sigs}
+begin
+
+  stream : entity work.tb_mc_stream
+    generic map (name_g => "{tb}", vector_file_g => vector_file_g, latency_g => latency_g,
+                 max_reports_g => max_reports_g, n_in_g => {len(model.INPUTS)}, n_out_g => {len(model.OUTPUTS)})
+    port map (start => start, done => done, errors => errors, vectors_checked => vectors_checked,
+              clk => clk, rst => rst, in_valid => in_valid, x => x, out_valid => out_valid, y => y);
+
+{drive}
+  y <= (
+{read});
+
+  dut : entity work.{name}
+    port map (clk => clk, rst => rst, in_valid => in_valid, out_valid => out_valid,
+{pmap});
+
+end architecture sim;
+"""
 
 
 # --- running --------------------------------------------------------------------------------
 
 
-def build_bench(block: str, backend: str | None = None):
-    """tb_<block> analysed and elaborated (compile order + the stream package + the bench)."""
+def write_bench(block: str) -> Path:
+    """``tb_<block>.vhd`` (:func:`bench_vhdl`) in ``<build root>/benches``;
+    rewritten only when it changes."""
     ghdl = ghdl_runner()
-    return ghdl.build(f"tb_{block}", [STREAM_PKG, ghdl.BENCH_DIR / f"tb_{block}.vhd"], backend=backend)
+    path = ghdl.build_root() / "benches" / f"tb_{block}.vhd"
+    text = bench_vhdl(BLOCKS[block]())
+    if not path.is_file() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return path
+
+
+def build_bench(block: str, backend: str | None = None):
+    """tb_<block> analysed and elaborated (compile order, the stream package
+    and entity, the generated bench)."""
+    ghdl = ghdl_runner()
+    return ghdl.build(f"tb_{block}", [STREAM_PKG, STREAM_ENTITY, write_bench(block)], backend=backend)
 
 
 def stream_run_kwargs(model: FpgaBlock, name: str, path: Path, count: int, errors: int = 0) -> dict:
@@ -145,10 +303,10 @@ def run_stream(block: str, vectors: int = DEFAULT_VECTORS, seed: int = 0, backen
     t0 = time.perf_counter()
     streams = stream_vectors(model, vectors, seed, shards)
     runs, paths, total = [], [], 0
-    for j, (valid, ins, exp) in enumerate(streams):
+    for j, st in enumerate(streams):
         name = f"{tag}-shard{j}"
         path = bench.build_dir / name / "vectors.txt"
-        count = write_stream_file(path, model, valid, ins, exp)
+        count = write_stream_file(path, model, st)
         total += count
         runs.append(stream_run_kwargs(model, name, path, count))
         paths.append(path)
