@@ -69,7 +69,7 @@ def main() -> None:
     periods = 200
     ivp = solve_ivp_baseline(sp, sc, periods) / periods * round(dur * sp["rates"]["pwm_hz"])
     print(f"paper load experiment: {dur * 1e3:g} ms simulated, {round(dur * sp['rates']['pwm_hz'])} PWM periods, "
-          f"RK4 x2 per period; best of {args.repeats}")
+          f"RK4 x1 per period; best of {args.repeats}")
     print(f"{'run':34s} {'wall [s]':>10s} {'sim-s/wall-s':>14s} {'drive-s/wall-s':>15s}")
     print(f"{'one drive (compiled loop)':34s} {one:10.4f} {dur / one:14.1f} {dur / one:15.1f}")
     print(f"{'batch of 64 (compiled, 2 cores)':34s} {many:10.4f} {dur / many:14.2f} {64 * dur / many:15.1f}")

@@ -7,10 +7,11 @@ a float64 array over a batch of drives (Monte Carlo, six axes), stepped
 together.
 
 Integration: classical RK4 with ``substeps`` steps per PWM period (the
-simulator uses 2: h = 25 us at 20 kHz, against an electrical time constant
+simulator uses 1: h = 50 us at 20 kHz, against an electrical time constant
 L/R ~ 3 ms and an electrical period of 2.5 ms at 6000 rpm with 4 pole pairs,
-so |lambda h| < 0.07; on the paper's load experiment the speed differs from
-a 16-substep run by 5e-6 rpm, far below the encoder's speed resolution).
+so |lambda h| < 0.14; on the paper's load experiment the speed differs from
+a 16-substep run by 5.5e-6 rpm and i_q by 1.5e-7 A, far below the encoder's
+speed resolution (4.6 rpm per velocity period) and the ADC LSB (9.8 mA)).
 The voltage held by the inverter is constant in the stationary frame over
 the period; the rotor turns within it, so the dq voltage is re-transformed
 at every RK stage.  Exact discretisation would need a matrix exponential per

@@ -201,12 +201,11 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     ``CONTINUOUS_HZ`` (see the module doc); ``rates`` overrides any of the
     four loop rates (``RATE_KEYS``); ``record_div`` records every n-th PWM
     period (default: every period up to ``RECORD_MAX_HZ``); ``substeps``:
-    RK4 steps per PWM period (default 2, 1 above 1 MHz where h is already
-    far below every plant time constant)."""
+    RK4 steps per PWM period (default 1: see ``plant``'s module doc)."""
     controller = controller or scenario.controller
     r, sens = loop_rates(spec, continuous, rates), spec["sensors"]
     t_pwm = 1.0 / r["pwm_hz"]
-    substeps = substeps or (2 if r["pwm_hz"] <= 1_000_000 else 1)
+    substeps = substeps or 1
     rec_div = int(record_div) if record_div else max(1, r["pwm_hz"] // RECORD_MAX_HZ)
     vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
     div = np.array([r["pwm_hz"] // r["current_loop_hz"], vel_div, r["pwm_hz"] // r["position_loop_hz"], rec_div])
@@ -248,7 +247,8 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
         (_kernel_parallel if batch >= PARALLEL_FROM else _kernel)(n0, min(n_steps, n0 + chunk), *args)
         if progress:
             _progress(label, min(n_steps, n0 + chunk) / n_steps, t0)
-    sig = {name: (rec[0, :, k].copy() if batch == 1 else rec[:, :, k].T.copy()) for k, name in enumerate(SIGNALS)}
+    # views into the record (no copy: a batch's copy cost a quarter of the run)
+    sig = {name: (rec[0, :, k] if batch == 1 else rec[:, :, k].T) for k, name in enumerate(SIGNALS)}
     meta = {"mode": "continuous" if continuous else "float", "scenario": scenario.name, "controller": controller,
             "batch": batch, "spec": spec.path, "t_pwm_s": t_pwm, "rates_hz": dict(r), "record_div": rec_div}
     return Trace(t_axis[::rec_div].copy(), sig, dict(SIGNALS), meta)
