@@ -121,6 +121,9 @@ COEFFICIENTS: tuple[CoefDef, ...] = (
     CoefDef("clarke_inv_sqrt3", "fpga", "", "1/sqrt(3) of the amplitude-invariant Clarke transform "
             "i_beta = (i_a + 2 i_b) / sqrt(3)",
             lambda s, d: 1.0 / math.sqrt(3.0)),
+    CoefDef("svpwm_gain", "fpga", "counts/pu V", "SVPWM compare counts per pu phase voltage: pwm_period / sqrt(3) "
+            "(compare = pwm_period (1/2 + (v_x + offset) / sqrt(3)), 1.0 = vdc/sqrt(3))",
+            lambda s, d: d.pwm_half_period_counts / math.sqrt(3.0)),
     CoefDef("cur_limit", "dsp", "pu A", "iq reference limit: current_limit / I_BASE",
             lambda s, d: s["inverter"]["current_limit_a"] / d.i_base_a),
     CoefDef("v_limit", "fpga", "pu V", "voltage-circle limit (1.0 = vdc/sqrt(3), the SVPWM linear limit)",

@@ -7,13 +7,9 @@
 --   i_d = i_alpha cos + i_beta sin
 --   i_q = i_beta cos - i_alpha sin
 --
--- Scaling and overflow: four exact products; each output their exact sum or
--- difference rounded once (HALF_UP) to mc_fmt_i_dq_c, then SAT.
---
--- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
--- one vector per clock.  Cycle 1: the four products (registered: the
--- multiplier outputs); cycle 2: sum/difference, rounding, saturation into
--- the output registers.  Outputs hold while out_valid = '0'.
+-- The arithmetic and timing are mc_rotate's (four exact products, one
+-- HALF_UP rounding per output to mc_fmt_i_dq_c, SAT; latency 2 cycles, one vector
+-- per clock); this entity gives it its ports and formats.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -38,46 +34,11 @@ entity mc_park is
 end entity mc_park;
 
 architecture rtl of mc_park is
-  constant x_fmt_c  : mc_fix_fmt_t := mc_fmt_i_alpha_beta_c;
-  constant sc_fmt_c : mc_fix_fmt_t := mc_fmt_sin_cos_c;
-  constant p_fmt_c  : mc_fix_fmt_t := mc_fix_mult_fmt(x_fmt_c, sc_fmt_c);
-  constant r_fmt_c  : mc_fix_fmt_t := mc_fmt_i_dq_c;
-
-  subtype p_word_t is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
-  subtype r_word_t is std_logic_vector(mc_fix_width(r_fmt_c) - 1 downto 0);
-
-  signal xc_r, ys_r, yc_r, xs_r : p_word_t;
-  signal v1_r                   : std_logic := '0';
-  signal d_r, q_r               : r_word_t := (others => '0');
-  signal v2_r                   : std_logic := '0';
 begin
 
-  p_reg : process (clk)
-  begin
-    if rising_edge(clk) then
-      -- stage 1: exact products
-      if in_valid = '1' then
-        xc_r <= mc_fix_mult(i_alpha, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        ys_r <= mc_fix_mult(i_beta, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        yc_r <= mc_fix_mult(i_beta, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        xs_r <= mc_fix_mult(i_alpha, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      end if;
-      v1_r <= in_valid;
-      -- stage 2: one rounding of the exact sum, saturation
-      if v1_r = '1' then
-        d_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, r_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        q_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, r_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-      end if;
-      v2_r <= v1_r;
-      if rst = '1' then
-        v1_r <= '0';
-        v2_r <= '0';
-      end if;
-    end if;
-  end process p_reg;
-
-  out_valid <= v2_r;
-  i_d       <= d_r;
-  i_q       <= q_r;
+  u_rotate : entity work.mc_rotate
+    generic map (x_fmt_g => mc_fmt_i_alpha_beta_c, r_fmt_g => mc_fmt_i_dq_c, inverse_g => false)
+    port map (clk => clk, rst => rst, in_valid => in_valid, x => i_alpha, y => i_beta, sin => sin, cos => cos,
+              out_valid => out_valid, u => i_d, v => i_q);
 
 end architecture rtl;

@@ -16,6 +16,7 @@ from .mc_current_pi import mc_current_pi
 from .mc_ipark import mc_ipark
 from .mc_park import mc_park
 from .mc_sincos import mc_sincos
+from .mc_svpwm import mc_svpwm
 
 #: block name (= VHDL entity) -> model class, in pipeline order
 BLOCKS: dict[str, type[FpgaBlock]] = {
@@ -25,6 +26,7 @@ BLOCKS: dict[str, type[FpgaBlock]] = {
     "mc_park": mc_park,
     "mc_current_pi": mc_current_pi,
     "mc_ipark": mc_ipark,
+    "mc_svpwm": mc_svpwm,
 }
 
-__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_pi", "mc_ipark", "mc_park", "mc_sincos"]
+__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_pi", "mc_ipark", "mc_park", "mc_sincos", "mc_svpwm"]
