@@ -7,6 +7,8 @@
     hilkit board capture --link rs485:/tmp/hil-rs485 --channels omega,iq_ref --trigger omega \\
         --level 50 --pre 200 --length 2000 --step-velocity-rpm 300 --out cap.npz
     hilkit board log --link rs485:/tmp/hil-rs485
+    hilkit board image fw.bin --target dsp --version 0.2.0 --out fw.hkimg   # pack an image
+    hilkit board flash fw.hkimg --link can:virtual:hil0 [--bench bench.toml]
 
 Exit codes: 0 success; 1 the board answered but the check failed (hash or codes differ);
 2 bad arguments; 3 link or board error (timeout, refused), with one message naming the link.
@@ -72,7 +74,17 @@ def cmd_emulate(args) -> int:
     from .emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 
     params = _spec_params(args)
-    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm)
+    flash = None
+    if args.flash is not None:  # the board's flash kept in a file across runs (a power cycle)
+        from .emulator import firmware_lib
+
+        n = firmware_lib().mc_fw_emu_flash_bytes()
+        flash = bytearray(args.flash.read_bytes()) if args.flash.exists() else bytearray(b"\xff" * n)
+        if len(flash) != n:
+            print(f"hilkit: board emulate: {args.flash}: {len(flash)} bytes, expected a {n}-byte flash file",
+                  file=sys.stderr)
+            return 2
+    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash)
     links, where = [], []
     if args.rs485:
         p = Path(args.rs485)
@@ -105,6 +117,10 @@ def cmd_emulate(args) -> int:
             pass
     if args.rs485 and Path(args.rs485).is_symlink():
         Path(args.rs485).unlink()
+    if flash is not None:
+        tmp = args.flash.with_name(f".{args.flash.name}.tmp")
+        tmp.write_bytes(bytes(board.flash))
+        os.replace(tmp, args.flash)
     return 0
 
 
@@ -116,6 +132,13 @@ def cmd_identify(args) -> int:
               f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, {i['n_params']} parameters, "
               f"{i['n_channels']} capture channels, ring {i['ring_words']} words at {i['sample_hz']} Hz "
               f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
+        if i["image_bank"] == 0xFF:
+            print("  image: none committed")
+        else:
+            from .image import version_str
+
+            print(f"  image: {version_str(i['image_version'])}, {i['image_length']} bytes, CRC-32 "
+                  f"{i['image_crc32']:#010x}, bank {'AB'[i['image_bank']]}")
     return 0
 
 
@@ -192,6 +215,78 @@ def cmd_log(args) -> int:
     return 0
 
 
+def cmd_image(args) -> int:
+    from . import image as I
+
+    try:
+        if args.target is None:  # check an existing image
+            img = I.load(args.file)
+            print(f"{args.file}: ok: {img}")
+            return 0
+        payload = Path(args.file).read_bytes()
+        img = I.Image(args.target, I.parse_version(args.version), payload, args.name or "")
+        out = img.save(args.out or Path(args.file).with_suffix(".hkimg"))
+    except I.ImageError as e:
+        print(f"hilkit: board image: {e}", file=sys.stderr)
+        return 1
+    except (OSError, ValueError) as e:
+        print(f"hilkit: board image: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}: {img}")
+    return 0
+
+
+def cmd_flash(args) -> int:
+    import time
+
+    from . import image as I
+    from . import flash as F
+    from .host import BoardError, BoardTimeout
+    from .transport import TransportError
+
+    try:
+        img = I.load(args.image)
+    except I.ImageError as e:
+        print(f"hilkit: board flash: {e}", file=sys.stderr)
+        return 2
+    try:
+        bench = F.load_bench(args.bench) if args.bench else {}
+        if bench and F.vendor_section(bench, img.target):
+            cmd = F.vendor_flash(bench, img)
+            print(f"flashed {img} with: {' '.join(cmd)}")
+            return 0
+    except F.FlashError as e:
+        print(f"hilkit: board flash: {e}", file=sys.stderr)
+        return 3
+    if not args.link:
+        print(f"hilkit: board flash: no vendor tool for the {img.target} in a bench file: give --link", file=sys.stderr)
+        return 2
+    last = [0.0]
+
+    def progress(done, total):
+        now = time.monotonic()
+        if done == total or now - last[0] > 0.5:
+            last[0] = now
+            print(f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)", end="" if done < total else "\n",
+                  file=sys.stderr, flush=True)
+
+    try:
+        with _host(args) as h:
+            r = F.flash_with_resume(h, img, progress=None if args.quiet else progress, resumes=args.resumes,
+                                    skip_same=not args.force, commit=not args.no_commit)
+    except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
+        print(f"\nhilkit: board flash: {e} (run again to resume)", file=sys.stderr)
+        return 3
+    for n in r.notes:
+        print(n)
+    if not r.skipped:
+        rate = r.bytes_sent / r.seconds / 1e3 if r.seconds else 0.0
+        print(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks sent "
+              f"({r.resends} re-sent, {r.attempts} attempt(s){', resumed' if r.resumed else ''}) in {r.seconds:.2f} s "
+              f"({rate:.0f} kB/s); {'committed, record seq ' + str(r.seq) + ': runs after a reset' if not args.no_commit else 'verified, not committed'}")
+    return 0
+
+
 def add_board_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
     from . import protocol as P
@@ -225,6 +320,8 @@ def add_board_parser(sub) -> None:
     em.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     em.add_argument("--load-nm", type=float, default=0.0, help="constant load torque (N m)")
     em.add_argument("--frame-gap-us", type=float, default=0.0, help="pause between sent CAN frames")
+    em.add_argument("--flash", type=Path, default=None, metavar="FILE",
+                    help="keep the board's flash (bootloader banks) in FILE across runs")
     em.set_defaults(func=cmd_emulate)
 
     p = bs.add_parser("identify", help="firmware version and spec hash")
@@ -269,3 +366,29 @@ def add_board_parser(sub) -> None:
     p = bs.add_parser("log", help="the board's event log")
     link(p)
     p.set_defaults(func=cmd_log)
+
+    p = bs.add_parser("image", help="pack a payload into a hilkit image (or check an image)")
+    p.add_argument("file", type=Path, help="payload (with --target) or an image to check")
+    p.add_argument("--target", choices=["dsp", "fpga"], default=None)
+    p.add_argument("--version", default="0.0.0", help="MAJOR.MINOR.PATCH")
+    p.add_argument("--name", default="")
+    p.add_argument("--out", type=Path, default=None)
+    p.set_defaults(func=cmd_image)
+
+    p = bs.add_parser("flash", help="flash an image: bootloader over --link, or the bench file's vendor tool",
+                      description="Block bootloader over the link (resumable, verified, atomic commit), or "
+                                  "UniFlash/DSLite, quartus_pgm, openFPGALoader when a bench file names one.")
+    p.add_argument("image", type=Path)
+    p.add_argument("--link", default=None, metavar="KIND:CHANNEL",
+                   help="rs485:PORT or can:INTERFACE:CHANNEL (bootloader)")
+    p.add_argument("--node", type=int, default=P.PROTO.node_default)
+    p.add_argument("--timeout", type=float, default=P.PROTO.timeout_s)
+    p.add_argument("--retries", type=int, default=P.PROTO.retries)
+    p.add_argument("--baudrate", type=int, default=115200)
+    p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto")
+    p.add_argument("--bench", type=Path, default=None, help="bench file with [flash.dsp] / [flash.fpga] tools")
+    p.add_argument("--resumes", type=int, default=3, help="reconnect-and-resume attempts after a lost link")
+    p.add_argument("--force", action="store_true", help="flash even if the board runs this image")
+    p.add_argument("--no-commit", action="store_true", help="stage and verify only")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_flash)

@@ -32,7 +32,7 @@ from firmware_model.dsp.cbridge import DSP_SOURCES
 from . import protocol as P
 
 SRC = cbuild.DSP_C / "src"
-FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", *DSP_SOURCES)
+FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
 EMU_SOURCES = (*FW_SOURCES, SRC / "mc_fw_hal_emu.c")
 
 _lib_cache: dict[Path, ctypes.CDLL] = {}
@@ -56,6 +56,10 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_overflows": (u32, [vp]),
             "mc_fw_emu_read_params": (None, [vp, vp]),
             "mc_fw_emu_n_params": (u32, []),
+            "mc_fw_emu_flash_bytes": (u32, []),
+            "mc_fw_emu_boot": (None, [vp, vp, u32]),
+            "mc_fw_emu_flash_fault": (None, [vp, u32]),
+            "mc_fw_emu_flash_counts": (u32, [vp, vp]),
         }
         for name, (res, args) in sig.items():
             fn = getattr(lib, name)
@@ -93,7 +97,10 @@ class IdealCurrentPlant:
 class EmulatedBoard:
     """One axis: the firmware library instance, the plant and simulated time."""
 
-    def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None):
+    def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None,
+                 flash: bytearray | None = None):
+        """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF); it is kept
+        across :meth:`reset` (a power cut) and may be shared with another board."""
         from firmware_model.params import load_params
 
         self.params = params or load_params(None)
@@ -103,7 +110,11 @@ class EmulatedBoard:
         self.dt = 1.0 / self.sample_hz
         self._mem = ctypes.create_string_buffer(self.lib.mc_fw_emu_sizeof())
         self.h = ctypes.cast(self._mem, ctypes.c_void_p)
-        self.lib.mc_fw_emu_init(self.h, self.node, self.sample_hz)
+        n = self.lib.mc_fw_emu_flash_bytes()
+        self.flash = (ctypes.c_ubyte * n).from_buffer(flash) if flash is not None else (ctypes.c_ubyte * n)()
+        if flash is None:
+            ctypes.memset(self.flash, 0xFF, n)
+        self._boot()
         self.plant = IdealCurrentPlant(self.params, load_nm)
         self.k = 0  # velocity-loop periods since power-on
         sig = self.params.signals
@@ -118,6 +129,29 @@ class EmulatedBoard:
         self._dlcs = (ctypes.c_uint32 * 1024)()
         self._cdata = ctypes.create_string_buffer(1024 * 8)
         self.lock = threading.Lock()
+
+    def _boot(self) -> None:
+        self.lib.mc_fw_emu_init(self.h, self.node, self.sample_hz)
+        self.lib.mc_fw_emu_boot(self.h, ctypes.cast(self.flash, ctypes.c_void_p), len(self.flash))
+
+    def reset(self) -> None:
+        """A power cut and restart: RAM (session, log, parameters, motion) is lost, the flash
+        stays; the bootloader selects the image to run again.  Time goes on (the host's clock)."""
+        with self.lock:
+            self._boot()
+            self.iq_ref_code = 0
+
+    def flash_fault(self, n: int = 1) -> None:
+        """Fault injection: each of the next ``n`` flash programs leaves one byte unprogrammed."""
+        with self.lock:
+            self.lib.mc_fw_emu_flash_fault(self.h, n)
+
+    def flash_counts(self) -> tuple[int, int]:
+        """(programs, erases) since power-on."""
+        e = ctypes.c_uint32()
+        with self.lock:
+            p = self.lib.mc_fw_emu_flash_counts(self.h, ctypes.byref(e))
+        return p, e.value
 
     @property
     def t_us(self) -> int:

@@ -23,6 +23,7 @@
 
 #include <stdint.h>
 
+#include "mc_boot.h"
 #include "mc_csmc.h"
 #include "mc_eso.h"
 #include "mc_pos_pi.h"
@@ -99,10 +100,15 @@ typedef struct {
     /* log */
     mc_fw_log_t log[MC_FW_LOG_LEN];
     uint32_t log_next;
+
+    /* bootloader (mc_boot.c), NULL: none (flash commands answer not_ready) */
+    mc_boot_t *boot;
 } mc_fw_t;
 
 /** Power-on state: default parameter table, loops off, capture idle, a boot log entry. */
 void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz);
+/** Attach the bootloader (after mc_boot_init): flash commands, the running image in identify. */
+void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot);
 /** Bytes received on the RS485 link. */
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
 /** One classical CAN frame received (frames on other ids are ignored). */

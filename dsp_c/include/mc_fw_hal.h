@@ -4,8 +4,11 @@
  * drains, simulated time); a bench board implements the same three functions on its
  * UART/RS485 transceiver, CAN controller and timer.
  *
- * Flash (parameter-set commit, bootloader) is the next slice and will add
- * mc_fw_hal_flash_erase/_write/_read here.
+ * Flash: the bootloader (mc_boot.c) reaches the flash through an mc_boot_flash_t seam
+ * (read / sector erase / program, mc_boot.h) that the board's HAL fills in and hands to
+ * mc_boot_init(); the emulated board's is a byte array (mc_fw_hal_emu.c).  A function-pointer
+ * seam rather than link-time functions, so builds without flash (the protocol fuzz runner)
+ * link the same firmware sources.
  */
 #ifndef MC_FW_HAL_H
 #define MC_FW_HAL_H

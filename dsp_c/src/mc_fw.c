@@ -92,8 +92,15 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->cap_level = fw->cap_prev = 0;
     fw->cap_trig_t_us = 0;
     fw->log_next = 0;
+    fw->boot = 0;
     mc_fw_log(fw, MC_PROTO_EV_BOOT, (MC_FW_VERSION_MAJOR << 8) | MC_FW_VERSION_MINOR,
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
+}
+
+void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot)
+{
+    fw->boot = boot;
+    mc_fw_log(fw, MC_PROTO_EV_BOOT_IMAGE, boot->run_bank, mc_fw_u32_to_i32(mc_boot_running(boot)->version));
 }
 
 /* --- transmit --------------------------------------------------------------------------- */
@@ -133,6 +140,15 @@ static uint32_t mc_fw_cmd_identify(mc_fw_t *fw, mc_proto_byte_t *p)
     mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_MAX_PACKET, MC_PROTO_MAX_PACKET);
     mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE, fw->node);
     mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE + 1u, 0);
+    {
+        const mc_boot_image_t *img = fw->boot ? mc_boot_running(fw->boot) : 0;
+        mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_IMAGE_VERSION, img ? img->version : 0u);
+        mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_IMAGE_CRC32, img ? img->crc32 : 0u);
+        mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_IMAGE_LENGTH, img ? img->length : 0u);
+        mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_IMAGE_BANK, fw->boot ? fw->boot->run_bank : MC_BOOT_NO_BANK);
+        mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_IMAGE_TARGET, fw->boot ? fw->boot->target : 0u);
+        mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_IMAGE_TARGET + 1u, 0);
+    }
     return MC_PROTO_IDENTIFY_RSP_SIZE;
 }
 
@@ -484,7 +500,23 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         len = mc_fw_cmd_log_read(fw, q, qn, p, &err);
         break;
     default:
-        err = MC_PROTO_ERR_UNKNOWN_COMMAND;
+        if (!mc_boot_is_command(cmd)) {
+            err = MC_PROTO_ERR_UNKNOWN_COMMAND;
+        } else if (fw->boot == 0) {
+            err = MC_PROTO_ERR_NOT_READY;
+        } else {
+            len = mc_boot_command(fw->boot, cmd, q, qn, p, MC_FW_RSP_ROOM, &err);
+            if (err == MC_PROTO_ERR_BLOCK_CRC || err == MC_PROTO_ERR_FLASH_FAILED || err == MC_PROTO_ERR_CONFLICT ||
+                err == MC_PROTO_ERR_VERIFY_FAILED) {
+                mc_fw_log(fw, MC_PROTO_EV_FLASH_ERROR, err,
+                          cmd == MC_PROTO_CMD_FLASH_WRITE ? mc_fw_u32_to_i32(mc_proto_get_u32(q)) : -1);
+            } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_BEGIN) {
+                mc_fw_log(fw, MC_PROTO_EV_FLASH_BEGIN, fw->boot->stage, mc_fw_u32_to_i32(fw->boot->length));
+            } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_COMMIT) {
+                mc_fw_log(fw, MC_PROTO_EV_FLASH_COMMIT, fw->boot->stage,
+                          mc_fw_u32_to_i32(mc_proto_get_u32(p + MC_PROTO_FLASH_COMMIT_RSP_SEQ)));
+            }
+        }
         break;
     }
     if (err != MC_PROTO_ERR_OK) {

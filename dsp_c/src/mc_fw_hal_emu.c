@@ -24,6 +24,13 @@ typedef struct {
     mc_proto_byte_t can_data[MC_FW_EMU_CAN_BUF * 8u];
     uint32_t can_n;
     uint32_t overflows; /**< bytes / frames the host did not drain in time */
+    /* flash: a byte array the host owns (it survives a reset of the board) */
+    mc_proto_byte_t *flash;
+    uint32_t flash_size;
+    uint32_t flash_faults; /**< fault injection: this many next programs leave one byte unprogrammed */
+    uint32_t flash_programs, flash_erases;
+    mc_boot_flash_t flash_ops;
+    mc_boot_t boot;
 } mc_fw_emu_t;
 
 void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
@@ -60,6 +67,59 @@ uint64_t mc_fw_hal_time_us(void *hal)
     return ((mc_fw_emu_t *)hal)->t_us;
 }
 
+/* --- the flash seam (mc_boot.h): NOR semantics on the host's byte array ------------------- */
+
+static int32_t mc_fw_emu_flash_read(void *ctx, uint32_t addr, mc_proto_byte_t *d, uint32_t n)
+{
+    mc_fw_emu_t *e = (mc_fw_emu_t *)ctx;
+    uint32_t i;
+    if (addr > e->flash_size || n > e->flash_size - addr) {
+        return -1;
+    }
+    for (i = 0; i < n; i++) {
+        d[i] = e->flash[addr + i];
+    }
+    return 0;
+}
+
+static int32_t mc_fw_emu_flash_erase(void *ctx, uint32_t addr)
+{
+    mc_fw_emu_t *e = (mc_fw_emu_t *)ctx;
+    uint32_t i, a0 = addr - addr % MC_BOOT_SECTOR;
+    if (a0 + MC_BOOT_SECTOR > e->flash_size) {
+        return -1;
+    }
+    for (i = 0; i < MC_BOOT_SECTOR; i++) {
+        e->flash[a0 + i] = 0xFFu;
+    }
+    e->flash_erases++;
+    return 0;
+}
+
+static int32_t mc_fw_emu_flash_program(void *ctx, uint32_t addr, const mc_proto_byte_t *d, uint32_t n)
+{
+    mc_fw_emu_t *e = (mc_fw_emu_t *)ctx;
+    uint32_t i, skip = n;
+    if (addr > e->flash_size || n > e->flash_size - addr) {
+        return -1;
+    }
+    if (e->flash_faults > 0u) { /* a weak cell: the first byte that clears bits stays as it was */
+        e->flash_faults--;
+        for (i = 0; i < n && skip == n; i++) {
+            if ((d[i] & 0xFFu) != 0xFFu) {
+                skip = i;
+            }
+        }
+    }
+    for (i = 0; i < n; i++) {
+        if (i != skip) {
+            e->flash[addr + i] = (mc_proto_byte_t)(e->flash[addr + i] & d[i] & 0xFFu); /* bits 1 -> 0 only */
+        }
+    }
+    e->flash_programs++;
+    return 0;
+}
+
 /* --- ctypes entry points ------------------------------------------------------------------ */
 
 uint32_t mc_fw_emu_sizeof(void);
@@ -73,6 +133,10 @@ uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_pr
 uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e);
 void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out);
 uint32_t mc_fw_emu_n_params(void);
+uint32_t mc_fw_emu_flash_bytes(void);
+void mc_fw_emu_boot(mc_fw_emu_t *e, mc_proto_byte_t *flash, uint32_t size);
+void mc_fw_emu_flash_fault(mc_fw_emu_t *e, uint32_t n);
+uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases);
 
 uint32_t mc_fw_emu_sizeof(void)
 {
@@ -85,6 +149,9 @@ void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz)
     e->uart_len = 0;
     e->can_n = 0;
     e->overflows = 0;
+    e->flash = 0;
+    e->flash_size = 0;
+    e->flash_faults = e->flash_programs = e->flash_erases = 0;
     mc_fw_init(&e->fw, e, node, sample_hz);
 }
 
@@ -159,4 +226,35 @@ void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out)
 uint32_t mc_fw_emu_n_params(void)
 {
     return MC_PROTO_N_PARAMS;
+}
+
+uint32_t mc_fw_emu_flash_bytes(void)
+{
+    return MC_BOOT_FLASH_BYTES;
+}
+
+/** After mc_fw_emu_init: the bootloader on the host's flash array (size MC_BOOT_FLASH_BYTES),
+ * selecting the image to run, attached to the firmware. */
+void mc_fw_emu_boot(mc_fw_emu_t *e, mc_proto_byte_t *flash, uint32_t size)
+{
+    e->flash = flash;
+    e->flash_size = size;
+    e->flash_faults = 0;
+    e->flash_ops.ctx = e;
+    e->flash_ops.read = mc_fw_emu_flash_read;
+    e->flash_ops.erase = mc_fw_emu_flash_erase;
+    e->flash_ops.program = mc_fw_emu_flash_program;
+    mc_boot_init(&e->boot, &e->flash_ops, MC_BOOT_TARGET_DSP);
+    mc_fw_attach_boot(&e->fw, &e->boot);
+}
+
+void mc_fw_emu_flash_fault(mc_fw_emu_t *e, uint32_t n)
+{
+    e->flash_faults = n;
+}
+
+uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases)
+{
+    *erases = e->flash_erases;
+    return e->flash_programs;
 }
