@@ -116,7 +116,7 @@ def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
                 vals = []
                 for col in columns.values():
                     v = col.get(s, {}).get(c, {}).get(m)
-                    vals.append("—" if v is None else f"{v:.4g}")
+                    vals.append("—" if v is None else (f"{v:.4g}" if np.isfinite(v) else "never"))
                 lines.append(f"| {s} | {m} | {c} | " + " | ".join(vals) + f" | {per_c[c][m]:g} |")
     return "\n".join(lines) + "\n"
 
