@@ -14,3 +14,12 @@ def test_verify_c_one_block(capsys):
 def test_verify_unknown_block_is_refused(capsys):
     assert cli.main(["verify", "c", "--block", "mc_nope", "--vectors", "10"]) == 2
     assert "hilkit: verify c: unknown block 'mc_nope' (known: mc_power" in capsys.readouterr().err
+
+
+def test_verify_vhdl_one_block(capsys):
+    """Real GHDL through the CLI: one block, a few vectors, 0 mismatches."""
+    assert cli.main(["verify", "vhdl", "--block", "mc_clarke", "--vectors", "500"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:4] == ["block", "vectors", "mismatches", "latency"]
+    row = out[1].split()
+    assert row[0] == "mc_clarke" and int(row[1]) >= 500 and row[2] == "0" and row[3] == "2"
