@@ -16,7 +16,6 @@ Exit codes: 0 success; 1 the board answered but the check failed (hash or codes 
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import sys
