@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import __version__
 from .mc_fix import FixFmt
+from .fpga.mc_current_loop import mc_current_loop
 from .params import Params
 from .spec import default_spec_path
 
@@ -50,6 +51,8 @@ def _sizes(params: Params) -> list[tuple[str, int, str]]:
         ("current_per_pwm", s["rates"]["pwm_hz"] // s["rates"]["current_loop_hz"], "PWM periods per current-loop period"),
         ("velocity_per_current", d.velocity_per_current_ratio, "current-loop periods per velocity-loop period"),
         ("position_per_velocity", d.position_per_velocity_ratio, "velocity-loop periods per position-loop period"),
+        ("current_loop_latency", mc_current_loop(params).LATENCY,
+         "FPGA clocks from in_valid to out_valid of mc_current_loop (the bench checks it)"),
     ]
 
 

@@ -130,6 +130,9 @@ COEFFICIENTS: tuple[CoefDef, ...] = (
             lambda s, d: s["inverter"]["modulation_limit"]),
     CoefDef("pole_pairs", "fpga", "", "electrical turns per mechanical turn",
             lambda s, d: s["motor"]["pole_pairs"]),
+    CoefDef("enc_speed_gain", "fpga", "pu speed/turn", "encoder speed: turns per velocity period to omega: "
+            "velocity_loop_hz * 60 / speed_rpm",
+            lambda s, d: s["rates"]["velocity_loop_hz"] * 60.0 / s["base"]["speed_rpm"]),
     CoefDef("pos_kp", "dsp", "pu speed/turn", "position PI proportional gain: kp 2 pi / W_BASE",
             lambda s, d: s["gains"]["position_kp"] * 2 * math.pi / d.w_base_rad_s),
     CoefDef("pos_ki_ts", "dsp", "pu speed/turn per period", "position PI integral gain per period: ki Ts_p 2 pi / W_BASE",

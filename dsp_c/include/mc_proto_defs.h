@@ -269,7 +269,7 @@
 
 /* parameter table: X(index, NAME) in firmware_model.params.COEFFICIENTS order; the
  * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */
-#define MC_PROTO_N_PARAMS 25u
+#define MC_PROTO_N_PARAMS 26u
 #define MC_PROTO_PARAMS(X) \
     X(0, PWM_PERIOD) \
     X(1, DEAD_TIME) \
@@ -282,19 +282,20 @@
     X(8, CUR_LIMIT) \
     X(9, V_LIMIT) \
     X(10, POLE_PAIRS) \
-    X(11, POS_KP) \
-    X(12, POS_KI_TS) \
-    X(13, ESO_L1_TS2) \
-    X(14, ESO_L2_TS) \
-    X(15, ESO_G_TS) \
-    X(16, INV_G_TS) \
-    X(17, RCSMC_C0) \
-    X(18, RCSMC_C0_TS) \
-    X(19, RCSMC_C1_TS) \
-    X(20, CSMC_C2) \
-    X(21, CSMC_C2_TS) \
-    X(22, CSMC_C3_TS) \
-    X(23, PI_C4) \
-    X(24, PI_C5_TS) \
+    X(11, ENC_SPEED_GAIN) \
+    X(12, POS_KP) \
+    X(13, POS_KI_TS) \
+    X(14, ESO_L1_TS2) \
+    X(15, ESO_L2_TS) \
+    X(16, ESO_G_TS) \
+    X(17, INV_G_TS) \
+    X(18, RCSMC_C0) \
+    X(19, RCSMC_C0_TS) \
+    X(20, RCSMC_C1_TS) \
+    X(21, CSMC_C2) \
+    X(22, CSMC_C2_TS) \
+    X(23, CSMC_C3_TS) \
+    X(24, PI_C4) \
+    X(25, PI_C5_TS) \
 
 #endif /* MC_PROTO_DEFS_H */
