@@ -107,6 +107,52 @@ def rk4_one(x, v_alpha, v_beta, t_load, h, steps, prm):
 
 
 @njit(cache=True)
+def phase_currents(i_d, i_q, th_e):
+    """Phase currents (i_a, i_b, i_c) of the dq currents at electrical angle
+    ``th_e`` (amplitude-invariant inverse Park + inverse Clarke)."""
+    c, s = np.cos(th_e), np.sin(th_e)
+    i_alpha = i_d * c - i_q * s
+    i_beta = i_d * s + i_q * c
+    i_b = -0.5 * i_alpha + 0.5 * np.sqrt(3.0) * i_beta
+    return i_alpha, i_b, -i_alpha - i_b
+
+
+@njit(cache=True)
+def adc_code(i, bits, full_scale):
+    """Ideal bipolar ADC: code = floor(i / FS * 2**(bits-1) + 1/2) + mid, clipped to 0 .. 2**bits - 1."""
+    mid = 2.0 ** (bits - 1)
+    return min(2.0 ** bits - 1, max(0.0, np.floor(i / full_scale * mid + 0.5) + mid))
+
+
+@njit(cache=True)
+def encoder_turns(theta, lsb):
+    """Absolute encoder: the angle floored to its resolution ``lsb`` (rad), in counts (multi-turn)."""
+    return np.floor(theta / lsb)
+
+
+@njit(cache=True)
+def sense_batch(x, prm, adc_bits, adc_fs, enc_lsb, adc, enc, i_abc):
+    """The sensors of every drive at the start of a period: ADC codes of i_a,
+    i_b into ``adc`` (batch, 2), multi-turn encoder counts into ``enc``
+    (batch,), the true phase currents into ``i_abc`` (batch, 3)."""
+    for b in range(x.shape[0]):
+        i_a, i_b, i_c = phase_currents(x[b, I_D], x[b, I_Q], prm[b, P_POLES] * x[b, THETA])
+        adc[b, 0] = adc_code(i_a, adc_bits, adc_fs)
+        adc[b, 1] = adc_code(i_b, adc_bits, adc_fs)
+        enc[b] = encoder_turns(x[b, THETA], enc_lsb)
+        i_abc[b, 0], i_abc[b, 1], i_abc[b, 2] = i_a, i_b, i_c
+
+
+@njit(cache=True)
+def apply_period_batch(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps):
+    """One PWM period of every drive: the inverter at ``duty`` (batch, 3)
+    with the currents ``i_abc`` of the period's start, then the plant."""
+    for b in range(x.shape[0]):
+        va, vb = inverter_one(duty[b], i_abc[b, 0], i_abc[b, 1], i_abc[b, 2], vdc, dead_time_s, t_pwm_s)
+        rk4_one(x[b], va, vb, t_load[b], t_pwm_s / substeps, substeps, prm[b])
+
+
+@njit(cache=True)
 def _rk4_batch(x, v_alpha, v_beta, t_load, h, steps, prm):
     for n in range(x.shape[0]):
         rk4_one(x[n], v_alpha[n], v_beta[n], t_load[n], h, steps, prm[n])

@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import control_float as cf
-from .plant import PlantParams, plant_rows, rk4_one, inverter_one, P_POLES
+from .plant import P_POLES, PlantParams, adc_code, encoder_turns, inverter_one, phase_currents, plant_rows, rk4_one
 from .scenario import Scenario
 from .spec import Spec
 from .trace import Trace
@@ -67,10 +67,9 @@ N_SIG = len(SIGNALS)
 
 @njit(cache=True)
 def _adc(i, bits, full_scale):
-    """Ideal bipolar ADC: code = floor(i / FS * 2**(bits-1) + 1/2) + mid, clipped; returns amperes."""
+    """The ADC's reading of ``i`` in amperes (plant.adc_code back to current)."""
     mid = 2.0 ** (bits - 1)
-    code = min(2.0 ** bits - 1, max(0.0, np.floor(i / full_scale * mid + 0.5) + mid))
-    return (code - mid) * full_scale / mid
+    return (adc_code(i, bits, full_scale) - mid) * full_scale / mid
 
 
 def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sens, prm_v, prm_i, prm_p, prm_plant,
@@ -91,18 +90,12 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
         p = prm_plant[b, P_POLES]
         for n in range(n0, n1):
             # --- sample the sensors ---------------------------------------------
-            th_e_true = p * xs[3]
-            c0, s0 = np.cos(th_e_true), np.sin(th_e_true)
-            i_alpha_t = xs[0] * c0 - xs[1] * s0
-            i_beta_t = xs[0] * s0 + xs[1] * c0
-            i_a = i_alpha_t
-            i_b = -0.5 * i_alpha_t + 0.5 * r3 * i_beta_t
-            i_c = -i_a - i_b
+            i_a, i_b, i_c = phase_currents(xs[0], xs[1], p * xs[3])
             if ideal:
                 i_a_m, i_b_m, theta_enc = i_a, i_b, xs[3]
             else:
                 i_a_m, i_b_m = _adc(i_a, adc_bits, adc_fs), _adc(i_b, adc_bits, adc_fs)
-                theta_enc = np.floor(xs[3] / enc_lsb) * enc_lsb
+                theta_enc = encoder_turns(xs[3], enc_lsb) * enc_lsb
             # --- position and velocity loops (DSP) --------------------------------
             if n % vel_div == 0:
                 reg[2], reg[4] = reg[3], reg[5]  # last step's outputs take effect now
@@ -173,6 +166,19 @@ def _progress(label: str, frac: float, t0: float) -> None:
     sys.stderr.flush()
 
 
+def feedback_noise(scenario: Scenario, velocity_hz: int, n_velocity: int, batch: int) -> tuple[np.ndarray, int]:
+    """The scenario's band-limited white noise on the velocity feedback (rad/s):
+    Gaussian samples ``(n, batch)``, each held for the returned number of
+    velocity periods (the same samples at the same times whatever the rates,
+    for one seed and band)."""
+    hold = max(1, int(round(velocity_hz / (2 * scenario.noise_bandwidth_hz))))
+    n_noise = n_velocity // hold + 2
+    rng = np.random.default_rng(scenario.noise_seed)
+    if scenario.noise_std_rpm > 0:
+        return rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, batch)), hold
+    return np.zeros((n_noise, batch)), hold
+
+
 def loop_rates(spec: Spec, continuous: bool = False, rates: dict | None = None) -> dict[str, int]:
     """The four loop rates a run uses: the spec's, or all ``CONTINUOUS_HZ``
     when ``continuous``, each overridden by ``rates`` (keys ``RATE_KEYS``).
@@ -221,13 +227,7 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     else:
         ref = scenario.reference(t_axis) * RPM
     load = scenario.load(t_axis).astype(np.float64)
-    # band-limited white noise: Gaussian samples held for noise_hold velocity periods
-    # (the same samples at the same times whatever the rates, for one seed and band)
-    noise_hold = max(1, int(round(r["velocity_loop_hz"] / (2 * scenario.noise_bandwidth_hz))))
-    n_noise = n_steps // vel_div // noise_hold + 2
-    rng = np.random.default_rng(scenario.noise_seed)
-    noise = rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, batch)) if scenario.noise_std_rpm > 0 \
-        else np.zeros((n_noise, batch))
+    noise, noise_hold = feedback_noise(scenario, r["velocity_loop_hz"], n_steps // vel_div, batch)
     sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v,
                         1.0 if continuous else 0.0])
     inv = np.array([pp.vdc_v, pp.dead_time_s, t_pwm])
