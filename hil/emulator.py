@@ -22,50 +22,16 @@ import os
 import select
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
-from firmware_model import cbuild
-from firmware_model.dsp.cbridge import DSP_SOURCES
+from firmware_model.dsp.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_lib
 
 from . import protocol as P
 
-SRC = cbuild.DSP_C / "src"
-FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
-EMU_SOURCES = (*FW_SOURCES, SRC / "mc_fw_hal_emu.c")
-
-_lib_cache: dict[Path, ctypes.CDLL] = {}
-
-
-def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
-    path = path or cbuild.build_shared(EMU_SOURCES, "mc_fw_emu")
-    lib = _lib_cache.get(path)
-    if lib is None:
-        lib = ctypes.CDLL(str(path))
-        u32, i64, u64, vp = ctypes.c_uint32, ctypes.c_int64, ctypes.c_uint64, ctypes.c_void_p
-        sig = {
-            "mc_fw_emu_sizeof": (u32, []),
-            "mc_fw_emu_init": (None, [vp, u32, u32]),
-            "mc_fw_emu_set_time_us": (None, [vp, u64]),
-            "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
-            "mc_fw_emu_rx_can": (None, [vp, u32, ctypes.c_char_p, u32]),
-            "mc_fw_emu_step": (i64, [vp, u64, i64, i64]),
-            "mc_fw_emu_take_uart": (u32, [vp, vp, u32]),
-            "mc_fw_emu_take_can": (u32, [vp, vp, vp, vp, u32]),
-            "mc_fw_emu_overflows": (u32, [vp]),
-            "mc_fw_emu_read_params": (None, [vp, vp]),
-            "mc_fw_emu_n_params": (u32, []),
-            "mc_fw_emu_flash_bytes": (u32, []),
-            "mc_fw_emu_boot": (None, [vp, vp, u32]),
-            "mc_fw_emu_flash_fault": (None, [vp, u32]),
-            "mc_fw_emu_flash_counts": (u32, [vp, vp]),
-        }
-        for name, (res, args) in sig.items():
-            fn = getattr(lib, name)
-            fn.restype, fn.argtypes = res, args
-        _lib_cache[path] = lib
-    return lib
+#: re-exported: the firmware sources and library moved to firmware_model.dsp.firmware
+__all__ = ["EMU_SOURCES", "FW_SOURCES", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "IdealCurrentPlant",
+           "PtyLink", "firmware_lib", "serve"]
 
 
 class IdealCurrentPlant:

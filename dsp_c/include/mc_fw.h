@@ -119,6 +119,43 @@ int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
 /** Handle one raw packet from link (exposed for the fuzz runner). */
 void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n);
 
+/* --- the outer loops without the protocol (software-in-the-loop, firmware_model/dsp/firmware.py) --- */
+
+/** mc_fw_motion_start modes (the motion_start request's mode byte). */
+#define MC_FW_MODE_POSITION 0u /**< step of theta_ref; the position PI makes omega_ref */
+#define MC_FW_MODE_VELOCITY 1u /**< step of omega_ref */
+/** mc_fw_motion_start controllers (the request's controller byte, mc_fw_t.controller). */
+#define MC_FW_CTRL_RCSMC 0u
+#define MC_FW_CTRL_CSMC 1u
+#define MC_FW_CTRL_PI 2u
+
+/** int64 words of a struct made only of int64_t fields (sizeof counts chars: 16-bit on C28x). */
+#define MC_FW_WORDS(type) ((uint32_t)(sizeof(type) / sizeof(int64_t)))
+/** Words written by mc_fw_loop_state: 7 scalars, then the block states. */
+#define MC_FW_LOOP_STATE_WORDS                                                                    \
+    (7u + MC_FW_WORDS(mc_pos_pi_t) + MC_FW_WORDS(mc_rcsmc_t) + MC_FW_WORDS(mc_csmc_t) +           \
+     MC_FW_WORDS(mc_vel_pi_t) + MC_FW_WORDS(mc_eso_t))
+
+/** Start a motion (the core of the motion_start command): mode MC_FW_MODE_*, controller
+ * MC_FW_CTRL_*, target in MC_FMT_POSITION (position) or MC_FMT_OMEGA (velocity, |target| <=
+ * max code so that -target exists).  Resets every loop state; position: theta_ref = target,
+ * omega_ref = 0 until the position PI runs; velocity: omega_ref = target, theta_ref = the last
+ * measured theta.  Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (nothing changed). */
+int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t mode, uint32_t controller, int64_t target);
+/** Stop the motion (the motion_stop command): loops reset, iq_ref 0 from now on. */
+void mc_fw_motion_stop(mc_fw_t *fw);
+/** A streamed set-point during a running motion, without a loop reset (the controllers see a
+ * reference change, with its feed-forward): position mode takes theta_ref, velocity mode
+ * omega_ref; the other is ignored but must be valid too.  Returns 0; MC_PROTO_ERR_NOT_READY
+ * when no motion runs, MC_PROTO_ERR_RANGE when theta_ref is outside MC_FMT_POSITION or
+ * |omega_ref| > max code of MC_FMT_OMEGA; the references are unchanged on an error. */
+int32_t mc_fw_set_reference(mc_fw_t *fw, int64_t theta_ref, int64_t omega_ref);
+/** The outer-loop state as MC_FW_LOOP_STATE_WORDS int64 words: theta_ref, omega_ref, theta,
+ * omega, iq_ref, sat, pos_div, then the words of pos, rcsmc, csmc, vel_pi, eso (each struct's
+ * fields in order, the layout of the Python models' state_to_words).  Returns the word count,
+ * or 0 (nothing written) when max_words is too small. */
+uint32_t mc_fw_loop_state(const mc_fw_t *fw, int64_t *words, uint32_t max_words);
+
 #ifdef __cplusplus
 }
 #endif

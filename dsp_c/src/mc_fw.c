@@ -5,6 +5,8 @@
  */
 #include "mc_fw.h"
 
+#include <string.h>
+
 #include "mc_dsp_util.h"
 #include "mc_fw_hal.h"
 #include "mc_params.h"
@@ -242,29 +244,27 @@ static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uin
     return MC_PROTO_PARAM_WRITE_RSP_SIZE;
 }
 
-static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+/* range checks shared by motion start and set-point streaming; omega is symmetric so that
+ * the controllers' -omega_ref never overflows its format */
+static int32_t mc_fw_position_ok(int64_t theta)
 {
-    uint32_t mode, ctrl;
-    int64_t target;
-    if (qn != MC_PROTO_MOTION_START_REQ_SIZE) {
-        *err = MC_PROTO_ERR_BAD_LENGTH;
-        return 0;
-    }
-    mode = mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE);
-    ctrl = mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER);
-    target = mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET);
-    if (mode > 1u || ctrl > 2u) {
-        *err = MC_PROTO_ERR_BAD_ARGUMENT;
-        return 0;
-    }
-    if (mode == 0u ? (target < mc_fix_min_code(MC_FMT_POSITION) || target > mc_fix_max_code(MC_FMT_POSITION))
-                   : (target < -mc_fix_max_code(MC_FMT_OMEGA) || target > mc_fix_max_code(MC_FMT_OMEGA))) {
-        *err = MC_PROTO_ERR_BAD_ARGUMENT;
-        return 0;
+    return theta >= mc_fix_min_code(MC_FMT_POSITION) && theta <= mc_fix_max_code(MC_FMT_POSITION);
+}
+
+static int32_t mc_fw_omega_ok(int64_t omega)
+{
+    return omega >= -mc_fix_max_code(MC_FMT_OMEGA) && omega <= mc_fix_max_code(MC_FMT_OMEGA);
+}
+
+int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t mode, uint32_t controller, int64_t target)
+{
+    if (mode > MC_FW_MODE_VELOCITY || controller > MC_FW_CTRL_PI ||
+        !(mode == MC_FW_MODE_POSITION ? mc_fw_position_ok(target) : mc_fw_omega_ok(target))) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
     }
     mc_fw_loops_reset(fw);
-    fw->controller = ctrl;
-    if (mode == 0u) {
+    fw->controller = controller;
+    if (mode == MC_FW_MODE_POSITION) {
         fw->theta_ref = target;
         fw->omega_ref = 0;
     } else {
@@ -274,6 +274,76 @@ static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, ui
     fw->motion = mode + 1u;
     mc_fw_log(fw, MC_PROTO_EV_MOTION_START, mode,
               (int32_t)(target > INT32_MAX ? INT32_MAX : (target < INT32_MIN ? INT32_MIN : target)));
+    return 0;
+}
+
+void mc_fw_motion_stop(mc_fw_t *fw)
+{
+    fw->motion = 0;
+    mc_fw_loops_reset(fw);
+    mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, 0, 0);
+}
+
+int32_t mc_fw_set_reference(mc_fw_t *fw, int64_t theta_ref, int64_t omega_ref)
+{
+    if (fw->motion == 0u) {
+        return (int32_t)MC_PROTO_ERR_NOT_READY;
+    }
+    if (!mc_fw_position_ok(theta_ref) || !mc_fw_omega_ok(omega_ref)) {
+        return (int32_t)MC_PROTO_ERR_RANGE;
+    }
+    if (fw->motion == MC_FW_MODE_POSITION + 1u) {
+        fw->theta_ref = theta_ref; /* omega_ref stays the position PI's output */
+    } else {
+        fw->omega_ref = omega_ref;
+    }
+    return 0;
+}
+
+/* the block states are int64_t only (the models' word layout): a copy of the object
+ * representation is the word list */
+typedef char mc_fw_pos_words_check[sizeof(mc_pos_pi_t) == MC_FW_WORDS(mc_pos_pi_t) * sizeof(int64_t) ? 1 : -1];
+typedef char mc_fw_rcsmc_words_check[sizeof(mc_rcsmc_t) == MC_FW_WORDS(mc_rcsmc_t) * sizeof(int64_t) ? 1 : -1];
+typedef char mc_fw_csmc_words_check[sizeof(mc_csmc_t) == MC_FW_WORDS(mc_csmc_t) * sizeof(int64_t) ? 1 : -1];
+typedef char mc_fw_vel_pi_words_check[sizeof(mc_vel_pi_t) == MC_FW_WORDS(mc_vel_pi_t) * sizeof(int64_t) ? 1 : -1];
+typedef char mc_fw_eso_words_check[sizeof(mc_eso_t) == MC_FW_WORDS(mc_eso_t) * sizeof(int64_t) ? 1 : -1];
+
+static int64_t *mc_fw_put_words(int64_t *w, const void *state, size_t size)
+{
+    memcpy(w, state, size);
+    return w + size / sizeof(int64_t);
+}
+
+uint32_t mc_fw_loop_state(const mc_fw_t *fw, int64_t *words, uint32_t max_words)
+{
+    int64_t *w = words;
+    if (max_words < MC_FW_LOOP_STATE_WORDS) {
+        return 0;
+    }
+    *w++ = fw->theta_ref;
+    *w++ = fw->omega_ref;
+    *w++ = fw->theta;
+    *w++ = fw->omega;
+    *w++ = fw->iq_ref;
+    *w++ = fw->sat;
+    *w++ = (int64_t)fw->pos_div;
+    w = mc_fw_put_words(w, &fw->pos, sizeof fw->pos);
+    w = mc_fw_put_words(w, &fw->rcsmc, sizeof fw->rcsmc);
+    w = mc_fw_put_words(w, &fw->csmc, sizeof fw->csmc);
+    w = mc_fw_put_words(w, &fw->vel_pi, sizeof fw->vel_pi);
+    (void)mc_fw_put_words(w, &fw->eso, sizeof fw->eso);
+    return MC_FW_LOOP_STATE_WORDS;
+}
+
+static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+{
+    if (qn != MC_PROTO_MOTION_START_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    *err = (uint32_t)mc_fw_motion_start(fw, mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE),
+                                        mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER),
+                                        mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET));
     return 0;
 }
 
@@ -478,9 +548,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         if (qn != MC_PROTO_MOTION_STOP_REQ_SIZE) {
             err = MC_PROTO_ERR_BAD_LENGTH;
         } else {
-            fw->motion = 0;
-            mc_fw_loops_reset(fw);
-            mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, 0, 0);
+            mc_fw_motion_stop(fw);
         }
         break;
     case MC_PROTO_CMD_CAPTURE_ARM:

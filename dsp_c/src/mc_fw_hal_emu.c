@@ -6,10 +6,12 @@
  * Host-only file (it is the board's "hardware"); the firmware proper is mc_fw.c + the DSP
  * blocks, unchanged.
  */
+#include <stddef.h>
 #include <stdint.h>
 
 #include "mc_fw.h"
 #include "mc_fw_hal.h"
+#include "mc_params.h"
 
 #define MC_FW_EMU_UART_BUF 16384u
 #define MC_FW_EMU_CAN_BUF 1024u
@@ -137,6 +139,16 @@ uint32_t mc_fw_emu_flash_bytes(void);
 void mc_fw_emu_boot(mc_fw_emu_t *e, mc_proto_byte_t *flash, uint32_t size);
 void mc_fw_emu_flash_fault(mc_fw_emu_t *e, uint32_t n);
 uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases);
+uint32_t mc_fw_emu_spec_hash32(void);
+int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controller, int64_t target);
+void mc_fw_emu_motion_stop(mc_fw_emu_t *e);
+int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega_ref);
+uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
+void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
+                      int64_t *iq_ref);
+void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
+                               int32_t *err);
+uint32_t mc_fw_emu_loop_state_n(const mc_fw_emu_t *e, uint32_t n, int64_t *words, uint32_t max_words);
 
 uint32_t mc_fw_emu_sizeof(void)
 {
@@ -257,4 +269,66 @@ uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases)
 {
     *erases = e->flash_erases;
     return e->flash_programs;
+}
+
+/* --- the outer loops without the protocol (SIL: firmware_model/dsp/firmware.py) ------------ */
+
+/** MC_PARAMS_SPEC_HASH32 as compiled in: the host refuses Params of another spec. */
+uint32_t mc_fw_emu_spec_hash32(void)
+{
+    return MC_PARAMS_SPEC_HASH32;
+}
+
+int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controller, int64_t target)
+{
+    return mc_fw_motion_start(&e->fw, mode, controller, target);
+}
+
+void mc_fw_emu_motion_stop(mc_fw_emu_t *e)
+{
+    mc_fw_motion_stop(&e->fw);
+}
+
+int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega_ref)
+{
+    return mc_fw_set_reference(&e->fw, theta_ref, omega_ref);
+}
+
+uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words)
+{
+    return mc_fw_loop_state(&e->fw, words, max_words);
+}
+
+/* Batched forms over an array of n boards (one ctypes call per step of a batch, not per
+ * board): element i takes theta[i], omega[i] ... and writes iq_ref[i], err[i], or the words
+ * i*max_words .. of its loop state. */
+
+void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
+                      int64_t *iq_ref)
+{
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        iq_ref[i] = mc_fw_emu_step(e + i, t_us, theta[i], omega[i]);
+    }
+}
+
+void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
+                               int32_t *err)
+{
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        err[i] = mc_fw_set_reference(&e[i].fw, theta_ref[i], omega_ref[i]);
+    }
+}
+
+uint32_t mc_fw_emu_loop_state_n(const mc_fw_emu_t *e, uint32_t n, int64_t *words, uint32_t max_words)
+{
+    uint32_t i, m = 0;
+    for (i = 0; i < n; i++) {
+        m = mc_fw_loop_state(&e[i].fw, words + (size_t)i * max_words, max_words);
+        if (m == 0u) {
+            return 0;
+        }
+    }
+    return m;
 }

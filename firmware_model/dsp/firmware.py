@@ -1,0 +1,330 @@
+"""The DSP firmware's outer loops for software-in-the-loop: one interface, two
+implementations that must agree bit for bit (``==``, outputs and every state word, every step).
+
+- :class:`DspFirmwareModel`: the bit-true Python twin of ``mc_fw_control_step`` and the
+  motion functions of ``dsp_c/src/mc_fw.c``, on the block models of this package,
+  vectorised over a batch of drives.
+- :class:`DspFirmwareC`: the firmware C itself (``mc_fw.c`` + the DSP blocks, the code the
+  emulated board runs), built by gcc (:mod:`firmware_model.cbuild`) and called through the
+  emulated board's ctypes entry points (``mc_fw_hal_emu.c``), one ``mc_fw_t`` per batch
+  element.
+
+Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
+
+- ``motion_start(mode, controller, target)``: mode "position" (target in ``position``
+  codes) or "velocity" (``omega`` codes); controller "rcsmc", "csmc" or "pi".  Resets the
+  loops.  Returns the firmware's error code per element (0, or ``ERR_BAD_ARGUMENT`` for a
+  target out of its format: that element keeps its previous motion).
+- ``motion_stop()``: loops reset, iq_ref 0 from the next step.
+- ``set_reference(theta_ref, omega_ref)``: a streamed set-point without loop reset; position
+  motions take theta_ref, velocity motions omega_ref (both must be in format).  Returns 0,
+  ``ERR_NOT_READY`` (no motion) or ``ERR_RANGE`` per element; refused elements are unchanged.
+- ``control_step(theta, omega) -> iq_ref``: one velocity-loop period (``position`` and
+  ``omega`` codes in, ``iq_ref`` codes out).
+- ``loop_state() -> {name: codes}``: the outer-loop state in ``mc_fw_loop_state`` order
+  (:func:`loop_state_names`): theta_ref, omega_ref, theta, omega, iq_ref, sat (of the last
+  step), pos_div, then ``pos.*``, ``rcsmc.*``, ``csmc.*``, ``vel_pi.*``, ``eso.*``.
+
+The C library's coefficients are compiled in from ``dsp_c/include/mc_params.h``:
+:class:`DspFirmwareC` refuses Params of another spec (:class:`SpecMismatchError`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+from .. import cbuild
+from ..params import Params
+from ._common import (
+    default_params,
+    field_names,
+    sig,
+    state_to_words,
+    words_to_state,
+    zeros,
+)
+from .cbridge import DSP_SOURCES
+from .mc_csmc import McCsmc
+from .mc_eso import McEso
+from .mc_pos_pi import McPosPi
+from .mc_rcsmc import McRcsmc
+from .mc_vel_pi import McVelPi
+
+SRC = cbuild.DSP_C / "src"
+#: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
+FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
+#: The emulated board: the firmware behind the host HAL and its ctypes entry points.
+EMU_SOURCES = (*FW_SOURCES, SRC / "mc_fw_hal_emu.c")
+
+#: motion_start arguments -> the firmware's codes (MC_FW_MODE_*, MC_FW_CTRL_* of mc_fw.h)
+MODES = {"position": 0, "velocity": 1}
+CONTROLLERS = {"rcsmc": 0, "csmc": 1, "pi": 2}
+#: MC_PROTO_ERR_* returned by the motion functions (hil/protocol.toml [errors])
+ERR_OK, ERR_BAD_ARGUMENT, ERR_RANGE, ERR_NOT_READY = 0, 3, 6, 7
+
+#: loop_state scalars (mc_fw_t fields), then the block states: (prefix, model class)
+SCALARS = ("theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div")
+BLOCK_STATES = (("pos", McPosPi), ("rcsmc", McRcsmc), ("csmc", McCsmc), ("vel_pi", McVelPi), ("eso", McEso))
+#: the velocity controller of each CONTROLLERS code (its BLOCK_STATES prefix)
+CONTROLLER_BLOCK = ("rcsmc", "csmc", "vel_pi")
+
+_lib_cache: dict[Path, ctypes.CDLL] = {}
+
+
+def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
+    """ctypes handle of the emulated board's shared library (built on demand)."""
+    path = path or cbuild.build_shared(EMU_SOURCES, "mc_fw_emu")
+    lib = _lib_cache.get(path)
+    if lib is None:
+        lib = ctypes.CDLL(str(path))
+        i32, u32, i64, u64, vp = ctypes.c_int32, ctypes.c_uint32, ctypes.c_int64, ctypes.c_uint64, ctypes.c_void_p
+        sig_ = {
+            "mc_fw_emu_sizeof": (u32, []),
+            "mc_fw_emu_init": (None, [vp, u32, u32]),
+            "mc_fw_emu_set_time_us": (None, [vp, u64]),
+            "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
+            "mc_fw_emu_rx_can": (None, [vp, u32, ctypes.c_char_p, u32]),
+            "mc_fw_emu_step": (i64, [vp, u64, i64, i64]),
+            "mc_fw_emu_take_uart": (u32, [vp, vp, u32]),
+            "mc_fw_emu_take_can": (u32, [vp, vp, vp, vp, u32]),
+            "mc_fw_emu_overflows": (u32, [vp]),
+            "mc_fw_emu_read_params": (None, [vp, vp]),
+            "mc_fw_emu_n_params": (u32, []),
+            "mc_fw_emu_flash_bytes": (u32, []),
+            "mc_fw_emu_boot": (None, [vp, vp, u32]),
+            "mc_fw_emu_flash_fault": (None, [vp, u32]),
+            "mc_fw_emu_flash_counts": (u32, [vp, vp]),
+            "mc_fw_emu_spec_hash32": (u32, []),
+            "mc_fw_emu_motion_start": (i32, [vp, u32, u32, i64]),
+            "mc_fw_emu_motion_stop": (None, [vp]),
+            "mc_fw_emu_set_reference": (i32, [vp, i64, i64]),
+            "mc_fw_emu_loop_state": (u32, [vp, vp, u32]),
+            "mc_fw_emu_step_n": (None, [vp, u32, u64, vp, vp, vp]),
+            "mc_fw_emu_set_reference_n": (None, [vp, u32, vp, vp, vp]),
+            "mc_fw_emu_loop_state_n": (u32, [vp, u32, vp, u32]),
+        }
+        for name, (res, args) in sig_.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = res, args
+        _lib_cache[path] = lib
+    return lib
+
+
+class SpecMismatchError(ValueError):
+    """The compiled firmware's coefficients (mc_params.h) are of another spec than the Params."""
+
+
+def loop_state_names(params: Params | None = None) -> list[str]:
+    """The names of the loop-state words, in ``mc_fw_loop_state`` order."""
+    p = params or default_params()
+    names = list(SCALARS)
+    for prefix, cls in BLOCK_STATES:
+        names += field_names(cls(p).reset(1), f"{prefix}.")
+    return names
+
+
+class _DspFirmware:
+    """What both implementations share: argument checks, the loop-state naming."""
+
+    def __init__(self, params: Params | None, batch: int):
+        if batch < 1:
+            raise ValueError(f"batch = {batch}: at least 1")
+        self.params = params or default_params()
+        self.batch = batch
+        self.th_fmt, self.w_fmt = sig(self.params, "position"), sig(self.params, "omega")
+        self.names = loop_state_names(self.params)
+
+    def _codes(self, x, what: str) -> np.ndarray:
+        a = np.asarray(x)
+        if a.dtype.kind not in "iu":
+            raise TypeError(f"{what}: integer codes expected, got {a.dtype}")
+        return np.ascontiguousarray(np.broadcast_to(a.astype(np.int64), (self.batch,)))
+
+    @staticmethod
+    def _mode(mode: str, controller: str) -> tuple[int, int]:
+        if mode not in MODES:
+            raise ValueError(f"motion mode {mode!r} (known: {', '.join(MODES)})")
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller {controller!r} (known: {', '.join(CONTROLLERS)})")
+        return MODES[mode], CONTROLLERS[controller]
+
+    def _position_ok(self, theta: np.ndarray) -> np.ndarray:
+        return (theta >= self.th_fmt.min_code) & (theta <= self.th_fmt.max_code)
+
+    def _omega_ok(self, omega: np.ndarray) -> np.ndarray:
+        """|omega| <= max code (mc_fw_omega_ok): symmetric, so -omega_ref exists."""
+        return (omega >= -self.w_fmt.max_code) & (omega <= self.w_fmt.max_code)
+
+    def _measured(self, theta, omega) -> tuple[np.ndarray, np.ndarray]:
+        """Measurements must be codes of their formats (what a sensor edge can produce)."""
+        theta, omega = self._codes(theta, "theta"), self._codes(omega, "omega")
+        for name, v, f in (("theta", theta, self.th_fmt), ("omega", omega, self.w_fmt)):
+            bad = (v < f.min_code) | (v > f.max_code)
+            if bad.any():
+                raise ValueError(f"{name} code {int(v[bad][0])} outside its format {f}")
+        return theta, omega
+
+    def loop_words(self) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def loop_state(self) -> dict[str, np.ndarray]:
+        """{name: int64 codes (batch,)} in mc_fw_loop_state order (copies)."""
+        w = self.loop_words()
+        return {name: w[:, j].copy() for j, name in enumerate(self.names)}
+
+
+class DspFirmwareModel(_DspFirmware):
+    """Bit-true Python twin of mc_fw's outer loops (see the module doc), ``batch`` drives."""
+
+    def __init__(self, params: Params | None = None, batch: int = 1):
+        super().__init__(params, batch)
+        p = self.params
+        self.blocks = {prefix: cls(p) for prefix, cls in BLOCK_STATES}
+        self.pos_per_vel = p.derived.position_per_velocity_ratio  # MC_POSITION_PER_VELOCITY
+        self.motion = zeros(batch)      # 0 off, 1 position, 2 velocity (mc_fw_t.motion)
+        self.controller = zeros(batch)  # CONTROLLERS code
+        for name in SCALARS:
+            setattr(self, name, zeros(batch))
+        self.st = {prefix: blk.reset(batch) for prefix, blk in self.blocks.items()}
+
+    def _loops_reset(self, mask: np.ndarray) -> None:
+        """mc_fw_loops_reset on the elements of ``mask``."""
+        for prefix, blk in self.blocks.items():
+            w = state_to_words(self.st[prefix])
+            w[mask] = state_to_words(blk.reset(self.batch))[mask]
+            self.st[prefix] = words_to_state(self.st[prefix], w)
+        for name in ("pos_div", "iq_ref", "sat"):
+            getattr(self, name)[mask] = 0
+
+    def _step(self, prefix: str, mask: np.ndarray, *inputs) -> dict[str, np.ndarray]:
+        """Step block ``prefix`` on the elements of ``mask`` only (the others keep their state);
+        outputs are 0 outside ``mask``."""
+        blk, st = self.blocks[prefix], self.st[prefix]
+        if mask.all():
+            return blk.step(st, *inputs)
+        out = {k: zeros(self.batch) for k in blk.outputs}
+        if mask.any():
+            w = state_to_words(st)
+            sub = words_to_state(st, w[mask])
+            res = blk.step(sub, *(np.asarray(x)[mask] for x in inputs))
+            w[mask] = state_to_words(sub)
+            self.st[prefix] = words_to_state(st, w)
+            for k in blk.outputs:
+                out[k][mask] = res[k]
+        return out
+
+    def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
+        m, c = self._mode(mode, controller)
+        target = self._codes(target, "target")
+        ok = self._position_ok(target) if m == MODES["position"] else self._omega_ok(target)
+        self._loops_reset(ok)
+        self.controller[ok] = c
+        if m == MODES["position"]:
+            self.theta_ref[ok], self.omega_ref[ok] = target[ok], 0
+        else:
+            self.theta_ref[ok], self.omega_ref[ok] = self.theta[ok], target[ok]
+        self.motion[ok] = m + 1
+        return np.where(ok, ERR_OK, ERR_BAD_ARGUMENT).astype(np.int64)
+
+    def motion_stop(self) -> None:
+        self.motion[:] = 0
+        self._loops_reset(np.ones(self.batch, dtype=bool))
+
+    def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
+        theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
+        err = np.where(self.motion == 0, ERR_NOT_READY,
+                       np.where(self._position_ok(theta_ref) & self._omega_ok(omega_ref), ERR_OK, ERR_RANGE))
+        ok = err == ERR_OK
+        self.theta_ref = np.where(ok & (self.motion == 1), theta_ref, self.theta_ref)
+        self.omega_ref = np.where(ok & (self.motion == 2), omega_ref, self.omega_ref)
+        return err.astype(np.int64)
+
+    def control_step(self, theta, omega) -> np.ndarray:
+        """mc_fw_control_step (without the capture)."""
+        theta, omega = self._measured(theta, omega)
+        self.theta, self.omega = theta.copy(), omega.copy()
+        run = self.motion != 0
+        position = self.motion == 1
+        pos_now = position & (self.pos_div == 0)  # the position loop's own period
+        w_ref = self._step("pos", pos_now, self.theta_ref, theta)["w_ref"]
+        self.omega_ref = np.where(pos_now, w_ref, self.omega_ref)
+        self.pos_div = np.where(position, (self.pos_div + 1) % self.pos_per_vel, self.pos_div)
+        iq, sat = zeros(self.batch), zeros(self.batch)
+        z2 = self.st["eso"].z2.copy()  # RCSMC reads z2[k], before this period's ESO step
+        for c, prefix in enumerate(CONTROLLER_BLOCK):
+            m = run & (self.controller == c)
+            extra = (z2,) if prefix == "rcsmc" else ()
+            out = self._step(prefix, m, self.omega_ref, omega, *extra)
+            iq, sat = np.where(m, out["iq_ref"], iq), np.where(m, out["sat"], sat)
+        self._step("eso", run, omega, iq)  # every controller: the ESO sees the realised iq_ref
+        self.iq_ref, self.sat = iq, sat
+        return iq.copy()
+
+    def loop_words(self) -> np.ndarray:
+        cols = [getattr(self, name)[:, None] for name in SCALARS]
+        cols += [state_to_words(self.st[prefix]) for prefix, _ in BLOCK_STATES]
+        return np.ascontiguousarray(np.concatenate(cols, axis=1), dtype=np.int64)
+
+
+class DspFirmwareC(_DspFirmware):
+    """The gcc-built firmware's outer loops (mc_fw.c), ``batch`` independent mc_fw_t."""
+
+    def __init__(self, params: Params | None = None, batch: int = 1, lib: ctypes.CDLL | None = None,
+                 node: int = 1):
+        super().__init__(params, batch)
+        self.lib = lib or firmware_lib()
+        p = self.params
+        c_hash = self.lib.mc_fw_emu_spec_hash32()
+        if c_hash != p.spec_hash32:
+            raise SpecMismatchError(
+                f"the C firmware was compiled with dsp_c/include/mc_params.h of spec hash32 0x{c_hash:08x}, "
+                f"but the Params are of spec {p.spec.path!s} (hash32 0x{p.spec_hash32:08x}): run `hilkit gen` "
+                f"(with that spec) to regenerate the header; the library rebuilds from it")
+        self.sample_hz = int(p.spec["rates"]["velocity_loop_hz"])
+        self.size = int(self.lib.mc_fw_emu_sizeof())
+        # int64 words: 8-byte aligned for the board structs (sizeof keeps array elements aligned)
+        self._mem = np.zeros(-(-self.size * batch // 8), dtype=np.int64)
+        self.h = self._mem.ctypes.data
+        for i in range(batch):
+            self.lib.mc_fw_emu_init(self._board(i), node, self.sample_hz)
+        self.k = 0  # velocity-loop periods stepped (simulated time for the log/capture)
+        self._words = np.zeros((batch, len(self.names)), dtype=np.int64)
+        self._iq = zeros(batch)
+        self._err = np.zeros(batch, dtype=np.int32)
+        n = self.lib.mc_fw_emu_loop_state_n(self.h, batch, self._words.ctypes.data, len(self.names))
+        if n != len(self.names):
+            raise RuntimeError(f"mc_fw_loop_state has {n} words, the models' layout {len(self.names)}: "
+                               "the C structs and the models disagree")
+
+    def _board(self, i: int) -> int:
+        return self.h + i * self.size
+
+    def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
+        m, c = self._mode(mode, controller)
+        target = self._codes(target, "target")
+        return np.array([self.lib.mc_fw_emu_motion_start(self._board(i), m, c, int(target[i]))
+                         for i in range(self.batch)], dtype=np.int64)
+
+    def motion_stop(self) -> None:
+        for i in range(self.batch):
+            self.lib.mc_fw_emu_motion_stop(self._board(i))
+
+    def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
+        theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
+        self.lib.mc_fw_emu_set_reference_n(self.h, self.batch, theta_ref.ctypes.data, omega_ref.ctypes.data,
+                                           self._err.ctypes.data)
+        return self._err.astype(np.int64)
+
+    def control_step(self, theta, omega) -> np.ndarray:
+        theta, omega = self._measured(theta, omega)
+        self.lib.mc_fw_emu_step_n(self.h, self.batch, self.k * 1_000_000 // self.sample_hz, theta.ctypes.data,
+                                  omega.ctypes.data, self._iq.ctypes.data)
+        self.k += 1
+        return self._iq.copy()
+
+    def loop_words(self) -> np.ndarray:
+        self.lib.mc_fw_emu_loop_state_n(self.h, self.batch, self._words.ctypes.data, len(self.names))
+        return self._words.copy()
