@@ -1,0 +1,581 @@
+"""Compare two traces: a reference A (e.g. the float run) and a trace under test B
+(fixed point, C, VHDL, or a HIL log read from CSV/npz) -- ``hilkit compare A B``.
+
+Alignment.  The traces may be sampled at different rates and B may lag A.  B is
+shifted by the delay (``t_B - delay``, so a positive delay means B is late), then
+both are resampled onto the *coarser* trace's own sample instants inside the
+common time span, with a zero-order hold: the value at or before each instant.
+The controller's signals are piecewise constant (each loop holds its output for
+a period), so the held value is what the hardware had at that instant, whereas
+linear interpolation would invent values between two updates and blur a one-
+period disagreement into two half errors.  Using the coarser axis means every
+compared sample of the coarser trace is an actual recorded sample, never a
+repeated one.  Instants within a thousandth of the finer period count as equal,
+so float time axes built as ``k*dt`` at two rates coincide where they should.
+All reported times are on A's time axis.
+
+Delay.  ``delay="auto"`` tries every integer multiple of the coarser period in
+±``max_delay_s`` on one lead signal and keeps the shift with the least RMS error
+(ties go to the smaller shift); one delay serves every signal of the pair.
+
+Metrics per signal (in the signal's unit): max |B-A|, RMS, SQNR
+``10 log10(sum A^2 / sum (B-A)^2)`` (+inf when B == A; -inf when A is all zero
+and B is not), the max error in LSBs of B's format (``B.meta["lsb"][name]``,
+which the fixed-point traces carry), the instant of the max error and the first
+instant beyond the tolerance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import io
+import json
+import math
+import re
+import sys
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .trace import Trace
+
+#: instants closer than this fraction of the finer period are the same instant
+SAME_INSTANT = 1e-3
+#: default search range of delay="auto" (s): a few periods of the slowest loop
+MAX_DELAY_S = 1e-3
+#: plotted points per line; longer series are reduced to per-bin min/max so spikes stay visible
+PLOT_POINTS = 8000
+
+
+@dataclass
+class SignalMetrics:
+    """Errors of one signal, B - A, on the common axis (values in ``unit``, times in s on A's axis)."""
+
+    name: str
+    unit: str
+    n_samples: int
+    max_abs_err: float
+    rms_err: float
+    sqnr_db: float
+    lsb: float | None
+    err_lsb: float | None
+    t_max_err: float
+    tol: float | None
+    first_out_of_tol_s: float | None
+
+    @property
+    def out_of_tol(self) -> bool:
+        return self.first_out_of_tol_s is not None
+
+
+@dataclass
+class CompareResult:
+    """What :func:`compare` found; ``t`` and the value arrays are the resampled, compared series."""
+
+    t: np.ndarray
+    a_values: dict[str, np.ndarray]
+    b_values: dict[str, np.ndarray]
+    metrics: dict[str, SignalMetrics]
+    skipped: dict[str, str]
+    delay_s: float
+    delay_mode: str  # "auto" or "given"
+    lead: str | None
+    max_delay_s: float
+    dt_a_s: float
+    dt_b_s: float
+    grid: str  # "a" or "b": whose sample instants were compared
+    drive: int
+    meta_a: dict = field(default_factory=dict)
+    meta_b: dict = field(default_factory=dict)
+    a_path: str | None = None
+    b_path: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def out_of_tol(self) -> list[str]:
+        return [n for n, m in self.metrics.items() if m.out_of_tol]
+
+    @property
+    def dt_compared_s(self) -> float:
+        return self.dt_a_s if self.grid == "a" else self.dt_b_s
+
+    def to_dict(self, a_label: str = "A", b_label: str = "B") -> dict:
+        """Everything but the arrays, JSON-ready (non-finite floats as the strings "inf", "-inf", "nan")."""
+        d = {
+            "labels": {"a": a_label, "b": b_label},
+            "inputs": {"a": self.a_path, "b": self.b_path},
+            "delay_s": self.delay_s, "delay_mode": self.delay_mode, "lead": self.lead,
+            "max_delay_s": self.max_delay_s,
+            "rates_hz": {"a": 1 / self.dt_a_s, "b": 1 / self.dt_b_s,
+                         "compared": 1 / self.dt_compared_s},
+            "grid": self.grid, "drive": self.drive,
+            "span_s": [float(self.t[0]), float(self.t[-1])], "n_samples": int(self.t.size),
+            "skipped": self.skipped, "out_of_tol": self.out_of_tol, "warnings": self.warnings,
+            "signals": {n: asdict(m) for n, m in self.metrics.items()},
+            "meta": {"a": self.meta_a, "b": self.meta_b},
+        }
+        return _jsonable(d)
+
+
+# --- alignment ----------------------------------------------------------------------------
+
+#: default lead signals of the "auto" delay, in order (a drive's speed is
+#: in every trace and is what a delay shows in first; variance across units
+#: is no criterion)
+LEADS = ("omega", "w_ref", "i_q")
+
+def _period(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t)))
+
+
+def check_trace(tr: Trace, what: str = "trace") -> None:
+    """Raise ValueError unless ``tr`` has a usable time axis and signals matching it."""
+    t = np.asarray(tr.t)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError(f"{what}: needs a 1-D time axis of at least 2 samples (got shape {t.shape})")
+    if not np.all(np.diff(t) > 0):
+        raise ValueError(f"{what}: time axis is not strictly increasing")
+    for name, v in tr.signals.items():
+        if np.asarray(v).shape[0] != t.size:
+            raise ValueError(f"{what}: signal {name!r} has {np.asarray(v).shape[0]} samples, t has {t.size}")
+
+
+def _align(ta: np.ndarray, tb: np.ndarray, delay_s: float, grid: str,
+           eps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compared instants (A's axis) and the zero-order-hold sample index into A and into B at each."""
+    tb = tb - delay_s
+    lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+    g = ta if grid == "a" else tb
+    g = g[(g >= lo - eps) & (g <= hi + eps)]
+    if g.size == 0:
+        raise ValueError(f"the traces share no time span after a delay of {delay_s:.6g} s "
+                         f"(A: {ta[0]:.6g}..{ta[-1]:.6g} s, B shifted: {tb[0]:.6g}..{tb[-1]:.6g} s)")
+    ia = np.clip(np.searchsorted(ta, g + eps, side="right") - 1, 0, ta.size - 1)
+    ib = np.clip(np.searchsorted(tb, g + eps, side="right") - 1, 0, tb.size - 1)
+    return g, ia, ib
+
+
+def _estimate_delay(ta, xa, tb, xb, grid: str, period: float, max_delay_s: float, eps: float) -> float:
+    """The multiple of ``period`` within ±max_delay_s minimising the RMS error of one signal."""
+    n_max = math.floor(max_delay_s / period + 1e-9)
+    n0 = _align(ta, tb, 0.0, grid, eps)[0].size
+    best_k, best_rms = 0, math.inf
+    for k in sorted(range(-n_max, n_max + 1), key=abs):  # ties keep the smaller shift
+        try:
+            g, ia, ib = _align(ta, tb, k * period, grid, eps)
+        except ValueError:
+            continue
+        if g.size < max(2, n0 // 2):  # a sliver of overlap fits anything
+            continue
+        rms = float(np.sqrt(np.mean((xb[ib] - xa[ia]) ** 2)))
+        if rms < best_rms:
+            best_k, best_rms = k, rms
+    return round(best_k * period, 12)  # on a ps grid: k * a float period carries rounding noise
+
+
+# --- metrics ------------------------------------------------------------------------------
+
+def _metrics(name: str, unit: str, t: np.ndarray, a: np.ndarray, b: np.ndarray,
+             lsb: float | None, tol: float | None) -> SignalMetrics:
+    err = b - a
+    abs_err = np.abs(err)
+    k = int(np.argmax(abs_err))
+    max_abs = float(abs_err[k])
+    p_err, p_ref = float(np.sum(err ** 2)), float(np.sum(a ** 2))
+    if p_err == 0:
+        sqnr = math.inf
+    elif p_ref == 0:
+        sqnr = -math.inf
+    else:
+        sqnr = 10 * math.log10(p_ref / p_err)
+    first = None
+    if tol is not None:
+        out = np.flatnonzero(abs_err > tol)
+        first = float(t[out[0]]) if out.size else None
+    return SignalMetrics(
+        name=name, unit=unit, n_samples=int(t.size), max_abs_err=max_abs,
+        rms_err=float(np.sqrt(np.mean(err ** 2))), sqnr_db=sqnr, lsb=lsb,
+        err_lsb=None if lsb is None else max_abs / lsb, t_max_err=float(t[k]), tol=tol,
+        first_out_of_tol_s=first)
+
+
+def _unit(a: Trace, b: Trace, name: str) -> str:
+    """The common unit; an empty/missing unit on one side (a CSV without units) takes the other's."""
+    ua, ub = a.units.get(name, ""), b.units.get(name, "")
+    if ua and ub and ua != ub:
+        raise ValueError(f"signal {name!r}: units differ (A in {ua!r}, B in {ub!r}); convert one trace first")
+    return ua or ub
+
+
+def _lsb(b: Trace, name: str) -> float | None:
+    lsb = b.meta.get("lsb")
+    v = lsb.get(name) if isinstance(lsb, dict) else None
+    return None if v is None else float(v)
+
+
+def _pick_drive(tr: Trace, drive: int, what: str) -> Trace:
+    batched = [v for v in tr.signals.values() if np.ndim(v) == 2]
+    if not batched:
+        return tr  # a single drive: it is the one meant
+    n = batched[0].shape[1]
+    if not 0 <= drive < n:
+        raise ValueError(f"{what}: drive {drive} out of range (batch of {n})")
+    return tr.drive(drive)
+
+
+def _as_trace(x: Trace | str | Path) -> tuple[Trace, str | None]:
+    return (x, None) if isinstance(x, Trace) else (Trace.load(x), str(x))
+
+
+def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | None = None,
+            tol: float | dict[str, float] | None = None, delay: str | float = "auto",
+            max_delay_s: float = MAX_DELAY_S, lead: str | None = None,
+            drive: int | None = None) -> CompareResult:
+    """Compare B (under test) against A (reference); see the module doc for alignment and metrics.
+
+    Parameters
+    ----------
+    a, b : Trace, or path of a ``.npz``/``.csv`` trace
+    signals : names to compare (default: every name both traces have); names missing on
+        either side are skipped and listed in ``result.skipped``
+    tol : one tolerance for every signal, or {name: tolerance} (in the signal's unit)
+    delay : "auto", or B's lag behind A in seconds (0: none)
+    max_delay_s : search range of "auto" (s)
+    lead : signal that sets the "auto" delay (default: the first of ``LEADS`` compared, else
+        the compared signal of A with the largest variance, the first one on a tie)
+    drive : drive of a batch trace (default 0)
+
+    Raises ValueError on units that differ, no common signal, no common time span, a bad
+    trace, a bad drive or lead.
+    """
+    (a, a_path), (b, b_path) = _as_trace(a), _as_trace(b)
+    check_trace(a, "A")
+    check_trace(b, "B")
+    drive = 0 if drive is None else drive
+    a, b = _pick_drive(a, drive, "A"), _pick_drive(b, drive, "B")
+
+    wanted = signals if signals is not None else a.names + [n for n in b.names if n not in a]
+    names, skipped = [], {}
+    for n in wanted:
+        if n in a and n in b:
+            names.append(n)
+        else:
+            skipped[n] = "missing in " + " and ".join(s for s, tr in (("A", a), ("B", b)) if n not in tr)
+    if not names:
+        raise ValueError("no signal to compare: the traces have no common signal name"
+                         + (f" among {', '.join(wanted)}" if signals is not None else ""))
+    units = {n: _unit(a, b, n) for n in names}
+    tols = tol if isinstance(tol, dict) else dict.fromkeys(names, tol)
+    unknown = sorted(set(tols) - set(names)) if isinstance(tol, dict) else []
+    if unknown:
+        raise ValueError(f"tolerance given for signal(s) not compared: {', '.join(unknown)}")
+
+    ta, tb = np.asarray(a.t, float), np.asarray(b.t, float)
+    dt_a, dt_b = _period(ta), _period(tb)
+    grid = "a" if dt_a >= dt_b else "b"  # the coarser; A's on equal rates
+    eps = SAME_INSTANT * min(dt_a, dt_b)
+    fa = {n: np.asarray(a[n], float) for n in names}
+    fb = {n: np.asarray(b[n], float) for n in names}
+
+    warnings: list[str] = []
+    if delay == "auto":
+        if lead is None:
+            lead = next((n for n in LEADS if n in names), None) or \
+                max(names, key=lambda n: float(np.var(fa[n])))  # max() keeps the first of equals
+        elif lead not in names:
+            raise ValueError(f"lead signal {lead!r} is not among the compared signals")
+        delay_s = _estimate_delay(ta, fa[lead], tb, fb[lead], grid, max(dt_a, dt_b), max_delay_s, eps)
+        mode = "auto"
+        if delay_s != 0 and abs(delay_s) > max_delay_s - max(dt_a, dt_b) / 2:
+            warnings.append(f"the estimated delay {delay_s * 1e6:.4g} us is at the edge of the search range "
+                            f"(±{max_delay_s * 1e6:g} us): widen it, or choose another lead than {lead!r}")
+    else:
+        delay_s, mode, lead = float(delay), "given", None
+
+    t, ia, ib = _align(ta, tb, delay_s, grid, eps)
+    va = {n: fa[n][ia] for n in names}
+    vb = {n: fb[n][ib] for n in names}
+    metrics = {n: _metrics(n, units[n], t, va[n], vb[n], _lsb(b, n), tols.get(n)) for n in names}
+    return CompareResult(t=t, a_values=va, b_values=vb, metrics=metrics, skipped=skipped, delay_s=delay_s,
+                         delay_mode=mode, lead=lead, max_delay_s=max_delay_s, dt_a_s=dt_a, dt_b_s=dt_b,
+                         grid=grid, drive=drive, meta_a=dict(a.meta), meta_b=dict(b.meta),
+                         a_path=a_path, b_path=b_path, warnings=warnings)
+
+
+# --- report -------------------------------------------------------------------------------
+
+def _jsonable(x):
+    """JSON-safe copy: non-finite floats as strings, numpy scalars as Python, the rest via str()."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return str(x)
+
+
+def _fmt(v: float | None, spec: str = ".4g") -> str:
+    if v is None:
+        return "-"
+    return ("+inf" if v > 0 else "-inf") if math.isinf(v) else format(v, spec)
+
+
+def _fmt_ms(v: float | None) -> str:
+    return "-" if v is None else f"{v * 1e3:.4g} ms"
+
+
+#: summary columns: header, cell text, sort key -- shared by the text table and the HTML
+COLUMNS: list[tuple[str, Callable[[SignalMetrics], str], Callable[[SignalMetrics], float | str]]] = [
+    ("signal", lambda m: m.name, lambda m: m.name),
+    ("unit", lambda m: m.unit, lambda m: m.unit),
+    ("max abs err", lambda m: _fmt(m.max_abs_err), lambda m: m.max_abs_err),
+    ("RMS err", lambda m: _fmt(m.rms_err), lambda m: m.rms_err),
+    ("SQNR dB", lambda m: _fmt(m.sqnr_db, ".1f"), lambda m: m.sqnr_db),
+    ("err LSB", lambda m: _fmt(m.err_lsb, ".3g"), lambda m: -1.0 if m.err_lsb is None else m.err_lsb),
+    ("first out of tol", lambda m: _fmt_ms(m.first_out_of_tol_s),
+     lambda m: math.inf if m.first_out_of_tol_s is None else m.first_out_of_tol_s),
+]
+
+
+def text_table(result: CompareResult) -> str:
+    """The summary as aligned text (the CLI prints it)."""
+    rows = [[c[0] for c in COLUMNS]] + [[c[1](m) for c in COLUMNS] for m in result.metrics.values()]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
+    lines = ["  ".join(cell.ljust(w) if i < 2 else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths)))
+             for r in rows]
+    for m in result.metrics.values():
+        if m.out_of_tol:
+            lines.append(f"out of tolerance: {m.name} (|err| > {m.tol:g} {m.unit} from {_fmt_ms(m.first_out_of_tol_s)})")
+    return "\n".join(lines)
+
+
+def _envelope(t: np.ndarray, y: np.ndarray, n: int = PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """At most ~n points: per-bin min and max, so a one-sample error spike still shows."""
+    if t.size <= n:
+        return t, y
+    edges = np.linspace(0, t.size, n // 2 + 1).astype(int)
+    lo, hi = np.minimum.reduceat(y, edges[:-1]), np.maximum.reduceat(y, edges[:-1])
+    return np.repeat(t[edges[:-1]], 2), np.column_stack([lo, hi]).ravel()
+
+
+def _figure(result: CompareResult, name: str, a_label: str, b_label: str) -> bytes:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m, t_ms = result.metrics[name], result.t * 1e3
+    a, b = result.a_values[name], result.b_values[name]
+    fig, (top, bot) = plt.subplots(2, 1, sharex=True, figsize=(9, 5.2), height_ratios=[3, 2])
+    for y, label, style in ((a, a_label, "-"), (b, b_label, "--")):
+        top.plot(*_envelope(t_ms, y), style, drawstyle="steps-post", lw=1.1, label=label)
+    top.set_ylabel(f"{name} [{m.unit}]" if m.unit else name)
+    top.set_title(f"{name}: max |err| {_fmt(m.max_abs_err)} {m.unit} at {_fmt_ms(m.t_max_err)}, "
+                  f"SQNR {_fmt(m.sqnr_db, '.1f')} dB", fontsize=10)
+    top.legend(loc="best", fontsize=8)
+    bot.plot(*_envelope(t_ms, b - a), color="C3", drawstyle="steps-post", lw=1.0, label=f"{b_label} - {a_label}")
+    if m.tol is not None:
+        bot.axhspan(-m.tol, m.tol, color="C2", alpha=0.15, label=f"tolerance ±{m.tol:g}")
+    if m.first_out_of_tol_s is not None:
+        t1 = m.first_out_of_tol_s * 1e3
+        bot.axvline(t1, color="k", ls=":", lw=1.0)
+        bot.plot([t1], [(b - a)[np.searchsorted(result.t, m.first_out_of_tol_s)]], "kx",
+                 label=f"first out of tol {t1:.4g} ms")
+    bot.set_ylabel(f"error [{m.unit}]" if m.unit else "error")
+    bot.set_xlabel("t [ms]")
+    bot.legend(loc="best", fontsize=8)
+    for ax in (top, bot):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def png_name(signal: str) -> str:
+    """File name of a signal's figure (characters unsafe in file names replaced)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", signal) + ".png"
+
+
+_CSS = """body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1000px;color:#222}
+table{border-collapse:collapse;margin:.8em 0}td,th{border:1px solid #ccc;padding:.25em .6em}
+th{background:#f2f2f2}#summary th{cursor:pointer}#summary td.n{text-align:right;font-variant-numeric:tabular-nums}
+tr.bad td{background:#fde2e2}.muted{color:#666}img{max-width:100%}section{margin-top:1.5em}"""
+
+# click a header to sort by it (numeric keys in data-v), click again to reverse
+_JS = """document.querySelectorAll('#summary th').forEach((th,i)=>th.onclick=()=>{
+const tb=th.closest('table').tBodies[0],r=[...tb.rows],d=th.dataset.d=th.dataset.d==='1'?'-1':'1';
+const k=x=>{const v=x.cells[i].dataset.v;return isNaN(parseFloat(v))?v:parseFloat(v)};
+r.sort((x,y)=>(k(x)>k(y)?1:k(x)<k(y)?-1:0)*d).forEach(x=>tb.appendChild(x))});"""
+
+_META_KEYS = ("mode", "scenario", "controller", "implementation", "drive")
+
+
+def _sort_key(v: float | str) -> str:
+    """A cell's sort key as the inline script reads it (parseFloat knows "Infinity", not "inf")."""
+    if isinstance(v, float) and math.isinf(v):
+        return "Infinity" if v > 0 else "-Infinity"
+    return str(v)
+
+
+def _html(result: CompareResult, a_label: str, b_label: str, pngs: dict[str, bytes]) -> str:
+    e = html.escape
+    meta_rows = [("file", result.a_path or "(in memory)", result.b_path or "(in memory)"),
+                 ("rate", f"{1e-3 / result.dt_a_s:.4g} kHz", f"{1e-3 / result.dt_b_s:.4g} kHz")]
+    meta_rows += [(k, result.meta_a.get(k, "-"), result.meta_b.get(k, "-")) for k in _META_KEYS
+                  if k in result.meta_a or k in result.meta_b]
+    head = "".join(f"<tr><th>{e(k)}</th><td>{e(str(x))}</td><td>{e(str(y))}</td></tr>" for k, x, y in meta_rows)
+    how = (f"estimated from {e(result.lead or '')} within ±{result.max_delay_s * 1e3:g} ms"
+           if result.delay_mode == "auto" else "given")
+    facts = [f"B lags A by {result.delay_s * 1e6:.4g} µs ({how})",
+             (f"compared at {result.grid.upper()}'s instants ({1e-3 / result.dt_compared_s:.4g} kHz), zero-order "
+              f"hold, {result.t.size} samples, t = {result.t[0] * 1e3:.4g} .. {result.t[-1] * 1e3:.4g} ms")]
+    facts += [f"<b>warning:</b> {e(w)}" for w in result.warnings]
+    if result.skipped:
+        facts.append("skipped: " + ", ".join(f"{e(n)} ({e(why)})" for n, why in result.skipped.items()))
+    bad = result.out_of_tol
+    facts.append(f"<b>out of tolerance: {', '.join(e(n) for n in bad)}</b>" if bad else
+                 "all signals within tolerance" if any(m.tol is not None for m in result.metrics.values())
+                 else "no tolerance given")
+    ths = "".join(f"<th>{e(c[0])}</th>" for c in COLUMNS)
+    rows = []
+    for m in result.metrics.values():
+        cells = "".join(
+            f"<td{' class=n' if i >= 2 else ''} data-v=\"{e(_sort_key(c[2](m)))}\">"
+            + (f"<a href=\"#sig-{e(m.name)}\">{e(c[1](m))}</a>" if i == 0 else e(c[1](m))) + "</td>"
+            for i, c in enumerate(COLUMNS))
+        rows.append(f"<tr{' class=bad' if m.out_of_tol else ''}>{cells}</tr>")
+    figs = "".join(
+        f"<section id=\"sig-{e(n)}\"><h2>{e(n)}</h2><img alt=\"{e(n)}: {e(a_label)} and {e(b_label)}, error\" "
+        f"src=\"data:image/png;base64,{base64.b64encode(p).decode('ascii')}\"></section>" for n, p in pngs.items())
+    title = f"{e(a_label)} vs {e(b_label)}"
+    return (f"<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8><title>compare: {title}</title>"
+            f"<style>{_CSS}</style></head><body>\n<h1>compare: {title}</h1>\n"
+            f"<table><tr><th></th><th>A (reference): {e(a_label)}</th><th>B (under test): {e(b_label)}</th></tr>"
+            f"{head}</table>\n<ul>{''.join(f'<li>{f}</li>' for f in facts)}</ul>\n"
+            f"<table id=summary><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>\n"
+            f"<p class=muted>error = B - A; SQNR = 10 log10(sum A² / sum err²); err LSB = max abs err / "
+            f"B's LSB; click a header to sort.</p>\n{figs}\n<script>{_JS}</script></body></html>\n")
+
+
+def write_report(result: CompareResult, out_dir: str | Path, a_label: str = "A", b_label: str = "B") -> Path:
+    """Write compare.json, one ``<signal>.png`` per signal and a self-contained index.html; return its path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(result.to_dict(a_label, b_label), indent=2) + "\n",
+                                      encoding="utf-8")
+    pngs = {n: _figure(result, n, a_label, b_label) for n in result.metrics}
+    for n, p in pngs.items():
+        (out / png_name(n)).write_bytes(p)
+    index = out / "index.html"
+    index.write_text(_html(result, a_label, b_label, pngs), encoding="utf-8")
+    return index
+
+
+# --- CLI ----------------------------------------------------------------------------------
+
+def _tol_arg(s: str) -> float | dict[str, float]:
+    """``0.5`` (every signal) or ``omega=1,iq_ref=0.05``."""
+    try:
+        if "=" not in s:
+            return float(s)
+        return {k.strip(): float(v) for k, _, v in (p.partition("=") for p in s.split(",") if p.strip())}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or name=value,... (got {s!r})") from None
+
+
+def _delay_arg(s: str) -> str | float:
+    if s == "auto":
+        return s
+    try:
+        return float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds (got {s!r})") from None
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add ``compare`` to an argparse subparsers object."""
+    p = sub.add_parser("compare", help="compare two traces (reference A, under test B): metrics and an HTML report",
+                       description="Align trace B (fixed point, C, VHDL, HIL log; .npz or .csv) on reference A "
+                                   "(zero-order hold on the coarser time axis, after B's delay), print per-signal "
+                                   "errors and write OUT/index.html, OUT/compare.json and a figure per signal.")
+    p.add_argument("a", metavar="A", help="reference trace (.npz or .csv)")
+    p.add_argument("b", metavar="B", help="trace under test (.npz or .csv)")
+    p.add_argument("--out", metavar="DIR", required=True, help="report folder (created)")
+    p.add_argument("--signals", type=lambda s: [n.strip() for n in s.split(",") if n.strip()], default=None,
+                   metavar="NAMES", help="comma-separated signals (default: every common one)")
+    p.add_argument("--tol", type=_tol_arg, default=None, metavar="TOL",
+                   help="tolerance in the signal's unit: one number, or name=value,...")
+    p.add_argument("--delay", type=_delay_arg, default="auto", metavar="auto|SECONDS",
+                   help="B's lag behind A; auto: estimate it (default)")
+    p.add_argument("--max-delay", type=float, default=MAX_DELAY_S, metavar="SECONDS",
+                   help=f"search range of --delay auto (default: {MAX_DELAY_S:g} s)")
+    p.add_argument("--lead", default=None, metavar="SIGNAL",
+                   help="signal that sets the auto delay (default: the one with the largest variance)")
+    p.add_argument("--drive", type=int, default=None, metavar="K", help="drive of a batch trace (default 0)")
+    p.set_defaults(func=cmd_compare)
+    return p
+
+
+class _BadFile(Exception):
+    def __init__(self, path: str, reason: str):
+        super().__init__(f"{path}: {reason}")
+
+
+def _load(path: str, what: str) -> Trace:
+    if not Path(path).exists():
+        raise _BadFile(path, "no such file")
+    if not Path(path).is_file():
+        raise _BadFile(path, "not a file")
+    try:
+        tr = Trace.load(path)
+    except KeyError as e:
+        raise _BadFile(path, f"not a hilkit trace (no {e} entry)") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, UnicodeDecodeError) as e:
+        raise _BadFile(path, f"not a readable trace ({type(e).__name__}: {e})") from None
+    try:
+        check_trace(tr, what)
+    except ValueError as e:
+        raise _BadFile(path, str(e).removeprefix(f"{what}: ")) from None
+    return tr
+
+
+def _labels(a: str, b: str) -> tuple[str, str]:
+    na, nb = Path(a).name, Path(b).name
+    return (na, nb) if na != nb else (a, b)
+
+
+def cmd_compare(args) -> int:
+    try:
+        a, b = _load(args.a, "A"), _load(args.b, "B")
+    except _BadFile as e:
+        print(f"hilkit: compare: {e}", file=sys.stderr)
+        return 2
+    try:
+        r = compare(a, b, signals=args.signals, tol=args.tol, delay=args.delay, max_delay_s=args.max_delay,
+                    lead=args.lead, drive=args.drive)
+    except ValueError as e:
+        print(f"hilkit: compare: {e}", file=sys.stderr)
+        return 2
+    r.a_path, r.b_path = args.a, args.b
+    a_label, b_label = _labels(args.a, args.b)
+    index = write_report(r, args.out, a_label, b_label)
+    how = f"auto from {r.lead}" if r.delay_mode == "auto" else "given"
+    print(f"A: {args.a}\nB: {args.b}\ndelay: {r.delay_s * 1e6:.4g} us ({how}); {r.t.size} samples")
+    for w in r.warnings:
+        print(f"warning: {w}")
+    if r.skipped:
+        print("skipped: " + ", ".join(f"{n} ({why})" for n, why in r.skipped.items()))
+    print(text_table(r))
+    print(f"report: {index}")
+    return 0
