@@ -100,6 +100,47 @@ def _check_budget(fmt: FixFmt, op: str) -> None:
         )
 
 
+# --- range monitoring ---------------------------------------------------------
+
+_MONITOR: RangeMonitor | None = None
+
+
+class RangeMonitor:
+    """While active (``with RangeMonitor(named):``), every primitive whose
+    result format is one of the ``named`` format objects ({signal name:
+    FixFmt}, recognised by identity: the spec's signal formats, which the
+    bit-true blocks pass as their result formats) records the range of its
+    rounded results *before* overflow handling and how many fell outside
+    the format, by overflow mode.  ``stats``: {name: [min code, max code,
+    results, saturated, wrapped]} of the names seen."""
+
+    def __init__(self, named: dict[str, FixFmt]) -> None:
+        self.names = {id(f): n for n, f in named.items()}
+        self.fmts = dict(named)
+        self.stats: dict[str, list[int]] = {}
+        self._outer: RangeMonitor | None = None
+
+    def __enter__(self) -> RangeMonitor:
+        global _MONITOR
+        self._outer, _MONITOR = _MONITOR, self
+        return self
+
+    def __exit__(self, *exc) -> None:
+        global _MONITOR
+        _MONITOR = self._outer
+
+    def record(self, r_fmt: FixFmt, x, ovf: Ovf) -> None:
+        name = self.names.get(id(r_fmt))
+        if name is None:
+            return
+        lo, hi = int(np.min(x)), int(np.max(x))
+        out = int(np.count_nonzero((x < r_fmt.min_code) | (x > r_fmt.max_code)))
+        st = self.stats.setdefault(name, [lo, hi, 0, 0, 0])
+        st[0], st[1] = min(st[0], lo), max(st[1], hi)
+        st[2] += int(np.size(x))
+        st[3 if ovf == Ovf.SAT else 4] += out
+
+
 # --- full-precision formats (exact results) --------------------------------
 
 
@@ -226,6 +267,8 @@ def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op:
         _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
         x = x << -sh
         owned = True
+    if _MONITOR is not None:
+        _MONITOR.record(r_fmt, x, ovf)
     if _fits(x_fmt, r_fmt, rnd, sh):
         # every rounded code of x_fmt is a code of r_fmt: SAT and WRAP are the
         # identity (input codes are valid codes of their formats), skip the pass
