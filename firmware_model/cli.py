@@ -100,31 +100,146 @@ def cmd_check(args) -> int:
     return 1 if (args.strict and warnings) else 0
 
 
-def cmd_sim(args) -> int:
-    from . import experiments, scenario, sim, spec as spec_mod
+def _modes(text: str) -> list[str]:
+    from .cosim import MODES
 
+    modes = [m.strip() for m in text.split(",") if m.strip()]
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        raise argparse.ArgumentTypeError(f"mode {', '.join(bad) or text!r}: choose from {', '.join(MODES)} "
+                                         "(comma-separated for several)")
+    return modes
+
+
+def _runner(sp, mode: str, args, opts: dict):
+    """``run(scenario, controller) -> Trace`` of one mode (float keeps the gains/continuous options)."""
+    from . import cosim, sim
+
+    if mode == "float":
+        return lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress, **opts)
+    if args.gains != "spec" or args.continuous:
+        raise SystemExit(f"hilkit: sim: --gains paper and --continuous are float-mode options (mode {mode} runs "
+                         "the generated coefficients at the hardware rates)")
+    return lambda sc, c: cosim.run(sp, sc, c, mode=mode, dsp=args.dsp)
+
+
+def cmd_sim(args) -> int:
+    from . import experiments, scenario, spec as spec_mod
     from .control_float import Gains
 
     sp = spec_mod.load(args.spec)
     out = Path(args.out)
+    args.progress = args.progress and sys.stderr.isatty()  # a bar is for a terminal, not a CI log
     gains = Gains.of(sp, printed=args.gains == "paper")
     opts = {"gains": gains, "continuous": args.continuous}
+    modes = args.mode
     if args.scenario == "paper":
-        experiments.run_paper(lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress, **opts), out,
-                              about=experiments.describe(sp, args.gains, args.continuous))
-        print(f"wrote {out}/metrics.json, {out}/metrics.md, figures and traces")
+        results = {}
+        for mode in modes:
+            d = out if len(modes) == 1 else out / mode
+            run = _runner(sp, mode, args, opts)
+            if mode == "cosim":  # every run in one GHDL build, split over the cores
+                run = _cosim_batch(sp, args.dsp)
+            about = experiments.describe(sp, args.gains, args.continuous, mode)
+            results[mode] = experiments.run_paper(run, d, about=about)
+            print(f"wrote {d}/metrics.json, {d}/metrics.md, figures and traces")
+        if len(modes) > 1:
+            print(f"wrote {experiments.write_modes_table(results, out)}")
         return 0
     sc = scenario.load(args.scenario)
     ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
     out.mkdir(parents=True, exist_ok=True)
-    traces = {}
-    for c in ctrls:
-        tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress, **opts)
-        traces[c] = tr
-        for ext in ("npz", "csv"):
-            print(f"wrote {tr.save(out / f'{sc.name}_{c}.{ext}')}")
-    if args.batch == 1:
-        print(f"wrote {experiments.figure(sc.name, traces, out / f'{sc.name}.png')}")
+    for mode in modes:
+        run = _runner(sp, mode, args, opts)
+        traces = {}
+        for c in ctrls:
+            if mode == "float":
+                from . import sim
+                tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress, **opts)
+            elif mode == "fixed" and args.batch > 1:
+                from . import cosim
+                tr = cosim.run(sp, sc, c, mode=mode, batch=args.batch)
+            else:
+                tr = run(sc, c)
+            traces[c] = tr
+            stem = f"{sc.name}_{c}" if modes == ["float"] else f"{sc.name}_{c}_{mode}"
+            for ext in ("npz", "csv"):
+                print(f"wrote {tr.save(out / f'{stem}.{ext}')}")
+        if args.batch == 1 or mode not in ("float", "fixed"):
+            name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
+            print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png')}")
+    return 0
+
+
+def _cosim_batch(sp, dsp: str):
+    """A ``run(scenario, controller)`` for run_paper whose first call runs all
+    nine cosim runs at once (one GHDL build, the runs over the cores)."""
+    from . import experiments, scenario
+    from .cosim_ghdl import run_cosim
+    from .params import derive
+
+    cache: dict = {}
+
+    def run(sc, c):
+        if not cache:
+            runs = [(scenario.load(s), k) for s in ("step", "load", "noise") for k in experiments.CONTROLLERS]
+            for (s, k), tr in zip(runs, run_cosim(sp, runs, derive(sp), dsp)):
+                cache[(s.name, k)] = tr
+        return cache[(sc.name, c)]
+
+    return run
+
+
+def _runs(sp_name: str, controller: str | None) -> list:
+    """(scenario, controller) pairs of a RUN argument: a scenario, or 'paper' (its three)."""
+    from . import experiments, scenario
+
+    names = ["step", "load", "noise"] if sp_name == "paper" else [sp_name]
+    out = []
+    for n in names:
+        sc = scenario.load(n)
+        ctls = experiments.CONTROLLERS if controller == "all" else [controller or sc.controller]
+        out += [(sc, c) for c in ctls]
+    return out
+
+
+def _tolerances(text: str) -> dict[str, float]:
+    tol = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, eq, val = part.partition("=")
+        try:
+            tol[name.strip()] = float(val)
+        except ValueError:
+            eq = ""
+        if not eq or not name.strip():
+            raise argparse.ArgumentTypeError(f"tolerance {part!r}: expected SIGNAL=VALUE (e.g. omega=5,i_q=0.2)")
+    return tol
+
+
+def cmd_ranges(args) -> int:
+    """Range and overflow report of fixed-mode runs; optionally a format proposal."""
+    from . import ranges, spec as spec_mod
+    from .params import derive
+
+    sp = spec_mod.load(args.spec)
+    runs = _runs(args.run, args.controller)
+    params = derive(sp)
+    stats = ranges.measure(sp, runs, params)
+    print(f"ranges over {len(runs)} fixed-mode run(s): " + ", ".join(f"{s.name}/{c}" for s, c in runs))
+    print(ranges.report(stats, params))
+    if not args.tol:
+        return 1 if any(st.saturated for st in stats.values()) and args.strict else 0
+    signals = args.signals.split(",") if args.signals else None
+    prop = ranges.propose(sp, runs, args.tol, signals, args.margin_bits, log=lambda m: print("  " + m))
+    print(f"\nproposal ({prop.evaluations} fixed-mode evaluations), max |error| vs float: "
+          + ", ".join(f"{k} {v:.4g}" for k, v in prop.errors.items()) + f" (tolerance {args.tol})")
+    for n, (a, b) in prop.formats.items():
+        print(f"  {n:<17} {a} -> {b}  ({b.width - a.width:+d} bits)")
+    print(f"  {prop.bits_saved} bits saved over {len(prop.formats)} signal(s)")
+    for n, why in prop.refused.items():
+        print(f"  {n}: kept larger -- {why}")
+    if args.write_spec:
+        print(f"wrote {ranges.write_spec(sp.path, prop, args.write_spec)}")
     return 0
 
 
@@ -207,7 +322,11 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("scenario", help="scenario TOML file, a built-in name, or 'paper'")
     sm.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
                     help="velocity controller (default: the scenario's)")
-    sm.add_argument("--mode", choices=["float"], default="float", help="simulation mode")
+    sm.add_argument("--mode", type=_modes, default=["float"],
+                    help="float (the reference), fixed (bit-true model of DSP and FPGA), sil (DSP as the "
+                         "gcc-built firmware C, FPGA as the model), cosim (FPGA as the VHDL in GHDL); "
+                         "comma-separated for several (paper: a table of the modes side by side)")
+    sm.add_argument("--dsp", choices=["model", "c"], default="model", help="the DSP of a cosim run")
     sm.add_argument("--gains", choices=["spec", "paper"], default="spec",
                     help="the spec's [gains] (default) or the paper's printed values ([gains.paper])")
     sm.add_argument("--continuous", action="store_true",
@@ -218,6 +337,24 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     sm.set_defaults(func=cmd_sim)
 
+    rg = sub.add_parser("ranges", help="range and overflow report of fixed-point runs; format proposals",
+                        description="Run a scenario (or 'paper': the three experiments) in fixed mode with "
+                                    "every spec signal's range and overflows recorded; print headroom in bits "
+                                    "per signal.  With --tol: propose the smallest (S,I,F) per signal that "
+                                    "keeps the run within the tolerances of the float reference.")
+    _add_spec(rg)
+    rg.add_argument("run", help="scenario TOML file, a built-in name, or 'paper'")
+    rg.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
+                    help="velocity controller (default: the scenario's)")
+    rg.add_argument("--tol", type=_tolerances, default=None, metavar="SIGNAL=VALUE,...",
+                    help="propose formats keeping max |fixed - float| of these trace signals within "
+                         "these values (their units, e.g. omega=5,i_q=0.2)")
+    rg.add_argument("--signals", default=None, help="comma-separated signals to propose for (default: all seen)")
+    rg.add_argument("--margin-bits", type=int, default=1, help="integer bits above the observed range (default 1)")
+    rg.add_argument("--write-spec", default=None, metavar="FILE", help="write the spec with the proposed formats")
+    rg.add_argument("--strict", action="store_true", help="exit 1 when a signal saturated")
+    rg.set_defaults(func=cmd_ranges)
+
     vf = sub.add_parser("verify", help="cross-check the C (gcc) or the VHDL (GHDL) against the model",
                         description="Run the bit-true cross-checks from the command line: per block, the "
                                     "vectors, the mismatches (0 means ==) and the throughput.")
@@ -225,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--block", default=None, help="one block (default: all)")
     vf.add_argument("--vectors", type=int, default=100_000, help="random vectors per block (default: 1e5)")
     vf.set_defaults(func=cmd_verify)
+    from .compare import add_parser as add_compare_parser
+    add_compare_parser(sub)
     from hil.cli import add_board_parser
     add_board_parser(sub)
     return ap

@@ -121,6 +121,13 @@ def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def strict(results: dict) -> dict:
+    """{scenario: {controller: {metric: value}}} for strict JSON: a metric that
+    never happened (e.g. never re-stabilised, nan) is null."""
+    return {s: {c: {m: (v if np.isfinite(v) else None) for m, v in ms.items()} for c, ms in per_c.items()}
+            for s, per_c in results.items()}
+
+
 def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
     """Per scenario and metric: RCSMC < CSMC < PI (smaller is better)?"""
     out = {}
@@ -132,8 +139,16 @@ def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
     return out
 
 
-def describe(spec, gains: str = "spec", continuous: bool = False) -> str:
-    """One paragraph for metrics.md: which gains and which time model a run used."""
+MODE_TEXT = {
+    "float": "the float reference controllers",
+    "fixed": "the bit-true fixed-point firmware (Python model of the DSP and FPGA code, generated coefficients)",
+    "sil": "the DSP firmware C built by gcc and the bit-true FPGA model",
+    "cosim": "the DSP model and the FPGA current loop as VHDL in GHDL (cocotb)",
+}
+
+
+def describe(spec, gains: str = "spec", continuous: bool = False, mode: str = "float") -> str:
+    """One paragraph for metrics.md: which gains, mode and time model a run used."""
     g = spec["gains_paper"] if gains == "paper" else spec["gains"]
     which = ("the paper's printed gains ([gains.paper])" if gains == "paper" else
              "the spec's gains ([gains]: the sampled reading of docs/paper_gains.md)")
@@ -143,7 +158,24 @@ def describe(spec, gains: str = "spec", continuous: bool = False) -> str:
             f"{r['velocity_loop_hz'] / 1e3:g} kHz), ADC and encoder quantisation, dead time")
     vals = ", ".join(f"{k} = {g[k]:g}" for k in ("c0", "c1", "c2", "c3", "c4", "c5", "lambda1", "lambda2",
                                                   "current_kp", "current_ki") if k in g)
-    return f"Run with {which} in {when}: {vals}."
+    return f"Run with {which}, {MODE_TEXT[mode]}, in {when}: {vals}."
+
+
+def write_modes_table(results: dict[str, dict], out_dir: Path) -> Path:
+    """``out_dir/modes.md`` (+ ``modes.json``): every metric of every mode side
+    by side with the paper's, and whether the ranking holds in each mode."""
+    out_dir = Path(out_dir)
+    rank = {m: ranking_holds(r) for m, r in results.items()}
+    md = ["# The paper's experiments in every mode", "", markdown(results, results), "",
+          "Ranking RCSMC < CSMC < PI per metric:", ""]
+    for m, rk in rank.items():
+        md.append(f"- {m}: " + ", ".join(f"{s}.{k} {'yes' if ok else 'NO'}" for s, ks in rk.items()
+                                         for k, ok in ks.items()))
+    (out_dir / "modes.md").write_text("\n".join(md) + "\n")
+    clean = {m: strict(r) for m, r in results.items()}
+    (out_dir / "modes.json").write_text(json.dumps({"metrics": clean, "ranking": rank, "paper": PAPER},
+                                                   indent=2, allow_nan=False) + "\n")
+    return out_dir / "modes.md"
 
 
 def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print, about: str = "") -> dict:
@@ -166,10 +198,7 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
         figure(s, traces, out_dir / f"{s}.png")
         log(f"{s}: " + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items())
                                  for c in CONTROLLERS))
-    # strict JSON: a metric that never happened (e.g. never re-stabilised) is null
-    clean = {s: {c: {m: (v if np.isfinite(v) else None) for m, v in ms.items()} for c, ms in per_c.items()}
-             for s, per_c in results.items()}
-    (out_dir / "metrics.json").write_text(json.dumps(clean, indent=2, allow_nan=False) + "\n")
+    (out_dir / "metrics.json").write_text(json.dumps(strict(results), indent=2, allow_nan=False) + "\n")
     rank = ranking_holds(results)
     md = ["# The paper's experiments", ""] + ([about, ""] if about else []) + [
           "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "

@@ -1,0 +1,240 @@
+"""The drive's firmware in closed loop with the float plant: the modes of
+``hilkit sim --mode`` beside ``float`` (sim.run_float).
+
+=========  ==========================================  =======================================
+mode       DSP (position PI, velocity controller, ESO)  FPGA (encoder, current loop, SVPWM)
+=========  ==========================================  =======================================
+fixed      bit-true Python model (dsp.firmware)          bit-true Python model (mc_current_loop)
+sil        the firmware C built by gcc (mc_fw.c)         bit-true Python model
+cosim      model or C (``dsp=``)                         the VHDL in GHDL through cocotb
+=========  ==========================================  =======================================
+
+One loop (:func:`firmware_loop`) serves them all: a generator that owns
+time, the plant and the DSP, and hands the FPGA's inputs out once per
+current-loop period (``yield``) to whoever runs the FPGA -- the model here
+(:func:`drive`), the VHDL inside a cocotb test (cocotb_tests/cosim_loop.py)
+-- and takes its outputs and state back.  The plant is the same float code
+in every mode (plant.sense_batch / apply_period_batch), so the loop stays
+bit-identical as long as the firmware is: the lock-step test runs the
+paper's experiments in the three modes and asserts equal traces.
+
+Timing per PWM period n, as sim.run_float (the float reference):
+
+1. sensors at the period's start: ADC codes of i_a, i_b and the encoder
+   count (plant.sense_batch: the float kernel's ADC and encoder);
+2. every ``velocity_per_current``-th period the DSP's iq_ref of its last
+   step is latched into the FPGA's reference register (takes effect now);
+3. the FPGA runs once per current-loop period on the sensor codes:
+   encoder -> omega, position; current PI -> compares;
+4. every velocity period the DSP steps on the FPGA's omega (plus the
+   scenario's feedback noise, quantised to omega codes) and position;
+5. the compares of the last current period set the inverter's duty
+   (cmp / pwm_period) over this PWM period, and the plant advances.
+
+Trace: the float reference's signals (sim.SIGNALS, SI units, so
+``hilkit compare`` can set the two side by side; ``sigma`` is not formed by
+the bit-true blocks) from the codes, one row per PWM period, plus every
+integer the firmware holds or exchanges, unit ``code``: the sensor codes
+(``adc_a``, ``adc_b``, ``enc_count``), ``fpga.<output>`` and
+``fpga.<state word>`` (mc_current_loop) and ``dsp.<loop state word>``
+(dsp.firmware: ``dsp.omega`` is what the DSP read, feedback noise included); meta ``formats`` gives each
+code signal's (S, I, F) and ``lsb`` each SI signal's resolution.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Generator
+
+import numpy as np
+
+from . import sim
+from .fpga.mc_current_loop import mc_current_loop
+from .mc_fix import FixFmt
+from .params import Params, derive
+from .plant import PlantParams, apply_period_batch, plant_rows, sense_batch
+from .scenario import Scenario
+from .spec import Spec
+from .trace import Trace
+
+MODES = ("float", "fixed", "sil", "cosim")
+DSP_IMPLEMENTATIONS = ("model", "c")
+RPM = sim.RPM
+#: loop-state prefix of each velocity controller's words (dsp.firmware)
+CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
+
+
+def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
+    """Per-unit value(s) -> codes of ``fmt``: HALF_UP (floor(x 2**F + 1/2)), saturated."""
+    c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
+    return np.clip(c, fmt.min_code, fmt.max_code).astype(np.int64)
+
+
+def make_dsp(impl: str, params: Params, batch: int = 1):
+    """The DSP outer loops: ``impl`` "model" (bit-true Python) or "c" (gcc-built mc_fw.c)."""
+    from .dsp.firmware import DspFirmwareC, DspFirmwareModel
+    if impl == "model":
+        return DspFirmwareModel(params, batch)
+    if impl == "c":
+        return DspFirmwareC(params, batch)
+    raise ValueError(f"DSP implementation {impl!r} (known: {', '.join(DSP_IMPLEMENTATIONS)})")
+
+
+def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: Params,
+                  batch: int = 1) -> Generator[dict, tuple[dict, dict], Trace]:
+    """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
+    (dsp.firmware interface); yields the FPGA inputs (mc_current_loop port
+    name -> codes (batch,)) once per current-loop period and expects
+    ``(outputs, state words)`` back (mc_current_loop port / state name ->
+    codes (batch,)).  Returns the trace (see the module doc)."""
+    rates = sim.loop_rates(spec)
+    pwm_hz = rates["pwm_hz"]
+    cur_div = pwm_hz // rates["current_loop_hz"]
+    vel_div = pwm_hz // rates["velocity_loop_hz"]
+    t_pwm = 1.0 / pwm_hz
+    d, sens = params.derived, spec["sensors"]
+    sig = params.signals
+    w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
+    v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
+    period = params.coefs["pwm_period"].code
+    enc_bits = sens["encoder_bits"]
+    enc_lsb = 2 * math.pi / 2 ** enc_bits
+    pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
+    prm = plant_rows([pp] * batch)
+
+    n_steps = int(round(scenario.duration_s / t_pwm))
+    t_axis = np.arange(n_steps) * t_pwm
+    is_position = scenario.kind == "position"
+    if is_position:  # degrees -> turns in `position` codes
+        ref = np.broadcast_to(to_code(scenario.reference(t_axis) / 360.0, th_fmt)[:, None], (n_steps, batch))
+    else:            # rpm -> omega codes
+        ref = np.broadcast_to(to_code(scenario.reference(t_axis) * RPM / d.w_base_rad_s, w_fmt)[:, None],
+                              (n_steps, batch))
+    load = scenario.load(t_axis).astype(np.float64)
+    noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch)
+    noise_code = to_code(noise / d.w_base_rad_s, w_fmt)
+
+    x = np.zeros((batch, 4))
+    adc = np.zeros((batch, 2))
+    enc = np.zeros(batch)
+    i_abc = np.zeros((batch, 3))
+    duty = np.full((batch, 3), 0.5)  # before the first compares: zero volts, as the float loop's v = 0
+    zeros = np.zeros(batch, np.int64)
+    iq_next = iq_active = zeros.copy()
+    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
+    dsp_state = dsp.loop_state()
+    out = st = None
+    rec: dict[str, list[np.ndarray]] = {}
+
+    def put(name, v):
+        rec.setdefault(name, []).append(np.array(v))
+
+    for n in range(n_steps):
+        sense_batch(x, prm, sens["adc_bits"], sens["adc_full_scale_a"], enc_lsb, adc, enc, i_abc)
+        count = enc.astype(np.int64) % (1 << enc_bits)
+        adc_codes = adc.astype(np.int64)
+        if n % vel_div == 0:
+            iq_active = iq_next
+        if n % cur_div == 0:
+            out, st = yield {"adc_a": adc_codes[:, 0], "adc_b": adc_codes[:, 1], "enc_count": count,
+                             "i_d_ref": zeros, "i_q_ref": iq_active}
+        if n % vel_div == 0:
+            k = n // vel_div
+            omega_in = np.clip(out["omega"] + noise_code[k // noise_hold], w_fmt.min_code, w_fmt.max_code)
+            if is_position:
+                dsp.set_reference(ref[n].copy(), zeros)
+            else:
+                dsp.set_reference(zeros, ref[n].copy())
+            iq_next = dsp.control_step(out["position"], omega_in)
+            dsp_state = dsp.loop_state()
+        # --- record: the values of this period (SI as sim.SIGNALS, then the codes) ---
+        dw = w_fmt.f
+        w_ref_rpm = dsp_state["omega_ref"] * 2.0 ** -dw * (d.w_base_rad_s / RPM)
+        put("w_ref", w_ref_rpm)
+        put("omega", x[:, 2] / RPM)
+        put("omega_meas", dsp_state["omega"] * 2.0 ** -dw * (d.w_base_rad_s / RPM))
+        put("iq_ref", iq_active * 2.0 ** -iq_fmt.f * d.i_base_a)
+        put("i_d", x[:, 0])
+        put("i_q", x[:, 1])
+        put("v_d", out["v_d"] * 2.0 ** -v_fmt.f * d.v_base_v)
+        put("v_q", out["v_q"] * 2.0 ** -v_fmt.f * d.v_base_v)
+        put("t_load", np.full(batch, load[n]))
+        put("t_e", pp.pole_pairs * (pp.psi_f_wb * x[:, 1] + (pp.ld_h - pp.lq_h) * x[:, 0] * x[:, 1]))
+        put("theta", np.degrees(x[:, 3]))
+        for name, v in _dsp_si(dsp_state, controller, params).items():
+            put(name, v)
+        put("adc_a", adc_codes[:, 0])
+        put("adc_b", adc_codes[:, 1])
+        put("enc_count", count)
+        for name, v in out.items():
+            put("fpga." + name, v)
+        for name, v in st.items():
+            put("fpga." + name, v)
+        for name, v in dsp_state.items():
+            put("dsp." + name, v)
+        # --- the inverter over this period at the compares of the last period; then this period's ---
+        apply_period_batch(x, duty, i_abc, np.full(batch, load[n]), prm, pp.vdc_v, pp.dead_time_s, t_pwm, 1)
+        if n % cur_div == 0:
+            duty = np.stack([out["cmp_a"], out["cmp_b"], out["cmp_c"]], axis=1) / period
+
+    signals = {k: (np.stack(v)[:, 0] if batch == 1 else np.stack(v)) for k, v in rec.items()}
+    units = {k: sim.SIGNALS.get(k, "code") for k in signals}
+    fmts = {"adc_a": sig["adc_code"].fmt, "adc_b": sig["adc_code"].fmt, "enc_count": sig["theta_mech"].fmt,
+            "dsp.iq_ref": iq_fmt, "dsp.omega": w_fmt, "dsp.omega_ref": w_fmt, "dsp.theta": th_fmt,
+            "dsp.theta_ref": th_fmt}
+    top = mc_current_loop(params)
+    fmts.update({f"fpga.{port}": top.signal_fmt(s) for port, s in top.OUTPUTS})
+    meta = {"scenario": scenario.name, "controller": controller, "batch": batch, "spec": spec.path,
+            "spec_sha256": params.spec_hash, "t_pwm_s": t_pwm, "rates_hz": dict(rates), "record_div": 1,
+            "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
+            "lsb": {"w_ref": d.w_base_rad_s / RPM * 2.0 ** -dw, "omega_meas": d.w_base_rad_s / RPM * 2.0 ** -dw,
+                    "e": d.w_base_rad_s / RPM * 2.0 ** -sig["omega_err"].fmt.f,
+                    "iq_ref": d.i_base_a * 2.0 ** -iq_fmt.f, "v_d": d.v_base_v * 2.0 ** -v_fmt.f,
+                    "v_q": d.v_base_v * 2.0 ** -v_fmt.f, "i_dq_measured": d.i_base_a * 2.0 ** -i_fmt.f}}
+    return Trace(t_axis, signals, units, meta)
+
+
+def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarray]:
+    """e, s1, eso_z1, eso_z2 of the DSP loop state in the float reference's units."""
+    d, sig = params.derived, params.signals
+    w_f = sig["omega"].fmt.f
+    e = (state["omega_ref"] - state["omega"]) * 2.0 ** -w_f * (d.w_base_rad_s / RPM)
+    s1 = state[CONTROLLER_STATE[controller] + ".s1"] * 2.0 ** -sig["integrator"].fmt.f * d.i_base_a * d.g
+    z1 = state["eso.z1"] * 2.0 ** -sig["eso_z1"].fmt.f * (d.w_base_rad_s / RPM)
+    z2 = state["eso.z2"] * 2.0 ** -sig["eso_z2"].fmt.f * d.w_base_rad_s / d.ts_velocity_s
+    return {"e": e, "s1": s1, "eso_z1": z1, "eso_z2": z2}
+
+
+def drive(loop: Generator, fpga: mc_current_loop, batch: int) -> Trace:
+    """Run ``loop`` with the FPGA as the bit-true model."""
+    state = fpga.reset_state(batch)
+    names = [p for p, _ in fpga.OUTPUTS]
+    inputs = next(loop)
+    while True:
+        res = fpga.step(state, *(inputs[p] for p, _ in fpga.INPUTS))
+        try:
+            inputs = loop.send((dict(zip(names, res)), fpga.state_words(state)))
+        except StopIteration as stop:
+            return stop.value
+
+
+def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str = "fixed",
+        params: Params | None = None, batch: int = 1, dsp: str | None = None, **float_kw) -> Trace:
+    """``scenario`` in ``mode`` (MODES); ``dsp`` picks the DSP of a cosim
+    run ("model" or "c"; fixed is always the model, sil always C)."""
+    controller = controller or scenario.controller
+    if mode == "float":
+        return sim.run_float(spec, scenario, controller, batch=batch, **float_kw)
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} (known: {', '.join(MODES)})")
+    params = params or derive(spec)
+    if mode == "cosim":
+        from .cosim_ghdl import run_cosim
+        return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
+    impl = "model" if mode == "fixed" else "c"
+    t0 = time.perf_counter()
+    tr = drive(firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch),
+               mc_current_loop(params), batch)
+    tr.meta.update(mode=mode, dsp=impl, fpga="model", wall_s=time.perf_counter() - t0)
+    return tr

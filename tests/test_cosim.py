@@ -1,0 +1,152 @@
+"""The firmware in closed loop (firmware_model/cosim.py): fixed (bit-true
+model) and sil (the firmware C built by gcc) in lock step on the paper's
+three experiments, the fixed loop against the float reference, the trace's
+codes and formats, and the CLI (``hilkit sim --mode``).  The cosim mode
+(VHDL in GHDL) is cocotb_tests/test_cosim_lockstep.py."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from firmware_model import cli, cosim, experiments, scenario, sim
+from firmware_model import spec as spec_mod
+from firmware_model.trace import Trace
+
+SPEC = spec_mod.load()
+
+
+def first_divergence(a: Trace, b: Trace) -> str | None:
+    """'' when every signal of ``a`` and ``b`` is identical, else where they first differ."""
+    if a.names != b.names:
+        return f"signals differ: {sorted(set(a.names) ^ set(b.names))}"
+    first = None
+    for name in a.names:
+        x, y = a[name], b[name]
+        if x.shape != y.shape:
+            return f"{name}: shapes {x.shape} vs {y.shape}"
+        bad = np.flatnonzero(x != y)
+        if len(bad) and (first is None or bad[0] < first[0]):
+            first = (bad[0], name, x[bad[0]], y[bad[0]])
+    if first is None:
+        return None
+    k, name, x, y = first
+    return f"first divergence at t = {a.t[k] * 1e3:.3f} ms (period {k}): {name} = {x!r} vs {y!r}"
+
+
+@pytest.fixture(scope="module")
+def paper_runs(tmp_path_factory):
+    """`hilkit sim paper --mode float,fixed,sil` (the CLI, as a user runs it)."""
+    out = tmp_path_factory.mktemp("paper")
+    assert cli.main(["sim", "paper", "--mode", "float,fixed,sil", "--out", str(out)]) == 0
+    return out
+
+
+def test_fixed_and_sil_lock_step_on_the_papers_experiments(paper_runs):
+    """Every signal -- plant, sensor codes, FPGA outputs and state, DSP loop
+    state -- identical, every period, for the three experiments x three
+    controllers: the Python model and the gcc-built C are the same firmware."""
+    n = 0
+    for s in ("step", "load", "noise"):
+        for c in experiments.CONTROLLERS:
+            a = Trace.load(paper_runs / "fixed" / f"{s}_{c}.npz")
+            b = Trace.load(paper_runs / "sil" / f"{s}_{c}.npz")
+            assert (a.meta["mode"], b.meta["mode"]) == ("fixed", "sil")
+            assert len(a.t) == round(scenario.load(s).duration_s * SPEC["rates"]["pwm_hz"])
+            assert first_divergence(a, b) is None, f"{s}/{c}: {first_divergence(a, b)}"
+            n += 1
+    assert n == 9
+
+
+def test_divergence_report_names_time_signal_and_values():
+    tr = Trace(np.arange(4) * 5e-5, {"x": np.arange(4), "y": np.zeros(4)}, {"x": "code", "y": "A"})
+    other = Trace(tr.t, {"x": np.array([0, 1, 7, 3]), "y": np.array([0, 0, 0, 1.0])}, dict(tr.units))
+    assert first_divergence(tr, tr) is None
+    msg = first_divergence(tr, other)
+    assert "x" in msg and "period 2" in msg and "0.100 ms" in msg and "7" in msg
+
+
+def test_modes_table_and_metrics_in_every_mode(paper_runs):
+    table = (paper_runs / "modes.md").read_text()
+    assert "| scenario | metric | controller | float | fixed | sil | paper |" in table
+    data = json.loads((paper_runs / "modes.json").read_text())
+    assert set(data["metrics"]) == {"float", "fixed", "sil"}
+    for mode in ("fixed", "sil"):
+        m = json.loads((paper_runs / mode / "metrics.json").read_text())
+        assert set(m) == {"step", "load", "noise"} and set(m["step"]) == set(experiments.CONTROLLERS)
+        assert (paper_runs / mode / "load.png").stat().st_size > 10_000
+    # the firmware is the same in fixed and sil, so are its metrics
+    assert data["metrics"]["fixed"] == data["metrics"]["sil"]
+    # fixed point keeps the float reference's ranking (whatever the gains make of it)
+    assert data["ranking"]["fixed"] == data["ranking"]["float"]
+
+
+@pytest.mark.parametrize("name", ["step", "load"])
+def test_fixed_tracks_the_float_reference(paper_runs, name):
+    """Bit-true and wrong is still wrong: the fixed-point drive follows the
+    float drive within a few encoder-speed LSBs (4.6 rpm per velocity
+    period) and ADC LSBs (9.8 mA)."""
+    for c in experiments.CONTROLLERS:
+        a = Trace.load(paper_runs / "float" / f"{name}_{c}.npz")
+        b = Trace.load(paper_runs / "fixed" / f"{name}_{c}.npz")
+        np.testing.assert_array_equal(a.t, b.t)
+        assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0, c
+        assert np.max(np.abs(a["i_q"] - b["i_q"])) < 0.5, c
+        assert np.max(np.abs(a["w_ref"] - b["w_ref"])) <= b.meta["lsb"]["w_ref"]  # the reference's quantisation
+
+
+def test_trace_codes_and_formats():
+    sc = scenario.load("step")
+    tr = cosim.run(SPEC, sc, "csmc", mode="fixed")
+    fmts = tr.meta["formats"]
+    for name in ("adc_a", "enc_count", "fpga.cmp_a", "fpga.omega", "fpga.position", "dsp.iq_ref"):
+        s, i, f = fmts[name]
+        lo, hi = (-(1 << (i + f)) if s else 0), (1 << (i + f)) - 1
+        v = tr[name]
+        assert v.dtype.kind == "i" and lo <= v.min() and v.max() <= hi, name
+        assert tr.units[name] == "code"
+    assert tr.units["omega"] == sim.SIGNALS["omega"]
+    # the compares are within the PWM period and move; the speed reaches the reference
+    period = 2500
+    assert 0 <= tr["fpga.cmp_a"].min() and tr["fpga.cmp_a"].max() <= period and np.ptp(tr["fpga.cmp_a"]) > 100
+    assert abs(tr["omega"][-1] - 1000.0) < 10.0
+    # the SI signals are the codes: iq_ref (A) is the code the FPGA used
+    # (the DSP's output of velocity period k is latched at the start of period k+1; 2 PWM periods each)
+    k = (np.arange(len(tr.t)) // 2) * 2 - 1
+    iq_code = np.where(k >= 0, tr["dsp.iq_ref"][np.maximum(k, 0)], 0)
+    np.testing.assert_array_equal(tr["iq_ref"], iq_code * 2.0 ** -fmts["dsp.iq_ref"][2] * 20.0)
+
+
+def test_batch_of_fixed_drives_equals_single_runs():
+    one = cosim.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed")
+    many = cosim.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed", batch=3)
+    for k in range(3):
+        assert first_divergence(one, many.drive(k)) is None
+    # feedback noise is drawn per drive (Monte Carlo), as in the float simulator
+    noisy = cosim.run(SPEC, scenario.load("noise"), "rcsmc", mode="fixed", batch=2)
+    assert not np.array_equal(noisy["dsp.omega"][:, 0], noisy["dsp.omega"][:, 1])
+
+
+def test_unknown_mode_and_dsp_refused(capsys):
+    with pytest.raises(ValueError, match="mode 'hw'"):
+        cosim.run(SPEC, scenario.load("step"), "pi", mode="hw")
+    with pytest.raises(ValueError, match="DSP implementation 'fpga'"):
+        cosim.make_dsp("fpga", None)
+    with pytest.raises(SystemExit):
+        cli.main(["sim", "step", "--mode", "fixed,hw"])
+    assert "choose from float, fixed, sil, cosim" in capsys.readouterr().err
+
+
+def test_float_only_options_refused_in_firmware_modes(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="float-mode options"):
+        cli.main(["sim", "step", "--mode", "fixed", "--gains", "paper", "--out", str(tmp_path)])
+    assert not any(tmp_path.iterdir())
+
+
+def test_sim_one_scenario_in_two_modes_writes_both(tmp_path):
+    assert cli.main(["sim", "step", "--mode", "fixed,sil", "--controller", "pi", "--out", str(tmp_path)]) == 0
+    a, b = Trace.load(tmp_path / "step_pi_fixed.npz"), Trace.load(tmp_path / "step_pi_sil.npz")
+    assert first_divergence(a, b) is None
+    assert (tmp_path / "step_pi_fixed.csv").is_file() and (tmp_path / "step_sil.png").is_file()
