@@ -12,7 +12,9 @@ from __future__ import annotations
 from ._block import FpgaBlock
 from .mc_adc_scale import mc_adc_scale
 from .mc_clarke import mc_clarke
+from .mc_current_loop import mc_current_loop
 from .mc_current_pi import mc_current_pi
+from .mc_encoder import mc_encoder
 from .mc_ipark import mc_ipark
 from .mc_park import mc_park
 from .mc_sincos import mc_sincos
@@ -20,6 +22,7 @@ from .mc_svpwm import mc_svpwm
 
 #: block name (= VHDL entity) -> model class, in pipeline order
 BLOCKS: dict[str, type[FpgaBlock]] = {
+    "mc_encoder": mc_encoder,
     "mc_sincos": mc_sincos,
     "mc_adc_scale": mc_adc_scale,
     "mc_clarke": mc_clarke,
@@ -27,6 +30,7 @@ BLOCKS: dict[str, type[FpgaBlock]] = {
     "mc_current_pi": mc_current_pi,
     "mc_ipark": mc_ipark,
     "mc_svpwm": mc_svpwm,
+    "mc_current_loop": mc_current_loop,
 }
 
-__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_pi", "mc_ipark", "mc_park", "mc_sincos", "mc_svpwm"]
+__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_loop", "mc_current_pi", "mc_encoder", "mc_ipark", "mc_park", "mc_sincos", "mc_svpwm"]

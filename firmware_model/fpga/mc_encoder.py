@@ -19,9 +19,9 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     -> ``theta_elec``, ``omega``, ``position``.  One step, in this order::
 
         theta_elec = frac(enc_count * pole_pairs)       exact product, FLOOR to theta_elec, WRAP
-        d1         = enc_count - hist[0]                exact, WRAP to (1,0,B): shortest way round
+        d1         = enc_count - hist[0]                exact, WRAP to (1,-1,B): shortest way round
         position   = position + d1                      WRAP to ``position`` (a multi-turn counter)
-        dw         = enc_count - hist[W-1]              exact, WRAP to (1,0,B)
+        dw         = enc_count - hist[W-1]              exact, WRAP to (1,-1,B)
         omega      = enc_speed_gain * dw                HALF_UP, SAT to ``omega``
         hist       = [enc_count, hist[0], ..., hist[W-2]]
 
@@ -34,7 +34,8 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     exactly for the paper's spec, so the product is exact and HALF_UP never
     acts).  The first step after ``rst`` fills the history with the count
     and sets position = enc_count (the turn the shaft is in is unknown:
-    turn 0): ``omega`` = 0 until W steps have passed.  A speed above half a
+    turn 0): ``omega`` = 0 in that step and, until W steps have passed,
+    the difference to that first count (k steps' worth at step k < W).  A speed above half a
     turn per velocity period (300 000 rpm here) aliases: out of any drive's
     range.
 
@@ -63,7 +64,10 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
                              f"{self.c_fmt.f} fractional bits of theta_mech (one count per lsb)")
         self.th_fmt = self.signal_fmt("theta_elec")
         self.w_fmt = self.signal_fmt("omega")
-        self.d_fmt = FixFmt(1, 0, self.c_fmt.f)  # a count difference, the shortest way round
+        # a count difference the shortest way round: half a turn either way, B bits
+        # ((1,0,B) would hold +-1 turn, so the WRAP never acted and a wrap of the
+        # count made position jump by a turn and omega by a full turn's speed)
+        self.d_fmt = FixFmt(1, -1, self.c_fmt.f)
         self.pp, self.pp_fmt = p.coefs["pole_pairs"].code, p.coefs["pole_pairs"].fmt
         self.g, self.g_fmt = p.coefs["enc_speed_gain"].code, p.coefs["enc_speed_gain"].fmt
         self.w_prod_fmt = mc_fix_mult_fmt(self.g_fmt, self.d_fmt)

@@ -13,6 +13,16 @@ else); it streams each file through the entity in GHDL, checks every output
 and its latency, and cocotb (``cocotb_tests/mc_stream.py``) waits for
 ``done`` and records the counters.
 
+The bench's integer columns hold at most 31 bits (an input of a signed
+format 32) and a row at most ``tb_max_cols_c`` = 8 outputs: a block with a
+wider output (``mc_encoder``'s 33-bit ``position``) or more outputs
+(``mc_current_loop``'s ten) has its outputs packed into *lanes*
+(:func:`out_lanes`): the two's-complement bits of all output ports
+concatenated (the first port in the low bits) and cut into 31-bit unsigned
+integers, the same packing on both sides (:func:`pack_outputs`,
+:func:`bench_vhdl`), so a mismatch of any bit of any output is one
+mismatch of the vector.  Every other block keeps one column per port.
+
 Needs a source checkout (``fpga_vhdl/``, ``cocotb_tests/``) and GHDL; the
 runner and its environment variables (``HILKIT_GHDL_BACKEND``,
 ``HILKIT_SIM_JOBS``, ``HILKIT_WAVES``) are those of ``cocotb_tests/ghdl.py``.
@@ -45,6 +55,10 @@ DEFAULT_VECTORS = 100_000
 BUBBLE_RATE = 1 / 16
 #: reset cycles before each sequence of a stateful block
 RESET_CYCLES = 2
+#: bits of a packed output lane (the bench's columns are VHDL integers)
+LANE_BITS = 31
+#: outputs per row of the streaming bench (tb_max_cols_c of tb_mc_stream_pkg.vhd)
+MAX_OUT_COLS = 8
 
 
 def ghdl_runner():
@@ -170,10 +184,53 @@ def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1) -> 
     return out
 
 
+def _check_input_widths(model: FpgaBlock) -> None:
+    for port, f in model.in_fmts().items():
+        if f.width > (32 if f.s else 31):
+            raise ValueError(f"{type(model).__name__}.{port}: {f} does not fit the streaming bench's integer columns")
+
+
+def out_lanes(model: FpgaBlock) -> list[tuple[int, int]] | None:
+    """None when every output fits a column of the bench as it is (at most
+    31 bits, at most :data:`MAX_OUT_COLS` outputs); else the lanes
+    ``(lo, hi)`` (bit ``lo`` to ``hi - 1`` of the outputs' concatenation,
+    the first port in the low bits), :data:`LANE_BITS` bits each."""
+    widths = [f.width for f in model.out_fmts().values()]
+    if len(widths) <= MAX_OUT_COLS and max(widths) <= LANE_BITS:
+        return None
+    total = sum(widths)
+    lanes = [(lo, min(lo + LANE_BITS, total)) for lo in range(0, total, LANE_BITS)]
+    if len(lanes) > MAX_OUT_COLS:
+        raise ValueError(f"{type(model).__name__}: {total} output bits need {len(lanes)} lanes, "
+                         f"the bench has {MAX_OUT_COLS}")
+    return lanes
+
+
+def pack_outputs(model: FpgaBlock, codes: dict) -> list[np.ndarray]:
+    """The bench's output columns of ``codes`` (one array per port): the
+    ports themselves, or their lanes (:func:`out_lanes`)."""
+    lanes = out_lanes(model)
+    if lanes is None:
+        return [np.asarray(codes[p], dtype=np.int64) for p, _ in model.OUTPUTS]
+    cols = []
+    for lo, hi in lanes:
+        col, off = 0, 0
+        for port, f in model.out_fmts().items():
+            a, b = max(off, lo), min(off + f.width, hi)
+            if a < b:
+                bits = (np.asarray(codes[port], dtype=np.int64) >> (a - off)) & ((1 << (b - a)) - 1)
+                col = col | (bits << (a - lo))
+            off += f.width
+        cols.append(np.asarray(col, dtype=np.int64))
+    return cols
+
+
 def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = True) -> int:
-    """Rows ``v inputs... expected...`` (decimal codes), ``R``/``W`` lines
+    """Rows ``v inputs... expected...`` (decimal codes; the expected codes
+    packed into lanes where :func:`out_lanes` says so), ``R``/``W`` lines
     and the end line; returns the number of valid rows."""
-    cols = [stream.valid] + [stream.inputs[p] for p, _ in model.INPUTS] + [stream.expected[p] for p, _ in model.OUTPUTS]
+    _check_input_widths(model)
+    cols = [stream.valid] + [stream.inputs[p] for p, _ in model.INPUTS] + pack_outputs(model, stream.expected)
     mat = np.stack([np.asarray(c, dtype=np.int64) for c in cols], axis=1)
     lines = np.array([" ".join(map(str, r)) for r in mat.tolist()], dtype=object)
     if stream.reset.any():
@@ -184,7 +241,12 @@ def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = 
         lines = lines + post
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w") as fh:
-        names = " ".join(["v"] + [p for p, _ in model.INPUTS] + [p for p, _ in model.OUTPUTS])
+        lanes = out_lanes(model)
+        outs = [p for p, _ in model.OUTPUTS] if lanes is None else \
+            [f"lane{j}[{lo}:{hi}]" for j, (lo, hi) in enumerate(lanes)]
+        names = " ".join(["v"] + [p for p, _ in model.INPUTS] + outs)
+        if lanes is not None:
+            names += " (lanes of the bits of " + " & ".join(p for p, _ in reversed(model.OUTPUTS)) + ")"
         fh.write(f"# {type(model).__name__} vectors from firmware_model.fpga: {names}\n")
         fh.write("\n".join(lines))
         fh.write("\n")
@@ -202,13 +264,26 @@ def bench_vhdl(model: FpgaBlock) -> str:
     them (x(k) / y(k) = the code of the k-th input / output port)."""
     name = type(model).__name__
     tb = f"tb_{name}"
+    _check_input_widths(model)
     ports = [(p, s, "x", k) for k, (p, s) in enumerate(model.INPUTS)] + \
             [(p, s, "y", k) for k, (p, s) in enumerate(model.OUTPUTS)]
     w = max(len(p) for p, *_ in ports)
     sigs = "\n".join(f"  signal {p:<{w}} : std_logic_vector(mc_fix_width(mc_fmt_{s}_c) - 1 downto 0);"
                      for p, s, *_ in ports)
     drive = "\n".join(f"  {p:<{w}} <= tb_to_slv(x({k}), mc_fmt_{s}_c);" for p, s, v, k in ports if v == "x")
-    read = ",\n".join(f"         {k} => tb_to_int({p}, mc_fmt_{s}_c)" for p, s, v, k in ports if v == "y")
+    lanes = out_lanes(model)
+    n_out = len(model.OUTPUTS) if lanes is None else len(lanes)
+    numeric = ""
+    if lanes is None:
+        read = ",\n".join(f"         {k} => tb_to_int({p}, mc_fmt_{s}_c)" for p, s, v, k in ports if v == "y")
+    else:
+        # the outputs' bits concatenated (first port lowest), cut into lanes (verify.out_lanes)
+        numeric = "use ieee.numeric_std.all;\n"
+        total = lanes[-1][1]
+        sigs += f"\n  signal y_bits : std_logic_vector({total - 1} downto 0);"
+        drive += "\n  y_bits <= " + " & ".join(p for p, _ in reversed(model.OUTPUTS)) + ";"
+        read = ",\n".join(f"         {j} => to_integer(unsigned(y_bits({hi - 1} downto {lo})))"
+                          for j, (lo, hi) in enumerate(lanes))
     pmap = ",\n".join(f"              {p} => {p}" for p, *_ in ports)
     return f"""-- {tb}: streaming bench of {name} against the Python model.
 -- GENERATED by firmware_model/fpga/verify.py (bench_vhdl) from {name}.INPUTS/OUTPUTS;
@@ -216,7 +291,7 @@ def bench_vhdl(model: FpgaBlock) -> str:
 
 library ieee;
 use ieee.std_logic_1164.all;
-
+{numeric}
 use work.mc_fix_pkg.all;
 use work.mc_params_pkg.all;
 use work.tb_mc_stream_pkg.all;
@@ -238,13 +313,13 @@ end entity {tb};
 architecture sim of {tb} is
   signal clk, rst, in_valid, out_valid : std_logic;
   signal x : int_vec_t(0 to {len(model.INPUTS) - 1});
-  signal y : int_vec_t(0 to {len(model.OUTPUTS) - 1});
+  signal y : int_vec_t(0 to {n_out - 1});
 {sigs}
 begin
 
   stream : entity work.tb_mc_stream
     generic map (name_g => "{tb}", vector_file_g => vector_file_g, latency_g => latency_g,
-                 max_reports_g => max_reports_g, n_in_g => {len(model.INPUTS)}, n_out_g => {len(model.OUTPUTS)})
+                 max_reports_g => max_reports_g, n_in_g => {len(model.INPUTS)}, n_out_g => {n_out})
     port map (start => start, done => done, errors => errors, vectors_checked => vectors_checked,
               clk => clk, rst => rst, in_valid => in_valid, x => x, out_valid => out_valid, y => y);
 

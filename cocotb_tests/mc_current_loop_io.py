@@ -1,0 +1,114 @@
+"""Driving ``fpga_vhdl/mc_current_loop.vhd`` one PWM period at a time from a
+cocotb test (the closed-loop co-simulation and ``test_mc_current_loop.py``).
+
+Import inside a cocotb test whose toplevel is ``mc_current_loop``::
+
+    from cocotb_tests import mc_current_loop_io as io
+
+    await io.reset(dut)                      # starts the clock once, rst for a few cycles
+    out = await io.step(dut, {"adc_a": .., "adc_b": .., "enc_count": .., "i_d_ref": .., "i_q_ref": ..})
+    state = io.read_state(dut)               # keys of mc_current_loop.state_words
+
+:func:`step` costs a handful of simulator callbacks per period, not one per
+clock: it drives the inputs, pulses ``in_valid`` for one clock and then
+awaits the rising edge of ``out_valid`` itself (with a timeout), so the
+``mc_current_loop_latency_c`` clocks in between run inside GHDL.
+
+:func:`read_state` reads the state by hierarchy (GHDL 2.0's VPI reaches
+signals of instantiated entities; the encoder's history is one flat vector
+for that reason): ``u_enc.hist_r`` (count k in bits (k+1)B-1 .. kB),
+``u_enc.primed_r``, ``u_enc.position_r``, ``u_pi.s_d_r``, ``u_pi.s_q_r``.
+Between periods the state is the model's after the last :func:`step`
+(the encoder updates it in the input cycle, the PI in the middle of the
+period).
+"""
+
+from __future__ import annotations
+
+from cocotb.clock import Clock
+from cocotb.triggers import FallingEdge, First, ReadOnly, RisingEdge, Timer
+from cocotb.utils import get_sim_time
+
+from firmware_model.fpga.mc_current_loop import mc_current_loop
+
+#: clock period of the simulation (ns); the PWM period is thousands of these in hardware
+CLK_NS = 10
+#: reset cycles of :func:`reset`
+RESET_CYCLES = 3
+
+_MODEL: mc_current_loop | None = None
+_CLOCK = None   # the clock task of the running cocotb test (cocotb ends it with the test)
+#: latency of the last :func:`step` in clocks, counted like the streaming bench
+#: (out_valid in cycle L after the input cycle 0)
+last_latency: int | None = None
+
+
+def model() -> mc_current_loop:
+    """The model of the shipped spec (the one the package is generated from)."""
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = mc_current_loop()
+    return _MODEL
+
+
+def _ensure_clock(dut) -> None:
+    global _CLOCK
+    if _CLOCK is None or _CLOCK.done():
+        _CLOCK = Clock(dut.clk, CLK_NS, unit="ns").start()
+
+
+def _code(handle, signed: bool) -> int:
+    v = handle.value
+    return v.to_signed() if signed else v.to_unsigned()
+
+
+async def reset(dut) -> None:
+    """Start the clock (once), hold ``rst`` for :data:`RESET_CYCLES` clocks
+    with ``in_valid = '0'`` and the inputs at zero; returns after a falling
+    edge with ``rst = '0'``: the state is cleared (the model's reset_state)."""
+    _ensure_clock(dut)
+    await FallingEdge(dut.clk)
+    dut.rst.value = 1
+    dut.in_valid.value = 0
+    for port in model().in_fmts():
+        getattr(dut, port).value = 0
+    for _ in range(RESET_CYCLES):
+        await FallingEdge(dut.clk)
+    dut.rst.value = 0
+
+
+async def step(dut, inputs: dict[str, int]) -> dict[str, int]:
+    """One period: drive the five inputs, ``in_valid = '1'`` for one clock,
+    await ``out_valid``; returns the ten outputs (ints, signed where the
+    format is).  Call after :func:`reset`; back-to-back calls start a period
+    every ``mc_current_loop_latency_c`` clocks (II = LATENCY)."""
+    m = model()
+    await FallingEdge(dut.clk)
+    for port, f in m.in_fmts().items():
+        getattr(dut, port).value = int(inputs[port]) & ((1 << f.width) - 1)
+    dut.in_valid.value = 1
+    await RisingEdge(dut.clk)
+    t_in = get_sim_time(unit="ns")
+    dut.in_valid.value = 0
+    edge = RisingEdge(dut.out_valid)
+    got = await First(edge, Timer((m.LATENCY + 4) * CLK_NS, unit="ns"))
+    if got is not edge:
+        raise AssertionError(f"mc_current_loop: no out_valid within {m.LATENCY + 4} clocks of in_valid")
+    global last_latency
+    last_latency = round((get_sim_time(unit="ns") - t_in) / CLK_NS) + 1
+    await ReadOnly()
+    return {port: _code(getattr(dut, port), f.s == 1) for port, f in m.out_fmts().items()}
+
+
+def read_state(dut) -> dict[str, int]:
+    """The state words by hierarchy, keyed like ``mc_current_loop.state_words``."""
+    m = model()
+    enc = dut.u_enc
+    b = m.encoder.c_fmt.width
+    hist = enc.hist_r.value.to_unsigned()
+    out = {f"enc.hist[{k}]": (hist >> (k * b)) & ((1 << b) - 1) for k in range(m.encoder.window)}
+    out["enc.primed"] = int(enc.primed_r.value)
+    out["enc.position"] = enc.position_r.value.to_signed()
+    out["pi.s_d"] = dut.u_pi.s_d_r.value.to_signed()
+    out["pi.s_q"] = dut.u_pi.s_q_r.value.to_signed()
+    return out

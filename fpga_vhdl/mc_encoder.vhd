@@ -1,0 +1,134 @@
+-- mc_encoder: encoder acquisition -- the absolute single-turn count to the
+-- electrical angle, the multi-turn position and the speed estimate.
+--
+-- Bit-true twin of firmware_model/fpga/mc_encoder.py (class mc_encoder),
+-- which documents the arithmetic; the benches prove the two equal
+-- (cocotb_tests/test_mc_encoder.py).  One step per accepted count c:
+--
+--   theta_elec = frac(c * mc_pole_pairs_c)        exact product, FLOOR, WRAP
+--   d1         = c - hist(0)                      WRAP to (1,-1,B): the shortest way round
+--   position   = position + d1                    WRAP to mc_fmt_position_c (multi-turn)
+--   dw         = c - hist(W-1)                    WRAP to (1,-1,B)
+--   omega      = mc_enc_speed_gain_c * dw         HALF_UP, SAT to mc_fmt_omega_c
+--   hist       = (c, hist(0), ..., hist(W-2))
+--
+-- with W = mc_velocity_per_current_c (a W-step difference: the mean of the
+-- last W per-period differences).  The first step after rst fills the
+-- history with c and sets position = c (turn 0): d1 = dw = 0.
+--
+-- State (cleared by rst): hist_r (the W counts, flat: count k in bits
+-- (k+1)B-1 downto kB, so a VPI reader needs no array access), primed_r,
+-- position_r.
+--
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
+-- one count per clock.  Cycle 1: the state update (history, position: the
+-- only loop, one adder), the angle product and the W-step difference into
+-- registers; cycle 2: the speed product, rounding and saturation, and the
+-- output registers.  Outputs hold while out_valid = '0'.
+
+library ieee;
+use ieee.std_logic_1164.all;
+use ieee.numeric_std.all;
+
+library work;
+use work.mc_fix_pkg.all;
+use work.mc_params_pkg.all;
+
+entity mc_encoder is
+  port (
+    clk        : in  std_logic;
+    rst        : in  std_logic;   -- synchronous, active high: history, primed, position cleared
+    in_valid   : in  std_logic;
+    enc_count  : in  std_logic_vector(mc_fix_width(mc_fmt_theta_mech_c) - 1 downto 0);
+    out_valid  : out std_logic;
+    theta_elec : out std_logic_vector(mc_fix_width(mc_fmt_theta_elec_c) - 1 downto 0);
+    omega      : out std_logic_vector(mc_fix_width(mc_fmt_omega_c) - 1 downto 0);
+    position   : out std_logic_vector(mc_fix_width(mc_fmt_position_c) - 1 downto 0)
+  );
+end entity mc_encoder;
+
+architecture rtl of mc_encoder is
+  constant c_fmt_c   : mc_fix_fmt_t := mc_fmt_theta_mech_c;
+  constant th_fmt_c  : mc_fix_fmt_t := mc_fmt_theta_elec_c;
+  constant w_fmt_c   : mc_fix_fmt_t := mc_fmt_omega_c;
+  constant pos_fmt_c : mc_fix_fmt_t := mc_fmt_position_c;
+  constant d_fmt_c   : mc_fix_fmt_t := (s => 1, i => -1, f => c_fmt_c.f);  -- a count difference, +-1/2 turn
+  constant window_c  : positive := mc_velocity_per_current_c;
+  constant b_c       : positive := mc_fix_width(c_fmt_c);
+
+  subtype c_word_t   is std_logic_vector(b_c - 1 downto 0);
+  subtype d_word_t   is std_logic_vector(mc_fix_width(d_fmt_c) - 1 downto 0);
+  subtype th_word_t  is std_logic_vector(mc_fix_width(th_fmt_c) - 1 downto 0);
+  subtype w_word_t   is std_logic_vector(mc_fix_width(w_fmt_c) - 1 downto 0);
+  subtype pos_word_t is std_logic_vector(mc_fix_width(pos_fmt_c) - 1 downto 0);
+
+  -- the state
+  signal hist_r     : std_logic_vector(window_c * b_c - 1 downto 0) := (others => '0');
+  signal primed_r   : std_logic := '0';
+  signal position_r : pos_word_t := (others => '0');
+  -- stage 1
+  signal th1_r      : th_word_t;
+  signal dw_r       : d_word_t;
+  signal v1_r       : std_logic := '0';
+  -- stage 2 (outputs)
+  signal th_r       : th_word_t := (others => '0');
+  signal w_r        : w_word_t := (others => '0');
+  signal pos_r      : pos_word_t := (others => '0');
+  signal v2_r       : std_logic := '0';
+begin
+
+  assert c_fmt_c.s = 0 and c_fmt_c.i = 0 and c_fmt_c.f = mc_encoder_bits_c
+         and pos_fmt_c.s = 1 and pos_fmt_c.f = c_fmt_c.f
+    report "mc_encoder: formats outside what the model accepts (see mc_encoder.py)" severity failure;
+
+  p_reg : process (clk)
+    variable h0_v, hl_v : c_word_t;
+  begin
+    if rising_edge(clk) then
+      -- stage 1: the state update, the angle, the W-step difference
+      if in_valid = '1' then
+        if primed_r = '1' then
+          h0_v := hist_r(b_c - 1 downto 0);
+          hl_v := hist_r(window_c * b_c - 1 downto (window_c - 1) * b_c);
+          position_r <= mc_fix_add(position_r, pos_fmt_c,
+                                   mc_fix_sub(enc_count, c_fmt_c, h0_v, c_fmt_c, d_fmt_c,
+                                              mc_fix_rnd_floor, mc_fix_ovf_wrap), d_fmt_c,
+                                   pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          hist_r <= hist_r((window_c - 1) * b_c - 1 downto 0) & enc_count;   -- (a null slice for W = 1)
+        else
+          hl_v := enc_count;
+          position_r <= mc_fix_resize(enc_count, c_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          for k in 0 to window_c - 1 loop
+            hist_r((k + 1) * b_c - 1 downto k * b_c) <= enc_count;
+          end loop;
+        end if;
+        primed_r <= '1';
+        dw_r  <= mc_fix_sub(enc_count, c_fmt_c, hl_v, c_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        th1_r <= mc_fix_mult(enc_count, c_fmt_c, mc_pole_pairs_c, mc_pole_pairs_fmt_c, th_fmt_c,
+                             mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      end if;
+      v1_r <= in_valid;
+      -- stage 2: the speed, the output registers
+      if v1_r = '1' then
+        w_r   <= mc_fix_mult(mc_enc_speed_gain_c, mc_enc_speed_gain_fmt_c, dw_r, d_fmt_c, w_fmt_c,
+                             mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        th_r  <= th1_r;
+        pos_r <= position_r;
+      end if;
+      v2_r <= v1_r;
+      if rst = '1' then
+        hist_r     <= (others => '0');
+        primed_r   <= '0';
+        position_r <= (others => '0');
+        v1_r       <= '0';
+        v2_r       <= '0';
+      end if;
+    end if;
+  end process p_reg;
+
+  out_valid  <= v2_r;
+  theta_elec <= th_r;
+  omega      <= w_r;
+  position   <= pos_r;
+
+end architecture rtl;
