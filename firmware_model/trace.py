@@ -92,3 +92,23 @@ class Trace:
         sig = {n: data[:, i] for i, n in enumerate(names) if n != "t"}
         units.pop("t", None)
         return Trace(data[:, 0], sig, units, meta)
+
+
+def first_divergence(a: Trace, b: Trace) -> str | None:
+    """None when every signal of ``a`` and ``b`` is identical (``==``, sample by
+    sample), else where they first differ: time, period, signal and both values
+    (the lock-step tests' report)."""
+    if a.names != b.names:
+        return f"signals differ: {sorted(set(a.names) ^ set(b.names))}"
+    first = None
+    for name in a.names:
+        x, y = a[name], b[name]
+        if x.shape != y.shape:
+            return f"{name}: shapes {x.shape} vs {y.shape}"
+        bad = np.flatnonzero((x != y).reshape(len(x), -1).any(axis=1))  # rows (a batch: any drive)
+        if len(bad) and (first is None or bad[0] < first[0]):
+            first = (bad[0], name, x[bad[0]], y[bad[0]])
+    if first is None:
+        return None
+    k, name, x, y = first
+    return f"first divergence at t = {a.t[k] * 1e3:.3f} ms (period {k}): {name} = {x!r} vs {y!r}"

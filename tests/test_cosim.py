@@ -13,27 +13,9 @@ import pytest
 
 from firmware_model import cli, cosim, experiments, scenario, sim
 from firmware_model import spec as spec_mod
-from firmware_model.trace import Trace
+from firmware_model.trace import Trace, first_divergence
 
 SPEC = spec_mod.load()
-
-
-def first_divergence(a: Trace, b: Trace) -> str | None:
-    """'' when every signal of ``a`` and ``b`` is identical, else where they first differ."""
-    if a.names != b.names:
-        return f"signals differ: {sorted(set(a.names) ^ set(b.names))}"
-    first = None
-    for name in a.names:
-        x, y = a[name], b[name]
-        if x.shape != y.shape:
-            return f"{name}: shapes {x.shape} vs {y.shape}"
-        bad = np.flatnonzero(x != y)
-        if len(bad) and (first is None or bad[0] < first[0]):
-            first = (bad[0], name, x[bad[0]], y[bad[0]])
-    if first is None:
-        return None
-    k, name, x, y = first
-    return f"first divergence at t = {a.t[k] * 1e3:.3f} ms (period {k}): {name} = {x!r} vs {y!r}"
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,49 @@
+"""The cocotb side of ``hilkit sim --mode cosim`` (firmware_model/cosim_ghdl.py):
+the closed loop of firmware_model.cosim.firmware_loop with the DUT
+``mc_current_loop`` as the FPGA, one period per handshake.
+
+The job file (``HILKIT_COSIM_JOB``) names the spec, the DSP implementation
+and the runs; each run starts from reset and saves its trace to its ``out``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import cocotb
+import numpy as np
+
+from cocotb_tests.mc_current_loop_io import read_state, reset, step
+from firmware_model import scenario as scenario_mod
+from firmware_model import spec as spec_mod
+from firmware_model.cosim import firmware_loop, make_dsp
+from firmware_model.params import derive
+
+
+@cocotb.test()
+async def cosim(dut):
+    job = json.loads(Path(os.environ["HILKIT_COSIM_JOB"]).read_text())
+    spec = spec_mod.load(job["spec"])
+    params = derive(spec)
+    for run in job["runs"]:
+        t0 = time.perf_counter()
+        await reset(dut)  # (starts the clock once)
+        sc = scenario_mod.load(run["scenario"])
+        loop = firmware_loop(spec, sc, run["controller"], make_dsp(job["dsp"], params, 1), params, 1)
+        inputs = next(loop)
+        while True:
+            out = await step(dut, {k: int(v[0]) for k, v in inputs.items()})
+            st = read_state(dut)
+            try:
+                inputs = loop.send(({k: np.array([v], np.int64) for k, v in out.items()},
+                                    {k: np.array([v], np.int64) for k, v in st.items()}))
+            except StopIteration as stop:
+                trace = stop.value
+                break
+        trace.meta["loop_wall_s"] = time.perf_counter() - t0
+        trace.save(run["out"])
+        dut._log.info("cosim %s/%s: %d periods in %.1f s", sc.name, run["controller"], len(trace.t),
+                      trace.meta["loop_wall_s"])

@@ -1,0 +1,40 @@
+"""``cosim`` mode in lock step: the paper's three experiments x three
+controllers with the FPGA current loop as the VHDL in GHDL
+(`hilkit sim paper --mode fixed,cosim`, the CLI as a user runs it) give
+traces identical, signal by signal and period by period, to the bit-true
+model's -- plant, sensor codes, every FPGA output and state word, every DSP
+loop-state word.  (fixed == sil: tests/test_cosim.py.)"""
+
+from __future__ import annotations
+
+import json
+
+from firmware_model import cli, cosim, experiments, scenario
+from firmware_model import spec as spec_mod
+from firmware_model.trace import Trace, first_divergence
+
+
+def test_paper_in_fixed_and_cosim_is_identical(tmp_path):
+    assert cli.main(["sim", "paper", "--mode", "fixed,cosim", "--out", str(tmp_path)]) == 0
+    for s in ("step", "load", "noise"):
+        for c in experiments.CONTROLLERS:
+            a = Trace.load(tmp_path / "fixed" / f"{s}_{c}.npz")
+            b = Trace.load(tmp_path / "cosim" / f"{s}_{c}.npz")
+            assert b.meta["mode"] == "cosim" and b.meta["fpga"].startswith("vhdl")
+            assert len(b.t) > 500 and "fpga.pi.s_q" in b and "fpga.enc.position" in b
+            assert first_divergence(a, b) is None, f"{s}/{c}: {first_divergence(a, b)}"
+    data = json.loads((tmp_path / "modes.json").read_text())
+    assert data["metrics"]["fixed"] == data["metrics"]["cosim"]
+    assert "| float" not in (tmp_path / "modes.md").read_text()  # only the modes asked for
+    assert "| fixed | cosim | paper |" in (tmp_path / "modes.md").read_text()
+
+
+def test_cosim_with_the_firmware_c_as_dsp():
+    """DSP as the gcc-built firmware and FPGA as the VHDL: the whole firmware
+    as real code, against the model."""
+    sp = spec_mod.load()
+    sc = scenario.load("load")
+    a = cosim.run(sp, sc, "csmc", mode="fixed")
+    b = cosim.run(sp, sc, "csmc", mode="cosim", dsp="c")
+    assert b.meta["dsp"] == "c"
+    assert first_divergence(a, b) is None, first_divergence(a, b)
