@@ -132,3 +132,17 @@ def test_sim_one_scenario_in_two_modes_writes_both(tmp_path):
     a, b = Trace.load(tmp_path / "step_pi_fixed.npz"), Trace.load(tmp_path / "step_pi_sil.npz")
     assert first_divergence(a, b) is None
     assert (tmp_path / "step_pi_fixed.csv").is_file() and (tmp_path / "step_sil.png").is_file()
+
+
+def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
+    """3000 rpm for 40 ms: 1.6 turns, so the absolute count wraps and the
+    FPGA's speed and multi-turn position must take the short way round."""
+    p = tmp_path / "fast.toml"
+    p.write_text('[scenario]\nname = "fast"\nduration_s = 0.04\n\n[reference]\nkind = "velocity"\n'
+                 'interp = "linear"\npoints = [[0.0, 0.0], [0.01, 3000.0]]\n')
+    sc = scenario.load(p)
+    a, b = sim.run_float(SPEC, sc, "pi"), cosim.run(SPEC, sc, "pi", mode="fixed")
+    assert np.any(np.diff(b["enc_count"]) < 0)  # the count wrapped
+    assert b["fpga.position"][-1] > 1 << 17      # more than one turn, counted on
+    assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0
+    assert np.max(np.abs(a["omega_meas"] - b["omega_meas"])) < 10.0
