@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from firmware_model.fpga.mc_current_pi import isqrt_floor, mc_current_pi
+from firmware_model.fpga.mc_current_pi import isqrt_floor, isqrt_restoring, mc_current_pi
 
 try:
     from . import block_checks as bc
@@ -55,8 +55,12 @@ def test_isqrt_is_exact():
     x = np.concatenate([np.arange(0, 5000), rng.integers(0, 1 << 59, 20000), [(1 << 59) - 1],
                         np.array([k * k for k in rng.integers(0, 1 << 29, 2000)]) + np.array([-1, 0, 1] * 667 + [0])[:2000]])
     x = np.clip(x, 0, None)
-    got = isqrt_floor(x, 59)
-    assert all(int(g) == math.isqrt(int(v)) for g, v in zip(got, x))
+    want = [math.isqrt(int(v)) for v in x]
+    for fn in (isqrt_floor, isqrt_restoring):  # the model's and the VHDL's algorithm
+        got = fn(x, 59)
+        assert all(int(g) == w for g, w in zip(got, want)), fn.__name__
+    top = np.array([(1 << 62) - 1, (1 << 61) + 12345, ((1 << 31) - 1) ** 2, ((1 << 31) - 1) ** 2 - 1])
+    assert [int(g) for g in isqrt_floor(top, 62)] == [math.isqrt(int(v)) for v in top]
 
 
 def _float_step(m, s_d, s_q, e_d, e_q):

@@ -233,10 +233,11 @@ def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf, owned: bool = False) -> np
     gives the top one its two's-complement weight, with no intermediate
     beyond ``x`` itself (so no int64 overflow at width 63)."""
     inplace = owned and isinstance(x, np.ndarray) and x.ndim > 0 and x.dtype == np.int64
-    if ovf == Ovf.SAT:
+    if ovf == Ovf.SAT:  # (minimum/maximum: np.clip's argument handling costs more than the clip)
         if inplace:
-            return np.clip(x, r_fmt.min_code, r_fmt.max_code, out=x)
-        return np.clip(x, r_fmt.min_code, r_fmt.max_code)
+            np.maximum(x, r_fmt.min_code, out=x)
+            return np.minimum(x, r_fmt.max_code, out=x)
+        return np.minimum(np.maximum(x, r_fmt.min_code), r_fmt.max_code)
     if ovf == Ovf.WRAP:
         low = (1 << (r_fmt.width - r_fmt.s)) - 1  # value bits below the sign
         if not r_fmt.s:

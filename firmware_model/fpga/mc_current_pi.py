@@ -16,10 +16,23 @@ from ._block import FpgaBlock
 
 
 def isqrt_floor(x: np.ndarray, bits: int) -> np.ndarray:
-    """``floor(sqrt(x))`` of non-negative int64 codes ``x < 2**bits`` by the
-    restoring (digit-by-digit) algorithm, two radicand bits per iteration,
-    ``ceil(bits / 2)`` iterations -- the iterations of the VHDL, one per
-    clock.  Exact (tests compare it with ``math.isqrt``)."""
+    """``floor(sqrt(x))`` of non-negative int64 codes ``x < 2**bits``, exact
+    (tests compare it with ``math.isqrt``).  The VHDL computes it by the
+    restoring algorithm, one iteration per clock (:func:`isqrt_restoring`,
+    the same result); here the float square root, which is within one of
+    the answer for ``x < 2**62``, corrected by one exact integer step each way."""
+    x = np.asarray(x, dtype=np.int64)
+    if bits > 62:
+        return isqrt_restoring(x, bits)
+    r = np.floor(np.sqrt(x.astype(np.float64))).astype(np.int64)
+    r -= r * r > x
+    r += (r + 1) * (r + 1) <= x
+    return r
+
+
+def isqrt_restoring(x: np.ndarray, bits: int) -> np.ndarray:
+    """``floor(sqrt(x))`` by the restoring (digit-by-digit) algorithm of the
+    VHDL: two radicand bits per iteration, ``ceil(bits / 2)`` iterations."""
     x = np.asarray(x, dtype=np.int64)
     rem = np.zeros_like(x)
     root = np.zeros_like(x)
@@ -163,10 +176,14 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         """(over, b_d, b_q, N) of working-format codes (the normalised magnitudes)."""
         a_d, a_q = np.abs(w_d), np.abs(w_q)
         m = np.maximum(a_d, a_q)
-        # bitlen(m) - (F + 1), at least 0: count the shifts that bring m below 2**(F+1)
-        k = np.zeros_like(m)
-        for j in range(1, self.w_fmt.width):
-            k += (m >> (self.b_bits + j - 1)) > 0
+        # bitlen(m) - (F + 1), at least 0: the shifts that bring m below 2**(F+1)
+        # (frexp's exponent of m is its bit length, exactly while m < 2**53)
+        if self.w_fmt.width <= 53:
+            k = np.maximum(np.frexp(m.astype(np.float64))[1].astype(np.int64) - self.b_bits, 0)
+        else:
+            k = np.zeros_like(m)
+            for j in range(1, self.w_fmt.width):
+                k += (m >> (self.b_bits + j - 1)) > 0
         b_d, b_q = a_d >> k, a_q >> k
         n = b_d * b_d + b_q * b_q
         return (k > 0) | (n > self.vl2), b_d, b_q, n
