@@ -18,17 +18,10 @@ from __future__ import annotations
 import argparse
 import time
 
+from bench_sim import best_of  # (bench/ is the script's directory)
+
 from firmware_model import cosim, experiments, scenario, sim, spec
 from firmware_model.params import derive
-
-
-def best_of(fn, repeats):
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:

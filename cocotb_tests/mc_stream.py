@@ -140,3 +140,46 @@ async def mc_per_vector(dut):
         last = np.maximum.accumulate(np.where(want_valid[: n] == 1, np.arange(n), -1))
         held = np.flatnonzero((want_valid[: n] == 0) & (last >= 0))
         assert np.array_equal(seen[port][held], seen[port][last[held]]), f"{port} changed while out_valid = '0'"
+
+
+async def drive_cycles(dut, model, valid, rst, inputs, want_valid, want) -> tuple[dict, np.ndarray]:
+    """Drive ``rst``, ``in_valid`` and the inputs of ``model``'s ports cycle by
+    cycle (from a falling edge, clock started here), sample ``out_valid`` and
+    every output after each rising edge, and assert them equal to the
+    expected ``want_valid`` / ``want`` (arrays over cycles, the output of
+    input cycle t expected in cycle t + 1 + latency - 1 as the model counts):
+    every out_valid cycle, and every output in the cycles it is valid.
+    Returns (the outputs seen per cycle, the cycles with out_valid)."""
+    from cocotb.clock import Clock
+    from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
+
+    in_fmts, out_fmts = model.in_fmts(), model.out_fmts()
+    n = len(valid)
+    Clock(dut.clk, 10, unit="ns").start()
+    dut.rst.value = 1
+    dut.in_valid.value = 0
+    for p in in_fmts:
+        getattr(dut, p).value = 0
+    await FallingEdge(dut.clk)
+    seen_valid = np.zeros(n + 1, np.int64)
+    seen = {p: np.zeros(n + 1, np.int64) for p in out_fmts}
+    for t in range(n):
+        dut.rst.value = int(rst[t])
+        dut.in_valid.value = int(valid[t])
+        for p, f in in_fmts.items():
+            getattr(dut, p).value = int(inputs[p][t]) & ((1 << f.width) - 1)
+        await RisingEdge(dut.clk)
+        await ReadOnly()
+        seen_valid[t + 1] = int(dut.out_valid.value)
+        if seen_valid[t + 1]:
+            for p, f in out_fmts.items():
+                seen[p][t + 1] = _code(getattr(dut, p), f)
+        await FallingEdge(dut.clk)
+    bad = np.flatnonzero(seen_valid[:n] != want_valid[:n])
+    assert len(bad) == 0, f"out_valid differs at cycles {bad[:10].tolist()}"
+    sel = np.flatnonzero(want_valid[:n] == 1)
+    for p in out_fmts:
+        diff = np.flatnonzero(seen[p][sel] != want[p][sel])
+        assert len(diff) == 0, (f"{p}: {len(diff)} mismatches, first in cycle {sel[diff[0]]}: "
+                                f"expected {want[p][sel[diff[0]]]} got {seen[p][sel[diff[0]]]}")
+    return seen, sel

@@ -32,8 +32,6 @@ import numpy as np
 
 try:
     import cocotb
-    from cocotb.clock import Clock
-    from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 except ImportError:  # pragma: no cover
     cocotb = None
 
@@ -43,9 +41,11 @@ from firmware_model.fpga.mc_current_loop import mc_current_loop
 try:
     from . import block_checks as bc
     from . import ghdl
+    from .mc_stream import drive_cycles
 except ImportError:
     import block_checks as bc
     import ghdl
+    from mc_stream import drive_cycles
 
 BLOCK = "mc_current_loop"
 COCOTB_MODULE = "cocotb_tests.test_mc_current_loop"
@@ -211,35 +211,7 @@ if cocotb is not None:
         N = len(valid)
         want_valid, want, taken = expected_cycles(m, valid, rst, inputs)
 
-        Clock(dut.clk, 10, unit="ns").start()
-        dut.rst.value = 1
-        dut.in_valid.value = 0
-        in_fmts, out_fmts = m.in_fmts(), m.out_fmts()
-        for p in in_fmts:
-            getattr(dut, p).value = 0
-        await FallingEdge(dut.clk)
-        seen_valid = np.zeros(N + 1, np.int64)
-        seen = {p: np.zeros(N + 1, np.int64) for p in out_fmts}
-        for t in range(N):
-            dut.rst.value = int(rst[t])
-            dut.in_valid.value = int(valid[t])
-            for p, f in in_fmts.items():
-                getattr(dut, p).value = int(inputs[p][t]) & ((1 << f.width) - 1)
-            await RisingEdge(dut.clk)
-            await ReadOnly()
-            seen_valid[t + 1] = int(dut.out_valid.value)
-            if seen_valid[t + 1]:
-                for p, f in out_fmts.items():
-                    v = getattr(dut, p).value
-                    seen[p][t + 1] = v.to_signed() if f.s else v.to_unsigned()
-            await FallingEdge(dut.clk)
-        bad = np.flatnonzero(seen_valid[:N] != want_valid[:N])
-        assert len(bad) == 0, f"out_valid differs at cycles {bad[:10].tolist()} (taken {taken[:10]})"
-        sel = np.flatnonzero(want_valid[:N] == 1)
-        for p in out_fmts:
-            diff = np.flatnonzero(seen[p][sel] != want[p][sel])
-            assert len(diff) == 0, (f"{p}: {len(diff)} mismatches, first in cycle {sel[diff[0]]}: "
-                                    f"expected {want[p][sel[diff[0]]]} got {seen[p][sel[diff[0]]]}")
+        _, sel = await drive_cycles(dut, m, valid, rst, inputs, want_valid, want)
         ignored = int(valid[:n].sum()) - len(taken)
         cancelled = len(taken) - len(sel)
         assert ignored > 1000 and cancelled >= 3 and len(sel) > 100

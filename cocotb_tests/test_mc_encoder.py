@@ -21,8 +21,6 @@ import numpy as np
 
 try:
     import cocotb
-    from cocotb.clock import Clock
-    from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 except ImportError:  # pragma: no cover
     cocotb = None
 
@@ -31,9 +29,11 @@ from firmware_model.fpga.mc_encoder import mc_encoder
 try:
     from . import block_checks as bc
     from . import ghdl
+    from .mc_stream import drive_cycles
 except ImportError:
     import block_checks as bc
     import ghdl
+    from mc_stream import drive_cycles
 
 BLOCK = "mc_encoder"
 
@@ -145,32 +145,7 @@ if cocotb is not None:
         N = len(valid)
         want_valid, want = expected_with_resets(m, valid, rst, {"enc_count": counts})
 
-        Clock(dut.clk, 10, unit="ns").start()
-        dut.rst.value = 1
-        dut.in_valid.value = 0
-        dut.enc_count.value = 0
-        await FallingEdge(dut.clk)
-        seen_valid = np.zeros(N + 1, np.int64)
-        seen = {p: np.zeros(N + 1, np.int64) for p in m.out_fmts()}
-        fmts = m.out_fmts()
-        for t in range(N):
-            dut.rst.value = int(rst[t])
-            dut.in_valid.value = int(valid[t])
-            dut.enc_count.value = int(counts[t])
-            await RisingEdge(dut.clk)
-            await ReadOnly()
-            seen_valid[t + 1] = int(dut.out_valid.value)
-            for p, f in fmts.items():
-                v = getattr(dut, p).value
-                seen[p][t + 1] = v.to_signed() if f.s else v.to_unsigned()
-            await FallingEdge(dut.clk)
-        bad = np.flatnonzero(seen_valid[:N] != want_valid[:N])
-        assert len(bad) == 0, f"out_valid differs at cycles {bad[:10].tolist()}"
-        sel = np.flatnonzero(want_valid[:N] == 1)
-        for p in fmts:
-            diff = np.flatnonzero(seen[p][sel] != want[p][sel])
-            assert len(diff) == 0, (f"{p}: {len(diff)} mismatches, first in cycle {sel[diff[0]]}: "
-                                    f"expected {want[p][sel[diff[0]]]} got {seen[p][sel[diff[0]]]}")
+        seen, sel = await drive_cycles(dut, m, valid, rst, {"enc_count": counts}, want_valid, want)
         # the first step after each reset: omega = 0 and position = the count
         firsts = [t for t in range(1, N) if valid[t] and not rst[t] and rst[:t].any()
                   and not valid[np.flatnonzero(rst[:t])[-1] + 1: t].any() and want_valid[t + m.LATENCY]]
