@@ -61,8 +61,10 @@ def test_modes_table_and_metrics_in_every_mode(paper_runs):
         assert (paper_runs / mode / "load.png").stat().st_size > 10_000
     # the firmware is the same in fixed and sil, so are its metrics
     assert data["metrics"]["fixed"] == data["metrics"]["sil"]
-    # fixed point keeps the float reference's ranking (whatever the gains make of it)
+    # fixed point keeps the float reference's ranking (whatever the gains make of it), and the
+    # paper's RCSMC < CSMC < PI on the step overshoot holds in the fixed-point drive
     assert data["ranking"]["fixed"] == data["ranking"]["float"]
+    assert data["ranking"]["fixed"]["step"]["overshoot_pct"] is True
 
 
 @pytest.mark.parametrize("name", ["step", "load"])
