@@ -7,6 +7,7 @@ row ``name [unit]``; metadata as ``# key: value`` comment lines).
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +54,9 @@ class Trace:
         with open(path, "w", encoding="utf-8") as f:
             for k, v in tr.meta.items():
                 f.write(f"# {k}: {json.dumps(v)}\n")
-            f.write(",".join(f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols) + "\n")
+            # csv quoting: a unit may hold commas ("code (1,1,30)")
+            csv.writer(f, lineterminator="\n").writerow(
+                [f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols])
             data = np.column_stack([tr.t] + [tr.signals[n] for n in tr.names])
             np.savetxt(f, data, delimiter=",", fmt="%.17g")
         return path
@@ -84,7 +87,7 @@ class Trace:
         if header is None:
             raise ValueError(f"{path}: no header row")
         names, units = [], {}
-        for col in header.split(","):
+        for col in next(csv.reader([header])):
             name, _, unit = col.partition(" [")
             names.append(name)
             units[name] = unit.rstrip("]")

@@ -148,3 +148,12 @@ def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
     assert b["fpga.position"][-1] > 1 << 17      # more than one turn, counted on
     assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0
     assert np.max(np.abs(a["omega_meas"] - b["omega_meas"])) < 10.0
+
+
+def test_trace_csv_keeps_units_with_commas(tmp_path):
+    """A code unit names its format, "code (1,1,30)": the CSV header quotes it."""
+    tr = Trace(np.arange(3) * 1e-4, {"iq_ref_code": np.array([1, -2, 3]), "omega": np.ones(3)},
+               {"iq_ref_code": "code (1,1,30)", "omega": "rpm"}, {"mode": "hil"})
+    back = Trace.load(tr.save(tmp_path / "cap.csv"))
+    assert back.units == tr.units and back.names == tr.names and back.meta == tr.meta
+    np.testing.assert_array_equal(back["iq_ref_code"], [1, -2, 3])
