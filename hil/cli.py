@@ -9,6 +9,7 @@
     hilkit board log --link rs485:/tmp/hil-rs485
     hilkit board image fw.bin --target dsp --version 0.2.0 --out fw.hkimg   # pack an image
     hilkit board flash fw.hkimg --link can:virtual:hil0 [--bench bench.toml]
+    hilkit board run examples/bench.toml [--out DIR] [--force-flash] [--quiet]  # flash, step, capture, compare
 
 Exit codes: 0 success; 1 the board answered but the check failed (hash or codes differ);
 2 bad arguments; 3 link or board error (timeout, refused), with one message naming the link.
@@ -286,6 +287,27 @@ def cmd_flash(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
+    file (nothing sent or written), 3 link or board error."""
+    from . import bench as B
+    from . import flash as F
+    from .host import BoardError, BoardTimeout
+    from .transport import TransportError
+
+    try:
+        bench = B.load_bench(args.bench, out=args.out)
+        return B.run(bench, quiet=args.quiet, force_flash=args.force_flash)
+    except B.BenchError as e:
+        print(f"hilkit: bench error: {e}", file=sys.stderr)
+        return 2
+    except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
+        partial = bench.out.with_name(bench.out.name + ".partial")
+        print(f"hilkit: board run: {e}" + (f" (partial output kept in {partial})" if partial.exists() else ""),
+              file=sys.stderr)
+        return 3
+
+
 def add_board_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
     from . import protocol as P
@@ -391,3 +413,13 @@ def add_board_parser(sub) -> None:
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_flash)
+
+    p = bs.add_parser("run", help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",
+                      description="Flash the image (skipped when the board has it), write and check the parameter "
+                                  "set, run the step, read the capture out, simulate the step with the bit-true "
+                                  "model and compare; traces, bus log and report in the output folder.")
+    p.add_argument("bench", type=Path, help="bench file (TOML; see hil/README.md)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
+    p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")
+    p.add_argument("--quiet", action="store_true", help="the summary only")
+    p.set_defaults(func=cmd_run)

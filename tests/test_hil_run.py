@@ -1,0 +1,266 @@
+"""``hilkit board run BENCH.toml`` end to end against the emulated board (the firmware C, gcc):
+over a real pty to a ``hilkit board emulate`` subprocess, and over a python-can ``virtual``
+bus to an in-process board.  Checks the files, the board-vs-model agreement (a bound derived
+from the two timing models, not fitted), the bus logs, flash skipped on the second run, the
+exit codes of a failed limit, a refused parameter set and of bad bench files."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from firmware_model.cli import main
+from firmware_model.params import load_params
+from firmware_model.trace import Trace
+from hil import protocol as P
+from hil.emulator import BoardThread, CanLink, EmulatedBoard
+
+PARAMS = load_params(None)
+ROOT = Path(__file__).resolve().parents[1]
+PAYLOAD = ROOT / "dsp_c" / "src" / "mc_fw.c"
+_bus = itertools.count()
+
+
+def _bench(tmp_path: Path, link: str, name: str = "b", extra: str = "", limits: str = "", scenario: str | None = None,
+           image: bool = True) -> Path:
+    scen = scenario or 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.03\n'
+    img = (f'[image]\npayload = "{PAYLOAD}"\ntarget = "dsp"\nversion = "0.2.0"\nname = "mc_fw test"\n'
+           if image else "")
+    f = tmp_path / f"{name}.toml"
+    f.write_text(f'[bench]\nname = "{name}"\nout = "{tmp_path / ("out-" + name)}"\n\n[board]\nlink = "{link}"\n'
+                 f'timeout_s = 0.3\n{extra}\n{img}\n[scenario]\n{scen}\n[capture]\npre = 100\n\n'
+                 f'[limits]\nreadout_complete = true\n{limits}')
+    return f
+
+
+def _step_bound_rpm(board: Trace) -> float:
+    """The largest board-vs-model |omega| difference the two timing models allow.
+
+    The emulated board applies iq_ref in the period it is computed and feeds the true speed;
+    run_fixed applies it one period later (and measures the encoder difference).  So in the
+    first period after the step the board's speed rises by kt iq0 / J Ts while the model's
+    has not moved yet; afterwards both accelerate alike and the gap shrinks.  Plus whatever
+    speed the parked rotor still had."""
+    m = PARAMS.spec["motor"]
+    kt, j = m["pole_pairs"] * m["psi_f_wb"], m["j_kgm2"]
+    ts = 1.0 / PARAMS.spec["rates"]["velocity_loop_hz"]
+    k0 = int(np.flatnonzero(board.t == 0)[0])
+    dw = kt * abs(board["iq_ref"][k0]) / j * ts * 60 / (2 * math.pi)
+    return dw + float(np.max(np.abs(board["omega"][:k0 + 1]))) + 1e-6
+
+
+def _check_outputs(out: Path, kind: str) -> dict:
+    names = {p.name for p in out.iterdir()}
+    need = {"board.npz", "board.csv", "model.npz", "model.csv", "compare.json", "index.html", "summary.json",
+            "board-log.txt", "omega.png", "iq_ref.png"}
+    need |= {"bus-rs485.log"} if kind == "rs485" else set()
+    assert need <= names, need - names
+    assert not out.with_name(out.name + ".partial").exists()
+    s = json.loads((out / "summary.json").read_text())
+    board, model = Trace.load(out / "board.npz"), Trace.load(out / "model.npz")
+    csv = Trace.load(out / "board.csv")
+    assert np.array_equal(csv["omega_code"], board["omega_code"])  # the CSV is lossless for codes
+    n = 100 + 300  # pre + 30 ms at 10 kHz
+    assert board["omega"].shape == (n,) and board.t[100] == 0.0
+    assert board["omega_ref"][99] == 0 and board["omega_ref"][100] == pytest.approx(1000.0, abs=0.01)
+    assert model.meta["current_model"] == "ideal" and len(model.t) == 300
+    cmp = json.loads((out / "compare.json").read_text())
+    assert cmp["n_samples"] == 300 and cmp["delay_s"] == 0.0
+    # the agreement: bounded by one period of acceleration at the step (~9.8 rpm) ...
+    err = cmp["signals"]["omega"]["max_abs_err"]
+    bound = _step_bound_rpm(board)
+    assert 9.0 < bound < 10.5 and err <= bound, (err, bound)
+    assert cmp["signals"]["omega"]["t_max_err"] == pytest.approx(1e-4)  # ... in the first period
+    # ... and once both have settled (2 % at ~18.4 ms, both; from 25 ms on) they differ by no more
+    # than their ripples: the model's from its encoder-quantised speed (one count per period is
+    # 45.8 rpm), the board's sliding-mode chatter on the exact speed
+    late = board.t >= 0.025
+    w_model = np.interp(board.t[late], model.t, model["omega"])
+    ripple = np.ptp(w_model) + np.ptp(board["omega"][late])
+    assert 0.1 < ripple < 2.0 and np.max(np.abs(board["omega"][late] - w_model)) <= ripple
+    assert cmp["signals"]["w_ref"]["max_abs_err"] == 0.0  # the same quantised target
+    assert s["readout"]["complete"] and s["params"]["equal"]
+    assert s["response"]["board"]["settling_s"] == pytest.approx(s["response"]["model"]["settling_s"], abs=5e-4)
+    return s
+
+
+def _emulate_subprocess(path: Path, flash: Path | None = None):
+    cmd = [sys.executable, "-m", "firmware_model.cli", "board", "emulate", "--rs485", str(path)]
+    cmd += ["--flash", str(flash)] if flash else []
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    deadline, seen = time.monotonic() + 60, []
+    while time.monotonic() < deadline and not any("ready" in ln for ln in seen):
+        if select.select([proc.stdout], [], [], 1.0)[0]:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen.append(line)
+    if not any("ready" in ln for ln in seen):
+        proc.terminate()
+        raise AssertionError(f"board not ready: {seen}")
+    return proc
+
+
+def test_run_rs485_pty_subprocess(tmp_path, capsys):
+    pty = tmp_path / "hil-rs485"
+    proc = _emulate_subprocess(pty)
+    try:
+        f = _bench(tmp_path, f"rs485:{pty}", limits="omega_err_max_rpm = 12.0\nsettling_ms_max = 20.0\n")
+        t0 = time.monotonic()
+        assert main(["board", "run", str(f)]) == 0
+        wall = time.monotonic() - t0
+        o = capsys.readouterr().out
+        assert "[1/6]" in o and "flashed dsp image mc_fw test" in o and "bench b: PASS" in o
+        assert "PASS  omega_err_max_rpm" in o and "PASS  settling_ms_max" in o
+        out = tmp_path / "out-b"
+        s = _check_outputs(out, "rs485")
+        assert s["flash"]["skipped"] is False and s["flash"]["blocks_sent"] == -(-PAYLOAD.stat().st_size // 128)
+        # the raw byte log: both directions, COBS frames that decode to the packets sent
+        lines = [ln.split() for ln in (out / "bus-rs485.log").read_text().splitlines() if not ln.startswith("#")]
+        assert {d for _, d, _ in lines} == {"TX", "RX"}
+        tx = bytes.fromhex("".join(h for _, d, h in lines if d == "TX"))
+        frames = [P.cobs_decode(fr) for fr in tx.split(b"\0") if fr]
+        assert frames[0][2] == P.PROTO.command("identify").id and P.crc16(frames[0]) == 0
+        n_write = sum(fr[2] == P.PROTO.command("flash_write").id for fr in frames)
+        assert n_write == s["flash"]["blocks_sent"]
+        ts = [float(t) for t, _, _ in lines]
+        assert ts == sorted(ts)
+        # the second run: the board has the image committed, so no block is sent
+        assert main(["board", "run", str(f)]) == 0
+        o = capsys.readouterr().out
+        assert "committed in bank A, runs after the next reset: skipped" in o
+        s2 = _check_outputs(out, "rs485")
+        assert s2["flash"]["skipped"] is True
+        tx2 = bytes.fromhex("".join(h for _, d, h in (ln.split() for ln in (out / "bus-rs485.log").read_text()
+                                                      .splitlines() if not ln.startswith("#")) if d == "TX"))
+        assert not any(P.cobs_decode(fr)[2] == P.PROTO.command("flash_write").id for fr in tx2.split(b"\0") if fr)
+        print(f"\n[board run rs485] {wall:.2f} s wall; omega board vs model max "
+              f"{s['compare']['omega']['max_abs_err']:.3f} rpm (bound {_step_bound_rpm(Trace.load(out / 'board.npz')):.3f}), "
+              f"rms {s['compare']['omega']['rms_err']:.3f} rpm")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+@pytest.fixture
+def can_board():
+    chan = f"hil_run_{os.getpid()}_{next(_bus)}"
+    board = EmulatedBoard(PARAMS)
+    with BoardThread(board, [CanLink("virtual", chan)]):
+        yield board, f"can:virtual:{chan}"
+
+
+def _frames(path: Path) -> list[can.Message]:
+    reader = can.ASCReader(str(path)) if path.suffix == ".asc" else can.BLFReader(str(path))
+    return list(reader)
+
+
+def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
+    board, link = can_board
+    f = _bench(tmp_path, link, extra='bus_log = "asc"', limits="omega_err_max_rpm = 12.0\n")
+    assert main(["board", "run", str(f)]) == 0
+    out = tmp_path / "out-b"
+    s = _check_outputs(out, "can")
+    msgs = _frames(out / "bus-can.asc")
+    tx = [m for m in msgs if not m.is_rx]
+    rx = [m for m in msgs if m.is_rx]
+    assert {m.arbitration_id for m in tx} == {P.PROTO.can_request_base + 1}
+    assert {m.arbitration_id for m in rx} == {P.PROTO.can_response_base + 1}
+    # every frame of every packet: reassembling the logged requests gives back the first one, identify
+    re = P.CanReassembler()
+    pkts = [p for p in (re.feed(bytes(m.data)) for m in tx) if p is not None]
+    assert pkts[0][2] == P.PROTO.command("identify").id and re.errors == 0
+    assert len(pkts) == s["link_stats"]["tx_packets"]
+    assert s["flash"]["skipped"] is False
+    capsys.readouterr()
+    # a power cycle: the board now runs the image (identify reports it); a second run skips,
+    # logging to BLF this time
+    board.reset()
+    f.write_text(f.read_text().replace('bus_log = "asc"', 'bus_log = "blf"'))
+    assert main(["board", "run", str(f)]) == 0
+    assert "already runs 0.2.0" in capsys.readouterr().out
+    s2 = _check_outputs(out, "can")
+    assert s2["flash"]["skipped"] is True and s2["identify"]["image_version"] == 0x000200
+    blf = _frames(out / "bus-can.blf")
+    assert not (out / "bus-can.asc").exists() and any(m.is_rx for m in blf) and any(not m.is_rx for m in blf)
+
+
+def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
+    _, link = can_board
+    f = _bench(tmp_path, link, scenario='file = "step"\n', image=False,
+               limits="omega_err_max_rpm = 1.0\novershoot_pct_max = 5.0\n")
+    assert main(["board", "run", str(f), "--quiet"]) == 1
+    o = capsys.readouterr().out
+    assert "bench b: FAIL" in o and "FAIL  omega_err_max_rpm" in o and "PASS  overshoot_pct_max" in o
+    s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
+    assert s["result"] == "fail" and s["target"] == 1000.0 and s["flash"]["reason"] == "no [image]"
+    assert [c["ok"] for c in s["checks"] if c["name"] == "omega_err_max_rpm"] == [False]
+    # the built-in step: 1000 rpm from t = 1 ms to 30 ms -> 29 ms captured after the step
+    assert len(Trace.load(tmp_path / "out-b" / "model.npz").t) == 290
+
+
+def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
+    _, link = can_board
+    spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
+    other = tmp_path / "other.toml"
+    other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1))
+    assert load_params(other).spec_hash32 != PARAMS.spec_hash32
+    f = _bench(tmp_path, link, image=False, extra="")
+    f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
+    assert main(["board", "run", str(f)]) == 1
+    o = capsys.readouterr().out
+    assert "parameter write refused" in o and "refused: the board" in o and "FAIL" in o
+    s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
+    assert s["result"] == "fail" and "readout" not in s  # no motion with another spec's set
+
+
+@pytest.mark.parametrize("edit, key, reason", [
+    (lambda t: t.replace('link = "rs485:/nonexistent/tty"\n', ""), "board.link", "missing key"),
+    (lambda t: t.replace("[scenario]\n", "[scenario]\nspeed = 3\n"), "scenario.speed", "unknown key"),
+    (lambda t: t + "\n[scope]\nx = 1\n", "scope", "unknown section"),
+    (lambda t: t.replace("rs485:/nonexistent/tty", "spi:0"), "board.link", "expected rs485:PORT or can:"),
+    (lambda t: t.replace("rs485:/nonexistent/tty", "can:nosuchcan:x"), "board.link", "no interface 'nosuchcan'"),
+    (lambda t: t.replace("target = 1000.0", 'target = "fast"'), "scenario.target", "must be a number"),
+    (lambda t: t.replace('mode = "velocity"', 'mode = "torque"'), "scenario.mode", "velocity or position"),
+    (lambda t: t.replace("pre = 100", "pre = 100\nchannels = [\"speed\"]"), "capture.channels", "unknown channel"),
+    (lambda t: t.replace('version = "0.2.0"', 'version = "1.2.999"'), "image.version", "MAJOR.MINOR.PATCH"),
+    (lambda t: t.replace(str(PAYLOAD), "/nonexistent.bin"), "image.payload", "cannot read"),
+    (lambda t: t.replace("readout_complete = true", "readout_complete = true\nomega_err_max_rpm = -1"),
+     "limits.omega_err_max_rpm", "must be >= 0"),
+    (lambda t: t.replace("[board]", "[board\n"), "", "not valid TOML"),
+])
+def test_bad_bench_file_exit_2(tmp_path, capsys, edit, key, reason):
+    f = _bench(tmp_path, "rs485:/nonexistent/tty")
+    f.write_text(edit(f.read_text()))
+    assert main(["board", "run", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"hilkit: bench error: {f}: {key + ': ' if key else ''}"), err
+    assert reason in err and len(err.splitlines()) == 1
+    # nothing sent (the link does not even exist), nothing written
+    assert not (tmp_path / "out-b").exists() and not (tmp_path / "out-b.partial").exists()
+
+
+def test_out_folder_not_a_run_is_not_replaced(tmp_path, capsys):
+    f = _bench(tmp_path, "rs485:/nonexistent/tty")
+    (tmp_path / "out-b").mkdir()
+    (tmp_path / "out-b" / "keep.txt").write_text("mine")
+    assert main(["board", "run", str(f)]) == 2
+    assert "bench.out: " in capsys.readouterr().err and (tmp_path / "out-b" / "keep.txt").exists()
+
+
+def test_link_error_exit_3(tmp_path, capsys):
+    f = _bench(tmp_path, "rs485:/nonexistent/tty")
+    assert main(["board", "run", str(f)]) == 3
+    assert "cannot open rs485:/nonexistent/tty" in capsys.readouterr().err
+    assert not (tmp_path / "out-b").exists()
