@@ -81,6 +81,43 @@ def make_dsp(impl: str, params: Params, batch: int = 1):
     raise ValueError(f"DSP implementation {impl!r} (known: {', '.join(DSP_IMPLEMENTATIONS)})")
 
 
+class DrivePlant:
+    """The float plant behind the hardware's sensors and inverter, one PWM
+    period at a time, for a batch of drives: :meth:`sense` gives the FPGA's
+    sensor inputs at the period's start, :meth:`advance` runs the period at
+    the compares last given to :meth:`set_compares` (zero volts before any)."""
+
+    def __init__(self, spec: Spec, params: Params, pp: PlantParams, batch: int = 1):
+        sens = spec["sensors"]
+        self.adc_bits, self.adc_fs = sens["adc_bits"], sens["adc_full_scale_a"]
+        self.enc_bits = sens["encoder_bits"]
+        self.enc_lsb = 2 * math.pi / 2 ** self.enc_bits
+        self.t_pwm = 1.0 / spec["rates"]["pwm_hz"]
+        self.period = params.coefs["pwm_period"].code
+        self.pp, self.prm = pp, plant_rows([pp] * batch)
+        self.x = np.zeros((batch, 4))  # plant.I_D, I_Q, OMEGA, THETA
+        self._adc, self._enc, self._i_abc = np.zeros((batch, 2)), np.zeros(batch), np.zeros((batch, 3))
+        self.duty = np.full((batch, 3), 0.5)  # zero volts, as the float loop's v = 0
+
+    def sense(self) -> dict[str, np.ndarray]:
+        """adc_a, adc_b, enc_count codes (batch,) now (the float kernel's ADC and encoder)."""
+        sense_batch(self.x, self.prm, self.adc_bits, self.adc_fs, self.enc_lsb, self._adc, self._enc, self._i_abc)
+        adc = self._adc.astype(np.int64)
+        return {"adc_a": adc[:, 0], "adc_b": adc[:, 1],
+                "enc_count": self._enc.astype(np.int64) % (1 << self.enc_bits)}
+
+    def set_compares(self, out: dict) -> None:
+        """The FPGA's compares: the inverter's duty (cmp / pwm_period) from the next period on."""
+        self.duty = np.stack([out["cmp_a"], out["cmp_b"], out["cmp_c"]], axis=1) / self.period
+
+    def advance(self, t_load) -> None:
+        """This PWM period: the inverter at the held duty (with the currents sensed at its
+        start: dead time), then the plant, with the load torque ``t_load`` (N m, or (batch,))."""
+        tl = np.broadcast_to(np.asarray(t_load, np.float64), (self.x.shape[0],)).copy()
+        apply_period_batch(self.x, self.duty, self._i_abc, tl, self.prm, self.pp.vdc_v, self.pp.dead_time_s,
+                           self.t_pwm, 1)
+
+
 def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: Params,
                   batch: int = 1) -> Generator[dict, tuple[dict, dict], Trace]:
     """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
@@ -93,15 +130,13 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     cur_div = pwm_hz // rates["current_loop_hz"]
     vel_div = pwm_hz // rates["velocity_loop_hz"]
     t_pwm = 1.0 / pwm_hz
-    d, sens = params.derived, spec["sensors"]
+    d = params.derived
     sig = params.signals
     w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
-    period = params.coefs["pwm_period"].code
-    enc_bits = sens["encoder_bits"]
-    enc_lsb = 2 * math.pi / 2 ** enc_bits
     pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
-    prm = plant_rows([pp] * batch)
+    plant = DrivePlant(spec, params, pp, batch)
+    x = plant.x
 
     n_steps = int(round(scenario.duration_s / t_pwm))
     t_axis = np.arange(n_steps) * t_pwm
@@ -115,11 +150,6 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch)
     noise_code = to_code(noise / d.w_base_rad_s, w_fmt)
 
-    x = np.zeros((batch, 4))
-    adc = np.zeros((batch, 2))
-    enc = np.zeros(batch)
-    i_abc = np.zeros((batch, 3))
-    duty = np.full((batch, 3), 0.5)  # before the first compares: zero volts, as the float loop's v = 0
     zeros = np.zeros(batch, np.int64)
     iq_next = iq_active = zeros.copy()
     dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
@@ -131,14 +161,11 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         rec.setdefault(name, []).append(np.array(v))
 
     for n in range(n_steps):
-        sense_batch(x, prm, sens["adc_bits"], sens["adc_full_scale_a"], enc_lsb, adc, enc, i_abc)
-        count = enc.astype(np.int64) % (1 << enc_bits)
-        adc_codes = adc.astype(np.int64)
+        sensed = plant.sense()
         if n % vel_div == 0:
             iq_active = iq_next
         if n % cur_div == 0:
-            out, st = yield {"adc_a": adc_codes[:, 0], "adc_b": adc_codes[:, 1], "enc_count": count,
-                             "i_d_ref": zeros, "i_q_ref": iq_active}
+            out, st = yield {**sensed, "i_d_ref": zeros, "i_q_ref": iq_active}
         if n % vel_div == 0:
             k = n // vel_div
             omega_in = np.clip(out["omega"] + noise_code[k // noise_hold], w_fmt.min_code, w_fmt.max_code)
@@ -164,9 +191,8 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         put("theta", np.degrees(x[:, 3]))
         for name, v in _dsp_si(dsp_state, controller, params).items():
             put(name, v)
-        put("adc_a", adc_codes[:, 0])
-        put("adc_b", adc_codes[:, 1])
-        put("enc_count", count)
+        for name, v in sensed.items():
+            put(name, v)
         for name, v in out.items():
             put("fpga." + name, v)
         for name, v in st.items():
@@ -174,9 +200,9 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         for name, v in dsp_state.items():
             put("dsp." + name, v)
         # --- the inverter over this period at the compares of the last period; then this period's ---
-        apply_period_batch(x, duty, i_abc, np.full(batch, load[n]), prm, pp.vdc_v, pp.dead_time_s, t_pwm, 1)
+        plant.advance(load[n])
         if n % cur_div == 0:
-            duty = np.stack([out["cmp_a"], out["cmp_b"], out["cmp_c"]], axis=1) / period
+            plant.set_compares(out)
 
     signals = {k: (np.stack(v)[:, 0] if batch == 1 else np.stack(v)) for k, v in rec.items()}
     units = {k: sim.SIGNALS.get(k, "code") for k in signals}

@@ -68,6 +68,9 @@ def _run(fn):
     return wrapped
 
 
+PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
+
+
 def cmd_emulate(args) -> int:
     import serial
 
@@ -84,7 +87,7 @@ def cmd_emulate(args) -> int:
             print(f"hilkit: board emulate: {args.flash}: {len(flash)} bytes, expected a {n}-byte flash file",
                   file=sys.stderr)
             return 2
-    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash)
+    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant)
     links, where = [], []
     if args.rs485:
         p = Path(args.rs485)
@@ -108,7 +111,7 @@ def cmd_emulate(args) -> int:
     bt = BoardThread(board, links, speed=args.speed)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
-          f"{' '.join(where)} (ideal current loop plant)", flush=True)
+          f"{' '.join(where)} ({PLANT_TEXT[args.plant]} plant)", flush=True)
     with bt:
         try:
             while not bt.stop.wait(0.2):
@@ -333,13 +336,17 @@ def add_board_parser(sub) -> None:
 
     em = bs.add_parser("emulate", help="run an emulated board until SIGTERM/Ctrl-C",
                        description="The firmware C (protocol, parameters, capture, outer loops) built "
-                                   "with gcc, with an ideal-current-loop plant, in simulated time.")
+                                   "with gcc, with a plant, in simulated time: an ideal current loop (fast) "
+                                   "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
+                                   "simulator's sil loop, ~20x slower than real time).")
     spec(em)
     em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
     em.add_argument("--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2")
     em.add_argument("--node", type=int, default=P.PROTO.node_default)
     em.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     em.add_argument("--load-nm", type=float, default=0.0, help="constant load torque (N m)")
+    em.add_argument("--plant", choices=sorted(PLANT_TEXT), default="ideal",
+                    help="ideal: iq = iq_ref, exact angle and speed; fpga: the bit-true FPGA and the float plant")
     em.add_argument("--frame-gap-us", type=float, default=0.0, help="pause between sent CAN frames")
     em.add_argument("--flash", type=Path, default=None, metavar="FILE",
                     help="keep the board's flash (bootloader banks) in FILE across runs")

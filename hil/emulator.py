@@ -2,12 +2,19 @@
 behind the emulator HAL ``mc_fw_hal_emu.c``) built with gcc as a shared library and hosted
 here, with simulated time and a plant.
 
-Plant (first slice): an *ideal current loop* -- the motor current equals the firmware's
-iq_ref at once -- and the mechanics of the spec, w' = (kt iq - B w - T_load) / J with
-kt = p psi_f (the paper's eq. 8 torque), integrated exactly over each velocity-loop period
-(zero-order hold of iq_ref).  The bit-true FPGA current loop (firmware_model/fpga/) is not
-finished; when it is, it replaces :class:`IdealCurrentPlant` between iq_ref and the
-mechanics.
+Plants (``plant=``):
+
+- ``"ideal"`` (:class:`IdealCurrentPlant`, the default: fast, real time and beyond): an
+  ideal current loop -- the motor current equals the firmware's iq_ref at once -- and the
+  mechanics of the spec, w' = (kt iq - B w - T_load) / J with kt = p psi_f (the paper's
+  eq. 8 torque), integrated exactly over each velocity-loop period (zero-order hold of
+  iq_ref); the firmware reads the exact angle and speed, as codes.
+- ``"fpga"`` (:class:`FpgaPlant`): the drive behind the DSP as the firmware modes of the
+  simulator have it (firmware_model/cosim.py) -- the bit-true FPGA (``mc_current_loop``:
+  encoder acquisition, current PI, SVPWM) at the PWM rate and the float PMSM with its
+  inverter, ADC and encoder; the firmware reads the FPGA's speed and position registers and
+  its iq_ref reaches the FPGA at the next velocity period.  The same loop as ``hilkit sim
+  --mode sil``, ~20x slower than real time (the bit-true model's speed).
 
 Links: :class:`PtyLink` (RS485 bytes on a pty master, or any pyserial port),
 :class:`CanLink` (a python-can bus).  :func:`serve` runs the board against its links,
@@ -30,8 +37,8 @@ from firmware_model.dsp.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_l
 from . import protocol as P
 
 #: re-exported: the firmware sources and library moved to firmware_model.dsp.firmware
-__all__ = ["EMU_SOURCES", "FW_SOURCES", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "IdealCurrentPlant",
-           "PtyLink", "firmware_lib", "serve"]
+__all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FpgaPlant",
+           "IdealCurrentPlant", "PtyLink", "firmware_lib", "serve"]
 
 
 class IdealCurrentPlant:
@@ -39,6 +46,13 @@ class IdealCurrentPlant:
 
     def __init__(self, params, load_nm: float = 0.0):
         m = params.spec["motor"]
+        sig = params.signals
+        self.dt = 1.0 / params.spec["rates"]["velocity_loop_hz"]
+        self._theta_scale = 2.0 ** sig["position"].fmt.f / (2 * math.pi)
+        self._theta_lim = 2 ** (sig["position"].fmt.i + sig["position"].fmt.f) - 1
+        self._w_scale = 2.0 ** sig["omega"].fmt.f * 60.0 / (2 * math.pi) / params.spec["base"]["speed_rpm"]
+        self._w_lim = 2 ** (sig["omega"].fmt.i + sig["omega"].fmt.f) - 1
+        self._iq_scale = params.spec["base"]["current_a"] * 2.0 ** -sig["iq_ref"].fmt.f
         self.kt = m["pole_pairs"] * m["psi_f_wb"]
         self.j = m["j_kgm2"]
         self.b = m["b_nms_per_rad"]
@@ -46,7 +60,23 @@ class IdealCurrentPlant:
         self.w = 0.0      # rad/s, mechanical
         self.theta = 0.0  # rad, multi-turn
 
-    def step(self, iq_a: float, dt: float) -> None:
+    def codes(self) -> tuple[int, int]:
+        """(position, omega) codes of the exact angle and speed (HALF_UP, saturated)."""
+        th = max(-self._theta_lim, min(self._theta_lim, round(self.theta * self._theta_scale)))
+        w = max(-self._w_lim, min(self._w_lim, round(self.w * self._w_scale)))
+        return th, w
+
+    def measure(self) -> tuple[int, int]:
+        return self.codes()
+
+    def power_cut(self) -> None:
+        """The board restarts; the rotor turns on (no electronics state here)."""
+
+    def step(self, iq_ref_code: int) -> None:
+        """One velocity period with iq = iq_ref held."""
+        self.advance(iq_ref_code * self._iq_scale, self.dt)
+
+    def advance(self, iq_a: float, dt: float) -> None:
         a = (self.kt * iq_a - self.load_nm) / self.j  # rad/s^2 at w = 0
         k = self.b / self.j
         if k * dt < 1e-12:
@@ -60,13 +90,86 @@ class IdealCurrentPlant:
         self.w = w1
 
 
+class FpgaPlant:
+    """The bit-true FPGA and the float plant behind the board's DSP (see the module doc):
+    :meth:`measure` at a velocity instant runs that period's FPGA step (with the current
+    reference latched from the DSP's last step) and returns its (position, omega) codes;
+    :meth:`step` hands the DSP's new iq_ref code over and runs the velocity period's PWM
+    periods -- the timing of cosim.firmware_loop."""
+
+    def __init__(self, params, load_nm: float = 0.0):
+        from firmware_model.cosim import DrivePlant
+        from firmware_model.fpga.mc_current_loop import mc_current_loop
+        from firmware_model.plant import PlantParams
+
+        spec = params.spec
+        self.top = mc_current_loop(params)
+        self.state = self.top.reset_state(1)
+        self.drive = DrivePlant(spec, params, PlantParams.of(spec), 1)
+        r = spec["rates"]
+        self.vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
+        self.cur_div = r["pwm_hz"] // r["current_loop_hz"]
+        self.load_nm = load_nm
+        self.iq_active = self.iq_next = 0
+        self.out = {p: np.zeros(1, np.int64) for p, _ in self.top.OUTPUTS}
+
+    @property
+    def w(self) -> float:
+        """Mechanical speed, rad/s (the plant's)."""
+        return float(self.drive.x[0, 2])
+
+    @property
+    def theta(self) -> float:
+        return float(self.drive.x[0, 3])
+
+    def power_cut(self) -> None:
+        """The board restarts: the FPGA's state and registers cleared (rst), the inverter off
+        (zero volts); the rotor and its currents go on."""
+        self.state = self.top.reset_state(1)
+        self.iq_active = self.iq_next = 0
+        self.out = {p: np.zeros(1, np.int64) for p, _ in self.top.OUTPUTS}
+        self.drive.duty[:] = 0.5
+
+    def _fpga(self) -> None:
+        ins = {**self.drive.sense(), "i_d_ref": np.zeros(1, np.int64), "i_q_ref": np.array([self.iq_active])}
+        res = self.top.step(self.state, *(ins[p] for p, _ in self.top.INPUTS))
+        self.out = {p: o for (p, _), o in zip(self.top.OUTPUTS, res)}
+
+    def codes(self) -> tuple[int, int]:
+        """The FPGA's (position, omega) registers as the DSP reads them now."""
+        return int(self.out["position"][0]), int(self.out["omega"][0])
+
+    def measure(self) -> tuple[int, int]:
+        self.iq_active = self.iq_next
+        self._fpga()
+        return self.codes()
+
+    def step(self, iq_ref_code: int) -> None:
+        self.iq_next = int(iq_ref_code)
+        for j in range(self.vel_div):
+            if j > 0:
+                if j % self.cur_div == 0:
+                    self._fpga()
+                else:
+                    self.drive.sense()  # the currents at the period's start (the inverter's dead time)
+            self.drive.advance(self.load_nm)
+            if j % self.cur_div == 0:
+                self.drive.set_compares(self.out)
+
+
+PLANTS = {"ideal": IdealCurrentPlant, "fpga": FpgaPlant}
+
+
 class EmulatedBoard:
     """One axis: the firmware library instance, the plant and simulated time."""
 
     def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None,
-                 flash: bytearray | None = None):
+                 flash: bytearray | None = None, plant: str = "ideal"):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF); it is kept
-        across :meth:`reset` (a power cut) and may be shared with another board."""
+        across :meth:`reset` (a power cut) and may be shared with another board.  ``plant``:
+        a key of :data:`PLANTS` (see the module doc)."""
+        if plant not in PLANTS:
+            raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
         from firmware_model.params import load_params
 
         self.params = params or load_params(None)
@@ -81,14 +184,8 @@ class EmulatedBoard:
         if flash is None:
             ctypes.memset(self.flash, 0xFF, n)
         self._boot()
-        self.plant = IdealCurrentPlant(self.params, load_nm)
+        self.plant = PLANTS[plant](self.params, load_nm)
         self.k = 0  # velocity-loop periods since power-on
-        sig = self.params.signals
-        self._theta_scale = 2.0 ** sig["position"].fmt.f / (2 * math.pi)
-        self._theta_lim = 2 ** (sig["position"].fmt.i + sig["position"].fmt.f) - 1
-        self._w_scale = 2.0 ** sig["omega"].fmt.f * 60.0 / (2 * math.pi) / self.params.spec["base"]["speed_rpm"]
-        self._w_lim = 2 ** (sig["omega"].fmt.i + sig["omega"].fmt.f) - 1
-        self._iq_scale = self.params.spec["base"]["current_a"] * 2.0 ** -sig["iq_ref"].fmt.f
         self.iq_ref_code = 0
         self._ubuf = ctypes.create_string_buffer(16384)
         self._ids = (ctypes.c_uint32 * 1024)()
@@ -105,6 +202,7 @@ class EmulatedBoard:
         stays; the bootloader selects the image to run again.  Time goes on (the host's clock)."""
         with self.lock:
             self._boot()
+            self.plant.power_cut()
             self.iq_ref_code = 0
 
     def flash_fault(self, n: int = 1) -> None:
@@ -124,18 +222,17 @@ class EmulatedBoard:
         return self.k * 1_000_000 // self.sample_hz
 
     def codes(self) -> tuple[int, int]:
-        th = max(-self._theta_lim, min(self._theta_lim, round(self.plant.theta * self._theta_scale)))
-        w = max(-self._w_lim, min(self._w_lim, round(self.plant.w * self._w_scale)))
-        return th, w
+        """The (position, omega) codes the firmware reads now."""
+        return self.plant.codes()
 
     def run(self, n: int) -> None:
-        """Advance ``n`` velocity-loop periods: measure, run the firmware, hold iq_ref."""
-        lib, h, plant, dt = self.lib, self.h, self.plant, self.dt
+        """Advance ``n`` velocity-loop periods: measure, run the firmware, hand iq_ref over."""
+        lib, h, plant = self.lib, self.h, self.plant
         with self.lock:
             for _ in range(n):
-                th, w = self.codes()
+                th, w = plant.measure()
                 self.iq_ref_code = lib.mc_fw_emu_step(h, self.t_us, th, w)
-                plant.step(self.iq_ref_code * self._iq_scale, dt)
+                plant.step(self.iq_ref_code)
                 self.k += 1
 
     # --- link side ---------------------------------------------------------------------
