@@ -25,6 +25,16 @@ class BoardTimeout(TimeoutError):
     pass
 
 
+class CaptureIncomplete(BoardTimeout):
+    """A capture block stayed unanswered after the retries: which one, and the bytes read
+    before it (``partial``), so the read resumes there (``read_capture(partial=...)``)."""
+
+    def __init__(self, offset: int, total: int, partial: bytes, cause: BaseException):
+        self.offset, self.total, self.partial = offset, total, partial
+        super().__init__(f"capture_read: the block at offset {offset} of {total} bytes is missing ({cause}); "
+                         f"{len(partial)} bytes read before it are kept (read_capture(partial=...) resumes)")
+
+
 class BoardError(RuntimeError):
     def __init__(self, cmd: str, code: int):
         self.cmd, self.code, self.name = cmd, code, P.PROTO.error_name(code)
@@ -181,17 +191,22 @@ class Board:
                 raise BoardTimeout(f"capture on {self.t} not done after {timeout:g} s (state {s['state_name']})")
             time.sleep(poll_s)
 
-    def read_capture(self, status: dict | None = None) -> Capture:
-        """Read a done capture out in CRC-16-checked blocks, then check its CRC-32."""
+    def read_capture(self, status: dict | None = None, partial: bytes = b"") -> Capture:
+        """Read a done capture out in CRC-16-checked blocks, then check its CRC-32.  A block
+        still missing after the retries raises :class:`CaptureIncomplete` (its offset, the
+        bytes so far); ``partial`` resumes a read from there."""
         s = status or self.capture_status()
         if s["state"] != 3:
             raise BoardError("capture_read", P.PROTO.errors["not_ready"])
         total, chans = s["n_bytes"], list(s["channels"])
         block = P.PROTO.max_payload_response - P.PROTO.command("capture_read").response.size
         block -= block % 4
-        data = bytearray()
+        data = bytearray(partial)
         while len(data) < total:
-            r = self.request("capture_read", offset=len(data), max_len=block)
+            try:
+                r = self.request("capture_read", offset=len(data), max_len=block)
+            except BoardTimeout as e:
+                raise CaptureIncomplete(len(data), total, bytes(data), e) from e
             if r["offset"] != len(data) or r["n_bytes"] != total or not r["data"]:
                 raise BoardError("capture_read", -1)
             data += r["data"]

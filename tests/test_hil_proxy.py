@@ -1,0 +1,414 @@
+"""The host against the emulated board *through the fault proxy* (hil/proxy.py): a real pty
+pair on each side for RS485, two real python-can buses for CAN; no mocks.
+
+What must hold on a faulty link (dropped, bit-flipped, duplicated, delayed, reordered units,
+a blackout, a reopened port, a board reboot):
+(a) a capture read out through it equals the board's own bytes (read by the test straight
+    from the firmware through the link the rig does not serve), or the host raises after
+    bounded retries; (b) written parameters are exactly what the board holds; (c) every host
+    call returns or raises within a bounded wall time; (d) a flash completes and verifies, or
+    fails cleanly with the old image still booting.  Each test prints the proxy's fault counts
+    and asserts the kinds it relies on are non-zero, so none can pass on a clean link.
+
+``HILKIT_EMU_LIB=/path/mc_fw_emu.so`` runs against a prebuilt firmware library (e.g. while
+the C tree is mid-edit); by default the working tree's firmware is built."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import re
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_model.params import load_params
+from hil import flash as F
+from hil import image as I
+from hil import protocol as P
+from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink, firmware_lib
+from hil.host import Board, BoardError, BoardTimeout, CaptureIncomplete
+from hil.proxy import CanProxy, FaultPlan, Rs485Proxy, Scheduled, main
+from hil.transport import TransportError, open_transport, udp_multicast_available
+
+PARAMS = load_params(None)
+SPEC_CODES = [c.code for c in PARAMS.coefs.values()]
+_LIB = os.environ.get("HILKIT_EMU_LIB")
+_names = itertools.count()
+CHANNELS = ["theta", "omega", "omega_ref", "iq_ref", "eso_z2"]
+#: per byte on RS485 (a 250-byte packet survives with p ~ 0.6), per frame on CAN
+PLANS = {
+    "rs485": {"drop": 5e-4, "corrupt": 5e-4, "duplicate": 5e-4, "delay": 1e-3, "delay_s": 0.01},
+    "can": {"drop": 4e-3, "corrupt": 4e-3, "duplicate": 4e-3, "delay": 4e-3, "delay_s": 0.01, "reorder": 4e-3},
+}
+RANDOM_KINDS = {"rs485": ("dropped", "corrupted", "duplicated", "delayed"),
+                "can": ("dropped", "corrupted", "duplicated", "delayed", "reordered")}
+
+
+def _new_board() -> EmulatedBoard:
+    return EmulatedBoard(PARAMS, lib=firmware_lib(Path(_LIB)) if _LIB else None)
+
+
+class Rig:
+    """Board (served in a thread) <- board link -> proxy -> host link <- host."""
+
+    def __init__(self, kind: str, tmp_path: Path, speed: float = 1.0, **plan):
+        self.kind = kind
+        self.board = _new_board()
+        self.plan = FaultPlan(**{"seed": 11, **PLANS[kind], **plan})
+        n = next(_names)
+        if kind == "rs485":
+            self.link, board_path = PtyLink.open_pty()
+            self.proxy = Rs485Proxy(board_path, host_link=tmp_path / f"host-pty-{n}", plan=self.plan,
+                                    reset_hook=self.board.reset)
+            self.url = f"rs485:{self.proxy.host_path}"
+        else:
+            bchan, hchan = (f"hil_proxy_{os.getpid()}_{n}_{s}" for s in ("board", "host"))
+            self.link = CanLink("virtual", bchan)
+            self.proxy = CanProxy(("virtual", hchan), ("virtual", bchan), plan=self.plan, reset_hook=self.board.reset)
+            self.url = f"can:virtual:{hchan}"
+        self.bt = BoardThread(self.board, [self.link], speed=speed)
+
+    def host(self, timeout: float = 0.1, retries: int = 10) -> Board:
+        return Board(open_transport(self.url), timeout=timeout, retries=retries)
+
+    def __enter__(self):
+        self.bt.__enter__()
+        self.proxy.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.proxy.stop()
+        self.bt.__exit__(*exc)
+        assert self.proxy.error is None, f"proxy thread failed: {self.proxy.error!r}"
+
+
+@pytest.fixture(params=["rs485", "can"])
+def kind(request):
+    return request.param
+
+
+def report(capsys, title: str, rig: Rig, host: Board | None = None) -> None:
+    with capsys.disabled():
+        print(f"\n[{title} / {rig.kind}] injected {rig.proxy.injected}, units {rig.proxy.stats['units']}"
+              + (f", host {host.stats}" if host else ""))
+
+
+def assert_random_faults(rig: Rig, kinds=None) -> None:
+    inj = rig.proxy.injected
+    for k in kinds or RANDOM_KINDS[rig.kind]:
+        assert inj[k] > 0, f"no {k} fault injected: {inj}"
+
+
+# --- the board's own view, not through any host code -----------------------------------------
+
+class Direct:
+    """Requests straight into the firmware through the link the rig does *not* serve (CAN for
+    an RS485 rig, UART for a CAN rig): the reference the faulty read-out is compared with."""
+
+    def __init__(self, rig: Rig):
+        self.board, self.kind, self.seq = rig.board, rig.kind, 0x40
+
+    def request(self, cmd: str, **fields) -> dict:
+        c = P.PROTO.command(cmd)
+        self.seq = (self.seq + 1) & 0xFF
+        pkt = P.build_request(self.board.node, self.seq, c.id, c.request.pack(fields))
+        if self.kind == "rs485":
+            for data in P.can_segment(pkt):
+                self.board.rx_can(P.PROTO.can_request_base + self.board.node, data)
+            reasm, got = P.CanReassembler(), []
+            for _, data in self.board.take_can():
+                r = reasm.feed(data)
+                if r is not None:
+                    got.append(r)
+        else:
+            self.board.rx_uart(P.cobs_encode(pkt))
+            got = P.CobsDecoder().feed(self.board.take_uart())
+        assert len(got) == 1, f"direct {cmd}: {len(got)} answers"
+        rsp = P.parse_response(got[0])
+        assert rsp.status == 0 and rsp.seq == self.seq, f"direct {cmd}: status {rsp.status}"
+        return c.response.unpack(rsp.payload)
+
+    def capture(self) -> tuple[bytes, int]:
+        """(the done capture's bytes, the board's CRC-32 of them)."""
+        s = self.request("capture_status")
+        assert s["state"] == 3
+        data = bytearray()
+        while len(data) < s["n_bytes"]:
+            data += self.request("capture_read", offset=len(data), max_len=200)["data"]
+        return bytes(data), s["crc32"]
+
+
+def _capture(host: Board, length: int = 800) -> dict:
+    """A done capture of a velocity step (varying data), armed and read through ``host``."""
+    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** 30))
+    assert host.arm(CHANNELS, trigger="omega", edge="immediate", length=length) == length
+    return host.wait_capture(timeout=5.0)
+
+
+def _raw(cap) -> bytes:
+    return cap.words.astype("<i4").tobytes()
+
+
+def _units(rig: Rig, n_bytes: int) -> int:
+    """Proxy units (bytes / frames) for about ``n_bytes`` of answers."""
+    return n_bytes if rig.kind == "rs485" else n_bytes // 7
+
+
+# --- (a) captures ---------------------------------------------------------------------------
+
+def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
+    with Rig(kind, tmp_path) as rig, rig.host() as host:
+        st = _capture(host)
+        cap = host.read_capture(st)
+        ref, crc = Direct(rig).capture()
+        assert len(ref) == 800 * len(CHANNELS) * 4 and len(set(cap.words[:, 1].tolist())) > 20  # data that varies
+        assert _raw(cap) == ref and cap.crc32 == crc == P.crc32(ref)
+        report(capsys, "capture", rig, host)
+        assert_random_faults(rig)
+        assert host.stats["retries"] > 0
+        rig.proxy.quiet()  # the same ring again on a clean link: equal too
+        assert _raw(host.read_capture()) == ref
+
+
+def test_blackout_mid_capture_read_is_bounded_then_recovers(kind, tmp_path, capsys):
+    with Rig(kind, tmp_path) as rig, rig.host(timeout=0.1, retries=3) as host:
+        rig.proxy.quiet()
+        st = _capture(host)
+        ref, _ = Direct(rig).capture()
+        rig.proxy.at_units(_units(rig, len(ref) // 2), "blackout", 1.0)
+        t0 = time.monotonic()
+        with pytest.raises(BoardTimeout, match="capture_read"):
+            host.read_capture(st)
+        # half the read-out (fast, clean) plus one request's (retries + 1) x timeout
+        assert time.monotonic() - t0 < 1.5 + 4 * 0.1
+        assert rig.proxy.injected["blackout_lost"] > 0
+        report(capsys, "blackout mid-capture", rig, host)
+        while rig.proxy.blacked_out:
+            time.sleep(0.05)
+        assert _raw(host.read_capture()) == ref  # the board kept it; nothing was altered
+
+
+def test_missing_block_is_named(tmp_path):
+    with Rig("rs485", tmp_path) as rig, rig.host(timeout=0.1, retries=2) as host:
+        rig.proxy.quiet()
+        st = _capture(host)
+        rig.proxy.at_units(st["n_bytes"] // 2, "blackout", 1.0)
+        with pytest.raises(CaptureIncomplete) as e:
+            host.read_capture(st)
+        m = re.search(r"offset (\d+)", str(e.value))
+        assert m and 0 < int(m.group(1)) < st["n_bytes"], str(e.value)
+        assert e.value.offset == int(m.group(1)) == len(e.value.partial) and isinstance(e.value, BoardTimeout)
+        rig.proxy.clear()  # the link is back (and clean): the read resumes at the missing block
+        rig.proxy.quiet()
+        cap = host.read_capture(st, partial=e.value.partial)
+        assert cap.words.size * 4 == st["n_bytes"]
+
+
+# --- (b) parameters -------------------------------------------------------------------------
+
+def test_params_written_through_faulty_link_are_what_the_board_holds(kind, tmp_path, capsys):
+    with Rig(kind, tmp_path, duplicate=PLANS[kind]["duplicate"] * 4) as rig, rig.host() as host:
+        for k in range(1, 7):
+            changed = list(SPEC_CODES)
+            changed[10] -= k % 2
+            changed[16] //= 2 ** k
+            assert host.write_params(changed, PARAMS.spec_hash32) == len(changed)
+            assert rig.board.params_table() == changed
+            assert host.read_params() == (PARAMS.spec_hash32, changed)
+        assert host.write_param_set(PARAMS) == len(SPEC_CODES)
+        assert rig.board.params_table() == SPEC_CODES
+        report(capsys, "params", rig, host)
+        assert_random_faults(rig, ("dropped", "corrupted", "duplicated"))
+        assert host.stats["retries"] > 0
+
+
+# --- (c) bounded calls ----------------------------------------------------------------------
+
+def _bounded(bound_s: float, fn, *exc):
+    t0 = time.monotonic()
+    try:
+        return fn(), time.monotonic() - t0
+    except exc as e:
+        dt = time.monotonic() - t0
+        assert dt < bound_s, f"{fn} raised {e!r} after {dt:.2f} s (bound {bound_s} s)"
+        return e, dt
+    finally:
+        assert time.monotonic() - t0 < bound_s
+
+
+def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
+    timeout, retries = 0.1, 2
+    per_request = (retries + 1) * timeout + 0.15
+    with Rig(kind, tmp_path) as rig, rig.host(timeout, retries) as host:
+        # 100 % drop for a while: every call raises BoardTimeout within one request's bound
+        rig.proxy.blackout(1.6)
+        calls = [host.identify, host.status, host.capture_status, host.read_params,
+                 lambda: host.write_params(SPEC_CODES, PARAMS.spec_hash32)]
+        for fn in calls:
+            e, _ = _bounded(per_request, fn, BoardTimeout)
+            assert isinstance(e, BoardTimeout)
+        assert rig.proxy.injected["blackout_lost"] > 0
+        while rig.proxy.blacked_out:
+            time.sleep(0.05)
+        assert host.identify()["node"] == rig.board.node
+        # the board reboots in the middle of a capture read-out: the capture (RAM) is gone,
+        # the host is told so at once, nothing half-read is returned
+        host.retries = 10
+        st = _capture(host)
+        rig.proxy.at_units(_units(rig, st["n_bytes"] // 2), "reset")
+        e, _ = _bounded(8.0, lambda: host.read_capture(st), BoardError, BoardTimeout)
+        assert isinstance(e, BoardError) and e.name == "not_ready", e
+        assert rig.proxy.injected["resets"] == 1
+        assert host.capture_status()["state_name"] == "idle"
+        assert rig.board.params_table() == SPEC_CODES == host.read_params()[1]
+        # a reboot during a blackout: bounded too, then the rebooted board answers
+        host.retries = retries
+        rig.proxy.blackout(0.5)
+        rig.proxy.reset_board()
+        e, _ = _bounded(per_request, host.status, BoardTimeout)
+        assert isinstance(e, BoardTimeout)
+        while rig.proxy.blacked_out:
+            time.sleep(0.05)
+        host.retries = 10
+        assert host.status()["capture_state"] == 0
+        report(capsys, "never hangs", rig, host)
+        assert rig.proxy.injected["resets"] == 2
+
+
+def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
+    """The proxy closes its host-side port mid read-out (RS485: the pty hangs up and a new one
+    appears behind the same symlink; CAN: its bus is shut down) and reopens it."""
+    timeout, retries = 0.1, 3
+    with Rig(kind, tmp_path) as rig, rig.host(timeout, retries) as host:
+        rig.proxy.quiet()  # the reopen is the fault here
+        st = _capture(host)
+        ref, _ = Direct(rig).capture()
+        rig.proxy.at_units(_units(rig, len(ref) // 2), "reopen", 0.8)  # longer than (retries + 1) x timeout
+        e, _ = _bounded(6.0, lambda: host.read_capture(st), BoardTimeout, TransportError)
+        # RS485: the host sees the hangup (TransportError); CAN: frames lost (BoardTimeout)
+        assert isinstance(e, TransportError if kind == "rs485" else BoardTimeout), repr(e)
+        assert rig.proxy.injected["reopens"] == 1
+        while rig.proxy.blacked_out:
+            time.sleep(0.05)
+        host.t.reconnect()
+        host.retries = 10
+        assert _raw(host.read_capture()) == ref
+        report(capsys, "reopen", rig, host)
+
+
+# --- (d) flashing ---------------------------------------------------------------------------
+
+def _img(n: int, version: str, seed: int) -> I.Image:
+    import random
+
+    return I.Image("dsp", I.parse_version(version), random.Random(seed).randbytes(n), f"mc_fw {version}")
+
+
+def test_flash_through_lossy_link(kind, tmp_path, capsys):
+    v1, v2, v3 = _img(2048, "0.1.0", 1), _img(8 * 1024, "0.2.0", 2), _img(8 * 1024, "0.3.0", 3)
+    with Rig(kind, tmp_path, speed=0.5) as rig, rig.host(timeout=0.15) as host:
+        rig.proxy.quiet()
+        F.flash_image(host, v1)
+        rig.proxy.reset_board()
+        rig.proxy.noisy()
+        # a lossy link: the flash completes and verifies, and the new image boots
+        res = F.flash_with_resume(host, v2)
+        assert res.blocks_sent == res.blocks_total == 64 and not res.skipped
+        assert_random_faults(rig, ("dropped", "corrupted"))
+        assert host.stats["retries"] > 0
+        rig.proxy.reset_board()
+        ident = host.identify()
+        assert (ident["image_version"], ident["image_crc32"]) == (v2.version, v2.crc32)
+        # the link dies half-way and the board reboots: a clean, bounded failure, and the
+        # image that ran before still boots
+        host.timeout, host.retries = 0.1, 5
+
+        def cut(done, total):
+            if done == total // 2 and not rig.proxy.blacked_out:
+                rig.proxy.blackout(30)
+
+        t0 = time.monotonic()
+        with pytest.raises(BoardTimeout):
+            F.flash_with_resume(host, v3, progress=cut, resumes=1)
+        # half the blocks, then (resumes + 1) requests of (retries + 1) x timeout
+        assert time.monotonic() - t0 < 4.0 + 2 * 6 * 0.1 + 0.5
+        rig.proxy.reset_board()
+        rig.proxy.clear()
+        host.retries = 10
+        ident = host.identify()
+        assert (ident["image_version"], ident["image_crc32"]) == (v2.version, v2.crc32)
+        assert host.request("flash_status")["state"] == 0
+        report(capsys, "flash", rig, host)
+        assert rig.proxy.injected["resets"] == 3 and rig.proxy.injected["blackout_lost"] > 0
+
+
+# --- the CAN proxy on udp_multicast; the command line ------------------------------------------
+
+@pytest.mark.skipif(not udp_multicast_available(), reason="python-can udp_multicast needs msgpack")
+def test_can_proxy_udp_multicast(tmp_path, capsys):
+    """Two multicast groups: the board on one, the host on the other, only the proxy joins
+    both (its own frames echoed back by udp_multicast must not be forwarded again)."""
+    base, port = os.getpid() % 100 * 2 + 20, 43114 + os.getpid() % 200
+    hgrp, bgrp = f"239.74.164.{base}", f"239.74.164.{base + 1}"
+    board = _new_board()
+    link = CanLink("udp_multicast", bgrp, port=port)  # another port: see CanProxy's doc
+    plan = FaultPlan(seed=5, drop=5e-3, corrupt=5e-3)
+    with BoardThread(board, [link]), \
+            CanProxy(("udp_multicast", hgrp), ("udp_multicast", bgrp, {"port": port}), plan) as px, \
+            Board(open_transport(f"can:udp_multicast:{hgrp}"), timeout=0.15, retries=10) as host:
+        for _ in range(4):
+            assert host.read_params() == (PARAMS.spec_hash32, SPEC_CODES)
+        assert host.write_param_set(PARAMS) == len(SPEC_CODES)
+        with capsys.disabled():
+            print(f"\n[udp_multicast] injected {px.injected}, host {host.stats}")
+        st = px.stats
+        assert st["dropped"] > 0 and st["corrupted"] > 0
+        # no echo forwarded again and no answer around the proxy: a stale answer only after a retry
+        assert st["to_board.units"] < st["to_host.units"] and host.stats["stale"] <= host.stats["retries"]
+        assert "param_write" in [e["name"] for e in host.read_log()]
+
+
+def test_schedule_and_plan_parsing():
+    assert Scheduled.parse("2.5:blackout:1") == Scheduled(2.5, "blackout", 1.0, "s")
+    assert Scheduled.parse("#4000:reset") == Scheduled(4000, "reset", 0.0, "units")
+    for bad in ("2:explode", "blackout", "1:2:3:4"):
+        with pytest.raises(ValueError):
+            Scheduled.parse(bad)
+    with pytest.raises(ValueError, match="outside"):
+        FaultPlan(drop=1.5)
+    with pytest.raises(ValueError, match="directions"):
+        FaultPlan(directions=("sideways",))
+    assert main(["--rs485", "nocolon"]) == 2
+
+
+def test_cli_rs485_between_board_and_host(tmp_path, capsys):
+    """``python -m hil.proxy --rs485 HOST:BOARD`` as its own process between a board and a host,
+    with a scripted blackout; the statistics it prints on SIGTERM count the faults."""
+    board = _new_board()
+    link, board_path = PtyLink.open_pty()
+    host_pty = tmp_path / "hil-host"
+    with BoardThread(board, [link]):
+        proc = subprocess.Popen([sys.executable, "-m", "hil.proxy", "--rs485", f"{host_pty}:{board_path}",
+                                 "--drop", "2e-3", "--corrupt", "2e-3", "--seed", "3", "--schedule", "#3000:blackout:0.3"],
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            assert select.select([proc.stdout], [], [], 20)[0], "proxy not ready within 20 s"
+            assert proc.stdout.readline().startswith("ready: fault proxy rs485")
+            with Board(open_transport(f"rs485:{host_pty}"), timeout=0.1, retries=10) as host:
+                for _ in range(12):
+                    assert host.read_params()[1] == SPEC_CODES
+        finally:
+            proc.terminate()
+            out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0
+    stats = json.loads(out.strip().splitlines()[-1].split("faults: ", 1)[1])
+    with capsys.disabled():
+        print(f"\n[cli rs485] {stats}")
+    assert stats["dropped"] > 0 and stats["corrupted"] > 0 and stats["blackout_lost"] > 0
+    assert not host_pty.exists()  # the symlink is removed on exit
