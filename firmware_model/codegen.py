@@ -72,6 +72,24 @@ def _c_int(code: int) -> str:
     return f"INT64_C({code})"
 
 
+def _c_dsp_coefs(params: Params) -> list[str]:
+    """The run-time coefficient set of the DSP blocks: every ``dsp`` coefficient's code."""
+    dsp = [c for c in params.coefs.values() if c.target == "dsp"]
+    out = ["", "/* The DSP blocks' coefficient codes at run time (every dsp coefficient, spec order):",
+           "   the blocks read them from an mc_dsp_coefs_t, so a parameter write retunes the loops;",
+           "   the formats MC_<NAME>_FMT stay compile-time (the datapath contract).  Every field is",
+           "   an int64_t code (the Python side passes it as int64 words, field order). */",
+           f"#define MC_DSP_N_COEFS {len(dsp)}", "typedef struct {"]
+    out += [f"    int64_t {c.name}; /* MC_{c.name.upper()}, format {c.fmt} */" for c in dsp]
+    out += ["} mc_dsp_coefs_t;", "/* Initialiser of the spec's set. */",
+            "#define MC_DSP_COEFS_DEFAULT { \\"]
+    out += [f"    MC_{c.name.upper()}, \\" for c in dsp]
+    out += ["}", "/* X(NAME, field) for every field, in order (maps a parameter table onto the struct). */",
+            "#define MC_DSP_COEFS(X) \\"]
+    out += [f"    X({c.name.upper()}, {c.name}) \\" for c in dsp]
+    return out + [""]
+
+
 def render_c(params: Params) -> str:
     out = ["/*"]
     out += [f" * {line}".rstrip() for line in ["mc_params.h: coefficients of the drive for the DSP firmware.", "",
@@ -92,6 +110,7 @@ def render_c(params: Params) -> str:
         out.append(f"/* {_coef_comment(c)} */")
         out.append(f"#define MC_{c.name.upper()} {_c_int(c.code)}")
         out.append(f"#define MC_{c.name.upper()}_FMT {_c_fmt(c.fmt)}")
+    out += _c_dsp_coefs(params)
     for t in params.tables.values():
         ctype = "int32_t" if t.fmt.width <= 32 else "int64_t"
         n = len(t.codes)

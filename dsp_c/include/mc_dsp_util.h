@@ -78,11 +78,13 @@ static inline void mc_dsp_vel_prologue(int64_t w_ref, int64_t w, int64_t *w_ref_
     *w_ref_primed = 1;
 }
 
-/** Conditional integration of s1 with inc, limit +-cur_limit, iq_ref = u
- * rounded HALF_UP to iq_ref. */
-static inline void mc_dsp_vel_epilogue(int64_t base, int64_t *s1, int64_t inc, int64_t *iq_ref, int64_t *sat)
+/** Conditional integration of s1 with inc, limit +-cur_limit (the run-time code, in
+ * MC_CUR_LIMIT_FMT: converted to iq_sum every step, so a written limit acts at once),
+ * iq_ref = u rounded HALF_UP to iq_ref. */
+static inline void mc_dsp_vel_epilogue(int64_t base, int64_t *s1, int64_t inc, int64_t cur_limit, int64_t *iq_ref,
+                                       int64_t *sat)
 {
-    const int64_t lim = mc_fix_resize(MC_CUR_LIMIT, MC_CUR_LIMIT_FMT, MC_FMT_IQ_SUM, MC_FLOOR, MC_SAT);
+    const int64_t lim = mc_fix_resize(cur_limit, MC_CUR_LIMIT_FMT, MC_FMT_IQ_SUM, MC_FLOOR, MC_SAT);
     int64_t u;
     mc_dsp_cond_integrate(base, MC_FMT_IQ_SUM, s1, inc, MC_FMT_INTEGRATOR, lim, MC_FMT_IQ_SUM, &u, sat);
     *iq_ref = mc_fix_resize(mc_dsp_clamp(u, lim), MC_FMT_IQ_SUM, MC_FMT_IQ_REF, MC_HALF_UP, MC_SAT);

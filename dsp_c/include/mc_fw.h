@@ -12,11 +12,25 @@
  * On the emulated board (dsp_c/src/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
  * owns simulated time.
  *
- * The parameter table holds the generated coefficient codes (mc_params.h, order of
- * mc_proto_defs.h MC_PROTO_PARAMS).  Writes are checked (spec hash, format range, not while
- * a motion runs).  In this first slice the DSP blocks still take their coefficients from
- * the compiled-in mc_params.h macros, so a written table is stored and read back but does
- * not retune the running loops.
+ * Parameters: the table param[] holds every coefficient code (mc_params.h, order of
+ * mc_proto_defs.h MC_PROTO_PARAMS), the spec's at power-on.  A write (the param_write
+ * command, mc_fw_param_write) is checked -- spec hash, table range, no motion running, every
+ * code inside its format, all or nothing -- and an accepted one is applied at once to
+ * coefs, the mc_dsp_coefs_t the DSP blocks read every step: the next motion runs with the
+ * written gains.  Formats stay compile-time (MC_<NAME>_FMT, the datapath contract), so any
+ * in-format code keeps every intermediate within 63 bits.  Writes stay refused during a
+ * motion: a set changed between steps of a running loop would need bumpless transfer of the
+ * integrators (and a shadow/active copy against a torn set); not needed for a bench retune.
+ *   Read-only in effect (stored and read back, applied by nothing on the DSP): the FPGA
+ * coefficients (target fpga: pwm_period, dead_time, adc_offset, adc_scale, cur_kp,
+ * cur_ki_ts, clarke_inv_sqrt3, svpwm_gain, v_limit, pole_pairs, enc_speed_gain; the FPGA
+ * takes them from mc_params_pkg).  Not parameters at all, fixed at build time: power_table
+ * (alpha: a written rcsmc_c0 / rcsmc_c0_ts must be of the same alpha), moving_average_len
+ * and the loop-rate ratios.  cur_limit is converted to iq_sum every step, so a written limit acts.
+ * Codes that derive from one gain (csmc_c2 and csmc_c2_ts, eso_g_ts and inv_g_ts, ...) are
+ * written independently: a consistent set comes from one spec (firmware_model.params).
+ * The write's spec hash is the firmware's own (MC_PARAMS_SPEC_HASH32, the compiled formats):
+ * a set derived from a retuned spec (whose hash differs) is written under the board's.
  */
 #ifndef MC_FW_H
 #define MC_FW_H
@@ -75,6 +89,7 @@ typedef struct {
 
     /* parameters */
     int64_t param[MC_PROTO_N_PARAMS];
+    mc_dsp_coefs_t coefs; /**< what the DSP blocks run with: the dsp codes of param[] */
 
     /* motion and outer loops */
     uint32_t motion;     /**< 0 off, 1 position step, 2 velocity step */
@@ -116,6 +131,12 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 /** One velocity-loop period: theta (MC_FMT_POSITION) and omega (MC_FMT_OMEGA) measured;
  * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture. */
 int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
+/** Write codes[0 .. count-1] to parameters first .. (the core of the param_write command):
+ * returns 0 (written and applied to coefs), or MC_PROTO_ERR_HASH_MISMATCH (hash is not
+ * MC_PARAMS_SPEC_HASH32), _BAD_ARGUMENT (outside the table), _BUSY (a motion runs), _RANGE
+ * (a code outside its format); nothing changed on an error.  codes is read only on success
+ * of the first three checks. */
+int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes);
 /** Handle one raw packet from link (exposed for the fuzz runner). */
 void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n);
 

@@ -136,6 +136,65 @@
 #define MC_PI_C5_TS INT64_C(899535847)
 #define MC_PI_C5_TS_FMT ((mc_fix_fmt_t){ 0, -1, 31 })
 
+/* The DSP blocks' coefficient codes at run time (every dsp coefficient, spec order):
+   the blocks read them from an mc_dsp_coefs_t, so a parameter write retunes the loops;
+   the formats MC_<NAME>_FMT stay compile-time (the datapath contract).  Every field is
+   an int64_t code (the Python side passes it as int64 words, field order). */
+#define MC_DSP_N_COEFS 15
+typedef struct {
+    int64_t cur_limit; /* MC_CUR_LIMIT, format (0,1,30) */
+    int64_t pos_kp; /* MC_POS_KP, format (0,4,20) */
+    int64_t pos_ki_ts; /* MC_POS_KI_TS, format (0,-8,30) */
+    int64_t eso_l1_ts2; /* MC_ESO_L1_TS2, format (0,-11,31) */
+    int64_t eso_l2_ts; /* MC_ESO_L2_TS, format (0,1,19) */
+    int64_t eso_g_ts; /* MC_ESO_G_TS, format (0,1,30) */
+    int64_t inv_g_ts; /* MC_INV_G_TS, format (0,7,16) */
+    int64_t rcsmc_c0; /* MC_RCSMC_C0, format (0,8,24) */
+    int64_t rcsmc_c0_ts; /* MC_RCSMC_C0_TS, format (0,8,24) */
+    int64_t rcsmc_c1_ts; /* MC_RCSMC_C1_TS, format (0,1,40) */
+    int64_t csmc_c2; /* MC_CSMC_C2, format (0,12,16) */
+    int64_t csmc_c2_ts; /* MC_CSMC_C2_TS, format (0,5,24) */
+    int64_t csmc_c3_ts; /* MC_CSMC_C3_TS, format (0,1,40) */
+    int64_t pi_c4; /* MC_PI_C4, format (0,12,16) */
+    int64_t pi_c5_ts; /* MC_PI_C5_TS, format (0,-1,31) */
+} mc_dsp_coefs_t;
+/* Initialiser of the spec's set. */
+#define MC_DSP_COEFS_DEFAULT { \
+    MC_CUR_LIMIT, \
+    MC_POS_KP, \
+    MC_POS_KI_TS, \
+    MC_ESO_L1_TS2, \
+    MC_ESO_L2_TS, \
+    MC_ESO_G_TS, \
+    MC_INV_G_TS, \
+    MC_RCSMC_C0, \
+    MC_RCSMC_C0_TS, \
+    MC_RCSMC_C1_TS, \
+    MC_CSMC_C2, \
+    MC_CSMC_C2_TS, \
+    MC_CSMC_C3_TS, \
+    MC_PI_C4, \
+    MC_PI_C5_TS, \
+}
+/* X(NAME, field) for every field, in order (maps a parameter table onto the struct). */
+#define MC_DSP_COEFS(X) \
+    X(CUR_LIMIT, cur_limit) \
+    X(POS_KP, pos_kp) \
+    X(POS_KI_TS, pos_ki_ts) \
+    X(ESO_L1_TS2, eso_l1_ts2) \
+    X(ESO_L2_TS, eso_l2_ts) \
+    X(ESO_G_TS, eso_g_ts) \
+    X(INV_G_TS, inv_g_ts) \
+    X(RCSMC_C0, rcsmc_c0) \
+    X(RCSMC_C0_TS, rcsmc_c0_ts) \
+    X(RCSMC_C1_TS, rcsmc_c1_ts) \
+    X(CSMC_C2, csmc_c2) \
+    X(CSMC_C2_TS, csmc_c2_ts) \
+    X(CSMC_C3_TS, csmc_c3_ts) \
+    X(PI_C4, pi_c4) \
+    X(PI_C5_TS, pi_c5_ts) \
+
+
 /* sin_table: sin(2 pi k / N), k = 0..N-1, N = 2**sin_bits; cos(x) = sin(x + N/4); linear interpolation between neighbours, index wrapping mod N.
    Format (1,1,16), max quantisation error 7.58e-06. */
 #define MC_SIN_TABLE_LEN 1024

@@ -27,6 +27,7 @@ int main(int argc, char **argv)
     mc_pos_pi_t pos;
     mc_rcsmc_t vel;
     mc_eso_t eso;
+    const mc_dsp_coefs_t coefs = MC_DSP_COEFS_DEFAULT;
     uint64_t x = 1;
     int64_t k, steps, w_ref, sat, iq, sum = 0;
     if (argc != 2) {
@@ -41,9 +42,9 @@ int main(int argc, char **argv)
         int64_t theta_ref = (int64_t)lcg(&x) - (INT64_C(1) << 30);
         int64_t theta = theta_ref + ((int64_t)(lcg(&x) & 0xffff) - 0x8000);
         int64_t w = (int64_t)lcg(&x) - (INT64_C(1) << 30);
-        mc_pos_pi_step(&pos, theta_ref, theta, &w_ref, &sat);
-        mc_rcsmc_step(&vel, w_ref, w, eso.z2, &iq, &sat);
-        mc_eso_step(&eso, w, iq);
+        mc_pos_pi_step(&pos, &coefs, theta_ref, theta, &w_ref, &sat);
+        mc_rcsmc_step(&vel, &coefs, w_ref, w, eso.z2, &iq, &sat);
+        mc_eso_step(&eso, &coefs, w, iq);
         sum += iq + sat;
     }
     printf("%lld\n", (long long)sum);

@@ -12,7 +12,8 @@ void mc_csmc_reset(mc_csmc_t *state)
     state->s1 = 0;
 }
 
-void mc_csmc_step(mc_csmc_t *state, int64_t w_ref, int64_t w, int64_t *iq_ref, int64_t *sat)
+void mc_csmc_step(mc_csmc_t *state, const mc_dsp_coefs_t *coefs, int64_t w_ref, int64_t w, int64_t *iq_ref,
+                  int64_t *sat)
 {
     const mc_fix_fmt_t e_fmt = MC_FMT_OMEGA_ERR;
     const mc_fix_fmt_t u_fmt = MC_FMT_IQ_SUM;
@@ -21,27 +22,31 @@ void mc_csmc_step(mc_csmc_t *state, int64_t w_ref, int64_t w, int64_t *iq_ref, i
     int64_t e, dwr, de, sp, sigma, inc, ff, pt, base;
     mc_dsp_vel_prologue(w_ref, w, &state->w_ref_prev, &state->w_ref_primed, &e, &dwr);
     mc_ma_deriv_step(&state->ma, e, &de);
-    sp = mc_fix_mult(MC_CSMC_C2_TS, MC_CSMC_C2_TS_FMT, e, e_fmt, sp_fmt, MC_FLOOR, MC_WRAP);
+    sp = mc_fix_mult(coefs->csmc_c2_ts, MC_CSMC_C2_TS_FMT, e, e_fmt, sp_fmt, MC_FLOOR, MC_WRAP);
     sigma = mc_fix_add(sp, sp_fmt, de, MC_FMT_OMEGA_DELTA, sigma_fmt, MC_FLOOR, MC_WRAP);
-    inc = mc_fix_mult(mc_dsp_sgn(sigma), MC_SGN_FMT, MC_CSMC_C3_TS, MC_CSMC_C3_TS_FMT, MC_FMT_INTEGRATOR,
+    inc = mc_fix_mult(mc_dsp_sgn(sigma), MC_SGN_FMT, coefs->csmc_c3_ts, MC_CSMC_C3_TS_FMT, MC_FMT_INTEGRATOR,
                       MC_HALF_UP, MC_SAT);
-    ff = mc_fix_mult(MC_INV_G_TS, MC_INV_G_TS_FMT, dwr, MC_DSP_DWR_FMT, u_fmt, MC_HALF_UP, MC_SAT);
-    pt = mc_fix_mult(MC_CSMC_C2, MC_CSMC_C2_FMT, e, e_fmt, u_fmt, MC_HALF_UP, MC_SAT);
+    ff = mc_fix_mult(coefs->inv_g_ts, MC_INV_G_TS_FMT, dwr, MC_DSP_DWR_FMT, u_fmt, MC_HALF_UP, MC_SAT);
+    pt = mc_fix_mult(coefs->csmc_c2, MC_CSMC_C2_FMT, e, e_fmt, u_fmt, MC_HALF_UP, MC_SAT);
     base = mc_fix_add(ff, u_fmt, pt, u_fmt, u_fmt, MC_FLOOR, MC_SAT);
-    mc_dsp_vel_epilogue(base, &state->s1, inc, iq_ref, sat);
+    mc_dsp_vel_epilogue(base, &state->s1, inc, coefs->cur_limit, iq_ref, sat);
 }
 
-int32_t mc_csmc_run(mc_csmc_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
-                    mc_csmc_t *trace)
+int32_t mc_csmc_run(mc_csmc_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
+                    const int64_t *in, int64_t *out, mc_csmc_t *trace)
 {
+    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
     int64_t t, b, m = n_batch * n_steps;
     if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
         return -3;
     }
+    if (coefs == 0) {
+        coefs = &dflt; /* the spec's set */
+    }
     for (t = 0; t < n_steps; t++) {
         for (b = 0; b < n_batch; b++) {
             int64_t k = t * n_batch + b;
-            mc_csmc_step(&state[b], in[k], in[m + k], &out[k], &out[m + k]);
+            mc_csmc_step(&state[b], coefs, in[k], in[m + k], &out[k], &out[m + k]);
             if (trace != 0) {
                 trace[k] = state[b];
             }

@@ -10,7 +10,7 @@ void mc_eso_reset(mc_eso_t *state)
     state->z2 = 0;
 }
 
-void mc_eso_step(mc_eso_t *state, int64_t omega, int64_t iq_ref)
+void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref)
 {
     const mc_fix_fmt_t w_fmt = MC_FMT_OMEGA;
     const mc_fix_fmt_t iq_fmt = MC_FMT_IQ_REF;
@@ -23,27 +23,31 @@ void mc_eso_step(mc_eso_t *state, int64_t omega, int64_t iq_ref)
     const mc_fix_fmt_t s1_fmt = mc_fix_add_fmt(z1_fmt, z2_fmt);
     const mc_fix_fmt_t s2_fmt = mc_fix_sub_fmt(s1_fmt, a_fmt);
     int64_t eps = mc_fix_sub(state->z1, z1_fmt, omega, w_fmt, eps_fmt, MC_FLOOR, MC_WRAP);
-    int64_t a = mc_fix_mult(MC_ESO_L2_TS, MC_ESO_L2_TS_FMT, eps, eps_fmt, a_fmt, MC_HALF_UP, MC_SAT);
-    int64_t b = mc_fix_mult(MC_ESO_G_TS, MC_ESO_G_TS_FMT, iq_ref, iq_fmt, b_fmt, MC_HALF_UP, MC_SAT);
-    int64_t c = mc_fix_mult(MC_ESO_L1_TS2, MC_ESO_L1_TS2_FMT, eps, eps_fmt, c_fmt, MC_HALF_UP, MC_SAT);
+    int64_t a = mc_fix_mult(coefs->eso_l2_ts, MC_ESO_L2_TS_FMT, eps, eps_fmt, a_fmt, MC_HALF_UP, MC_SAT);
+    int64_t b = mc_fix_mult(coefs->eso_g_ts, MC_ESO_G_TS_FMT, iq_ref, iq_fmt, b_fmt, MC_HALF_UP, MC_SAT);
+    int64_t c = mc_fix_mult(coefs->eso_l1_ts2, MC_ESO_L1_TS2_FMT, eps, eps_fmt, c_fmt, MC_HALF_UP, MC_SAT);
     int64_t s1 = mc_fix_add(state->z1, z1_fmt, state->z2, z2_fmt, s1_fmt, MC_FLOOR, MC_WRAP);
     int64_t s2 = mc_fix_sub(s1, s1_fmt, a, a_fmt, s2_fmt, MC_FLOOR, MC_WRAP);
     state->z1 = mc_fix_add(s2, s2_fmt, b, b_fmt, z1_fmt, MC_FLOOR, MC_SAT);
     state->z2 = mc_fix_sub(state->z2, z2_fmt, c, c_fmt, z2_fmt, MC_FLOOR, MC_SAT);
 }
 
-int32_t mc_eso_run(mc_eso_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
-                   mc_eso_t *trace)
+int32_t mc_eso_run(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
+                   const int64_t *in, int64_t *out, mc_eso_t *trace)
 {
+    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
     int64_t t, b, m = n_batch * n_steps;
     (void)out;
     if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0) {
         return -3;
     }
+    if (coefs == 0) {
+        coefs = &dflt; /* the spec's set */
+    }
     for (t = 0; t < n_steps; t++) {
         for (b = 0; b < n_batch; b++) {
             int64_t k = t * n_batch + b;
-            mc_eso_step(&state[b], in[k], in[m + k]);
+            mc_eso_step(&state[b], coefs, in[k], in[m + k]);
             if (trace != 0) {
                 trace[k] = state[b];
             }

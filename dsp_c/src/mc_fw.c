@@ -28,6 +28,11 @@ static mc_fix_fmt_t mc_fw_param_fmt(uint32_t k)
 }
 #undef MC_FW_PARAM_FMT
 
+/* MC_FW_P_<NAME>: the parameter-table index of coefficient NAME */
+#define MC_FW_PARAM_INDEX(k, NAME) MC_FW_P_##NAME = k,
+enum { MC_PROTO_PARAMS(MC_FW_PARAM_INDEX) MC_FW_P_END };
+#undef MC_FW_PARAM_INDEX
+
 #define MC_FW_CH_SHIFT(id, NAME, shift) shift,
 static const uint32_t mc_fw_ch_shift[MC_PROTO_N_CHANNELS] = { MC_PROTO_CHANNELS(MC_FW_CH_SHIFT) };
 #undef MC_FW_CH_SHIFT
@@ -50,6 +55,16 @@ static int32_t mc_fw_u32_to_i32(uint32_t u)
 }
 
 /* --- init ----------------------------------------------------------------------------- */
+
+/* The running loops' coefficient set from the parameter table (every dsp coefficient; a
+ * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
+ * read back only: the FPGA current loop has its own (mc_params_pkg). */
+static void mc_fw_apply_params(mc_fw_t *fw)
+{
+#define MC_FW_COEF_FROM_PARAM(NAME, field) fw->coefs.field = fw->param[MC_FW_P_##NAME];
+    MC_DSP_COEFS(MC_FW_COEF_FROM_PARAM)
+#undef MC_FW_COEF_FROM_PARAM
+}
 
 static void mc_fw_loops_reset(mc_fw_t *fw)
 {
@@ -77,6 +92,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
         fw->param[k] = mc_fw_param_default[k];
     }
+    mc_fw_apply_params(fw);
     fw->motion = 0;
     fw->controller = 0;
     fw->theta_ref = fw->omega_ref = fw->theta = fw->omega = 0;
@@ -198,10 +214,43 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
     return MC_PROTO_PARAM_READ_RSP_SIZE + 8u * count;
 }
 
+int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+{
+    uint32_t k;
+    if (hash != MC_PARAMS_SPEC_HASH32) {
+        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_HASH_MISMATCH, mc_fw_u32_to_i32(hash));
+        return (int32_t)MC_PROTO_ERR_HASH_MISMATCH;
+    }
+    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
+    }
+    if (fw->motion != 0u) {
+        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_BUSY, mc_fw_u32_to_i32(hash));
+        return (int32_t)MC_PROTO_ERR_BUSY;
+    }
+    for (k = 0; k < count; k++) { /* all or nothing: check every code first */
+        mc_fix_fmt_t f = mc_fw_param_fmt(first + k);
+        if (codes[k] < mc_fix_min_code(f) || codes[k] > mc_fix_max_code(f)) {
+            mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_RANGE, (int32_t)(first + k));
+            return (int32_t)MC_PROTO_ERR_RANGE;
+        }
+    }
+    for (k = 0; k < count; k++) {
+        fw->param[first + k] = codes[k];
+    }
+    /* Applied at once: no running motion reads the set (a write during one is refused
+     * above, and motion_start runs in this same context), so a control step that
+     * preempts these stores sees motion 0 and uses none of it. */
+    mc_fw_apply_params(fw);
+    mc_fw_log(fw, MC_PROTO_EV_PARAM_WRITE, count, (int32_t)first);
+    return 0;
+}
+
 static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
                                       uint32_t *err)
 {
     uint32_t hash, first, count, k;
+    int64_t codes[MC_PROTO_N_PARAMS];
     if (qn < MC_PROTO_PARAM_WRITE_REQ_SIZE) {
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
@@ -213,33 +262,14 @@ static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uin
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
     }
-    if (hash != MC_PARAMS_SPEC_HASH32) {
-        *err = MC_PROTO_ERR_HASH_MISMATCH;
-        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, mc_fw_u32_to_i32(hash));
+    /* a count beyond the table is refused by mc_fw_param_write before it reads codes */
+    for (k = 0; k < count && k < MC_PROTO_N_PARAMS; k++) {
+        codes[k] = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
+    }
+    *err = (uint32_t)mc_fw_param_write(fw, hash, first, count, codes);
+    if (*err != MC_PROTO_ERR_OK) {
         return 0;
     }
-    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
-        *err = MC_PROTO_ERR_BAD_ARGUMENT;
-        return 0;
-    }
-    if (fw->motion != 0u) {
-        *err = MC_PROTO_ERR_BUSY;
-        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, mc_fw_u32_to_i32(hash));
-        return 0;
-    }
-    for (k = 0; k < count; k++) { /* all or nothing: check every code first */
-        mc_fix_fmt_t f = mc_fw_param_fmt(first + k);
-        int64_t c = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
-        if (c < mc_fix_min_code(f) || c > mc_fix_max_code(f)) {
-            *err = MC_PROTO_ERR_RANGE;
-            mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, *err, (int32_t)(first + k));
-            return 0;
-        }
-    }
-    for (k = 0; k < count; k++) {
-        fw->param[first + k] = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
-    }
-    mc_fw_log(fw, MC_PROTO_EV_PARAM_WRITE, count, (int32_t)first);
     mc_proto_put_u16(p + MC_PROTO_PARAM_WRITE_RSP_WRITTEN, count);
     return MC_PROTO_PARAM_WRITE_RSP_SIZE;
 }
@@ -718,22 +748,22 @@ int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega)
         int64_t iq = 0, sat = 0, psat = 0;
         if (fw->motion == 1u) {
             if (fw->pos_div == 0u) {
-                mc_pos_pi_step(&fw->pos, fw->theta_ref, theta, &fw->omega_ref, &psat);
+                mc_pos_pi_step(&fw->pos, &fw->coefs, fw->theta_ref, theta, &fw->omega_ref, &psat);
             }
             fw->pos_div = (fw->pos_div + 1u) % (uint32_t)MC_POSITION_PER_VELOCITY;
         }
         switch (fw->controller) {
         case 1u:
-            mc_csmc_step(&fw->csmc, fw->omega_ref, omega, &iq, &sat);
+            mc_csmc_step(&fw->csmc, &fw->coefs, fw->omega_ref, omega, &iq, &sat);
             break;
         case 2u:
-            mc_vel_pi_step(&fw->vel_pi, fw->omega_ref, omega, &iq, &sat);
+            mc_vel_pi_step(&fw->vel_pi, &fw->coefs, fw->omega_ref, omega, &iq, &sat);
             break;
         default:
-            mc_rcsmc_step(&fw->rcsmc, fw->omega_ref, omega, fw->eso.z2, &iq, &sat);
+            mc_rcsmc_step(&fw->rcsmc, &fw->coefs, fw->omega_ref, omega, fw->eso.z2, &iq, &sat);
             break;
         }
-        mc_eso_step(&fw->eso, omega, iq);
+        mc_eso_step(&fw->eso, &fw->coefs, omega, iq);
         fw->iq_ref = iq;
         fw->sat = sat;
     }

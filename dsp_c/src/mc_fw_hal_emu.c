@@ -144,6 +144,8 @@ int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controlle
 void mc_fw_emu_motion_stop(mc_fw_emu_t *e);
 int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega_ref);
 uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
+int32_t mc_fw_emu_param_write(mc_fw_emu_t *e, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes);
+uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out);
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
                       int64_t *iq_ref);
 void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
@@ -297,6 +299,22 @@ int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega
 uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words)
 {
     return mc_fw_loop_state(&e->fw, words, max_words);
+}
+
+int32_t mc_fw_emu_param_write(mc_fw_emu_t *e, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+{
+    return mc_fw_param_write(&e->fw, hash, first, count, codes);
+}
+
+/** The running coefficient set (mc_fw_t.coefs) as MC_DSP_N_COEFS int64 words, field order;
+ * returns the word count. */
+uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out)
+{
+    uint32_t k = 0;
+#define MC_FW_EMU_COEF(NAME, field) out[k++] = e->fw.coefs.field;
+    MC_DSP_COEFS(MC_FW_EMU_COEF)
+#undef MC_FW_EMU_COEF
+    return k;
 }
 
 /* Batched forms over an array of n boards (one ctypes call per step of a batch, not per

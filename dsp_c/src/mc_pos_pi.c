@@ -9,7 +9,8 @@ void mc_pos_pi_reset(mc_pos_pi_t *state)
     state->s = 0;
 }
 
-void mc_pos_pi_step(mc_pos_pi_t *state, int64_t theta_ref, int64_t theta, int64_t *w_ref, int64_t *sat)
+void mc_pos_pi_step(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t theta_ref, int64_t theta,
+                    int64_t *w_ref, int64_t *sat)
 {
     const mc_fix_fmt_t th_fmt = MC_FMT_POSITION;
     const mc_fix_fmt_t s_fmt = MC_FMT_OMEGA_INTEGRATOR;
@@ -19,23 +20,27 @@ void mc_pos_pi_step(mc_pos_pi_t *state, int64_t theta_ref, int64_t theta, int64_
     const int64_t lim = mc_fix_resize(1, MC_ONE_FMT, u_fmt, MC_FLOOR, MC_SAT); /* 1.0 */
     int64_t e, inc, pt, u;
     e = mc_fix_sub(theta_ref, th_fmt, theta, th_fmt, e_fmt, MC_FLOOR, MC_WRAP);
-    inc = mc_fix_mult(MC_POS_KI_TS, MC_POS_KI_TS_FMT, e, e_fmt, s_fmt, MC_HALF_UP, MC_SAT);
-    pt = mc_fix_mult(MC_POS_KP, MC_POS_KP_FMT, e, e_fmt, p_fmt, MC_HALF_UP, MC_SAT);
+    inc = mc_fix_mult(coefs->pos_ki_ts, MC_POS_KI_TS_FMT, e, e_fmt, s_fmt, MC_HALF_UP, MC_SAT);
+    pt = mc_fix_mult(coefs->pos_kp, MC_POS_KP_FMT, e, e_fmt, p_fmt, MC_HALF_UP, MC_SAT);
     mc_dsp_cond_integrate(pt, p_fmt, &state->s, inc, s_fmt, lim, u_fmt, &u, sat);
     *w_ref = mc_fix_resize(mc_dsp_clamp(u, lim), u_fmt, MC_FMT_OMEGA, MC_HALF_UP, MC_SAT);
 }
 
-int32_t mc_pos_pi_run(mc_pos_pi_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
-                      mc_pos_pi_t *trace)
+int32_t mc_pos_pi_run(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
+                      const int64_t *in, int64_t *out, mc_pos_pi_t *trace)
 {
+    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
     int64_t t, b, m = n_batch * n_steps;
     if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
         return -3;
     }
+    if (coefs == 0) {
+        coefs = &dflt; /* the spec's set */
+    }
     for (t = 0; t < n_steps; t++) {
         for (b = 0; b < n_batch; b++) {
             int64_t k = t * n_batch + b;
-            mc_pos_pi_step(&state[b], in[k], in[m + k], &out[k], &out[m + k]);
+            mc_pos_pi_step(&state[b], coefs, in[k], in[m + k], &out[k], &out[m + k]);
             if (trace != 0) {
                 trace[k] = state[b];
             }

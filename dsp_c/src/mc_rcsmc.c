@@ -13,7 +13,8 @@ void mc_rcsmc_reset(mc_rcsmc_t *state)
     state->s1 = 0;
 }
 
-void mc_rcsmc_step(mc_rcsmc_t *state, int64_t w_ref, int64_t w, int64_t z2, int64_t *iq_ref, int64_t *sat)
+void mc_rcsmc_step(mc_rcsmc_t *state, const mc_dsp_coefs_t *coefs, int64_t w_ref, int64_t w, int64_t z2,
+                   int64_t *iq_ref, int64_t *sat)
 {
     const mc_fix_fmt_t t_fmt = MC_FMT_POWER_TERM;
     const mc_fix_fmt_t u_fmt = MC_FMT_IQ_SUM;
@@ -23,28 +24,32 @@ void mc_rcsmc_step(mc_rcsmc_t *state, int64_t w_ref, int64_t w, int64_t z2, int6
     mc_dsp_vel_prologue(w_ref, w, &state->w_ref_prev, &state->w_ref_primed, &e, &dwr);
     mc_ma_deriv_step(&state->ma, e, &de);
     t = mc_power(e);
-    sp = mc_fix_mult(MC_RCSMC_C0_TS, MC_RCSMC_C0_TS_FMT, t, t_fmt, sp_fmt, MC_FLOOR, MC_WRAP);
+    sp = mc_fix_mult(coefs->rcsmc_c0_ts, MC_RCSMC_C0_TS_FMT, t, t_fmt, sp_fmt, MC_FLOOR, MC_WRAP);
     sigma = mc_fix_add(sp, sp_fmt, de, MC_FMT_OMEGA_DELTA, sigma_fmt, MC_FLOOR, MC_WRAP);
-    inc = mc_fix_mult(mc_dsp_sgn(sigma), MC_SGN_FMT, MC_RCSMC_C1_TS, MC_RCSMC_C1_TS_FMT, MC_FMT_INTEGRATOR,
+    inc = mc_fix_mult(mc_dsp_sgn(sigma), MC_SGN_FMT, coefs->rcsmc_c1_ts, MC_RCSMC_C1_TS_FMT, MC_FMT_INTEGRATOR,
                       MC_HALF_UP, MC_SAT);
     ffd = mc_fix_sub(dwr, MC_DSP_DWR_FMT, z2, MC_FMT_ESO_Z2, MC_FMT_OMEGA_FF, MC_HALF_UP, MC_SAT);
-    ff = mc_fix_mult(MC_INV_G_TS, MC_INV_G_TS_FMT, ffd, MC_FMT_OMEGA_FF, u_fmt, MC_HALF_UP, MC_SAT);
-    pt = mc_fix_mult(MC_RCSMC_C0, MC_RCSMC_C0_FMT, t, t_fmt, u_fmt, MC_HALF_UP, MC_SAT);
+    ff = mc_fix_mult(coefs->inv_g_ts, MC_INV_G_TS_FMT, ffd, MC_FMT_OMEGA_FF, u_fmt, MC_HALF_UP, MC_SAT);
+    pt = mc_fix_mult(coefs->rcsmc_c0, MC_RCSMC_C0_FMT, t, t_fmt, u_fmt, MC_HALF_UP, MC_SAT);
     base = mc_fix_add(ff, u_fmt, pt, u_fmt, u_fmt, MC_FLOOR, MC_SAT);
-    mc_dsp_vel_epilogue(base, &state->s1, inc, iq_ref, sat);
+    mc_dsp_vel_epilogue(base, &state->s1, inc, coefs->cur_limit, iq_ref, sat);
 }
 
-int32_t mc_rcsmc_run(mc_rcsmc_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
-                     mc_rcsmc_t *trace)
+int32_t mc_rcsmc_run(mc_rcsmc_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
+                     const int64_t *in, int64_t *out, mc_rcsmc_t *trace)
 {
+    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
     int64_t t, b, m = n_batch * n_steps;
     if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
         return -3;
     }
+    if (coefs == 0) {
+        coefs = &dflt; /* the spec's set */
+    }
     for (t = 0; t < n_steps; t++) {
         for (b = 0; b < n_batch; b++) {
             int64_t k = t * n_batch + b;
-            mc_rcsmc_step(&state[b], in[k], in[m + k], in[2 * m + k], &out[k], &out[m + k]);
+            mc_rcsmc_step(&state[b], coefs, in[k], in[m + k], in[2 * m + k], &out[k], &out[m + k]);
             if (trace != 0) {
                 trace[k] = state[b];
             }

@@ -11,30 +11,35 @@ void mc_vel_pi_reset(mc_vel_pi_t *state)
     state->s1 = 0;
 }
 
-void mc_vel_pi_step(mc_vel_pi_t *state, int64_t w_ref, int64_t w, int64_t *iq_ref, int64_t *sat)
+void mc_vel_pi_step(mc_vel_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t w_ref, int64_t w,
+                    int64_t *iq_ref, int64_t *sat)
 {
     const mc_fix_fmt_t e_fmt = MC_FMT_OMEGA_ERR;
     const mc_fix_fmt_t u_fmt = MC_FMT_IQ_SUM;
     int64_t e, dwr, inc, ff, pt, base;
     mc_dsp_vel_prologue(w_ref, w, &state->w_ref_prev, &state->w_ref_primed, &e, &dwr);
-    inc = mc_fix_mult(MC_PI_C5_TS, MC_PI_C5_TS_FMT, e, e_fmt, MC_FMT_INTEGRATOR, MC_HALF_UP, MC_SAT);
-    ff = mc_fix_mult(MC_INV_G_TS, MC_INV_G_TS_FMT, dwr, MC_DSP_DWR_FMT, u_fmt, MC_HALF_UP, MC_SAT);
-    pt = mc_fix_mult(MC_PI_C4, MC_PI_C4_FMT, e, e_fmt, u_fmt, MC_HALF_UP, MC_SAT);
+    inc = mc_fix_mult(coefs->pi_c5_ts, MC_PI_C5_TS_FMT, e, e_fmt, MC_FMT_INTEGRATOR, MC_HALF_UP, MC_SAT);
+    ff = mc_fix_mult(coefs->inv_g_ts, MC_INV_G_TS_FMT, dwr, MC_DSP_DWR_FMT, u_fmt, MC_HALF_UP, MC_SAT);
+    pt = mc_fix_mult(coefs->pi_c4, MC_PI_C4_FMT, e, e_fmt, u_fmt, MC_HALF_UP, MC_SAT);
     base = mc_fix_add(ff, u_fmt, pt, u_fmt, u_fmt, MC_FLOOR, MC_SAT);
-    mc_dsp_vel_epilogue(base, &state->s1, inc, iq_ref, sat);
+    mc_dsp_vel_epilogue(base, &state->s1, inc, coefs->cur_limit, iq_ref, sat);
 }
 
-int32_t mc_vel_pi_run(mc_vel_pi_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in, int64_t *out,
-                      mc_vel_pi_t *trace)
+int32_t mc_vel_pi_run(mc_vel_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
+                      const int64_t *in, int64_t *out, mc_vel_pi_t *trace)
 {
+    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
     int64_t t, b, m = n_batch * n_steps;
     if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
         return -3;
     }
+    if (coefs == 0) {
+        coefs = &dflt; /* the spec's set */
+    }
     for (t = 0; t < n_steps; t++) {
         for (b = 0; b < n_batch; b++) {
             int64_t k = t * n_batch + b;
-            mc_vel_pi_step(&state[b], in[k], in[m + k], &out[k], &out[m + k]);
+            mc_vel_pi_step(&state[b], coefs, in[k], in[m + k], &out[k], &out[m + k]);
             if (trace != 0) {
                 trace[k] = state[b];
             }

@@ -12,7 +12,10 @@ named as the C twin ``dsp_c/src/mc_<block>.c``:
 
 Each class: ``reset(batch) -> state`` (zeros), ``step(state, *inputs) ->
 {output: codes}`` (updates ``state`` in place).  The discrete algorithms are
-those of ``docs/algorithms.md``.
+those of ``docs/algorithms.md``.  A class reads its coefficient codes from the
+Params it is built with: ``_common.retuned(params, {name: code})`` gives the
+Params of a runtime retune (the C blocks take the same codes as an
+``mc_dsp_coefs_t``; ``uses_coefs`` says which blocks have any).
 """
 
 from __future__ import annotations

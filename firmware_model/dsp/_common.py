@@ -13,6 +13,7 @@ an array of structs is exactly an int64 matrix ``(batch, words)``:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from functools import lru_cache
 
 import numpy as np
@@ -40,6 +41,37 @@ def sig(p: Params, name: str) -> FixFmt:
 def coef(p: Params, name: str) -> tuple[int, FixFmt]:
     c = p.coefs[name]
     return c.code, c.fmt
+
+
+# --- run-time coefficient sets (mc_dsp_coefs_t) -------------------------------
+
+
+def dsp_coef_names(p: Params) -> list[str]:
+    """The fields of the C ``mc_dsp_coefs_t`` in order: every ``dsp`` coefficient, spec order."""
+    return [c.name for c in p.coefs.values() if c.target == "dsp"]
+
+
+def coef_words(p: Params) -> np.ndarray:
+    """``p``'s ``mc_dsp_coefs_t`` as int64 words (what the C ``_run`` entry points take)."""
+    return np.array([p.coefs[n].code for n in dsp_coef_names(p)], dtype=np.int64)
+
+
+def retuned(p: Params, codes: Mapping[str, int]) -> Params:
+    """``p`` with the coefficient codes of ``codes`` (name -> code) replaced: what a parameter
+    write does to the firmware.  Formats (the datapath contract) and the spec hash (the
+    firmware's identity) stay; every code must be inside its format.  The models built from
+    the result run with the new codes."""
+    new = dict(p.coefs)
+    for name, code in codes.items():
+        if name not in new:
+            raise ValueError(f"unknown coefficient {name!r} (known: {', '.join(new)})")
+        c = new[name]
+        if isinstance(code, bool) or not isinstance(code, (int, np.integer)):
+            raise TypeError(f"{name}: integer code expected, got {code!r}")
+        if not c.fmt.min_code <= int(code) <= c.fmt.max_code:
+            raise ValueError(f"{name} code {int(code)} outside its format {c.fmt}")
+        new[name] = dataclasses.replace(c, code=int(code))
+    return dataclasses.replace(p, coefs=new)
 
 
 def sgn(x: np.ndarray) -> np.ndarray:

@@ -6,7 +6,10 @@ standalone runner ``mc_dsp_runner`` for sanitizer builds.
 Array layout (also the model side of :func:`run_model`): ``state`` is the C
 array of structs as int64 ``(batch, words)``; ``inputs`` ``(n_in, steps,
 batch)``; ``outputs`` ``(n_out, steps, batch)``; ``trace`` ``(steps, batch,
-words)`` = every state after every step.
+words)`` = every state after every step.  The blocks that take coefficient codes
+(``uses_coefs``) get the model's own set (:func:`._common.coef_words` of ``model.params``),
+so a model built from :func:`._common.retuned` Params is checked against C running the same
+codes; ``default_coefs=True`` passes null instead (C's compiled-in set, mc_params.h).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 
 from .. import cbuild
 from . import BLOCKS
-from ._common import state_to_words, state_words, words_to_state
+from ._common import coef_words, state_to_words, state_words, words_to_state
 
 SRC = cbuild.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).
@@ -50,7 +53,8 @@ def lib(path: Path | None = None) -> ctypes.CDLL:
                 continue
             fn = getattr(h, f"{name}_run")
             fn.restype = ctypes.c_int32
-            fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, _I64P, ctypes.c_void_p,
+            coefs = [ctypes.c_void_p] if BLOCKS[name].uses_coefs else []
+            fn.argtypes = [ctypes.c_void_p, *coefs, ctypes.c_int64, ctypes.c_int64, _I64P, ctypes.c_void_p,
                            ctypes.c_void_p]
         _libs[path] = h
     return h
@@ -64,9 +68,11 @@ def _words(model) -> int:
     return state_words(model.reset(1)) if model.stateful else 0
 
 
-def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = True, handle=None):
+def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = True, handle=None,
+          default_coefs: bool = False):
     """The C block over ``inputs`` (n_in, steps, batch) from ``state``
-    (batch, words) -- updated in place.  Returns (outputs, trace or None)."""
+    (batch, words) -- updated in place, with the model's coefficient set (C's compiled-in
+    one when ``default_coefs``).  Returns (outputs, trace or None)."""
     h = handle or lib()
     inputs = np.ascontiguousarray(inputs, dtype=np.int64)
     n_in, steps, batch = inputs.shape
@@ -82,7 +88,10 @@ def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = Tru
     if state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
         raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
     tr = np.zeros((steps, batch, w), dtype=np.int64) if trace else None
-    status = getattr(h, f"{model.name}_run")(_ptr(state), batch, steps, inputs.reshape(-1), _ptr(out), _ptr(tr))
+    cw = coef_words(model.params)  # held until the call returns
+    coefs = [None if default_coefs else _ptr(cw)] if model.uses_coefs else []
+    status = getattr(h, f"{model.name}_run")(_ptr(state), *coefs, batch, steps, inputs.reshape(-1), _ptr(out),
+                                             _ptr(tr))
     if status:
         raise RuntimeError(f"{model.name}_run returned {status}")
     return out[: len(model.outputs)], tr
@@ -120,13 +129,13 @@ def build_runner(sanitize: bool = True, extra_flags=()) -> Path:
 
 
 def run_runner(exe, records, workdir, env=None, timeout: float = 600):
-    """``records``: list of (model, state (batch, words) or None, inputs).
-    Returns (process, [(status, outputs, trace, final state)])."""
+    """``records``: list of (model, state (batch, words) or None, inputs); each block that
+    takes coefficients runs with its model's set.  Returns (process, [(status, outputs, trace, final state)])."""
     workdir = Path(workdir)
     fin, fout = workdir / "dsp_in.bin", workdir / "dsp_out.bin"
     shapes = []
     with open(fin, "wb") as fp:
-        fp.write(b"MCDSPIN1")
+        fp.write(b"MCDSPIN2")
         np.array([_MARKER, len(records)], dtype=np.int64).tofile(fp)
         for model, state, inputs in records:
             inputs = np.ascontiguousarray(inputs, dtype=np.int64)
@@ -134,7 +143,9 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
             w = _words(model)
             st = np.zeros((batch, 0), dtype=np.int64) if state is None else np.ascontiguousarray(state)
             n_out = len(model.outputs)
-            np.array([RUNNER_ID[model.name], batch, steps, w, n_in, n_out, 1], dtype=np.int64).tofile(fp)
+            coefs = coef_words(model.params) if model.uses_coefs else np.zeros(0, dtype=np.int64)
+            np.array([RUNNER_ID[model.name], batch, steps, w, n_in, n_out, 1, len(coefs)], dtype=np.int64).tofile(fp)
+            coefs.tofile(fp)
             st.tofile(fp)
             inputs.tofile(fp)
             shapes.append((n_out, steps, batch, w))

@@ -24,9 +24,20 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 - ``loop_state() -> {name: codes}``: the outer-loop state in ``mc_fw_loop_state`` order
   (:func:`loop_state_names`): theta_ref, omega_ref, theta, omega, iq_ref, sat (of the last
   step), pos_div, then ``pos.*``, ``rcsmc.*``, ``csmc.*``, ``vel_pi.*``, ``eso.*``.
+- ``write_params(codes, spec_hash32=None, first=0)``: runtime retuning, the core of the
+  param_write command (``mc_fw_param_write``): ``codes`` (a sequence, parameter-table order
+  from ``first``; or a Params: its whole table) replace the table entries and the running
+  coefficient set of every element that accepts them.  ``spec_hash32`` defaults to the
+  firmware's own.  Returns per element 0, or ``ERR_HASH_MISMATCH``, ``ERR_BAD_ARGUMENT``
+  (outside the table), ``ERR_BUSY`` (a motion runs), ``ERR_RANGE`` (a code outside its
+  format), checked in that order; a refused element is unchanged.
+- ``param_table()`` (batch, parameters) and ``coefs()`` (batch, ``mc_dsp_coefs_t`` words):
+  the written table and the set the loops run with.
 
-The C library's coefficients are compiled in from ``dsp_c/include/mc_params.h``:
-:class:`DspFirmwareC` refuses Params of another spec (:class:`SpecMismatchError`).
+The C library's formats and default codes are compiled in from ``dsp_c/include/mc_params.h``:
+:class:`DspFirmwareC` refuses Params of another spec (:class:`SpecMismatchError`); Params of
+the same spec with other codes (:func:`._common.retuned`) are written at construction, so
+both twins start from the same set.
 """
 
 from __future__ import annotations
@@ -40,7 +51,9 @@ from .. import cbuild
 from ..params import Params
 from ._common import (
     default_params,
+    dsp_coef_names,
     field_names,
+    retuned,
     sig,
     state_to_words,
     words_to_state,
@@ -63,7 +76,7 @@ EMU_SOURCES = (*FW_SOURCES, SRC / "mc_fw_hal_emu.c")
 MODES = {"position": 0, "velocity": 1}
 CONTROLLERS = {"rcsmc": 0, "csmc": 1, "pi": 2}
 #: MC_PROTO_ERR_* returned by the motion functions (hil/protocol.toml [errors])
-ERR_OK, ERR_BAD_ARGUMENT, ERR_RANGE, ERR_NOT_READY = 0, 3, 6, 7
+ERR_OK, ERR_BAD_ARGUMENT, ERR_HASH_MISMATCH, ERR_BUSY, ERR_RANGE, ERR_NOT_READY = 0, 3, 4, 5, 6, 7
 
 #: loop_state scalars (mc_fw_t fields), then the block states: (prefix, model class)
 SCALARS = ("theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div")
@@ -105,6 +118,8 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_step_n": (None, [vp, u32, u64, vp, vp, vp]),
             "mc_fw_emu_set_reference_n": (None, [vp, u32, vp, vp, vp]),
             "mc_fw_emu_loop_state_n": (u32, [vp, u32, vp, u32]),
+            "mc_fw_emu_param_write": (i32, [vp, u32, u32, u32, vp]),
+            "mc_fw_emu_coefs": (u32, [vp, vp]),
         }
         for name, (res, args) in sig_.items():
             fn = getattr(lib, name)
@@ -136,6 +151,9 @@ class _DspFirmware:
         self.batch = batch
         self.th_fmt, self.w_fmt = sig(self.params, "position"), sig(self.params, "omega")
         self.names = loop_state_names(self.params)
+        self.param_names = list(self.params.coefs)  # the parameter table (MC_PROTO_PARAMS order)
+        self.coef_names = dsp_coef_names(self.params)  # mc_dsp_coefs_t fields
+        self._coef_cols = [self.param_names.index(n) for n in self.coef_names]
 
     def _codes(self, x, what: str) -> np.ndarray:
         a = np.asarray(x)
@@ -167,6 +185,24 @@ class _DspFirmware:
                 raise ValueError(f"{name} code {int(v[bad][0])} outside its format {f}")
         return theta, omega
 
+    def _write_args(self, codes, spec_hash32, first) -> tuple[np.ndarray, int, int]:
+        """(codes int64, hash, first) of a write_params call; malformed calls raise (they
+        cannot be sent: the wire has u32 hash, u16 first and count, i64 codes)."""
+        if isinstance(codes, Params):
+            codes = [c.code for c in codes.coefs.values()]
+        a = np.asarray(codes)
+        if a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
+            raise TypeError(f"codes: a sequence of integer codes expected, got {a.dtype} {a.shape}")
+        if a.dtype.kind == "u" and a.size and int(a.max()) > np.iinfo(np.int64).max:
+            raise ValueError("codes: outside int64")
+        h = self.params.spec_hash32 if spec_hash32 is None else int(spec_hash32)
+        if not (0 <= h < 1 << 32 and 0 <= int(first) < 1 << 16 and a.size < 1 << 16):
+            raise ValueError(f"spec_hash32 {h:#x} / first {first} / count {a.size}: outside u32 / u16 / u16")
+        return np.ascontiguousarray(a.astype(np.int64)), h, int(first)
+
+    def _table_default(self) -> np.ndarray:
+        return np.array([c.code for c in self.params.coefs.values()], dtype=np.int64)
+
     def loop_words(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -182,13 +218,59 @@ class DspFirmwareModel(_DspFirmware):
     def __init__(self, params: Params | None = None, batch: int = 1):
         super().__init__(params, batch)
         p = self.params
-        self.blocks = {prefix: cls(p) for prefix, cls in BLOCK_STATES}
+        self.table = np.tile(self._table_default(), (batch, 1))  # mc_fw_t.param of each element
+        # the block models of each distinct coefficient set in use; element i runs set_of[i]
+        self._sets: list[dict] = []
+        self._set_keys: list[tuple[int, ...]] = []
+        self.set_of = np.full(batch, self._set_index(self.table[0]), dtype=np.int64)
         self.pos_per_vel = p.derived.position_per_velocity_ratio  # MC_POSITION_PER_VELOCITY
         self.motion = zeros(batch)      # 0 off, 1 position, 2 velocity (mc_fw_t.motion)
         self.controller = zeros(batch)  # CONTROLLERS code
         for name in SCALARS:
             setattr(self, name, zeros(batch))
         self.st = {prefix: blk.reset(batch) for prefix, blk in self.blocks.items()}
+
+    @property
+    def blocks(self) -> dict:
+        """The block models of the power-on set (state layouts are the same for every set)."""
+        return self._sets[0]
+
+    def _set_index(self, row: np.ndarray) -> int:
+        """Index of the block models running the dsp codes of table ``row`` (built once)."""
+        key = tuple(int(row[j]) for j in self._coef_cols)
+        if key not in self._set_keys:
+            p = retuned(self.params, dict(zip(self.coef_names, key)))
+            self._sets.append({prefix: cls(p) for prefix, cls in BLOCK_STATES})
+            self._set_keys.append(key)
+        return self._set_keys.index(key)
+
+    def write_params(self, codes, spec_hash32=None, first: int = 0) -> np.ndarray:
+        """mc_fw_param_write on every element (see the module doc)."""
+        codes, h, first = self._write_args(codes, spec_hash32, first)
+        n = self.table.shape[1]
+        fmts = [c.fmt for c in self.params.coefs.values()][first:first + len(codes)]
+        if h != self.params.spec_hash32:
+            err = ERR_HASH_MISMATCH
+        elif first > n or len(codes) > n - first:
+            err = ERR_BAD_ARGUMENT
+        elif any(not f.min_code <= int(c) <= f.max_code for c, f in zip(codes, fmts)):
+            err = ERR_RANGE
+        else:
+            err = ERR_OK
+        # busy ranks after the hash and table checks, before the code ranges
+        busy = (self.motion != 0) & (err in (ERR_OK, ERR_RANGE))
+        errs = np.where(busy, ERR_BUSY, err).astype(np.int64)
+        for i in np.flatnonzero(errs == ERR_OK):
+            self.table[i, first:first + len(codes)] = codes
+            self.set_of[i] = self._set_index(self.table[i])  # applied at once: no motion runs
+        return errs
+
+    def param_table(self) -> np.ndarray:
+        return self.table.copy()
+
+    def coefs(self) -> np.ndarray:
+        """(batch, mc_dsp_coefs_t words): the codes of the block models each element runs."""
+        return np.array([self._set_keys[g] for g in self.set_of], dtype=np.int64)
 
     def _loops_reset(self, mask: np.ndarray) -> None:
         """mc_fw_loops_reset on the elements of ``mask``."""
@@ -202,18 +284,21 @@ class DspFirmwareModel(_DspFirmware):
     def _step(self, prefix: str, mask: np.ndarray, *inputs) -> dict[str, np.ndarray]:
         """Step block ``prefix`` on the elements of ``mask`` only (the others keep their state);
         outputs are 0 outside ``mask``."""
-        blk, st = self.blocks[prefix], self.st[prefix]
-        if mask.all():
-            return blk.step(st, *inputs)
-        out = {k: zeros(self.batch) for k in blk.outputs}
-        if mask.any():
-            w = state_to_words(st)
-            sub = words_to_state(st, w[mask])
-            res = blk.step(sub, *(np.asarray(x)[mask] for x in inputs))
-            w[mask] = state_to_words(sub)
-            self.st[prefix] = words_to_state(st, w)
-            for k in blk.outputs:
-                out[k][mask] = res[k]
+        st = self.st[prefix]
+        if mask.all() and (self.set_of == self.set_of[0]).all():
+            return self._sets[self.set_of[0]][prefix].step(st, *inputs)
+        out = {k: zeros(self.batch) for k in self.blocks[prefix].outputs}
+        for g, blocks in enumerate(self._sets):  # each coefficient set on its own elements
+            m = mask & (self.set_of == g)
+            if m.any():
+                blk, st = blocks[prefix], self.st[prefix]
+                w = state_to_words(st)
+                sub = words_to_state(st, w[m])
+                res = blk.step(sub, *(np.asarray(x)[m] for x in inputs))
+                w[m] = state_to_words(sub)
+                self.st[prefix] = words_to_state(st, w)
+                for k in blk.outputs:
+                    out[k][m] = res[k]
         return out
 
     def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
@@ -298,9 +383,32 @@ class DspFirmwareC(_DspFirmware):
         if n != len(self.names):
             raise RuntimeError(f"mc_fw_loop_state has {n} words, the models' layout {len(self.names)}: "
                                "the C structs and the models disagree")
+        self._table = np.zeros((batch, int(self.lib.mc_fw_emu_n_params())), dtype=np.int64)
+        if not np.array_equal(self.param_table()[0], self._table_default()):  # retuned Params: write them
+            err = self.write_params(p)
+            if err.any():
+                raise ValueError(f"the Params' codes were refused by the firmware (error {int(err[0])})")
 
     def _board(self, i: int) -> int:
         return self.h + i * self.size
+
+    def write_params(self, codes, spec_hash32=None, first: int = 0) -> np.ndarray:
+        codes, h, first = self._write_args(codes, spec_hash32, first)
+        return np.array([self.lib.mc_fw_emu_param_write(self._board(i), h, first, len(codes), codes.ctypes.data)
+                         for i in range(self.batch)], dtype=np.int64)
+
+    def param_table(self) -> np.ndarray:
+        for i in range(self.batch):
+            self.lib.mc_fw_emu_read_params(self._board(i), self._table[i].ctypes.data)
+        return self._table.copy()
+
+    def coefs(self) -> np.ndarray:
+        """The firmware's own running set (mc_fw_t.coefs), not derived from the table."""
+        out = np.zeros((self.batch, len(self.coef_names)), dtype=np.int64)
+        for i in range(self.batch):
+            if self.lib.mc_fw_emu_coefs(self._board(i), out[i].ctypes.data) != len(self.coef_names):
+                raise RuntimeError("mc_dsp_coefs_t and the models' dsp coefficients disagree")
+        return out
 
     def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
         m, c = self._mode(mode, controller)
