@@ -199,7 +199,8 @@ class Board:
         if s["state"] != 3:
             raise BoardError("capture_read", P.PROTO.errors["not_ready"])
         total, chans = s["n_bytes"], list(s["channels"])
-        block = P.PROTO.max_payload_response - P.PROTO.command("capture_read").response.size
+        room = P.PROTO.max_payload_response - (P.PROTO.max_packet - min(self.t.bulk_packet, P.PROTO.max_packet))
+        block = room - P.PROTO.command("capture_read").response.size
         block -= block % 4
         data = bytearray(partial)
         while len(data) < total:

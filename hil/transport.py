@@ -34,6 +34,8 @@ class Transport(ABC):
     """One link to one or more boards (template methods; see the module doc)."""
 
     kind = "?"
+    #: the largest packet the host asks for in bulk reads (capture blocks) on this link
+    bulk_packet = P.PROTO.max_packet
 
     def __init__(self, channel: str, **config):
         self.channel = channel
@@ -198,6 +200,9 @@ class CanTransport(Transport):
     ``slcan``, ``socketcan``, ...).  ``node`` selects the request/response ids."""
 
     kind = "can"
+    # 250 bytes = 36 frames: on CAN the framing costs the same per byte for any packet
+    # length, while a longer packet is lost whole more often on a noisy bus
+    bulk_packet = min(250, P.PROTO.max_packet)
 
     def _open(self) -> None:
         import can
