@@ -442,7 +442,7 @@ def _html(result: CompareResult, a_label: str, b_label: str, pngs: dict[str, byt
               f"hold, {result.t.size} samples, t = {result.t[0] * 1e3:.4g} .. {result.t[-1] * 1e3:.4g} ms")]
     facts += [f"<b>warning:</b> {e(w)}" for w in result.warnings]
     if result.skipped:
-        facts.append("skipped: " + ", ".join(f"{e(n)} ({e(why)})" for n, why in result.skipped.items()))
+        facts.append("skipped: " + e(skipped_text(result.skipped)))
     bad = result.out_of_tol
     facts.append(f"<b>out of tolerance: {', '.join(e(n) for n in bad)}</b>" if bad else
                  "all signals within tolerance" if any(m.tol is not None for m in result.metrics.values())
@@ -466,6 +466,16 @@ def _html(result: CompareResult, a_label: str, b_label: str, pngs: dict[str, byt
             f"<table id=summary><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>\n"
             f"<p class=muted>error = B - A; SQNR = 10 log10(sum A² / sum err²); err LSB = max abs err / "
             f"B's LSB; click a header to sort.</p>\n{figs}\n<script>{_JS}</script></body></html>\n")
+
+
+def skipped_text(skipped: dict[str, str]) -> str:
+    """The skipped signals grouped by reason (a fixed-point trace has dozens of codes that a
+    float trace lacks: one line, not a page)."""
+    by: dict[str, list[str]] = {}
+    for n, why in skipped.items():
+        by.setdefault(why, []).append(n)
+    return "; ".join(f"{len(ns)} {why}: {', '.join(ns[:6])}{', ...' if len(ns) > 6 else ''}"
+                     for why, ns in by.items())
 
 
 def write_report(result: CompareResult, out_dir: str | Path, a_label: str = "A", b_label: str = "B") -> Path:
@@ -575,7 +585,7 @@ def cmd_compare(args) -> int:
     for w in r.warnings:
         print(f"warning: {w}")
     if r.skipped:
-        print("skipped: " + ", ".join(f"{n} ({why})" for n, why in r.skipped.items()))
+        print("skipped: " + skipped_text(r.skipped))
     print(text_table(r))
     print(f"report: {index}")
     return 0
