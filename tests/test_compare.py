@@ -352,3 +352,12 @@ def test_cli_bad_tolerance_is_a_usage_error(tmp_path):
     with pytest.raises(SystemExit) as e:
         run_cli(["compare", "a.npz", "b.npz", "--out", str(tmp_path), "--tol", "omega=fast"])
     assert e.value.code == 2
+
+
+def test_skipped_text_groups_by_reason():
+    from firmware_model.compare import skipped_text
+
+    sk = {f"fpga.x{k}": "missing in A" for k in range(10)} | {"sigma": "missing in B"}
+    text = skipped_text(sk)
+    assert text.startswith("10 missing in A: fpga.x0, fpga.x1") and text.count("fpga.x") == 6
+    assert text.endswith("1 missing in B: sigma") and ", ..." in text
