@@ -5,6 +5,12 @@ These codes are the single source: the Python model computes with them, and
 ``codegen`` writes the same codes into the C header and the VHDL package.
 A coefficient whose code does not fit its format is refused (never wrapped
 or saturated), naming the spec key to widen.
+
+Two hashes name a parameter set: ``spec_hash`` (sha256 of :func:`canonical`, the whole
+resolved spec) and ``build_hash`` (sha256 of :func:`canonical_build`, only what a firmware
+build fixes: formats, table codes, rates, sizes and the non-runtime coefficient codes).  A
+parameter write is checked against the build hash, so a set from a spec that differs only
+in runtime DSP gains is accepted by a board built from the other.
 """
 
 from __future__ import annotations
@@ -25,6 +31,10 @@ from .spec import Spec, SpecError
 
 #: Coefficients are rounded to nearest, ties toward +inf, at generation time.
 COEF_RND = Rnd.HALF_UP
+
+#: Targets whose coefficient codes are runtime values of the firmware (retuned by a parameter
+#: write) rather than fixed by the build: see :attr:`Coef.runtime` and :func:`build_parts`.
+RUNTIME_TARGETS = frozenset({"dsp"})
 
 C_RESERVED = frozenset("""
 auto break case char const continue default do double else enum extern float for goto if inline
@@ -201,6 +211,13 @@ class Coef:
     doc: str
 
     @property
+    def runtime(self) -> bool:
+        """A runtime value of the firmware (a field of the generated ``mc_dsp_coefs_t``, set
+        from the parameter table by a parameter write): every ``dsp`` coefficient.  The others
+        (the FPGA's, from ``mc_params_pkg``) are fixed by the build: :func:`build_parts`."""
+        return self.target in RUNTIME_TARGETS
+
+    @property
     def value(self) -> float:
         """The value the code realises."""
         return float(Fraction(self.code) * self.fmt.lsb)
@@ -234,6 +251,20 @@ class Params:
         return int(self.spec_hash[:8], 16)
 
     @property
+    def build_hash(self) -> str:
+        """sha256 (hex) of :func:`canonical_build`: what a firmware build fixes -- every format,
+        every table's codes, the rates and sizes of the generated headers, and the codes of the
+        coefficients that are not runtime (:attr:`Coef.runtime`).  Two specs that differ only in
+        runtime (DSP) gains have the same build hash: a parameter set of one can be written to
+        a board built from the other (the firmware checks it, ``MC_PARAMS_BUILD_HASH32``)."""
+        return hashlib.sha256(canonical_build(self).encode()).hexdigest()
+
+    @property
+    def build_hash32(self) -> int:
+        """First 32 bits of ``build_hash``: what a parameter write carries and the board checks."""
+        return int(self.build_hash[:8], 16)
+
+    @property
     def signals(self):
         return self.spec.signals
 
@@ -254,12 +285,98 @@ def _quantise(value: float, fmt: FixFmt, file: str, key: str, what: str) -> int:
 
 
 def canonical(spec: Spec) -> str:
-    """The spec as canonical JSON: what the hash and `spec show --json` use."""
+    """The spec as canonical JSON: what ``spec_hash`` and `spec show --json` use (the build
+    hash has its own, :func:`canonical_build`)."""
     return json.dumps({
         "values": spec.values,
         "signals": {k: {"sif": [v.fmt.s, v.fmt.i, v.fmt.f], "one": v.one} for k, v in sorted(spec.signals.items())},
         "coefficients": {k: [v.s, v.i, v.f] for k, v in sorted(spec.coef_fmts.items())},
     }, sort_keys=True, separators=(",", ":"))
+
+
+def build_sizes(params: Params, strict: bool = True) -> list[tuple[str, int | None, str]]:
+    """(name, value, doc) of every size and loop-rate ratio the generated headers define
+    (``MC_<NAME>`` / ``mc_<name>_c``): part of the build (:func:`build_parts`).  The current
+    loop's latency comes from the FPGA model, which refuses a spec it cannot build
+    (ValueError); ``strict=False`` gives None for it instead (such a spec is no board's build)."""
+    # imported here: the FPGA model imports this module
+    from .fpga.mc_current_loop import mc_current_loop
+
+    s, d = params.spec, params.derived
+    try:
+        latency = mc_current_loop(params).LATENCY
+    except ValueError:
+        if strict:
+            raise
+        latency = None
+    return [
+        ("adc_bits", s["sensors"]["adc_bits"], "phase-current ADC resolution"),
+        ("encoder_bits", s["sensors"]["encoder_bits"], "absolute encoder counts per turn = 2**bits"),
+        ("sin_bits", s["tables"]["sin_bits"], "sin_table has 2**sin_bits entries"),
+        ("power_bits", s["tables"]["power_bits"], "power_table has 2**power_bits + 1 entries"),
+        ("moving_average_len", s["dsp"]["moving_average_len"], "Note 4 moving-average derivative length"),
+        ("current_per_pwm", s["rates"]["pwm_hz"] // s["rates"]["current_loop_hz"], "PWM periods per current-loop period"),
+        ("velocity_per_current", d.velocity_per_current_ratio, "current-loop periods per velocity-loop period"),
+        ("position_per_velocity", d.position_per_velocity_ratio, "velocity-loop periods per position-loop period"),
+        ("current_loop_latency", latency,
+         "FPGA clocks from in_valid to out_valid of mc_current_loop (the bench checks it)"),
+    ]
+
+
+#: The parts of a build, in the order :func:`build_diff` names them.
+BUILD_PARTS = ("formats", "tables", "rates", "sizes", "build_codes")
+
+
+def build_parts(params: Params) -> dict:
+    """What a firmware build fixes, by part (the content of :attr:`Params.build_hash`):
+
+    - ``formats``: every signal's format (S,I,F) and what 1.0 means, every coefficient's and
+      table's format (the datapath contract, ``MC_FMT_*`` / ``MC_<NAME>_FMT``);
+    - ``tables``: every table's codes (``sin_table``, ``power_table`` -- so ``alpha`` too);
+    - ``rates``: the spec's ``[rates]`` (FPGA clock, PWM and loop rates);
+    - ``sizes``: every size and ratio of the generated headers (:func:`build_sizes`);
+    - ``build_codes``: the code of every coefficient that is not runtime (the FPGA ones and
+      any DSP one fixed at build time): name -> code.
+
+    Not in it: the runtime codes (every :attr:`Coef.runtime` coefficient's code, written by a
+    parameter write) and the spec values that only feed them (gains, limits, motor data)."""
+    return {
+        "formats": {
+            "signals": {k: {"sif": [v.fmt.s, v.fmt.i, v.fmt.f], "one": v.one}
+                        for k, v in sorted(params.spec.signals.items())},
+            "coefficients": {k: [v.s, v.i, v.f] for k, v in sorted(params.spec.coef_fmts.items())},
+        },
+        "tables": {k: [int(x) for x in t.codes] for k, t in sorted(params.tables.items())},
+        "rates": {k: params.spec["rates"][k] for k in sorted(params.spec["rates"])},
+        "sizes": {name: None if value is None else int(value)
+                  for name, value, _doc in build_sizes(params, strict=False)},
+        "build_codes": {k: c.code for k, c in sorted(params.coefs.items()) if not c.runtime},
+    }
+
+
+def canonical_build(params: Params) -> str:
+    """:func:`build_parts` as canonical JSON (sorted keys, no spaces): what ``build_hash`` hashes."""
+    return json.dumps(build_parts(params), sort_keys=True, separators=(",", ":"))
+
+
+def build_diff(a: Params, b: Params) -> list[str]:
+    """What differs between the builds of ``a`` and ``b``: one line per differing part
+    (:data:`BUILD_PARTS`), naming the keys (formats, tables, FPGA codes, ...); empty when the
+    builds are the same."""
+    pa, pb = build_parts(a), build_parts(b)
+    out = []
+    for part in BUILD_PARTS:
+        x, y = pa[part], pb[part]
+        if x == y:
+            continue
+        if part == "formats":
+            keys = [f"formats.{grp}.{k}" for grp in ("signals", "coefficients")
+                    for k in sorted(set(x[grp]) | set(y[grp])) if x[grp].get(k) != y[grp].get(k)]
+        else:
+            keys = [k for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
+        label = {"build_codes": "FPGA (build-time) codes"}.get(part, part)
+        out.append(f"{label}: {', '.join(keys)}")
+    return out
 
 
 def derive(spec: Spec) -> Params:

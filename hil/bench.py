@@ -2,7 +2,7 @@
 
 The run: open the link (every byte or frame logged) -> identify -> flash the image unless the
 board already runs it or has it committed -> write and read back the spec's parameter set
-(refused on a spec-hash mismatch) -> park the rotor (hold 0 rpm, stop) -> arm a capture
+(refused on a build-hash mismatch) -> park the rotor (hold 0 rpm, stop) -> arm a capture
 triggered by the step -> start the step -> read the capture out -> simulate the same step with
 the bit-true model (:func:`firmware_model.fixed_loop.run_fixed`, ideal current loop) ->
 :func:`firmware_model.compare.compare` (model = A, board = B) and its report -> limits.
@@ -658,7 +658,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     params = bench.params
     summary: dict = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
                      "mode": bench.mode, "target": bench.target, "controller": bench.controller,
-                     "spec_hash32": f"{params.spec_hash32:#010x}"}
+                     "spec_hash32": f"{params.spec_hash32:#010x}", "build_hash32": f"{params.build_hash32:#010x}"}
     checks: list[Check] = []
     kind = bench.link.partition(":")[0]
     chan = bench.link.partition(":")[2]
@@ -683,7 +683,8 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     try:
         ident = h.identify()
         prog.step(f"{bench.link} node {bench.node}: firmware {ident['fw_major']}.{ident['fw_minor']}."
-                  f"{ident['fw_patch']}, spec hash {ident['spec_hash32']:#010x} "
+                  f"{ident['fw_patch']}, spec hash {ident['spec_hash32']:#010x}, "
+                  f"build hash {ident['build_hash32']:#010x} "
                   f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
         summary["identify"] = ident
         # --- image
@@ -692,7 +693,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
         if bench.params_write:
             try:
                 n = h.write_param_set(params)
-                prog.step(f"wrote {n} parameters (spec hash {params.spec_hash32:#010x})")
+                prog.step(f"wrote {n} parameters (build hash {params.build_hash32:#010x})")
             except HashMismatch as e:
                 prog.step(f"parameter write refused: {e}")
                 failed_early = f"parameters: {e}"
@@ -702,9 +703,9 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
             hsh, codes = h.read_params()
             want = [c.code for c in params.coefs.values()]
             bad = [c.name for c, code in zip(params.coefs.values(), codes) if code != c.code]
-            same = hsh == params.spec_hash32 and codes == want
+            same = hsh == params.build_hash32 and codes == want
             summary["params"] = {"board_hash": f"{hsh:#010x}", "equal": same, "different": bad}
-            prog.say(f"  read back: board spec hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
+            prog.say(f"  read back: board build hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
             if not same:
                 failed_early = f"parameters differ from the spec's ({len(bad)} codes, hash {hsh:#010x})"
         if failed_early:

@@ -132,7 +132,8 @@ def cmd_identify(args) -> int:
     with _host(args) as h:
         i = h.identify()
         print(f"node {i['node']}: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, protocol "
-              f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, {i['n_params']} parameters, "
+              f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, build hash {i['build_hash32']:#010x}, "
+              f"{i['n_params']} parameters, "
               f"{i['n_channels']} capture channels, ring {i['ring_words']} words at {i['sample_hz']} Hz "
               f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
         if i["image_bank"] == 0xFF:
@@ -151,7 +152,8 @@ def cmd_params(args) -> int:
     with _host(args) as h:
         if args.write:
             n = h.write_param_set(params)
-            print(f"wrote {n} parameters (spec hash {params.spec_hash32:#010x})")
+            print(f"wrote {n} parameters (build hash {params.build_hash32:#010x}, "
+                  f"spec hash {params.spec_hash32:#010x})")
         hsh, codes = h.read_params()
         want = [c.code for c in params.coefs.values()]
         bad = 0
@@ -159,8 +161,8 @@ def cmd_params(args) -> int:
             mark = "" if code == c.code else f"   spec: {c.code}"
             bad += bool(mark)
             print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
-        same = hsh == params.spec_hash32 and codes == want
-        print(f"board spec hash {hsh:#010x}, spec {params.spec_hash32:#010x}: "
+        same = hsh == params.build_hash32 and codes == want
+        print(f"board build hash {hsh:#010x}, spec's {params.build_hash32:#010x}: "
               f"{'equal' if same else f'DIFFERENT ({bad} codes)'}")
     return 0 if same else 1
 
@@ -359,7 +361,8 @@ def add_board_parser(sub) -> None:
     p = bs.add_parser("params", help="read (and --write) the coefficient table, compare with the spec")
     link(p)
     spec(p)
-    p.add_argument("--write", action="store_true", help="write the spec's set first (refused on hash mismatch)")
+    p.add_argument("--write", action="store_true", help="write the spec's set first (refused unless the board's build hash is the spec's: "
+                        "a spec differing only in runtime DSP gains is accepted)")
     p.set_defaults(func=cmd_params)
 
     p = bs.add_parser("step", help="start a step (velocity or position)")

@@ -4,7 +4,8 @@ Every request is answered or fails with an exception that says what and where:
 :class:`BoardTimeout` (no valid answer within ``timeout`` s, after ``retries`` repeats of
 the same seq -- bounded: at most ``(retries + 1) * timeout`` s), :class:`BoardError` (the
 board answered with an error code), :class:`HashMismatch` (the host refuses to send a
-parameter set made from another spec).  Corrupted answers (CRC, framing) are counted in
+parameter set made for another build: its build hash, over formats, tables, rates, sizes and
+FPGA codes, is not the board's; runtime DSP gains may differ).  Corrupted answers (CRC, framing) are counted in
 ``stats`` and retried; the board answers a repeated seq from its reply cache, so a retry
 never executes a command twice.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -137,29 +139,79 @@ class Board:
         return s
 
     def read_params(self) -> tuple[int, list[int]]:
-        """(spec_hash32, codes) of the whole table."""
+        """(build_hash32, codes) of the whole table."""
         n = self.identify()["n_params"]
         per = (P.PROTO.max_payload_response - P.PROTO.command("param_read").response.size) // 8
         codes, h = [], None
         for first in range(0, n, per):
             r = self.request("param_read", first=first, count=min(per, n - first))
-            h = r["spec_hash32"]
+            h = r["build_hash32"]
             codes += r["codes"]
         return h, codes
 
-    def write_params(self, codes, spec_hash32: int, first: int = 0) -> int:
-        """Write ``codes`` (from index ``first``) made from a spec of ``spec_hash32``; refused
-        here, before anything is sent, unless the board reports the same hash."""
-        board_hash = self.identify()["spec_hash32"]
-        if spec_hash32 != board_hash:
-            raise HashMismatch(f"parameter set of spec hash {spec_hash32:#010x} refused: the board on {self.t} "
-                               f"runs coefficients of spec hash {board_hash:#010x}")
-        return self.request("param_write", spec_hash32=spec_hash32, first=first, count=len(codes),
+    def write_params(self, codes, build_hash32: int, first: int = 0) -> int:
+        """Write ``codes`` (from index ``first``) made for a build of ``build_hash32``
+        (:attr:`firmware_model.params.Params.build_hash32`); refused here, before anything is
+        sent, unless the board reports the same build hash."""
+        ident = self.identify()
+        if build_hash32 != ident["build_hash32"]:
+            raise HashMismatch(f"parameter set of build hash {build_hash32:#010x} refused: the board on {self.t} "
+                               f"runs a build of hash {ident['build_hash32']:#010x} "
+                               f"(spec hash {ident['spec_hash32']:#010x})")
+        return self._param_write(codes, build_hash32, first)
+
+    def _param_write(self, codes, build_hash32: int, first: int) -> int:
+        return self.request("param_write", build_hash32=build_hash32, first=first, count=len(codes),
                             codes=list(codes))["written"]
 
     def write_param_set(self, params) -> int:
-        """Write a :class:`firmware_model.params.Params` coefficient set."""
-        return self.write_params([c.code for c in params.coefs.values()], params.spec_hash32)
+        """Write a :class:`firmware_model.params.Params` coefficient set under its build hash.
+        Accepted by a board of the same build (same formats, tables, rates, sizes and FPGA
+        codes): a set of a spec that differs only in runtime DSP gains retunes the board.
+        Refused here (:class:`HashMismatch`, naming both hashes and what differs, as far as
+        the host can tell) when the board's build hash differs."""
+        ident = self.identify()
+        if params.build_hash32 != ident["build_hash32"]:
+            raise HashMismatch(f"parameter set of spec {Path(params.spec.path).name} "
+                               f"(build hash {params.build_hash32:#010x}, spec hash {params.spec_hash32:#010x}) "
+                               f"refused: the board on {self.t} runs a build of hash {ident['build_hash32']:#010x} "
+                               f"(spec hash {ident['spec_hash32']:#010x}); "
+                               f"differs: {'; '.join(self._build_differences(params, ident))}")
+        return self._param_write([c.code for c in params.coefs.values()], params.build_hash32, 0)
+
+    def _build_differences(self, params, ident: dict) -> list[str]:
+        """What differs between the board's build and ``params``', as far as the host can tell:
+        exactly (:func:`firmware_model.params.build_diff`) when the board runs the build of the
+        default spec; else from what the board reports (table size, loop rate, the FPGA codes
+        of its table)."""
+        from firmware_model.params import build_diff, load_params
+
+        try:
+            ref = load_params()
+        except Exception:  # noqa: BLE001 -- only a better message is lost
+            ref = None
+        if ref is not None and ref.build_hash32 == ident["build_hash32"]:
+            diff = build_diff(ref, params)
+            if diff:
+                return [f"{d} (against the default spec {Path(ref.spec.path).name}, the board's build)" for d in diff]
+        out = []
+        if ident["n_params"] != len(params.coefs):
+            out.append(f"parameter table: {ident['n_params']} parameters on the board, {len(params.coefs)} in the set")
+        hz = params.spec["rates"]["velocity_loop_hz"]
+        if ident["sample_hz"] != hz:
+            out.append(f"rates: rates.velocity_loop_hz {hz} (board {ident['sample_hz']})")
+        if ident["n_params"] == len(params.coefs):
+            try:
+                _h, board_codes = self.read_params()
+            except (BoardError, BoardTimeout):
+                board_codes = None
+            if board_codes is not None:
+                fpga = [c.name for c, b in zip(params.coefs.values(), board_codes) if not c.runtime and c.code != b]
+                if fpga:
+                    out.append(f"FPGA (build-time) codes: {', '.join(fpga)}")
+        if not out:
+            out.append("formats, tables or sizes (not reported by the board)")
+        return out
 
     def start(self, mode: str, target_code: int, controller: str = "rcsmc") -> None:
         self.request("motion_start", mode=MOTION_MODES[mode], controller=CONTROLLERS[controller],

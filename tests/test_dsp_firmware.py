@@ -230,12 +230,18 @@ def test_error_codes_are_the_protocol_s():
         PROTO.errors[k] for k in ("ok", "bad_argument", "range", "not_ready"))
 
 
-def test_spec_hash_mismatch_refused():
-    other = dataclasses.replace(P, spec_hash="%08x" % (P.spec_hash32 ^ 1) + P.spec_hash[8:])
+def test_build_hash_mismatch_refused():
+    sin = P.tables["sin_table"]
+    codes = sin.codes.copy()
+    codes[1] += 1
+    other = dataclasses.replace(P, tables={**P.tables, "sin_table": dataclasses.replace(sin, codes=codes)})
+    assert other.build_hash32 != P.build_hash32 and other.spec_hash32 == P.spec_hash32
     with pytest.raises(SpecMismatchError, match=r"run `hilkit gen`") as exc:
         DspFirmwareC(other)
-    assert f"0x{P.spec_hash32:08x}" in str(exc.value) and f"0x{other.spec_hash32:08x}" in str(exc.value)
-    DspFirmwareC(P)  # the committed header's own spec is accepted
+    assert f"0x{P.build_hash32:08x}" in str(exc.value) and f"0x{other.build_hash32:08x}" in str(exc.value)
+    DspFirmwareC(P)  # the committed header's own build is accepted
+    # another spec hash of the same build (a gains-only retune) is accepted too
+    DspFirmwareC(dataclasses.replace(P, spec_hash="%08x" % (P.spec_hash32 ^ 1) + P.spec_hash[8:]))
     DspFirmwareModel(other)  # the model has no compiled-in coefficients
 
 

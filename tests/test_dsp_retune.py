@@ -2,8 +2,9 @@
 bit-true with the model.
 
 The retuned set comes from a modified spec (c2 doubled, lambda1, c0, the position kp and
-the current limit changed) through firmware_model.params.derive, and is written with the
-firmware's own spec hash (the hash names the firmware's datapath; the codes are the tuning).
+the current limit changed) through firmware_model.params.derive: only runtime DSP gains
+differ, so its build hash (formats, tables, rates, sizes, FPGA codes) is the firmware's and it
+is written under its own (its spec hash differs; the codes are the tuning).
 Checked with ``==`` only:
 
 * each DSP block's C twin running a given mc_dsp_coefs_t equals the model built from the same
@@ -59,7 +60,7 @@ EDITS = {
 
 @pytest.fixture(scope="module")
 def tuned(tmp_path_factory):
-    """Params of the modified spec (its own hash: written with the firmware's)."""
+    """Params of the modified spec (its own spec hash, the firmware's build hash)."""
     text = default_spec_path().read_text()
     for a, b in EDITS.items():
         assert text.count(a) == 1, a
@@ -70,6 +71,7 @@ def tuned(tmp_path_factory):
     changed = {n for n in q.coefs if q.coefs[n].code != P.coefs[n].code}
     assert {"csmc_c2", "csmc_c2_ts", "eso_l1_ts2", "rcsmc_c0", "rcsmc_c0_ts", "pos_kp", "cur_limit"} <= changed
     assert all(q.coefs[n].fmt == P.coefs[n].fmt for n in q.coefs)
+    assert q.spec_hash32 != P.spec_hash32 and q.build_hash == P.build_hash
     return q
 
 
@@ -176,8 +178,9 @@ def test_bad_writes_refused_identically(tuned):
     under = list(codes)
     under[-1] = -1  # an unsigned format
     cases = [
-        ((codes,), {"spec_hash32": P.spec_hash32 ^ 1}, ERR_HASH_MISMATCH),
-        ((over,), {"spec_hash32": P.spec_hash32 ^ 1}, ERR_HASH_MISMATCH),  # the hash is checked first
+        ((codes,), {"build_hash32": P.build_hash32 ^ 1}, ERR_HASH_MISMATCH),
+        ((codes,), {"build_hash32": P.spec_hash32}, ERR_HASH_MISMATCH),    # the spec hash is not the build's
+        ((over,), {"build_hash32": P.build_hash32 ^ 1}, ERR_HASH_MISMATCH),  # the hash is checked first
         ((codes,), {"first": 1}, ERR_BAD_ARGUMENT),                        # one past the table
         ((codes[:1],), {"first": n + 1}, ERR_BAD_ARGUMENT),
         ((over,), {}, ERR_RANGE),
@@ -191,7 +194,7 @@ def test_bad_writes_refused_identically(tuned):
     for impl in (model, fw):
         impl.motion_start("velocity", "rcsmc", 1000)
     assert (_write_both(model, fw, over) == ERR_BUSY).all()
-    assert (_write_both(model, fw, codes, spec_hash32=0) == ERR_HASH_MISMATCH).all()
+    assert (_write_both(model, fw, codes, build_hash32=0) == ERR_HASH_MISMATCH).all()
     assert np.array_equal(fw.param_table(), table0) and np.array_equal(fw.coefs(), coefs0)
     # a partial write (the csmc codes only) is accepted and applied alone
     for impl in (model, fw):
@@ -213,6 +216,25 @@ def test_retuned_params_at_construction(tuned):
     model, fw = DspFirmwareModel(r, 2), DspFirmwareC(r, 2)
     assert np.array_equal(model.coefs(), fw.coefs()) and (fw.coefs() == coef_words(tuned)).all()
     run_lockstep("rcsmc", "velocity", 300, seed=5, model=DspFirmwareModel(r, BATCH), fw=DspFirmwareC(r, BATCH))
+    # the retuned spec's own Params: the firmware's build, so accepted and written at construction
+    fw2 = DspFirmwareC(tuned, 2)
+    assert (fw2.coefs() == coef_words(tuned)).all() and (fw2.param_table() == table_codes(tuned)).all()
+
+
+def test_set_of_another_build_refused_by_the_twins(tmp_path):
+    """Params whose build differs (alpha -> the power table) are refused by both twins'
+    write_params (their build hash) and by DspFirmwareC's construction."""
+    from firmware_model.dsp.firmware import SpecMismatchError
+
+    path = tmp_path / "alpha.toml"
+    path.write_text(default_spec_path().read_text().replace("alpha = 0.5", "alpha = 0.6", 1))
+    q = load_params(path)
+    assert q.build_hash32 != P.build_hash32
+    model, fw = _pair(2)
+    assert (_write_both(model, fw, q) == ERR_HASH_MISMATCH).all()
+    assert (fw.param_table() == table_codes(P)).all()
+    with pytest.raises(SpecMismatchError, match="build hash32"):
+        DspFirmwareC(q)
 
 
 # --- over the protocol to the emulated board ---------------------------------------------------
@@ -233,13 +255,13 @@ def test_protocol_write_retunes_the_board(kind, tuned):
             bad = list(codes)
             bad[list(P.coefs).index("csmc_c2")] = -1
             with pytest.raises(BoardError) as e:
-                host.write_params(bad, P.spec_hash32)
+                host.write_params(bad, tuned.build_hash32)
             assert e.value.name == "range" and board.params_table() == table_codes(P)
-            assert host.write_params(codes, P.spec_hash32) == len(codes)  # the firmware's hash
-            assert host.read_params()[1] == codes
+            assert host.write_param_set(tuned) == len(codes)  # a gains-only retune: the same build
+            assert host.read_params() == (P.build_hash32, codes)
             host.start("velocity", 1 << 26, "csmc")
             with pytest.raises(BoardError) as e:  # no retune under a running motion
-                host.write_params(table_codes(P), P.spec_hash32)
+                host.write_param_set(P)
             assert e.value.name == "busy"
             host.stop()
     assert board.params_table() == codes
@@ -249,7 +271,7 @@ def test_protocol_write_retunes_the_board(kind, tuned):
 
     # the board's closed loop (its plant) against the retuned model fed the same measurements
     new, old = DspFirmwareModel(P, 1), DspFirmwareModel(P, 1)
-    assert new.write_params(codes)[0] == ERR_OK
+    assert new.write_params(tuned)[0] == ERR_OK  # its own build hash: the firmware's
     th, w = board.codes()  # one idle period: the motion takes theta_ref from the last measurement
     board.run(1)
     for impl in (new, old):

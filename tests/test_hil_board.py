@@ -58,6 +58,7 @@ def test_identify(rig):
     board, _, host = rig
     ident = host.identify()
     assert ident["spec_hash32"] == PARAMS.spec_hash32
+    assert ident["build_hash32"] == PARAMS.build_hash32 != PARAMS.spec_hash32
     assert ident["proto_version"] == P.PROTO.version
     assert ident["n_params"] == len(PARAMS.coefs)
     assert ident["n_channels"] == len(P.PROTO.channels)
@@ -68,13 +69,13 @@ def test_identify(rig):
 def test_param_roundtrip_equal_codes(rig):
     board, _, host = rig
     h, codes = host.read_params()
-    assert h == PARAMS.spec_hash32
+    assert h == PARAMS.build_hash32
     assert codes == [c.code for c in PARAMS.coefs.values()]
     # write a changed (in-format) set, read back equal codes, then restore the spec's set
     changed = list(codes)
     changed[10] -= 1
     changed[16] //= 2
-    assert host.write_params(changed, PARAMS.spec_hash32) == len(codes)
+    assert host.write_params(changed, PARAMS.build_hash32) == len(codes)
     assert host.read_params()[1] == changed
     assert board.params_table() == changed
     assert host.write_param_set(PARAMS) == len(codes)
@@ -84,19 +85,54 @@ def test_param_roundtrip_equal_codes(rig):
 def test_hash_mismatch_refused(rig):
     board, _, host = rig
     before = host.status()["rx_packets"]
-    with pytest.raises(HashMismatch, match="spec hash"):
-        host.write_params([1] * 3, PARAMS.spec_hash32 ^ 1)
+    with pytest.raises(HashMismatch, match="build hash"):
+        host.write_params([1] * 3, PARAMS.build_hash32 ^ 1)
+    with pytest.raises(HashMismatch, match="build hash"):  # the spec hash is not the write's
+        host.write_params([1] * 3, PARAMS.spec_hash32)
     # the host sent identify only, never the write
     log = [e["name"] for e in host.read_log()]
     assert "param_write" not in log and "param_refused" not in log
     assert host.status()["rx_packets"] >= before
     # the board refuses it too (a host that skips the check)
     with pytest.raises(BoardError) as e:
-        host.request("param_write", spec_hash32=PARAMS.spec_hash32 ^ 1, first=0, count=1, codes=[5])
+        host.request("param_write", build_hash32=PARAMS.build_hash32 ^ 1, first=0, count=1, codes=[5])
     assert e.value.name == "hash_mismatch"
     with pytest.raises(BoardError) as e:  # a code outside its format
-        host.request("param_write", spec_hash32=PARAMS.spec_hash32, first=0, count=1, codes=[-1])
+        host.request("param_write", build_hash32=PARAMS.build_hash32, first=0, count=1, codes=[-1])
     assert e.value.name == "range"
+    assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
+
+
+def _spec_variant(tmp_path, name: str, edits: dict):
+    """Params of the default spec with ``edits`` (old -> new text, each once)."""
+    from firmware_model.spec import default_spec_path
+
+    text = default_spec_path().read_text()
+    for a, b in edits.items():
+        assert text.count(a) == 1, a
+        text = text.replace(a, b)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return load_params(path)
+
+
+@pytest.mark.parametrize("edits, what", [
+    ({"csmc_c2        = { sif = [0, 12, 16] }": "csmc_c2        = { sif = [0, 13, 16] }"},
+     "formats: formats.coefficients.csmc_c2"),
+    ({"alpha = 0.5": "alpha = 0.6"}, "tables: power_table"),
+    ({"current_kp = 21.99 ": "current_kp = 25.0 "}, "FPGA (build-time) codes: cur_kp"),
+])
+def test_parameter_set_of_another_build_refused(rig, tmp_path, edits, what):
+    """A set whose build differs (a format, alpha -> the power table, an FPGA gain) is refused
+    by the host before anything is sent, naming both hashes and what differs."""
+    board, _, host = rig
+    other = _spec_variant(tmp_path, "other", edits)
+    assert other.build_hash32 != PARAMS.build_hash32
+    with pytest.raises(HashMismatch) as e:
+        host.write_param_set(other)
+    msg = str(e.value)
+    assert f"{other.build_hash32:#010x}" in msg and f"{PARAMS.build_hash32:#010x}" in msg and what in msg, msg
+    assert "param_write" not in [x["name"] for x in host.read_log()]
     assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
 
 

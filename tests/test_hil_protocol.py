@@ -50,7 +50,7 @@ def test_cobs_and_can_roundtrip():
 
 def test_packet_roundtrip_and_crc_detects_flips():
     c = P.PROTO.command("param_write")
-    payload = c.request.pack({"spec_hash32": 0xDEADBEEF, "first": 3, "count": 2, "codes": [-1, 2**62]})
+    payload = c.request.pack({"build_hash32": 0xDEADBEEF, "first": 3, "count": 2, "codes": [-1, 2**62]})
     pkt = P.build_request(1, 7, "param_write", payload)
     node, seq, cmd, pl = P.parse_request(pkt)
     assert (node, seq, cmd) == (1, 7, c.id)

@@ -215,14 +215,35 @@ def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
     other = tmp_path / "other.toml"
     other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1))
-    assert load_params(other).spec_hash32 != PARAMS.spec_hash32
+    assert load_params(other).build_hash32 != PARAMS.build_hash32
     f = _bench(tmp_path, link, image=False, extra="")
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
     assert main(["board", "run", str(f)]) == 1
     o = capsys.readouterr().out
     assert "parameter write refused" in o and "refused: the board" in o and "FAIL" in o
+    assert f"{load_params(other).build_hash32:#010x}" in o and f"{PARAMS.build_hash32:#010x}" in o
+    assert "sizes: " in o and "encoder_bits" in o  # what differs (the board runs the default spec's build)
     s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
     assert s["result"] == "fail" and "readout" not in s  # no motion with another spec's set
+
+
+def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsys):
+    """A spec that differs only in runtime DSP gains is the board's build: the run writes its
+    set, reads it back equal, and goes on to the motion."""
+    board, link = can_board
+    spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
+    other = tmp_path / "retuned.toml"
+    other.write_text(spec.replace("c2 = 2000.0 ", "c2 = 3000.0 ", 1))
+    q = load_params(other)
+    assert q.spec_hash32 != PARAMS.spec_hash32 and q.build_hash32 == PARAMS.build_hash32
+    f = _bench(tmp_path, link, image=False, extra="",
+               scenario='mode = "velocity"\ntarget = 1000.0\ncontroller = "csmc"\nduration_s = 0.01\n')
+    f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
+    main(["board", "run", str(f), "--quiet"])
+    s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
+    assert s["params"]["equal"] and s["params"]["board_hash"] == f"{PARAMS.build_hash32:#010x}", s["params"]
+    assert s["readout"]["complete"]
+    assert board.params_table() == [c.code for c in q.coefs.values()] != [c.code for c in PARAMS.coefs.values()]
 
 
 @pytest.mark.parametrize("edit, key, reason", [

@@ -14,7 +14,7 @@
  *
  * Parameters: the table param[] holds every coefficient code (mc_params.h, order of
  * mc_proto_defs.h MC_PROTO_PARAMS), the spec's at power-on.  A write (the param_write
- * command, mc_fw_param_write) is checked -- spec hash, table range, no motion running, every
+ * command, mc_fw_param_write) is checked -- build hash, table range, no motion running, every
  * code inside its format, all or nothing -- and an accepted one is applied at once to
  * coefs, the mc_dsp_coefs_t the DSP blocks read every step: the next motion runs with the
  * written gains.  Formats stay compile-time (MC_<NAME>_FMT, the datapath contract), so any
@@ -29,8 +29,13 @@
  * and the loop-rate ratios.  cur_limit is converted to iq_sum every step, so a written limit acts.
  * Codes that derive from one gain (csmc_c2 and csmc_c2_ts, eso_g_ts and inv_g_ts, ...) are
  * written independently: a consistent set comes from one spec (firmware_model.params).
- * The write's spec hash is the firmware's own (MC_PARAMS_SPEC_HASH32, the compiled formats):
- * a set derived from a retuned spec (whose hash differs) is written under the board's.
+ * The write carries a build hash, which must be the firmware's own (MC_PARAMS_BUILD_HASH32:
+ * firmware_model.params.Params.build_hash, over what the build fixes -- every format, the
+ * table codes, rates and sizes, and the codes of the non-runtime (FPGA) coefficients -- but
+ * not the runtime DSP codes): a set derived from a spec that differs only in runtime gains
+ * carries the same build hash and is accepted; one of another build is refused.  identify
+ * reports both hashes (MC_PARAMS_SPEC_HASH32 names the spec compiled in), param_read the
+ * build hash.
  */
 #ifndef MC_FW_H
 #define MC_FW_H
@@ -133,7 +138,7 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
 /** Write codes[0 .. count-1] to parameters first .. (the core of the param_write command):
  * returns 0 (written and applied to coefs), or MC_PROTO_ERR_HASH_MISMATCH (hash is not
- * MC_PARAMS_SPEC_HASH32), _BAD_ARGUMENT (outside the table), _BUSY (a motion runs), _RANGE
+ * MC_PARAMS_BUILD_HASH32), _BAD_ARGUMENT (outside the table), _BUSY (a motion runs), _RANGE
  * (a code outside its format); nothing changed on an error.  codes is read only on success
  * of the first three checks. */
 int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes);

@@ -151,6 +151,7 @@ static uint32_t mc_fw_cmd_identify(mc_fw_t *fw, mc_proto_byte_t *p)
     mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_FW_MINOR, MC_FW_VERSION_MINOR);
     mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_FW_PATCH, MC_FW_VERSION_PATCH);
     mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_SPEC_HASH32, MC_PARAMS_SPEC_HASH32);
+    mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_BUILD_HASH32, MC_PARAMS_BUILD_HASH32);
     mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_N_PARAMS, MC_PROTO_N_PARAMS);
     mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_N_CHANNELS, MC_PROTO_N_CHANNELS);
     mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_RING_WORDS, MC_FW_RING_WORDS);
@@ -205,7 +206,7 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
         *err = MC_PROTO_ERR_BAD_ARGUMENT;
         return 0;
     }
-    mc_proto_put_u32(p + MC_PROTO_PARAM_READ_RSP_SPEC_HASH32, MC_PARAMS_SPEC_HASH32);
+    mc_proto_put_u32(p + MC_PROTO_PARAM_READ_RSP_BUILD_HASH32, MC_PARAMS_BUILD_HASH32);
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_FIRST, first);
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_COUNT, count);
     for (k = 0; k < count; k++) {
@@ -217,7 +218,7 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
 int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
 {
     uint32_t k;
-    if (hash != MC_PARAMS_SPEC_HASH32) {
+    if (hash != MC_PARAMS_BUILD_HASH32) { /* another build: formats, tables, rates or FPGA codes */
         mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_HASH_MISMATCH, mc_fw_u32_to_i32(hash));
         return (int32_t)MC_PROTO_ERR_HASH_MISMATCH;
     }
@@ -255,7 +256,7 @@ static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uin
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
     }
-    hash = mc_proto_get_u32(q + MC_PROTO_PARAM_WRITE_REQ_SPEC_HASH32);
+    hash = mc_proto_get_u32(q + MC_PROTO_PARAM_WRITE_REQ_BUILD_HASH32);
     first = mc_proto_get_u16(q + MC_PROTO_PARAM_WRITE_REQ_FIRST);
     count = mc_proto_get_u16(q + MC_PROTO_PARAM_WRITE_REQ_COUNT);
     if (qn != MC_PROTO_PARAM_WRITE_REQ_SIZE + 8u * count) {

@@ -140,6 +140,7 @@ void mc_fw_emu_boot(mc_fw_emu_t *e, mc_proto_byte_t *flash, uint32_t size);
 void mc_fw_emu_flash_fault(mc_fw_emu_t *e, uint32_t n);
 uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases);
 uint32_t mc_fw_emu_spec_hash32(void);
+uint32_t mc_fw_emu_build_hash32(void);
 int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controller, int64_t target);
 void mc_fw_emu_motion_stop(mc_fw_emu_t *e);
 int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega_ref);
@@ -275,10 +276,16 @@ uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases)
 
 /* --- the outer loops without the protocol (SIL: firmware_model/dsp/firmware.py) ------------ */
 
-/** MC_PARAMS_SPEC_HASH32 as compiled in: the host refuses Params of another spec. */
+/** MC_PARAMS_SPEC_HASH32 as compiled in: the spec the header was generated from. */
 uint32_t mc_fw_emu_spec_hash32(void)
 {
     return MC_PARAMS_SPEC_HASH32;
+}
+
+/** MC_PARAMS_BUILD_HASH32 as compiled in: the host refuses Params of another build. */
+uint32_t mc_fw_emu_build_hash32(void)
+{
+    return MC_PARAMS_BUILD_HASH32;
 }
 
 int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controller, int64_t target)

@@ -24,20 +24,21 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 - ``loop_state() -> {name: codes}``: the outer-loop state in ``mc_fw_loop_state`` order
   (:func:`loop_state_names`): theta_ref, omega_ref, theta, omega, iq_ref, sat (of the last
   step), pos_div, then ``pos.*``, ``rcsmc.*``, ``csmc.*``, ``vel_pi.*``, ``eso.*``.
-- ``write_params(codes, spec_hash32=None, first=0)``: runtime retuning, the core of the
+- ``write_params(codes, build_hash32=None, first=0)``: runtime retuning, the core of the
   param_write command (``mc_fw_param_write``): ``codes`` (a sequence, parameter-table order
   from ``first``; or a Params: its whole table) replace the table entries and the running
-  coefficient set of every element that accepts them.  ``spec_hash32`` defaults to the
-  firmware's own.  Returns per element 0, or ``ERR_HASH_MISMATCH``, ``ERR_BAD_ARGUMENT``
+  coefficient set of every element that accepts them.  ``build_hash32``
+  (:attr:`~firmware_model.params.Params.build_hash32`: formats, tables, rates, sizes, FPGA
+  codes) defaults to the firmware's own; a Params passed as ``codes`` brings its own.  Returns per element 0, or ``ERR_HASH_MISMATCH``, ``ERR_BAD_ARGUMENT``
   (outside the table), ``ERR_BUSY`` (a motion runs), ``ERR_RANGE`` (a code outside its
   format), checked in that order; a refused element is unchanged.
 - ``param_table()`` (batch, parameters) and ``coefs()`` (batch, ``mc_dsp_coefs_t`` words):
   the written table and the set the loops run with.
 
 The C library's formats and default codes are compiled in from ``dsp_c/include/mc_params.h``:
-:class:`DspFirmwareC` refuses Params of another spec (:class:`SpecMismatchError`); Params of
-the same spec with other codes (:func:`._common.retuned`) are written at construction, so
-both twins start from the same set.
+:class:`DspFirmwareC` refuses Params of another build (build hash, :class:`SpecMismatchError`);
+Params of the same build with other runtime codes (:func:`._common.retuned`, or a spec that
+differs only in DSP gains) are written at construction, so both twins start from the same set.
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_flash_fault": (None, [vp, u32]),
             "mc_fw_emu_flash_counts": (u32, [vp, vp]),
             "mc_fw_emu_spec_hash32": (u32, []),
+            "mc_fw_emu_build_hash32": (u32, []),
             "mc_fw_emu_motion_start": (i32, [vp, u32, u32, i64]),
             "mc_fw_emu_motion_stop": (None, [vp]),
             "mc_fw_emu_set_reference": (i32, [vp, i64, i64]),
@@ -185,19 +187,21 @@ class _DspFirmware:
                 raise ValueError(f"{name} code {int(v[bad][0])} outside its format {f}")
         return theta, omega
 
-    def _write_args(self, codes, spec_hash32, first) -> tuple[np.ndarray, int, int]:
+    def _write_args(self, codes, build_hash32, first) -> tuple[np.ndarray, int, int]:
         """(codes int64, hash, first) of a write_params call; malformed calls raise (they
         cannot be sent: the wire has u32 hash, u16 first and count, i64 codes)."""
         if isinstance(codes, Params):
+            if build_hash32 is None:
+                build_hash32 = codes.build_hash32
             codes = [c.code for c in codes.coefs.values()]
         a = np.asarray(codes)
         if a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
             raise TypeError(f"codes: a sequence of integer codes expected, got {a.dtype} {a.shape}")
         if a.dtype.kind == "u" and a.size and int(a.max()) > np.iinfo(np.int64).max:
             raise ValueError("codes: outside int64")
-        h = self.params.spec_hash32 if spec_hash32 is None else int(spec_hash32)
+        h = self.params.build_hash32 if build_hash32 is None else int(build_hash32)
         if not (0 <= h < 1 << 32 and 0 <= int(first) < 1 << 16 and a.size < 1 << 16):
-            raise ValueError(f"spec_hash32 {h:#x} / first {first} / count {a.size}: outside u32 / u16 / u16")
+            raise ValueError(f"build_hash32 {h:#x} / first {first} / count {a.size}: outside u32 / u16 / u16")
         return np.ascontiguousarray(a.astype(np.int64)), h, int(first)
 
     def _table_default(self) -> np.ndarray:
@@ -244,12 +248,12 @@ class DspFirmwareModel(_DspFirmware):
             self._set_keys.append(key)
         return self._set_keys.index(key)
 
-    def write_params(self, codes, spec_hash32=None, first: int = 0) -> np.ndarray:
+    def write_params(self, codes, build_hash32=None, first: int = 0) -> np.ndarray:
         """mc_fw_param_write on every element (see the module doc)."""
-        codes, h, first = self._write_args(codes, spec_hash32, first)
+        codes, h, first = self._write_args(codes, build_hash32, first)
         n = self.table.shape[1]
         fmts = [c.fmt for c in self.params.coefs.values()][first:first + len(codes)]
-        if h != self.params.spec_hash32:
+        if h != self.params.build_hash32:
             err = ERR_HASH_MISMATCH
         elif first > n or len(codes) > n - first:
             err = ERR_BAD_ARGUMENT
@@ -362,11 +366,13 @@ class DspFirmwareC(_DspFirmware):
         super().__init__(params, batch)
         self.lib = lib or firmware_lib()
         p = self.params
-        c_hash = self.lib.mc_fw_emu_spec_hash32()
-        if c_hash != p.spec_hash32:
+        c_hash = self.lib.mc_fw_emu_build_hash32()
+        if c_hash != p.build_hash32:
             raise SpecMismatchError(
-                f"the C firmware was compiled with dsp_c/include/mc_params.h of spec hash32 0x{c_hash:08x}, "
-                f"but the Params are of spec {p.spec.path!s} (hash32 0x{p.spec_hash32:08x}): run `hilkit gen` "
+                f"the C firmware was compiled with dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x} "
+                f"(spec hash32 0x{self.lib.mc_fw_emu_spec_hash32():08x}), but the Params are of spec "
+                f"{p.spec.path!s} (build hash32 0x{p.build_hash32:08x}, spec hash32 0x{p.spec_hash32:08x}): "
+                f"another build (formats, tables, rates, sizes or FPGA codes); run `hilkit gen` "
                 f"(with that spec) to regenerate the header; the library rebuilds from it")
         self.sample_hz = int(p.spec["rates"]["velocity_loop_hz"])
         self.size = int(self.lib.mc_fw_emu_sizeof())
@@ -392,8 +398,8 @@ class DspFirmwareC(_DspFirmware):
     def _board(self, i: int) -> int:
         return self.h + i * self.size
 
-    def write_params(self, codes, spec_hash32=None, first: int = 0) -> np.ndarray:
-        codes, h, first = self._write_args(codes, spec_hash32, first)
+    def write_params(self, codes, build_hash32=None, first: int = 0) -> np.ndarray:
+        codes, h, first = self._write_args(codes, build_hash32, first)
         return np.array([self.lib.mc_fw_emu_param_write(self._board(i), h, first, len(codes), codes.ctypes.data)
                          for i in range(self.batch)], dtype=np.int64)
 
