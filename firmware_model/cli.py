@@ -21,6 +21,11 @@ def _add_spec(p: argparse.ArgumentParser) -> None:
                    help=f"drive spec (TOML); default: the paper's drive ({default_spec_path().name})")
 
 
+def _add_controller(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
+                   help="velocity controller (default: the scenario's)")
+
+
 def _targets(args) -> tuple[Path, Path]:
     root = Path(args.root)
     c_out = Path(args.c_out) if args.c_out else root / codegen.C_HEADER
@@ -320,8 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "controllers and writes metrics.json, metrics.md, figures and traces.")
     _add_spec(sm)
     sm.add_argument("scenario", help="scenario TOML file, a built-in name, or 'paper'")
-    sm.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
-                    help="velocity controller (default: the scenario's)")
+    _add_controller(sm)
     sm.add_argument("--mode", type=_modes, default=["float"],
                     help="float (the reference), fixed (bit-true model of DSP and FPGA), sil (DSP as the "
                          "gcc-built firmware C, FPGA as the model), cosim (FPGA as the VHDL in GHDL); "
@@ -344,8 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "keeps the run within the tolerances of the float reference.")
     _add_spec(rg)
     rg.add_argument("run", help="scenario TOML file, a built-in name, or 'paper'")
-    rg.add_argument("--controller", choices=["rcsmc", "csmc", "pi", "all"], default=None,
-                    help="velocity controller (default: the scenario's)")
+    _add_controller(rg)
     rg.add_argument("--tol", type=_tolerances, default=None, metavar="SIGNAL=VALUE,...",
                     help="propose formats keeping max |fixed - float| of these trace signals within "
                          "these values (their units, e.g. omega=5,i_q=0.2)")
