@@ -144,7 +144,8 @@ def cmd_sim(args) -> int:
             d = out if len(modes) == 1 else out / mode
             run = _runner(sp, mode, args, opts)
             if mode == "cosim":  # every run in one GHDL build, split over the cores
-                run = _cosim_batch(sp, args.dsp)
+                run = _cosim_batch(sp, args.dsp, [(scenario.load(s), c) for s in ("step", "load", "noise")
+                                                  for c in experiments.CONTROLLERS])
             about = experiments.describe(sp, args.gains, args.continuous, mode)
             results[mode] = experiments.run_paper(run, d, about=about)
             print(f"wrote {d}/metrics.json, {d}/metrics.md, figures and traces")
@@ -154,8 +155,12 @@ def cmd_sim(args) -> int:
     sc = scenario.load(args.scenario)
     ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
     out.mkdir(parents=True, exist_ok=True)
+    if args.batch > 1 and set(modes) & {"sil", "cosim"}:
+        raise SystemExit("hilkit: sim: --batch is for the float and fixed modes (sil and cosim run one drive)")
     for mode in modes:
         run = _runner(sp, mode, args, opts)
+        if mode == "cosim":
+            run = _cosim_batch(sp, args.dsp, [(sc, c) for c in ctrls])
         traces = {}
         for c in ctrls:
             if mode == "float":
@@ -176,10 +181,9 @@ def cmd_sim(args) -> int:
     return 0
 
 
-def _cosim_batch(sp, dsp: str):
-    """A ``run(scenario, controller)`` for run_paper whose first call runs all
-    nine cosim runs at once (one GHDL build, the runs over the cores)."""
-    from . import experiments, scenario
+def _cosim_batch(sp, dsp: str, runs: list):
+    """A ``run(scenario, controller)`` whose first call runs all of ``runs`` in
+    cosim at once (one GHDL build, the runs over the cores)."""
     from .cosim_ghdl import run_cosim
     from .params import derive
 
@@ -187,7 +191,6 @@ def _cosim_batch(sp, dsp: str):
 
     def run(sc, c):
         if not cache:
-            runs = [(scenario.load(s), k) for s in ("step", "load", "noise") for k in experiments.CONTROLLERS]
             for (s, k), tr in zip(runs, run_cosim(sp, runs, derive(sp), dsp)):
                 cache[(s.name, k)] = tr
         return cache[(sc.name, c)]

@@ -157,3 +157,9 @@ def test_trace_csv_keeps_units_with_commas(tmp_path):
     back = Trace.load(tr.save(tmp_path / "cap.csv"))
     assert back.units == tr.units and back.names == tr.names and back.meta == tr.meta
     np.testing.assert_array_equal(back["iq_ref_code"], [1, -2, 3])
+
+
+def test_batch_refused_for_one_drive_modes(tmp_path):
+    with pytest.raises(SystemExit, match="--batch is for the float and fixed modes"):
+        cli.main(["sim", "step", "--mode", "sil", "--batch", "2", "--out", str(tmp_path)])
+    assert not any(tmp_path.iterdir())
