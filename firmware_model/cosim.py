@@ -50,8 +50,8 @@ from collections.abc import Generator
 import numpy as np
 
 from . import sim
+from .fixed_loop import to_code
 from .fpga.mc_current_loop import mc_current_loop
-from .mc_fix import FixFmt
 from .params import Params, derive
 from .plant import PlantParams, apply_period_batch, plant_rows, sense_batch
 from .scenario import Scenario
@@ -63,12 +63,6 @@ DSP_IMPLEMENTATIONS = ("model", "c")
 RPM = sim.RPM
 #: loop-state prefix of each velocity controller's words (dsp.firmware)
 CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
-
-
-def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
-    """Per-unit value(s) -> codes of ``fmt``: HALF_UP (floor(x 2**F + 1/2)), saturated."""
-    c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
-    return np.clip(c, fmt.min_code, fmt.max_code).astype(np.int64)
 
 
 def make_dsp(impl: str, params: Params, batch: int = 1):
@@ -155,10 +149,13 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     dsp_state = dsp.loop_state()
     out = st = None
-    rec: dict[str, list[np.ndarray]] = {}
+    # per period only the raw values are kept (the plant state and the integers); the SI
+    # signals are formed from them once, after the loop
+    xs, iq_rec = [], []
+    codes: dict[str, list[np.ndarray]] = {}
 
     def put(name, v):
-        rec.setdefault(name, []).append(np.array(v))
+        codes.setdefault(name, []).append(v)
 
     for n in range(n_steps):
         sensed = plant.sense()
@@ -175,28 +172,14 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
                 dsp.set_reference(zeros, ref[n].copy())
             iq_next = dsp.control_step(out["position"], omega_in)
             dsp_state = dsp.loop_state()
-        # --- record: the values of this period (SI as sim.SIGNALS, then the codes) ---
-        dw = w_fmt.f
-        w_ref_rpm = dsp_state["omega_ref"] * 2.0 ** -dw * (d.w_base_rad_s / RPM)
-        put("w_ref", w_ref_rpm)
-        put("omega", x[:, 2] / RPM)
-        put("omega_meas", dsp_state["omega"] * 2.0 ** -dw * (d.w_base_rad_s / RPM))
-        put("iq_ref", iq_active * 2.0 ** -iq_fmt.f * d.i_base_a)
-        put("i_d", x[:, 0])
-        put("i_q", x[:, 1])
-        put("v_d", out["v_d"] * 2.0 ** -v_fmt.f * d.v_base_v)
-        put("v_q", out["v_q"] * 2.0 ** -v_fmt.f * d.v_base_v)
-        put("t_load", np.full(batch, load[n]))
-        put("t_e", pp.pole_pairs * (pp.psi_f_wb * x[:, 1] + (pp.ld_h - pp.lq_h) * x[:, 0] * x[:, 1]))
-        put("theta", np.degrees(x[:, 3]))
-        for name, v in _dsp_si(dsp_state, controller, params).items():
-            put(name, v)
+        xs.append(x.copy())
+        iq_rec.append(iq_active)
         for name, v in sensed.items():
             put(name, v)
         for name, v in out.items():
             put("fpga." + name, v)
         for name, v in st.items():
-            put("fpga." + name, v)
+            put("fpga." + name, np.array(v))
         for name, v in dsp_state.items():
             put("dsp." + name, v)
         # --- the inverter over this period at the compares of the last period; then this period's ---
@@ -204,7 +187,18 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         if n % cur_div == 0:
             plant.set_compares(out)
 
-    signals = {k: (np.stack(v)[:, 0] if batch == 1 else np.stack(v)) for k, v in rec.items()}
+    c = {k: np.stack(v) for k, v in codes.items()}      # (n, batch)
+    xa, iq_a = np.stack(xs), np.stack(iq_rec)
+    w_rpm = d.w_base_rad_s / RPM
+    si = {"w_ref": c["dsp.omega_ref"] * 2.0 ** -w_fmt.f * w_rpm, "omega": xa[:, :, 2] / RPM,
+          "omega_meas": c["dsp.omega"] * 2.0 ** -w_fmt.f * w_rpm, "iq_ref": iq_a * 2.0 ** -iq_fmt.f * d.i_base_a,
+          "i_d": xa[:, :, 0], "i_q": xa[:, :, 1],
+          "v_d": c["fpga.v_d"] * 2.0 ** -v_fmt.f * d.v_base_v, "v_q": c["fpga.v_q"] * 2.0 ** -v_fmt.f * d.v_base_v,
+          "t_load": np.repeat(load[:, None], batch, axis=1),
+          "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
+          "theta": np.degrees(xa[:, :, 3]),
+          **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params)}
+    signals = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **c}.items()}
     units = {k: sim.SIGNALS.get(k, "code") for k in signals}
     fmts = {"adc_a": sig["adc_code"].fmt, "adc_b": sig["adc_code"].fmt, "enc_count": sig["theta_mech"].fmt,
             "dsp.iq_ref": iq_fmt, "dsp.omega": w_fmt, "dsp.omega_ref": w_fmt, "dsp.theta": th_fmt,
@@ -214,7 +208,7 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     meta = {"scenario": scenario.name, "controller": controller, "batch": batch, "spec": spec.path,
             "spec_sha256": params.spec_hash, "t_pwm_s": t_pwm, "rates_hz": dict(rates), "record_div": 1,
             "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
-            "lsb": {"w_ref": d.w_base_rad_s / RPM * 2.0 ** -dw, "omega_meas": d.w_base_rad_s / RPM * 2.0 ** -dw,
+            "lsb": {"w_ref": w_rpm * 2.0 ** -w_fmt.f, "omega_meas": w_rpm * 2.0 ** -w_fmt.f,
                     "e": d.w_base_rad_s / RPM * 2.0 ** -sig["omega_err"].fmt.f,
                     "iq_ref": d.i_base_a * 2.0 ** -iq_fmt.f, "v_d": d.v_base_v * 2.0 ** -v_fmt.f,
                     "v_q": d.v_base_v * 2.0 ** -v_fmt.f, "i_dq_measured": d.i_base_a * 2.0 ** -i_fmt.f}}
