@@ -34,7 +34,7 @@ from hil import protocol as P
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink, firmware_lib
 from hil.host import Board, BoardError, BoardTimeout, CaptureIncomplete
 from hil.proxy import CanProxy, FaultPlan, Rs485Proxy, Scheduled, main
-from hil.transport import TransportError, open_transport, udp_multicast_available
+from hil.transport import TransportError, open_transport
 
 PARAMS = load_params(None)
 SPEC_CODES = [c.code for c in PARAMS.coefs.values()]
@@ -350,7 +350,6 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
 
 # --- the CAN proxy on udp_multicast; the command line ------------------------------------------
 
-@pytest.mark.skipif(not udp_multicast_available(), reason="python-can udp_multicast needs msgpack")
 def test_can_proxy_udp_multicast(tmp_path, capsys):
     """Two multicast groups: the board on one, the host on the other, only the proxy joins
     both (its own frames echoed back by udp_multicast must not be forwarded again)."""
