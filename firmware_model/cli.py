@@ -116,16 +116,16 @@ def _modes(text: str) -> list[str]:
     return modes
 
 
-def _runner(sp, mode: str, args, opts: dict):
+def _runner(sp, mode: str, args, opts: dict, batch: int = 1):
     """``run(scenario, controller) -> Trace`` of one mode (float keeps the gains/continuous options)."""
     from . import cosim, sim
 
     if mode == "float":
-        return lambda sc, c: sim.run_float(sp, sc, c, progress=args.progress, **opts)
+        return lambda sc, c: sim.run_float(sp, sc, c, batch=batch, progress=args.progress, **opts)
     if args.gains != "spec" or args.continuous:
         raise SystemExit(f"hilkit: sim: --gains paper and --continuous are float-mode options (mode {mode} runs "
                          "the generated coefficients at the hardware rates)")
-    return lambda sc, c: cosim.run(sp, sc, c, mode=mode, dsp=args.dsp)
+    return lambda sc, c: cosim.run(sp, sc, c, mode=mode, dsp=args.dsp, batch=batch)
 
 
 def cmd_sim(args) -> int:
@@ -158,24 +158,16 @@ def cmd_sim(args) -> int:
     if args.batch > 1 and set(modes) & {"sil", "cosim"}:
         raise SystemExit("hilkit: sim: --batch is for the float and fixed modes (sil and cosim run one drive)")
     for mode in modes:
-        run = _runner(sp, mode, args, opts)
+        run = _runner(sp, mode, args, opts, args.batch)
         if mode == "cosim":
             run = _cosim_batch(sp, args.dsp, [(sc, c) for c in ctrls])
         traces = {}
         for c in ctrls:
-            if mode == "float":
-                from . import sim
-                tr = sim.run_float(sp, sc, c, batch=args.batch, progress=args.progress, **opts)
-            elif mode == "fixed" and args.batch > 1:
-                from . import cosim
-                tr = cosim.run(sp, sc, c, mode=mode, batch=args.batch)
-            else:
-                tr = run(sc, c)
-            traces[c] = tr
+            tr = traces[c] = run(sc, c)
             stem = f"{sc.name}_{c}" if modes == ["float"] else f"{sc.name}_{c}_{mode}"
             for ext in ("npz", "csv"):
                 print(f"wrote {tr.save(out / f'{stem}.{ext}')}")
-        if args.batch == 1 or mode not in ("float", "fixed"):
+        if args.batch == 1:  # (a batch: one figure per drive would be noise)
             name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
             print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png')}")
     return 0
