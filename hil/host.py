@@ -251,8 +251,7 @@ class Board:
         if s["state"] != 3:
             raise BoardError("capture_read", P.PROTO.errors["not_ready"])
         total, chans = s["n_bytes"], list(s["channels"])
-        room = P.PROTO.max_payload_response - (P.PROTO.max_packet - min(self.t.bulk_packet, P.PROTO.max_packet))
-        block = room - P.PROTO.command("capture_read").response.size
+        block = P.PROTO.payload_response(self.t.bulk_packet) - P.PROTO.command("capture_read").response.size
         block -= block % 4
         data = bytearray(partial)
         while len(data) < total:

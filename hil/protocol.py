@@ -154,7 +154,11 @@ class Protocol:
 
     @property
     def max_payload_response(self) -> int:
-        return self.max_packet - 4 - 2
+        return self.payload_response(self.max_packet)
+
+    def payload_response(self, packet_bytes: int) -> int:
+        """Payload room of a response packet of at most ``packet_bytes`` (and max_packet)."""
+        return min(packet_bytes, self.max_packet) - 4 - 2
 
 
 def load(path: str | Path = PROTOCOL_FILE) -> Protocol:
