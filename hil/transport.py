@@ -202,7 +202,7 @@ class CanTransport(Transport):
     kind = "can"
     # 250 bytes = 36 frames: on CAN the framing costs the same per byte for any packet
     # length, while a longer packet is lost whole more often on a noisy bus
-    bulk_packet = min(250, P.PROTO.max_packet)
+    bulk_packet = 250
 
     def _open(self) -> None:
         import can
