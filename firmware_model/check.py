@@ -357,7 +357,8 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
         elif rep.phase_margin_deg < 30.0:
             warn.append(f"{rep.name}: phase margin only {rep.phase_margin_deg:.1f} deg")
 
-    for rep in _loops(spec, gn):
+    reps = _loops(spec, gn)
+    for rep in reps:
         loop(rep)
 
     e = eso(spec, gn)
@@ -373,6 +374,14 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
                     f"serves (~{vel_bw:.4g} rad/s): z2 takes ~{3 / e['slowest_rad_s']:.3g} s to track a load step. "
                     f"In bandwidth form lambda1 = w0^2 gives w0 = {e['omega0_from_lambda1']:.4g} rad/s and "
                     f"lambda2 = 2 w0 = {e['bandwidth_form_lambda2']:.4g}: lambda2 = {gn.lambda2:g} may be a typo")
+    else:
+        # the ESO's feed-forward only helps where it is faster than the feedback it adds to
+        wc = next((r.crossover_rad_s for r in reps if r.name.startswith("RCSMC")), float("nan"))
+        if e["slowest_rad_s"] < wc:
+            warn.append(f"ESO: slowest pole {e['slowest_rad_s']:.4g} rad/s is slower than the crossover of the "
+                        f"RCSMC loop it serves ({wc:.4g} rad/s): z2 lags the feedback (~{3 / e['slowest_rad_s'] * 1e3:.3g}"
+                        " ms to track a load step), so the disturbance feed-forward cannot cut the load drop "
+                        "below the feedback's own")
 
     lc = terminal_limit_cycle(spec, gn)
     out += ["", f"TCSMC terminal term c0 sgn(e)|e|^alpha sampled at {1 / e['ts']:g} Hz: limit cycle "

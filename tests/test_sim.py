@@ -107,7 +107,9 @@ def test_check_reports_the_paper_printed_gains_with_numbers():
 
 def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_ones():
     text, warnings = check.report(SPEC)
-    assert warnings == []
+    # the one warning is the ESO's: at w0 = 200 rad/s it is slower than the RCSMC loop it serves
+    assert len(warnings) == 1 and warnings[0].startswith("ESO: slowest pole 200 rad/s is slower than the "
+                                                          "crossover of the RCSMC loop it serves (961.3 rad/s)")
     reps = [check.current_loop(SPEC, cf.Gains.of(SPEC)), *check.velocity_loops(SPEC, cf.Gains.of(SPEC))]
     for rep in reps:
         assert rep.stable and rep.gain_margin > 2 and rep.phase_margin_deg > 45, rep
@@ -117,6 +119,13 @@ def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_one
     assert "current kp*Ts/L 2857 -> 0.3141; c4*Ts = c2*Ts 30 -> 0.2" in text
     assert "ESO poles: printed -3990, -10.03 rad/s -> spec -200, -200 rad/s" in text
     assert "terminal-term limit cycle: printed 537.1 rpm" in text
+
+
+def test_check_warns_of_an_observer_slower_than_its_loop_and_not_of_a_faster_one():
+    fast = dataclasses.replace(cf.Gains.of(SPEC), lambda1=2000.0 ** 2, lambda2=4000.0)
+    assert not any(w.startswith("ESO:") for w in check.report(SPEC, gains=fast)[1])
+    slow = dataclasses.replace(cf.Gains.of(SPEC), lambda1=500.0 ** 2, lambda2=1000.0)
+    assert any("ESO: slowest pole 500 rad/s is slower" in w for w in check.report(SPEC, gains=slow)[1])
 
 
 def test_check_passes_a_stable_design():
