@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 from fractions import Fraction
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -70,16 +71,21 @@ class FixFmt:
             raise ValueError(f"format {self}: sign bits must be 0 or 1")
         if self.width < 1:
             raise ValueError(f"format {self}: width S+I+F must be at least 1")
+        object.__setattr__(self, "_hash", hash((self.s, self.i, self.f)))
 
-    @property
+    def __hash__(self) -> int:  # formats key the primitives' caches: hash once
+        return self._hash
+
+    # cached: the bit-true models ask for them in every primitive call
+    @cached_property
     def width(self) -> int:
         return self.s + self.i + self.f
 
-    @property
+    @cached_property
     def min_code(self) -> int:
         return -(1 << (self.i + self.f)) if self.s else 0
 
-    @property
+    @cached_property
     def max_code(self) -> int:
         return (1 << (self.i + self.f)) - 1
 
@@ -144,31 +150,37 @@ class RangeMonitor:
 # --- full-precision formats (exact results) --------------------------------
 
 
+@cache
 def mc_fix_add_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
     """Format that holds ``a + b`` exactly."""
     return FixFmt(max(a_fmt.s, b_fmt.s), max(a_fmt.i, b_fmt.i) + 1, max(a_fmt.f, b_fmt.f))
 
 
+@cache
 def mc_fix_sub_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
     """Format that holds ``a - b`` exactly (always signed)."""
     return FixFmt(1, max(a_fmt.i, b_fmt.i) + 1, max(a_fmt.f, b_fmt.f))
 
 
+@cache
 def mc_fix_mult_fmt(a_fmt: FixFmt, b_fmt: FixFmt) -> FixFmt:
     """Format that holds ``a * b`` exactly (the extra bit: min * min > 0)."""
     return FixFmt(max(a_fmt.s, b_fmt.s), a_fmt.i + b_fmt.i + (a_fmt.s & b_fmt.s), a_fmt.f + b_fmt.f)
 
 
+@cache
 def mc_fix_neg_fmt(a_fmt: FixFmt) -> FixFmt:
     """Format that holds ``-a`` exactly."""
     return FixFmt(1, a_fmt.i + a_fmt.s, a_fmt.f)
 
 
+@cache
 def mc_fix_abs_fmt(a_fmt: FixFmt) -> FixFmt:
     """Format that holds ``|a|`` exactly (``|min|`` needs one more bit)."""
     return FixFmt(a_fmt.s, a_fmt.i + a_fmt.s, a_fmt.f)
 
 
+@cache
 def mc_fix_shift_fmt(a_fmt: FixFmt, n: int) -> FixFmt:
     """Format in which the code of ``a`` means ``a * 2**n``."""
     return FixFmt(a_fmt.s, a_fmt.i + n, a_fmt.f - n)
@@ -179,8 +191,14 @@ def mc_fix_shift_fmt(a_fmt: FixFmt, n: int) -> FixFmt:
 
 def _codes(*xs):
     """int64 views of the code arguments and whether all were scalars."""
-    scalar = all(np.ndim(x) == 0 for x in xs)
-    return [np.asarray(x, dtype=np.int64) for x in xs], scalar
+    scalar = True
+    out = []
+    for x in xs:
+        if type(x) is not np.ndarray or x.dtype != np.int64:
+            x = np.asarray(x, dtype=np.int64)
+        scalar = scalar and x.ndim == 0
+        out.append(x)
+    return out, scalar
 
 
 def _out(x: np.ndarray, scalar: bool):
@@ -254,23 +272,32 @@ def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf, owned: bool = False) -> np
     raise ValueError(f"unknown overflow mode {ovf!r}")
 
 
+@cache
+def _resize_plan(x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, op: str) -> tuple[int, bool]:
+    """The budget checks (raising for ``op``) and (shift, fits) of a resize:
+    they depend on the formats only, so each combination is checked once."""
+    _check_budget(x_fmt, op)
+    _check_budget(r_fmt, op)
+    sh = x_fmt.f - r_fmt.f
+    if sh < 0:
+        _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
+    return sh, _fits(x_fmt, r_fmt, rnd, sh)
+
+
 def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str,
             owned: bool = False) -> np.ndarray:
     """``owned=True``: ``x`` is the caller's temporary (never a user's array)
     and may be overwritten."""
-    _check_budget(x_fmt, op)
-    _check_budget(r_fmt, op)
-    sh = x_fmt.f - r_fmt.f
+    sh, fits = _resize_plan(x_fmt, r_fmt, rnd, op)
     if sh > 0:
         x = _round_shift(x, x_fmt, sh, rnd, owned)
         owned = True
     elif sh < 0:
-        _check_budget(FixFmt(x_fmt.s, x_fmt.i, r_fmt.f), op)
         x = x << -sh
         owned = True
     if _MONITOR is not None:
         _MONITOR.record(r_fmt, x, ovf)
-    if _fits(x_fmt, r_fmt, rnd, sh):
+    if fits:
         # every rounded code of x_fmt is a code of r_fmt: SAT and WRAP are the
         # identity (input codes are valid codes of their formats), skip the pass
         return x if owned or not isinstance(x, np.ndarray) else x.copy()
