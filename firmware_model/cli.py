@@ -167,9 +167,16 @@ def cmd_sim(args) -> int:
             stem = f"{sc.name}_{c}" if modes == ["float"] else f"{sc.name}_{c}_{mode}"
             for ext in ("npz", "csv"):
                 print(f"wrote {tr.save(out / f'{stem}.{ext}')}")
+        name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
         if args.batch == 1:  # (a batch: one figure per drive would be noise)
-            name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
-            print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png')}")
+            print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png', sc)}")
+            if sc.kind == "position":
+                tm = {c: experiments.tracking_metrics(tr, sc) for c, tr in traces.items()}
+                for c, m in tm.items():
+                    print(f"{c}: " + ", ".join(f"{k}={v:.4g}" for k, v in m.items()))
+                path = out / f"{name}_tracking.json"
+                path.write_text(json.dumps(tm, indent=2) + "\n")
+                print(f"wrote {path}")
     return 0
 
 
@@ -267,15 +274,29 @@ def _verify(args) -> int:
     else:
         from .fpga.verify import verify_vhdl
 
-        rows = verify_vhdl(args.block, args.vectors)
-        print(f"{'block':14s} {'vectors':>9s} {'mismatches':>10s} {'latency':>8s} {'sim [s]':>8s} "
-              f"{'vectors/s':>10s} backend")
+        timing: dict = {}
+        if args.periods is not None and args.block not in (None, "mc_current_loop"):
+            raise ValueError("--periods applies to mc_current_loop (the top) only")
+        rows = verify_vhdl(args.block, args.vectors, periods=args.periods, timing=timing)
+        print(f"{'block':16s} {'checked':>9s} {'unit':8s} {'mismatches':>10s} {'latency':>8s} {'clocks':>10s} "
+              f"{'build [s]':>9s} {'gen [s]':>8s} {'sim [s]':>8s} {'per s':>9s} backend")
         for r in rows:
-            print(f"{r['block']:14s} {r['vectors']:9d} {r['mismatches']:10d} {r['latency']!s:>8s} "
-                  f"{r['sim_s']:8.1f} {r['vectors_per_s']:10.3g} {r['backend']}")
+            print(f"{r['block']:16s} {r['vectors']:9d} {r['unit']:8s} {r['mismatches']:10d} {r['latency']!s:>8s} "
+                  f"{r['clocks']:10d} {r['build_s']:9.1f} {r['gen_s']:8.1f} {r['sim_s']:8.1f} "
+                  f"{r['vectors_per_s'] or 0:9.3g} {r['backend']} x{r['shards']}")
             for e in r.get("errors") or []:
                 print(e)
+        print(f"wall {timing['wall_s']:.1f} s for all (builds, vectors and simulations overlapped, "
+              f"{sum(r['sim_s'] for r in rows):.0f} core-seconds simulated); sim [s] and per s are per core")
     return 0 if all(r["mismatches"] == 0 for r in rows) else 1
+
+
+def _count(text: str) -> int:
+    """A count given as 100000 or 1e5."""
+    v = float(text)
+    if v != int(v) or v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive whole number")
+    return int(v)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -358,7 +379,13 @@ def build_parser() -> argparse.ArgumentParser:
                                     "vectors, the mismatches (0 means ==) and the throughput.")
     vf.add_argument("target", choices=["c", "vhdl"], help="c: DSP blocks built with gcc; vhdl: FPGA blocks in GHDL")
     vf.add_argument("--block", default=None, help="one block (default: all)")
-    vf.add_argument("--vectors", type=int, default=100_000, help="random vectors per block (default: 1e5)")
+    vf.add_argument("--vectors", type=_count, default=100_000,
+                    help="random vectors per block (default: 1e5); for mc_pwm, clock cycles")
+    vf.add_argument("--periods", type=_count, default=None, metavar="N",
+                    help="vhdl: consecutive PWM periods of the top, mc_current_loop (one vector per "
+                         "period; sequences from reset). Not set by --vectors: default the smaller of "
+                         "--vectors and 1e5, so `--vectors 1000000` checks every other block over 1e6 "
+                         "vectors and the top over 1e5 periods (the table prints what ran)")
     vf.set_defaults(func=cmd_verify)
     from .compare import add_parser as add_compare_parser
     add_compare_parser(sub)

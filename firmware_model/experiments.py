@@ -77,26 +77,45 @@ def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
     raise ValueError(f"no metrics for scenario {name!r}")
 
 
-def figure(name: str, traces: dict[str, Trace], path: Path) -> Path:
+def tracking_metrics(tr: Trace, sc: scen.Scenario) -> dict[str, float]:
+    """A position scenario's tracking error e = theta_ref - theta (degrees,
+    mechanical): ``max_error_deg``, ``rms_error_deg`` over the run and
+    ``final_error_deg`` at its end."""
+    err = sc.reference(tr.t) - tr["theta"]
+    return {"max_error_deg": float(np.max(np.abs(err))), "rms_error_deg": float(np.sqrt(np.mean(err ** 2))),
+            "final_error_deg": float(err[-1])}
+
+
+def figure(name: str, traces: dict[str, Trace], path: Path, sc: scen.Scenario | None = None) -> Path:
+    """Speed (or, for a position scenario ``sc``, position and its tracking
+    error) and i_q of the controllers overlaid, as the paper's Figs. 5-7."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_w, ax_i) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    position = sc is not None and sc.kind == "position"
+    fig, axes = plt.subplots(3 if position else 2, 1, figsize=(8, 8 if position else 6), sharex=True)
+    ax_w, ax_i = axes[0], axes[-1]
     styles = {"rcsmc": ("C3", "-"), "csmc": ("C0", "--"), "pi": ("C2", "-.")}
     first = next(iter(traces.values()))
-    ax_w.plot(first.t * 1e3, first["w_ref"], "k:", lw=1, label="reference")
+    ref = sc.reference(first.t) if position else first["w_ref"]
+    ax_w.plot(first.t * 1e3, ref, "k:", lw=1, label="reference")
     for c, tr in traces.items():
         col, ls = styles.get(c, (None, "-"))
-        ax_w.plot(tr.t * 1e3, tr["omega"], color=col, ls=ls, lw=1.2, label=c.upper())
+        ax_w.plot(tr.t * 1e3, tr["theta"] if position else tr["omega"], color=col, ls=ls, lw=1.2, label=c.upper())
+        if position:
+            axes[1].plot(tr.t * 1e3, sc.reference(tr.t) - tr["theta"], color=col, ls=ls, lw=1.0, label=c.upper())
         ax_i.plot(tr.t * 1e3, tr["i_q"], color=col, ls=ls, lw=1.0, label=c.upper())
-    ax_w.set_ylabel("speed [rpm]")
+    ax_w.set_ylabel("position [deg]" if position else "speed [rpm]")
+    if position:
+        axes[1].set_ylabel("tracking error [deg]")
     ax_i.set_ylabel("i_q [A]")
     ax_i.set_xlabel("time [ms]")
     ax_w.set_title({"step": "Velocity step (paper Fig. 5)", "load": "Load step 1.2 N·m (paper Fig. 6)",
-                    "noise": "Noise on the velocity feedback (paper Fig. 7)"}.get(name, name))
-    for ax in (ax_w, ax_i):
+                    "noise": "Noise on the velocity feedback (paper Fig. 7)",
+                    "trajectory": "Point-to-point moves through the position loop"}.get(name, name))
+    for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()

@@ -10,7 +10,8 @@ Example::
 
     [reference]
     kind = "velocity"             # velocity (rpm) | position (degrees, mechanical)
-    interp = "step"               # step: hold each point's value; linear: ramps between points
+    interp = "step"               # step: hold each point's value; linear: ramps between points;
+                                  # smooth: quintic (minimum-jerk) moves, at rest at every point
     points = [[0.0, 1000.0]]      # [t_s, value]; before the first point the value is 0
 
     [load]
@@ -46,9 +47,17 @@ class ScenarioError(SpecError):
     """A scenario file that cannot be used: ``file: key: reason``."""
 
 
+INTERPS = ("step", "linear", "smooth")
+
+
 @dataclass(frozen=True)
 class Profile:
-    """Piecewise profile: ``interp`` 'step' or 'linear' over (t, value) points."""
+    """Piecewise profile over (t, value) points: ``interp`` 'step' holds each
+    value, 'linear' ramps between points, 'smooth' moves between them along
+    the quintic 10 u^3 - 15 u^4 + 6 u^5 (u the fraction of the segment's
+    time): zero first and second derivative at every point, the
+    point-to-point shape of a joint trajectory generator (peak rate 15/8 of
+    the segment's mean, peak second derivative 5.77 dv/dt^2)."""
 
     t: np.ndarray
     v: np.ndarray
@@ -60,6 +69,15 @@ class Profile:
             return np.zeros_like(t)
         if self.interp == "linear":
             return np.interp(t, self.t, self.v, left=0.0 if self.t[0] > 0 else self.v[0])
+        if self.interp == "smooth":
+            # from 0 (or the first value at t = 0) through every point; at rest at each
+            tk = self.t if self.t[0] <= 0 else np.concatenate(([0.0], self.t))
+            vk = self.v if self.t[0] <= 0 else np.concatenate(([0.0], self.v))
+            k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 1)
+            k1 = np.minimum(k + 1, len(tk) - 1)
+            span = tk[k1] - tk[k]
+            u = np.clip(np.divide(t - tk[k], span, out=np.zeros_like(t), where=span > 0), 0.0, 1.0)
+            return vk[k] + (vk[k1] - vk[k]) * u ** 3 * (10 - 15 * u + 6 * u * u)
         k = np.searchsorted(self.t, t, side="right") - 1
         return np.where(k >= 0, self.v[np.clip(k, 0, None)], 0.0)
 
@@ -107,8 +125,8 @@ def _num(table: dict, key: str, file, where: str, default=None, gt=None, ge=None
 def _profile(table: dict, file, where: str) -> Profile:
     pts = table.get("points", [])
     interp = table.get("interp", "step")
-    if interp not in ("step", "linear"):
-        raise ScenarioError(file, f"{where}.interp", f"must be 'step' or 'linear', got {interp!r}")
+    if interp not in INTERPS:
+        raise ScenarioError(file, f"{where}.interp", f"must be one of {', '.join(INTERPS)}, got {interp!r}")
     if not isinstance(pts, list) or not all(isinstance(p, list) and len(p) == 2 and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in p) for p in pts):
         raise ScenarioError(file, f"{where}.points", "must be a list of [t_s, value] pairs")

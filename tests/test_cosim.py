@@ -150,6 +150,24 @@ def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
     assert np.max(np.abs(a["omega_meas"] - b["omega_meas"])) < 10.0
 
 
+def test_position_move_fixed_and_sil_lock_step_and_track_the_float_loop(tmp_path):
+    """The position loop closed bit-true: a smooth quarter turn in 28 ms through
+    the DSP's position PI (every second current period), model and C identical
+    every period, and the fixed loop within 1 % of the move of the float loop
+    (measured 0.22 deg: the 4.6 rpm speed quantum integrated through the move)."""
+    p = tmp_path / "move.toml"
+    p.write_text('[scenario]\nname = "move"\nduration_s = 0.04\n\n[reference]\nkind = "position"\n'
+                 'interp = "smooth"\npoints = [[0.002, 0.0], [0.03, 90.0]]\n')
+    sc = scenario.load(p)
+    fl = sim.run_float(SPEC, sc, "rcsmc")
+    fx, sl = cosim.run(SPEC, sc, "rcsmc", mode="fixed"), cosim.run(SPEC, sc, "rcsmc", mode="sil")
+    assert first_divergence(fx, sl) is None, first_divergence(fx, sl)
+    assert fx["theta"].max() > 80.0                      # it moved
+    assert np.max(np.abs(fx["theta"] - fl["theta"])) < 0.01 * 90.0
+    tm_fx, tm_fl = experiments.tracking_metrics(fx, sc), experiments.tracking_metrics(fl, sc)
+    assert tm_fx["max_error_deg"] == pytest.approx(tm_fl["max_error_deg"], rel=0.05)
+
+
 def test_trace_csv_keeps_units_with_commas(tmp_path):
     """A code unit names its format, "code (1,1,30)": the CSV header quotes it."""
     tr = Trace(np.arange(3) * 1e-4, {"iq_ref_code": np.array([1, -2, 3]), "omega": np.ones(3)},

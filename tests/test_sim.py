@@ -46,6 +46,9 @@ def test_scenario_errors_name_file_key_reason(tmp_path, capsys):
     bad.write_text("[scenario]\nduration_s = -1\n")
     assert cli.main(["sim", str(bad), "--no-progress"]) == 2
     assert "scenario.duration_s: must be > 0, got -1" in capsys.readouterr().err
+    bad.write_text('[scenario]\nduration_s = 0.01\n[reference]\ninterp = "cubic"\npoints = [[0.0, 1.0]]\n')
+    assert cli.main(["sim", str(bad), "--no-progress"]) == 2
+    assert "reference.interp: must be one of step, linear, smooth, got 'cubic'" in capsys.readouterr().err
 
 
 def test_profiles():
@@ -233,3 +236,38 @@ def test_markdown_table_has_the_paper_column():
     md = experiments.markdown(res)
     assert "| step | overshoot_pct | rcsmc | 1 | 1.8 |" in md
     assert json.loads(json.dumps(experiments.ranking_holds(res)))["step"]["overshoot_pct"] is False
+
+
+def test_smooth_profile_moves_point_to_point_at_rest_at_every_point():
+    """The quintic 10u^3 - 15u^4 + 6u^5: exact at the points, zero slope and
+    curvature there, monotone in a segment, peak rate 15/8 of the mean."""
+    prof = scenario.Profile(np.array([0.1, 0.3, 0.4]), np.array([90.0, 30.0, 30.0]), "smooth")
+    np.testing.assert_allclose(prof(np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.35, 0.5])),
+                               [0.0, 45.0, 90.0, 60.0, 30.0, 30.0, 30.0], rtol=0, atol=1e-12)
+    t = np.linspace(0.0, 0.5, 500001)
+    v = prof(t)
+    d = np.gradient(v, t)
+    peak_curv = 5.7735 * 90 / 0.1 ** 2  # 10 sqrt(3)/3 dv/T^2 at u = 1/2 -+ sqrt(3)/6
+    for tk in (0.1, 0.3):
+        k = np.searchsorted(t, tk)
+        assert abs(d[k]) < 1e-5 * d.max() and abs(d[k + 5] - d[k - 5]) / (t[k + 5] - t[k - 5]) < 1e-3 * peak_curv
+    assert np.all(np.diff(v[t <= 0.1]) >= 0) and np.all(np.diff(v[(t >= 0.1) & (t <= 0.3)]) <= 0)
+    assert d.max() == pytest.approx(15 / 8 * 90 / 0.1, rel=1e-4)
+
+
+def test_trajectory_scenario_tracks_within_the_position_loops_lag(tmp_path):
+    """The built-in point-to-point trajectory through the position PI: the
+    tracking error stays below the proportional loop's lag at the peak speed,
+    v_peak/kp (the integral only shortens it), and decays in the last dwell."""
+    sc = scenario.load("trajectory")
+    assert sc.kind == "position" and sc.reference.interp == "smooth"
+    t = np.linspace(0, sc.duration_s, 200001)
+    v_peak = np.max(np.abs(np.gradient(np.deg2rad(sc.reference(t)), t)))  # rad/s
+    bound_deg = np.rad2deg(v_peak / SPEC["gains"]["position_kp"])
+    assert cli.main(["sim", "trajectory", "--controller", "all", "--out", str(tmp_path)]) == 0
+    tm = json.loads((tmp_path / "trajectory_tracking.json").read_text())
+    assert set(tm) == set(experiments.CONTROLLERS) and (tmp_path / "trajectory.png").is_file()
+    for c, m in tm.items():
+        assert 0.3 * bound_deg < m["max_error_deg"] < bound_deg, (c, m, bound_deg)
+        assert abs(m["final_error_deg"]) < 0.05 * m["max_error_deg"], (c, m)
+
