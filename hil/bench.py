@@ -33,6 +33,8 @@ Bench file (TOML; input paths relative to the bench file, ``out`` to the current
     version = "0.2.0"
     name = "mc_fw 0.2.0"
     force = false                # flash even if the board runs (or has committed) this image
+    reset = true                 # restart the board into a flashed (or committed, not running)
+                                 # image, so the run tests it; false: it runs after a power cycle
 
     [flash.dsp]                  # optional vendor tool instead of the bootloader (hil.flash)
 
@@ -103,7 +105,7 @@ SCHEMA: dict[str, dict[str, type | None]] = {
     "bench": {"name": str, "out": str, "spec": str},
     "board": {"link": str, "node": int, "timeout_s": float, "retries": int, "baudrate": int, "rs485_mode": str,
               "bus_log": str},
-    "image": {"file": str, "payload": str, "target": str, "version": str, "name": str, "force": bool},
+    "image": {"file": str, "payload": str, "target": str, "version": str, "name": str, "force": bool, "reset": bool},
     "flash": {"dsp": None, "fpga": None},
     "params": {"write": bool},
     "scenario": {"mode": str, "target": float, "controller": str, "duration_s": float, "file": str},
@@ -141,6 +143,7 @@ class Bench:
     bus_log: str
     image: object | None  # hil.image.Image
     image_force: bool
+    image_reset: bool
     flash: dict  # {"flash": {...}, "_path": ...} for hil.flash.vendor_*
     params_write: bool
     mode: str
@@ -319,6 +322,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     img_sec = doc.get("image", {})
     image = _load_image(f, base, img_sec)
     image_force = _get(f, img_sec, "image", "force", False)
+    image_reset = _get(f, img_sec, "image", "reset", True)
     for tgt, sec in doc.get("flash", {}).items():
         if not isinstance(sec, dict):
             raise BenchError(f, f"flash.{tgt}", "must be a table")
@@ -397,7 +401,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
                                          f"not replaced")
     bench = Bench(path=f, name=name, out=out_dir, params=params, link=link, node=node, timeout_s=timeout_s,
                   retries=retries, baudrate=baudrate, rs485_mode=rs485_mode, bus_log=bus_log, image=image,
-                  image_force=image_force, flash=flash, params_write=params_write, mode=mode, target=float(target),
+                  image_force=image_force, image_reset=image_reset, flash=flash, params_write=params_write, mode=mode, target=float(target),
                   controller=controller, duration_s=duration_s, scenario_file=scen_file, channels=channels,
                   pre=pre, decimation=decimation, wait_s=wait_s, compare_signals=list(signals), delay=delay,
                   limits=limits, settling_band_pct=band)
@@ -803,8 +807,8 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
 
 
 def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
-    """Flash ``bench.image`` unless the board runs it, or has it committed (it runs after the
-    next reset; the protocol has no reset command)."""
+    """Flash ``bench.image`` unless the board runs it, or has it committed; then (``reset``,
+    the default) restart the board into it and check that it runs it."""
     img = bench.image
     if img is None:
         prog.step("image: none in the bench file, not flashed")
@@ -818,9 +822,9 @@ def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
         st = h.request("flash_status")
         if st["state"] == 3 and (st["crc32"], st["length"], st["version"]) == (img.crc32, img.length, img.version):
             note = (f"board has {img.version_str} (CRC-32 {img.crc32:#010x}) committed in bank "
-                    f"{'AB'[st['bank']]}, runs after the next reset: skipped")
+                    f"{'AB'[st['bank']]}, runs after the next reset: not flashed again")
             prog.step(f"image: {note}")
-            return {"skipped": True, "reason": note}
+            return {"skipped": True, "reason": note, **_reset_into(h, bench, img, prog, F)}
     last = [0.0]
 
     def progress(done, total):
@@ -837,7 +841,20 @@ def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
     prog.step(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks in {r.seconds:.2f} s; "
               f"committed (record seq {r.seq}), runs after the next reset")
     return {"skipped": False, "bank": r.bank, "seq": r.seq, "blocks_sent": r.blocks_sent, "seconds": r.seconds,
-            "notes": r.notes}
+            "notes": r.notes, **_reset_into(h, bench, img, prog, F)}
+
+
+def _reset_into(h, bench: Bench, img, prog: _Progress, F) -> dict:
+    """Restart the board into the committed ``img`` (``[image] reset``); a board that comes
+    back running another image is a :class:`~hil.flash.FlashError`."""
+    if not bench.image_reset:
+        return {"reset": False}
+    ident = h.reset()
+    if ident["image_crc32"] != img.crc32:
+        raise F.FlashError(f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
+                           f"not the flashed {img.version_str} ({img.crc32:#010x})")
+    prog.step(f"reset: the board runs {img.version_str} from bank {'AB'[ident['image_bank']]}")
+    return {"reset": True, "running_bank": ident["image_bank"]}
 
 
 def _close(t, logger, bytelog) -> None:

@@ -180,6 +180,16 @@ def cmd_step(args) -> int:
 
 
 @_run
+def cmd_reset(args) -> int:
+    with _host(args) as h:
+        i = h.reset()
+        image = "no image committed" if i["image_bank"] == 0xFF else (
+            f"image CRC-32 {i['image_crc32']:#010x} from bank {'AB'[i['image_bank']]}")
+        print(f"node {i['node']} restarted: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, {image}")
+    return 0
+
+
+@_run
 def cmd_stop(args) -> int:
     with _host(args) as h:
         h.stop()
@@ -289,6 +299,18 @@ def cmd_flash(args) -> int:
         print(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks sent "
               f"({r.resends} re-sent, {r.attempts} attempt(s){', resumed' if r.resumed else ''}) in {r.seconds:.2f} s "
               f"({rate:.0f} kB/s); {'committed, record seq ' + str(r.seq) + ': runs after a reset' if not args.no_commit else 'verified, not committed'}")
+    if args.reset and not args.no_commit:
+        try:
+            with _host(args) as h:
+                i = h.reset()
+        except (BoardTimeout, BoardError, TransportError) as e:
+            print(f"hilkit: board flash: reset: {e}", file=sys.stderr)
+            return 3
+        if i["image_crc32"] != img.crc32:
+            print(f"hilkit: board flash: after its reset the board runs image CRC-32 {i['image_crc32']:#010x}, "
+                  f"not {img.crc32:#010x}", file=sys.stderr)
+            return 3
+        print(f"reset: running {img} from bank {'AB'[i['image_bank']]}")
     return 0
 
 
@@ -378,6 +400,11 @@ def add_board_parser(sub) -> None:
     link(p)
     p.set_defaults(func=cmd_stop)
 
+    p = bs.add_parser("reset", help="restart the board (RAM as at power-on, the newest committed image) "
+                                    "and wait until it answers")
+    link(p)
+    p.set_defaults(func=cmd_reset)
+
     p = bs.add_parser("capture", help="arm a triggered capture, read it out, save a Trace")
     link(p)
     spec(p)
@@ -421,6 +448,7 @@ def add_board_parser(sub) -> None:
     p.add_argument("--resumes", type=int, default=3, help="reconnect-and-resume attempts after a lost link")
     p.add_argument("--force", action="store_true", help="flash even if the board runs this image")
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
+    p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_flash)
 

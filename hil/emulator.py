@@ -205,6 +205,15 @@ class EmulatedBoard:
             self.plant.power_cut()
             self.iq_ref_code = 0
 
+    def service_reset(self) -> bool:
+        """Restart the board if the firmware asked for it (the reset command) and its answer
+        has been taken from the transmit buffers, as a board resets once they drained."""
+        with self.lock:
+            due = bool(self.lib.mc_fw_emu_reset_due(self.h))
+        if due:
+            self.reset()
+        return due
+
     def flash_fault(self, n: int = 1) -> None:
         """Fault injection: each of the next ``n`` flash programs leaves one byte unprogrammed."""
         with self.lock:
@@ -313,6 +322,7 @@ class PtyLink:
         out = board.take_uart()
         if out and not self.silent:
             self._write(self.mangle_tx(out) if self.mangle_tx else out)
+        board.service_reset()
 
     def _write(self, out: bytes) -> None:
         if self.line_bps:
@@ -377,6 +387,7 @@ class CanLink:
             self.bus.send(self.can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
             if self.frame_gap_s:
                 time.sleep(self.frame_gap_s)
+        board.service_reset()
 
     def close(self):
         self.bus.shutdown()

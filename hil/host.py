@@ -133,6 +133,20 @@ class Board:
     def identify(self) -> dict:
         return self.request("identify")
 
+    def reset(self, timeout: float = 5.0, poll_s: float = 0.05) -> dict:
+        """Restart the board (refused while a motion runs: :class:`BoardError` busy) and wait
+        until it answers again; returns its identify (the image the bootloader selected)."""
+        self.request("reset", key=P.PROTO.reset_key)
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return self.identify()
+            except BoardTimeout:
+                if time.monotonic() > deadline:
+                    raise BoardTimeout(f"node {self.node} on {self.t} did not answer within {timeout:g} s "
+                                       "of its reset") from None
+                time.sleep(poll_s)
+
     def status(self) -> dict:
         s = self.request("status")
         s["t_us"] = s.pop("t_us_lo") | (s.pop("t_us_hi") << 32)

@@ -128,6 +128,7 @@ class Protocol:
     can_response_base: int
     timeout_s: float
     retries: int
+    reset_key: int
     errors: dict[str, int]
     commands: dict[str, Command]
     log_entry: Layout
@@ -175,7 +176,7 @@ def load(path: str | Path = PROTOCOL_FILE) -> Protocol:
         raise ValueError("protocol.toml: duplicate command id")
     chans = {c["name"]: Channel(c["name"], c["id"], c["signal"], c["shift"], c["unit"], c["base"]) for c in d["channel"]}
     return Protocol(p["version"], p["max_packet"], p["node_default"], p["can_request_base"],
-                    p["can_response_base"], float(p["timeout_s"]), int(p["retries"]), dict(d["errors"]),
+                    p["can_response_base"], float(p["timeout_s"]), int(p["retries"]), int(p["reset_key"]), dict(d["errors"]),
                     cmds, _layout(d["log_entry"]["fields"]),
                     {e["id"]: (e["name"], e["text"]) for e in d["event"]}, chans)
 

@@ -156,6 +156,51 @@ def _flash_v1(rig, h, n=32 * 1024) -> I.Image:
     return v1
 
 
+def test_reset_command_restarts_into_the_committed_image(kind):
+    """The reset command (over each link): answered first, then the board restarts as at
+    power-on -- RAM parameters back to the build's defaults, the log begun again with a
+    boot entry -- and the bootloader runs the newly committed image.  Refused with a wrong
+    key (bad_argument) and while a motion runs (busy), and then nothing restarts."""
+    img = _img(16 * 1024, "0.3.0", seed=5)
+    with Rig(kind) as rig, rig.host() as h:
+        F.flash_image(h, img)
+        assert h.identify()["image_bank"] == 0xFF  # committed, not running yet
+        _, defaults = h.read_params()
+        changed = list(defaults)
+        changed[0] += 1
+        h.write_params(changed[:1], PARAMS.build_hash32)
+        before = h.status()["log_next"]
+        with pytest.raises(BoardError) as e:
+            h.request("reset", key=P.PROTO.reset_key ^ 1)
+        assert e.value.code == P.PROTO.errors["bad_argument"]
+        h.start("velocity", 0)
+        with pytest.raises(BoardError) as e:
+            h.reset()
+        assert e.value.code == P.PROTO.errors["busy"]
+        h.stop()
+        assert h.read_params()[1][0] == changed[0] and h.status()["log_next"] > before  # no restart so far
+        ident = h.reset()
+        assert (ident["image_bank"], ident["image_crc32"], ident["image_version"]) == (0, img.crc32, img.version)
+        assert h.read_params()[1] == defaults
+        log = [e["name"] for e in h.read_log()]
+        assert log[0] == "boot" and "boot_image" in log and h.status()["log_next"] < before
+
+
+def test_cli_flash_reset_and_board_reset(tmp_path, capsys):
+    from firmware_model.cli import main
+
+    img = _img(16 * 1024, "0.6.0", seed=8)
+    f = img.save(tmp_path / "fw.hkimg")
+    with Rig("rs485") as rig:
+        assert main(["board", "flash", str(f), "--link", rig.url, "--quiet", "--reset"]) == 0
+        out = capsys.readouterr().out
+        assert f"reset: running {img} from bank A" in out
+        with rig.host() as h:
+            assert h.identify()["image_crc32"] == img.crc32
+        assert main(["board", "reset", "--link", rig.url]) == 0
+        assert f"image CRC-32 {img.crc32:#010x} from bank A" in capsys.readouterr().out
+
+
 def test_cut_link_mid_flash_then_resume():
     img = _img(64 * 1024, seed=3)
     with Rig("rs485") as rig:

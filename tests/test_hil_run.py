@@ -122,6 +122,7 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         wall = time.monotonic() - t0
         o = capsys.readouterr().out
         assert "[1/6]" in o and "flashed dsp image mc_fw test" in o and "bench b: PASS" in o
+        assert "reset: the board runs" in o  # the run tests the image it flashed
         assert "PASS  omega_err_max_rpm" in o and "PASS  settling_ms_max" in o
         out = tmp_path / "out-b"
         s = _check_outputs(out, "rs485")
@@ -136,10 +137,11 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         assert n_write == s["flash"]["blocks_sent"]
         ts = [float(t) for t, _, _ in lines]
         assert ts == sorted(ts)
-        # the second run: the board has the image committed, so no block is sent
+        assert s["flash"]["reset"] is True and s["flash"]["running_bank"] == 0
+        # the second run: the board runs the image, so no block is sent and no reset made
         assert main(["board", "run", str(f)]) == 0
         o = capsys.readouterr().out
-        assert "committed in bank A, runs after the next reset: skipped" in o
+        assert "board already runs" in o and "skipped" in o and "reset:" not in o
         s2 = _check_outputs(out, "rs485")
         assert s2["flash"]["skipped"] is True
         tx2 = bytes.fromhex("".join(h for _, d, h in (ln.split() for ln in (out / "bus-rs485.log").read_text()

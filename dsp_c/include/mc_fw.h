@@ -91,6 +91,7 @@ typedef struct {
     /* reply cache: the last answer, for a repeated (seq, crc) */
     uint32_t last_valid, last_seq, last_crc, last_len;
     uint64_t last_t_us;
+    uint32_t reset_requested; /**< the reset command was accepted: restart after its answer */
 
     /* parameters */
     int64_t param[MC_PROTO_N_PARAMS];

@@ -1,8 +1,8 @@
 /*
  * mc_fw_hal.h -- the seam between the bench firmware (mc_fw.c) and a board.  Implemented
  * once per target: dsp_c/src/mc_fw_hal_emu.c for the emulated board (buffers that Python
- * drains, simulated time); a bench board implements the same three functions on its
- * UART/RS485 transceiver, CAN controller and timer.
+ * drains, simulated time); a bench board implements the same four functions on its
+ * UART/RS485 transceiver, CAN controller, timer and reset (watchdog or system reset).
  *
  * Flash: the bootloader (mc_boot.c) reaches the flash through an mc_boot_flash_t seam
  * (read / sector erase / program, mc_boot.h) that the board's HAL fills in and hands to
@@ -27,6 +27,10 @@ void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n);
 void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
 /** Microseconds since power-on (64-bit: never wraps in practice). */
 uint64_t mc_fw_hal_time_us(void *hal);
+/** Restart the board (the reset command): called right after the answer was queued, so a
+ * board waits for its transmitters to drain, then resets as at power-on (on a bench board it
+ * does not return; the emulated board restarts once the host has taken the answer). */
+void mc_fw_hal_reset(void *hal);
 
 #ifdef __cplusplus
 }

@@ -89,6 +89,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->rx_packets = fw->rx_crc_errors = fw->rx_framing_errors = fw->tx_packets = 0;
     fw->last_valid = fw->last_seq = fw->last_crc = fw->last_len = 0;
     fw->last_t_us = 0;
+    fw->reset_requested = 0;
     for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
         fw->param[k] = mc_fw_param_default[k];
     }
@@ -566,6 +567,17 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
             len = mc_fw_cmd_status(fw, p);
         }
         break;
+    case MC_PROTO_CMD_RESET:
+        if (qn != MC_PROTO_RESET_REQ_SIZE) {
+            err = MC_PROTO_ERR_BAD_LENGTH;
+        } else if (mc_proto_get_u32(q + MC_PROTO_RESET_REQ_KEY) != MC_PROTO_RESET_KEY) {
+            err = MC_PROTO_ERR_BAD_ARGUMENT;
+        } else if (fw->motion != 0u) {
+            err = MC_PROTO_ERR_BUSY; /* stop the drive first: a reset must not drop a moving axis */
+        } else {
+            fw->reset_requested = 1u;
+        }
+        break;
     case MC_PROTO_CMD_PARAM_READ:
         len = mc_fw_cmd_param_read(fw, q, qn, p, &err);
         break;
@@ -631,6 +643,10 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
     fw->last_crc = crc;
     fw->last_t_us = now;
     mc_fw_send(fw, link, fw->rsp, fw->last_len);
+    if (fw->reset_requested != 0u) {
+        fw->reset_requested = 0u;
+        mc_fw_hal_reset(fw->hal);
+    }
 }
 
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)

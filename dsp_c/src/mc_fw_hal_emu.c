@@ -26,6 +26,7 @@ typedef struct {
     mc_proto_byte_t can_data[MC_FW_EMU_CAN_BUF * 8u];
     uint32_t can_n;
     uint32_t overflows; /**< bytes / frames the host did not drain in time */
+    uint32_t reset_pending; /**< mc_fw_hal_reset was called: the host restarts the board */
     /* flash: a byte array the host owns (it survives a reset of the board) */
     mc_proto_byte_t *flash;
     uint32_t flash_size;
@@ -67,6 +68,11 @@ void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t
 uint64_t mc_fw_hal_time_us(void *hal)
 {
     return ((mc_fw_emu_t *)hal)->t_us;
+}
+
+void mc_fw_hal_reset(void *hal)
+{
+    ((mc_fw_emu_t *)hal)->reset_pending = 1u;
 }
 
 /* --- the flash seam (mc_boot.h): NOR semantics on the host's byte array ------------------- */
@@ -133,6 +139,7 @@ int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t ome
 uint32_t mc_fw_emu_take_uart(mc_fw_emu_t *e, mc_proto_byte_t *out, uint32_t max);
 uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_proto_byte_t *data, uint32_t max);
 uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e);
+uint32_t mc_fw_emu_reset_due(const mc_fw_emu_t *e);
 void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out);
 uint32_t mc_fw_emu_n_params(void);
 uint32_t mc_fw_emu_flash_bytes(void);
@@ -164,6 +171,7 @@ void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz)
     e->uart_len = 0;
     e->can_n = 0;
     e->overflows = 0;
+    e->reset_pending = 0;
     e->flash = 0;
     e->flash_size = 0;
     e->flash_faults = e->flash_programs = e->flash_erases = 0;
@@ -223,6 +231,13 @@ uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_pr
     }
     e->can_n -= n;
     return n;
+}
+
+/** 1 when the firmware asked for a reset and every answer queued before it has been taken
+ * (a board resets once its transmitters have drained). */
+uint32_t mc_fw_emu_reset_due(const mc_fw_emu_t *e)
+{
+    return e->reset_pending != 0u && e->uart_len == 0u && e->can_n == 0u ? 1u : 0u;
 }
 
 uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e)

@@ -13,7 +13,7 @@
  *   4. re-sealed with a correct CRC-16 (when 5..max_packet bytes long) straight into the
  *      command dispatcher, so the handlers see arbitrary payloads, not just CRC failures.
  * Every 16 records the control loop runs 64 steps (captures fill and complete).
- * Prints "records N tx_bytes B tx_frames F" on success.
+ * Prints "records N tx_bytes B tx_frames F resets R" on success.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -24,7 +24,7 @@
 
 typedef struct {
     uint64_t t_us;
-    uint64_t tx_bytes, tx_frames;
+    uint64_t tx_bytes, tx_frames, resets;
 } fuzz_hal_t;
 
 void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
@@ -51,13 +51,18 @@ uint64_t mc_fw_hal_time_us(void *hal)
     return ((fuzz_hal_t *)hal)->t_us;
 }
 
+void mc_fw_hal_reset(void *hal)
+{
+    ((fuzz_hal_t *)hal)->resets++; /* the runner keeps going: the next records reach the same state */
+}
+
 static mc_fw_t fw; /* large: static storage, not the stack */
 static mc_proto_byte_t rec[65536 + 8];
 static mc_proto_byte_t dec[65536 + 8];
 
 int main(int argc, char **argv)
 {
-    fuzz_hal_t hal = { 0, 0, 0 };
+    fuzz_hal_t hal = { 0, 0, 0, 0 };
     FILE *f;
     uint64_t n_rec = 0;
     int64_t theta = 0, omega = 0;
@@ -120,7 +125,7 @@ int main(int argc, char **argv)
         }
     }
     fclose(f);
-    printf("records %llu tx_bytes %llu tx_frames %llu\n", (unsigned long long)n_rec,
-           (unsigned long long)hal.tx_bytes, (unsigned long long)hal.tx_frames);
+    printf("records %llu tx_bytes %llu tx_frames %llu resets %llu\n", (unsigned long long)n_rec,
+           (unsigned long long)hal.tx_bytes, (unsigned long long)hal.tx_frames, (unsigned long long)hal.resets);
     return 0;
 }

@@ -105,6 +105,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_take_uart": (u32, [vp, vp, u32]),
             "mc_fw_emu_take_can": (u32, [vp, vp, vp, vp, u32]),
             "mc_fw_emu_overflows": (u32, [vp]),
+            "mc_fw_emu_reset_due": (u32, [vp]),
             "mc_fw_emu_read_params": (None, [vp, vp]),
             "mc_fw_emu_n_params": (u32, []),
             "mc_fw_emu_flash_bytes": (u32, []),
