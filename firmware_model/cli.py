@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 a check found something (stale generated files);
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -138,6 +139,15 @@ def cmd_sim(args) -> int:
     gains = Gains.of(sp, printed=args.gains == "paper")
     opts = {"gains": gains, "continuous": args.continuous}
     modes = args.mode
+    if args.scenario == "paper" and args.batch > 1:  # Monte Carlo over perturbed drives
+        for mode in modes:
+            if mode in ("sil", "cosim"):
+                raise SystemExit("hilkit: sim: --batch is for the float and fixed modes (sil and cosim run one drive)")
+            d = out if len(modes) == 1 else out / mode
+            experiments.monte_carlo(_runner(sp, mode, args, opts, args.batch), d, args.batch,
+                                    args.spread or {}, args.seed)
+            print(f"wrote {d}/montecarlo.json, {d}/montecarlo.md")
+        return 0
     if args.scenario == "paper":
         results = {}
         for mode in modes:
@@ -153,6 +163,8 @@ def cmd_sim(args) -> int:
             print(f"wrote {experiments.write_modes_table(results, out)}")
         return 0
     sc = scenario.load(args.scenario)
+    if args.spread:
+        sc = dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
     ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
     out.mkdir(parents=True, exist_ok=True)
     if args.batch > 1 and set(modes) & {"sil", "cosim"}:
@@ -168,6 +180,13 @@ def cmd_sim(args) -> int:
             for ext in ("npz", "csv"):
                 print(f"wrote {tr.save(out / f'{stem}.{ext}')}")
         name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
+        if args.batch > 1 and sc.name in experiments.PAPER:
+            per = {c: experiments.batch_metrics(sc.name, tr, sc) for c, tr in traces.items()}
+            path = out / f"{name}_batch_metrics.json"
+            path.write_text(json.dumps({"plant_scales": traces[ctrls[0]].meta.get("plant_scales"),
+                                        "metrics": {c: [experiments.strict({"x": {"y": d}})["x"]["y"] for d in ds]
+                                                    for c, ds in per.items()}}, indent=2) + "\n")
+            print(f"wrote {path}")
         if args.batch == 1:  # (a batch: one figure per drive would be noise)
             print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png', sc)}")
             if sc.kind == "position":
@@ -283,12 +302,30 @@ def _verify(args) -> int:
         for r in rows:
             print(f"{r['block']:16s} {r['vectors']:9d} {r['unit']:8s} {r['mismatches']:10d} {r['latency']!s:>8s} "
                   f"{r['clocks']:10d} {r['build_s']:9.1f} {r['gen_s']:8.1f} {r['sim_s']:8.1f} "
-                  f"{r['vectors_per_s'] or 0:9.3g} {r['backend']} x{r['shards']}")
+                  f"{r['vectors_per_s'] or 0:9.3g} {r['backend']} x{r['shards']}"
+                  f"{'' if r['ok'] else '  FAILED'}")
             for e in r.get("errors") or []:
                 print(e)
         print(f"wall {timing['wall_s']:.1f} s for all (builds, vectors and simulations overlapped, "
               f"{sum(r['sim_s'] for r in rows):.0f} core-seconds simulated); sim [s] and per s are per core")
+    if args.target == "vhdl":
+        return 0 if all(r["ok"] and r["mismatches"] == 0 for r in rows) else 1
     return 0 if all(r["mismatches"] == 0 for r in rows) else 1
+
+
+def _spreads(text: str) -> dict[str, float]:
+    out = {}
+    for item in text.split(","):
+        k, _, v = item.partition("=")
+        k = k.strip()
+        try:
+            val = float(v)
+        except ValueError:
+            val = float("nan")
+        if k not in ("rs", "j", "b") or not 0 <= val < 1:
+            raise argparse.ArgumentTypeError(f"spread {item!r}: expected rs|j|b=VALUE with 0 <= VALUE < 1")
+        out[k] = val
+    return out
 
 
 def _count(text: str) -> int:
@@ -353,7 +390,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="near-continuous time: ideal sensors, no dead time, every loop at "
                          "200 MHz (tests how the paper simulated; ~3 s per 30 ms run)")
     sm.add_argument("--out", default="out", help="output folder (default: out)")
-    sm.add_argument("--batch", type=int, default=1, help="number of identical drives stepped together")
+    sm.add_argument("--batch", type=int, default=1,
+                    help="number of drives stepped together (identical unless --spread or the scenario's "
+                         "[perturbation] spreads draw each one's plant); 'paper' with --batch: a Monte Carlo "
+                         "table, montecarlo.md")
+    sm.add_argument("--spread", type=_spreads, default=None, metavar="rs=0.3,j=0.2,b=0.5",
+                    help="each drive's Rs, J, B scaled by a uniform draw in [1 - spread, 1 + spread]")
+    sm.add_argument("--seed", type=int, default=1, help="seed of the --spread draw (default 1)")
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     sm.set_defaults(func=cmd_sim)
 

@@ -53,7 +53,7 @@ from . import sim
 from .fixed_loop import to_code
 from .fpga.mc_current_loop import mc_current_loop
 from .params import Params, derive
-from .plant import PlantParams, apply_period_batch, plant_rows, sense_batch
+from .plant import PlantParams, apply_period_batch, drive_plants, plant_rows, sense_batch
 from .scenario import Scenario
 from .spec import Spec
 from .trace import Trace
@@ -81,14 +81,17 @@ class DrivePlant:
     sensor inputs at the period's start, :meth:`advance` runs the period at
     the compares last given to :meth:`set_compares` (zero volts before any)."""
 
-    def __init__(self, spec: Spec, params: Params, pp: PlantParams, batch: int = 1):
+    def __init__(self, spec: Spec, params: Params, pp: PlantParams, batch: int = 1,
+                 plants: list[PlantParams] | None = None):
+        """``pp``: the inverter's (and, without ``plants``, every drive's) parameters;
+        ``plants``: one PlantParams per drive (a Monte Carlo batch)."""
         sens = spec["sensors"]
         self.adc_bits, self.adc_fs = sens["adc_bits"], sens["adc_full_scale_a"]
         self.enc_bits = sens["encoder_bits"]
         self.enc_lsb = 2 * math.pi / 2 ** self.enc_bits
         self.t_pwm = 1.0 / spec["rates"]["pwm_hz"]
         self.period = params.coefs["pwm_period"].code
-        self.pp, self.prm = pp, plant_rows([pp] * batch)
+        self.pp, self.prm = pp, plant_rows(plants or [pp] * batch)
         self.x = np.zeros((batch, 4))  # plant.I_D, I_Q, OMEGA, THETA
         self._adc, self._enc, self._i_abc = np.zeros((batch, 2)), np.zeros(batch), np.zeros((batch, 3))
         self.duty = np.full((batch, 3), 0.5)  # zero volts, as the float loop's v = 0
@@ -128,8 +131,9 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     sig = params.signals
     w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
-    pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
-    plant = DrivePlant(spec, params, pp, batch)
+    base = PlantParams.of(spec)
+    pp = base.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
+    plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch))
     x = plant.x
 
     n_steps = int(round(scenario.duration_s / t_pwm))
@@ -212,6 +216,8 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
                     "e": d.w_base_rad_s / RPM * 2.0 ** -sig["omega_err"].fmt.f,
                     "iq_ref": d.i_base_a * 2.0 ** -iq_fmt.f, "v_d": d.v_base_v * 2.0 ** -v_fmt.f,
                     "v_q": d.v_base_v * 2.0 ** -v_fmt.f, "i_dq_measured": d.i_base_a * 2.0 ** -i_fmt.f}}
+    if scenario.spread:
+        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch).items()}
     return Trace(t_axis, signals, units, meta)
 
 

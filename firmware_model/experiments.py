@@ -227,3 +227,62 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
               f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()), ""]
     (out_dir / "metrics.md").write_text("\n".join(md))
     return results
+
+
+def batch_metrics(name: str, tr: Trace, sc: scen.Scenario) -> list[dict[str, float]]:
+    """:func:`metrics` of every drive of a batch trace."""
+    n = int(tr.meta.get("batch", 1))
+    return [metrics(name, tr.drive(b) if n > 1 else tr, sc) for b in range(n)]
+
+
+def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed: int,
+                scenarios=("step", "load", "noise"), log=print) -> dict:
+    """The paper's experiments over ``batch`` drives whose plants are drawn with ``spreads``
+    ({"rs"|"j"|"b": relative half-width}, ``seed``): drive k is the same plant for the three
+    controllers.  Per metric: each controller's mean, min and max over the drives, and the
+    fraction of drives in which RCSMC < CSMC < PI holds.  Writes ``montecarlo.json`` and
+    ``montecarlo.md``; ``run(scenario, controller) -> Trace`` runs the batch."""
+    import dataclasses
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    res: dict = {}
+    scales = None
+    for s in scenarios:
+        sc = dataclasses.replace(scen.load(s), spread_seed=seed,
+                                 **{f"{k}_spread": float(v) for k, v in spreads.items()})
+        scales = {k: v.tolist() for k, v in sc.plant_scales(batch).items()}
+        per = {c: batch_metrics(s, run(sc, c), sc) for c in CONTROLLERS}
+        res[s] = {}
+        for m in per["rcsmc"][0]:
+            v = {c: np.array([d[m] for d in per[c]]) for c in CONTROLLERS}
+            fin = {c: np.where(np.isfinite(x), x, np.inf) for c, x in v.items()}  # never = last
+            holds = (fin["rcsmc"] < fin["csmc"]) & (fin["csmc"] < fin["pi"])
+            res[s][m] = {"ranking_holds_fraction": float(np.mean(holds)),
+                         **{c: {"mean": float(np.nanmean(x)) if np.isfinite(x).any() else None,
+                                "min": float(np.nanmin(x)) if np.isfinite(x).any() else None,
+                                "max": float(np.nanmax(x)) if np.isfinite(x).any() else None,
+                                "never": int(np.sum(~np.isfinite(x)))} for c, x in v.items()}}
+        log(f"{s}: " + ", ".join(f"{m} ranking in {r['ranking_holds_fraction'] * 100:.0f} %"
+                                 for m, r in res[s].items()))
+    doc = {"batch": batch, "spreads": spreads, "seed": seed, "plant_scales": scales, "metrics": res}
+    (out_dir / "montecarlo.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+
+    def cell(d):
+        if d["mean"] is None:
+            return "never"
+        never = f", never in {d['never']}" if d["never"] else ""
+        return f"{d['mean']:.4g} [{d['min']:.4g}, {d['max']:.4g}]{never}"
+
+    md = ["# The paper's experiments over a batch of perturbed drives", "",
+          f"{batch} drives; each drive's Rs, J and B are the spec's times a uniform draw in "
+          "[1 - spread, 1 + spread] (" + ", ".join(f"{k} ±{v:g}" for k, v in spreads.items()) +
+          f"; seed {seed}), the same drive for the three controllers.  Cells: mean [min, max].", "",
+          "| scenario | metric | RCSMC | CSMC | PI | RCSMC < CSMC < PI in |", "|---|---|---|---|---|---|"]
+    for s, ms in res.items():
+        for m, r in ms.items():
+            md.append(f"| {s} | {m} | " + " | ".join(cell(r[c]) for c in CONTROLLERS) +
+                      f" | {r['ranking_holds_fraction'] * 100:.0f} % of drives |")
+    (out_dir / "montecarlo.md").write_text("\n".join(md) + "\n")
+    return doc
+

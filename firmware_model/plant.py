@@ -158,6 +158,13 @@ def _rk4_batch(x, v_alpha, v_beta, t_load, h, steps, prm):
         rk4_one(x[n], v_alpha[n], v_beta[n], t_load[n], h, steps, prm[n])
 
 
+def drive_plants(base: PlantParams, scenario, batch: int) -> list[PlantParams]:
+    """The plant of each drive of a batch: ``base`` perturbed by the scenario's scales and
+    spreads (:meth:`firmware_model.scenario.Scenario.plant_scales`)."""
+    sc = scenario.plant_scales(batch)
+    return [base.perturbed(sc["rs"][b], sc["j"][b], sc["b"][b]) for b in range(batch)]
+
+
 def plant_rows(params) -> np.ndarray:
     """Per-drive parameter rows (columns ``P_*``) of PlantParams."""
     return np.array([[q.pole_pairs, q.ld_h, q.lq_h, q.rs_ohm, q.psi_f_wb, q.j_kgm2, q.b_nms_per_rad]

@@ -26,6 +26,10 @@ Example::
     rs_scale = 1.0
     j_scale = 1.0
     b_scale = 1.0
+    rs_spread = 0.0                # Monte Carlo (a batch of drives): each drive's scale is
+    j_spread = 0.0                 # drawn uniformly from scale * [1 - spread, 1 + spread]
+    b_spread = 0.0
+    seed = 1                       # of the draw (the same drives for every controller)
 """
 
 from __future__ import annotations
@@ -97,6 +101,23 @@ class Scenario:
     rs_scale: float
     j_scale: float
     b_scale: float
+    rs_spread: float = 0.0
+    j_spread: float = 0.0
+    b_spread: float = 0.0
+    spread_seed: int = 1
+
+    def plant_scales(self, batch: int) -> dict[str, np.ndarray]:
+        """Each drive's (rs, j, b) scale of the spec's plant: the scenario's scales, times a
+        uniform draw in [1 - spread, 1 + spread] when a spread is set.  Drive k's draw is
+        seeded by (seed, k): the same drive in any batch size, for every controller."""
+        u = np.array([np.random.default_rng([self.spread_seed, 0x5CA1E, k]).uniform(-1.0, 1.0, 3)
+                      for k in range(batch)]).reshape(batch, 3)
+        return {k: getattr(self, f"{k}_scale") * (1.0 + getattr(self, f"{k}_spread") * u[:, j])
+                for j, k in enumerate(("rs", "j", "b"))}
+
+    @property
+    def spread(self) -> bool:
+        return self.rs_spread > 0 or self.j_spread > 0 or self.b_spread > 0
 
 
 def builtin_dir() -> Path:
@@ -172,4 +193,13 @@ def load(path: str | Path) -> Scenario:
         rs_scale=_num(pert, "rs_scale", p, "perturbation", default=1.0, gt=0),
         j_scale=_num(pert, "j_scale", p, "perturbation", default=1.0, gt=0),
         b_scale=_num(pert, "b_scale", p, "perturbation", default=1.0, ge=0),
+        **{f"{k}_spread": _spread(pert, f"{k}_spread", p) for k in ("rs", "j", "b")},
+        spread_seed=int(_num(pert, "seed", p, "perturbation", default=1.0)),
     )
+
+
+def _spread(table: dict, key: str, file) -> float:
+    v = _num(table, key, file, "perturbation", default=0.0, ge=0)
+    if not v < 1:
+        raise ScenarioError(file, f"perturbation.{key}", f"must be < 1 (a relative half-width), got {v!r}")
+    return v

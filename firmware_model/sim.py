@@ -42,7 +42,8 @@ import numpy as np
 from numba import njit, prange
 
 from . import control_float as cf
-from .plant import P_POLES, PlantParams, adc_code, encoder_turns, inverter_one, phase_currents, plant_rows, rk4_one
+from .plant import (P_POLES, PlantParams, adc_code, drive_plants, encoder_turns, inverter_one, phase_currents,
+                    plant_rows, rk4_one)
 from .scenario import Scenario
 from .spec import Spec
 from .trace import Trace
@@ -217,9 +218,10 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     div = np.array([r["pwm_hz"] // r["current_loop_hz"], vel_div, r["pwm_hz"] // r["position_loop_hz"], rec_div])
     ts_v = 1.0 / r["velocity_loop_hz"]
     gn = gains or cf.Gains.of(spec)
-    pp = PlantParams.of(spec).perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
+    pp0 = PlantParams.of(spec)  # each drive's: the scenario's scales and spreads (drive_plants)
+    pp = pp0.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
     if continuous:
-        pp = replace(pp, dead_time_s=0.0)
+        pp0, pp = replace(pp0, dead_time_s=0.0), replace(pp, dead_time_s=0.0)
     n_steps = int(round(scenario.duration_s / t_pwm))
     t_axis = np.arange(n_steps) * t_pwm
     if scenario.kind == "position":
@@ -240,7 +242,7 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     rec = np.zeros((batch, n_rec, N_SIG))  # one drive's periods contiguous
     args = (cf.KIND[controller], scenario.kind == "position", ref, load, noise, noise_hold, div, sensors,
             gn.velocity_params(ts_v), gn.current_params(div[0] * t_pwm), gn.position_params(div[2] * t_pwm),
-            plant_rows([pp] * batch), inv, substeps, x, st_v, st_i, st_p, io, rec)
+            plant_rows(drive_plants(pp0, scenario, batch)), inv, substeps, x, st_v, st_i, st_p, io, rec)
     label, t0 = f"{scenario.name}/{controller}", time.monotonic()
     chunk = max(1, n_steps // 50) if progress else n_steps
     for n0 in range(0, n_steps, chunk):
@@ -251,4 +253,6 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     sig = {name: (rec[0, :, k] if batch == 1 else rec[:, :, k].T) for k, name in enumerate(SIGNALS)}
     meta = {"mode": "continuous" if continuous else "float", "scenario": scenario.name, "controller": controller,
             "batch": batch, "spec": spec.path, "t_pwm_s": t_pwm, "rates_hz": dict(r), "record_div": rec_div}
+    if scenario.spread:
+        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch).items()}
     return Trace(t_axis[::rec_div].copy(), sig, dict(SIGNALS), meta)

@@ -271,3 +271,54 @@ def test_trajectory_scenario_tracks_within_the_position_loops_lag(tmp_path):
         assert 0.3 * bound_deg < m["max_error_deg"] < bound_deg, (c, m, bound_deg)
         assert abs(m["final_error_deg"]) < 0.05 * m["max_error_deg"], (c, m)
 
+
+
+def test_drive_spreads_draw_each_drive_once_and_the_batch_runs_those_plants():
+    """Monte Carlo: drive k's plant is drawn from (seed, k) -- the same in any batch size and
+    within [1 - spread, 1 + spread] -- and a batch run equals, bit for bit, single runs of
+    those plants given as the scenario's scales."""
+    sc = dataclasses.replace(scenario.load("load"), rs_spread=0.3, j_spread=0.25, b_spread=0.5, spread_seed=4,
+                             duration_s=0.016)
+    s8, s3 = sc.plant_scales(8), sc.plant_scales(3)
+    for k, spread in (("rs", 0.3), ("j", 0.25), ("b", 0.5)):
+        np.testing.assert_array_equal(s8[k][:3], s3[k])
+        assert np.all(np.abs(s8[k] - 1.0) <= spread) and np.ptp(s8[k]) > 0
+    tr = sim.run_float(SPEC, sc, "pi", batch=3)
+    assert tr.meta["plant_scales"]["j"] == s3["j"].tolist()
+    for b in range(3):
+        one = dataclasses.replace(sc, rs_spread=0.0, j_spread=0.0, b_spread=0.0, rs_scale=float(s3["rs"][b]),
+                                  j_scale=float(s3["j"][b]), b_scale=float(s3["b"][b]))
+        np.testing.assert_array_equal(sim.run_float(SPEC, one, "pi")["omega"], tr["omega"][:, b])
+    assert not np.array_equal(tr["omega"][:, 0], tr["omega"][:, 1])
+
+
+def test_spread_errors_name_the_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nduration_s = 0.01\n[perturbation]\nj_spread = 1.5\n")
+    assert cli.main(["sim", str(bad), "--no-progress"]) == 2
+    assert "perturbation.j_spread: must be < 1 (a relative half-width), got 1.5" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["sim", "load", "--spread", "x=0.1"])
+    assert "spread 'x=0.1'" in capsys.readouterr().err
+
+
+def test_paper_monte_carlo_counts_the_ranking_per_drive(tmp_path):
+    """`hilkit sim paper --batch N`: with no spread every drive is the nominal one, so each
+    metric's ranking fraction is exactly the nominal ranking (1 or 0); with spreads the
+    table holds every metric, each controller's mean/min/max over the drives."""
+    nominal = experiments.ranking_holds({s: {c: experiments.metrics(s, sim.run_float(SPEC, scenario.load(s), c),
+                                                                    scenario.load(s))
+                                             for c in experiments.CONTROLLERS} for s in ("step", "load", "noise")})
+    assert cli.main(["sim", "paper", "--batch", "2", "--out", str(tmp_path / "same")]) == 0
+    doc = json.loads((tmp_path / "same" / "montecarlo.json").read_text())
+    for s, ms in nominal.items():
+        for m, ok in ms.items():
+            assert doc["metrics"][s][m]["ranking_holds_fraction"] == (1.0 if ok else 0.0), (s, m)
+    assert cli.main(["sim", "paper", "--batch", "8", "--spread", "j=0.3,rs=0.3", "--seed", "2",
+                     "--out", str(tmp_path / "mc")]) == 0
+    doc = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
+    assert doc["batch"] == 8 and doc["spreads"] == {"j": 0.3, "rs": 0.3} and len(doc["plant_scales"]["j"]) == 8
+    od = doc["metrics"]["step"]["overshoot_pct"]
+    assert 0.0 <= od["ranking_holds_fraction"] <= 1.0 and od["pi"]["min"] <= od["pi"]["mean"] <= od["pi"]["max"]
+    assert od["pi"]["min"] < od["pi"]["max"]  # the drives differ
+    assert "| step | overshoot_pct |" in (tmp_path / "mc" / "montecarlo.md").read_text()
