@@ -14,14 +14,16 @@ from __future__ import annotations
 
 import json
 import os
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import ClockCycles, FallingEdge, ReadOnly, RisingEdge, Timer
 
-from firmware_model.fpga import BLOCKS
+# numpy and the models are imported where they are used: the bulk test
+# (mc_stream) needs neither, and every streamed simulation starts this module
+if TYPE_CHECKING:
+    import numpy as np
 
 CLK_NS = 10
 
@@ -55,6 +57,8 @@ def per_vector_schedule(model, rng: np.random.Generator):
     full rate (back to back, or every ``II`` cycles), random bubbles, and
     idle cycles to drain.  Inputs change every cycle, also while a block
     with ``II > 1`` is busy."""
+    import numpy as np
+
     ii = model.II
     pulses = np.zeros(40 * ii, dtype=np.int64)
     pulses[[2 * ii, 13 * ii + 1, 25 * ii + 3]] = 1                # single vectors: the latency
@@ -87,6 +91,10 @@ def per_vector_schedule(model, rng: np.random.Generator):
 @cocotb.test()
 async def mc_per_vector(dut):
     """Latency, throughput, valid strobe and values, one vector per clock from Python."""
+    import numpy as np
+
+    from firmware_model.fpga import BLOCKS
+
     model = BLOCKS[os.environ["HILKIT_BLOCK"]]()
     rng = np.random.default_rng(int(os.environ.get("HILKIT_SEED", "1")))
     valid, inputs = per_vector_schedule(model, rng)
@@ -150,6 +158,8 @@ async def drive_cycles(dut, model, valid, rst, inputs, want_valid, want) -> tupl
     input cycle t expected in cycle t + 1 + latency - 1 as the model counts):
     every out_valid cycle, and every output in the cycles it is valid.
     Returns (the outputs seen per cycle, the cycles with out_valid)."""
+    import numpy as np
+
     from cocotb.clock import Clock
     from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 

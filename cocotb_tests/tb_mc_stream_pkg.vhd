@@ -40,9 +40,17 @@ package tb_mc_stream_pkg is
 
   type int_vec_t is array (natural range <>) of integer;
 
-  -- code (an integer) <-> std_logic_vector of fmt (at most 31 bits)
+  -- code (an integer) <-> std_logic_vector of fmt (at most 32 bits signed,
+  -- 31 unsigned).  Bit loops on integers: numeric_std's to_signed /
+  -- to_integer copy and metavalue-check the vector on every call, which was
+  -- ~13 % of a Clarke simulation (perf).  A vector holding anything but
+  -- '0'/'1' converts to tb_meta_c, a code no output reaches (outputs are at
+  -- most 31 bits), so an 'X'/'U' output is a mismatch, never a silent 0.
+  constant tb_meta_c : integer := integer'low;
   function tb_to_slv(x : integer; fmt : mc_fix_fmt_t) return std_logic_vector;
   function tb_to_int(x : std_logic_vector; fmt : mc_fix_fmt_t) return integer;
+  function tb_to_int(x : std_logic) return integer;   -- '0' -> 0, '1' -> 1, else tb_meta_c
+  function tb_to_uint(x : std_logic_vector) return integer;   -- unsigned, at most 31 bits (a lane)
   function tb_word32(n : natural) return std_logic_vector;  -- for the counter ports
 
   -- Next line of the file that is not a comment: kind is 'v' (a data row,
@@ -71,19 +79,55 @@ package body tb_mc_stream_pkg is
 
   function tb_to_slv(x : integer; fmt : mc_fix_fmt_t) return std_logic_vector is
     constant w_c : natural := mc_fix_width(fmt);
+    variable r_v : std_logic_vector(w_c - 1 downto 0);
+    variable v_v : integer := x;
   begin
-    if fmt.s = 1 then
-      return std_logic_vector(to_signed(x, w_c));
-    end if;
-    return std_logic_vector(to_unsigned(x, w_c));
+    -- two's complement, low bit first (mod 2 is 0 or 1, the halving exact)
+    for k in 0 to w_c - 1 loop
+      if v_v mod 2 = 1 then
+        r_v(k) := '1';
+        v_v := (v_v - 1) / 2;
+      else
+        r_v(k) := '0';
+        v_v := v_v / 2;
+      end if;
+    end loop;
+    return r_v;
   end function;
 
   function tb_to_int(x : std_logic_vector; fmt : mc_fix_fmt_t) return integer is
+    alias x_a : std_logic_vector(x'length - 1 downto 0) is x;
+    variable r_v : integer := 0;
   begin
-    if fmt.s = 1 then
-      return to_integer(signed(x));
+    for k in x_a'high downto 0 loop
+      if x_a(k) = '1' then
+        if k = x_a'high and fmt.s = 1 then
+          r_v := -1;     -- the sign bit: -2**(w-1) built up without overflow
+        else
+          r_v := 2 * r_v + 1;
+        end if;
+      elsif x_a(k) = '0' then
+        r_v := 2 * r_v;
+      else
+        return tb_meta_c;
+      end if;
+    end loop;
+    return r_v;
+  end function;
+
+  function tb_to_uint(x : std_logic_vector) return integer is
+  begin
+    return tb_to_int(x, (s => 0, i => x'length, f => 0));
+  end function;
+
+  function tb_to_int(x : std_logic) return integer is
+  begin
+    if x = '1' then
+      return 1;
+    elsif x = '0' then
+      return 0;
     end if;
-    return to_integer(unsigned(x));
+    return tb_meta_c;
   end function;
 
   function tb_word32(n : natural) return std_logic_vector is

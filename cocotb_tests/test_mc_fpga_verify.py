@@ -35,3 +35,116 @@ def test_streams_cover_every_vector_once_with_bubbles():
         ref = m.run(st.valid_inputs())
         assert all((ref[k] == st.valid_expected()[k]).all() for k in ref)
     assert all(np.array_equal(np.concatenate(got[k]), stim[k]) for k in stim)
+
+
+def test_verify_plan_periods_of_the_top():
+    plan = dict(verify.verify_plan(None, 1_000_000))
+    assert set(plan) == set(BLOCKS) | {"mc_pwm"}
+    assert plan["mc_current_loop"] == verify.DEFAULT_PERIODS and plan["mc_park"] == plan["mc_pwm"] == 1_000_000
+    assert dict(verify.verify_plan(None, 2000))["mc_current_loop"] == 2000
+    assert verify.verify_plan("mc_current_loop", 10, periods=123_456) == [("mc_current_loop", 123_456)]
+
+
+def test_late_inputs_of_a_busy_block_stay_short_and_random():
+    m = BLOCKS["mc_current_pi"]()
+    (st,) = verify.stream_vectors(m, 4000, seed=1, shards=1)
+    gaps = st.wait[st.wait > 0]
+    late = gaps[gaps > m.II - 2] - (m.II - 2)
+    assert late.size > 0 and late.max() <= verify.LATE_MAX and np.unique(late).size > 1
+
+
+def test_verify_vhdl_pwm_every_cycle():
+    (res,) = verify.verify_vhdl("mc_pwm", 6000)
+    assert res["ok"] and res["mismatches"] == 0 and res["unit"] == "cycles"
+    assert res["vectors"] == res["checked"] >= 6000
+    assert res["shards"] == len(verify.PwmStream.CONFIGS)
+
+
+def test_pwm_stream_catches_a_wrong_model():
+    """Expected codes from a PWM with the dead time one clock longer, or the
+    compares latched an edge late: the bench counts exactly the cycles where
+    they differ from the right model (whose file passes)."""
+    from firmware_model.fpga.mc_pwm import PHASES, mc_pwm
+
+    ghdl = verify.ghdl_runner()
+    pw = verify.PwmStream()
+    bench = verify.build_bench("mc_pwm")
+    m = mc_pwm(period=10, dead=3)
+    rng = np.random.default_rng(4)
+    cmp = m.stimulus(rng, 3000)
+    right = m.run(cmp)
+    late = {p: np.roll(v, 1) for p, v in cmp.items()}
+    cases = {"right": right, "dead+1": mc_pwm(period=10, dead=4).run(cmp), "latch-late": m.run(late)}
+    runs, want = [], {}
+    for name, exp in cases.items():
+        n_diff = int(np.sum(np.any([exp[k] != right[k] for k in m.OUTPUTS], axis=0)))
+        assert (n_diff == 0) == (name == "right"), name
+        reset, wait = np.zeros(3000, np.int64), np.zeros(3000, np.int64)
+        reset[0], wait[-1] = verify.RESET_CYCLES, 2
+        st = verify.Stream(np.ones(3000, np.int64), {f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait)
+        path = bench.build_dir / f"pwm-{name}" / "vectors.txt"
+        count = verify.write_stream_file(path, pw, st)
+        runs.append(verify.stream_run_kwargs(pw, f"pwm-{name}", path, count, errors=n_diff,
+                                             generics=m.vhdl_generics()))
+        want[name] = n_diff
+    ghdl.check(ghdl.run_many(bench, verify.COCOTB_MODULE, runs))
+    assert want["dead+1"] > 0 and want["latch-late"] > 0
+
+
+def test_bench_conversions_equal_numeric_std(tmp_path):
+    """tb_to_slv / tb_to_int / tb_to_uint (bit loops on integers) give what
+    numeric_std's to_signed / to_unsigned / to_integer give, at the corners
+    of every width the benches use and at random codes; a metavalue in an
+    output converts to tb_meta_c (a mismatch, not numeric_std's silent 0)."""
+    import subprocess
+
+    ghdl = verify.ghdl_runner()
+    rng = np.random.default_rng(0)
+    cases = []
+    for s, w in ((1, 32), (0, 31), (1, 31), (1, 16), (0, 16), (1, 2), (0, 1), (1, 1)):
+        lo, hi = (-(1 << (w - 1)), (1 << (w - 1)) - 1) if s else (0, (1 << w) - 1)
+        codes = {lo, lo + 1, -1, 0, 1, hi - 1, hi} | set(rng.integers(lo, hi, 20, endpoint=True).tolist())
+        cases += [(s, w, c) for c in sorted(codes) if lo <= c <= hi]
+    lit = lambda c: "integer'low" if c == -(1 << 31) else str(c)  # noqa: E731 -- -2**31 is no VHDL literal
+    checks = "\n".join(
+        f"    chk(({s}, {w - s}, 0), {lit(c)}, "
+        f"std_logic_vector(to_{'signed' if s else 'unsigned'}({lit(c)}, {w})));" for s, w, c in cases)
+    (tmp_path / "tconv.vhd").write_text(f"""library ieee;
+use ieee.std_logic_1164.all;
+use ieee.numeric_std.all;
+use work.mc_fix_pkg.all;
+use work.tb_mc_stream_pkg.all;
+entity tconv is end entity tconv;
+architecture sim of tconv is
+begin
+  process
+    variable bad_v : natural := 0;
+    procedure chk(f : mc_fix_fmt_t; c : integer; ref : std_logic_vector) is
+    begin
+      if tb_to_slv(c, f) /= ref or tb_to_int(ref, f) /= c then
+        bad_v := bad_v + 1;
+        report "conversion of " & integer'image(c) & " wrong" severity error;
+      end if;
+      if f.s = 0 and ref'length <= 31 and tb_to_uint(ref) /= c then
+        bad_v := bad_v + 1;
+        report "tb_to_uint of " & integer'image(c) & " wrong" severity error;
+      end if;
+    end procedure;
+  begin
+{checks}
+    assert tb_to_int(std_logic_vector'("01X1"), (1, 3, 0)) = tb_meta_c severity failure;
+    assert tb_to_uint(std_logic_vector'("U000")) = tb_meta_c severity failure;
+    assert tb_to_int(std_logic'('U')) = tb_meta_c and tb_to_int(std_logic'('1')) = 1 severity failure;
+    assert bad_v = 0 severity failure;
+    report "conversions ok: {len(cases)} codes" severity note;
+    wait;
+  end process;
+end architecture sim;
+""")
+    _, binary = ghdl.choose_backend()
+    srcs = [ghdl.FPGA_DIR / "mc_fix_pkg.vhd", verify.STREAM_PKG, tmp_path / "tconv.vhd"]
+    for cmd in (["-a", "--std=08", *map(str, srcs)], ["-e", "--std=08", "tconv"], ["-r", "--std=08", "tconv"]):
+        p = subprocess.run([binary, *cmd], cwd=tmp_path, capture_output=True, text=True)
+        assert p.returncode == 0, p.stdout + p.stderr
+    assert f"conversions ok: {len(cases)} codes" in p.stdout + p.stderr
+    assert len(cases) > 100

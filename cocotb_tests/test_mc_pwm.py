@@ -74,28 +74,12 @@ if cocotb is not None:
 
 
 def _compares(rng, period, n):
-    """Per-cycle compare inputs (changing every cycle): uniform 0 .. P+1, the
-    corners 0, 1, P-1, P, and now and then a code far beyond P."""
-    c = rng.integers(0, period + 2, n)
-    pick = rng.random(n)
-    corners = np.array([0, 1, max(period - 1, 0), period])
-    c = np.where(pick < 0.3, corners[rng.integers(0, 4, n)], c)
-    c = np.where(pick > 0.98, rng.integers(period, 65536, n), c)
-    return c.astype(np.int64)
+    return mc_pwm(period=period, dead=0).compares(rng, n)
 
 
 def _stimulus(model, cycles, segments, seed):
     rng = np.random.default_rng(seed)
-    segs = []
-    for _ in range(segments):
-        # hold values for whole periods at times too, so pulses of every width appear
-        seg = {}
-        for p in PHASES:
-            c = _compares(rng, model.period, cycles)
-            hold = rng.random(cycles) < 0.5
-            seg[p] = np.where(hold, c[(np.arange(cycles) // (2 * model.period)) * (2 * model.period) % cycles], c)
-        segs.append(seg)
-    return segs
+    return [model.stimulus(rng, cycles) for _ in range(segments)]
 
 
 class _Mutant(mc_pwm):

@@ -297,10 +297,10 @@ def _verify(args) -> int:
         if args.periods is not None and args.block not in (None, "mc_current_loop"):
             raise ValueError("--periods applies to mc_current_loop (the top) only")
         rows = verify_vhdl(args.block, args.vectors, periods=args.periods, timing=timing)
-        print(f"{'block':16s} {'checked':>9s} {'unit':8s} {'mismatches':>10s} {'latency':>8s} {'clocks':>10s} "
+        print(f"{'block':16s} {'vectors':>9s} {'mismatches':>10s} {'latency':>8s} {'unit':8s} {'clocks':>10s} "
               f"{'build [s]':>9s} {'gen [s]':>8s} {'sim [s]':>8s} {'per s':>9s} backend")
         for r in rows:
-            print(f"{r['block']:16s} {r['vectors']:9d} {r['unit']:8s} {r['mismatches']:10d} {r['latency']!s:>8s} "
+            print(f"{r['block']:16s} {r['vectors']:9d} {r['mismatches']:10d} {r['latency']!s:>8s} {r['unit']:8s} "
                   f"{r['clocks']:10d} {r['build_s']:9.1f} {r['gen_s']:8.1f} {r['sim_s']:8.1f} "
                   f"{r['vectors_per_s'] or 0:9.3g} {r['backend']} x{r['shards']}"
                   f"{'' if r['ok'] else '  FAILED'}")

@@ -2,7 +2,8 @@
 
 Cycle-accurate model of ``fpga_vhdl/mc_pwm.vhd``.  Not a valid-strobe block
 of ``_block.py``'s contract (it produces outputs in every clock), so it is
-not in ``BLOCKS``; ``cocotb_tests/test_mc_pwm.py`` compares every cycle.
+not in ``BLOCKS``; ``cocotb_tests/test_mc_pwm.py`` and ``hilkit verify vhdl``
+(``firmware_model/fpga/verify.py``, streamed) compare every cycle.
 """
 
 from __future__ import annotations
@@ -118,4 +119,31 @@ class mc_pwm:  # noqa: N801 -- named like the VHDL entity
                     act[p] = int(cmp[p][k])
             out["cnt"][k] = cnt
             out["adc_sample"][k] = int(cnt == 0)
+        return out
+
+    # --- stimulus ---------------------------------------------------------------
+
+    def compares(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` compare codes: uniform 0 .. P+1, the corners 0, 1, P-1, P
+        (30 %), and now and then (2 %) a code far beyond P."""
+        period = self.period
+        c = rng.integers(0, period + 2, n)
+        pick = rng.random(n)
+        corners = np.array([0, 1, max(period - 1, 0), period])
+        c = np.where(pick < 0.3, corners[rng.integers(0, 4, n)], c)
+        c = np.where(pick > 0.98, rng.integers(period, 65536, n), c)
+        return c.astype(np.int64)
+
+    def stimulus(self, rng: np.random.Generator, cycles: int) -> dict[str, np.ndarray]:
+        """Compare inputs per cycle for ``cycles`` edges after a reset: per
+        cycle, half the time a new code (the inputs change at any time, so a
+        compare latched one edge early or late differs), else the code of
+        the period's first cycle (held for whole periods, so pulses of every
+        width appear)."""
+        out = {}
+        two_p = 2 * self.period
+        for p in PHASES:
+            c = self.compares(rng, cycles)
+            hold = rng.random(cycles) < 0.5
+            out[p] = np.where(hold, c[(np.arange(cycles) // two_p) * two_p % max(cycles, 1)], c)
         return out

@@ -11,7 +11,19 @@ the cores.  The bench ``tb_mc_<block>`` is generated from the model's
 entity ``cocotb_tests/tb_mc_stream.vhd`` and the port mapping, nothing
 else); it streams each file through the entity in GHDL, checks every output
 and its latency, and cocotb (``cocotb_tests/mc_stream.py``) waits for
-``done`` and records the counters.
+``done`` and records the counters.  ``mc_pwm`` (a free-running counter, not
+a valid-strobe block) is streamed the same way with a data row every clock
+and all eight outputs checked in every cycle (:class:`PwmStream`,
+:func:`pwm_bench_vhdl`).
+
+:func:`run_blocks` runs the checks of several blocks over one job queue: a
+thread builds the benches and writes the vector files while the cores
+simulate, the longest simulations first.  Measured (perf of the standalone
+benches, ``bench/bench_fpga_verify.py --profile``): the simulations are the
+time, 87-91 % of it in the blocks' own processes (numeric_std arithmetic),
+the bench's file reading and scoreboard 1-5 %, its port conversions 0.5-4 %,
+GHDL's kernel the rest; builds (~1-3 s a bench) and vector generation (~0.3
+s per 1e5 vectors, 3-4 s for the PI and the top) overlap the simulations.
 
 The bench's integer columns hold at most 31 bits (an input of a signed
 format 32) and a row at most ``tb_max_cols_c`` = 8 outputs: a block with a
@@ -25,17 +37,21 @@ mismatch of the vector.  Every other block keeps one column per port.
 
 Needs a source checkout (``fpga_vhdl/``, ``cocotb_tests/``) and GHDL; the
 runner and its environment variables (``HILKIT_GHDL_BACKEND``,
-``HILKIT_SIM_JOBS``, ``HILKIT_WAVES``) are those of ``cocotb_tests/ghdl.py``.
+``HILKIT_SIM_JOBS``, ``HILKIT_SIM_BUILD``, ``HILKIT_WAVES``) are those of
+``cocotb_tests/ghdl.py``.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from queue import PriorityQueue
 
 import numpy as np
 
@@ -55,6 +71,13 @@ DEFAULT_VECTORS = 100_000
 BUBBLE_RATE = 1 / 16
 #: reset cycles before each sequence of a stateful block
 RESET_CYCLES = 2
+#: an input of a block with II > 1 arrives late (at BUBBLE_RATE) by 1 ..
+#: LATE_MAX clocks: once the block is idle every further clock is the same
+#: idle clock (it was 1 .. 2 II - 1, ~6 % of the PI's simulated clocks)
+LATE_MAX = 8
+#: PWM periods checked of the top, mc_current_loop, unless --periods says
+#: otherwise (and at most --vectors): issue 4's ">= 1e5 consecutive periods"
+DEFAULT_PERIODS = 100_000
 #: bits of a packed output lane (the bench's columns are VHDL integers)
 LANE_BITS = 31
 #: outputs per row of the streaming bench (tb_max_cols_c of tb_mc_stream_pkg.vhd)
@@ -126,7 +149,7 @@ def _rows(model: FpgaBlock, vin: dict, vexp: dict, rng: np.random.Generator):
     inputs with ``in_valid = '0'``) at :data:`BUBBLE_RATE`, and for a block
     with ``II > 1`` one junk row and then a ``W`` run after every vector, so
     inputs change while the block is busy but arrive every ``II`` cycles at
-    the fastest (and a little later at random)."""
+    the fastest (and 1 .. :data:`LATE_MAX` cycles later at random)."""
     n = len(next(iter(vin.values())))
     if model.II == 1:
         valid = bubbles(n, rng)
@@ -144,7 +167,7 @@ def _rows(model: FpgaBlock, vin: dict, vexp: dict, rng: np.random.Generator):
         ins = {k: np.stack([ins[k], j_ins[k]], axis=1).ravel() for k in ins}
         exps = {k: np.stack([exps[k], np.zeros(rows, np.int64)], axis=1).ravel() for k in exps}
         valid = np.stack([valid, np.zeros(rows, np.int64)], axis=1).ravel()
-        extra = np.where(rng.random(rows) < BUBBLE_RATE, rng.integers(1, 2 * model.II, rows), 0)
+        extra = np.where(rng.random(rows) < BUBBLE_RATE, rng.integers(1, LATE_MAX + 1, rows), 0)
         wait = np.stack([np.zeros(rows, np.int64), model.II - 2 + extra], axis=1).ravel()
     return valid, ins, exps, wait
 
@@ -247,7 +270,7 @@ def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = 
         names = " ".join(["v"] + [p for p, _ in model.INPUTS] + outs)
         if lanes is not None:
             names += " (lanes of the bits of " + " & ".join(p for p, _ in reversed(model.OUTPUTS)) + ")"
-        fh.write(f"# {type(model).__name__} vectors from firmware_model.fpga: {names}\n")
+        fh.write(f"# {getattr(model, 'NAME', type(model).__name__)} vectors from firmware_model.fpga: {names}\n")
         fh.write("\n".join(lines))
         fh.write("\n")
         if end:
@@ -273,16 +296,14 @@ def bench_vhdl(model: FpgaBlock) -> str:
     drive = "\n".join(f"  {p:<{w}} <= tb_to_slv(x({k}), mc_fmt_{s}_c);" for p, s, v, k in ports if v == "x")
     lanes = out_lanes(model)
     n_out = len(model.OUTPUTS) if lanes is None else len(lanes)
-    numeric = ""
     if lanes is None:
         read = ",\n".join(f"         {k} => tb_to_int({p}, mc_fmt_{s}_c)" for p, s, v, k in ports if v == "y")
     else:
         # the outputs' bits concatenated (first port lowest), cut into lanes (verify.out_lanes)
-        numeric = "use ieee.numeric_std.all;\n"
         total = lanes[-1][1]
         sigs += f"\n  signal y_bits : std_logic_vector({total - 1} downto 0);"
         drive += "\n  y_bits <= " + " & ".join(p for p, _ in reversed(model.OUTPUTS)) + ";"
-        read = ",\n".join(f"         {j} => to_integer(unsigned(y_bits({hi - 1} downto {lo})))"
+        read = ",\n".join(f"         {j} => tb_to_uint(y_bits({hi - 1} downto {lo}))"
                           for j, (lo, hi) in enumerate(lanes))
     pmap = ",\n".join(f"              {p} => {p}" for p, *_ in ports)
     return f"""-- {tb}: streaming bench of {name} against the Python model.
@@ -291,7 +312,7 @@ def bench_vhdl(model: FpgaBlock) -> str:
 
 library ieee;
 use ieee.std_logic_1164.all;
-{numeric}
+
 use work.mc_fix_pkg.all;
 use work.mc_params_pkg.all;
 use work.tb_mc_stream_pkg.all;
@@ -335,18 +356,174 @@ end architecture sim;
 """
 
 
+# --- mc_pwm: a free-running counter, every cycle checked --------------------------------------
+
+
+class PwmStream:
+    """``mc_pwm`` (``firmware_model/fpga/mc_pwm.py``) seen as a streamed
+    block: every clock a data row (the compares sampled at the edge that
+    ends it, the eight outputs the model gives after that edge), checked in
+    the cycle after the edge; ``R`` lines restart the counter.  The
+    generated bench (:func:`pwm_bench_vhdl`) marks that cycle with a
+    registered ``in_valid and not rst``, so the shared scoreboard checks
+    every output of every cycle (``LATENCY`` 1: the outputs are registered)
+    and that none is missing or extra."""
+
+    NAME = "mc_pwm"
+    INPUTS = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"))
+    OUTPUTS = tuple((k, "pwm_compare" if k == "cnt" else "bit") for k in ("cnt", "adc_sample", "a_hi", "a_lo",
+                                                                          "b_hi", "b_lo", "c_hi", "c_lo"))
+    LATENCY = 1
+    II = 1
+    STATEFUL = True
+    #: (period_g, dead_g, share of the cycles): the spec's own period and
+    #: dead time (None), and scaled-down ones (many periods, dead time 0, 1,
+    #: longer than some pulses, P = 1) -- the configurations of test_mc_pwm.py
+    CONFIGS = ((None, None, 0.5), (10, 3, 0.2), (7, 20, 0.1), (1, 0, 0.1), (4, 1, 0.1))
+
+    def __init__(self, params=None) -> None:
+        from ..mc_fix import FixFmt
+        from .mc_pwm import mc_pwm
+
+        self.model = mc_pwm(params)
+        self.params = self.model.params
+        self._fmt = {"pwm_compare": self.params.signals["pwm_compare"].fmt, "bit": FixFmt(0, 1, 0)}
+
+    def in_fmts(self) -> dict:
+        return {p: self._fmt[s] for p, s in self.INPUTS}
+
+    def out_fmts(self) -> dict:
+        return {p: self._fmt[s] for p, s in self.OUTPUTS}
+
+    def streams(self, cycles: int, seed: int = 0) -> list[tuple[dict, "Stream"]]:
+        """(generics, stream) per configuration: about ``cycles`` checked
+        cycles in all, each configuration in segments from reset."""
+        from .mc_pwm import PHASES, mc_pwm
+
+        out = []
+        for j, (period, dead, share) in enumerate(self.CONFIGS):
+            m = mc_pwm(self.params, period, dead)
+            n = max(1, round(cycles * share))
+            seg_len = min(n, max(4000, 16 * m.period))   # several resets, >= 8 periods each
+            rng = np.random.default_rng([seed, j, 0x9A3])
+            parts = []
+            for lo in range(0, n, seg_len):
+                k = min(seg_len, n - lo)
+                cmp = m.stimulus(rng, k)
+                exp = m.run(cmp)
+                reset = np.zeros(k, np.int64)
+                reset[0] = RESET_CYCLES
+                wait = np.zeros(k, np.int64)
+                wait[-1] = self.LATENCY + 1        # drained before the next reset
+                parts.append(({f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait))
+            cat = lambda i: {key: np.concatenate([q[i][key] for q in parts]) for key in parts[0][i]}  # noqa: E731
+            st = Stream(np.ones(sum(len(q[2]) for q in parts), np.int64), cat(0), cat(1),
+                        np.concatenate([q[2] for q in parts]), np.concatenate([q[3] for q in parts]))
+            out.append((m.vhdl_generics(), st))
+        return out
+
+
+def pwm_bench_vhdl(pw: PwmStream) -> str:
+    """The streaming bench of mc_pwm: tb_mc_stream, the entity, and the
+    registered marker of the checked cycles (:class:`PwmStream`)."""
+    bits = [p for p, s in pw.OUTPUTS if s == "bit"]
+    read = ",\n".join(["         0 => tb_to_int(cnt, mc_fmt_pwm_compare_c)"] +
+                      [f"         {k} => tb_to_int({p})" for k, p in enumerate(bits, 1)])
+    return f"""-- tb_mc_pwm: streaming bench of mc_pwm against the Python model.
+-- GENERATED by firmware_model/fpga/verify.py (pwm_bench_vhdl); do not edit.
+-- Every clock is a data row; out_valid marks the cycle after each edge that
+-- sampled one (in_valid and not rst, registered like the PWM's outputs), so
+-- the scoreboard of cocotb_tests/tb_mc_stream.vhd checks all eight outputs
+-- in every cycle, one cycle after the edge (latency_g = 1).
+
+library ieee;
+use ieee.std_logic_1164.all;
+use ieee.numeric_std.all;
+
+use work.mc_fix_pkg.all;
+use work.mc_params_pkg.all;
+use work.tb_mc_stream_pkg.all;
+
+entity tb_mc_pwm is
+  generic (
+    vector_file_g : string   := "vectors.txt";
+    latency_g     : natural  := {pw.LATENCY};
+    max_reports_g : natural  := 10;
+    period_g      : positive := to_integer(unsigned(mc_pwm_period_c));
+    dead_g        : natural  := to_integer(unsigned(mc_dead_time_c))
+  );
+  port (
+    start           : in  std_logic;
+    done            : out std_logic;
+    errors          : out std_logic_vector(31 downto 0);
+    vectors_checked : out std_logic_vector(31 downto 0)
+  );
+end entity tb_mc_pwm;
+
+architecture sim of tb_mc_pwm is
+  constant w_c : natural := mc_fix_width(mc_fmt_pwm_compare_c);
+  signal clk, rst, in_valid : std_logic;
+  signal out_valid : std_logic := '0';
+  signal x : int_vec_t(0 to 2);
+  signal y : int_vec_t(0 to {len(pw.OUTPUTS) - 1});
+  signal cmp_a, cmp_b, cmp_c, cnt : std_logic_vector(w_c - 1 downto 0);
+  signal {", ".join(bits)} : std_logic;
+begin
+
+  stream : entity work.tb_mc_stream
+    generic map (name_g => "tb_mc_pwm", vector_file_g => vector_file_g, latency_g => latency_g,
+                 max_reports_g => max_reports_g, n_in_g => 3, n_out_g => {len(pw.OUTPUTS)})
+    port map (start => start, done => done, errors => errors, vectors_checked => vectors_checked,
+              clk => clk, rst => rst, in_valid => in_valid, x => x, out_valid => out_valid, y => y);
+
+  cmp_a <= tb_to_slv(x(0), mc_fmt_pwm_compare_c);
+  cmp_b <= tb_to_slv(x(1), mc_fmt_pwm_compare_c);
+  cmp_c <= tb_to_slv(x(2), mc_fmt_pwm_compare_c);
+  y <= (
+{read});
+
+  p_checked : process (clk)
+  begin
+    if rising_edge(clk) then
+      out_valid <= in_valid and not rst;
+    end if;
+  end process p_checked;
+
+  dut : entity work.mc_pwm
+    generic map (period_g => period_g, dead_g => dead_g)
+    port map (clk => clk, rst => rst, cmp_a => cmp_a, cmp_b => cmp_b, cmp_c => cmp_c, cnt => cnt,
+              {", ".join(f"{b} => {b}" for b in bits)});
+
+end architecture sim;
+"""
+
+
 # --- running --------------------------------------------------------------------------------
+
+#: what a row of each block counts
+UNITS = {"mc_current_loop": "periods", "mc_pwm": "cycles"}
+
+
+def known_blocks() -> list[str]:
+    """The blocks ``verify vhdl`` checks, in pipeline order: BLOCKS and mc_pwm."""
+    return list(BLOCKS) + ["mc_pwm"]
+
+
+def _model(block: str):
+    return PwmStream() if block == "mc_pwm" else BLOCKS[block]()
 
 
 def write_bench(block: str) -> Path:
-    """``tb_<block>.vhd`` (:func:`bench_vhdl`) in ``<build root>/benches``;
-    rewritten only when it changes."""
+    """``tb_<block>.vhd`` (:func:`bench_vhdl`, :func:`pwm_bench_vhdl`) in
+    ``<build root>/benches``; rewritten only when it changes."""
     ghdl = ghdl_runner()
     path = ghdl.build_root() / "benches" / f"tb_{block}.vhd"
-    text = bench_vhdl(BLOCKS[block]())
+    text = pwm_bench_vhdl(PwmStream()) if block == "mc_pwm" else bench_vhdl(BLOCKS[block]())
     if not path.is_file() or path.read_text() != text:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
+        tmp = path.with_suffix(f".tmp{threading.get_ident()}")
+        tmp.write_text(text)
+        tmp.replace(path)        # atomic: builds of several benches run at once
     return path
 
 
@@ -357,9 +534,11 @@ def build_bench(block: str, backend: str | None = None):
     return ghdl.build(f"tb_{block}", [STREAM_PKG, STREAM_ENTITY, write_bench(block)], backend=backend)
 
 
-def stream_run_kwargs(model: FpgaBlock, name: str, path: Path, count: int, errors: int = 0) -> dict:
+def stream_run_kwargs(model, name: str, path: Path, count: int, errors: int = 0,
+                      generics: dict | None = None) -> dict:
     """Keyword arguments of ``ghdl.run`` for one streaming simulation."""
-    generics = model.vhdl_generics() if hasattr(model, "vhdl_generics") else {}
+    if generics is None:
+        generics = model.vhdl_generics() if hasattr(model, "vhdl_generics") else {}
     return dict(
         name=name,
         parameters={"vector_file_g": str(path), "latency_g": model.LATENCY, **generics},
@@ -368,73 +547,205 @@ def stream_run_kwargs(model: FpgaBlock, name: str, path: Path, count: int, error
     )
 
 
+def _clocks(st: Stream) -> int:
+    return len(st.valid) + int(st.wait.sum()) + int(st.reset.sum())
+
+
+def _estimate_clocks(model, n: int) -> int:
+    """Simulated clocks of about ``n`` vectors (the scheduling order)."""
+    return n * (model.II + (model.II > 1)) + n // 16
+
+
+@dataclass
+class _Job:
+    block: str
+    cost: int                 # clocks: the longest simulations start first
+    path: Path
+    count: int
+    kwargs: dict
+    bench: object = None
+
+
+class _BlockRun:
+    """What one block's check collected (its build, vectors, simulations)."""
+
+    def __init__(self, block: str, n: int) -> None:
+        self.block, self.n = block, n
+        self.model = _model(block)
+        self.bench = None
+        self.build_s = self.gen_s = 0.0
+        self.jobs: list[_Job] = []
+        self.results: list = []
+        self.clocks = 0
+        self.t_first = self.t_last = None
+
+    def prepare(self, seed: int, backend: str | None, shards: int, tag: str) -> None:
+        """Build the bench, make the vectors (the model only), write the shard files."""
+        t0 = time.perf_counter()
+        self.bench = build_bench(self.block, backend)
+        self.build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if self.block == "mc_pwm":
+            parts = self.model.streams(self.n, seed)
+        else:
+            parts = [(None, st) for st in stream_vectors(self.model, self.n, seed, shards)]
+        for j, (generics, st) in enumerate(parts):
+            name = f"{tag}-shard{j}"
+            path = self.bench.build_dir / name / "vectors.txt"
+            count = write_stream_file(path, self.model, st)
+            clocks = _clocks(st)
+            self.clocks += clocks
+            self.jobs.append(_Job(self.block, clocks, path, count,
+                                  stream_run_kwargs(self.model, name, path, count, generics=generics), self.bench))
+        self.gen_s = time.perf_counter() - t0
+
+    def result(self, keep_files: bool) -> dict:
+        mismatches, checked, errors = 0, 0, []
+        total = sum(j.count for j in self.jobs)
+        for r in self.results:
+            counters = r.test_dir / "mc_stream.json"
+            if counters.is_file():
+                c = json.loads(counters.read_text())
+                mismatches += c["errors"]
+                checked += c["checked"]
+            else:
+                mismatches = mismatches or -1
+            if not r.ok:
+                errors.append(f"{r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} "
+                              f"(log {r.log})\n{r.log_tail()}")
+        if len(self.results) != len(self.jobs):
+            errors.append(f"{len(self.jobs) - len(self.results)} simulations did not run")
+        ok = not errors and mismatches == 0 and checked == total
+        if ok and not keep_files:
+            for j in self.jobs:
+                j.path.unlink(missing_ok=True)
+        sim_s = sum(r.seconds for r in self.results)
+        return {
+            "block": self.block,
+            "unit": UNITS.get(self.block, "vectors"),
+            "vectors": total,
+            "checked": checked,
+            "mismatches": mismatches,
+            "ok": ok,
+            "backend": self.bench.backend if self.bench else None,
+            "shards": len(self.jobs),
+            "latency": self.model.LATENCY,
+            "clocks": self.clocks,
+            "build_s": round(self.build_s, 3),
+            "gen_s": round(self.gen_s, 3),
+            "sim_s": round(sim_s, 3),
+            "sim_wall_s": round(self.t_last - self.t_first, 3) if self.t_first is not None else 0.0,
+            "vectors_per_s": round(total / sim_s) if sim_s > 0 else None,
+            "errors": errors,
+        }
+
+
+def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None = None,
+               shards: int | None = None, keep_files: bool = False, tag: str = "bulk",
+               workers: int | None = None) -> tuple[list[dict], float]:
+    """The checks of ``plan`` ((block, vectors) pairs) over one job queue;
+    returns (one result dict per block, in plan order; wall seconds).
+
+    One thread builds each bench and writes its vector files while
+    ``workers`` (default ``ghdl.jobs()``, the cores) simulations run: the
+    simulations of all blocks share one queue, the longest (in clocks)
+    first, so a long block does not leave a core idle at its end and the
+    builds and vector generation overlap the simulations.  The first block
+    prepared is the cheapest, so the cores start at once."""
+    ghdl = ghdl_runner()
+    workers = workers or ghdl.jobs()
+    shards = shards or workers
+    runs = {b: _BlockRun(b, n) for b, n in plan}
+    order = sorted(runs, key=lambda b: -_estimate_clocks(runs[b].model, runs[b].n))
+    order = order[-1:] + order[:-1]
+    queue: PriorityQueue = PriorityQueue()
+    seq = itertools.count()
+    failure: list[BaseException] = []
+    lock = threading.Lock()
+
+    def produce():
+        try:
+            for b in order:
+                runs[b].prepare(seed, backend, shards, tag)
+                for j in runs[b].jobs:
+                    queue.put((-j.cost, next(seq), j))
+        except BaseException as e:  # noqa: BLE001 -- re-raised in the caller
+            failure.append(e)
+        finally:
+            for _ in range(workers):
+                queue.put((float("inf"), next(seq), None))   # after every job
+
+    def work():
+        while True:
+            _, _, job = queue.get()
+            if job is None:
+                return
+            # counters of an earlier run in this directory must not count for this one
+            (job.bench.build_dir / job.kwargs["name"] / "mc_stream.json").unlink(missing_ok=True)
+            t = time.perf_counter()
+            res = ghdl.run(job.bench, COCOTB_MODULE, **job.kwargs)
+            with lock:
+                br = runs[job.block]
+                br.results.append(res)
+                br.t_first = t if br.t_first is None else min(br.t_first, t)
+                br.t_last = max(br.t_last or 0.0, time.perf_counter())
+
+    t0 = time.perf_counter()
+    # daemons: Ctrl-C ends the run (the simulators get the SIGINT of the terminal too)
+    threads = [threading.Thread(target=produce, daemon=True)] + \
+              [threading.Thread(target=work, daemon=True) for _ in range(workers)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    wall = time.perf_counter() - t0
+    if failure:
+        raise failure[0]
+    return [runs[b].result(keep_files) for b, _ in plan], wall
+
+
 def run_stream(block: str, vectors: int = DEFAULT_VECTORS, seed: int = 0, backend: str | None = None,
                shards: int | None = None, keep_files: bool = False, tag: str = "bulk") -> dict:
     """One block's bulk check; returns its result dict (see :func:`verify_vhdl`)."""
-    ghdl = ghdl_runner()
-    model = BLOCKS[block]()
-    bench = build_bench(block, backend)
-    shards = shards or ghdl.jobs()
-    t0 = time.perf_counter()
-    streams = stream_vectors(model, vectors, seed, shards)
-    runs, paths, total = [], [], 0
-    for j, st in enumerate(streams):
-        name = f"{tag}-shard{j}"
-        path = bench.build_dir / name / "vectors.txt"
-        count = write_stream_file(path, model, st)
-        total += count
-        runs.append(stream_run_kwargs(model, name, path, count))
-        paths.append(path)
-    gen_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    results = ghdl.run_many(bench, COCOTB_MODULE, runs)
-    sim_s = time.perf_counter() - t1
-    mismatches, checked, errors = 0, 0, []
-    for r in results:
-        counters = r.test_dir / "mc_stream.json"
-        if counters.is_file():
-            c = json.loads(counters.read_text())
-            mismatches += c["errors"]
-            checked += c["checked"]
-        else:
-            mismatches = mismatches or -1
-        if not r.ok:
-            errors.append(f"{r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} (log {r.log})\n"
-                          f"{r.log_tail()}")
-    ok = not errors and mismatches == 0 and checked == total
-    if ok and not keep_files:
-        for p in paths:
-            p.unlink(missing_ok=True)
-    return {
-        "block": block,
-        "vectors": total,
-        "checked": checked,
-        "mismatches": mismatches,
-        "ok": ok,
-        "backend": bench.backend,
-        "shards": len(runs),
-        "latency": model.LATENCY,
-        "gen_s": round(gen_s, 3),
-        "sim_s": round(sim_s, 3),
-        "vectors_per_s": round(total / sim_s) if sim_s > 0 else None,
-        "errors": errors,
-    }
+    (res,), _ = run_blocks([(block, vectors)], seed, backend, shards, keep_files, tag)
+    return res
+
+
+def verify_plan(block: str | None = None, vectors: int = DEFAULT_VECTORS,
+                periods: int | None = None) -> list[tuple[str, int]]:
+    """(block, vectors) per block checked: ``vectors`` each, except the top's
+    PWM periods (``periods``; default the smaller of ``vectors`` and
+    :data:`DEFAULT_PERIODS`)."""
+    names = known_blocks() if block is None else [block]
+    for n in names:
+        if n not in known_blocks():
+            raise KeyError(f"unknown FPGA block {n!r} (known: {', '.join(known_blocks())})")
+    top = periods if periods is not None else min(vectors, DEFAULT_PERIODS)
+    return [(n, top if n == "mc_current_loop" else vectors) for n in names]
 
 
 def verify_vhdl(block: str | None = None, vectors: int = DEFAULT_VECTORS, seed: int = 0,
-                backend: str | None = None) -> list[dict]:
-    """Bulk-check one block (``"mc_park"``) or all (``None``) in GHDL.
+                backend: str | None = None, periods: int | None = None,
+                timing: dict | None = None) -> list[dict]:
+    """Bulk-check one block (``"mc_park"``) or all (``None``: BLOCKS and
+    mc_pwm) in GHDL, all simulations in one queue over the cores
+    (:func:`run_blocks`).
 
-    Returns one dict per block: ``block``, ``vectors`` (streamed), ``checked``
-    (outputs the bench compared), ``mismatches`` (0 when VHDL == model; -1
-    when a simulation gave no counters), ``ok``, ``backend``, ``shards``,
-    ``latency`` (cycles, checked for every vector), ``gen_s`` (vector
-    generation + files), ``sim_s`` (wall time of the simulations),
-    ``vectors_per_s``, ``errors`` (log tails of failed simulations).
+    Returns one dict per block: ``block``, ``unit`` (what ``vectors``
+    counts: ``vectors``; ``periods`` for the top; ``cycles`` for mc_pwm),
+    ``vectors`` (streamed), ``checked`` (outputs the bench compared),
+    ``mismatches`` (0 when VHDL == model; -1 when a simulation gave no
+    counters), ``ok``, ``backend``, ``shards``, ``latency`` (cycles, checked
+    for every vector), ``clocks`` (simulated), ``build_s``, ``gen_s``
+    (vector generation + files), ``sim_s`` (the seconds of its simulations
+    summed: core-seconds, several run at once), ``sim_wall_s`` (its first
+    simulation's start to its last's end), ``vectors_per_s`` (``vectors /
+    sim_s``: per core), ``errors`` (log tails of failed simulations).
+    ``timing``, when given, receives ``wall_s``: the whole run.
     """
     check_package_current()
-    names = list(BLOCKS) if block is None else [block]
-    for n in names:
-        if n not in BLOCKS:
-            raise KeyError(f"unknown FPGA block {n!r} (known: {', '.join(BLOCKS)})")
-    return [run_stream(n, vectors, seed, backend) for n in names]
+    # own test directories: the per-block pytest benches use "bulk" in the same build dirs
+    rows, wall = run_blocks(verify_plan(block, vectors, periods), seed, backend, tag="verify")
+    if timing is not None:
+        timing["wall_s"] = wall
+    return rows
