@@ -9,6 +9,11 @@ Import inside a cocotb test whose toplevel is ``mc_current_loop``::
     out = await io.step(dut, {"adc_a": .., "adc_b": .., "enc_count": .., "i_d_ref": .., "i_q_ref": ..})
     state = io.read_state(dut)               # keys of mc_current_loop.state_words
 
+With the top elaborated with ``axes_g`` = N > 1 (the chain time-shared by N
+axes), call :func:`use_axes` first: :func:`step` then also drives ``axis``
+(``inputs["axis"]``) and returns ``out_axis``, and ``read_state(dut, a)``
+reads axis a's bank.
+
 :func:`step` costs a handful of simulator callbacks per period, not one per
 clock: it drives the inputs, pulses ``in_valid`` for one clock and then
 awaits the rising edge of ``out_valid`` itself (with a timeout), so the
@@ -16,8 +21,9 @@ awaits the rising edge of ``out_valid`` itself (with a timeout), so the
 
 :func:`read_state` reads the state by hierarchy (GHDL 2.0's VPI reaches
 signals of instantiated entities; the encoder's history is one flat vector
-for that reason): ``u_enc.hist_r`` (count k in bits (k+1)B-1 .. kB),
-``u_enc.primed_r``, ``u_enc.position_r``, ``u_pi.s_d_r``, ``u_pi.s_q_r``.
+for that reason): ``u_enc.hist_r`` (axis a's count k in bits
+(aW+k+1)B-1 .. (aW+k)B), ``u_enc.primed_r`` (bit a), ``u_enc.position_r``,
+``u_pi.s_d_r``, ``u_pi.s_q_r`` (axis a in slice a).
 Between periods the state is the model's after the last :func:`step`
 (the encoder updates it in the input cycle, the PI in the middle of the
 period).
@@ -51,6 +57,14 @@ def model() -> mc_current_loop:
     return _MODEL
 
 
+def use_axes(axes: int) -> mc_current_loop:
+    """Drive a top elaborated with ``axes_g = axes``; returns its model."""
+    global _MODEL
+    if _MODEL is None or _MODEL.axes != axes:
+        _MODEL = mc_current_loop(axes=axes)
+    return _MODEL
+
+
 def _ensure_clock(dut) -> None:
     global _CLOCK
     if _CLOCK is None or _CLOCK.done():
@@ -78,9 +92,9 @@ async def reset(dut) -> None:
 
 
 async def step(dut, inputs: dict[str, int]) -> dict[str, int]:
-    """One period: drive the five inputs, ``in_valid = '1'`` for one clock,
-    await ``out_valid``; returns the ten outputs (ints, signed where the
-    format is).  Call after :func:`reset`; back-to-back calls start a period
+    """One period: drive the five inputs (and ``axis``), ``in_valid = '1'``
+    for one clock, await ``out_valid``; returns the ten outputs (and
+    ``out_axis``; ints, signed where the format is).  Call after :func:`reset`; back-to-back calls start a period
     every ``mc_current_loop_latency_c`` clocks (II = LATENCY)."""
     m = model()
     await FallingEdge(dut.clk)
@@ -100,15 +114,21 @@ async def step(dut, inputs: dict[str, int]) -> dict[str, int]:
     return {port: _code(getattr(dut, port), f.s == 1) for port, f in m.out_fmts().items()}
 
 
-def read_state(dut) -> dict[str, int]:
-    """The state words by hierarchy, keyed like ``mc_current_loop.state_words``."""
+def _slice(handle, axis: int, width: int, signed: bool) -> int:
+    v = (handle.value.to_unsigned() >> (axis * width)) & ((1 << width) - 1)
+    return v - (1 << width) if signed and v >> (width - 1) else v
+
+
+def read_state(dut, axis: int = 0) -> dict[str, int]:
+    """The state words of ``axis`` by hierarchy, keyed like
+    ``mc_current_loop.state_words``."""
     m = model()
     enc = dut.u_enc
-    b = m.encoder.c_fmt.width
-    hist = enc.hist_r.value.to_unsigned()
-    out = {f"enc.hist[{k}]": (hist >> (k * b)) & ((1 << b) - 1) for k in range(m.encoder.window)}
-    out["enc.primed"] = int(enc.primed_r.value)
-    out["enc.position"] = enc.position_r.value.to_signed()
-    out["pi.s_d"] = dut.u_pi.s_d_r.value.to_signed()
-    out["pi.s_q"] = dut.u_pi.s_q_r.value.to_signed()
+    b, w = m.encoder.c_fmt.width, m.encoder.window
+    out = {f"enc.hist[{k}]": _slice(enc.hist_r, axis * w + k, b, False) for k in range(w)}
+    out["enc.primed"] = _slice(enc.primed_r, axis, 1, False)
+    out["enc.position"] = _slice(enc.position_r, axis, m.encoder.pos_fmt.width, True)
+    s_w = m.pi.s_fmt.width
+    out["pi.s_d"] = _slice(dut.u_pi.s_d_r, axis, s_w, True)
+    out["pi.s_q"] = _slice(dut.u_pi.s_q_r, axis, s_w, True)
     return out

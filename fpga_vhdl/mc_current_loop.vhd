@@ -9,8 +9,14 @@
 --
 --   angle path:    enc_count -> u_enc (mc_encoder) -> u_sincos (mc_sincos)
 --   current path:  adc_a, adc_b -> u_adc (mc_adc_scale) -> u_clarke (mc_clarke)
---   then           u_park (mc_park) -> u_pi (mc_current_pi) -> u_ipark (mc_ipark, the
---                  angle of Park, held) -> u_svpwm (mc_svpwm)
+--   then           u_rot (mc_park_ipark: Park) -> u_pi (mc_current_pi) -> u_rot
+--                  (inverse Park, the angle of Park, held) -> u_svpwm (mc_svpwm)
+--
+-- Multipliers (the EP2C20 has 26 18x18 blocks for three axes): Park and
+-- inverse Park share one rotator (four products), the PI forms its eight
+-- products on one multiplier over eight clocks (mc_current_pi), and the
+-- axes share the whole chain (axes_g below);
+-- bench/bench_fpga_resources.py counts them.
 --
 -- Park's operands: each path's result is caught in holding registers when
 -- its out_valid strobes, and Park starts in the cycle the later of the two
@@ -31,28 +37,44 @@
 -- while out_valid = '0'.  rst (synchronous) clears the state (the encoder's
 -- history and position, the PI integrators) and anything in flight.
 --
+-- Axes (generic axes_g): one chain time-shared by axes_g drive axes.  The
+-- axis code is sampled with in_valid (a period of an axis >= axes_g is not
+-- accepted) and returned with the results on out_axis; the encoder and the
+-- PI keep one state bank per axis, so the axes' periods may come in any
+-- order (one period in flight: axes_g periods take axes_g * latency clocks
+-- of the 5000-clock PWM period).  With axes_g = 1 the axis port may be left
+-- open (axis 0).
+--
 -- State for a lock-step comparison (cocotb_tests/mc_current_loop_io.py
--- read_state, by hierarchy): u_enc.hist_r (the W counts, flat),
--- u_enc.primed_r, u_enc.position_r, u_pi.s_d_r, u_pi.s_q_r.
+-- read_state, by hierarchy; flat banks, axis a at slice a): u_enc.hist_r
+-- (the W counts of each axis), u_enc.primed_r, u_enc.position_r,
+-- u_pi.s_d_r, u_pi.s_q_r.
 
 library ieee;
 use ieee.std_logic_1164.all;
+use ieee.numeric_std.all;
 
 library work;
 use work.mc_fix_pkg.all;
 use work.mc_params_pkg.all;
+use work.mc_axes_pkg.all;
 
 entity mc_current_loop is
+  generic (
+    axes_g : positive := 1   -- axes time-sharing the chain
+  );
   port (
     clk        : in  std_logic;
     rst        : in  std_logic;   -- synchronous, active high
     in_valid   : in  std_logic;
+    axis       : in  std_logic_vector(mc_axis_width(axes_g) - 1 downto 0) := (others => '0');
     adc_a      : in  std_logic_vector(mc_fix_width(mc_fmt_adc_code_c) - 1 downto 0);
     adc_b      : in  std_logic_vector(mc_fix_width(mc_fmt_adc_code_c) - 1 downto 0);
     enc_count  : in  std_logic_vector(mc_fix_width(mc_fmt_theta_mech_c) - 1 downto 0);
     i_d_ref    : in  std_logic_vector(mc_fix_width(mc_fmt_iq_ref_c) - 1 downto 0);
     i_q_ref    : in  std_logic_vector(mc_fix_width(mc_fmt_iq_ref_c) - 1 downto 0);
     out_valid  : out std_logic;
+    out_axis   : out std_logic_vector(mc_axis_width(axes_g) - 1 downto 0);
     cmp_a      : out std_logic_vector(mc_fix_width(mc_fmt_pwm_compare_c) - 1 downto 0);
     cmp_b      : out std_logic_vector(mc_fix_width(mc_fmt_pwm_compare_c) - 1 downto 0);
     cmp_c      : out std_logic_vector(mc_fix_width(mc_fmt_pwm_compare_c) - 1 downto 0);
@@ -84,6 +106,8 @@ architecture rtl of mc_current_loop is
   signal accept   : std_logic;
   signal valid_r  : std_logic := '0';
   signal ref_d_r, ref_q_r : i_word_t := (others => '0');
+  subtype ax_word_t  is std_logic_vector(mc_axis_width(axes_g) - 1 downto 0);
+  signal ax_r, ax_out_r   : ax_word_t := (others => '0');   -- the axis in flight, of the outputs
 
   -- block outputs
   signal enc_valid, sc_valid, adc_valid, cl_valid, pk_valid, pi_valid, ip_valid, sv_valid : std_logic;
@@ -104,6 +128,8 @@ architecture rtl of mc_current_loop is
   signal park_go          : std_logic;
   signal pk_sin, pk_cos   : sc_word_t;
   signal pk_alpha, pk_beta : ab_word_t;
+  signal rot_go           : std_logic;
+  signal rot_sin, rot_cos : sc_word_t;
 
   -- output registers (cmp_a/b/c: mc_svpwm's)
   signal id_r, iq_r       : i_word_t := (others => '0');
@@ -113,11 +139,12 @@ architecture rtl of mc_current_loop is
   signal pos_r            : pos_word_t := (others => '0');
 begin
 
-  accept <= in_valid when cnt_r = 0 else '0';
+  accept <= in_valid when cnt_r = 0 and unsigned(axis) < axes_g else '0';
 
   -- angle path
   u_enc : entity work.mc_encoder
-    port map (clk => clk, rst => rst, in_valid => accept, enc_count => enc_count,
+    generic map (axes_g => axes_g)
+    port map (clk => clk, rst => rst, in_valid => accept, axis => axis, enc_count => enc_count,
               out_valid => enc_valid, theta_elec => enc_theta, omega => enc_omega, position => enc_position);
 
   u_sincos : entity work.mc_sincos
@@ -140,17 +167,22 @@ begin
   pk_alpha <= cl_alpha when cl_valid = '1' else alpha_r;
   pk_beta  <= cl_beta  when cl_valid = '1' else beta_r;
 
-  u_park : entity work.mc_park
-    port map (clk => clk, rst => rst, in_valid => park_go, i_alpha => pk_alpha, i_beta => pk_beta,
-              sin => pk_sin, cos => pk_cos, out_valid => pk_valid, i_d => pk_d, i_q => pk_q);
+  -- Park and inverse Park on one rotator (mc_park_ipark): Park at the join,
+  -- inverse Park on the PI's result, never in the same clock
+  rot_go  <= park_go or pi_valid;
+  rot_sin <= sin_r when pi_valid = '1' else pk_sin;
+  rot_cos <= cos_r when pi_valid = '1' else pk_cos;
+
+  u_rot : entity work.mc_park_ipark
+    port map (clk => clk, rst => rst, in_valid => rot_go, inverse => pi_valid,
+              i_alpha => pk_alpha, i_beta => pk_beta, v_d => pi_d, v_q => pi_q, sin => rot_sin, cos => rot_cos,
+              out_valid_p => pk_valid, i_d => pk_d, i_q => pk_q,
+              out_valid_i => ip_valid, v_alpha => ip_alpha, v_beta => ip_beta);
 
   u_pi : entity work.mc_current_pi
-    port map (clk => clk, rst => rst, in_valid => pk_valid, i_d_ref => ref_d_r, i_q_ref => ref_q_r,
+    generic map (axes_g => axes_g)
+    port map (clk => clk, rst => rst, in_valid => pk_valid, axis => ax_r, i_d_ref => ref_d_r, i_q_ref => ref_q_r,
               i_d => pk_d, i_q => pk_q, out_valid => pi_valid, v_d => pi_d, v_q => pi_q);
-
-  u_ipark : entity work.mc_ipark
-    port map (clk => clk, rst => rst, in_valid => pi_valid, v_d => pi_d, v_q => pi_q,
-              sin => sin_r, cos => cos_r, out_valid => ip_valid, v_alpha => ip_alpha, v_beta => ip_beta);
 
   u_svpwm : entity work.mc_svpwm
     port map (clk => clk, rst => rst, in_valid => ip_valid, v_alpha => ip_alpha, v_beta => ip_beta,
@@ -161,6 +193,7 @@ begin
     if rising_edge(clk) then
       -- the references of the accepted period
       if accept = '1' then
+        ax_r    <= axis;
         ref_d_r <= mc_fix_resize(i_d_ref, mc_fmt_iq_ref_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
         ref_q_r <= mc_fix_resize(i_q_ref, mc_fmt_iq_ref_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
       end if;
@@ -178,12 +211,13 @@ begin
       -- the period in flight; the outputs in cycle latency_c
       valid_r <= '0';
       if cnt_r = 0 then
-        if in_valid = '1' then
+        if accept = '1' then
           cnt_r <= 1;
         end if;
       elsif cnt_r = latency_c - 1 then
         cnt_r   <= 0;
         valid_r <= '1';
+        ax_out_r <= ax_r;
         id_r    <= pk_d;
         iq_r    <= pk_q;
         vd_r    <= pi_d;
@@ -200,6 +234,8 @@ begin
         have_sc_r <= '0';
         have_cl_r <= '0';
       end if;
+      assert rst = '1' or not (park_go = '1' and pi_valid = '1')
+        report "mc_current_loop: Park and inverse Park in the same clock" severity error;
       -- simulation check of the stated latency against the blocks' own
       assert rst = '1' or sv_valid = valid_r
         report "mc_current_loop: mc_svpwm out_valid disagrees with mc_current_loop_latency_c = "
@@ -208,6 +244,7 @@ begin
   end process p_reg;
 
   out_valid  <= valid_r;
+  out_axis   <= ax_out_r;
   i_d        <= id_r;
   i_q        <= iq_r;
   v_d        <= vd_r;

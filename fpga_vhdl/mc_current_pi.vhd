@@ -19,17 +19,24 @@
 --   r = isqrt(N - 1) + 1 (= ceil(sqrt(N)); restoring isqrt, 2 bits per clock)
 --   v_x = sgn(w_x) floor(b_x v_limit 2**(F_out-F_vl) / r) (restoring division, 1 bit per clock)
 --
+-- Axes (generic axes_g): one integrator bank per axis, s_d_r / s_q_r flat
+-- (axis a in bits (a+1)S-1 downto aS, for a VPI reader), the axis code
+-- sampled with in_valid (an axis >= axes_g is ignored); with axes_g = 1 the
+-- axis port may be left open.
+--
 -- Scaling and overflow: every product and sum before w is exact; w's SAT
 -- and the integrator's SAT never act for the spec's formats (the model
 -- checks the first from the formats; the second is proved in its docstring
 -- and tested).
 --
 -- Timing (the contract of firmware_model/fpga/_block.py): a sequential state
--- machine.  The input cycle captures the errors, then: products, trial sum,
--- normalise, squares/test, integrator update, normalise, squares, isqrt
--- (sqrt_iters_c clocks), division (div_iters_c clocks), output: out_valid
--- latency_c = 9 + sqrt_iters_c + div_iters_c cycles after the input (56 for
--- the paper's spec), whatever the data.  II = latency_c: in_valid is
+-- machine with one multiplier for all its products (below).  The input
+-- cycle captures the errors, then: products (4 clocks), trial sum,
+-- normalise, squares/test (2), integrator update, normalise, squares (2),
+-- isqrt (sqrt_iters_c clocks; the two dividends on the multiplier meanwhile),
+-- division (div_iters_c clocks), output: out_valid latency_c = 14 +
+-- sqrt_iters_c + div_iters_c cycles after the input (61 for the paper's
+-- spec), whatever the data.  II = latency_c: in_valid is
 -- ignored while busy (once per PWM period is thousands of clocks apart).
 -- Outputs hold while out_valid = '0'.
 
@@ -40,12 +47,17 @@ use ieee.numeric_std.all;
 library work;
 use work.mc_fix_pkg.all;
 use work.mc_params_pkg.all;
+use work.mc_axes_pkg.all;
 
 entity mc_current_pi is
+  generic (
+    axes_g : positive := 1   -- axes sharing this instance: one integrator bank each
+  );
   port (
     clk       : in  std_logic;
     rst       : in  std_logic;   -- synchronous, active high: integrators to zero
     in_valid  : in  std_logic;
+    axis      : in  std_logic_vector(mc_axis_width(axes_g) - 1 downto 0) := (others => '0');
     i_d_ref   : in  std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0);
     i_q_ref   : in  std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0);
     i_d       : in  std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0);
@@ -78,7 +90,21 @@ architecture rtl of mc_current_pi is
   constant q_shift_c     : natural := v_fmt_c.f - vl_fmt_c.f;
   constant div_iters_c   : natural := mc_fix_width(vl_fmt_c) + q_shift_c;  -- quotient bits
   constant d_bits_c      : natural := b_bits_c + div_iters_c;     -- dividend b * scale
-  constant latency_c     : natural := 9 + sqrt_iters_c + div_iters_c;
+  constant latency_c     : natural := 14 + sqrt_iters_c + div_iters_c;
+  constant sw_c          : natural := mc_fix_width(s_fmt_c);
+  -- the one multiplier: signed operands wide enough for every product it forms
+  function max3(a, b, c : natural) return natural is
+  begin
+    if a >= b and a >= c then
+      return a;
+    elsif b >= c then
+      return b;
+    end if;
+    return c;
+  end function;
+  constant ma_bits_c     : natural := max3(mc_fix_width(kp_fmt_c) + 1 - kp_fmt_c.s,
+                                           mc_fix_width(ki_fmt_c) + 1 - ki_fmt_c.s, b_bits_c + 1);
+  constant mb_bits_c     : natural := max3(mc_fix_width(e_fmt_c) + 1 - e_fmt_c.s, b_bits_c + 1, div_iters_c + 1);
 
   subtype e_word_t   is std_logic_vector(mc_fix_width(e_fmt_c) - 1 downto 0);
   subtype p_word_t   is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
@@ -111,6 +137,18 @@ architecture rtl of mc_current_pi is
     return 0;
   end function;
 
+  -- integrator of axis a in a bank (constant slices: a mux)
+  function bank(v : std_logic_vector; a : natural) return s_word_t is
+    variable r : s_word_t := (others => '0');
+  begin
+    for j in 0 to axes_g - 1 loop
+      if j = a then
+        r := v((j + 1) * sw_c - 1 downto j * sw_c);
+      end if;
+    end loop;
+    return r;
+  end function;
+
   function mag(w : w_word_t) return unsigned is
     variable a_v : signed(ww_c downto 0);
   begin
@@ -126,7 +164,9 @@ architecture rtl of mc_current_pi is
   signal p_d_r, p_q_r       : p_word_t;
   signal inc_d_r, inc_q_r   : inc_word_t;
   signal t_sgn_d_r, t_sgn_q_r : integer range -1 to 1 := 0;
-  signal s_d_r, s_q_r       : s_word_t := (others => '0');
+  signal s_d_r, s_q_r       : std_logic_vector(axes_g * sw_c - 1 downto 0) := (others => '0');  -- banks
+  signal ax_r               : natural range 0 to axes_g - 1 := 0;   -- the axis of the step
+  signal sd_r, sq_r         : s_word_t;                         -- its integrators
   signal w_d_r, w_q_r       : w_word_t;
   signal vu_d_r, vu_q_r     : v_word_t;                         -- u rounded (unlimited output)
   signal big_r, over_r      : std_logic := '0';
@@ -138,14 +178,44 @@ architecture rtl of mc_current_pi is
   signal dv_r               : unsigned(r_bits_c + div_iters_c - 1 downto 0);  -- r << i
   signal q_d_r, q_q_r       : unsigned(div_iters_c - 1 downto 0);
   signal count_r            : natural range 0 to sqrt_iters_c + div_iters_c := 0;
+  signal ph_r               : natural range 0 to 3 := 0;   -- product step within st_prod / st_square
+  signal ma                 : signed(ma_bits_c - 1 downto 0);
+  signal mb                 : signed(mb_bits_c - 1 downto 0);
+  signal mp                 : signed(ma_bits_c + mb_bits_c - 1 downto 0);
   signal vd_r, vq_r         : v_word_t := (others => '0');
   signal valid_r            : std_logic := '0';
 
+  -- a code as a signed multiplier operand of n bits (unsigned codes zero-extended)
+  function op(x : std_logic_vector; fmt : mc_fix_fmt_t; n : natural) return signed is
+  begin
+    if fmt.s = 1 then
+      return resize(signed(x), n);
+    end if;
+    return signed(resize(unsigned(x), n));
+  end function;
+
 begin
+
+  -- The one multiplier of the block, time-shared by every product of a step
+  -- (kp e_d, kp e_q, ki e_d, ki e_q; b_d**2, b_q**2 in both passes; the
+  -- dividends b_d scale, b_q scale during the isqrt, which needs none): its
+  -- operands selected by the state, its product taken by the state into its
+  -- register.  One product per clock; nothing else in this entity multiplies.
+  ma <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c)    when state_r = st_prod and ph_r < 2 else
+        op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c) when state_r = st_prod else
+        signed(resize(b_q_r, ma_bits_c))        when (state_r = st_square and ph_r = 1)
+                                                     or (state_r = st_isqrt and count_r = 1) else
+        signed(resize(b_d_r, ma_bits_c));
+  mb <= op(e_q_r, e_fmt_c, mb_bits_c)           when state_r = st_prod and (ph_r = 1 or ph_r = 3) else
+        op(e_d_r, e_fmt_c, mb_bits_c)           when state_r = st_prod else
+        signed(resize(scale_c, mb_bits_c))      when state_r = st_isqrt else
+        signed(resize(b_q_r, mb_bits_c))        when state_r = st_square and ph_r = 1 else
+        signed(resize(b_d_r, mb_bits_c));
+  mp <= ma * mb;
 
   assert s_fmt_c.f = inc_fmt_c.f and s_fmt_c.s = 1 and w_fmt_c.f <= t_fmt_c.f
          and vl_fmt_c.s = 0 and vl_fmt_c.i <= 1 and vl_fmt_c.f <= w_fmt_c.f and q_shift_c >= 0
-         and n_bits_c <= 62 and d_bits_c <= 62
+         and n_bits_c <= 62 and d_bits_c <= 62 and sqrt_iters_c >= 2
     report "mc_current_pi: formats outside what the model accepts (see mc_current_pi.py)" severity failure;
 
   p_reg : process (clk)
@@ -163,23 +233,33 @@ begin
       valid_r <= '0';
       case state_r is
         when st_idle =>
-          if in_valid = '1' then
+          if in_valid = '1' and unsigned(axis) < axes_g then
+            ax_r    <= to_integer(unsigned(axis));
             e_d_r   <= mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
             e_q_r   <= mc_fix_sub(i_q_ref, i_fmt_c, i_q, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
             state_r <= st_prod;
           end if;
 
-        when st_prod =>   -- exact products
-          p_d_r   <= mc_fix_mult(mc_cur_kp_c, kp_fmt_c, e_d_r, e_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          p_q_r   <= mc_fix_mult(mc_cur_kp_c, kp_fmt_c, e_q_r, e_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          inc_d_r <= mc_fix_mult(mc_cur_ki_ts_c, ki_fmt_c, e_d_r, e_fmt_c, inc_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          inc_q_r <= mc_fix_mult(mc_cur_ki_ts_c, ki_fmt_c, e_q_r, e_fmt_c, inc_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          state_r <= st_trial;
+        when st_prod =>   -- exact products, one per clock (codes: the formats are the exact ones)
+          sd_r <= bank(s_d_r, ax_r);   -- the axis' integrators
+          sq_r <= bank(s_q_r, ax_r);
+          case ph_r is
+            when 0 => p_d_r   <= std_logic_vector(resize(mp, p_word_t'length));
+            when 1 => p_q_r   <= std_logic_vector(resize(mp, p_word_t'length));
+            when 2 => inc_d_r <= std_logic_vector(resize(mp, inc_word_t'length));
+            when others => inc_q_r <= std_logic_vector(resize(mp, inc_word_t'length));
+          end case;
+          if ph_r = 3 then
+            ph_r    <= 0;
+            state_r <= st_trial;
+          else
+            ph_r <= ph_r + 1;
+          end if;
 
         when st_trial =>  -- exact trial sums t = p + s + inc, rounded to the working format
-          ps_v  := mc_fix_add(p_d_r, p_fmt_c, s_d_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ps_v  := mc_fix_add(p_d_r, p_fmt_c, sd_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           t_d_v := mc_fix_add(ps_v, ps_fmt_c, inc_d_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          ps_v  := mc_fix_add(p_q_r, p_fmt_c, s_q_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ps_v  := mc_fix_add(p_q_r, p_fmt_c, sq_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           t_q_v := mc_fix_add(ps_v, ps_fmt_c, inc_q_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           t_sgn_d_r <= sgn(t_d_v);
           t_sgn_q_r <= sgn(t_q_v);
@@ -204,36 +284,46 @@ begin
           big_r   <= '1' when k_v > 0 else '0';
           state_r <= st_square;
 
-        when st_square => -- N and the circle test
-          n_v    := resize(b_d_r * b_d_r, n_bits_c) + resize(b_q_r * b_q_r, n_bits_c);
-          n_r    <= n_v;
-          over_r <= '1' when big_r = '1' or n_v > vl2_c else '0';
-          if n_v = 0 then
-            x_r <= (others => '0');
+        when st_square => -- N = b_d**2 + b_q**2 over two clocks, then the circle test
+          if ph_r = 0 then
+            n_r  <= resize(unsigned(mp), n_bits_c);   -- b_d**2
+            ph_r <= 1;
           else
-            x_r <= resize(n_v - 1, x_r'length);
+            n_v    := n_r + resize(unsigned(mp), n_bits_c);
+            n_r    <= n_v;
+            over_r <= '1' when big_r = '1' or n_v > vl2_c else '0';
+            if n_v = 0 then
+              x_r <= (others => '0');
+            else
+              x_r <= resize(n_v - 1, x_r'length);
+            end if;
+            rem_r   <= (others => '0');
+            root_r  <= (others => '0');
+            count_r <= 0;
+            ph_r    <= 0;
+            state_r <= st_isqrt when pass_r = '1' else st_update;
           end if;
-          rem_r   <= (others => '0');
-          root_r  <= (others => '0');
-          count_r <= 0;
-          rd_d_r  <= resize(b_d_r * scale_c, d_bits_c);   -- dividends of the division
-          rd_q_r  <= resize(b_q_r * scale_c, d_bits_c);
-          state_r <= st_isqrt when pass_r = '1' else st_update;
 
         when st_update => -- conditional integration on the trial test, then u = p + s
-          s_v := mc_fix_add(s_d_r, s_fmt_c, inc_d_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
-          if not (over_r = '1' and sgn(inc_d_r) = t_sgn_d_r) then
-            s_d_r <= s_v;
-          else
-            s_v := s_d_r;
+          s_v := mc_fix_add(sd_r, s_fmt_c, inc_d_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
+          if over_r = '1' and sgn(inc_d_r) = t_sgn_d_r then
+            s_v := sd_r;
           end if;
+          for j in 0 to axes_g - 1 loop
+            if j = ax_r then
+              s_d_r((j + 1) * sw_c - 1 downto j * sw_c) <= s_v;
+            end if;
+          end loop;
           u_d_v := mc_fix_add(p_d_r, p_fmt_c, s_v, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          s_v := mc_fix_add(s_q_r, s_fmt_c, inc_q_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
-          if not (over_r = '1' and sgn(inc_q_r) = t_sgn_q_r) then
-            s_q_r <= s_v;
-          else
-            s_v := s_q_r;
+          s_v := mc_fix_add(sq_r, s_fmt_c, inc_q_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
+          if over_r = '1' and sgn(inc_q_r) = t_sgn_q_r then
+            s_v := sq_r;
           end if;
+          for j in 0 to axes_g - 1 loop
+            if j = ax_r then
+              s_q_r((j + 1) * sw_c - 1 downto j * sw_c) <= s_v;
+            end if;
+          end loop;
           u_q_v := mc_fix_add(p_q_r, p_fmt_c, s_v, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           w_d_r   <= mc_fix_resize(u_d_v, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
           w_q_r   <= mc_fix_resize(u_q_v, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
@@ -243,15 +333,26 @@ begin
           state_r <= st_norm;
 
         when st_isqrt =>  -- restoring isqrt of N - 1, two radicand bits per clock
-          rem_v   := shift_left(rem_r, 2) or resize(x_r(x_r'high downto x_r'high - 1), rem_v'length);
-          trial_v := shift_left(root_r, 2) or to_unsigned(1, trial_v'length);
-          x_r     <= shift_left(x_r, 2);
-          if rem_v >= trial_v then
-            rem_r  <= rem_v - trial_v;
-            root_r <= shift_left(root_r, 1) or to_unsigned(1, root_r'length);
-          else
-            rem_r  <= rem_v;
-            root_r <= shift_left(root_r, 1);
+          -- (the root and the quotients are used only when the output is limited: the
+          -- datapath is enabled by over_r, the count and the timing are not -- the same
+          -- outputs and latency, and half the simulated work)
+          if over_r = '1' then
+            -- the dividends of the division, meanwhile on the multiplier
+            if count_r = 0 then
+              rd_d_r <= resize(unsigned(mp), d_bits_c);   -- b_d scale
+            elsif count_r = 1 then
+              rd_q_r <= resize(unsigned(mp), d_bits_c);   -- b_q scale
+            end if;
+            rem_v   := shift_left(rem_r, 2) or resize(x_r(x_r'high downto x_r'high - 1), rem_v'length);
+            trial_v := shift_left(root_r, 2) or to_unsigned(1, trial_v'length);
+            x_r     <= shift_left(x_r, 2);
+            if rem_v >= trial_v then
+              rem_r  <= rem_v - trial_v;
+              root_r <= shift_left(root_r, 1) or to_unsigned(1, root_r'length);
+            else
+              rem_r  <= rem_v;
+              root_r <= shift_left(root_r, 1);
+            end if;
           end if;
           if count_r = sqrt_iters_c - 1 then
             count_r <= 0;
@@ -261,7 +362,9 @@ begin
           end if;
 
         when st_div =>    -- restoring division b * scale / r, one quotient bit per clock
-          if count_r = 0 then
+          if over_r = '0' then
+            null;           -- unused quotients (see st_isqrt)
+          elsif count_r = 0 then
             -- r = ceil(sqrt(N)) = isqrt(N - 1) + 1 (1 for N = 0, where b = 0)
             if n_r = 0 then
               r_v := to_unsigned(1, r_bits_c);
@@ -323,6 +426,7 @@ begin
       end case;
       if rst = '1' then
         state_r <= st_idle;
+        ph_r    <= 0;
         s_d_r   <= (others => '0');
         s_q_r   <= (others => '0');
         valid_r <= '0';

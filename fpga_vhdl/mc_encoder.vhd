@@ -16,15 +16,19 @@
 -- last W per-period differences).  The first step after rst fills the
 -- history with c and sets position = c (turn 0): d1 = dw = 0.
 --
--- State (cleared by rst): hist_r (the W counts, flat: count k in bits
--- (k+1)B-1 downto kB, so a VPI reader needs no array access), primed_r,
--- position_r.
+-- State (cleared by rst), one bank per axis (generic axes_g; the axis code
+-- is sampled with in_valid, an axis >= axes_g is ignored): hist_r (the W
+-- counts of axis a, count k in bits (aW+k+1)B-1 downto (aW+k)B), primed_r
+-- (bit a), position_r (axis a in bits (a+1)P-1 downto aP), all flat so a VPI
+-- reader needs no array access.  With axes_g = 1 the axis port may be left
+-- open (its default is axis 0).
 --
 -- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
--- one count per clock.  Cycle 1: the state update (history, position: the
--- only loop, one adder), the angle product and the W-step difference into
--- registers; cycle 2: the speed product, rounding and saturation, and the
--- output registers.  Outputs hold while out_valid = '0'.
+-- one count per clock (of any axes in any order).  Cycle 1: the state update
+-- of the selected bank (history, position: the only loop, one adder), the
+-- angle product and the W-step difference into registers; cycle 2: the
+-- speed product, rounding and saturation, and the output registers.
+-- Outputs hold while out_valid = '0'.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -33,12 +37,17 @@ use ieee.numeric_std.all;
 library work;
 use work.mc_fix_pkg.all;
 use work.mc_params_pkg.all;
+use work.mc_axes_pkg.all;
 
 entity mc_encoder is
+  generic (
+    axes_g : positive := 1   -- axes sharing this instance: one state bank each
+  );
   port (
     clk        : in  std_logic;
     rst        : in  std_logic;   -- synchronous, active high: history, primed, position cleared
     in_valid   : in  std_logic;
+    axis       : in  std_logic_vector(mc_axis_width(axes_g) - 1 downto 0) := (others => '0');
     enc_count  : in  std_logic_vector(mc_fix_width(mc_fmt_theta_mech_c) - 1 downto 0);
     out_valid  : out std_logic;
     theta_elec : out std_logic_vector(mc_fix_width(mc_fmt_theta_elec_c) - 1 downto 0);
@@ -55,6 +64,8 @@ architecture rtl of mc_encoder is
   constant d_fmt_c   : mc_fix_fmt_t := (s => 1, i => -1, f => c_fmt_c.f);  -- a count difference, +-1/2 turn
   constant window_c  : positive := mc_velocity_per_current_c;
   constant b_c       : positive := mc_fix_width(c_fmt_c);
+  constant h_c       : positive := window_c * b_c;              -- history bits of one axis
+  constant p_c       : positive := mc_fix_width(pos_fmt_c);
 
   subtype c_word_t   is std_logic_vector(b_c - 1 downto 0);
   subtype d_word_t   is std_logic_vector(mc_fix_width(d_fmt_c) - 1 downto 0);
@@ -62,13 +73,16 @@ architecture rtl of mc_encoder is
   subtype w_word_t   is std_logic_vector(mc_fix_width(w_fmt_c) - 1 downto 0);
   subtype pos_word_t is std_logic_vector(mc_fix_width(pos_fmt_c) - 1 downto 0);
 
-  -- the state
-  signal hist_r     : std_logic_vector(window_c * b_c - 1 downto 0) := (others => '0');
-  signal primed_r   : std_logic := '0';
-  signal position_r : pos_word_t := (others => '0');
+  subtype h_word_t   is std_logic_vector(h_c - 1 downto 0);
+
+  -- the state banks
+  signal hist_r     : std_logic_vector(axes_g * h_c - 1 downto 0) := (others => '0');
+  signal primed_r   : std_logic_vector(axes_g - 1 downto 0) := (others => '0');
+  signal position_r : std_logic_vector(axes_g * p_c - 1 downto 0) := (others => '0');
   -- stage 1
   signal th1_r      : th_word_t;
   signal dw_r       : d_word_t;
+  signal pos1_r     : pos_word_t;
   signal v1_r       : std_logic := '0';
   -- stage 2 (outputs)
   signal th_r       : th_word_t := (others => '0');
@@ -83,42 +97,63 @@ begin
 
   p_reg : process (clk)
     variable h0_v, hl_v : c_word_t;
+    variable h_v, hn_v  : h_word_t;
+    variable pos_v      : pos_word_t;
+    variable pr_v       : std_logic;
   begin
     if rising_edge(clk) then
-      -- stage 1: the state update, the angle, the W-step difference
+      -- stage 1: the state update of the axis' bank, the angle, the W-step difference
       if in_valid = '1' then
-        if primed_r = '1' then
-          h0_v := hist_r(b_c - 1 downto 0);
-          hl_v := hist_r(window_c * b_c - 1 downto (window_c - 1) * b_c);
-          position_r <= mc_fix_add(position_r, pos_fmt_c,
-                                   mc_fix_sub(enc_count, c_fmt_c, h0_v, c_fmt_c, d_fmt_c,
-                                              mc_fix_rnd_floor, mc_fix_ovf_wrap), d_fmt_c,
-                                   pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          hist_r <= hist_r((window_c - 1) * b_c - 1 downto 0) & enc_count;   -- (a null slice for W = 1)
+        -- the bank of the axis (constant slices only: a mux per bank)
+        h_v   := (others => '0');
+        pos_v := (others => '0');
+        pr_v  := '0';
+        for a in 0 to axes_g - 1 loop
+          if unsigned(axis) = a then
+            h_v   := hist_r((a + 1) * h_c - 1 downto a * h_c);
+            pos_v := position_r((a + 1) * p_c - 1 downto a * p_c);
+            pr_v  := primed_r(a);
+          end if;
+        end loop;
+        if pr_v = '1' then
+          h0_v  := h_v(b_c - 1 downto 0);
+          hl_v  := h_v(h_c - 1 downto h_c - b_c);
+          pos_v := mc_fix_add(pos_v, pos_fmt_c,
+                              mc_fix_sub(enc_count, c_fmt_c, h0_v, c_fmt_c, d_fmt_c,
+                                         mc_fix_rnd_floor, mc_fix_ovf_wrap), d_fmt_c,
+                              pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          hn_v  := h_v(h_c - b_c - 1 downto 0) & enc_count;   -- (a null slice for W = 1)
         else
-          hl_v := enc_count;
-          position_r <= mc_fix_resize(enc_count, c_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          hl_v  := enc_count;
+          pos_v := mc_fix_resize(enc_count, c_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           for k in 0 to window_c - 1 loop
-            hist_r((k + 1) * b_c - 1 downto k * b_c) <= enc_count;
+            hn_v((k + 1) * b_c - 1 downto k * b_c) := enc_count;
           end loop;
         end if;
-        primed_r <= '1';
+        for a in 0 to axes_g - 1 loop
+          if unsigned(axis) = a then
+            hist_r((a + 1) * h_c - 1 downto a * h_c)     <= hn_v;
+            position_r((a + 1) * p_c - 1 downto a * p_c) <= pos_v;
+            primed_r(a) <= '1';
+          end if;
+        end loop;
+        pos1_r <= pos_v;
         dw_r  <= mc_fix_sub(enc_count, c_fmt_c, hl_v, c_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
         th1_r <= mc_fix_mult(enc_count, c_fmt_c, mc_pole_pairs_c, mc_pole_pairs_fmt_c, th_fmt_c,
                              mc_fix_rnd_floor, mc_fix_ovf_wrap);
       end if;
-      v1_r <= in_valid;
+      v1_r <= in_valid when unsigned(axis) < axes_g else '0';
       -- stage 2: the speed, the output registers
       if v1_r = '1' then
         w_r   <= mc_fix_mult(mc_enc_speed_gain_c, mc_enc_speed_gain_fmt_c, dw_r, d_fmt_c, w_fmt_c,
                              mc_fix_rnd_half_up, mc_fix_ovf_sat);
         th_r  <= th1_r;
-        pos_r <= position_r;
+        pos_r <= pos1_r;
       end if;
       v2_r <= v1_r;
       if rst = '1' then
         hist_r     <= (others => '0');
-        primed_r   <= '0';
+        primed_r   <= (others => '0');
         position_r <= (others => '0');
         v1_r       <= '0';
         v2_r       <= '0';

@@ -3,7 +3,8 @@
 # hilkit installed (editable) and its test tools.  Safe to re-run; fast when all is there.
 #
 # System packages: gcc (C cross-checks), ghdl and ghdl-llvm (VHDL cross-checks; llvm is the
-# faster backend), python3-venv.  As root they are installed with apt-get when missing;
+# faster backend), python3-venv; and yosys (the FPGA multiplier count of GHDL's synthesis:
+# its test is skipped without it).  As root they are installed with apt-get when missing;
 # otherwise the script names what is missing and how to install it, and stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,10 +13,19 @@ need=()
 command -v gcc >/dev/null 2>&1 || need+=(gcc)
 command -v ghdl >/dev/null 2>&1 || need+=(ghdl)
 [ -x /usr/lib/ghdl/llvm/bin/ghdl ] || [ -x /usr/bin/ghdl-llvm ] || need+=(ghdl-llvm)
+want=()
+command -v yosys >/dev/null 2>&1 || want+=(yosys)
 python3 -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || {
   echo "hilkit: needs Python >= 3.11 as python3 (found: $(python3 --version 2>&1))" >&2; exit 1; }
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
 
+if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+  need+=("${want[@]}")
+  want=()
+fi
+if [ ${#want[@]} -gt 0 ]; then
+  echo "hilkit setup: without ${want[*]} the FPGA resource test is skipped (sudo apt-get install ${want[*]})" >&2
+fi
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "hilkit setup: installing ${need[*]} with apt-get" >&2

@@ -68,7 +68,10 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
                  u scaled onto the circle           otherwise (below)
 
     ``s_x`` are the integrator states (format ``v_pi_int``, all fractional
-    bits of ``inc``: full precision), zero after reset; sgn(0) = 0.
+    bits of ``inc``: full precision), zero after reset; sgn(0) = 0.  The
+    VHDL keeps one pair per axis (generic ``axes_g``, the bank selected by
+    the ``axis`` input sampled with in_valid); this model is one axis'
+    (``mc_current_loop(axes=N)`` holds one per axis).
 
     Circle test and limit (exact integer algorithm, identical in VHDL).  The
     exact sum is rounded (HALF_UP, SAT) to the working format ``v_pi_sum``
@@ -104,13 +107,17 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     ``round(t)``, i.e. within ``2**-(F+1)`` per component of the float one.
 
     Pipeline (VHDL): a sequential state machine, one step every
-    ``LATENCY`` clocks (II = LATENCY; in_valid is ignored while busy):
-    capture the errors (the input cycle), products, trial sum, normalise,
-    squares/test, integrator update and ``u``, normalise, squares (one clock
-    each), isqrt (F + 2 iterations, one per clock), division (width of
-    v_limit + F_out - F_vl iterations), output: ``9 + 30 + 17 = 56`` clocks
-    for this spec (0.56 us at 100 MHz, of a 50 us PWM period).  The isqrt and the
-    division always run, so the latency does not depend on the data.
+    ``LATENCY`` clocks (II = LATENCY; in_valid is ignored while busy), with
+    one multiplier for all eight products of a step, one per clock (the
+    block's only multiplier: the EP2C20 budget of three axes): capture the
+    errors (the input cycle), the products kp e and ki_ts e (4 clocks),
+    trial sum, normalise, squares (2) and test, integrator update and
+    ``u``, normalise, squares (2), isqrt (F + 2 iterations, one per clock;
+    the two dividends b scale on the multiplier meanwhile), division (width
+    of v_limit + F_out - F_vl iterations), output: ``14 + 30 + 17 = 61``
+    clocks for this spec (0.61 us at 100 MHz, of a 50 us PWM period).  The
+    isqrt and the division always run, so the latency does not depend on
+    the data.
     """
 
     INPUTS = (("i_d_ref", "i_dq"), ("i_q_ref", "i_dq"), ("i_d", "i_dq"), ("i_q", "i_dq"))
@@ -161,7 +168,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     @property
     def LATENCY(self) -> int:  # noqa: N802 -- the FpgaBlock attribute
-        return 9 + self.sqrt_iters + self.div_iters
+        return 14 + self.sqrt_iters + self.div_iters
 
     @property
     def II(self) -> int:  # noqa: N802

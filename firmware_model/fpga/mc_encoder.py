@@ -40,6 +40,9 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     range.
 
     State (cleared by ``rst``): ``hist`` (W, batch), ``primed``, ``position``.
+    The VHDL keeps one such state per axis (generic ``axes_g``, the bank
+    selected by the ``axis`` input); this model is one axis' state
+    (``mc_current_loop(axes=N)`` holds one per axis).
     Pipeline (VHDL): ``LATENCY`` = 2 cycles, one count per clock.
     """
 

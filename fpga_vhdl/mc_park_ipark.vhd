@@ -1,0 +1,123 @@
+-- mc_park_ipark: mc_park and mc_ipark on one set of four multipliers, for
+-- mc_current_loop, where the two never run in the same clock (Park before
+-- the current PI, inverse Park after it).
+--
+-- Bit-true: with inverse = '0' the result is mc_park's (i_d, i_q), with
+-- inverse = '1' mc_ipark's (v_alpha, v_beta), the arithmetic of mc_rotate:
+--
+--   Park:          i_d     = i_alpha cos + i_beta sin,  i_q    = i_beta cos - i_alpha sin
+--   inverse Park:  v_alpha = v_d cos - v_q sin,         v_beta = v_q cos + v_d sin
+--
+-- Scaling and overflow: the operand pair of the selected transform is
+-- widened exactly to one common format (the larger integer and fractional
+-- parts of mc_fmt_i_alpha_beta_c and mc_fmt_v_dq_c), so the four exact
+-- products, and each output's exact sum or difference, have the values of
+-- mc_rotate's; each is rounded once (HALF_UP) to the transform's output
+-- format, then SAT -- the same codes as mc_park / mc_ipark (their models;
+-- cocotb_tests/test_mc_current_loop.py proves the top equal to the
+-- composition of the block models).
+--
+-- Timing: latency 2 cycles, one vector per clock (either transform): cycle
+-- 1 the products, cycle 2 rounding and saturation into the output registers
+-- of that transform; out_valid_p / out_valid_i strobe for the Park / the
+-- inverse Park result.  Each transform's outputs hold until its next result.
+
+library ieee;
+use ieee.std_logic_1164.all;
+
+library work;
+use work.mc_fix_pkg.all;
+use work.mc_params_pkg.all;
+
+entity mc_park_ipark is
+  port (
+    clk         : in  std_logic;
+    rst         : in  std_logic;   -- synchronous, active high
+    in_valid    : in  std_logic;
+    inverse     : in  std_logic;   -- '0': Park of (i_alpha, i_beta), '1': inverse Park of (v_d, v_q)
+    i_alpha     : in  std_logic_vector(mc_fix_width(mc_fmt_i_alpha_beta_c) - 1 downto 0);
+    i_beta      : in  std_logic_vector(mc_fix_width(mc_fmt_i_alpha_beta_c) - 1 downto 0);
+    v_d         : in  std_logic_vector(mc_fix_width(mc_fmt_v_dq_c) - 1 downto 0);
+    v_q         : in  std_logic_vector(mc_fix_width(mc_fmt_v_dq_c) - 1 downto 0);
+    sin         : in  std_logic_vector(mc_fix_width(mc_fmt_sin_cos_c) - 1 downto 0);
+    cos         : in  std_logic_vector(mc_fix_width(mc_fmt_sin_cos_c) - 1 downto 0);
+    out_valid_p : out std_logic;
+    i_d         : out std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0);
+    i_q         : out std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0);
+    out_valid_i : out std_logic;
+    v_alpha     : out std_logic_vector(mc_fix_width(mc_fmt_v_alpha_beta_c) - 1 downto 0);
+    v_beta      : out std_logic_vector(mc_fix_width(mc_fmt_v_alpha_beta_c) - 1 downto 0)
+  );
+end entity mc_park_ipark;
+
+architecture rtl of mc_park_ipark is
+  constant pa_fmt_c : mc_fix_fmt_t := mc_fmt_i_alpha_beta_c;   -- Park operands
+  constant ia_fmt_c : mc_fix_fmt_t := mc_fmt_v_dq_c;           -- inverse Park operands
+  function maxi(a, b : integer) return integer is
+  begin
+    if a > b then
+      return a;
+    end if;
+    return b;
+  end function;
+  -- the common operand format: holds both exactly
+  constant x_fmt_c  : mc_fix_fmt_t := (s => 1, i => maxi(pa_fmt_c.i, ia_fmt_c.i), f => maxi(pa_fmt_c.f, ia_fmt_c.f));
+  constant sc_fmt_c : mc_fix_fmt_t := mc_fmt_sin_cos_c;
+  constant p_fmt_c  : mc_fix_fmt_t := mc_fix_mult_fmt(x_fmt_c, sc_fmt_c);
+
+  subtype x_word_t is std_logic_vector(mc_fix_width(x_fmt_c) - 1 downto 0);
+  subtype p_word_t is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
+
+  signal x, y                   : x_word_t;
+  signal xc_r, ys_r, yc_r, xs_r : p_word_t;
+  signal v1_r, inv1_r           : std_logic := '0';
+  signal id_r, iq_r             : std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0) := (others => '0');
+  signal va_r, vb_r             : std_logic_vector(mc_fix_width(mc_fmt_v_alpha_beta_c) - 1 downto 0) := (others => '0');
+  signal vp_r, vi_r             : std_logic := '0';
+begin
+
+  -- the operands of the selected transform, exactly in the common format
+  x <= mc_fix_resize(v_d, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap) when inverse = '1' else
+       mc_fix_resize(i_alpha, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+  y <= mc_fix_resize(v_q, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap) when inverse = '1' else
+       mc_fix_resize(i_beta, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+
+  p_reg : process (clk)
+  begin
+    if rising_edge(clk) then
+      -- stage 1: the four exact products (the only multipliers)
+      if in_valid = '1' then
+        xc_r   <= mc_fix_mult(x, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        ys_r   <= mc_fix_mult(y, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        yc_r   <= mc_fix_mult(y, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        xs_r   <= mc_fix_mult(x, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        inv1_r <= inverse;
+      end if;
+      v1_r <= in_valid;
+      -- stage 2: one rounding of the exact sum into the transform's output registers
+      vp_r <= v1_r and not inv1_r;
+      vi_r <= v1_r and inv1_r;
+      if v1_r = '1' and inv1_r = '0' then
+        id_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        iq_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      end if;
+      if v1_r = '1' and inv1_r = '1' then
+        va_r <= mc_fix_sub(xc_r, p_fmt_c, ys_r, p_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        vb_r <= mc_fix_add(yc_r, p_fmt_c, xs_r, p_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      end if;
+      if rst = '1' then
+        v1_r <= '0';
+        vp_r <= '0';
+        vi_r <= '0';
+      end if;
+    end if;
+  end process p_reg;
+
+  out_valid_p <= vp_r;
+  i_d         <= id_r;
+  i_q         <= iq_r;
+  out_valid_i <= vi_r;
+  v_alpha     <= va_r;
+  v_beta      <= vb_r;
+
+end architecture rtl;
