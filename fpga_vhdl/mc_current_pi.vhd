@@ -93,18 +93,10 @@ architecture rtl of mc_current_pi is
   constant latency_c     : natural := 14 + sqrt_iters_c + div_iters_c;
   constant sw_c          : natural := mc_fix_width(s_fmt_c);
   -- the one multiplier: signed operands wide enough for every product it forms
-  function max3(a, b, c : natural) return natural is
-  begin
-    if a >= b and a >= c then
-      return a;
-    elsif b >= c then
-      return b;
-    end if;
-    return c;
-  end function;
-  constant ma_bits_c     : natural := max3(mc_fix_width(kp_fmt_c) + 1 - kp_fmt_c.s,
-                                           mc_fix_width(ki_fmt_c) + 1 - ki_fmt_c.s, b_bits_c + 1);
-  constant mb_bits_c     : natural := max3(mc_fix_width(e_fmt_c) + 1 - e_fmt_c.s, b_bits_c + 1, div_iters_c + 1);
+  constant ma_bits_c     : natural := maximum(maximum(mc_fix_width(kp_fmt_c) + 1 - kp_fmt_c.s,
+                                                    mc_fix_width(ki_fmt_c) + 1 - ki_fmt_c.s), b_bits_c + 1);
+  constant mb_bits_c     : natural := maximum(maximum(mc_fix_width(e_fmt_c) + 1 - e_fmt_c.s, b_bits_c + 1),
+                                            div_iters_c + 1);
 
   subtype e_word_t   is std_logic_vector(mc_fix_width(e_fmt_c) - 1 downto 0);
   subtype p_word_t   is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);

@@ -53,15 +53,8 @@ end entity mc_park_ipark;
 architecture rtl of mc_park_ipark is
   constant pa_fmt_c : mc_fix_fmt_t := mc_fmt_i_alpha_beta_c;   -- Park operands
   constant ia_fmt_c : mc_fix_fmt_t := mc_fmt_v_dq_c;           -- inverse Park operands
-  function maxi(a, b : integer) return integer is
-  begin
-    if a > b then
-      return a;
-    end if;
-    return b;
-  end function;
   -- the common operand format: holds both exactly
-  constant x_fmt_c  : mc_fix_fmt_t := (s => 1, i => maxi(pa_fmt_c.i, ia_fmt_c.i), f => maxi(pa_fmt_c.f, ia_fmt_c.f));
+  constant x_fmt_c  : mc_fix_fmt_t := (s => 1, i => maximum(pa_fmt_c.i, ia_fmt_c.i), f => maximum(pa_fmt_c.f, ia_fmt_c.f));
   constant sc_fmt_c : mc_fix_fmt_t := mc_fmt_sin_cos_c;
   constant p_fmt_c  : mc_fix_fmt_t := mc_fix_mult_fmt(x_fmt_c, sc_fmt_c);
 

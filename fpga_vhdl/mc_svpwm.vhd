@@ -58,16 +58,8 @@ architecture rtl of mc_svpwm is
   constant fg_c    : natural := g_fmt_c.f;
   constant s_c     : natural := v_fmt_c.f + g_fmt_c.f + 2;
 
-  function max_nat(a, b : natural) return natural is
-  begin
-    if a > b then
-      return a;
-    end if;
-    return b;
-  end function;
-
   -- |X|, |Y| < 2**(wv + max(wg, wp + Fg) - 1); 2x - max - min + K is below 8 times that
-  constant w_c : natural := wv_c + max_nat(wg_c, wp_c + fg_c) + 5;
+  constant w_c : natural := wv_c + maximum(wg_c, wp_c + fg_c) + 5;
   subtype word_t is signed(w_c - 1 downto 0);
 
   constant g_c : word_t := signed(resize(unsigned(mc_svpwm_gain_c), w_c));
