@@ -16,8 +16,11 @@ import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_fpga_resources.py"
 
-pytestmark = pytest.mark.skipif(shutil.which("yosys") is None or shutil.which("ghdl") is None,
-                                reason="needs ghdl and yosys")
+@pytest.fixture(autouse=True, scope="module")
+def _tools():
+    # scripts/setup.sh installs both: a missing one is a broken setup, not a reason to skip
+    missing = [t for t in ("ghdl", "yosys") if shutil.which(t) is None]
+    assert not missing, f"{', '.join(missing)} not found: run scripts/setup.sh"
 
 
 def _bench():

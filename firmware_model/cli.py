@@ -184,7 +184,7 @@ def cmd_sim(args) -> int:
             per = {c: experiments.batch_metrics(sc.name, tr, sc) for c, tr in traces.items()}
             path = out / f"{name}_batch_metrics.json"
             path.write_text(json.dumps({"plant_scales": traces[ctrls[0]].meta.get("plant_scales"),
-                                        "metrics": {c: [experiments.strict({"x": {"y": d}})["x"]["y"] for d in ds]
+                                        "metrics": {c: [experiments.strict_metrics(d) for d in ds]
                                                     for c, ds in per.items()}}, indent=2) + "\n")
             print(f"wrote {path}")
         if args.batch == 1:  # (a batch: one figure per drive would be noise)

@@ -18,6 +18,7 @@ these are the usual ones, stated so they can be checked):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -140,11 +141,15 @@ def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def strict_metrics(ms: dict[str, float]) -> dict:
+    """{metric: value} for strict JSON: a metric that never happened (e.g.
+    never re-stabilised, nan) is null."""
+    return {m: (v if np.isfinite(v) else None) for m, v in ms.items()}
+
+
 def strict(results: dict) -> dict:
-    """{scenario: {controller: {metric: value}}} for strict JSON: a metric that
-    never happened (e.g. never re-stabilised, nan) is null."""
-    return {s: {c: {m: (v if np.isfinite(v) else None) for m, v in ms.items()} for c, ms in per_c.items()}
-            for s, per_c in results.items()}
+    """:func:`strict_metrics` of {scenario: {controller: {metric: value}}}."""
+    return {s: {c: strict_metrics(ms) for c, ms in per_c.items()} for s, per_c in results.items()}
 
 
 def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
@@ -242,8 +247,6 @@ def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed:
     controllers.  Per metric: each controller's mean, min and max over the drives, and the
     fraction of drives in which RCSMC < CSMC < PI holds.  Writes ``montecarlo.json`` and
     ``montecarlo.md``; ``run(scenario, controller) -> Trace`` runs the batch."""
-    import dataclasses
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     res: dict = {}

@@ -3,9 +3,8 @@
 # hilkit installed (editable) and its test tools.  Safe to re-run; fast when all is there.
 #
 # System packages: gcc (C cross-checks), ghdl and ghdl-llvm (VHDL cross-checks; llvm is the
-# faster backend), python3-venv; and yosys (the FPGA multiplier count of GHDL's synthesis:
-# its test is skipped without it).  As root they are installed with apt-get when missing;
-# otherwise the script names what is missing and how to install it, and stops.
+# faster backend), yosys (the FPGA multiplier count of GHDL's synthesis), python3-venv.  As
+# root they are installed with apt-get when missing; otherwise the script names what is missing and how to install it, and stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,18 +12,13 @@ need=()
 command -v gcc >/dev/null 2>&1 || need+=(gcc)
 command -v ghdl >/dev/null 2>&1 || need+=(ghdl)
 [ -x /usr/lib/ghdl/llvm/bin/ghdl ] || [ -x /usr/bin/ghdl-llvm ] || need+=(ghdl-llvm)
-want=()
-command -v yosys >/dev/null 2>&1 || want+=(yosys)
+command -v yosys >/dev/null 2>&1 || need+=(yosys)
 python3 -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || {
   echo "hilkit: needs Python >= 3.11 as python3 (found: $(python3 --version 2>&1))" >&2; exit 1; }
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
 
-as_root=0
-if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-  as_root=1
-fi
 if [ ${#need[@]} -gt 0 ]; then
-  if [ "$as_root" = 1 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "hilkit setup: installing ${need[*]} with apt-get" >&2
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
@@ -32,16 +26,6 @@ if [ ${#need[@]} -gt 0 ]; then
     echo "hilkit: missing system packages: ${need[*]}" >&2
     echo "        install them with: sudo apt-get install ${need[*]}" >&2
     exit 1
-  fi
-fi
-# optional: its absence skips one test, so a failed install does not stop the setup
-if [ ${#want[@]} -gt 0 ]; then
-  if [ "$as_root" = 1 ]; then
-    echo "hilkit setup: installing ${want[*]} with apt-get" >&2
-    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${want[@]}" >/dev/null; } ||
-      echo "hilkit setup: could not install ${want[*]}: the FPGA resource test will be skipped" >&2
-  else
-    echo "hilkit setup: without ${want[*]} the FPGA resource test is skipped (sudo apt-get install ${want[*]})" >&2
   fi
 fi
 
