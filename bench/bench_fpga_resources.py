@@ -25,8 +25,8 @@ Cyclone II can), so small products are counted as one full block each.
 
 Also counted: adders/subtracters (``$add``, ``$sub``, ``$neg``: cells and
 result bits), comparators, flip-flop bits (every ``$*dff*`` cell's width) and
-ROM/RAM bits (``$mem``).  ``mc_rotate`` has record generics and is counted
-inside ``mc_park`` / ``mc_ipark``.
+ROM/RAM bits (``$mem``).  ``mc_park`` / ``mc_ipark`` are ``mc_park_ipark`` with
+its ``inverse`` input tied.
 
 The last table puts the three-axis configuration beside the 26-block budget:
 three instances of ``mc_current_loop`` (``axes_g = 1``) and, when the entity
@@ -59,7 +59,7 @@ FPGA_DIR = REPO / "fpga_vhdl"
 #: the EP2C20's embedded 18x18 multipliers
 BUDGET_MULT = 26
 BLOCK_BITS = 18
-#: entities counted by default (compile order; mc_rotate is inside park/ipark)
+#: entities counted by default (compile order)
 ENTITIES = ("mc_encoder", "mc_sincos", "mc_adc_scale", "mc_clarke", "mc_park", "mc_ipark", "mc_park_ipark",
             "mc_current_pi", "mc_svpwm", "mc_pwm", "mc_current_loop")
 YOSYS_PASSES = ("hierarchy -check -top {top}; proc; flatten; opt_expr; opt_clean; check; "

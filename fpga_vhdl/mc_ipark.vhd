@@ -7,9 +7,9 @@
 --   v_alpha = v_d cos - v_q sin
 --   v_beta  = v_q cos + v_d sin
 --
--- The arithmetic and timing are mc_rotate's (four exact products, one
--- HALF_UP rounding per output to mc_fmt_v_alpha_beta_c, SAT; latency 2 cycles, one vector
--- per clock); this entity gives it its ports and formats.
+-- The arithmetic and timing are mc_park_ipark's inverse Park (four exact products,
+-- one HALF_UP rounding per output to mc_fmt_v_alpha_beta_c, SAT; latency 2 cycles, one
+-- vector per clock), with its inverse input tied high; this entity gives it its ports.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -36,9 +36,10 @@ end entity mc_ipark;
 architecture rtl of mc_ipark is
 begin
 
-  u_rotate : entity work.mc_rotate
-    generic map (x_fmt_g => mc_fmt_v_dq_c, r_fmt_g => mc_fmt_v_alpha_beta_c, inverse_g => true)
-    port map (clk => clk, rst => rst, in_valid => in_valid, x => v_d, y => v_q, sin => sin, cos => cos,
-              out_valid => out_valid, u => v_alpha, v => v_beta);
+  u_rot : entity work.mc_park_ipark
+    port map (clk => clk, rst => rst, in_valid => in_valid, inverse => '1', i_alpha => (others => '0'),
+              i_beta => (others => '0'), v_d => v_d, v_q => v_q, sin => sin, cos => cos,
+              out_valid_p => open, i_d => open, i_q => open, out_valid_i => out_valid, v_alpha => v_alpha,
+              v_beta => v_beta);
 
 end architecture rtl;

@@ -7,9 +7,9 @@
 --   i_d = i_alpha cos + i_beta sin
 --   i_q = i_beta cos - i_alpha sin
 --
--- The arithmetic and timing are mc_rotate's (four exact products, one
+-- The arithmetic and timing are mc_park_ipark's Park (four exact products, one
 -- HALF_UP rounding per output to mc_fmt_i_dq_c, SAT; latency 2 cycles, one vector
--- per clock); this entity gives it its ports and formats.
+-- per clock), with its inverse input tied low; this entity gives it its ports.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -36,9 +36,9 @@ end entity mc_park;
 architecture rtl of mc_park is
 begin
 
-  u_rotate : entity work.mc_rotate
-    generic map (x_fmt_g => mc_fmt_i_alpha_beta_c, r_fmt_g => mc_fmt_i_dq_c, inverse_g => false)
-    port map (clk => clk, rst => rst, in_valid => in_valid, x => i_alpha, y => i_beta, sin => sin, cos => cos,
-              out_valid => out_valid, u => i_d, v => i_q);
+  u_rot : entity work.mc_park_ipark
+    port map (clk => clk, rst => rst, in_valid => in_valid, inverse => '0', i_alpha => i_alpha, i_beta => i_beta,
+              v_d => (others => '0'), v_q => (others => '0'), sin => sin, cos => cos,
+              out_valid_p => out_valid, i_d => i_d, i_q => i_q, out_valid_i => open, v_alpha => open, v_beta => open);
 
 end architecture rtl;

@@ -1,9 +1,10 @@
--- mc_park_ipark: mc_park and mc_ipark on one set of four multipliers, for
+-- mc_park_ipark: Park and inverse Park on one set of four multipliers, for
 -- mc_current_loop, where the two never run in the same clock (Park before
--- the current PI, inverse Park after it).
+-- the current PI, inverse Park after it); mc_park and mc_ipark are it with
+-- the inverse input tied.
 --
 -- Bit-true: with inverse = '0' the result is mc_park's (i_d, i_q), with
--- inverse = '1' mc_ipark's (v_alpha, v_beta), the arithmetic of mc_rotate:
+-- inverse = '1' mc_ipark's (v_alpha, v_beta) (the models' _rotate.py):
 --
 --   Park:          i_d     = i_alpha cos + i_beta sin,  i_q    = i_beta cos - i_alpha sin
 --   inverse Park:  v_alpha = v_d cos - v_q sin,         v_beta = v_q cos + v_d sin
@@ -12,7 +13,7 @@
 -- widened exactly to one common format (the larger integer and fractional
 -- parts of mc_fmt_i_alpha_beta_c and mc_fmt_v_dq_c), so the four exact
 -- products, and each output's exact sum or difference, have the values of
--- mc_rotate's; each is rounded once (HALF_UP) to the transform's output
+-- the models'; each is rounded once (HALF_UP) to the transform's output
 -- format, then SAT -- the same codes as mc_park / mc_ipark (their models;
 -- cocotb_tests/test_mc_current_loop.py proves the top equal to the
 -- composition of the block models).
