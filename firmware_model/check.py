@@ -28,6 +28,8 @@ spec's gains.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -267,7 +269,7 @@ def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
         poles, gm, pm, wc = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, eso), ts)
         rep = LoopReport(name, 1 / ts, poles, gm, pm, [note, against], crossover_rad_s=wc)
         if eso and gm > 0:
-            amp = gm ** (1.0 / (gn.alpha - 1.0))
+            amp = _power(gm, 1.0 / (gn.alpha - 1.0))
             rep.notes.append(f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
                              f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
                              "(describing-function estimate of the chatter)")
@@ -297,7 +299,14 @@ def eso(spec: Spec, gn: Gains) -> dict:
 def terminal_limit_cycle(spec: Spec, gn: Gains) -> float:
     """|e| of the sampled limit cycle of e <- e - Ts c0 sgn(e)|e|^alpha (rad/s)."""
     ts = 1.0 / spec["rates"]["velocity_loop_hz"]
-    return (ts * gn.c0 / 2) ** (1 / (1 - gn.alpha))
+    return _power(ts * gn.c0 / 2, 1 / (1 - gn.alpha))
+
+
+def _power(base: float, exponent: float) -> float:
+    """``base ** exponent`` for base > 0, inf where it overflows (alpha near 1 makes the
+    exponents huge: the estimate is then 'unbounded', not an error)."""
+    log = exponent * math.log(base)
+    return math.inf if log > 709.0 else math.exp(log)
 
 
 def finite_time_bound(gn: Gains, e0_rad_s: float, sigma0: float, k_eh: float = 0.0) -> dict:

@@ -29,12 +29,16 @@ from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import html
 import io
 import json
 import math
+import os
 import re
+import shutil
 import sys
+import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -42,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .inputs import Arg, InputError, Int, Real, output_dir
 from .trace import Trace
 
 #: instants closer than this fraction of the finer period are the same instant
@@ -50,6 +55,18 @@ SAME_INSTANT = 1e-3
 MAX_DELAY_S = 1e-3
 #: plotted points per line; longer series are reduced to per-bin min/max so spikes stay visible
 PLOT_POINTS = 8000
+
+# The domains of the parameters (the CLI's options and the API's arguments alike).  NaN would
+# pass every tolerance test and shift every sample out of the common span, so nothing here may
+# be non-finite.
+#: a tolerance in the signal's unit: 0 asks for equality; above 1e12 no signal's range is met
+TOL = Real(ge=0, le=1e12)
+#: B's given lag behind A (s): either sign, at most an hour
+DELAY = Real(ge=-3600, le=3600)
+#: search range of the auto delay (s): each multiple of the coarser period in it is tried
+MAX_DELAY = Real(ge=0, le=1.0)
+#: drive of a batch trace
+DRIVE = Int(ge=0, le=10**6)
 
 
 @dataclass
@@ -133,11 +150,24 @@ def _period(t: np.ndarray) -> float:
     return float(np.median(np.diff(t)))
 
 
+def _nonfinite(what: str, t: np.ndarray, v: np.ndarray, name: str) -> None:
+    """ValueError naming ``name``'s non-finite samples (the count and the first instant)."""
+    if not np.issubdtype(v.dtype, np.number):
+        raise ValueError(f"{what}: {name}: not numeric (dtype {v.dtype})")
+    bad = ~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.ndim else ~np.isfinite(v)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        at = f"sample {k}" if name == "t" else f"t = {float(t[k]):.9g} s"
+        raise ValueError(f"{what}: {name}: {int(np.count_nonzero(bad))} non-finite samples, first at {at}")
+
+
 def check_trace(tr: Trace, what: str = "trace") -> None:
-    """Raise ValueError unless ``tr`` has a usable time axis and signals matching it."""
+    """Raise ValueError unless ``tr`` has a usable time axis (finite, strictly increasing) and
+    signals matching it."""
     t = np.asarray(tr.t)
     if t.ndim != 1 or t.size < 2:
         raise ValueError(f"{what}: needs a 1-D time axis of at least 2 samples (got shape {t.shape})")
+    _nonfinite(what, t, t, "t")
     if not np.all(np.diff(t) > 0):
         raise ValueError(f"{what}: time axis is not strictly increasing")
     for name, v in tr.signals.items():
@@ -235,7 +265,7 @@ def _as_trace(x: Trace | str | Path) -> tuple[Trace, str | None]:
 def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | None = None,
             tol: float | dict[str, float] | None = None, delay: str | float = "auto",
             max_delay_s: float = MAX_DELAY_S, lead: str | None = None,
-            drive: int | None = None) -> CompareResult:
+            drive: int | None = None, where: tuple[str, str] | None = None) -> CompareResult:
     """Compare B (under test) against A (reference); see the module doc for alignment and metrics.
 
     Parameters
@@ -249,15 +279,25 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
     lead : signal that sets the "auto" delay (default: the first of ``LEADS`` compared, else
         the compared signal of A with the largest variance, the first one on a tie)
     drive : drive of a batch trace (default 0)
+    where : what to call A and B in refusals (default: their paths, else "A" and "B")
 
     Raises ValueError on units that differ, no common signal, no common time span, a bad
-    trace, a bad drive or lead.
+    trace (also: a compared signal with non-finite samples), a bad drive or lead, or a
+    parameter outside its domain (:data:`TOL`, :data:`DELAY`, :data:`MAX_DELAY`, :data:`DRIVE`).
     """
     (a, a_path), (b, b_path) = _as_trace(a), _as_trace(b)
-    check_trace(a, "A")
-    check_trace(b, "B")
+    wa, wb = where or (a_path or "A", b_path or "B")
+    tols_in = tol.values() if isinstance(tol, dict) else ([] if tol is None else [tol])
+    for name, v, dom in [*(("tol", x, TOL) for x in tols_in), ("max_delay_s", max_delay_s, MAX_DELAY),
+                         *([] if delay == "auto" else [("delay", delay, DELAY)]),
+                         *([] if drive is None else [("drive", drive, DRIVE)])]:
+        why = dom.check(v)
+        if why:
+            raise ValueError(f"{name}: {why}")
+    check_trace(a, wa)
+    check_trace(b, wb)
     drive = 0 if drive is None else drive
-    a, b = _pick_drive(a, drive, "A"), _pick_drive(b, drive, "B")
+    a, b = _pick_drive(a, drive, wa), _pick_drive(b, drive, wb)
 
     wanted = signals if signals is not None else a.names + [n for n in b.names if n not in a]
     names, skipped = [], {}
@@ -275,6 +315,9 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
     if unknown:
         raise ValueError(f"tolerance given for signal(s) not compared: {', '.join(unknown)}")
 
+    for tr, w in ((a, wa), (b, wb)):  # a NaN sample passes every tolerance test: refused
+        for n in names:
+            _nonfinite(w, np.asarray(tr.t), np.asarray(tr[n]), f"signal {n}")
     ta, tb = np.asarray(a.t, float), np.asarray(b.t, float)
     dt_a, dt_b = _period(ta), _period(tb)
     grid = "a" if dt_a >= dt_b else "b"  # the coarser; A's on equal rates
@@ -479,38 +522,76 @@ def skipped_text(skipped: dict[str, str]) -> str:
 
 
 def write_report(result: CompareResult, out_dir: str | Path, a_label: str = "A", b_label: str = "B") -> Path:
-    """Write compare.json, one ``<signal>.png`` per signal and a self-contained index.html; return its path."""
+    """Write compare.json, one ``<signal>.png`` per signal and a self-contained index.html; return its path.
+
+    Every file is rendered before anything is written, and a new folder appears whole (it is
+    filled beside ``out_dir`` under a hidden name and renamed), so a failure leaves no empty or
+    partial report; into an existing folder each file is replaced atomically."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "compare.json").write_text(json.dumps(result.to_dict(a_label, b_label), indent=2) + "\n",
-                                      encoding="utf-8")
     pngs = {n: _figure(result, n, a_label, b_label) for n in result.metrics}
-    for n, p in pngs.items():
-        (out / png_name(n)).write_bytes(p)
-    index = out / "index.html"
-    index.write_text(_html(result, a_label, b_label, pngs), encoding="utf-8")
-    return index
+    files = {"compare.json": (json.dumps(result.to_dict(a_label, b_label), indent=2) + "\n").encode("utf-8"),
+             **{png_name(n): p for n, p in pngs.items()},
+             "index.html": _html(result, a_label, b_label, pngs).encode("utf-8")}
+    if out.is_dir():
+        for name, data in files.items():
+            _replace(out / name, data)
+        return out / "index.html"
+    parent = out.absolute().parent
+    made = [q for q in (parent, *parent.parents) if not q.exists()]
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+    try:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+        os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for q in made:  # the folders made on the way, innermost first
+            with contextlib.suppress(OSError):
+                q.rmdir()
+        raise
+    return out / "index.html"
+
+
+def _replace(path: Path, data: bytes) -> None:
+    """``path`` replaced by ``data`` in one rename (never a half-written file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 # --- CLI ----------------------------------------------------------------------------------
 
 def _tol_arg(s: str) -> float | dict[str, float]:
-    """``0.5`` (every signal) or ``omega=1,iq_ref=0.05``."""
+    """``0.5`` (every signal) or ``omega=1,iq_ref=0.05``; each value in :data:`TOL`."""
     try:
         if "=" not in s:
-            return float(s)
-        return {k.strip(): float(v) for k, _, v in (p.partition("=") for p in s.split(",") if p.strip())}
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or name=value,... (got {s!r})") from None
+            return TOL.parse(s.strip())
+        tol = {}
+        for part in (p.strip() for p in s.split(",") if p.strip()):
+            name, _, v = part.partition("=")
+            if not name.strip():
+                raise ValueError(f"{part!r}: expected name=value")
+            tol[name.strip()] = TOL.parse(v.strip())
+        if not tol:
+            raise ValueError("expected a number or name=value,...")
+        return tol
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{s!r}: {e}") from None
 
 
 def _delay_arg(s: str) -> str | float:
+    """``auto`` or seconds in :data:`DELAY`."""
     if s == "auto":
         return s
     try:
-        return float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds (got {s!r})") from None
+        return DELAY.parse(s)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds: {e}") from None
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -528,11 +609,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="tolerance in the signal's unit: one number, or name=value,...")
     p.add_argument("--delay", type=_delay_arg, default="auto", metavar="auto|SECONDS",
                    help="B's lag behind A; auto: estimate it (default)")
-    p.add_argument("--max-delay", type=float, default=MAX_DELAY_S, metavar="SECONDS",
+    p.add_argument("--max-delay", type=Arg(MAX_DELAY), default=MAX_DELAY_S, metavar="SECONDS",
                    help=f"search range of --delay auto (default: {MAX_DELAY_S:g} s)")
     p.add_argument("--lead", default=None, metavar="SIGNAL",
                    help="signal that sets the auto delay (default: the one with the largest variance)")
-    p.add_argument("--drive", type=int, default=None, metavar="K", help="drive of a batch trace (default 0)")
+    p.add_argument("--drive", type=Arg(DRIVE), default=None, metavar="K", help="drive of a batch trace (default 0)")
     p.set_defaults(func=cmd_compare)
     return p
 
@@ -566,14 +647,16 @@ def _labels(a: str, b: str) -> tuple[str, str]:
 
 
 def cmd_compare(args) -> int:
+    # every refusal comes before the report folder exists
     try:
+        output_dir(args.out, "--out")
         a, b = _load(args.a, "A"), _load(args.b, "B")
-    except _BadFile as e:
+    except (InputError, _BadFile) as e:
         print(f"hilkit: compare: {e}", file=sys.stderr)
         return 2
     try:
         r = compare(a, b, signals=args.signals, tol=args.tol, delay=args.delay, max_delay_s=args.max_delay,
-                    lead=args.lead, drive=args.drive)
+                    lead=args.lead, drive=args.drive, where=(args.a, args.b))
     except ValueError as e:
         print(f"hilkit: compare: {e}", file=sys.stderr)
         return 2

@@ -136,7 +136,8 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch))
     x = plant.x
 
-    n_steps = int(round(scenario.duration_s / t_pwm))
+    scenario.check(spec)
+    n_steps = scenario.periods(pwm_hz)
     t_axis = np.arange(n_steps) * t_pwm
     is_position = scenario.kind == "position"
     if is_position:  # degrees -> turns in `position` codes

@@ -74,8 +74,13 @@ FIXED_BLOCKS = {"rcsmc": McRcsmc, "csmc": McCsmc, "pi": McVelPi}
 
 def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
     """Per-unit value(s) -> codes of ``fmt``: HALF_UP (floor(x 2**F + 1/2)), saturated."""
-    c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
-    return np.clip(c, fmt.min_code, fmt.max_code).astype(np.int64)
+    with np.errstate(over="ignore"):  # a product past float range is +-inf: saturated below
+        c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
+    # above 2**53 max_code as a float rounds up to 2**(I+F), past the code range (2**63 does
+    # not even convert): below it the clip is exact, at or above it the code is max_code
+    hi = float(fmt.max_code)
+    inside = np.clip(c, fmt.min_code, np.nextafter(hi, 0.0)).astype(np.int64)
+    return np.where(c >= hi, np.int64(fmt.max_code), inside)[()]
 
 
 def to_real(code, fmt: FixFmt) -> np.ndarray:
@@ -215,7 +220,8 @@ def run_outer(spec: Spec, scenario: Scenario, controller, current: str = "ideal"
     phi = period_map(pp, ts, current, wc)
     kt = pp.kt_nm_per_a
     enc_lsb = 2 * math.pi / 2 ** spec["sensors"]["encoder_bits"]
-    n = round(scenario.duration_s / ts)
+    scenario.check(spec)
+    n = scenario.periods(spec["rates"]["velocity_loop_hz"], "velocity-loop")
     t = np.arange(n) * ts
     ref = np.deg2rad(scenario.reference(t)) if is_position else scenario.reference(t) * RPM
     load = scenario.load(t).astype(np.float64)

@@ -55,7 +55,12 @@ class Ovf(IntEnum):
 
 
 class FixBudgetError(ValueError):
-    """An operation whose full-precision intermediate exceeds 63 bits."""
+    """An operation whose full-precision intermediate exceeds 63 bits.  ``operands``: the
+    formats of the primitive call that raised (inputs, then result), so a caller can name the
+    spec formats at fault."""
+
+    operands: tuple = ()
+    fmt: FixFmt | None = None  # the intermediate that does not fit
 
 
 @dataclass(frozen=True, order=True)
@@ -100,10 +105,12 @@ class FixFmt:
 
 def _check_budget(fmt: FixFmt, op: str) -> None:
     if fmt.width > BUDGET_BITS:
-        raise FixBudgetError(
+        e = FixBudgetError(
             f"{op}: full-precision intermediate {fmt} is {fmt.width} bits, "
             f"over the {BUDGET_BITS}-bit budget"
         )
+        e.fmt = fmt
+        raise e
 
 
 # --- range monitoring ---------------------------------------------------------
@@ -329,9 +336,18 @@ def mc_fix_resize(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     return _resize_as("mc_fix_resize", a, a_fmt, r_fmt, rnd, ovf)
 
 
+def _over_budget(e: FixBudgetError, *fmts: FixFmt) -> FixBudgetError:
+    """``e`` with the formats of the call that raised it (the check itself sees only one)."""
+    e.operands = fmts
+    return e
+
+
 def _resize_as(op: str, a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     (a,), scalar = _codes(a)
-    return _out(_resize(a, a_fmt, r_fmt, rnd, ovf, op), scalar)
+    try:
+        return _out(_resize(a, a_fmt, r_fmt, rnd, ovf, op), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, r_fmt) from None
 
 
 def mc_fix_round(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd):
@@ -350,48 +366,66 @@ def mc_fix_saturate(a, a_fmt: FixFmt, r_fmt: FixFmt, ovf: Ovf):
 def mc_fix_add(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``a + b`` in ``r_fmt``."""
     (a, b), scalar = _codes(a, b)
-    full = mc_fix_add_fmt(a_fmt, b_fmt)
-    _check_budget(full, "mc_fix_add")
-    x = _align(a, a_fmt, full.f) + _align(b, b_fmt, full.f)
-    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_add", owned=True), scalar)
+    try:
+        full = mc_fix_add_fmt(a_fmt, b_fmt)
+        _check_budget(full, "mc_fix_add")
+        x = _align(a, a_fmt, full.f) + _align(b, b_fmt, full.f)
+        return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_add", owned=True), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, b_fmt, r_fmt) from None
 
 
 def mc_fix_sub(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``a - b`` in ``r_fmt``."""
     (a, b), scalar = _codes(a, b)
-    full = mc_fix_sub_fmt(a_fmt, b_fmt)
-    _check_budget(full, "mc_fix_sub")
-    x = _align(a, a_fmt, full.f) - _align(b, b_fmt, full.f)
-    return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_sub", owned=True), scalar)
+    try:
+        full = mc_fix_sub_fmt(a_fmt, b_fmt)
+        _check_budget(full, "mc_fix_sub")
+        x = _align(a, a_fmt, full.f) - _align(b, b_fmt, full.f)
+        return _out(_resize(x, full, r_fmt, rnd, ovf, "mc_fix_sub", owned=True), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, b_fmt, r_fmt) from None
 
 
 def mc_fix_mult(a, a_fmt: FixFmt, b, b_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``a * b`` in ``r_fmt``."""
     (a, b), scalar = _codes(a, b)
-    full = mc_fix_mult_fmt(a_fmt, b_fmt)
-    _check_budget(full, "mc_fix_mult")
-    return _out(_resize(a * b, full, r_fmt, rnd, ovf, "mc_fix_mult", owned=True), scalar)
+    try:
+        full = mc_fix_mult_fmt(a_fmt, b_fmt)
+        _check_budget(full, "mc_fix_mult")
+        return _out(_resize(a * b, full, r_fmt, rnd, ovf, "mc_fix_mult", owned=True), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, b_fmt, r_fmt) from None
 
 
 def mc_fix_neg(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``-a`` in ``r_fmt``."""
     (a,), scalar = _codes(a)
-    full = mc_fix_neg_fmt(a_fmt)
-    return _out(_resize(-a, full, r_fmt, rnd, ovf, "mc_fix_neg", owned=True), scalar)
+    try:
+        full = mc_fix_neg_fmt(a_fmt)
+        return _out(_resize(-a, full, r_fmt, rnd, ovf, "mc_fix_neg", owned=True), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, r_fmt) from None
 
 
 def mc_fix_abs(a, a_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``|a|`` in ``r_fmt``."""
     (a,), scalar = _codes(a)
-    full = mc_fix_abs_fmt(a_fmt)
-    return _out(_resize(np.abs(a), full, r_fmt, rnd, ovf, "mc_fix_abs", owned=True), scalar)
+    try:
+        full = mc_fix_abs_fmt(a_fmt)
+        return _out(_resize(np.abs(a), full, r_fmt, rnd, ovf, "mc_fix_abs", owned=True), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, r_fmt) from None
 
 
 def mc_fix_shift(a, a_fmt: FixFmt, n: int, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf):
     """``a * 2**n`` in ``r_fmt`` (``n`` may be negative)."""
     (a,), scalar = _codes(a)
-    full = mc_fix_shift_fmt(a_fmt, n)
-    return _out(_resize(a, full, r_fmt, rnd, ovf, "mc_fix_shift"), scalar)
+    try:
+        full = mc_fix_shift_fmt(a_fmt, n)
+        return _out(_resize(a, full, r_fmt, rnd, ovf, "mc_fix_shift"), scalar)
+    except FixBudgetError as e:
+        raise _over_budget(e, a_fmt, r_fmt) from None
 
 
 # --- the edges: real numbers <-> codes (generation time, plots) -------------

@@ -104,14 +104,9 @@ def report(stats: dict[str, RangeStat], params: Params) -> str:
 
 def buildable(spec: Spec) -> Params:
     """The spec's parameters, after every block of the firmware accepted its
-    formats (ValueError naming the block and the rule otherwise)."""
-    from .dsp.firmware import DspFirmwareModel
-    from .fpga.mc_current_loop import mc_current_loop
-
-    p = derive(spec)
-    mc_current_loop(p)
-    DspFirmwareModel(p)
-    return p
+    formats (:func:`~firmware_model.params.derive` checks them: SpecError naming
+    the key, the block and the rule otherwise)."""
+    return derive(spec)
 
 
 def with_formats(spec: Spec, fmts: dict[str, FixFmt]) -> Spec:

@@ -222,7 +222,9 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     pp = pp0.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
     if continuous:
         pp0, pp = replace(pp0, dead_time_s=0.0), replace(pp, dead_time_s=0.0)
-    n_steps = int(round(scenario.duration_s / t_pwm))
+    if not continuous:  # (the near-continuous loop runs far above the spec's PWM rate)
+        scenario.check(spec)
+    n_steps = scenario.periods(r["pwm_hz"])
     t_axis = np.arange(n_steps) * t_pwm
     if scenario.kind == "position":
         ref = np.deg2rad(scenario.reference(t_axis))

@@ -3,7 +3,10 @@ generated files).  This module loads and validates it; ``params`` derives
 and quantises the coefficients.
 
 Every refusal is one :class:`SpecError` naming the file, the key and the
-reason; nothing is written before the whole spec has been accepted.
+reason; nothing is written before the whole spec has been accepted.  :func:`load`
+accepts a spec only if ``params.derive`` does too (its codes fit their formats and
+the firmware's blocks can compute with its formats); :func:`validate` is the schema
+alone.
 """
 
 from __future__ import annotations
@@ -15,70 +18,26 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .inputs import InputError, Int, Real, Str
 from .mc_fix import BUDGET_BITS, FixFmt
 
 DEFAULT_SPEC = "paper_drive.toml"
 
 
-class SpecError(Exception):
+class SpecError(InputError):
     """A spec that cannot be used: ``file: key: reason``."""
 
-    def __init__(self, file: str | Path, key: str, reason: str):
-        self.file, self.key, self.reason = str(file), key, reason
-        where = f"{self.file}: {key}: " if key else f"{self.file}: "
-        super().__init__(f"{where}{reason}")
 
-
-# --- schema --------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Real:
-    """A real number (TOML float or integer) with optional open/closed bounds."""
-
-    gt: float | None = None
-    ge: float | None = None
-    lt: float | None = None
-    le: float | None = None
-
-    def check(self, v: Any) -> str | None:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            return f"must be a number, got {type(v).__name__} {v!r}"
-        if not math.isfinite(v):
-            return f"must be finite, got {v!r}"
-        for bound, ok, word in ((self.gt, lambda b: v > b, ">"), (self.ge, lambda b: v >= b, ">="),
-                                (self.lt, lambda b: v < b, "<"), (self.le, lambda b: v <= b, "<=")):
-            if bound is not None and not ok(bound):
-                return f"must be {word} {bound:g}, got {v!r}"
-        return None
-
-
-@dataclass(frozen=True)
-class Int:
-    """An integer with inclusive bounds."""
-
-    ge: int | None = None
-    le: int | None = None
-
-    def check(self, v: Any) -> str | None:
-        if isinstance(v, bool) or not isinstance(v, int):
-            return f"must be an integer, got {type(v).__name__} {v!r}"
-        if self.ge is not None and v < self.ge:
-            return f"must be >= {self.ge}, got {v}"
-        if self.le is not None and v > self.le:
-            return f"must be <= {self.le}, got {v}"
-        return None
-
-
-@dataclass(frozen=True)
-class Str:
-    def check(self, v: Any) -> str | None:
-        return None if isinstance(v, str) else f"must be a string, got {type(v).__name__} {v!r}"
+# --- schema (the domains are the one validation rule of every input: inputs.py) -----------
 
 
 POS = Real(gt=0)
 NONNEG = Real(ge=0)
 GAIN = Real(gt=0)
+#: motor constants (SI): at most 1e9, beyond any machine, so the plant model's products
+#: (L i, L i omega, ...) stay finite; the lower side is bounded by the PWM (check_motor_vs_pwm)
+MOTOR = Real(gt=0, le=1e9)
+MOTOR0 = Real(ge=0, le=1e9)
 
 #: section -> key -> (type, unit, meaning).  Units are also in the key names.
 SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
@@ -88,13 +47,13 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
     },
     "motor": {
         "pole_pairs": (Int(ge=1, le=64), "", "pole pairs p_m"),
-        "rs_ohm": (POS, "ohm", "phase resistance r_s"),
-        "ld_h": (POS, "H", "d-axis inductance L_d"),
-        "lq_h": (POS, "H", "q-axis inductance L_q"),
-        "psi_f_wb": (POS, "Wb", "rotor flux linkage psi_f"),
-        "j_kgm2": (POS, "kg*m^2", "total inertia J_L"),
-        "b_nms_per_rad": (NONNEG, "N*m*s/rad", "viscous friction B"),
-        "rated_speed_rpm": (POS, "rpm", "rated mechanical speed"),
+        "rs_ohm": (MOTOR, "ohm", "phase resistance r_s"),
+        "ld_h": (MOTOR, "H", "d-axis inductance L_d"),
+        "lq_h": (MOTOR, "H", "q-axis inductance L_q"),
+        "psi_f_wb": (MOTOR, "Wb", "rotor flux linkage psi_f"),
+        "j_kgm2": (MOTOR, "kg*m^2", "total inertia J_L"),
+        "b_nms_per_rad": (MOTOR0, "N*m*s/rad", "viscous friction B"),
+        "rated_speed_rpm": (MOTOR, "rpm", "rated mechanical speed"),
     },
     "inverter": {
         "vdc_v": (POS, "V", "DC-link voltage"),
@@ -197,7 +156,13 @@ def load(path: str | Path | None = None) -> Spec:
         raise SpecError(p, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise SpecError(p, "", f"not valid TOML: {e}") from None
-    return validate(doc, p)
+    spec = validate(doc, p)
+    # the coefficients' and the firmware blocks' rules are the loader's too: every command
+    # (gen, spec show, check, sim in any mode) accepts or refuses a spec for the same reason
+    from .params import derive
+
+    derive(spec)
+    return spec
 
 
 def validate(doc: dict[str, Any], file: str | Path) -> Spec:
@@ -225,7 +190,29 @@ def validate(doc: dict[str, Any], file: str | Path) -> Spec:
     _check_rates(values["rates"], file)
     _check_consistency(values, file)
     signals, coefs = _formats(doc.get("formats"), file)
+    _check_edge_formats(values, signals, file)
     return Spec(str(file), values, signals, coefs)
+
+
+def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, "SignalFmt"], file) -> None:
+    """Formats whose codes are a sensor's or a counter's own integers, not per-unit values: the
+    model hands the ADC's raw codes to the FPGA and the compares to the PWM as they are, so
+    another scaling would silently misread them; and the current PI's circle limit puts
+    v_limit itself into v_dq."""
+    adc = signals["adc_code"].fmt
+    bits = v["sensors"]["adc_bits"]
+    if adc.s or adc.f or adc.i < bits:
+        raise SpecError(file, "formats.signals.adc_code.sif", f"{adc} must be (0, I, 0) with I >= sensors.adc_bits "
+                                                             f"= {bits}: its codes are the ADC's raw codes")
+    cmp = signals["pwm_compare"].fmt
+    if cmp.s or cmp.f:
+        raise SpecError(file, "formats.signals.pwm_compare.sif",
+                        f"{cmp} must be unsigned with F = 0: its codes are FPGA clock counts")
+    vdq, limit = signals["v_dq"].fmt, v["inverter"]["modulation_limit"]
+    if vdq.max_code * 2.0 ** -vdq.f < limit:
+        raise SpecError(file, "formats.signals.v_dq.sif",
+                        f"{vdq} (up to {vdq.max_code * 2.0 ** -vdq.f:.6g}) cannot hold inverter.modulation_limit "
+                        f"= {limit:g}, the voltage the current PI's circle limit outputs")
 
 
 def _gains_record(rec: Any, file) -> dict[str, Any]:
@@ -262,6 +249,27 @@ def _check_consistency(v: dict[str, dict[str, Any]], file) -> None:
         raise SpecError(file, "inverter.current_limit_a",
                         f"{v['inverter']['current_limit_a']} A exceeds the ADC span "
                         f"sensors.adc_full_scale_a = {v['sensors']['adc_full_scale_a']} A")
+    check_motor_vs_pwm(v["motor"], v["rates"]["pwm_hz"], file)
+
+
+def check_motor_vs_pwm(m: dict[str, Any], pwm_hz: int, file) -> None:
+    """The motor's modes at standstill must be slower than the PWM: a current that settles (or a
+    rotor that stops, or the two that exchange energy) within one PWM period is no drive a
+    current loop at this rate controls -- and the plant model, one RK4 step per PWM period,
+    diverges to NaN (each rate below pwm_hz keeps every |lambda h| < 2, inside RK4's region)."""
+    l_min = min(m["ld_h"], m["lq_h"])
+    l_key = "motor.ld_h" if m["ld_h"] <= m["lq_h"] else "motor.lq_h"
+    rates = [
+        (m["rs_ohm"] / l_min, l_key, f"the electrical rate rs_ohm / {l_key[6:]}"),
+        (m["b_nms_per_rad"] / m["j_kgm2"], "motor.b_nms_per_rad", "the mechanical rate b_nms_per_rad / j_kgm2"),
+        (m["pole_pairs"] * m["psi_f_wb"] / (math.sqrt(m["lq_h"]) * math.sqrt(m["j_kgm2"])), "motor.j_kgm2",
+         "the electromechanical rate pole_pairs psi_f_wb / sqrt(lq_h j_kgm2)"),
+    ]
+    rate, key, what = max(rates)
+    if not rate <= pwm_hz:
+        raise SpecError(file, key, f"{what} = {rate:.4g} 1/s is faster than the PWM (rates.pwm_hz = {pwm_hz} Hz): "
+                                   "no current loop at this rate controls it, and the plant model (one step per "
+                                   "PWM period) diverges")
 
 
 def _fmt(entry: Any, key: str, file) -> FixFmt:

@@ -26,7 +26,7 @@ from firmware_model.dsp import BLOCKS, cbridge
 from firmware_model.dsp import _common
 from firmware_model.dsp.verify import (compare, model_case, c_case, random_inputs, random_state, sequences,
                                        verify_c)
-from firmware_model.mc_fix import FixBudgetError, FixFmt
+from firmware_model.mc_fix import FixFmt
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "1000000"))
 N_STEPS = max(N_VECTORS // 10, 1000)
@@ -240,17 +240,17 @@ def test_wrong_model_is_caught(lib, name, mutate):
 
 
 def test_budget_refuses_too_wide_formats(tmp_path):
-    from firmware_model.dsp import McVelPi
     from firmware_model.params import load_params
-    from firmware_model.spec import default_spec_path
+    from firmware_model.spec import SpecError, default_spec_path
 
     for name in NAMES:  # the shipped formats pass the 63-bit check (done in every constructor)
         BLOCKS[name]()
     spec = tmp_path / "wide.toml"
     spec.write_text(default_spec_path().read_text().replace(
         "pi_c4          = { sif = [0, 12, 16] }", "pi_c4          = { sif = [0, 16, 16] }"))
-    with pytest.raises(FixBudgetError, match="mc_fix_mult.*65 bits"):
-        McVelPi(load_params(spec))
+    # the loader builds every block once, so the spec is refused there, naming the coefficient
+    with pytest.raises(SpecError, match=r"McVelPi cannot compute.*mc_fix_mult.*65 bits.*pi_c4 \(0,16,16\)"):
+        load_params(spec)
 
 
 # --- 6. verify_c, as `hilkit verify c` calls it ----------------------------------------

@@ -361,3 +361,104 @@ def test_skipped_text_groups_by_reason():
     text = skipped_text(sk)
     assert text.startswith("10 missing in A: fpga.x0, fpga.x1") and text.count("fpga.x") == 6
     assert text.endswith("1 missing in B: sigma") and ", ..." in text
+
+
+# --- bad inputs: non-finite samples and parameters, and the report folder ----------------
+
+def _nan_pair(tmp_path):
+    """A reference and a copy whose omega has 100 NaN samples from t = 5 ms and an error of 627 rpm."""
+    t = np.arange(200) * 50e-6
+    a = trace(t, omega=staircase(t), iq_ref=staircase(t, 2))
+    w = a["omega"] + 627.0 * (t >= 2e-3)
+    w[100:] = np.nan
+    return a.save(tmp_path / "a.npz"), trace(t, omega=w, iq_ref=a["iq_ref"]).save(tmp_path / "b.npz")
+
+
+def test_cli_refuses_non_finite_samples_of_a_compared_signal_before_any_output(tmp_path, capsys):
+    """Today the 100 NaN samples pass within tolerance (NaN > tol is false)."""
+    pa, pb = _nan_pair(tmp_path)
+    out = tmp_path / "o"
+    assert run_cli(["compare", str(pa), str(pb), "--out", str(out), "--tol", "1000"]) == 2
+    assert capsys.readouterr().err.strip() == (f"hilkit: compare: {pb}: signal omega: 100 non-finite samples, "
+                                               "first at t = 0.005 s")
+    assert not out.exists()
+    # a signal not compared may hold anything
+    assert run_cli(["compare", str(pa), str(pb), "--out", str(out), "--signals", "iq_ref"]) == 0
+    assert json.loads((out / "compare.json").read_text())["out_of_tol"] == []
+
+
+def test_non_finite_time_axis_is_refused(tmp_path, capsys):
+    t = np.arange(100) * 1e-4
+    t[7] = np.inf
+    bad = trace(t, omega=np.ones(100)).save(tmp_path / "t.npz")
+    good = trace(np.arange(100) * 1e-4, omega=np.ones(100)).save(tmp_path / "g.csv")
+    assert run_cli(["compare", str(good), str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip() == f"hilkit: compare: {bad}: t: 1 non-finite samples, first at sample 7"
+    assert not (tmp_path / "o").exists()
+
+
+def test_api_refuses_non_finite_samples_and_parameters():
+    a = trace(T10, omega=staircase(T10))
+    w = a["omega"].copy()
+    w[3] = -np.inf
+    with pytest.raises(ValueError, match=r"^B: signal omega: 1 non-finite samples, first at t = 0.0003 s$"):
+        compare(a, trace(T10, omega=w))
+    for kw, what in (({"tol": math.nan}, "tol: must be finite"), ({"tol": {"omega": -1.0}}, "tol: must be >= 0"),
+                     ({"delay": math.nan}, "delay: must be finite"), ({"delay": 1e9}, "delay: must be <= 3600"),
+                     ({"max_delay_s": math.inf}, "max_delay_s: must be finite"),
+                     ({"drive": -1}, "drive: must be >= 0")):
+        with pytest.raises(ValueError, match=what):
+            compare(a, a, **kw)
+
+
+@pytest.mark.parametrize("option,value", [
+    ("--tol", "nan"), ("--tol", "omega=nan"), ("--tol", "inf"), ("--tol", "-1"), ("--tol", "omega=1e300"),
+    ("--tol", "=1"), ("--delay", "nan"), ("--delay", "inf"), ("--delay", "-1e9"), ("--max-delay", "nan"),
+    ("--max-delay", "-1e-3"), ("--max-delay", "1e9"), ("--drive", "-1"), ("--drive", "1.5"), ("--drive", "1e12"),
+])
+def test_cli_refuses_bad_parameters(tmp_path, option, value):
+    """Today `--tol nan` hides a 627 rpm error and `--delay nan` reports 1000 rpm for a trace
+    against itself; each is now a usage error (exit 2) before anything is read or written."""
+    pa, _ = _nan_pair(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        run_cli(["compare", str(pa), str(pa), "--out", str(tmp_path / "o"), f"{option}={value}"])
+    assert e.value.code == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_tolerance_zero_asks_for_equality(tmp_path):
+    a = trace(T10, omega=staircase(T10))
+    b = trace(T10, omega=a["omega"] + 2.0 ** -20 * (T10 >= T10[40]))
+    assert compare(a, b, delay=0, tol=0.0).metrics["omega"].first_out_of_tol_s == T10[40]
+    assert compare(a, a, delay=0, tol=0.0).out_of_tol == []
+
+
+def test_a_failing_report_leaves_no_folder(tmp_path, monkeypatch):
+    from firmware_model import compare as cmp_mod
+
+    a, b = pair()
+    r = compare(a, b)
+
+    def broken(*_):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(cmp_mod, "_html", broken)
+    with pytest.raises(RuntimeError):
+        write_report(r, tmp_path / "new" / "rep")
+    assert list(tmp_path.iterdir()) == []  # neither the folder, its parent nor a staging folder
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "notes.txt").write_text("mine")
+    with pytest.raises(RuntimeError):
+        write_report(r, tmp_path / "kept")
+    assert sorted(p.name for p in (tmp_path / "kept").iterdir()) == ["notes.txt"]
+    monkeypatch.undo()
+    write_report(r, tmp_path / "kept")  # into an existing folder: its other files stay
+    assert {"notes.txt", "compare.json", "index.html", "omega.png"} <= {p.name for p in (tmp_path / "kept").iterdir()}
+    assert not [p for p in (tmp_path / "kept").iterdir() if p.name.startswith(".")]
+
+
+def test_cli_out_below_a_file_is_refused_before_reading(tmp_path, capsys):
+    a, _ = pair()
+    pa = a.save(tmp_path / "a.npz")
+    assert run_cli(["compare", str(pa), str(pa), "--out", str(pa / "rep")]) == 2
+    assert capsys.readouterr().err.startswith("hilkit: compare: --out: ")

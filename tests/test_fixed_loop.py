@@ -169,3 +169,14 @@ def test_position_loop_fixed_follows_float(tmp_path, c):
     # the position output takes effect one velocity period later: zero at the step's first period
     k0 = int(np.argmax(a.t >= 0.001))
     assert a["w_ref"][k0] == 0.0 and a["w_ref"][k0 + 1] > 0.0
+
+
+def test_to_code_saturates_to_valid_codes_of_any_width():
+    """Beyond 2**53 the float bounds of a clip round up: a saturated reference of a 62-bit code
+    range came out as 2**62, one past max_code (an invalid code for every block after it)."""
+    from firmware_model.mc_fix import FixFmt
+
+    for fmt in (FixFmt(1, 15, 47), FixFmt(0, 40, 23), FixFmt(1, 1, 30), FixFmt(1, -2, 14)):
+        c = fl.to_code([1e300, -1e300, np.inf, -np.inf, 0.5], fmt)
+        assert c.tolist()[:4] == [fmt.max_code, fmt.min_code, fmt.max_code, fmt.min_code], fmt
+        assert c[4] == min(1 << (fmt.f - 1), fmt.max_code) and c.dtype == np.int64

@@ -10,6 +10,7 @@ from firmware_model import cli, ranges, scenario
 from firmware_model import spec as spec_mod
 from firmware_model.mc_fix import FixFmt, Ovf, RangeMonitor, Rnd, mc_fix_add, mc_fix_resize
 from firmware_model.params import derive
+from firmware_model.spec import SpecError
 
 SPEC = spec_mod.load()
 SHORT = """[scenario]
@@ -90,7 +91,7 @@ def test_propose_refuses_a_tolerance_the_spec_itself_misses(short):
 def test_write_spec_refuses_a_proposal_that_does_not_derive(tmp_path):
     bad = ranges.Proposal({"i_err": (FixFmt(1, 2, 16), FixFmt(1, 2, 12))}, {}, 0, {})
     out = tmp_path / "bad.toml"
-    with pytest.raises(ValueError, match="i_err must be the exact difference format"):
+    with pytest.raises(SpecError, match="formats.signals.i_err: .*i_err must be the exact difference format"):
         ranges.write_spec(SPEC.path, bad, out)
     assert not out.exists()
 

@@ -296,7 +296,7 @@ def test_spread_errors_name_the_key(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[scenario]\nduration_s = 0.01\n[perturbation]\nj_spread = 1.5\n")
     assert cli.main(["sim", str(bad), "--no-progress"]) == 2
-    assert "perturbation.j_spread: must be < 1 (a relative half-width), got 1.5" in capsys.readouterr().err
+    assert "perturbation.j_spread: must be < 1, got 1.5 (a relative half-width)" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["sim", "load", "--spread", "x=0.1"])
     assert "spread 'x=0.1'" in capsys.readouterr().err

@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from firmware_model import cli
@@ -93,6 +94,35 @@ BAD = [
     ("unknown key in the printed-gains record", lambda: _sub(r"^\[gains\.paper\]\n", "[gains.paper]\nc9 = 1.0\n"),
      "gains.paper.c9", "unknown key"),
     ("TOML syntax", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = = 1.2"), "", "not valid TOML"),
+    # formats each within the budget, that a block of the firmware cannot compute with (today: gen
+    # writes them, `sim --mode fixed` stops in a traceback)
+    ("a 63-bit signal over the budget of a product",
+     lambda: _sub(r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, 1, 61]"),
+     "formats.signals.omega", "mc_fix_mult: full-precision intermediate (1,7,61) is 69 bits, over the 63-bit budget"),
+    ("a 63-bit signal over the budget of a difference",
+     lambda: _sub(r"^eso_z1         = \{ sif = \[1, 1, 40\]", "eso_z1         = { sif = [1, 1, 61]"),
+     "formats.signals.eso_z1", "McEso cannot compute with it: mc_fix_sub"),
+    ("a resize whose shift leaves the budget",
+     lambda: _sub(r"^omega_integrator = \{ sif = \[1, 3, 40\]", "omega_integrator = { sif = [1, 3, 59]"),
+     "formats.signals.omega_integrator", "McPosPi cannot compute with it: mc_fix_resize"),
+    ("encoder format of other bits", lambda: _sub(r"^theta_mech     = \{ sif = \[0, 0, 17\]", "theta_mech     = { sif = [0, 0, 16]"),
+     "formats.signals.theta_mech", "must have encoder_bits = 17 fractional bits"),
+    ("moving average of no power of two", lambda: _sub(r"^moving_average_len = 8", "moving_average_len = 3"),
+     "dsp.moving_average_len", "needs a power of two"),
+    ("a motor faster than its PWM", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = 1e6"), "motor.ld_h",
+     "the electrical rate rs_ohm / ld_h = 2.857e+08 1/s is faster than the PWM"),
+    ("friction faster than the PWM", lambda: _sub(r"^b_nms_per_rad = 1.0e-4", "b_nms_per_rad = 1e3"),
+     "motor.b_nms_per_rad", "the mechanical rate"),
+    ("an absurd motor constant", lambda: _sub(r"^ld_h = 3.5e-3", "ld_h = 1.7e308"), "motor.ld_h",
+     "must be <= 1e+09"),
+    # formats the edges of the model read as raw integers or fill with v_limit (today: invalid
+    # ADC codes into the FPGA; a v_dq code of 0.95 in (1,-1,16), where the VHDL differs)
+    ("ADC codes that do not fit", lambda: _sub(r"^adc_code       = \{ sif = \[0, 12, 0\]", "adc_code       = { sif = [0, 1, 0]"),
+     "formats.signals.adc_code.sif", "must be (0, I, 0) with I >= sensors.adc_bits = 12"),
+    ("compares that are no counts", lambda: _sub(r"^pwm_compare    = \{ sif = \[0, 16, 0\]", "pwm_compare    = { sif = [0, 18, -2]"),
+     "formats.signals.pwm_compare.sif", "must be unsigned with F = 0"),
+    ("v_dq below the voltage limit", lambda: _sub(r"^v_dq           = \{ sif = \[1, 1, 16\]", "v_dq           = { sif = [1, -1, 16]"),
+     "formats.signals.v_dq.sif", "cannot hold inverter.modulation_limit = 0.95"),
 ]
 
 
@@ -145,3 +175,62 @@ def test_every_subcommand_has_help(capsys):
             cli.main(argv)
         assert e.value.code == 0
         assert "usage: hilkit" in capsys.readouterr().out
+
+
+# --- one loader: every command accepts or refuses a spec for the same reason -------------
+
+SHORT = '[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 500.0]]\n'
+
+REFUSED_BY_THE_LOADER = [
+    # a spec `gen` wrote and `sim --mode fixed` crashed on; one `spec show` refused and `check`
+    # crashed on (a LinAlgError); one whose float run was NaN
+    ("omega63", lambda: _sub(r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, 1, 61]")),
+    ("psi_tiny", lambda: _sub(r"^psi_f_wb = 0.09", "psi_f_wb = 1e-300")),
+    ("l_tiny", lambda: _sub(r"^lq_h = 3.5e-3", "lq_h = 1e-9")),
+]
+
+
+@pytest.mark.parametrize("name,mutate", REFUSED_BY_THE_LOADER, ids=[r[0] for r in REFUSED_BY_THE_LOADER])
+def test_every_command_refuses_for_the_same_reason(name, mutate, root, tmp_path, capsys):
+    spec = tmp_path / f"{name}.toml"
+    spec.write_text(mutate(), encoding="utf-8")
+    scen = tmp_path / "short.toml"
+    scen.write_text(SHORT)
+    before = _tree(root)
+    lines = []
+    for argv in (["gen", "--root", str(root)], ["spec", "show"], ["check"],
+                 ["sim", str(scen), "--mode", "float", "--out", str(tmp_path / "o_float"), "--no-progress"],
+                 ["sim", str(scen), "--mode", "fixed", "--out", str(tmp_path / "o_fixed"), "--no-progress"]):
+        assert cli.main([*argv, "--spec", str(spec)]) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"hilkit: spec error: {spec}: "), (argv, err)
+        lines.append(err[0])
+    assert len(set(lines)) == 1, lines
+    assert _tree(root) == before
+    assert not (tmp_path / "o_float").exists() and not (tmp_path / "o_fixed").exists()
+
+
+ACCEPTED_EXTREMES = [
+    # the README's narrow feed-forward (negative I), formats at the 63-bit budget, negative F
+    ("omega_ff = sif [1, -2, 14]", r"^omega_ff       = \{ sif = \[1, 3, 36\]", "omega_ff       = { sif = [1, -2, 14]"),
+    ("pwm_compare 63 bits", r"^pwm_compare    = \{ sif = \[0, 16, 0\]", "pwm_compare    = { sif = [0, 63, 0]"),
+    ("v_pi_sum 63 bits", r"^v_pi_sum       = \{ sif = \[1, 19, 28\]", "v_pi_sum       = { sif = [1, 34, 28]"),
+    ("omega at I = -30", r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, -30, 30]"),
+    ("pole_pairs code of negative F", r"^pole_pairs     = \{ sif = \[0, 8, 0\]", "pole_pairs     = { sif = [0, 10, -2]"),
+]
+
+
+@pytest.mark.parametrize("name,pattern,repl", ACCEPTED_EXTREMES, ids=[a[0] for a in ACCEPTED_EXTREMES])
+def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
+    """What the loader accepts the bit-true firmware runs (position and velocity), with finite
+    signals (the C and the VHDL of these specs were checked equal to the model by hand: sil and
+    cosim need the spec's generated files in the tree)."""
+    from firmware_model import cosim, scenario
+
+    spec = tmp_path / "x.toml"
+    spec.write_text(_sub(pattern, repl), encoding="utf-8")
+    sp = load(spec)
+    for text in (SHORT, SHORT.replace("[reference]\n", '[reference]\nkind = "position"\n')):
+        (tmp_path / "s.toml").write_text(text)
+        tr = cosim.run(sp, scenario.load(tmp_path / "s.toml"), "rcsmc", mode="fixed")
+        assert all(np.isfinite(tr[n]).all() for n in ("omega", "i_q", "iq_ref", "theta"))
