@@ -99,6 +99,12 @@ int32_t mc_boot_is_command(uint32_t cmd)
            cmd == MC_PROTO_CMD_FLASH_VERIFY || cmd == MC_PROTO_CMD_FLASH_COMMIT || cmd == MC_PROTO_CMD_FLASH_STATUS;
 }
 
+/* The commands validate every field and precondition before they touch flash or session: a
+ * refused request (any error status) leaves flash, bitmap, session and banks as they were.
+ * errors counts events (like the firmware's log): it moves on a flash fault or a bad block
+ * CRC-16.  Only a fault of the flash itself (flash_failed, a read-back that differs) can leave
+ * the staging bank partly erased or programmed -- never the running bank, never a record that
+ * boots. */
 static uint32_t mc_boot_fail(mc_boot_t *b, uint32_t *err, uint32_t code)
 {
     if (code == MC_PROTO_ERR_FLASH_FAILED || code == MC_PROTO_ERR_BLOCK_CRC) {
@@ -252,7 +258,8 @@ static uint32_t mc_boot_verify(mc_boot_t *b, uint32_t qn, mc_proto_byte_t *p, ui
         return mc_boot_fail(b, err, MC_PROTO_ERR_FLASH_FAILED);
     }
     if (crc != b->crc32) {
-        b->state = MC_BOOT_STAGING;
+        /* a refusal changes nothing: a session verified before keeps its state, and commit
+         * checks the bytes again before it writes the record */
         return mc_boot_fail(b, err, MC_PROTO_ERR_VERIFY_FAILED);
     }
     if (b->state != MC_BOOT_COMMITTED) {
@@ -266,7 +273,7 @@ static uint32_t mc_boot_verify(mc_boot_t *b, uint32_t qn, mc_proto_byte_t *p, ui
 static uint32_t mc_boot_commit(mc_boot_t *b, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p, uint32_t *err)
 {
     mc_proto_byte_t r[MC_BOOT_RECORD_BYTES];
-    uint32_t seq, other = b->stage ^ 1u;
+    uint32_t seq, crc, other = b->stage ^ 1u;
     if (qn != MC_PROTO_FLASH_COMMIT_REQ_SIZE) {
         return mc_boot_fail(b, err, MC_PROTO_ERR_BAD_LENGTH);
     }
@@ -279,6 +286,14 @@ static uint32_t mc_boot_commit(mc_boot_t *b, const mc_proto_byte_t *q, uint32_t 
     if (b->state == MC_BOOT_COMMITTED) { /* a repeated commit: the record is written */
         seq = b->bank[b->stage].seq;
         goto answer;
+    }
+    /* the staged bytes once more, now: a bank that changed since flash_verify is refused
+     * before the record (which can not be taken back) is programmed */
+    if (mc_boot_crc32(b, mc_boot_data_addr(b->stage), b->length, &crc) != 0) {
+        return mc_boot_fail(b, err, MC_PROTO_ERR_FLASH_FAILED);
+    }
+    if (crc != b->crc32) {
+        return mc_boot_fail(b, err, MC_PROTO_ERR_VERIFY_FAILED);
     }
     seq = b->bank[other].valid ? b->bank[other].seq + 1u : 1u;
     mc_proto_put_u32(r, MC_BOOT_RECORD_MAGIC);

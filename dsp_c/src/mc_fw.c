@@ -141,7 +141,16 @@ static void mc_fw_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, u
     fw->tx_packets++;
 }
 
-/* --- command handlers: each fills the payload at p and returns its length, or sets *err --- */
+/* --- command handlers: each fills the payload at p and returns its length, or sets *err ---
+ *
+ * Contract of every handler (and of mc_boot_command): validate every field first, apply after.
+ * A request answered with any error status leaves the board as it was -- parameters,
+ * coefficients, motion and references, loop state, capture configuration, state and ring,
+ * flash and boot session; only event records move (the log, link counters, the reply cache,
+ * the bootloader's error count).  A half-applied refusal is worse than either outcome: the
+ * host is told nothing happened, and data that still passes its CRC means something else.
+ * The one exception is a fault of the flash itself (flash_failed, or a block whose read-back
+ * differs), which may leave the staging bank partly programmed: never the running bank. */
 
 #define MC_FW_RSP_ROOM (MC_PROTO_MAX_PACKET - MC_PROTO_RSP_HEADER - MC_PROTO_CRC_SIZE)
 
@@ -382,7 +391,7 @@ static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, ui
 static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
                                       uint32_t *err)
 {
-    uint32_t n_ch, trig, edge, dec, pre, len, k;
+    uint32_t n_ch, trig, edge, dec, pre, len, k, ch[MC_PROTO_N_CHANNELS];
     if (qn < MC_PROTO_CAPTURE_ARM_REQ_SIZE) {
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
@@ -398,13 +407,18 @@ static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uin
         *err = MC_PROTO_ERR_BAD_ARGUMENT;
         return 0;
     }
+    /* the channel list into a local copy: a refused arm must not relabel the columns of a
+     * done or running capture (its CRC-32 would still pass) */
     for (k = 0; k < n_ch; k++) {
-        uint32_t c = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_CHANNELS + k);
-        if (c >= MC_PROTO_N_CHANNELS) {
+        ch[k] = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_CHANNELS + k);
+        if (ch[k] >= MC_PROTO_N_CHANNELS) {
             *err = MC_PROTO_ERR_BAD_ARGUMENT;
             return 0;
         }
-        fw->cap_ch[k] = c;
+    }
+    /* every field checked: apply */
+    for (k = 0; k < n_ch; k++) {
+        fw->cap_ch[k] = ch[k];
     }
     fw->cap_n_ch = n_ch;
     fw->cap_trig_ch = trig;
