@@ -18,17 +18,21 @@ Plants (``plant=``):
 
 Links: :class:`PtyLink` (RS485 bytes on a pty master, or any pyserial port),
 :class:`CanLink` (a python-can bus).  :func:`serve` runs the board against its links,
-advancing simulated time with wall time times ``speed``.
+advancing simulated time with wall time times ``speed``.  :class:`FlashFile`: the flash
+region in a file, written through as it is programmed (``board emulate --flash``).
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
+import mmap
 import os
 import select
+import stat
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -37,8 +41,8 @@ from firmware_model.dsp.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_l
 from . import protocol as P
 
 #: re-exported: the firmware sources and library moved to firmware_model.dsp.firmware
-__all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FpgaPlant",
-           "IdealCurrentPlant", "PtyLink", "firmware_lib", "serve"]
+__all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FlashFile",
+           "FlashFileError", "FpgaPlant", "IdealCurrentPlant", "PtyLink", "firmware_lib", "serve"]
 
 
 class IdealCurrentPlant:
@@ -160,14 +164,101 @@ class FpgaPlant:
 PLANTS = {"ideal": IdealCurrentPlant, "fpga": FpgaPlant}
 
 
+class FlashFileError(ValueError):
+    """A flash file that cannot be used (``PATH: reason``)."""
+
+    def __init__(self, path: Path, reason: str):
+        self.path, self.reason = path, reason
+        super().__init__(f"{path}: {reason}")
+
+
+class FlashFile:
+    """The board's flash region kept in a file, written through as real flash is: the file is
+    mapped shared (``mmap``, ``MAP_SHARED``) and the bootloader programs and erases the mapping
+    itself, so every operation is in the file the moment it happens.  A board process killed
+    at any point (SIGKILL: a power cut) leaves the file as the cut would leave the flash --
+    the bootloader (mc_boot.c) then boots the old or the new image, and a commit that was
+    answered is there.  (The kernel writes the pages back; :meth:`close` also msyncs.  A crash
+    of the host OS itself is not what this emulates.)
+
+    A missing file is created erased (0xFF) and appears complete or not at all; a file of
+    another size, not a regular file, or not readable and writable is refused before
+    anything is mapped.  An exclusive lock refuses a second board process on the same file
+    (the kernel drops it with the process).  Pass the object as ``EmulatedBoard(flash=...)``."""
+
+    def __init__(self, path: str | os.PathLike, size: int):
+        p = self.path = Path(path)
+        self.size = size
+        if p.is_dir():
+            raise FlashFileError(p, "is a folder")
+        if not p.exists():
+            if not p.parent.is_dir():
+                raise FlashFileError(p, f"folder {p.parent} does not exist")
+            tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+            try:
+                with open(tmp, "wb") as f:
+                    f.write(b"\xff" * size)
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.replace(tmp, p)  # all at once: a half-made file would be refused for its size
+            except OSError as e:
+                tmp.unlink(missing_ok=True)
+                raise FlashFileError(p, f"cannot create it: {e.strerror}") from None
+        try:
+            fd = os.open(p, os.O_RDWR)
+        except OSError as e:
+            raise FlashFileError(p, f"cannot open it for reading and writing: {e.strerror}") from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise FlashFileError(p, "not a regular file")
+            if st.st_size != size:
+                raise FlashFileError(p, f"{st.st_size} bytes, a flash file has {size} (delete it to start "
+                                        f"with an erased flash)")
+            import fcntl
+
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                raise FlashFileError(p, "in use by another emulated board") from None
+            self.map = mmap.mmap(fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd: int | None = fd
+
+    def flush(self) -> None:
+        """msync: the pages on the disk, not only in the page cache."""
+        if self._fd is not None:
+            self.map.flush()
+
+    def close(self) -> None:
+        if self._fd is None:
+            return
+        self.map.flush()
+        try:
+            self.map.close()
+        except BufferError:
+            pass  # a board still holds a view of it: the mapping ends with the process
+        os.close(self._fd)  # and with it the lock
+        self._fd = None
+
+    def __enter__(self) -> FlashFile:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class EmulatedBoard:
     """One axis: the firmware library instance, the plant and simulated time."""
 
     def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None,
-                 flash: bytearray | None = None, plant: str = "ideal"):
-        """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF); it is kept
-        across :meth:`reset` (a power cut) and may be shared with another board.  ``plant``:
-        a key of :data:`PLANTS` (see the module doc)."""
+                 flash: bytearray | FlashFile | None = None, plant: str = "ideal"):
+        """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
+        buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
+        power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
+        (see the module doc)."""
         if plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
         from firmware_model.params import load_params
@@ -180,6 +271,8 @@ class EmulatedBoard:
         self._mem = ctypes.create_string_buffer(self.lib.mc_fw_emu_sizeof())
         self.h = ctypes.cast(self._mem, ctypes.c_void_p)
         n = self.lib.mc_fw_emu_flash_bytes()
+        if isinstance(flash, FlashFile):
+            flash = flash.map
         self.flash = (ctypes.c_ubyte * n).from_buffer(flash) if flash is not None else (ctypes.c_ubyte * n)()
         if flash is None:
             ctypes.memset(self.flash, 0xFF, n)
