@@ -54,7 +54,7 @@ Bench file (TOML; input paths relative to the bench file, ``out`` to the current
                                  # for a position step) are always captured
     pre = 100                    # samples before the step
     decimation = 1
-    wait_s = 10.0
+    wait_s = 10.0                # for the capture to finish (default: 10, or twice duration_s)
 
     [compare]
     signals = ["omega", "w_ref", "iq_ref"]   # model names (the board's omega_ref is w_ref)
@@ -69,9 +69,15 @@ Bench file (TOML; input paths relative to the bench file, ``out`` to the current
     settling_band_pct = 2.0      # (a setting, not a limit)
     readout_complete = true      # every sample read out, CRC-32 checked
 
+Every key is checked against its domain in :data:`SCHEMA` (type, finite, range), then against the
+other keys and the spec (:func:`load_bench`), then against the board's identify
+(:func:`check_board`: capture ring, channels, where the rotor rests) before the board is asked to
+change anything.
+
 Exit codes: 0 every limit holds; 1 a limit (or the parameter check) failed; 2 bad bench file
-(``hilkit: bench error: FILE: KEY: reason``, checked before anything is sent or written);
-3 link or board error.
+(``hilkit: bench error: FILE: KEY: reason``, found before anything is written or the board is asked
+to change anything -- at most identify and status were read); 3 link or board error (the board
+may have acted; the output so far is kept in ``OUT.partial``).
 """
 
 from __future__ import annotations
@@ -79,8 +85,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import shutil
 import sys
+import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -88,42 +96,164 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_model.inputs import Domain, InputError, Int, Real, Str, checked
+
+from . import image as I
 from . import protocol as P
 from .host import CONTROLLERS, BoardTimeout
-from .transport import BACKENDS, CanTransport, Rs485Transport
+from .transport import CanTransport, Link, Rs485Transport
 
 #: the model names of the board's channels, for the comparison
 MODEL_NAMES = {"omega": "omega", "omega_ref": "w_ref", "iq_ref": "iq_ref", "theta": "theta"}
 LIMITS = ("omega_err_max_rpm", "omega_err_rms_rpm", "iq_err_max_a", "overshoot_pct_max", "settling_ms_max",
           "readout_complete")
-FLASH_KEYS = {"tool", "exe", "config", "cable", "mode", "args", "suffix"}
 
-_T = {str: "a string", int: "an integer", float: "a number", bool: "true or false", list: "a list"}
 
-#: section -> key -> type (tables: None); sections and keys not listed are refused
-SCHEMA: dict[str, dict[str, type | None]] = {
-    "bench": {"name": str, "out": str, "spec": str},
-    "board": {"link": str, "node": int, "timeout_s": float, "retries": int, "baudrate": int, "rs485_mode": str,
-              "bus_log": str},
-    "image": {"file": str, "payload": str, "target": str, "version": str, "name": str, "force": bool, "reset": bool},
-    "flash": {"dsp": None, "fpga": None},
-    "params": {"write": bool},
-    "scenario": {"mode": str, "target": float, "controller": str, "duration_s": float, "file": str},
-    "capture": {"channels": list, "pre": int, "decimation": int, "wait_s": float},
-    "compare": {"signals": list, "delay": None},
-    "limits": {"omega_err_max_rpm": float, "omega_err_rms_rpm": float, "iq_err_max_a": float,
-               "overshoot_pct_max": float, "settling_ms_max": float, "settling_band_pct": float,
-               "readout_complete": bool},
+# --- the domains a bench file's values must lie in (firmware_model.inputs' protocol: check(v) -> reason) --
+
+def _what(v) -> str:
+    return f"{type(v).__name__} {v!r}"
+
+
+@dataclass(frozen=True)
+class Bool(Domain):
+    def check(self, v) -> str | None:
+        return None if isinstance(v, bool) else f"must be true or false, got {_what(v)}"
+
+
+@dataclass(frozen=True)
+class OneOf(Domain):
+    """One of a few names."""
+
+    choices: tuple[str, ...]
+
+    def check(self, v) -> str | None:
+        if not isinstance(v, str):
+            return f"must be a string, got {_what(v)}"
+        if v not in self.choices:
+            alts = ", ".join(self.choices[:-1]) + f" or {self.choices[-1]}" if len(self.choices) > 1 else self.choices[0]
+            return f"must be {alts}, got {v!r}"
+        return None
+
+
+@dataclass(frozen=True)
+class Names(Domain):
+    """A list of distinct names, each one of ``choices`` (``None``: any non-empty string)."""
+
+    choices: tuple[str, ...] | None = None
+    noun: str = "name"
+    nonempty: bool = False
+
+    def check(self, v) -> str | None:
+        if not isinstance(v, list):
+            return f"must be a list of {self.noun}s, got {_what(v)}"
+        if self.nonempty and not v:
+            return f"must name at least one {self.noun}"
+        for x in v:
+            if not isinstance(x, str) or not x:
+                return f"must be a list of {self.noun}s (strings), got {_what(x)} in it"
+            if self.choices is not None and x not in self.choices:
+                return f"unknown {self.noun} {x!r} (known: {', '.join(self.choices)})"
+        dup = next((x for k, x in enumerate(v) if x in v[:k]), None)
+        return None if dup is None or self.choices is None else f"{dup!r} named twice"
+
+
+@dataclass(frozen=True)
+class AutoOr(Domain):
+    """``"auto"`` or a value of ``domain``."""
+
+    domain: Real
+
+    def check(self, v) -> str | None:
+        if v == "auto":
+            return None
+        why = self.domain.check(v)
+        return None if why is None else f'must be "auto" or seconds: {why}'
+
+
+@dataclass(frozen=True)
+class Table(Domain):
+    def check(self, v) -> str | None:
+        return None if isinstance(v, dict) else f"must be a table, got {_what(v)}"
+
+
+BOOL, TABLE, NAME = Bool(), Table(), Str(nonempty=True)
+#: per attempt and for the capture: bounded, as the command line's --timeout / --wait
+SECONDS = P.TIMEOUT_S
+#: a captured step: long enough for any settling, short enough for the model to simulate
+DURATION = Real(gt=0, le=60)
+RPM_ERR = Real(ge=0, le=1e5)  # far beyond any drive's speed: a limit, not a disabled check
+
+#: section -> key -> domain; sections and keys not listed are refused.  Ranges here are the
+#: context-free ones; what depends on other keys, the spec or the board is checked in
+#: load_bench and (the board's capture ring and channels) right after identify.
+SCHEMA: dict[str, dict[str, object]] = {
+    "bench": {"name": NAME, "out": NAME, "spec": NAME},
+    "board": {"link": Link(), "node": P.NODE, "timeout_s": P.TIMEOUT_S, "retries": P.RETRIES,
+              "baudrate": P.BAUDRATE, "rs485_mode": OneOf(("auto", "on", "off")),
+              "bus_log": OneOf(("asc", "blf"))},
+    "image": {"file": NAME, "payload": NAME, "target": OneOf(tuple(I.TARGETS)), "version": NAME, "name": Str(),
+              "force": BOOL, "reset": BOOL},
+    "flash": {"dsp": TABLE, "fpga": TABLE},  # their keys: hil.flash.check_vendor_section
+    "params": {"write": BOOL},
+    "scenario": {"mode": OneOf(("velocity", "position")), "target": Real(), "controller": OneOf(tuple(CONTROLLERS)),
+                 "duration_s": DURATION, "file": NAME},
+    # pre: the capture_arm field is u32 (the board's ring bounds it further); decimation: u16
+    "capture": {"channels": Names(tuple(P.PROTO.channels), "channel"), "pre": Int(ge=1, le=2**31),
+                "decimation": Int(ge=1, le=0xFFFF), "wait_s": SECONDS},
+    "compare": {"signals": Names(tuple(dict.fromkeys(MODEL_NAMES.values())), "signal", nonempty=True),
+                "delay": AutoOr(Real())},  # |delay| <= duration_s / 2, below
+    "limits": {"omega_err_max_rpm": RPM_ERR, "omega_err_rms_rpm": RPM_ERR, "iq_err_max_a": Real(ge=0, le=1e4),
+               "overshoot_pct_max": Real(ge=0, le=1000), "settling_ms_max": Real(ge=0, le=1e3 * DURATION.le),
+               "settling_band_pct": Real(gt=0, le=100), "readout_complete": BOOL},
 }
 REQUIRED = ("board", "scenario")
 
 
-class BenchError(ValueError):
-    """A bench file that cannot be run: ``FILE: KEY: reason``."""
+class BenchError(InputError):
+    """A bench file that cannot be run: ``FILE: KEY: reason`` (exit 2, nothing written, the
+    board not asked to change anything)."""
 
     def __init__(self, file, key: str, reason: str):
-        self.file, self.key, self.reason = str(file), key, reason
-        super().__init__(f"{self.file}: {key}: {reason}" if key else f"{self.file}: {reason}")
+        super().__init__(file, key, reason)
+
+
+def in_domain(f, key: str, v, domain):
+    """:func:`firmware_model.inputs.checked`, refusing as a :class:`BenchError` (its exit code
+    and message)."""
+    try:
+        return checked(f, key, v, domain)
+    except InputError as e:
+        raise BenchError(e.file, e.key, e.reason) from None
+
+
+def read_toml(f: Path) -> dict:
+    """The TOML document of bench file ``f``, or :class:`BenchError`."""
+    try:
+        return tomllib.loads(f.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise BenchError(f, "", f"cannot read: {e.strerror or e}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise BenchError(f, "", f"not valid TOML: {e}") from None
+
+
+def check_document(f: Path, doc: dict) -> None:
+    """Every section and key known, every value in its :data:`SCHEMA` domain (the [flash.*]
+    tools by :func:`hil.flash.check_vendor_section`), in the file's order.  Shared with
+    ``hilkit board flash --bench``, so one bench file is read alike by both."""
+    from . import flash as F
+
+    for s, sec in doc.items():
+        if s not in SCHEMA:
+            raise BenchError(f, s, f"unknown section (known: {', '.join(SCHEMA)})")
+        if not isinstance(sec, dict):
+            raise BenchError(f, s, f"must be a table [{s}]")
+        for k, v in sec.items():
+            if k not in SCHEMA[s]:
+                raise BenchError(f, f"{s}.{k}", f"unknown key (known: {', '.join(SCHEMA[s])})")
+            in_domain(f, f"{s}.{k}", v, SCHEMA[s][k])
+            if s == "flash":
+                F.check_vendor_section(f, k, v)
 
 
 @dataclass
@@ -159,6 +289,8 @@ class Bench:
     delay: str | float
     limits: dict = field(default_factory=dict)
     settling_band_pct: float = 2.0
+    #: the key that sets duration_s: scenario.duration_s, or scenario.file when the file's is used
+    duration_key: str = "scenario.duration_s"
 
     @property
     def sample_hz(self) -> int:
@@ -171,47 +303,16 @@ class Bench:
 
 
 def _get(f, sec: dict, section: str, key: str, default=None, required: bool = False):
-    want = SCHEMA[section][key]
-    where = f"{section}.{key}"
+    """``sec[key]`` in its domain (an integer becomes a float for a real), the default, or the
+    refusal of a missing required key."""
     if key not in sec:
         if required:
-            raise BenchError(f, where, "missing key")
+            raise BenchError(f, f"{section}.{key}", "missing key")
         return default
-    v = sec[key]
-    ok = isinstance(v, want) and not (want in (int, float) and isinstance(v, bool))
-    if want is float and isinstance(v, int) and not isinstance(v, bool):
-        ok, v = True, float(v)
-    if not ok:
-        raise BenchError(f, where, f"must be {_T[want]}, got {v!r}")
-    return v
-
-
-def _positive(f, where: str, v, ge: float = 0.0, strict: bool = True):
-    if v is not None and not (v > ge if strict else v >= ge):
-        raise BenchError(f, where, f"must be {'>' if strict else '>='} {ge:g}, got {v!r}")
-    return v
-
-
-def _check_link(f, link: str, node: int) -> None:
-    kind, sep, chan = link.partition(":")
-    if not sep or kind not in BACKENDS:
-        raise BenchError(f, "board.link", f"{link!r}: expected rs485:PORT or can:INTERFACE:CHANNEL")
-    if not chan:
-        raise BenchError(f, "board.link", f"{link!r}: no {'port' if kind == 'rs485' else 'interface'} after {kind}:")
-    if kind == "can":
-        from can.interfaces import BACKENDS as CAN_BACKENDS
-
-        iface = chan.partition(":")[0]
-        if iface not in CAN_BACKENDS:
-            raise BenchError(f, "board.link", f"{link!r}: python-can has no interface {iface!r} "
-                                              f"(known: {', '.join(sorted(CAN_BACKENDS))})")
-    if not 0 <= node <= 0x7F:
-        raise BenchError(f, "board.node", f"must be 0..127, got {node}")
+    return in_domain(f, f"{section}.{key}", sec[key], SCHEMA[section][key])
 
 
 def _load_image(f, base: Path, sec: dict):
-    from . import image as I
-
     if not sec:
         return None
     has_file, has_payload = "file" in sec, "payload" in sec
@@ -228,26 +329,28 @@ def _load_image(f, base: Path, sec: dict):
             raise BenchError(f, "image.file", str(e)) from None
     p = base / _get(f, sec, "image", "payload")
     target = _get(f, sec, "image", "target", "dsp")
-    if target not in I.TARGETS:
-        raise BenchError(f, "image.target", f"must be one of {', '.join(I.TARGETS)}, got {target!r}")
     try:
         version = I.parse_version(_get(f, sec, "image", "version", "0.0.0"))
     except ValueError as e:
         raise BenchError(f, "image.version", str(e)) from None
+    name = _get(f, sec, "image", "name", "")
+    if len(name.encode("ascii", "replace")) > 32 or not name.isascii():
+        raise BenchError(f, "image.name", "must be ASCII, at most 32 bytes")
     try:
         payload = p.read_bytes()
     except OSError as e:
         raise BenchError(f, "image.payload", f"{p}: cannot read: {e.strerror or e}") from None
     if not payload:
         raise BenchError(f, "image.payload", f"{p}: empty")
-    name = _get(f, sec, "image", "name", "")
-    if len(name.encode("ascii", "replace")) > 32 or not name.isascii():
-        raise BenchError(f, "image.name", "must be ASCII, at most 32 bytes")
-    return I.Image(target, version, payload, name)
+    try:
+        return I.Image(target, version, payload, name)
+    except (ValueError, I.ImageError) as e:  # e.g. a payload larger than the format holds
+        raise BenchError(f, "image.payload", f"{p}: {e}") from None
 
 
 def _scenario_file(f, base: Path, ref: str):
-    """(mode, target, controller, duration_s) from a firmware_model scenario file."""
+    """(mode, target, controller, duration_s) from a firmware_model scenario file; what the
+    run takes from it lies in the bench keys' domains (refusals name scenario.file)."""
     from firmware_model import scenario as S
 
     p = base / ref if (base / ref).exists() else Path(ref)
@@ -266,33 +369,43 @@ def _scenario_file(f, base: Path, ref: str):
                                              f"only the first reference step (load: hilkit board emulate --load-nm)")
     t0, v0 = float(sc.reference.t[0]), float(sc.reference.v[0])
     target = v0 if sc.kind == "velocity" else v0 / 360.0
-    return sc.kind, target, sc.controller, max(sc.duration_s - t0, 0.0)
+    for what, v, dom in (("its first reference value", target, SCHEMA["scenario"]["target"]),
+                         ("its duration after the first reference point", sc.duration_s - t0, DURATION)):
+        why = dom.check(v)
+        if why:
+            raise BenchError(f, "scenario.file", f"{sc.path}: {what} {why}")
+    return sc.kind, target, sc.controller, sc.duration_s - t0
+
+
+def _out_dir(f, out, bench_sec: dict, name: str) -> Path:
+    """The output folder: replaced only if it is an earlier run's, and creatable (checked now:
+    a run must not find out at its end that it cannot keep its results)."""
+    key = "--out" if out is not None else "bench.out"
+    out_dir = Path(out) if out is not None else Path(_get(f, bench_sec, "bench", "out", f"bench-out/{name}"))
+    if out_dir.exists() and not (out_dir / "summary.json").is_file():
+        raise BenchError(f, key, f"{out_dir} exists and is not a bench run's output (no summary.json): not replaced")
+    parent = out_dir.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise BenchError(f, key, f"{out_dir}: cannot be made ({parent} is not a writable folder)")
+    return out_dir
 
 
 def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     """Read and check a bench file; raises :class:`BenchError` (``FILE: KEY: reason``).  Nothing
     is sent or written here."""
     f = Path(path)
-    try:
-        doc = tomllib.loads(f.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise BenchError(f, "", f"cannot read: {e.strerror or e}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise BenchError(f, "", f"not valid TOML: {e}") from None
-    for s, v in doc.items():
-        if s not in SCHEMA:
-            raise BenchError(f, s, f"unknown section (known: {', '.join(SCHEMA)})")
-        if not isinstance(v, dict):
-            raise BenchError(f, s, "must be a table [" + s + "]")
-        for k in v:
-            if k not in SCHEMA[s]:
-                raise BenchError(f, f"{s}.{k}", f"unknown key (known: {', '.join(SCHEMA[s])})")
+    doc = read_toml(f)
+    check_document(f, doc)
     for s in REQUIRED:
         if s not in doc:
             raise BenchError(f, s, "missing section")
     base = f.resolve().parent
     bench_sec = doc.get("bench", {})
     name = _get(f, bench_sec, "bench", "name", f.stem)
+    if any(c in name for c in "/\\") or name in (".", ".."):
+        raise BenchError(f, "bench.name", f"{name!r}: names the output folder bench-out/NAME: no path separators")
     # spec
     from firmware_model.params import load_params
     from firmware_model.spec import SpecError
@@ -308,67 +421,62 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     b = doc["board"]
     link = _get(f, b, "board", "link", required=True)
     node = _get(f, b, "board", "node", P.PROTO.node_default)
-    _check_link(f, link, node)
-    timeout_s = _positive(f, "board.timeout_s", _get(f, b, "board", "timeout_s", P.PROTO.timeout_s))
-    retries = _positive(f, "board.retries", _get(f, b, "board", "retries", P.PROTO.retries), strict=False)
-    baudrate = _positive(f, "board.baudrate", _get(f, b, "board", "baudrate", 115200))
+    timeout_s = _get(f, b, "board", "timeout_s", P.PROTO.timeout_s)
+    retries = _get(f, b, "board", "retries", P.PROTO.retries)
+    baudrate = _get(f, b, "board", "baudrate", 115200)
     rs485_mode = _get(f, b, "board", "rs485_mode", "auto")
-    if rs485_mode not in ("auto", "on", "off"):
-        raise BenchError(f, "board.rs485_mode", f"must be auto, on or off, got {rs485_mode!r}")
     bus_log = _get(f, b, "board", "bus_log", "asc")
-    if bus_log not in ("asc", "blf"):
-        raise BenchError(f, "board.bus_log", f"must be asc or blf, got {bus_log!r}")
-    # image and vendor tools
+    # image and vendor tools (their sections checked with the document)
     img_sec = doc.get("image", {})
     image = _load_image(f, base, img_sec)
     image_force = _get(f, img_sec, "image", "force", False)
     image_reset = _get(f, img_sec, "image", "reset", True)
-    for tgt, sec in doc.get("flash", {}).items():
-        if not isinstance(sec, dict):
-            raise BenchError(f, f"flash.{tgt}", "must be a table")
-        for k in sec:
-            if k not in FLASH_KEYS:
-                raise BenchError(f, f"flash.{tgt}.{k}", f"unknown key (known: {', '.join(sorted(FLASH_KEYS))})")
     flash = {"flash": doc.get("flash", {}), "_path": str(f)}
     params_write = _get(f, doc.get("params", {}), "params", "write", True)
     # scenario
     sc = doc["scenario"]
     scen_file = _get(f, sc, "scenario", "file")
+    duration_key = "scenario.duration_s"
     if scen_file is not None:
         for k in ("mode", "target"):
             if k in sc:
                 raise BenchError(f, f"scenario.{k}", "give scenario.file or mode and target, not both")
         mode, target, controller, duration_s = _scenario_file(f, base, scen_file)
+        if controller not in CONTROLLERS:
+            raise BenchError(f, "scenario.file", f"controller {controller!r} is not one of {', '.join(CONTROLLERS)}")
         controller = _get(f, sc, "scenario", "controller", controller)
+        if "duration_s" not in sc:
+            duration_key = "scenario.file"
         duration_s = _get(f, sc, "scenario", "duration_s", duration_s)
     else:
         mode = _get(f, sc, "scenario", "mode", required=True)
         target = _get(f, sc, "scenario", "target", required=True)
         controller = _get(f, sc, "scenario", "controller", "rcsmc")
         duration_s = _get(f, sc, "scenario", "duration_s", 0.03)
-    if mode not in ("velocity", "position"):
-        raise BenchError(f, "scenario.mode", f"must be velocity or position, got {mode!r}")
-    if controller not in CONTROLLERS:
-        raise BenchError(f, "scenario.controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    _positive(f, "scenario.duration_s", duration_s)
+    target_key = "scenario.file" if scen_file is not None else "scenario.target"
     if target == 0:
-        raise BenchError(f, "scenario.target", "a step of 0 has no edge to trigger on")
+        raise BenchError(f, target_key, "a step of 0 has no edge to trigger on")
     code = _target_code(params, mode, target)
     fmt = params.signals["omega" if mode == "velocity" else "position"].fmt
     if abs(code) > fmt.max_code:
-        raise BenchError(f, "scenario.target", f"{target:g} {'rpm' if mode == 'velocity' else 'turns'} is "
-                                               f"outside the {fmt} format")
+        raise BenchError(f, target_key, f"{target:g} {'rpm' if mode == 'velocity' else 'turns'} is "
+                                        f"outside the {fmt} format")
     # capture
     cap = doc.get("capture", {})
     extra = _get(f, cap, "capture", "channels", [])
-    for c in extra:
-        if c not in P.PROTO.channels:
-            raise BenchError(f, "capture.channels", f"unknown channel {c!r} (known: {', '.join(P.PROTO.channels)})")
     need = ["omega", "omega_ref", "iq_ref"] + (["theta", "theta_ref"] if mode == "position" else [])
     channels = need + [c for c in extra if c not in need]
-    pre = _positive(f, "capture.pre", _get(f, cap, "capture", "pre", 100), ge=1, strict=False)
-    decimation = _positive(f, "capture.decimation", _get(f, cap, "capture", "decimation", 1), ge=1, strict=False)
-    wait_s = _positive(f, "capture.wait_s", _get(f, cap, "capture", "wait_s", 10.0))
+    pre = _get(f, cap, "capture", "pre", 100)
+    decimation = _get(f, cap, "capture", "decimation", 1)
+    history_s = pre * decimation / params.spec["rates"]["velocity_loop_hz"]
+    if history_s > SECONDS.le:  # the run waits for this history before the step: bounded as every wait
+        raise BenchError(f, "capture.pre", f"{pre} samples at decimation {decimation} are {history_s:g} s of history "
+                                           f"before the step: at most {SECONDS.le:g} s")
+    # the capture is done duration_s after the step: a wait shorter than that never sees it
+    wait_s = _get(f, cap, "capture", "wait_s", max(10.0, 2.0 * duration_s))
+    if wait_s <= duration_s:
+        raise BenchError(f, "capture.wait_s", f"{wait_s:g} s is not longer than the {duration_s:g} s captured after "
+                                              f"the step ({duration_key})")
     # compare
     cmp = doc.get("compare", {})
     signals = _get(f, cmp, "compare", "signals", ["omega", "w_ref", "iq_ref"] + (["theta"] if mode == "position"
@@ -378,34 +486,53 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
         if s not in known:
             raise BenchError(f, "compare.signals", f"{s!r} is not a compared signal (these are: "
                                                    f"{', '.join(sorted(known))})")
-    delay = cmp.get("delay", 0.0)
-    if not (delay == "auto" or (isinstance(delay, (int, float)) and not isinstance(delay, bool))):
-        raise BenchError(f, "compare.delay", f"must be \"auto\" or seconds, got {delay!r}")
+    delay = _get(f, cmp, "compare", "delay", 0.0)
+    if delay != "auto" and abs(delay) > duration_s / 2:  # at least half the captured step is compared
+        raise BenchError(f, "compare.delay", f"|{delay:g}| s exceeds half the {duration_s:g} s captured after the step")
     # limits
     lim_sec = doc.get("limits", {})
-    limits = {}
-    for k in LIMITS:
-        v = _get(f, lim_sec, "limits", k)
-        if v is not None:
-            if k != "readout_complete":
-                _positive(f, f"limits.{k}", v, strict=False)
-            limits[k] = v
+    limits = {k: v for k in LIMITS if (v := _get(f, lim_sec, "limits", k)) is not None}
     for k, sig in (("omega_err_max_rpm", "omega"), ("omega_err_rms_rpm", "omega"), ("iq_err_max_a", "iq_ref")):
         if k in limits and sig not in signals:
             raise BenchError(f, f"limits.{k}", f"needs {sig!r} in compare.signals")
-    band = _positive(f, "limits.settling_band_pct", _get(f, lim_sec, "limits", "settling_band_pct", 2.0))
-    # output folder: replaced only if it is an earlier run's
-    out_dir = Path(out) if out is not None else Path(_get(f, bench_sec, "bench", "out", f"bench-out/{name}"))
-    if out_dir.exists() and not (out_dir / "summary.json").is_file():
-        raise BenchError(f, "bench.out", f"{out_dir} exists and is not a bench run's output (no summary.json): "
-                                         f"not replaced")
-    bench = Bench(path=f, name=name, out=out_dir, params=params, link=link, node=node, timeout_s=timeout_s,
-                  retries=retries, baudrate=baudrate, rs485_mode=rs485_mode, bus_log=bus_log, image=image,
-                  image_force=image_force, image_reset=image_reset, flash=flash, params_write=params_write, mode=mode, target=float(target),
-                  controller=controller, duration_s=duration_s, scenario_file=scen_file, channels=channels,
-                  pre=pre, decimation=decimation, wait_s=wait_s, compare_signals=list(signals), delay=delay,
-                  limits=limits, settling_band_pct=band)
-    return bench
+    band = _get(f, lim_sec, "limits", "settling_band_pct", 2.0)
+    out_dir = _out_dir(f, out, bench_sec, name)
+    return Bench(path=f, name=name, out=out_dir, params=params, link=link, node=node, timeout_s=timeout_s,
+                 retries=retries, baudrate=baudrate, rs485_mode=rs485_mode, bus_log=bus_log, image=image,
+                 image_force=image_force, image_reset=image_reset, flash=flash, params_write=params_write, mode=mode,
+                 target=float(target), controller=controller, duration_s=duration_s, scenario_file=scen_file,
+                 channels=channels, pre=pre, decimation=decimation, wait_s=wait_s, compare_signals=list(signals),
+                 delay=delay, limits=limits, settling_band_pct=band, duration_key=duration_key)
+
+
+def check_board(bench: Bench, ident: dict, theta: int | None = None) -> None:
+    """Refuse ``bench`` for what only the board tells: its channels and capture ring (identify)
+    and, for a position step, where its rotor is (``theta``, a status read) -- asked before
+    anything on the board changes, naming the key the user has to change."""
+    f, n_ch, ring = bench.path, len(bench.channels), ident["ring_words"]
+    for c in bench.channels:
+        if P.PROTO.channels[c].id >= ident["n_channels"]:
+            key = "scenario.mode" if c in ("omega", "omega_ref", "iq_ref", "theta", "theta_ref") else "capture.channels"
+            raise BenchError(f, key, f"the board has {ident['n_channels']} capture channels: no {c!r} "
+                                     f"(id {P.PROTO.channels[c].id})")
+    per = ring // n_ch  # samples per channel the ring holds
+    if bench.pre + 2 > per:  # the step needs at least 2 samples after the pre-trigger history
+        raise BenchError(f, "capture.pre", f"{bench.pre} samples x {n_ch} channels leave no room after the step in "
+                                           f"the board's capture ring ({ring} words): at most {per - 2}")
+    if bench.pre + bench.post > per:
+        most = (per - bench.pre) * bench.decimation / bench.sample_hz
+        raise BenchError(f, bench.duration_key,
+                         f"{bench.duration_s:g} s after the step is {bench.post} samples at decimation "
+                         f"{bench.decimation}; with capture.pre = {bench.pre} and {n_ch} channels that needs "
+                         f"{(bench.pre + bench.post) * n_ch} words of the board's capture ring ({ring}): at most "
+                         f"{math.floor(most * 1e6) / 1e6:g} s, or raise capture.decimation")
+    if theta is not None:
+        fmt = bench.params.signals["position"].fmt
+        goal = theta + _target_code(bench.params, "position", bench.target)
+        if abs(goal) > fmt.max_code:
+            raise BenchError(f, "scenario.target", f"from where the rotor rests ({theta * 2.0 ** -fmt.f:g} turns) "
+                                                   f"{bench.target:g} turns reach {goal * 2.0 ** -fmt.f:g}, outside "
+                                                   f"the {fmt} format")
 
 
 def _target_code(params, mode: str, target: float) -> int:
@@ -654,11 +781,12 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     from .host import Board, BoardError, HashMismatch, capture_to_trace
 
     prog = _Progress(6, quiet)
-    out = bench.out
-    tmp = out.with_name(out.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
+    # the run writes into a hidden staging folder beside OUT: a refusal (even one found after
+    # identify) leaves the tree as it was, a link or board error keeps it as OUT.partial, a
+    # finished run becomes OUT
+    made = _first_missing(bench.out.absolute().parent)
+    bench.out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{bench.out.name}.", suffix=".running", dir=bench.out.absolute().parent))
     params = bench.params
     summary: dict = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
                      "mode": bench.mode, "target": bench.target, "controller": bench.controller,
@@ -680,12 +808,15 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
         for lg in (logger, bytelog):
             if lg is not None:
                 (lg.stop if lg is logger else lg.close)()
-        shutil.rmtree(tmp, ignore_errors=True)
+        _discard(tmp, made)
         raise
     h = Board(t, node=bench.node, timeout=bench.timeout_s, retries=bench.retries)
     failed_early = None
     try:
         ident = h.identify()
+        # what only the board can refuse, before it is asked to change anything (identify and
+        # status only read)
+        check_board(bench, ident, h.status()["theta"] if bench.mode == "position" else None)
         prog.step(f"{bench.link} node {bench.node}: firmware {ident['fw_major']}.{ident['fw_minor']}."
                   f"{ident['fw_patch']}, spec hash {ident['spec_hash32']:#010x}, "
                   f"build hash {ident['build_hash32']:#010x} "
@@ -716,11 +847,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
             checks.append(Check("parameters", False, True, False))
             return _finish(bench, tmp, summary, checks, prog, t, logger, bytelog, h, failed_early)
         # --- motion and capture
-        length = bench.pre + bench.post
-        if length * len(bench.channels) > ident["ring_words"]:
-            raise BenchError(bench.path, "scenario.duration_s",
-                             f"{length} samples x {len(bench.channels)} channels exceed the board's capture ring "
-                             f"({ident['ring_words']} words): shorten it or raise capture.decimation")
+        length = bench.pre + bench.post  # fits the board's ring: check_board
         w_rest = _park(h, bench)
         theta0 = h.status()["theta"]
         code = _target_code(params, bench.mode, bench.target)
@@ -730,7 +857,8 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
         level = code // 2 if bench.mode == "velocity" else sign  # omega_ref: half the step, or its first code
         n = h.arm(bench.channels, trigger="omega_ref", level_code=level, edge="rising" if sign > 0 else "falling",
                   pre_trigger=bench.pre, length=length, decimation=bench.decimation)
-        _wait_board_time(h, (bench.pre + 2) * bench.decimation / bench.sample_hz)  # the pre-trigger history
+        history_s = (bench.pre + 2) * bench.decimation / bench.sample_hz  # the pre-trigger history
+        _wait_board_time(h, history_s, timeout_s=10.0 + 2.0 * history_s)
         h.start(bench.mode, code, bench.controller)
         prog.step(f"{bench.mode} step to {bench.target:g} {'rpm' if bench.mode == 'velocity' else 'turn'} "
                   f"({bench.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
@@ -801,8 +929,10 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
         return _finish(bench, tmp, summary, checks, prog, t, logger, bytelog, h, None)
     except BaseException as e:
         _close(t, logger, bytelog)
-        if isinstance(e, BenchError):  # found out on the board: nothing kept
-            shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, BenchError):  # refused after identify, before the board acted: nothing kept
+            _discard(tmp, made)
+        elif tmp.exists():  # the board may have acted: keep what there is
+            _keep(tmp, bench.out.with_name(bench.out.name + ".partial"))
         raise
 
 
@@ -853,8 +983,40 @@ def _reset_into(h, bench: Bench, img, prog: _Progress, F) -> dict:
     if ident["image_crc32"] != img.crc32:
         raise F.FlashError(f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
                            f"not the flashed {img.version_str} ({img.crc32:#010x})")
+    try:  # the image now running was checked against the one before it: its sizes may differ
+        check_board(bench, ident)
+    except BenchError as e:
+        raise F.FlashError(f"the board was flashed and reset, and the image it now runs does not fit the bench "
+                           f"file: {e.key}: {e.reason}") from None
     prog.step(f"reset: the board runs {img.version_str} from bank {'AB'[ident['image_bank']]}")
     return {"reset": True, "running_bank": ident["image_bank"]}
+
+
+def _first_missing(d: Path) -> Path | None:
+    """The outermost folder of ``d`` (``d`` included) that does not exist yet, or None."""
+    first = None
+    while not d.exists():
+        first, d = d, d.parent
+    return first
+
+
+def _discard(tmp: Path, made: Path | None) -> None:
+    """Remove the staging folder and the folders the run made for it: as if it never ran."""
+    shutil.rmtree(tmp, ignore_errors=True)
+    d = tmp.parent
+    while made is not None and d != made.parent:
+        try:
+            d.rmdir()  # only if empty: something else may have put files there meanwhile
+        except OSError:
+            break
+        d = d.parent
+
+
+def _keep(tmp: Path, dest: Path) -> None:
+    """The staging folder becomes ``dest`` (a finished run's OUT, or OUT.partial), replacing it."""
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.rename(dest)
 
 
 def _close(t, logger, bytelog) -> None:
@@ -883,9 +1045,10 @@ def _finish(bench: Bench, tmp: Path, summary: dict, checks: list[Check], prog: _
     from firmware_model.compare import _jsonable
 
     (tmp / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
-    if bench.out.exists():
-        shutil.rmtree(bench.out)
-    tmp.rename(bench.out)
+    _keep(tmp, bench.out)
+    stale = bench.out.with_name(bench.out.name + ".partial")  # an earlier failed run's
+    if stale.exists():
+        shutil.rmtree(stale)
     prog.step(f"wrote {bench.out}/: " + ", ".join(sorted(p.name for p in bench.out.iterdir()
                                                         if not p.name.endswith(".png"))) + ", *.png")
     print(f"bench {bench.name}: {'PASS' if ok else 'FAIL'}" + (f" ({error})" if error else ""))

@@ -20,20 +20,25 @@ Bench file (TOML), one section per target region::
     cable = "usb-blaster"
     args = []                  # optional extra arguments
 
-A target without a section (or with ``tool = "bootloader"``) is flashed over ``--link``.
+A target without a section (or with ``tool = "bootloader"``) is flashed over ``--link``.  Every
+key is checked before anything runs (:func:`check_vendor_section`: known, used by its tool, of
+its type; a tool that programs the other target is refused).
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from firmware_model.inputs import Str
+
 from . import image as I
+from .bench import BenchError, Names, OneOf
 from .host import Board, BoardError, BoardTimeout
 from .protocol import crc16
 from .transport import TransportError
@@ -60,6 +65,7 @@ class FlashResult:
     seconds: float = 0.0
     attempts: int = 1
     notes: list = field(default_factory=list)
+    board: dict | None = None  # the identify of the board flashed: a resumed call must see it again
 
 
 def _as_image(img) -> I.Image:
@@ -96,6 +102,12 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
     res = result or FlashResult()
     t0 = time.monotonic()
     ident = board.identify()
+    if res.board is None:
+        res.board = ident
+    elif ident != res.board:  # the reopened link leads elsewhere (a re-enumerated adapter, a recycled pty)
+        what = ", ".join(f"{k} {res.board[k]} -> {ident[k]}" for k in ident if ident[k] != res.board.get(k))
+        raise FlashError(f"after the link came back, the board on {board.t} identifies differently ({what}): "
+                         f"not resumed, nothing written to it")
     if skip_same and ident["image_bank"] != 0xFF and ident["image_crc32"] == img.crc32 and \
             ident["image_length"] == img.length and ident["image_version"] == img.version:
         res.skipped = True
@@ -143,55 +155,116 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
     return res
 
 
-def flash_with_resume(board: Board, img, progress=None, resumes: int = 3, **kw) -> FlashResult:
-    """:func:`flash_image`, reconnecting the transport and resuming after a lost link (at most
-    ``resumes`` times)."""
+def flash_with_resume(board: Board, img, progress=None, resumes: int = 3, link_loss_s: float | None = None,
+                      **kw) -> FlashResult:
+    """:func:`flash_image`, riding out lost links: after a timeout or a dropped link it reopens
+    the transport and calls it again -- the board keeps its session, so only the missing
+    blocks are sent -- for as long as the board last answered at most ``link_loss_s`` s ago
+    (default: the board's :attr:`~hil.host.Board.link_loss_s`), and for at most ``resumes``
+    separate losses (a loss ends when the board answers again).  A board that has not answered
+    in this call is not a lost link: that error is raised at once."""
+    bound = board.link_loss_s if link_loss_s is None else link_loss_s
     res = FlashResult()
-    for k in range(resumes + 1):
+    t_start = failed_t = time.monotonic()
+    losses = 0
+    while True:
         try:
-            return flash_image(board, img, progress=progress, result=res, **kw)
+            flash_image(board, img, progress=progress, result=res, **kw)
+            res.seconds = time.monotonic() - t_start  # the time lost to the link counts too
+            return res
         except (BoardTimeout, TransportError) as e:
-            if k == resumes:
+            last, now = board.last_answer_t, time.monotonic()
+            if last < t_start:
                 raise
+            if last > failed_t:  # it answered since the previous failure: a new loss
+                losses += 1
+                if losses > resumes:
+                    raise type(e)(f"{e} (the link was lost {losses} times; resumes = {resumes})") from e
+                res.notes.append(f"link lost after {res.blocks_sent} blocks sent ({e}): reopened and resumed "
+                               f"(link-loss bound {bound:g} s)")
+            failed_t = now
+            while True:
+                if time.monotonic() - last > bound:
+                    raise type(e)(f"{e} (no answer for {time.monotonic() - last:.1f} s: longer than the "
+                                  f"link-loss bound of {bound:g} s)") from e
+                if board.reconnect():  # else the port is not back yet (it pauses)
+                    break
             res.attempts += 1
-            res.notes.append(f"link lost ({e}); reconnecting and resuming")
-            try:
-                board.t.reconnect()
-            except TransportError as e2:
-                res.notes.append(f"reconnect failed: {e2}")
-                time.sleep(0.2)
-    raise AssertionError("unreachable")
 
 
 # --- vendor tools -------------------------------------------------------------------------
 
-#: tool -> (default executable, what it programs, command builder)
+#: tool -> (default executable, label, what it programs)
 VENDOR_TOOLS = {
     "uniflash": ("dslite.sh", "TI UniFlash (DSLite command line)", "dsp"),
     "dslite": ("dslite.sh", "TI UniFlash (DSLite command line)", "dsp"),
     "quartus_pgm": ("quartus_pgm", "Intel Quartus Programmer", "fpga"),
     "openfpgaloader": ("openFPGALoader", "openFPGALoader", "fpga"),
 }
+#: the keys of a [flash.TARGET] section and their domains; each tool takes the common ones and
+#: its own (a key the tool would ignore is refused: it would not do what the file says)
+VENDOR_KEYS = {"tool": OneOf(tuple(VENDOR_TOOLS) + ("bootloader",)), "exe": Str(nonempty=True),
+               "config": Str(nonempty=True), "cable": Str(nonempty=True), "mode": Str(nonempty=True),
+               "args": Names(None, "argument"), "suffix": Str(nonempty=True)}
+TOOL_KEYS = {"uniflash": ("config",), "dslite": ("config",), "quartus_pgm": ("cable", "mode"),
+             "openfpgaloader": ("cable",), "bootloader": ()}
+COMMON_KEYS = ("tool", "exe", "args", "suffix")
+
+
+class BenchFileError(BenchError, FlashError):
+    """A [flash.*] section that cannot be used: a bench-file refusal (exit 2) that callers
+    catching :class:`FlashError` see as well."""
+
+
+def check_vendor_section(path, target: str, sec) -> None:
+    """Refuse a ``[flash.TARGET]`` section (``FILE: flash.TARGET.KEY: reason``): a table, known
+    keys, a tool that programs ``target``, only the keys that tool uses, values in their domains."""
+    where = f"flash.{target}"
+    if not isinstance(sec, dict):
+        raise BenchFileError(path, where, f"must be a table, got {type(sec).__name__} {sec!r}")
+    for k in sec:
+        if k not in VENDOR_KEYS:
+            raise BenchFileError(path, f"{where}.{k}", f"unknown key (known: {', '.join(VENDOR_KEYS)})")
+    if "tool" not in sec:
+        raise BenchFileError(path, f"{where}.tool", f"missing key (one of {', '.join(TOOL_KEYS)})")
+    tool = sec["tool"].lower() if isinstance(sec["tool"], str) else sec["tool"]
+    why = VENDOR_KEYS["tool"].check(tool)
+    if why:
+        raise BenchFileError(path, f"{where}.tool", why)
+    if tool != "bootloader" and VENDOR_TOOLS[tool][2] != target:
+        _, label, kind = VENDOR_TOOLS[tool]
+        raise BenchFileError(path, f"{where}.tool", f"{label} programs the {kind.upper()}, not the {target.upper()}")
+    takes = ("tool",) if tool == "bootloader" else COMMON_KEYS + TOOL_KEYS[tool]
+    for k, v in sec.items():
+        if k not in takes:
+            raise BenchFileError(path, f"{where}.{k}", f"not used by {tool} (its keys: {', '.join(takes)})")
+        why = None if k == "tool" else VENDOR_KEYS[k].check(v)  # tool: checked above, in any case
+        if why:
+            raise BenchFileError(path, f"{where}.{k}", why)
+    suffix = sec.get("suffix")
+    if suffix is not None and not re.fullmatch(r"\.[A-Za-z0-9_]{1,16}", suffix):
+        raise BenchFileError(path, f"{where}.suffix", f"must be a file suffix such as .out, got {suffix!r}")
 
 
 def load_bench(path: str | Path) -> dict:
+    """The bench file ``path`` (``hilkit board flash --bench``), checked as ``hilkit board run``
+    checks it (:func:`hil.bench.check_document`); raises :class:`~hil.bench.BenchError`."""
+    from .bench import check_document, read_toml
+
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except OSError as e:
-        raise FlashError(f"bench file {path}: cannot read: {e.strerror or e}") from e
-    except tomllib.TOMLDecodeError as e:
-        raise FlashError(f"bench file {path}: not valid TOML: {e}") from e
+    d = read_toml(path)
+    check_document(path, d)
     d["_path"] = str(path)
     return d
 
 
 def vendor_section(bench: dict, target: str) -> dict | None:
+    """``target``'s vendor-tool section, or None (no section, or ``tool = "bootloader"``)."""
     sec = bench.get("flash", {}).get(target)
-    if not sec or sec.get("tool", "bootloader") == "bootloader":
+    if sec is None:
         return None
-    return sec
+    check_vendor_section(bench.get("_path", "?"), target, sec)  # a dict not from load_bench is checked too
+    return None if sec["tool"].lower() == "bootloader" else sec
 
 
 def vendor_command(bench: dict, target: str, payload_file: str) -> list[str]:
@@ -201,25 +274,21 @@ def vendor_command(bench: dict, target: str, payload_file: str) -> list[str]:
     sec = vendor_section(bench, target)
     if sec is None:
         raise FlashError(f"{where}: no vendor tool configured")
-    tool = str(sec["tool"]).lower()
-    if tool not in VENDOR_TOOLS:
-        raise FlashError(f"{where}: unknown tool {sec['tool']!r} (known: {', '.join(VENDOR_TOOLS)}, bootloader)")
-    default_exe, label, kind = VENDOR_TOOLS[tool]
-    if kind != target:
-        raise FlashError(f"{where}: {label} programs the {kind.upper()}, not the {target.upper()}")
-    exe = str(sec.get("exe", default_exe))
+    tool = sec["tool"].lower()
+    default_exe, label, _ = VENDOR_TOOLS[tool]
+    exe = sec.get("exe", default_exe)
     found = shutil.which(exe)
     if found is None:
         raise VendorToolMissing(f"{where}: {label} executable {exe!r} not found on PATH "
                                 f"(install it, put it on PATH, or set exe = \"/path/to/{Path(exe).name}\")")
-    extra = [str(a) for a in sec.get("args", [])]
+    extra = list(sec.get("args", []))
     if tool in ("uniflash", "dslite"):
         cmd = [found, f"--config={sec.get('config', 'f28m35.ccxml')}", "-f", "-v", *extra, payload_file]
     elif tool == "quartus_pgm":
-        cmd = [found, "-c", str(sec.get("cable", "USB-Blaster")), "-m", str(sec.get("mode", "JTAG")), *extra,
+        cmd = [found, "-c", sec.get("cable", "USB-Blaster"), "-m", sec.get("mode", "JTAG"), *extra,
                "-o", f"p;{payload_file}"]
     else:
-        cmd = [found, "-c", str(sec.get("cable", "usb-blaster")), *extra, payload_file]
+        cmd = [found, "-c", sec.get("cable", "usb-blaster"), *extra, payload_file]
     return cmd
 
 
@@ -228,13 +297,16 @@ def vendor_flash(bench: dict, img, run=subprocess.run) -> list[str]:
     for the image's target; returns the command that ran."""
     img = _as_image(img)
     sec = vendor_section(bench, img.target) or {}
-    suffix = sec.get("suffix", {"dsp": ".out", "fpga": ".sof" if sec.get("tool") == "quartus_pgm" else ".rbf"}
-                     [img.target])
+    quartus = sec.get("tool", "").lower() == "quartus_pgm"
+    suffix = sec.get("suffix", {"dsp": ".out", "fpga": ".sof" if quartus else ".rbf"}[img.target])
     with tempfile.TemporaryDirectory(prefix="hilkit-flash-") as d:
         f = Path(d) / f"image{suffix}"
         cmd = vendor_command(bench, img.target, str(f))
         f.write_bytes(img.payload)
-        r = run(cmd, capture_output=True, text=True)
+        try:
+            r = run(cmd, capture_output=True, text=True)
+        except OSError as e:  # found on PATH but not runnable (permissions, a bad interpreter line)
+            raise FlashError(f"{cmd[0]}: cannot run: {e.strerror or e}") from None
         if r.returncode != 0:
             raise FlashError(f"{Path(cmd[0]).name} failed (exit {r.returncode}): {(r.stderr or r.stdout).strip()[-500:]}")
     return cmd

@@ -216,7 +216,9 @@ def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     _, link = can_board
     spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
     other = tmp_path / "other.toml"
-    other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1))
+    # a 16-bit encoder, with the angle formats that follow it (another build's sizes)
+    other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1)
+                     .replace("sif = [0, 0, 17]", "sif = [0, 0, 16]", 1).replace("sif = [1, 15, 17]", "sif = [1, 15, 16]", 1))
     assert load_params(other).build_hash32 != PARAMS.build_hash32
     f = _bench(tmp_path, link, image=False, extra="")
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
@@ -262,6 +264,9 @@ def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsy
     (lambda t: t.replace("readout_complete = true", "readout_complete = true\nomega_err_max_rpm = -1"),
      "limits.omega_err_max_rpm", "must be >= 0"),
     (lambda t: t.replace("[board]", "[board\n"), "", "not valid TOML"),
+    # a silent board is waited for timeout_s per attempt: inf never returned (the whole walk:
+    # tests/test_hil_bench_inputs.py)
+    (lambda t: t.replace("timeout_s = 0.3", "timeout_s = inf"), "board.timeout_s", "must be finite"),
 ])
 def test_bad_bench_file_exit_2(tmp_path, capsys, edit, key, reason):
     f = _bench(tmp_path, "rs485:/nonexistent/tty")
