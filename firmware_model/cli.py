@@ -13,8 +13,9 @@ import sys
 from pathlib import Path
 
 from . import __version__, codegen
+from .inputs import EXIT_BAD_INPUT, Arg, InputError, Int, Parser, Real, output_dir, output_file
 from .params import Params, canonical, load_params
-from .spec import SCHEMA, SpecError, default_spec_path
+from .spec import SCHEMA, default_spec_path
 
 
 def _add_spec(p: argparse.ArgumentParser) -> None:
@@ -32,9 +33,11 @@ def _targets(args) -> tuple[Path, Path]:
     c_out = Path(args.c_out) if args.c_out else root / codegen.C_HEADER
     v_out = Path(args.vhdl_out) if args.vhdl_out else root / codegen.VHDL_PACKAGE
     for out, flag in ((c_out, "--c-out"), (v_out, "--vhdl-out")):
-        if not out.parent.is_dir():
-            raise SpecError(out, "", f"output folder {out.parent} does not exist "
-                                     f"(run from the project root, or give --root or {flag})")
+        given = getattr(args, flag[2:].replace("-", "_"))
+        try:
+            output_file(out, flag if given else "--root", (out.suffix,))
+        except InputError as e:
+            raise InputError(e.file, "", f"{e.reason} (run from the project root, or give --root or {flag})") from None
     return c_out, v_out
 
 
@@ -123,16 +126,27 @@ def _runner(sp, mode: str, args, opts: dict, batch: int = 1):
 
     if mode == "float":
         return lambda sc, c: sim.run_float(sp, sc, c, batch=batch, progress=args.progress, **opts)
-    if args.gains != "spec" or args.continuous:
-        raise SystemExit(f"hilkit: sim: --gains paper and --continuous are float-mode options (mode {mode} runs "
-                         "the generated coefficients at the hardware rates)")
     return lambda sc, c: cosim.run(sp, sc, c, mode=mode, dsp=args.dsp, batch=batch)
+
+
+def _check_sim_options(args) -> None:
+    """Option combinations refused before anything runs or is written."""
+    firmware = [m for m in args.mode if m != "float"]
+    if firmware and (args.gains != "spec" or args.continuous):
+        raise InputError("--gains/--continuous", "", f"float-mode options (mode {firmware[0]} runs the generated "
+                                                     "coefficients at the hardware rates)")
+    if args.batch > 1 and set(args.mode) & {"sil", "cosim"}:
+        raise InputError("--batch", "", "is for the float and fixed modes (sil and cosim run one drive)")
+    if (args.spread or args.seed != 1) and args.batch == 1 and args.scenario == "paper":
+        raise InputError("--spread/--seed", "", "draw a batch of drives: give --batch N > 1 with them")
 
 
 def cmd_sim(args) -> int:
     from . import experiments, scenario, spec as spec_mod
     from .control_float import Gains
 
+    _check_sim_options(args)
+    output_dir(args.out, "--out")
     sp = spec_mod.load(args.spec)
     out = Path(args.out)
     args.progress = args.progress and sys.stderr.isatty()  # a bar is for a terminal, not a CI log
@@ -141,8 +155,6 @@ def cmd_sim(args) -> int:
     modes = args.mode
     if args.scenario == "paper" and args.batch > 1:  # Monte Carlo over perturbed drives
         for mode in modes:
-            if mode in ("sil", "cosim"):
-                raise SystemExit("hilkit: sim: --batch is for the float and fixed modes (sil and cosim run one drive)")
             d = out if len(modes) == 1 else out / mode
             experiments.monte_carlo(_runner(sp, mode, args, opts, args.batch), d, args.batch,
                                     args.spread or {}, args.seed)
@@ -165,10 +177,9 @@ def cmd_sim(args) -> int:
     sc = scenario.load(args.scenario)
     if args.spread:
         sc = dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
+    sc.check(sp)  # what only the spec can tell (its PWM period, the perturbed plant), before any output
     ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
     out.mkdir(parents=True, exist_ok=True)
-    if args.batch > 1 and set(modes) & {"sil", "cosim"}:
-        raise SystemExit("hilkit: sim: --batch is for the float and fixed modes (sil and cosim run one drive)")
     for mode in modes:
         run = _runner(sp, mode, args, opts, args.batch)
         if mode == "cosim":
@@ -229,16 +240,22 @@ def _runs(sp_name: str, controller: str | None) -> list:
     return out
 
 
+#: a tolerance in a signal's unit: positive and finite (NaN would pass every comparison)
+TOLERANCE = Real(gt=0, le=1e12)
+
+
 def _tolerances(text: str) -> dict[str, float]:
     tol = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         name, eq, val = part.partition("=")
-        try:
-            tol[name.strip()] = float(val)
-        except ValueError:
-            eq = ""
         if not eq or not name.strip():
             raise argparse.ArgumentTypeError(f"tolerance {part!r}: expected SIGNAL=VALUE (e.g. omega=5,i_q=0.2)")
+        try:
+            tol[name.strip()] = TOLERANCE.parse(val.strip())
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(f"tolerance {part!r}: {e}") from None
+    if not tol:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SIGNAL=VALUE,... (e.g. omega=5,i_q=0.2)")
     return tol
 
 
@@ -247,7 +264,17 @@ def cmd_ranges(args) -> int:
     from . import ranges, spec as spec_mod
     from .params import derive
 
+    for flag, given in (("--signals", args.signals), ("--write-spec", args.write_spec)):
+        if given and not args.tol:
+            raise InputError(flag, "", "belongs to a format proposal: give --tol with it")
+    if args.write_spec:
+        output_file(args.write_spec, "--write-spec", (".toml",))
     sp = spec_mod.load(args.spec)
+    signals = [n.strip() for n in args.signals.split(",")] if args.signals else None
+    unknown = [n for n in signals or () if n not in sp.signals]
+    if unknown or signals == [""]:
+        raise InputError("--signals", "", f"{(unknown or [''])[0]!r} is not a spec signal "
+                                          f"(known: {', '.join(sp.signals)})")
     runs = _runs(args.run, args.controller)
     params = derive(sp)
     stats = ranges.measure(sp, runs, params)
@@ -255,7 +282,6 @@ def cmd_ranges(args) -> int:
     print(ranges.report(stats, params))
     if not args.tol:
         return 1 if any(st.saturated for st in stats.values()) and args.strict else 0
-    signals = args.signals.split(",") if args.signals else None
     prop = ranges.propose(sp, runs, args.tol, signals, args.margin_bits, log=lambda m: print("  " + m))
     print(f"\nproposal ({prop.evaluations} fixed-mode evaluations), max |error| vs float: "
           + ", ".join(f"{k} {v:.4g}" for k, v in prop.errors.items()) + f" (tolerance {args.tol})")
@@ -328,16 +354,12 @@ def _spreads(text: str) -> dict[str, float]:
     return out
 
 
-def _count(text: str) -> int:
-    """A count given as 100000 or 1e5."""
-    v = float(text)
-    if v != int(v) or v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive whole number")
-    return int(v)
+#: vectors, periods or cycles of a cross-check, written 100000 or 1e5
+COUNT = Arg(Int(ge=1, le=10**9))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="hilkit", description=(
+    ap = Parser(prog="hilkit", description=(
         "Hardware-in-the-loop firmware co-design for servo drives: one spec -> C header + VHDL "
         "package, bit-true model, C/VHDL cross-checks."))
     ap.add_argument("--version", action="version", version=f"hilkit {__version__}")
@@ -368,7 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "(continuous and discretised), the sampled limit cycle of the terminal "
                                     "term and the finite-time bound of eq. (40), with warnings.")
     _add_spec(ck)
-    ck.add_argument("--step-rpm", type=float, default=1000.0, help="error for the finite-time bound (rpm)")
+    ck.add_argument("--step-rpm", type=Arg(Real(gt=0, le=1e6)), default=1000.0, help="error for the finite-time bound (rpm)")
     ck.add_argument("--strict", action="store_true", help="exit 1 when there are warnings")
     ck.set_defaults(func=cmd_check)
 
@@ -390,13 +412,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="near-continuous time: ideal sensors, no dead time, every loop at "
                          "200 MHz (tests how the paper simulated; ~3 s per 30 ms run)")
     sm.add_argument("--out", default="out", help="output folder (default: out)")
-    sm.add_argument("--batch", type=int, default=1,
+    sm.add_argument("--batch", type=Arg(Int(ge=1, le=4096)), default=1,
                     help="number of drives stepped together (identical unless --spread or the scenario's "
                          "[perturbation] spreads draw each one's plant); 'paper' with --batch: a Monte Carlo "
                          "table, montecarlo.md")
     sm.add_argument("--spread", type=_spreads, default=None, metavar="rs=0.3,j=0.2,b=0.5",
                     help="each drive's Rs, J, B scaled by a uniform draw in [1 - spread, 1 + spread]")
-    sm.add_argument("--seed", type=int, default=1, help="seed of the --spread draw (default 1)")
+    sm.add_argument("--seed", type=Arg(Int(ge=0, le=2**32 - 1)), default=1, help="seed of the --spread draw (default 1)")
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     sm.set_defaults(func=cmd_sim)
 
@@ -412,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="propose formats keeping max |fixed - float| of these trace signals within "
                          "these values (their units, e.g. omega=5,i_q=0.2)")
     rg.add_argument("--signals", default=None, help="comma-separated signals to propose for (default: all seen)")
-    rg.add_argument("--margin-bits", type=int, default=1, help="integer bits above the observed range (default 1)")
+    rg.add_argument("--margin-bits", type=Arg(Int(ge=0, le=32)), default=1, help="integer bits above the observed range (default 1)")
     rg.add_argument("--write-spec", default=None, metavar="FILE", help="write the spec with the proposed formats")
     rg.add_argument("--strict", action="store_true", help="exit 1 when a signal saturated")
     rg.set_defaults(func=cmd_ranges)
@@ -422,9 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "vectors, the mismatches (0 means ==) and the throughput.")
     vf.add_argument("target", choices=["c", "vhdl"], help="c: DSP blocks built with gcc; vhdl: FPGA blocks in GHDL")
     vf.add_argument("--block", default=None, help="one block (default: all)")
-    vf.add_argument("--vectors", type=_count, default=100_000,
+    vf.add_argument("--vectors", type=COUNT, default=100_000,
                     help="random vectors per block (default: 1e5); for mc_pwm, clock cycles")
-    vf.add_argument("--periods", type=_count, default=None, metavar="N",
+    vf.add_argument("--periods", type=COUNT, default=None, metavar="N",
                     help="vhdl: consecutive PWM periods of the top, mc_current_loop (one vector per "
                          "period; sequences from reset). Not set by --vectors: default the smaller of "
                          "--vectors and 1e5, so `--vectors 1000000` checks every other block over 1e6 "
@@ -441,10 +463,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except SpecError as e:
-        kind = "scenario" if type(e).__name__ == "ScenarioError" else "spec"
-        print(f"hilkit: {kind} error: {e}", file=sys.stderr)
-        return 2
+    except InputError as e:  # spec, scenario, option combinations: refused before acting
+        kind = {"SpecError": "spec error", "ScenarioError": "scenario error"}.get(type(e).__name__, "error")
+        print(f"hilkit: {kind}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -11,8 +11,16 @@
     hilkit board flash fw.hkimg --link can:virtual:hil0 [--bench bench.toml]
     hilkit board run examples/bench.toml [--out DIR] [--force-flash] [--quiet]  # flash, step, capture, compare
 
-Exit codes: 0 success; 1 the board answered but the check failed (hash or codes differ);
-2 bad arguments; 3 link or board error (timeout, refused), with one message naming the link.
+Exit codes (``board run``: see its own doc): 0 success; 1 the board answered but the check
+failed (hash or codes differ); 2 bad arguments, one line naming the option, nothing sent;
+3 link or board error (timeout, refused, link lost) and the board did not act: nothing that
+changes its state was sent (a second line says so); 4 link or board error after the board may
+have acted -- a parameter write, a motion start or stop, a capture arm, a reset or a flash step
+was answered, or sent without an answer: a second line names them and how to check, e.g.
+"the board may have acted: capture_arm answered, motion_start sent without an answer -- check
+with `hilkit board log --link ...`".  A request repeated after a lost answer acts once (the
+board's reply cache).  ``board capture`` and ``board flash`` ride out a link that stays silent
+or down for up to ``--link-loss`` s (default 10): they reopen it and resume.
 """
 
 from __future__ import annotations
@@ -21,6 +29,17 @@ import os
 import signal
 import sys
 from pathlib import Path
+
+from firmware_model.inputs import Arg, InputError, Int, Real, output_file
+
+from . import protocol as P
+from .transport import Link
+
+#: option domains (firmware_model.inputs: finite, in range, or one line and exit 2)
+TIMEOUT, RETRIES, BAUD = Arg(P.TIMEOUT_S), Arg(P.RETRIES), Arg(P.BAUDRATE)
+FINITE = Arg(Real(ge=-1e15, le=1e15))  # a physical value; its code range is checked against the spec
+LINK = Arg(Link())
+LINK_LOSS = Arg(Real(gt=0, le=600))  # seconds a read-out or a flash rides out a silent or dropped link
 
 
 def _spec_params(args):
@@ -36,35 +55,73 @@ def _host(args):
     kw = {"node": args.node} if args.link.startswith("can:") else {}
     if args.link.startswith("rs485:"):
         kw = {"baudrate": args.baudrate, "rs485": args.rs485_mode}
-    return Board(open_transport(args.link, **kw), node=args.node, timeout=args.timeout, retries=args.retries)
+    h = Board(open_transport(args.link, **kw), node=args.node, timeout=args.timeout, retries=args.retries,
+              link_loss_s=getattr(args, "link_loss", None))
+    vars(args).setdefault("_boards", []).append(h)  # what it did is reported by _run on a failure
+    return h
 
 
-def _code(params, channel: str, value: float) -> int:
-    from . import protocol as P
+def _code(params, channel: str, value: float, option: str) -> int:
+    """``value`` (the channel's unit) as its board code, or the refusal naming ``option``."""
+    from .protocol import channel_code
 
-    ch = P.PROTO.channels[channel]
-    if not ch.signal:
-        return round(value)
-    base = params.spec["base"][ch.base] if ch.base else 1.0
-    return round(value / base * 2 ** params.signals[ch.signal].fmt.f)
+    try:
+        return channel_code(params, channel, value)
+    except ValueError as e:
+        raise InputError(option, "", str(e)) from None
+
+
+#: exit code of a board command that failed after the board may have acted (3: it did not)
+EXIT_MAY_HAVE_ACTED = 4
+
+
+def _outcome(args) -> str | None:
+    """The line saying what the board may have done (None: it did not act), and how to check."""
+    from .host import describe_outcome
+
+    merged: dict[str, list[int]] = {}
+    for h in vars(args).get("_boards", []):
+        for cmd, counts in h.outcome.items():
+            m = merged.setdefault(cmd, [0, 0])
+            m[0], m[1] = m[0] + counts[0], m[1] + counts[1]
+    acted = describe_outcome(merged)
+    if not acted:
+        return None
+    link = f"--link {args.link}" + (f" --node {args.node}" if args.node != P.PROTO.node_default else "")
+    checks = [f"`hilkit board log {link}`"]
+    if "param_write" in merged:
+        checks.append(f"`hilkit board params {link}`")
+    if "reset" in merged or any(c.startswith("flash_") for c in merged):
+        checks.append(f"`hilkit board identify {link}`")
+    moving = f"; the axis may be moving: `hilkit board stop {link}`" if "motion_start" in merged else ""
+    return f"hilkit: board: the board may have acted: {', '.join(acted)} -- check with {' or '.join(checks)}{moving}"
 
 
 def _run(fn):
+    """A board command's failure as one line and its exit code (the module doc): 3 when the
+    board did not act, 4 with a second line naming what it may have done and how to check."""
     def wrapped(args):
         from .host import BoardError, BoardTimeout, HashMismatch
         from .transport import TransportError
 
+        vars(args)["_boards"] = []
         try:
             return fn(args)
         except HashMismatch as e:
-            print(f"hilkit: board: {e}", file=sys.stderr)
-            return 1
+            msg, rc = f"hilkit: board: {e}", 1
         except (BoardTimeout, BoardError, TransportError) as e:
-            print(f"hilkit: board: {e}", file=sys.stderr)
-            return 3
+            msg, rc = f"hilkit: board: {e}", 3
         except (KeyError, ValueError) as e:
-            print(f"hilkit: board: bad argument: {e}", file=sys.stderr)
-            return 2
+            msg, rc = f"hilkit: board: bad argument: {e}", 2
+        print(msg, file=sys.stderr)
+        acted = _outcome(args)
+        if acted:
+            print(acted, file=sys.stderr)
+            return EXIT_MAY_HAVE_ACTED
+        if rc == 3:
+            print("hilkit: board: the board did not act: no request that changes its state was sent",
+                  file=sys.stderr)
+        return rc
     return wrapped
 
 
@@ -76,38 +133,44 @@ def cmd_emulate(args) -> int:
 
     from .emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 
+    if not (args.rs485 or args.can):
+        raise InputError("--rs485/--can", "", "give one or both: the links the board listens on")
+    if args.can and Link().check(f"can:{args.can}"):
+        raise InputError("--can", "", Link().check(f"can:{args.can}"))
+    rs485 = Path(args.rs485) if args.rs485 else None
+    port = None
+    if rs485 and (rs485.is_symlink() or not rs485.exists()):  # a new pty's link: a file made there
+        output_file(rs485, "--rs485", ())
+    elif rs485:  # an existing port, opened before anything is made (the flash file)
+        try:
+            port = serial.serial_for_url(args.rs485, timeout=0)
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise InputError("--rs485", "", f"{rs485}: cannot open it as a serial port ({e})") from None
     params = _spec_params(args)
     flash = None
-    if args.flash is not None:  # the board's flash kept in a file across runs (a power cycle)
-        from .emulator import firmware_lib
+    if args.flash is not None:  # the board's flash in a file, written through: it survives a kill
+        from .emulator import FlashFile, FlashFileError, firmware_lib
 
-        n = firmware_lib().mc_fw_emu_flash_bytes()
-        flash = bytearray(args.flash.read_bytes()) if args.flash.exists() else bytearray(b"\xff" * n)
-        if len(flash) != n:
-            print(f"hilkit: board emulate: {args.flash}: {len(flash)} bytes, expected a {n}-byte flash file",
-                  file=sys.stderr)
-            return 2
+        try:
+            flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
+        except FlashFileError as e:
+            raise InputError("--flash", "", str(e)) from None
     board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant)
     links, where = [], []
-    if args.rs485:
-        p = Path(args.rs485)
-        if p.exists() and not p.is_symlink():
-            links.append(PtyLink(serial_port=serial.serial_for_url(args.rs485, timeout=0)))
-            where.append(f"rs485={args.rs485}")
-        else:  # a new pty pair; PATH becomes a symlink to its slave (as socat's link=)
-            link, slave = PtyLink.open_pty()
-            if p.is_symlink():
-                p.unlink()
-            os.symlink(slave, p)
-            links.append(link)
-            where.append(f"rs485={p} -> {slave}")
+    if port is not None:
+        links.append(PtyLink(serial_port=port))
+        where.append(f"rs485={rs485}")
+    elif rs485:  # a new pty pair; PATH becomes a symlink to its slave (as socat's link=)
+        link, slave = PtyLink.open_pty()
+        if rs485.is_symlink():
+            rs485.unlink()
+        os.symlink(slave, rs485)
+        links.append(link)
+        where.append(f"rs485={rs485} -> {slave}")
     if args.can:
         iface, _, chan = args.can.partition(":")
         links.append(CanLink(iface, chan, frame_gap_s=args.frame_gap_us * 1e-6))
         where.append(f"can={args.can} ids 0x{0x600 + args.node:03X}/0x{0x580 + args.node:03X}")
-    if not links:
-        print("hilkit: board emulate: give --rs485 and/or --can", file=sys.stderr)
-        return 2
     bt = BoardThread(board, links, speed=args.speed)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
@@ -121,9 +184,7 @@ def cmd_emulate(args) -> int:
     if args.rs485 and Path(args.rs485).is_symlink():
         Path(args.rs485).unlink()
     if flash is not None:
-        tmp = args.flash.with_name(f".{args.flash.name}.tmp")
-        tmp.write_bytes(bytes(board.flash))
-        os.replace(tmp, args.flash)
+        flash.close()  # every program is in the file already; msync and unlock
     return 0
 
 
@@ -170,11 +231,12 @@ def cmd_params(args) -> int:
 @_run
 def cmd_step(args) -> int:
     params = _spec_params(args)
+    if args.velocity_rpm is not None:
+        mode, code = "velocity", _code(params, "omega_ref", args.velocity_rpm, "--velocity-rpm")
+    else:
+        mode, code = "position", _code(params, "theta_ref", args.position_turns, "--position-turns")
     with _host(args) as h:
-        if args.velocity_rpm is not None:
-            h.start("velocity", _code(params, "omega_ref", args.velocity_rpm), args.controller)
-        else:
-            h.start("position", _code(params, "theta_ref", args.position_turns), args.controller)
+        h.start(mode, code, args.controller)
         print("started")
     return 0
 
@@ -197,24 +259,60 @@ def cmd_stop(args) -> int:
     return 0
 
 
+def _channels(text: str) -> list[str]:
+    """The --channels list: known capture channels, each once."""
+    chans = [c.strip() for c in text.split(",") if c.strip()]
+    bad = [c for c in chans if c not in P.PROTO.channels]
+    if bad or not chans or len(set(chans)) != len(chans):
+        why = (f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel")
+        raise InputError("--channels", "", f"{why} (known: {', '.join(P.PROTO.channels)})")
+    return chans
+
+
 @_run
 def cmd_capture(args) -> int:
     import time
 
-    from .host import capture_to_trace
+    from .host import BoardTimeout, CaptureIncomplete, capture_to_trace
 
     params = _spec_params(args)
-    chans = [c.strip() for c in args.channels.split(",") if c.strip()]
+    chans = _channels(args.channels)
+    if args.pre >= args.length:
+        raise InputError("--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}")
+    output_file(args.out, "--out", (".npz", ".csv"))  # before arming: the read-out must not be lost at the end
+    level = _code(params, args.trigger, args.level, "--level")
+    step = None if args.step_velocity_rpm is None else _code(params, "omega_ref", args.step_velocity_rpm,
+                                                             "--step-velocity-rpm")
+    if args.read_only and step is not None:
+        raise InputError("--read-only", "", "reads the capture the board holds without arming: "
+                                            "--step-velocity-rpm would not run (drop one of them)")
     with _host(args) as h:
-        n = h.arm(chans, trigger=args.trigger, level_code=_code(params, args.trigger, args.level),
+        if args.read_only:  # the capture the board holds (e.g. after a failed read-out): wait if armed
+            st = h.capture_status()
+            if st["state"] in (1, 2):
+                st = h.wait_capture(args.wait)
+        else:
+            ring = h.identify()["ring_words"]  # what only the board can tell, before it is armed
+            if args.length * len(chans) > ring:
+                raise InputError("--length", "", f"{args.length} samples x {len(chans)} channels do not fit the "
+                                                 f"board's ring of {ring} words (at most {ring // len(chans)})")
+            h.arm(chans, trigger=args.trigger, level_code=level,
                   edge=args.edge, pre_trigger=args.pre, length=args.length, decimation=args.decimation)
-        if args.step_velocity_rpm is not None:
-            time.sleep(args.pre * args.decimation / params.spec["rates"]["velocity_loop_hz"] + 0.05)
-            h.start("velocity", _code(params, "omega_ref", args.step_velocity_rpm), args.controller)
-        st = h.wait_capture(args.wait)
+            if step is not None:
+                time.sleep(args.pre * args.decimation / params.spec["rates"]["velocity_loop_hz"] + 0.05)
+                h.start("velocity", step, args.controller)
+            st = h.wait_capture(args.wait)
         t0 = time.monotonic()
-        cap = h.read_capture(st)
-        dt = time.monotonic() - t0
+        try:
+            cap = h.read_capture(st)
+        except CaptureIncomplete as e:  # the board still holds it: say how to get it
+            raise BoardTimeout(f"capture read-out stopped: no good block for {e.silent_s:.1f} s (--link-loss "
+                               f"{e.bound_s:g} s) at byte {e.offset} of {e.total} ({e.cause}); the {e.offset} bytes "
+                               f"read are not saved, the board keeps the whole capture until it is re-armed or "
+                               f"reset: read it out with `hilkit board capture --read-only --link {args.link} "
+                               f"--out {args.out}`") from e
+        dt = max(time.monotonic() - t0, 1e-9)
+        n, chans = cap.words.shape[0], cap.channels
         tr = capture_to_trace(cap, params, {"link": args.link})
         out = tr.save(args.out)
         print(f"captured {n} samples x {len(chans)} channels, {st['n_bytes']} bytes read in {dt:.3f} s "
@@ -231,24 +329,52 @@ def cmd_log(args) -> int:
 
 
 def cmd_image(args) -> int:
+    """Pack a payload into an image (--target), or check an image: 0 ok, 2 not a usable input."""
     from . import image as I
 
-    try:
-        if args.target is None:  # check an existing image
+    if args.target is None:  # check an existing image
+        given = [f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out))
+                 if v is not None]
+        if given:
+            raise InputError(given[0], "", "packs an image: give --target with it")
+        try:
             img = I.load(args.file)
-            print(f"{args.file}: ok: {img}")
-            return 0
+        except I.ImageError as e:
+            raise InputError(str(e), "", "") from None
+        print(f"{args.file}: ok: {img}")
+        return 0
+    out = output_file(args.out or Path(args.file).with_suffix(".hkimg"), "--out", ())
+    try:
+        version = I.parse_version("0.0.0" if args.version is None else args.version)
+    except ValueError as e:
+        raise InputError("--version", "", str(e)) from None
+    try:
         payload = Path(args.file).read_bytes()
-        img = I.Image(args.target, I.parse_version(args.version), payload, args.name or "")
-        out = img.save(args.out or Path(args.file).with_suffix(".hkimg"))
-    except I.ImageError as e:
-        print(f"hilkit: board image: {e}", file=sys.stderr)
-        return 1
-    except (OSError, ValueError) as e:
-        print(f"hilkit: board image: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {out}: {img}")
+    except OSError as e:
+        raise InputError(args.file, "", f"cannot read the payload: {e.strerror or e}") from None
+    if not payload:
+        raise InputError(args.file, "", "empty payload")
+    try:
+        img = I.Image(args.target, version, payload, args.name or "")
+        img.header()  # the name's checks
+    except ValueError as e:
+        raise InputError("--name", "", str(e)) from None
+    print(f"wrote {img.save(out)}: {img}")
     return 0
+
+
+def _flash_failed(args) -> int:
+    """The outcome line of a failed bootloader flash and its exit code (3 or 4)."""
+    acted = _outcome(args)
+    if not acted:
+        print("hilkit: board flash: the board did not act: nothing was written to it", file=sys.stderr)
+        return 3
+    merged = {c for h in args._boards for c in h.outcome}
+    what = ("flash_commit was sent: the new image may run after the next restart" if "flash_commit" in merged else
+            "nothing was committed, the board boots the image it had; the same command resumes the session "
+            "until the board restarts")
+    print(f"{acted}; {what}", file=sys.stderr)
+    return EXIT_MAY_HAVE_ACTED
 
 
 def cmd_flash(args) -> int:
@@ -264,17 +390,35 @@ def cmd_flash(args) -> int:
     except I.ImageError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         return 2
+    ran = []
+
+    def run_tool(cmd, **kw):  # a tool that ran may have programmed the target even if it failed
+        import subprocess
+
+        r = subprocess.run(cmd, check=False, **kw)
+        ran.append(Path(cmd[0]).name)
+        return r
+
     try:
         bench = F.load_bench(args.bench) if args.bench else {}
         if bench and F.vendor_section(bench, img.target):
-            cmd = F.vendor_flash(bench, img)
+            cmd = F.vendor_flash(bench, img, run=run_tool)
             print(f"flashed {img} with: {' '.join(cmd)}")
             return 0
+    except F.BenchError as e:  # the bench file itself: nothing ran
+        print(f"hilkit: bench error: {e}", file=sys.stderr)
+        return 2
     except F.FlashError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
+        if ran:
+            print(f"hilkit: board flash: the board may have acted: {ran[0]} ran and failed, the {img.target.upper()} "
+                  f"may be partly programmed -- check with the vendor tool before the board restarts", file=sys.stderr)
+            return EXIT_MAY_HAVE_ACTED
         return 3
     if not args.link:
-        print(f"hilkit: board flash: no vendor tool for the {img.target} in a bench file: give --link", file=sys.stderr)
+        print(f"hilkit: board flash: --bench {args.bench}: no vendor tool for the {img.target}: give --link"
+              if args.bench else f"hilkit: board flash: give --link (or --bench naming the {img.target}'s vendor tool)",
+              file=sys.stderr)
         return 2
     last = [0.0]
 
@@ -290,8 +434,8 @@ def cmd_flash(args) -> int:
             r = F.flash_with_resume(h, img, progress=None if args.quiet else progress, resumes=args.resumes,
                                     skip_same=not args.force, commit=not args.no_commit)
     except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
-        print(f"\nhilkit: board flash: {e} (run again to resume)", file=sys.stderr)
-        return 3
+        print(f"\nhilkit: board flash: {e}", file=sys.stderr)
+        return _flash_failed(args)
     for n in r.notes:
         print(n)
     if not r.skipped:
@@ -305,18 +449,19 @@ def cmd_flash(args) -> int:
                 i = h.reset()
         except (BoardTimeout, BoardError, TransportError) as e:
             print(f"hilkit: board flash: reset: {e}", file=sys.stderr)
-            return 3
+            return _flash_failed(args)
         if i["image_crc32"] != img.crc32:
             print(f"hilkit: board flash: after its reset the board runs image CRC-32 {i['image_crc32']:#010x}, "
                   f"not {img.crc32:#010x}", file=sys.stderr)
-            return 3
+            return _flash_failed(args)
         print(f"reset: running {img} from bank {'AB'[i['image_bank']]}")
     return 0
 
 
 def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
-    file (nothing sent or written), 3 link or board error."""
+    file (refused before the board is asked to change anything -- at most identify and status
+    were read -- and nothing written), 3 link or board error (the board may have acted)."""
     from . import bench as B
     from . import flash as F
     from .host import BoardError, BoardTimeout
@@ -330,14 +475,14 @@ def cmd_run(args) -> int:
         return 2
     except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
         partial = bench.out.with_name(bench.out.name + ".partial")
-        print(f"hilkit: board run: {e}" + (f" (partial output kept in {partial})" if partial.exists() else ""),
-              file=sys.stderr)
+        print(f"hilkit: board run: {e}" + (f" (partial output kept in {partial}; the board may have acted before "
+                                           f"the error: check it with hilkit board identify / log)"
+                                           if partial.exists() else ""), file=sys.stderr)
         return 3
 
 
 def add_board_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
-    from . import protocol as P
     from .host import CONTROLLERS, EDGES
 
     bp = sub.add_parser("board", help="the bench board over RS485/CAN (or an emulated one)",
@@ -349,12 +494,12 @@ def add_board_parser(sub) -> None:
         p.add_argument("--spec", metavar="FILE", type=Path, default=None, help="drive spec (default: the paper's)")
 
     def link(p):
-        p.add_argument("--link", required=True, metavar="KIND:CHANNEL",
+        p.add_argument("--link", required=True, metavar="KIND:CHANNEL", type=LINK,
                        help="rs485:PORT (pyserial device or URL) or can:INTERFACE:CHANNEL")
-        p.add_argument("--node", type=int, default=P.PROTO.node_default, help="board node address")
-        p.add_argument("--timeout", type=float, default=P.PROTO.timeout_s, help="seconds per attempt")
-        p.add_argument("--retries", type=int, default=P.PROTO.retries, help="repeats after a timeout")
-        p.add_argument("--baudrate", type=int, default=115200, help="RS485 baud rate")
+        p.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default, help="board node address (0..127)")
+        p.add_argument("--timeout", type=TIMEOUT, default=P.PROTO.timeout_s, help="seconds per attempt")
+        p.add_argument("--retries", type=RETRIES, default=P.PROTO.retries, help="repeats after a timeout")
+        p.add_argument("--baudrate", type=BAUD, default=115200, help="RS485 baud rate")
         p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto",
                        help="RS485 RTS direction control (ptys refuse it; auto falls back)")
 
@@ -366,12 +511,12 @@ def add_board_parser(sub) -> None:
     spec(em)
     em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
     em.add_argument("--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2")
-    em.add_argument("--node", type=int, default=P.PROTO.node_default)
-    em.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
-    em.add_argument("--load-nm", type=float, default=0.0, help="constant load torque (N m)")
+    em.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default, help="node address (0..127)")
+    em.add_argument("--speed", type=Arg(Real(gt=0, le=1e6)), default=1.0, help="simulated seconds per wall second")
+    em.add_argument("--load-nm", type=Arg(Real(ge=-1e3, le=1e3)), default=0.0, help="constant load torque (N m)")
     em.add_argument("--plant", choices=sorted(PLANT_TEXT), default="ideal",
                     help="ideal: iq = iq_ref, exact angle and speed; fpga: the bit-true FPGA and the float plant")
-    em.add_argument("--frame-gap-us", type=float, default=0.0, help="pause between sent CAN frames")
+    em.add_argument("--frame-gap-us", type=Arg(Real(ge=0, le=1e6)), default=0.0, help="pause between sent CAN frames")
     em.add_argument("--flash", type=Path, default=None, metavar="FILE",
                     help="keep the board's flash (bootloader banks) in FILE across runs")
     em.set_defaults(func=cmd_emulate)
@@ -391,8 +536,8 @@ def add_board_parser(sub) -> None:
     link(p)
     spec(p)
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--velocity-rpm", type=float)
-    g.add_argument("--position-turns", type=float)
+    g.add_argument("--velocity-rpm", type=FINITE)
+    g.add_argument("--position-turns", type=FINITE)
     p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
     p.set_defaults(func=cmd_step)
 
@@ -410,15 +555,23 @@ def add_board_parser(sub) -> None:
     spec(p)
     p.add_argument("--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(P.PROTO.channels)}")
     p.add_argument("--trigger", default="omega", choices=list(P.PROTO.channels))
-    p.add_argument("--level", type=float, default=0.0, help="trigger level in the channel's unit")
+    p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
     p.add_argument("--edge", choices=list(EDGES), default="rising")
-    p.add_argument("--pre", type=int, default=100, help="samples before the trigger")
-    p.add_argument("--length", type=int, default=1000, help="samples in all")
-    p.add_argument("--decimation", type=int, default=1)
-    p.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the trigger")
-    p.add_argument("--step-velocity-rpm", type=float, default=None, help="start a velocity step once armed")
+    p.add_argument("--pre", type=Arg(Int(ge=0, le=2**31)), default=100, help="samples before the trigger")
+    p.add_argument("--length", type=Arg(Int(ge=2, le=2**31)), default=1000, help="samples in all")
+    p.add_argument("--decimation", type=Arg(Int(ge=1, le=0xFFFF)), default=1)
+    p.add_argument("--wait", type=TIMEOUT, default=10.0, help="seconds to wait for the trigger")
+    p.add_argument("--step-velocity-rpm", type=FINITE, default=None, help="start a velocity step once armed")
     p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
     p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz or .csv")
+    from .host import LINK_LOSS_S
+
+    p.add_argument("--link-loss", type=LINK_LOSS, default=LINK_LOSS_S, metavar="S",
+                   help="seconds the link may stay silent or down during the read-out: it reopens the link and "
+                        "resumes from the last good block until then (default %(default)g)")
+    p.add_argument("--read-only", action="store_true",
+                   help="read out the capture the board holds (waiting while it is armed) without arming one, "
+                        "e.g. after a failed read-out; the arming options are not used")
     p.set_defaults(func=cmd_capture)
 
     p = bs.add_parser("log", help="the board's event log")
@@ -428,8 +581,8 @@ def add_board_parser(sub) -> None:
     p = bs.add_parser("image", help="pack a payload into a hilkit image (or check an image)")
     p.add_argument("file", type=Path, help="payload (with --target) or an image to check")
     p.add_argument("--target", choices=["dsp", "fpga"], default=None)
-    p.add_argument("--version", default="0.0.0", help="MAJOR.MINOR.PATCH")
-    p.add_argument("--name", default="")
+    p.add_argument("--version", default=None, help="MAJOR.MINOR.PATCH (default 0.0.0)")
+    p.add_argument("--name", default=None, help="ASCII, at most 32 bytes")
     p.add_argument("--out", type=Path, default=None)
     p.set_defaults(func=cmd_image)
 
@@ -437,19 +590,22 @@ def add_board_parser(sub) -> None:
                       description="Block bootloader over the link (resumable, verified, atomic commit), or "
                                   "UniFlash/DSLite, quartus_pgm, openFPGALoader when a bench file names one.")
     p.add_argument("image", type=Path)
-    p.add_argument("--link", default=None, metavar="KIND:CHANNEL",
+    p.add_argument("--link", default=None, metavar="KIND:CHANNEL", type=LINK,
                    help="rs485:PORT or can:INTERFACE:CHANNEL (bootloader)")
-    p.add_argument("--node", type=int, default=P.PROTO.node_default)
-    p.add_argument("--timeout", type=float, default=P.PROTO.timeout_s)
-    p.add_argument("--retries", type=int, default=P.PROTO.retries)
-    p.add_argument("--baudrate", type=int, default=115200)
+    p.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default)
+    p.add_argument("--timeout", type=TIMEOUT, default=P.PROTO.timeout_s)
+    p.add_argument("--retries", type=RETRIES, default=P.PROTO.retries)
+    p.add_argument("--baudrate", type=BAUD, default=115200)
     p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto")
     p.add_argument("--bench", type=Path, default=None, help="bench file with [flash.dsp] / [flash.fpga] tools")
-    p.add_argument("--resumes", type=int, default=3, help="reconnect-and-resume attempts after a lost link")
+    p.add_argument("--resumes", type=RETRIES, default=3, help="separate link losses ridden out (each up to --link-loss s) before giving up")
     p.add_argument("--force", action="store_true", help="flash even if the board runs this image")
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
     p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--link-loss", type=LINK_LOSS, default=LINK_LOSS_S, metavar="S",
+                   help="seconds the link may stay silent or down: it reopens the link and resumes the session "
+                        "until then, for each of --resumes losses (default %(default)g)")
     p.set_defaults(func=cmd_flash)
 
     p = bs.add_parser("run", help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",

@@ -8,6 +8,17 @@ parameter set made for another build: its build hash, over formats, tables, rate
 FPGA codes, is not the board's; runtime DSP gains may differ).  Corrupted answers (CRC, framing) are counted in
 ``stats`` and retried; the board answers a repeated seq from its reply cache, so a retry
 never executes a command twice.
+
+Two things outlast one request:
+
+* **Outcome** (:meth:`Board.may_have_acted`): every state-changing request (:data:`ACTING`) is
+  recorded as answered ok or as sent without an answer, so a caller that fails half-way can
+  say whether the board may have acted.  A refusal (an error code) did not act: the firmware
+  checks every field before it applies any.
+* **Link loss** (``link_loss_s``, default :data:`LINK_LOSS_S`): the capture read-out
+  (:meth:`Board.read_capture`) and :func:`hil.flash.flash_with_resume` ride out a link that
+  stays silent or down for up to that long -- they reopen the transport and resume where
+  the last good answer left off -- and only then give up.
 """
 
 from __future__ import annotations
@@ -20,7 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from . import protocol as P
-from .transport import Transport
+from .transport import Transport, TransportError
+
+#: seconds a link may stay silent or down before a capture read-out or a flash gives up: a
+#: replugged adapter or a bench cable moved by hand comes back within a few seconds
+LINK_LOSS_S = 10.0
+#: the requests that change the board's state (a refusal changes nothing)
+ACTING = ("param_write", "motion_start", "motion_stop", "capture_arm", "reset",
+          "flash_begin", "flash_write", "flash_verify", "flash_commit")
+#: the smallest capture block the read-out shrinks to (bytes, a multiple of 4)
+MIN_BLOCK = 32
 
 
 class BoardTimeout(TimeoutError):
@@ -28,13 +48,29 @@ class BoardTimeout(TimeoutError):
 
 
 class CaptureIncomplete(BoardTimeout):
-    """A capture block stayed unanswered after the retries: which one, and the bytes read
-    before it (``partial``), so the read resumes there (``read_capture(partial=...)``)."""
+    """The capture read-out got no good block for longer than its link-loss bound: where it
+    stopped (``offset`` of ``total``), the bytes read before it (``partial``, resumed by
+    ``read_capture(partial=...)``), and how long the link was silent (``silent_s``)."""
 
-    def __init__(self, offset: int, total: int, partial: bytes, cause: BaseException):
+    def __init__(self, offset: int, total: int, partial: bytes, cause: BaseException, silent_s: float = 0.0,
+                 bound_s: float = 0.0):
         self.offset, self.total, self.partial = offset, total, partial
-        super().__init__(f"capture_read: the block at offset {offset} of {total} bytes is missing ({cause}); "
-                         f"{len(partial)} bytes read before it are kept (read_capture(partial=...) resumes)")
+        self.silent_s, self.bound_s, self.cause = silent_s, bound_s, cause
+        super().__init__(f"capture_read: no good block for {silent_s:.1f} s (link-loss bound {bound_s:g} s) "
+                         f"at offset {offset} of {total} bytes ({cause}); the {len(partial)} bytes read before it "
+                         f"are kept (read_capture(partial=...) resumes there) and the board keeps the whole capture "
+                         f"until it is re-armed or reset")
+
+
+def describe_outcome(outcome: dict[str, list[int]]) -> list[str]:
+    """``{cmd: [answered, unanswered]}`` as ``"cmd answered"``, ``"cmd sent without an answer
+    (x3)"``, ... in the order the commands were first sent."""
+    out = []
+    for cmd, counts in outcome.items():
+        for n, what in zip(counts, ("answered", "sent without an answer")):
+            if n:
+                out.append(f"{cmd} {what}" + (f" (x{n})" if n > 1 else ""))
+    return out
 
 
 class BoardError(RuntimeError):
@@ -70,16 +106,21 @@ class Board:
     """Client of one board (``node``) on ``transport``."""
 
     def __init__(self, transport: Transport, node: int | None = None, timeout: float | None = None,
-                 retries: int | None = None):
+                 retries: int | None = None, link_loss_s: float | None = None):
         self.t = transport
         self.node = P.PROTO.node_default if node is None else node
         self.timeout = P.PROTO.timeout_s if timeout is None else timeout
         self.retries = P.PROTO.retries if retries is None else retries
+        self.link_loss_s = LINK_LOSS_S if link_loss_s is None else link_loss_s
         # a random start: a new host process does not repeat the last one's (seq, packet),
         # which the board would answer from its reply cache
         self.seq = int.from_bytes(os.urandom(1), "little")
-        self.stats = {"requests": 0, "retries": 0, "bad_packets": 0, "stale": 0}
+        self.stats = {"requests": 0, "retries": 0, "bad_packets": 0, "stale": 0, "reconnects": 0}
         self.last_rtt_s = 0.0
+        self.last_answer_t = -float("inf")  # monotonic time of the last valid answer
+        #: per state-changing command: [answered ok, sent without an answer]
+        self.outcome: dict[str, list[int]] = {}
+        self.capture_block = 0  # the block size the next capture read-out starts with (0: the largest)
 
     def close(self):
         self.t.close()
@@ -92,42 +133,85 @@ class Board:
 
     # --- the request/response engine ---------------------------------------------------
     def request(self, cmd: str, **fields) -> dict:
+        return self._request(cmd, fields, self.retries)
+
+    def _request(self, cmd: str, fields: dict, retries: int, early_s: float | None = None) -> dict:
+        """One request, repeated (same seq) ``retries`` times after a timeout.  ``early_s``:
+        an attempt whose answer arrived broken ends once the link has been quiet that long
+        (instead of waiting out the timeout) -- for idempotent reads only."""
         c = P.PROTO.command(cmd)
         payload = c.request.pack(fields)
         self.seq = (self.seq + 1) & 0xFF
         pkt = P.build_request(self.node, self.seq, c.id, payload)
         self.stats["requests"] += 1
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.stats["retries"] += 1
-            t0 = time.monotonic()
-            self.t.send(pkt)
-            deadline = t0 + self.timeout
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                raw = self.t.recv(left)
-                if raw is None:
-                    break
-                try:
-                    rsp = P.parse_response(raw)
-                except P.ProtocolError:
-                    self.stats["bad_packets"] += 1
-                    continue  # a corrupted answer: wait out this attempt, then repeat
-                if rsp.node != self.node or rsp.seq != self.seq or rsp.cmd != c.id:
-                    self.stats["stale"] += 1  # a late answer to an earlier attempt
+        acting, sent = cmd in ACTING, False
+        try:
+            for attempt in range(retries + 1):
+                if attempt:
+                    self.stats["retries"] += 1
+                t0 = time.monotonic()
+                self.t.send(pkt)
+                sent = True
+                rsp = self._answer(c, t0 + self.timeout, early_s)
+                if rsp is None:
                     continue
-                self.last_rtt_s = time.monotonic() - t0
+                self.last_answer_t = time.monotonic()
+                self.last_rtt_s = self.last_answer_t - t0
                 if rsp.status != P.PROTO.errors["ok"]:
                     raise BoardError(cmd, rsp.status)
+                if acting:
+                    self._record(cmd, 0)
                 try:
                     return c.response.unpack(rsp.payload)
                 except P.ProtocolError as e:
                     raise BoardError(cmd, -1) from e
+        except TransportError:
+            if acting and sent:  # it may have reached the board before the link failed
+                self._record(cmd, 1)
+            raise
+        if acting:
+            self._record(cmd, 1)
         raise BoardTimeout(f"no valid answer from node {self.node} on {self.t} to {cmd} "
-                           f"({self.retries + 1} attempts x {self.timeout:g} s; "
+                           f"({retries + 1} attempts x {self.timeout:g} s; "
                            f"{self.stats['bad_packets']} corrupted packets so far)")
+
+    def _answer(self, c, deadline: float, early_s: float | None):
+        """The answer to the current seq before ``deadline``, or None."""
+        broken_t = None
+        while True:
+            now = time.monotonic()
+            left = deadline - now
+            if broken_t is not None:
+                left = min(left, broken_t + early_s - now)
+            if left <= 0:
+                return None
+            errors = self.t.stats["rx_errors"]
+            # in slices when ending early: a CAN packet that lost a frame is dropped inside
+            # the transport and shows only as an rx error
+            raw = self.t.recv(left if early_s is None else min(left, 0.01))
+            if early_s is not None and self.t.stats["rx_errors"] != errors:
+                broken_t = time.monotonic()
+            if raw is None:
+                continue
+            try:
+                rsp = P.parse_response(raw)
+            except P.ProtocolError:
+                self.stats["bad_packets"] += 1
+                if early_s is not None:
+                    broken_t = time.monotonic()
+                continue  # a corrupted answer: wait out this attempt (or its quiet tail), then repeat
+            if rsp.node != self.node or rsp.seq != self.seq or rsp.cmd != c.id:
+                self.stats["stale"] += 1  # a late answer to an earlier attempt
+                continue
+            return rsp
+
+    def _record(self, cmd: str, k: int) -> None:
+        self.outcome.setdefault(cmd, [0, 0])[k] += 1
+
+    def may_have_acted(self) -> list[str]:
+        """The state-changing requests the board may have executed, e.g. ``["capture_arm
+        answered", "motion_start sent without an answer"]`` (empty: it did not act)."""
+        return describe_outcome(self.outcome)
 
     # --- commands ---------------------------------------------------------------------
     def identify(self) -> dict:
@@ -248,34 +332,82 @@ class Board:
         return s
 
     def wait_capture(self, timeout: float, poll_s: float = 0.02) -> dict:
+        """Poll until the capture is done; a poll left unanswered is no news and is repeated
+        until ``timeout`` s have passed (then the poll's :class:`BoardTimeout`)."""
         deadline = time.monotonic() + timeout
         while True:
-            s = self.capture_status()
+            try:
+                s = self.capture_status()
+            except BoardTimeout:
+                if time.monotonic() > deadline:
+                    raise
+                continue
             if s["state"] == 3:
                 return s
             if time.monotonic() > deadline:
                 raise BoardTimeout(f"capture on {self.t} not done after {timeout:g} s (state {s['state_name']})")
             time.sleep(poll_s)
 
-    def read_capture(self, status: dict | None = None, partial: bytes = b"") -> Capture:
-        """Read a done capture out in CRC-16-checked blocks, then check its CRC-32.  A block
-        still missing after the retries raises :class:`CaptureIncomplete` (its offset, the
-        bytes so far); ``partial`` resumes a read from there."""
+    def reconnect(self) -> bool:
+        """Reopen the transport (a dropped link, a replugged adapter); False, after a short
+        pause, while it cannot be opened yet."""
+        try:
+            self.t.reconnect()
+        except TransportError:
+            time.sleep(0.1)
+            return False
+        self.stats["reconnects"] += 1
+        return True
+
+    def read_capture(self, status: dict | None = None, partial: bytes = b"",
+                     link_loss_s: float | None = None) -> Capture:
+        """Read a done capture out in CRC-16-checked blocks, then check the CRC-32 of the whole.
+
+        A lost or broken answer or a dropped link does not end the read: it goes on from the
+        last good block (reopening the transport when the link dropped or stayed silent for one
+        request's retries) until no block has come for ``link_loss_s`` s (default
+        :attr:`link_loss_s`); then :class:`CaptureIncomplete` (where, and the bytes so far:
+        ``partial=`` resumes there).  So a call returns at most ``link_loss_s`` plus one
+        ``timeout`` after its last good block.
+
+        The block size follows the link's error rate: halved after each failed attempt (at
+        1e-3 faults per byte a 484-byte block is lost 40 % of the time, a 120-byte one 13 %),
+        grown by a quarter after each good block, between :data:`MIN_BLOCK` and what one
+        packet of the link holds; the next read starts from where this one ended."""
         s = status or self.capture_status()
         if s["state"] != 3:
             raise BoardError("capture_read", P.PROTO.errors["not_ready"])
+        bound = self.link_loss_s if link_loss_s is None else link_loss_s
         total, chans = s["n_bytes"], list(s["channels"])
-        block = P.PROTO.payload_response(self.t.bulk_packet) - P.PROTO.command("capture_read").response.size
-        block -= block % 4
+        top = P.PROTO.payload_response(self.t.bulk_packet) - P.PROTO.command("capture_read").response.size
+        top -= top % 4
+        block = min(self.capture_block or top, top)
+        # a broken answer ends its attempt once the link is quiet for the rest of a packet:
+        # on half-duplex RS485 the host must not talk over the board's tail
+        early = self.t.wire_s(self.t.bulk_packet) + 0.005
         data = bytearray(partial)
+        last_good = last_reopen = time.monotonic()
         while len(data) < total:
             try:
-                r = self.request("capture_read", offset=len(data), max_len=block)
-            except BoardTimeout as e:
-                raise CaptureIncomplete(len(data), total, bytes(data), e) from e
-            if r["offset"] != len(data) or r["n_bytes"] != total or not r["data"]:
+                r = self._request("capture_read", {"offset": len(data), "max_len": block}, 0, early)
+            except (BoardTimeout, TransportError) as e:
+                now = time.monotonic()
+                self.stats["retries"] += 1
+                block = max(MIN_BLOCK, block // 8 * 4)
+                self.capture_block = block
+                if now - last_good > bound:
+                    raise CaptureIncomplete(len(data), total, bytes(data), e, now - last_good, bound) from e
+                if isinstance(e, TransportError) or now - last_reopen >= (self.retries + 1) * self.timeout:
+                    self.reconnect()
+                    last_reopen = time.monotonic()
+                continue
+            if r["offset"] != len(data) or r["n_bytes"] != total or not r["data"] or \
+                    len(data) + len(r["data"]) > total:
                 raise BoardError("capture_read", -1)
             data += r["data"]
+            last_good = last_reopen = time.monotonic()
+            block = min(top, (block + max(4, block // 4)) // 4 * 4)
+            self.capture_block = block
         if P.crc32(bytes(data)) != s["crc32"]:
             raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
         words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()

@@ -48,8 +48,11 @@ def crc32(data: bytes) -> int:
 def parse_version(v: str | int | tuple) -> int:
     if isinstance(v, int):
         return v
-    parts = [int(x) for x in (v.split(".") if isinstance(v, str) else v)]
-    parts += [0] * (3 - len(parts))
+    try:
+        parts = [int(x) for x in (v.split(".") if isinstance(v, str) else v)]
+    except ValueError:
+        parts = []
+    parts += [0] * (3 - len(parts)) if parts else []
     if len(parts) != 3 or not all(0 <= x <= 255 for x in parts):
         raise ValueError(f"version {v!r}: expected MAJOR.MINOR.PATCH, each 0..255")
     return parts[0] << 16 | parts[1] << 8 | parts[2]

@@ -19,6 +19,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model.inputs import Int, Real
+
 PROTOCOL_FILE = Path(__file__).with_name("protocol.toml")
 
 _TYPES = {"u8": "B", "u16": "H", "u32": "I", "i32": "i", "i64": "q"}
@@ -182,6 +184,33 @@ def load(path: str | Path = PROTOCOL_FILE) -> Protocol:
 
 
 PROTO = load()
+
+#: a board's node address: one byte on RS485, and the CAN ids can_request_base + node and
+#: can_response_base + node stay below the next id block (0x680 / 0x600) up to 127
+NODE = Int(ge=0, le=0x7F)
+#: the link's settings, the same for options and bench files: a bounded wait (NaN or inf would
+#: never return from a silent board), bounded repeats, a baud rate a UART can have
+TIMEOUT_S = Real(gt=0, le=3600)
+RETRIES = Int(ge=0, le=1000)
+BAUDRATE = Int(ge=50, le=20_000_000)
+
+
+def channel_code(params, name: str, value: float) -> int:
+    """``value`` in channel ``name``'s unit as the code the board holds for it under ``params``
+    (a trigger level, a velocity or position target); :class:`ValueError` (the reason) when it
+    is outside the channel's format, taken symmetric so that ``-code`` fits too."""
+    ch = PROTO.channels[name]
+    if ch.signal:
+        fmt = params.signals[ch.signal].fmt
+        per_unit = 2.0**fmt.f / (params.spec["base"][ch.base] if ch.base else 1.0)
+        hi = fmt.max_code
+    else:
+        per_unit, hi = 1.0, 2**31 - 1
+    code = round(value * per_unit)
+    if not -hi <= code <= hi:
+        raise ValueError(f"{value:g} {ch.unit} is outside what {name} can hold (|value| <= {hi / per_unit:.6g} "
+                         f"{ch.unit})")
+    return code
 
 
 # --- CRCs -----------------------------------------------------------------------------

@@ -18,20 +18,24 @@ the same traffic), per *unit* -- a byte on RS485, a frame on CAN:
 ``reorder`` (CAN: the frame is held back and sent after the next one, or after
 ``reorder_hold_s``); and link events, from the plan's ``schedule`` (at a time since start, or
 after a number of units) or called directly: :meth:`~_Proxy.blackout` (nothing forwarded for
-a while: 100 % drop), :meth:`~_Proxy.reopen` (RS485: the host-side pty is closed and a new one
-opened behind the same symlink -- the host sees the hangup; the board side / CAN: the proxy's
-port or buses are closed and reopened), :meth:`~_Proxy.reset_board` (the ``reset_hook``: a
-board reboot), :meth:`~_Proxy.quiet` (faults suspended: a clean link for a reference read).
+a while: 100 % drop; or one direction only), :meth:`~_Proxy.cut_answers` (once the host
+sends a request for a given command, nothing is forwarded to the host for a while: the board
+acts, its answer -- and the answers to the retries -- are lost), :meth:`~_Proxy.reopen`
+(RS485: the host-side pty is closed, the symlink removed, and after the pause a new pty
+opened behind it -- the host sees the hangup; the board side / CAN: the proxy's port or buses
+are closed and reopened), :meth:`~_Proxy.reset_board` (the ``reset_hook``: a board reboot),
+:meth:`~_Proxy.quiet` (faults suspended: a clean link for a reference read).
 
 ``stats`` counts every injected fault (``dropped``, ``corrupted``, ``duplicated``,
-``delayed``, ``reordered``, ``blackout_lost``, ``reopens``, ``resets``) and the units seen
-and forwarded, in all and per direction (``to_board.dropped``, ...).
+``delayed``, ``reordered``, ``blackout_lost``, ``answers_cut``, ``reopens``, ``resets``) and
+the units seen and forwarded, in all and per direction (``to_board.dropped``, ...).
 
 Command line (runs until SIGTERM / Ctrl-C, prints the statistics as JSON at the end)::
 
     python -m hil.proxy --rs485 /tmp/hil-host:/tmp/hil-rs485 --drop 1e-3 --corrupt 1e-3
     python -m hil.proxy --can udp_multicast:239.74.163.3,udp_multicast:239.74.163.2@43114 --drop 0.01 \\
         --schedule 5:blackout:2 --schedule 10:reset --reset-cmd "kill -TERM 1234"
+    python -m hil.proxy --rs485 /tmp/hil-host:/tmp/hil-rs485 --cut-answers motion_start:2
 """
 
 from __future__ import annotations
@@ -121,6 +125,8 @@ class _Proxy:
         self._queue = {d: collections.deque() for d in DIRECTIONS}  # (release_t, unit)
         self._stall = dict.fromkeys(DIRECTIONS, 0.0)
         self._blackout_until = 0.0
+        self._cut_until = dict.fromkeys(DIRECTIONS, 0.0)  # one direction's blackout
+        self._cuts: list[list] = []  # [command id, seconds, count left] (cut_answers)
         self._quiet_until = 0.0
         self._schedule = sorted(self.plan.schedule, key=lambda s: (s.unit, s.at))
         self._pending: list[tuple[str, float, str, float]] = []  # (unit, at_abs, action, duration)
@@ -133,10 +139,42 @@ class _Proxy:
             self._pending.append((s.unit, s.at, s.action, s.duration))
 
     # --- control (any thread) ------------------------------------------------------------
-    def blackout(self, seconds: float) -> None:
-        """Forward nothing for ``seconds`` (a cut cable, 100 % drop); units are counted as lost."""
+    def blackout(self, seconds: float, direction: str | None = None) -> None:
+        """Forward nothing for ``seconds`` (a cut cable, 100 % drop), or nothing in one
+        ``direction`` (``to_board`` / ``to_host``); units are counted as lost."""
         with self._lock:
-            self._blackout_until = max(self._blackout_until, time.monotonic() + seconds)
+            until = time.monotonic() + seconds
+            if direction is None:
+                self._blackout_until = max(self._blackout_until, until)
+            elif direction in DIRECTIONS:
+                self._cut_until[direction] = max(self._cut_until[direction], until)
+            else:
+                raise ValueError(f"blackout direction {direction!r}: one of {', '.join(DIRECTIONS)}")
+
+    def cut_answers(self, cmd: str, seconds: float, count: int = 1) -> None:
+        """The next ``count`` times the host sends a request for ``cmd`` (a protocol command
+        name), forward nothing to the host for ``seconds`` from then: the board gets the
+        request and acts, the host never hears (longer than its retries: an answer lost for
+        good; shorter: a retry answered from the board's reply cache).  Matched on the bytes
+        as the host sent them, before any random fault."""
+        from .protocol import PROTO
+
+        cid = PROTO.command(cmd).id
+        with self._lock:
+            self._cuts.append([cid, float(seconds), int(count)])
+
+    def _request_seen(self, head: bytes) -> None:
+        """A request from the host starts with ``head`` (node, seq, cmd, ...): start a cut
+        of the answers if it is one :meth:`cut_answers` waits for."""
+        if len(head) < 3:
+            return
+        with self._lock:
+            for cut in self._cuts:
+                if cut[0] == head[2] and cut[2] > 0:
+                    cut[2] -= 1
+                    self.blackout(cut[1], "to_host")
+                    self.stats["answers_cut"] += 1
+                    return
 
     def quiet(self, seconds: float = 1e9) -> None:
         """Suspend the random faults for ``seconds`` (a clean link); :meth:`noisy` ends it."""
@@ -148,16 +186,18 @@ class _Proxy:
             self._quiet_until = 0.0
 
     def clear(self) -> None:
-        """End a blackout and a quiet period now."""
+        """End a blackout (also a one-way one) and a quiet period now."""
         with self._lock:
             self._blackout_until = self._quiet_until = 0.0
+            self._cut_until = dict.fromkeys(DIRECTIONS, 0.0)
 
     @property
     def blacked_out(self) -> bool:
         """Forwarding nothing now: a blackout, or a port closed by :meth:`reopen` and not yet
         open again (a host may reconnect once this is False)."""
         with self._lock:
-            return time.monotonic() < self._blackout_until or self._port_down()
+            now = time.monotonic()
+            return now < self._blackout_until or now < max(self._cut_until.values()) or self._port_down()
 
     def _port_down(self) -> bool:
         return False
@@ -190,7 +230,8 @@ class _Proxy:
     @property
     def injected(self) -> dict:
         """Counts of the faults injected so far (the kinds only, no traffic counts)."""
-        kinds = ("dropped", "corrupted", "duplicated", "delayed", "reordered", "blackout_lost", "reopens", "resets")
+        kinds = ("dropped", "corrupted", "duplicated", "delayed", "reordered", "blackout_lost", "answers_cut",
+                 "reopens", "resets")
         return {k: self.stats[k] for k in kinds}
 
     def report(self) -> str:
@@ -248,7 +289,7 @@ class _Proxy:
         st = self.stats
         st["units"] += 1
         st[f"{direction}.units"] += 1
-        if now < self._blackout_until:
+        if now < self._blackout_until or now < self._cut_until[direction]:
             st["blackout_lost"] += 1
             st[f"{direction}.blackout_lost"] += 1
             return []
@@ -334,6 +375,7 @@ class Rs485Proxy(_Proxy):
         self._board_reopen_at = 0.0
         self._host_reopen_at = 0.0
         self._host_master = self._host_slave = None
+        self._from_host = bytearray()  # the host's frame so far (cut_answers looks into it)
         self._open_board()
         self._open_host()
 
@@ -364,6 +406,10 @@ class Rs485Proxy(_Proxy):
             for fd in (self._host_master, self._host_slave):
                 os.close(fd)
             self._host_master = self._host_slave = None  # the host's pty hangs up
+            # and its name goes, as an unplugged adapter's device node: the pty number is free
+            # for any other process's next pty, which a host reopening the name would reach
+            if self.host_link is not None and self.host_link.is_symlink():
+                self.host_link.unlink()
             self._host_reopen_at = time.monotonic() + pause_s
         elif side == "board":
             os.close(self._board_fd)
@@ -376,6 +422,21 @@ class Rs485Proxy(_Proxy):
     @staticmethod
     def _flip(unit: int, rng) -> int:
         return unit ^ (1 << rng.randrange(8))
+
+    def _host_byte(self, b: int) -> None:
+        """Follow the host's COBS frames; a whole one is a request (before it is forwarded)."""
+        if b:
+            if len(self._from_host) < 4096:
+                self._from_host.append(b)
+            return
+        frame, self._from_host = bytes(self._from_host), bytearray()
+        if self._cuts and frame:
+            from .protocol import ProtocolError, cobs_decode
+
+            try:
+                self._request_seen(cobs_decode(frame))
+            except ProtocolError:
+                pass
 
     def _read(self, fd: int) -> bytes:
         try:
@@ -419,6 +480,8 @@ class Rs485Proxy(_Proxy):
             for fd, direction in ((self._host_master, "to_board"), (self._board_fd, "to_host")):
                 if fd is not None and fd in ready:
                     for b in self._read(fd):
+                        if direction == "to_board":
+                            self._host_byte(b)
                         self._inject(b, direction)
             self._write(self._board_fd, bytes(self._due("to_board")), "to_board")
             self._write(self._host_master, bytes(self._due("to_host")), "to_host")
@@ -524,6 +587,10 @@ class CanProxy(_Proxy):
                     if echo is not None and echo[key] > 0:
                         echo[key] -= 1
                         continue
+                    if direction == "to_board" and self._cuts and msg.dlc >= 4:
+                        pci = msg.data[0] >> 4  # a single or a first frame starts a request
+                        if pci in (0, 1):
+                            self._request_seen(bytes(msg.data[1 + pci:]))
                     out = self._inject(msg, direction)
                     if out and isinstance(out[0], tuple):  # reorder: hold until the next frame
                         self._held[direction] += [(now + self.plan.reorder_hold_s, m) for _, m in out]
@@ -566,6 +633,23 @@ def _bus_spec(text: str) -> tuple:
     return (iface, chan, {"port": int(port)}) if at else (iface, chan)
 
 
+def _cut_spec(text: str) -> tuple[str, float, int]:
+    """``CMD:SECONDS[:COUNT]`` of ``--cut-answers``."""
+    from firmware_model.inputs import Int, Real
+
+    from .protocol import PROTO
+
+    parts = text.split(":")
+    if len(parts) not in (2, 3) or parts[0] not in PROTO.commands:
+        raise ValueError(f"--cut-answers {text!r}: expected CMD:SECONDS[:COUNT], CMD one of {', '.join(PROTO.commands)}")
+    try:
+        seconds = Real(gt=0, le=3600).parse(parts[1])
+        count = Int(ge=1, le=10**6).parse(parts[2]) if len(parts) == 3 else 1
+    except ValueError as e:
+        raise ValueError(f"--cut-answers {text!r}: {e}") from None
+    return parts[0], seconds, count
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hil.proxy", description=__doc__.split("\n\n")[0] +
                                 " Rates are per byte on RS485, per frame on CAN.")
@@ -585,6 +669,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which direction the random faults hit")
     p.add_argument("--schedule", action="append", default=[], metavar="AT:ACTION[:DURATION]",
                    help=f"a link event ({', '.join(ACTIONS)}) at AT s, or at #N units; repeatable")
+    p.add_argument("--cut-answers", action="append", default=[], metavar="CMD:SECONDS[:COUNT]",
+                   help="once the host sends CMD (e.g. motion_start), forward nothing to the host for SECONDS "
+                        "(COUNT times, default 1): the board acts, its answers are lost; repeatable")
     p.add_argument("--reset-cmd", default=None, help="command run for a 'reset' event (reboots the board)")
     p.add_argument("--stats-every", type=float, default=0.0, help="print the statistics every S seconds")
     return p
@@ -597,6 +684,7 @@ def main(argv=None) -> int:
                          delay_s=args.delay_ms / 1e3, reorder=args.reorder, seed=args.seed,
                          directions=DIRECTIONS if args.direction == "both" else (args.direction.replace("-", "_"),),
                          schedule=[Scheduled.parse(s) for s in args.schedule])
+        cuts = [_cut_spec(c) for c in args.cut_answers]
         hook = (lambda: subprocess.run(shlex.split(args.reset_cmd), check=False)) if args.reset_cmd else None
         if args.rs485:
             host, sep, board = args.rs485.partition(":")
@@ -613,6 +701,8 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as e:
         print(f"hil.proxy: {e}", file=sys.stderr)
         return 2
+    for cut in cuts:
+        proxy.cut_answers(*cut)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print(f"ready: fault proxy {where}", flush=True)

@@ -23,6 +23,8 @@ import importlib
 import time
 from abc import ABC, abstractmethod
 
+from firmware_model.inputs import Domain
+
 from . import protocol as P
 
 
@@ -99,6 +101,10 @@ class Transport(ABC):
             if remaining <= 0:
                 return None
 
+    def wire_s(self, n_bytes: int) -> float:
+        """Seconds ``n_bytes`` of packet take on the wire, framing included (0: not known)."""
+        return 0.0
+
     def flush_input(self) -> None:
         """Drop whatever was received and not read yet."""
         while self._is_open and self._recv_packet(0.0) is not None:
@@ -166,6 +172,10 @@ class Rs485Transport(Transport):
 
     def _close(self) -> None:
         self.ser.close()
+
+    def wire_s(self, n_bytes: int) -> float:
+        # COBS adds a byte per 254 and the delimiter; 10 bits per byte (8N1)
+        return 10 * (n_bytes + n_bytes // 254 + 2) / self.config.get("baudrate", 115200)
 
     def _send_packet(self, packet: bytes) -> None:
         self.ser.write(P.cobs_encode(packet))
@@ -257,6 +267,27 @@ def host_local(interface: str) -> dict:
     udp_multicast gets multicast TTL 0 (delivered to local processes only,
     never sent on the network)."""
     return {"hop_limit": 0} if interface == "udp_multicast" else {}
+
+
+class Link(Domain):
+    """The domain of a link name (:mod:`firmware_model.inputs`): ``rs485:PORT`` or
+    ``can:INTERFACE:CHANNEL`` with an interface python-can has; checked before anything opens."""
+
+    def check(self, link) -> str | None:
+        if not isinstance(link, str):
+            return f"must be a string, got {type(link).__name__} {link!r}"
+        kind, sep, chan = link.partition(":")
+        if not sep or kind not in BACKENDS:
+            return f"{link!r}: expected rs485:PORT or can:INTERFACE:CHANNEL"
+        if not chan:
+            return f"{link!r}: no {'port' if kind == 'rs485' else 'interface'} after {kind}:"
+        if kind == "can":
+            from can.interfaces import BACKENDS as CAN_BACKENDS
+
+            iface = chan.partition(":")[0]
+            if iface not in CAN_BACKENDS:
+                return f"{link!r}: python-can has no interface {iface!r} (known: {', '.join(sorted(CAN_BACKENDS))})"
+        return None
 
 
 def open_transport(link: str, **config) -> Transport:

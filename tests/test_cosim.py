@@ -124,8 +124,9 @@ def test_unknown_mode_and_dsp_refused(capsys):
 
 
 def test_float_only_options_refused_in_firmware_modes(tmp_path, capsys):
-    with pytest.raises(SystemExit, match="float-mode options"):
-        cli.main(["sim", "step", "--mode", "fixed", "--gains", "paper", "--out", str(tmp_path)])
+    assert cli.main(["sim", "step", "--mode", "fixed", "--gains", "paper", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--gains/--continuous" in err[0] and "float-mode options" in err[0]
     assert not any(tmp_path.iterdir())
 
 
@@ -177,7 +178,8 @@ def test_trace_csv_keeps_units_with_commas(tmp_path):
     np.testing.assert_array_equal(back["iq_ref_code"], [1, -2, 3])
 
 
-def test_batch_refused_for_one_drive_modes(tmp_path):
-    with pytest.raises(SystemExit, match="--batch is for the float and fixed modes"):
-        cli.main(["sim", "step", "--mode", "sil", "--batch", "2", "--out", str(tmp_path)])
+def test_batch_refused_for_one_drive_modes(tmp_path, capsys):
+    assert cli.main(["sim", "step", "--mode", "sil", "--batch", "2", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--batch: is for the float and fixed modes" in err[0]
     assert not any(tmp_path.iterdir())

@@ -4,7 +4,9 @@ pair for RS485 (pyserial on the slave) and a python-can ``virtual`` bus for CAN;
 
 Identify, parameter round trip (equal codes), hash mismatch refused (host and board),
 a triggered capture read out in CRC-checked blocks and saved as a Trace, corrupted frames
-detected and retried, a silent board giving a bounded, clear timeout."""
+detected and retried, a silent board giving a bounded, clear timeout; what the host records of
+the state-changing requests it sent (the outcome a failed command reports), and a vendor flash
+tool that ran and failed reported as having maybe acted."""
 
 from __future__ import annotations
 
@@ -277,3 +279,52 @@ def test_udp_multicast_other_process():
     finally:
         proc.terminate()
         proc.wait(timeout=5)
+
+
+def test_outcome_of_state_changing_requests(kind):
+    """What the board may have done, as `Board` records it: reads do not count, a refusal did
+    not act, an answered write did, one sent into silence may have."""
+    board, link, url = _start(kind)
+    with BoardThread(board, [link], speed=2.0), Board(open_transport(url), timeout=0.1, retries=1) as host:
+        host.identify()
+        host.read_params()
+        host.capture_status()
+        assert host.may_have_acted() == [] and host.outcome == {}
+        with pytest.raises(BoardError):  # refused (bad channel id): nothing applied
+            host.request("capture_arm", trig_channel=99, edge=0, decimation=1, pre_trigger=0, length=10, level=0,
+                         channels=b"\x00")
+        assert host.may_have_acted() == []
+        host.start("velocity", 0)
+        host.stop()
+        host.stop()
+        link.silent = True
+        with pytest.raises(BoardTimeout):
+            host.stop()
+        assert host.outcome == {"motion_start": [1, 0], "motion_stop": [2, 1]}
+        assert host.may_have_acted() == ["motion_start answered", "motion_stop answered (x2)",
+                                         "motion_stop sent without an answer"]
+
+
+def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
+    """A vendor tool that ran and failed may have programmed part of the target: exit 4 and
+    the line saying so; one that is not there did nothing: exit 3."""
+    from firmware_model.cli import main
+    from hil import image as I
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    tool = bin_dir / "openFPGALoader"
+    tool.write_text("#!/bin/sh\necho 'erase ok, write failed at 0x4000' >&2\nexit 1\n")
+    tool.chmod(0o755)
+    bench = tmp_path / "bench.toml"
+    bench.write_text('[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n')
+    img = I.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
+    monkeypatch.setenv("PATH", str(bin_dir))
+    assert main(["board", "flash", str(img), "--bench", str(bench)]) == 4
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert "openFPGALoader failed (exit 1): erase ok, write failed at 0x4000" in lines[0], lines
+    assert lines[1].startswith("hilkit: board flash: the board may have acted: openFPGALoader ran and failed, "
+                               "the FPGA may be partly programmed"), lines
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    assert main(["board", "flash", str(img), "--bench", str(bench)]) == 3
+    assert "may have acted" not in capsys.readouterr().err

@@ -4,10 +4,13 @@ pair on each side for RS485, two real python-can buses for CAN; no mocks.
 What must hold on a faulty link (dropped, bit-flipped, duplicated, delayed, reordered units,
 a blackout, a reopened port, a board reboot):
 (a) a capture read out through it equals the board's own bytes (read by the test straight
-    from the firmware through the link the rig does not serve), or the host raises after
-    bounded retries; (b) written parameters are exactly what the board holds; (c) every host
-    call returns or raises within a bounded wall time; (d) a flash completes and verifies, or
-    fails cleanly with the old image still booting.  Each test prints the proxy's fault counts
+    from the firmware through the link the rig does not serve) -- at 1e-3 faults per byte and
+    across a 5 s link cut with the default settings -- or the host raises once the link has
+    been lost for longer than its bound; (b) written parameters are exactly what the board
+    holds; (c) every host call returns or raises within a bounded wall time; (d) a flash
+    completes and verifies (also across a 5 s cut), or fails cleanly with the old image still
+    booting; (e) a retried request acts once, and a command whose answer is lost for good
+    says the board may have acted (exit 4).  Each test prints the proxy's fault counts
     and asserts the kinds it relies on are non-zero, so none can pass on a clean link.
 
 ``HILKIT_EMU_LIB=/path/mc_fw_emu.so`` runs against a prebuilt firmware library (e.g. while
@@ -25,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from firmware_model.params import load_params
@@ -177,16 +181,17 @@ def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
 
 
 def test_blackout_mid_capture_read_is_bounded_then_recovers(kind, tmp_path, capsys):
+    """A blackout longer than the read-out's link-loss bound: it gives up within the bound."""
     with Rig(kind, tmp_path) as rig, rig.host(timeout=0.1, retries=3) as host:
         rig.proxy.quiet()
         st = _capture(host)
         ref, _ = Direct(rig).capture()
         rig.proxy.at_units(_units(rig, len(ref) // 2), "blackout", 1.0)
         t0 = time.monotonic()
-        with pytest.raises(BoardTimeout, match="capture_read"):
-            host.read_capture(st)
-        # half the read-out (fast, clean) plus one request's (retries + 1) x timeout
-        assert time.monotonic() - t0 < 1.5 + 4 * 0.1
+        with pytest.raises(BoardTimeout, match="capture_read: no good block for"):
+            host.read_capture(st, link_loss_s=0.4)
+        # half the read-out (fast, clean), the bound, one attempt's timeout
+        assert time.monotonic() - t0 < 1.5 + 0.4 + 0.1
         assert rig.proxy.injected["blackout_lost"] > 0
         report(capsys, "blackout mid-capture", rig, host)
         while rig.proxy.blacked_out:
@@ -200,10 +205,11 @@ def test_missing_block_is_named(tmp_path):
         st = _capture(host)
         rig.proxy.at_units(st["n_bytes"] // 2, "blackout", 1.0)
         with pytest.raises(CaptureIncomplete) as e:
-            host.read_capture(st)
+            host.read_capture(st, link_loss_s=0.3)
         m = re.search(r"offset (\d+)", str(e.value))
         assert m and 0 < int(m.group(1)) < st["n_bytes"], str(e.value)
         assert e.value.offset == int(m.group(1)) == len(e.value.partial) and isinstance(e.value, BoardTimeout)
+        assert f"the {e.value.offset} bytes read before it are kept" in str(e.value) and e.value.silent_s > 0.3
         rig.proxy.clear()  # the link is back (and clean): the read resumes at the missing block
         rig.proxy.quiet()
         cap = host.read_capture(st, partial=e.value.partial)
@@ -283,22 +289,24 @@ def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
 
 def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
     """The proxy closes its host-side port mid read-out (RS485: the pty hangs up and a new one
-    appears behind the same symlink; CAN: its bus is shut down) and reopens it."""
+    appears behind the same symlink; CAN: its bus is shut down) and reopens it: longer than the
+    read-out's bound, so it stops, bounded, keeping its bytes; the next read resumes from
+    them and reopens the transport itself."""
     timeout, retries = 0.1, 3
     with Rig(kind, tmp_path) as rig, rig.host(timeout, retries) as host:
         rig.proxy.quiet()  # the reopen is the fault here
         st = _capture(host)
         ref, _ = Direct(rig).capture()
-        rig.proxy.at_units(_units(rig, len(ref) // 2), "reopen", 0.8)  # longer than (retries + 1) x timeout
-        e, _ = _bounded(6.0, lambda: host.read_capture(st), BoardTimeout, TransportError)
+        rig.proxy.at_units(_units(rig, len(ref) // 2), "reopen", 0.8)
+        e, _ = _bounded(1.5 + 0.3 + timeout + 0.3, lambda: host.read_capture(st, link_loss_s=0.3), CaptureIncomplete)
+        assert isinstance(e, CaptureIncomplete), repr(e)
         # RS485: the host sees the hangup (TransportError); CAN: frames lost (BoardTimeout)
-        assert isinstance(e, TransportError if kind == "rs485" else BoardTimeout), repr(e)
+        assert isinstance(e.cause, TransportError if kind == "rs485" else BoardTimeout), repr(e.cause)
+        assert 0 < e.offset < len(ref) and e.partial == ref[:e.offset]
         assert rig.proxy.injected["reopens"] == 1
         while rig.proxy.blacked_out:
             time.sleep(0.05)
-        host.t.reconnect()
-        host.retries = 10
-        assert _raw(host.read_capture()) == ref
+        assert _raw(host.read_capture(st, partial=e.partial)) == ref
         report(capsys, "reopen", rig, host)
 
 
@@ -325,8 +333,8 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
         rig.proxy.reset_board()
         ident = host.identify()
         assert (ident["image_version"], ident["image_crc32"]) == (v2.version, v2.crc32)
-        # the link dies half-way and the board reboots: a clean, bounded failure, and the
-        # image that ran before still boots
+        # the link dies half-way for longer than the link-loss bound and the board reboots: a
+        # clean, bounded failure, and the image that ran before still boots
         host.timeout, host.retries = 0.1, 5
 
         def cut(done, total):
@@ -334,10 +342,10 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
                 rig.proxy.blackout(30)
 
         t0 = time.monotonic()
-        with pytest.raises(BoardTimeout):
-            F.flash_with_resume(host, v3, progress=cut, resumes=1)
-        # half the blocks, then (resumes + 1) requests of (retries + 1) x timeout
-        assert time.monotonic() - t0 < 4.0 + 2 * 6 * 0.1 + 0.5
+        with pytest.raises(BoardTimeout, match="longer than the link-loss bound of 1 s"):
+            F.flash_with_resume(host, v3, progress=cut, link_loss_s=1.0)
+        # half the blocks, the bound, then at most one identify of (retries + 1) x timeout
+        assert time.monotonic() - t0 < 4.0 + 1.0 + 6 * 0.1 + 0.5
         rig.proxy.reset_board()
         rig.proxy.clear()
         host.retries = 10
@@ -411,3 +419,171 @@ def test_cli_rs485_between_board_and_host(tmp_path, capsys):
         print(f"\n[cli rs485] {stats}")
     assert stats["dropped"] > 0 and stats["corrupted"] > 0 and stats["blackout_lost"] > 0
     assert not host_pty.exists()  # the symlink is removed on exit
+
+
+# --- (e) resumable read-out, a flash across a cut, outcome reporting: default settings --------
+
+#: "1e-3 faults per byte": each kind at 1e-3 per byte in both directions, as the README's proxy
+#: example; 3e-3 of them destroy a byte, so a full 484-byte capture block arrives intact with
+#: p ~ 0.23 and the read-out fails on every run when it stops at one block's retries
+NOISY_1E3 = {"drop": 1e-3, "corrupt": 1e-3, "duplicate": 1e-3, "delay": 1e-3, "delay_s": 0.02}
+
+
+def _cli(argv: list[str], capsys) -> tuple[int, str, str, float]:
+    from firmware_model.cli import main
+
+    t0 = time.monotonic()
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err, time.monotonic() - t0
+
+
+def _codes(path: Path) -> bytes:
+    """A saved capture trace back to the board's i32 words (codes >> the channel's shift)."""
+    from firmware_model.trace import Trace
+
+    tr = Trace.load(path)
+    cols = [(tr[f"{c}_code"].astype("int64") >> P.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")]
+    return np.column_stack(cols).astype("<i4").tobytes()
+
+
+def test_capture_cli_at_1e3_per_byte_with_defaults(tmp_path, capsys):
+    """`hilkit board capture` with every link setting at its default through 1e-3 faults per
+    byte: it succeeds, and its bytes equal the board's own and a clean re-read of the capture."""
+    with Rig("rs485", tmp_path, **NOISY_1E3) as rig:
+        noisy, clean = tmp_path / "noisy.npz", tmp_path / "clean.npz"
+        rc, out, err, dt = _cli(["board", "capture", "--link", rig.url, "--level", "50", "--step-velocity-rpm",
+                                 "300", "--out", str(noisy)], capsys)
+        assert rc == 0, err
+        assert "captured 1000 samples x 3 channels, 12000 bytes" in out, out
+        inj = dict(rig.proxy.injected)
+        ref, crc = Direct(rig).capture()
+        assert _codes(noisy) == ref and len(ref) == 12000 and crc == P.crc32(ref)
+        assert len(set(np.frombuffer(ref, "<i4")[0::3].tolist())) > 20  # omega varies: not a constant ring
+        rig.proxy.quiet()
+        rc, _, err, _ = _cli(["board", "capture", "--link", rig.url, "--read-only", "--out", str(clean)], capsys)
+        assert rc == 0, err
+        assert _codes(clean) == _codes(noisy)
+        with capsys.disabled():
+            print(f"\n[capture cli 1e-3/byte / rs485] {dt:.2f} s, injected {inj}")
+        assert all(inj[k] >= 5 for k in ("dropped", "corrupted", "duplicated", "delayed")), inj
+        assert dt < 60
+
+
+def test_capture_readout_survives_5s_link_cut(kind, tmp_path, capsys):
+    """Default settings; the host-side port closes for 5 s mid read-out (RS485: the pty hangs
+    up, the host must reopen it; CAN: the bus is gone): the read-out rides it out."""
+    with Rig(kind, tmp_path) as rig, Board(open_transport(rig.url)) as host:
+        rig.proxy.quiet()
+        st = _capture(host)
+        ref, _ = Direct(rig).capture()
+        rig.proxy.at_units(_units(rig, len(ref) // 2), "reopen", 5.0)
+        t0 = time.monotonic()
+        cap = host.read_capture(st)
+        dt = time.monotonic() - t0
+        assert _raw(cap) == ref and cap.crc32 == P.crc32(ref)
+        assert rig.proxy.injected["reopens"] == 1 and rig.proxy.stats["blackout_lost"] + rig.proxy.stats[
+            "disconnect_lost"] + host.stats["retries"] > 0
+        assert 5.0 <= dt < 5.0 + 4.0, dt  # the cut, then back within a few attempts (the bound is 10 s)
+        if kind == "rs485":
+            assert host.stats["reconnects"] >= 1  # the hung-up pty was reopened
+        report(capsys, f"5 s cut mid-capture, {dt:.2f} s", rig, host)
+
+
+def test_flash_cli_survives_5s_link_cut(tmp_path, capsys):
+    """`hilkit board flash` with its defaults; the pty hangs up for 5 s half-way: it reopens,
+    resumes the board's session (the missing blocks only) and commits; the image boots."""
+    img = _img(16 * 1024, "0.4.0", 4)
+    f = img.save(tmp_path / "fw.hkimg")
+    with Rig("rs485", tmp_path) as rig:
+        rig.proxy.quiet()
+        rig.proxy.at_units(9000, "reopen", 5.0)  # ~141 bytes per 128-byte block: half-way
+        rc, out, err, dt = _cli(["board", "flash", str(f), "--link", rig.url], capsys)
+        assert rc == 0, err
+        assert "resumed" in out and "link lost after" in out and "committed" in out, out
+        assert "/128 blocks sent" in out and 5.0 <= dt < 5.0 + 8.0, (dt, out)
+        assert rig.proxy.injected["reopens"] == 1
+        rig.proxy.reset_board()
+        with rig.host() as h:
+            ident = h.identify()
+        assert (ident["image_version"], ident["image_crc32"]) == (img.version, img.crc32)
+        with capsys.disabled():
+            print(f"\n[flash cli, 5 s cut / rs485] {dt:.2f} s: {out.strip().splitlines()[-1]}")
+
+
+def test_resumed_flash_refuses_another_board(tmp_path):
+    """A reopened link that leads to another board (a re-enumerated adapter, a recycled pty):
+    the resumed flash sees a different identify and stops before writing anything."""
+    with Rig("rs485", tmp_path) as rig, rig.host() as host:
+        rig.proxy.quiet()
+        before = host.identify()
+        res = F.FlashResult(board={**before, "spec_hash32": before["spec_hash32"] ^ 1})  # the first board's
+        with pytest.raises(F.FlashError, match=r"identifies differently \(spec_hash32 .*\): not resumed"):
+            F.flash_image(host, _img(2048, "0.5.0", 5), result=res)
+        assert host.request("flash_status")["state"] == 0 and "flash_begin" not in _events(rig)
+
+
+def _events(rig: Rig) -> list[str]:
+    d = Direct(rig)
+    out, first = [], 0
+    while True:
+        r = d.request("log_read", first=first)
+        ents = r["entries"]
+        size = P.PROTO.log_entry.size
+        out += [P.PROTO.events[P.PROTO.log_entry.unpack(ents[k:k + size])["event"]][0]
+                for k in range(0, len(ents), size)]
+        if r["next"] == r["first"]:
+            return out
+        first = r["next"]
+
+
+def test_outcome_reported_and_retries_act_once(tmp_path, capsys):
+    """Through the proxy, answers cut after the board got the request: lost once, the retry is
+    answered from the reply cache and the board acts once (exit 0); lost for good, the CLI
+    says what the board may have done and how to check (exit 4), and still it acted once; a
+    command that failed before sending anything that acts says so (exit 3)."""
+    with Rig("rs485", tmp_path) as rig:
+        rig.proxy.quiet()
+        link = ["--link", rig.url]
+        # lost once (0.3 s: two attempts of the default 0.2 s): answered by the reply cache
+        rig.proxy.cut_answers("param_write", 0.3)
+        rig.proxy.cut_answers("motion_start", 0.3)
+        rc, _, err, _ = _cli(["board", "params", "--write", *link], capsys)
+        assert rc == 0, err
+        rc, _, err, _ = _cli(["board", "step", "--velocity-rpm", "100", *link], capsys)
+        assert rc == 0, err
+        ev = _events(rig)
+        assert ev.count("param_write") == 1 and ev.count("motion_start") == 1 and ev.count("retry_answered") >= 2, ev
+        assert rig.proxy.injected["answers_cut"] == 2
+        # lost for good (longer than the 4 attempts x 0.2 s): exit 4, the outcome line
+        for cmd, argv in (("motion_start", ["step", "--velocity-rpm", "200"]), ("param_write", ["params", "--write"])):
+            before = _events(rig).count(cmd)
+            rig.proxy.cut_answers(cmd, 1.5)
+            rc, _, err, _ = _cli(["board", *argv, *link], capsys)
+            lines = err.strip().splitlines()
+            assert rc == 4 and len(lines) == 2, err
+            assert lines[0].startswith("hilkit: board: no valid answer") and f" to {cmd} (4 attempts" in lines[0]
+            assert lines[1].startswith(f"hilkit: board: the board may have acted: {cmd} sent without an answer -- "
+                                       f"check with `hilkit board log --link {rig.url}`"), lines[1]
+            if cmd == "motion_start":
+                assert lines[1].endswith(f"the axis may be moving: `hilkit board stop --link {rig.url}`")
+            else:
+                assert f"`hilkit board params --link {rig.url}`" in lines[1]
+            while rig.proxy.blacked_out:
+                time.sleep(0.05)
+            assert _events(rig).count(cmd) == before + 1  # sent four times, acted once
+            rc, _, err, _ = _cli(["board", "stop", *link], capsys)  # a parameter write is refused while moving
+            assert rc == 0, err
+        # a capture armed, then the trigger never comes: the arm is reported
+        rc, _, err, _ = _cli(["board", "capture", *link, "--level", "3000", "--wait", "0.3",
+                              "--out", str(tmp_path / "never.npz")], capsys)
+        lines = err.strip().splitlines()
+        assert rc == 4 and "not done after 0.3 s" in lines[0], err
+        assert "the board may have acted: capture_arm answered -- check with" in lines[1], err
+        assert not (tmp_path / "never.npz").exists()
+        # the link is down before anything that acts was sent: exit 3, and it says so
+        rig.proxy.blackout(1.5)
+        rc, _, err, _ = _cli(["board", "params", "--write", *link], capsys)
+        lines = err.strip().splitlines()
+        assert rc == 3 and " to identify (4 attempts" in lines[0], err
+        assert lines[1] == "hilkit: board: the board did not act: no request that changes its state was sent"
