@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from firmware_model import cbuild  # noqa: E402
 from firmware_model.dsp import BLOCKS, cbridge  # noqa: E402
 from firmware_model.dsp._common import state_to_words, words_to_state  # noqa: E402
-from firmware_model.dsp.verify import random_inputs, random_state  # noqa: E402
+from firmware_model.verify import gcc  # noqa: E402
+from firmware_model.verify.c import random_inputs, random_state  # noqa: E402
 
 
 def bench_block(name: str, n: int, repeat: int, handle) -> dict:
@@ -61,8 +61,8 @@ def bench_block(name: str, n: int, repeat: int, handle) -> dict:
 def callgrind(steps=(2000, 12000)) -> float | None:
     if shutil.which("valgrind") is None:
         return None
-    exe = cbuild.build_exe([cbuild.DSP_C / "src" / "mc_axis_bench.c",
-                            *(cbuild.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
+    exe = gcc.build_exe([gcc.DSP_C / "src" / "mc_axis_bench.c",
+                            *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
                                                                          "mc_ma_deriv", "mc_power"))],
                            "mc_axis_bench")
     ir = []

@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from firmware_model.fpga import verify  # noqa: E402
+from firmware_model.verify import ghdl, vhdl  # noqa: E402
 
 
 def wrapper_vhdl(block: str) -> str:
@@ -80,13 +80,12 @@ end architecture sim;
 
 
 def build_standalone(block: str, backend: str) -> tuple[Path, float]:
-    ghdl = verify.ghdl_runner()
     wd = ghdl.build_root() / f"sa_{block}-{backend}"
     wd.mkdir(parents=True, exist_ok=True)
     top = wd / f"sa_{block}.vhd"
     top.write_text(wrapper_vhdl(block))
-    srcs = [str(p) for p in ghdl.compile_order()] + [str(verify.STREAM_PKG), str(verify.STREAM_ENTITY),
-                                                     str(verify.write_bench(block)), str(top)]
+    srcs = [str(p) for p in ghdl.compile_order()] + [str(vhdl.STREAM_PKG), str(vhdl.STREAM_ENTITY),
+                                                     str(vhdl.write_bench(block)), str(top)]
     binary = f"ghdl-{backend}"
     t0 = time.perf_counter()
     for cmd in (["-i", "--std=08", f"--workdir={wd}", *srcs], ["-m", "--std=08", f"--workdir={wd}", f"sa_{block}"]):
@@ -138,7 +137,7 @@ def profile(block: str, cmd: list[str], wd: Path) -> dict | None:
 
 def model_rate(block: str, n: int) -> tuple[int, float]:
     """(vectors, seconds) of the model computing the expected codes."""
-    m = verify._model(block)
+    m = vhdl._model(block)
     if block == "mc_pwm":
         from firmware_model.fpga.mc_pwm import mc_pwm
 
@@ -160,7 +159,7 @@ def model_rate(block: str, n: int) -> tuple[int, float]:
 
 def one_stream(block: str, n: int):
     """(generics, stream) of ~n vectors as verify writes them (one shard)."""
-    m = verify._model(block)
+    m = vhdl._model(block)
     if block == "mc_pwm":
         # the spec's own period and dead time only: one simulation
         from firmware_model.fpga.mc_pwm import mc_pwm
@@ -169,32 +168,31 @@ def one_stream(block: str, n: int):
         rng = np.random.default_rng(0)
         cmp = pm.stimulus(rng, n)
         reset, wait = np.zeros(n, np.int64), np.zeros(n, np.int64)
-        reset[0], wait[-1] = verify.RESET_CYCLES, 2
-        st = verify.Stream(np.ones(n, np.int64), {f"cmp_{p}": v for p, v in cmp.items()}, pm.run(cmp), reset, wait)
+        reset[0], wait[-1] = vhdl.RESET_CYCLES, 2
+        st = vhdl.Stream(np.ones(n, np.int64), {f"cmp_{p}": v for p, v in cmp.items()}, pm.run(cmp), reset, wait)
         return pm.vhdl_generics(), st
-    (st,) = verify.stream_vectors(m, n, 0, 1)
+    (st,) = vhdl.stream_vectors(m, n, 0, 1)
     return (m.vhdl_generics() if hasattr(m, "vhdl_generics") else {}), st
 
 
 def bench_block(block: str, n: int, backends: list[str], do_profile: bool) -> dict:
-    ghdl = verify.ghdl_runner()
-    m = verify._model(block)
+    m = vhdl._model(block)
     row = {"block": block}
     nm, tm = model_rate(block, n)
     row["model"] = nm / tm
     t0 = time.perf_counter()
     generics, st = one_stream(block, n)
     row["gen_s"] = time.perf_counter() - t0      # stimulus + model + file (below)
-    row["clocks"] = verify._clocks(st)
+    row["clocks"] = vhdl._clocks(st)
     for be in backends:
-        b = verify.build_bench(block, be)
+        b = vhdl.build_bench(block, be)
         row[f"build_{be}"] = b.seconds
         path = b.build_dir / "bench" / "vectors.txt"
         t0 = time.perf_counter()
-        count = verify.write_stream_file(path, m, st)
+        count = vhdl.write_stream_file(path, m, st)
         row["gen_s"] += (time.perf_counter() - t0) / len(backends)
         row["vectors"] = count
-        r = ghdl.run(b, verify.COCOTB_MODULE, **verify.stream_run_kwargs(m, "bench", path, count, generics=generics))
+        r = ghdl.run(b, vhdl.COCOTB_MODULE, **vhdl.stream_run_kwargs(m, "bench", path, count, generics=generics))
         ghdl.check([r])
         row[f"harness_{be}"] = count / r.seconds
         wd, _ = build_standalone(block, be)
@@ -217,13 +215,13 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="perf split of the standalone llvm run")
     ap.add_argument("--no-suite", action="store_true", help="skip the whole-suite wall time")
     args = ap.parse_args(argv)
-    verify.check_package_current()
-    blocks = args.blocks.split(",") if args.blocks else verify.known_blocks()
+    vhdl.check_package_current()
+    blocks = args.blocks.split(",") if args.blocks else vhdl.known_blocks()
     backends = [b for b in args.backends.split(",") if shutil.which(f"ghdl-{b}")]
     rows = []
     for blk in blocks:
-        m = verify._model(blk)
-        per_vec = verify._estimate_clocks(m, 1000) / 1000
+        m = vhdl._model(blk)
+        per_vec = vhdl._estimate_clocks(m, 1000) / 1000
         n = max(1000, min(args.vectors, int(args.max_clocks / per_vec)))
         rows.append(bench_block(blk, n, backends, args.profile))
         r = rows[-1]
@@ -251,10 +249,10 @@ def main(argv=None) -> int:
                       f"{p['port conversions']:10.1f} {p['kernel']:7.1f}")
     if not args.no_suite and not args.blocks:
         timing: dict = {}
-        res = verify.verify_vhdl(None, args.vectors, timing=timing)
+        res = vhdl.verify_vhdl(None, args.vectors, timing=timing)
         bad = [r["block"] for r in res if not r["ok"]]
         print(f"\nsuite at --vectors {args.vectors} (top: {dict((r['block'], r['vectors']) for r in res)['mc_current_loop']}"
-              f" periods), {verify.ghdl_runner().jobs()} cores: wall {timing['wall_s']:.1f} s, "
+              f" periods), {ghdl.jobs()} cores: wall {timing['wall_s']:.1f} s, "
               f"{sum(r['sim_s'] for r in res):.0f} core-seconds of simulation; "
               f"{'all ok' if not bad else 'FAILED: ' + ', '.join(bad)}")
         for r in res:

@@ -38,10 +38,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from firmware_model import cbuild  # noqa: E402
 from firmware_model import mc_fix as fx  # noqa: E402
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd  # noqa: E402
 from firmware_model.mc_fix_vectors import OPS, VectorSet  # noqa: E402
+from firmware_model.verify import gcc  # noqa: E402
 
 Q15 = FixFmt(1, 0, 15)
 Q31 = FixFmt(1, 0, 31)
@@ -161,17 +161,17 @@ def main(argv=None) -> int:
     a31[:3] = [Q31.max_code, Q31.min_code, (1 << 15) + (1 << 16)]
     data = {"mult": (a15, b15), "add": (a15, b15), "resize": (a31, np.zeros(n, dtype=np.int64))}
 
-    src = cbuild.build_dir() / "bench_mc_fix.c"
+    src = gcc.build_dir() / "bench_mc_fix.c"
     if not src.exists() or src.read_text() != C_BENCH:
         src.write_text(C_BENCH)
-    bench_lib = ctypes.CDLL(str(cbuild.build_shared([src], "bench_mc_fix")))
+    bench_lib = ctypes.CDLL(str(gcc.build_shared([src], "bench_mc_fix")))
     p = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
     cfun = {}
     for name, sym in (("mult", "bench_mult_q15"), ("add", "bench_add_q15"), ("resize", "bench_resize_q31_q15")):
         f = getattr(bench_lib, sym)
         f.restype, f.argtypes = None, [ctypes.c_int64, p, p, p]
         cfun[name] = f
-    vec_lib = cbuild.mc_fix_vec_lib()
+    vec_lib = gcc.mc_fix_vec_lib()
 
     try:
         from fxpmath import Fxp, __version__ as fxp_version
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     print(f"mc_fix throughput, n = {n:,} int64 codes per array; best of {args.repeat} "
           f"(fxpmath arrays: best of {args.repeat_slow})")
     print(f"python {platform.python_version()}, numpy {np.__version__}, fxpmath {fxp_version}, "
-          f"{platform.processor() or platform.machine()}; C: gcc -O2 (cbuild flags), time = whole ctypes call")
+          f"{platform.processor() or platform.machine()}; C: gcc -O2 (verify.gcc flags), time = whole ctypes call")
     print()
     hdr = (f"{'op':<7} {'model':>9} {'fxpmath':>9} {'C const':>9} {'C vec_run':>10}   "
            f"{'model/fxpmath':>13} {'model/C const':>13} {'model/C vec':>11}  identical")
@@ -196,8 +196,8 @@ def main(argv=None) -> int:
         want = model_op(name, a, b)
         out = np.empty(n, dtype=np.int64)
         vs = c_vectorset(name, a, b)
-        got_vec = cbuild.run_mc_fix(vs, vec_lib)
-        arrays = cbuild._c_arrays(vs)
+        got_vec = gcc.run_mc_fix(vs, vec_lib)
+        arrays = gcc._c_arrays(vs)
         out2 = np.empty(n, dtype=np.int64)
         t = best_interleaved({
             "model": lambda: model_op(name, a, b),

@@ -5,10 +5,10 @@ Every block gets the same four GHDL checks, so they live here:
 * :func:`bulk` -- the file-streaming check of ``HILKIT_VECTORS`` vectors
   (default 100 000; corners + random over the full input ranges, random
   bubbles of ``in_valid``), sharded over the cores
-  (:func:`firmware_model.fpga.verify.run_stream`): zero mismatches, and every
+  (:func:`firmware_model.verify.vhdl.run_stream`): zero mismatches, and every
   output exactly ``LATENCY`` cycles after its input;
 * :func:`per_vector` -- cocotb drives the entity itself one vector per
-  clock (``cocotb_tests/mc_stream.py:mc_per_vector``): latency, one result
+  clock (``firmware_model/verify/harness.py:mc_per_vector``): latency, one result
   per clock back to back, the valid strobe, held outputs, values;
 * :func:`bench_can_fail` -- expected codes off by one lsb, a wrong stated
   latency and a truncated file are each caught by the streaming bench;
@@ -23,15 +23,10 @@ import subprocess
 import numpy as np
 
 from firmware_model.fpga import BLOCKS
-from firmware_model.fpga import verify
-
-try:
-    from . import ghdl
-except ImportError:  # imported as a top-level module
-    import ghdl
+from firmware_model.verify import ghdl, vhdl
 
 #: the vectors per block of the bulk check when HILKIT_VECTORS is unset
-DEFAULT_VECTORS = verify.DEFAULT_VECTORS
+DEFAULT_VECTORS = vhdl.DEFAULT_VECTORS
 
 
 def n_vectors() -> int:
@@ -43,7 +38,7 @@ def _generics(model) -> dict:
 
 
 def bulk(block: str) -> dict:
-    res = verify.run_stream(block, n_vectors())
+    res = vhdl.run_stream(block, n_vectors())
     print(f"\n{block}: {res['vectors']} vectors on {res['backend']}, {res['shards']} sims: "
           f"{res['mismatches']} mismatches, gen {res['gen_s']:.1f} s, sim {res['sim_s']:.1f} s "
           f"({res['vectors_per_s']:,} vectors/s)")
@@ -55,7 +50,7 @@ def bulk(block: str) -> dict:
 def per_vector(block: str) -> None:
     model = BLOCKS[block]()
     b = ghdl.build(block, [])
-    r = ghdl.run(b, verify.COCOTB_MODULE, "per-vector", parameters=_generics(model),
+    r = ghdl.run(b, vhdl.COCOTB_MODULE, "per-vector", parameters=_generics(model),
                  extra_env={"HILKIT_BLOCK": block}, testcase="mc_per_vector")
     ghdl.check([r])
     print("\n" + "\n".join(s for s in r.log.read_text(errors="replace").splitlines() if "latency:" in s))
@@ -68,8 +63,8 @@ def bench_can_fail(block: str) -> None:
     codes of the next sequences computed without the reset: at least one
     error) -- so the bench checks every step, not only the first."""
     model = BLOCKS[block]()
-    bench = verify.build_bench(block)
-    (st,) = verify.stream_vectors(model, 6000 if model.STATEFUL else 3000, seed=5, shards=1)
+    bench = vhdl.build_bench(block)
+    (st,) = vhdl.stream_vectors(model, 6000 if model.STATEFUL else 3000, seed=5, shards=1)
     rng = np.random.default_rng(3)
     rows = np.flatnonzero(st.valid == 1)
     hit = rng.choice(rows, 7, replace=False)
@@ -93,14 +88,14 @@ def bench_can_fail(block: str) -> None:
     runs, paths = [], []
     for name, e, end, lat, want in cases:
         path = bench.build_dir / name / "vectors.txt"
-        mutated = verify.Stream(st.valid, st.inputs, e, st.reset, st.wait)
-        count = verify.write_stream_file(path, model, mutated, end=end)
+        mutated = vhdl.Stream(st.valid, st.inputs, e, st.reset, st.wait)
+        count = vhdl.write_stream_file(path, model, mutated, end=end)
         errors = count if want is None else abs(want)
-        kw = verify.stream_run_kwargs(model, name, path, count, errors=errors)
+        kw = vhdl.stream_run_kwargs(model, name, path, count, errors=errors)
         kw["parameters"]["latency_g"] = lat
         runs.append(kw)
         paths.append(path)
-    ghdl.check(ghdl.run_many(bench, verify.COCOTB_MODULE, runs))
+    ghdl.check(ghdl.run_many(bench, vhdl.COCOTB_MODULE, runs))
     for p in paths:
         p.unlink()
 

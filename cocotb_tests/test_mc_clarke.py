@@ -9,13 +9,12 @@ import numpy as np
 
 from firmware_model.fpga.mc_clarke import mc_clarke
 from firmware_model.mc_fix import FixFmt
+from firmware_model.verify import ghdl
 
 try:
     from . import block_checks as bc
-    from . import ghdl
 except ImportError:
     import block_checks as bc
-    import ghdl
 
 BLOCK = "mc_clarke"
 

@@ -18,7 +18,7 @@ GHDL checks:
   also held high and pulsed while busy -- and rst at random, also with a
   period in flight: only the inputs of idle cycles are taken, out_valid
   exactly mc_current_loop_latency_c clocks later, rst clears the state;
-* :func:`loop_io_lockstep` (cocotb): ``cocotb_tests/mc_current_loop_io.py``
+* :func:`loop_io_lockstep` (cocotb): ``firmware_model/verify/mc_current_loop_io.py``
   (reset / step / read_state, what the closed-loop co-simulation uses)
   over a few hundred periods against the model's outputs and state words.
 
@@ -50,17 +50,14 @@ try:
 except ImportError:  # pragma: no cover
     cocotb = None
 
-from firmware_model.fpga import verify
 from firmware_model.fpga.mc_current_loop import mc_current_loop
+from firmware_model.verify import ghdl, vhdl
+from firmware_model.verify.harness import drive_cycles
 
 try:
     from . import block_checks as bc
-    from . import ghdl
-    from .mc_stream import drive_cycles
 except ImportError:
     import block_checks as bc
-    import ghdl
-    from mc_stream import drive_cycles
 
 BLOCK = "mc_current_loop"
 COCOTB_MODULE = "cocotb_tests.test_mc_current_loop"
@@ -142,9 +139,9 @@ def test_bench_fails_for_wrong_models():
     streaming bench reports exactly the vectors where it differs from the
     right model (and the right model's file passes)."""
     model = mc_current_loop()
-    bench = verify.build_bench(BLOCK)
+    bench = vhdl.build_bench(BLOCK)
     n, seed = 6000, 11
-    (st,) = verify.stream_vectors(model, n, seed=seed, shards=1)
+    (st,) = vhdl.stream_vectors(model, n, seed=seed, shards=1)
     seqs = model.sequences(n, seed)
     sel = st.valid == 1
     runs, paths, diffs = [], [], {}
@@ -157,10 +154,10 @@ def test_bench_fails_for_wrong_models():
         diffs[name] = n_diff
         assert (n_diff == 0) == (name == "right"), (name, n_diff)
         path = bench.build_dir / f"mutant-{name}" / "vectors.txt"
-        count = verify.write_stream_file(path, model, verify.Stream(st.valid, st.inputs, e, st.reset, st.wait))
-        runs.append(verify.stream_run_kwargs(model, f"mutant-{name}", path, count, errors=n_diff))
+        count = vhdl.write_stream_file(path, model, vhdl.Stream(st.valid, st.inputs, e, st.reset, st.wait))
+        runs.append(vhdl.stream_run_kwargs(model, f"mutant-{name}", path, count, errors=n_diff))
         paths.append(path)
-    ghdl.check(ghdl.run_many(bench, verify.COCOTB_MODULE, runs))
+    ghdl.check(ghdl.run_many(bench, vhdl.COCOTB_MODULE, runs))
     print(f"\nwrong models caught: {diffs} of {int(sel.sum())} periods")
     for p in paths:
         p.unlink()
@@ -237,7 +234,7 @@ if cocotb is not None:
     async def loop_io_lockstep(dut):
         """mc_current_loop_io: reset / step / read_state against the model,
         period by period, over sequences from reset."""
-        from . import mc_current_loop_io as io
+        from firmware_model.verify import mc_current_loop_io as io
 
         m = io.model()
         steps = int(os.environ.get("HILKIT_LOOP_PERIODS", "300"))
@@ -283,12 +280,12 @@ AXES_TB = "tb_mc_current_loop_axes"
 
 
 def axes_bench_vhdl(model: mc_current_loop) -> str:
-    """The streaming bench of the multi-axis top (``verify.bench_vhdl``'s
+    """The streaming bench of the multi-axis top (``vhdl.bench_vhdl``'s
     shape, plus the axis port, whose format is the generic's and so not in
     the package): ``tb_mc_stream``, the top with ``axes_g`` and the mapping
-    x(k) / lanes of y (``verify.out_lanes``, the same packing as
-    ``verify.pack_outputs``)."""
-    lanes = verify.out_lanes(model)
+    x(k) / lanes of y (``vhdl.out_lanes``, the same packing as
+    ``vhdl.pack_outputs``)."""
+    lanes = vhdl.out_lanes(model)
     assert lanes is not None
     ports_in = [p for p, _ in model.INPUTS]
     fmt = {p: ("axis_fmt_c" if s == "axis" else f"mc_fmt_{s}_c") for p, s in model.INPUTS + model.OUTPUTS}
@@ -359,12 +356,12 @@ def build_axes_bench(model: mc_current_loop):
     if not path.is_file() or path.read_text() != text:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
-    return ghdl.build(AXES_TB, [verify.STREAM_PKG, verify.STREAM_ENTITY, path])
+    return ghdl.build(AXES_TB, [vhdl.STREAM_PKG, vhdl.STREAM_ENTITY, path])
 
 
 def axes_model(steps: int) -> mc_current_loop:
     """The AXES-axis model whose stimulus comes in sequences of ``steps``
-    periods per axis (verify.stream_vectors calls ``sequences(n, seed)``)."""
+    periods per axis (vhdl.stream_vectors calls ``sequences(n, seed)``)."""
     m = mc_current_loop(axes=AXES)
     m.sequences = lambda n, seed=0: mc_current_loop.sequences(m, n, seed, steps=steps)
     return m
@@ -375,10 +372,10 @@ def run_axes_streams(model, bench, cases) -> list:
     runs, paths = [], []
     for name, st, errors in cases:
         path = bench.build_dir / name / "vectors.txt"
-        count = verify.write_stream_file(path, model, st)
-        runs.append(verify.stream_run_kwargs(model, name, path, count, errors=errors))
+        count = vhdl.write_stream_file(path, model, st)
+        runs.append(vhdl.stream_run_kwargs(model, name, path, count, errors=errors))
         paths.append(path)
-    res = ghdl.run_many(bench, verify.COCOTB_MODULE, runs)
+    res = ghdl.run_many(bench, vhdl.COCOTB_MODULE, runs)
     ghdl.check(res)
     for p in paths:
         p.unlink()
@@ -413,7 +410,7 @@ def test_mc_current_loop_axes_vhdl_equals_model():
     n = int(float(os.environ.get("HILKIT_AXES_PERIODS", "20000")))
     m = axes_model(steps=10_000)
     bench = build_axes_bench(m)
-    streams = verify.stream_vectors(m, n, seed=21, shards=max(1, min(ghdl.jobs(), -(-n // 10_000))))
+    streams = vhdl.stream_vectors(m, n, seed=21, shards=max(1, min(ghdl.jobs(), -(-n // 10_000))))
     cases = [(f"axes-shard{j}", st, 0) for j, st in enumerate(streams)]
     total = sum(st.count for st in streams)
     assert total >= AXES * 10_000
@@ -438,7 +435,7 @@ def test_mc_current_loop_axes_do_not_leak():
     by all axes differs, and the bench counts exactly its differing periods."""
     m = axes_model(steps=2000)
     bench = build_axes_bench(m)
-    (st,) = verify.stream_vectors(m, 2000, seed=31, shards=1)
+    (st,) = vhdl.stream_vectors(m, 2000, seed=31, shards=1)
     sel = st.valid == 1
     other = m.axis_sequences(2000, seed=32, steps=2000)
     ax = st.inputs["axis"][sel]
@@ -462,8 +459,8 @@ def test_mc_current_loop_axes_do_not_leak():
         exp3[k][sel] = shared[k]
     n_leak = int(np.sum(np.any([shared[k] != base[k] for k in shared], axis=0)))
     assert n_leak > 0
-    st2 = verify.Stream(st.valid, ins2, exp2, st.reset, st.wait)
-    st3 = verify.Stream(st.valid, st.inputs, exp3, st.reset, st.wait)
+    st2 = vhdl.Stream(st.valid, ins2, exp2, st.reset, st.wait)
+    st3 = vhdl.Stream(st.valid, st.inputs, exp3, st.reset, st.wait)
     run_axes_streams(m, bench, [("leak-base", st, 0), ("leak-axis0", st2, 0), ("leak-shared", st3, n_leak)])
     print(f"\naxes leak: {int(sel.sum())} periods twice (axis 0 changed): axes 1, 2 unchanged; "
           f"a shared-state model differs in {n_leak} periods, all reported")
@@ -475,7 +472,7 @@ if cocotb is not None:
     async def axes_io_lockstep(dut):
         """mc_current_loop_io with axes_g = HILKIT_AXES: step / read_state of
         every axis against the model after every period."""
-        from . import mc_current_loop_io as io
+        from firmware_model.verify import mc_current_loop_io as io
 
         m = io.use_axes(int(os.environ["HILKIT_AXES"]))
         steps = int(os.environ.get("HILKIT_LOOP_PERIODS", "150"))

@@ -25,15 +25,13 @@ except ImportError:  # pragma: no cover
     cocotb = None
 
 from firmware_model.fpga.mc_encoder import mc_encoder
+from firmware_model.verify import ghdl
+from firmware_model.verify.harness import drive_cycles
 
 try:
     from . import block_checks as bc
-    from . import ghdl
-    from .mc_stream import drive_cycles
 except ImportError:
     import block_checks as bc
-    import ghdl
-    from mc_stream import drive_cycles
 
 BLOCK = "mc_encoder"
 

@@ -18,7 +18,7 @@ the bench must catch, and ``ghdl --synth`` of every primitive.
 ``HILKIT_VECTORS`` sets the vectors per primitive and mode of the bulk check
 (9 primitives x 8 modes); the default :data:`DEFAULT_VECTORS` fits the CI
 budget (see its comment).  ``HILKIT_WAVES``, ``HILKIT_GHDL_BACKEND`` and ``HILKIT_SIM_JOBS``
-are described in :mod:`cocotb_tests.ghdl`.
+are described in :mod:`firmware_model.verify.ghdl`.
 """
 
 from __future__ import annotations
@@ -39,14 +39,10 @@ from cocotb.triggers import ClockCycles, ReadOnly, RisingEdge, with_timeout
 
 from firmware_model import mc_fix as fx
 from firmware_model import mc_fix_vectors as mv
-
-try:
-    from . import ghdl
-except ImportError:  # imported as a top-level module (no package context)
-    import ghdl
+from firmware_model.verify import ghdl
 
 TOPLEVEL = "tb_mc_fix"
-BENCH_VHD = ghdl.BENCH_DIR / "tb_mc_fix.vhd"
+BENCH_VHD = Path(__file__).resolve().parent / "tb_mc_fix.vhd"
 PKG_VHD = ghdl.FPGA_DIR / "mc_fix_pkg.vhd"
 CLK_NS = 10
 VECTORS_PER_CLK = 256

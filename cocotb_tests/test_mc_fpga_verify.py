@@ -1,4 +1,4 @@
-"""``firmware_model.fpga.verify.verify_vhdl`` (behind ``hilkit verify vhdl``)."""
+"""``firmware_model.verify.vhdl.verify_vhdl`` (behind ``hilkit verify vhdl``)."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from firmware_model.fpga import BLOCKS
-from firmware_model.fpga import verify
+from firmware_model.verify import ghdl, vhdl
 
 
 def test_verify_vhdl_reports_per_block():
-    (res,) = verify.verify_vhdl("mc_clarke", 5000)
+    (res,) = vhdl.verify_vhdl("mc_clarke", 5000)
     assert res["block"] == "mc_clarke" and res["ok"] and res["mismatches"] == 0
     assert res["vectors"] == res["checked"] == 5000
     assert res["latency"] == BLOCKS["mc_clarke"].LATENCY
@@ -20,12 +20,12 @@ def test_verify_vhdl_reports_per_block():
 
 def test_verify_vhdl_unknown_block():
     with pytest.raises(KeyError, match="mc_nope"):
-        verify.verify_vhdl("mc_nope", 10)
+        vhdl.verify_vhdl("mc_nope", 10)
 
 
 def test_streams_cover_every_vector_once_with_bubbles():
     m = BLOCKS["mc_park"]()
-    streams = verify.stream_vectors(m, 30_000, seed=2, shards=3)
+    streams = vhdl.stream_vectors(m, 30_000, seed=2, shards=3)
     stim = m.stimulus(30_000, seed=2)
     got = {k: [] for k in stim}
     for st in streams:
@@ -38,26 +38,26 @@ def test_streams_cover_every_vector_once_with_bubbles():
 
 
 def test_verify_plan_periods_of_the_top():
-    plan = dict(verify.verify_plan(None, 1_000_000))
+    plan = dict(vhdl.verify_plan(None, 1_000_000))
     assert set(plan) == set(BLOCKS) | {"mc_pwm"}
-    assert plan["mc_current_loop"] == verify.DEFAULT_PERIODS and plan["mc_park"] == plan["mc_pwm"] == 1_000_000
-    assert dict(verify.verify_plan(None, 2000))["mc_current_loop"] == 2000
-    assert verify.verify_plan("mc_current_loop", 10, periods=123_456) == [("mc_current_loop", 123_456)]
+    assert plan["mc_current_loop"] == vhdl.DEFAULT_PERIODS and plan["mc_park"] == plan["mc_pwm"] == 1_000_000
+    assert dict(vhdl.verify_plan(None, 2000))["mc_current_loop"] == 2000
+    assert vhdl.verify_plan("mc_current_loop", 10, periods=123_456) == [("mc_current_loop", 123_456)]
 
 
 def test_late_inputs_of_a_busy_block_stay_short_and_random():
     m = BLOCKS["mc_current_pi"]()
-    (st,) = verify.stream_vectors(m, 4000, seed=1, shards=1)
+    (st,) = vhdl.stream_vectors(m, 4000, seed=1, shards=1)
     gaps = st.wait[st.wait > 0]
     late = gaps[gaps > m.II - 2] - (m.II - 2)
-    assert late.size > 0 and late.max() <= verify.LATE_MAX and np.unique(late).size > 1
+    assert late.size > 0 and late.max() <= vhdl.LATE_MAX and np.unique(late).size > 1
 
 
 def test_verify_vhdl_pwm_every_cycle():
-    (res,) = verify.verify_vhdl("mc_pwm", 6000)
+    (res,) = vhdl.verify_vhdl("mc_pwm", 6000)
     assert res["ok"] and res["mismatches"] == 0 and res["unit"] == "cycles"
     assert res["vectors"] == res["checked"] >= 6000
-    assert res["shards"] == len(verify.PwmStream.CONFIGS)
+    assert res["shards"] == len(vhdl.PwmStream.CONFIGS)
 
 
 def test_pwm_stream_catches_a_wrong_model():
@@ -66,9 +66,8 @@ def test_pwm_stream_catches_a_wrong_model():
     they differ from the right model (whose file passes)."""
     from firmware_model.fpga.mc_pwm import PHASES, mc_pwm
 
-    ghdl = verify.ghdl_runner()
-    pw = verify.PwmStream()
-    bench = verify.build_bench("mc_pwm")
+    pw = vhdl.PwmStream()
+    bench = vhdl.build_bench("mc_pwm")
     m = mc_pwm(period=10, dead=3)
     rng = np.random.default_rng(4)
     cmp = m.stimulus(rng, 3000)
@@ -80,14 +79,14 @@ def test_pwm_stream_catches_a_wrong_model():
         n_diff = int(np.sum(np.any([exp[k] != right[k] for k in m.OUTPUTS], axis=0)))
         assert (n_diff == 0) == (name == "right"), name
         reset, wait = np.zeros(3000, np.int64), np.zeros(3000, np.int64)
-        reset[0], wait[-1] = verify.RESET_CYCLES, 2
-        st = verify.Stream(np.ones(3000, np.int64), {f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait)
+        reset[0], wait[-1] = vhdl.RESET_CYCLES, 2
+        st = vhdl.Stream(np.ones(3000, np.int64), {f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait)
         path = bench.build_dir / f"pwm-{name}" / "vectors.txt"
-        count = verify.write_stream_file(path, pw, st)
-        runs.append(verify.stream_run_kwargs(pw, f"pwm-{name}", path, count, errors=n_diff,
+        count = vhdl.write_stream_file(path, pw, st)
+        runs.append(vhdl.stream_run_kwargs(pw, f"pwm-{name}", path, count, errors=n_diff,
                                              generics=m.vhdl_generics()))
         want[name] = n_diff
-    ghdl.check(ghdl.run_many(bench, verify.COCOTB_MODULE, runs))
+    ghdl.check(ghdl.run_many(bench, vhdl.COCOTB_MODULE, runs))
     assert want["dead+1"] > 0 and want["latch-late"] > 0
 
 
@@ -98,7 +97,6 @@ def test_bench_conversions_equal_numeric_std(tmp_path):
     output converts to tb_meta_c (a mismatch, not numeric_std's silent 0)."""
     import subprocess
 
-    ghdl = verify.ghdl_runner()
     rng = np.random.default_rng(0)
     cases = []
     for s, w in ((1, 32), (0, 31), (1, 31), (1, 16), (0, 16), (1, 2), (0, 1), (1, 1)):
@@ -142,7 +140,7 @@ begin
 end architecture sim;
 """)
     _, binary = ghdl.choose_backend()
-    srcs = [ghdl.FPGA_DIR / "mc_fix_pkg.vhd", verify.STREAM_PKG, tmp_path / "tconv.vhd"]
+    srcs = [ghdl.FPGA_DIR / "mc_fix_pkg.vhd", vhdl.STREAM_PKG, tmp_path / "tconv.vhd"]
     for cmd in (["-a", "--std=08", *map(str, srcs)], ["-e", "--std=08", "tconv"], ["-r", "--std=08", "tconv"]):
         p = subprocess.run([binary, *cmd], cwd=tmp_path, capture_output=True, text=True)
         assert p.returncode == 0, p.stdout + p.stderr

@@ -26,11 +26,7 @@ except ImportError:  # pragma: no cover
     cocotb = None
 
 from firmware_model.fpga.mc_pwm import PHASES, mc_pwm
-
-try:
-    from . import ghdl
-except ImportError:
-    import ghdl
+from firmware_model.verify import ghdl
 
 #: (name, period, dead, cycles per segment, segments): scaled-down periods,
 #: dead time 0 / 1 / longer than some pulses, and the spec's own values

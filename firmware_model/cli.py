@@ -280,7 +280,7 @@ def cmd_verify(args) -> int:
 
 def _verify(args) -> int:
     if args.target == "c":
-        from .dsp.verify import verify_c
+        from .verify.c import verify_c
 
         rows = verify_c(args.block, args.vectors)
         print(f"{'block':14s} {'vectors':>9s} {'steps':>8s} {'mismatches':>10s} {'model steps/s':>14s} "
@@ -291,7 +291,7 @@ def _verify(args) -> int:
             if r["mismatches"]:
                 print(r["report"])
     else:
-        from .fpga.verify import verify_vhdl
+        from .verify.vhdl import verify_vhdl
 
         timing: dict = {}
         if args.periods is not None and args.block not in (None, "mc_current_loop"):

@@ -12,7 +12,7 @@ cosim      model or C (``dsp=``)                         the VHDL in GHDL throug
 One loop (:func:`firmware_loop`) serves them all: a generator that owns
 time, the plant and the DSP, and hands the FPGA's inputs out once per
 current-loop period (``yield``) to whoever runs the FPGA -- the model here
-(:func:`drive`), the VHDL inside a cocotb test (cocotb_tests/cosim_loop.py)
+(:func:`drive`), the VHDL inside a cocotb test (firmware_model/cosim_loop.py)
 -- and takes its outputs and state back.  The plant is the same float code
 in every mode (plant.sense_batch / apply_period_batch), so the loop stays
 bit-identical as long as the firmware is: the lock-step test runs the

@@ -1,10 +1,10 @@
 """``cosim`` mode: the FPGA current loop as the VHDL (``fpga_vhdl/mc_current_loop.vhd``)
 in GHDL through cocotb, in the loop of :func:`firmware_model.cosim.firmware_loop`.
 
-The loop runs inside the simulator's Python (cocotb_tests/cosim_loop.py);
+The loop runs inside the simulator's Python (:mod:`firmware_model.cosim_loop`);
 this side writes a job file, runs the simulations (the runs split over the
 cores, one GHDL process each; see ``HILKIT_SIM_JOBS``) and reads the traces
-back.  Needs a source checkout (fpga_vhdl/, cocotb_tests/) and GHDL.
+back.  Needs GHDL and the VHDL sources (:mod:`firmware_model.verify.sources`).
 """
 
 from __future__ import annotations
@@ -13,13 +13,15 @@ import json
 import time
 from pathlib import Path
 
-from .fpga.verify import check_package_current, ghdl_runner
 from .params import Params
 from .scenario import Scenario
 from .spec import Spec
 from .trace import Trace
+from .verify import ghdl
+from .verify.vhdl import check_package_current
 
-COCOTB_MODULE = "cocotb_tests.cosim_loop"
+#: the cocotb module (inside the simulator) with the closed loop
+COCOTB_MODULE = "firmware_model.cosim_loop"
 TOPLEVEL = "mc_current_loop"
 
 
@@ -27,7 +29,6 @@ def run_cosim(spec: Spec, runs: list[tuple[Scenario, str]], params: Params, dsp:
               backend: str | None = None, shards: int | None = None) -> list[Trace]:
     """Each (scenario, controller) of ``runs`` with the VHDL current loop;
     ``dsp`` "model" or "c".  Returns the traces in the order of ``runs``."""
-    ghdl = ghdl_runner()
     check_package_current(params)
     t0 = time.perf_counter()
     b = ghdl.build(TOPLEVEL, [], backend=backend)

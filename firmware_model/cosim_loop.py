@@ -16,11 +16,11 @@ from pathlib import Path
 import cocotb
 import numpy as np
 
-from cocotb_tests.mc_current_loop_io import read_state, reset, step
-from firmware_model import scenario as scenario_mod
-from firmware_model import spec as spec_mod
-from firmware_model.cosim import firmware_loop, make_dsp
-from firmware_model.params import derive
+from . import scenario as scenario_mod
+from . import spec as spec_mod
+from .cosim import firmware_loop, make_dsp
+from .params import derive
+from .verify.mc_current_loop_io import read_state, reset, step
 
 
 @cocotb.test()

@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model import cbuild
 from firmware_model.dsp import BLOCKS, cbridge
 from firmware_model.dsp import _common
-from firmware_model.dsp.verify import (compare, model_case, c_case, random_inputs, random_state, sequences,
-                                       verify_c)
 from firmware_model.mc_fix import FixBudgetError, FixFmt
+from firmware_model.verify import gcc
+from firmware_model.verify.c import (compare, model_case, c_case, random_inputs, random_state, sequences,
+                                     verify_c)
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "1000000"))
 N_STEPS = max(N_VECTORS // 10, 1000)
@@ -34,8 +34,8 @@ N_SAN = int(os.environ.get("HILKIT_SAN_VECTORS", "100000"))
 SEQ_BATCH = 50
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Wpedantic", "-Werror"]
 NAMES = list(BLOCKS)
-C_FILES = [cbuild.DSP_C / "src" / f"{n}.c" for n in NAMES]
-H_FILES = [cbuild.INCLUDE / f"{n}.h" for n in NAMES] + [cbuild.INCLUDE / "mc_dsp_util.h"]
+C_FILES = [gcc.DSP_C / "src" / f"{n}.c" for n in NAMES]
+H_FILES = [gcc.INCLUDE / f"{n}.h" for n in NAMES] + [gcc.INCLUDE / "mc_dsp_util.h"]
 
 
 @pytest.fixture(scope="module")
@@ -128,14 +128,14 @@ def test_sources_compile_strict(tmp_path):
              "-Wfloat-equal", "-Wmissing-prototypes", "-Wredundant-decls", "-Wvla"]
     for opt in ("-O0", "-O2", "-O3"):
         for src in C_FILES:
-            cmd = ["gcc", *STRICT, *extra, opt, f"-I{cbuild.INCLUDE}", "-c", str(src), "-o", str(tmp_path / "x.o")]
+            cmd = ["gcc", *STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(src), "-o", str(tmp_path / "x.o")]
             p = subprocess.run(cmd, capture_output=True, text=True)
             assert p.returncode == 0 and p.stderr == "", f"{' '.join(cmd)}\n{p.stderr}"
     probe = subprocess.run(["gcc", "-m32", "-ffreestanding", "-c", "-x", "c", "/dev/null", "-o",
                             str(tmp_path / "p.o")], capture_output=True)
     if probe.returncode == 0:
         for src in C_FILES:
-            cmd = ["gcc", *STRICT, "-O2", "-m32", "-ffreestanding", f"-I{cbuild.INCLUDE}", "-c", str(src),
+            cmd = ["gcc", *STRICT, "-O2", "-m32", "-ffreestanding", f"-I{gcc.INCLUDE}", "-c", str(src),
                    "-o", str(tmp_path / "x32.o")]
             p = subprocess.run(cmd, capture_output=True, text=True)
             assert p.returncode == 0 and p.stderr == "", f"{' '.join(cmd)}\n{p.stderr}"
@@ -177,7 +177,7 @@ def test_contract_paragraph_identical(name):
     import importlib
 
     py = _contract(importlib.import_module(f"firmware_model.dsp.{name}").__doc__, "")
-    c = _contract((cbuild.INCLUDE / f"{name}.h").read_text(), " * ")
+    c = _contract((gcc.INCLUDE / f"{name}.h").read_text(), " * ")
     assert len(py) > 4 and py == c
 
 
@@ -203,7 +203,7 @@ def _len(arr: str) -> int:
 
 @pytest.mark.parametrize("name", [n for n in NAMES if BLOCKS[n].stateful])
 def test_struct_fields_equal_dataclass(model, name):
-    headers = {n: (cbuild.INCLUDE / f"{n}.h").read_text() for n in NAMES}
+    headers = {n: (gcc.INCLUDE / f"{n}.h").read_text() for n in NAMES}
     assert _c_fields(name, headers) == _common.field_names(model[name].reset(1))
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model import cbuild
 from firmware_model import mc_fix as fx
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd
 from firmware_model.mc_fix_vectors import BINARY, OPS, VectorSet, apply, expected, full_fmt, generate, modes
+from firmware_model.verify import gcc
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "100000"))
 N_SAN = int(os.environ.get("HILKIT_SAN_VECTORS", "20000"))
@@ -50,7 +50,7 @@ def mismatch_report(vs: VectorSet, got: np.ndarray, want: np.ndarray, limit: int
 
 @pytest.fixture(scope="module")
 def lib():
-    return cbuild.mc_fix_vec_lib()
+    return gcc.mc_fix_vec_lib()
 
 
 # --- 1. the shared library against the model, every primitive and mode --------
@@ -60,7 +60,7 @@ def lib():
 def test_c_equals_model(lib, op, rnd, ovf):
     vs = generate(op, rnd, ovf, N_VECTORS)
     assert len(vs) >= N_VECTORS
-    got = cbuild.run_mc_fix(vs, lib)
+    got = gcc.run_mc_fix(vs, lib)
     want = expected(vs)
     report = mismatch_report(vs, got, want)
     assert not report, report
@@ -70,14 +70,14 @@ def test_c_equals_model(lib, op, rnd, ovf):
 
 
 def test_sanitized_runner_equals_model(tmp_path):
-    exe = cbuild.build_exe(cbuild.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
+    exe = gcc.build_exe(gcc.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
     sets = [generate(op, r, o, N_SAN, seed=7) for op in OPS for r, o in modes()]
     # formats up to the full 63-bit budget, to exercise the widest shifts and masks
     wide = [generate(op, r, o, 1000, seed=8, max_width=63, group=50) for op in OPS for r, o in modes()]
     env = dict(os.environ,
                ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
-    proc, records = cbuild.run_mc_fix_exe(exe, sets + wide, tmp_path, env=env)
+    proc, records = gcc.run_mc_fix_exe(exe, sets + wide, tmp_path, env=env)
     assert proc.returncode == 0, f"runner exit {proc.returncode}:\n{proc.stderr[-4000:]}"
     assert proc.stderr == "" and proc.stdout == "", f"runner printed:\n{proc.stderr[-4000:]}{proc.stdout[-2000:]}"
     assert len(records) == len(sets) + len(wide)
@@ -93,11 +93,11 @@ def test_sanitized_runner_equals_model(tmp_path):
 
 
 def test_runner_reports_refused_and_truncated_input(tmp_path):
-    exe = cbuild.build_exe(cbuild.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
+    exe = gcc.build_exe(gcc.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
     good = generate("abs", Rnd.ZERO, Ovf.SAT, 500)
     over = _one_vector("mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5,
                        b_fmt=FixFmt(1, 32, 0))  # 64-bit product: refused
-    proc, records = cbuild.run_mc_fix_exe(exe, [good, over], tmp_path)
+    proc, records = gcc.run_mc_fix_exe(exe, [good, over], tmp_path)
     assert proc.returncode == 1 and proc.stderr == ""
     assert [st for st, _ in records] == [0, 1]
     assert np.array_equal(records[0][1], expected(good))
@@ -114,7 +114,7 @@ def test_sanitizers_catch_undefined_behaviour(tmp_path, monkeypatch):
     src.write_text("#include <stdint.h>\n"
                    "int main(int argc, char **argv)\n{\n    int32_t x = INT32_MAX - 1;\n    (void)argv;\n"
                    "    x += (int32_t)argc; /* signed overflow when argc == 2 */\n    return x > 0 ? 0 : 1;\n}\n")
-    exe = cbuild.build_exe([src], "ub", sanitize=True)
+    exe = gcc.build_exe([src], "ub", sanitize=True)
     clean = subprocess.run([str(exe)], capture_output=True, text=True)
     assert clean.returncode == 0 and clean.stderr == ""
     ub = subprocess.run([str(exe), "overflow"], capture_output=True, text=True)
@@ -150,7 +150,7 @@ _ORIG_OVERFLOW = fx._overflow
 ], ids=["half_up_ties_down", "half_even_ties_down", "sat_one_short"])
 def test_wrong_model_is_detected(lib, monkeypatch, helper, wrong, op, rnd, ovf):
     vs = generate(op, rnd, ovf, 20000)
-    got = cbuild.run_mc_fix(vs, lib)
+    got = gcc.run_mc_fix(vs, lib)
     assert mismatch_report(vs, got, expected(vs)) == ""
     monkeypatch.setattr(fx, helper, wrong)
     report = mismatch_report(vs, got, expected(vs))
@@ -175,7 +175,7 @@ def test_model_leaves_inputs_untouched(op, rnd, ovf):
 
 def test_wrong_c_result_is_detected(lib):
     vs = generate("sub", Rnd.ZERO, Ovf.WRAP, 5000)
-    got = cbuild.run_mc_fix(vs, lib)
+    got = gcc.run_mc_fix(vs, lib)
     got[1234] += 1
     report = mismatch_report(vs, got, expected(vs))
     assert report.startswith(f"sub ZERO WRAP: 1 of {len(vs)} vectors differ") and "[1234]" in report
@@ -226,7 +226,7 @@ def test_c_equals_exact_wide_formats(lib, op):
     reports = []
     for rnd, ovf in modes():
         vs = generate(op, rnd, ovf, N_WIDE, seed=3, max_width=63, group=60)
-        reports.append(mismatch_report(vs, cbuild.run_mc_fix(vs, lib), exact(vs)))
+        reports.append(mismatch_report(vs, gcc.run_mc_fix(vs, lib), exact(vs)))
     reports = [r for r in reports if r]
     assert not reports, "\n".join(reports)
 
@@ -239,7 +239,7 @@ def test_c_half_up_at_unsigned_63_bits(lib, a, a_fmt, r_fmt):
     """HALF_UP of a 63-bit unsigned code near 2**63 (x + half would overflow
     int64): C gives the exact result, here saturated to max_code."""
     vs = _one_vector("resize", a, a_fmt, r_fmt, Rnd.HALF_UP, Ovf.SAT)
-    assert int(cbuild.run_mc_fix(vs, lib)[0]) == int(exact(vs)[0]) == r_fmt.max_code
+    assert int(gcc.run_mc_fix(vs, lib)[0]) == int(exact(vs)[0]) == r_fmt.max_code
 
 
 def test_model_half_up_at_unsigned_63_bits():
@@ -260,23 +260,23 @@ def _one_vector(op, a, a_fmt, r_fmt, rnd, ovf, b=0, b_fmt=None, n=0):
 def test_vec_run_refuses_bad_input(lib):
     ok = _one_vector("mult", 3, FixFmt(1, 0, 15), FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT, b=5,
                      b_fmt=FixFmt(1, 0, 15))
-    assert cbuild.run_mc_fix(ok, lib)[0] == fx.mc_fix_mult(3, FixFmt(1, 0, 15), 5, FixFmt(1, 0, 15),
+    assert gcc.run_mc_fix(ok, lib)[0] == fx.mc_fix_mult(3, FixFmt(1, 0, 15), 5, FixFmt(1, 0, 15),
                                                            FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT)
     over = _one_vector("mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5,
                        b_fmt=FixFmt(1, 32, 0))  # 64-bit product
     with pytest.raises(fx.FixBudgetError):
         fx.mc_fix_mult(3, FixFmt(1, 31, 0), 5, FixFmt(1, 32, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT)
     with pytest.raises(ValueError, match="vector 0 refused"):
-        cbuild.run_mc_fix(over, lib)
+        gcc.run_mc_fix(over, lib)
     bad_code = _one_vector("neg", 1 << 15, FixFmt(1, 0, 15), FixFmt(1, 1, 15), Rnd.FLOOR, Ovf.WRAP)
     with pytest.raises(ValueError, match="vector 0 refused"):
-        cbuild.run_mc_fix(bad_code, lib)
+        gcc.run_mc_fix(bad_code, lib)
     left = _one_vector("resize", 1, FixFmt(1, 40, 0), FixFmt(1, 10, 30), Rnd.FLOOR, Ovf.WRAP)
     with pytest.raises(fx.FixBudgetError):  # aligning to r_fmt.f would need 71 bits
         fx.mc_fix_resize(1, FixFmt(1, 40, 0), FixFmt(1, 10, 30), Rnd.FLOOR, Ovf.WRAP)
     with pytest.raises(ValueError, match="vector 0 refused"):
-        cbuild.run_mc_fix(left, lib)
-    arrays = cbuild._c_arrays(ok)
+        gcc.run_mc_fix(left, lib)
+    arrays = gcc._c_arrays(ok)
     out = np.empty(1, dtype=np.int64)
     assert lib.mc_fix_vec_run(9, 0, 0, 1, *arrays, out) == -1
     assert lib.mc_fix_vec_run(5, 4, 0, 1, *arrays, out) == -2
@@ -286,7 +286,7 @@ def test_vec_run_refuses_bad_input(lib):
 
 # --- 6. the header on its own: strict flags, portability rules, contract text -------
 
-_HEADER = cbuild.INCLUDE / "mc_fix.h"
+_HEADER = gcc.INCLUDE / "mc_fix.h"
 
 _USE_ALL = r"""
 #include "mc_fix.h"
@@ -324,19 +324,19 @@ def test_header_compiles_strict(tmp_path):
              "-Wfloat-equal", "-Wmissing-prototypes", "-Wredundant-decls"]
     for opt in ("-O0", "-O2", "-O3"):
         for f in (src, alone):
-            proc, cmd = _gcc([*STRICT, *extra, opt, f"-I{cbuild.INCLUDE}", "-c", str(f), "-o", "x.o"], tmp_path)
+            proc, cmd = _gcc([*STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(f), "-o", "x.o"], tmp_path)
             assert proc.returncode == 0 and proc.stderr == "", f"{cmd}\n{proc.stderr}"
     # as C++ too (the header has an extern "C" block), when g++ is installed
     if shutil.which("g++"):
         cxx = tmp_path / "use_all.cpp"
         cxx.write_text(_USE_ALL)
-        cmd = ["g++", "-std=c++11", *STRICT[1:], "-O2", f"-I{cbuild.INCLUDE}", "-c", str(cxx), "-o", "xx.o"]
+        cmd = ["g++", "-std=c++11", *STRICT[1:], "-O2", f"-I{gcc.INCLUDE}", "-c", str(cxx), "-o", "xx.o"]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
         assert proc.returncode == 0 and proc.stderr == "", f"{' '.join(cmd)}\n{proc.stderr}"
     # ILP32 as well, when this gcc can target it (gcc's own stdint.h, no 32-bit libc needed)
-    probe, _ = _gcc(["-m32", "-ffreestanding", "-c", str(alone), f"-I{cbuild.INCLUDE}", "-o", "p.o"], tmp_path)
+    probe, _ = _gcc(["-m32", "-ffreestanding", "-c", str(alone), f"-I{gcc.INCLUDE}", "-o", "p.o"], tmp_path)
     if probe.returncode == 0:
-        proc, cmd = _gcc([*STRICT, *extra, "-O2", "-m32", "-ffreestanding", f"-I{cbuild.INCLUDE}", "-c",
+        proc, cmd = _gcc([*STRICT, *extra, "-O2", "-m32", "-ffreestanding", f"-I{gcc.INCLUDE}", "-c",
                           str(src), "-o", "x32.o"], tmp_path)
         assert proc.returncode == 0 and proc.stderr == "", f"{cmd}\n{proc.stderr}"
 
@@ -370,21 +370,21 @@ def test_contract_paragraph_identical():
     assert len(py) > 5 and py == c
 
 
-# --- 7. cbuild: rebuild on change only, clear errors ---------------------------------
+# --- 7. gcc builds: rebuild on change only, clear errors ---------------------------------
 
 
-def test_cbuild_cache_and_errors(tmp_path, monkeypatch):
+def test_gcc_build_cache_and_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("HILKIT_BUILD_DIR", str(tmp_path / "cache"))
     src = tmp_path / "f.c"
     src.write_text("#include <stdint.h>\nint32_t f(int32_t x);\nint32_t f(int32_t x) { return x + 1; }\n")
-    p1 = cbuild.build_shared([src], "f")
-    assert cbuild.build_shared([src], "f") == p1  # cached
+    p1 = gcc.build_shared([src], "f")
+    assert gcc.build_shared([src], "f") == p1  # cached
     src.write_text("#include <stdint.h>\nint32_t f(int32_t x);\nint32_t f(int32_t x) { return x + 2; }\n")
-    assert cbuild.build_shared([src], "f") != p1  # rebuilt
+    assert gcc.build_shared([src], "f") != p1  # rebuilt
     src.write_text("#include <stdint.h>\nint16_t f(int32_t x);\nint16_t f(int32_t x) { return x; }\n")
-    with pytest.raises(cbuild.CBuildError, match=r"gcc failed .*\n.*gcc .*-Wconversion.*f\.c") as e:
-        cbuild.build_shared([src], "f")
+    with pytest.raises(gcc.CBuildError, match=r"gcc failed .*\n.*gcc .*-Wconversion.*f\.c") as e:
+        gcc.build_shared([src], "f")
     assert "conversion" in str(e.value)
     monkeypatch.setenv("HILKIT_CC", "no-such-gcc-hilkit")
-    with pytest.raises(cbuild.CBuildError, match="not found on PATH.*gcc"):
-        cbuild.build_shared([src], "f")
+    with pytest.raises(gcc.CBuildError, match="not found on PATH.*gcc"):
+        gcc.build_shared([src], "f")

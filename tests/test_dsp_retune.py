@@ -42,9 +42,9 @@ from firmware_model.dsp.firmware import (
     DspFirmwareC,
     DspFirmwareModel,
 )
-from firmware_model.dsp.verify import c_case, compare, model_case, sequences
 from firmware_model.params import load_params
 from firmware_model.spec import default_spec_path
+from firmware_model.verify.c import c_case, compare, model_case, sequences
 
 P = default_params()
 N_STEPS = 1500
@@ -316,9 +316,9 @@ def test_coef_struct_is_the_dsp_coefficients():
     """mc_dsp_coefs_t (generated) has one int64_t field per dsp coefficient, in spec order."""
     import re
 
-    from firmware_model import cbuild
+    from firmware_model.verify import gcc
 
-    h = (cbuild.INCLUDE / "mc_params.h").read_text()
+    h = (gcc.INCLUDE / "mc_params.h").read_text()
     body = re.search(r"typedef struct \{(.*?)\} mc_dsp_coefs_t;", h, flags=re.DOTALL).group(1)
     assert re.findall(r"int64_t (\w+);", body) == dsp_coef_names(P)
     assert f"#define MC_DSP_N_COEFS {len(dsp_coef_names(P))}\n" in h

@@ -504,15 +504,15 @@ def test_boot_power_cuts_under_sanitizers():
     one when the cut hit the commit record), never a torn one."""
     import subprocess
 
-    from firmware_model import cbuild
+    from firmware_model.verify import gcc
     from hil.emulator import SRC
 
-    src = cbuild.build_dir() / "mc_boot_fuzz.c"
+    src = gcc.build_dir() / "mc_boot_fuzz.c"
     if not src.exists() or src.read_text() != BOOT_FUZZ_C:
         tmp = src.with_name(f".mc_boot_fuzz.{os.getpid()}.c")
         tmp.write_text(BOOT_FUZZ_C)
         os.replace(tmp, src)
-    exe = cbuild.build_exe([src, SRC / "mc_boot.c", SRC / "mc_proto.c"], "mc_boot_fuzz", sanitize=True)
+    exe = gcc.build_exe([src, SRC / "mc_boot.c", SRC / "mc_proto.c"], "mc_boot_fuzz", sanitize=True)
     env = {**os.environ, "ASAN_OPTIONS": "abort_on_error=1:detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
     proc = subprocess.run([str(exe), "300"], capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr[-4000:]

@@ -13,7 +13,7 @@ import subprocess
 
 import pytest
 
-from firmware_model import cbuild
+from firmware_model.verify import gcc
 from hil import protocol as P
 from hil.emulator import FW_SOURCES
 
@@ -107,7 +107,7 @@ def test_python_decoders_never_crash():
 
 @pytest.fixture(scope="module")
 def runner():
-    return cbuild.build_exe([cbuild.DSP_C / "src" / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz",
+    return gcc.build_exe([gcc.DSP_C / "src" / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz",
                             sanitize=True)
 
 

@@ -9,8 +9,8 @@ import random
 
 import pytest
 
-from firmware_model import cbuild
 from firmware_model.params import COEFFICIENTS
+from firmware_model.verify import gcc
 from hil import protocol as P
 from hil import protogen
 
@@ -64,7 +64,7 @@ def test_packet_roundtrip_and_crc_detects_flips():
 
 @pytest.fixture(scope="module")
 def clib():
-    path = cbuild.build_shared([cbuild.DSP_C / "src" / "mc_proto.c"], "mc_proto")
+    path = gcc.build_shared([gcc.DSP_C / "src" / "mc_proto.c"], "mc_proto")
     lib = ctypes.CDLL(str(path))
     lib.mc_proto_crc16.restype = ctypes.c_uint16
     lib.mc_proto_crc16.argtypes = [ctypes.c_char_p, ctypes.c_uint32, ctypes.c_uint16]

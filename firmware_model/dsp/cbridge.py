@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import cbuild
+from ..verify import gcc
 from . import BLOCKS
 from ._common import coef_words, state_to_words, state_words, words_to_state
 
-SRC = cbuild.DSP_C / "src"
+SRC = gcc.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).
 DSP_SOURCES = tuple(SRC / f"{name}.c" for name in BLOCKS)
 RUNNER_SOURCES = (SRC / "mc_dsp_runner.c", *DSP_SOURCES)
@@ -37,7 +37,7 @@ _libs: dict[Path, ctypes.CDLL] = {}
 
 
 def build_lib(extra_flags=(), sources=DSP_SOURCES, name: str = "mc_dsp") -> Path:
-    return cbuild.build_shared(sources, name, extra_flags=extra_flags)
+    return gcc.build_shared(sources, name, extra_flags=extra_flags)
 
 
 def lib(path: Path | None = None) -> ctypes.CDLL:
@@ -125,7 +125,7 @@ _MARKER = 0x0102030405060708
 
 
 def build_runner(sanitize: bool = True, extra_flags=()) -> Path:
-    return cbuild.build_exe(RUNNER_SOURCES, "mc_dsp_runner", sanitize=sanitize, extra_flags=extra_flags)
+    return gcc.build_exe(RUNNER_SOURCES, "mc_dsp_runner", sanitize=sanitize, extra_flags=extra_flags)
 
 
 def run_runner(exe, records, workdir, env=None, timeout: float = 600):

@@ -5,7 +5,7 @@ implementations that must agree bit for bit (``==``, outputs and every state wor
   motion functions of ``dsp_c/src/mc_fw.c``, on the block models of this package,
   vectorised over a batch of drives.
 - :class:`DspFirmwareC`: the firmware C itself (``mc_fw.c`` + the DSP blocks, the code the
-  emulated board runs), built by gcc (:mod:`firmware_model.cbuild`) and called through the
+  emulated board runs), built by gcc (:mod:`firmware_model.verify.gcc`) and called through the
   emulated board's ctypes entry points (``mc_fw_hal_emu.c``), one ``mc_fw_t`` per batch
   element.
 
@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import cbuild
+from ..verify import gcc
 from ..params import Params
 from ._common import (
     default_params,
@@ -67,7 +67,7 @@ from .mc_pos_pi import McPosPi
 from .mc_rcsmc import McRcsmc
 from .mc_vel_pi import McVelPi
 
-SRC = cbuild.DSP_C / "src"
+SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
 FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
@@ -90,7 +90,7 @@ _lib_cache: dict[Path, ctypes.CDLL] = {}
 
 def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
     """ctypes handle of the emulated board's shared library (built on demand)."""
-    path = path or cbuild.build_shared(EMU_SOURCES, "mc_fw_emu")
+    path = path or gcc.build_shared(EMU_SOURCES, "mc_fw_emu")
     lib = _lib_cache.get(path)
     if lib is None:
         lib = ctypes.CDLL(str(path))

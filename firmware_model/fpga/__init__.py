@@ -4,7 +4,7 @@ Each module ``firmware_model/fpga/mc_<block>.py`` holds the class
 ``mc_<block>`` that models ``fpga_vhdl/mc_<block>.vhd`` on integer codes
 (vectorised numpy int64), with the entity's port names as argument names;
 ``cocotb_tests/test_mc_<block>.py`` proves the two equal in GHDL.
-:func:`firmware_model.fpga.verify.verify_vhdl` runs the bulk checks.
+:func:`firmware_model.verify.vhdl.verify_vhdl` runs the bulk checks.
 """
 
 from __future__ import annotations

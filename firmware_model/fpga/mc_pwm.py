@@ -3,7 +3,7 @@
 Cycle-accurate model of ``fpga_vhdl/mc_pwm.vhd``.  Not a valid-strobe block
 of ``_block.py``'s contract (it produces outputs in every clock), so it is
 not in ``BLOCKS``; ``cocotb_tests/test_mc_pwm.py`` and ``hilkit verify vhdl``
-(``firmware_model/fpga/verify.py``, streamed) compare every cycle.
+(``firmware_model/verify/vhdl.py``, streamed) compare every cycle.
 """
 
 from __future__ import annotations

@@ -20,10 +20,9 @@ import time
 
 import numpy as np
 
+from ..dsp import BLOCKS, cbridge
+from ..dsp._common import field_names, state_to_words, words_to_state
 from ..mc_fix import FixFmt
-from . import BLOCKS
-from ._common import field_names, state_to_words, words_to_state  # noqa: F401
-from . import cbridge
 
 # --- stimulus ----------------------------------------------------------------
 

@@ -8,9 +8,10 @@ include directories, the flags and the compiler's version, so a build only
 runs when something changed; the file appears atomically, so concurrent test
 processes never see a half-written library.
 
-Cache directory: ``$HILKIT_BUILD_DIR`` if set, else ``build/c/`` under the
-repository root (a checkout), else a per-user temporary directory.  Compiler:
-``$HILKIT_CC`` if set, else ``gcc``.
+Sources: ``dsp_c/`` of the installed package or of the checkout
+(:mod:`firmware_model.verify.sources`).  Cache directory:
+``$HILKIT_BUILD_DIR`` if set, else ``build/c/`` under the checkout root, else
+a per-user temporary directory.  Compiler: ``$HILKIT_CC`` if set, else ``gcc``.
 
 For the ``mc_fix`` cross-checks: :func:`mc_fix_vec_lib` and :func:`run_mc_fix`
 (ctypes, one call per array), and :func:`write_vector_file` /
@@ -31,10 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-#: Repository root (``firmware_model/..``).
-ROOT = Path(__file__).resolve().parents[1]
-#: The C sources and the headers they include.
-DSP_C = ROOT / "dsp_c"
+from .sources import CHECKOUT, DSP_C
+
+#: The headers every build includes (``DSP_C``: the C sources and their headers).
 INCLUDE = DSP_C / "include"
 
 #: Always on: the flags every C file of the project must pass.
@@ -59,8 +59,8 @@ def build_dir() -> Path:
     env = os.environ.get("HILKIT_BUILD_DIR")
     if env:
         d = Path(env)
-    elif (ROOT / "pyproject.toml").is_file() and DSP_C.is_dir() and os.access(ROOT, os.W_OK):
-        d = ROOT / "build" / "c"
+    elif CHECKOUT is not None and os.access(CHECKOUT, os.W_OK):
+        d = CHECKOUT / "build" / "c"
     else:
         d = Path(tempfile.gettempdir()) / f"hilkit-c-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
     d.mkdir(parents=True, exist_ok=True)
@@ -212,9 +212,9 @@ def _c_arrays(vs):
 
 
 def run_mc_fix(vs, lib: ctypes.CDLL | None = None) -> np.ndarray:
-    """Results of the C primitives over the :class:`~.mc_fix_vectors.VectorSet`
+    """Results of the C primitives over the :class:`~firmware_model.mc_fix_vectors.VectorSet`
     ``vs`` (one ``mc_fix_vec_run`` call), as an int64 array."""
-    from .mc_fix_vectors import OPS
+    from ..mc_fix_vectors import OPS
 
     lib = lib or mc_fix_vec_lib()
     arrays = _c_arrays(vs)
@@ -235,7 +235,7 @@ _MARKER = 0x0102030405060708
 def write_vector_file(path: str | os.PathLike, sets: Sequence) -> None:
     """Write vector sets in the runner's input format (see ``mc_fix_runner.c``):
     formats stored once per run of equal formats, codes as int64 arrays."""
-    from .mc_fix_vectors import OPS
+    from ..mc_fix_vectors import OPS
 
     with open(path, "wb") as fp:
         fp.write(_MAGIC_IN)

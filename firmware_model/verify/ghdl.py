@@ -1,6 +1,6 @@
-"""GHDL + cocotb runner shared by the VHDL benches in ``cocotb_tests``.
+"""GHDL + cocotb runner of ``hilkit verify vhdl``, the cosim mode and the VHDL benches.
 
-Every bench test does the same three things, so they live here:
+Every VHDL check does the same three things, so they live here:
 
 * :func:`build` analyses ``fpga_vhdl/compile_order.txt`` plus the bench's own
   sources with ``cocotb_tools.runner`` into one build directory per bench and
@@ -22,10 +22,11 @@ Environment variables:
 ``HILKIT_SIM_JOBS``
     number of simulations run at once by :func:`run_many` (default: CPUs).
 ``HILKIT_SIM_BUILD``
-    root of the build directories (default ``<repo>/build/sim``).
+    root of the build directories (default ``<checkout>/build/sim``; an
+    installed hilkit: ``hilkit-sim-<uid>`` in the temporary directory).
 
-GHDL is required: a missing ``ghdl`` fails the test (never skips it) with the
-install hint.
+GHDL is required: a missing ``ghdl`` fails the check (a test never skips it)
+with the install hint.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -40,16 +42,16 @@ from pathlib import Path
 
 from cocotb_tools.runner import Ghdl, get_results
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-FPGA_DIR = REPO_ROOT / "fpga_vhdl"
-BENCH_DIR = Path(__file__).resolve().parent
+from .sources import CHECKOUT, FPGA_VHDL, require
+
+FPGA_DIR = FPGA_VHDL
 COMPILE_ORDER = FPGA_DIR / "compile_order.txt"
 
 #: Backends in order of preference (measured speed on the mc_fix bench).
 BACKEND_PREFERENCE = ("llvm", "mcode", "gcc")
 
 GHDL_INSTALL_HINT = (
-    "GHDL is required for the VHDL benches (cocotb_tests) and was not found: "
+    "GHDL is required for the VHDL checks and was not found: "
     "install it with `apt-get install ghdl` (GHDL 2.0; the `ghdl-llvm` backend "
     "package is the faster one), or select an installed backend with "
     "HILKIT_GHDL_BACKEND=llvm|mcode|gcc."
@@ -63,7 +65,12 @@ class GhdlError(AssertionError):
 
 
 def build_root() -> Path:
-    return Path(os.environ.get("HILKIT_SIM_BUILD", REPO_ROOT / "build" / "sim"))
+    env = os.environ.get("HILKIT_SIM_BUILD")
+    if env:
+        return Path(env)
+    if CHECKOUT is not None and os.access(CHECKOUT, os.W_OK):
+        return CHECKOUT / "build" / "sim"
+    return Path(tempfile.gettempdir()) / f"hilkit-sim-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
 
 
 # --- backend ---------------------------------------------------------------------
@@ -147,6 +154,8 @@ class HilkitGhdl(Ghdl):
 
 def compile_order(path: Path = COMPILE_ORDER) -> list[Path]:
     """Synthesisable sources in compile order (``#`` starts a comment)."""
+    if not path.is_file():
+        require(path.parent, "the VHDL checks")   # an installed hilkit without its sources
     files = []
     for n, raw in enumerate(path.read_text().splitlines(), 1):
         line = raw.split("#", 1)[0].strip()

@@ -3,7 +3,7 @@ cocotb test (the closed-loop co-simulation and ``test_mc_current_loop.py``).
 
 Import inside a cocotb test whose toplevel is ``mc_current_loop``::
 
-    from cocotb_tests import mc_current_loop_io as io
+    from firmware_model.verify import mc_current_loop_io as io
 
     await io.reset(dut)                      # starts the clock once, rst for a few cycles
     out = await io.step(dut, {"adc_a": .., "adc_b": .., "enc_count": .., "i_d_ref": .., "i_q_ref": ..})

@@ -5,12 +5,12 @@ then random codes over every input's full range, with random bubbles of
 ``in_valid = '0'``; for a stateful block, sequences of steps each from reset)
 and the model -- only the model -- the expected codes;
 :func:`write_stream_file` writes them one row per clock
-(``cocotb_tests/tb_mc_stream_pkg.vhd`` documents the format), sharded over
+(``firmware_model/verify/tb_mc_stream_pkg.vhd`` documents the format), sharded over
 the cores.  The bench ``tb_mc_<block>`` is generated from the model's
 ``INPUTS``/``OUTPUTS`` (:func:`bench_vhdl`: the entity, the shared streaming
-entity ``cocotb_tests/tb_mc_stream.vhd`` and the port mapping, nothing
-else); it streams each file through the entity in GHDL, checks every output
-and its latency, and cocotb (``cocotb_tests/mc_stream.py``) waits for
+entity ``firmware_model/verify/tb_mc_stream.vhd`` and the port mapping,
+nothing else); it streams each file through the entity in GHDL, checks every
+output and its latency, and cocotb (:mod:`firmware_model.verify.harness`) waits for
 ``done`` and records the counters.  ``mc_pwm`` (a free-running counter, not
 a valid-strobe block) is streamed the same way with a data row every clock
 and all eight outputs checked in every cycle (:class:`PwmStream`,
@@ -35,10 +35,11 @@ integers, the same packing on both sides (:func:`pack_outputs`,
 :func:`bench_vhdl`), so a mismatch of any bit of any output is one
 mismatch of the vector.  Every other block keeps one column per port.
 
-Needs a source checkout (``fpga_vhdl/``, ``cocotb_tests/``) and GHDL; the
-runner and its environment variables (``HILKIT_GHDL_BACKEND``,
-``HILKIT_SIM_JOBS``, ``HILKIT_SIM_BUILD``, ``HILKIT_WAVES``) are those of
-``cocotb_tests/ghdl.py``.
+Needs GHDL and the VHDL sources (``fpga_vhdl/``: the installed package's
+copy or the checkout's, :mod:`firmware_model.verify.sources`); the runner
+and its environment variables (``HILKIT_GHDL_BACKEND``, ``HILKIT_SIM_JOBS``,
+``HILKIT_SIM_BUILD``, ``HILKIT_WAVES``) are those of
+:mod:`firmware_model.verify.ghdl`.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ from __future__ import annotations
 import itertools
 import json
 import re
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -55,16 +55,17 @@ from queue import PriorityQueue
 
 import numpy as np
 
-from . import BLOCKS
-from ._block import FpgaBlock, default_params
+from ..fpga import BLOCKS
+from ..fpga._block import FpgaBlock, default_params
+from . import ghdl
+from .sources import FPGA_VHDL, require
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 #: the cocotb module (inside the simulator) with the mc_stream / mc_per_vector tests
-COCOTB_MODULE = "cocotb_tests.mc_stream"
-#: bench-only VHDL shared by the streaming benches: the reader/scoreboard
-#: package and the streaming entity every generated bench instantiates
-STREAM_PKG = REPO_ROOT / "cocotb_tests" / "tb_mc_stream_pkg.vhd"
-STREAM_ENTITY = REPO_ROOT / "cocotb_tests" / "tb_mc_stream.vhd"
+COCOTB_MODULE = "firmware_model.verify.harness"
+#: bench-only VHDL shared by the streaming benches (package data): the
+#: reader/scoreboard package and the streaming entity every generated bench instantiates
+STREAM_PKG = Path(__file__).resolve().parent / "tb_mc_stream_pkg.vhd"
+STREAM_ENTITY = Path(__file__).resolve().parent / "tb_mc_stream.vhd"
 #: default vectors per block (CI)
 DEFAULT_VECTORS = 100_000
 #: fraction of rows with in_valid = '0' in the streams (exercises the valid strobe)
@@ -84,23 +85,10 @@ LANE_BITS = 31
 MAX_OUT_COLS = 8
 
 
-def ghdl_runner():
-    """``cocotb_tests/ghdl.py`` of the checkout (and the checkout on sys.path,
-    so the simulator's cocotb can import :data:`COCOTB_MODULE`)."""
-    if not (REPO_ROOT / "cocotb_tests" / "ghdl.py").is_file() or not (REPO_ROOT / "fpga_vhdl").is_dir():
-        raise RuntimeError(f"verify vhdl needs a hilkit source checkout with fpga_vhdl/ and cocotb_tests/ "
-                           f"(looked in {REPO_ROOT})")
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
-    from cocotb_tests import ghdl
-
-    return ghdl
-
-
 def check_package_current(params=None) -> None:
     """Refuse to compare against a ``mc_params_pkg.vhd`` generated from another spec."""
     params = params or default_params()
-    pkg = (REPO_ROOT / "fpga_vhdl" / "mc_params_pkg.vhd").read_text()
+    pkg = (require(FPGA_VHDL, "the VHDL checks") / "mc_params_pkg.vhd").read_text()
     m = re.search(r'mc_params_spec_hash32_c\s*:\s*std_logic_vector\(31 downto 0\)\s*:=\s*x"([0-9a-f]{8})"', pkg)
     if not m or int(m[1], 16) != params.spec_hash32:
         raise RuntimeError("fpga_vhdl/mc_params_pkg.vhd is not generated from this spec "
@@ -283,7 +271,7 @@ def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = 
 
 def bench_vhdl(model: FpgaBlock) -> str:
     """The streaming bench of a block, from its ports: the block's entity,
-    ``tb_mc_stream`` (cocotb_tests/tb_mc_stream.vhd) and the mapping between
+    ``tb_mc_stream`` (verify/tb_mc_stream.vhd) and the mapping between
     them (x(k) / y(k) = the code of the k-th input / output port)."""
     name = type(model).__name__
     tb = f"tb_{name}"
@@ -307,8 +295,8 @@ def bench_vhdl(model: FpgaBlock) -> str:
                           for j, (lo, hi) in enumerate(lanes))
     pmap = ",\n".join(f"              {p} => {p}" for p, *_ in ports)
     return f"""-- {tb}: streaming bench of {name} against the Python model.
--- GENERATED by firmware_model/fpga/verify.py (bench_vhdl) from {name}.INPUTS/OUTPUTS;
--- do not edit.  The bench logic is cocotb_tests/tb_mc_stream.vhd.
+-- GENERATED by firmware_model/verify/vhdl.py (bench_vhdl) from {name}.INPUTS/OUTPUTS;
+-- do not edit.  The bench logic is firmware_model/verify/tb_mc_stream.vhd.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -383,7 +371,7 @@ class PwmStream:
 
     def __init__(self, params=None) -> None:
         from ..mc_fix import FixFmt
-        from .mc_pwm import mc_pwm
+        from ..fpga.mc_pwm import mc_pwm
 
         self.model = mc_pwm(params)
         self.params = self.model.params
@@ -398,7 +386,7 @@ class PwmStream:
     def streams(self, cycles: int, seed: int = 0) -> list[tuple[dict, "Stream"]]:
         """(generics, stream) per configuration: about ``cycles`` checked
         cycles in all, each configuration in segments from reset."""
-        from .mc_pwm import PHASES, mc_pwm
+        from ..fpga.mc_pwm import PHASES, mc_pwm
 
         out = []
         for j, (period, dead, share) in enumerate(self.CONFIGS):
@@ -430,10 +418,10 @@ def pwm_bench_vhdl(pw: PwmStream) -> str:
     read = ",\n".join(["         0 => tb_to_int(cnt, mc_fmt_pwm_compare_c)"] +
                       [f"         {k} => tb_to_int({p})" for k, p in enumerate(bits, 1)])
     return f"""-- tb_mc_pwm: streaming bench of mc_pwm against the Python model.
--- GENERATED by firmware_model/fpga/verify.py (pwm_bench_vhdl); do not edit.
+-- GENERATED by firmware_model/verify/vhdl.py (pwm_bench_vhdl); do not edit.
 -- Every clock is a data row; out_valid marks the cycle after each edge that
 -- sampled one (in_valid and not rst, registered like the PWM's outputs), so
--- the scoreboard of cocotb_tests/tb_mc_stream.vhd checks all eight outputs
+-- the scoreboard of firmware_model/verify/tb_mc_stream.vhd checks all eight outputs
 -- in every cycle, one cycle after the edge (latency_g = 1).
 
 library ieee;
@@ -516,7 +504,6 @@ def _model(block: str):
 def write_bench(block: str) -> Path:
     """``tb_<block>.vhd`` (:func:`bench_vhdl`, :func:`pwm_bench_vhdl`) in
     ``<build root>/benches``; rewritten only when it changes."""
-    ghdl = ghdl_runner()
     path = ghdl.build_root() / "benches" / f"tb_{block}.vhd"
     text = pwm_bench_vhdl(PwmStream()) if block == "mc_pwm" else bench_vhdl(BLOCKS[block]())
     if not path.is_file() or path.read_text() != text:
@@ -530,7 +517,6 @@ def write_bench(block: str) -> Path:
 def build_bench(block: str, backend: str | None = None):
     """tb_<block> analysed and elaborated (compile order, the stream package
     and entity, the generated bench)."""
-    ghdl = ghdl_runner()
     return ghdl.build(f"tb_{block}", [STREAM_PKG, STREAM_ENTITY, write_bench(block)], backend=backend)
 
 
@@ -652,7 +638,6 @@ def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None =
     first, so a long block does not leave a core idle at its end and the
     builds and vector generation overlap the simulations.  The first block
     prepared is the cheapest, so the cores start at once."""
-    ghdl = ghdl_runner()
     workers = workers or ghdl.jobs()
     shards = shards or workers
     runs = {b: _BlockRun(b, n) for b, n in plan}
