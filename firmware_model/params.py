@@ -453,7 +453,7 @@ def check_blocks(params: Params) -> None:
     step makes every primitive call of every mode and controller, and the budget of a call
     depends on its formats only.  The C firmware relies on this check (mc_fix.h), and so do
     ``hilkit sim --mode fixed|sil|cosim``, which would otherwise stop inside a run."""
-    from .dsp.firmware import BLOCK_STATES
+    from .dsp import BLOCKS  # the blocks only (dsp.firmware builds C: a layer above)
     from .fpga.mc_current_loop import mc_current_loop
 
     def step_fpga():
@@ -466,7 +466,7 @@ def check_blocks(params: Params) -> None:
             blk.step(blk.reset(1), *(np.zeros(1, np.int64) for _ in blk.inputs))
         return run
 
-    for name, run in [("mc_current_loop", step_fpga), *((cls.__name__, step_dsp(cls)) for _, cls in BLOCK_STATES)]:
+    for name, run in [("mc_current_loop", step_fpga), *((cls.__name__, step_dsp(cls)) for cls in BLOCKS.values())]:
         try:
             run()
         except FixBudgetError as e:

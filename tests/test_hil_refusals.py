@@ -33,7 +33,7 @@ import time
 
 import pytest
 
-from firmware_model import cbuild
+from firmware_model.verify import gcc
 from firmware_model.params import load_params
 from hil import protocol as P
 from hil.emulator import EmulatedBoard
@@ -63,7 +63,7 @@ int main(void)
 def layout(tmp_path_factory):
     src = tmp_path_factory.mktemp("layout") / "mc_fw_layout.c"
     src.write_text(LAYOUT_C)
-    exe = cbuild.build_exe([src], "mc_fw_layout")
+    exe = gcc.build_exe([src], "mc_fw_layout")
     names = ("param", "motion", "cap_state", "ring", "log", "boot", "boot_size", "boot_errors", "errors_size")
     return dict(zip(names, map(int, subprocess.run([str(exe)], capture_output=True, text=True,
                                                    check=True).stdout.split())))
