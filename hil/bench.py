@@ -536,9 +536,8 @@ def check_board(bench: Bench, ident: dict, theta: int | None = None) -> None:
 
 
 def _target_code(params, mode: str, target: float) -> int:
-    if mode == "velocity":
-        return round(target / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
-    return round(target * 2 ** params.signals["position"].fmt.f)
+    """A step's target (rpm or turns) as the board's reference code (the range is the caller's)."""
+    return round(target * P.channel_scale(params, "omega_ref" if mode == "velocity" else "theta_ref")[0])
 
 
 # --- bus logs ------------------------------------------------------------------------------

@@ -195,17 +195,21 @@ RETRIES = Int(ge=0, le=1000)
 BAUDRATE = Int(ge=50, le=20_000_000)
 
 
+def channel_scale(params, name: str) -> tuple[float, int]:
+    """(codes per unit of channel ``name``, its largest code) under ``params``."""
+    ch = PROTO.channels[name]
+    if not ch.signal:
+        return 1.0, 2**31 - 1
+    fmt = params.signals[ch.signal].fmt
+    return 2.0**fmt.f / (params.spec["base"][ch.base] if ch.base else 1.0), fmt.max_code
+
+
 def channel_code(params, name: str, value: float) -> int:
     """``value`` in channel ``name``'s unit as the code the board holds for it under ``params``
     (a trigger level, a velocity or position target); :class:`ValueError` (the reason) when it
     is outside the channel's format, taken symmetric so that ``-code`` fits too."""
     ch = PROTO.channels[name]
-    if ch.signal:
-        fmt = params.signals[ch.signal].fmt
-        per_unit = 2.0**fmt.f / (params.spec["base"][ch.base] if ch.base else 1.0)
-        hi = fmt.max_code
-    else:
-        per_unit, hi = 1.0, 2**31 - 1
+    per_unit, hi = channel_scale(params, name)
     code = round(value * per_unit)
     if not -hi <= code <= hi:
         raise ValueError(f"{value:g} {ch.unit} is outside what {name} can hold (|value| <= {hi / per_unit:.6g} "
