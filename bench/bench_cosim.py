@@ -20,8 +20,10 @@ import time
 
 from bench_sim import best_of  # (bench/ is the script's directory)
 
-from firmware_model import cosim, experiments, scenario, sim, spec
-from firmware_model.params import derive
+from firmware_model.sim import cosim, scenario, float_loop as sim
+from firmware_model.analysis import experiments
+from firmware_model.spec import schema as spec
+from firmware_model.spec.params import derive
 
 
 def main() -> None:
@@ -44,7 +46,7 @@ def main() -> None:
     w = best_of(lambda: sim.run_float(sp, sc, "rcsmc", batch=args.batch), args.repeats)
     rows.append(("float", args.batch, w, args.batch * dur / w, 100.0))
     if not args.no_cosim:
-        from firmware_model.cosim_ghdl import run_cosim
+        from firmware_model.sim.cosim_ghdl import run_cosim
         t0 = time.perf_counter()
         tr = run_cosim(sp, [(sc, "rcsmc")], params, shards=1)[0]
         w = time.perf_counter() - t0

@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from firmware_model.params import load_params
+from firmware_model.spec.params import load_params
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board
 from hil.transport import open_transport, udp_multicast_available
@@ -55,7 +55,7 @@ def main() -> None:
         rows.append(("can virtual (thread)", measure(h, a.n, params)))
     if udp_multicast_available():
         chan = f"239.74.163.{os.getpid() % 200 + 10}"
-        proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli", "board", "emulate", "--can",
+        proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
                                  f"udp_multicast:{chan}", "--frame-gap-us", "20"], stdout=subprocess.PIPE, text=True)
         try:
             proc.stdout.readline()

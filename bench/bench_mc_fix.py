@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from firmware_model import mc_fix as fx  # noqa: E402
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd  # noqa: E402
-from firmware_model.mc_fix_vectors import OPS, VectorSet  # noqa: E402
+from firmware_model.verify.mc_fix_vectors import OPS, VectorSet  # noqa: E402
 from firmware_model.verify import gcc  # noqa: E402
 
 Q15 = FixFmt(1, 0, 15)

@@ -21,8 +21,9 @@ import time
 
 import numpy as np
 
-from firmware_model import scenario, sim, spec
-from firmware_model.plant import PlantParams, _deriv_one, plant_rows
+from firmware_model.sim import scenario, float_loop as sim
+from firmware_model.spec import schema as spec
+from firmware_model.plant.drive import PlantParams, _deriv_one, plant_rows
 
 
 def best_of(fn, repeats):
@@ -76,7 +77,7 @@ def main() -> None:
     print(f"{'solve_ivp per period (plant only)':34s} {ivp:10.4f} {dur / ivp:14.3f} {dur / ivp:15.3f}")
     import dataclasses
 
-    from firmware_model.control_float import Gains
+    from firmware_model.control.reference import Gains
 
     short = dataclasses.replace(sc, duration_s=0.002)
     printed = Gains.of(sp, printed=True)

@@ -19,8 +19,10 @@ import dataclasses
 
 import numpy as np
 
-from firmware_model import check, experiments, scenario, sim, spec
-from firmware_model.control_float import Gains
+from firmware_model.analysis import check, experiments
+from firmware_model.sim import scenario, float_loop as sim
+from firmware_model.spec import schema as spec
+from firmware_model.control.reference import Gains
 
 P_PRINTED, I_PRINTED = 300000.0, 30000.0  # c2 = c4 and c3 = c5 as printed (c0, c1 are half)
 

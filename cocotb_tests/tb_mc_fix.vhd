@@ -48,7 +48,7 @@ end entity tb_mc_fix;
 
 architecture rtl of tb_mc_fix is
 
-  -- op ids shared with firmware_model/mc_fix_vectors.py (OPS)
+  -- op ids shared with firmware_model/verify/mc_fix_vectors.py (OPS)
   constant op_resize_c   : natural := 0;
   constant op_round_c    : natural := 1;
   constant op_saturate_c : natural := 2;

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 
-from firmware_model import cli, cosim, experiments, scenario
-from firmware_model import spec as spec_mod
-from firmware_model.trace import Trace, first_divergence
+from firmware_model.cli import hilkit as cli
+from firmware_model.sim import cosim, scenario
+from firmware_model.analysis import experiments
+from firmware_model.spec import schema as spec_mod
+from firmware_model.sim.trace import Trace, first_divergence
 
 
 def test_paper_in_fixed_and_cosim_is_identical(tmp_path):

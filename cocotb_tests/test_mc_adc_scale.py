@@ -7,9 +7,9 @@ import tomllib
 
 import numpy as np
 
-from firmware_model import spec as spec_mod
+from firmware_model.spec import schema as spec_mod
 from firmware_model.fpga.mc_adc_scale import mc_adc_scale
-from firmware_model.params import derive
+from firmware_model.spec.params import derive
 
 try:
     from . import block_checks as bc

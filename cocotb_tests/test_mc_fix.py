@@ -1,8 +1,8 @@
 """``fpga_vhdl/mc_fix_pkg.vhd`` against the Python model, bit for bit.
 
 pytest side: for every primitive and every (rounding, overflow) mode,
-:func:`firmware_model.mc_fix_vectors.generate` makes the stimulus and
-:func:`~firmware_model.mc_fix_vectors.expected` (the model, and only the
+:func:`firmware_model.verify.mc_fix_vectors.generate` makes the stimulus and
+:func:`~firmware_model.verify.mc_fix_vectors.expected` (the model, and only the
 model) the expected codes; they are written to vector files, sharded over the
 cores, and ``cocotb_tests/tb_mc_fix.vhd`` streams each file through the VHDL
 functions in GHDL and counts mismatches.  cocotb (the coroutine
@@ -38,7 +38,7 @@ from cocotb.clock import Clock
 from cocotb.triggers import ClockCycles, ReadOnly, RisingEdge, with_timeout
 
 from firmware_model import mc_fix as fx
-from firmware_model import mc_fix_vectors as mv
+from firmware_model.verify import mc_fix_vectors as mv
 from firmware_model.verify import ghdl
 
 TOPLEVEL = "tb_mc_fix"

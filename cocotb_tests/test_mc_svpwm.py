@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.control_float import svpwm_one
+from firmware_model.control.reference import svpwm_one
 from firmware_model.fpga.mc_svpwm import mc_svpwm
 
 try:

@@ -4,8 +4,8 @@ The run: open the link (every byte or frame logged) -> identify -> flash the ima
 board already runs it or has it committed -> write and read back the spec's parameter set
 (refused on a build-hash mismatch) -> park the rotor (hold 0 rpm, stop) -> arm a capture
 triggered by the step -> start the step -> read the capture out -> simulate the same step with
-the bit-true model (:func:`firmware_model.fixed_loop.run_fixed`, ideal current loop) ->
-:func:`firmware_model.compare.compare` (model = A, board = B) and its report -> limits.
+the bit-true model (:func:`firmware_model.sim.fixed_loop.run_fixed`, ideal current loop) ->
+:func:`firmware_model.analysis.compare.compare` (model = A, board = B) and its report -> limits.
 
 Why a file: a bench run is repeated (after every firmware change, on every board); the file
 names everything that decides the result, so two runs of one file are comparable.
@@ -263,7 +263,7 @@ class Bench:
     path: Path
     name: str
     out: Path
-    params: object  # firmware_model.params.Params
+    params: object  # firmware_model.spec.params.Params
     link: str
     node: int
     timeout_s: float
@@ -351,7 +351,7 @@ def _load_image(f, base: Path, sec: dict):
 def _scenario_file(f, base: Path, ref: str):
     """(mode, target, controller, duration_s) from a firmware_model scenario file; what the
     run takes from it lies in the bench keys' domains (refusals name scenario.file)."""
-    from firmware_model import scenario as S
+    from firmware_model.sim import scenario as S
 
     p = base / ref if (base / ref).exists() else Path(ref)
     try:
@@ -407,8 +407,8 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     if any(c in name for c in "/\\") or name in (".", ".."):
         raise BenchError(f, "bench.name", f"{name!r}: names the output folder bench-out/NAME: no path separators")
     # spec
-    from firmware_model.params import load_params
-    from firmware_model.spec import SpecError
+    from firmware_model.spec.params import load_params
+    from firmware_model.spec.schema import SpecError
 
     spec_path = _get(f, bench_sec, "bench", "spec")
     try:
@@ -692,7 +692,7 @@ def step_response(t: np.ndarray, y: np.ndarray, target: float, band_pct: float) 
 def board_compare_trace(tr, bench: Bench, theta0_turns: float = 0.0):
     """The board trace in the model's names and units (omega_ref -> w_ref; theta in degrees
     relative to where the step started)."""
-    from firmware_model.trace import Trace
+    from firmware_model.sim.trace import Trace
 
     sig, units = {}, {}
     for c, m in MODEL_NAMES.items():
@@ -707,10 +707,10 @@ def board_compare_trace(tr, bench: Bench, theta0_turns: float = 0.0):
 
 
 def model_trace(bench: Bench, target_code: int):
-    """The same step in :func:`firmware_model.fixed_loop.run_fixed` (bit-true controller, ideal
+    """The same step in :func:`firmware_model.sim.fixed_loop.run_fixed` (bit-true controller, ideal
     current loop, rigid rotor), from rest, the step at t = 0 with the board's quantised target."""
-    from firmware_model.fixed_loop import run_fixed
-    from firmware_model.scenario import Profile, Scenario
+    from firmware_model.sim.fixed_loop import run_fixed
+    from firmware_model.sim.scenario import Profile, Scenario
 
     p = bench.params
     if bench.mode == "velocity":
@@ -724,7 +724,7 @@ def model_trace(bench: Bench, target_code: int):
                   load=empty, noise_std_rpm=0.0, noise_bandwidth_hz=1000.0, noise_seed=1, rs_scale=1.0, j_scale=1.0,
                   b_scale=1.0)
     tr = run_fixed(p.spec, sc, bench.controller, current="ideal", params=p)
-    tr.meta.update({"source": "model: firmware_model.fixed_loop.run_fixed (ideal current loop)"})
+    tr.meta.update({"source": "model: firmware_model.sim.fixed_loop.run_fixed (ideal current loop)"})
     return tr
 
 
@@ -774,7 +774,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     :class:`~hil.flash.FlashError`) after the partial output was kept in ``OUT.partial``."""
     import can
 
-    from firmware_model.compare import compare, write_report
+    from firmware_model.analysis.compare import compare, write_report
 
     from . import flash as F
     from .host import Board, BoardError, HashMismatch, capture_to_trace
@@ -1041,7 +1041,7 @@ def _finish(bench: Bench, tmp: Path, summary: dict, checks: list[Check], prog: _
     summary["checks"] = [dataclasses.asdict(c) for c in checks]
     summary["error"] = error
     summary["result"] = "pass" if ok else "fail"
-    from firmware_model.compare import _jsonable
+    from firmware_model.analysis.compare import _jsonable
 
     (tmp / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
     _keep(tmp, bench.out)

@@ -10,7 +10,7 @@ Plants (``plant=``):
   eq. 8 torque), integrated exactly over each velocity-loop period (zero-order hold of
   iq_ref); the firmware reads the exact angle and speed, as codes.
 - ``"fpga"`` (:class:`FpgaPlant`): the drive behind the DSP as the firmware modes of the
-  simulator have it (firmware_model/cosim.py) -- the bit-true FPGA (``mc_current_loop``:
+  simulator have it (firmware_model/sim/cosim.py) -- the bit-true FPGA (``mc_current_loop``:
   encoder acquisition, current PI, SVPWM) at the PWM rate and the float PMSM with its
   inverter, ADC and encoder; the firmware reads the FPGA's speed and position registers and
   its iq_ref reaches the FPGA at the next velocity period.  The same loop as ``hilkit sim
@@ -36,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.dsp.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_lib
+from firmware_model.sim.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_lib
 
 from . import protocol as P
 
-#: re-exported: the firmware sources and library moved to firmware_model.dsp.firmware
+#: re-exported: the firmware sources and library moved to firmware_model.sim.firmware
 __all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FlashFile",
            "FlashFileError", "FpgaPlant", "IdealCurrentPlant", "PtyLink", "firmware_lib", "serve"]
 
@@ -102,9 +102,9 @@ class FpgaPlant:
     periods -- the timing of cosim.firmware_loop."""
 
     def __init__(self, params, load_nm: float = 0.0):
-        from firmware_model.cosim import DrivePlant
+        from firmware_model.sim.cosim import DrivePlant
         from firmware_model.fpga.mc_current_loop import mc_current_loop
-        from firmware_model.plant import PlantParams
+        from firmware_model.plant.drive import PlantParams
 
         spec = params.spec
         self.top = mc_current_loop(params)
@@ -261,7 +261,7 @@ class EmulatedBoard:
         (see the module doc)."""
         if plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
-        from firmware_model.params import load_params
+        from firmware_model.spec.params import load_params
 
         self.params = params or load_params(None)
         self.lib = lib or firmware_lib()

@@ -249,7 +249,7 @@ class Board:
 
     def write_params(self, codes, build_hash32: int, first: int = 0) -> int:
         """Write ``codes`` (from index ``first``) made for a build of ``build_hash32``
-        (:attr:`firmware_model.params.Params.build_hash32`); refused here, before anything is
+        (:attr:`firmware_model.spec.params.Params.build_hash32`); refused here, before anything is
         sent, unless the board reports the same build hash."""
         ident = self.identify()
         if build_hash32 != ident["build_hash32"]:
@@ -263,7 +263,7 @@ class Board:
                             codes=list(codes))["written"]
 
     def write_param_set(self, params) -> int:
-        """Write a :class:`firmware_model.params.Params` coefficient set under its build hash.
+        """Write a :class:`firmware_model.spec.params.Params` coefficient set under its build hash.
         Accepted by a board of the same build (same formats, tables, rates, sizes and FPGA
         codes): a set of a spec that differs only in runtime DSP gains retunes the board.
         Refused here (:class:`HashMismatch`, naming both hashes and what differs, as far as
@@ -279,10 +279,10 @@ class Board:
 
     def _build_differences(self, params, ident: dict) -> list[str]:
         """What differs between the board's build and ``params``', as far as the host can tell:
-        exactly (:func:`firmware_model.params.build_diff`) when the board runs the build of the
+        exactly (:func:`firmware_model.spec.params.build_diff`) when the board runs the build of the
         default spec; else from what the board reports (table size, loop rate, the FPGA codes
         of its table)."""
-        from firmware_model.params import build_diff, load_params
+        from firmware_model.spec.params import build_diff, load_params
 
         try:
             ref = load_params()
@@ -434,10 +434,10 @@ class Board:
 
 
 def capture_to_trace(cap: Capture, params, meta: dict | None = None):
-    """A :class:`firmware_model.trace.Trace`: each channel scaled to its unit (``name``) and
+    """A :class:`firmware_model.sim.trace.Trace`: each channel scaled to its unit (``name``) and
     its code (``name_code``, the signal's code format, low ``shift`` bits dropped by the board);
     t = 0 at the trigger sample."""
-    from firmware_model.trace import Trace
+    from firmware_model.sim.trace import Trace
 
     n = cap.words.shape[0]
     t = (np.arange(n) - cap.pre_trigger) * cap.decimation / cap.sample_hz

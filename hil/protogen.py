@@ -1,5 +1,5 @@
 """Generate the board's protocol header ``dsp_c/include/mc_proto_defs.h`` from
-``hil/protocol.toml`` (and the coefficient order of ``firmware_model.params.COEFFICIENTS``).
+``hil/protocol.toml`` (and the coefficient order of ``firmware_model.spec.params.COEFFICIENTS``).
 
     python -m hil.protogen            # write (only when the text changed)
     python -m hil.protogen --check    # exit 1 when the committed header is stale
@@ -16,7 +16,7 @@ import os
 import sys
 from pathlib import Path
 
-from firmware_model.params import COEFFICIENTS
+from firmware_model.spec.params import COEFFICIENTS
 
 from .protocol import PROTOCOL_FILE, Layout, load
 
@@ -83,7 +83,7 @@ def render() -> str:
           f"#define MC_PROTO_N_CHANNELS {len(p.channels)}u", "#define MC_PROTO_CHANNELS(X) \\"]
     L += [f"    X({c.id}, {c.name.upper()}, {c.shift}) \\" for c in p.channels.values()]
     L.append("")
-    L += ["/* parameter table: X(index, NAME) in firmware_model.params.COEFFICIENTS order; the",
+    L += ["/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the",
           " * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */",
           f"#define MC_PROTO_N_PARAMS {len(COEFFICIENTS)}u", "#define MC_PROTO_PARAMS(X) \\"]
     L += [f"    X({k}, {c.name.upper()}) \\" for k, c in enumerate(COEFFICIENTS)]

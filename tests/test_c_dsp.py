@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.dsp import BLOCKS, cbridge
+from firmware_model.dsp import BLOCKS
+from firmware_model.verify import cbridge
 from firmware_model.dsp import _common
 from firmware_model.mc_fix import FixFmt
 from firmware_model.verify import gcc
@@ -240,8 +241,8 @@ def test_wrong_model_is_caught(lib, name, mutate):
 
 
 def test_budget_refuses_too_wide_formats(tmp_path):
-    from firmware_model.params import load_params
-    from firmware_model.spec import SpecError, default_spec_path
+    from firmware_model.spec.params import load_params
+    from firmware_model.spec.schema import SpecError, default_spec_path
 
     for name in NAMES:  # the shipped formats pass the 63-bit check (done in every constructor)
         BLOCKS[name]()

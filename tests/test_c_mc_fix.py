@@ -19,7 +19,16 @@ import pytest
 
 from firmware_model import mc_fix as fx
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd
-from firmware_model.mc_fix_vectors import BINARY, OPS, VectorSet, apply, expected, full_fmt, generate, modes
+from firmware_model.verify.mc_fix_vectors import (
+    BINARY,
+    OPS,
+    VectorSet,
+    apply,
+    expected,
+    full_fmt,
+    generate,
+    modes,
+)
 from firmware_model.verify import gcc
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "100000"))

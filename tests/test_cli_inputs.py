@@ -1,6 +1,6 @@
 """Every command and option of ``hilkit`` fed bad values, generated from the argument parser.
 
-The walk visits every leaf command of :func:`firmware_model.cli.build_parser`.  An option with
+The walk visits every leaf command of :func:`firmware_model.cli.hilkit.build_parser`.  An option with
 a declared domain (:class:`firmware_model.inputs.Arg`) is fed the values its domain refuses:
 non-finite, past each bound, huge, wrong-typed; an option with choices a value outside them; a
 file argument a missing file, a folder, an empty and a garbage file; an output a path below a
@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.cli import build_parser, main
+from firmware_model.cli.hilkit import build_parser, main
 from firmware_model.inputs import Arg, Int, Real
-from firmware_model.params import load_params
-from firmware_model.trace import Trace
+from firmware_model.spec.params import load_params
+from firmware_model.sim.trace import Trace
 from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board
 from hil.transport import open_transport

@@ -1,6 +1,6 @@
 """`hilkit verify c` runs the gcc cross-check from the command line."""
 
-from firmware_model import cli
+from firmware_model.cli import hilkit as cli
 
 
 def test_verify_c_one_block(capsys):

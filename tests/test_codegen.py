@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model import cli, codegen
-from firmware_model.params import load_params
-from firmware_model.spec import default_spec_path
+from firmware_model.cli import hilkit as cli
+from firmware_model.spec import codegen
+from firmware_model.spec.params import load_params
+from firmware_model.spec.schema import default_spec_path
 
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Wpedantic", "-Werror"]

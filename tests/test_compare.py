@@ -12,8 +12,8 @@ import re
 import numpy as np
 import pytest
 
-from firmware_model.compare import add_parser, compare, png_name, write_report
-from firmware_model.trace import Trace
+from firmware_model.analysis.compare import add_parser, compare, png_name, write_report
+from firmware_model.sim.trace import Trace
 
 UNITS = {"omega": "rpm", "iq_ref": "A", "theta": "deg"}
 
@@ -355,7 +355,7 @@ def test_cli_bad_tolerance_is_a_usage_error(tmp_path):
 
 
 def test_skipped_text_groups_by_reason():
-    from firmware_model.compare import skipped_text
+    from firmware_model.analysis.compare import skipped_text
 
     sk = {f"fpga.x{k}": "missing in A" for k in range(10)} | {"sigma": "missing in B"}
     text = skipped_text(sk)
@@ -434,7 +434,7 @@ def test_tolerance_zero_asks_for_equality(tmp_path):
 
 
 def test_a_failing_report_leaves_no_folder(tmp_path, monkeypatch):
-    from firmware_model import compare as cmp_mod
+    from firmware_model.analysis import compare as cmp_mod
 
     a, b = pair()
     r = compare(a, b)

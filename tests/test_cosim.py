@@ -1,4 +1,4 @@
-"""The firmware in closed loop (firmware_model/cosim.py): fixed (bit-true
+"""The firmware in closed loop (firmware_model/sim/cosim.py): fixed (bit-true
 model) and sil (the firmware C built by gcc) in lock step on the paper's
 three experiments, the fixed loop against the float reference, the trace's
 codes and formats, and the CLI (``hilkit sim --mode``).  The cosim mode
@@ -11,9 +11,11 @@ import json
 import numpy as np
 import pytest
 
-from firmware_model import cli, cosim, experiments, scenario, sim
-from firmware_model import spec as spec_mod
-from firmware_model.trace import Trace, first_divergence
+from firmware_model.cli import hilkit as cli
+from firmware_model.sim import cosim, scenario, float_loop as sim
+from firmware_model.analysis import experiments
+from firmware_model.spec import schema as spec_mod
+from firmware_model.sim.trace import Trace, first_divergence
 
 SPEC = spec_mod.load()
 

@@ -1,5 +1,5 @@
 """Software-in-the-loop DSP: the bit-true model of the firmware's outer loops
-(firmware_model.dsp.firmware.DspFirmwareModel) and the gcc-built firmware C (DspFirmwareC,
+(firmware_model.sim.firmware.DspFirmwareModel) and the gcc-built firmware C (DspFirmwareC,
 mc_fw.c as the emulated board runs it) in lock step -- iq_ref and every loop-state word equal
 (``==``) after every step, for each controller and both motion modes, under a stateful random
 stimulus (random-walk codes with extremes, streamed references, a restart, a stop).
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from firmware_model.dsp._common import default_params, sig
-from firmware_model.dsp.firmware import (
+from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,
     ERR_NOT_READY,

@@ -2,7 +2,7 @@
 bit-true with the model.
 
 The retuned set comes from a modified spec (c2 doubled, lambda1, c0, the position kp and
-the current limit changed) through firmware_model.params.derive: only runtime DSP gains
+the current limit changed) through firmware_model.spec.params.derive: only runtime DSP gains
 differ, so its build hash (formats, tables, rates, sizes, FPGA codes) is the firmware's and it
 is written under its own (its spec hash differs; the codes are the tuning).
 Checked with ``==`` only:
@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 from test_dsp_firmware import BATCH, check_step, run_lockstep
 
-from firmware_model.dsp import BLOCKS, cbridge
+from firmware_model.dsp import BLOCKS
+from firmware_model.verify import cbridge
 from firmware_model.dsp._common import (
     coef_words,
     default_params,
@@ -32,7 +33,7 @@ from firmware_model.dsp._common import (
     retuned,
     state_to_words,
 )
-from firmware_model.dsp.firmware import (
+from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,
     ERR_BUSY,
@@ -42,8 +43,8 @@ from firmware_model.dsp.firmware import (
     DspFirmwareC,
     DspFirmwareModel,
 )
-from firmware_model.params import load_params
-from firmware_model.spec import default_spec_path
+from firmware_model.spec.params import load_params
+from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify.c import c_case, compare, model_case, sequences
 
 P = default_params()
@@ -224,7 +225,7 @@ def test_retuned_params_at_construction(tuned):
 def test_set_of_another_build_refused_by_the_twins(tmp_path):
     """Params whose build differs (alpha -> the power table) are refused by both twins'
     write_params (their build hash) and by DspFirmwareC's construction."""
-    from firmware_model.dsp.firmware import SpecMismatchError
+    from firmware_model.sim.firmware import SpecMismatchError
 
     path = tmp_path / "alpha.toml"
     path.write_text(default_spec_path().read_text().replace("alpha = 0.5", "alpha = 0.6", 1))

@@ -1,5 +1,5 @@
 """A short closed loop of the bit-true velocity controllers
-(firmware_model/fixed_loop.py): the paper's velocity step (scenarios/step.toml,
+(firmware_model/sim/fixed_loop.py): the paper's velocity step (scenarios/step.toml,
 1000 rpm) with an ideal or first-order current loop and the exact rigid-rotor
 mechanics, fixed point against the float step functions in the SAME loop
 (run_outer with a pluggable controller), issue 5 part 3.
@@ -46,12 +46,12 @@ import time
 import numpy as np
 import pytest
 
-from firmware_model import experiments as ex
-from firmware_model import fixed_loop as fl
-from firmware_model import scenario as scen
-from firmware_model import sim
+from firmware_model.analysis import experiments as ex
+from firmware_model.sim import fixed_loop as fl
+from firmware_model.sim import scenario as scen
+from firmware_model.sim import float_loop as sim
 from firmware_model.dsp._common import default_params
-from firmware_model.plant import PlantParams
+from firmware_model.plant.drive import PlantParams
 
 SPEC = default_params().spec
 TS = 1.0 / SPEC["rates"]["velocity_loop_hz"]

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model import control_float as cf
+from firmware_model.control import reference as cf
 from firmware_model.dsp import McCsmc, McEso, McPosPi, McPower, McRcsmc, McVelPi
 from firmware_model.dsp._common import default_params
 

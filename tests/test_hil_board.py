@@ -20,8 +20,8 @@ import time
 import numpy as np
 import pytest
 
-from firmware_model.params import load_params
-from firmware_model.trace import Trace
+from firmware_model.spec.params import load_params
+from firmware_model.sim.trace import Trace
 from hil import protocol as P
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
@@ -107,7 +107,7 @@ def test_hash_mismatch_refused(rig):
 
 def _spec_variant(tmp_path, name: str, edits: dict):
     """Params of the default spec with ``edits`` (old -> new text, each once)."""
-    from firmware_model.spec import default_spec_path
+    from firmware_model.spec.schema import default_spec_path
 
     text = default_spec_path().read_text()
     for a, b in edits.items():
@@ -262,7 +262,7 @@ def test_rs485_mode_profile():
 
 def test_udp_multicast_other_process():
     chan = "239.74.163.%d" % (os.getpid() % 200 + 10)
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli", "board", "emulate", "--can",
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
                              f"udp_multicast:{chan}"], stdout=subprocess.PIPE, text=True)
     try:
         # the board process may build the firmware first: wait (bounded) for its "ready" line
@@ -308,7 +308,7 @@ def test_outcome_of_state_changing_requests(kind):
 def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
     """A vendor tool that ran and failed may have programmed part of the target: exit 4 and
     the line saying so; one that is not there did nothing: exit 3."""
-    from firmware_model.cli import main
+    from firmware_model.cli.hilkit import main
     from hil import image as I
 
     bin_dir = tmp_path / "bin"

@@ -12,7 +12,7 @@ import stat
 
 import pytest
 
-from firmware_model.params import load_params
+from firmware_model.spec.params import load_params
 from hil import flash as F
 from hil import image as I
 from hil import protocol as P
@@ -187,7 +187,7 @@ def test_reset_command_restarts_into_the_committed_image(kind):
 
 
 def test_cli_flash_reset_and_board_reset(tmp_path, capsys):
-    from firmware_model.cli import main
+    from firmware_model.cli.hilkit import main
 
     img = _img(16 * 1024, "0.6.0", seed=8)
     f = img.save(tmp_path / "fw.hkimg")
@@ -524,7 +524,7 @@ def test_boot_power_cuts_under_sanitizers():
 # --- the CLI and the vendor tools -------------------------------------------------------------
 
 def test_cli_flash_and_skip(tmp_path, capsys):
-    from firmware_model.cli import main
+    from firmware_model.cli.hilkit import main
 
     img = _img(16 * 1024, "0.5.0", seed=7)
     f = img.save(tmp_path / "fw.hkimg")
@@ -564,7 +564,7 @@ def test_vendor_tool_missing_is_named(tmp_path, monkeypatch, capsys):
     with pytest.raises(F.FlashError, match="programs the DSP, not the FPGA"):
         F.vendor_flash(F.load_bench(bench), I.unpack(I.pack(b"\x01" * 64, "fpga", "1.0.0")))
     # the CLI: exit 3, one line naming the tool
-    from firmware_model.cli import main
+    from firmware_model.cli.hilkit import main
 
     bench.write_text('[flash.fpga]\ntool = "openfpgaloader"\n')
     f = I.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")

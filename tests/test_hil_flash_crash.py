@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.cli import main
+from firmware_model.cli.hilkit import main
 from hil import flash as F
 from hil import image as I
 from hil.emulator import FlashFile, firmware_lib

@@ -1,16 +1,16 @@
 """The emulated board with the drive's physics (hil.emulator.FpgaPlant): the
 gcc-built firmware behind the bit-true FPGA and the float PMSM is the
 simulator's sil loop -- a velocity step on the board gives, code for code,
-the firmware loop's trace (firmware_model/cosim.py, fixed mode)."""
+the firmware loop's trace (firmware_model/sim/cosim.py, fixed mode)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from firmware_model import cosim, scenario
-from firmware_model import spec as spec_mod
-from firmware_model.dsp.firmware import CONTROLLERS, MODES
+from firmware_model.sim import cosim, scenario
+from firmware_model.spec import schema as spec_mod
+from firmware_model.sim.firmware import CONTROLLERS, MODES
 from hil.emulator import EmulatedBoard
 
 SPEC = spec_mod.load()

@@ -9,7 +9,7 @@ import random
 
 import pytest
 
-from firmware_model.params import COEFFICIENTS
+from firmware_model.spec.params import COEFFICIENTS
 from firmware_model.verify import gcc
 from hil import protocol as P
 from hil import protogen

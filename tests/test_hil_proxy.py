@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.params import load_params
+from firmware_model.spec.params import load_params
 from hil import flash as F
 from hil import image as I
 from hil import protocol as P
@@ -430,7 +430,7 @@ NOISY_1E3 = {"drop": 1e-3, "corrupt": 1e-3, "duplicate": 1e-3, "delay": 1e-3, "d
 
 
 def _cli(argv: list[str], capsys) -> tuple[int, str, str, float]:
-    from firmware_model.cli import main
+    from firmware_model.cli.hilkit import main
 
     t0 = time.monotonic()
     rc = main(argv)
@@ -440,7 +440,7 @@ def _cli(argv: list[str], capsys) -> tuple[int, str, str, float]:
 
 def _codes(path: Path) -> bytes:
     """A saved capture trace back to the board's i32 words (codes >> the channel's shift)."""
-    from firmware_model.trace import Trace
+    from firmware_model.sim.trace import Trace
 
     tr = Trace.load(path)
     cols = [(tr[f"{c}_code"].astype("int64") >> P.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")]

@@ -34,7 +34,7 @@ import time
 import pytest
 
 from firmware_model.verify import gcc
-from firmware_model.params import load_params
+from firmware_model.spec.params import load_params
 from hil import protocol as P
 from hil.emulator import EmulatedBoard
 

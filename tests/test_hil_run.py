@@ -20,9 +20,9 @@ import can
 import numpy as np
 import pytest
 
-from firmware_model.cli import main
-from firmware_model.params import load_params
-from firmware_model.trace import Trace
+from firmware_model.cli.hilkit import main
+from firmware_model.spec.params import load_params
+from firmware_model.sim.trace import Trace
 from hil import protocol as P
 from hil.emulator import BoardThread, CanLink, EmulatedBoard
 
@@ -96,7 +96,7 @@ def _check_outputs(out: Path, kind: str) -> dict:
 
 
 def _emulate_subprocess(path: Path, flash: Path | None = None):
-    cmd = [sys.executable, "-m", "firmware_model.cli", "board", "emulate", "--rs485", str(path)]
+    cmd = [sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--rs485", str(path)]
     cmd += ["--flash", str(flash)] if flash else []
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     deadline, seen = time.monotonic() + 60, []

@@ -47,7 +47,7 @@ VIOLATIONS = {
 
 @pytest.mark.parametrize("case", VIOLATIONS)
 def test_contracts_catch_a_wrong_import(tmp_path, case):
-    for mod in ("firmware_model/__init__.py", "firmware_model/cli.py", "firmware_model/mc_fix.py",
+    for mod in ("firmware_model/__init__.py", "firmware_model/cli/hilkit.py", "firmware_model/mc_fix.py",
                 "firmware_model/fpga/__init__.py", "firmware_model/verify/__init__.py",
                 "firmware_model/verify/gcc.py", "hil/__init__.py"):
         (tmp_path / mod).parent.mkdir(parents=True, exist_ok=True)

@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from firmware_model import control_float as cf
-from firmware_model.plant import PlantParams, PmsmPlant, inverter_voltages
-from firmware_model.spec import load
+from firmware_model.control import reference as cf
+from firmware_model.plant.drive import PlantParams, PmsmPlant, inverter_voltages
+from firmware_model.spec.schema import load
 
 SPEC = load()
 PP = PlantParams.of(SPEC)

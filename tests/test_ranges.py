@@ -1,4 +1,4 @@
-"""Range and overflow analysis (firmware_model/ranges.py, mc_fix.RangeMonitor)
+"""Range and overflow analysis (firmware_model/analysis/ranges.py, mc_fix.RangeMonitor)
 and format proposals (``hilkit ranges``)."""
 
 from __future__ import annotations
@@ -6,11 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_model import cli, ranges, scenario
-from firmware_model import spec as spec_mod
+from firmware_model.cli import hilkit as cli
+from firmware_model.analysis import ranges
+from firmware_model.sim import scenario
+from firmware_model.spec import schema as spec_mod
 from firmware_model.mc_fix import FixFmt, Ovf, RangeMonitor, Rnd, mc_fix_add, mc_fix_resize
-from firmware_model.params import derive
-from firmware_model.spec import SpecError
+from firmware_model.spec.params import derive
+from firmware_model.spec.schema import SpecError
 
 SPEC = spec_mod.load()
 SHORT = """[scenario]

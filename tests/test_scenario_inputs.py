@@ -7,9 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_model import cli, cosim, fixed_loop, scenario
-from firmware_model import spec as spec_mod
-from firmware_model.scenario import ScenarioError
+from firmware_model.cli import hilkit as cli
+from firmware_model.sim import cosim, fixed_loop, scenario
+from firmware_model.spec import schema as spec_mod
+from firmware_model.sim.scenario import ScenarioError
 
 SPEC = spec_mod.load()
 OK = '[scenario]\nduration_s = 0.01\n[reference]\npoints = [[0.0, 100.0]]\n'

@@ -8,9 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from firmware_model import check, cli, control_float as cf, experiments, scenario, sim
-from firmware_model.spec import load
-from firmware_model.trace import Trace
+from firmware_model.analysis import check, experiments
+from firmware_model.cli import hilkit as cli
+from firmware_model.control import reference as cf
+from firmware_model.sim import scenario, float_loop as sim
+from firmware_model.spec.schema import load
+from firmware_model.sim.trace import Trace
 
 SPEC = load()
 L, R = SPEC["motor"]["lq_h"], SPEC["motor"]["rs_ohm"]

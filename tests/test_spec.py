@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model import cli
-from firmware_model.spec import default_spec_path, load
+from firmware_model.cli import hilkit as cli
+from firmware_model.spec.schema import default_spec_path, load
 
 PAPER = default_spec_path().read_text(encoding="utf-8")
 
@@ -225,7 +225,7 @@ def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
     """What the loader accepts the bit-true firmware runs (position and velocity), with finite
     signals (the C and the VHDL of these specs were checked equal to the model by hand: sil and
     cosim need the spec's generated files in the tree)."""
-    from firmware_model import cosim, scenario
+    from firmware_model.sim import cosim, scenario
 
     spec = tmp_path / "x.toml"
     spec.write_text(_sub(pattern, repl), encoding="utf-8")

@@ -28,9 +28,9 @@
  * (alpha: a written rcsmc_c0 / rcsmc_c0_ts must be of the same alpha), moving_average_len
  * and the loop-rate ratios.  cur_limit is converted to iq_sum every step, so a written limit acts.
  * Codes that derive from one gain (csmc_c2 and csmc_c2_ts, eso_g_ts and inv_g_ts, ...) are
- * written independently: a consistent set comes from one spec (firmware_model.params).
+ * written independently: a consistent set comes from one spec (firmware_model.spec.params).
  * The write carries a build hash, which must be the firmware's own (MC_PARAMS_BUILD_HASH32:
- * firmware_model.params.Params.build_hash, over what the build fixes -- every format, the
+ * firmware_model.spec.params.Params.build_hash, over what the build fixes -- every format, the
  * table codes, rates and sizes, and the codes of the non-runtime (FPGA) coefficients -- but
  * not the runtime DSP codes): a set derived from a spec that differs only in runtime gains
  * carries the same build hash and is accepted; one of another build is refused.  identify
@@ -146,7 +146,7 @@ int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t c
 /** Handle one raw packet from link (exposed for the fuzz runner). */
 void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n);
 
-/* --- the outer loops without the protocol (software-in-the-loop, firmware_model/dsp/firmware.py) --- */
+/* --- the outer loops without the protocol (software-in-the-loop, firmware_model/sim/firmware.py) --- */
 
 /** mc_fw_motion_start modes (the motion_start request's mode byte). */
 #define MC_FW_MODE_POSITION 0u /**< step of theta_ref; the position PI makes omega_ref */

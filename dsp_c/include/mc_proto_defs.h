@@ -83,7 +83,7 @@
 #define MC_PROTO_RESET_REQ_KEY 0u /* u32 */
 #define MC_PROTO_RESET_RSP_SIZE 0u /* fixed part, bytes */
 
-/* param_read: read count coefficient codes from index first (order: firmware_model.params.COEFS) */
+/* param_read: read count coefficient codes from index first (order: firmware_model.spec.params.COEFS) */
 #define MC_PROTO_CMD_PARAM_READ 0x10u
 #define MC_PROTO_PARAM_READ_REQ_SIZE 4u /* fixed part, bytes */
 #define MC_PROTO_PARAM_READ_REQ_FIRST 0u /* u16 */
@@ -95,7 +95,7 @@
 #define MC_PROTO_PARAM_READ_RSP_CODES 8u /* i64[] to the end */
 #define MC_PROTO_PARAM_READ_RSP_TAIL_ELEM 8u
 
-/* param_write: write coefficient codes; refused (hash_mismatch) unless build_hash32 is the board's (firmware_model.params.Params.build_hash32: formats, tables, rates, sizes, FPGA codes; the runtime DSP gains may differ) */
+/* param_write: write coefficient codes; refused (hash_mismatch) unless build_hash32 is the board's (firmware_model.spec.params.Params.build_hash32: formats, tables, rates, sizes, FPGA codes; the runtime DSP gains may differ) */
 #define MC_PROTO_CMD_PARAM_WRITE 0x11u
 #define MC_PROTO_PARAM_WRITE_REQ_SIZE 8u /* fixed part, bytes */
 #define MC_PROTO_PARAM_WRITE_REQ_BUILD_HASH32 0u /* u32 */
@@ -275,7 +275,7 @@
     X(6, ESO_Z2, 10) \
     X(7, SAT, 0) \
 
-/* parameter table: X(index, NAME) in firmware_model.params.COEFFICIENTS order; the
+/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the
  * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */
 #define MC_PROTO_N_PARAMS 26u
 #define MC_PROTO_PARAMS(X) \

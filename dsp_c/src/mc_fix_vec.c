@@ -3,7 +3,7 @@
  * for the cross-checks against the Python model (one call per array, not per
  * vector: ctypes costs ~0.5 us a call, this loop a few ns a vector).
  *
- * The arrays are exactly those of firmware_model.mc_fix_vectors.VectorSet:
+ * The arrays are exactly those of firmware_model.verify.mc_fix_vectors.VectorSet:
  * a, b, n of n_vec int64 codes/counts, and a_fmt, b_fmt, r_fmt of n_vec x 3
  * int64 (s, i, f) row-major.  `op` is the id from mc_fix_vectors.OPS.
  *
@@ -19,7 +19,7 @@
 
 #include "mc_fix.h"
 
-/* Operation ids: firmware_model.mc_fix_vectors.OPS. */
+/* Operation ids: firmware_model.verify.mc_fix_vectors.OPS. */
 #define MC_FIX_OP_RESIZE 0
 #define MC_FIX_OP_ROUND 1
 #define MC_FIX_OP_SATURATE 2

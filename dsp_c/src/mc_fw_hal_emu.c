@@ -289,7 +289,7 @@ uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases)
     return e->flash_programs;
 }
 
-/* --- the outer loops without the protocol (SIL: firmware_model/dsp/firmware.py) ------------ */
+/* --- the outer loops without the protocol (SIL: firmware_model/sim/firmware.py) ------------ */
 
 /** MC_PARAMS_SPEC_HASH32 as compiled in: the spec the header was generated from. */
 uint32_t mc_fw_emu_spec_hash32(void)

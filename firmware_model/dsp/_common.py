@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
-from ..params import Params, load_params
+from firmware_model.spec.params import Params, load_params
 
 FLOOR, HALF_UP = Rnd.FLOOR, Rnd.HALF_UP
 SAT, WRAP = Ovf.SAT, Ovf.WRAP

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mc_fix import mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from ..params import Params
+from firmware_model.spec.params import Params
 from ._common import FLOOR, HALF_UP, SAT, coef, cond_integrate, default_params, limit_code, sig
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..mc_fix import mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
-from ..params import Params
+from firmware_model.spec.params import Params
 from ._common import FLOOR, HALF_UP, SAT, WRAP, default_params, sig
 
 

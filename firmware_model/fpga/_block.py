@@ -31,7 +31,7 @@ import itertools
 import numpy as np
 
 from ..mc_fix import FixFmt
-from ..params import Params, load_params
+from firmware_model.spec.params import Params, load_params
 
 _DEFAULT_PARAMS: Params | None = None
 

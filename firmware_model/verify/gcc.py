@@ -212,9 +212,9 @@ def _c_arrays(vs):
 
 
 def run_mc_fix(vs, lib: ctypes.CDLL | None = None) -> np.ndarray:
-    """Results of the C primitives over the :class:`~firmware_model.mc_fix_vectors.VectorSet`
+    """Results of the C primitives over the :class:`~firmware_model.verify.mc_fix_vectors.VectorSet`
     ``vs`` (one ``mc_fix_vec_run`` call), as an int64 array."""
-    from ..mc_fix_vectors import OPS
+    from firmware_model.verify.mc_fix_vectors import OPS
 
     lib = lib or mc_fix_vec_lib()
     arrays = _c_arrays(vs)
@@ -235,7 +235,7 @@ _MARKER = 0x0102030405060708
 def write_vector_file(path: str | os.PathLike, sets: Sequence) -> None:
     """Write vector sets in the runner's input format (see ``mc_fix_runner.c``):
     formats stored once per run of equal formats, codes as int64 arrays."""
-    from ..mc_fix_vectors import OPS
+    from firmware_model.verify.mc_fix_vectors import OPS
 
     with open(path, "wb") as fp:
         fp.write(_MAGIC_IN)

@@ -14,10 +14,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__
-from .mc_fix import FixFmt
-from .params import Params, build_sizes
-from .spec import default_spec_path
+from firmware_model import __version__
+from firmware_model.mc_fix import FixFmt
+from firmware_model.spec.params import Params, build_sizes
+from firmware_model.spec.schema import default_spec_path
 
 C_HEADER = Path("dsp_c/include/mc_params.h")
 VHDL_PACKAGE = Path("fpga_vhdl/mc_params_pkg.vhd")
@@ -87,7 +87,7 @@ def render_c(params: Params) -> str:
             "/* First 32 bits of the spec sha256: the firmware reports it so the host can refuse a",
             "   parameter set generated from another spec. */",
             f"#define MC_PARAMS_SPEC_HASH32 UINT32_C(0x{params.spec_hash32:08x})", "",
-            "/* First 32 bits of the build sha256 (firmware_model.params.Params.build_hash: every",
+            "/* First 32 bits of the build sha256 (firmware_model.spec.params.Params.build_hash: every",
             "   format, table code, rate and size here and every non-runtime coefficient code, not",
             "   the runtime DSP codes): a parameter write must carry it, so a set derived from a spec",
             "   that differs only in runtime gains is accepted and one of another build is refused. */",

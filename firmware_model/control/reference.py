@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .spec import Spec
+from firmware_model.spec.schema import Spec
 
 
 @dataclass(frozen=True)

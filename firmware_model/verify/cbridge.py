@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..verify import gcc
-from . import BLOCKS
-from ._common import coef_words, state_to_words, state_words, words_to_state
+from firmware_model.verify import gcc
+from firmware_model.dsp import BLOCKS
+from firmware_model.dsp._common import coef_words, state_to_words, state_words, words_to_state
 
 SRC = gcc.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).

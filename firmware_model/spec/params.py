@@ -26,8 +26,8 @@ from typing import Callable
 
 import numpy as np
 
-from .mc_fix import FixBudgetError, FixFmt, Rnd, quantise_exact
-from .spec import SCHEMA, Spec, SpecError
+from firmware_model.mc_fix import FixBudgetError, FixFmt, Rnd, quantise_exact
+from firmware_model.spec.schema import SCHEMA, Spec, SpecError
 
 #: Coefficients are rounded to nearest, ties toward +inf, at generation time.
 COEF_RND = Rnd.HALF_UP
@@ -300,7 +300,7 @@ def build_sizes(params: Params, strict: bool = True) -> list[tuple[str, int | No
     loop's latency comes from the FPGA model, which refuses a spec it cannot build
     (ValueError); ``strict=False`` gives None for it instead (such a spec is no board's build)."""
     # imported here: the FPGA model imports this module
-    from .fpga.mc_current_loop import mc_current_loop
+    from firmware_model.fpga.mc_current_loop import mc_current_loop
 
     s, d = params.spec, params.derived
     try:
@@ -434,7 +434,7 @@ def _derive(spec: Spec) -> Params:
 
 
 def load_params(path=None) -> Params:
-    from . import spec as spec_mod
+    from firmware_model.spec import schema as spec_mod
 
     return derive(spec_mod.load(path))
 
@@ -453,8 +453,8 @@ def check_blocks(params: Params) -> None:
     step makes every primitive call of every mode and controller, and the budget of a call
     depends on its formats only.  The C firmware relies on this check (mc_fix.h), and so do
     ``hilkit sim --mode fixed|sil|cosim``, which would otherwise stop inside a run."""
-    from .dsp import BLOCKS  # the blocks only (dsp.firmware builds C: a layer above)
-    from .fpga.mc_current_loop import mc_current_loop
+    from firmware_model.dsp import BLOCKS  # the blocks only (dsp.firmware builds C: a layer above)
+    from firmware_model.fpga.mc_current_loop import mc_current_loop
 
     def step_fpga():
         top = mc_current_loop(params)

@@ -1,5 +1,5 @@
-"""The cocotb side of ``hilkit sim --mode cosim`` (firmware_model/cosim_ghdl.py):
-the closed loop of firmware_model.cosim.firmware_loop with the DUT
+"""The cocotb side of ``hilkit sim --mode cosim`` (firmware_model/sim/cosim_ghdl.py):
+the closed loop of firmware_model.sim.cosim.firmware_loop with the DUT
 ``mc_current_loop`` as the FPGA, one period per handshake.
 
 The job file (``HILKIT_COSIM_JOB``) names the spec, the DSP implementation
@@ -16,11 +16,11 @@ from pathlib import Path
 import cocotb
 import numpy as np
 
-from . import scenario as scenario_mod
-from . import spec as spec_mod
-from .cosim import firmware_loop, make_dsp
-from .params import derive
-from .verify.mc_current_loop_io import read_state, reset, step
+from firmware_model.sim import scenario as scenario_mod
+from firmware_model.spec import schema as spec_mod
+from firmware_model.sim.cosim import firmware_loop, make_dsp
+from firmware_model.spec.params import derive
+from firmware_model.verify.mc_current_loop_io import read_state, reset, step
 
 
 @cocotb.test()

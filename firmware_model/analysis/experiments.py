@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import scenario as scen
-from .trace import Trace
+from firmware_model.sim import scenario as scen
+from firmware_model.sim.trace import Trace
 
 PAPER = {
     "step": {"rcsmc": {"overshoot_pct": 1.8, "settling_time_s": 0.003},
@@ -226,7 +226,7 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
     rank = ranking_holds(results)
     md = ["# The paper's experiments", ""] + ([about, ""] if about else []) + [
           "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "
-          "Metric definitions: firmware_model/experiments.py; the analysis: docs/paper_gains.md.", "",
+          "Metric definitions: firmware_model/analysis/experiments.py; the analysis: docs/paper_gains.md.", "",
           markdown(results), "",
           "Ranking RCSMC < CSMC < PI per metric: " + ", ".join(
               f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()), ""]

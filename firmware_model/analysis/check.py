@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control_float import Gains
-from .spec import Spec
+from firmware_model.control.reference import Gains
+from firmware_model.spec.schema import Spec
 
 
 @dataclass

@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .mc_fix import FixFmt, RangeMonitor
-from .params import Params, derive
-from .scenario import Scenario
-from . import spec as spec_mod
-from .spec import SignalFmt, Spec, SpecError
+from firmware_model.mc_fix import FixFmt, RangeMonitor
+from firmware_model.spec.params import Params, derive
+from firmware_model.sim.scenario import Scenario
+from firmware_model.spec import schema as spec_mod
+from firmware_model.spec.schema import SignalFmt, Spec, SpecError
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class RangeStat:
 
 def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None) -> dict[str, RangeStat]:
     """The ranges of every spec signal over the fixed-mode ``runs``."""
-    from . import cosim
+    from firmware_model.sim import cosim
 
     params = params or derive(spec)
     named = {n: s.fmt for n, s in params.signals.items()}
@@ -104,7 +104,7 @@ def report(stats: dict[str, RangeStat], params: Params) -> str:
 
 def buildable(spec: Spec) -> Params:
     """The spec's parameters, after every block of the firmware accepted its
-    formats (:func:`~firmware_model.params.derive` checks them: SpecError naming
+    formats (:func:`~firmware_model.spec.params.derive` checks them: SpecError naming
     the key, the block and the rule otherwise)."""
     return derive(spec)
 
@@ -134,7 +134,7 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
     """The smallest formats (see the module doc) for ``signals`` (default:
     every signal the runs produce) keeping each ``tol`` signal of every run
     within its tolerance of the float reference."""
-    from . import cosim, sim
+    from firmware_model.sim import cosim, float_loop as sim
 
     if not tol:
         raise ValueError("propose: give at least one tolerance (signal -> max |error|, in its unit)")

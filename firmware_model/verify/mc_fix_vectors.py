@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import mc_fix as fx
-from .mc_fix import FixFmt, Ovf, Rnd
+from firmware_model import mc_fix as fx
+from firmware_model.mc_fix import FixFmt, Ovf, Rnd
 
 #: Primitive name -> numeric id used in vector files (shared with VHDL/C).
 OPS = {

@@ -50,15 +50,15 @@ import math
 
 import numpy as np
 
-from . import control_float as cf
-from .dsp import McCsmc, McEso, McPosPi, McRcsmc, McVelPi
-from .dsp._common import default_params
-from .mc_fix import FixFmt
-from .params import Params
-from .plant import PlantParams
-from .scenario import Scenario
-from .spec import Spec
-from .trace import Trace
+from firmware_model.control import reference as cf
+from firmware_model.dsp import McCsmc, McEso, McPosPi, McRcsmc, McVelPi
+from firmware_model.dsp._common import default_params
+from firmware_model.mc_fix import FixFmt
+from firmware_model.spec.params import Params
+from firmware_model.plant.drive import PlantParams
+from firmware_model.sim.scenario import Scenario
+from firmware_model.spec.schema import Spec
+from firmware_model.sim.trace import Trace
 
 RPM = 2 * math.pi / 60  # rad/s per rpm
 

@@ -12,10 +12,20 @@ import json
 import sys
 from pathlib import Path
 
-from . import __version__, codegen
-from .inputs import EXIT_BAD_INPUT, Arg, InputError, Int, Parser, Real, output_dir, output_file
-from .params import Params, canonical, load_params
-from .spec import SCHEMA, default_spec_path
+from firmware_model import __version__
+from firmware_model.spec import codegen
+from firmware_model.inputs import (
+    EXIT_BAD_INPUT,
+    Arg,
+    InputError,
+    Int,
+    Parser,
+    Real,
+    output_dir,
+    output_file,
+)
+from firmware_model.spec.params import Params, canonical, load_params
+from firmware_model.spec.schema import SCHEMA, default_spec_path
 
 
 def _add_spec(p: argparse.ArgumentParser) -> None:
@@ -102,7 +112,8 @@ def cmd_spec_show(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from . import check, spec as spec_mod
+    from firmware_model.analysis import check
+    from firmware_model.spec import schema as spec_mod
 
     text, warnings = check.report(spec_mod.load(args.spec), step_rpm=args.step_rpm)
     print(text)
@@ -110,7 +121,7 @@ def cmd_check(args) -> int:
 
 
 def _modes(text: str) -> list[str]:
-    from .cosim import MODES
+    from firmware_model.sim.cosim import MODES
 
     modes = [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
@@ -122,7 +133,7 @@ def _modes(text: str) -> list[str]:
 
 def _runner(sp, mode: str, args, opts: dict, batch: int = 1):
     """``run(scenario, controller) -> Trace`` of one mode (float keeps the gains/continuous options)."""
-    from . import cosim, sim
+    from firmware_model.sim import cosim, float_loop as sim
 
     if mode == "float":
         return lambda sc, c: sim.run_float(sp, sc, c, batch=batch, progress=args.progress, **opts)
@@ -142,8 +153,10 @@ def _check_sim_options(args) -> None:
 
 
 def cmd_sim(args) -> int:
-    from . import experiments, scenario, spec as spec_mod
-    from .control_float import Gains
+    from firmware_model.analysis import experiments
+    from firmware_model.sim import scenario
+    from firmware_model.spec import schema as spec_mod
+    from firmware_model.control.reference import Gains
 
     _check_sim_options(args)
     output_dir(args.out, "--out")
@@ -213,8 +226,8 @@ def cmd_sim(args) -> int:
 def _cosim_batch(sp, dsp: str, runs: list):
     """A ``run(scenario, controller)`` whose first call runs all of ``runs`` in
     cosim at once (one GHDL build, the runs over the cores)."""
-    from .cosim_ghdl import run_cosim
-    from .params import derive
+    from firmware_model.sim.cosim_ghdl import run_cosim
+    from firmware_model.spec.params import derive
 
     cache: dict = {}
 
@@ -229,7 +242,8 @@ def _cosim_batch(sp, dsp: str, runs: list):
 
 def _runs(sp_name: str, controller: str | None) -> list:
     """(scenario, controller) pairs of a RUN argument: a scenario, or 'paper' (its three)."""
-    from . import experiments, scenario
+    from firmware_model.analysis import experiments
+    from firmware_model.sim import scenario
 
     names = ["step", "load", "noise"] if sp_name == "paper" else [sp_name]
     out = []
@@ -261,8 +275,9 @@ def _tolerances(text: str) -> dict[str, float]:
 
 def cmd_ranges(args) -> int:
     """Range and overflow report of fixed-mode runs; optionally a format proposal."""
-    from . import ranges, spec as spec_mod
-    from .params import derive
+    from firmware_model.analysis import ranges
+    from firmware_model.spec import schema as spec_mod
+    from firmware_model.spec.params import derive
 
     for flag, given in (("--signals", args.signals), ("--write-spec", args.write_spec)):
         if given and not args.tol:
@@ -306,7 +321,7 @@ def cmd_verify(args) -> int:
 
 def _verify(args) -> int:
     if args.target == "c":
-        from .verify.c import verify_c
+        from firmware_model.verify.c import verify_c
 
         rows = verify_c(args.block, args.vectors)
         print(f"{'block':14s} {'vectors':>9s} {'steps':>8s} {'mismatches':>10s} {'model steps/s':>14s} "
@@ -317,7 +332,7 @@ def _verify(args) -> int:
             if r["mismatches"]:
                 print(r["report"])
     else:
-        from .verify.vhdl import verify_vhdl
+        from firmware_model.verify.vhdl import verify_vhdl
 
         timing: dict = {}
         if args.periods is not None and args.block not in (None, "mc_current_loop"):
@@ -452,9 +467,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "--vectors and 1e5, so `--vectors 1000000` checks every other block over 1e6 "
                          "vectors and the top over 1e5 periods (the table prints what ran)")
     vf.set_defaults(func=cmd_verify)
-    from .compare import add_parser as add_compare_parser
+    from firmware_model.analysis.compare import add_parser as add_compare_parser
     add_compare_parser(sub)
-    from hil.cli import add_board_parser
+    from firmware_model.cli.board import add_board_parser
     add_board_parser(sub)
     return ap
 

@@ -1,7 +1,7 @@
 """``cosim`` mode: the FPGA current loop as the VHDL (``fpga_vhdl/mc_current_loop.vhd``)
-in GHDL through cocotb, in the loop of :func:`firmware_model.cosim.firmware_loop`.
+in GHDL through cocotb, in the loop of :func:`firmware_model.sim.cosim.firmware_loop`.
 
-The loop runs inside the simulator's Python (:mod:`firmware_model.cosim_loop`);
+The loop runs inside the simulator's Python (:mod:`firmware_model.sim.cosim_loop`);
 this side writes a job file, runs the simulations (the runs split over the
 cores, one GHDL process each; see ``HILKIT_SIM_JOBS``) and reads the traces
 back.  Needs GHDL and the VHDL sources (:mod:`firmware_model.verify.sources`).
@@ -12,15 +12,15 @@ from __future__ import annotations
 import json
 import time
 
-from .params import Params
-from .scenario import Scenario
-from .spec import Spec
-from .trace import Trace
-from .verify import ghdl
-from .verify.vhdl import check_package_current
+from firmware_model.spec.params import Params
+from firmware_model.sim.scenario import Scenario
+from firmware_model.spec.schema import Spec
+from firmware_model.sim.trace import Trace
+from firmware_model.verify import ghdl
+from firmware_model.verify.vhdl import check_package_current
 
 #: the cocotb module (inside the simulator) with the closed loop
-COCOTB_MODULE = "firmware_model.cosim_loop"
+COCOTB_MODULE = "firmware_model.sim.cosim_loop"
 TOPLEVEL = "mc_current_loop"
 
 

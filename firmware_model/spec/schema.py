@@ -18,8 +18,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .inputs import InputError, Int, Real, Str
-from .mc_fix import BUDGET_BITS, FixFmt
+from firmware_model.inputs import InputError, Int, Real, Str
+from firmware_model.mc_fix import BUDGET_BITS, FixFmt
 
 DEFAULT_SPEC = "paper_drive.toml"
 
@@ -159,7 +159,7 @@ def load(path: str | Path | None = None) -> Spec:
     spec = validate(doc, p)
     # the coefficients' and the firmware blocks' rules are the loader's too: every command
     # (gen, spec show, check, sim in any mode) accepts or refuses a spec for the same reason
-    from .params import derive
+    from firmware_model.spec.params import derive
 
     derive(spec)
     return spec

@@ -12,7 +12,7 @@ cosim      model or C (``dsp=``)                         the VHDL in GHDL throug
 One loop (:func:`firmware_loop`) serves them all: a generator that owns
 time, the plant and the DSP, and hands the FPGA's inputs out once per
 current-loop period (``yield``) to whoever runs the FPGA -- the model here
-(:func:`drive`), the VHDL inside a cocotb test (firmware_model/cosim_loop.py)
+(:func:`drive`), the VHDL inside a cocotb test (firmware_model/sim/cosim_loop.py)
 -- and takes its outputs and state back.  The plant is the same float code
 in every mode (plant.sense_batch / apply_period_batch), so the loop stays
 bit-identical as long as the firmware is: the lock-step test runs the
@@ -49,14 +49,20 @@ from collections.abc import Generator
 
 import numpy as np
 
-from . import sim
-from .fixed_loop import to_code
-from .fpga.mc_current_loop import mc_current_loop
-from .params import Params, derive
-from .plant import PlantParams, apply_period_batch, drive_plants, plant_rows, sense_batch
-from .scenario import Scenario
-from .spec import Spec
-from .trace import Trace
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim.fixed_loop import to_code
+from firmware_model.fpga.mc_current_loop import mc_current_loop
+from firmware_model.spec.params import Params, derive
+from firmware_model.plant.drive import (
+    PlantParams,
+    apply_period_batch,
+    drive_plants,
+    plant_rows,
+    sense_batch,
+)
+from firmware_model.sim.scenario import Scenario
+from firmware_model.spec.schema import Spec
+from firmware_model.sim.trace import Trace
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")
@@ -67,7 +73,7 @@ CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
 
 def make_dsp(impl: str, params: Params, batch: int = 1):
     """The DSP outer loops: ``impl`` "model" (bit-true Python) or "c" (gcc-built mc_fw.c)."""
-    from .dsp.firmware import DspFirmwareC, DspFirmwareModel
+    from firmware_model.sim.firmware import DspFirmwareC, DspFirmwareModel
     if impl == "model":
         return DspFirmwareModel(params, batch)
     if impl == "c":
@@ -257,7 +263,7 @@ def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str
         raise ValueError(f"mode {mode!r} (known: {', '.join(MODES)})")
     params = params or derive(spec)
     if mode == "cosim":
-        from .cosim_ghdl import run_cosim
+        from firmware_model.sim.cosim_ghdl import run_cosim
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()

@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
-from .spec import Spec
+from firmware_model.spec.schema import Spec
 
 
 @dataclass(frozen=True)
@@ -160,7 +160,7 @@ def _rk4_batch(x, v_alpha, v_beta, t_load, h, steps, prm):
 
 def drive_plants(base: PlantParams, scenario, batch: int) -> list[PlantParams]:
     """The plant of each drive of a batch: ``base`` perturbed by the scenario's scales and
-    spreads (:meth:`firmware_model.scenario.Scenario.plant_scales`)."""
+    spreads (:meth:`firmware_model.sim.scenario.Scenario.plant_scales`)."""
     sc = scenario.plant_scales(batch)
     return [base.perturbed(sc["rs"][b], sc["j"][b], sc["b"][b]) for b in range(batch)]
 

@@ -28,7 +28,7 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
   param_write command (``mc_fw_param_write``): ``codes`` (a sequence, parameter-table order
   from ``first``; or a Params: its whole table) replace the table entries and the running
   coefficient set of every element that accepts them.  ``build_hash32``
-  (:attr:`~firmware_model.params.Params.build_hash32`: formats, tables, rates, sizes, FPGA
+  (:attr:`~firmware_model.spec.params.Params.build_hash32`: formats, tables, rates, sizes, FPGA
   codes) defaults to the firmware's own; a Params passed as ``codes`` brings its own.  Returns per element 0, or ``ERR_HASH_MISMATCH``, ``ERR_BAD_ARGUMENT``
   (outside the table), ``ERR_BUSY`` (a motion runs), ``ERR_RANGE`` (a code outside its
   format), checked in that order; a refused element is unchanged.
@@ -48,9 +48,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..verify import gcc
-from ..params import Params
-from ._common import (
+from firmware_model.verify import gcc
+from firmware_model.spec.params import Params
+from firmware_model.dsp._common import (
     default_params,
     dsp_coef_names,
     field_names,
@@ -60,12 +60,12 @@ from ._common import (
     words_to_state,
     zeros,
 )
-from .cbridge import DSP_SOURCES
-from .mc_csmc import McCsmc
-from .mc_eso import McEso
-from .mc_pos_pi import McPosPi
-from .mc_rcsmc import McRcsmc
-from .mc_vel_pi import McVelPi
+from firmware_model.verify.cbridge import DSP_SOURCES
+from firmware_model.dsp.mc_csmc import McCsmc
+from firmware_model.dsp.mc_eso import McEso
+from firmware_model.dsp.mc_pos_pi import McPosPi
+from firmware_model.dsp.mc_rcsmc import McRcsmc
+from firmware_model.dsp.mc_vel_pi import McVelPi
 
 SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.

@@ -41,12 +41,21 @@ from dataclasses import replace
 import numpy as np
 from numba import njit, prange
 
-from . import control_float as cf
-from .plant import (P_POLES, PlantParams, adc_code, drive_plants, encoder_turns, inverter_one, phase_currents,
-                    plant_rows, rk4_one)
-from .scenario import Scenario
-from .spec import Spec
-from .trace import Trace
+from firmware_model.control import reference as cf
+from firmware_model.plant.drive import (
+    P_POLES,
+    PlantParams,
+    adc_code,
+    drive_plants,
+    encoder_turns,
+    inverter_one,
+    phase_currents,
+    plant_rows,
+    rk4_one,
+)
+from firmware_model.sim.scenario import Scenario
+from firmware_model.spec.schema import Spec
+from firmware_model.sim.trace import Trace
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
 

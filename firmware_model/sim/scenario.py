@@ -46,8 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .inputs import InputError, Int, Real, checked
-from .spec import SpecError, check_motor_vs_pwm
+from firmware_model.inputs import InputError, Int, Real, checked
+from firmware_model.spec.schema import SpecError, check_motor_vs_pwm
 
 CONTROLLERS = ("rcsmc", "csmc", "pi")
 

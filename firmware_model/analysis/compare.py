@@ -46,8 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .inputs import Arg, InputError, Int, Real, output_dir
-from .trace import Trace
+from firmware_model.inputs import Arg, InputError, Int, Real, output_dir
+from firmware_model.sim.trace import Trace
 
 #: instants closer than this fraction of the finer period are the same instant
 SAME_INSTANT = 1e-3

@@ -32,8 +32,8 @@ from pathlib import Path
 
 from firmware_model.inputs import Arg, InputError, Int, Real, output_file
 
-from . import protocol as P
-from .transport import Link
+from hil import protocol as P
+from hil.transport import Link
 
 #: option domains (firmware_model.inputs: finite, in range, or one line and exit 2)
 TIMEOUT, RETRIES, BAUD = Arg(P.TIMEOUT_S), Arg(P.RETRIES), Arg(P.BAUDRATE)
@@ -43,14 +43,14 @@ LINK_LOSS = Arg(Real(gt=0, le=600))  # seconds a read-out or a flash rides out a
 
 
 def _spec_params(args):
-    from firmware_model.params import load_params
+    from firmware_model.spec.params import load_params
 
     return load_params(getattr(args, "spec", None))
 
 
 def _host(args):
-    from .host import Board
-    from .transport import open_transport
+    from hil.host import Board
+    from hil.transport import open_transport
 
     kw = {"node": args.node} if args.link.startswith("can:") else {}
     if args.link.startswith("rs485:"):
@@ -63,7 +63,7 @@ def _host(args):
 
 def _code(params, channel: str, value: float, option: str) -> int:
     """``value`` (the channel's unit) as its board code, or the refusal naming ``option``."""
-    from .protocol import channel_code
+    from hil.protocol import channel_code
 
     try:
         return channel_code(params, channel, value)
@@ -77,7 +77,7 @@ EXIT_MAY_HAVE_ACTED = 4
 
 def _outcome(args) -> str | None:
     """The line saying what the board may have done (None: it did not act), and how to check."""
-    from .host import describe_outcome
+    from hil.host import describe_outcome
 
     merged: dict[str, list[int]] = {}
     for h in vars(args).get("_boards", []):
@@ -101,8 +101,8 @@ def _run(fn):
     """A board command's failure as one line and its exit code (the module doc): 3 when the
     board did not act, 4 with a second line naming what it may have done and how to check."""
     def wrapped(args):
-        from .host import BoardError, BoardTimeout, HashMismatch
-        from .transport import TransportError
+        from hil.host import BoardError, BoardTimeout, HashMismatch
+        from hil.transport import TransportError
 
         vars(args)["_boards"] = []
         try:
@@ -131,7 +131,7 @@ PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop
 def cmd_emulate(args) -> int:
     import serial
 
-    from .emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 
     if not (args.rs485 or args.can):
         raise InputError("--rs485/--can", "", "give one or both: the links the board listens on")
@@ -149,7 +149,7 @@ def cmd_emulate(args) -> int:
     params = _spec_params(args)
     flash = None
     if args.flash is not None:  # the board's flash in a file, written through: it survives a kill
-        from .emulator import FlashFile, FlashFileError, firmware_lib
+        from hil.emulator import FlashFile, FlashFileError, firmware_lib
 
         try:
             flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
@@ -200,7 +200,7 @@ def cmd_identify(args) -> int:
         if i["image_bank"] == 0xFF:
             print("  image: none committed")
         else:
-            from .image import version_str
+            from hil.image import version_str
 
             print(f"  image: {version_str(i['image_version'])}, {i['image_length']} bytes, CRC-32 "
                   f"{i['image_crc32']:#010x}, bank {'AB'[i['image_bank']]}")
@@ -273,7 +273,7 @@ def _channels(text: str) -> list[str]:
 def cmd_capture(args) -> int:
     import time
 
-    from .host import BoardTimeout, CaptureIncomplete, capture_to_trace
+    from hil.host import BoardTimeout, CaptureIncomplete, capture_to_trace
 
     params = _spec_params(args)
     chans = _channels(args.channels)
@@ -330,7 +330,7 @@ def cmd_log(args) -> int:
 
 def cmd_image(args) -> int:
     """Pack a payload into an image (--target), or check an image: 0 ok, 2 not a usable input."""
-    from . import image as I
+    from hil import image as I
 
     if args.target is None:  # check an existing image
         given = [f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out))
@@ -380,10 +380,10 @@ def _flash_failed(args) -> int:
 def cmd_flash(args) -> int:
     import time
 
-    from . import image as I
-    from . import flash as F
-    from .host import BoardError, BoardTimeout
-    from .transport import TransportError
+    from hil import image as I
+    from hil import flash as F
+    from hil.host import BoardError, BoardTimeout
+    from hil.transport import TransportError
 
     try:
         img = I.load(args.image)
@@ -462,10 +462,10 @@ def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
     file (refused before the board is asked to change anything -- at most identify and status
     were read -- and nothing written), 3 link or board error (the board may have acted)."""
-    from . import bench as B
-    from . import flash as F
-    from .host import BoardError, BoardTimeout
-    from .transport import TransportError
+    from hil import bench as B
+    from hil import flash as F
+    from hil.host import BoardError, BoardTimeout
+    from hil.transport import TransportError
 
     try:
         bench = B.load_bench(args.bench, out=args.out)
@@ -483,7 +483,7 @@ def cmd_run(args) -> int:
 
 def add_board_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
-    from .host import CONTROLLERS, EDGES
+    from hil.host import CONTROLLERS, EDGES
 
     bp = sub.add_parser("board", help="the bench board over RS485/CAN (or an emulated one)",
                         description="Talk to a bench board over RS485 (pyserial) or CAN (python-can), "
@@ -564,7 +564,7 @@ def add_board_parser(sub) -> None:
     p.add_argument("--step-velocity-rpm", type=FINITE, default=None, help="start a velocity step once armed")
     p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
     p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz or .csv")
-    from .host import LINK_LOSS_S
+    from hil.host import LINK_LOSS_S
 
     p.add_argument("--link-loss", type=LINK_LOSS, default=LINK_LOSS_S, metavar="S",
                    help="seconds the link may stay silent or down during the read-out: it reopens the link and "
