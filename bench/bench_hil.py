@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board
 from hil.transport import open_transport, udp_multicast_available

@@ -38,7 +38,7 @@ def test_mc_current_pi_synthesises(tmp_path):
 
 def _gains_params(tmp_path, kp: float, ki: float):
     """The shipped spec with other current-PI gains (V/A, V/(A s))."""
-    from firmware_model.spec.params import load_params
+    from firmware_model.build import load_params
     from firmware_model.spec.schema import load
 
     src = load().path

@@ -11,7 +11,7 @@ Against a bench board, replace the emulated board and the pty by a link, e.g.
 import sys
 import time
 
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board, capture_to_trace
 from hil.transport import open_transport

@@ -97,6 +97,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.inputs import Domain, InputError, Int, Real, Str, checked
+from firmware_model.build import build_hash32
 
 from . import image as I
 from . import protocol as P
@@ -407,7 +408,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     if any(c in name for c in "/\\") or name in (".", ".."):
         raise BenchError(f, "bench.name", f"{name!r}: names the output folder bench-out/NAME: no path separators")
     # spec
-    from firmware_model.spec.params import load_params
+    from firmware_model.build import load_params
     from firmware_model.spec.schema import SpecError
 
     spec_path = _get(f, bench_sec, "bench", "spec")
@@ -789,7 +790,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     params = bench.params
     summary: dict = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
                      "mode": bench.mode, "target": bench.target, "controller": bench.controller,
-                     "spec_hash32": f"{params.spec_hash32:#010x}", "build_hash32": f"{params.build_hash32:#010x}"}
+                     "spec_hash32": f"{params.spec_hash32:#010x}", "build_hash32": f"{build_hash32(params):#010x}"}
     checks: list[Check] = []
     kind = bench.link.partition(":")[0]
     chan = bench.link.partition(":")[2]
@@ -827,7 +828,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
         if bench.params_write:
             try:
                 n = h.write_param_set(params)
-                prog.step(f"wrote {n} parameters (build hash {params.build_hash32:#010x})")
+                prog.step(f"wrote {n} parameters (build hash {build_hash32(params):#010x})")
             except HashMismatch as e:
                 prog.step(f"parameter write refused: {e}")
                 failed_early = f"parameters: {e}"
@@ -837,7 +838,7 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
             hsh, codes = h.read_params()
             want = [c.code for c in params.coefs.values()]
             bad = [c.name for c, code in zip(params.coefs.values(), codes) if code != c.code]
-            same = hsh == params.build_hash32 and codes == want
+            same = hsh == build_hash32(params) and codes == want
             summary["params"] = {"board_hash": f"{hsh:#010x}", "equal": same, "different": bad}
             prog.say(f"  read back: board build hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
             if not same:

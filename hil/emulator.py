@@ -261,7 +261,7 @@ class EmulatedBoard:
         (see the module doc)."""
         if plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
-        from firmware_model.spec.params import load_params
+        from firmware_model.build import load_params
 
         self.params = params or load_params(None)
         self.lib = lib or firmware_lib()

@@ -32,6 +32,7 @@ import numpy as np
 
 from . import protocol as P
 from .transport import Transport, TransportError
+from firmware_model.build import build_hash32
 
 #: seconds a link may stay silent or down before a capture read-out or a flash gives up: a
 #: replugged adapter or a bench cable moved by hand comes back within a few seconds
@@ -249,7 +250,7 @@ class Board:
 
     def write_params(self, codes, build_hash32: int, first: int = 0) -> int:
         """Write ``codes`` (from index ``first``) made for a build of ``build_hash32``
-        (:attr:`firmware_model.spec.params.Params.build_hash32`); refused here, before anything is
+        (:func:`~firmware_model.build.build_hash32`); refused here, before anything is
         sent, unless the board reports the same build hash."""
         ident = self.identify()
         if build_hash32 != ident["build_hash32"]:
@@ -269,26 +270,26 @@ class Board:
         Refused here (:class:`HashMismatch`, naming both hashes and what differs, as far as
         the host can tell) when the board's build hash differs."""
         ident = self.identify()
-        if params.build_hash32 != ident["build_hash32"]:
+        if build_hash32(params) != ident["build_hash32"]:
             raise HashMismatch(f"parameter set of spec {Path(params.spec.path).name} "
-                               f"(build hash {params.build_hash32:#010x}, spec hash {params.spec_hash32:#010x}) "
+                               f"(build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x}) "
                                f"refused: the board on {self.t} runs a build of hash {ident['build_hash32']:#010x} "
                                f"(spec hash {ident['spec_hash32']:#010x}); "
                                f"differs: {'; '.join(self._build_differences(params, ident))}")
-        return self._param_write([c.code for c in params.coefs.values()], params.build_hash32, 0)
+        return self._param_write([c.code for c in params.coefs.values()], build_hash32(params), 0)
 
     def _build_differences(self, params, ident: dict) -> list[str]:
         """What differs between the board's build and ``params``', as far as the host can tell:
         exactly (:func:`firmware_model.spec.params.build_diff`) when the board runs the build of the
         default spec; else from what the board reports (table size, loop rate, the FPGA codes
         of its table)."""
-        from firmware_model.spec.params import build_diff, load_params
+        from firmware_model.build import build_diff, load_params
 
         try:
             ref = load_params()
         except Exception:  # noqa: BLE001 -- only a better message is lost
             ref = None
-        if ref is not None and ref.build_hash32 == ident["build_hash32"]:
+        if ref is not None and build_hash32(ref) == ident["build_hash32"]:
             diff = build_diff(ref, params)
             if diff:
                 return [f"{d} (against the default spec {Path(ref.spec.path).name}, the board's build)" for d in diff]

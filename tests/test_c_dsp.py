@@ -241,7 +241,7 @@ def test_wrong_model_is_caught(lib, name, mutate):
 
 
 def test_budget_refuses_too_wide_formats(tmp_path):
-    from firmware_model.spec.params import load_params
+    from firmware_model.build import load_params
     from firmware_model.spec.schema import SpecError, default_spec_path
 
     for name in NAMES:  # the shipped formats pass the 63-bit check (done in every constructor)

@@ -25,7 +25,7 @@ import pytest
 
 from firmware_model.cli.hilkit import build_parser, main
 from firmware_model.inputs import Arg, Int, Real
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from firmware_model.sim.trace import Trace
 from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board

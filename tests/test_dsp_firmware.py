@@ -28,6 +28,7 @@ from firmware_model.sim.firmware import (
     SpecMismatchError,
     loop_state_names,
 )
+from firmware_model.build import build_hash32
 
 N_STEPS = int(os.environ.get("HILKIT_SIL_STEPS", "3000"))
 BATCH = 4
@@ -235,10 +236,10 @@ def test_build_hash_mismatch_refused():
     codes = sin.codes.copy()
     codes[1] += 1
     other = dataclasses.replace(P, tables={**P.tables, "sin_table": dataclasses.replace(sin, codes=codes)})
-    assert other.build_hash32 != P.build_hash32 and other.spec_hash32 == P.spec_hash32
+    assert build_hash32(other) != build_hash32(P) and other.spec_hash32 == P.spec_hash32
     with pytest.raises(SpecMismatchError, match=r"run `hilkit gen`") as exc:
         DspFirmwareC(other)
-    assert f"0x{P.build_hash32:08x}" in str(exc.value) and f"0x{other.build_hash32:08x}" in str(exc.value)
+    assert f"0x{build_hash32(P):08x}" in str(exc.value) and f"0x{build_hash32(other):08x}" in str(exc.value)
     DspFirmwareC(P)  # the committed header's own build is accepted
     # another spec hash of the same build (a gains-only retune) is accepted too
     DspFirmwareC(dataclasses.replace(P, spec_hash="%08x" % (P.spec_hash32 ^ 1) + P.spec_hash[8:]))

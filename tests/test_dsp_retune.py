@@ -43,9 +43,10 @@ from firmware_model.sim.firmware import (
     DspFirmwareC,
     DspFirmwareModel,
 )
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify.c import c_case, compare, model_case, sequences
+from firmware_model.build import build_hash, build_hash32
 
 P = default_params()
 N_STEPS = 1500
@@ -72,7 +73,7 @@ def tuned(tmp_path_factory):
     changed = {n for n in q.coefs if q.coefs[n].code != P.coefs[n].code}
     assert {"csmc_c2", "csmc_c2_ts", "eso_l1_ts2", "rcsmc_c0", "rcsmc_c0_ts", "pos_kp", "cur_limit"} <= changed
     assert all(q.coefs[n].fmt == P.coefs[n].fmt for n in q.coefs)
-    assert q.spec_hash32 != P.spec_hash32 and q.build_hash == P.build_hash
+    assert q.spec_hash32 != P.spec_hash32 and build_hash(q) == build_hash(P)
     return q
 
 
@@ -179,9 +180,9 @@ def test_bad_writes_refused_identically(tuned):
     under = list(codes)
     under[-1] = -1  # an unsigned format
     cases = [
-        ((codes,), {"build_hash32": P.build_hash32 ^ 1}, ERR_HASH_MISMATCH),
+        ((codes,), {"build_hash32": build_hash32(P) ^ 1}, ERR_HASH_MISMATCH),
         ((codes,), {"build_hash32": P.spec_hash32}, ERR_HASH_MISMATCH),    # the spec hash is not the build's
-        ((over,), {"build_hash32": P.build_hash32 ^ 1}, ERR_HASH_MISMATCH),  # the hash is checked first
+        ((over,), {"build_hash32": build_hash32(P) ^ 1}, ERR_HASH_MISMATCH),  # the hash is checked first
         ((codes,), {"first": 1}, ERR_BAD_ARGUMENT),                        # one past the table
         ((codes[:1],), {"first": n + 1}, ERR_BAD_ARGUMENT),
         ((over,), {}, ERR_RANGE),
@@ -230,7 +231,7 @@ def test_set_of_another_build_refused_by_the_twins(tmp_path):
     path = tmp_path / "alpha.toml"
     path.write_text(default_spec_path().read_text().replace("alpha = 0.5", "alpha = 0.6", 1))
     q = load_params(path)
-    assert q.build_hash32 != P.build_hash32
+    assert build_hash32(q) != build_hash32(P)
     model, fw = _pair(2)
     assert (_write_both(model, fw, q) == ERR_HASH_MISMATCH).all()
     assert (fw.param_table() == table_codes(P)).all()
@@ -256,10 +257,10 @@ def test_protocol_write_retunes_the_board(kind, tuned):
             bad = list(codes)
             bad[list(P.coefs).index("csmc_c2")] = -1
             with pytest.raises(BoardError) as e:
-                host.write_params(bad, tuned.build_hash32)
+                host.write_params(bad, build_hash32(tuned))
             assert e.value.name == "range" and board.params_table() == table_codes(P)
             assert host.write_param_set(tuned) == len(codes)  # a gains-only retune: the same build
-            assert host.read_params() == (P.build_hash32, codes)
+            assert host.read_params() == (build_hash32(P), codes)
             host.start("velocity", 1 << 26, "csmc")
             with pytest.raises(BoardError) as e:  # no retune under a running motion
                 host.write_param_set(P)

@@ -19,7 +19,7 @@ import pytest
 
 from firmware_model.cli.hilkit import main
 from firmware_model.inputs import Int, Real, Str
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from hil import bench as B
 from hil import flash as F
 from hil import image as I

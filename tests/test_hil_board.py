@@ -20,8 +20,9 @@ import time
 import numpy as np
 import pytest
 
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from firmware_model.sim.trace import Trace
+from firmware_model.build import build_hash32
 from hil import protocol as P
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
@@ -60,7 +61,7 @@ def test_identify(rig):
     board, _, host = rig
     ident = host.identify()
     assert ident["spec_hash32"] == PARAMS.spec_hash32
-    assert ident["build_hash32"] == PARAMS.build_hash32 != PARAMS.spec_hash32
+    assert ident["build_hash32"] == build_hash32(PARAMS) != PARAMS.spec_hash32
     assert ident["proto_version"] == P.PROTO.version
     assert ident["n_params"] == len(PARAMS.coefs)
     assert ident["n_channels"] == len(P.PROTO.channels)
@@ -71,13 +72,13 @@ def test_identify(rig):
 def test_param_roundtrip_equal_codes(rig):
     board, _, host = rig
     h, codes = host.read_params()
-    assert h == PARAMS.build_hash32
+    assert h == build_hash32(PARAMS)
     assert codes == [c.code for c in PARAMS.coefs.values()]
     # write a changed (in-format) set, read back equal codes, then restore the spec's set
     changed = list(codes)
     changed[10] -= 1
     changed[16] //= 2
-    assert host.write_params(changed, PARAMS.build_hash32) == len(codes)
+    assert host.write_params(changed, build_hash32(PARAMS)) == len(codes)
     assert host.read_params()[1] == changed
     assert board.params_table() == changed
     assert host.write_param_set(PARAMS) == len(codes)
@@ -88,7 +89,7 @@ def test_hash_mismatch_refused(rig):
     board, _, host = rig
     before = host.status()["rx_packets"]
     with pytest.raises(HashMismatch, match="build hash"):
-        host.write_params([1] * 3, PARAMS.build_hash32 ^ 1)
+        host.write_params([1] * 3, build_hash32(PARAMS) ^ 1)
     with pytest.raises(HashMismatch, match="build hash"):  # the spec hash is not the write's
         host.write_params([1] * 3, PARAMS.spec_hash32)
     # the host sent identify only, never the write
@@ -97,10 +98,10 @@ def test_hash_mismatch_refused(rig):
     assert host.status()["rx_packets"] >= before
     # the board refuses it too (a host that skips the check)
     with pytest.raises(BoardError) as e:
-        host.request("param_write", build_hash32=PARAMS.build_hash32 ^ 1, first=0, count=1, codes=[5])
+        host.request("param_write", build_hash32=build_hash32(PARAMS) ^ 1, first=0, count=1, codes=[5])
     assert e.value.name == "hash_mismatch"
     with pytest.raises(BoardError) as e:  # a code outside its format
-        host.request("param_write", build_hash32=PARAMS.build_hash32, first=0, count=1, codes=[-1])
+        host.request("param_write", build_hash32=build_hash32(PARAMS), first=0, count=1, codes=[-1])
     assert e.value.name == "range"
     assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
 
@@ -129,11 +130,11 @@ def test_parameter_set_of_another_build_refused(rig, tmp_path, edits, what):
     by the host before anything is sent, naming both hashes and what differs."""
     board, _, host = rig
     other = _spec_variant(tmp_path, "other", edits)
-    assert other.build_hash32 != PARAMS.build_hash32
+    assert build_hash32(other) != build_hash32(PARAMS)
     with pytest.raises(HashMismatch) as e:
         host.write_param_set(other)
     msg = str(e.value)
-    assert f"{other.build_hash32:#010x}" in msg and f"{PARAMS.build_hash32:#010x}" in msg and what in msg, msg
+    assert f"{build_hash32(other):#010x}" in msg and f"{build_hash32(PARAMS):#010x}" in msg and what in msg, msg
     assert "param_write" not in [x["name"] for x in host.read_log()]
     assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
 

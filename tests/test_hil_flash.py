@@ -12,7 +12,8 @@ import stat
 
 import pytest
 
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
+from firmware_model.build import build_hash32
 from hil import flash as F
 from hil import image as I
 from hil import protocol as P
@@ -168,7 +169,7 @@ def test_reset_command_restarts_into_the_committed_image(kind):
         _, defaults = h.read_params()
         changed = list(defaults)
         changed[0] += 1
-        h.write_params(changed[:1], PARAMS.build_hash32)
+        h.write_params(changed[:1], build_hash32(PARAMS))
         before = h.status()["log_next"]
         with pytest.raises(BoardError) as e:
             h.request("reset", key=P.PROTO.reset_key ^ 1)

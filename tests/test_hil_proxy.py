@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
+from firmware_model.build import build_hash32
 from hil import flash as F
 from hil import image as I
 from hil import protocol as P
@@ -224,9 +225,9 @@ def test_params_written_through_faulty_link_are_what_the_board_holds(kind, tmp_p
             changed = list(SPEC_CODES)
             changed[10] -= k % 2
             changed[16] //= 2 ** k
-            assert host.write_params(changed, PARAMS.build_hash32) == len(changed)
+            assert host.write_params(changed, build_hash32(PARAMS)) == len(changed)
             assert rig.board.params_table() == changed
-            assert host.read_params() == (PARAMS.build_hash32, changed)
+            assert host.read_params() == (build_hash32(PARAMS), changed)
         assert host.write_param_set(PARAMS) == len(SPEC_CODES)
         assert rig.board.params_table() == SPEC_CODES
         report(capsys, "params", rig, host)
@@ -255,7 +256,7 @@ def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
         # 100 % drop for a while: every call raises BoardTimeout within one request's bound
         rig.proxy.blackout(1.6)
         calls = [host.identify, host.status, host.capture_status, host.read_params,
-                 lambda: host.write_params(SPEC_CODES, PARAMS.build_hash32)]
+                 lambda: host.write_params(SPEC_CODES, build_hash32(PARAMS))]
         for fn in calls:
             e, _ = _bounded(per_request, fn, BoardTimeout)
             assert isinstance(e, BoardTimeout)
@@ -370,7 +371,7 @@ def test_can_proxy_udp_multicast(tmp_path, capsys):
             CanProxy(("udp_multicast", hgrp), ("udp_multicast", bgrp, {"port": port}), plan) as px, \
             Board(open_transport(f"can:udp_multicast:{hgrp}"), timeout=0.15, retries=10) as host:
         for _ in range(4):
-            assert host.read_params() == (PARAMS.build_hash32, SPEC_CODES)
+            assert host.read_params() == (build_hash32(PARAMS), SPEC_CODES)
         assert host.write_param_set(PARAMS) == len(SPEC_CODES)
         with capsys.disabled():
             print(f"\n[udp_multicast] injected {px.injected}, host {host.stats}")

@@ -34,7 +34,8 @@ import time
 import pytest
 
 from firmware_model.verify import gcc
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
+from firmware_model.build import build_hash32
 from hil import protocol as P
 from hil.emulator import EmulatedBoard
 
@@ -280,7 +281,7 @@ def board_limits(talk: Talk) -> set[int]:
     lim = {ident["n_params"], ident["n_channels"], ident["ring_words"], ident["max_packet"],
            P.PROTO.max_payload_request, P.PROTO.reset_key, fs["block_size"], fs["bank_bytes"], fs["length"],
            fs["n_blocks"], fs["block_size"] * fs["n_blocks"], fs["crc32"], fs["version"], cs["length"],
-           cs["n_bytes"], ident["ring_words"] // max(cs["n_channels"], 1), PARAMS.build_hash32,
+           cs["n_bytes"], ident["ring_words"] // max(cs["n_channels"], 1), build_hash32(PARAMS),
            pos.min_code, pos.max_code, -om.max_code, om.max_code, om.min_code}
     return {x + d for x in lim for d in (-1, 0, 1)}
 
@@ -301,7 +302,7 @@ def _base_request(name: str, talk: Talk, board: EmulatedBoard) -> dict:
         return {"first": 0, "count": len(PARAMS.coefs)}
     if name == "param_write":
         codes = board.params_table()
-        return {"build_hash32": PARAMS.build_hash32, "first": 0, "count": len(codes), "codes": codes}
+        return {"build_hash32": build_hash32(PARAMS), "first": 0, "count": len(codes), "codes": codes}
     if name == "capture_arm":  # channels unlike every state's capture: an overwrite shows
         return {"trig_channel": 2, "edge": 0, "decimation": 1, "pre_trigger": 8, "length": 64, "level": 0,
                 "channels": bytes([5, 6, 4, 1])}

@@ -21,8 +21,9 @@ import numpy as np
 import pytest
 
 from firmware_model.cli.hilkit import main
-from firmware_model.spec.params import load_params
+from firmware_model.build import load_params
 from firmware_model.sim.trace import Trace
+from firmware_model.build import build_hash32
 from hil import protocol as P
 from hil.emulator import BoardThread, CanLink, EmulatedBoard
 
@@ -219,13 +220,13 @@ def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     # a 16-bit encoder, with the angle formats that follow it (another build's sizes)
     other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1)
                      .replace("sif = [0, 0, 17]", "sif = [0, 0, 16]", 1).replace("sif = [1, 15, 17]", "sif = [1, 15, 16]", 1))
-    assert load_params(other).build_hash32 != PARAMS.build_hash32
+    assert build_hash32(load_params(other)) != build_hash32(PARAMS)
     f = _bench(tmp_path, link, image=False, extra="")
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
     assert main(["board", "run", str(f)]) == 1
     o = capsys.readouterr().out
     assert "parameter write refused" in o and "refused: the board" in o and "FAIL" in o
-    assert f"{load_params(other).build_hash32:#010x}" in o and f"{PARAMS.build_hash32:#010x}" in o
+    assert f"{build_hash32(load_params(other)):#010x}" in o and f"{build_hash32(PARAMS):#010x}" in o
     assert "sizes: " in o and "encoder_bits" in o  # what differs (the board runs the default spec's build)
     s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
     assert s["result"] == "fail" and "readout" not in s  # no motion with another spec's set
@@ -239,13 +240,13 @@ def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsy
     other = tmp_path / "retuned.toml"
     other.write_text(spec.replace("c2 = 2000.0 ", "c2 = 3000.0 ", 1))
     q = load_params(other)
-    assert q.spec_hash32 != PARAMS.spec_hash32 and q.build_hash32 == PARAMS.build_hash32
+    assert q.spec_hash32 != PARAMS.spec_hash32 and build_hash32(q) == build_hash32(PARAMS)
     f = _bench(tmp_path, link, image=False, extra="",
                scenario='mode = "velocity"\ntarget = 1000.0\ncontroller = "csmc"\nduration_s = 0.01\n')
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
     main(["board", "run", str(f), "--quiet"])
     s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
-    assert s["params"]["equal"] and s["params"]["board_hash"] == f"{PARAMS.build_hash32:#010x}", s["params"]
+    assert s["params"]["equal"] and s["params"]["board_hash"] == f"{build_hash32(PARAMS):#010x}", s["params"]
     assert s["readout"]["complete"]
     assert board.params_table() == [c.code for c in q.coefs.values()] != [c.code for c in PARAMS.coefs.values()]
 

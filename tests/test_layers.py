@@ -35,29 +35,56 @@ def test_lint_imports_keeps_every_contract():
     assert re.search(r"Contracts: [1-9]\d* kept, 0 broken", proc.stdout), proc.stdout
 
 
-#: a stand-in tree with the modules the contracts name, and one wrong import each
+def _layer_modules() -> list[str]:
+    """Every module the layers contract names, top layer first."""
+    import tomllib
+
+    contracts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    layers = next(c for c in contracts if c["type"] == "layers")["layers"]
+    return [m.strip() for layer in layers for m in layer.split("|")]
+
+
+#: one wrong import each: (file of the stand-in tree, its text)
 VIOLATIONS = {
     "library imports cocotb_tests in a function": ("firmware_model/fpga/__init__.py",
                                                     "def runner():\n    from cocotb_tests import ghdl\n"),
     "hil imports tests": ("hil/__init__.py", "import tests.test_repo\n"),
     "a block imports verify": ("firmware_model/fpga/__init__.py", "from ..verify import gcc\n"),
     "mc_fix imports the CLI": ("firmware_model/mc_fix.py", "from . import cli\n"),
+    # the edges the layering removed: the spec derived with the FPGA model, the blocks'
+    # defaults through the build, the firmware C built from the block layer, hil's CLI
+    "the spec imports an FPGA block": ("firmware_model/spec/__init__.py",
+                                       "def latency():\n    from firmware_model.fpga import mc_current_loop\n"),
+    "a DSP block imports the build": ("firmware_model/dsp/__init__.py", "from firmware_model.build import load_params\n"),
+    "a DSP block imports the gcc driver": ("firmware_model/dsp/__init__.py", "from firmware_model.verify import gcc\n"),
+    "hil imports the CLI": ("hil/__init__.py", "from firmware_model.cli import board\n"),
+    "a DSP block imports an FPGA block": ("firmware_model/dsp/__init__.py", "import firmware_model.fpga\n"),
+    "the float reference imports the plant": ("firmware_model/control/__init__.py", "from ..plant import drive\n"),
 }
 
 
 @pytest.mark.parametrize("case", VIOLATIONS)
 def test_contracts_catch_a_wrong_import(tmp_path, case):
-    for mod in ("firmware_model/__init__.py", "firmware_model/cli/hilkit.py", "firmware_model/mc_fix.py",
-                "firmware_model/fpga/__init__.py", "firmware_model/verify/__init__.py",
-                "firmware_model/verify/gcc.py", "hil/__init__.py"):
-        (tmp_path / mod).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / mod).write_text("")
+    for mod in ("firmware_model", *_layer_modules(), "firmware_model.verify.gcc", "firmware_model.cli.board"):
+        path = tmp_path / Path(*mod.split(".")) / "__init__.py"
+        if mod in ("firmware_model.mc_fix", "firmware_model.inputs"):
+            path = path.parent.with_suffix(".py")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("")
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     assert _lint(tmp_path, tmp_path).returncode == 0, "the stand-in tree must keep the contracts"
     path, code = VIOLATIONS[case]
     (tmp_path / path).write_text(code)
     proc = _lint(tmp_path, tmp_path)
     assert proc.returncode == 1 and "BROKEN" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_layers_contract_names_every_subpackage():
+    """A new subpackage of firmware_model joins a layer (or the contract says nothing of it)."""
+    named = set(_layer_modules())
+    subpackages = {f"firmware_model.{d.name}" for d in (ROOT / "firmware_model").iterdir()
+                   if (d / "__init__.py").is_file()}
+    assert subpackages <= named, sorted(subpackages - named)
 
 
 _TEST_FOLDER = re.compile(r"(^|[\s/.\\\"'])(cocotb_tests|tests)([/.\\]|$)")

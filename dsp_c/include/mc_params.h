@@ -19,7 +19,7 @@
    parameter set generated from another spec. */
 #define MC_PARAMS_SPEC_HASH32 UINT32_C(0xd104a56b)
 
-/* First 32 bits of the build sha256 (firmware_model.spec.params.Params.build_hash: every
+/* First 32 bits of the build sha256 (firmware_model.build.build_hash: every
    format, table code, rate and size here and every non-runtime coefficient code, not
    the runtime DSP codes): a parameter write must carry it, so a set derived from a spec
    that differs only in runtime gains is accepted and one of another build is refused. */

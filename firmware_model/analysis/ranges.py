@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.mc_fix import FixFmt, RangeMonitor
-from firmware_model.spec.params import Params, derive
+from firmware_model.build import accept
+from firmware_model.spec.params import Params
 from firmware_model.sim.scenario import Scenario
 from firmware_model.spec import schema as spec_mod
 from firmware_model.spec.schema import SignalFmt, Spec, SpecError
@@ -76,7 +77,7 @@ def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None 
     """The ranges of every spec signal over the fixed-mode ``runs``."""
     from firmware_model.sim import cosim
 
-    params = params or derive(spec)
+    params = params or accept(spec)
     named = {n: s.fmt for n, s in params.signals.items()}
     with RangeMonitor(named) as mon:  # one monitor merges the runs
         for sc, ctl in runs:
@@ -104,13 +105,13 @@ def report(stats: dict[str, RangeStat], params: Params) -> str:
 
 def buildable(spec: Spec) -> Params:
     """The spec's parameters, after every block of the firmware accepted its
-    formats (:func:`~firmware_model.spec.params.derive` checks them: SpecError naming
+    formats (:func:`~firmware_model.build.accept` checks them: SpecError naming
     the key, the block and the rule otherwise)."""
-    return derive(spec)
+    return accept(spec)
 
 
 def with_formats(spec: Spec, fmts: dict[str, FixFmt]) -> Spec:
-    """``spec`` with the signal formats ``fmts`` replaced (validated by :func:`derive` and the blocks)."""
+    """``spec`` with the signal formats ``fmts`` replaced (validated by :func:`~firmware_model.build.accept`)."""
     sig = dict(spec.signals)
     for n, f in fmts.items():
         sig[n] = SignalFmt(f, spec.signals[n].one)
@@ -138,7 +139,7 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
 
     if not tol:
         raise ValueError("propose: give at least one tolerance (signal -> max |error|, in its unit)")
-    params = derive(spec)
+    params = accept(spec)
     refs = [sim.run_float(spec, sc, ctl) for sc, ctl in runs]
     for name in tol:
         if name not in refs[0]:

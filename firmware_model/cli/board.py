@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from firmware_model.inputs import Arg, InputError, Int, Real, output_file
+from firmware_model.build import build_hash32
 
 from hil import protocol as P
 from hil.transport import Link
@@ -43,7 +44,7 @@ LINK_LOSS = Arg(Real(gt=0, le=600))  # seconds a read-out or a flash rides out a
 
 
 def _spec_params(args):
-    from firmware_model.spec.params import load_params
+    from firmware_model.build import load_params
 
     return load_params(getattr(args, "spec", None))
 
@@ -213,7 +214,7 @@ def cmd_params(args) -> int:
     with _host(args) as h:
         if args.write:
             n = h.write_param_set(params)
-            print(f"wrote {n} parameters (build hash {params.build_hash32:#010x}, "
+            print(f"wrote {n} parameters (build hash {build_hash32(params):#010x}, "
                   f"spec hash {params.spec_hash32:#010x})")
         hsh, codes = h.read_params()
         want = [c.code for c in params.coefs.values()]
@@ -222,8 +223,8 @@ def cmd_params(args) -> int:
             mark = "" if code == c.code else f"   spec: {c.code}"
             bad += bool(mark)
             print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
-        same = hsh == params.build_hash32 and codes == want
-        print(f"board build hash {hsh:#010x}, spec's {params.build_hash32:#010x}: "
+        same = hsh == build_hash32(params) and codes == want
+        print(f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
               f"{'equal' if same else f'DIFFERENT ({bad} codes)'}")
     return 0 if same else 1
 

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from firmware_model import __version__
-from firmware_model.spec import codegen
+from firmware_model.build import codegen
 from firmware_model.inputs import (
     EXIT_BAD_INPUT,
     Arg,
@@ -24,7 +24,8 @@ from firmware_model.inputs import (
     output_dir,
     output_file,
 )
-from firmware_model.spec.params import Params, canonical, load_params
+from firmware_model.spec.params import Params, canonical
+from firmware_model.build import load_params
 from firmware_model.spec.schema import SCHEMA, default_spec_path
 
 
@@ -113,9 +114,9 @@ def cmd_spec_show(args) -> int:
 
 def cmd_check(args) -> int:
     from firmware_model.analysis import check
-    from firmware_model.spec import schema as spec_mod
+    from firmware_model.build import load_spec
 
-    text, warnings = check.report(spec_mod.load(args.spec), step_rpm=args.step_rpm)
+    text, warnings = check.report(load_spec(args.spec), step_rpm=args.step_rpm)
     print(text)
     return 1 if (args.strict and warnings) else 0
 
@@ -155,12 +156,12 @@ def _check_sim_options(args) -> None:
 def cmd_sim(args) -> int:
     from firmware_model.analysis import experiments
     from firmware_model.sim import scenario
-    from firmware_model.spec import schema as spec_mod
+    from firmware_model.build import load_spec
     from firmware_model.control.reference import Gains
 
     _check_sim_options(args)
     output_dir(args.out, "--out")
-    sp = spec_mod.load(args.spec)
+    sp = load_spec(args.spec)
     out = Path(args.out)
     args.progress = args.progress and sys.stderr.isatty()  # a bar is for a terminal, not a CI log
     gains = Gains.of(sp, printed=args.gains == "paper")
@@ -227,13 +228,13 @@ def _cosim_batch(sp, dsp: str, runs: list):
     """A ``run(scenario, controller)`` whose first call runs all of ``runs`` in
     cosim at once (one GHDL build, the runs over the cores)."""
     from firmware_model.sim.cosim_ghdl import run_cosim
-    from firmware_model.spec.params import derive
+    from firmware_model.build import accept
 
     cache: dict = {}
 
     def run(sc, c):
         if not cache:
-            for (s, k), tr in zip(runs, run_cosim(sp, runs, derive(sp), dsp)):
+            for (s, k), tr in zip(runs, run_cosim(sp, runs, accept(sp), dsp)):
                 cache[(s.name, k)] = tr
         return cache[(sc.name, c)]
 
@@ -276,22 +277,22 @@ def _tolerances(text: str) -> dict[str, float]:
 def cmd_ranges(args) -> int:
     """Range and overflow report of fixed-mode runs; optionally a format proposal."""
     from firmware_model.analysis import ranges
-    from firmware_model.spec import schema as spec_mod
-    from firmware_model.spec.params import derive
+    from firmware_model.build import load_spec
+    from firmware_model.build import accept
 
     for flag, given in (("--signals", args.signals), ("--write-spec", args.write_spec)):
         if given and not args.tol:
             raise InputError(flag, "", "belongs to a format proposal: give --tol with it")
     if args.write_spec:
         output_file(args.write_spec, "--write-spec", (".toml",))
-    sp = spec_mod.load(args.spec)
+    sp = load_spec(args.spec)
     signals = [n.strip() for n in args.signals.split(",")] if args.signals else None
     unknown = [n for n in signals or () if n not in sp.signals]
     if unknown or signals == [""]:
         raise InputError("--signals", "", f"{(unknown or [''])[0]!r} is not a spec signal "
                                           f"(known: {', '.join(sp.signals)})")
     runs = _runs(args.run, args.controller)
-    params = derive(sp)
+    params = accept(sp)
     stats = ranges.measure(sp, runs, params)
     print(f"ranges over {len(runs)} fixed-mode run(s): " + ", ".join(f"{s.name}/{c}" for s, c in runs))
     print(ranges.report(stats, params))

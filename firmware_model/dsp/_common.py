@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from functools import lru_cache
 
 import numpy as np
 
 from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
-from firmware_model.spec.params import Params, load_params
+from firmware_model.spec.params import Params, default_params
 
 FLOOR, HALF_UP = Rnd.FLOOR, Rnd.HALF_UP
 SAT, WRAP = Ovf.SAT, Ovf.WRAP
@@ -27,11 +26,6 @@ SAT, WRAP = Ovf.SAT, Ovf.WRAP
 SGN_FMT = FixFmt(1, 1, 0)
 #: The integer 1 as a format/code pair (for "1.0 in format X" via mc_fix_resize).
 ONE_FMT = FixFmt(0, 1, 0)
-
-
-@lru_cache(maxsize=None)
-def default_params() -> Params:
-    return load_params()
 
 
 def sig(p: Params, name: str) -> FixFmt:

@@ -31,17 +31,7 @@ import itertools
 import numpy as np
 
 from ..mc_fix import FixFmt
-from firmware_model.spec.params import Params, load_params
-
-_DEFAULT_PARAMS: Params | None = None
-
-
-def default_params() -> Params:
-    """Parameters of the shipped spec (the one ``fpga_vhdl/mc_params_pkg.vhd`` is generated from)."""
-    global _DEFAULT_PARAMS
-    if _DEFAULT_PARAMS is None:
-        _DEFAULT_PARAMS = load_params()
-    return _DEFAULT_PARAMS
+from firmware_model.spec.params import Params, default_params
 
 
 def corner_codes(fmt: FixFmt) -> list[int]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._block import default_params
+from firmware_model.spec.params import default_params
 
 PHASES = ("a", "b", "c")
 

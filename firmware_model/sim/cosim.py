@@ -52,7 +52,8 @@ import numpy as np
 from firmware_model.sim import float_loop as sim
 from firmware_model.sim.fixed_loop import to_code
 from firmware_model.fpga.mc_current_loop import mc_current_loop
-from firmware_model.spec.params import Params, derive
+from firmware_model.build import accept
+from firmware_model.spec.params import Params
 from firmware_model.plant.drive import (
     PlantParams,
     apply_period_batch,
@@ -261,7 +262,7 @@ def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str
         return sim.run_float(spec, scenario, controller, batch=batch, **float_kw)
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} (known: {', '.join(MODES)})")
-    params = params or derive(spec)
+    params = params or accept(spec)
     if mode == "cosim":
         from firmware_model.sim.cosim_ghdl import run_cosim
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]

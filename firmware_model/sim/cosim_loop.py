@@ -17,17 +17,17 @@ import cocotb
 import numpy as np
 
 from firmware_model.sim import scenario as scenario_mod
-from firmware_model.spec import schema as spec_mod
+from firmware_model.build import load_spec
 from firmware_model.sim.cosim import firmware_loop, make_dsp
-from firmware_model.spec.params import derive
+from firmware_model.build import accept
 from firmware_model.verify.mc_current_loop_io import read_state, reset, step
 
 
 @cocotb.test()
 async def cosim(dut):
     job = json.loads(Path(os.environ["HILKIT_COSIM_JOB"]).read_text())
-    spec = spec_mod.load(job["spec"])
-    params = derive(spec)
+    spec = load_spec(job["spec"])
+    params = accept(spec)
     for run in job["runs"]:
         t0 = time.perf_counter()
         await reset(dut)  # (starts the clock once)

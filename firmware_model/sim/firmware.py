@@ -28,7 +28,7 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
   param_write command (``mc_fw_param_write``): ``codes`` (a sequence, parameter-table order
   from ``first``; or a Params: its whole table) replace the table entries and the running
   coefficient set of every element that accepts them.  ``build_hash32``
-  (:attr:`~firmware_model.spec.params.Params.build_hash32`: formats, tables, rates, sizes, FPGA
+  (:func:`~firmware_model.build.build_hash32`: formats, tables, rates, sizes, FPGA
   codes) defaults to the firmware's own; a Params passed as ``codes`` brings its own.  Returns per element 0, or ``ERR_HASH_MISMATCH``, ``ERR_BAD_ARGUMENT``
   (outside the table), ``ERR_BUSY`` (a motion runs), ``ERR_RANGE`` (a code outside its
   format), checked in that order; a refused element is unchanged.
@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.verify import gcc
+from firmware_model.build import identity
 from firmware_model.spec.params import Params
 from firmware_model.dsp._common import (
     default_params,
@@ -193,14 +194,14 @@ class _DspFirmware:
         cannot be sent: the wire has u32 hash, u16 first and count, i64 codes)."""
         if isinstance(codes, Params):
             if build_hash32 is None:
-                build_hash32 = codes.build_hash32
+                build_hash32 = identity.build_hash32(codes)
             codes = [c.code for c in codes.coefs.values()]
         a = np.asarray(codes)
         if a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
             raise TypeError(f"codes: a sequence of integer codes expected, got {a.dtype} {a.shape}")
         if a.dtype.kind == "u" and a.size and int(a.max()) > np.iinfo(np.int64).max:
             raise ValueError("codes: outside int64")
-        h = self.params.build_hash32 if build_hash32 is None else int(build_hash32)
+        h = identity.build_hash32(self.params) if build_hash32 is None else int(build_hash32)
         if not (0 <= h < 1 << 32 and 0 <= int(first) < 1 << 16 and a.size < 1 << 16):
             raise ValueError(f"build_hash32 {h:#x} / first {first} / count {a.size}: outside u32 / u16 / u16")
         return np.ascontiguousarray(a.astype(np.int64)), h, int(first)
@@ -254,7 +255,7 @@ class DspFirmwareModel(_DspFirmware):
         codes, h, first = self._write_args(codes, build_hash32, first)
         n = self.table.shape[1]
         fmts = [c.fmt for c in self.params.coefs.values()][first:first + len(codes)]
-        if h != self.params.build_hash32:
+        if h != identity.build_hash32(self.params):
             err = ERR_HASH_MISMATCH
         elif first > n or len(codes) > n - first:
             err = ERR_BAD_ARGUMENT
@@ -368,11 +369,11 @@ class DspFirmwareC(_DspFirmware):
         self.lib = lib or firmware_lib()
         p = self.params
         c_hash = self.lib.mc_fw_emu_build_hash32()
-        if c_hash != p.build_hash32:
+        if c_hash != identity.build_hash32(p):
             raise SpecMismatchError(
                 f"the C firmware was compiled with dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x} "
                 f"(spec hash32 0x{self.lib.mc_fw_emu_spec_hash32():08x}), but the Params are of spec "
-                f"{p.spec.path!s} (build hash32 0x{p.build_hash32:08x}, spec hash32 0x{p.spec_hash32:08x}): "
+                f"{p.spec.path!s} (build hash32 0x{identity.build_hash32(p):08x}, spec hash32 0x{p.spec_hash32:08x}): "
                 f"another build (formats, tables, rates, sizes or FPGA codes); run `hilkit gen` "
                 f"(with that spec) to regenerate the header; the library rebuilds from it")
         self.sample_hz = int(p.spec["rates"]["velocity_loop_hz"])

@@ -15,6 +15,7 @@ in runtime DSP gains is accepted by a board built from the other.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import keyword
@@ -251,20 +252,6 @@ class Params:
         return int(self.spec_hash[:8], 16)
 
     @property
-    def build_hash(self) -> str:
-        """sha256 (hex) of :func:`canonical_build`: what a firmware build fixes -- every format,
-        every table's codes, the rates and sizes of the generated headers, and the codes of the
-        coefficients that are not runtime (:attr:`Coef.runtime`).  Two specs that differ only in
-        runtime (DSP) gains have the same build hash: a parameter set of one can be written to
-        a board built from the other (the firmware checks it, ``MC_PARAMS_BUILD_HASH32``)."""
-        return hashlib.sha256(canonical_build(self).encode()).hexdigest()
-
-    @property
-    def build_hash32(self) -> int:
-        """First 32 bits of ``build_hash``: what a parameter write carries and the board checks."""
-        return int(self.build_hash[:8], 16)
-
-    @property
     def signals(self):
         return self.spec.signals
 
@@ -294,100 +281,15 @@ def canonical(spec: Spec) -> str:
     }, sort_keys=True, separators=(",", ":"))
 
 
-def build_sizes(params: Params, strict: bool = True) -> list[tuple[str, int | None, str]]:
-    """(name, value, doc) of every size and loop-rate ratio the generated headers define
-    (``MC_<NAME>`` / ``mc_<name>_c``): part of the build (:func:`build_parts`).  The current
-    loop's latency comes from the FPGA model, which refuses a spec it cannot build
-    (ValueError); ``strict=False`` gives None for it instead (such a spec is no board's build)."""
-    # imported here: the FPGA model imports this module
-    from firmware_model.fpga.mc_current_loop import mc_current_loop
-
-    s, d = params.spec, params.derived
-    try:
-        latency = mc_current_loop(params).LATENCY
-    except ValueError:
-        if strict:
-            raise
-        latency = None
-    return [
-        ("adc_bits", s["sensors"]["adc_bits"], "phase-current ADC resolution"),
-        ("encoder_bits", s["sensors"]["encoder_bits"], "absolute encoder counts per turn = 2**bits"),
-        ("sin_bits", s["tables"]["sin_bits"], "sin_table has 2**sin_bits entries"),
-        ("power_bits", s["tables"]["power_bits"], "power_table has 2**power_bits + 1 entries"),
-        ("moving_average_len", s["dsp"]["moving_average_len"], "Note 4 moving-average derivative length"),
-        ("current_per_pwm", s["rates"]["pwm_hz"] // s["rates"]["current_loop_hz"], "PWM periods per current-loop period"),
-        ("velocity_per_current", d.velocity_per_current_ratio, "current-loop periods per velocity-loop period"),
-        ("position_per_velocity", d.position_per_velocity_ratio, "velocity-loop periods per position-loop period"),
-        ("current_loop_latency", latency,
-         "FPGA clocks from in_valid to out_valid of mc_current_loop (the bench checks it)"),
-    ]
-
-
-#: The parts of a build, in the order :func:`build_diff` names them.
-BUILD_PARTS = ("formats", "tables", "rates", "sizes", "build_codes")
-
-
-def build_parts(params: Params) -> dict:
-    """What a firmware build fixes, by part (the content of :attr:`Params.build_hash`):
-
-    - ``formats``: every signal's format (S,I,F) and what 1.0 means, every coefficient's and
-      table's format (the datapath contract, ``MC_FMT_*`` / ``MC_<NAME>_FMT``);
-    - ``tables``: every table's codes (``sin_table``, ``power_table`` -- so ``alpha`` too);
-    - ``rates``: the spec's ``[rates]`` (FPGA clock, PWM and loop rates);
-    - ``sizes``: every size and ratio of the generated headers (:func:`build_sizes`);
-    - ``build_codes``: the code of every coefficient that is not runtime (the FPGA ones and
-      any DSP one fixed at build time): name -> code.
-
-    Not in it: the runtime codes (every :attr:`Coef.runtime` coefficient's code, written by a
-    parameter write) and the spec values that only feed them (gains, limits, motor data)."""
-    return {
-        "formats": {
-            "signals": {k: {"sif": [v.fmt.s, v.fmt.i, v.fmt.f], "one": v.one}
-                        for k, v in sorted(params.spec.signals.items())},
-            "coefficients": {k: [v.s, v.i, v.f] for k, v in sorted(params.spec.coef_fmts.items())},
-        },
-        "tables": {k: [int(x) for x in t.codes] for k, t in sorted(params.tables.items())},
-        "rates": {k: params.spec["rates"][k] for k in sorted(params.spec["rates"])},
-        "sizes": {name: None if value is None else int(value)
-                  for name, value, _doc in build_sizes(params, strict=False)},
-        "build_codes": {k: c.code for k, c in sorted(params.coefs.items()) if not c.runtime},
-    }
-
-
-def canonical_build(params: Params) -> str:
-    """:func:`build_parts` as canonical JSON (sorted keys, no spaces): what ``build_hash`` hashes."""
-    return json.dumps(build_parts(params), sort_keys=True, separators=(",", ":"))
-
-
-def build_diff(a: Params, b: Params) -> list[str]:
-    """What differs between the builds of ``a`` and ``b``: one line per differing part
-    (:data:`BUILD_PARTS`), naming the keys (formats, tables, FPGA codes, ...); empty when the
-    builds are the same."""
-    pa, pb = build_parts(a), build_parts(b)
-    out = []
-    for part in BUILD_PARTS:
-        x, y = pa[part], pb[part]
-        if x == y:
-            continue
-        if part == "formats":
-            keys = [f"formats.{grp}.{k}" for grp in ("signals", "coefficients")
-                    for k in sorted(set(x[grp]) | set(y[grp])) if x[grp].get(k) != y[grp].get(k)]
-        else:
-            keys = [k for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
-        label = {"build_codes": "FPGA (build-time) codes"}.get(part, part)
-        out.append(f"{label}: {', '.join(keys)}")
-    return out
-
-
 def derive(spec: Spec) -> Params:
-    """Quantise every coefficient and table of ``spec``; refuse what does not fit, and formats
-    the firmware's blocks cannot compute with (:func:`check_blocks`).  The result is kept on
-    ``spec`` (a Spec is immutable), so a spec is derived and checked once."""
+    """Quantise every coefficient and table of ``spec``, refusing a code that does not fit.  The
+    result is kept on ``spec`` (a Spec is immutable), so a spec is derived once.  Whether the
+    firmware's blocks can compute with the formats is the build's check, a layer above
+    (:func:`firmware_model.build.accept`)."""
     cached = spec.__dict__.get("_params")
     if cached is not None:
         return cached
     params = _derive(spec)
-    check_blocks(params)
     object.__setattr__(spec, "_params", params)
     return params
 
@@ -433,81 +335,11 @@ def _derive(spec: Spec) -> Params:
     return Params(spec, d, coefs, tables, digest)
 
 
-def load_params(path=None) -> Params:
-    from firmware_model.spec import schema as spec_mod
+@functools.cache
+def default_params() -> Params:
+    """The codes of the shipped spec, the one ``dsp_c/include/mc_params.h`` and
+    ``fpga_vhdl/mc_params_pkg.vhd`` are generated from: what a block model computes with when
+    it is given no Params."""
+    from firmware_model.spec import schema
 
-    return derive(spec_mod.load(path))
-
-
-# --- what the fixed-point path needs of the formats ------------------------------
-
-
-def check_blocks(params: Params) -> None:
-    """Refuse (:class:`SpecError`) formats or sizes that a block of the firmware refuses, or that
-    make a fixed-point primitive's full-precision intermediate exceed the 63-bit budget.
-
-    The spec's own rules bound each format alone; whether a block can compute with it depends
-    on the formats it combines (a 63-bit ``omega`` is legal, but ``omega_ref - omega`` needs
-    64 bits).  Every block of both targets -- the FPGA's current loop and each DSP block --
-    is built and stepped once on zero codes: the blocks are straight-line numpy code, so one
-    step makes every primitive call of every mode and controller, and the budget of a call
-    depends on its formats only.  The C firmware relies on this check (mc_fix.h), and so do
-    ``hilkit sim --mode fixed|sil|cosim``, which would otherwise stop inside a run."""
-    from firmware_model.dsp import BLOCKS  # the blocks only (dsp.firmware builds C: a layer above)
-    from firmware_model.fpga.mc_current_loop import mc_current_loop
-
-    def step_fpga():
-        top = mc_current_loop(params)
-        top.step(top.reset_state(1), *(np.zeros(1, np.int64) for _ in top.INPUTS))
-
-    def step_dsp(cls):
-        def run():
-            blk = cls(params)
-            blk.step(blk.reset(1), *(np.zeros(1, np.int64) for _ in blk.inputs))
-        return run
-
-    for name, run in [("mc_current_loop", step_fpga), *((cls.__name__, step_dsp(cls)) for cls in BLOCKS.values())]:
-        try:
-            run()
-        except FixBudgetError as e:
-            raise SpecError(params.spec.path, *_budget_refusal(params, name, e)) from None
-        except ValueError as e:  # a block's own format rule, e.g. theta_mech's F = encoder_bits
-            raise SpecError(params.spec.path, _key_named_in(params, str(e)), f"the firmware refuses it: {e}") from None
-
-
-def _spec_keys(params: Params) -> dict[int, tuple[str, FixFmt]]:
-    """id(format object) -> (spec key, format) of every format the spec declares: the blocks
-    compute with the spec's own objects (as the range monitor relies on too)."""
-    keys = {id(s.fmt): (f"formats.signals.{n}", s.fmt) for n, s in params.spec.signals.items()}
-    keys.update({id(f): (f"formats.coefficients.{n}", f) for n, f in params.spec.coef_fmts.items()})
-    return keys
-
-
-def _budget_refusal(params: Params, block: str, e: FixBudgetError) -> tuple[str, str]:
-    """(key, reason) of a primitive call over the budget.  The key: the widest spec format among
-    the call's inputs (they make the full-precision intermediate), or its result when the
-    intermediate is the shift to the result's fractional bits; when none of them is a spec
-    format with the intermediate's fractional bits (the inputs are themselves intermediates),
-    the widest spec format that has them."""
-    keys = _spec_keys(params)
-    named = [keys[id(f)] for f in e.operands if id(f) in keys]
-    *inputs, result = e.operands or (None,)
-    culprits = list(inputs)
-    if result is not None and e.fmt is not None and e.fmt.f == result.f and all(e.fmt.f > x.f for x in inputs):
-        culprits = [result]
-    blame = [keys[id(f)] for f in culprits if id(f) in keys] or named
-    if e.fmt is not None and not any(f.f == e.fmt.f for _, f in named):
-        blame = [kf for kf in keys.values() if kf[1].f == e.fmt.f] or blame
-    key = max(blame, key=lambda kf: kf[1].width)[0] if blame else "formats"
-    ops = ", ".join(f"{k.rpartition('.')[2]} {f}" for k, f in dict.fromkeys(named))
-    return key, f"{block} cannot compute with it: {e}{f' (with {ops})' if ops else ''}; narrow the format"
-
-
-def _key_named_in(params: Params, message: str) -> str:
-    """The spec key a block's refusal names first (a format or a value), else ``formats``."""
-    names = {n: f"formats.signals.{n}" for n in params.spec.signals}
-    names.update({n: f"formats.coefficients.{n}" for n in params.spec.coef_fmts})
-    names.update({f"{sec}.{k}": f"{sec}.{k}" for sec, keys in SCHEMA.items() for k in keys})
-    hits = [(m.start(), -len(n), key) for n, key in names.items()
-            for m in [re.search(rf"(?<![\w.]){re.escape(n)}(?!\w)", message)] if m]
-    return min(hits)[2] if hits else "formats"
+    return derive(schema.load())

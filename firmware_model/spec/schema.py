@@ -3,10 +3,10 @@ generated files).  This module loads and validates it; ``params`` derives
 and quantises the coefficients.
 
 Every refusal is one :class:`SpecError` naming the file, the key and the
-reason; nothing is written before the whole spec has been accepted.  :func:`load`
-accepts a spec only if ``params.derive`` does too (its codes fit their formats and
-the firmware's blocks can compute with its formats); :func:`validate` is the schema
-alone.
+reason; nothing is written before the whole spec has been accepted.  :func:`load` reads
+the file and checks the schema (:func:`validate`); whether its codes fit their formats
+(``params.derive``) and the firmware's blocks can compute with them is checked by
+:func:`firmware_model.build.accept`, through which every command loads its spec.
 """
 
 from __future__ import annotations
@@ -156,13 +156,7 @@ def load(path: str | Path | None = None) -> Spec:
         raise SpecError(p, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise SpecError(p, "", f"not valid TOML: {e}") from None
-    spec = validate(doc, p)
-    # the coefficients' and the firmware blocks' rules are the loader's too: every command
-    # (gen, spec show, check, sim in any mode) accepts or refuses a spec for the same reason
-    from firmware_model.spec.params import derive
-
-    derive(spec)
-    return spec
+    return validate(doc, p)
 
 
 def validate(doc: dict[str, Any], file: str | Path) -> Spec:

@@ -56,7 +56,8 @@ from queue import PriorityQueue
 import numpy as np
 
 from ..fpga import BLOCKS
-from ..fpga._block import FpgaBlock, default_params
+from ..fpga._block import FpgaBlock
+from firmware_model.spec.params import default_params
 from . import ghdl
 from .sources import FPGA_VHDL, require
 
