@@ -1,4 +1,5 @@
-"""hilkit firmware model: spec, parameters and code generation, fixed-point
-primitives, and (as the toolkit grows) the bit-true DSP and FPGA blocks."""
+"""hilkit's library: the drive spec and its codes, the bit-true DSP and FPGA blocks, the float
+plant and controllers, the build, the toolchain drivers, the simulation loops and the analyses,
+in layers (README.md, "Architecture")."""
 
 __version__ = "0.1.0"

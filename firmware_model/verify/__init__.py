@@ -16,7 +16,7 @@ numpy, the block models and cocotb's runner.
 
 from __future__ import annotations
 
-from importlib import import_module
+from firmware_model._lazy import exports
 
 #: exported name -> submodule defining it
 _API = {
@@ -36,15 +36,4 @@ _API = {
 }
 
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str):
-    if name in _API:
-        value = getattr(import_module(f".{_API[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = exports(__name__, _API)
