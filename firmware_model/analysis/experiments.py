@@ -202,6 +202,17 @@ def write_modes_table(results: dict[str, dict], out_dir: Path) -> Path:
     return out_dir / "modes.md"
 
 
+def write_scenario(out_dir: Path, sc: scen.Scenario, traces: dict[str, Trace], suffix: str = "",
+                   log=print) -> None:
+    """The traces of one scenario, one per controller (``{scenario}_{controller}{suffix}.npz``
+    and ``.csv``), and for one drive their figure (``{scenario}{suffix}.png``)."""
+    for c, tr in traces.items():
+        for ext in ("npz", "csv"):
+            log(f"wrote {tr.save(out_dir / f'{sc.name}_{c}{suffix}.{ext}')}")
+    if all(int(tr.meta.get("batch", 1)) == 1 for tr in traces.values()):  # (a batch: a figure per drive is noise)
+        log(f"wrote {figure(sc.name, traces, out_dir / f'{sc.name}{suffix}.png', sc)}")
+
+
 def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print, about: str = "") -> dict:
     """Run the experiments with ``run(scenario, controller) -> Trace`` and
     write traces, figures, metrics.json and metrics.md under ``out_dir``
@@ -211,15 +222,9 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
     results: dict = {}
     for s in scenarios:
         sc = scen.load(s)
-        traces = {}
-        results[s] = {}
-        for c in CONTROLLERS:
-            tr = run(sc, c)
-            traces[c] = tr
-            tr.save(out_dir / f"{s}_{c}.npz")
-            tr.save(out_dir / f"{s}_{c}.csv")
-            results[s][c] = metrics(s, tr, sc)
-        figure(s, traces, out_dir / f"{s}.png")
+        traces = {c: run(sc, c) for c in CONTROLLERS}
+        write_scenario(out_dir, sc, traces, log=lambda _line: None)
+        results[s] = {c: metrics(s, tr, sc) for c, tr in traces.items()}
         log(f"{s}: " + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items())
                                  for c in CONTROLLERS))
     (out_dir / "metrics.json").write_text(json.dumps(strict(results), indent=2, allow_nan=False) + "\n")

@@ -26,6 +26,7 @@ from firmware_model.inputs import (
 )
 from firmware_model.spec.params import Params, canonical
 from firmware_model.build import load_params
+from firmware_model.run.executors import EXECUTOR
 from firmware_model.spec.schema import SCHEMA, default_spec_path
 
 
@@ -132,15 +133,6 @@ def _modes(text: str) -> list[str]:
     return modes
 
 
-def _runner(sp, mode: str, args, opts: dict, batch: int = 1):
-    """``run(scenario, controller) -> Trace`` of one mode (float keeps the gains/continuous options)."""
-    from firmware_model.sim import cosim, float_loop as sim
-
-    if mode == "float":
-        return lambda sc, c: sim.run_float(sp, sc, c, batch=batch, progress=args.progress, **opts)
-    return lambda sc, c: cosim.run(sp, sc, c, mode=mode, dsp=args.dsp, batch=batch)
-
-
 def _check_sim_options(args) -> None:
     """Option combinations refused before anything runs or is written."""
     firmware = [m for m in args.mode if m != "float"]
@@ -155,90 +147,30 @@ def _check_sim_options(args) -> None:
 
 def cmd_sim(args) -> int:
     from firmware_model.analysis import experiments
-    from firmware_model.sim import scenario
     from firmware_model.build import load_spec
-    from firmware_model.control.reference import Gains
+    from firmware_model.run import Study, open_executor, run_study
+    from firmware_model.sim import scenario
 
     _check_sim_options(args)
     output_dir(args.out, "--out")
     sp = load_spec(args.spec)
-    out = Path(args.out)
-    args.progress = args.progress and sys.stderr.isatty()  # a bar is for a terminal, not a CI log
-    gains = Gains.of(sp, printed=args.gains == "paper")
-    opts = {"gains": gains, "continuous": args.continuous}
-    modes = args.mode
-    if args.scenario == "paper" and args.batch > 1:  # Monte Carlo over perturbed drives
-        for mode in modes:
-            d = out if len(modes) == 1 else out / mode
-            experiments.monte_carlo(_runner(sp, mode, args, opts, args.batch), d, args.batch,
-                                    args.spread or {}, args.seed)
-            print(f"wrote {d}/montecarlo.json, {d}/montecarlo.md")
-        return 0
-    if args.scenario == "paper":
-        results = {}
-        for mode in modes:
-            d = out if len(modes) == 1 else out / mode
-            run = _runner(sp, mode, args, opts)
-            if mode == "cosim":  # every run in one GHDL build, split over the cores
-                run = _cosim_batch(sp, args.dsp, [(scenario.load(s), c) for s in ("step", "load", "noise")
-                                                  for c in experiments.CONTROLLERS])
-            about = experiments.describe(sp, args.gains, args.continuous, mode)
-            results[mode] = experiments.run_paper(run, d, about=about)
-            print(f"wrote {d}/metrics.json, {d}/metrics.md, figures and traces")
-        if len(modes) > 1:
-            print(f"wrote {experiments.write_modes_table(results, out)}")
-        return 0
-    sc = scenario.load(args.scenario)
-    if args.spread:
-        sc = dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
-    sc.check(sp)  # what only the spec can tell (its PWM period, the perturbed plant), before any output
-    ctrls = experiments.CONTROLLERS if args.controller == "all" else [args.controller or sc.controller]
-    out.mkdir(parents=True, exist_ok=True)
-    for mode in modes:
-        run = _runner(sp, mode, args, opts, args.batch)
-        if mode == "cosim":
-            run = _cosim_batch(sp, args.dsp, [(sc, c) for c in ctrls])
-        traces = {}
-        for c in ctrls:
-            tr = traces[c] = run(sc, c)
-            stem = f"{sc.name}_{c}" if modes == ["float"] else f"{sc.name}_{c}_{mode}"
-            for ext in ("npz", "csv"):
-                print(f"wrote {tr.save(out / f'{stem}.{ext}')}")
-        name = sc.name if modes == ["float"] else f"{sc.name}_{mode}"
-        if args.batch > 1 and sc.name in experiments.PAPER:
-            per = {c: experiments.batch_metrics(sc.name, tr, sc) for c, tr in traces.items()}
-            path = out / f"{name}_batch_metrics.json"
-            path.write_text(json.dumps({"plant_scales": traces[ctrls[0]].meta.get("plant_scales"),
-                                        "metrics": {c: [experiments.strict_metrics(d) for d in ds]
-                                                    for c, ds in per.items()}}, indent=2) + "\n")
-            print(f"wrote {path}")
-        if args.batch == 1:  # (a batch: one figure per drive would be noise)
-            print(f"wrote {experiments.figure(sc.name, traces, out / f'{name}.png', sc)}")
-            if sc.kind == "position":
-                tm = {c: experiments.tracking_metrics(tr, sc) for c, tr in traces.items()}
-                for c, m in tm.items():
-                    print(f"{c}: " + ", ".join(f"{k}={v:.4g}" for k, v in m.items()))
-                path = out / f"{name}_tracking.json"
-                path.write_text(json.dumps(tm, indent=2) + "\n")
-                print(f"wrote {path}")
+    paper = args.scenario == "paper"
+    if paper:
+        runs = [(scenario.load(s), c) for s in ("step", "load", "noise") for c in experiments.CONTROLLERS]
+    else:
+        sc = scenario.load(args.scenario)
+        if args.spread:
+            sc = dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
+        sc.check(sp)  # what only the spec can tell (its PWM period, the perturbed plant), before any output
+        runs = [(sc, c) for c in (experiments.CONTROLLERS if args.controller == "all"
+                                  else [args.controller or sc.controller])]
+    study = Study(sp, tuple(runs), tuple(args.mode), args.batch, args.dsp, args.gains, args.continuous)
+    if paper and args.batch > 1:  # Monte Carlo over perturbed drives
+        study = study.with_spread(args.spread or {}, args.seed)
+    with open_executor(args.executor, args.workers) as ex:
+        run_study(study, Path(args.out), ex, paper=paper, spreads=args.spread, seed=args.seed,
+                  argv=args.argv, progress=args.progress and sys.stderr.isatty())
     return 0
-
-
-def _cosim_batch(sp, dsp: str, runs: list):
-    """A ``run(scenario, controller)`` whose first call runs all of ``runs`` in
-    cosim at once (one GHDL build, the runs over the cores)."""
-    from firmware_model.sim.cosim_ghdl import run_cosim
-    from firmware_model.build import accept
-
-    cache: dict = {}
-
-    def run(sc, c):
-        if not cache:
-            for (s, k), tr in zip(runs, run_cosim(sp, runs, accept(sp), dsp)):
-                cache[(s.name, k)] = tr
-        return cache[(sc.name, c)]
-
-    return run
 
 
 def _runs(sp_name: str, controller: str | None) -> list:
@@ -436,6 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="each drive's Rs, J, B scaled by a uniform draw in [1 - spread, 1 + spread]")
     sm.add_argument("--seed", type=Arg(Int(ge=0, le=2**32 - 1)), default=1, help="seed of the --spread draw (default 1)")
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    sm.add_argument("--executor", type=Arg(EXECUTOR), default="process", metavar="process|dask|dask://HOST:PORT",
+                    help="where the runs go: a process pool (default), an embedded Dask cluster, an existing "
+                         "Dask scheduler, or serial (this process); the traces are the same on every one")
+    sm.add_argument("--workers", type=Arg(Int(ge=1, le=1024)), default=None,
+                    help="processes of the pool or the embedded Dask cluster (default: the cores)")
     sm.set_defaults(func=cmd_sim)
 
     rg = sub.add_parser("ranges", help="range and overflow report of fixed-point runs; format proposals",
@@ -477,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = ["hilkit", *(sys.argv[1:] if argv is None else argv)]  # for a results folder's manifest
     try:
         return args.func(args)
     except InputError as e:  # spec, scenario, option combinations: refused before acting

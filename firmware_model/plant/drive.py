@@ -158,10 +158,10 @@ def _rk4_batch(x, v_alpha, v_beta, t_load, h, steps, prm):
         rk4_one(x[n], v_alpha[n], v_beta[n], t_load[n], h, steps, prm[n])
 
 
-def drive_plants(base: PlantParams, scenario, batch: int) -> list[PlantParams]:
-    """The plant of each drive of a batch: ``base`` perturbed by the scenario's scales and
-    spreads (:meth:`firmware_model.sim.scenario.Scenario.plant_scales`)."""
-    sc = scenario.plant_scales(batch)
+def drive_plants(base: PlantParams, scenario, batch: int, first: int = 0) -> list[PlantParams]:
+    """The plant of each drive of a batch (drives ``first ..``): ``base`` perturbed by the
+    scenario's scales and spreads (:meth:`firmware_model.sim.scenario.Scenario.plant_scales`)."""
+    sc = scenario.plant_scales(batch, first)
     return [base.perturbed(sc["rs"][b], sc["j"][b], sc["b"][b]) for b in range(batch)]
 
 

@@ -123,12 +123,13 @@ class DrivePlant:
 
 
 def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: Params,
-                  batch: int = 1) -> Generator[dict, tuple[dict, dict], Trace]:
+                  batch: int = 1, first: int = 0) -> Generator[dict, tuple[dict, dict], Trace]:
     """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
     (dsp.firmware interface); yields the FPGA inputs (mc_current_loop port
     name -> codes (batch,)) once per current-loop period and expects
     ``(outputs, state words)`` back (mc_current_loop port / state name ->
-    codes (batch,)).  Returns the trace (see the module doc)."""
+    codes (batch,)).  ``first``: the batch is drives ``first ..`` of a larger one.  Returns the
+    trace (see the module doc)."""
     rates = sim.loop_rates(spec)
     pwm_hz = rates["pwm_hz"]
     cur_div = pwm_hz // rates["current_loop_hz"]
@@ -140,7 +141,7 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
     base = PlantParams.of(spec)
     pp = base.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
-    plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch))
+    plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch, first))
     x = plant.x
 
     scenario.check(spec)
@@ -153,7 +154,7 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         ref = np.broadcast_to(to_code(scenario.reference(t_axis) * RPM / d.w_base_rad_s, w_fmt)[:, None],
                               (n_steps, batch))
     load = scenario.load(t_axis).astype(np.float64)
-    noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch)
+    noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch, first)
     noise_code = to_code(noise / d.w_base_rad_s, w_fmt)
 
     zeros = np.zeros(batch, np.int64)
@@ -224,8 +225,10 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
                     "e": d.w_base_rad_s / RPM * 2.0 ** -sig["omega_err"].fmt.f,
                     "iq_ref": d.i_base_a * 2.0 ** -iq_fmt.f, "v_d": d.v_base_v * 2.0 ** -v_fmt.f,
                     "v_q": d.v_base_v * 2.0 ** -v_fmt.f, "i_dq_measured": d.i_base_a * 2.0 ** -i_fmt.f}}
+    if first:
+        meta["first"] = first
     if scenario.spread:
-        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch).items()}
+        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch, first).items()}
     return Trace(t_axis, signals, units, meta)
 
 
@@ -254,12 +257,14 @@ def drive(loop: Generator, fpga: mc_current_loop, batch: int) -> Trace:
 
 
 def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str = "fixed",
-        params: Params | None = None, batch: int = 1, dsp: str | None = None, **float_kw) -> Trace:
+        params: Params | None = None, batch: int = 1, dsp: str | None = None, first: int = 0,
+        **float_kw) -> Trace:
     """``scenario`` in ``mode`` (MODES); ``dsp`` picks the DSP of a cosim
-    run ("model" or "c"; fixed is always the model, sil always C)."""
+    run ("model" or "c"; fixed is always the model, sil always C); ``first``: the batch is
+    drives ``first ..`` of a larger one."""
     controller = controller or scenario.controller
     if mode == "float":
-        return sim.run_float(spec, scenario, controller, batch=batch, **float_kw)
+        return sim.run_float(spec, scenario, controller, batch=batch, first=first, **float_kw)
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} (known: {', '.join(MODES)})")
     params = params or accept(spec)
@@ -268,7 +273,7 @@ def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
-    tr = drive(firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch),
+    tr = drive(firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch, first),
                mc_current_loop(params), batch)
     tr.meta.update(mode=mode, dsp=impl, fpga="model", wall_s=time.perf_counter() - t0)
     return tr

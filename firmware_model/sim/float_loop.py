@@ -176,16 +176,18 @@ def _progress(label: str, frac: float, t0: float) -> None:
     sys.stderr.flush()
 
 
-def feedback_noise(scenario: Scenario, velocity_hz: int, n_velocity: int, batch: int) -> tuple[np.ndarray, int]:
+def feedback_noise(scenario: Scenario, velocity_hz: int, n_velocity: int, batch: int,
+                   first: int = 0) -> tuple[np.ndarray, int]:
     """The scenario's band-limited white noise on the velocity feedback (rad/s):
     Gaussian samples ``(n, batch)``, each held for the returned number of
     velocity periods (the same samples at the same times whatever the rates,
-    for one seed and band)."""
+    for one seed and band).  The columns are drives ``first .. first + batch - 1`` of one
+    draw, so a batch split into parts sees the noise of the whole."""
     hold = max(1, int(round(velocity_hz / (2 * scenario.noise_bandwidth_hz))))
     n_noise = n_velocity // hold + 2
     rng = np.random.default_rng(scenario.noise_seed)
     if scenario.noise_std_rpm > 0:
-        return rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, batch)), hold
+        return np.ascontiguousarray(rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, first + batch))[:, first:]), hold
     return np.zeros((n_noise, batch)), hold
 
 
@@ -209,9 +211,11 @@ def loop_rates(spec: Spec, continuous: bool = False, rates: dict | None = None) 
 
 def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, batch: int = 1,
               progress: bool = False, gains: cf.Gains | None = None, substeps: int | None = None,
-              continuous: bool = False, rates: dict | None = None, record_div: int | None = None) -> Trace:
+              continuous: bool = False, rates: dict | None = None, record_div: int | None = None,
+              first: int = 0) -> Trace:
     """Simulate ``scenario`` with the float controllers; returns the trace
-    (signals of shape (n,) for one drive, (n, batch) for a batch).
+    (signals of shape (n,) for one drive, (n, batch) for a batch; ``first``: the batch is
+    drives ``first ..`` of a larger one, :meth:`~firmware_model.sim.trace.Trace.concat`).
 
     ``continuous``: ideal sensors, no dead time, all loops at
     ``CONTINUOUS_HZ`` (see the module doc); ``rates`` overrides any of the
@@ -240,7 +244,7 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     else:
         ref = scenario.reference(t_axis) * RPM
     load = scenario.load(t_axis).astype(np.float64)
-    noise, noise_hold = feedback_noise(scenario, r["velocity_loop_hz"], n_steps // vel_div, batch)
+    noise, noise_hold = feedback_noise(scenario, r["velocity_loop_hz"], n_steps // vel_div, batch, first)
     sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v,
                         1.0 if continuous else 0.0])
     inv = np.array([pp.vdc_v, pp.dead_time_s, t_pwm])
@@ -253,7 +257,7 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     rec = np.zeros((batch, n_rec, N_SIG))  # one drive's periods contiguous
     args = (cf.KIND[controller], scenario.kind == "position", ref, load, noise, noise_hold, div, sensors,
             gn.velocity_params(ts_v), gn.current_params(div[0] * t_pwm), gn.position_params(div[2] * t_pwm),
-            plant_rows(drive_plants(pp0, scenario, batch)), inv, substeps, x, st_v, st_i, st_p, io, rec)
+            plant_rows(drive_plants(pp0, scenario, batch, first)), inv, substeps, x, st_v, st_i, st_p, io, rec)
     label, t0 = f"{scenario.name}/{controller}", time.monotonic()
     chunk = max(1, n_steps // 50) if progress else n_steps
     for n0 in range(0, n_steps, chunk):
@@ -264,6 +268,8 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     sig = {name: (rec[0, :, k] if batch == 1 else rec[:, :, k].T) for k, name in enumerate(SIGNALS)}
     meta = {"mode": "continuous" if continuous else "float", "scenario": scenario.name, "controller": controller,
             "batch": batch, "spec": spec.path, "t_pwm_s": t_pwm, "rates_hz": dict(r), "record_div": rec_div}
+    if first:
+        meta["first"] = first
     if scenario.spread:
-        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch).items()}
+        meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch, first).items()}
     return Trace(t_axis[::rec_div].copy(), sig, dict(SIGNALS), meta)

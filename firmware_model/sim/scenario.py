@@ -111,12 +111,13 @@ class Scenario:
     b_spread: float = 0.0
     spread_seed: int = 1
 
-    def plant_scales(self, batch: int) -> dict[str, np.ndarray]:
+    def plant_scales(self, batch: int, first: int = 0) -> dict[str, np.ndarray]:
         """Each drive's (rs, j, b) scale of the spec's plant: the scenario's scales, times a
         uniform draw in [1 - spread, 1 + spread] when a spread is set.  Drive k's draw is
-        seeded by (seed, k): the same drive in any batch size, for every controller."""
+        seeded by (seed, k): the same drive in any batch size, for every controller.  The
+        drives are ``first .. first + batch - 1`` (a part of a larger batch)."""
         u = np.array([np.random.default_rng([self.spread_seed, 0x5CA1E, k]).uniform(-1.0, 1.0, 3)
-                      for k in range(batch)]).reshape(batch, 3)
+                      for k in range(first, first + batch)]).reshape(batch, 3)
         return {k: getattr(self, f"{k}_scale") * (1.0 + getattr(self, f"{k}_spread") * u[:, j])
                 for j, k in enumerate(("rs", "j", "b"))}
 

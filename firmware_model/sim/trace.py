@@ -39,6 +39,23 @@ class Trace:
         sig = {n: (v[:, k] if v.ndim == 2 else v) for n, v in self.signals.items()}
         return Trace(self.t, sig, dict(self.units), {**self.meta, "drive": k})
 
+    @staticmethod
+    def concat(parts: list["Trace"]) -> "Trace":
+        """One batch trace of the parts of a batch run in pieces (in drive order, each run with
+        ``first`` = the drives before it): the trace the whole batch gives in one run."""
+        head = parts[0]
+        cols = {n: [p.signals[n].reshape(len(p.t), -1) for p in parts] for n in head.signals}
+        batch = sum(int(p.meta.get("batch", 1)) for p in parts)
+        sig = {n: (np.concatenate(v, axis=1) if batch > 1 else v[0][:, 0]) for n, v in cols.items()}
+        meta = {k: v for k, v in head.meta.items() if k != "first"}
+        meta["batch"] = batch
+        if "plant_scales" in head.meta:
+            meta["plant_scales"] = {k: [x for p in parts for x in p.meta["plant_scales"][k]]
+                                    for k in head.meta["plant_scales"]}
+        if "wall_s" in head.meta:
+            meta["wall_s"] = sum(p.meta["wall_s"] for p in parts)
+        return Trace(head.t, sig, dict(head.units), meta)
+
     # --- files -------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         path = Path(path)

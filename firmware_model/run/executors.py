@@ -1,0 +1,142 @@
+"""Where a study's jobs run: in this process, on a process pool, or on Dask.
+
+Every executor has the one method the run layer calls, ``map(fn, args, labels)``: ``fn(*a)``
+for each ``a`` of ``args``, results in order.  The jobs are pure functions of their arguments,
+so the results are the same whatever the executor and however a batch is split (the test of
+the run layer compares them ``==``).
+
+- ``serial``: in this process, one after the other.
+- ``process`` (the default): a ``concurrent.futures`` process pool of ``workers`` processes
+  (started with ``spawn``: the float kernel's threads do not survive a ``fork``).  A worker
+  that dies (killed, out of memory) breaks the pool; the jobs it left unfinished are run
+  once more on a fresh pool, and if a worker dies again :class:`WorkerLost` names them.
+- ``dask``: an embedded ``distributed.LocalCluster`` of ``workers`` single-threaded worker
+  processes; ``dask://HOST:PORT`` (or ``tcp://HOST:PORT``): an existing scheduler.  Jobs go
+  through Dask's own ``Client.get_executor()`` with one retry each; a job whose workers keep
+  dying raises :class:`WorkerLost`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+
+from firmware_model.inputs import Domain
+
+__all__ = ["EXECUTOR", "WorkerLost", "open_executor"]
+
+#: how often a job is run again after its worker died
+RETRIES = 1
+
+
+class WorkerLost(RuntimeError):
+    """A job's worker died (every retry too): which jobs, and how."""
+
+
+class ExecutorName(Domain):
+    """``serial``, ``process``, ``dask``, or a scheduler address ``dask://HOST:PORT``."""
+
+    def check(self, v) -> str | None:
+        if not isinstance(v, str):
+            return f"must be a string, got {type(v).__name__}"
+        if v in ("serial", "process", "dask"):
+            return None
+        for scheme in ("dask://", "tcp://"):
+            if v.startswith(scheme):
+                host, _, port = v[len(scheme):].rpartition(":")
+                if host and port.isdigit() and 0 < int(port) < 65536:
+                    return None
+                return f"{v!r}: expected {scheme}HOST:PORT with a port 1..65535"
+        return f"{v!r}: choose serial, process, dask or dask://HOST:PORT"
+
+
+EXECUTOR = ExecutorName()
+
+
+class _Serial:
+    name, workers = "serial", 1
+
+    def map(self, fn, args, labels):
+        return [fn(*a) for a in args]
+
+
+class _Futures:
+    """``map`` over a concurrent.futures Executor, re-running what a dead worker left."""
+
+    def __init__(self, name: str, make, workers: int, lost):
+        self.name, self.make, self.workers, self.lost = name, make, workers, lost
+        self.pool: Executor = make()
+
+    def map(self, fn, args, labels):
+        args, results = list(args), {}
+        todo = list(range(len(args)))
+        for attempt in range(RETRIES + 1):
+            futures = {i: self.pool.submit(fn, *args[i]) for i in todo}
+            failed = []
+            for i, f in futures.items():
+                try:
+                    results[i] = f.result()
+                except self.lost:
+                    failed.append(i)
+            if not failed:
+                break
+            todo = failed
+            if attempt == RETRIES:
+                raise WorkerLost(f"a worker died running {len(failed)} job(s), also on retry: "
+                                 + "; ".join(_label(labels[i]) for i in failed))
+            self.restart()
+        return [results[i] for i in range(len(args))]
+
+    def restart(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        self.pool = self.make()
+
+
+class _Dask(_Futures):
+    def restart(self) -> None:  # the scheduler replaces dead workers itself
+        pass
+
+
+def _label(d: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in d.items())
+
+
+@contextmanager
+def open_executor(name: str = "process", workers: int | None = None):
+    """The executor ``name`` (:data:`EXECUTOR`) with ``workers`` workers (default: the cores),
+    shut down on exit."""
+    why = EXECUTOR.check(name)
+    if why:
+        raise ValueError(why)
+    workers = max(1, workers or os.cpu_count() or 1)
+    if name == "serial":
+        yield _Serial()
+        return
+    if name == "process":
+        ctx = multiprocessing.get_context("spawn")
+        ex = _Futures(name, lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx), workers, BrokenProcessPool)
+        try:
+            yield ex
+        finally:
+            ex.pool.shutdown(wait=True, cancel_futures=True)
+        return
+    from distributed import Client, LocalCluster
+    from distributed.scheduler import KilledWorker
+
+    cluster = None
+    if name == "dask":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        client = Client(name.replace("dask://", "tcp://", 1))
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+    try:
+        yield _Dask(name, lambda: client.get_executor(retries=RETRIES, pure=False), workers, KilledWorker)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,109 @@
+"""A study described once: scenarios x controllers x modes x drives, cut into jobs, and the one
+mode dispatch that runs them.
+
+A :class:`Study` names what to simulate; :meth:`Study.jobs` cuts it into :class:`Job` s, each
+one simulation of part of a batch (drives ``first .. first + batch - 1``), so a batch can be
+spread over workers and put back together bit-identically (every drive's plant draw and
+feedback noise depend on its index only: :meth:`~firmware_model.sim.scenario.Scenario.plant_scales`,
+:func:`~firmware_model.sim.float_loop.feedback_noise`).  :func:`simulate` runs a study on an
+executor (:mod:`.executors`): float, fixed and sil jobs on the workers, every cosim job of the
+study in one GHDL build (:func:`~firmware_model.sim.cosim_ghdl.run_cosim`, which spreads its
+simulations over the cores itself).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from firmware_model.build import accept
+from firmware_model.control.reference import Gains
+from firmware_model.sim import cosim
+from firmware_model.sim.scenario import Scenario
+from firmware_model.sim.trace import Trace
+from firmware_model.spec.schema import Spec
+
+__all__ = ["Job", "Study", "run_job", "simulate"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One simulation: ``scenario`` with ``controller`` in ``mode``, drives ``first ..
+    first + batch - 1`` of the study's batch."""
+
+    scenario: Scenario
+    controller: str
+    mode: str
+    batch: int = 1
+    first: int = 0
+
+    @property
+    def run(self) -> tuple[str, str, str]:
+        """(scenario, controller, mode): the run this job is a part of."""
+        return self.scenario.name, self.controller, self.mode
+
+    def describe(self) -> dict:
+        return {"scenario": self.scenario.name, "controller": self.controller, "mode": self.mode,
+                "first": self.first, "batch": self.batch}
+
+
+@dataclass(frozen=True)
+class Study:
+    """``runs`` ((scenario, controller) pairs) in every one of ``modes``, each over ``batch``
+    drives.  ``dsp``: the DSP of the cosim mode ("model" or "c"); ``gains`` ("spec" or
+    "paper") and ``continuous`` are float-mode options."""
+
+    spec: Spec
+    runs: tuple[tuple[Scenario, str], ...]
+    modes: tuple[str, ...] = ("float",)
+    batch: int = 1
+    dsp: str = "model"
+    gains: str = "spec"
+    continuous: bool = False
+
+    def jobs(self, parts: int = 1) -> list[Job]:
+        """Every run in every mode, each batch cut into at most ``parts`` contiguous parts
+        (sil and cosim run one drive)."""
+        out = []
+        for mode in self.modes:
+            for sc, c in self.runs:
+                n = max(1, min(parts, self.batch))
+                edges = [self.batch * k // n for k in range(n + 1)]
+                out += [Job(sc, c, mode, b - a, a) for a, b in zip(edges, edges[1:]) if b > a]
+        return out
+
+    def with_spread(self, spreads: dict[str, float], seed: int) -> "Study":
+        """The study with every scenario's plant spreads set (``{"rs"|"j"|"b": half-width}``)."""
+        runs = tuple((dataclasses.replace(sc, spread_seed=seed, **{f"{k}_spread": float(v) for k, v in spreads.items()}),
+                      c) for sc, c in self.runs)
+        return dataclasses.replace(self, runs=runs)
+
+
+def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
+    """The trace of one float, fixed or sil job (what a worker runs)."""
+    if job.mode == "float":
+        gains = Gains.of(study.spec, printed=study.gains == "paper")
+        return cosim.run(study.spec, job.scenario, job.controller, mode="float", batch=job.batch, first=job.first,
+                         gains=gains, continuous=study.continuous, progress=progress)
+    return cosim.run(study.spec, job.scenario, job.controller, mode=job.mode, params=accept(study.spec),
+                     batch=job.batch, first=job.first)
+
+
+def simulate(study: Study, executor, progress: bool = False) -> dict[tuple[str, str, str], Trace]:
+    """Every run of ``study``: (scenario, controller, mode) -> its trace, the parts of a batch
+    put back together (:meth:`Trace.concat`).  ``executor`` (:mod:`.executors`) runs the float,
+    fixed and sil jobs; the cosim jobs run in one GHDL build here."""
+    jobs = study.jobs(executor.workers)
+    ghdl = [j for j in jobs if j.mode == "cosim"]
+    rest = [j for j in jobs if j.mode != "cosim"]
+    parts: dict[tuple[str, str, str], list[Trace]] = {}
+    for job, tr in zip(rest, executor.map(run_job, [(study, j, progress and executor.workers == 1) for j in rest],
+                                          [j.describe() for j in rest])):
+        parts.setdefault(job.run, []).append(tr)
+    if ghdl:
+        from firmware_model.sim.cosim_ghdl import run_cosim
+
+        for job, tr in zip(ghdl, run_cosim(study.spec, [(j.scenario, j.controller) for j in ghdl],
+                                           accept(study.spec), study.dsp)):
+            parts.setdefault(job.run, []).append(tr)
+    return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in parts.items()}

@@ -1,0 +1,145 @@
+"""The run layer: a study gives the same traces on every executor and however its batches are
+split; a worker that dies is retried once, then reported; the CLI writes a manifest."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_model.build import load_spec
+from firmware_model.cli.hilkit import main
+from firmware_model.run import Study, WorkerLost, open_executor, simulate
+from firmware_model.run.executors import EXECUTOR
+from firmware_model.sim import scenario
+
+SPEC = load_spec()
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for run in a:
+        ta, tb = a[run], b[run]
+        assert np.array_equal(ta.t, tb.t), run
+        assert ta.signals.keys() == tb.signals.keys(), run
+        for name in ta.signals:
+            assert ta[name].shape == tb[name].shape, (run, name)
+            assert np.array_equal(ta[name], tb[name], equal_nan=True), (run, name)
+        keep = lambda m: {k: v for k, v in m.items() if k != "wall_s"}  # noqa: E731 -- timing only
+        assert keep(ta.meta) == keep(tb.meta), run
+
+
+def _montecarlo(modes=("float", "fixed"), batch: int = 64) -> Study:
+    sc = scenario.load("step")
+    return Study(SPEC, ((sc, "rcsmc"), (sc, "pi")), modes, batch).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 7)
+
+
+@pytest.mark.slow
+def test_montecarlo_identical_on_serial_process_and_dask():
+    """64 drives drawn from spreads, float and fixed: serial in one piece, a process pool and a
+    2-worker Dask LocalCluster (each splits every batch in two) give equal traces."""
+    pytest.importorskip("distributed")
+    study = _montecarlo()
+    with open_executor("serial") as ex:
+        serial = simulate(study, ex)
+    assert int(serial[("step", "rcsmc", "float")].meta["batch"]) == 64
+    assert serial[("step", "pi", "fixed")]["omega"].shape[1] == 64
+    # the draw differs between drives: a split in the wrong place could not pass unnoticed
+    omega = serial[("step", "rcsmc", "float")]["omega"]
+    assert not np.array_equal(omega[:, 0], omega[:, 63])
+    with open_executor("process", workers=2) as ex:
+        assert len(study.jobs(ex.workers)) == 8
+        _assert_same(serial, simulate(study, ex))
+    with open_executor("dask", workers=2) as ex:
+        _assert_same(serial, simulate(study, ex))
+
+
+@pytest.mark.slow
+def test_split_batch_equals_whole():
+    """A batch cut into uneven parts, in float and fixed, is the batch run whole."""
+    study = _montecarlo(batch=5)
+    with open_executor("serial") as ex:
+        whole = simulate(study, ex)
+
+    class Split:  # the serial executor, cutting every batch in three
+        name, workers = "split", 3
+
+        def map(self, fn, args, labels):
+            assert sorted({d["batch"] for d in labels}) == [1, 2]
+            return [fn(*a) for a in args]
+
+    _assert_same(whole, simulate(study, Split()))
+
+
+def _die_once(marker: str) -> int:
+    if not os.path.exists(marker):
+        Path(marker).write_text("died")
+        os._exit(17)
+    return os.getpid()
+
+
+def _die(_marker: str) -> int:
+    os._exit(17)
+
+
+def test_process_pool_retries_a_killed_worker(tmp_path):
+    with open_executor("process", workers=2) as ex:
+        pids = ex.map(_die_once, [(str(tmp_path / "marker"),)], [{"job": "one"}])
+    assert (tmp_path / "marker").read_text() == "died" and pids[0] != os.getpid()
+
+
+def test_process_pool_reports_a_worker_that_keeps_dying(tmp_path):
+    with open_executor("process", workers=2) as ex, pytest.raises(WorkerLost) as e:
+        ex.map(_die, [("x",)], [{"scenario": "step", "controller": "pi"}])
+    assert "scenario=step controller=pi" in str(e.value) and "also on retry" in str(e.value)
+
+
+@pytest.mark.parametrize("name,why", [
+    ("thread", "choose serial, process, dask or dask://HOST:PORT"),
+    ("dask://host", "expected dask://HOST:PORT"),
+    ("dask://host:0", "port 1..65535"),
+    ("tcp://:8786", "expected tcp://HOST:PORT"),
+    ("dask://h:99999", "port 1..65535"),
+])
+def test_executor_names_refused(name, why):
+    assert why in EXECUTOR.check(name)
+    with pytest.raises(ValueError):
+        with open_executor(name):
+            pass
+
+
+def test_executor_names_accepted():
+    for name in ("serial", "process", "dask", "dask://10.0.0.1:8786", "tcp://sched:8786"):
+        assert EXECUTOR.check(name) is None, name
+
+
+def test_cli_bad_executor_is_bad_input(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "step", "--executor", "threads", "--out", str(tmp_path / "o")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--executor" in err and "choose serial, process, dask" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_manifest(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["sim", "step", "--controller", "all", "--batch", "3", "--spread", "j=0.2", "--executor", "serial",
+                 "--no-progress", "--out", str(out)]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["command"] == ["hilkit", "sim", "step", "--controller", "all", "--batch", "3", "--spread", "j=0.2",
+                            "--executor", "serial", "--no-progress", "--out", str(out)]
+    assert m["spec"]["spec_sha256"] == load_spec().__dict__["_params"].spec_hash
+    assert len(m["spec"]["build_sha256"]) == 64
+    assert m["study"] == {"kind": "scenario", "modes": ["float"], "runs": [["step", "rcsmc"], ["step", "csmc"],
+                                                                          ["step", "pi"]],
+                          "batch": 3, "dsp": "model", "gains": "spec", "continuous": False}
+    assert m["executor"] == {"name": "serial", "workers": 1}
+    assert [j["controller"] for j in m["jobs"]] == ["rcsmc", "csmc", "pi"]
+    assert m["wall_s"] > 0 and m["versions"]["hilkit"]
+    listed = {Path(p.split(",")[0]).name for p in m["outputs"]}
+    assert {"step_rcsmc.npz", "step_pi.csv", "step_batch_metrics.json"} <= listed
+    assert all((out / name).exists() for name in listed)
