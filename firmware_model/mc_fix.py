@@ -470,3 +470,22 @@ def quantise_exact(v: Fraction, fmt: FixFmt, rnd: Rnd) -> int:
 def mc_fix_to_real(code, fmt: FixFmt):
     """Value of ``code`` as float64 (for plots and comparisons at the edges)."""
     return np.asarray(code, dtype=np.float64) * 2.0**-fmt.f
+
+
+# --- codes and real values at the model's edges (plant, traces, the host) -------------
+
+
+def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
+    """Per-unit value(s) -> codes of ``fmt``: HALF_UP (floor(x 2**F + 1/2)), saturated."""
+    with np.errstate(over="ignore"):  # a product past float range is +-inf: saturated below
+        c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
+    # above 2**53 max_code as a float rounds up to 2**(I+F), past the code range (2**63 does
+    # not even convert): below it the clip is exact, at or above it the code is max_code
+    hi = float(fmt.max_code)
+    inside = np.clip(c, fmt.min_code, np.nextafter(hi, 0.0)).astype(np.int64)
+    return np.where(c >= hi, np.int64(fmt.max_code), inside)[()]
+
+
+def to_real(code, fmt: FixFmt) -> np.ndarray:
+    """Codes -> per-unit values (exact for |code| < 2**53)."""
+    return np.asarray(code, dtype=np.float64) * 2.0 ** -fmt.f

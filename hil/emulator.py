@@ -56,7 +56,7 @@ class IdealCurrentPlant:
         self._theta_lim = 2 ** (sig["position"].fmt.i + sig["position"].fmt.f) - 1
         self._w_scale = 2.0 ** sig["omega"].fmt.f * 60.0 / (2 * math.pi) / params.spec["base"]["speed_rpm"]
         self._w_lim = 2 ** (sig["omega"].fmt.i + sig["omega"].fmt.f) - 1
-        self._iq_scale = params.spec["base"]["current_a"] * 2.0 ** -sig["iq_ref"].fmt.f
+        self._iq_scale = params.spec["base"]["current_a"] * float(sig["iq_ref"].fmt.lsb)
         self.kt = m["pole_pairs"] * m["psi_f_wb"]
         self.j = m["j_kgm2"]
         self.b = m["b_nms_per_rad"]

@@ -449,7 +449,7 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
         sig[f"{name}_code"] = code
         units[f"{name}_code"] = f"code {params.signals[ch.signal].fmt}" if ch.signal else "code"
         if ch.signal:
-            lsb = 2.0 ** -params.signals[ch.signal].fmt.f
+            lsb = float(params.signals[ch.signal].fmt.lsb)
             base = params.spec["base"][ch.base] if ch.base else 1.0
             sig[name] = code * lsb * base
         else:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.mc_fix import FixFmt, RangeMonitor
+from firmware_model.mc_fix import FixFmt, RangeMonitor, to_real
 from firmware_model.build import accept
 from firmware_model.spec.params import Params
 from firmware_model.sim.scenario import Scenario
@@ -70,7 +70,7 @@ class RangeStat:
         return self.fmt.i - self.needed_i
 
     def value(self, code: int) -> float:
-        return code * 2.0 ** -self.fmt.f
+        return to_real(code, self.fmt)
 
 
 def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None) -> dict[str, RangeStat]:

@@ -50,7 +50,7 @@ from collections.abc import Generator
 import numpy as np
 
 from firmware_model.sim import float_loop as sim
-from firmware_model.sim.fixed_loop import to_code
+from firmware_model.mc_fix import to_code, to_real
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.build import accept
 from firmware_model.spec.params import Params
@@ -203,10 +203,10 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     c = {k: np.stack(v) for k, v in codes.items()}      # (n, batch)
     xa, iq_a = np.stack(xs), np.stack(iq_rec)
     w_rpm = d.w_base_rad_s / RPM
-    si = {"w_ref": c["dsp.omega_ref"] * 2.0 ** -w_fmt.f * w_rpm, "omega": xa[:, :, 2] / RPM,
-          "omega_meas": c["dsp.omega"] * 2.0 ** -w_fmt.f * w_rpm, "iq_ref": iq_a * 2.0 ** -iq_fmt.f * d.i_base_a,
+    si = {"w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm, "omega": xa[:, :, 2] / RPM,
+          "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm, "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
           "i_d": xa[:, :, 0], "i_q": xa[:, :, 1],
-          "v_d": c["fpga.v_d"] * 2.0 ** -v_fmt.f * d.v_base_v, "v_q": c["fpga.v_q"] * 2.0 ** -v_fmt.f * d.v_base_v,
+          "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v, "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
           "t_load": np.repeat(load[:, None], batch, axis=1),
           "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
           "theta": np.degrees(xa[:, :, 3]),
@@ -221,10 +221,10 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     meta = {"scenario": scenario.name, "controller": controller, "batch": batch, "spec": spec.path,
             "spec_sha256": params.spec_hash, "t_pwm_s": t_pwm, "rates_hz": dict(rates), "record_div": 1,
             "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
-            "lsb": {"w_ref": w_rpm * 2.0 ** -w_fmt.f, "omega_meas": w_rpm * 2.0 ** -w_fmt.f,
-                    "e": d.w_base_rad_s / RPM * 2.0 ** -sig["omega_err"].fmt.f,
-                    "iq_ref": d.i_base_a * 2.0 ** -iq_fmt.f, "v_d": d.v_base_v * 2.0 ** -v_fmt.f,
-                    "v_q": d.v_base_v * 2.0 ** -v_fmt.f, "i_dq_measured": d.i_base_a * 2.0 ** -i_fmt.f}}
+            "lsb": {"w_ref": w_rpm * float(w_fmt.lsb), "omega_meas": w_rpm * float(w_fmt.lsb),
+                    "e": d.w_base_rad_s / RPM * float(sig["omega_err"].fmt.lsb),
+                    "iq_ref": d.i_base_a * float(iq_fmt.lsb), "v_d": d.v_base_v * float(v_fmt.lsb),
+                    "v_q": d.v_base_v * float(v_fmt.lsb), "i_dq_measured": d.i_base_a * float(i_fmt.lsb)}}
     if first:
         meta["first"] = first
     if scenario.spread:
@@ -235,11 +235,10 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
 def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarray]:
     """e, s1, eso_z1, eso_z2 of the DSP loop state in the float reference's units."""
     d, sig = params.derived, params.signals
-    w_f = sig["omega"].fmt.f
-    e = (state["omega_ref"] - state["omega"]) * 2.0 ** -w_f * (d.w_base_rad_s / RPM)
-    s1 = state[CONTROLLER_STATE[controller] + ".s1"] * 2.0 ** -sig["integrator"].fmt.f * d.i_base_a * d.g
-    z1 = state["eso.z1"] * 2.0 ** -sig["eso_z1"].fmt.f * (d.w_base_rad_s / RPM)
-    z2 = state["eso.z2"] * 2.0 ** -sig["eso_z2"].fmt.f * d.w_base_rad_s / d.ts_velocity_s
+    e = to_real(state["omega_ref"] - state["omega"], sig["omega"].fmt) * (d.w_base_rad_s / RPM)
+    s1 = to_real(state[CONTROLLER_STATE[controller] + ".s1"], sig["integrator"].fmt) * d.i_base_a * d.g
+    z1 = to_real(state["eso.z1"], sig["eso_z1"].fmt) * (d.w_base_rad_s / RPM)
+    z2 = to_real(state["eso.z2"], sig["eso_z2"].fmt) * d.w_base_rad_s / d.ts_velocity_s
     return {"e": e, "s1": s1, "eso_z1": z1, "eso_z2": z2}
 
 

@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from firmware_model.mc_fix import FixBudgetError, FixFmt, Rnd, quantise_exact
+from firmware_model.mc_fix import FixFmt, Rnd, quantise_exact, to_real
 from firmware_model.spec.schema import SCHEMA, Spec, SpecError
 
 #: Coefficients are rounded to nearest, ties toward +inf, at generation time.
@@ -329,7 +329,7 @@ def _derive(spec: Spec) -> Params:
                                        f"(code {codes[k]} outside {fmt.min_code} .. {fmt.max_code}); "
                                        "widen the format")
         codes = codes.astype(np.int64)
-        err = float(np.max(np.abs(codes * 2.0 ** -fmt.f - ideal)))
+        err = float(np.max(np.abs(to_real(codes, fmt) - ideal)))
         tables[t.name] = Table(t.name, t.target, fmt, codes, err, t.doc)
     digest = hashlib.sha256(canonical(spec).encode()).hexdigest()
     return Params(spec, d, coefs, tables, digest)

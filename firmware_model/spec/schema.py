@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.inputs import InputError, Int, Real, Str
-from firmware_model.mc_fix import BUDGET_BITS, FixFmt
+from firmware_model.mc_fix import BUDGET_BITS, FixFmt, to_real
 
 DEFAULT_SPEC = "paper_drive.toml"
 
@@ -203,9 +203,9 @@ def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, "Signal
         raise SpecError(file, "formats.signals.pwm_compare.sif",
                         f"{cmp} must be unsigned with F = 0: its codes are FPGA clock counts")
     vdq, limit = signals["v_dq"].fmt, v["inverter"]["modulation_limit"]
-    if vdq.max_code * 2.0 ** -vdq.f < limit:
+    if to_real(vdq.max_code, vdq) < limit:
         raise SpecError(file, "formats.signals.v_dq.sif",
-                        f"{vdq} (up to {vdq.max_code * 2.0 ** -vdq.f:.6g}) cannot hold inverter.modulation_limit "
+                        f"{vdq} (up to {to_real(vdq.max_code, vdq):.6g}) cannot hold inverter.modulation_limit "
                         f"= {limit:g}, the voltage the current PI's circle limit outputs")
 
 
