@@ -775,7 +775,8 @@ def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     :class:`~hil.flash.FlashError`) after the partial output was kept in ``OUT.partial``."""
     import can
 
-    from firmware_model.analysis.compare import compare, write_report
+    from firmware_model.analysis.compare import compare
+    from firmware_model.analysis.report import write_report
 
     from . import flash as F
     from .host import Board, BoardError, HashMismatch, capture_to_trace

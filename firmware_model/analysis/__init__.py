@@ -1,6 +1,6 @@
 """Analysis of specs and traces: design checks of the gains (:mod:`.check`), the paper's
-experiments and their metrics (:mod:`.experiments`), trace comparison and its report
-(:mod:`.compare`), range analysis and format proposals (:mod:`.ranges`).  Names load on
+experiments and their metrics (:mod:`.experiments`), trace comparison (:mod:`.compare`) and its
+report (:mod:`.report`), range analysis and format proposals (:mod:`.ranges`).  Names load on
 first use.
 """
 
@@ -15,7 +15,7 @@ _API = {
     "metrics": "experiments",
     "monte_carlo": "experiments",
     "compare": "compare",
-    "write_report": "compare",
+    "write_report": "report",
     "CompareResult": "compare",
     "measure": "ranges",
     "propose": "ranges",

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.sim import scenario as scen
+from firmware_model.sim.scenario import CONTROLLERS
 from firmware_model.sim.trace import Trace
 
 PAPER = {
@@ -38,7 +39,6 @@ PAPER = {
               "csmc": {"max_error_rpm": 37, "std_error_rpm": 22},
               "pi": {"max_error_rpm": 56, "std_error_rpm": 34}},
 }
-CONTROLLERS = ("rcsmc", "csmc", "pi")
 SETTLE_FRAC = 0.02
 BAND_RPM = 10.0
 NOISE_WINDOW_S = 0.015

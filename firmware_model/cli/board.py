@@ -482,7 +482,7 @@ def cmd_run(args) -> int:
         return 3
 
 
-def add_board_parser(sub) -> None:
+def add_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
     from hil.host import CONTROLLERS, EDGES
 

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 FLOOR, HALF_UP = Rnd.FLOOR, Rnd.HALF_UP
 SAT, WRAP = Ovf.SAT, Ovf.WRAP

@@ -18,12 +18,25 @@ from dataclasses import dataclass
 
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
-from firmware_model.sim import cosim
-from firmware_model.sim.scenario import Scenario
+from firmware_model.sim import cosim, scenario
+from firmware_model.sim.scenario import CONTROLLERS, Scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import Spec
 
-__all__ = ["Job", "Study", "run_job", "simulate"]
+__all__ = ["PAPER_SCENARIOS", "Job", "Study", "run_job", "runs_of", "scenarios_of", "simulate"]
+
+#: the paper's three experiments (hilkit sim paper)
+PAPER_SCENARIOS = ("step", "load", "noise")
+
+
+def scenarios_of(name: str) -> list[Scenario]:
+    """The scenarios a RUN argument names: a scenario file or built-in name, or 'paper' (its three)."""
+    return [scenario.load(n) for n in (PAPER_SCENARIOS if name == "paper" else [name])]
+
+
+def runs_of(scenarios: list[Scenario], controller: str | None) -> list[tuple[Scenario, str]]:
+    """(scenario, controller) pairs: ``controller``, all three ("all"), or each scenario's own (None)."""
+    return [(sc, c) for sc in scenarios for c in (CONTROLLERS if controller == "all" else [controller or sc.controller])]
 
 
 @dataclass(frozen=True)

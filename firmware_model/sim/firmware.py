@@ -51,16 +51,8 @@ import numpy as np
 from firmware_model.verify import gcc
 from firmware_model.build import identity
 from firmware_model.spec.params import Params
-from firmware_model.dsp._common import (
-    default_params,
-    dsp_coef_names,
-    field_names,
-    retuned,
-    sig,
-    state_to_words,
-    words_to_state,
-    zeros,
-)
+from firmware_model.dsp._common import dsp_coef_names, field_names, retuned, sig, state_to_words, words_to_state, zeros
+from firmware_model.spec.params import default_params
 from firmware_model.verify.cbridge import DSP_SOURCES
 from firmware_model.dsp.mc_csmc import McCsmc
 from firmware_model.dsp.mc_eso import McEso

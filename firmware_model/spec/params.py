@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from firmware_model.mc_fix import FixFmt, Rnd, quantise_exact, to_real
-from firmware_model.spec.schema import SCHEMA, Spec, SpecError
+from firmware_model.spec.schema import Spec, SpecError
 
 #: Coefficients are rounded to nearest, ties toward +inf, at generation time.
 COEF_RND = Rnd.HALF_UP
