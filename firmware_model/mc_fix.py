@@ -489,3 +489,8 @@ def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
 def to_real(code, fmt: FixFmt) -> np.ndarray:
     """Codes -> per-unit values (exact for |code| < 2**53)."""
     return np.asarray(code, dtype=np.float64) * 2.0 ** -fmt.f
+
+
+def sgn(x) -> np.ndarray:
+    """sgn(x) of codes in {-1, 0, +1} (sgn(0) = 0), int64: the C's and the VHDL's sign."""
+    return (np.asarray(x) > 0).astype(np.int64) - (np.asarray(x) < 0)

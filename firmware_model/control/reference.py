@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from firmware_model.spec.schema import Spec
+from firmware_model.spec.schema import RPM, Spec
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class Gains:
             gn["alpha"], gn["current_kp"], gn["current_ki"], gn["position_kp"], gn["position_ki"],
             m["pole_pairs"] * m["psi_f_wb"] / m["j_kgm2"], spec["inverter"]["current_limit_a"],
             spec["inverter"]["modulation_limit"] * spec["inverter"]["vdc_v"] / np.sqrt(3.0),
-            spec["base"]["speed_rpm"] * 2 * np.pi / 60, spec["dsp"]["moving_average_len"])
+            spec["base"]["speed_rpm"] * RPM, spec["dsp"]["moving_average_len"])
 
     def velocity_params(self, ts: float) -> np.ndarray:
         return np.array([self.c0, self.c1, self.c2, self.c3, self.c4, self.c5, self.lambda1, self.lambda2,

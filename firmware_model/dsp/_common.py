@@ -68,11 +68,6 @@ def retuned(p: Params, codes: Mapping[str, int]) -> Params:
     return dataclasses.replace(p, coefs=new)
 
 
-def sgn(x: np.ndarray) -> np.ndarray:
-    """sgn(x) in {-1, 0, +1} (sgn(0) = 0), int64."""
-    return (x > 0).astype(np.int64) - (x < 0)
-
-
 def zeros(batch: int) -> np.ndarray:
     return np.zeros(batch, dtype=np.int64)
 

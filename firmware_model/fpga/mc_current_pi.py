@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mc_fix import (FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt,
-                      mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt)
+                      mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt, sgn)
 from ._block import FpgaBlock
 
 
@@ -43,10 +43,6 @@ def isqrt_restoring(x: np.ndarray, bits: int) -> np.ndarray:
         rem = np.where(take, rem - trial, rem)
         root = (root << 1) | take.astype(np.int64)
     return root
-
-
-def _sgn(x: np.ndarray) -> np.ndarray:
-    return np.sign(x).astype(np.int64)
 
 
 class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
@@ -202,8 +198,8 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         r = isqrt_floor(np.maximum(n - 1, 0), self.n_bits) + (n > 0)
         r = np.maximum(r, 1)
         scale = self.vl << self.q_shift
-        lim_d = _sgn(w_d) * ((b_d * scale) // r)
-        lim_q = _sgn(w_q) * ((b_q * scale) // r)
+        lim_d = sgn(w_d) * ((b_d * scale) // r)
+        lim_q = sgn(w_q) * ((b_q * scale) // r)
         v_d = mc_fix_resize(u_d, u_fmt, self.v_fmt, Rnd.HALF_UP, Ovf.SAT)
         v_q = mc_fix_resize(u_q, u_fmt, self.v_fmt, Rnd.HALF_UP, Ovf.SAT)
         return np.where(over, lim_d, v_d), np.where(over, lim_q, v_q), over
@@ -221,7 +217,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         over, *_ = self._circle(w_d, w_q)
         u = {}
         for x in ("d", "q"):
-            drop = over & (_sgn(inc[x]) == _sgn(t[x]))
+            drop = over & (sgn(inc[x]) == sgn(t[x]))
             s_new = mc_fix_add(state["s_" + x], self.s_fmt, inc[x], self.inc_fmt, self.s_fmt, Rnd.FLOOR, Ovf.SAT)
             state["s_" + x] = np.where(drop, state["s_" + x], s_new)
             u[x] = mc_fix_add(p[x], self.p_fmt, state["s_" + x], self.s_fmt, self.ps_fmt, Rnd.FLOOR, Ovf.WRAP)

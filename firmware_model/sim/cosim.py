@@ -62,12 +62,11 @@ from firmware_model.plant.drive import (
     sense_batch,
 )
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import Spec
+from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")
-RPM = sim.RPM
 #: loop-state prefix of each velocity controller's words (dsp.firmware)
 CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
 

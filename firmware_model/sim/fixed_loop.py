@@ -57,10 +57,9 @@ from firmware_model.mc_fix import to_code, to_real
 from firmware_model.spec.params import Params
 from firmware_model.plant.drive import PlantParams
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import Spec
+from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
 
-RPM = 2 * math.pi / 60  # rad/s per rpm
 
 #: recorded signal -> unit (a subset of sim.SIGNALS, same units)
 SIGNALS = {

@@ -54,10 +54,9 @@ from firmware_model.plant.drive import (
     rk4_one,
 )
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import Spec
+from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
 
-RPM = 2 * np.pi / 60  # rad/s per rpm
 
 #: loop rate of the near-continuous mode: the paper's current PI has
 #: kp*Ts/L = 0.29 there (one period of delay needs < 1), its c2*Ts = 1.5e-3
@@ -144,18 +143,18 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
                 rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])
                 continue
             r = rec[b, n // rec_div]
-            r[0] = reg[4] / (2 * np.pi / 60)
-            r[1] = xs[2] / (2 * np.pi / 60)
-            r[2] = reg[7] / (2 * np.pi / 60)
+            r[0] = reg[4] / RPM
+            r[1] = xs[2] / RPM
+            r[2] = reg[7] / RPM
             r[3] = reg[2]
             r[4], r[5] = xs[0], xs[1]
             r[6], r[7] = st_i[b, 2], st_i[b, 3]
             r[8] = tl
             r[9] = p * (prm_plant[b, 4] * xs[1] + (prm_plant[b, 1] - prm_plant[b, 2]) * xs[0] * xs[1])
             r[10] = xs[3] * 180.0 / np.pi
-            r[11] = st_v[b, cf.V_E] / (2 * np.pi / 60)
+            r[11] = st_v[b, cf.V_E] / RPM
             r[12], r[13] = st_v[b, cf.V_SIGMA], st_v[b, cf.V_S1]
-            r[14] = st_v[b, cf.V_Z1] / (2 * np.pi / 60)
+            r[14] = st_v[b, cf.V_Z1] / RPM
             r[15] = st_v[b, cf.V_Z2]
             # --- the plant over this period -------------------------------------------
             rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])

@@ -21,6 +21,9 @@ from typing import Any
 from firmware_model.inputs import InputError, Int, Real, Str
 from firmware_model.mc_fix import BUDGET_BITS, FixFmt, to_real
 
+#: rad/s per rpm: speeds in the spec, the scenarios and the traces are in rpm
+RPM = 2 * math.pi / 60
+
 DEFAULT_SPEC = "paper_drive.toml"
 
 
