@@ -38,7 +38,7 @@ import numpy as np
 
 from firmware_model.sim.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_lib
 
-from . import protocol as P
+from . import protocol
 
 #: re-exported: the firmware sources and library moved to firmware_model.sim.firmware
 __all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FlashFile",
@@ -265,7 +265,7 @@ class EmulatedBoard:
 
         self.params = params or load_params(None)
         self.lib = lib or firmware_lib()
-        self.node = P.PROTO.node_default if node is None else node
+        self.node = protocol.PROTO.node_default if node is None else node
         self.sample_hz = int(self.params.spec["rates"]["velocity_loop_hz"])
         self.dt = 1.0 / self.sample_hz
         self._mem = ctypes.create_string_buffer(self.lib.mc_fw_emu_sizeof())

@@ -37,7 +37,7 @@ from pathlib import Path
 
 from firmware_model.inputs import Str
 
-from . import image as I
+from . import image
 from .bench import BenchError, Names, OneOf
 from .host import Board, BoardError, BoardTimeout
 from .protocol import crc16
@@ -68,12 +68,12 @@ class FlashResult:
     board: dict | None = None  # the identify of the board flashed: a resumed call must see it again
 
 
-def _as_image(img) -> I.Image:
-    if isinstance(img, I.Image):
+def _as_image(img) -> image.Image:
+    if isinstance(img, image.Image):
         return img
     if isinstance(img, (bytes, bytearray)):
-        return I.unpack(bytes(img))
-    return I.load(img)
+        return image.unpack(bytes(img))
+    return image.load(img)
 
 
 def missing_blocks(board: Board, n_blocks: int) -> list[int]:
@@ -116,7 +116,7 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
                          f"{'AB'[res.bank]}: skipped")
         res.seconds += time.monotonic() - t0
         return res
-    b = board.request("flash_begin", target=I.TARGETS[img.target], version=img.version, length=img.length,
+    b = board.request("flash_begin", target=image.TARGETS[img.target], version=img.version, length=img.length,
                       crc32=img.crc32)
     bs, n = b["block_size"], b["n_blocks"]
     res.bank, res.blocks_total = b["bank"], n

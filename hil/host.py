@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import protocol as P
+from . import protocol
 from .transport import Transport, TransportError
 from firmware_model.build import build_hash32
 
@@ -76,7 +76,7 @@ def describe_outcome(outcome: dict[str, list[int]]) -> list[str]:
 
 class BoardError(RuntimeError):
     def __init__(self, cmd: str, code: int):
-        self.cmd, self.code, self.name = cmd, code, P.PROTO.error_name(code)
+        self.cmd, self.code, self.name = cmd, code, protocol.PROTO.error_name(code)
         super().__init__(f"board refused {cmd}: {self.name} (error {code})")
 
 
@@ -109,9 +109,9 @@ class Board:
     def __init__(self, transport: Transport, node: int | None = None, timeout: float | None = None,
                  retries: int | None = None, link_loss_s: float | None = None):
         self.t = transport
-        self.node = P.PROTO.node_default if node is None else node
-        self.timeout = P.PROTO.timeout_s if timeout is None else timeout
-        self.retries = P.PROTO.retries if retries is None else retries
+        self.node = protocol.PROTO.node_default if node is None else node
+        self.timeout = protocol.PROTO.timeout_s if timeout is None else timeout
+        self.retries = protocol.PROTO.retries if retries is None else retries
         self.link_loss_s = LINK_LOSS_S if link_loss_s is None else link_loss_s
         # a random start: a new host process does not repeat the last one's (seq, packet),
         # which the board would answer from its reply cache
@@ -140,10 +140,10 @@ class Board:
         """One request, repeated (same seq) ``retries`` times after a timeout.  ``early_s``:
         an attempt whose answer arrived broken ends once the link has been quiet that long
         (instead of waiting out the timeout) -- for idempotent reads only."""
-        c = P.PROTO.command(cmd)
+        c = protocol.PROTO.command(cmd)
         payload = c.request.pack(fields)
         self.seq = (self.seq + 1) & 0xFF
-        pkt = P.build_request(self.node, self.seq, c.id, payload)
+        pkt = protocol.build_request(self.node, self.seq, c.id, payload)
         self.stats["requests"] += 1
         acting, sent = cmd in ACTING, False
         try:
@@ -158,13 +158,13 @@ class Board:
                     continue
                 self.last_answer_t = time.monotonic()
                 self.last_rtt_s = self.last_answer_t - t0
-                if rsp.status != P.PROTO.errors["ok"]:
+                if rsp.status != protocol.PROTO.errors["ok"]:
                     raise BoardError(cmd, rsp.status)
                 if acting:
                     self._record(cmd, 0)
                 try:
                     return c.response.unpack(rsp.payload)
-                except P.ProtocolError as e:
+                except protocol.ProtocolError as e:
                     raise BoardError(cmd, -1) from e
         except TransportError:
             if acting and sent:  # it may have reached the board before the link failed
@@ -195,8 +195,8 @@ class Board:
             if raw is None:
                 continue
             try:
-                rsp = P.parse_response(raw)
-            except P.ProtocolError:
+                rsp = protocol.parse_response(raw)
+            except protocol.ProtocolError:
                 self.stats["bad_packets"] += 1
                 if early_s is not None:
                     broken_t = time.monotonic()
@@ -221,7 +221,7 @@ class Board:
     def reset(self, timeout: float = 5.0, poll_s: float = 0.05) -> dict:
         """Restart the board (refused while a motion runs: :class:`BoardError` busy) and wait
         until it answers again; returns its identify (the image the bootloader selected)."""
-        self.request("reset", key=P.PROTO.reset_key)
+        self.request("reset", key=protocol.PROTO.reset_key)
         deadline = time.monotonic() + timeout
         while True:
             try:
@@ -240,7 +240,7 @@ class Board:
     def read_params(self) -> tuple[int, list[int]]:
         """(build_hash32, codes) of the whole table."""
         n = self.identify()["n_params"]
-        per = (P.PROTO.max_payload_response - P.PROTO.command("param_read").response.size) // 8
+        per = (protocol.PROTO.max_payload_response - protocol.PROTO.command("param_read").response.size) // 8
         codes, h = [], None
         for first in range(0, n, per):
             r = self.request("param_read", first=first, count=min(per, n - first))
@@ -321,8 +321,8 @@ class Board:
 
     def arm(self, channels, trigger: str, level_code: int = 0, edge: str = "rising", pre_trigger: int = 0,
             length: int = 1000, decimation: int = 1) -> int:
-        ids = [P.PROTO.channels[c].id for c in channels]
-        return self.request("capture_arm", trig_channel=P.PROTO.channels[trigger].id, edge=EDGES[edge],
+        ids = [protocol.PROTO.channels[c].id for c in channels]
+        return self.request("capture_arm", trig_channel=protocol.PROTO.channels[trigger].id, edge=EDGES[edge],
                             decimation=decimation, pre_trigger=pre_trigger, length=length,
                             level=int(level_code), channels=bytes(ids))["length"]
 
@@ -377,10 +377,10 @@ class Board:
         packet of the link holds; the next read starts from where this one ended."""
         s = status or self.capture_status()
         if s["state"] != 3:
-            raise BoardError("capture_read", P.PROTO.errors["not_ready"])
+            raise BoardError("capture_read", protocol.PROTO.errors["not_ready"])
         bound = self.link_loss_s if link_loss_s is None else link_loss_s
         total, chans = s["n_bytes"], list(s["channels"])
-        top = P.PROTO.payload_response(self.t.bulk_packet) - P.PROTO.command("capture_read").response.size
+        top = protocol.PROTO.payload_response(self.t.bulk_packet) - protocol.PROTO.command("capture_read").response.size
         top -= top % 4
         block = min(self.capture_block or top, top)
         # a broken answer ends its attempt once the link is quiet for the rest of a packet:
@@ -409,23 +409,23 @@ class Board:
             last_good = last_reopen = time.monotonic()
             block = min(top, (block + max(4, block // 4)) // 4 * 4)
             self.capture_block = block
-        if P.crc32(bytes(data)) != s["crc32"]:
+        if protocol.crc32(bytes(data)) != s["crc32"]:
             raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
         words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()
-        names = {c.id: c.name for c in P.PROTO.channels.values()}
+        names = {c.id: c.name for c in protocol.PROTO.channels.values()}
         return Capture([names[c] for c in chans], words, s["pre_trigger"], s["decimation"], s["sample_hz"],
                        s["trigger_t_us"], s["crc32"])
 
     def read_log(self, first: int = 0) -> list[dict]:
         out = []
-        size = P.PROTO.log_entry.size
+        size = protocol.PROTO.log_entry.size
         while True:
             r = self.request("log_read", first=first)
             ents = r["entries"]
             for k in range(0, len(ents), size):
-                e = P.PROTO.log_entry.unpack(ents[k:k + size])
+                e = protocol.PROTO.log_entry.unpack(ents[k:k + size])
                 e["seq"] = r["first"] + k // size
-                name, text = P.PROTO.events.get(e["event"], (f"event_{e['event']}", "{arg16} {arg}"))
+                name, text = protocol.PROTO.events.get(e["event"], (f"event_{e['event']}", "{arg16} {arg}"))
                 e["name"] = name
                 e["text"] = text.format(**e)
                 out.append(e)
@@ -444,7 +444,7 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
     t = (np.arange(n) - cap.pre_trigger) * cap.decimation / cap.sample_hz
     sig, units = {}, {}
     for k, name in enumerate(cap.channels):
-        ch = P.PROTO.channels[name]
+        ch = protocol.PROTO.channels[name]
         code = cap.words[:, k].astype(np.int64) << ch.shift
         sig[f"{name}_code"] = code
         units[f"{name}_code"] = f"code {params.signals[ch.signal].fmt}" if ch.signal else "code"
@@ -457,5 +457,5 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
         units[name] = ch.unit
     m = {"source": "hil capture", "pre_trigger": cap.pre_trigger, "decimation": cap.decimation,
          "sample_hz": cap.sample_hz, "trigger_t_us": cap.trigger_t_us, "crc32": f"{cap.crc32:#010x}",
-         "shifts": {c: P.PROTO.channels[c].shift for c in cap.channels}, **(meta or {})}
+         "shifts": {c: protocol.PROTO.channels[c].shift for c in cap.channels}, **(meta or {})}
     return Trace(t, sig, units, m)

@@ -41,7 +41,7 @@ def _layout_lines(prefix: str, lay: Layout) -> list[str]:
 def render() -> str:
     src = PROTOCOL_FILE.read_bytes()
     p = load(PROTOCOL_FILE)
-    L = [
+    lines = [
         "/*",
         " * mc_proto_defs.h: codes, sizes and field offsets of the bench protocol.",
         " *",
@@ -66,29 +66,29 @@ def render() -> str:
         "",
         "/* status codes of a response */",
     ]
-    L += [f"#define MC_PROTO_ERR_{k.upper()} {v}u" for k, v in p.errors.items()]
-    L += ["", "/* commands: id, request and response layouts */"]
+    lines += [f"#define MC_PROTO_ERR_{k.upper()} {v}u" for k, v in p.errors.items()]
+    lines += ["", "/* commands: id, request and response layouts */"]
     for c in p.commands.values():
         n = c.name.upper()
-        L.append(f"/* {c.name}: {c.doc} */")
-        L.append(f"#define MC_PROTO_CMD_{n} 0x{c.id:02X}u")
-        L += _layout_lines(f"MC_PROTO_{n}_REQ", c.request)
-        L += _layout_lines(f"MC_PROTO_{n}_RSP", c.response)
-        L.append("")
-    L += ["/* log entry records (log_read.entries) */"]
-    L += _layout_lines("MC_PROTO_LOG", p.log_entry)
-    L += ["", "/* log events */"]
-    L += [f"#define MC_PROTO_EV_{name.upper()} {i}u /* {text} */" for i, (name, text) in p.events.items()]
-    L += ["", "/* capture channels: X(id, NAME, shift) -- stored as i32 = code >> shift, saturated */",
+        lines.append(f"/* {c.name}: {c.doc} */")
+        lines.append(f"#define MC_PROTO_CMD_{n} 0x{c.id:02X}u")
+        lines += _layout_lines(f"MC_PROTO_{n}_REQ", c.request)
+        lines += _layout_lines(f"MC_PROTO_{n}_RSP", c.response)
+        lines.append("")
+    lines += ["/* log entry records (log_read.entries) */"]
+    lines += _layout_lines("MC_PROTO_LOG", p.log_entry)
+    lines += ["", "/* log events */"]
+    lines += [f"#define MC_PROTO_EV_{name.upper()} {i}u /* {text} */" for i, (name, text) in p.events.items()]
+    lines += ["", "/* capture channels: X(id, NAME, shift) -- stored as i32 = code >> shift, saturated */",
           f"#define MC_PROTO_N_CHANNELS {len(p.channels)}u", "#define MC_PROTO_CHANNELS(X) \\"]
-    L += [f"    X({c.id}, {c.name.upper()}, {c.shift}) \\" for c in p.channels.values()]
-    L.append("")
-    L += ["/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the",
+    lines += [f"    X({c.id}, {c.name.upper()}, {c.shift}) \\" for c in p.channels.values()]
+    lines.append("")
+    lines += ["/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the",
           " * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */",
           f"#define MC_PROTO_N_PARAMS {len(COEFFICIENTS)}u", "#define MC_PROTO_PARAMS(X) \\"]
-    L += [f"    X({k}, {c.name.upper()}) \\" for k, c in enumerate(COEFFICIENTS)]
-    L += ["", "#endif /* MC_PROTO_DEFS_H */", ""]
-    return "\n".join(L)
+    lines += [f"    X({k}, {c.name.upper()}) \\" for k, c in enumerate(COEFFICIENTS)]
+    lines += ["", "#endif /* MC_PROTO_DEFS_H */", ""]
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:

@@ -25,7 +25,7 @@ from abc import ABC, abstractmethod
 
 from firmware_model.inputs import Domain
 
-from . import protocol as P
+from . import protocol
 
 
 class TransportError(OSError):
@@ -37,7 +37,7 @@ class Transport(ABC):
 
     kind = "?"
     #: the largest packet the host asks for in bulk reads (capture blocks) on this link
-    bulk_packet = P.PROTO.max_packet
+    bulk_packet = protocol.PROTO.max_packet
 
     def __init__(self, channel: str, **config):
         self.channel = channel
@@ -166,8 +166,8 @@ class Rs485Transport(Transport):
                 if mode in ("on", True):
                     self.ser.close()
                     raise TransportError(f"{self}: RS485 mode requested but the port refuses it ({e}); "
-                                         f"use rs485='auto' or 'off' for ptys and auto-direction adapters")
-        self.decoder = P.CobsDecoder()
+                                         f"use rs485='auto' or 'off' for ptys and auto-direction adapters") from e
+        self.decoder = protocol.CobsDecoder()
         self.pending: list[bytes] = []
 
     def _close(self) -> None:
@@ -178,7 +178,7 @@ class Rs485Transport(Transport):
         return 10 * (n_bytes + n_bytes // 254 + 2) / self.config.get("baudrate", 115200)
 
     def _send_packet(self, packet: bytes) -> None:
-        self.ser.write(P.cobs_encode(packet))
+        self.ser.write(protocol.cobs_encode(packet))
         self.ser.flush()
 
     def _recv_packet(self, timeout: float) -> bytes | None:
@@ -218,13 +218,13 @@ class CanTransport(Transport):
         import can
 
         iface, _, chan = self.channel.partition(":")
-        self.node = self.config.get("node", P.PROTO.node_default)
-        self.tx_id = P.PROTO.can_request_base + self.node
-        self.rx_id = P.PROTO.can_response_base + self.node
+        self.node = self.config.get("node", protocol.PROTO.node_default)
+        self.tx_id = protocol.PROTO.can_request_base + self.node
+        self.rx_id = protocol.PROTO.can_response_base + self.node
         kw = {k: v for k, v in self.config.items() if k in ("bitrate", "receive_own_messages")}
         self.bus = can.Bus(interface=iface, channel=chan or None, **host_local(iface), **kw)
         self.bus.set_filters([{"can_id": self.rx_id, "can_mask": 0x7FF, "extended": False}])
-        self.reasm = P.CanReassembler()
+        self.reasm = protocol.CanReassembler()
         self.frame_gap_s = float(self.config.get("frame_gap_s", 0.0))
 
     def _close(self) -> None:
@@ -233,7 +233,7 @@ class CanTransport(Transport):
     def _send_packet(self, packet: bytes) -> None:
         import can
 
-        for data in P.can_segment(packet):
+        for data in protocol.can_segment(packet):
             self.bus.send(can.Message(arbitration_id=self.tx_id, data=data, is_extended_id=False))
             if self.frame_gap_s:
                 time.sleep(self.frame_gap_s)

@@ -12,7 +12,7 @@ import pytest
 
 from firmware_model.build import load_spec
 from firmware_model.cli.hilkit import main
-from firmware_model.run import Study, WorkerLost, open_executor, simulate
+from firmware_model.run import Study, WorkerLostError, open_executor, simulate
 from firmware_model.run.executors import EXECUTOR
 from firmware_model.sim import scenario
 
@@ -92,7 +92,7 @@ def test_process_pool_retries_a_killed_worker(tmp_path):
 
 
 def test_process_pool_reports_a_worker_that_keeps_dying(tmp_path):
-    with open_executor("process", workers=2) as ex, pytest.raises(WorkerLost) as e:
+    with open_executor("process", workers=2) as ex, pytest.raises(WorkerLostError) as e:
         ex.map(_die, [("x",)], [{"scenario": "step", "controller": "pi"}])
     assert "scenario=step controller=pi" in str(e.value) and "also on retry" in str(e.value)
 

@@ -33,11 +33,11 @@ from pathlib import Path
 from firmware_model.inputs import Arg, InputError, Int, Real, output_file
 from firmware_model.build import build_hash32
 
-from hil import protocol as P
+from hil import protocol
 from hil.transport import Link
 
 #: option domains (firmware_model.inputs: finite, in range, or one line and exit 2)
-TIMEOUT, RETRIES, BAUD = Arg(P.TIMEOUT_S), Arg(P.RETRIES), Arg(P.BAUDRATE)
+TIMEOUT, RETRIES, BAUD = Arg(protocol.TIMEOUT_S), Arg(protocol.RETRIES), Arg(protocol.BAUDRATE)
 FINITE = Arg(Real(ge=-1e15, le=1e15))  # a physical value; its code range is checked against the spec
 LINK = Arg(Link())
 LINK_LOSS = Arg(Real(gt=0, le=600))  # seconds a read-out or a flash rides out a silent or dropped link
@@ -88,7 +88,7 @@ def _outcome(args) -> str | None:
     acted = describe_outcome(merged)
     if not acted:
         return None
-    link = f"--link {args.link}" + (f" --node {args.node}" if args.node != P.PROTO.node_default else "")
+    link = f"--link {args.link}" + (f" --node {args.node}" if args.node != protocol.PROTO.node_default else "")
     checks = [f"`hilkit board log {link}`"]
     if "param_write" in merged:
         checks.append(f"`hilkit board params {link}`")
@@ -263,10 +263,10 @@ def cmd_stop(args) -> int:
 def _channels(text: str) -> list[str]:
     """The --channels list: known capture channels, each once."""
     chans = [c.strip() for c in text.split(",") if c.strip()]
-    bad = [c for c in chans if c not in P.PROTO.channels]
+    bad = [c for c in chans if c not in protocol.PROTO.channels]
     if bad or not chans or len(set(chans)) != len(chans):
         why = (f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel")
-        raise InputError("--channels", "", f"{why} (known: {', '.join(P.PROTO.channels)})")
+        raise InputError("--channels", "", f"{why} (known: {', '.join(protocol.PROTO.channels)})")
     return chans
 
 
@@ -331,7 +331,7 @@ def cmd_log(args) -> int:
 
 def cmd_image(args) -> int:
     """Pack a payload into an image (--target), or check an image: 0 ok, 2 not a usable input."""
-    from hil import image as I
+    import hil.image
 
     if args.target is None:  # check an existing image
         given = [f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out))
@@ -339,14 +339,14 @@ def cmd_image(args) -> int:
         if given:
             raise InputError(given[0], "", "packs an image: give --target with it")
         try:
-            img = I.load(args.file)
-        except I.ImageError as e:
+            img = hil.image.load(args.file)
+        except hil.image.ImageError as e:
             raise InputError(str(e), "", "") from None
         print(f"{args.file}: ok: {img}")
         return 0
     out = output_file(args.out or Path(args.file).with_suffix(".hkimg"), "--out", ())
     try:
-        version = I.parse_version("0.0.0" if args.version is None else args.version)
+        version = hil.image.parse_version("0.0.0" if args.version is None else args.version)
     except ValueError as e:
         raise InputError("--version", "", str(e)) from None
     try:
@@ -356,7 +356,7 @@ def cmd_image(args) -> int:
     if not payload:
         raise InputError(args.file, "", "empty payload")
     try:
-        img = I.Image(args.target, version, payload, args.name or "")
+        img = hil.image.Image(args.target, version, payload, args.name or "")
         img.header()  # the name's checks
     except ValueError as e:
         raise InputError("--name", "", str(e)) from None
@@ -381,14 +381,14 @@ def _flash_failed(args) -> int:
 def cmd_flash(args) -> int:
     import time
 
-    from hil import image as I
-    from hil import flash as F
+    import hil.image
+    import hil.flash
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
 
     try:
-        img = I.load(args.image)
-    except I.ImageError as e:
+        img = hil.image.load(args.image)
+    except hil.image.ImageError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         return 2
     ran = []
@@ -401,15 +401,15 @@ def cmd_flash(args) -> int:
         return r
 
     try:
-        bench = F.load_bench(args.bench) if args.bench else {}
-        if bench and F.vendor_section(bench, img.target):
-            cmd = F.vendor_flash(bench, img, run=run_tool)
+        bench = hil.flash.load_bench(args.bench) if args.bench else {}
+        if bench and hil.flash.vendor_section(bench, img.target):
+            cmd = hil.flash.vendor_flash(bench, img, run=run_tool)
             print(f"flashed {img} with: {' '.join(cmd)}")
             return 0
-    except F.BenchError as e:  # the bench file itself: nothing ran
+    except hil.flash.BenchError as e:  # the bench file itself: nothing ran
         print(f"hilkit: bench error: {e}", file=sys.stderr)
         return 2
-    except F.FlashError as e:
+    except hil.flash.FlashError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         if ran:
             print(f"hilkit: board flash: the board may have acted: {ran[0]} ran and failed, the {img.target.upper()} "
@@ -432,9 +432,9 @@ def cmd_flash(args) -> int:
 
     try:
         with _host(args) as h:
-            r = F.flash_with_resume(h, img, progress=None if args.quiet else progress, resumes=args.resumes,
+            r = hil.flash.flash_with_resume(h, img, progress=None if args.quiet else progress, resumes=args.resumes,
                                     skip_same=not args.force, commit=not args.no_commit)
-    except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
+    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
         print(f"\nhilkit: board flash: {e}", file=sys.stderr)
         return _flash_failed(args)
     for n in r.notes:
@@ -463,18 +463,18 @@ def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
     file (refused before the board is asked to change anything -- at most identify and status
     were read -- and nothing written), 3 link or board error (the board may have acted)."""
-    from hil import bench as B
-    from hil import flash as F
+    import hil.bench
+    import hil.flash
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
 
     try:
-        bench = B.load_bench(args.bench, out=args.out)
-        return B.run(bench, quiet=args.quiet, force_flash=args.force_flash)
-    except B.BenchError as e:
+        bench = hil.bench.load_bench(args.bench, out=args.out)
+        return hil.bench.run(bench, quiet=args.quiet, force_flash=args.force_flash)
+    except hil.bench.BenchError as e:
         print(f"hilkit: bench error: {e}", file=sys.stderr)
         return 2
-    except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:
+    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
         partial = bench.out.with_name(bench.out.name + ".partial")
         print(f"hilkit: board run: {e}" + (f" (partial output kept in {partial}; the board may have acted before "
                                            f"the error: check it with hilkit board identify / log)"
@@ -497,9 +497,9 @@ def add_parser(sub) -> None:
     def link(p):
         p.add_argument("--link", required=True, metavar="KIND:CHANNEL", type=LINK,
                        help="rs485:PORT (pyserial device or URL) or can:INTERFACE:CHANNEL")
-        p.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default, help="board node address (0..127)")
-        p.add_argument("--timeout", type=TIMEOUT, default=P.PROTO.timeout_s, help="seconds per attempt")
-        p.add_argument("--retries", type=RETRIES, default=P.PROTO.retries, help="repeats after a timeout")
+        p.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="board node address (0..127)")
+        p.add_argument("--timeout", type=TIMEOUT, default=protocol.PROTO.timeout_s, help="seconds per attempt")
+        p.add_argument("--retries", type=RETRIES, default=protocol.PROTO.retries, help="repeats after a timeout")
         p.add_argument("--baudrate", type=BAUD, default=115200, help="RS485 baud rate")
         p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto",
                        help="RS485 RTS direction control (ptys refuse it; auto falls back)")
@@ -512,7 +512,7 @@ def add_parser(sub) -> None:
     spec(em)
     em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
     em.add_argument("--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2")
-    em.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default, help="node address (0..127)")
+    em.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="node address (0..127)")
     em.add_argument("--speed", type=Arg(Real(gt=0, le=1e6)), default=1.0, help="simulated seconds per wall second")
     em.add_argument("--load-nm", type=Arg(Real(ge=-1e3, le=1e3)), default=0.0, help="constant load torque (N m)")
     em.add_argument("--plant", choices=sorted(PLANT_TEXT), default="ideal",
@@ -554,8 +554,8 @@ def add_parser(sub) -> None:
     p = bs.add_parser("capture", help="arm a triggered capture, read it out, save a Trace")
     link(p)
     spec(p)
-    p.add_argument("--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(P.PROTO.channels)}")
-    p.add_argument("--trigger", default="omega", choices=list(P.PROTO.channels))
+    p.add_argument("--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(protocol.PROTO.channels)}")
+    p.add_argument("--trigger", default="omega", choices=list(protocol.PROTO.channels))
     p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
     p.add_argument("--edge", choices=list(EDGES), default="rising")
     p.add_argument("--pre", type=Arg(Int(ge=0, le=2**31)), default=100, help="samples before the trigger")
@@ -593,9 +593,9 @@ def add_parser(sub) -> None:
     p.add_argument("image", type=Path)
     p.add_argument("--link", default=None, metavar="KIND:CHANNEL", type=LINK,
                    help="rs485:PORT or can:INTERFACE:CHANNEL (bootloader)")
-    p.add_argument("--node", type=Arg(P.NODE), default=P.PROTO.node_default)
-    p.add_argument("--timeout", type=TIMEOUT, default=P.PROTO.timeout_s)
-    p.add_argument("--retries", type=RETRIES, default=P.PROTO.retries)
+    p.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default)
+    p.add_argument("--timeout", type=TIMEOUT, default=protocol.PROTO.timeout_s)
+    p.add_argument("--retries", type=RETRIES, default=protocol.PROTO.retries)
     p.add_argument("--baudrate", type=BAUD, default=115200)
     p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto")
     p.add_argument("--bench", type=Path, default=None, help="bench file with [flash.dsp] / [flash.fpga] tools")

@@ -9,11 +9,11 @@ the run layer compares them ``==``).
 - ``process`` (the default): a ``concurrent.futures`` process pool of ``workers`` processes
   (started with ``spawn``: the float kernel's threads do not survive a ``fork``).  A worker
   that dies (killed, out of memory) breaks the pool; the jobs it left unfinished are run
-  once more on a fresh pool, and if a worker dies again :class:`WorkerLost` names them.
+  once more on a fresh pool, and if a worker dies again :class:`WorkerLostError` names them.
 - ``dask``: an embedded ``distributed.LocalCluster`` of ``workers`` single-threaded worker
   processes; ``dask://HOST:PORT`` (or ``tcp://HOST:PORT``): an existing scheduler.  Jobs go
   through Dask's own ``Client.get_executor()`` with one retry each; a job whose workers keep
-  dying raises :class:`WorkerLost`.
+  dying raises :class:`WorkerLostError`.
 """
 
 from __future__ import annotations
@@ -26,13 +26,13 @@ from contextlib import contextmanager
 
 from firmware_model.inputs import Domain
 
-__all__ = ["EXECUTOR", "WorkerLost", "open_executor"]
+__all__ = ["EXECUTOR", "WorkerLostError", "open_executor"]
 
 #: how often a job is run again after its worker died
 RETRIES = 1
 
 
-class WorkerLost(RuntimeError):
+class WorkerLostError(RuntimeError):
     """A job's worker died (every retry too): which jobs, and how."""
 
 
@@ -85,7 +85,7 @@ class _Futures:
                 break
             todo = failed
             if attempt == RETRIES:
-                raise WorkerLost(f"a worker died running {len(failed)} job(s), also on retry: "
+                raise WorkerLostError(f"a worker died running {len(failed)} job(s), also on retry: "
                                  + "; ".join(_label(labels[i]) for i in failed))
             self.restart()
         return [results[i] for i in range(len(args))]
