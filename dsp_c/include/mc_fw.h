@@ -30,7 +30,7 @@
  * Codes that derive from one gain (csmc_c2 and csmc_c2_ts, eso_g_ts and inv_g_ts, ...) are
  * written independently: a consistent set comes from one spec (firmware_model.spec.params).
  * The write carries a build hash, which must be the firmware's own (MC_PARAMS_BUILD_HASH32:
- * firmware_model.spec.params.Params.build_hash, over what the build fixes -- every format, the
+ * firmware_model.build.build_hash, over what the build fixes -- every format, the
  * table codes, rates and sizes, and the codes of the non-runtime (FPGA) coefficients -- but
  * not the runtime DSP codes): a set derived from a spec that differs only in runtime gains
  * carries the same build hash and is accepted; one of another build is refused.  identify
