@@ -133,11 +133,7 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     pwm_hz = rates["pwm_hz"]
     cur_div = pwm_hz // rates["current_loop_hz"]
     vel_div = pwm_hz // rates["velocity_loop_hz"]
-    t_pwm = 1.0 / pwm_hz
-    d = params.derived
-    sig = params.signals
-    w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
-    v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
+    w_fmt = params.signals["omega"].fmt
     base = PlantParams.of(spec)
     pp = base.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
     plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch, first))
@@ -145,16 +141,9 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
 
     scenario.check(spec)
     n_steps = scenario.periods(pwm_hz)
-    t_axis = np.arange(n_steps) * t_pwm
+    t_axis = np.arange(n_steps) * (1.0 / pwm_hz)
     is_position = scenario.kind == "position"
-    if is_position:  # degrees -> turns in `position` codes
-        ref = np.broadcast_to(to_code(scenario.reference(t_axis) / 360.0, th_fmt)[:, None], (n_steps, batch))
-    else:            # rpm -> omega codes
-        ref = np.broadcast_to(to_code(scenario.reference(t_axis) * RPM / d.w_base_rad_s, w_fmt)[:, None],
-                              (n_steps, batch))
-    load = scenario.load(t_axis).astype(np.float64)
-    noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch, first)
-    noise_code = to_code(noise / d.w_base_rad_s, w_fmt)
+    ref, load, noise_code, noise_hold = _setpoints(scenario, params, rates, t_axis, batch, first)
 
     zeros = np.zeros(batch, np.int64)
     iq_next = iq_active = zeros.copy()
@@ -199,8 +188,35 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         if n % cur_div == 0:
             plant.set_compares(out)
 
-    c = {k: np.stack(v) for k, v in codes.items()}      # (n, batch)
-    xa, iq_a = np.stack(xs), np.stack(iq_rec)
+    return _firmware_trace(spec, scenario, controller, params, pp, rates, t_axis, load,
+                           {k: np.stack(v) for k, v in codes.items()}, np.stack(xs), np.stack(iq_rec), batch, first)
+
+
+def _setpoints(scenario: Scenario, params: Params, rates: dict, t_axis: np.ndarray, batch: int, first: int):
+    """The scenario's reference as codes per PWM period (n, batch), its load torque (N m) per
+    period, the feedback noise as ``omega`` codes per noise sample and its hold (velocity
+    periods)."""
+    d, sig = params.derived, params.signals
+    w_fmt, n_steps = sig["omega"].fmt, len(t_axis)
+    if scenario.kind == "position":  # degrees -> turns in `position` codes
+        ref = to_code(scenario.reference(t_axis) / 360.0, sig["position"].fmt)
+    else:                            # rpm -> omega codes
+        ref = to_code(scenario.reference(t_axis) * RPM / d.w_base_rad_s, w_fmt)
+    vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
+    noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch, first)
+    return (np.broadcast_to(ref[:, None], (n_steps, batch)), scenario.load(t_axis).astype(np.float64),
+            to_code(noise / d.w_base_rad_s, w_fmt), noise_hold)
+
+
+def _firmware_trace(spec: Spec, scenario: Scenario, controller: str, params: Params, pp: PlantParams, rates: dict,
+                    t_axis: np.ndarray, load: np.ndarray, c: dict[str, np.ndarray], xa: np.ndarray,
+                    iq_a: np.ndarray, batch: int, first: int) -> Trace:
+    """The trace of a firmware loop from what it kept per period: the codes ``c`` (n, batch),
+    the plant states ``xa`` (n, batch, 4) and the active iq_ref codes ``iq_a``; the SI signals
+    are formed here, once."""
+    d, sig = params.derived, params.signals
+    w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
+    v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
     w_rpm = d.w_base_rad_s / RPM
     si = {"w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm, "omega": xa[:, :, 2] / RPM,
           "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm, "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
@@ -218,8 +234,8 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     top = mc_current_loop(params)
     fmts.update({f"fpga.{port}": top.signal_fmt(s) for port, s in top.OUTPUTS})
     meta = {"scenario": scenario.name, "controller": controller, "batch": batch, "spec": spec.path,
-            "spec_sha256": params.spec_hash, "t_pwm_s": t_pwm, "rates_hz": dict(rates), "record_div": 1,
-            "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
+            "spec_sha256": params.spec_hash, "t_pwm_s": 1.0 / rates["pwm_hz"], "rates_hz": dict(rates),
+            "record_div": 1, "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
             "lsb": {"w_ref": w_rpm * float(w_fmt.lsb), "omega_meas": w_rpm * float(w_fmt.lsb),
                     "e": d.w_base_rad_s / RPM * float(sig["omega_err"].fmt.lsb),
                     "iq_ref": d.i_base_a * float(iq_fmt.lsb), "v_d": d.v_base_v * float(v_fmt.lsb),
