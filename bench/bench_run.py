@@ -1,0 +1,68 @@
+"""The executors of the run layer side by side, in one run: wall time of the same study on
+serial, a process pool and an embedded Dask LocalCluster (each with ``--workers``), and each
+one's ratio to serial; the traces of every executor are checked equal to serial's.
+
+    python bench/bench_run.py [--workers 2] [--batch 64] [--modes float,fixed] [--no-dask]
+
+Studies: the paper's nine runs (one drive each) and a ``--batch``-drive Monte Carlo of the
+step scenario (RCSMC and PI, plant spreads), in each of ``--modes``.  The pool and cluster
+start-up is inside the figure (that is what a user waits for).  The machine is shared: read
+the ratios within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from firmware_model.build import load_spec
+from firmware_model.run import Study, open_executor, simulate
+from firmware_model.run.study import runs_of, scenarios_of
+from firmware_model.sim import scenario
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        np.array_equal(a[k][n], b[k][n], equal_nan=True) for k in a for n in a[k].signals)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--modes", default="float,fixed")
+    ap.add_argument("--no-dask", action="store_true")
+    args = ap.parse_args()
+    sp = load_spec()
+    modes = tuple(args.modes.split(","))
+    step = scenario.load("step")
+    studies = {
+        "paper (9 runs x 1 drive)": Study(sp, tuple(runs_of(scenarios_of("paper"), "all")), modes),
+        f"Monte Carlo ({args.batch} drives x 2 runs)": Study(
+            sp, ((step, "rcsmc"), (step, "pi")), modes, args.batch).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 1),
+    }
+    executors = ["serial", "process"] + ([] if args.no_dask else ["dask"])
+    with open_executor("serial") as ex:  # compile the kernels once, outside the figures
+        simulate(Study(sp, ((step, "pi"),), modes), ex)
+    print(f"modes {','.join(modes)}, {args.workers} workers")
+    print(f"{'study':34s} " + " ".join(f"{e + ' [s]':>12s}" for e in executors) + "   "
+          + " ".join(f"{e + '/serial':>15s}" for e in executors[1:]) + "  equal")
+    for name, study in studies.items():
+        walls, ref, equal = {}, None, True
+        for e in executors:
+            t0 = time.perf_counter()
+            with open_executor(e, args.workers if e != "serial" else None) as ex:
+                out = simulate(study, ex)
+            walls[e] = time.perf_counter() - t0
+            if ref is None:
+                ref = out
+            else:
+                equal &= _same(ref, out)
+        print(f"{name:34s} " + " ".join(f"{walls[e]:12.2f}" for e in executors) + "   "
+              + " ".join(f"{walls[e] / walls['serial']:15.2f}" for e in executors[1:]) + f"  {equal}")
+
+
+if __name__ == "__main__":
+    main()
