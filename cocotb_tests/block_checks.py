@@ -18,6 +18,7 @@ Every block gets the same four GHDL checks, so they live here:
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 
 import numpy as np
@@ -27,6 +28,12 @@ from firmware_model.verify import ghdl, vhdl
 
 #: the vectors per block of the bulk check when HILKIT_VECTORS is unset
 DEFAULT_VECTORS = vhdl.DEFAULT_VECTORS
+
+
+def package_latency() -> int:
+    """``mc_current_loop_latency_c`` of the generated package."""
+    text = (ghdl.FPGA_DIR / "mc_params_pkg.vhd").read_text()
+    return int(re.search(r"mc_current_loop_latency_c\s*:\s*natural\s*:=\s*(\d+)", text)[1])
 
 
 def n_vectors() -> int:

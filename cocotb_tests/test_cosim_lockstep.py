@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from firmware_model.cli import hilkit as cli
 from firmware_model.sim import cosim, scenario
 from firmware_model.analysis import experiments
 from firmware_model.spec import schema as spec_mod
 from firmware_model.sim.trace import Trace, first_divergence
+
+pytestmark = [pytest.mark.ghdl, pytest.mark.slow]
 
 
 def test_paper_in_fixed_and_cosim_is_identical(tmp_path):
@@ -31,6 +35,7 @@ def test_paper_in_fixed_and_cosim_is_identical(tmp_path):
     assert "| fixed | cosim | paper |" in (tmp_path / "modes.md").read_text()
 
 
+@pytest.mark.gcc
 def test_cosim_with_the_firmware_c_as_dsp():
     """DSP as the gcc-built firmware and FPGA as the VHDL: the whole firmware
     as real code, against the model."""

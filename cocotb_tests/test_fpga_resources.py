@@ -16,7 +16,7 @@ import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_fpga_resources.py"
 
-@pytest.fixture(autouse=True, scope="module")
+@pytest.fixture(scope="module")
 def _tools():
     # scripts/setup.sh installs both: a missing one is a broken setup, not a reason to skip
     missing = [t for t in ("ghdl", "yosys") if shutil.which(t) is None]
@@ -42,6 +42,9 @@ def test_counting_rule():
     assert b._signal_width([5, 6, "0", "0"]) == 2      # a zero extension
 
 
+@pytest.mark.slow
+@pytest.mark.ghdl
+@pytest.mark.usefixtures("_tools")
 def test_three_axes_fit_the_ep2c20_multipliers():
     b = _bench()
     shared = b.synth("mc_current_loop", {"axes_g": 3})

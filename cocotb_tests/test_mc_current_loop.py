@@ -22,9 +22,9 @@ GHDL checks:
   (reset / step / read_state, what the closed-loop co-simulation uses)
   over a few hundred periods against the model's outputs and state words.
 
-Several axes on one chain (generic ``axes_g`` = 3, model ``axes=3``):
+Several axes on one chain (generic ``axes_g`` = 3, model ``axes=3``; that the model is the
+single-axis model per axis, and the model's own checks: tests/fpga/test_mc_current_loop.py):
 
-* the model is the single-axis model per axis (pure Python);
 * bulk: 1e4 consecutive periods per axis per sequence, the axes
   interleaved in rounds of random order, every output == the model
   (a bench generated here: the axis port's format is the generic's);
@@ -41,9 +41,9 @@ from __future__ import annotations
 
 import json
 import os
-import re
 
 import numpy as np
+import pytest
 
 try:
     import cocotb
@@ -59,52 +59,27 @@ try:
 except ImportError:
     import block_checks as bc
 
+pytestmark = pytest.mark.ghdl
+
 BLOCK = "mc_current_loop"
 COCOTB_MODULE = "cocotb_tests.test_mc_current_loop"
-
-
-def package_latency() -> int:
-    """``mc_current_loop_latency_c`` of the generated package."""
-    text = (ghdl.FPGA_DIR / "mc_params_pkg.vhd").read_text()
-    return int(re.search(r"mc_current_loop_latency_c\s*:\s*natural\s*:=\s*(\d+)", text)[1])
-
-
-# --- the model alone ------------------------------------------------------------------
-
-
-def test_latency_constant_is_the_models():
-    m = mc_current_loop()
-    assert m.LATENCY == package_latency() == m.II
-    assert m.LATENCY == max(m.encoder.LATENCY + m.sincos.LATENCY, m.adc_scale.LATENCY + m.clarke.LATENCY) \
-        + m.park.LATENCY + m.pi.LATENCY + m.ipark.LATENCY + m.svpwm.LATENCY
-
-
-def test_sequences_exercise_the_loop():
-    """The stimulus reaches what the bench should see: PI voltage limit,
-    reference saturation, compares at both ends, multi-turn positions."""
-    m = mc_current_loop()
-    seq = m.sequences(8000, seed=1)
-    out = m.run_sequences(seq)
-    vl = m.pi.vl
-    assert ((out["v_d"] ** 2 + out["v_q"] ** 2) >= (vl - 2) ** 2).any()
-    assert ((out["v_d"] ** 2 + out["v_q"] ** 2) < (vl // 2) ** 2).any()
-    assert (seq["i_q_ref"] == m.ref_fmt.max_code).any()
-    assert out["cmp_a"].min() == 0 or out["cmp_a"].max() > 0
-    assert (np.abs(out["position"]) > (1 << m.encoder.c_fmt.f)).any()
 
 
 # --- GHDL: the shared checks ----------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_mc_current_loop_vhdl_equals_model():
     res = bc.bulk(BLOCK)
-    assert res["latency"] == package_latency()
+    assert res["latency"] == bc.package_latency()
 
 
+@pytest.mark.slow
 def test_mc_current_loop_latency_throughput():
     bc.per_vector(BLOCK)
 
 
+@pytest.mark.slow
 def test_mc_current_loop_bench_detects_errors():
     bc.bench_can_fail(BLOCK)
 
@@ -134,6 +109,7 @@ class _LongWindow(mc_current_loop):
         self.encoder.window += 1
 
 
+@pytest.mark.slow
 def test_bench_fails_for_wrong_models():
     """Expected codes from a wrong model over the same stimulus: the
     streaming bench reports exactly the vectors where it differs from the
@@ -204,7 +180,7 @@ if cocotb is not None:
         output checked."""
         m = mc_current_loop()
         lat = m.LATENCY
-        assert lat == package_latency()
+        assert lat == bc.package_latency()
         rng = np.random.default_rng(int(os.environ.get("HILKIT_SEED", "6")))
         n = int(os.environ.get("HILKIT_LOOP_CYCLES", "12000"))
         valid = (rng.random(n) < 0.3).astype(np.int64)
@@ -250,7 +226,7 @@ if cocotb is not None:
             for t in range(steps):
                 ins = {k: int(seq[k][q, t]) for k, _ in m.INPUTS}
                 out = await io.step(dut, ins)
-                assert io.last_latency == m.LATENCY == package_latency(), io.last_latency
+                assert io.last_latency == m.LATENCY == bc.package_latency(), io.last_latency
                 res = m.step(st, *[np.array([ins[k]]) for k, _ in m.INPUTS])
                 want = {p: int(o[0]) for (p, _), o in zip(m.OUTPUTS, res)}
                 assert out == want, f"sequence {q} period {t}: {out} != {want}"
@@ -262,6 +238,7 @@ if cocotb is not None:
                       checked, ", ".join(want_state), io.last_latency)
 
 
+@pytest.mark.slow
 def test_mc_current_loop_busy_reset_and_io():
     """The two cocotb tests above, in parallel simulations."""
     b = ghdl.build(BLOCK, [])
@@ -382,26 +359,7 @@ def run_axes_streams(model, bench, cases) -> list:
     return res
 
 
-def test_axes_model_is_independent_single_axis_models():
-    """The multi-axis model: each axis' outputs over the interleaved stream
-    are the single-axis model's over that axis' periods alone; out_axis
-    returns the axis; the rounds interleave every axis."""
-    m, m1 = mc_current_loop(axes=AXES), mc_current_loop()
-    seq = m.sequences(3000, seed=4, steps=1500)
-    out = m.run_sequences(seq)
-    assert np.array_equal(out["out_axis"], seq["axis"])
-    assert m.in_fmts()["axis"].width == 2 and m.vhdl_generics() == {"axes_g": AXES}
-    for q in range(seq["axis"].shape[0]):
-        assert (np.bincount(seq["axis"][q], minlength=AXES) == 1500).all()
-        for a in range(AXES):
-            cols = np.flatnonzero(seq["axis"][q] == a)
-            alone = m1.run({k: seq[k][q, cols] for k, _ in m1.INPUTS})
-            for k, _ in m1.OUTPUTS:
-                assert np.array_equal(out[k][q, cols], alone[k]), (q, a, k)
-    # consecutive periods of the same axis happen (rounds in random order)
-    assert (np.diff(seq["axis"], axis=1) == 0).any()
-
-
+@pytest.mark.slow
 def test_mc_current_loop_axes_vhdl_equals_model():
     """mc_current_loop with axes_g = 3: the axes' periods interleaved (a
     random order per round), 1e4 consecutive periods per axis per sequence
@@ -428,6 +386,7 @@ def test_mc_current_loop_axes_vhdl_equals_model():
           f"{sum(r.seconds for r in res):.1f} s of simulation")
 
 
+@pytest.mark.slow
 def test_mc_current_loop_axes_do_not_leak():
     """Axis 0 fed two different drives, axes 1 and 2 the same: the VHDL
     equals the model both times, and the model's results of axes 1 and 2
@@ -518,6 +477,7 @@ if cocotb is not None:
             await RisingEdge(dut.clk)
 
 
+@pytest.mark.slow
 def test_mc_current_loop_axes_io_lockstep():
     b = ghdl.build(BLOCK, [])
     r = ghdl.run(b, COCOTB_MODULE, "axes-io-lockstep", parameters={"axes_g": AXES},

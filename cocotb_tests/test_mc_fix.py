@@ -202,6 +202,8 @@ def _run_sets(bench, tag: str, sets) -> tuple[int, list]:
     return total, results
 
 
+@pytest.mark.slow
+@pytest.mark.ghdl
 @pytest.mark.parametrize("op", list(mv.OPS))
 def test_mc_fix_vhdl_equals_model(bench, op):
     """Every mode of ``op``: the VHDL result equals the model's on every vector."""
@@ -270,6 +272,8 @@ def small_format_sets(op: str, triples: int, seed: int = 0):
     return [_vector_set(op, rnd, ovf, rows) for rnd, ovf in mv.modes()]
 
 
+@pytest.mark.slow
+@pytest.mark.ghdl
 def test_mc_fix_vhdl_equals_model_small_formats(bench):
     """Exhaustive codes of tiny formats, every primitive and mode."""
     sets = []
@@ -279,6 +283,8 @@ def test_mc_fix_vhdl_equals_model_small_formats(bench):
     _run_sets(bench, "small-formats", sets)
 
 
+@pytest.mark.slow
+@pytest.mark.ghdl
 def test_mc_fix_vhdl_equals_model_wide_formats(bench):
     """Input formats up to the 63-bit budget (the bulk test stops at 40 bits),
     so intermediates reach 63 bits, signed and unsigned."""
@@ -316,6 +322,7 @@ EDGE_CASES = (
 )
 
 
+@pytest.mark.ghdl
 def test_mc_fix_vhdl_exact_at_int64_edges(bench):
     """At the edges of int64 (where an int64 implementation overflows unless
     it takes care) the VHDL gives the exact result of the contract, checked
@@ -333,6 +340,7 @@ def test_mc_fix_vhdl_exact_at_int64_edges(bench):
     _run_sets(bench, "int64-edges", sets)
 
 
+@pytest.mark.ghdl
 def test_bench_detects_wrong_expected(bench):
     """The bench can fail: expected codes from a mutated model are caught,
     each differing vector exactly once, and so is a truncated file."""
@@ -404,6 +412,7 @@ end architecture rtl;
 """
 
 
+@pytest.mark.ghdl
 def test_mc_fix_pkg_synthesises(tmp_path):
     """``ghdl --synth`` accepts every primitive with constant formats."""
     _, binary = ghdl.choose_backend()

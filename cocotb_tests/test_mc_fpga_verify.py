@@ -1,4 +1,5 @@
-"""``firmware_model.verify.vhdl.verify_vhdl`` (behind ``hilkit verify vhdl``)."""
+"""``firmware_model.verify.vhdl.verify_vhdl`` (behind ``hilkit verify vhdl``): the runs in GHDL,
+and the stimulus streams and the plan, which need no simulator."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from firmware_model.fpga import BLOCKS
 from firmware_model.verify import ghdl, vhdl
 
 
+@pytest.mark.ghdl
 def test_verify_vhdl_reports_per_block():
     (res,) = vhdl.verify_vhdl("mc_clarke", 5000)
     assert res["block"] == "mc_clarke" and res["ok"] and res["mismatches"] == 0
@@ -53,6 +55,7 @@ def test_late_inputs_of_a_busy_block_stay_short_and_random():
     assert late.size > 0 and late.max() <= vhdl.LATE_MAX and np.unique(late).size > 1
 
 
+@pytest.mark.ghdl
 def test_verify_vhdl_pwm_every_cycle():
     (res,) = vhdl.verify_vhdl("mc_pwm", 6000)
     assert res["ok"] and res["mismatches"] == 0 and res["unit"] == "cycles"
@@ -60,6 +63,7 @@ def test_verify_vhdl_pwm_every_cycle():
     assert res["shards"] == len(vhdl.PwmStream.CONFIGS)
 
 
+@pytest.mark.ghdl
 def test_pwm_stream_catches_a_wrong_model():
     """Expected codes from a PWM with the dead time one clock longer, or the
     compares latched an edge late: the bench counts exactly the cycles where
@@ -90,6 +94,7 @@ def test_pwm_stream_catches_a_wrong_model():
     assert want["dead+1"] > 0 and want["latch-late"] > 0
 
 
+@pytest.mark.ghdl
 def test_bench_conversions_equal_numeric_std(tmp_path):
     """tb_to_slv / tb_to_int / tb_to_uint (bit loops on integers) give what
     numeric_std's to_signed / to_unsigned / to_integer give, at the corners

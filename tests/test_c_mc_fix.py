@@ -65,6 +65,7 @@ def lib():
 # --- 1. the shared library against the model, every primitive and mode --------
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("op,rnd,ovf", CASES)
 def test_c_equals_model(lib, op, rnd, ovf):
     vs = generate(op, rnd, ovf, N_VECTORS)
@@ -78,6 +79,7 @@ def test_c_equals_model(lib, op, rnd, ovf):
 # --- 2. the standalone runner under UBSan + ASan --------------------------------
 
 
+@pytest.mark.gcc
 def test_sanitized_runner_equals_model(tmp_path):
     exe = gcc.build_exe(gcc.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
     sets = [generate(op, r, o, N_SAN, seed=7) for op in OPS for r, o in modes()]
@@ -101,6 +103,7 @@ def test_sanitized_runner_equals_model(tmp_path):
     assert not reports, "\n".join(reports)
 
 
+@pytest.mark.gcc
 def test_runner_reports_refused_and_truncated_input(tmp_path):
     exe = gcc.build_exe(gcc.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
     good = generate("abs", Rnd.ZERO, Ovf.SAT, 500)
@@ -116,6 +119,7 @@ def test_runner_reports_refused_and_truncated_input(tmp_path):
     assert proc.returncode == 2 and proc.stderr.startswith("mc_fix_runner: truncated codes (record 1)")
 
 
+@pytest.mark.gcc
 def test_sanitizers_catch_undefined_behaviour(tmp_path, monkeypatch):
     """The sanitizer build really aborts on UB (so a clean runner means something)."""
     monkeypatch.setenv("HILKIT_BUILD_DIR", str(tmp_path / "cache"))
@@ -152,6 +156,7 @@ _ORIG_ROUND_SHIFT = fx._round_shift
 _ORIG_OVERFLOW = fx._overflow
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("helper,wrong,op,rnd,ovf", [
     ("_round_shift", _floor_ties_round_shift, "mult", Rnd.HALF_UP, Ovf.SAT),
     ("_round_shift", _floor_ties_round_shift, "resize", Rnd.HALF_EVEN, Ovf.WRAP),
@@ -182,6 +187,7 @@ def test_model_leaves_inputs_untouched(op, rnd, ovf):
         assert np.array_equal(x, y)
 
 
+@pytest.mark.gcc
 def test_wrong_c_result_is_detected(lib):
     vs = generate("sub", Rnd.ZERO, Ovf.WRAP, 5000)
     got = gcc.run_mc_fix(vs, lib)
@@ -229,6 +235,7 @@ def exact(vs: VectorSet) -> np.ndarray:
     return out
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("op", list(OPS))
 def test_c_equals_exact_wide_formats(lib, op):
     """Formats of widths up to 63 (the generator's default stops at 40)."""
@@ -240,6 +247,7 @@ def test_c_equals_exact_wide_formats(lib, op):
     assert not reports, "\n".join(reports)
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("a,a_fmt,r_fmt", [
     ((1 << 63) - 1, FixFmt(0, 63, 0), FixFmt(0, 63, -1)),
     ((1 << 63) - 256, FixFmt(0, 59, 4), FixFmt(0, 55, -5)),
@@ -266,6 +274,7 @@ def _one_vector(op, a, a_fmt, r_fmt, rnd, ovf, b=0, b_fmt=None, n=0):
 # --- 5. the harness refuses what the model refuses ---------------------------------
 
 
+@pytest.mark.gcc
 def test_vec_run_refuses_bad_input(lib):
     ok = _one_vector("mult", 3, FixFmt(1, 0, 15), FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT, b=5,
                      b_fmt=FixFmt(1, 0, 15))
@@ -324,6 +333,7 @@ def _gcc(args, tmp_path):
     return proc, " ".join(cmd)
 
 
+@pytest.mark.gcc
 def test_header_compiles_strict(tmp_path):
     src = tmp_path / "use_all.c"
     src.write_text(_USE_ALL)
@@ -382,6 +392,7 @@ def test_contract_paragraph_identical():
 # --- 7. gcc builds: rebuild on change only, clear errors ---------------------------------
 
 
+@pytest.mark.gcc
 def test_gcc_build_cache_and_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("HILKIT_BUILD_DIR", str(tmp_path / "cache"))
     src = tmp_path / "f.c"

@@ -31,6 +31,9 @@ from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board
 from hil.transport import open_transport
 
+# the refusals are checked against an emulated board, which runs the firmware C
+pytestmark = pytest.mark.gcc
+
 #: options whose value is a file read (in), a file or folder written (out) or a free string whose
 #: bad values are the command's to refuse (value: the probes); everything else needs a domain
 IN, OUT = "in", "out"
@@ -175,6 +178,7 @@ def _alarm(*_):
     raise TimeoutError("a refused input did not return within 60 s (the command acted)")
 
 
+@pytest.mark.slow
 def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
     board, url = rig
     work = tmp_path / "work"

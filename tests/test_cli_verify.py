@@ -1,8 +1,11 @@
 """`hilkit verify c` runs the gcc cross-check from the command line."""
 
+import pytest
+
 from firmware_model.cli import hilkit as cli
 
 
+@pytest.mark.gcc
 def test_verify_c_one_block(capsys):
     assert cli.main(["verify", "c", "--block", "mc_eso", "--vectors", "5000"]) == 0
     out = capsys.readouterr().out.splitlines()
@@ -16,6 +19,7 @@ def test_verify_unknown_block_is_refused(capsys):
     assert "hilkit: verify c: unknown block 'mc_nope' (known: mc_power" in capsys.readouterr().err
 
 
+@pytest.mark.ghdl
 def test_verify_vhdl_one_block(capsys):
     """Real GHDL through the CLI: one block, a few vectors, 0 mismatches."""
     assert cli.main(["verify", "vhdl", "--block", "mc_clarke", "--vectors", "500"]) == 0

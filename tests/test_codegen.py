@@ -103,6 +103,7 @@ def _expected_lines(p, hash_line: str) -> list[str]:
     return out
 
 
+@pytest.mark.gcc
 def test_header_compiles_strict_and_holds_the_model_codes(tmp_path):
     p = load_params()
     src = tmp_path / "read_params.c"
@@ -132,6 +133,7 @@ def _vhdl_reader_source(p) -> str:
         "    file_close(f); wait;", "  end process;", "end architecture;", ""])
 
 
+@pytest.mark.ghdl
 def test_package_analyses_and_holds_the_model_codes(tmp_path):
     ghdl = _tool("ghdl")
     p = load_params()

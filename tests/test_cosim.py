@@ -28,6 +28,8 @@ def paper_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_fixed_and_sil_lock_step_on_the_papers_experiments(paper_runs):
     """Every signal -- plant, sensor codes, FPGA outputs and state, DSP loop
     state -- identical, every period, for the three experiments x three
@@ -52,6 +54,8 @@ def test_divergence_report_names_time_signal_and_values():
     assert "x" in msg and "period 2" in msg and "0.100 ms" in msg and "7" in msg
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_modes_table_and_metrics_in_every_mode(paper_runs):
     table = (paper_runs / "modes.md").read_text()
     assert "| scenario | metric | controller | float | fixed | sil | paper |" in table
@@ -69,6 +73,8 @@ def test_modes_table_and_metrics_in_every_mode(paper_runs):
     assert data["ranking"]["fixed"]["step"]["overshoot_pct"] is True
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 @pytest.mark.parametrize("name", ["step", "load"])
 def test_fixed_tracks_the_float_reference(paper_runs, name):
     """Bit-true and wrong is still wrong: the fixed-point drive follows the
@@ -132,6 +138,7 @@ def test_float_only_options_refused_in_firmware_modes(tmp_path, capsys):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.gcc
 def test_sim_one_scenario_in_two_modes_writes_both(tmp_path):
     assert cli.main(["sim", "step", "--mode", "fixed,sil", "--controller", "pi", "--out", str(tmp_path)]) == 0
     a, b = Trace.load(tmp_path / "step_pi_fixed.npz"), Trace.load(tmp_path / "step_pi_sil.npz")
@@ -153,6 +160,7 @@ def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
     assert np.max(np.abs(a["omega_meas"] - b["omega_meas"])) < 10.0
 
 
+@pytest.mark.gcc
 def test_position_move_fixed_and_sil_lock_step_and_track_the_float_loop(tmp_path):
     """The position loop closed bit-true: a smooth quarter turn in 28 ms through
     the DSP's position PI (every second current period), model and C identical

@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from firmware_model.dsp._common import default_params, sig
+from firmware_model.dsp._common import sig
 from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,
@@ -29,6 +29,7 @@ from firmware_model.sim.firmware import (
     loop_state_names,
 )
 from firmware_model.build import build_hash32
+from firmware_model.spec.params import default_params
 
 N_STEPS = int(os.environ.get("HILKIT_SIL_STEPS", "3000"))
 BATCH = 4
@@ -148,6 +149,7 @@ def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=N
     return {"sat": seen_sat, "iq": seen_iq}
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("mode", list(MODES))
 @pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_lockstep_model_equals_c(controller, mode):
@@ -158,6 +160,7 @@ def test_lockstep_model_equals_c(controller, mode):
     assert {-1, 1} <= seen["sat"], f"sat values seen {sorted(seen['sat'])}: the limits were never reached"
 
 
+@pytest.mark.gcc
 def test_lockstep_reports_first_divergence():
     """The comparison catches a one-LSB difference in one state word and names it."""
     def nudge(k, model):
@@ -169,6 +172,7 @@ def test_lockstep_reports_first_divergence():
     assert "!= C" in str(exc.value)
 
 
+@pytest.mark.gcc
 def test_loop_state_layout():
     model, fw = DspFirmwareModel(P, 2), DspFirmwareC(P, 2)
     names = loop_state_names(P)
@@ -183,6 +187,7 @@ def test_loop_state_layout():
     assert all(v.dtype == np.int64 and v.shape == (2,) for v in fw.loop_state().values())
 
 
+@pytest.mark.gcc
 def test_bad_arguments_refused_identically():
     model, fw = DspFirmwareModel(P, 4), DspFirmwareC(P, 4)
     for impl in (model, fw):
@@ -231,6 +236,7 @@ def test_error_codes_are_the_protocol_s():
         PROTO.errors[k] for k in ("ok", "bad_argument", "range", "not_ready"))
 
 
+@pytest.mark.gcc
 def test_build_hash_mismatch_refused():
     sin = P.tables["sin_table"]
     codes = sin.codes.copy()
@@ -246,6 +252,7 @@ def test_build_hash_mismatch_refused():
     DspFirmwareModel(other)  # the model has no compiled-in coefficients
 
 
+@pytest.mark.gcc
 def test_batch_elements_independent():
     """One C board per element: element i of a batch run equals a batch-1 run of its inputs."""
     rng = np.random.default_rng(3)

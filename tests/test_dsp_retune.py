@@ -22,13 +22,11 @@ import ctypes
 
 import numpy as np
 import pytest
-from test_dsp_firmware import BATCH, check_step, run_lockstep
 
 from firmware_model.dsp import BLOCKS
 from firmware_model.verify import cbridge
 from firmware_model.dsp._common import (
     coef_words,
-    default_params,
     dsp_coef_names,
     retuned,
     state_to_words,
@@ -44,9 +42,12 @@ from firmware_model.sim.firmware import (
     DspFirmwareModel,
 )
 from firmware_model.build import load_params
+from firmware_model.spec.params import default_params
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify.c import c_case, compare, model_case, sequences
 from firmware_model.build import build_hash, build_hash32
+
+from .test_dsp_firmware import BATCH, check_step, run_lockstep
 
 P = default_params()
 N_STEPS = 1500
@@ -102,6 +103,7 @@ def test_retuned_params(tuned):
 # --- the blocks' C twins with a given set ---------------------------------------------------
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("name", [n for n, c in BLOCKS.items() if c.uses_coefs])
 def test_c_block_runs_the_given_set(name, tuned):
     m_def, m_new = BLOCKS[name](P), BLOCKS[name](retuned(P, {n: tuned.coefs[n].code for n in dsp_coef_names(P)}))
@@ -134,6 +136,8 @@ def _write_both(model, fw, *args, **kw) -> np.ndarray:
     return em
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 @pytest.mark.parametrize("controller", list(CONTROLLERS))
 @pytest.mark.parametrize("mode", ["velocity", "position"])
 def test_lockstep_after_retune(controller, mode, tuned):
@@ -147,6 +151,7 @@ def test_lockstep_after_retune(controller, mode, tuned):
     assert not np.array_equal(np.array(iq_new), np.array(iq_old)), "the retune changed no iq_ref"
 
 
+@pytest.mark.gcc
 def test_write_refused_while_running_and_per_element(tuned):
     """A write during a motion is refused (busy) on that element only; the others take it and
     run the new set, the busy ones keep theirs -- and the twins stay equal."""
@@ -169,6 +174,7 @@ def test_write_refused_while_running_and_per_element(tuned):
         check_step(k, model, fw, model.control_step(0, w), fw.control_step(0, w))
 
 
+@pytest.mark.gcc
 def test_bad_writes_refused_identically(tuned):
     model, fw = _pair()
     table0, coefs0 = fw.param_table(), fw.coefs()
@@ -212,6 +218,7 @@ def test_bad_writes_refused_identically(tuned):
         fw.write_params(codes, first=-1)
 
 
+@pytest.mark.gcc
 def test_retuned_params_at_construction(tuned):
     """Params with other codes (same spec): both twins start with them."""
     r = retuned(P, {n: tuned.coefs[n].code for n in dsp_coef_names(P)})
@@ -223,6 +230,7 @@ def test_retuned_params_at_construction(tuned):
     assert (fw2.coefs() == coef_words(tuned)).all() and (fw2.param_table() == table_codes(tuned)).all()
 
 
+@pytest.mark.gcc
 def test_set_of_another_build_refused_by_the_twins(tmp_path):
     """Params whose build differs (alpha -> the power table) are refused by both twins'
     write_params (their build hash) and by DspFirmwareC's construction."""
@@ -242,9 +250,10 @@ def test_set_of_another_build_refused_by_the_twins(tmp_path):
 # --- over the protocol to the emulated board ---------------------------------------------------
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("kind", ["rs485", "can"])
 def test_protocol_write_retunes_the_board(kind, tuned):
-    from test_hil_board import _start
+    from .test_hil_board import _start
 
     from hil.emulator import BoardThread
     from hil.host import Board, BoardError
@@ -295,6 +304,7 @@ def test_protocol_write_retunes_the_board(kind, tuned):
     assert differs, "the untuned model predicts the board as well: the retune did nothing"
 
 
+@pytest.mark.gcc
 def test_sanitized_runner_takes_the_set(tuned, tmp_path):
     """The standalone runner (UBSan + ASan) passes each record's set to the blocks."""
     r = retuned(P, {n: tuned.coefs[n].code for n in dsp_coef_names(P)})

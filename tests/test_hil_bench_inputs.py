@@ -310,6 +310,7 @@ def recorded_board():
         yield board, f"can:virtual:{chan}", frames
 
 
+@pytest.mark.gcc
 def test_board_error_after_identify_keeps_partial_and_says_so(tmp_path, capsys):
     """The counterpart: a board that goes silent after identify is a board error (exit 3), not
     a refusal; what was logged is kept in OUT.partial (replacing an earlier one) and the message
@@ -353,6 +354,7 @@ def _board_state(board, link: str, frames: list[bytes]) -> dict:
     return state
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("edit, key, reason, sent", [
     # (6000 + 300) samples x 4 channels > 16384 words: the pre-trigger history alone is too long
     (lambda d: d["capture"].update(pre=6000), "capture.pre", "at most 4094", ["identify"]),
@@ -379,6 +381,7 @@ def test_refused_after_identify_before_anything_changes(tmp_path, capsys, record
     assert _board_state(board, link, frames) == before  # no flash, no parameter write, no capture, no motion
 
 
+@pytest.mark.gcc
 def test_position_target_beyond_the_format_from_the_rotor(tmp_path, capsys, recorded_board):
     """A relative position step that fits the format from 0 but not from where the rotor rests."""
     board, link, frames = recorded_board

@@ -57,6 +57,7 @@ def rig(kind):
             yield board, link, host
 
 
+@pytest.mark.gcc
 def test_identify(rig):
     board, _, host = rig
     ident = host.identify()
@@ -69,6 +70,7 @@ def test_identify(rig):
     assert host.last_rtt_s < 0.1
 
 
+@pytest.mark.gcc
 def test_param_roundtrip_equal_codes(rig):
     board, _, host = rig
     h, codes = host.read_params()
@@ -85,6 +87,7 @@ def test_param_roundtrip_equal_codes(rig):
     assert host.read_params()[1] == codes
 
 
+@pytest.mark.gcc
 def test_hash_mismatch_refused(rig):
     board, _, host = rig
     before = host.status()["rx_packets"]
@@ -119,6 +122,7 @@ def _spec_variant(tmp_path, name: str, edits: dict):
     return load_params(path)
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("edits, what", [
     ({"csmc_c2        = { sif = [0, 12, 16] }": "csmc_c2        = { sif = [0, 13, 16] }"},
      "formats: formats.coefficients.csmc_c2"),
@@ -139,6 +143,7 @@ def test_parameter_set_of_another_build_refused(rig, tmp_path, edits, what):
     assert board.params_table() == [c.code for c in PARAMS.coefs.values()]
 
 
+@pytest.mark.gcc
 def test_errors_are_answered(rig):
     _, _, host = rig
     with pytest.raises(BoardError) as e:
@@ -159,6 +164,7 @@ def test_errors_are_answered(rig):
     assert rsp.status == P.PROTO.errors["unknown_command"] and rsp.seq == host.seq
 
 
+@pytest.mark.gcc
 def test_triggered_capture_to_trace(rig, tmp_path):
     board, _, host = rig
     chans = ["theta", "omega", "omega_ref", "iq_ref", "eso_z2", "sat"]
@@ -192,6 +198,7 @@ def test_triggered_capture_to_trace(rig, tmp_path):
     assert ev.index("capture_armed") < ev.index("capture_triggered") < ev.index("capture_done")
 
 
+@pytest.mark.gcc
 def test_corrupted_request_and_response_retried(kind):
     hits = {"rx": 0, "tx": 0}
 
@@ -221,6 +228,7 @@ def test_corrupted_request_and_response_retried(kind):
         assert "retry_answered" in names and names.count("param_write") == 1
 
 
+@pytest.mark.gcc
 def test_silent_board_times_out_bounded(kind):
     board, link, url = _start(kind)
     link.silent = True
@@ -231,6 +239,7 @@ def test_silent_board_times_out_bounded(kind):
         assert time.monotonic() - t0 < 0.6
 
 
+@pytest.mark.gcc
 def test_transport_close_and_reconnect():
     board, link, url = _start("rs485")
     with BoardThread(board, [link]):
@@ -261,6 +270,7 @@ def test_rs485_mode_profile():
         link.close()
 
 
+@pytest.mark.gcc
 def test_udp_multicast_other_process():
     chan = "239.74.163.%d" % (os.getpid() % 200 + 10)
     proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
@@ -282,6 +292,7 @@ def test_udp_multicast_other_process():
         proc.wait(timeout=5)
 
 
+@pytest.mark.gcc
 def test_outcome_of_state_changing_requests(kind):
     """What the board may have done, as `Board` records it: reads do not count, a refusal did
     not act, an answered write did, one sent into silence may have."""

@@ -127,6 +127,7 @@ def _figures(res: F.FlashResult, kind: str, img: I.Image) -> str:
             f"({can_frames}+1 frames per {bs}-byte block), RS485 {uart:.2f} s")
 
 
+@pytest.mark.gcc
 def test_flash_256k_commit_and_boot(kind, capsys):
     img = _img()
     with Rig(kind) as rig, rig.host() as h:
@@ -157,6 +158,7 @@ def _flash_v1(rig, h, n=32 * 1024) -> I.Image:
     return v1
 
 
+@pytest.mark.gcc
 def test_reset_command_restarts_into_the_committed_image(kind):
     """The reset command (over each link): answered first, then the board restarts as at
     power-on -- RAM parameters back to the build's defaults, the log begun again with a
@@ -187,6 +189,7 @@ def test_reset_command_restarts_into_the_committed_image(kind):
         assert log[0] == "boot" and "boot_image" in log and h.status()["log_next"] < before
 
 
+@pytest.mark.gcc
 def test_cli_flash_reset_and_board_reset(tmp_path, capsys):
     from firmware_model.cli.hilkit import main
 
@@ -202,6 +205,7 @@ def test_cli_flash_reset_and_board_reset(tmp_path, capsys):
         assert f"image CRC-32 {img.crc32:#010x} from bank A" in capsys.readouterr().out
 
 
+@pytest.mark.gcc
 def test_cut_link_mid_flash_then_resume():
     img = _img(64 * 1024, seed=3)
     with Rig("rs485") as rig:
@@ -222,6 +226,7 @@ def test_cut_link_mid_flash_then_resume():
         st_host.close()
 
 
+@pytest.mark.gcc
 def test_cut_link_reconnect_resume_can():
     img = _img(64 * 1024, seed=4)
     with Rig("can") as rig, rig.host() as h:
@@ -239,6 +244,7 @@ def test_cut_link_reconnect_resume_can():
         assert h.identify()["image_crc32"] == img.crc32
 
 
+@pytest.mark.gcc
 def test_power_cut_before_commit_boots_old_image():
     with Rig("rs485") as rig, rig.host() as h:
         v1 = _flash_v1(rig, h)
@@ -278,6 +284,7 @@ def test_power_cut_before_commit_boots_old_image():
         assert (ident["image_version"], ident["image_bank"]) == (v2.version, 1)
 
 
+@pytest.mark.gcc
 def test_corrupted_blocks_detected_and_resent():
     img = _img(32 * 1024, seed=5)
     hits = {"n": 0}
@@ -319,6 +326,7 @@ def test_corrupted_blocks_detected_and_resent():
         assert e.value.name == "bad_length"
 
 
+@pytest.mark.gcc
 def test_wrong_crc32_refuses_commit():
     with Rig("can") as rig, rig.host() as h:
         v1 = _flash_v1(rig, h, 8 * 1024)
@@ -498,6 +506,7 @@ int main(int argc, char **argv)
 """
 
 
+@pytest.mark.gcc
 def test_boot_power_cuts_under_sanitizers():
     """Random sessions (garbage requests, blocks in random order with repeats and bad CRC-16s,
     some wrong CRC-32s) on a RAM flash, a power cut at a random erase/program that writes only
@@ -524,6 +533,7 @@ def test_boot_power_cuts_under_sanitizers():
 
 # --- the CLI and the vendor tools -------------------------------------------------------------
 
+@pytest.mark.gcc
 def test_cli_flash_and_skip(tmp_path, capsys):
     from firmware_model.cli.hilkit import main
 

@@ -37,6 +37,9 @@ from hil.emulator import FlashFile, firmware_lib
 from hil.host import Board, BoardTimeout
 from hil.transport import TransportError, open_transport
 
+# the emulated board runs the firmware C
+pytestmark = pytest.mark.gcc
+
 SEED = 20240612
 N_KILLS = 24
 #: rounds whose host link failed before the kill (another process on the machine opening a
@@ -49,7 +52,6 @@ def _image(n: int, version: str, seed: int) -> I.Image:
     return I.Image("dsp", I.parse_version(version), random.Random(seed).randbytes(n), f"crash {version}")
 
 
-FLASH_BYTES = firmware_lib().mc_fw_emu_flash_bytes()
 IMAGES = (_image(12 * 1024, "1.0.0", 1), _image(20 * 1024 - 40, "2.0.0", 2))
 
 
@@ -112,6 +114,12 @@ def _which(ident: dict) -> int:
     return hits[0]
 
 
+@pytest.fixture(scope="module")
+def flash_bytes() -> int:
+    """The emulated board's flash size (from the firmware C: built on first use, not at collection)."""
+    return firmware_lib().mc_fw_emu_flash_bytes()
+
+
 @pytest.fixture
 def started():
     procs: list[subprocess.Popen] = []
@@ -122,7 +130,8 @@ def started():
             p.wait(10)
 
 
-def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, capsys):
+@pytest.mark.slow
+def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, flash_bytes, capsys):
     assert HILKIT.is_file(), HILKIT
     flash, pty = tmp_path / "flash.bin", tmp_path / "hil-rs485"
     rng = random.Random(SEED)
@@ -136,7 +145,7 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, capsys):
         r = F.flash_with_resume(h, IMAGES[0])
         t_flash = time.monotonic() - t0
     assert r.seq == 1 and not r.skipped
-    assert emu.terminate() == 0 and not pty.is_symlink() and flash.stat().st_size == FLASH_BYTES
+    assert emu.terminate() == 0 and not pty.is_symlink() and flash.stat().st_size == flash_bytes
     emu = Emulator(flash, pty, started)
     assert _which(_running(emu)) == 0
 
@@ -211,15 +220,15 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, capsys):
     assert n_commit >= 3 and len(rounds) - n_commit >= 3, rounds
 
 
-def test_flash_file_refused_before_the_board_starts(tmp_path, capsys):
+def test_flash_file_refused_before_the_board_starts(tmp_path, flash_bytes, capsys):
     pty = tmp_path / "hil-rs485"
     short = tmp_path / "short.bin"
     short.write_bytes(b"\xff" * 1000)
     held = tmp_path / "held.bin"
     cases = [(short, "1000 bytes, a flash file has"), (tmp_path, "is a folder"),
              (tmp_path / "none" / "f.bin", "does not exist"), (held, "in use by another emulated board")]
-    with FlashFile(held, FLASH_BYTES):  # created erased, and locked by this "board"
-        assert held.read_bytes() == b"\xff" * FLASH_BYTES
+    with FlashFile(held, flash_bytes):  # created erased, and locked by this "board"
+        assert held.read_bytes() == b"\xff" * flash_bytes
         for path, reason in cases:
             before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
             assert main(["board", "emulate", "--rs485", str(pty), "--flash", str(path)]) == 2

@@ -16,6 +16,7 @@ from hil.emulator import EmulatedBoard
 SPEC = spec_mod.load()
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("controller", ["rcsmc", "pi"])
 def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
     p = tmp_path / "step0.toml"
@@ -44,6 +45,7 @@ def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
     assert np.ptp(got["fpga.cmp_a"]) > 100
 
 
+@pytest.mark.gcc
 def test_power_cut_clears_the_fpga_but_not_the_rotor():
     board = EmulatedBoard(plant="fpga")
     board.lib.mc_fw_emu_motion_start(board.h, MODES["velocity"], CONTROLLERS["pi"], 1 << 28)

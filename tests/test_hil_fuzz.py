@@ -73,6 +73,7 @@ def frames(n: int, seed: int = 7):
             yield _mutate(rng, P.cobs_encode(_valid_request(rng)))
 
 
+@pytest.mark.slow
 def test_python_decoders_never_crash():
     dec, can = P.CobsDecoder(), P.CanReassembler()
     layouts = [c.response for c in P.PROTO.commands.values()] + [c.request for c in P.PROTO.commands.values()]
@@ -111,6 +112,8 @@ def runner():
                             sanitize=True)
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_c_decoders_under_sanitizers(runner, tmp_path):
     path = tmp_path / "frames.bin"
     with open(path, "wb") as fp:

@@ -81,6 +81,7 @@ def clib():
     return lib
 
 
+@pytest.mark.gcc
 def test_c_link_layer_equals_python(clib):
     rng = random.Random(2)
     out = ctypes.create_string_buffer(4096)

@@ -167,6 +167,7 @@ def _units(rig: Rig, n_bytes: int) -> int:
 
 # --- (a) captures ---------------------------------------------------------------------------
 
+@pytest.mark.gcc
 def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
     with Rig(kind, tmp_path) as rig, rig.host() as host:
         st = _capture(host)
@@ -181,6 +182,7 @@ def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
         assert _raw(host.read_capture()) == ref
 
 
+@pytest.mark.gcc
 def test_blackout_mid_capture_read_is_bounded_then_recovers(kind, tmp_path, capsys):
     """A blackout longer than the read-out's link-loss bound: it gives up within the bound."""
     with Rig(kind, tmp_path) as rig, rig.host(timeout=0.1, retries=3) as host:
@@ -200,6 +202,7 @@ def test_blackout_mid_capture_read_is_bounded_then_recovers(kind, tmp_path, caps
         assert _raw(host.read_capture()) == ref  # the board kept it; nothing was altered
 
 
+@pytest.mark.gcc
 def test_missing_block_is_named(tmp_path):
     with Rig("rs485", tmp_path) as rig, rig.host(timeout=0.1, retries=2) as host:
         rig.proxy.quiet()
@@ -219,6 +222,7 @@ def test_missing_block_is_named(tmp_path):
 
 # --- (b) parameters -------------------------------------------------------------------------
 
+@pytest.mark.gcc
 def test_params_written_through_faulty_link_are_what_the_board_holds(kind, tmp_path, capsys):
     with Rig(kind, tmp_path, duplicate=PLANS[kind]["duplicate"] * 4) as rig, rig.host() as host:
         for k in range(1, 7):
@@ -249,6 +253,7 @@ def _bounded(bound_s: float, fn, *exc):
         assert time.monotonic() - t0 < bound_s
 
 
+@pytest.mark.gcc
 def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
     timeout, retries = 0.1, 2
     per_request = (retries + 1) * timeout + 0.15
@@ -288,6 +293,7 @@ def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
         assert rig.proxy.injected["resets"] == 2
 
 
+@pytest.mark.gcc
 def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
     """The proxy closes its host-side port mid read-out (RS485: the pty hangs up and a new one
     appears behind the same symlink; CAN: its bus is shut down) and reopens it: longer than the
@@ -319,6 +325,8 @@ def _img(n: int, version: str, seed: int) -> I.Image:
     return I.Image("dsp", I.parse_version(version), random.Random(seed).randbytes(n), f"mc_fw {version}")
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_flash_through_lossy_link(kind, tmp_path, capsys):
     v1, v2, v3 = _img(2048, "0.1.0", 1), _img(8 * 1024, "0.2.0", 2), _img(8 * 1024, "0.3.0", 3)
     with Rig(kind, tmp_path, speed=0.5) as rig, rig.host(timeout=0.15) as host:
@@ -359,6 +367,7 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
 
 # --- the CAN proxy on udp_multicast; the command line ------------------------------------------
 
+@pytest.mark.gcc
 def test_can_proxy_udp_multicast(tmp_path, capsys):
     """Two multicast groups: the board on one, the host on the other, only the proxy joins
     both (its own frames echoed back by udp_multicast must not be forwarded again)."""
@@ -395,6 +404,7 @@ def test_schedule_and_plan_parsing():
     assert main(["--rs485", "nocolon"]) == 2
 
 
+@pytest.mark.gcc
 def test_cli_rs485_between_board_and_host(tmp_path, capsys):
     """``python -m hil.proxy --rs485 HOST:BOARD`` as its own process between a board and a host,
     with a scripted blackout; the statistics it prints on SIGTERM count the faults."""
@@ -448,6 +458,8 @@ def _codes(path: Path) -> bytes:
     return np.column_stack(cols).astype("<i4").tobytes()
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_capture_cli_at_1e3_per_byte_with_defaults(tmp_path, capsys):
     """`hilkit board capture` with every link setting at its default through 1e-3 faults per
     byte: it succeeds, and its bytes equal the board's own and a clean re-read of the capture."""
@@ -471,6 +483,8 @@ def test_capture_cli_at_1e3_per_byte_with_defaults(tmp_path, capsys):
         assert dt < 60
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_capture_readout_survives_5s_link_cut(kind, tmp_path, capsys):
     """Default settings; the host-side port closes for 5 s mid read-out (RS485: the pty hangs
     up, the host must reopen it; CAN: the bus is gone): the read-out rides it out."""
@@ -491,6 +505,8 @@ def test_capture_readout_survives_5s_link_cut(kind, tmp_path, capsys):
         report(capsys, f"5 s cut mid-capture, {dt:.2f} s", rig, host)
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_flash_cli_survives_5s_link_cut(tmp_path, capsys):
     """`hilkit board flash` with its defaults; the pty hangs up for 5 s half-way: it reopens,
     resumes the board's session (the missing blocks only) and commits; the image boots."""
@@ -512,6 +528,7 @@ def test_flash_cli_survives_5s_link_cut(tmp_path, capsys):
             print(f"\n[flash cli, 5 s cut / rs485] {dt:.2f} s: {out.strip().splitlines()[-1]}")
 
 
+@pytest.mark.gcc
 def test_resumed_flash_refuses_another_board(tmp_path):
     """A reopened link that leads to another board (a re-enumerated adapter, a recycled pty):
     the resumed flash sees a different identify and stops before writing anything."""
@@ -538,6 +555,8 @@ def _events(rig: Rig) -> list[str]:
         first = r["next"]
 
 
+@pytest.mark.slow
+@pytest.mark.gcc
 def test_outcome_reported_and_retries_act_once(tmp_path, capsys):
     """Through the proxy, answers cut after the board got the request: lost once, the retry is
     answered from the reply cache and the board acts once (exit 0); lost for good, the CLI

@@ -39,6 +39,8 @@ from firmware_model.build import build_hash32
 from hil import protocol as P
 from hil.emulator import EmulatedBoard
 
+pytestmark = pytest.mark.gcc
+
 PARAMS = load_params(None)
 ERR = P.PROTO.errors
 _BITS = {"u8": 8, "u16": 16, "u32": 32, "i32": 32, "i64": 64}
@@ -379,6 +381,7 @@ def _diff(before: dict, after: dict) -> list[str]:
     return [k for k in before.keys() | after.keys() if before.get(k) != after.get(k)]
 
 
+@pytest.mark.slow
 def test_refusals_change_nothing(layout, flash_v1, capsys):
     t0 = time.monotonic()
     known = {c.id for c in P.PROTO.commands.values()}

@@ -113,6 +113,7 @@ def _emulate_subprocess(path: Path, flash: Path | None = None):
     return proc
 
 
+@pytest.mark.gcc
 def test_run_rs485_pty_subprocess(tmp_path, capsys):
     pty = tmp_path / "hil-rs485"
     proc = _emulate_subprocess(pty)
@@ -169,6 +170,7 @@ def _frames(path: Path) -> list[can.Message]:
     return list(reader)
 
 
+@pytest.mark.gcc
 def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
     board, link = can_board
     f = _bench(tmp_path, link, extra='bus_log = "asc"', limits="omega_err_max_rpm = 12.0\n")
@@ -199,6 +201,7 @@ def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
     assert not (out / "bus-can.asc").exists() and any(m.is_rx for m in blf) and any(not m.is_rx for m in blf)
 
 
+@pytest.mark.gcc
 def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
     _, link = can_board
     f = _bench(tmp_path, link, scenario='file = "step"\n', image=False,
@@ -213,6 +216,7 @@ def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
     assert len(Trace.load(tmp_path / "out-b" / "model.npz").t) == 290
 
 
+@pytest.mark.gcc
 def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     _, link = can_board
     spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
@@ -232,6 +236,7 @@ def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     assert s["result"] == "fail" and "readout" not in s  # no motion with another spec's set
 
 
+@pytest.mark.gcc
 def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsys):
     """A spec that differs only in runtime DSP gains is the board's build: the run writes its
     set, reads it back equal, and goes on to the motion."""

@@ -258,6 +258,7 @@ def test_smooth_profile_moves_point_to_point_at_rest_at_every_point():
     assert d.max() == pytest.approx(15 / 8 * 90 / 0.1, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_trajectory_scenario_tracks_within_the_position_loops_lag(tmp_path):
     """The built-in point-to-point trajectory through the position PI: the
     tracking error stays below the proportional loop's lag at the peak speed,
@@ -305,6 +306,7 @@ def test_spread_errors_name_the_key(tmp_path, capsys):
     assert "spread 'x=0.1'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_paper_monte_carlo_counts_the_ranking_per_drive(tmp_path):
     """`hilkit sim paper --batch N`: with no spread every drive is the nominal one, so each
     metric's ranking fraction is exactly the nominal ranking (1 or 0); with spreads the

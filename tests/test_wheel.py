@@ -83,8 +83,8 @@ def test_installed_package_uses_its_own_sources(installed):
 
 
 @pytest.mark.parametrize("target, block, header", [
-    ("c", "mc_eso", ["block", "vectors", "steps", "mismatches"]),
-    ("vhdl", "mc_clarke", ["block", "vectors", "mismatches"]),
+    pytest.param("c", "mc_eso", ["block", "vectors", "steps", "mismatches"], marks=pytest.mark.gcc),
+    pytest.param("vhdl", "mc_clarke", ["block", "vectors", "mismatches"], marks=pytest.mark.ghdl),
 ])
 def test_installed_hilkit_verifies(installed, target, block, header):
     py, hilkit, env, cwd = installed

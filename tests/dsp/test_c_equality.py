@@ -9,6 +9,9 @@ sequences of 2000 steps -- steps, ramps, long saturation then release, tiny
 oscillations (sign changes of e and sigma), random walks, extreme codes).
 The sanitizer runner (UBSan + ASan) checks ``$HILKIT_SAN_VECTORS`` (default
 100000) random vectors and 20000 sequence steps per block.
+
+The per-block checks are parametrised with the block stem as id (``-k mc_eso``); what
+each block means is tests/dsp/test_mc_<block>.py.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ def _seq(m, seed, total):
 # --- 1. random + corner vectors from random states --------------------------------
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("name", NAMES)
 def test_c_equals_model_random(lib, model, name):
     m = model[name]
@@ -74,6 +78,7 @@ def test_c_equals_model_random(lib, model, name):
 # --- 2. stateful sequences: every state field after every step --------------------
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("name", NAMES)
 def test_c_equals_model_sequences(lib, model, name):
     m = model[name]
@@ -115,6 +120,7 @@ def _check_runner(exe, model, tmp_path):
         assert n == 0, report
 
 
+@pytest.mark.gcc
 def test_sanitized_runner_equals_model(model, tmp_path):
     _check_runner(cbridge.build_runner(sanitize=True), model, tmp_path)
 
@@ -122,6 +128,7 @@ def test_sanitized_runner_equals_model(model, tmp_path):
 # --- 4. strict builds, portability, contract, layout --------------------------------
 
 
+@pytest.mark.gcc
 def test_sources_compile_strict(tmp_path):
     """Every block source alone, -O0/-O2/-O3, with extra warnings; and for a
     32-bit target when this gcc can (the meaning must not depend on `int`)."""
@@ -196,7 +203,7 @@ def _c_fields(name: str, headers: dict[str, str]) -> list[str]:
 
 
 def _len(arr: str) -> int:
-    from firmware_model.dsp._common import default_params
+    from firmware_model.spec.params import default_params
 
     assert arr == "[MC_MOVING_AVERAGE_LEN]", arr
     return int(default_params().spec["dsp"]["moving_average_len"])
@@ -219,6 +226,7 @@ class _WrongLimit:
         m.lim += 1 << (m.u_fmt.f - m.iq_fmt.f)
 
 
+@pytest.mark.gcc
 @pytest.mark.parametrize("name,mutate", [
     ("mc_power", lambda m: m.tab.__setitem__(7, m.tab[7] + 1)),         # one table entry off by one
     ("mc_ma_deriv", lambda m: setattr(m, "de_fmt", FixFmt(1, 1, 39))),   # one fractional bit short
@@ -257,6 +265,7 @@ def test_budget_refuses_too_wide_formats(tmp_path):
 # --- 6. verify_c, as `hilkit verify c` calls it ----------------------------------------
 
 
+@pytest.mark.gcc
 def test_verify_c_api(lib):
     res = verify_c(None, vectors=20000, handle=lib)
     assert [r["block"] for r in res] == NAMES

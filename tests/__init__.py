@@ -1,0 +1,1 @@
+"""pytest tests of hilkit (a package so that tests/dsp and tests/fpga may share module basenames)."""

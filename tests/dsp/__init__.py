@@ -1,0 +1,1 @@
+"""Tests of the bit-true DSP blocks, one file per block stem (test_mc_<block>.py)."""
