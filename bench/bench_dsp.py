@@ -11,7 +11,7 @@ callgrind.
 * C:     ``mc_<block>_run`` over the same n states x 1 step, one ctypes call,
   no trace; best of --repeat runs.  Outputs and final states are compared with
   the model's (must be identical).
-* callgrind: ``dsp_c/src/mc_axis_bench.c`` built with gcc -O2, run for S1 and
+* callgrind: ``dsp_c/host/mc_axis_bench.c`` built with gcc -O2, run for S1 and
   S2 steps; instructions per axis step = (Ir(S2) - Ir(S1)) / (S2 - S1).
 """
 
@@ -61,10 +61,10 @@ def bench_block(name: str, n: int, repeat: int, handle) -> dict:
 def callgrind(steps=(2000, 12000)) -> float | None:
     if shutil.which("valgrind") is None:
         return None
-    exe = gcc.build_exe([gcc.DSP_C / "src" / "mc_axis_bench.c",
-                            *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
-                                                                         "mc_ma_deriv", "mc_power"))],
-                           "mc_axis_bench")
+    exe = gcc.build_exe([gcc.HOST / "mc_axis_bench.c",
+                         *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
+                                                                  "mc_ma_deriv", "mc_power"))],
+                        "mc_axis_bench")
     ir = []
     with tempfile.TemporaryDirectory() as d:
         for s in steps:

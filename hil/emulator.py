@@ -1,5 +1,5 @@
 """The emulated bench board: the firmware C (``mc_fw.c`` + ``mc_proto.c`` + the DSP blocks,
-behind the emulator HAL ``mc_fw_hal_emu.c``) built with gcc as a shared library and hosted
+behind the emulator HAL ``dsp_c/host/mc_fw_hal_emu.c``) built with gcc as a shared library and hosted
 here, with simulated time and a plant.
 
 Plants (``plant=``):

@@ -142,6 +142,13 @@ def test_sources_compile_strict(tmp_path):
     # (no C++ check: the generated mc_params.h uses C99 compound literals for formats)
 
 
+def test_src_holds_the_firmware_only():
+    """dsp_c/src is exactly the firmware build; host-only C lives in dsp_c/host."""
+    from firmware_model.dsp.firmware import FW_SOURCES
+
+    assert sorted((gcc.DSP_C / "src").glob("*.c")) == sorted(FW_SOURCES)
+
+
 def _code(path: Path) -> str:
     code = re.sub(r"/\*.*?\*/", " ", path.read_text(), flags=re.S)
     return re.sub(r"//[^\n]*", " ", code)

@@ -1,7 +1,7 @@
 """Decoder fuzz: ``$HILKIT_FUZZ_FRAMES`` (default 100000) random and mutated frames into the
 Python decoders (COBS stream, packet, CAN reassembly, payload layouts) and into the board's C
 decoders and command handlers built with -fsanitize=undefined,address (the runner
-dsp_c/src/mc_proto_fuzz.c).  Nothing may crash: Python raises only ProtocolError, the C
+dsp_c/host/mc_proto_fuzz.c).  Nothing may crash: Python raises only ProtocolError, the C
 runner exits 0 with no sanitizer report."""
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def test_python_decoders_never_crash():
 
 @pytest.fixture(scope="module")
 def runner():
-    return gcc.build_exe([gcc.DSP_C / "src" / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz",
+    return gcc.build_exe([gcc.HOST / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz",
                             sanitize=True)
 
 

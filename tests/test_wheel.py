@@ -77,6 +77,7 @@ def test_installed_package_uses_its_own_sources(installed):
     assert got["checkout"] == "None", got
     assert Path(got["vhdl"]) == pkg / "fpga_vhdl" and Path(got["c"]) == pkg / "dsp_c", got
     assert "mc_clarke.vhd" in got["order"] and (pkg / "dsp_c" / "include" / "mc_fix.h").is_file()
+    assert (pkg / "dsp_c" / "host" / "mc_dsp_runner.c").is_file()  # the host-only C the checks build
     assert (pkg / "verify" / "tb_mc_stream.vhd").is_file() and (pkg / "verify" / "tb_mc_stream_pkg.vhd").is_file()
     for cache in (got["c_build"], got["sim_build"]):
         assert not Path(cache).is_relative_to(pkg.parent), got

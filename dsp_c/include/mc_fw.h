@@ -9,7 +9,7 @@
  *     mc_fw_rx_uart() / mc_fw_rx_can()   for received bytes / frames (any context that
  *                                        does not preempt mc_fw_control_step),
  *     mc_fw_control_step()               once per velocity-loop period (10 kHz).
- * On the emulated board (dsp_c/src/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
+ * On the emulated board (dsp_c/host/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
  * owns simulated time.
  *
  * Parameters: the table param[] holds every coefficient code (mc_params.h, order of

@@ -1,6 +1,6 @@
 /*
  * mc_fw_hal.h -- the seam between the bench firmware (mc_fw.c) and a board.  Implemented
- * once per target: dsp_c/src/mc_fw_hal_emu.c for the emulated board (buffers that Python
+ * once per target: dsp_c/host/mc_fw_hal_emu.c for the emulated board (buffers that Python
  * drains, simulated time); a bench board implements the same four functions on its
  * UART/RS485 transceiver, CAN controller, timer and reset (watchdog or system reset).
  *

@@ -10,7 +10,7 @@
  *
  * Every decoder accepts any input: lengths are checked before every access, malformed
  * input returns an error code and leaves the decoder ready for the next frame (checked
- * under UBSan + ASan by tests/test_hil_fuzz.py with dsp_c/src/mc_proto_fuzz.c).
+ * under UBSan + ASan by tests/test_hil_fuzz.py with dsp_c/host/mc_proto_fuzz.c).
  */
 #ifndef MC_PROTO_H
 #define MC_PROTO_H

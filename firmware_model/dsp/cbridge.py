@@ -28,8 +28,8 @@ from ._common import coef_words, state_to_words, state_words, words_to_state
 SRC = gcc.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).
 DSP_SOURCES = tuple(SRC / f"{name}.c" for name in BLOCKS)
-RUNNER_SOURCES = (SRC / "mc_dsp_runner.c", *DSP_SOURCES)
-#: Block ids of the runner (mc_dsp_runner.c).
+RUNNER_SOURCES = (gcc.HOST / "mc_dsp_runner.c", *DSP_SOURCES)
+#: Block ids of the runner (dsp_c/host/mc_dsp_runner.c).
 RUNNER_ID = {name: k for k, name in enumerate(BLOCKS)}
 
 _I64P = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")

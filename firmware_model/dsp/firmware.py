@@ -71,7 +71,7 @@ SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
 FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
-EMU_SOURCES = (*FW_SOURCES, SRC / "mc_fw_hal_emu.c")
+EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 
 #: motion_start arguments -> the firmware's codes (MC_FW_MODE_*, MC_FW_CTRL_* of mc_fw.h)
 MODES = {"position": 0, "velocity": 1}

@@ -36,6 +36,8 @@ from .sources import CHECKOUT, DSP_C
 
 #: The headers every build includes (``DSP_C``: the C sources and their headers).
 INCLUDE = DSP_C / "include"
+#: Host-only C: check entry points, runners, the emulator HAL, fuzzer, bench (``src/`` is the firmware).
+HOST = DSP_C / "host"
 
 #: Always on: the flags every C file of the project must pass.
 BASE_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion",
@@ -165,8 +167,8 @@ def build_exe(sources: Iterable[str | os.PathLike], name: str, *, include_dirs: 
 
 # --- mc_fix: arrays in, arrays out --------------------------------------------
 
-MC_FIX_VEC_SOURCES = (DSP_C / "src" / "mc_fix_vec.c",)
-MC_FIX_RUNNER_SOURCES = (DSP_C / "src" / "mc_fix_runner.c", DSP_C / "src" / "mc_fix_vec.c")
+MC_FIX_VEC_SOURCES = (HOST / "mc_fix_vec.c",)
+MC_FIX_RUNNER_SOURCES = (HOST / "mc_fix_runner.c", *MC_FIX_VEC_SOURCES)
 
 _I64P = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
 _libs: dict[Path, ctypes.CDLL] = {}
