@@ -8,7 +8,7 @@ callgrind.
   vectors (random states, random + corner inputs; the state already in model
   form, as C's is in struct form).  Best of --repeat runs (the state is
   restored before each run).
-* C:     ``mc_<block>_run`` over the same n states x 1 step, one ctypes call,
+* C:     ``mc_dsp_run`` over the same n states x 1 step, one ctypes call,
   no trace; best of --repeat runs.  Outputs and final states are compared with
   the model's (must be identical).
 * callgrind: ``dsp_c/host/mc_axis_bench.c`` built with gcc -O2, run for S1 and

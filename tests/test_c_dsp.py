@@ -13,6 +13,7 @@ The sanitizer runner (UBSan + ASan) checks ``$HILKIT_SAN_VECTORS`` (default
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
 import subprocess
@@ -140,6 +141,39 @@ def test_sources_compile_strict(tmp_path):
             p = subprocess.run(cmd, capture_output=True, text=True)
             assert p.returncode == 0 and p.stderr == "", f"{' '.join(cmd)}\n{p.stderr}"
     # (no C++ check: the generated mc_params.h uses C99 compound literals for formats)
+
+
+def test_check_table_is_the_models(model):
+    """mc_dsp_run's table: per block id (BLOCK_ID) the model's state words, inputs, outputs
+    and whether it reads coefficients."""
+    raw = ctypes.CDLL(str(cbridge.build_lib()))  # own handle: argtypes of its own
+    raw.mc_dsp_shape.argtypes = [ctypes.c_int32, ctypes.c_void_p]
+    shape = np.zeros(4, dtype=np.int64)
+    for name, k in cbridge.BLOCK_ID.items():
+        m = model[name]
+        assert raw.mc_dsp_shape(k, shape.ctypes.data) == 0
+        assert shape.tolist() == [cbridge._words(m), len(m.inputs), len(m.outputs), int(m.uses_coefs)], name
+    assert raw.mc_dsp_shape(len(BLOCKS), shape.ctypes.data) == -1 and raw.mc_dsp_shape(-1, shape.ctypes.data) == -1
+
+
+def test_check_entry_point_refuses_bad_arguments(model):
+    """-1 for an unknown block, -3 for a negative count or a null array the block uses;
+    mc_power needs no state and mc_eso no outputs."""
+    raw = ctypes.CDLL(str(cbridge.build_lib()))
+    fn = raw.mc_dsp_run
+    fn.restype = ctypes.c_int32
+    fn.argtypes = [ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    buf = np.zeros(4096, dtype=np.int64)
+    p = buf.ctypes.data
+    ids = cbridge.BLOCK_ID
+    assert fn(len(BLOCKS), p, None, 1, 1, p, p, None) == -1
+    for name, k in ids.items():
+        assert fn(k, p, None, 1, 1, p, p, p) == 0, name
+        assert fn(k, p, None, -1, 1, p, p, None) == -3 and fn(k, p, None, 1, -1, p, p, None) == -3, name
+        assert fn(k, p, None, 1, 1, None, p, None) == -3, name
+        assert fn(k, None, None, 1, 1, p, p, None) == (-3 if model[name].stateful else 0), name
+        assert fn(k, p, None, 1, 1, p, None, None) == (-3 if model[name].outputs else 0), name
 
 
 def test_src_holds_the_firmware_only():

@@ -1,6 +1,6 @@
 /*
- * mc_dsp_runner.c -- standalone runner of the DSP blocks' check entry points
- * (mc_<block>_run), so the cross-checks can run under
+ * mc_dsp_runner.c -- standalone runner of the DSP blocks' check entry point
+ * (mc_dsp_run, mc_dsp_check.h), so the cross-checks can run under
  * -fsanitize=undefined,address without loading ASan into Python.  Host-only
  * code (stdio, malloc).
  *
@@ -14,38 +14,22 @@
  * OUT: "MCDSPRS1", marker, n_records, then per record:
  *      status, out[n_out*n_steps*n_batch], trace[n_steps*n_batch*words] (if
  *      want_trace), state[n_batch*words] (final)
- * Blocks: 0 mc_power (words 0), 1 mc_ma_deriv, 2 mc_eso, 3 mc_rcsmc,
- * 4 mc_csmc, 5 mc_vel_pi, 6 mc_pos_pi.  Exit status 0 ok, 1 a record was
- * refused, 2 usage / I/O / format error.
+ * block: the ids of mc_dsp_check.h; words, n_in, n_out must be its shape
+ * (mc_dsp_shape).  Exit status 0 ok, 1 a record was refused, 2 usage / I/O /
+ * format error.
  */
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "mc_csmc.h"
-#include "mc_eso.h"
-#include "mc_ma_deriv.h"
-#include "mc_pos_pi.h"
-#include "mc_power.h"
-#include "mc_rcsmc.h"
-#include "mc_vel_pi.h"
+#include "mc_dsp_check.h"
+#include "mc_params.h"
 
 #define MARKER ((int64_t)0x0102030405060708)
 #define MAX_WORDS ((int64_t)1 << 28)
 #define N_COEFS ((int64_t)(sizeof(mc_dsp_coefs_t) / 8))
 
-static const struct {
-    int64_t words, n_in, n_out, coefs; /* coefs: 1 when the block takes an mc_dsp_coefs_t */
-} BLOCK_SHAPE[7] = {
-    {0, 1, 1, 0},
-    {(int64_t)(sizeof(mc_ma_deriv_t) / 8), 1, 1, 0},
-    {(int64_t)(sizeof(mc_eso_t) / 8), 2, 0, 1},
-    {(int64_t)(sizeof(mc_rcsmc_t) / 8), 3, 2, 1},
-    {(int64_t)(sizeof(mc_csmc_t) / 8), 2, 2, 1},
-    {(int64_t)(sizeof(mc_vel_pi_t) / 8), 2, 2, 1},
-    {(int64_t)(sizeof(mc_pos_pi_t) / 8), 2, 2, 1},
-};
 typedef char mc_dsp_runner_coefs_check[sizeof(mc_dsp_coefs_t) == MC_DSP_N_COEFS * sizeof(int64_t) ? 1 : -1];
 
 static int rd(FILE *fp, int64_t *dst, int64_t count)
@@ -58,24 +42,9 @@ static int wr(FILE *fp, const int64_t *src, int64_t count)
     return count == 0 || fwrite(src, sizeof *src, (size_t)count, fp) == (size_t)count;
 }
 
-static int32_t dispatch(int64_t block, const mc_dsp_coefs_t *c, int64_t *st, int64_t nb, int64_t ns,
-                        const int64_t *in, int64_t *out, int64_t *tr)
-{
-    switch (block) {
-    case 0: return mc_power_run(nb * ns, in, out);
-    case 1: return mc_ma_deriv_run((mc_ma_deriv_t *)(void *)st, nb, ns, in, out, (mc_ma_deriv_t *)(void *)tr);
-    case 2: return mc_eso_run((mc_eso_t *)(void *)st, c, nb, ns, in, out, (mc_eso_t *)(void *)tr);
-    case 3: return mc_rcsmc_run((mc_rcsmc_t *)(void *)st, c, nb, ns, in, out, (mc_rcsmc_t *)(void *)tr);
-    case 4: return mc_csmc_run((mc_csmc_t *)(void *)st, c, nb, ns, in, out, (mc_csmc_t *)(void *)tr);
-    case 5: return mc_vel_pi_run((mc_vel_pi_t *)(void *)st, c, nb, ns, in, out, (mc_vel_pi_t *)(void *)tr);
-    case 6: return mc_pos_pi_run((mc_pos_pi_t *)(void *)st, c, nb, ns, in, out, (mc_pos_pi_t *)(void *)tr);
-    default: return -1;
-    }
-}
-
 static int record(FILE *in, FILE *out, int64_t r)
 {
-    int64_t h[8];
+    int64_t h[8], shape[4];
     int64_t nb, ns, w, n_in, n_out, want, n_c, n_st, n_i, n_o, n_tr, status;
     int64_t *st, *iv, *ov, *tr;
     mc_dsp_coefs_t coefs;
@@ -85,9 +54,9 @@ static int record(FILE *in, FILE *out, int64_t r)
         return 2;
     }
     nb = h[1]; ns = h[2]; w = h[3]; n_in = h[4]; n_out = h[5]; want = h[6]; n_c = h[7];
-    if (h[0] < 0 || h[0] > 6 || nb < 0 || ns < 0 || nb > MAX_WORDS || ns > MAX_WORDS || nb * ns > MAX_WORDS ||
-        w != BLOCK_SHAPE[h[0]].words || n_in != BLOCK_SHAPE[h[0]].n_in || n_out != BLOCK_SHAPE[h[0]].n_out ||
-        (want != 0 && want != 1) || (n_c != 0 && (n_c != N_COEFS || !BLOCK_SHAPE[h[0]].coefs))) {
+    if (h[0] < 0 || h[0] >= MC_DSP_N_BLOCKS || mc_dsp_shape((int32_t)h[0], shape) != 0 || nb < 0 || ns < 0 ||
+        nb > MAX_WORDS || ns > MAX_WORDS || nb * ns > MAX_WORDS || w != shape[0] || n_in != shape[1] ||
+        n_out != shape[2] || (want != 0 && want != 1) || (n_c != 0 && (n_c != N_COEFS || !shape[3]))) {
         fprintf(stderr, "mc_dsp_runner: bad record header (record %lld)\n", (long long)r);
         return 2;
     }
@@ -108,7 +77,8 @@ static int record(FILE *in, FILE *out, int64_t r)
         fprintf(stderr, "mc_dsp_runner: truncated record %lld\n", (long long)r);
         goto done;
     }
-    status = dispatch(h[0], n_c != 0 ? &coefs : NULL, st, nb, ns, iv, n_out ? ov : NULL, want ? tr : NULL);
+    status = mc_dsp_run((int32_t)h[0], st, n_c != 0 ? &coefs : NULL, nb, ns, iv, n_out ? ov : NULL,
+                        want ? tr : NULL);
     if (!wr(out, &status, 1) || !wr(out, ov, n_o) || !wr(out, tr, n_tr) || !wr(out, st, n_st)) {
         fprintf(stderr, "mc_dsp_runner: write error\n");
         goto done;

@@ -41,15 +41,6 @@ void mc_csmc_reset(mc_csmc_t *state);
 void mc_csmc_step(mc_csmc_t *state, const mc_dsp_coefs_t *coefs, int64_t w_ref, int64_t w, int64_t *iq_ref,
                   int64_t *sat);
 
-/** Check entry point: n_batch independent states, each stepped n_steps times with the
- * coefficient set *coefs (null: the spec's, MC_DSP_COEFS_DEFAULT).
- * in[(i*n_steps + t)*n_batch + b] for inputs i = w_ref, w;
- * out[(j*n_steps + t)*n_batch + b] for outputs j = iq_ref, sat;
- * trace (may be null) [t*n_batch + b] = state b after step t.
- * Returns 0, -3 on bad arguments. */
-int32_t mc_csmc_run(mc_csmc_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                    const int64_t *in, int64_t *out, mc_csmc_t *trace);
-
 #ifdef __cplusplus
 }
 #endif

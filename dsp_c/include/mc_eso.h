@@ -36,12 +36,6 @@ void mc_eso_reset(mc_eso_t *state);
 /** One step with the coefficient codes *coefs (their formats are MC_<NAME>_FMT). */
 void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref);
 
-/** Check entry point (layout as mc_ma_deriv_run; coefs as mc_rcsmc_run):
- * in[(i*n_steps + t)*n_batch + b] for inputs i = omega, iq_ref; no outputs (out unused,
- * may be null). */
-int32_t mc_eso_run(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                   const int64_t *in, int64_t *out, mc_eso_t *trace);
-
 #ifdef __cplusplus
 }
 #endif

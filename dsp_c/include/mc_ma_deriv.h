@@ -43,13 +43,6 @@ void mc_ma_deriv_reset(mc_ma_deriv_t *state);
 /** One step: *de = (e - e[k-N]) / N, then e enters the history. */
 void mc_ma_deriv_step(mc_ma_deriv_t *state, int64_t e, int64_t *de);
 
-/** Check entry point: n_batch independent states, each stepped n_steps
- * times.  in[t*n_batch + b] = e; out[t*n_batch + b] = de; trace (may be
- * null) [t*n_batch + b] = state b after step t.  Returns 0, -3 on bad
- * arguments. */
-int32_t mc_ma_deriv_run(mc_ma_deriv_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in,
-                        int64_t *out, mc_ma_deriv_t *trace);
-
 #ifdef __cplusplus
 }
 #endif

@@ -37,15 +37,6 @@ void mc_pos_pi_reset(mc_pos_pi_t *state);
 void mc_pos_pi_step(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t theta_ref, int64_t theta,
                     int64_t *w_ref, int64_t *sat);
 
-/** Check entry point: n_batch independent states, each stepped n_steps times with the
- * coefficient set *coefs (null: the spec's, MC_DSP_COEFS_DEFAULT).
- * in[(i*n_steps + t)*n_batch + b] for inputs i = theta_ref, theta;
- * out[(j*n_steps + t)*n_batch + b] for outputs j = w_ref, sat;
- * trace (may be null) [t*n_batch + b] = state b after step t.
- * Returns 0, -3 on bad arguments. */
-int32_t mc_pos_pi_run(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                      const int64_t *in, int64_t *out, mc_pos_pi_t *trace);
-
 #ifdef __cplusplus
 }
 #endif

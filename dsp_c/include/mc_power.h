@@ -29,10 +29,6 @@ extern "C" {
 /** T(e) code (power_term) of the omega_err code e. */
 int64_t mc_power(int64_t e);
 
-/** Check entry point: t[k] = mc_power(e[k]) for k < n.  Returns 0, or -3 on
- * bad arguments. */
-int32_t mc_power_run(int64_t n, const int64_t *e, int64_t *t);
-
 #ifdef __cplusplus
 }
 #endif

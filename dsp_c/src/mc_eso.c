@@ -31,27 +31,3 @@ void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, in
     state->z1 = mc_fix_add(s2, s2_fmt, b, b_fmt, z1_fmt, MC_FLOOR, MC_SAT);
     state->z2 = mc_fix_sub(state->z2, z2_fmt, c, c_fmt, z2_fmt, MC_FLOOR, MC_SAT);
 }
-
-int32_t mc_eso_run(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                   const int64_t *in, int64_t *out, mc_eso_t *trace)
-{
-    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
-    int64_t t, b, m = n_batch * n_steps;
-    (void)out;
-    if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0) {
-        return -3;
-    }
-    if (coefs == 0) {
-        coefs = &dflt; /* the spec's set */
-    }
-    for (t = 0; t < n_steps; t++) {
-        for (b = 0; b < n_batch; b++) {
-            int64_t k = t * n_batch + b;
-            mc_eso_step(&state[b], coefs, in[k], in[m + k]);
-            if (trace != 0) {
-                trace[k] = state[b];
-            }
-        }
-    }
-    return 0;
-}

@@ -24,22 +24,3 @@ void mc_ma_deriv_step(mc_ma_deriv_t *state, int64_t e, int64_t *de)
     }
     state->e_hist[0] = e;
 }
-
-int32_t mc_ma_deriv_run(mc_ma_deriv_t *state, int64_t n_batch, int64_t n_steps, const int64_t *in,
-                        int64_t *out, mc_ma_deriv_t *trace)
-{
-    int64_t t, b;
-    if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
-        return -3;
-    }
-    for (t = 0; t < n_steps; t++) {
-        for (b = 0; b < n_batch; b++) {
-            int64_t k = t * n_batch + b;
-            mc_ma_deriv_step(&state[b], in[k], &out[k]);
-            if (trace != 0) {
-                trace[k] = state[b];
-            }
-        }
-    }
-    return 0;
-}

@@ -25,26 +25,3 @@ void mc_pos_pi_step(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t the
     mc_dsp_cond_integrate(pt, p_fmt, &state->s, inc, s_fmt, lim, u_fmt, &u, sat);
     *w_ref = mc_fix_resize(mc_dsp_clamp(u, lim), u_fmt, MC_FMT_OMEGA, MC_HALF_UP, MC_SAT);
 }
-
-int32_t mc_pos_pi_run(mc_pos_pi_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                      const int64_t *in, int64_t *out, mc_pos_pi_t *trace)
-{
-    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
-    int64_t t, b, m = n_batch * n_steps;
-    if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
-        return -3;
-    }
-    if (coefs == 0) {
-        coefs = &dflt; /* the spec's set */
-    }
-    for (t = 0; t < n_steps; t++) {
-        for (b = 0; b < n_batch; b++) {
-            int64_t k = t * n_batch + b;
-            mc_pos_pi_step(&state[b], coefs, in[k], in[m + k], &out[k], &out[m + k]);
-            if (trace != 0) {
-                trace[k] = state[b];
-            }
-        }
-    }
-    return 0;
-}

@@ -30,15 +30,3 @@ int64_t mc_power(int64_t e)
     return e < 0 ? mc_fix_neg(m, abs_t_fmt, t_fmt, MC_FLOOR, MC_SAT)
                  : mc_fix_resize(m, abs_t_fmt, t_fmt, MC_FLOOR, MC_SAT);
 }
-
-int32_t mc_power_run(int64_t n, const int64_t *e, int64_t *t)
-{
-    int64_t k;
-    if (n < 0 || (n > 0 && (e == 0 || t == 0))) {
-        return -3;
-    }
-    for (k = 0; k < n; k++) {
-        t[k] = mc_power(e[k]);
-    }
-    return 0;
-}

@@ -34,26 +34,3 @@ void mc_rcsmc_step(mc_rcsmc_t *state, const mc_dsp_coefs_t *coefs, int64_t w_ref
     base = mc_fix_add(ff, u_fmt, pt, u_fmt, u_fmt, MC_FLOOR, MC_SAT);
     mc_dsp_vel_epilogue(base, &state->s1, inc, coefs->cur_limit, iq_ref, sat);
 }
-
-int32_t mc_rcsmc_run(mc_rcsmc_t *state, const mc_dsp_coefs_t *coefs, int64_t n_batch, int64_t n_steps,
-                     const int64_t *in, int64_t *out, mc_rcsmc_t *trace)
-{
-    const mc_dsp_coefs_t dflt = MC_DSP_COEFS_DEFAULT;
-    int64_t t, b, m = n_batch * n_steps;
-    if (n_batch < 0 || n_steps < 0 || state == 0 || in == 0 || out == 0) {
-        return -3;
-    }
-    if (coefs == 0) {
-        coefs = &dflt; /* the spec's set */
-    }
-    for (t = 0; t < n_steps; t++) {
-        for (b = 0; b < n_batch; b++) {
-            int64_t k = t * n_batch + b;
-            mc_rcsmc_step(&state[b], coefs, in[k], in[m + k], in[2 * m + k], &out[k], &out[m + k]);
-            if (trace != 0) {
-                trace[k] = state[b];
-            }
-        }
-    }
-    return 0;
-}

@@ -52,7 +52,7 @@ def dsp_coef_names(p: Params) -> list[str]:
 
 
 def coef_words(p: Params) -> np.ndarray:
-    """``p``'s ``mc_dsp_coefs_t`` as int64 words (what the C ``_run`` entry points take)."""
+    """``p``'s ``mc_dsp_coefs_t`` as int64 words (what the C ``mc_dsp_run`` takes)."""
     return np.array([p.coefs[n].code for n in dsp_coef_names(p)], dtype=np.int64)
 
 

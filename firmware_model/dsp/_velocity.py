@@ -13,7 +13,7 @@ from ._common import FLOOR, HALF_UP, SAT, coef, cond_integrate, default_params, 
 
 class VelocityBase:
     stateful = True
-    uses_coefs = True  # its C _run takes an mc_dsp_coefs_t
+    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
     outputs = ("iq_ref", "sat")
 
     def _init_common(self, params: Params | None):

@@ -1,7 +1,7 @@
 """The C twins of the DSP blocks (dsp_c/src/mc_<block>.c), built by gcc and
-called through their arrays-in/arrays-out check entry points
-``mc_<block>_run`` (ctypes, one call per batch of sequences), and the
-standalone runner ``mc_dsp_runner`` for sanitizer builds.
+called through the host-side arrays-in/arrays-out check entry point
+``mc_dsp_run`` (dsp_c/host/mc_dsp_check.c; ctypes, one call per batch of
+sequences), and the standalone runner ``mc_dsp_runner`` for sanitizer builds.
 
 Array layout (also the model side of :func:`run_model`): ``state`` is the C
 array of structs as int64 ``(batch, words)``; ``inputs`` ``(n_in, steps,
@@ -28,15 +28,17 @@ from ._common import coef_words, state_to_words, state_words, words_to_state
 SRC = gcc.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).
 DSP_SOURCES = tuple(SRC / f"{name}.c" for name in BLOCKS)
-RUNNER_SOURCES = (gcc.HOST / "mc_dsp_runner.c", *DSP_SOURCES)
-#: Block ids of the runner (dsp_c/host/mc_dsp_runner.c).
-RUNNER_ID = {name: k for k, name in enumerate(BLOCKS)}
+#: The check library: the host-side entry point mc_dsp_run over the blocks.
+CHECK_SOURCES = (gcc.HOST / "mc_dsp_check.c", *DSP_SOURCES)
+RUNNER_SOURCES = (gcc.HOST / "mc_dsp_runner.c", *CHECK_SOURCES)
+#: Block ids of mc_dsp_run (MC_<BLOCK>_ID of dsp_c/host/mc_dsp_check.h).
+BLOCK_ID = {name: k for k, name in enumerate(BLOCKS)}
 
 _I64P = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
 _libs: dict[Path, ctypes.CDLL] = {}
 
 
-def build_lib(extra_flags=(), sources=DSP_SOURCES, name: str = "mc_dsp") -> Path:
+def build_lib(extra_flags=(), sources=CHECK_SOURCES, name: str = "mc_dsp") -> Path:
     return gcc.build_shared(sources, name, extra_flags=extra_flags)
 
 
@@ -46,16 +48,9 @@ def lib(path: Path | None = None) -> ctypes.CDLL:
     h = _libs.get(path)
     if h is None:
         h = ctypes.CDLL(str(path))
-        h.mc_power_run.restype = ctypes.c_int32
-        h.mc_power_run.argtypes = [ctypes.c_int64, _I64P, _I64P]
-        for name in BLOCKS:
-            if name == "mc_power":
-                continue
-            fn = getattr(h, f"{name}_run")
-            fn.restype = ctypes.c_int32
-            coefs = [ctypes.c_void_p] if BLOCKS[name].uses_coefs else []
-            fn.argtypes = [ctypes.c_void_p, *coefs, ctypes.c_int64, ctypes.c_int64, _I64P, ctypes.c_void_p,
-                           ctypes.c_void_p]
+        h.mc_dsp_run.restype = ctypes.c_int32
+        h.mc_dsp_run.argtypes = [ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                 _I64P, ctypes.c_void_p, ctypes.c_void_p]
         _libs[path] = h
     return h
 
@@ -79,21 +74,17 @@ def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = Tru
     if n_in != len(model.inputs):
         raise ValueError(f"{model.name}: {n_in} inputs, expected {len(model.inputs)}")
     out = np.zeros((max(len(model.outputs), 1), steps, batch), dtype=np.int64)
-    if model.name == "mc_power":
-        status = h.mc_power_run(steps * batch, inputs.reshape(-1), out.reshape(-1))
-        if status:
-            raise RuntimeError(f"mc_power_run returned {status}")
-        return out[: len(model.outputs)], None
     w = _words(model)
-    if state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
+    if not model.stateful:
+        state = None  # the stateless block has no state and no trace
+    elif state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
         raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
-    tr = np.zeros((steps, batch, w), dtype=np.int64) if trace else None
-    cw = coef_words(model.params)  # held until the call returns
-    coefs = [None if default_coefs else _ptr(cw)] if model.uses_coefs else []
-    status = getattr(h, f"{model.name}_run")(_ptr(state), *coefs, batch, steps, inputs.reshape(-1), _ptr(out),
-                                             _ptr(tr))
+    tr = np.zeros((steps, batch, w), dtype=np.int64) if trace and model.stateful else None
+    cw = coef_words(model.params) if model.uses_coefs and not default_coefs else None  # held until the call returns
+    status = h.mc_dsp_run(BLOCK_ID[model.name], _ptr(state), _ptr(cw), batch, steps, inputs.reshape(-1), _ptr(out),
+                          _ptr(tr))
     if status:
-        raise RuntimeError(f"{model.name}_run returned {status}")
+        raise RuntimeError(f"mc_dsp_run({model.name}) returned {status}")
     return out[: len(model.outputs)], tr
 
 
@@ -144,7 +135,7 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
             st = np.zeros((batch, 0), dtype=np.int64) if state is None else np.ascontiguousarray(state)
             n_out = len(model.outputs)
             coefs = coef_words(model.params) if model.uses_coefs else np.zeros(0, dtype=np.int64)
-            np.array([RUNNER_ID[model.name], batch, steps, w, n_in, n_out, 1, len(coefs)], dtype=np.int64).tofile(fp)
+            np.array([BLOCK_ID[model.name], batch, steps, w, n_in, n_out, 1, len(coefs)], dtype=np.int64).tofile(fp)
             coefs.tofile(fp)
             st.tofile(fp)
             inputs.tofile(fp)

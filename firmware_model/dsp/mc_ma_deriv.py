@@ -39,7 +39,7 @@ class McMaDeriv:
     inputs = ("e",)
     outputs = ("de",)
     stateful = True
-    uses_coefs = False  # no coefficient codes (its C _run takes no mc_dsp_coefs_t)
+    uses_coefs = False  # no coefficient codes (its C step takes no mc_dsp_coefs_t)
 
     def __init__(self, params: Params | None = None):
         p = self.params = params or default_params()

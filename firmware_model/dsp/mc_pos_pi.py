@@ -43,7 +43,7 @@ class McPosPi:
     inputs = ("theta_ref", "theta")
     outputs = ("w_ref", "sat")
     stateful = True
-    uses_coefs = True  # its C _run takes an mc_dsp_coefs_t
+    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
 
     def __init__(self, params: Params | None = None):
         p = self.params = params or default_params()

@@ -49,7 +49,7 @@ class McPower:
     inputs = ("e",)
     outputs = ("t",)
     stateful = False
-    uses_coefs = False  # no coefficient codes (its C _run takes no mc_dsp_coefs_t)
+    uses_coefs = False  # no coefficient codes (its C function takes no mc_dsp_coefs_t)
 
     def __init__(self, params: Params | None = None):
         p = self.params = params or default_params()
