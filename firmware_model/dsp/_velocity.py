@@ -14,7 +14,7 @@ from firmware_model.spec.params import default_params
 
 class VelocityBase:
     stateful = True
-    uses_coefs = True  # its C _run takes an mc_dsp_coefs_t
+    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
     outputs = ("iq_ref", "sat")
 
     def _init_common(self, params: Params | None):
