@@ -101,7 +101,8 @@ from firmware_model.inputs import Domain, InputError, Int, Real, Str, checked
 from . import image as I
 from . import protocol as P
 from .host import CONTROLLERS, BoardTimeout
-from .transport import CanTransport, Link, Rs485Transport
+from .logged import ByteLog, LoggedCanTransport, LoggedRs485Transport
+from .transport import Link
 
 #: the model names of the board's channels, for the comparison
 MODEL_NAMES = {"omega": "omega", "omega_ref": "w_ref", "iq_ref": "iq_ref", "theta": "theta"}
@@ -538,123 +539,6 @@ def check_board(bench: Bench, ident: dict, theta: int | None = None) -> None:
 def _target_code(params, mode: str, target: float) -> int:
     """A step's target (rpm or turns) as the board's reference code (the range is the caller's)."""
     return round(target * P.channel_scale(params, "omega_ref" if mode == "velocity" else "theta_ref")[0])
-
-
-# --- bus logs ------------------------------------------------------------------------------
-
-class ByteLog:
-    """The RS485 raw byte log (``bus-rs485.log``), a text file::
-
-        # hilkit rs485 byte log v1
-        # link: rs485:/tmp/hil-rs485
-        # start: 2026-12-13T09:28:23.123456+00:00 (t = 0; t in seconds since, time.monotonic)
-        # columns: t_s dir hex  (TX host -> board, RX board -> host; the bytes as on the wire, COBS frames
-        #          ending in 00)
-        0.000412 TX 0601010101...00
-        0.001930 RX 0b01...00
-
-    One line per write or per non-empty read (a frame may span several lines)."""
-
-    def __init__(self, path: Path, link: str):
-        import datetime
-
-        self.f = open(path, "w", encoding="ascii")  # noqa: SIM115 -- open for the whole run, closed by close()
-        self.t0 = time.monotonic()
-        now = datetime.datetime.now(datetime.UTC).isoformat()
-        self.f.write(f"# hilkit rs485 byte log v1\n# link: {link}\n# start: {now} (t = 0; t in seconds since, "
-                     f"time.monotonic)\n# columns: t_s dir hex (TX host -> board, RX board -> host; bytes as on "
-                     f"the wire, COBS frames ending in 00)\n")
-        self.n = {"TX": 0, "RX": 0}
-
-    def write(self, direction: str, data: bytes) -> None:
-        if data and not self.f.closed:
-            self.n[direction] += len(data)
-            self.f.write(f"{time.monotonic() - self.t0:.6f} {direction} {data.hex()}\n")
-
-    def close(self) -> None:
-        self.f.close()
-
-
-class _TapSerial:
-    """A pyserial port whose reads and writes go to a :class:`ByteLog` too."""
-
-    def __init__(self, ser, log: ByteLog):
-        self._ser, self._log = ser, log
-
-    def write(self, data):
-        self._log.write("TX", bytes(data))
-        return self._ser.write(data)
-
-    def read(self, n=1):
-        data = self._ser.read(n)
-        self._log.write("RX", data)
-        return data
-
-    def __getattr__(self, name):
-        return getattr(self._ser, name)
-
-
-class LoggedRs485Transport(Rs485Transport):
-    """:class:`~hil.transport.Rs485Transport` logging every byte (survives reconnects)."""
-
-    def __init__(self, channel: str, log: ByteLog, **config):
-        self._log = log
-        super().__init__(channel, **config)
-
-    def _open(self) -> None:
-        super()._open()
-        self.ser = _TapSerial(self.ser, self._log)
-
-
-class _TapBus:
-    """A python-can bus whose sent and received frames go to a ``can.Logger`` too."""
-
-    def __init__(self, bus, logger, channel: str):
-        self._bus, self._logger, self._channel = bus, logger, channel
-        self.n = {"tx": 0, "rx": 0}
-
-    def send(self, msg, timeout=None):
-        self._bus.send(msg, timeout)
-        m = _copy_msg(msg)
-        m.timestamp, m.is_rx, m.channel = time.time(), False, self._channel
-        self._logger.on_message_received(m)
-        self.n["tx"] += 1
-
-    def recv(self, timeout=None):
-        msg = self._bus.recv(timeout)
-        if msg is not None:
-            m = _copy_msg(msg)
-            m.is_rx, m.channel = True, self._channel
-            if not m.timestamp:
-                m.timestamp = time.time()
-            self._logger.on_message_received(m)
-            self.n["rx"] += 1
-        return msg
-
-    def __getattr__(self, name):
-        return getattr(self._bus, name)
-
-
-def _copy_msg(msg):
-    import can
-
-    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                       is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                       data=bytes(msg.data), is_rx=msg.is_rx)
-
-
-class LoggedCanTransport(CanTransport):
-    """:class:`~hil.transport.CanTransport` logging every frame to a ``can.Logger``."""
-
-    def __init__(self, channel: str, logger, **config):
-        self._logger = logger
-        self.tap_counts = {"tx": 0, "rx": 0}
-        super().__init__(channel, **config)
-
-    def _open(self) -> None:
-        super()._open()
-        self.bus = _TapBus(self.bus, self._logger, self.channel)
-        self.bus.n = self.tap_counts
 
 
 # --- the run -------------------------------------------------------------------------------
