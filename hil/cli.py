@@ -462,15 +462,16 @@ def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
     file (refused before the board is asked to change anything -- at most identify and status
     were read -- and nothing written), 3 link or board error (the board may have acted)."""
-    from . import bench as B
     from . import flash as F
+    from .bench import run
+    from .bench_file import BenchError, load_bench
     from .host import BoardError, BoardTimeout
     from .transport import TransportError
 
     try:
-        bench = B.load_bench(args.bench, out=args.out)
-        return B.run(bench, quiet=args.quiet, force_flash=args.force_flash)
-    except B.BenchError as e:
+        bench = load_bench(args.bench, out=args.out)
+        return run(bench, quiet=args.quiet, force_flash=args.force_flash)
+    except BenchError as e:
         print(f"hilkit: bench error: {e}", file=sys.stderr)
         return 2
     except (BoardTimeout, BoardError, TransportError, F.FlashError) as e:

@@ -38,7 +38,7 @@ from pathlib import Path
 from firmware_model.inputs import Str
 
 from . import image as I
-from .bench import BenchError, Names, OneOf
+from .bench_file import BenchError, Names, OneOf
 from .host import Board, BoardError, BoardTimeout
 from .protocol import crc16
 from .transport import TransportError
@@ -248,8 +248,8 @@ def check_vendor_section(path, target: str, sec) -> None:
 
 def load_bench(path: str | Path) -> dict:
     """The bench file ``path`` (``hilkit board flash --bench``), checked as ``hilkit board run``
-    checks it (:func:`hil.bench.check_document`); raises :class:`~hil.bench.BenchError`."""
-    from .bench import check_document, read_toml
+    checks it (:func:`hil.bench_file.check_document`); raises :class:`~hil.bench_file.BenchError`."""
+    from .bench_file import check_document, read_toml
 
     path = Path(path)
     d = read_toml(path)

@@ -2,7 +2,7 @@
 rule (firmware_model.inputs): every value finite, in its range, of its type and known, or one
 line ``hilkit: bench error: FILE: KEY: reason``, exit 2, nothing sent or written.
 
-The walk is generated from :data:`hil.bench.SCHEMA` (every key, every section); the expected
+The walk is generated from :data:`hil.bench_file.SCHEMA` (every key, every section); the expected
 verdicts for negative and zero values are stated here, so a range widened by mistake fails.
 The live-board tests prove that what only the board can refuse (its capture ring, where its
 rotor is) is refused right after identify, before anything on the board changes."""
@@ -20,7 +20,7 @@ import pytest
 from firmware_model.cli import main
 from firmware_model.inputs import Int, Real, Str
 from firmware_model.params import load_params
-from hil import bench as B
+from hil import bench_file as B
 from hil import flash as F
 from hil import image as I
 from hil import protocol as P
@@ -116,7 +116,7 @@ def test_base_file_is_valid(tmp_path, capsys):
 
 def _numeric_keys():
     for s, sec in B.SCHEMA.items():
-        for k, dom in sec.items():
+        for k, (dom, *_) in sec.items():
             dom = dom.domain if isinstance(dom, B.AutoOr) else dom
             if isinstance(dom, (Real, Int)):
                 yield f"{s}.{k}", dom
@@ -167,7 +167,7 @@ def test_allowed_negative_or_zero_accepted(tmp_path, capsys, key):
 def _wrong_types():
     """A value of the wrong kind for every key that is not numeric (numbers: above)."""
     for s, sec in B.SCHEMA.items():
-        for k, dom in sec.items():
+        for k, (dom, *_) in sec.items():
             key = f"{s}.{k}"
             if key in NUMERIC:
                 continue
