@@ -23,14 +23,21 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import flash as F
 from .bench_file import MODEL_NAMES, Bench, BenchError, check_board, target_code
-from .host import BoardTimeout
+from .host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
 from .logged import ByteLog, LoggedCanTransport, LoggedRs485Transport
+
+if TYPE_CHECKING:
+    from .host import Capture
+    from .transport import Transport
 
 # --- the run -------------------------------------------------------------------------------
 
@@ -143,183 +150,262 @@ def _wait_board_time(h, seconds: float, timeout_s: float = 10.0) -> None:
         time.sleep(min(0.005, seconds / 4))
 
 
+# --- the run: one context, a list of steps ---------------------------------------------------
+
+@dataclass
+class _Run:
+    """What the steps of one run share: set up by :func:`run`, filled in step by step."""
+
+    bench: Bench
+    prog: _Progress
+    force_flash: bool
+    tmp: Path  # the staging folder: becomes OUT, or OUT.partial
+    made: Path | None  # the outermost folder made for it (removed again by a discard)
+    summary: dict
+    checks: list[Check] = field(default_factory=list)
+    t: Transport | None = None  # the logged link
+    close_log: Callable[[], None] | None = None
+    h: Board | None = None  # None: nothing was sent yet
+    error: str | None = None  # set by a step that ends the run early (failed)
+    step_code: int = 0  # the step's reference code (position: relative to where the rotor rests)
+    code: int = 0  # the code the board was sent (position: absolute)
+    theta0: int = 0  # where the rotor rested (position code)
+    cap: Capture | None = None
+    # traces (firmware_model.trace.Trace): the capture in the board's names, it in the model's
+    # names and units, and the model's
+    board: object = None
+    compared: object = None
+    model: object = None
+    metrics: dict = field(default_factory=dict)  # the comparison's, per signal
+    response: tuple = ()  # the board's (overshoot %, settling s)
+
+    def end(self, error: str, *checks: Check) -> None:
+        """End the run early as failed (exit 1): ``error`` in its summary, ``checks`` with the others."""
+        self.checks += checks
+        self.error = error
+
+
+def _open_link(c: _Run) -> None:
+    """The link, its every byte (RS485) or frame (CAN) logged into the run's folder."""
+    import can
+
+    b = c.bench
+    kind, _, chan = b.link.partition(":")
+    if kind == "can":
+        logger = can.Logger(str(c.tmp / f"bus-can.{b.bus_log}"))
+        c.close_log = logger.stop
+        c.t = LoggedCanTransport(chan, logger, node=b.node)
+        c.summary["bus_log"] = f"bus-can.{b.bus_log}"
+    else:
+        bytelog = ByteLog(c.tmp / "bus-rs485.log", b.link)
+        c.close_log = bytelog.close
+        c.t = LoggedRs485Transport(chan, bytelog, baudrate=b.baudrate, rs485=b.rs485_mode)
+        c.summary["bus_log"] = "bus-rs485.log"
+    c.h = Board(c.t, node=b.node, timeout=b.timeout_s, retries=b.retries)
+
+
+def _identify(c: _Run) -> None:
+    """Identify, then what only the board can refuse, before it is asked to change anything
+    (identify and status only read)."""
+    b, h = c.bench, c.h
+    ident = h.identify()
+    check_board(b, ident, h.status()["theta"] if b.mode == "position" else None)
+    c.prog.step(f"{b.link} node {b.node}: firmware {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']}, "
+                f"spec hash {ident['spec_hash32']:#010x}, build hash {ident['build_hash32']:#010x} "
+                f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
+    c.summary["identify"] = ident
+
+
+def _flash_image(c: _Run) -> None:
+    c.summary["flash"] = _flash(c)
+
+
+def _write_params(c: _Run) -> None:
+    """The spec's parameter set; the board refuses it on a build-hash mismatch."""
+    params = c.bench.params
+    if not c.bench.params_write:
+        c.prog.step("parameters: check only (params.write = false)")
+        return
+    try:
+        n = c.h.write_param_set(params)
+    except HashMismatch as e:
+        c.prog.step(f"parameter write refused: {e}")
+        c.end(f"parameters: {e}", Check("parameters", False, True, False))
+        return
+    c.prog.step(f"wrote {n} parameters (build hash {params.build_hash32:#010x})")
+
+
+def _read_back_params(c: _Run) -> None:
+    params = c.bench.params
+    hsh, codes = c.h.read_params()
+    want = [x.code for x in params.coefs.values()]
+    bad = [x.name for x, code in zip(params.coefs.values(), codes) if code != x.code]
+    same = hsh == params.build_hash32 and codes == want
+    c.summary["params"] = {"board_hash": f"{hsh:#010x}", "equal": same, "different": bad}
+    c.prog.say(f"  read back: board build hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
+    if not same:
+        c.end(f"parameters differ from the spec's ({len(bad)} codes, hash {hsh:#010x})",
+              Check("parameters", False, True, False))
+
+
+def _start_step(c: _Run) -> None:
+    """Park the rotor, arm a capture the step triggers, start the step."""
+    b, h = c.bench, c.h
+    w_rest = _park(h, b)
+    c.theta0 = h.status()["theta"]
+    c.step_code = target_code(b.params, b.mode, b.target)
+    c.code = c.step_code + (c.theta0 if b.mode == "position" else 0)
+    sign = 1 if b.target > 0 else -1
+    level = c.code // 2 if b.mode == "velocity" else sign  # omega_ref: half the step, or its first code
+    n = h.arm(b.channels, trigger="omega_ref", level_code=level, edge="rising" if sign > 0 else "falling",
+              pre_trigger=b.pre, length=b.samples, decimation=b.decimation)  # fits the board's ring: check_board
+    history_s = (b.pre + 2) * b.decimation / b.sample_hz  # the pre-trigger history
+    _wait_board_time(h, history_s, timeout_s=10.0 + 2.0 * history_s)
+    h.start(b.mode, c.code, b.controller)
+    c.prog.step(f"{b.mode} step to {b.target:g} {'rpm' if b.mode == 'velocity' else 'turn'} "
+                f"({b.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
+                f"{len(b.channels)} channels ({', '.join(b.channels)})")
+
+
+def _read_out(c: _Run) -> None:
+    """Wait for the capture and read it out (CRC-32 checked); the motion stops in any case."""
+    b, h = c.bench, c.h
+    complete, why = False, ""
+    try:
+        st = h.wait_capture(b.wait_s)
+        t0 = time.monotonic()
+        c.cap = h.read_capture(st)
+        dt = time.monotonic() - t0
+        complete = c.cap.words.shape == (b.samples, len(b.channels))
+        why = "" if complete else f"{c.cap.words.shape[0]} of {b.samples} samples"
+        c.prog.say(f"  read out {st['n_bytes']} bytes in {dt:.3f} s, CRC-32 {c.cap.crc32:#010x} ok")
+    except (BoardError, BoardTimeout) as e:
+        why = str(e)
+        c.prog.say(f"  read-out failed: {e}")
+    finally:
+        h.stop()
+    c.summary["readout"] = {"complete": complete, "reason": why}
+    if b.limits.get("readout_complete", True) or not complete:
+        c.checks.append(Check("readout_complete", complete, True, complete))
+    if c.cap is None:
+        c.end(f"capture: {why}")
+
+
+def _board_trace(c: _Run) -> None:
+    """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv."""
+    b = c.bench
+    tr = capture_to_trace(c.cap, b.params, {"link": b.link, "bench": str(b.path), "mode": b.mode,
+                                            "controller": b.controller, "target_code": c.code})
+    k_step = int(np.flatnonzero(np.asarray(tr["omega_ref"]) != 0)[0]) if np.any(tr["omega_ref"] != 0) else -1
+    if k_step != b.pre:
+        c.prog.say(f"  note: the step is at sample {k_step}, not the trigger sample {b.pre}")
+        if k_step >= 0:
+            tr.t = tr.t - tr.t[k_step]
+    tr.save(c.tmp / "board.npz")
+    tr.save(c.tmp / "board.csv")
+    c.board = tr
+
+
+def _compare(c: _Run) -> None:
+    """The same step in the model (model.npz, model.csv), compared with the board's (report)."""
+    from firmware_model.compare import compare, write_report
+
+    b = c.bench
+    c.model = model_trace(b, c.step_code)
+    c.model.save(c.tmp / "model.npz")
+    c.model.save(c.tmp / "model.csv")
+    c.compared = board_compare_trace(c.board, b, c.theta0 * 2.0 ** -b.params.signals["position"].fmt.f)
+    r = compare(c.model, c.compared, signals=b.compare_signals, delay=b.delay)
+    r.a_path, r.b_path = "model.npz", "board.npz"
+    write_report(r, c.tmp, "model (run_fixed, ideal current loop)", "board")
+    c.metrics = mt = r.metrics
+    c.summary["compare"] = {n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit,
+                                "t_max_err_s": x.t_max_err} for n, x in mt.items()}
+    c.summary["compare_delay_s"] = r.delay_s
+    c.prog.step("model: fixed_loop.run_fixed, ideal current loop; compare: " + ", ".join(
+        f"{n} max {x.max_abs_err:.4g} {x.unit} (rms {x.rms_err:.3g})" for n, x in mt.items()))
+
+
+def _step_response(c: _Run) -> None:
+    """Overshoot and settling of the board's and the model's step (omega, or theta in turns)."""
+    b, m = c.bench, c.model
+    if b.mode == "velocity":
+        y, target = np.asarray(c.compared["omega"]), b.target
+    else:
+        y, target = np.asarray(c.compared["theta"]) / 360.0, c.step_code * 2.0 ** -b.params.signals["position"].fmt.f
+    c.response = over, settle = step_response(c.compared.t, y, target, b.settling_band_pct)
+    m_over, m_settle = step_response(m.t, np.asarray(m["omega"] if b.mode == "velocity" else m["theta"] / 360.0),
+                                     target, b.settling_band_pct)
+    c.summary["response"] = {"board": {"overshoot_pct": over, "settling_s": settle},
+                             "model": {"overshoot_pct": m_over, "settling_s": m_settle},
+                             "settling_band_pct": b.settling_band_pct}
+
+
+def _check_limits(c: _Run) -> None:
+    lim, mt, (over, settle) = c.bench.limits, c.metrics, c.response
+    for k, val, unit in (("omega_err_max_rpm", mt.get("omega") and mt["omega"].max_abs_err, "rpm"),
+                         ("omega_err_rms_rpm", mt.get("omega") and mt["omega"].rms_err, "rpm"),
+                         ("iq_err_max_a", mt.get("iq_ref") and mt["iq_ref"].max_abs_err, "A"),
+                         ("overshoot_pct_max", over, "%"),
+                         ("settling_ms_max", None if settle is None else settle * 1e3, "ms")):
+        if k in lim:
+            c.checks.append(Check(k, math.inf if val is None else float(val), lim[k],
+                                  val is not None and val <= lim[k], unit))
+
+
+#: the run, in order; a step that sets the context's error ends it (the output is still written)
+STEPS: tuple[Callable[[_Run], None], ...] = (
+    _open_link, _identify, _flash_image, _write_params, _read_back_params, _start_step, _read_out, _board_trace,
+    _compare, _step_response, _check_limits)
+
+
 def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
     """Run ``bench`` (see the module doc); returns the exit code.  Link and board errors raise
     (:class:`~hil.host.BoardTimeout`, :class:`~hil.host.BoardError`, :class:`~hil.transport.TransportError`,
     :class:`~hil.flash.FlashError`) after the partial output was kept in ``OUT.partial``."""
-    import can
-
-    from firmware_model.compare import compare, write_report
-
-    from . import flash as F
-    from .host import Board, BoardError, HashMismatch, capture_to_trace
-
-    prog = _Progress(6, quiet)
-    # the run writes into a hidden staging folder beside OUT: a refusal (even one found after
-    # identify) leaves the tree as it was, a link or board error keeps it as OUT.partial, a
-    # finished run becomes OUT
-    made = _first_missing(bench.out.absolute().parent)
-    bench.out.absolute().parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{bench.out.name}.", suffix=".running", dir=bench.out.absolute().parent))
-    params = bench.params
-    summary: dict = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
-                     "mode": bench.mode, "target": bench.target, "controller": bench.controller,
-                     "spec_hash32": f"{params.spec_hash32:#010x}", "build_hash32": f"{params.build_hash32:#010x}"}
-    checks: list[Check] = []
-    kind = bench.link.partition(":")[0]
-    chan = bench.link.partition(":")[2]
-    logger = bytelog = None
+    c = _stage(bench, quiet, force_flash)
     try:
-        if kind == "can":
-            logger = can.Logger(str(tmp / f"bus-can.{bench.bus_log}"))
-            t = LoggedCanTransport(chan, logger, node=bench.node)
-            summary["bus_log"] = f"bus-can.{bench.bus_log}"
-        else:
-            bytelog = ByteLog(tmp / "bus-rs485.log", bench.link)
-            t = LoggedRs485Transport(chan, bytelog, baudrate=bench.baudrate, rs485=bench.rs485_mode)
-            summary["bus_log"] = "bus-rs485.log"
-    except BaseException:  # the link did not open: nothing to keep
-        for lg in (logger, bytelog):
-            if lg is not None:
-                (lg.stop if lg is logger else lg.close)()
-        _discard(tmp, made)
-        raise
-    h = Board(t, node=bench.node, timeout=bench.timeout_s, retries=bench.retries)
-    failed_early = None
-    try:
-        ident = h.identify()
-        # what only the board can refuse, before it is asked to change anything (identify and
-        # status only read)
-        check_board(bench, ident, h.status()["theta"] if bench.mode == "position" else None)
-        prog.step(f"{bench.link} node {bench.node}: firmware {ident['fw_major']}.{ident['fw_minor']}."
-                  f"{ident['fw_patch']}, spec hash {ident['spec_hash32']:#010x}, "
-                  f"build hash {ident['build_hash32']:#010x} "
-                  f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
-        summary["identify"] = ident
-        # --- image
-        summary["flash"] = _flash(h, bench, force_flash, prog, F)
-        # --- parameters
-        if bench.params_write:
-            try:
-                n = h.write_param_set(params)
-                prog.step(f"wrote {n} parameters (build hash {params.build_hash32:#010x})")
-            except HashMismatch as e:
-                prog.step(f"parameter write refused: {e}")
-                failed_early = f"parameters: {e}"
-        else:
-            prog.step("parameters: check only (params.write = false)")
-        if failed_early is None:
-            hsh, codes = h.read_params()
-            want = [c.code for c in params.coefs.values()]
-            bad = [c.name for c, code in zip(params.coefs.values(), codes) if code != c.code]
-            same = hsh == params.build_hash32 and codes == want
-            summary["params"] = {"board_hash": f"{hsh:#010x}", "equal": same, "different": bad}
-            prog.say(f"  read back: board build hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
-            if not same:
-                failed_early = f"parameters differ from the spec's ({len(bad)} codes, hash {hsh:#010x})"
-        if failed_early:
-            checks.append(Check("parameters", False, True, False))
-            return _finish(bench, tmp, summary, checks, prog, t, logger, bytelog, h, failed_early)
-        # --- motion and capture
-        length = bench.pre + bench.post  # fits the board's ring: check_board
-        w_rest = _park(h, bench)
-        theta0 = h.status()["theta"]
-        code = target_code(params, bench.mode, bench.target)
-        if bench.mode == "position":
-            code += theta0  # relative to where the rotor rests
-        sign = 1 if bench.target > 0 else -1
-        level = code // 2 if bench.mode == "velocity" else sign  # omega_ref: half the step, or its first code
-        n = h.arm(bench.channels, trigger="omega_ref", level_code=level, edge="rising" if sign > 0 else "falling",
-                  pre_trigger=bench.pre, length=length, decimation=bench.decimation)
-        history_s = (bench.pre + 2) * bench.decimation / bench.sample_hz  # the pre-trigger history
-        _wait_board_time(h, history_s, timeout_s=10.0 + 2.0 * history_s)
-        h.start(bench.mode, code, bench.controller)
-        prog.step(f"{bench.mode} step to {bench.target:g} {'rpm' if bench.mode == 'velocity' else 'turn'} "
-                  f"({bench.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
-                  f"{len(bench.channels)} channels ({', '.join(bench.channels)})")
-        complete, cap, why = False, None, ""
-        try:
-            st = h.wait_capture(bench.wait_s)
-            t0 = time.monotonic()
-            cap = h.read_capture(st)
-            dt = time.monotonic() - t0
-            complete = cap.words.shape == (length, len(bench.channels))
-            why = "" if complete else f"{cap.words.shape[0]} of {length} samples"
-            prog.say(f"  read out {st['n_bytes']} bytes in {dt:.3f} s, CRC-32 {cap.crc32:#010x} ok")
-        except (BoardError, BoardTimeout) as e:
-            why = str(e)
-            prog.say(f"  read-out failed: {e}")
-        finally:
-            h.stop()
-        summary["readout"] = {"complete": complete, "reason": why}
-        if bench.limits.get("readout_complete", True) or not complete:
-            checks.append(Check("readout_complete", complete, True, complete))
-        if cap is None:
-            return _finish(bench, tmp, summary, checks, prog, t, logger, bytelog, h, f"capture: {why}")
-        tr = capture_to_trace(cap, params, {"link": bench.link, "bench": str(bench.path), "mode": bench.mode,
-                                            "controller": bench.controller, "target_code": code})
-        k_step = int(np.flatnonzero(np.asarray(tr["omega_ref"]) != 0)[0]) if np.any(tr["omega_ref"] != 0) else -1
-        if k_step != bench.pre:  # the step sample is t = 0 on both traces
-            prog.say(f"  note: the step is at sample {k_step}, not the trigger sample {bench.pre}")
-            if k_step >= 0:
-                tr.t = tr.t - tr.t[k_step]
-        tr.save(tmp / "board.npz")
-        tr.save(tmp / "board.csv")
-        # --- model and comparison
-        m = model_trace(bench, code - (theta0 if bench.mode == "position" else 0))
-        m.save(tmp / "model.npz")
-        m.save(tmp / "model.csv")
-        theta0_turns = theta0 * 2.0 ** -params.signals["position"].fmt.f
-        b = board_compare_trace(tr, bench, theta0_turns)
-        r = compare(m, b, signals=bench.compare_signals, delay=bench.delay)
-        r.a_path, r.b_path = "model.npz", "board.npz"
-        write_report(r, tmp, "model (run_fixed, ideal current loop)", "board")
-        mt = r.metrics
-        summary["compare"] = {n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit,
-                                  "t_max_err_s": x.t_max_err} for n, x in mt.items()}
-        summary["compare_delay_s"] = r.delay_s
-        prog.step("model: fixed_loop.run_fixed, ideal current loop; compare: " + ", ".join(
-            f"{n} max {x.max_abs_err:.4g} {x.unit} (rms {x.rms_err:.3g})" for n, x in mt.items()))
-        # --- limits
-        if bench.mode == "velocity":
-            y, target = np.asarray(b["omega"]), bench.target
-        else:
-            y, target = np.asarray(b["theta"]) / 360.0, (code - theta0) * 2.0 ** -params.signals["position"].fmt.f
-        over, settle = step_response(b.t, y, target, bench.settling_band_pct)
-        m_over, m_settle = step_response(m.t, np.asarray(m["omega"] if bench.mode == "velocity" else m["theta"] / 360.0),
-                                         target, bench.settling_band_pct)
-        summary["response"] = {"board": {"overshoot_pct": over, "settling_s": settle},
-                               "model": {"overshoot_pct": m_over, "settling_s": m_settle},
-                               "settling_band_pct": bench.settling_band_pct}
-        lim = bench.limits
-        for k, val, unit in (("omega_err_max_rpm", mt.get("omega") and mt["omega"].max_abs_err, "rpm"),
-                             ("omega_err_rms_rpm", mt.get("omega") and mt["omega"].rms_err, "rpm"),
-                             ("iq_err_max_a", mt.get("iq_ref") and mt["iq_ref"].max_abs_err, "A"),
-                             ("overshoot_pct_max", over, "%"),
-                             ("settling_ms_max", None if settle is None else settle * 1e3, "ms")):
-            if k in lim:
-                checks.append(Check(k, math.inf if val is None else float(val), lim[k],
-                                    val is not None and val <= lim[k], unit))
-        return _finish(bench, tmp, summary, checks, prog, t, logger, bytelog, h, None)
+        for step in STEPS:
+            step(c)
+            if c.error is not None:
+                break
+        return _finish(c)
     except BaseException as e:
-        _close(t, logger, bytelog)
-        if isinstance(e, BenchError):  # refused after identify, before the board acted: nothing kept
-            _discard(tmp, made)
-        elif tmp.exists():  # the board may have acted: keep what there is
-            _keep(tmp, bench.out.with_name(bench.out.name + ".partial"))
+        _close(c)
+        # the link did not open, or a refusal after identify, before the board acted: nothing kept
+        if c.h is None or isinstance(e, BenchError):
+            _discard(c.tmp, c.made)
+        elif c.tmp.exists():  # the board may have acted: keep what there is
+            _keep(c.tmp, bench.out.with_name(bench.out.name + ".partial"))
         raise
 
 
-def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
+def _stage(bench: Bench, quiet: bool, force_flash: bool) -> _Run:
+    """The run's context.  The run writes into a hidden staging folder beside OUT: a refusal (even
+    one found after identify) leaves the tree as it was, a link or board error keeps it as
+    OUT.partial, a finished run becomes OUT."""
+    prog = _Progress(6, quiet)  # identify, image, parameters, step, compare, output
+    parent = bench.out.absolute().parent
+    made = _first_missing(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{bench.out.name}.", suffix=".running", dir=parent))
+    p = bench.params
+    summary = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
+               "mode": bench.mode, "target": bench.target, "controller": bench.controller,
+               "spec_hash32": f"{p.spec_hash32:#010x}", "build_hash32": f"{p.build_hash32:#010x}"}
+    return _Run(bench, prog, force_flash, tmp, made, summary)
+
+
+def _flash(c: _Run) -> dict:
     """Flash ``bench.image`` unless the board runs it, or has it committed; then (``reset``,
     the default) restart the board into it and check that it runs it."""
-    img = bench.image
+    b, h, prog, img = c.bench, c.h, c.prog, c.bench.image
     if img is None:
         prog.step("image: none in the bench file, not flashed")
         return {"skipped": True, "reason": "no [image]"}
-    force = force or bench.image_force
-    if F.vendor_section(bench.flash, img.target):
-        cmd = F.vendor_flash(bench.flash, img)
+    force = c.force_flash or b.image_force
+    if F.vendor_section(b.flash, img.target):
+        cmd = F.vendor_flash(b.flash, img)
         prog.step(f"flashed {img} with {' '.join(cmd)}")
         return {"skipped": False, "tool": cmd}
     if not force:
@@ -328,7 +414,19 @@ def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
             note = (f"board has {img.version_str} (CRC-32 {img.crc32:#010x}) committed in bank "
                     f"{'AB'[st['bank']]}, runs after the next reset: not flashed again")
             prog.step(f"image: {note}")
-            return {"skipped": True, "reason": note, **_reset_into(h, bench, img, prog, F)}
+            return {"skipped": True, "reason": note, **_reset_into(c, img)}
+    r = F.flash_with_resume(h, img, progress=_block_progress(prog), skip_same=not force)
+    if r.skipped:
+        prog.step(f"image: {r.notes[-1]}")
+        return {"skipped": True, "reason": r.notes[-1]}
+    prog.step(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks in {r.seconds:.2f} s; "
+              f"committed (record seq {r.seq}), runs after the next reset")
+    return {"skipped": False, "bank": r.bank, "seq": r.seq, "blocks_sent": r.blocks_sent, "seconds": r.seconds,
+            "notes": r.notes, **_reset_into(c, img)}
+
+
+def _block_progress(prog: _Progress) -> Callable[[int, int], None]:
+    """The flash's progress line on stderr, at most twice a second."""
     last = [0.0]
 
     def progress(done, total):
@@ -338,31 +436,24 @@ def _flash(h, bench: Bench, force: bool, prog: _Progress, F) -> dict:
             print(f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)", end="" if done < total else "\n",
                   file=sys.stderr, flush=True)
 
-    r = F.flash_with_resume(h, img, progress=progress, skip_same=not force)
-    if r.skipped:
-        prog.step(f"image: {r.notes[-1]}")
-        return {"skipped": True, "reason": r.notes[-1]}
-    prog.step(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks in {r.seconds:.2f} s; "
-              f"committed (record seq {r.seq}), runs after the next reset")
-    return {"skipped": False, "bank": r.bank, "seq": r.seq, "blocks_sent": r.blocks_sent, "seconds": r.seconds,
-            "notes": r.notes, **_reset_into(h, bench, img, prog, F)}
+    return progress
 
 
-def _reset_into(h, bench: Bench, img, prog: _Progress, F) -> dict:
+def _reset_into(c: _Run, img) -> dict:
     """Restart the board into the committed ``img`` (``[image] reset``); a board that comes
     back running another image is a :class:`~hil.flash.FlashError`."""
-    if not bench.image_reset:
+    if not c.bench.image_reset:
         return {"reset": False}
-    ident = h.reset()
+    ident = c.h.reset()
     if ident["image_crc32"] != img.crc32:
         raise F.FlashError(f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
                            f"not the flashed {img.version_str} ({img.crc32:#010x})")
     try:  # the image now running was checked against the one before it: its sizes may differ
-        check_board(bench, ident)
+        check_board(c.bench, ident)
     except BenchError as e:
         raise F.FlashError(f"the board was flashed and reset, and the image it now runs does not fit the bench "
                            f"file: {e.key}: {e.reason}") from None
-    prog.step(f"reset: the board runs {img.version_str} from bank {'AB'[ident['image_bank']]}")
+    c.prog.step(f"reset: the board runs {img.version_str} from bank {'AB'[ident['image_bank']]}")
     return {"reset": True, "running_bank": ident["image_bank"]}
 
 
@@ -393,39 +484,43 @@ def _keep(tmp: Path, dest: Path) -> None:
     tmp.rename(dest)
 
 
-def _close(t, logger, bytelog) -> None:
-    t.close()
-    if logger is not None:
-        logger.stop()
-    if bytelog is not None:
-        bytelog.close()
+def _close(c: _Run) -> None:
+    if c.t is not None:
+        c.t.close()
+    if c.close_log is not None:
+        c.close_log()
 
 
-def _finish(bench: Bench, tmp: Path, summary: dict, checks: list[Check], prog: _Progress, t, logger, bytelog, h,
-            error: str | None) -> int:
-    """Board log, summary.json, the summary on stdout; the finished folder replaces ``bench.out``."""
+def _board_log(c: _Run) -> None:
+    """board-log.txt: the board's event log (its loss must not hide the result)."""
     try:
-        log = h.read_log()
-        (tmp / "board-log.txt").write_text("".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n"
-                                                   for e in log), encoding="utf-8")
+        log = c.h.read_log()
+        (c.tmp / "board-log.txt").write_text("".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n"
+                                                     for e in log), encoding="utf-8")
     except Exception as e:  # noqa: BLE001 -- the log is a convenience: its loss must not hide the result
-        prog.say(f"  board log not read: {e}")
-    summary["link_stats"] = {**h.stats, **t.stats}
-    _close(t, logger, bytelog)
-    ok = error is None and all(c.ok for c in checks)
-    summary["checks"] = [dataclasses.asdict(c) for c in checks]
-    summary["error"] = error
+        c.prog.say(f"  board log not read: {e}")
+
+
+def _finish(c: _Run) -> int:
+    """Board log, summary.json, the summary on stdout; the finished folder replaces ``bench.out``."""
+    b, summary = c.bench, c.summary
+    _board_log(c)
+    summary["link_stats"] = {**c.h.stats, **c.t.stats}
+    _close(c)
+    ok = c.error is None and all(x.ok for x in c.checks)
+    summary["checks"] = [dataclasses.asdict(x) for x in c.checks]
+    summary["error"] = c.error
     summary["result"] = "pass" if ok else "fail"
     from firmware_model.compare import _jsonable
 
-    (tmp / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
-    _keep(tmp, bench.out)
-    stale = bench.out.with_name(bench.out.name + ".partial")  # an earlier failed run's
+    (c.tmp / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    _keep(c.tmp, b.out)
+    stale = b.out.with_name(b.out.name + ".partial")  # an earlier failed run's
     if stale.exists():
         shutil.rmtree(stale)
-    prog.step(f"wrote {bench.out}/: " + ", ".join(sorted(p.name for p in bench.out.iterdir()
-                                                        if not p.name.endswith(".png"))) + ", *.png")
-    print(f"bench {bench.name}: {'PASS' if ok else 'FAIL'}" + (f" ({error})" if error else ""))
-    for c in checks:
-        print(c.line())
+    c.prog.step(f"wrote {b.out}/: " + ", ".join(sorted(p.name for p in b.out.iterdir()
+                                                     if not p.name.endswith(".png"))) + ", *.png")
+    print(f"bench {b.name}: {'PASS' if ok else 'FAIL'}" + (f" ({c.error})" if c.error else ""))
+    for x in c.checks:
+        print(x.line())
     return 0 if ok else 1
