@@ -323,7 +323,12 @@ class _Reading:
     f: Path
     base: Path  # input paths are relative to the bench file
     v: dict[str, Any] = field(default_factory=dict)  # "section.key" -> its value (given, or the default)
-    got: dict[str, Any] = field(default_factory=dict)  # what the checks derive: Bench fields
+    # what the section checks derive
+    params: Any = None  # firmware_model.params.Params
+    image: I.Image | None = None
+    duration_key: str = "scenario.duration_s"
+    channels: list[str] = field(default_factory=list)
+    limits: dict = field(default_factory=dict)
 
 
 def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
@@ -331,6 +336,25 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     is sent or written here."""
     f = Path(path)
     doc = check_document(f, read_toml(f))
+    r = _read(f, doc)
+    v = r.v
+    return Bench(path=f, name=v["bench.name"], out=_out_dir(f, out, v["bench.out"]), params=r.params,
+                 link=v["board.link"], node=v["board.node"], timeout_s=v["board.timeout_s"],
+                 retries=v["board.retries"], baudrate=v["board.baudrate"], rs485_mode=v["board.rs485_mode"],
+                 bus_log=v["board.bus_log"], image=r.image, image_force=v["image.force"],
+                 image_reset=v["image.reset"], flash={"flash": doc.get("flash", {}), "_path": str(f)},
+                 params_write=v["params.write"], mode=v["scenario.mode"], target=float(v["scenario.target"]),
+                 controller=v["scenario.controller"], duration_s=v["scenario.duration_s"],
+                 scenario_file=v["scenario.file"], channels=r.channels, pre=v["capture.pre"],
+                 decimation=v["capture.decimation"], wait_s=v["capture.wait_s"],
+                 compare_signals=list(v["compare.signals"]), delay=v["compare.delay"], limits=r.limits,
+                 settling_band_pct=v["limits.settling_band_pct"], duration_key=r.duration_key)
+
+
+def _read(f: Path, doc: dict) -> _Reading:
+    """Every :data:`SCHEMA` key's value: given, from a file the section names
+    (:data:`DEFAULTS_FROM`), or the default -- or the refusal of a missing required key; each
+    section's :data:`THEN` once it is read."""
     for s in REQUIRED:
         if s not in doc:
             raise BenchError(f, s, "missing section")
@@ -349,18 +373,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
                 r.v[f"{s}.{k}"] = default(r) if callable(default) else default
         if s in THEN:
             THEN[s](r, sec)
-    v = r.v
-    return Bench(path=f, name=v["bench.name"], out=_out_dir(f, out, v["bench.out"]), params=r.got["params"],
-                 link=v["board.link"], node=v["board.node"], timeout_s=v["board.timeout_s"],
-                 retries=v["board.retries"], baudrate=v["board.baudrate"], rs485_mode=v["board.rs485_mode"],
-                 bus_log=v["board.bus_log"], image=r.got["image"], image_force=v["image.force"],
-                 image_reset=v["image.reset"], flash={"flash": doc.get("flash", {}), "_path": str(f)},
-                 params_write=v["params.write"], mode=v["scenario.mode"], target=float(v["scenario.target"]),
-                 controller=v["scenario.controller"], duration_s=v["scenario.duration_s"],
-                 scenario_file=v["scenario.file"], channels=r.got["channels"], pre=v["capture.pre"],
-                 decimation=v["capture.decimation"], wait_s=v["capture.wait_s"],
-                 compare_signals=list(v["compare.signals"]), delay=v["compare.delay"], limits=r.got["limits"],
-                 settling_band_pct=v["limits.settling_band_pct"], duration_key=r.got["duration_key"])
+    return r
 
 
 def _bench(r: _Reading, sec: dict) -> None:
@@ -372,7 +385,7 @@ def _bench(r: _Reading, sec: dict) -> None:
 
     spec_path = r.v["bench.spec"]
     try:
-        r.got["params"] = load_params(r.base / spec_path if spec_path else None)
+        r.params = load_params(r.base / spec_path if spec_path else None)
     except SpecError as e:
         raise BenchError(r.f, "bench.spec", str(e)) from None
     except OSError as e:
@@ -380,7 +393,7 @@ def _bench(r: _Reading, sec: dict) -> None:
 
 
 def _image(r: _Reading, sec: dict) -> None:
-    r.got["image"] = _load_image(r, sec) if sec else None
+    r.image = _load_image(r, sec) if sec else None
 
 
 def _load_image(r: _Reading, sec: dict):
@@ -461,8 +474,8 @@ def _scenario_file(f, base: Path, ref: str):
 
 def _scenario(r: _Reading, sec: dict) -> None:
     from_file = r.v["scenario.file"] is not None
-    r.got["duration_key"] = "scenario.file" if from_file and "duration_s" not in sec else "scenario.duration_s"
-    mode, target, params = r.v["scenario.mode"], r.v["scenario.target"], r.got["params"]
+    r.duration_key = "scenario.file" if from_file and "duration_s" not in sec else "scenario.duration_s"
+    mode, target, params = r.v["scenario.mode"], r.v["scenario.target"], r.params
     key = "scenario.file" if from_file else "scenario.target"
     if target == 0:
         raise BenchError(r.f, key, "a step of 0 has no edge to trigger on")
@@ -475,20 +488,20 @@ def _scenario(r: _Reading, sec: dict) -> None:
 def _capture(r: _Reading, sec: dict) -> None:
     v = r.v
     need = ["omega", "omega_ref", "iq_ref"] + (["theta", "theta_ref"] if v["scenario.mode"] == "position" else [])
-    r.got["channels"] = need + [c for c in v["capture.channels"] if c not in need]
+    r.channels = need + [c for c in v["capture.channels"] if c not in need]
     pre, decimation = v["capture.pre"], v["capture.decimation"]
-    history_s = pre * decimation / r.got["params"].spec["rates"]["velocity_loop_hz"]
+    history_s = pre * decimation / r.params.spec["rates"]["velocity_loop_hz"]
     if history_s > SECONDS.le:  # the run waits for this history before the step: bounded as every wait
         raise BenchError(r.f, "capture.pre", f"{pre} samples at decimation {decimation} are {history_s:g} s of "
                                              f"history before the step: at most {SECONDS.le:g} s")
     wait_s, duration_s = v["capture.wait_s"], v["scenario.duration_s"]
     if wait_s <= duration_s:
         raise BenchError(r.f, "capture.wait_s", f"{wait_s:g} s is not longer than the {duration_s:g} s captured after "
-                                                f"the step ({r.got['duration_key']})")
+                                                f"the step ({r.duration_key})")
 
 
 def _compare(r: _Reading, sec: dict) -> None:
-    known = {MODEL_NAMES[c] for c in r.got["channels"] if c in MODEL_NAMES}
+    known = {MODEL_NAMES[c] for c in r.channels if c in MODEL_NAMES}
     for s in r.v["compare.signals"]:
         if s not in known:
             raise BenchError(r.f, "compare.signals", f"{s!r} is not a compared signal (these are: "
@@ -499,7 +512,7 @@ def _compare(r: _Reading, sec: dict) -> None:
 
 
 def _limits(r: _Reading, sec: dict) -> None:
-    r.got["limits"] = limits = {k: v for k in LIMITS if (v := r.v[f"limits.{k}"]) is not None}
+    r.limits = limits = {k: v for k in LIMITS if (v := r.v[f"limits.{k}"]) is not None}
     for k, sig in (("omega_err_max_rpm", "omega"), ("omega_err_rms_rpm", "omega"), ("iq_err_max_a", "iq_ref")):
         if k in limits and sig not in r.v["compare.signals"]:
             raise BenchError(r.f, f"limits.{k}", f"needs {sig!r} in compare.signals")
