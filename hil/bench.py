@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from .host import Capture
     from .transport import Transport
 
-# --- the run -------------------------------------------------------------------------------
+# --- what the run computes and how it waits ------------------------------------------------
 
 @dataclass
 class Check:
