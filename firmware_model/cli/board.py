@@ -463,15 +463,16 @@ def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
     file (refused before the board is asked to change anything -- at most identify and status
     were read -- and nothing written), 3 link or board error (the board may have acted)."""
-    import hil.bench
     import hil.flash
+    from hil.bench import run
+    from hil.bench_file import BenchError, load_bench
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
 
     try:
-        bench = hil.bench.load_bench(args.bench, out=args.out)
-        return hil.bench.run(bench, quiet=args.quiet, force_flash=args.force_flash)
-    except hil.bench.BenchError as e:
+        bench = load_bench(args.bench, out=args.out)
+        return run(bench, quiet=args.quiet, force_flash=args.force_flash)
+    except BenchError as e:
         print(f"hilkit: bench error: {e}", file=sys.stderr)
         return 2
     except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
