@@ -12,7 +12,9 @@ import re
 import numpy as np
 import pytest
 
-from firmware_model.analysis.compare import add_parser, compare, png_name, write_report
+from firmware_model.analysis.compare import compare
+from firmware_model.analysis.report import png_name, write_report
+from firmware_model.cli.compare import add_parser
 from firmware_model.sim.trace import Trace
 
 UNITS = {"omega": "rpm", "iq_ref": "A", "theta": "deg"}
@@ -434,7 +436,7 @@ def test_tolerance_zero_asks_for_equality(tmp_path):
 
 
 def test_a_failing_report_leaves_no_folder(tmp_path, monkeypatch):
-    from firmware_model.analysis import compare as cmp_mod
+    from firmware_model.analysis import report as cmp_mod
 
     a, b = pair()
     r = compare(a, b)
