@@ -1,5 +1,5 @@
 """The cocotb side of the VHDL checks: tests that run inside GHDL, loaded by
-module name (:data:`firmware_model.verify.vhdl.COCOTB_MODULE`), shared by
+module name (:data:`firmware_model.verify.jobs.COCOTB_MODULE`), shared by
 ``hilkit verify vhdl`` and the FPGA block benches of ``cocotb_tests/``.
 
 * :func:`mc_stream` -- toplevel ``tb_mc_<block>``: raise ``start``, wait for

@@ -2,7 +2,7 @@
 -- the vector-file reader and the scoreboard, used by the streaming bench
 -- entity tb_mc_stream (tb_mc_stream.vhd beside this file).  Simulation only.
 --
--- Vector file, written by firmware_model/verify/vhdl.py from the Python
+-- Vector file, written by firmware_model/verify/stream.py from the Python
 -- model (the benches never hold expected values of their own):
 --   # ...                     comment
 --   v x1 .. xn e1 .. em       one clock cycle: in_valid (0/1), the input
