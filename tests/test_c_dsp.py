@@ -237,7 +237,7 @@ def _c_fields(name: str, headers: dict[str, str]) -> list[str]:
 
 
 def _len(arr: str) -> int:
-    from firmware_model.dsp._common import default_params
+    from firmware_model.spec.params import default_params
 
     assert arr == "[MC_MOVING_AVERAGE_LEN]", arr
     return int(default_params().spec["dsp"]["moving_average_len"])

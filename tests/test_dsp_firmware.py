@@ -15,7 +15,8 @@ import os
 import numpy as np
 import pytest
 
-from firmware_model.dsp._common import default_params, sig
+from firmware_model.dsp._common import sig
+from firmware_model.spec.params import default_params
 from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,

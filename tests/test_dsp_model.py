@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from firmware_model.dsp import BLOCKS, McCsmc, McEso, McMaDeriv, McPosPi, McPower, McRcsmc, McVelPi
-from firmware_model.dsp._common import default_params, field_names, state_to_words
+from firmware_model.dsp._common import field_names, state_to_words
+from firmware_model.spec.params import default_params
 
 P = default_params()
 S = {k: v.fmt for k, v in P.signals.items()}

@@ -26,13 +26,8 @@ from test_dsp_firmware import BATCH, check_step, run_lockstep
 
 from firmware_model.dsp import BLOCKS
 from firmware_model.verify import cbridge
-from firmware_model.dsp._common import (
-    coef_words,
-    default_params,
-    dsp_coef_names,
-    retuned,
-    state_to_words,
-)
+from firmware_model.dsp._common import coef_words, dsp_coef_names, retuned, state_to_words
+from firmware_model.spec.params import default_params
 from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,

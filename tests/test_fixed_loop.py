@@ -50,7 +50,7 @@ from firmware_model.analysis import experiments as ex
 from firmware_model.sim import fixed_loop as fl
 from firmware_model.sim import scenario as scen
 from firmware_model.sim import float_loop as sim
-from firmware_model.dsp._common import default_params
+from firmware_model.spec.params import default_params
 from firmware_model.plant.drive import PlantParams
 
 SPEC = default_params().spec

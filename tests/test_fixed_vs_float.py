@@ -37,7 +37,7 @@ import numpy as np
 
 from firmware_model.control import reference as cf
 from firmware_model.dsp import McCsmc, McEso, McPosPi, McPower, McRcsmc, McVelPi
-from firmware_model.dsp._common import default_params
+from firmware_model.spec.params import default_params
 
 P = default_params()
 SPEC = P.spec
