@@ -4,7 +4,7 @@
 =========  ==========================================  =======================================
 mode       DSP (position PI, velocity controller, ESO)  FPGA (encoder, current loop, SVPWM)
 =========  ==========================================  =======================================
-fixed      bit-true Python model (dsp.firmware)          bit-true Python model (mc_current_loop)
+fixed      bit-true Python model (sim.firmware)          bit-true Python model (mc_current_loop)
 sil        the firmware C built by gcc (mc_fw.c)         bit-true Python model
 cosim      model or C (``dsp=``)                         the VHDL in GHDL through cocotb
 =========  ==========================================  =======================================
@@ -37,7 +37,7 @@ the bit-true blocks) from the codes, one row per PWM period, plus every
 integer the firmware holds or exchanges, unit ``code``: the sensor codes
 (``adc_a``, ``adc_b``, ``enc_count``), ``fpga.<output>`` and
 ``fpga.<state word>`` (mc_current_loop) and ``dsp.<loop state word>``
-(dsp.firmware: ``dsp.omega`` is what the DSP read, feedback noise included); meta ``formats`` gives each
+(sim.firmware: ``dsp.omega`` is what the DSP read, feedback noise included); meta ``formats`` gives each
 code signal's (S, I, F) and ``lsb`` each SI signal's resolution.
 """
 
@@ -67,7 +67,7 @@ from firmware_model.sim.trace import Trace
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")
-#: loop-state prefix of each velocity controller's words (dsp.firmware)
+#: loop-state prefix of each velocity controller's words (sim.firmware)
 CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
 
 
@@ -124,7 +124,7 @@ class DrivePlant:
 def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: Params,
                   batch: int = 1, first: int = 0) -> Generator[dict, tuple[dict, dict], Trace]:
     """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
-    (dsp.firmware interface); yields the FPGA inputs (mc_current_loop port
+    (sim.firmware interface); yields the FPGA inputs (mc_current_loop port
     name -> codes (batch,)) once per current-loop period and expects
     ``(outputs, state words)`` back (mc_current_loop port / state name ->
     codes (batch,)).  ``first``: the batch is drives ``first ..`` of a larger one.  Returns the
