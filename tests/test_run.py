@@ -50,11 +50,20 @@ def test_montecarlo_identical_on_serial_process_and_dask():
     # the draw differs between drives: a split in the wrong place could not pass unnoticed
     omega = serial[("step", "rcsmc", "float")]["omega"]
     assert not np.array_equal(omega[:, 0], omega[:, 63])
+    assert len(study.jobs(2)) == 8
     with open_executor("process", workers=2) as ex:
-        assert len(study.jobs(ex.workers)) == 8
-        _assert_same(serial, simulate(study, ex))
+        _assert_same(serial, simulate(study, ex, parts=2))
     with open_executor("dask", workers=2) as ex:
-        _assert_same(serial, simulate(study, ex))
+        _assert_same(serial, simulate(study, ex, parts=2))
+
+
+def test_parts_for_workers():
+    """Batches are cut only when there are fewer runs than workers."""
+    sc = scenario.load("step")
+    assert Study(SPEC, ((sc, "pi"),), ("fixed",), 64).parts_for(4) == 4
+    assert Study(SPEC, ((sc, "pi"), (sc, "rcsmc")), ("fixed",), 64).parts_for(4) == 2
+    assert Study(SPEC, ((sc, "pi"), (sc, "rcsmc")), ("float", "fixed"), 64).parts_for(4) == 1
+    assert Study(SPEC, ((sc, "pi"),), ("fixed",), 1).parts_for(4) == 1
 
 
 @pytest.mark.slow
@@ -71,7 +80,7 @@ def test_split_batch_equals_whole():
             assert sorted({d["batch"] for d in labels}) == [1, 2]
             return [fn(*a) for a in args]
 
-    _assert_same(whole, simulate(study, Split()))
+    _assert_same(whole, simulate(study, Split(), parts=3))
 
 
 def _die_once(marker: str) -> int:

@@ -7,7 +7,8 @@ the run layer compares them ``==``).
 
 - ``serial``: in this process, one after the other.
 - ``process`` (the default): a ``concurrent.futures`` process pool of ``workers`` processes
-  (started with ``spawn``: the float kernel's threads do not survive a ``fork``).  A worker
+  (forked from a ``forkserver`` that has imported the simulator: the float kernel's threads
+  do not survive a plain ``fork``).  A worker
   that dies (killed, out of memory) breaks the pool; the jobs it left unfinished are run
   once more on a fresh pool, and if a worker dies again :class:`WorkerLostError` names them.
 - ``dask``: an embedded ``distributed.LocalCluster`` of ``workers`` single-threaded worker
@@ -63,6 +64,10 @@ class _Serial:
         return [fn(*a) for a in args]
 
 
+#: the in-process executor (also what a study of one job runs on)
+SERIAL = _Serial()
+
+
 class _Futures:
     """``map`` over a concurrent.futures Executor, re-running what a dead worker left."""
 
@@ -113,10 +118,13 @@ def open_executor(name: str = "process", workers: int | None = None):
         raise ValueError(why)
     workers = max(1, workers or os.cpu_count() or 1)
     if name == "serial":
-        yield _Serial()
+        yield SERIAL
         return
     if name == "process":
-        ctx = multiprocessing.get_context("spawn")
+        # forkserver: each worker forks from a server that has imported the simulator once
+        # (spawn would import it per worker; fork would copy the float kernel's threads)
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["firmware_model.run.study"])
         ex = _Futures(name, lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx), workers, BrokenProcessPool)
         try:
             yield ex

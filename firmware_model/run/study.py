@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
+from firmware_model.run.executors import SERIAL
 from firmware_model.sim import cosim, scenario
 from firmware_model.sim.scenario import CONTROLLERS, Scenario
 from firmware_model.sim.trace import Trace
@@ -74,6 +75,13 @@ class Study:
     gains: str = "spec"
     continuous: bool = False
 
+    def parts_for(self, workers: int) -> int:
+        """How many parts to cut each batch into for ``workers`` workers: none while there are
+        as many runs as workers (a batch steps its drives together in one vectorised loop, so
+        cutting it only adds per-period work), else enough to keep every worker busy."""
+        n_runs = len(self.runs) * len(self.modes)
+        return 1 if self.batch == 1 or n_runs >= workers else -(-workers // n_runs)
+
     def jobs(self, parts: int = 1) -> list[Job]:
         """Every run in every mode, each batch cut into at most ``parts`` contiguous parts
         (sil and cosim run one drive)."""
@@ -102,16 +110,18 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
                      batch=job.batch, first=job.first)
 
 
-def simulate(study: Study, executor, progress: bool = False) -> dict[tuple[str, str, str], Trace]:
+def simulate(study: Study, executor, progress: bool = False, parts: int | None = None) -> dict[tuple[str, str, str], Trace]:
     """Every run of ``study``: (scenario, controller, mode) -> its trace, the parts of a batch
     put back together (:meth:`Trace.concat`).  ``executor`` (:mod:`.executors`) runs the float,
-    fixed and sil jobs; the cosim jobs run in one GHDL build here."""
-    jobs = study.jobs(executor.workers)
+    fixed and sil jobs; the cosim jobs run in one GHDL build here.  ``parts``: cut each batch
+    into that many (default :meth:`Study.parts_for` the executor's workers)."""
+    jobs = study.jobs(parts or study.parts_for(executor.workers))
     ghdl = [j for j in jobs if j.mode == "cosim"]
     rest = [j for j in jobs if j.mode != "cosim"]
     parts: dict[tuple[str, str, str], list[Trace]] = {}
-    for job, tr in zip(rest, executor.map(run_job, [(study, j, progress and executor.workers == 1) for j in rest],
-                                          [j.describe() for j in rest])):
+    runner = executor if len(rest) > 1 else SERIAL  # one job: no worker to start for it
+    for job, tr in zip(rest, runner.map(run_job, [(study, j, progress and runner.workers == 1) for j in rest],
+                                        [j.describe() for j in rest])):
         parts.setdefault(job.run, []).append(tr)
     if ghdl:
         from firmware_model.sim.cosim_ghdl import run_cosim
