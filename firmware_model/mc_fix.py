@@ -79,7 +79,7 @@ class FixFmt:
         object.__setattr__(self, "_hash", hash((self.s, self.i, self.f)))
 
     def __hash__(self) -> int:  # formats key the primitives' caches: hash once
-        return self._hash
+        return self._hash  # type: ignore[attr-defined]  # set in __post_init__, not a field
 
     # cached: the bit-true models ask for them in every primitive call
     @cached_property

@@ -56,8 +56,11 @@ import time
 import tty
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 DIRECTIONS = ("to_board", "to_host")
+# a CanProxy side: (INTERFACE, CHANNEL) or (INTERFACE, CHANNEL, extra can.Bus keywords)
+BusSpec = tuple[str, str] | tuple[str, str, dict[str, Any]]
 ACTIONS = ("blackout", "reopen", "reset", "quiet")
 
 
@@ -122,7 +125,8 @@ class _Proxy:
         self.reset_hook = reset_hook
         self.stats: collections.Counter = collections.Counter()
         self._rng = {d: random.Random(f"{self.plan.seed}/{d}") for d in DIRECTIONS}
-        self._queue = {d: collections.deque() for d in DIRECTIONS}  # (release_t, unit)
+        self._queue: dict[str, collections.deque[tuple[float, Any]]] = {
+            d: collections.deque() for d in DIRECTIONS}  # (release_t, unit)
         self._stall = dict.fromkeys(DIRECTIONS, 0.0)
         self._blackout_until = 0.0
         self._cut_until = dict.fromkeys(DIRECTIONS, 0.0)  # one direction's blackout
@@ -374,7 +378,8 @@ class Rs485Proxy(_Proxy):
         self._board_fd: int | None = None
         self._board_reopen_at = 0.0
         self._host_reopen_at = 0.0
-        self._host_master = self._host_slave = None
+        self._host_master: int | None = None
+        self._host_slave: int | None = None
         self._from_host = bytearray()  # the host's frame so far (cut_answers looks into it)
         self._open_board()
         self._open_host()
@@ -404,7 +409,8 @@ class Rs485Proxy(_Proxy):
     def _reopen(self, side: str, pause_s: float) -> None:
         if side == "host":
             for fd in (self._host_master, self._host_slave):
-                os.close(fd)
+                if fd is not None:  # already down: a second reopen within the pause
+                    os.close(fd)
             self._host_master = self._host_slave = None  # the host's pty hangs up
             # and its name goes, as an unplugged adapter's device node: the pty number is free
             # for any other process's next pty, which a host reopening the name would reach
@@ -412,7 +418,8 @@ class Rs485Proxy(_Proxy):
                 self.host_link.unlink()
             self._host_reopen_at = time.monotonic() + pause_s
         elif side == "board":
-            os.close(self._board_fd)
+            if self._board_fd is not None:  # already down: a second reopen within the pause
+                os.close(self._board_fd)
             self._board_fd = None
             self._board_reopen_at = time.monotonic() + pause_s
         else:
@@ -473,7 +480,11 @@ class Rs485Proxy(_Proxy):
         nxt = self._next_release()
         wait = 0.005 if nxt is None else min(0.005, max(0.0, nxt - time.monotonic()))
         try:
-            ready = select.select(fds, [], [], wait)[0] if fds else (time.sleep(wait) or [])
+            if fds:
+                ready = select.select(fds, [], [], wait)[0]
+            else:
+                time.sleep(wait)
+                ready = []
         except (OSError, ValueError):  # a port closed by reopen() meanwhile
             ready = []
         with self._lock:
@@ -511,14 +522,14 @@ class CanProxy(_Proxy):
     name = "can"
     _can_reorder = True
 
-    def __init__(self, host_bus: tuple[str, str], board_bus: tuple[str, str], plan: FaultPlan | None = None,
+    def __init__(self, host_bus: BusSpec, board_bus: BusSpec, plan: FaultPlan | None = None,
                  reset_hook=None, **bus_kw):
         super().__init__(plan, reset_hook)
         self.spec = {"to_board": host_bus, "to_host": board_bus}  # the bus each direction reads
         self.bus_kw = bus_kw
-        self._bus = {}
-        self._echo = {}
-        self._down_until = {}
+        self._bus: dict[str, Any] = {}  # side -> can.BusABC
+        self._echo: dict[str, collections.Counter | None] = {}
+        self._down_until: dict[str, float] = {}
         self._held: dict[str, list] = {d: [] for d in DIRECTIONS}  # [(release_t, msg)]
         for side in ("host", "board"):
             self._open_bus(side)
@@ -528,8 +539,8 @@ class CanProxy(_Proxy):
 
         from .transport import host_local
 
-        iface, chan, *kw = self.spec["to_board" if side == "host" else "to_host"]
-        kw = {**host_local(iface), **self.bus_kw, **(kw[0] if kw else {})}
+        iface, chan, *extra = self.spec["to_board" if side == "host" else "to_host"]
+        kw = {**host_local(iface), **self.bus_kw, **(extra[0] if extra else {})}
         self._bus[side] = can.Bus(interface=iface, channel=chan, **kw)
         self._echo[side] = collections.Counter() if iface == "udp_multicast" else None
         self._down_until.pop(side, None)
@@ -561,8 +572,9 @@ class CanProxy(_Proxy):
         if bus is None:
             self.stats["disconnect_lost"] += 1
             return
-        if self._echo[side] is not None:
-            self._echo[side][(msg.arbitration_id, bytes(msg.data))] += 1
+        echo = self._echo[side]
+        if echo is not None:
+            echo[(msg.arbitration_id, bytes(msg.data))] += 1
         try:
             bus.send(_copy(msg, bytes(msg.data)))
         except Exception:  # noqa: BLE001 -- a bus error loses the frame, as on a wire
@@ -624,7 +636,7 @@ def _copy(msg, data: bytes):
 
 # --- command line ---------------------------------------------------------------------------
 
-def _bus_spec(text: str) -> tuple:
+def _bus_spec(text: str) -> BusSpec:
     """``IFACE:CHANNEL[@PORT]`` (the port for udp_multicast)."""
     iface, sep, chan = text.partition(":")
     chan, at, port = chan.rpartition("@") if "@" in chan else (chan, "", "")
@@ -686,6 +698,7 @@ def main(argv=None) -> int:
                          schedule=[Scheduled.parse(s) for s in args.schedule])
         cuts = [_cut_spec(c) for c in args.cut_answers]
         hook = (lambda: subprocess.run(shlex.split(args.reset_cmd), check=False)) if args.reset_cmd else None
+        proxy: _Proxy
         if args.rs485:
             host, sep, board = args.rs485.partition(":")
             if not sep or not host or not board:

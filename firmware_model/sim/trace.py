@@ -11,6 +11,7 @@ import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,8 @@ class Trace:
         path = Path(path)
         if path.suffix == ".csv":
             return self._save_csv(path)
-        arrays = {"t": self.t, **{f"s_{n}": v for n, v in self.signals.items()}}
+        # values Any: the keyword names are signals, never savez_compressed's own allow_pickle
+        arrays: dict[str, Any] = {"t": self.t, **{f"s_{n}": v for n, v in self.signals.items()}}
         np.savez_compressed(path, **arrays, _units=json.dumps(self.units), _meta=json.dumps(self.meta))
         return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
 

@@ -132,7 +132,7 @@ def generate(op: str, rnd: Rnd, ovf: Ovf, n_vectors: int = 100_000, seed: int = 
     breaks the 63-bit budget are redrawn, since the model refuses them.
     """
     rng = np.random.default_rng([seed, OPS[op], int(rnd), int(ovf)])
-    parts = {k: [] for k in ("a", "b", "n", "a_fmt", "b_fmt", "r_fmt")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("a", "b", "n", "a_fmt", "b_fmt", "r_fmt")}
     total = 0
     while total < n_vectors:
         a_fmt = _random_fmt(rng, max_width)
