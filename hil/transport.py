@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib
 import time
 from abc import ABC, abstractmethod
+from typing import Any
 
 from firmware_model.inputs import Domain
 
@@ -213,6 +214,7 @@ class CanTransport(Transport):
     # 250 bytes = 36 frames: on CAN the framing costs the same per byte for any packet
     # length, while a longer packet is lost whole more often on a noisy bus
     bulk_packet = 250
+    bus: Any  # a can.BusABC, or what wraps one with its interface (hil.logged's tap)
 
     def _open(self) -> None:
         import can
