@@ -174,7 +174,7 @@ def _lift(a, b, th, n):
     return al[np.ix_(keep, keep)], bl[keep], cd[:, keep], bl[th:th + 1]
 
 
-def _velocity_open(lifted, g, ts, kp, ki, eso=None):
+def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Open loop at the velocity rate from the applied iq_ref v to the controller output u
     (before the one-period delay).  States [plant..., w_meas, (s1), (z1, z2)]; w_meas is the
     encoder difference over the last period; u = (kp e + s1 + ki Ts e - z2) / g with

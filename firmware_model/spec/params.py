@@ -320,16 +320,16 @@ def _derive(spec: Spec) -> Params:
         if t.name not in spec.coef_fmts:
             raise SpecError(file, key, "missing format for this table")
         fmt = spec.coef_fmts[t.name]
-        ideal = t.ideal(spec, np.arange(t.size(spec), dtype=np.float64))
-        codes = np.array([quantise_exact(Fraction(float(v)), fmt, COEF_RND) for v in ideal], dtype=object)
+        values = t.ideal(spec, np.arange(t.size(spec), dtype=np.float64))
+        codes = np.array([quantise_exact(Fraction(float(v)), fmt, COEF_RND) for v in values], dtype=object)
         bad = np.flatnonzero((codes < fmt.min_code) | (codes > fmt.max_code))
         if len(bad):
             k = int(bad[0])
-            raise SpecError(file, key, f"{t.name}[{k}] = {ideal[k]:.9g} does not fit format {fmt} "
+            raise SpecError(file, key, f"{t.name}[{k}] = {values[k]:.9g} does not fit format {fmt} "
                                        f"(code {codes[k]} outside {fmt.min_code} .. {fmt.max_code}); "
                                        "widen the format")
         codes = codes.astype(np.int64)
-        err = float(np.max(np.abs(to_real(codes, fmt) - ideal)))
+        err = float(np.max(np.abs(to_real(codes, fmt) - values)))
         tables[t.name] = Table(t.name, t.target, fmt, codes, err, t.doc)
     digest = hashlib.sha256(canonical(spec).encode()).hexdigest()
     return Params(spec, d, coefs, tables, digest)

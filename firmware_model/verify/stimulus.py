@@ -127,6 +127,11 @@ def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1) -> 
 # --- mc_pwm: a free-running counter, every cycle checked --------------------------------------
 
 
+def _cat_ports(segments: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Per port, the segments' arrays end to end."""
+    return {key: np.concatenate([seg[key] for seg in segments]) for key in segments[0]}
+
+
 class PwmStream:
     """``mc_pwm`` (``firmware_model/fpga/mc_pwm.py``) seen as a streamed
     block: every clock a data row (the compares sampled at the edge that
@@ -184,8 +189,8 @@ class PwmStream:
                 wait = np.zeros(k, np.int64)
                 wait[-1] = self.LATENCY + 1        # drained before the next reset
                 parts.append(({f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait))
-            cat = lambda i: {key: np.concatenate([q[i][key] for q in parts]) for key in parts[0][i]}  # noqa: E731
-            st = Stream(np.ones(sum(len(q[2]) for q in parts), np.int64), cat(0), cat(1),
+            st = Stream(np.ones(sum(len(q[2]) for q in parts), np.int64),
+                        _cat_ports([q[0] for q in parts]), _cat_ports([q[1] for q in parts]),
                         np.concatenate([q[2] for q in parts]), np.concatenate([q[3] for q in parts]))
             out.append((m.vhdl_generics(), st))
         return out

@@ -58,7 +58,8 @@ def pack_outputs(model: FpgaBlock, codes: dict) -> list[np.ndarray]:
         return [np.asarray(codes[p], dtype=np.int64) for p, _ in model.OUTPUTS]
     cols = []
     for lo, hi in lanes:
-        col, off = 0, 0
+        col: int | np.ndarray = 0
+        off = 0
         for port, f in model.out_fmts().items():
             a, b = max(off, lo), min(off + f.width, hi)
             if a < b:
