@@ -52,12 +52,20 @@ class FpgaBlock:
     INPUTS: tuple[tuple[str, str], ...] = ()
     #: (port name, spec signal format name) of the data outputs, in order
     OUTPUTS: tuple[tuple[str, str], ...] = ()
-    #: clock cycles from an input cycle (in_valid = '1') to its output cycle (out_valid = '1')
-    LATENCY: int = 1
-    #: initiation interval: clock cycles between accepted inputs at full rate
-    II: int = 1
     #: True when outputs depend on earlier inputs (state reset by rst)
     STATEFUL: bool = False
+
+    # LATENCY and II: read-only; a block sets them as class attributes, or as properties
+    # where its formats fix them (mc_current_pi, mc_current_loop)
+    @property
+    def LATENCY(self) -> int:  # noqa: N802 -- the VHDL generic's name
+        """Clock cycles from an input cycle (in_valid = '1') to its output cycle (out_valid = '1')."""
+        return 1
+
+    @property
+    def II(self) -> int:  # noqa: N802
+        """Initiation interval: clock cycles between accepted inputs at full rate."""
+        return 1
 
     def __init__(self, params: Params | None = None) -> None:
         self.params = params if params is not None else default_params()

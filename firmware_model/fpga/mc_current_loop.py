@@ -59,9 +59,9 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     thousands of clocks).
     """
 
-    INPUTS = (("adc_a", "adc_code"), ("adc_b", "adc_code"), ("enc_count", "theta_mech"),
+    INPUTS: tuple[tuple[str, str], ...] = (("adc_a", "adc_code"), ("adc_b", "adc_code"), ("enc_count", "theta_mech"),
               ("i_d_ref", "iq_ref"), ("i_q_ref", "iq_ref"))
-    OUTPUTS = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"),
+    OUTPUTS: tuple[tuple[str, str], ...] = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"),
                ("i_d", "i_dq"), ("i_q", "i_dq"), ("v_d", "v_dq"), ("v_q", "v_dq"),
                ("theta_elec", "theta_elec"), ("omega", "omega"), ("position", "position"))
     STATEFUL = True
