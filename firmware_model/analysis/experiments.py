@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from firmware_model.sim import scenario as scen
 from firmware_model.sim.scenario import CONTROLLERS
 from firmware_model.sim.trace import Trace
 
-PAPER = {
+PAPER: dict[str, dict[str, dict[str, float]]] = {
     "step": {"rcsmc": {"overshoot_pct": 1.8, "settling_time_s": 0.003},
              "csmc": {"overshoot_pct": 3.4, "settling_time_s": 0.006},
              "pi": {"overshoot_pct": 5.5, "settling_time_s": 0.008}},
@@ -66,10 +67,10 @@ def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
     if name == "load":
         t0 = float(sc.load.t[0])
         after = t >= t0
-        ref = w_ref[after]
+        ref_after = w_ref[after]
         stab = _stays_within(t, w - w_ref, BAND_RPM, t0)
         tail = t >= stab if np.isfinite(stab) else after
-        return {"max_drop_rpm": float(np.max(ref - w[after])), "restabilized_at_s": stab,
+        return {"max_drop_rpm": float(np.max(ref_after - w[after])), "restabilized_at_s": stab,
                 "fluctuation_rpm": float(np.ptp(w[tail]))}
     if name == "noise":
         win = t >= NOISE_WINDOW_S
@@ -95,18 +96,19 @@ def figure(name: str, traces: dict[str, Trace], path: Path, sc: scen.Scenario | 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    position = sc is not None and sc.kind == "position"
+    reference = sc.reference if sc is not None and sc.kind == "position" else None  # a position scenario's
+    position = reference is not None
     fig, axes = plt.subplots(3 if position else 2, 1, figsize=(8, 8 if position else 6), sharex=True)
     ax_w, ax_i = axes[0], axes[-1]
     styles = {"rcsmc": ("C3", "-"), "csmc": ("C0", "--"), "pi": ("C2", "-.")}
     first = next(iter(traces.values()))
-    ref = sc.reference(first.t) if position else first["w_ref"]
+    ref = reference(first.t) if reference is not None else first["w_ref"]
     ax_w.plot(first.t * 1e3, ref, "k:", lw=1, label="reference")
     for c, tr in traces.items():
         col, ls = styles.get(c, (None, "-"))
         ax_w.plot(tr.t * 1e3, tr["theta"] if position else tr["omega"], color=col, ls=ls, lw=1.2, label=c.upper())
-        if position:
-            axes[1].plot(tr.t * 1e3, sc.reference(tr.t) - tr["theta"], color=col, ls=ls, lw=1.0, label=c.upper())
+        if reference is not None:
+            axes[1].plot(tr.t * 1e3, reference(tr.t) - tr["theta"], color=col, ls=ls, lw=1.0, label=c.upper())
         ax_i.plot(tr.t * 1e3, tr["i_q"], color=col, ls=ls, lw=1.0, label=c.upper())
     ax_w.set_ylabel("position [deg]" if position else "speed [rpm]")
     if position:
@@ -154,7 +156,7 @@ def strict(results: dict) -> dict:
 
 def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
     """Per scenario and metric: RCSMC < CSMC < PI (smaller is better)?"""
-    out = {}
+    out: dict[str, dict[str, bool]] = {}
     for s, per_c in results.items():
         out[s] = {}
         for m in per_c["rcsmc"]:
@@ -257,8 +259,8 @@ def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed:
     res: dict = {}
     scales = None
     for s in scenarios:
-        sc = dataclasses.replace(scen.load(s), spread_seed=seed,
-                                 **{f"{k}_spread": float(v) for k, v in spreads.items()})
+        spread_kw: dict[str, Any] = {f"{k}_spread": float(v) for k, v in spreads.items()}
+        sc = dataclasses.replace(scen.load(s), spread_seed=seed, **spread_kw)
         scales = {k: v.tolist() for k, v in sc.plant_scales(batch).items()}
         per = {c: batch_metrics(s, run(sc, c), sc) for c in CONTROLLERS}
         res[s] = {}

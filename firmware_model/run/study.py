@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
@@ -87,8 +88,8 @@ class Study:
 
     def with_spread(self, spreads: dict[str, float], seed: int) -> "Study":
         """The study with every scenario's plant spreads set (``{"rs"|"j"|"b": half-width}``)."""
-        runs = tuple((dataclasses.replace(sc, spread_seed=seed, **{f"{k}_spread": float(v) for k, v in spreads.items()}),
-                      c) for sc, c in self.runs)
+        spread_kw: dict[str, Any] = {f"{k}_spread": float(v) for k, v in spreads.items()}
+        runs = tuple((dataclasses.replace(sc, spread_seed=seed, **spread_kw), c) for sc, c in self.runs)
         return dataclasses.replace(self, runs=runs)
 
 
