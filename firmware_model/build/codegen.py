@@ -41,8 +41,8 @@ def _banner_lines(params: Params) -> list[str]:
     ]
 
 
-def _sizes(params: Params) -> list[tuple[str, int, str]]:
-    return build_sizes(params)
+def _sizes(params: Params) -> list[tuple[str, int | None, str]]:
+    return build_sizes(params)  # strict: the latency is never None here
 
 
 def _coef_comment(c) -> str:

@@ -54,7 +54,7 @@ def write_bench(block: str) -> Path:
     return path
 
 
-def build_bench(block: str, backend: str | None = None):
+def build_bench(block: str, backend: str | None = None) -> ghdl.Build:
     """tb_<block> analysed and elaborated (compile order, the stream package
     and entity, the generated bench)."""
     return ghdl.build(f"tb_{block}", [STREAM_PKG, STREAM_ENTITY, write_bench(block)], backend=backend)
@@ -98,7 +98,7 @@ class _BlockRun:
     def __init__(self, block: str, n: int) -> None:
         self.block, self.n = block, n
         self.model = _model(block)
-        self.bench = None
+        self.bench: ghdl.Build | None = None
         self.build_s = self.gen_s = 0.0
         self.jobs: list[_Job] = []
         self.results: list = []
