@@ -81,8 +81,8 @@ def _specials(m, fmt: FixFmt) -> list[int]:
     return out
 
 
-def random_state(m, rng: np.random.Generator, n: int) -> np.ndarray:
-    """(n, words) random valid states of block ``m``."""
+def random_state(m, rng: np.random.Generator, n: int) -> np.ndarray | None:
+    """(n, words) random valid states of block ``m`` (None for a stateless block)."""
     if not m.stateful:
         return None
     names = field_names(m.reset(1))

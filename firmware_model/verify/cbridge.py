@@ -77,7 +77,7 @@ def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = Tru
     w = _words(model)
     if not model.stateful:
         state = None  # the stateless block has no state and no trace
-    elif state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
+    elif state is None or state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
         raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
     tr = np.zeros((steps, batch, w), dtype=np.int64) if trace and model.stateful else None
     cw = coef_words(model.params) if model.uses_coefs and not default_coefs else None  # held until the call returns
@@ -98,13 +98,15 @@ def run_model(model, state_words_: np.ndarray | None, inputs: np.ndarray, trace:
         for j, name in enumerate(model.outputs):
             out[j] = res[name].reshape(steps, batch)
         return out, None
+    if state_words_ is None:
+        raise ValueError(f"{model.name}: a stateful block needs its state words")
     st = words_to_state(model.reset(batch), state_words_)
     tr = np.zeros((steps, batch, state_words_.shape[1]), dtype=np.int64) if trace else None
     for t in range(steps):
         res = model.step(st, *inputs[:, t])
         for j, name in enumerate(model.outputs):
             out[j, t] = res[name]
-        if trace:
+        if tr is not None:
             tr[t] = state_to_words(st)
     state_words_[...] = state_to_words(st)
     return out, tr
