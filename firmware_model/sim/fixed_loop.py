@@ -47,6 +47,7 @@ do not output it).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -80,7 +81,8 @@ class FixedVelocity:
     def __init__(self, kind: str, params: Params | None = None):
         p = self.params = params or default_params()
         self.kind = kind
-        self.ctl = FIXED_BLOCKS[kind](p)
+        # McRcsmc | McCsmc | McVelPi: their step()s differ (z2 for rcsmc only), kind decides
+        self.ctl: Any = FIXED_BLOCKS[kind](p)
         self.eso = McEso(p) if kind == "rcsmc" else None
         self.pos = McPosPi(p)
         self.th_fmt = self.pos.th_fmt
@@ -107,6 +109,7 @@ class FixedVelocity:
         w = to_code([omega / self.w_base], self.w_fmt)
         self._e = float(to_real(wr - w, self.w_fmt)[0]) * self.w_base
         if self.eso:
+            assert self.st_eso is not None  # reset() gives an ESO its state
             out = self.ctl.step(self.st, wr, w, self.st_eso.z2)
             self.eso.step(self.st_eso, w, out["iq_ref"])
         else:
@@ -118,6 +121,7 @@ class FixedVelocity:
         d = {"e": self._e, "s1": float(to_real(self.st.s1, self.s1_fmt)[0]) * self.i_base * self.g,
              "eso_z1": 0.0, "eso_z2": 0.0}
         if self.eso:
+            assert self.st_eso is not None  # reset() gives an ESO its state
             d["eso_z1"] = float(to_real(self.st_eso.z1, self.eso.z1_fmt)[0]) * self.w_base
             d["eso_z2"] = float(to_real(self.st_eso.z2, self.eso.z2_fmt)[0]) * self.w_base / self.ts
         return d
@@ -181,6 +185,8 @@ def period_map(pp: PlantParams, h: float, current: str = "ideal", wc: float | No
         raise ValueError(f"current model {current!r} (known: {', '.join(CURRENT_MODELS)})")
     m = np.zeros((5, 5))
     if current == "lag":
+        if wc is None:
+            raise ValueError("current model 'lag' needs wc (the closed current loop's bandwidth)")
         m[X_IQ, X_IQ], m[X_IQ, X_IQREF] = -wc, wc
     m[X_W, X_IQ], m[X_W, X_W], m[X_W, X_TL] = pp.kt_nm_per_a / pp.j_kgm2, -pp.b_nms_per_rad / pp.j_kgm2, \
         -1.0 / pp.j_kgm2
