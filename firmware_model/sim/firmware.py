@@ -213,6 +213,15 @@ class _DspFirmware:
 class DspFirmwareModel(_DspFirmware):
     """Bit-true Python twin of mc_fw's outer loops (see the module doc), ``batch`` drives."""
 
+    # the SCALARS: int64 codes (batch,), set in __init__
+    theta_ref: np.ndarray
+    omega_ref: np.ndarray
+    theta: np.ndarray
+    omega: np.ndarray
+    iq_ref: np.ndarray
+    sat: np.ndarray
+    pos_div: np.ndarray
+
     def __init__(self, params: Params | None = None, batch: int = 1):
         super().__init__(params, batch)
         p = self.params
