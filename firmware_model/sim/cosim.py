@@ -149,7 +149,9 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
     iq_next = iq_active = zeros.copy()
     dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     dsp_state = dsp.loop_state()
-    out = st = None
+    # the FPGA's outputs and state words: bound at n = 0, the first current-loop period
+    out: dict[str, np.ndarray]
+    st: dict[str, np.ndarray]
     # per period only the raw values are kept (the plant state and the integers); the SI
     # signals are formed from them once, after the loop
     xs, iq_rec = [], []
@@ -257,7 +259,7 @@ def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarra
     return {"e": e, "s1": s1, "eso_z1": z1, "eso_z2": z2}
 
 
-def drive(loop: Generator, fpga: mc_current_loop, batch: int) -> Trace:
+def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga: mc_current_loop, batch: int) -> Trace:
     """Run ``loop`` with the FPGA as the bit-true model."""
     state = fpga.reset_state(batch)
     names = [p for p, _ in fpga.OUTPUTS]
