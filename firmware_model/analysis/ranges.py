@@ -27,6 +27,7 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
@@ -70,7 +71,7 @@ class RangeStat:
         return self.fmt.i - self.needed_i
 
     def value(self, code: int) -> float:
-        return to_real(code, self.fmt)
+        return float(to_real(code, self.fmt))
 
 
 def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None) -> dict[str, RangeStat]:
@@ -163,7 +164,7 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
         except (SpecError, ValueError) as e:
             return f"refused by the spec or a block: {e}"
 
-    def ok(res) -> bool:
+    def ok(res: dict[str, float] | str) -> TypeGuard[dict[str, float]]:
         return not isinstance(res, str) and all(res[s] <= tol[s] for s in tol)
 
     base = errors({})

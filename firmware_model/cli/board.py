@@ -136,8 +136,8 @@ def cmd_emulate(args) -> int:
 
     if not (args.rs485 or args.can):
         raise InputError("--rs485/--can", "", "give one or both: the links the board listens on")
-    if args.can and Link().check(f"can:{args.can}"):
-        raise InputError("--can", "", Link().check(f"can:{args.can}"))
+    if args.can and (problem := Link().check(f"can:{args.can}")):
+        raise InputError("--can", "", problem)
     rs485 = Path(args.rs485) if args.rs485 else None
     port = None
     if rs485 and (rs485.is_symlink() or not rs485.exists()):  # a new pty's link: a file made there
@@ -157,7 +157,8 @@ def cmd_emulate(args) -> int:
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant)
-    links, where = [], []
+    links: list[PtyLink | CanLink] = []
+    where: list[str] = []
     if port is not None:
         links.append(PtyLink(serial_port=port))
         where.append(f"rs485={rs485}")
