@@ -22,6 +22,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from firmware_model import __version__
 from firmware_model.analysis import experiments
@@ -98,7 +99,7 @@ def _manifest(study: Study, executor, paper, spreads, seed, argv, wall_s: float,
     import numpy
 
     params = accept(study.spec)
-    doc = {
+    doc: dict[str, Any] = {
         "command": argv if argv is not None else sys.argv,
         "spec": {"path": str(study.spec.path), "spec_sha256": params.spec_hash, "build_sha256": build_hash(params)},
         "study": {"kind": ("montecarlo" if study.batch > 1 else "paper") if paper else "scenario",
