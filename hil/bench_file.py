@@ -111,7 +111,8 @@ BOOL, TABLE, NAME = Bool(), Table(), Str(nonempty=True)
 #: per attempt and for the capture: bounded, as the command line's --timeout / --wait
 SECONDS = protocol.TIMEOUT_S
 #: a captured step: long enough for any settling, short enough for the model to simulate
-DURATION = Real(gt=0, le=60)
+DURATION_MAX_S = 60
+DURATION = Real(gt=0, le=DURATION_MAX_S)
 RPM_ERR = Real(ge=0, le=1e5)  # far beyond any drive's speed: a limit, not a disabled check
 
 
@@ -201,7 +202,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "omega_err_rms_rpm": Key(RPM_ERR, meaning="rms of omega_board - omega_model"),
         "iq_err_max_a": Key(Real(ge=0, le=1e4), meaning="max |iq_ref_board - iq_ref_model|"),
         "overshoot_pct_max": Key(Real(ge=0, le=1000), meaning="of the board's response (omega, or theta for position)"),
-        "settling_ms_max": Key(Real(ge=0, le=1e3 * DURATION.le),
+        "settling_ms_max": Key(Real(ge=0, le=1e3 * DURATION_MAX_S),
                                meaning="into +-settling_band_pct of the target, and staying there"),
         "settling_band_pct": Key(Real(gt=0, le=100), 2.0, meaning="a setting, not a limit"),
         "readout_complete": Key(BOOL, meaning="every sample read out, CRC-32 checked (checked unless false)"),

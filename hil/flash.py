@@ -149,8 +149,8 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
         raise FlashError(f"flash_verify answered CRC-32 {v['crc32']:#010x} / {v['length']} bytes, the image "
                          f"has {img.crc32:#010x} / {img.length}")
     if commit:
-        c = board.request("flash_commit", crc32=img.crc32)
-        res.bank, res.seq = c["bank"], c["seq"]
+        committed = board.request("flash_commit", crc32=img.crc32)
+        res.bank, res.seq = committed["bank"], committed["seq"]
     res.seconds += time.monotonic() - t0
     return res
 

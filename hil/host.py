@@ -178,11 +178,12 @@ class Board:
 
     def _answer(self, c, deadline: float, early_s: float | None):
         """The answer to the current seq before ``deadline``, or None."""
-        broken_t = None
+        broken_t: float | None = None
         while True:
             now = time.monotonic()
             left = deadline - now
             if broken_t is not None:
+                assert early_s is not None  # broken_t is set only when ending early
                 left = min(left, broken_t + early_s - now)
             if left <= 0:
                 return None
@@ -237,11 +238,12 @@ class Board:
         s["t_us"] = s.pop("t_us_lo") | (s.pop("t_us_hi") << 32)
         return s
 
-    def read_params(self) -> tuple[int, list[int]]:
-        """(build_hash32, codes) of the whole table."""
+    def read_params(self) -> tuple[int | None, list[int]]:
+        """(build_hash32, codes) of the whole table (build_hash32 None: a board without parameters)."""
         n = self.identify()["n_params"]
         per = (protocol.PROTO.max_payload_response - protocol.PROTO.command("param_read").response.size) // 8
-        codes, h = [], None
+        codes: list[int] = []
+        h: int | None = None
         for first in range(0, n, per):
             r = self.request("param_read", first=first, count=min(per, n - first))
             h = r["build_hash32"]
