@@ -38,6 +38,8 @@ from .host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trac
 from .logged import ByteLog, LoggedCanTransport, LoggedRs485Transport
 
 if TYPE_CHECKING:
+    from firmware_model.sim.trace import Trace
+
     from .host import Capture
     from .transport import Transport
 
@@ -173,13 +175,18 @@ class _Run:
     code: int = 0  # the code the board was sent (position: absolute)
     theta0: int = 0  # where the rotor rested (position code)
     cap: Capture | None = None
-    # traces (firmware_model.sim.trace.Trace): the capture in the board's names, it in the model's
-    # names and units, and the model's
-    board: object = None
-    compared: object = None
-    model: object = None
+    # traces: the capture in the board's names, it in the model's names and units, and the model's
+    board: Trace | None = None
+    compared: Trace | None = None
+    model: Trace | None = None
     metrics: dict = field(default_factory=dict)  # the comparison's, per signal
     response: tuple = ()  # the board's (overshoot %, settling s)
+
+    @property
+    def host(self) -> Board:
+        """``h`` in the steps after :func:`_open_link` (which sets it, or raises)."""
+        assert self.h is not None, "the link is not open"
+        return self.h
 
     def end(self, error: str, *checks: Check) -> None:
         """End the run early as failed (exit 1): ``error`` in its summary, ``checks`` with the others."""
@@ -209,7 +216,7 @@ def _open_link(c: _Run) -> None:
 def _identify(c: _Run) -> None:
     """Identify, then what only the board can refuse, before it is asked to change anything
     (identify and status only read)."""
-    b, h = c.bench, c.h
+    b, h = c.bench, c.host
     ident = h.identify()
     check_board(b, ident, h.status()["theta"] if b.mode == "position" else None)
     c.prog.step(f"{b.link} node {b.node}: firmware {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']}, "
@@ -229,7 +236,7 @@ def _write_params(c: _Run) -> None:
         c.prog.step("parameters: check only (params.write = false)")
         return
     try:
-        n = c.h.write_param_set(params)
+        n = c.host.write_param_set(params)
     except HashMismatch as e:
         c.prog.step(f"parameter write refused: {e}")
         c.end(f"parameters: {e}", Check("parameters", False, True, False))
@@ -239,7 +246,7 @@ def _write_params(c: _Run) -> None:
 
 def _read_back_params(c: _Run) -> None:
     params = c.bench.params
-    hsh, codes = c.h.read_params()
+    hsh, codes = c.host.read_params()
     want = [x.code for x in params.coefs.values()]
     bad = [x.name for x, code in zip(params.coefs.values(), codes) if code != x.code]
     same = hsh == build_hash32(params) and codes == want
@@ -252,7 +259,7 @@ def _read_back_params(c: _Run) -> None:
 
 def _start_step(c: _Run) -> None:
     """Park the rotor, arm a capture the step triggers, start the step."""
-    b, h = c.bench, c.h
+    b, h = c.bench, c.host
     w_rest = _park(h, b)
     c.theta0 = h.status()["theta"]
     c.step_code = target_code(b.params, b.mode, b.target)
@@ -271,7 +278,7 @@ def _start_step(c: _Run) -> None:
 
 def _read_out(c: _Run) -> None:
     """Wait for the capture and read it out (CRC-32 checked); the motion stops in any case."""
-    b, h = c.bench, c.h
+    b, h = c.bench, c.host
     complete, why = False, ""
     try:
         st = h.wait_capture(b.wait_s)
@@ -296,6 +303,7 @@ def _read_out(c: _Run) -> None:
 def _board_trace(c: _Run) -> None:
     """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv."""
     b = c.bench
+    assert c.cap is not None  # else _read_out ended the run
     tr = capture_to_trace(c.cap, b.params, {"link": b.link, "bench": str(b.path), "mode": b.mode,
                                             "controller": b.controller, "target_code": c.code})
     k_step = int(np.flatnonzero(np.asarray(tr["omega_ref"]) != 0)[0]) if np.any(tr["omega_ref"] != 0) else -1
@@ -332,6 +340,7 @@ def _compare(c: _Run) -> None:
 def _step_response(c: _Run) -> None:
     """Overshoot and settling of the board's and the model's step (omega, or theta in turns)."""
     b, m = c.bench, c.model
+    assert m is not None and c.compared is not None  # set by _compare
     if b.mode == "velocity":
         y, target = np.asarray(c.compared["omega"]), b.target
     else:
@@ -402,7 +411,7 @@ def _stage(bench: Bench, quiet: bool, force_flash: bool) -> _Run:
 def _flash(c: _Run) -> dict:
     """Flash ``bench.image`` unless the board runs it, or has it committed; then (``reset``,
     the default) restart the board into it and check that it runs it."""
-    b, h, prog, img = c.bench, c.h, c.prog, c.bench.image
+    b, h, prog, img = c.bench, c.host, c.prog, c.bench.image
     if img is None:
         prog.step("image: none in the bench file, not flashed")
         return {"skipped": True, "reason": "no [image]"}
@@ -447,7 +456,7 @@ def _reset_into(c: _Run, img) -> dict:
     back running another image is a :class:`~hil.flash.FlashError`."""
     if not c.bench.image_reset:
         return {"reset": False}
-    ident = c.h.reset()
+    ident = c.host.reset()
     if ident["image_crc32"] != img.crc32:
         raise flash.FlashError(f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
                            f"not the flashed {img.version_str} ({img.crc32:#010x})")
@@ -497,7 +506,7 @@ def _close(c: _Run) -> None:
 def _board_log(c: _Run) -> None:
     """board-log.txt: the board's event log (its loss must not hide the result)."""
     try:
-        log = c.h.read_log()
+        log = c.host.read_log()
         (c.tmp / "board-log.txt").write_text("".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n"
                                                      for e in log), encoding="utf-8")
     except Exception as e:  # noqa: BLE001 -- the log is a convenience: its loss must not hide the result
@@ -508,7 +517,8 @@ def _finish(c: _Run) -> int:
     """Board log, summary.json, the summary on stdout; the finished folder replaces ``bench.out``."""
     b, summary = c.bench, c.summary
     _board_log(c)
-    summary["link_stats"] = {**c.h.stats, **c.t.stats}
+    assert c.t is not None  # opened with h by _open_link
+    summary["link_stats"] = {**c.host.stats, **c.t.stats}
     _close(c)
     ok = c.error is None and all(x.ok for x in c.checks)
     summary["checks"] = [dataclasses.asdict(x) for x in c.checks]

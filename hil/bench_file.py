@@ -24,7 +24,7 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from . import image
 from . import protocol
 from .host import CONTROLLERS
 from .transport import Link
+
+if TYPE_CHECKING:
+    from firmware_model.spec.params import Params
 
 #: the model names of the board's channels, for the comparison
 MODEL_NAMES = {"omega": "omega", "omega_ref": "w_ref", "iq_ref": "iq_ref", "theta": "theta"}
@@ -271,7 +274,7 @@ class Bench:
     path: Path
     name: str
     out: Path
-    params: object  # firmware_model.spec.params.Params
+    params: Params
     link: str
     node: int
     timeout_s: float
@@ -279,7 +282,7 @@ class Bench:
     baudrate: int
     rs485_mode: str
     bus_log: str
-    image: object | None  # hil.image.Image
+    image: image.Image | None
     image_force: bool
     image_reset: bool
     flash: dict  # {"flash": {...}, "_path": ...} for hil.flash.vendor_*
