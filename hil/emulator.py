@@ -161,7 +161,7 @@ class FpgaPlant:
                 self.drive.set_compares(self.out)
 
 
-PLANTS = {"ideal": IdealCurrentPlant, "fpga": FpgaPlant}
+PLANTS: dict[str, type[IdealCurrentPlant] | type[FpgaPlant]] = {"ideal": IdealCurrentPlant, "fpga": FpgaPlant}
 
 
 class FlashFileError(ValueError):
@@ -254,7 +254,7 @@ class EmulatedBoard:
     """One axis: the firmware library instance, the plant and simulated time."""
 
     def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None,
-                 flash: bytearray | FlashFile | None = None, plant: str = "ideal"):
+                 flash: bytearray | mmap.mmap | FlashFile | None = None, plant: str = "ideal"):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
@@ -380,6 +380,8 @@ class PtyLink:
         self.silent = False  # tests: a board that never answers
         if fd is not None:
             os.set_blocking(fd, False)
+
+    _slave_fd: int  # open_pty's pty slave, held open (a link on another fd has none)
 
     @classmethod
     def open_pty(cls, **kw) -> tuple["PtyLink", str]:
