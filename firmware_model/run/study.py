@@ -119,15 +119,15 @@ def simulate(study: Study, executor, progress: bool = False, parts: int | None =
     jobs = study.jobs(parts or study.parts_for(executor.workers))
     ghdl = [j for j in jobs if j.mode == "cosim"]
     rest = [j for j in jobs if j.mode != "cosim"]
-    parts: dict[tuple[str, str, str], list[Trace]] = {}
+    pieces: dict[tuple[str, str, str], list[Trace]] = {}
     runner = executor if len(rest) > 1 else SERIAL  # one job: no worker to start for it
     for job, tr in zip(rest, runner.map(run_job, [(study, j, progress and runner.workers == 1) for j in rest],
                                         [j.describe() for j in rest])):
-        parts.setdefault(job.run, []).append(tr)
+        pieces.setdefault(job.run, []).append(tr)
     if ghdl:
         from firmware_model.sim.cosim_ghdl import run_cosim
 
         for job, tr in zip(ghdl, run_cosim(study.spec, [(j.scenario, j.controller) for j in ghdl],
                                            accept(study.spec), study.dsp)):
-            parts.setdefault(job.run, []).append(tr)
-    return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in parts.items()}
+            pieces.setdefault(job.run, []).append(tr)
+    return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in pieces.items()}
