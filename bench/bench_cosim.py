@@ -20,8 +20,9 @@ import time
 
 from bench_sim import best_of  # (bench/ is the script's directory)
 
-from firmware_model.sim import cosim, scenario, float_loop as sim
 from firmware_model.analysis import experiments
+from firmware_model.sim import cosim, scenario
+from firmware_model.sim import float_loop as sim
 from firmware_model.spec import schema as spec
 from firmware_model.spec.params import derive
 

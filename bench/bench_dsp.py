@@ -32,9 +32,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from firmware_model.dsp import BLOCKS  # noqa: E402
-from firmware_model.verify import cbridge
 from firmware_model.dsp._common import state_to_words, words_to_state  # noqa: E402
-from firmware_model.verify import gcc  # noqa: E402
+from firmware_model.verify import (
+    cbridge,
+    gcc,  # noqa: E402
+)
 from firmware_model.verify.c import random_inputs, random_state  # noqa: E402
 
 

@@ -40,8 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from firmware_model import mc_fix as fx  # noqa: E402
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd  # noqa: E402
-from firmware_model.verify.mc_fix_vectors import OPS, VectorSet  # noqa: E402
 from firmware_model.verify import gcc  # noqa: E402
+from firmware_model.verify.mc_fix_vectors import OPS, VectorSet  # noqa: E402
 
 Q15 = FixFmt(1, 0, 15)
 Q31 = FixFmt(1, 0, 31)
@@ -174,7 +174,8 @@ def main(argv=None) -> int:
     vec_lib = gcc.mc_fix_vec_lib()
 
     try:
-        from fxpmath import Fxp, __version__ as fxp_version
+        from fxpmath import Fxp
+        from fxpmath import __version__ as fxp_version
     except ImportError:
         Fxp, fxp_version = None, None
     if args.no_fxpmath:

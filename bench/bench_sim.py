@@ -21,9 +21,10 @@ import time
 
 import numpy as np
 
-from firmware_model.sim import scenario, float_loop as sim
-from firmware_model.spec import schema as spec
 from firmware_model.plant.drive import PlantParams, _deriv_one, plant_rows
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim import scenario
+from firmware_model.spec import schema as spec
 
 
 def best_of(fn, repeats):

@@ -20,9 +20,10 @@ import dataclasses
 import numpy as np
 
 from firmware_model.analysis import check, experiments
-from firmware_model.sim import scenario, float_loop as sim
-from firmware_model.spec import schema as spec
 from firmware_model.control.reference import Gains
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim import scenario
+from firmware_model.spec import schema as spec
 
 P_PRINTED, I_PRINTED = 300000.0, 30000.0  # c2 = c4 and c3 = c5 as printed (c0, c1 are half)
 

@@ -40,9 +40,10 @@ import time
 import numpy as np
 
 from firmware_model.analysis import experiments
-from firmware_model.sim import scenario, float_loop as sim
-from firmware_model.spec import schema as spec
 from firmware_model.control.reference import Gains
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim import scenario
+from firmware_model.spec import schema as spec
 
 E_REF = 5.0  # rad/s: the load test's error level, where K is measured
 

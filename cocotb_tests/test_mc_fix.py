@@ -30,16 +30,15 @@ import time
 from fractions import Fraction
 from pathlib import Path
 
+import cocotb
 import numpy as np
 import pytest
-
-import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import ClockCycles, ReadOnly, RisingEdge, with_timeout
 
 from firmware_model import mc_fix as fx
-from firmware_model.verify import mc_fix_vectors as mv
 from firmware_model.verify import ghdl
+from firmware_model.verify import mc_fix_vectors as mv
 
 TOPLEVEL = "tb_mc_fix"
 BENCH_VHD = Path(__file__).resolve().parent / "tb_mc_fix.vhd"

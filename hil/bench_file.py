@@ -30,8 +30,7 @@ import numpy as np
 
 from firmware_model.inputs import Domain, InputError, Int, Real, Str, checked
 
-from . import image
-from . import protocol
+from . import image, protocol
 from .host import CONTROLLERS
 from .transport import Link
 

@@ -102,9 +102,9 @@ class FpgaPlant:
     periods -- the timing of cosim.firmware_loop."""
 
     def __init__(self, params, load_nm: float = 0.0):
-        from firmware_model.sim.cosim import DrivePlant
         from firmware_model.fpga.mc_current_loop import mc_current_loop
         from firmware_model.plant.drive import PlantParams
+        from firmware_model.sim.cosim import DrivePlant
 
         spec = params.spec
         self.top = mc_current_loop(params)
@@ -384,7 +384,7 @@ class PtyLink:
     _slave_fd: int  # open_pty's pty slave, held open (a link on another fd has none)
 
     @classmethod
-    def open_pty(cls, **kw) -> tuple["PtyLink", str]:
+    def open_pty(cls, **kw) -> tuple[PtyLink, str]:
         """A new pty pair: the link on the master, the slave's path for the host."""
         import tty
 

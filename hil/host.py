@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_model.build import build_hash32
+
 from . import protocol
 from .transport import Transport, TransportError
-from firmware_model.build import build_hash32
 
 #: seconds a link may stay silent or down before a capture read-out or a flash gives up: a
 #: replugged adapter or a bench cable moved by hand comes back within a few seconds

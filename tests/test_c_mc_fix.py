@@ -19,6 +19,7 @@ import pytest
 
 from firmware_model import mc_fix as fx
 from firmware_model.mc_fix import FixFmt, Ovf, Rnd
+from firmware_model.verify import gcc
 from firmware_model.verify.mc_fix_vectors import (
     BINARY,
     OPS,
@@ -29,7 +30,6 @@ from firmware_model.verify.mc_fix_vectors import (
     generate,
     modes,
 )
-from firmware_model.verify import gcc
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "100000"))
 N_SAN = int(os.environ.get("HILKIT_SAN_VECTORS", "20000"))

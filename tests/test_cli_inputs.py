@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_model.build import load_params
 from firmware_model.cli.hilkit import build_parser, main
 from firmware_model.inputs import Arg, Int, Real
-from firmware_model.build import load_params
 from firmware_model.sim.trace import Trace
 from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board
@@ -191,9 +191,9 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
     trace = str(tr.save(fixtures / "a.npz"))
     payload = fixtures / "payload.bin"
     payload.write_bytes(bytes(range(256)) * 4)
-    from hil import image as I
+    from hil import image
 
-    img = str(I.Image("dsp", I.parse_version("0.1.0"), payload.read_bytes(), "walk").save(fixtures / "fw.hkimg"))
+    img = str(image.Image("dsp", image.parse_version("0.1.0"), payload.read_bytes(), "walk").save(fixtures / "fw.hkimg"))
     bench = fixtures / "bench.toml"
     text = (Path(__file__).parents[1] / "examples" / "bench.toml").read_text()
     bench.write_text(text.replace("rs485:/tmp/hil-rs485", url).replace("../dsp_c/src/mc_fw.c", str(payload)))

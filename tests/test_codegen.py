@@ -11,9 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from firmware_model.build import codegen, load_params
 from firmware_model.cli import hilkit as cli
-from firmware_model.build import codegen
-from firmware_model.build import load_params
 from firmware_model.spec.schema import default_spec_path
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,11 +11,12 @@ import json
 import numpy as np
 import pytest
 
-from firmware_model.cli import hilkit as cli
-from firmware_model.sim import cosim, scenario, float_loop as sim
 from firmware_model.analysis import experiments
-from firmware_model.spec import schema as spec_mod
+from firmware_model.cli import hilkit as cli
+from firmware_model.sim import cosim, scenario
+from firmware_model.sim import float_loop as sim
 from firmware_model.sim.trace import Trace, first_divergence
+from firmware_model.spec import schema as spec_mod
 
 SPEC = spec_mod.load()
 

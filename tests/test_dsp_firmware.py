@@ -15,6 +15,7 @@ import os
 import numpy as np
 import pytest
 
+from firmware_model.build import build_hash32
 from firmware_model.dsp._common import sig
 from firmware_model.sim.firmware import (
     CONTROLLERS,
@@ -28,7 +29,6 @@ from firmware_model.sim.firmware import (
     SpecMismatchError,
     loop_state_names,
 )
-from firmware_model.build import build_hash32
 from firmware_model.spec.params import default_params
 
 N_STEPS = int(os.environ.get("HILKIT_SIL_STEPS", "3000"))

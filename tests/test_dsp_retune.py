@@ -23,8 +23,8 @@ import ctypes
 import numpy as np
 import pytest
 
+from firmware_model.build import build_hash, build_hash32, load_params
 from firmware_model.dsp import BLOCKS
-from firmware_model.verify import cbridge
 from firmware_model.dsp._common import (
     coef_words,
     dsp_coef_names,
@@ -41,11 +41,10 @@ from firmware_model.sim.firmware import (
     DspFirmwareC,
     DspFirmwareModel,
 )
-from firmware_model.build import load_params
 from firmware_model.spec.params import default_params
 from firmware_model.spec.schema import default_spec_path
+from firmware_model.verify import cbridge
 from firmware_model.verify.c import c_case, compare, model_case, sequences
-from firmware_model.build import build_hash, build_hash32
 
 from .test_dsp_firmware import BATCH, check_step, run_lockstep
 
@@ -253,11 +252,11 @@ def test_set_of_another_build_refused_by_the_twins(tmp_path):
 @pytest.mark.gcc
 @pytest.mark.parametrize("kind", ["rs485", "can"])
 def test_protocol_write_retunes_the_board(kind, tuned):
-    from .test_hil_board import _start
-
     from hil.emulator import BoardThread
     from hil.host import Board, BoardError
     from hil.transport import open_transport
+
+    from .test_hil_board import _start
 
     board, link, url = _start(kind)
     codes = table_codes(tuned)

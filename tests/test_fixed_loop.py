@@ -47,11 +47,11 @@ import numpy as np
 import pytest
 
 from firmware_model.analysis import experiments as ex
-from firmware_model.sim import fixed_loop as fl
-from firmware_model.sim import scenario as scen
-from firmware_model.sim import float_loop as sim
-from firmware_model.spec.params import default_params
 from firmware_model.plant.drive import PlantParams
+from firmware_model.sim import fixed_loop as fl
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim import scenario as scen
+from firmware_model.spec.params import default_params
 
 SPEC = default_params().spec
 TS = 1.0 / SPEC["rates"]["velocity_loop_hz"]

@@ -17,13 +17,11 @@ from pathlib import Path
 
 import pytest
 
+import hil.flash
+from firmware_model.build import load_params
 from firmware_model.cli.hilkit import main
 from firmware_model.inputs import Int, Real, Str
-from firmware_model.build import load_params
-from hil import bench_file as B
-from hil import flash as F
-from hil import image as I
-from hil import protocol as P
+from hil import bench_file, image, protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard
 from hil.host import Board
 from hil.transport import open_transport
@@ -111,13 +109,13 @@ def test_base_file_is_valid(tmp_path, capsys):
     """The walk's base file passes every check (exit 3: its link does not exist)."""
     rc, err, _ = _run(tmp_path, _base(tmp_path), capsys)
     assert rc == 3 and "cannot open rs485:/nonexistent/tty" in err, err
-    assert set(_base(tmp_path)) | {"flash"} == set(B.SCHEMA)
+    assert set(_base(tmp_path)) | {"flash"} == set(bench_file.SCHEMA)
 
 
 def _numeric_keys():
-    for s, sec in B.SCHEMA.items():
+    for s, sec in bench_file.SCHEMA.items():
         for k, (dom, *_) in sec.items():
-            dom = dom.domain if isinstance(dom, B.AutoOr) else dom
+            dom = dom.domain if isinstance(dom, bench_file.AutoOr) else dom
             if isinstance(dom, (Real, Int)):
                 yield f"{s}.{k}", dom
 
@@ -166,19 +164,19 @@ def test_allowed_negative_or_zero_accepted(tmp_path, capsys, key):
 
 def _wrong_types():
     """A value of the wrong kind for every key that is not numeric (numbers: above)."""
-    for s, sec in B.SCHEMA.items():
+    for s, sec in bench_file.SCHEMA.items():
         for k, (dom, *_) in sec.items():
             key = f"{s}.{k}"
             if key in NUMERIC:
                 continue
-            if isinstance(dom, (Str, B.OneOf)) or type(dom).__name__ == "Link":
+            if isinstance(dom, (Str, bench_file.OneOf)) or type(dom).__name__ == "Link":
                 vals = [1, True, ["x"]] + ([""] if getattr(dom, "nonempty", True) else [])
                 vals += ["nonsense"] if not isinstance(dom, Str) else []
-            elif isinstance(dom, B.Bool):
+            elif isinstance(dom, bench_file.Bool):
                 vals = ["yes", 1]
-            elif isinstance(dom, B.Names):
+            elif isinstance(dom, bench_file.Names):
                 vals = ["omega", [1], ["nonsense"], ["omega", "omega"] if s == "compare" else ["sat", "sat"]]
-            elif isinstance(dom, B.Table):
+            elif isinstance(dom, bench_file.Table):
                 vals = [1, "x"]
             else:
                 raise AssertionError(f"no wrong values for {key}: {dom!r}")
@@ -200,7 +198,7 @@ def test_wrong_value_refused(tmp_path, capsys, key, value):
     _refused(rc, err, f, key)
 
 
-@pytest.mark.parametrize("section", list(B.SCHEMA) + ["flash.dsp", "flash.fpga"])
+@pytest.mark.parametrize("section", list(bench_file.SCHEMA) + ["flash.dsp", "flash.fpga"])
 def test_unknown_key_refused(tmp_path, capsys, section):
     doc = _base(tmp_path)
     if section.startswith("flash."):
@@ -274,7 +272,7 @@ def fake_tool(tmp_path, monkeypatch):
 def test_flash_bench_file_refused(tmp_path, capsys, fake_tool, text, key, reason):
     bench = tmp_path / "flash.toml"
     bench.write_text(text)
-    img = I.Image("fpga", 0x010000, b"\x5a" * 64).save(tmp_path / "fpga.hkimg")
+    img = image.Image("fpga", 0x010000, b"\x5a" * 64).save(tmp_path / "fpga.hkimg")
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"hilkit: bench error: {bench}: {key}: "), err
@@ -286,11 +284,11 @@ def test_flash_bench_file_accepted(tmp_path, capsys, fake_tool):
     """A good file runs its tool; a run bench file reads alike (no [flash.*]: bootloader)."""
     bench = tmp_path / "flash.toml"
     bench.write_text('[flash.fpga]\ntool = "OpenFPGALoader"\ncable = "ft2232"\nargs = ["-v"]\n')
-    img = I.Image("fpga", 0x010000, b"\x5a" * 64).save(tmp_path / "fpga.hkimg")
+    img = image.Image("fpga", 0x010000, b"\x5a" * 64).save(tmp_path / "fpga.hkimg")
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 0
     assert fake_tool.read_text().startswith("-c ft2232 -v ")
-    d = F.load_bench(ROOT / "examples" / "bench.toml")
-    assert F.vendor_section(d, "dsp") is None
+    d = hil.flash.load_bench(ROOT / "examples" / "bench.toml")
+    assert hil.flash.vendor_section(d, "dsp") is None
 
 
 # --- refusals that need the board: right after identify, before anything changes -------------
@@ -316,7 +314,7 @@ def test_board_error_after_identify_keeps_partial_and_says_so(tmp_path, capsys):
     a refusal; what was logged is kept in OUT.partial (replacing an earlier one) and the message
     says the board may have acted."""
     chan = f"hil_inputs_{os.getpid()}_{next(_bus)}"
-    re = P.CanReassembler()
+    re = protocol.CanReassembler()
     done = []
 
     def answer_identify_only(data: bytes) -> bytes:
@@ -341,8 +339,8 @@ def test_board_error_after_identify_keeps_partial_and_says_so(tmp_path, capsys):
 
 
 def _commands(frames: list[bytes]) -> list[str]:
-    re = P.CanReassembler()
-    return [P.PROTO.command(p[2]).name for p in (re.feed(f) for f in frames) if p is not None]
+    re = protocol.CanReassembler()
+    return [protocol.PROTO.command(p[2]).name for p in (re.feed(f) for f in frames) if p is not None]
 
 
 def _board_state(board, link: str, frames: list[bytes]) -> dict:

@@ -20,10 +20,9 @@ import time
 import numpy as np
 import pytest
 
-from firmware_model.build import load_params
+from firmware_model.build import build_hash32, load_params
 from firmware_model.sim.trace import Trace
-from firmware_model.build import build_hash32
-from hil import protocol as P
+from hil import protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
 from hil.transport import TransportError, open_transport
@@ -63,9 +62,9 @@ def test_identify(rig):
     ident = host.identify()
     assert ident["spec_hash32"] == PARAMS.spec_hash32
     assert ident["build_hash32"] == build_hash32(PARAMS) != PARAMS.spec_hash32
-    assert ident["proto_version"] == P.PROTO.version
+    assert ident["proto_version"] == protocol.PROTO.version
     assert ident["n_params"] == len(PARAMS.coefs)
-    assert ident["n_channels"] == len(P.PROTO.channels)
+    assert ident["n_channels"] == len(protocol.PROTO.channels)
     assert ident["sample_hz"] == PARAMS.spec["rates"]["velocity_loop_hz"]
     assert host.last_rtt_s < 0.1
 
@@ -158,10 +157,10 @@ def test_errors_are_answered(rig):
     assert e.value.name == "bad_argument"
     # an unknown command id, sent raw
     host.seq = (host.seq + 1) & 0xFF
-    host.t.send(P.build_response(0, 0, 0, 0)[:0] or bytes([host.node, host.seq, 0x7E]) +
-                P.crc16(bytes([host.node, host.seq, 0x7E])).to_bytes(2, "big"))
-    rsp = P.parse_response(host.t.recv(1.0))
-    assert rsp.status == P.PROTO.errors["unknown_command"] and rsp.seq == host.seq
+    host.t.send(protocol.build_response(0, 0, 0, 0)[:0] or bytes([host.node, host.seq, 0x7E]) +
+                protocol.crc16(bytes([host.node, host.seq, 0x7E])).to_bytes(2, "big"))
+    rsp = protocol.parse_response(host.t.recv(1.0))
+    assert rsp.status == protocol.PROTO.errors["unknown_command"] and rsp.seq == host.seq
 
 
 @pytest.mark.gcc
@@ -179,7 +178,7 @@ def test_triggered_capture_to_trace(rig, tmp_path):
     cap = host.read_capture(st)  # CRC-16 per block, then CRC-32 of the whole
     host.stop()
     assert cap.words.shape == (1500, len(chans))
-    assert cap.crc32 == P.crc32(cap.words.astype("<i4").tobytes())
+    assert cap.crc32 == protocol.crc32(cap.words.astype("<i4").tobytes())
     tr = capture_to_trace(cap, PARAMS, {"link": str(host.t)})
     # the trigger sample is the first at or above the level, its predecessor below
     w = tr["omega_code"]
@@ -272,7 +271,7 @@ def test_rs485_mode_profile():
 
 @pytest.mark.gcc
 def test_udp_multicast_other_process():
-    chan = "239.74.163.%d" % (os.getpid() % 200 + 10)
+    chan = f"239.74.163.{os.getpid() % 200 + 10}"
     proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
                              f"udp_multicast:{chan}"], stdout=subprocess.PIPE, text=True)
     try:
@@ -321,7 +320,7 @@ def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
     """A vendor tool that ran and failed may have programmed part of the target: exit 4 and
     the line saying so; one that is not there did nothing: exit 3."""
     from firmware_model.cli.hilkit import main
-    from hil import image as I
+    from hil import image
 
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
@@ -330,7 +329,7 @@ def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
     tool.chmod(0o755)
     bench = tmp_path / "bench.toml"
     bench.write_text('[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n')
-    img = I.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
+    img = image.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
     monkeypatch.setenv("PATH", str(bin_dir))
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 4
     lines = capsys.readouterr().err.strip().splitlines()

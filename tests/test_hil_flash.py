@@ -12,11 +12,8 @@ import stat
 
 import pytest
 
-from firmware_model.build import load_params
-from firmware_model.build import build_hash32
-from hil import flash as F
-from hil import image as I
-from hil import protocol as P
+from firmware_model.build import build_hash32, load_params
+from hil import flash, image, protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board, BoardError
 from hil.transport import TransportError, open_transport
@@ -32,8 +29,8 @@ def _payload(n: int, seed: int) -> bytes:
     return random.Random(seed).randbytes(n)
 
 
-def _img(n=KIB256, version="0.2.0", seed=1) -> I.Image:
-    return I.Image("dsp", I.parse_version(version), _payload(n, seed), f"mc_fw {version}")
+def _img(n=KIB256, version="0.2.0", seed=1) -> image.Image:
+    return image.Image("dsp", image.parse_version(version), _payload(n, seed), f"mc_fw {version}")
 
 
 def _link(kind: str, **kw):
@@ -71,17 +68,17 @@ def kind(request):
 def test_image_roundtrip_and_errors(tmp_path):
     img = _img(1000, "1.2.3")
     data = img.pack()
-    assert len(data) == I.HEADER_SIZE + 1000
-    back = I.unpack(data)
-    assert back == img and back.version_str == "1.2.3" and back.crc32 == I.crc32(img.payload)
+    assert len(data) == image.HEADER_SIZE + 1000
+    back = image.unpack(data)
+    assert back == img and back.version_str == "1.2.3" and back.crc32 == image.crc32(img.payload)
     f = img.save(tmp_path / "fw.hkimg")
-    assert I.load(f) == img
+    assert image.load(f) == img
 
     def bad(blob, match):
         p = tmp_path / "bad.hkimg"
         p.write_bytes(blob)
-        with pytest.raises(I.ImageError, match=match) as e:
-            I.load(p)
+        with pytest.raises(image.ImageError, match=match) as e:
+            image.load(p)
         assert str(p) in str(e.value)
 
     bad(data[:40], "shorter than the 64-byte header")
@@ -94,23 +91,23 @@ def test_image_roundtrip_and_errors(tmp_path):
     body = bytearray(data)
     body[500] ^= 0x40
     bad(bytes(body), "payload CRC-32 .* \\(corrupted payload\\)")
-    fpga = I.unpack(I.pack(b"\x01" * 10, "fpga", "3.0.1"))
+    fpga = image.unpack(image.pack(b"\x01" * 10, "fpga", "3.0.1"))
     assert fpga.target == "fpga" and fpga.version == 0x030001
-    with pytest.raises(I.ImageError, match="cannot read"):
-        I.load(tmp_path / "missing.hkimg")
+    with pytest.raises(image.ImageError, match="cannot read"):
+        image.load(tmp_path / "missing.hkimg")
     with pytest.raises(ValueError, match="MAJOR.MINOR.PATCH"):
-        I.parse_version("1.2.300")
+        image.parse_version("1.2.300")
 
 
 # --- end to end ---------------------------------------------------------------------------
 
-def _figures(res: F.FlashResult, kind: str, img: I.Image) -> str:
+def _figures(res: flash.FlashResult, kind: str, img: image.Image) -> str:
     """Link-time figures at 1 Mbit/s for this protocol (stop-and-wait, one block per request)."""
     bs = 128
-    req = P.PROTO.command("flash_write").request.size + bs + 3 + 2
+    req = protocol.PROTO.command("flash_write").request.size + bs + 3 + 2
     rsp = 4 + 2
     n = -(-img.length // bs)
-    can_frames = len(P.can_segment(b"\x01" * req))
+    can_frames = len(protocol.can_segment(b"\x01" * req))
     # classical CAN, 11-bit id: 47 + 8 dlc bits (incl. 3 IFS), + worst-case stuffing
     def bits(dlc, worst):
         b = 47 + 8 * dlc
@@ -119,7 +116,7 @@ def _figures(res: F.FlashResult, kind: str, img: I.Image) -> str:
     frames_req = [8] * (can_frames - 1) + [1 + last]
     can_nom = n * (sum(bits(d, False) for d in frames_req) + bits(rsp + 1, False)) / 1e6
     can_worst = n * (sum(bits(d, True) for d in frames_req) + bits(rsp + 1, True)) / 1e6
-    uart = n * ((len(P.cobs_encode(b"\x01" * req)) + len(P.cobs_encode(b"\x01" * rsp))) * 10) / 1e6
+    uart = n * ((len(protocol.cobs_encode(b"\x01" * req)) + len(protocol.cobs_encode(b"\x01" * rsp))) * 10) / 1e6
     return (f"[flash {kind}] {img.length // 1024} KiB in {res.seconds:.2f} s wall (emulation, "
             f"{res.bytes_sent / res.seconds / 1e3:.0f} kB/s, {res.blocks_sent} blocks, "
             f"{res.seconds / max(res.blocks_sent, 1) * 1e3:.2f} ms/block round trip); at 1 Mbit/s the link "
@@ -133,7 +130,7 @@ def test_flash_256k_commit_and_boot(kind, capsys):
     with Rig(kind) as rig, rig.host() as h:
         assert h.identify()["image_bank"] == 0xFF  # a blank board runs no image
         seen = []
-        res = F.flash_image(h, img, progress=lambda d, t: seen.append(d))
+        res = flash.flash_image(h, img, progress=lambda d, t: seen.append(d))
         assert not res.skipped and res.blocks_sent == res.blocks_total == KIB256 // 128
         assert seen[-1] == res.blocks_total and res.bank == 0 and res.seq == 1
         st = h.request("flash_status")
@@ -146,13 +143,13 @@ def test_flash_256k_commit_and_boot(kind, capsys):
             (0, img.version, img.crc32, img.length)
         assert "boot_image" in [e["name"] for e in h.read_log()]
         # the same image again: skipped (identify reports the running image)
-        again = F.flash_image(h, img)
+        again = flash.flash_image(h, img)
         assert again.skipped and again.blocks_sent == 0
 
 
-def _flash_v1(rig, h, n=32 * 1024) -> I.Image:
+def _flash_v1(rig, h, n=32 * 1024) -> image.Image:
     v1 = _img(n, "0.1.0", seed=10)
-    F.flash_image(h, v1)
+    flash.flash_image(h, v1)
     rig.board.reset()
     assert h.identify()["image_version"] == v1.version
     return v1
@@ -166,7 +163,7 @@ def test_reset_command_restarts_into_the_committed_image(kind):
     key (bad_argument) and while a motion runs (busy), and then nothing restarts."""
     img = _img(16 * 1024, "0.3.0", seed=5)
     with Rig(kind) as rig, rig.host() as h:
-        F.flash_image(h, img)
+        flash.flash_image(h, img)
         assert h.identify()["image_bank"] == 0xFF  # committed, not running yet
         _, defaults = h.read_params()
         changed = list(defaults)
@@ -174,12 +171,12 @@ def test_reset_command_restarts_into_the_committed_image(kind):
         h.write_params(changed[:1], build_hash32(PARAMS))
         before = h.status()["log_next"]
         with pytest.raises(BoardError) as e:
-            h.request("reset", key=P.PROTO.reset_key ^ 1)
-        assert e.value.code == P.PROTO.errors["bad_argument"]
+            h.request("reset", key=protocol.PROTO.reset_key ^ 1)
+        assert e.value.code == protocol.PROTO.errors["bad_argument"]
         h.start("velocity", 0)
         with pytest.raises(BoardError) as e:
             h.reset()
-        assert e.value.code == P.PROTO.errors["busy"]
+        assert e.value.code == protocol.PROTO.errors["busy"]
         h.stop()
         assert h.read_params()[1][0] == changed[0] and h.status()["log_next"] > before  # no restart so far
         ident = h.reset()
@@ -216,11 +213,11 @@ def test_cut_link_mid_flash_then_resume():
                 h.t.close()  # the cable is pulled
 
         with pytest.raises(TransportError):
-            F.flash_image(h, img, progress=cut)
+            flash.flash_image(h, img, progress=cut)
         st_host = rig.host()  # a new host process: same header resumes the session
         st = st_host.request("flash_status")
         assert st["state"] == 1 and st["n_done"] == st["n_blocks"] // 2
-        res = F.flash_image(st_host, img)
+        res = flash.flash_image(st_host, img)
         assert res.resumed and res.blocks_sent == res.blocks_total - res.blocks_total // 2
         assert res.seq == 1
         st_host.close()
@@ -237,7 +234,7 @@ def test_cut_link_reconnect_resume_can():
                 cuts.append(done)
                 h.t.close()
 
-        res = F.flash_with_resume(h, img, progress=cut)
+        res = flash.flash_with_resume(h, img, progress=cut)
         assert cuts and res.attempts == 2 and res.resumed and h.t.stats["reconnects"] == 1
         assert res.blocks_sent == res.blocks_total  # each block sent once in all
         rig.board.reset()
@@ -259,17 +256,17 @@ def test_power_cut_before_commit_boots_old_image():
                 raise Cut
 
         with pytest.raises(Cut):
-            F.flash_image(h, v2, progress=cut)
+            flash.flash_image(h, v2, progress=cut)
         ident = h.identify()
         assert (ident["image_version"], ident["image_crc32"], ident["image_bank"]) == (v1.version, v1.crc32, 0)
         assert h.request("flash_status")["state"] == 0  # the session was in RAM
         # staged and verified, but the power goes before the commit record
-        F.flash_image(h, v2, commit=False)
+        flash.flash_image(h, v2, commit=False)
         rig.board.reset()
         assert h.identify()["image_crc32"] == v1.crc32
         # the power goes while the commit record is programmed: a torn record never boots
         h.request("flash_begin", target=1, version=v2.version, length=v2.length, crc32=v2.crc32)
-        F.flash_image(h, v2, commit=False)
+        flash.flash_image(h, v2, commit=False)
         rig.board.flash_fault(1)
         with pytest.raises(BoardError) as e:
             h.request("flash_commit", crc32=v2.crc32)
@@ -277,7 +274,7 @@ def test_power_cut_before_commit_boots_old_image():
         rig.board.reset()
         assert h.identify()["image_crc32"] == v1.crc32
         # and a clean commit then boots the new one in bank B
-        res = F.flash_image(h, v2)
+        res = flash.flash_image(h, v2)
         assert res.bank == 1 and res.seq == 2
         rig.board.reset()
         ident = h.identify()
@@ -300,7 +297,7 @@ def test_corrupted_blocks_detected_and_resent():
     with Rig("rs485", mangle_rx=flip_one_write) as rig, rig.host(timeout=0.15) as h:
         # the bad packet CRC drops it, the host repeats it
         rig.board.flash_fault(3)  # three programs leave a byte unprogrammed: read-back CRC-16 differs
-        res = F.flash_image(h, img)
+        res = flash.flash_image(h, img)
         assert hits["n"] == 1 and h.stats["retries"] >= 1
         assert res.resends == 3 and res.blocks_sent == res.blocks_total
         st = h.request("flash_status")
@@ -309,20 +306,20 @@ def test_corrupted_blocks_detected_and_resent():
         # a block whose CRC-16 does not match its data (intact packet) is refused
         h.request("flash_begin", target=1, version=1, length=1000, crc32=0)
         with pytest.raises(BoardError) as e:
-            h.request("flash_write", offset=0, block_crc16=P.crc16(b"\x00" * 128) ^ 1, data=b"\x00" * 128)
+            h.request("flash_write", offset=0, block_crc16=protocol.crc16(b"\x00" * 128) ^ 1, data=b"\x00" * 128)
         assert e.value.name == "block_crc"
         # re-writing a block: the same data is fine (idempotent), other data is a conflict
-        h.request("flash_write", offset=128, block_crc16=P.crc16(b"\x55" * 128), data=b"\x55" * 128)
-        h.request("flash_write", offset=128, block_crc16=P.crc16(b"\x55" * 128), data=b"\x55" * 128)
+        h.request("flash_write", offset=128, block_crc16=protocol.crc16(b"\x55" * 128), data=b"\x55" * 128)
+        h.request("flash_write", offset=128, block_crc16=protocol.crc16(b"\x55" * 128), data=b"\x55" * 128)
         with pytest.raises(BoardError) as e:
-            h.request("flash_write", offset=128, block_crc16=P.crc16(b"\x54" * 128), data=b"\x54" * 128)
+            h.request("flash_write", offset=128, block_crc16=protocol.crc16(b"\x54" * 128), data=b"\x54" * 128)
         assert e.value.name == "conflict"
         for bad, name in ((dict(offset=5), "bad_argument"), (dict(offset=1024), "bad_argument")):
             with pytest.raises(BoardError) as e:
                 h.request("flash_write", block_crc16=0, data=b"\x00" * 128, **bad)
             assert e.value.name == name
         with pytest.raises(BoardError) as e:  # the last block is 1000 - 896 = 104 bytes
-            h.request("flash_write", offset=896, block_crc16=P.crc16(b"\x00" * 128), data=b"\x00" * 128)
+            h.request("flash_write", offset=896, block_crc16=protocol.crc16(b"\x00" * 128), data=b"\x00" * 128)
         assert e.value.name == "bad_length"
 
 
@@ -337,7 +334,7 @@ def test_wrong_crc32_refuses_commit():
         b = h.request("flash_begin", target=1, version=img.version, length=img.length, crc32=img.crc32 ^ 0xDEAD)
         for k in range(b["n_blocks"]):
             d = img.payload[k * 128:(k + 1) * 128]
-            h.request("flash_write", offset=k * 128, block_crc16=P.crc16(d), data=d)
+            h.request("flash_write", offset=k * 128, block_crc16=protocol.crc16(d), data=d)
         with pytest.raises(BoardError) as e:
             h.request("flash_verify")
         assert e.value.name == "verify_failed"
@@ -347,7 +344,7 @@ def test_wrong_crc32_refuses_commit():
         rig.board.reset()
         assert h.identify()["image_crc32"] == v1.crc32
         # a verified session still refuses a commit naming another CRC-32
-        F.flash_image(h, img, commit=False)
+        flash.flash_image(h, img, commit=False)
         with pytest.raises(BoardError) as e:
             h.request("flash_commit", crc32=img.crc32 ^ 1)
         assert e.value.name == "verify_failed"
@@ -562,23 +559,23 @@ def test_vendor_tool_missing_is_named(tmp_path, monkeypatch, capsys):
     bench = tmp_path / "bench.toml"
     bench.write_text('[flash.dsp]\ntool = "uniflash"\nconfig = "f28m35.ccxml"\n'
                      '[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n')
-    b = F.load_bench(bench)
-    with pytest.raises(F.VendorToolMissing, match=r"\[flash.fpga\]: openFPGALoader executable 'openFPGALoader' "
+    b = flash.load_bench(bench)
+    with pytest.raises(flash.VendorToolMissing, match=r"\[flash.fpga\]: openFPGALoader executable 'openFPGALoader' "
                                                   r"not found on PATH"):
-        F.vendor_flash(b, I.unpack(I.pack(b"\x01" * 64, "fpga", "1.0.0")))
-    with pytest.raises(F.VendorToolMissing, match=r"TI UniFlash \(DSLite command line\) executable 'dslite.sh'"):
-        F.vendor_flash(b, _img(256))
+        flash.vendor_flash(b, image.unpack(image.pack(b"\x01" * 64, "fpga", "1.0.0")))
+    with pytest.raises(flash.VendorToolMissing, match=r"TI UniFlash \(DSLite command line\) executable 'dslite.sh'"):
+        flash.vendor_flash(b, _img(256))
     bench.write_text('[flash.fpga]\ntool = "quartus_pgm"\n')
-    with pytest.raises(F.VendorToolMissing, match="Intel Quartus Programmer executable 'quartus_pgm'"):
-        F.vendor_flash(F.load_bench(bench), I.unpack(I.pack(b"\x01" * 64, "fpga", "1.0.0")))
+    with pytest.raises(flash.VendorToolMissing, match="Intel Quartus Programmer executable 'quartus_pgm'"):
+        flash.vendor_flash(flash.load_bench(bench), image.unpack(image.pack(b"\x01" * 64, "fpga", "1.0.0")))
     bench.write_text('[flash.fpga]\ntool = "uniflash"\n')
-    with pytest.raises(F.FlashError, match="programs the DSP, not the FPGA"):
-        F.vendor_flash(F.load_bench(bench), I.unpack(I.pack(b"\x01" * 64, "fpga", "1.0.0")))
+    with pytest.raises(flash.FlashError, match="programs the DSP, not the FPGA"):
+        flash.vendor_flash(flash.load_bench(bench), image.unpack(image.pack(b"\x01" * 64, "fpga", "1.0.0")))
     # the CLI: exit 3, one line naming the tool
     from firmware_model.cli.hilkit import main
 
     bench.write_text('[flash.fpga]\ntool = "openfpgaloader"\n')
-    f = I.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
+    f = image.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
     assert main(["board", "flash", str(f), "--bench", str(bench)]) == 3
     assert "openFPGALoader" in capsys.readouterr().err
 
@@ -594,8 +591,8 @@ def test_vendor_tool_runs_with_payload(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
     bench = tmp_path / "bench.toml"
     bench.write_text('[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n')
-    img = I.Image("fpga", 0x010000, b"\x5a" * 1000)
-    cmd = F.vendor_flash(F.load_bench(bench), img)
+    img = image.Image("fpga", 0x010000, b"\x5a" * 1000)
+    cmd = flash.vendor_flash(flash.load_bench(bench), img)
     assert cmd[1:3] == ["-c", "usb-blaster"] and cmd[-1].endswith(".rbf")
     assert (tmp_path / "got.bin").read_bytes() == img.payload
     assert "usb-blaster" in log.read_text()

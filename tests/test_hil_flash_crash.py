@@ -30,9 +30,9 @@ from pathlib import Path
 
 import pytest
 
+import hil.flash
 from firmware_model.cli.hilkit import main
-from hil import flash as F
-from hil import image as I
+from hil import image
 from hil.emulator import FlashFile, firmware_lib
 from hil.host import Board, BoardTimeout
 from hil.transport import TransportError, open_transport
@@ -48,8 +48,8 @@ SPARE = 3
 HILKIT = Path(sys.executable).with_name("hilkit")  # the venv's console script
 
 
-def _image(n: int, version: str, seed: int) -> I.Image:
-    return I.Image("dsp", I.parse_version(version), random.Random(seed).randbytes(n), f"crash {version}")
+def _image(n: int, version: str, seed: int) -> image.Image:
+    return image.Image("dsp", image.parse_version(version), random.Random(seed).randbytes(n), f"crash {version}")
 
 
 IMAGES = (_image(12 * 1024, "1.0.0", 1), _image(20 * 1024 - 40, "2.0.0", 2))
@@ -142,7 +142,7 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, flash_bytes, c
     assert _running(emu)["image_bank"] == 0xFF
     with emu.host() as h:
         t0 = time.monotonic()
-        r = F.flash_with_resume(h, IMAGES[0])
+        r = hil.flash.flash_with_resume(h, IMAGES[0])
         t_flash = time.monotonic() - t0
     assert r.seq == 1 and not r.skipped
     assert emu.terminate() == 0 and not pty.is_symlink() and flash.stat().st_size == flash_bytes
@@ -176,7 +176,7 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, flash_bytes, c
                 with emu.host(before) as h:
                     if mode == "time":
                         fire.set()
-                    res = F.flash_with_resume(h, IMAGES[new], progress=progress, resumes=0)
+                    res = hil.flash.flash_with_resume(h, IMAGES[new], progress=progress, resumes=0)
                     done["committed"] = res.seq > 0 and not res.skipped  # the host reported it
             except (BoardTimeout, TransportError, OSError) as e:  # the board went away mid-request
                 done["lost"] = f"{type(e).__name__}: {e}"

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from firmware_model.sim import cosim, scenario
-from firmware_model.spec import schema as spec_mod
 from firmware_model.sim.firmware import CONTROLLERS, MODES
+from firmware_model.spec import schema as spec_mod
 from hil.emulator import EmulatedBoard
 
 SPEC = spec_mod.load()

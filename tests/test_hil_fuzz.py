@@ -14,14 +14,14 @@ import subprocess
 import pytest
 
 from firmware_model.verify import gcc
-from hil import protocol as P
+from hil import protocol
 from hil.emulator import FW_SOURCES
 
 N = int(os.environ.get("HILKIT_FUZZ_FRAMES", "100000"))
 
 
 def _valid_request(rng: random.Random) -> bytes:
-    c = rng.choice(list(P.PROTO.commands.values()))
+    c = rng.choice(list(protocol.PROTO.commands.values()))
     vals = {}
     for name, typ in c.request.fields:
         bits = {"u8": 8, "u16": 16, "u32": 32, "i32": 32, "i64": 64}[typ]
@@ -35,8 +35,8 @@ def _valid_request(rng: random.Random) -> bytes:
         vals[name] = bytes(rng.randrange(10) for _ in range(k)) if typ == "u8" else \
             [rng.getrandbits(63) * rng.choice([1, -1]) for _ in range(k)]
         vals.get("count") is not None and rng.random() < 0.5 and vals.update(count=k)
-    payload = c.request.pack(vals)[: P.PROTO.max_payload_request]
-    return P.build_request(rng.choice([1, 1, 1, 0, 2]), rng.randrange(256), c.id, payload)
+    payload = c.request.pack(vals)[: protocol.PROTO.max_payload_request]
+    return protocol.build_request(rng.choice([1, 1, 1, 0, 2]), rng.randrange(256), c.id, payload)
 
 
 def _mutate(rng: random.Random, d: bytes) -> bytes:
@@ -59,7 +59,7 @@ def _mutate(rng: random.Random, d: bytes) -> bytes:
 
 def frames(n: int, seed: int = 7):
     rng = random.Random(seed)
-    for k in range(n):
+    for _k in range(n):
         r = rng.random()
         if r < 0.15:
             yield bytes(rng.randrange(256) for _ in range(rng.randrange(0, 320)))
@@ -68,40 +68,40 @@ def frames(n: int, seed: int = 7):
         elif r < 0.55:
             yield _mutate(rng, _valid_request(rng))
         elif r < 0.8:
-            yield P.cobs_encode(_mutate(rng, _valid_request(rng)))[:-1]
+            yield protocol.cobs_encode(_mutate(rng, _valid_request(rng)))[:-1]
         else:
-            yield _mutate(rng, P.cobs_encode(_valid_request(rng)))
+            yield _mutate(rng, protocol.cobs_encode(_valid_request(rng)))
 
 
 @pytest.mark.slow
 def test_python_decoders_never_crash():
-    dec, can = P.CobsDecoder(), P.CanReassembler()
-    layouts = [c.response for c in P.PROTO.commands.values()] + [c.request for c in P.PROTO.commands.values()]
+    dec, can = protocol.CobsDecoder(), protocol.CanReassembler()
+    layouts = [c.response for c in protocol.PROTO.commands.values()] + [c.request for c in protocol.PROTO.commands.values()]
     n_ok = 0
     for k, f in enumerate(frames(N)):
         for pkt in dec.feed(f + b"\x00"):
             try:
-                rsp = P.parse_response(pkt)
+                rsp = protocol.parse_response(pkt)
                 layouts[k % len(layouts)].unpack(rsp.payload)
-            except P.ProtocolError:
+            except protocol.ProtocolError:
                 pass
         try:
-            P.cobs_decode(f)
-        except P.ProtocolError:
+            protocol.cobs_decode(f)
+        except protocol.ProtocolError:
             pass
         for i in range(0, len(f), 8):
             out = can.feed(f[i:i + 8])
             if out is not None:
                 try:
-                    P.parse_request(out)
+                    protocol.parse_request(out)
                     n_ok += 1
-                except P.ProtocolError:
+                except protocol.ProtocolError:
                     pass
         try:
-            node, seq, cmd, payload = P.parse_request(f)
-            P.PROTO.command(cmd).request.unpack(payload)
+            node, seq, cmd, payload = protocol.parse_request(f)
+            protocol.PROTO.command(cmd).request.unpack(payload)
             n_ok += 1
-        except (P.ProtocolError, KeyError):
+        except (protocol.ProtocolError, KeyError):
             pass
     assert n_ok > N // 20  # the corpus does reach the payload decoders
 

@@ -11,8 +11,7 @@ import pytest
 
 from firmware_model.spec.params import COEFFICIENTS
 from firmware_model.verify import gcc
-from hil import protocol as P
-from hil import protogen
+from hil import protocol, protogen
 
 
 def test_generated_header_is_current():
@@ -20,17 +19,17 @@ def test_generated_header_is_current():
 
 
 def test_definition_consistent():
-    assert len({c.id for c in P.PROTO.commands.values()}) == len(P.PROTO.commands)
-    assert len({c.id for c in P.PROTO.channels.values()}) == len(P.PROTO.channels)
-    for c in P.PROTO.commands.values():  # every fixed part fits a packet
-        assert 4 + c.response.size + 2 <= P.PROTO.max_packet
-        assert 3 + c.request.size + 2 <= P.PROTO.max_packet
+    assert len({c.id for c in protocol.PROTO.commands.values()}) == len(protocol.PROTO.commands)
+    assert len({c.id for c in protocol.PROTO.channels.values()}) == len(protocol.PROTO.channels)
+    for c in protocol.PROTO.commands.values():  # every fixed part fits a packet
+        assert 4 + c.response.size + 2 <= protocol.PROTO.max_packet
+        assert 3 + c.request.size + 2 <= protocol.PROTO.max_packet
     # the parameter table carries every generated coefficient
-    assert P.PROTO.command("param_read").response.size + 8 * len(COEFFICIENTS) <= P.PROTO.max_payload_response
+    assert protocol.PROTO.command("param_read").response.size + 8 * len(COEFFICIENTS) <= protocol.PROTO.max_payload_response
 
 
 def test_crc16_check_value():
-    assert P.crc16(b"123456789") == 0x29B1
+    assert protocol.crc16(b"123456789") == 0x29B1
 
 
 def test_cobs_and_can_roundtrip():
@@ -38,28 +37,28 @@ def test_cobs_and_can_roundtrip():
     for n in list(range(0, 20)) + [253, 254, 255, 256, 508, 509, 600]:
         for _ in range(20):
             d = bytes(rng.choice([0, 0, 1, 255, rng.randrange(256)]) for _ in range(n))
-            e = P.cobs_encode(d)
+            e = protocol.cobs_encode(d)
             assert 0 not in e[:-1] and e[-1] == 0
-            assert P.cobs_decode(e[:-1]) == d
-            assert P.CobsDecoder(max_frame=10_000).feed(b"\x05garbage\x00" + e) == [d] or n == 0
+            assert protocol.cobs_decode(e[:-1]) == d
+            assert protocol.CobsDecoder(max_frame=10_000).feed(b"\x05garbage\x00" + e) == [d] or n == 0
             if n:
-                r = P.CanReassembler(max_len=10_000)
-                out = [r.feed(f) for f in P.can_segment(d)]
+                r = protocol.CanReassembler(max_len=10_000)
+                out = [r.feed(f) for f in protocol.can_segment(d)]
                 assert out[-1] == d and all(o is None for o in out[:-1])
 
 
 def test_packet_roundtrip_and_crc_detects_flips():
-    c = P.PROTO.command("param_write")
+    c = protocol.PROTO.command("param_write")
     payload = c.request.pack({"build_hash32": 0xDEADBEEF, "first": 3, "count": 2, "codes": [-1, 2**62]})
-    pkt = P.build_request(1, 7, "param_write", payload)
-    node, seq, cmd, pl = P.parse_request(pkt)
+    pkt = protocol.build_request(1, 7, "param_write", payload)
+    node, seq, cmd, pl = protocol.parse_request(pkt)
     assert (node, seq, cmd) == (1, 7, c.id)
     assert c.request.unpack(pl)["codes"] == [-1, 2**62]
     for bit in range(len(pkt) * 8):  # every single-bit error is detected
         bad = bytearray(pkt)
         bad[bit // 8] ^= 1 << (bit % 8)
-        with pytest.raises(P.ProtocolError):
-            P.parse_request(bytes(bad))
+        with pytest.raises(protocol.ProtocolError):
+            protocol.parse_request(bytes(bad))
 
 
 @pytest.fixture(scope="module")
@@ -89,13 +88,13 @@ def test_c_link_layer_equals_python(clib):
     for _ in range(400):
         n = rng.choice([1, 2, 7, 8, 13, 14, 250, rng.randrange(1, 600)])
         d = bytes(rng.choice([0, 255, rng.randrange(256)]) for _ in range(n))
-        assert clib.mc_proto_crc16(d, n, 0xFFFF) == P.crc16(d)
-        assert ~clib.mc_proto_crc32_update(0xFFFFFFFF, d, n) & 0xFFFFFFFF == P.crc32(d)
+        assert clib.mc_proto_crc16(d, n, 0xFFFF) == protocol.crc16(d)
+        assert ~clib.mc_proto_crc32_update(0xFFFFFFFF, d, n) & 0xFFFFFFFF == protocol.crc32(d)
         m = clib.mc_proto_cobs_encode(d, n, out, len(out))
-        assert out.raw[:m] == P.cobs_encode(d)
+        assert out.raw[:m] == protocol.cobs_encode(d)
         k = clib.mc_proto_cobs_decode(out.raw[:m - 1], m - 1, out, len(out))
         assert out.raw[:k] == d
-        segs = P.can_segment(d)
+        segs = protocol.can_segment(d)
         assert clib.mc_proto_can_frames(n) == len(segs)
         for i, s in enumerate(segs):
             dlc = clib.mc_proto_can_segment(d, n, i, fr)

@@ -31,11 +31,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.build import load_params
-from firmware_model.build import build_hash32
-from hil import flash as F
-from hil import image as I
-from hil import protocol as P
+from firmware_model.build import build_hash32, load_params
+from hil import flash, image, protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink, firmware_lib
 from hil.host import Board, BoardError, BoardTimeout, CaptureIncomplete
 from hil.proxy import CanProxy, FaultPlan, Rs485Proxy, Scheduled, main
@@ -120,22 +117,22 @@ class Direct:
         self.board, self.kind, self.seq = rig.board, rig.kind, 0x40
 
     def request(self, cmd: str, **fields) -> dict:
-        c = P.PROTO.command(cmd)
+        c = protocol.PROTO.command(cmd)
         self.seq = (self.seq + 1) & 0xFF
-        pkt = P.build_request(self.board.node, self.seq, c.id, c.request.pack(fields))
+        pkt = protocol.build_request(self.board.node, self.seq, c.id, c.request.pack(fields))
         if self.kind == "rs485":
-            for data in P.can_segment(pkt):
-                self.board.rx_can(P.PROTO.can_request_base + self.board.node, data)
-            reasm, got = P.CanReassembler(), []
+            for data in protocol.can_segment(pkt):
+                self.board.rx_can(protocol.PROTO.can_request_base + self.board.node, data)
+            reasm, got = protocol.CanReassembler(), []
             for _, data in self.board.take_can():
                 r = reasm.feed(data)
                 if r is not None:
                     got.append(r)
         else:
-            self.board.rx_uart(P.cobs_encode(pkt))
-            got = P.CobsDecoder().feed(self.board.take_uart())
+            self.board.rx_uart(protocol.cobs_encode(pkt))
+            got = protocol.CobsDecoder().feed(self.board.take_uart())
         assert len(got) == 1, f"direct {cmd}: {len(got)} answers"
-        rsp = P.parse_response(got[0])
+        rsp = protocol.parse_response(got[0])
         assert rsp.status == 0 and rsp.seq == self.seq, f"direct {cmd}: status {rsp.status}"
         return c.response.unpack(rsp.payload)
 
@@ -174,7 +171,7 @@ def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
         cap = host.read_capture(st)
         ref, crc = Direct(rig).capture()
         assert len(ref) == 800 * len(CHANNELS) * 4 and len(set(cap.words[:, 1].tolist())) > 20  # data that varies
-        assert _raw(cap) == ref and cap.crc32 == crc == P.crc32(ref)
+        assert _raw(cap) == ref and cap.crc32 == crc == protocol.crc32(ref)
         report(capsys, "capture", rig, host)
         assert_random_faults(rig)
         assert host.stats["retries"] > 0
@@ -319,10 +316,10 @@ def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
 
 # --- (d) flashing ---------------------------------------------------------------------------
 
-def _img(n: int, version: str, seed: int) -> I.Image:
+def _img(n: int, version: str, seed: int) -> image.Image:
     import random
 
-    return I.Image("dsp", I.parse_version(version), random.Random(seed).randbytes(n), f"mc_fw {version}")
+    return image.Image("dsp", image.parse_version(version), random.Random(seed).randbytes(n), f"mc_fw {version}")
 
 
 @pytest.mark.slow
@@ -331,11 +328,11 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
     v1, v2, v3 = _img(2048, "0.1.0", 1), _img(8 * 1024, "0.2.0", 2), _img(8 * 1024, "0.3.0", 3)
     with Rig(kind, tmp_path, speed=0.5) as rig, rig.host(timeout=0.15) as host:
         rig.proxy.quiet()
-        F.flash_image(host, v1)
+        flash.flash_image(host, v1)
         rig.proxy.reset_board()
         rig.proxy.noisy()
         # a lossy link: the flash completes and verifies, and the new image boots
-        res = F.flash_with_resume(host, v2)
+        res = flash.flash_with_resume(host, v2)
         assert res.blocks_sent == res.blocks_total == 64 and not res.skipped
         assert_random_faults(rig, ("dropped", "corrupted"))
         assert host.stats["retries"] > 0
@@ -352,7 +349,7 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
 
         t0 = time.monotonic()
         with pytest.raises(BoardTimeout, match="longer than the link-loss bound of 1 s"):
-            F.flash_with_resume(host, v3, progress=cut, link_loss_s=1.0)
+            flash.flash_with_resume(host, v3, progress=cut, link_loss_s=1.0)
         # half the blocks, the bound, then at most one identify of (retries + 1) x timeout
         assert time.monotonic() - t0 < 4.0 + 1.0 + 6 * 0.1 + 0.5
         rig.proxy.reset_board()
@@ -454,7 +451,7 @@ def _codes(path: Path) -> bytes:
     from firmware_model.sim.trace import Trace
 
     tr = Trace.load(path)
-    cols = [(tr[f"{c}_code"].astype("int64") >> P.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")]
+    cols = [(tr[f"{c}_code"].astype("int64") >> protocol.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")]
     return np.column_stack(cols).astype("<i4").tobytes()
 
 
@@ -471,7 +468,7 @@ def test_capture_cli_at_1e3_per_byte_with_defaults(tmp_path, capsys):
         assert "captured 1000 samples x 3 channels, 12000 bytes" in out, out
         inj = dict(rig.proxy.injected)
         ref, crc = Direct(rig).capture()
-        assert _codes(noisy) == ref and len(ref) == 12000 and crc == P.crc32(ref)
+        assert _codes(noisy) == ref and len(ref) == 12000 and crc == protocol.crc32(ref)
         assert len(set(np.frombuffer(ref, "<i4")[0::3].tolist())) > 20  # omega varies: not a constant ring
         rig.proxy.quiet()
         rc, _, err, _ = _cli(["board", "capture", "--link", rig.url, "--read-only", "--out", str(clean)], capsys)
@@ -496,7 +493,7 @@ def test_capture_readout_survives_5s_link_cut(kind, tmp_path, capsys):
         t0 = time.monotonic()
         cap = host.read_capture(st)
         dt = time.monotonic() - t0
-        assert _raw(cap) == ref and cap.crc32 == P.crc32(ref)
+        assert _raw(cap) == ref and cap.crc32 == protocol.crc32(ref)
         assert rig.proxy.injected["reopens"] == 1 and rig.proxy.stats["blackout_lost"] + rig.proxy.stats[
             "disconnect_lost"] + host.stats["retries"] > 0
         assert 5.0 <= dt < 5.0 + 4.0, dt  # the cut, then back within a few attempts (the bound is 10 s)
@@ -535,9 +532,9 @@ def test_resumed_flash_refuses_another_board(tmp_path):
     with Rig("rs485", tmp_path) as rig, rig.host() as host:
         rig.proxy.quiet()
         before = host.identify()
-        res = F.FlashResult(board={**before, "spec_hash32": before["spec_hash32"] ^ 1})  # the first board's
-        with pytest.raises(F.FlashError, match=r"identifies differently \(spec_hash32 .*\): not resumed"):
-            F.flash_image(host, _img(2048, "0.5.0", 5), result=res)
+        res = flash.FlashResult(board={**before, "spec_hash32": before["spec_hash32"] ^ 1})  # the first board's
+        with pytest.raises(flash.FlashError, match=r"identifies differently \(spec_hash32 .*\): not resumed"):
+            flash.flash_image(host, _img(2048, "0.5.0", 5), result=res)
         assert host.request("flash_status")["state"] == 0 and "flash_begin" not in _events(rig)
 
 
@@ -547,8 +544,8 @@ def _events(rig: Rig) -> list[str]:
     while True:
         r = d.request("log_read", first=first)
         ents = r["entries"]
-        size = P.PROTO.log_entry.size
-        out += [P.PROTO.events[P.PROTO.log_entry.unpack(ents[k:k + size])["event"]][0]
+        size = protocol.PROTO.log_entry.size
+        out += [protocol.PROTO.events[protocol.PROTO.log_entry.unpack(ents[k:k + size])["event"]][0]
                 for k in range(0, len(ents), size)]
         if r["next"] == r["first"]:
             return out

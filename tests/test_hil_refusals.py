@@ -33,16 +33,15 @@ import time
 
 import pytest
 
+from firmware_model.build import build_hash32, load_params
 from firmware_model.verify import gcc
-from firmware_model.build import load_params
-from firmware_model.build import build_hash32
-from hil import protocol as P
+from hil import protocol
 from hil.emulator import EmulatedBoard
 
 pytestmark = pytest.mark.gcc
 
 PARAMS = load_params(None)
-ERR = P.PROTO.errors
+ERR = protocol.PROTO.errors
 _BITS = {"u8": 8, "u16": 16, "u32": 32, "i32": 32, "i64": 64}
 #: refusals that may count one flash error (the session's flash_errors), nothing else
 _FLASH_ERROR_STATUSES = {ERR["block_crc"], ERR["flash_failed"]}
@@ -84,23 +83,23 @@ class Talk:
     def next_seq(self) -> int:
         return 1 + next(self._seq) % 255  # seq 0 is the state builder's last request
 
-    def raw(self, cmd_id: int, payload: bytes, seq: int | None = None) -> P.Response | None:
+    def raw(self, cmd_id: int, payload: bytes, seq: int | None = None) -> protocol.Response | None:
         seq = self.next_seq() if seq is None else seq
         body = bytes([self.board.node, seq, cmd_id]) + payload
-        self.board.rx_uart(P.cobs_encode(body + P.crc16(body).to_bytes(2, "big")))
-        pkts = P.CobsDecoder().feed(self.board.take_uart())
-        if len(body) + 2 > P.PROTO.max_packet:
+        self.board.rx_uart(protocol.cobs_encode(body + protocol.crc16(body).to_bytes(2, "big")))
+        pkts = protocol.CobsDecoder().feed(self.board.take_uart())
+        if len(body) + 2 > protocol.PROTO.max_packet:
             assert pkts == [], "an over-long frame must be dropped unanswered"
             return None
         assert len(pkts) == 1, f"one answer per intact request, got {len(pkts)}"
-        rsp = P.parse_response(pkts[0])
+        rsp = protocol.parse_response(pkts[0])
         assert (rsp.seq, rsp.cmd) == (seq, cmd_id)
         return rsp
 
     def __call__(self, name: str, seq: int | None = None, **fields) -> dict:
-        c = P.PROTO.command(name)
+        c = protocol.PROTO.command(name)
         rsp = self.raw(c.id, c.request.pack(fields), seq)
-        assert rsp.status == ERR["ok"], f"{name}: {P.PROTO.error_name(rsp.status)}"
+        assert rsp.status == ERR["ok"], f"{name}: {protocol.PROTO.error_name(rsp.status)}"
         return c.response.unpack(rsp.payload)
 
 
@@ -135,7 +134,7 @@ def observe(board: EmulatedBoard, talk: Talk, lay: dict) -> dict[str, bytes]:
             assert r["data"], "capture_read made no progress"
             data += r["data"]
             off += len(r["data"])
-        assert P.crc32(data) == cs["crc32"]
+        assert protocol.crc32(data) == cs["crc32"]
         v["captured bytes"] = data
         v["capture CRC-32"] = cs["crc32"].to_bytes(4, "little")
     fs = talk("flash_status")
@@ -165,13 +164,13 @@ IMG_V2 = bytes((13 * k + 1) & 0xFF for k in range(1500))  # 12 blocks, the last 
 
 
 def _begin(talk: Talk, payload: bytes, version: int) -> dict:
-    return talk("flash_begin", target=1, version=version, length=len(payload), crc32=P.crc32(payload))
+    return talk("flash_begin", target=1, version=version, length=len(payload), crc32=protocol.crc32(payload))
 
 
 def _write_blocks(talk: Talk, payload: bytes, blocks) -> None:
     for k in blocks:
         d = payload[128 * k:128 * (k + 1)]
-        talk("flash_write", offset=128 * k, block_crc16=P.crc16(d), data=d)
+        talk("flash_write", offset=128 * k, block_crc16=protocol.crc16(d), data=d)
 
 
 @pytest.fixture(scope="module")
@@ -182,7 +181,7 @@ def flash_v1():
     b = _begin(talk, IMG_V1, 0x000100)
     _write_blocks(talk, IMG_V1, range(b["n_blocks"]))
     talk("flash_verify")
-    talk("flash_commit", crc32=P.crc32(IMG_V1))
+    talk("flash_commit", crc32=protocol.crc32(IMG_V1))
     return bytes(board.flash)
 
 
@@ -281,7 +280,7 @@ def board_limits(talk: Talk) -> set[int]:
     ident, fs, cs = talk("identify"), talk("flash_status"), talk("capture_status")
     pos, om = PARAMS.signals["position"].fmt, PARAMS.signals["omega"].fmt
     lim = {ident["n_params"], ident["n_channels"], ident["ring_words"], ident["max_packet"],
-           P.PROTO.max_payload_request, P.PROTO.reset_key, fs["block_size"], fs["bank_bytes"], fs["length"],
+           protocol.PROTO.max_payload_request, protocol.PROTO.reset_key, fs["block_size"], fs["bank_bytes"], fs["length"],
            fs["n_blocks"], fs["block_size"] * fs["n_blocks"], fs["crc32"], fs["version"], cs["length"],
            cs["n_bytes"], ident["ring_words"] // max(cs["n_channels"], 1), build_hash32(PARAMS),
            pos.min_code, pos.max_code, -om.max_code, om.max_code, om.min_code}
@@ -299,7 +298,7 @@ def base_requests(name: str, talk: Talk, board: EmulatedBoard) -> list[dict]:
 def _base_request(name: str, talk: Talk, board: EmulatedBoard) -> dict:
     fs = talk("flash_status")
     if name == "reset":
-        return {"key": P.PROTO.reset_key}
+        return {"key": protocol.PROTO.reset_key}
     if name == "param_read":
         return {"first": 0, "count": len(PARAMS.coefs)}
     if name == "param_write":
@@ -313,20 +312,20 @@ def _base_request(name: str, talk: Talk, board: EmulatedBoard) -> dict:
     if name == "flash_begin":
         if fs["state"]:
             return {"target": 1, "version": fs["version"], "length": fs["length"], "crc32": fs["crc32"]}
-        return {"target": 1, "version": 0x000200, "length": len(IMG_V2), "crc32": P.crc32(IMG_V2)}
+        return {"target": 1, "version": 0x000200, "length": len(IMG_V2), "crc32": protocol.crc32(IMG_V2)}
     if name == "flash_write":
         if fs["state"] and fs["n_done"] < fs["n_blocks"]:
             k = fs["n_done"]  # blocks are written in order by the state builders
         else:
             k = 0
         d = IMG_V2[128 * k:128 * (k + 1)]
-        return {"offset": 128 * k, "block_crc16": P.crc16(d), "data": d}
+        return {"offset": 128 * k, "block_crc16": protocol.crc16(d), "data": d}
     if name == "flash_commit":
         return {"crc32": fs["crc32"]}
     return {}
 
 
-def cases(c: P.Command, base: dict, limits: set[int]):
+def cases(c: protocol.Command, base: dict, limits: set[int]):
     """(description, payload) of every case of command c: each fixed field through its
     values, each tail element through its values, the tail's length, the fixed part cut
     short, bytes beyond the end."""
@@ -338,7 +337,7 @@ def cases(c: P.Command, base: dict, limits: set[int]):
         vals |= {base.get(name, 0) + d for d in (-1, 1) if _fits(typ, base.get(name, 0) + d)}
         for val in sorted(vals - {base.get(name, 0)}):
             yield f"{name}={val}", lay.pack({**base, name: val})
-    room = P.PROTO.max_payload_request - lay.size
+    room = protocol.PROTO.max_payload_request - lay.size
     if lay.tail:
         tname, ttyp = lay.tail
         tail = list(base.get(tname, b""))
@@ -358,7 +357,7 @@ def cases(c: P.Command, base: dict, limits: set[int]):
                     t = tail[:k] + [val] + tail[k + 1:]
                     yield f"{tname}[{k}]={val}", lay.pack({**base, tname: bytes(t) if ttyp == "u8" else t})
         fill = tail[0] if tail else 0
-        for m in sorted({0, 1, len(tail) - 1, len(tail) + 1, len(P.PROTO.channels), len(P.PROTO.channels) + 1,
+        for m in sorted({0, 1, len(tail) - 1, len(tail) + 1, len(protocol.PROTO.channels), len(protocol.PROTO.channels) + 1,
                          room // esize} - {len(tail)}):
             if m < 0 or m * esize > room:
                 continue
@@ -372,7 +371,7 @@ def cases(c: P.Command, base: dict, limits: set[int]):
             yield f"{extra} bytes beyond the fields", payload + b"\x01" * extra
     for n in range(lay.size):
         yield f"cut to {n} of {lay.size} fixed bytes", payload[:n]
-    yield "over-long packet (dropped)", payload + b"\x00" * (P.PROTO.max_payload_request + 1 - len(payload))
+    yield "over-long packet (dropped)", payload + b"\x00" * (protocol.PROTO.max_payload_request + 1 - len(payload))
 
 
 # --- the property ------------------------------------------------------------------------------
@@ -384,7 +383,7 @@ def _diff(before: dict, after: dict) -> list[str]:
 @pytest.mark.slow
 def test_refusals_change_nothing(layout, flash_v1, capsys):
     t0 = time.monotonic()
-    known = {c.id for c in P.PROTO.commands.values()}
+    known = {c.id for c in protocol.PROTO.commands.values()}
     totals = {"cases": 0, "refused": 0, "dropped": 0}
     per_cmd: dict[str, int] = {}
     failures = []
@@ -394,7 +393,7 @@ def test_refusals_change_nothing(layout, flash_v1, capsys):
         build(board, talk)
         st, fs = talk("status"), talk("flash_status")
         assert check({**st, "fstate": fs["state"], "n_done": fs["n_done"], "n_blocks": fs["n_blocks"]}), state
-        assert talk("identify")["image_crc32"] == P.crc32(IMG_V1)
+        assert talk("identify")["image_crc32"] == protocol.crc32(IMG_V1)
         talk("status", seq=0)  # the reply cache holds seq 0 at every put-back: no case uses it
         mem = _raw_bytes(board.h.value, board.lib.mc_fw_emu_sizeof())
         flash = bytes(board.flash)
@@ -408,7 +407,7 @@ def test_refusals_change_nothing(layout, flash_v1, capsys):
         assert observe(board, talk, layout) == ref  # the put-back reproduces the state
         limits = board_limits(talk)
         all_cases = []
-        for c in P.PROTO.commands.values():
+        for c in protocol.PROTO.commands.values():
             restore()
             seen = set()
             for base in base_requests(c.name, talk, board):
@@ -432,7 +431,7 @@ def test_refusals_change_nothing(layout, flash_v1, capsys):
                 if e1 == e0 + 1:
                     bad.remove("flash_errors")
             if bad:
-                why = P.PROTO.error_name(rsp.status) if rsp is not None else "dropped"
+                why = protocol.PROTO.error_name(rsp.status) if rsp is not None else "dropped"
                 failures.append((state, name, desc, why, tuple(sorted(bad))))
     dt = time.monotonic() - t0
     with capsys.disabled():
@@ -445,5 +444,5 @@ def test_refusals_change_nothing(layout, flash_v1, capsys):
         f"[{s}] {n} -> {w}: changed {list(b)} ({len(d)} cases, e.g. {', '.join(d[:3])})"
         for (s, n, w, b), d in groups.items())
     # every command of the protocol was refused somewhere, and in bulk
-    assert set(per_cmd) >= set(P.PROTO.commands), set(P.PROTO.commands) - set(per_cmd)
+    assert set(per_cmd) >= set(protocol.PROTO.commands), set(protocol.PROTO.commands) - set(per_cmd)
     assert totals["refused"] > 5000

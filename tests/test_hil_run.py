@@ -20,11 +20,10 @@ import can
 import numpy as np
 import pytest
 
+from firmware_model.build import build_hash32, load_params
 from firmware_model.cli.hilkit import main
-from firmware_model.build import load_params
 from firmware_model.sim.trace import Trace
-from firmware_model.build import build_hash32
-from hil import protocol as P
+from hil import protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard
 
 PARAMS = load_params(None)
@@ -133,9 +132,9 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         lines = [ln.split() for ln in (out / "bus-rs485.log").read_text().splitlines() if not ln.startswith("#")]
         assert {d for _, d, _ in lines} == {"TX", "RX"}
         tx = bytes.fromhex("".join(h for _, d, h in lines if d == "TX"))
-        frames = [P.cobs_decode(fr) for fr in tx.split(b"\0") if fr]
-        assert frames[0][2] == P.PROTO.command("identify").id and P.crc16(frames[0]) == 0
-        n_write = sum(fr[2] == P.PROTO.command("flash_write").id for fr in frames)
+        frames = [protocol.cobs_decode(fr) for fr in tx.split(b"\0") if fr]
+        assert frames[0][2] == protocol.PROTO.command("identify").id and protocol.crc16(frames[0]) == 0
+        n_write = sum(fr[2] == protocol.PROTO.command("flash_write").id for fr in frames)
         assert n_write == s["flash"]["blocks_sent"]
         ts = [float(t) for t, _, _ in lines]
         assert ts == sorted(ts)
@@ -148,7 +147,7 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         assert s2["flash"]["skipped"] is True
         tx2 = bytes.fromhex("".join(h for _, d, h in (ln.split() for ln in (out / "bus-rs485.log").read_text()
                                                       .splitlines() if not ln.startswith("#")) if d == "TX"))
-        assert not any(P.cobs_decode(fr)[2] == P.PROTO.command("flash_write").id for fr in tx2.split(b"\0") if fr)
+        assert not any(protocol.cobs_decode(fr)[2] == protocol.PROTO.command("flash_write").id for fr in tx2.split(b"\0") if fr)
         print(f"\n[board run rs485] {wall:.2f} s wall; omega board vs model max "
               f"{s['compare']['omega']['max_abs_err']:.3f} rpm (bound {_step_bound_rpm(Trace.load(out / 'board.npz')):.3f}), "
               f"rms {s['compare']['omega']['rms_err']:.3f} rpm")
@@ -180,12 +179,12 @@ def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
     msgs = _frames(out / "bus-can.asc")
     tx = [m for m in msgs if not m.is_rx]
     rx = [m for m in msgs if m.is_rx]
-    assert {m.arbitration_id for m in tx} == {P.PROTO.can_request_base + 1}
-    assert {m.arbitration_id for m in rx} == {P.PROTO.can_response_base + 1}
+    assert {m.arbitration_id for m in tx} == {protocol.PROTO.can_request_base + 1}
+    assert {m.arbitration_id for m in rx} == {protocol.PROTO.can_response_base + 1}
     # every frame of every packet: reassembling the logged requests gives back the first one, identify
-    re = P.CanReassembler()
+    re = protocol.CanReassembler()
     pkts = [p for p in (re.feed(bytes(m.data)) for m in tx) if p is not None]
-    assert pkts[0][2] == P.PROTO.command("identify").id and re.errors == 0
+    assert pkts[0][2] == protocol.PROTO.command("identify").id and re.errors == 0
     assert len(pkts) == s["link_stats"]["tx_packets"]
     assert s["flash"]["skipped"] is False
     capsys.readouterr()

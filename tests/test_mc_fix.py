@@ -37,11 +37,10 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-
 from apytypes import APyFixedArray, OverflowMode, QuantizationMode
 from fxpmath import Fxp
 
-from firmware_model import mc_fix as M
+from firmware_model import mc_fix
 from firmware_model.mc_fix import BUDGET_BITS, FixBudgetError, FixFmt, Ovf, Rnd
 
 F = FixFmt
@@ -132,8 +131,8 @@ def o_shift(x: Fraction, n: int) -> Fraction:
 
 
 # Model entry points by name (binary and unary, full rnd/ovf signature).
-MODEL_BIN = {"add": M.mc_fix_add, "sub": M.mc_fix_sub, "mult": M.mc_fix_mult}
-MODEL_UN = {"resize": M.mc_fix_resize, "neg": M.mc_fix_neg, "abs": M.mc_fix_abs}
+MODEL_BIN = {"add": mc_fix.mc_fix_add, "sub": mc_fix.mc_fix_sub, "mult": mc_fix.mc_fix_mult}
+MODEL_UN = {"resize": mc_fix.mc_fix_resize, "neg": mc_fix.mc_fix_neg, "abs": mc_fix.mc_fix_abs}
 
 
 def assert_codes(got, exp, what: str, inputs=None) -> None:
@@ -283,12 +282,12 @@ def test_shift_exhaustive(rnd, ovf):
             for r in R_FMTS:
                 exp = np.array([o_result(v, r, rnd, ovf) for v in vals], dtype=np.int64)
                 what = f"mc_fix_shift a{af} n={n} -> r{r} {rnd.name} {ovf.name}"
-                got = M.mc_fix_shift(A, af, n, r, rnd, ovf)
+                got = mc_fix.mc_fix_shift(A, af, n, r, rnd, ovf)
                 assert_array_out(got, A.shape)
                 assert np.array_equal(A, o_codes(af)), what + ": input modified"
                 assert_codes(got, exp, what, (A,))
                 for a in corner_codes(af):
-                    s = M.mc_fix_shift(a, af, n, r, rnd, ovf)
+                    s = mc_fix.mc_fix_shift(a, af, n, r, rnd, ovf)
                     assert_scalar_out(s)
                     assert s == o_result(o_shift(o_value(a, af), n), r, rnd, ovf), (what, a)
 
@@ -300,11 +299,11 @@ def test_round_exhaustive(rnd):
         A = np.array(o_codes(af), dtype=np.int64)
         for r in R_FMTS:
             exp = np.array([o_result(o_value(c, af), r, rnd, Ovf.WRAP) for c in o_codes(af)], dtype=np.int64)
-            got = M.mc_fix_round(A, af, r, rnd)
+            got = mc_fix.mc_fix_round(A, af, r, rnd)
             assert_array_out(got, A.shape)
             assert_codes(got, exp, f"mc_fix_round a{af} -> r{r} {rnd.name}", (A,))
             for k, a in enumerate(o_codes(af)):
-                s = M.mc_fix_round(a, af, r, rnd)
+                s = mc_fix.mc_fix_round(a, af, r, rnd)
                 assert_scalar_out(s)
                 assert s == exp[k]
 
@@ -316,11 +315,11 @@ def test_saturate_exhaustive(ovf):
         A = np.array(o_codes(af), dtype=np.int64)
         for r in R_FMTS:
             exp = np.array([o_result(o_value(c, af), r, Rnd.FLOOR, ovf) for c in o_codes(af)], dtype=np.int64)
-            got = M.mc_fix_saturate(A, af, r, ovf)
+            got = mc_fix.mc_fix_saturate(A, af, r, ovf)
             assert_array_out(got, A.shape)
             assert_codes(got, exp, f"mc_fix_saturate a{af} -> r{r} {ovf.name}", (A,))
             for k, a in enumerate(o_codes(af)):
-                s = M.mc_fix_saturate(a, af, r, ovf)
+                s = mc_fix.mc_fix_saturate(a, af, r, ovf)
                 assert_scalar_out(s)
                 assert s == exp[k]
 
@@ -333,7 +332,7 @@ def test_full_precision_formats_hold_every_exact_result():
         lo, hi = o_range(fmt)
         return x.denominator == 1 and lo <= x.numerator <= hi
 
-    fmt_fns = {"add": M.mc_fix_add_fmt, "sub": M.mc_fix_sub_fmt, "mult": M.mc_fix_mult_fmt}
+    fmt_fns = {"add": mc_fix.mc_fix_add_fmt, "sub": mc_fix.mc_fix_sub_fmt, "mult": mc_fix.mc_fix_mult_fmt}
     for op, fmt_fn in fmt_fns.items():
         for af in IN_FMTS:
             for bf in IN_FMTS:
@@ -342,14 +341,14 @@ def test_full_precision_formats_hold_every_exact_result():
                 assert all(holds(v, full) for v in vals), (op, af, bf, full)
     for af in IN_FMTS:
         vals = [o_value(c, af) for c in o_codes(af)]
-        assert all(holds(-v, M.mc_fix_neg_fmt(af)) for v in vals), af
-        assert all(holds(abs(v), M.mc_fix_abs_fmt(af)) for v in vals), af
+        assert all(holds(-v, mc_fix.mc_fix_neg_fmt(af)) for v in vals), af
+        assert all(holds(abs(v), mc_fix.mc_fix_abs_fmt(af)) for v in vals), af
         for n in SHIFTS:
-            assert all(holds(o_shift(v, n), M.mc_fix_shift_fmt(af, n)) for v in vals), (af, n)
+            assert all(holds(o_shift(v, n), mc_fix.mc_fix_shift_fmt(af, n)) for v in vals), (af, n)
     # the extra bit of signed x signed is needed: min * min
     a = F(1, 2, 1)
     lo, _ = o_range(a)
-    assert holds(o_value(lo, a) ** 2, M.mc_fix_mult_fmt(a, a))
+    assert holds(o_value(lo, a) ** 2, mc_fix.mc_fix_mult_fmt(a, a))
     assert not holds(o_value(lo, a) ** 2, F(1, 4, 2))
 
 
@@ -357,12 +356,12 @@ def test_mixed_scalar_and_array_arguments():
     a_fmt, b_fmt, r = F(1, 2, 1), F(0, 3, 1), F(1, 2, 0)
     B = np.array(o_codes(b_fmt), dtype=np.int64).reshape(4, 4)
     for rnd, ovf in MODES:
-        got = M.mc_fix_mult(-5, a_fmt, B, b_fmt, r, rnd, ovf)
+        got = mc_fix.mc_fix_mult(-5, a_fmt, B, b_fmt, r, rnd, ovf)
         assert_array_out(got, B.shape)
         exp = [[o_result(o_value(-5, a_fmt) * o_value(b, b_fmt), r, rnd, ovf) for b in row] for row in B.tolist()]
         assert_codes(got, np.array(exp), "mult scalar*array")
         # numpy int64 scalars count as scalars
-        s = M.mc_fix_add(np.int64(-5), a_fmt, np.int64(7), b_fmt, r, rnd, ovf)
+        s = mc_fix.mc_fix_add(np.int64(-5), a_fmt, np.int64(7), b_fmt, r, rnd, ovf)
         assert_scalar_out(s)
         assert s == o_result(o_value(-5, a_fmt) + o_value(7, b_fmt), r, rnd, ovf)
 
@@ -377,16 +376,16 @@ def test_inputs_never_modified_nor_aliased_by_the_result():
     for rnd, ovf in MODES:
         for r in (a_fmt, F(1, 3, 0), F(1, 5, 4), F(1, 1, 2)):
             calls += [
-                ("resize", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_resize(A, a_fmt, r, rnd, ovf)),
-                ("round", lambda r=r, rnd=rnd: M.mc_fix_round(A, a_fmt, r, rnd)),
-                ("saturate", lambda r=r, ovf=ovf: M.mc_fix_saturate(A, a_fmt, r, ovf)),
-                ("neg", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_neg(A, a_fmt, r, rnd, ovf)),
-                ("abs", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_abs(A, a_fmt, r, rnd, ovf)),
-                ("shift0", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_shift(A, a_fmt, 0, r, rnd, ovf)),
-                ("shift", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_shift(A, a_fmt, -1, r, rnd, ovf)),
-                ("add", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_add(A, a_fmt, B, a_fmt, r, rnd, ovf)),
-                ("sub", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_sub(A, a_fmt, B, a_fmt, r, rnd, ovf)),
-                ("mult", lambda r=r, rnd=rnd, ovf=ovf: M.mc_fix_mult(A, a_fmt, B, a_fmt, r, rnd, ovf)),
+                ("resize", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_resize(A, a_fmt, r, rnd, ovf)),
+                ("round", lambda r=r, rnd=rnd: mc_fix.mc_fix_round(A, a_fmt, r, rnd)),
+                ("saturate", lambda r=r, ovf=ovf: mc_fix.mc_fix_saturate(A, a_fmt, r, ovf)),
+                ("neg", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_neg(A, a_fmt, r, rnd, ovf)),
+                ("abs", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_abs(A, a_fmt, r, rnd, ovf)),
+                ("shift0", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_shift(A, a_fmt, 0, r, rnd, ovf)),
+                ("shift", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_shift(A, a_fmt, -1, r, rnd, ovf)),
+                ("add", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_add(A, a_fmt, B, a_fmt, r, rnd, ovf)),
+                ("sub", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_sub(A, a_fmt, B, a_fmt, r, rnd, ovf)),
+                ("mult", lambda r=r, rnd=rnd, ovf=ovf: mc_fix.mc_fix_mult(A, a_fmt, B, a_fmt, r, rnd, ovf)),
             ]
     A0, B0 = A.copy(), B.copy()
     for name, call in calls:
@@ -400,13 +399,13 @@ def test_inputs_never_modified_nor_aliased_by_the_result():
 def test_to_real_exact_on_small_and_q31_formats():
     for fmt in IN_FMTS + R_FMTS:
         codes = o_codes(fmt)[:4096]
-        got = M.mc_fix_to_real(np.array(codes, dtype=np.int64), fmt)
+        got = mc_fix.mc_fix_to_real(np.array(codes, dtype=np.int64), fmt)
         assert got.dtype == np.float64
         assert [Fraction(float(x)) for x in got] == [o_value(c, fmt) for c in codes]
     rng = random.Random(7)
     q31 = F(1, 0, 31)
     codes = [rng.randrange(-(2**31), 2**31) for _ in range(500)] + [-(2**31), 2**31 - 1]
-    got = M.mc_fix_to_real(np.array(codes, dtype=np.int64), q31)
+    got = mc_fix.mc_fix_to_real(np.array(codes, dtype=np.int64), q31)
     assert [Fraction(float(x)) for x in got] == [o_value(c, q31) for c in codes]
 
 
@@ -482,7 +481,7 @@ def test_apytypes_mode_mapping():
         x = apy_array([int(v * 4)], fmt)
         got = [apy_codes(apy_cast(x, r, rnd, Ovf.SAT), r)[0] for rnd in RNDS]
         assert got == exp, (v, got)
-        assert [M.mc_fix_resize(int(v * 4), fmt, r, rnd, Ovf.SAT) for rnd in RNDS] == exp
+        assert [mc_fix.mc_fix_resize(int(v * 4), fmt, r, rnd, Ovf.SAT) for rnd in RNDS] == exp
     # these differ: TRN is not toward zero, RND is not away from zero / not even
     x = apy_array([-10], fmt)  # -2.5
     assert apy_codes(apy_cast(x, r, Rnd.FLOOR, Ovf.SAT), r) == [-3]
@@ -623,7 +622,7 @@ def test_wide_unary_vs_apytypes_and_fraction(op, af, n, r):
     for rnd, ovf in MODES:
         what = f"mc_fix_{op} a{af} n={n} -> r{r} {rnd.name} {ovf.name}"
         if op == "shift":
-            got = M.mc_fix_shift(An, af, n, r, rnd, ovf)
+            got = mc_fix.mc_fix_shift(An, af, n, r, rnd, ovf)
         else:
             got = MODEL_UN[op](An, af, r, rnd, ovf)
         assert_array_out(got, An.shape)
@@ -636,13 +635,13 @@ def test_q31_times_q31_is_over_budget_and_q31_times_q30_is_exact():
     product, Q31 x Q30 (63 bits), rounded to Q31, is exact at near-ties."""
     q31, q30 = F(1, 0, 31), F(1, 0, 30)
     with pytest.raises(FixBudgetError, match=r"mc_fix_mult.*64 bits"):
-        M.mc_fix_mult(0, q31, 0, q31, q31, Rnd.HALF_EVEN, Ovf.SAT)
+        mc_fix.mc_fix_mult(0, q31, 0, q31, q31, Rnd.HALF_EVEN, Ovf.SAT)
     rng = random.Random(31)
     A, B = sample_pairs("mult", q31, q30, 30, 5000, rng)
     xa, xb = apy_array(A, q31), apy_array(B, q30)
     An, Bn = np.array(A, dtype=np.int64), np.array(B, dtype=np.int64)
     for rnd in RNDS:
-        got = M.mc_fix_mult(An, q31, Bn, q30, q31, rnd, Ovf.SAT)
+        got = mc_fix.mc_fix_mult(An, q31, Bn, q30, q31, rnd, Ovf.SAT)
         assert_codes(got, np.array(apy_codes(apy_cast(xa * xb, q31, rnd, Ovf.SAT), q31), dtype=object), f"Q31xQ30 {rnd.name}")
     # and float64 would not do: the product of codes is not a float64 for most pairs
     assert sum(float(a * b) != a * b for a, b in zip(A, B)) > 1000
@@ -687,7 +686,7 @@ def test_fxpmath_mode_mapping():
     assert int(Fxp(9.0, True, 4, 0, overflow="saturate").val) == 7
     assert int(Fxp(-9.0, True, 4, 0, overflow="wrap").val) == 7
     for rnd, name in FXP_RND.items():
-        assert [M.mc_fix_quantise(v, F(1, 7, 0), rnd, Ovf.SAT) for v in vals] == fx(name)
+        assert [mc_fix.mc_fix_quantise(v, F(1, 7, 0), rnd, Ovf.SAT) for v in vals] == fx(name)
 
 
 #: (op, a_fmt, b_fmt or None, result formats); every width (inputs, exact result,
@@ -716,7 +715,7 @@ def test_fxpmath_sampled_agreement(op, af, bf, r):
         A = sample_codes(af, 1500, rng, af.f - r.f)
         x = fxp_array(A, af)
         exact = [o_value(a, af) for a in A]
-        model = lambda rnd, ovf: M.mc_fix_resize(np.array(A, dtype=np.int64), af, r, rnd, ovf)  # noqa: E731
+        model = lambda rnd, ovf: mc_fix.mc_fix_resize(np.array(A, dtype=np.int64), af, r, rnd, ovf)  # noqa: E731
     else:
         full_f = max(af.f, bf.f) if op in ("add", "sub") else af.f + bf.f
         A, B = sample_pairs(op, af, bf, full_f - r.f, 1500, rng)
@@ -745,7 +744,7 @@ def test_fxpmath_float64_trap_model_right_where_fxpmath_wrong():
     p = fxp_array(A, q31) * fxp_array(B, q30)
     assert p.n_word == 63
     fx = fxp_requantise(p, q31, Rnd.HALF_EVEN, Ovf.SAT)
-    got = M.mc_fix_mult(np.array(A, dtype=np.int64), q31, np.array(B, dtype=np.int64), q30, q31, Rnd.HALF_EVEN, Ovf.SAT)
+    got = mc_fix.mc_fix_mult(np.array(A, dtype=np.int64), q31, np.array(B, dtype=np.int64), q30, q31, Rnd.HALF_EVEN, Ovf.SAT)
     exact = np.array([o_result(o_value(a, q31) * o_value(b, q30), q31, Rnd.HALF_EVEN, Ovf.SAT) for a, b in zip(A, B)], dtype=object)
     assert_codes(got, exact, "Q31xQ30 -> Q31 HALF_EVEN model vs Fraction")
     fx_wrong = int(np.sum(fx != exact))
@@ -762,26 +761,26 @@ S0 = dict(rnd=Rnd.FLOOR, ovf=Ovf.SAT)
 
 #: (op name expected in the message, width expected in the message, call)
 OVER_BUDGET = [
-    ("mc_fix_mult", 64, lambda: M.mc_fix_mult(0, F(1, 0, 31), 0, F(1, 0, 31), F(1, 0, 31), **S0)),
-    ("mc_fix_mult", 64, lambda: M.mc_fix_mult(0, F(0, 32, 0), 0, F(0, 0, 32), F(0, 10, 10), **S0)),
-    ("mc_fix_mult", 80, lambda: M.mc_fix_mult(0, F(1, 20, 19), 0, F(1, 20, 19), F(1, 10, 10), **S0)),
-    ("mc_fix_add", 64, lambda: M.mc_fix_add(0, F(1, 31, 31), 0, F(1, 0, 0), F(1, 31, 31), **S0)),
-    ("mc_fix_add", 64, lambda: M.mc_fix_add(0, F(0, 62, 1), 0, F(0, 0, 1), F(0, 10, 0), **S0)),
-    ("mc_fix_add", 64, lambda: M.mc_fix_add(0, F(1, 3, 0), 0, F(1, 3, 0), F(1, 63, 0), **S0)),  # r_fmt
-    ("mc_fix_sub", 64, lambda: M.mc_fix_sub(0, F(0, 31, 31), 0, F(0, 0, 31), F(1, 31, 31), **S0)),
-    ("mc_fix_sub", 64, lambda: M.mc_fix_sub(0, F(1, 61, 1), 0, F(1, 61, 1), F(1, 30, 0), **S0)),
-    ("mc_fix_neg", 64, lambda: M.mc_fix_neg(0, F(1, 62, 0), F(1, 62, 0), **S0)),
-    ("mc_fix_neg", 64, lambda: M.mc_fix_neg(0, F(0, 63, 0), F(1, 40, 0), **S0)),
-    ("mc_fix_abs", 64, lambda: M.mc_fix_abs(0, F(1, 62, 0), F(1, 62, 0), **S0)),
-    ("mc_fix_shift", 64, lambda: M.mc_fix_shift(0, F(1, 63, 0), -5, F(1, 10, 0), **S0)),
-    ("mc_fix_shift", 64, lambda: M.mc_fix_shift(0, F(1, 3, 0), 2, F(1, 0, 63), **S0)),  # r_fmt
-    ("mc_fix_resize", 65, lambda: M.mc_fix_resize(0, F(1, 40, 24), F(1, 10, 10), **S0)),
-    ("mc_fix_resize", 64, lambda: M.mc_fix_resize(0, F(1, 3, 0), F(1, 63, 0), **S0)),  # r_fmt
+    ("mc_fix_mult", 64, lambda: mc_fix.mc_fix_mult(0, F(1, 0, 31), 0, F(1, 0, 31), F(1, 0, 31), **S0)),
+    ("mc_fix_mult", 64, lambda: mc_fix.mc_fix_mult(0, F(0, 32, 0), 0, F(0, 0, 32), F(0, 10, 10), **S0)),
+    ("mc_fix_mult", 80, lambda: mc_fix.mc_fix_mult(0, F(1, 20, 19), 0, F(1, 20, 19), F(1, 10, 10), **S0)),
+    ("mc_fix_add", 64, lambda: mc_fix.mc_fix_add(0, F(1, 31, 31), 0, F(1, 0, 0), F(1, 31, 31), **S0)),
+    ("mc_fix_add", 64, lambda: mc_fix.mc_fix_add(0, F(0, 62, 1), 0, F(0, 0, 1), F(0, 10, 0), **S0)),
+    ("mc_fix_add", 64, lambda: mc_fix.mc_fix_add(0, F(1, 3, 0), 0, F(1, 3, 0), F(1, 63, 0), **S0)),  # r_fmt
+    ("mc_fix_sub", 64, lambda: mc_fix.mc_fix_sub(0, F(0, 31, 31), 0, F(0, 0, 31), F(1, 31, 31), **S0)),
+    ("mc_fix_sub", 64, lambda: mc_fix.mc_fix_sub(0, F(1, 61, 1), 0, F(1, 61, 1), F(1, 30, 0), **S0)),
+    ("mc_fix_neg", 64, lambda: mc_fix.mc_fix_neg(0, F(1, 62, 0), F(1, 62, 0), **S0)),
+    ("mc_fix_neg", 64, lambda: mc_fix.mc_fix_neg(0, F(0, 63, 0), F(1, 40, 0), **S0)),
+    ("mc_fix_abs", 64, lambda: mc_fix.mc_fix_abs(0, F(1, 62, 0), F(1, 62, 0), **S0)),
+    ("mc_fix_shift", 64, lambda: mc_fix.mc_fix_shift(0, F(1, 63, 0), -5, F(1, 10, 0), **S0)),
+    ("mc_fix_shift", 64, lambda: mc_fix.mc_fix_shift(0, F(1, 3, 0), 2, F(1, 0, 63), **S0)),  # r_fmt
+    ("mc_fix_resize", 65, lambda: mc_fix.mc_fix_resize(0, F(1, 40, 24), F(1, 10, 10), **S0)),
+    ("mc_fix_resize", 64, lambda: mc_fix.mc_fix_resize(0, F(1, 3, 0), F(1, 63, 0), **S0)),  # r_fmt
     # the aligned intermediate when r_fmt has more fractional bits: (1,40,30)
-    ("mc_fix_resize", 71, lambda: M.mc_fix_resize(0, F(1, 40, 0), F(1, 0, 30), **S0)),
+    ("mc_fix_resize", 71, lambda: mc_fix.mc_fix_resize(0, F(1, 40, 0), F(1, 0, 30), **S0)),
     # round / saturate name themselves in the message
-    ("mc_fix_round", 64, lambda: M.mc_fix_round(0, F(1, 63, 0), F(1, 10, 0), Rnd.HALF_EVEN)),
-    ("mc_fix_saturate", 64, lambda: M.mc_fix_saturate(0, F(0, 64, 0), F(0, 10, 0), Ovf.SAT)),
+    ("mc_fix_round", 64, lambda: mc_fix.mc_fix_round(0, F(1, 63, 0), F(1, 10, 0), Rnd.HALF_EVEN)),
+    ("mc_fix_saturate", 64, lambda: mc_fix.mc_fix_saturate(0, F(0, 64, 0), F(0, 10, 0), Ovf.SAT)),
 ]
 
 
@@ -798,7 +797,7 @@ def test_over_budget_raises(op, width, call):
 
 def test_budget_is_checked_from_formats_with_array_inputs_too():
     with pytest.raises(FixBudgetError, match="mc_fix_mult"):
-        M.mc_fix_mult(np.zeros(3, dtype=np.int64), F(1, 0, 31), np.zeros(3, dtype=np.int64), F(1, 0, 31), F(1, 0, 31), Rnd.FLOOR, Ovf.WRAP)
+        mc_fix.mc_fix_mult(np.zeros(3, dtype=np.int64), F(1, 0, 31), np.zeros(3, dtype=np.int64), F(1, 0, 31), F(1, 0, 31), Rnd.FLOOR, Ovf.WRAP)
 
 
 def _edge_codes(fmt: FixFmt, rng: random.Random) -> list[int]:
@@ -849,8 +848,8 @@ def _edge_check(op, af, bf_or_n, r, rnd, ovf, rng):
         A = np.array(codes, dtype=np.int64)
         if op == "shift":
             exact = [o_shift(o_value(a, af), bf_or_n) for a in codes]
-            got = M.mc_fix_shift(A, af, bf_or_n, r, rnd, ovf)
-            scal = [M.mc_fix_shift(a, af, bf_or_n, r, rnd, ovf) for a in codes]
+            got = mc_fix.mc_fix_shift(A, af, bf_or_n, r, rnd, ovf)
+            scal = [mc_fix.mc_fix_shift(a, af, bf_or_n, r, rnd, ovf) for a in codes]
         else:
             exact = [EXACT_UN[op](o_value(a, af)) for a in codes]
             got = MODEL_UN[op](A, af, r, rnd, ovf)
@@ -924,10 +923,10 @@ def test_model_bug_examples_spelled_out():
     # bug 2: (2**63 - 1) * 2**-1 = 2**62 - 0.5 -> HALF_UP 2**62 -> SAT (0,62,0) = 2**62 - 1
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        got2 = M.mc_fix_resize(2**63 - 1, F(0, 62, 1), F(0, 62, 0), Rnd.HALF_UP, Ovf.SAT)
+        got2 = mc_fix.mc_fix_resize(2**63 - 1, F(0, 62, 1), F(0, 62, 0), Rnd.HALF_UP, Ovf.SAT)
     # bug 1: 3 * 2**-62 rounded to a multiple of 2**8: 0 in every mode
     try:
-        got1 = M.mc_fix_resize(3, F(1, 0, 62), F(1, 61, -8), Rnd.HALF_EVEN, Ovf.SAT)
+        got1 = mc_fix.mc_fix_resize(3, F(1, 0, 62), F(1, 61, -8), Rnd.HALF_EVEN, Ovf.SAT)
     except OverflowError as e:  # what the model does today
         got1 = f"OverflowError: {e}"
     assert (got2, got1) == (2**62 - 1, 0)
@@ -949,7 +948,7 @@ def test_model_bug_scalar_wrap_warns():
         assert exp == o_result(o_value(a, af), r, rnd, Ovf.WRAP)
         with warnings.catch_warnings():
             warnings.simplefilter("error", RuntimeWarning)
-            assert M.mc_fix_resize(a, af, r, rnd, Ovf.WRAP) == exp
+            assert mc_fix.mc_fix_resize(a, af, r, rnd, Ovf.WRAP) == exp
 
 
 # =============================================================================
@@ -968,11 +967,11 @@ def test_quantise_exhaustive_small(rnd, ovf):
         lo, hi = o_range(fmt)
         lsb = 2.0**-fmt.f
         xs = np.array([k / 8 * lsb for k in range(8 * (lo - 3), 8 * (hi + 4))])
-        got = M.mc_fix_quantise(xs, fmt, rnd, ovf)
+        got = mc_fix.mc_fix_quantise(xs, fmt, rnd, ovf)
         assert_array_out(got, xs.shape)
         assert_codes(got, np.array([o_quantise(x, fmt, rnd, ovf) for x in xs]), f"quantise {fmt} {rnd.name} {ovf.name}")
         for x in xs[::7]:
-            s = M.mc_fix_quantise(float(x), fmt, rnd, ovf)
+            s = mc_fix.mc_fix_quantise(float(x), fmt, rnd, ovf)
             assert_scalar_out(s)
             assert s == o_quantise(x, fmt, rnd, ovf)
 
@@ -983,80 +982,80 @@ def test_quantise_ties_by_hand(fmt):
     for v, *exp in TIE_TABLE:
         x = float(v * Fraction(2) ** -fmt.f)
         assert Fraction(x) == v * Fraction(2) ** -fmt.f  # the float is exact
-        assert [M.mc_fix_quantise(x, fmt, rnd, Ovf.SAT) for rnd in RNDS] == exp, (fmt, v)
+        assert [mc_fix.mc_fix_quantise(x, fmt, rnd, Ovf.SAT) for rnd in RNDS] == exp, (fmt, v)
 
 
 def test_quantise_exact_where_float_arithmetic_is_not():
     q62 = F(1, 0, 62)
     # 2**-60 in Q62 is code 4, in every mode
     for rnd, ovf in MODES:
-        assert M.mc_fix_quantise(2.0**-60, q62, rnd, ovf) == 4
-        assert M.mc_fix_quantise(-(2.0**-60), q62, rnd, ovf) == -4
-        assert M.mc_fix_quantise(2.0**-60 + 2.0**-62, q62, rnd, ovf) == 5
+        assert mc_fix.mc_fix_quantise(2.0**-60, q62, rnd, ovf) == 4
+        assert mc_fix.mc_fix_quantise(-(2.0**-60), q62, rnd, ovf) == -4
+        assert mc_fix.mc_fix_quantise(2.0**-60 + 2.0**-62, q62, rnd, ovf) == 5
     # half an LSB of Q62
-    assert [M.mc_fix_quantise(2.0**-63, q62, r, Ovf.SAT) for r in RNDS] == [0, 0, 1, 0]
-    assert [M.mc_fix_quantise(-(2.0**-63), q62, r, Ovf.SAT) for r in RNDS] == [-1, 0, 0, 0]
-    assert [M.mc_fix_quantise(3 * 2.0**-63, q62, r, Ovf.SAT) for r in RNDS] == [1, 1, 2, 2]
+    assert [mc_fix.mc_fix_quantise(2.0**-63, q62, r, Ovf.SAT) for r in RNDS] == [0, 0, 1, 0]
+    assert [mc_fix.mc_fix_quantise(-(2.0**-63), q62, r, Ovf.SAT) for r in RNDS] == [-1, 0, 0, 0]
+    assert [mc_fix.mc_fix_quantise(3 * 2.0**-63, q62, r, Ovf.SAT) for r in RNDS] == [1, 1, 2, 2]
     # the largest double below 0.5: floor(x + 0.5) in float64 says 1, exact HALF_UP says 0
     x = 0.5 - 2.0**-54
     assert np.floor(x + 0.5) == 1.0
-    assert M.mc_fix_quantise(x, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 0
-    assert M.mc_fix_quantise(-x, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 0
+    assert mc_fix.mc_fix_quantise(x, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 0
+    assert mc_fix.mc_fix_quantise(-x, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 0
     # 2**51 + 0.5 is a double and a tie
     q = F(1, 62, 0)
-    assert [M.mc_fix_quantise(2.0**51 + 0.5, q, r, Ovf.SAT) for r in RNDS] == [2**51, 2**51, 2**51 + 1, 2**51]
+    assert [mc_fix.mc_fix_quantise(2.0**51 + 0.5, q, r, Ovf.SAT) for r in RNDS] == [2**51, 2**51, 2**51 + 1, 2**51]
     # arbitrary doubles in a 62-bit fraction: all 53 bits kept, exactly
     rng = random.Random(5)
     xs = [1 / 3, -1 / 3, 0.1, -0.1, 1 - 2.0**-53, -1.0, 2.0**-62, 2.0**-70, -(2.0**-70), 2.0**-1074]
     xs += [rng.uniform(-1, 1) for _ in range(300)]
     for rnd, ovf in MODES:
-        got = M.mc_fix_quantise(np.array(xs), q62, rnd, ovf)
+        got = mc_fix.mc_fix_quantise(np.array(xs), q62, rnd, ovf)
         assert_codes(got, np.array([o_quantise(x, q62, rnd, ovf) for x in xs], dtype=object), f"Q62 {rnd.name} {ovf.name}")
-    assert M.mc_fix_quantise(0.1, q62, Rnd.FLOOR, Ovf.SAT) == Fraction(0.1) * 2**62  # 0.1 is m * 2**-56
-    assert M.mc_fix_quantise(1 - 2.0**-53, q62, Rnd.FLOOR, Ovf.SAT) == 2**62 - 2**9
+    assert mc_fix.mc_fix_quantise(0.1, q62, Rnd.FLOOR, Ovf.SAT) == Fraction(0.1) * 2**62  # 0.1 is m * 2**-56
+    assert mc_fix.mc_fix_quantise(1 - 2.0**-53, q62, Rnd.FLOOR, Ovf.SAT) == 2**62 - 2**9
 
 
 def test_quantise_overflow_and_large_values():
     q = F(1, 62, 0)
     lo, hi = -(2**62), 2**62 - 1
     for rnd in RNDS:
-        assert M.mc_fix_quantise(1e300, q, rnd, Ovf.SAT) == hi
-        assert M.mc_fix_quantise(-1e300, q, rnd, Ovf.SAT) == lo
-        assert M.mc_fix_quantise(2.0**62, q, rnd, Ovf.SAT) == hi
-        assert M.mc_fix_quantise(2.0**62, q, rnd, Ovf.WRAP) == lo
-        assert M.mc_fix_quantise(-(2.0**62), q, rnd, Ovf.WRAP) == lo
-        assert M.mc_fix_quantise(-(2.0**62) - 2.0**10, q, rnd, Ovf.WRAP) == hi - 2**10 + 1
-        assert M.mc_fix_quantise(2.0**63, F(0, 63, 0), rnd, Ovf.SAT) == 2**63 - 1
-        assert M.mc_fix_quantise(-1.0, F(0, 63, 0), rnd, Ovf.SAT) == 0
-        assert M.mc_fix_quantise(-1.0, F(0, 63, 0), rnd, Ovf.WRAP) == 2**63 - 1
-        assert M.mc_fix_quantise(40000.0, F(1, 15, 0), rnd, Ovf.WRAP) == 40000 - 65536
+        assert mc_fix.mc_fix_quantise(1e300, q, rnd, Ovf.SAT) == hi
+        assert mc_fix.mc_fix_quantise(-1e300, q, rnd, Ovf.SAT) == lo
+        assert mc_fix.mc_fix_quantise(2.0**62, q, rnd, Ovf.SAT) == hi
+        assert mc_fix.mc_fix_quantise(2.0**62, q, rnd, Ovf.WRAP) == lo
+        assert mc_fix.mc_fix_quantise(-(2.0**62), q, rnd, Ovf.WRAP) == lo
+        assert mc_fix.mc_fix_quantise(-(2.0**62) - 2.0**10, q, rnd, Ovf.WRAP) == hi - 2**10 + 1
+        assert mc_fix.mc_fix_quantise(2.0**63, F(0, 63, 0), rnd, Ovf.SAT) == 2**63 - 1
+        assert mc_fix.mc_fix_quantise(-1.0, F(0, 63, 0), rnd, Ovf.SAT) == 0
+        assert mc_fix.mc_fix_quantise(-1.0, F(0, 63, 0), rnd, Ovf.WRAP) == 2**63 - 1
+        assert mc_fix.mc_fix_quantise(40000.0, F(1, 15, 0), rnd, Ovf.WRAP) == 40000 - 65536
         for x in (1e300, -1e300, 1e19, -1e19, 2.0**62 + 2.0**40, 123456789.123):
             for ovf in OVFS:
                 for fmt in (q, F(1, 30, 1), F(0, 40, 10), F(1, 30, -20)):
-                    assert M.mc_fix_quantise(x, fmt, rnd, ovf) == o_quantise(x, fmt, rnd, ovf), (x, fmt, rnd, ovf)
+                    assert mc_fix.mc_fix_quantise(x, fmt, rnd, ovf) == o_quantise(x, fmt, rnd, ovf), (x, fmt, rnd, ovf)
     # HALF_UP carry at the top saturates / wraps
-    assert M.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 127
-    assert M.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_UP, Ovf.WRAP) == -128
-    assert M.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_EVEN, Ovf.WRAP) == -128
-    assert M.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.ZERO, Ovf.WRAP) == 127
+    assert mc_fix.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_UP, Ovf.SAT) == 127
+    assert mc_fix.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_UP, Ovf.WRAP) == -128
+    assert mc_fix.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.HALF_EVEN, Ovf.WRAP) == -128
+    assert mc_fix.mc_fix_quantise(127.5, F(1, 7, 0), Rnd.ZERO, Ovf.WRAP) == 127
 
 
 def test_quantise_types_and_shapes():
     fmt = F(1, 3, 4)
-    assert_scalar_out(M.mc_fix_quantise(0.3, fmt, Rnd.HALF_EVEN, Ovf.SAT))
-    assert_scalar_out(M.mc_fix_quantise(np.float64(0.3), fmt, Rnd.HALF_EVEN, Ovf.SAT))
-    assert_scalar_out(M.mc_fix_quantise(-2, fmt, Rnd.HALF_EVEN, Ovf.SAT))
-    assert M.mc_fix_quantise(-2, fmt, Rnd.HALF_EVEN, Ovf.SAT) == -32
+    assert_scalar_out(mc_fix.mc_fix_quantise(0.3, fmt, Rnd.HALF_EVEN, Ovf.SAT))
+    assert_scalar_out(mc_fix.mc_fix_quantise(np.float64(0.3), fmt, Rnd.HALF_EVEN, Ovf.SAT))
+    assert_scalar_out(mc_fix.mc_fix_quantise(-2, fmt, Rnd.HALF_EVEN, Ovf.SAT))
+    assert mc_fix.mc_fix_quantise(-2, fmt, Rnd.HALF_EVEN, Ovf.SAT) == -32
     xs = np.linspace(-9, 9, 24).reshape(2, 3, 4)
-    got = M.mc_fix_quantise(xs, fmt, Rnd.HALF_UP, Ovf.WRAP)
+    got = mc_fix.mc_fix_quantise(xs, fmt, Rnd.HALF_UP, Ovf.WRAP)
     assert_array_out(got, xs.shape)
     assert_codes(got, np.array([o_quantise(x, fmt, Rnd.HALF_UP, Ovf.WRAP) for x in xs.ravel()]).reshape(xs.shape), "shape")
     # float32 values are converted exactly (not via a decimal string)
     x32 = np.array([0.1, -0.7, 1.3], dtype=np.float32)
-    got = M.mc_fix_quantise(x32, F(1, 1, 40), Rnd.FLOOR, Ovf.SAT)
+    got = mc_fix.mc_fix_quantise(x32, F(1, 1, 40), Rnd.FLOOR, Ovf.SAT)
     assert got.tolist() == [o_quantise(float(x), F(1, 1, 40), Rnd.FLOOR, Ovf.SAT) for x in x32]
     assert got.tolist() != [o_quantise(v, F(1, 1, 40), Rnd.FLOOR, Ovf.SAT) for v in (0.1, -0.7, 1.3)]
-    empty = M.mc_fix_quantise(np.zeros(0), fmt, Rnd.FLOOR, Ovf.SAT)
+    empty = mc_fix.mc_fix_quantise(np.zeros(0), fmt, Rnd.FLOOR, Ovf.SAT)
     assert_array_out(empty, (0,))
 
 
@@ -1064,7 +1063,7 @@ def test_quantise_types_and_shapes():
 def test_quantise_non_finite_raises(bad):
     for rnd, ovf in MODES:
         with pytest.raises(ValueError, match="not finite"):
-            M.mc_fix_quantise(bad, F(1, 3, 4), rnd, ovf)
+            mc_fix.mc_fix_quantise(bad, F(1, 3, 4), rnd, ovf)
 
 
 def test_model_bug_quantise_has_no_budget_check():
@@ -1074,6 +1073,6 @@ def test_model_bug_quantise_has_no_budget_check():
     call with a format over 63 bits raises FixBudgetError."""
     fmt = F(1, 70, 0)
     with pytest.raises(FixBudgetError, match="71 bits"):
-        M.mc_fix_quantise(2.0**70, fmt, Rnd.FLOOR, Ovf.SAT)
+        mc_fix.mc_fix_quantise(2.0**70, fmt, Rnd.FLOOR, Ovf.SAT)
     with pytest.raises(FixBudgetError, match="71 bits"):
-        M.mc_fix_quantise(np.array([1.0]), fmt, Rnd.FLOOR, Ovf.SAT)
+        mc_fix.mc_fix_quantise(np.array([1.0]), fmt, Rnd.FLOOR, Ovf.SAT)

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_model.cli import hilkit as cli
 from firmware_model.analysis import ranges
+from firmware_model.cli import hilkit as cli
+from firmware_model.mc_fix import FixFmt, Ovf, RangeMonitor, Rnd, mc_fix_add, mc_fix_resize
 from firmware_model.sim import scenario
 from firmware_model.spec import schema as spec_mod
-from firmware_model.mc_fix import FixFmt, Ovf, RangeMonitor, Rnd, mc_fix_add, mc_fix_resize
 from firmware_model.spec.params import derive
 from firmware_model.spec.schema import SpecError
 
@@ -72,7 +72,7 @@ def test_propose_shrinks_within_tolerance_and_writes_a_valid_spec(short, tmp_pat
     prop = ranges.propose(SPEC, [(short, "rcsmc")], tol, signals=["omega_ff", "v_pi_sum"])
     assert prop.errors["omega"] <= 2.0 and prop.errors["i_q"] <= 0.3
     assert set(prop.formats) <= {"omega_ff", "v_pi_sum"} and prop.bits_saved > 0
-    for n, (a, b) in prop.formats.items():
+    for a, b in prop.formats.values():
         assert b.width < a.width and b.s == a.s
     # the current PI's rule (v_pi_sum holds any PI sum) refuses a narrower integer part
     assert "v_pi_sum" in prop.refused and "cannot hold" in prop.refused["v_pi_sum"]

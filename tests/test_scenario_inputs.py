@@ -9,8 +9,8 @@ import pytest
 
 from firmware_model.cli import hilkit as cli
 from firmware_model.sim import cosim, fixed_loop, scenario
-from firmware_model.spec import schema as spec_mod
 from firmware_model.sim.scenario import ScenarioError
+from firmware_model.spec import schema as spec_mod
 
 SPEC = spec_mod.load()
 OK = '[scenario]\nduration_s = 0.01\n[reference]\npoints = [[0.0, 100.0]]\n'

@@ -11,9 +11,10 @@ import pytest
 from firmware_model.analysis import check, experiments
 from firmware_model.cli import hilkit as cli
 from firmware_model.control import reference as cf
-from firmware_model.sim import scenario, float_loop as sim
-from firmware_model.spec.schema import load
+from firmware_model.sim import float_loop as sim
+from firmware_model.sim import scenario
 from firmware_model.sim.trace import Trace
+from firmware_model.spec.schema import load
 
 SPEC = load()
 L, R = SPEC["motor"]["lq_h"], SPEC["motor"]["rs_ohm"]

@@ -31,11 +31,11 @@ from typing import TypeGuard
 
 import numpy as np
 
-from firmware_model.mc_fix import FixFmt, RangeMonitor, to_real
 from firmware_model.build import accept
-from firmware_model.spec.params import Params
+from firmware_model.mc_fix import FixFmt, RangeMonitor, to_real
 from firmware_model.sim.scenario import Scenario
 from firmware_model.spec import schema as spec_mod
+from firmware_model.spec.params import Params
 from firmware_model.spec.schema import SignalFmt, Spec, SpecError
 
 
@@ -136,7 +136,8 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
     """The smallest formats (see the module doc) for ``signals`` (default:
     every signal the runs produce) keeping each ``tol`` signal of every run
     within its tolerance of the float reference."""
-    from firmware_model.sim import cosim, float_loop as sim
+    from firmware_model.sim import cosim
+    from firmware_model.sim import float_loop as sim
 
     if not tol:
         raise ValueError("propose: give at least one tolerance (signal -> max |error|, in its unit)")

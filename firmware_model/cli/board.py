@@ -30,9 +30,8 @@ import signal
 import sys
 from pathlib import Path
 
-from firmware_model.inputs import Arg, InputError, Int, Real, output_file
 from firmware_model.build import build_hash32
-
+from firmware_model.inputs import Arg, InputError, Int, Real, output_file
 from hil import protocol
 from hil.transport import Link
 
@@ -382,8 +381,8 @@ def _flash_failed(args) -> int:
 def cmd_flash(args) -> int:
     import time
 
-    import hil.image
     import hil.flash
+    import hil.image
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
 

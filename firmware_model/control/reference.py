@@ -45,7 +45,7 @@ class Gains:
     ma_len: int
 
     @staticmethod
-    def of(spec: Spec, printed: bool = False) -> "Gains":
+    def of(spec: Spec, printed: bool = False) -> Gains:
         """The spec's gains; ``printed``: the source's printed values of the
         ``[gains.paper]`` record instead, where it gives them (the paper
         gives no alpha or position gains: those stay the spec's)."""

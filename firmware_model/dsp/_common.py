@@ -17,8 +17,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
 from firmware_model.spec.params import Params
+
+from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
 
 FLOOR, HALF_UP = Rnd.FLOOR, Rnd.HALF_UP
 SAT, WRAP = Ovf.SAT, Ovf.WRAP

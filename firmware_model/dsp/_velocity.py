@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from firmware_model.spec.params import Params, default_params
+
 from ..mc_fix import mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from firmware_model.spec.params import Params
 from ._common import FLOOR, HALF_UP, SAT, coef, cond_integrate, limit_code, sig
-from firmware_model.spec.params import default_params
 
 
 class VelocityBase:

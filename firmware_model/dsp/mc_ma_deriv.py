@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_model.spec.params import Params, default_params
+
 from ..mc_fix import mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
-from firmware_model.spec.params import Params
 from ._common import FLOOR, HALF_UP, SAT, WRAP, sig
-from firmware_model.spec.params import default_params
 
 
 @dataclass

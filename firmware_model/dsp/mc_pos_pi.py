@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_model.spec.params import Params, default_params
+
 from ..mc_fix import FixFmt, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from firmware_model.spec.params import Params
 from ._common import FLOOR, HALF_UP, ONE_FMT, SAT, WRAP, coef, cond_integrate, sig, zeros
-from firmware_model.spec.params import default_params
 
 
 @dataclass

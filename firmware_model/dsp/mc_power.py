@@ -31,11 +31,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mc_fix import (FixFmt, mc_fix_abs, mc_fix_abs_fmt, mc_fix_add, mc_fix_add_fmt, mc_fix_mult,
-                      mc_fix_mult_fmt, mc_fix_neg, mc_fix_resize, mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt)
-from firmware_model.spec.params import Params
+from firmware_model.spec.params import Params, default_params
+
+from ..mc_fix import (
+    FixFmt,
+    mc_fix_abs,
+    mc_fix_abs_fmt,
+    mc_fix_add,
+    mc_fix_add_fmt,
+    mc_fix_mult,
+    mc_fix_mult_fmt,
+    mc_fix_neg,
+    mc_fix_resize,
+    mc_fix_shift,
+    mc_fix_sub,
+    mc_fix_sub_fmt,
+)
 from ._common import FLOOR, HALF_UP, SAT, WRAP, sig
-from firmware_model.spec.params import default_params
 
 
 @dataclass

@@ -32,10 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
-from firmware_model.spec.params import Params
-from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, sig, zeros
 from firmware_model.mc_fix import sgn
+from firmware_model.spec.params import Params
+
+from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
+from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, sig, zeros
 from ._velocity import VelocityBase
 from .mc_ma_deriv import McMaDeriv, McMaDerivState
 from .mc_power import McPower

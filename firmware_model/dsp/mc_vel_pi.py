@@ -27,8 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mc_fix import mc_fix_add, mc_fix_mult
 from firmware_model.spec.params import Params
+
+from ..mc_fix import mc_fix_add, mc_fix_mult
 from ._common import FLOOR, HALF_UP, SAT, coef, zeros
 from ._velocity import VelocityBase
 

@@ -30,8 +30,9 @@ import itertools
 
 import numpy as np
 
-from ..mc_fix import FixFmt
 from firmware_model.spec.params import Params, default_params
+
+from ..mc_fix import FixFmt
 
 
 def corner_codes(fmt: FixFmt) -> list[int]:

@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mc_fix import (Ovf, Rnd, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_resize, mc_fix_shift,
-                      mc_fix_shift_fmt)
+from ..mc_fix import Ovf, Rnd, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_resize, mc_fix_shift, mc_fix_shift_fmt
 from ._block import FpgaBlock
 
 

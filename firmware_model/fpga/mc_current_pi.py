@@ -10,8 +10,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mc_fix import (FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt,
-                      mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt, sgn)
+from ..mc_fix import (
+    FixFmt,
+    Ovf,
+    Rnd,
+    mc_fix_add,
+    mc_fix_add_fmt,
+    mc_fix_mult,
+    mc_fix_mult_fmt,
+    mc_fix_resize,
+    mc_fix_sub,
+    mc_fix_sub_fmt,
+    sgn,
+)
 from ._block import FpgaBlock
 
 

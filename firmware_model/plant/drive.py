@@ -46,12 +46,12 @@ class PlantParams:
     t_pwm_s: float
 
     @staticmethod
-    def of(spec: Spec) -> "PlantParams":
+    def of(spec: Spec) -> PlantParams:
         m, inv = spec["motor"], spec["inverter"]
         return PlantParams(m["pole_pairs"], m["rs_ohm"], m["ld_h"], m["lq_h"], m["psi_f_wb"], m["j_kgm2"],
                            m["b_nms_per_rad"], inv["vdc_v"], inv["dead_time_s"], 1.0 / spec["rates"]["pwm_hz"])
 
-    def perturbed(self, rs_scale: float = 1.0, j_scale: float = 1.0, b_scale: float = 1.0) -> "PlantParams":
+    def perturbed(self, rs_scale: float = 1.0, j_scale: float = 1.0, b_scale: float = 1.0) -> PlantParams:
         """Parameter perturbation for robustness runs (Rs drift, J and B mismatch)."""
         return replace(self, rs_ohm=self.rs_ohm * rs_scale, j_kgm2=self.j_kgm2 * j_scale,
                        b_nms_per_rad=self.b_nms_per_rad * b_scale)

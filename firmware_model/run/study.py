@@ -94,7 +94,7 @@ class Study:
                 out += [Job(sc, c, mode, b - a, a) for a, b in zip(edges, edges[1:]) if b > a]
         return out
 
-    def with_spread(self, spreads: dict[str, float], seed: int) -> "Study":
+    def with_spread(self, spreads: dict[str, float], seed: int) -> Study:
         """The study with every scenario's plant spreads set (``{"rs"|"j"|"b": half-width}``)."""
         spread_kw: dict[str, Any] = {f"{k}_spread": float(v) for k, v in spreads.items()}
         runs = tuple((dataclasses.replace(sc, spread_seed=seed, **spread_kw), c) for sc, c in self.runs)

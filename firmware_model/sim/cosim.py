@@ -49,11 +49,9 @@ from collections.abc import Generator
 
 import numpy as np
 
-from firmware_model.sim import float_loop as sim
-from firmware_model.mc_fix import to_code, to_real
-from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.build import accept
-from firmware_model.spec.params import Params
+from firmware_model.fpga.mc_current_loop import mc_current_loop
+from firmware_model.mc_fix import to_code, to_real
 from firmware_model.plant.drive import (
     PlantParams,
     apply_period_batch,
@@ -61,9 +59,11 @@ from firmware_model.plant.drive import (
     plant_rows,
     sense_batch,
 )
+from firmware_model.sim import float_loop as sim
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
+from firmware_model.spec.params import Params
+from firmware_model.spec.schema import RPM, Spec
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")

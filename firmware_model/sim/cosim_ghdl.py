@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import time
 
-from firmware_model.spec.params import Params
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import Spec
 from firmware_model.sim.trace import Trace
+from firmware_model.spec.params import Params
+from firmware_model.spec.schema import Spec
 from firmware_model.verify import ghdl
 from firmware_model.verify.vhdl import check_package_current
 

@@ -16,10 +16,9 @@ from pathlib import Path
 import cocotb
 import numpy as np
 
+from firmware_model.build import accept, load_spec
 from firmware_model.sim import scenario as scenario_mod
-from firmware_model.build import load_spec
 from firmware_model.sim.cosim import firmware_loop, make_dsp
-from firmware_model.build import accept
 from firmware_model.verify.mc_current_loop_io import read_state, reset, step
 
 

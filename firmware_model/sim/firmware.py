@@ -48,17 +48,16 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.verify import gcc
 from firmware_model.build import identity
-from firmware_model.spec.params import Params
 from firmware_model.dsp._common import dsp_coef_names, field_names, retuned, sig, state_to_words, words_to_state, zeros
-from firmware_model.spec.params import default_params
-from firmware_model.verify.cbridge import DSP_SOURCES
 from firmware_model.dsp.mc_csmc import McCsmc
 from firmware_model.dsp.mc_eso import McEso
 from firmware_model.dsp.mc_pos_pi import McPosPi
 from firmware_model.dsp.mc_rcsmc import McRcsmc
 from firmware_model.dsp.mc_vel_pi import McVelPi
+from firmware_model.spec.params import Params, default_params
+from firmware_model.verify import gcc
+from firmware_model.verify.cbridge import DSP_SOURCES
 
 SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.

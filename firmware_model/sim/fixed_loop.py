@@ -53,14 +53,12 @@ import numpy as np
 
 from firmware_model.control import reference as cf
 from firmware_model.dsp import McCsmc, McEso, McPosPi, McRcsmc, McVelPi
-from firmware_model.spec.params import default_params
 from firmware_model.mc_fix import to_code, to_real
-from firmware_model.spec.params import Params
 from firmware_model.plant.drive import PlantParams
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
-
+from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.schema import RPM, Spec
 
 #: recorded signal -> unit (a subset of sim.SIGNALS, same units)
 SIGNALS = {

@@ -54,9 +54,8 @@ from firmware_model.plant.drive import (
     rk4_one,
 )
 from firmware_model.sim.scenario import Scenario
-from firmware_model.spec.schema import RPM, Spec
 from firmware_model.sim.trace import Trace
-
+from firmware_model.spec.schema import RPM, Spec
 
 #: loop rate of the near-continuous mode: the paper's current PI has
 #: kp*Ts/L = 0.29 there (one period of delay needs < 1), its c2*Ts = 1.5e-3

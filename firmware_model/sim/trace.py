@@ -35,13 +35,13 @@ class Trace:
     def names(self) -> list[str]:
         return list(self.signals)
 
-    def drive(self, k: int) -> "Trace":
+    def drive(self, k: int) -> Trace:
         """The trace of drive ``k`` of a batch."""
         sig = {n: (v[:, k] if v.ndim == 2 else v) for n, v in self.signals.items()}
         return Trace(self.t, sig, dict(self.units), {**self.meta, "drive": k})
 
     @staticmethod
-    def concat(parts: list["Trace"]) -> "Trace":
+    def concat(parts: list[Trace]) -> Trace:
         """One batch trace of the parts of a batch run in pieces (in drive order, each run with
         ``first`` = the drives before it): the trace the whole batch gives in one run."""
         head = parts[0]
@@ -81,7 +81,7 @@ class Trace:
         return path
 
     @staticmethod
-    def load(path: str | Path) -> "Trace":
+    def load(path: str | Path) -> Trace:
         path = Path(path)
         if path.suffix == ".csv":
             return Trace._load_csv(path)
@@ -92,7 +92,7 @@ class Trace:
             return Trace(z["t"], sig, units, meta)
 
     @staticmethod
-    def _load_csv(path: Path) -> "Trace":
+    def _load_csv(path: Path) -> Trace:
         meta, header, skip = {}, None, 1
         with open(path, encoding="utf-8") as f:
             for line in f:

@@ -21,9 +21,9 @@ import json
 import keyword
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Callable
 
 import numpy as np
 
@@ -88,7 +88,7 @@ class Derived:
     position_per_velocity_ratio: int
 
     @staticmethod
-    def of(spec: Spec) -> "Derived":
+    def of(spec: Spec) -> Derived:
         r, m = spec["rates"], spec["motor"]
         return Derived(
             ts_current_s=1.0 / r["current_loop_hz"],

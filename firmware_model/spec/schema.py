@@ -191,7 +191,7 @@ def validate(doc: dict[str, Any], file: str | Path) -> Spec:
     return Spec(str(file), values, signals, coefs)
 
 
-def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, "SignalFmt"], file) -> None:
+def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, SignalFmt], file) -> None:
     """Formats whose codes are a sensor's or a counter's own integers, not per-unit values: the
     model hands the ADC's raw codes to the FPGA and the compares to the PWM as they are, so
     another scaling would silently misread them; and the current PI's circle limit puts

@@ -22,6 +22,7 @@ import numpy as np
 
 from firmware_model.dsp import BLOCKS
 from firmware_model.verify import cbridge
+
 from ..dsp._common import field_names, state_to_words, words_to_state
 from ..mc_fix import FixFmt
 

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.verify import gcc
 from firmware_model.dsp import BLOCKS
 from firmware_model.dsp._common import coef_words, state_to_words, state_words, words_to_state
+from firmware_model.verify import gcc
 
 SRC = gcc.DSP_C / "src"
 #: Firmware sources of the blocks (portable C99).
@@ -149,10 +149,14 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
         data = np.fromfile(fout, dtype=np.int64, offset=8)
         pos = 2
         for n_out, steps, batch, w in shapes:
-            status = int(data[pos]); pos += 1
-            o = data[pos: pos + n_out * steps * batch].reshape(n_out, steps, batch); pos += o.size
-            t = data[pos: pos + steps * batch * w].reshape(steps, batch, w); pos += t.size
-            s = data[pos: pos + batch * w].reshape(batch, w); pos += s.size
+            status = int(data[pos])
+            pos += 1
+            o = data[pos: pos + n_out * steps * batch].reshape(n_out, steps, batch)
+            pos += o.size
+            t = data[pos: pos + steps * batch * w].reshape(steps, batch, w)
+            pos += t.size
+            s = data[pos: pos + batch * w].reshape(batch, w)
+            pos += s.size
             results.append((status, o, t, s))
     except (OSError, ValueError, IndexError):
         results = []

@@ -161,7 +161,6 @@ async def drive_cycles(dut, model, valid, rst, inputs, want_valid, want) -> tupl
     every out_valid cycle, and every output in the cycles it is valid.
     Returns (the outputs seen per cycle, the cycles with out_valid)."""
     import numpy as np
-
     from cocotb.clock import Clock
     from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 

@@ -118,9 +118,9 @@ def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1) -> 
             reset[0] = RESET_CYCLES
             wait[-1] = max(wait[-1], model.LATENCY + 1)  # drained before the next reset
             parts.append((valid, ins, exps, reset, wait))
-        cat = lambda i: np.concatenate([p[i] for p in parts])  # noqa: E731
-        dcat = lambda i: {k: np.concatenate([p[i][k] for p in parts]) for k in parts[0][i]}  # noqa: E731
-        out.append(Stream(cat(0), dcat(1), dcat(2), cat(3), cat(4)))
+        cols = list(zip(*parts))  # valid, ins, exps, reset, wait: each over the sequences
+        out.append(Stream(np.concatenate(cols[0]), _cat_ports(list(cols[1])), _cat_ports(list(cols[2])),
+                          np.concatenate(cols[3]), np.concatenate(cols[4])))
     return out
 
 
@@ -155,8 +155,8 @@ class PwmStream:
     CONFIGS = ((None, None, 0.5), (10, 3, 0.2), (7, 20, 0.1), (1, 0, 0.1), (4, 1, 0.1))
 
     def __init__(self, params=None) -> None:
-        from ..mc_fix import FixFmt
         from ..fpga.mc_pwm import mc_pwm
+        from ..mc_fix import FixFmt
 
         self.model = mc_pwm(params)
         self.params = self.model.params
@@ -168,7 +168,7 @@ class PwmStream:
     def out_fmts(self) -> dict:
         return {p: self._fmt[s] for p, s in self.OUTPUTS}
 
-    def streams(self, cycles: int, seed: int = 0) -> list[tuple[dict, "Stream"]]:
+    def streams(self, cycles: int, seed: int = 0) -> list[tuple[dict, Stream]]:
         """(generics, stream) per configuration: about ``cycles`` checked
         cycles in all, each configuration in segments from reset."""
         from ..fpga.mc_pwm import PHASES, mc_pwm

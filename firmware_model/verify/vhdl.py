@@ -30,15 +30,26 @@ from __future__ import annotations
 
 import re
 
-from ..fpga import BLOCKS
 from firmware_model.spec.params import default_params
-from .jobs import DEFAULT_VECTORS, run_blocks
-from .sources import FPGA_VHDL, require
+
+from ..fpga import BLOCKS
 
 # the parts' names stay importable from here: the block benches and bench/ use them
 from .bench import STREAM_ENTITY, STREAM_PKG, bench_vhdl, pwm_bench_vhdl  # noqa: F401
-from .jobs import (COCOTB_MODULE, UNITS, _clocks, _estimate_clocks, _model, build_bench,  # noqa: F401
-                   run_stream, stream_run_kwargs, write_bench)
+from .jobs import (  # noqa: F401
+    COCOTB_MODULE,
+    DEFAULT_VECTORS,
+    UNITS,
+    _clocks,
+    _estimate_clocks,
+    _model,
+    build_bench,
+    run_blocks,
+    run_stream,
+    stream_run_kwargs,
+    write_bench,
+)
+from .sources import FPGA_VHDL, require
 from .stimulus import BUBBLE_RATE, LATE_MAX, RESET_CYCLES, PwmStream, Stream, bubbles, stream_vectors  # noqa: F401
 from .stream import LANE_BITS, MAX_OUT_COLS, out_lanes, pack_outputs, write_stream_file  # noqa: F401
 

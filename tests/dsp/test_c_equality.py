@@ -25,13 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.dsp import BLOCKS
-from firmware_model.verify import cbridge
-from firmware_model.dsp import _common
+from firmware_model.dsp import BLOCKS, _common
 from firmware_model.mc_fix import FixFmt
-from firmware_model.verify import gcc
-from firmware_model.verify.c import (compare, model_case, c_case, random_inputs, random_state, sequences,
-                                     verify_c)
+from firmware_model.verify import cbridge, gcc
+from firmware_model.verify.c import c_case, compare, model_case, random_inputs, random_state, sequences, verify_c
 
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "1000000"))
 N_STEPS = max(N_VECTORS // 10, 1000)
@@ -100,7 +97,7 @@ def test_c_equals_model_sequences(lib, model, name):
 
 def _runner_records(model):
     recs = []
-    for k, (name, m) in enumerate(model.items()):
+    for k, (_name, m) in enumerate(model.items()):
         rng = np.random.default_rng(100 + k)
         recs.append((m, random_state(m, rng, N_SAN), random_inputs(m, rng, N_SAN)))
         recs.append((m, *_seq(m, 200 + k, 20000)))

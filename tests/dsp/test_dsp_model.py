@@ -47,7 +47,7 @@ def test_velocity_anti_windup_holds_at_the_limit_and_releases(cls):
     # limit, and is gone (0) for the release below.
     sat_extra = (code([-0.01, 0.01], S["eso_z2"]),) if cls is McRcsmc else ()
     s1 = []
-    for k in range(5000):  # long saturation: the speed is stuck at 0
+    for _ in range(5000):  # long saturation: the speed is stuck at 0
         out = m.step(st, wr, w0, *sat_extra)
         s1.append(st.s1.copy())
     assert np.array_equal(out["iq_ref"], [lim_iq, -lim_iq]) and np.array_equal(out["sat"], [1, -1])

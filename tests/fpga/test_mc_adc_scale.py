@@ -7,8 +7,8 @@ import tomllib
 
 import numpy as np
 
-from firmware_model.spec import schema as spec_mod
 from firmware_model.fpga.mc_adc_scale import mc_adc_scale
+from firmware_model.spec import schema as spec_mod
 from firmware_model.spec.params import derive
 
 
