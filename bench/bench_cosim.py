@@ -48,6 +48,7 @@ def main() -> None:
     rows.append(("float", args.batch, w, args.batch * dur / w, 100.0))
     if not args.no_cosim:
         from firmware_model.sim.cosim_ghdl import run_cosim
+
         t0 = time.perf_counter()
         tr = run_cosim(sp, [(sc, "rcsmc")], params, shards=1)[0]
         w = time.perf_counter() - t0
@@ -57,14 +58,15 @@ def main() -> None:
     print(f"{'mode':<22} {'drives':>6} {'wall s':>9} {'x real time':>12} {'target':>8}")
     for mode, b, w, rate, target in rows:
         unit = "drive-s/s" if b > 1 else "x"
-        print(f"{mode:<22} {b:>6} {w:>9.3f} {rate:>10.3g} {unit:<3}"
-              f" {'' if target is None else f'{target:g}':>6}")
+        print(f"{mode:<22} {b:>6} {w:>9.3f} {rate:>10.3g} {unit:<3} {'' if target is None else f'{target:g}':>6}")
     if not args.no_cosim:
         runs = [(scenario.load(s), c) for s in ("step", "load", "noise") for c in experiments.CONTROLLERS]
         t0 = time.perf_counter()
         run_cosim(sp, runs, params)
-        print(f"cosim, 3 experiments x 3 controllers (2 GHDL processes): {time.perf_counter() - t0:.1f} s "
-              f"(target < 300 s)")
+        print(
+            f"cosim, 3 experiments x 3 controllers (2 GHDL processes): {time.perf_counter() - t0:.1f} s "
+            f"(target < 300 s)"
+        )
 
 
 if __name__ == "__main__":

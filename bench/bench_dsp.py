@@ -64,16 +64,22 @@ def bench_block(name: str, n: int, repeat: int, handle) -> dict:
 def callgrind(steps=(2000, 12000)) -> float | None:
     if shutil.which("valgrind") is None:
         return None
-    exe = gcc.build_exe([gcc.HOST / "mc_axis_bench.c",
-                         *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso",
-                                                                  "mc_ma_deriv", "mc_power"))],
-                        "mc_axis_bench")
+    exe = gcc.build_exe(
+        [
+            gcc.HOST / "mc_axis_bench.c",
+            *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_pos_pi", "mc_rcsmc", "mc_eso", "mc_ma_deriv", "mc_power")),
+        ],
+        "mc_axis_bench",
+    )
     ir = []
     with tempfile.TemporaryDirectory() as d:
         for s in steps:
             out = Path(d) / f"cg.{s}"
-            p = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(s)],
-                               capture_output=True, text=True)
+            p = subprocess.run(
+                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(s)],
+                capture_output=True,
+                text=True,
+            )
             m = re.search(r"Collected\s*:\s*(\d+)", p.stderr)
             if p.returncode != 0 or not m:
                 raise RuntimeError(p.stderr[-2000:])
@@ -88,8 +94,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-callgrind", action="store_true")
     a = ap.parse_args(argv)
     handle = cbridge.lib()
-    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"numpy {np.__version__}, n = {a.n}, best of {a.repeat}")
+    print(
+        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, n = {a.n}, best of {a.repeat}"
+    )
     print(f"{'block':12s} {'model Msteps/s':>15s} {'C Msteps/s':>11s} {'model/C':>8s}  identical")
     ok = True
     for name in BLOCKS:
@@ -102,8 +110,10 @@ def main(argv=None) -> int:
         if ipc is None:
             print("callgrind: valgrind not found")
         else:
-            print(f"callgrind: {ipc:.0f} host instructions per axis step (position PI + RCSMC + ESO, gcc -O2; "
-                  f"target < 2000)")
+            print(
+                f"callgrind: {ipc:.0f} host instructions per axis step (position PI + RCSMC + ESO, gcc -O2; "
+                f"target < 2000)"
+            )
     return 0 if ok else 1
 
 

@@ -60,11 +60,24 @@ FPGA_DIR = REPO / "fpga_vhdl"
 BUDGET_MULT = 26
 BLOCK_BITS = 18
 #: entities counted by default (compile order)
-ENTITIES = ("mc_encoder", "mc_sincos", "mc_adc_scale", "mc_clarke", "mc_park", "mc_ipark", "mc_park_ipark",
-            "mc_current_pi", "mc_svpwm", "mc_pwm", "mc_current_loop")
-YOSYS_PASSES = ("hierarchy -check -top {top}; proc; flatten; opt_expr; opt_clean; check; "
-                "opt -nodffe -nosdff; fsm; opt; wreduce; peepopt; opt_clean; memory -nomap; opt_clean; "
-                "stat; write_json {json}")
+ENTITIES = (
+    "mc_encoder",
+    "mc_sincos",
+    "mc_adc_scale",
+    "mc_clarke",
+    "mc_park",
+    "mc_ipark",
+    "mc_park_ipark",
+    "mc_current_pi",
+    "mc_svpwm",
+    "mc_pwm",
+    "mc_current_loop",
+)
+YOSYS_PASSES = (
+    "hierarchy -check -top {top}; proc; flatten; opt_expr; opt_clean; check; "
+    "opt -nodffe -nosdff; fsm; opt; wreduce; peepopt; opt_clean; memory -nomap; opt_clean; "
+    "stat; write_json {json}"
+)
 ADDERS = ("$add", "$sub", "$neg")
 COMPARES = ("$lt", "$le", "$gt", "$ge", "$eq", "$ne")
 
@@ -89,8 +102,12 @@ def _fix_verilog(text: str) -> str:
     """GHDL 2.0's Verilog writer emits a VHDL-style line for ``abs``
     (``nX <= std_logic_vector(abs $signed(nY));``): rewrite it as Verilog;
     drop the simulation assertions."""
-    text = re.sub(r"^(\s*)(\w+) <= std_logic_vector\(abs \$signed\((\w+)\)\);",
-                  r"\1assign \2 = $signed(\3) < 0 ? -$signed(\3) : \3;", text, flags=re.MULTILINE)
+    text = re.sub(
+        r"^(\s*)(\w+) <= std_logic_vector\(abs \$signed\((\w+)\)\);",
+        r"\1assign \2 = $signed(\3) < 0 ? -$signed(\3) : \3;",
+        text,
+        flags=re.MULTILINE,
+    )
     # and the VHDL assertions as $fatal tasks, which this yosys cannot read: no hardware
     return re.sub(r"^\s*always @\*\n\s*if \([^\n]*\)\n\s*\$fatal\([^\n]*\);\n", "", text, flags=re.MULTILINE)
 
@@ -226,16 +243,34 @@ def synth(entity: str, generics: dict | None = None, keep: Path | None = None) -
         work = Path(keep) if keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         gargs = [f"-g{k}={v}" for k, v in generics.items()]
-        proc = subprocess.run([ghdl_binary(), "--synth", "--std=08", f"--workdir={work}", "--out=verilog",
-                               *gargs, *map(str, compile_order()), "-e", entity],
-                              cwd=work, text=True, capture_output=True, check=False)
+        proc = subprocess.run(
+            [
+                ghdl_binary(),
+                "--synth",
+                "--std=08",
+                f"--workdir={work}",
+                "--out=verilog",
+                *gargs,
+                *map(str, compile_order()),
+                "-e",
+                entity,
+            ],
+            cwd=work,
+            text=True,
+            capture_output=True,
+            check=False,
+        )
         if proc.returncode != 0:
             raise RuntimeError(f"ghdl --synth {entity} failed:\n{proc.stderr[-3000:]}")
         vfile, jfile = work / f"{entity}.v", work / f"{entity}.json"
         vfile.write_text(_fix_verilog(proc.stdout))
-        ys = subprocess.run(["yosys", "-q", "-p", f"read_verilog {vfile}; "
-                             + YOSYS_PASSES.format(top=entity, json=jfile)],
-                            cwd=work, text=True, capture_output=True, check=False)
+        ys = subprocess.run(
+            ["yosys", "-q", "-p", f"read_verilog {vfile}; " + YOSYS_PASSES.format(top=entity, json=jfile)],
+            cwd=work,
+            text=True,
+            capture_output=True,
+            check=False,
+        )
         if ys.returncode != 0:
             raise RuntimeError(f"yosys on {entity} failed:\n{ys.stderr[-3000:]}{ys.stdout[-2000:]}")
         data = json.loads(jfile.read_text())
@@ -250,14 +285,18 @@ def has_generic(entity: str, generic: str) -> bool:
 
 
 def table(counts: list[Count]) -> str:
-    hdr = (f"{'entity':<28} {'var x var':>12} {'x const':>12} {'18x18 blocks':>13} "
-           f"{'adders (bits)':>15} {'cmp':>5} {'FF bits':>8} {'ROM bits':>9}")
+    hdr = (
+        f"{'entity':<28} {'var x var':>12} {'x const':>12} {'18x18 blocks':>13} "
+        f"{'adders (bits)':>15} {'cmp':>5} {'FF bits':>8} {'ROM bits':>9}"
+    )
     rows = [hdr, "-" * len(hdr)]
     for c in counts:
         label = c.entity + ("" if not c.generics else " " + ",".join(f"{k}={v}" for k, v in c.generics.items()))
-        rows.append(f"{label:<28} {f'{c.n_var} -> {c.var_blocks}':>12} {f'{c.n_const} -> {c.const_blocks}':>12} "
-                    f"{c.var_blocks + c.const_blocks:>13} {f'{c.adders} ({c.adder_bits})':>15} {c.compares:>5} "
-                    f"{c.ff_bits:>8} {c.mem_bits:>9}")
+        rows.append(
+            f"{label:<28} {f'{c.n_var} -> {c.var_blocks}':>12} {f'{c.n_const} -> {c.const_blocks}':>12} "
+            f"{c.var_blocks + c.const_blocks:>13} {f'{c.adders} ({c.adder_bits})':>15} {c.compares:>5} "
+            f"{c.ff_bits:>8} {c.mem_bits:>9}"
+        )
     return "\n".join(rows)
 
 
@@ -283,25 +322,45 @@ def main(argv=None) -> int:
         print()
         print(detail(top))
     n = args.axes
-    configs = [(f"{n} x mc_current_loop (axes_g = 1)", n * top.var_blocks, n * top.const_blocks,
-                n * top.ff_bits, n * top.adders)]
+    configs = [
+        (
+            f"{n} x mc_current_loop (axes_g = 1)",
+            n * top.var_blocks,
+            n * top.const_blocks,
+            n * top.ff_bits,
+            n * top.adders,
+        )
+    ]
     shared = None
     if has_generic("mc_current_loop", "axes_g"):
         shared = synth("mc_current_loop", {"axes_g": n})
-        configs.append((f"1 x mc_current_loop (axes_g = {n})", shared.var_blocks, shared.const_blocks,
-                        shared.ff_bits, shared.adders))
-    print(f"\n{n}-axis configuration against the EP2C20's {BUDGET_MULT} 18x18 multipliers "
-          f"(ceil(A/18)*ceil(B/18) per product):")
+        configs.append(
+            (
+                f"1 x mc_current_loop (axes_g = {n})",
+                shared.var_blocks,
+                shared.const_blocks,
+                shared.ff_bits,
+                shared.adders,
+            )
+        )
+    print(
+        f"\n{n}-axis configuration against the EP2C20's {BUDGET_MULT} 18x18 multipliers "
+        f"(ceil(A/18)*ceil(B/18) per product):"
+    )
     hdr = f"{'configuration':<36} {'var x var':>9} {'x const':>8} {'total':>6} {'budget':>7} {'fits':>5} {'FF bits':>8} {'adders':>7}"
     print(hdr)
     print("-" * len(hdr))
     for label, v, k, ff, ad in configs:
-        print(f"{label:<36} {v:>9} {k:>8} {v + k:>6} {BUDGET_MULT:>7} {'yes' if v + k <= BUDGET_MULT else 'no':>5} "
-              f"{ff:>8} {ad:>7}")
+        print(
+            f"{label:<36} {v:>9} {k:>8} {v + k:>6} {BUDGET_MULT:>7} {'yes' if v + k <= BUDGET_MULT else 'no':>5} "
+            f"{ff:>8} {ad:>7}"
+        )
     if args.json:
-        out = {"entities": [dict(asdict(c), var_blocks=c.var_blocks, const_blocks=c.const_blocks) for c in counts],
-               "configs": [dict(zip(("label", "var_blocks", "const_blocks", "ff_bits", "adders"), cf))
-                           for cf in configs], "budget": BUDGET_MULT}
+        out = {
+            "entities": [dict(asdict(c), var_blocks=c.var_blocks, const_blocks=c.const_blocks) for c in counts],
+            "configs": [dict(zip(("label", "var_blocks", "const_blocks", "ff_bits", "adders"), cf)) for cf in configs],
+            "budget": BUDGET_MULT,
+        }
         if shared is not None:
             out["shared"] = dict(asdict(shared), var_blocks=shared.var_blocks, const_blocks=shared.const_blocks)
         args.json.write_text(json.dumps(out, indent=1))

@@ -84,8 +84,12 @@ def build_standalone(block: str, backend: str) -> tuple[Path, float]:
     wd.mkdir(parents=True, exist_ok=True)
     top = wd / f"sa_{block}.vhd"
     top.write_text(wrapper_vhdl(block))
-    srcs = [str(p) for p in ghdl.compile_order()] + [str(vhdl.STREAM_PKG), str(vhdl.STREAM_ENTITY),
-                                                     str(vhdl.write_bench(block)), str(top)]
+    srcs = [str(p) for p in ghdl.compile_order()] + [
+        str(vhdl.STREAM_PKG),
+        str(vhdl.STREAM_ENTITY),
+        str(vhdl.write_bench(block)),
+        str(top),
+    ]
     binary = f"ghdl-{backend}"
     t0 = time.perf_counter()
     for cmd in (["-i", "--std=08", f"--workdir={wd}", *srcs], ["-m", "--std=08", f"--workdir={wd}", f"sa_{block}"]):
@@ -113,13 +117,21 @@ def profile(block: str, cmd: list[str], wd: Path) -> dict | None:
     if not shutil.which("perf"):
         return None
     data = wd / "perf.data"
-    exe = [str(wd / f"sa_{block}"), *cmd[5:]]     # the elaborated executable, same generics
-    p = subprocess.run(["perf", "record", "-q", "--call-graph", "dwarf", "-F", "400", "-o", str(data), *exe],
-                       cwd=wd, capture_output=True, text=True)
+    exe = [str(wd / f"sa_{block}"), *cmd[5:]]  # the elaborated executable, same generics
+    p = subprocess.run(
+        ["perf", "record", "-q", "--call-graph", "dwarf", "-F", "400", "-o", str(data), *exe],
+        cwd=wd,
+        capture_output=True,
+        text=True,
+    )
     if p.returncode != 0:
         return None
-    rep = subprocess.run(["perf", "report", "-i", str(data), "--children", "--sort", "symbol", "-g", "none",
-                          "--stdio"], cwd=wd, capture_output=True, text=True).stdout
+    rep = subprocess.run(
+        ["perf", "report", "-i", str(data), "--children", "--sort", "symbol", "-g", "none", "--stdio"],
+        cwd=wd,
+        capture_output=True,
+        text=True,
+    ).stdout
     share = {"dut": 0.0, "reader+scoreboard": 0.0, "port conversions": 0.0}
     # processes do not nest: their inclusive shares add up
     for m in re.finditer(r"^\s*([\d.]+)%\s+[\d.]+%\s+\[\.\]\s+work__(\w+?)__ARCH__\w*PROC\b", rep, re.M):
@@ -182,7 +194,7 @@ def bench_block(block: str, n: int, backends: list[str], do_profile: bool) -> di
     row["model"] = nm / tm
     t0 = time.perf_counter()
     generics, st = one_stream(block, n)
-    row["gen_s"] = time.perf_counter() - t0      # stimulus + model + file (below)
+    row["gen_s"] = time.perf_counter() - t0  # stimulus + model + file (below)
     row["clocks"] = vhdl._clocks(st)
     for be in backends:
         b = vhdl.build_bench(block, be)
@@ -206,10 +218,18 @@ def bench_block(block: str, n: int, backends: list[str], do_profile: bool) -> di
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--vectors", type=lambda v: int(float(v)), default=100_000,
-                    help="vectors per block (suite; per block capped by --max-clocks)")
-    ap.add_argument("--max-clocks", type=lambda v: int(float(v)), default=1_000_000,
-                    help="cap of the simulated clocks of one per-block measurement")
+    ap.add_argument(
+        "--vectors",
+        type=lambda v: int(float(v)),
+        default=100_000,
+        help="vectors per block (suite; per block capped by --max-clocks)",
+    )
+    ap.add_argument(
+        "--max-clocks",
+        type=lambda v: int(float(v)),
+        default=1_000_000,
+        help="cap of the simulated clocks of one per-block measurement",
+    )
     ap.add_argument("--blocks", default=None, help="comma-separated (default: all of verify vhdl)")
     ap.add_argument("--backends", default="llvm,mcode")
     ap.add_argument("--profile", action="store_true", help="perf split of the standalone llvm run")
@@ -228,8 +248,10 @@ def main(argv=None) -> int:
         print(f"  {blk}: {r['vectors']} vectors, {r['clocks']} clocks", file=sys.stderr, flush=True)
 
     cols = ["model"] + [f"{k}_{b}" for b in backends for k in ("harness", "standalone")]
-    print("\nvectors/s per core (one simulation at a time); harness = verify's cocotb path, "
-          "standalone = the same bench and file without cocotb; h/sa = harness time / standalone time")
+    print(
+        "\nvectors/s per core (one simulation at a time); harness = verify's cocotb path, "
+        "standalone = the same bench and file without cocotb; h/sa = harness time / standalone time"
+    )
     head = f"{'block':16s} {'vectors':>8s} {'clk/vec':>7s} " + " ".join(f"{c:>17s}" for c in cols)
     head += "  " + " ".join(f"{'h/sa ' + b:>10s}" for b in backends) + f" {'build':>6s} {'gen':>5s}"
     print(head)
@@ -245,20 +267,26 @@ def main(argv=None) -> int:
         for r in rows:
             p = r.get("profile")
             if p:
-                print(f"{r['block']:16s} {p['dut']:6.1f} {p['reader+scoreboard']:18.1f} "
-                      f"{p['port conversions']:10.1f} {p['kernel']:7.1f}")
+                print(
+                    f"{r['block']:16s} {p['dut']:6.1f} {p['reader+scoreboard']:18.1f} "
+                    f"{p['port conversions']:10.1f} {p['kernel']:7.1f}"
+                )
     if not args.no_suite and not args.blocks:
         timing: dict = {}
         res = vhdl.verify_vhdl(None, args.vectors, timing=timing)
         bad = [r["block"] for r in res if not r["ok"]]
-        print(f"\nsuite at --vectors {args.vectors} (top: {dict((r['block'], r['vectors']) for r in res)['mc_current_loop']}"
-              f" periods), {ghdl.jobs()} cores: wall {timing['wall_s']:.1f} s, "
-              f"{sum(r['sim_s'] for r in res):.0f} core-seconds of simulation; "
-              f"{'all ok' if not bad else 'FAILED: ' + ', '.join(bad)}")
+        print(
+            f"\nsuite at --vectors {args.vectors} (top: {dict((r['block'], r['vectors']) for r in res)['mc_current_loop']}"
+            f" periods), {ghdl.jobs()} cores: wall {timing['wall_s']:.1f} s, "
+            f"{sum(r['sim_s'] for r in res):.0f} core-seconds of simulation; "
+            f"{'all ok' if not bad else 'FAILED: ' + ', '.join(bad)}"
+        )
         for r in res:
-            print(f"  {r['block']:16s} {r['vectors']:8d} {r['unit']:8s} mismatches {r['mismatches']}  "
-                  f"build {r['build_s']:5.1f} s  gen {r['gen_s']:5.1f} s  sim {r['sim_s']:7.1f} core-s  "
-                  f"({r['sim_wall_s']:.0f} s wall, x{r['shards']})")
+            print(
+                f"  {r['block']:16s} {r['vectors']:8d} {r['unit']:8s} mismatches {r['mismatches']}  "
+                f"build {r['build_s']:5.1f} s  gen {r['gen_s']:5.1f} s  sim {r['sim_s']:7.1f} core-s  "
+                f"({r['sim_wall_s']:.0f} s wall, x{r['shards']})"
+            )
         return 1 if bad else 0
     return 0
 

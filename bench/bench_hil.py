@@ -35,8 +35,13 @@ def measure(host: Board, n: int, params) -> dict:
     cap = host.read_capture(st)
     dt = time.perf_counter() - t0
     rtt.sort()
-    return {"rtt_med_ms": statistics.median(rtt) * 1e3, "rtt_p99_ms": rtt[int(0.99 * (len(rtt) - 1))] * 1e3,
-            "readout_kB_s": cap.words.nbytes / dt / 1e3, "bytes": cap.words.nbytes, "retries": host.stats["retries"]}
+    return {
+        "rtt_med_ms": statistics.median(rtt) * 1e3,
+        "rtt_p99_ms": rtt[int(0.99 * (len(rtt) - 1))] * 1e3,
+        "readout_kB_s": cap.words.nbytes / dt / 1e3,
+        "bytes": cap.words.nbytes,
+        "retries": host.stats["retries"],
+    }
 
 
 def main() -> None:
@@ -55,8 +60,21 @@ def main() -> None:
         rows.append(("can virtual (thread)", measure(h, a.n, params)))
     if udp_multicast_available():
         chan = f"239.74.163.{os.getpid() % 200 + 10}"
-        proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
-                                 f"udp_multicast:{chan}", "--frame-gap-us", "20"], stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "firmware_model.cli.hilkit",
+                "board",
+                "emulate",
+                "--can",
+                f"udp_multicast:{chan}",
+                "--frame-gap-us",
+                "20",
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             proc.stdout.readline()
             with Board(open_transport(f"can:udp_multicast:{chan}"), timeout=0.5) as h:
@@ -66,8 +84,10 @@ def main() -> None:
             proc.wait(5)
     print(f"{'link':32s} {'rtt median':>11s} {'rtt p99':>9s} {'read-out':>11s} {'retries':>8s}")
     for name, r in rows:
-        print(f"{name:32s} {r['rtt_med_ms']:8.3f} ms {r['rtt_p99_ms']:6.3f} ms {r['readout_kB_s']:7.0f} kB/s "
-              f"{r['retries']:8d}")
+        print(
+            f"{name:32s} {r['rtt_med_ms']:8.3f} ms {r['rtt_p99_ms']:6.3f} ms {r['readout_kB_s']:7.0f} kB/s "
+            f"{r['retries']:8d}"
+        )
 
 
 if __name__ == "__main__":

@@ -139,8 +139,17 @@ def c_vectorset(name, a, b) -> VectorSet:
     n = len(a)
     fa = Q31 if name == "resize" else Q15
     rows = lambda f: np.tile(np.array([f.s, f.i, f.f], dtype=np.int64), (n, 1))  # noqa: E731
-    return VectorSet(name, HU, SAT, a, b if name != "resize" else np.zeros_like(a),
-                     np.zeros(n, dtype=np.int64), rows(fa), rows(Q15), rows(Q15))
+    return VectorSet(
+        name,
+        HU,
+        SAT,
+        a,
+        b if name != "resize" else np.zeros_like(a),
+        np.zeros(n, dtype=np.int64),
+        rows(fa),
+        rows(Q15),
+        rows(Q15),
+    )
 
 
 def main(argv=None) -> int:
@@ -181,13 +190,19 @@ def main(argv=None) -> int:
     if args.no_fxpmath:
         Fxp = None
 
-    print(f"mc_fix throughput, n = {n:,} int64 codes per array; best of {args.repeat} "
-          f"(fxpmath arrays: best of {args.repeat_slow})")
-    print(f"python {platform.python_version()}, numpy {np.__version__}, fxpmath {fxp_version}, "
-          f"{platform.processor() or platform.machine()}; C: gcc -O2 (verify.gcc flags), time = whole ctypes call")
+    print(
+        f"mc_fix throughput, n = {n:,} int64 codes per array; best of {args.repeat} "
+        f"(fxpmath arrays: best of {args.repeat_slow})"
+    )
+    print(
+        f"python {platform.python_version()}, numpy {np.__version__}, fxpmath {fxp_version}, "
+        f"{platform.processor() or platform.machine()}; C: gcc -O2 (verify.gcc flags), time = whole ctypes call"
+    )
     print()
-    hdr = (f"{'op':<7} {'model':>9} {'fxpmath':>9} {'C const':>9} {'C vec_run':>10}   "
-           f"{'model/fxpmath':>13} {'model/C const':>13} {'model/C vec':>11}  identical")
+    hdr = (
+        f"{'op':<7} {'model':>9} {'fxpmath':>9} {'C const':>9} {'C vec_run':>10}   "
+        f"{'model/fxpmath':>13} {'model/C const':>13} {'model/C vec':>11}  identical"
+    )
     print("M ops/s (1e6 element arrays)")
     print(hdr)
     print("-" * len(hdr))
@@ -200,11 +215,14 @@ def main(argv=None) -> int:
         got_vec = gcc.run_mc_fix(vs, vec_lib)
         arrays = gcc._c_arrays(vs)
         out2 = np.empty(n, dtype=np.int64)
-        t = best_interleaved({
-            "model": lambda: model_op(name, a, b),
-            "c": lambda: cfun[name](n, a, b, out),
-            "vec": lambda: vec_lib.mc_fix_vec_run(OPS[name], int(HU), int(SAT), n, *arrays, out2),
-        }, args.repeat)
+        t = best_interleaved(
+            {
+                "model": lambda: model_op(name, a, b),
+                "c": lambda: cfun[name](n, a, b, out),
+                "vec": lambda: vec_lib.mc_fix_vec_run(OPS[name], int(HU), int(SAT), n, *arrays, out2),
+            },
+            args.repeat,
+        )
         t_model, t_c, t_vec = t["model"], t["c"], t["vec"]
         same = np.array_equal(out, want) and np.array_equal(got_vec, want) and np.array_equal(out2, want)
         if Fxp is not None:
@@ -217,11 +235,15 @@ def main(argv=None) -> int:
         mops = lambda t: n / t / 1e6  # noqa: E731
         ident = "C yes" if same else "C NO"
         ident += "" if same_fxp is None else (", fxpmath yes" if same_fxp else ", fxpmath NO")
-        print(f"{name:<7} {mops(t_model):9.1f} {mops(t_fxp):9.2f} {mops(t_c):9.1f} {mops(t_vec):10.1f}   "
-              f"{t_fxp / t_model:12.0f}x {t_c / t_model:12.0%} {t_vec / t_model:11.0%}  {ident}")
+        print(
+            f"{name:<7} {mops(t_model):9.1f} {mops(t_fxp):9.2f} {mops(t_c):9.1f} {mops(t_vec):10.1f}   "
+            f"{t_fxp / t_model:12.0f}x {t_c / t_model:12.0%} {t_vec / t_model:11.0%}  {ident}"
+        )
     print()
-    print("ms per 1e6-element call: " + ", ".join(
-        f"{k}: model {v[0] * 1e3:.2f} / C {v[2] * 1e3:.2f}" for k, v in results.items()))
+    print(
+        "ms per 1e6-element call: "
+        + ", ".join(f"{k}: model {v[0] * 1e3:.2f} / C {v[2] * 1e3:.2f}" for k, v in results.items())
+    )
 
     # per-scalar cost (Python ints in, int out)
     k = args.scalar_sample
@@ -234,9 +256,11 @@ def main(argv=None) -> int:
     t_ms = best(model_scalars, args.repeat) / k
     line = f"per scalar (mult, {k} calls): model {t_ms * 1e6:.1f} us/op"
     if Fxp is not None:
+
         def fxp_scalars():
             for x, y in zip(sa, sb):
                 fxp_op("mult", x, y, Fxp)
+
         t_fs = best(fxp_scalars, 3) / k
         line += f", fxpmath {t_fs * 1e6:.0f} us/op ({t_fs / t_ms:.0f}x the model)"
     print(line)

@@ -25,7 +25,8 @@ from firmware_model.sim import scenario
 
 def _same(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(
-        np.array_equal(a[k][n], b[k][n], equal_nan=True) for k in a for n in a[k].signals)
+        np.array_equal(a[k][n], b[k][n], equal_nan=True) for k in a for n in a[k].signals
+    )
 
 
 def main() -> None:
@@ -41,14 +42,20 @@ def main() -> None:
     studies = {
         "paper (9 runs x 1 drive)": Study(sp, tuple(runs_of(scenarios_of("paper"), "all")), modes),
         f"Monte Carlo ({args.batch} drives x 2 runs)": Study(
-            sp, ((step, "rcsmc"), (step, "pi")), modes, args.batch).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 1),
+            sp, ((step, "rcsmc"), (step, "pi")), modes, args.batch
+        ).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 1),
     }
     executors = ["serial", "process"] + ([] if args.no_dask else ["dask"])
     with open_executor("serial") as ex:  # compile the kernels once, outside the figures
         simulate(Study(sp, ((step, "pi"),), modes), ex)
     print(f"modes {','.join(modes)}, {args.workers} workers")
-    print(f"{'study':34s} " + " ".join(f"{e + ' [s]':>12s}" for e in executors) + "   "
-          + " ".join(f"{e + '/serial':>15s}" for e in executors[1:]) + "  equal")
+    print(
+        f"{'study':34s} "
+        + " ".join(f"{e + ' [s]':>12s}" for e in executors)
+        + "   "
+        + " ".join(f"{e + '/serial':>15s}" for e in executors[1:])
+        + "  equal"
+    )
     for name, study in studies.items():
         walls, ref, equal = {}, None, True
         for e in executors:
@@ -60,8 +67,13 @@ def main() -> None:
                 ref = out
             else:
                 equal &= _same(ref, out)
-        print(f"{name:34s} " + " ".join(f"{walls[e]:12.2f}" for e in executors) + "   "
-              + " ".join(f"{walls[e] / walls['serial']:15.2f}" for e in executors[1:]) + f"  {equal}")
+        print(
+            f"{name:34s} "
+            + " ".join(f"{walls[e]:12.2f}" for e in executors)
+            + "   "
+            + " ".join(f"{walls[e] / walls['serial']:15.2f}" for e in executors[1:])
+            + f"  {equal}"
+        )
 
 
 if __name__ == "__main__":

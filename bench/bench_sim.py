@@ -70,8 +70,10 @@ def main() -> None:
     many = best_of(lambda: sim.run_float(sp, sc, "rcsmc", batch=64), args.repeats)
     periods = 200
     ivp = solve_ivp_baseline(sp, sc, periods) / periods * round(dur * sp["rates"]["pwm_hz"])
-    print(f"paper load experiment: {dur * 1e3:g} ms simulated, {round(dur * sp['rates']['pwm_hz'])} PWM periods, "
-          f"RK4 x1 per period; best of {args.repeats}")
+    print(
+        f"paper load experiment: {dur * 1e3:g} ms simulated, {round(dur * sp['rates']['pwm_hz'])} PWM periods, "
+        f"RK4 x1 per period; best of {args.repeats}"
+    )
     print(f"{'run':34s} {'wall [s]':>10s} {'sim-s/wall-s':>14s} {'drive-s/wall-s':>15s}")
     print(f"{'one drive (compiled loop)':34s} {one:10.4f} {dur / one:14.1f} {dur / one:15.1f}")
     print(f"{'batch of 64 (compiled, 2 cores)':34s} {many:10.4f} {dur / many:14.2f} {64 * dur / many:15.1f}")
@@ -85,11 +87,15 @@ def main() -> None:
     sim.run_float(sp, dataclasses.replace(sc, duration_s=1e-5), "pi", gains=printed, continuous=True)  # compile
     cont = best_of(lambda: sim.run_float(sp, short, "pi", gains=printed, continuous=True), max(1, args.repeats // 3))
     n_cont = round(short.duration_s * sim.CONTINUOUS_HZ)
-    print(f"{'continuous 200 MHz (one drive, 2 ms)':34s} {cont:10.4f} {short.duration_s / cont:14.4f} "
-          f"{short.duration_s / cont:15.4f}   ({n_cont / cont / 1e6:.1f} M periods/s)")
-    print(f"one drive vs solve_ivp: x{ivp / one:.0f};  targets: one drive >= 5x real time "
-          f"({'met' if dur / one >= 5 else 'NOT met'}), batch of 64 >= 100 drive-s/s "
-          f"({'met' if 64 * dur / many >= 100 else 'NOT met'})")
+    print(
+        f"{'continuous 200 MHz (one drive, 2 ms)':34s} {cont:10.4f} {short.duration_s / cont:14.4f} "
+        f"{short.duration_s / cont:15.4f}   ({n_cont / cont / 1e6:.1f} M periods/s)"
+    )
+    print(
+        f"one drive vs solve_ivp: x{ivp / one:.0f};  targets: one drive >= 5x real time "
+        f"({'met' if dur / one >= 5 else 'NOT met'}), batch of 64 >= 100 drive-s/s "
+        f"({'met' if 64 * dur / many >= 100 else 'NOT met'})"
+    )
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ P_PRINTED, I_PRINTED = 300000.0, 30000.0  # c2 = c4 and c3 = c5 as printed (c0, 
 
 def reading(base: Gains, p: float, i: float, w0: float) -> Gains:
     """c2 = c4 = p, c0 = p/2, c3 = c5 = i, c1 = i/2, ESO in bandwidth form at w0."""
-    return dataclasses.replace(base, c0=p / 2, c1=i / 2, c2=p, c3=i, c4=p, c5=i, lambda1=w0 ** 2, lambda2=2 * w0)
+    return dataclasses.replace(base, c0=p / 2, c1=i / 2, c2=p, c3=i, c4=p, c5=i, lambda1=w0**2, lambda2=2 * w0)
 
 
 def readings(sp) -> dict[str, Gains]:
@@ -40,12 +40,12 @@ def readings(sp) -> dict[str, Gains]:
     return {
         "printed (SI)": Gains.of(sp, printed=True),
         "common factor /150": reading(g, P_PRINTED / k, I_PRINTED / k, 200.0),
-        "time-scaled k=150 (P/k, I/k^2)": reading(g, P_PRINTED / k, I_PRINTED / k ** 2, 200.0),
-        "per-sample x1e-6 at 10 kHz": reading(g, P_PRINTED * 1e-6 / ts, I_PRINTED * 1e-6 / ts ** 2, 200.0),
-        "ideal form, k=100": reading(g, P_PRINTED / 100, I_PRINTED * P_PRINTED / 100 ** 2, 200.0),
+        "time-scaled k=150 (P/k, I/k^2)": reading(g, P_PRINTED / k, I_PRINTED / k**2, 200.0),
+        "per-sample x1e-6 at 10 kHz": reading(g, P_PRINTED * 1e-6 / ts, I_PRINTED * 1e-6 / ts**2, 200.0),
+        "ideal form, k=100": reading(g, P_PRINTED / 100, I_PRINTED * P_PRINTED / 100**2, 200.0),
         "ideal form, k=150 (chosen)": g,
         "ideal form, k=150, w0=2000": reading(g, g.c2, g.c3, 2000.0),
-        "ideal form, k=200": reading(g, P_PRINTED / 200, I_PRINTED * P_PRINTED / 200 ** 2, 200.0),
+        "ideal form, k=200": reading(g, P_PRINTED / 200, I_PRINTED * P_PRINTED / 200**2, 200.0),
     }
 
 
@@ -64,8 +64,9 @@ def run_all(sp, g: Gains, **kw) -> dict:
     res = {}
     for s in ("step", "load", "noise"):
         sc = scenario.load(s)
-        res[s] = {c: experiments.metrics(s, sim.run_float(sp, sc, c, gains=g, **kw), sc)
-                  for c in experiments.CONTROLLERS}
+        res[s] = {
+            c: experiments.metrics(s, sim.run_float(sp, sc, c, gains=g, **kw), sc) for c in experiments.CONTROLLERS
+        }
     return res
 
 
@@ -82,8 +83,9 @@ def main() -> None:
     print("| reading | c2 = c4 | c3 = c5 | w0 | margins: current | PI | CSMC lin | RCSMC lin |")
     print("|---|---|---|---|---|---|---|---|")
     for name, g in rows:
-        print(f"| {name} | {g.c2:g} | {g.c3:.4g} | {np.sqrt(g.lambda1):g} (l2 {g.lambda2:g}) | "
-              + margins(sp, g) + " |")
+        print(
+            f"| {name} | {g.c2:g} | {g.c3:.4g} | {np.sqrt(g.lambda1):g} (l2 {g.lambda2:g}) | " + margins(sp, g) + " |"
+        )
     print()
     metrics = [(s, m) for s, per in experiments.PAPER.items() for m in per["rcsmc"]]
     print("| reading | holds | " + " | ".join(f"{s}.{m} R/C/P" for s, m in metrics) + " |")
@@ -100,8 +102,16 @@ def main() -> None:
             v = "/".join(fmt(res[s][c][m] * (1e3 if m.endswith("_s") else 1)) for c in experiments.CONTROLLERS)
             cells.append(f"**{v}**" if rk[s][m] else v)
         print(f"| {name} | {n}/7 | " + " | ".join(cells) + " |", flush=True)
-    print("| paper | 7/7 | " + " | ".join("/".join(f"{experiments.PAPER[s][c][m] * (1e3 if m.endswith('_s') else 1):g}"
-                                                 for c in experiments.CONTROLLERS) for s, m in metrics) + " |")
+    print(
+        "| paper | 7/7 | "
+        + " | ".join(
+            "/".join(
+                f"{experiments.PAPER[s][c][m] * (1e3 if m.endswith('_s') else 1):g}" for c in experiments.CONTROLLERS
+            )
+            for s, m in metrics
+        )
+        + " |"
+    )
     print("\n(times in ms; bold: RCSMC < CSMC < PI holds)")
 
 

@@ -49,8 +49,9 @@ E_REF = 5.0  # rad/s: the load test's error level, where K is measured
 
 
 def design(base: Gains, k: float, alpha: float, c1: float, w0: float, n: int) -> Gains:
-    return dataclasses.replace(base, c0=k * E_REF ** (1 - alpha), alpha=alpha, c1=c1,
-                               lambda1=w0 * w0, lambda2=2 * w0, ma_len=n)
+    return dataclasses.replace(
+        base, c0=k * E_REF ** (1 - alpha), alpha=alpha, c1=c1, lambda1=w0 * w0, lambda2=2 * w0, ma_len=n
+    )
 
 
 def run(sp, scs: dict, controller: str, g: Gains) -> dict:
@@ -106,9 +107,13 @@ def main() -> None:
     t0 = time.perf_counter()
     rows = []
     for _ in range(args.samples):
-        p = (float(np.exp(rng.uniform(np.log(800), np.log(4000)))), float(rng.uniform(0.45, 0.98)),
-             float(np.exp(rng.uniform(np.log(5e4), np.log(1e7)))), float(np.exp(rng.uniform(np.log(150), np.log(3000)))),
-             int(rng.choice([1, 2, 4, 8])))
+        p = (
+            float(np.exp(rng.uniform(np.log(800), np.log(4000)))),
+            float(rng.uniform(0.45, 0.98)),
+            float(np.exp(rng.uniform(np.log(5e4), np.log(1e7)))),
+            float(np.exp(rng.uniform(np.log(150), np.log(3000)))),
+            int(rng.choice([1, 2, 4, 8])),
+        )
         mg = margins(flat(run(sp, scs, "rcsmc", design(g0, *p))), base)
         rows.append((p, mg))
     wall = time.perf_counter() - t0
@@ -125,9 +130,11 @@ def main() -> None:
     floor = settling_floor(sp)
     best_settle = min(v["step.settling_time_s"] for v in (base["csmc"], base["pi"]))
     n_settle = sum(mg["step.settling_time_s"] > 0 for _, mg in rows)
-    print(f"step.settling_time_s: floor {floor * 1e3:.2f} ms (current limit), baselines "
-          f"{base['csmc']['step.settling_time_s'] * 1e3:.2f} / {base['pi']['step.settling_time_s'] * 1e3:.2f} ms; "
-          f"{n_settle} of {len(rows)} designs settle before {best_settle * 1e3:.2f} ms")
+    print(
+        f"step.settling_time_s: floor {floor * 1e3:.2f} ms (current limit), baselines "
+        f"{base['csmc']['step.settling_time_s'] * 1e3:.2f} / {base['pi']['step.settling_time_s'] * 1e3:.2f} ms; "
+        f"{n_settle} of {len(rows)} designs settle before {best_settle * 1e3:.2f} ms"
+    )
     both = sum(mg["load.restabilized_at_s"] > 0 and mg["load.fluctuation_rpm"] > 0 for _, mg in rows)
     print(f"load.restabilized_at_s and load.fluctuation_rpm both won by {both} designs")
 
@@ -144,8 +151,11 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|" + "---|" * len(names))
     for p, mg in top:
         g = design(g0, *p)
-        print(f"| {p[0]:.0f} | {p[1]:.3f} | {g.c0:.0f} | {p[2]:.3g} | {p[3]:.0f} | {p[4]} | {wins(mg)} | "
-              + " | ".join(f"{mg[k] * 100:+.1f} %" for k in names) + " |")
+        print(
+            f"| {p[0]:.0f} | {p[1]:.3f} | {g.c0:.0f} | {p[2]:.3g} | {p[3]:.0f} | {p[4]} | {wins(mg)} | "
+            + " | ".join(f"{mg[k] * 100:+.1f} %" for k in names)
+            + " |"
+        )
 
     print("\nHeld out (metrics won / evaluated on each condition, the same five designs):\n")
     conds = held_out(sp)

@@ -46,9 +46,11 @@ def _generics(model) -> dict:
 
 def bulk(block: str) -> dict:
     res = vhdl.run_stream(block, n_vectors())
-    print(f"\n{block}: {res['vectors']} vectors on {res['backend']}, {res['shards']} sims: "
-          f"{res['mismatches']} mismatches, gen {res['gen_s']:.1f} s, sim {res['sim_s']:.1f} s "
-          f"({res['vectors_per_s']:,} vectors/s)")
+    print(
+        f"\n{block}: {res['vectors']} vectors on {res['backend']}, {res['shards']} sims: "
+        f"{res['mismatches']} mismatches, gen {res['gen_s']:.1f} s, sim {res['sim_s']:.1f} s "
+        f"({res['vectors_per_s']:,} vectors/s)"
+    )
     assert res["ok"], "\n".join(res["errors"]) or res
     assert res["mismatches"] == 0 and res["checked"] == res["vectors"] >= min(n_vectors(), 1)
     return res
@@ -57,8 +59,14 @@ def bulk(block: str) -> dict:
 def per_vector(block: str) -> None:
     model = BLOCKS[block]()
     b = ghdl.build(block, [])
-    r = ghdl.run(b, vhdl.COCOTB_MODULE, "per-vector", parameters=_generics(model),
-                 extra_env={"HILKIT_BLOCK": block}, testcase="mc_per_vector")
+    r = ghdl.run(
+        b,
+        vhdl.COCOTB_MODULE,
+        "per-vector",
+        parameters=_generics(model),
+        extra_env={"HILKIT_BLOCK": block},
+        testcase="mc_per_vector",
+    )
     ghdl.check([r])
     print("\n" + "\n".join(s for s in r.log.read_text(errors="replace").splitlines() if "latency:" in s))
 
@@ -79,9 +87,11 @@ def bench_can_fail(block: str) -> None:
     f = model.out_fmts()[port]
     bad = {k: v.copy() for k, v in st.expected.items()}
     bad[port][hit] = np.where(bad[port][hit] < f.max_code, bad[port][hit] + 1, bad[port][hit] - 1)
-    cases = [("mutated", bad, True, model.LATENCY, len(hit)),
-             ("latency", st.expected, True, model.LATENCY + 1, None),
-             ("truncated", st.expected, False, model.LATENCY, 1)]
+    cases = [
+        ("mutated", bad, True, model.LATENCY, len(hit)),
+        ("latency", st.expected, True, model.LATENCY + 1, None),
+        ("truncated", st.expected, False, model.LATENCY, 1),
+    ]
     if model.STATEFUL:
         # the model run over the whole stream as one sequence: the state of
         # each sequence carried into the next, as if rst were ignored
@@ -110,7 +120,11 @@ def bench_can_fail(block: str) -> None:
 def synthesises(block: str, tmp_path) -> None:
     _, binary = ghdl.choose_backend()
     sources = [str(p) for p in ghdl.compile_order()]
-    proc = subprocess.run([binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", block],
-                          cwd=tmp_path, text=True, capture_output=True)
+    proc = subprocess.run(
+        [binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", block],
+        cwd=tmp_path,
+        text=True,
+        capture_output=True,
+    )
     assert proc.returncode == 0, f"ghdl --synth {block} failed:\n{proc.stderr[-4000:]}"
     assert f"entity {block}" in proc.stdout

@@ -11,8 +11,12 @@ import os
 
 
 def pytest_addoption(parser):
-    parser.addoption("--vectors", action="store", default=None,
-                     help="vectors of the bulk GHDL checks (sets HILKIT_VECTORS; e.g. 1e6)")
+    parser.addoption(
+        "--vectors",
+        action="store",
+        default=None,
+        help="vectors of the bulk GHDL checks (sets HILKIT_VECTORS; e.g. 1e6)",
+    )
 
 
 def pytest_configure(config):

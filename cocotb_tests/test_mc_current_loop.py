@@ -97,8 +97,7 @@ class _FloorRefs(mc_current_loop):
     def step(self, state, adc_a, adc_b, enc_count, i_d_ref, i_q_ref):
         # HALF_UP of a reference with the top dropped bit cleared is FLOOR of the reference
         mask = ~np.int64(1 << (self.ref_fmt.f - self.i_fmt.f - 1))
-        return super().step(state, adc_a, adc_b, enc_count, np.asarray(i_d_ref) & mask,
-                            np.asarray(i_q_ref) & mask)
+        return super().step(state, adc_a, adc_b, enc_count, np.asarray(i_d_ref) & mask, np.asarray(i_q_ref) & mask)
 
 
 class _LongWindow(mc_current_loop):
@@ -162,7 +161,7 @@ def expected_cycles(model, valid, rst, inputs):
                 res = model.step(st, *[np.array([inputs[p][t]]) for p, _ in model.INPUTS])
                 taken.append(t)
                 cnt = 1
-                if not rst[t + 1: t + lat].any():
+                if not rst[t + 1 : t + lat].any():
                     want_valid[t + lat] = 1
                     for (p, _), o in zip(model.OUTPUTS, res):
                         want[p][t + lat] = int(o[0])
@@ -184,13 +183,13 @@ if cocotb is not None:
         rng = np.random.default_rng(int(os.environ.get("HILKIT_SEED", "6")))
         n = int(os.environ.get("HILKIT_LOOP_CYCLES", "12000"))
         valid = (rng.random(n) < 0.3).astype(np.int64)
-        valid[2000:3500] = 1                               # held high: a period every II clocks
+        valid[2000:3500] = 1  # held high: a period every II clocks
         rst = np.zeros(n, np.int64)
         rst[:3] = 1
         rst[rng.choice(np.arange(10, n - 200), 12, replace=False)] = 1
         rst[4000:4003] = 1
-        seq = m.sequences(n, seed=5, steps=n)              # a drive's codes, consecutive per cycle
-        junk = m.random_inputs(rng, n)                     # full-range codes in between
+        seq = m.sequences(n, seed=5, steps=n)  # a drive's codes, consecutive per cycle
+        junk = m.random_inputs(rng, n)  # full-range codes in between
         use = rng.random(n) < 0.5
         inputs = {k: np.where(use, seq[k][0, :n], junk[k]) for k, _ in m.INPUTS}
         pad = lat + 8
@@ -203,8 +202,15 @@ if cocotb is not None:
         ignored = int(valid[:n].sum()) - len(taken)
         cancelled = len(taken) - len(sel)
         assert ignored > 1000 and cancelled >= 3 and len(sel) > 100
-        dut._log.info("busy/reset: %d cycles, %d periods out (latency %d), %d in_valid ignored while busy "
-                      "or in reset, %d periods cancelled by rst", N, len(sel), lat, ignored, cancelled)
+        dut._log.info(
+            "busy/reset: %d cycles, %d periods out (latency %d), %d in_valid ignored while busy "
+            "or in reset, %d periods cancelled by rst",
+            N,
+            len(sel),
+            lat,
+            ignored,
+            cancelled,
+        )
 
     @cocotb.test()
     async def loop_io_lockstep(dut):
@@ -234,20 +240,35 @@ if cocotb is not None:
                 want_state = {k: int(v[0]) for k, v in m.state_words(st).items()}
                 assert got_state == want_state, f"sequence {q} period {t}: state {got_state} != {want_state}"
                 checked += 1
-        dut._log.info("io lock-step: %d periods, outputs and state words (%s) equal the model, latency %d",
-                      checked, ", ".join(want_state), io.last_latency)
+        dut._log.info(
+            "io lock-step: %d periods, outputs and state words (%s) equal the model, latency %d",
+            checked,
+            ", ".join(want_state),
+            io.last_latency,
+        )
 
 
 @pytest.mark.slow
 def test_mc_current_loop_busy_reset_and_io():
     """The two cocotb tests above, in parallel simulations."""
     b = ghdl.build(BLOCK, [])
-    res = ghdl.run_many(b, COCOTB_MODULE, [{"name": "busy-reset", "testcase": "loop_busy_and_reset"},
-                                            {"name": "io-lockstep", "testcase": "loop_io_lockstep"}])
+    res = ghdl.run_many(
+        b,
+        COCOTB_MODULE,
+        [
+            {"name": "busy-reset", "testcase": "loop_busy_and_reset"},
+            {"name": "io-lockstep", "testcase": "loop_io_lockstep"},
+        ],
+    )
     ghdl.check(res)
     for r in res:
-        print("\n" + "\n".join(s for s in r.log.read_text(errors="replace").splitlines()
-                               if "busy/reset:" in s or "io lock-step:" in s) + f" [{r.seconds:.1f} s]")
+        print(
+            "\n"
+            + "\n".join(
+                s for s in r.log.read_text(errors="replace").splitlines() if "busy/reset:" in s or "io lock-step:" in s
+            )
+            + f" [{r.seconds:.1f} s]"
+        )
 
 
 # --- several axes time-sharing one chain (generic axes_g) --------------------------------------
@@ -268,8 +289,9 @@ def axes_bench_vhdl(model: mc_current_loop) -> str:
     fmt = {p: ("axis_fmt_c" if s == "axis" else f"mc_fmt_{s}_c") for p, s in model.INPUTS + model.OUTPUTS}
     sigs = "\n".join(f"  signal {p} : std_logic_vector(mc_fix_width({fmt[p]}) - 1 downto 0);" for p in fmt)
     drive = "\n".join(f"  {p} <= tb_to_slv(x({k}), {fmt[p]});" for k, p in enumerate(ports_in))
-    read = ",\n".join(f"         {j} => to_integer(unsigned(y_bits({hi - 1} downto {lo})))"
-                      for j, (lo, hi) in enumerate(lanes))
+    read = ",\n".join(
+        f"         {j} => to_integer(unsigned(y_bits({hi - 1} downto {lo})))" for j, (lo, hi) in enumerate(lanes)
+    )
     pmap = ",\n".join(f"              {p} => {p}" for p in fmt)
     return f"""-- {AXES_TB}: streaming bench of mc_current_loop with axes_g axes against the Python model.
 -- GENERATED by cocotb_tests/test_mc_current_loop.py (axes_bench_vhdl); do not edit.
@@ -382,8 +404,10 @@ def test_mc_current_loop_axes_vhdl_equals_model():
         assert c["errors"] == 0
         checked += c["checked"]
     assert checked == total
-    print(f"\naxes: {total} periods ({AXES} axes interleaved) == model, latency {m.LATENCY}, "
-          f"{sum(r.seconds for r in res):.1f} s of simulation")
+    print(
+        f"\naxes: {total} periods ({AXES} axes interleaved) == model, latency {m.LATENCY}, "
+        f"{sum(r.seconds for r in res):.1f} s of simulation"
+    )
 
 
 @pytest.mark.slow
@@ -421,8 +445,10 @@ def test_mc_current_loop_axes_do_not_leak():
     st2 = vhdl.Stream(st.valid, ins2, exp2, st.reset, st.wait)
     st3 = vhdl.Stream(st.valid, st.inputs, exp3, st.reset, st.wait)
     run_axes_streams(m, bench, [("leak-base", st, 0), ("leak-axis0", st2, 0), ("leak-shared", st3, n_leak)])
-    print(f"\naxes leak: {int(sel.sum())} periods twice (axis 0 changed): axes 1, 2 unchanged; "
-          f"a shared-state model differs in {n_leak} periods, all reported")
+    print(
+        f"\naxes leak: {int(sel.sum())} periods twice (axis 0 changed): axes 1, 2 unchanged; "
+        f"a shared-state model differs in {n_leak} periods, all reported"
+    )
 
 
 if cocotb is not None:
@@ -457,8 +483,14 @@ if cocotb is not None:
                     want_state = {k: int(v[0]) for k, v in m.state_words(st, a).items()}
                     assert io.read_state(dut, a) == want_state, f"axis code {m.axes} changed axis {a}'s state"
         assert ignored > 0
-        dut._log.info("axes io lock-step: %d periods of %d axes, outputs and every axis' state words equal "
-                      "the model; %d periods of axis code %d ignored", checked, m.axes, ignored, m.axes)
+        dut._log.info(
+            "axes io lock-step: %d periods of %d axes, outputs and every axis' state words equal "
+            "the model; %d periods of axis code %d ignored",
+            checked,
+            m.axes,
+            ignored,
+            m.axes,
+        )
 
     async def _period_of_no_axis(dut, m, ins):
         """in_valid with the axis code ``axes`` (no such axis): not accepted,
@@ -480,7 +512,13 @@ if cocotb is not None:
 @pytest.mark.slow
 def test_mc_current_loop_axes_io_lockstep():
     b = ghdl.build(BLOCK, [])
-    r = ghdl.run(b, COCOTB_MODULE, "axes-io-lockstep", parameters={"axes_g": AXES},
-                 extra_env={"HILKIT_AXES": str(AXES)}, testcase="axes_io_lockstep")
+    r = ghdl.run(
+        b,
+        COCOTB_MODULE,
+        "axes-io-lockstep",
+        parameters={"axes_g": AXES},
+        extra_env={"HILKIT_AXES": str(AXES)},
+        testcase="axes_io_lockstep",
+    )
     ghdl.check([r])
     print("\n" + "\n".join(s for s in r.log.read_text(errors="replace").splitlines() if "axes io lock-step" in s))

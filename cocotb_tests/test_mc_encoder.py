@@ -73,7 +73,7 @@ def expected_with_resets(model, valid, rst, inputs):
             continue
         if valid[t]:
             res = model.step(st, *[np.array([inputs[p][t]]) for p, _ in model.INPUTS])
-            if not rst[t + 1: t + lat].any():
+            if not rst[t + 1 : t + lat].any():
                 want_valid[t + lat] = 1
                 for (p, _), o in zip(model.OUTPUTS, res):
                     want[p][t + lat] = int(o[0])
@@ -95,7 +95,7 @@ if cocotb is not None:
         valid[:20] = 1
         rst = np.zeros(n + m.LATENCY + 8, np.int64)
         for t in (0, 1, 2, 250, 251, 600, 601, 602, 1200, 1777, 2500):
-            rst[t] = 1                                    # single and multi-cycle resets, mid-stream
+            rst[t] = 1  # single and multi-cycle resets, mid-stream
         rst[n:] = 0
         valid = np.concatenate([valid, np.zeros(m.LATENCY + 8, np.int64)])
         counts = np.concatenate([counts, np.zeros(m.LATENCY + 8, np.int64)])
@@ -104,13 +104,21 @@ if cocotb is not None:
 
         seen, sel = await drive_cycles(dut, m, valid, rst, {"enc_count": counts}, want_valid, want)
         # the first step after each reset: omega = 0 and position = the count
-        firsts = [t for t in range(1, N) if valid[t] and not rst[t] and rst[:t].any()
-                  and not valid[np.flatnonzero(rst[:t])[-1] + 1: t].any() and want_valid[t + m.LATENCY]]
+        firsts = [
+            t
+            for t in range(1, N)
+            if valid[t]
+            and not rst[t]
+            and rst[:t].any()
+            and not valid[np.flatnonzero(rst[:t])[-1] + 1 : t].any()
+            and want_valid[t + m.LATENCY]
+        ]
         assert len(firsts) >= 5
         for t in firsts:
             assert seen["omega"][t + m.LATENCY] == 0 and seen["position"][t + m.LATENCY] == counts[t]
-        dut._log.info("%d cycles, %d outputs, %d resets, %d first steps checked", N, len(sel), int(rst.sum()),
-                      len(firsts))
+        dut._log.info(
+            "%d cycles, %d outputs, %d resets, %d first steps checked", N, len(sel), int(rst.sum()), len(firsts)
+        )
 
 
 def test_mc_encoder_reset_and_first_step():

@@ -133,8 +133,7 @@ def write_vector_file(path: Path, parts, end: bool = True) -> int:
 def shard(sets, k: int):
     """Split every (VectorSet, expected) into ``k`` contiguous parts; shard j
     gets part j of each set, so the shards cost about the same."""
-    return [[(vs, exp, slice(j * len(vs) // k, (j + 1) * len(vs) // k)) for vs, exp in sets]
-            for j in range(k)]
+    return [[(vs, exp, slice(j * len(vs) // k, (j + 1) * len(vs) // k)) for vs, exp in sets] for j in range(k)]
 
 
 def stream_run(name: str, count: int, path: Path, errors: int = 0) -> dict:
@@ -142,8 +141,11 @@ def stream_run(name: str, count: int, path: Path, errors: int = 0) -> dict:
     return dict(
         name=name,
         parameters={"vector_file_g": str(path), "vectors_per_clk_g": VECTORS_PER_CLK},
-        extra_env={"HILKIT_EXPECTED_VECTORS": str(count), "HILKIT_EXPECTED_ERRORS": str(errors),
-                   "HILKIT_VECTORS_PER_CLK": str(VECTORS_PER_CLK)},
+        extra_env={
+            "HILKIT_EXPECTED_VECTORS": str(count),
+            "HILKIT_EXPECTED_ERRORS": str(errors),
+            "HILKIT_VECTORS_PER_CLK": str(VECTORS_PER_CLK),
+        },
         testcase="mc_fix_stream",
     )
 
@@ -193,8 +195,10 @@ def _run_sets(bench, tag: str, sets) -> tuple[int, list]:
     t0 = time.perf_counter()
     results = ghdl.run_many(bench, __name__, [kw for kw, _ in runs])
     wall = time.perf_counter() - t0
-    print(f"\nmc_fix {tag}: {total} vectors on {bench.backend}, {len(results)} sims: {wall:.1f} s "
-          f"({total / wall:,.0f} vectors/s)")
+    print(
+        f"\nmc_fix {tag}: {total} vectors on {bench.backend}, {len(results)} sims: {wall:.1f} s "
+        f"({total / wall:,.0f} vectors/s)"
+    )
     ghdl.check(results)
     for _, path in runs:  # keep the files of a failing run only
         path.unlink(missing_ok=True)
@@ -211,8 +215,9 @@ def test_mc_fix_vhdl_equals_model(bench, op):
     for rnd, ovf in mv.modes():
         vs = mv.generate(op, rnd, ovf, n_vectors())
         sets.append((vs, mv.expected(vs)))
-    print(f"\nmc_fix {op}: {sum(len(vs) for vs, _ in sets)} vectors generated in "
-          f"{time.perf_counter() - t0:.1f} s", end="")
+    print(
+        f"\nmc_fix {op}: {sum(len(vs) for vs, _ in sets)} vectors generated in {time.perf_counter() - t0:.1f} s", end=""
+    )
     _run_sets(bench, op, sets)
 
 
@@ -220,8 +225,17 @@ def _vector_set(op, rnd, ovf, rows) -> mv.VectorSet:
     """VectorSet from rows (a, a_fmt, b, b_fmt, n, r_fmt)."""
     a, af, b, bf, n, rf = zip(*rows)
     fm = lambda fs: np.array([[f.s, f.i, f.f] for f in fs], dtype=np.int64)  # noqa: E731
-    return mv.VectorSet(op, rnd, ovf, np.array(a, dtype=np.int64), np.array(b, dtype=np.int64),
-                        np.array(n, dtype=np.int64), fm(af), fm(bf), fm(rf))
+    return mv.VectorSet(
+        op,
+        rnd,
+        ovf,
+        np.array(a, dtype=np.int64),
+        np.array(b, dtype=np.int64),
+        np.array(n, dtype=np.int64),
+        fm(af),
+        fm(bf),
+        fm(rf),
+    )
 
 
 def exact(op, a, af, b, bf, n, rf, rnd, ovf) -> int:
@@ -230,8 +244,14 @@ def exact(op, a, af, b, bf, n, rf, rnd, ovf) -> int:
     ``mc_fix.quantise_exact``, then saturated or wrapped."""
     va = Fraction(int(a)) * Fraction(2) ** -af.f
     vb = Fraction(int(b)) * Fraction(2) ** -bf.f
-    v = {"add": lambda: va + vb, "sub": lambda: va - vb, "mult": lambda: va * vb, "neg": lambda: -va,
-         "abs": lambda: abs(va), "shift": lambda: va * Fraction(2) ** n}.get(op, lambda: va)()
+    v = {
+        "add": lambda: va + vb,
+        "sub": lambda: va - vb,
+        "mult": lambda: va * vb,
+        "neg": lambda: -va,
+        "abs": lambda: abs(va),
+        "shift": lambda: va * Fraction(2) ** n,
+    }.get(op, lambda: va)()
     if op == "saturate":
         rnd = fx.Rnd.FLOOR
     if op == "round":
@@ -301,23 +321,41 @@ F = fx.FixFmt
 EDGE_CASES = (
     # unsigned 63-bit intermediates: x + half passes 2**63 - 1
     [("resize", x, F(0, 62, 1), 0, F(0, 62, 1), 0, F(0, 62, 0)) for x in (2**63 - 1, 2**63 - 2, 2**63 - 3, 2**62, 1, 0)]
-    + [("resize", x, F(0, 63, 0), 0, F(0, 63, 0), 0, r) for x in (2**63 - 1, 2**62 + 1, 2**62, 2**62 - 1, 1, 0)
-       for r in (F(0, 64, -63), F(1, 63, -63), F(1, 62, 0), F(0, 61, -2))]
+    + [
+        ("resize", x, F(0, 63, 0), 0, F(0, 63, 0), 0, r)
+        for x in (2**63 - 1, 2**62 + 1, 2**62, 2**62 - 1, 1, 0)
+        for r in (F(0, 64, -63), F(1, 63, -63), F(1, 62, 0), F(0, 61, -2))
+    ]
     + [("shift", 2**63 - 1, F(0, 63, 0), 0, F(0, 63, 0), -1, F(0, 62, 0))]
-    + [("add", a, F(0, 62, 0), b, F(0, 62, 0), 0, r) for a, b in ((2**62 - 1, 2**62 - 1), (2**62 - 1, 2**62 - 2))
-       for r in (F(0, 62, 0), F(0, 64, -2), F(1, 62, 0))]
-    + [("mult", 2**32 - 1, F(0, 31, 1), 2**31 - 1, F(0, 30, 1), 0, r) for r in (F(0, 61, 2), F(0, 61, -34), F(1, 60, 0))]
+    + [
+        ("add", a, F(0, 62, 0), b, F(0, 62, 0), 0, r)
+        for a, b in ((2**62 - 1, 2**62 - 1), (2**62 - 1, 2**62 - 2))
+        for r in (F(0, 62, 0), F(0, 64, -2), F(1, 62, 0))
+    ]
+    + [
+        ("mult", 2**32 - 1, F(0, 31, 1), 2**31 - 1, F(0, 30, 1), 0, r)
+        for r in (F(0, 61, 2), F(0, 61, -34), F(1, 60, 0))
+    ]
     + [("mult", -(2**31), F(1, 31, 0), -(2**30), F(1, 30, 0), 0, r) for r in (F(1, 62, 0), F(1, 61, 0), F(0, 62, 0))]
     + [("neg", x, F(1, 61, 0), 0, F(1, 61, 0), 0, r) for x in (-(2**61), 2**61 - 1) for r in (F(1, 62, 0), F(1, 61, 0))]
     + [("abs", -(2**61), F(1, 61, 0), 0, F(1, 61, 0), 0, r) for r in (F(1, 62, 0), F(0, 61, 0), F(1, 61, 0))]
     # more dropped fraction bits than the value has, up to and past 64
-    + [("resize", x, F(1, 0, 62), 0, F(1, 0, 62), 0, F(1, 1 + sh - 62, 62 - sh))
-       for sh in (1, 61, 62, 63, 64, 65, 100)
-       for x in (-(2**62), -(2**62) + 1, -(2**61) - 1, -(2**61), -1, 0, 1, 2**61, 2**62 - 1)]
-    + [("resize", x, F(0, 63, 0), 0, F(0, 63, 0), 0, F(0, 63 + sh, -sh)) for sh in (63, 64, 70)
-       for x in (2**63 - 1, 2**62, 2**62 - 1, 1, 0)]
+    + [
+        ("resize", x, F(1, 0, 62), 0, F(1, 0, 62), 0, F(1, 1 + sh - 62, 62 - sh))
+        for sh in (1, 61, 62, 63, 64, 65, 100)
+        for x in (-(2**62), -(2**62) + 1, -(2**61) - 1, -(2**61), -1, 0, 1, 2**61, 2**62 - 1)
+    ]
+    + [
+        ("resize", x, F(0, 63, 0), 0, F(0, 63, 0), 0, F(0, 63 + sh, -sh))
+        for sh in (63, 64, 70)
+        for x in (2**63 - 1, 2**62, 2**62 - 1, 1, 0)
+    ]
     # 1-bit signed formats
-    + [("resize", x, F(1, -3, 3), 0, F(1, -3, 3), 0, r) for x in (-1, 0) for r in (F(1, -4, 4), F(1, -2, 2), F(0, 1, 0))]
+    + [
+        ("resize", x, F(1, -3, 3), 0, F(1, -3, 3), 0, r)
+        for x in (-1, 0)
+        for r in (F(1, -4, 4), F(1, -2, 2), F(0, 1, 0))
+    ]
 )
 
 
@@ -333,8 +371,7 @@ def test_mc_fix_vhdl_exact_at_int64_edges(bench):
             continue
         for rnd, ovf in mv.modes():
             vs = _vector_set(op, rnd, ovf, rows)
-            exp = np.array([exact(op, a, af, b, bf, n, rf, rnd, ovf) for a, af, b, bf, n, rf in rows],
-                           dtype=np.int64)
+            exp = np.array([exact(op, a, af, b, bf, n, rf, rnd, ovf) for a, af, b, bf, n, rf in rows], dtype=np.int64)
             sets.append((vs, exp))
     _run_sets(bench, "int64-edges", sets)
 
@@ -346,8 +383,9 @@ def test_bench_detects_wrong_expected(bench):
     vs = mv.generate("resize", fx.Rnd.HALF_EVEN, fx.Ovf.SAT, 4000, seed=7)
     good = mv.expected(vs)
     # mutated model 1: HALF_EVEN ties rounded like HALF_UP
-    bad = mv.expected(mv.VectorSet("resize", fx.Rnd.HALF_UP, fx.Ovf.SAT, vs.a, vs.b, vs.n,
-                                   vs.a_fmt, vs.b_fmt, vs.r_fmt))
+    bad = mv.expected(
+        mv.VectorSet("resize", fx.Rnd.HALF_UP, fx.Ovf.SAT, vs.a, vs.b, vs.n, vs.a_fmt, vs.b_fmt, vs.r_fmt)
+    )
     # mutated model 2: one more expected code off by one lsb (inside r_fmt)
     same = np.flatnonzero(bad == good)
     k = int(same[len(same) // 2])
@@ -418,8 +456,11 @@ def test_mc_fix_pkg_synthesises(tmp_path):
     probe = tmp_path / "mc_fix_synth_probe.vhd"
     probe.write_text(SYNTH_PROBE)
     sources = [str(p) for p in ghdl.compile_order()] + [str(probe)]
-    proc = subprocess.run([binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources,
-                           "-e", "mc_fix_synth_probe"],
-                          cwd=tmp_path, text=True, capture_output=True)
+    proc = subprocess.run(
+        [binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", "mc_fix_synth_probe"],
+        cwd=tmp_path,
+        text=True,
+        capture_output=True,
+    )
     assert proc.returncode == 0, f"ghdl --synth failed:\n{proc.stderr[-4000:]}"
     assert "entity mc_fix_synth_probe" in proc.stdout

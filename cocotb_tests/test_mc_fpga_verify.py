@@ -87,8 +87,7 @@ def test_pwm_stream_catches_a_wrong_model():
         st = vhdl.Stream(np.ones(3000, np.int64), {f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait)
         path = bench.build_dir / f"pwm-{name}" / "vectors.txt"
         count = vhdl.write_stream_file(path, pw, st)
-        runs.append(vhdl.stream_run_kwargs(pw, f"pwm-{name}", path, count, errors=n_diff,
-                                             generics=m.vhdl_generics()))
+        runs.append(vhdl.stream_run_kwargs(pw, f"pwm-{name}", path, count, errors=n_diff, generics=m.vhdl_generics()))
         want[name] = n_diff
     ghdl.check(ghdl.run_many(bench, vhdl.COCOTB_MODULE, runs))
     assert want["dead+1"] > 0 and want["latch-late"] > 0
@@ -110,8 +109,9 @@ def test_bench_conversions_equal_numeric_std(tmp_path):
         cases += [(s, w, c) for c in sorted(codes) if lo <= c <= hi]
     lit = lambda c: "integer'low" if c == -(1 << 31) else str(c)  # noqa: E731 -- -2**31 is no VHDL literal
     checks = "\n".join(
-        f"    chk(({s}, {w - s}, 0), {lit(c)}, "
-        f"std_logic_vector(to_{'signed' if s else 'unsigned'}({lit(c)}, {w})));" for s, w, c in cases)
+        f"    chk(({s}, {w - s}, 0), {lit(c)}, std_logic_vector(to_{'signed' if s else 'unsigned'}({lit(c)}, {w})));"
+        for s, w, c in cases
+    )
     (tmp_path / "tconv.vhd").write_text(f"""library ieee;
 use ieee.std_logic_1164.all;
 use ieee.numeric_std.all;

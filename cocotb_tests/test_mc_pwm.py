@@ -34,8 +34,13 @@ pytestmark = pytest.mark.ghdl
 
 #: (name, period, dead, cycles per segment, segments): scaled-down periods,
 #: dead time 0 / 1 / longer than some pulses, and the spec's own values
-CONFIGS = (("p10_d3", 10, 3, 8000, 2), ("p7_d20", 7, 20, 1500, 2), ("p1_d0", 1, 0, 300, 2),
-           ("p4_d1", 4, 1, 1500, 2), ("spec", None, None, 21000, 1))
+CONFIGS = (
+    ("p10_d3", 10, 3, 8000, 2),
+    ("p7_d20", 7, 20, 1500, 2),
+    ("p1_d0", 1, 0, 300, 2),
+    ("p4_d1", 4, 1, 1500, 2),
+    ("spec", None, None, 21000, 1),
+)
 
 
 # --- inside the simulator -----------------------------------------------------------
@@ -111,8 +116,14 @@ def test_mc_pwm_vhdl_equals_model_every_cycle():
         path = b.build_dir / name / "stim.npz"
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, segments=segments, **{f"s{k}_{p}": s[p] for k, s in enumerate(segs) for p in PHASES})
-        runs.append({"name": name, "parameters": m.vhdl_generics(), "testcase": "pwm_cycles",
-                     "extra_env": {"HILKIT_PWM_STIM": str(path)}})
+        runs.append(
+            {
+                "name": name,
+                "parameters": m.vhdl_generics(),
+                "testcase": "pwm_cycles",
+                "extra_env": {"HILKIT_PWM_STIM": str(path)},
+            }
+        )
         cases.append((name, m, segs, b.build_dir / name / "pwm_out.npz"))
     res = ghdl.run_many(b, "cocotb_tests.test_mc_pwm", runs)
     ghdl.check(res)
@@ -129,8 +140,9 @@ def test_mc_pwm_vhdl_equals_model_every_cycle():
             diff = sum(int(np.sum(got[k] != v)) for k, v in _concat(outs).items())
             assert diff > 0, f"{name}: mutant {mut} not distinguished"
         assert got["a_hi"].any() and got["a_lo"].any()
-        print(f"\nmc_pwm {name}: P={m.period} dead={m.dead}: {n} cycles x 8 outputs, 0 mismatches, "
-              f"sim {r.seconds:.1f} s")
+        print(
+            f"\nmc_pwm {name}: P={m.period} dead={m.dead}: {n} cycles x 8 outputs, 0 mismatches, sim {r.seconds:.1f} s"
+        )
     assert total >= 40_000
 
 
@@ -139,7 +151,12 @@ def test_mc_pwm_synthesises(tmp_path):
 
     _, binary = ghdl.choose_backend()
     sources = [str(p) for p in ghdl.compile_order()]
-    proc = subprocess.run([binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", "mc_pwm"],
-                          cwd=tmp_path, text=True, capture_output=True, check=False)
+    proc = subprocess.run(
+        [binary, "--synth", "--std=08", f"--workdir={tmp_path}", *sources, "-e", "mc_pwm"],
+        cwd=tmp_path,
+        text=True,
+        capture_output=True,
+        check=False,
+    )
     assert proc.returncode == 0, f"ghdl --synth mc_pwm failed:\n{proc.stderr[-4000:]}"
     assert "entity mc_pwm" in proc.stdout

@@ -67,8 +67,12 @@ class Real(Domain):
             return f"must be a number, got {type(v).__name__} {v!r}"
         if not math.isfinite(v):
             return f"must be finite, got {v!r}"
-        for bound, ok, word in ((self.gt, lambda b: v > b, ">"), (self.ge, lambda b: v >= b, ">="),
-                                (self.lt, lambda b: v < b, "<"), (self.le, lambda b: v <= b, "<=")):
+        for bound, ok, word in (
+            (self.gt, lambda b: v > b, ">"),
+            (self.ge, lambda b: v >= b, ">="),
+            (self.lt, lambda b: v < b, "<"),
+            (self.le, lambda b: v <= b, "<="),
+        ):
             if bound is not None and not ok(bound):
                 return f"must be {word} {bound:g}, got {v!r}"
         return None

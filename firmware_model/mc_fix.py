@@ -106,8 +106,7 @@ class FixFmt:
 def _check_budget(fmt: FixFmt, op: str) -> None:
     if fmt.width > BUDGET_BITS:
         e = FixBudgetError(
-            f"{op}: full-precision intermediate {fmt} is {fmt.width} bits, "
-            f"over the {BUDGET_BITS}-bit budget"
+            f"{op}: full-precision intermediate {fmt} is {fmt.width} bits, over the {BUDGET_BITS}-bit budget"
         )
         e.fmt = fmt
         raise e
@@ -291,8 +290,9 @@ def _resize_plan(x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, op: str) -> tuple[int, 
     return sh, _fits(x_fmt, r_fmt, rnd, sh)
 
 
-def _resize(x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str,
-            owned: bool = False) -> np.ndarray:
+def _resize(
+    x: np.ndarray, x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, ovf: Ovf, op: str, owned: bool = False
+) -> np.ndarray:
     """``owned=True``: ``x`` is the caller's temporary (never a user's array)
     and may be overwritten."""
     sh, fits = _resize_plan(x_fmt, r_fmt, rnd, op)
@@ -478,7 +478,7 @@ def mc_fix_to_real(code, fmt: FixFmt):
 def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
     """Per-unit value(s) -> codes of ``fmt``: HALF_UP (floor(x 2**F + 1/2)), saturated."""
     with np.errstate(over="ignore"):  # a product past float range is +-inf: saturated below
-        c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0 ** fmt.f + 0.5)
+        c = np.floor(np.asarray(x_pu, dtype=np.float64) * 2.0**fmt.f + 0.5)
     # above 2**53 max_code as a float rounds up to 2**(I+F), past the code range (2**63 does
     # not even convert): below it the clip is exact, at or above it the code is max_code
     hi = float(fmt.max_code)
@@ -488,7 +488,7 @@ def to_code(x_pu, fmt: FixFmt) -> np.ndarray:
 
 def to_real(code, fmt: FixFmt) -> np.ndarray:
     """Codes -> per-unit values (exact for |code| < 2**53)."""
-    return np.asarray(code, dtype=np.float64) * 2.0 ** -fmt.f
+    return np.asarray(code, dtype=np.float64) * 2.0**-fmt.f
 
 
 def sgn(x) -> np.ndarray:

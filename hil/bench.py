@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 
 # --- what the run computes and how it waits ------------------------------------------------
 
+
 @dataclass
 class Check:
     name: str
@@ -55,8 +56,11 @@ class Check:
 
     def line(self) -> str:
         v = f"{self.value:.4g}" if isinstance(self.value, float) else str(self.value)
-        lim = f"<= {self.limit:g}" if isinstance(self.limit, (int, float)) and not isinstance(self.limit, bool) \
+        lim = (
+            f"<= {self.limit:g}"
+            if isinstance(self.limit, (int, float)) and not isinstance(self.limit, bool)
             else f"== {self.limit}"
+        )
         return f"  {'PASS' if self.ok else 'FAIL'}  {self.name:20s} {v:>10s} {self.unit:4s} (limit {lim})"
 
 
@@ -105,10 +109,21 @@ def model_trace(bench: Bench, target_code: int):
         ref = target_code * 2.0 ** -p.signals["position"].fmt.f * 360.0  # degrees
     empty = Profile(np.zeros(0), np.zeros(0), "step")
     n = bench.post * bench.decimation
-    sc = Scenario(name=f"bench {bench.name}", path=str(bench.path), duration_s=n / bench.sample_hz,
-                  controller=bench.controller, kind=bench.mode, reference=Profile(np.array([0.0]), np.array([ref]), "step"),
-                  load=empty, noise_std_rpm=0.0, noise_bandwidth_hz=1000.0, noise_seed=1, rs_scale=1.0, j_scale=1.0,
-                  b_scale=1.0)
+    sc = Scenario(
+        name=f"bench {bench.name}",
+        path=str(bench.path),
+        duration_s=n / bench.sample_hz,
+        controller=bench.controller,
+        kind=bench.mode,
+        reference=Profile(np.array([0.0]), np.array([ref]), "step"),
+        load=empty,
+        noise_std_rpm=0.0,
+        noise_bandwidth_hz=1000.0,
+        noise_seed=1,
+        rs_scale=1.0,
+        j_scale=1.0,
+        b_scale=1.0,
+    )
     tr = run_fixed(p.spec, sc, bench.controller, current="ideal", params=p)
     tr.meta.update({"source": "model: firmware_model.sim.fixed_loop.run_fixed (ideal current loop)"})
     return tr
@@ -155,6 +170,7 @@ def _wait_board_time(h, seconds: float, timeout_s: float = 10.0) -> None:
 
 
 # --- the run: one context, a list of steps ---------------------------------------------------
+
 
 @dataclass
 class _Run:
@@ -219,9 +235,11 @@ def _identify(c: _Run) -> None:
     b, h = c.bench, c.host
     ident = h.identify()
     check_board(b, ident, h.status()["theta"] if b.mode == "position" else None)
-    c.prog.step(f"{b.link} node {b.node}: firmware {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']}, "
-                f"spec hash {ident['spec_hash32']:#010x}, build hash {ident['build_hash32']:#010x} "
-                f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
+    c.prog.step(
+        f"{b.link} node {b.node}: firmware {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']}, "
+        f"spec hash {ident['spec_hash32']:#010x}, build hash {ident['build_hash32']:#010x} "
+        f"(round trip {h.last_rtt_s * 1e3:.2f} ms)"
+    )
     c.summary["identify"] = ident
 
 
@@ -253,8 +271,10 @@ def _read_back_params(c: _Run) -> None:
     c.summary["params"] = {"board_hash": f"{hsh:#010x}", "equal": same, "different": bad}
     c.prog.say(f"  read back: board build hash {hsh:#010x}, {'equal' if same else f'DIFFERENT: {bad}'}")
     if not same:
-        c.end(f"parameters differ from the spec's ({len(bad)} codes, hash {hsh:#010x})",
-              Check("parameters", False, True, False))
+        c.end(
+            f"parameters differ from the spec's ({len(bad)} codes, hash {hsh:#010x})",
+            Check("parameters", False, True, False),
+        )
 
 
 def _start_step(c: _Run) -> None:
@@ -266,14 +286,23 @@ def _start_step(c: _Run) -> None:
     c.code = c.step_code + (c.theta0 if b.mode == "position" else 0)
     sign = 1 if b.target > 0 else -1
     level = c.code // 2 if b.mode == "velocity" else sign  # omega_ref: half the step, or its first code
-    n = h.arm(b.channels, trigger="omega_ref", level_code=level, edge="rising" if sign > 0 else "falling",
-              pre_trigger=b.pre, length=b.samples, decimation=b.decimation)  # fits the board's ring: check_board
+    n = h.arm(
+        b.channels,
+        trigger="omega_ref",
+        level_code=level,
+        edge="rising" if sign > 0 else "falling",
+        pre_trigger=b.pre,
+        length=b.samples,
+        decimation=b.decimation,
+    )  # fits the board's ring: check_board
     history_s = (b.pre + 2) * b.decimation / b.sample_hz  # the pre-trigger history
     _wait_board_time(h, history_s, timeout_s=10.0 + 2.0 * history_s)
     h.start(b.mode, c.code, b.controller)
-    c.prog.step(f"{b.mode} step to {b.target:g} {'rpm' if b.mode == 'velocity' else 'turn'} "
-                f"({b.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
-                f"{len(b.channels)} channels ({', '.join(b.channels)})")
+    c.prog.step(
+        f"{b.mode} step to {b.target:g} {'rpm' if b.mode == 'velocity' else 'turn'} "
+        f"({b.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
+        f"{len(b.channels)} channels ({', '.join(b.channels)})"
+    )
 
 
 def _read_out(c: _Run) -> None:
@@ -304,8 +333,11 @@ def _board_trace(c: _Run) -> None:
     """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv."""
     b = c.bench
     assert c.cap is not None  # else _read_out ended the run
-    tr = capture_to_trace(c.cap, b.params, {"link": b.link, "bench": str(b.path), "mode": b.mode,
-                                            "controller": b.controller, "target_code": c.code})
+    tr = capture_to_trace(
+        c.cap,
+        b.params,
+        {"link": b.link, "bench": str(b.path), "mode": b.mode, "controller": b.controller, "target_code": c.code},
+    )
     k_step = int(np.flatnonzero(np.asarray(tr["omega_ref"]) != 0)[0]) if np.any(tr["omega_ref"] != 0) else -1
     if k_step != b.pre:
         c.prog.say(f"  note: the step is at sample {k_step}, not the trigger sample {b.pre}")
@@ -330,11 +362,15 @@ def _compare(c: _Run) -> None:
     r.a_path, r.b_path = "model.npz", "board.npz"
     write_report(r, c.tmp, "model (run_fixed, ideal current loop)", "board")
     c.metrics = mt = r.metrics
-    c.summary["compare"] = {n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit,
-                                "t_max_err_s": x.t_max_err} for n, x in mt.items()}
+    c.summary["compare"] = {
+        n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit, "t_max_err_s": x.t_max_err}
+        for n, x in mt.items()
+    }
     c.summary["compare_delay_s"] = r.delay_s
-    c.prog.step("model: fixed_loop.run_fixed, ideal current loop; compare: " + ", ".join(
-        f"{n} max {x.max_abs_err:.4g} {x.unit} (rms {x.rms_err:.3g})" for n, x in mt.items()))
+    c.prog.step(
+        "model: fixed_loop.run_fixed, ideal current loop; compare: "
+        + ", ".join(f"{n} max {x.max_abs_err:.4g} {x.unit} (rms {x.rms_err:.3g})" for n, x in mt.items())
+    )
 
 
 def _step_response(c: _Run) -> None:
@@ -346,29 +382,45 @@ def _step_response(c: _Run) -> None:
     else:
         y, target = np.asarray(c.compared["theta"]) / 360.0, c.step_code * 2.0 ** -b.params.signals["position"].fmt.f
     c.response = over, settle = step_response(c.compared.t, y, target, b.settling_band_pct)
-    m_over, m_settle = step_response(m.t, np.asarray(m["omega"] if b.mode == "velocity" else m["theta"] / 360.0),
-                                     target, b.settling_band_pct)
-    c.summary["response"] = {"board": {"overshoot_pct": over, "settling_s": settle},
-                             "model": {"overshoot_pct": m_over, "settling_s": m_settle},
-                             "settling_band_pct": b.settling_band_pct}
+    m_over, m_settle = step_response(
+        m.t, np.asarray(m["omega"] if b.mode == "velocity" else m["theta"] / 360.0), target, b.settling_band_pct
+    )
+    c.summary["response"] = {
+        "board": {"overshoot_pct": over, "settling_s": settle},
+        "model": {"overshoot_pct": m_over, "settling_s": m_settle},
+        "settling_band_pct": b.settling_band_pct,
+    }
 
 
 def _check_limits(c: _Run) -> None:
     lim, mt, (over, settle) = c.bench.limits, c.metrics, c.response
-    for k, val, unit in (("omega_err_max_rpm", mt.get("omega") and mt["omega"].max_abs_err, "rpm"),
-                         ("omega_err_rms_rpm", mt.get("omega") and mt["omega"].rms_err, "rpm"),
-                         ("iq_err_max_a", mt.get("iq_ref") and mt["iq_ref"].max_abs_err, "A"),
-                         ("overshoot_pct_max", over, "%"),
-                         ("settling_ms_max", None if settle is None else settle * 1e3, "ms")):
+    for k, val, unit in (
+        ("omega_err_max_rpm", mt.get("omega") and mt["omega"].max_abs_err, "rpm"),
+        ("omega_err_rms_rpm", mt.get("omega") and mt["omega"].rms_err, "rpm"),
+        ("iq_err_max_a", mt.get("iq_ref") and mt["iq_ref"].max_abs_err, "A"),
+        ("overshoot_pct_max", over, "%"),
+        ("settling_ms_max", None if settle is None else settle * 1e3, "ms"),
+    ):
         if k in lim:
-            c.checks.append(Check(k, math.inf if val is None else float(val), lim[k],
-                                  val is not None and val <= lim[k], unit))
+            c.checks.append(
+                Check(k, math.inf if val is None else float(val), lim[k], val is not None and val <= lim[k], unit)
+            )
 
 
 #: the run, in order; a step that sets the context's error ends it (the output is still written)
 STEPS: tuple[Callable[[_Run], None], ...] = (
-    _open_link, _identify, _flash_image, _write_params, _read_back_params, _start_step, _read_out, _board_trace,
-    _compare, _step_response, _check_limits)
+    _open_link,
+    _identify,
+    _flash_image,
+    _write_params,
+    _read_back_params,
+    _start_step,
+    _read_out,
+    _board_trace,
+    _compare,
+    _step_response,
+    _check_limits,
+)
 
 
 def run(bench: Bench, quiet: bool = False, force_flash: bool = False) -> int:
@@ -402,9 +454,17 @@ def _stage(bench: Bench, quiet: bool, force_flash: bool) -> _Run:
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{bench.out.name}.", suffix=".running", dir=parent))
     p = bench.params
-    summary = {"bench": str(bench.path), "name": bench.name, "link": bench.link, "node": bench.node,
-               "mode": bench.mode, "target": bench.target, "controller": bench.controller,
-               "spec_hash32": f"{p.spec_hash32:#010x}", "build_hash32": f"{build_hash32(p):#010x}"}
+    summary = {
+        "bench": str(bench.path),
+        "name": bench.name,
+        "link": bench.link,
+        "node": bench.node,
+        "mode": bench.mode,
+        "target": bench.target,
+        "controller": bench.controller,
+        "spec_hash32": f"{p.spec_hash32:#010x}",
+        "build_hash32": f"{build_hash32(p):#010x}",
+    }
     return _Run(bench, prog, force_flash, tmp, made, summary)
 
 
@@ -423,18 +483,29 @@ def _flash(c: _Run) -> dict:
     if not force:
         st = h.request("flash_status")
         if st["state"] == 3 and (st["crc32"], st["length"], st["version"]) == (img.crc32, img.length, img.version):
-            note = (f"board has {img.version_str} (CRC-32 {img.crc32:#010x}) committed in bank "
-                    f"{'AB'[st['bank']]}, runs after the next reset: not flashed again")
+            note = (
+                f"board has {img.version_str} (CRC-32 {img.crc32:#010x}) committed in bank "
+                f"{'AB'[st['bank']]}, runs after the next reset: not flashed again"
+            )
             prog.step(f"image: {note}")
             return {"skipped": True, "reason": note, **_reset_into(c, img)}
     r = flash.flash_with_resume(h, img, progress=_block_progress(prog), skip_same=not force)
     if r.skipped:
         prog.step(f"image: {r.notes[-1]}")
         return {"skipped": True, "reason": r.notes[-1]}
-    prog.step(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks in {r.seconds:.2f} s; "
-              f"committed (record seq {r.seq}), runs after the next reset")
-    return {"skipped": False, "bank": r.bank, "seq": r.seq, "blocks_sent": r.blocks_sent, "seconds": r.seconds,
-            "notes": r.notes, **_reset_into(c, img)}
+    prog.step(
+        f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks in {r.seconds:.2f} s; "
+        f"committed (record seq {r.seq}), runs after the next reset"
+    )
+    return {
+        "skipped": False,
+        "bank": r.bank,
+        "seq": r.seq,
+        "blocks_sent": r.blocks_sent,
+        "seconds": r.seconds,
+        "notes": r.notes,
+        **_reset_into(c, img),
+    }
 
 
 def _block_progress(prog: _Progress) -> Callable[[int, int], None]:
@@ -445,8 +516,12 @@ def _block_progress(prog: _Progress) -> Callable[[int, int], None]:
         now = time.monotonic()
         if not prog.quiet and (done == total or now - last[0] > 0.5):
             last[0] = now
-            print(f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)", end="" if done < total else "\n",
-                  file=sys.stderr, flush=True)
+            print(
+                f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)",
+                end="" if done < total else "\n",
+                file=sys.stderr,
+                flush=True,
+            )
 
     return progress
 
@@ -458,13 +533,17 @@ def _reset_into(c: _Run, img) -> dict:
         return {"reset": False}
     ident = c.host.reset()
     if ident["image_crc32"] != img.crc32:
-        raise flash.FlashError(f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
-                           f"not the flashed {img.version_str} ({img.crc32:#010x})")
+        raise flash.FlashError(
+            f"after its reset the board runs the image of CRC-32 {ident['image_crc32']:#010x}, "
+            f"not the flashed {img.version_str} ({img.crc32:#010x})"
+        )
     try:  # the image now running was checked against the one before it: its sizes may differ
         check_board(c.bench, ident)
     except BenchError as e:
-        raise flash.FlashError(f"the board was flashed and reset, and the image it now runs does not fit the bench "
-                           f"file: {e.key}: {e.reason}") from None
+        raise flash.FlashError(
+            f"the board was flashed and reset, and the image it now runs does not fit the bench "
+            f"file: {e.key}: {e.reason}"
+        ) from None
     c.prog.step(f"reset: the board runs {img.version_str} from bank {'AB'[ident['image_bank']]}")
     return {"reset": True, "running_bank": ident["image_bank"]}
 
@@ -507,8 +586,9 @@ def _board_log(c: _Run) -> None:
     """board-log.txt: the board's event log (its loss must not hide the result)."""
     try:
         log = c.host.read_log()
-        (c.tmp / "board-log.txt").write_text("".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n"
-                                                     for e in log), encoding="utf-8")
+        (c.tmp / "board-log.txt").write_text(
+            "".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n" for e in log), encoding="utf-8"
+        )
     except Exception as e:  # noqa: BLE001 -- the log is a convenience: its loss must not hide the result
         c.prog.say(f"  board log not read: {e}")
 
@@ -531,8 +611,11 @@ def _finish(c: _Run) -> int:
     stale = b.out.with_name(b.out.name + ".partial")  # an earlier failed run's
     if stale.exists():
         shutil.rmtree(stale)
-    c.prog.step(f"wrote {b.out}/: " + ", ".join(sorted(p.name for p in b.out.iterdir()
-                                                     if not p.name.endswith(".png"))) + ", *.png")
+    c.prog.step(
+        f"wrote {b.out}/: "
+        + ", ".join(sorted(p.name for p in b.out.iterdir() if not p.name.endswith(".png")))
+        + ", *.png"
+    )
     print(f"bench {b.name}: {'PASS' if ok else 'FAIL'}" + (f" ({c.error})" if c.error else ""))
     for x in c.checks:
         print(x.line())

@@ -43,6 +43,7 @@ MODEL_NAMES = {"omega": "omega", "omega_ref": "w_ref", "iq_ref": "iq_ref", "thet
 
 # --- the domains a bench file's values must lie in (firmware_model.inputs' protocol: check(v) -> reason) --
 
+
 def _what(v) -> str:
     return f"{type(v).__name__} {v!r}"
 
@@ -63,7 +64,9 @@ class OneOf(Domain):
         if not isinstance(v, str):
             return f"must be a string, got {_what(v)}"
         if v not in self.choices:
-            alts = ", ".join(self.choices[:-1]) + f" or {self.choices[-1]}" if len(self.choices) > 1 else self.choices[0]
+            alts = (
+                ", ".join(self.choices[:-1]) + f" or {self.choices[-1]}" if len(self.choices) > 1 else self.choices[0]
+            )
             return f"must be {alts}, got {v!r}"
         return None
 
@@ -120,6 +123,7 @@ RPM_ERR = Real(ge=0, le=1e5)  # far beyond any drive's speed: a limit, not a dis
 
 # --- the schema ----------------------------------------------------------------------------
 
+
 class Key(NamedTuple):
     """A bench-file key.  ``default`` is a value, or a function of the :class:`_Reading` when it
     depends on the file or on keys read before it (in the table's order)."""
@@ -140,8 +144,11 @@ def _default_signals(r: _Reading) -> list[str]:
 SCHEMA: dict[str, dict[str, Key]] = {
     "bench": {
         "name": Key(NAME, lambda r: r.f.stem, meaning="names the run (no path separators)"),
-        "out": Key(NAME, lambda r: f"bench-out/{r.v['bench.name']}",
-                   meaning="output folder, replaced by a new run (relative to the current directory)"),
+        "out": Key(
+            NAME,
+            lambda r: f"bench-out/{r.v['bench.name']}",
+            meaning="output folder, replaced by a new run (relative to the current directory)",
+        ),
         "spec": Key(NAME, None, meaning="drive spec (default: the paper's)"),
     },
     "board": {
@@ -161,8 +168,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "version": Key(NAME, "0.0.0", meaning="with payload"),
         "name": Key(Str(), "", meaning="with payload: ASCII, at most 32 bytes"),
         "force": Key(BOOL, False, meaning="flash even if the board runs (or has committed) this image"),
-        "reset": Key(BOOL, True, meaning="restart the board into a flashed (or committed, not running) image, so the "
-                                         "run tests it; false: it runs after a power cycle"),
+        "reset": Key(
+            BOOL,
+            True,
+            meaning="restart the board into a flashed (or committed, not running) image, so the "
+            "run tests it; false: it runs after a power cycle",
+        ),
     },
     # their keys: hil.flash.check_vendor_section
     "flash": {
@@ -174,28 +185,43 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     # mode and target, or file
     "scenario": {
-        "mode": Key(OneOf(("velocity", "position")), required=True,
-                    meaning="velocity (target in rpm) or position (target in turns, relative)"),
+        "mode": Key(
+            OneOf(("velocity", "position")),
+            required=True,
+            meaning="velocity (target in rpm) or position (target in turns, relative)",
+        ),
         "target": Key(Real(), required=True, meaning="the step's target"),
         "controller": Key(OneOf(tuple(CONTROLLERS)), "rcsmc", meaning="the board's velocity controller"),
         "duration_s": Key(DURATION, 0.03, meaning="captured after the step"),
-        "file": Key(NAME, meaning="a firmware_model scenario (name or path): its kind, its first reference value "
-                                  "(rpm, or degrees -> turns), controller, duration"),
+        "file": Key(
+            NAME,
+            meaning="a firmware_model scenario (name or path): its kind, its first reference value "
+            "(rpm, or degrees -> turns), controller, duration",
+        ),
     },
     # pre: the capture_arm field is u32 (the board's ring bounds it further); decimation: u16
     "capture": {
-        "channels": Key(Names(tuple(protocol.PROTO.channels), "channel"), (),
-                        meaning="extra channels: omega, omega_ref, iq_ref (+ theta, theta_ref for a position step) "
-                                "are always captured"),
+        "channels": Key(
+            Names(tuple(protocol.PROTO.channels), "channel"),
+            (),
+            meaning="extra channels: omega, omega_ref, iq_ref (+ theta, theta_ref for a position step) "
+            "are always captured",
+        ),
         "pre": Key(Int(ge=1, le=2**31), 100, meaning="samples before the step"),
         "decimation": Key(Int(ge=1, le=0xFFFF), 1, meaning="every N-th velocity-loop sample"),
         # the capture is done duration_s after the step: a wait shorter than that never sees it
-        "wait_s": Key(SECONDS, lambda r: max(10.0, 2.0 * r.v["scenario.duration_s"]),
-                      meaning="for the capture to finish (default: 10, or twice duration_s)"),
+        "wait_s": Key(
+            SECONDS,
+            lambda r: max(10.0, 2.0 * r.v["scenario.duration_s"]),
+            meaning="for the capture to finish (default: 10, or twice duration_s)",
+        ),
     },
     "compare": {
-        "signals": Key(Names(tuple(dict.fromkeys(MODEL_NAMES.values())), "signal", nonempty=True), _default_signals,
-                       meaning="model names (the board's omega_ref is w_ref)"),
+        "signals": Key(
+            Names(tuple(dict.fromkeys(MODEL_NAMES.values())), "signal", nonempty=True),
+            _default_signals,
+            meaning="model names (the board's omega_ref is w_ref)",
+        ),
         "delay": Key(AutoOr(Real()), 0.0, meaning='s, or "auto"; |delay| <= duration_s / 2'),
     },
     # each optional (no default); a run passes when every given one holds
@@ -204,8 +230,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "omega_err_rms_rpm": Key(RPM_ERR, meaning="rms of omega_board - omega_model"),
         "iq_err_max_a": Key(Real(ge=0, le=1e4), meaning="max |iq_ref_board - iq_ref_model|"),
         "overshoot_pct_max": Key(Real(ge=0, le=1000), meaning="of the board's response (omega, or theta for position)"),
-        "settling_ms_max": Key(Real(ge=0, le=1e3 * DURATION_MAX_S),
-                               meaning="into +-settling_band_pct of the target, and staying there"),
+        "settling_ms_max": Key(
+            Real(ge=0, le=1e3 * DURATION_MAX_S), meaning="into +-settling_band_pct of the target, and staying there"
+        ),
         "settling_band_pct": Key(Real(gt=0, le=100), 2.0, meaning="a setting, not a limit"),
         "readout_complete": Key(BOOL, meaning="every sample read out, CRC-32 checked (checked unless false)"),
     },
@@ -319,6 +346,7 @@ class Bench:
 
 # --- reading a file: the table walked section by section, then what the keys give together ------
 
+
 @dataclass
 class _Reading:
     """A bench file while it is read."""
@@ -341,17 +369,38 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
     doc = check_document(f, read_toml(f))
     r = _read(f, doc)
     v = r.v
-    return Bench(path=f, name=v["bench.name"], out=_out_dir(f, out, v["bench.out"]), params=r.params,
-                 link=v["board.link"], node=v["board.node"], timeout_s=v["board.timeout_s"],
-                 retries=v["board.retries"], baudrate=v["board.baudrate"], rs485_mode=v["board.rs485_mode"],
-                 bus_log=v["board.bus_log"], image=r.image, image_force=v["image.force"],
-                 image_reset=v["image.reset"], flash={"flash": doc.get("flash", {}), "_path": str(f)},
-                 params_write=v["params.write"], mode=v["scenario.mode"], target=float(v["scenario.target"]),
-                 controller=v["scenario.controller"], duration_s=v["scenario.duration_s"],
-                 scenario_file=v["scenario.file"], channels=r.channels, pre=v["capture.pre"],
-                 decimation=v["capture.decimation"], wait_s=v["capture.wait_s"],
-                 compare_signals=list(v["compare.signals"]), delay=v["compare.delay"], limits=r.limits,
-                 settling_band_pct=v["limits.settling_band_pct"], duration_key=r.duration_key)
+    return Bench(
+        path=f,
+        name=v["bench.name"],
+        out=_out_dir(f, out, v["bench.out"]),
+        params=r.params,
+        link=v["board.link"],
+        node=v["board.node"],
+        timeout_s=v["board.timeout_s"],
+        retries=v["board.retries"],
+        baudrate=v["board.baudrate"],
+        rs485_mode=v["board.rs485_mode"],
+        bus_log=v["board.bus_log"],
+        image=r.image,
+        image_force=v["image.force"],
+        image_reset=v["image.reset"],
+        flash={"flash": doc.get("flash", {}), "_path": str(f)},
+        params_write=v["params.write"],
+        mode=v["scenario.mode"],
+        target=float(v["scenario.target"]),
+        controller=v["scenario.controller"],
+        duration_s=v["scenario.duration_s"],
+        scenario_file=v["scenario.file"],
+        channels=r.channels,
+        pre=v["capture.pre"],
+        decimation=v["capture.decimation"],
+        wait_s=v["capture.wait_s"],
+        compare_signals=list(v["compare.signals"]),
+        delay=v["compare.delay"],
+        limits=r.limits,
+        settling_band_pct=v["limits.settling_band_pct"],
+        duration_key=r.duration_key,
+    )
 
 
 def _read(f: Path, doc: dict) -> _Reading:
@@ -458,17 +507,28 @@ def _scenario_file(f, base: Path, ref: str):
         raise BenchError(f, "scenario.file", str(e)) from None
     if len(sc.reference.t) == 0:
         raise BenchError(f, "scenario.file", f"{sc.path}: the reference has no points")
-    unsupported = [what for what, bad in (("a load profile", len(sc.load.t) and np.any(sc.load.v != 0)),
-                                          ("feedback noise", sc.noise_std_rpm > 0),
-                                          ("a plant perturbation", (sc.rs_scale, sc.j_scale, sc.b_scale) != (1, 1, 1)))
-                   if bad]
+    unsupported = [
+        what
+        for what, bad in (
+            ("a load profile", len(sc.load.t) and np.any(sc.load.v != 0)),
+            ("feedback noise", sc.noise_std_rpm > 0),
+            ("a plant perturbation", (sc.rs_scale, sc.j_scale, sc.b_scale) != (1, 1, 1)),
+        )
+        if bad
+    ]
     if unsupported:
-        raise BenchError(f, "scenario.file", f"{sc.path}: has {', '.join(unsupported)}: a board run applies "
-                                             f"only the first reference step (load: hilkit board emulate --load-nm)")
+        raise BenchError(
+            f,
+            "scenario.file",
+            f"{sc.path}: has {', '.join(unsupported)}: a board run applies "
+            f"only the first reference step (load: hilkit board emulate --load-nm)",
+        )
     t0, v0 = float(sc.reference.t[0]), float(sc.reference.v[0])
     target = v0 if sc.kind == "velocity" else v0 / 360.0
-    for what, v, dom in (("its first reference value", target, SCHEMA["scenario"]["target"].domain),
-                         ("its duration after the first reference point", sc.duration_s - t0, DURATION)):
+    for what, v, dom in (
+        ("its first reference value", target, SCHEMA["scenario"]["target"].domain),
+        ("its duration after the first reference point", sc.duration_s - t0, DURATION),
+    ):
         why = dom.check(v)
         if why:
             raise BenchError(f, "scenario.file", f"{sc.path}: {what} {why}")
@@ -495,23 +555,33 @@ def _capture(r: _Reading, sec: dict) -> None:
     pre, decimation = v["capture.pre"], v["capture.decimation"]
     history_s = pre * decimation / r.params.spec["rates"]["velocity_loop_hz"]
     if history_s > SECONDS.le:  # the run waits for this history before the step: bounded as every wait
-        raise BenchError(r.f, "capture.pre", f"{pre} samples at decimation {decimation} are {history_s:g} s of "
-                                             f"history before the step: at most {SECONDS.le:g} s")
+        raise BenchError(
+            r.f,
+            "capture.pre",
+            f"{pre} samples at decimation {decimation} are {history_s:g} s of "
+            f"history before the step: at most {SECONDS.le:g} s",
+        )
     wait_s, duration_s = v["capture.wait_s"], v["scenario.duration_s"]
     if wait_s <= duration_s:
-        raise BenchError(r.f, "capture.wait_s", f"{wait_s:g} s is not longer than the {duration_s:g} s captured after "
-                                                f"the step ({r.duration_key})")
+        raise BenchError(
+            r.f,
+            "capture.wait_s",
+            f"{wait_s:g} s is not longer than the {duration_s:g} s captured after the step ({r.duration_key})",
+        )
 
 
 def _compare(r: _Reading, sec: dict) -> None:
     known = {MODEL_NAMES[c] for c in r.channels if c in MODEL_NAMES}
     for s in r.v["compare.signals"]:
         if s not in known:
-            raise BenchError(r.f, "compare.signals", f"{s!r} is not a compared signal (these are: "
-                                                     f"{', '.join(sorted(known))})")
+            raise BenchError(
+                r.f, "compare.signals", f"{s!r} is not a compared signal (these are: {', '.join(sorted(known))})"
+            )
     delay, duration_s = r.v["compare.delay"], r.v["scenario.duration_s"]
     if delay != "auto" and abs(delay) > duration_s / 2:  # at least half the captured step is compared
-        raise BenchError(r.f, "compare.delay", f"|{delay:g}| s exceeds half the {duration_s:g} s captured after the step")
+        raise BenchError(
+            r.f, "compare.delay", f"|{delay:g}| s exceeds half the {duration_s:g} s captured after the step"
+        )
 
 
 def _limits(r: _Reading, sec: dict) -> None:
@@ -525,8 +595,14 @@ def _limits(r: _Reading, sec: dict) -> None:
 DEFAULTS_FROM: dict[str, Callable[[_Reading, dict], dict]] = {"scenario": _scenario_defaults}
 #: section -> what its values give together, checked (and derived) once the section is read:
 #: a file with several faults is refused for the first in the table's order
-THEN: dict[str, Callable[[_Reading, dict], None]] = {"bench": _bench, "image": _image, "scenario": _scenario,
-                                                     "capture": _capture, "compare": _compare, "limits": _limits}
+THEN: dict[str, Callable[[_Reading, dict], None]] = {
+    "bench": _bench,
+    "image": _image,
+    "scenario": _scenario,
+    "capture": _capture,
+    "compare": _compare,
+    "limits": _limits,
+}
 
 
 def _out_dir(f, out, bench_out: str) -> Path:
@@ -552,26 +628,40 @@ def check_board(bench: Bench, ident: dict, theta: int | None = None) -> None:
     for c in bench.channels:
         if protocol.PROTO.channels[c].id >= ident["n_channels"]:
             key = "scenario.mode" if c in ("omega", "omega_ref", "iq_ref", "theta", "theta_ref") else "capture.channels"
-            raise BenchError(f, key, f"the board has {ident['n_channels']} capture channels: no {c!r} "
-                                     f"(id {protocol.PROTO.channels[c].id})")
+            raise BenchError(
+                f,
+                key,
+                f"the board has {ident['n_channels']} capture channels: no {c!r} (id {protocol.PROTO.channels[c].id})",
+            )
     per = ring // n_ch  # samples per channel the ring holds
     if bench.pre + 2 > per:  # the step needs at least 2 samples after the pre-trigger history
-        raise BenchError(f, "capture.pre", f"{bench.pre} samples x {n_ch} channels leave no room after the step in "
-                                           f"the board's capture ring ({ring} words): at most {per - 2}")
+        raise BenchError(
+            f,
+            "capture.pre",
+            f"{bench.pre} samples x {n_ch} channels leave no room after the step in "
+            f"the board's capture ring ({ring} words): at most {per - 2}",
+        )
     if bench.samples > per:
         most = (per - bench.pre) * bench.decimation / bench.sample_hz
-        raise BenchError(f, bench.duration_key,
-                         f"{bench.duration_s:g} s after the step is {bench.post} samples at decimation "
-                         f"{bench.decimation}; with capture.pre = {bench.pre} and {n_ch} channels that needs "
-                         f"{bench.samples * n_ch} words of the board's capture ring ({ring}): at most "
-                         f"{math.floor(most * 1e6) / 1e6:g} s, or raise capture.decimation")
+        raise BenchError(
+            f,
+            bench.duration_key,
+            f"{bench.duration_s:g} s after the step is {bench.post} samples at decimation "
+            f"{bench.decimation}; with capture.pre = {bench.pre} and {n_ch} channels that needs "
+            f"{bench.samples * n_ch} words of the board's capture ring ({ring}): at most "
+            f"{math.floor(most * 1e6) / 1e6:g} s, or raise capture.decimation",
+        )
     if theta is not None:
         fmt = bench.params.signals["position"].fmt
         goal = theta + target_code(bench.params, "position", bench.target)
         if abs(goal) > fmt.max_code:
-            raise BenchError(f, "scenario.target", f"from where the rotor rests ({theta * 2.0 ** -fmt.f:g} turns) "
-                                                   f"{bench.target:g} turns reach {goal * 2.0 ** -fmt.f:g}, outside "
-                                                   f"the {fmt} format")
+            raise BenchError(
+                f,
+                "scenario.target",
+                f"from where the rotor rests ({theta * 2.0**-fmt.f:g} turns) "
+                f"{bench.target:g} turns reach {goal * 2.0**-fmt.f:g}, outside "
+                f"the {fmt} format",
+            )
 
 
 def target_code(params, mode: str, target: float) -> int:

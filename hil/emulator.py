@@ -41,8 +41,22 @@ from firmware_model.sim.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_l
 from . import protocol
 
 #: re-exported: the firmware sources and library moved to firmware_model.sim.firmware
-__all__ = ["EMU_SOURCES", "FW_SOURCES", "PLANTS", "SRC", "BoardThread", "CanLink", "EmulatedBoard", "FlashFile",
-           "FlashFileError", "FpgaPlant", "IdealCurrentPlant", "PtyLink", "firmware_lib", "serve"]
+__all__ = [
+    "EMU_SOURCES",
+    "FW_SOURCES",
+    "PLANTS",
+    "SRC",
+    "BoardThread",
+    "CanLink",
+    "EmulatedBoard",
+    "FlashFile",
+    "FlashFileError",
+    "FpgaPlant",
+    "IdealCurrentPlant",
+    "PtyLink",
+    "firmware_lib",
+    "serve",
+]
 
 
 class IdealCurrentPlant:
@@ -61,7 +75,7 @@ class IdealCurrentPlant:
         self.j = m["j_kgm2"]
         self.b = m["b_nms_per_rad"]
         self.load_nm = load_nm
-        self.w = 0.0      # rad/s, mechanical
+        self.w = 0.0  # rad/s, mechanical
         self.theta = 0.0  # rad, multi-turn
 
     def codes(self) -> tuple[int, int]:
@@ -213,8 +227,9 @@ class FlashFile:
             if not stat.S_ISREG(st.st_mode):
                 raise FlashFileError(p, "not a regular file")
             if st.st_size != size:
-                raise FlashFileError(p, f"{st.st_size} bytes, a flash file has {size} (delete it to start "
-                                        f"with an erased flash)")
+                raise FlashFileError(
+                    p, f"{st.st_size} bytes, a flash file has {size} (delete it to start with an erased flash)"
+                )
             import fcntl
 
             try:
@@ -253,8 +268,15 @@ class FlashFile:
 class EmulatedBoard:
     """One axis: the firmware library instance, the plant and simulated time."""
 
-    def __init__(self, params=None, node: int | None = None, load_nm: float = 0.0, lib: ctypes.CDLL | None = None,
-                 flash: bytearray | mmap.mmap | FlashFile | None = None, plant: str = "ideal"):
+    def __init__(
+        self,
+        params=None,
+        node: int | None = None,
+        load_nm: float = 0.0,
+        lib: ctypes.CDLL | None = None,
+        flash: bytearray | mmap.mmap | FlashFile | None = None,
+        plant: str = "ideal",
+    ):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
@@ -357,7 +379,7 @@ class EmulatedBoard:
         with self.lock:
             n = self.lib.mc_fw_emu_take_can(self.h, self._ids, self._dlcs, self._cdata, 1024)
             raw = self._cdata.raw
-        return [(self._ids[i], raw[i * 8:i * 8 + self._dlcs[i]]) for i in range(n)]
+        return [(self._ids[i], raw[i * 8 : i * 8 + self._dlcs[i]]) for i in range(n)]
 
     def params_table(self) -> list[int]:
         out = np.zeros(self.lib.mc_fw_emu_n_params(), dtype=np.int64)
@@ -448,8 +470,7 @@ class PtyLink:
 class CanLink:
     """CAN of the emulated board on a python-can bus (``interface``, ``channel``)."""
 
-    def __init__(self, interface: str, channel: str, frame_gap_s: float = 0.0, mangle_rx=None, mangle_tx=None,
-                 **kw):
+    def __init__(self, interface: str, channel: str, frame_gap_s: float = 0.0, mangle_rx=None, mangle_tx=None, **kw):
         import can
 
         self.can = can
@@ -488,8 +509,14 @@ class CanLink:
         self.bus.shutdown()
 
 
-def serve(board: EmulatedBoard, links, stop: threading.Event, speed: float = 1.0, max_chunk_s: float = 0.005,
-          idle_s: float = 0.0005) -> None:
+def serve(
+    board: EmulatedBoard,
+    links,
+    stop: threading.Event,
+    speed: float = 1.0,
+    max_chunk_s: float = 0.005,
+    idle_s: float = 0.0005,
+) -> None:
     """Run ``board`` against ``links`` until ``stop`` is set: simulated time follows wall time
     times ``speed`` (catching up at most ``max_chunk_s`` of simulated time per pass, so the
     links are polled at least every few ms of simulated time)."""

@@ -92,8 +92,15 @@ def missing_blocks(board: Board, n_blocks: int) -> list[int]:
     return out
 
 
-def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit: bool = True,
-                block_retries: int = 5, result: FlashResult | None = None) -> FlashResult:
+def flash_image(
+    board: Board,
+    img,
+    progress=None,
+    skip_same: bool = True,
+    commit: bool = True,
+    block_retries: int = 5,
+    result: FlashResult | None = None,
+) -> FlashResult:
     """Flash ``img`` (an :class:`~hil.image.Image`, its bytes or a path) through ``board``'s
     bootloader.  ``progress(done, total)`` after every block.  Raises :class:`BoardTimeout` /
     :class:`TransportError` when the link is lost (call again to resume), :class:`BoardError`
@@ -106,30 +113,40 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
         res.board = ident
     elif ident != res.board:  # the reopened link leads elsewhere (a re-enumerated adapter, a recycled pty)
         what = ", ".join(f"{k} {res.board[k]} -> {ident[k]}" for k in ident if ident[k] != res.board.get(k))
-        raise FlashError(f"after the link came back, the board on {board.t} identifies differently ({what}): "
-                         f"not resumed, nothing written to it")
-    if skip_same and ident["image_bank"] != 0xFF and ident["image_crc32"] == img.crc32 and \
-            ident["image_length"] == img.length and ident["image_version"] == img.version:
+        raise FlashError(
+            f"after the link came back, the board on {board.t} identifies differently ({what}): "
+            f"not resumed, nothing written to it"
+        )
+    if (
+        skip_same
+        and ident["image_bank"] != 0xFF
+        and ident["image_crc32"] == img.crc32
+        and ident["image_length"] == img.length
+        and ident["image_version"] == img.version
+    ):
         res.skipped = True
         res.bank = ident["image_bank"]
-        res.notes.append(f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank "
-                         f"{'AB'[res.bank]}: skipped")
+        res.notes.append(
+            f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank {'AB'[res.bank]}: skipped"
+        )
         res.seconds += time.monotonic() - t0
         return res
-    b = board.request("flash_begin", target=image.TARGETS[img.target], version=img.version, length=img.length,
-                      crc32=img.crc32)
+    b = board.request(
+        "flash_begin", target=image.TARGETS[img.target], version=img.version, length=img.length, crc32=img.crc32
+    )
     bs, n = b["block_size"], b["n_blocks"]
     res.bank, res.blocks_total = b["bank"], n
     res.resumed = res.resumed or bool(b["resumed"])
     todo = missing_blocks(board, n) if b["resumed"] else list(range(n))
     if b["resumed"]:
-        res.notes.append(f"resumed the board's session on bank {'AB'[b['bank']]}: {n - len(todo)}/{n} blocks "
-                         f"already written")
+        res.notes.append(
+            f"resumed the board's session on bank {'AB'[b['bank']]}: {n - len(todo)}/{n} blocks already written"
+        )
     done = n - len(todo)
     if progress:
         progress(done, n)
     for blk in todo:
-        data = img.payload[blk * bs:(blk + 1) * bs]
+        data = img.payload[blk * bs : (blk + 1) * bs]
         c = crc16(data)
         for attempt in range(block_retries + 1):
             try:
@@ -146,8 +163,10 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
             progress(done, n)
     v = board.request("flash_verify")
     if v["crc32"] != img.crc32 or v["length"] != img.length:
-        raise FlashError(f"flash_verify answered CRC-32 {v['crc32']:#010x} / {v['length']} bytes, the image "
-                         f"has {img.crc32:#010x} / {img.length}")
+        raise FlashError(
+            f"flash_verify answered CRC-32 {v['crc32']:#010x} / {v['length']} bytes, the image "
+            f"has {img.crc32:#010x} / {img.length}"
+        )
     if commit:
         committed = board.request("flash_commit", crc32=img.crc32)
         res.bank, res.seq = committed["bank"], committed["seq"]
@@ -155,8 +174,9 @@ def flash_image(board: Board, img, progress=None, skip_same: bool = True, commit
     return res
 
 
-def flash_with_resume(board: Board, img, progress=None, resumes: int = 3, link_loss_s: float | None = None,
-                      **kw) -> FlashResult:
+def flash_with_resume(
+    board: Board, img, progress=None, resumes: int = 3, link_loss_s: float | None = None, **kw
+) -> FlashResult:
     """:func:`flash_image`, riding out lost links: after a timeout or a dropped link it reopens
     the transport and calls it again -- the board keeps its session, so only the missing
     blocks are sent -- for as long as the board last answered at most ``link_loss_s`` s ago
@@ -180,13 +200,17 @@ def flash_with_resume(board: Board, img, progress=None, resumes: int = 3, link_l
                 losses += 1
                 if losses > resumes:
                     raise type(e)(f"{e} (the link was lost {losses} times; resumes = {resumes})") from e
-                res.notes.append(f"link lost after {res.blocks_sent} blocks sent ({e}): reopened and resumed "
-                               f"(link-loss bound {bound:g} s)")
+                res.notes.append(
+                    f"link lost after {res.blocks_sent} blocks sent ({e}): reopened and resumed "
+                    f"(link-loss bound {bound:g} s)"
+                )
             failed_t = now
             while True:
                 if time.monotonic() - last > bound:
-                    raise type(e)(f"{e} (no answer for {time.monotonic() - last:.1f} s: longer than the "
-                                  f"link-loss bound of {bound:g} s)") from e
+                    raise type(e)(
+                        f"{e} (no answer for {time.monotonic() - last:.1f} s: longer than the "
+                        f"link-loss bound of {bound:g} s)"
+                    ) from e
                 if board.reconnect():  # else the port is not back yet (it pauses)
                     break
             res.attempts += 1
@@ -203,11 +227,22 @@ VENDOR_TOOLS = {
 }
 #: the keys of a [flash.TARGET] section and their domains; each tool takes the common ones and
 #: its own (a key the tool would ignore is refused: it would not do what the file says)
-VENDOR_KEYS = {"tool": OneOf(tuple(VENDOR_TOOLS) + ("bootloader",)), "exe": Str(nonempty=True),
-               "config": Str(nonempty=True), "cable": Str(nonempty=True), "mode": Str(nonempty=True),
-               "args": Names(None, "argument"), "suffix": Str(nonempty=True)}
-TOOL_KEYS = {"uniflash": ("config",), "dslite": ("config",), "quartus_pgm": ("cable", "mode"),
-             "openfpgaloader": ("cable",), "bootloader": ()}
+VENDOR_KEYS = {
+    "tool": OneOf(tuple(VENDOR_TOOLS) + ("bootloader",)),
+    "exe": Str(nonempty=True),
+    "config": Str(nonempty=True),
+    "cable": Str(nonempty=True),
+    "mode": Str(nonempty=True),
+    "args": Names(None, "argument"),
+    "suffix": Str(nonempty=True),
+}
+TOOL_KEYS = {
+    "uniflash": ("config",),
+    "dslite": ("config",),
+    "quartus_pgm": ("cable", "mode"),
+    "openfpgaloader": ("cable",),
+    "bootloader": (),
+}
 COMMON_KEYS = ("tool", "exe", "args", "suffix")
 
 
@@ -279,14 +314,24 @@ def vendor_command(bench: dict, target: str, payload_file: str) -> list[str]:
     exe = sec.get("exe", default_exe)
     found = shutil.which(exe)
     if found is None:
-        raise VendorToolMissing(f"{where}: {label} executable {exe!r} not found on PATH "
-                                f"(install it, put it on PATH, or set exe = \"/path/to/{Path(exe).name}\")")
+        raise VendorToolMissing(
+            f"{where}: {label} executable {exe!r} not found on PATH "
+            f'(install it, put it on PATH, or set exe = "/path/to/{Path(exe).name}")'
+        )
     extra = list(sec.get("args", []))
     if tool in ("uniflash", "dslite"):
         cmd = [found, f"--config={sec.get('config', 'f28m35.ccxml')}", "-f", "-v", *extra, payload_file]
     elif tool == "quartus_pgm":
-        cmd = [found, "-c", sec.get("cable", "USB-Blaster"), "-m", sec.get("mode", "JTAG"), *extra,
-               "-o", f"p;{payload_file}"]
+        cmd = [
+            found,
+            "-c",
+            sec.get("cable", "USB-Blaster"),
+            "-m",
+            sec.get("mode", "JTAG"),
+            *extra,
+            "-o",
+            f"p;{payload_file}",
+        ]
     else:
         cmd = [found, "-c", sec.get("cable", "usb-blaster"), *extra, payload_file]
     return cmd
@@ -308,5 +353,7 @@ def vendor_flash(bench: dict, img, run=subprocess.run) -> list[str]:
         except OSError as e:  # found on PATH but not runnable (permissions, a bad interpreter line)
             raise FlashError(f"{cmd[0]}: cannot run: {e.strerror or e}") from None
         if r.returncode != 0:
-            raise FlashError(f"{Path(cmd[0]).name} failed (exit {r.returncode}): {(r.stderr or r.stdout).strip()[-500:]}")
+            raise FlashError(
+                f"{Path(cmd[0]).name} failed (exit {r.returncode}): {(r.stderr or r.stdout).strip()[-500:]}"
+            )
     return cmd

@@ -39,8 +39,17 @@ from .transport import Transport, TransportError
 #: replugged adapter or a bench cable moved by hand comes back within a few seconds
 LINK_LOSS_S = 10.0
 #: the requests that change the board's state (a refusal changes nothing)
-ACTING = ("param_write", "motion_start", "motion_stop", "capture_arm", "reset",
-          "flash_begin", "flash_write", "flash_verify", "flash_commit")
+ACTING = (
+    "param_write",
+    "motion_start",
+    "motion_stop",
+    "capture_arm",
+    "reset",
+    "flash_begin",
+    "flash_write",
+    "flash_verify",
+    "flash_commit",
+)
 #: the smallest capture block the read-out shrinks to (bytes, a multiple of 4)
 MIN_BLOCK = 32
 
@@ -54,14 +63,17 @@ class CaptureIncomplete(BoardTimeout):
     stopped (``offset`` of ``total``), the bytes read before it (``partial``, resumed by
     ``read_capture(partial=...)``), and how long the link was silent (``silent_s``)."""
 
-    def __init__(self, offset: int, total: int, partial: bytes, cause: BaseException, silent_s: float = 0.0,
-                 bound_s: float = 0.0):
+    def __init__(
+        self, offset: int, total: int, partial: bytes, cause: BaseException, silent_s: float = 0.0, bound_s: float = 0.0
+    ):
         self.offset, self.total, self.partial = offset, total, partial
         self.silent_s, self.bound_s, self.cause = silent_s, bound_s, cause
-        super().__init__(f"capture_read: no good block for {silent_s:.1f} s (link-loss bound {bound_s:g} s) "
-                         f"at offset {offset} of {total} bytes ({cause}); the {len(partial)} bytes read before it "
-                         f"are kept (read_capture(partial=...) resumes there) and the board keeps the whole capture "
-                         f"until it is re-armed or reset")
+        super().__init__(
+            f"capture_read: no good block for {silent_s:.1f} s (link-loss bound {bound_s:g} s) "
+            f"at offset {offset} of {total} bytes ({cause}); the {len(partial)} bytes read before it "
+            f"are kept (read_capture(partial=...) resumes there) and the board keeps the whole capture "
+            f"until it is re-armed or reset"
+        )
 
 
 def describe_outcome(outcome: dict[str, list[int]]) -> list[str]:
@@ -107,8 +119,14 @@ class Capture:
 class Board:
     """Client of one board (``node``) on ``transport``."""
 
-    def __init__(self, transport: Transport, node: int | None = None, timeout: float | None = None,
-                 retries: int | None = None, link_loss_s: float | None = None):
+    def __init__(
+        self,
+        transport: Transport,
+        node: int | None = None,
+        timeout: float | None = None,
+        retries: int | None = None,
+        link_loss_s: float | None = None,
+    ):
         self.t = transport
         self.node = protocol.PROTO.node_default if node is None else node
         self.timeout = protocol.PROTO.timeout_s if timeout is None else timeout
@@ -173,9 +191,11 @@ class Board:
             raise
         if acting:
             self._record(cmd, 1)
-        raise BoardTimeout(f"no valid answer from node {self.node} on {self.t} to {cmd} "
-                           f"({retries + 1} attempts x {self.timeout:g} s; "
-                           f"{self.stats['bad_packets']} corrupted packets so far)")
+        raise BoardTimeout(
+            f"no valid answer from node {self.node} on {self.t} to {cmd} "
+            f"({retries + 1} attempts x {self.timeout:g} s; "
+            f"{self.stats['bad_packets']} corrupted packets so far)"
+        )
 
     def _answer(self, c, deadline: float, early_s: float | None):
         """The answer to the current seq before ``deadline``, or None."""
@@ -230,8 +250,9 @@ class Board:
                 return self.identify()
             except BoardTimeout:
                 if time.monotonic() > deadline:
-                    raise BoardTimeout(f"node {self.node} on {self.t} did not answer within {timeout:g} s "
-                                       "of its reset") from None
+                    raise BoardTimeout(
+                        f"node {self.node} on {self.t} did not answer within {timeout:g} s of its reset"
+                    ) from None
                 time.sleep(poll_s)
 
     def status(self) -> dict:
@@ -257,14 +278,17 @@ class Board:
         sent, unless the board reports the same build hash."""
         ident = self.identify()
         if build_hash32 != ident["build_hash32"]:
-            raise HashMismatch(f"parameter set of build hash {build_hash32:#010x} refused: the board on {self.t} "
-                               f"runs a build of hash {ident['build_hash32']:#010x} "
-                               f"(spec hash {ident['spec_hash32']:#010x})")
+            raise HashMismatch(
+                f"parameter set of build hash {build_hash32:#010x} refused: the board on {self.t} "
+                f"runs a build of hash {ident['build_hash32']:#010x} "
+                f"(spec hash {ident['spec_hash32']:#010x})"
+            )
         return self._param_write(codes, build_hash32, first)
 
     def _param_write(self, codes, build_hash32: int, first: int) -> int:
-        return self.request("param_write", build_hash32=build_hash32, first=first, count=len(codes),
-                            codes=list(codes))["written"]
+        return self.request("param_write", build_hash32=build_hash32, first=first, count=len(codes), codes=list(codes))[
+            "written"
+        ]
 
     def write_param_set(self, params) -> int:
         """Write a :class:`firmware_model.spec.params.Params` coefficient set under its build hash.
@@ -274,11 +298,13 @@ class Board:
         the host can tell) when the board's build hash differs."""
         ident = self.identify()
         if build_hash32(params) != ident["build_hash32"]:
-            raise HashMismatch(f"parameter set of spec {Path(params.spec.path).name} "
-                               f"(build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x}) "
-                               f"refused: the board on {self.t} runs a build of hash {ident['build_hash32']:#010x} "
-                               f"(spec hash {ident['spec_hash32']:#010x}); "
-                               f"differs: {'; '.join(self._build_differences(params, ident))}")
+            raise HashMismatch(
+                f"parameter set of spec {Path(params.spec.path).name} "
+                f"(build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x}) "
+                f"refused: the board on {self.t} runs a build of hash {ident['build_hash32']:#010x} "
+                f"(spec hash {ident['spec_hash32']:#010x}); "
+                f"differs: {'; '.join(self._build_differences(params, ident))}"
+            )
         return self._param_write([c.code for c in params.coefs.values()], build_hash32(params), 0)
 
     def _build_differences(self, params, ident: dict) -> list[str]:
@@ -316,18 +342,34 @@ class Board:
         return out
 
     def start(self, mode: str, target_code: int, controller: str = "rcsmc") -> None:
-        self.request("motion_start", mode=MOTION_MODES[mode], controller=CONTROLLERS[controller],
-                     target=int(target_code))
+        self.request(
+            "motion_start", mode=MOTION_MODES[mode], controller=CONTROLLERS[controller], target=int(target_code)
+        )
 
     def stop(self) -> None:
         self.request("motion_stop")
 
-    def arm(self, channels, trigger: str, level_code: int = 0, edge: str = "rising", pre_trigger: int = 0,
-            length: int = 1000, decimation: int = 1) -> int:
+    def arm(
+        self,
+        channels,
+        trigger: str,
+        level_code: int = 0,
+        edge: str = "rising",
+        pre_trigger: int = 0,
+        length: int = 1000,
+        decimation: int = 1,
+    ) -> int:
         ids = [protocol.PROTO.channels[c].id for c in channels]
-        return self.request("capture_arm", trig_channel=protocol.PROTO.channels[trigger].id, edge=EDGES[edge],
-                            decimation=decimation, pre_trigger=pre_trigger, length=length,
-                            level=int(level_code), channels=bytes(ids))["length"]
+        return self.request(
+            "capture_arm",
+            trig_channel=protocol.PROTO.channels[trigger].id,
+            edge=EDGES[edge],
+            decimation=decimation,
+            pre_trigger=pre_trigger,
+            length=length,
+            level=int(level_code),
+            channels=bytes(ids),
+        )["length"]
 
     def capture_status(self) -> dict:
         s = self.request("capture_status")
@@ -363,8 +405,9 @@ class Board:
         self.stats["reconnects"] += 1
         return True
 
-    def read_capture(self, status: dict | None = None, partial: bytes = b"",
-                     link_loss_s: float | None = None) -> Capture:
+    def read_capture(
+        self, status: dict | None = None, partial: bytes = b"", link_loss_s: float | None = None
+    ) -> Capture:
         """Read a done capture out in CRC-16-checked blocks, then check the CRC-32 of the whole.
 
         A lost or broken answer or a dropped link does not end the read: it goes on from the
@@ -405,8 +448,7 @@ class Board:
                     self.reconnect()
                     last_reopen = time.monotonic()
                 continue
-            if r["offset"] != len(data) or r["n_bytes"] != total or not r["data"] or \
-                    len(data) + len(r["data"]) > total:
+            if r["offset"] != len(data) or r["n_bytes"] != total or not r["data"] or len(data) + len(r["data"]) > total:
                 raise BoardError("capture_read", -1)
             data += r["data"]
             last_good = last_reopen = time.monotonic()
@@ -416,8 +458,15 @@ class Board:
             raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
         words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()
         names = {c.id: c.name for c in protocol.PROTO.channels.values()}
-        return Capture([names[c] for c in chans], words, s["pre_trigger"], s["decimation"], s["sample_hz"],
-                       s["trigger_t_us"], s["crc32"])
+        return Capture(
+            [names[c] for c in chans],
+            words,
+            s["pre_trigger"],
+            s["decimation"],
+            s["sample_hz"],
+            s["trigger_t_us"],
+            s["crc32"],
+        )
 
     def read_log(self, first: int = 0) -> list[dict]:
         out = []
@@ -426,7 +475,7 @@ class Board:
             r = self.request("log_read", first=first)
             ents = r["entries"]
             for k in range(0, len(ents), size):
-                e = protocol.PROTO.log_entry.unpack(ents[k:k + size])
+                e = protocol.PROTO.log_entry.unpack(ents[k : k + size])
                 e["seq"] = r["first"] + k // size
                 name, text = protocol.PROTO.events.get(e["event"], (f"event_{e['event']}", "{arg16} {arg}"))
                 e["name"] = name
@@ -458,7 +507,14 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
         else:
             sig[name] = code.astype(float)
         units[name] = ch.unit
-    m = {"source": "hil capture", "pre_trigger": cap.pre_trigger, "decimation": cap.decimation,
-         "sample_hz": cap.sample_hz, "trigger_t_us": cap.trigger_t_us, "crc32": f"{cap.crc32:#010x}",
-         "shifts": {c: protocol.PROTO.channels[c].shift for c in cap.channels}, **(meta or {})}
+    m = {
+        "source": "hil capture",
+        "pre_trigger": cap.pre_trigger,
+        "decimation": cap.decimation,
+        "sample_hz": cap.sample_hz,
+        "trigger_t_us": cap.trigger_t_us,
+        "crc32": f"{cap.crc32:#010x}",
+        "shifts": {c: protocol.PROTO.channels[c].shift for c in cap.channels},
+        **(meta or {}),
+    }
     return Trace(t, sig, units, m)

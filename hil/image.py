@@ -64,8 +64,8 @@ def version_str(v: int) -> str:
 
 @dataclass(frozen=True)
 class Image:
-    target: str      # "dsp" | "fpga"
-    version: int     # packed, see parse_version
+    target: str  # "dsp" | "fpga"
+    version: int  # packed, see parse_version
     payload: bytes
     name: str = ""
     flags: int = 0
@@ -88,8 +88,18 @@ class Image:
             raise ValueError(f"image name {self.name!r} longer than 32 bytes")
         if self.target not in TARGETS:
             raise ValueError(f"image target {self.target!r}: expected one of {', '.join(TARGETS)}")
-        h = struct.pack(_FMT, MAGIC, FORMAT, HEADER_SIZE, TARGETS[self.target], self.version, self.length,
-                        self.crc32, self.flags, name)
+        h = struct.pack(
+            _FMT,
+            MAGIC,
+            FORMAT,
+            HEADER_SIZE,
+            TARGETS[self.target],
+            self.version,
+            self.length,
+            self.crc32,
+            self.flags,
+            name,
+        )
         return h + struct.pack("<I", crc32(h))
 
     def pack(self) -> bytes:
@@ -101,8 +111,10 @@ class Image:
         return path
 
     def __str__(self) -> str:
-        return (f"{self.target} image {self.name or '(unnamed)'} {self.version_str}, {self.length} bytes, "
-                f"CRC-32 {self.crc32:#010x}")
+        return (
+            f"{self.target} image {self.name or '(unnamed)'} {self.version_str}, {self.length} bytes, "
+            f"CRC-32 {self.crc32:#010x}"
+        )
 
 
 def pack(payload: bytes, target: str, version, name: str = "") -> bytes:
@@ -119,18 +131,20 @@ def unpack(data: bytes, source: str = "<bytes>") -> Image:
     if magic != MAGIC:
         raise ImageError(f"{where}: bad magic {magic!r} (expected {MAGIC!r})")
     if fmt != FORMAT or hsize != HEADER_SIZE:
-        raise ImageError(f"{where}: header format {fmt} size {hsize} (this tool reads format {FORMAT}, "
-                         f"size {HEADER_SIZE})")
+        raise ImageError(
+            f"{where}: header format {fmt} size {hsize} (this tool reads format {FORMAT}, size {HEADER_SIZE})"
+        )
     (hcrc,) = struct.unpack("<I", data[60:64])
     if crc32(data[:60]) != hcrc:
-        raise ImageError(f"{where}: header CRC-32 {crc32(data[:60]):#010x} != stored {hcrc:#010x} "
-                         f"(corrupted header)")
+        raise ImageError(f"{where}: header CRC-32 {crc32(data[:60]):#010x} != stored {hcrc:#010x} (corrupted header)")
     if target not in TARGET_NAMES:
         raise ImageError(f"{where}: unknown target region {target} (1 = DSP, 2 = FPGA)")
     body = data[HEADER_SIZE:]
     if len(body) != length:
-        raise ImageError(f"{where}: header says {length} payload bytes, the file holds {len(body)} "
-                         f"({'truncated' if len(body) < length else 'trailing bytes'})")
+        raise ImageError(
+            f"{where}: header says {length} payload bytes, the file holds {len(body)} "
+            f"({'truncated' if len(body) < length else 'trailing bytes'})"
+        )
     if length == 0:
         raise ImageError(f"{where}: empty payload")
     if crc32(body) != pcrc:

@@ -31,9 +31,11 @@ class ByteLog:
         self.f = open(path, "w", encoding="ascii")  # noqa: SIM115 -- open for the whole run, closed by close()
         self.t0 = time.monotonic()
         now = datetime.datetime.now(datetime.UTC).isoformat()
-        self.f.write(f"# hilkit rs485 byte log v1\n# link: {link}\n# start: {now} (t = 0; t in seconds since, "
-                     f"time.monotonic)\n# columns: t_s dir hex (TX host -> board, RX board -> host; bytes as on "
-                     f"the wire, COBS frames ending in 00)\n")
+        self.f.write(
+            f"# hilkit rs485 byte log v1\n# link: {link}\n# start: {now} (t = 0; t in seconds since, "
+            f"time.monotonic)\n# columns: t_s dir hex (TX host -> board, RX board -> host; bytes as on "
+            f"the wire, COBS frames ending in 00)\n"
+        )
         self.n = {"TX": 0, "RX": 0}
 
     def write(self, direction: str, data: bytes) -> None:
@@ -108,9 +110,16 @@ class _TapBus:
 def _copy_msg(msg):
     import can
 
-    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                       is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                       data=bytes(msg.data), is_rx=msg.is_rx)
+    return can.Message(
+        timestamp=msg.timestamp,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        dlc=msg.dlc,
+        data=bytes(msg.data),
+        is_rx=msg.is_rx,
+    )
 
 
 class LoggedCanTransport(CanTransport):

@@ -172,15 +172,27 @@ def load(path: str | Path = PROTOCOL_FILE) -> Protocol:
     for c in d["command"]:
         if not 0 < c["id"] < 0x80:
             raise ValueError(f"protocol.toml: command {c['name']} id {c['id']} outside 1..127")
-        cmds[c["name"]] = Command(c["name"], c["id"], c.get("doc", ""), _layout(c["request"]),
-                                  _layout(c["response"]))
+        cmds[c["name"]] = Command(c["name"], c["id"], c.get("doc", ""), _layout(c["request"]), _layout(c["response"]))
     if len({c.id for c in cmds.values()}) != len(cmds):
         raise ValueError("protocol.toml: duplicate command id")
-    chans = {c["name"]: Channel(c["name"], c["id"], c["signal"], c["shift"], c["unit"], c["base"]) for c in d["channel"]}
-    return Protocol(p["version"], p["max_packet"], p["node_default"], p["can_request_base"],
-                    p["can_response_base"], float(p["timeout_s"]), int(p["retries"]), int(p["reset_key"]), dict(d["errors"]),
-                    cmds, _layout(d["log_entry"]["fields"]),
-                    {e["id"]: (e["name"], e["text"]) for e in d["event"]}, chans)
+    chans = {
+        c["name"]: Channel(c["name"], c["id"], c["signal"], c["shift"], c["unit"], c["base"]) for c in d["channel"]
+    }
+    return Protocol(
+        p["version"],
+        p["max_packet"],
+        p["node_default"],
+        p["can_request_base"],
+        p["can_response_base"],
+        float(p["timeout_s"]),
+        int(p["retries"]),
+        int(p["reset_key"]),
+        dict(d["errors"]),
+        cmds,
+        _layout(d["log_entry"]["fields"]),
+        {e["id"]: (e["name"], e["text"]) for e in d["event"]},
+        chans,
+    )
 
 
 PROTO = load()
@@ -212,12 +224,14 @@ def channel_code(params, name: str, value: float) -> int:
     per_unit, hi = channel_scale(params, name)
     code = round(value * per_unit)
     if not -hi <= code <= hi:
-        raise ValueError(f"{value:g} {ch.unit} is outside what {name} can hold (|value| <= {hi / per_unit:.6g} "
-                         f"{ch.unit})")
+        raise ValueError(
+            f"{value:g} {ch.unit} is outside what {name} can hold (|value| <= {hi / per_unit:.6g} {ch.unit})"
+        )
     return code
 
 
 # --- CRCs -----------------------------------------------------------------------------
+
 
 def _crc16_table() -> list[int]:
     t = []
@@ -242,10 +256,12 @@ def crc16(data: bytes, crc: int = 0xFFFF) -> int:
 def crc32(data: bytes) -> int:
     """CRC-32 (IEEE 802.3, as zlib), the whole-capture check."""
     import zlib
+
     return zlib.crc32(data) & 0xFFFFFFFF
 
 
 # --- packets --------------------------------------------------------------------------
+
 
 def _seal(body: bytes) -> bytes:
     return body + crc16(body).to_bytes(2, "big")
@@ -298,6 +314,7 @@ def parse_request(packet: bytes) -> tuple[int, int, int, bytes]:
 
 # --- COBS (RS485) ---------------------------------------------------------------------
 
+
 def cobs_encode(data: bytes) -> bytes:
     """COBS of ``data`` followed by the 0x00 delimiter."""
     out = bytearray()
@@ -331,7 +348,7 @@ def cobs_decode(frame: bytes) -> bytes:
         end = i + code
         if end > n:
             raise ProtocolError("COBS: truncated block")
-        block = frame[i + 1:end]
+        block = frame[i + 1 : end]
         if 0 in block:
             raise ProtocolError("COBS: zero inside a block")
         out += block
@@ -372,6 +389,7 @@ class CobsDecoder:
 
 # --- CAN segmentation -----------------------------------------------------------------
 
+
 def can_segment(packet: bytes) -> list[bytes]:
     """The CAN data fields (<= 8 bytes each) carrying ``packet``."""
     n = len(packet)
@@ -382,7 +400,7 @@ def can_segment(packet: bytes) -> list[bytes]:
     frames = [bytes([0x10 | (n >> 8), n & 0xFF]) + packet[:6]]
     pos, sn = 6, 1
     while pos < n:
-        frames.append(bytes([0x20 | sn]) + packet[pos:pos + 7])
+        frames.append(bytes([0x20 | sn]) + packet[pos : pos + 7])
         pos += 7
         sn = (sn + 1) & 0xF
     return frames
@@ -411,7 +429,7 @@ class CanReassembler:
             if n == 0 or n > 7 or len(data) < 1 + n:
                 self.errors += 1
                 return None
-            return bytes(data[1:1 + n])
+            return bytes(data[1 : 1 + n])
         if pci == 1:
             if self.need:
                 self.errors += 1
@@ -437,7 +455,7 @@ class CanReassembler:
                 self.errors += 1
                 self.need = 0
                 return None
-            self.buf += data[1:1 + take]
+            self.buf += data[1 : 1 + take]
             self.sn = (self.sn + 1) & 0xF
             if len(self.buf) >= self.need:
                 self.need = 0

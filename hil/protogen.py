@@ -79,13 +79,20 @@ def render() -> str:
     lines += _layout_lines("MC_PROTO_LOG", p.log_entry)
     lines += ["", "/* log events */"]
     lines += [f"#define MC_PROTO_EV_{name.upper()} {i}u /* {text} */" for i, (name, text) in p.events.items()]
-    lines += ["", "/* capture channels: X(id, NAME, shift) -- stored as i32 = code >> shift, saturated */",
-          f"#define MC_PROTO_N_CHANNELS {len(p.channels)}u", "#define MC_PROTO_CHANNELS(X) \\"]
+    lines += [
+        "",
+        "/* capture channels: X(id, NAME, shift) -- stored as i32 = code >> shift, saturated */",
+        f"#define MC_PROTO_N_CHANNELS {len(p.channels)}u",
+        "#define MC_PROTO_CHANNELS(X) \\",
+    ]
     lines += [f"    X({c.id}, {c.name.upper()}, {c.shift}) \\" for c in p.channels.values()]
     lines.append("")
-    lines += ["/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the",
-          " * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */",
-          f"#define MC_PROTO_N_PARAMS {len(COEFFICIENTS)}u", "#define MC_PROTO_PARAMS(X) \\"]
+    lines += [
+        "/* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the",
+        " * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */",
+        f"#define MC_PROTO_N_PARAMS {len(COEFFICIENTS)}u",
+        "#define MC_PROTO_PARAMS(X) \\",
+    ]
     lines += [f"    X({k}, {c.name.upper()}) \\" for k, c in enumerate(COEFFICIENTS)]
     lines += ["", "#endif /* MC_PROTO_DEFS_H */", ""]
     return "\n".join(lines)

@@ -99,7 +99,7 @@ class FaultPlan:
     duplicate: float = 0.0
     delay: float = 0.0
     delay_s: float = 0.02
-    reorder: float = 0.0          # CAN only
+    reorder: float = 0.0  # CAN only
     reorder_hold_s: float = 0.005
     seed: int = 0
     directions: tuple[str, ...] = DIRECTIONS
@@ -126,7 +126,8 @@ class _Proxy:
         self.stats: collections.Counter = collections.Counter()
         self._rng = {d: random.Random(f"{self.plan.seed}/{d}") for d in DIRECTIONS}
         self._queue: dict[str, collections.deque[tuple[float, Any]]] = {
-            d: collections.deque() for d in DIRECTIONS}  # (release_t, unit)
+            d: collections.deque() for d in DIRECTIONS
+        }  # (release_t, unit)
         self._stall = dict.fromkeys(DIRECTIONS, 0.0)
         self._blackout_until = 0.0
         self._cut_until = dict.fromkeys(DIRECTIONS, 0.0)  # one direction's blackout
@@ -234,8 +235,17 @@ class _Proxy:
     @property
     def injected(self) -> dict:
         """Counts of the faults injected so far (the kinds only, no traffic counts)."""
-        kinds = ("dropped", "corrupted", "duplicated", "delayed", "reordered", "blackout_lost", "answers_cut",
-                 "reopens", "resets")
+        kinds = (
+            "dropped",
+            "corrupted",
+            "duplicated",
+            "delayed",
+            "reordered",
+            "blackout_lost",
+            "answers_cut",
+            "reopens",
+            "resets",
+        )
         return {k: self.stats[k] for k in kinds}
 
     def report(self) -> str:
@@ -273,8 +283,11 @@ class _Proxy:
     def _events(self) -> None:
         now = time.monotonic()
         with self._lock:
-            due = [p for p in self._pending
-                   if (p[0] == "s" and now - self.t0 >= p[1]) or (p[0] == "units" and self.stats["units"] >= p[1])]
+            due = [
+                p
+                for p in self._pending
+                if (p[0] == "s" and now - self.t0 >= p[1]) or (p[0] == "units" and self.stats["units"] >= p[1])
+            ]
             for p in due:
                 self._pending.remove(p)
         for _, _, action, dur in due:
@@ -370,8 +383,13 @@ class Rs485Proxy(_Proxy):
 
     name = "rs485"
 
-    def __init__(self, board_path: str, host_link: str | os.PathLike | None = None, plan: FaultPlan | None = None,
-                 reset_hook=None):
+    def __init__(
+        self,
+        board_path: str,
+        host_link: str | os.PathLike | None = None,
+        plan: FaultPlan | None = None,
+        reset_hook=None,
+    ):
         super().__init__(plan, reset_hook)
         self.board_path = str(board_path)
         self.host_link = Path(host_link) if host_link is not None else None
@@ -460,7 +478,7 @@ class Rs485Proxy(_Proxy):
         deadline = time.monotonic() + 0.5
         while view:
             try:
-                view = view[os.write(fd, view):]
+                view = view[os.write(fd, view) :]
             except BlockingIOError:
                 if time.monotonic() > deadline:  # nobody reads: the rest is lost, like on a wire
                     self.stats[f"{direction}.overrun_lost"] += len(view)
@@ -522,8 +540,7 @@ class CanProxy(_Proxy):
     name = "can"
     _can_reorder = True
 
-    def __init__(self, host_bus: BusSpec, board_bus: BusSpec, plan: FaultPlan | None = None,
-                 reset_hook=None, **bus_kw):
+    def __init__(self, host_bus: BusSpec, board_bus: BusSpec, plan: FaultPlan | None = None, reset_hook=None, **bus_kw):
         super().__init__(plan, reset_hook)
         self.spec = {"to_board": host_bus, "to_host": board_bus}  # the bus each direction reads
         self.bus_kw = bus_kw
@@ -602,7 +619,7 @@ class CanProxy(_Proxy):
                     if direction == "to_board" and self._cuts and msg.dlc >= 4:
                         pci = msg.data[0] >> 4  # a single or a first frame starts a request
                         if pci in (0, 1):
-                            self._request_seen(bytes(msg.data[1 + pci:]))
+                            self._request_seen(bytes(msg.data[1 + pci :]))
                     out = self._inject(msg, direction)
                     if out and isinstance(out[0], tuple):  # reorder: hold until the next frame
                         self._held[direction] += [(now + self.plan.reorder_hold_s, m) for _, m in out]
@@ -629,12 +646,18 @@ class CanProxy(_Proxy):
 def _copy(msg, data: bytes):
     import can
 
-    return can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=msg.is_extended_id,
-                       is_remote_frame=msg.is_remote_frame, is_fd=msg.is_fd, dlc=len(data) if not
-                       msg.is_remote_frame else msg.dlc)
+    return can.Message(
+        arbitration_id=msg.arbitration_id,
+        data=data,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_fd=msg.is_fd,
+        dlc=len(data) if not msg.is_remote_frame else msg.dlc,
+    )
 
 
 # --- command line ---------------------------------------------------------------------------
+
 
 def _bus_spec(text: str) -> BusSpec:
     """``IFACE:CHANNEL[@PORT]`` (the port for udp_multicast)."""
@@ -653,7 +676,9 @@ def _cut_spec(text: str) -> tuple[str, float, int]:
 
     parts = text.split(":")
     if len(parts) not in (2, 3) or parts[0] not in PROTO.commands:
-        raise ValueError(f"--cut-answers {text!r}: expected CMD:SECONDS[:COUNT], CMD one of {', '.join(PROTO.commands)}")
+        raise ValueError(
+            f"--cut-answers {text!r}: expected CMD:SECONDS[:COUNT], CMD one of {', '.join(PROTO.commands)}"
+        )
     try:
         seconds = Real(gt=0, le=3600).parse(parts[1])
         count = Int(ge=1, le=10**6).parse(parts[2]) if len(parts) == 3 else 1
@@ -663,27 +688,53 @@ def _cut_spec(text: str) -> tuple[str, float, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hil.proxy", description=__doc__.split("\n\n")[0] +
-                                " Rates are per byte on RS485, per frame on CAN.")
+    p = argparse.ArgumentParser(
+        prog="python -m hil.proxy",
+        description=__doc__.split("\n\n")[0] + " Rates are per byte on RS485, per frame on CAN.",
+    )
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--rs485", metavar="HOST_PTY:BOARD_PTY",
-                   help="make HOST_PTY a symlink to a new pty for the host; forward to the board's BOARD_PTY")
-    g.add_argument("--can", metavar="IFACE:CHAN[@PORT],IFACE:CHAN[@PORT]",
-                   help="host-side bus, board-side bus, e.g. udp_multicast:239.74.163.3,udp_multicast:239.74.163.2@43114 "
-                        "(udp_multicast: the two sides on different ports)")
-    for k, h in (("drop", "probability a unit is lost"), ("corrupt", "probability of one flipped bit"),
-                 ("duplicate", "probability a unit is sent twice"), ("delay", "probability the link stalls"),
-                 ("reorder", "CAN: probability a frame is sent after the next one")):
+    g.add_argument(
+        "--rs485",
+        metavar="HOST_PTY:BOARD_PTY",
+        help="make HOST_PTY a symlink to a new pty for the host; forward to the board's BOARD_PTY",
+    )
+    g.add_argument(
+        "--can",
+        metavar="IFACE:CHAN[@PORT],IFACE:CHAN[@PORT]",
+        help="host-side bus, board-side bus, e.g. udp_multicast:239.74.163.3,udp_multicast:239.74.163.2@43114 "
+        "(udp_multicast: the two sides on different ports)",
+    )
+    for k, h in (
+        ("drop", "probability a unit is lost"),
+        ("corrupt", "probability of one flipped bit"),
+        ("duplicate", "probability a unit is sent twice"),
+        ("delay", "probability the link stalls"),
+        ("reorder", "CAN: probability a frame is sent after the next one"),
+    ):
         p.add_argument(f"--{k}", type=float, default=0.0, help=h)
     p.add_argument("--delay-ms", type=float, default=20.0, help="length of a stall")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--direction", choices=["both", "to-board", "to-host"], default="both",
-                   help="which direction the random faults hit")
-    p.add_argument("--schedule", action="append", default=[], metavar="AT:ACTION[:DURATION]",
-                   help=f"a link event ({', '.join(ACTIONS)}) at AT s, or at #N units; repeatable")
-    p.add_argument("--cut-answers", action="append", default=[], metavar="CMD:SECONDS[:COUNT]",
-                   help="once the host sends CMD (e.g. motion_start), forward nothing to the host for SECONDS "
-                        "(COUNT times, default 1): the board acts, its answers are lost; repeatable")
+    p.add_argument(
+        "--direction",
+        choices=["both", "to-board", "to-host"],
+        default="both",
+        help="which direction the random faults hit",
+    )
+    p.add_argument(
+        "--schedule",
+        action="append",
+        default=[],
+        metavar="AT:ACTION[:DURATION]",
+        help=f"a link event ({', '.join(ACTIONS)}) at AT s, or at #N units; repeatable",
+    )
+    p.add_argument(
+        "--cut-answers",
+        action="append",
+        default=[],
+        metavar="CMD:SECONDS[:COUNT]",
+        help="once the host sends CMD (e.g. motion_start), forward nothing to the host for SECONDS "
+        "(COUNT times, default 1): the board acts, its answers are lost; repeatable",
+    )
     p.add_argument("--reset-cmd", default=None, help="command run for a 'reset' event (reboots the board)")
     p.add_argument("--stats-every", type=float, default=0.0, help="print the statistics every S seconds")
     return p
@@ -692,10 +743,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        plan = FaultPlan(drop=args.drop, corrupt=args.corrupt, duplicate=args.duplicate, delay=args.delay,
-                         delay_s=args.delay_ms / 1e3, reorder=args.reorder, seed=args.seed,
-                         directions=DIRECTIONS if args.direction == "both" else (args.direction.replace("-", "_"),),
-                         schedule=[Scheduled.parse(s) for s in args.schedule])
+        plan = FaultPlan(
+            drop=args.drop,
+            corrupt=args.corrupt,
+            duplicate=args.duplicate,
+            delay=args.delay,
+            delay_s=args.delay_ms / 1e3,
+            reorder=args.reorder,
+            seed=args.seed,
+            directions=DIRECTIONS if args.direction == "both" else (args.direction.replace("-", "_"),),
+            schedule=[Scheduled.parse(s) for s in args.schedule],
+        )
         cuts = [_cut_spec(c) for c in args.cut_answers]
         hook = (lambda: subprocess.run(shlex.split(args.reset_cmd), check=False)) if args.reset_cmd else None
         proxy: _Proxy

@@ -150,8 +150,13 @@ class Rs485Transport(Transport):
         import serial
 
         cfg = self.config
-        self.ser = serial.serial_for_url(self.channel, baudrate=cfg.get("baudrate", 115200), timeout=self.POLL_S,
-                                         exclusive=cfg.get("exclusive"), do_not_open=False)
+        self.ser = serial.serial_for_url(
+            self.channel,
+            baudrate=cfg.get("baudrate", 115200),
+            timeout=self.POLL_S,
+            exclusive=cfg.get("exclusive"),
+            do_not_open=False,
+        )
         mode = cfg.get("rs485", "auto")
         self.rs485_active = False
         if mode in ("on", "auto", True):
@@ -160,14 +165,17 @@ class Rs485Transport(Transport):
 
                 self.ser.rs485_mode = serial.rs485.RS485Settings(
                     rts_level_for_tx=cfg.get("rts_level_for_tx", True),
-                    rts_level_for_rx=cfg.get("rts_level_for_rx", False))
+                    rts_level_for_rx=cfg.get("rts_level_for_rx", False),
+                )
                 self.rs485_active = True
             except (ValueError, OSError, AttributeError, NotImplementedError) as e:
                 self.ser.rs485_mode = None  # pyserial keeps the refused setting otherwise
                 if mode in ("on", True):
                     self.ser.close()
-                    raise TransportError(f"{self}: RS485 mode requested but the port refuses it ({e}); "
-                                         f"use rs485='auto' or 'off' for ptys and auto-direction adapters") from e
+                    raise TransportError(
+                        f"{self}: RS485 mode requested but the port refuses it ({e}); "
+                        f"use rs485='auto' or 'off' for ptys and auto-direction adapters"
+                    ) from e
         self.decoder = protocol.CobsDecoder()
         self.pending: list[bytes] = []
 

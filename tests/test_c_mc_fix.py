@@ -52,8 +52,10 @@ def mismatch_report(vs: VectorSet, got: np.ndarray, want: np.ndarray, limit: int
     for k in bad[:limit]:
         b = f" b={int(vs.b[k])} b_fmt={FixFmt(*map(int, vs.b_fmt[k]))}" if vs.op in BINARY else ""
         n = f" n={int(vs.n[k])}" if vs.op == "shift" else ""
-        lines.append(f"  [{k}] a={int(vs.a[k])} a_fmt={FixFmt(*map(int, vs.a_fmt[k]))}{b}{n} "
-                     f"r_fmt={FixFmt(*map(int, vs.r_fmt[k]))}: C={int(got[k])} model={int(want[k])}")
+        lines.append(
+            f"  [{k}] a={int(vs.a[k])} a_fmt={FixFmt(*map(int, vs.a_fmt[k]))}{b}{n} "
+            f"r_fmt={FixFmt(*map(int, vs.r_fmt[k]))}: C={int(got[k])} model={int(want[k])}"
+        )
     return "\n".join(lines)
 
 
@@ -85,9 +87,11 @@ def test_sanitized_runner_equals_model(tmp_path):
     sets = [generate(op, r, o, N_SAN, seed=7) for op in OPS for r, o in modes()]
     # formats up to the full 63-bit budget, to exercise the widest shifts and masks
     wide = [generate(op, r, o, 1000, seed=8, max_width=63, group=50) for op in OPS for r, o in modes()]
-    env = dict(os.environ,
-               ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
-               UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    env = dict(
+        os.environ,
+        ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
+        UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
+    )
     proc, records = gcc.run_mc_fix_exe(exe, sets + wide, tmp_path, env=env)
     assert proc.returncode == 0, f"runner exit {proc.returncode}:\n{proc.stderr[-4000:]}"
     assert proc.stderr == "" and proc.stdout == "", f"runner printed:\n{proc.stderr[-4000:]}{proc.stdout[-2000:]}"
@@ -96,7 +100,7 @@ def test_sanitized_runner_equals_model(tmp_path):
     for vs, (status, got) in zip(sets, records[: len(sets)]):
         assert status == 0, (vs.op, vs.rnd, vs.ovf, status)
         reports.append(mismatch_report(vs, got, expected(vs)))
-    for vs, (status, got) in zip(wide, records[len(sets):]):
+    for vs, (status, got) in zip(wide, records[len(sets) :]):
         assert status == 0, (vs.op, vs.rnd, vs.ovf, status)
         reports.append(mismatch_report(vs, got, exact(vs)))
     reports = [r for r in reports if r]
@@ -107,8 +111,9 @@ def test_sanitized_runner_equals_model(tmp_path):
 def test_runner_reports_refused_and_truncated_input(tmp_path):
     exe = gcc.build_exe(gcc.MC_FIX_RUNNER_SOURCES, "mc_fix_runner", sanitize=True)
     good = generate("abs", Rnd.ZERO, Ovf.SAT, 500)
-    over = _one_vector("mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5,
-                       b_fmt=FixFmt(1, 32, 0))  # 64-bit product: refused
+    over = _one_vector(
+        "mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5, b_fmt=FixFmt(1, 32, 0)
+    )  # 64-bit product: refused
     proc, records = gcc.run_mc_fix_exe(exe, [good, over], tmp_path)
     assert proc.returncode == 1 and proc.stderr == ""
     assert [st for st, _ in records] == [0, 1]
@@ -124,9 +129,11 @@ def test_sanitizers_catch_undefined_behaviour(tmp_path, monkeypatch):
     """The sanitizer build really aborts on UB (so a clean runner means something)."""
     monkeypatch.setenv("HILKIT_BUILD_DIR", str(tmp_path / "cache"))
     src = tmp_path / "ub.c"
-    src.write_text("#include <stdint.h>\n"
-                   "int main(int argc, char **argv)\n{\n    int32_t x = INT32_MAX - 1;\n    (void)argv;\n"
-                   "    x += (int32_t)argc; /* signed overflow when argc == 2 */\n    return x > 0 ? 0 : 1;\n}\n")
+    src.write_text(
+        "#include <stdint.h>\n"
+        "int main(int argc, char **argv)\n{\n    int32_t x = INT32_MAX - 1;\n    (void)argv;\n"
+        "    x += (int32_t)argc; /* signed overflow when argc == 2 */\n    return x > 0 ? 0 : 1;\n}\n"
+    )
     exe = gcc.build_exe([src], "ub", sanitize=True)
     clean = subprocess.run([str(exe)], capture_output=True, text=True)
     assert clean.returncode == 0 and clean.stderr == ""
@@ -157,11 +164,15 @@ _ORIG_OVERFLOW = fx._overflow
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("helper,wrong,op,rnd,ovf", [
-    ("_round_shift", _floor_ties_round_shift, "mult", Rnd.HALF_UP, Ovf.SAT),
-    ("_round_shift", _floor_ties_round_shift, "resize", Rnd.HALF_EVEN, Ovf.WRAP),
-    ("_overflow", _sat_one_short, "add", Rnd.FLOOR, Ovf.SAT),
-], ids=["half_up_ties_down", "half_even_ties_down", "sat_one_short"])
+@pytest.mark.parametrize(
+    "helper,wrong,op,rnd,ovf",
+    [
+        ("_round_shift", _floor_ties_round_shift, "mult", Rnd.HALF_UP, Ovf.SAT),
+        ("_round_shift", _floor_ties_round_shift, "resize", Rnd.HALF_EVEN, Ovf.WRAP),
+        ("_overflow", _sat_one_short, "add", Rnd.FLOOR, Ovf.SAT),
+    ],
+    ids=["half_up_ties_down", "half_even_ties_down", "sat_one_short"],
+)
 def test_wrong_model_is_detected(lib, monkeypatch, helper, wrong, op, rnd, ovf):
     vs = generate(op, rnd, ovf, 20000)
     got = gcc.run_mc_fix(vs, lib)
@@ -248,10 +259,13 @@ def test_c_equals_exact_wide_formats(lib, op):
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("a,a_fmt,r_fmt", [
-    ((1 << 63) - 1, FixFmt(0, 63, 0), FixFmt(0, 63, -1)),
-    ((1 << 63) - 256, FixFmt(0, 59, 4), FixFmt(0, 55, -5)),
-])
+@pytest.mark.parametrize(
+    "a,a_fmt,r_fmt",
+    [
+        ((1 << 63) - 1, FixFmt(0, 63, 0), FixFmt(0, 63, -1)),
+        ((1 << 63) - 256, FixFmt(0, 59, 4), FixFmt(0, 55, -5)),
+    ],
+)
 def test_c_half_up_at_unsigned_63_bits(lib, a, a_fmt, r_fmt):
     """HALF_UP of a 63-bit unsigned code near 2**63 (x + half would overflow
     int64): C gives the exact result, here saturated to max_code."""
@@ -267,8 +281,17 @@ def test_model_half_up_at_unsigned_63_bits():
 def _one_vector(op, a, a_fmt, r_fmt, rnd, ovf, b=0, b_fmt=None, n=0):
     b_fmt = b_fmt or a_fmt
     row = lambda f: np.array([[f.s, f.i, f.f]], dtype=np.int64)  # noqa: E731
-    return VectorSet(op, rnd, ovf, np.array([a], dtype=np.int64), np.array([b], dtype=np.int64),
-                     np.array([n], dtype=np.int64), row(a_fmt), row(b_fmt), row(r_fmt))
+    return VectorSet(
+        op,
+        rnd,
+        ovf,
+        np.array([a], dtype=np.int64),
+        np.array([b], dtype=np.int64),
+        np.array([n], dtype=np.int64),
+        row(a_fmt),
+        row(b_fmt),
+        row(r_fmt),
+    )
 
 
 # --- 5. the harness refuses what the model refuses ---------------------------------
@@ -276,12 +299,13 @@ def _one_vector(op, a, a_fmt, r_fmt, rnd, ovf, b=0, b_fmt=None, n=0):
 
 @pytest.mark.gcc
 def test_vec_run_refuses_bad_input(lib):
-    ok = _one_vector("mult", 3, FixFmt(1, 0, 15), FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT, b=5,
-                     b_fmt=FixFmt(1, 0, 15))
-    assert gcc.run_mc_fix(ok, lib)[0] == fx.mc_fix_mult(3, FixFmt(1, 0, 15), 5, FixFmt(1, 0, 15),
-                                                           FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT)
-    over = _one_vector("mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5,
-                       b_fmt=FixFmt(1, 32, 0))  # 64-bit product
+    ok = _one_vector("mult", 3, FixFmt(1, 0, 15), FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT, b=5, b_fmt=FixFmt(1, 0, 15))
+    assert gcc.run_mc_fix(ok, lib)[0] == fx.mc_fix_mult(
+        3, FixFmt(1, 0, 15), 5, FixFmt(1, 0, 15), FixFmt(1, 0, 15), Rnd.HALF_UP, Ovf.SAT
+    )
+    over = _one_vector(
+        "mult", 3, FixFmt(1, 31, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT, b=5, b_fmt=FixFmt(1, 32, 0)
+    )  # 64-bit product
     with pytest.raises(fx.FixBudgetError):
         fx.mc_fix_mult(3, FixFmt(1, 31, 0), 5, FixFmt(1, 32, 0), FixFmt(1, 0, 15), Rnd.FLOOR, Ovf.SAT)
     with pytest.raises(ValueError, match="vector 0 refused"):
@@ -339,8 +363,16 @@ def test_header_compiles_strict(tmp_path):
     src.write_text(_USE_ALL)
     alone = tmp_path / "alone.c"
     alone.write_text('#include "mc_fix.h"\n#include "mc_fix.h"\n')  # include guard
-    extra = ["-Wshadow", "-Wcast-qual", "-Wstrict-prototypes", "-Wundef", "-Wdouble-promotion",
-             "-Wfloat-equal", "-Wmissing-prototypes", "-Wredundant-decls"]
+    extra = [
+        "-Wshadow",
+        "-Wcast-qual",
+        "-Wstrict-prototypes",
+        "-Wundef",
+        "-Wdouble-promotion",
+        "-Wfloat-equal",
+        "-Wmissing-prototypes",
+        "-Wredundant-decls",
+    ]
     for opt in ("-O0", "-O2", "-O3"):
         for f in (src, alone):
             proc, cmd = _gcc([*STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(f), "-o", "x.o"], tmp_path)
@@ -355,8 +387,10 @@ def test_header_compiles_strict(tmp_path):
     # ILP32 as well, when this gcc can target it (gcc's own stdint.h, no 32-bit libc needed)
     probe, _ = _gcc(["-m32", "-ffreestanding", "-c", str(alone), f"-I{gcc.INCLUDE}", "-o", "p.o"], tmp_path)
     if probe.returncode == 0:
-        proc, cmd = _gcc([*STRICT, *extra, "-O2", "-m32", "-ffreestanding", f"-I{gcc.INCLUDE}", "-c",
-                          str(src), "-o", "x32.o"], tmp_path)
+        proc, cmd = _gcc(
+            [*STRICT, *extra, "-O2", "-m32", "-ffreestanding", f"-I{gcc.INCLUDE}", "-c", str(src), "-o", "x32.o"],
+            tmp_path,
+        )
         assert proc.returncode == 0 and proc.stderr == "", f"{cmd}\n{proc.stderr}"
 
 
@@ -369,15 +403,18 @@ def test_header_portability_rules():
     for w in ("float", "double", "malloc", "calloc", "free", "int", "long", "short", "unsigned", "signed"):
         assert w not in words, f"mc_fix.h uses `{w}`"
     assert [ln for ln in code.splitlines() if re.search(r"\bchar\b", ln)] == [
-        ln for ln in code.splitlines() if re.match(r"typedef char mc_fix_\w+_check\[", ln)]
+        ln for ln in code.splitlines() if re.match(r"typedef char mc_fix_\w+_check\[", ln)
+    ]
     assert re.findall(r"#include\s*<([^>]+)>", code) == ["stdint.h"]
     # everything at file scope is a type, a macro or a static inline function (no globals)
     assert not re.search(r"^(?!static inline|typedef|#|\s|[{}]|extern \"C\")\S", code, flags=re.M)
 
 
 def _contract(text: str, prefix: str) -> list[str]:
-    lines = [ln[len(prefix):] if ln.startswith(prefix) else ln.replace(prefix.rstrip(), "", 1).strip()
-             for ln in text.splitlines()]
+    lines = [
+        ln[len(prefix) :] if ln.startswith(prefix) else ln.replace(prefix.rstrip(), "", 1).strip()
+        for ln in text.splitlines()
+    ]
     start = next(i for i, ln in enumerate(lines) if ln.startswith("Scaling and overflow"))
     end = next(i for i in range(start + 1, len(lines)) if not lines[i].strip())
     return lines[start:end]

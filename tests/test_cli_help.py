@@ -26,9 +26,12 @@ def _parsers(p, path=("hilkit",)):
 
 
 def _shape(p) -> dict:
-    return {"options": sorted(s for a in p._actions for s in a.option_strings),
-            "positionals": [a.dest for a in p._actions
-                            if not a.option_strings and a.__class__.__name__ != "_SubParsersAction"]}
+    return {
+        "options": sorted(s for a in p._actions for s in a.option_strings),
+        "positionals": [
+            a.dest for a in p._actions if not a.option_strings and a.__class__.__name__ != "_SubParsersAction"
+        ],
+    }
 
 
 PARSERS = dict(_parsers(build_parser()))

@@ -46,9 +46,24 @@ STRINGS = {
     "name": ["x" * 40, "\u00e9t\u00e9"],
     "link": ["rs485:", "nope", "can:no_such_interface:x"],
 }
-FILES = {"spec": IN, "scenario": IN, "run": IN, "a": IN, "b": IN, "image": IN, "bench": IN, "file": "payload",
-         "out": OUT, "write_spec": OUT, "c_out": OUT, "vhdl_out": OUT, "root": OUT, "flash": OUT, "rs485": OUT,
-         "can": None}
+FILES = {
+    "spec": IN,
+    "scenario": IN,
+    "run": IN,
+    "a": IN,
+    "b": IN,
+    "image": IN,
+    "bench": IN,
+    "file": "payload",
+    "out": OUT,
+    "write_spec": OUT,
+    "c_out": OUT,
+    "vhdl_out": OUT,
+    "root": OUT,
+    "flash": OUT,
+    "rs485": OUT,
+    "can": None,
+}
 
 
 def _leaves(parser: argparse.ArgumentParser, path=()):
@@ -66,7 +81,7 @@ def _domain_probes(domain) -> list[str]:
     if isinstance(domain, Int):
         probes += ["1.5", "1e400"]
         if domain.ge is not None:
-            probes += [str(domain.ge - 1), str(-10**30)]
+            probes += [str(domain.ge - 1), str(-(10**30))]
         if domain.le is not None:
             probes += [str(domain.le + 1), str(10**30)]
     elif isinstance(domain, Real):
@@ -140,8 +155,10 @@ def _cases(valid: dict, files: dict, extra: dict, failures: list):
                 kind = FILES[a.dest]
                 probes = files[kind] if kind else ["nope"]
             else:
-                pytest.fail(f"hilkit {' '.join(path)} {flag or a.dest}: declare its domain (inputs.Arg) or "
-                            "classify it in this walk")
+                pytest.fail(
+                    f"hilkit {' '.join(path)} {flag or a.dest}: declare its domain (inputs.Arg) or "
+                    "classify it in this walk"
+                )
             for v in probes:
                 argv = list(base)
                 if flag:
@@ -193,7 +210,9 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
     payload.write_bytes(bytes(range(256)) * 4)
     from hil import image
 
-    img = str(image.Image("dsp", image.parse_version("0.1.0"), payload.read_bytes(), "walk").save(fixtures / "fw.hkimg"))
+    img = str(
+        image.Image("dsp", image.parse_version("0.1.0"), payload.read_bytes(), "walk").save(fixtures / "fw.hkimg")
+    )
     bench = fixtures / "bench.toml"
     text = (Path(__file__).parents[1] / "examples" / "bench.toml").read_text()
     bench.write_text(text.replace("rs485:/tmp/hil-rs485", url).replace("../dsp_c/src/mc_fw.c", str(payload)))
@@ -201,19 +220,39 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
     (fixtures / "garbage.toml").write_bytes(bytes(range(256)) * 3)
     (fixtures / "a_dir").mkdir()
     (fixtures / "a_file").write_text("x")
-    files = {IN: [str(fixtures / "missing.toml"), str(fixtures / "a_dir"), str(fixtures / "empty.toml"),
-                  str(fixtures / "garbage.toml")],
-             OUT: [str(fixtures / "a_file" / "below_a_file.npz")]}
+    files = {
+        IN: [
+            str(fixtures / "missing.toml"),
+            str(fixtures / "a_dir"),
+            str(fixtures / "empty.toml"),
+            str(fixtures / "garbage.toml"),
+        ],
+        OUT: [str(fixtures / "a_file" / "below_a_file.npz")],
+    }
     files["payload"] = files[IN][:3]  # any bytes are a payload: garbage is not bad input there
-    valid = {"scenario": "load", "run": "load", "target": "c", "a": trace, "b": trace, "out": str(work / "report"),
-             "link": url, "file": str(payload), "image": img, "bench": str(bench)}
+    valid = {
+        "scenario": "load",
+        "run": "load",
+        "target": "c",
+        "a": trace,
+        "b": trace,
+        "out": str(work / "report"),
+        "link": url,
+        "file": str(payload),
+        "image": img,
+        "bench": str(bench),
+    }
     root = fixtures / "root"  # a project root for gen: its refusals are about the option under test
     (root / "dsp_c" / "include").mkdir(parents=True)
     (root / "fpga_vhdl").mkdir()
     # the required group of step, and a link for emulate: a probe wrongly accepted would act (and the
     # board check or the alarm below would catch it)
-    extra = {("gen",): ["--root", str(root)], ("board", "step"): ["--velocity-rpm", "100"],
-             ("board", "emulate"): ["--rs485", str(fixtures / "emulated-pty")], ("board", "image"): ["--target", "dsp"]}
+    extra = {
+        ("gen",): ["--root", str(root)],
+        ("board", "step"): ["--velocity-rpm", "100"],
+        ("board", "emulate"): ["--rs485", str(fixtures / "emulated-pty")],
+        ("board", "image"): ["--target", "dsp"],
+    }
     before_tree, before_board = _tree(work), _board_state(url)
     failures: list[str] = []
     old = signal.signal(signal.SIGALRM, _alarm)
@@ -257,17 +296,20 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
     assert counts["cases"] > 700 and len(counts["commands"]) == len(list(_leaves(build_parser())))
 
 
-@pytest.mark.parametrize("extra, named", [
-    (["--pre", "500", "--length", "500"], "--pre"),
-    (["--length", "100000"], "--length"),  # 3 channels x 1e5 samples: past the board's ring (after identify)
-    (["--channels", "omega,omega"], "--channels"),
-    (["--channels", "omega,no_such"], "--channels"),
-    (["--out", "no_such_folder/cap.npz"], "--out"),
-    (["--out", "cap.txt"], "--out"),
-    (["--level", "1e9"], "--level"),
-    (["--step-velocity-rpm=-1e7"], "--step-velocity-rpm"),
-    (["--read-only", "--step-velocity-rpm", "100"], "--read-only"),
-])
+@pytest.mark.parametrize(
+    "extra, named",
+    [
+        (["--pre", "500", "--length", "500"], "--pre"),
+        (["--length", "100000"], "--length"),  # 3 channels x 1e5 samples: past the board's ring (after identify)
+        (["--channels", "omega,omega"], "--channels"),
+        (["--channels", "omega,no_such"], "--channels"),
+        (["--out", "no_such_folder/cap.npz"], "--out"),
+        (["--out", "cap.txt"], "--out"),
+        (["--level", "1e9"], "--level"),
+        (["--step-velocity-rpm=-1e7"], "--step-velocity-rpm"),
+        (["--read-only", "--step-velocity-rpm", "100"], "--read-only"),
+    ],
+)
 def test_capture_option_combinations_refused_before_arming(rig, tmp_path, monkeypatch, capsys, extra, named):
     """Refusals that need two options, the spec or the board's identify: exit 2, one line, nothing armed."""
     _, url = rig

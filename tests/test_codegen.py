@@ -82,14 +82,21 @@ def test_banner_and_comments():
 
 def _c_reader_source(p) -> str:
     """A C program that prints every code the header defines, one per line."""
-    lines = ['#include <inttypes.h>', '#include <stdio.h>', '#include "mc_params.h"', "int main(void) {",
-             '  printf("%08" PRIx32 "\\n", MC_PARAMS_SPEC_HASH32);']
+    lines = [
+        "#include <inttypes.h>",
+        "#include <stdio.h>",
+        '#include "mc_params.h"',
+        "int main(void) {",
+        '  printf("%08" PRIx32 "\\n", MC_PARAMS_SPEC_HASH32);',
+    ]
     for c in p.coefs.values():
         n = c.name.upper()
         lines.append(f'  printf("{c.name} %" PRId64 " %d %d %d\\n", MC_{n}, MC_{n}_FMT.s, MC_{n}_FMT.i, MC_{n}_FMT.f);')
     for t in p.tables.values():
-        lines.append(f'  for (uint32_t k = 0; k < MC_{t.name.upper()}_LEN; k++) '
-                     f'printf("{t.name} %" PRId64 "\\n", (int64_t)mc_{t.name}[k]);')
+        lines.append(
+            f"  for (uint32_t k = 0; k < MC_{t.name.upper()}_LEN; k++) "
+            f'printf("{t.name} %" PRId64 "\\n", (int64_t)mc_{t.name}[k]);'
+        )
     lines += ["  return 0;", "}"]
     return "\n".join(lines) + "\n"
 
@@ -108,8 +115,12 @@ def test_header_compiles_strict_and_holds_the_model_codes(tmp_path):
     src = tmp_path / "read_params.c"
     src.write_text(_c_reader_source(p))
     exe = tmp_path / "read_params"
-    subprocess.run([_tool("gcc"), *STRICT, "-I", str(ROOT / "dsp_c/include"), str(src), "-o", str(exe)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [_tool("gcc"), *STRICT, "-I", str(ROOT / "dsp_c/include"), str(src), "-o", str(exe)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.splitlines()
     assert out == _expected_lines(p, f"{p.spec_hash32:08x}")
 
@@ -118,18 +129,26 @@ def _vhdl_reader_source(p) -> str:
     """A VHDL bench that writes every code of the package to a file."""
     body = ["    write(l, to_hstring(mc_params_spec_hash32_c)); writeline(f, l);"]
     for c in p.coefs.values():
-        body.append(f"    write(l, string'(\"{c.name} \")); write(l, mc_{c.name}_c); writeline(f, l);")
+        body.append(f'    write(l, string\'("{c.name} ")); write(l, mc_{c.name}_c); writeline(f, l);')
     for t in p.tables.values():
-        body.append(f"    for k in 0 to mc_{t.name}_len_c - 1 loop write(l, string'(\"{t.name} \")); "
-                    f"write(l, mc_{t.name}_c(k)); writeline(f, l); end loop;")
-    return "\n".join([
-        "library ieee; use ieee.std_logic_1164.all; use ieee.numeric_std.all;",
-        "use std.textio.all; use work.mc_fix_pkg.all; use work.mc_params_pkg.all;",
-        "entity read_params is end entity;",
-        "architecture sim of read_params is begin",
-        "  process file f : text open write_mode is \"codes.txt\"; variable l : line; begin",
-        *body,
-        "    file_close(f); wait;", "  end process;", "end architecture;", ""])
+        body.append(
+            f'    for k in 0 to mc_{t.name}_len_c - 1 loop write(l, string\'("{t.name} ")); '
+            f"write(l, mc_{t.name}_c(k)); writeline(f, l); end loop;"
+        )
+    return "\n".join(
+        [
+            "library ieee; use ieee.std_logic_1164.all; use ieee.numeric_std.all;",
+            "use std.textio.all; use work.mc_fix_pkg.all; use work.mc_params_pkg.all;",
+            "entity read_params is end entity;",
+            "architecture sim of read_params is begin",
+            '  process file f : text open write_mode is "codes.txt"; variable l : line; begin',
+            *body,
+            "    file_close(f); wait;",
+            "  end process;",
+            "end architecture;",
+            "",
+        ]
+    )
 
 
 @pytest.mark.ghdl
@@ -139,10 +158,20 @@ def test_package_analyses_and_holds_the_model_codes(tmp_path):
     tb = tmp_path / "read_params.vhd"
     tb.write_text(_vhdl_reader_source(p))
     for f in (ROOT / "fpga_vhdl/mc_fix_pkg.vhd", ROOT / codegen.VHDL_PACKAGE, tb):
-        subprocess.run([ghdl, "-a", "--std=08", "--workdir=" + str(tmp_path), str(f)], check=True,
-                       capture_output=True, text=True, cwd=tmp_path)
-    subprocess.run([ghdl, "--elab-run", "--std=08", "--workdir=" + str(tmp_path), "read_params"],
-                   check=True, capture_output=True, text=True, cwd=tmp_path)
+        subprocess.run(
+            [ghdl, "-a", "--std=08", "--workdir=" + str(tmp_path), str(f)],
+            check=True,
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+        )
+    subprocess.run(
+        [ghdl, "--elab-run", "--std=08", "--workdir=" + str(tmp_path), "read_params"],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     lines = (tmp_path / "codes.txt").read_text().split("\n")[:-1]
     assert int(lines[0], 16) == p.spec_hash32
     got, k = {}, 1
@@ -153,7 +182,7 @@ def test_package_analyses_and_holds_the_model_codes(tmp_path):
         k += 1
     assert got == {c.name: c.code for c in p.coefs.values()}
     for t in p.tables.values():
-        rows = [ln.split() for ln in lines[k:k + len(t.codes)]]
+        rows = [ln.split() for ln in lines[k : k + len(t.codes)]]
         k += len(t.codes)
         w = t.fmt.width
         vals = [int(b, 2) - ((1 << w) if t.fmt.s and b[0] == "1" else 0) for _n, b in rows]

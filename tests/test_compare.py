@@ -21,8 +21,12 @@ UNITS = {"omega": "rpm", "iq_ref": "A", "theta": "deg"}
 
 
 def trace(t: np.ndarray, meta: dict | None = None, **signals: np.ndarray) -> Trace:
-    return Trace(np.asarray(t, float), {k: np.asarray(v, float) for k, v in signals.items()},
-                 {k: UNITS.get(k, "") for k in signals}, meta or {})
+    return Trace(
+        np.asarray(t, float),
+        {k: np.asarray(v, float) for k, v in signals.items()},
+        {k: UNITS.get(k, "") for k in signals},
+        meta or {},
+    )
 
 
 def staircase(t: np.ndarray, seed: int = 1, hold_s: float = 0.7e-3) -> np.ndarray:
@@ -39,11 +43,12 @@ def run_cli(argv: list[str]) -> int:
     return args.func(args)
 
 
-T20 = np.arange(200) * 50e-6   # 20 kHz, 10 ms
+T20 = np.arange(200) * 50e-6  # 20 kHz, 10 ms
 T10 = np.arange(100) * 100e-6  # 10 kHz, 10 ms
 
 
 # --- metrics ------------------------------------------------------------------------------
+
 
 def test_constant_offset_gives_that_error_everywhere():
     a = trace(T10, omega=1000 * np.sin(2 * np.pi * 200 * T10))
@@ -52,7 +57,7 @@ def test_constant_offset_gives_that_error_everywhere():
     assert m.max_abs_err == pytest.approx(0.25, abs=1e-12)
     assert m.rms_err == pytest.approx(0.25, abs=1e-12)
     assert m.n_samples == 100
-    assert m.sqnr_db == pytest.approx(10 * math.log10(np.sum(a["omega"] ** 2) / (100 * 0.25 ** 2)))
+    assert m.sqnr_db == pytest.approx(10 * math.log10(np.sum(a["omega"] ** 2) / (100 * 0.25**2)))
     assert m.unit == "rpm" and m.lsb is None and m.err_lsb is None
 
 
@@ -104,7 +109,7 @@ def test_tolerance_for_an_uncompared_signal_is_refused():
 
 def test_lsb_metric_from_b_meta():
     a = trace(T10, omega=staircase(T10), iq_ref=staircase(T10, 2))
-    lsb = 2.0 ** -10
+    lsb = 2.0**-10
     b = trace(T10, {"lsb": {"iq_ref": lsb}}, omega=a["omega"], iq_ref=a["iq_ref"] + 3 * lsb)
     r = compare(a, b, delay=0)
     assert r.metrics["iq_ref"].lsb == lsb
@@ -152,6 +157,7 @@ def test_batch_uses_drive_0_unless_told():
 
 
 # --- alignment ----------------------------------------------------------------------------
+
 
 def test_different_rates_align_on_the_coarser_axis():
     """A at 20 kHz, B at 10 kHz of the same ramp: equal at every common instant.  A
@@ -227,14 +233,24 @@ def test_given_delay_and_lead():
 
 # --- files and report ---------------------------------------------------------------------
 
+
 def pair() -> tuple[Trace, Trace]:
     """A float-like reference and a fixed-point-like copy with an out-of-tolerance step on omega."""
-    a = trace(T20, {"mode": "float", "scenario": "step", "controller": "rcsmc"},
-              omega=staircase(T20), iq_ref=staircase(T20, 2) / 50, theta=np.zeros(200))
-    lsb = 2.0 ** -8
-    b = trace(T10, {"mode": "fixed", "scenario": "step", "controller": "rcsmc", "lsb": {"iq_ref": lsb}},
-              omega=staircase(T10) + 5.0 * (T10 >= 6e-3), iq_ref=staircase(T10, 2) / 50 + lsb,
-              theta=np.zeros(100))
+    a = trace(
+        T20,
+        {"mode": "float", "scenario": "step", "controller": "rcsmc"},
+        omega=staircase(T20),
+        iq_ref=staircase(T20, 2) / 50,
+        theta=np.zeros(200),
+    )
+    lsb = 2.0**-8
+    b = trace(
+        T10,
+        {"mode": "fixed", "scenario": "step", "controller": "rcsmc", "lsb": {"iq_ref": lsb}},
+        omega=staircase(T10) + 5.0 * (T10 >= 6e-3),
+        iq_ref=staircase(T10, 2) / 50 + lsb,
+        theta=np.zeros(100),
+    )
     return a, b
 
 
@@ -262,8 +278,10 @@ def test_report_files(tmp_path):
     for n in ("omega", "iq_ref", "theta"):
         assert (tmp_path / "rep" / png_name(n)).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    data = json.loads((tmp_path / "rep" / "compare.json").read_text(),
-                      parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+    data = json.loads(
+        (tmp_path / "rep" / "compare.json").read_text(),
+        parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"),
+    )
     assert data["labels"] == {"a": "float.npz", "b": "fixed.csv"}
     assert data["rates_hz"]["a"] == pytest.approx(20e3) and data["rates_hz"]["compared"] == pytest.approx(10e3)
     assert data["delay_s"] == 0 and data["out_of_tol"] == ["omega"]
@@ -283,12 +301,28 @@ def test_report_files(tmp_path):
 
 # --- CLI ----------------------------------------------------------------------------------
 
+
 def test_cli_writes_report_and_prints_table(tmp_path, capsys):
     a, b = pair()
     pa, pb = a.save(tmp_path / "float.npz"), b.save(tmp_path / "fixed.csv")
     out = tmp_path / "out"
-    rc = run_cli(["compare", str(pa), str(pb), "--out", str(out), "--tol", "omega=1,iq_ref=0.01",
-                  "--signals", "omega,iq_ref", "--delay", "auto", "--lead", "omega"])
+    rc = run_cli(
+        [
+            "compare",
+            str(pa),
+            str(pb),
+            "--out",
+            str(out),
+            "--tol",
+            "omega=1,iq_ref=0.01",
+            "--signals",
+            "omega,iq_ref",
+            "--delay",
+            "auto",
+            "--lead",
+            "omega",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert f"report: {out / 'index.html'}" in text
@@ -303,8 +337,7 @@ def test_cli_writes_report_and_prints_table(tmp_path, capsys):
 def test_cli_single_tolerance_and_given_delay(tmp_path):
     a, b = pair()
     pa, pb = a.save(tmp_path / "a.npz"), b.save(tmp_path / "b.npz")
-    assert run_cli(["compare", str(pa), str(pb), "--out", str(tmp_path / "o"), "--tol", "0.001",
-                    "--delay", "0"]) == 0
+    assert run_cli(["compare", str(pa), str(pb), "--out", str(tmp_path / "o"), "--tol", "0.001", "--delay", "0"]) == 0
     data = json.loads((tmp_path / "o" / "compare.json").read_text())
     assert data["delay_mode"] == "given"
     assert data["out_of_tol"] == ["omega", "iq_ref"]  # theta is exact
@@ -319,11 +352,14 @@ def test_cli_missing_file(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("name,content", [
-    ("junk.npz", b"not a zip at all"),
-    ("junk.csv", b"t [s],omega [rpm]\n0,abc\n"),
-    ("empty.csv", b""),
-])
+@pytest.mark.parametrize(
+    "name,content",
+    [
+        ("junk.npz", b"not a zip at all"),
+        ("junk.csv", b"t [s],omega [rpm]\n0,abc\n"),
+        ("empty.csv", b""),
+    ],
+)
 def test_cli_unreadable_file(tmp_path, capsys, name, content):
     bad = tmp_path / name
     bad.write_bytes(content)
@@ -367,6 +403,7 @@ def test_skipped_text_groups_by_reason():
 
 # --- bad inputs: non-finite samples and parameters, and the report folder ----------------
 
+
 def _nan_pair(tmp_path):
     """A reference and a copy whose omega has 100 NaN samples from t = 5 ms and an error of 627 rpm."""
     t = np.arange(200) * 50e-6
@@ -381,8 +418,9 @@ def test_cli_refuses_non_finite_samples_of_a_compared_signal_before_any_output(t
     pa, pb = _nan_pair(tmp_path)
     out = tmp_path / "o"
     assert run_cli(["compare", str(pa), str(pb), "--out", str(out), "--tol", "1000"]) == 2
-    assert capsys.readouterr().err.strip() == (f"hilkit: compare: {pb}: signal omega: 100 non-finite samples, "
-                                               "first at t = 0.005 s")
+    assert capsys.readouterr().err.strip() == (
+        f"hilkit: compare: {pb}: signal omega: 100 non-finite samples, first at t = 0.005 s"
+    )
     assert not out.exists()
     # a signal not compared may hold anything
     assert run_cli(["compare", str(pa), str(pb), "--out", str(out), "--signals", "iq_ref"]) == 0
@@ -405,19 +443,38 @@ def test_api_refuses_non_finite_samples_and_parameters():
     w[3] = -np.inf
     with pytest.raises(ValueError, match=r"^B: signal omega: 1 non-finite samples, first at t = 0.0003 s$"):
         compare(a, trace(T10, omega=w))
-    for kw, what in (({"tol": math.nan}, "tol: must be finite"), ({"tol": {"omega": -1.0}}, "tol: must be >= 0"),
-                     ({"delay": math.nan}, "delay: must be finite"), ({"delay": 1e9}, "delay: must be <= 3600"),
-                     ({"max_delay_s": math.inf}, "max_delay_s: must be finite"),
-                     ({"drive": -1}, "drive: must be >= 0")):
+    for kw, what in (
+        ({"tol": math.nan}, "tol: must be finite"),
+        ({"tol": {"omega": -1.0}}, "tol: must be >= 0"),
+        ({"delay": math.nan}, "delay: must be finite"),
+        ({"delay": 1e9}, "delay: must be <= 3600"),
+        ({"max_delay_s": math.inf}, "max_delay_s: must be finite"),
+        ({"drive": -1}, "drive: must be >= 0"),
+    ):
         with pytest.raises(ValueError, match=what):
             compare(a, a, **kw)
 
 
-@pytest.mark.parametrize("option,value", [
-    ("--tol", "nan"), ("--tol", "omega=nan"), ("--tol", "inf"), ("--tol", "-1"), ("--tol", "omega=1e300"),
-    ("--tol", "=1"), ("--delay", "nan"), ("--delay", "inf"), ("--delay", "-1e9"), ("--max-delay", "nan"),
-    ("--max-delay", "-1e-3"), ("--max-delay", "1e9"), ("--drive", "-1"), ("--drive", "1.5"), ("--drive", "1e12"),
-])
+@pytest.mark.parametrize(
+    "option,value",
+    [
+        ("--tol", "nan"),
+        ("--tol", "omega=nan"),
+        ("--tol", "inf"),
+        ("--tol", "-1"),
+        ("--tol", "omega=1e300"),
+        ("--tol", "=1"),
+        ("--delay", "nan"),
+        ("--delay", "inf"),
+        ("--delay", "-1e9"),
+        ("--max-delay", "nan"),
+        ("--max-delay", "-1e-3"),
+        ("--max-delay", "1e9"),
+        ("--drive", "-1"),
+        ("--drive", "1.5"),
+        ("--drive", "1e12"),
+    ],
+)
 def test_cli_refuses_bad_parameters(tmp_path, option, value):
     """Today `--tol nan` hides a 627 rpm error and `--delay nan` reports 1000 rpm for a trace
     against itself; each is now a usage error (exit 2) before anything is read or written."""
@@ -430,7 +487,7 @@ def test_cli_refuses_bad_parameters(tmp_path, option, value):
 
 def test_tolerance_zero_asks_for_equality(tmp_path):
     a = trace(T10, omega=staircase(T10))
-    b = trace(T10, omega=a["omega"] + 2.0 ** -20 * (T10 >= T10[40]))
+    b = trace(T10, omega=a["omega"] + 2.0**-20 * (T10 >= T10[40]))
     assert compare(a, b, delay=0, tol=0.0).metrics["omega"].first_out_of_tol_s == T10[40]
     assert compare(a, a, delay=0, tol=0.0).out_of_tol == []
 

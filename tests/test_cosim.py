@@ -151,12 +151,14 @@ def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
     """3000 rpm for 40 ms: 1.6 turns, so the absolute count wraps and the
     FPGA's speed and multi-turn position must take the short way round."""
     p = tmp_path / "fast.toml"
-    p.write_text('[scenario]\nname = "fast"\nduration_s = 0.04\n\n[reference]\nkind = "velocity"\n'
-                 'interp = "linear"\npoints = [[0.0, 0.0], [0.01, 3000.0]]\n')
+    p.write_text(
+        '[scenario]\nname = "fast"\nduration_s = 0.04\n\n[reference]\nkind = "velocity"\n'
+        'interp = "linear"\npoints = [[0.0, 0.0], [0.01, 3000.0]]\n'
+    )
     sc = scenario.load(p)
     a, b = sim.run_float(SPEC, sc, "pi"), cosim.run(SPEC, sc, "pi", mode="fixed")
     assert np.any(np.diff(b["enc_count"]) < 0)  # the count wrapped
-    assert b["fpga.position"][-1] > 1 << 17      # more than one turn, counted on
+    assert b["fpga.position"][-1] > 1 << 17  # more than one turn, counted on
     assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0
     assert np.max(np.abs(a["omega_meas"] - b["omega_meas"])) < 10.0
 
@@ -168,13 +170,15 @@ def test_position_move_fixed_and_sil_lock_step_and_track_the_float_loop(tmp_path
     every period, and the fixed loop within 1 % of the move of the float loop
     (measured 0.22 deg: the 4.6 rpm speed quantum integrated through the move)."""
     p = tmp_path / "move.toml"
-    p.write_text('[scenario]\nname = "move"\nduration_s = 0.04\n\n[reference]\nkind = "position"\n'
-                 'interp = "smooth"\npoints = [[0.002, 0.0], [0.03, 90.0]]\n')
+    p.write_text(
+        '[scenario]\nname = "move"\nduration_s = 0.04\n\n[reference]\nkind = "position"\n'
+        'interp = "smooth"\npoints = [[0.002, 0.0], [0.03, 90.0]]\n'
+    )
     sc = scenario.load(p)
     fl = sim.run_float(SPEC, sc, "rcsmc")
     fx, sl = cosim.run(SPEC, sc, "rcsmc", mode="fixed"), cosim.run(SPEC, sc, "rcsmc", mode="sil")
     assert first_divergence(fx, sl) is None, first_divergence(fx, sl)
-    assert fx["theta"].max() > 80.0                      # it moved
+    assert fx["theta"].max() > 80.0  # it moved
     assert np.max(np.abs(fx["theta"] - fl["theta"])) < 0.01 * 90.0
     tm_fx, tm_fl = experiments.tracking_metrics(fx, sc), experiments.tracking_metrics(fl, sc)
     assert tm_fx["max_error_deg"] == pytest.approx(tm_fl["max_error_deg"], rel=0.05)
@@ -182,8 +186,12 @@ def test_position_move_fixed_and_sil_lock_step_and_track_the_float_loop(tmp_path
 
 def test_trace_csv_keeps_units_with_commas(tmp_path):
     """A code unit names its format, "code (1,1,30)": the CSV header quotes it."""
-    tr = Trace(np.arange(3) * 1e-4, {"iq_ref_code": np.array([1, -2, 3]), "omega": np.ones(3)},
-               {"iq_ref_code": "code (1,1,30)", "omega": "rpm"}, {"mode": "hil"})
+    tr = Trace(
+        np.arange(3) * 1e-4,
+        {"iq_ref_code": np.array([1, -2, 3]), "omega": np.ones(3)},
+        {"iq_ref_code": "code (1,1,30)", "omega": "rpm"},
+        {"mode": "hil"},
+    )
     back = Trace.load(tr.save(tmp_path / "cap.csv"))
     assert back.units == tr.units and back.names == tr.names and back.meta == tr.meta
     np.testing.assert_array_equal(back["iq_ref_code"], [1, -2, 3])

@@ -43,8 +43,9 @@ def first_divergence(k: int, names, words_m: np.ndarray, words_c: np.ndarray) ->
     if not len(diff):
         return None
     i, j = diff[0]
-    return (f"step {k}: word {names[j]} element {i}: model {words_m[i, j]} != C {words_c[i, j]} "
-            f"({len(diff)} words differ)")
+    return (
+        f"step {k}: word {names[j]} element {i}: model {words_m[i, j]} != C {words_c[i, j]} ({len(diff)} words differ)"
+    )
 
 
 def check_step(k: int, model, fw, iq_m: np.ndarray, iq_c: np.ndarray) -> None:
@@ -89,7 +90,7 @@ class Stimulus:
     def bad(self, fmt) -> np.ndarray:
         """Codes outside the accepted range (omega also refuses its min code: |omega| <= max)."""
         lo = fmt.min_code - 1 if fmt is TH else fmt.min_code
-        return self.rng.choice([fmt.max_code + 1, lo, 2 ** 62, -(2 ** 62)], BATCH)
+        return self.rng.choice([fmt.max_code + 1, lo, 2**62, -(2**62)], BATCH)
 
 
 def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=None, on_step=None) -> dict:
@@ -134,8 +135,9 @@ def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=N
                 if model.motion.any():
                     assert (err[model.motion != 0] == ERR_RANGE).all()
                 after = model.loop_state()
-                assert all(np.array_equal(before[x], after[x]) for x in ("theta_ref", "omega_ref")), \
+                assert all(np.array_equal(before[x], after[x]) for x in ("theta_ref", "omega_ref")), (
                     f"step {k}: a refused reference changed the references"
+                )
             else:
                 err = stream(*good, k)
                 assert (err[model.motion != 0] == ERR_OK).all()
@@ -163,6 +165,7 @@ def test_lockstep_model_equals_c(controller, mode):
 @pytest.mark.gcc
 def test_lockstep_reports_first_divergence():
     """The comparison catches a one-LSB difference in one state word and names it."""
+
     def nudge(k, model):
         if k == 123:
             model.st["eso"].z2[2] += 1
@@ -179,11 +182,14 @@ def test_loop_state_layout():
     assert names[:7] == ["theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div"]
     assert list(model.loop_state()) == list(fw.loop_state()) == names == model.names
     ma = P.spec["dsp"]["moving_average_len"]
-    assert names[7:] == (["pos.s"] + [f"rcsmc.ma.e_hist[{j}]" for j in range(ma)]
-                         + ["rcsmc.w_ref_prev", "rcsmc.w_ref_primed", "rcsmc.s1"]
-                         + [f"csmc.ma.e_hist[{j}]" for j in range(ma)]
-                         + ["csmc.w_ref_prev", "csmc.w_ref_primed", "csmc.s1"]
-                         + ["vel_pi.w_ref_prev", "vel_pi.w_ref_primed", "vel_pi.s1", "eso.z1", "eso.z2"])
+    assert names[7:] == (
+        ["pos.s"]
+        + [f"rcsmc.ma.e_hist[{j}]" for j in range(ma)]
+        + ["rcsmc.w_ref_prev", "rcsmc.w_ref_primed", "rcsmc.s1"]
+        + [f"csmc.ma.e_hist[{j}]" for j in range(ma)]
+        + ["csmc.w_ref_prev", "csmc.w_ref_primed", "csmc.s1"]
+        + ["vel_pi.w_ref_prev", "vel_pi.w_ref_primed", "vel_pi.s1", "eso.z1", "eso.z2"]
+    )
     assert all(v.dtype == np.int64 and v.shape == (2,) for v in fw.loop_state().values())
 
 
@@ -200,8 +206,10 @@ def test_bad_arguments_refused_identically():
         with pytest.raises(ValueError, match="outside its format"):
             impl.control_step(0, W.max_code + 1)
     ok, bad_arg = [ERR_OK] * 2, [ERR_BAD_ARGUMENT] * 2
-    cases = [("position", [TH.max_code + 1, TH.min_code - 1, TH.min_code, TH.max_code], bad_arg + ok),
-             ("velocity", [W.max_code, -W.max_code, W.min_code, W.max_code + 1], ok + bad_arg)]
+    cases = [
+        ("position", [TH.max_code + 1, TH.min_code - 1, TH.min_code, TH.max_code], bad_arg + ok),
+        ("velocity", [W.max_code, -W.max_code, W.min_code, W.max_code + 1], ok + bad_arg),
+    ]
     for mode, target, expect in cases:
         em = model.motion_start(mode, "pi", np.array(target))
         ec = fw.motion_start(mode, "pi", np.array(target))
@@ -233,7 +241,8 @@ def test_error_codes_are_the_protocol_s():
     from hil.protocol import PROTO
 
     assert (ERR_OK, ERR_BAD_ARGUMENT, ERR_RANGE, ERR_NOT_READY) == tuple(
-        PROTO.errors[k] for k in ("ok", "bad_argument", "range", "not_ready"))
+        PROTO.errors[k] for k in ("ok", "bad_argument", "range", "not_ready")
+    )
 
 
 @pytest.mark.gcc
@@ -261,7 +270,7 @@ def test_batch_elements_independent():
     fw4.motion_start("velocity", "csmc", target)
     fw1.motion_start("velocity", "csmc", target[2])
     for _ in range(200):
-        w = rng.integers(-2 ** 26, 2 ** 26, 4)
+        w = rng.integers(-(2**26), 2**26, 4)
         iq4, iq1 = fw4.control_step(0, w), fw1.control_step(0, w[2])
         assert iq4[2] == iq1[0]
     assert np.array_equal(fw4.loop_words()[2], fw1.loop_words()[0])

@@ -52,9 +52,9 @@ P = default_params()
 N_STEPS = 1500
 #: spec lines changed for the retuned set (each must occur once)
 EDITS = {
-    "c2 = 2000.0 ": "c2 = 4000.0 ",                       # CSMC proportional doubled
-    "c0 = 1000.0 ": "c0 = 1500.0 ",                       # RCSMC terminal gain
-    "lambda1 = 40000.0  ": "lambda1 = 22500.0  ",         # ESO w0 = 150 rad/s
+    "c2 = 2000.0 ": "c2 = 4000.0 ",  # CSMC proportional doubled
+    "c0 = 1000.0 ": "c0 = 1500.0 ",  # RCSMC terminal gain
+    "lambda1 = 40000.0  ": "lambda1 = 22500.0  ",  # ESO w0 = 150 rad/s
     "position_kp = 100.0 ": "position_kp = 150.0 ",
     "current_limit_a = 9.7 ": "current_limit_a = 7.0 ",
 }
@@ -113,8 +113,9 @@ def test_c_block_runs_the_given_set(name, tuned):
     n, report = compare(m_new, c_case(m_new, s0, seq)[0], want, "retuned set")
     assert n == 0, report
     untuned = model_case(m_def, s0, seq)[0]
-    assert not (np.array_equal(want[0], untuned[0]) and np.array_equal(want[1], untuned[1])), \
+    assert not (np.array_equal(want[0], untuned[0]) and np.array_equal(want[1], untuned[1])), (
         "the retuned set changes nothing: the test does not test"
+    )
     st = s0.copy()  # null coefs: the compiled-in set, which is the default model's
     out, tr = cbridge.run_c(m_def, st, seq, default_coefs=True)
     assert compare(m_def, (out, tr, st), untuned, "default set")[0] == 0
@@ -144,8 +145,9 @@ def test_lockstep_after_retune(controller, mode, tuned):
     assert (_write_both(model, fw, table_codes(tuned)) == ERR_OK).all()
     assert (fw.coefs() == coef_words(tuned)).all() and (fw.param_table() == table_codes(tuned)).all()
     iq_new, iq_old = [], []
-    run_lockstep(controller, mode, N_STEPS, seed=21, model=model, fw=fw,
-                 on_step=lambda k, m: iq_new.append(m.iq_ref.copy()))
+    run_lockstep(
+        controller, mode, N_STEPS, seed=21, model=model, fw=fw, on_step=lambda k, m: iq_new.append(m.iq_ref.copy())
+    )
     run_lockstep(controller, mode, N_STEPS, seed=21, on_step=lambda k, m: iq_old.append(m.iq_ref.copy()))
     assert not np.array_equal(np.array(iq_new), np.array(iq_old)), "the retune changed no iq_ref"
 
@@ -155,7 +157,7 @@ def test_write_refused_while_running_and_per_element(tuned):
     """A write during a motion is refused (busy) on that element only; the others take it and
     run the new set, the busy ones keep theirs -- and the twins stay equal."""
     model, fw = _pair()
-    target = np.array([2 ** 24, -2 ** 25, 2 ** 23, 2 ** 31])  # the last is refused: no motion
+    target = np.array([2**24, -(2**25), 2**23, 2**31])  # the last is refused: no motion
     for impl in (model, fw):
         assert impl.motion_start("velocity", "csmc", target).tolist() == [ERR_OK] * 3 + [ERR_BAD_ARGUMENT]
     before = model.param_table()
@@ -163,13 +165,13 @@ def test_write_refused_while_running_and_per_element(tuned):
     assert err.tolist() == [ERR_BUSY] * 3 + [ERR_OK]
     assert np.array_equal(model.param_table()[:3], before[:3])
     assert (fw.coefs()[3] == coef_words(tuned)).all() and (fw.coefs()[:3] == coef_words(P)).all()
-    target[3] = -2 ** 24
+    target[3] = -(2**24)
     rng = np.random.default_rng(4)
     for impl in (model, fw):
         impl.motion_stop()
         assert (impl.motion_start("velocity", "csmc", target) == ERR_OK).all()
     for k in range(600):  # elements 0 .. 2 run the spec's set, element 3 the retuned one
-        w = rng.integers(-2 ** 27, 2 ** 27, BATCH)
+        w = rng.integers(-(2**27), 2**27, BATCH)
         check_step(k, model, fw, model.control_step(0, w), fw.control_step(0, w))
 
 
@@ -186,13 +188,13 @@ def test_bad_writes_refused_identically(tuned):
     under[-1] = -1  # an unsigned format
     cases = [
         ((codes,), {"build_hash32": build_hash32(P) ^ 1}, ERR_HASH_MISMATCH),
-        ((codes,), {"build_hash32": P.spec_hash32}, ERR_HASH_MISMATCH),    # the spec hash is not the build's
+        ((codes,), {"build_hash32": P.spec_hash32}, ERR_HASH_MISMATCH),  # the spec hash is not the build's
         ((over,), {"build_hash32": build_hash32(P) ^ 1}, ERR_HASH_MISMATCH),  # the hash is checked first
-        ((codes,), {"first": 1}, ERR_BAD_ARGUMENT),                        # one past the table
+        ((codes,), {"first": 1}, ERR_BAD_ARGUMENT),  # one past the table
         ((codes[:1],), {"first": n + 1}, ERR_BAD_ARGUMENT),
         ((over,), {}, ERR_RANGE),
         ((under,), {}, ERR_RANGE),
-        ((over[j:j + 1],), {"first": j}, ERR_RANGE),
+        ((over[j : j + 1],), {"first": j}, ERR_RANGE),
     ]
     for args, kw, want in cases:
         assert (_write_both(model, fw, *args, **kw) == want).all(), (kw, want)
@@ -207,7 +209,7 @@ def test_bad_writes_refused_identically(tuned):
     for impl in (model, fw):
         impl.motion_stop()
     k = list(P.coefs).index("csmc_c2")
-    assert (_write_both(model, fw, codes[k:k + 3], first=k) == ERR_OK).all()
+    assert (_write_both(model, fw, codes[k : k + 3], first=k) == ERR_OK).all()
     names = dsp_coef_names(P)
     got = dict(zip(names, fw.coefs()[0].tolist()))
     assert all(got[x] == (tuned if x.startswith("csmc_") else P).coefs[x].code for x in names)
@@ -313,8 +315,7 @@ def test_sanitized_runner_takes_the_set(tuned, tmp_path):
             m = cls(r)
             seq = sequences(m, np.random.default_rng(2), 200, 14)
             recs.append((m, state_to_words(m.reset(14)), seq))
-    proc, results = cbridge.run_runner(cbridge.build_runner(sanitize=True), recs, tmp_path,
-                                       env=cbridge.sanitizer_env())
+    proc, results = cbridge.run_runner(cbridge.build_runner(sanitize=True), recs, tmp_path, env=cbridge.sanitizer_env())
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
     for (m, s0, seq), (status, o, t, s) in zip(recs, results, strict=True):
         want = model_case(m, s0, seq)[0]

@@ -64,8 +64,12 @@ CONTROLLERS = ("rcsmc", "csmc", "pi")
 def runs():
     sc = scen.load("step")
     t0 = time.monotonic()
-    out = {(cur, c, impl): (fl.run_fixed if impl == "fixed" else fl.run_float_outer)(SPEC, sc, c, cur)
-           for cur in fl.CURRENT_MODELS for c in CONTROLLERS for impl in ("fixed", "float")}
+    out = {
+        (cur, c, impl): (fl.run_fixed if impl == "fixed" else fl.run_float_outer)(SPEC, sc, c, cur)
+        for cur in fl.CURRENT_MODELS
+        for c in CONTROLLERS
+        for impl in ("fixed", "float")
+    }
     elapsed = time.monotonic() - t0
     return sc, out, elapsed
 

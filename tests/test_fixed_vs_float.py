@@ -51,7 +51,7 @@ S = {k: v.fmt for k, v in P.signals.items()}
 #: float64 roundings per quantity per step (each step is < 16 flops on the chain
 #: that reaches one output) and the largest per-unit magnitude involved
 FLOAT_OPS, FLOAT_MAG = 16, 4.0
-FLOAT_STEP = FLOAT_OPS * 2.0 ** -53 * FLOAT_MAG
+FLOAT_STEP = FLOAT_OPS * 2.0**-53 * FLOAT_MAG
 #: the observed error must reach this fraction of its bound somewhere (tight-ish)
 TIGHT = 0.1
 B, K = 48, 64  # sequences, steps per sequence
@@ -73,11 +73,11 @@ def cv(name: str) -> float:
 
 
 def real(c, fmt) -> np.ndarray:
-    return np.asarray(c, dtype=np.float64) * 2.0 ** -fmt.f
+    return np.asarray(c, dtype=np.float64) * 2.0**-fmt.f
 
 
 def code(x, fmt) -> np.ndarray:
-    return np.floor(np.asarray(x, dtype=np.float64) * 2.0 ** fmt.f + 0.5).astype(np.int64)
+    return np.floor(np.asarray(x, dtype=np.float64) * 2.0**fmt.f + 0.5).astype(np.int64)
 
 
 def check(err: np.ndarray, bound: np.ndarray, what: str) -> float:
@@ -119,7 +119,7 @@ def t_err_bound(a: np.ndarray) -> np.ndarray:
     h = 2.0 ** -int(SPEC["tables"]["power_bits"])
     k = np.floor(np.asarray(a) / h)
     t = alpha ** (1.0 / (1.0 - alpha))
-    first = h ** alpha * (t ** alpha - t)
+    first = h**alpha * (t**alpha - t)
     inner = h * h / 8 * alpha * (1 - alpha) * (np.maximum(k, 1) * h) ** (alpha - 2)
     chord = np.where(k == 0, first, inner)
     return chord + P.tables["power_table"].max_error + half(S["power_term"])
@@ -133,7 +133,7 @@ def test_power_table_pointwise_bound_near_zero_and_away():
     a = np.concatenate([np.arange(1, 1 << 22, 97), rng.integers(1 << 20, 1 << 30, 200000)])
     e = np.concatenate([a, -a]).astype(np.int64)
     x = np.abs(real(e, S["omega_err"]))
-    err = np.abs(np.abs(real(m(e), S["power_term"])) - x ** alpha)
+    err = np.abs(np.abs(real(m(e), S["power_term"])) - x**alpha)
     bound = t_err_bound(x)
     check(err, bound, "T(e)")
     first = x < 2.0 ** -int(SPEC["tables"]["power_bits"])
@@ -165,8 +165,9 @@ def run_float_velocity(kind: int, wr_c, w_c, z2_c=None):
         for k in range(K):
             if z2_c is not None:  # the ESO estimate as the bit-true block gets it (rad/s^2)
                 st[cf.V_Z2] = real(z2_c[b, k], S["eso_z2"]) * W / TS
-            iq[b, k] = cf.velocity_step(kind, prm, st, real(wr_c[b, k], S["omega"]) * W,
-                                        real(w_c[b, k], S["omega"]) * W) / IB
+            iq[b, k] = (
+                cf.velocity_step(kind, prm, st, real(wr_c[b, k], S["omega"]) * W, real(w_c[b, k], S["omega"]) * W) / IB
+            )
             s1[b, k] = st[cf.V_S1] / G / IB
             sig[b, k] = st[cf.V_SIGMA] * TS / W
     return iq, s1, sig
@@ -218,8 +219,14 @@ def test_vel_pi_fixed_vs_float():
     h40 = half(S["integrator"])  # inc rounded to integrator; the u terms to iq_sum (same F = 40)
     assert S["iq_sum"].f == S["integrator"].f
     s1_bound = np.cumsum(h40 + dc("pi_c5_ts") * e_r, axis=1) + steps(e_r.shape) * FLOAT_STEP
-    iq_bound = (s1_bound + 2 * half(S["iq_sum"]) + dc("pi_c4") * e_r + dc("inv_g_ts") * dwr_of(wr_c)
-                + half(S["iq_ref"]) + FLOAT_STEP)
+    iq_bound = (
+        s1_bound
+        + 2 * half(S["iq_sum"])
+        + dc("pi_c4") * e_r
+        + dc("inv_g_ts") * dwr_of(wr_c)
+        + half(S["iq_ref"])
+        + FLOAT_STEP
+    )
     assert_unsaturated(iq_f, iq_bound)
     check(np.abs(s1_x - s1_f), s1_bound, "PI s1")
     check(np.abs(iq_x - iq_f), iq_bound, "PI iq_ref")
@@ -244,8 +251,14 @@ def test_csmc_fixed_vs_float():
     sig_bound = dc("csmc_c2_ts") * e_r + FLOAT_STEP
     assert np.all(np.abs(sig_f) > sig_bound), "precondition: sgn(sigma) must agree"
     s1_bound = np.cumsum(np.full(e_r.shape, dc("csmc_c3_ts")), axis=1) + steps(e_r.shape) * FLOAT_STEP
-    iq_bound = (s1_bound + 2 * half(S["iq_sum"]) + dc("csmc_c2") * e_r + dc("inv_g_ts") * dwr_of(wr_c)
-                + half(S["iq_ref"]) + FLOAT_STEP)
+    iq_bound = (
+        s1_bound
+        + 2 * half(S["iq_sum"])
+        + dc("csmc_c2") * e_r
+        + dc("inv_g_ts") * dwr_of(wr_c)
+        + half(S["iq_ref"])
+        + FLOAT_STEP
+    )
     assert_unsaturated(iq_f, iq_bound)
     check(np.abs(s1_x - s1_f), s1_bound, "CSMC s1")
     check(np.abs(iq_x - iq_f), iq_bound, "CSMC iq_ref")
@@ -275,14 +288,22 @@ def test_rcsmc_fixed_vs_float():
     iq_x, s1_x = run_fixed_velocity(McRcsmc(), wr_c, w_c, z2_c)
     iq_f, s1_f, sig_f = run_float_velocity(cf.KIND["rcsmc"], wr_c, w_c, z2_c)
 
-    tb, ta = t_err_bound(e_r), e_r ** alpha
+    tb, ta = t_err_bound(e_r), e_r**alpha
     sig_bound = cv("rcsmc_c0_ts") * tb + dc("rcsmc_c0_ts") * ta + FLOAT_STEP
     assert np.all(np.abs(sig_f) > sig_bound), "precondition: sgn(sigma) must agree"
     s1_bound = np.cumsum(np.full(e_r.shape, dc("rcsmc_c1_ts")), axis=1) + steps(e_r.shape) * FLOAT_STEP
     ffd = dwr_of(wr_c) + np.abs(real(z2_c, S["eso_z2"]))
-    iq_bound = (s1_bound + cv("rcsmc_c0") * tb + dc("rcsmc_c0") * ta + half(S["iq_sum"])
-                + cv("inv_g_ts") * half(S["omega_ff"]) + dc("inv_g_ts") * ffd + half(S["iq_sum"])
-                + half(S["iq_ref"]) + FLOAT_STEP)
+    iq_bound = (
+        s1_bound
+        + cv("rcsmc_c0") * tb
+        + dc("rcsmc_c0") * ta
+        + half(S["iq_sum"])
+        + cv("inv_g_ts") * half(S["omega_ff"])
+        + dc("inv_g_ts") * ffd
+        + half(S["iq_sum"])
+        + half(S["iq_ref"])
+        + FLOAT_STEP
+    )
     assert_unsaturated(iq_f, iq_bound)
     check(np.abs(s1_x - s1_f), s1_bound, "RCSMC s1")
     check(np.abs(iq_x - iq_f), iq_bound, "RCSMC iq_ref")
@@ -319,9 +340,18 @@ def test_eso_fixed_vs_float():
             cf.eso_update(prm, st_f, w_si, real(iq_c[b, k], S["iq_ref"]) * IB)
             z_f[b, k] = st_f[cf.V_Z1] / W, st_f[cf.V_Z2] * TS / W
 
-    eta = np.stack([2 * half(S["eso_z1"]) + dc("eso_l2_ts") * np.abs(eps)
-                    + dc("eso_g_ts") * np.abs(real(iq_c, S["iq_ref"])),
-                    half(S["eso_z2"]) + dc("eso_l1_ts2") * np.abs(eps)], axis=2) + FLOAT_STEP
+    eta = (
+        np.stack(
+            [
+                2 * half(S["eso_z1"])
+                + dc("eso_l2_ts") * np.abs(eps)
+                + dc("eso_g_ts") * np.abs(real(iq_c, S["iq_ref"])),
+                half(S["eso_z2"]) + dc("eso_l1_ts2") * np.abs(eps),
+            ],
+            axis=2,
+        )
+        + FLOAT_STEP
+    )
     a = np.array([[1 - cv("eso_l2_ts"), 1.0], [-cv("eso_l1_ts2"), 1.0]])
     pw = [np.eye(2)]
     for _ in range(kk):
@@ -329,7 +359,7 @@ def test_eso_fixed_vs_float():
     absp = np.abs(np.array(pw))  # |A**m|, m = 0..kk
     bound = np.zeros((B, kk, 2))
     for k in range(kk):  # after step k the error holds eta[0..k]
-        bound[:, k] = np.einsum("mij,bmj->bi", absp[k::-1][:k + 1], eta[:, :k + 1])
+        bound[:, k] = np.einsum("mij,bmj->bi", absp[k::-1][: k + 1], eta[:, : k + 1])
     check(np.abs(z_x[..., 0] - z_f[..., 0]), bound[..., 0], "ESO z1")
     check(np.abs(z_x[..., 1] - z_f[..., 1]), bound[..., 1], "ESO z2")
 
@@ -359,8 +389,9 @@ def test_pos_pi_fixed_vs_float():
     for b in range(B):
         st_f = np.zeros(2)
         for k in range(K):
-            w_f[b, k] = cf.position_step(prm, st_f, real(ref_c[b, k], th) * 2 * np.pi,
-                                         real(th_c[b, k], th) * 2 * np.pi) / W
+            w_f[b, k] = (
+                cf.position_step(prm, st_f, real(ref_c[b, k], th) * 2 * np.pi, real(th_c[b, k], th) * 2 * np.pi) / W
+            )
             s_f[b, k] = st_f[0] / W
     e_r = np.abs(real(ref_c - th_c, th))
     s_bound = np.cumsum(half(S["omega_integrator"]) + dc("pos_ki_ts") * e_r, axis=1) + steps(e_r.shape) * FLOAT_STEP

@@ -34,8 +34,16 @@ _bus = itertools.count()
 #: numeric keys for which -1 is a valid value (a step to -1 rpm)
 NEGATIVE_OK = {"scenario.target"}
 #: numeric keys for which 0 is a valid value
-ZERO_OK = {"board.node", "board.retries", "compare.delay", "limits.omega_err_max_rpm", "limits.omega_err_rms_rpm",
-           "limits.iq_err_max_a", "limits.overshoot_pct_max", "limits.settling_ms_max"}
+ZERO_OK = {
+    "board.node",
+    "board.retries",
+    "compare.delay",
+    "limits.omega_err_max_rpm",
+    "limits.omega_err_rms_rpm",
+    "limits.iq_err_max_a",
+    "limits.overshoot_pct_max",
+    "limits.settling_ms_max",
+}
 
 
 def _toml_value(v) -> str:
@@ -70,17 +78,36 @@ def _base(tmp_path: Path, link: str = NOWHERE) -> dict:
     """A bench file that sets every key of the SCHEMA that a velocity step takes."""
     return {
         "bench": {"name": "b", "out": str(tmp_path / "runs" / "out-b")},
-        "board": {"link": link, "node": 1, "timeout_s": 0.3, "retries": 3, "baudrate": 115200,
-                  "rs485_mode": "auto", "bus_log": "asc"},
-        "image": {"payload": str(PAYLOAD), "target": "dsp", "version": "0.2.0", "name": "mc_fw test",
-                  "force": False, "reset": True},
+        "board": {
+            "link": link,
+            "node": 1,
+            "timeout_s": 0.3,
+            "retries": 3,
+            "baudrate": 115200,
+            "rs485_mode": "auto",
+            "bus_log": "asc",
+        },
+        "image": {
+            "payload": str(PAYLOAD),
+            "target": "dsp",
+            "version": "0.2.0",
+            "name": "mc_fw test",
+            "force": False,
+            "reset": True,
+        },
         "params": {"write": True},
         "scenario": {"mode": "velocity", "target": 1000.0, "controller": "rcsmc", "duration_s": 0.03},
         "capture": {"channels": ["sat"], "pre": 100, "decimation": 1, "wait_s": 10.0},
         "compare": {"signals": ["omega", "w_ref", "iq_ref"], "delay": 0.0},
-        "limits": {"omega_err_max_rpm": 12.0, "omega_err_rms_rpm": 3.0, "iq_err_max_a": 1.0,
-                   "overshoot_pct_max": 2.0, "settling_ms_max": 20.0, "settling_band_pct": 2.0,
-                   "readout_complete": True},
+        "limits": {
+            "omega_err_max_rpm": 12.0,
+            "omega_err_rms_rpm": 3.0,
+            "iq_err_max_a": 1.0,
+            "overshoot_pct_max": 2.0,
+            "settling_ms_max": 20.0,
+            "settling_band_pct": 2.0,
+            "readout_complete": True,
+        },
     }
 
 
@@ -125,14 +152,29 @@ NUMERIC = dict(_numeric_keys())
 
 def test_numeric_keys_cover_the_stated_exceptions():
     assert NEGATIVE_OK <= set(NUMERIC) and ZERO_OK <= set(NUMERIC)
-    assert {"board.timeout_s", "board.retries", "board.node", "board.baudrate", "scenario.duration_s",
-            "capture.pre", "capture.decimation", "capture.wait_s", "compare.delay"} <= set(NUMERIC)
+    assert {
+        "board.timeout_s",
+        "board.retries",
+        "board.node",
+        "board.baudrate",
+        "scenario.duration_s",
+        "capture.pre",
+        "capture.decimation",
+        "capture.wait_s",
+        "compare.delay",
+    } <= set(NUMERIC)
 
 
 def _bad_numbers():
     for key, dom in NUMERIC.items():
-        vals = [("nan", math.nan), ("inf", math.inf), ("-inf", -math.inf), ("string", "1"), ("bool", True),
-                ("huge", 2**63 - 1 if isinstance(dom, Int) else 1e300)]
+        vals = [
+            ("nan", math.nan),
+            ("inf", math.inf),
+            ("-inf", -math.inf),
+            ("string", "1"),
+            ("bool", True),
+            ("huge", 2**63 - 1 if isinstance(dom, Int) else 1e300),
+        ]
         if isinstance(dom, Int):
             vals.append(("fraction", 1.5))
         if key not in NEGATIVE_OK:
@@ -217,17 +259,20 @@ def test_unknown_section_refused(tmp_path, capsys):
     _refused(rc, err, f, "scope")
 
 
-@pytest.mark.parametrize("edit, key, reason", [
-    (lambda d: d["capture"].update(wait_s=0.03), "capture.wait_s", "not longer than"),
-    (lambda d: d["compare"].update(delay=0.02), "compare.delay", "half the"),
-    (lambda d: d["compare"].update(signals=[]), "compare.signals", "at least one"),
-    (lambda d: d["compare"].update(signals=["theta"]), "compare.signals", "not a compared signal"),
-    (lambda d: d["scenario"].update(target=0.0), "scenario.target", "no edge"),
-    (lambda d: d["bench"].update(name="../up"), "bench.name", "path separators"),
-    (lambda d: d["bench"].update(out=str(PAYLOAD / "x")), "bench.out", "cannot be made"),
-    (lambda d: d["capture"].update(pre=40000, decimation=1000), "capture.pre", "at most 3600 s"),
-    (lambda d: d.update(flash={"dsp": {"config": "x.ccxml"}}), "flash.dsp.tool", "missing key"),
-])
+@pytest.mark.parametrize(
+    "edit, key, reason",
+    [
+        (lambda d: d["capture"].update(wait_s=0.03), "capture.wait_s", "not longer than"),
+        (lambda d: d["compare"].update(delay=0.02), "compare.delay", "half the"),
+        (lambda d: d["compare"].update(signals=[]), "compare.signals", "at least one"),
+        (lambda d: d["compare"].update(signals=["theta"]), "compare.signals", "not a compared signal"),
+        (lambda d: d["scenario"].update(target=0.0), "scenario.target", "no edge"),
+        (lambda d: d["bench"].update(name="../up"), "bench.name", "path separators"),
+        (lambda d: d["bench"].update(out=str(PAYLOAD / "x")), "bench.out", "cannot be made"),
+        (lambda d: d["capture"].update(pre=40000, decimation=1000), "capture.pre", "at most 3600 s"),
+        (lambda d: d.update(flash={"dsp": {"config": "x.ccxml"}}), "flash.dsp.tool", "missing key"),
+    ],
+)
 def test_contextual_refusals(tmp_path, capsys, edit, key, reason):
     doc = _base(tmp_path)
     edit(doc)
@@ -237,6 +282,7 @@ def test_contextual_refusals(tmp_path, capsys, edit, key, reason):
 
 
 # --- hilkit board flash --bench: the vendor-tool file ----------------------------------------
+
 
 @pytest.fixture
 def fake_tool(tmp_path, monkeypatch):
@@ -252,23 +298,30 @@ def fake_tool(tmp_path, monkeypatch):
     return ran
 
 
-@pytest.mark.parametrize("text, key, reason", [
-    ('[flash.fpga]\ntool = "openfpgaloader"\ncolour = "red"\n', "flash.fpga.colour", "unknown key"),
-    ('[flash.fpga]\ncable = "usb-blaster"\n', "flash.fpga.tool", "missing key"),
-    ('[flash.fpga]\ntool = 3\n', "flash.fpga.tool", "must be a string"),
-    ('[flash.fpga]\ntool = "jlink"\n', "flash.fpga.tool", "must be uniflash, dslite"),
-    ('[flash.dsp]\ntool = "openfpgaloader"\n', "flash.dsp.tool", "programs the FPGA, not the DSP"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\nconfig = "x.ccxml"\n', "flash.fpga.config", "not used by openfpgaloader"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\nargs = "-v"\n', "flash.fpga.args", "must be a list"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\nargs = [1]\n', "flash.fpga.args", "must be a list"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\ncable = ""\n', "flash.fpga.cable", "must not be empty"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\nsuffix = "../x"\n', "flash.fpga.suffix", "file suffix"),
-    ('[flash.fpga]\ntool = "bootloader"\nexe = "x"\n', "flash.fpga.exe", "not used by bootloader"),
-    ('[flash]\nfpga = "openfpgaloader"\n', "flash.fpga", "must be a table"),
-    ('[flash.cpld]\ntool = "openfpgaloader"\n', "flash.cpld", "unknown key"),
-    ('[flash.fpga]\ntool = "openfpgaloader"\n[board]\ntimeout_s = inf\n', "board.timeout_s", "must be finite"),
-    ('[flashing]\n', "flashing", "unknown section"),
-])
+@pytest.mark.parametrize(
+    "text, key, reason",
+    [
+        ('[flash.fpga]\ntool = "openfpgaloader"\ncolour = "red"\n', "flash.fpga.colour", "unknown key"),
+        ('[flash.fpga]\ncable = "usb-blaster"\n', "flash.fpga.tool", "missing key"),
+        ("[flash.fpga]\ntool = 3\n", "flash.fpga.tool", "must be a string"),
+        ('[flash.fpga]\ntool = "jlink"\n', "flash.fpga.tool", "must be uniflash, dslite"),
+        ('[flash.dsp]\ntool = "openfpgaloader"\n', "flash.dsp.tool", "programs the FPGA, not the DSP"),
+        (
+            '[flash.fpga]\ntool = "openfpgaloader"\nconfig = "x.ccxml"\n',
+            "flash.fpga.config",
+            "not used by openfpgaloader",
+        ),
+        ('[flash.fpga]\ntool = "openfpgaloader"\nargs = "-v"\n', "flash.fpga.args", "must be a list"),
+        ('[flash.fpga]\ntool = "openfpgaloader"\nargs = [1]\n', "flash.fpga.args", "must be a list"),
+        ('[flash.fpga]\ntool = "openfpgaloader"\ncable = ""\n', "flash.fpga.cable", "must not be empty"),
+        ('[flash.fpga]\ntool = "openfpgaloader"\nsuffix = "../x"\n', "flash.fpga.suffix", "file suffix"),
+        ('[flash.fpga]\ntool = "bootloader"\nexe = "x"\n', "flash.fpga.exe", "not used by bootloader"),
+        ('[flash]\nfpga = "openfpgaloader"\n', "flash.fpga", "must be a table"),
+        ('[flash.cpld]\ntool = "openfpgaloader"\n', "flash.cpld", "unknown key"),
+        ('[flash.fpga]\ntool = "openfpgaloader"\n[board]\ntimeout_s = inf\n', "board.timeout_s", "must be finite"),
+        ("[flashing]\n", "flashing", "unknown section"),
+    ],
+)
 def test_flash_bench_file_refused(tmp_path, capsys, fake_tool, text, key, reason):
     bench = tmp_path / "flash.toml"
     bench.write_text(text)
@@ -292,6 +345,7 @@ def test_flash_bench_file_accepted(tmp_path, capsys, fake_tool):
 
 
 # --- refusals that need the board: right after identify, before anything changes -------------
+
 
 @pytest.fixture
 def recorded_board():
@@ -345,24 +399,38 @@ def _commands(frames: list[bytes]) -> list[str]:
 
 def _board_state(board, link: str, frames: list[bytes]) -> dict:
     with Board(open_transport(link), node=board.node, timeout=0.5) as h:
-        state = {"log": h.read_log(), "flash": board.flash_counts(), "params": board.params_table(),
-                 "flash_status": h.request("flash_status"), "motion": h.status()["motion"],
-                 "capture": h.capture_status()["state"]}
+        state = {
+            "log": h.read_log(),
+            "flash": board.flash_counts(),
+            "params": board.params_table(),
+            "flash_status": h.request("flash_status"),
+            "motion": h.status()["motion"],
+            "capture": h.capture_status()["state"],
+        }
     frames.clear()
     return state
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("edit, key, reason, sent", [
-    # (6000 + 300) samples x 4 channels > 16384 words: the pre-trigger history alone is too long
-    (lambda d: d["capture"].update(pre=6000), "capture.pre", "at most 4094", ["identify"]),
-    # (100 + 10000) samples x 4 channels: the step's duration is (16384 / 4 - 100 samples fit)
-    (lambda d: d["scenario"].update(duration_s=1.0), "scenario.duration_s", "at most 0.3996 s", ["identify"]),
-    # a position step (6 channels with sat): 16384 / 6 - 100 = 2630 samples fit; status: where the rotor is
-    (lambda d: (d["scenario"].update(mode="position", target=0.25, duration_s=0.5),
-                d["compare"].update(signals=["omega", "iq_ref", "theta"])), "scenario.duration_s",
-     "at most 0.263 s, or raise capture.decimation", ["identify", "status"]),
-])
+@pytest.mark.parametrize(
+    "edit, key, reason, sent",
+    [
+        # (6000 + 300) samples x 4 channels > 16384 words: the pre-trigger history alone is too long
+        (lambda d: d["capture"].update(pre=6000), "capture.pre", "at most 4094", ["identify"]),
+        # (100 + 10000) samples x 4 channels: the step's duration is (16384 / 4 - 100 samples fit)
+        (lambda d: d["scenario"].update(duration_s=1.0), "scenario.duration_s", "at most 0.3996 s", ["identify"]),
+        # a position step (6 channels with sat): 16384 / 6 - 100 = 2630 samples fit; status: where the rotor is
+        (
+            lambda d: (
+                d["scenario"].update(mode="position", target=0.25, duration_s=0.5),
+                d["compare"].update(signals=["omega", "iq_ref", "theta"]),
+            ),
+            "scenario.duration_s",
+            "at most 0.263 s, or raise capture.decimation",
+            ["identify", "status"],
+        ),
+    ],
+)
 def test_refused_after_identify_before_anything_changes(tmp_path, capsys, recorded_board, edit, key, reason, sent):
     board, link, frames = recorded_board
     before = _board_state(board, link, frames)

@@ -122,12 +122,17 @@ def _spec_variant(tmp_path, name: str, edits: dict):
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("edits, what", [
-    ({"csmc_c2        = { sif = [0, 12, 16] }": "csmc_c2        = { sif = [0, 13, 16] }"},
-     "formats: formats.coefficients.csmc_c2"),
-    ({"alpha = 0.5": "alpha = 0.6"}, "tables: power_table"),
-    ({"current_kp = 21.99 ": "current_kp = 25.0 "}, "FPGA (build-time) codes: cur_kp"),
-])
+@pytest.mark.parametrize(
+    "edits, what",
+    [
+        (
+            {"csmc_c2        = { sif = [0, 12, 16] }": "csmc_c2        = { sif = [0, 13, 16] }"},
+            "formats: formats.coefficients.csmc_c2",
+        ),
+        ({"alpha = 0.5": "alpha = 0.6"}, "tables: power_table"),
+        ({"current_kp = 21.99 ": "current_kp = 25.0 "}, "FPGA (build-time) codes: cur_kp"),
+    ],
+)
 def test_parameter_set_of_another_build_refused(rig, tmp_path, edits, what):
     """A set whose build differs (a format, alpha -> the power table, an FPGA gain) is refused
     by the host before anything is sent, naming both hashes and what differs."""
@@ -152,13 +157,16 @@ def test_errors_are_answered(rig):
         host.request("param_read", first=20, count=10)
     assert e.value.name == "bad_argument"
     with pytest.raises(BoardError) as e:
-        host.request("capture_arm", trig_channel=99, edge=0, decimation=1, pre_trigger=0, length=10, level=0,
-                     channels=b"\x00")
+        host.request(
+            "capture_arm", trig_channel=99, edge=0, decimation=1, pre_trigger=0, length=10, level=0, channels=b"\x00"
+        )
     assert e.value.name == "bad_argument"
     # an unknown command id, sent raw
     host.seq = (host.seq + 1) & 0xFF
-    host.t.send(protocol.build_response(0, 0, 0, 0)[:0] or bytes([host.node, host.seq, 0x7E]) +
-                protocol.crc16(bytes([host.node, host.seq, 0x7E])).to_bytes(2, "big"))
+    host.t.send(
+        protocol.build_response(0, 0, 0, 0)[:0]
+        or bytes([host.node, host.seq, 0x7E]) + protocol.crc16(bytes([host.node, host.seq, 0x7E])).to_bytes(2, "big")
+    )
     rsp = protocol.parse_response(host.t.recv(1.0))
     assert rsp.status == protocol.PROTO.errors["unknown_command"] and rsp.seq == host.seq
 
@@ -168,12 +176,11 @@ def test_triggered_capture_to_trace(rig, tmp_path):
     board, _, host = rig
     chans = ["theta", "omega", "omega_ref", "iq_ref", "eso_z2", "sat"]
     level = round(50.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** PARAMS.signals["omega"].fmt.f)
-    n = host.arm(chans, trigger="omega", level_code=level, edge="rising", pre_trigger=200, length=1500,
-                 decimation=2)
+    n = host.arm(chans, trigger="omega", level_code=level, edge="rising", pre_trigger=200, length=1500, decimation=2)
     assert n == 1500
     time.sleep(0.3)  # let the pre-trigger history fill (400 periods = 40 ms of board time)
     assert host.capture_status()["state_name"] == "armed"
-    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** 30))
+    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2**30))
     st = host.wait_capture(timeout=5.0)
     cap = host.read_capture(st)  # CRC-16 per block, then CRC-32 of the whole
     host.stop()
@@ -209,6 +216,7 @@ def test_corrupted_request_and_response_retried(kind):
                 b[2] ^= 0x10 if b[2] not in (0x10, 0x00) else 0x01  # never create or remove a delimiter
                 return bytes(b)
             return data
+
         return f
 
     board, link, url = _start(kind, mangle_rx=flip_first("rx"))
@@ -272,8 +280,11 @@ def test_rs485_mode_profile():
 @pytest.mark.gcc
 def test_udp_multicast_other_process():
     chan = f"239.74.163.{os.getpid() % 200 + 10}"
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can",
-                             f"udp_multicast:{chan}"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--can", f"udp_multicast:{chan}"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         # the board process may build the firmware first: wait (bounded) for its "ready" line
         deadline, seen = time.monotonic() + 60, []
@@ -302,8 +313,16 @@ def test_outcome_of_state_changing_requests(kind):
         host.capture_status()
         assert host.may_have_acted() == [] and host.outcome == {}
         with pytest.raises(BoardError):  # refused (bad channel id): nothing applied
-            host.request("capture_arm", trig_channel=99, edge=0, decimation=1, pre_trigger=0, length=10, level=0,
-                         channels=b"\x00")
+            host.request(
+                "capture_arm",
+                trig_channel=99,
+                edge=0,
+                decimation=1,
+                pre_trigger=0,
+                length=10,
+                level=0,
+                channels=b"\x00",
+            )
         assert host.may_have_acted() == []
         host.start("velocity", 0)
         host.stop()
@@ -312,8 +331,11 @@ def test_outcome_of_state_changing_requests(kind):
         with pytest.raises(BoardTimeout):
             host.stop()
         assert host.outcome == {"motion_start": [1, 0], "motion_stop": [2, 1]}
-        assert host.may_have_acted() == ["motion_start answered", "motion_stop answered (x2)",
-                                         "motion_stop sent without an answer"]
+        assert host.may_have_acted() == [
+            "motion_start answered",
+            "motion_stop answered (x2)",
+            "motion_stop sent without an answer",
+        ]
 
 
 def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
@@ -334,8 +356,10 @@ def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 4
     lines = capsys.readouterr().err.strip().splitlines()
     assert "openFPGALoader failed (exit 1): erase ok, write failed at 0x4000" in lines[0], lines
-    assert lines[1].startswith("hilkit: board flash: the board may have acted: openFPGALoader ran and failed, "
-                               "the FPGA may be partly programmed"), lines
+    assert lines[1].startswith(
+        "hilkit: board flash: the board may have acted: openFPGALoader ran and failed, "
+        "the FPGA may be partly programmed"
+    ), lines
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 3
     assert "may have acted" not in capsys.readouterr().err

@@ -65,6 +65,7 @@ def kind(request):
 
 # --- the image format ---------------------------------------------------------------------
 
+
 def test_image_roundtrip_and_errors(tmp_path):
     img = _img(1000, "1.2.3")
     data = img.pack()
@@ -101,6 +102,7 @@ def test_image_roundtrip_and_errors(tmp_path):
 
 # --- end to end ---------------------------------------------------------------------------
 
+
 def _figures(res: flash.FlashResult, kind: str, img: image.Image) -> str:
     """Link-time figures at 1 Mbit/s for this protocol (stop-and-wait, one block per request)."""
     bs = 128
@@ -108,20 +110,24 @@ def _figures(res: flash.FlashResult, kind: str, img: image.Image) -> str:
     rsp = 4 + 2
     n = -(-img.length // bs)
     can_frames = len(protocol.can_segment(b"\x01" * req))
+
     # classical CAN, 11-bit id: 47 + 8 dlc bits (incl. 3 IFS), + worst-case stuffing
     def bits(dlc, worst):
         b = 47 + 8 * dlc
         return b + ((34 + 8 * dlc - 1) // 4 if worst else 0)
+
     last = (req - 6) % 7 or 7
     frames_req = [8] * (can_frames - 1) + [1 + last]
     can_nom = n * (sum(bits(d, False) for d in frames_req) + bits(rsp + 1, False)) / 1e6
     can_worst = n * (sum(bits(d, True) for d in frames_req) + bits(rsp + 1, True)) / 1e6
     uart = n * ((len(protocol.cobs_encode(b"\x01" * req)) + len(protocol.cobs_encode(b"\x01" * rsp))) * 10) / 1e6
-    return (f"[flash {kind}] {img.length // 1024} KiB in {res.seconds:.2f} s wall (emulation, "
-            f"{res.bytes_sent / res.seconds / 1e3:.0f} kB/s, {res.blocks_sent} blocks, "
-            f"{res.seconds / max(res.blocks_sent, 1) * 1e3:.2f} ms/block round trip); at 1 Mbit/s the link "
-            f"alone needs: CAN {can_nom:.2f} s nominal / {can_worst:.2f} s worst-case stuffing "
-            f"({can_frames}+1 frames per {bs}-byte block), RS485 {uart:.2f} s")
+    return (
+        f"[flash {kind}] {img.length // 1024} KiB in {res.seconds:.2f} s wall (emulation, "
+        f"{res.bytes_sent / res.seconds / 1e3:.0f} kB/s, {res.blocks_sent} blocks, "
+        f"{res.seconds / max(res.blocks_sent, 1) * 1e3:.2f} ms/block round trip); at 1 Mbit/s the link "
+        f"alone needs: CAN {can_nom:.2f} s nominal / {can_worst:.2f} s worst-case stuffing "
+        f"({can_frames}+1 frames per {bs}-byte block), RS485 {uart:.2f} s"
+    )
 
 
 @pytest.mark.gcc
@@ -139,8 +145,12 @@ def test_flash_256k_commit_and_boot(kind, capsys):
             print("\n" + _figures(res, kind, img))
         rig.board.reset()  # the new image runs after a restart
         ident = h.identify()
-        assert (ident["image_bank"], ident["image_version"], ident["image_crc32"], ident["image_length"]) == \
-            (0, img.version, img.crc32, img.length)
+        assert (ident["image_bank"], ident["image_version"], ident["image_crc32"], ident["image_length"]) == (
+            0,
+            img.version,
+            img.crc32,
+            img.length,
+        )
         assert "boot_image" in [e["name"] for e in h.read_log()]
         # the same image again: skipped (identify reports the running image)
         again = flash.flash_image(h, img)
@@ -333,7 +343,7 @@ def test_wrong_crc32_refuses_commit():
         assert e.value.name == "not_ready"
         b = h.request("flash_begin", target=1, version=img.version, length=img.length, crc32=img.crc32 ^ 0xDEAD)
         for k in range(b["n_blocks"]):
-            d = img.payload[k * 128:(k + 1) * 128]
+            d = img.payload[k * 128 : (k + 1) * 128]
             h.request("flash_write", offset=k * 128, block_crc16=protocol.crc16(d), data=d)
         with pytest.raises(BoardError) as e:
             h.request("flash_verify")
@@ -530,6 +540,7 @@ def test_boot_power_cuts_under_sanitizers():
 
 # --- the CLI and the vendor tools -------------------------------------------------------------
 
+
 @pytest.mark.gcc
 def test_cli_flash_and_skip(tmp_path, capsys):
     from firmware_model.cli.hilkit import main
@@ -545,8 +556,22 @@ def test_cli_flash_and_skip(tmp_path, capsys):
         assert "skipped" in capsys.readouterr().out
     raw = tmp_path / "fw.bin"
     raw.write_bytes(b"\x11" * 300)
-    assert main(["board", "image", str(raw), "--target", "fpga", "--version", "1.0.0", "--out",
-                 str(tmp_path / "fpga.hkimg")]) == 0
+    assert (
+        main(
+            [
+                "board",
+                "image",
+                str(raw),
+                "--target",
+                "fpga",
+                "--version",
+                "1.0.0",
+                "--out",
+                str(tmp_path / "fpga.hkimg"),
+            ]
+        )
+        == 0
+    )
     assert main(["board", "image", str(tmp_path / "fpga.hkimg")]) == 0
     bad = tmp_path / "bad.hkimg"
     bad.write_bytes(f.read_bytes()[:-3])
@@ -557,11 +582,16 @@ def test_cli_flash_and_skip(tmp_path, capsys):
 def test_vendor_tool_missing_is_named(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     bench = tmp_path / "bench.toml"
-    bench.write_text('[flash.dsp]\ntool = "uniflash"\nconfig = "f28m35.ccxml"\n'
-                     '[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n')
+    bench.write_text(
+        '[flash.dsp]\ntool = "uniflash"\nconfig = "f28m35.ccxml"\n'
+        '[flash.fpga]\ntool = "openfpgaloader"\ncable = "usb-blaster"\n'
+    )
     b = flash.load_bench(bench)
-    with pytest.raises(flash.VendorToolMissing, match=r"\[flash.fpga\]: openFPGALoader executable 'openFPGALoader' "
-                                                  r"not found on PATH"):
+    with pytest.raises(
+        flash.VendorToolMissing,
+        match=r"\[flash.fpga\]: openFPGALoader executable 'openFPGALoader' "
+        r"not found on PATH",
+    ):
         flash.vendor_flash(b, image.unpack(image.pack(b"\x01" * 64, "fpga", "1.0.0")))
     with pytest.raises(flash.VendorToolMissing, match=r"TI UniFlash \(DSLite command line\) executable 'dslite.sh'"):
         flash.vendor_flash(b, _img(256))
@@ -585,8 +615,9 @@ def test_vendor_tool_runs_with_payload(tmp_path, monkeypatch):
     bin_dir.mkdir()
     log = tmp_path / "argv.txt"
     tool = bin_dir / "openFPGALoader"
-    tool.write_text(f'#!/bin/sh\necho "$@" > {log}\nlast=""; for a; do last="$a"; done\n'
-                    f'cp "$last" {tmp_path}/got.bin\n')
+    tool.write_text(
+        f'#!/bin/sh\necho "$@" > {log}\nlast=""; for a; do last="$a"; done\ncp "$last" {tmp_path}/got.bin\n'
+    )
     tool.chmod(tool.stat().st_mode | stat.S_IEXEC)
     monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
     bench = tmp_path / "bench.toml"

@@ -74,9 +74,12 @@ class Emulator:
 
     def __init__(self, flash: Path, pty: Path, started: list):
         self.pty = pty
-        self.proc = subprocess.Popen([str(HILKIT), "board", "emulate", "--rs485", str(pty), "--flash", str(flash),
-                                      "--speed", "0.2"],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [str(HILKIT), "board", "emulate", "--rs485", str(pty), "--flash", str(flash), "--speed", "0.2"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         started.append(self.proc)
         deadline, line = time.monotonic() + 30, ""
         while time.monotonic() < deadline and not line.startswith("ready:"):
@@ -151,8 +154,7 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, flash_bytes, c
 
     # the kill plan, all drawn up front: the same for a seed whatever the rounds do
     modes = ("block", "flash_begin", "flash_verify", "flash_commit", "time", "after commit")
-    plan = [(m, rng.random(), rng.random())
-            for m in rng.choices(modes, weights=[8, 3, 2, 3, 4, 4], k=N_KILLS + SPARE)]
+    plan = [(m, rng.random(), rng.random()) for m in rng.choices(modes, weights=[8, 3, 2, 3, 4, 4], k=N_KILLS + SPARE)]
     rounds, spoiled = [], []
     for i, (mode, u_block, u_delay) in enumerate(plan):
         if len(rounds) == N_KILLS:
@@ -211,10 +213,12 @@ def test_sigkill_during_flash_boots_old_or_new(tmp_path, started, flash_bytes, c
     n_new = sum(nw for _, _, nw in rounds)
     seen = ", ".join(f"{m}: {sum(r[0] == m for r in rounds)}" for m in modes)
     with capsys.disabled():
-        print(f"\n[flash crash] seed {SEED}: {len(rounds)} SIGKILLs ({seen}); "
-              f"{n_commit} after the host reported the commit (all boot the new image), "
-              f"{len(rounds) - n_commit} before it ({n_new - n_commit} of them boot the new image, the rest the "
-              f"old); {len(spoiled)} spare rounds used; {wall:.1f} s")
+        print(
+            f"\n[flash crash] seed {SEED}: {len(rounds)} SIGKILLs ({seen}); "
+            f"{n_commit} after the host reported the commit (all boot the new image), "
+            f"{len(rounds) - n_commit} before it ({n_new - n_commit} of them boot the new image, the rest the "
+            f"old); {len(spoiled)} spare rounds used; {wall:.1f} s"
+        )
     assert len(rounds) == N_KILLS >= 20, spoiled
     # both sides of the commit were cut: the test saw kills that must keep the old image
     assert n_commit >= 3 and len(rounds) - n_commit >= 3, rounds
@@ -225,8 +229,12 @@ def test_flash_file_refused_before_the_board_starts(tmp_path, flash_bytes, capsy
     short = tmp_path / "short.bin"
     short.write_bytes(b"\xff" * 1000)
     held = tmp_path / "held.bin"
-    cases = [(short, "1000 bytes, a flash file has"), (tmp_path, "is a folder"),
-             (tmp_path / "none" / "f.bin", "does not exist"), (held, "in use by another emulated board")]
+    cases = [
+        (short, "1000 bytes, a flash file has"),
+        (tmp_path, "is a folder"),
+        (tmp_path / "none" / "f.bin", "does not exist"),
+        (held, "in use by another emulated board"),
+    ]
     with FlashFile(held, flash_bytes):  # created erased, and locked by this "board"
         assert held.read_bytes() == b"\xff" * flash_bytes
         for path, reason in cases:

@@ -20,8 +20,10 @@ SPEC = spec_mod.load()
 @pytest.mark.parametrize("controller", ["rcsmc", "pi"])
 def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
     p = tmp_path / "step0.toml"
-    p.write_text('[scenario]\nname = "step0"\nduration_s = 0.01\n\n[reference]\nkind = "velocity"\n'
-                 'interp = "step"\npoints = [[0.0, 800.0]]\n\n[load]\npoints = [[0.0, 0.0]]\n')
+    p.write_text(
+        '[scenario]\nname = "step0"\nduration_s = 0.01\n\n[reference]\nkind = "velocity"\n'
+        'interp = "step"\npoints = [[0.0, 800.0]]\n\n[load]\npoints = [[0.0, 0.0]]\n'
+    )
     tr = cosim.run(SPEC, scenario.load(p), controller, mode="fixed")
     board = EmulatedBoard(plant="fpga")
     target = int(tr["dsp.omega_ref"][0])

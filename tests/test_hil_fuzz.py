@@ -32,8 +32,11 @@ def _valid_request(rng: random.Random) -> bytes:
     if c.request.tail:
         name, typ = c.request.tail
         k = rng.randrange(0, 12)
-        vals[name] = bytes(rng.randrange(10) for _ in range(k)) if typ == "u8" else \
-            [rng.getrandbits(63) * rng.choice([1, -1]) for _ in range(k)]
+        vals[name] = (
+            bytes(rng.randrange(10) for _ in range(k))
+            if typ == "u8"
+            else [rng.getrandbits(63) * rng.choice([1, -1]) for _ in range(k)]
+        )
         vals.get("count") is not None and rng.random() < 0.5 and vals.update(count=k)
     payload = c.request.pack(vals)[: protocol.PROTO.max_payload_request]
     return protocol.build_request(rng.choice([1, 1, 1, 0, 2]), rng.randrange(256), c.id, payload)
@@ -47,9 +50,9 @@ def _mutate(rng: random.Random, d: bytes) -> bytes:
             i = rng.randrange(len(b) * 8)
             b[i // 8] ^= 1 << (i % 8)
         elif op == 1 and b:
-            del b[rng.randrange(len(b)):]
+            del b[rng.randrange(len(b)) :]
         elif op == 2:
-            b[rng.randrange(len(b) + 1):0] = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9)))
+            b[rng.randrange(len(b) + 1) : 0] = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9)))
         elif op == 3 and b:
             b[rng.randrange(len(b))] = rng.choice([0, 0xFF, 0x80, 0x7F])
         else:
@@ -76,7 +79,9 @@ def frames(n: int, seed: int = 7):
 @pytest.mark.slow
 def test_python_decoders_never_crash():
     dec, can = protocol.CobsDecoder(), protocol.CanReassembler()
-    layouts = [c.response for c in protocol.PROTO.commands.values()] + [c.request for c in protocol.PROTO.commands.values()]
+    layouts = [c.response for c in protocol.PROTO.commands.values()] + [
+        c.request for c in protocol.PROTO.commands.values()
+    ]
     n_ok = 0
     for k, f in enumerate(frames(N)):
         for pkt in dec.feed(f + b"\x00"):
@@ -90,7 +95,7 @@ def test_python_decoders_never_crash():
         except protocol.ProtocolError:
             pass
         for i in range(0, len(f), 8):
-            out = can.feed(f[i:i + 8])
+            out = can.feed(f[i : i + 8])
             if out is not None:
                 try:
                     protocol.parse_request(out)
@@ -108,8 +113,7 @@ def test_python_decoders_never_crash():
 
 @pytest.fixture(scope="module")
 def runner():
-    return gcc.build_exe([gcc.HOST / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz",
-                            sanitize=True)
+    return gcc.build_exe([gcc.HOST / "mc_proto_fuzz.c", *FW_SOURCES], "mc_proto_fuzz", sanitize=True)
 
 
 @pytest.mark.slow

@@ -25,7 +25,10 @@ def test_definition_consistent():
         assert 4 + c.response.size + 2 <= protocol.PROTO.max_packet
         assert 3 + c.request.size + 2 <= protocol.PROTO.max_packet
     # the parameter table carries every generated coefficient
-    assert protocol.PROTO.command("param_read").response.size + 8 * len(COEFFICIENTS) <= protocol.PROTO.max_payload_response
+    assert (
+        protocol.PROTO.command("param_read").response.size + 8 * len(COEFFICIENTS)
+        <= protocol.PROTO.max_payload_response
+    )
 
 
 def test_crc16_check_value():
@@ -92,7 +95,7 @@ def test_c_link_layer_equals_python(clib):
         assert ~clib.mc_proto_crc32_update(0xFFFFFFFF, d, n) & 0xFFFFFFFF == protocol.crc32(d)
         m = clib.mc_proto_cobs_encode(d, n, out, len(out))
         assert out.raw[:m] == protocol.cobs_encode(d)
-        k = clib.mc_proto_cobs_decode(out.raw[:m - 1], m - 1, out, len(out))
+        k = clib.mc_proto_cobs_decode(out.raw[: m - 1], m - 1, out, len(out))
         assert out.raw[:k] == d
         segs = protocol.can_segment(d)
         assert clib.mc_proto_can_frames(n) == len(segs)

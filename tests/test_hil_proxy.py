@@ -48,8 +48,10 @@ PLANS = {
     "rs485": {"drop": 5e-4, "corrupt": 5e-4, "duplicate": 5e-4, "delay": 1e-3, "delay_s": 0.01},
     "can": {"drop": 4e-3, "corrupt": 4e-3, "duplicate": 4e-3, "delay": 4e-3, "delay_s": 0.01, "reorder": 4e-3},
 }
-RANDOM_KINDS = {"rs485": ("dropped", "corrupted", "duplicated", "delayed"),
-                "can": ("dropped", "corrupted", "duplicated", "delayed", "reordered")}
+RANDOM_KINDS = {
+    "rs485": ("dropped", "corrupted", "duplicated", "delayed"),
+    "can": ("dropped", "corrupted", "duplicated", "delayed", "reordered"),
+}
 
 
 def _new_board() -> EmulatedBoard:
@@ -66,8 +68,9 @@ class Rig:
         n = next(_names)
         if kind == "rs485":
             self.link, board_path = PtyLink.open_pty()
-            self.proxy = Rs485Proxy(board_path, host_link=tmp_path / f"host-pty-{n}", plan=self.plan,
-                                    reset_hook=self.board.reset)
+            self.proxy = Rs485Proxy(
+                board_path, host_link=tmp_path / f"host-pty-{n}", plan=self.plan, reset_hook=self.board.reset
+            )
             self.url = f"rs485:{self.proxy.host_path}"
         else:
             bchan, hchan = (f"hil_proxy_{os.getpid()}_{n}_{s}" for s in ("board", "host"))
@@ -97,8 +100,10 @@ def kind(request):
 
 def report(capsys, title: str, rig: Rig, host: Board | None = None) -> None:
     with capsys.disabled():
-        print(f"\n[{title} / {rig.kind}] injected {rig.proxy.injected}, units {rig.proxy.stats['units']}"
-              + (f", host {host.stats}" if host else ""))
+        print(
+            f"\n[{title} / {rig.kind}] injected {rig.proxy.injected}, units {rig.proxy.stats['units']}"
+            + (f", host {host.stats}" if host else "")
+        )
 
 
 def assert_random_faults(rig: Rig, kinds=None) -> None:
@@ -108,6 +113,7 @@ def assert_random_faults(rig: Rig, kinds=None) -> None:
 
 
 # --- the board's own view, not through any host code -----------------------------------------
+
 
 class Direct:
     """Requests straight into the firmware through the link the rig does *not* serve (CAN for
@@ -148,7 +154,7 @@ class Direct:
 
 def _capture(host: Board, length: int = 800) -> dict:
     """A done capture of a velocity step (varying data), armed and read through ``host``."""
-    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2 ** 30))
+    host.start("velocity", round(300.0 / PARAMS.spec["base"]["speed_rpm"] * 2**30))
     assert host.arm(CHANNELS, trigger="omega", edge="immediate", length=length) == length
     return host.wait_capture(timeout=5.0)
 
@@ -163,6 +169,7 @@ def _units(rig: Rig, n_bytes: int) -> int:
 
 
 # --- (a) captures ---------------------------------------------------------------------------
+
 
 @pytest.mark.gcc
 def test_capture_through_faulty_link_equals_board_bytes(kind, tmp_path, capsys):
@@ -219,13 +226,14 @@ def test_missing_block_is_named(tmp_path):
 
 # --- (b) parameters -------------------------------------------------------------------------
 
+
 @pytest.mark.gcc
 def test_params_written_through_faulty_link_are_what_the_board_holds(kind, tmp_path, capsys):
     with Rig(kind, tmp_path, duplicate=PLANS[kind]["duplicate"] * 4) as rig, rig.host() as host:
         for k in range(1, 7):
             changed = list(SPEC_CODES)
             changed[10] -= k % 2
-            changed[16] //= 2 ** k
+            changed[16] //= 2**k
             assert host.write_params(changed, build_hash32(PARAMS)) == len(changed)
             assert rig.board.params_table() == changed
             assert host.read_params() == (build_hash32(PARAMS), changed)
@@ -237,6 +245,7 @@ def test_params_written_through_faulty_link_are_what_the_board_holds(kind, tmp_p
 
 
 # --- (c) bounded calls ----------------------------------------------------------------------
+
 
 def _bounded(bound_s: float, fn, *exc):
     t0 = time.monotonic()
@@ -257,8 +266,13 @@ def test_host_never_hangs_blackout_and_reboot(kind, tmp_path, capsys):
     with Rig(kind, tmp_path) as rig, rig.host(timeout, retries) as host:
         # 100 % drop for a while: every call raises BoardTimeout within one request's bound
         rig.proxy.blackout(1.6)
-        calls = [host.identify, host.status, host.capture_status, host.read_params,
-                 lambda: host.write_params(SPEC_CODES, build_hash32(PARAMS))]
+        calls = [
+            host.identify,
+            host.status,
+            host.capture_status,
+            host.read_params,
+            lambda: host.write_params(SPEC_CODES, build_hash32(PARAMS)),
+        ]
         for fn in calls:
             e, _ = _bounded(per_request, fn, BoardTimeout)
             assert isinstance(e, BoardTimeout)
@@ -306,7 +320,7 @@ def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
         assert isinstance(e, CaptureIncomplete), repr(e)
         # RS485: the host sees the hangup (TransportError); CAN: frames lost (BoardTimeout)
         assert isinstance(e.cause, TransportError if kind == "rs485" else BoardTimeout), repr(e.cause)
-        assert 0 < e.offset < len(ref) and e.partial == ref[:e.offset]
+        assert 0 < e.offset < len(ref) and e.partial == ref[: e.offset]
         assert rig.proxy.injected["reopens"] == 1
         while rig.proxy.blacked_out:
             time.sleep(0.05)
@@ -315,6 +329,7 @@ def test_disconnect_reopen_mid_capture(kind, tmp_path, capsys):
 
 
 # --- (d) flashing ---------------------------------------------------------------------------
+
 
 def _img(n: int, version: str, seed: int) -> image.Image:
     import random
@@ -364,6 +379,7 @@ def test_flash_through_lossy_link(kind, tmp_path, capsys):
 
 # --- the CAN proxy on udp_multicast; the command line ------------------------------------------
 
+
 @pytest.mark.gcc
 def test_can_proxy_udp_multicast(tmp_path, capsys):
     """Two multicast groups: the board on one, the host on the other, only the proxy joins
@@ -373,9 +389,11 @@ def test_can_proxy_udp_multicast(tmp_path, capsys):
     board = _new_board()
     link = CanLink("udp_multicast", bgrp, port=port)  # another port: see CanProxy's doc
     plan = FaultPlan(seed=5, drop=5e-3, corrupt=5e-3)
-    with BoardThread(board, [link]), \
-            CanProxy(("udp_multicast", hgrp), ("udp_multicast", bgrp, {"port": port}), plan) as px, \
-            Board(open_transport(f"can:udp_multicast:{hgrp}"), timeout=0.15, retries=10) as host:
+    with (
+        BoardThread(board, [link]),
+        CanProxy(("udp_multicast", hgrp), ("udp_multicast", bgrp, {"port": port}), plan) as px,
+        Board(open_transport(f"can:udp_multicast:{hgrp}"), timeout=0.15, retries=10) as host,
+    ):
         for _ in range(4):
             assert host.read_params() == (build_hash32(PARAMS), SPEC_CODES)
         assert host.write_param_set(PARAMS) == len(SPEC_CODES)
@@ -409,9 +427,25 @@ def test_cli_rs485_between_board_and_host(tmp_path, capsys):
     link, board_path = PtyLink.open_pty()
     host_pty = tmp_path / "hil-host"
     with BoardThread(board, [link]):
-        proc = subprocess.Popen([sys.executable, "-m", "hil.proxy", "--rs485", f"{host_pty}:{board_path}",
-                                 "--drop", "2e-3", "--corrupt", "2e-3", "--seed", "3", "--schedule", "#3000:blackout:0.3"],
-                                stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hil.proxy",
+                "--rs485",
+                f"{host_pty}:{board_path}",
+                "--drop",
+                "2e-3",
+                "--corrupt",
+                "2e-3",
+                "--seed",
+                "3",
+                "--schedule",
+                "#3000:blackout:0.3",
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert select.select([proc.stdout], [], [], 20)[0], "proxy not ready within 20 s"
             assert proc.stdout.readline().startswith("ready: fault proxy rs485")
@@ -451,7 +485,9 @@ def _codes(path: Path) -> bytes:
     from firmware_model.sim.trace import Trace
 
     tr = Trace.load(path)
-    cols = [(tr[f"{c}_code"].astype("int64") >> protocol.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")]
+    cols = [
+        (tr[f"{c}_code"].astype("int64") >> protocol.PROTO.channels[c].shift) for c in ("omega", "omega_ref", "iq_ref")
+    ]
     return np.column_stack(cols).astype("<i4").tobytes()
 
 
@@ -462,8 +498,10 @@ def test_capture_cli_at_1e3_per_byte_with_defaults(tmp_path, capsys):
     byte: it succeeds, and its bytes equal the board's own and a clean re-read of the capture."""
     with Rig("rs485", tmp_path, **NOISY_1E3) as rig:
         noisy, clean = tmp_path / "noisy.npz", tmp_path / "clean.npz"
-        rc, out, err, dt = _cli(["board", "capture", "--link", rig.url, "--level", "50", "--step-velocity-rpm",
-                                 "300", "--out", str(noisy)], capsys)
+        rc, out, err, dt = _cli(
+            ["board", "capture", "--link", rig.url, "--level", "50", "--step-velocity-rpm", "300", "--out", str(noisy)],
+            capsys,
+        )
         assert rc == 0, err
         assert "captured 1000 samples x 3 channels, 12000 bytes" in out, out
         inj = dict(rig.proxy.injected)
@@ -494,8 +532,10 @@ def test_capture_readout_survives_5s_link_cut(kind, tmp_path, capsys):
         cap = host.read_capture(st)
         dt = time.monotonic() - t0
         assert _raw(cap) == ref and cap.crc32 == protocol.crc32(ref)
-        assert rig.proxy.injected["reopens"] == 1 and rig.proxy.stats["blackout_lost"] + rig.proxy.stats[
-            "disconnect_lost"] + host.stats["retries"] > 0
+        assert (
+            rig.proxy.injected["reopens"] == 1
+            and rig.proxy.stats["blackout_lost"] + rig.proxy.stats["disconnect_lost"] + host.stats["retries"] > 0
+        )
         assert 5.0 <= dt < 5.0 + 4.0, dt  # the cut, then back within a few attempts (the bound is 10 s)
         if kind == "rs485":
             assert host.stats["reconnects"] >= 1  # the hung-up pty was reopened
@@ -545,8 +585,10 @@ def _events(rig: Rig) -> list[str]:
         r = d.request("log_read", first=first)
         ents = r["entries"]
         size = protocol.PROTO.log_entry.size
-        out += [protocol.PROTO.events[protocol.PROTO.log_entry.unpack(ents[k:k + size])["event"]][0]
-                for k in range(0, len(ents), size)]
+        out += [
+            protocol.PROTO.events[protocol.PROTO.log_entry.unpack(ents[k : k + size])["event"]][0]
+            for k in range(0, len(ents), size)
+        ]
         if r["next"] == r["first"]:
             return out
         first = r["next"]
@@ -580,8 +622,10 @@ def test_outcome_reported_and_retries_act_once(tmp_path, capsys):
             lines = err.strip().splitlines()
             assert rc == 4 and len(lines) == 2, err
             assert lines[0].startswith("hilkit: board: no valid answer") and f" to {cmd} (4 attempts" in lines[0]
-            assert lines[1].startswith(f"hilkit: board: the board may have acted: {cmd} sent without an answer -- "
-                                       f"check with `hilkit board log --link {rig.url}`"), lines[1]
+            assert lines[1].startswith(
+                f"hilkit: board: the board may have acted: {cmd} sent without an answer -- "
+                f"check with `hilkit board log --link {rig.url}`"
+            ), lines[1]
             if cmd == "motion_start":
                 assert lines[1].endswith(f"the axis may be moving: `hilkit board stop --link {rig.url}`")
             else:
@@ -592,8 +636,10 @@ def test_outcome_reported_and_retries_act_once(tmp_path, capsys):
             rc, _, err, _ = _cli(["board", "stop", *link], capsys)  # a parameter write is refused while moving
             assert rc == 0, err
         # a capture armed, then the trigger never comes: the arm is reported
-        rc, _, err, _ = _cli(["board", "capture", *link, "--level", "3000", "--wait", "0.3",
-                              "--out", str(tmp_path / "never.npz")], capsys)
+        rc, _, err, _ = _cli(
+            ["board", "capture", *link, "--level", "3000", "--wait", "0.3", "--out", str(tmp_path / "never.npz")],
+            capsys,
+        )
         lines = err.strip().splitlines()
         assert rc == 4 and "not done after 0.3 s" in lines[0], err
         assert "the board may have acted: capture_arm answered -- check with" in lines[1], err

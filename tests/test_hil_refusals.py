@@ -67,11 +67,13 @@ def layout(tmp_path_factory):
     src.write_text(LAYOUT_C)
     exe = gcc.build_exe([src], "mc_fw_layout")
     names = ("param", "motion", "cap_state", "ring", "log", "boot", "boot_size", "boot_errors", "errors_size")
-    return dict(zip(names, map(int, subprocess.run([str(exe)], capture_output=True, text=True,
-                                                   check=True).stdout.split())))
+    return dict(
+        zip(names, map(int, subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()))
+    )
 
 
 # --- talking to the board in-process -----------------------------------------------------------
+
 
 class Talk:
     """Requests into the board's RS485 receive path, answers out of its transmit buffer."""
@@ -112,19 +114,20 @@ def observe(board: EmulatedBoard, talk: Talk, lay: dict) -> dict[str, bytes]:
     lib, h = board.lib, board.h
     fw = _raw_bytes(h.value, lay["boot"] + ctypes.sizeof(ctypes.c_void_p))
     v = {
-        "parameter table + coefficients (raw)": fw[lay["param"]:lay["motion"]],
-        "motion, references, loops (raw)": fw[lay["motion"]:lay["cap_state"]],
-        "capture configuration/state (raw)": fw[lay["cap_state"]:lay["ring"]],
-        "capture ring (raw)": fw[lay["ring"]:lay["log"]],
+        "parameter table + coefficients (raw)": fw[lay["param"] : lay["motion"]],
+        "motion, references, loops (raw)": fw[lay["motion"] : lay["cap_state"]],
+        "capture configuration/state (raw)": fw[lay["cap_state"] : lay["ring"]],
+        "capture ring (raw)": fw[lay["ring"] : lay["log"]],
         "parameter table": struct.pack(f"<{len(PARAMS.coefs)}q", *board.params_table()),
         "flash array": bytes(board.flash),
     }
     words = (ctypes.c_int64 * 512)()
     n = lib.mc_fw_emu_loop_state(h, words, 512)
-    v["loop state"] = bytes(words)[:8 * n]
+    v["loop state"] = bytes(words)[: 8 * n]
     st = talk("status")
-    v["motion (status)"] = repr([st[k] for k in ("motion", "controller", "capture_state", "theta", "omega",
-                                                 "iq_ref")]).encode()
+    v["motion (status)"] = repr(
+        [st[k] for k in ("motion", "controller", "capture_state", "theta", "omega", "iq_ref")]
+    ).encode()
     cs = talk("capture_status")
     v["capture_status"] = repr(sorted(cs.items())).encode()
     if cs["state"] == 3:
@@ -148,10 +151,10 @@ def observe(board: EmulatedBoard, talk: Talk, lay: dict) -> dict[str, bytes]:
     v["flash_bitmap"] = bits
     ident = talk("identify")
     v["running image (identify)"] = repr([ident[k] for k in ident if k.startswith("image_")]).encode()
-    bp = ctypes.c_void_p.from_buffer_copy(fw[lay["boot"]:lay["boot"] + ctypes.sizeof(ctypes.c_void_p)]).value
+    bp = ctypes.c_void_p.from_buffer_copy(fw[lay["boot"] : lay["boot"] + ctypes.sizeof(ctypes.c_void_p)]).value
     boot = bytearray(_raw_bytes(bp, lay["boot_size"]))
     e0 = lay["boot_errors"]
-    boot[e0:e0 + lay["errors_size"]] = bytes(lay["errors_size"])  # compared as flash_errors above
+    boot[e0 : e0 + lay["errors_size"]] = bytes(lay["errors_size"])  # compared as flash_errors above
     v["boot session (raw mc_boot_t)"] = bytes(boot)
     return v
 
@@ -169,7 +172,7 @@ def _begin(talk: Talk, payload: bytes, version: int) -> dict:
 
 def _write_blocks(talk: Talk, payload: bytes, blocks) -> None:
     for k in blocks:
-        d = payload[128 * k:128 * (k + 1)]
+        d = payload[128 * k : 128 * (k + 1)]
         talk("flash_write", offset=128 * k, block_crc16=protocol.crc16(d), data=d)
 
 
@@ -193,8 +196,15 @@ def _move(board, talk, n=200):
 
 
 def _arm(talk, **kw):
-    a = {"trig_channel": 2, "edge": 0, "decimation": 1, "pre_trigger": 8, "length": 64, "level": 0,
-         "channels": bytes([2, 3, 4])}
+    a = {
+        "trig_channel": 2,
+        "edge": 0,
+        "decimation": 1,
+        "pre_trigger": 8,
+        "length": 64,
+        "level": 0,
+        "channels": bytes([2, 3, 4]),
+    }
     talk("capture_arm", **{**a, **kw})
 
 
@@ -260,6 +270,7 @@ STATES = {
 
 # --- the cases, from the protocol definition ---------------------------------------------------
 
+
 def _type_values(typ: str) -> set[int]:
     b = _BITS[typ]
     if typ.startswith("u"):
@@ -279,11 +290,30 @@ def board_limits(talk: Talk) -> set[int]:
     and one above become field values."""
     ident, fs, cs = talk("identify"), talk("flash_status"), talk("capture_status")
     pos, om = PARAMS.signals["position"].fmt, PARAMS.signals["omega"].fmt
-    lim = {ident["n_params"], ident["n_channels"], ident["ring_words"], ident["max_packet"],
-           protocol.PROTO.max_payload_request, protocol.PROTO.reset_key, fs["block_size"], fs["bank_bytes"], fs["length"],
-           fs["n_blocks"], fs["block_size"] * fs["n_blocks"], fs["crc32"], fs["version"], cs["length"],
-           cs["n_bytes"], ident["ring_words"] // max(cs["n_channels"], 1), build_hash32(PARAMS),
-           pos.min_code, pos.max_code, -om.max_code, om.max_code, om.min_code}
+    lim = {
+        ident["n_params"],
+        ident["n_channels"],
+        ident["ring_words"],
+        ident["max_packet"],
+        protocol.PROTO.max_payload_request,
+        protocol.PROTO.reset_key,
+        fs["block_size"],
+        fs["bank_bytes"],
+        fs["length"],
+        fs["n_blocks"],
+        fs["block_size"] * fs["n_blocks"],
+        fs["crc32"],
+        fs["version"],
+        cs["length"],
+        cs["n_bytes"],
+        ident["ring_words"] // max(cs["n_channels"], 1),
+        build_hash32(PARAMS),
+        pos.min_code,
+        pos.max_code,
+        -om.max_code,
+        om.max_code,
+        om.min_code,
+    }
     return {x + d for x in lim for d in (-1, 0, 1)}
 
 
@@ -305,8 +335,15 @@ def _base_request(name: str, talk: Talk, board: EmulatedBoard) -> dict:
         codes = board.params_table()
         return {"build_hash32": build_hash32(PARAMS), "first": 0, "count": len(codes), "codes": codes}
     if name == "capture_arm":  # channels unlike every state's capture: an overwrite shows
-        return {"trig_channel": 2, "edge": 0, "decimation": 1, "pre_trigger": 8, "length": 64, "level": 0,
-                "channels": bytes([5, 6, 4, 1])}
+        return {
+            "trig_channel": 2,
+            "edge": 0,
+            "decimation": 1,
+            "pre_trigger": 8,
+            "length": 64,
+            "level": 0,
+            "channels": bytes([5, 6, 4, 1]),
+        }
     if name == "capture_read":
         return {"offset": 0, "max_len": 64}
     if name == "flash_begin":
@@ -318,7 +355,7 @@ def _base_request(name: str, talk: Talk, board: EmulatedBoard) -> dict:
             k = fs["n_done"]  # blocks are written in order by the state builders
         else:
             k = 0
-        d = IMG_V2[128 * k:128 * (k + 1)]
+        d = IMG_V2[128 * k : 128 * (k + 1)]
         return {"offset": 128 * k, "block_crc16": protocol.crc16(d), "data": d}
     if name == "flash_commit":
         return {"crc32": fs["crc32"]}
@@ -349,16 +386,27 @@ def cases(c: protocol.Command, base: dict, limits: set[int]):
                 return _type_values("u8") | {x for x in limits if _fits("u8", x)}
             f = fmts[base.get("first", 0) + k]  # a parameter code: the ends of its format, and beyond
             return _type_values(ttyp) | {f.min_code - 1, f.min_code, f.max_code, f.max_code + 1}
+
         for k in sorted({0, len(tail) // 2, len(tail) - 1} if ttyp == "u8" else range(len(tail))):
             if k < 0:
                 continue
             for val in sorted(elem_vals(k) - {tail[k]}):
                 if _fits(ttyp, val):
-                    t = tail[:k] + [val] + tail[k + 1:]
+                    t = tail[:k] + [val] + tail[k + 1 :]
                     yield f"{tname}[{k}]={val}", lay.pack({**base, tname: bytes(t) if ttyp == "u8" else t})
         fill = tail[0] if tail else 0
-        for m in sorted({0, 1, len(tail) - 1, len(tail) + 1, len(protocol.PROTO.channels), len(protocol.PROTO.channels) + 1,
-                         room // esize} - {len(tail)}):
+        for m in sorted(
+            {
+                0,
+                1,
+                len(tail) - 1,
+                len(tail) + 1,
+                len(protocol.PROTO.channels),
+                len(protocol.PROTO.channels) + 1,
+                room // esize,
+            }
+            - {len(tail)}
+        ):
             if m < 0 or m * esize > room:
                 continue
             t = (tail + [fill] * m)[:m]
@@ -375,6 +423,7 @@ def cases(c: protocol.Command, base: dict, limits: set[int]):
 
 
 # --- the property ------------------------------------------------------------------------------
+
 
 def _diff(before: dict, after: dict) -> list[str]:
     return [k for k in before.keys() | after.keys() if before.get(k) != after.get(k)]
@@ -435,14 +484,17 @@ def test_refusals_change_nothing(layout, flash_v1, capsys):
                 failures.append((state, name, desc, why, tuple(sorted(bad))))
     dt = time.monotonic() - t0
     with capsys.disabled():
-        print(f"\n[refusals] {len(STATES)} states, {totals['cases']} requests, {totals['refused']} refused, "
-              f"{totals['dropped']} dropped unanswered, {len(failures)} changed the board, {dt:.1f} s")
+        print(
+            f"\n[refusals] {len(STATES)} states, {totals['cases']} requests, {totals['refused']} refused, "
+            f"{totals['dropped']} dropped unanswered, {len(failures)} changed the board, {dt:.1f} s"
+        )
     groups: dict[tuple, list[str]] = {}
     for state, name, desc, why, bad in failures:
         groups.setdefault((state, name, why, bad), []).append(desc)
     assert not failures, f"{len(failures)} refusals changed the board:\n" + "\n".join(
         f"[{s}] {n} -> {w}: changed {list(b)} ({len(d)} cases, e.g. {', '.join(d[:3])})"
-        for (s, n, w, b), d in groups.items())
+        for (s, n, w, b), d in groups.items()
+    )
     # every command of the protocol was refused somewhere, and in bulk
     assert set(per_cmd) >= set(protocol.PROTO.commands), set(protocol.PROTO.commands) - set(per_cmd)
     assert totals["refused"] > 5000

@@ -32,15 +32,23 @@ PAYLOAD = ROOT / "dsp_c" / "src" / "mc_fw.c"
 _bus = itertools.count()
 
 
-def _bench(tmp_path: Path, link: str, name: str = "b", extra: str = "", limits: str = "", scenario: str | None = None,
-           image: bool = True) -> Path:
+def _bench(
+    tmp_path: Path,
+    link: str,
+    name: str = "b",
+    extra: str = "",
+    limits: str = "",
+    scenario: str | None = None,
+    image: bool = True,
+) -> Path:
     scen = scenario or 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.03\n'
-    img = (f'[image]\npayload = "{PAYLOAD}"\ntarget = "dsp"\nversion = "0.2.0"\nname = "mc_fw test"\n'
-           if image else "")
+    img = f'[image]\npayload = "{PAYLOAD}"\ntarget = "dsp"\nversion = "0.2.0"\nname = "mc_fw test"\n' if image else ""
     f = tmp_path / f"{name}.toml"
-    f.write_text(f'[bench]\nname = "{name}"\nout = "{tmp_path / ("out-" + name)}"\n\n[board]\nlink = "{link}"\n'
-                 f'timeout_s = 0.3\n{extra}\n{img}\n[scenario]\n{scen}\n[capture]\npre = 100\n\n'
-                 f'[limits]\nreadout_complete = true\n{limits}')
+    f.write_text(
+        f'[bench]\nname = "{name}"\nout = "{tmp_path / ("out-" + name)}"\n\n[board]\nlink = "{link}"\n'
+        f"timeout_s = 0.3\n{extra}\n{img}\n[scenario]\n{scen}\n[capture]\npre = 100\n\n"
+        f"[limits]\nreadout_complete = true\n{limits}"
+    )
     return f
 
 
@@ -57,13 +65,23 @@ def _step_bound_rpm(board: Trace) -> float:
     ts = 1.0 / PARAMS.spec["rates"]["velocity_loop_hz"]
     k0 = int(np.flatnonzero(board.t == 0)[0])
     dw = kt * abs(board["iq_ref"][k0]) / j * ts * 60 / (2 * math.pi)
-    return dw + float(np.max(np.abs(board["omega"][:k0 + 1]))) + 1e-6
+    return dw + float(np.max(np.abs(board["omega"][: k0 + 1]))) + 1e-6
 
 
 def _check_outputs(out: Path, kind: str) -> dict:
     names = {p.name for p in out.iterdir()}
-    need = {"board.npz", "board.csv", "model.npz", "model.csv", "compare.json", "index.html", "summary.json",
-            "board-log.txt", "omega.png", "iq_ref.png"}
+    need = {
+        "board.npz",
+        "board.csv",
+        "model.npz",
+        "model.csv",
+        "compare.json",
+        "index.html",
+        "summary.json",
+        "board-log.txt",
+        "omega.png",
+        "iq_ref.png",
+    }
     need |= {"bus-rs485.log"} if kind == "rs485" else set()
     assert need <= names, need - names
     assert not out.with_name(out.name + ".partial").exists()
@@ -145,12 +163,23 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         assert "board already runs" in o and "skipped" in o and "reset:" not in o
         s2 = _check_outputs(out, "rs485")
         assert s2["flash"]["skipped"] is True
-        tx2 = bytes.fromhex("".join(h for _, d, h in (ln.split() for ln in (out / "bus-rs485.log").read_text()
-                                                      .splitlines() if not ln.startswith("#")) if d == "TX"))
-        assert not any(protocol.cobs_decode(fr)[2] == protocol.PROTO.command("flash_write").id for fr in tx2.split(b"\0") if fr)
-        print(f"\n[board run rs485] {wall:.2f} s wall; omega board vs model max "
-              f"{s['compare']['omega']['max_abs_err']:.3f} rpm (bound {_step_bound_rpm(Trace.load(out / 'board.npz')):.3f}), "
-              f"rms {s['compare']['omega']['rms_err']:.3f} rpm")
+        tx2 = bytes.fromhex(
+            "".join(
+                h
+                for _, d, h in (
+                    ln.split() for ln in (out / "bus-rs485.log").read_text().splitlines() if not ln.startswith("#")
+                )
+                if d == "TX"
+            )
+        )
+        assert not any(
+            protocol.cobs_decode(fr)[2] == protocol.PROTO.command("flash_write").id for fr in tx2.split(b"\0") if fr
+        )
+        print(
+            f"\n[board run rs485] {wall:.2f} s wall; omega board vs model max "
+            f"{s['compare']['omega']['max_abs_err']:.3f} rpm (bound {_step_bound_rpm(Trace.load(out / 'board.npz')):.3f}), "
+            f"rms {s['compare']['omega']['rms_err']:.3f} rpm"
+        )
     finally:
         proc.terminate()
         proc.wait(timeout=5)
@@ -203,8 +232,13 @@ def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
 @pytest.mark.gcc
 def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
     _, link = can_board
-    f = _bench(tmp_path, link, scenario='file = "step"\n', image=False,
-               limits="omega_err_max_rpm = 1.0\novershoot_pct_max = 5.0\n")
+    f = _bench(
+        tmp_path,
+        link,
+        scenario='file = "step"\n',
+        image=False,
+        limits="omega_err_max_rpm = 1.0\novershoot_pct_max = 5.0\n",
+    )
     assert main(["board", "run", str(f), "--quiet"]) == 1
     o = capsys.readouterr().out
     assert "bench b: FAIL" in o and "FAIL  omega_err_max_rpm" in o and "PASS  overshoot_pct_max" in o
@@ -221,8 +255,11 @@ def test_parameter_set_of_another_spec_refused(tmp_path, can_board, capsys):
     spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
     other = tmp_path / "other.toml"
     # a 16-bit encoder, with the angle formats that follow it (another build's sizes)
-    other.write_text(spec.replace("encoder_bits = 17", "encoder_bits = 16", 1)
-                     .replace("sif = [0, 0, 17]", "sif = [0, 0, 16]", 1).replace("sif = [1, 15, 17]", "sif = [1, 15, 16]", 1))
+    other.write_text(
+        spec.replace("encoder_bits = 17", "encoder_bits = 16", 1)
+        .replace("sif = [0, 0, 17]", "sif = [0, 0, 16]", 1)
+        .replace("sif = [1, 15, 17]", "sif = [1, 15, 16]", 1)
+    )
     assert build_hash32(load_params(other)) != build_hash32(PARAMS)
     f = _bench(tmp_path, link, image=False, extra="")
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
@@ -245,8 +282,13 @@ def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsy
     other.write_text(spec.replace("c2 = 2000.0 ", "c2 = 3000.0 ", 1))
     q = load_params(other)
     assert q.spec_hash32 != PARAMS.spec_hash32 and build_hash32(q) == build_hash32(PARAMS)
-    f = _bench(tmp_path, link, image=False, extra="",
-               scenario='mode = "velocity"\ntarget = 1000.0\ncontroller = "csmc"\nduration_s = 0.01\n')
+    f = _bench(
+        tmp_path,
+        link,
+        image=False,
+        extra="",
+        scenario='mode = "velocity"\ntarget = 1000.0\ncontroller = "csmc"\nduration_s = 0.01\n',
+    )
     f.write_text(f.read_text().replace("[board]", f'spec = "{other}"\n\n[board]'))
     main(["board", "run", str(f), "--quiet"])
     s = json.loads((tmp_path / "out-b" / "summary.json").read_text())
@@ -255,24 +297,30 @@ def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsy
     assert board.params_table() == [c.code for c in q.coefs.values()] != [c.code for c in PARAMS.coefs.values()]
 
 
-@pytest.mark.parametrize("edit, key, reason", [
-    (lambda t: t.replace('link = "rs485:/nonexistent/tty"\n', ""), "board.link", "missing key"),
-    (lambda t: t.replace("[scenario]\n", "[scenario]\nspeed = 3\n"), "scenario.speed", "unknown key"),
-    (lambda t: t + "\n[scope]\nx = 1\n", "scope", "unknown section"),
-    (lambda t: t.replace("rs485:/nonexistent/tty", "spi:0"), "board.link", "expected rs485:PORT or can:"),
-    (lambda t: t.replace("rs485:/nonexistent/tty", "can:nosuchcan:x"), "board.link", "no interface 'nosuchcan'"),
-    (lambda t: t.replace("target = 1000.0", 'target = "fast"'), "scenario.target", "must be a number"),
-    (lambda t: t.replace('mode = "velocity"', 'mode = "torque"'), "scenario.mode", "velocity or position"),
-    (lambda t: t.replace("pre = 100", "pre = 100\nchannels = [\"speed\"]"), "capture.channels", "unknown channel"),
-    (lambda t: t.replace('version = "0.2.0"', 'version = "1.2.999"'), "image.version", "MAJOR.MINOR.PATCH"),
-    (lambda t: t.replace(str(PAYLOAD), "/nonexistent.bin"), "image.payload", "cannot read"),
-    (lambda t: t.replace("readout_complete = true", "readout_complete = true\nomega_err_max_rpm = -1"),
-     "limits.omega_err_max_rpm", "must be >= 0"),
-    (lambda t: t.replace("[board]", "[board\n"), "", "not valid TOML"),
-    # a silent board is waited for timeout_s per attempt: inf never returned (the whole walk:
-    # tests/test_hil_bench_inputs.py)
-    (lambda t: t.replace("timeout_s = 0.3", "timeout_s = inf"), "board.timeout_s", "must be finite"),
-])
+@pytest.mark.parametrize(
+    "edit, key, reason",
+    [
+        (lambda t: t.replace('link = "rs485:/nonexistent/tty"\n', ""), "board.link", "missing key"),
+        (lambda t: t.replace("[scenario]\n", "[scenario]\nspeed = 3\n"), "scenario.speed", "unknown key"),
+        (lambda t: t + "\n[scope]\nx = 1\n", "scope", "unknown section"),
+        (lambda t: t.replace("rs485:/nonexistent/tty", "spi:0"), "board.link", "expected rs485:PORT or can:"),
+        (lambda t: t.replace("rs485:/nonexistent/tty", "can:nosuchcan:x"), "board.link", "no interface 'nosuchcan'"),
+        (lambda t: t.replace("target = 1000.0", 'target = "fast"'), "scenario.target", "must be a number"),
+        (lambda t: t.replace('mode = "velocity"', 'mode = "torque"'), "scenario.mode", "velocity or position"),
+        (lambda t: t.replace("pre = 100", 'pre = 100\nchannels = ["speed"]'), "capture.channels", "unknown channel"),
+        (lambda t: t.replace('version = "0.2.0"', 'version = "1.2.999"'), "image.version", "MAJOR.MINOR.PATCH"),
+        (lambda t: t.replace(str(PAYLOAD), "/nonexistent.bin"), "image.payload", "cannot read"),
+        (
+            lambda t: t.replace("readout_complete = true", "readout_complete = true\nomega_err_max_rpm = -1"),
+            "limits.omega_err_max_rpm",
+            "must be >= 0",
+        ),
+        (lambda t: t.replace("[board]", "[board\n"), "", "not valid TOML"),
+        # a silent board is waited for timeout_s per attempt: inf never returned (the whole walk:
+        # tests/test_hil_bench_inputs.py)
+        (lambda t: t.replace("timeout_s = 0.3", "timeout_s = inf"), "board.timeout_s", "must be finite"),
+    ],
+)
 def test_bad_bench_file_exit_2(tmp_path, capsys, edit, key, reason):
     f = _bench(tmp_path, "rs485:/nonexistent/tty")
     f.write_text(edit(f.read_text()))

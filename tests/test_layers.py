@@ -46,16 +46,23 @@ def _layer_modules() -> list[str]:
 
 #: one wrong import each: (file of the stand-in tree, its text)
 VIOLATIONS = {
-    "library imports cocotb_tests in a function": ("firmware_model/fpga/__init__.py",
-                                                    "def runner():\n    from cocotb_tests import ghdl\n"),
+    "library imports cocotb_tests in a function": (
+        "firmware_model/fpga/__init__.py",
+        "def runner():\n    from cocotb_tests import ghdl\n",
+    ),
     "hil imports tests": ("hil/__init__.py", "import tests.test_repo\n"),
     "a block imports verify": ("firmware_model/fpga/__init__.py", "from ..verify import gcc\n"),
     "mc_fix imports the CLI": ("firmware_model/mc_fix.py", "from . import cli\n"),
     # the edges the layering removed: the spec derived with the FPGA model, the blocks'
     # defaults through the build, the firmware C built from the block layer, hil's CLI
-    "the spec imports an FPGA block": ("firmware_model/spec/__init__.py",
-                                       "def latency():\n    from firmware_model.fpga import mc_current_loop\n"),
-    "a DSP block imports the build": ("firmware_model/dsp/__init__.py", "from firmware_model.build import load_params\n"),
+    "the spec imports an FPGA block": (
+        "firmware_model/spec/__init__.py",
+        "def latency():\n    from firmware_model.fpga import mc_current_loop\n",
+    ),
+    "a DSP block imports the build": (
+        "firmware_model/dsp/__init__.py",
+        "from firmware_model.build import load_params\n",
+    ),
     "a DSP block imports the gcc driver": ("firmware_model/dsp/__init__.py", "from firmware_model.verify import gcc\n"),
     "hil imports the CLI": ("hil/__init__.py", "from firmware_model.cli import board\n"),
     "a DSP block imports an FPGA block": ("firmware_model/dsp/__init__.py", "import firmware_model.fpga\n"),
@@ -82,8 +89,9 @@ def test_contracts_catch_a_wrong_import(tmp_path, case):
 def test_layers_contract_names_every_subpackage():
     """A new subpackage of firmware_model joins a layer (or the contract says nothing of it)."""
     named = set(_layer_modules())
-    subpackages = {f"firmware_model.{d.name}" for d in (ROOT / "firmware_model").iterdir()
-                   if (d / "__init__.py").is_file()}
+    subpackages = {
+        f"firmware_model.{d.name}" for d in (ROOT / "firmware_model").iterdir() if (d / "__init__.py").is_file()
+    }
     assert subpackages <= named, sorted(subpackages - named)
 
 
@@ -104,8 +112,12 @@ def _code_strings(tree: ast.AST):
 
 
 def test_library_names_no_test_folder_in_code():
-    hits = [f"{path.relative_to(ROOT)}:{line}: ...{text[max(m.start() - 30, 0):m.end() + 30]!r}..."
-            for pkg in LIBRARY for path in sorted((ROOT / pkg).rglob("*.py"))
-            for line, text in _code_strings(ast.parse(path.read_text()))
-            for m in [_TEST_FOLDER.search(text)] if m]
+    hits = [
+        f"{path.relative_to(ROOT)}:{line}: ...{text[max(m.start() - 30, 0) : m.end() + 30]!r}..."
+        for pkg in LIBRARY
+        for path in sorted((ROOT / pkg).rglob("*.py"))
+        for line, text in _code_strings(ast.parse(path.read_text()))
+        for m in [_TEST_FOLDER.search(text)]
+        if m
+    ]
     assert not hits, "the library refers to a test folder:\n" + "\n".join(hits)

@@ -598,8 +598,12 @@ def test_wide_binary_vs_apytypes_and_fraction(op, af, bf, r):
         what = f"mc_fix_{op} a{af} b{bf} -> r{r} {rnd.name} {ovf.name}"
         got = MODEL_BIN[op](An, af, Bn, bf, r, rnd, ovf)
         assert_array_out(got, An.shape)
-        assert_codes(got, np.array(apy_codes(apy_cast(exact_apy, r, rnd, ovf), r), dtype=object), what + " vs apytypes", (An, Bn))
-        assert_codes(got, np.array([o_result(v, r, rnd, ovf) for v in exact], dtype=object), what + " vs Fraction", (An, Bn))
+        assert_codes(
+            got, np.array(apy_codes(apy_cast(exact_apy, r, rnd, ovf), r), dtype=object), what + " vs apytypes", (An, Bn)
+        )
+        assert_codes(
+            got, np.array([o_result(v, r, rnd, ovf) for v in exact], dtype=object), what + " vs Fraction", (An, Bn)
+        )
         for a, b in list(zip(A, B))[:60]:
             s = MODEL_BIN[op](a, af, b, bf, r, rnd, ovf)
             assert_scalar_out(s)
@@ -626,8 +630,12 @@ def test_wide_unary_vs_apytypes_and_fraction(op, af, n, r):
         else:
             got = MODEL_UN[op](An, af, r, rnd, ovf)
         assert_array_out(got, An.shape)
-        assert_codes(got, np.array(apy_codes(apy_cast(exact_apy, r, rnd, ovf), r), dtype=object), what + " vs apytypes", (An,))
-        assert_codes(got, np.array([o_result(v, r, rnd, ovf) for v in exact], dtype=object), what + " vs Fraction", (An,))
+        assert_codes(
+            got, np.array(apy_codes(apy_cast(exact_apy, r, rnd, ovf), r), dtype=object), what + " vs apytypes", (An,)
+        )
+        assert_codes(
+            got, np.array([o_result(v, r, rnd, ovf) for v in exact], dtype=object), what + " vs Fraction", (An,)
+        )
 
 
 def test_q31_times_q31_is_over_budget_and_q31_times_q30_is_exact():
@@ -642,7 +650,9 @@ def test_q31_times_q31_is_over_budget_and_q31_times_q30_is_exact():
     An, Bn = np.array(A, dtype=np.int64), np.array(B, dtype=np.int64)
     for rnd in RNDS:
         got = mc_fix.mc_fix_mult(An, q31, Bn, q30, q31, rnd, Ovf.SAT)
-        assert_codes(got, np.array(apy_codes(apy_cast(xa * xb, q31, rnd, Ovf.SAT), q31), dtype=object), f"Q31xQ30 {rnd.name}")
+        assert_codes(
+            got, np.array(apy_codes(apy_cast(xa * xb, q31, rnd, Ovf.SAT), q31), dtype=object), f"Q31xQ30 {rnd.name}"
+        )
     # and float64 would not do: the product of codes is not a float64 for most pairs
     assert sum(float(a * b) != a * b for a, b in zip(A, B)) > 1000
 
@@ -744,8 +754,12 @@ def test_fxpmath_float64_trap_model_right_where_fxpmath_wrong():
     p = fxp_array(A, q31) * fxp_array(B, q30)
     assert p.n_word == 63
     fx = fxp_requantise(p, q31, Rnd.HALF_EVEN, Ovf.SAT)
-    got = mc_fix.mc_fix_mult(np.array(A, dtype=np.int64), q31, np.array(B, dtype=np.int64), q30, q31, Rnd.HALF_EVEN, Ovf.SAT)
-    exact = np.array([o_result(o_value(a, q31) * o_value(b, q30), q31, Rnd.HALF_EVEN, Ovf.SAT) for a, b in zip(A, B)], dtype=object)
+    got = mc_fix.mc_fix_mult(
+        np.array(A, dtype=np.int64), q31, np.array(B, dtype=np.int64), q30, q31, Rnd.HALF_EVEN, Ovf.SAT
+    )
+    exact = np.array(
+        [o_result(o_value(a, q31) * o_value(b, q30), q31, Rnd.HALF_EVEN, Ovf.SAT) for a, b in zip(A, B)], dtype=object
+    )
     assert_codes(got, exact, "Q31xQ30 -> Q31 HALF_EVEN model vs Fraction")
     fx_wrong = int(np.sum(fx != exact))
     # fxpmath 0.4.10 gets a large share of these wrong (DESIGN.md: 2265 of 5000).
@@ -797,7 +811,15 @@ def test_over_budget_raises(op, width, call):
 
 def test_budget_is_checked_from_formats_with_array_inputs_too():
     with pytest.raises(FixBudgetError, match="mc_fix_mult"):
-        mc_fix.mc_fix_mult(np.zeros(3, dtype=np.int64), F(1, 0, 31), np.zeros(3, dtype=np.int64), F(1, 0, 31), F(1, 0, 31), Rnd.FLOOR, Ovf.WRAP)
+        mc_fix.mc_fix_mult(
+            np.zeros(3, dtype=np.int64),
+            F(1, 0, 31),
+            np.zeros(3, dtype=np.int64),
+            F(1, 0, 31),
+            F(1, 0, 31),
+            Rnd.FLOOR,
+            Ovf.WRAP,
+        )
 
 
 def _edge_codes(fmt: FixFmt, rng: random.Random) -> list[int]:
@@ -1010,7 +1032,9 @@ def test_quantise_exact_where_float_arithmetic_is_not():
     xs += [rng.uniform(-1, 1) for _ in range(300)]
     for rnd, ovf in MODES:
         got = mc_fix.mc_fix_quantise(np.array(xs), q62, rnd, ovf)
-        assert_codes(got, np.array([o_quantise(x, q62, rnd, ovf) for x in xs], dtype=object), f"Q62 {rnd.name} {ovf.name}")
+        assert_codes(
+            got, np.array([o_quantise(x, q62, rnd, ovf) for x in xs], dtype=object), f"Q62 {rnd.name} {ovf.name}"
+        )
     assert mc_fix.mc_fix_quantise(0.1, q62, Rnd.FLOOR, Ovf.SAT) == Fraction(0.1) * 2**62  # 0.1 is m * 2**-56
     assert mc_fix.mc_fix_quantise(1 - 2.0**-53, q62, Rnd.FLOOR, Ovf.SAT) == 2**62 - 2**9
 
@@ -1049,7 +1073,9 @@ def test_quantise_types_and_shapes():
     xs = np.linspace(-9, 9, 24).reshape(2, 3, 4)
     got = mc_fix.mc_fix_quantise(xs, fmt, Rnd.HALF_UP, Ovf.WRAP)
     assert_array_out(got, xs.shape)
-    assert_codes(got, np.array([o_quantise(x, fmt, Rnd.HALF_UP, Ovf.WRAP) for x in xs.ravel()]).reshape(xs.shape), "shape")
+    assert_codes(
+        got, np.array([o_quantise(x, fmt, Rnd.HALF_UP, Ovf.WRAP) for x in xs.ravel()]).reshape(xs.shape), "shape"
+    )
     # float32 values are converted exactly (not via a decimal string)
     x32 = np.array([0.1, -0.7, 1.3], dtype=np.float32)
     got = mc_fix.mc_fix_quantise(x32, F(1, 1, 40), Rnd.FLOOR, Ovf.SAT)

@@ -37,8 +37,8 @@ def test_short_circuit_currents_at_constant_speed():
     plant.reset(omega_rad_s=w)
     _dq_voltage_run(plant, 0.0, 0.0, 0.05, 10e-6)  # 17 L/R time constants
     we, L, R, psi = p.pole_pairs * w, p.ld_h, p.rs_ohm, p.psi_f_wb
-    den = R ** 2 + (we * L) ** 2
-    assert plant.i_d[0] == pytest.approx(-we ** 2 * L * psi / den, rel=1e-6)
+    den = R**2 + (we * L) ** 2
+    assert plant.i_d[0] == pytest.approx(-(we**2) * L * psi / den, rel=1e-6)
     assert plant.i_q[0] == pytest.approx(-R * we * psi / den, rel=1e-6)
     assert plant.omega[0] == pytest.approx(w, rel=1e-9)
 
@@ -78,8 +78,9 @@ def test_energy_balance_over_a_step():
         i_a, i_b, _ = pl.i_abc()
         i_alpha, i_beta = i_a, (i_a + 2 * i_b) / np.sqrt(3)
         acc["in"] += float((va * i_alpha + vb * i_beta)[0]) * h
-        acc["loss"] += float((PP.rs_ohm * (pl.i_d ** 2 + pl.i_q ** 2) + PP.b_nms_per_rad * pl.omega ** 2
-                              + 0.3 * pl.omega)[0]) * h
+        acc["loss"] += (
+            float((PP.rs_ohm * (pl.i_d**2 + pl.i_q**2) + PP.b_nms_per_rad * pl.omega**2 + 0.3 * pl.omega)[0]) * h
+        )
 
     _dq_voltage_run(plant, 0.0, 60.0, 0.01, dt, t_load=0.3, record=record)
     delta = plant.energy()[0] - e0
@@ -120,7 +121,7 @@ def test_eso_z2_converges_to_a_constant_disturbance():
     """w' = g iq + h with h constant: z2 -> h, z1 -> w (eq. 15, forward Euler)."""
     g = cf.Gains.of(SPEC)
     ts = 1e-4
-    g = dataclasses.replace(g, lambda1=400.0 ** 2, lambda2=800.0)  # omega0 = 400 rad/s
+    g = dataclasses.replace(g, lambda1=400.0**2, lambda2=800.0)  # omega0 = 400 rad/s
     eso = cf.Eso(g, ts, 1)
     h, iq, w = -1.2 / PP.j_kgm2, 2.0, 0.0
     for _ in range(2000):

@@ -100,8 +100,10 @@ def test_write_spec_refuses_a_proposal_that_does_not_derive(tmp_path):
 
 def test_cli_ranges_report_and_proposal(short, tmp_path, capsys):
     out = tmp_path / "p.toml"
-    assert cli.main(["ranges", short.path, "--tol", "omega=2,i_q=0.3", "--signals", "omega_ff",
-                     "--write-spec", str(out)]) == 0
+    assert (
+        cli.main(["ranges", short.path, "--tol", "omega=2,i_q=0.3", "--signals", "omega_ff", "--write-spec", str(out)])
+        == 0
+    )
     text = capsys.readouterr().out
     assert "headroom" in text and "omega_ff" in text and "bits saved" in text and out.is_file()
     with pytest.raises(SystemExit):

@@ -106,13 +106,16 @@ def test_process_pool_reports_a_worker_that_keeps_dying(tmp_path):
     assert "scenario=step controller=pi" in str(e.value) and "also on retry" in str(e.value)
 
 
-@pytest.mark.parametrize("name,why", [
-    ("thread", "choose serial, process, dask or dask://HOST:PORT"),
-    ("dask://host", "expected dask://HOST:PORT"),
-    ("dask://host:0", "port 1..65535"),
-    ("tcp://:8786", "expected tcp://HOST:PORT"),
-    ("dask://h:99999", "port 1..65535"),
-])
+@pytest.mark.parametrize(
+    "name,why",
+    [
+        ("thread", "choose serial, process, dask or dask://HOST:PORT"),
+        ("dask://host", "expected dask://HOST:PORT"),
+        ("dask://host:0", "port 1..65535"),
+        ("tcp://:8786", "expected tcp://HOST:PORT"),
+        ("dask://h:99999", "port 1..65535"),
+    ],
+)
 def test_executor_names_refused(name, why):
     assert why in EXECUTOR.check(name)
     with pytest.raises(ValueError):
@@ -136,16 +139,54 @@ def test_cli_bad_executor_is_bad_input(tmp_path, capsys):
 
 def test_cli_manifest(tmp_path, capsys):
     out = tmp_path / "o"
-    assert main(["sim", "step", "--controller", "all", "--batch", "3", "--spread", "j=0.2", "--executor", "serial",
-                 "--no-progress", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "step",
+                "--controller",
+                "all",
+                "--batch",
+                "3",
+                "--spread",
+                "j=0.2",
+                "--executor",
+                "serial",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     m = json.loads((out / "manifest.json").read_text())
-    assert m["command"] == ["hilkit", "sim", "step", "--controller", "all", "--batch", "3", "--spread", "j=0.2",
-                            "--executor", "serial", "--no-progress", "--out", str(out)]
+    assert m["command"] == [
+        "hilkit",
+        "sim",
+        "step",
+        "--controller",
+        "all",
+        "--batch",
+        "3",
+        "--spread",
+        "j=0.2",
+        "--executor",
+        "serial",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert m["spec"]["spec_sha256"] == load_spec().__dict__["_params"].spec_hash
     assert len(m["spec"]["build_sha256"]) == 64
-    assert m["study"] == {"kind": "scenario", "modes": ["float"], "runs": [["step", "rcsmc"], ["step", "csmc"],
-                                                                          ["step", "pi"]],
-                          "batch": 3, "dsp": "model", "gains": "spec", "continuous": False}
+    assert m["study"] == {
+        "kind": "scenario",
+        "modes": ["float"],
+        "runs": [["step", "rcsmc"], ["step", "csmc"], ["step", "pi"]],
+        "batch": 3,
+        "dsp": "model",
+        "gains": "spec",
+        "continuous": False,
+    }
     assert m["executor"] == {"name": "serial", "workers": 1}
     assert [j["controller"] for j in m["jobs"]] == ["rcsmc", "csmc", "pi"]
     assert m["wall_s"] > 0 and m["versions"]["hilkit"]

@@ -22,13 +22,28 @@ WC = 2 * np.pi * 1000.0
 #: A stable sampled design (current loop by pole-zero cancellation at 1 kHz,
 #: velocity loop ~300 rad/s, ESO in bandwidth form at 200 rad/s) for tests of
 #: the loop machinery itself.
-STABLE = dataclasses.replace(cf.Gains.of(SPEC), current_kp=WC * L, current_ki=WC * R, c4=600.0, c5=600.0 ** 2 / 4,
-                             c2=600.0, c3=3000.0, c0=2000.0, c1=3000.0, lambda1=200.0 ** 2, lambda2=400.0)
+STABLE = dataclasses.replace(
+    cf.Gains.of(SPEC),
+    current_kp=WC * L,
+    current_ki=WC * R,
+    c4=600.0,
+    c5=600.0**2 / 4,
+    c2=600.0,
+    c3=3000.0,
+    c0=2000.0,
+    c1=3000.0,
+    lambda1=200.0**2,
+    lambda2=400.0,
+)
 
 
 def test_trace_roundtrip_npz_and_csv(tmp_path):
-    tr = Trace(np.arange(5) * 1e-4, {"omega": np.linspace(0, 1, 5), "i_q": np.array([0, 1.5, -2, 3, 9.7])},
-               {"omega": "rpm", "i_q": "A"}, {"scenario": "x", "batch": 1})
+    tr = Trace(
+        np.arange(5) * 1e-4,
+        {"omega": np.linspace(0, 1, 5), "i_q": np.array([0, 1.5, -2, 3, 9.7])},
+        {"omega": "rpm", "i_q": "A"},
+        {"scenario": "x", "batch": 1},
+    )
     for ext in ("npz", "csv"):
         back = Trace.load(tr.save(tmp_path / f"t.{ext}"))
         assert back.units == tr.units and back.meta == tr.meta
@@ -44,8 +59,9 @@ def test_scenario_errors_name_file_key_reason(tmp_path, capsys):
     rc = cli.main(["sim", str(bad), "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2
-    assert err.strip() == (f"hilkit: scenario error: {bad}: reference.kind: must be 'velocity' or 'position', "
-                           "got 'torque'")
+    assert err.strip() == (
+        f"hilkit: scenario error: {bad}: reference.kind: must be 'velocity' or 'position', got 'torque'"
+    )
     assert not (tmp_path / "o").exists()
     bad.write_text("[scenario]\nduration_s = -1\n")
     assert cli.main(["sim", str(bad), "--no-progress"]) == 2
@@ -115,8 +131,9 @@ def test_check_reports_the_paper_printed_gains_with_numbers():
 def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_ones():
     text, warnings = check.report(SPEC)
     # the one warning is the ESO's: at w0 = 200 rad/s it is slower than the RCSMC loop it serves
-    assert len(warnings) == 1 and warnings[0].startswith("ESO: slowest pole 200 rad/s is slower than the "
-                                                          "crossover of the RCSMC loop it serves (961.3 rad/s)")
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "ESO: slowest pole 200 rad/s is slower than the crossover of the RCSMC loop it serves (961.3 rad/s)"
+    )
     reps = [check.current_loop(SPEC, cf.Gains.of(SPEC)), *check.velocity_loops(SPEC, cf.Gains.of(SPEC))]
     for rep in reps:
         assert rep.stable and rep.gain_margin > 2 and rep.phase_margin_deg > 45, rep
@@ -129,15 +146,18 @@ def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_one
 
 
 def test_check_warns_of_an_observer_slower_than_its_loop_and_not_of_a_faster_one():
-    fast = dataclasses.replace(cf.Gains.of(SPEC), lambda1=2000.0 ** 2, lambda2=4000.0)
+    fast = dataclasses.replace(cf.Gains.of(SPEC), lambda1=2000.0**2, lambda2=4000.0)
     assert not any(w.startswith("ESO:") for w in check.report(SPEC, gains=fast)[1])
-    slow = dataclasses.replace(cf.Gains.of(SPEC), lambda1=500.0 ** 2, lambda2=1000.0)
+    slow = dataclasses.replace(cf.Gains.of(SPEC), lambda1=500.0**2, lambda2=1000.0)
     assert any("ESO: slowest pole 500 rad/s is slower" in w for w in check.report(SPEC, gains=slow)[1])
 
 
 def test_check_passes_a_stable_design():
-    for rep in (check.current_loop(SPEC, STABLE), *check.velocity_loops(SPEC, STABLE),
-                check.position_loop(SPEC, STABLE)):
+    for rep in (
+        check.current_loop(SPEC, STABLE),
+        *check.velocity_loops(SPEC, STABLE),
+        check.position_loop(SPEC, STABLE),
+    ):
         assert rep.stable and rep.gain_margin > 2 and rep.phase_margin_deg > 30, rep
 
 
@@ -154,8 +174,9 @@ def test_cascade_model_matches_the_textbook_bound_for_an_ideal_current_loop():
 
 def test_continuous_mode_has_ideal_sensors_and_decimated_records(tmp_path):
     sc = tmp_path / "c.toml"
-    sc.write_text('[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 100.0]]\n'
-                  '[load]\npoints = [[0.001, 0.5]]\n')
+    sc.write_text(
+        "[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 100.0]]\n[load]\npoints = [[0.001, 0.5]]\n"
+    )
     rates = {k: 2_000_000 for k in sim.RATE_KEYS}
     tr = sim.run_float(SPEC, scenario.load(sc), "pi", gains=STABLE, continuous=True, rates=rates, record_div=10)
     assert tr.meta["mode"] == "continuous" and tr.meta["rates_hz"] == rates and len(tr.t) == 400
@@ -172,8 +193,9 @@ def test_printed_gains_in_continuous_time_make_csmc_and_pi_one_controller(tmp_pa
     integral terms of CSMC (c3 sgn) and PI (c5 e) add < 0.3 A over a whole experiment, so the
     two react to a load step identically (docs/paper_gains.md)."""
     sc = tmp_path / "short_load.toml"
-    sc.write_text('[scenario]\nduration_s = 0.0025\n[reference]\npoints = [[0.0, 50.0]]\n'
-                  '[load]\npoints = [[0.0015, 1.2]]\n')
+    sc.write_text(
+        "[scenario]\nduration_s = 0.0025\n[reference]\npoints = [[0.0, 50.0]]\n[load]\npoints = [[0.0015, 1.2]]\n"
+    )
     s = scenario.load(sc)
     drop = {}
     for c in ("csmc", "pi"):
@@ -186,18 +208,22 @@ def test_printed_gains_in_continuous_time_make_csmc_and_pi_one_controller(tmp_pa
 
 #: RCSMC < CSMC < PI per metric with the spec's gains at the hardware rates, as
 #: docs/paper_gains.md reports it (True where the paper's ranking holds).
-RANKING = {"step": {"overshoot_pct": True, "settling_time_s": False},
-           "load": {"max_drop_rpm": False, "restabilized_at_s": False, "fluctuation_rpm": False},
-           "noise": {"max_error_rpm": True, "std_error_rpm": True}}
+RANKING = {
+    "step": {"overshoot_pct": True, "settling_time_s": False},
+    "load": {"max_drop_rpm": False, "restabilized_at_s": False, "fluctuation_rpm": False},
+    "noise": {"max_error_rpm": True, "std_error_rpm": True},
+}
 
 
 def test_paper_experiments_with_the_spec_gains(tmp_path):
-    res = experiments.run_paper(lambda sc, c: sim.run_float(SPEC, sc, c), tmp_path, log=lambda *_: None,
-                                about=experiments.describe(SPEC))
+    res = experiments.run_paper(
+        lambda sc, c: sim.run_float(SPEC, sc, c), tmp_path, log=lambda *_: None, about=experiments.describe(SPEC)
+    )
     for f in ("metrics.json", "metrics.md", "step.png", "load.png", "noise.png"):
         assert (tmp_path / f).stat().st_size > 100
     assert json.loads((tmp_path / "metrics.json").read_text())["step"]["rcsmc"]["overshoot_pct"] == pytest.approx(
-        res["step"]["rcsmc"]["overshoot_pct"])
+        res["step"]["rcsmc"]["overshoot_pct"]
+    )
     md = (tmp_path / "metrics.md").read_text()
     assert "c2 = 2000" in md and "| noise | std_error_rpm | pi |" in md
     rank = experiments.ranking_holds(res)
@@ -228,8 +254,23 @@ def test_sim_cli_writes_trace_and_figure(tmp_path):
 def test_sim_cli_runs_the_printed_gains_near_continuously(tmp_path):
     sc = tmp_path / "tiny.toml"
     sc.write_text('[scenario]\nname = "tiny"\nduration_s = 0.0005\n[reference]\npoints = [[0.0, 100.0]]\n')
-    assert cli.main(["sim", str(sc), "--controller", "pi", "--gains", "paper", "--continuous", "--out",
-                     str(tmp_path), "--no-progress"]) == 0
+    assert (
+        cli.main(
+            [
+                "sim",
+                str(sc),
+                "--controller",
+                "pi",
+                "--gains",
+                "paper",
+                "--continuous",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     tr = Trace.load(tmp_path / "tiny_pi.npz")
     assert tr.meta["mode"] == "continuous" and tr.meta["rates_hz"]["velocity_loop_hz"] == sim.CONTINUOUS_HZ
     assert len(tr.t) == 500  # 0.5 ms recorded at 1 MHz
@@ -246,12 +287,16 @@ def test_smooth_profile_moves_point_to_point_at_rest_at_every_point():
     """The quintic 10u^3 - 15u^4 + 6u^5: exact at the points, zero slope and
     curvature there, monotone in a segment, peak rate 15/8 of the mean."""
     prof = scenario.Profile(np.array([0.1, 0.3, 0.4]), np.array([90.0, 30.0, 30.0]), "smooth")
-    np.testing.assert_allclose(prof(np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.35, 0.5])),
-                               [0.0, 45.0, 90.0, 60.0, 30.0, 30.0, 30.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        prof(np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.35, 0.5])),
+        [0.0, 45.0, 90.0, 60.0, 30.0, 30.0, 30.0],
+        rtol=0,
+        atol=1e-12,
+    )
     t = np.linspace(0.0, 0.5, 500001)
     v = prof(t)
     d = np.gradient(v, t)
-    peak_curv = 5.7735 * 90 / 0.1 ** 2  # 10 sqrt(3)/3 dv/T^2 at u = 1/2 -+ sqrt(3)/6
+    peak_curv = 5.7735 * 90 / 0.1**2  # 10 sqrt(3)/3 dv/T^2 at u = 1/2 -+ sqrt(3)/6
     for tk in (0.1, 0.3):
         k = np.searchsorted(t, tk)
         assert abs(d[k]) < 1e-5 * d.max() and abs(d[k + 5] - d[k - 5]) / (t[k + 5] - t[k - 5]) < 1e-3 * peak_curv
@@ -277,13 +322,13 @@ def test_trajectory_scenario_tracks_within_the_position_loops_lag(tmp_path):
         assert abs(m["final_error_deg"]) < 0.05 * m["max_error_deg"], (c, m)
 
 
-
 def test_drive_spreads_draw_each_drive_once_and_the_batch_runs_those_plants():
     """Monte Carlo: drive k's plant is drawn from (seed, k) -- the same in any batch size and
     within [1 - spread, 1 + spread] -- and a batch run equals, bit for bit, single runs of
     those plants given as the scenario's scales."""
-    sc = dataclasses.replace(scenario.load("load"), rs_spread=0.3, j_spread=0.25, b_spread=0.5, spread_seed=4,
-                             duration_s=0.016)
+    sc = dataclasses.replace(
+        scenario.load("load"), rs_spread=0.3, j_spread=0.25, b_spread=0.5, spread_seed=4, duration_s=0.016
+    )
     s8, s3 = sc.plant_scales(8), sc.plant_scales(3)
     for k, spread in (("rs", 0.3), ("j", 0.25), ("b", 0.5)):
         np.testing.assert_array_equal(s8[k][:3], s3[k])
@@ -291,8 +336,15 @@ def test_drive_spreads_draw_each_drive_once_and_the_batch_runs_those_plants():
     tr = sim.run_float(SPEC, sc, "pi", batch=3)
     assert tr.meta["plant_scales"]["j"] == s3["j"].tolist()
     for b in range(3):
-        one = dataclasses.replace(sc, rs_spread=0.0, j_spread=0.0, b_spread=0.0, rs_scale=float(s3["rs"][b]),
-                                  j_scale=float(s3["j"][b]), b_scale=float(s3["b"][b]))
+        one = dataclasses.replace(
+            sc,
+            rs_spread=0.0,
+            j_spread=0.0,
+            b_spread=0.0,
+            rs_scale=float(s3["rs"][b]),
+            j_scale=float(s3["j"][b]),
+            b_scale=float(s3["b"][b]),
+        )
         np.testing.assert_array_equal(sim.run_float(SPEC, one, "pi")["omega"], tr["omega"][:, b])
     assert not np.array_equal(tr["omega"][:, 0], tr["omega"][:, 1])
 
@@ -312,16 +364,26 @@ def test_paper_monte_carlo_counts_the_ranking_per_drive(tmp_path):
     """`hilkit sim paper --batch N`: with no spread every drive is the nominal one, so each
     metric's ranking fraction is exactly the nominal ranking (1 or 0); with spreads the
     table holds every metric, each controller's mean/min/max over the drives."""
-    nominal = experiments.ranking_holds({s: {c: experiments.metrics(s, sim.run_float(SPEC, scenario.load(s), c),
-                                                                    scenario.load(s))
-                                             for c in experiments.CONTROLLERS} for s in ("step", "load", "noise")})
+    nominal = experiments.ranking_holds(
+        {
+            s: {
+                c: experiments.metrics(s, sim.run_float(SPEC, scenario.load(s), c), scenario.load(s))
+                for c in experiments.CONTROLLERS
+            }
+            for s in ("step", "load", "noise")
+        }
+    )
     assert cli.main(["sim", "paper", "--batch", "2", "--out", str(tmp_path / "same")]) == 0
     doc = json.loads((tmp_path / "same" / "montecarlo.json").read_text())
     for s, ms in nominal.items():
         for m, ok in ms.items():
             assert doc["metrics"][s][m]["ranking_holds_fraction"] == (1.0 if ok else 0.0), (s, m)
-    assert cli.main(["sim", "paper", "--batch", "8", "--spread", "j=0.3,rs=0.3", "--seed", "2",
-                     "--out", str(tmp_path / "mc")]) == 0
+    assert (
+        cli.main(
+            ["sim", "paper", "--batch", "8", "--spread", "j=0.3,rs=0.3", "--seed", "2", "--out", str(tmp_path / "mc")]
+        )
+        == 0
+    )
     doc = json.loads((tmp_path / "mc" / "montecarlo.json").read_text())
     assert doc["batch"] == 8 and doc["spreads"] == {"j": 0.3, "rs": 0.3} and len(doc["plant_scales"]["j"]) == 8
     od = doc["metrics"]["step"]["overshoot_pct"]

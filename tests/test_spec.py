@@ -39,90 +39,217 @@ BAD = [
     # (name, mutation, key in message, reason in message)
     ("missing key", lambda: _sub(r"^rs_ohm = .*\n", ""), "motor.rs_ohm", "missing key"),
     ("missing section", lambda: _sub(r"^\[sensors\]\n", "[sensorz]\n"), "sensors", "missing section"),
-    ("wrong type", lambda: _sub(r"^pole_pairs = 4", 'pole_pairs = "four"'), "motor.pole_pairs",
-     "must be an integer, got str 'four'"),
-    ("bool is not a number", lambda: _sub(r"^j_kgm2 = 1.2e-4", "j_kgm2 = true"), "motor.j_kgm2",
-     "must be a number, got bool"),
-    ("negative inductance", lambda: _sub(r"^ld_h = 3.5e-3", "ld_h = -3.5e-3"), "motor.ld_h",
-     "must be > 0, got -0.0035"),
+    (
+        "wrong type",
+        lambda: _sub(r"^pole_pairs = 4", 'pole_pairs = "four"'),
+        "motor.pole_pairs",
+        "must be an integer, got str 'four'",
+    ),
+    (
+        "bool is not a number",
+        lambda: _sub(r"^j_kgm2 = 1.2e-4", "j_kgm2 = true"),
+        "motor.j_kgm2",
+        "must be a number, got bool",
+    ),
+    (
+        "negative inductance",
+        lambda: _sub(r"^ld_h = 3.5e-3", "ld_h = -3.5e-3"),
+        "motor.ld_h",
+        "must be > 0, got -0.0035",
+    ),
     ("zero inductance", lambda: _sub(r"^lq_h = 3.5e-3", "lq_h = 0.0"), "motor.lq_h", "must be > 0, got 0.0"),
     ("alpha outside (0,1)", lambda: _sub(r"^alpha = 0.5", "alpha = 1.0"), "gains.alpha", "must be < 1, got 1.0"),
-    ("pwm not a divisor of the clock", lambda: _sub(r"^pwm_hz = 20_000", "pwm_hz = 30_000"), "rates.pwm_hz",
-     "fpga_clock_hz / (2 * pwm_hz) to be an integer, but 100000000 / 60000 = 1666.67"),
-    ("current loop not a divisor of pwm", lambda: _sub(r"^current_loop_hz = 20_000", "current_loop_hz = 15_000"),
-     "rates.current_loop_hz", "15000 Hz is not an integer divisor of rates.pwm_hz = 20000 Hz"),
-    ("velocity loop not a divisor of current loop",
-     lambda: _sub(r"^velocity_loop_hz = 10_000", "velocity_loop_hz = 7_000"),
-     "rates.velocity_loop_hz", "7000 Hz is not an integer divisor of rates.current_loop_hz = 20000 Hz"),
-    ("position loop not a divisor of velocity loop",
-     lambda: _sub(r"^position_loop_hz = 5_000", "position_loop_hz = 3_000"),
-     "rates.position_loop_hz", "3000 Hz is not an integer divisor of rates.velocity_loop_hz = 10000 Hz"),
-    ("format wider than the budget",
-     lambda: _sub(r"^integrator     = \{ sif = \[1, 7, 40\]", "integrator     = { sif = [1, 23, 40]"),
-     "formats.signals.integrator.sif", "width S+I+F = 64 exceeds the 63-bit budget"),
-    ("format sign bits", lambda: _sub(r"^omega          = \{ sif = \[1,", "omega          = { sif = [2,"),
-     "formats.signals.omega.sif", "sign bits S must be 0 or 1, got 2"),
-    ("format not three integers", lambda: _sub(r"sif = \[1, 1, 30\],  one = \"speed_rpm \(mechanical\)\"",
-                                                'sif = [1, 1.5, 30],  one = "speed_rpm (mechanical)"'),
-     "formats.signals.omega.sif", "must be three integers [S, I, F], got [1, 1.5, 30]"),
-    ("signal format says nothing of 1.0", lambda: _sub(r',  one = "one electrical turn" \}', " }"),
-     "formats.signals.theta_elec.one", "must say what 1.0 means"),
-    ("coefficient does not fit", lambda: _sub(r"^cur_kp         = \{ sif = \[0, 16, 8\]", "cur_kp         = { sif = [0, 1, 8]"),
-     "formats.coefficients.cur_kp", "cur_kp = 2.45727724 does not fit format (0,1,8) (range 0 .. 1.99609375"),
-    ("negative ideal in unsigned format", lambda: _sub(r"^adc_offset     = \{ sif = \[0, 12, 0\]", "adc_offset     = { sif = [0, 11, 0]"),
-     "formats.coefficients.adc_offset", "does not fit format (0,11,0)"),
-    ("coefficient underflows to zero", lambda: _sub(r"^rcsmc_c1_ts    = \{ sif = \[0, 1, 40\]", "rcsmc_c1_ts    = { sif = [0, 1, 10]"),
-     "formats.coefficients.rcsmc_c1_ts", "quantises to 0 in format (0,1,10)"),
-    ("table does not fit", lambda: _sub(r"^sin_table      = \{ sif = \[1, 1, 16\]", "sin_table      = { sif = [1, 0, 16]"),
-     "formats.coefficients.sin_table", "does not fit format (1,0,16)"),
-    ("missing coefficient format", lambda: _sub(r"^eso_g_ts .*\n", ""), "formats.coefficients.eso_g_ts",
-     "missing format"),
+    (
+        "pwm not a divisor of the clock",
+        lambda: _sub(r"^pwm_hz = 20_000", "pwm_hz = 30_000"),
+        "rates.pwm_hz",
+        "fpga_clock_hz / (2 * pwm_hz) to be an integer, but 100000000 / 60000 = 1666.67",
+    ),
+    (
+        "current loop not a divisor of pwm",
+        lambda: _sub(r"^current_loop_hz = 20_000", "current_loop_hz = 15_000"),
+        "rates.current_loop_hz",
+        "15000 Hz is not an integer divisor of rates.pwm_hz = 20000 Hz",
+    ),
+    (
+        "velocity loop not a divisor of current loop",
+        lambda: _sub(r"^velocity_loop_hz = 10_000", "velocity_loop_hz = 7_000"),
+        "rates.velocity_loop_hz",
+        "7000 Hz is not an integer divisor of rates.current_loop_hz = 20000 Hz",
+    ),
+    (
+        "position loop not a divisor of velocity loop",
+        lambda: _sub(r"^position_loop_hz = 5_000", "position_loop_hz = 3_000"),
+        "rates.position_loop_hz",
+        "3000 Hz is not an integer divisor of rates.velocity_loop_hz = 10000 Hz",
+    ),
+    (
+        "format wider than the budget",
+        lambda: _sub(r"^integrator     = \{ sif = \[1, 7, 40\]", "integrator     = { sif = [1, 23, 40]"),
+        "formats.signals.integrator.sif",
+        "width S+I+F = 64 exceeds the 63-bit budget",
+    ),
+    (
+        "format sign bits",
+        lambda: _sub(r"^omega          = \{ sif = \[1,", "omega          = { sif = [2,"),
+        "formats.signals.omega.sif",
+        "sign bits S must be 0 or 1, got 2",
+    ),
+    (
+        "format not three integers",
+        lambda: _sub(
+            r"sif = \[1, 1, 30\],  one = \"speed_rpm \(mechanical\)\"",
+            'sif = [1, 1.5, 30],  one = "speed_rpm (mechanical)"',
+        ),
+        "formats.signals.omega.sif",
+        "must be three integers [S, I, F], got [1, 1.5, 30]",
+    ),
+    (
+        "signal format says nothing of 1.0",
+        lambda: _sub(r',  one = "one electrical turn" \}', " }"),
+        "formats.signals.theta_elec.one",
+        "must say what 1.0 means",
+    ),
+    (
+        "coefficient does not fit",
+        lambda: _sub(r"^cur_kp         = \{ sif = \[0, 16, 8\]", "cur_kp         = { sif = [0, 1, 8]"),
+        "formats.coefficients.cur_kp",
+        "cur_kp = 2.45727724 does not fit format (0,1,8) (range 0 .. 1.99609375",
+    ),
+    (
+        "negative ideal in unsigned format",
+        lambda: _sub(r"^adc_offset     = \{ sif = \[0, 12, 0\]", "adc_offset     = { sif = [0, 11, 0]"),
+        "formats.coefficients.adc_offset",
+        "does not fit format (0,11,0)",
+    ),
+    (
+        "coefficient underflows to zero",
+        lambda: _sub(r"^rcsmc_c1_ts    = \{ sif = \[0, 1, 40\]", "rcsmc_c1_ts    = { sif = [0, 1, 10]"),
+        "formats.coefficients.rcsmc_c1_ts",
+        "quantises to 0 in format (0,1,10)",
+    ),
+    (
+        "table does not fit",
+        lambda: _sub(r"^sin_table      = \{ sif = \[1, 1, 16\]", "sin_table      = { sif = [1, 0, 16]"),
+        "formats.coefficients.sin_table",
+        "does not fit format (1,0,16)",
+    ),
+    (
+        "missing coefficient format",
+        lambda: _sub(r"^eso_g_ts .*\n", ""),
+        "formats.coefficients.eso_g_ts",
+        "missing format",
+    ),
     ("missing signal format", lambda: _sub(r"^iq_ref .*\n", ""), "formats.signals.iq_ref", "missing signal format"),
     ("unknown key", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = 1.2\nrs_ohms = 1.3"), "motor.rs_ohms", "unknown key"),
-    ("unknown coefficient", lambda: _sub(r"^\[formats.coefficients\]\n", "[formats.coefficients]\ncur_kd = { sif = [0, 8, 8] }\n"),
-     "formats.coefficients.cur_kd", "unknown coefficient"),
-    ("reserved word as signal name", lambda: _sub(r"^\[formats.signals\]\n", "[formats.signals]\nsignal = { sif = [1, 1, 16], one = \"x\" }\n"),
-     "formats.signals.signal", "reserved word in VHDL"),
-    ("C reserved word", lambda: _sub(r"^\[formats.signals\]\n", "[formats.signals]\nvolatile = { sif = [1, 1, 16], one = \"x\" }\n"),
-     "formats.signals.volatile", "reserved word in C"),
-    ("Python reserved word", lambda: _sub(r"^\[formats.signals\]\n", "[formats.signals]\nlambda = { sif = [1, 1, 16], one = \"x\" }\n"),
-     "formats.signals.lambda", "reserved word in Python"),
-    ("not a name in all three languages", lambda: _sub(r"^\[formats.signals\]\n", "[formats.signals]\ni__q = { sif = [1, 1, 16], one = \"x\" }\n"),
-     "formats.signals.i__q", "must be lower_snake_case"),
-    ("current limit above ADC span", lambda: _sub(r"^current_limit_a = 9.7", "current_limit_a = 25.0"),
-     "inverter.current_limit_a", "exceeds the ADC span"),
-    ("unknown key in the printed-gains record", lambda: _sub(r"^\[gains\.paper\]\n", "[gains.paper]\nc9 = 1.0\n"),
-     "gains.paper.c9", "unknown key"),
+    (
+        "unknown coefficient",
+        lambda: _sub(r"^\[formats.coefficients\]\n", "[formats.coefficients]\ncur_kd = { sif = [0, 8, 8] }\n"),
+        "formats.coefficients.cur_kd",
+        "unknown coefficient",
+    ),
+    (
+        "reserved word as signal name",
+        lambda: _sub(r"^\[formats.signals\]\n", '[formats.signals]\nsignal = { sif = [1, 1, 16], one = "x" }\n'),
+        "formats.signals.signal",
+        "reserved word in VHDL",
+    ),
+    (
+        "C reserved word",
+        lambda: _sub(r"^\[formats.signals\]\n", '[formats.signals]\nvolatile = { sif = [1, 1, 16], one = "x" }\n'),
+        "formats.signals.volatile",
+        "reserved word in C",
+    ),
+    (
+        "Python reserved word",
+        lambda: _sub(r"^\[formats.signals\]\n", '[formats.signals]\nlambda = { sif = [1, 1, 16], one = "x" }\n'),
+        "formats.signals.lambda",
+        "reserved word in Python",
+    ),
+    (
+        "not a name in all three languages",
+        lambda: _sub(r"^\[formats.signals\]\n", '[formats.signals]\ni__q = { sif = [1, 1, 16], one = "x" }\n'),
+        "formats.signals.i__q",
+        "must be lower_snake_case",
+    ),
+    (
+        "current limit above ADC span",
+        lambda: _sub(r"^current_limit_a = 9.7", "current_limit_a = 25.0"),
+        "inverter.current_limit_a",
+        "exceeds the ADC span",
+    ),
+    (
+        "unknown key in the printed-gains record",
+        lambda: _sub(r"^\[gains\.paper\]\n", "[gains.paper]\nc9 = 1.0\n"),
+        "gains.paper.c9",
+        "unknown key",
+    ),
     ("TOML syntax", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = = 1.2"), "", "not valid TOML"),
     # formats each within the budget, that a block of the firmware cannot compute with (today: gen
     # writes them, `sim --mode fixed` stops in a traceback)
-    ("a 63-bit signal over the budget of a product",
-     lambda: _sub(r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, 1, 61]"),
-     "formats.signals.omega", "mc_fix_mult: full-precision intermediate (1,7,61) is 69 bits, over the 63-bit budget"),
-    ("a 63-bit signal over the budget of a difference",
-     lambda: _sub(r"^eso_z1         = \{ sif = \[1, 1, 40\]", "eso_z1         = { sif = [1, 1, 61]"),
-     "formats.signals.eso_z1", "McEso cannot compute with it: mc_fix_sub"),
-    ("a resize whose shift leaves the budget",
-     lambda: _sub(r"^omega_integrator = \{ sif = \[1, 3, 40\]", "omega_integrator = { sif = [1, 3, 59]"),
-     "formats.signals.omega_integrator", "McPosPi cannot compute with it: mc_fix_resize"),
-    ("encoder format of other bits", lambda: _sub(r"^theta_mech     = \{ sif = \[0, 0, 17\]", "theta_mech     = { sif = [0, 0, 16]"),
-     "formats.signals.theta_mech", "must have encoder_bits = 17 fractional bits"),
-    ("moving average of no power of two", lambda: _sub(r"^moving_average_len = 8", "moving_average_len = 3"),
-     "dsp.moving_average_len", "needs a power of two"),
-    ("a motor faster than its PWM", lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = 1e6"), "motor.ld_h",
-     "the electrical rate rs_ohm / ld_h = 2.857e+08 1/s is faster than the PWM"),
-    ("friction faster than the PWM", lambda: _sub(r"^b_nms_per_rad = 1.0e-4", "b_nms_per_rad = 1e3"),
-     "motor.b_nms_per_rad", "the mechanical rate"),
-    ("an absurd motor constant", lambda: _sub(r"^ld_h = 3.5e-3", "ld_h = 1.7e308"), "motor.ld_h",
-     "must be <= 1e+09"),
+    (
+        "a 63-bit signal over the budget of a product",
+        lambda: _sub(r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, 1, 61]"),
+        "formats.signals.omega",
+        "mc_fix_mult: full-precision intermediate (1,7,61) is 69 bits, over the 63-bit budget",
+    ),
+    (
+        "a 63-bit signal over the budget of a difference",
+        lambda: _sub(r"^eso_z1         = \{ sif = \[1, 1, 40\]", "eso_z1         = { sif = [1, 1, 61]"),
+        "formats.signals.eso_z1",
+        "McEso cannot compute with it: mc_fix_sub",
+    ),
+    (
+        "a resize whose shift leaves the budget",
+        lambda: _sub(r"^omega_integrator = \{ sif = \[1, 3, 40\]", "omega_integrator = { sif = [1, 3, 59]"),
+        "formats.signals.omega_integrator",
+        "McPosPi cannot compute with it: mc_fix_resize",
+    ),
+    (
+        "encoder format of other bits",
+        lambda: _sub(r"^theta_mech     = \{ sif = \[0, 0, 17\]", "theta_mech     = { sif = [0, 0, 16]"),
+        "formats.signals.theta_mech",
+        "must have encoder_bits = 17 fractional bits",
+    ),
+    (
+        "moving average of no power of two",
+        lambda: _sub(r"^moving_average_len = 8", "moving_average_len = 3"),
+        "dsp.moving_average_len",
+        "needs a power of two",
+    ),
+    (
+        "a motor faster than its PWM",
+        lambda: _sub(r"^rs_ohm = 1.2", "rs_ohm = 1e6"),
+        "motor.ld_h",
+        "the electrical rate rs_ohm / ld_h = 2.857e+08 1/s is faster than the PWM",
+    ),
+    (
+        "friction faster than the PWM",
+        lambda: _sub(r"^b_nms_per_rad = 1.0e-4", "b_nms_per_rad = 1e3"),
+        "motor.b_nms_per_rad",
+        "the mechanical rate",
+    ),
+    ("an absurd motor constant", lambda: _sub(r"^ld_h = 3.5e-3", "ld_h = 1.7e308"), "motor.ld_h", "must be <= 1e+09"),
     # formats the edges of the model read as raw integers or fill with v_limit (today: invalid
     # ADC codes into the FPGA; a v_dq code of 0.95 in (1,-1,16), where the VHDL differs)
-    ("ADC codes that do not fit", lambda: _sub(r"^adc_code       = \{ sif = \[0, 12, 0\]", "adc_code       = { sif = [0, 1, 0]"),
-     "formats.signals.adc_code.sif", "must be (0, I, 0) with I >= sensors.adc_bits = 12"),
-    ("compares that are no counts", lambda: _sub(r"^pwm_compare    = \{ sif = \[0, 16, 0\]", "pwm_compare    = { sif = [0, 18, -2]"),
-     "formats.signals.pwm_compare.sif", "must be unsigned with F = 0"),
-    ("v_dq below the voltage limit", lambda: _sub(r"^v_dq           = \{ sif = \[1, 1, 16\]", "v_dq           = { sif = [1, -1, 16]"),
-     "formats.signals.v_dq.sif", "cannot hold inverter.modulation_limit = 0.95"),
+    (
+        "ADC codes that do not fit",
+        lambda: _sub(r"^adc_code       = \{ sif = \[0, 12, 0\]", "adc_code       = { sif = [0, 1, 0]"),
+        "formats.signals.adc_code.sif",
+        "must be (0, I, 0) with I >= sensors.adc_bits = 12",
+    ),
+    (
+        "compares that are no counts",
+        lambda: _sub(r"^pwm_compare    = \{ sif = \[0, 16, 0\]", "pwm_compare    = { sif = [0, 18, -2]"),
+        "formats.signals.pwm_compare.sif",
+        "must be unsigned with F = 0",
+    ),
+    (
+        "v_dq below the voltage limit",
+        lambda: _sub(r"^v_dq           = \{ sif = \[1, 1, 16\]", "v_dq           = { sif = [1, -1, 16]"),
+        "formats.signals.v_dq.sif",
+        "cannot hold inverter.modulation_limit = 0.95",
+    ),
 ]
 
 
@@ -156,7 +283,15 @@ def test_paper_spec_loads_with_its_values():
     # reading the drive runs with (docs/paper_gains.md)
     pg = s["gains_paper"]
     assert (pg["c0"], pg["c1"], pg["c2"], pg["c3"], pg["c4"], pg["c5"], pg["lambda1"], pg["lambda2"]) == (
-        150000.0, 15000.0, 300000.0, 30000.0, 300000.0, 30000.0, 40000.0, 4000.0)
+        150000.0,
+        15000.0,
+        300000.0,
+        30000.0,
+        300000.0,
+        30000.0,
+        40000.0,
+        4000.0,
+    )
     assert (pg["current_kp"], pg["current_ki"]) == (200000.0, 25000.0)
     assert (s["gains"]["c0"], s["gains"]["c2"], s["gains"]["lambda2"]) == (1000.0, 2000.0, 400.0)
     assert s.signals["i_phase"].fmt.width == 18
@@ -179,7 +314,7 @@ def test_every_subcommand_has_help(capsys):
 
 # --- one loader: every command accepts or refuses a spec for the same reason -------------
 
-SHORT = '[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 500.0]]\n'
+SHORT = "[scenario]\nduration_s = 0.002\n[reference]\npoints = [[0.0, 500.0]]\n"
 
 REFUSED_BY_THE_LOADER = [
     # a spec `gen` wrote and `sim --mode fixed` crashed on; one `spec show` refused and `check`
@@ -198,9 +333,13 @@ def test_every_command_refuses_for_the_same_reason(name, mutate, root, tmp_path,
     scen.write_text(SHORT)
     before = _tree(root)
     lines = []
-    for argv in (["gen", "--root", str(root)], ["spec", "show"], ["check"],
-                 ["sim", str(scen), "--mode", "float", "--out", str(tmp_path / "o_float"), "--no-progress"],
-                 ["sim", str(scen), "--mode", "fixed", "--out", str(tmp_path / "o_fixed"), "--no-progress"]):
+    for argv in (
+        ["gen", "--root", str(root)],
+        ["spec", "show"],
+        ["check"],
+        ["sim", str(scen), "--mode", "float", "--out", str(tmp_path / "o_float"), "--no-progress"],
+        ["sim", str(scen), "--mode", "fixed", "--out", str(tmp_path / "o_fixed"), "--no-progress"],
+    ):
         assert cli.main([*argv, "--spec", str(spec)]) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"hilkit: spec error: {spec}: "), (argv, err)
@@ -216,7 +355,11 @@ ACCEPTED_EXTREMES = [
     ("pwm_compare 63 bits", r"^pwm_compare    = \{ sif = \[0, 16, 0\]", "pwm_compare    = { sif = [0, 63, 0]"),
     ("v_pi_sum 63 bits", r"^v_pi_sum       = \{ sif = \[1, 19, 28\]", "v_pi_sum       = { sif = [1, 34, 28]"),
     ("omega at I = -30", r"^omega          = \{ sif = \[1, 1, 30\]", "omega          = { sif = [1, -30, 30]"),
-    ("pole_pairs code of negative F", r"^pole_pairs     = \{ sif = \[0, 8, 0\]", "pole_pairs     = { sif = [0, 10, -2]"),
+    (
+        "pole_pairs code of negative F",
+        r"^pole_pairs     = \{ sif = \[0, 8, 0\]",
+        "pole_pairs     = { sif = [0, 10, -2]",
+    ),
 ]
 
 

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_mypy_clean():
     # --cache-dir=/dev/null: nothing written into the checkout
-    r = subprocess.run([sys.executable, "-m", "mypy", "--cache-dir=/dev/null"], cwd=ROOT,
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "mypy", "--cache-dir=/dev/null"], cwd=ROOT, capture_output=True, text=True
+    )
     out = r.stdout + r.stderr  # "No module named mypy": install the test extra (pip install -e '.[test]')
     assert r.returncode == 0 and "Success" in out, out

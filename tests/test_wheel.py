@@ -63,14 +63,21 @@ def test_installed_package_uses_its_own_sources(installed):
     """firmware_model, fpga_vhdl/ and dsp_c/ come from the venv, and the build
     caches stay out of site-packages."""
     py, _, env, cwd = installed
-    probe = _run([py, "-c", """if True:
+    probe = _run(
+        [
+            py,
+            "-c",
+            """if True:
         import json, firmware_model
         from firmware_model.verify import gcc, ghdl, sources
         print(json.dumps({"pkg": firmware_model.__file__, "checkout": str(sources.CHECKOUT),
                           "vhdl": str(sources.FPGA_VHDL), "c": str(sources.DSP_C),
                           "order": [p.name for p in ghdl.compile_order()],
-                          "c_build": str(gcc.build_dir()), "sim_build": str(ghdl.build_root())}))"""],
-                 env=env, cwd=cwd)
+                          "c_build": str(gcc.build_dir()), "sim_build": str(ghdl.build_root())}))""",
+        ],
+        env=env,
+        cwd=cwd,
+    )
     got = json.loads(probe.stdout)
     pkg = Path(got["pkg"]).parent
     assert pkg.is_relative_to(py.parents[1]) and not pkg.is_relative_to(ROOT), got
@@ -83,16 +90,19 @@ def test_installed_package_uses_its_own_sources(installed):
         assert not Path(cache).is_relative_to(pkg.parent), got
 
 
-@pytest.mark.parametrize("target, block, header", [
-    pytest.param("c", "mc_eso", ["block", "vectors", "steps", "mismatches"], marks=pytest.mark.gcc),
-    pytest.param("vhdl", "mc_clarke", ["block", "vectors", "mismatches"], marks=pytest.mark.ghdl),
-])
+@pytest.mark.parametrize(
+    "target, block, header",
+    [
+        pytest.param("c", "mc_eso", ["block", "vectors", "steps", "mismatches"], marks=pytest.mark.gcc),
+        pytest.param("vhdl", "mc_clarke", ["block", "vectors", "mismatches"], marks=pytest.mark.ghdl),
+    ],
+)
 def test_installed_hilkit_verifies(installed, target, block, header):
     py, hilkit, env, cwd = installed
     # own caches: another checkout's test run may share the default per-user ones
     env = {**env, "HILKIT_BUILD_DIR": str(cwd / "build-c"), "HILKIT_SIM_BUILD": str(cwd / "build-sim")}
     proc = _run([hilkit, "verify", target, "--block", block, "--vectors", "1000"], env=env, cwd=cwd)
     out = proc.stdout.splitlines()
-    assert out[0].split()[:len(header)] == header, proc.stdout
+    assert out[0].split()[: len(header)] == header, proc.stdout
     row = dict(zip(out[0].split(), out[1].split()))
     assert row["block"] == block and int(row["vectors"]) >= 1000 and row["mismatches"] == "0", proc.stdout

@@ -67,6 +67,7 @@ def _closed_loop(num_l, den_l, k=1.0):
 
 def _margins(num_l, den_l, ts):
     """Gain margin (bisection on k) and phase margin of L(z) at its crossover."""
+
     def unstable(k):
         return np.max(np.abs(_closed_loop(num_l, den_l, k))) >= 1.0
 
@@ -101,8 +102,10 @@ def current_loop(spec: Spec, gn: Gains) -> LoopReport:
     den = np.polymul(np.polymul([1.0, -1.0], [1.0, -a]), [1.0, 0.0])
     gm, pm, wc = _margins(num, den, ts)
     rep = LoopReport("current PI (q axis)", 1 / ts, _closed_loop(num, den), gm, pm, crossover_rad_s=wc)
-    rep.notes.append(f"kp*Ts/L = {gn.current_kp * ts / L:.4g} (a deadbeat current loop has ~1); "
-                     f"bandwidth kp/L = {gn.current_kp / L:.4g} rad/s vs Nyquist {np.pi / ts:.4g} rad/s")
+    rep.notes.append(
+        f"kp*Ts/L = {gn.current_kp * ts / L:.4g} (a deadbeat current loop has ~1); "
+        f"bandwidth kp/L = {gn.current_kp / L:.4g} rad/s vs Nyquist {np.pi / ts:.4g} rad/s"
+    )
     return rep
 
 
@@ -114,7 +117,7 @@ def _expm(m: np.ndarray) -> np.ndarray:
     matrices: the plant over one PWM period)."""
     nrm = float(np.linalg.norm(m, 1))
     sq = max(0, int(np.ceil(np.log2(nrm))) + 1) if nrm > 0.5 else 0
-    a = m / 2.0 ** sq
+    a = m / 2.0**sq
     out, term = np.eye(len(m)), np.eye(len(m))
     for k in range(1, 30):
         term = term @ a / k
@@ -149,8 +152,8 @@ def current_closed(spec: Spec, gn: Gains) -> tuple[np.ndarray, np.ndarray, int]:
     kp, kits = gn.current_kp, gn.current_ki * ts
     a, bv = np.zeros((5, 5)), np.zeros((5, 1))
     a[:3, :3], a[:3, 4:5] = ad, bd
-    a[3, 0], a[3, 3], bv[3] = -kits, 1.0, kits                  # s += ki Ts (iq_ref - iq)
-    a[4, 0], a[4, 3], bv[4] = -(kp + kits), 1.0, kp + kits      # v = kp e + s (after the increment)
+    a[3, 0], a[3, 3], bv[3] = -kits, 1.0, kits  # s += ki Ts (iq_ref - iq)
+    a[4, 0], a[4, 3], bv[4] = -(kp + kits), 1.0, kp + kits  # v = kp e + s (after the increment)
     return a, bv, 2
 
 
@@ -169,8 +172,8 @@ def _lift(a, b, th, n):
     for _ in range(n):
         al, bl = a @ al, a @ bl + b
     keep = [i for i in range(len(a)) if i != th]
-    cd = (al - np.eye(len(a)))[th:th + 1, :]
-    return al[np.ix_(keep, keep)], bl[keep], cd[:, keep], bl[th:th + 1]
+    cd = (al - np.eye(len(a)))[th : th + 1, :]
+    return al[np.ix_(keep, keep)], bl[keep], cd[:, keep], bl[th : th + 1]
 
 
 def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -218,6 +221,7 @@ def _close(a, b, c, k=1.0):
 
 def _ss_margins(a, b, c, ts):
     """(closed-loop poles, gain margin, phase margin [deg], crossover [rad/s])."""
+
     def rho(k):
         return float(np.max(np.abs(np.linalg.eigvals(_close(a, b, c, k)))))
 
@@ -251,27 +255,53 @@ def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
     cur = current_loop(spec, gn)
     ideal = not cur.stable
     lifted = _lift(*(_ideal_current(spec) if ideal else current_closed(spec, gn)), per)
-    against = ("against an IDEAL current loop (the spec's is unstable)" if ideal else
-               "with the current loop, the encoder-difference speed and one period of delay")
+    against = (
+        "against an IDEAL current loop (the spec's is unstable)"
+        if ideal
+        else "with the current loop, the encoder-difference speed and one period of delay"
+    )
     out = []
     for name, kp, ki, eso, note in (
-        ("velocity PI (eq. 49)", gn.c4, gn.c5, None,
-         (f"c4*Ts = {gn.c4 * ts:.4g}: with one period of delay the proportional loop needs c4*Ts < 1 "
-          f"(and ~0.2 for a well-damped response); integral corner c5/c4 = {gn.c5 / gn.c4:.4g} rad/s")),
-        ("CSMC linear part c2*e (eq. 48)", gn.c2, 0.0, None,
-         (f"c2*Ts = {gn.c2 * ts:.4g}; the switching integral c3*sgn is a relay on top: "
-          f"{gn.c3 * ts / gn.g:.3g} A per period, {gn.c3 / gn.g:.4g} A/s")),
-        ("RCSMC linearised (eq. 33, ESO in the loop)", gn.c0, 0.0, (gn.lambda1, gn.lambda2),
-         (f"terminal term at its equivalent gain c0*|e0|^(alpha-1) = c0 = {gn.c0:.4g} 1/s at |e0| = 1 rad/s; "
-          f"switching integral c1: {gn.c1 * ts / gn.g:.3g} A per period")),
+        (
+            "velocity PI (eq. 49)",
+            gn.c4,
+            gn.c5,
+            None,
+            (
+                f"c4*Ts = {gn.c4 * ts:.4g}: with one period of delay the proportional loop needs c4*Ts < 1 "
+                f"(and ~0.2 for a well-damped response); integral corner c5/c4 = {gn.c5 / gn.c4:.4g} rad/s"
+            ),
+        ),
+        (
+            "CSMC linear part c2*e (eq. 48)",
+            gn.c2,
+            0.0,
+            None,
+            (
+                f"c2*Ts = {gn.c2 * ts:.4g}; the switching integral c3*sgn is a relay on top: "
+                f"{gn.c3 * ts / gn.g:.3g} A per period, {gn.c3 / gn.g:.4g} A/s"
+            ),
+        ),
+        (
+            "RCSMC linearised (eq. 33, ESO in the loop)",
+            gn.c0,
+            0.0,
+            (gn.lambda1, gn.lambda2),
+            (
+                f"terminal term at its equivalent gain c0*|e0|^(alpha-1) = c0 = {gn.c0:.4g} 1/s at |e0| = 1 rad/s; "
+                f"switching integral c1: {gn.c1 * ts / gn.g:.3g} A per period"
+            ),
+        ),
     ):
         poles, gm, pm, wc = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, eso), ts)
         rep = LoopReport(name, 1 / ts, poles, gm, pm, [note, against], crossover_rad_s=wc)
         if eso and gm > 0:
             amp = _power(gm, 1.0 / (gn.alpha - 1.0))
-            rep.notes.append(f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
-                             f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
-                             "(describing-function estimate of the chatter)")
+            rep.notes.append(
+                f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
+                f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
+                "(describing-function estimate of the chatter)"
+            )
         out.append(rep)
     return out
 
@@ -290,9 +320,14 @@ def eso(spec: Spec, gn: Gains) -> dict:
     A = np.array([[1 - gn.lambda2 * ts, ts], [-gn.lambda1 * ts, 1.0]])
     disc = np.linalg.eigvals(A)
     w0 = np.sqrt(gn.lambda1)
-    return {"continuous": cont, "discrete": disc, "omega0_from_lambda1": w0,
-            "bandwidth_form_lambda2": 2 * w0, "slowest_rad_s": float(np.min(np.abs(cont.real))),
-            "ts": ts}
+    return {
+        "continuous": cont,
+        "discrete": disc,
+        "omega0_from_lambda1": w0,
+        "bandwidth_form_lambda2": 2 * w0,
+        "slowest_rad_s": float(np.min(np.abs(cont.real))),
+        "ts": ts,
+    }
 
 
 def terminal_limit_cycle(spec: Spec, gn: Gains) -> float:
@@ -318,10 +353,11 @@ def finite_time_bound(gn: Gains, e0_rad_s: float, sigma0: float, k_eh: float = 0
 
 def _verdict(rep: LoopReport) -> str:
     if not rep.stable:
-        return (f"max |z| = {rep.max_abs_pole:.4g} UNSTABLE (loop gain x{1 / max(rep.gain_margin, 1e-300):.4g} "
-                "too high)")
-    return (f"max |z| = {rep.max_abs_pole:.4g} stable, gain margin x{rep.gain_margin:.3g}, "
-            f"phase margin {rep.phase_margin_deg:.1f} deg at {rep.crossover_rad_s:.4g} rad/s")
+        return f"max |z| = {rep.max_abs_pole:.4g} UNSTABLE (loop gain x{1 / max(rep.gain_margin, 1e-300):.4g} too high)"
+    return (
+        f"max |z| = {rep.max_abs_pole:.4g} stable, gain margin x{rep.gain_margin:.3g}, "
+        f"phase margin {rep.phase_margin_deg:.1f} deg at {rep.crossover_rad_s:.4g} rad/s"
+    )
 
 
 def _loops(spec: Spec, gn: Gains) -> list[LoopReport]:
@@ -336,15 +372,23 @@ def comparison(spec: Spec, gn: Gains, printed: Gains) -> list[str]:
     for a, b in zip(_loops(spec, printed), _loops(spec, gn)):
         ideal = " [against an ideal current loop]" if any("IDEAL" in n for n in a.notes) else ""
         out += [f"  {a.name}:", f"      printed: {_verdict(a)}{ideal}", f"      spec:    {_verdict(b)}"]
-    out.append(f"  per-period gains: current kp*Ts/L {printed.current_kp * ts_i / lq:.4g} -> "
-               f"{gn.current_kp * ts_i / lq:.4g}; c4*Ts = c2*Ts {printed.c4 * ts_v:.4g} -> {gn.c4 * ts_v:.4g}; "
-               f"c0*Ts {printed.c0 * ts_v:.4g} -> {gn.c0 * ts_v:.4g}")
+    out.append(
+        f"  per-period gains: current kp*Ts/L {printed.current_kp * ts_i / lq:.4g} -> "
+        f"{gn.current_kp * ts_i / lq:.4g}; c4*Ts = c2*Ts {printed.c4 * ts_v:.4g} -> {gn.c4 * ts_v:.4g}; "
+        f"c0*Ts {printed.c0 * ts_v:.4g} -> {gn.c0 * ts_v:.4g}"
+    )
     ep, es = eso(spec, printed), eso(spec, gn)
-    out.append("  ESO poles: printed " + ", ".join(f"{p.real:.4g}" for p in ep["continuous"]) + " rad/s -> spec "
-               + ", ".join(f"{p.real:.4g}" for p in es["continuous"]) + " rad/s")
+    out.append(
+        "  ESO poles: printed "
+        + ", ".join(f"{p.real:.4g}" for p in ep["continuous"])
+        + " rad/s -> spec "
+        + ", ".join(f"{p.real:.4g}" for p in es["continuous"])
+        + " rad/s"
+    )
     lp, ls = terminal_limit_cycle(spec, printed), terminal_limit_cycle(spec, gn)
-    out.append(f"  terminal-term limit cycle: printed {lp * 60 / (2 * np.pi):.4g} rpm -> spec "
-               f"{ls * 60 / (2 * np.pi):.3g} rpm")
+    out.append(
+        f"  terminal-term limit cycle: printed {lp * 60 / (2 * np.pi):.4g} rpm -> spec {ls * 60 / (2 * np.pi):.3g} rpm"
+    )
     return out
 
 
@@ -358,8 +402,10 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
         for n in rep.notes:
             out.append(f"    {n}")
         if not rep.stable:
-            warn.append(f"{rep.name} is unstable at {rep.rate_hz:g} Hz: max |z| = {rep.max_abs_pole:.4g}; "
-                        f"its loop gain would have to shrink by x{1 / max(rep.gain_margin, 1e-300):.4g}")
+            warn.append(
+                f"{rep.name} is unstable at {rep.rate_hz:g} Hz: max |z| = {rep.max_abs_pole:.4g}; "
+                f"its loop gain would have to shrink by x{1 / max(rep.gain_margin, 1e-300):.4g}"
+            )
         elif rep.gain_margin < 2.0:
             warn.append(f"{rep.name}: gain margin only x{rep.gain_margin:.3g}")
         elif rep.phase_margin_deg < 30.0:
@@ -370,37 +416,51 @@ def report(spec: Spec, gains: Gains | None = None, step_rpm: float = 1000.0) -> 
         loop(rep)
 
     e = eso(spec, gn)
-    out += ["", f"ESO (eq. 15) lambda1 = {gn.lambda1:g}, lambda2 = {gn.lambda2:g}:",
-            "    continuous poles: " + ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in e["continuous"]) + " rad/s",
-            f"    forward Euler at Ts = {e['ts']:g} s: |z| = " + ", ".join(f"{abs(z):.6g}" for z in e["discrete"]),
-            f"    z2 tracks a load step in ~3/{e['slowest_rad_s']:.4g} = {3 / e['slowest_rad_s'] * 1e3:.3g} ms"]
+    out += [
+        "",
+        f"ESO (eq. 15) lambda1 = {gn.lambda1:g}, lambda2 = {gn.lambda2:g}:",
+        "    continuous poles: " + ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in e["continuous"]) + " rad/s",
+        f"    forward Euler at Ts = {e['ts']:g} s: |z| = " + ", ".join(f"{abs(z):.6g}" for z in e["discrete"]),
+        f"    z2 tracks a load step in ~3/{e['slowest_rad_s']:.4g} = {3 / e['slowest_rad_s'] * 1e3:.3g} ms",
+    ]
     if np.max(np.abs(e["discrete"])) >= 1:
         warn.append("ESO discretised by forward Euler is unstable at the velocity-loop rate")
     vel_bw = min(gn.c4, gn.c2)
     if e["slowest_rad_s"] < 0.1 * vel_bw:
-        warn.append(f"ESO: slowest pole {e['slowest_rad_s']:.4g} rad/s is far slower than the velocity loop it "
-                    f"serves (~{vel_bw:.4g} rad/s): z2 takes ~{3 / e['slowest_rad_s']:.3g} s to track a load step. "
-                    f"In bandwidth form lambda1 = w0^2 gives w0 = {e['omega0_from_lambda1']:.4g} rad/s and "
-                    f"lambda2 = 2 w0 = {e['bandwidth_form_lambda2']:.4g}: lambda2 = {gn.lambda2:g} may be a typo")
+        warn.append(
+            f"ESO: slowest pole {e['slowest_rad_s']:.4g} rad/s is far slower than the velocity loop it "
+            f"serves (~{vel_bw:.4g} rad/s): z2 takes ~{3 / e['slowest_rad_s']:.3g} s to track a load step. "
+            f"In bandwidth form lambda1 = w0^2 gives w0 = {e['omega0_from_lambda1']:.4g} rad/s and "
+            f"lambda2 = 2 w0 = {e['bandwidth_form_lambda2']:.4g}: lambda2 = {gn.lambda2:g} may be a typo"
+        )
     else:
         # the ESO's feed-forward only helps where it is faster than the feedback it adds to
         wc = next((r.crossover_rad_s for r in reps if r.name.startswith("RCSMC")), float("nan"))
         if e["slowest_rad_s"] < wc:
-            warn.append(f"ESO: slowest pole {e['slowest_rad_s']:.4g} rad/s is slower than the crossover of the "
-                        f"RCSMC loop it serves ({wc:.4g} rad/s): z2 lags the feedback (~{3 / e['slowest_rad_s'] * 1e3:.3g}"
-                        " ms to track a load step), so the disturbance feed-forward cannot cut the load drop "
-                        "below the feedback's own")
+            warn.append(
+                f"ESO: slowest pole {e['slowest_rad_s']:.4g} rad/s is slower than the crossover of the "
+                f"RCSMC loop it serves ({wc:.4g} rad/s): z2 lags the feedback (~{3 / e['slowest_rad_s'] * 1e3:.3g}"
+                " ms to track a load step), so the disturbance feed-forward cannot cut the load drop "
+                "below the feedback's own"
+            )
 
     lc = terminal_limit_cycle(spec, gn)
-    out += ["", f"TCSMC terminal term c0 sgn(e)|e|^alpha sampled at {1 / e['ts']:g} Hz: limit cycle "
-            f"|e| ~ (Ts c0 / 2)^(1/(1-alpha)) = {lc:.4g} rad/s = {lc * 60 / (2 * np.pi):.4g} rpm"]
+    out += [
+        "",
+        f"TCSMC terminal term c0 sgn(e)|e|^alpha sampled at {1 / e['ts']:g} Hz: limit cycle "
+        f"|e| ~ (Ts c0 / 2)^(1/(1-alpha)) = {lc:.4g} rad/s = {lc * 60 / (2 * np.pi):.4g} rpm",
+    ]
     if lc * 60 / (2 * np.pi) > 1.0:
-        warn.append(f"TCSMC: the sampled terminal term chatters with |e| ~ {lc * 60 / (2 * np.pi):.3g} rpm "
-                    "(a faster loop, a linear zone near e = 0, or a smaller c0 is needed)")
+        warn.append(
+            f"TCSMC: the sampled terminal term chatters with |e| ~ {lc * 60 / (2 * np.pi):.3g} rpm "
+            "(a faster loop, a linear zone near e = 0, or a smaller c0 is needed)"
+        )
     e0 = step_rpm * 2 * np.pi / 60
-    ft = finite_time_bound(gn, e0, gn.c0 * e0 ** gn.alpha)
-    out += [f"Finite-time bound eq. (40) for a {step_rpm:g} rpm error (sigma(0) = c0 |e0|^alpha, ideal ESO): "
-            f"t_r <= {ft['t_r']:.4g} s, sliding {ft['t_slide']:.4g} s, t_s <= {ft['t_s']:.4g} s"]
+    ft = finite_time_bound(gn, e0, gn.c0 * e0**gn.alpha)
+    out += [
+        f"Finite-time bound eq. (40) for a {step_rpm:g} rpm error (sigma(0) = c0 |e0|^alpha, ideal ESO): "
+        f"t_r <= {ft['t_r']:.4g} s, sliding {ft['t_slide']:.4g} s, t_s <= {ft['t_s']:.4g} s"
+    ]
     if gains is None and spec["gains_paper"]:
         out += [""] + comparison(spec, gn, Gains.of(spec, printed=True))
     out += ["", f"{len(warn)} warning(s)"] + [f"WARNING: {w}" for w in warn]

@@ -115,13 +115,18 @@ class CompareResult:
         d = {
             "labels": {"a": a_label, "b": b_label},
             "inputs": {"a": self.a_path, "b": self.b_path},
-            "delay_s": self.delay_s, "delay_mode": self.delay_mode, "lead": self.lead,
+            "delay_s": self.delay_s,
+            "delay_mode": self.delay_mode,
+            "lead": self.lead,
             "max_delay_s": self.max_delay_s,
-            "rates_hz": {"a": 1 / self.dt_a_s, "b": 1 / self.dt_b_s,
-                         "compared": 1 / self.dt_compared_s},
-            "grid": self.grid, "drive": self.drive,
-            "span_s": [float(self.t[0]), float(self.t[-1])], "n_samples": int(self.t.size),
-            "skipped": self.skipped, "out_of_tol": self.out_of_tol, "warnings": self.warnings,
+            "rates_hz": {"a": 1 / self.dt_a_s, "b": 1 / self.dt_b_s, "compared": 1 / self.dt_compared_s},
+            "grid": self.grid,
+            "drive": self.drive,
+            "span_s": [float(self.t[0]), float(self.t[-1])],
+            "n_samples": int(self.t.size),
+            "skipped": self.skipped,
+            "out_of_tol": self.out_of_tol,
+            "warnings": self.warnings,
             "signals": {n: asdict(m) for n, m in self.metrics.items()},
             "meta": {"a": self.meta_a, "b": self.meta_b},
         }
@@ -134,6 +139,7 @@ class CompareResult:
 #: in every trace and is what a delay shows in first; variance across units
 #: is no criterion)
 LEADS = ("omega", "w_ref", "i_q")
+
 
 def _period(t: np.ndarray) -> float:
     return float(np.median(np.diff(t)))
@@ -164,16 +170,19 @@ def check_trace(tr: Trace, what: str = "trace") -> None:
             raise ValueError(f"{what}: signal {name!r} has {np.asarray(v).shape[0]} samples, t has {t.size}")
 
 
-def _align(ta: np.ndarray, tb: np.ndarray, delay_s: float, grid: str,
-           eps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _align(
+    ta: np.ndarray, tb: np.ndarray, delay_s: float, grid: str, eps: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Compared instants (A's axis) and the zero-order-hold sample index into A and into B at each."""
     tb = tb - delay_s
     lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
     g = ta if grid == "a" else tb
     g = g[(g >= lo - eps) & (g <= hi + eps)]
     if g.size == 0:
-        raise ValueError(f"the traces share no time span after a delay of {delay_s:.6g} s "
-                         f"(A: {ta[0]:.6g}..{ta[-1]:.6g} s, B shifted: {tb[0]:.6g}..{tb[-1]:.6g} s)")
+        raise ValueError(
+            f"the traces share no time span after a delay of {delay_s:.6g} s "
+            f"(A: {ta[0]:.6g}..{ta[-1]:.6g} s, B shifted: {tb[0]:.6g}..{tb[-1]:.6g} s)"
+        )
     ia = np.clip(np.searchsorted(ta, g + eps, side="right") - 1, 0, ta.size - 1)
     ib = np.clip(np.searchsorted(tb, g + eps, side="right") - 1, 0, tb.size - 1)
     return g, ia, ib
@@ -199,13 +208,15 @@ def _estimate_delay(ta, xa, tb, xb, grid: str, period: float, max_delay_s: float
 
 # --- metrics ------------------------------------------------------------------------------
 
-def _metrics(name: str, unit: str, t: np.ndarray, a: np.ndarray, b: np.ndarray,
-             lsb: float | None, tol: float | None) -> SignalMetrics:
+
+def _metrics(
+    name: str, unit: str, t: np.ndarray, a: np.ndarray, b: np.ndarray, lsb: float | None, tol: float | None
+) -> SignalMetrics:
     err = b - a
     abs_err = np.abs(err)
     k = int(np.argmax(abs_err))
     max_abs = float(abs_err[k])
-    p_err, p_ref = float(np.sum(err ** 2)), float(np.sum(a ** 2))
+    p_err, p_ref = float(np.sum(err**2)), float(np.sum(a**2))
     if p_err == 0:
         sqnr = math.inf
     elif p_ref == 0:
@@ -217,10 +228,18 @@ def _metrics(name: str, unit: str, t: np.ndarray, a: np.ndarray, b: np.ndarray,
         out = np.flatnonzero(abs_err > tol)
         first = float(t[out[0]]) if out.size else None
     return SignalMetrics(
-        name=name, unit=unit, n_samples=int(t.size), max_abs_err=max_abs,
-        rms_err=float(np.sqrt(np.mean(err ** 2))), sqnr_db=sqnr, lsb=lsb,
-        err_lsb=None if lsb is None else max_abs / lsb, t_max_err=float(t[k]), tol=tol,
-        first_out_of_tol_s=first)
+        name=name,
+        unit=unit,
+        n_samples=int(t.size),
+        max_abs_err=max_abs,
+        rms_err=float(np.sqrt(np.mean(err**2))),
+        sqnr_db=sqnr,
+        lsb=lsb,
+        err_lsb=None if lsb is None else max_abs / lsb,
+        t_max_err=float(t[k]),
+        tol=tol,
+        first_out_of_tol_s=first,
+    )
 
 
 def _unit(a: Trace, b: Trace, name: str) -> str:
@@ -251,10 +270,17 @@ def _as_trace(x: Trace | str | Path) -> tuple[Trace, str | None]:
     return (x, None) if isinstance(x, Trace) else (Trace.load(x), str(x))
 
 
-def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | None = None,
-            tol: float | dict[str, float] | None = None, delay: str | float = "auto",
-            max_delay_s: float = MAX_DELAY_S, lead: str | None = None,
-            drive: int | None = None, where: tuple[str, str] | None = None) -> CompareResult:
+def compare(
+    a: Trace | str | Path,
+    b: Trace | str | Path,
+    signals: list[str] | None = None,
+    tol: float | dict[str, float] | None = None,
+    delay: str | float = "auto",
+    max_delay_s: float = MAX_DELAY_S,
+    lead: str | None = None,
+    drive: int | None = None,
+    where: tuple[str, str] | None = None,
+) -> CompareResult:
     """Compare B (under test) against A (reference); see the module doc for alignment and metrics.
 
     Parameters
@@ -277,9 +303,12 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
     (a, a_path), (b, b_path) = _as_trace(a), _as_trace(b)
     wa, wb = where or (a_path or "A", b_path or "B")
     tols_in = tol.values() if isinstance(tol, dict) else ([] if tol is None else [tol])
-    for name, v, dom in [*(("tol", x, TOL) for x in tols_in), ("max_delay_s", max_delay_s, MAX_DELAY),
-                         *([] if delay == "auto" else [("delay", delay, DELAY)]),
-                         *([] if drive is None else [("drive", drive, DRIVE)])]:
+    for name, v, dom in [
+        *(("tol", x, TOL) for x in tols_in),
+        ("max_delay_s", max_delay_s, MAX_DELAY),
+        *([] if delay == "auto" else [("delay", delay, DELAY)]),
+        *([] if drive is None else [("drive", drive, DRIVE)]),
+    ]:
         why = dom.check(v)
         if why:
             raise ValueError(f"{name}: {why}")
@@ -296,8 +325,10 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
         else:
             skipped[n] = "missing in " + " and ".join(s for s, tr in (("A", a), ("B", b)) if n not in tr)
     if not names:
-        raise ValueError("no signal to compare: the traces have no common signal name"
-                         + (f" among {', '.join(wanted)}" if signals is not None else ""))
+        raise ValueError(
+            "no signal to compare: the traces have no common signal name"
+            + (f" among {', '.join(wanted)}" if signals is not None else "")
+        )
     units = {n: _unit(a, b, n) for n in names}
     tols = tol if isinstance(tol, dict) else dict.fromkeys(names, tol)
     unknown = sorted(set(tols) - set(names)) if isinstance(tol, dict) else []
@@ -317,15 +348,18 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
     warnings: list[str] = []
     if delay == "auto":
         if lead is None:
-            lead = next((n for n in LEADS if n in names), None) or \
-                max(names, key=lambda n: float(np.var(fa[n])))  # max() keeps the first of equals
+            lead = next((n for n in LEADS if n in names), None) or max(
+                names, key=lambda n: float(np.var(fa[n]))
+            )  # max() keeps the first of equals
         elif lead not in names:
             raise ValueError(f"lead signal {lead!r} is not among the compared signals")
         delay_s = _estimate_delay(ta, fa[lead], tb, fb[lead], grid, max(dt_a, dt_b), max_delay_s, eps)
         mode = "auto"
         if delay_s != 0 and abs(delay_s) > max_delay_s - max(dt_a, dt_b) / 2:
-            warnings.append(f"the estimated delay {delay_s * 1e6:.4g} us is at the edge of the search range "
-                            f"(±{max_delay_s * 1e6:g} us): widen it, or choose another lead than {lead!r}")
+            warnings.append(
+                f"the estimated delay {delay_s * 1e6:.4g} us is at the edge of the search range "
+                f"(±{max_delay_s * 1e6:g} us): widen it, or choose another lead than {lead!r}"
+            )
     else:
         delay_s, mode, lead = float(delay), "given", None
 
@@ -333,13 +367,30 @@ def compare(a: Trace | str | Path, b: Trace | str | Path, signals: list[str] | N
     va = {n: fa[n][ia] for n in names}
     vb = {n: fb[n][ib] for n in names}
     metrics = {n: _metrics(n, units[n], t, va[n], vb[n], _lsb(b, n), tols.get(n)) for n in names}
-    return CompareResult(t=t, a_values=va, b_values=vb, metrics=metrics, skipped=skipped, delay_s=delay_s,
-                         delay_mode=mode, lead=lead, max_delay_s=max_delay_s, dt_a_s=dt_a, dt_b_s=dt_b,
-                         grid=grid, drive=drive, meta_a=dict(a.meta), meta_b=dict(b.meta),
-                         a_path=a_path, b_path=b_path, warnings=warnings)
+    return CompareResult(
+        t=t,
+        a_values=va,
+        b_values=vb,
+        metrics=metrics,
+        skipped=skipped,
+        delay_s=delay_s,
+        delay_mode=mode,
+        lead=lead,
+        max_delay_s=max_delay_s,
+        dt_a_s=dt_a,
+        dt_b_s=dt_b,
+        grid=grid,
+        drive=drive,
+        meta_a=dict(a.meta),
+        meta_b=dict(b.meta),
+        a_path=a_path,
+        b_path=b_path,
+        warnings=warnings,
+    )
 
 
 # --- report -------------------------------------------------------------------------------
+
 
 def _jsonable(x):
     """JSON-safe copy: non-finite floats as strings, numpy scalars as Python, the rest via str()."""
@@ -374,8 +425,11 @@ COLUMNS: list[tuple[str, Callable[[SignalMetrics], str], Callable[[SignalMetrics
     ("RMS err", lambda m: _fmt(m.rms_err), lambda m: m.rms_err),
     ("SQNR dB", lambda m: _fmt(m.sqnr_db, ".1f"), lambda m: m.sqnr_db),
     ("err LSB", lambda m: _fmt(m.err_lsb, ".3g"), lambda m: -1.0 if m.err_lsb is None else m.err_lsb),
-    ("first out of tol", lambda m: _fmt_ms(m.first_out_of_tol_s),
-     lambda m: math.inf if m.first_out_of_tol_s is None else m.first_out_of_tol_s),
+    (
+        "first out of tol",
+        lambda m: _fmt_ms(m.first_out_of_tol_s),
+        lambda m: math.inf if m.first_out_of_tol_s is None else m.first_out_of_tol_s,
+    ),
 ]
 
 
@@ -383,11 +437,14 @@ def text_table(result: CompareResult) -> str:
     """The summary as aligned text (the CLI prints it)."""
     rows = [[c[0] for c in COLUMNS]] + [[c[1](m) for c in COLUMNS] for m in result.metrics.values()]
     widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
-    lines = ["  ".join(cell.ljust(w) if i < 2 else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths)))
-             for r in rows]
+    lines = [
+        "  ".join(cell.ljust(w) if i < 2 else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths))) for r in rows
+    ]
     for m in result.metrics.values():
         if m.out_of_tol:
-            lines.append(f"out of tolerance: {m.name} (|err| > {m.tol:g} {m.unit} from {_fmt_ms(m.first_out_of_tol_s)})")
+            lines.append(
+                f"out of tolerance: {m.name} (|err| > {m.tol:g} {m.unit} from {_fmt_ms(m.first_out_of_tol_s)})"
+            )
     return "\n".join(lines)
 
 
@@ -397,8 +454,7 @@ def skipped_text(skipped: dict[str, str]) -> str:
     by: dict[str, list[str]] = {}
     for n, why in skipped.items():
         by.setdefault(why, []).append(n)
-    return "; ".join(f"{len(ns)} {why}: {', '.join(ns[:6])}{', ...' if len(ns) > 6 else ''}"
-                     for why, ns in by.items())
+    return "; ".join(f"{len(ns)} {why}: {', '.join(ns[:6])}{', ...' if len(ns) > 6 else ''}" for why, ns in by.items())
 
 
 class TraceFileError(ValueError):

@@ -30,15 +30,21 @@ from firmware_model.sim.scenario import CONTROLLERS
 from firmware_model.sim.trace import Trace
 
 PAPER: dict[str, dict[str, dict[str, float]]] = {
-    "step": {"rcsmc": {"overshoot_pct": 1.8, "settling_time_s": 0.003},
-             "csmc": {"overshoot_pct": 3.4, "settling_time_s": 0.006},
-             "pi": {"overshoot_pct": 5.5, "settling_time_s": 0.008}},
-    "load": {"rcsmc": {"max_drop_rpm": 8, "restabilized_at_s": 0.0134, "fluctuation_rpm": 6},
-             "csmc": {"max_drop_rpm": 15, "restabilized_at_s": 0.0138, "fluctuation_rpm": 9},
-             "pi": {"max_drop_rpm": 27, "restabilized_at_s": 0.0175, "fluctuation_rpm": 11}},
-    "noise": {"rcsmc": {"max_error_rpm": 21, "std_error_rpm": 16},
-              "csmc": {"max_error_rpm": 37, "std_error_rpm": 22},
-              "pi": {"max_error_rpm": 56, "std_error_rpm": 34}},
+    "step": {
+        "rcsmc": {"overshoot_pct": 1.8, "settling_time_s": 0.003},
+        "csmc": {"overshoot_pct": 3.4, "settling_time_s": 0.006},
+        "pi": {"overshoot_pct": 5.5, "settling_time_s": 0.008},
+    },
+    "load": {
+        "rcsmc": {"max_drop_rpm": 8, "restabilized_at_s": 0.0134, "fluctuation_rpm": 6},
+        "csmc": {"max_drop_rpm": 15, "restabilized_at_s": 0.0138, "fluctuation_rpm": 9},
+        "pi": {"max_drop_rpm": 27, "restabilized_at_s": 0.0175, "fluctuation_rpm": 11},
+    },
+    "noise": {
+        "rcsmc": {"max_error_rpm": 21, "std_error_rpm": 16},
+        "csmc": {"max_error_rpm": 37, "std_error_rpm": 22},
+        "pi": {"max_error_rpm": 56, "std_error_rpm": 34},
+    },
 }
 SETTLE_FRAC = 0.02
 BAND_RPM = 10.0
@@ -62,16 +68,21 @@ def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
         t0 = float(sc.reference.t[0])
         ref = float(sc.reference.v[-1])
         after = t >= t0
-        return {"overshoot_pct": float((w[after].max() - ref) / ref * 100.0),
-                "settling_time_s": _stays_within(t, w - ref, SETTLE_FRAC * abs(ref), t0) - t0}
+        return {
+            "overshoot_pct": float((w[after].max() - ref) / ref * 100.0),
+            "settling_time_s": _stays_within(t, w - ref, SETTLE_FRAC * abs(ref), t0) - t0,
+        }
     if name == "load":
         t0 = float(sc.load.t[0])
         after = t >= t0
         ref_after = w_ref[after]
         stab = _stays_within(t, w - w_ref, BAND_RPM, t0)
         tail = t >= stab if np.isfinite(stab) else after
-        return {"max_drop_rpm": float(np.max(ref_after - w[after])), "restabilized_at_s": stab,
-                "fluctuation_rpm": float(np.ptp(w[tail]))}
+        return {
+            "max_drop_rpm": float(np.max(ref_after - w[after])),
+            "restabilized_at_s": stab,
+            "fluctuation_rpm": float(np.ptp(w[tail])),
+        }
     if name == "noise":
         win = t >= NOISE_WINDOW_S
         err = w_ref[win] - w[win]
@@ -84,8 +95,11 @@ def tracking_metrics(tr: Trace, sc: scen.Scenario) -> dict[str, float]:
     mechanical): ``max_error_deg``, ``rms_error_deg`` over the run and
     ``final_error_deg`` at its end."""
     err = sc.reference(tr.t) - tr["theta"]
-    return {"max_error_deg": float(np.max(np.abs(err))), "rms_error_deg": float(np.sqrt(np.mean(err ** 2))),
-            "final_error_deg": float(err[-1])}
+    return {
+        "max_error_deg": float(np.max(np.abs(err))),
+        "rms_error_deg": float(np.sqrt(np.mean(err**2))),
+        "final_error_deg": float(err[-1]),
+    }
 
 
 def figure(name: str, traces: dict[str, Trace], path: Path, sc: scen.Scenario | None = None) -> Path:
@@ -115,9 +129,14 @@ def figure(name: str, traces: dict[str, Trace], path: Path, sc: scen.Scenario | 
         axes[1].set_ylabel("tracking error [deg]")
     ax_i.set_ylabel("i_q [A]")
     ax_i.set_xlabel("time [ms]")
-    ax_w.set_title({"step": "Velocity step (paper Fig. 5)", "load": "Load step 1.2 N·m (paper Fig. 6)",
-                    "noise": "Noise on the velocity feedback (paper Fig. 7)",
-                    "trajectory": "Point-to-point moves through the position loop"}.get(name, name))
+    ax_w.set_title(
+        {
+            "step": "Velocity step (paper Fig. 5)",
+            "load": "Load step 1.2 N·m (paper Fig. 6)",
+            "noise": "Noise on the velocity feedback (paper Fig. 7)",
+            "trajectory": "Point-to-point moves through the position loop",
+        }.get(name, name)
+    )
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
@@ -176,14 +195,23 @@ MODE_TEXT = {
 def describe(spec, gains: str = "spec", continuous: bool = False, mode: str = "float") -> str:
     """One paragraph for metrics.md: which gains, mode and time model a run used."""
     g = spec["gains_paper"] if gains == "paper" else spec["gains"]
-    which = ("the paper's printed gains ([gains.paper])" if gains == "paper" else
-             "the spec's gains ([gains]: the sampled reading of docs/paper_gains.md)")
+    which = (
+        "the paper's printed gains ([gains.paper])"
+        if gains == "paper"
+        else "the spec's gains ([gains]: the sampled reading of docs/paper_gains.md)"
+    )
     r = spec["rates"]
-    when = ("near-continuous time (ideal sensors, no dead time, every loop at 200 MHz)" if continuous else
-            f"the hardware rates (PWM and current loop {r['current_loop_hz'] / 1e3:g} kHz, velocity "
-            f"{r['velocity_loop_hz'] / 1e3:g} kHz), ADC and encoder quantisation, dead time")
-    vals = ", ".join(f"{k} = {g[k]:g}" for k in ("c0", "c1", "c2", "c3", "c4", "c5", "lambda1", "lambda2",
-                                                  "current_kp", "current_ki") if k in g)
+    when = (
+        "near-continuous time (ideal sensors, no dead time, every loop at 200 MHz)"
+        if continuous
+        else f"the hardware rates (PWM and current loop {r['current_loop_hz'] / 1e3:g} kHz, velocity "
+        f"{r['velocity_loop_hz'] / 1e3:g} kHz), ADC and encoder quantisation, dead time"
+    )
+    vals = ", ".join(
+        f"{k} = {g[k]:g}"
+        for k in ("c0", "c1", "c2", "c3", "c4", "c5", "lambda1", "lambda2", "current_kp", "current_ki")
+        if k in g
+    )
     return f"Run with {which}, {MODE_TEXT[mode]}, in {when}: {vals}."
 
 
@@ -192,20 +220,27 @@ def write_modes_table(results: dict[str, dict], out_dir: Path) -> Path:
     by side with the paper's, and whether the ranking holds in each mode."""
     out_dir = Path(out_dir)
     rank = {m: ranking_holds(r) for m, r in results.items()}
-    md = ["# The paper's experiments in every mode", "", markdown(results, results), "",
-          "Ranking RCSMC < CSMC < PI per metric:", ""]
+    md = [
+        "# The paper's experiments in every mode",
+        "",
+        markdown(results, results),
+        "",
+        "Ranking RCSMC < CSMC < PI per metric:",
+        "",
+    ]
     for m, rk in rank.items():
-        md.append(f"- {m}: " + ", ".join(f"{s}.{k} {'yes' if ok else 'NO'}" for s, ks in rk.items()
-                                         for k, ok in ks.items()))
+        md.append(
+            f"- {m}: " + ", ".join(f"{s}.{k} {'yes' if ok else 'NO'}" for s, ks in rk.items() for k, ok in ks.items())
+        )
     (out_dir / "modes.md").write_text("\n".join(md) + "\n")
     clean = {m: strict(r) for m, r in results.items()}
-    (out_dir / "modes.json").write_text(json.dumps({"metrics": clean, "ranking": rank, "paper": PAPER},
-                                                   indent=2, allow_nan=False) + "\n")
+    (out_dir / "modes.json").write_text(
+        json.dumps({"metrics": clean, "ranking": rank, "paper": PAPER}, indent=2, allow_nan=False) + "\n"
+    )
     return out_dir / "modes.md"
 
 
-def write_scenario(out_dir: Path, sc: scen.Scenario, traces: dict[str, Trace], suffix: str = "",
-                   log=print) -> None:
+def write_scenario(out_dir: Path, sc: scen.Scenario, traces: dict[str, Trace], suffix: str = "", log=print) -> None:
     """The traces of one scenario, one per controller (``{scenario}_{controller}{suffix}.npz``
     and ``.csv``), and for one drive their figure (``{scenario}{suffix}.png``)."""
     for c, tr in traces.items():
@@ -227,16 +262,26 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
         traces = {c: run(sc, c) for c in CONTROLLERS}
         write_scenario(out_dir, sc, traces, log=lambda _line: None)
         results[s] = {c: metrics(s, tr, sc) for c, tr in traces.items()}
-        log(f"{s}: " + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items())
-                                 for c in CONTROLLERS))
+        log(
+            f"{s}: "
+            + "; ".join(f"{c} " + ", ".join(f"{k}={v:.4g}" for k, v in results[s][c].items()) for c in CONTROLLERS)
+        )
     (out_dir / "metrics.json").write_text(json.dumps(strict(results), indent=2, allow_nan=False) + "\n")
     rank = ranking_holds(results)
-    md = ["# The paper's experiments", ""] + ([about, ""] if about else []) + [
-          "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "
-          "Metric definitions: firmware_model/analysis/experiments.py; the analysis: docs/paper_gains.md.", "",
-          markdown(results), "",
-          "Ranking RCSMC < CSMC < PI per metric: " + ", ".join(
-              f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()), ""]
+    md = (
+        ["# The paper's experiments", ""]
+        + ([about, ""] if about else [])
+        + [
+            "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "
+            "Metric definitions: firmware_model/analysis/experiments.py; the analysis: docs/paper_gains.md.",
+            "",
+            markdown(results),
+            "",
+            "Ranking RCSMC < CSMC < PI per metric: "
+            + ", ".join(f"{s}.{m} {'yes' if ok else 'NO'}" for s, ms in rank.items() for m, ok in ms.items()),
+            "",
+        ]
+    )
     (out_dir / "metrics.md").write_text("\n".join(md))
     return results
 
@@ -247,8 +292,9 @@ def batch_metrics(name: str, tr: Trace, sc: scen.Scenario) -> list[dict[str, flo
     return [metrics(name, tr.drive(b) if n > 1 else tr, sc) for b in range(n)]
 
 
-def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed: int,
-                scenarios=("step", "load", "noise"), log=print) -> dict:
+def monte_carlo(
+    run, out_dir: Path, batch: int, spreads: dict[str, float], seed: int, scenarios=("step", "load", "noise"), log=print
+) -> dict:
     """The paper's experiments over ``batch`` drives whose plants are drawn with ``spreads``
     ({"rs"|"j"|"b": relative half-width}, ``seed``): drive k is the same plant for the three
     controllers.  Per metric: each controller's mean, min and max over the drives, and the
@@ -268,13 +314,21 @@ def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed:
             v = {c: np.array([d[m] for d in per[c]]) for c in CONTROLLERS}
             fin = {c: np.where(np.isfinite(x), x, np.inf) for c, x in v.items()}  # never = last
             holds = (fin["rcsmc"] < fin["csmc"]) & (fin["csmc"] < fin["pi"])
-            res[s][m] = {"ranking_holds_fraction": float(np.mean(holds)),
-                         **{c: {"mean": float(np.nanmean(x)) if np.isfinite(x).any() else None,
-                                "min": float(np.nanmin(x)) if np.isfinite(x).any() else None,
-                                "max": float(np.nanmax(x)) if np.isfinite(x).any() else None,
-                                "never": int(np.sum(~np.isfinite(x)))} for c, x in v.items()}}
-        log(f"{s}: " + ", ".join(f"{m} ranking in {r['ranking_holds_fraction'] * 100:.0f} %"
-                                 for m, r in res[s].items()))
+            res[s][m] = {
+                "ranking_holds_fraction": float(np.mean(holds)),
+                **{
+                    c: {
+                        "mean": float(np.nanmean(x)) if np.isfinite(x).any() else None,
+                        "min": float(np.nanmin(x)) if np.isfinite(x).any() else None,
+                        "max": float(np.nanmax(x)) if np.isfinite(x).any() else None,
+                        "never": int(np.sum(~np.isfinite(x))),
+                    }
+                    for c, x in v.items()
+                },
+            }
+        log(
+            f"{s}: " + ", ".join(f"{m} ranking in {r['ranking_holds_fraction'] * 100:.0f} %" for m, r in res[s].items())
+        )
     doc = {"batch": batch, "spreads": spreads, "seed": seed, "plant_scales": scales, "metrics": res}
     (out_dir / "montecarlo.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
@@ -284,15 +338,23 @@ def monte_carlo(run, out_dir: Path, batch: int, spreads: dict[str, float], seed:
         never = f", never in {d['never']}" if d["never"] else ""
         return f"{d['mean']:.4g} [{d['min']:.4g}, {d['max']:.4g}]{never}"
 
-    md = ["# The paper's experiments over a batch of perturbed drives", "",
-          f"{batch} drives; each drive's Rs, J and B are the spec's times a uniform draw in "
-          "[1 - spread, 1 + spread] (" + ", ".join(f"{k} ±{v:g}" for k, v in spreads.items()) +
-          f"; seed {seed}), the same drive for the three controllers.  Cells: mean [min, max].", "",
-          "| scenario | metric | RCSMC | CSMC | PI | RCSMC < CSMC < PI in |", "|---|---|---|---|---|---|"]
+    md = [
+        "# The paper's experiments over a batch of perturbed drives",
+        "",
+        f"{batch} drives; each drive's Rs, J and B are the spec's times a uniform draw in "
+        "[1 - spread, 1 + spread] ("
+        + ", ".join(f"{k} ±{v:g}" for k, v in spreads.items())
+        + f"; seed {seed}), the same drive for the three controllers.  Cells: mean [min, max].",
+        "",
+        "| scenario | metric | RCSMC | CSMC | PI | RCSMC < CSMC < PI in |",
+        "|---|---|---|---|---|---|",
+    ]
     for s, ms in res.items():
         for m, r in ms.items():
-            md.append(f"| {s} | {m} | " + " | ".join(cell(r[c]) for c in CONTROLLERS) +
-                      f" | {r['ranking_holds_fraction'] * 100:.0f} % of drives |")
+            md.append(
+                f"| {s} | {m} | "
+                + " | ".join(cell(r[c]) for c in CONTROLLERS)
+                + f" | {r['ranking_holds_fraction'] * 100:.0f} % of drives |"
+            )
     (out_dir / "montecarlo.md").write_text("\n".join(md) + "\n")
     return doc
-

@@ -49,7 +49,7 @@ class RangeStat:
     max_code: int
     results: int
     saturated: int  # results outside the format, saturated (SAT)
-    wrapped: int    # results outside the format, wrapped (WRAP: modular by design, e.g. an angle)
+    wrapped: int  # results outside the format, wrapped (WRAP: modular by design, e.g. an angle)
 
     @property
     def exercised(self) -> bool:
@@ -89,15 +89,22 @@ def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None 
 
 def report(stats: dict[str, RangeStat], params: Params) -> str:
     """A text table: per signal the format, the range (per unit), headroom bits and overflows."""
-    head = f"{'signal':<17} {'format':<11} {'min':>12} {'max':>12} {'need I':>6} {'headroom':>8} " \
-           f"{'saturated':>9} {'wrapped':>8} {'results':>8}  1.0 ="
+    head = (
+        f"{'signal':<17} {'format':<11} {'min':>12} {'max':>12} {'need I':>6} {'headroom':>8} "
+        f"{'saturated':>9} {'wrapped':>8} {'results':>8}  1.0 ="
+    )
     lines = [head, "-" * len(head)]
     for n, st in stats.items():
-        flag = ("  <-- saturates" if st.saturated else "") + ("  (wraps: modular)" if st.wrapped else "") + \
-            ("" if st.exercised else "  (constant: not exercised)")
-        lines.append(f"{n:<17} {str(st.fmt):<11} {st.value(st.min_code):>12.6g} {st.value(st.max_code):>12.6g} "
-                     f"{st.needed_i:>6} {st.headroom_bits:>8} {st.saturated:>9} {st.wrapped:>8} {st.results:>8}  "
-                     f"{params.signals[n].one}{flag}")
+        flag = (
+            ("  <-- saturates" if st.saturated else "")
+            + ("  (wraps: modular)" if st.wrapped else "")
+            + ("" if st.exercised else "  (constant: not exercised)")
+        )
+        lines.append(
+            f"{n:<17} {str(st.fmt):<11} {st.value(st.min_code):>12.6g} {st.value(st.max_code):>12.6g} "
+            f"{st.needed_i:>6} {st.headroom_bits:>8} {st.saturated:>9} {st.wrapped:>8} {st.results:>8}  "
+            f"{params.signals[n].one}{flag}"
+        )
     unseen = [n for n in params.signals if n not in stats]
     if unseen:
         lines.append(f"not produced by the blocks' arithmetic in these runs (inputs or unused): {', '.join(unseen)}")
@@ -121,18 +128,24 @@ def with_formats(spec: Spec, fmts: dict[str, FixFmt]) -> Spec:
 
 @dataclass
 class Proposal:
-    formats: dict[str, tuple[FixFmt, FixFmt]]   # name -> (spec's, proposed)
-    errors: dict[str, float]                    # final max |error| per tolerance signal
+    formats: dict[str, tuple[FixFmt, FixFmt]]  # name -> (spec's, proposed)
+    errors: dict[str, float]  # final max |error| per tolerance signal
     evaluations: int
-    refused: dict[str, str]                     # name -> why a smaller format was not taken
+    refused: dict[str, str]  # name -> why a smaller format was not taken
 
     @property
     def bits_saved(self) -> int:
         return sum(a.width - b.width for a, b in self.formats.values())
 
 
-def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
-            signals: list[str] | None = None, margin_bits: int = 1, log=None) -> Proposal:
+def propose(
+    spec: Spec,
+    runs: list[tuple[Scenario, str]],
+    tol: dict[str, float],
+    signals: list[str] | None = None,
+    margin_bits: int = 1,
+    log=None,
+) -> Proposal:
     """The smallest formats (see the module doc) for ``signals`` (default:
     every signal the runs produce) keeping each ``tol`` signal of every run
     within its tolerance of the float reference."""
@@ -145,8 +158,9 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
     refs = [sim.run_float(spec, sc, ctl) for sc, ctl in runs]
     for name in tol:
         if name not in refs[0]:
-            raise ValueError(f"propose: tolerance signal {name!r} is not in the trace "
-                             f"(known: {', '.join(refs[0].names)})")
+            raise ValueError(
+                f"propose: tolerance signal {name!r} is not in the trace (known: {', '.join(refs[0].names)})"
+            )
     n_eval = 0
 
     def errors(fmts: dict[str, FixFmt]) -> dict[str, float] | str:
@@ -173,8 +187,9 @@ def propose(spec: Spec, runs: list[tuple[Scenario, str]], tol: dict[str, float],
         raise ValueError(f"propose: the spec itself is not within the tolerances: {base} > {tol}")
     stats = measure(spec, runs, params)
     names = [n for n in (signals or list(params.signals)) if n in stats and stats[n].exercised]
-    refused: dict[str, str] = {n: "not exercised by the runs (constant)" for n in (signals or [])
-                               if n in stats and not stats[n].exercised}
+    refused: dict[str, str] = {
+        n: "not exercised by the runs (constant)" for n in (signals or []) if n in stats and not stats[n].exercised
+    }
     accepted: dict[str, FixFmt] = {}
     for n in names:
         st, f0 = stats[n], stats[n].fmt
@@ -215,8 +230,9 @@ def write_spec(spec_path: str | Path, proposal: Proposal, out: str | Path) -> Pa
     before it is written."""
     text = Path(spec_path).read_text(encoding="utf-8")
     for n, (_, f) in proposal.formats.items():
-        text, k = re.subn(_SIF.format(name=re.escape(n)), rf"\g<1>{f.s}, {f.i}, {f.f}\g<2>", text, count=1,
-                          flags=re.MULTILINE)
+        text, k = re.subn(
+            _SIF.format(name=re.escape(n)), rf"\g<1>{f.s}, {f.i}, {f.f}\g<2>", text, count=1, flags=re.MULTILINE
+        )
         if k != 1:
             raise ValueError(f"{spec_path}: formats.signals.{n}: no `sif = [S, I, F]` entry to rewrite")
     out = Path(out)

@@ -55,8 +55,13 @@ def _host(args):
     kw = {"node": args.node} if args.link.startswith("can:") else {}
     if args.link.startswith("rs485:"):
         kw = {"baudrate": args.baudrate, "rs485": args.rs485_mode}
-    h = Board(open_transport(args.link, **kw), node=args.node, timeout=args.timeout, retries=args.retries,
-              link_loss_s=getattr(args, "link_loss", None))
+    h = Board(
+        open_transport(args.link, **kw),
+        node=args.node,
+        timeout=args.timeout,
+        retries=args.retries,
+        link_loss_s=getattr(args, "link_loss", None),
+    )
     vars(args).setdefault("_boards", []).append(h)  # what it did is reported by _run on a failure
     return h
 
@@ -100,6 +105,7 @@ def _outcome(args) -> str | None:
 def _run(fn):
     """A board command's failure as one line and its exit code (the module doc): 3 when the
     board did not act, 4 with a second line naming what it may have done and how to check."""
+
     def wrapped(args):
         from hil.host import BoardError, BoardTimeout, HashMismatch
         from hil.transport import TransportError
@@ -119,9 +125,9 @@ def _run(fn):
             print(acted, file=sys.stderr)
             return EXIT_MAY_HAVE_ACTED
         if rc == 3:
-            print("hilkit: board: the board did not act: no request that changes its state was sent",
-                  file=sys.stderr)
+            print("hilkit: board: the board did not act: no request that changes its state was sent", file=sys.stderr)
         return rc
+
     return wrapped
 
 
@@ -174,8 +180,11 @@ def cmd_emulate(args) -> int:
         where.append(f"can={args.can} ids 0x{0x600 + args.node:03X}/0x{0x580 + args.node:03X}")
     bt = BoardThread(board, links, speed=args.speed)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
-    print(f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
-          f"{' '.join(where)} ({PLANT_TEXT[args.plant]} plant)", flush=True)
+    print(
+        f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
+        f"{' '.join(where)} ({PLANT_TEXT[args.plant]} plant)",
+        flush=True,
+    )
     with bt:
         try:
             while not bt.stop.wait(0.2):
@@ -193,18 +202,22 @@ def cmd_emulate(args) -> int:
 def cmd_identify(args) -> int:
     with _host(args) as h:
         i = h.identify()
-        print(f"node {i['node']}: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, protocol "
-              f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, build hash {i['build_hash32']:#010x}, "
-              f"{i['n_params']} parameters, "
-              f"{i['n_channels']} capture channels, ring {i['ring_words']} words at {i['sample_hz']} Hz "
-              f"(round trip {h.last_rtt_s * 1e3:.2f} ms)")
+        print(
+            f"node {i['node']}: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, protocol "
+            f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, build hash {i['build_hash32']:#010x}, "
+            f"{i['n_params']} parameters, "
+            f"{i['n_channels']} capture channels, ring {i['ring_words']} words at {i['sample_hz']} Hz "
+            f"(round trip {h.last_rtt_s * 1e3:.2f} ms)"
+        )
         if i["image_bank"] == 0xFF:
             print("  image: none committed")
         else:
             from hil.image import version_str
 
-            print(f"  image: {version_str(i['image_version'])}, {i['image_length']} bytes, CRC-32 "
-                  f"{i['image_crc32']:#010x}, bank {'AB'[i['image_bank']]}")
+            print(
+                f"  image: {version_str(i['image_version'])}, {i['image_length']} bytes, CRC-32 "
+                f"{i['image_crc32']:#010x}, bank {'AB'[i['image_bank']]}"
+            )
     return 0
 
 
@@ -214,8 +227,9 @@ def cmd_params(args) -> int:
     with _host(args) as h:
         if args.write:
             n = h.write_param_set(params)
-            print(f"wrote {n} parameters (build hash {build_hash32(params):#010x}, "
-                  f"spec hash {params.spec_hash32:#010x})")
+            print(
+                f"wrote {n} parameters (build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x})"
+            )
         hsh, codes = h.read_params()
         want = [c.code for c in params.coefs.values()]
         bad = 0
@@ -224,8 +238,10 @@ def cmd_params(args) -> int:
             bad += bool(mark)
             print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
         same = hsh == build_hash32(params) and codes == want
-        print(f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
-              f"{'equal' if same else f'DIFFERENT ({bad} codes)'}")
+        print(
+            f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
+            f"{'equal' if same else f'DIFFERENT ({bad} codes)'}"
+        )
     return 0 if same else 1
 
 
@@ -246,8 +262,11 @@ def cmd_step(args) -> int:
 def cmd_reset(args) -> int:
     with _host(args) as h:
         i = h.reset()
-        image = "no image committed" if i["image_bank"] == 0xFF else (
-            f"image CRC-32 {i['image_crc32']:#010x} from bank {'AB'[i['image_bank']]}")
+        image = (
+            "no image committed"
+            if i["image_bank"] == 0xFF
+            else (f"image CRC-32 {i['image_crc32']:#010x} from bank {'AB'[i['image_bank']]}")
+        )
         print(f"node {i['node']} restarted: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, {image}")
     return 0
 
@@ -265,7 +284,7 @@ def _channels(text: str) -> list[str]:
     chans = [c.strip() for c in text.split(",") if c.strip()]
     bad = [c for c in chans if c not in protocol.PROTO.channels]
     if bad or not chans or len(set(chans)) != len(chans):
-        why = (f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel")
+        why = f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel"
         raise InputError("--channels", "", f"{why} (known: {', '.join(protocol.PROTO.channels)})")
     return chans
 
@@ -279,14 +298,22 @@ def cmd_capture(args) -> int:
     params = _spec_params(args)
     chans = _channels(args.channels)
     if args.pre >= args.length:
-        raise InputError("--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}")
+        raise InputError(
+            "--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}"
+        )
     output_file(args.out, "--out", (".npz", ".csv"))  # before arming: the read-out must not be lost at the end
     level = _code(params, args.trigger, args.level, "--level")
-    step = None if args.step_velocity_rpm is None else _code(params, "omega_ref", args.step_velocity_rpm,
-                                                             "--step-velocity-rpm")
+    step = (
+        None
+        if args.step_velocity_rpm is None
+        else _code(params, "omega_ref", args.step_velocity_rpm, "--step-velocity-rpm")
+    )
     if args.read_only and step is not None:
-        raise InputError("--read-only", "", "reads the capture the board holds without arming: "
-                                            "--step-velocity-rpm would not run (drop one of them)")
+        raise InputError(
+            "--read-only",
+            "",
+            "reads the capture the board holds without arming: --step-velocity-rpm would not run (drop one of them)",
+        )
     with _host(args) as h:
         if args.read_only:  # the capture the board holds (e.g. after a failed read-out): wait if armed
             st = h.capture_status()
@@ -295,10 +322,21 @@ def cmd_capture(args) -> int:
         else:
             ring = h.identify()["ring_words"]  # what only the board can tell, before it is armed
             if args.length * len(chans) > ring:
-                raise InputError("--length", "", f"{args.length} samples x {len(chans)} channels do not fit the "
-                                                 f"board's ring of {ring} words (at most {ring // len(chans)})")
-            h.arm(chans, trigger=args.trigger, level_code=level,
-                  edge=args.edge, pre_trigger=args.pre, length=args.length, decimation=args.decimation)
+                raise InputError(
+                    "--length",
+                    "",
+                    f"{args.length} samples x {len(chans)} channels do not fit the "
+                    f"board's ring of {ring} words (at most {ring // len(chans)})",
+                )
+            h.arm(
+                chans,
+                trigger=args.trigger,
+                level_code=level,
+                edge=args.edge,
+                pre_trigger=args.pre,
+                length=args.length,
+                decimation=args.decimation,
+            )
             if step is not None:
                 time.sleep(args.pre * args.decimation / params.spec["rates"]["velocity_loop_hz"] + 0.05)
                 h.start("velocity", step, args.controller)
@@ -307,17 +345,21 @@ def cmd_capture(args) -> int:
         try:
             cap = h.read_capture(st)
         except CaptureIncomplete as e:  # the board still holds it: say how to get it
-            raise BoardTimeout(f"capture read-out stopped: no good block for {e.silent_s:.1f} s (--link-loss "
-                               f"{e.bound_s:g} s) at byte {e.offset} of {e.total} ({e.cause}); the {e.offset} bytes "
-                               f"read are not saved, the board keeps the whole capture until it is re-armed or "
-                               f"reset: read it out with `hilkit board capture --read-only --link {args.link} "
-                               f"--out {args.out}`") from e
+            raise BoardTimeout(
+                f"capture read-out stopped: no good block for {e.silent_s:.1f} s (--link-loss "
+                f"{e.bound_s:g} s) at byte {e.offset} of {e.total} ({e.cause}); the {e.offset} bytes "
+                f"read are not saved, the board keeps the whole capture until it is re-armed or "
+                f"reset: read it out with `hilkit board capture --read-only --link {args.link} "
+                f"--out {args.out}`"
+            ) from e
         dt = max(time.monotonic() - t0, 1e-9)
         n, chans = cap.words.shape[0], cap.channels
         tr = capture_to_trace(cap, params, {"link": args.link})
         out = tr.save(args.out)
-        print(f"captured {n} samples x {len(chans)} channels, {st['n_bytes']} bytes read in {dt:.3f} s "
-              f"({st['n_bytes'] / dt / 1e3:.0f} kB/s), CRC-32 {cap.crc32:#010x} ok: wrote {out}")
+        print(
+            f"captured {n} samples x {len(chans)} channels, {st['n_bytes']} bytes read in {dt:.3f} s "
+            f"({st['n_bytes'] / dt / 1e3:.0f} kB/s), CRC-32 {cap.crc32:#010x} ok: wrote {out}"
+        )
     return 0
 
 
@@ -334,8 +376,9 @@ def cmd_image(args) -> int:
     import hil.image
 
     if args.target is None:  # check an existing image
-        given = [f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out))
-                 if v is not None]
+        given = [
+            f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out)) if v is not None
+        ]
         if given:
             raise InputError(given[0], "", "packs an image: give --target with it")
         try:
@@ -371,9 +414,12 @@ def _flash_failed(args) -> int:
         print("hilkit: board flash: the board did not act: nothing was written to it", file=sys.stderr)
         return 3
     merged = {c for h in args._boards for c in h.outcome}
-    what = ("flash_commit was sent: the new image may run after the next restart" if "flash_commit" in merged else
-            "nothing was committed, the board boots the image it had; the same command resumes the session "
-            "until the board restarts")
+    what = (
+        "flash_commit was sent: the new image may run after the next restart"
+        if "flash_commit" in merged
+        else "nothing was committed, the board boots the image it had; the same command resumes the session "
+        "until the board restarts"
+    )
     print(f"{acted}; {what}", file=sys.stderr)
     return EXIT_MAY_HAVE_ACTED
 
@@ -412,14 +458,20 @@ def cmd_flash(args) -> int:
     except hil.flash.FlashError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         if ran:
-            print(f"hilkit: board flash: the board may have acted: {ran[0]} ran and failed, the {img.target.upper()} "
-                  f"may be partly programmed -- check with the vendor tool before the board restarts", file=sys.stderr)
+            print(
+                f"hilkit: board flash: the board may have acted: {ran[0]} ran and failed, the {img.target.upper()} "
+                f"may be partly programmed -- check with the vendor tool before the board restarts",
+                file=sys.stderr,
+            )
             return EXIT_MAY_HAVE_ACTED
         return 3
     if not args.link:
-        print(f"hilkit: board flash: --bench {args.bench}: no vendor tool for the {img.target}: give --link"
-              if args.bench else f"hilkit: board flash: give --link (or --bench naming the {img.target}'s vendor tool)",
-              file=sys.stderr)
+        print(
+            f"hilkit: board flash: --bench {args.bench}: no vendor tool for the {img.target}: give --link"
+            if args.bench
+            else f"hilkit: board flash: give --link (or --bench naming the {img.target}'s vendor tool)",
+            file=sys.stderr,
+        )
         return 2
     last = [0.0]
 
@@ -427,13 +479,23 @@ def cmd_flash(args) -> int:
         now = time.monotonic()
         if done == total or now - last[0] > 0.5:
             last[0] = now
-            print(f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)", end="" if done < total else "\n",
-                  file=sys.stderr, flush=True)
+            print(
+                f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)",
+                end="" if done < total else "\n",
+                file=sys.stderr,
+                flush=True,
+            )
 
     try:
         with _host(args) as h:
-            r = hil.flash.flash_with_resume(h, img, progress=None if args.quiet else progress, resumes=args.resumes,
-                                    skip_same=not args.force, commit=not args.no_commit)
+            r = hil.flash.flash_with_resume(
+                h,
+                img,
+                progress=None if args.quiet else progress,
+                resumes=args.resumes,
+                skip_same=not args.force,
+                commit=not args.no_commit,
+            )
     except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
         print(f"\nhilkit: board flash: {e}", file=sys.stderr)
         return _flash_failed(args)
@@ -441,9 +503,11 @@ def cmd_flash(args) -> int:
         print(n)
     if not r.skipped:
         rate = r.bytes_sent / r.seconds / 1e3 if r.seconds else 0.0
-        print(f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks sent "
-              f"({r.resends} re-sent, {r.attempts} attempt(s){', resumed' if r.resumed else ''}) in {r.seconds:.2f} s "
-              f"({rate:.0f} kB/s); {'committed, record seq ' + str(r.seq) + ': runs after a reset' if not args.no_commit else 'verified, not committed'}")
+        print(
+            f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks sent "
+            f"({r.resends} re-sent, {r.attempts} attempt(s){', resumed' if r.resumed else ''}) in {r.seconds:.2f} s "
+            f"({rate:.0f} kB/s); {'committed, record seq ' + str(r.seq) + ': runs after a reset' if not args.no_commit else 'verified, not committed'}"
+        )
     if args.reset and not args.no_commit:
         try:
             with _host(args) as h:
@@ -452,8 +516,11 @@ def cmd_flash(args) -> int:
             print(f"hilkit: board flash: reset: {e}", file=sys.stderr)
             return _flash_failed(args)
         if i["image_crc32"] != img.crc32:
-            print(f"hilkit: board flash: after its reset the board runs image CRC-32 {i['image_crc32']:#010x}, "
-                  f"not {img.crc32:#010x}", file=sys.stderr)
+            print(
+                f"hilkit: board flash: after its reset the board runs image CRC-32 {i['image_crc32']:#010x}, "
+                f"not {img.crc32:#010x}",
+                file=sys.stderr,
+            )
             return _flash_failed(args)
         print(f"reset: running {img} from bank {'AB'[i['image_bank']]}")
     return 0
@@ -477,9 +544,16 @@ def cmd_run(args) -> int:
         return 2
     except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
         partial = bench.out.with_name(bench.out.name + ".partial")
-        print(f"hilkit: board run: {e}" + (f" (partial output kept in {partial}; the board may have acted before "
-                                           f"the error: check it with hilkit board identify / log)"
-                                           if partial.exists() else ""), file=sys.stderr)
+        print(
+            f"hilkit: board run: {e}"
+            + (
+                f" (partial output kept in {partial}; the board may have acted before "
+                f"the error: check it with hilkit board identify / log)"
+                if partial.exists()
+                else ""
+            ),
+            file=sys.stderr,
+        )
         return 3
 
 
@@ -487,40 +561,70 @@ def add_parser(sub) -> None:
     """Add ``hilkit board ...`` to the ``hilkit`` subcommands ``sub``."""
     from hil.host import CONTROLLERS, EDGES
 
-    bp = sub.add_parser("board", help="the bench board over RS485/CAN (or an emulated one)",
-                        description="Talk to a bench board over RS485 (pyserial) or CAN (python-can), "
-                                    "or run an emulated board (the real firmware C, gcc) with a plant.")
+    bp = sub.add_parser(
+        "board",
+        help="the bench board over RS485/CAN (or an emulated one)",
+        description="Talk to a bench board over RS485 (pyserial) or CAN (python-can), "
+        "or run an emulated board (the real firmware C, gcc) with a plant.",
+    )
     bs = bp.add_subparsers(dest="board_command", required=True, metavar="SUBCOMMAND")
 
     def spec(p):
         p.add_argument("--spec", metavar="FILE", type=Path, default=None, help="drive spec (default: the paper's)")
 
     def link(p):
-        p.add_argument("--link", required=True, metavar="KIND:CHANNEL", type=LINK,
-                       help="rs485:PORT (pyserial device or URL) or can:INTERFACE:CHANNEL")
-        p.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="board node address (0..127)")
+        p.add_argument(
+            "--link",
+            required=True,
+            metavar="KIND:CHANNEL",
+            type=LINK,
+            help="rs485:PORT (pyserial device or URL) or can:INTERFACE:CHANNEL",
+        )
+        p.add_argument(
+            "--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="board node address (0..127)"
+        )
         p.add_argument("--timeout", type=TIMEOUT, default=protocol.PROTO.timeout_s, help="seconds per attempt")
         p.add_argument("--retries", type=RETRIES, default=protocol.PROTO.retries, help="repeats after a timeout")
         p.add_argument("--baudrate", type=BAUD, default=115200, help="RS485 baud rate")
-        p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto",
-                       help="RS485 RTS direction control (ptys refuse it; auto falls back)")
+        p.add_argument(
+            "--rs485-mode",
+            choices=["auto", "on", "off"],
+            default="auto",
+            help="RS485 RTS direction control (ptys refuse it; auto falls back)",
+        )
 
-    em = bs.add_parser("emulate", help="run an emulated board until SIGTERM/Ctrl-C",
-                       description="The firmware C (protocol, parameters, capture, outer loops) built "
-                                   "with gcc, with a plant, in simulated time: an ideal current loop (fast) "
-                                   "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
-                                   "simulator's sil loop, ~20x slower than real time).")
+    em = bs.add_parser(
+        "emulate",
+        help="run an emulated board until SIGTERM/Ctrl-C",
+        description="The firmware C (protocol, parameters, capture, outer loops) built "
+        "with gcc, with a plant, in simulated time: an ideal current loop (fast) "
+        "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
+        "simulator's sil loop, ~20x slower than real time).",
+    )
     spec(em)
     em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
-    em.add_argument("--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2")
-    em.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="node address (0..127)")
+    em.add_argument(
+        "--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2"
+    )
+    em.add_argument(
+        "--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="node address (0..127)"
+    )
     em.add_argument("--speed", type=Arg(Real(gt=0, le=1e6)), default=1.0, help="simulated seconds per wall second")
     em.add_argument("--load-nm", type=Arg(Real(ge=-1e3, le=1e3)), default=0.0, help="constant load torque (N m)")
-    em.add_argument("--plant", choices=sorted(PLANT_TEXT), default="ideal",
-                    help="ideal: iq = iq_ref, exact angle and speed; fpga: the bit-true FPGA and the float plant")
+    em.add_argument(
+        "--plant",
+        choices=sorted(PLANT_TEXT),
+        default="ideal",
+        help="ideal: iq = iq_ref, exact angle and speed; fpga: the bit-true FPGA and the float plant",
+    )
     em.add_argument("--frame-gap-us", type=Arg(Real(ge=0, le=1e6)), default=0.0, help="pause between sent CAN frames")
-    em.add_argument("--flash", type=Path, default=None, metavar="FILE",
-                    help="keep the board's flash (bootloader banks) in FILE across runs")
+    em.add_argument(
+        "--flash",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="keep the board's flash (bootloader banks) in FILE across runs",
+    )
     em.set_defaults(func=cmd_emulate)
 
     p = bs.add_parser("identify", help="firmware version and spec hash")
@@ -530,8 +634,12 @@ def add_parser(sub) -> None:
     p = bs.add_parser("params", help="read (and --write) the coefficient table, compare with the spec")
     link(p)
     spec(p)
-    p.add_argument("--write", action="store_true", help="write the spec's set first (refused unless the board's build hash is the spec's: "
-                        "a spec differing only in runtime DSP gains is accepted)")
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help="write the spec's set first (refused unless the board's build hash is the spec's: "
+        "a spec differing only in runtime DSP gains is accepted)",
+    )
     p.set_defaults(func=cmd_params)
 
     p = bs.add_parser("step", help="start a step (velocity or position)")
@@ -547,15 +655,18 @@ def add_parser(sub) -> None:
     link(p)
     p.set_defaults(func=cmd_stop)
 
-    p = bs.add_parser("reset", help="restart the board (RAM as at power-on, the newest committed image) "
-                                    "and wait until it answers")
+    p = bs.add_parser(
+        "reset", help="restart the board (RAM as at power-on, the newest committed image) and wait until it answers"
+    )
     link(p)
     p.set_defaults(func=cmd_reset)
 
     p = bs.add_parser("capture", help="arm a triggered capture, read it out, save a Trace")
     link(p)
     spec(p)
-    p.add_argument("--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(protocol.PROTO.channels)}")
+    p.add_argument(
+        "--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(protocol.PROTO.channels)}"
+    )
     p.add_argument("--trigger", default="omega", choices=list(protocol.PROTO.channels))
     p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
     p.add_argument("--edge", choices=list(EDGES), default="rising")
@@ -568,12 +679,20 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz or .csv")
     from hil.host import LINK_LOSS_S
 
-    p.add_argument("--link-loss", type=LINK_LOSS, default=LINK_LOSS_S, metavar="S",
-                   help="seconds the link may stay silent or down during the read-out: it reopens the link and "
-                        "resumes from the last good block until then (default %(default)g)")
-    p.add_argument("--read-only", action="store_true",
-                   help="read out the capture the board holds (waiting while it is armed) without arming one, "
-                        "e.g. after a failed read-out; the arming options are not used")
+    p.add_argument(
+        "--link-loss",
+        type=LINK_LOSS,
+        default=LINK_LOSS_S,
+        metavar="S",
+        help="seconds the link may stay silent or down during the read-out: it reopens the link and "
+        "resumes from the last good block until then (default %(default)g)",
+    )
+    p.add_argument(
+        "--read-only",
+        action="store_true",
+        help="read out the capture the board holds (waiting while it is armed) without arming one, "
+        "e.g. after a failed read-out; the arming options are not used",
+    )
     p.set_defaults(func=cmd_capture)
 
     p = bs.add_parser("log", help="the board's event log")
@@ -588,32 +707,53 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=None)
     p.set_defaults(func=cmd_image)
 
-    p = bs.add_parser("flash", help="flash an image: bootloader over --link, or the bench file's vendor tool",
-                      description="Block bootloader over the link (resumable, verified, atomic commit), or "
-                                  "UniFlash/DSLite, quartus_pgm, openFPGALoader when a bench file names one.")
+    p = bs.add_parser(
+        "flash",
+        help="flash an image: bootloader over --link, or the bench file's vendor tool",
+        description="Block bootloader over the link (resumable, verified, atomic commit), or "
+        "UniFlash/DSLite, quartus_pgm, openFPGALoader when a bench file names one.",
+    )
     p.add_argument("image", type=Path)
-    p.add_argument("--link", default=None, metavar="KIND:CHANNEL", type=LINK,
-                   help="rs485:PORT or can:INTERFACE:CHANNEL (bootloader)")
+    p.add_argument(
+        "--link",
+        default=None,
+        metavar="KIND:CHANNEL",
+        type=LINK,
+        help="rs485:PORT or can:INTERFACE:CHANNEL (bootloader)",
+    )
     p.add_argument("--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default)
     p.add_argument("--timeout", type=TIMEOUT, default=protocol.PROTO.timeout_s)
     p.add_argument("--retries", type=RETRIES, default=protocol.PROTO.retries)
     p.add_argument("--baudrate", type=BAUD, default=115200)
     p.add_argument("--rs485-mode", choices=["auto", "on", "off"], default="auto")
     p.add_argument("--bench", type=Path, default=None, help="bench file with [flash.dsp] / [flash.fpga] tools")
-    p.add_argument("--resumes", type=RETRIES, default=3, help="separate link losses ridden out (each up to --link-loss s) before giving up")
+    p.add_argument(
+        "--resumes",
+        type=RETRIES,
+        default=3,
+        help="separate link losses ridden out (each up to --link-loss s) before giving up",
+    )
     p.add_argument("--force", action="store_true", help="flash even if the board runs this image")
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
     p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--link-loss", type=LINK_LOSS, default=LINK_LOSS_S, metavar="S",
-                   help="seconds the link may stay silent or down: it reopens the link and resumes the session "
-                        "until then, for each of --resumes losses (default %(default)g)")
+    p.add_argument(
+        "--link-loss",
+        type=LINK_LOSS,
+        default=LINK_LOSS_S,
+        metavar="S",
+        help="seconds the link may stay silent or down: it reopens the link and resumes the session "
+        "until then, for each of --resumes losses (default %(default)g)",
+    )
     p.set_defaults(func=cmd_flash)
 
-    p = bs.add_parser("run", help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",
-                      description="Flash the image (skipped when the board has it), write and check the parameter "
-                                  "set, run the step, read the capture out, simulate the step with the bit-true "
-                                  "model and compare; traces, bus log and report in the output folder.")
+    p = bs.add_parser(
+        "run",
+        help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",
+        description="Flash the image (skipped when the board has it), write and check the parameter "
+        "set, run the step, read the capture out, simulate the step with the bit-true "
+        "model and compare; traces, bus log and report in the output folder.",
+    )
     p.add_argument("bench", type=Path, help="bench file (TOML; see hil/README.md)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
     p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")

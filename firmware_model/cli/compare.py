@@ -52,23 +52,50 @@ def _delay_arg(s: str) -> str | float:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     """Add ``compare`` to an argparse subparsers object."""
-    p = sub.add_parser("compare", help="compare two traces (reference A, under test B): metrics and an HTML report",
-                       description="Align trace B (fixed point, C, VHDL, HIL log; .npz or .csv) on reference A "
-                                   "(zero-order hold on the coarser time axis, after B's delay), print per-signal "
-                                   "errors and write OUT/index.html, OUT/compare.json and a figure per signal.")
+    p = sub.add_parser(
+        "compare",
+        help="compare two traces (reference A, under test B): metrics and an HTML report",
+        description="Align trace B (fixed point, C, VHDL, HIL log; .npz or .csv) on reference A "
+        "(zero-order hold on the coarser time axis, after B's delay), print per-signal "
+        "errors and write OUT/index.html, OUT/compare.json and a figure per signal.",
+    )
     p.add_argument("a", metavar="A", help="reference trace (.npz or .csv)")
     p.add_argument("b", metavar="B", help="trace under test (.npz or .csv)")
     p.add_argument("--out", metavar="DIR", required=True, help="report folder (created)")
-    p.add_argument("--signals", type=lambda s: [n.strip() for n in s.split(",") if n.strip()], default=None,
-                   metavar="NAMES", help="comma-separated signals (default: every common one)")
-    p.add_argument("--tol", type=_tol_arg, default=None, metavar="TOL",
-                   help="tolerance in the signal's unit: one number, or name=value,...")
-    p.add_argument("--delay", type=_delay_arg, default="auto", metavar="auto|SECONDS",
-                   help="B's lag behind A; auto: estimate it (default)")
-    p.add_argument("--max-delay", type=Arg(MAX_DELAY), default=MAX_DELAY_S, metavar="SECONDS",
-                   help=f"search range of --delay auto (default: {MAX_DELAY_S:g} s)")
-    p.add_argument("--lead", default=None, metavar="SIGNAL",
-                   help="signal that sets the auto delay (default: the one with the largest variance)")
+    p.add_argument(
+        "--signals",
+        type=lambda s: [n.strip() for n in s.split(",") if n.strip()],
+        default=None,
+        metavar="NAMES",
+        help="comma-separated signals (default: every common one)",
+    )
+    p.add_argument(
+        "--tol",
+        type=_tol_arg,
+        default=None,
+        metavar="TOL",
+        help="tolerance in the signal's unit: one number, or name=value,...",
+    )
+    p.add_argument(
+        "--delay",
+        type=_delay_arg,
+        default="auto",
+        metavar="auto|SECONDS",
+        help="B's lag behind A; auto: estimate it (default)",
+    )
+    p.add_argument(
+        "--max-delay",
+        type=Arg(MAX_DELAY),
+        default=MAX_DELAY_S,
+        metavar="SECONDS",
+        help=f"search range of --delay auto (default: {MAX_DELAY_S:g} s)",
+    )
+    p.add_argument(
+        "--lead",
+        default=None,
+        metavar="SIGNAL",
+        help="signal that sets the auto delay (default: the one with the largest variance)",
+    )
     p.add_argument("--drive", type=Arg(DRIVE), default=None, metavar="K", help="drive of a batch trace (default 0)")
     p.set_defaults(func=cmd_compare)
     return p
@@ -88,8 +115,17 @@ def cmd_compare(args) -> int:
         print(f"hilkit: compare: {e}", file=sys.stderr)
         return 2
     try:
-        r = compare(a, b, signals=args.signals, tol=args.tol, delay=args.delay, max_delay_s=args.max_delay,
-                    lead=args.lead, drive=args.drive, where=(args.a, args.b))
+        r = compare(
+            a,
+            b,
+            signals=args.signals,
+            tol=args.tol,
+            delay=args.delay,
+            max_delay_s=args.max_delay,
+            lead=args.lead,
+            drive=args.drive,
+            where=(args.a, args.b),
+        )
     except ValueError as e:
         print(f"hilkit: compare: {e}", file=sys.stderr)
         return 2

@@ -15,9 +15,13 @@ from firmware_model.inputs import EXIT_BAD_INPUT, InputError, Parser
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = Parser(prog="hilkit", description=(
-        "Hardware-in-the-loop firmware co-design for servo drives: one spec -> C header + VHDL "
-        "package, bit-true model, C/VHDL cross-checks."))
+    ap = Parser(
+        prog="hilkit",
+        description=(
+            "Hardware-in-the-loop firmware co-design for servo drives: one spec -> C header + VHDL "
+            "package, bit-true model, C/VHDL cross-checks."
+        ),
+    )
     ap.add_argument("--version", action="version", version=f"hilkit {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

@@ -19,8 +19,9 @@ def _modes(text: str) -> list[str]:
     modes = [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
     if bad or not modes:
-        raise argparse.ArgumentTypeError(f"mode {', '.join(bad) or text!r}: choose from {', '.join(MODES)} "
-                                         "(comma-separated for several)")
+        raise argparse.ArgumentTypeError(
+            f"mode {', '.join(bad) or text!r}: choose from {', '.join(MODES)} (comma-separated for several)"
+        )
     return modes
 
 
@@ -28,8 +29,11 @@ def _check_sim_options(args) -> None:
     """Option combinations refused before anything runs or is written."""
     firmware = [m for m in args.mode if m != "float"]
     if firmware and (args.gains != "spec" or args.continuous):
-        raise InputError("--gains/--continuous", "", f"float-mode options (mode {firmware[0]} runs the generated "
-                                                     "coefficients at the hardware rates)")
+        raise InputError(
+            "--gains/--continuous",
+            "",
+            f"float-mode options (mode {firmware[0]} runs the generated coefficients at the hardware rates)",
+        )
     if args.batch > 1 and set(args.mode) & {"sil", "cosim"}:
         raise InputError("--batch", "", "is for the float and fixed modes (sil and cosim run one drive)")
     if (args.spread or args.seed != 1) and args.batch == 1 and args.scenario == "paper":
@@ -47,8 +51,10 @@ def cmd_sim(args) -> int:
     paper = args.scenario == "paper"
     scenarios = scenarios_of(args.scenario)
     if args.spread and not paper:
-        scenarios = [dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
-                     for sc in scenarios]
+        scenarios = [
+            dataclasses.replace(sc, spread_seed=args.seed, **{f"{k}_spread": v for k, v in args.spread.items()})
+            for sc in scenarios
+        ]
     for sc in scenarios:
         sc.check(sp)  # what only the spec can tell (its PWM period, the perturbed plant), before any output
     runs = runs_of(scenarios, "all" if paper else args.controller)
@@ -56,8 +62,16 @@ def cmd_sim(args) -> int:
     if paper and args.batch > 1:  # Monte Carlo over perturbed drives
         study = study.with_spread(args.spread or {}, args.seed)
     with open_executor(args.executor, args.workers) as ex:
-        run_study(study, Path(args.out), ex, paper=paper, spreads=args.spread, seed=args.seed,
-                  argv=args.argv, progress=args.progress and sys.stderr.isatty())
+        run_study(
+            study,
+            Path(args.out),
+            ex,
+            paper=paper,
+            spreads=args.spread,
+            seed=args.seed,
+            argv=args.argv,
+            progress=args.progress and sys.stderr.isatty(),
+        )
     return 0
 
 
@@ -95,8 +109,9 @@ def cmd_ranges(args) -> int:
     signals = [n.strip() for n in args.signals.split(",")] if args.signals else None
     unknown = [n for n in signals or () if n not in sp.signals]
     if unknown or signals == [""]:
-        raise InputError("--signals", "", f"{(unknown or [''])[0]!r} is not a spec signal "
-                                          f"(known: {', '.join(sp.signals)})")
+        raise InputError(
+            "--signals", "", f"{(unknown or [''])[0]!r} is not a spec signal (known: {', '.join(sp.signals)})"
+        )
     runs = runs_of(scenarios_of(args.run), args.controller)
     params = accept(sp)
     stats = ranges.measure(sp, runs, params)
@@ -105,8 +120,11 @@ def cmd_ranges(args) -> int:
     if not args.tol:
         return 1 if any(st.saturated for st in stats.values()) and args.strict else 0
     prop = ranges.propose(sp, runs, args.tol, signals, args.margin_bits, log=lambda m: print("  " + m))
-    print(f"\nproposal ({prop.evaluations} fixed-mode evaluations), max |error| vs float: "
-          + ", ".join(f"{k} {v:.4g}" for k, v in prop.errors.items()) + f" (tolerance {args.tol})")
+    print(
+        f"\nproposal ({prop.evaluations} fixed-mode evaluations), max |error| vs float: "
+        + ", ".join(f"{k} {v:.4g}" for k, v in prop.errors.items())
+        + f" (tolerance {args.tol})"
+    )
     for n, (a, b) in prop.formats.items():
         print(f"  {n:<17} {a} -> {b}  ({b.width - a.width:+d} bits)")
     print(f"  {prop.bits_saved} bits saved over {len(prop.formats)} signal(s)")
@@ -134,52 +152,96 @@ def _spreads(text: str) -> dict[str, float]:
 
 def add_parser(sub) -> None:
     """Add ``sim`` and ``ranges`` to the ``hilkit`` subcommands ``sub``."""
-    sm = sub.add_parser("sim", help="simulate a scenario (or 'paper': the paper's three experiments)",
-                        description="Simulate a scenario file (or a built-in name: step, load, noise) in "
-                                    "closed loop; 'paper' runs the three experiments for the three "
-                                    "controllers and writes metrics.json, metrics.md, figures and traces.")
+    sm = sub.add_parser(
+        "sim",
+        help="simulate a scenario (or 'paper': the paper's three experiments)",
+        description="Simulate a scenario file (or a built-in name: step, load, noise) in "
+        "closed loop; 'paper' runs the three experiments for the three "
+        "controllers and writes metrics.json, metrics.md, figures and traces.",
+    )
     add_spec(sm)
     sm.add_argument("scenario", help="scenario TOML file, a built-in name, or 'paper'")
     add_controller(sm)
-    sm.add_argument("--mode", type=_modes, default=["float"],
-                    help="float (the reference), fixed (bit-true model of DSP and FPGA), sil (DSP as the "
-                         "gcc-built firmware C, FPGA as the model), cosim (FPGA as the VHDL in GHDL); "
-                         "comma-separated for several (paper: a table of the modes side by side)")
+    sm.add_argument(
+        "--mode",
+        type=_modes,
+        default=["float"],
+        help="float (the reference), fixed (bit-true model of DSP and FPGA), sil (DSP as the "
+        "gcc-built firmware C, FPGA as the model), cosim (FPGA as the VHDL in GHDL); "
+        "comma-separated for several (paper: a table of the modes side by side)",
+    )
     sm.add_argument("--dsp", choices=["model", "c"], default="model", help="the DSP of a cosim run")
-    sm.add_argument("--gains", choices=["spec", "paper"], default="spec",
-                    help="the spec's [gains] (default) or the paper's printed values ([gains.paper])")
-    sm.add_argument("--continuous", action="store_true",
-                    help="near-continuous time: ideal sensors, no dead time, every loop at "
-                         "200 MHz (tests how the paper simulated; ~3 s per 30 ms run)")
+    sm.add_argument(
+        "--gains",
+        choices=["spec", "paper"],
+        default="spec",
+        help="the spec's [gains] (default) or the paper's printed values ([gains.paper])",
+    )
+    sm.add_argument(
+        "--continuous",
+        action="store_true",
+        help="near-continuous time: ideal sensors, no dead time, every loop at "
+        "200 MHz (tests how the paper simulated; ~3 s per 30 ms run)",
+    )
     sm.add_argument("--out", default="out", help="output folder (default: out)")
-    sm.add_argument("--batch", type=Arg(Int(ge=1, le=4096)), default=1,
-                    help="number of drives stepped together (identical unless --spread or the scenario's "
-                         "[perturbation] spreads draw each one's plant); 'paper' with --batch: a Monte Carlo "
-                         "table, montecarlo.md")
-    sm.add_argument("--spread", type=_spreads, default=None, metavar="rs=0.3,j=0.2,b=0.5",
-                    help="each drive's Rs, J, B scaled by a uniform draw in [1 - spread, 1 + spread]")
-    sm.add_argument("--seed", type=Arg(Int(ge=0, le=2**32 - 1)), default=1, help="seed of the --spread draw (default 1)")
+    sm.add_argument(
+        "--batch",
+        type=Arg(Int(ge=1, le=4096)),
+        default=1,
+        help="number of drives stepped together (identical unless --spread or the scenario's "
+        "[perturbation] spreads draw each one's plant); 'paper' with --batch: a Monte Carlo "
+        "table, montecarlo.md",
+    )
+    sm.add_argument(
+        "--spread",
+        type=_spreads,
+        default=None,
+        metavar="rs=0.3,j=0.2,b=0.5",
+        help="each drive's Rs, J, B scaled by a uniform draw in [1 - spread, 1 + spread]",
+    )
+    sm.add_argument(
+        "--seed", type=Arg(Int(ge=0, le=2**32 - 1)), default=1, help="seed of the --spread draw (default 1)"
+    )
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
-    sm.add_argument("--executor", type=Arg(EXECUTOR), default="process", metavar="process|dask|dask://HOST:PORT",
-                    help="where the runs go: a process pool (default), an embedded Dask cluster, an existing "
-                         "Dask scheduler, or serial (this process); the traces are the same on every one")
-    sm.add_argument("--workers", type=Arg(Int(ge=1, le=1024)), default=None,
-                    help="processes of the pool or the embedded Dask cluster (default: the cores)")
+    sm.add_argument(
+        "--executor",
+        type=Arg(EXECUTOR),
+        default="process",
+        metavar="process|dask|dask://HOST:PORT",
+        help="where the runs go: a process pool (default), an embedded Dask cluster, an existing "
+        "Dask scheduler, or serial (this process); the traces are the same on every one",
+    )
+    sm.add_argument(
+        "--workers",
+        type=Arg(Int(ge=1, le=1024)),
+        default=None,
+        help="processes of the pool or the embedded Dask cluster (default: the cores)",
+    )
     sm.set_defaults(func=cmd_sim)
 
-    rg = sub.add_parser("ranges", help="range and overflow report of fixed-point runs; format proposals",
-                        description="Run a scenario (or 'paper': the three experiments) in fixed mode with "
-                                    "every spec signal's range and overflows recorded; print headroom in bits "
-                                    "per signal.  With --tol: propose the smallest (S,I,F) per signal that "
-                                    "keeps the run within the tolerances of the float reference.")
+    rg = sub.add_parser(
+        "ranges",
+        help="range and overflow report of fixed-point runs; format proposals",
+        description="Run a scenario (or 'paper': the three experiments) in fixed mode with "
+        "every spec signal's range and overflows recorded; print headroom in bits "
+        "per signal.  With --tol: propose the smallest (S,I,F) per signal that "
+        "keeps the run within the tolerances of the float reference.",
+    )
     add_spec(rg)
     rg.add_argument("run", help="scenario TOML file, a built-in name, or 'paper'")
     add_controller(rg)
-    rg.add_argument("--tol", type=_tolerances, default=None, metavar="SIGNAL=VALUE,...",
-                    help="propose formats keeping max |fixed - float| of these trace signals within "
-                         "these values (their units, e.g. omega=5,i_q=0.2)")
+    rg.add_argument(
+        "--tol",
+        type=_tolerances,
+        default=None,
+        metavar="SIGNAL=VALUE,...",
+        help="propose formats keeping max |fixed - float| of these trace signals within "
+        "these values (their units, e.g. omega=5,i_q=0.2)",
+    )
     rg.add_argument("--signals", default=None, help="comma-separated signals to propose for (default: all seen)")
-    rg.add_argument("--margin-bits", type=Arg(Int(ge=0, le=32)), default=1, help="integer bits above the observed range (default 1)")
+    rg.add_argument(
+        "--margin-bits", type=Arg(Int(ge=0, le=32)), default=1, help="integer bits above the observed range (default 1)"
+    )
     rg.add_argument("--write-spec", default=None, metavar="FILE", help="write the spec with the proposed formats")
     rg.add_argument("--strict", action="store_true", help="exit 1 when a signal saturated")
     rg.set_defaults(func=cmd_ranges)

@@ -55,19 +55,28 @@ def _show_text(params: Params) -> str:
         lines.append("")
     lines.append("[derived]")
     for name, value, unit in (
-        ("ts_current", d.ts_current_s, "s"), ("ts_velocity", d.ts_velocity_s, "s"),
-        ("ts_position", d.ts_position_s, "s"), ("i_base", d.i_base_a, "A"),
-        ("v_base = vdc/sqrt(3)", d.v_base_v, "V"), ("w_base", d.w_base_rad_s, "rad/s"),
-        ("g = p psi_f / J", d.g, "rad/s^2/A"), ("pwm half period", d.pwm_half_period_counts, "counts"),
+        ("ts_current", d.ts_current_s, "s"),
+        ("ts_velocity", d.ts_velocity_s, "s"),
+        ("ts_position", d.ts_position_s, "s"),
+        ("i_base", d.i_base_a, "A"),
+        ("v_base = vdc/sqrt(3)", d.v_base_v, "V"),
+        ("w_base", d.w_base_rad_s, "rad/s"),
+        ("g = p psi_f / J", d.g, "rad/s^2/A"),
+        ("pwm half period", d.pwm_half_period_counts, "counts"),
     ):
         lines.append(f"  {name:22s} = {value:>14.6g} {unit}")
     lines += ["", "[formats.signals]   (S,I,F)    width  1.0 means"]
     for name, sig in s.signals.items():
         lines.append(f"  {name:16s} {str(sig.fmt):10s} {sig.fmt.width:5d}  {sig.one}")
-    lines += ["", "[coefficients]      (S,I,F)             ideal                code             realised      error  unit"]
+    lines += [
+        "",
+        "[coefficients]      (S,I,F)             ideal                code             realised      error  unit",
+    ]
     for c in params.coefs.values():
-        lines.append(f"  {c.name:16s} {str(c.fmt):10s} {c.ideal:>16.9g} {c.code:>20d} {c.value:>20.10g} "
-                     f"{c.error:+10.2e}  {c.unit}")
+        lines.append(
+            f"  {c.name:16s} {str(c.fmt):10s} {c.ideal:>16.9g} {c.code:>20d} {c.value:>20.10g} "
+            f"{c.error:+10.2e}  {c.unit}"
+        )
     lines += ["", "[tables]            (S,I,F)    entries  max error"]
     for t in params.tables.values():
         lines.append(f"  {t.name:16s} {str(t.fmt):10s} {len(t.codes):7d}  {t.max_error:.3g}   {t.doc}")
@@ -79,8 +88,16 @@ def cmd_spec_show(args) -> int:
     if args.json:
         doc = json.loads(canonical(params.spec))
         doc["sha256"] = params.spec_hash
-        doc["codes"] = {c.name: {"code": c.code, "sif": [c.fmt.s, c.fmt.i, c.fmt.f], "ideal": c.ideal,
-                                 "value": c.value, "unit": c.unit} for c in params.coefs.values()}
+        doc["codes"] = {
+            c.name: {
+                "code": c.code,
+                "sif": [c.fmt.s, c.fmt.i, c.fmt.f],
+                "ideal": c.ideal,
+                "value": c.value,
+                "unit": c.unit,
+            }
+            for c in params.coefs.values()
+        }
         print(json.dumps(doc, indent=2))
     else:
         print(_show_text(params))
@@ -98,10 +115,13 @@ def cmd_check(args) -> int:
 
 def add_parser(sub) -> None:
     """Add ``gen``, ``spec`` and ``check`` to the ``hilkit`` subcommands ``sub``."""
-    g = sub.add_parser("gen", help="generate the C header and VHDL package from the spec",
-                       description="Write dsp_c/include/mc_params.h and fpga_vhdl/mc_params_pkg.vhd "
-                                   "from the spec (only files whose text changed are rewritten, "
-                                   "atomically; a bad spec writes nothing).")
+    g = sub.add_parser(
+        "gen",
+        help="generate the C header and VHDL package from the spec",
+        description="Write dsp_c/include/mc_params.h and fpga_vhdl/mc_params_pkg.vhd "
+        "from the spec (only files whose text changed are rewritten, "
+        "atomically; a bad spec writes nothing).",
+    )
     add_spec(g)
     g.add_argument("--root", default=".", help="project root holding dsp_c/ and fpga_vhdl/ (default: .)")
     g.add_argument("--c-out", metavar="PATH", help=f"C header path (default: ROOT/{codegen.C_HEADER})")
@@ -111,18 +131,26 @@ def add_parser(sub) -> None:
 
     sp = sub.add_parser("spec", help="inspect a spec", description="Inspect a spec.")
     spsub = sp.add_subparsers(dest="spec_command", required=True, metavar="SUBCOMMAND")
-    show = spsub.add_parser("show", help="print the resolved spec with units and codes",
-                            description="Print the resolved spec: values with units, derived "
-                                        "quantities, formats, and every coefficient's code.")
+    show = spsub.add_parser(
+        "show",
+        help="print the resolved spec with units and codes",
+        description="Print the resolved spec: values with units, derived "
+        "quantities, formats, and every coefficient's code.",
+    )
     add_spec(show)
     show.add_argument("--json", action="store_true", help="machine-readable output")
     show.set_defaults(func=cmd_spec_show)
 
-    ck = sub.add_parser("check", help="stability and design checks of the spec's gains at its rates",
-                        description="Closed-loop poles and margins of each loop at its rate, the ESO poles "
-                                    "(continuous and discretised), the sampled limit cycle of the terminal "
-                                    "term and the finite-time bound of eq. (40), with warnings.")
+    ck = sub.add_parser(
+        "check",
+        help="stability and design checks of the spec's gains at its rates",
+        description="Closed-loop poles and margins of each loop at its rate, the ESO poles "
+        "(continuous and discretised), the sampled limit cycle of the terminal "
+        "term and the finite-time bound of eq. (40), with warnings.",
+    )
     add_spec(ck)
-    ck.add_argument("--step-rpm", type=Arg(Real(gt=0, le=1e6)), default=1000.0, help="error for the finite-time bound (rpm)")
+    ck.add_argument(
+        "--step-rpm", type=Arg(Real(gt=0, le=1e6)), default=1000.0, help="error for the finite-time bound (rpm)"
+    )
     ck.add_argument("--strict", action="store_true", help="exit 1 when there are warnings")
     ck.set_defaults(func=cmd_check)

@@ -53,15 +53,44 @@ class Gains:
         if printed:
             gn = {**gn, **spec["gains_paper"]}
         return Gains(
-            gn["c0"], gn["c1"], gn["c2"], gn["c3"], gn["c4"], gn["c5"], gn["lambda1"], gn["lambda2"],
-            gn["alpha"], gn["current_kp"], gn["current_ki"], gn["position_kp"], gn["position_ki"],
-            m["pole_pairs"] * m["psi_f_wb"] / m["j_kgm2"], spec["inverter"]["current_limit_a"],
+            gn["c0"],
+            gn["c1"],
+            gn["c2"],
+            gn["c3"],
+            gn["c4"],
+            gn["c5"],
+            gn["lambda1"],
+            gn["lambda2"],
+            gn["alpha"],
+            gn["current_kp"],
+            gn["current_ki"],
+            gn["position_kp"],
+            gn["position_ki"],
+            m["pole_pairs"] * m["psi_f_wb"] / m["j_kgm2"],
+            spec["inverter"]["current_limit_a"],
             spec["inverter"]["modulation_limit"] * spec["inverter"]["vdc_v"] / np.sqrt(3.0),
-            spec["base"]["speed_rpm"] * RPM, spec["dsp"]["moving_average_len"])
+            spec["base"]["speed_rpm"] * RPM,
+            spec["dsp"]["moving_average_len"],
+        )
 
     def velocity_params(self, ts: float) -> np.ndarray:
-        return np.array([self.c0, self.c1, self.c2, self.c3, self.c4, self.c5, self.lambda1, self.lambda2,
-                         self.alpha, self.g, self.i_limit_a, float(self.ma_len), ts])
+        return np.array(
+            [
+                self.c0,
+                self.c1,
+                self.c2,
+                self.c3,
+                self.c4,
+                self.c5,
+                self.lambda1,
+                self.lambda2,
+                self.alpha,
+                self.g,
+                self.i_limit_a,
+                float(self.ma_len),
+                ts,
+            ]
+        )
 
     def current_params(self, ts: float) -> np.ndarray:
         return np.array([self.current_kp, self.current_ki, self.v_limit_v, ts])
@@ -185,8 +214,10 @@ def svpwm_one(v_alpha, v_beta, vdc, duty):
 
 def conditional_integration(others, s_prev, inc, limit):
     """Array form of :func:`cond_int` (one element per drive)."""
-    out = [cond_int(float(o), float(s), float(i), float(limit)) for o, s, i in
-           zip(np.atleast_1d(others), np.atleast_1d(s_prev), np.atleast_1d(inc))]
+    out = [
+        cond_int(float(o), float(s), float(i), float(limit))
+        for o, s, i in zip(np.atleast_1d(others), np.atleast_1d(s_prev), np.atleast_1d(inc))
+    ]
     return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
 
@@ -215,9 +246,14 @@ class _VelocityController:
 
     def step(self, w_ref, omega):
         out = np.empty(self.batch)
-        _velocity_batch(self.kind, self.prm, self.st,
-                        np.ascontiguousarray(np.broadcast_to(np.asarray(w_ref, np.float64), (self.batch,))),
-                        np.ascontiguousarray(np.broadcast_to(np.asarray(omega, np.float64), (self.batch,))), out)
+        _velocity_batch(
+            self.kind,
+            self.prm,
+            self.st,
+            np.ascontiguousarray(np.broadcast_to(np.asarray(w_ref, np.float64), (self.batch,))),
+            np.ascontiguousarray(np.broadcast_to(np.asarray(omega, np.float64), (self.batch,))),
+            out,
+        )
         return out
 
     def state(self):
@@ -226,16 +262,19 @@ class _VelocityController:
 
 class Rcsmc(_VelocityController):
     """RCSMC, eqs. (33)-(34): TCSMC plus ESO feed-forward."""
+
     kind = KIND["rcsmc"]
 
 
 class Csmc(_VelocityController):
     """CSMC baseline, eq. (48), sliding variable c2 e + e'."""
+
     kind = KIND["csmc"]
 
 
 class VelPi(_VelocityController):
     """PI baseline, eq. (49)."""
+
     kind = KIND["pi"]
 
 

@@ -31,5 +31,19 @@ from .mc_vel_pi import McVelPi, McVelPiState
 #: block name -> model class (the C twin is dsp_c/src/<name>.c)
 BLOCKS = {c.name: c for c in (McPower, McMaDeriv, McEso, McRcsmc, McCsmc, McVelPi, McPosPi)}
 
-__all__ = ["BLOCKS", "McCsmc", "McCsmcState", "McEso", "McEsoState", "McMaDeriv", "McMaDerivState",
-           "McPosPi", "McPosPiState", "McPower", "McRcsmc", "McRcsmcState", "McVelPi", "McVelPiState"]
+__all__ = [
+    "BLOCKS",
+    "McCsmc",
+    "McCsmcState",
+    "McEso",
+    "McEsoState",
+    "McMaDeriv",
+    "McMaDerivState",
+    "McPosPi",
+    "McPosPiState",
+    "McPower",
+    "McRcsmc",
+    "McRcsmcState",
+    "McVelPi",
+    "McVelPiState",
+]

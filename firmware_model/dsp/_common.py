@@ -164,7 +164,7 @@ def words_to_state(template, words: np.ndarray):
                 pos += 1
             else:
                 m = v.shape[0]
-                kw[f.name] = np.ascontiguousarray(words[:, pos:pos + m].T)
+                kw[f.name] = np.ascontiguousarray(words[:, pos : pos + m].T)
                 pos += m
         return type(t)(**kw)
 

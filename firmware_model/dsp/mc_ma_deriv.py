@@ -46,8 +46,9 @@ class McMaDeriv:
         p = self.params = params or default_params()
         self.n = int(p.spec["dsp"]["moving_average_len"])
         if self.n & (self.n - 1):
-            raise ValueError(f"dsp.moving_average_len = {self.n}: mc_ma_deriv needs a power of two "
-                             "(the division by N is a shift)")
+            raise ValueError(
+                f"dsp.moving_average_len = {self.n}: mc_ma_deriv needs a power of two (the division by N is a shift)"
+            )
         self.shift = self.n.bit_length() - 1
         self.e_fmt = sig(p, "omega_err")
         self.de_fmt = sig(p, "omega_delta")

@@ -114,5 +114,5 @@ class McPower:
         # chord error of the concave x**alpha on [k h, (k+1) h]: largest for k = 0,
         # max_t (t h)**alpha - t h**alpha at t = alpha**(1/(1-alpha))
         t = alpha ** (1.0 / (1.0 - alpha))
-        chord = h ** alpha * (t ** alpha - t)
-        return chord + self.params.tables["power_table"].max_error + 0.5 * 2.0 ** -self.t_fmt.f
+        chord = h**alpha * (t**alpha - t)
+        return chord + self.params.tables["power_table"].max_error + 0.5 * 2.0**-self.t_fmt.f

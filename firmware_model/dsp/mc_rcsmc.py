@@ -45,9 +45,9 @@ from .mc_power import McPower
 @dataclass
 class McRcsmcState:
     ma: McMaDerivState
-    w_ref_prev: np.ndarray    # omega codes
+    w_ref_prev: np.ndarray  # omega codes
     w_ref_primed: np.ndarray  # 0 after reset, 1 once w_ref_prev holds a sample
-    s1: np.ndarray            # integrator codes
+    s1: np.ndarray  # integrator codes
 
 
 class McRcsmc(VelocityBase):

@@ -33,4 +33,16 @@ BLOCKS: dict[str, type[FpgaBlock]] = {
     "mc_current_loop": mc_current_loop,
 }
 
-__all__ = ["BLOCKS", "FpgaBlock", "mc_adc_scale", "mc_clarke", "mc_current_loop", "mc_current_pi", "mc_encoder", "mc_ipark", "mc_park", "mc_sincos", "mc_svpwm"]
+__all__ = [
+    "BLOCKS",
+    "FpgaBlock",
+    "mc_adc_scale",
+    "mc_clarke",
+    "mc_current_loop",
+    "mc_current_pi",
+    "mc_encoder",
+    "mc_ipark",
+    "mc_park",
+    "mc_sincos",
+    "mc_svpwm",
+]

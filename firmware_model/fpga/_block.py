@@ -37,8 +37,7 @@ from ..mc_fix import FixFmt
 
 def corner_codes(fmt: FixFmt) -> list[int]:
     """Interesting codes of ``fmt``: the extremes, their neighbours, around zero."""
-    c = {fmt.min_code, fmt.min_code + 1, fmt.max_code, fmt.max_code - 1, 0, 1,
-         fmt.max_code // 2, fmt.max_code // 2 + 1}
+    c = {fmt.min_code, fmt.min_code + 1, fmt.max_code, fmt.max_code - 1, 0, 1, fmt.max_code // 2, fmt.max_code // 2 + 1}
     if fmt.s:
         c |= {-1, fmt.min_code // 2, fmt.min_code // 2 - 1}
     return sorted(x for x in c if fmt.min_code <= x <= fmt.max_code)
@@ -134,8 +133,10 @@ class FpgaBlock:
 
     def random_inputs(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
         """``n`` input vectors, every port uniform over its format's full code range."""
-        return {port: rng.integers(f.min_code, f.max_code, n, endpoint=True, dtype=np.int64)
-                for port, f in self.in_fmts().items()}
+        return {
+            port: rng.integers(f.min_code, f.max_code, n, endpoint=True, dtype=np.int64)
+            for port, f in self.in_fmts().items()
+        }
 
     def corner_inputs(self) -> dict[str, np.ndarray]:
         """Every combination of the corner codes of the inputs (extremes,

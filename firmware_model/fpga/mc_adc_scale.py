@@ -58,7 +58,7 @@ class mc_adc_scale(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def error_bound(self) -> float:
         sc = self.params.coefs["adc_scale"]
-        return abs(sc.error) * 2 ** self.adc_fmt.width + 2.0 ** -(self.i_fmt.f + 1)
+        return abs(sc.error) * 2**self.adc_fmt.width + 2.0 ** -(self.i_fmt.f + 1)
 
     def corner_inputs(self):
         """Every code on each channel (the other reversed), and every pair of

@@ -73,4 +73,4 @@ class mc_clarke(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def error_bound(self) -> float:
         k_err = abs(self.params.coefs["clarke_inv_sqrt3"].error)
-        return k_err * 3 * 2.0 ** self.in_fmt.i + 2.0 ** -(self.out_fmt.f + 1)
+        return k_err * 3 * 2.0**self.in_fmt.i + 2.0 ** -(self.out_fmt.f + 1)

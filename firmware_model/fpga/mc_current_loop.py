@@ -59,11 +59,25 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     thousands of clocks).
     """
 
-    INPUTS: tuple[tuple[str, str], ...] = (("adc_a", "adc_code"), ("adc_b", "adc_code"), ("enc_count", "theta_mech"),
-              ("i_d_ref", "iq_ref"), ("i_q_ref", "iq_ref"))
-    OUTPUTS: tuple[tuple[str, str], ...] = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"),
-               ("i_d", "i_dq"), ("i_q", "i_dq"), ("v_d", "v_dq"), ("v_q", "v_dq"),
-               ("theta_elec", "theta_elec"), ("omega", "omega"), ("position", "position"))
+    INPUTS: tuple[tuple[str, str], ...] = (
+        ("adc_a", "adc_code"),
+        ("adc_b", "adc_code"),
+        ("enc_count", "theta_mech"),
+        ("i_d_ref", "iq_ref"),
+        ("i_q_ref", "iq_ref"),
+    )
+    OUTPUTS: tuple[tuple[str, str], ...] = (
+        ("cmp_a", "pwm_compare"),
+        ("cmp_b", "pwm_compare"),
+        ("cmp_c", "pwm_compare"),
+        ("i_d", "i_dq"),
+        ("i_q", "i_dq"),
+        ("v_d", "v_dq"),
+        ("v_q", "v_dq"),
+        ("theta_elec", "theta_elec"),
+        ("omega", "omega"),
+        ("position", "position"),
+    )
     STATEFUL = True
 
     def __init__(self, params=None, axes: int = 1) -> None:
@@ -170,7 +184,7 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         rng = np.random.default_rng([seed, 0xA8E5])
         out = {k: np.zeros((n_seq, steps * self.axes), np.int64) for k, _ in self.INPUTS}
         for q in range(n_seq):
-            order = np.argsort(rng.random((steps, self.axes)), axis=1).ravel()   # a permutation per round
+            order = np.argsort(rng.random((steps, self.axes)), axis=1).ravel()  # a permutation per round
             out["axis"][q] = order
             for a in range(self.axes):
                 cols = np.flatnonzero(order == a)
@@ -195,8 +209,9 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         phi = rng.uniform(0, 2 * np.pi, (n_seq, 1))
         noise = rng.normal(0, 2.0, (2, n_seq, steps))
         a = np.clip(np.round(mid + amp * np.cos(th_e + phi) + noise[0]), 0, adc.max_code).astype(np.int64)
-        b = np.clip(np.round(mid + amp * np.cos(th_e + phi - 2 * np.pi / 3) + noise[1]), 0,
-                    adc.max_code).astype(np.int64)
+        b = np.clip(np.round(mid + amp * np.cos(th_e + phi - 2 * np.pi / 3) + noise[1]), 0, adc.max_code).astype(
+            np.int64
+        )
         r = self.ref_fmt
         refs = np.zeros((2, n_seq, steps), np.int64)
         for k in range(2):

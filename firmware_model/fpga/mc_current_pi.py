@@ -143,27 +143,38 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.ki, self.ki_fmt = c["cur_ki_ts"].code, c["cur_ki_ts"].fmt
         self.vl, self.vl_fmt = c["v_limit"].code, c["v_limit"].fmt
         if mc_fix_sub_fmt(self.i_fmt, self.i_fmt) != self.e_fmt:
-            raise ValueError(f"mc_current_pi: i_err must be the exact difference format "
-                             f"{mc_fix_sub_fmt(self.i_fmt, self.i_fmt)}, not {self.e_fmt}")
+            raise ValueError(
+                f"mc_current_pi: i_err must be the exact difference format "
+                f"{mc_fix_sub_fmt(self.i_fmt, self.i_fmt)}, not {self.e_fmt}"
+            )
         self.p_fmt = mc_fix_mult_fmt(self.kp_fmt, self.e_fmt)
         self.inc_fmt = mc_fix_mult_fmt(self.ki_fmt, self.e_fmt)
         if self.s_fmt.f != self.inc_fmt.f or self.s_fmt.s != 1:
-            raise ValueError(f"mc_current_pi: v_pi_int must be signed with the {self.inc_fmt.f} "
-                             f"fractional bits of the increment (full precision), not {self.s_fmt}")
-        self.ps_fmt = mc_fix_add_fmt(self.p_fmt, self.s_fmt)          # p + s
-        self.t_fmt = mc_fix_add_fmt(self.ps_fmt, self.inc_fmt)        # p + s + inc
+            raise ValueError(
+                f"mc_current_pi: v_pi_int must be signed with the {self.inc_fmt.f} "
+                f"fractional bits of the increment (full precision), not {self.s_fmt}"
+            )
+        self.ps_fmt = mc_fix_add_fmt(self.p_fmt, self.s_fmt)  # p + s
+        self.t_fmt = mc_fix_add_fmt(self.ps_fmt, self.inc_fmt)  # p + s + inc
         # the working format must hold every exact sum, so its SAT never acts
-        worst = (self.kp * (1 << (self.e_fmt.i + self.e_fmt.f)) * 2 ** (self.t_fmt.f - self.p_fmt.f)
-                 + abs(self.s_fmt.min_code) + self.ki * (1 << (self.e_fmt.i + self.e_fmt.f)))
+        worst = (
+            self.kp * (1 << (self.e_fmt.i + self.e_fmt.f)) * 2 ** (self.t_fmt.f - self.p_fmt.f)
+            + abs(self.s_fmt.min_code)
+            + self.ki * (1 << (self.e_fmt.i + self.e_fmt.f))
+        )
         if worst >> (self.t_fmt.f - self.w_fmt.f) >= self.w_fmt.max_code or self.w_fmt.f > self.t_fmt.f:
-            raise ValueError(f"mc_current_pi: v_pi_sum {self.w_fmt} cannot hold the PI sum "
-                             f"(up to {worst * 2.0 ** -self.t_fmt.f:.6g}); widen it")
+            raise ValueError(
+                f"mc_current_pi: v_pi_sum {self.w_fmt} cannot hold the PI sum "
+                f"(up to {worst * 2.0**-self.t_fmt.f:.6g}); widen it"
+            )
         if self.vl_fmt.s != 0 or self.vl_fmt.i > 1 or self.vl_fmt.f > self.w_fmt.f or self.vl_fmt.f > self.v_fmt.f:
-            raise ValueError(f"mc_current_pi: v_limit {self.vl_fmt} must be unsigned, below 2.0, "
-                             f"with at most the fractional bits of v_pi_sum and v_dq")
+            raise ValueError(
+                f"mc_current_pi: v_limit {self.vl_fmt} must be unsigned, below 2.0, "
+                f"with at most the fractional bits of v_pi_sum and v_dq"
+            )
         f = self.w_fmt.f
-        self.b_bits = f + 1                                            # b_x < 2**(F+1)
-        self.n_bits = 2 * self.b_bits + 1                              # N < 2**(2F+3)
+        self.b_bits = f + 1  # b_x < 2**(F+1)
+        self.n_bits = 2 * self.b_bits + 1  # N < 2**(2F+3)
         self.vl2 = (self.vl << (f - self.vl_fmt.f)) ** 2
         self.q_shift = self.v_fmt.f - self.vl_fmt.f
         self.sqrt_iters = (self.n_bits + 1) // 2
@@ -218,7 +229,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     def step(self, state, i_d_ref, i_q_ref, i_d, i_q):
         e, p, inc, t = {}, {}, {}, {}
         for x, ref, i in (("d", i_d_ref, i_d), ("q", i_q_ref, i_q)):
-            e[x] = mc_fix_sub(ref, self.i_fmt, i, self.i_fmt, self.e_fmt, Rnd.FLOOR, Ovf.WRAP)        # exact
+            e[x] = mc_fix_sub(ref, self.i_fmt, i, self.i_fmt, self.e_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
             p[x] = mc_fix_mult(self.kp, self.kp_fmt, e[x], self.e_fmt, self.p_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
             inc[x] = mc_fix_mult(self.ki, self.ki_fmt, e[x], self.e_fmt, self.inc_fmt, Rnd.FLOOR, Ovf.WRAP)
             ps = mc_fix_add(p[x], self.p_fmt, state["s_" + x], self.s_fmt, self.ps_fmt, Rnd.FLOOR, Ovf.WRAP)
@@ -259,13 +270,13 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         n_seq = max(2, -(-n // steps))
         f = self.i_fmt
         one = float(1 << f.f)
-        lin = max(self.e_linear() * one, 1.0)                       # linear zone, in lsb
+        lin = max(self.e_linear() * one, 1.0)  # linear zone, in lsb
         # error scale of a hold (both axes), in lsb: half of them inside the linear zone
         scales = lin * np.array([0.02, 0.1, 0.3, 0.5, 0.7, 1.0, 2.0, 10.0, 1e3, 1e9])
         weights = np.array([2, 2, 2, 2, 2, 1, 1, 1, 1, 1]) / 15
-        mode = rng.integers(0, 4, n_seq)                             # 0, 1: open loop, 2: closed, 3: random
+        mode = rng.integers(0, 4, n_seq)  # 0, 1: open loop, 2: closed, 3: random
         kp = float(self.params.coefs["cur_kp"].value)
-        g = rng.uniform(0.05, 1.5, n_seq) / kp * one                 # lsb of current per pu of voltage
+        g = rng.uniform(0.05, 1.5, n_seq) / kp * one  # lsb of current per pu of voltage
         ins = {k: np.zeros((n_seq, steps), np.int64) for k, _ in self.INPUTS}
         st = self.reset_state(n_seq)
         ref = np.zeros((2, n_seq))
@@ -280,8 +291,9 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
             hold = np.where(new, rng.integers(1, 150, n_seq), hold - 1)
             sc = rng.choice(scales, n_seq, p=weights)
             for a in range(2):
-                ref[a] = np.where(new, rng.uniform(-1, 1, n_seq) * rng.choice([0.0, 0.1, 0.5, 1.0], n_seq) * f.max_code,
-                                  ref[a])
+                ref[a] = np.where(
+                    new, rng.uniform(-1, 1, n_seq) * rng.choice([0.0, 0.1, 0.5, 1.0], n_seq) * f.max_code, ref[a]
+                )
                 err[a] = np.where(new, rng.uniform(-1, 1, n_seq) * sc / np.sqrt(2), err[a])
                 dist[a] = np.where(new, rng.uniform(-1.2, 1.2, n_seq), dist[a])
                 cur[a] = np.where(mode == 2, cur[a] + g * (v[a] - dist[a]), ref[a] - err[a])

@@ -59,12 +59,16 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         if self.c_fmt.s != 0 or self.c_fmt.i != 0:
             raise ValueError(f"mc_encoder: theta_mech must be unsigned turns (0,0,B), not {self.c_fmt}")
         if self.c_fmt.f != p.spec["sensors"]["encoder_bits"]:
-            raise ValueError(f"mc_encoder: theta_mech {self.c_fmt} must have encoder_bits = "
-                             f"{p.spec['sensors']['encoder_bits']} fractional bits (one count per lsb)")
+            raise ValueError(
+                f"mc_encoder: theta_mech {self.c_fmt} must have encoder_bits = "
+                f"{p.spec['sensors']['encoder_bits']} fractional bits (one count per lsb)"
+            )
         self.pos_fmt = self.signal_fmt("position")
         if self.pos_fmt.s != 1 or self.pos_fmt.f != self.c_fmt.f:
-            raise ValueError(f"mc_encoder: position {self.pos_fmt} must be signed with the "
-                             f"{self.c_fmt.f} fractional bits of theta_mech (one count per lsb)")
+            raise ValueError(
+                f"mc_encoder: position {self.pos_fmt} must be signed with the "
+                f"{self.c_fmt.f} fractional bits of theta_mech (one count per lsb)"
+            )
         self.th_fmt = self.signal_fmt("theta_elec")
         self.w_fmt = self.signal_fmt("omega")
         # a count difference the shortest way round: half a turn either way, B bits
@@ -77,8 +81,11 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.window = p.derived.velocity_per_current_ratio
 
     def reset_state(self, batch: int) -> dict:
-        return {"hist": np.zeros((self.window, batch), np.int64), "primed": np.zeros(batch, np.int64),
-                "position": np.zeros(batch, np.int64)}
+        return {
+            "hist": np.zeros((self.window, batch), np.int64),
+            "primed": np.zeros(batch, np.int64),
+            "position": np.zeros(batch, np.int64),
+        }
 
     def step(self, state, enc_count):
         c = np.asarray(enc_count, dtype=np.int64)
@@ -105,7 +112,7 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         rng = np.random.default_rng([seed, 0xE7C])
         n_seq = max(2, -(-n // steps))
         full = 1 << self.c_fmt.f
-        w_max = full / 2 / self.window                    # counts per step at the alias limit
+        w_max = full / 2 / self.window  # counts per step at the alias limit
         speed = rng.uniform(-1, 1, n_seq) * rng.choice([0.0, 1e-3, 0.05, 0.5, 0.99], n_seq) * w_max
         x = rng.uniform(0, full, n_seq)
         counts = np.zeros((n_seq, steps), np.int64)

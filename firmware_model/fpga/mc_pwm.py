@@ -71,7 +71,7 @@ class mc_pwm:  # noqa: N801 -- named like the VHDL entity
         compare inputs present at each edge (``cmp['a'|'b'|'c']``, length n)."""
         n = len(cmp["a"])
         k = np.arange(n, dtype=np.int64)
-        pre = self.counter(k)                      # counter before edge k
+        pre = self.counter(k)  # counter before edge k
         up = (k % (2 * self.period)) < self.period
         post = self.counter(k + 1)
         # edges where the counter becomes 0 load the compares: k = 2P m - 1

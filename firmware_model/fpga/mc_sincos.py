@@ -91,7 +91,7 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         t0 = self.table[k]
         t1 = self.table[(k + 1) & (self.n - 1)]
         d = mc_fix_sub(t1, self.t_fmt, t0, self.t_fmt, self.d_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
-        p = mc_fix_mult(d, self.d_fmt, r, self.r_fmt, self.p_fmt, Rnd.FLOOR, Ovf.WRAP)   # exact
+        p = mc_fix_mult(d, self.d_fmt, r, self.r_fmt, self.p_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
         return mc_fix_add(t0, self.t_fmt, p, self.p_fmt, self.y_fmt, Rnd.HALF_UP, Ovf.SAT)
 
     def process(self, theta_elec):

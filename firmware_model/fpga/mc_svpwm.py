@@ -113,8 +113,9 @@ class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         1 lsb) and between; v_alpha = 0 with v_beta = odd multiples of 1/4
         (exact rounding ties of cmp_b, cmp_c for P = 2500)."""
         one = 1 << self.v_fmt.f
-        ang = np.concatenate([np.arange(12) * np.pi / 6, np.arange(12) * np.pi / 6 + np.pi / 12,
-                              np.linspace(0, 2 * np.pi, 97)])
+        ang = np.concatenate(
+            [np.arange(12) * np.pi / 6, np.arange(12) * np.pi / 6 + np.pi / 12, np.linspace(0, 2 * np.pi, 97)]
+        )
         pts = [(0, 0)]
         for r in (0.5, 1.0, 1.0 + 2.0**-16, 2 / np.sqrt(3), 1.05, 1.5, 1.999):
             for t in ang:
@@ -166,4 +167,4 @@ class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         """Counts: 0.5 + 1.5 |v_alpha| e_g (``v_alpha`` codes; the format's
         largest magnitude when None)."""
         va = abs(self.v_fmt.min_code) if v_alpha is None else np.abs(np.asarray(v_alpha))
-        return 0.5 + 1.5 * va * 2.0 ** -self.v_fmt.f * self.g_err
+        return 0.5 + 1.5 * va * 2.0**-self.v_fmt.f * self.g_err

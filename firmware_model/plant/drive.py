@@ -48,13 +48,27 @@ class PlantParams:
     @staticmethod
     def of(spec: Spec) -> PlantParams:
         m, inv = spec["motor"], spec["inverter"]
-        return PlantParams(m["pole_pairs"], m["rs_ohm"], m["ld_h"], m["lq_h"], m["psi_f_wb"], m["j_kgm2"],
-                           m["b_nms_per_rad"], inv["vdc_v"], inv["dead_time_s"], 1.0 / spec["rates"]["pwm_hz"])
+        return PlantParams(
+            m["pole_pairs"],
+            m["rs_ohm"],
+            m["ld_h"],
+            m["lq_h"],
+            m["psi_f_wb"],
+            m["j_kgm2"],
+            m["b_nms_per_rad"],
+            inv["vdc_v"],
+            inv["dead_time_s"],
+            1.0 / spec["rates"]["pwm_hz"],
+        )
 
     def perturbed(self, rs_scale: float = 1.0, j_scale: float = 1.0, b_scale: float = 1.0) -> PlantParams:
         """Parameter perturbation for robustness runs (Rs drift, J and B mismatch)."""
-        return replace(self, rs_ohm=self.rs_ohm * rs_scale, j_kgm2=self.j_kgm2 * j_scale,
-                       b_nms_per_rad=self.b_nms_per_rad * b_scale)
+        return replace(
+            self,
+            rs_ohm=self.rs_ohm * rs_scale,
+            j_kgm2=self.j_kgm2 * j_scale,
+            b_nms_per_rad=self.b_nms_per_rad * b_scale,
+        )
 
     @property
     def kt_nm_per_a(self) -> float:
@@ -121,7 +135,7 @@ def phase_currents(i_d, i_q, th_e):
 def adc_code(i, bits, full_scale):
     """Ideal bipolar ADC: code = floor(i / FS * 2**(bits-1) + 1/2) + mid, clipped to 0 .. 2**bits - 1."""
     mid = 2.0 ** (bits - 1)
-    return min(2.0 ** bits - 1, max(0.0, np.floor(i / full_scale * mid + 0.5) + mid))
+    return min(2.0**bits - 1, max(0.0, np.floor(i / full_scale * mid + 0.5) + mid))
 
 
 @njit(cache=True)
@@ -167,8 +181,10 @@ def drive_plants(base: PlantParams, scenario, batch: int, first: int = 0) -> lis
 
 def plant_rows(params) -> np.ndarray:
     """Per-drive parameter rows (columns ``P_*``) of PlantParams."""
-    return np.array([[q.pole_pairs, q.ld_h, q.lq_h, q.rs_ohm, q.psi_f_wb, q.j_kgm2, q.b_nms_per_rad]
-                     for q in params], dtype=np.float64)
+    return np.array(
+        [[q.pole_pairs, q.ld_h, q.lq_h, q.rs_ohm, q.psi_f_wb, q.j_kgm2, q.b_nms_per_rad] for q in params],
+        dtype=np.float64,
+    )
 
 
 class PmsmPlant:
@@ -204,8 +220,15 @@ class PmsmPlant:
         va = np.broadcast_to(np.asarray(v_alpha, dtype=np.float64), (self.batch,))
         vb = np.broadcast_to(np.asarray(v_beta, dtype=np.float64), (self.batch,))
         tl = np.broadcast_to(np.asarray(t_load, dtype=np.float64), (self.batch,))
-        _rk4_batch(self.x, np.ascontiguousarray(va), np.ascontiguousarray(vb), np.ascontiguousarray(tl),
-                   dt / self.substeps, self.substeps, self.prm)
+        _rk4_batch(
+            self.x,
+            np.ascontiguousarray(va),
+            np.ascontiguousarray(vb),
+            np.ascontiguousarray(tl),
+            dt / self.substeps,
+            self.substeps,
+            self.prm,
+        )
 
     # --- outputs ---------------------------------------------------------------
     @property
@@ -246,7 +269,7 @@ class PmsmPlant:
     def energy(self):
         """Stored energy: magnetic (1/2 L i^2 per the dq model's power scaling
         of eq. 5, i.e. without the 3/2 factor) plus kinetic, J."""
-        return 0.5 * (self._ld * self.i_d ** 2 + self._lq * self.i_q ** 2) + 0.5 * self._j * self.omega ** 2
+        return 0.5 * (self._ld * self.i_d**2 + self._lq * self.i_q**2) + 0.5 * self._j * self.omega**2
 
 
 @njit(cache=True)
@@ -270,6 +293,8 @@ def inverter_voltages(duty_abc, i_abc, vdc, dead_time_s, t_pwm_s):
     """Array form of :func:`inverter_one`: ``duty_abc``, ``i_abc`` of shape (3, batch)."""
     d = np.asarray(duty_abc, dtype=np.float64)
     i = np.asarray(i_abc, dtype=np.float64)
-    out = [inverter_one(np.ascontiguousarray(d[:, k]), i[0, k], i[1, k], i[2, k], vdc, dead_time_s, t_pwm_s)
-           for k in range(d.shape[1])]
+    out = [
+        inverter_one(np.ascontiguousarray(d[:, k]), i[0, k], i[1, k], i[2, k], vdc, dead_time_s, t_pwm_s)
+        for k in range(d.shape[1])
+    ]
     return np.array([o[0] for o in out]), np.array([o[1] for o in out])

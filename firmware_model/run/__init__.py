@@ -5,4 +5,14 @@ from .executors import EXECUTOR, WorkerLostError, open_executor
 from .results import MANIFEST, run_study
 from .study import Job, Study, run_job, simulate
 
-__all__ = ["EXECUTOR", "MANIFEST", "Job", "Study", "WorkerLostError", "open_executor", "run_job", "run_study", "simulate"]
+__all__ = [
+    "EXECUTOR",
+    "MANIFEST",
+    "Job",
+    "Study",
+    "WorkerLostError",
+    "open_executor",
+    "run_job",
+    "run_study",
+    "simulate",
+]

@@ -47,7 +47,7 @@ class ExecutorName(Domain):
             return None
         for scheme in ("dask://", "tcp://"):
             if v.startswith(scheme):
-                host, _, port = v[len(scheme):].rpartition(":")
+                host, _, port = v[len(scheme) :].rpartition(":")
                 if host and port.isdigit() and 0 < int(port) < 65536:
                     return None
                 return f"{v!r}: expected {scheme}HOST:PORT with a port 1..65535"
@@ -90,8 +90,10 @@ class _Futures:
                 break
             todo = failed
             if attempt == RETRIES:
-                raise WorkerLostError(f"a worker died running {len(failed)} job(s), also on retry: "
-                                 + "; ".join(_label(labels[i]) for i in failed))
+                raise WorkerLostError(
+                    f"a worker died running {len(failed)} job(s), also on retry: "
+                    + "; ".join(_label(labels[i]) for i in failed)
+                )
             self.restart()
         return [results[i] for i in range(len(args))]
 
@@ -125,7 +127,9 @@ def open_executor(name: str = "process", workers: int | None = None):
         # (spawn would import it per worker; fork would copy the float kernel's threads)
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["firmware_model.run.study"])
-        ex = _Futures(name, lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx), workers, BrokenProcessPool)
+        ex = _Futures(
+            name, lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx), workers, BrokenProcessPool
+        )
         try:
             yield ex
         finally:
@@ -136,8 +140,9 @@ def open_executor(name: str = "process", workers: int | None = None):
 
     cluster = None
     if name == "dask":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+        )
         client = Client(cluster)
     else:
         client = Client(name.replace("dask://", "tcp://", 1))

@@ -34,8 +34,17 @@ __all__ = ["MANIFEST", "run_study"]
 MANIFEST = "manifest.json"
 
 
-def run_study(study: Study, out: Path, executor, paper: bool = False, spreads: dict | None = None,
-              seed: int = 1, argv: list[str] | None = None, progress: bool = False, log=print) -> dict:
+def run_study(
+    study: Study,
+    out: Path,
+    executor,
+    paper: bool = False,
+    spreads: dict | None = None,
+    seed: int = 1,
+    argv: list[str] | None = None,
+    progress: bool = False,
+    log=print,
+) -> dict:
     """Simulate ``study`` on ``executor`` and write its results under ``out`` (see the module
     doc); ``paper``: the study is the paper's experiments (``spreads``/``seed``: the plant
     draw of a Monte Carlo batch).  Returns the manifest."""
@@ -82,9 +91,16 @@ def _write_scenarios(study: Study, traces: dict, mode: str, out: Path, wrote, lo
         if study.batch > 1 and sc.name in experiments.PAPER:
             per = {c: experiments.batch_metrics(sc.name, tr, sc) for c, tr in runs.items()}
             path = out / f"{name}_batch_metrics.json"
-            path.write_text(json.dumps({"plant_scales": runs[ctrls[0]].meta.get("plant_scales"),
-                                        "metrics": {c: [experiments.strict_metrics(d) for d in ds]
-                                                    for c, ds in per.items()}}, indent=2) + "\n")
+            path.write_text(
+                json.dumps(
+                    {
+                        "plant_scales": runs[ctrls[0]].meta.get("plant_scales"),
+                        "metrics": {c: [experiments.strict_metrics(d) for d in ds] for c, ds in per.items()},
+                    },
+                    indent=2,
+                )
+                + "\n"
+            )
             wrote(f"wrote {path}")
         if study.batch == 1 and sc.kind == "position":
             tm = {c: experiments.tracking_metrics(tr, sc) for c, tr in runs.items()}
@@ -102,13 +118,23 @@ def _manifest(study: Study, executor, paper, spreads, seed, argv, wall_s: float,
     doc: dict[str, Any] = {
         "command": argv if argv is not None else sys.argv,
         "spec": {"path": str(study.spec.path), "spec_sha256": params.spec_hash, "build_sha256": build_hash(params)},
-        "study": {"kind": ("montecarlo" if study.batch > 1 else "paper") if paper else "scenario",
-                  "modes": list(study.modes), "runs": [[sc.name, c] for sc, c in study.runs],
-                  "batch": study.batch, "dsp": study.dsp, "gains": study.gains, "continuous": study.continuous},
+        "study": {
+            "kind": ("montecarlo" if study.batch > 1 else "paper") if paper else "scenario",
+            "modes": list(study.modes),
+            "runs": [[sc.name, c] for sc, c in study.runs],
+            "batch": study.batch,
+            "dsp": study.dsp,
+            "gains": study.gains,
+            "continuous": study.continuous,
+        },
         "executor": {"name": executor.name, "workers": executor.workers},
         "jobs": [j.describe() for j in study.jobs(study.parts_for(executor.workers))],
-        "versions": {"hilkit": __version__, "python": platform.python_version(), "numpy": numpy.__version__,
-                     **_optional_versions()},
+        "versions": {
+            "hilkit": __version__,
+            "python": platform.python_version(),
+            "numpy": numpy.__version__,
+            **_optional_versions(),
+        },
         "wall_s": round(wall_s, 3),
         "outputs": outputs,
     }

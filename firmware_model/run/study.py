@@ -38,7 +38,9 @@ def scenarios_of(name: str) -> list[Scenario]:
 
 def runs_of(scenarios: list[Scenario], controller: str | None) -> list[tuple[Scenario, str]]:
     """(scenario, controller) pairs: ``controller``, all three ("all"), or each scenario's own (None)."""
-    return [(sc, c) for sc in scenarios for c in (CONTROLLERS if controller == "all" else [controller or sc.controller])]
+    return [
+        (sc, c) for sc in scenarios for c in (CONTROLLERS if controller == "all" else [controller or sc.controller])
+    ]
 
 
 @dataclass(frozen=True)
@@ -58,8 +60,13 @@ class Job:
         return self.scenario.name, self.controller, self.mode
 
     def describe(self) -> dict:
-        return {"scenario": self.scenario.name, "controller": self.controller, "mode": self.mode,
-                "first": self.first, "batch": self.batch}
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.controller,
+            "mode": self.mode,
+            "first": self.first,
+            "batch": self.batch,
+        }
 
 
 @dataclass(frozen=True)
@@ -105,13 +112,31 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
     """The trace of one float, fixed or sil job (what a worker runs)."""
     if job.mode == "float":
         gains = Gains.of(study.spec, printed=study.gains == "paper")
-        return cosim.run(study.spec, job.scenario, job.controller, mode="float", batch=job.batch, first=job.first,
-                         gains=gains, continuous=study.continuous, progress=progress)
-    return cosim.run(study.spec, job.scenario, job.controller, mode=job.mode, params=accept(study.spec),
-                     batch=job.batch, first=job.first)
+        return cosim.run(
+            study.spec,
+            job.scenario,
+            job.controller,
+            mode="float",
+            batch=job.batch,
+            first=job.first,
+            gains=gains,
+            continuous=study.continuous,
+            progress=progress,
+        )
+    return cosim.run(
+        study.spec,
+        job.scenario,
+        job.controller,
+        mode=job.mode,
+        params=accept(study.spec),
+        batch=job.batch,
+        first=job.first,
+    )
 
 
-def simulate(study: Study, executor, progress: bool = False, parts: int | None = None) -> dict[tuple[str, str, str], Trace]:
+def simulate(
+    study: Study, executor, progress: bool = False, parts: int | None = None
+) -> dict[tuple[str, str, str], Trace]:
     """Every run of ``study``: (scenario, controller, mode) -> its trace, the parts of a batch
     put back together (:meth:`Trace.concat`).  ``executor`` (:mod:`.executors`) runs the float,
     fixed and sil jobs; the cosim jobs run in one GHDL build here.  ``parts``: cut each batch
@@ -121,13 +146,16 @@ def simulate(study: Study, executor, progress: bool = False, parts: int | None =
     rest = [j for j in jobs if j.mode != "cosim"]
     pieces: dict[tuple[str, str, str], list[Trace]] = {}
     runner = executor if len(rest) > 1 else SERIAL  # one job: no worker to start for it
-    for job, tr in zip(rest, runner.map(run_job, [(study, j, progress and runner.workers == 1) for j in rest],
-                                        [j.describe() for j in rest])):
+    for job, tr in zip(
+        rest,
+        runner.map(run_job, [(study, j, progress and runner.workers == 1) for j in rest], [j.describe() for j in rest]),
+    ):
         pieces.setdefault(job.run, []).append(tr)
     if ghdl:
         from firmware_model.sim.cosim_ghdl import run_cosim
 
-        for job, tr in zip(ghdl, run_cosim(study.spec, [(j.scenario, j.controller) for j in ghdl],
-                                           accept(study.spec), study.dsp)):
+        for job, tr in zip(
+            ghdl, run_cosim(study.spec, [(j.scenario, j.controller) for j in ghdl], accept(study.spec), study.dsp)
+        ):
             pieces.setdefault(job.run, []).append(tr)
     return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in pieces.items()}

@@ -74,6 +74,7 @@ CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
 def make_dsp(impl: str, params: Params, batch: int = 1):
     """The DSP outer loops: ``impl`` "model" (bit-true Python) or "c" (gcc-built mc_fw.c)."""
     from firmware_model.sim.firmware import DspFirmwareC, DspFirmwareModel
+
     if impl == "model":
         return DspFirmwareModel(params, batch)
     if impl == "c":
@@ -87,14 +88,15 @@ class DrivePlant:
     sensor inputs at the period's start, :meth:`advance` runs the period at
     the compares last given to :meth:`set_compares` (zero volts before any)."""
 
-    def __init__(self, spec: Spec, params: Params, pp: PlantParams, batch: int = 1,
-                 plants: list[PlantParams] | None = None):
+    def __init__(
+        self, spec: Spec, params: Params, pp: PlantParams, batch: int = 1, plants: list[PlantParams] | None = None
+    ):
         """``pp``: the inverter's (and, without ``plants``, every drive's) parameters;
         ``plants``: one PlantParams per drive (a Monte Carlo batch)."""
         sens = spec["sensors"]
         self.adc_bits, self.adc_fs = sens["adc_bits"], sens["adc_full_scale_a"]
         self.enc_bits = sens["encoder_bits"]
-        self.enc_lsb = 2 * math.pi / 2 ** self.enc_bits
+        self.enc_lsb = 2 * math.pi / 2**self.enc_bits
         self.t_pwm = 1.0 / spec["rates"]["pwm_hz"]
         self.period = params.coefs["pwm_period"].code
         self.pp, self.prm = pp, plant_rows(plants or [pp] * batch)
@@ -106,8 +108,7 @@ class DrivePlant:
         """adc_a, adc_b, enc_count codes (batch,) now (the float kernel's ADC and encoder)."""
         sense_batch(self.x, self.prm, self.adc_bits, self.adc_fs, self.enc_lsb, self._adc, self._enc, self._i_abc)
         adc = self._adc.astype(np.int64)
-        return {"adc_a": adc[:, 0], "adc_b": adc[:, 1],
-                "enc_count": self._enc.astype(np.int64) % (1 << self.enc_bits)}
+        return {"adc_a": adc[:, 0], "adc_b": adc[:, 1], "enc_count": self._enc.astype(np.int64) % (1 << self.enc_bits)}
 
     def set_compares(self, out: dict) -> None:
         """The FPGA's compares: the inverter's duty (cmp / pwm_period) from the next period on."""
@@ -117,12 +118,14 @@ class DrivePlant:
         """This PWM period: the inverter at the held duty (with the currents sensed at its
         start: dead time), then the plant, with the load torque ``t_load`` (N m, or (batch,))."""
         tl = np.broadcast_to(np.asarray(t_load, np.float64), (self.x.shape[0],)).copy()
-        apply_period_batch(self.x, self.duty, self._i_abc, tl, self.prm, self.pp.vdc_v, self.pp.dead_time_s,
-                           self.t_pwm, 1)
+        apply_period_batch(
+            self.x, self.duty, self._i_abc, tl, self.prm, self.pp.vdc_v, self.pp.dead_time_s, self.t_pwm, 1
+        )
 
 
-def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: Params,
-                  batch: int = 1, first: int = 0) -> Generator[dict, tuple[dict, dict], Trace]:
+def firmware_loop(
+    spec: Spec, scenario: Scenario, controller: str, dsp, params: Params, batch: int = 1, first: int = 0
+) -> Generator[dict, tuple[dict, dict], Trace]:
     """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
     (sim.firmware interface); yields the FPGA inputs (mc_current_loop port
     name -> codes (batch,)) once per current-loop period and expects
@@ -190,8 +193,21 @@ def firmware_loop(spec: Spec, scenario: Scenario, controller: str, dsp, params: 
         if n % cur_div == 0:
             plant.set_compares(out)
 
-    return _firmware_trace(spec, scenario, controller, params, pp, rates, t_axis, load,
-                           {k: np.stack(v) for k, v in codes.items()}, np.stack(xs), np.stack(iq_rec), batch, first)
+    return _firmware_trace(
+        spec,
+        scenario,
+        controller,
+        params,
+        pp,
+        rates,
+        t_axis,
+        load,
+        {k: np.stack(v) for k, v in codes.items()},
+        np.stack(xs),
+        np.stack(iq_rec),
+        batch,
+        first,
+    )
 
 
 def _setpoints(scenario: Scenario, params: Params, rates: dict, t_axis: np.ndarray, batch: int, first: int):
@@ -202,17 +218,33 @@ def _setpoints(scenario: Scenario, params: Params, rates: dict, t_axis: np.ndarr
     w_fmt, n_steps = sig["omega"].fmt, len(t_axis)
     if scenario.kind == "position":  # degrees -> turns in `position` codes
         ref = to_code(scenario.reference(t_axis) / 360.0, sig["position"].fmt)
-    else:                            # rpm -> omega codes
+    else:  # rpm -> omega codes
         ref = to_code(scenario.reference(t_axis) * RPM / d.w_base_rad_s, w_fmt)
     vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
     noise, noise_hold = sim.feedback_noise(scenario, rates["velocity_loop_hz"], n_steps // vel_div, batch, first)
-    return (np.broadcast_to(ref[:, None], (n_steps, batch)), scenario.load(t_axis).astype(np.float64),
-            to_code(noise / d.w_base_rad_s, w_fmt), noise_hold)
+    return (
+        np.broadcast_to(ref[:, None], (n_steps, batch)),
+        scenario.load(t_axis).astype(np.float64),
+        to_code(noise / d.w_base_rad_s, w_fmt),
+        noise_hold,
+    )
 
 
-def _firmware_trace(spec: Spec, scenario: Scenario, controller: str, params: Params, pp: PlantParams, rates: dict,
-                    t_axis: np.ndarray, load: np.ndarray, c: dict[str, np.ndarray], xa: np.ndarray,
-                    iq_a: np.ndarray, batch: int, first: int) -> Trace:
+def _firmware_trace(
+    spec: Spec,
+    scenario: Scenario,
+    controller: str,
+    params: Params,
+    pp: PlantParams,
+    rates: dict,
+    t_axis: np.ndarray,
+    load: np.ndarray,
+    c: dict[str, np.ndarray],
+    xa: np.ndarray,
+    iq_a: np.ndarray,
+    batch: int,
+    first: int,
+) -> Trace:
     """The trace of a firmware loop from what it kept per period: the codes ``c`` (n, batch),
     the plant states ``xa`` (n, batch, 4) and the active iq_ref codes ``iq_a``; the SI signals
     are formed here, once."""
@@ -220,28 +252,54 @@ def _firmware_trace(spec: Spec, scenario: Scenario, controller: str, params: Par
     w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
     w_rpm = d.w_base_rad_s / RPM
-    si = {"w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm, "omega": xa[:, :, 2] / RPM,
-          "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm, "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
-          "i_d": xa[:, :, 0], "i_q": xa[:, :, 1],
-          "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v, "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
-          "t_load": np.repeat(load[:, None], batch, axis=1),
-          "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
-          "theta": np.degrees(xa[:, :, 3]),
-          **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params)}
+    si = {
+        "w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm,
+        "omega": xa[:, :, 2] / RPM,
+        "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm,
+        "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
+        "i_d": xa[:, :, 0],
+        "i_q": xa[:, :, 1],
+        "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v,
+        "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
+        "t_load": np.repeat(load[:, None], batch, axis=1),
+        "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
+        "theta": np.degrees(xa[:, :, 3]),
+        **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params),
+    }
     signals = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **c}.items()}
     units = {k: sim.SIGNALS.get(k, "code") for k in signals}
-    fmts = {"adc_a": sig["adc_code"].fmt, "adc_b": sig["adc_code"].fmt, "enc_count": sig["theta_mech"].fmt,
-            "dsp.iq_ref": iq_fmt, "dsp.omega": w_fmt, "dsp.omega_ref": w_fmt, "dsp.theta": th_fmt,
-            "dsp.theta_ref": th_fmt}
+    fmts = {
+        "adc_a": sig["adc_code"].fmt,
+        "adc_b": sig["adc_code"].fmt,
+        "enc_count": sig["theta_mech"].fmt,
+        "dsp.iq_ref": iq_fmt,
+        "dsp.omega": w_fmt,
+        "dsp.omega_ref": w_fmt,
+        "dsp.theta": th_fmt,
+        "dsp.theta_ref": th_fmt,
+    }
     top = mc_current_loop(params)
     fmts.update({f"fpga.{port}": top.signal_fmt(s) for port, s in top.OUTPUTS})
-    meta = {"scenario": scenario.name, "controller": controller, "batch": batch, "spec": spec.path,
-            "spec_sha256": params.spec_hash, "t_pwm_s": 1.0 / rates["pwm_hz"], "rates_hz": dict(rates),
-            "record_div": 1, "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
-            "lsb": {"w_ref": w_rpm * float(w_fmt.lsb), "omega_meas": w_rpm * float(w_fmt.lsb),
-                    "e": d.w_base_rad_s / RPM * float(sig["omega_err"].fmt.lsb),
-                    "iq_ref": d.i_base_a * float(iq_fmt.lsb), "v_d": d.v_base_v * float(v_fmt.lsb),
-                    "v_q": d.v_base_v * float(v_fmt.lsb), "i_dq_measured": d.i_base_a * float(i_fmt.lsb)}}
+    meta = {
+        "scenario": scenario.name,
+        "controller": controller,
+        "batch": batch,
+        "spec": spec.path,
+        "spec_sha256": params.spec_hash,
+        "t_pwm_s": 1.0 / rates["pwm_hz"],
+        "rates_hz": dict(rates),
+        "record_div": 1,
+        "formats": {k: [f.s, f.i, f.f] for k, f in fmts.items()},
+        "lsb": {
+            "w_ref": w_rpm * float(w_fmt.lsb),
+            "omega_meas": w_rpm * float(w_fmt.lsb),
+            "e": d.w_base_rad_s / RPM * float(sig["omega_err"].fmt.lsb),
+            "iq_ref": d.i_base_a * float(iq_fmt.lsb),
+            "v_d": d.v_base_v * float(v_fmt.lsb),
+            "v_q": d.v_base_v * float(v_fmt.lsb),
+            "i_dq_measured": d.i_base_a * float(i_fmt.lsb),
+        },
+    }
     if first:
         meta["first"] = first
     if scenario.spread:
@@ -272,9 +330,17 @@ def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga: mc_current_loop
             return stop.value
 
 
-def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str = "fixed",
-        params: Params | None = None, batch: int = 1, dsp: str | None = None, first: int = 0,
-        **float_kw) -> Trace:
+def run(
+    spec: Spec,
+    scenario: Scenario,
+    controller: str | None = None,
+    mode: str = "fixed",
+    params: Params | None = None,
+    batch: int = 1,
+    dsp: str | None = None,
+    first: int = 0,
+    **float_kw,
+) -> Trace:
     """``scenario`` in ``mode`` (MODES); ``dsp`` picks the DSP of a cosim
     run ("model" or "c"; fixed is always the model, sil always C); ``first``: the batch is
     drives ``first ..`` of a larger one."""
@@ -286,10 +352,14 @@ def run(spec: Spec, scenario: Scenario, controller: str | None = None, mode: str
     params = params or accept(spec)
     if mode == "cosim":
         from firmware_model.sim.cosim_ghdl import run_cosim
+
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
-    tr = drive(firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch, first),
-               mc_current_loop(params), batch)
+    tr = drive(
+        firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch, first),
+        mc_current_loop(params),
+        batch,
+    )
     tr.meta.update(mode=mode, dsp=impl, fpga="model", wall_s=time.perf_counter() - t0)
     return tr

@@ -24,8 +24,14 @@ COCOTB_MODULE = "firmware_model.sim.cosim_loop"
 TOPLEVEL = "mc_current_loop"
 
 
-def run_cosim(spec: Spec, runs: list[tuple[Scenario, str]], params: Params, dsp: str = "model",
-              backend: str | None = None, shards: int | None = None) -> list[Trace]:
+def run_cosim(
+    spec: Spec,
+    runs: list[tuple[Scenario, str]],
+    params: Params,
+    dsp: str = "model",
+    backend: str | None = None,
+    shards: int | None = None,
+) -> list[Trace]:
     """Each (scenario, controller) of ``runs`` with the VHDL current loop;
     ``dsp`` "model" or "c".  Returns the traces in the order of ``runs``."""
     check_package_current(params)
@@ -40,8 +46,11 @@ def run_cosim(spec: Spec, runs: list[tuple[Scenario, str]], params: Params, dsp:
     jobs = []
     for s in range(shards):
         mine = [k for k in range(len(runs)) if k % shards == s]
-        job = {"spec": str(spec.path), "dsp": dsp,
-               "runs": [{"scenario": runs[k][0].path, "controller": runs[k][1], "out": str(outs[k])} for k in mine]}
+        job = {
+            "spec": str(spec.path),
+            "dsp": dsp,
+            "runs": [{"scenario": runs[k][0].path, "controller": runs[k][1], "out": str(outs[k])} for k in mine],
+        }
         path = work / f"job{s}.json"
         path.write_text(json.dumps(job, indent=1))
         jobs.append({"name": f"cosim{s}", "extra_env": {"HILKIT_COSIM_JOB": str(path)}, "testcase": "cosim"})
@@ -52,7 +61,6 @@ def run_cosim(spec: Spec, runs: list[tuple[Scenario, str]], params: Params, dsp:
         if not o.is_file():
             raise RuntimeError(f"cosim run {runs[k][0].name}/{runs[k][1]} wrote no trace ({o}); see {results[0].log}")
         tr = Trace.load(o)
-        tr.meta.update(mode="cosim", dsp=dsp, fpga=f"vhdl (ghdl {b.backend})",
-                       cosim_wall_s=time.perf_counter() - t0)
+        tr.meta.update(mode="cosim", dsp=dsp, fpga=f"vhdl (ghdl {b.backend})", cosim_wall_s=time.perf_counter() - t0)
         traces.append(tr)
     return traces

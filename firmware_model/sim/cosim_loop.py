@@ -37,12 +37,17 @@ async def cosim(dut):
             out = await step(dut, {k: int(v[0]) for k, v in inputs.items()})
             st = read_state(dut)
             try:
-                inputs = loop.send(({k: np.array([v], np.int64) for k, v in out.items()},
-                                    {k: np.array([v], np.int64) for k, v in st.items()}))
+                inputs = loop.send(
+                    (
+                        {k: np.array([v], np.int64) for k, v in out.items()},
+                        {k: np.array([v], np.int64) for k, v in st.items()},
+                    )
+                )
             except StopIteration as stop:
                 trace = stop.value
                 break
         trace.meta["loop_wall_s"] = time.perf_counter() - t0
         trace.save(run["out"])
-        dut._log.info("cosim %s/%s: %d periods in %.1f s", sc.name, run["controller"], len(trace.t),
-                      trace.meta["loop_wall_s"])
+        dut._log.info(
+            "cosim %s/%s: %d periods in %.1f s", sc.name, run["controller"], len(trace.t), trace.meta["loop_wall_s"]
+        )

@@ -230,7 +230,7 @@ class DspFirmwareModel(_DspFirmware):
         self._set_keys: list[tuple[int, ...]] = []
         self.set_of = np.full(batch, self._set_index(self.table[0]), dtype=np.int64)
         self.pos_per_vel = p.derived.position_per_velocity_ratio  # MC_POSITION_PER_VELOCITY
-        self.motion = zeros(batch)      # 0 off, 1 position, 2 velocity (mc_fw_t.motion)
+        self.motion = zeros(batch)  # 0 off, 1 position, 2 velocity (mc_fw_t.motion)
         self.controller = zeros(batch)  # CONTROLLERS code
         for name in SCALARS:
             setattr(self, name, zeros(batch))
@@ -254,7 +254,7 @@ class DspFirmwareModel(_DspFirmware):
         """mc_fw_param_write on every element (see the module doc)."""
         codes, h, first = self._write_args(codes, build_hash32, first)
         n = self.table.shape[1]
-        fmts = [c.fmt for c in self.params.coefs.values()][first:first + len(codes)]
+        fmts = [c.fmt for c in self.params.coefs.values()][first : first + len(codes)]
         if h != identity.build_hash32(self.params):
             err = ERR_HASH_MISMATCH
         elif first > n or len(codes) > n - first:
@@ -267,7 +267,7 @@ class DspFirmwareModel(_DspFirmware):
         busy = (self.motion != 0) & (err in (ERR_OK, ERR_RANGE))
         errs = np.where(busy, ERR_BUSY, err).astype(np.int64)
         for i in np.flatnonzero(errs == ERR_OK):
-            self.table[i, first:first + len(codes)] = codes
+            self.table[i, first : first + len(codes)] = codes
             self.set_of[i] = self._set_index(self.table[i])  # applied at once: no motion runs
         return errs
 
@@ -326,8 +326,11 @@ class DspFirmwareModel(_DspFirmware):
 
     def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
         theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
-        err = np.where(self.motion == 0, ERR_NOT_READY,
-                       np.where(self._position_ok(theta_ref) & self._omega_ok(omega_ref), ERR_OK, ERR_RANGE))
+        err = np.where(
+            self.motion == 0,
+            ERR_NOT_READY,
+            np.where(self._position_ok(theta_ref) & self._omega_ok(omega_ref), ERR_OK, ERR_RANGE),
+        )
         ok = err == ERR_OK
         self.theta_ref = np.where(ok & (self.motion == 1), theta_ref, self.theta_ref)
         self.omega_ref = np.where(ok & (self.motion == 2), omega_ref, self.omega_ref)
@@ -363,8 +366,7 @@ class DspFirmwareModel(_DspFirmware):
 class DspFirmwareC(_DspFirmware):
     """The gcc-built firmware's outer loops (mc_fw.c), ``batch`` independent mc_fw_t."""
 
-    def __init__(self, params: Params | None = None, batch: int = 1, lib: ctypes.CDLL | None = None,
-                 node: int = 1):
+    def __init__(self, params: Params | None = None, batch: int = 1, lib: ctypes.CDLL | None = None, node: int = 1):
         super().__init__(params, batch)
         self.lib = lib or firmware_lib()
         p = self.params
@@ -375,7 +377,8 @@ class DspFirmwareC(_DspFirmware):
                 f"(spec hash32 0x{self.lib.mc_fw_emu_spec_hash32():08x}), but the Params are of spec "
                 f"{p.spec.path!s} (build hash32 0x{identity.build_hash32(p):08x}, spec hash32 0x{p.spec_hash32:08x}): "
                 f"another build (formats, tables, rates, sizes or FPGA codes); run `hilkit gen` "
-                f"(with that spec) to regenerate the header; the library rebuilds from it")
+                f"(with that spec) to regenerate the header; the library rebuilds from it"
+            )
         self.sample_hz = int(p.spec["rates"]["velocity_loop_hz"])
         self.size = int(self.lib.mc_fw_emu_sizeof())
         # int64 words: 8-byte aligned for the board structs (sizeof keeps array elements aligned)
@@ -389,8 +392,10 @@ class DspFirmwareC(_DspFirmware):
         self._err = np.zeros(batch, dtype=np.int32)
         n = self.lib.mc_fw_emu_loop_state_n(self.h, batch, self._words.ctypes.data, len(self.names))
         if n != len(self.names):
-            raise RuntimeError(f"mc_fw_loop_state has {n} words, the models' layout {len(self.names)}: "
-                               "the C structs and the models disagree")
+            raise RuntimeError(
+                f"mc_fw_loop_state has {n} words, the models' layout {len(self.names)}: "
+                "the C structs and the models disagree"
+            )
         self._table = np.zeros((batch, int(self.lib.mc_fw_emu_n_params())), dtype=np.int64)
         if not np.array_equal(self.param_table()[0], self._table_default()):  # retuned Params: write them
             err = self.write_params(p)
@@ -402,8 +407,13 @@ class DspFirmwareC(_DspFirmware):
 
     def write_params(self, codes, build_hash32=None, first: int = 0) -> np.ndarray:
         codes, h, first = self._write_args(codes, build_hash32, first)
-        return np.array([self.lib.mc_fw_emu_param_write(self._board(i), h, first, len(codes), codes.ctypes.data)
-                         for i in range(self.batch)], dtype=np.int64)
+        return np.array(
+            [
+                self.lib.mc_fw_emu_param_write(self._board(i), h, first, len(codes), codes.ctypes.data)
+                for i in range(self.batch)
+            ],
+            dtype=np.int64,
+        )
 
     def param_table(self) -> np.ndarray:
         for i in range(self.batch):
@@ -421,8 +431,10 @@ class DspFirmwareC(_DspFirmware):
     def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
         m, c = self._mode(mode, controller)
         target = self._codes(target, "target")
-        return np.array([self.lib.mc_fw_emu_motion_start(self._board(i), m, c, int(target[i]))
-                         for i in range(self.batch)], dtype=np.int64)
+        return np.array(
+            [self.lib.mc_fw_emu_motion_start(self._board(i), m, c, int(target[i])) for i in range(self.batch)],
+            dtype=np.int64,
+        )
 
     def motion_stop(self) -> None:
         for i in range(self.batch):
@@ -430,14 +442,21 @@ class DspFirmwareC(_DspFirmware):
 
     def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
         theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
-        self.lib.mc_fw_emu_set_reference_n(self.h, self.batch, theta_ref.ctypes.data, omega_ref.ctypes.data,
-                                           self._err.ctypes.data)
+        self.lib.mc_fw_emu_set_reference_n(
+            self.h, self.batch, theta_ref.ctypes.data, omega_ref.ctypes.data, self._err.ctypes.data
+        )
         return self._err.astype(np.int64)
 
     def control_step(self, theta, omega) -> np.ndarray:
         theta, omega = self._measured(theta, omega)
-        self.lib.mc_fw_emu_step_n(self.h, self.batch, self.k * 1_000_000 // self.sample_hz, theta.ctypes.data,
-                                  omega.ctypes.data, self._iq.ctypes.data)
+        self.lib.mc_fw_emu_step_n(
+            self.h,
+            self.batch,
+            self.k * 1_000_000 // self.sample_hz,
+            theta.ctypes.data,
+            omega.ctypes.data,
+            self._iq.ctypes.data,
+        )
         self.k += 1
         return self._iq.copy()
 

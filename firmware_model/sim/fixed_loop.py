@@ -62,8 +62,18 @@ from firmware_model.spec.schema import RPM, Spec
 
 #: recorded signal -> unit (a subset of sim.SIGNALS, same units)
 SIGNALS = {
-    "w_ref": "rpm", "omega": "rpm", "omega_meas": "rpm", "iq_ref": "A", "i_d": "A", "i_q": "A",
-    "t_load": "N*m", "t_e": "N*m", "theta": "deg", "e": "rpm", "s1": "rad/s^2", "eso_z1": "rpm",
+    "w_ref": "rpm",
+    "omega": "rpm",
+    "omega_meas": "rpm",
+    "iq_ref": "A",
+    "i_d": "A",
+    "i_q": "A",
+    "t_load": "N*m",
+    "t_e": "N*m",
+    "theta": "deg",
+    "e": "rpm",
+    "s1": "rad/s^2",
+    "eso_z1": "rpm",
     "eso_z2": "rad/s^2",
 }
 
@@ -116,8 +126,12 @@ class FixedVelocity:
 
     def state(self) -> dict[str, float]:
         """e, s1, eso_z1, eso_z2 in the float controller's SI units (rad/s, rad/s^2)."""
-        d = {"e": self._e, "s1": float(to_real(self.st.s1, self.s1_fmt)[0]) * self.i_base * self.g,
-             "eso_z1": 0.0, "eso_z2": 0.0}
+        d = {
+            "e": self._e,
+            "s1": float(to_real(self.st.s1, self.s1_fmt)[0]) * self.i_base * self.g,
+            "eso_z1": 0.0,
+            "eso_z2": 0.0,
+        }
         if self.eso:
             assert self.st_eso is not None  # reset() gives an ESO its state
             d["eso_z1"] = float(to_real(self.st_eso.z1, self.eso.z1_fmt)[0]) * self.w_base
@@ -158,7 +172,7 @@ def expm(a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     norm = float(np.abs(a).sum(axis=1).max())
     s = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.5 else 0
-    x = a / 2.0 ** s
+    x = a / 2.0**s
     out, term = np.eye(len(a)), np.eye(len(a))
     for k in range(1, 20):  # |x| <= 1/2: the remainder is below 2**-20 / 20! ~ 4e-25
         term = term @ x / k
@@ -186,8 +200,11 @@ def period_map(pp: PlantParams, h: float, current: str = "ideal", wc: float | No
         if wc is None:
             raise ValueError("current model 'lag' needs wc (the closed current loop's bandwidth)")
         m[X_IQ, X_IQ], m[X_IQ, X_IQREF] = -wc, wc
-    m[X_W, X_IQ], m[X_W, X_W], m[X_W, X_TL] = pp.kt_nm_per_a / pp.j_kgm2, -pp.b_nms_per_rad / pp.j_kgm2, \
-        -1.0 / pp.j_kgm2
+    m[X_W, X_IQ], m[X_W, X_W], m[X_W, X_TL] = (
+        pp.kt_nm_per_a / pp.j_kgm2,
+        -pp.b_nms_per_rad / pp.j_kgm2,
+        -1.0 / pp.j_kgm2,
+    )
     m[X_TH, X_W] = 1.0
     return expm(m * h)
 
@@ -236,28 +253,49 @@ def run_outer(spec: Spec, scenario: Scenario, controller, current: str = "ideal"
             w_active = float(ref[k])
         iq_next = controller.step(w_active, w_meas)
         st = controller.state()
-        for name, v in (("w_ref", w_active / RPM), ("omega", x[X_W] / RPM), ("omega_meas", w_meas / RPM),
-                        ("iq_ref", x[X_IQREF]), ("i_d", 0.0), ("i_q", x[X_IQ]), ("t_load", load[k]),
-                        ("t_e", kt * x[X_IQ]), ("theta", math.degrees(theta)), ("e", st["e"] / RPM),
-                        ("s1", st["s1"]), ("eso_z1", st["eso_z1"] / RPM), ("eso_z2", st["eso_z2"])):
+        for name, v in (
+            ("w_ref", w_active / RPM),
+            ("omega", x[X_W] / RPM),
+            ("omega_meas", w_meas / RPM),
+            ("iq_ref", x[X_IQREF]),
+            ("i_d", 0.0),
+            ("i_q", x[X_IQ]),
+            ("t_load", load[k]),
+            ("t_e", kt * x[X_IQ]),
+            ("theta", math.degrees(theta)),
+            ("e", st["e"] / RPM),
+            ("s1", st["s1"]),
+            ("eso_z1", st["eso_z1"] / RPM),
+            ("eso_z2", st["eso_z2"]),
+        ):
             rec[name][k] = v
         x = phi @ x
-    meta = {"mode": "outer_loop", "scenario": scenario.name, "controller": getattr(controller, "kind", "?"),
-            "implementation": type(controller).__name__, "batch": 1, "spec": spec.path,
-            "ts_velocity_s": ts, "current_model": current,
-            "current_loop": ("ideal: i_q = iq_ref, one period of delay" if current == "ideal" else
-                             f"first-order lag wc = {wc:.6g} rad/s behind one period of delay"),
-            "mechanics": "rigid rotor, exact per period"}
+    meta = {
+        "mode": "outer_loop",
+        "scenario": scenario.name,
+        "controller": getattr(controller, "kind", "?"),
+        "implementation": type(controller).__name__,
+        "batch": 1,
+        "spec": spec.path,
+        "ts_velocity_s": ts,
+        "current_model": current,
+        "current_loop": (
+            "ideal: i_q = iq_ref, one period of delay"
+            if current == "ideal"
+            else f"first-order lag wc = {wc:.6g} rad/s behind one period of delay"
+        ),
+        "mechanics": "rigid rotor, exact per period",
+    }
     return Trace(t, rec, dict(SIGNALS), meta)
 
 
-def run_fixed(spec: Spec, scenario: Scenario, kind: str, current: str = "ideal",
-              params: Params | None = None) -> Trace:
+def run_fixed(spec: Spec, scenario: Scenario, kind: str, current: str = "ideal", params: Params | None = None) -> Trace:
     """The bit-true velocity controller ``kind`` in :func:`run_outer`."""
     return run_outer(spec, scenario, FixedVelocity(kind, params), current)
 
 
-def run_float_outer(spec: Spec, scenario: Scenario, kind: str, current: str = "ideal",
-                    gains: cf.Gains | None = None) -> Trace:
+def run_float_outer(
+    spec: Spec, scenario: Scenario, kind: str, current: str = "ideal", gains: cf.Gains | None = None
+) -> Trace:
     """The float velocity controller ``kind`` in the same loop."""
     return run_outer(spec, scenario, FloatVelocity(kind, spec, gains), current)

@@ -66,9 +66,22 @@ RATE_KEYS = ("pwm_hz", "current_loop_hz", "velocity_loop_hz", "position_loop_hz"
 
 #: recorded signal -> unit (the kernel's record columns, in this order)
 SIGNALS = {
-    "w_ref": "rpm", "omega": "rpm", "omega_meas": "rpm", "iq_ref": "A", "i_d": "A", "i_q": "A",
-    "v_d": "V", "v_q": "V", "t_load": "N*m", "t_e": "N*m", "theta": "deg", "e": "rpm",
-    "sigma": "rad/s^2", "s1": "rad/s^2", "eso_z1": "rpm", "eso_z2": "rad/s^2",
+    "w_ref": "rpm",
+    "omega": "rpm",
+    "omega_meas": "rpm",
+    "iq_ref": "A",
+    "i_d": "A",
+    "i_q": "A",
+    "v_d": "V",
+    "v_q": "V",
+    "t_load": "N*m",
+    "t_e": "N*m",
+    "theta": "deg",
+    "e": "rpm",
+    "sigma": "rad/s^2",
+    "s1": "rad/s^2",
+    "eso_z1": "rpm",
+    "eso_z2": "rad/s^2",
 }
 N_SIG = len(SIGNALS)
 
@@ -80,8 +93,30 @@ def _adc(i, bits, full_scale):
     return (adc_code(i, bits, full_scale) - mid) * full_scale / mid
 
 
-def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sens, prm_v, prm_i, prm_p, prm_plant,
-            inv, substeps, x, st_v, st_i, st_p, io, rec):
+def _kernel_py(
+    n0,
+    n1,
+    kind,
+    is_position,
+    ref,
+    load,
+    noise,
+    noise_hold,
+    div,
+    sens,
+    prm_v,
+    prm_i,
+    prm_p,
+    prm_plant,
+    inv,
+    substeps,
+    x,
+    st_v,
+    st_i,
+    st_p,
+    io,
+    rec,
+):
     """Periods n0..n1-1 for every drive.  ``io`` holds each drive's loop
     registers between calls: [v_alpha_next, v_beta_next, iq_active, iq_next,
     w_active, w_next, theta_enc_prev, omega_meas, noise].  ``div`` =
@@ -130,8 +165,9 @@ def _kernel_py(n0, n1, kind, is_position, ref, load, noise, noise_hold, div, sen
                 c, s = np.cos(th_e), np.sin(th_e)
                 i_alpha = i_a_m
                 i_beta = (i_a_m + 2.0 * i_b_m) / r3
-                v_d, v_q = cf.current_step(prm_i, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s,
-                                           -i_alpha * s + i_beta * c)
+                v_d, v_q = cf.current_step(
+                    prm_i, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s, -i_alpha * s + i_beta * c
+                )
                 reg[0] = v_d * c - v_q * s
                 reg[1] = v_d * s + v_q * c
             cf.svpwm_one(v_alpha, v_beta, vdc, duty)
@@ -174,8 +210,9 @@ def _progress(label: str, frac: float, t0: float) -> None:
     sys.stderr.flush()
 
 
-def feedback_noise(scenario: Scenario, velocity_hz: int, n_velocity: int, batch: int,
-                   first: int = 0) -> tuple[np.ndarray, int]:
+def feedback_noise(
+    scenario: Scenario, velocity_hz: int, n_velocity: int, batch: int, first: int = 0
+) -> tuple[np.ndarray, int]:
     """The scenario's band-limited white noise on the velocity feedback (rad/s):
     Gaussian samples ``(n, batch)``, each held for the returned number of
     velocity periods (the same samples at the same times whatever the rates,
@@ -185,7 +222,9 @@ def feedback_noise(scenario: Scenario, velocity_hz: int, n_velocity: int, batch:
     n_noise = n_velocity // hold + 2
     rng = np.random.default_rng(scenario.noise_seed)
     if scenario.noise_std_rpm > 0:
-        return np.ascontiguousarray(rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, first + batch))[:, first:]), hold
+        return np.ascontiguousarray(
+            rng.normal(0.0, scenario.noise_std_rpm * RPM, (n_noise, first + batch))[:, first:]
+        ), hold
     return np.zeros((n_noise, batch)), hold
 
 
@@ -207,10 +246,19 @@ def loop_rates(spec: Spec, continuous: bool = False, rates: dict | None = None) 
     return base
 
 
-def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, batch: int = 1,
-              progress: bool = False, gains: cf.Gains | None = None, substeps: int | None = None,
-              continuous: bool = False, rates: dict | None = None, record_div: int | None = None,
-              first: int = 0) -> Trace:
+def run_float(
+    spec: Spec,
+    scenario: Scenario,
+    controller: str | None = None,
+    batch: int = 1,
+    progress: bool = False,
+    gains: cf.Gains | None = None,
+    substeps: int | None = None,
+    continuous: bool = False,
+    rates: dict | None = None,
+    record_div: int | None = None,
+    first: int = 0,
+) -> Trace:
     """Simulate ``scenario`` with the float controllers; returns the trace
     (signals of shape (n,) for one drive, (n, batch) for a batch; ``first``: the batch is
     drives ``first ..`` of a larger one, :meth:`~firmware_model.sim.trace.Trace.concat`).
@@ -243,8 +291,15 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
         ref = scenario.reference(t_axis) * RPM
     load = scenario.load(t_axis).astype(np.float64)
     noise, noise_hold = feedback_noise(scenario, r["velocity_loop_hz"], n_steps // vel_div, batch, first)
-    sensors = np.array([sens["adc_bits"], sens["adc_full_scale_a"], 2 * np.pi / 2 ** sens["encoder_bits"], ts_v,
-                        1.0 if continuous else 0.0])
+    sensors = np.array(
+        [
+            sens["adc_bits"],
+            sens["adc_full_scale_a"],
+            2 * np.pi / 2 ** sens["encoder_bits"],
+            ts_v,
+            1.0 if continuous else 0.0,
+        ]
+    )
     inv = np.array([pp.vdc_v, pp.dead_time_s, t_pwm])
     x = np.zeros((batch, 4))
     st_v = np.zeros((batch, cf.V_HIST + gn.ma_len))
@@ -253,9 +308,28 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
     io = np.zeros((batch, 9))
     n_rec = (n_steps + rec_div - 1) // rec_div
     rec = np.zeros((batch, n_rec, N_SIG))  # one drive's periods contiguous
-    args = (cf.KIND[controller], scenario.kind == "position", ref, load, noise, noise_hold, div, sensors,
-            gn.velocity_params(ts_v), gn.current_params(div[0] * t_pwm), gn.position_params(div[2] * t_pwm),
-            plant_rows(drive_plants(pp0, scenario, batch, first)), inv, substeps, x, st_v, st_i, st_p, io, rec)
+    args = (
+        cf.KIND[controller],
+        scenario.kind == "position",
+        ref,
+        load,
+        noise,
+        noise_hold,
+        div,
+        sensors,
+        gn.velocity_params(ts_v),
+        gn.current_params(div[0] * t_pwm),
+        gn.position_params(div[2] * t_pwm),
+        plant_rows(drive_plants(pp0, scenario, batch, first)),
+        inv,
+        substeps,
+        x,
+        st_v,
+        st_i,
+        st_p,
+        io,
+        rec,
+    )
     label, t0 = f"{scenario.name}/{controller}", time.monotonic()
     chunk = max(1, n_steps // 50) if progress else n_steps
     for n0 in range(0, n_steps, chunk):
@@ -264,8 +338,16 @@ def run_float(spec: Spec, scenario: Scenario, controller: str | None = None, bat
             _progress(label, min(n_steps, n0 + chunk) / n_steps, t0)
     # views into the record (no copy: a batch's copy cost a quarter of the run)
     sig = {name: (rec[0, :, k] if batch == 1 else rec[:, :, k].T) for k, name in enumerate(SIGNALS)}
-    meta = {"mode": "continuous" if continuous else "float", "scenario": scenario.name, "controller": controller,
-            "batch": batch, "spec": spec.path, "t_pwm_s": t_pwm, "rates_hz": dict(r), "record_div": rec_div}
+    meta = {
+        "mode": "continuous" if continuous else "float",
+        "scenario": scenario.name,
+        "controller": controller,
+        "batch": batch,
+        "spec": spec.path,
+        "t_pwm_s": t_pwm,
+        "rates_hz": dict(r),
+        "record_div": rec_div,
+    }
     if first:
         meta["first"] = first
     if scenario.spread:

@@ -86,7 +86,7 @@ class Profile:
             k1 = np.minimum(k + 1, len(tk) - 1)
             span = tk[k1] - tk[k]
             u = np.clip(np.divide(t - tk[k], span, out=np.zeros_like(t), where=span > 0), 0.0, 1.0)
-            return vk[k] + (vk[k1] - vk[k]) * u ** 3 * (10 - 15 * u + 6 * u * u)
+            return vk[k] + (vk[k1] - vk[k]) * u**3 * (10 - 15 * u + 6 * u * u)
         k = np.searchsorted(self.t, t, side="right") - 1
         return np.where(k >= 0, self.v[np.clip(k, 0, None)], 0.0)
 
@@ -116,10 +116,16 @@ class Scenario:
         uniform draw in [1 - spread, 1 + spread] when a spread is set.  Drive k's draw is
         seeded by (seed, k): the same drive in any batch size, for every controller.  The
         drives are ``first .. first + batch - 1`` (a part of a larger batch)."""
-        u = np.array([np.random.default_rng([self.spread_seed, 0x5CA1E, k]).uniform(-1.0, 1.0, 3)
-                      for k in range(first, first + batch)]).reshape(batch, 3)
-        return {k: getattr(self, f"{k}_scale") * (1.0 + getattr(self, f"{k}_spread") * u[:, j])
-                for j, k in enumerate(("rs", "j", "b"))}
+        u = np.array(
+            [
+                np.random.default_rng([self.spread_seed, 0x5CA1E, k]).uniform(-1.0, 1.0, 3)
+                for k in range(first, first + batch)
+            ]
+        ).reshape(batch, 3)
+        return {
+            k: getattr(self, f"{k}_scale") * (1.0 + getattr(self, f"{k}_spread") * u[:, j])
+            for j, k in enumerate(("rs", "j", "b"))
+        }
 
     @property
     def spread(self) -> bool:
@@ -131,15 +137,19 @@ class Scenario:
         plant model would diverge).  The firmware loops check it before they run; a command
         can check it before it writes anything."""
         self.periods(spec["rates"]["pwm_hz"])
-        worst = {"rs_ohm": self.rs_scale * (1 + self.rs_spread), "j_kgm2": self.j_scale * (1 - self.j_spread),
-                 "b_nms_per_rad": self.b_scale * (1 + self.b_spread)}  # the fastest drive of a batch
+        worst = {
+            "rs_ohm": self.rs_scale * (1 + self.rs_spread),
+            "j_kgm2": self.j_scale * (1 - self.j_spread),
+            "b_nms_per_rad": self.b_scale * (1 + self.b_spread),
+        }  # the fastest drive of a batch
         motor = {**spec["motor"], **{k: spec["motor"][k] * f for k, f in worst.items()}}
         try:
             check_motor_vs_pwm(motor, spec["rates"]["pwm_hz"], self.path)
         except SpecError as e:
             scale = {"motor.b_nms_per_rad": "b_scale", "motor.j_kgm2": "j_scale"}.get(e.key, "rs_scale")
-            raise ScenarioError(self.path, f"perturbation.{scale}",
-                                f"the perturbed motor of spec {spec.path}: {e.reason}") from None
+            raise ScenarioError(
+                self.path, f"perturbation.{scale}", f"the perturbed motor of spec {spec.path}: {e.reason}"
+            ) from None
 
     def periods(self, rate_hz: float, what: str = "PWM") -> int:
         """The periods at ``rate_hz`` the run steps: ``duration_s`` rounded to whole periods,
@@ -147,9 +157,12 @@ class Scenario:
         than the spec's period is only known here)."""
         n = int(round(self.duration_s / (1.0 / rate_hz)))  # as the loops have always counted
         if n < 1:
-            raise ScenarioError(self.path, "scenario.duration_s",
-                                f"{self.duration_s:g} s is shorter than one {what} period of the spec "
-                                f"({1 / rate_hz:g} s): nothing to simulate")
+            raise ScenarioError(
+                self.path,
+                "scenario.duration_s",
+                f"{self.duration_s:g} s is shorter than one {what} period of the spec "
+                f"({1 / rate_hz:g} s): nothing to simulate",
+            )
         return n
 
 
@@ -170,11 +183,14 @@ def builtin(name: str) -> Path:
 MAX_DURATION_S = 60.0
 DURATION = Real(gt=0, le=MAX_DURATION_S)
 TIME = Real(ge=0, le=MAX_DURATION_S)
-VALUES = {"velocity": ("rpm", Real(ge=-1e6, le=1e6)), "position": ("degrees", Real(ge=-3.6e8, le=3.6e8)),
-          "load": ("torque_nm", Real(ge=-1e5, le=1e5))}
+VALUES = {
+    "velocity": ("rpm", Real(ge=-1e6, le=1e6)),
+    "position": ("degrees", Real(ge=-3.6e8, le=3.6e8)),
+    "load": ("torque_nm", Real(ge=-1e5, le=1e5)),
+}
 NOISE_STD = Real(ge=0, le=1e6)
 BANDWIDTH = Real(ge=1e-3, le=1e9)  # Hz; the noise is held for velocity_hz / (2 bandwidth) periods
-SEED = Int(ge=0)                   # numpy's generators take non-negative seeds
+SEED = Int(ge=0)  # numpy's generators take non-negative seeds
 SCALE = Real(ge=0.1, le=10)
 B_SCALE = Real(ge=0, le=10)
 SPREAD = Real(ge=0, lt=1)
@@ -238,8 +254,9 @@ def _profile(table: dict, file, where: str, kind: str) -> Profile:
     bad = np.flatnonzero(np.diff(t) < 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise ScenarioError(file, f"{where}.points[{k}].t_s",
-                            f"times must not decrease ({t[k]:g} s after {t[k - 1]:g} s)")
+        raise ScenarioError(
+            file, f"{where}.points[{k}].t_s", f"times must not decrease ({t[k]:g} s after {t[k - 1]:g} s)"
+        )
     return Profile(t, np.array([p[1] for p in pts], dtype=np.float64), interp)
 
 
@@ -264,23 +281,32 @@ def load(path: str | Path) -> Scenario:
     sc, ref, ld, noise, pert = (_section(doc, s, p) for s in KEYS)
     name = sc.get("name", p.stem)
     if "name" in sc and not (isinstance(name, str) and NAME.match(name)):
-        raise ScenarioError(p, "scenario.name", "must be a file-name stem (no '/', '\\', control characters or "
-                                                f"leading '.'; it names the output files), got {name!r}")
+        raise ScenarioError(
+            p,
+            "scenario.name",
+            "must be a file-name stem (no '/', '\\', control characters or "
+            f"leading '.'; it names the output files), got {name!r}",
+        )
     kind = ref.get("kind", "velocity")
     if kind not in ("velocity", "position"):
         raise ScenarioError(p, "reference.kind", f"must be 'velocity' or 'position', got {kind!r}")
     return Scenario(
-        name=name, path=str(p),
+        name=name,
+        path=str(p),
         duration_s=_value(sc, "scenario", "duration_s", p, DURATION),
         controller=_choice(sc, "scenario", "controller", p, CONTROLLERS, "rcsmc"),
-        kind=kind, reference=_profile(ref, p, "reference", kind), load=_profile(ld, p, "load", "load"),
+        kind=kind,
+        reference=_profile(ref, p, "reference", kind),
+        load=_profile(ld, p, "load", "load"),
         noise_std_rpm=_value(noise, "noise", "std_rpm", p, NOISE_STD, 0.0),
         noise_bandwidth_hz=_value(noise, "noise", "bandwidth_hz", p, BANDWIDTH, 1000.0),
         noise_seed=_value(noise, "noise", "seed", p, SEED, 1),
         rs_scale=_value(pert, "perturbation", "rs_scale", p, SCALE, 1.0),
         j_scale=_value(pert, "perturbation", "j_scale", p, SCALE, 1.0),
         b_scale=_value(pert, "perturbation", "b_scale", p, B_SCALE, 1.0),
-        **{f"{k}_spread": _value(pert, "perturbation", f"{k}_spread", p, SPREAD, 0.0, "a relative half-width")
-           for k in ("rs", "j", "b")},
+        **{
+            f"{k}_spread": _value(pert, "perturbation", f"{k}_spread", p, SPREAD, 0.0, "a relative half-width")
+            for k in ("rs", "j", "b")
+        },
         spread_seed=_value(pert, "perturbation", "seed", p, SEED, 1),
     )

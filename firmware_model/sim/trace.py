@@ -51,8 +51,9 @@ class Trace:
         meta = {k: v for k, v in head.meta.items() if k != "first"}
         meta["batch"] = batch
         if "plant_scales" in head.meta:
-            meta["plant_scales"] = {k: [x for p in parts for x in p.meta["plant_scales"][k]]
-                                    for k in head.meta["plant_scales"]}
+            meta["plant_scales"] = {
+                k: [x for p in parts for x in p.meta["plant_scales"][k]] for k in head.meta["plant_scales"]
+            }
         if "wall_s" in head.meta:
             meta["wall_s"] = sum(p.meta["wall_s"] for p in parts)
         return Trace(head.t, sig, dict(head.units), meta)
@@ -75,7 +76,8 @@ class Trace:
                 f.write(f"# {k}: {json.dumps(v)}\n")
             # csv quoting: a unit may hold commas ("code (1,1,30)")
             csv.writer(f, lineterminator="\n").writerow(
-                [f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols])
+                [f"{c} [{'s' if c == 't' else tr.units.get(c, '')}]" for c in cols]
+            )
             data = np.column_stack([tr.t] + [tr.signals[n] for n in tr.names])
             np.savetxt(f, data, delimiter=",", fmt="%.17g")
         return path

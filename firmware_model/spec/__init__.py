@@ -5,5 +5,20 @@ VHDL."""
 from .params import COEFFICIENTS, TABLES, Coef, Derived, Params, Table, canonical, default_params, derive
 from .schema import SCHEMA, Spec, SpecError, default_spec_path, load, validate
 
-__all__ = ["COEFFICIENTS", "SCHEMA", "TABLES", "Coef", "Derived", "Params", "Spec", "SpecError", "Table",
-           "canonical", "default_params", "default_spec_path", "derive", "load", "validate"]
+__all__ = [
+    "COEFFICIENTS",
+    "SCHEMA",
+    "TABLES",
+    "Coef",
+    "Derived",
+    "Params",
+    "Spec",
+    "SpecError",
+    "Table",
+    "canonical",
+    "default_params",
+    "default_spec_path",
+    "derive",
+    "load",
+    "validate",
+]

@@ -112,11 +112,29 @@ GAINS_RECORD = "paper"
 
 #: Signal formats every spec must define (blocks in all three languages use them).
 REQUIRED_SIGNALS = (
-    "adc_code", "i_phase", "i_alpha_beta", "i_dq", "v_dq", "v_alpha_beta", "theta_mech",
-    "theta_elec", "sin_cos", "pwm_compare", "position", "omega", "iq_ref", "eso_z1", "eso_z2",
+    "adc_code",
+    "i_phase",
+    "i_alpha_beta",
+    "i_dq",
+    "v_dq",
+    "v_alpha_beta",
+    "theta_mech",
+    "theta_elec",
+    "sin_cos",
+    "pwm_compare",
+    "position",
+    "omega",
+    "iq_ref",
+    "eso_z1",
+    "eso_z2",
     "integrator",
     # DSP outer-loop internals (firmware_model/dsp, dsp_c/src/mc_*.c)
-    "omega_err", "omega_delta", "power_term", "omega_ff", "iq_sum", "omega_integrator",
+    "omega_err",
+    "omega_delta",
+    "power_term",
+    "omega_ff",
+    "iq_sum",
+    "omega_integrator",
 )
 
 
@@ -199,17 +217,26 @@ def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, SignalF
     adc = signals["adc_code"].fmt
     bits = v["sensors"]["adc_bits"]
     if adc.s or adc.f or adc.i < bits:
-        raise SpecError(file, "formats.signals.adc_code.sif", f"{adc} must be (0, I, 0) with I >= sensors.adc_bits "
-                                                             f"= {bits}: its codes are the ADC's raw codes")
+        raise SpecError(
+            file,
+            "formats.signals.adc_code.sif",
+            f"{adc} must be (0, I, 0) with I >= sensors.adc_bits = {bits}: its codes are the ADC's raw codes",
+        )
     cmp = signals["pwm_compare"].fmt
     if cmp.s or cmp.f:
-        raise SpecError(file, "formats.signals.pwm_compare.sif",
-                        f"{cmp} must be unsigned with F = 0: its codes are FPGA clock counts")
+        raise SpecError(
+            file,
+            "formats.signals.pwm_compare.sif",
+            f"{cmp} must be unsigned with F = 0: its codes are FPGA clock counts",
+        )
     vdq, limit = signals["v_dq"].fmt, v["inverter"]["modulation_limit"]
     if to_real(vdq.max_code, vdq) < limit:
-        raise SpecError(file, "formats.signals.v_dq.sif",
-                        f"{vdq} (up to {to_real(vdq.max_code, vdq):.6g}) cannot hold inverter.modulation_limit "
-                        f"= {limit:g}, the voltage the current PI's circle limit outputs")
+        raise SpecError(
+            file,
+            "formats.signals.v_dq.sif",
+            f"{vdq} (up to {to_real(vdq.max_code, vdq):.6g}) cannot hold inverter.modulation_limit "
+            f"= {limit:g}, the voltage the current PI's circle limit outputs",
+        )
 
 
 def _gains_record(rec: Any, file) -> dict[str, Any]:
@@ -229,23 +256,35 @@ def _gains_record(rec: Any, file) -> dict[str, Any]:
 def _check_rates(r: dict[str, int], file) -> None:
     clk, pwm = r["fpga_clock_hz"], r["pwm_hz"]
     if clk % (2 * pwm):
-        raise SpecError(file, "rates.pwm_hz",
-                        f"{pwm} Hz: the centre-aligned PWM counter needs fpga_clock_hz / (2 * pwm_hz) "
-                        f"to be an integer, but {clk} / {2 * pwm} = {clk / (2 * pwm):g}")
-    chain = [("pwm_hz", pwm), ("current_loop_hz", r["current_loop_hz"]),
-             ("velocity_loop_hz", r["velocity_loop_hz"]), ("position_loop_hz", r["position_loop_hz"])]
+        raise SpecError(
+            file,
+            "rates.pwm_hz",
+            f"{pwm} Hz: the centre-aligned PWM counter needs fpga_clock_hz / (2 * pwm_hz) "
+            f"to be an integer, but {clk} / {2 * pwm} = {clk / (2 * pwm):g}",
+        )
+    chain = [
+        ("pwm_hz", pwm),
+        ("current_loop_hz", r["current_loop_hz"]),
+        ("velocity_loop_hz", r["velocity_loop_hz"]),
+        ("position_loop_hz", r["position_loop_hz"]),
+    ]
     for (fast_key, fast), (slow_key, slow) in zip(chain, chain[1:]):
         if fast % slow:
-            raise SpecError(file, f"rates.{slow_key}",
-                            f"{slow} Hz is not an integer divisor of rates.{fast_key} = {fast} Hz "
-                            f"(ratio {fast / slow:g})")
+            raise SpecError(
+                file,
+                f"rates.{slow_key}",
+                f"{slow} Hz is not an integer divisor of rates.{fast_key} = {fast} Hz (ratio {fast / slow:g})",
+            )
 
 
 def _check_consistency(v: dict[str, dict[str, Any]], file) -> None:
     if v["inverter"]["current_limit_a"] > v["sensors"]["adc_full_scale_a"]:
-        raise SpecError(file, "inverter.current_limit_a",
-                        f"{v['inverter']['current_limit_a']} A exceeds the ADC span "
-                        f"sensors.adc_full_scale_a = {v['sensors']['adc_full_scale_a']} A")
+        raise SpecError(
+            file,
+            "inverter.current_limit_a",
+            f"{v['inverter']['current_limit_a']} A exceeds the ADC span "
+            f"sensors.adc_full_scale_a = {v['sensors']['adc_full_scale_a']} A",
+        )
     check_motor_vs_pwm(v["motor"], v["rates"]["pwm_hz"], file)
 
 
@@ -259,21 +298,30 @@ def check_motor_vs_pwm(m: dict[str, Any], pwm_hz: int, file) -> None:
     rates = [
         (m["rs_ohm"] / l_min, l_key, f"the electrical rate rs_ohm / {l_key[6:]}"),
         (m["b_nms_per_rad"] / m["j_kgm2"], "motor.b_nms_per_rad", "the mechanical rate b_nms_per_rad / j_kgm2"),
-        (m["pole_pairs"] * m["psi_f_wb"] / (math.sqrt(m["lq_h"]) * math.sqrt(m["j_kgm2"])), "motor.j_kgm2",
-         "the electromechanical rate pole_pairs psi_f_wb / sqrt(lq_h j_kgm2)"),
+        (
+            m["pole_pairs"] * m["psi_f_wb"] / (math.sqrt(m["lq_h"]) * math.sqrt(m["j_kgm2"])),
+            "motor.j_kgm2",
+            "the electromechanical rate pole_pairs psi_f_wb / sqrt(lq_h j_kgm2)",
+        ),
     ]
     rate, key, what = max(rates)
     if not rate <= pwm_hz:
-        raise SpecError(file, key, f"{what} = {rate:.4g} 1/s is faster than the PWM (rates.pwm_hz = {pwm_hz} Hz): "
-                                   "no current loop at this rate controls it, and the plant model (one step per "
-                                   "PWM period) diverges")
+        raise SpecError(
+            file,
+            key,
+            f"{what} = {rate:.4g} 1/s is faster than the PWM (rates.pwm_hz = {pwm_hz} Hz): "
+            "no current loop at this rate controls it, and the plant model (one step per "
+            "PWM period) diverges",
+        )
 
 
 def _fmt(entry: Any, key: str, file) -> FixFmt:
     if not isinstance(entry, dict) or "sif" not in entry:
         raise SpecError(file, key, "must be a table { sif = [S, I, F], ... }")
     sif = entry["sif"]
-    if not (isinstance(sif, list) and len(sif) == 3 and all(isinstance(x, int) and not isinstance(x, bool) for x in sif)):
+    if not (
+        isinstance(sif, list) and len(sif) == 3 and all(isinstance(x, int) and not isinstance(x, bool) for x in sif)
+    ):
         raise SpecError(file, f"{key}.sif", f"must be three integers [S, I, F], got {sif!r}")
     s, i, f = sif
     if s not in (0, 1):

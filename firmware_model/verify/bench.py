@@ -55,16 +55,35 @@ def bench_vhdl(model: FpgaBlock) -> str:
         sigs.append(f"  signal y_bits : std_logic_vector({lanes[-1][1] - 1} downto 0);")
         drive.append("  y_bits <= " + " & ".join(p for p, _ in reversed(outs)) + ";")
         read = [f"         {j} => tb_to_uint(y_bits({hi - 1} downto {lo}))" for j, (lo, hi) in enumerate(lanes)]
-    return _fill("tb_block.vhd.in", name=name, latency=model.LATENCY, n_in=len(ins), x_last=len(ins) - 1,
-                 n_out=len(read), y_last=len(read) - 1, signals="\n".join(sigs), drive="\n".join(drive),
-                 read=",\n".join(read), port_map=",\n".join(f"              {p} => {p}" for p, _ in ins + outs))
+    return _fill(
+        "tb_block.vhd.in",
+        name=name,
+        latency=model.LATENCY,
+        n_in=len(ins),
+        x_last=len(ins) - 1,
+        n_out=len(read),
+        y_last=len(read) - 1,
+        signals="\n".join(sigs),
+        drive="\n".join(drive),
+        read=",\n".join(read),
+        port_map=",\n".join(f"              {p} => {p}" for p, _ in ins + outs),
+    )
 
 
 def pwm_bench_vhdl(pw: PwmStream) -> str:
     """The streaming bench of mc_pwm: tb_mc_stream, the entity, and the
     registered marker of the checked cycles (:class:`PwmStream`)."""
     bits = [p for p, s in pw.OUTPUTS if s == "bit"]
-    read = ",\n".join(["         0 => tb_to_int(cnt, mc_fmt_pwm_compare_c)"] +
-                      [f"         {k} => tb_to_int({p})" for k, p in enumerate(bits, 1)])
-    return _fill("tb_mc_pwm.vhd.in", latency=pw.LATENCY, n_out=len(pw.OUTPUTS), y_last=len(pw.OUTPUTS) - 1,
-                 bits=", ".join(bits), read=read, bit_map=", ".join(f"{b} => {b}" for b in bits))
+    read = ",\n".join(
+        ["         0 => tb_to_int(cnt, mc_fmt_pwm_compare_c)"]
+        + [f"         {k} => tb_to_int({p})" for k, p in enumerate(bits, 1)]
+    )
+    return _fill(
+        "tb_mc_pwm.vhd.in",
+        latency=pw.LATENCY,
+        n_out=len(pw.OUTPUTS),
+        y_last=len(pw.OUTPUTS) - 1,
+        bits=", ".join(bits),
+        read=read,
+        bit_map=", ".join(f"{b} => {b}" for b in bits),
+    )

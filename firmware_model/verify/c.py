@@ -36,15 +36,31 @@ def codes(rng: np.random.Generator, fmt: FixFmt, n: int, specials=()) -> np.ndar
     lo, hi = fmt.min_code, fmt.max_code
     u = rng.integers(lo, hi, size=n, endpoint=True, dtype=np.int64)
     bits = rng.uniform(0, fmt.width - fmt.s, size=n)
-    mag = np.minimum(np.floor(2.0 ** bits).astype(np.int64) + rng.integers(-1, 2, size=n), hi)
+    mag = np.minimum(np.floor(2.0**bits).astype(np.int64) + rng.integers(-1, 2, size=n), hi)
     mag = np.maximum(mag, 0)
     small = np.where((rng.random(n) < 0.5) & bool(fmt.s), -mag, mag)
     k = np.arange(fmt.width - fmt.s)
-    corner = np.unique(np.clip(np.concatenate([
-        [lo, hi, 0, 1, -1, lo + 1, hi - 1, 2, -2], 1 << k, (1 << k) - 1, (1 << k) + 1,
-        -(1 << k), -(1 << k) + 1, -(1 << k) - 1, np.asarray(specials, dtype=np.int64),
-        -np.asarray(specials, dtype=np.int64), np.asarray(specials, dtype=np.int64) + 1,
-        np.asarray(specials, dtype=np.int64) - 1]), lo, hi))
+    corner = np.unique(
+        np.clip(
+            np.concatenate(
+                [
+                    [lo, hi, 0, 1, -1, lo + 1, hi - 1, 2, -2],
+                    1 << k,
+                    (1 << k) - 1,
+                    (1 << k) + 1,
+                    -(1 << k),
+                    -(1 << k) + 1,
+                    -(1 << k) - 1,
+                    np.asarray(specials, dtype=np.int64),
+                    -np.asarray(specials, dtype=np.int64),
+                    np.asarray(specials, dtype=np.int64) + 1,
+                    np.asarray(specials, dtype=np.int64) - 1,
+                ]
+            ),
+            lo,
+            hi,
+        )
+    )
     c = corner[rng.integers(0, len(corner), size=n)]
     pick = rng.random(n)
     out = np.where(pick < 0.4, u, np.where(pick < 0.7, small, c))
@@ -54,9 +70,13 @@ def codes(rng: np.random.Generator, fmt: FixFmt, n: int, specials=()) -> np.ndar
 
 #: signal format of each input of each block
 INPUT_SIGNALS = {
-    "mc_power": ("omega_err",), "mc_ma_deriv": ("omega_err",), "mc_eso": ("omega", "iq_ref"),
-    "mc_rcsmc": ("omega", "omega", "eso_z2"), "mc_csmc": ("omega", "omega"),
-    "mc_vel_pi": ("omega", "omega"), "mc_pos_pi": ("position", "position"),
+    "mc_power": ("omega_err",),
+    "mc_ma_deriv": ("omega_err",),
+    "mc_eso": ("omega", "iq_ref"),
+    "mc_rcsmc": ("omega", "omega", "eso_z2"),
+    "mc_csmc": ("omega", "omega"),
+    "mc_vel_pi": ("omega", "omega"),
+    "mc_pos_pi": ("position", "position"),
 }
 
 
@@ -67,9 +87,15 @@ def _input_fmts(m) -> list[FixFmt]:
 def _field_fmt(m, field: str) -> FixFmt | None:
     s = m.params.signals
     base = field.split("[")[0].split(".")[-1]
-    return {"e_hist": s["omega_err"].fmt, "w_ref_prev": s["omega"].fmt, "w_ref_primed": None,
-            "s1": s["integrator"].fmt, "z1": s["eso_z1"].fmt, "z2": s["eso_z2"].fmt,
-            "s": s["omega_integrator"].fmt}[base]
+    return {
+        "e_hist": s["omega_err"].fmt,
+        "w_ref_prev": s["omega"].fmt,
+        "w_ref_primed": None,
+        "s1": s["integrator"].fmt,
+        "z1": s["eso_z1"].fmt,
+        "z2": s["eso_z2"].fmt,
+        "s": s["omega_integrator"].fmt,
+    }[base]
 
 
 def _specials(m, fmt: FixFmt) -> list[int]:
@@ -90,8 +116,9 @@ def random_state(m, rng: np.random.Generator, n: int) -> np.ndarray | None:
     cols = []
     for name in names:
         fmt = _field_fmt(m, name)
-        cols.append(rng.integers(0, 2, size=n, dtype=np.int64) if fmt is None
-                    else codes(rng, fmt, n, _specials(m, fmt)))
+        cols.append(
+            rng.integers(0, 2, size=n, dtype=np.int64) if fmt is None else codes(rng, fmt, n, _specials(m, fmt))
+        )
     return np.ascontiguousarray(np.stack(cols, axis=1))
 
 
@@ -132,8 +159,12 @@ def sequences(m, rng: np.random.Generator, steps: int, batch: int) -> np.ndarray
         lag[k] = lag[k - 1] + a * (ref[k - 1] - lag[k - 1])
     release = steps // 2
     meas = np.where(kind == 2, np.where(t < release, 0.0, ref - one * 1e-6 * np.sin(t / 7.0)), lag)
-    meas = np.where(kind == 3, ref + np.round(rng.uniform(1, 2000, size=batch)[None, :] * np.sin(
-        t * rng.uniform(0.05, 1.5, size=batch)[None, :])), meas)
+    meas = np.where(
+        kind == 3,
+        ref
+        + np.round(rng.uniform(1, 2000, size=batch)[None, :] * np.sin(t * rng.uniform(0.05, 1.5, size=batch)[None, :])),
+        meas,
+    )
     ins = [ref, meas]
     if len(fmts) == 1:
         ins = [ref - meas]
@@ -172,11 +203,17 @@ def compare(m, got, want, what: str, limit: int = 5) -> tuple[int, str]:
     lines = [f"{m.name} {what}: {n} of {bad.size} steps differ"]
     names = field_names(m.reset(1)) if m.stateful else []
     for t, b in list(zip(*np.nonzero(bad)))[:limit]:
-        diff = [f"{o}: C={int(go[j, t, b])} model={int(wo[j, t, b])}" for j, o in enumerate(m.outputs)
-                if go[j, t, b] != wo[j, t, b]]
+        diff = [
+            f"{o}: C={int(go[j, t, b])} model={int(wo[j, t, b])}"
+            for j, o in enumerate(m.outputs)
+            if go[j, t, b] != wo[j, t, b]
+        ]
         if wt is not None:
-            diff += [f"{f}: C={int(gt[t, b, j])} model={int(wt[t, b, j])}" for j, f in enumerate(names)
-                     if gt[t, b, j] != wt[t, b, j]]
+            diff += [
+                f"{f}: C={int(gt[t, b, j])} model={int(wt[t, b, j])}"
+                for j, f in enumerate(names)
+                if gt[t, b, j] != wt[t, b, j]
+            ]
         lines.append(f"  step {t} seq {b}: " + "; ".join(diff))
     return n, "\n".join(lines)
 
@@ -237,7 +274,15 @@ def verify_c(block: str | None = None, vectors: int = 1_000_000, seed: int = 1, 
         want, _ = model_case(m, s0, seq)
         got, _ = c_case(m, s0, seq, handle=handle)
         bad2, rep2 = compare(m, got, want, "sequences")
-        out.append({"block": n, "vectors": vectors, "steps": steps * batch, "mismatches": bad1 + bad2,
-                    "model_steps_per_s": vectors / tm_notrace, "c_steps_per_s": vectors / tc,
-                    "report": "\n".join(r for r in (rep1, rep2) if r)})
+        out.append(
+            {
+                "block": n,
+                "vectors": vectors,
+                "steps": steps * batch,
+                "mismatches": bad1 + bad2,
+                "model_steps_per_s": vectors / tm_notrace,
+                "c_steps_per_s": vectors / tc,
+                "report": "\n".join(r for r in (rep1, rep2) if r),
+            }
+        )
     return out

@@ -49,8 +49,16 @@ def lib(path: Path | None = None) -> ctypes.CDLL:
     if h is None:
         h = ctypes.CDLL(str(path))
         h.mc_dsp_run.restype = ctypes.c_int32
-        h.mc_dsp_run.argtypes = [ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                                 _I64P, ctypes.c_void_p, ctypes.c_void_p]
+        h.mc_dsp_run.argtypes = [
+            ctypes.c_int32,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_int64,
+            ctypes.c_int64,
+            _I64P,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+        ]
         _libs[path] = h
     return h
 
@@ -63,8 +71,9 @@ def _words(model) -> int:
     return state_words(model.reset(1)) if model.stateful else 0
 
 
-def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = True, handle=None,
-          default_coefs: bool = False):
+def run_c(
+    model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = True, handle=None, default_coefs: bool = False
+):
     """The C block over ``inputs`` (n_in, steps, batch) from ``state``
     (batch, words) -- updated in place, with the model's coefficient set (C's compiled-in
     one when ``default_coefs``).  Returns (outputs, trace or None)."""
@@ -81,8 +90,9 @@ def run_c(model, state: np.ndarray | None, inputs: np.ndarray, trace: bool = Tru
         raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
     tr = np.zeros((steps, batch, w), dtype=np.int64) if trace and model.stateful else None
     cw = coef_words(model.params) if model.uses_coefs and not default_coefs else None  # held until the call returns
-    status = h.mc_dsp_run(BLOCK_ID[model.name], _ptr(state), _ptr(cw), batch, steps, inputs.reshape(-1), _ptr(out),
-                          _ptr(tr))
+    status = h.mc_dsp_run(
+        BLOCK_ID[model.name], _ptr(state), _ptr(cw), batch, steps, inputs.reshape(-1), _ptr(out), _ptr(tr)
+    )
     if status:
         raise RuntimeError(f"mc_dsp_run({model.name}) returned {status}")
     return out[: len(model.outputs)], tr
@@ -142,8 +152,7 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
             st.tofile(fp)
             inputs.tofile(fp)
             shapes.append((n_out, steps, batch, w))
-    proc = subprocess.run([str(exe), str(fin), str(fout)], capture_output=True, text=True, env=env,
-                          timeout=timeout)
+    proc = subprocess.run([str(exe), str(fin), str(fout)], capture_output=True, text=True, env=env, timeout=timeout)
     results = []
     try:
         data = np.fromfile(fout, dtype=np.int64, offset=8)
@@ -151,11 +160,11 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
         for n_out, steps, batch, w in shapes:
             status = int(data[pos])
             pos += 1
-            o = data[pos: pos + n_out * steps * batch].reshape(n_out, steps, batch)
+            o = data[pos : pos + n_out * steps * batch].reshape(n_out, steps, batch)
             pos += o.size
-            t = data[pos: pos + steps * batch * w].reshape(steps, batch, w)
+            t = data[pos : pos + steps * batch * w].reshape(steps, batch, w)
             pos += t.size
-            s = data[pos: pos + batch * w].reshape(batch, w)
+            s = data[pos : pos + batch * w].reshape(batch, w)
             pos += s.size
             results.append((status, o, t, s))
     except (OSError, ValueError, IndexError):
@@ -164,5 +173,8 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
 
 
 def sanitizer_env() -> dict:
-    return dict(os.environ, ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
-                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    return dict(
+        os.environ,
+        ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=0",
+        UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
+    )

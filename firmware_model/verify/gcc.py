@@ -40,11 +40,9 @@ INCLUDE = DSP_C / "include"
 HOST = DSP_C / "host"
 
 #: Always on: the flags every C file of the project must pass.
-BASE_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion",
-              "-Wpedantic", "-Werror")
+BASE_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Wpedantic", "-Werror")
 #: Added with ``sanitize=True``.
-SANITIZE_FLAGS = ("-fsanitize=undefined,address", "-fno-sanitize-recover=all",
-                  "-fno-omit-frame-pointer", "-g")
+SANITIZE_FLAGS = ("-fsanitize=undefined,address", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
 
 
 class CBuildError(RuntimeError):
@@ -100,8 +98,15 @@ def _key(cc: str, sources: Sequence[Path], include_dirs: Sequence[Path], flags: 
     return h.hexdigest()[:16]
 
 
-def _build(kind: str, sources: Iterable[str | os.PathLike], name: str, include_dirs, extra_flags,
-           sanitize: bool, cc: str | None) -> Path:
+def _build(
+    kind: str,
+    sources: Iterable[str | os.PathLike],
+    name: str,
+    include_dirs,
+    extra_flags,
+    sanitize: bool,
+    cc: str | None,
+) -> Path:
     cc = cc or compiler()
     _gcc_path(cc)
     srcs = [Path(s).resolve() for s in sources]
@@ -136,8 +141,15 @@ def _build(kind: str, sources: Iterable[str | os.PathLike], name: str, include_d
     return out
 
 
-def build_shared(sources: Iterable[str | os.PathLike], name: str, *, include_dirs: Sequence = (),
-                 extra_flags: Sequence[str] = (), sanitize: bool = False, cc: str | None = None) -> Path:
+def build_shared(
+    sources: Iterable[str | os.PathLike],
+    name: str,
+    *,
+    include_dirs: Sequence = (),
+    extra_flags: Sequence[str] = (),
+    sanitize: bool = False,
+    cc: str | None = None,
+) -> Path:
     """Compile ``sources`` into a shared library ``name`` and return its path.
 
     Always with ``-std=c99 -O2`` and strict warnings as errors, ``-fPIC
@@ -153,8 +165,15 @@ def build_shared(sources: Iterable[str | os.PathLike], name: str, *, include_dir
     return _build("shared", sources, name, include_dirs, extra_flags, sanitize, cc)
 
 
-def build_exe(sources: Iterable[str | os.PathLike], name: str, *, include_dirs: Sequence = (),
-              extra_flags: Sequence[str] = (), sanitize: bool = False, cc: str | None = None) -> Path:
+def build_exe(
+    sources: Iterable[str | os.PathLike],
+    name: str,
+    *,
+    include_dirs: Sequence = (),
+    extra_flags: Sequence[str] = (),
+    sanitize: bool = False,
+    cc: str | None = None,
+) -> Path:
     """Compile ``sources`` into an executable ``name`` and return its path.
 
     Flags as :func:`build_shared` (without ``-fPIC -shared``);
@@ -182,8 +201,19 @@ def mc_fix_vec_lib(path: Path | None = None) -> ctypes.CDLL:
         lib = ctypes.CDLL(str(path))
         fn = lib.mc_fix_vec_run
         fn.restype = ctypes.c_int32
-        fn.argtypes = [ctypes.c_int32, ctypes.c_uint8, ctypes.c_uint8, ctypes.c_int64,
-                       _I64P, _I64P, _I64P, _I64P, _I64P, _I64P, _I64P]
+        fn.argtypes = [
+            ctypes.c_int32,
+            ctypes.c_uint8,
+            ctypes.c_uint8,
+            ctypes.c_int64,
+            _I64P,
+            _I64P,
+            _I64P,
+            _I64P,
+            _I64P,
+            _I64P,
+            _I64P,
+        ]
         _libs[path] = lib
     return lib
 
@@ -197,9 +227,11 @@ def _explain(status: int, vs) -> str:
         return "bad array arguments"
     k = status - 1
     fmt = lambda row: "(" + ",".join(str(int(x)) for x in row) + ")"  # noqa: E731
-    return (f"vector {k} refused (format out of range, over the 63-bit budget or code not valid): "
-            f"a={int(vs.a[k])} a_fmt={fmt(vs.a_fmt[k])} b={int(vs.b[k])} b_fmt={fmt(vs.b_fmt[k])} "
-            f"n={int(vs.n[k])} r_fmt={fmt(vs.r_fmt[k])}")
+    return (
+        f"vector {k} refused (format out of range, over the 63-bit budget or code not valid): "
+        f"a={int(vs.a[k])} a_fmt={fmt(vs.a_fmt[k])} b={int(vs.b[k])} b_fmt={fmt(vs.b_fmt[k])} "
+        f"n={int(vs.n[k])} r_fmt={fmt(vs.r_fmt[k])}"
+    )
 
 
 def _c_arrays(vs):
@@ -208,9 +240,16 @@ def _c_arrays(vs):
         if x.shape != shape:
             raise ValueError(f"array of shape {x.shape}, expected {shape}")
         return x
+
     m = len(vs)
-    return (col(vs.a, (m,)), col(vs.b, (m,)), col(vs.n, (m,)),
-            col(vs.a_fmt, (m, 3)), col(vs.b_fmt, (m, 3)), col(vs.r_fmt, (m, 3)))
+    return (
+        col(vs.a, (m,)),
+        col(vs.b, (m,)),
+        col(vs.n, (m,)),
+        col(vs.a_fmt, (m, 3)),
+        col(vs.b_fmt, (m, 3)),
+        col(vs.r_fmt, (m, 3)),
+    )
 
 
 def run_mc_fix(vs, lib: ctypes.CDLL | None = None) -> np.ndarray:
@@ -265,23 +304,23 @@ def read_result_file(path: str | os.PathLike) -> list[tuple[int, np.ndarray]]:
     n_rec, pos, out = int(words[1]), 2, []
     for _ in range(n_rec):
         status, m = int(words[pos]), int(words[pos + 1])
-        out.append((status, words[pos + 2: pos + 2 + m].copy()))
+        out.append((status, words[pos + 2 : pos + 2 + m].copy()))
         pos += 2 + m
     if pos != len(words):
         raise ValueError(f"{path}: {len(words) - pos} trailing words")
     return out
 
 
-def run_mc_fix_exe(exe: str | os.PathLike, sets: Sequence, workdir: str | os.PathLike,
-                   env: dict | None = None, timeout: float = 600) -> tuple[subprocess.CompletedProcess, list]:
+def run_mc_fix_exe(
+    exe: str | os.PathLike, sets: Sequence, workdir: str | os.PathLike, env: dict | None = None, timeout: float = 600
+) -> tuple[subprocess.CompletedProcess, list]:
     """Run the vector runner ``exe`` over ``sets``; returns the finished process
     (stdout/stderr captured as text) and :func:`read_result_file`'s records
     (empty when the runner wrote no complete file)."""
     workdir = Path(workdir)
     vin, vout = workdir / "mc_fix_vectors.bin", workdir / "mc_fix_results.bin"
     write_vector_file(vin, sets)
-    proc = subprocess.run([str(exe), str(vin), str(vout)], capture_output=True, text=True,
-                          env=env, timeout=timeout)
+    proc = subprocess.run([str(exe), str(vin), str(vout)], capture_output=True, text=True, env=env, timeout=timeout)
     try:
         records = read_result_file(vout)
     except (OSError, ValueError, IndexError):

@@ -82,8 +82,9 @@ def installed_backends() -> list[str]:
 
 
 def _backend_of(binary: str) -> str:
-    out = subprocess.run([binary, "--version"], check=True, text=True,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT).stdout
+    out = subprocess.run(
+        [binary, "--version"], check=True, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    ).stdout
     for b in BACKEND_PREFERENCE:
         if f"{b} code generator" in out:
             return b
@@ -103,8 +104,10 @@ def choose_backend(backend: str | None = None) -> tuple[str, str]:
         if wanted not in BACKEND_PREFERENCE:
             raise GhdlError(f"HILKIT_GHDL_BACKEND={wanted!r}: expected one of {', '.join(BACKEND_PREFERENCE)}")
         if wanted not in have:
-            raise GhdlError(f"GHDL backend {wanted!r} requested but `ghdl-{wanted}` is not on PATH "
-                            f"(installed: {', '.join(have) or 'none'}). {GHDL_INSTALL_HINT}")
+            raise GhdlError(
+                f"GHDL backend {wanted!r} requested but `ghdl-{wanted}` is not on PATH "
+                f"(installed: {', '.join(have) or 'none'}). {GHDL_INSTALL_HINT}"
+            )
         return wanted, f"ghdl-{wanted}"
     if have:
         return have[0], f"ghdl-{have[0]}"
@@ -155,7 +158,7 @@ class HilkitGhdl(Ghdl):
 def compile_order(path: Path = COMPILE_ORDER) -> list[Path]:
     """Synthesisable sources in compile order (``#`` starts a comment)."""
     if not path.is_file():
-        require(path.parent, "the VHDL checks")   # an installed hilkit without its sources
+        require(path.parent, "the VHDL checks")  # an installed hilkit without its sources
     files = []
     for n, raw in enumerate(path.read_text().splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
@@ -207,8 +210,9 @@ class RunResult:
         return "\n".join(text[-lines:])
 
 
-def build(toplevel: str, bench_sources: list[Path], backend: str | None = None,
-          with_compile_order: bool = True) -> Build:
+def build(
+    toplevel: str, bench_sources: list[Path], backend: str | None = None, with_compile_order: bool = True
+) -> Build:
     """Analyse and elaborate ``toplevel`` (VHDL-2008) into its build directory."""
     backend, binary = choose_backend(backend)
     build_dir = build_root() / f"{toplevel}-{backend}"
@@ -218,11 +222,19 @@ def build(toplevel: str, bench_sources: list[Path], backend: str | None = None,
     log = build_dir / "build.log"
     build_dir.mkdir(parents=True, exist_ok=True)
     try:
-        runner.build(sources=sources, hdl_toplevel=toplevel, build_args=["--std=08"],
-                     build_dir=build_dir, always=True, log_file=log)
+        runner.build(
+            sources=sources,
+            hdl_toplevel=toplevel,
+            build_args=["--std=08"],
+            build_dir=build_dir,
+            always=True,
+            log_file=log,
+        )
     except (RuntimeError, SystemExit) as e:
-        raise GhdlError(f"GHDL ({binary}) build of {toplevel} failed: {e}\n"
-                        f"{log.read_text(errors='replace')[-4000:] if log.exists() else ''}") from None
+        raise GhdlError(
+            f"GHDL ({binary}) build of {toplevel} failed: {e}\n"
+            f"{log.read_text(errors='replace')[-4000:] if log.exists() else ''}"
+        ) from None
     return Build(toplevel, backend, binary, build_dir, time.perf_counter() - t0)
 
 
@@ -237,8 +249,14 @@ def waves_plusargs(toplevel: str) -> tuple[list[str], str | None]:
     return [f"{WAVE_OPTIONS[kind]}={name}"], name
 
 
-def run(b: Build, test_module: str, name: str, parameters: dict | None = None,
-        extra_env: dict | None = None, testcase: str | None = None) -> RunResult:
+def run(
+    b: Build,
+    test_module: str,
+    name: str,
+    parameters: dict | None = None,
+    extra_env: dict | None = None,
+    testcase: str | None = None,
+) -> RunResult:
     """One cocotb simulation of a built bench in ``<build_dir>/<name>``.
 
     Never raises for a failing simulation: the result says what happened
@@ -259,14 +277,22 @@ def run(b: Build, test_module: str, name: str, parameters: dict | None = None,
         stale.unlink(missing_ok=True)
     runner = HilkitGhdl(b.binary)
     t0 = time.perf_counter()
-    res = RunResult(name, test_dir, log, results_xml, 0.0,
-                    waves=test_dir / wave_name if wave_name else None)
+    res = RunResult(name, test_dir, log, results_xml, 0.0, waves=test_dir / wave_name if wave_name else None)
     try:
-        runner.test(test_module=test_module, hdl_toplevel=b.toplevel, hdl_toplevel_lang="vhdl",
-                    testcase=testcase, build_dir=b.build_dir, test_dir=test_dir,
-                    test_args=["--std=08", f"--workdir={b.build_dir}"], plusargs=plus,
-                    parameters=parameters or {}, extra_env=extra_env or {},
-                    results_xml=str(results_xml), log_file=log)
+        runner.test(
+            test_module=test_module,
+            hdl_toplevel=b.toplevel,
+            hdl_toplevel_lang="vhdl",
+            testcase=testcase,
+            build_dir=b.build_dir,
+            test_dir=test_dir,
+            test_args=["--std=08", f"--workdir={b.build_dir}"],
+            plusargs=plus,
+            parameters=parameters or {},
+            extra_env=extra_env or {},
+            results_xml=str(results_xml),
+            log_file=log,
+        )
     except (RuntimeError, SystemExit) as e:
         res.error = f"simulation exited with {e!r}"
     res.seconds = time.perf_counter() - t0
@@ -294,6 +320,7 @@ def check(results: list[RunResult]) -> None:
     if bad:
         msg = []
         for r in bad:
-            msg.append(f"--- {r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} "
-                       f"(log {r.log})\n{r.log_tail()}")
+            msg.append(
+                f"--- {r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} (log {r.log})\n{r.log_tail()}"
+            )
         raise GhdlError("GHDL simulation failed:\n" + "\n".join(msg))

@@ -63,11 +63,11 @@ def per_vector_schedule(model, rng: np.random.Generator):
 
     ii = model.II
     pulses = np.zeros(40 * ii, dtype=np.int64)
-    pulses[[2 * ii, 13 * ii + 1, 25 * ii + 3]] = 1                # single vectors: the latency
+    pulses[[2 * ii, 13 * ii + 1, 25 * ii + 3]] = 1  # single vectors: the latency
     burst = np.zeros(400 * ii, dtype=np.int64)
-    burst[::ii] = 1                                              # full rate: the throughput
+    burst[::ii] = 1  # full rate: the throughput
     if ii == 1:
-        rand = (rng.random(400) < 0.5).astype(np.int64)          # bubbles
+        rand = (rng.random(400) < 0.5).astype(np.int64)  # bubbles
     else:
         gaps = ii + rng.integers(0, 2 * ii, 60) * (rng.random(60) < 0.5)
         rand = np.zeros(int(gaps.sum()), dtype=np.int64)
@@ -80,10 +80,10 @@ def per_vector_schedule(model, rng: np.random.Generator):
         stim = model.stimulus(0, seed=int(rng.integers(1 << 30)))
     nc = len(next(iter(stim.values())))
     rnd = model.random_inputs(rng, len(valid))
-    if model.STATEFUL:   # the steps of sequences in order at the valid cycles, junk between
+    if model.STATEFUL:  # the steps of sequences in order at the valid cycles, junk between
         pick = np.minimum(np.cumsum(valid) - 1, nc - 1).clip(0)
         use = valid == 1
-    else:                # half corners, half random
+    else:  # half corners, half random
         pick = rng.integers(0, nc, len(valid))
         use = rng.random(len(valid)) < 0.5
     inputs = {k: np.where(use, stim[k][pick], rnd[k]) for k in stim}
@@ -132,23 +132,36 @@ async def mc_per_vector(dut):
 
     want_valid = np.zeros_like(seen_valid)
     want_valid[sel + lat] = 1
-    bad = np.flatnonzero(want_valid[: n] != seen_valid[: n])
-    assert len(bad) == 0, (f"out_valid differs from in_valid delayed by the stated latency {lat} at cycles "
-                           f"{bad[:10].tolist()} (in_valid {valid[:60].tolist()}, out_valid {seen_valid[:60].tolist()})")
+    bad = np.flatnonzero(want_valid[:n] != seen_valid[:n])
+    assert len(bad) == 0, (
+        f"out_valid differs from in_valid delayed by the stated latency {lat} at cycles "
+        f"{bad[:10].tolist()} (in_valid {valid[:60].tolist()}, out_valid {seen_valid[:60].tolist()})"
+    )
     first = int(sel[0])
     ii = model.II
-    dut._log.info("latency: input in cycle %d, out_valid in cycle %d: %d cycles (stated %d); "
-                  "%d inputs every %d cycles gave %d outputs every %d cycles", first,
-                  first + lat, lat, lat, 400, ii, int(np.sum(seen_valid[40 * ii + lat: 440 * ii + lat])), ii)
+    dut._log.info(
+        "latency: input in cycle %d, out_valid in cycle %d: %d cycles (stated %d); "
+        "%d inputs every %d cycles gave %d outputs every %d cycles",
+        first,
+        first + lat,
+        lat,
+        lat,
+        400,
+        ii,
+        int(np.sum(seen_valid[40 * ii + lat : 440 * ii + lat])),
+        ii,
+    )
     for port in out_fmts:
         got = seen[port][sel + lat]
         diff = np.flatnonzero(got != expected[port])
-        assert len(diff) == 0, (f"{port}: {len(diff)} mismatches, first at vector {diff[0]}: "
-                                f"inputs { {k: int(v[sel][diff[0]]) for k, v in inputs.items()} } "
-                                f"expected {int(expected[port][diff[0]])} got {int(got[diff[0]])}")
+        assert len(diff) == 0, (
+            f"{port}: {len(diff)} mismatches, first at vector {diff[0]}: "
+            f"inputs { {k: int(v[sel][diff[0]]) for k, v in inputs.items()} } "
+            f"expected {int(expected[port][diff[0]])} got {int(got[diff[0]])}"
+        )
         # outputs hold while out_valid = '0'
-        last = np.maximum.accumulate(np.where(want_valid[: n] == 1, np.arange(n), -1))
-        held = np.flatnonzero((want_valid[: n] == 0) & (last >= 0))
+        last = np.maximum.accumulate(np.where(want_valid[:n] == 1, np.arange(n), -1))
+        held = np.flatnonzero((want_valid[:n] == 0) & (last >= 0))
         assert np.array_equal(seen[port][held], seen[port][last[held]]), f"{port} changed while out_valid = '0'"
 
 
@@ -191,6 +204,8 @@ async def drive_cycles(dut, model, valid, rst, inputs, want_valid, want) -> tupl
     sel = np.flatnonzero(want_valid[:n] == 1)
     for p in out_fmts:
         diff = np.flatnonzero(seen[p][sel] != want[p][sel])
-        assert len(diff) == 0, (f"{p}: {len(diff)} mismatches, first in cycle {sel[diff[0]]}: "
-                                f"expected {want[p][sel[diff[0]]]} got {seen[p][sel[diff[0]]]}")
+        assert len(diff) == 0, (
+            f"{p}: {len(diff)} mismatches, first in cycle {sel[diff[0]]}: "
+            f"expected {want[p][sel[diff[0]]]} got {seen[p][sel[diff[0]]]}"
+        )
     return seen, sel

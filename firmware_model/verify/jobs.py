@@ -50,7 +50,7 @@ def write_bench(block: str) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{threading.get_ident()}")
         tmp.write_text(text)
-        tmp.replace(path)        # atomic: builds of several benches run at once
+        tmp.replace(path)  # atomic: builds of several benches run at once
     return path
 
 
@@ -60,8 +60,7 @@ def build_bench(block: str, backend: str | None = None) -> ghdl.Build:
     return ghdl.build(f"tb_{block}", [STREAM_PKG, STREAM_ENTITY, write_bench(block)], backend=backend)
 
 
-def stream_run_kwargs(model, name: str, path: Path, count: int, errors: int = 0,
-                      generics: dict | None = None) -> dict:
+def stream_run_kwargs(model, name: str, path: Path, count: int, errors: int = 0, generics: dict | None = None) -> dict:
     """Keyword arguments of ``ghdl.run`` for one streaming simulation."""
     if generics is None:
         generics = model.vhdl_generics() if hasattr(model, "vhdl_generics") else {}
@@ -85,7 +84,7 @@ def _estimate_clocks(model, n: int) -> int:
 @dataclass
 class _Job:
     block: str
-    cost: int                 # clocks: the longest simulations start first
+    cost: int  # clocks: the longest simulations start first
     path: Path
     count: int
     kwargs: dict
@@ -121,8 +120,16 @@ class _BlockRun:
             count = write_stream_file(path, self.model, st)
             clocks = _clocks(st)
             self.clocks += clocks
-            self.jobs.append(_Job(self.block, clocks, path, count,
-                                  stream_run_kwargs(self.model, name, path, count, generics=generics), self.bench))
+            self.jobs.append(
+                _Job(
+                    self.block,
+                    clocks,
+                    path,
+                    count,
+                    stream_run_kwargs(self.model, name, path, count, generics=generics),
+                    self.bench,
+                )
+            )
         self.gen_s = time.perf_counter() - t0
 
     def result(self, keep_files: bool) -> dict:
@@ -137,8 +144,9 @@ class _BlockRun:
             else:
                 mismatches = mismatches or -1
             if not r.ok:
-                errors.append(f"{r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} "
-                              f"(log {r.log})\n{r.log_tail()}")
+                errors.append(
+                    f"{r.name}: {r.error or ''} tests={r.num_tests} failed={r.num_failed} (log {r.log})\n{r.log_tail()}"
+                )
         if len(self.results) != len(self.jobs):
             errors.append(f"{len(self.jobs) - len(self.results)} simulations did not run")
         ok = not errors and mismatches == 0 and checked == total
@@ -166,9 +174,15 @@ class _BlockRun:
         }
 
 
-def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None = None,
-               shards: int | None = None, keep_files: bool = False, tag: str = "bulk",
-               workers: int | None = None) -> tuple[list[dict], float]:
+def run_blocks(
+    plan: list[tuple[str, int]],
+    seed: int = 0,
+    backend: str | None = None,
+    shards: int | None = None,
+    keep_files: bool = False,
+    tag: str = "bulk",
+    workers: int | None = None,
+) -> tuple[list[dict], float]:
     """The checks of ``plan`` ((block, vectors) pairs) over one job queue;
     returns (one result dict per block, in plan order; wall seconds).
 
@@ -198,7 +212,7 @@ def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None =
             failure.append(e)
         finally:
             for _ in range(workers):
-                queue.put((float("inf"), next(seq), None))   # after every job
+                queue.put((float("inf"), next(seq), None))  # after every job
 
     def work():
         while True:
@@ -217,8 +231,9 @@ def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None =
 
     t0 = time.perf_counter()
     # daemons: Ctrl-C ends the run (the simulators get the SIGINT of the terminal too)
-    threads = [threading.Thread(target=produce, daemon=True)] + \
-              [threading.Thread(target=work, daemon=True) for _ in range(workers)]
+    threads = [threading.Thread(target=produce, daemon=True)] + [
+        threading.Thread(target=work, daemon=True) for _ in range(workers)
+    ]
     for th in threads:
         th.start()
     for th in threads:
@@ -229,9 +244,15 @@ def run_blocks(plan: list[tuple[str, int]], seed: int = 0, backend: str | None =
     return [runs[b].result(keep_files) for b, _ in plan], wall
 
 
-def run_stream(block: str, vectors: int = DEFAULT_VECTORS, seed: int = 0, backend: str | None = None,
-               shards: int | None = None, keep_files: bool = False, tag: str = "bulk") -> dict:
+def run_stream(
+    block: str,
+    vectors: int = DEFAULT_VECTORS,
+    seed: int = 0,
+    backend: str | None = None,
+    shards: int | None = None,
+    keep_files: bool = False,
+    tag: str = "bulk",
+) -> dict:
     """One block's bulk check; returns its result dict (see :func:`.vhdl.verify_vhdl`)."""
     (res,), _ = run_blocks([(block, vectors)], seed, backend, shards, keep_files, tag)
     return res
-

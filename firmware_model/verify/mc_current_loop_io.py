@@ -43,7 +43,7 @@ CLK_NS = 10
 RESET_CYCLES = 3
 
 _MODEL: mc_current_loop | None = None
-_CLOCK = None   # the clock task of the running cocotb test (cocotb ends it with the test)
+_CLOCK = None  # the clock task of the running cocotb test (cocotb ends it with the test)
 #: latency of the last :func:`step` in clocks, counted like the streaming bench
 #: (out_valid in cycle L after the input cycle 0)
 last_latency: int | None = None

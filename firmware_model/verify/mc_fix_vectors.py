@@ -55,8 +55,13 @@ class VectorSet:
         )
         ends = np.r_[starts[1:], len(self)]
         for s, e in zip(starts, ends):
-            yield (slice(s, e), FixFmt(*map(int, self.a_fmt[s])), FixFmt(*map(int, self.b_fmt[s])),
-                   FixFmt(*map(int, self.r_fmt[s])), int(self.n[s]))
+            yield (
+                slice(s, e),
+                FixFmt(*map(int, self.a_fmt[s])),
+                FixFmt(*map(int, self.b_fmt[s])),
+                FixFmt(*map(int, self.r_fmt[s])),
+                int(self.n[s]),
+            )
 
 
 def full_fmt(op: str, a_fmt: FixFmt, b_fmt: FixFmt, n: int) -> FixFmt:
@@ -122,8 +127,9 @@ def _uniform(rng: np.random.Generator, fmt: FixFmt, m: int) -> np.ndarray:
     return rng.integers(fmt.min_code, fmt.max_code, size=m, endpoint=True, dtype=np.int64)
 
 
-def generate(op: str, rnd: Rnd, ovf: Ovf, n_vectors: int = 100_000, seed: int = 0,
-             max_width: int = 40, group: int = 2000) -> VectorSet:
+def generate(
+    op: str, rnd: Rnd, ovf: Ovf, n_vectors: int = 100_000, seed: int = 0, max_width: int = 40, group: int = 2000
+) -> VectorSet:
     """At least ``n_vectors`` vectors for ``op`` in mode (``rnd``, ``ovf``).
 
     Format triples are drawn at random (widths 1..``max_width``; result
@@ -146,7 +152,10 @@ def generate(op: str, rnd: Rnd, ovf: Ovf, n_vectors: int = 100_000, seed: int = 
         if r_s + r_i + r_f < 1:
             r_i = 1 - r_s - r_f
         r_fmt = FixFmt(r_s, r_i, r_f)
-        if max(full.width, r_fmt.width) > fx.BUDGET_BITS or FixFmt(full.s, full.i, max(full.f, r_f)).width > fx.BUDGET_BITS:
+        if (
+            max(full.width, r_fmt.width) > fx.BUDGET_BITS
+            or FixFmt(full.s, full.i, max(full.f, r_f)).width > fx.BUDGET_BITS
+        ):
             continue
         sh = [full.f - r_f, a_fmt.f - r_f]
         ca, cb = _corners(a_fmt, sh), _corners(b_fmt, sh)

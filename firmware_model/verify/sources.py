@@ -47,6 +47,8 @@ def require(path: Path, what: str) -> Path:
     """The source folder ``path`` when it exists, else a RuntimeError naming
     where it was looked for and that ``what`` needs it."""
     if not path.exists():
-        raise RuntimeError(f"{what}: {path.name}/ is neither in the installed package "
-                           f"({PACKAGE / path.name}) nor in a source checkout ({_ROOT / path.name})")
+        raise RuntimeError(
+            f"{what}: {path.name}/ is neither in the installed package "
+            f"({PACKAGE / path.name}) nor in a source checkout ({_ROOT / path.name})"
+        )
     return path

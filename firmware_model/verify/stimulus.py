@@ -112,15 +112,23 @@ def stream_vectors(model: FpgaBlock, n: int, seed: int = 0, shards: int = 1) -> 
         rng = np.random.default_rng([seed, j, 0xB0B])
         parts = []
         for q in range(j * n_seq // shards, (j + 1) * n_seq // shards):
-            valid, ins, exps, wait = _rows(model, {k: v[q] for k, v in seqs.items()},
-                                           {k: v[q] for k, v in exp.items()}, rng)
+            valid, ins, exps, wait = _rows(
+                model, {k: v[q] for k, v in seqs.items()}, {k: v[q] for k, v in exp.items()}, rng
+            )
             reset = np.zeros(len(valid), np.int64)
             reset[0] = RESET_CYCLES
             wait[-1] = max(wait[-1], model.LATENCY + 1)  # drained before the next reset
             parts.append((valid, ins, exps, reset, wait))
         cols = list(zip(*parts))  # valid, ins, exps, reset, wait: each over the sequences
-        out.append(Stream(np.concatenate(cols[0]), _cat_ports(list(cols[1])), _cat_ports(list(cols[2])),
-                          np.concatenate(cols[3]), np.concatenate(cols[4])))
+        out.append(
+            Stream(
+                np.concatenate(cols[0]),
+                _cat_ports(list(cols[1])),
+                _cat_ports(list(cols[2])),
+                np.concatenate(cols[3]),
+                np.concatenate(cols[4]),
+            )
+        )
     return out
 
 
@@ -144,8 +152,10 @@ class PwmStream:
 
     NAME = "mc_pwm"
     INPUTS = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"))
-    OUTPUTS = tuple((k, "pwm_compare" if k == "cnt" else "bit") for k in ("cnt", "adc_sample", "a_hi", "a_lo",
-                                                                          "b_hi", "b_lo", "c_hi", "c_lo"))
+    OUTPUTS = tuple(
+        (k, "pwm_compare" if k == "cnt" else "bit")
+        for k in ("cnt", "adc_sample", "a_hi", "a_lo", "b_hi", "b_lo", "c_hi", "c_lo")
+    )
     LATENCY = 1
     II = 1
     STATEFUL = True
@@ -177,7 +187,7 @@ class PwmStream:
         for j, (period, dead, share) in enumerate(self.CONFIGS):
             m = mc_pwm(self.params, period, dead)
             n = max(1, round(cycles * share))
-            seg_len = min(n, max(4000, 16 * m.period))   # several resets, >= 8 periods each
+            seg_len = min(n, max(4000, 16 * m.period))  # several resets, >= 8 periods each
             rng = np.random.default_rng([seed, j, 0x9A3])
             parts = []
             for lo in range(0, n, seg_len):
@@ -187,11 +197,14 @@ class PwmStream:
                 reset = np.zeros(k, np.int64)
                 reset[0] = RESET_CYCLES
                 wait = np.zeros(k, np.int64)
-                wait[-1] = self.LATENCY + 1        # drained before the next reset
+                wait[-1] = self.LATENCY + 1  # drained before the next reset
                 parts.append(({f"cmp_{p}": cmp[p] for p in PHASES}, exp, reset, wait))
-            st = Stream(np.ones(sum(len(q[2]) for q in parts), np.int64),
-                        _cat_ports([q[0] for q in parts]), _cat_ports([q[1] for q in parts]),
-                        np.concatenate([q[2] for q in parts]), np.concatenate([q[3] for q in parts]))
+            st = Stream(
+                np.ones(sum(len(q[2]) for q in parts), np.int64),
+                _cat_ports([q[0] for q in parts]),
+                _cat_ports([q[1] for q in parts]),
+                np.concatenate([q[2] for q in parts]),
+                np.concatenate([q[3] for q in parts]),
+            )
             out.append((m.vhdl_generics(), st))
         return out
-

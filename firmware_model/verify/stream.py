@@ -45,8 +45,9 @@ def out_lanes(model: FpgaBlock) -> list[tuple[int, int]] | None:
     total = sum(widths)
     lanes = [(lo, min(lo + LANE_BITS, total)) for lo in range(0, total, LANE_BITS)]
     if len(lanes) > MAX_OUT_COLS:
-        raise ValueError(f"{type(model).__name__}: {total} output bits need {len(lanes)} lanes, "
-                         f"the bench has {MAX_OUT_COLS}")
+        raise ValueError(
+            f"{type(model).__name__}: {total} output bits need {len(lanes)} lanes, the bench has {MAX_OUT_COLS}"
+        )
     return lanes
 
 
@@ -87,8 +88,11 @@ def write_stream_file(path: Path, model: FpgaBlock, stream: Stream, end: bool = 
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w") as fh:
         lanes = out_lanes(model)
-        outs = [p for p, _ in model.OUTPUTS] if lanes is None else \
-            [f"lane{j}[{lo}:{hi}]" for j, (lo, hi) in enumerate(lanes)]
+        outs = (
+            [p for p, _ in model.OUTPUTS]
+            if lanes is None
+            else [f"lane{j}[{lo}:{hi}]" for j, (lo, hi) in enumerate(lanes)]
+        )
         names = " ".join(["v"] + [p for p, _ in model.INPUTS] + outs)
         if lanes is not None:
             names += " (lanes of the bits of " + " & ".join(p for p, _ in reversed(model.OUTPUTS)) + ")"

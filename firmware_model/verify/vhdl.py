@@ -64,8 +64,10 @@ def check_package_current(params=None) -> None:
     pkg = (require(FPGA_VHDL, "the VHDL checks") / "mc_params_pkg.vhd").read_text()
     m = re.search(r'mc_params_spec_hash32_c\s*:\s*std_logic_vector\(31 downto 0\)\s*:=\s*x"([0-9a-f]{8})"', pkg)
     if not m or int(m[1], 16) != params.spec_hash32:
-        raise RuntimeError("fpga_vhdl/mc_params_pkg.vhd is not generated from this spec "
-                           f"(package hash {m[1] if m else '?'}, spec {params.spec_hash32:08x}): run `hilkit gen`")
+        raise RuntimeError(
+            "fpga_vhdl/mc_params_pkg.vhd is not generated from this spec "
+            f"(package hash {m[1] if m else '?'}, spec {params.spec_hash32:08x}): run `hilkit gen`"
+        )
 
 
 def known_blocks() -> list[str]:
@@ -73,8 +75,9 @@ def known_blocks() -> list[str]:
     return list(BLOCKS) + ["mc_pwm"]
 
 
-def verify_plan(block: str | None = None, vectors: int = DEFAULT_VECTORS,
-                periods: int | None = None) -> list[tuple[str, int]]:
+def verify_plan(
+    block: str | None = None, vectors: int = DEFAULT_VECTORS, periods: int | None = None
+) -> list[tuple[str, int]]:
     """(block, vectors) per block checked: ``vectors`` each, except the top's
     PWM periods (``periods``; default the smaller of ``vectors`` and
     :data:`DEFAULT_PERIODS`)."""
@@ -86,9 +89,14 @@ def verify_plan(block: str | None = None, vectors: int = DEFAULT_VECTORS,
     return [(n, top if n == "mc_current_loop" else vectors) for n in names]
 
 
-def verify_vhdl(block: str | None = None, vectors: int = DEFAULT_VECTORS, seed: int = 0,
-                backend: str | None = None, periods: int | None = None,
-                timing: dict | None = None) -> list[dict]:
+def verify_vhdl(
+    block: str | None = None,
+    vectors: int = DEFAULT_VECTORS,
+    seed: int = 0,
+    backend: str | None = None,
+    periods: int | None = None,
+    timing: dict | None = None,
+) -> list[dict]:
     """Bulk-check one block (``"mc_park"``) or all (``None``: BLOCKS and
     mc_pwm) in GHDL, all simulations in one queue over the cores
     (:func:`run_blocks`).

@@ -11,11 +11,11 @@ S = {k: v.fmt for k, v in P.signals.items()}
 
 
 def code(x, fmt):
-    return np.round(np.asarray(x, dtype=np.float64) * 2.0 ** fmt.f).astype(np.int64)
+    return np.round(np.asarray(x, dtype=np.float64) * 2.0**fmt.f).astype(np.int64)
 
 
 def real(c, fmt):
-    return np.asarray(c, dtype=np.float64) * 2.0 ** -fmt.f
+    return np.asarray(c, dtype=np.float64) * 2.0**-fmt.f
 
 
 def cval(name):

@@ -107,8 +107,9 @@ def _runner_records(model):
 def _check_runner(exe, model, tmp_path):
     recs = _runner_records(model)
     proc, results = cbridge.run_runner(exe, recs, tmp_path, env=cbridge.sanitizer_env())
-    assert proc.returncode == 0 and "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, \
-        proc.stderr[-3000:]
+    assert proc.returncode == 0 and "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, proc.stderr[
+        -3000:
+    ]
     assert len(results) == len(recs)
     for (m, st, ins), (status, out, tr, fin) in zip(recs, results):
         assert status == 0
@@ -130,19 +131,40 @@ def test_sanitized_runner_equals_model(model, tmp_path):
 def test_sources_compile_strict(tmp_path):
     """Every block source alone, -O0/-O2/-O3, with extra warnings; and for a
     32-bit target when this gcc can (the meaning must not depend on `int`)."""
-    extra = ["-Wshadow", "-Wcast-qual", "-Wstrict-prototypes", "-Wundef", "-Wdouble-promotion",
-             "-Wfloat-equal", "-Wmissing-prototypes", "-Wredundant-decls", "-Wvla"]
+    extra = [
+        "-Wshadow",
+        "-Wcast-qual",
+        "-Wstrict-prototypes",
+        "-Wundef",
+        "-Wdouble-promotion",
+        "-Wfloat-equal",
+        "-Wmissing-prototypes",
+        "-Wredundant-decls",
+        "-Wvla",
+    ]
     for opt in ("-O0", "-O2", "-O3"):
         for src in C_FILES:
             cmd = ["gcc", *STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(src), "-o", str(tmp_path / "x.o")]
             p = subprocess.run(cmd, capture_output=True, text=True)
             assert p.returncode == 0 and p.stderr == "", f"{' '.join(cmd)}\n{p.stderr}"
-    probe = subprocess.run(["gcc", "-m32", "-ffreestanding", "-c", "-x", "c", "/dev/null", "-o",
-                            str(tmp_path / "p.o")], capture_output=True)
+    probe = subprocess.run(
+        ["gcc", "-m32", "-ffreestanding", "-c", "-x", "c", "/dev/null", "-o", str(tmp_path / "p.o")],
+        capture_output=True,
+    )
     if probe.returncode == 0:
         for src in C_FILES:
-            cmd = ["gcc", *STRICT, "-O2", "-m32", "-ffreestanding", f"-I{gcc.INCLUDE}", "-c", str(src),
-                   "-o", str(tmp_path / "x32.o")]
+            cmd = [
+                "gcc",
+                *STRICT,
+                "-O2",
+                "-m32",
+                "-ffreestanding",
+                f"-I{gcc.INCLUDE}",
+                "-c",
+                str(src),
+                "-o",
+                str(tmp_path / "x32.o"),
+            ]
             p = subprocess.run(cmd, capture_output=True, text=True)
             assert p.returncode == 0 and p.stderr == "", f"{' '.join(cmd)}\n{p.stderr}"
     # (no C++ check: the generated mc_params.h uses C99 compound literals for formats)
@@ -167,8 +189,16 @@ def test_check_entry_point_refuses_bad_arguments(model):
     raw = ctypes.CDLL(str(cbridge.build_lib()))
     fn = raw.mc_dsp_run
     fn.restype = ctypes.c_int32
-    fn.argtypes = [ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    fn.argtypes = [
+        ctypes.c_int32,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_int64,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+    ]
     buf = np.zeros(4096, dtype=np.int64)
     p = buf.ctypes.data
     ids = cbridge.BLOCK_ID
@@ -199,20 +229,23 @@ def test_portability_rules(path):
     no mutable globals; `char` only in compile-time checks."""
     code = _code(path)
     words = re.findall(r"\b[A-Za-z_]\w*\b", code)
-    for w in ("float", "double", "malloc", "calloc", "free", "int", "long", "short", "unsigned", "signed",
-              "printf"):
+    for w in ("float", "double", "malloc", "calloc", "free", "int", "long", "short", "unsigned", "signed", "printf"):
         assert w not in words, f"{path.name} uses `{w}`"
-    assert all(re.match(r"\s*typedef char mc_\w+_check\[", ln) for ln in code.splitlines()
-               if re.search(r"\bchar\b", ln))
+    assert all(
+        re.match(r"\s*typedef char mc_\w+_check\[", ln) for ln in code.splitlines() if re.search(r"\bchar\b", ln)
+    )
     assert set(re.findall(r"#include\s*<([^>]+)>", code)) <= {"stdint.h"}
     # file scope: only types, macros, prototypes and functions -- no object definitions
-    assert not re.search(r"^(static\s+)?(const\s+)?(int64_t|int32_t|uint\w+|mc_\w+_t)\s+\w+\s*(=|;|\[)", code,
-                         flags=re.M), f"{path.name} defines a global"
+    assert not re.search(
+        r"^(static\s+)?(const\s+)?(int64_t|int32_t|uint\w+|mc_\w+_t)\s+\w+\s*(=|;|\[)", code, flags=re.M
+    ), f"{path.name} defines a global"
 
 
 def _contract(text: str, prefix: str) -> list[str]:
-    lines = [ln[len(prefix):] if ln.startswith(prefix) else ln.replace(prefix.rstrip(), "", 1).strip()
-             for ln in text.splitlines()] + [""]
+    lines = [
+        ln[len(prefix) :] if ln.startswith(prefix) else ln.replace(prefix.rstrip(), "", 1).strip()
+        for ln in text.splitlines()
+    ] + [""]
     start = next(i for i, ln in enumerate(lines) if ln.startswith("Scaling and overflow"))
     end = next(i for i in range(start + 1, len(lines)) if lines[i].strip() in ("", "/"))  # blank or */
     return [ln.rstrip() for ln in lines[start:end]]
@@ -265,15 +298,18 @@ class _WrongLimit:
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("name,mutate", [
-    ("mc_power", lambda m: m.tab.__setitem__(7, m.tab[7] + 1)),         # one table entry off by one
-    ("mc_ma_deriv", lambda m: setattr(m, "de_fmt", FixFmt(1, 1, 39))),   # one fractional bit short
-    ("mc_eso", lambda m: setattr(m, "l1", m.l1 + 1)),                     # coefficient off by one code
-    ("mc_rcsmc", _WrongLimit.apply),
-    ("mc_csmc", lambda m: setattr(m, "c3ts", m.c3ts - 1)),
-    ("mc_vel_pi", lambda m: setattr(m, "c5ts_fmt", FixFmt(0, -4, 33))),  # wrong coefficient scaling
-    ("mc_pos_pi", lambda m: setattr(m, "kp", m.kp + 1)),
-])
+@pytest.mark.parametrize(
+    "name,mutate",
+    [
+        ("mc_power", lambda m: m.tab.__setitem__(7, m.tab[7] + 1)),  # one table entry off by one
+        ("mc_ma_deriv", lambda m: setattr(m, "de_fmt", FixFmt(1, 1, 39))),  # one fractional bit short
+        ("mc_eso", lambda m: setattr(m, "l1", m.l1 + 1)),  # coefficient off by one code
+        ("mc_rcsmc", _WrongLimit.apply),
+        ("mc_csmc", lambda m: setattr(m, "c3ts", m.c3ts - 1)),
+        ("mc_vel_pi", lambda m: setattr(m, "c5ts_fmt", FixFmt(0, -4, 33))),  # wrong coefficient scaling
+        ("mc_pos_pi", lambda m: setattr(m, "kp", m.kp + 1)),
+    ],
+)
 def test_wrong_model_is_caught(lib, name, mutate):
     m = BLOCKS[name]()
     mutate(m)
@@ -293,8 +329,11 @@ def test_budget_refuses_too_wide_formats(tmp_path):
     for name in NAMES:  # the shipped formats pass the 63-bit check (done in every constructor)
         BLOCKS[name]()
     spec = tmp_path / "wide.toml"
-    spec.write_text(default_spec_path().read_text().replace(
-        "pi_c4          = { sif = [0, 12, 16] }", "pi_c4          = { sif = [0, 16, 16] }"))
+    spec.write_text(
+        default_spec_path()
+        .read_text()
+        .replace("pi_c4          = { sif = [0, 12, 16] }", "pi_c4          = { sif = [0, 16, 16] }")
+    )
     # the loader builds every block once, so the spec is refused there, naming the coefficient
     with pytest.raises(SpecError, match=r"McVelPi cannot compute.*mc_fix_mult.*65 bits.*pi_c4 \(0,16,16\)"):
         load_params(spec)

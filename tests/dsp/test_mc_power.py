@@ -15,9 +15,15 @@ from .codes import P, S, real
 def test_power_within_stated_error_odd_and_monotone():
     m = McPower()
     alpha = P.spec["gains"]["alpha"]
-    e = np.unique(np.concatenate([
-        np.arange(-5000, 5000), np.linspace(S["omega_err"].min_code, S["omega_err"].max_code, 400001).astype(np.int64),
-        (np.geomspace(1, 2.0 ** 32, 20000)).astype(np.int64)]))
+    e = np.unique(
+        np.concatenate(
+            [
+                np.arange(-5000, 5000),
+                np.linspace(S["omega_err"].min_code, S["omega_err"].max_code, 400001).astype(np.int64),
+                (np.geomspace(1, 2.0**32, 20000)).astype(np.int64),
+            ]
+        )
+    )
     e = np.unique(np.concatenate([e, -e]))
     e = e[(e >= S["omega_err"].min_code + 1) & (e <= S["omega_err"].max_code)]
     t = m(e)

@@ -28,7 +28,7 @@ def _check_against_float(m: mc_adc_scale) -> int:
     i_a, i_b = m.process(adc, adc[::-1])
     assert np.array_equal(i_b, i_a[::-1])
     off, sc = m.params.coefs["adc_offset"], m.params.coefs["adc_scale"]
-    lsb = 2.0 ** -m.i_fmt.f
+    lsb = 2.0**-m.i_fmt.f
     ideal = (adc - off.ideal) * sc.ideal
     lo, hi = m.i_fmt.min_code * lsb, m.i_fmt.max_code * lsb
     err = np.abs(i_a * lsb - np.clip(ideal, lo, hi))

@@ -16,7 +16,7 @@ def test_constant_is_the_generated_coefficient():
     m = mc_clarke()
     c = m.params.coefs["clarke_inv_sqrt3"]
     assert (m.k, m.k_fmt) == (c.code, c.fmt) == (151349, FixFmt(0, 0, 18))
-    assert abs(c.value - 1 / math.sqrt(3)) <= 2.0 ** -19  # quantised once, to nearest
+    assert abs(c.value - 1 / math.sqrt(3)) <= 2.0**-19  # quantised once, to nearest
     assert "mc_clarke_inv_sqrt3_c" in (ghdl.FPGA_DIR / "mc_clarke.vhd").read_text()
 
 
@@ -27,8 +27,8 @@ def test_model_within_bound_of_float():
     st = m.stimulus(200_000, seed=3)
     i_alpha, i_beta = m.process(st["i_a"], st["i_b"])
     assert np.array_equal(i_alpha, st["i_a"])
-    lsb = 2.0 ** -m.out_fmt.f
-    ideal = (st["i_a"] + 2.0 * st["i_b"]) * 2.0 ** -m.in_fmt.f / math.sqrt(3)
+    lsb = 2.0**-m.out_fmt.f
+    ideal = (st["i_a"] + 2.0 * st["i_b"]) * 2.0**-m.in_fmt.f / math.sqrt(3)
     lo, hi = m.out_fmt.min_code * lsb, m.out_fmt.max_code * lsb
     err = np.abs(i_beta * lsb - np.clip(ideal, lo, hi))
     assert err.max() <= m.error_bound()
@@ -43,5 +43,5 @@ def test_model_balanced_three_phase():
     f = m.in_fmt
     q = lambda x: np.round(x * 2**f.f).astype(np.int64)  # noqa: E731  (edges only)
     i_alpha, i_beta = m.process(q(amp * np.cos(t)), q(amp * np.cos(t - 2 * np.pi / 3)))
-    lsb = 2.0 ** -m.out_fmt.f
+    lsb = 2.0**-m.out_fmt.f
     assert np.max(np.abs(i_beta * lsb - amp * np.sin(t))) <= m.error_bound() + 3 * lsb / 2 / math.sqrt(3)

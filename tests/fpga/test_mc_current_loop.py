@@ -18,8 +18,14 @@ AXES = 3
 def test_latency_constant_is_the_models():
     m = mc_current_loop()
     assert m.LATENCY == package_latency() == m.II
-    assert m.LATENCY == max(m.encoder.LATENCY + m.sincos.LATENCY, m.adc_scale.LATENCY + m.clarke.LATENCY) \
-        + m.park.LATENCY + m.pi.LATENCY + m.ipark.LATENCY + m.svpwm.LATENCY
+    assert (
+        m.LATENCY
+        == max(m.encoder.LATENCY + m.sincos.LATENCY, m.adc_scale.LATENCY + m.clarke.LATENCY)
+        + m.park.LATENCY
+        + m.pi.LATENCY
+        + m.ipark.LATENCY
+        + m.svpwm.LATENCY
+    )
 
 
 def test_sequences_exercise_the_loop():

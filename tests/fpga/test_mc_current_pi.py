@@ -17,8 +17,14 @@ def _gains_params(tmp_path, kp: float, ki: float):
 
     src = load().path
     text = open(src).read()
-    lines = [f"current_kp = {kp}" if ln.startswith("current_kp ") else
-             f"current_ki = {ki}" if ln.startswith("current_ki ") else ln for ln in text.splitlines()]
+    lines = [
+        f"current_kp = {kp}"
+        if ln.startswith("current_kp ")
+        else f"current_ki = {ki}"
+        if ln.startswith("current_ki ")
+        else ln
+        for ln in text.splitlines()
+    ]
     p = tmp_path / "spec.toml"
     p.write_text("\n".join(lines) + "\n")
     return load_params(p)
@@ -26,8 +32,14 @@ def _gains_params(tmp_path, kp: float, ki: float):
 
 def test_isqrt_is_exact():
     rng = np.random.default_rng(1)
-    x = np.concatenate([np.arange(0, 5000), rng.integers(0, 1 << 59, 20000), [(1 << 59) - 1],
-                        np.array([k * k for k in rng.integers(0, 1 << 29, 2000)]) + np.array([-1, 0, 1] * 667 + [0])[:2000]])
+    x = np.concatenate(
+        [
+            np.arange(0, 5000),
+            rng.integers(0, 1 << 59, 20000),
+            [(1 << 59) - 1],
+            np.array([k * k for k in rng.integers(0, 1 << 29, 2000)]) + np.array([-1, 0, 1] * 667 + [0])[:2000],
+        ]
+    )
     x = np.clip(x, 0, None)
     want = [math.isqrt(int(v)) for v in x]
     for fn in (isqrt_floor, isqrt_restoring):  # the model's and the VHDL's algorithm
@@ -70,7 +82,7 @@ def _one_step_against_float(m: mc_current_pi, n: int, seed: int):
     e = (ref - cur) * 2.0**-16
     fd, fq, fsd, fsq, mt, mu = _float_step(m, s0["s_d"] * 2.0**-40, s0["s_q"] * 2.0**-40, e[0], e[1])
     # decisions within the working format's rounding of the threshold may differ
-    fw = 2.0 ** -m.w_fmt.f
+    fw = 2.0**-m.w_fmt.f
     sure = (np.abs(mt - vl) > 2 * fw) & (np.abs(mu - vl) > 2 * fw)
     return v_d, v_q, st, fd, fq, fsd, fsq, mu > vl, sure
 
@@ -86,10 +98,10 @@ def test_model_within_bound_of_float_one_step():
     lsb = 2.0**-16
     assert np.array_equal(st["s_d"][sure] * 2.0**-40, fsd[sure])
     assert np.array_equal(st["s_q"][sure] * 2.0**-40, fsq[sure])
-    bound = np.where(lim, lsb + 3 * 2.0 ** -m.w_fmt.f, lsb / 2)
+    bound = np.where(lim, lsb + 3 * 2.0**-m.w_fmt.f, lsb / 2)
     for got, ideal in ((v_d, fd), (v_q, fq)):
         assert np.all(np.abs(got * lsb - ideal)[sure] <= bound[sure])
-    assert np.all((v_d * v_d + v_q * v_q)[lim] <= m.vl * m.vl)   # limited: never outside
+    assert np.all((v_d * v_d + v_q * v_q)[lim] <= m.vl * m.vl)  # limited: never outside
 
 
 def test_integrator_bounded_and_released_paper_gains():
@@ -126,7 +138,7 @@ def test_no_windup_with_slow_gains(tmp_path):
     assert not st["limited"][0] and v_q[0] < vl - 100
     v_d, v_q, st2, fd, fq, fsd, fsq, lim, sure = _one_step_against_float(m, 100_000, 4)
     lsb = 2.0**-16
-    bound = np.where(lim, lsb + 3 * 2.0 ** -m.w_fmt.f, lsb / 2)
+    bound = np.where(lim, lsb + 3 * 2.0**-m.w_fmt.f, lsb / 2)
     assert np.all(np.abs(v_q * lsb - fq)[sure] <= bound[sure])
     assert np.array_equal(st2["s_q"][sure] * 2.0**-40, fsq[sure])
 

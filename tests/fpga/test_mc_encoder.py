@@ -19,7 +19,7 @@ def test_model_angle_position_speed():
     full = 1 << m.c_fmt.f
     W = m.window
     pp = m.pp
-    g = m.g * 2.0 ** -m.g_fmt.f
+    g = m.g * 2.0**-m.g_fmt.f
     for v in (0, 1, 37, -5000, 20_000, -(full // (2 * W)) + 1):
         x = (123_456 + v * np.arange(400)).astype(np.int64)
         out = m.run({"enc_count": x % full})
@@ -46,5 +46,5 @@ def test_sequences_reach_saturation_and_wrap():
     f = m.w_fmt
     assert (out["omega"] == f.max_code).any() and (out["omega"] == f.min_code).any()
     d = np.diff(seq["enc_count"], axis=1)
-    assert (np.abs(d) > (1 << m.c_fmt.f) // 2).any()                 # the count wraps
-    assert (np.abs(out["position"]) > (1 << m.c_fmt.f)).any()        # more than a turn
+    assert (np.abs(d) > (1 << m.c_fmt.f) // 2).any()  # the count wraps
+    assert (np.abs(out["position"]) > (1 << m.c_fmt.f)).any()  # more than a turn

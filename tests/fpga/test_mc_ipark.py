@@ -15,7 +15,7 @@ def test_model_within_half_lsb_of_float_on_the_same_codes():
     st = m.stimulus(200_000, seed=6)
     v_alpha, v_beta = m.process(st["v_d"], st["v_q"], st["sin"], st["cos"])
     d, q, s, c = (st[k] * 2.0**-16 for k in ("v_d", "v_q", "sin", "cos"))
-    lsb = 2.0 ** -m.r_fmt.f
+    lsb = 2.0**-m.r_fmt.f
     lo, hi = m.r_fmt.min_code * lsb, m.r_fmt.max_code * lsb
     for got, ideal in ((v_alpha, d * c - q * s), (v_beta, q * c + d * s)):
         assert np.max(np.abs(got * lsb - np.clip(ideal, lo, hi))) <= m.error_bound()

@@ -18,7 +18,7 @@ def test_model_within_half_lsb_of_float_on_the_same_codes():
     st = m.stimulus(200_000, seed=4)
     i_d, i_q = m.process(st["i_alpha"], st["i_beta"], st["sin"], st["cos"])
     a, b, s, c = (st[k] * 2.0**-16 for k in ("i_alpha", "i_beta", "sin", "cos"))
-    lsb = 2.0 ** -m.r_fmt.f
+    lsb = 2.0**-m.r_fmt.f
     lo, hi = m.r_fmt.min_code * lsb, m.r_fmt.max_code * lsb
     for got, ideal in ((i_d, a * c + b * s), (i_q, b * c - a * s)):  # exact in float64 (37 bits)
         assert np.max(np.abs(got * lsb - np.clip(ideal, lo, hi))) <= m.error_bound()

@@ -32,7 +32,7 @@ def test_duty_dead_time_and_strobe():
     n = 2 * P * 6
     for c in (0, 1, 3, 17, 25, 49, 50, 60):
         o = m.run({p: np.full(n, c) for p in PHASES})
-        per = slice(2 * P * 2 + 1, 2 * P * 3 + 1)    # one full period after the first load
+        per = slice(2 * P * 2 + 1, 2 * P * 3 + 1)  # one full period after the first load
         r = o["a_hi"][per] + 0
         # raw on time 2c; each on-pulse loses D clocks, each off-pulse too
         c_eff = min(c, P)
@@ -62,10 +62,10 @@ def test_svpwm_into_pwm_realises_the_voltage():
         cmps = [int(c[0]) for c in sv.process(a, b)]
         n = 5 * P
         o = pw.run({p: np.full(n, c) for p, c in zip(PHASES, cmps)})
-        per = slice(2 * P, 4 * P)             # the second period: the first with the loaded compares
+        per = slice(2 * P, 4 * P)  # the second period: the first with the loaded compares
         on = [int(o[f"{p}_hi"][per].sum()) for p in PHASES]
         assert on == [2 * c for c in cmps]
-        d = np.array(on) / (2 * P)            # duties; pole voltages (d - 1/2) vdc
+        d = np.array(on) / (2 * P)  # duties; pole voltages (d - 1/2) vdc
         v_alpha = (2 * d[0] - d[1] - d[2]) / 3 * np.sqrt(3)
         v_beta = d[1] - d[2]
         assert abs(v_alpha - a[0] / 2**16) <= np.sqrt(3) / P + 1e-9

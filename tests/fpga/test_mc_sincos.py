@@ -21,7 +21,7 @@ def test_model_within_bound_of_float_sin_cos_every_angle():
     th = np.arange(th_fmt.max_code + 1, dtype=np.int64)
     s, c = m.process(th)
     x = 2 * np.pi * th / 2.0**th_fmt.f
-    lsb = 2.0 ** -m.y_fmt.f
+    lsb = 2.0**-m.y_fmt.f
     err = max(np.max(np.abs(s * lsb - np.sin(x))), np.max(np.abs(c * lsb - np.cos(x))))
     bound = m.error_bound()
     assert bound == m.params.tables["sin_table"].max_error + (2 * math.pi / 1024) ** 2 / 8 + 2.0**-17
@@ -42,7 +42,7 @@ def test_model_structure():
     s, c = m.process(th)
     assert np.array_equal(c, s[(th + (1 << 14)) & 0xFFFF])
     # the last interval interpolates between T[N-1] and T[0]: monotone up to 0
-    last = s[-(1 << fb):]
+    last = s[-(1 << fb) :]
     assert np.all(np.diff(last) >= 0) and last[-1] <= 0 <= int(m.process(0)[0])
     # the step format holds every neighbour difference and is the narrowest
     d = np.roll(m.table, -1) - m.table

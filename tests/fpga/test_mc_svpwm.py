@@ -14,7 +14,7 @@ def _float_compares(m, v_alpha, v_beta):
     """``pwm_period * svpwm_one`` of the codes, in volts as the float loop sees them."""
     vdc = 310.0
     vb = vdc / np.sqrt(3.0)
-    lsb = 2.0 ** -m.v_fmt.f
+    lsb = 2.0**-m.v_fmt.f
     d = np.zeros(3)
     out = np.zeros((3, len(v_alpha)))
     for i, (a, b) in enumerate(zip(v_alpha.tolist(), v_beta.tolist())):
@@ -35,7 +35,7 @@ def test_model_within_bound_of_svpwm_one():
     err = np.abs(got - ref)
     assert np.all(err <= m.error_bound(a)[None, :] + 1e-9), float(err.max())
     assert np.any(got == 0) and np.any(got == m.period)
-    r = np.hypot(a, b) * 2.0 ** -m.v_fmt.f
+    r = np.hypot(a, b) * 2.0**-m.v_fmt.f
     assert np.all((got[:, r < 0.999] > 0) & (got[:, r < 0.999] < m.period))
 
 
@@ -55,7 +55,7 @@ def test_linear_region_realises_the_requested_voltage():
     # d_x - mean(d) = (v_x - mean v) / sqrt(3); v_alpha = (2 d_a - d_b - d_c)/3 * sqrt(3)
     va = (2 * ca - cb - cc) / 3 / p * np.sqrt(3)
     vbeta = (cb - cc) / p
-    lsb = 2.0 ** -m.v_fmt.f
+    lsb = 2.0**-m.v_fmt.f
     assert np.max(np.abs(va - a * lsb)) <= 2 * 0.5 / p * np.sqrt(3) + 1e-9
     assert np.max(np.abs(vbeta - b * lsb)) <= 1.0 / p + 1e-9
     # min-max injection: max + min of the compares is P (within rounding)
