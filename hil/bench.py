@@ -30,7 +30,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from firmware_model.analysis.experiments import step_response
 from firmware_model.build import build_hash32
+from firmware_model.mc_fix import to_real
 
 from . import flash
 from .bench_file import MODEL_NAMES, Bench, BenchError, check_board, target_code
@@ -62,21 +64,6 @@ class Check:
             else f"== {self.limit}"
         )
         return f"  {'PASS' if self.ok else 'FAIL'}  {self.name:20s} {v:>10s} {self.unit:4s} (limit {lim})"
-
-
-def step_response(t: np.ndarray, y: np.ndarray, target: float, band_pct: float) -> tuple[float, float | None]:
-    """(overshoot in % of |target|, settling time in s: from t = 0 into +-band_pct of the target for
-    good; None when the capture ends outside the band).  Samples at t >= 0 only."""
-    s = t >= 0
-    t, y = t[s], y[s] * math.copysign(1.0, target)
-    a = abs(target)
-    over = max(0.0, float(np.max(y)) - a) / a * 100.0
-    out = np.flatnonzero(np.abs(y - a) > band_pct / 100.0 * a)
-    if out.size == 0:
-        return over, 0.0
-    if out[-1] == len(y) - 1:
-        return over, None
-    return over, float(t[out[-1] + 1])
 
 
 def board_compare_trace(tr, bench: Bench, theta0_turns: float = 0.0):
@@ -373,6 +360,12 @@ def _compare(c: _Run) -> None:
     )
 
 
+def _settled(response: tuple[float, float]) -> tuple[float, float | None]:
+    """A step response with "never settled" as None (null in summary.json, an infinite limit value)."""
+    over, settle = response
+    return over, (settle if math.isfinite(settle) else None)
+
+
 def _step_response(c: _Run) -> None:
     """Overshoot and settling of the board's and the model's step (omega, or theta in turns)."""
     b, m = c.bench, c.model
@@ -380,10 +373,14 @@ def _step_response(c: _Run) -> None:
     if b.mode == "velocity":
         y, target = np.asarray(c.compared["omega"]), b.target
     else:
-        y, target = np.asarray(c.compared["theta"]) / 360.0, c.step_code * 2.0 ** -b.params.signals["position"].fmt.f
-    c.response = over, settle = step_response(c.compared.t, y, target, b.settling_band_pct)
-    m_over, m_settle = step_response(
-        m.t, np.asarray(m["omega"] if b.mode == "velocity" else m["theta"] / 360.0), target, b.settling_band_pct
+        y, target = (
+            np.asarray(c.compared["theta"]) / 360.0,
+            float(to_real(c.step_code, b.params.signals["position"].fmt)),
+        )
+    band = b.settling_band_pct / 100.0 * abs(target)
+    c.response = over, settle = _settled(step_response(c.compared.t, y, target, band))
+    m_over, m_settle = _settled(
+        step_response(m.t, np.asarray(m["omega"] if b.mode == "velocity" else m["theta"] / 360.0), target, band)
     )
     c.summary["response"] = {
         "board": {"overshoot_pct": over, "settling_s": settle},

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -62,16 +63,24 @@ def _stays_within(t, err, band, t_from):
     return float(t[bad[-1] + 1])
 
 
+def step_response(t: np.ndarray, y: np.ndarray, target: float, band: float, t0: float = 0.0) -> tuple[float, float]:
+    """A step of ``y`` to ``target`` at ``t0``: (overshoot past the target in % of |target|,
+    negative when ``y`` never reaches it; settling time from ``t0`` to the instant after which
+    |y - target| <= ``band`` to the end, nan if never).  The paper's step metrics and a bench
+    run's limits both read it."""
+    after = t >= t0
+    a = abs(target)
+    over = float((np.max(y[after] * math.copysign(1.0, target)) - a) / a * 100.0)
+    return over, _stays_within(t, y - target, band, t0) - t0
+
+
 def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
     t, w, w_ref = tr.t, tr["omega"], tr["w_ref"]
     if name == "step":
         t0 = float(sc.reference.t[0])
         ref = float(sc.reference.v[-1])
-        after = t >= t0
-        return {
-            "overshoot_pct": float((w[after].max() - ref) / ref * 100.0),
-            "settling_time_s": _stays_within(t, w - ref, SETTLE_FRAC * abs(ref), t0) - t0,
-        }
+        over, settle = step_response(t, w, ref, SETTLE_FRAC * abs(ref), t0)
+        return {"overshoot_pct": over, "settling_time_s": settle}
     if name == "load":
         t0 = float(sc.load.t[0])
         after = t >= t0
