@@ -20,7 +20,6 @@ import dataclasses
 import json
 import math
 import shutil
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -486,7 +485,7 @@ def _flash(c: _Run) -> dict:
             )
             prog.step(f"image: {note}")
             return {"skipped": True, "reason": note, **_reset_into(c, img)}
-    r = flash.flash_with_resume(h, img, progress=_block_progress(prog), skip_same=not force)
+    r = flash.flash_with_resume(h, img, progress=flash.progress_line(not prog.quiet), skip_same=not force)
     if r.skipped:
         prog.step(f"image: {r.notes[-1]}")
         return {"skipped": True, "reason": r.notes[-1]}
@@ -503,24 +502,6 @@ def _flash(c: _Run) -> dict:
         "notes": r.notes,
         **_reset_into(c, img),
     }
-
-
-def _block_progress(prog: _Progress) -> Callable[[int, int], None]:
-    """The flash's progress line on stderr, at most twice a second."""
-    last = [0.0]
-
-    def progress(done, total):
-        now = time.monotonic()
-        if not prog.quiet and (done == total or now - last[0] > 0.5):
-            last[0] = now
-            print(
-                f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)",
-                end="" if done < total else "\n",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    return progress
 
 
 def _reset_into(c: _Run, img) -> dict:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -172,6 +173,27 @@ def flash_image(
         res.bank, res.seq = committed["bank"], committed["seq"]
     res.seconds += time.monotonic() - t0
     return res
+
+
+def progress_line(enabled: bool = True):
+    """A flash's ``progress(done, total)`` callback: the blocks sent as a line on stderr, at
+    most twice a second (None when not ``enabled``)."""
+    if not enabled:
+        return None
+    last = [0.0]
+
+    def progress(done: int, total: int) -> None:
+        now = time.monotonic()
+        if done == total or now - last[0] > 0.5:
+            last[0] = now
+            print(
+                f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)",
+                end="" if done < total else "\n",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return progress
 
 
 def flash_with_resume(

@@ -139,43 +139,11 @@ def test_cli_bad_executor_is_bad_input(tmp_path, capsys):
 
 def test_cli_manifest(tmp_path, capsys):
     out = tmp_path / "o"
-    assert (
-        main(
-            [
-                "sim",
-                "step",
-                "--controller",
-                "all",
-                "--batch",
-                "3",
-                "--spread",
-                "j=0.2",
-                "--executor",
-                "serial",
-                "--no-progress",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    argv = ["sim", "step", "--controller", "all", "--batch", "3", "--spread", "j=0.2", "--executor", "serial"]
+    argv += ["--no-progress", "--out", str(out)]
+    assert main(argv) == 0
     m = json.loads((out / "manifest.json").read_text())
-    assert m["command"] == [
-        "hilkit",
-        "sim",
-        "step",
-        "--controller",
-        "all",
-        "--batch",
-        "3",
-        "--spread",
-        "j=0.2",
-        "--executor",
-        "serial",
-        "--no-progress",
-        "--out",
-        str(out),
-    ]
+    assert m["command"] == ["hilkit", *argv]
     assert m["spec"]["spec_sha256"] == load_spec().__dict__["_params"].spec_hash
     assert len(m["spec"]["build_sha256"]) == 64
     assert m["study"] == {

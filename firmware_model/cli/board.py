@@ -425,7 +425,6 @@ def _flash_failed(args) -> int:
 
 
 def cmd_flash(args) -> int:
-    import time
 
     import hil.flash
     import hil.image
@@ -473,25 +472,12 @@ def cmd_flash(args) -> int:
             file=sys.stderr,
         )
         return 2
-    last = [0.0]
-
-    def progress(done, total):
-        now = time.monotonic()
-        if done == total or now - last[0] > 0.5:
-            last[0] = now
-            print(
-                f"\r  {done}/{total} blocks ({100 * done / max(total, 1):5.1f} %)",
-                end="" if done < total else "\n",
-                file=sys.stderr,
-                flush=True,
-            )
-
     try:
         with _host(args) as h:
             r = hil.flash.flash_with_resume(
                 h,
                 img,
-                progress=None if args.quiet else progress,
+                progress=hil.flash.progress_line(not args.quiet),
                 resumes=args.resumes,
                 skip_same=not args.force,
                 commit=not args.no_commit,

@@ -55,26 +55,30 @@ from firmware_model.control import reference as cf
 from firmware_model.dsp import McCsmc, McEso, McPosPi, McRcsmc, McVelPi
 from firmware_model.mc_fix import to_code, to_real
 from firmware_model.plant.drive import PlantParams
+from firmware_model.sim import float_loop
 from firmware_model.sim.scenario import Scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.params import Params, default_params
 from firmware_model.spec.schema import RPM, Spec
 
-#: recorded signal -> unit (a subset of sim.SIGNALS, same units)
+#: recorded signal -> unit: the float loop's signals this loop records, in the same units
 SIGNALS = {
-    "w_ref": "rpm",
-    "omega": "rpm",
-    "omega_meas": "rpm",
-    "iq_ref": "A",
-    "i_d": "A",
-    "i_q": "A",
-    "t_load": "N*m",
-    "t_e": "N*m",
-    "theta": "deg",
-    "e": "rpm",
-    "s1": "rad/s^2",
-    "eso_z1": "rpm",
-    "eso_z2": "rad/s^2",
+    k: float_loop.SIGNALS[k]
+    for k in (
+        "w_ref",
+        "omega",
+        "omega_meas",
+        "iq_ref",
+        "i_d",
+        "i_q",
+        "t_load",
+        "t_e",
+        "theta",
+        "e",
+        "s1",
+        "eso_z1",
+        "eso_z2",
+    )
 }
 
 FIXED_BLOCKS = {"rcsmc": McRcsmc, "csmc": McCsmc, "pi": McVelPi}
