@@ -161,3 +161,15 @@ def test_cli_manifest(tmp_path, capsys):
     listed = {Path(p.split(",")[0]).name for p in m["outputs"]}
     assert {"step_rcsmc.npz", "step_pi.csv", "step_batch_metrics.json"} <= listed
     assert all((out / name).exists() for name in listed)
+
+
+def test_cli_unreachable_scheduler_is_one_line_exit_3(tmp_path, capsys, monkeypatch):
+    """A scheduler that does not answer: one line naming --executor and why, exit 3, no folder."""
+    from firmware_model.run import executors
+
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 1)
+    out = tmp_path / "o"
+    assert main(["sim", "step", "--executor", "dask://127.0.0.1:9", "--no-progress", "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hilkit: sim: --executor dask://127.0.0.1:9: cannot reach"), err
+    assert not out.exists()

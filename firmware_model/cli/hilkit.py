@@ -1,7 +1,8 @@
 """The ``hilkit`` command line.
 
 Exit codes: 0 success; 1 a check found something (stale generated files);
-2 bad input (spec, arguments) -- with one message naming file, key and reason.
+2 bad input (spec, arguments) -- with one message naming file, key and reason; 3 (sim) the
+executor could not be started or reached, nothing ran; board: see cli/board.py.
 """
 
 from __future__ import annotations

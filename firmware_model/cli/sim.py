@@ -10,7 +10,10 @@ from pathlib import Path
 
 from firmware_model.cli.options import add_controller, add_spec
 from firmware_model.inputs import Arg, InputError, Int, Real, output_dir, output_file
-from firmware_model.run.executors import EXECUTOR
+from firmware_model.run.executors import EXECUTOR, ExecutorError
+
+#: exit status of a study whose executor could not be started or reached (nothing ran)
+EXIT_NOT_RUN = 3
 
 
 def _modes(text: str) -> list[str]:
@@ -61,17 +64,21 @@ def cmd_sim(args) -> int:
     study = Study(sp, tuple(runs), tuple(args.mode), args.batch, args.dsp, args.gains, args.continuous)
     if paper and args.batch > 1:  # Monte Carlo over perturbed drives
         study = study.with_spread(args.spread or {}, args.seed)
-    with open_executor(args.executor, args.workers) as ex:
-        run_study(
-            study,
-            Path(args.out),
-            ex,
-            paper=paper,
-            spreads=args.spread,
-            seed=args.seed,
-            argv=args.argv,
-            progress=args.progress and sys.stderr.isatty(),
-        )
+    try:
+        with open_executor(args.executor, args.workers) as ex:
+            run_study(
+                study,
+                Path(args.out),
+                ex,
+                paper=paper,
+                spreads=args.spread,
+                seed=args.seed,
+                argv=args.argv,
+                progress=args.progress and sys.stderr.isatty(),
+            )
+    except ExecutorError as e:  # before any run: nothing was written
+        print(f"hilkit: sim: {e}", file=sys.stderr)
+        return EXIT_NOT_RUN
     return 0
 
 

@@ -27,14 +27,20 @@ from contextlib import contextmanager
 
 from firmware_model.inputs import Domain
 
-__all__ = ["EXECUTOR", "WorkerLostError", "open_executor"]
+__all__ = ["EXECUTOR", "ExecutorError", "WorkerLostError", "open_executor"]
 
 #: how often a job is run again after its worker died
 RETRIES = 1
+#: how long to wait for an existing Dask scheduler to answer (s)
+CONNECT_TIMEOUT_S = 10
 
 
 class WorkerLostError(RuntimeError):
     """A job's worker died (every retry too): which jobs, and how."""
+
+
+class ExecutorError(RuntimeError):
+    """The executor could not be started or reached: nothing was run."""
 
 
 class ExecutorName(Domain):
@@ -135,9 +141,11 @@ def open_executor(name: str = "process", workers: int | None = None):
         finally:
             ex.pool.shutdown(wait=True, cancel_futures=True)
         return
-    from distributed import Client, LocalCluster
-    from distributed.scheduler import KilledWorker
-
+    try:
+        from distributed import Client, LocalCluster
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        raise ExecutorError(f"--executor {name} needs dask's distributed: pip install 'hilkit[dask]'") from None
     cluster = None
     if name == "dask":
         cluster = LocalCluster(
@@ -145,7 +153,11 @@ def open_executor(name: str = "process", workers: int | None = None):
         )
         client = Client(cluster)
     else:
-        client = Client(name.replace("dask://", "tcp://", 1))
+        address = name.replace("dask://", "tcp://", 1)
+        try:
+            client = Client(address, timeout=CONNECT_TIMEOUT_S)
+        except OSError as e:
+            raise ExecutorError(f"--executor {name}: cannot reach the Dask scheduler ({e})") from None
         workers = max(1, len(client.scheduler_info().get("workers", {})))
     try:
         yield _Dask(name, lambda: client.get_executor(retries=RETRIES, pure=False), workers, KilledWorker)
