@@ -41,7 +41,6 @@ def _montecarlo(modes=("float", "fixed"), batch: int = 64) -> Study:
 def test_montecarlo_identical_on_serial_process_and_dask():
     """64 drives drawn from spreads, float and fixed: serial in one piece, a process pool and a
     2-worker Dask LocalCluster (each splits every batch in two) give equal traces."""
-    pytest.importorskip("distributed")
     study = _montecarlo()
     with open_executor("serial") as ex:
         serial = simulate(study, ex)
