@@ -55,7 +55,7 @@ def bench_block(name: str, n: int, repeat: int, handle) -> dict:
         t0 = time.perf_counter()
         out, _ = cbridge.run_c(m, sc, ins, trace=False, handle=handle)
         t_c.append(time.perf_counter() - t0)
-    same = all(np.array_equal(out[j, 0], res[o]) for j, o in enumerate(m.outputs))
+    same = all(np.array_equal(out[j, 0], o) for j, o in enumerate(res))
     if st0 is not None:
         same &= np.array_equal(sc, state_to_words(st))
     return {"block": name, "n": n, "model_s": min(t_model), "c_s": min(t_c), "identical": bool(same)}

@@ -151,10 +151,10 @@ def expected_cycles(model, valid, rst, inputs):
     n, lat = len(valid), model.LATENCY
     want_valid = np.zeros(n + lat + 1, np.int64)
     want = {p: np.zeros(n + lat + 1, np.int64) for p in model.out_fmts()}
-    st, cnt, taken = model.reset_state(1), 0, []
+    st, cnt, taken = model.reset(1), 0, []
     for t in range(n):
         if rst[t]:
-            st, cnt = model.reset_state(1), 0
+            st, cnt = model.reset(1), 0
             continue
         if cnt == 0:
             if valid[t]:
@@ -225,7 +225,7 @@ if cocotb is not None:
         checked = 0
         for q in range(n_seq):
             await io.reset(dut)
-            st = m.reset_state(1)
+            st = m.reset(1)
             got_state = io.read_state(dut)
             want_state = {k: int(v[0]) for k, v in m.state_words(st).items()}
             assert got_state == want_state, f"after reset: {got_state} != {want_state}"
@@ -463,7 +463,7 @@ if cocotb is not None:
         steps = int(os.environ.get("HILKIT_LOOP_PERIODS", "150"))
         seq = m.sequences(steps, seed=9, steps=steps)
         await io.reset(dut)
-        st = m.reset_state(1)
+        st = m.reset(1)
         checked = ignored = 0
         for t in range(seq["axis"].shape[1]):
             ins = {k: int(seq[k][0, t]) for k, _ in m.INPUTS}

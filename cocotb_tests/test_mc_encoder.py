@@ -66,10 +66,10 @@ def expected_with_resets(model, valid, rst, inputs):
     n, lat = len(valid), model.LATENCY
     want_valid = np.zeros(n + lat + 1, np.int64)
     want = {p: np.zeros(n + lat + 1, np.int64) for p in model.out_fmts()}
-    st = model.reset_state(1)
+    st = model.reset(1)
     for t in range(n):
         if rst[t]:
-            st = model.reset_state(1)
+            st = model.reset(1)
             continue
         if valid[t]:
             res = model.step(st, *[np.array([inputs[p][t]]) for p, _ in model.INPUTS])

@@ -4,7 +4,7 @@
 -- the inverse input tied.
 --
 -- Bit-true: with inverse = '0' the result is mc_park's (i_d, i_q), with
--- inverse = '1' mc_ipark's (v_alpha, v_beta) (the models' _rotate.py):
+-- inverse = '1' mc_ipark's (v_alpha, v_beta) (its model: firmware_model/fpga/mc_park_ipark.py):
 --
 --   Park:          i_d     = i_alpha cos + i_beta sin,  i_q    = i_beta cos - i_alpha sin
 --   inverse Park:  v_alpha = v_d cos - v_q sin,         v_beta = v_q cos + v_d sin

@@ -122,7 +122,7 @@ class FpgaPlant:
 
         spec = params.spec
         self.top = mc_current_loop(params)
-        self.state = self.top.reset_state(1)
+        self.state = self.top.reset(1)
         self.drive = DrivePlant(spec, params, PlantParams.of(spec), 1)
         r = spec["rates"]
         self.vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
@@ -143,7 +143,7 @@ class FpgaPlant:
     def power_cut(self) -> None:
         """The board restarts: the FPGA's state and registers cleared (rst), the inverter off
         (zero volts); the rotor and its currents go on."""
-        self.state = self.top.reset_state(1)
+        self.state = self.top.reset(1)
         self.iq_active = self.iq_next = 0
         self.out = {p: np.zeros(1, np.int64) for p, _ in self.top.OUTPUTS}
         self.drive.duty[:] = 0.5

@@ -103,7 +103,7 @@ def test_retuned_params(tuned):
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("name", [n for n, c in BLOCKS.items() if c.uses_coefs])
+@pytest.mark.parametrize("name", [n for n, c in BLOCKS.items() if c.USES_COEFS])
 def test_c_block_runs_the_given_set(name, tuned):
     m_def, m_new = BLOCKS[name](P), BLOCKS[name](retuned(P, {n: tuned.coefs[n].code for n in dsp_coef_names(P)}))
     rng = np.random.default_rng(11)
@@ -311,7 +311,7 @@ def test_sanitized_runner_takes_the_set(tuned, tmp_path):
     r = retuned(P, {n: tuned.coefs[n].code for n in dsp_coef_names(P)})
     recs = []
     for cls in BLOCKS.values():
-        if cls.uses_coefs:
+        if cls.USES_COEFS:
             m = cls(r)
             seq = sequences(m, np.random.default_rng(2), 200, 14)
             recs.append((m, state_to_words(m.reset(14)), seq))
@@ -320,7 +320,7 @@ def test_sanitized_runner_takes_the_set(tuned, tmp_path):
     for (m, s0, seq), (status, o, t, s) in zip(recs, results, strict=True):
         want = model_case(m, s0, seq)[0]
         assert status == 0
-        n, report = compare(m, (o[: len(m.outputs)], t, s), want, "sanitized runner, retuned set")
+        n, report = compare(m, (o[: len(m.OUTPUTS)], t, s), want, "sanitized runner, retuned set")
         assert n == 0, report
 
 

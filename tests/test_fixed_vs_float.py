@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.control import reference as cf
-from firmware_model.dsp import McCsmc, McEso, McPosPi, McPower, McRcsmc, McVelPi
+from firmware_model.dsp import mc_csmc, mc_eso, mc_pos_pi, mc_power, mc_rcsmc, mc_vel_pi
 from firmware_model.spec.params import default_params
 
 P = default_params()
@@ -126,14 +126,14 @@ def t_err_bound(a: np.ndarray) -> np.ndarray:
 
 
 def test_power_table_pointwise_bound_near_zero_and_away():
-    m = McPower()
+    m = mc_power()
     alpha = float(SPEC["gains"]["alpha"])
     rng = np.random.default_rng(11)
     # dense near 0 (the first intervals, where the chord error dominates), then the rest
     a = np.concatenate([np.arange(1, 1 << 22, 97), rng.integers(1 << 20, 1 << 30, 200000)])
     e = np.concatenate([a, -a]).astype(np.int64)
     x = np.abs(real(e, S["omega_err"]))
-    err = np.abs(np.abs(real(m(e), S["power_term"])) - x**alpha)
+    err = np.abs(np.abs(real(m(e)[0], S["power_term"])) - x**alpha)
     bound = t_err_bound(x)
     check(err, bound, "T(e)")
     first = x < 2.0 ** -int(SPEC["tables"]["power_bits"])
@@ -178,10 +178,10 @@ def run_fixed_velocity(model, wr_c, w_c, z2_c=None):
     iq, s1 = np.zeros((B, K)), np.zeros((B, K))
     for k in range(K):
         extra = (z2_c[:, k],) if z2_c is not None else ()
-        out = model.step(st, wr_c[:, k], w_c[:, k], *extra)
-        iq[:, k] = real(out["iq_ref"], S["iq_ref"])
+        iq_c, sat = model.step(st, wr_c[:, k], w_c[:, k], *extra)
+        iq[:, k] = real(iq_c, S["iq_ref"])
         s1[:, k] = real(st.s1, S["integrator"])
-        assert not out["sat"].any()
+        assert not sat.any()
     return iq, s1
 
 
@@ -213,7 +213,7 @@ def test_vel_pi_fixed_vs_float():
     e = rng.uniform(-5e-3, 5e-3, (B, K))
     wr_c, w_c = speed_sequences(rng, e)
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(McVelPi(), wr_c, w_c)
+    iq_x, s1_x = run_fixed_velocity(mc_vel_pi(), wr_c, w_c)
     iq_f, s1_f, _ = run_float_velocity(cf.KIND["pi"], wr_c, w_c)
 
     h40 = half(S["integrator"])  # inc rounded to integrator; the u terms to iq_sum (same F = 40)
@@ -245,7 +245,7 @@ def test_csmc_fixed_vs_float():
     e += rng.uniform(-1e-5, 1e-5, (B, K))
     wr_c, w_c = speed_sequences(rng, e)
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(McCsmc(), wr_c, w_c)
+    iq_x, s1_x = run_fixed_velocity(mc_csmc(), wr_c, w_c)
     iq_f, s1_f, sig_f = run_float_velocity(cf.KIND["csmc"], wr_c, w_c)
 
     sig_bound = dc("csmc_c2_ts") * e_r + FLOAT_STEP
@@ -285,7 +285,7 @@ def test_rcsmc_fixed_vs_float():
     wr_c, w_c = speed_sequences(rng, e)
     z2_c = code(rng.uniform(-1e-4, 1e-4, (B, K)), S["eso_z2"])
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(McRcsmc(), wr_c, w_c, z2_c)
+    iq_x, s1_x = run_fixed_velocity(mc_rcsmc(), wr_c, w_c, z2_c)
     iq_f, s1_f, sig_f = run_float_velocity(cf.KIND["rcsmc"], wr_c, w_c, z2_c)
 
     tb, ta = t_err_bound(e_r), e_r**alpha
@@ -324,7 +324,7 @@ def test_eso_fixed_vs_float():
     w = 0.2 * np.sin(2 * np.pi * np.arange(kk) / rng.uniform(50, 300, (B, 1))) + rng.uniform(-0.3, 0.3, (B, 1))
     w_c = code(w + rng.uniform(-1e-4, 1e-4, (B, kk)), S["omega"])
     iq_c = code(rng.uniform(-0.4, 0.4, (B, kk)), S["iq_ref"])
-    m = McEso()
+    m = mc_eso()
     st = m.reset(B)
     z_x = np.zeros((B, kk, 2))
     for k in range(kk):
@@ -377,13 +377,13 @@ def test_pos_pi_fixed_vs_float():
     e = rng.uniform(-0.2, 0.2, (B, K))
     ref_c = code(ref, th)
     th_c = ref_c - code(e, th)
-    m = McPosPi()
+    m = mc_pos_pi()
     st = m.reset(B)
     w_x, s_x = np.zeros((B, K)), np.zeros((B, K))
     for k in range(K):
-        out = m.step(st, ref_c[:, k], th_c[:, k])
-        assert not out["sat"].any()
-        w_x[:, k], s_x[:, k] = real(out["w_ref"], S["omega"]), real(st.s, S["omega_integrator"])
+        w_ref, sat = m.step(st, ref_c[:, k], th_c[:, k])
+        assert not sat.any()
+        w_x[:, k], s_x[:, k] = real(w_ref, S["omega"]), real(st.s, S["omega_integrator"])
     prm = GAINS.position_params(TS_P)
     w_f, s_f = np.zeros((B, K)), np.zeros((B, K))
     for b in range(B):

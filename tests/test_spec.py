@@ -197,13 +197,13 @@ BAD = [
         "a 63-bit signal over the budget of a difference",
         lambda: _sub(r"^eso_z1         = \{ sif = \[1, 1, 40\]", "eso_z1         = { sif = [1, 1, 61]"),
         "formats.signals.eso_z1",
-        "McEso cannot compute with it: mc_fix_sub",
+        "mc_eso cannot compute with it: mc_fix_sub",
     ),
     (
         "a resize whose shift leaves the budget",
         lambda: _sub(r"^omega_integrator = \{ sif = \[1, 3, 40\]", "omega_integrator = { sif = [1, 3, 59]"),
         "formats.signals.omega_integrator",
-        "McPosPi cannot compute with it: mc_fix_resize",
+        "mc_pos_pi cannot compute with it: mc_fix_resize",
     ),
     (
         "encoder format of other bits",

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_model.block import Block
 from firmware_model.dsp import BLOCKS
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.mc_fix import FixBudgetError, FixFmt
@@ -54,25 +55,16 @@ def check_blocks(params: Params) -> None:
     The spec's own rules bound each format alone; whether a block can compute with it depends
     on the formats it combines (a 63-bit ``omega`` is legal, but ``omega_ref - omega`` needs
     64 bits).  Every block of both targets -- the FPGA's current loop and each DSP block --
-    is built and stepped once on zero codes: the blocks are straight-line numpy code, so one
-    step makes every primitive call of every mode and controller, and the budget of a call
-    depends on its formats only.  The C firmware relies on this check (mc_fix.h), and so do
+    is built and stepped once on zero codes (:meth:`firmware_model.block.Block.check`): the
+    blocks are straight-line numpy code, so one step makes every primitive call of every mode
+    and controller, and the budget of a call depends on its formats only.  The C firmware relies on this check (mc_fix.h), and so do
     ``hilkit sim --mode fixed|sil|cosim``, which would otherwise stop inside a run."""
-    def step_fpga():
-        top = mc_current_loop(params)
-        top.step(top.reset_state(1), *(np.zeros(1, np.int64) for _ in top.INPUTS))
-
-    def step_dsp(cls):
-        def run():
-            blk = cls(params)
-            blk.step(blk.reset(1), *(np.zeros(1, np.int64) for _ in blk.inputs))
-        return run
-
-    for name, run in [("mc_current_loop", step_fpga), *((cls.__name__, step_dsp(cls)) for cls in BLOCKS.values())]:
+    blocks: tuple[type[Block], ...] = (mc_current_loop, *BLOCKS.values())
+    for cls in blocks:
         try:
-            run()
+            cls(params).check()
         except FixBudgetError as e:
-            raise SpecError(params.spec.path, *_budget_refusal(params, name, e)) from None
+            raise SpecError(params.spec.path, *_budget_refusal(params, cls.name, e)) from None
         except ValueError as e:  # a block's own format rule, e.g. theta_mech's F = encoder_bits
             raise SpecError(params.spec.path, _key_named_in(params, str(e)), f"the firmware refuses it: {e}") from None
 

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from firmware_model.block import Block
 from firmware_model.spec.params import Params
 
 from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_resize, mc_fix_sub
@@ -27,6 +28,18 @@ SAT, WRAP = Ovf.SAT, Ovf.WRAP
 SGN_FMT = FixFmt(1, 1, 0)
 #: The integer 1 as a format/code pair (for "1.0 in format X" via mc_fix_resize).
 ONE_FMT = FixFmt(0, 1, 0)
+
+
+class DspBlock(Block):
+    """Base of the DSP block models (:class:`firmware_model.block.Block`).  A DSP block
+    computes within its caller's step (``LATENCY`` None); ``USES_COEFS``: its C step takes
+    an ``mc_dsp_coefs_t`` (the run-time coefficient set); the format ``"sign"`` is a
+    {-1, 0, +1} output (``sat``)."""
+
+    USES_COEFS: bool = True
+
+    def fmt(self, name: str) -> FixFmt:
+        return SGN_FMT if name == "sign" else super().fmt(name)
 
 
 def sig(p: Params, name: str) -> FixFmt:

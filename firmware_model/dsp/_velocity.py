@@ -6,19 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 from ..mc_fix import mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, SAT, coef, cond_integrate, limit_code, sig
+from ._common import FLOOR, HALF_UP, SAT, DspBlock, coef, cond_integrate, limit_code, sig
 
 
-class VelocityBase:
-    stateful = True
-    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
-    outputs = ("iq_ref", "sat")
+class VelocityBase(DspBlock):
+    OUTPUTS = (("iq_ref", "iq_ref"), ("sat", "sign"))
+    STATEFUL = True
 
     def _init_common(self, params: Params | None):
-        p = self.params = params or default_params()
+        super().__init__(params)
+        p = self.params
         self.w_fmt = sig(p, "omega")
         self.e_fmt = sig(p, "omega_err")
         self.dwr_fmt = mc_fix_sub_fmt(self.w_fmt, self.w_fmt)  # exact delta omega_ref
@@ -38,7 +38,7 @@ class VelocityBase:
         st.w_ref_primed = np.ones_like(st.w_ref_primed)
         return e, dwr
 
-    def _epilogue(self, st, base, inc) -> dict:
+    def _epilogue(self, st, base, inc) -> tuple[np.ndarray, np.ndarray]:
         st.s1, u, sat = cond_integrate(base, self.u_fmt, st.s1, inc, self.s1_fmt, self.lim, self.u_fmt)
         u = np.clip(u, -self.lim, self.lim)
-        return {"iq_ref": mc_fix_resize(u, self.u_fmt, self.iq_fmt, HALF_UP, SAT), "sat": sat}
+        return mc_fix_resize(u, self.u_fmt, self.iq_fmt, HALF_UP, SAT), sat

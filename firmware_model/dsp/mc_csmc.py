@@ -34,41 +34,40 @@ from firmware_model.spec.params import Params
 from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt
 from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, zeros
 from ._velocity import VelocityBase
-from .mc_ma_deriv import McMaDeriv, McMaDerivState
+from .mc_ma_deriv import mc_ma_deriv, mc_ma_deriv_t
 
 
 @dataclass
-class McCsmcState:
-    ma: McMaDerivState
+class mc_csmc_t:
+    ma: mc_ma_deriv_t
     w_ref_prev: np.ndarray
     w_ref_primed: np.ndarray
     s1: np.ndarray
 
 
-class McCsmc(VelocityBase):
+class mc_csmc(VelocityBase):
     """Bit-true model of ``mc_csmc``."""
 
-    name = "mc_csmc"
-    inputs = ("w_ref", "w")
+    INPUTS = (("w_ref", "omega"), ("w", "omega"))
 
     def __init__(self, params: Params | None = None):
         self._init_common(params)
         p = self.params
-        self.ma = McMaDeriv(p)
+        self.ma = mc_ma_deriv(p)
         self.de_fmt = self.ma.de_fmt
         self.c2, self.c2_fmt = coef(p, "csmc_c2")
         self.c2ts, self.c2ts_fmt = coef(p, "csmc_c2_ts")
         self.c3ts, self.c3ts_fmt = coef(p, "csmc_c3_ts")
         self.sp_fmt = mc_fix_mult_fmt(self.c2ts_fmt, self.e_fmt)
         self.sigma_fmt = mc_fix_add_fmt(self.sp_fmt, self.de_fmt)
-        self.step(self.reset(1), zeros(1), zeros(1))
+        self.check()
 
-    def reset(self, batch: int) -> McCsmcState:
-        return McCsmcState(self.ma.reset(batch), zeros(batch), zeros(batch), zeros(batch))
+    def reset(self, batch: int) -> mc_csmc_t:
+        return mc_csmc_t(self.ma.reset(batch), zeros(batch), zeros(batch), zeros(batch))
 
-    def step(self, st: McCsmcState, w_ref, w) -> dict:
+    def step(self, st: mc_csmc_t, w_ref, w) -> tuple[np.ndarray, np.ndarray]:
         e, dwr = self._prologue(st, w_ref, w)
-        de = self.ma.step(st.ma, e)["de"]
+        (de,) = self.ma.step(st.ma, e)
         sp = mc_fix_mult(self.c2ts, self.c2ts_fmt, e, self.e_fmt, self.sp_fmt, FLOOR, WRAP)
         sigma = mc_fix_add(sp, self.sp_fmt, de, self.de_fmt, self.sigma_fmt, FLOOR, WRAP)
         inc = mc_fix_mult(sgn(sigma), SGN_FMT, self.c3ts, self.c3ts_fmt, self.s1_fmt, HALF_UP, SAT)

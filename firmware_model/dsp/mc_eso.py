@@ -25,29 +25,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 from ..mc_fix import FixFmt, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, SAT, WRAP, coef, sig, zeros
+from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, coef, sig, zeros
 
 
 @dataclass
-class McEsoState:
+class mc_eso_t:
     z1: np.ndarray  # eso_z1 codes
     z2: np.ndarray  # eso_z2 codes
 
 
-class McEso:
+class mc_eso(DspBlock):
     """Bit-true model of ``mc_eso``."""
 
-    name = "mc_eso"
-    inputs = ("omega", "iq_ref")
-    outputs = ()
-    stateful = True
-    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
+    INPUTS = (("omega", "omega"), ("iq_ref", "iq_ref"))
+    OUTPUTS = ()  # the estimates are its state (z2 read by the controller)
+    STATEFUL = True
 
     def __init__(self, params: Params | None = None):
-        p = self.params = params or default_params()
+        super().__init__(params)
+        p = self.params
         self.w_fmt, self.iq_fmt = sig(p, "omega"), sig(p, "iq_ref")
         self.z1_fmt, self.z2_fmt = sig(p, "eso_z1"), sig(p, "eso_z2")
         self.l1, self.l1_fmt = coef(p, "eso_l1_ts2")
@@ -59,12 +58,12 @@ class McEso:
         self.c_fmt = FixFmt(1, mc_fix_mult_fmt(self.l1_fmt, self.eps_fmt).i, self.z2_fmt.f)
         self.s1_fmt = mc_fix_add_fmt(self.z1_fmt, self.z2_fmt)
         self.s2_fmt = mc_fix_sub_fmt(self.s1_fmt, self.a_fmt)
-        self.step(self.reset(1), zeros(1), zeros(1))
+        self.check()
 
-    def reset(self, batch: int) -> McEsoState:
-        return McEsoState(zeros(batch), zeros(batch))
+    def reset(self, batch: int) -> mc_eso_t:
+        return mc_eso_t(zeros(batch), zeros(batch))
 
-    def step(self, st: McEsoState, omega, iq_ref) -> dict:
+    def step(self, st: mc_eso_t, omega, iq_ref) -> tuple[()]:
         eps = mc_fix_sub(st.z1, self.z1_fmt, omega, self.w_fmt, self.eps_fmt, FLOOR, WRAP)
         a = mc_fix_mult(self.l2, self.l2_fmt, eps, self.eps_fmt, self.a_fmt, HALF_UP, SAT)
         b = mc_fix_mult(self.g, self.g_fmt, iq_ref, self.iq_fmt, self.b_fmt, HALF_UP, SAT)
@@ -74,4 +73,4 @@ class McEso:
         z1 = mc_fix_add(s2, self.s2_fmt, b, self.b_fmt, self.z1_fmt, FLOOR, SAT)
         z2 = mc_fix_sub(st.z2, self.z2_fmt, c, self.c_fmt, self.z2_fmt, FLOOR, SAT)
         st.z1, st.z2 = z1, z2
-        return {}
+        return ()

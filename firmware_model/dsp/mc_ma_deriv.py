@@ -22,28 +22,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 from ..mc_fix import mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, SAT, WRAP, sig
+from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig
 
 
 @dataclass
-class McMaDerivState:
+class mc_ma_deriv_t:
     e_hist: np.ndarray  # (N, batch): e[k-1-j] at row j, omega_err codes
 
 
-class McMaDeriv:
+class mc_ma_deriv(DspBlock):
     """Bit-true model of ``mc_ma_deriv``."""
 
-    name = "mc_ma_deriv"
-    inputs = ("e",)
-    outputs = ("de",)
-    stateful = True
-    uses_coefs = False  # no coefficient codes (its C step takes no mc_dsp_coefs_t)
+    INPUTS = (("e", "omega_err"),)
+    OUTPUTS = (("de", "omega_delta"),)
+    STATEFUL = True
+    USES_COEFS = False  # its C step takes no mc_dsp_coefs_t
 
     def __init__(self, params: Params | None = None):
-        p = self.params = params or default_params()
+        super().__init__(params)
+        p = self.params
         self.n = int(p.spec["dsp"]["moving_average_len"])
         if self.n & (self.n - 1):
             raise ValueError(
@@ -53,12 +53,12 @@ class McMaDeriv:
         self.e_fmt = sig(p, "omega_err")
         self.de_fmt = sig(p, "omega_delta")
         self.diff_fmt = mc_fix_sub_fmt(self.e_fmt, self.e_fmt)
-        self.step(self.reset(1), np.zeros(1, dtype=np.int64))  # budget check of every call
+        self.check()
 
-    def reset(self, batch: int) -> McMaDerivState:
-        return McMaDerivState(np.zeros((self.n, batch), dtype=np.int64))
+    def reset(self, batch: int) -> mc_ma_deriv_t:
+        return mc_ma_deriv_t(np.zeros((self.n, batch), dtype=np.int64))
 
-    def step(self, st: McMaDerivState, e) -> dict:
+    def step(self, st: mc_ma_deriv_t, e) -> tuple[np.ndarray]:
         e = np.asarray(e, dtype=np.int64)
         h = st.e_hist
         diff = mc_fix_sub(e, self.e_fmt, h[-1], self.e_fmt, self.diff_fmt, FLOOR, WRAP)
@@ -66,4 +66,4 @@ class McMaDeriv:
         if self.n > 1:
             h[1:] = h[:-1]
         h[0] = e
-        return {"de": de}
+        return (de,)

@@ -26,28 +26,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 from ..mc_fix import FixFmt, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, ONE_FMT, SAT, WRAP, coef, cond_integrate, sig, zeros
+from ._common import FLOOR, HALF_UP, ONE_FMT, SAT, WRAP, DspBlock, coef, cond_integrate, sig, zeros
 
 
 @dataclass
-class McPosPiState:
+class mc_pos_pi_t:
     s: np.ndarray  # omega_integrator codes
 
 
-class McPosPi:
+class mc_pos_pi(DspBlock):
     """Bit-true model of ``mc_pos_pi``."""
 
-    name = "mc_pos_pi"
-    inputs = ("theta_ref", "theta")
-    outputs = ("w_ref", "sat")
-    stateful = True
-    uses_coefs = True  # its C step takes an mc_dsp_coefs_t
+    INPUTS = (("theta_ref", "position"), ("theta", "position"))
+    OUTPUTS = (("w_ref", "omega"), ("sat", "sign"))
+    STATEFUL = True
 
     def __init__(self, params: Params | None = None):
-        p = self.params = params or default_params()
+        super().__init__(params)
+        p = self.params
         self.th_fmt = sig(p, "position")
         self.s_fmt = sig(p, "omega_integrator")
         self.w_fmt = sig(p, "omega")
@@ -57,15 +56,15 @@ class McPosPi:
         self.p_fmt = FixFmt(1, mc_fix_mult_fmt(self.kp_fmt, self.e_fmt).i, self.s_fmt.f)
         self.u_fmt = mc_fix_add_fmt(self.p_fmt, self.s_fmt)
         self.lim = int(mc_fix_resize(1, ONE_FMT, self.u_fmt, FLOOR, SAT))  # 1.0
-        self.step(self.reset(1), zeros(1), zeros(1))
+        self.check()
 
-    def reset(self, batch: int) -> McPosPiState:
-        return McPosPiState(zeros(batch))
+    def reset(self, batch: int) -> mc_pos_pi_t:
+        return mc_pos_pi_t(zeros(batch))
 
-    def step(self, st: McPosPiState, theta_ref, theta) -> dict:
+    def step(self, st: mc_pos_pi_t, theta_ref, theta) -> tuple[np.ndarray, np.ndarray]:
         e = mc_fix_sub(theta_ref, self.th_fmt, theta, self.th_fmt, self.e_fmt, FLOOR, WRAP)
         inc = mc_fix_mult(self.ki, self.ki_fmt, e, self.e_fmt, self.s_fmt, HALF_UP, SAT)
         pt = mc_fix_mult(self.kp, self.kp_fmt, e, self.e_fmt, self.p_fmt, HALF_UP, SAT)
         st.s, u, sat = cond_integrate(pt, self.p_fmt, st.s, inc, self.s_fmt, self.lim, self.u_fmt)
         u = np.clip(u, -self.lim, self.lim)
-        return {"w_ref": mc_fix_resize(u, self.u_fmt, self.w_fmt, HALF_UP, SAT), "sat": sat}
+        return mc_fix_resize(u, self.u_fmt, self.w_fmt, HALF_UP, SAT), sat

@@ -27,11 +27,9 @@ for a concave x**alpha), plus half an LSB of ``power_term``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
+from firmware_model.spec.params import Params
 
 from ..mc_fix import (
     FixFmt,
@@ -47,25 +45,20 @@ from ..mc_fix import (
     mc_fix_sub,
     mc_fix_sub_fmt,
 )
-from ._common import FLOOR, HALF_UP, SAT, WRAP, sig
+from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig
 
 
-@dataclass
-class McPowerState:
-    """mc_power has no state (an empty struct is not C99: there is no mc_power_t)."""
+class mc_power(DspBlock):
+    """Bit-true model of ``mc_power`` (C: ``int64_t mc_power(int64_t e)``; stateless, so
+    there is no ``mc_power_t``)."""
 
-
-class McPower:
-    """Bit-true model of ``mc_power`` (C: ``int64_t mc_power(int64_t e)``)."""
-
-    name = "mc_power"
-    inputs = ("e",)
-    outputs = ("t",)
-    stateful = False
-    uses_coefs = False  # no coefficient codes (its C function takes no mc_dsp_coefs_t)
+    INPUTS = (("e", "omega_err"),)
+    OUTPUTS = (("t", "power_term"),)
+    USES_COEFS = False  # its C function takes no mc_dsp_coefs_t
 
     def __init__(self, params: Params | None = None):
-        p = self.params = params or default_params()
+        super().__init__(params)
+        p = self.params
         self.e_fmt = sig(p, "omega_err")
         self.t_fmt = sig(p, "power_term")
         tab = p.tables["power_table"]
@@ -82,13 +75,10 @@ class McPower:
         self.abs_t_fmt = FixFmt(0, self.t_fmt.i, self.t_fmt.f)
         self.one_a = 1 << self.a_fmt.f  # code of 1.0 in a_fmt
         self.t_end = int(mc_fix_resize(int(self.tab[self.n]), self.tab_fmt, self.abs_t_fmt, HALF_UP, SAT))
-        self(np.zeros(1, dtype=np.int64))  # every call's formats against the 63-bit budget
+        self.check()
 
-    def reset(self, batch: int) -> McPowerState:
-        return McPowerState()
-
-    def __call__(self, e):
-        """T(e) codes (``power_term``) of ``omega_err`` codes ``e``."""
+    def step(self, state: None, e) -> tuple[np.ndarray]:
+        """(T(e),): ``power_term`` codes of ``omega_err`` codes ``e``."""
         e = np.asarray(e, dtype=np.int64)
         a = mc_fix_abs(e, self.e_fmt, self.a_fmt, FLOOR, WRAP)
         big = a >= self.one_a
@@ -102,10 +92,7 @@ class McPower:
         m = np.where(big, self.t_end, m)
         neg = mc_fix_neg(m, self.abs_t_fmt, self.t_fmt, FLOOR, SAT)
         pos = mc_fix_resize(m, self.abs_t_fmt, self.t_fmt, FLOOR, SAT)
-        return np.where(e < 0, neg, pos)
-
-    def step(self, state: McPowerState, e) -> dict:
-        return {"t": self(e)}
+        return (np.where(e < 0, neg, pos),)
 
     def max_error(self) -> float:
         """Bound on |T(e) - sgn(e)|e|**alpha| over all e (see the module doc)."""

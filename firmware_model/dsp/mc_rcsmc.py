@@ -38,29 +38,28 @@ from firmware_model.spec.params import Params
 from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
 from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, sig, zeros
 from ._velocity import VelocityBase
-from .mc_ma_deriv import McMaDeriv, McMaDerivState
-from .mc_power import McPower
+from .mc_ma_deriv import mc_ma_deriv, mc_ma_deriv_t
+from .mc_power import mc_power
 
 
 @dataclass
-class McRcsmcState:
-    ma: McMaDerivState
+class mc_rcsmc_t:
+    ma: mc_ma_deriv_t
     w_ref_prev: np.ndarray  # omega codes
     w_ref_primed: np.ndarray  # 0 after reset, 1 once w_ref_prev holds a sample
     s1: np.ndarray  # integrator codes
 
 
-class McRcsmc(VelocityBase):
+class mc_rcsmc(VelocityBase):
     """Bit-true model of ``mc_rcsmc``."""
 
-    name = "mc_rcsmc"
-    inputs = ("w_ref", "w", "z2")
+    INPUTS = (("w_ref", "omega"), ("w", "omega"), ("z2", "eso_z2"))
 
     def __init__(self, params: Params | None = None):
         self._init_common(params)
         p = self.params
-        self.ma = McMaDeriv(p)
-        self.power = McPower(p)
+        self.ma = mc_ma_deriv(p)
+        self.power = mc_power(p)
         self.t_fmt, self.de_fmt = self.power.t_fmt, self.ma.de_fmt
         self.z2_fmt, self.ff_fmt = sig(p, "eso_z2"), sig(p, "omega_ff")
         self.c0, self.c0_fmt = coef(p, "rcsmc_c0")
@@ -68,15 +67,15 @@ class McRcsmc(VelocityBase):
         self.c1ts, self.c1ts_fmt = coef(p, "rcsmc_c1_ts")
         self.sp_fmt = mc_fix_mult_fmt(self.c0ts_fmt, self.t_fmt)
         self.sigma_fmt = mc_fix_add_fmt(self.sp_fmt, self.de_fmt)
-        self.step(self.reset(1), zeros(1), zeros(1), zeros(1))
+        self.check()
 
-    def reset(self, batch: int) -> McRcsmcState:
-        return McRcsmcState(self.ma.reset(batch), zeros(batch), zeros(batch), zeros(batch))
+    def reset(self, batch: int) -> mc_rcsmc_t:
+        return mc_rcsmc_t(self.ma.reset(batch), zeros(batch), zeros(batch), zeros(batch))
 
-    def step(self, st: McRcsmcState, w_ref, w, z2) -> dict:
+    def step(self, st: mc_rcsmc_t, w_ref, w, z2) -> tuple[np.ndarray, np.ndarray]:
         e, dwr = self._prologue(st, w_ref, w)
-        de = self.ma.step(st.ma, e)["de"]
-        t = self.power(e)
+        (de,) = self.ma.step(st.ma, e)
+        (t,) = self.power(e)
         sp = mc_fix_mult(self.c0ts, self.c0ts_fmt, t, self.t_fmt, self.sp_fmt, FLOOR, WRAP)
         sigma = mc_fix_add(sp, self.sp_fmt, de, self.de_fmt, self.sigma_fmt, FLOOR, WRAP)
         inc = mc_fix_mult(sgn(sigma), SGN_FMT, self.c1ts, self.c1ts_fmt, self.s1_fmt, HALF_UP, SAT)

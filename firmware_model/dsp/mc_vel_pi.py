@@ -35,29 +35,28 @@ from ._velocity import VelocityBase
 
 
 @dataclass
-class McVelPiState:
+class mc_vel_pi_t:
     w_ref_prev: np.ndarray
     w_ref_primed: np.ndarray
     s1: np.ndarray
 
 
-class McVelPi(VelocityBase):
+class mc_vel_pi(VelocityBase):
     """Bit-true model of ``mc_vel_pi``."""
 
-    name = "mc_vel_pi"
-    inputs = ("w_ref", "w")
+    INPUTS = (("w_ref", "omega"), ("w", "omega"))
 
     def __init__(self, params: Params | None = None):
         self._init_common(params)
         p = self.params
         self.c4, self.c4_fmt = coef(p, "pi_c4")
         self.c5ts, self.c5ts_fmt = coef(p, "pi_c5_ts")
-        self.step(self.reset(1), zeros(1), zeros(1))
+        self.check()
 
-    def reset(self, batch: int) -> McVelPiState:
-        return McVelPiState(zeros(batch), zeros(batch), zeros(batch))
+    def reset(self, batch: int) -> mc_vel_pi_t:
+        return mc_vel_pi_t(zeros(batch), zeros(batch), zeros(batch))
 
-    def step(self, st: McVelPiState, w_ref, w) -> dict:
+    def step(self, st: mc_vel_pi_t, w_ref, w) -> tuple[np.ndarray, np.ndarray]:
         e, dwr = self._prologue(st, w_ref, w)
         inc = mc_fix_mult(self.c5ts, self.c5ts_fmt, e, self.e_fmt, self.s1_fmt, HALF_UP, SAT)
         ff = mc_fix_mult(self.inv_g, self.inv_g_fmt, dwr, self.dwr_fmt, self.u_fmt, HALF_UP, SAT)

@@ -19,9 +19,9 @@ Timing contract of every block entity (stated here once, tested per block):
 
     A stateful block (``STATEFUL``: the current PI) computes one step per
     accepted input from its state, which ``rst`` clears; its model holds the
-    state explicitly (:meth:`FpgaBlock.reset_state`, :meth:`FpgaBlock.step`)
-    and runs a batch of independent sequences side by side, each from reset
-    (:meth:`FpgaBlock.run_sequences`, vectorised over the sequences).
+    state explicitly (:meth:`Block.reset`, :meth:`Block.step`) and runs a
+    batch of independent sequences side by side, each from reset
+    (:meth:`Block.run_sequences`, vectorised over the sequences).
 """
 
 from __future__ import annotations
@@ -30,9 +30,8 @@ import itertools
 
 import numpy as np
 
-from firmware_model.spec.params import Params, default_params
-
-from ..mc_fix import FixFmt
+from firmware_model.block import Block
+from firmware_model.mc_fix import FixFmt
 
 
 def corner_codes(fmt: FixFmt) -> list[int]:
@@ -43,17 +42,9 @@ def corner_codes(fmt: FixFmt) -> list[int]:
     return sorted(x for x in c if fmt.min_code <= x <= fmt.max_code)
 
 
-class FpgaBlock:
-    """Base of the block models.  Subclasses set the class attributes and
-    implement :meth:`process` with positional arguments named like ``INPUTS``
-    (the VHDL input ports) returning a tuple ordered like ``OUTPUTS``."""
-
-    #: (port name, spec signal format name) of the data inputs, in order
-    INPUTS: tuple[tuple[str, str], ...] = ()
-    #: (port name, spec signal format name) of the data outputs, in order
-    OUTPUTS: tuple[tuple[str, str], ...] = ()
-    #: True when outputs depend on earlier inputs (state reset by rst)
-    STATEFUL: bool = False
+class FpgaBlock(Block):
+    """Base of the FPGA block models (:class:`firmware_model.block.Block`): the timing
+    contract above and the stimulus every VHDL check draws from the port formats."""
 
     # LATENCY and II: read-only; a block sets them as class attributes, or as properties
     # where its formats fix them (mc_current_pi, mc_current_loop)
@@ -67,59 +58,7 @@ class FpgaBlock:
         """Initiation interval: clock cycles between accepted inputs at full rate."""
         return 1
 
-    def __init__(self, params: Params | None = None) -> None:
-        self.params = params if params is not None else default_params()
-
-    # --- formats -----------------------------------------------------------------
-
-    def signal_fmt(self, name: str) -> FixFmt:
-        return self.params.signals[name].fmt
-
-    def in_fmts(self) -> dict[str, FixFmt]:
-        return {port: self.signal_fmt(sig) for port, sig in self.INPUTS}
-
-    def out_fmts(self) -> dict[str, FixFmt]:
-        return {port: self.signal_fmt(sig) for port, sig in self.OUTPUTS}
-
-    # --- computing -------------------------------------------------------------------
-
-    def process(self, *inputs):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def run(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """:meth:`process` on a dict of named input codes; returns named output
-        codes.  A stateful block runs the vectors as one sequence of steps
-        from reset."""
-        if self.STATEFUL:
-            out = self.run_sequences({k: np.asarray(v, dtype=np.int64)[None, :] for k, v in inputs.items()})
-            return {k: v[0] for k, v in out.items()}
-        args = [np.asarray(inputs[port], dtype=np.int64) for port, _ in self.INPUTS]
-        out = self.process(*args)
-        return {port: np.asarray(o, dtype=np.int64) for (port, _), o in zip(self.OUTPUTS, out)}
-
     # --- stateful blocks -------------------------------------------------------------
-
-    def reset_state(self, batch: int):  # pragma: no cover - abstract
-        """The state after ``rst`` for ``batch`` independent sequences."""
-        raise NotImplementedError
-
-    def step(self, state, *inputs):  # pragma: no cover - abstract
-        """One step of every sequence (inputs of shape (batch,)): updates
-        ``state`` in place, returns the outputs ordered like ``OUTPUTS``."""
-        raise NotImplementedError
-
-    def run_sequences(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Input codes of shape (sequences, steps), each sequence from reset:
-        the output codes, same shape (a loop over steps, numpy over sequences)."""
-        args = [np.asarray(inputs[port], dtype=np.int64) for port, _ in self.INPUTS]
-        n_seq, n_steps = args[0].shape
-        st = self.reset_state(n_seq)
-        out = {port: np.zeros((n_seq, n_steps), dtype=np.int64) for port, _ in self.OUTPUTS}
-        for t in range(n_steps):
-            res = self.step(st, *[a[:, t] for a in args])
-            for (port, _), o in zip(self.OUTPUTS, res):
-                out[port][:, t] = o
-        return out
 
     def sequences(self, n: int, seed: int = 0) -> dict[str, np.ndarray]:
         """About ``n`` steps of stimulus for a stateful block as (sequences,

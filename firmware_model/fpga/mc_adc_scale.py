@@ -11,7 +11,7 @@ from ..mc_fix import Ovf, Rnd, mc_fix_mult, mc_fix_sub, mc_fix_sub_fmt
 from ._block import FpgaBlock
 
 
-class mc_adc_scale(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_adc_scale(FpgaBlock):
     """``i_a, i_b = (adc_a - adc_offset) * adc_scale, (adc_b - adc_offset) * adc_scale``.
 
     ``adc_a``, ``adc_b`` are raw codes of format ``adc_code`` ((0,12,0));
@@ -41,18 +41,18 @@ class mc_adc_scale(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def __init__(self, params=None) -> None:
         super().__init__(params)
-        self.adc_fmt = self.signal_fmt("adc_code")
+        self.adc_fmt = self.fmt("adc_code")
         off, sc = self.params.coefs["adc_offset"], self.params.coefs["adc_scale"]
         self.offset, self.offset_fmt = off.code, off.fmt
         self.scale, self.scale_fmt = sc.code, sc.fmt
         self.d_fmt = mc_fix_sub_fmt(self.adc_fmt, self.offset_fmt)
-        self.i_fmt = self.signal_fmt("i_phase")
+        self.i_fmt = self.fmt("i_phase")
 
     def _one(self, adc):
         d = mc_fix_sub(adc, self.adc_fmt, self.offset, self.offset_fmt, self.d_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
         return mc_fix_mult(d, self.d_fmt, self.scale, self.scale_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
 
-    def process(self, adc_a, adc_b):
+    def step(self, state, adc_a, adc_b):
         """(i_a, i_b) codes of ``i_phase``."""
         return self._one(adc_a), self._one(adc_b)
 

@@ -11,7 +11,7 @@ from ..mc_fix import Ovf, Rnd, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_r
 from ._block import FpgaBlock
 
 
-class mc_clarke(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_clarke(FpgaBlock):
     """``i_alpha = i_a``, ``i_beta = (i_a + 2 i_b) / sqrt(3)`` (amplitude-invariant,
     three-wire: ``i_c = -i_a - i_b`` is not measured).
 
@@ -45,14 +45,14 @@ class mc_clarke(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def __init__(self, params=None) -> None:
         super().__init__(params)
-        self.in_fmt = self.signal_fmt("i_phase")
-        self.out_fmt = self.signal_fmt("i_alpha_beta")
+        self.in_fmt = self.fmt("i_phase")
+        self.out_fmt = self.fmt("i_alpha_beta")
         coef = self.params.coefs["clarke_inv_sqrt3"]
         self.k_fmt, self.k = coef.fmt, coef.code
         self.b2_fmt = mc_fix_shift_fmt(self.in_fmt, 1)
         self.s_fmt = mc_fix_add_fmt(self.in_fmt, self.b2_fmt)
 
-    def process(self, i_a, i_b):
+    def step(self, state, i_a, i_b):
         """(i_alpha, i_beta) codes of ``i_alpha_beta``."""
         b2 = mc_fix_shift(i_b, self.in_fmt, 1, self.b2_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact: the code of 2 i_b
         s = mc_fix_add(i_a, self.in_fmt, b2, self.b2_fmt, self.s_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact

@@ -22,7 +22,7 @@ from .mc_sincos import mc_sincos
 from .mc_svpwm import mc_svpwm
 
 
-class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_current_loop(FpgaBlock):
     """One period: ``(adc_a, adc_b, enc_count, i_d_ref, i_q_ref)`` -> compares,
     the measured currents, the voltages and the encoder outputs::
 
@@ -93,7 +93,7 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.encoder, self.sincos = mc_encoder(p), mc_sincos(p)
         self.adc_scale, self.clarke = mc_adc_scale(p), mc_clarke(p)
         self.park, self.pi, self.ipark, self.svpwm = mc_park(p), mc_current_pi(p), mc_ipark(p), mc_svpwm(p)
-        self.ref_fmt, self.i_fmt = self.signal_fmt("iq_ref"), self.signal_fmt("i_dq")
+        self.ref_fmt, self.i_fmt = self.fmt("iq_ref"), self.fmt("i_dq")
 
     @property
     def LATENCY(self) -> int:  # noqa: N802 -- the FpgaBlock attribute
@@ -104,8 +104,8 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     def II(self) -> int:  # noqa: N802
         return self.LATENCY
 
-    def signal_fmt(self, name: str) -> FixFmt:
-        return self.axis_fmt if name == "axis" else super().signal_fmt(name)
+    def fmt(self, name: str) -> FixFmt:
+        return self.axis_fmt if name == "axis" else super().fmt(name)
 
     def vhdl_generics(self) -> dict:
         return {"axes_g": self.axes} if self.axes > 1 else {}
@@ -116,13 +116,13 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
             out["axis"] = rng.integers(0, self.axes, n, dtype=np.int64)
         return out
 
-    def reset_state(self, batch: int) -> dict:
+    def reset(self, batch: int) -> dict:
         if self.axes > 1:
             return {"axis": [self._reset_one(batch) for _ in range(self.axes)]}
         return self._reset_one(batch)
 
     def _reset_one(self, batch: int) -> dict:
-        return {"enc": self.encoder.reset_state(batch), "pi": self.pi.reset_state(batch)}
+        return {"enc": self.encoder.reset(batch), "pi": self.pi.reset(batch)}
 
     def step(self, state, *inputs):
         if self.axes == 1:
@@ -144,15 +144,15 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def _step_one(self, state, adc_a, adc_b, enc_count, i_d_ref, i_q_ref):
         theta_elec, omega, position = self.encoder.step(state["enc"], enc_count)
-        sin, cos = self.sincos.process(theta_elec)
-        i_a, i_b = self.adc_scale.process(adc_a, adc_b)
-        i_alpha, i_beta = self.clarke.process(i_a, i_b)
-        i_d, i_q = self.park.process(i_alpha, i_beta, sin, cos)
+        sin, cos = self.sincos(theta_elec)
+        i_a, i_b = self.adc_scale(adc_a, adc_b)
+        i_alpha, i_beta = self.clarke(i_a, i_b)
+        i_d, i_q = self.park(i_alpha, i_beta, sin, cos)
         ref_d = mc_fix_resize(np.asarray(i_d_ref, np.int64), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
         ref_q = mc_fix_resize(np.asarray(i_q_ref, np.int64), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
         v_d, v_q = self.pi.step(state["pi"], ref_d, ref_q, i_d, i_q)
-        v_alpha, v_beta = self.ipark.process(v_d, v_q, sin, cos)
-        cmp_a, cmp_b, cmp_c = self.svpwm.process(v_alpha, v_beta)
+        v_alpha, v_beta = self.ipark(v_d, v_q, sin, cos)
+        cmp_a, cmp_b, cmp_c = self.svpwm(v_alpha, v_beta)
         return cmp_a, cmp_b, cmp_c, i_d, i_q, v_d, v_q, theta_elec, omega, position
 
     @staticmethod
@@ -202,7 +202,7 @@ class mc_current_loop(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         rng = np.random.default_rng([seed, 0xC0C])
         enc = self.encoder.sequences(n, seed, steps)["enc_count"]
         n_seq = enc.shape[0]
-        adc = self.signal_fmt("adc_code")
+        adc = self.fmt("adc_code")
         mid, amp_max = (adc.max_code + 1) // 2, adc.max_code // 2
         th_e = 2 * np.pi * enc * float(self.params.coefs["pole_pairs"].code) / (1 << self.encoder.c_fmt.f)
         amp = rng.uniform(0, 1, (n_seq, 1)) * rng.choice([0.05, 0.3, 1.0, 1.2], (n_seq, 1)) * amp_max

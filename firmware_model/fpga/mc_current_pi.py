@@ -56,7 +56,7 @@ def isqrt_restoring(x: np.ndarray, bits: int) -> np.ndarray:
     return root
 
 
-class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_current_pi(FpgaBlock):
     """d/q current PI: ``(i_d_ref, i_q_ref, i_d, i_q)`` -> ``(v_d, v_q)``.
 
     Inputs of ``i_dq`` (1.0 = I_BASE), outputs of ``v_dq`` (1.0 = V_BASE =
@@ -134,11 +134,11 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     def __init__(self, params=None) -> None:
         super().__init__(params)
         c = self.params.coefs
-        self.i_fmt = self.signal_fmt("i_dq")
-        self.e_fmt = self.signal_fmt("i_err")
-        self.s_fmt = self.signal_fmt("v_pi_int")
-        self.w_fmt = self.signal_fmt("v_pi_sum")
-        self.v_fmt = self.signal_fmt("v_dq")
+        self.i_fmt = self.fmt("i_dq")
+        self.e_fmt = self.fmt("i_err")
+        self.s_fmt = self.fmt("v_pi_int")
+        self.w_fmt = self.fmt("v_pi_sum")
+        self.v_fmt = self.fmt("v_dq")
         self.kp, self.kp_fmt = c["cur_kp"].code, c["cur_kp"].fmt
         self.ki, self.ki_fmt = c["cur_ki_ts"].code, c["cur_ki_ts"].fmt
         self.vl, self.vl_fmt = c["v_limit"].code, c["v_limit"].fmt
@@ -194,7 +194,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     # --- the step ----------------------------------------------------------------
 
-    def reset_state(self, batch: int) -> dict:
+    def reset(self, batch: int) -> dict:
         return {"s_d": np.zeros(batch, np.int64), "s_q": np.zeros(batch, np.int64)}
 
     def _circle(self, w_d, w_q):
@@ -278,7 +278,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         kp = float(self.params.coefs["cur_kp"].value)
         g = rng.uniform(0.05, 1.5, n_seq) / kp * one  # lsb of current per pu of voltage
         ins = {k: np.zeros((n_seq, steps), np.int64) for k, _ in self.INPUTS}
-        st = self.reset_state(n_seq)
+        st = self.reset(n_seq)
         ref = np.zeros((2, n_seq))
         err = np.zeros((2, n_seq))
         dist = np.zeros((2, n_seq))

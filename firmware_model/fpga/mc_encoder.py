@@ -14,7 +14,7 @@ from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt,
 from ._block import FpgaBlock
 
 
-class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_encoder(FpgaBlock):
     """``enc_count`` (``theta_mech``, unsigned turns (0,0,B), B = encoder_bits)
     -> ``theta_elec``, ``omega``, ``position``.  One step, in this order::
 
@@ -55,7 +55,7 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     def __init__(self, params=None) -> None:
         super().__init__(params)
         p = self.params
-        self.c_fmt = self.signal_fmt("theta_mech")
+        self.c_fmt = self.fmt("theta_mech")
         if self.c_fmt.s != 0 or self.c_fmt.i != 0:
             raise ValueError(f"mc_encoder: theta_mech must be unsigned turns (0,0,B), not {self.c_fmt}")
         if self.c_fmt.f != p.spec["sensors"]["encoder_bits"]:
@@ -63,14 +63,14 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
                 f"mc_encoder: theta_mech {self.c_fmt} must have encoder_bits = "
                 f"{p.spec['sensors']['encoder_bits']} fractional bits (one count per lsb)"
             )
-        self.pos_fmt = self.signal_fmt("position")
+        self.pos_fmt = self.fmt("position")
         if self.pos_fmt.s != 1 or self.pos_fmt.f != self.c_fmt.f:
             raise ValueError(
                 f"mc_encoder: position {self.pos_fmt} must be signed with the "
                 f"{self.c_fmt.f} fractional bits of theta_mech (one count per lsb)"
             )
-        self.th_fmt = self.signal_fmt("theta_elec")
-        self.w_fmt = self.signal_fmt("omega")
+        self.th_fmt = self.fmt("theta_elec")
+        self.w_fmt = self.fmt("omega")
         # a count difference the shortest way round: half a turn either way, B bits
         # ((1,0,B) would hold +-1 turn, so the WRAP never acted and a wrap of the
         # count made position jump by a turn and omega by a full turn's speed)
@@ -80,7 +80,7 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.w_prod_fmt = mc_fix_mult_fmt(self.g_fmt, self.d_fmt)
         self.window = p.derived.velocity_per_current_ratio
 
-    def reset_state(self, batch: int) -> dict:
+    def reset(self, batch: int) -> dict:
         return {
             "hist": np.zeros((self.window, batch), np.int64),
             "primed": np.zeros(batch, np.int64),

@@ -6,10 +6,10 @@ Bit-true model of ``fpga_vhdl/mc_ipark.vhd``.
 from __future__ import annotations
 
 from ._block import FpgaBlock
-from ._rotate import rotate, rotation_ties
+from .mc_park_ipark import mc_park_ipark, rotation_ties
 
 
-class mc_ipark(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_ipark(FpgaBlock):
     """``v_alpha = v_d cos - v_q sin``, ``v_beta = v_q cos + v_d sin``.
 
     ``v_d``, ``v_q`` of ``v_dq``, ``sin``, ``cos`` of ``sin_cos``,
@@ -34,13 +34,13 @@ class mc_ipark(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def __init__(self, params=None) -> None:
         super().__init__(params)
-        self.x_fmt = self.signal_fmt("v_dq")
-        self.sc_fmt = self.signal_fmt("sin_cos")
-        self.r_fmt = self.signal_fmt("v_alpha_beta")
+        self.x_fmt = self.fmt("v_dq")
+        self.sc_fmt = self.fmt("sin_cos")
+        self.r_fmt = self.fmt("v_alpha_beta")
 
-    def process(self, v_d, v_q, sin, cos):
+    def step(self, state, v_d, v_q, sin, cos):
         """(v_alpha, v_beta) codes of ``v_alpha_beta``."""
-        return rotate(v_d, v_q, self.x_fmt, sin, cos, self.sc_fmt, self.r_fmt, -1)
+        return mc_park_ipark(v_d, v_q, self.x_fmt, sin, cos, self.sc_fmt, self.r_fmt, inverse=True)
 
     def tie_inputs(self, rng, n):
         return rotation_ties(rng, n, ("v_d", "v_q"), ("sin", "cos"), self.x_fmt, self.sc_fmt)

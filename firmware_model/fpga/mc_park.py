@@ -6,10 +6,10 @@ Bit-true model of ``fpga_vhdl/mc_park.vhd``.
 from __future__ import annotations
 
 from ._block import FpgaBlock
-from ._rotate import rotate, rotation_ties
+from .mc_park_ipark import mc_park_ipark, rotation_ties
 
 
-class mc_park(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_park(FpgaBlock):
     """``i_d = i_alpha cos + i_beta sin``, ``i_q = i_beta cos - i_alpha sin``.
 
     ``i_alpha``, ``i_beta`` of ``i_alpha_beta``, ``sin``, ``cos`` of
@@ -38,13 +38,13 @@ class mc_park(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def __init__(self, params=None) -> None:
         super().__init__(params)
-        self.x_fmt = self.signal_fmt("i_alpha_beta")
-        self.sc_fmt = self.signal_fmt("sin_cos")
-        self.r_fmt = self.signal_fmt("i_dq")
+        self.x_fmt = self.fmt("i_alpha_beta")
+        self.sc_fmt = self.fmt("sin_cos")
+        self.r_fmt = self.fmt("i_dq")
 
-    def process(self, i_alpha, i_beta, sin, cos):
+    def step(self, state, i_alpha, i_beta, sin, cos):
         """(i_d, i_q) codes of ``i_dq``."""
-        return rotate(i_alpha, i_beta, self.x_fmt, sin, cos, self.sc_fmt, self.r_fmt, +1)
+        return mc_park_ipark(i_alpha, i_beta, self.x_fmt, sin, cos, self.sc_fmt, self.r_fmt, inverse=False)
 
     def tie_inputs(self, rng, n):
         return rotation_ties(rng, n, ("i_alpha", "i_beta"), ("sin", "cos"), self.x_fmt, self.sc_fmt)

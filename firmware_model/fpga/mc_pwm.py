@@ -15,7 +15,7 @@ from firmware_model.spec.params import default_params
 PHASES = ("a", "b", "c")
 
 
-class mc_pwm:  # noqa: N801 -- named like the VHDL entity
+class mc_pwm:
     """Centre-aligned up/down counter, shadowed compares, complementary gates.
 
     Parameters: ``period`` P (``pwm_period``, the half period in clocks) and

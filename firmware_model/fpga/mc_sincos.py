@@ -25,7 +25,7 @@ def step_fmt(table: np.ndarray, t_fmt: FixFmt) -> FixFmt:
     return FixFmt(1, bits - t_fmt.f, t_fmt.f)
 
 
-class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_sincos(FpgaBlock):
     """``sin``, ``cos`` of ``theta_elec`` (unsigned binary turns).
 
     Table and interpolation: ``sin_table`` holds ``T[k] = sin(2 pi k / N)``,
@@ -76,7 +76,7 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.t_fmt = t.fmt
         self.n = len(self.table)
         self.sin_bits = self.n.bit_length() - 1
-        th = self.signal_fmt("theta_elec")
+        th = self.fmt("theta_elec")
         if th.s != 0 or th.i != 0:
             raise ValueError(f"mc_sincos: theta_elec must be unsigned turns (0,0,F), not {th}")
         if self.n != 1 << self.sin_bits or th.f <= self.sin_bits:
@@ -85,7 +85,7 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         self.r_fmt = FixFmt(0, 0, self.frac_bits)
         self.d_fmt = step_fmt(self.table, self.t_fmt)
         self.p_fmt = mc_fix_mult_fmt(self.d_fmt, self.r_fmt)
-        self.y_fmt = self.signal_fmt("sin_cos")
+        self.y_fmt = self.fmt("sin_cos")
 
     def _interp(self, k: np.ndarray, r: np.ndarray) -> np.ndarray:
         t0 = self.table[k]
@@ -94,7 +94,7 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         p = mc_fix_mult(d, self.d_fmt, r, self.r_fmt, self.p_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
         return mc_fix_add(t0, self.t_fmt, p, self.p_fmt, self.y_fmt, Rnd.HALF_UP, Ovf.SAT)
 
-    def process(self, theta_elec):
+    def step(self, state, theta_elec):
         """(sin, cos) codes of ``sin_cos`` for ``theta_elec`` codes."""
         th = np.asarray(theta_elec, dtype=np.int64)
         k = th >> self.frac_bits
@@ -112,7 +112,7 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     def corner_inputs(self):
         """Every angle code (2**16 for the paper's spec: the angle wrap, each
         table entry and every fraction), when there are at most 2**20."""
-        th = self.signal_fmt("theta_elec")
+        th = self.fmt("theta_elec")
         if th.width <= 20:
             return {"theta_elec": np.arange(th.max_code + 1, dtype=np.int64)}
         k = np.arange(self.n, dtype=np.int64) << self.frac_bits

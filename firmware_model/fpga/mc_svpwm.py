@@ -10,7 +10,7 @@ import numpy as np
 from ._block import FpgaBlock
 
 
-class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
+class mc_svpwm(FpgaBlock):
     """Space-vector PWM by min-max (zero-sequence) injection, as the float
     reference ``control_float.svpwm_one``.
 
@@ -73,8 +73,8 @@ class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     def __init__(self, params=None) -> None:
         super().__init__(params)
-        self.v_fmt = self.signal_fmt("v_alpha_beta")
-        self.c_fmt = self.signal_fmt("pwm_compare")
+        self.v_fmt = self.fmt("v_alpha_beta")
+        self.c_fmt = self.fmt("pwm_compare")
         g = self.params.coefs["svpwm_gain"]
         self.g_fmt, self.g, self.g_err = g.fmt, int(g.code), abs(float(g.error))
         self.period = int(self.params.coefs["pwm_period"].code)
@@ -100,7 +100,7 @@ class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
         mid = self.period << (self.shift - 1)
         return tuple(2 * p - mm + mid for p in (a, b, c))
 
-    def process(self, v_alpha, v_beta):
+    def step(self, state, v_alpha, v_beta):
         """(cmp_a, cmp_b, cmp_c) codes of ``pwm_compare``."""
         half = 1 << (self.shift - 1)
         return tuple(np.clip((n + half) >> self.shift, 0, self.period) for n in self.exact(v_alpha, v_beta))

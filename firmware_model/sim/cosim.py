@@ -279,7 +279,7 @@ def _firmware_trace(
         "dsp.theta_ref": th_fmt,
     }
     top = mc_current_loop(params)
-    fmts.update({f"fpga.{port}": top.signal_fmt(s) for port, s in top.OUTPUTS})
+    fmts.update({f"fpga.{port}": top.fmt(s) for port, s in top.OUTPUTS})
     meta = {
         "scenario": scenario.name,
         "controller": controller,
@@ -319,7 +319,7 @@ def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarra
 
 def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga: mc_current_loop, batch: int) -> Trace:
     """Run ``loop`` with the FPGA as the bit-true model."""
-    state = fpga.reset_state(batch)
+    state = fpga.reset(batch)
     names = [p for p, _ in fpga.OUTPUTS]
     inputs = next(loop)
     while True:

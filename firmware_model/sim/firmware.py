@@ -50,11 +50,11 @@ import numpy as np
 
 from firmware_model.build import identity
 from firmware_model.dsp._common import dsp_coef_names, field_names, retuned, sig, state_to_words, words_to_state, zeros
-from firmware_model.dsp.mc_csmc import McCsmc
-from firmware_model.dsp.mc_eso import McEso
-from firmware_model.dsp.mc_pos_pi import McPosPi
-from firmware_model.dsp.mc_rcsmc import McRcsmc
-from firmware_model.dsp.mc_vel_pi import McVelPi
+from firmware_model.dsp.mc_csmc import mc_csmc
+from firmware_model.dsp.mc_eso import mc_eso
+from firmware_model.dsp.mc_pos_pi import mc_pos_pi
+from firmware_model.dsp.mc_rcsmc import mc_rcsmc
+from firmware_model.dsp.mc_vel_pi import mc_vel_pi
 from firmware_model.spec.params import Params, default_params
 from firmware_model.verify import gcc
 from firmware_model.verify.cbridge import DSP_SOURCES
@@ -73,7 +73,7 @@ ERR_OK, ERR_BAD_ARGUMENT, ERR_HASH_MISMATCH, ERR_BUSY, ERR_RANGE, ERR_NOT_READY 
 
 #: loop_state scalars (mc_fw_t fields), then the block states: (prefix, model class)
 SCALARS = ("theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div")
-BLOCK_STATES = (("pos", McPosPi), ("rcsmc", McRcsmc), ("csmc", McCsmc), ("vel_pi", McVelPi), ("eso", McEso))
+BLOCK_STATES = (("pos", mc_pos_pi), ("rcsmc", mc_rcsmc), ("csmc", mc_csmc), ("vel_pi", mc_vel_pi), ("eso", mc_eso))
 #: the velocity controller of each CONTROLLERS code (its BLOCK_STATES prefix)
 CONTROLLER_BLOCK = ("rcsmc", "csmc", "vel_pi")
 
@@ -287,13 +287,13 @@ class DspFirmwareModel(_DspFirmware):
         for name in ("pos_div", "iq_ref", "sat"):
             getattr(self, name)[mask] = 0
 
-    def _step(self, prefix: str, mask: np.ndarray, *inputs) -> dict[str, np.ndarray]:
+    def _step(self, prefix: str, mask: np.ndarray, *inputs) -> tuple[np.ndarray, ...]:
         """Step block ``prefix`` on the elements of ``mask`` only (the others keep their state);
         outputs are 0 outside ``mask``."""
         st = self.st[prefix]
         if mask.all() and (self.set_of == self.set_of[0]).all():
             return self._sets[self.set_of[0]][prefix].step(st, *inputs)
-        out = {k: zeros(self.batch) for k in self.blocks[prefix].outputs}
+        out = tuple(zeros(self.batch) for _ in self.blocks[prefix].OUTPUTS)
         for g, blocks in enumerate(self._sets):  # each coefficient set on its own elements
             m = mask & (self.set_of == g)
             if m.any():
@@ -303,8 +303,8 @@ class DspFirmwareModel(_DspFirmware):
                 res = blk.step(sub, *(np.asarray(x)[m] for x in inputs))
                 w[m] = state_to_words(sub)
                 self.st[prefix] = words_to_state(st, w)
-                for k in blk.outputs:
-                    out[k][m] = res[k]
+                for o, r in zip(out, res):
+                    o[m] = r
         return out
 
     def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
@@ -343,7 +343,7 @@ class DspFirmwareModel(_DspFirmware):
         run = self.motion != 0
         position = self.motion == 1
         pos_now = position & (self.pos_div == 0)  # the position loop's own period
-        w_ref = self._step("pos", pos_now, self.theta_ref, theta)["w_ref"]
+        w_ref, _ = self._step("pos", pos_now, self.theta_ref, theta)
         self.omega_ref = np.where(pos_now, w_ref, self.omega_ref)
         self.pos_div = np.where(position, (self.pos_div + 1) % self.pos_per_vel, self.pos_div)
         iq, sat = zeros(self.batch), zeros(self.batch)
@@ -351,8 +351,8 @@ class DspFirmwareModel(_DspFirmware):
         for c, prefix in enumerate(CONTROLLER_BLOCK):
             m = run & (self.controller == c)
             extra = (z2,) if prefix == "rcsmc" else ()
-            out = self._step(prefix, m, self.omega_ref, omega, *extra)
-            iq, sat = np.where(m, out["iq_ref"], iq), np.where(m, out["sat"], sat)
+            iq_c, sat_c = self._step(prefix, m, self.omega_ref, omega, *extra)
+            iq, sat = np.where(m, iq_c, iq), np.where(m, sat_c, sat)
         self._step("eso", run, omega, iq)  # every controller: the ESO sees the realised iq_ref
         self.iq_ref, self.sat = iq, sat
         return iq.copy()

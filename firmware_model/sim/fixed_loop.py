@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.control import reference as cf
-from firmware_model.dsp import McCsmc, McEso, McPosPi, McRcsmc, McVelPi
+from firmware_model.dsp import mc_csmc, mc_eso, mc_pos_pi, mc_rcsmc, mc_vel_pi
 from firmware_model.mc_fix import to_code, to_real
 from firmware_model.plant.drive import PlantParams
 from firmware_model.sim import float_loop
@@ -81,7 +81,7 @@ SIGNALS = {
     )
 }
 
-FIXED_BLOCKS = {"rcsmc": McRcsmc, "csmc": McCsmc, "pi": McVelPi}
+FIXED_BLOCKS = {"rcsmc": mc_rcsmc, "csmc": mc_csmc, "pi": mc_vel_pi}
 
 
 class FixedVelocity:
@@ -93,10 +93,10 @@ class FixedVelocity:
     def __init__(self, kind: str, params: Params | None = None):
         p = self.params = params or default_params()
         self.kind = kind
-        # McRcsmc | McCsmc | McVelPi: their step()s differ (z2 for rcsmc only), kind decides
+        # mc_rcsmc | mc_csmc | mc_vel_pi: their step()s differ (z2 for rcsmc only), kind decides
         self.ctl: Any = FIXED_BLOCKS[kind](p)
-        self.eso = McEso(p) if kind == "rcsmc" else None
-        self.pos = McPosPi(p)
+        self.eso = mc_eso(p) if kind == "rcsmc" else None
+        self.pos = mc_pos_pi(p)
         self.th_fmt = self.pos.th_fmt
         self.w_base, self.i_base = p.derived.w_base_rad_s, p.derived.i_base_a
         self.ts, self.g = p.derived.ts_velocity_s, p.derived.g
@@ -114,7 +114,8 @@ class FixedVelocity:
         """mc_pos_pi: rad in (quantised to ``position`` codes, turns), rad/s out."""
         tr = to_code([theta_ref / (2 * math.pi)], self.th_fmt)
         th = to_code([theta / (2 * math.pi)], self.th_fmt)
-        return float(to_real(self.pos.step(self.st_pos, tr, th)["w_ref"], self.w_fmt)[0]) * self.w_base
+        w_ref, _ = self.pos.step(self.st_pos, tr, th)
+        return float(to_real(w_ref, self.w_fmt)[0]) * self.w_base
 
     def step(self, w_ref: float, omega: float) -> float:
         wr = to_code([w_ref / self.w_base], self.w_fmt)
@@ -122,11 +123,11 @@ class FixedVelocity:
         self._e = float(to_real(wr - w, self.w_fmt)[0]) * self.w_base
         if self.eso:
             assert self.st_eso is not None  # reset() gives an ESO its state
-            out = self.ctl.step(self.st, wr, w, self.st_eso.z2)
-            self.eso.step(self.st_eso, w, out["iq_ref"])
+            iq, _ = self.ctl.step(self.st, wr, w, self.st_eso.z2)
+            self.eso.step(self.st_eso, w, iq)
         else:
-            out = self.ctl.step(self.st, wr, w)
-        return float(to_real(out["iq_ref"], self.iq_fmt)[0]) * self.i_base
+            iq, _ = self.ctl.step(self.st, wr, w)
+        return float(to_real(iq, self.iq_fmt)[0]) * self.i_base
 
     def state(self) -> dict[str, float]:
         """e, s1, eso_z1, eso_z2 in the float controller's SI units (rad/s, rad/s^2)."""

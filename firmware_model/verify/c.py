@@ -110,7 +110,7 @@ def _specials(m, fmt: FixFmt) -> list[int]:
 
 def random_state(m, rng: np.random.Generator, n: int) -> np.ndarray | None:
     """(n, words) random valid states of block ``m`` (None for a stateless block)."""
-    if not m.stateful:
+    if not m.STATEFUL:
         return None
     names = field_names(m.reset(1))
     cols = []
@@ -201,11 +201,11 @@ def compare(m, got, want, what: str, limit: int = 5) -> tuple[int, str]:
     if not n:
         return 0, ""
     lines = [f"{m.name} {what}: {n} of {bad.size} steps differ"]
-    names = field_names(m.reset(1)) if m.stateful else []
+    names = field_names(m.reset(1)) if m.STATEFUL else []
     for t, b in list(zip(*np.nonzero(bad)))[:limit]:
         diff = [
             f"{o}: C={int(go[j, t, b])} model={int(wo[j, t, b])}"
-            for j, o in enumerate(m.outputs)
+            for j, (o, _) in enumerate(m.OUTPUTS)
             if go[j, t, b] != wo[j, t, b]
         ]
         if wt is not None:
@@ -267,10 +267,10 @@ def verify_c(block: str | None = None, vectors: int = 1_000_000, seed: int = 1, 
         _, tc = c_case(m, st, ins, trace=False, handle=handle)
         tm_notrace = model_step_time(m, st, ins)
         total = max(vectors // 10, 1000)
-        batch = 50 if m.stateful else total
+        batch = 50 if m.STATEFUL else total
         steps = max(total // batch, 1)
         seq = sequences(m, rng, steps, batch)
-        s0 = state_to_words(m.reset(batch)) if m.stateful else None
+        s0 = state_to_words(m.reset(batch)) if m.STATEFUL else None
         want, _ = model_case(m, s0, seq)
         got, _ = c_case(m, s0, seq, handle=handle)
         bad2, rep2 = compare(m, got, want, "sequences")

@@ -68,7 +68,7 @@ def _ptr(a: np.ndarray | None):
 
 
 def _words(model) -> int:
-    return state_words(model.reset(1)) if model.stateful else 0
+    return state_words(model.reset(1)) if model.STATEFUL else 0
 
 
 def run_c(
@@ -80,33 +80,33 @@ def run_c(
     h = handle or lib()
     inputs = np.ascontiguousarray(inputs, dtype=np.int64)
     n_in, steps, batch = inputs.shape
-    if n_in != len(model.inputs):
-        raise ValueError(f"{model.name}: {n_in} inputs, expected {len(model.inputs)}")
-    out = np.zeros((max(len(model.outputs), 1), steps, batch), dtype=np.int64)
+    if n_in != len(model.INPUTS):
+        raise ValueError(f"{model.name}: {n_in} inputs, expected {len(model.INPUTS)}")
+    out = np.zeros((max(len(model.OUTPUTS), 1), steps, batch), dtype=np.int64)
     w = _words(model)
-    if not model.stateful:
+    if not model.STATEFUL:
         state = None  # the stateless block has no state and no trace
     elif state is None or state.shape != (batch, w) or state.dtype != np.int64 or not state.flags.c_contiguous:
         raise ValueError(f"{model.name}: state must be C-contiguous int64 ({batch}, {w})")
-    tr = np.zeros((steps, batch, w), dtype=np.int64) if trace and model.stateful else None
-    cw = coef_words(model.params) if model.uses_coefs and not default_coefs else None  # held until the call returns
+    tr = np.zeros((steps, batch, w), dtype=np.int64) if trace and model.STATEFUL else None
+    cw = coef_words(model.params) if model.USES_COEFS and not default_coefs else None  # held until the call returns
     status = h.mc_dsp_run(
         BLOCK_ID[model.name], _ptr(state), _ptr(cw), batch, steps, inputs.reshape(-1), _ptr(out), _ptr(tr)
     )
     if status:
         raise RuntimeError(f"mc_dsp_run({model.name}) returned {status}")
-    return out[: len(model.outputs)], tr
+    return out[: len(model.OUTPUTS)], tr
 
 
 def run_model(model, state_words_: np.ndarray | None, inputs: np.ndarray, trace: bool = True):
     """The model over the same arrays as :func:`run_c` (state updated in place)."""
     inputs = np.asarray(inputs, dtype=np.int64)
     n_in, steps, batch = inputs.shape
-    out = np.zeros((len(model.outputs), steps, batch), dtype=np.int64)
-    if not model.stateful:
+    out = np.zeros((len(model.OUTPUTS), steps, batch), dtype=np.int64)
+    if not model.STATEFUL:
         res = model.step(None, *inputs.reshape(n_in, -1))
-        for j, name in enumerate(model.outputs):
-            out[j] = res[name].reshape(steps, batch)
+        for j, o in enumerate(res):
+            out[j] = o.reshape(steps, batch)
         return out, None
     if state_words_ is None:
         raise ValueError(f"{model.name}: a stateful block needs its state words")
@@ -114,8 +114,8 @@ def run_model(model, state_words_: np.ndarray | None, inputs: np.ndarray, trace:
     tr = np.zeros((steps, batch, state_words_.shape[1]), dtype=np.int64) if trace else None
     for t in range(steps):
         res = model.step(st, *inputs[:, t])
-        for j, name in enumerate(model.outputs):
-            out[j, t] = res[name]
+        for j, o in enumerate(res):
+            out[j, t] = o
         if tr is not None:
             tr[t] = state_to_words(st)
     state_words_[...] = state_to_words(st)
@@ -145,8 +145,8 @@ def run_runner(exe, records, workdir, env=None, timeout: float = 600):
             n_in, steps, batch = inputs.shape
             w = _words(model)
             st = np.zeros((batch, 0), dtype=np.int64) if state is None else np.ascontiguousarray(state)
-            n_out = len(model.outputs)
-            coefs = coef_words(model.params) if model.uses_coefs else np.zeros(0, dtype=np.int64)
+            n_out = len(model.OUTPUTS)
+            coefs = coef_words(model.params) if model.USES_COEFS else np.zeros(0, dtype=np.int64)
             np.array([BLOCK_ID[model.name], batch, steps, w, n_in, n_out, 1, len(coefs)], dtype=np.int64).tofile(fp)
             coefs.tofile(fp)
             st.tofile(fp)

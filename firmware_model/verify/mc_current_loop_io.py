@@ -79,7 +79,7 @@ def _code(handle, signed: bool) -> int:
 async def reset(dut) -> None:
     """Start the clock (once), hold ``rst`` for :data:`RESET_CYCLES` clocks
     with ``in_valid = '0'`` and the inputs at zero; returns after a falling
-    edge with ``rst = '0'``: the state is cleared (the model's reset_state)."""
+    edge with ``rst = '0'``: the state is cleared (the model's reset)."""
     _ensure_clock(dut)
     await FallingEdge(dut.clk)
     dut.rst.value = 1

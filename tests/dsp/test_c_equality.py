@@ -52,9 +52,9 @@ def model():
 
 def _seq(m, seed, total):
     rng = np.random.default_rng(seed)
-    batch = SEQ_BATCH if m.stateful else total
+    batch = SEQ_BATCH if m.STATEFUL else total
     steps = max(total // batch, 1)
-    return (_common.state_to_words(m.reset(batch)) if m.stateful else None), sequences(m, rng, steps, batch)
+    return (_common.state_to_words(m.reset(batch)) if m.STATEFUL else None), sequences(m, rng, steps, batch)
 
 
 # --- 1. random + corner vectors from random states --------------------------------
@@ -86,8 +86,8 @@ def test_c_equals_model_sequences(lib, model, name):
     got, _ = c_case(m, s0, seq, handle=lib)
     n, report = compare(m, got, want, "sequences")
     assert n == 0, report
-    if m.stateful:  # the sequences really exercise the limit and its release
-        for j, o in enumerate(m.outputs):
+    if m.STATEFUL:  # the sequences really exercise the limit and its release
+        for j, (o, _) in enumerate(m.OUTPUTS):
             if o == "sat":
                 assert (want[0][j] != 0).any() and (want[0][j] == 0).any()
 
@@ -114,7 +114,7 @@ def _check_runner(exe, model, tmp_path):
     for (m, st, ins), (status, out, tr, fin) in zip(recs, results):
         assert status == 0
         want = model_case(m, st, ins)[0]
-        got = (out, tr if m.stateful else None, fin if m.stateful else None)
+        got = (out, tr if m.STATEFUL else None, fin if m.STATEFUL else None)
         n, report = compare(m, got, want, "sanitized runner")
         assert n == 0, report
 
@@ -179,7 +179,7 @@ def test_check_table_is_the_models(model):
     for name, k in cbridge.BLOCK_ID.items():
         m = model[name]
         assert raw.mc_dsp_shape(k, shape.ctypes.data) == 0
-        assert shape.tolist() == [cbridge._words(m), len(m.inputs), len(m.outputs), int(m.uses_coefs)], name
+        assert shape.tolist() == [cbridge._words(m), len(m.INPUTS), len(m.OUTPUTS), int(m.USES_COEFS)], name
     assert raw.mc_dsp_shape(len(BLOCKS), shape.ctypes.data) == -1 and raw.mc_dsp_shape(-1, shape.ctypes.data) == -1
 
 
@@ -207,8 +207,8 @@ def test_check_entry_point_refuses_bad_arguments(model):
         assert fn(k, p, None, 1, 1, p, p, p) == 0, name
         assert fn(k, p, None, -1, 1, p, p, None) == -3 and fn(k, p, None, 1, -1, p, p, None) == -3, name
         assert fn(k, p, None, 1, 1, None, p, None) == -3, name
-        assert fn(k, None, None, 1, 1, p, p, None) == (-3 if model[name].stateful else 0), name
-        assert fn(k, p, None, 1, 1, p, None, None) == (-3 if model[name].outputs else 0), name
+        assert fn(k, None, None, 1, 1, p, p, None) == (-3 if model[name].STATEFUL else 0), name
+        assert fn(k, p, None, 1, 1, p, None, None) == (-3 if model[name].OUTPUTS else 0), name
 
 
 def test_src_holds_the_firmware_only():
@@ -280,7 +280,7 @@ def _len(arr: str) -> int:
     return int(default_params().spec["dsp"]["moving_average_len"])
 
 
-@pytest.mark.parametrize("name", [n for n in NAMES if BLOCKS[n].stateful])
+@pytest.mark.parametrize("name", [n for n in NAMES if BLOCKS[n].STATEFUL])
 def test_struct_fields_equal_dataclass(model, name):
     headers = {n: (gcc.INCLUDE / f"{n}.h").read_text() for n in NAMES}
     assert _c_fields(name, headers) == _common.field_names(model[name].reset(1))
@@ -335,7 +335,7 @@ def test_budget_refuses_too_wide_formats(tmp_path):
         .replace("pi_c4          = { sif = [0, 12, 16] }", "pi_c4          = { sif = [0, 16, 16] }")
     )
     # the loader builds every block once, so the spec is refused there, naming the coefficient
-    with pytest.raises(SpecError, match=r"McVelPi cannot compute.*mc_fix_mult.*65 bits.*pi_c4 \(0,16,16\)"):
+    with pytest.raises(SpecError, match=r"mc_vel_pi cannot compute.*mc_fix_mult.*65 bits.*pi_c4 \(0,16,16\)"):
         load_params(spec)
 
 

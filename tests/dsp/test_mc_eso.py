@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.dsp import McEso
+from firmware_model.dsp import mc_eso
 
 from .codes import S, code, cval, real
 
@@ -15,7 +15,7 @@ from .codes import S, code, cval, real
 def test_eso_z2_converges_to_a_constant_disturbance():
     """Plant omega[k+1] = omega[k] + eso_g_ts iq + h (h per period, speed_rpm),
     iq nearly cancelling h (the speed drifts slowly): z2 settles to h."""
-    m = McEso()
+    m = mc_eso()
     g = cval("eso_g_ts")
     iq_c = code(np.array([0.0, 0.1, -0.2, 0.3]), S["iq_ref"])
     drift = np.array([0.0, 1e-6, -2e-6, 5e-7])

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.dsp import McPower
+from firmware_model.dsp import mc_power
 
 from .codes import P, S, real
 
 
 def test_power_within_stated_error_odd_and_monotone():
-    m = McPower()
+    m = mc_power()
     alpha = P.spec["gains"]["alpha"]
     e = np.unique(
         np.concatenate(
@@ -26,14 +26,14 @@ def test_power_within_stated_error_odd_and_monotone():
     )
     e = np.unique(np.concatenate([e, -e]))
     e = e[(e >= S["omega_err"].min_code + 1) & (e <= S["omega_err"].max_code)]
-    t = m(e)
+    (t,) = m(e)
     x = real(e, S["omega_err"])
     ideal = np.sign(x) * np.minimum(np.abs(x), 1.0) ** alpha
     err = np.abs(real(t, S["power_term"]) - ideal)
     bound = m.max_error()
     assert err.max() <= bound, (err.max(), bound)
     assert bound < 0.01  # 1024 intervals, alpha = 0.5: chord error 2**-7 on the first interval
-    assert np.array_equal(m(-e), -t) and m(np.zeros(1, np.int64))[0] == 0
+    assert np.array_equal(m(-e)[0], -t) and m(np.zeros(1, np.int64))[0][0] == 0
     assert np.all(np.diff(t) >= 0)
     # away from the first intervals the error is near the table's quantisation
     far = np.abs(x) > 0.05

@@ -7,19 +7,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.dsp import McRcsmc
+from firmware_model.dsp import mc_rcsmc
 
 from .codes import S, code, cval, real
 
 
 def test_rcsmc_feed_forward_cancels_the_disturbance_estimate():
     """e = 0 and a steady reference: u = -inv_g_ts z2 (+ s1 = 0)."""
-    m = McRcsmc()
+    m = mc_rcsmc()
     z2 = code(np.array([1e-4, -2e-4, 3e-3]), S["eso_z2"])
     st = m.reset(3)
     wr = code(np.full(3, 0.25), S["omega"])
     for _ in range(3):
-        out = m.step(st, wr, wr, z2)
+        iq, _ = m.step(st, wr, wr, z2)
     expect = np.clip(-cval("inv_g_ts") * real(z2, S["eso_z2"]), -cval("cur_limit"), cval("cur_limit"))
-    assert np.abs(real(out["iq_ref"], S["iq_ref"]) - expect).max() < 1e-8
+    assert np.abs(real(iq, S["iq_ref"]) - expect).max() < 1e-8
     assert not st.s1.any()  # sigma = 0 -> no switching increment

@@ -25,7 +25,7 @@ def _check_against_float(m: mc_adc_scale) -> int:
     format) within the bound; returns the number of saturated codes."""
     f = m.adc_fmt
     adc = np.arange(f.max_code + 1, dtype=np.int64)
-    i_a, i_b = m.process(adc, adc[::-1])
+    i_a, i_b = m(adc, adc[::-1])
     assert np.array_equal(i_b, i_a[::-1])
     off, sc = m.params.coefs["adc_offset"], m.params.coefs["adc_scale"]
     lsb = 2.0**-m.i_fmt.f
@@ -40,7 +40,7 @@ def test_model_within_bound_of_float_paper_spec():
     m = mc_adc_scale()
     assert _check_against_float(m) == 0
     # the paper's scale is 2**-11: exact, mid-code is 0, the ends are -1 and 1 - 2**-11
-    assert m.process(np.array([2048, 0, 4095]), np.array([2047, 2049, 2048]))[0].tolist() == [0, -65536, 65504]
+    assert m(np.array([2048, 0, 4095]), np.array([2047, 2049, 2048]))[0].tolist() == [0, -65536, 65504]
 
 
 def test_model_rounds_and_saturates_for_other_scales():

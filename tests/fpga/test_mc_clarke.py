@@ -25,7 +25,7 @@ def test_model_within_bound_of_float():
     exact (i_a + 2 i_b)/sqrt(3) clamped to the format; i_alpha = i_a."""
     m = mc_clarke()
     st = m.stimulus(200_000, seed=3)
-    i_alpha, i_beta = m.process(st["i_a"], st["i_b"])
+    i_alpha, i_beta = m(st["i_a"], st["i_b"])
     assert np.array_equal(i_alpha, st["i_a"])
     lsb = 2.0**-m.out_fmt.f
     ideal = (st["i_a"] + 2.0 * st["i_b"]) * 2.0**-m.in_fmt.f / math.sqrt(3)
@@ -42,6 +42,6 @@ def test_model_balanced_three_phase():
     amp = 0.9
     f = m.in_fmt
     q = lambda x: np.round(x * 2**f.f).astype(np.int64)  # noqa: E731  (edges only)
-    i_alpha, i_beta = m.process(q(amp * np.cos(t)), q(amp * np.cos(t - 2 * np.pi / 3)))
+    i_alpha, i_beta = m(q(amp * np.cos(t)), q(amp * np.cos(t - 2 * np.pi / 3)))
     lsb = 2.0**-m.out_fmt.f
     assert np.max(np.abs(i_beta * lsb - amp * np.sin(t))) <= m.error_bound() + 3 * lsb / 2 / math.sqrt(3)

@@ -109,7 +109,7 @@ def test_integrator_bounded_and_released_paper_gains():
     at every step (the integrator SAT never acts)."""
     m = mc_current_pi()
     seq = m.sequences(50_000, seed=2)
-    st = m.reset_state(len(seq["i_d"]))
+    st = m.reset(len(seq["i_d"]))
     bound = (m.vl << (40 - 16)) + 1
     for t in range(seq["i_d"].shape[1]):
         m.step(st, *(seq[k][:, t] for k, _ in m.INPUTS))
@@ -124,7 +124,7 @@ def test_no_windup_with_slow_gains(tmp_path):
     model still matches float math from the same state."""
     m = mc_current_pi(_gains_params(tmp_path, 5.0, 5000.0))
     n = 1
-    st = m.reset_state(n)
+    st = m.reset(n)
     kp = m.params.coefs["cur_kp"].value
     big = np.full(n, int(5 * 0.95 / kp * 2**16))
     z = np.zeros(n, np.int64)

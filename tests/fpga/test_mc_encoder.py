@@ -32,7 +32,7 @@ def test_model_angle_position_speed():
 
 def test_model_first_step_and_reset():
     m = mc_encoder()
-    st = m.reset_state(3)
+    st = m.reset(3)
     c = np.array([0, 77_777, (1 << m.c_fmt.f) - 1])
     _, w, pos = m.step(st, c)
     assert np.array_equal(pos, c) and not w.any() and st["primed"].all()

@@ -13,7 +13,7 @@ from firmware_model.fpga.mc_sincos import mc_sincos
 def test_model_within_half_lsb_of_float_on_the_same_codes():
     m = mc_ipark()
     st = m.stimulus(200_000, seed=6)
-    v_alpha, v_beta = m.process(st["v_d"], st["v_q"], st["sin"], st["cos"])
+    v_alpha, v_beta = m(st["v_d"], st["v_q"], st["sin"], st["cos"])
     d, q, s, c = (st[k] * 2.0**-16 for k in ("v_d", "v_q", "sin", "cos"))
     lsb = 2.0**-m.r_fmt.f
     lo, hi = m.r_fmt.min_code * lsb, m.r_fmt.max_code * lsb
@@ -28,10 +28,10 @@ def test_ipark_undoes_park():
     rng = np.random.default_rng(7)
     n = 50_000
     th = rng.integers(0, 1 << 16, n)
-    s, c = sc.process(th)
+    s, c = sc(th)
     a, b = rng.integers(-(1 << 15), 1 << 15, (2, n))  # inside the circle of radius 1
-    d, q = pk.process(a, b, s, c)
-    a2, b2 = ip.process(d, q, s, c)
+    d, q = pk(a, b, s, c)
+    a2, b2 = ip(d, q, s, c)
     # |R(-t) R(t) - I| <= 2 e_sc (|s|+|c| < 1.5 ...): a few lsb
     tol = 4 * sc.error_bound() + 2 * 2.0**-17 * 1.5
     assert np.max(np.abs(a2 - a)) * 2.0**-16 <= tol

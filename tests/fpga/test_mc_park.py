@@ -16,7 +16,7 @@ def test_model_within_half_lsb_of_float_on_the_same_codes():
     clamped to the format, rounded once: within half an lsb, saturation included."""
     m = mc_park()
     st = m.stimulus(200_000, seed=4)
-    i_d, i_q = m.process(st["i_alpha"], st["i_beta"], st["sin"], st["cos"])
+    i_d, i_q = m(st["i_alpha"], st["i_beta"], st["sin"], st["cos"])
     a, b, s, c = (st[k] * 2.0**-16 for k in ("i_alpha", "i_beta", "sin", "cos"))
     lsb = 2.0**-m.r_fmt.f
     lo, hi = m.r_fmt.min_code * lsb, m.r_fmt.max_code * lsb
@@ -31,9 +31,9 @@ def test_model_with_true_angle_within_bound():
     rng = np.random.default_rng(5)
     n = 100_000
     th = rng.integers(0, 1 << 16, n)
-    s, c = sc.process(th)
+    s, c = sc(th)
     a, b = rng.integers(-(1 << 16), 1 << 16, (2, n))
-    i_d, i_q = m.process(a, b, s, c)
+    i_d, i_q = m(a, b, s, c)
     x = 2 * np.pi * th / 2**16
     af, bf = a * 2.0**-16, b * 2.0**-16
     bound = (np.abs(af) + np.abs(bf)) * sc.error_bound() + m.error_bound()
@@ -49,9 +49,9 @@ def test_clarke_park_of_balanced_currents_is_constant_dq():
     t = 2 * np.pi * th / 2**16
     amp = 0.75
     q = lambda x: np.round(x * 2**16).astype(np.int64)  # noqa: E731  (edges only)
-    i_alpha, i_beta = cl.process(q(amp * np.cos(t)), q(amp * np.cos(t - 2 * np.pi / 3)))
-    s, c = sc.process(th)
-    i_d, i_q = pk.process(i_alpha, i_beta, s, c)
+    i_alpha, i_beta = cl(q(amp * np.cos(t)), q(amp * np.cos(t - 2 * np.pi / 3)))
+    s, c = sc(th)
+    i_d, i_q = pk(i_alpha, i_beta, s, c)
     tol = 2 * amp * sc.error_bound() + cl.error_bound() * 2 + 4 * 2.0**-16
     assert np.max(np.abs(i_d * 2.0**-16 - amp)) <= tol
     assert np.max(np.abs(i_q * 2.0**-16)) <= tol

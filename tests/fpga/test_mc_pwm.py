@@ -59,7 +59,7 @@ def test_svpwm_into_pwm_realises_the_voltage():
         r, t = np.sqrt(rng.random()), rng.random() * 2 * np.pi
         a = np.array([int(np.floor(r * np.cos(t) * 2**16))])
         b = np.array([int(np.floor(r * np.sin(t) * 2**16))])
-        cmps = [int(c[0]) for c in sv.process(a, b)]
+        cmps = [int(c[0]) for c in sv(a, b)]
         n = 5 * P
         o = pw.run({p: np.full(n, c) for p, c in zip(PHASES, cmps)})
         per = slice(2 * P, 4 * P)  # the second period: the first with the loaded compares

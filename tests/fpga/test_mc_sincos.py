@@ -17,9 +17,9 @@ def test_model_within_bound_of_float_sin_cos_every_angle():
     within the bound derived from the table size and formats, and the bound
     is not loose (the worst case reaches 80 % of it)."""
     m = mc_sincos()
-    th_fmt = m.signal_fmt("theta_elec")
+    th_fmt = m.fmt("theta_elec")
     th = np.arange(th_fmt.max_code + 1, dtype=np.int64)
-    s, c = m.process(th)
+    s, c = m(th)
     x = 2 * np.pi * th / 2.0**th_fmt.f
     lsb = 2.0**-m.y_fmt.f
     err = max(np.max(np.abs(s * lsb - np.sin(x))), np.max(np.abs(c * lsb - np.cos(x))))
@@ -36,14 +36,14 @@ def test_model_structure():
     n, fb = m.n, m.frac_bits
     assert (n, fb) == (1024, 6)
     k = np.arange(n, dtype=np.int64)
-    s, c = m.process(k << fb)
+    s, c = m(k << fb)
     assert np.array_equal(s, m.table) and np.array_equal(c, np.roll(m.table, -n // 4))
     th = np.arange(1 << 16, dtype=np.int64)
-    s, c = m.process(th)
+    s, c = m(th)
     assert np.array_equal(c, s[(th + (1 << 14)) & 0xFFFF])
     # the last interval interpolates between T[N-1] and T[0]: monotone up to 0
     last = s[-(1 << fb) :]
-    assert np.all(np.diff(last) >= 0) and last[-1] <= 0 <= int(m.process(0)[0])
+    assert np.all(np.diff(last) >= 0) and last[-1] <= 0 <= int(m(0)[0])
     # the step format holds every neighbour difference and is the narrowest
     d = np.roll(m.table, -1) - m.table
     f = step_fmt(m.table, m.t_fmt)
@@ -55,6 +55,6 @@ def test_model_structure():
 def test_model_scalar_and_array_agree():
     m = mc_sincos()
     th = np.array([0, 1, 12345, 65535], dtype=np.int64)
-    s, c = m.process(th)
+    s, c = m(th)
     for k, t in enumerate(th):
-        assert m.process(int(t)) == (int(s[k]), int(c[k]))
+        assert m(int(t)) == (int(s[k]), int(c[k]))

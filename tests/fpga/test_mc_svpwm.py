@@ -30,7 +30,7 @@ def test_model_within_bound_of_svpwm_one():
     m = mc_svpwm()
     st = m.stimulus(60_000, seed=7)
     a, b = st["v_alpha"], st["v_beta"]
-    got = np.array(m.process(a, b))
+    got = np.array(m(a, b))
     ref = _float_compares(m, a, b)
     err = np.abs(got - ref)
     assert np.all(err <= m.error_bound(a)[None, :] + 1e-9), float(err.max())
@@ -49,7 +49,7 @@ def test_linear_region_realises_the_requested_voltage():
     r = np.sqrt(rng.random(n)) * (1 << m.v_fmt.f)
     t = rng.random(n) * 2 * np.pi
     a, b = np.floor(r * np.cos(t)).astype(np.int64), np.floor(r * np.sin(t)).astype(np.int64)
-    ca, cb, cc = m.process(a, b)
+    ca, cb, cc = m(a, b)
     p = m.period
     assert np.all((np.minimum(np.minimum(ca, cb), cc) >= 0) & (np.maximum(np.maximum(ca, cb), cc) <= p))
     # d_x - mean(d) = (v_x - mean v) / sqrt(3); v_alpha = (2 d_a - d_b - d_c)/3 * sqrt(3)
@@ -65,13 +65,13 @@ def test_linear_region_realises_the_requested_voltage():
 def test_zero_vector_and_sector_boundaries():
     m = mc_svpwm()
     p = m.period
-    assert [int(x[0]) for x in m.process(np.array([0]), np.array([0]))] == [(p + 1) // 2] * 3
+    assert [int(x[0]) for x in m(np.array([0]), np.array([0]))] == [(p + 1) // 2] * 3
     # |v| = 1 at 30 degrees (a sector boundary after injection's symmetry): one
     # leg at P, one at 0 -- the linear limit, just reached
     one = 1 << m.v_fmt.f
     a = np.array([int(np.floor(np.cos(np.pi / 6) * one + 0.5))])
     b = np.array([int(np.floor(np.sin(np.pi / 6) * one + 0.5))])
-    ca, cb, cc = (int(x[0]) for x in m.process(a, b))
+    ca, cb, cc = (int(x[0]) for x in m(a, b))
     assert ca in (p, p - 1) and cc in (0, 1) and abs(cb - p // 2) <= 1 + p // 1000
 
 

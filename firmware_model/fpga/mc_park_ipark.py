@@ -1,5 +1,12 @@
-"""The rotation shared by ``mc_park`` and ``mc_ipark`` (one exact sum of two
-exact products, rounded once)."""
+"""``mc_park_ipark``: Park and inverse Park on one set of four multipliers.
+
+Bit-true model of ``fpga_vhdl/mc_park_ipark.vhd``, the entity ``mc_current_loop``
+shares between the two transforms (they never run in the same clock), and of which
+``mc_park`` and ``mc_ipark`` are the two halves: one exact sum of two exact products,
+rounded once.  Not a block of its own in ``BLOCKS``: its two output strobes do not fit
+the one-strobe stream bench, and its two halves are checked as ``mc_park`` and
+``mc_ipark``.
+"""
 
 from __future__ import annotations
 
@@ -8,15 +15,15 @@ import numpy as np
 from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
 
 
-def rotate(x, y, x_fmt: FixFmt, s, c, sc_fmt: FixFmt, r_fmt: FixFmt, sign: int):
-    """``(x c + sign * y s, y c - sign * x s)`` in ``r_fmt`` (HALF_UP, SAT):
-    ``sign = +1`` is Park (rotation by ``-theta``), ``-1`` inverse Park."""
+def mc_park_ipark(x, y, x_fmt: FixFmt, s, c, sc_fmt: FixFmt, r_fmt: FixFmt, inverse: bool):
+    """``(x c + y s, y c - x s)`` in ``r_fmt`` (HALF_UP, SAT), Park (rotation by
+    ``-theta``); with ``inverse`` the inverse Park ``(x c - y s, y c + x s)``."""
     p_fmt = mc_fix_mult_fmt(x_fmt, sc_fmt)
     xc = mc_fix_mult(x, x_fmt, c, sc_fmt, p_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
     ys = mc_fix_mult(y, x_fmt, s, sc_fmt, p_fmt, Rnd.FLOOR, Ovf.WRAP)
     yc = mc_fix_mult(y, x_fmt, c, sc_fmt, p_fmt, Rnd.FLOOR, Ovf.WRAP)
     xs = mc_fix_mult(x, x_fmt, s, sc_fmt, p_fmt, Rnd.FLOOR, Ovf.WRAP)
-    if sign > 0:
+    if not inverse:
         u = mc_fix_add(xc, p_fmt, ys, p_fmt, r_fmt, Rnd.HALF_UP, Ovf.SAT)
         v = mc_fix_sub(yc, p_fmt, xs, p_fmt, r_fmt, Rnd.HALF_UP, Ovf.SAT)
     else:
