@@ -21,8 +21,8 @@ import time
 from bench_sim import best_of  # (bench/ is the script's directory)
 
 from firmware_model.analysis import experiments
-from firmware_model.sim import cosim, scenario
 from firmware_model.sim import float_loop as sim
+from firmware_model.sim import modes, scenario
 from firmware_model.spec import schema as spec
 from firmware_model.spec.params import derive
 
@@ -40,9 +40,9 @@ def main() -> None:
     rows = []
     sim.run_float(sp, sc, "rcsmc")  # compile
     for mode in ("float", "fixed", "sil"):
-        w = best_of(lambda m=mode: cosim.run(sp, sc, "rcsmc", mode=m, params=params), args.repeats)
+        w = best_of(lambda m=mode: modes.run(sp, sc, "rcsmc", mode=m, params=params), args.repeats)
         rows.append((mode, 1, w, dur / w, {"fixed": 5.0, "sil": 2.0}.get(mode, 5.0)))
-    w = best_of(lambda: cosim.run(sp, sc, "rcsmc", mode="fixed", params=params, batch=args.batch), 1)
+    w = best_of(lambda: modes.run(sp, sc, "rcsmc", mode="fixed", params=params, batch=args.batch), 1)
     rows.append(("fixed", args.batch, w, args.batch * dur / w, 100.0))
     w = best_of(lambda: sim.run_float(sp, sc, "rcsmc", batch=args.batch), args.repeats)
     rows.append(("float", args.batch, w, args.batch * dur / w, 100.0))

@@ -13,7 +13,7 @@ import pytest
 
 from firmware_model.analysis import experiments
 from firmware_model.cli import hilkit as cli
-from firmware_model.sim import cosim, scenario
+from firmware_model.sim import modes, scenario
 from firmware_model.sim.trace import Trace, first_divergence
 from firmware_model.spec import schema as spec_mod
 
@@ -41,7 +41,7 @@ def test_cosim_with_the_firmware_c_as_dsp():
     as real code, against the model."""
     sp = spec_mod.load()
     sc = scenario.load("load")
-    a = cosim.run(sp, sc, "csmc", mode="fixed")
-    b = cosim.run(sp, sc, "csmc", mode="cosim", dsp="c")
+    a = modes.run(sp, sc, "csmc", mode="fixed")
+    b = modes.run(sp, sc, "csmc", mode="cosim", dsp="c")
     assert b.meta["dsp"] == "c"
     assert first_divergence(a, b) is None, first_divergence(a, b)

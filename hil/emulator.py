@@ -10,7 +10,7 @@ Plants (``plant=``):
   eq. 8 torque), integrated exactly over each velocity-loop period (zero-order hold of
   iq_ref); the firmware reads the exact angle and speed, as codes.
 - ``"fpga"`` (:class:`FpgaPlant`): the drive behind the DSP as the firmware modes of the
-  simulator have it (firmware_model/sim/cosim.py) -- the bit-true FPGA (``mc_current_loop``:
+  simulator have it (firmware_model/sim/modes.py) -- the bit-true FPGA (``mc_current_loop``:
   encoder acquisition, current PI, SVPWM) at the PWM rate and the float PMSM with its
   inverter, ADC and encoder; the firmware reads the FPGA's speed and position registers and
   its iq_ref reaches the FPGA at the next velocity period.  The same loop as ``hilkit sim
@@ -113,12 +113,12 @@ class FpgaPlant:
     :meth:`measure` at a velocity instant runs that period's FPGA step (with the current
     reference latched from the DSP's last step) and returns its (position, omega) codes;
     :meth:`step` hands the DSP's new iq_ref code over and runs the velocity period's PWM
-    periods -- the timing of cosim.firmware_loop."""
+    periods -- the timing of modes.firmware_loop."""
 
     def __init__(self, params, load_nm: float = 0.0):
         from firmware_model.fpga.mc_current_loop import mc_current_loop
         from firmware_model.plant.drive import PlantParams
-        from firmware_model.sim.cosim import DrivePlant
+        from firmware_model.sim.modes import DrivePlant
 
         spec = params.spec
         self.top = mc_current_loop(params)

@@ -1,4 +1,4 @@
-"""The firmware in closed loop (firmware_model/sim/cosim.py): fixed (bit-true
+"""The firmware in closed loop (firmware_model/sim/modes.py): fixed (bit-true
 model) and sil (the firmware C built by gcc) in lock step on the paper's
 three experiments, the fixed loop against the float reference, the trace's
 codes and formats, and the CLI (``hilkit sim --mode``).  The cosim mode
@@ -13,8 +13,8 @@ import pytest
 
 from firmware_model.analysis import experiments
 from firmware_model.cli import hilkit as cli
-from firmware_model.sim import cosim, scenario
 from firmware_model.sim import float_loop as sim
+from firmware_model.sim import modes, scenario
 from firmware_model.sim.trace import Trace, first_divergence
 from firmware_model.spec import schema as spec_mod
 
@@ -92,7 +92,7 @@ def test_fixed_tracks_the_float_reference(paper_runs, name):
 
 def test_trace_codes_and_formats():
     sc = scenario.load("step")
-    tr = cosim.run(SPEC, sc, "csmc", mode="fixed")
+    tr = modes.run(SPEC, sc, "csmc", mode="fixed")
     fmts = tr.meta["formats"]
     for name in ("adc_a", "enc_count", "fpga.cmp_a", "fpga.omega", "fpga.position", "dsp.iq_ref"):
         s, i, f = fmts[name]
@@ -113,20 +113,20 @@ def test_trace_codes_and_formats():
 
 
 def test_batch_of_fixed_drives_equals_single_runs():
-    one = cosim.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed")
-    many = cosim.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed", batch=3)
+    one = modes.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed")
+    many = modes.run(SPEC, scenario.load("load"), "rcsmc", mode="fixed", batch=3)
     for k in range(3):
         assert first_divergence(one, many.drive(k)) is None
     # feedback noise is drawn per drive (Monte Carlo), as in the float simulator
-    noisy = cosim.run(SPEC, scenario.load("noise"), "rcsmc", mode="fixed", batch=2)
+    noisy = modes.run(SPEC, scenario.load("noise"), "rcsmc", mode="fixed", batch=2)
     assert not np.array_equal(noisy["dsp.omega"][:, 0], noisy["dsp.omega"][:, 1])
 
 
 def test_unknown_mode_and_dsp_refused(capsys):
     with pytest.raises(ValueError, match="mode 'hw'"):
-        cosim.run(SPEC, scenario.load("step"), "pi", mode="hw")
+        modes.run(SPEC, scenario.load("step"), "pi", mode="hw")
     with pytest.raises(ValueError, match="DSP implementation 'fpga'"):
-        cosim.make_dsp("fpga", None)
+        modes.make_dsp("fpga", None)
     with pytest.raises(SystemExit):
         cli.main(["sim", "step", "--mode", "fixed,hw"])
     assert "choose from float, fixed, sil, cosim" in capsys.readouterr().err
@@ -156,7 +156,7 @@ def test_fixed_tracks_the_float_reference_through_the_encoder_wrap(tmp_path):
         'interp = "linear"\npoints = [[0.0, 0.0], [0.01, 3000.0]]\n'
     )
     sc = scenario.load(p)
-    a, b = sim.run_float(SPEC, sc, "pi"), cosim.run(SPEC, sc, "pi", mode="fixed")
+    a, b = sim.run_float(SPEC, sc, "pi"), modes.run(SPEC, sc, "pi", mode="fixed")
     assert np.any(np.diff(b["enc_count"]) < 0)  # the count wrapped
     assert b["fpga.position"][-1] > 1 << 17  # more than one turn, counted on
     assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0
@@ -176,7 +176,7 @@ def test_position_move_fixed_and_sil_lock_step_and_track_the_float_loop(tmp_path
     )
     sc = scenario.load(p)
     fl = sim.run_float(SPEC, sc, "rcsmc")
-    fx, sl = cosim.run(SPEC, sc, "rcsmc", mode="fixed"), cosim.run(SPEC, sc, "rcsmc", mode="sil")
+    fx, sl = modes.run(SPEC, sc, "rcsmc", mode="fixed"), modes.run(SPEC, sc, "rcsmc", mode="sil")
     assert first_divergence(fx, sl) is None, first_divergence(fx, sl)
     assert fx["theta"].max() > 80.0  # it moved
     assert np.max(np.abs(fx["theta"] - fl["theta"])) < 0.01 * 90.0

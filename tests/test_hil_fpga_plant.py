@@ -1,14 +1,14 @@
 """The emulated board with the drive's physics (hil.emulator.FpgaPlant): the
 gcc-built firmware behind the bit-true FPGA and the float PMSM is the
 simulator's sil loop -- a velocity step on the board gives, code for code,
-the firmware loop's trace (firmware_model/sim/cosim.py, fixed mode)."""
+the firmware loop's trace (firmware_model/sim/modes.py, fixed mode)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from firmware_model.sim import cosim, scenario
+from firmware_model.sim import modes, scenario
 from firmware_model.sim.firmware import CONTROLLERS, MODES
 from firmware_model.spec import schema as spec_mod
 from hil.emulator import EmulatedBoard
@@ -24,7 +24,7 @@ def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
         '[scenario]\nname = "step0"\nduration_s = 0.01\n\n[reference]\nkind = "velocity"\n'
         'interp = "step"\npoints = [[0.0, 800.0]]\n\n[load]\npoints = [[0.0, 0.0]]\n'
     )
-    tr = cosim.run(SPEC, scenario.load(p), controller, mode="fixed")
+    tr = modes.run(SPEC, scenario.load(p), controller, mode="fixed")
     board = EmulatedBoard(plant="fpga")
     target = int(tr["dsp.omega_ref"][0])
     assert board.lib.mc_fw_emu_motion_start(board.h, MODES["velocity"], CONTROLLERS[controller], target) == 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from firmware_model.cli import hilkit as cli
-from firmware_model.sim import cosim, fixed_loop, scenario
+from firmware_model.sim import fixed_loop, modes, scenario
 from firmware_model.sim.scenario import ScenarioError
 from firmware_model.spec import schema as spec_mod
 
@@ -169,7 +169,7 @@ def test_a_duration_below_one_period_is_refused_by_the_run(tmp_path):
     f.write_text("[scenario]\nduration_s = 1e-9\n[reference]\npoints = [[0.0, 100.0]]\n")
     sc = scenario.load(f)
     with pytest.raises(ScenarioError, match=r"scenario\.duration_s: 1e-09 s is shorter than one PWM period"):
-        cosim.run(SPEC, sc, "pi", mode="fixed")
+        modes.run(SPEC, sc, "pi", mode="fixed")
     with pytest.raises(ScenarioError, match=r"scenario\.duration_s: 1e-09 s is shorter than one PWM period"):
         fixed_loop.run_fixed(SPEC, sc, "pi")
     f.write_text(
@@ -188,7 +188,7 @@ def test_a_perturbed_motor_the_plant_cannot_step_is_refused(tmp_path):
     f = tmp_path / "hot_scenario.toml"
     f.write_text(OK + "[perturbation]\nrs_scale = 10.0\n")
     with pytest.raises(ScenarioError, match=r"perturbation\.rs_scale: the perturbed motor .* electrical rate"):
-        cosim.run(sp, scenario.load(f), "pi", mode="fixed")
+        modes.run(sp, scenario.load(f), "pi", mode="fixed")
     f.write_text(OK + "[perturbation]\nrs_scale = 1.0\n")
-    tr = cosim.run(sp, scenario.load(f), "pi", mode="fixed")
+    tr = modes.run(sp, scenario.load(f), "pi", mode="fixed")
     assert all(np.isfinite(tr[n]).all() for n in ("omega", "i_d", "i_q"))

@@ -368,12 +368,12 @@ def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
     """What the loader accepts the bit-true firmware runs (position and velocity), with finite
     signals (the C and the VHDL of these specs were checked equal to the model by hand: sil and
     cosim need the spec's generated files in the tree)."""
-    from firmware_model.sim import cosim, scenario
+    from firmware_model.sim import modes, scenario
 
     spec = tmp_path / "x.toml"
     spec.write_text(_sub(pattern, repl), encoding="utf-8")
     sp = load(spec)
     for text in (SHORT, SHORT.replace("[reference]\n", '[reference]\nkind = "position"\n')):
         (tmp_path / "s.toml").write_text(text)
-        tr = cosim.run(sp, scenario.load(tmp_path / "s.toml"), "rcsmc", mode="fixed")
+        tr = modes.run(sp, scenario.load(tmp_path / "s.toml"), "rcsmc", mode="fixed")
         assert all(np.isfinite(tr[n]).all() for n in ("omega", "i_q", "iq_ref", "theta"))

@@ -76,13 +76,13 @@ class RangeStat:
 
 def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None) -> dict[str, RangeStat]:
     """The ranges of every spec signal over the fixed-mode ``runs``."""
-    from firmware_model.sim import cosim
+    from firmware_model.sim import modes
 
     params = params or accept(spec)
     named = {n: s.fmt for n, s in params.signals.items()}
     with RangeMonitor(named) as mon:  # one monitor merges the runs
         for sc, ctl in runs:
-            cosim.run(spec, sc, ctl, mode="fixed", params=params)
+            modes.run(spec, sc, ctl, mode="fixed", params=params)
     merged = mon.stats
     return {n: RangeStat(n, named[n], *merged[n]) for n in named if n in merged}
 
@@ -149,8 +149,8 @@ def propose(
     """The smallest formats (see the module doc) for ``signals`` (default:
     every signal the runs produce) keeping each ``tol`` signal of every run
     within its tolerance of the float reference."""
-    from firmware_model.sim import cosim
     from firmware_model.sim import float_loop as sim
+    from firmware_model.sim import modes
 
     if not tol:
         raise ValueError("propose: give at least one tolerance (signal -> max |error|, in its unit)")
@@ -172,7 +172,7 @@ def propose(
             p = buildable(cand)
             worst = dict.fromkeys(tol, 0.0)
             for (sc, ctl), ref in zip(runs, refs):
-                tr = cosim.run(cand, sc, ctl, mode="fixed", params=p)
+                tr = modes.run(cand, sc, ctl, mode="fixed", params=p)
                 for s in tol:
                     worst[s] = max(worst[s], float(np.max(np.abs(tr[s] - ref[s]))))
             return worst

@@ -17,7 +17,7 @@ EXIT_NOT_RUN = 3
 
 
 def _modes(text: str) -> list[str]:
-    from firmware_model.sim.cosim import MODES
+    from firmware_model.sim.modes import MODES
 
     modes = [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]

@@ -20,7 +20,7 @@ from typing import Any
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
 from firmware_model.run.executors import SERIAL
-from firmware_model.sim import cosim, scenario
+from firmware_model.sim import modes, scenario
 from firmware_model.sim.scenario import CONTROLLERS, Scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import Spec
@@ -112,7 +112,7 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
     """The trace of one float, fixed or sil job (what a worker runs)."""
     if job.mode == "float":
         gains = Gains.of(study.spec, printed=study.gains == "paper")
-        return cosim.run(
+        return modes.run(
             study.spec,
             job.scenario,
             job.controller,
@@ -123,7 +123,7 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
             continuous=study.continuous,
             progress=progress,
         )
-    return cosim.run(
+    return modes.run(
         study.spec,
         job.scenario,
         job.controller,

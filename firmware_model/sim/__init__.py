@@ -3,7 +3,7 @@ bit-true model, the firmware C, the VHDL in GHDL) and the traces they write.
 
 Modules: :mod:`.scenario` (scenario files), :mod:`.trace` (the trace format),
 :mod:`.float_loop` (the float reference in closed loop), :mod:`.fixed_loop` (the bit-true
-outer loops), :mod:`.firmware` (the DSP firmware as model and as C), :mod:`.cosim` (the
+outer loops), :mod:`.firmware` (the DSP firmware as model and as C), :mod:`.modes` (the
 firmware loop and the mode dispatch), :mod:`.cosim_ghdl` / :mod:`.cosim_loop` (the FPGA as
 VHDL in GHDL).  Names load on first use.
 """
@@ -24,10 +24,10 @@ _API = {
     "DspFirmwareModel": "firmware",
     "DspFirmwareC": "firmware",
     "SpecMismatchError": "firmware",
-    "MODES": "cosim",
-    "DrivePlant": "cosim",
-    "firmware_loop": "cosim",
-    "run": "cosim",
+    "MODES": "modes",
+    "DrivePlant": "modes",
+    "firmware_loop": "modes",
+    "run": "modes",
     "run_cosim": "cosim_ghdl",
 }
 

@@ -1,5 +1,5 @@
 """``cosim`` mode: the FPGA current loop as the VHDL (``fpga_vhdl/mc_current_loop.vhd``)
-in GHDL through cocotb, in the loop of :func:`firmware_model.sim.cosim.firmware_loop`.
+in GHDL through cocotb, in the loop of :func:`firmware_model.sim.modes.firmware_loop`.
 
 The loop runs inside the simulator's Python (:mod:`firmware_model.sim.cosim_loop`);
 this side writes a job file, runs the simulations (the runs split over the

@@ -1,5 +1,5 @@
 """The cocotb side of ``hilkit sim --mode cosim`` (firmware_model/sim/cosim_ghdl.py):
-the closed loop of firmware_model.sim.cosim.firmware_loop with the DUT
+the closed loop of firmware_model.sim.modes.firmware_loop with the DUT
 ``mc_current_loop`` as the FPGA, one period per handshake.
 
 The job file (``HILKIT_COSIM_JOB``) names the spec, the DSP implementation
@@ -18,7 +18,7 @@ import numpy as np
 
 from firmware_model.build import accept, load_spec
 from firmware_model.sim import scenario as scenario_mod
-from firmware_model.sim.cosim import firmware_loop, make_dsp
+from firmware_model.sim.modes import firmware_loop, make_dsp
 from firmware_model.verify.mc_current_loop_io import read_state, reset, step
 
 
