@@ -2,7 +2,7 @@
 
 Exit codes: 0 success; 1 a check found something (stale generated files);
 2 bad input (spec, arguments) -- with one message naming file, key and reason; 3 (sim) the
-executor could not be started or reached, nothing ran; board: see cli/board.py.
+executor could not be started or reached, nothing ran; board: see cli/board/__init__.py.
 """
 
 from __future__ import annotations

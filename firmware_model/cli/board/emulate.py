@@ -1,0 +1,116 @@
+"""``hilkit board emulate``: the firmware C built with gcc, with a plant, on a pty and/or a
+python-can bus, until SIGTERM or Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+from firmware_model.inputs import Arg, InputError, Real, output_file
+from hil import protocol
+from hil.transport import Link
+
+from ._common import spec_option, spec_params
+
+PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
+
+
+def cmd_emulate(args) -> int:
+    import serial
+
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+
+    if not (args.rs485 or args.can):
+        raise InputError("--rs485/--can", "", "give one or both: the links the board listens on")
+    if args.can and (problem := Link().check(f"can:{args.can}")):
+        raise InputError("--can", "", problem)
+    rs485 = Path(args.rs485) if args.rs485 else None
+    port = None
+    if rs485 and (rs485.is_symlink() or not rs485.exists()):  # a new pty's link: a file made there
+        output_file(rs485, "--rs485", ())
+    elif rs485:  # an existing port, opened before anything is made (the flash file)
+        try:
+            port = serial.serial_for_url(args.rs485, timeout=0)
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise InputError("--rs485", "", f"{rs485}: cannot open it as a serial port ({e})") from None
+    params = spec_params(args)
+    flash = None
+    if args.flash is not None:  # the board's flash in a file, written through: it survives a kill
+        from hil.emulator import FlashFile, FlashFileError, firmware_lib
+
+        try:
+            flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
+        except FlashFileError as e:
+            raise InputError("--flash", "", str(e)) from None
+    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant)
+    links: list[PtyLink | CanLink] = []
+    where: list[str] = []
+    if port is not None:
+        links.append(PtyLink(serial_port=port))
+        where.append(f"rs485={rs485}")
+    elif rs485:  # a new pty pair; PATH becomes a symlink to its slave (as socat's link=)
+        link, slave = PtyLink.open_pty()
+        if rs485.is_symlink():
+            rs485.unlink()
+        os.symlink(slave, rs485)
+        links.append(link)
+        where.append(f"rs485={rs485} -> {slave}")
+    if args.can:
+        iface, _, chan = args.can.partition(":")
+        links.append(CanLink(iface, chan, frame_gap_s=args.frame_gap_us * 1e-6))
+        where.append(f"can={args.can} ids 0x{0x600 + args.node:03X}/0x{0x580 + args.node:03X}")
+    bt = BoardThread(board, links, speed=args.speed)
+    signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
+    print(
+        f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
+        f"{' '.join(where)} ({PLANT_TEXT[args.plant]} plant)",
+        flush=True,
+    )
+    with bt:
+        try:
+            while not bt.stop.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            pass
+    if args.rs485 and Path(args.rs485).is_symlink():
+        Path(args.rs485).unlink()
+    if flash is not None:
+        flash.close()  # every program is in the file already; msync and unlock
+    return 0
+
+
+def add(bs) -> None:
+    em = bs.add_parser(
+        "emulate",
+        help="run an emulated board until SIGTERM/Ctrl-C",
+        description="The firmware C (protocol, parameters, capture, outer loops) built "
+        "with gcc, with a plant, in simulated time: an ideal current loop (fast) "
+        "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
+        "simulator's sil loop, ~20x slower than real time).",
+    )
+    spec_option(em)
+    em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
+    em.add_argument(
+        "--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2"
+    )
+    em.add_argument(
+        "--node", type=Arg(protocol.NODE), default=protocol.PROTO.node_default, help="node address (0..127)"
+    )
+    em.add_argument("--speed", type=Arg(Real(gt=0, le=1e6)), default=1.0, help="simulated seconds per wall second")
+    em.add_argument("--load-nm", type=Arg(Real(ge=-1e3, le=1e3)), default=0.0, help="constant load torque (N m)")
+    em.add_argument(
+        "--plant",
+        choices=sorted(PLANT_TEXT),
+        default="ideal",
+        help="ideal: iq = iq_ref, exact angle and speed; fpga: the bit-true FPGA and the float plant",
+    )
+    em.add_argument("--frame-gap-us", type=Arg(Real(ge=0, le=1e6)), default=0.0, help="pause between sent CAN frames")
+    em.add_argument(
+        "--flash",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="keep the board's flash (bootloader banks) in FILE across runs",
+    )
+    em.set_defaults(func=cmd_emulate)

@@ -1,0 +1,188 @@
+"""``hilkit board image | flash``: pack or check a hilkit image, and flash it through the
+bootloader over the link or with the bench file's vendor tool."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from firmware_model.inputs import InputError, output_file
+
+from ._common import EXIT_MAY_HAVE_ACTED, RETRIES, link_loss_option, link_options, open_board, outcome_line
+
+
+def cmd_image(args) -> int:
+    """Pack a payload into an image (--target), or check an image: 0 ok, 2 not a usable input."""
+    import hil.image
+
+    if args.target is None:  # check an existing image
+        given = [
+            f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out)) if v is not None
+        ]
+        if given:
+            raise InputError(given[0], "", "packs an image: give --target with it")
+        try:
+            img = hil.image.load(args.file)
+        except hil.image.ImageError as e:
+            raise InputError(str(e), "", "") from None
+        print(f"{args.file}: ok: {img}")
+        return 0
+    out = output_file(args.out or Path(args.file).with_suffix(".hkimg"), "--out", ())
+    try:
+        version = hil.image.parse_version("0.0.0" if args.version is None else args.version)
+    except ValueError as e:
+        raise InputError("--version", "", str(e)) from None
+    try:
+        payload = Path(args.file).read_bytes()
+    except OSError as e:
+        raise InputError(args.file, "", f"cannot read the payload: {e.strerror or e}") from None
+    if not payload:
+        raise InputError(args.file, "", "empty payload")
+    try:
+        img = hil.image.Image(args.target, version, payload, args.name or "")
+        img.header()  # the name's checks
+    except ValueError as e:
+        raise InputError("--name", "", str(e)) from None
+    print(f"wrote {img.save(out)}: {img}")
+    return 0
+
+
+def _flash_failed(args) -> int:
+    """The outcome line of a failed bootloader flash and its exit code (3 or 4)."""
+    acted = outcome_line(args)
+    if not acted:
+        print("hilkit: board flash: the board did not act: nothing was written to it", file=sys.stderr)
+        return 3
+    merged = {c for h in args._boards for c in h.outcome}
+    what = (
+        "flash_commit was sent: the new image may run after the next restart"
+        if "flash_commit" in merged
+        else "nothing was committed, the board boots the image it had; the same command resumes the session "
+        "until the board restarts"
+    )
+    print(f"{acted}; {what}", file=sys.stderr)
+    return EXIT_MAY_HAVE_ACTED
+
+
+def cmd_flash(args) -> int:
+
+    import hil.flash
+    import hil.image
+    from hil.host import BoardError, BoardTimeout
+    from hil.transport import TransportError
+
+    try:
+        img = hil.image.load(args.image)
+    except hil.image.ImageError as e:
+        print(f"hilkit: board flash: {e}", file=sys.stderr)
+        return 2
+    ran = []
+
+    def run_tool(cmd, **kw):  # a tool that ran may have programmed the target even if it failed
+        import subprocess
+
+        r = subprocess.run(cmd, check=False, **kw)
+        ran.append(Path(cmd[0]).name)
+        return r
+
+    try:
+        bench = hil.flash.load_bench(args.bench) if args.bench else {}
+        if bench and hil.flash.vendor_section(bench, img.target):
+            cmd = hil.flash.vendor_flash(bench, img, run=run_tool)
+            print(f"flashed {img} with: {' '.join(cmd)}")
+            return 0
+    except hil.flash.BenchError as e:  # the bench file itself: nothing ran
+        print(f"hilkit: bench error: {e}", file=sys.stderr)
+        return 2
+    except hil.flash.FlashError as e:
+        print(f"hilkit: board flash: {e}", file=sys.stderr)
+        if ran:
+            print(
+                f"hilkit: board flash: the board may have acted: {ran[0]} ran and failed, the {img.target.upper()} "
+                f"may be partly programmed -- check with the vendor tool before the board restarts",
+                file=sys.stderr,
+            )
+            return EXIT_MAY_HAVE_ACTED
+        return 3
+    if not args.link:
+        print(
+            f"hilkit: board flash: --bench {args.bench}: no vendor tool for the {img.target}: give --link"
+            if args.bench
+            else f"hilkit: board flash: give --link (or --bench naming the {img.target}'s vendor tool)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        with open_board(args) as h:
+            r = hil.flash.flash_with_resume(
+                h,
+                img,
+                progress=hil.flash.progress_line(not args.quiet),
+                resumes=args.resumes,
+                skip_same=not args.force,
+                commit=not args.no_commit,
+            )
+    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
+        print(f"\nhilkit: board flash: {e}", file=sys.stderr)
+        return _flash_failed(args)
+    for n in r.notes:
+        print(n)
+    if not r.skipped:
+        rate = r.bytes_sent / r.seconds / 1e3 if r.seconds else 0.0
+        print(
+            f"flashed {img} to bank {'AB'[r.bank]}: {r.blocks_sent}/{r.blocks_total} blocks sent "
+            f"({r.resends} re-sent, {r.attempts} attempt(s){', resumed' if r.resumed else ''}) in {r.seconds:.2f} s "
+            f"({rate:.0f} kB/s); {'committed, record seq ' + str(r.seq) + ': runs after a reset' if not args.no_commit else 'verified, not committed'}"
+        )
+    if args.reset and not args.no_commit:
+        try:
+            with open_board(args) as h:
+                i = h.reset()
+        except (BoardTimeout, BoardError, TransportError) as e:
+            print(f"hilkit: board flash: reset: {e}", file=sys.stderr)
+            return _flash_failed(args)
+        if i["image_crc32"] != img.crc32:
+            print(
+                f"hilkit: board flash: after its reset the board runs image CRC-32 {i['image_crc32']:#010x}, "
+                f"not {img.crc32:#010x}",
+                file=sys.stderr,
+            )
+            return _flash_failed(args)
+        print(f"reset: running {img} from bank {'AB'[i['image_bank']]}")
+    return 0
+
+
+def add(bs) -> None:
+    p = bs.add_parser("image", help="pack a payload into a hilkit image (or check an image)")
+    p.add_argument("file", type=Path, help="payload (with --target) or an image to check")
+    p.add_argument("--target", choices=["dsp", "fpga"], default=None)
+    p.add_argument("--version", default=None, help="MAJOR.MINOR.PATCH (default 0.0.0)")
+    p.add_argument("--name", default=None, help="ASCII, at most 32 bytes")
+    p.add_argument("--out", type=Path, default=None)
+    p.set_defaults(func=cmd_image)
+
+    p = bs.add_parser(
+        "flash",
+        help="flash an image: bootloader over --link, or the bench file's vendor tool",
+        description="Block bootloader over the link (resumable, verified, atomic commit), or "
+        "UniFlash/DSLite, quartus_pgm, openFPGALoader when a bench file names one.",
+    )
+    p.add_argument("image", type=Path)
+    link_options(p, required=False)  # the bootloader's link; a vendor tool of --bench needs none
+    p.add_argument("--bench", type=Path, default=None, help="bench file with [flash.dsp] / [flash.fpga] tools")
+    p.add_argument(
+        "--resumes",
+        type=RETRIES,
+        default=3,
+        help="separate link losses ridden out (each up to --link-loss s) before giving up",
+    )
+    p.add_argument("--force", action="store_true", help="flash even if the board runs this image")
+    p.add_argument("--no-commit", action="store_true", help="stage and verify only")
+    p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
+    p.add_argument("--quiet", action="store_true")
+    link_loss_option(
+        p,
+        "seconds the link may stay silent or down: it reopens the link and resumes the session "
+        "until then, for each of --resumes losses (default %(default)g)",
+    )
+    p.set_defaults(func=cmd_flash)

@@ -1,0 +1,52 @@
+"""``hilkit board run``: a bench run from a bench file (:mod:`hil.bench`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def cmd_run(args) -> int:
+    """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
+    file (refused before the board is asked to change anything -- at most identify and status
+    were read -- and nothing written), 3 link or board error (the board may have acted)."""
+    import hil.flash
+    from hil.bench import run
+    from hil.bench_file import BenchError, load_bench
+    from hil.host import BoardError, BoardTimeout
+    from hil.transport import TransportError
+
+    try:
+        bench = load_bench(args.bench, out=args.out)
+        return run(bench, quiet=args.quiet, force_flash=args.force_flash)
+    except BenchError as e:
+        print(f"hilkit: bench error: {e}", file=sys.stderr)
+        return 2
+    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
+        partial = bench.out.with_name(bench.out.name + ".partial")
+        print(
+            f"hilkit: board run: {e}"
+            + (
+                f" (partial output kept in {partial}; the board may have acted before "
+                f"the error: check it with hilkit board identify / log)"
+                if partial.exists()
+                else ""
+            ),
+            file=sys.stderr,
+        )
+        return 3
+
+
+def add(bs) -> None:
+    p = bs.add_parser(
+        "run",
+        help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",
+        description="Flash the image (skipped when the board has it), write and check the parameter "
+        "set, run the step, read the capture out, simulate the step with the bit-true "
+        "model and compare; traces, bus log and report in the output folder.",
+    )
+    p.add_argument("bench", type=Path, help="bench file (TOML; see hil/README.md)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
+    p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")
+    p.add_argument("--quiet", action="store_true", help="the summary only")
+    p.set_defaults(func=cmd_run)

@@ -1,0 +1,266 @@
+"""``hilkit board identify | params | step | stop | reset | capture | log``: one session with
+the board over the link per command."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from firmware_model.build import build_hash32
+from firmware_model.inputs import Arg, InputError, Int, output_file
+from hil import protocol
+
+from ._common import (
+    FINITE,
+    TIMEOUT,
+    board_command,
+    link_loss_option,
+    link_options,
+    open_board,
+    option_code,
+    spec_option,
+    spec_params,
+)
+
+
+@board_command
+def cmd_identify(args) -> int:
+    with open_board(args) as h:
+        i = h.identify()
+        print(
+            f"node {i['node']}: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, protocol "
+            f"{i['proto_version']}, spec hash {i['spec_hash32']:#010x}, build hash {i['build_hash32']:#010x}, "
+            f"{i['n_params']} parameters, "
+            f"{i['n_channels']} capture channels, ring {i['ring_words']} words at {i['sample_hz']} Hz "
+            f"(round trip {h.last_rtt_s * 1e3:.2f} ms)"
+        )
+        if i["image_bank"] == 0xFF:
+            print("  image: none committed")
+        else:
+            from hil.image import version_str
+
+            print(
+                f"  image: {version_str(i['image_version'])}, {i['image_length']} bytes, CRC-32 "
+                f"{i['image_crc32']:#010x}, bank {'AB'[i['image_bank']]}"
+            )
+    return 0
+
+
+@board_command
+def cmd_params(args) -> int:
+    params = spec_params(args)
+    with open_board(args) as h:
+        if args.write:
+            n = h.write_param_set(params)
+            print(
+                f"wrote {n} parameters (build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x})"
+            )
+        hsh, codes = h.read_params()
+        want = [c.code for c in params.coefs.values()]
+        bad = 0
+        for c, code in zip(params.coefs.values(), codes):
+            mark = "" if code == c.code else f"   spec: {c.code}"
+            bad += bool(mark)
+            print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
+        same = hsh == build_hash32(params) and codes == want
+        print(
+            f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
+            f"{'equal' if same else f'DIFFERENT ({bad} codes)'}"
+        )
+    return 0 if same else 1
+
+
+@board_command
+def cmd_step(args) -> int:
+    params = spec_params(args)
+    if args.velocity_rpm is not None:
+        mode, code = "velocity", option_code(params, "omega_ref", args.velocity_rpm, "--velocity-rpm")
+    else:
+        mode, code = "position", option_code(params, "theta_ref", args.position_turns, "--position-turns")
+    with open_board(args) as h:
+        h.start(mode, code, args.controller)
+        print("started")
+    return 0
+
+
+@board_command
+def cmd_reset(args) -> int:
+    with open_board(args) as h:
+        i = h.reset()
+        image = (
+            "no image committed"
+            if i["image_bank"] == 0xFF
+            else (f"image CRC-32 {i['image_crc32']:#010x} from bank {'AB'[i['image_bank']]}")
+        )
+        print(f"node {i['node']} restarted: firmware {i['fw_major']}.{i['fw_minor']}.{i['fw_patch']}, {image}")
+    return 0
+
+
+@board_command
+def cmd_stop(args) -> int:
+    with open_board(args) as h:
+        h.stop()
+        print("stopped")
+    return 0
+
+
+def _channels(text: str) -> list[str]:
+    """The --channels list: known capture channels, each once."""
+    chans = [c.strip() for c in text.split(",") if c.strip()]
+    bad = [c for c in chans if c not in protocol.PROTO.channels]
+    if bad or not chans or len(set(chans)) != len(chans):
+        why = f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel"
+        raise InputError("--channels", "", f"{why} (known: {', '.join(protocol.PROTO.channels)})")
+    return chans
+
+
+@board_command
+def cmd_capture(args) -> int:
+    import time
+
+    from hil.host import BoardTimeout, CaptureIncomplete, capture_to_trace
+
+    params = spec_params(args)
+    chans = _channels(args.channels)
+    if args.pre >= args.length:
+        raise InputError(
+            "--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}"
+        )
+    output_file(args.out, "--out", (".npz", ".csv"))  # before arming: the read-out must not be lost at the end
+    level = option_code(params, args.trigger, args.level, "--level")
+    step = (
+        None
+        if args.step_velocity_rpm is None
+        else option_code(params, "omega_ref", args.step_velocity_rpm, "--step-velocity-rpm")
+    )
+    if args.read_only and step is not None:
+        raise InputError(
+            "--read-only",
+            "",
+            "reads the capture the board holds without arming: --step-velocity-rpm would not run (drop one of them)",
+        )
+    with open_board(args) as h:
+        if args.read_only:  # the capture the board holds (e.g. after a failed read-out): wait if armed
+            st = h.capture_status()
+            if st["state"] in (1, 2):
+                st = h.wait_capture(args.wait)
+        else:
+            ring = h.identify()["ring_words"]  # what only the board can tell, before it is armed
+            if args.length * len(chans) > ring:
+                raise InputError(
+                    "--length",
+                    "",
+                    f"{args.length} samples x {len(chans)} channels do not fit the "
+                    f"board's ring of {ring} words (at most {ring // len(chans)})",
+                )
+            h.arm(
+                chans,
+                trigger=args.trigger,
+                level_code=level,
+                edge=args.edge,
+                pre_trigger=args.pre,
+                length=args.length,
+                decimation=args.decimation,
+            )
+            if step is not None:
+                time.sleep(args.pre * args.decimation / params.spec["rates"]["velocity_loop_hz"] + 0.05)
+                h.start("velocity", step, args.controller)
+            st = h.wait_capture(args.wait)
+        t0 = time.monotonic()
+        try:
+            cap = h.read_capture(st)
+        except CaptureIncomplete as e:  # the board still holds it: say how to get it
+            raise BoardTimeout(
+                f"capture read-out stopped: no good block for {e.silent_s:.1f} s (--link-loss "
+                f"{e.bound_s:g} s) at byte {e.offset} of {e.total} ({e.cause}); the {e.offset} bytes "
+                f"read are not saved, the board keeps the whole capture until it is re-armed or "
+                f"reset: read it out with `hilkit board capture --read-only --link {args.link} "
+                f"--out {args.out}`"
+            ) from e
+        dt = max(time.monotonic() - t0, 1e-9)
+        n, chans = cap.words.shape[0], cap.channels
+        tr = capture_to_trace(cap, params, {"link": args.link})
+        out = tr.save(args.out)
+        print(
+            f"captured {n} samples x {len(chans)} channels, {st['n_bytes']} bytes read in {dt:.3f} s "
+            f"({st['n_bytes'] / dt / 1e3:.0f} kB/s), CRC-32 {cap.crc32:#010x} ok: wrote {out}"
+        )
+    return 0
+
+
+@board_command
+def cmd_log(args) -> int:
+    with open_board(args) as h:
+        for e in h.read_log():
+            print(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}")
+    return 0
+
+
+def add(bs) -> None:
+    from hil.host import CONTROLLERS, EDGES
+
+    p = bs.add_parser("identify", help="firmware version and spec hash")
+    link_options(p)
+    p.set_defaults(func=cmd_identify)
+
+    p = bs.add_parser("params", help="read (and --write) the coefficient table, compare with the spec")
+    link_options(p)
+    spec_option(p)
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help="write the spec's set first (refused unless the board's build hash is the spec's: "
+        "a spec differing only in runtime DSP gains is accepted)",
+    )
+    p.set_defaults(func=cmd_params)
+
+    p = bs.add_parser("step", help="start a step (velocity or position)")
+    link_options(p)
+    spec_option(p)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--velocity-rpm", type=FINITE)
+    g.add_argument("--position-turns", type=FINITE)
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
+    p.set_defaults(func=cmd_step)
+
+    p = bs.add_parser("stop", help="stop the motion (iq_ref = 0)")
+    link_options(p)
+    p.set_defaults(func=cmd_stop)
+
+    p = bs.add_parser(
+        "reset", help="restart the board (RAM as at power-on, the newest committed image) and wait until it answers"
+    )
+    link_options(p)
+    p.set_defaults(func=cmd_reset)
+
+    p = bs.add_parser("capture", help="arm a triggered capture, read it out, save a Trace")
+    link_options(p)
+    spec_option(p)
+    p.add_argument(
+        "--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(protocol.PROTO.channels)}"
+    )
+    p.add_argument("--trigger", default="omega", choices=list(protocol.PROTO.channels))
+    p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
+    p.add_argument("--edge", choices=list(EDGES), default="rising")
+    p.add_argument("--pre", type=Arg(Int(ge=0, le=2**31)), default=100, help="samples before the trigger")
+    p.add_argument("--length", type=Arg(Int(ge=2, le=2**31)), default=1000, help="samples in all")
+    p.add_argument("--decimation", type=Arg(Int(ge=1, le=0xFFFF)), default=1)
+    p.add_argument("--wait", type=TIMEOUT, default=10.0, help="seconds to wait for the trigger")
+    p.add_argument("--step-velocity-rpm", type=FINITE, default=None, help="start a velocity step once armed")
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
+    p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz or .csv")
+    link_loss_option(
+        p,
+        "seconds the link may stay silent or down during the read-out: it reopens the link and "
+        "resumes from the last good block until then (default %(default)g)",
+    )
+    p.add_argument(
+        "--read-only",
+        action="store_true",
+        help="read out the capture the board holds (waiting while it is armed) without arming one, "
+        "e.g. after a failed read-out; the arming options are not used",
+    )
+    p.set_defaults(func=cmd_capture)
+
+    p = bs.add_parser("log", help="the board's event log")
+    link_options(p)
+    p.set_defaults(func=cmd_log)
