@@ -31,6 +31,8 @@ from firmware_model.verify.mc_fix_vectors import (
     modes,
 )
 
+from .strict_c import EXTRA_WARNINGS
+
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "100000"))
 N_SAN = int(os.environ.get("HILKIT_SAN_VECTORS", "20000"))
 #: Vectors per op/mode with formats up to 63 bits, checked against the exact oracle.
@@ -363,16 +365,7 @@ def test_header_compiles_strict(tmp_path):
     src.write_text(_USE_ALL)
     alone = tmp_path / "alone.c"
     alone.write_text('#include "mc_fix.h"\n#include "mc_fix.h"\n')  # include guard
-    extra = [
-        "-Wshadow",
-        "-Wcast-qual",
-        "-Wstrict-prototypes",
-        "-Wundef",
-        "-Wdouble-promotion",
-        "-Wfloat-equal",
-        "-Wmissing-prototypes",
-        "-Wredundant-decls",
-    ]
+    extra = EXTRA_WARNINGS
     for opt in ("-O0", "-O2", "-O3"):
         for f in (src, alone):
             proc, cmd = _gcc([*STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(f), "-o", "x.o"], tmp_path)

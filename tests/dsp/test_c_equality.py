@@ -30,6 +30,8 @@ from firmware_model.mc_fix import FixFmt
 from firmware_model.verify import cbridge, gcc
 from firmware_model.verify.c import c_case, compare, model_case, random_inputs, random_state, sequences, verify_c
 
+from ..strict_c import EXTRA_WARNINGS
+
 N_VECTORS = int(os.environ.get("HILKIT_VECTORS", "1000000"))
 N_STEPS = max(N_VECTORS // 10, 1000)
 N_SAN = int(os.environ.get("HILKIT_SAN_VECTORS", "100000"))
@@ -131,17 +133,7 @@ def test_sanitized_runner_equals_model(model, tmp_path):
 def test_sources_compile_strict(tmp_path):
     """Every block source alone, -O0/-O2/-O3, with extra warnings; and for a
     32-bit target when this gcc can (the meaning must not depend on `int`)."""
-    extra = [
-        "-Wshadow",
-        "-Wcast-qual",
-        "-Wstrict-prototypes",
-        "-Wundef",
-        "-Wdouble-promotion",
-        "-Wfloat-equal",
-        "-Wmissing-prototypes",
-        "-Wredundant-decls",
-        "-Wvla",
-    ]
+    extra = [*EXTRA_WARNINGS, "-Wvla"]
     for opt in ("-O0", "-O2", "-O3"):
         for src in C_FILES:
             cmd = ["gcc", *STRICT, *extra, opt, f"-I{gcc.INCLUDE}", "-c", str(src), "-o", str(tmp_path / "x.o")]
