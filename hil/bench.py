@@ -90,9 +90,9 @@ def model_trace(bench: Bench, target_code: int):
 
     p = bench.params
     if bench.mode == "velocity":
-        ref = target_code * 2.0 ** -p.signals["omega"].fmt.f * p.spec["base"]["speed_rpm"]  # rpm
+        ref = float(to_real(target_code, p.signals["omega"].fmt)) * p.spec["base"]["speed_rpm"]  # rpm
     else:
-        ref = target_code * 2.0 ** -p.signals["position"].fmt.f * 360.0  # degrees
+        ref = float(to_real(target_code, p.signals["position"].fmt)) * 360.0  # degrees
     empty = Profile(np.zeros(0), np.zeros(0), "step")
     n = bench.post * bench.decimation
     sc = Scenario(
@@ -134,7 +134,7 @@ def _park(h, bench: Bench, timeout_s: float = 10.0) -> float:
     the model starts from rest, and the trigger needs omega_ref = 0 before the step.  Returns
     the last |omega| in rpm."""
     h.start("velocity", 0, bench.controller)
-    base = bench.params.spec["base"]["speed_rpm"] * 2.0 ** -bench.params.signals["omega"].fmt.f
+    base = bench.params.spec["base"]["speed_rpm"] * float(to_real(1, bench.params.signals["omega"].fmt))
     deadline, calm, w = time.monotonic() + timeout_s, 0, math.inf
     while time.monotonic() < deadline and calm < 5:
         w = abs(h.status()["omega"]) * base
@@ -343,7 +343,7 @@ def _compare(c: _Run) -> None:
     c.model = model_trace(b, c.step_code)
     c.model.save(c.tmp / "model.npz")
     c.model.save(c.tmp / "model.csv")
-    c.compared = board_compare_trace(c.board, b, c.theta0 * 2.0 ** -b.params.signals["position"].fmt.f)
+    c.compared = board_compare_trace(c.board, b, float(to_real(c.theta0, b.params.signals["position"].fmt)))
     r = compare(c.model, c.compared, signals=b.compare_signals, delay=b.delay)
     r.a_path, r.b_path = "model.npz", "board.npz"
     write_report(r, c.tmp, "model (run_fixed, ideal current loop)", "board")

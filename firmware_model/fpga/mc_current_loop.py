@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_resize
+from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_resize, to_real
 from ._block import FpgaBlock
 from .mc_adc_scale import mc_adc_scale
 from .mc_clarke import mc_clarke
@@ -204,7 +204,7 @@ class mc_current_loop(FpgaBlock):
         n_seq = enc.shape[0]
         adc = self.fmt("adc_code")
         mid, amp_max = (adc.max_code + 1) // 2, adc.max_code // 2
-        th_e = 2 * np.pi * enc * float(self.params.coefs["pole_pairs"].code) / (1 << self.encoder.c_fmt.f)
+        th_e = 2 * np.pi * to_real(enc, self.encoder.c_fmt) * float(self.params.coefs["pole_pairs"].code)
         amp = rng.uniform(0, 1, (n_seq, 1)) * rng.choice([0.05, 0.3, 1.0, 1.2], (n_seq, 1)) * amp_max
         phi = rng.uniform(0, 2 * np.pi, (n_seq, 1))
         noise = rng.normal(0, 2.0, (2, n_seq, steps))

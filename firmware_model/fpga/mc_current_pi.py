@@ -22,6 +22,7 @@ from ..mc_fix import (
     mc_fix_sub,
     mc_fix_sub_fmt,
     sgn,
+    to_real,
 )
 from ._block import FpgaBlock
 
@@ -305,5 +306,5 @@ class mc_current_pi(FpgaBlock):
             ins["i_d"][:, t] = np.where(extreme, f.min_code, clip(cur[0]))
             ins["i_q"][:, t] = np.where(extreme, f.max_code, clip(cur[1]))
             vd, vq = self.step(st, *(ins[k][:, t] for k, _ in self.INPUTS))
-            v = np.stack([vd, vq]).astype(float) / (1 << self.v_fmt.f)
+            v = to_real(np.stack([vd, vq]), self.v_fmt)
         return ins
