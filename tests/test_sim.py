@@ -89,6 +89,37 @@ def test_metrics_on_a_hand_made_response():
     assert m["settling_time_s"] == pytest.approx(0.0065 - 0.001, abs=1.1e-4)
 
 
+def test_load_metrics_of_a_response_that_never_restabilises_have_no_fluctuation():
+    sc = scenario.load("load")
+    t0 = float(sc.load.t[0])
+    t = np.arange(0, 0.03, 1e-4)
+    settled = 1000.0 - np.where(t < t0, 0.0, 40.0 * np.exp(-(t - t0) / 0.002))  # back within 10 rpm
+    never = 1000.0 - np.where(t < t0, 0.0, 20.0 + 5.0 * np.sin(2e3 * t))  # 15..25 rpm low to the end
+    ref = np.full_like(t, 1000.0)
+    ok = experiments.metrics("load", Trace(t, {"omega": settled, "w_ref": ref}, {}, {}), sc)
+    bad = experiments.metrics("load", Trace(t, {"omega": never, "w_ref": ref}, {}, {}), sc)
+    assert np.isfinite(ok["restabilized_at_s"]) and ok["fluctuation_rpm"] == pytest.approx(
+        np.ptp(settled[t >= ok["restabilized_at_s"]])
+    )
+    assert np.isnan(bad["restabilized_at_s"]) and np.isnan(bad["fluctuation_rpm"])
+    assert experiments.strict_metrics(bad)["fluctuation_rpm"] is None  # null in metrics.json
+    assert "| load | fluctuation_rpm | rcsmc | never |" in experiments.markdown(
+        {"load": {c: bad for c in ("rcsmc", "csmc", "pi")}}
+    )
+
+
+def test_noise_metrics_show_a_bias_the_std_hides():
+    sc = scenario.load("noise")
+    t = np.arange(0, 0.05, 1e-4)
+    rng = np.random.default_rng(4)
+    e = -8.0 + rng.normal(0.0, 20.0, t.size)  # the speed 8 rpm above its reference on average
+    m = experiments.metrics("noise", Trace(t, {"omega": 1000.0 - e, "w_ref": np.full_like(t, 1000.0)}, {}, {}), sc)
+    win = e[t >= experiments.NOISE_WINDOW_S]
+    assert m["mean_error_rpm"] == pytest.approx(win.mean()) and m["mean_error_rpm"] < -5
+    assert m["rms_error_rpm"] == pytest.approx(np.sqrt(m["mean_error_rpm"] ** 2 + m["std_error_rpm"] ** 2))
+    assert m["rms_error_rpm"] > m["std_error_rpm"] and m["max_error_rpm"] == pytest.approx(np.abs(win).max())
+
+
 def test_closed_loop_tracks_the_step_and_rejects_the_load(tmp_path):
     """With a stable design the loop machinery settles: speed reaches the
     reference, the ESO of the RCSMC estimates the load torque (h = -TL/J)."""

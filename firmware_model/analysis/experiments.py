@@ -9,11 +9,17 @@ these are the usual ones, stated so they can be checked):
   ``settling_time_s`` = time from the step until w stays within 2 % of w_ref.
 - load: ``max_drop_rpm`` = w_ref - min w after the load step;
   ``restabilized_at_s`` = the time (absolute, as the paper gives it) after
-  which w stays within ``BAND_RPM`` of w_ref; ``fluctuation_rpm`` = peak to
-  peak of w from then to the end.
-- noise: over the steady window (after ``NOISE_WINDOW_S``), ``max_error_rpm``
-  = max |w_ref - w| and ``std_error_rpm`` = its standard deviation, with w
-  the true speed (the noise is on the feedback only).
+  which w stays within ``BAND_RPM`` of w_ref (nan: never); ``fluctuation_rpm`` =
+  peak to peak of w from then to the end -- nan (null in metrics.json) when w never
+  re-stabilises, since there is no settled band to fluctuate in.
+- noise: over the steady window (after ``NOISE_WINDOW_S``), with the error
+  w_ref - w and w the true speed (the noise is on the feedback only):
+  ``max_error_rpm`` = max |error|, ``std_error_rpm`` its standard deviation (the
+  paper's two), ``mean_error_rpm`` its mean and ``rms_error_rpm`` its RMS (a bias
+  that the std hides: RMS**2 = mean**2 + std**2).
+
+The paper's seven metrics (:data:`PAPER`) are the ones ranked (RCSMC < CSMC < PI);
+the others are reported beside them.
 """
 
 from __future__ import annotations
@@ -86,16 +92,20 @@ def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
         after = t >= t0
         ref_after = w_ref[after]
         stab = _stays_within(t, w - w_ref, BAND_RPM, t0)
-        tail = t >= stab if np.isfinite(stab) else after
         return {
             "max_drop_rpm": float(np.max(ref_after - w[after])),
             "restabilized_at_s": stab,
-            "fluctuation_rpm": float(np.ptp(w[tail])),
+            "fluctuation_rpm": float(np.ptp(w[t >= stab])) if np.isfinite(stab) else math.nan,
         }
     if name == "noise":
         win = t >= NOISE_WINDOW_S
         err = w_ref[win] - w[win]
-        return {"max_error_rpm": float(np.max(np.abs(err))), "std_error_rpm": float(np.std(err))}
+        return {
+            "max_error_rpm": float(np.max(np.abs(err))),
+            "std_error_rpm": float(np.std(err)),
+            "mean_error_rpm": float(np.mean(err)),
+            "rms_error_rpm": float(np.sqrt(np.mean(err**2))),
+        }
     raise ValueError(f"no metrics for scenario {name!r}")
 
 
@@ -156,18 +166,25 @@ def figure(name: str, traces: dict[str, Trace], path: Path, sc: scen.Scenario | 
 
 
 def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
-    """Table: scenario | metric | controller | each result column | paper."""
+    """Table: scenario | metric | controller | each result column | paper (— where the paper
+    gives none); a result that never happened (nan) reads "never"."""
     columns = columns or {"hilkit": results}
     head = "| scenario | metric | controller | " + " | ".join(columns) + " | paper |"
     lines = [head, "|" + "---|" * (4 + len(columns))]
     for s, per_c in PAPER.items():
-        for m in next(iter(per_c.values())):
+        shown = dict.fromkeys(per_c["rcsmc"])
+        for col in columns.values():  # the paper's metrics first, then those the paper lacks
+            shown.update(dict.fromkeys(col.get(s, {}).get("rcsmc", {})))
+        for m in shown:
             for c in CONTROLLERS:
                 vals = []
                 for col in columns.values():
                     v = col.get(s, {}).get(c, {}).get(m)
                     vals.append("—" if v is None else (f"{v:.4g}" if np.isfinite(v) else "never"))
-                lines.append(f"| {s} | {m} | {c} | " + " | ".join(vals) + f" | {per_c[c][m]:g} |")
+                paper = per_c[c].get(m)
+                lines.append(
+                    f"| {s} | {m} | {c} | " + " | ".join(vals) + f" | {'—' if paper is None else f'{paper:g}'} |"
+                )
     return "\n".join(lines) + "\n"
 
 
@@ -183,11 +200,11 @@ def strict(results: dict) -> dict:
 
 
 def ranking_holds(results: dict) -> dict[str, dict[str, bool]]:
-    """Per scenario and metric: RCSMC < CSMC < PI (smaller is better)?"""
+    """Per scenario and each of the paper's metrics: RCSMC < CSMC < PI (smaller is better)?"""
     out: dict[str, dict[str, bool]] = {}
     for s, per_c in results.items():
         out[s] = {}
-        for m in per_c["rcsmc"]:
+        for m in PAPER[s]["rcsmc"]:
             v = [per_c[c][m] for c in CONTROLLERS]
             out[s][m] = bool(np.all(np.isfinite(v)) and v[0] < v[1] < v[2])
     return out
@@ -319,7 +336,7 @@ def monte_carlo(
         scales = {k: v.tolist() for k, v in sc.plant_scales(batch).items()}
         per = {c: batch_metrics(s, run(sc, c), sc) for c in CONTROLLERS}
         res[s] = {}
-        for m in per["rcsmc"][0]:
+        for m in PAPER[s]["rcsmc"]:
             v = {c: np.array([d[m] for d in per[c]]) for c in CONTROLLERS}
             fin = {c: np.where(np.isfinite(x), x, np.inf) for c, x in v.items()}  # never = last
             holds = (fin["rcsmc"] < fin["csmc"]) & (fin["csmc"] < fin["pi"])
