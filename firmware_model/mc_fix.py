@@ -200,7 +200,7 @@ def _codes(*xs):
     scalar = True
     out = []
     for x in xs:
-        if type(x) is not np.ndarray or x.dtype != np.int64:
+        if (type(x) is not np.ndarray or x.dtype != np.int64) and not _traced(x):
             x = np.asarray(x, dtype=np.int64)
         scalar = scalar and x.ndim == 0
         out.append(x)
@@ -211,71 +211,75 @@ def _out(x: np.ndarray, scalar: bool):
     return int(x) if scalar else x
 
 
-def _round_shift(x: np.ndarray, x_fmt: FixFmt, sh: int, rnd: Rnd, owned: bool = False) -> np.ndarray:
-    """``x * 2**-sh`` rounded to an integer by ``rnd`` (``sh >= 1``).
+# The arithmetic of rounding and overflow, written once for numpy int64 arrays and int64
+# scalars alike: the numpy model calls them on arrays, the compiled engine
+# (firmware_model.compiled) compiles these same functions with numba and calls them on
+# scalars.  Modes are their integer codes (Rnd, Ovf), every other argument a plain int.
 
-    Each mode computes only the terms it needs; ``owned=True`` says ``x`` is
-    a temporary of the caller that FLOOR and HALF_UP may overwrite (fewer
-    1e6-element temporaries: the hot path of the vectorised model)."""
-    inplace = owned and isinstance(x, np.ndarray) and x.ndim > 0
+
+def round_shift_code(x, sh, rnd, fast_half):
+    """``x * 2**-sh`` rounded to an integer by mode ``rnd`` (``sh >= 1``); ``fast_half``:
+    ``x + 2**(sh-1)`` cannot pass int64 for any code of x's format (HALF_UP takes one add)."""
     if sh > BUDGET_BITS:
         # |x| < 2**63 < 2**(sh-1) (int64 shifts stop at 63): floor is the
         # sign, every other mode rounds |value| < 1/2 to 0
-        return x >> BUDGET_BITS if rnd == Rnd.FLOOR else np.zeros_like(x)
-    if rnd == Rnd.FLOOR:
-        if inplace:
-            x >>= sh
-            return x
+        return x >> BUDGET_BITS if rnd == 0 else x * 0
+    if rnd == 0:  # FLOOR
         return x >> sh
     half = 1 << (sh - 1)
-    if rnd == Rnd.HALF_UP and x_fmt.max_code <= (1 << BUDGET_BITS) - 1 - half:
-        # (x + half) >> sh cannot pass int64 for any code of x_fmt
-        if inplace:
-            x += half
-            x >>= sh
-            return x
-        y = x + half
-        y >>= sh
-        return y
+    if rnd == 2 and fast_half:  # HALF_UP without the remainder
+        return (x + half) >> sh
     fl = x >> sh
     rem = x & ((1 << sh) - 1)  # non-negative remainder, also for x < 0
-    if rnd == Rnd.HALF_UP:
-        fl += rem >= half
-        return fl
-    if rnd == Rnd.ZERO:
-        fl += (x < 0) & (rem != 0)
-        return fl
-    if rnd == Rnd.HALF_EVEN:
-        fl += (rem > half) | ((rem == half) & ((fl & 1) == 1))
-        return fl
-    raise ValueError(f"unknown rounding mode {rnd!r}")
+    if rnd == 2:  # HALF_UP
+        return fl + (rem >= half)
+    if rnd == 1:  # ZERO
+        return fl + ((x < 0) & (rem != 0))
+    # HALF_EVEN
+    return fl + ((rem > half) | ((rem == half) & ((fl & 1) == 1)))
+
+
+def overflow_code(x, min_code, max_code, ovf, width, signed):
+    """``x`` saturated (``ovf`` 1, SAT) or wrapped (0, WRAP) to the format of ``width`` bits,
+    ``signed`` 0/1, codes ``min_code .. max_code``.  Wrap keeps the low ``width`` bits and
+    gives the top one its two's-complement weight, with no intermediate beyond ``x`` itself
+    (so no int64 overflow at width 63)."""
+    if ovf == 1:
+        return np.minimum(np.maximum(x, min_code), max_code)
+    low = (1 << (width - signed)) - 1  # value bits below the sign
+    if not signed:
+        return x & low
+    return (x & low) - (x & (1 << (width - 1)))
+
+
+def _fast_half(x_fmt: FixFmt, sh: int) -> bool:
+    return sh <= BUDGET_BITS and x_fmt.max_code <= (1 << BUDGET_BITS) - 1 - (1 << (sh - 1))
+
+
+def _round_shift(x: np.ndarray, x_fmt: FixFmt, sh: int, rnd: Rnd, owned: bool = False) -> np.ndarray:
+    """:func:`round_shift_code` on arrays; ``owned=True`` says ``x`` is a temporary of the
+    caller that FLOOR and HALF_UP may overwrite (the same arithmetic in place: fewer
+    1e6-element temporaries, the hot path of the vectorised model)."""
+    if rnd not in (Rnd.FLOOR, Rnd.ZERO, Rnd.HALF_UP, Rnd.HALF_EVEN):
+        raise ValueError(f"unknown rounding mode {rnd!r}")
+    fast = rnd == Rnd.HALF_UP and _fast_half(x_fmt, sh)
+    if owned and isinstance(x, np.ndarray) and x.ndim > 0 and sh <= BUDGET_BITS and (rnd == Rnd.FLOOR or fast):
+        if fast:
+            x += 1 << (sh - 1)
+        x >>= sh
+        return x
+    return round_shift_code(x, sh, int(rnd), fast)
 
 
 def _overflow(x: np.ndarray, r_fmt: FixFmt, ovf: Ovf, owned: bool = False) -> np.ndarray:
-    """``x`` saturated or wrapped to ``r_fmt``; ``owned=True``: ``x`` is a
-    temporary that may be overwritten.  Wrap keeps the low ``width`` bits and
-    gives the top one its two's-complement weight, with no intermediate
-    beyond ``x`` itself (so no int64 overflow at width 63)."""
-    inplace = owned and isinstance(x, np.ndarray) and x.ndim > 0 and x.dtype == np.int64
-    if ovf == Ovf.SAT:  # (minimum/maximum: np.clip's argument handling costs more than the clip)
-        if inplace:
-            np.maximum(x, r_fmt.min_code, out=x)
-            return np.minimum(x, r_fmt.max_code, out=x)
-        return np.minimum(np.maximum(x, r_fmt.min_code), r_fmt.max_code)
-    if ovf == Ovf.WRAP:
-        low = (1 << (r_fmt.width - r_fmt.s)) - 1  # value bits below the sign
-        if not r_fmt.s:
-            if inplace:
-                x &= low
-                return x
-            return x & low
-        sign = x & (1 << (r_fmt.width - 1))
-        if inplace:
-            x &= low
-            x -= sign
-            return x
-        return (x & low) - sign
-    raise ValueError(f"unknown overflow mode {ovf!r}")
+    """:func:`overflow_code` on arrays; ``owned=True``: ``x`` is a temporary that SAT may
+    overwrite (in place)."""
+    if ovf not in (Ovf.SAT, Ovf.WRAP):
+        raise ValueError(f"unknown overflow mode {ovf!r}")
+    if ovf == Ovf.SAT and owned and isinstance(x, np.ndarray) and x.ndim > 0 and x.dtype == np.int64:
+        np.maximum(x, r_fmt.min_code, out=x)  # (minimum/maximum: np.clip's argument handling costs more)
+        return np.minimum(x, r_fmt.max_code, out=x)
+    return overflow_code(x, r_fmt.min_code, r_fmt.max_code, int(ovf), r_fmt.width, r_fmt.s)
 
 
 @cache
@@ -326,6 +330,27 @@ def _fits(x_fmt: FixFmt, r_fmt: FixFmt, rnd: Rnd, sh: int) -> bool:
 def _align(x: np.ndarray, x_fmt: FixFmt, f: int) -> np.ndarray:
     """Exact code of ``x`` with ``f`` fractional bits (``f >= x_fmt.f``)."""
     return x << (f - x_fmt.f) if f > x_fmt.f else x
+
+
+# --- traced values (firmware_model.compiled) -----------------------------------
+
+
+def _traced(x) -> bool:
+    """A symbolic value of firmware_model.compiled's tracer: the primitives run their own code
+    on it, so the compiled engine records exactly what they compute."""
+    return getattr(type(x), "__traced__", False)
+
+
+def as_codes(x):
+    """``x`` as int64 codes (an array, an int, a list); a traced value passes through.
+    Block steps convert their inputs with it, not with ``np.asarray``."""
+    return x if _traced(x) else np.asarray(x, dtype=np.int64)
+
+
+def table_read(table: np.ndarray, k):
+    """``table[k]``: the entries of a generated table at integer codes ``k``; a traced ``k``
+    records the read (the compiled kernel indexes the same table)."""
+    return k.read(table) if _traced(k) else table[k]
 
 
 # --- the primitives ----------------------------------------------------------
@@ -493,4 +518,5 @@ def to_real(code, fmt: FixFmt) -> np.ndarray:
 
 def sgn(x) -> np.ndarray:
     """sgn(x) of codes in {-1, 0, +1} (sgn(0) = 0), int64: the C's and the VHDL's sign."""
-    return (np.asarray(x) > 0).astype(np.int64) - (np.asarray(x) < 0)
+    x = as_codes(x)
+    return (x > 0).astype(np.int64) - (x < 0)

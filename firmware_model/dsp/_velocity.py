@@ -8,7 +8,7 @@ import numpy as np
 
 from firmware_model.spec.params import Params
 
-from ..mc_fix import mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
+from ..mc_fix import as_codes, mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
 from ._common import FLOOR, HALF_UP, SAT, DspBlock, coef, cond_integrate, limit_code, sig
 
 
@@ -30,7 +30,7 @@ class VelocityBase(DspBlock):
 
     def _prologue(self, st, w_ref, w):
         """(e, delta omega_ref) and the reference history update."""
-        w_ref = np.asarray(w_ref, dtype=np.int64)
+        w_ref = as_codes(w_ref)
         e = mc_fix_sub(w_ref, self.w_fmt, w, self.w_fmt, self.e_fmt, FLOOR, SAT)
         d = mc_fix_sub(w_ref, self.w_fmt, st.w_ref_prev, self.w_fmt, self.dwr_fmt, FLOOR, SAT)
         dwr = np.where(st.w_ref_primed != 0, d, 0)

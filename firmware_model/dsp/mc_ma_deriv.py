@@ -24,7 +24,7 @@ import numpy as np
 
 from firmware_model.spec.params import Params
 
-from ..mc_fix import mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
+from ..mc_fix import as_codes, mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
 from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig
 
 
@@ -59,7 +59,7 @@ class mc_ma_deriv(DspBlock):
         return mc_ma_deriv_t(np.zeros((self.n, batch), dtype=np.int64))
 
     def step(self, st: mc_ma_deriv_t, e) -> tuple[np.ndarray]:
-        e = np.asarray(e, dtype=np.int64)
+        e = as_codes(e)
         h = st.e_hist
         diff = mc_fix_sub(e, self.e_fmt, h[-1], self.e_fmt, self.diff_fmt, FLOOR, WRAP)
         de = mc_fix_shift(diff, self.diff_fmt, -self.shift, self.de_fmt, HALF_UP, SAT)

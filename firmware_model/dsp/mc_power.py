@@ -33,6 +33,7 @@ from firmware_model.spec.params import Params
 
 from ..mc_fix import (
     FixFmt,
+    as_codes,
     mc_fix_abs,
     mc_fix_abs_fmt,
     mc_fix_add,
@@ -44,6 +45,7 @@ from ..mc_fix import (
     mc_fix_shift,
     mc_fix_sub,
     mc_fix_sub_fmt,
+    table_read,
 )
 from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig
 
@@ -79,14 +81,14 @@ class mc_power(DspBlock):
 
     def step(self, state: None, e) -> tuple[np.ndarray]:
         """(T(e),): ``power_term`` codes of ``omega_err`` codes ``e``."""
-        e = np.asarray(e, dtype=np.int64)
+        e = as_codes(e)
         a = mc_fix_abs(e, self.e_fmt, self.a_fmt, FLOOR, WRAP)
         big = a >= self.one_a
         k = mc_fix_shift(a, self.a_fmt, self.bits, self.k_fmt, FLOOR, WRAP)
         k = np.where(big, 0, k)
         r = mc_fix_shift(a, self.a_fmt, self.bits, self.r_fmt, FLOOR, WRAP)
-        t0 = self.tab[k]
-        d = mc_fix_sub(self.tab[k + 1], self.tab_fmt, t0, self.tab_fmt, self.d_fmt, FLOOR, WRAP)
+        t0 = table_read(self.tab, k)
+        d = mc_fix_sub(table_read(self.tab, k + 1), self.tab_fmt, t0, self.tab_fmt, self.d_fmt, FLOOR, WRAP)
         dr = mc_fix_mult(d, self.d_fmt, r, self.r_fmt, self.dr_fmt, FLOOR, WRAP)
         m = mc_fix_add(t0, self.tab_fmt, dr, self.dr_fmt, self.abs_t_fmt, HALF_UP, SAT)
         m = np.where(big, self.t_end, m)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_resize, to_real
+from ..mc_fix import FixFmt, Ovf, Rnd, as_codes, mc_fix_resize, to_real
 from ._block import FpgaBlock
 from .mc_adc_scale import mc_adc_scale
 from .mc_clarke import mc_clarke
@@ -148,8 +148,8 @@ class mc_current_loop(FpgaBlock):
         i_a, i_b = self.adc_scale(adc_a, adc_b)
         i_alpha, i_beta = self.clarke(i_a, i_b)
         i_d, i_q = self.park(i_alpha, i_beta, sin, cos)
-        ref_d = mc_fix_resize(np.asarray(i_d_ref, np.int64), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
-        ref_q = mc_fix_resize(np.asarray(i_q_ref, np.int64), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
+        ref_d = mc_fix_resize(as_codes(i_d_ref), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
+        ref_q = mc_fix_resize(as_codes(i_q_ref), self.ref_fmt, self.i_fmt, Rnd.HALF_UP, Ovf.SAT)
         v_d, v_q = self.pi.step(state["pi"], ref_d, ref_q, i_d, i_q)
         v_alpha, v_beta = self.ipark(v_d, v_q, sin, cos)
         cmp_a, cmp_b, cmp_c = self.svpwm(v_alpha, v_beta)

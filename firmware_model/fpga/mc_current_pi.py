@@ -14,6 +14,7 @@ from ..mc_fix import (
     FixFmt,
     Ovf,
     Rnd,
+    as_codes,
     mc_fix_add,
     mc_fix_add_fmt,
     mc_fix_mult,
@@ -33,7 +34,7 @@ def isqrt_floor(x: np.ndarray, bits: int) -> np.ndarray:
     restoring algorithm, one iteration per clock (:func:`isqrt_restoring`,
     the same result); here the float square root, which is within one of
     the answer for ``x < 2**62``, corrected by one exact integer step each way."""
-    x = np.asarray(x, dtype=np.int64)
+    x = as_codes(x)
     if bits > 62:
         return isqrt_restoring(x, bits)
     r = np.floor(np.sqrt(x.astype(np.float64))).astype(np.int64)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
+from ..mc_fix import FixFmt, Ovf, Rnd, as_codes, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
 from ._block import FpgaBlock
 
 
@@ -88,7 +88,7 @@ class mc_encoder(FpgaBlock):
         }
 
     def step(self, state, enc_count):
-        c = np.asarray(enc_count, dtype=np.int64)
+        c = as_codes(enc_count)
         first = state["primed"] == 0
         hist = np.where(first, c, state["hist"])
         theta_elec = mc_fix_mult(c, self.c_fmt, self.pp, self.pp_fmt, self.th_fmt, Rnd.FLOOR, Ovf.WRAP)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ..mc_fix import FixFmt, Ovf, Rnd, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
+from ..mc_fix import FixFmt, Ovf, Rnd, as_codes, mc_fix_add, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub, table_read
 from ._block import FpgaBlock
 
 
@@ -88,15 +88,15 @@ class mc_sincos(FpgaBlock):
         self.y_fmt = self.fmt("sin_cos")
 
     def _interp(self, k: np.ndarray, r: np.ndarray) -> np.ndarray:
-        t0 = self.table[k]
-        t1 = self.table[(k + 1) & (self.n - 1)]
+        t0 = table_read(self.table, k)
+        t1 = table_read(self.table, (k + 1) & (self.n - 1))
         d = mc_fix_sub(t1, self.t_fmt, t0, self.t_fmt, self.d_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
         p = mc_fix_mult(d, self.d_fmt, r, self.r_fmt, self.p_fmt, Rnd.FLOOR, Ovf.WRAP)  # exact
         return mc_fix_add(t0, self.t_fmt, p, self.p_fmt, self.y_fmt, Rnd.HALF_UP, Ovf.SAT)
 
     def step(self, state, theta_elec):
         """(sin, cos) codes of ``sin_cos`` for ``theta_elec`` codes."""
-        th = np.asarray(theta_elec, dtype=np.int64)
+        th = as_codes(theta_elec)
         k = th >> self.frac_bits
         r = th & ((1 << self.frac_bits) - 1)
         c = (k + self.n // 4) & (self.n - 1)

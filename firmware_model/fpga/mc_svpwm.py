@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mc_fix import as_codes
 from ._block import FpgaBlock
 
 
@@ -88,8 +89,8 @@ class mc_svpwm(FpgaBlock):
 
     def phases(self, v_alpha, v_beta):
         """The exact phase values ``a, b, c`` (weight ``2**-(shift - 1)`` counts)."""
-        x = np.asarray(v_alpha, dtype=np.int64) * self.g
-        y = (np.asarray(v_beta, dtype=np.int64) * self.period) << self.g_fmt.f
+        x = as_codes(v_alpha) * self.g
+        y = (as_codes(v_beta) * self.period) << self.g_fmt.f
         return 2 * x, y - x, -x - y
 
     def exact(self, v_alpha, v_beta):

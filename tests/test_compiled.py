@@ -1,0 +1,139 @@
+"""The compiled engine (firmware_model.compiled) == the numpy models, block by block.
+
+Each block's step is traced from its own code and compiled with numba; here both run the
+same stimulus from the same state and every output and every state word is compared with
+``==``.  ``$HILKIT_ENGINE_VECTORS`` vectors per block (default 100000; the full check:
+``HILKIT_ENGINE_VECTORS=1000000 pytest tests/test_compiled.py``): DSP blocks one step from
+random valid states (the C check's stimulus) plus stateful sequences that run into the
+limits and out; FPGA blocks corners, rounding ties and uniform codes, stateful ones in
+sequences from reset.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from firmware_model import mc_fix
+from firmware_model.compiled import TraceError, compile_block, trace_block
+from firmware_model.compiled.kernel import CompiledBlock, get
+from firmware_model.dsp import BLOCKS as DSP
+from firmware_model.dsp._common import words_to_state
+from firmware_model.fpga import BLOCKS as FPGA
+from firmware_model.verify.c import random_inputs, random_state, sequences
+
+N = int(os.environ.get("HILKIT_ENGINE_VECTORS", "100000"))
+
+
+def _same_state(m, c, sa, sb) -> int:
+    return sum(
+        int(np.sum(np.asarray(get(sa, leaf.path)) != np.asarray(get(sb, leaf.path)))) for leaf in c.kernel.layout
+    )
+
+
+def _diff(ra, rb) -> int:
+    assert len(ra) == len(rb)
+    return sum(int(np.sum(np.asarray(a) != np.asarray(b))) for a, b in zip(ra, rb))
+
+
+@pytest.mark.parametrize("name", list(DSP))
+def test_dsp_block_compiled_equals_model_from_random_states(name):
+    m = DSP[name]()
+    c = compile_block(m)
+    rng = np.random.default_rng([11, len(name)])
+    ins = random_inputs(m, rng, N)
+    n = ins.shape[2]
+    assert n >= N
+    words = random_state(m, rng, n)
+    sa = None if words is None else words_to_state(m.reset(1), words)
+    sb = None if words is None else words_to_state(m.reset(1), words)
+    args = [ins[k, 0] for k in range(ins.shape[0])]
+    assert _diff(m.step(sa, *args), c.step(sb, *args)) == 0
+    if m.STATEFUL:
+        assert _same_state(m, c, sa, sb) == 0
+
+
+@pytest.mark.parametrize("name", [n for n, cls in DSP.items() if cls.STATEFUL])
+def test_dsp_block_compiled_equals_model_in_sequences(name):
+    m = DSP[name]()
+    c = compile_block(m)
+    rng = np.random.default_rng([12, len(name)])
+    batch = 100
+    seq = sequences(m, rng, max(N // batch, 200), batch)
+    sa, sb = m.reset(batch), c.reset(batch)
+    bad = 0
+    for t in range(seq.shape[1]):
+        args = [seq[k, t] for k in range(seq.shape[0])]
+        bad += _diff(m.step(sa, *args), c.step(sb, *args)) + _same_state(m, c, sa, sb)
+    assert bad == 0
+
+
+@pytest.mark.parametrize("name", list(FPGA))
+def test_fpga_block_compiled_equals_model(name):
+    m = FPGA[name]()
+    c = compile_block(m)
+    if not m.STATEFUL:
+        ins = m.stimulus(N, seed=3)
+        assert len(next(iter(ins.values()))) >= N
+        args = [ins[p] for p, _ in m.INPUTS]
+        assert _diff(m(*args), c(*args)) == 0
+        return
+    seq = m.sequences(N, seed=3)
+    n_seq, steps = next(iter(seq.values())).shape
+    assert n_seq * steps >= N
+    sa, sb = m.reset(n_seq), c.reset(n_seq)
+    bad = 0
+    for t in range(steps):
+        args = [seq[p][:, t] for p, _ in m.INPUTS]
+        bad += _diff(m.step(sa, *args), c.step(sb, *args)) + _same_state(m, c, sa, sb)
+    assert bad == 0
+
+
+def test_a_changed_rounding_in_one_compiled_primitive_is_caught(monkeypatch):
+    """The kernel of mc_eso traced with its first HALF_UP rounding turned into FLOOR (a
+    mutant of one primitive call): the equality check above must see it."""
+    m = DSP["mc_eso"]()
+    real, calls = mc_fix.round_shift_code, []
+
+    def mutant(x, sh, rnd, fast_half):
+        calls.append(rnd)
+        if len(calls) == 1 and rnd == mc_fix.Rnd.HALF_UP:
+            rnd = mc_fix.Rnd.FLOOR
+        return real(x, sh, rnd, fast_half)
+
+    monkeypatch.setattr(mc_fix, "round_shift_code", mutant)
+    kernel = trace_block(m)
+    monkeypatch.setattr(mc_fix, "round_shift_code", real)
+    assert calls and calls[0] == mc_fix.Rnd.HALF_UP
+    c = CompiledBlock(m, kernel)
+    rng = np.random.default_rng(5)
+    ins = random_inputs(m, rng, 10000)
+    words = random_state(m, rng, ins.shape[2])
+    sa, sb = words_to_state(m.reset(1), words), words_to_state(m.reset(1), words)
+    m.step(sa, *ins[:, 0])
+    c.step(sb, *ins[:, 0])
+    assert _same_state(m, c, sa, sb) > 0
+
+
+def test_python_control_flow_on_a_traced_value_is_refused():
+    class Branchy(FPGA["mc_clarke"]):
+        def step(self, state, i_a, i_b):
+            if i_a > 0:  # data-dependent Python: nothing a kernel could record
+                return i_a, i_b
+            return i_b, i_a
+
+    with pytest.raises(TraceError, match="control flow"):
+        trace_block(Branchy())
+
+
+def test_a_compiled_block_keeps_the_protocol():
+    m = FPGA["mc_current_loop"]()
+    c = compile_block(m)
+    assert (c.name, c.INPUTS, c.OUTPUTS, c.STATEFUL, c.LATENCY) == (m.name, m.INPUTS, m.OUTPUTS, m.STATEFUL, m.LATENCY)
+    with pytest.raises(TypeError, match="stateful"):
+        c(*(np.zeros(1, np.int64) for _ in c.INPUTS))
+    st = c.reset(4)
+    with pytest.raises(TypeError, match="inputs"):
+        c.step(st, np.zeros(4, np.int64))
