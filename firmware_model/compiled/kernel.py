@@ -240,8 +240,11 @@ class CompiledBlock:
             raise TypeError(f"{self.name} is stateful: call step(state, ...)")
         return self.step(None, *inputs)
 
-    run = Block.run
-    run_sequences = Block.run_sequences
+    def fmt(self, name: str):
+        return self.model.fmt(name)
+
+    in_fmts, out_fmts = Block.in_fmts, Block.out_fmts
+    run, run_sequences = Block.run, Block.run_sequences
 
 
 def compile_block(model: Block) -> CompiledBlock:
