@@ -137,3 +137,51 @@ def test_a_compiled_block_keeps_the_protocol():
     st = c.reset(4)
     with pytest.raises(TypeError, match="inputs"):
         c.step(st, np.zeros(4, np.int64))
+
+
+PAPER_RUNS = [(s, c) for s in ("step", "load", "noise") for c in ("rcsmc", "csmc", "pi")]
+
+
+@pytest.fixture(scope="module")
+def paper_spec():
+    from firmware_model.build import accept
+    from firmware_model.spec import schema
+
+    sp = schema.load()
+    return sp, accept(sp)
+
+
+@pytest.mark.parametrize("scenario_name,controller", PAPER_RUNS)
+def test_the_paper_runs_in_fixed_mode_are_identical_on_both_engines(paper_spec, scenario_name, controller):
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    sc = scenario.load(scenario_name)
+    a = modes.run(sp, sc, controller, mode="fixed", params=p, engine="numpy")
+    b = modes.run(sp, sc, controller, mode="fixed", params=p, engine="compiled")
+    assert (a.meta["engine"], b.meta["engine"]) == ("numpy", "compiled")
+    assert sorted(a.signals) == sorted(b.signals) and len(a.signals) > 60
+    assert [k for k in a.signals if not np.array_equal(a[k], b[k], equal_nan=True)] == []
+
+
+@pytest.mark.gcc
+def test_sil_runs_identically_on_both_engines(paper_spec):
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    sc = scenario.load("load")
+    a = modes.run(sp, sc, "rcsmc", mode="sil", params=p, engine="numpy")
+    b = modes.run(sp, sc, "rcsmc", mode="sil", params=p, engine="compiled")
+    assert [k for k in a.signals if not np.array_equal(a[k], b[k], equal_nan=True)] == []
+
+
+def test_an_unknown_engine_is_refused_before_anything_runs(tmp_path, capsys):
+    from firmware_model.cli import main
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "load", "--mode", "fixed", "--engine", "fast", "--out", str(out)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--engine" in err[0] and "fast" in err[0]
+    assert not out.exists()

@@ -61,7 +61,7 @@ def cmd_sim(args) -> int:
     for sc in scenarios:
         sc.check(sp)  # what only the spec can tell (its PWM period, the perturbed plant), before any output
     runs = runs_of(scenarios, "all" if paper else args.controller)
-    study = Study(sp, tuple(runs), tuple(args.mode), args.batch, args.dsp, args.gains, args.continuous)
+    study = Study(sp, tuple(runs), tuple(args.mode), args.batch, args.dsp, args.gains, args.continuous, args.engine)
     if paper and args.batch > 1:  # Monte Carlo over perturbed drives
         study = study.with_spread(args.spread or {}, args.seed)
     try:
@@ -178,6 +178,13 @@ def add_parser(sub) -> None:
         "comma-separated for several (paper: a table of the modes side by side)",
     )
     sm.add_argument("--dsp", choices=["model", "c"], default="model", help="the DSP of a cosim run")
+    sm.add_argument(
+        "--engine",
+        choices=["compiled", "numpy"],
+        default="compiled",
+        help="how fixed and sil run the bit-true models: compiled (each block's own step traced "
+        "into a numba kernel, cached on disk) or numpy (the models as written: the reference)",
+    )
     sm.add_argument(
         "--gains",
         choices=["spec", "paper"],

@@ -209,6 +209,8 @@ class CompiledBlock:
         self.STATEFUL, self.LATENCY, self.params = model.STATEFUL, model.LATENCY, model.params
         self.kernel = kernel or trace_block(model)
         self._fn = _load(self.kernel.source)
+        if hasattr(model, "state_words"):  # mc_current_loop's named state words (same state objects)
+            self.state_words = model.state_words
 
     def reset(self, batch: int) -> Any:
         st = self.model.reset(batch)

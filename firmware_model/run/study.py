@@ -73,7 +73,8 @@ class Job:
 class Study:
     """``runs`` ((scenario, controller) pairs) in every one of ``modes``, each over ``batch``
     drives.  ``dsp``: the DSP of the cosim mode ("model" or "c"); ``gains`` ("spec" or
-    "paper") and ``continuous`` are float-mode options."""
+    "paper") and ``continuous`` are float-mode options; ``engine`` runs fixed and sil
+    (sim.modes.ENGINES)."""
 
     spec: Spec
     runs: tuple[tuple[Scenario, str], ...]
@@ -82,6 +83,7 @@ class Study:
     dsp: str = "model"
     gains: str = "spec"
     continuous: bool = False
+    engine: str = "compiled"
 
     def parts_for(self, workers: int) -> int:
         """How many parts to cut each batch into for ``workers`` workers: none while there are
@@ -131,6 +133,7 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
         params=accept(study.spec),
         batch=job.batch,
         first=job.first,
+        engine=study.engine,
     )
 
 

@@ -221,8 +221,9 @@ class DspFirmwareModel(_DspFirmware):
     sat: np.ndarray
     pos_div: np.ndarray
 
-    def __init__(self, params: Params | None = None, batch: int = 1):
+    def __init__(self, params: Params | None = None, batch: int = 1, engine: str = "numpy"):
         super().__init__(params, batch)
+        self.engine = engine  # "compiled": the blocks as firmware_model.compiled kernels
         p = self.params
         self.table = np.tile(self._table_default(), (batch, 1))  # mc_fw_t.param of each element
         # the block models of each distinct coefficient set in use; element i runs set_of[i]
@@ -246,7 +247,12 @@ class DspFirmwareModel(_DspFirmware):
         key = tuple(int(row[j]) for j in self._coef_cols)
         if key not in self._set_keys:
             p = retuned(self.params, dict(zip(self.coef_names, key)))
-            self._sets.append({prefix: cls(p) for prefix, cls in BLOCK_STATES})
+            blocks = {prefix: cls(p) for prefix, cls in BLOCK_STATES}
+            if self.engine == "compiled":
+                from firmware_model.compiled import compile_block
+
+                blocks = {prefix: compile_block(b) for prefix, b in blocks.items()}
+            self._sets.append(blocks)
             self._set_keys.append(key)
         return self._set_keys.index(key)
 

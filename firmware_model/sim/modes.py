@@ -50,6 +50,7 @@ from collections.abc import Generator
 import numpy as np
 
 from firmware_model.build import accept
+from firmware_model.compiled import compile_block
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.mc_fix import to_code, to_real
 from firmware_model.plant.drive import (
@@ -67,16 +68,20 @@ from firmware_model.spec.schema import RPM, Spec
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")
+#: how the bit-true models run: compiled (firmware_model.compiled: each block's own step
+#: traced into a numba kernel) or numpy (the models as written: the reference)
+ENGINES = ("compiled", "numpy")
 #: loop-state prefix of each velocity controller's words (sim.firmware)
 CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
 
 
-def make_dsp(impl: str, params: Params, batch: int = 1):
-    """The DSP outer loops: ``impl`` "model" (bit-true Python) or "c" (gcc-built mc_fw.c)."""
+def make_dsp(impl: str, params: Params, batch: int = 1, engine: str = "numpy"):
+    """The DSP outer loops: ``impl`` "model" (bit-true Python, its blocks run by ``engine``)
+    or "c" (gcc-built mc_fw.c)."""
     from firmware_model.sim.firmware import DspFirmwareC, DspFirmwareModel
 
     if impl == "model":
-        return DspFirmwareModel(params, batch)
+        return DspFirmwareModel(params, batch, engine=engine)
     if impl == "c":
         return DspFirmwareC(params, batch)
     raise ValueError(f"DSP implementation {impl!r} (known: {', '.join(DSP_IMPLEMENTATIONS)})")
@@ -317,7 +322,7 @@ def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarra
     return {"e": e, "s1": s1, "eso_z1": z1, "eso_z2": z2}
 
 
-def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga: mc_current_loop, batch: int) -> Trace:
+def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga, batch: int) -> Trace:
     """Run ``loop`` with the FPGA as the bit-true model."""
     state = fpga.reset(batch)
     names = [p for p, _ in fpga.OUTPUTS]
@@ -339,11 +344,15 @@ def run(
     batch: int = 1,
     dsp: str | None = None,
     first: int = 0,
+    engine: str = "compiled",
     **float_kw,
 ) -> Trace:
     """``scenario`` in ``mode`` (MODES); ``dsp`` picks the DSP of a cosim
     run ("model" or "c"; fixed is always the model, sil always C); ``first``: the batch is
-    drives ``first ..`` of a larger one."""
+    drives ``first ..`` of a larger one; ``engine`` (ENGINES) runs the bit-true models of
+    fixed and sil."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r} (known: {', '.join(ENGINES)})")
     controller = controller or scenario.controller
     if mode == "float":
         return sim.run_float(spec, scenario, controller, batch=batch, first=first, **float_kw)
@@ -356,10 +365,11 @@ def run(
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
+    fpga = mc_current_loop(params)
     tr = drive(
-        firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch), params, batch, first),
-        mc_current_loop(params),
+        firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch, engine), params, batch, first),
+        compile_block(fpga) if engine == "compiled" else fpga,
         batch,
     )
-    tr.meta.update(mode=mode, dsp=impl, fpga="model", wall_s=time.perf_counter() - t0)
+    tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
     return tr
