@@ -121,7 +121,10 @@ def _kernel_py(
     registers between calls: [v_alpha_next, v_beta_next, iq_active, iq_next,
     w_active, w_next, theta_enc_prev, omega_meas, noise].  ``div`` =
     [current, velocity, position, record] divisors of the PWM rate;
-    ``sens[4]`` = 1 for ideal sensors (true currents, angle and speed)."""
+    ``sens[4]`` = 1 for ideal sensors (true currents, angle and speed).
+    ``ref`` and ``load`` are (periods, 1) -- one column for every drive -- or
+    (periods, batch), a column per drive (the axes of an arm); ``prm_v``,
+    ``prm_i`` and ``prm_p`` are (1, k) or one row per drive likewise."""
     cur_div, vel_div, pos_div, rec_div = div[0], div[1], div[2], div[3]
     adc_bits, adc_fs, enc_lsb, ts_v = sens[0], sens[1], sens[2], sens[3]
     ideal = sens[4] != 0.0
@@ -131,6 +134,12 @@ def _kernel_py(
         duty = np.empty(3)
         xs, reg = x[b], io[b]
         p = prm_plant[b, P_POLES]
+        col = b if ref.shape[1] > 1 else 0  # this drive's reference and load column
+        pv, pi_, pp_ = (
+            prm_v[min(b, prm_v.shape[0] - 1)],
+            prm_i[min(b, prm_i.shape[0] - 1)],
+            prm_p[min(b, prm_p.shape[0] - 1)],
+        )
         for n in range(n0, n1):
             # --- sample the sensors ---------------------------------------------
             i_a, i_b, i_c = phase_currents(xs[0], xs[1], p * xs[3])
@@ -152,12 +161,12 @@ def _kernel_py(
                     reg[8] = noise[k // noise_hold, b]
                 if is_position:
                     if n % pos_div == 0:
-                        reg[5] = cf.position_step(prm_p, st_p[b], ref[n], theta_enc)
+                        reg[5] = cf.position_step(pp_, st_p[b], ref[n, col], theta_enc)
                     w_cmd = reg[4]
                 else:
-                    w_cmd = ref[n]
+                    w_cmd = ref[n, col]
                     reg[4] = w_cmd
-                reg[3] = cf.velocity_step(kind, prm_v, st_v[b], w_cmd, reg[7] + reg[8])
+                reg[3] = cf.velocity_step(kind, pv, st_v[b], w_cmd, reg[7] + reg[8])
             # --- current loop (FPGA) -------------------------------------------------
             v_alpha, v_beta = reg[0], reg[1]  # computed last period: applied now
             if n % cur_div == 0:
@@ -166,13 +175,13 @@ def _kernel_py(
                 i_alpha = i_a_m
                 i_beta = (i_a_m + 2.0 * i_b_m) / r3
                 v_d, v_q = cf.current_step(
-                    prm_i, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s, -i_alpha * s + i_beta * c
+                    pi_, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s, -i_alpha * s + i_beta * c
                 )
                 reg[0] = v_d * c - v_q * s
                 reg[1] = v_d * s + v_q * c
             cf.svpwm_one(v_alpha, v_beta, vdc, duty)
             va, vb = inverter_one(duty, i_a, i_b, i_c, vdc, dead, t_pwm)
-            tl = load[n]
+            tl = load[n, col]
             # --- record (values during this period) ---------------------------------
             if n % rec_div != 0:
                 rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])
@@ -311,15 +320,15 @@ def run_float(
     args = (
         cf.KIND[controller],
         scenario.kind == "position",
-        ref,
-        load,
+        ref[:, None],
+        load[:, None],
         noise,
         noise_hold,
         div,
         sensors,
-        gn.velocity_params(ts_v),
-        gn.current_params(div[0] * t_pwm),
-        gn.position_params(div[2] * t_pwm),
+        gn.velocity_params(ts_v)[None, :],
+        gn.current_params(div[0] * t_pwm)[None, :],
+        gn.position_params(div[2] * t_pwm)[None, :],
         plant_rows(drive_plants(pp0, scenario, batch, first)),
         inv,
         substeps,
