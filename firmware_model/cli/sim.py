@@ -43,8 +43,46 @@ def _check_sim_options(args) -> None:
         raise InputError("--spread/--seed", "", "draw a batch of drives: give --batch N > 1 with them")
 
 
+def _check_manipulator_options(args) -> None:
+    """What a manipulator run refuses (it runs the float reference of the six coupled axes)."""
+    for flag, given in (
+        ("--mode", args.mode != ["float"]),
+        ("--batch", args.batch != 1),
+        ("--spread/--seed", bool(args.spread) or args.seed != 1),
+        ("--gains/--continuous", args.gains != "spec" or args.continuous),
+    ):
+        if given:
+            raise InputError(flag, "", f"is not for the manipulator scenario {args.scenario!r} (it runs --mode float)")
+
+
+def cmd_manipulator(args) -> int:
+    """``hilkit sim manipulator``: the six coupled axes along the cuboid (the paper's section V)."""
+    from firmware_model.analysis import manipulator
+
+    _check_manipulator_options(args)
+    output_dir(args.out, "--out")
+    ctrls = ["rcsmc", "csmc", "pi"] if args.controller == "all" else [args.controller or "rcsmc"]
+    manipulator.run(
+        args.spec,
+        args.scenario,
+        ctrls,
+        Path(args.out),
+        cycles=args.cycles,
+        duration_s=args.duration,
+        progress=args.progress and sys.stderr.isatty(),
+    )
+    return 0
+
+
 def cmd_sim(args) -> int:
     from firmware_model.build import load_spec
+    from firmware_model.sim.trajectory import is_manipulator
+
+    if is_manipulator(args.scenario):
+        return cmd_manipulator(args)
+    for flag, given in (("--cycles", args.cycles is not None), ("--duration", args.duration is not None)):
+        if given:
+            raise InputError(flag, "", "belongs to the manipulator scenario (hilkit sim manipulator)")
     from firmware_model.run import Study, open_executor, run_study
     from firmware_model.run.study import runs_of, scenarios_of
 
@@ -164,7 +202,10 @@ def add_parser(sub) -> None:
         help="simulate a scenario (or 'paper': the paper's three experiments)",
         description="Simulate a scenario file (or a built-in name: step, load, noise) in "
         "closed loop; 'paper' runs the three experiments for the three "
-        "controllers and writes metrics.json, metrics.md, figures and traces.",
+        "controllers and writes metrics.json, metrics.md, figures and traces; "
+        "'manipulator' (or a manipulator scenario file) runs the six joints of the paper's "
+        "arm coupled along the cuboid, --spec then naming the system spec "
+        "(default: paper_manipulator.toml).",
     )
     add_spec(sm)
     sm.add_argument("scenario", help="scenario TOML file, a built-in name, or 'paper'")
@@ -208,6 +249,19 @@ def add_parser(sub) -> None:
     )
     sm.add_argument(
         "--seed", type=Arg(Int(ge=0, le=2**32 - 1)), default=1, help="seed of the --spread draw (default 1)"
+    )
+    sm.add_argument(
+        "--cycles",
+        type=Arg(Int(ge=1, le=100)),
+        default=None,
+        help="manipulator: cuboid cycles to run (default: the scenario's)",
+    )
+    sm.add_argument(
+        "--duration",
+        type=Arg(Real(gt=0, le=3600)),
+        default=None,
+        metavar="S",
+        help="manipulator: stop after S simulated seconds (a short run; default: every cycle)",
     )
     sm.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     sm.add_argument(

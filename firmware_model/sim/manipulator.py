@@ -47,8 +47,8 @@ from firmware_model.sim.trajectory import CuboidScenario, JointPath, check_reach
 from firmware_model.spec.schema import RPM, SpecError
 from firmware_model.spec.system import ARM_AXES, System
 
-#: record rate divisor of the position-loop rate (a record every 2 position periods: 2.5 kHz)
-RECORD_PER_POSITION = 2
+#: record rate divisor of the position-loop rate (a record every 5 position periods: 1 kHz)
+RECORD_PER_POSITION = 5
 
 
 @dataclass

@@ -82,8 +82,11 @@ class CuboidScenario:
             length = float(np.linalg.norm(self.vertices[b] - self.vertices[a]))
             sp, ac, je = QUINTIC_PEAKS
             out.append(
-                max(sp * length / self.speed_m_s, math.sqrt(ac * length / self.acceleration_m_s2),
-                    (je * length / self.jerk_m_s3) ** (1 / 3))
+                max(
+                    sp * length / self.speed_m_s,
+                    math.sqrt(ac * length / self.acceleration_m_s2),
+                    (je * length / self.jerk_m_s3) ** (1 / 3),
+                )
             )
         return np.array(out)
 

@@ -226,8 +226,14 @@ def _joint(p: Path, k: int, j: dict, drive_doc: dict, drive_path: Path) -> Joint
         sect = e.key.split(".")[0]
         where = f"{key}.{e.key}" if sect in ("motor", "gains") else f"{key} (drive {drive_path}: {e.key})"
         raise SpecError(p, where, e.reason) from None
-    return Joint(vals["name"], vals["gear_ratio"], vals["viscous_nms_per_rad"], vals["coulomb_nm"],
-                 vals["rotor_inertia_kgm2"], Spec(f"{p}#{key}", spec.values, spec.signals, spec.coef_fmts))
+    return Joint(
+        vals["name"],
+        vals["gear_ratio"],
+        vals["viscous_nms_per_rad"],
+        vals["coulomb_nm"],
+        vals["rotor_inertia_kgm2"],
+        Spec(f"{p}#{key}", spec.values, spec.signals, spec.coef_fmts),
+    )
 
 
 def _arm(p: Path, a: Any, n: int) -> dict[str, Any]:

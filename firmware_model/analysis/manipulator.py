@@ -1,0 +1,248 @@
+"""The paper's section V experiment: the manipulator along the cuboid, its metrics and figures.
+
+:func:`run` loads and checks everything (system spec, scenario, the arm's reach of every
+vertex) before it writes anything, then simulates each controller
+(:func:`firmware_model.sim.manipulator.run_manipulator`) and writes into the output folder:
+
+- ``manipulator_{controller}.npz``: the trace (the trace format's npz; no CSV: 130 signals) (per axis the float loop's signals
+  ``{signal}_j{k}``, the joint and motor references and errors, the tool's reference, actual
+  position and error);
+- ``manipulator_{controller}_joints.png``: per joint (the paper's Figs. 12-17, one panel
+  row each) the reference and actual motor position, its error, the reference and actual
+  motor speed and its error;
+- ``manipulator_end_effector.png``: the tool's path in 3-D against the cuboid and its
+  error over time for every controller (the paper's Fig. 18);
+- ``metrics.json``: ``{controller: {"end_effector": {max_error_mm, std_error_mm,
+  rms_error_mm}, "joints": [six {max_position_error_deg, std_position_error_deg,
+  max_velocity_error_rpm, std_velocity_error_rpm, peak_current_a}]}}`` and ``metrics.md``,
+  beside the paper's 0.11 / 0.04 mm.
+
+The joints' position and velocity are the motors' (the encoders the paper reads sit on the
+motors: its Figs. 12-17 are "PMSM1..6"), in degrees and rpm; the tool's error is the distance
+between the forward kinematics of the true joint angles and the path's reference, in mm.
+"The standard error" is read as the standard deviation of that distance.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model.sim import trajectory
+from firmware_model.sim.manipulator import plant_of, reference_path, run_manipulator
+from firmware_model.sim.scenario import CONTROLLERS, ScenarioError
+from firmware_model.sim.trace import Trace
+from firmware_model.spec.system import System, load_system
+
+#: the paper's section V results (mm): end-effector max and standard position error, and the
+#: ABB IRB 1600 figures it quotes
+PAPER = {"max_error_mm": 0.11, "std_error_mm": 0.04}
+IRB1600 = {"max_error_mm": 0.19, "std_error_mm": 0.06}
+#: per joint, the paper's max position (deg) and velocity (rpm) errors, J1..J6
+PAPER_JOINTS = {
+    "max_position_error_deg": [0.49, 0.11, 0.16, 0.012, 0.007, 0.49],
+    "max_velocity_error_rpm": [21, 11, 9, 5, 9, 19],
+}
+
+
+def metrics(tr: Trace, axes: int, t_from: float = 0.0) -> dict:
+    """The metrics of one run from ``t_from`` (s) on."""
+    m = tr.t >= t_from
+    ee = tr["ee_error"][m]
+    joints = []
+    for k in range(1, axes + 1):
+        pe, ve = tr[f"theta_err_j{k}"][m], tr[f"omega_err_j{k}"][m]
+        joints.append(
+            {
+                "max_position_error_deg": float(np.max(np.abs(pe))),
+                "std_position_error_deg": float(np.std(pe)),
+                "max_velocity_error_rpm": float(np.max(np.abs(ve))),
+                "std_velocity_error_rpm": float(np.std(ve)),
+                "peak_current_a": float(np.max(np.abs(tr[f"i_q_j{k}"][m]))),
+            }
+        )
+    return {
+        "end_effector": {
+            "max_error_mm": float(np.max(ee)),
+            "std_error_mm": float(np.std(ee)),
+            "rms_error_mm": float(np.sqrt(np.mean(ee**2))),
+        },
+        "joints": joints,
+    }
+
+
+def markdown(results: dict, system: System, sc: trajectory.CuboidScenario, duration_s: float) -> str:
+    names = [j.name for j in system.joints]
+    lines = [
+        "# The manipulator along the cuboid (float reference)",
+        "",
+        f"System {system.path} ({system.axes} axes: {', '.join(names)}), scenario {sc.path}: "
+        f"{'-'.join(sc.order)}, {sc.cycles} cycle(s) of {sc.cycle_s:.3f} s after a {sc.hold_s:g} s hold, "
+        f"{duration_s:.3f} s simulated; payload {sc.payload_kg:g} kg; limits {sc.speed_m_s:g} m/s, "
+        f"{sc.acceleration_m_s2:g} m/s^2, {sc.jerk_m_s3:g} m/s^3.",
+        "",
+        "## End effector (mm)",
+        "",
+        "| | max error | standard error (std) | rms |",
+        "|---|---|---|---|",
+        f"| paper (RCSMC, measured) | {PAPER['max_error_mm']} | {PAPER['std_error_mm']} | |",
+        f"| ABB IRB 1600 (as the paper quotes) | {IRB1600['max_error_mm']} | {IRB1600['std_error_mm']} | |",
+    ]
+    for c, r in results.items():
+        e = r["end_effector"]
+        lines.append(f"| {c} | {e['max_error_mm']:.4f} | {e['std_error_mm']:.4f} | {e['rms_error_mm']:.4f} |")
+    lines += [
+        "",
+        "## Joints (motor side: position deg, speed rpm; the paper's Figs. 12-17 are the PMSMs')",
+        "",
+        "| joint | paper max pos | paper max vel | "
+        + " | ".join(f"{c} max pos / std / max vel / std / peak A" for c in results)
+        + " |",
+        "|---|---|---|" + "---|" * len(results),
+    ]
+    for k, name in enumerate(names):
+        cells = []
+        for r in results.values():
+            j = r["joints"][k]
+            cells.append(
+                f"{j['max_position_error_deg']:.4g} / {j['std_position_error_deg']:.3g} / "
+                f"{j['max_velocity_error_rpm']:.4g} / {j['std_velocity_error_rpm']:.3g} / {j['peak_current_a']:.3g}"
+            )
+        pp, pv = PAPER_JOINTS["max_position_error_deg"], PAPER_JOINTS["max_velocity_error_rpm"]
+        lines.append(
+            f"| J{k + 1} {name} | {pp[k] if k < 6 else ''} | {pv[k] if k < 6 else ''} | " + " | ".join(cells) + " |"
+        )
+    lines += [
+        "",
+        "The paper's arm, motors, gears, speeds and gains are not in its text (its Tables 2 and 3 are "
+        "missing): the system spec names what was chosen instead, so the numbers compare orders of "
+        "magnitude, not one arm with another.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def joints_figure(tr: Trace, names: list[str], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(names)
+    fig, ax = plt.subplots(n, 4, figsize=(16, 2.0 * n), sharex=True, squeeze=False)
+    t = tr.t
+    for k in range(n):
+        j = f"j{k + 1}"
+        ax[k, 0].plot(t, tr[f"theta_ref_{j}"], label="RP")
+        ax[k, 0].plot(t, tr[f"theta_{j}"], "--", label="AP")
+        ax[k, 0].set_ylabel(f"J{k + 1} {names[k]}\nposition (deg)")
+        ax[k, 1].plot(t, tr[f"theta_err_{j}"], color="C3")
+        ax[k, 1].set_ylabel("position error (deg)")
+        ax[k, 2].plot(t, tr[f"omega_ref_{j}"], label="RV")
+        ax[k, 2].plot(t, tr[f"omega_{j}"], "--", label="AV")
+        ax[k, 2].set_ylabel("speed (rpm)")
+        ax[k, 3].plot(t, tr[f"omega_err_{j}"], color="C3")
+        ax[k, 3].set_ylabel("speed error (rpm)")
+    ax[0, 0].legend(loc="best", fontsize=8)
+    ax[0, 2].legend(loc="best", fontsize=8)
+    for a in ax[-1]:
+        a.set_xlabel("t (s)")
+    fig.suptitle(f"{tr.meta.get('controller')}: each joint's motor, reference and actual (Figs. 12-17)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def end_effector_figure(traces: dict[str, Trace], sc: trajectory.CuboidScenario, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(12, 5))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    edges = {tuple(sorted((a, b))) for a in sc.vertices for b in sc.vertices if a != b}
+    for a, b in edges:  # the cuboid: vertices one coordinate apart
+        pa, pb = sc.vertices[a] * 1e3, sc.vertices[b] * 1e3
+        if int(np.sum(np.abs(pa - pb) > 1e-6)) == 1:
+            ax3.plot(*zip(pa, pb), color="0.7", lw=1)
+    for name, p in sc.vertices.items():
+        ax3.text(*(p * 1e3), name)
+    first = next(iter(traces.values()))
+    ax3.plot(first["ee_ref_x"], first["ee_ref_y"], first["ee_ref_z"], color="k", lw=1, label="reference")
+    for c, tr in traces.items():
+        ax3.plot(tr["ee_x"], tr["ee_y"], tr["ee_z"], "--", lw=1, label=c)
+    ax3.set_xlabel("x (mm)")
+    ax3.set_ylabel("y (mm)")
+    ax3.set_zlabel("z (mm)")
+    ax3.legend(loc="upper left", fontsize=8)
+    ax3.set_title("end effector along the cuboid")
+    ax = fig.add_subplot(1, 2, 2)
+    for c, tr in traces.items():
+        ax.plot(tr.t, tr["ee_error"], lw=1, label=c)
+    ax.axhline(PAPER["max_error_mm"], color="k", ls=":", lw=1, label="paper max 0.11 mm")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("tracking error (mm)")
+    ax.set_title("end-effector error (Fig. 18)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def prepare(spec: str | Path | None, scenario: str, cycles: int | None = None):
+    """The system, scenario (``cycles`` overriding its own), its plant and a check of every
+    vertex -- all that can refuse the inputs, before anything is written."""
+    import dataclasses
+
+    system = load_system(spec)
+    sc = trajectory.load(scenario)
+    if cycles is not None:
+        sc = dataclasses.replace(sc, cycles=cycles)
+    plant = plant_of(system, sc)
+    return system, sc, plant
+
+
+def run(
+    spec: str | Path | None,
+    scenario: str,
+    controllers: list[str] | tuple[str, ...],
+    out: Path,
+    cycles: int | None = None,
+    duration_s: float | None = None,
+    progress: bool = False,
+    log=print,
+) -> dict:
+    """The experiment for ``controllers``: traces, figures, metrics.json, metrics.md in
+    ``out`` (see the module doc).  Returns the metrics."""
+    system, sc, plant = prepare(spec, scenario, cycles)
+    dur = sc.duration_s if duration_s is None else min(duration_s, sc.duration_s)
+    r = system.drive["rates"]
+    if int(round(dur * r["position_loop_hz"])) < 1:
+        raise ScenarioError(sc.path, "--duration", f"{dur:g} s is shorter than one position-loop period")
+    path = reference_path(system, sc, plant, dur)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    traces, results = {}, {}
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"unknown controller {c!r}")
+        tr = run_manipulator(system, sc, c, dur, plant, path, progress=progress)
+        traces[c] = tr
+        results[c] = metrics(tr, system.axes)
+        e = results[c]["end_effector"]
+        log(
+            f"{c}: end effector max {e['max_error_mm']:.4f} mm, std {e['std_error_mm']:.4f} mm "
+            f"(paper 0.11 / 0.04); {tr.meta['duration_s']:.3f} s simulated in {tr.meta['wall_s']:.2f} s"
+        )
+        log(f"wrote {tr.save(out / f'{sc.name}_{c}.npz')}")
+        log(f"wrote {joints_figure(tr, [j.name for j in system.joints], out / f'{sc.name}_{c}_joints.png')}")
+    log(f"wrote {end_effector_figure(traces, sc, out / f'{sc.name}_end_effector.png')}")
+    (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "metrics.md").write_text(markdown(results, system, sc, dur))
+    log(f"wrote {out / 'metrics.json'}, {out / 'metrics.md'}")
+    return results
