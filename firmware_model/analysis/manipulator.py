@@ -41,7 +41,7 @@ from firmware_model.spec.system import System, load_system
 PAPER = {"max_error_mm": 0.11, "std_error_mm": 0.04}
 IRB1600 = {"max_error_mm": 0.19, "std_error_mm": 0.06}
 #: per joint, the paper's max position (deg) and velocity (rpm) errors, J1..J6
-PAPER_JOINTS = {
+PAPER_JOINTS: dict[str, list[float]] = {
     "max_position_error_deg": [0.49, 0.11, 0.16, 0.012, 0.007, 0.49],
     "max_velocity_error_rpm": [21, 11, 9, 5, 9, 19],
 }

@@ -1,0 +1,326 @@
+"""The manipulator (sim/trajectory.py, sim/manipulator.py, analysis/manipulator.py, spec/system.py):
+the cuboid path and its IK, the coupled loop, the command and its refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from firmware_model.cli.hilkit import main
+from firmware_model.plant.arm import Arm
+from firmware_model.sim import manipulator as mp
+from firmware_model.sim import trajectory as tj
+from firmware_model.sim.trajectory import QUINTIC_PEAKS, JointPath
+from firmware_model.spec.schema import load as load_drive
+from firmware_model.spec.system import default_system_path, load_system
+
+SYSTEM = default_system_path()
+SCENARIO = tj.builtin()
+
+
+@pytest.fixture(scope="module")
+def system():
+    return load_system()
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return tj.load("manipulator")
+
+
+@pytest.fixture(scope="module")
+def plant(system, scenario):
+    return mp.plant_of(system, scenario)
+
+
+def test_the_drive_spec_is_a_one_axis_system_unchanged():
+    drive = load_drive()
+    sys1 = load_system(drive.path)
+    assert sys1.axes == 1 and sys1.arm is None
+    assert sys1.joints[0].spec.values == drive.values and sys1.drive.values == drive.values
+
+
+def test_each_axis_is_the_drive_with_its_joints_motor(system):
+    drive = load_drive()
+    for j in system.joints:
+        v = j.spec.values
+        assert {k: v[k] for k in v if k != "motor"} == {k: drive.values[k] for k in v if k != "motor"}
+        assert v["motor"]["j_kgm2"] != drive["motor"]["j_kgm2"]
+        assert {k: x for k, x in v["motor"].items() if k != "j_kgm2"} == {
+            k: x for k, x in drive["motor"].items() if k != "j_kgm2"
+        }
+
+
+def test_the_path_passes_every_vertex_in_order(scenario):
+    knots = scenario.hold_s + np.concatenate(([0.0], np.cumsum(scenario.edge_times())))
+    x, xd, xdd = scenario.cartesian(knots)
+    for k, name in enumerate(scenario.order):
+        assert (x[k] == scenario.vertices[name]).all(), name
+        assert (xd[k] == 0).all() and (xdd[k] == 0).all()
+
+
+def test_velocity_and_acceleration_are_continuous_at_the_vertices_and_within_the_limits(scenario):
+    """Either side of a vertex, at rest there, a bounded jerk j gives |v| <= j d^2 / 2 and
+    |a| <= j d at a distance d in time (the jerk steps at the vertex, its only discontinuity)."""
+    te = scenario.edge_times()
+    knots = scenario.hold_s + np.cumsum(te)[:-1]
+    d = 1e-4
+    for side in (-d, d):
+        _, xd, xdd = scenario.cartesian(knots + side)
+        assert np.linalg.norm(xd, axis=1).max() <= scenario.jerk_m_s3 * d * d / 2
+        assert np.linalg.norm(xdd, axis=1).max() <= scenario.jerk_m_s3 * d
+    t = np.linspace(0, scenario.duration_s, 200_001)
+    _, xd, xdd = scenario.cartesian(t)
+    assert np.linalg.norm(xd, axis=1).max() <= scenario.speed_m_s * (1 + 1e-12)
+    assert np.linalg.norm(xdd, axis=1).max() <= scenario.acceleration_m_s2 * (1 + 1e-12)
+    # the peaks of the shape, at the limiting edge: 15/8 L/T is the speed limit itself
+    lengths = [
+        np.linalg.norm(scenario.vertices[b] - scenario.vertices[a]) for a, b in zip(scenario.order, scenario.order[1:])
+    ]
+    assert max(QUINTIC_PEAKS[0] * L / T for L, T in zip(lengths, te)) == pytest.approx(scenario.speed_m_s, rel=1e-12)
+
+
+def test_fk_of_ik_is_the_path_at_every_sample(system, scenario):
+    """Every position-loop sample of a whole cycle (a faster copy of the path: 0.4 m/s ... so
+    the cycle is short) within 1e-9 m and 1e-9 rad; the joint speeds are the tool's twist."""
+    sc = dataclasses.replace(scenario, speed_m_s=2.0, acceleration_m_s2=40.0, jerk_m_s3=2000.0, hold_s=0.0)
+    arm = mp.plant_of(system, sc).arm
+    hz = system.drive["rates"]["position_loop_hz"]
+    t = np.arange(int(sc.duration_s * hz) + 1) / hz
+    jp = tj.joint_path(arm, sc, t)
+    worst_p = worst_r = 0.0
+    for q, x in zip(jp.q, jp.x):
+        p, r = arm.fk(q)
+        worst_p = max(worst_p, float(np.linalg.norm(p - x)))
+        worst_r = max(worst_r, float(np.linalg.norm(pin.log3(sc.tool_rot @ r.T))))
+    assert worst_p < 1e-9 and worst_r < 1e-9
+    k = len(t) // 3
+    twist = arm.jacobian(jp.q[k]) @ jp.qd[k]
+    np.testing.assert_allclose(twist, np.concatenate((jp.xd[k], np.zeros(3))), atol=1e-12)
+
+
+def _joint2_move(plant, system, duration, move=0.25, t_move=0.4):
+    """A path moving joint 2 (the shoulder) alone: a quintic of ``move`` rad over ``t_move`` s
+    from the scenario's first vertex, the other joints held."""
+    hz = system.drive["rates"]["position_loop_hz"]
+    t = np.arange(int(duration * hz)) / hz
+    sc = tj.load("manipulator")
+    q0 = tj.check_reach(plant.arm, sc)
+    u = np.clip((t - 0.05) / t_move, 0, 1)
+    q = np.tile(q0, (len(t), 1))
+    qd = np.zeros_like(q)
+    q[:, 1] += move * u**3 * (10 - 15 * u + 6 * u * u)
+    qd[:, 1] = move * 30 * u * u * (1 - u) ** 2 / t_move
+    x = plant.arm.fk_positions(q)
+    return sc, JointPath(t, q, qd, x, np.zeros_like(x))
+
+
+def test_coupling_is_real_and_the_closed_loop_rejects_it(system, plant):
+    """Joint 2 moving alone changes the load joint 3's motor sees (gravity and the inertia
+    coupling of the forearm), measured against the same arm held still; joint 3's loop keeps
+    its motor within a small error while its motor torque follows that load."""
+    dur = 0.7
+    sc, moving = _joint2_move(plant, system, dur)
+    _, still = _joint2_move(plant, system, dur, move=0.0)
+    a = mp.run_manipulator(system, sc, "rcsmc", dur, plant, moving)
+    b = mp.run_manipulator(system, sc, "rcsmc", dur, plant, still)
+
+    # 20 ms means: the load also carries the rigid arm's answer to each motor's torque ripple
+    def mean20(y):
+        return np.convolve(y, np.ones(20) / 20, mode="valid")
+
+    dload = mean20(a["t_load_j3"]) - mean20(b["t_load_j3"])
+    assert np.max(np.abs(dload)) > 0.05  # N*m at the motor: 5 N*m at the joint
+    still = mean20(b["t_load_j3"])
+    assert np.ptp(still) < 0.1 * np.max(np.abs(dload))
+    # rejected: joint 3 stays put (motor within 0.5 deg = 0.005 deg at the joint) while its
+    # motor torque takes the load's change; joint 2 moved 0.25 rad = 1447 deg at its motor
+    assert np.max(np.abs(a["theta_err_j3"])) < 0.5
+    assert np.ptp(a["theta_j2"]) > 1000
+    late = a.t > 0.6
+    assert np.max(np.abs(a["theta_err_j3"][late])) < 0.05
+    late20 = a.t[19:] > 0.6
+    np.testing.assert_allclose(
+        mean20(a["t_e_j3"])[late20], mean20(a["t_load_j3"])[late20], atol=0.05 * np.max(np.abs(a["t_load_j3"]))
+    )
+
+
+def test_short_run_writes_metrics_with_the_issues_keys(tmp_path):
+    out = tmp_path / "m"
+    assert (
+        main(["sim", "manipulator", "--controller", "all", "--duration", "0.25", "--out", str(out), "--no-progress"])
+        == 0
+    )
+    doc = json.loads((out / "metrics.json").read_text())
+    assert list(doc) == ["rcsmc", "csmc", "pi"]
+    for r in doc.values():
+        assert set(r) == {"end_effector", "joints"}
+        assert set(r["end_effector"]) == {"max_error_mm", "std_error_mm", "rms_error_mm"}
+        assert len(r["joints"]) == 6
+        for j in r["joints"]:
+            assert set(j) == {
+                "max_position_error_deg",
+                "std_position_error_deg",
+                "max_velocity_error_rpm",
+                "std_velocity_error_rpm",
+                "peak_current_a",
+            }
+            assert all(np.isfinite(v) and v >= 0 for v in j.values())
+    md = (out / "metrics.md").read_text()
+    assert "0.11" in md and "0.04" in md
+    names = {p.name for p in out.iterdir()}
+    assert {"manipulator_end_effector.png", "manipulator_rcsmc.npz", "manipulator_pi_joints.png"} <= names
+    from firmware_model.sim.trace import Trace
+
+    tr = Trace.load(out / "manipulator_csmc.npz")
+    assert tr.t[-1] < 0.25 and {"ee_error", "ee_x", "omega_j6", "q_ref_j1"} <= set(tr.names)
+
+
+# --- bad input: one line, exit 2, nothing written ----------------------------------------
+
+
+def _edit(src: Path, dst: Path, old: str, new: str) -> Path:
+    text = src.read_text()
+    assert old in text, old
+    text = text.replace(old, new, 1)
+    if src.parent != dst.parent:  # the system's drive is found beside it or in the package
+        text = text.replace('drive = "paper_drive.toml"', f'drive = "{SYSTEM.parent / "paper_drive.toml"}"')
+    dst.write_text(text)
+    return dst
+
+
+GEAR = "gear_ratio = 101.0"
+SYSTEM_CASES = {
+    "gear ratio zero": (GEAR, "gear_ratio = 0.0", r"joint\[1\]\.gear_ratio: must be > 0"),
+    "gear ratio negative": (GEAR, "gear_ratio = -101.0", r"joint\[1\]\.gear_ratio: must be > 0"),
+    "gear ratio nan": (GEAR, "gear_ratio = nan", r"joint\[1\]\.gear_ratio: must be finite"),
+    "gear ratio inf": (GEAR, "gear_ratio = inf", r"joint\[1\]\.gear_ratio: must be finite"),
+    "gear ratio huge": (GEAR, "gear_ratio = 1e300", r"joint\[1\]\.gear_ratio: must be <="),
+    "payload negative": ("mass_kg = 6.0", "mass_kg = -6.0", r"arm\.payload\.mass_kg: must be >= 0"),
+    "wrong joint count": ("axes = 6", "axes = 5", r"joint: 6 \[\[joint\]\] tables for system\.axes = 5"),
+    "joint without motor": (
+        "[joint.motor]\nj_kgm2 = 3.0e-4",
+        "",
+        r"joint\[1\]\.motor: missing \[joint\.motor\]",
+    ),
+    "motor inertia negative": ("j_kgm2 = 3.0e-4", "j_kgm2 = -3.0e-4", r"joint\[1\]\.motor\.j_kgm2: must be > 0"),
+    "friction negative": ("coulomb_nm = 3.0", "coulomb_nm = -3.0", r"joint\[1\]\.coulomb_nm: must be >= 0"),
+    "unknown key": ("[system]\n", "[system]\ncolour = 1\n", r"system\.colour: unknown key"),
+}
+SCENARIO_CASES = {
+    "vertex out of reach": (
+        "H = [601.0, -8.0, 751.0]",
+        "H = [1801.0, -8.0, 751.0]",
+        r"path\.vertices_mm\.H: .*out of the arm's reach",
+    ),
+    "speed limit zero": ("speed_m_s = 0.25", "speed_m_s = 0.0", r"limits\.speed_m_s: must be > 0"),
+    "acceleration negative": (
+        "acceleration_m_s2 = 1.2",
+        "acceleration_m_s2 = -1.2",
+        r"limits\.acceleration_m_s2: must be > 0",
+    ),
+    "jerk nan": ("jerk_m_s3 = 10.0", "jerk_m_s3 = nan", r"limits\.jerk_m_s3: must be finite"),
+    "payload negative": ("mass_kg = 6.0", "mass_kg = -1.0", r"payload\.mass_kg: must be >= 0"),
+    "cycles zero": ("cycles = 1", "cycles = 0", r"scenario\.cycles: must be >= 1"),
+    "open path": ('"H", "E", "A"]', '"H", "E"]', r"path\.order: a cycle must end where it starts"),
+    "unknown vertex": ('"H", "E", "A"]', '"H", "X", "A"]', r"path\.order\[9\]: 'X' is not a vertex"),
+}
+
+
+def _refused(capsys, argv, out: Path, pattern: str, kind: str):
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith(f"hilkit: {kind}: "), err
+    assert re.search(pattern, err), err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case", sorted(SYSTEM_CASES))
+def test_bad_system_spec_is_refused_before_anything_runs(case, tmp_path, capsys):
+    old, new, pattern = SYSTEM_CASES[case]
+    spec = _edit(SYSTEM, tmp_path / "sys.toml", old, new)
+    out = tmp_path / "out"
+    _refused(
+        capsys,
+        ["sim", "manipulator", "--spec", str(spec), "--out", str(out)],
+        out,
+        f"{re.escape(str(spec))}: {pattern}",
+        "spec error",
+    )
+
+
+@pytest.mark.parametrize("case", sorted(SCENARIO_CASES))
+def test_bad_manipulator_scenario_is_refused_before_anything_runs(case, tmp_path, capsys):
+    old, new, pattern = SCENARIO_CASES[case]
+    sc = _edit(SCENARIO, tmp_path / "cuboid.toml", old, new)
+    out = tmp_path / "out"
+    _refused(capsys, ["sim", str(sc), "--out", str(out)], out, f"{re.escape(str(sc))}: {pattern}", "scenario error")
+
+
+def test_a_drive_spec_is_no_manipulator(tmp_path, capsys):
+    out = tmp_path / "out"
+    drive = SYSTEM.parent / "paper_drive.toml"
+    _refused(
+        capsys,
+        ["sim", "manipulator", "--spec", str(drive), "--out", str(out)],
+        out,
+        "arm: a manipulator run needs a 6-axis",
+        "spec error",
+    )
+
+
+@pytest.mark.parametrize(
+    "extra, named",
+    [
+        (["--mode", "fixed"], "--mode"),
+        (["--batch", "4"], "--batch"),
+        (["--gains", "paper"], "--gains/--continuous"),
+        (["--duration", "0"], "--duration"),
+        (["--duration", "nan"], "--duration"),
+        (["--cycles", "-1"], "--cycles"),
+    ],
+)
+def test_manipulator_options_refused(extra, named, tmp_path, capsys):
+    out = tmp_path / "out"
+    try:
+        code = main(["sim", "manipulator", "--out", str(out), *extra])
+    except SystemExit as e:  # argparse's refusal of an option's value
+        code = e.code
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and named in err, err
+    assert not out.exists()
+
+
+def test_cycles_and_duration_belong_to_the_manipulator(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["sim", "step", "--duration", "0.01", "--out", str(out)]) == 2
+    assert "--duration" in capsys.readouterr().err and not out.exists()
+
+
+def test_an_arm_without_reach_names_the_vertex(system):
+    sc = tj.load("manipulator")
+    far = dataclasses.replace(sc, vertices={**sc.vertices, "C": np.array([0.0, 0.0, 2.5])})
+    with pytest.raises(tj.ScenarioError) as e:
+        mp.plant_of(system, far)
+    assert e.value.key == "path.vertices_mm.C"
+
+
+def test_arm_reflected_inertia_of_the_spec_is_the_free_joints(system, plant):
+    """The spec's chosen j_kgm2: rotor + the joint's inertia with the other joints free at the
+    cuboid's centre, 1 / (N^2 (M^-1)_ii), within the rounding the spec states (2 digits)."""
+    sc = tj.load("manipulator")
+    centre = np.mean([v for v in sc.vertices.values()], axis=0)
+    q, ok, _ = plant.arm.ik(centre, sc.tool_rot, tj.check_reach(plant.arm, sc))
+    assert ok
+    coupled: Arm = plant.coupled
+    minv = np.linalg.inv(coupled.mass(q))
+    free = 1 / np.diag(minv) / plant.gear**2
+    spec_j = np.array([j.spec["motor"]["j_kgm2"] for j in system.joints])
+    np.testing.assert_allclose(spec_j, free, rtol=0.05)
