@@ -86,6 +86,8 @@ def test_installed_package_uses_its_own_sources(installed):
     assert "mc_clarke.vhd" in got["order"] and (pkg / "dsp_c" / "include" / "mc_fix.h").is_file()
     assert (pkg / "dsp_c" / "host" / "mc_dsp_runner.c").is_file()  # the host-only C the checks build
     assert (pkg / "verify" / "tb_mc_stream.vhd").is_file() and (pkg / "verify" / "tb_mc_stream_pkg.vhd").is_file()
+    assert (pkg / "data" / "paper_manipulator.toml").is_file()  # the system spec and the cuboid ship too
+    assert (pkg / "data" / "manipulator" / "manipulator.toml").is_file()
     for cache in (got["c_build"], got["sim_build"]):
         assert not Path(cache).is_relative_to(pkg.parent), got
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 N_JOINTS = 6
 
@@ -53,6 +54,35 @@ class ArmParams:
 
         scale = kg / self.payload_kg if self.payload_kg > 0 else 0.0
         return replace(self, payload_kg=kg, payload_inertia=self.payload_inertia * scale)
+
+
+@njit(cache=True)
+def solve(a, b):
+    """x with a x = b for a small dense ``a`` (Gaussian elimination, partial pivoting): the
+    IK's 6x6 systems, where numpy's solve costs ten times the arithmetic in call overhead."""
+    n = b.shape[0]
+    m = a.copy()
+    x = b.copy()
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > abs(m[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                m[k, j], m[p, j] = m[p, j], m[k, j]
+            x[k], x[p] = x[p], x[k]
+        for i in range(k + 1, n):
+            f = m[i, k] / m[k, k]
+            for j in range(k, n):
+                m[i, j] -= f * m[k, j]
+            x[i] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for j in range(k + 1, n):
+            acc -= m[k, j] * x[j]
+        x[k] = acc / m[k, k]
+    return x
 
 
 def _body(m: float, com, diag) -> pin.Inertia:
@@ -207,21 +237,25 @@ class Arm:
         orientation error below ``tol`` rad."""
         q = np.array(q0, dtype=float)
         pos, rot = np.asarray(pos, dtype=float), np.asarray(rot, dtype=float)
+        err = np.empty(6)
+        log3 = pin.log3
         for _ in range(iters):
             p, r, jac = self._pose_jacobian(q)
-            err = np.concatenate((pos - p, pin.log3(rot @ r.T)))
-            big = float(np.max(np.abs(err)))
+            err[:3] = pos - p
+            err[3:] = log3(rot @ r.T)
+            big = abs(err).max()
             if big < tol:
                 return q, True, jac.copy()
             if big < 1e-3:
-                dq = np.linalg.solve(jac, err)
+                dq = solve(jac, err)
             else:
                 lam = damping * (1.0 + float(err @ err))
                 dq = jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(6), err)
-            q += dq * min(1.0, max_step / max(float(np.max(np.abs(dq))), 1e-300))
+            q += dq * min(1.0, max_step / max(abs(dq).max(), 1e-300))
         p, r, jac = self._pose_jacobian(q)
-        err = np.concatenate((pos - p, pin.log3(rot @ r.T)))
-        return q, bool(np.max(np.abs(err)) < tol), jac.copy()
+        err[:3] = pos - p
+        err[3:] = log3(rot @ r.T)
+        return q, bool(abs(err).max() < tol), jac.copy()
 
 
 def arm_params(arm: dict, joints) -> ArmParams:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.inputs import InputError, Int, Real, Str, checked
-from firmware_model.plant.arm import Arm
+from firmware_model.plant.arm import Arm, solve
 from firmware_model.sim.scenario import CONTROLLERS, NAME, ScenarioError
 
 #: the built-in manipulator scenario's name
@@ -275,6 +275,6 @@ def joint_path(arm: Arm, sc: CuboidScenario, t: np.ndarray) -> JointPath:
             raise ScenarioError(
                 sc.path, "path.order", f"the path leaves the arm's reach near {np.round(x[k] * 1e3, 1).tolist()} mm"
             )
-        dk = np.linalg.solve(jac, np.concatenate((xd[k], np.zeros(3))))
+        dk = solve(jac, np.concatenate((xd[k], np.zeros(3))))
         q[k], qd[k], tk = qk, dk, float(t[k])
     return JointPath(np.asarray(t, float), q, qd, x, xd)
