@@ -324,3 +324,52 @@ def test_arm_reflected_inertia_of_the_spec_is_the_free_joints(system, plant):
     free = 1 / np.diag(minv) / plant.gear**2
     spec_j = np.array([j.spec["motor"]["j_kgm2"] for j in system.joints])
     np.testing.assert_allclose(spec_j, free, rtol=0.05)
+
+
+def _free_arm(tmp_path: Path, rate_scale: int) -> Path:
+    """A system whose motors make (next to) no torque (psi_f 1e-9 Wb: 4e-9 N*m/A) and nothing
+    rubs (motor, joint): the arm falls and swings freely; ``rate_scale`` multiplies every loop
+    rate."""
+    drive = (SYSTEM.parent / "paper_drive.toml").read_text()
+    for old, new in (
+        ("psi_f_wb = 0.09 ", "psi_f_wb = 1e-9 "),
+        ("b_nms_per_rad = 1.0e-4 ", "b_nms_per_rad = 0.0 "),
+        ("pwm_hz = 20_000 ", f"pwm_hz = {20_000 * rate_scale} "),
+        ("current_loop_hz = 20_000", f"current_loop_hz = {20_000 * rate_scale}"),
+        ("velocity_loop_hz = 10_000", f"velocity_loop_hz = {10_000 * rate_scale}"),
+        ("position_loop_hz = 5_000", f"position_loop_hz = {5_000 * rate_scale}"),
+    ):
+        assert old in drive, old
+        drive = drive.replace(old, new)
+    (tmp_path / f"free{rate_scale}.toml").write_text(drive)
+    text = SYSTEM.read_text().replace('drive = "paper_drive.toml"', f'drive = "free{rate_scale}.toml"')
+    text = re.sub(r"viscous_nms_per_rad = [0-9.]+", "viscous_nms_per_rad = 0.0", text)
+    text = re.sub(r"coulomb_nm = [0-9.]+", "coulomb_nm = 0.0", text)
+    path = tmp_path / f"sys{rate_scale}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_the_coupled_loop_conserves_the_free_arms_energy_to_its_order(tmp_path, scenario):
+    """1 s of the coupled loop with no drive torque and no friction, from rest at vertex A:
+    the arm falls and swings (kinetic energy ~10^2 J); the loop holds M^-1 and C v + g over
+    each position period and the accelerations over each PWM period, a first-order scheme, so
+    the energy drift is below 0.1 % of the kinetic energy exchanged and halves (ratio > 1.6)
+    when every rate doubles."""
+    drift = {}
+    for k in (1, 2):
+        system = load_system(_free_arm(tmp_path, k))
+        plant = mp.plant_of(system, scenario)
+        hz = system.drive["rates"]["position_loop_hz"]
+        t = np.arange(hz) / hz
+        q0 = tj.check_reach(plant.arm, scenario)
+        held = JointPath(t, np.tile(q0, (hz, 1)), np.zeros((hz, 6)), np.zeros((hz, 3)), np.zeros((hz, 3)))
+        tr = mp.run_manipulator(system, scenario, "pi", 1.0, plant, held)
+        q = np.column_stack([np.deg2rad(tr[f"q_j{j}"]) for j in range(1, 7)])
+        v = np.column_stack([tr[f"omega_j{j}"] * (2 * np.pi / 60) / plant.gear[j - 1] for j in range(1, 7)])
+        e = np.array([plant.coupled.energy(a, b) for a, b in zip(q, v)])
+        ke = e - np.array([plant.coupled.energy(a, np.zeros(6)) for a in q])
+        assert np.ptp(ke) > 10.0  # it fell
+        drift[k] = (abs(e[-1] - e[0]), np.ptp(ke))
+    assert drift[1][0] < 1e-3 * drift[1][1]  # measured 4e-4 (0.08 J of 203 J)
+    assert drift[1][0] / drift[2][0] > 1.6
