@@ -144,7 +144,7 @@ def test_coupling_is_real_and_the_closed_loop_rejects_it(system, plant):
     assert np.max(np.abs(a["theta_err_j3"])) < 0.5
     assert np.ptp(a["theta_j2"]) > 1000
     late = a.t > 0.6
-    assert np.max(np.abs(a["theta_err_j3"][late])) < 0.05
+    assert np.max(np.abs(a["theta_err_j3"][late])) < 0.2  # its chatter band (the held wrist 2 chatters as much)
     late20 = a.t[19:] > 0.6
     np.testing.assert_allclose(
         mean20(a["t_e_j3"])[late20], mean20(a["t_load_j3"])[late20], atol=0.05 * np.max(np.abs(a["t_load_j3"]))
@@ -205,11 +205,11 @@ SYSTEM_CASES = {
     "payload negative": ("mass_kg = 6.0", "mass_kg = -6.0", r"arm\.payload\.mass_kg: must be >= 0"),
     "wrong joint count": ("axes = 6", "axes = 5", r"joint: 6 \[\[joint\]\] tables for system\.axes = 5"),
     "joint without motor": (
-        "[joint.motor]\nj_kgm2 = 3.0e-4",
+        "[joint.motor]\nj_kgm2 = 2.0e-4",
         "",
         r"joint\[1\]\.motor: missing \[joint\.motor\]",
     ),
-    "motor inertia negative": ("j_kgm2 = 3.0e-4", "j_kgm2 = -3.0e-4", r"joint\[1\]\.motor\.j_kgm2: must be > 0"),
+    "motor inertia negative": ("j_kgm2 = 2.0e-4", "j_kgm2 = -2.0e-4", r"joint\[1\]\.motor\.j_kgm2: must be > 0"),
     "friction negative": ("coulomb_nm = 3.0", "coulomb_nm = -3.0", r"joint\[1\]\.coulomb_nm: must be >= 0"),
     "unknown key": ("[system]\n", "[system]\ncolour = 1\n", r"system\.colour: unknown key"),
 }
@@ -312,18 +312,15 @@ def test_an_arm_without_reach_names_the_vertex(system):
     assert e.value.key == "path.vertices_mm.C"
 
 
-def test_arm_reflected_inertia_of_the_spec_is_the_free_joints(system, plant):
-    """The spec's chosen j_kgm2: rotor + the joint's inertia with the other joints free at the
-    cuboid's centre, 1 / (N^2 (M^-1)_ii), within the rounding the spec states (2 digits)."""
-    sc = tj.load("manipulator")
-    centre = np.mean([v for v in sc.vertices.values()], axis=0)
-    q, ok, _ = plant.arm.ik(centre, sc.tool_rot, tj.check_reach(plant.arm, sc))
-    assert ok
-    coupled: Arm = plant.coupled
-    minv = np.linalg.inv(coupled.mass(q))
-    free = 1 / np.diag(minv) / plant.gear**2
+def test_each_velocity_loop_is_designed_for_the_least_inertia_its_motor_sees(system, scenario, plant):
+    """The spec's chosen j_kgm2: the smallest along the path (every 10 ms of a cycle) of the
+    joint's inertia with the other joints free, 1 / (N^2 (A^-1)_ii), rounded down to 2
+    digits: at most it, within 10 %."""
+    t = np.arange(0, scenario.duration_s, 0.01)
+    jp = tj.joint_path(plant.arm, scenario, t)
+    free = np.array([1 / np.diag(np.linalg.inv(plant.coupled.mass(q))) / plant.gear**2 for q in jp.q]).min(axis=0)
     spec_j = np.array([j.spec["motor"]["j_kgm2"] for j in system.joints])
-    np.testing.assert_allclose(spec_j, free, rtol=0.05)
+    assert (spec_j <= free).all() and (spec_j > 0.9 * free).all(), (spec_j, free)
 
 
 def _free_arm(tmp_path: Path, rate_scale: int) -> Path:

@@ -4,23 +4,26 @@ Each joint is one drive of the float loop -- one row of the batch its kernel
 (:mod:`firmware_model.sim.float_loop`) steps: the dq PMSM behind its inverter, the ADC and
 encoder, the position PI, the velocity controller and the current PI at their rates.  The
 motor turns its joint through a rigid gear of ratio ``N`` (motor angle = N q).  The arm
-(:mod:`firmware_model.plant.arm`, pinocchio) gives every PWM period the torques the joints
-need -- inertia, Coriolis and centrifugal, gravity and payload (RNEA) plus joint friction --
-and those are the motors' loads.
+(:mod:`firmware_model.plant.arm`, pinocchio) is the motors' load, every PWM period: what its
+inertia, Coriolis and centrifugal torques, gravity and payload and the joint friction take of
+each motor's torque (the trace's ``t_load_j{k}``).
 
-The coupling, per PWM period (50 us at 20 kHz): with q, q' the joint state of the drives
-(their rotors' angle and speed over N) and a the joints' mean acceleration over the last
-period, the load of motor i held over this period is
+The coupling.  The motors drive the joints through rigid gears, so the arm with its motors is
+one mechanical system, (M(q) + N^2 J_rotor) q'' + C(q, q') q' + g(q) = N (T_e - B w) - friction.
+Every PWM period (50 us at 20 kHz), from the state at its start: the drives' torques on the
+joints tau_d = N (T_e - B w) - friction(q'), the joints' accelerations
+q'' = A(q)^-1 (tau_d - h(q, q')), with A = M + N^2 J_rotor (pinocchio's armature) and
+h = C q' + g, and each motor's load the torque that makes its own equation
+J_i w_i' = T_e,i - B w_i - T_load,i give that acceleration:
 
-    T_load,i = (tau_i(q, q', a) - D_i a_i) / N_i,     tau = RNEA(q, q', a) + friction(q'),
+    T_load,i = T_e,i - B w_i - J_i N_i q''_i,     J_i = 1 / (N_i^2 (A^-1)_ii).
 
-and the drive's mechanical inertia is J_rotor,i + D_i / N_i^2, where D = diag M(q) (updated
-at the position-loop rate).  The drive's own equation J w' = T_e - B w - T_load is then the
-arm's row i, (J_rotor N^2 + M(q)) q'' = N T_e - N B N q' - h(q, q') - friction: exact in the
-diagonal, the off-diagonal inertia M_ij a_j taken from the last period's accelerations (a
-block-Jacobi split, convergent as J_rotor N^2 + D dominates the rest of M(q): here
-rho(A^-1 (M - D)) < 0.5).  Its error is one period's change of the other joints'
-acceleration times their inertia coupling, far below the loads themselves.
+J_i is the inertia motor i sees for a change of its own torque (the other joints free), so a
+change of T_e within the period (the current loop acts within it) moves its joint as the arm
+would, to first order.  A^-1 and h are refreshed every position period (200 us; the arm moves
+by < 1e-3 rad in it), the accelerations every PWM period: a first-order scheme, its energy
+error with no drive torque and no friction 4e-4 of the kinetic energy exchanged in 1 s,
+halving when the rates double (tests/test_manipulator.py).
 
 The arm starts at rest at the path's first vertex, held: every drive's current, its current
 PI's integrator and its velocity controller's integral (or, for the RCSMC, its ESO's
