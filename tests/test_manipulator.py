@@ -13,7 +13,6 @@ import pinocchio as pin
 import pytest
 
 from firmware_model.cli.hilkit import main
-from firmware_model.plant.arm import Arm
 from firmware_model.sim import manipulator as mp
 from firmware_model.sim import trajectory as tj
 from firmware_model.sim.trajectory import QUINTIC_PEAKS, JointPath
