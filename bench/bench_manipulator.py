@@ -2,9 +2,10 @@
 
 Prints, in one run:
 
-- the compile cost of the coupled loop (a fresh numba cache in a subprocess: what a first
-  run pays once; later runs load it from the cache, ``cache=True``), and the load from the
-  cache in this process;
+- the compile cost of the coupled loop: with a fresh numba cache (a subprocess: the float
+  kernel for six axes, paid once, then cached on disk) and with the kernel cached (a second
+  subprocess: the coupling around it, compiled in every process -- numba's disk cache would
+  not see a change of the kernel it calls);
 - the inverse kinematics of one cuboid cycle at the position-loop rate (done once per
   ``hilkit sim manipulator``, shared by the controllers);
 - one cuboid cycle per controller: simulated seconds per wall second (target >= 5);
@@ -63,7 +64,10 @@ def main() -> None:
         cold = float(
             subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True, check=True).stdout
         )
-    print(f"compile (fresh numba cache, once): {cold:.1f} s")
+        warm = float(
+            subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True, check=True).stdout
+        )
+    print(f"compile: {cold:.1f} s with a fresh numba cache (once), {warm:.1f} s with the kernel cached (every process)")
 
     system = load_system()
     sc = tj.load("manipulator")
@@ -72,9 +76,7 @@ def main() -> None:
 
         sc = dataclasses.replace(sc, cycles=args.cycles)
     plant = mp.plant_of(system, sc)
-    t0 = time.perf_counter()
-    mp.run_manipulator(system, sc, "rcsmc", 0.002, plant, mp.reference_path(system, sc, plant, 0.002))
-    print(f"load from the cache (this process): {time.perf_counter() - t0:.2f} s")
+    mp.run_manipulator(system, sc, "rcsmc", 0.002, plant, mp.reference_path(system, sc, plant, 0.002))  # compile
 
     dur = sc.duration_s
     t0 = time.perf_counter()

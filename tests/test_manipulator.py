@@ -173,6 +173,8 @@ def test_short_run_writes_metrics_with_the_issues_keys(tmp_path):
             assert all(np.isfinite(v) and v >= 0 for v in j.values())
     md = (out / "metrics.md").read_text()
     assert "0.11" in md and "0.04" in md
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["command"][:3] == ["hilkit", "sim", "manipulator"] and manifest["study"]["controllers"] == list(doc)
     names = {p.name for p in out.iterdir()}
     assert {"manipulator_end_effector.png", "manipulator_rcsmc.npz", "manipulator_pi_joints.png"} <= names
     from firmware_model.sim.trace import Trace
@@ -284,6 +286,7 @@ def test_a_drive_spec_is_no_manipulator(tmp_path, capsys):
         (["--duration", "0"], "--duration"),
         (["--duration", "nan"], "--duration"),
         (["--cycles", "-1"], "--cycles"),
+        (["--executor", "serial"], "--executor/--workers"),
     ],
 )
 def test_manipulator_options_refused(extra, named, tmp_path, capsys):

@@ -12,6 +12,8 @@ vertex) before it writes anything, then simulates each controller
   motor speed and its error;
 - ``manipulator_end_effector.png``: the tool's path in 3-D against the cuboid and its
   error over time for every controller (the paper's Fig. 18);
+- ``manifest.json``: the command, the system spec's and the scenario's sha256, the versions,
+  the wall time and the files written;
 - ``metrics.json``: ``{controller: {"end_effector": {max_error_mm, std_error_mm,
   rms_error_mm}, "joints": [six {max_position_error_deg, std_position_error_deg,
   max_velocity_error_rpm, std_velocity_error_rpm, peak_current_a}]}}`` and ``metrics.md``,
@@ -25,7 +27,10 @@ between the forward kinematics of the true joint angles and the path's reference
 
 from __future__ import annotations
 
+import hashlib
 import json
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -216,9 +221,11 @@ def run(
     duration_s: float | None = None,
     progress: bool = False,
     log=print,
+    argv: list[str] | None = None,
 ) -> dict:
-    """The experiment for ``controllers``: traces, figures, metrics.json, metrics.md in
-    ``out`` (see the module doc).  Returns the metrics."""
+    """The experiment for ``controllers``: traces, figures, metrics.json, metrics.md and
+    manifest.json in ``out`` (see the module doc).  Returns the metrics."""
+    t_start = time.perf_counter()
     system, sc, plant = prepare(spec, scenario, cycles)
     dur = sc.duration_s if duration_s is None else min(duration_s, sc.duration_s)
     r = system.drive["rates"]
@@ -227,7 +234,12 @@ def run(
     path = reference_path(system, sc, plant, dur)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    traces, results = {}, {}
+    traces, results, outputs = {}, {}, []
+
+    def wrote(path: Path) -> None:
+        outputs.append(str(path))
+        log(f"wrote {path}")
+
     for c in controllers:
         if c not in CONTROLLERS:
             raise ValueError(f"unknown controller {c!r}")
@@ -239,10 +251,42 @@ def run(
             f"{c}: end effector max {e['max_error_mm']:.4f} mm, std {e['std_error_mm']:.4f} mm "
             f"(paper 0.11 / 0.04); {tr.meta['duration_s']:.3f} s simulated in {tr.meta['wall_s']:.2f} s"
         )
-        log(f"wrote {tr.save(out / f'{sc.name}_{c}.npz')}")
-        log(f"wrote {joints_figure(tr, [j.name for j in system.joints], out / f'{sc.name}_{c}_joints.png')}")
-    log(f"wrote {end_effector_figure(traces, sc, out / f'{sc.name}_end_effector.png')}")
+        wrote(tr.save(out / f"{sc.name}_{c}.npz"))
+        wrote(joints_figure(tr, [j.name for j in system.joints], out / f"{sc.name}_{c}_joints.png"))
+    wrote(end_effector_figure(traces, sc, out / f"{sc.name}_end_effector.png"))
     (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
+    wrote(out / "metrics.json")
     (out / "metrics.md").write_text(markdown(results, system, sc, dur))
-    log(f"wrote {out / 'metrics.json'}, {out / 'metrics.md'}")
+    wrote(out / "metrics.md")
+    manifest = {
+        "command": argv if argv is not None else sys.argv,
+        "system": {"path": system.path, "sha256": hashlib.sha256(Path(system.path).read_bytes()).hexdigest()},
+        "scenario": {"path": sc.path, "sha256": hashlib.sha256(Path(sc.path).read_bytes()).hexdigest()},
+        "study": {
+            "kind": "manipulator",
+            "modes": ["float"],
+            "controllers": list(controllers),
+            "cycles": sc.cycles,
+            "duration_s": dur,
+        },
+        "versions": _versions(),
+        "wall_s": round(time.perf_counter() - t_start, 3),
+        "outputs": outputs,
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return results
+
+
+def _versions() -> dict:
+    import platform
+    from importlib import metadata
+
+    from firmware_model import __version__
+
+    out = {"hilkit": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "numba", "pin", "matplotlib"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out

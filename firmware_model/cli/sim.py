@@ -44,12 +44,14 @@ def _check_sim_options(args) -> None:
 
 
 def _check_manipulator_options(args) -> None:
-    """What a manipulator run refuses (it runs the float reference of the six coupled axes)."""
+    """What a manipulator run refuses: it runs the float reference of the six coupled axes,
+    its controllers one after the other in this process (one run is a few seconds)."""
     for flag, given in (
         ("--mode", args.mode != ["float"]),
         ("--batch", args.batch != 1),
         ("--spread/--seed", bool(args.spread) or args.seed != 1),
         ("--gains/--continuous", args.gains != "spec" or args.continuous),
+        ("--executor/--workers", args.executor != "process" or args.workers is not None),
     ):
         if given:
             raise InputError(flag, "", f"is not for the manipulator scenario {args.scenario!r} (it runs --mode float)")
@@ -70,6 +72,7 @@ def cmd_manipulator(args) -> int:
         cycles=args.cycles,
         duration_s=args.duration,
         progress=args.progress and sys.stderr.isatty(),
+        argv=args.argv,
     )
     return 0
 

@@ -277,7 +277,7 @@ def arm_dynamics(arm: Arm):
     return f
 
 
-@njit(cache=True)
+@njit(cache=False)
 def _joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h):
     """The joints' DH angles and speeds from the drives' rotors, and the torques the drives
     apply to the joints: N (T_e - B w) less the joint friction."""
@@ -291,7 +291,10 @@ def _joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h):
         tau_d[b] = gear[b] * (t_e - prm[P_B] * x[b, 2]) - f
 
 
-@njit(cache=True)
+# Not cached on disk, unlike the float kernel they call: numba's cache knows only this file's
+# stamp, so a cached copy would keep a changed kernel's (or drive constants') old code.  They
+# compile in ~1.3 s per process; the kernel itself comes from its own (checked) cache.
+@njit(cache=False)
 def _position_period(
     n0,
     n1,
@@ -371,7 +374,7 @@ def _position_period(
 
 def _entry(fn, example):
     """The compiled entry point of njit ``fn`` for the types of ``example`` (compiled on first
-    use, cached on disk): calling it skips numba's per-call type dispatch (~2 us for the
+    use in a process): calling it skips numba's per-call type dispatch (~2 us for the
     loop's 30 arguments, a third of a position period's six drives)."""
     fn.compile(tuple(numba.typeof(a) for a in example))
     return fn.overloads[fn.signatures[-1]].entry_point
