@@ -215,7 +215,7 @@ def prepare(spec: str | Path | None, scenario: str, cycles: int | None = None):
 def run(
     spec: str | Path | None,
     scenario: str,
-    controllers: list[str] | tuple[str, ...],
+    controllers: list[str] | tuple[str, ...] | None,
     out: Path,
     cycles: int | None = None,
     duration_s: float | None = None,
@@ -223,10 +223,11 @@ def run(
     log=print,
     argv: list[str] | None = None,
 ) -> dict:
-    """The experiment for ``controllers``: traces, figures, metrics.json, metrics.md and
+    """The experiment for ``controllers`` (None: the scenario's): traces, figures, metrics.json, metrics.md and
     manifest.json in ``out`` (see the module doc).  Returns the metrics."""
     t_start = time.perf_counter()
     system, sc, plant = prepare(spec, scenario, cycles)
+    controllers = list(controllers) if controllers is not None else [sc.controller]
     dur = sc.duration_s if duration_s is None else min(duration_s, sc.duration_s)
     r = system.drive["rates"]
     if int(round(dur * r["position_loop_hz"])) < 1:

@@ -63,7 +63,9 @@ def cmd_manipulator(args) -> int:
 
     _check_manipulator_options(args)
     output_dir(args.out, "--out")
-    ctrls = ["rcsmc", "csmc", "pi"] if args.controller == "all" else [args.controller or "rcsmc"]
+    ctrls = (
+        None if args.controller is None else ["rcsmc", "csmc", "pi"] if args.controller == "all" else [args.controller]
+    )
     manipulator.run(
         args.spec,
         args.scenario,
