@@ -16,6 +16,7 @@ from firmware_model.cli.hilkit import main
 from firmware_model.sim import manipulator as mp
 from firmware_model.sim import trajectory as tj
 from firmware_model.sim.trajectory import QUINTIC_PEAKS, JointPath
+from firmware_model.spec.schema import SpecError
 from firmware_model.spec.schema import load as load_drive
 from firmware_model.spec.system import default_system_path, load_system
 
@@ -372,3 +373,24 @@ def test_the_coupled_loop_conserves_the_free_arms_energy_to_its_order(tmp_path, 
         drift[k] = (abs(e[-1] - e[0]), np.ptp(ke))
     assert drift[1][0] < 1e-3 * drift[1][1]  # measured 4e-4 (0.08 J of 203 J)
     assert drift[1][0] / drift[2][0] > 1.6
+
+
+def test_a_joints_gains_override_the_drives_for_that_axis_only(tmp_path):
+    spec = _edit(
+        SYSTEM,
+        tmp_path / "sys.toml",
+        "[joint.motor]\nj_kgm2 = 5.5e-4",
+        "[joint.motor]\nj_kgm2 = 5.5e-4\n[joint.gains]\nc2 = 1500.0",
+    )
+    system = load_system(spec)
+    gains = [j.spec["gains"]["c2"] for j in system.joints]
+    assert gains == [2000.0, 1500.0, 2000.0, 2000.0, 2000.0, 2000.0]
+    bad = _edit(
+        SYSTEM,
+        tmp_path / "bad.toml",
+        "[joint.motor]\nj_kgm2 = 5.5e-4",
+        "[joint.motor]\nj_kgm2 = 5.5e-4\n[joint.gains]\nc9 = 1.0",
+    )
+    with pytest.raises(SpecError) as e:
+        load_system(bad)
+    assert e.value.key == "joint[2].gains.c9"

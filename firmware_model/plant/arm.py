@@ -15,7 +15,7 @@ Units: SI (rad, rad/s, N*m, m, kg).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -49,9 +49,8 @@ class ArmParams:
     coulomb_band: float = 1e-3
 
     def with_payload(self, kg: float) -> ArmParams:
-        """The same arm with a payload of ``kg`` (its inertia scaled with the mass)."""
-        from dataclasses import replace
-
+        """The same arm with a payload of ``kg`` (its inertia scaled with the mass; a point
+        mass when the arm had none)."""
         scale = kg / self.payload_kg if self.payload_kg > 0 else 0.0
         return replace(self, payload_kg=kg, payload_inertia=self.payload_inertia * scale)
 
