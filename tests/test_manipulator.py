@@ -151,6 +151,7 @@ def test_coupling_is_real_and_the_closed_loop_rejects_it(system, plant):
     )
 
 
+@pytest.mark.slow
 def test_short_run_writes_metrics_with_the_issues_keys(tmp_path):
     out = tmp_path / "m"
     assert (
@@ -350,6 +351,7 @@ def _free_arm(tmp_path: Path, rate_scale: int) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_the_coupled_loop_conserves_the_free_arms_energy_to_its_order(tmp_path, scenario):
     """1 s of the coupled loop with no drive torque and no friction, from rest at vertex A:
     the arm falls and swings (kinetic energy ~10^2 J); the loop holds M^-1 and C v + g over
