@@ -86,10 +86,9 @@ def test_velocity_and_acceleration_are_continuous_at_the_vertices_and_within_the
     assert max(QUINTIC_PEAKS[0] * L / T for L, T in zip(lengths, te)) == pytest.approx(scenario.speed_m_s, rel=1e-12)
 
 
-def test_fk_of_ik_is_the_path_at_every_sample(system, scenario):
-    """Every position-loop sample of a whole cycle (a faster copy of the path: 0.4 m/s ... so
-    the cycle is short) within 1e-9 m and 1e-9 rad; the joint speeds are the tool's twist."""
-    sc = dataclasses.replace(scenario, speed_m_s=2.0, acceleration_m_s2=40.0, jerk_m_s3=2000.0, hold_s=0.0)
+def _fk_of_ik(system, sc) -> tuple[float, float]:
+    """The worst position (m) and orientation (rad) distance of FK(IK(x)) from x over every
+    position-loop sample of ``sc``; checks the joint speeds against the tool's twist too."""
     arm = mp.plant_of(system, sc).arm
     hz = system.drive["rates"]["position_loop_hz"]
     t = np.arange(int(sc.duration_s * hz) + 1) / hz
@@ -99,10 +98,25 @@ def test_fk_of_ik_is_the_path_at_every_sample(system, scenario):
         p, r = arm.fk(q)
         worst_p = max(worst_p, float(np.linalg.norm(p - x)))
         worst_r = max(worst_r, float(np.linalg.norm(pin.log3(sc.tool_rot @ r.T))))
-    assert worst_p < 1e-9 and worst_r < 1e-9
     k = len(t) // 3
     twist = arm.jacobian(jp.q[k]) @ jp.qd[k]
     np.testing.assert_allclose(twist, np.concatenate((jp.xd[k], np.zeros(3))), atol=1e-12)
+    return worst_p, worst_r
+
+
+def test_fk_of_ik_is_the_path_at_every_sample_of_a_fast_cycle(system, scenario):
+    """Every position-loop sample of a whole cycle of the same cuboid at 2 m/s (a short
+    cycle: ~10^4 samples) within 1e-9 m and 1e-9 rad."""
+    sc = dataclasses.replace(scenario, speed_m_s=2.0, acceleration_m_s2=40.0, jerk_m_s3=2000.0, hold_s=0.0)
+    worst_p, worst_r = _fk_of_ik(system, sc)
+    assert worst_p < 1e-9 and worst_r < 1e-9
+
+
+@pytest.mark.slow
+def test_fk_of_ik_is_the_path_at_every_sample_of_the_paper_cycle(system, scenario):
+    """The built-in scenario's cycle itself, every one of its 8.3e4 position-loop samples."""
+    worst_p, worst_r = _fk_of_ik(system, scenario)
+    assert worst_p < 1e-9 and worst_r < 1e-9
 
 
 def _joint2_move(plant, system, duration, move=0.25, t_move=0.4):
