@@ -260,24 +260,31 @@ def _profile(table: dict, file, where: str, kind: str) -> Profile:
     return Profile(t, np.array([p[1] for p in pts], dtype=np.float64), interp)
 
 
+def read_document(p: Path, sections, unreadable_hint: str = "") -> dict:
+    """The TOML document of the scenario file ``p``, every section one of ``sections``: or
+    one :class:`ScenarioError` (unreadable, not UTF-8, not TOML, an unknown section)."""
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ScenarioError(p, "", f"cannot read scenario file ({e.strerror}){unreadable_hint}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(p, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(p, "", f"not valid TOML: {e}") from None
+    for s in doc:
+        if s not in sections:
+            raise ScenarioError(p, s, f"unknown section (known: {', '.join(sorted(sections))})")
+    return doc
+
+
 def load(path: str | Path) -> Scenario:
     """Read a scenario file; a bare name (``step``) means a built-in one.  Every value is
     checked against its domain above; anything else is one :class:`ScenarioError`."""
     p = Path(path)
     if not p.suffix and not p.exists():
         p = builtin(str(path))
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        known = ", ".join(sorted(q.stem for q in builtin_dir().glob("*.toml")))
-        raise ScenarioError(p, "", f"cannot read scenario file ({e.strerror}); built-in: {known}") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(p, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(p, "", f"not valid TOML: {e}") from None
-    for s in doc:
-        if s not in KEYS:
-            raise ScenarioError(p, s, f"unknown section (known: {', '.join(sorted(KEYS))})")
+    known = ", ".join(sorted(q.stem for q in builtin_dir().glob("*.toml")))
+    doc = read_document(p, KEYS, f"; built-in: {known}")
     sc, ref, ld, noise, pert = (_section(doc, s, p) for s in KEYS)
     name = sc.get("name", p.stem)
     if "name" in sc and not (isinstance(name, str) and NAME.match(name)):

@@ -30,7 +30,7 @@ import numpy as np
 
 from firmware_model.inputs import InputError, Int, Real, Str, checked
 from firmware_model.plant.arm import Arm, solve
-from firmware_model.sim.scenario import CONTROLLERS, NAME, ScenarioError
+from firmware_model.sim.scenario import CONTROLLERS, NAME, ScenarioError, read_document
 
 #: the built-in manipulator scenario's name
 BUILTIN = "manipulator"
@@ -166,17 +166,7 @@ def load(path: str | Path) -> CuboidScenario:
     """Read a manipulator scenario file (``manipulator``: the built-in one); every value is
     checked, anything else is one :class:`ScenarioError`."""
     p = builtin() if str(path) == BUILTIN else Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ScenarioError(p, "", f"cannot read scenario file ({e.strerror})") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(p, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(p, "", f"not valid TOML: {e}") from None
-    for s in doc:
-        if s not in KEYS:
-            raise ScenarioError(p, s, f"unknown section (known: {', '.join(KEYS)})")
+    doc = read_document(p, KEYS)
     sc, pa, li, pl = (_section(doc, s, p) for s in KEYS)
     name = sc.get("name", p.stem)
     if not (isinstance(name, str) and NAME.match(name)):
