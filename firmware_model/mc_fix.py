@@ -306,7 +306,7 @@ def _resize(
     elif sh < 0:
         x = x << -sh
         owned = True
-    if _MONITOR is not None:
+    if _MONITOR is not None and not _traced(x):  # a trace records code, not values
         _MONITOR.record(r_fmt, x, ovf)
     if fits:
         # every rounded code of x_fmt is a code of r_fmt: SAT and WRAP are the
@@ -339,6 +339,11 @@ def _traced(x) -> bool:
     """A symbolic value of firmware_model.compiled's tracer: the primitives run their own code
     on it, so the compiled engine records exactly what they compute."""
     return getattr(type(x), "__traced__", False)
+
+
+def monitoring() -> bool:
+    """Whether a :class:`RangeMonitor` is active (it sees the numpy models' values only)."""
+    return _MONITOR is not None
 
 
 def as_codes(x):

@@ -185,3 +185,15 @@ def test_an_unknown_engine_is_refused_before_anything_runs(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--engine" in err[0] and "fast" in err[0]
     assert not out.exists()
+
+
+def test_a_compiled_block_refuses_to_run_under_a_range_monitor():
+    """The monitor sees values inside the numpy primitives; a kernel's never pass there, so
+    ranges must run on numpy (analysis.ranges does) and a compiled step says so."""
+    m = DSP["mc_eso"]()
+    c = compile_block(m)
+    with mc_fix.RangeMonitor({"eso_z1": m.z1_fmt}) as mon:
+        with pytest.raises(RuntimeError, match="range monitor"):
+            c.step(c.reset(2), np.zeros(2, np.int64), np.zeros(2, np.int64))
+        m.step(m.reset(2), np.array([5, -5]), np.array([100, -100]))
+    assert "eso_z1" in mon.stats

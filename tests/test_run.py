@@ -151,6 +151,7 @@ def test_cli_manifest(tmp_path, capsys):
         "runs": [["step", "rcsmc"], ["step", "csmc"], ["step", "pi"]],
         "batch": 3,
         "dsp": "model",
+        "engine": "compiled",
         "gains": "spec",
         "continuous": False,
     }

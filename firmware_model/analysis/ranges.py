@@ -82,7 +82,7 @@ def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None 
     named = {n: s.fmt for n, s in params.signals.items()}
     with RangeMonitor(named) as mon:  # one monitor merges the runs
         for sc, ctl in runs:
-            modes.run(spec, sc, ctl, mode="fixed", params=params)
+            modes.run(spec, sc, ctl, mode="fixed", params=params, engine="numpy")  # the monitor sees numpy only
     merged = mon.stats
     return {n: RangeStat(n, named[n], *merged[n]) for n in named if n in merged}
 
@@ -172,7 +172,7 @@ def propose(
             p = buildable(cand)
             worst = dict.fromkeys(tol, 0.0)
             for (sc, ctl), ref in zip(runs, refs):
-                tr = modes.run(cand, sc, ctl, mode="fixed", params=p)
+                tr = modes.run(cand, sc, ctl, mode="fixed", params=p, engine="numpy")
                 for s in tol:
                     worst[s] = max(worst[s], float(np.max(np.abs(tr[s] - ref[s]))))
             return worst

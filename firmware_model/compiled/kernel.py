@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.block import Block
+from firmware_model.mc_fix import monitoring
 from firmware_model.verify.sources import CHECKOUT
 
 from .trace import Program, Rows, Sym, TraceError, lit
@@ -221,6 +222,8 @@ class CompiledBlock:
         return st
 
     def step(self, state: Any, *inputs: Any) -> tuple:
+        if monitoring():  # its values never pass through mc_fix: the monitor would see nothing
+            raise RuntimeError(f"{self.name}: a range monitor is active; it records the numpy engine only")
         if len(inputs) != self.kernel.n_in:
             raise TypeError(f"{self.name}: {len(inputs)} inputs, {self.kernel.n_in} expected")
         arrays = [np.asarray(x, dtype=np.int64) for x in inputs]
