@@ -164,6 +164,60 @@ def test_the_paper_runs_in_fixed_mode_are_identical_on_both_engines(paper_spec, 
     assert [k for k in a.signals if not np.array_equal(a[k], b[k], equal_nan=True)] == []
 
 
+def _same_traces(a, b) -> list[str]:
+    """The signals that differ between two traces (values or dtype), or a name set that does."""
+    if list(a.signals) != list(b.signals):
+        return ["<signal names or order>"]
+    return [k for k in a.signals if a[k].dtype != b[k].dtype or not np.array_equal(a[k], b[k], equal_nan=True)]
+
+
+def test_a_position_move_in_fixed_mode_is_identical_on_both_engines(paper_spec):
+    """The position loop (mc_pos_pi every other velocity period, the streamed reference) in the
+    compiled closed loop: 0.1 s of the trajectory scenario, every signal."""
+    import dataclasses
+
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    sc = dataclasses.replace(scenario.load("trajectory"), duration_s=0.1)
+    a = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine="numpy")
+    b = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine="compiled")
+    assert np.ptp(a["dsp.omega_ref"]) > 0 and np.ptp(a["theta"]) > 1.0  # it moves
+    assert _same_traces(a, b) == []
+
+
+def test_a_monte_carlo_batch_in_fixed_mode_is_identical_on_both_engines(paper_spec):
+    """Drives 2..4 of a Monte Carlo (J and Rs spread, feedback noise): each drive its own plant
+    and noise column in the compiled loop, as in the numpy one."""
+    import dataclasses
+
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    sc = dataclasses.replace(scenario.load("noise"), duration_s=0.02, j_spread=0.3, rs_spread=0.2)
+    a = modes.run(sp, sc, "csmc", mode="fixed", params=p, engine="numpy", batch=3, first=2)
+    b = modes.run(sp, sc, "csmc", mode="fixed", params=p, engine="compiled", batch=3, first=2)
+    assert a["omega"].shape[1] == 3 and not np.array_equal(a["omega"][:, 0], a["omega"][:, 1])
+    assert _same_traces(a, b) == []
+
+
+def test_the_loop_kernel_is_recompiled_when_the_plant_changes(paper_spec):
+    """numba's disk cache watches only the kernel's own file: the loop's source carries the
+    plant module's hash, so a changed plant is a new kernel file, never a stale machine code."""
+    import hashlib
+    import inspect
+
+    from firmware_model.fpga.mc_current_loop import mc_current_loop
+    from firmware_model.plant import drive
+    from firmware_model.sim.compiled_loop import trace_loop
+    from firmware_model.sim.firmware import DspFirmwareModel
+
+    _, p = paper_spec
+    src = trace_loop(mc_current_loop(p), DspFirmwareModel(p), 1, 2).source
+    assert hashlib.sha256(inspect.getsource(drive).encode()).hexdigest() in src
+    assert "sense_one(" in src and "apply_period_one(" in src
+
+
 @pytest.mark.gcc
 def test_sil_runs_identically_on_both_engines(paper_spec):
     from firmware_model.sim import modes, scenario

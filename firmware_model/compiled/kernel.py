@@ -88,8 +88,11 @@ def put(state: Any, path: tuple, value: Any) -> None:
         setattr(parent, path[-1], value)
 
 
-def _symbolic(state: Any, prog: Program, layout: list[Leaf], loads: list[str]) -> Any:
-    """A copy of ``state``'s structure with every leaf a traced load of element ``b``."""
+def symbolic_state(
+    state: Any, prog: Program, layout: list[Leaf], loads: list[str], var: str = "s", arr: str = "L"
+) -> Any:
+    """A copy of ``state``'s structure with every leaf a traced load of element ``b`` (leaf j
+    of array ``{arr}{j}`` into the variable ``{var}{j}``, ``{var}{j}_{row}`` for a history)."""
 
     def rebuild(s, path):
         if dataclasses.is_dataclass(s):
@@ -99,18 +102,18 @@ def _symbolic(state: Any, prog: Program, layout: list[Leaf], loads: list[str]) -
         j = [leaf.path for leaf in layout].index(path)
         kind = "b" if layout[j].dtype == np.bool_ else "i"
         if layout[j].rows == 0:
-            loads.append(f"s{j} = L{j}[b]")
-            return Sym(prog, f"s{j}", kind)
+            loads.append(f"{var}{j} = {arr}{j}[b]")
+            return Sym(prog, f"{var}{j}", kind)
         rows = []
         for r in range(layout[j].rows):
-            loads.append(f"s{j}_{r} = L{j}[{r}, b]")
-            rows.append(Sym(prog, f"s{j}_{r}", kind))
+            loads.append(f"{var}{j}_{r} = {arr}{j}[{r}, b]")
+            rows.append(Sym(prog, f"{var}{j}_{r}", kind))
         return Rows(prog, rows)
 
     return None if state is None else rebuild(state, ())
 
 
-def _store(target: str, value: Any, dtype: np.dtype) -> str:
+def store_line(target: str, value: Any, dtype: np.dtype) -> str:
     e, k = lit(value)
     if dtype == np.bool_:
         return f"{target} = {e}" if k == "b" else f"{target} = {e} != 0"
@@ -132,15 +135,32 @@ class Kernel:
     out_dtypes: list[np.dtype]
 
 
+def primed_state(model: Block) -> Any:
+    """A state of one element with every leaf the step uses: leaves a first step creates
+    (mc_current_pi's "limited") exist from then on."""
+    primed = model.reset(1)
+    if model.STATEFUL:
+        model.step(primed, *(np.zeros(1, np.int64) for _ in model.INPUTS))
+    return primed
+
+
+def full_reset(model: Block, layout: list[Leaf], batch: int) -> Any:
+    """``model.reset(batch)`` with the leaves of ``layout`` a first step would add (zeros)."""
+    st = model.reset(batch)
+    have = {leaf.path for leaf in leaves(st)}
+    for leaf in layout:
+        if leaf.path not in have:
+            put(st, leaf.path, np.zeros(batch if leaf.rows == 0 else (leaf.rows, batch), leaf.dtype))
+    return st
+
+
 def trace_block(model: Block) -> Kernel:
     """The kernel source of ``model.step`` (see the module doc)."""
-    primed = model.reset(1)
-    if model.STATEFUL:  # leaves a first step creates (mc_current_pi's "limited") exist from now on
-        model.step(primed, *(np.zeros(1, np.int64) for _ in model.INPUTS))
+    primed = primed_state(model)
     layout = leaves(primed)
     prog = Program()
     loads: list[str] = []
-    st = _symbolic(primed, prog, layout, loads)
+    st = symbolic_state(primed, prog, layout, loads)
     for k in range(len(model.INPUTS)):
         loads.append(f"x{k} = I{k}[b]")
     outs = model.step(st, *(Sym(prog, f"x{k}", "i") for k in range(len(model.INPUTS))))
@@ -150,15 +170,15 @@ def trace_block(model: Block) -> Kernel:
     for k, o in enumerate(outs):
         kind = lit(o)[1]
         out_dtypes.append(np.dtype(np.bool_) if kind == "b" else np.dtype(np.int64))
-        stores.append(_store(f"O{k}[b]", o, out_dtypes[-1]))
+        stores.append(store_line(f"O{k}[b]", o, out_dtypes[-1]))
     for j, leaf in enumerate(layout):
         v = get(st, leaf.path)
         if leaf.rows == 0:
-            stores.append(_store(f"L{j}[b]", v, leaf.dtype))
+            stores.append(store_line(f"L{j}[b]", v, leaf.dtype))
         else:
             if not isinstance(v, Rows) or len(v) != leaf.rows:
                 raise TraceError(f"state {'.'.join(map(str, leaf.path))}: a history of {leaf.rows} rows expected")
-            stores += [_store(f"L{j}[{r}, b]", v[r], leaf.dtype) for r in range(leaf.rows)]
+            stores += [store_line(f"L{j}[{r}, b]", v[r], leaf.dtype) for r in range(leaf.rows)]
     args = [f"T{t}" for t in range(len(prog.tables))]
     args += [f"L{j}" for j in range(len(layout))]
     args += [f"I{k}" for k in range(len(model.INPUTS))] + [f"O{k}" for k in range(len(outs))] + ["n"]
@@ -182,7 +202,7 @@ def trace_block(model: Block) -> Kernel:
     return Kernel(src, prog.tables, layout, len(model.INPUTS), len(outs), out_dtypes)
 
 
-def _load(source: str):
+def load_kernel(source: str):
     digest = hashlib.sha256(f"{KERNEL_FORMAT}\n{source}".encode()).hexdigest()[:20]
     path = jit_dir() / f"k_{digest}.py"
     if not path.exists():
@@ -209,17 +229,12 @@ class CompiledBlock:
         self.name, self.INPUTS, self.OUTPUTS = model.name, model.INPUTS, model.OUTPUTS
         self.STATEFUL, self.LATENCY, self.params = model.STATEFUL, model.LATENCY, model.params
         self.kernel = kernel or trace_block(model)
-        self._fn = _load(self.kernel.source)
+        self._fn = load_kernel(self.kernel.source)
         if hasattr(model, "state_words"):  # mc_current_loop's named state words (same state objects)
             self.state_words = model.state_words
 
     def reset(self, batch: int) -> Any:
-        st = self.model.reset(batch)
-        have = {leaf.path for leaf in leaves(st)}
-        for leaf in self.kernel.layout:  # leaves the model's first step adds
-            if leaf.path not in have:
-                put(st, leaf.path, np.zeros(batch if leaf.rows == 0 else (leaf.rows, batch), leaf.dtype))
-        return st
+        return full_reset(self.model, self.kernel.layout, batch)
 
     def step(self, state: Any, *inputs: Any) -> tuple:
         if monitoring():  # its values never pass through mc_fix: the monitor would see nothing

@@ -77,7 +77,15 @@ def _as_int(expr: str, kind: str) -> str:
     return f"np.int64({expr})" if kind == "b" else expr
 
 
-_ARITH = {"add": "+", "subtract": "-", "multiply": "*", "floor_divide": "//", "right_shift": ">>", "left_shift": "<<"}
+_ARITH = {
+    "add": "+",
+    "subtract": "-",
+    "multiply": "*",
+    "floor_divide": "//",
+    "remainder": "%",
+    "right_shift": ">>",
+    "left_shift": "<<",
+}
 _BITS = {"bitwise_and": "&", "bitwise_or": "|", "bitwise_xor": "^"}
 _COMPARE = {"less": "<", "less_equal": "<=", "greater": ">", "greater_equal": ">=", "equal": "==", "not_equal": "!="}
 
@@ -102,7 +110,7 @@ def binop(op: str, a: Value, b: Value) -> Sym:
         return prog.emit(f"{_as_int(ea, ka)} {_BITS[op]} {_as_int(eb, kb)}", "i")
     if op in _ARITH:
         if "f" in (ka, kb):
-            if op in ("right_shift", "left_shift"):
+            if op in ("right_shift", "left_shift", "remainder"):
                 raise TraceError(f"{op} of a float")
             return prog.emit(f"{ea} {_ARITH[op]} {eb}", "f")
         return prog.emit(f"{_as_int(ea, ka)} {_ARITH[op]} {_as_int(eb, kb)}", "i")
@@ -195,6 +203,12 @@ class Sym:
 
     def __rfloordiv__(self, o):
         return binop("floor_divide", o, self)
+
+    def __mod__(self, o):
+        return binop("remainder", self, o)
+
+    def __rmod__(self, o):
+        return binop("remainder", o, self)
 
     def __rshift__(self, o):
         return binop("right_shift", self, o)
@@ -297,9 +311,17 @@ class Rows:
     """A traced history: a (rows, batch) state array as a list of per-row values."""
 
     __traced__ = True
+    ndim = 2
 
     def __init__(self, prog: Program, rows: list[Value]) -> None:
         self.prog, self.rows = prog, list(rows)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (len(self.rows), 1)
+
+    def __iter__(self):
+        return iter(self.rows)
 
     def __len__(self) -> int:
         return len(self.rows)

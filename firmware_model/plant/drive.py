@@ -145,25 +145,35 @@ def encoder_turns(theta, lsb):
 
 
 @njit(cache=True)
+def sense_one(x, prm, adc_bits, adc_fs, enc_lsb, i_abc):
+    """The sensors of one drive at the start of a period: (ADC code of i_a, of i_b,
+    multi-turn encoder count) as floats; the true phase currents into ``i_abc`` (3,)."""
+    i_a, i_b, i_c = phase_currents(x[I_D], x[I_Q], prm[P_POLES] * x[THETA])
+    i_abc[0], i_abc[1], i_abc[2] = i_a, i_b, i_c
+    return adc_code(i_a, adc_bits, adc_fs), adc_code(i_b, adc_bits, adc_fs), encoder_turns(x[THETA], enc_lsb)
+
+
+@njit(cache=True)
 def sense_batch(x, prm, adc_bits, adc_fs, enc_lsb, adc, enc, i_abc):
-    """The sensors of every drive at the start of a period: ADC codes of i_a,
-    i_b into ``adc`` (batch, 2), multi-turn encoder counts into ``enc``
-    (batch,), the true phase currents into ``i_abc`` (batch, 3)."""
+    """:func:`sense_one` for every drive: ADC codes into ``adc`` (batch, 2), encoder counts
+    into ``enc`` (batch,), phase currents into ``i_abc`` (batch, 3)."""
     for b in range(x.shape[0]):
-        i_a, i_b, i_c = phase_currents(x[b, I_D], x[b, I_Q], prm[b, P_POLES] * x[b, THETA])
-        adc[b, 0] = adc_code(i_a, adc_bits, adc_fs)
-        adc[b, 1] = adc_code(i_b, adc_bits, adc_fs)
-        enc[b] = encoder_turns(x[b, THETA], enc_lsb)
-        i_abc[b, 0], i_abc[b, 1], i_abc[b, 2] = i_a, i_b, i_c
+        adc[b, 0], adc[b, 1], enc[b] = sense_one(x[b], prm[b], adc_bits, adc_fs, enc_lsb, i_abc[b])
+
+
+@njit(cache=True)
+def apply_period_one(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps):
+    """One PWM period of one drive: the inverter at ``duty`` (3,) with the currents
+    ``i_abc`` of the period's start, then the plant."""
+    va, vb = inverter_one(duty, i_abc[0], i_abc[1], i_abc[2], vdc, dead_time_s, t_pwm_s)
+    rk4_one(x, va, vb, t_load, t_pwm_s / substeps, substeps, prm)
 
 
 @njit(cache=True)
 def apply_period_batch(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps):
-    """One PWM period of every drive: the inverter at ``duty`` (batch, 3)
-    with the currents ``i_abc`` of the period's start, then the plant."""
+    """:func:`apply_period_one` for every drive (``duty`` (batch, 3), ``t_load`` (batch,))."""
     for b in range(x.shape[0]):
-        va, vb = inverter_one(duty[b], i_abc[b, 0], i_abc[b, 1], i_abc[b, 2], vdc, dead_time_s, t_pwm_s)
-        rk4_one(x[b], va, vb, t_load[b], t_pwm_s / substeps, substeps, prm[b])
+        apply_period_one(x[b], duty[b], i_abc[b], t_load[b], prm[b], vdc, dead_time_s, t_pwm_s, substeps)
 
 
 @njit(cache=True)

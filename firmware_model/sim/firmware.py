@@ -332,6 +332,12 @@ class DspFirmwareModel(_DspFirmware):
 
     def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
         theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
+        return self._reference(theta_ref, omega_ref)
+
+    def _reference(self, theta_ref, omega_ref):
+        """mc_fw_set_reference on checked codes.  It and :meth:`_control` are written for
+        arrays and for the traced values of firmware_model.sim.compiled_loop alike (np.where, no
+        Python branch on a code), so the compiled closed loop runs this code."""
         err = np.where(
             self.motion == 0,
             ERR_NOT_READY,
@@ -345,14 +351,18 @@ class DspFirmwareModel(_DspFirmware):
     def control_step(self, theta, omega) -> np.ndarray:
         """mc_fw_control_step (without the capture)."""
         theta, omega = self._measured(theta, omega)
-        self.theta, self.omega = theta.copy(), omega.copy()
+        return self._control(theta.copy(), omega.copy()).copy()
+
+    def _control(self, theta, omega):
+        """mc_fw_control_step's loops on checked codes (see :meth:`_reference`)."""
+        self.theta, self.omega = theta, omega
         run = self.motion != 0
         position = self.motion == 1
         pos_now = position & (self.pos_div == 0)  # the position loop's own period
         w_ref, _ = self._step("pos", pos_now, self.theta_ref, theta)
         self.omega_ref = np.where(pos_now, w_ref, self.omega_ref)
         self.pos_div = np.where(position, (self.pos_div + 1) % self.pos_per_vel, self.pos_div)
-        iq, sat = zeros(self.batch), zeros(self.batch)
+        iq = sat = 0
         z2 = self.st["eso"].z2.copy()  # RCSMC reads z2[k], before this period's ESO step
         for c, prefix in enumerate(CONTROLLER_BLOCK):
             m = run & (self.controller == c)
@@ -361,7 +371,7 @@ class DspFirmwareModel(_DspFirmware):
             iq, sat = np.where(m, iq_c, iq), np.where(m, sat_c, sat)
         self._step("eso", run, omega, iq)  # every controller: the ESO sees the realised iq_ref
         self.iq_ref, self.sat = iq, sat
-        return iq.copy()
+        return iq
 
     def loop_words(self) -> np.ndarray:
         cols = [getattr(self, name)[:, None] for name in SCALARS]

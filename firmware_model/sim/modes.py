@@ -137,21 +137,13 @@ def firmware_loop(
     ``(outputs, state words)`` back (mc_current_loop port / state name ->
     codes (batch,)).  ``first``: the batch is drives ``first ..`` of a larger one.  Returns the
     trace (see the module doc)."""
-    rates = sim.loop_rates(spec)
-    pwm_hz = rates["pwm_hz"]
-    cur_div = pwm_hz // rates["current_loop_hz"]
-    vel_div = pwm_hz // rates["velocity_loop_hz"]
+    rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
+        spec, scenario, params, batch, first
+    )
+    cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
+    vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
     w_fmt = params.signals["omega"].fmt
-    base = PlantParams.of(spec)
-    pp = base.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
-    plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch, first))
     x = plant.x
-
-    scenario.check(spec)
-    n_steps = scenario.periods(pwm_hz)
-    t_axis = np.arange(n_steps) * (1.0 / pwm_hz)
-    is_position = scenario.kind == "position"
-    ref, load, noise_code, noise_hold = _setpoints(scenario, params, rates, t_axis, batch, first)
 
     zeros = np.zeros(batch, np.int64)
     iq_next = iq_active = zeros.copy()
@@ -213,6 +205,57 @@ def firmware_loop(
         batch,
         first,
     )
+
+
+def _loop_setup(spec: Spec, scenario: Scenario, params: Params, batch: int, first: int):
+    """What a firmware loop starts from: (rates, the inverter's PlantParams, the DrivePlant,
+    periods, time axis, whether a position scenario, then :func:`_setpoints`)."""
+    rates = sim.loop_rates(spec)
+    base = PlantParams.of(spec)
+    pp = base.perturbed(scenario.rs_scale, scenario.j_scale, scenario.b_scale)
+    plant = DrivePlant(spec, params, pp, batch, drive_plants(base, scenario, batch, first))
+    scenario.check(spec)
+    n_steps = scenario.periods(rates["pwm_hz"])
+    t_axis = np.arange(n_steps) * (1.0 / rates["pwm_hz"])
+    return (rates, pp, plant, n_steps, t_axis, scenario.kind == "position",
+            *_setpoints(scenario, params, rates, t_axis, batch, first))  # fmt: skip
+
+
+def compiled_fixed(
+    spec: Spec, scenario: Scenario, controller: str, params: Params, batch: int = 1, first: int = 0
+) -> Trace:
+    """Fixed mode as one compiled kernel (firmware_model.sim.compiled_loop): the same trace as
+    ``drive(firmware_loop(...))`` with the numpy models."""
+    from firmware_model.compiled.kernel import full_reset
+
+    rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
+        spec, scenario, params, batch, first
+    )
+    fpga = mc_current_loop(params)
+    dsp = make_dsp("model", params, batch, "numpy")
+    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
+    loop = _compiled_loop(fpga, dsp, rates)
+    state = full_reset(fpga, loop.kernel.fpga_layout, batch)
+    codes, xs, iq = loop.run(
+        state, dsp, plant, ref[:, 0], load, noise_code, noise_hold, is_position, n_steps, params.signals["omega"].fmt
+    )
+    return _firmware_trace(spec, scenario, controller, params, pp, rates, t_axis, load, codes, xs, iq, batch, first)
+
+
+_LOOPS: dict = {}
+
+
+def _compiled_loop(fpga, dsp, rates):
+    """The CompiledLoop of these models and rates, built once per process (the trace and the
+    disk cache lookup are ~1 s)."""
+    from firmware_model.sim.compiled_loop import CompiledLoop
+
+    cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
+    vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
+    key = (dsp.params.spec_hash, tuple(c.code for c in dsp.params.coefs.values()), cur_div, vel_div)
+    if key not in _LOOPS:
+        _LOOPS[key] = CompiledLoop(fpga, dsp, cur_div, vel_div)
+    return _LOOPS[key]
 
 
 def _setpoints(scenario: Scenario, params: Params, rates: dict, t_axis: np.ndarray, batch: int, first: int):
@@ -365,6 +408,10 @@ def run(
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
+    if mode == "fixed" and engine == "compiled":
+        tr = compiled_fixed(spec, scenario, controller, params, batch, first)
+        tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
+        return tr
     fpga = mc_current_loop(params)
     tr = drive(
         firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch, engine), params, batch, first),

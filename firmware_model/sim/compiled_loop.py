@@ -1,0 +1,328 @@
+"""The whole closed loop of ``hilkit sim --mode fixed`` as one compiled kernel.
+
+Per PWM period the bit-true loop (:func:`firmware_model.sim.modes.firmware_loop`) senses the
+plant, steps the FPGA top, every velocity period steps the DSP firmware, records every code
+and advances the plant.  Run from Python that is ~100 calls per period whatever the
+engine; here the period is one numba function over all periods and drives:
+
+- the FPGA top: ``mc_current_loop.step`` traced (firmware_model.compiled.trace), as firmware_model.compiled.kernel does for a
+  block, its state words (``state_words``) read from the traced state;
+- the DSP: ``DspFirmwareModel._reference`` and ``_control`` -- the firmware model's own
+  code -- traced with every block step masked (a block steps on the elements whose mask is
+  set; the others keep their state and read 0), the motion mode and the controller traced
+  values like the rest of the state, so one kernel serves every controller and motion;
+- the plant: the float kernels of :mod:`firmware_model.plant.drive` (``sense_one``,
+  ``apply_period_one``) called as they are.
+
+What this module writes itself is the order of one period, the same as ``firmware_loop``'s
+(its module doc gives it); the equality of the two engines on the paper's runs is tested
+(tests/test_compiled.py).  The kernel's source hashes the plant module's text too, so a change
+to the plant recompiles it (numba's own cache watches only the kernel's file).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import inspect
+from typing import Any
+
+import numpy as np
+
+from firmware_model.compiled.kernel import Leaf, get, leaves, load_kernel, primed_state, store_line, symbolic_state
+from firmware_model.compiled.trace import Program, Rows, Sym, TraceError, lit
+from firmware_model.dsp._common import state_columns
+from firmware_model.plant import drive as plant_drive
+from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
+
+#: the kernel's arguments after the tables and the state leaves
+ARGS = (
+    "X",  # (batch, 4) plant states, updated
+    "PRM",  # (batch, 7) plant parameter rows
+    "REF",  # (n,) reference codes (position or omega)
+    "LOAD",  # (n,) load torque, N m
+    "NOISE",  # (n_noise, batch) feedback noise, omega codes
+    "REC",  # (batch, n, signals) int64: every recorded code (a drive's period contiguous)
+    "XS",  # (batch, n, 4) plant states at each period's start
+    "IQREC",  # (batch, n) the active iq_ref
+    "n_steps",
+    "noise_hold",
+    "is_position",
+    "adc_bits",
+    "adc_fs",
+    "enc_lsb",
+    "enc_mod",
+    "w_min",
+    "w_max",
+    "period",
+    "vdc",
+    "dead_time_s",
+    "t_pwm_s",
+)
+
+
+def _copy_structure(state: Any) -> Any:
+    """The dataclass / dict structure of a traced state, leaves shared (histories copied)."""
+    if dataclasses.is_dataclass(state) and not isinstance(state, type):
+        return dataclasses.replace(
+            state, **{f.name: _copy_structure(getattr(state, f.name)) for f in dataclasses.fields(state)}
+        )
+    if isinstance(state, dict):
+        return {k: _copy_structure(v) for k, v in state.items()}
+    if isinstance(state, Rows):
+        return Rows(state.prog, state.rows)
+    return state
+
+
+def _select(mask: Any, new: Any, old: Any) -> Any:
+    """Leaf by leaf: ``new`` where ``mask``, else ``old``."""
+    if dataclasses.is_dataclass(new) and not isinstance(new, type):
+        return dataclasses.replace(
+            new, **{f.name: _select(mask, getattr(new, f.name), getattr(old, f.name)) for f in dataclasses.fields(new)}
+        )
+    if isinstance(new, dict):
+        return {k: _select(mask, v, old[k]) for k, v in new.items()}
+    return np.where(mask, new, old)
+
+
+def masked_step(fw: Any, blocks: dict):
+    """``DspFirmwareModel._step`` for a trace: block ``prefix`` steps where ``mask`` holds;
+    elsewhere its state is kept and its outputs are 0."""
+
+    def step(prefix: str, mask: Any, *inputs: Any) -> tuple:
+        blk = blocks[prefix]
+        old = fw.st[prefix]
+        new = _copy_structure(old)
+        res = blk.step(new, *inputs)
+        fw.st[prefix] = _select(mask, new, old)
+        return tuple(np.where(mask, r, 0) for r in res)
+
+    return step
+
+
+class _Locals:
+    """The lines that make one traced state's variables the next state (two phases, so a
+    history shifting into itself reads the old values)."""
+
+    def __init__(self, layout: list[Leaf], var: str) -> None:
+        self.layout, self.var = layout, var
+
+    def names(self, j: int) -> list[str]:
+        leaf = self.layout[j]
+        return [f"{self.var}{j}"] if leaf.rows == 0 else [f"{self.var}{j}_{r}" for r in range(leaf.rows)]
+
+    def update(self, state: Any, tag: str) -> list[str]:
+        first, second = [], []
+        for j, leaf in enumerate(self.layout):
+            v = get(state, leaf.path)
+            vals = [v] if leaf.rows == 0 else list(v) if isinstance(v, Rows) else None
+            if vals is None or len(vals) != max(1, leaf.rows):
+                raise TraceError(f"state {'.'.join(map(str, leaf.path))}: a history of {leaf.rows} rows expected")
+            for name, x in zip(self.names(j), vals):
+                first.append(store_line(f"{tag}_{name}", x, leaf.dtype))
+                second.append(f"{name} = {tag}_{name}")
+        return first + second
+
+    def store_back(self, arr: str) -> list[str]:
+        out = []
+        for j, leaf in enumerate(self.layout):
+            if leaf.rows == 0:
+                out.append(f"{arr}{j}[b] = {self.var}{j}")
+            else:
+                out += [f"{arr}{j}[{r}, b] = {self.var}{j}_{r}" for r in range(leaf.rows)]
+        return out
+
+
+def _word(x: Any, what: str) -> tuple[str, str]:
+    if not isinstance(x, Sym):
+        raise TraceError(f"{what}: a state word that is not a state variable")
+    return x.name, x.kind
+
+
+@dataclasses.dataclass
+class LoopKernel:
+    source: str
+    tables: list[np.ndarray]
+    fpga_layout: list[Leaf]
+    dsp_layout: list[Leaf]
+    records: list[tuple[str, str]]  # (trace name, 'i' | 'b') in REC order
+
+
+def dsp_state(dsp: Any) -> dict:
+    """The DSP firmware model's state as one structure of leaves: its scalars, the motion and
+    the controller, the block states."""
+    sc = {name: getattr(dsp, name) for name in (*SCALARS, "motion", "controller")}
+    return {"sc": sc, "st": dict(dsp.st)}
+
+
+def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
+    """The kernel source of the closed loop of ``fpga`` (mc_current_loop, numpy) and ``dsp``
+    (DspFirmwareModel, numpy engine, one coefficient set)."""
+    if dsp.engine != "numpy" or len(dsp._sets) != 1:
+        raise TraceError("the loop traces a numpy-engine DspFirmwareModel with one coefficient set")
+    prog = Program()
+    # --- the FPGA top ---
+    f_primed = primed_state(fpga)
+    f_layout = leaves(f_primed)
+    f_loads: list[str] = []
+    f_st = symbolic_state(f_primed, prog, f_layout, f_loads, "fs", "FL")
+    f_words = {name: _word(v, f"fpga.{name}") for name, v in fpga.state_words(f_st).items()}
+    ins = {p: Sym(prog, f"in_{p}", "i") for p, _ in fpga.INPUTS}
+    a = len(prog.lines)
+    outs = fpga.step(f_st, *ins.values())
+    if not isinstance(outs, tuple) or len(outs) != len(fpga.OUTPUTS):
+        raise TraceError(f"{fpga.name}.step returned {type(outs).__name__}, not a tuple like OUTPUTS")
+    f_lines = prog.lines[a:]
+    f_out_lines = []
+    out_kinds = {}
+    for (port, _), o in zip(fpga.OUTPUTS, outs):
+        e, k = lit(o)
+        out_kinds[port] = "b" if k == "b" else "i"
+        f_out_lines.append(store_line(f"fo_{port}", o, np.dtype(np.bool_) if k == "b" else np.dtype(np.int64)))
+    f_loc = _Locals(f_layout, "fs")
+    f_update = f_loc.update(f_st, "nf")
+    # --- the DSP firmware ---
+    d_primed = dsp_state(dsp)
+    d_layout = leaves(d_primed)
+    d_loads: list[str] = []
+    d_sym = symbolic_state(d_primed, prog, d_layout, d_loads, "ds", "DL")
+    fw = copy.copy(dsp)
+    for name, v in d_sym["sc"].items():
+        setattr(fw, name, v)
+    fw.st = d_sym["st"]
+    fw._step = masked_step(fw, dsp._sets[0])
+    d_words = [_word(d_sym["sc"][n], f"dsp.{n}") for n in SCALARS]
+    for prefix, _ in BLOCK_STATES:
+        d_words += [_word(c, f"dsp.{prefix}") for c in state_columns(d_sym["st"][prefix])]
+    if len(d_words) != len(dsp.names):
+        raise TraceError(f"{len(d_words)} DSP state words traced, {len(dsp.names)} in the loop state")
+    a = len(prog.lines)
+    th_in, w_in = Sym(prog, "th_ref_in", "i"), Sym(prog, "w_ref_in", "i")
+    fw._reference(th_in, w_in)
+    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
+    d_lines = prog.lines[a:]
+    d_new = {"sc": {n: getattr(fw, n) for n in d_primed["sc"]}, "st": fw.st}
+    d_update = _Locals(d_layout, "ds").update(d_new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
+    # --- records, in firmware_loop's order ---
+    records = [("adc_a", "adc_a"), ("adc_b", "adc_b"), ("enc_count", "enc_count")]
+    records += [(f"fpga.{p}", f"fo_{p}") for p, _ in fpga.OUTPUTS]
+    records += [(f"fpga.{n}", v) for n, (v, _) in f_words.items()]
+    records += [(f"dsp.{n}", v) for n, (v, _) in zip(dsp.names, d_words)]
+    kinds = {"adc_a": "i", "adc_b": "i", "enc_count": "i", **{f"fo_{p}": k for p, k in out_kinds.items()}}
+    kinds.update({v: k for v, k in f_words.values()})
+    kinds.update({v: k for v, k in d_words})
+
+    def rec(k: int, var: str) -> str:
+        return f"REC[b, n, {k}] = " + (f"np.int64({var})" if kinds[var] == "b" else var)
+
+    plant_src = inspect.getsource(plant_drive)
+    tables = [f"T{t}" for t in range(len(prog.tables))]
+    args = [*tables, *(f"FL{j}" for j in range(len(f_layout))), *(f"DL{j}" for j in range(len(d_layout))), *ARGS]
+    ind = " " * 4
+    body = [
+        "batch = X.shape[0]",
+        "for b in range(batch):",
+        *(ind + s for s in ["x = X[b]", "prm = PRM[b]", "i_abc = np.zeros(3)", "duty = np.full(3, 0.5)"]),
+        *(ind + s for s in f_loads + d_loads),
+        *(ind + f"fo_{p} = {'False' if out_kinds[p] == 'b' else '0'}" for p, _ in fpga.OUTPUTS),
+        ind + "iq_next = 0",
+        ind + "iq_active = 0",
+        ind + "for n in range(n_steps):",
+        *(
+            2 * ind + s
+            for s in [
+                "a_a, a_b, e_c = sense_one(x, prm, adc_bits, adc_fs, enc_lsb, i_abc)",
+                "adc_a, adc_b, enc_count = np.int64(a_a), np.int64(a_b), np.int64(e_c) % enc_mod",
+                f"if n % {vel_div} == 0:",
+                ind + "iq_active = iq_next",
+                f"if n % {cur_div} == 0:",
+                ind + "in_adc_a, in_adc_b, in_enc_count = adc_a, adc_b, enc_count",
+                ind + "in_i_d_ref, in_i_q_ref = 0, iq_active",
+                *(ind + s for s in f_lines + f_out_lines + f_update),
+                f"if n % {vel_div} == 0:",
+                ind + f"omega_in = min(max(fo_omega + NOISE[(n // {vel_div}) // noise_hold, b], w_min), w_max)",
+                ind + "pos_in = fo_position",
+                ind + "th_ref_in, w_ref_in = (REF[n], 0) if is_position else (0, REF[n])",
+                *(ind + s for s in d_lines + d_update),
+                *(rec(k, var) for k, (_, var) in enumerate(records)),
+                "for i in range(4):",
+                ind + "XS[b, n, i] = x[i]",
+                "IQREC[b, n] = iq_active",
+                "apply_period_one(x, duty, i_abc, LOAD[n], prm, vdc, dead_time_s, t_pwm_s, 1)",
+                f"if n % {cur_div} == 0:",
+                ind + "duty[0], duty[1], duty[2] = fo_cmp_a / period, fo_cmp_b / period, fo_cmp_c / period",
+            ]
+        ),
+        *(ind + s for s in f_loc.store_back("FL") + _Locals(d_layout, "ds").store_back("DL")),
+    ]
+    src = "\n".join(
+        [
+            f'"""The closed loop of hilkit\'s bit-true firmware and plant, traced ({len(prog.lines)} operations)."""',
+            f"# plant: firmware_model.plant.drive sha256 {hashlib.sha256(plant_src.encode()).hexdigest()}",
+            "import math",
+            "",
+            "import numpy as np",
+            "from numba import njit",
+            "",
+            "from firmware_model.plant.drive import apply_period_one, sense_one",
+            "",
+            "",
+            '@njit(cache=True, nogil=True, error_model="numpy")',
+            f"def kernel({', '.join(args)}):",
+            *(ind + line for line in body),
+            "",
+        ]
+    )
+    return LoopKernel(src, prog.tables, f_layout, d_layout, [(name, kinds[var]) for name, var in records])
+
+
+class CompiledLoop:
+    """The compiled closed loop of one FPGA model and DSP firmware model (see the module doc)."""
+
+    def __init__(self, fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> None:
+        self.kernel = trace_loop(fpga, dsp, cur_div, vel_div)
+        self._fn = load_kernel(self.kernel.source)
+
+    def run(
+        self,
+        fpga_state: Any,
+        dsp: Any,
+        plant: Any,
+        ref: np.ndarray,
+        load: np.ndarray,
+        noise: np.ndarray,
+        noise_hold: int,
+        is_position: bool,
+        n_steps: int,
+        w_fmt: Any,
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """``n_steps`` periods from the states of ``fpga_state``, the DSP model ``dsp`` and ``plant``
+        (all updated); returns (codes {name: (n, batch)}, plant states (n, batch, 4), active
+        iq_ref (n, batch)) as firmware_loop keeps them."""
+        batch = plant.x.shape[0]
+        f_arrays = [get(fpga_state, leaf.path) for leaf in self.kernel.fpga_layout]
+        d_state = dsp_state(dsp)
+        d_arrays = [get(d_state, leaf.path) for leaf in self.kernel.dsp_layout]
+        for leaf, arr in zip(self.kernel.fpga_layout + self.kernel.dsp_layout, f_arrays + d_arrays):
+            want = (batch,) if leaf.rows == 0 else (leaf.rows, batch)
+            if not (
+                isinstance(arr, np.ndarray) and arr.shape == want and arr.dtype == leaf.dtype and arr.flags.c_contiguous
+            ):
+                raise ValueError(f"state {'.'.join(map(str, leaf.path))} is not a {leaf.dtype} {want} array")
+        rec = np.zeros((batch, n_steps, len(self.kernel.records)), np.int64)
+        xs = np.zeros((batch, n_steps, 4))
+        iq = np.zeros((batch, n_steps), np.int64)
+        self._fn(
+            *self.kernel.tables, *f_arrays, *d_arrays,
+            plant.x, plant.prm, np.ascontiguousarray(ref, np.int64), np.ascontiguousarray(load, np.float64),
+            np.ascontiguousarray(noise, np.int64), rec, xs, iq,
+            n_steps, noise_hold, bool(is_position), plant.adc_bits, float(plant.adc_fs), plant.enc_lsb,
+            1 << plant.enc_bits, w_fmt.min_code, w_fmt.max_code, plant.period, plant.pp.vdc_v, plant.pp.dead_time_s,
+            plant.t_pwm,
+        )  # fmt: skip
+        codes = {
+            name: (rec[:, :, k].T != 0 if kind == "b" else rec[:, :, k].T)
+            for k, (name, kind) in enumerate(self.kernel.records)
+        }
+        return codes, xs.transpose(1, 0, 2), iq.T
