@@ -226,7 +226,25 @@ def test_sil_runs_identically_on_both_engines(paper_spec):
     sc = scenario.load("load")
     a = modes.run(sp, sc, "rcsmc", mode="sil", params=p, engine="numpy")
     b = modes.run(sp, sc, "rcsmc", mode="sil", params=p, engine="compiled")
-    assert [k for k in a.signals if not np.array_equal(a[k], b[k], equal_nan=True)] == []
+    assert _same_traces(a, b) == []
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("scenario_name,controller", [("trajectory", "pi"), ("noise", "csmc")])
+def test_sil_batches_and_moves_identically_on_both_engines(paper_spec, scenario_name, controller):
+    """The compiled loop calls the C firmware board by board (mc_fw_emu_step, _set_reference,
+    _loop_state by address): a batch of three spread drives and a position move give the traces
+    of the numpy engine's batched calls -- no state shared between boards."""
+    import dataclasses
+
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    sc = dataclasses.replace(scenario.load(scenario_name), duration_s=0.05, j_spread=0.3)
+    a = modes.run(sp, sc, controller, mode="sil", params=p, engine="numpy", batch=3)
+    b = modes.run(sp, sc, controller, mode="sil", params=p, engine="compiled", batch=3)
+    assert not np.array_equal(a["omega"][:, 0], a["omega"][:, 2])
+    assert _same_traces(a, b) == []
 
 
 def test_an_unknown_engine_is_refused_before_anything_runs(tmp_path, capsys):

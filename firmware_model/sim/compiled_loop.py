@@ -23,6 +23,7 @@ to the plant recompiles it (numba's own cache watches only the kernel's file).
 from __future__ import annotations
 
 import copy
+import ctypes
 import dataclasses
 import hashlib
 import inspect
@@ -145,7 +146,7 @@ class LoopKernel:
     source: str
     tables: list[np.ndarray]
     fpga_layout: list[Leaf]
-    dsp_layout: list[Leaf]
+    dsp: _DspPart
     records: list[tuple[str, str]]  # (trace name, 'i' | 'b') in REC order
 
 
@@ -156,11 +157,76 @@ def dsp_state(dsp: Any) -> dict:
     return {"sc": sc, "st": dict(dsp.st)}
 
 
-def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
-    """The kernel source of the closed loop of ``fpga`` (mc_current_loop, numpy) and ``dsp``
-    (DspFirmwareModel, numpy engine, one coefficient set)."""
+@dataclasses.dataclass
+class _DspPart:
+    """The DSP's share of the kernel: its arguments, the lines at the start of a drive, the
+    lines of a velocity period (reading th_ref_in, w_ref_in, pos_in, omega_in; setting
+    iq_next), its loop-state words as (variable, kind) and the lines storing its state back."""
+
+    args: list[str]
+    loads: list[str]
+    lines: list[str]
+    words: list[tuple[str, str]]
+    store_back: list[str]
+
+
+def _dsp_model_part(prog: Program, dsp: Any) -> _DspPart:
+    """DspFirmwareModel._reference and _control traced (see the module doc)."""
     if dsp.engine != "numpy" or len(dsp._sets) != 1:
         raise TraceError("the loop traces a numpy-engine DspFirmwareModel with one coefficient set")
+    primed = dsp_state(dsp)
+    layout = leaves(primed)
+    loads: list[str] = []
+    sym = symbolic_state(primed, prog, layout, loads, "ds", "DL")
+    fw = copy.copy(dsp)
+    for name, v in sym["sc"].items():
+        setattr(fw, name, v)
+    fw.st = sym["st"]
+    fw._step = masked_step(fw, dsp._sets[0])
+    words = [_word(sym["sc"][n], f"dsp.{n}") for n in SCALARS]
+    for prefix, _ in BLOCK_STATES:
+        words += [_word(c, f"dsp.{prefix}") for c in state_columns(sym["st"][prefix])]
+    if len(words) != len(dsp.names):
+        raise TraceError(f"{len(words)} DSP state words traced, {len(dsp.names)} in the loop state")
+    a = len(prog.lines)
+    fw._reference(Sym(prog, "th_ref_in", "i"), Sym(prog, "w_ref_in", "i"))
+    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
+    lines = prog.lines[a:]
+    new = {"sc": {n: getattr(fw, n) for n in primed["sc"]}, "st": fw.st}
+    loc = _Locals(layout, "ds")
+    lines += loc.update(new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
+    return _DspPart([f"DL{j}" for j in range(len(layout))], loads, lines, words, loc.store_back("DL"))
+
+
+#: the C firmware's part: the boards' memory, the entry points' addresses, the step count
+C_ARGS = ("H", "SIZE", "F_REF", "F_STEP", "F_STATE", "N_WORDS", "k0", "sample_hz")
+C_ENTRIES = ("mc_fw_emu_set_reference", "mc_fw_emu_step", "mc_fw_emu_loop_state")
+
+
+def _dsp_c_part(dsp: Any) -> _DspPart:
+    """The gcc-built firmware (DspFirmwareC): mc_fw_emu_set_reference, mc_fw_emu_step and
+    mc_fw_emu_loop_state per velocity period and board, as its set_reference, control_step
+    and loop_state call them (the time stamp as control_step's)."""
+    state = "call_u32_p_words_u32(F_STATE, board, W, np.uint32(N_WORDS))"
+    return _DspPart(
+        list(C_ARGS),
+        ["board = H + b * SIZE", "W = np.zeros(N_WORDS, np.int64)", state],
+        [
+            "call_i32_p_i64_i64(F_REF, board, th_ref_in, w_ref_in)",
+            "t_us = (k0 + n // VEL) * 1000000 // sample_hz",
+            "iq_next = call_i64_p_i64_i64_i64(F_STEP, board, t_us, pos_in, omega_in)",
+            state,
+        ],
+        [(f"W[{j}]", "i") for j in range(len(dsp.names))],
+        [],
+    )
+
+
+def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
+    """The kernel source of the closed loop of ``fpga`` (mc_current_loop, numpy) and ``dsp``
+    (DspFirmwareModel with the numpy engine and one coefficient set, or DspFirmwareC)."""
+    from firmware_model.sim.firmware import DspFirmwareC
+
     prog = Program()
     # --- the FPGA top ---
     f_primed = primed_state(fpga)
@@ -183,27 +249,8 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
     f_loc = _Locals(f_layout, "fs")
     f_update = f_loc.update(f_st, "nf")
     # --- the DSP firmware ---
-    d_primed = dsp_state(dsp)
-    d_layout = leaves(d_primed)
-    d_loads: list[str] = []
-    d_sym = symbolic_state(d_primed, prog, d_layout, d_loads, "ds", "DL")
-    fw = copy.copy(dsp)
-    for name, v in d_sym["sc"].items():
-        setattr(fw, name, v)
-    fw.st = d_sym["st"]
-    fw._step = masked_step(fw, dsp._sets[0])
-    d_words = [_word(d_sym["sc"][n], f"dsp.{n}") for n in SCALARS]
-    for prefix, _ in BLOCK_STATES:
-        d_words += [_word(c, f"dsp.{prefix}") for c in state_columns(d_sym["st"][prefix])]
-    if len(d_words) != len(dsp.names):
-        raise TraceError(f"{len(d_words)} DSP state words traced, {len(dsp.names)} in the loop state")
-    a = len(prog.lines)
-    th_in, w_in = Sym(prog, "th_ref_in", "i"), Sym(prog, "w_ref_in", "i")
-    fw._reference(th_in, w_in)
-    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
-    d_lines = prog.lines[a:]
-    d_new = {"sc": {n: getattr(fw, n) for n in d_primed["sc"]}, "st": fw.st}
-    d_update = _Locals(d_layout, "ds").update(d_new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
+    dp = _dsp_c_part(dsp) if isinstance(dsp, DspFirmwareC) else _dsp_model_part(prog, dsp)
+    d_words = dp.words
     # --- records, in firmware_loop's order ---
     records = [("adc_a", "adc_a"), ("adc_b", "adc_b"), ("enc_count", "enc_count")]
     records += [(f"fpga.{p}", f"fo_{p}") for p, _ in fpga.OUTPUTS]
@@ -218,13 +265,13 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
 
     plant_src = inspect.getsource(plant_drive)
     tables = [f"T{t}" for t in range(len(prog.tables))]
-    args = [*tables, *(f"FL{j}" for j in range(len(f_layout))), *(f"DL{j}" for j in range(len(d_layout))), *ARGS]
+    args = [*tables, *(f"FL{j}" for j in range(len(f_layout))), *dp.args, *ARGS]
     ind = " " * 4
     body = [
         "batch = X.shape[0]",
         "for b in range(batch):",
         *(ind + s for s in ["x = X[b]", "prm = PRM[b]", "i_abc = np.zeros(3)", "duty = np.full(3, 0.5)"]),
-        *(ind + s for s in f_loads + d_loads),
+        *(ind + s for s in f_loads + dp.loads),
         *(ind + f"fo_{p} = {'False' if out_kinds[p] == 'b' else '0'}" for p, _ in fpga.OUTPUTS),
         ind + "iq_next = 0",
         ind + "iq_active = 0",
@@ -244,7 +291,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
                 ind + f"omega_in = min(max(fo_omega + NOISE[(n // {vel_div}) // noise_hold, b], w_min), w_max)",
                 ind + "pos_in = fo_position",
                 ind + "th_ref_in, w_ref_in = (REF[n], 0) if is_position else (0, REF[n])",
-                *(ind + s for s in d_lines + d_update),
+                *(ind + s.replace("VEL", str(vel_div)) for s in dp.lines),
                 *(rec(k, var) for k, (_, var) in enumerate(records)),
                 "for i in range(4):",
                 ind + "XS[b, n, i] = x[i]",
@@ -254,7 +301,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
                 ind + "duty[0], duty[1], duty[2] = fo_cmp_a / period, fo_cmp_b / period, fo_cmp_c / period",
             ]
         ),
-        *(ind + s for s in f_loc.store_back("FL") + _Locals(d_layout, "ds").store_back("DL")),
+        *(ind + s for s in f_loc.store_back("FL") + dp.store_back),
     ]
     src = "\n".join(
         [
@@ -265,6 +312,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
             "import numpy as np",
             "from numba import njit",
             "",
+            "from firmware_model.compiled.ccall import call_i32_p_i64_i64, call_i64_p_i64_i64_i64, call_u32_p_words_u32",
             "from firmware_model.plant.drive import apply_period_one, sense_one",
             "",
             "",
@@ -274,7 +322,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
             "",
         ]
     )
-    return LoopKernel(src, prog.tables, f_layout, d_layout, [(name, kinds[var]) for name, var in records])
+    return LoopKernel(src, prog.tables, f_layout, dp, [(name, kinds[var]) for name, var in records])
 
 
 class CompiledLoop:
@@ -282,6 +330,7 @@ class CompiledLoop:
 
     def __init__(self, fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> None:
         self.kernel = trace_loop(fpga, dsp, cur_div, vel_div)
+        self.vel_div = vel_div
         self._fn = load_kernel(self.kernel.source)
 
     def run(
@@ -302,9 +351,19 @@ class CompiledLoop:
         iq_ref (n, batch)) as firmware_loop keeps them."""
         batch = plant.x.shape[0]
         f_arrays = [get(fpga_state, leaf.path) for leaf in self.kernel.fpga_layout]
-        d_state = dsp_state(dsp)
-        d_arrays = [get(d_state, leaf.path) for leaf in self.kernel.dsp_layout]
-        for leaf, arr in zip(self.kernel.fpga_layout + self.kernel.dsp_layout, f_arrays + d_arrays):
+        checked = list(zip(self.kernel.fpga_layout, f_arrays))
+        if self.kernel.dsp.args == list(C_ARGS):  # the C firmware: its boards and entry points
+            if dsp.batch != batch:
+                raise ValueError(f"{dsp.batch} firmware boards for {batch} drives")
+            lib = dsp.lib
+            addr = [ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in C_ENTRIES]
+            d_args: list = [dsp.h, dsp.size, *addr, len(dsp.names), dsp.k, dsp.sample_hz]
+        else:
+            d_state = dsp_state(dsp)
+            d_layout = leaves(d_state)
+            d_args = [get(d_state, leaf.path) for leaf in d_layout]
+            checked += zip(d_layout, d_args)
+        for leaf, arr in checked:
             want = (batch,) if leaf.rows == 0 else (leaf.rows, batch)
             if not (
                 isinstance(arr, np.ndarray) and arr.shape == want and arr.dtype == leaf.dtype and arr.flags.c_contiguous
@@ -314,13 +373,15 @@ class CompiledLoop:
         xs = np.zeros((batch, n_steps, 4))
         iq = np.zeros((batch, n_steps), np.int64)
         self._fn(
-            *self.kernel.tables, *f_arrays, *d_arrays,
+            *self.kernel.tables, *f_arrays, *d_args,
             plant.x, plant.prm, np.ascontiguousarray(ref, np.int64), np.ascontiguousarray(load, np.float64),
             np.ascontiguousarray(noise, np.int64), rec, xs, iq,
             n_steps, noise_hold, bool(is_position), plant.adc_bits, float(plant.adc_fs), plant.enc_lsb,
             1 << plant.enc_bits, w_fmt.min_code, w_fmt.max_code, plant.period, plant.pp.vdc_v, plant.pp.dead_time_s,
             plant.t_pwm,
         )  # fmt: skip
+        if self.kernel.dsp.args == list(C_ARGS):
+            dsp.k += len(range(0, n_steps, self.vel_div))
         codes = {
             name: (rec[:, :, k].T != 0 if kind == "b" else rec[:, :, k].T)
             for k, (name, kind) in enumerate(self.kernel.records)

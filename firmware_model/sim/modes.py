@@ -221,18 +221,19 @@ def _loop_setup(spec: Spec, scenario: Scenario, params: Params, batch: int, firs
             *_setpoints(scenario, params, rates, t_axis, batch, first))  # fmt: skip
 
 
-def compiled_fixed(
-    spec: Spec, scenario: Scenario, controller: str, params: Params, batch: int = 1, first: int = 0
+def compiled_run(
+    spec: Spec, scenario: Scenario, controller: str, params: Params, impl: str, batch: int = 1, first: int = 0
 ) -> Trace:
-    """Fixed mode as one compiled kernel (firmware_model.sim.compiled_loop): the same trace as
-    ``drive(firmware_loop(...))`` with the numpy models."""
+    """Fixed (``impl`` "model") or sil ("c") as one compiled kernel
+    (firmware_model.sim.compiled_loop): the same trace as ``drive(firmware_loop(...))`` with the
+    numpy models."""
     from firmware_model.compiled.kernel import full_reset
 
     rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
         spec, scenario, params, batch, first
     )
     fpga = mc_current_loop(params)
-    dsp = make_dsp("model", params, batch, "numpy")
+    dsp = make_dsp(impl, params, batch, "numpy")
     dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     loop = _compiled_loop(fpga, dsp, rates)
     state = full_reset(fpga, loop.kernel.fpga_layout, batch)
@@ -252,7 +253,7 @@ def _compiled_loop(fpga, dsp, rates):
 
     cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
     vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
-    key = (dsp.params.spec_hash, tuple(c.code for c in dsp.params.coefs.values()), cur_div, vel_div)
+    key = (type(dsp).__name__, dsp.params.spec_hash, tuple(c.code for c in dsp.params.coefs.values()), cur_div, vel_div)
     if key not in _LOOPS:
         _LOOPS[key] = CompiledLoop(fpga, dsp, cur_div, vel_div)
     return _LOOPS[key]
@@ -408,8 +409,8 @@ def run(
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
-    if mode == "fixed" and engine == "compiled":
-        tr = compiled_fixed(spec, scenario, controller, params, batch, first)
+    if engine == "compiled":
+        tr = compiled_run(spec, scenario, controller, params, impl, batch, first)
         tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
         return tr
     fpga = mc_current_loop(params)
