@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from fractions import Fraction
 from functools import cache, cached_property
+from typing import Any
 
 import numpy as np
 
@@ -131,6 +132,9 @@ class RangeMonitor:
         self.fmts = dict(named)
         self.stats: dict[str, list[int]] = {}
         self._outer: RangeMonitor | None = None
+        #: the program firmware_model.compiled is tracing under this monitor: its traced values
+        #: and constants become probes of the kernel; other values then are setup, not the run
+        self.tracing: Any = None
 
     def __enter__(self) -> RangeMonitor:
         global _MONITOR
@@ -145,12 +149,32 @@ class RangeMonitor:
         name = self.names.get(id(r_fmt))
         if name is None:
             return
+        prog = x.prog if _traced(x) else self.tracing
+        if prog is not None:  # a trace: the kernel records it (firmware_model.compiled.trace)
+            if _traced(x) or np.ndim(x) == 0:
+                prog.probe(name, r_fmt, x, ovf == Ovf.SAT)
+            return
         lo, hi = int(np.min(x)), int(np.max(x))
         out = int(np.count_nonzero((x < r_fmt.min_code) | (x > r_fmt.max_code)))
         st = self.stats.setdefault(name, [lo, hi, 0, 0, 0])
         st[0], st[1] = min(st[0], lo), max(st[1], hi)
         st[2] += int(np.size(x))
         st[3 if ovf == Ovf.SAT else 4] += out
+
+    def merge(self, name: str, lo: int, hi: int, results: int, saturated: int, wrapped: int) -> None:
+        """Stats gathered elsewhere (a compiled kernel's probes) as if recorded here."""
+        if results == 0:
+            return
+        st = self.stats.setdefault(name, [lo, hi, 0, 0, 0])
+        st[0], st[1] = min(st[0], lo), max(st[1], hi)
+        st[2] += results
+        st[3] += saturated
+        st[4] += wrapped
+
+
+def monitor() -> RangeMonitor | None:
+    """The active :class:`RangeMonitor`, if any."""
+    return _MONITOR
 
 
 # --- full-precision formats (exact results) --------------------------------
@@ -306,7 +330,7 @@ def _resize(
     elif sh < 0:
         x = x << -sh
         owned = True
-    if _MONITOR is not None and not _traced(x):  # a trace records code, not values
+    if _MONITOR is not None:
         _MONITOR.record(r_fmt, x, ovf)
     if fits:
         # every rounded code of x_fmt is a code of r_fmt: SAT and WRAP are the

@@ -67,6 +67,25 @@ def test_measure_reports_every_exercised_signal_and_a_narrow_format_saturating(s
     assert st2["iq_sum"].saturated > 0 and "<-- saturates" in ranges.report(st2, derive(narrow))
 
 
+def test_the_compiled_loop_records_the_ranges_the_numpy_models_record(short, tmp_path):
+    """The closed-loop kernel traced under a monitor carries one probe per named format, where
+    the primitive's result is formed and only where its block steps (the DSP's masked steps):
+    every stat -- min, max, results, saturated, wrapped -- equal to the numpy models', for a
+    velocity step with each controller and a position move; a narrow format saturates alike."""
+    import dataclasses
+
+    params = derive(SPEC)
+    move = dataclasses.replace(scenario.load("trajectory"), duration_s=0.03)
+    runs = [(short, "rcsmc"), (short, "csmc"), (short, "pi"), (move, "rcsmc")]
+    a = ranges.measure(SPEC, runs, params, engine="compiled")
+    b = ranges.measure(SPEC, runs, params, engine="numpy")
+    assert a == b and len(a) > 15
+    assert a["omega_integrator"].results > 0  # the position PI (stepped every other velocity period)
+    narrow = ranges.with_formats(SPEC, {"iq_sum": FixFmt(1, 1, 40)})
+    c, d = (ranges.measure(narrow, runs[:1], engine=e) for e in ("compiled", "numpy"))
+    assert c == d and c["iq_sum"].saturated > 0
+
+
 def test_propose_shrinks_within_tolerance_and_writes_a_valid_spec(short, tmp_path):
     tol = {"omega": 2.0, "i_q": 0.3}
     prop = ranges.propose(SPEC, [(short, "rcsmc")], tol, signals=["omega_ff", "v_pi_sum"])

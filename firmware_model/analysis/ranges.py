@@ -74,15 +74,19 @@ class RangeStat:
         return float(to_real(code, self.fmt))
 
 
-def measure(spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None) -> dict[str, RangeStat]:
-    """The ranges of every spec signal over the fixed-mode ``runs``."""
+def measure(
+    spec: Spec, runs: list[tuple[Scenario, str]], params: Params | None = None, engine: str = "compiled"
+) -> dict[str, RangeStat]:
+    """The ranges of every spec signal over the fixed-mode ``runs``; ``engine`` "compiled": the
+    closed-loop kernel records them in probes it was traced with, the same stats as the numpy
+    models' (tests/test_ranges.py)."""
     from firmware_model.sim import modes
 
     params = params or accept(spec)
     named = {n: s.fmt for n, s in params.signals.items()}
     with RangeMonitor(named) as mon:  # one monitor merges the runs
         for sc, ctl in runs:
-            modes.run(spec, sc, ctl, mode="fixed", params=params, engine="numpy")  # the monitor sees numpy only
+            modes.run(spec, sc, ctl, mode="fixed", params=params, engine=engine)
     merged = mon.stats
     return {n: RangeStat(n, named[n], *merged[n]) for n in named if n in merged}
 

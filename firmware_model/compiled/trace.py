@@ -30,11 +30,31 @@ class TraceError(TypeError):
 class Program:
     """The lines of one traced step, their variables and the tables they index."""
 
-    def __init__(self) -> None:
+    def __init__(self, probing: bool = False) -> None:
         self.lines: list[str] = []
         self.n = 0
         self.tables: list[np.ndarray] = []
         self._table_ids: dict[int, str] = {}
+        #: range probes (a RangeMonitor's names, in the order met) written into ``P``, and the
+        #: masks the values they record are under (a masked block step): see :meth:`probe`
+        self.probing = probing
+        self.probes: list[str] = []
+        self.guards: list[Value] = []
+
+    def probe(self, name: str, r_fmt, x: Value, saturating: bool) -> None:
+        """What RangeMonitor.record does with a result, as a line: row ``name`` of ``P``
+        (min, max, results, saturated, wrapped) updated where every guard holds."""
+        if not self.probing:
+            return
+        if name not in self.probes:
+            self.probes.append(name)
+        k = self.probes.index(name)
+        guard = " and ".join(f"({lit(g)[0]})" for g in self.guards) or "True"
+        out, e = 3 if saturating else 4, lit(x)[0]
+        self.lines.append(
+            f"if {guard}: P[{k}, 0] = min(P[{k}, 0], {e}); P[{k}, 1] = max(P[{k}, 1], {e}); "
+            f"P[{k}, 2] += 1; P[{k}, {out}] += 1 if ({e} < {r_fmt.min_code} or {e} > {r_fmt.max_code}) else 0"
+        )
 
     def emit(self, expr: str, kind: str) -> Sym:
         name = f"v{self.n}"

@@ -34,6 +34,7 @@ import numpy as np
 from firmware_model.compiled.kernel import Leaf, get, leaves, load_kernel, primed_state, store_line, symbolic_state
 from firmware_model.compiled.trace import Program, Rows, Sym, TraceError, lit
 from firmware_model.dsp._common import state_columns
+from firmware_model.mc_fix import monitor
 from firmware_model.plant import drive as plant_drive
 from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
 
@@ -60,6 +61,7 @@ ARGS = (
     "vdc",
     "dead_time_s",
     "t_pwm_s",
+    "P",  # (probes, 5) int64: the range monitor's stats per probed format (Program.probe)
 )
 
 
@@ -87,6 +89,17 @@ def _select(mask: Any, new: Any, old: Any) -> Any:
     return np.where(mask, new, old)
 
 
+def _program_of(*xs: Any) -> Program | None:
+    for x in xs:
+        if isinstance(x, (list, tuple)):
+            p = _program_of(*x)
+            if p is not None:
+                return p
+        elif isinstance(x, (Sym, Rows)):
+            return x.prog
+    return None
+
+
 def masked_step(fw: Any, blocks: dict):
     """``DspFirmwareModel._step`` for a trace: block ``prefix`` steps where ``mask`` holds;
     elsewhere its state is kept and its outputs are 0."""
@@ -95,7 +108,14 @@ def masked_step(fw: Any, blocks: dict):
         blk = blocks[prefix]
         old = fw.st[prefix]
         new = _copy_structure(old)
-        res = blk.step(new, *inputs)
+        prog = _program_of(mask, inputs)
+        if prog is not None:  # a range probe inside counts where the block steps
+            prog.guards.append(mask)
+        try:
+            res = blk.step(new, *inputs)
+        finally:
+            if prog is not None:
+                prog.guards.pop()
         fw.st[prefix] = _select(mask, new, old)
         return tuple(np.where(mask, r, 0) for r in res)
 
@@ -148,6 +168,7 @@ class LoopKernel:
     fpga_layout: list[Leaf]
     dsp: _DspPart
     records: list[tuple[str, str]]  # (trace name, 'i' | 'b') in REC order
+    probes: list[str]  # the range monitor's names, in P order (empty: traced without a monitor)
 
 
 def dsp_state(dsp: Any) -> dict:
@@ -227,7 +248,18 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
     (DspFirmwareModel with the numpy engine and one coefficient set, or DspFirmwareC)."""
     from firmware_model.sim.firmware import DspFirmwareC
 
-    prog = Program()
+    mon = monitor()
+    prog = Program(probing=mon is not None)
+    if mon is not None:
+        mon.tracing = prog
+    try:
+        return _trace_loop(prog, fpga, dsp, cur_div, vel_div, isinstance(dsp, DspFirmwareC))
+    finally:
+        if mon is not None:
+            mon.tracing = None
+
+
+def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, is_c: bool) -> LoopKernel:
     # --- the FPGA top ---
     f_primed = primed_state(fpga)
     f_layout = leaves(f_primed)
@@ -249,7 +281,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
     f_loc = _Locals(f_layout, "fs")
     f_update = f_loc.update(f_st, "nf")
     # --- the DSP firmware ---
-    dp = _dsp_c_part(dsp) if isinstance(dsp, DspFirmwareC) else _dsp_model_part(prog, dsp)
+    dp = _dsp_c_part(dsp) if is_c else _dsp_model_part(prog, dsp)
     d_words = dp.words
     # --- records, in firmware_loop's order ---
     records = [("adc_a", "adc_a"), ("adc_b", "adc_b"), ("enc_count", "enc_count")]
@@ -322,7 +354,7 @@ def trace_loop(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> LoopKernel:
             "",
         ]
     )
-    return LoopKernel(src, prog.tables, f_layout, dp, [(name, kinds[var]) for name, var in records])
+    return LoopKernel(src, prog.tables, f_layout, dp, [(name, kinds[var]) for name, var in records], list(prog.probes))
 
 
 class CompiledLoop:
@@ -369,6 +401,11 @@ class CompiledLoop:
                 isinstance(arr, np.ndarray) and arr.shape == want and arr.dtype == leaf.dtype and arr.flags.c_contiguous
             ):
                 raise ValueError(f"state {'.'.join(map(str, leaf.path))} is not a {leaf.dtype} {want} array")
+        mon = monitor()
+        if bool(self.kernel.probes) != (mon is not None):
+            raise RuntimeError("a range monitor is active only for a loop traced under one")
+        probes = np.zeros((len(self.kernel.probes), 5), np.int64)
+        probes[:, 0], probes[:, 1] = np.iinfo(np.int64).max, np.iinfo(np.int64).min
         rec = np.zeros((batch, n_steps, len(self.kernel.records)), np.int64)
         xs = np.zeros((batch, n_steps, 4))
         iq = np.zeros((batch, n_steps), np.int64)
@@ -378,8 +415,11 @@ class CompiledLoop:
             np.ascontiguousarray(noise, np.int64), rec, xs, iq,
             n_steps, noise_hold, bool(is_position), plant.adc_bits, float(plant.adc_fs), plant.enc_lsb,
             1 << plant.enc_bits, w_fmt.min_code, w_fmt.max_code, plant.period, plant.pp.vdc_v, plant.pp.dead_time_s,
-            plant.t_pwm,
+            plant.t_pwm, probes,
         )  # fmt: skip
+        if mon is not None:
+            for name, row in zip(self.kernel.probes, probes.tolist()):
+                mon.merge(name, *row)
         if self.kernel.dsp.args == list(C_ARGS):
             dsp.k += len(range(0, n_steps, self.vel_div))
         codes = {

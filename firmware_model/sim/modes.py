@@ -52,7 +52,7 @@ import numpy as np
 from firmware_model.build import accept
 from firmware_model.compiled import compile_block
 from firmware_model.fpga.mc_current_loop import mc_current_loop
-from firmware_model.mc_fix import to_code, to_real
+from firmware_model.mc_fix import monitor, to_code, to_real
 from firmware_model.plant.drive import (
     PlantParams,
     apply_period_batch,
@@ -247,13 +247,21 @@ _LOOPS: dict = {}
 
 
 def _compiled_loop(fpga, dsp, rates):
-    """The CompiledLoop of these models and rates, built once per process (the trace and the
-    disk cache lookup are ~1 s)."""
+    """The CompiledLoop of these models and rates (and range monitor), built once per process
+    (the trace and the disk cache lookup are ~1 s)."""
     from firmware_model.sim.compiled_loop import CompiledLoop
 
     cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
     vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
-    key = (type(dsp).__name__, dsp.params.spec_hash, tuple(c.code for c in dsp.params.coefs.values()), cur_div, vel_div)
+    mon = monitor()  # a loop traced under a range monitor carries its probes
+    key = (
+        mon and tuple(mon.fmts),
+        type(dsp).__name__,
+        dsp.params.spec_hash,
+        tuple(c.code for c in dsp.params.coefs.values()),
+        cur_div,
+        vel_div,
+    )
     if key not in _LOOPS:
         _LOOPS[key] = CompiledLoop(fpga, dsp, cur_div, vel_div)
     return _LOOPS[key]
