@@ -1,10 +1,13 @@
-"""The compiled engine against the numpy models, block by block, in one run: microseconds per
-step of the FPGA top (mc_current_loop) and of each DSP block at batch 1 (one drive: what the
-closed loop pays per period) and batch 64 (a Monte Carlo), the ratio side by side; and the
-cost of building the kernels (tracing + numba, cold and from the disk cache).  The machine is
+"""The compiled engine against the numpy models, in one run.
+
+Closed loop (``hilkit sim --mode fixed|sil``, sim/compiled_loop.py): simulated seconds per wall
+second of one drive and drive-seconds per second of a 64-drive batch, on both engines side by
+side; ``hilkit ranges`` of the paper's runs; the cold compile of the loop kernel.  Blocks:
+microseconds per step of the FPGA top (mc_current_loop) and of each DSP block at batch 1 and 64,
+and the cost of building the block kernels (cold and from the disk cache).  The machine is
 shared: read the ratios within one run.
 
-    python bench/bench_engine.py [--repeats N]
+    python bench/bench_engine.py [--repeats N] [--duration S] [--no-blocks]
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import tempfile
 import time
 
 import numpy as np
+from bench_sim import best_of
 
 from firmware_model.compiled import compile_block
 from firmware_model.dsp import BLOCKS as DSP
@@ -24,6 +28,8 @@ from firmware_model.fpga import mc_current_loop
 
 COLD = """
 import time
+from bench_sim import best_of
+
 from firmware_model.compiled import compile_block
 from firmware_model.dsp import BLOCKS
 from firmware_model.fpga import mc_current_loop
@@ -51,10 +57,65 @@ def per_step(block, batch: int, repeats: int) -> float:
     return best * 1e6
 
 
+LOOP_COLD = """
+import dataclasses, time
+from firmware_model.build import accept, load_spec
+from firmware_model.sim import modes, scenario
+sp = load_spec(); p = accept(sp)
+sc = dataclasses.replace(scenario.load("step"), duration_s=0.001)
+t0 = time.perf_counter()
+modes.run(sp, sc, "rcsmc", mode="fixed", params=p)
+print(time.perf_counter() - t0)
+"""
+
+
+def _wall(fn, repeats: int) -> float:
+    fn()  # the kernel built (or read from the disk cache) outside the figure
+    return best_of(fn, repeats)
+
+
+def closed_loop(repeats: int, duration: float) -> None:
+    import dataclasses
+
+    from firmware_model.analysis import ranges
+    from firmware_model.build import accept, load_spec
+    from firmware_model.sim import modes, scenario
+
+    sp = load_spec()
+    p = accept(sp)
+    move = dataclasses.replace(scenario.load("trajectory"), duration_s=duration)
+    print(f"closed loop: {duration:g} s of the trajectory scenario (RCSMC), best of {repeats}")
+    print(f"{'run':28s} {'numpy':>12s} {'compiled':>12s} {'ratio':>7s}")
+    for mode, batch in (("fixed", 1), ("sil", 1), ("fixed", 64), ("sil", 64)):
+        walls = [
+            _wall(lambda e=e: modes.run(sp, move, "rcsmc", mode=mode, params=p, batch=batch, engine=e), repeats)
+            for e in ("numpy", "compiled")
+        ]
+        unit = "x real time" if batch == 1 else "drive-s/s"
+        a, b = (batch * duration / w for w in walls)
+        print(f"{mode + f' batch {batch} ({unit})':28s} {a:12.2f} {b:12.2f} {b / a:6.0f}x")
+    runs = [(scenario.load(n), c) for n in ("step", "load", "noise") for c in ("rcsmc", "csmc", "pi")]
+    walls = [_wall(lambda e=e: ranges.measure(sp, runs, p, engine=e), 1) for e in ("numpy", "compiled")]
+    print(f"{'ranges, nine runs (s)':28s} {walls[0]:12.2f} {walls[1]:12.2f} {walls[0] / walls[1]:6.0f}x")
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "HILKIT_JIT_DIR": d}
+        cold = float(
+            subprocess.run(
+                [sys.executable, "-c", LOOP_COLD], env=env, capture_output=True, text=True, check=True
+            ).stdout
+        )
+    print(f"the fixed-mode loop kernel built cold (trace + numba, plant kernels cached): {cold:.1f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=0.2, help="simulated seconds of the closed-loop runs")
+    ap.add_argument("--no-blocks", action="store_true", help="only the closed loop")
     args = ap.parse_args()
+    closed_loop(args.repeats, args.duration)
+    if args.no_blocks:
+        return
     with tempfile.TemporaryDirectory() as d:
         env = {**os.environ, "HILKIT_JIT_DIR": d}
         cold = float(
