@@ -334,3 +334,32 @@ def test_coef_struct_is_the_dsp_coefficients():
     body = re.search(r"typedef struct \{(.*?)\} mc_dsp_coefs_t;", h, flags=re.DOTALL).group(1)
     assert re.findall(r"int64_t (\w+);", body) == dsp_coef_names(P)
     assert f"#define MC_DSP_N_COEFS {len(dsp_coef_names(P))}\n" in h
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("w0", [1000.0, 5000.0, 10000.0])
+def test_the_eso_is_retuned_at_run_time_up_to_10000_rad_s(w0, tmp_path):
+    """The ESO's gains (eso_l1_ts2 = (w0 Ts)^2, eso_l2_ts = 2 w0 Ts) have formats for any w0 up
+    to 10 000 rad/s: a spec at w0 derives with the firmware's build hash, the write is taken by
+    model and C alike, and the RCSMC with that observer runs identically on both."""
+    text = default_spec_path().read_text()
+    for a, b in {"lambda1 = 40000.0  ": f"lambda1 = {w0**2}  ", "lambda2 = 400.0  ": f"lambda2 = {2 * w0}  "}.items():
+        assert text.count(a) == 1, a
+        text = text.replace(a, b)
+    path = tmp_path / "eso.toml"
+    path.write_text(text)
+    q = load_params(path)
+    assert build_hash(q) == build_hash(P)
+    ts = P.derived.ts_velocity_s
+    for name, value in (("eso_l1_ts2", (w0 * ts) ** 2), ("eso_l2_ts", 2 * w0 * ts)):
+        c = q.coefs[name]
+        assert c.code != P.coefs[name].code and c.code <= c.fmt.max_code
+        assert abs(c.code * 2.0**-c.fmt.f - value) <= 2.0 ** -(c.fmt.f + 1)  # the nearest code
+    model, fw = _pair()
+    assert (_write_both(model, fw, table_codes(q)) == ERR_OK).all()
+    iq_new, iq_old = [], []
+    run_lockstep(
+        "rcsmc", "velocity", 600, seed=5, model=model, fw=fw, on_step=lambda k, m: iq_new.append(m.iq_ref.copy())
+    )
+    run_lockstep("rcsmc", "velocity", 600, seed=5, on_step=lambda k, m: iq_old.append(m.iq_ref.copy()))
+    assert not np.array_equal(np.array(iq_new), np.array(iq_old)), "the observer's retune changed no iq_ref"
