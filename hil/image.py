@@ -6,7 +6,8 @@ Header (little-endian)::
       0   4  magic            b"HKIM"
       4   2  format           1
       6   2  header_size      64
-      8   1  target           1 = DSP (F28M35 C28 flash), 2 = FPGA (Cyclone II configuration)
+      8   1  target           1 = DSP (F28M35 C28 flash), 2 = FPGA (Cyclone II configuration),
+                              3 = qemu-m3 (the Cortex-M3 board under QEMU, hil/qemu_m3.py)
       9   3  reserved         0
      12   4  version          major << 16 | minor << 8 | patch
      16   4  length           payload bytes
@@ -33,7 +34,7 @@ MAGIC = b"HKIM"
 FORMAT = 1
 HEADER_SIZE = 64
 _FMT = "<4sHHB3xIIII32s"  # 60 bytes, then header_crc32
-TARGETS = {"dsp": 1, "fpga": 2}
+TARGETS = {"dsp": 1, "fpga": 2, "qemu-m3": 3}
 TARGET_NAMES = {v: k for k, v in TARGETS.items()}
 
 
@@ -138,7 +139,7 @@ def unpack(data: bytes, source: str = "<bytes>") -> Image:
     if crc32(data[:60]) != hcrc:
         raise ImageError(f"{where}: header CRC-32 {crc32(data[:60]):#010x} != stored {hcrc:#010x} (corrupted header)")
     if target not in TARGET_NAMES:
-        raise ImageError(f"{where}: unknown target region {target} (1 = DSP, 2 = FPGA)")
+        raise ImageError(f"{where}: unknown target region {target} (1 = DSP, 2 = FPGA, 3 = qemu-m3)")
     body = data[HEADER_SIZE:]
     if len(body) != length:
         raise ImageError(

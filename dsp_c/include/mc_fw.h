@@ -58,8 +58,11 @@ extern "C" {
 #define MC_FW_VERSION_MINOR 1u
 #define MC_FW_VERSION_PATCH 0u
 
-/** Capture RAM: 32-bit words (channels interleaved). */
+/** Capture RAM: 32-bit words (channels interleaved).  A board with less RAM builds with
+ * -DMC_FW_RING_WORDS=N (identify reports it; the host sizes captures from it). */
+#ifndef MC_FW_RING_WORDS
 #define MC_FW_RING_WORDS 16384u
+#endif
 /** Event log entries kept (a ring). */
 #define MC_FW_LOG_LEN 64u
 /** A repeated (seq, crc) is answered from the reply cache only this soon after the

@@ -84,11 +84,13 @@ def _compiler_id(cc: str) -> bytes:
         raise CBuildError(f"cannot run the C compiler {cc!r} --version: {e}") from e
 
 
-def _key(cc: str, sources: Sequence[Path], include_dirs: Sequence[Path], flags: Sequence[str]) -> str:
+def _key(
+    cc: str, sources: Sequence[Path], include_dirs: Sequence[Path], flags: Sequence[str], deps: Sequence[Path] = ()
+) -> str:
     h = hashlib.sha256()
     h.update(_compiler_id(cc))
     h.update("\0".join(flags).encode())
-    for src in sources:
+    for src in [*sources, *deps]:
         h.update(b"\0src\0" + str(src).encode() + b"\0" + src.read_bytes())
     for inc in include_dirs:
         # every header of every include directory: over-approximates the
@@ -106,6 +108,7 @@ def _build(
     extra_flags,
     sanitize: bool,
     cc: str | None,
+    deps: Sequence = (),
 ) -> Path:
     cc = cc or compiler()
     _gcc_path(cc)
@@ -120,7 +123,7 @@ def _build(
     if kind == "shared":
         flags += ["-fPIC", "-shared"]
     flags += [f"-I{d}" for d in incs]
-    key = _key(cc, srcs, incs, flags)
+    key = _key(cc, srcs, incs, flags, [Path(d).resolve() for d in deps])
     suffix = ".so" if kind == "shared" else ""
     out = build_dir() / f"{name}{'-san' if sanitize else ''}-{key}{suffix}"
     if out.exists():
@@ -173,15 +176,18 @@ def build_exe(
     extra_flags: Sequence[str] = (),
     sanitize: bool = False,
     cc: str | None = None,
+    deps: Sequence = (),
 ) -> Path:
     """Compile ``sources`` into an executable ``name`` and return its path.
 
     Flags as :func:`build_shared` (without ``-fPIC -shared``);
     ``sanitize=True`` adds ``-fsanitize=undefined,address
     -fno-sanitize-recover=all`` so any undefined behaviour or memory error
-    aborts the run with a report on stderr.
+    aborts the run with a report on stderr.  ``deps``: files the flags name
+    (a linker script), hashed into the cache key like the sources.  ``cc``: a
+    cross compiler builds a target executable the same way (an ELF).
     """
-    return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc)
+    return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc, deps)
 
 
 # --- mc_fix: arrays in, arrays out --------------------------------------------
