@@ -208,7 +208,7 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
 def image(b: Build, version: str | None = None, name: str | None = None) -> _image.Image:
     """The hilkit image of ``b``'s application (target ``qemu-m3``)."""
     v = version or firmware_version()
-    return _image.Image(TARGET, _image.parse_version(v), b.payload, name or f"mc_fw {v} {TARGET} {b.opt}")
+    return _image.Image(TARGET, _image.parse_version(v), b.payload, name or f"mc_fw {TARGET} {b.opt}")
 
 
 def sizes(elf: Path) -> dict:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
+import time
 from pathlib import Path
 
 from firmware_model.inputs import Arg, InputError, Real, output_file
@@ -16,8 +18,88 @@ from ._common import spec_option, spec_params
 PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
 
 
+def _qemu_rs485(value: str | None) -> int:
+    """--rs485 of the qemu-m3 board: ``socket`` (a free port) or ``socket://127.0.0.1:PORT``."""
+    if value == "socket":
+        return 0
+    host, _, port = (value or "").removeprefix("socket://").rpartition(":")
+    if not (value or "").startswith("socket://") or host not in ("127.0.0.1", "localhost") or not port.isdigit():
+        raise InputError(
+            "--rs485", "", f"{value!r}: the qemu-m3 board listens on a TCP socket: give socket or socket://127.0.0.1:PORT"
+        )
+    if not 1 <= int(port) <= 65535:
+        raise InputError("--rs485", "", f"{value!r}: port must be 1..65535")
+    return int(port)
+
+
+def cmd_emulate_qemu(args) -> int:
+    """``--target qemu-m3``: QEMU running the firmware image built for the board."""
+    from hil import qemu_m3
+    from hil.emulator import FlashFileError
+
+    refused = [
+        ("--can", args.can is not None, "QEMU's Cortex-M machines have no CAN controller: CAN stays on --target gcc"),
+        ("--plant", args.plant != "ideal", "the image carries the ideal-current plant only"),
+        ("--load-nm", args.load_nm != 0.0, "the image's plant has no load torque"),
+        ("--speed", args.speed != 1.0, "QEMU runs the board in real time"),
+        ("--node", args.node != protocol.PROTO.node_default, "the image answers the default node"),
+        ("--frame-gap-us", args.frame_gap_us != 0.0, "no CAN on this target"),
+    ]
+    for opt, bad, why in refused:
+        if bad:
+            raise InputError(opt, "", f"not with --target qemu-m3: {why}")
+    port = _qemu_rs485(args.rs485)
+    params = spec_params(args)
+    tmp = None
+    if args.flash is None:
+        import tempfile
+
+        tmp = tempfile.TemporaryDirectory(prefix="hilkit-qemu-")
+        flash_path = Path(tmp.name) / "flash.bin"
+    else:
+        flash_path = args.flash
+    try:
+        qemu_m3.require_tools()
+        b = qemu_m3.build(params)
+    except qemu_m3.ToolMissing as e:
+        print(f"hilkit: board emulate: {e}", file=sys.stderr)
+        return 3
+    try:
+        q = qemu_m3.QemuBoard(b, flash_path, port=port)
+    except FlashFileError as e:
+        raise InputError("--flash", "", str(e)) from None
+    except qemu_m3.QemuBoardError as e:
+        print(f"hilkit: board emulate: {e}", file=sys.stderr)
+        return 3
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    print(
+        f"ready: qemu-m3 board ({qemu_m3.QEMU} -M {qemu_m3.MACHINE}, pid {q.proc.pid if q.proc else '?'}) node "
+        f"{args.node}, spec hash {params.spec_hash32:#010x}, rs485={q.url}, flash {flash_path}"
+        f"{' (temporary)' if tmp else ''} (ideal current loop plant, in the image)",
+        flush=True,
+    )
+    rc = 0
+    try:
+        while not stop and q.proc is not None and q.proc.poll() is None:
+            time.sleep(0.2)
+        if not stop:
+            print(f"hilkit: board emulate: {qemu_m3.QEMU} exited ({q.proc.returncode if q.proc else '?'})", file=sys.stderr)
+            rc = 3
+    except KeyboardInterrupt:
+        pass
+    finally:
+        q.close()
+        if tmp is not None:
+            tmp.cleanup()
+    return rc
+
+
 def cmd_emulate(args) -> int:
     import serial
+
+    if args.target == "qemu-m3":
+        return cmd_emulate_qemu(args)
 
     from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 
@@ -87,10 +169,23 @@ def add(bs) -> None:
         description="The firmware C (protocol, parameters, capture, outer loops) built "
         "with gcc, with a plant, in simulated time: an ideal current loop (fast) "
         "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
-        "simulator's sil loop, ~20x slower than real time).",
+        "simulator's sil loop, ~20x slower than real time).  --target qemu-m3: the same "
+        "firmware as Cortex-M3 machine code under QEMU (mps2-an385), the ideal-current "
+        "plant inside the image, RS485 on a TCP socket; no CAN.",
     )
     spec_option(em)
-    em.add_argument("--rs485", metavar="PTY", help="a new pty pair, its slave linked at PTY (or an existing port)")
+    em.add_argument(
+        "--target",
+        choices=["gcc", "qemu-m3"],
+        default="gcc",
+        help="gcc: the firmware built for this host (default); qemu-m3: built for a Cortex-M3, run under QEMU",
+    )
+    em.add_argument(
+        "--rs485",
+        metavar="PTY",
+        help="a new pty pair, its slave linked at PTY (or an existing port); qemu-m3: socket (a free "
+        "port, printed) or socket://127.0.0.1:PORT",
+    )
     em.add_argument(
         "--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2"
     )
@@ -111,6 +206,6 @@ def add(bs) -> None:
         type=Path,
         default=None,
         metavar="FILE",
-        help="keep the board's flash (bootloader banks) in FILE across runs",
+        help="keep the board's flash (bootloader banks) in FILE across runs (qemu-m3: a 16 MiB file)",
     )
     em.set_defaults(func=cmd_emulate)

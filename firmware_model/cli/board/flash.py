@@ -6,15 +6,70 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from firmware_model.inputs import InputError, output_file
+from firmware_model.inputs import Arg, InputError, Int, output_file
 
-from ._common import EXIT_MAY_HAVE_ACTED, RETRIES, link_loss_option, link_options, open_board, outcome_line
+from ._common import (
+    EXIT_MAY_HAVE_ACTED,
+    RETRIES,
+    link_loss_option,
+    link_options,
+    open_board,
+    outcome_line,
+    spec_option,
+    spec_params,
+)
+
+#: hil.image.TARGETS (not imported at parse time: the CLI loads hil lazily)
+TARGET_CHOICES = ("dsp", "fpga", "qemu-m3")
+
+
+def _build_image(args) -> int:
+    """``--target qemu-m3`` without a payload: the firmware built for the board (cached)."""
+    import hil.image
+    from hil import qemu_m3
+
+    out = output_file(args.out or Path(f"mc_fw-{qemu_m3.TARGET}.hkimg"), "--out", ())
+    if args.version is not None:
+        try:
+            hil.image.parse_version(args.version)
+        except ValueError as e:
+            raise InputError("--version", "", str(e)) from None
+    if args.name is not None and (not args.name.isascii() or len(args.name) > 32):
+        raise InputError("--name", "", f"{args.name!r}: ASCII, at most 32 bytes")
+    params = spec_params(args)
+    try:
+        b = qemu_m3.build(params, opt=f"-{args.opt}", ring_words=args.ring_words)
+    except qemu_m3.ToolMissing as e:
+        print(f"hilkit: board image: {e}", file=sys.stderr)
+        return 3
+    img = qemu_m3.image(b, args.version, args.name)
+    sz = qemu_m3.sizes(b.app_elf)
+    print(
+        f"wrote {img.save(out)}: {img} (built {b.app_elf.name} -{args.opt}: text {sz['text']} B, "
+        f"data {sz['data']} B, bss {sz['bss']} B; boot stage {b.boot_elf.name})"
+    )
+    return 0
+
+
+def _image_defaults(args) -> int:
+    args.opt_given = args.opt
+    args.opt = args.opt or "O2"
+    return cmd_image(args)
 
 
 def cmd_image(args) -> int:
-    """Pack a payload into an image (--target), or check an image: 0 ok, 2 not a usable input."""
+    """Pack a payload into an image (--target), check an image, or build the qemu-m3 board's
+    image (--target qemu-m3, no payload): 0 ok, 2 not a usable input."""
     import hil.image
 
+    building = args.file is None and args.target == "qemu-m3"
+    for opt, v in (("--ring-words", args.ring_words), ("--opt", args.opt_given)):
+        if v is not None and not building:
+            raise InputError(opt, "", "builds the qemu-m3 image: give --target qemu-m3 and no payload")
+    if building:
+        return _build_image(args)
+    if args.file is None:
+        raise InputError("file", "", "give a payload (with --target) or an image to check")
     if args.target is None:  # check an existing image
         given = [
             f for f, v in (("--version", args.version), ("--name", args.name), ("--out", args.out)) if v is not None
@@ -153,13 +208,27 @@ def cmd_flash(args) -> int:
 
 
 def add(bs) -> None:
-    p = bs.add_parser("image", help="pack a payload into a hilkit image (or check an image)")
-    p.add_argument("file", type=Path, help="payload (with --target) or an image to check")
-    p.add_argument("--target", choices=["dsp", "fpga"], default=None)
+    p = bs.add_parser(
+        "image",
+        help="pack a payload into a hilkit image, check one, or build the qemu-m3 board's",
+        description="With a payload and --target: pack it.  With an image alone: check it.  "
+        "With --target qemu-m3 and no payload: build the firmware for the Cortex-M3 board under "
+        "QEMU (arm-none-eabi-gcc, cached by source hash) and write its image.",
+    )
+    p.add_argument("file", type=Path, nargs="?", default=None, help="payload (with --target) or an image to check")
+    p.add_argument("--target", choices=sorted(TARGET_CHOICES), default=None)
+    p.add_argument("--opt", choices=["O2", "Os"], default=None, help="qemu-m3 build: -O2 (default) or -Os")
+    p.add_argument(
+        "--ring-words",
+        type=Arg(Int(ge=256, le=262144)),
+        default=None,
+        help="qemu-m3 build: capture ring, 32-bit words (default the firmware's 16384)",
+    )
+    spec_option(p)
     p.add_argument("--version", default=None, help="MAJOR.MINOR.PATCH (default 0.0.0)")
     p.add_argument("--name", default=None, help="ASCII, at most 32 bytes")
     p.add_argument("--out", type=Path, default=None)
-    p.set_defaults(func=cmd_image)
+    p.set_defaults(func=_image_defaults)
 
     p = bs.add_parser(
         "flash",
