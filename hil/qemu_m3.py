@@ -233,6 +233,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _listening(port: int) -> bool:
+    """A socket listens on 127.0.0.1:port (/proc/net/tcp).  Not probed by connecting: QEMU's
+    chardev would take the probe for its client and notice it gone only once the guest reads
+    its UART, holding back the host's connection meanwhile."""
+    want = f"0100007F:{port:04X}"
+    try:
+        lines = Path("/proc/net/tcp").read_text().splitlines()[1:]
+    except OSError:
+        return False
+    return any(f[1] == want and f[3] == "0A" for f in (ln.split() for ln in lines) if len(f) > 3)
+
+
 class QemuBoardError(RuntimeError):
     pass
 
@@ -295,14 +307,12 @@ class QemuBoard:
             if self.proc.poll() is not None:
                 err = self.proc.stderr.read().decode(errors="replace").strip() if self.proc.stderr else ""
                 raise QemuBoardError(f"{QEMU} exited ({self.proc.returncode}) at start: {err}")
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
-                    return
-            except OSError:
-                if time.monotonic() > deadline:
-                    self.kill()
-                    raise QemuBoardError(f"{QEMU} did not listen on 127.0.0.1:{self.port} within {timeout_s:g} s")
-                time.sleep(0.02)
+            if _listening(self.port):
+                return
+            if time.monotonic() > deadline:
+                self.kill()
+                raise QemuBoardError(f"{QEMU} did not listen on 127.0.0.1:{self.port} within {timeout_s:g} s")
+            time.sleep(0.02)
 
     def kill(self) -> None:
         """SIGKILL: the board loses power at once (the flash file keeps what was written)."""

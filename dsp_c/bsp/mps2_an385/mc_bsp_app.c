@@ -88,7 +88,10 @@ void mc_bsp_systick_handler(void)
 
 void mc_bsp_uart0_rx_handler(void)
 {
-    /* take the byte at once: QEMU's model holds one, and offers the next when it is read */
+    /* clear first, then take every byte there is: a byte that lands after the last read
+     * raises the interrupt again (cleared after the reads, it would hold RXFULL with no
+     * interrupt pending -- and the UART, which holds one byte, would take no more) */
+    MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_INT) = 2u;
     while (MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_STATE) & MC_BSP_UART_RXFULL) {
         mc_proto_byte_t b = (mc_proto_byte_t)(MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_DATA) & 0xFFu);
         uint32_t h = mc_bsp_rx_head;
@@ -99,7 +102,6 @@ void mc_bsp_uart0_rx_handler(void)
             mc_bsp_rx_overflows++;
         }
     }
-    MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_INT) = 2u;
 }
 
 void mc_bsp_uart0_tx_handler(void)

@@ -1,0 +1,265 @@
+"""The qemu-m3 board: the firmware as Cortex-M3 machine code (arm-none-eabi-gcc) under
+``qemu-system-arm -M mps2-an385``, reached over a real TCP socket with pyserial (hil/qemu_m3.py).
+
+- the same bench run (parameters, step, triggered capture) on the QEMU board and on the
+  host-built board gives the same capture, word for word (``==``);
+- identify / params / log / reset over the link;
+- flash replaces the image: after the keyed reset the new image runs (its own capture ring
+  size, compiled in, is what identify reports), also after QEMU restarts on the same flash file;
+- refused images (another target, a CRC-32 that does not match, a bad block CRC) leave the old
+  image running; a committed image that is no program for this board is passed over at boot;
+- SIGKILL of QEMU at seeded random points of a flash never leaves a board without a flashed image.
+
+No skips: without the toolchain or QEMU every test fails naming scripts/setup.sh.
+"""
+
+from __future__ import annotations
+
+import random
+import select
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_model.cli.hilkit import main
+from firmware_model.sim.trace import Trace
+from hil import flash, image, protocol, qemu_m3
+from hil.emulator import BoardThread, EmulatedBoard, PtyLink
+from hil.host import Board, BoardError, BoardTimeout
+from hil.transport import TransportError, open_transport
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.qemu
+
+
+@pytest.fixture(scope="module")
+def built():
+    """The image of the sources (-O2, the firmware's ring) and a variant with an 8192-word
+    ring: a different program whose identify says so."""
+    return qemu_m3.build(), qemu_m3.build(ring_words=8192)
+
+
+def _host(q: qemu_m3.QemuBoard, timeout: float = 0.3, retries: int = 2) -> Board:
+    return Board(open_transport(f"rs485:{q.url}"), timeout=timeout, retries=retries)
+
+
+def test_missing_toolchain_names_setup_sh(monkeypatch):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    with pytest.raises(qemu_m3.ToolMissing, match=r"scripts/setup\.sh"):
+        qemu_m3.build()
+
+
+def _bench(d: Path, link: str, name: str) -> Path:
+    f = d / f"{name}.toml"
+    f.write_text(
+        f'[bench]\nname = "{name}"\nout = "{d / ("out-" + name)}"\n\n[board]\nlink = "{link}"\ntimeout_s = 0.3\n\n'
+        '[scenario]\nmode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.03\n\n'
+        '[capture]\npre = 100\nchannels = ["sat"]\n\n[limits]\nreadout_complete = true\n'
+    )
+    return f
+
+
+CODES = ("omega_code", "omega_ref_code", "iq_ref_code", "sat_code")
+
+
+@pytest.mark.gcc
+def test_bench_run_capture_equals_gcc_board(tmp_path, built):
+    link, path = PtyLink.open_pty()
+    with BoardThread(EmulatedBoard(), [link]):
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc")), "--quiet"]) == 0
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{q.url}", "qemu")), "--quiet"]) == 0
+    g, m = Trace.load(tmp_path / "out-gcc" / "board.npz"), Trace.load(tmp_path / "out-qemu" / "board.npz")
+    assert g["omega_code"].shape == (400,)
+    for k in CODES:
+        assert np.array_equal(g[k], m[k]), k
+    assert np.count_nonzero(np.diff(m["omega_code"])) > 250  # a real step response, not a flat line
+    assert g.meta["crc32"] == m.meta["crc32"]  # the board's own CRC-32 of the ring
+
+
+def test_identify_params_log_reset(tmp_path, built):
+    from firmware_model.build import build_hash32, load_params
+
+    params = load_params(None)
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        h = _host(q)
+        i = h.identify()
+        assert (i["image_target"], i["image_bank"], i["ring_words"]) == (3, 0xFF, 16384)  # the factory image
+        assert (i["spec_hash32"], i["build_hash32"], i["sample_hz"]) == (
+            params.spec_hash32,
+            build_hash32(params),
+            10000,
+        )
+        assert h.write_param_set(params) == len(params.coefs)
+        hsh, codes = h.read_params()
+        assert hsh == build_hash32(params) and codes == [c.code for c in params.coefs.values()]
+        t0 = h.status()["t_us"]
+        time.sleep(0.3)
+        assert h.status()["t_us"] - t0 > 100_000  # the board's clock runs (steps, about real time)
+        events = [e["name"] for e in h.read_log()]
+        assert events[0] == "boot" and "param_write" in events, events
+        with pytest.raises(BoardError) as e:
+            h.request("reset", key=protocol.PROTO.reset_key ^ 1)
+        assert e.value.name == "bad_argument"
+        n_before = len(events)
+        assert h.reset()["image_bank"] == 0xFF
+        after = [e["name"] for e in h.read_log()]
+        assert after[0] == "boot" and len(after) < n_before  # RAM as at power-on
+        h.t.close()
+
+
+def _flash(h: Board, img: image.Image) -> dict:
+    r = flash.flash_image(h, img, skip_same=False)
+    assert r.blocks_sent == r.blocks_total == (img.length + 127) // 128
+    return h.reset()
+
+
+def test_flash_boots_the_new_image_also_after_a_restart(tmp_path, built):
+    a = qemu_m3.image(built[0], "0.1.1")
+    b = qemu_m3.image(built[1], "0.2.0")
+    f = tmp_path / "flash.bin"
+    with qemu_m3.QemuBoard(built[0], f) as q:
+        h = _host(q)
+        i = _flash(h, a)
+        assert (i["image_crc32"], i["image_version"], i["image_bank"], i["ring_words"]) == (a.crc32, a.version, 0, 16384)
+        i = _flash(h, b)
+        assert (i["image_crc32"], i["image_version"], i["image_bank"], i["ring_words"]) == (b.crc32, b.version, 1, 8192)
+        h.t.close()
+    with qemu_m3.QemuBoard(built[0], f) as q:  # a new QEMU on the same flash file
+        h = _host(q)
+        i = h.identify()
+        assert (i["image_crc32"], i["image_bank"], i["ring_words"]) == (b.crc32, 1, 8192)
+        h.t.close()
+
+
+def test_refused_images_keep_the_old_one(tmp_path, built):
+    a = qemu_m3.image(built[0], "0.1.1")
+    b = qemu_m3.image(built[1], "0.2.0")
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        h = _host(q)
+        _flash(h, a)
+        # another target: refused at flash_begin, before anything is erased
+        other = image.Image("dsp", b.version, b.payload, "for the DSP")
+        with pytest.raises(BoardError) as e:
+            flash.flash_image(h, other)
+        assert (e.value.name, e.value.code) == ("wrong_target", protocol.PROTO.errors["wrong_target"])
+        # a header CRC-32 the payload does not have: verify and commit refuse it
+        s = h.request("flash_begin", target=3, version=b.version, length=b.length, crc32=b.crc32 ^ 0xDEAD)
+        for k in range(s["n_blocks"]):
+            d = b.payload[k * 128 : (k + 1) * 128]
+            h.request("flash_write", offset=k * 128, block_crc16=protocol.crc16(d), data=d)
+        with pytest.raises(BoardError) as e:
+            h.request("flash_verify")
+        assert e.value.name == "verify_failed"
+        with pytest.raises(BoardError) as e:
+            h.request("flash_commit", crc32=b.crc32 ^ 0xDEAD)
+        assert e.value.name == "not_ready"
+        # a block corrupted on the way (its CRC-16 does not match)
+        s = h.request("flash_begin", target=3, version=b.version, length=b.length, crc32=b.crc32)
+        d = bytearray(b.payload[:128])
+        crc = protocol.crc16(bytes(d))
+        d[5] ^= 0x10
+        with pytest.raises(BoardError) as e:
+            h.request("flash_write", offset=0, block_crc16=crc, data=bytes(d))
+        assert e.value.name == "block_crc"
+        i = h.reset()
+        assert (i["image_crc32"], i["image_bank"], i["ring_words"]) == (a.crc32, 0, 16384)
+        # a qemu-m3 image whose payload is no program for this board: the bootloader commits
+        # what checks, the boot stage does not start it and runs the other bank
+        junk = image.Image("qemu-m3", image.parse_version("9.9.9"), bytes(range(256)) * 64, "not a program")
+        flash.flash_image(h, junk)
+        h.request("reset", key=protocol.PROTO.reset_key)
+        time.sleep(0.3)
+        i = h.identify()
+        assert (i["image_crc32"], i["image_bank"], i["ring_words"]) == (a.crc32, 0, 16384)
+        st = h.request("flash_status")
+        assert (st["running_bank"], st["next_bank"]) == (0, 0)
+        # and the next flash stages into the bank the junk took, over it
+        i = _flash(h, b)
+        assert (i["image_crc32"], i["image_bank"], i["ring_words"]) == (b.crc32, 1, 8192)
+        h.t.close()
+
+
+KILLS = 12
+SEED = 19
+
+
+def test_sigkill_during_flash_never_bricks(tmp_path, built):
+    """Power cuts (SIGKILL of QEMU) at seeded random times of a flash, each round flashing the
+    image the board does not run; every restart boots one of the two flashed images, and the
+    new one whenever the host had its commit answered."""
+    imgs = (qemu_m3.image(built[0], "0.1.1"), qemu_m3.image(built[1], "0.2.0"))
+    rng = random.Random(SEED)
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        h = _host(q)
+        t0 = time.monotonic()
+        _flash(h, imgs[0])
+        t_full = time.monotonic() - t0
+        h.t.close()
+        running, kills, committed_before_kill = imgs[0], 0, 0
+        while kills < KILLS:
+            new = imgs[1] if running is imgs[0] else imgs[0]
+            h = _host(q, timeout=0.2, retries=1)
+            done = threading.Event()
+
+            def go(h=h, new=new, done=done):
+                try:
+                    flash.flash_image(h, new, skip_same=False)
+                    done.set()
+                except (BoardTimeout, BoardError, TransportError, flash.FlashError, OSError):
+                    pass
+
+            th = threading.Thread(target=go)
+            th.start()
+            time.sleep(rng.uniform(0.0, 1.1 * t_full))
+            q.kill()
+            kills += 1
+            th.join(timeout=10)
+            assert not th.is_alive()
+            h.t.close()
+            q.start()
+            h = _host(q, timeout=0.3, retries=3)
+            i = h.identify()
+            assert i["image_bank"] != 0xFF and i["image_crc32"] in (imgs[0].crc32, imgs[1].crc32), i
+            if done.is_set():  # the commit was answered before the cut: the new image runs
+                assert i["image_crc32"] == new.crc32
+                committed_before_kill += 1
+            running = imgs[0] if i["image_crc32"] == imgs[0].crc32 else imgs[1]
+            assert i["ring_words"] == (16384 if running is imgs[0] else 8192)  # and it is that program
+            h.t.close()
+        assert 0 < committed_before_kill < KILLS  # cuts landed both before and after commits
+
+
+def test_cli_image_emulate_and_bench_qemu_toml(tmp_path):
+    img = tmp_path / "mc_fw-qemu-m3.hkimg"
+    assert main(["board", "image", "--target", "qemu-m3", "--out", str(img)]) == 0
+    assert image.load(img).target == "qemu-m3"
+    port = qemu_m3.free_port()
+    cmd = [sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--target", "qemu-m3"]
+    proc = subprocess.Popen(
+        [*cmd, "--rs485", f"socket://127.0.0.1:{port}", "--flash", str(tmp_path / "flash.bin")],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert select.select([proc.stdout], [], [], 60)[0]
+        line = proc.stdout.readline()
+        assert line.startswith("ready: qemu-m3 board") and f"socket://127.0.0.1:{port}" in line, line
+        text = (ROOT / "examples" / "bench_qemu.toml").read_text()
+        text = text.replace("socket://127.0.0.1:47485", f"socket://127.0.0.1:{port}")
+        text = text.replace('file = "../build/mc_fw-qemu-m3.hkimg"', f'file = "{img}"')
+        text = text.replace('name = "qemu-m3-rs485"', f'name = "qemu-m3-rs485"\nout = "{tmp_path / "out"}"')
+        bench = tmp_path / "bench_qemu.toml"
+        bench.write_text(text)
+        assert main(["board", "run", str(bench), "--quiet"]) == 0
+        s = (tmp_path / "out" / "summary.json").read_text()
+        assert '"skipped": false' in s  # flashed the real image, reset into it
+        assert main(["board", "run", str(bench), "--quiet"]) == 0  # runs it: not flashed again
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0
