@@ -190,19 +190,22 @@ SEED = 19
 
 
 def test_sigkill_during_flash_never_bricks(tmp_path, built):
-    """Power cuts (SIGKILL of QEMU) at seeded random times of a flash, each round flashing the
-    image the board does not run; every restart boots one of the two flashed images, and the
-    new one whenever the host had its commit answered."""
+    """Power cuts (SIGKILL of QEMU) during a flash, each round flashing the image the board does
+    not run: at a seeded random time over the whole transfer (erase, blocks, verify, commit),
+    and every fourth round a random few ms after the host had the commit answered.  Every
+    restart boots one of the two flashed images -- the new one whenever the commit was answered
+    -- and it is that program (its compiled-in ring size)."""
     imgs = (qemu_m3.image(built[0], "0.1.1"), qemu_m3.image(built[1], "0.2.0"))
     rng = random.Random(SEED)
     with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
         h = _host(q)
         t0 = time.monotonic()
-        _flash(h, imgs[0])
-        t_full = time.monotonic() - t0
+        flash.flash_image(h, imgs[0], skip_same=False)
+        t_flash = time.monotonic() - t0
+        h.reset()
         h.t.close()
-        running, kills, committed_before_kill = imgs[0], 0, 0
-        while kills < KILLS:
+        running, after_commit, kept_old = imgs[0], 0, 0
+        for k in range(KILLS):
             new = imgs[1] if running is imgs[0] else imgs[0]
             h = _host(q, timeout=0.2, retries=1)
             done = threading.Event()
@@ -216,9 +219,12 @@ def test_sigkill_during_flash_never_bricks(tmp_path, built):
 
             th = threading.Thread(target=go)
             th.start()
-            time.sleep(rng.uniform(0.0, 1.1 * t_full))
+            if k % 4 == 3:
+                assert done.wait(30)
+                time.sleep(rng.uniform(0.0, 0.02))
+            else:
+                time.sleep(rng.uniform(0.0, t_flash))
             q.kill()
-            kills += 1
             th.join(timeout=10)
             assert not th.is_alive()
             h.t.close()
@@ -228,11 +234,12 @@ def test_sigkill_during_flash_never_bricks(tmp_path, built):
             assert i["image_bank"] != 0xFF and i["image_crc32"] in (imgs[0].crc32, imgs[1].crc32), i
             if done.is_set():  # the commit was answered before the cut: the new image runs
                 assert i["image_crc32"] == new.crc32
-                committed_before_kill += 1
+                after_commit += 1
+            kept_old += i["image_crc32"] == running.crc32
             running = imgs[0] if i["image_crc32"] == imgs[0].crc32 else imgs[1]
             assert i["ring_words"] == (16384 if running is imgs[0] else 8192)  # and it is that program
             h.t.close()
-        assert 0 < committed_before_kill < KILLS  # cuts landed both before and after commits
+        assert after_commit >= KILLS // 4 and kept_old >= KILLS // 2, (after_commit, kept_old)
 
 
 def test_cli_image_emulate_and_bench_qemu_toml(tmp_path):
