@@ -17,7 +17,17 @@ from setuptools.command.build_py import build_py
 #: top-level folder -> the files of it the wheel carries
 FIRMWARE_SOURCES = {
     "fpga_vhdl": ("*.vhd", "compile_order.txt"),
-    "dsp_c": ("include/*.h", "src/*.c", "host/*.c", "host/*.h"),
+    "dsp_c": (
+        "include/*.h",
+        "src/*.c",
+        "host/*.c",
+        "host/*.h",
+        "bsp/*.c",
+        "bsp/*.h",
+        "bsp/*/*.c",
+        "bsp/*/*.h",
+        "bsp/*/*.ld",
+    ),
 }
 
 

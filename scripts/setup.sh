@@ -3,7 +3,9 @@
 # hilkit installed (editable) and its test tools.  Safe to re-run; fast when all is there.
 #
 # System packages: gcc (C cross-checks), ghdl and ghdl-llvm (VHDL cross-checks; llvm is the
-# faster backend), yosys (the FPGA multiplier count of GHDL's synthesis), python3-venv.  As
+# faster backend), yosys (the FPGA multiplier count of GHDL's synthesis), gcc-arm-none-eabi,
+# libnewlib-arm-none-eabi and qemu-system-arm (the qemu-m3 board: the firmware as Cortex-M3
+# machine code under QEMU), python3-venv.  As
 # root they are installed with apt-get when missing; otherwise the script names what is missing and how to install it, and stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +15,9 @@ command -v gcc >/dev/null 2>&1 || need+=(gcc)
 command -v ghdl >/dev/null 2>&1 || need+=(ghdl)
 [ -x /usr/lib/ghdl/llvm/bin/ghdl ] || [ -x /usr/bin/ghdl-llvm ] || need+=(ghdl-llvm)
 command -v yosys >/dev/null 2>&1 || need+=(yosys)
+command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
+[ -f /usr/lib/arm-none-eabi/newlib/nano.specs ] || need+=(libnewlib-arm-none-eabi)
+command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)
 python3 -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || {
   echo "hilkit: needs Python >= 3.11 as python3 (found: $(python3 --version 2>&1))" >&2; exit 1; }
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
@@ -38,4 +43,4 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   touch "$stamp"
 fi
-echo "hilkit setup: ready ($(.venv/bin/hilkit --version); $(ghdl --version | head -n 1); $(gcc --version | head -n 1))" >&2
+echo "hilkit setup: ready ($(.venv/bin/hilkit --version); $(ghdl --version | head -n 1); $(gcc --version | head -n 1); $(arm-none-eabi-gcc --version | head -n 1); $(qemu-system-arm --version | head -n 1))" >&2

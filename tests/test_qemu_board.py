@@ -126,7 +126,12 @@ def test_flash_boots_the_new_image_also_after_a_restart(tmp_path, built):
     with qemu_m3.QemuBoard(built[0], f) as q:
         h = _host(q)
         i = _flash(h, a)
-        assert (i["image_crc32"], i["image_version"], i["image_bank"], i["ring_words"]) == (a.crc32, a.version, 0, 16384)
+        assert (i["image_crc32"], i["image_version"], i["image_bank"], i["ring_words"]) == (
+            a.crc32,
+            a.version,
+            0,
+            16384,
+        )
         i = _flash(h, b)
         assert (i["image_crc32"], i["image_version"], i["image_bank"], i["ring_words"]) == (b.crc32, b.version, 1, 8192)
         h.t.close()

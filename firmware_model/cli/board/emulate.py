@@ -25,7 +25,9 @@ def _qemu_rs485(value: str | None) -> int:
     host, _, port = (value or "").removeprefix("socket://").rpartition(":")
     if not (value or "").startswith("socket://") or host not in ("127.0.0.1", "localhost") or not port.isdigit():
         raise InputError(
-            "--rs485", "", f"{value!r}: the qemu-m3 board listens on a TCP socket: give socket or socket://127.0.0.1:PORT"
+            "--rs485",
+            "",
+            f"{value!r}: the qemu-m3 board listens on a TCP socket: give socket or socket://127.0.0.1:PORT",
         )
     if not 1 <= int(port) <= 65535:
         raise InputError("--rs485", "", f"{value!r}: port must be 1..65535")
@@ -84,7 +86,10 @@ def cmd_emulate_qemu(args) -> int:
         while not stop and q.proc is not None and q.proc.poll() is None:
             time.sleep(0.2)
         if not stop:
-            print(f"hilkit: board emulate: {qemu_m3.QEMU} exited ({q.proc.returncode if q.proc else '?'})", file=sys.stderr)
+            print(
+                f"hilkit: board emulate: {qemu_m3.QEMU} exited ({q.proc.returncode if q.proc else '?'})",
+                file=sys.stderr,
+            )
             rc = 3
     except KeyboardInterrupt:
         pass
