@@ -275,3 +275,55 @@ def test_cli_image_emulate_and_bench_qemu_toml(tmp_path):
     finally:
         proc.terminate()
         assert proc.wait(timeout=10) == 0
+
+
+FUZZ_FRAMES = 400
+
+
+def test_fuzzed_frames_leave_the_board_answering(tmp_path, built):
+    """The protocol fuzzer's frames (tests/test_hil_fuzz.py: random, mutated and intact
+    requests) over the socket into the machine code; the board then still answers, runs the
+    image it ran, and its clock has gone on."""
+    import socket
+
+    from tests.test_hil_fuzz import frames
+
+    a = qemu_m3.image(built[0], "0.1.1")
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        h = _host(q)
+        _flash(h, a)
+        st0 = h.status()
+        h.t.close()
+        with socket.create_connection(("127.0.0.1", q.port)) as s:
+            sent = 0
+            for f in frames(FUZZ_FRAMES, seed=19):
+                s.sendall(f)
+                sent += len(f)
+            # then a marker request: its answer comes once the guest has taken everything before
+            # it (QEMU feeds it ~10 kB/s; a client that closed first would lose the rest)
+            s.sendall(b"\0" + protocol.cobs_encode(protocol.build_request(1, 0xC3, "log_read", bytes(4))))
+            dec, seen, deadline = protocol.CobsDecoder(), False, time.monotonic() + 60
+            s.settimeout(0.1)
+            while not seen and time.monotonic() < deadline:
+                try:
+                    data = s.recv(65536)
+                except TimeoutError:
+                    continue
+                for pkt in dec.feed(data):
+                    try:
+                        r = protocol.parse_response(pkt)
+                    except protocol.ProtocolError:
+                        continue
+                    seen |= r.seq == 0xC3 and r.cmd == protocol.PROTO.command("log_read").id
+            assert seen, "no answer to the marker request within 60 s"
+        h = _host(q, timeout=0.5, retries=3)
+        h.stop()
+        i = h.identify()
+        assert (i["image_crc32"], i["image_bank"]) == (a.crc32, 0)
+        st = h.status()
+        assert st["t_us"] > st0["t_us"] and sent > 20_000
+        # the guest took the frames: framing and CRC errors counted by the hundred (garbage
+        # without a delimiter swallows the frame after it), packets handled, the marker's too
+        bad = st["rx_crc_errors"] + st["rx_framing_errors"] - st0["rx_crc_errors"] - st0["rx_framing_errors"]
+        assert bad > FUZZ_FRAMES // 4 and st["rx_packets"] - st0["rx_packets"] >= 2, (st0, st)
+        h.t.close()
