@@ -175,25 +175,9 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
     gen = _gen_dir(params)
     incs = (BSP, BOARD, gen)
 
-    def elf(sources, name, ld, defines=()):
-        flags = [
-            *CPU_FLAGS,
-            opt,
-            "-ffp-contract=off",
-            "-ffunction-sections",
-            "-fdata-sections",
-            "-nostartfiles",
-            "--specs=nano.specs",
-            "-Wl,--gc-sections",
-            f"-Wl,-T,{ld}",
-            *defines,
-            *extra_flags,
-        ]
-        return gcc.build_exe(sources, name, include_dirs=incs, extra_flags=flags, cc=CC, deps=(ld,))
-
-    boot = elf(BOOT_SOURCES, "mc_bsp_boot", BOARD / "mc_bsp_boot.ld")
+    boot = _elf(BOOT_SOURCES, "mc_bsp_boot", BOARD / "mc_bsp_boot.ld", opt, incs, (), extra_flags)
     defines = (f"-DMC_FW_RING_WORDS={int(ring_words)}u",) if ring_words else ()
-    app = elf(APP_SOURCES, "mc_bsp_app", BOARD / "mc_bsp_app.ld", defines)
+    app = _elf(APP_SOURCES, "mc_bsp_app", BOARD / "mc_bsp_app.ld", opt, incs, defines, extra_flags)
     binf = app.with_name(app.name + ".bin")
     if not binf.exists():
         tmp = binf.with_name(f".{binf.name}.{os.getpid()}.tmp")
@@ -203,6 +187,77 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
             raise gcc.CBuildError(f"{OBJCOPY} -O binary {app} failed: {r.stderr.strip()}")
         os.replace(tmp, binf)
     return Build(boot, app, binf, opt, ring_words)
+
+
+def _elf(sources, name: str, ld: Path, opt: str, incs, defines=(), extra_flags=()) -> Path:
+    flags = [
+        *CPU_FLAGS,
+        opt,
+        "-ffp-contract=off",
+        "-ffunction-sections",
+        "-fdata-sections",
+        "-nostartfiles",
+        "--specs=nano.specs",
+        "-Wl,--gc-sections",
+        f"-Wl,-T,{ld}",
+        *defines,
+        *extra_flags,
+    ]
+    return gcc.build_exe(sources, name, include_dirs=incs, extra_flags=flags, cc=CC, deps=(ld,))
+
+
+COUNT_SOURCES = (
+    *FW_SOURCES,
+    BOARD / "mc_bsp_startup.c",
+    BOARD / "mc_bsp_count.c",
+    BSP / "mc_plant_ideal.c",
+)
+#: the controllers mc_bsp_count.c steps, in its order (MC_FW_CTRL_*)
+COUNT_CONTROLLERS = ("rcsmc", "csmc", "pi")
+
+
+def count_instructions(params=None, opt: str = "-O2", steps: int = 2000, rpm: float = 1000.0, timeout_s: float = 120):
+    """Instructions per ``mc_fw_control_step`` of each controller on the M3 (mean, min, max
+    over ``steps`` periods of a ``rpm`` velocity step), counted by QEMU's ``-icount shift=0``
+    (dsp_c/bsp/mps2_an385/mc_bsp_count.c): {controller: (mean, min, max)}.  The reading is in
+    SysTick ticks of 40 instructions: min and max are +-40, the mean over many steps ~+-1."""
+    from firmware_model.build import load_params
+
+    from .protocol import channel_code
+
+    require_tools()
+    if opt not in OPTS:
+        raise ValueError(f"optimisation {opt!r}: expected one of {', '.join(OPTS)}")
+    params = params or load_params(None)
+    target = channel_code(params, "omega", rpm)
+    defines = (f"-DMC_BSP_COUNT_TARGET=INT64_C({target})", f"-DMC_BSP_COUNT_STEPS={int(steps)}u")
+    elf = _elf(COUNT_SOURCES, "mc_bsp_count", BOARD / "mc_bsp_app.ld", opt, (BSP, BOARD, _gen_dir(params)), defines)
+    boot = build(params, opt).boot_elf  # it starts the program at MC_BSP_APP_BASE, as the factory image
+    cmd = [QEMU, "-M", MACHINE, "-kernel", str(boot), "-device", f"loader,file={elf}", "-icount", "shift=0"]
+    cmd += ["-display", "none", "-monitor", "none", "-serial", "stdio"]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out: dict[str, tuple[float, int, int]] = {}
+    try:
+        deadline = time.monotonic() + timeout_s
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line or line.strip() == "end":
+                break
+            f = line.split()
+            if len(f) == 11 and f[0] in COUNT_CONTROLLERS:
+                n, ticks, empty, lo, hi = (int(f[i]) for i in (2, 4, 6, 8, 10))
+                per = 40  # instructions per SysTick tick: 25 MHz, 1 ns per instruction
+                out[f[0]] = ((ticks - empty) * per / n, lo * per, hi * per)
+    finally:
+        proc.kill()
+        proc.wait()
+        for f_ in (proc.stdout, proc.stderr):
+            if f_:
+                f_.close()
+    if set(out) != set(COUNT_CONTROLLERS):
+        raise QemuBoardError(f"{QEMU} -icount: the count program printed {sorted(out)} only")
+    return out
 
 
 def image(b: Build, version: str | None = None, name: str | None = None) -> _image.Image:

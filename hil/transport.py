@@ -190,12 +190,27 @@ class Rs485Transport(Transport):
         self.ser.write(protocol.cobs_encode(packet))
         self.ser.flush()
 
+    def _in_waiting(self) -> int:
+        """Bytes ready to read.  pyserial's ``socket://`` in_waiting is 0 or 1 (a select): the
+        kernel's count (FIONREAD) instead, so a read-out takes what has arrived in one read
+        rather than byte by byte (the qemu-m3 board, a serial-over-TCP gateway)."""
+        n = self.ser.in_waiting
+        if n == 1 and self.channel.startswith("socket://"):
+            import array
+            import fcntl
+            import termios
+
+            buf = array.array("i", [0])
+            fcntl.ioctl(self.ser.fileno(), termios.FIONREAD, buf)
+            n = max(1, buf[0])
+        return n
+
     def _recv_packet(self, timeout: float) -> bytes | None:
         if self.pending:
             return self.pending.pop(0)
         deadline = time.monotonic() + timeout
         while True:
-            n = self.ser.in_waiting
+            n = self._in_waiting()
             if n:
                 before = self.decoder.errors
                 self.pending += self.decoder.feed(self.ser.read(n))

@@ -106,10 +106,9 @@ def test_identify_params_log_reset(tmp_path, built):
         with pytest.raises(BoardError) as e:
             h.request("reset", key=protocol.PROTO.reset_key ^ 1)
         assert e.value.name == "bad_argument"
-        n_before = len(events)
         assert h.reset()["image_bank"] == 0xFF
         after = [e["name"] for e in h.read_log()]
-        assert after[0] == "boot" and len(after) < n_before  # RAM as at power-on
+        assert after[0] == "boot" and "param_write" not in after, after  # RAM as at power-on
         h.t.close()
 
 

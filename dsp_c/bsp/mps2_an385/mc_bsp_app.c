@@ -113,9 +113,12 @@ void mc_bsp_uart0_tx_handler(void)
 
 static void mc_bsp_tx_pump(void)
 {
+    uint32_t ctrl = MC_BSP_UART_TX_EN | MC_BSP_UART_RX_EN | MC_BSP_UART_RX_INT;
     while (mc_bsp_tx_tail != mc_bsp_tx_head && !(MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_STATE) & MC_BSP_UART_TXFULL)) {
         MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_DATA) = mc_bsp_tx[mc_bsp_tx_tail++ % MC_BSP_TX_RING];
     }
+    /* the TX interrupt only while bytes wait for room (not one interrupt per byte sent) */
+    MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_CTRL) = mc_bsp_tx_tail != mc_bsp_tx_head ? ctrl | MC_BSP_UART_TX_INT : ctrl;
 }
 
 static void mc_bsp_step(void)
@@ -159,8 +162,7 @@ void mc_bsp_main(void)
     mc_fw_attach_boot(&mc_bsp_fw, &mc_bsp_boot_state);
 
     MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_BAUDDIV) = MC_BSP_SYSCLK_HZ / 921600u;
-    MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_CTRL) =
-        MC_BSP_UART_TX_EN | MC_BSP_UART_RX_EN | MC_BSP_UART_TX_INT | MC_BSP_UART_RX_INT;
+    MC_BSP_REG(MC_BSP_UART0 + MC_BSP_UART_CTRL) = MC_BSP_UART_TX_EN | MC_BSP_UART_RX_EN | MC_BSP_UART_RX_INT;
     MC_BSP_REG(MC_BSP_NVIC_ISER0) = (1u << MC_BSP_IRQ_UART0_RX) | (1u << MC_BSP_IRQ_UART0_TX);
     MC_BSP_REG(MC_BSP_SYST_RVR) = MC_BSP_SYSCLK_HZ / MC_PLANT_SAMPLE_HZ - 1u;
     MC_BSP_REG(MC_BSP_SYST_CVR) = 0u;
