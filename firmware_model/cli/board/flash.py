@@ -63,7 +63,7 @@ def cmd_image(args) -> int:
     import hil.image
 
     building = args.file is None and args.target == "qemu-m3"
-    for opt, v in (("--ring-words", args.ring_words), ("--opt", args.opt_given)):
+    for opt, v in (("--ring-words", args.ring_words), ("--opt", args.opt_given), ("--spec", args.spec)):
         if v is not None and not building:
             raise InputError(opt, "", "builds the qemu-m3 image: give --target qemu-m3 and no payload")
     if building:
