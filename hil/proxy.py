@@ -376,7 +376,8 @@ def _raw_pty() -> tuple[int, int, str]:
 
 
 class Rs485Proxy(_Proxy):
-    """Bytes between a pty of its own (the host's side) and the board's pty (``board_path``).
+    """Bytes between a pty of its own (the host's side) and the board's pty (``board_path``;
+    or a ``socket://HOST:PORT``, a board listening on TCP).
 
     ``host_link``: a path made a symlink to the host-side pty's slave (and re-pointed by
     :meth:`reopen`), so a host can :meth:`~hil.transport.Transport.reconnect` to it."""
@@ -408,6 +409,15 @@ class Rs485Proxy(_Proxy):
         return str(self.host_link) if self.host_link is not None else self._host_name
 
     def _open_board(self) -> None:
+        if self.board_path.startswith("socket://"):  # a board on a TCP socket (the qemu-m3 board)
+            import socket
+
+            host, _, port = self.board_path.removeprefix("socket://").rpartition(":")
+            sock = socket.create_connection((host, int(port)), timeout=5)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+            self._board_fd = sock.detach()  # a plain fd from here on, read, written, closed as the pty's
+            return
         fd = os.open(self.board_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(fd)
         termios.tcflush(fd, termios.TCIOFLUSH)  # what arrived while disconnected is gone

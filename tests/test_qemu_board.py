@@ -326,3 +326,36 @@ def test_fuzzed_frames_leave_the_board_answering(tmp_path, built):
         bad = st["rx_crc_errors"] + st["rx_framing_errors"] - st0["rx_crc_errors"] - st0["rx_framing_errors"]
         assert bad > FUZZ_FRAMES // 4 and st["rx_packets"] - st0["rx_packets"] >= 2, (st0, st)
         h.t.close()
+
+
+def test_capture_and_flash_through_the_fault_proxy(tmp_path, built):
+    """hil/proxy.py between the host and the QEMU board's socket, with the fault plan of
+    tests/test_hil_proxy.py: a capture read through drops, corruptions, duplicates and stalls
+    equals its clean re-read and the board's CRC-32, and a flash through it boots."""
+    from hil.proxy import FaultPlan, Rs485Proxy
+    from tests.test_hil_proxy import CHANNELS, PLANS, RANDOM_KINDS, _capture, _raw
+
+    b = qemu_m3.image(built[1], "0.2.0")
+    with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
+        proxy = Rs485Proxy(q.url, host_link=tmp_path / "host-pty", plan=FaultPlan(seed=19, **PLANS["rs485"]))
+        proxy.start()
+        try:
+            with Board(open_transport(f"rs485:{proxy.host_path}"), timeout=0.1, retries=10) as h:
+                cap = h.read_capture(_capture(h, length=1500))
+                h.stop()
+                assert (
+                    cap.words.shape == (1500, len(CHANNELS)) and len(set(cap.words[:, 0].tolist())) > 1000
+                )  # theta turns
+                faulty = dict(proxy.injected)
+                assert all(faulty[k] > 0 for k in RANDOM_KINDS["rs485"]), faulty
+                assert h.stats["retries"] > 0
+                r = flash.flash_image(h, b, skip_same=False)
+                assert r.blocks_sent == r.blocks_total
+                proxy.quiet()
+                again = h.read_capture()
+                assert _raw(again) == _raw(cap) and again.crc32 == cap.crc32 == protocol.crc32(_raw(cap))
+                i = h.reset()
+                assert (i["image_crc32"], i["ring_words"]) == (b.crc32, 8192)
+        finally:
+            proxy.stop()
+        assert proxy.error is None
