@@ -54,29 +54,37 @@ def test_missing_toolchain_names_setup_sh(monkeypatch):
         qemu_m3.build()
 
 
-def _bench(d: Path, link: str, name: str) -> Path:
+def _bench(d: Path, link: str, name: str, scenario: str) -> Path:
     f = d / f"{name}.toml"
     f.write_text(
         f'[bench]\nname = "{name}"\nout = "{d / ("out-" + name)}"\n\n[board]\nlink = "{link}"\ntimeout_s = 0.3\n\n'
-        '[scenario]\nmode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.03\n\n'
+        f"[scenario]\n{scenario}\nduration_s = 0.03\n\n"
         '[capture]\npre = 100\nchannels = ["sat"]\n\n[limits]\nreadout_complete = true\n'
     )
     return f
 
 
 CODES = ("omega_code", "omega_ref_code", "iq_ref_code", "sat_code")
+SCENARIOS = {
+    "velocity-rcsmc": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
+    "position-csmc": 'mode = "position"\ntarget = 0.25\ncontroller = "csmc"',
+}
 
 
 @pytest.mark.gcc
-def test_bench_run_capture_equals_gcc_board(tmp_path, built):
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
+    text = SCENARIOS[scenario]
     link, path = PtyLink.open_pty()
     with BoardThread(EmulatedBoard(), [link]):
-        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc")), "--quiet"]) == 0
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc", text)), "--quiet"]) == 0
     with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
-        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{q.url}", "qemu")), "--quiet"]) == 0
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{q.url}", "qemu", text)), "--quiet"]) == 0
     g, m = Trace.load(tmp_path / "out-gcc" / "board.npz"), Trace.load(tmp_path / "out-qemu" / "board.npz")
     assert g["omega_code"].shape == (400,)
-    for k in CODES:
+    codes = sorted(k for k in g.units if k.endswith("_code"))
+    assert set(CODES) <= set(codes) and codes == sorted(k for k in m.units if k.endswith("_code"))
+    for k in codes:
         assert np.array_equal(g[k], m[k]), k
     assert np.count_nonzero(np.diff(m["omega_code"])) > 250  # a real step response, not a flat line
     assert g.meta["crc32"] == m.meta["crc32"]  # the board's own CRC-32 of the ring
