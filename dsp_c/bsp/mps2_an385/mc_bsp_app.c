@@ -35,7 +35,7 @@ static mc_boot_t mc_bsp_boot_state;
 static mc_boot_flash_t mc_bsp_flash;
 static volatile uint32_t mc_bsp_ticks;
 static volatile uint32_t mc_bsp_rx_head;
-static uint32_t mc_bsp_rx_tail;
+static volatile uint32_t mc_bsp_rx_tail; /* read by the RX interrupt (room), written by the main loop */
 static mc_proto_byte_t mc_bsp_rx[MC_BSP_RX_RING];
 static uint32_t mc_bsp_tx_head, mc_bsp_tx_tail;
 static mc_proto_byte_t mc_bsp_tx[MC_BSP_TX_RING];
