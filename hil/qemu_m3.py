@@ -148,7 +148,8 @@ class Build:
         return self.app_bin.read_bytes()
 
 
-def _gen_dir(params) -> Path:
+def plant_include_dir(params) -> Path:
+    """The folder of ``mc_plant_ideal_params.h`` for ``params`` (written once per content)."""
     text = plant_header(params)
     import hashlib
 
@@ -172,7 +173,7 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
     if opt not in OPTS:
         raise ValueError(f"optimisation {opt!r}: expected one of {', '.join(OPTS)}")
     params = params or load_params(None)
-    gen = _gen_dir(params)
+    gen = plant_include_dir(params)
     incs = (BSP, BOARD, gen)
 
     boot = _elf(BOOT_SOURCES, "mc_bsp_boot", BOARD / "mc_bsp_boot.ld", opt, incs, (), extra_flags)
@@ -231,7 +232,9 @@ def count_instructions(params=None, opt: str = "-O2", steps: int = 2000, rpm: fl
     params = params or load_params(None)
     target = channel_code(params, "omega", rpm)
     defines = (f"-DMC_BSP_COUNT_TARGET=INT64_C({target})", f"-DMC_BSP_COUNT_STEPS={int(steps)}u")
-    elf = _elf(COUNT_SOURCES, "mc_bsp_count", BOARD / "mc_bsp_app.ld", opt, (BSP, BOARD, _gen_dir(params)), defines)
+    elf = _elf(
+        COUNT_SOURCES, "mc_bsp_count", BOARD / "mc_bsp_app.ld", opt, (BSP, BOARD, plant_include_dir(params)), defines
+    )
     boot = build(params, opt).boot_elf  # it starts the program at MC_BSP_APP_BASE, as the factory image
     cmd = [QEMU, "-M", MACHINE, "-kernel", str(boot), "-device", f"loader,file={elf}", "-icount", "shift=0"]
     cmd += ["-display", "none", "-monitor", "none", "-serial", "stdio"]

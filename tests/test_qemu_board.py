@@ -368,3 +368,47 @@ def test_capture_and_flash_through_the_fault_proxy(tmp_path, built):
         finally:
             proxy.stop()
         assert proxy.error is None
+
+
+@pytest.mark.gcc
+def test_c_plant_is_the_python_plant_step_for_step():
+    """dsp_c/bsp/mc_plant_ideal.c (host gcc here; the QEMU tests run it as M3 soft-float) ==
+    hil.emulator.IdealCurrentPlant: the state doubles and the codes after every step of a
+    random current sequence that also drives the speed code into saturation."""
+    import ctypes
+
+    from firmware_model.build import load_params
+    from firmware_model.verify import gcc
+    from hil.emulator import IdealCurrentPlant
+
+    params = load_params(None)
+    lib = ctypes.CDLL(
+        str(
+            gcc.build_shared(
+                [qemu_m3.BSP / "mc_plant_ideal.c"],
+                "mc_plant_ideal",
+                include_dirs=(qemu_m3.BSP, qemu_m3.plant_include_dir(params)),
+                extra_flags=("-ffp-contract=off",),
+            )
+        )
+    )
+
+    class State(ctypes.Structure):
+        _fields_ = [("w", ctypes.c_double), ("theta", ctypes.c_double)]
+
+    c, py = State(), IdealCurrentPlant(params)
+    lib.mc_plant_ideal_init(ctypes.byref(c))
+    lib.mc_plant_ideal_step.argtypes = [ctypes.POINTER(State), ctypes.c_int64]
+    th, w = ctypes.c_int64(), ctypes.c_int64()
+    rng = np.random.default_rng(19)
+    lim = 2 ** (params.signals["iq_ref"].fmt.i + params.signals["iq_ref"].fmt.f) - 1
+    iq = np.concatenate([rng.integers(-lim, lim, 3000), np.full(3000, lim), rng.integers(-lim // 50, lim // 50, 3000)])
+    saturated = 0
+    for code in iq.tolist():
+        lib.mc_plant_ideal_codes(ctypes.byref(c), ctypes.byref(th), ctypes.byref(w))
+        assert (th.value, w.value) == py.codes()
+        assert (c.w, c.theta) == (py.w, py.theta)
+        saturated += abs(w.value) == py._w_lim
+        lib.mc_plant_ideal_step(ctypes.byref(c), code)
+        py.step(code)
+    assert saturated > 100
