@@ -181,6 +181,12 @@ def test_refused_images_keep_the_old_one(tmp_path, built):
         assert e.value.name == "block_crc"
         i = h.reset()
         assert (i["image_crc32"], i["image_bank"], i["ring_words"]) == (a.crc32, 0, 16384)
+        # a corrupted image file: refused by the host before the link is opened (exit 2)
+        bad = bytearray(b.pack())
+        bad[image.HEADER_SIZE + 1000] ^= 0x01
+        (tmp_path / "bad.hkimg").write_bytes(bytes(bad))
+        assert main(["board", "flash", str(tmp_path / "bad.hkimg"), "--link", f"rs485:{q.url}"]) == 2
+        assert h.identify()["image_crc32"] == a.crc32
         # a qemu-m3 image whose payload is no program for this board: the bootloader commits
         # what checks, the boot stage does not start it and runs the other bank
         junk = image.Image("qemu-m3", image.parse_version("9.9.9"), bytes(range(256)) * 64, "not a program")
