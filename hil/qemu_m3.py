@@ -284,6 +284,18 @@ def sizes(elf: Path) -> dict:
     }
 
 
+def port_free(port: int) -> bool:
+    """127.0.0.1:port can be bound now (nothing listens there; SO_REUSEADDR as QEMU's own
+    listener, so a closed connection's TIME_WAIT does not count)."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 free now (QEMU binds it right after)."""
     with socket.socket() as s:
@@ -323,7 +335,12 @@ class QemuBoard:
         self.port = port or free_port()
         self.icount = icount
         self.proc: subprocess.Popen | None = None
-        self.start()
+        try:
+            self.start()
+        except BaseException:
+            if self._own_flash:
+                self.flash.close()  # and its lock
+            raise
 
     @property
     def url(self) -> str:

@@ -51,6 +51,8 @@ def cmd_emulate_qemu(args) -> int:
         if bad:
             raise InputError(opt, "", f"not with --target qemu-m3: {why}")
     port = _qemu_rs485(args.rs485)
+    if port and not qemu_m3.port_free(port):
+        raise InputError("--rs485", "", f"{args.rs485}: 127.0.0.1:{port} is in use")
     params = spec_params(args)
     tmp = None
     if args.flash is None:
