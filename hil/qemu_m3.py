@@ -13,8 +13,9 @@ The plant inside the image is the host board's ideal-current plant
 constants written here from that Python plant's own attributes: the same IEEE operations on
 the same doubles, so a QEMU board and a host-built board hand the firmware the same codes and
 a bench run captures the same words (tests/test_qemu_board.py).  The ideal plant and not the
-FPGA + PMSM one: the latter is the bit-true FPGA model and an RK4 float plant in numpy
-(~20x slower than real time on the host), far beyond a 25 MHz M3's budget at 10 kHz.
+FPGA + PMSM one: that is the bit-true FPGA current loop at 20 kHz plus an RK4 PMSM with its
+inverter and sensors (in Python, ~20x slower than real time on the host), which would have to
+exist in C first and then share the M3 with the firmware.
 
 Run (:class:`QemuBoard`): the boot stage as ``-kernel`` (restored by QEMU at every reset, as
 a boot ROM), the image also at its execution address as the factory image (``-device
@@ -68,8 +69,6 @@ APP_SOURCES = (
 APP_BASE = 0x00008000
 FLASH_BYTES = 16 * 1024 * 1024
 CPU_FLAGS = ("-mcpu=cortex-m3", "-mthumb")
-#: sizes: mc_bsp_app.ld's CODE (one flash bank) and RAM (4 MiB less the no-init page)
-MAX_IMAGE = 0x60000
 OPTS = ("-O2", "-Os")
 
 
