@@ -1,5 +1,6 @@
 """``hilkit board emulate``: the firmware C built with gcc, with a plant, on a pty and/or a
-python-can bus, until SIGTERM or Ctrl-C."""
+python-can bus, until SIGTERM or Ctrl-C; ``--target qemu-m3``: the firmware built for a
+Cortex-M3 and run under QEMU (hil/qemu_m3.py), RS485 on a TCP socket."""
 
 from __future__ import annotations
 
