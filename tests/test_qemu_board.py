@@ -277,8 +277,9 @@ def test_cli_image_emulate_and_bench_qemu_toml(tmp_path):
         line = proc.stdout.readline()
         assert line.startswith("ready: qemu-m3 board") and f"socket://127.0.0.1:{port}" in line, line
         text = (ROOT / "examples" / "bench_qemu.toml").read_text()
+        assert "socket://127.0.0.1:47485" in text and 'file = "../mc_fw-qemu-m3.hkimg"' in text
         text = text.replace("socket://127.0.0.1:47485", f"socket://127.0.0.1:{port}")
-        text = text.replace('file = "../build/mc_fw-qemu-m3.hkimg"', f'file = "{img}"')
+        text = text.replace('file = "../mc_fw-qemu-m3.hkimg"', f'file = "{img}"')
         text = text.replace('name = "qemu-m3-rs485"', f'name = "qemu-m3-rs485"\nout = "{tmp_path / "out"}"')
         bench = tmp_path / "bench_qemu.toml"
         bench.write_text(text)
