@@ -20,15 +20,18 @@ PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop
 
 
 def _qemu_rs485(value: str | None) -> int:
-    """--rs485 of the qemu-m3 board: ``socket`` (a free port) or ``socket://127.0.0.1:PORT``."""
+    """--rs485 of the qemu-m3 board: ``socket`` (a free port), ``PORT`` or
+    ``socket://127.0.0.1:PORT``."""
     if value == "socket":
         return 0
+    if value is not None and value.isdigit():
+        value = f"socket://127.0.0.1:{value}"
     host, _, port = (value or "").removeprefix("socket://").rpartition(":")
     if not (value or "").startswith("socket://") or host not in ("127.0.0.1", "localhost") or not port.isdigit():
         raise InputError(
             "--rs485",
             "",
-            f"{value!r}: the qemu-m3 board listens on a TCP socket: give socket or socket://127.0.0.1:PORT",
+            f"{value!r}: the qemu-m3 board listens on a TCP socket: give socket, PORT or socket://127.0.0.1:PORT",
         )
     if not 1 <= int(port) <= 65535:
         raise InputError("--rs485", "", f"{value!r}: port must be 1..65535")
@@ -192,7 +195,7 @@ def add(bs) -> None:
         "--rs485",
         metavar="PTY",
         help="a new pty pair, its slave linked at PTY (or an existing port); qemu-m3: socket (a free "
-        "port, printed) or socket://127.0.0.1:PORT",
+        "port, printed), PORT or socket://127.0.0.1:PORT",
     )
     em.add_argument(
         "--can", metavar="IFACE:CHANNEL", help="python-can bus, e.g. virtual:hil0, udp_multicast:239.74.163.2"
