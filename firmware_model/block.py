@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from firmware_model.mc_fix import FixFmt
+from firmware_model.mc_fix import FixFmt, unmonitored
 from firmware_model.spec.params import Params, default_params
 
 Ports = tuple[tuple[str, str], ...]
@@ -85,8 +85,9 @@ class Block:
         """One step on zero codes: a block is straight-line numpy code, so this makes every
         fixed-point primitive call it can make and checks its formats against the 63-bit
         budget (raises :class:`firmware_model.mc_fix.FixBudgetError`).  Blocks run it when
-        built."""
-        self.step(self.reset(1), *(np.zeros(1, np.int64) for _ in self.INPUTS))
+        built; a range monitor does not see its zeros."""
+        with unmonitored():
+            self.step(self.reset(1), *(np.zeros(1, np.int64) for _ in self.INPUTS))
 
     def run(self, inputs: dict[str, Any]) -> dict[str, np.ndarray]:
         """:meth:`step` on named input codes, returning named output codes; a stateful block

@@ -27,6 +27,7 @@ an ``int`` when every code argument was a scalar, else an int64 array.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import IntEnum
 from fractions import Fraction
@@ -175,6 +176,17 @@ class RangeMonitor:
 def monitor() -> RangeMonitor | None:
     """The active :class:`RangeMonitor`, if any."""
     return _MONITOR
+
+
+@contextmanager
+def unmonitored():
+    """No range monitor inside (a build check's dummy codes are not the run's ranges)."""
+    global _MONITOR
+    outer, _MONITOR = _MONITOR, None
+    try:
+        yield
+    finally:
+        _MONITOR = outer
 
 
 # --- full-precision formats (exact results) --------------------------------

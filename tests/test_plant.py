@@ -139,3 +139,43 @@ def test_conditional_integration_holds_at_the_limit():
     assert s[0] == 0.0 and u[0] == 9.7  # never winds up while clamped
     s, u = cf.conditional_integration(np.array([12.0]), s, np.array([-0.5]), 9.7)
     assert s[0] == -0.5 and u[0] == 9.7  # released at once when the increment points back
+
+
+def _applied_dq(duty, i_d, i_q, th_e, vdc, td, t_pwm):
+    """The inverter's average voltage (dead time: sgn(i) vdc td / T lost per phase), by hand."""
+    c, s = np.cos(th_e), np.sin(th_e)
+    i_al, i_be = i_d * c - i_q * s, i_d * s + i_q * c
+    i_ph = np.stack([i_al, -0.5 * i_al + 0.5 * np.sqrt(3.0) * i_be, -0.5 * i_al - 0.5 * np.sqrt(3.0) * i_be])
+    v_ph = vdc * (duty - 0.5) - np.sign(i_ph) * vdc * td / t_pwm
+    v_al = (2 * v_ph[0] - v_ph[1] - v_ph[2]) / 3
+    v_be = (v_ph[1] - v_ph[2]) / np.sqrt(3.0)
+    return v_al * c + v_be * s, -v_al * s + v_be * c
+
+
+@pytest.mark.parametrize("mode", ["fixed", "float"])
+def test_the_trace_records_the_applied_voltage_beside_the_command(mode):
+    """v_d_applied, v_q_applied: what the inverter put on the motor over each period, after SVPWM
+    limiting and dead time, in the rotor frame at the period's start.  Fixed mode: recomputed by
+    hand from the FPGA's compares of the period before and the trace's currents and angle.  Both
+    modes: the command is not the applied voltage (one period late, dead time), and the applied
+    |v| stays within the inverter's hexagon through the step's current ramp."""
+    from firmware_model.build import accept
+    from firmware_model.sim import modes, scenario
+
+    sp = load()
+    p = accept(sp)
+    pp = PlantParams.of(sp)
+    tr = modes.run(sp, scenario.load("step"), "rcsmc", mode=mode, params=p)
+    vd, vq = tr["v_d_applied"], tr["v_q_applied"]
+    assert tr.units["v_d_applied"] == "V" and np.ptp(vq) > 1.0
+    if mode == "fixed":
+        period = p.coefs["pwm_period"].code
+        duty = np.stack([tr[f"fpga.cmp_{k}"] for k in "abc"]) / period
+        duty = np.concatenate([np.full((3, 1), 0.5), duty[:, :-1]], axis=1)  # set at the end of a period
+        th_e = pp.pole_pairs * np.radians(tr["theta"])
+        want_d, want_q = _applied_dq(
+            duty, tr["i_d"], tr["i_q"], th_e, pp.vdc_v, pp.dead_time_s, 1 / sp["rates"]["pwm_hz"]
+        )
+        assert np.max(np.abs(vd - want_d)) < 1e-9 and np.max(np.abs(vq - want_q)) < 1e-9
+    assert np.max(np.abs(vq - tr["v_q"])) > 0.1  # the command is not what was applied
+    assert np.max(np.hypot(vd, vq)) <= pp.vdc_v * 2 / 3 + 1e-9  # the hexagon's corner

@@ -164,16 +164,27 @@ def sense_batch(x, prm, adc_bits, adc_fs, enc_lsb, adc, enc, i_abc):
 @njit(cache=True)
 def apply_period_one(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps):
     """One PWM period of one drive: the inverter at ``duty`` (3,) with the currents
-    ``i_abc`` of the period's start, then the plant."""
+    ``i_abc`` of the period's start, then the plant.  Returns the applied (v_alpha, v_beta)."""
     va, vb = inverter_one(duty, i_abc[0], i_abc[1], i_abc[2], vdc, dead_time_s, t_pwm_s)
     rk4_one(x, va, vb, t_load, t_pwm_s / substeps, substeps, prm)
+    return va, vb
 
 
 @njit(cache=True)
-def apply_period_batch(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps):
-    """:func:`apply_period_one` for every drive (``duty`` (batch, 3), ``t_load`` (batch,))."""
+def apply_period_batch(x, duty, i_abc, t_load, prm, vdc, dead_time_s, t_pwm_s, substeps, v_ab):
+    """:func:`apply_period_one` for every drive (``duty`` (batch, 3), ``t_load`` (batch,)); the
+    applied voltages into ``v_ab`` (batch, 2)."""
     for b in range(x.shape[0]):
-        apply_period_one(x[b], duty[b], i_abc[b], t_load[b], prm[b], vdc, dead_time_s, t_pwm_s, substeps)
+        v_ab[b, 0], v_ab[b, 1] = apply_period_one(
+            x[b], duty[b], i_abc[b], t_load[b], prm[b], vdc, dead_time_s, t_pwm_s, substeps
+        )
+
+
+@njit(cache=True)
+def dq_of(v_alpha, v_beta, th_e):
+    """(d, q) of a stationary-frame vector at electrical angle ``th_e`` (Park)."""
+    c, s = np.cos(th_e), np.sin(th_e)
+    return v_alpha * c + v_beta * s, -v_alpha * s + v_beta * c
 
 
 @njit(cache=True)

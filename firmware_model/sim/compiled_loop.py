@@ -48,6 +48,7 @@ ARGS = (
     "REC",  # (batch, n, signals) int64: every recorded code (a drive's period contiguous)
     "XS",  # (batch, n, 4) plant states at each period's start
     "IQREC",  # (batch, n) the active iq_ref
+    "VAB",  # (batch, n, 2) the applied voltage (v_alpha, v_beta) over each period
     "n_steps",
     "noise_hold",
     "is_position",
@@ -328,7 +329,7 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
                 "for i in range(4):",
                 ind + "XS[b, n, i] = x[i]",
                 "IQREC[b, n] = iq_active",
-                "apply_period_one(x, duty, i_abc, LOAD[n], prm, vdc, dead_time_s, t_pwm_s, 1)",
+                "VAB[b, n, 0], VAB[b, n, 1] = apply_period_one(x, duty, i_abc, LOAD[n], prm, vdc, dead_time_s, t_pwm_s, 1)",
                 f"if n % {cur_div} == 0:",
                 ind + "duty[0], duty[1], duty[2] = fo_cmp_a / period, fo_cmp_b / period, fo_cmp_c / period",
             ]
@@ -377,10 +378,10 @@ class CompiledLoop:
         is_position: bool,
         n_steps: int,
         w_fmt: Any,
-    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
         """``n_steps`` periods from the states of ``fpga_state``, the DSP model ``dsp`` and ``plant``
         (all updated); returns (codes {name: (n, batch)}, plant states (n, batch, 4), active
-        iq_ref (n, batch)) as firmware_loop keeps them."""
+        iq_ref (n, batch), applied voltages (n, batch, 2)) as firmware_loop keeps them."""
         batch = plant.x.shape[0]
         f_arrays = [get(fpga_state, leaf.path) for leaf in self.kernel.fpga_layout]
         checked = list(zip(self.kernel.fpga_layout, f_arrays))
@@ -409,10 +410,11 @@ class CompiledLoop:
         rec = np.zeros((batch, n_steps, len(self.kernel.records)), np.int64)
         xs = np.zeros((batch, n_steps, 4))
         iq = np.zeros((batch, n_steps), np.int64)
+        vab = np.zeros((batch, n_steps, 2))
         self._fn(
             *self.kernel.tables, *f_arrays, *d_args,
             plant.x, plant.prm, np.ascontiguousarray(ref, np.int64), np.ascontiguousarray(load, np.float64),
-            np.ascontiguousarray(noise, np.int64), rec, xs, iq,
+            np.ascontiguousarray(noise, np.int64), rec, xs, iq, vab,
             n_steps, noise_hold, bool(is_position), plant.adc_bits, float(plant.adc_fs), plant.enc_lsb,
             1 << plant.enc_bits, w_fmt.min_code, w_fmt.max_code, plant.period, plant.pp.vdc_v, plant.pp.dead_time_s,
             plant.t_pwm, probes,
@@ -426,4 +428,4 @@ class CompiledLoop:
             name: (rec[:, :, k].T != 0 if kind == "b" else rec[:, :, k].T)
             for k, (name, kind) in enumerate(self.kernel.records)
         }
-        return codes, xs.transpose(1, 0, 2), iq.T
+        return codes, xs.transpose(1, 0, 2), iq.T, vab.transpose(1, 0, 2)

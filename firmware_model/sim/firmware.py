@@ -49,12 +49,22 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.build import identity
-from firmware_model.dsp._common import dsp_coef_names, field_names, retuned, sig, state_to_words, words_to_state, zeros
+from firmware_model.dsp._common import (
+    coef_words,
+    dsp_coef_names,
+    field_names,
+    retuned,
+    sig,
+    state_to_words,
+    words_to_state,
+    zeros,
+)
 from firmware_model.dsp.mc_csmc import mc_csmc
 from firmware_model.dsp.mc_eso import mc_eso
 from firmware_model.dsp.mc_pos_pi import mc_pos_pi
 from firmware_model.dsp.mc_rcsmc import mc_rcsmc
 from firmware_model.dsp.mc_vel_pi import mc_vel_pi
+from firmware_model.mc_fix import unmonitored
 from firmware_model.spec.params import Params, default_params
 from firmware_model.verify import gcc
 from firmware_model.verify.cbridge import DSP_SOURCES
@@ -131,9 +141,28 @@ def loop_state_names(params: Params | None = None) -> list[str]:
     """The names of the loop-state words, in ``mc_fw_loop_state`` order."""
     p = params or default_params()
     names = list(SCALARS)
-    for prefix, cls in BLOCK_STATES:
-        names += field_names(cls(p).reset(1), f"{prefix}.")
+    for prefix, blk in block_set(p, tuple(coef_words(p).tolist())).items():
+        names += field_names(blk.reset(1), f"{prefix}.")
     return names
+
+
+_BLOCK_SETS: dict[tuple, tuple[Params, dict]] = {}
+
+
+def block_set(params: Params, codes: tuple[int, ...]) -> dict:
+    """The DSP block models (BLOCK_STATES order) running the dsp coefficient ``codes`` with the
+    formats of ``params``; built once per Params object (the blocks hold no state: a run's
+    state is its own), so a simulation does not pay their construction and checks every run.
+    Per object, not per spec: a range monitor knows formats by identity, the object's own."""
+    key = (id(params), codes)
+    hit = _BLOCK_SETS.get(key)
+    if hit is None or hit[0] is not params:
+        p = retuned(params, dict(zip(dsp_coef_names(params), codes)))
+        with unmonitored():  # a block's constants (its limits) are not the run's ranges
+            hit = _BLOCK_SETS[key] = (params, {prefix: cls(p) for prefix, cls in BLOCK_STATES})
+        while len(_BLOCK_SETS) > 32:  # the oldest first
+            del _BLOCK_SETS[next(iter(_BLOCK_SETS))]
+    return hit[1]
 
 
 class _DspFirmware:
@@ -246,8 +275,7 @@ class DspFirmwareModel(_DspFirmware):
         """Index of the block models running the dsp codes of table ``row`` (built once)."""
         key = tuple(int(row[j]) for j in self._coef_cols)
         if key not in self._set_keys:
-            p = retuned(self.params, dict(zip(self.coef_names, key)))
-            blocks = {prefix: cls(p) for prefix, cls in BLOCK_STATES}
+            blocks = dict(block_set(self.params, key))
             if self.engine == "compiled":
                 from firmware_model.compiled import compile_block
 

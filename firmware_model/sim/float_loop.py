@@ -46,6 +46,7 @@ from firmware_model.plant.drive import (
     P_POLES,
     PlantParams,
     adc_code,
+    dq_of,
     drive_plants,
     encoder_turns,
     inverter_one,
@@ -82,6 +83,10 @@ SIGNALS = {
     "s1": "rad/s^2",
     "eso_z1": "rpm",
     "eso_z2": "rad/s^2",
+    # the voltage the inverter applied over the period (after SVPWM limiting and dead time), in
+    # the rotor frame at the period's start: beside v_d, v_q, the current PI's commands
+    "v_d_applied": "V",
+    "v_q_applied": "V",
 }
 N_SIG = len(SIGNALS)
 
@@ -200,6 +205,7 @@ def _kernel_py(
             r[12], r[13] = st_v[b, cf.V_SIGMA], st_v[b, cf.V_S1]
             r[14] = st_v[b, cf.V_Z1] / RPM
             r[15] = st_v[b, cf.V_Z2]
+            r[16], r[17] = dq_of(va, vb, p * xs[3])
             # --- the plant over this period -------------------------------------------
             rk4_one(xs, va, vb, tl, t_pwm / substeps, substeps, prm_plant[b])
 

@@ -50,12 +50,12 @@ from collections.abc import Generator
 import numpy as np
 
 from firmware_model.build import accept
-from firmware_model.compiled import compile_block
 from firmware_model.fpga.mc_current_loop import mc_current_loop
-from firmware_model.mc_fix import monitor, to_code, to_real
+from firmware_model.mc_fix import monitor, to_code, to_real, unmonitored
 from firmware_model.plant.drive import (
     PlantParams,
     apply_period_batch,
+    dq_of,
     drive_plants,
     plant_rows,
     sense_batch,
@@ -68,8 +68,8 @@ from firmware_model.spec.schema import RPM, Spec
 
 MODES = ("float", "fixed", "sil", "cosim")
 DSP_IMPLEMENTATIONS = ("model", "c")
-#: how the bit-true models run: compiled (firmware_model.compiled: each block's own step
-#: traced into a numba kernel) or numpy (the models as written: the reference)
+#: how the bit-true models run: compiled (the closed loop traced into one numba kernel:
+#: sim.compiled_loop) or numpy (the models as written, stepped from Python: the reference)
 ENGINES = ("compiled", "numpy")
 #: loop-state prefix of each velocity controller's words (sim.firmware)
 CONTROLLER_STATE = {"rcsmc": "rcsmc", "csmc": "csmc", "pi": "vel_pi"}
@@ -108,6 +108,7 @@ class DrivePlant:
         self.x = np.zeros((batch, 4))  # plant.I_D, I_Q, OMEGA, THETA
         self._adc, self._enc, self._i_abc = np.zeros((batch, 2)), np.zeros(batch), np.zeros((batch, 3))
         self.duty = np.full((batch, 3), 0.5)  # zero volts, as the float loop's v = 0
+        self.v_ab = np.zeros((batch, 2))  # the voltage the inverter applied over the last period
 
     def sense(self) -> dict[str, np.ndarray]:
         """adc_a, adc_b, enc_count codes (batch,) now (the float kernel's ADC and encoder)."""
@@ -124,7 +125,7 @@ class DrivePlant:
         start: dead time), then the plant, with the load torque ``t_load`` (N m, or (batch,))."""
         tl = np.broadcast_to(np.asarray(t_load, np.float64), (self.x.shape[0],)).copy()
         apply_period_batch(
-            self.x, self.duty, self._i_abc, tl, self.prm, self.pp.vdc_v, self.pp.dead_time_s, self.t_pwm, 1
+            self.x, self.duty, self._i_abc, tl, self.prm, self.pp.vdc_v, self.pp.dead_time_s, self.t_pwm, 1, self.v_ab
         )
 
 
@@ -154,7 +155,7 @@ def firmware_loop(
     st: dict[str, np.ndarray]
     # per period only the raw values are kept (the plant state and the integers); the SI
     # signals are formed from them once, after the loop
-    xs, iq_rec = [], []
+    xs, iq_rec, vab = [], [], []
     codes: dict[str, list[np.ndarray]] = {}
 
     def put(name, v):
@@ -187,6 +188,7 @@ def firmware_loop(
             put("dsp." + name, v)
         # --- the inverter over this period at the compares of the last period; then this period's ---
         plant.advance(load[n])
+        vab.append(plant.v_ab.copy())
         if n % cur_div == 0:
             plant.set_compares(out)
 
@@ -202,6 +204,7 @@ def firmware_loop(
         {k: np.stack(v) for k, v in codes.items()},
         np.stack(xs),
         np.stack(iq_rec),
+        np.stack(vab),
         batch,
         first,
     )
@@ -232,18 +235,33 @@ def compiled_run(
     rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
         spec, scenario, params, batch, first
     )
-    fpga = mc_current_loop(params)
+    fpga = fpga_top(params)
     dsp = make_dsp(impl, params, batch, "numpy")
     dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     loop = _compiled_loop(fpga, dsp, rates)
     state = full_reset(fpga, loop.kernel.fpga_layout, batch)
-    codes, xs, iq = loop.run(
+    codes, xs, iq, vab = loop.run(
         state, dsp, plant, ref[:, 0], load, noise_code, noise_hold, is_position, n_steps, params.signals["omega"].fmt
     )
-    return _firmware_trace(spec, scenario, controller, params, pp, rates, t_axis, load, codes, xs, iq, batch, first)
+    return _firmware_trace(
+        spec, scenario, controller, params, pp, rates, t_axis, load, codes, xs, iq, vab, batch, first
+    )
 
 
 _LOOPS: dict = {}
+_TOPS: dict[int, tuple[Params, mc_current_loop]] = {}
+
+
+def fpga_top(params: Params) -> mc_current_loop:
+    """The FPGA top's model of ``params``, built once per Params object (it holds no run state;
+    per object, as sim.firmware.block_set)."""
+    hit = _TOPS.get(id(params))
+    if hit is None or hit[0] is not params:
+        with unmonitored():  # its constants are not the run's ranges
+            hit = _TOPS[id(params)] = (params, mc_current_loop(params))
+        while len(_TOPS) > 32:
+            del _TOPS[next(iter(_TOPS))]
+    return hit[1]
 
 
 def _compiled_loop(fpga, dsp, rates):
@@ -299,12 +317,13 @@ def _firmware_trace(
     c: dict[str, np.ndarray],
     xa: np.ndarray,
     iq_a: np.ndarray,
+    vab: np.ndarray,
     batch: int,
     first: int,
 ) -> Trace:
     """The trace of a firmware loop from what it kept per period: the codes ``c`` (n, batch),
-    the plant states ``xa`` (n, batch, 4) and the active iq_ref codes ``iq_a``; the SI signals
-    are formed here, once."""
+    the plant states ``xa`` (n, batch, 4), the active iq_ref codes ``iq_a`` and the applied
+    voltages ``vab`` (n, batch, 2); the SI signals are formed here, once."""
     d, sig = params.derived, params.signals
     w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
@@ -323,6 +342,10 @@ def _firmware_trace(
         "theta": np.degrees(xa[:, :, 3]),
         **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params),
     }
+    # the float loop's frame: the rotor at the period's start
+    si["v_d_applied"], si["v_q_applied"] = dq_of(
+        np.ascontiguousarray(vab[:, :, 0]), np.ascontiguousarray(vab[:, :, 1]), pp.pole_pairs * xa[:, :, 3]
+    )
     signals = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **c}.items()}
     units = {k: sim.SIGNALS.get(k, "code") for k in signals}
     fmts = {
@@ -335,7 +358,7 @@ def _firmware_trace(
         "dsp.theta": th_fmt,
         "dsp.theta_ref": th_fmt,
     }
-    top = mc_current_loop(params)
+    top = fpga_top(params)
     fmts.update({f"fpga.{port}": top.fmt(s) for port, s in top.OUTPUTS})
     meta = {
         "scenario": scenario.name,
@@ -417,15 +440,10 @@ def run(
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
-    if engine == "compiled":
+    if engine == "compiled":  # the whole loop as one kernel (sim.compiled_loop)
         tr = compiled_run(spec, scenario, controller, params, impl, batch, first)
-        tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
-        return tr
-    fpga = mc_current_loop(params)
-    tr = drive(
-        firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch, engine), params, batch, first),
-        compile_block(fpga) if engine == "compiled" else fpga,
-        batch,
-    )
+    else:  # the models as written, stepped from Python: the reference
+        loop = firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch, "numpy"), params, batch, first)
+        tr = drive(loop, fpga_top(params), batch)
     tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
     return tr

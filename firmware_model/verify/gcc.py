@@ -21,6 +21,7 @@ For the ``mc_fix`` cross-checks: :func:`mc_fix_vec_lib` and :func:`run_mc_fix`
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shlex
@@ -78,6 +79,18 @@ def _gcc_path(cc: str) -> str:
 
 
 def _compiler_id(cc: str) -> bytes:
+    """``cc --version``, asked once per compiler binary and process (a build lookup in a
+    simulation's setup would otherwise pay a subprocess every run)."""
+    path = shutil.which(cc) or cc
+    try:
+        stamp = os.stat(path).st_mtime_ns
+    except OSError:
+        stamp = None
+    return _compiler_version(cc, path, stamp)
+
+
+@functools.cache
+def _compiler_version(cc: str, path: str, stamp: int | None) -> bytes:
     try:
         return subprocess.run([cc, "--version"], capture_output=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError) as e:
