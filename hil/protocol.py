@@ -136,6 +136,7 @@ class Protocol:
     log_entry: Layout
     events: dict[int, tuple[str, str]]
     channels: dict[str, Channel]
+    xcp: dict[str, int]  # [xcp]: XCP on CAN ids and line rates (the A2L's IF_DATA)
 
     def command(self, key: str | int) -> Command:
         if isinstance(key, int):
@@ -192,6 +193,7 @@ def load(path: str | Path = PROTOCOL_FILE) -> Protocol:
         _layout(d["log_entry"]["fields"]),
         {e["id"]: (e["name"], e["text"]) for e in d["event"]},
         chans,
+        {k: int(v) for k, v in d["xcp"].items()},
     )
 
 

@@ -53,6 +53,7 @@ FILES = {
     "a": IN,
     "b": IN,
     "image": IN,
+    "elf": IN,
     "bench": IN,
     "file": "payload",
     "out": OUT,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -128,18 +129,32 @@ def state_words(state) -> int:
     return n
 
 
-def field_names(state, prefix: str = "") -> list[str]:
-    """Flat field names, C order (``ma.e_hist[3]``, ``s1`` ...)."""
-    out = []
+def state_field(signal: str | None) -> Any:
+    """A state field holding codes of the spec signal format ``signal`` (None: a flag or count,
+    no format): the format is declared once, where the field is, for whoever reads the state by
+    name (:func:`field_signals`: the A2L's measurements)."""
+    return dataclasses.field(metadata={"signal": signal})
+
+
+def field_signals(state, prefix: str = "") -> list[tuple[str, str | None]]:
+    """(flat field name, signal format of :func:`state_field`) in C order (``ma.e_hist[3]``, ``s1`` ...)."""
+    out: list[tuple[str, str | None]] = []
     for f in dataclasses.fields(state):
         v = getattr(state, f.name)
         if dataclasses.is_dataclass(v):
-            out += field_names(v, f"{prefix}{f.name}.")
-        elif v.ndim == 1:
-            out.append(prefix + f.name)
+            out += field_signals(v, f"{prefix}{f.name}.")
+            continue
+        signal = f.metadata["signal"]
+        if v.ndim == 1:
+            out.append((prefix + f.name, signal))
         else:
-            out += [f"{prefix}{f.name}[{j}]" for j in range(v.shape[0])]
+            out += [(f"{prefix}{f.name}[{j}]", signal) for j in range(v.shape[0])]
     return out
+
+
+def field_names(state, prefix: str = "") -> list[str]:
+    """Flat field names, C order (``ma.e_hist[3]``, ``s1`` ...)."""
+    return [name for name, _ in field_signals(state, prefix)]
 
 
 def state_columns(state) -> list[np.ndarray]:

@@ -32,7 +32,7 @@ from firmware_model.mc_fix import sgn
 from firmware_model.spec.params import Params
 
 from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt
-from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, zeros
+from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, state_field, zeros
 from ._velocity import VelocityBase
 from .mc_ma_deriv import mc_ma_deriv, mc_ma_deriv_t
 
@@ -40,9 +40,9 @@ from .mc_ma_deriv import mc_ma_deriv, mc_ma_deriv_t
 @dataclass
 class mc_csmc_t:
     ma: mc_ma_deriv_t
-    w_ref_prev: np.ndarray
-    w_ref_primed: np.ndarray
-    s1: np.ndarray
+    w_ref_prev: np.ndarray = state_field("omega")
+    w_ref_primed: np.ndarray = state_field(None)  # 0 after reset, 1 once w_ref_prev holds a sample
+    s1: np.ndarray = state_field("integrator")
 
 
 class mc_csmc(VelocityBase):

@@ -28,13 +28,13 @@ import numpy as np
 from firmware_model.spec.params import Params
 
 from ..mc_fix import FixFmt, mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, coef, sig, zeros
+from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, coef, sig, state_field, zeros
 
 
 @dataclass
 class mc_eso_t:
-    z1: np.ndarray  # eso_z1 codes
-    z2: np.ndarray  # eso_z2 codes
+    z1: np.ndarray = state_field("eso_z1")
+    z2: np.ndarray = state_field("eso_z2")
 
 
 class mc_eso(DspBlock):

@@ -25,12 +25,12 @@ import numpy as np
 from firmware_model.spec.params import Params
 
 from ..mc_fix import as_codes, mc_fix_shift, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig
+from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, sig, state_field
 
 
 @dataclass
 class mc_ma_deriv_t:
-    e_hist: np.ndarray  # (N, batch): e[k-1-j] at row j, omega_err codes
+    e_hist: np.ndarray = state_field("omega_err")  # (N, batch): e[k-1-j] at row j
 
 
 class mc_ma_deriv(DspBlock):

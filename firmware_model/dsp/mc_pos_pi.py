@@ -29,12 +29,12 @@ import numpy as np
 from firmware_model.spec.params import Params
 
 from ..mc_fix import FixFmt, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_resize, mc_fix_sub, mc_fix_sub_fmt
-from ._common import FLOOR, HALF_UP, ONE_FMT, SAT, WRAP, DspBlock, coef, cond_integrate, sig, zeros
+from ._common import FLOOR, HALF_UP, ONE_FMT, SAT, WRAP, DspBlock, coef, cond_integrate, sig, state_field, zeros
 
 
 @dataclass
 class mc_pos_pi_t:
-    s: np.ndarray  # omega_integrator codes
+    s: np.ndarray = state_field("omega_integrator")
 
 
 class mc_pos_pi(DspBlock):

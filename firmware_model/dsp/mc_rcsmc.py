@@ -36,7 +36,7 @@ from firmware_model.mc_fix import sgn
 from firmware_model.spec.params import Params
 
 from ..mc_fix import mc_fix_add, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub
-from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, sig, zeros
+from ._common import FLOOR, HALF_UP, SAT, SGN_FMT, WRAP, coef, sig, state_field, zeros
 from ._velocity import VelocityBase
 from .mc_ma_deriv import mc_ma_deriv, mc_ma_deriv_t
 from .mc_power import mc_power
@@ -45,9 +45,9 @@ from .mc_power import mc_power
 @dataclass
 class mc_rcsmc_t:
     ma: mc_ma_deriv_t
-    w_ref_prev: np.ndarray  # omega codes
-    w_ref_primed: np.ndarray  # 0 after reset, 1 once w_ref_prev holds a sample
-    s1: np.ndarray  # integrator codes
+    w_ref_prev: np.ndarray = state_field("omega")
+    w_ref_primed: np.ndarray = state_field(None)  # 0 after reset, 1 once w_ref_prev holds a sample
+    s1: np.ndarray = state_field("integrator")
 
 
 class mc_rcsmc(VelocityBase):

@@ -30,15 +30,15 @@ import numpy as np
 from firmware_model.spec.params import Params
 
 from ..mc_fix import mc_fix_add, mc_fix_mult
-from ._common import FLOOR, HALF_UP, SAT, coef, zeros
+from ._common import FLOOR, HALF_UP, SAT, coef, state_field, zeros
 from ._velocity import VelocityBase
 
 
 @dataclass
 class mc_vel_pi_t:
-    w_ref_prev: np.ndarray
-    w_ref_primed: np.ndarray
-    s1: np.ndarray
+    w_ref_prev: np.ndarray = state_field("omega")
+    w_ref_primed: np.ndarray = state_field(None)  # 0 after reset, 1 once w_ref_prev holds a sample
+    s1: np.ndarray = state_field("integrator")
 
 
 class mc_vel_pi(VelocityBase):

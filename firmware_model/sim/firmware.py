@@ -49,7 +49,15 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.build import identity
-from firmware_model.dsp._common import dsp_coef_names, field_names, retuned, sig, state_to_words, words_to_state, zeros
+from firmware_model.dsp._common import (
+    dsp_coef_names,
+    field_signals,
+    retuned,
+    sig,
+    state_to_words,
+    words_to_state,
+    zeros,
+)
 from firmware_model.dsp.mc_csmc import mc_csmc
 from firmware_model.dsp.mc_eso import mc_eso
 from firmware_model.dsp.mc_pos_pi import mc_pos_pi
@@ -64,6 +72,10 @@ SRC = gcc.DSP_C / "src"
 FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
 EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
+#: The board image: the firmware with one global instance, what a calibration tool addresses.
+BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c")
+#: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
+BOARD_SYMBOL = "mc_fw_board"
 
 #: motion_start arguments -> the firmware's codes (MC_FW_MODE_*, MC_FW_CTRL_* of mc_fw.h)
 MODES = {"position": 0, "velocity": 1}
@@ -71,8 +83,18 @@ CONTROLLERS = {"rcsmc": 0, "csmc": 1, "pi": 2}
 #: MC_PROTO_ERR_* returned by the motion functions (hil/protocol.toml [errors])
 ERR_OK, ERR_BAD_ARGUMENT, ERR_HASH_MISMATCH, ERR_BUSY, ERR_RANGE, ERR_NOT_READY = 0, 3, 4, 5, 6, 7
 
-#: loop_state scalars (mc_fw_t fields), then the block states: (prefix, model class)
-SCALARS = ("theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div")
+#: loop_state scalars (mc_fw_t fields) and the signal format of their codes (None: sat is -1, 0
+#: or 1, pos_div counts velocity periods), then the block states: (prefix, model class)
+SCALAR_SIGNALS = {
+    "theta_ref": "position",
+    "omega_ref": "omega",
+    "theta": "position",
+    "omega": "omega",
+    "iq_ref": "iq_ref",
+    "sat": None,
+    "pos_div": None,
+}
+SCALARS = tuple(SCALAR_SIGNALS)
 BLOCK_STATES = (("pos", mc_pos_pi), ("rcsmc", mc_rcsmc), ("csmc", mc_csmc), ("vel_pi", mc_vel_pi), ("eso", mc_eso))
 #: the velocity controller of each CONTROLLERS code (its BLOCK_STATES prefix)
 CONTROLLER_BLOCK = ("rcsmc", "csmc", "vel_pi")
@@ -127,13 +149,35 @@ class SpecMismatchError(ValueError):
     """The compiled firmware's coefficients (mc_params.h) are of another spec than the Params."""
 
 
+def board_image(params: Params | None = None) -> Path:
+    """The board image as an ELF with DWARF (``-g``), built by gcc on demand: the firmware with its
+    one instance :data:`BOARD_SYMBOL`, at the spec's velocity-loop rate.  It compiles the committed
+    ``mc_params.h``: Params of another build raise :class:`SpecMismatchError`."""
+    p = params or default_params()
+    c_hash = firmware_lib().mc_fw_emu_build_hash32()
+    if c_hash != identity.build_hash32(p):
+        raise SpecMismatchError(
+            f"the firmware sources hold dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x}, the spec "
+            f"{p.spec.path!s} is of build hash32 0x{identity.build_hash32(p):08x}: generate the header from "
+            "it (hilkit gen --spec) or give the image built from it"
+        )
+    hz = int(p.spec["rates"]["velocity_loop_hz"])
+    return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
+
+
+def loop_state_signals(params: Params | None = None) -> list[tuple[str, str | None]]:
+    """(name, signal format of its codes or None) of the loop-state words, in
+    ``mc_fw_loop_state`` order; each name is also the ``mc_fw_t`` member path of the word."""
+    p = params or default_params()
+    out = list(SCALAR_SIGNALS.items())
+    for prefix, cls in BLOCK_STATES:
+        out += field_signals(cls(p).reset(1), f"{prefix}.")
+    return out
+
+
 def loop_state_names(params: Params | None = None) -> list[str]:
     """The names of the loop-state words, in ``mc_fw_loop_state`` order."""
-    p = params or default_params()
-    names = list(SCALARS)
-    for prefix, cls in BLOCK_STATES:
-        names += field_names(cls(p).reset(1), f"{prefix}.")
-    return names
+    return [name for name, _ in loop_state_signals(params)]
 
 
 class _DspFirmware:

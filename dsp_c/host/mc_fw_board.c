@@ -1,0 +1,63 @@
+/*
+ * mc_fw_board.c -- the firmware linked as a board's image: one mc_fw_t at a fixed address,
+ * the global mc_fw_board, so that a calibration tool reaches the parameter table
+ * (mc_fw_board.param[k], MC_PROTO_PARAMS order) and the outer-loop state (mc_fw_board.theta_ref,
+ * ..., mc_fw_board.eso.z2: the words of mc_fw_loop_state) by address.  hilkit a2l fills the A2L's
+ * addresses from the DWARF of this image (hil/a2l.py).
+ *
+ * mc_fw.c keeps no globals (the caller owns every mc_fw_t: the emulated board runs several); a
+ * target's main owns its one instance as this file does.  The HAL here is the smallest that
+ * links and runs: transmitted bytes are dropped, time advances one velocity period per step.
+ * Host-only file.
+ */
+#include <stddef.h>
+#include <stdint.h>
+
+#include "mc_fw.h"
+#include "mc_fw_hal.h"
+#include "mc_params.h"
+
+/** The board's one firmware instance: what the A2L's addresses point into. */
+mc_fw_t mc_fw_board;
+
+/* The velocity-loop rate (the spec's rates.velocity_loop_hz: mc_params.h has no rates in Hz),
+ * given by the build: -DMC_FW_BOARD_SAMPLE_HZ=10000u */
+#ifndef MC_FW_BOARD_SAMPLE_HZ
+#error "build with -DMC_FW_BOARD_SAMPLE_HZ=<velocity-loop rate in Hz>u"
+#endif
+
+static uint64_t mc_fw_board_t_us;
+
+void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+{
+    (void)hal;
+    (void)d;
+    (void)n;
+}
+
+void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+{
+    (void)hal;
+    (void)id;
+    (void)d;
+    (void)dlc;
+}
+
+uint64_t mc_fw_hal_time_us(void *hal)
+{
+    (void)hal;
+    return mc_fw_board_t_us;
+}
+
+void mc_fw_hal_reset(void *hal)
+{
+    (void)hal;
+}
+
+int main(void)
+{
+    mc_fw_init(&mc_fw_board, NULL, MC_PROTO_NODE_DEFAULT, MC_FW_BOARD_SAMPLE_HZ);
+    mc_fw_board_t_us += 1000000u / MC_FW_BOARD_SAMPLE_HZ;
+    (void)mc_fw_control_step(&mc_fw_board, 0, 0);
+    return mc_fw_board.motion == 0u ? 0 : 1;
+}

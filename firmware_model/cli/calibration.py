@@ -1,0 +1,63 @@
+"""``hilkit a2l``: the calibration tools' description of the board (hil/a2l.py).
+
+Exit codes: 0 written; 2 bad input (spec, --out, --elf), one line naming it, nothing written;
+3 a tool (gcc, a2ltool) could not run or failed, nothing written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from firmware_model.build import load_params
+from firmware_model.cli.options import add_spec
+from firmware_model.inputs import InputError, output_file
+
+EXIT_TOOL = 3
+
+
+def cmd_a2l(args) -> int:
+    from firmware_model.sim.firmware import SpecMismatchError, board_image
+    from firmware_model.verify.gcc import CBuildError
+    from hil import a2l
+
+    params = load_params(args.spec)
+    out = output_file(args.out, "--out", ())
+    try:
+        if args.elf is not None:
+            elf = a2l.check_elf(args.elf, "--elf")
+        else:
+            try:
+                elf = board_image(params)
+            except SpecMismatchError as e:
+                raise InputError("--spec", "", str(e)) from None
+        report = a2l.write(params, out, elf)
+    except (CBuildError, a2l.A2lToolError) as e:
+        print(f"hilkit: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return EXIT_TOOL
+    n_c, n_m = len(a2l.characteristics(params)), len(a2l.measurements(params))
+    print(f"wrote: {out} ({out.stat().st_size} bytes: {n_c} characteristics, {n_m} measurements, addresses from {elf})")
+    print(f"a2ltool --check --strict: {report}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Add ``a2l`` to the ``hilkit`` subcommands ``sub``."""
+    p = sub.add_parser(
+        "a2l",
+        help="write the board's A2L (ASAM MCD-2 MC): parameters, loop state, XCP on CAN and SxI",
+        description="Write an A2L generated from the spec: every parameter-table entry as a "
+        "CHARACTERISTIC, every outer-loop state word as a MEASUREMENT (fixed-point conversions "
+        "from the formats), the XCP IF_DATA of CAN and SxI with the loop events; addresses "
+        "from the board image's DWARF (a2ltool --update), checked with a2ltool --check --strict.",
+    )
+    p.add_argument("--out", required=True, type=Path, metavar="FILE", help="the A2L file to write")
+    p.add_argument(
+        "--elf",
+        type=Path,
+        metavar="ELF",
+        default=None,
+        help="the board image whose addresses the A2L takes (default: build it with gcc from dsp_c/)",
+    )
+    add_spec(p)
+    p.set_defaults(func=cmd_a2l)

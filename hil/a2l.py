@@ -1,0 +1,391 @@
+"""The board's calibration description: an ASAM MCD-2 MC (A2L) file generated from the spec
+(``hilkit a2l``).
+
+What it declares, each from its one definition:
+
+* every entry of the parameter table (``param_write``'s, ``mc_fw_t.param[k]`` in
+  :data:`~firmware_model.spec.params.COEFFICIENTS` order) as a CHARACTERISTIC: an int64 code with
+  a LINEAR COMPU_METHOD ``physical = code * 2**-F`` of its ``(S,I,F)`` format, the coefficient's
+  unit, and limits the format's code range (the FPGA's entries READ_ONLY: the FPGA takes its codes
+  from ``mc_params_pkg``; the table only stores them);
+* every word of the outer-loop state (:func:`~firmware_model.sim.firmware.loop_state_signals`,
+  the ``mc_fw_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
+  conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event;
+* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node) with the
+  velocity-loop and current-loop EVENTs at the spec's rates.
+
+Addresses are not computed here: each object carries a SYMBOL_LINK into the board image's one
+firmware instance (``mc_fw_board``, ``dsp_c/host/mc_fw_board.c``) and ``a2ltool -e ELF --update``
+fills address and type from the ELF's DWARF, in its strict update mode (a symbol the ELF lacks
+is an error, not a zero address).  The result must pass ``a2ltool --check --strict``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from firmware_model.build import identity
+from firmware_model.inputs import InputError
+from firmware_model.mc_fix import FixFmt
+from firmware_model.sim.firmware import BOARD_SYMBOL, loop_state_signals
+from firmware_model.spec.params import Params
+
+from .protocol import PROTO
+
+#: the C type of each loop-state word that is not int64_t (mc_fw_t, dsp_c/include/mc_fw.h);
+#: a2ltool's strict update refuses a type that differs from the DWARF's
+_NOT_INT64 = {"pos_div": "ULONG"}
+#: XCP TIME_UNIT codes (UNIT_1NS = 0 ...) and their length in ns, for an EVENT's cycle
+_TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
+#: what the board's XCP slave answers besides the mandatory CONNECT, DISCONNECT, GET_STATUS,
+#: SYNCH: the command set of issue 20 (calibration by DOWNLOAD, dynamic DAQ)
+_OPTIONAL_CMDS = (
+    "GET_ID",
+    "SET_MTA",
+    "UPLOAD",
+    "SHORT_UPLOAD",
+    "DOWNLOAD",
+    "FREE_DAQ",
+    "ALLOC_DAQ",
+    "ALLOC_ODT",
+    "ALLOC_ODT_ENTRY",
+    "SET_DAQ_PTR",
+    "WRITE_DAQ",
+    "SET_DAQ_LIST_MODE",
+    "START_STOP_DAQ_LIST",
+    "START_STOP_SYNCH",
+    "GET_DAQ_CLOCK",
+    "GET_DAQ_PROCESSOR_INFO",
+    "GET_DAQ_EVENT_INFO",
+)
+
+
+class A2lToolError(RuntimeError):
+    """a2ltool is missing, or failed on a file this module wrote (the message has its output)."""
+
+    def __init__(self, message: str, output: str = ""):
+        super().__init__(message)
+        self.output = output
+
+
+@dataclass(frozen=True)
+class A2lObject:
+    """One CHARACTERISTIC or MEASUREMENT: its name, the C object it links to, its conversion."""
+
+    name: str
+    symbol: str  # member path in the image (mc_fw_board.param[3], mc_fw_board.eso.z1)
+    fmt: FixFmt | None  # None: an integer shown as is (IDENTICAL)
+    lo: int  # code range (limits: lo * 2**-F .. hi * 2**-F)
+    hi: int
+    unit: str
+    doc: str
+    datatype: str = "A_INT64"
+    read_only: bool = False
+
+    @property
+    def compu_method(self) -> str:
+        return "IDENTICAL" if self.fmt is None else f"CM_{_ident(self.name)}"
+
+
+def _ident(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", name)
+
+
+def _q(text: str) -> str:
+    """An A2L string: double quotes and backslashes escaped, on one line."""
+    return '"' + " ".join(text.split()).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _num(x: float) -> str:
+    """A float exactly as A2L reads it back (2**-F and the limits are binary fractions: repr is
+    exact)."""
+    return repr(float(x))
+
+
+def characteristics(params: Params) -> list[A2lObject]:
+    """The parameter table, in its order (index k at ``mc_fw_board.param[k]``)."""
+    out = []
+    for k, c in enumerate(params.coefs.values()):
+        out.append(
+            A2lObject(
+                c.name,
+                f"{BOARD_SYMBOL}.param[{k}]",
+                c.fmt,
+                c.fmt.min_code,
+                c.fmt.max_code,
+                c.unit,
+                f"{c.doc} ({c.target}; {c.fmt}; spec code {c.code})",
+                read_only=not c.runtime,
+            )
+        )
+    return out
+
+
+def measurements(params: Params) -> list[A2lObject]:
+    """The outer-loop state words, in ``mc_fw_loop_state`` order."""
+    ratio = params.derived.position_per_velocity_ratio
+    ranges = {"sat": (-1, 1), "pos_div": (0, ratio - 1)}
+    out = []
+    for name, signal in loop_state_signals(params):
+        leaf = name.rsplit(".", 1)[-1]
+        if signal is None:
+            lo, hi = ranges.get(name, (0, 1))  # the w_ref_primed flags: 0 after reset, then 1
+            doc = {
+                "sat": "limit flag of the last step: -1, 0 or 1",
+                "pos_div": f"velocity periods 0..{ratio - 1} of the position loop",
+            }
+            out.append(
+                A2lObject(
+                    name,
+                    f"{BOARD_SYMBOL}.{name}",
+                    None,
+                    lo,
+                    hi,
+                    "",
+                    doc.get(name, f"{leaf}: 0 after reset, 1 once the previous reference is held"),
+                    _NOT_INT64.get(name, "A_INT64"),
+                )
+            )
+            continue
+        sig = params.signals[signal]
+        unit = sig.one.split(" (")[0]  # what 1.0 means, without the remark
+        out.append(
+            A2lObject(
+                name,
+                f"{BOARD_SYMBOL}.{name}",
+                sig.fmt,
+                sig.fmt.min_code,
+                sig.fmt.max_code,
+                unit,
+                f"{signal} {sig.fmt}: 1.0 = {sig.one}",
+                _NOT_INT64.get(name, "A_INT64"),
+            )
+        )
+    return out
+
+
+def _display(fmt: FixFmt | None) -> str:
+    """FORMAT "%L.P": every fractional bit shown (P decimals resolve 2**-F), L the widest value."""
+    if fmt is None:
+        return '"%6.0"'
+    p = max(0, math.ceil(fmt.f * math.log10(2)))
+    int_digits = max(1, math.ceil(max(fmt.i, 1) * math.log10(2)) + 1)
+    return f'"%{int_digits + p + 2}.{p}"'
+
+
+def _limits(o: A2lObject) -> tuple[str, str]:
+    scale = 1.0 if o.fmt is None else 2.0**-o.fmt.f
+    return _num(o.lo * scale), _num(o.hi * scale)
+
+
+def _event_cycle(hz: int) -> tuple[int, int]:
+    """(TIME_CYCLE, TIME_UNIT) of a period of 1/hz s: the finest unit whose cycle fits a byte
+    exactly, else the one nearest."""
+    period_ns = 1e9 / hz
+    for unit, ns in enumerate(_TIME_UNITS_NS):
+        cycle = period_ns / ns
+        if cycle <= 255 and cycle == int(cycle):
+            return int(cycle), unit
+    for unit, ns in enumerate(_TIME_UNITS_NS):
+        if period_ns / ns <= 255:
+            return max(1, round(period_ns / ns)), unit
+    return 255, len(_TIME_UNITS_NS) - 1
+
+
+def _protocol_layer(max_cto: int, max_dto: int, indent: str) -> list[str]:
+    t1_ms = round(PROTO.timeout_s * 1000)
+    lines = [
+        f"{indent}/begin PROTOCOL_LAYER",
+        # version, T1..T7 [ms] (T1 the bench's request timeout), MAX_CTO, MAX_DTO, byte order, granularity
+        f"{indent}  0x0104 {t1_ms} {10 * t1_ms} 0 {10 * t1_ms} 0 0 0 {max_cto} {max_dto} "
+        "BYTE_ORDER_MSB_LAST ADDRESS_GRANULARITY_BYTE",
+    ]
+    lines += [f"{indent}  OPTIONAL_CMD {c}" for c in _OPTIONAL_CMDS]
+    lines.append(f"{indent}/end PROTOCOL_LAYER")
+    return lines
+
+
+def _if_data_xcp(params: Params) -> list[str]:
+    rates = params.spec["rates"]
+    events = (
+        # (name, short name <= 8 chars, rate): the DSP's step, and the FPGA's (its signals live in
+        # the FPGA, not in the DSP's RAM: no MEASUREMENT names it yet)
+        ("velocity loop", "vel_loop", int(rates["velocity_loop_hz"])),
+        ("current loop", "cur_loop", int(rates["current_loop_hz"])),
+    )
+    x, node = PROTO.xcp, PROTO.node_default
+    lines = ["    /begin IF_DATA XCP", *_protocol_layer(8, 8, "      ")]
+    lines += [
+        "      /begin DAQ",
+        # dynamic DAQ lists, MAX_DAQ, MAX_EVENT_CHANNEL, MIN_DAQ, ..., an ODT entry up to one int64 word
+        f"        DYNAMIC 4 {len(events)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE "
+        "IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE 8 NO_OVERLOAD_INDICATION",
+        "        /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US /end TIMESTAMP_SUPPORTED",
+    ]
+    for k, (name, short, hz) in enumerate(events):
+        cycle, unit = _event_cycle(hz)
+        lines.append(
+            f"        /begin EVENT {_q(f'{name} {hz} Hz')} {_q(short)} {k} DAQ 0xFF {cycle} {unit} 0 /end EVENT"
+        )
+    lines += [
+        "      /end DAQ",
+        "      /begin XCP_ON_CAN",
+        "        0x0100",
+        f"        CAN_ID_MASTER 0x{x['can_id_master_base'] + node:X}",
+        f"        CAN_ID_SLAVE 0x{x['can_id_slave_base'] + node:X}",
+        f"        BAUDRATE {x['can_bitrate']}",
+        *_protocol_layer(8, 8, "        "),
+        "      /end XCP_ON_CAN",
+        "      /begin XCP_ON_SxI",
+        f"        0x0100 {x['sxi_baudrate']}",
+        "        ASYNCH_FULL_DUPLEX_MODE PARITY_NONE ONE_STOP_BIT",
+        "        HEADER_LEN_CTR_WORD CHECKSUM_WORD",
+        *_protocol_layer(255, 255, "        "),
+        "      /end XCP_ON_SxI",
+        "    /end IF_DATA",
+    ]
+    return lines
+
+
+def render(params: Params) -> str:
+    """The A2L text before a2ltool fills in addresses (every ECU_ADDRESS / address 0)."""
+    chars, meas = characteristics(params), measurements(params)
+    h32 = identity.build_hash32(params)
+    lines = [
+        f"/* Generated by hilkit a2l from spec {Path(params.spec.path).name} (sha256 {params.spec_hash}),",
+        f"   build hash32 0x{h32:08x} -- DO NOT EDIT; regenerate: hilkit a2l --out FILE [--spec SPEC] [--elf ELF] */",
+        "ASAP2_VERSION 1 71",
+        '/begin PROJECT hilkit "servo drive: one axis of the DSP firmware (dsp_c/src/mc_fw.c)"',
+        f"  /begin MODULE mc_fw {_q(f'parameter table and outer-loop state of {BOARD_SYMBOL}, build 0x{h32:08x}')}",
+        '    /begin MOD_COMMON "" BYTE_ORDER MSB_LAST ALIGNMENT_BYTE 1 ALIGNMENT_WORD 2 ALIGNMENT_LONG 4',
+        "      ALIGNMENT_INT64 8 ALIGNMENT_FLOAT32_IEEE 4 ALIGNMENT_FLOAT64_IEEE 8",
+        "    /end MOD_COMMON",
+        *_if_data_xcp(params),
+    ]
+    for dt in sorted({o.datatype for o in chars}):
+        lines.append(f"    /begin RECORD_LAYOUT RL_{dt} FNC_VALUES 1 {dt} ROW_DIR DIRECT /end RECORD_LAYOUT")
+    lines.append('    /begin COMPU_METHOD IDENTICAL "an integer as it is" IDENTICAL "%6.0" "" /end COMPU_METHOD')
+    for o in chars + meas:
+        if o.fmt is not None:
+            lines.append(
+                f"    /begin COMPU_METHOD {o.compu_method} {_q(f'{o.fmt}: physical = code * 2^-{o.fmt.f}')} LINEAR "
+                f"{_display(o.fmt)} {_q(o.unit)} COEFFS_LINEAR {_num(2.0**-o.fmt.f)} 0 /end COMPU_METHOD"
+            )
+    for o in chars:
+        lo, hi = _limits(o)
+        lines += [
+            f"    /begin CHARACTERISTIC {o.name} {_q(o.doc)} VALUE 0x0 RL_{o.datatype} 0 {o.compu_method} {lo} {hi}",
+            f"      FORMAT {_display(o.fmt)}",
+            *(["      READ_ONLY"] if o.read_only else []),
+            f'      SYMBOL_LINK "{o.symbol}" 0',
+            "    /end CHARACTERISTIC",
+        ]
+    for o in meas:
+        lo, hi = _limits(o)
+        lines += [
+            f"    /begin MEASUREMENT {o.name} {_q(o.doc)} {o.datatype} {o.compu_method} 0 0 {lo} {hi}",
+            f"      FORMAT {_display(o.fmt)}",
+            "      ECU_ADDRESS 0x0",
+            f'      SYMBOL_LINK "{o.symbol}" 0',
+            "      /begin IF_DATA XCP /begin DAQ_EVENT FIXED_EVENT_LIST EVENT 0 /end DAQ_EVENT /end IF_DATA",
+            "    /end MEASUREMENT",
+        ]
+    groups = (
+        (
+            "parameters_dsp",
+            "runtime DSP coefficients (param_write retunes them)",
+            "REF_CHARACTERISTIC",
+            [o for o in chars if not o.read_only],
+        ),
+        (
+            "parameters_fpga",
+            "FPGA coefficients (stored in the table; the FPGA runs mc_params_pkg's)",
+            "REF_CHARACTERISTIC",
+            [o for o in chars if o.read_only],
+        ),
+        ("loop_state", "outer-loop state (mc_fw_loop_state), at the velocity-loop event", "REF_MEASUREMENT", meas),
+    )
+    for name, doc, ref, objs in groups:
+        lines += [f"    /begin GROUP {name} {_q(doc)} ROOT", f"      /begin {ref}"]
+        lines += [f"        {o.name}" for o in objs]
+        lines += [f"      /end {ref}", "    /end GROUP"]
+    lines += ["  /end MODULE", "/end PROJECT", ""]
+    return "\n".join(lines)
+
+
+# --- a2ltool -----------------------------------------------------------------------------
+
+
+def a2ltool() -> str:
+    """The a2ltool executable: beside this Python (a venv's bin/), else on PATH."""
+    here = Path(sys.executable).with_name("a2ltool")
+    if here.is_file():
+        return str(here)
+    path = shutil.which("a2ltool")
+    if path is None:
+        raise A2lToolError("a2ltool not found (pip install a2ltool, or hilkit[calibration])")
+    return path
+
+
+def run_a2ltool(*args: str) -> str:
+    """Run a2ltool; its output (stdout and stderr), or :class:`A2lToolError` when it fails."""
+    cmd = [a2ltool(), *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    out = (proc.stdout + proc.stderr).strip()
+    if proc.returncode != 0:
+        raise A2lToolError(f"a2ltool failed (exit {proc.returncode}): {' '.join(cmd)}: {out}", out)
+    return out
+
+
+def check(path: str | os.PathLike) -> str:
+    """``a2ltool --check --strict`` of ``path``: its output, or :class:`A2lToolError`."""
+    return run_a2ltool(str(path), "--check", "--strict")
+
+
+def check_elf(elf: str | os.PathLike, option: str = "--elf") -> Path:
+    """``elf`` if it is a readable ELF file (:class:`InputError` naming ``option`` otherwise)."""
+    p = Path(elf)
+    try:
+        with open(p, "rb") as f:
+            magic = f.read(4)
+    except IsADirectoryError:
+        raise InputError(option, "", f"{p}: is a folder") from None
+    except OSError as e:
+        raise InputError(option, "", f"{p}: {e.strerror}") from None
+    if magic != b"\x7fELF":
+        raise InputError(option, "", f"{p}: not an ELF file")
+    return p
+
+
+def write(params: Params, out: str | os.PathLike, elf: str | os.PathLike) -> str:
+    """Write the A2L of ``params`` to ``out`` with every address from ``elf``'s DWARF
+    (``a2ltool --update FULL --update-mode STRICT``), checked ``--check --strict``; ``out`` is
+    replaced only by a file that passed.  Returns a2ltool's check output.  A symbol the ELF
+    does not have (an image of another build) is an :class:`InputError` of ``--elf``."""
+    out = Path(out)
+    draft = out.with_name(f".{out.name}.{os.getpid()}.draft")
+    done = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        draft.write_text(render(params))
+        try:
+            run_a2ltool(
+                str(draft), "--insert-a2ml", "-e", str(elf), "--update", "FULL", "--update-mode", "STRICT",
+                "--strict", "-o", str(done),
+            )  # fmt: skip
+        except A2lToolError as e:
+            raise InputError(
+                "--elf", "", f"{elf}: a2ltool cannot fill the addresses: {' '.join(e.output.split())}"
+            ) from None
+        report = check(done)
+        os.replace(done, out)
+        return report
+    finally:
+        draft.unlink(missing_ok=True)
+        done.unlink(missing_ok=True)
