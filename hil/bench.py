@@ -316,7 +316,7 @@ def _read_out(c: _Run) -> None:
 
 
 def _board_trace(c: _Run) -> None:
-    """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv."""
+    """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv, board.mf4."""
     b = c.bench
     assert c.cap is not None  # else _read_out ended the run
     tr = capture_to_trace(
@@ -331,11 +331,12 @@ def _board_trace(c: _Run) -> None:
             tr.t = tr.t - tr.t[k_step]
     tr.save(c.tmp / "board.npz")
     tr.save(c.tmp / "board.csv")
+    tr.save(c.tmp / "board.mf4")
     c.board = tr
 
 
 def _compare(c: _Run) -> None:
-    """The same step in the model (model.npz, model.csv), compared with the board's (report)."""
+    """The same step in the model (model.npz, model.csv, model.mf4), compared with the board's (report)."""
     from firmware_model.analysis.compare import compare
     from firmware_model.analysis.report import write_report
 
@@ -343,6 +344,7 @@ def _compare(c: _Run) -> None:
     c.model = model_trace(b, c.step_code)
     c.model.save(c.tmp / "model.npz")
     c.model.save(c.tmp / "model.csv")
+    c.model.save(c.tmp / "model.mf4")
     c.compared = board_compare_trace(c.board, b, float(to_real(c.theta0, b.params.signals["position"].fmt)))
     r = compare(c.model, c.compared, signals=b.compare_signals, delay=b.delay)
     r.a_path, r.b_path = "model.npz", "board.npz"
@@ -578,6 +580,12 @@ def _finish(c: _Run) -> int:
     assert c.t is not None  # opened with h by _open_link
     summary["link_stats"] = {**c.host.stats, **c.t.stats}
     _close(c)
+    if summary.get("bus_log", "").startswith("bus-can."):  # the CAN log read through the DBC
+        from . import dbc
+
+        decoded = dbc.decode_log(c.tmp / summary["bus_log"], dbc.database((b.node,)))
+        (c.tmp / "bus-can-decoded.txt").write_text("\n".join(decoded) + "\n", encoding="utf-8")
+        summary["bus_decoded"] = "bus-can-decoded.txt"
     ok = c.error is None and all(x.ok for x in c.checks)
     summary["checks"] = [dataclasses.asdict(x) for x in c.checks]
     summary["error"] = c.error

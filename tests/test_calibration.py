@@ -1,21 +1,29 @@
 """The calibration ecosystem's files: the A2L of ``hilkit a2l`` (hil/a2l.py), checked by the real
-a2ltool, its addresses against the gcc-built image read a second way (nm + offsetof)."""
+a2ltool, its addresses against the gcc-built image read a second way (nm + offsetof); traces and
+board captures as MF4 (asammdf) and ``hilkit compare`` reading them."""
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
+import cantools
+import numpy as np
 import pytest
 
 from firmware_model.build import load_params
 from firmware_model.cli.hilkit import main
 from firmware_model.sim.firmware import BOARD_SYMBOL, board_image, loop_state_signals
+from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify import gcc
-from hil import a2l
+from hil import a2l, dbc, protocol
+from hil.protocol import Layout
 
 _OBJ = re.compile(
     r"/begin (CHARACTERISTIC|MEASUREMENT) (\S+) .*?(?:VALUE (0x[0-9A-Fa-f]+)|ECU_ADDRESS (0x[0-9A-Fa-f]+))"
@@ -162,3 +170,201 @@ def test_a2l_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case, n
     assert rc == 2
     assert len(err) == 1 and named in err[0], err
     assert list(work.iterdir()) == []
+
+
+# --- MF4 (asammdf) -------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def board_session():
+    """A triggered velocity-step capture of the emulated board (the firmware C) over CAN: the
+    capture as a trace (every channel in its unit and as its code, ``capture_to_trace``) and
+    every frame of the session as a listener on the bus saw it, (id, data)."""
+    import can
+
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.host import Board, capture_to_trace
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    chan = f"calibration_{os.getpid()}"
+    board = EmulatedBoard(params)
+    with can.Bus(interface="virtual", channel=chan) as sniffer:
+        with BoardThread(board, [CanLink("virtual", chan)], speed=2.0):
+            with Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host:
+                w = params.signals["omega"].fmt
+                rpm = lambda v: round(v / params.spec["base"]["speed_rpm"] * 2**w.f)  # noqa: E731
+                host.identify()
+                host.read_params()
+                chans = ["theta", "omega", "omega_ref", "iq_ref", "eso_z2", "sat"]
+                host.arm(chans, trigger="omega", level_code=rpm(50.0), edge="rising", pre_trigger=100, length=600)
+                time.sleep(0.1)
+                host.start("velocity", rpm(300.0))
+                cap = host.read_capture(host.wait_capture(timeout=5.0))
+                host.stop()
+        frames = []
+        while (msg := sniffer.recv(timeout=0.05)) is not None:
+            frames.append((msg.arbitration_id, bytes(msg.data)))
+    return capture_to_trace(cap, params, {"link": "can:virtual"}), frames
+
+
+@pytest.fixture(scope="module")
+def board_capture(board_session):
+    return board_session[0]
+
+
+def _same(a: Trace, b: Trace) -> None:
+    assert a.names == b.names and a.units == b.units and a.meta == b.meta
+    assert np.array_equal(a.t, b.t) and a.t.dtype == b.t.dtype
+    for n in a.names:
+        assert a[n].dtype == b[n].dtype and a[n].shape == b[n].shape, n
+        assert np.array_equal(a[n], b[n]), n
+
+
+@pytest.mark.gcc
+def test_a_board_capture_round_trips_through_mf4(board_capture, tmp_path):
+    from asammdf import MDF
+
+    tr = board_capture
+    assert tr["omega"][-1] > 100 and tr["omega_code"].dtype == np.int64  # the plant turned
+    path = tr.save(tmp_path / "capture.mf4")
+    _same(Trace.load(path), tr)  # values ==, dtypes, units and metadata kept
+    # what another MDF reader sees: the codes raw (int64) and, converted, code * 2**-F
+    mdf = MDF(path)
+    f = load_params(None).signals["omega"].fmt.f
+    raw, phys = mdf.get("omega_code", raw=True), mdf.get("omega_code")
+    assert raw.samples.dtype == np.int64 and np.array_equal(raw.samples, tr["omega_code"])
+    assert np.array_equal(phys.samples, tr["omega_code"] * 2.0**-f)
+    assert mdf.get("omega").unit == "rpm" and mdf.get("omega").conversion is None
+    mdf.close()
+
+
+@pytest.mark.gcc
+def test_compare_of_an_mf4_and_an_npz_of_the_same_capture_is_zero(board_capture, tmp_path, capsys):
+    a, b = board_capture.save(tmp_path / "a.mf4"), board_capture.save(tmp_path / "b.npz")
+    assert main(["compare", str(a), str(b), "--out", str(tmp_path / "report"), "--delay", "0"]) == 0
+    cmp = json.loads((tmp_path / "report" / "compare.json").read_text())
+    assert set(cmp["signals"]) >= {"omega", "omega_ref", "iq_ref", "theta", "eso_z2", "omega_code"}
+    assert all(m["max_abs_err"] == 0.0 and m["rms_err"] == 0.0 for m in cmp["signals"].values()), cmp["signals"]
+
+
+def test_a_batch_trace_round_trips_through_mf4(tmp_path):
+    t = np.arange(500) * 1e-4
+    rng = np.random.default_rng(3)
+    tr = Trace(
+        t,
+        {"omega": rng.normal(size=(500, 3)), "iq_ref_code": rng.integers(-(2**40), 2**40, size=500), "e_hist[0]": t},
+        {"omega": "rpm", "iq_ref_code": "code (1,1,30)", "e_hist[0]": "s"},
+        {"batch": 3, "drives": [0, 1, 2]},
+    )
+    _same(Trace.load(tr.save(tmp_path / "batch.mf4")), tr)
+
+
+@pytest.mark.parametrize("content", [b"", b"MDF     garbage" * 20, bytes(range(256))])
+def test_compare_refuses_an_unreadable_mf4_in_one_line(tmp_path, capsys, content):
+    bad, good = tmp_path / "bad.mf4", tmp_path / "good.npz"
+    bad.write_bytes(content)
+    Trace(np.arange(10) * 1e-3, {"omega": np.zeros(10)}, {"omega": "rpm"}).save(good)
+    assert main(["compare", str(bad), str(good), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.mf4" in err[0], err
+    assert not (tmp_path / "r").exists()
+
+
+# --- DBC (cantools) ----------------------------------------------------------------------
+
+
+def _sample(layout: Layout, k: int) -> dict:
+    """Values of every field of ``layout`` (distinct, in range), a tail of k elements."""
+    vals: dict = {}
+    for j, (name, typ) in enumerate(layout.fields):
+        bits = {"u8": 8, "u16": 16, "u32": 32, "i32": 31, "i64": 63}[typ]
+        vals[name] = (0x9E3779B97F4A7C15 * (j + 1) + k) % (1 << bits)
+    if layout.tail:
+        name, typ = layout.tail
+        vals[name] = (
+            bytes((7 * i + k) & 0xFF for i in range(k)) if typ == "u8" else [(-1) ** i * 12345 * i for i in range(k)]
+        )
+    return vals
+
+
+def _packets():
+    """(direction, id, packet) of every command's request and answer, short and segmented."""
+    node = protocol.PROTO.node_default
+    req_id, rsp_id = protocol.PROTO.can_request_base + node, protocol.PROTO.can_response_base + node
+    for c in protocol.PROTO.commands.values():
+        for k in (0, 3, 40):  # tails: none, a few, many (first + consecutive frames)
+            if k and not (c.request.tail or c.response.tail):
+                continue
+            yield "request", req_id, protocol.build_request(node, 17 + k, c.name, c.request.pack(_sample(c.request, k)))
+            yield (
+                "response",
+                rsp_id,
+                protocol.build_response(node, 17 + k, c.id, 0, c.response.pack(_sample(c.response, k))),
+            )
+        yield "response", rsp_id, protocol.build_response(node, 99, c.id, protocol.PROTO.errors["busy"])
+
+
+def _dbc_read(db, direction: str, frame_id: int, frames: list[bytes]) -> bytes:
+    """The packet as the DBC reads its frames (each also encoded back to its bytes)."""
+    out = b""
+    for f in frames:
+        dec = db.decode_message(frame_id, f, decode_choices=False, allow_truncated=True)
+        assert dec["pci"] == f[0] >> 4
+        # the bytes a short frame lacks (the protocol does not pad) encode as 0
+        zeros = {s.name: 0 for s in db.get_message_by_frame_id(frame_id).signals}
+        enc = db.encode_message(frame_id, {**zeros, **dec}, strict=False)
+        assert enc[: len(f)] == f and set(enc[len(f) :]) <= {0}
+        out += dbc.packet_bytes(dec, direction)
+    return out
+
+
+def test_every_frame_decodes_through_the_dbc_as_through_the_protocol(tmp_path):
+    db = cantools.database.load_file(str(dbc.write(tmp_path / "board.dbc")))
+    n = 0
+    for direction, frame_id, packet in _packets():
+        frames = protocol.can_segment(packet)
+        re_ = protocol.CanReassembler()
+        assert [re_.feed(f) for f in frames][-1] == packet
+        assert _dbc_read(db, direction, frame_id, frames) == packet  # the DBC's bytes == the packet
+        first = db.decode_message(frame_id, frames[0], allow_truncated=True)
+        pre = "sf_" if len(frames) == 1 else "ff_"
+        if direction == "request":
+            node, seq, cmd, _ = protocol.parse_request(packet)
+            assert str(first[pre + "cmd"]) == protocol.PROTO.command(cmd).name
+        else:
+            r = protocol.parse_response(packet)
+            node, seq = r.node, r.seq
+            assert str(first[pre + "cmd"]) == protocol.PROTO.command(r.cmd).name
+            assert str(first[pre + "status"]) == protocol.PROTO.error_name(r.status)
+        assert (first[pre + "node"], first[pre + "seq"]) == (node, seq)
+        if len(frames) > 1:
+            assert first["ff_length"] == len(packet)
+        n += len(frames)
+    assert n > 100
+
+
+@pytest.mark.gcc
+def test_the_bus_of_a_board_session_decodes_through_the_dbc(board_session, tmp_path, capsys):
+    _, frames = board_session
+    out = tmp_path / "board.dbc"
+    assert main(["dbc", "--out", str(out)]) == 0 and "0x601" in capsys.readouterr().out
+    db = cantools.database.load_file(str(out))
+    streams: dict[int, tuple[str, list[bytes]]] = {}
+    packets = {"request": 0, "response": 0}
+    names = set()
+    for frame_id, data in frames:
+        direction = db.get_message_by_frame_id(frame_id).name.split("_")[1]
+        frs = streams.setdefault(frame_id, (direction, []))[1]
+        frs.append(data)
+        pkt = protocol.CanReassembler()
+        got = [pkt.feed(f) for f in frs][-1]
+        if got is not None:  # a whole packet: the DBC's reading of its frames is the same bytes
+            assert _dbc_read(db, direction, frame_id, frs) == got
+            cmd = protocol.parse_request(got)[2] if direction == "request" else protocol.parse_response(got).cmd
+            names.add(protocol.PROTO.command(cmd).name)
+            packets[direction] += 1
+            frs.clear()
+    assert all(not f for _, f in streams.values())  # every frame belonged to a whole packet
+    assert packets["request"] == packets["response"] > 10
+    assert {"identify", "param_read", "capture_arm", "motion_start", "capture_read", "motion_stop"} <= names

@@ -75,6 +75,8 @@ def _check_outputs(out: Path, kind: str) -> dict:
         "board.csv",
         "model.npz",
         "model.csv",
+        "board.mf4",
+        "model.mf4",
         "compare.json",
         "index.html",
         "summary.json",
@@ -89,6 +91,9 @@ def _check_outputs(out: Path, kind: str) -> dict:
     board, model = Trace.load(out / "board.npz"), Trace.load(out / "model.npz")
     csv = Trace.load(out / "board.csv")
     assert np.array_equal(csv["omega_code"], board["omega_code"])  # the CSV is lossless for codes
+    mf4 = Trace.load(out / "board.mf4")
+    assert mf4.units == board.units and mf4.meta == board.meta and np.array_equal(mf4.t, board.t)
+    assert all(np.array_equal(mf4[n], board[n]) and mf4[n].dtype == board[n].dtype for n in board.names)
     n = 100 + 300  # pre + 30 ms at 10 kHz
     assert board["omega"].shape == (n,) and board.t[100] == 0.0
     assert board["omega_ref"][99] == 0 and board["omega_ref"][100] == pytest.approx(1000.0, abs=0.01)
@@ -215,6 +220,13 @@ def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
     pkts = [p for p in (re.feed(bytes(m.data)) for m in tx) if p is not None]
     assert pkts[0][2] == protocol.PROTO.command("identify").id and re.errors == 0
     assert len(pkts) == s["link_stats"]["tx_packets"]
+    # the same log read through the DBC (hil/dbc.py): a line per frame, each packet's command named
+    decoded = (out / "bus-can-decoded.txt").read_text().splitlines()
+    assert s["bus_decoded"] == "bus-can-decoded.txt" and len(decoded) == len(msgs)
+    assert sum("=> request " in ln for ln in decoded) == len(pkts)
+    assert sum("=> response " in ln for ln in decoded) == len(pkts)
+    assert "=> request identify node 1" in decoded[0] and "sf_cmd=identify" in decoded[0]
+    assert not any("not in the DBC" in ln or "does not parse" in ln for ln in decoded)
     assert s["flash"]["skipped"] is False
     capsys.readouterr()
     # a power cycle: the board now runs the image (identify reports it); a second run skips,

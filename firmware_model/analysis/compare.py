@@ -465,7 +465,7 @@ class TraceFileError(ValueError):
 
 
 def load_trace(path: str, what: str) -> Trace:
-    """The trace at ``path`` (.npz or .csv) checked for comparison (:func:`check_trace`);
+    """The trace at ``path`` (.npz, .csv or .mf4) checked for comparison (:func:`check_trace`);
     :class:`TraceFileError` naming the path and the reason otherwise."""
     if not Path(path).exists():
         raise TraceFileError(path, "no such file")

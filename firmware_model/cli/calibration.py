@@ -1,4 +1,5 @@
-"""``hilkit a2l``: the calibration tools' description of the board (hil/a2l.py).
+"""``hilkit a2l`` and ``hilkit dbc``: the calibration tools' descriptions of the board (hil/a2l.py,
+hil/dbc.py).
 
 Exit codes: 0 written; 2 bad input (spec, --out, --elf), one line naming it, nothing written;
 3 a tool (gcc, a2ltool) could not run or failed, nothing written.
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from firmware_model.build import load_params
 from firmware_model.cli.options import add_spec
-from firmware_model.inputs import InputError, output_file
+from firmware_model.inputs import Arg, InputError, output_file
 
 EXIT_TOOL = 3
 
@@ -41,8 +42,21 @@ def cmd_a2l(args) -> int:
     return 0
 
 
+def cmd_dbc(args) -> int:
+    from hil import dbc
+
+    out = output_file(args.out, "--out", ())
+    db = dbc.database((args.node,))
+    dbc.write(out, (args.node,))
+    ids = ", ".join(f"0x{m.frame_id:03X} {m.name}" for m in db.messages)
+    print(f"wrote: {out} ({out.stat().st_size} bytes: {ids})")
+    return 0
+
+
 def add_parser(sub) -> None:
-    """Add ``a2l`` to the ``hilkit`` subcommands ``sub``."""
+    """Add ``a2l`` and ``dbc`` to the ``hilkit`` subcommands ``sub``."""
+    from hil.protocol import NODE, PROTO
+
     p = sub.add_parser(
         "a2l",
         help="write the board's A2L (ASAM MCD-2 MC): parameters, loop state, XCP on CAN and SxI",
@@ -61,3 +75,16 @@ def add_parser(sub) -> None:
     )
     add_spec(p)
     p.set_defaults(func=cmd_a2l)
+
+    d = sub.add_parser(
+        "dbc",
+        help="write the DBC of the board's CAN frames (cantools), from hil/protocol.toml",
+        description="Write a DBC of every CAN frame the board sends or receives: the bench "
+        "protocol's request and response segments (frame type, packet header, command and status "
+        "names, bytes), generated from hil/protocol.toml with cantools.",
+    )
+    d.add_argument("--out", required=True, type=Path, metavar="FILE", help="the DBC file to write")
+    d.add_argument(
+        "--node", type=Arg(NODE), default=PROTO.node_default, help=f"the board's node (default {PROTO.node_default})"
+    )
+    d.set_defaults(func=cmd_dbc)

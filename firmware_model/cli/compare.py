@@ -55,12 +55,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "compare",
         help="compare two traces (reference A, under test B): metrics and an HTML report",
-        description="Align trace B (fixed point, C, VHDL, HIL log; .npz or .csv) on reference A "
+        description="Align trace B (fixed point, C, VHDL, HIL log; .npz, .csv or .mf4) on reference A "
         "(zero-order hold on the coarser time axis, after B's delay), print per-signal "
         "errors and write OUT/index.html, OUT/compare.json and a figure per signal.",
     )
-    p.add_argument("a", metavar="A", help="reference trace (.npz or .csv)")
-    p.add_argument("b", metavar="B", help="trace under test (.npz or .csv)")
+    p.add_argument("a", metavar="A", help="reference trace (.npz, .csv or .mf4)")
+    p.add_argument("b", metavar="B", help="trace under test (.npz, .csv or .mf4)")
     p.add_argument("--out", metavar="DIR", required=True, help="report folder (created)")
     p.add_argument(
         "--signals",

@@ -1,19 +1,32 @@
 """Trace: every recorded signal of a run on one time axis, with units.
 
 The simulator writes it; comparisons, plots and the HIL logs read it.  It
-saves to ``.npz`` (lossless, with units and metadata) and to CSV (a header
-row ``name [unit]``; metadata as ``# key: value`` comment lines).
+saves to ``.npz`` (lossless, with units and metadata), to CSV (a header
+row ``name [unit]``; metadata as ``# key: value`` comment lines) and to ASAM
+MDF 4 (``.mf4``, asammdf: what measurement tools read).
+
+MF4: one channel group on the master channel ``t`` (s), each signal one channel with
+its unit and its samples as they are (float64 stays float64, an integer code int64); a
+code signal (unit ``code (S,I,F)``, as a capture's ``omega_code``) carries the linear
+conversion ``value = code * 2**-F`` of its format, so a viewer shows the per-unit
+value and a reader gets the codes back raw.  A batch signal (n, batch) is the channels
+``name[0]`` ... ``name[batch-1]``; the metadata is JSON in the header comment.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import re
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+#: the unit of a signal of integer codes: ``code (S,I,F)``
+_CODE_UNIT = re.compile(r"^code \((\d+),(-?\d+),(\d+)\)$")
 
 
 @dataclass
@@ -63,6 +76,8 @@ class Trace:
         path = Path(path)
         if path.suffix == ".csv":
             return self._save_csv(path)
+        if path.suffix == ".mf4":
+            return self._save_mf4(path)
         # values Any: the keyword names are signals, never savez_compressed's own allow_pickle
         arrays: dict[str, Any] = {"t": self.t, **{f"s_{n}": v for n, v in self.signals.items()}}
         np.savez_compressed(path, **arrays, _units=json.dumps(self.units), _meta=json.dumps(self.meta))
@@ -82,11 +97,67 @@ class Trace:
             np.savetxt(f, data, delimiter=",", fmt="%.17g")
         return path
 
+    def _save_mf4(self, path: Path) -> Path:
+        from asammdf import MDF, Signal
+
+        sigs, batch = [], {}
+        for name, v in self.signals.items():
+            unit = self.units.get(name, "")
+            m = _CODE_UNIT.match(unit)
+            conv: dict[str, object] | None = (
+                {"a": 2.0 ** -int(m.group(3)), "b": 0.0} if m and v.dtype.kind in "iu" else None
+            )
+            cols = [(name, v)] if v.ndim == 1 else [(f"{name}[{k}]", v[:, k]) for k in range(v.shape[1])]
+            if v.ndim == 2:
+                batch[name] = v.shape[1]
+            for ch, x in cols:
+                sigs.append(Signal(np.ascontiguousarray(x), self.t, name=ch, unit=unit, conversion=conv))
+        mdf = MDF(version="4.10")
+        if sigs:
+            mdf.append(sigs, comment="hilkit trace")
+        mdf.header.comment = json.dumps({"meta": self.meta, "names": self.names, "batch": batch})
+        mdf.save(path, overwrite=True, compression=2)
+        mdf.close()
+        return path
+
+    @staticmethod
+    def _load_mf4(path: Path) -> Trace:
+        from asammdf import MDF
+
+        try:
+            mdf = MDF(path)
+        except Exception as e:  # asammdf raises what its parser meets (MdfException, struct, index ...)
+            raise ValueError(f"not an MF4 file ({type(e).__name__}: {e})") from None
+        try:
+            head = ET.fromstring(mdf.header.comment).findtext("TX") if mdf.header.comment.startswith("<") else None
+            info = json.loads(head or mdf.header.comment)
+            names, batch = info["names"], info["batch"]
+            chans = {}
+            t = np.zeros(0)
+            for ch in mdf.iter_channels(raw=True):
+                chans[ch.name] = ch
+                t = ch.timestamps
+            sig, units = {}, {}
+            for name in names:
+                if name in batch:
+                    cols = [chans[f"{name}[{k}]"] for k in range(batch[name])]
+                    sig[name] = np.stack([c.samples for c in cols], axis=1)
+                    units[name] = cols[0].unit
+                else:
+                    sig[name], units[name] = chans[name].samples, chans[name].unit
+        except (ET.ParseError, json.JSONDecodeError, TypeError, KeyError) as e:
+            raise ValueError(f"not a hilkit MF4 trace ({type(e).__name__}: {e})") from None
+        finally:
+            mdf.close()
+        return Trace(np.asarray(t, dtype=np.float64), sig, units, info["meta"])
+
     @staticmethod
     def load(path: str | Path) -> Trace:
         path = Path(path)
         if path.suffix == ".csv":
             return Trace._load_csv(path)
+        if path.suffix == ".mf4":
+            return Trace._load_mf4(path)
         with np.load(path, allow_pickle=False) as z:
             units = json.loads(str(z["_units"]))
             meta = json.loads(str(z["_meta"]))

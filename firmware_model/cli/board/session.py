@@ -125,7 +125,7 @@ def cmd_capture(args) -> int:
         raise InputError(
             "--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}"
         )
-    output_file(args.out, "--out", (".npz", ".csv"))  # before arming: the read-out must not be lost at the end
+    output_file(args.out, "--out", (".npz", ".csv", ".mf4"))  # before arming: the read-out must not be lost at the end
     level = option_code(params, args.trigger, args.level, "--level")
     step = (
         None
@@ -247,7 +247,7 @@ def add(bs) -> None:
     p.add_argument("--wait", type=TIMEOUT, default=10.0, help="seconds to wait for the trigger")
     p.add_argument("--step-velocity-rpm", type=FINITE, default=None, help="start a velocity step once armed")
     p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
-    p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz or .csv")
+    p.add_argument("--out", type=Path, default=Path("capture.npz"), help=".npz, .csv or .mf4 (ASAM MDF 4)")
     link_loss_option(
         p,
         "seconds the link may stay silent or down during the read-out: it reopens the link and "
