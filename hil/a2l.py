@@ -12,7 +12,8 @@ What it declares, each from its one definition:
   the ``mc_fw_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
   conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event;
 * the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node) with the
-  velocity-loop and current-loop EVENTs at the spec's rates.
+  velocity-loop and current-loop EVENTs at the spec's rates, and the commands the board's slave
+  answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI and DAQ are declared for the slave to come).
 
 Addresses are not computed here: each object carries a SYMBOL_LINK into the board image's one
 firmware instance (``mc_fw_board``, ``dsp_c/host/mc_fw_board.c``) and ``a2ltool -e ELF --update``
@@ -44,27 +45,9 @@ from .protocol import PROTO
 _NOT_INT64 = {"pos_div": "ULONG"}
 #: XCP TIME_UNIT codes (UNIT_1NS = 0 ...) and their length in ns, for an EVENT's cycle
 _TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
-#: what the board's XCP slave answers besides the mandatory CONNECT, DISCONNECT, GET_STATUS,
-#: SYNCH: the command set of issue 20 (calibration by DOWNLOAD, dynamic DAQ)
-_OPTIONAL_CMDS = (
-    "GET_ID",
-    "SET_MTA",
-    "UPLOAD",
-    "SHORT_UPLOAD",
-    "DOWNLOAD",
-    "FREE_DAQ",
-    "ALLOC_DAQ",
-    "ALLOC_ODT",
-    "ALLOC_ODT_ENTRY",
-    "SET_DAQ_PTR",
-    "WRITE_DAQ",
-    "SET_DAQ_LIST_MODE",
-    "START_STOP_DAQ_LIST",
-    "START_STOP_SYNCH",
-    "GET_DAQ_CLOCK",
-    "GET_DAQ_PROCESSOR_INFO",
-    "GET_DAQ_EVENT_INFO",
-)
+#: what the board's XCP slave (dsp_c/src/mc_xcp.c) answers besides the mandatory CONNECT,
+#: DISCONNECT, GET_STATUS, SYNCH; DOWNLOAD and the DAQ commands come with calibration and DAQ
+_OPTIONAL_CMDS = ("SET_MTA", "UPLOAD", "SHORT_UPLOAD")
 
 
 class A2lToolError(RuntimeError):

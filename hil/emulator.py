@@ -276,11 +276,14 @@ class EmulatedBoard:
         lib: ctypes.CDLL | None = None,
         flash: bytearray | mmap.mmap | FlashFile | None = None,
         plant: str = "ideal",
+        xcp_base: int = 0,
     ):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
-        (see the module doc)."""
+        (see the module doc).  ``xcp_base``: the XCP address of the firmware instance, the
+        A2L's (:func:`~firmware_model.sim.firmware.board_symbol_address` of the board image);
+        0: XCP addresses are offsets into ``mc_fw_t``."""
         if plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
         from firmware_model.build import load_params
@@ -288,6 +291,7 @@ class EmulatedBoard:
         self.params = params or load_params(None)
         self.lib = lib or firmware_lib()
         self.node = protocol.PROTO.node_default if node is None else node
+        self.xcp_base = xcp_base
         self.sample_hz = int(self.params.spec["rates"]["velocity_loop_hz"])
         self.dt = 1.0 / self.sample_hz
         self._mem = ctypes.create_string_buffer(self.lib.mc_fw_emu_sizeof())
@@ -310,6 +314,7 @@ class EmulatedBoard:
 
     def _boot(self) -> None:
         self.lib.mc_fw_emu_init(self.h, self.node, self.sample_hz)
+        self.lib.mc_fw_emu_xcp_base(self.h, self.xcp_base)
         self.lib.mc_fw_emu_boot(self.h, ctypes.cast(self.flash, ctypes.c_void_p), len(self.flash))
 
     def reset(self) -> None:

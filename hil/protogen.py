@@ -60,6 +60,8 @@ def render() -> str:
         f"#define MC_PROTO_CAN_REQUEST_BASE 0x{p.can_request_base:03X}u",
         f"#define MC_PROTO_CAN_RESPONSE_BASE 0x{p.can_response_base:03X}u",
         f"#define MC_PROTO_RESET_KEY 0x{p.reset_key:08X}u",
+        "/* XCP on CAN ([xcp]): master -> board on MASTER_BASE + node, board -> master on SLAVE_BASE + node */",
+        *(f"#define MC_PROTO_XCP_{k.upper()} {v}u" for k, v in p.xcp.items()),
         "#define MC_PROTO_REQ_HEADER 3u",
         "#define MC_PROTO_RSP_HEADER 4u",
         "#define MC_PROTO_CRC_SIZE 2u",

@@ -16,7 +16,7 @@ import cantools
 import numpy as np
 import pytest
 
-from firmware_model.build import load_params
+from firmware_model.build import identity, load_params
 from firmware_model.cli.hilkit import main
 from firmware_model.sim.firmware import BOARD_SYMBOL, board_image, loop_state_signals
 from firmware_model.sim.trace import Trace
@@ -368,3 +368,91 @@ def test_the_bus_of_a_board_session_decodes_through_the_dbc(board_session, tmp_p
     assert all(not f for _, f in streams.values())  # every frame belonged to a whole packet
     assert packets["request"] == packets["response"] > 10
     assert {"identify", "param_read", "capture_arm", "motion_start", "capture_read", "motion_stop"} <= names
+
+
+# --- XCP slave (dsp_c/src/mc_xcp.c) ------------------------------------------------------
+
+
+@pytest.mark.gcc
+def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
+    exe = gcc.build_exe([gcc.HOST / "mc_xcp_fuzz.c", gcc.DSP_C / "src" / "mc_xcp.c"], "mc_xcp_fuzz", sanitize=True)
+    for seed in (1, 2):
+        r = subprocess.run([str(exe), "1000000", str(seed)], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]
+        counts = dict(zip(*[iter(r.stdout.split())] * 2))
+        assert int(counts["packets"]) == 1_000_000
+        # every kind of answer happened, and many uploads were checked byte for byte
+        assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 10_000
+
+
+@pytest.mark.gcc
+def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
+    """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
+    CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
+    to the board's table, also after the bench protocol wrote a changed set."""
+    import logging
+
+    from pyxcp.config import create_application_from_config
+    from pyxcp.master import Master
+    from pyxcp.master.errorhandler import SystemExit as XcpFatal
+
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.host import Board
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    elf = board_image(params)
+    out = tmp_path / "board.a2l"
+    a2l.write(params, out, elf)
+    addr = {n: a for n, (kind, a, _) in _objects(out.read_text()).items() if kind == "CHARACTERISTIC"}
+    chan, node = f"xcp_{os.getpid()}", protocol.PROTO.node_default
+    x = protocol.PROTO.xcp
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf))
+    app = create_application_from_config(
+        {
+            "Transport": {
+                "CAN": {
+                    "interface": "virtual",
+                    "channel": chan,
+                    "can_id_master": x["can_id_master_base"] + node,
+                    "can_id_slave": x["can_id_slave_base"] + node,
+                }
+            }
+        },
+        log_level=logging.WARNING,
+    )
+
+    def read_table(xm) -> list[int]:
+        codes = []
+        for name in params.coefs:  # an int64 is 8 bytes: 7 + 1 in classical CAN's 8-byte CTOs
+            codes.append(
+                int.from_bytes(
+                    bytes(xm.shortUpload(7, addr[name])) + bytes(xm.shortUpload(1, addr[name] + 7)),
+                    "little",
+                    signed=True,
+                )
+            )
+        return codes
+
+    with BoardThread(board, [CanLink("virtual", chan)], speed=1.0):
+        with (
+            Master("can", config=app) as xm,
+            Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
+        ):
+            res = xm.connect()
+            assert (res.maxCto, res.maxDto) == (8, 8)
+            assert xm.getStatus().resourceProtectionStatus.calpag is False
+            assert read_table(xm) == board.params_table() == [c.code for c in params.coefs.values()]
+            xm.setMta(addr["pos_kp"])
+            assert int.from_bytes(bytes(xm.upload(7)) + bytes(xm.upload(1)), "little") == params.coefs["pos_kp"].code
+            changed = [c.code - (1 if c.runtime and c.code > 0 else 0) for c in params.coefs.values()]
+            assert host.write_params(changed, identity.build_hash32(params)) == len(changed)
+            assert read_table(xm) == board.params_table() == changed  # XCP sees the live table
+            # outside the firmware instance: refused with ERR_ACCESS_DENIED (pyxcp's error handler
+            # gives up on it: its own SystemExit, not the builtin)
+            with pytest.raises(XcpFatal) as e:
+                xm.shortUpload(4, board_symbol_address(elf) - 16)
+            assert "ERR_ACCESS_DENIED" in str(e.value.error_code)
+            assert read_table(xm) == changed  # and the session goes on
+            xm.disconnect()

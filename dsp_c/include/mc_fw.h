@@ -49,6 +49,7 @@
 #include "mc_proto.h"
 #include "mc_rcsmc.h"
 #include "mc_vel_pi.h"
+#include "mc_xcp.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -124,15 +125,23 @@ typedef struct {
 
     /* bootloader (mc_boot.c), NULL: none (flash commands answer not_ready) */
     mc_boot_t *boot;
+
+    /* XCP slave (mc_xcp.c) on CAN: its window is this mc_fw_t, read-only */
+    mc_xcp_t xcp;
 } mc_fw_t;
 
 /** Power-on state: default parameter table, loops off, capture idle, a boot log entry. */
 void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz);
 /** Attach the bootloader (after mc_boot_init): flash commands, the running image in identify. */
 void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot);
+/** The XCP address of this instance (the link address of the board's mc_fw_t, as the A2L has
+ * it): XCP address base + k is byte k of *fw.  0 after mc_fw_init. */
+void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base);
 /** Bytes received on the RS485 link. */
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
-/** One classical CAN frame received (frames on other ids are ignored). */
+/** One classical CAN frame received: the bench protocol's (MC_PROTO_CAN_REQUEST_BASE + node) or
+ * an XCP command (MC_PROTO_XCP_CAN_ID_MASTER_BASE + node, answered on ..._SLAVE_BASE + node);
+ * frames on other ids are ignored. */
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
 /** One velocity-loop period: theta (MC_FMT_POSITION) and omega (MC_FMT_OMEGA) measured;
  * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture. */

@@ -112,6 +112,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->cap_trig_t_us = 0;
     fw->log_next = 0;
     fw->boot = 0;
+    mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, 0);
     mc_fw_log(fw, MC_PROTO_EV_BOOT, (MC_FW_VERSION_MAJOR << 8) | MC_FW_VERSION_MINOR,
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
 }
@@ -677,9 +678,22 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
     }
 }
 
+void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base)
+{
+    mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
+}
+
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
 {
     int32_t r;
+    if (id == MC_PROTO_XCP_CAN_ID_MASTER_BASE + fw->node) {
+        mc_proto_byte_t res[MC_XCP_MAX_CTO];
+        uint32_t n = mc_xcp_command(&fw->xcp, d, dlc < MC_XCP_MAX_CTO ? dlc : MC_XCP_MAX_CTO, res);
+        if (n > 0u) {
+            mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, res, n);
+        }
+        return;
+    }
     if (id != MC_PROTO_CAN_REQUEST_BASE + fw->node) {
         return;
     }

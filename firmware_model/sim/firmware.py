@@ -44,6 +44,7 @@ differs only in DSP gains) are written at construction, so both twins start from
 from __future__ import annotations
 
 import ctypes
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,7 @@ from firmware_model.verify.cbridge import DSP_SOURCES
 
 SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
-FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
+FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", SRC / "mc_xcp.c", *DSP_SOURCES)
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
 EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 #: The board image: the firmware with one global instance, what a calibration tool addresses.
@@ -111,6 +112,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
         i32, u32, i64, u64, vp = ctypes.c_int32, ctypes.c_uint32, ctypes.c_int64, ctypes.c_uint64, ctypes.c_void_p
         sig_ = {
             "mc_fw_emu_sizeof": (u32, []),
+            "mc_fw_emu_xcp_base": (None, [vp, u32]),
             "mc_fw_emu_init": (None, [vp, u32, u32]),
             "mc_fw_emu_set_time_us": (None, [vp, u64]),
             "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
@@ -163,6 +165,20 @@ def board_image(params: Params | None = None) -> Path:
         )
     hz = int(p.spec["rates"]["velocity_loop_hz"])
     return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
+
+
+def board_symbol_address(elf: Path, symbol: str = BOARD_SYMBOL) -> int:
+    """The link address of ``symbol`` in ``elf`` (binutils' ``nm``, beside gcc): the XCP address
+    of the firmware instance an A2L made from ``elf`` points into."""
+    try:
+        out = subprocess.run(["nm", "--defined-only", str(elf)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise gcc.CBuildError(f"nm {elf}: {e}") from e
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == symbol:
+            return int(parts[0], 16)
+    raise ValueError(f"{elf}: no symbol {symbol}")
 
 
 def loop_state_signals(params: Params | None = None) -> list[tuple[str, str | None]]:

@@ -43,7 +43,18 @@ def cmd_emulate(args) -> int:
             flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
-    board = EmulatedBoard(params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant)
+    xcp_base, xcp_where = 0, "offsets into mc_fw_t"
+    if args.can:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
+        from firmware_model.sim.firmware import BOARD_SYMBOL, SpecMismatchError, board_image, board_symbol_address
+
+        try:
+            xcp_base = board_symbol_address(board_image(params))
+            xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X} as in hilkit a2l"
+        except SpecMismatchError:
+            xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
+    board = EmulatedBoard(
+        params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant, xcp_base=xcp_base
+    )
     links: list[PtyLink | CanLink] = []
     where: list[str] = []
     if port is not None:
@@ -60,6 +71,11 @@ def cmd_emulate(args) -> int:
         iface, _, chan = args.can.partition(":")
         links.append(CanLink(iface, chan, frame_gap_s=args.frame_gap_us * 1e-6))
         where.append(f"can={args.can} ids 0x{0x600 + args.node:03X}/0x{0x580 + args.node:03X}")
+        xcp = protocol.PROTO.xcp
+        where.append(
+            f"XCP 0x{xcp['can_id_master_base'] + args.node:03X}/0x{xcp['can_id_slave_base'] + args.node:03X} "
+            f"({xcp_where})"
+        )
     bt = BoardThread(board, links, speed=args.speed)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(

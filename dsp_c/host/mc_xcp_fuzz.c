@@ -1,0 +1,107 @@
+/*
+ * mc_xcp_fuzz.c -- random and mutated XCP command packets into mc_xcp_command (host-only; built
+ * with UBSan + ASan by tests/test_calibration.py): nothing may crash or read outside the window,
+ * every answer fits a CTO, every positive UPLOAD / SHORT_UPLOAD answer holds the window's bytes.
+ *
+ *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U"
+ */
+#include <stdio.h>
+#include <stdlib.h>
+
+#include "mc_xcp.h"
+
+#define WINDOW 300u
+#define BASE 0x9000u
+
+static uint32_t rng_state;
+
+static uint32_t rnd(void)
+{
+    rng_state ^= rng_state << 13;
+    rng_state ^= rng_state >> 17;
+    rng_state ^= rng_state << 5;
+    return rng_state;
+}
+
+int main(int argc, char **argv)
+{
+    /* exactly WINDOW bytes on the heap: ASan reports any read past them */
+    unsigned char *mem = (unsigned char *)malloc(WINDOW);
+    static const mc_proto_byte_t valid[][8] = {
+        { MC_XCP_CMD_CONNECT, 0 },
+        { MC_XCP_CMD_GET_STATUS },
+        { MC_XCP_CMD_SET_MTA, 0, 0, 0, 0x00, 0x90, 0, 0 },
+        { MC_XCP_CMD_UPLOAD, 7 },
+        { MC_XCP_CMD_SHORT_UPLOAD, 4, 0, 0, 0x28, 0x91, 0, 0 },
+        { MC_XCP_CMD_SYNCH },
+        { MC_XCP_CMD_DISCONNECT },
+    };
+    mc_xcp_t x;
+    mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
+    unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0;
+    uint32_t i;
+    if (argc != 3 || mem == NULL) {
+        fprintf(stderr, "usage: mc_xcp_fuzz N SEED\n");
+        return 2;
+    }
+    n_total = strtoul(argv[1], NULL, 10);
+    rng_state = (uint32_t)strtoul(argv[2], NULL, 10) | 1u;
+    for (i = 0; i < WINDOW; i++) {
+        mem[i] = (unsigned char)((i * 37u + 11u) & 0xFFu);
+    }
+    mc_xcp_init(&x, mem, WINDOW, BASE);
+    for (k = 0; k < n_total; k++) {
+        uint32_t n, r, kind = rnd() % 4u;
+        if (kind == 0u) { /* random bytes */
+            n = rnd() % 9u;
+            for (i = 0; i < n; i++) {
+                cto[i] = (mc_proto_byte_t)(rnd() & 0xFFu);
+            }
+        } else { /* a valid command, cut short or with bytes flipped, addresses near the window */
+            const mc_proto_byte_t *v = valid[rnd() % (sizeof valid / sizeof valid[0])];
+            n = 1u + rnd() % 8u;
+            for (i = 0; i < 8u; i++) {
+                cto[i] = v[i];
+            }
+            if (kind == 2u) {
+                uint32_t a = BASE - 16u + rnd() % (WINDOW + 32u);
+                cto[1] = (mc_proto_byte_t)(rnd() % 10u);
+                cto[4] = (mc_proto_byte_t)(a & 0xFFu);
+                cto[5] = (mc_proto_byte_t)((a >> 8) & 0xFFu);
+            } else if (kind == 3u) {
+                cto[rnd() % 8u] = (mc_proto_byte_t)(rnd() & 0xFFu);
+            }
+        }
+        r = mc_xcp_command(&x, cto, n, res);
+        if (r > MC_XCP_MAX_CTO) {
+            fprintf(stderr, "packet %lu: answer of %u bytes\n", k, r);
+            return 1;
+        }
+        if (r == 0u) {
+            continue;
+        }
+        answered++;
+        if (res[0] == MC_XCP_PID_RES) {
+            positive++;
+            if (n > 0u && (cto[0] == MC_XCP_CMD_SHORT_UPLOAD || cto[0] == MC_XCP_CMD_UPLOAD)) {
+                uint32_t a = x.mta - cto[1]; /* the MTA moved past the bytes read */
+                uploads++;
+                for (i = 0; i < cto[1]; i++) {
+                    if (res[1u + i] != mem[a - BASE + i]) {
+                        fprintf(stderr, "packet %lu: upload byte %u differs from the window\n", k, i);
+                        return 1;
+                    }
+                }
+            }
+        } else if (res[0] == MC_XCP_PID_ERR && r == 2u) {
+            errors++;
+        } else {
+            fprintf(stderr, "packet %lu: answer PID 0x%02X\n", k, (unsigned)res[0]);
+            return 1;
+        }
+    }
+    printf("packets %lu answered %lu positive %lu errors %lu uploads %lu\n", n_total, answered, positive, errors,
+           uploads);
+    free(mem);
+    return 0;
+}

@@ -1,0 +1,113 @@
+/*
+ * mc_xcp.c -- the XCP slave's command processor (see mc_xcp.h).
+ */
+#include "mc_xcp.h"
+
+void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
+{
+    x->connected = 0;
+    x->mta = base;
+    x->base = base;
+    x->size = size;
+    x->mem = mem;
+}
+
+static uint32_t mc_xcp_err(mc_proto_byte_t *res, uint32_t code)
+{
+    res[0] = MC_XCP_PID_ERR;
+    res[1] = (mc_proto_byte_t)code;
+    return 2u;
+}
+
+/* n bytes from XCP address a into res + 1 (the window's bytes, masked to 8 bits); the response
+ * length, or an error when [a, a + n) leaves the window or n does not fit one CTO */
+static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_byte_t *res)
+{
+    const unsigned char *m = (const unsigned char *)x->mem;
+    uint32_t off = a - x->base, i; /* modular: an address below base is a huge offset */
+    if (n == 0u || n > MC_XCP_MAX_CTO - 1u) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+    }
+    if (off >= x->size || n > x->size - off) {
+        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+    }
+    res[0] = MC_XCP_PID_RES;
+    for (i = 0; i < n; i++) {
+        res[1u + i] = (mc_proto_byte_t)(m[off + i] & 0xFFu);
+    }
+    return 1u + n;
+}
+
+uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
+{
+    uint32_t cmd, len;
+    if (n == 0u) {
+        return 0;
+    }
+    cmd = cto[0] & 0xFFu;
+    if (cmd == MC_XCP_CMD_CONNECT) {
+        if (n < 2u) {
+            return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+        }
+        x->connected = 1u;
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0;    /* RESOURCE: no CAL/PAG, DAQ, STIM, PGM yet */
+        res[2] = 0;    /* COMM_MODE_BASIC: Intel byte order, byte granularity, no block mode */
+        res[3] = MC_XCP_MAX_CTO;
+        mc_proto_put_u16(res + 4, MC_XCP_MAX_DTO);
+        res[6] = 1u;   /* protocol layer version 1.x */
+        res[7] = 1u;   /* transport layer version 1.x */
+        return 8u;
+    }
+    if (!x->connected) {
+        return 0; /* a disconnected slave is silent (XCP part 2, CONNECT) */
+    }
+    switch (cmd) {
+    case MC_XCP_CMD_DISCONNECT:
+        x->connected = 0;
+        res[0] = MC_XCP_PID_RES;
+        return 1u;
+    case MC_XCP_CMD_GET_STATUS:
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0; /* session status */
+        res[2] = 0; /* resource protection: nothing locked */
+        res[3] = 0;
+        mc_proto_put_u16(res + 4, 0); /* session configuration id */
+        return 6u;
+    case MC_XCP_CMD_SYNCH:
+        return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNCH);
+    case MC_XCP_CMD_SET_MTA:
+        if (n < 8u) {
+            return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+        }
+        if ((cto[3] & 0xFFu) != 0u) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* one address space: extension 0 */
+        }
+        x->mta = mc_proto_get_u32(cto + 4);
+        res[0] = MC_XCP_PID_RES;
+        return 1u;
+    case MC_XCP_CMD_UPLOAD:
+        if (n < 2u) {
+            return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+        }
+        len = mc_xcp_read(x, x->mta, cto[1] & 0xFFu, res);
+        if ((res[0] & 0xFFu) == MC_XCP_PID_RES) {
+            x->mta += cto[1] & 0xFFu;
+        }
+        return len;
+    case MC_XCP_CMD_SHORT_UPLOAD:
+        if (n < 8u) {
+            return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+        }
+        if ((cto[3] & 0xFFu) != 0u) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        len = mc_xcp_read(x, mc_proto_get_u32(cto + 4), cto[1] & 0xFFu, res);
+        if ((res[0] & 0xFFu) == MC_XCP_PID_RES) {
+            x->mta = mc_proto_get_u32(cto + 4) + (cto[1] & 0xFFu);
+        }
+        return len;
+    default:
+        return mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
+    }
+}
