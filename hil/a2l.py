@@ -313,7 +313,7 @@ def a2ltool() -> str:
         return str(here)
     path = shutil.which("a2ltool")
     if path is None:
-        raise A2lToolError("a2ltool not found (pip install a2ltool, or hilkit[calibration])")
+        raise A2lToolError("a2ltool not found (pip install 'hilkit[calibration]')")
     return path
 
 
