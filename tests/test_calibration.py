@@ -389,7 +389,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
 def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
     """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
     CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
-    to the board's table, also after the bench protocol wrote a changed set."""
+    to the board's table, also after the bench protocol wrote a changed set; a MEASUREMENT
+    (omega_ref) during a step."""
     import logging
 
     from pyxcp.config import create_application_from_config
@@ -455,4 +456,11 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
                 xm.shortUpload(4, board_symbol_address(elf) - 16)
             assert "ERR_ACCESS_DENIED" in str(e.value.error_code)
             assert read_table(xm) == changed  # and the session goes on
+            # a MEASUREMENT at its A2L address: the velocity reference of a running step
+            meas = {n: a for n, (kind, a, _) in _objects(out.read_text()).items() if kind == "MEASUREMENT"}
+            target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+            host.start("velocity", target)
+            word = bytes(xm.shortUpload(7, meas["omega_ref"])) + bytes(xm.shortUpload(1, meas["omega_ref"] + 7))
+            host.stop()
+            assert int.from_bytes(word, "little", signed=True) == target
             xm.disconnect()
