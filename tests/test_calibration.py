@@ -254,7 +254,7 @@ def test_a_batch_trace_round_trips_through_mf4(tmp_path):
     tr = Trace(
         t,
         {"omega": rng.normal(size=(500, 3)), "iq_ref_code": rng.integers(-(2**40), 2**40, size=500), "e_hist[0]": t},
-        {"omega": "rpm", "iq_ref_code": "code (1,1,30)", "e_hist[0]": "s"},
+        {"omega": "rpm", "iq_ref_code": "code (1,1,30)"},  # e_hist[0] without a unit entry
         {"batch": 3, "drives": [0, 1, 2]},
     )
     _same(Trace.load(tr.save(tmp_path / "batch.mf4")), tr)

@@ -115,7 +115,11 @@ class Trace:
         mdf = MDF(version="4.10")
         if sigs:
             mdf.append(sigs, comment="hilkit trace")
-        mdf.header.comment = json.dumps({"meta": self.meta, "names": self.names, "batch": batch})
+        # which signals have a unit entry at all (a channel always has a unit string)
+        with_unit = [n for n in self.names if n in self.units]
+        mdf.header.comment = json.dumps(
+            {"meta": self.meta, "names": self.names, "batch": batch, "with_unit": with_unit}
+        )
         mdf.save(path, overwrite=True, compression=2)
         mdf.close()
         return path
@@ -131,7 +135,7 @@ class Trace:
         try:
             head = ET.fromstring(mdf.header.comment).findtext("TX") if mdf.header.comment.startswith("<") else None
             info = json.loads(head or mdf.header.comment)
-            names, batch = info["names"], info["batch"]
+            names, batch, with_unit = info["names"], info["batch"], set(info["with_unit"])
             chans = {}
             t = np.zeros(0)
             for ch in mdf.iter_channels(raw=True):
@@ -141,10 +145,11 @@ class Trace:
             for name in names:
                 if name in batch:
                     cols = [chans[f"{name}[{k}]"] for k in range(batch[name])]
-                    sig[name] = np.stack([c.samples for c in cols], axis=1)
-                    units[name] = cols[0].unit
+                    sig[name], unit = np.stack([c.samples for c in cols], axis=1), cols[0].unit
                 else:
-                    sig[name], units[name] = chans[name].samples, chans[name].unit
+                    sig[name], unit = chans[name].samples, chans[name].unit
+                if name in with_unit:
+                    units[name] = unit
         except (ET.ParseError, json.JSONDecodeError, TypeError, KeyError) as e:
             raise ValueError(f"not a hilkit MF4 trace ({type(e).__name__}: {e})") from None
         finally:
