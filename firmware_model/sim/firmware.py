@@ -44,6 +44,7 @@ differs only in DSP gains) are written at construction, so both twins start from
 from __future__ import annotations
 
 import ctypes
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +53,7 @@ from firmware_model.build import identity
 from firmware_model.dsp._common import (
     coef_words,
     dsp_coef_names,
-    field_names,
+    field_signals,
     retuned,
     sig,
     state_to_words,
@@ -71,9 +72,13 @@ from firmware_model.verify.cbridge import DSP_SOURCES
 
 SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
-FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", *DSP_SOURCES)
+FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", SRC / "mc_xcp.c", *DSP_SOURCES)
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
 EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
+#: The board image: the firmware with one global instance, what a calibration tool addresses.
+BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c")
+#: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
+BOARD_SYMBOL = "mc_fw_board"
 
 #: motion_start arguments -> the firmware's codes (MC_FW_MODE_*, MC_FW_CTRL_* of mc_fw.h)
 MODES = {"position": 0, "velocity": 1}
@@ -81,8 +86,18 @@ CONTROLLERS = {"rcsmc": 0, "csmc": 1, "pi": 2}
 #: MC_PROTO_ERR_* returned by the motion functions (hil/protocol.toml [errors])
 ERR_OK, ERR_BAD_ARGUMENT, ERR_HASH_MISMATCH, ERR_BUSY, ERR_RANGE, ERR_NOT_READY = 0, 3, 4, 5, 6, 7
 
-#: loop_state scalars (mc_fw_t fields), then the block states: (prefix, model class)
-SCALARS = ("theta_ref", "omega_ref", "theta", "omega", "iq_ref", "sat", "pos_div")
+#: loop_state scalars (mc_fw_t fields) and the signal format of their codes (None: sat is -1, 0
+#: or 1, pos_div counts velocity periods), then the block states: (prefix, model class)
+SCALAR_SIGNALS = {
+    "theta_ref": "position",
+    "omega_ref": "omega",
+    "theta": "position",
+    "omega": "omega",
+    "iq_ref": "iq_ref",
+    "sat": None,
+    "pos_div": None,
+}
+SCALARS = tuple(SCALAR_SIGNALS)
 BLOCK_STATES = (("pos", mc_pos_pi), ("rcsmc", mc_rcsmc), ("csmc", mc_csmc), ("vel_pi", mc_vel_pi), ("eso", mc_eso))
 #: the velocity controller of each CONTROLLERS code (its BLOCK_STATES prefix)
 CONTROLLER_BLOCK = ("rcsmc", "csmc", "vel_pi")
@@ -99,6 +114,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
         i32, u32, i64, u64, vp = ctypes.c_int32, ctypes.c_uint32, ctypes.c_int64, ctypes.c_uint64, ctypes.c_void_p
         sig_ = {
             "mc_fw_emu_sizeof": (u32, []),
+            "mc_fw_emu_xcp_base": (None, [vp, u32]),
             "mc_fw_emu_init": (None, [vp, u32, u32]),
             "mc_fw_emu_set_time_us": (None, [vp, u64]),
             "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
@@ -137,13 +153,49 @@ class SpecMismatchError(ValueError):
     """The compiled firmware's coefficients (mc_params.h) are of another spec than the Params."""
 
 
+def board_image(params: Params | None = None) -> Path:
+    """The board image as an ELF with DWARF (``-g``), built by gcc on demand: the firmware with its
+    one instance :data:`BOARD_SYMBOL`, at the spec's velocity-loop rate.  It compiles the committed
+    ``mc_params.h``: Params of another build raise :class:`SpecMismatchError`."""
+    p = params or default_params()
+    c_hash = firmware_lib().mc_fw_emu_build_hash32()
+    if c_hash != identity.build_hash32(p):
+        raise SpecMismatchError(
+            f"the firmware sources hold dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x}, the spec "
+            f"{p.spec.path!s} is of build hash32 0x{identity.build_hash32(p):08x}: generate the header from "
+            "it (hilkit gen --spec) or give the image built from it"
+        )
+    hz = int(p.spec["rates"]["velocity_loop_hz"])
+    return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
+
+
+def board_symbol_address(elf: Path, symbol: str = BOARD_SYMBOL) -> int:
+    """The link address of ``symbol`` in ``elf`` (binutils' ``nm``, beside gcc): the XCP address
+    of the firmware instance an A2L made from ``elf`` points into."""
+    try:
+        out = subprocess.run(["nm", "--defined-only", str(elf)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise gcc.CBuildError(f"nm {elf}: {e}") from e
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == symbol:
+            return int(parts[0], 16)
+    raise ValueError(f"{elf}: no symbol {symbol}")
+
+
+def loop_state_signals(params: Params | None = None) -> list[tuple[str, str | None]]:
+    """(name, signal format of its codes or None) of the loop-state words, in
+    ``mc_fw_loop_state`` order; each name is also the ``mc_fw_t`` member path of the word."""
+    p = params or default_params()
+    out = list(SCALAR_SIGNALS.items())
+    for prefix, blk in block_set(p, tuple(coef_words(p).tolist())).items():
+        out += field_signals(blk.reset(1), f"{prefix}.")
+    return out
+
+
 def loop_state_names(params: Params | None = None) -> list[str]:
     """The names of the loop-state words, in ``mc_fw_loop_state`` order."""
-    p = params or default_params()
-    names = list(SCALARS)
-    for prefix, blk in block_set(p, tuple(coef_words(p).tolist())).items():
-        names += field_names(blk.reset(1), f"{prefix}.")
-    return names
+    return [name for name, _ in loop_state_signals(params)]
 
 
 _BLOCK_SETS: dict[tuple, tuple[Params, dict]] = {}
