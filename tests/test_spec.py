@@ -377,3 +377,26 @@ def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
         (tmp_path / "s.toml").write_text(text)
         tr = modes.run(sp, scenario.load(tmp_path / "s.toml"), "rcsmc", mode="fixed")
         assert all(np.isfinite(tr[n]).all() for n in ("omega", "i_q", "iq_ref", "theta"))
+
+
+def test_the_velocity_loop_at_20_khz_is_a_spec_choice(tmp_path):
+    """The paper's Note 4: velocity_loop_hz = 20 000 (with inv_g_ts = 1/(g Ts) in a format one
+    integer bit wider, docs/paper_gains.md §7b) derives, and the DSP then steps every PWM
+    period: its iq_ref word changes between consecutive periods, which at 10 kHz it never does."""
+    from firmware_model.sim import modes, scenario
+
+    text = _sub(r"^velocity_loop_hz = 10_000", "velocity_loop_hz = 20_000")
+    text = _sub(r"^inv_g_ts       = \{ sif = \[0, 7, 16\] \}", "inv_g_ts       = { sif = [0, 8, 15] }", text)
+    spec = tmp_path / "v20.toml"
+    spec.write_text(text, encoding="utf-8")
+    (tmp_path / "s.toml").write_text(SHORT)
+    sc = scenario.load(tmp_path / "s.toml")
+    for path in (spec, None):
+        sp = load(path) if path else load()
+        tr = modes.run(sp, sc, "rcsmc", mode="fixed")
+        iq = tr["dsp.iq_ref"]
+        odd = np.flatnonzero(np.diff(iq))  # periods n -> n+1 where the DSP's output changed
+        assert odd.size > 10, path
+        assert tr.meta["rates_hz"]["velocity_loop_hz"] == (20_000 if path else 10_000)
+        # at 10 kHz the DSP steps at even periods only: a change always lands on an odd n+1
+        assert (odd % 2 == 1).all() != bool(path), path
