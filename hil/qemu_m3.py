@@ -210,6 +210,7 @@ COUNT_SOURCES = (
     *FW_SOURCES,
     BOARD / "mc_bsp_startup.c",
     BOARD / "mc_bsp_count.c",
+    BSP / "mc_fw_hal_mute.c",
     BSP / "mc_plant_ideal.c",
 )
 #: the controllers mc_bsp_count.c steps, in its order (MC_FW_CTRL_*)

@@ -76,7 +76,7 @@ FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", SRC / "mc_
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
 EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 #: The board image: the firmware with one global instance, what a calibration tool addresses.
-BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c")
+BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c", gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c")
 #: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
 BOARD_SYMBOL = "mc_fw_board"
 

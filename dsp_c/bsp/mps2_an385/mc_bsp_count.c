@@ -23,20 +23,7 @@
 static mc_fw_t mc_bsp_count_fw;
 static uint64_t mc_bsp_count_steps;
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
-{
-    (void)hal;
-    (void)d;
-    (void)n;
-}
-
-void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
-{
-    (void)hal;
-    (void)id;
-    (void)d;
-    (void)dlc;
-}
+/* mc_fw_hal_uart_tx, mc_fw_hal_can_tx: dsp_c/bsp/mc_fw_hal_mute.c (no link) */
 
 uint64_t mc_fw_hal_time_us(void *hal)
 {
