@@ -228,8 +228,8 @@ def add_parser(sub) -> None:
         "--engine",
         choices=["compiled", "numpy"],
         default="compiled",
-        help="how fixed and sil run the bit-true models: compiled (each block's own step traced "
-        "into a numba kernel, cached on disk) or numpy (the models as written: the reference)",
+        help="how fixed and sil run the bit-true models: compiled (the closed loop, the blocks' own "
+        "steps traced, as one numba kernel cached on disk) or numpy (the models as written: the reference)",
     )
     sm.add_argument(
         "--gains",
