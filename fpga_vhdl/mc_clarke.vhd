@@ -11,10 +11,11 @@
 -- exact; one rounding (HALF_UP) to mc_fmt_i_alpha_beta_c, then SAT.  i_alpha
 -- is i_a resized (HALF_UP, SAT): exact for equal formats.
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
--- one pair per clock.  Cycle 1: the sum (i_a delayed); cycle 2: product,
--- rounding, saturation into the output registers.  Outputs hold while
--- out_valid = '0'.
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 5 cycles,
+-- one pair per clock.  Cycle 1: the sum (i_a delayed); cycles 2-4: the
+-- exact product on 18x18 multipliers (mc_mult); cycle 5: rounding,
+-- saturation into the output registers (every stage closes at 100 MHz with
+-- margin: hilkit fpga timing).  Outputs hold while out_valid = '0'.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -44,16 +45,36 @@ architecture rtl of mc_clarke is
   constant k_c       : std_logic_vector(mc_fix_width(k_fmt_c) - 1 downto 0) := mc_clarke_inv_sqrt3_c;
   constant b2_fmt_c  : mc_fix_fmt_t := mc_fix_shift_fmt(in_fmt_c, 1);
   constant s_fmt_c   : mc_fix_fmt_t := mc_fix_add_fmt(in_fmt_c, b2_fmt_c);
+  constant p_fmt_c   : mc_fix_fmt_t := mc_fix_mult_fmt(s_fmt_c, k_fmt_c);   -- the exact product
+  constant sw_c      : natural := mc_fix_width(s_fmt_c);
+  constant kw_c      : natural := mc_fix_width(k_fmt_c) + 1 - k_fmt_c.s;    -- k as a signed operand
 
   subtype in_word_t  is std_logic_vector(mc_fix_width(in_fmt_c) - 1 downto 0);
   subtype out_word_t is std_logic_vector(mc_fix_width(out_fmt_c) - 1 downto 0);
 
-  signal a_r             : in_word_t;
-  signal s_r             : std_logic_vector(mc_fix_width(s_fmt_c) - 1 downto 0);
-  signal v1_r            : std_logic := '0';
+  -- k as a signed multiplier operand (an unsigned code zero-extended)
+  function k_op return signed is
+  begin
+    if k_fmt_c.s = 1 then
+      return signed(k_c);
+    end if;
+    return signed('0' & k_c);
+  end function;
+  constant k_op_c : signed(kw_c - 1 downto 0) := k_op;
+
+  type a_pipe_t is array (1 to 4) of in_word_t;
+  signal a_r             : a_pipe_t;                          -- i_a, delayed with the product
+  signal s_r             : std_logic_vector(sw_c - 1 downto 0);
+  signal p               : signed(sw_c + kw_c - 1 downto 0);  -- s_r k, 3 clocks later
+  signal v_r             : std_logic_vector(1 to 4) := (others => '0');
   signal alpha_r, beta_r : out_word_t := (others => '0');
-  signal v2_r            : std_logic := '0';
+  signal v5_r            : std_logic := '0';
 begin
+
+  -- stages 2-4: the exact product s k (mc_mult)
+  u_mult : entity work.mc_mult
+    generic map (a_w => sw_c, b_w => kw_c)
+    port map (clk => clk, a => signed(s_r), b => k_op_c, p => p);
 
   p_reg : process (clk)
     variable b2_v : std_logic_vector(mc_fix_width(b2_fmt_c) - 1 downto 0);
@@ -61,25 +82,27 @@ begin
     if rising_edge(clk) then
       -- stage 1: exact i_a + 2 i_b
       if in_valid = '1' then
-        b2_v := mc_fix_shift(i_b, in_fmt_c, 1, b2_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        s_r  <= mc_fix_add(i_a, in_fmt_c, b2_v, b2_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        a_r  <= i_a;
+        b2_v   := mc_fix_shift(i_b, in_fmt_c, 1, b2_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        s_r    <= mc_fix_add(i_a, in_fmt_c, b2_v, b2_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        a_r(1) <= i_a;
       end if;
-      v1_r <= in_valid;
-      -- stage 2: times 1/sqrt(3), round, saturate
-      if v1_r = '1' then
-        beta_r  <= mc_fix_mult(s_r, s_fmt_c, k_c, k_fmt_c, out_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        alpha_r <= mc_fix_resize(a_r, in_fmt_c, out_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      a_r(2 to 4) <= a_r(1 to 3);
+      v_r <= in_valid & v_r(1 to 3);
+      -- stage 5: the product rounded, saturated (mc_fix_mult's rounding of its exact product)
+      if v_r(4) = '1' then
+        beta_r  <= mc_fix_resize(std_logic_vector(p(mc_fix_width(p_fmt_c) - 1 downto 0)), p_fmt_c, out_fmt_c,
+                                 mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        alpha_r <= mc_fix_resize(a_r(4), in_fmt_c, out_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
       end if;
-      v2_r <= v1_r;
+      v5_r <= v_r(4);
       if rst = '1' then
-        v1_r <= '0';
-        v2_r <= '0';
+        v_r  <= (others => '0');
+        v5_r <= '0';
       end if;
     end if;
   end process p_reg;
 
-  out_valid <= v2_r;
+  out_valid <= v5_r;
   i_alpha   <= alpha_r;
   i_beta    <= beta_r;
 

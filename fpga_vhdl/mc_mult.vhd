@@ -1,0 +1,99 @@
+-- mc_mult: an exact signed product a * b in three pipeline stages, built
+-- from 18x18 embedded multipliers (the EP2C20's and the ECP5's MULT18).
+--
+-- No model of its own: it computes the exact product that mc_fix_mult
+-- rounds (the blocks then round and saturate it in a stage of their own),
+-- so a block using it is bit-true to its model with mc_mult_latency_c more
+-- cycles of latency.
+--
+-- Each operand is cut into digits of 17 bits, unsigned, and a signed top
+-- digit of at most 18 bits (a_w <= 35, b_w <= 35: at most two digits each),
+-- so every digit product is one 18x18 signed multiplier:
+--   stage 1: the digit products, each into its register (the multiplier's
+--            output register: nothing but routing before and after it);
+--   stage 2: per digit j of b, the digit products of a summed (one add);
+--   stage 3: the sums of the digits of b (one add) into the product register.
+-- An operand of one digit skips an add, never a stage: the latency is
+-- mc_mult_latency_c whatever the widths, one product per clock.
+--
+-- Scaling and overflow: exact (p has a_w + b_w bits).
+
+library ieee;
+use ieee.std_logic_1164.all;
+use ieee.numeric_std.all;
+
+entity mc_mult is
+  generic (
+    a_w : positive;   -- signed operand widths, at most 35 bits each
+    b_w : positive
+  );
+  port (
+    clk : in  std_logic;
+    a   : in  signed(a_w - 1 downto 0);
+    b   : in  signed(b_w - 1 downto 0);
+    p   : out signed(a_w + b_w - 1 downto 0)   -- a * b, mc_mult_latency_c (3) clocks later
+  );
+end entity mc_mult;
+
+architecture rtl of mc_mult is
+  constant d_c  : natural := 17;                       -- bits of a low digit
+  constant na_c : natural := (maximum(a_w, 2) - 2) / d_c + 1;
+  constant nb_c : natural := (maximum(b_w, 2) - 2) / d_c + 1;
+  constant pw_c : natural := a_w + b_w;
+
+  -- digit k of x (width w): the low ones zero-extended by a sign bit, the top one signed
+  function digit(x : signed; w, n, k : natural) return signed is
+    variable r : signed(18 downto 0) := (others => '0');
+  begin
+    if n = 1 then
+      r := resize(x, 19);
+    elsif k = 0 then
+      r := signed(resize(unsigned(x(d_c - 1 downto 0)), 19));
+    else
+      r := resize(x(w - 1 downto d_c), 19);
+    end if;
+    return r(17 downto 0);
+  end function;
+
+  type pp_t is array (0 to 3) of signed(35 downto 0);
+  signal pp_r   : pp_t := (others => (others => '0'));
+  signal q0_r   : signed(pw_c - 1 downto 0) := (others => '0');
+  signal q1_r   : signed(pw_c - 1 downto 0) := (others => '0');
+  signal p_r    : signed(pw_c - 1 downto 0) := (others => '0');
+begin
+
+  assert a_w <= 2 * d_c + 1 and b_w <= 2 * d_c + 1
+    report "mc_mult: operands of at most 35 bits (two digits)" severity failure;
+
+  p_reg : process (clk)
+    variable s_v : signed(pw_c + 36 downto 0);
+  begin
+    if rising_edge(clk) then
+      -- stage 1: the digit products (i: digit of a, j: digit of b at pp_r(2 j + i))
+      for j in 0 to nb_c - 1 loop
+        for i in 0 to na_c - 1 loop
+          pp_r(2 * j + i) <= digit(a, a_w, na_c, i) * digit(b, b_w, nb_c, j);
+        end loop;
+      end loop;
+      -- stage 2: the digits of a summed, per digit of b
+      if na_c = 1 then
+        q0_r <= resize(pp_r(0), pw_c);
+        q1_r <= resize(pp_r(2), pw_c);
+      else
+        s_v  := resize(pp_r(0), s_v'length) + shift_left(resize(pp_r(1), s_v'length), d_c);
+        q0_r <= s_v(pw_c - 1 downto 0);
+        s_v  := resize(pp_r(2), s_v'length) + shift_left(resize(pp_r(3), s_v'length), d_c);
+        q1_r <= s_v(pw_c - 1 downto 0);
+      end if;
+      -- stage 3: the product
+      if nb_c = 1 then
+        p_r <= q0_r;
+      else
+        p_r <= q0_r + shift_left(q1_r, d_c);
+      end if;
+    end if;
+  end process p_reg;
+
+  p <= p_r;
+
+end architecture rtl;
