@@ -23,11 +23,12 @@
 -- reader needs no array access.  With axes_g = 1 the axis port may be left
 -- open (its default is axis 0).
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 5 cycles,
 -- one count per clock (of any axes in any order).  Cycle 1: the state update
 -- of the selected bank (history, position: the only loop, one adder), the
--- angle product and the W-step difference into registers; cycle 2: the
--- speed product, rounding and saturation, and the output registers.
+-- angle product and the W-step difference into registers; cycles 2-4: the
+-- exact speed product (mc_mult); cycle 5: its rounding and saturation, and
+-- the output registers.
 -- Outputs hold while out_valid = '0'.
 
 library ieee;
@@ -84,12 +85,35 @@ architecture rtl of mc_encoder is
   signal dw_r       : d_word_t;
   signal pos1_r     : pos_word_t;
   signal v1_r       : std_logic := '0';
-  -- stage 2 (outputs)
+  -- stages 2-4: the speed product (mc_mult), the angle and position delayed with it
+  constant g_fmt_c  : mc_fix_fmt_t := mc_enc_speed_gain_fmt_c;
+  constant gw_c     : natural := mc_fix_width(g_fmt_c) + 1 - g_fmt_c.s;   -- the gain as a signed operand
+  constant dw_c     : natural := mc_fix_width(d_fmt_c);
+  constant p_fmt_c  : mc_fix_fmt_t := mc_fix_mult_fmt(g_fmt_c, d_fmt_c);   -- the exact product
+  function g_op return signed is
+  begin
+    if g_fmt_c.s = 1 then
+      return signed(mc_enc_speed_gain_c);
+    end if;
+    return signed('0' & mc_enc_speed_gain_c);
+  end function;
+  constant g_op_c   : signed(gw_c - 1 downto 0) := g_op;
+  signal p          : signed(gw_c + dw_c - 1 downto 0);
+  type th_pipe_t  is array (2 to 4) of th_word_t;
+  type pos_pipe_t is array (2 to 4) of pos_word_t;
+  signal thp_r      : th_pipe_t;
+  signal posp_r     : pos_pipe_t;
+  signal vp_r       : std_logic_vector(2 to 4) := (others => '0');
+  -- stage 5 (outputs)
   signal th_r       : th_word_t := (others => '0');
   signal w_r        : w_word_t := (others => '0');
   signal pos_r      : pos_word_t := (others => '0');
   signal v2_r       : std_logic := '0';
 begin
+
+  u_mult : entity work.mc_mult
+    generic map (a_w => gw_c, b_w => dw_c)
+    port map (clk => clk, a => g_op_c, b => signed(dw_r), p => p);
 
   assert c_fmt_c.s = 0 and c_fmt_c.i = 0 and c_fmt_c.f = mc_encoder_bits_c
          and pos_fmt_c.s = 1 and pos_fmt_c.f = c_fmt_c.f
@@ -143,19 +167,24 @@ begin
                              mc_fix_rnd_floor, mc_fix_ovf_wrap);
       end if;
       v1_r <= in_valid when unsigned(axis) < axes_g else '0';
-      -- stage 2: the speed, the output registers
-      if v1_r = '1' then
-        w_r   <= mc_fix_mult(mc_enc_speed_gain_c, mc_enc_speed_gain_fmt_c, dw_r, d_fmt_c, w_fmt_c,
-                             mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        th_r  <= th1_r;
-        pos_r <= pos1_r;
+      -- stages 2-4: the product; the angle and position delayed with it
+      thp_r  <= th1_r & thp_r(2 to 3);
+      posp_r <= pos1_r & posp_r(2 to 3);
+      vp_r   <= v1_r & vp_r(2 to 3);
+      -- stage 5: the speed (mc_fix_mult's rounding of the exact product), the output registers
+      if vp_r(4) = '1' then
+        w_r   <= mc_fix_resize(std_logic_vector(p(mc_fix_width(p_fmt_c) - 1 downto 0)), p_fmt_c, w_fmt_c,
+                               mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        th_r  <= thp_r(4);
+        pos_r <= posp_r(4);
       end if;
-      v2_r <= v1_r;
+      v2_r <= vp_r(4);
       if rst = '1' then
         hist_r     <= (others => '0');
         primed_r   <= (others => '0');
         position_r <= (others => '0');
         v1_r       <= '0';
+        vp_r       <= (others => '0');
         v2_r       <= '0';
       end if;
     end if;
