@@ -13,9 +13,12 @@
 -- neighbour difference), the product and the sum exact; one rounding
 -- (HALF_UP) to mc_fmt_sin_cos_c, then SAT.
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 2 cycles,
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 5 cycles,
 -- one angle per clock.  Cycle 1: the four table reads (synchronous ROM);
--- cycle 2: interpolation, rounding, saturation into the output registers.
+-- cycle 2: the table words registered (the ROM's output register); cycle 3:
+-- the steps T1 - T0; cycle 4: the products step * r (one 18x18 multiplier
+-- each, into its output register); cycle 5: T0 + product, rounding,
+-- saturation into the output registers.
 -- Outputs hold while out_valid = '0'.
 
 library ieee;
@@ -73,22 +76,34 @@ architecture rtl of mc_sincos is
   subtype t_word_t is std_logic_vector(mc_fix_width(t_fmt_c) - 1 downto 0);
   subtype y_word_t is std_logic_vector(mc_fix_width(y_fmt_c) - 1 downto 0);
 
-  function interp(t0, t1 : t_word_t; r : std_logic_vector) return y_word_t is
-    variable d_v : std_logic_vector(mc_fix_width(d_fmt_c) - 1 downto 0);
-    variable p_v : std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
+  subtype d_word_t is std_logic_vector(mc_fix_width(d_fmt_c) - 1 downto 0);
+  subtype p_word_t is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
+  subtype r_word_t is std_logic_vector(frac_bits_c - 1 downto 0);
+
+  -- the exact product of a step and the fraction (mc_fix_mult, exact format: no rounding)
+  function prod(d : d_word_t; r : r_word_t) return p_word_t is
   begin
-    d_v := mc_fix_sub(t1, t_fmt_c, t0, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);  -- exact
-    p_v := mc_fix_mult(d_v, d_fmt_c, r, r_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);  -- exact
-    return mc_fix_add(t0, t_fmt_c, p_v, p_fmt_c, y_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+    return mc_fix_mult(d, d_fmt_c, r, r_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
   end function;
 
-  -- stage 1: table entries and fraction
-  signal s0_r, s1_r, c0_r, c1_r : t_word_t;
-  signal r_r                    : std_logic_vector(frac_bits_c - 1 downto 0);
-  signal v1_r                   : std_logic := '0';
-  -- stage 2: outputs
-  signal sin_r, cos_r           : y_word_t := (others => '0');
-  signal v2_r                   : std_logic := '0';
+  -- stage 1: table entries and fraction (the synchronous ROM reads)
+  signal s0_r, s1_r, c0_r, c1_r     : t_word_t;
+  signal r_r                        : r_word_t;
+  signal v1_r                       : std_logic := '0';
+  -- stage 2: the table words registered
+  signal s0b_r, s1b_r, c0b_r, c1b_r : t_word_t;
+  signal rb_r                       : r_word_t;
+  -- stage 3: the steps
+  signal ds_r, dc_r                 : d_word_t;
+  signal s0c_r, c0c_r               : t_word_t;
+  signal rc_r                       : r_word_t;
+  -- stage 4: the products
+  signal ps_r, pc_r                 : p_word_t;
+  signal s0d_r, c0d_r               : t_word_t;
+  signal v_r                        : std_logic_vector(2 to 4) := (others => '0');
+  -- stage 5: outputs
+  signal sin_r, cos_r               : y_word_t := (others => '0');
+  signal v2_r                       : std_logic := '0';
 
 begin
 
@@ -112,14 +127,33 @@ begin
         r_r  <= theta_elec(frac_bits_c - 1 downto 0);
       end if;
       v1_r <= in_valid;
-      -- stage 2
-      if v1_r = '1' then
-        sin_r <= interp(s0_r, s1_r, r_r);
-        cos_r <= interp(c0_r, c1_r, r_r);
+      -- stage 2: the words registered
+      s0b_r <= s0_r;
+      s1b_r <= s1_r;
+      c0b_r <= c0_r;
+      c1b_r <= c1_r;
+      rb_r  <= r_r;
+      -- stage 3: the exact steps T1 - T0
+      ds_r  <= mc_fix_sub(s1b_r, t_fmt_c, s0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      dc_r  <= mc_fix_sub(c1b_r, t_fmt_c, c0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      s0c_r <= s0b_r;
+      c0c_r <= c0b_r;
+      rc_r  <= rb_r;
+      -- stage 4: the exact products
+      ps_r  <= prod(ds_r, rc_r);
+      pc_r  <= prod(dc_r, rc_r);
+      s0d_r <= s0c_r;
+      c0d_r <= c0c_r;
+      v_r   <= v1_r & v_r(2 to 3);
+      -- stage 5: T0 + product, one rounding, saturation
+      if v_r(4) = '1' then
+        sin_r <= mc_fix_add(s0d_r, t_fmt_c, ps_r, p_fmt_c, y_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        cos_r <= mc_fix_add(c0d_r, t_fmt_c, pc_r, p_fmt_c, y_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
       end if;
-      v2_r <= v1_r;
+      v2_r <= v_r(4);
       if rst = '1' then
         v1_r <= '0';
+        v_r  <= (others => '0');
         v2_r <= '0';
       end if;
     end if;

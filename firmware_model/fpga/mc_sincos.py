@@ -59,14 +59,15 @@ class mc_sincos(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     paper's spec 7.58e-6 + 4.71e-6 + 7.63e-6 = 1.99e-5 (1.31 lsb).  The same
     for cos.  :meth:`error_bound` computes it from the spec.
 
-    Pipeline (VHDL): 2 cycles, one angle per clock.  Cycle 1 reads the four
-    table entries (synchronous ROM reads); cycle 2 interpolates, rounds and
+    Pipeline (VHDL): 5 cycles, one angle per clock.  Cycle 1 reads the four
+    table entries (synchronous ROM reads); cycle 2 registers them; cycle 3
+    forms the steps, cycle 4 the products; cycle 5 adds, rounds and
     saturates.
     """
 
     INPUTS = (("theta_elec", "theta_elec"),)
     OUTPUTS = (("sin", "sin_cos"), ("cos", "sin_cos"))
-    LATENCY = 2
+    LATENCY = 5
     II = 1
 
     def __init__(self, params=None) -> None:
