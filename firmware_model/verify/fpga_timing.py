@@ -246,7 +246,7 @@ def place_entity(
     clock_hz = clock_hz or fpga_clock_hz()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    verilog = ghdl_verilog(entity, generics, out / "core.v", replace=replace)
+    verilog = ghdl_verilog(entity, generics, out / "core.v", replace=replace, signed_products=True)
     (out / "shell.v").write_text(shell_verilog(entity, ports(verilog, entity)))
     t1 = time.monotonic()
     script = YOSYS_SCRIPT.format(

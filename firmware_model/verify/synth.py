@@ -8,6 +8,13 @@ emits, so that every yosys (Debian's 0.23 for the resource count of
 
 * ``abs`` is written as a VHDL line: rewritten as a Verilog conditional;
 * the VHDL assertions become ``$fatal`` tasks (no hardware): dropped;
+* (``signed_products``) a signed VHDL product is written as an unsigned
+  multiplication of its operands sign-extended to the product's width
+  (``assign n = a_sext * b_sext; // smul``): the same low bits as the
+  signed product of the same words, which is how it is rewritten
+  (``$signed(a_sext) * $signed(b_sext)``), so that yosys sees through the
+  copies of the sign bits and maps an 18x18 signed product to one MULT18
+  without the correction adders of an unsigned one;
 * each VHDL ``case`` becomes ``always @* case (sel)`` over a one-hot selector
   with one branch per choice and **no default**.  The selector is one-hot by
   construction (GHDL decodes the exhaustive choices), so the missing branch
@@ -59,7 +66,7 @@ def compile_order(fpga_dir: Path | None = None, replace: dict[str, Path] | None 
     return files
 
 
-def fix_verilog(text: str) -> str:
+def fix_verilog(text: str, signed_products: bool = False) -> str:
     """GHDL 2.0's Verilog made readable by yosys, with the same hardware (module docstring)."""
     text = re.sub(
         r"^(\s*)(\w+) <= std_logic_vector\(abs \$signed\((\w+)\)\);",
@@ -68,6 +75,10 @@ def fix_verilog(text: str) -> str:
         flags=re.MULTILINE,
     )
     text = re.sub(r"^\s*always @\*\n\s*if \([^\n]*\)\n\s*\$fatal\([^\n]*\);\n", "", text, flags=re.MULTILINE)
+    if signed_products:
+        text = re.sub(
+            r"^(\s*assign \w+ = )(\w+) \* (\w+); // smul$", r"\1$signed(\2) * $signed(\3); // smul", text, flags=re.M
+        )
     return _case_defaults(text)
 
 
@@ -88,6 +99,7 @@ def ghdl_verilog(
     out: Path | None = None,
     replace: dict[str, Path] | None = None,
     fpga_dir: Path | None = None,
+    signed_products: bool = False,
 ) -> str:
     """The repaired Verilog netlist of ``entity`` (written to ``out`` too when given)."""
     gargs = [f"-g{k}={v}" for k, v in (generics or {}).items()]
@@ -111,7 +123,7 @@ def ghdl_verilog(
     )
     if proc.returncode != 0:
         raise RuntimeError(f"ghdl --synth {entity} failed:\n{proc.stderr[-3000:]}")
-    text = fix_verilog(proc.stdout)
+    text = fix_verilog(proc.stdout, signed_products)
     if out is not None:
         out.write_text(text)
     return text
