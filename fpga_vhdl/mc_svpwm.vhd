@@ -21,10 +21,12 @@
 -- exact value -- then clamped to [0, P].  All words w_c bits, wide enough
 -- for any input code (no wrap anywhere).
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 4 cycles,
--- one vector per clock.  Cycle 1: the products X, Y; cycle 2: a, b, c;
--- cycle 3: max + min; cycle 4: rounding and clamping into the output
--- registers.  Outputs hold while out_valid = '0'.
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 8 cycles,
+-- one vector per clock.  Cycles 1-3: the products X, Y (mc_mult); cycle 4:
+-- a, b, c; cycle 5: the three pairwise compares, and 2x + K per phase;
+-- cycle 6: max + min (selected by the compares); cycle 7: 2x + K - max -
+-- min; cycle 8: rounding and clamping into the output registers.  Outputs
+-- hold while out_valid = '0'.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -79,63 +81,91 @@ architecture rtl of mc_svpwm is
     return std_logic_vector(resize(unsigned(q), wo_c));
   end function;
 
-  signal x_r, y_r             : word_t := (others => '0');
+  -- the products' operands (an unsigned code zero-extended) and results
+  constant gop_c : signed(wg_c downto 0) := g_c(wg_c downto 0);
+  constant pop_c : signed(wp_c downto 0) := p_c(wp_c downto 0);
+  signal xp    : signed(wv_c + wg_c downto 0);   -- G A, 3 clocks after the input
+  signal yp    : signed(wv_c + wp_c downto 0);   -- P B
+  signal vp_r  : std_logic_vector(1 to 3) := (others => '0');
+
   signal a_r, b_r, c_r        : word_t := (others => '0');
-  signal a3_r, b3_r, c3_r     : word_t := (others => '0');
+  signal ab_r, ac_r, bc_r     : std_logic := '0';            -- b > a, c > a, c > b
+  signal a6_r, b6_r, c6_r     : word_t := (others => '0');
+  signal a7_r, b7_r, c7_r     : word_t := (others => '0');   -- 2x + K
   signal mm_r                 : word_t := (others => '0');
-  signal v1_r, v2_r, v3_r     : std_logic := '0';
-  signal v4_r                 : std_logic := '0';
+  signal na_r, nb_r, nc_r     : word_t := (others => '0');   -- 2x - max - min + K
+  signal v4_r, v5_r, v6_r, v7_r : std_logic := '0';
+  signal v8_r                 : std_logic := '0';
   signal ca_r, cb_r, cc_r     : std_logic_vector(wo_c - 1 downto 0) := (others => '0');
 begin
 
+  -- cycles 1-3: exact products X = G A, Y = P B (Y's 2**Fg is wiring)
+  u_x : entity work.mc_mult
+    generic map (a_w => wv_c, b_w => wg_c + 1)
+    port map (clk => clk, a => signed(v_alpha), b => gop_c, p => xp);
+  u_y : entity work.mc_mult
+    generic map (a_w => wv_c, b_w => wp_c + 1)
+    port map (clk => clk, a => signed(v_beta), b => pop_c, p => yp);
+
   p_reg : process (clk)
-    variable mx, mn : word_t;
+    variable x_v, y_v, mx, mn : word_t;
   begin
     if rising_edge(clk) then
-      -- stage 1: exact products X = G A, Y = P B 2**Fg
-      if in_valid = '1' then
-        x_r <= resize(signed(v_alpha) * g_c(wg_c downto 0), w_c);
-        y_r <= shift_left(resize(signed(v_beta) * p_c(wp_c downto 0), w_c), fg_c);
+      vp_r <= in_valid & vp_r(1 to 2);
+      -- cycle 4: the phase values (a + b + c = 0)
+      if vp_r(3) = '1' then
+        x_v := resize(xp, w_c);
+        y_v := shift_left(resize(yp, w_c), fg_c);
+        a_r <= shift_left(x_v, 1);
+        b_r <= y_v - x_v;
+        c_r <= -x_v - y_v;
       end if;
-      v1_r <= in_valid;
-      -- stage 2: the phase values (a + b + c = 0)
-      if v1_r = '1' then
-        a_r <= shift_left(x_r, 1);
-        b_r <= y_r - x_r;
-        c_r <= -x_r - y_r;
+      v4_r <= vp_r(3);
+      -- cycle 5: the compares of max and min
+      ab_r <= '1' when b_r > a_r else '0';
+      ac_r <= '1' when c_r > a_r else '0';
+      bc_r <= '1' when c_r > b_r else '0';
+      a6_r <= a_r;
+      b6_r <= b_r;
+      c6_r <= c_r;
+      v5_r <= v4_r;
+      -- cycle 6: max + min (the zero sequence, times -2); ties select equal values
+      if ab_r = '1' then
+        mx := c6_r when bc_r = '1' else b6_r;
+        mn := c6_r when ac_r = '0' else a6_r;
+      else
+        mx := c6_r when ac_r = '1' else a6_r;
+        mn := c6_r when bc_r = '0' else b6_r;
       end if;
-      v2_r <= v1_r;
-      -- stage 3: max + min (the zero sequence, times -2)
-      if v2_r = '1' then
-        mx := a_r;
-        mn := a_r;
-        if b_r > mx then mx := b_r; end if;
-        if c_r > mx then mx := c_r; end if;
-        if b_r < mn then mn := b_r; end if;
-        if c_r < mn then mn := c_r; end if;
-        mm_r <= mx + mn;
-        a3_r <= a_r;
-        b3_r <= b_r;
-        c3_r <= c_r;
+      mm_r <= mx + mn;
+      a7_r <= shift_left(a6_r, 1) + k_c;
+      b7_r <= shift_left(b6_r, 1) + k_c;
+      c7_r <= shift_left(c6_r, 1) + k_c;
+      v6_r <= v5_r;
+      -- cycle 7: 2x - max - min + K
+      na_r <= a7_r - mm_r;
+      nb_r <= b7_r - mm_r;
+      nc_r <= c7_r - mm_r;
+      v7_r <= v6_r;
+      -- cycle 8: one rounding, clamp to [0, P]
+      if v7_r = '1' then
+        ca_r <= clamp_cmp(na_r);
+        cb_r <= clamp_cmp(nb_r);
+        cc_r <= clamp_cmp(nc_r);
       end if;
-      v3_r <= v2_r;
-      -- stage 4: one rounding, clamp to [0, P]
-      if v3_r = '1' then
-        ca_r <= clamp_cmp(shift_left(a3_r, 1) - mm_r + k_c);
-        cb_r <= clamp_cmp(shift_left(b3_r, 1) - mm_r + k_c);
-        cc_r <= clamp_cmp(shift_left(c3_r, 1) - mm_r + k_c);
-      end if;
-      v4_r <= v3_r;
+      v8_r <= v7_r;
       if rst = '1' then
-        v1_r <= '0';
-        v2_r <= '0';
-        v3_r <= '0';
+        vp_r <= (others => '0');
         v4_r <= '0';
+        v5_r <= '0';
+        v6_r <= '0';
+        v7_r <= '0';
+        v8_r <= '0';
       end if;
     end if;
   end process p_reg;
 
-  out_valid <= v4_r;
+  out_valid <= v8_r;
   cmp_a     <= ca_r;
   cmp_b     <= cb_r;
   cmp_c     <= cc_r;
