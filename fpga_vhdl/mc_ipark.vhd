@@ -8,7 +8,7 @@
 --   v_beta  = v_q cos + v_d sin
 --
 -- The arithmetic and timing are mc_park_ipark's inverse Park (four exact products,
--- one HALF_UP rounding per output to mc_fmt_v_alpha_beta_c, SAT; latency 2 cycles, one
+-- one HALF_UP rounding per output to mc_fmt_v_alpha_beta_c, SAT; latency 4 cycles, one
 -- vector per clock), with its inverse input tied high; this entity gives it its ports.
 
 library ieee;

@@ -8,7 +8,7 @@
 --   i_q = i_beta cos - i_alpha sin
 --
 -- The arithmetic and timing are mc_park_ipark's Park (four exact products, one
--- HALF_UP rounding per output to mc_fmt_i_dq_c, SAT; latency 2 cycles, one vector
+-- HALF_UP rounding per output to mc_fmt_i_dq_c, SAT; latency 4 cycles, one vector
 -- per clock), with its inverse input tied low; this entity gives it its ports.
 
 library ieee;

@@ -18,9 +18,11 @@
 -- cocotb_tests/test_mc_current_loop.py proves the top equal to the
 -- composition of the block models).
 --
--- Timing: latency 2 cycles, one vector per clock (either transform): cycle
--- 1 the products, cycle 2 rounding and saturation into the output registers
--- of that transform; out_valid_p / out_valid_i strobe for the Park / the
+-- Timing: latency 4 cycles, one vector per clock (either transform): cycle
+-- 1 the operands of the transform registered, cycle 2 the products (one
+-- 18x18 multiplier each, into its output register), cycle 3 the exact sums
+-- and differences, cycle 4 rounding and saturation into the output
+-- registers of that transform; out_valid_p / out_valid_i strobe for the Park / the
 -- inverse Park result.  Each transform's outputs hold until its next result.
 
 library ieee;
@@ -62,45 +64,63 @@ architecture rtl of mc_park_ipark is
   subtype x_word_t is std_logic_vector(mc_fix_width(x_fmt_c) - 1 downto 0);
   subtype p_word_t is std_logic_vector(mc_fix_width(p_fmt_c) - 1 downto 0);
 
-  signal x, y                   : x_word_t;
+  constant s_fmt_c  : mc_fix_fmt_t := mc_fix_add_fmt(p_fmt_c, p_fmt_c);   -- an exact sum of two products
+  subtype s_word_t is std_logic_vector(mc_fix_width(s_fmt_c) - 1 downto 0);
+  subtype sc_word_t is std_logic_vector(mc_fix_width(sc_fmt_c) - 1 downto 0);
+
+  signal x_r, y_r               : x_word_t;
+  signal sin_r, cos_r           : sc_word_t;
   signal xc_r, ys_r, yc_r, xs_r : p_word_t;
-  signal v1_r, inv1_r           : std_logic := '0';
+  signal s1_r, s2_r             : s_word_t;   -- Park: xc + ys, yc - xs; inverse: xc - ys, yc + xs
+  signal v_r, inv_r             : std_logic_vector(1 to 3) := (others => '0');
   signal id_r, iq_r             : std_logic_vector(mc_fix_width(mc_fmt_i_dq_c) - 1 downto 0) := (others => '0');
   signal va_r, vb_r             : std_logic_vector(mc_fix_width(mc_fmt_v_alpha_beta_c) - 1 downto 0) := (others => '0');
   signal vp_r, vi_r             : std_logic := '0';
 begin
 
-  -- the operands of the selected transform, exactly in the common format
-  x <= mc_fix_resize(v_d, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap) when inverse = '1' else
-       mc_fix_resize(i_alpha, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-  y <= mc_fix_resize(v_q, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap) when inverse = '1' else
-       mc_fix_resize(i_beta, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-
   p_reg : process (clk)
   begin
     if rising_edge(clk) then
-      -- stage 1: the four exact products (the only multipliers)
+      -- cycle 1: the operands of the transform
       if in_valid = '1' then
-        xc_r   <= mc_fix_mult(x, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        ys_r   <= mc_fix_mult(y, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        yc_r   <= mc_fix_mult(y, x_fmt_c, cos, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        xs_r   <= mc_fix_mult(x, x_fmt_c, sin, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        inv1_r <= inverse;
+        if inverse = '1' then
+          x_r <= mc_fix_resize(v_d, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          y_r <= mc_fix_resize(v_q, ia_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        else
+          x_r <= mc_fix_resize(i_alpha, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          y_r <= mc_fix_resize(i_beta, pa_fmt_c, x_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        end if;
+        sin_r <= sin;
+        cos_r <= cos;
       end if;
-      v1_r <= in_valid;
-      -- stage 2: one rounding of the exact sum into the transform's output registers
-      vp_r <= v1_r and not inv1_r;
-      vi_r <= v1_r and inv1_r;
-      if v1_r = '1' and inv1_r = '0' then
-        id_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        iq_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      v_r   <= in_valid & v_r(1 to 2);
+      inv_r <= inverse & inv_r(1 to 2);
+      -- cycle 2: the exact products
+      xc_r <= mc_fix_mult(x_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      ys_r <= mc_fix_mult(y_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      yc_r <= mc_fix_mult(y_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      xs_r <= mc_fix_mult(x_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      -- cycle 3: the exact sums and differences of the transform
+      if inv_r(2) = '1' then
+        s1_r <= mc_fix_sub(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        s2_r <= mc_fix_add(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      else
+        s1_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        s2_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
       end if;
-      if v1_r = '1' and inv1_r = '1' then
-        va_r <= mc_fix_sub(xc_r, p_fmt_c, ys_r, p_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        vb_r <= mc_fix_add(yc_r, p_fmt_c, xs_r, p_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      -- cycle 4: one rounding (HALF_UP), SAT, into the outputs of the transform
+      vp_r <= v_r(3) and not inv_r(3);
+      vi_r <= v_r(3) and inv_r(3);
+      if v_r(3) = '1' and inv_r(3) = '0' then
+        id_r <= mc_fix_resize(s1_r, s_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        iq_r <= mc_fix_resize(s2_r, s_fmt_c, mc_fmt_i_dq_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+      end if;
+      if v_r(3) = '1' and inv_r(3) = '1' then
+        va_r <= mc_fix_resize(s1_r, s_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        vb_r <= mc_fix_resize(s2_r, s_fmt_c, mc_fmt_v_alpha_beta_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
       end if;
       if rst = '1' then
-        v1_r <= '0';
+        v_r  <= (others => '0');
         vp_r <= '0';
         vi_r <= '0';
       end if;

@@ -23,13 +23,13 @@ class mc_ipark(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     Error bound against float math on the same codes (unsaturated): half an
     output lsb.
 
-    Pipeline (VHDL): 2 cycles, one vector per clock.  Cycle 1: the four
-    products; cycle 2: sums, rounding, saturation.
+    Pipeline (VHDL): 4 cycles, one vector per clock.  Cycle 1: the operands;
+    cycle 2: the four products; cycle 3: the sums; cycle 4: rounding, saturation.
     """
 
     INPUTS = (("v_d", "v_dq"), ("v_q", "v_dq"), ("sin", "sin_cos"), ("cos", "sin_cos"))
     OUTPUTS = (("v_alpha", "v_alpha_beta"), ("v_beta", "v_alpha_beta"))
-    LATENCY = 2
+    LATENCY = 4
     II = 1
 
     def __init__(self, params=None) -> None:

@@ -27,13 +27,13 @@ class mc_park(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     output lsb, ``2**-(F + 1)``; against the true angle add
     ``(|i_alpha| + |i_beta|) * e_sincos`` (``mc_sincos.error_bound``).
 
-    Pipeline (VHDL): 2 cycles, one vector per clock.  Cycle 1: the four
-    products; cycle 2: sums, rounding, saturation.
+    Pipeline (VHDL): 4 cycles, one vector per clock.  Cycle 1: the operands;
+    cycle 2: the four products; cycle 3: the sums; cycle 4: rounding, saturation.
     """
 
     INPUTS = (("i_alpha", "i_alpha_beta"), ("i_beta", "i_alpha_beta"), ("sin", "sin_cos"), ("cos", "sin_cos"))
     OUTPUTS = (("i_d", "i_dq"), ("i_q", "i_dq"))
-    LATENCY = 2
+    LATENCY = 4
     II = 1
 
     def __init__(self, params=None) -> None:
