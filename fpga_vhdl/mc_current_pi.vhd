@@ -29,16 +29,29 @@
 -- checks the first from the formats; the second is proved in its docstring
 -- and tested).
 --
--- Timing (the contract of firmware_model/fpga/_block.py): a sequential state
--- machine with one multiplier for all its products (below).  The input
--- cycle captures the errors, then: products (4 clocks), trial sum,
--- normalise, squares/test (2), integrator update, normalise, squares (2),
--- isqrt (sqrt_iters_c clocks; the two dividends on the multiplier meanwhile),
--- division (div_iters_c clocks), output: out_valid latency_c = 14 +
--- sqrt_iters_c + div_iters_c cycles after the input (61 for the paper's
--- spec), whatever the data.  II = latency_c: in_valid is
--- ignored while busy (once per PWM period is thousands of clocks apart).
--- Outputs hold while out_valid = '0'.
+-- Timing (the contract of firmware_model/fpga/_block.py): a fixed schedule
+-- of latency_c clocks per step (a token tok_r shifted from the input cycle), with
+-- one pipelined multiplier for all its products (operand registers, then
+-- mc_mult's three stages: a product issued in clock c is read in clock
+-- c + 4).  Every adder, compare and shift has a clock of its own, so each
+-- stage closes at 100 MHz with margin (hilkit fpga timing):
+--   0-3    the errors; the products kp e_d, kp e_q, ki e_d, ki e_q issued
+--   4-11   p, p + s, t = p + s + inc, w = round(t), |w|; beside them both
+--          candidates of the integrator update (s kept: u = p + s; s
+--          integrated: u = p + SAT(s + inc)), each rounded, and its |w|
+--   11-17  normalise (k, then b = |w| >> k), b_d**2, b_q**2, the circle
+--          test of t (b_q**2 > vl2 - b_d**2: one compare)
+--   18     the update: the candidate the test chose (integrator, w, u
+--          rounded to v_dq, |w|)
+--   19-27  normalise, the squares, the dividends b scale, N - 1 and the
+--          circle test of u
+--   26..   isqrt of N - 1 (sqrt_iters_c clocks, two radicand bits each),
+--          r = root + 1, the divisors r, 2r, 3r (2 clocks), radix-4
+--          division (divr_iters_c clocks, two quotient bits each), output:
+-- out_valid latency_c = 29 + sqrt_iters_c + divr_iters_c cycles after the
+-- input (68 for the paper's spec), whatever the data.  II = latency_c:
+-- in_valid is ignored while busy (once per PWM period is thousands of
+-- clocks apart).  Outputs hold while out_valid = '0'.
 
 library ieee;
 use ieee.std_logic_1164.all;
@@ -90,7 +103,12 @@ architecture rtl of mc_current_pi is
   constant q_shift_c     : natural := v_fmt_c.f - vl_fmt_c.f;
   constant div_iters_c   : natural := mc_fix_width(vl_fmt_c) + q_shift_c;  -- quotient bits
   constant d_bits_c      : natural := b_bits_c + div_iters_c;     -- dividend b * scale
-  constant latency_c     : natural := 14 + sqrt_iters_c + div_iters_c;
+  constant divr_iters_c  : natural := (div_iters_c + 1) / 2;           -- radix-4 digits of the quotient
+  constant c_sq_c        : natural := 26;                              -- first isqrt clock
+  constant c_r_c         : natural := c_sq_c + sqrt_iters_c;           -- r = root + 1
+  constant c_dv_c        : natural := c_r_c + 2;                       -- first division clock
+  constant c_out_c       : natural := c_dv_c + divr_iters_c;           -- the output clock
+  constant latency_c     : natural := c_out_c + 1;
   constant sw_c          : natural := mc_fix_width(s_fmt_c);
   -- the one multiplier: signed operands wide enough for every product it forms
   constant ma_bits_c     : natural := maximum(maximum(mc_fix_width(kp_fmt_c) + 1 - kp_fmt_c.s,
@@ -148,31 +166,61 @@ architecture rtl of mc_current_pi is
     return unsigned(a_v(ww_c - 1 downto 0));
   end function;
 
-  type state_t is (st_idle, st_prod, st_trial, st_norm, st_square, st_update, st_isqrt, st_div, st_out);
-  signal state_r : state_t := st_idle;
-  signal pass_r  : std_logic := '0';   -- '0': test of the trial sum t, '1': limit of u
+  constant dvw_c : natural := r_bits_c + 2 * divr_iters_c;   -- 3 r 4**(J-1) < 2**dvw_c
+  constant nw_c  : natural := n_bits_c + 2;                  -- signed circle-test words
 
+  -- bitlen(m) - (F + 1), at least 0 (bitlen(max(a, b)) = bitlen(a or b))
+  function norm_k(m : unsigned) return natural is
+    variable k_v : natural range 0 to ww_c := 0;
+  begin
+    for j in ww_c - 1 downto b_bits_c loop
+      if m(j) = '1' then
+        k_v := j + 1 - b_bits_c;
+        exit;
+      end if;
+    end loop;
+    return k_v;
+  end function;
+
+  signal busy_r             : std_logic := '0';
+  -- the schedule: tok_r(c) = '1' in clock c of a step (a token shifted along), the
+  -- isqrt and the division clocks as flags (registered enables, nothing decoded)
+  signal tok_r              : std_logic_vector(1 to latency_c - 1) := (others => '0');
+  signal sq_run_r, dv_run_r : std_logic := '0';
   signal e_d_r, e_q_r       : e_word_t;
+  signal ax_r               : natural range 0 to axes_g - 1 := 0;  -- the axis of the step
+  signal s_d_r, s_q_r       : std_logic_vector(axes_g * sw_c - 1 downto 0) := (others => '0');  -- banks
+  signal sd_r, sq_r         : s_word_t;                             -- the axis' integrators
   signal p_d_r, p_q_r       : p_word_t;
   signal inc_d_r, inc_q_r   : inc_word_t;
-  signal t_sgn_d_r, t_sgn_q_r : integer range -1 to 1 := 0;
-  signal s_d_r, s_q_r       : std_logic_vector(axes_g * sw_c - 1 downto 0) := (others => '0');  -- banks
-  signal ax_r               : natural range 0 to axes_g - 1 := 0;   -- the axis of the step
-  signal sd_r, sq_r         : s_word_t;                         -- its integrators
-  signal w_d_r, w_q_r       : w_word_t;
-  signal vu_d_r, vu_q_r     : v_word_t;                         -- u rounded (unlimited output)
-  signal big_r, over_r      : std_logic := '0';
+  signal ps_d_r, ps_q_r     : ps_word_t;                            -- p + s: u when s is kept
+  signal ss_d_r, ss_q_r     : s_word_t;                             -- SAT(s + inc): s integrated
+  signal ui_d_r, ui_q_r     : ps_word_t;                            -- u when s is integrated
+  signal t_d_r, t_q_r       : t_word_t;
+  signal isg_d_r, isg_q_r   : integer range -1 to 1 := 0;           -- sgn(inc)
+  signal tsg_d_r, tsg_q_r   : integer range -1 to 1 := 0;           -- sgn(t)
+  signal w_d_r, w_q_r       : w_word_t;                             -- round(t), then round(u)
+  signal wk_d_r, wk_q_r     : w_word_t;                             -- round(u), s kept
+  signal wi_d_r, wi_q_r     : w_word_t;                             -- round(u), s integrated
+  signal vk_d_r, vk_q_r     : v_word_t;
+  signal vi_d_r, vi_q_r     : v_word_t;
+  signal vu_d_r, vu_q_r     : v_word_t;                             -- u rounded (unlimited output)
+  signal a_d_r, a_q_r       : unsigned(ww_c - 1 downto 0);          -- |w|
+  signal ak_d_r, ak_q_r     : unsigned(ww_c - 1 downto 0);
+  signal ai_d_r, ai_q_r     : unsigned(ww_c - 1 downto 0);
+  signal k_r                : natural range 0 to ww_c := 0;
   signal b_d_r, b_q_r       : unsigned(b_bits_c - 1 downto 0);
-  signal n_r                : unsigned(n_bits_c - 1 downto 0);
+  signal big_r, over_r      : std_logic := '0';
+  signal m_r, nm1_r         : signed(nw_c - 1 downto 0);            -- vl2 - b_d**2, b_d**2 - 1
+  signal zd_r, nz_r         : std_logic := '0';                     -- b_d**2 = 0; N /= 0
   signal x_r                : unsigned(2 * sqrt_iters_c - 1 downto 0);   -- radicand, shifted left
   signal rem_r, root_r      : unsigned(r_bits_c + 1 downto 0);
-  signal rd_d_r, rd_q_r     : unsigned(d_bits_c - 1 downto 0);           -- division remainders
-  signal dv_r               : unsigned(r_bits_c + div_iters_c - 1 downto 0);  -- r << i
-  signal q_d_r, q_q_r       : unsigned(div_iters_c - 1 downto 0);
-  signal count_r            : natural range 0 to sqrt_iters_c + div_iters_c := 0;
-  signal ph_r               : natural range 0 to 3 := 0;   -- product step within st_prod / st_square
-  signal ma                 : signed(ma_bits_c - 1 downto 0);
-  signal mb                 : signed(mb_bits_c - 1 downto 0);
+  signal rd_d_r, rd_q_r     : unsigned(d_bits_c - 1 downto 0);      -- division remainders
+  signal r_r                : unsigned(r_bits_c - 1 downto 0);
+  signal dv1_r, dv2_r, dv3_r : unsigned(dvw_c - 1 downto 0);        -- r, 2r, 3r times 4**j
+  signal q_d_r, q_q_r       : unsigned(2 * divr_iters_c - 1 downto 0);
+  signal ma_r               : signed(ma_bits_c - 1 downto 0) := (others => '0');
+  signal mb_r               : signed(mb_bits_c - 1 downto 0) := (others => '0');
   signal mp                 : signed(ma_bits_c + mb_bits_c - 1 downto 0);
   signal vd_r, vq_r         : v_word_t := (others => '0');
   signal valid_r            : std_logic := '0';
@@ -186,24 +234,39 @@ architecture rtl of mc_current_pi is
     return signed(resize(unsigned(x), n));
   end function;
 
+  -- one radix-4 digit of a restoring division: the largest m in 0..3 with m dv1 <= rd
+  procedure div4(signal rd : inout unsigned; signal q : inout unsigned;
+                 dv1, dv2, dv3 : unsigned) is
+    variable x_v, t1_v, t2_v, t3_v : signed(dvw_c + 1 downto 0);
+  begin
+    x_v  := signed(resize(rd, dvw_c + 2));
+    t1_v := x_v - signed(resize(dv1, dvw_c + 2));
+    t2_v := x_v - signed(resize(dv2, dvw_c + 2));
+    t3_v := x_v - signed(resize(dv3, dvw_c + 2));
+    if t3_v >= 0 then
+      rd <= resize(unsigned(t3_v), rd'length);
+      q  <= shift_left(q, 2) or to_unsigned(3, q'length);
+    elsif t2_v >= 0 then
+      rd <= resize(unsigned(t2_v), rd'length);
+      q  <= shift_left(q, 2) or to_unsigned(2, q'length);
+    elsif t1_v >= 0 then
+      rd <= resize(unsigned(t1_v), rd'length);
+      q  <= shift_left(q, 2) or to_unsigned(1, q'length);
+    else
+      q  <= shift_left(q, 2);
+    end if;
+  end procedure;
+
 begin
 
   -- The one multiplier of the block, time-shared by every product of a step
   -- (kp e_d, kp e_q, ki e_d, ki e_q; b_d**2, b_q**2 in both passes; the
-  -- dividends b_d scale, b_q scale during the isqrt, which needs none): its
-  -- operands selected by the state, its product taken by the state into its
-  -- register.  One product per clock; nothing else in this entity multiplies.
-  ma <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c)    when state_r = st_prod and ph_r < 2 else
-        op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c) when state_r = st_prod else
-        signed(resize(b_q_r, ma_bits_c))        when (state_r = st_square and ph_r = 1)
-                                                     or (state_r = st_isqrt and count_r = 1) else
-        signed(resize(b_d_r, ma_bits_c));
-  mb <= op(e_q_r, e_fmt_c, mb_bits_c)           when state_r = st_prod and (ph_r = 1 or ph_r = 3) else
-        op(e_d_r, e_fmt_c, mb_bits_c)           when state_r = st_prod else
-        signed(resize(scale_c, mb_bits_c))      when state_r = st_isqrt else
-        signed(resize(b_q_r, mb_bits_c))        when state_r = st_square and ph_r = 1 else
-        signed(resize(b_d_r, mb_bits_c));
-  mp <= ma * mb;
+  -- dividends b_d scale, b_q scale): operands into ma_r / mb_r by the
+  -- schedule, the exact product mc_mult's three stages later.  Nothing
+  -- else in this entity multiplies.
+  u_mult : entity work.mc_mult
+    generic map (a_w => ma_bits_c, b_w => mb_bits_c)
+    port map (clk => clk, a => ma_r, b => mb_r, p => mp);
 
   assert s_fmt_c.f = inc_fmt_c.f and s_fmt_c.s = 1 and w_fmt_c.f <= t_fmt_c.f
          and vl_fmt_c.s = 0 and vl_fmt_c.i <= 1 and vl_fmt_c.f <= w_fmt_c.f and q_shift_c >= 0
@@ -211,214 +274,249 @@ begin
     report "mc_current_pi: formats outside what the model accepts (see mc_current_pi.py)" severity failure;
 
   p_reg : process (clk)
-    variable ps_v             : ps_word_t;
-    variable t_d_v, t_q_v     : t_word_t;
-    variable a_d_v, a_q_v, m_v : unsigned(ww_c - 1 downto 0);
-    variable k_v              : natural range 0 to ww_c;
-    variable n_v              : unsigned(n_bits_c - 1 downto 0);
+    variable e_v              : e_word_t;
     variable s_v              : s_word_t;
-    variable u_d_v, u_q_v     : ps_word_t;
+    variable b_v              : unsigned(b_bits_c - 1 downto 0);
+    variable n_v              : signed(nw_c - 1 downto 0);
+    variable keep_v           : boolean;
     variable rem_v, trial_v   : unsigned(r_bits_c + 1 downto 0);
-    variable r_v              : unsigned(r_bits_c - 1 downto 0);
   begin
     if rising_edge(clk) then
       valid_r <= '0';
-      case state_r is
-        when st_idle =>
-          if in_valid = '1' and unsigned(axis) < axes_g then
-            ax_r    <= to_integer(unsigned(axis));
-            e_d_r   <= mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-            e_q_r   <= mc_fix_sub(i_q_ref, i_fmt_c, i_q, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-            state_r <= st_prod;
-          end if;
+      if busy_r = '0' then
+        -- the input cycle (0): the errors, the first product issued
+        e_v  := mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
+        mb_r <= op(e_v, e_fmt_c, mb_bits_c);
+        if in_valid = '1' and unsigned(axis) < axes_g then
+          ax_r   <= to_integer(unsigned(axis));
+          e_d_r  <= e_v;
+          e_q_r  <= mc_fix_sub(i_q_ref, i_fmt_c, i_q, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          busy_r <= '1';
+          tok_r  <= (1 => '1', others => '0');
+        end if;
+      else
+        tok_r <= '0' & tok_r(1 to latency_c - 2);
+        -- the multiplier's operands (each product read 4 clocks after its issue)
+        if tok_r(1) = '1' then
+          ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
+          mb_r <= op(e_q_r, e_fmt_c, mb_bits_c);
+        end if;
+        if tok_r(2) = '1' then
+          ma_r <= op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c);
+          mb_r <= op(e_d_r, e_fmt_c, mb_bits_c);
+        end if;
+        if tok_r(3) = '1' then
+          ma_r <= op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c);
+          mb_r <= op(e_q_r, e_fmt_c, mb_bits_c);
+        end if;
+        if tok_r(13) = '1' or tok_r(21) = '1' then
+          ma_r <= signed(resize(b_q_r, ma_bits_c));
+          mb_r <= signed(resize(b_q_r, mb_bits_c));
+        end if;
+        if tok_r(22) = '1' then
+          ma_r <= signed(resize(b_d_r, ma_bits_c));
+          mb_r <= signed(resize(scale_c, mb_bits_c));
+        end if;
+        if tok_r(23) = '1' then
+          ma_r <= signed(resize(b_q_r, ma_bits_c));
+          mb_r <= signed(resize(scale_c, mb_bits_c));
+        end if;
 
-        when st_prod =>   -- exact products, one per clock (codes: the formats are the exact ones)
-          sd_r <= bank(s_d_r, ax_r);   -- the axis' integrators
+        -- the products kp e, ki e
+        if tok_r(1) = '1' then
+          sd_r <= bank(s_d_r, ax_r);
           sq_r <= bank(s_q_r, ax_r);
-          case ph_r is
-            when 0 => p_d_r   <= std_logic_vector(resize(mp, p_word_t'length));
-            when 1 => p_q_r   <= std_logic_vector(resize(mp, p_word_t'length));
-            when 2 => inc_d_r <= std_logic_vector(resize(mp, inc_word_t'length));
-            when others => inc_q_r <= std_logic_vector(resize(mp, inc_word_t'length));
-          end case;
-          if ph_r = 3 then
-            ph_r    <= 0;
-            state_r <= st_trial;
-          else
-            ph_r <= ph_r + 1;
-          end if;
-
-        when st_trial =>  -- exact trial sums t = p + s + inc, rounded to the working format
-          ps_v  := mc_fix_add(p_d_r, p_fmt_c, sd_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          t_d_v := mc_fix_add(ps_v, ps_fmt_c, inc_d_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          ps_v  := mc_fix_add(p_q_r, p_fmt_c, sq_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          t_q_v := mc_fix_add(ps_v, ps_fmt_c, inc_q_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          t_sgn_d_r <= sgn(t_d_v);
-          t_sgn_q_r <= sgn(t_q_v);
-          w_d_r   <= mc_fix_resize(t_d_v, t_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          w_q_r   <= mc_fix_resize(t_q_v, t_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          pass_r  <= '0';
-          state_r <= st_norm;
-
-        when st_norm =>   -- normalisation shift k, b = |w| >> k
-          a_d_v := mag(w_d_r);
-          a_q_v := mag(w_q_r);
-          m_v   := a_d_v when a_d_v > a_q_v else a_q_v;
-          k_v   := 0;   -- bitlen(m) - (F + 1), at least 0
-          for j in ww_c - 1 downto b_bits_c loop
-            if m_v(j) = '1' then
-              k_v := j + 1 - b_bits_c;
-              exit;
-            end if;
-          end loop;
-          b_d_r   <= resize(shift_right(a_d_v, k_v), b_bits_c);
-          b_q_r   <= resize(shift_right(a_q_v, k_v), b_bits_c);
-          big_r   <= '1' when k_v > 0 else '0';
-          state_r <= st_square;
-
-        when st_square => -- N = b_d**2 + b_q**2 over two clocks, then the circle test
-          if ph_r = 0 then
-            n_r  <= resize(unsigned(mp), n_bits_c);   -- b_d**2
-            ph_r <= 1;
-          else
-            n_v    := n_r + resize(unsigned(mp), n_bits_c);
-            n_r    <= n_v;
-            over_r <= '1' when big_r = '1' or n_v > vl2_c else '0';
-            if n_v = 0 then
-              x_r <= (others => '0');
-            else
-              x_r <= resize(n_v - 1, x_r'length);
-            end if;
-            rem_r   <= (others => '0');
-            root_r  <= (others => '0');
-            count_r <= 0;
-            ph_r    <= 0;
-            state_r <= st_isqrt when pass_r = '1' else st_update;
-          end if;
-
-        when st_update => -- conditional integration on the trial test, then u = p + s
-          s_v := mc_fix_add(sd_r, s_fmt_c, inc_d_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
-          if over_r = '1' and sgn(inc_d_r) = t_sgn_d_r then
-            s_v := sd_r;
-          end if;
+        end if;
+        if tok_r(4) = '1' then
+          p_d_r <= std_logic_vector(resize(mp, p_word_t'length));
+        end if;
+        if tok_r(5) = '1' then
+          p_q_r  <= std_logic_vector(resize(mp, p_word_t'length));
+          ps_d_r <= mc_fix_add(p_d_r, p_fmt_c, sd_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        end if;
+        if tok_r(6) = '1' then
+          inc_d_r <= std_logic_vector(resize(mp, inc_word_t'length));
+          ps_q_r  <= mc_fix_add(p_q_r, p_fmt_c, sq_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          wk_d_r  <= mc_fix_resize(ps_d_r, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          vk_d_r  <= mc_fix_resize(ps_d_r, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        end if;
+        -- the trial sums t = p + s + inc and both candidates of the update
+        if tok_r(7) = '1' then
+          inc_q_r <= std_logic_vector(resize(mp, inc_word_t'length));
+          t_d_r   <= mc_fix_add(ps_d_r, ps_fmt_c, inc_d_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ss_d_r  <= mc_fix_add(sd_r, s_fmt_c, inc_d_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
+          isg_d_r <= sgn(inc_d_r);
+          wk_q_r  <= mc_fix_resize(ps_q_r, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          vk_q_r  <= mc_fix_resize(ps_q_r, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          ak_d_r  <= mag(wk_d_r);
+        end if;
+        if tok_r(8) = '1' then
+          t_q_r   <= mc_fix_add(ps_q_r, ps_fmt_c, inc_q_r, inc_fmt_c, t_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ss_q_r  <= mc_fix_add(sq_r, s_fmt_c, inc_q_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
+          isg_q_r <= sgn(inc_q_r);
+          w_d_r   <= mc_fix_resize(t_d_r, t_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          tsg_d_r <= sgn(t_d_r);
+          ui_d_r  <= mc_fix_add(p_d_r, p_fmt_c, ss_d_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ak_q_r  <= mag(wk_q_r);
+        end if;
+        if tok_r(9) = '1' then
+          w_q_r   <= mc_fix_resize(t_q_r, t_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          tsg_q_r <= sgn(t_q_r);
+          a_d_r   <= mag(w_d_r);
+          ui_q_r  <= mc_fix_add(p_q_r, p_fmt_c, ss_q_r, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          wi_d_r  <= mc_fix_resize(ui_d_r, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          vi_d_r  <= mc_fix_resize(ui_d_r, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        end if;
+        if tok_r(10) = '1' then
+          a_q_r  <= mag(w_q_r);
+          wi_q_r <= mc_fix_resize(ui_q_r, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          vi_q_r <= mc_fix_resize(ui_q_r, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+          ai_d_r <= mag(wi_d_r);
+        end if;
+        if tok_r(11) = '1' then
+          ai_q_r <= mag(wi_q_r);
+        end if;
+        -- normalisation (both passes): k, then b = |w| >> k, b_d**2 issued
+        if tok_r(11) = '1' or tok_r(19) = '1' then
+          k_r <= norm_k(a_d_r or a_q_r);
+        end if;
+        if tok_r(12) = '1' or tok_r(20) = '1' then
+          b_v   := resize(shift_right(a_d_r, k_r), b_bits_c);
+          b_d_r <= b_v;
+          b_q_r <= resize(shift_right(a_q_r, k_r), b_bits_c);
+          big_r <= '1' when k_r > 0 else '0';
+          ma_r  <= signed(resize(b_v, ma_bits_c));
+          mb_r  <= signed(resize(b_v, mb_bits_c));
+        end if;
+        -- the circle test: over = k > 0 or b_d**2 + b_q**2 > vl2, as b_q**2 > vl2 - b_d**2
+        if tok_r(16) = '1' or tok_r(24) = '1' then
+          m_r   <= signed(resize(vl2_c, nw_c)) - resize(mp, nw_c);
+          nm1_r <= resize(mp, nw_c) - 1;
+          zd_r  <= '1' when mp = 0 else '0';
+        end if;
+        if tok_r(17) = '1' or tok_r(25) = '1' then
+          over_r <= '1' when big_r = '1' or resize(mp, nw_c) > m_r else '0';
+        end if;
+        -- the update, on the trial test: the integrator kept or integrated, and its u
+        if tok_r(18) = '1' then
+          keep_v := over_r = '1' and isg_d_r = tsg_d_r;
+          s_v    := sd_r when keep_v else ss_d_r;
           for j in 0 to axes_g - 1 loop
             if j = ax_r then
               s_d_r((j + 1) * sw_c - 1 downto j * sw_c) <= s_v;
             end if;
           end loop;
-          u_d_v := mc_fix_add(p_d_r, p_fmt_c, s_v, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          s_v := mc_fix_add(sq_r, s_fmt_c, inc_q_r, inc_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_sat);
-          if over_r = '1' and sgn(inc_q_r) = t_sgn_q_r then
-            s_v := sq_r;
-          end if;
+          a_d_r  <= ak_d_r when keep_v else ai_d_r;
+          w_d_r  <= wk_d_r when keep_v else wi_d_r;
+          vu_d_r <= vk_d_r when keep_v else vi_d_r;
+          keep_v := over_r = '1' and isg_q_r = tsg_q_r;
+          s_v    := sq_r when keep_v else ss_q_r;
           for j in 0 to axes_g - 1 loop
             if j = ax_r then
               s_q_r((j + 1) * sw_c - 1 downto j * sw_c) <= s_v;
             end if;
           end loop;
-          u_q_v := mc_fix_add(p_q_r, p_fmt_c, s_v, s_fmt_c, ps_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          w_d_r   <= mc_fix_resize(u_d_v, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          w_q_r   <= mc_fix_resize(u_q_v, ps_fmt_c, w_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          vu_d_r  <= mc_fix_resize(u_d_v, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          vu_q_r  <= mc_fix_resize(u_q_v, ps_fmt_c, v_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
-          pass_r  <= '1';
-          state_r <= st_norm;
-
-        when st_isqrt =>  -- restoring isqrt of N - 1, two radicand bits per clock
-          -- (the root and the quotients are used only when the output is limited: the
-          -- datapath is enabled by over_r, the count and the timing are not -- the same
-          -- outputs and latency, and half the simulated work)
-          if over_r = '1' then
-            -- the dividends of the division, meanwhile on the multiplier
-            if count_r = 0 then
-              rd_d_r <= resize(unsigned(mp), d_bits_c);   -- b_d scale
-            elsif count_r = 1 then
-              rd_q_r <= resize(unsigned(mp), d_bits_c);   -- b_q scale
-            end if;
-            rem_v   := shift_left(rem_r, 2) or resize(x_r(x_r'high downto x_r'high - 1), rem_v'length);
-            trial_v := shift_left(root_r, 2) or to_unsigned(1, trial_v'length);
-            x_r     <= shift_left(x_r, 2);
-            if rem_v >= trial_v then
-              rem_r  <= rem_v - trial_v;
-              root_r <= shift_left(root_r, 1) or to_unsigned(1, root_r'length);
-            else
-              rem_r  <= rem_v;
-              root_r <= shift_left(root_r, 1);
-            end if;
-          end if;
-          if count_r = sqrt_iters_c - 1 then
-            count_r <= 0;
-            state_r <= st_div;
+          a_q_r  <= ak_q_r when keep_v else ai_q_r;
+          w_q_r  <= wk_q_r when keep_v else wi_q_r;
+          vu_q_r <= vk_q_r when keep_v else vi_q_r;
+        end if;
+        -- N - 1, the radicand of the isqrt (0 for N = 0)
+        if tok_r(25) = '1' then
+          n_v := nm1_r + resize(mp, nw_c);
+          if zd_r = '1' and mp = 0 then
+            x_r  <= (others => '0');
+            nz_r <= '0';
           else
-            count_r <= count_r + 1;
+            x_r  <= resize(unsigned(n_v), x_r'length);
+            nz_r <= '1';
           end if;
-
-        when st_div =>    -- restoring division b * scale / r, one quotient bit per clock
-          if over_r = '0' then
-            null;           -- unused quotients (see st_isqrt)
-          elsif count_r = 0 then
-            -- r = ceil(sqrt(N)) = isqrt(N - 1) + 1 (1 for N = 0, where b = 0)
-            if n_r = 0 then
-              r_v := to_unsigned(1, r_bits_c);
-            else
-              r_v := resize(root_r, r_bits_c) + 1;
-            end if;
-            dv_r <= shift_left(resize(r_v, dv_r'length), div_iters_c - 2);
-            if rd_d_r >= shift_left(resize(r_v, d_bits_c + 1), div_iters_c - 1) then
-              rd_d_r <= rd_d_r - resize(shift_left(resize(r_v, d_bits_c + 1), div_iters_c - 1), d_bits_c);
-              q_d_r  <= to_unsigned(1, div_iters_c);
-            else
-              q_d_r  <= to_unsigned(0, div_iters_c);
-            end if;
-            if rd_q_r >= shift_left(resize(r_v, d_bits_c + 1), div_iters_c - 1) then
-              rd_q_r <= rd_q_r - resize(shift_left(resize(r_v, d_bits_c + 1), div_iters_c - 1), d_bits_c);
-              q_q_r  <= to_unsigned(1, div_iters_c);
-            else
-              q_q_r  <= to_unsigned(0, div_iters_c);
-            end if;
+          rem_r  <= (others => '0');
+          root_r <= (others => '0');
+        end if;
+        -- the dividends b scale
+        if tok_r(26) = '1' then
+          rd_d_r <= resize(unsigned(mp), d_bits_c);
+        end if;
+        if tok_r(27) = '1' then
+          rd_q_r <= resize(unsigned(mp), d_bits_c);
+        end if;
+        -- (the root and the quotients are used only when the output is limited: their
+        -- datapath is enabled by over_r, the schedule is not -- the same outputs and
+        -- latency, and half the simulated work)
+        -- restoring isqrt of N - 1, two radicand bits per clock
+        if tok_r(c_sq_c - 1) = '1' then
+          sq_run_r <= '1';
+        elsif tok_r(c_r_c - 1) = '1' then
+          sq_run_r <= '0';
+        end if;
+        if tok_r(c_dv_c - 1) = '1' then
+          dv_run_r <= '1';
+        elsif tok_r(c_out_c - 1) = '1' then
+          dv_run_r <= '0';
+        end if;
+        if sq_run_r = '1' and over_r = '1' then
+          rem_v   := shift_left(rem_r, 2) or resize(x_r(x_r'high downto x_r'high - 1), rem_v'length);
+          trial_v := shift_left(root_r, 2) or to_unsigned(1, trial_v'length);
+          x_r     <= shift_left(x_r, 2);
+          if rem_v >= trial_v then
+            rem_r  <= rem_v - trial_v;
+            root_r <= shift_left(root_r, 1) or to_unsigned(1, root_r'length);
           else
-            dv_r <= shift_right(dv_r, 1);
-            if resize(rd_d_r, dv_r'length) >= dv_r then
-              rd_d_r <= rd_d_r - resize(dv_r, d_bits_c);
-              q_d_r  <= shift_left(q_d_r, 1) or to_unsigned(1, div_iters_c);
-            else
-              q_d_r  <= shift_left(q_d_r, 1);
-            end if;
-            if resize(rd_q_r, dv_r'length) >= dv_r then
-              rd_q_r <= rd_q_r - resize(dv_r, d_bits_c);
-              q_q_r  <= shift_left(q_q_r, 1) or to_unsigned(1, div_iters_c);
-            else
-              q_q_r  <= shift_left(q_q_r, 1);
-            end if;
+            rem_r  <= rem_v;
+            root_r <= shift_left(root_r, 1);
           end if;
-          if count_r = div_iters_c - 1 then
-            state_r <= st_out;
+        end if;
+        -- r = ceil(sqrt(N)) = isqrt(N - 1) + 1 (1 for N = 0, where b = 0); r, 2r, 3r times 4**(J-1)
+        if tok_r(c_r_c) = '1' then
+          if nz_r = '0' then
+            r_r <= to_unsigned(1, r_bits_c);
           else
-            count_r <= count_r + 1;
+            r_r <= resize(root_r, r_bits_c) + 1;
           end if;
-
-        when st_out =>    -- the realised output
+        end if;
+        if tok_r(c_r_c + 1) = '1' then
+          dv1_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1));
+          dv2_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1) + 1);
+          dv3_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1))
+                   + shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1) + 1);
+          q_d_r <= (others => '0');
+          q_q_r <= (others => '0');
+        end if;
+        -- radix-4 restoring division b scale / r, two quotient bits per clock
+        if dv_run_r = '1' and over_r = '1' then
+          div4(rd_d_r, q_d_r, dv1_r, dv2_r, dv3_r);
+          div4(rd_q_r, q_q_r, dv1_r, dv2_r, dv3_r);
+          dv1_r <= shift_right(dv1_r, 2);
+          dv2_r <= shift_right(dv2_r, 2);
+          dv3_r <= shift_right(dv3_r, 2);
+        end if;
+        -- the realised output
+        if tok_r(c_out_c) = '1' then
           if over_r = '1' then
             if signed(w_d_r) < 0 then
-              vd_r <= std_logic_vector(-resize(signed('0' & q_d_r), v_word_t'length));
+              vd_r <= std_logic_vector(-resize(signed('0' & q_d_r(div_iters_c - 1 downto 0)), v_word_t'length));
             else
-              vd_r <= std_logic_vector(resize(signed('0' & q_d_r), v_word_t'length));
+              vd_r <= std_logic_vector(resize(signed('0' & q_d_r(div_iters_c - 1 downto 0)), v_word_t'length));
             end if;
             if signed(w_q_r) < 0 then
-              vq_r <= std_logic_vector(-resize(signed('0' & q_q_r), v_word_t'length));
+              vq_r <= std_logic_vector(-resize(signed('0' & q_q_r(div_iters_c - 1 downto 0)), v_word_t'length));
             else
-              vq_r <= std_logic_vector(resize(signed('0' & q_q_r), v_word_t'length));
+              vq_r <= std_logic_vector(resize(signed('0' & q_q_r(div_iters_c - 1 downto 0)), v_word_t'length));
             end if;
           else
             vd_r <= vu_d_r;
             vq_r <= vu_q_r;
           end if;
           valid_r <= '1';
-          state_r <= st_idle;
-      end case;
+          busy_r  <= '0';
+        end if;
+      end if;
       if rst = '1' then
-        state_r <= st_idle;
-        ph_r    <= 0;
+        busy_r  <= '0';
+        tok_r   <= (others => '0');
+        sq_run_r <= '0';
+        dv_run_r <= '0';
         s_d_r   <= (others => '0');
         s_q_r   <= (others => '0');
         valid_r <= '0';

@@ -56,41 +56,52 @@ architecture rtl of mc_mult is
   end function;
 
   type pp_t is array (0 to 3) of signed(35 downto 0);
-  signal pp_r   : pp_t := (others => (others => '0'));
-  signal q0_r   : signed(pw_c - 1 downto 0) := (others => '0');
-  signal q1_r   : signed(pw_c - 1 downto 0) := (others => '0');
-  signal p_r    : signed(pw_c - 1 downto 0) := (others => '0');
+  signal pp, pp_r : pp_t := (others => (others => '0'));
+  signal q0, q1   : signed(pw_c - 1 downto 0);
+  signal pq       : signed(pw_c - 1 downto 0);
+  signal q0_r     : signed(pw_c - 1 downto 0) := (others => '0');
+  signal q1_r     : signed(pw_c - 1 downto 0) := (others => '0');
+  signal p_r      : signed(pw_c - 1 downto 0) := (others => '0');
 begin
 
   assert a_w <= 2 * d_c + 1 and b_w <= 2 * d_c + 1
     report "mc_mult: operands of at most 35 bits (two digits)" severity failure;
 
+  -- (each stage's arithmetic outside the clocked process: a simulator evaluates it
+  -- only when its operands change, not at every clock)
+  -- stage 1: the digit products (i: digit of a, j: digit of b at pp(2 j + i))
+  p_pp : process (a, b)
+    variable pp_v : pp_t;
+  begin
+    pp_v := (others => (others => '0'));
+    for j in 0 to nb_c - 1 loop
+      for i in 0 to na_c - 1 loop
+        pp_v(2 * j + i) := digit(a, a_w, na_c, i) * digit(b, b_w, nb_c, j);
+      end loop;
+    end loop;
+    pp <= pp_v;
+  end process p_pp;
+
+  -- stage 2: the digits of a summed, per digit of b
+  g_q1 : if na_c = 1 generate
+    q0 <= resize(pp_r(0), pw_c);
+    q1 <= resize(pp_r(2), pw_c);
+  end generate;
+  g_q2 : if na_c = 2 generate
+    q0 <= resize(resize(pp_r(0), pw_c + 36) + shift_left(resize(pp_r(1), pw_c + 36), d_c), pw_c);
+    q1 <= resize(resize(pp_r(2), pw_c + 36) + shift_left(resize(pp_r(3), pw_c + 36), d_c), pw_c);
+  end generate;
+
+  -- stage 3: the product
+  pq <= q0_r when nb_c = 1 else q0_r + shift_left(q1_r, d_c);
+
   p_reg : process (clk)
-    variable s_v : signed(pw_c + 36 downto 0);
   begin
     if rising_edge(clk) then
-      -- stage 1: the digit products (i: digit of a, j: digit of b at pp_r(2 j + i))
-      for j in 0 to nb_c - 1 loop
-        for i in 0 to na_c - 1 loop
-          pp_r(2 * j + i) <= digit(a, a_w, na_c, i) * digit(b, b_w, nb_c, j);
-        end loop;
-      end loop;
-      -- stage 2: the digits of a summed, per digit of b
-      if na_c = 1 then
-        q0_r <= resize(pp_r(0), pw_c);
-        q1_r <= resize(pp_r(2), pw_c);
-      else
-        s_v  := resize(pp_r(0), s_v'length) + shift_left(resize(pp_r(1), s_v'length), d_c);
-        q0_r <= s_v(pw_c - 1 downto 0);
-        s_v  := resize(pp_r(2), s_v'length) + shift_left(resize(pp_r(3), s_v'length), d_c);
-        q1_r <= s_v(pw_c - 1 downto 0);
-      end if;
-      -- stage 3: the product
-      if nb_c = 1 then
-        p_r <= q0_r;
-      else
-        p_r <= q0_r + shift_left(q1_r, d_c);
-      end if;
+      pp_r <= pp;
+      q0_r <= q0;
+      q1_r <= q1;
+      p_r  <= pq;
     end if;
   end process p_reg;
 

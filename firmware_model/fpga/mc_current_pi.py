@@ -113,16 +113,18 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     shift and the ceiling of the root).  The decision itself is exact on
     ``round(t)``, i.e. within ``2**-(F+1)`` per component of the float one.
 
-    Pipeline (VHDL): a sequential state machine, one step every
-    ``LATENCY`` clocks (II = LATENCY; in_valid is ignored while busy), with
-    one multiplier for all eight products of a step, one per clock (the
-    block's only multiplier: the EP2C20 budget of three axes): capture the
-    errors (the input cycle), the products kp e and ki_ts e (4 clocks),
-    trial sum, normalise, squares (2) and test, integrator update and
-    ``u``, normalise, squares (2), isqrt (F + 2 iterations, one per clock;
-    the two dividends b scale on the multiplier meanwhile), division (width
-    of v_limit + F_out - F_vl iterations), output: ``14 + 30 + 17 = 61``
-    clocks for this spec (0.61 us at 100 MHz, of a 50 us PWM period).  The
+    Pipeline (VHDL): a fixed schedule, one step every ``LATENCY`` clocks
+    (II = LATENCY; in_valid is ignored while busy), with one pipelined
+    multiplier for all eight products of a step (operand registers and three
+    stages: the block's only multiplier, the EP2C20 budget of three axes)
+    and every adder, compare and shift in a clock of its own: the errors and
+    the products kp e and ki_ts e, the sums, both candidates of the
+    integrator update, normalise, squares and test (clocks 0-17), the
+    update (18), normalise, squares, dividends and N - 1 (19-27), isqrt
+    (F + 2 clocks, two radicand bits each), r and its multiples (2), radix-4
+    division (half the width of v_limit + F_out - F_vl clocks), output:
+    ``29 + 30 + 9 = 68`` clocks for this spec (0.68 us at 100 MHz, of a
+    50 us PWM period).  The
     isqrt and the division always run, so the latency does not depend on
     the data.
     """
@@ -186,7 +188,7 @@ class mc_current_pi(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     @property
     def LATENCY(self) -> int:  # noqa: N802 -- the FpgaBlock attribute
-        return 14 + self.sqrt_iters + self.div_iters
+        return 29 + self.sqrt_iters + (self.div_iters + 1) // 2
 
     @property
     def II(self) -> int:  # noqa: N802
