@@ -55,6 +55,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the checkout's firmware_model (the Verilog repair)
 FPGA_DIR = REPO / "fpga_vhdl"
 #: the EP2C20's embedded 18x18 multipliers
 BUDGET_MULT = 26
@@ -99,17 +100,12 @@ def ghdl_binary() -> str:
 
 
 def _fix_verilog(text: str) -> str:
-    """GHDL 2.0's Verilog writer emits a VHDL-style line for ``abs``
-    (``nX <= std_logic_vector(abs $signed(nY));``): rewrite it as Verilog;
-    drop the simulation assertions."""
-    text = re.sub(
-        r"^(\s*)(\w+) <= std_logic_vector\(abs \$signed\((\w+)\)\);",
-        r"\1assign \2 = $signed(\3) < 0 ? -$signed(\3) : \3;",
-        text,
-        flags=re.MULTILINE,
-    )
-    # and the VHDL assertions as $fatal tasks, which this yosys cannot read: no hardware
-    return re.sub(r"^\s*always @\*\n\s*if \([^\n]*\)\n\s*\$fatal\([^\n]*\);\n", "", text, flags=re.MULTILINE)
+    """GHDL 2.0's Verilog made readable by yosys (abs, assertions) and its one-hot
+    ``case`` given a default, so that no latch is inferred:
+    :func:`firmware_model.verify.synth.fix_verilog`."""
+    from firmware_model.verify.synth import fix_verilog
+
+    return fix_verilog(text)
 
 
 @dataclass
@@ -132,6 +128,7 @@ class Count:
     ff_bits: int = 0
     mem_bits: int = 0
     dropped_pow2: int = 0
+    latches: int = 0
 
     @property
     def var_blocks(self) -> int:
@@ -232,6 +229,8 @@ def count_cells(entity: str, generics: dict, mod: dict, vlines: list[str] = ()) 
             c.compares += 1
         elif "dff" in t:
             c.ff_bits += _param(cell, "WIDTH")
+        elif "latch" in t:
+            c.latches += 1
         elif t.startswith("$mem"):
             c.mem_bits += _param(cell, "WIDTH") * _param(cell, "SIZE")
     return c

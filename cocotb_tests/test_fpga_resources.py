@@ -61,6 +61,9 @@ def test_three_axes_fit_the_ep2c20_multipliers():
     # the axes share the chain: the multipliers do not grow with the axes (the banks are registers)
     assert [(m.a, m.b) for m in shared.mults] == [(m.a, m.b) for m in one.mults]
     assert shared.ff_bits > one.ff_bits
-    # the PI: one multiplier for all its products; Park and inverse Park: one set of four
-    assert len(pi.mults) == 1 and not pi.mults[0].const
+    # the PI: one 30x30 multiplier for all its products (mc_mult: four 18x18 digit products);
+    # Park and inverse Park: one set of four
+    assert len(pi.mults) == 4 and not any(m.const for m in pi.mults) and pi.var_blocks == 4
     assert len(rot.mults) == 4
+    # GHDL's one-hot case repaired (firmware_model/verify/synth.py): no latch anywhere
+    assert shared.latches == one.latches == pi.latches == rot.latches == 0

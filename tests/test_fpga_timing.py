@@ -1,0 +1,132 @@
+"""The FPGA at the spec's clock in the open flow (issue 17): ``hilkit fpga timing``
+(:mod:`firmware_model.verify.fpga_timing`), the latch repair of GHDL's netlist
+(:mod:`firmware_model.verify.synth`) and the pinned tool versions.
+
+The flow test places every entity and the three-axis top at ECP5 speed grade 6
+(seed 1) and asserts closure with the 10 % margin and the resource counts; the
+other seeds and grade 8 are ``bench/bench_fpga_timing.py``.  A missing tool fails
+the tests with the install hint (scripts/setup.sh), never skips them.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+from firmware_model.verify import fpga_timing as ft
+from firmware_model.verify import synth
+
+ROOT = Path(__file__).resolve().parents[1]
+UNPIPELINED_CLARKE = Path(__file__).with_name("data") / "mc_clarke_unpipelined.vhd"
+#: the EP2C20's budget for three axes: 26 18x18 multipliers, 18 752 logic elements
+BUDGET_MULT18, BUDGET_LE = 26, 18752
+
+
+@pytest.fixture(scope="module")
+def _tools():
+    missing = ft.environment_ok()
+    assert not missing, f"{', '.join(missing)} not found: run scripts/setup.sh"
+
+
+def _pins() -> dict[str, str]:
+    text = (ROOT / "pyproject.toml").read_text()
+    return dict(re.findall(r'"(yowasp-[\w-]+)==([\w.]+)"', text))
+
+
+def test_tool_versions_are_pinned_alike(_tools):
+    """pyproject.toml and scripts/setup.sh pin the same versions, and those are installed."""
+    pins = _pins()
+    assert set(pins) == {ft.YOSYS_PKG, ft.NEXTPNR_PKG}
+    setup = (ROOT / "scripts" / "setup.sh").read_text()
+    for pkg, ver in pins.items():
+        assert f"{pkg}=={ver}" in setup, (pkg, ver)
+        assert metadata.version(pkg) == ver, (
+            f"{pkg} {metadata.version(pkg)} installed, {ver} pinned: run scripts/setup.sh"
+        )
+
+
+def test_one_hot_case_gets_a_default():
+    text = (
+        "  always @*\n    case (n1_o)\n      2'b10: n2_o <= a;\n      2'b01: n2_o <= b;\n    endcase\n"
+        "  assign n3_o = n4_o * n5_o; // smul\n"
+    )
+    fixed = synth.fix_verilog(text, signed_products=True)
+    assert "      default: n2_o <= 'bx;\n    endcase" in fixed
+    assert "assign n3_o = $signed(n4_o) * $signed(n5_o); // smul" in fixed
+    assert "$signed" not in synth.fix_verilog(text)
+
+
+def test_shell_drives_every_port_from_a_register():
+    ports = [("input", "clk", 1), ("input", "rst", 1), ("input", "x", 4), ("output", "y", 3)]
+    v = ft.shell_verilog("core_m", ports)
+    assert "reg [5:0] sh_i" in v and "reg [2:0] sh_o" in v
+    assert ".x(sh_i[4:1])" in v and ".y(o[2:0])" in v and ".clk(clk)" in v
+
+
+@pytest.mark.ghdl
+def test_no_latch_in_any_netlist_debian_yosys(tmp_path):
+    """Every entity and the three-axis top through Debian's yosys (the resource count's):
+    ``proc`` infers no latch from the repaired netlist (it inferred 40 from GHDL's own)."""
+    assert shutil.which("yosys"), "yosys not found: run scripts/setup.sh"
+    for name, generics in [(e, {}) for e in ft.ENTITIES] + [(ft.TOP, {"axes_g": 3})]:
+        v = tmp_path / f"{name}.v"
+        synth.ghdl_verilog(name, generics, v)
+        out = subprocess.run(
+            ["yosys", "-q", "-p", f"read_verilog {v}; hierarchy -top {name}; proc; flatten; tee -o {v}.stat stat"],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        stat = Path(f"{v}.stat").read_text()
+        assert "latch" not in stat.lower(), f"{name}: latches in the netlist:\n{stat}"
+
+
+@pytest.mark.ghdl
+@pytest.mark.slow
+@pytest.mark.usefixtures("_tools")
+def test_unpipelined_block_is_reported_failing_with_its_path(tmp_path):
+    """The mc_clarke of before the pipelining (product, rounding and saturation in one
+    clock) misses 100 MHz + 10 %, and the report names the path's VHDL signals."""
+    res = ft.run_timing(tmp_path, block="mc_clarke", replace={"mc_clarke.vhd": UNPIPELINED_CLARKE})
+    row = res["entities"]["mc_clarke"]
+    assert not res["passed"]
+    assert row["fmax_mhz"] < 100 * (1 + ft.MARGIN) and row["slack_ns"] < 0
+    assert row["critical_path"]["signals"][0] == "s_r"  # the sum register, into the product
+    assert "NO" in (tmp_path / "timing.txt").read_text()
+
+
+@pytest.mark.ghdl
+@pytest.mark.slow
+@pytest.mark.usefixtures("_tools")
+def test_every_block_and_the_three_axis_top_close_at_grade_6(tmp_path):
+    """Post-route at ECP5 grade 6, seed 1: every entity and mc_current_loop (axes_g = 3)
+    at >= 110 MHz, no latch, the multipliers and the logic within the EP2C20's budget."""
+    res = ft.run_timing(tmp_path, axes=3, speed=6, seed=1)
+    data = json.loads((tmp_path / "timing.json").read_text())
+    assert set(data) == {"top", "entities"} and set(data["entities"]) == set(ft.ENTITIES)
+    rows = {**data["entities"], ft.TOP: data["top"]}
+    for name, row in rows.items():
+        assert set(row) == set(ft.Timing.KEYS), name
+    print("\n" + res["report"])
+    need = 100 * (1 + ft.MARGIN)
+    slow = {n: r["fmax_mhz"] for n, r in rows.items() if r["fmax_mhz"] < need}
+    assert not slow, f"below {need} MHz at grade 6: {slow}\n{res['report']}"
+    assert all(r["latches"] == 0 for r in rows.values())
+    top = data["top"]
+    # one time-shared chain for the three axes: the multipliers do not grow with the axes
+    assert top["mult18"] <= BUDGET_MULT18
+    assert top["mult18"] == sum(
+        rows[e]["mult18"]
+        for e in ("mc_encoder", "mc_sincos", "mc_clarke", "mc_park_ipark", "mc_current_pi", "mc_svpwm")
+    )
+    assert top["lut4"] < BUDGET_LE and top["ff"] < BUDGET_LE
+    assert rows["mc_current_pi"]["mult18"] == 4  # its one 30x30 product
+    assert rows["mc_sincos"]["ebr"] == 4 and rows["mc_adc_scale"]["mult18"] == 0
+    assert res["passed"]
