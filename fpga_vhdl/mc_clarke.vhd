@@ -11,9 +11,9 @@
 -- exact; one rounding (HALF_UP) to mc_fmt_i_alpha_beta_c, then SAT.  i_alpha
 -- is i_a resized (HALF_UP, SAT): exact for equal formats.
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 5 cycles,
--- one pair per clock.  Cycle 1: the sum (i_a delayed); cycles 2-4: the
--- exact product on 18x18 multipliers (mc_mult); cycle 5: rounding,
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 6 cycles,
+-- one pair per clock.  Cycle 1: the sum (i_a delayed); cycles 2-5: the
+-- exact product on 18x18 multipliers (mc_mult); cycle 6: rounding,
 -- saturation into the output registers (every stage closes at 100 MHz with
 -- margin: hilkit fpga timing).  Outputs hold while out_valid = '0'.
 
@@ -62,16 +62,16 @@ architecture rtl of mc_clarke is
   end function;
   constant k_op_c : signed(kw_c - 1 downto 0) := k_op;
 
-  type a_pipe_t is array (1 to 4) of in_word_t;
+  type a_pipe_t is array (1 to 5) of in_word_t;
   signal a_r             : a_pipe_t;                          -- i_a, delayed with the product
   signal s_r             : std_logic_vector(sw_c - 1 downto 0);
-  signal p               : signed(sw_c + kw_c - 1 downto 0);  -- s_r k, 3 clocks later
-  signal v_r             : std_logic_vector(1 to 4) := (others => '0');
+  signal p               : signed(sw_c + kw_c - 1 downto 0);  -- s_r k, 4 clocks later
+  signal v_r             : std_logic_vector(1 to 5) := (others => '0');
   signal alpha_r, beta_r : out_word_t := (others => '0');
   signal v5_r            : std_logic := '0';
 begin
 
-  -- stages 2-4: the exact product s k (mc_mult)
+  -- stages 2-5: the exact product s k (mc_mult)
   u_mult : entity work.mc_mult
     generic map (a_w => sw_c, b_w => kw_c)
     port map (clk => clk, a => signed(s_r), b => k_op_c, p => p);
@@ -86,15 +86,15 @@ begin
         s_r    <= mc_fix_add(i_a, in_fmt_c, b2_v, b2_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
         a_r(1) <= i_a;
       end if;
-      a_r(2 to 4) <= a_r(1 to 3);
-      v_r <= in_valid & v_r(1 to 3);
-      -- stage 5: the product rounded, saturated (mc_fix_mult's rounding of its exact product)
-      if v_r(4) = '1' then
+      a_r(2 to 5) <= a_r(1 to 4);
+      v_r <= in_valid & v_r(1 to 4);
+      -- stage 6: the product rounded, saturated (mc_fix_mult's rounding of its exact product)
+      if v_r(5) = '1' then
         beta_r  <= mc_fix_resize(std_logic_vector(p(mc_fix_width(p_fmt_c) - 1 downto 0)), p_fmt_c, out_fmt_c,
                                  mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        alpha_r <= mc_fix_resize(a_r(4), in_fmt_c, out_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
+        alpha_r <= mc_fix_resize(a_r(5), in_fmt_c, out_fmt_c, mc_fix_rnd_half_up, mc_fix_ovf_sat);
       end if;
-      v5_r <= v_r(4);
+      v5_r <= v_r(5);
       if rst = '1' then
         v_r  <= (others => '0');
         v5_r <= '0';

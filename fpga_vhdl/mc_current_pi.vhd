@@ -166,7 +166,8 @@ architecture rtl of mc_current_pi is
     return unsigned(a_v(ww_c - 1 downto 0));
   end function;
 
-  constant dvw_c : natural := r_bits_c + 2 * divr_iters_c;   -- 3 r 4**(J-1) < 2**dvw_c
+  constant rw_c  : natural := r_bits_c + 2;                  -- the remainder window: 4 rem + 3 < 4 r
+  constant qw_c  : natural := 2 * divr_iters_c;              -- quotient bits (the top one 0)
   constant nw_c  : natural := n_bits_c + 2;                  -- signed circle-test words
 
   -- bitlen(m) - (F + 1), at least 0 (bitlen(max(a, b)) = bitlen(a or b))
@@ -217,7 +218,8 @@ architecture rtl of mc_current_pi is
   signal rem_r, root_r      : unsigned(r_bits_c + 1 downto 0);
   signal rd_d_r, rd_q_r     : unsigned(d_bits_c - 1 downto 0);      -- division remainders
   signal r_r                : unsigned(r_bits_c - 1 downto 0);
-  signal dv1_r, dv2_r, dv3_r : unsigned(dvw_c - 1 downto 0);        -- r, 2r, 3r times 4**j
+  signal r1_r, r2_r, r3_r   : unsigned(rw_c - 1 downto 0);         -- r, 2r, 3r
+  signal rm_d_r, rm_q_r     : unsigned(rw_c - 1 downto 0);         -- partial remainders (< r)
   signal q_d_r, q_q_r       : unsigned(2 * divr_iters_c - 1 downto 0);
   signal ma_r               : signed(ma_bits_c - 1 downto 0) := (others => '0');
   signal mb_r               : signed(mb_bits_c - 1 downto 0) := (others => '0');
@@ -234,25 +236,28 @@ architecture rtl of mc_current_pi is
     return signed(resize(unsigned(x), n));
   end function;
 
-  -- one radix-4 digit of a restoring division: the largest m in 0..3 with m dv1 <= rd
-  procedure div4(signal rd : inout unsigned; signal q : inout unsigned;
-                 dv1, dv2, dv3 : unsigned) is
-    variable x_v, t1_v, t2_v, t3_v : signed(dvw_c + 1 downto 0);
+  -- one radix-4 digit of a restoring long division: the window rem 4 + the next two
+  -- dividend bits, less the largest m r (m in 0..3) it holds; the dividend shifted on
+  procedure div4(signal rm : inout unsigned; signal rd : inout unsigned; signal q : inout unsigned;
+                 r1, r2, r3 : unsigned) is
+    variable x_v, t1_v, t2_v, t3_v : signed(rw_c downto 0);
   begin
-    x_v  := signed(resize(rd, dvw_c + 2));
-    t1_v := x_v - signed(resize(dv1, dvw_c + 2));
-    t2_v := x_v - signed(resize(dv2, dvw_c + 2));
-    t3_v := x_v - signed(resize(dv3, dvw_c + 2));
+    x_v  := signed('0' & rm(rw_c - 3 downto 0) & rd(qw_c - 1 downto qw_c - 2));
+    t1_v := x_v - signed('0' & r1);
+    t2_v := x_v - signed('0' & r2);
+    t3_v := x_v - signed('0' & r3);
+    rd   <= shift_left(rd, 2);
     if t3_v >= 0 then
-      rd <= resize(unsigned(t3_v), rd'length);
+      rm <= unsigned(t3_v(rw_c - 1 downto 0));
       q  <= shift_left(q, 2) or to_unsigned(3, q'length);
     elsif t2_v >= 0 then
-      rd <= resize(unsigned(t2_v), rd'length);
+      rm <= unsigned(t2_v(rw_c - 1 downto 0));
       q  <= shift_left(q, 2) or to_unsigned(2, q'length);
     elsif t1_v >= 0 then
-      rd <= resize(unsigned(t1_v), rd'length);
+      rm <= unsigned(t1_v(rw_c - 1 downto 0));
       q  <= shift_left(q, 2) or to_unsigned(1, q'length);
     else
+      rm <= unsigned(x_v(rw_c - 1 downto 0));
       q  <= shift_left(q, 2);
     end if;
   end procedure;
@@ -265,12 +270,12 @@ begin
   -- schedule, the exact product mc_mult's three stages later.  Nothing
   -- else in this entity multiplies.
   u_mult : entity work.mc_mult
-    generic map (a_w => ma_bits_c, b_w => mb_bits_c)
+    generic map (a_w => ma_bits_c, b_w => mb_bits_c, in_reg_g => false)   -- ma_r, mb_r are its operand registers
     port map (clk => clk, a => ma_r, b => mb_r, p => mp);
 
   assert s_fmt_c.f = inc_fmt_c.f and s_fmt_c.s = 1 and w_fmt_c.f <= t_fmt_c.f
          and vl_fmt_c.s = 0 and vl_fmt_c.i <= 1 and vl_fmt_c.f <= w_fmt_c.f and q_shift_c >= 0
-         and n_bits_c <= 62 and d_bits_c <= 62 and sqrt_iters_c >= 2
+         and n_bits_c <= 62 and d_bits_c <= 62 and sqrt_iters_c >= 2 and d_bits_c > qw_c
     report "mc_current_pi: formats outside what the model accepts (see mc_current_pi.py)" severity failure;
 
   p_reg : process (clk)
@@ -476,20 +481,19 @@ begin
           end if;
         end if;
         if tok_r(c_r_c + 1) = '1' then
-          dv1_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1));
-          dv2_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1) + 1);
-          dv3_r <= shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1))
-                   + shift_left(resize(r_r, dvw_c), 2 * (divr_iters_c - 1) + 1);
-          q_d_r <= (others => '0');
-          q_q_r <= (others => '0');
+          r1_r   <= resize(r_r, rw_c);
+          r2_r   <= shift_left(resize(r_r, rw_c), 1);
+          r3_r   <= resize(r_r, rw_c) + shift_left(resize(r_r, rw_c), 1);
+          -- the dividend's bits above the quotient's: below r, as b scale / r < 2**div_iters
+          rm_d_r <= resize(shift_right(rd_d_r, qw_c), rw_c);
+          rm_q_r <= resize(shift_right(rd_q_r, qw_c), rw_c);
+          q_d_r  <= (others => '0');
+          q_q_r  <= (others => '0');
         end if;
         -- radix-4 restoring division b scale / r, two quotient bits per clock
         if dv_run_r = '1' and over_r = '1' then
-          div4(rd_d_r, q_d_r, dv1_r, dv2_r, dv3_r);
-          div4(rd_q_r, q_q_r, dv1_r, dv2_r, dv3_r);
-          dv1_r <= shift_right(dv1_r, 2);
-          dv2_r <= shift_right(dv2_r, 2);
-          dv3_r <= shift_right(dv3_r, 2);
+          div4(rm_d_r, rd_d_r, q_d_r, r1_r, r2_r, r3_r);
+          div4(rm_q_r, rd_q_r, q_q_r, r1_r, r2_r, r3_r);
         end if;
         -- the realised output
         if tok_r(c_out_c) = '1' then

@@ -23,11 +23,11 @@
 -- reader needs no array access.  With axes_g = 1 the axis port may be left
 -- open (its default is axis 0).
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 5 cycles,
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 6 cycles,
 -- one count per clock (of any axes in any order).  Cycle 1: the state update
 -- of the selected bank (history, position: the only loop, one adder), the
--- angle product and the W-step difference into registers; cycles 2-4: the
--- exact speed product (mc_mult); cycle 5: its rounding and saturation, and
+-- angle product and the W-step difference into registers; cycles 2-5: the
+-- exact speed product (mc_mult); cycle 6: its rounding and saturation, and
 -- the output registers.
 -- Outputs hold while out_valid = '0'.
 
@@ -85,7 +85,7 @@ architecture rtl of mc_encoder is
   signal dw_r       : d_word_t;
   signal pos1_r     : pos_word_t;
   signal v1_r       : std_logic := '0';
-  -- stages 2-4: the speed product (mc_mult), the angle and position delayed with it
+  -- stages 2-5: the speed product (mc_mult), the angle and position delayed with it
   constant g_fmt_c  : mc_fix_fmt_t := mc_enc_speed_gain_fmt_c;
   constant gw_c     : natural := mc_fix_width(g_fmt_c) + 1 - g_fmt_c.s;   -- the gain as a signed operand
   constant dw_c     : natural := mc_fix_width(d_fmt_c);
@@ -99,11 +99,11 @@ architecture rtl of mc_encoder is
   end function;
   constant g_op_c   : signed(gw_c - 1 downto 0) := g_op;
   signal p          : signed(gw_c + dw_c - 1 downto 0);
-  type th_pipe_t  is array (2 to 4) of th_word_t;
-  type pos_pipe_t is array (2 to 4) of pos_word_t;
+  type th_pipe_t  is array (2 to 5) of th_word_t;
+  type pos_pipe_t is array (2 to 5) of pos_word_t;
   signal thp_r      : th_pipe_t;
   signal posp_r     : pos_pipe_t;
-  signal vp_r       : std_logic_vector(2 to 4) := (others => '0');
+  signal vp_r       : std_logic_vector(2 to 5) := (others => '0');
   -- stage 5 (outputs)
   signal th_r       : th_word_t := (others => '0');
   signal w_r        : w_word_t := (others => '0');
@@ -168,17 +168,17 @@ begin
       end if;
       v1_r <= in_valid when unsigned(axis) < axes_g else '0';
       -- stages 2-4: the product; the angle and position delayed with it
-      thp_r  <= th1_r & thp_r(2 to 3);
-      posp_r <= pos1_r & posp_r(2 to 3);
-      vp_r   <= v1_r & vp_r(2 to 3);
-      -- stage 5: the speed (mc_fix_mult's rounding of the exact product), the output registers
-      if vp_r(4) = '1' then
+      thp_r  <= th1_r & thp_r(2 to 4);
+      posp_r <= pos1_r & posp_r(2 to 4);
+      vp_r   <= v1_r & vp_r(2 to 4);
+      -- stage 6: the speed (mc_fix_mult's rounding of the exact product), the output registers
+      if vp_r(5) = '1' then
         w_r   <= mc_fix_resize(std_logic_vector(p(mc_fix_width(p_fmt_c) - 1 downto 0)), p_fmt_c, w_fmt_c,
                                mc_fix_rnd_half_up, mc_fix_ovf_sat);
-        th_r  <= thp_r(4);
-        pos_r <= posp_r(4);
+        th_r  <= thp_r(5);
+        pos_r <= posp_r(5);
       end if;
-      v2_r <= vp_r(4);
+      v2_r <= vp_r(5);
       if rst = '1' then
         hist_r     <= (others => '0');
         primed_r   <= (others => '0');

@@ -1,5 +1,6 @@
--- mc_mult: an exact signed product a * b in three pipeline stages, built
--- from 18x18 embedded multipliers (the EP2C20's and the ECP5's MULT18).
+-- mc_mult: an exact signed product a * b in three pipeline stages (four
+-- with in_reg_g), built from 18x18 embedded multipliers (the EP2C20's and
+-- the ECP5's MULT18).
 --
 -- No model of its own: it computes the exact product that mc_fix_mult
 -- rounds (the blocks then round and saturate it in a stage of their own),
@@ -9,12 +10,15 @@
 -- Each operand is cut into digits of 17 bits, unsigned, and a signed top
 -- digit of at most 18 bits (a_w <= 35, b_w <= 35: at most two digits each),
 -- so every digit product is one 18x18 signed multiplier:
+--   stage 0: (in_reg_g) the operands registered, nothing but the multipliers
+--            behind them: a placer puts them beside the multipliers (the
+--            caller's register may have other loads and sit far away);
 --   stage 1: the digit products, each into its register (the multiplier's
 --            output register: nothing but routing before and after it);
 --   stage 2: per digit j of b, the digit products of a summed (one add);
 --   stage 3: the sums of the digits of b (one add) into the product register.
--- An operand of one digit skips an add, never a stage: the latency is
--- mc_mult_latency_c whatever the widths, one product per clock.
+-- An operand of one digit skips an add, never a stage: the latency is 3
+-- (4 with in_reg_g) clocks whatever the widths, one product per clock.
 --
 -- Scaling and overflow: exact (p has a_w + b_w bits).
 
@@ -24,14 +28,15 @@ use ieee.numeric_std.all;
 
 entity mc_mult is
   generic (
-    a_w : positive;   -- signed operand widths, at most 35 bits each
-    b_w : positive
+    a_w      : positive;        -- signed operand widths, at most 35 bits each
+    b_w      : positive;
+    in_reg_g : boolean := true  -- stage 0: operand registers (false: the caller's are)
   );
   port (
     clk : in  std_logic;
     a   : in  signed(a_w - 1 downto 0);
     b   : in  signed(b_w - 1 downto 0);
-    p   : out signed(a_w + b_w - 1 downto 0)   -- a * b, mc_mult_latency_c (3) clocks later
+    p   : out signed(a_w + b_w - 1 downto 0)   -- a * b, 4 clocks later (3 without in_reg_g)
   );
 end entity mc_mult;
 
@@ -56,6 +61,8 @@ architecture rtl of mc_mult is
   end function;
 
   type pp_t is array (0 to 3) of signed(35 downto 0);
+  signal a_i      : signed(a_w - 1 downto 0);   -- the multipliers' operands
+  signal b_i      : signed(b_w - 1 downto 0);
   signal pp, pp_r : pp_t := (others => (others => '0'));
   signal q0, q1   : signed(pw_c - 1 downto 0);
   signal pq       : signed(pw_c - 1 downto 0);
@@ -69,14 +76,29 @@ begin
 
   -- (each stage's arithmetic outside the clocked process: a simulator evaluates it
   -- only when its operands change, not at every clock)
+  -- stage 0: the operands
+  g_in : if in_reg_g generate
+    p_in : process (clk)
+    begin
+      if rising_edge(clk) then
+        a_i <= a;
+        b_i <= b;
+      end if;
+    end process p_in;
+  end generate;
+  g_no_in : if not in_reg_g generate
+    a_i <= a;
+    b_i <= b;
+  end generate;
+
   -- stage 1: the digit products (i: digit of a, j: digit of b at pp(2 j + i))
-  p_pp : process (a, b)
+  p_pp : process (a_i, b_i)
     variable pp_v : pp_t;
   begin
     pp_v := (others => (others => '0'));
     for j in 0 to nb_c - 1 loop
       for i in 0 to na_c - 1 loop
-        pp_v(2 * j + i) := digit(a, a_w, na_c, i) * digit(b, b_w, nb_c, j);
+        pp_v(2 * j + i) := digit(a_i, a_w, na_c, i) * digit(b_i, b_w, nb_c, j);
       end loop;
     end loop;
     pp <= pp_v;

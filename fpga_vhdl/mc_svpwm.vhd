@@ -21,11 +21,11 @@
 -- exact value -- then clamped to [0, P].  All words w_c bits, wide enough
 -- for any input code (no wrap anywhere).
 --
--- Timing (the contract of firmware_model/fpga/_block.py): latency 8 cycles,
--- one vector per clock.  Cycles 1-3: the products X, Y (mc_mult); cycle 4:
--- a, b, c; cycle 5: the three pairwise compares, and 2x + K per phase;
--- cycle 6: max + min (selected by the compares); cycle 7: 2x + K - max -
--- min; cycle 8: rounding and clamping into the output registers.  Outputs
+-- Timing (the contract of firmware_model/fpga/_block.py): latency 9 cycles,
+-- one vector per clock.  Cycles 1-4: the products X, Y (mc_mult); cycle 5:
+-- a, b, c; cycle 6: the three pairwise compares; cycle 7: max + min
+-- (selected by the compares) and 2x + K per phase; cycle 8: 2x + K - max -
+-- min; cycle 9: rounding and clamping into the output registers.  Outputs
 -- hold while out_valid = '0'.
 
 library ieee;
@@ -84,9 +84,9 @@ architecture rtl of mc_svpwm is
   -- the products' operands (an unsigned code zero-extended) and results
   constant gop_c : signed(wg_c downto 0) := g_c(wg_c downto 0);
   constant pop_c : signed(wp_c downto 0) := p_c(wp_c downto 0);
-  signal xp    : signed(wv_c + wg_c downto 0);   -- G A, 3 clocks after the input
+  signal xp    : signed(wv_c + wg_c downto 0);   -- G A, 4 clocks after the input
   signal yp    : signed(wv_c + wp_c downto 0);   -- P B
-  signal vp_r  : std_logic_vector(1 to 3) := (others => '0');
+  signal vp_r  : std_logic_vector(1 to 4) := (others => '0');
 
   signal a_r, b_r, c_r        : word_t := (others => '0');
   signal ab_r, ac_r, bc_r     : std_logic := '0';            -- b > a, c > a, c > b
@@ -99,7 +99,7 @@ architecture rtl of mc_svpwm is
   signal ca_r, cb_r, cc_r     : std_logic_vector(wo_c - 1 downto 0) := (others => '0');
 begin
 
-  -- cycles 1-3: exact products X = G A, Y = P B (Y's 2**Fg is wiring)
+  -- cycles 1-4: exact products X = G A, Y = P B (Y's 2**Fg is wiring)
   u_x : entity work.mc_mult
     generic map (a_w => wv_c, b_w => wg_c + 1)
     port map (clk => clk, a => signed(v_alpha), b => gop_c, p => xp);
@@ -111,17 +111,17 @@ begin
     variable x_v, y_v, mx, mn : word_t;
   begin
     if rising_edge(clk) then
-      vp_r <= in_valid & vp_r(1 to 2);
-      -- cycle 4: the phase values (a + b + c = 0)
-      if vp_r(3) = '1' then
+      vp_r <= in_valid & vp_r(1 to 3);
+      -- cycle 5: the phase values (a + b + c = 0)
+      if vp_r(4) = '1' then
         x_v := resize(xp, w_c);
         y_v := shift_left(resize(yp, w_c), fg_c);
         a_r <= shift_left(x_v, 1);
         b_r <= y_v - x_v;
         c_r <= -x_v - y_v;
       end if;
-      v4_r <= vp_r(3);
-      -- cycle 5: the compares of max and min
+      v4_r <= vp_r(4);
+      -- cycle 6: the compares of max and min
       ab_r <= '1' when b_r > a_r else '0';
       ac_r <= '1' when c_r > a_r else '0';
       bc_r <= '1' when c_r > b_r else '0';
@@ -129,7 +129,7 @@ begin
       b6_r <= b_r;
       c6_r <= c_r;
       v5_r <= v4_r;
-      -- cycle 6: max + min (the zero sequence, times -2); ties select equal values
+      -- cycle 7: max + min (the zero sequence, times -2); ties select equal values
       if ab_r = '1' then
         mx := c6_r when bc_r = '1' else b6_r;
         mn := c6_r when ac_r = '0' else a6_r;
@@ -142,12 +142,12 @@ begin
       b7_r <= shift_left(b6_r, 1) + k_c;
       c7_r <= shift_left(c6_r, 1) + k_c;
       v6_r <= v5_r;
-      -- cycle 7: 2x - max - min + K
+      -- cycle 8: 2x - max - min + K
       na_r <= a7_r - mm_r;
       nb_r <= b7_r - mm_r;
       nc_r <= c7_r - mm_r;
       v7_r <= v6_r;
-      -- cycle 8: one rounding, clamp to [0, P]
+      -- cycle 9: one rounding, clamp to [0, P]
       if v7_r = '1' then
         ca_r <= clamp_cmp(na_r);
         cb_r <= clamp_cmp(nb_r);

@@ -34,14 +34,14 @@ class mc_clarke(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
 
     (``3 * 2**I`` bounds ``|i_a + 2 i_b|``): 2.1e-6 + 7.6e-6 = 9.7e-6 here.
 
-    Pipeline (VHDL): 5 cycles, one pair per clock.  Cycle 1 forms the sum
-    (and delays ``i_a``); cycles 2-4 the exact product (mc_mult.vhd); cycle 5
+    Pipeline (VHDL): 6 cycles, one pair per clock.  Cycle 1 forms the sum
+    (and delays ``i_a``); cycles 2-5 the exact product (mc_mult.vhd); cycle 6
     rounds, saturates.
     """
 
     INPUTS = (("i_a", "i_phase"), ("i_b", "i_phase"))
     OUTPUTS = (("i_alpha", "i_alpha_beta"), ("i_beta", "i_alpha_beta"))
-    LATENCY = 5
+    LATENCY = 6
     II = 1
 
     def __init__(self, params=None) -> None:

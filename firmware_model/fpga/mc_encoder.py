@@ -43,12 +43,12 @@ class mc_encoder(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     The VHDL keeps one such state per axis (generic ``axes_g``, the bank
     selected by the ``axis`` input); this model is one axis' state
     (``mc_current_loop(axes=N)`` holds one per axis).
-    Pipeline (VHDL): ``LATENCY`` = 5 cycles (the speed product on mc_mult.vhd), one count per clock.
+    Pipeline (VHDL): ``LATENCY`` = 6 cycles (the speed product on mc_mult.vhd), one count per clock.
     """
 
     INPUTS = (("enc_count", "theta_mech"),)
     OUTPUTS = (("theta_elec", "theta_elec"), ("omega", "omega"), ("position", "position"))
-    LATENCY = 5
+    LATENCY = 6
     II = 1
     STATEFUL = True
 

@@ -61,15 +61,15 @@ class mc_svpwm(FpgaBlock):  # noqa: N801 -- named like the VHDL entity
     plus ``1.5 |v_alpha| |g - G 2**-Fg|`` for the coefficient
     (:meth:`error_bound`).
 
-    Pipeline (VHDL): 8 cycles, one vector per clock.  Cycles 1-3: the
-    products ``X``, ``Y`` (mc_mult.vhd); cycle 4: ``a, b, c``; cycle 5: the
-    pairwise compares; cycle 6: ``max + min``; cycle 7: ``2x + K - max -
-    min``; cycle 8: rounding and clamping into the output registers.
+    Pipeline (VHDL): 9 cycles, one vector per clock.  Cycles 1-4: the
+    products ``X``, ``Y`` (mc_mult.vhd); cycle 5: ``a, b, c``; cycle 6: the
+    pairwise compares; cycle 7: ``max + min``; cycle 8: ``2x + K - max -
+    min``; cycle 9: rounding and clamping into the output registers.
     """
 
     INPUTS = (("v_alpha", "v_alpha_beta"), ("v_beta", "v_alpha_beta"))
     OUTPUTS = (("cmp_a", "pwm_compare"), ("cmp_b", "pwm_compare"), ("cmp_c", "pwm_compare"))
-    LATENCY = 8
+    LATENCY = 9
     II = 1
 
     def __init__(self, params=None) -> None:

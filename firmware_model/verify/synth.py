@@ -133,13 +133,13 @@ class VhdlNames:
     """The VHDL behind the names of a GHDL netlist, per module: the VHDL signal of each
     register output (``n355_q`` -> ``a_r``, from ``assign a_r = n355_q; // (signal)``), the
     VHDL ``file:line`` of each wire's assignment (from the source comment above it), and the
-    module of each instance (``u_pi`` -> ``mc_current_pi_1``)."""
+    module of each instance in its parent (``u_pi`` -> ``mc_current_pi_1``)."""
 
     def __init__(self, verilog: str, top: str):
         self.top = top
         self.signal: dict[tuple[str, str], str] = {}
         self.position: dict[tuple[str, str], str] = {}
-        self.instance: dict[str, str] = {}
+        self.instance: dict[tuple[str, str], str] = {}
         module, here = "", ""
         lines = verilog.splitlines()
         for line in lines:
@@ -159,7 +159,7 @@ class VhdlNames:
                 self.position.setdefault((module, m[1]), here)
             m = re.match(r"\s*(\w+) (u_\w+|\w+_i\d*|\w+) \($", line)
             if m and m[1] not in ("module", "case", "always"):
-                self.instance[m[2]] = m[1]
+                self.instance[(module, m[2])] = m[1]
 
     def of(self, name: str) -> str:
         """The VHDL of a flattened netlist name (``u_pi.n4263_o_LUT4_Z`` ...): the instance
@@ -168,7 +168,9 @@ class VhdlNames:
         if parts[0] == "core":  # the instance of the timing shell
             parts = parts[1:]
         path, base = parts[:-1], parts[-1]
-        module = self.instance.get(path[-1], self.top) if path else self.top
+        module = self.top
+        for inst in path:
+            module = self.instance.get((module, inst), module)
         m = re.match(r"(n\d+_[oq])", base) or re.match(
             r"([A-Za-z][A-Za-z0-9]*(?:_(?!TRELLIS|MULT18|CCU2C|LUT4|PFUMX|L6MUX|DP16KD|ALU54|DPR16)[A-Za-z0-9]+)*)",
             base,
