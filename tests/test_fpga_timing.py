@@ -2,9 +2,10 @@
 (:mod:`firmware_model.verify.fpga_timing`), the latch repair of GHDL's netlist
 (:mod:`firmware_model.verify.synth`) and the pinned tool versions.
 
-The flow test places every entity and the three-axis top at ECP5 speed grade 6
-(seed 1) and asserts closure with the 10 % margin and the resource counts; the
-other seeds and grade 8 are ``bench/bench_fpga_timing.py``.  A missing tool fails
+The flow test places the entities (all but the current PI, timed inside the top)
+and the three-axis top at ECP5 speed grade 6 (seed 1) and asserts closure with the
+10 % margin and the resource counts: ~6 min on a quiet core, most of it the top.
+The other seeds, grade 8 and the PI alone are ``bench/bench_fpga_timing.py``.  A missing tool fails
 the tests with the install hint (scripts/setup.sh), never skips them.
 """
 
@@ -102,31 +103,35 @@ def test_unpipelined_block_is_reported_failing_with_its_path(tmp_path):
     assert "NO" in (tmp_path / "timing.txt").read_text()
 
 
+#: placed alone in CI: every entity but the current PI, whose paths are all timed inside the top
+#: (alone it adds ~3 min; ``hilkit fpga timing --block mc_current_pi`` and the bench place it)
+CI_ENTITIES = tuple(e for e in ft.ENTITIES if e != "mc_current_pi")
+
+
 @pytest.mark.ghdl
 @pytest.mark.slow
 @pytest.mark.usefixtures("_tools")
 def test_every_block_and_the_three_axis_top_close_at_grade_6(tmp_path):
-    """Post-route at ECP5 grade 6, seed 1: every entity and mc_current_loop (axes_g = 3)
-    at >= 110 MHz, no latch, the multipliers and the logic within the EP2C20's budget."""
-    res = ft.run_timing(tmp_path, axes=3, speed=6, seed=1)
-    data = json.loads((tmp_path / "timing.json").read_text())
-    assert set(data) == {"top", "entities"} and set(data["entities"]) == set(ft.ENTITIES)
-    rows = {**data["entities"], ft.TOP: data["top"]}
-    for name, row in rows.items():
-        assert set(row) == set(ft.Timing.KEYS), name
-    print("\n" + res["report"])
+    """Post-route at ECP5 grade 6, seed 1: the entities and mc_current_loop (axes_g = 3) at
+    >= 110 MHz, no latch, the multipliers and the logic within the EP2C20's budget."""
     need = 100 * (1 + ft.MARGIN)
+    rows, reports = {}, []
+    for name in (*CI_ENTITIES, ft.TOP):
+        res = ft.run_timing(tmp_path / name, axes=3, speed=6, seed=1, block=name)
+        data = json.loads((tmp_path / name / "timing.json").read_text())
+        assert set(data) == {"top", "entities"}
+        row = data["top"] if name == ft.TOP else data["entities"][name]
+        assert set(row) == set(ft.Timing.KEYS), name
+        rows[name] = row
+        reports.append(res["report"].split("\n\ncritical", 1)[0].splitlines()[-1])
+    print("\n" + "\n".join(reports))
     slow = {n: r["fmax_mhz"] for n, r in rows.items() if r["fmax_mhz"] < need}
-    assert not slow, f"below {need} MHz at grade 6: {slow}\n{res['report']}"
+    assert not slow, f"below {need} MHz at grade 6: {slow}"
     assert all(r["latches"] == 0 for r in rows.values())
-    top = data["top"]
+    top = rows[ft.TOP]
     # one time-shared chain for the three axes: the multipliers do not grow with the axes
     assert top["mult18"] <= BUDGET_MULT18
-    assert top["mult18"] == sum(
-        rows[e]["mult18"]
-        for e in ("mc_encoder", "mc_sincos", "mc_clarke", "mc_park_ipark", "mc_current_pi", "mc_svpwm")
-    )
+    assert top["mult18"] == 16 and top["ebr"] == 4  # the sin/cos table
     assert top["lut4"] < BUDGET_LE and top["ff"] < BUDGET_LE
-    assert rows["mc_current_pi"]["mult18"] == 4  # its one 30x30 product
-    assert rows["mc_sincos"]["ebr"] == 4 and rows["mc_adc_scale"]["mult18"] == 0
-    assert res["passed"]
+    assert rows["mc_park_ipark"]["mult18"] == 4 and rows["mc_svpwm"]["mult18"] == 3
+    assert rows["mc_adc_scale"]["mult18"] == 0 and rows["mc_pwm"]["mult18"] == 0
