@@ -289,10 +289,13 @@ begin
     if rising_edge(clk) then
       valid_r <= '0';
       if busy_r = '0' then
-        -- the input cycle (0): the errors, the first product issued
-        e_v  := mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
-        mb_r <= op(e_v, e_fmt_c, mb_bits_c);
+        -- the input cycle (0): the errors, the first product issued (loaded with in_valid
+        -- only: idle, nothing here is re-evaluated every clock)
+        if in_valid = '1' then
+          e_v  := mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
+          mb_r <= op(e_v, e_fmt_c, mb_bits_c);
+        end if;
         if in_valid = '1' and unsigned(axis) < axes_g then
           ax_r   <= to_integer(unsigned(axis));
           e_d_r  <= e_v;

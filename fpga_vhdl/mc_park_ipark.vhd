@@ -95,18 +95,24 @@ begin
       end if;
       v_r   <= in_valid & v_r(1 to 2);
       inv_r <= inverse & inv_r(1 to 2);
+      -- cycles 2 and 3 load only with their valid bit (clock enables: an idle stage
+      -- holds, and a simulator does not re-evaluate its products every clock)
       -- cycle 2: the exact products
-      xc_r <= mc_fix_mult(x_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      ys_r <= mc_fix_mult(y_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      yc_r <= mc_fix_mult(y_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      xs_r <= mc_fix_mult(x_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      if v_r(1) = '1' then
+        xc_r <= mc_fix_mult(x_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        ys_r <= mc_fix_mult(y_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        yc_r <= mc_fix_mult(y_r, x_fmt_c, cos_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        xs_r <= mc_fix_mult(x_r, x_fmt_c, sin_r, sc_fmt_c, p_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      end if;
       -- cycle 3: the exact sums and differences of the transform
-      if inv_r(2) = '1' then
-        s1_r <= mc_fix_sub(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        s2_r <= mc_fix_add(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      else
-        s1_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        s2_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+      if v_r(2) = '1' then
+        if inv_r(2) = '1' then
+          s1_r <= mc_fix_sub(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          s2_r <= mc_fix_add(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        else
+          s1_r <= mc_fix_add(xc_r, p_fmt_c, ys_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          s2_r <= mc_fix_sub(yc_r, p_fmt_c, xs_r, p_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        end if;
       end if;
       -- cycle 4: one rounding (HALF_UP), SAT, into the outputs of the transform
       vp_r <= v_r(3) and not inv_r(3);

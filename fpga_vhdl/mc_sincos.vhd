@@ -127,23 +127,31 @@ begin
         r_r  <= theta_elec(frac_bits_c - 1 downto 0);
       end if;
       v1_r <= in_valid;
+      -- stages 2-4 load only with their valid bit (clock enables: an idle stage holds,
+      -- and a simulator does not re-evaluate its arithmetic every clock)
       -- stage 2: the words registered
-      s0b_r <= s0_r;
-      s1b_r <= s1_r;
-      c0b_r <= c0_r;
-      c1b_r <= c1_r;
-      rb_r  <= r_r;
+      if v1_r = '1' then
+        s0b_r <= s0_r;
+        s1b_r <= s1_r;
+        c0b_r <= c0_r;
+        c1b_r <= c1_r;
+        rb_r  <= r_r;
+      end if;
       -- stage 3: the exact steps T1 - T0
-      ds_r  <= mc_fix_sub(s1b_r, t_fmt_c, s0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      dc_r  <= mc_fix_sub(c1b_r, t_fmt_c, c0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-      s0c_r <= s0b_r;
-      c0c_r <= c0b_r;
-      rc_r  <= rb_r;
+      if v_r(2) = '1' then
+        ds_r  <= mc_fix_sub(s1b_r, t_fmt_c, s0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        dc_r  <= mc_fix_sub(c1b_r, t_fmt_c, c0b_r, t_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        s0c_r <= s0b_r;
+        c0c_r <= c0b_r;
+        rc_r  <= rb_r;
+      end if;
       -- stage 4: the exact products
-      ps_r  <= prod(ds_r, rc_r);
-      pc_r  <= prod(dc_r, rc_r);
-      s0d_r <= s0c_r;
-      c0d_r <= c0c_r;
+      if v_r(3) = '1' then
+        ps_r  <= prod(ds_r, rc_r);
+        pc_r  <= prod(dc_r, rc_r);
+        s0d_r <= s0c_r;
+        c0d_r <= c0c_r;
+      end if;
       v_r   <= v1_r & v_r(2 to 3);
       -- stage 5: T0 + product, one rounding, saturation
       if v_r(4) = '1' then

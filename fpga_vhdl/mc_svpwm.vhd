@@ -121,31 +121,39 @@ begin
         c_r <= -x_v - y_v;
       end if;
       v4_r <= vp_r(4);
+      -- cycles 6-8 load only with their valid bit (clock enables: an idle stage holds,
+      -- and a simulator does not re-evaluate its compares and sums every clock)
       -- cycle 6: the compares of max and min
-      ab_r <= '1' when b_r > a_r else '0';
-      ac_r <= '1' when c_r > a_r else '0';
-      bc_r <= '1' when c_r > b_r else '0';
-      a6_r <= a_r;
-      b6_r <= b_r;
-      c6_r <= c_r;
+      if v4_r = '1' then
+        ab_r <= '1' when b_r > a_r else '0';
+        ac_r <= '1' when c_r > a_r else '0';
+        bc_r <= '1' when c_r > b_r else '0';
+        a6_r <= a_r;
+        b6_r <= b_r;
+        c6_r <= c_r;
+      end if;
       v5_r <= v4_r;
       -- cycle 7: max + min (the zero sequence, times -2); ties select equal values
-      if ab_r = '1' then
-        mx := c6_r when bc_r = '1' else b6_r;
-        mn := c6_r when ac_r = '0' else a6_r;
-      else
-        mx := c6_r when ac_r = '1' else a6_r;
-        mn := c6_r when bc_r = '0' else b6_r;
+      if v5_r = '1' then
+        if ab_r = '1' then
+          mx := c6_r when bc_r = '1' else b6_r;
+          mn := c6_r when ac_r = '0' else a6_r;
+        else
+          mx := c6_r when ac_r = '1' else a6_r;
+          mn := c6_r when bc_r = '0' else b6_r;
+        end if;
+        mm_r <= mx + mn;
+        a7_r <= shift_left(a6_r, 1) + k_c;
+        b7_r <= shift_left(b6_r, 1) + k_c;
+        c7_r <= shift_left(c6_r, 1) + k_c;
       end if;
-      mm_r <= mx + mn;
-      a7_r <= shift_left(a6_r, 1) + k_c;
-      b7_r <= shift_left(b6_r, 1) + k_c;
-      c7_r <= shift_left(c6_r, 1) + k_c;
       v6_r <= v5_r;
       -- cycle 8: 2x - max - min + K
-      na_r <= a7_r - mm_r;
-      nb_r <= b7_r - mm_r;
-      nc_r <= c7_r - mm_r;
+      if v6_r = '1' then
+        na_r <= a7_r - mm_r;
+        nb_r <= b7_r - mm_r;
+        nc_r <= c7_r - mm_r;
+      end if;
       v7_r <= v6_r;
       -- cycle 9: one rounding, clamp to [0, P]
       if v7_r = '1' then
