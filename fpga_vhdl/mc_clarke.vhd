@@ -74,7 +74,7 @@ begin
   -- stages 2-5: the exact product s k (mc_mult)
   u_mult : entity work.mc_mult
     generic map (a_w => sw_c, b_w => kw_c)
-    port map (clk => clk, a => signed(s_r), b => k_op_c, p => p);
+    port map (clk => clk, en => v_r(1), a => signed(s_r), b => k_op_c, p => p);
 
   p_reg : process (clk)
     variable b2_v : std_logic_vector(mc_fix_width(b2_fmt_c) - 1 downto 0);
@@ -86,7 +86,12 @@ begin
         s_r    <= mc_fix_add(i_a, in_fmt_c, b2_v, b2_fmt_c, s_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
         a_r(1) <= i_a;
       end if;
-      a_r(2 to 5) <= a_r(1 to 4);
+      -- (each stage of the delay line loads with its valid bit: an idle one holds)
+      for k in 1 to 4 loop
+        if v_r(k) = '1' then
+          a_r(k + 1) <= a_r(k);
+        end if;
+      end loop;
       v_r <= in_valid & v_r(1 to 4);
       -- stage 6: the product rounded, saturated (mc_fix_mult's rounding of its exact product)
       if v_r(5) = '1' then

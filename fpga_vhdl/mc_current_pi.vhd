@@ -224,6 +224,7 @@ architecture rtl of mc_current_pi is
   signal ma_r               : signed(ma_bits_c - 1 downto 0) := (others => '0');
   signal mb_r               : signed(mb_bits_c - 1 downto 0) := (others => '0');
   signal mp                 : signed(ma_bits_c + mb_bits_c - 1 downto 0);
+  signal iss_r              : std_logic := '0';                     -- ma_r, mb_r: a product issued
   signal vd_r, vq_r         : v_word_t := (others => '0');
   signal valid_r            : std_logic := '0';
 
@@ -271,7 +272,7 @@ begin
   -- else in this entity multiplies.
   u_mult : entity work.mc_mult
     generic map (a_w => ma_bits_c, b_w => mb_bits_c, in_reg_g => false)   -- ma_r, mb_r are its operand registers
-    port map (clk => clk, a => ma_r, b => mb_r, p => mp);
+    port map (clk => clk, en => iss_r, a => ma_r, b => mb_r, p => mp);
 
   assert s_fmt_c.f = inc_fmt_c.f and s_fmt_c.s = 1 and w_fmt_c.f <= t_fmt_c.f
          and vl_fmt_c.s = 0 and vl_fmt_c.i <= 1 and vl_fmt_c.f <= w_fmt_c.f and q_shift_c >= 0
@@ -288,12 +289,14 @@ begin
   begin
     if rising_edge(clk) then
       valid_r <= '0';
+      iss_r   <= '0';
       if busy_r = '0' then
         -- the input cycle (0): the errors, the first product issued (loaded with in_valid
         -- only: idle, nothing here is re-evaluated every clock)
         if in_valid = '1' then
           e_v  := mc_fix_sub(i_d_ref, i_fmt_c, i_d, i_fmt_c, e_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
           ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
+          iss_r <= '1';
           mb_r <= op(e_v, e_fmt_c, mb_bits_c);
         end if;
         if in_valid = '1' and unsigned(axis) < axes_g then
@@ -308,26 +311,32 @@ begin
         -- the multiplier's operands (each product read 4 clocks after its issue)
         if tok_r(1) = '1' then
           ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
+          iss_r <= '1';
           mb_r <= op(e_q_r, e_fmt_c, mb_bits_c);
         end if;
         if tok_r(2) = '1' then
           ma_r <= op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c);
+          iss_r <= '1';
           mb_r <= op(e_d_r, e_fmt_c, mb_bits_c);
         end if;
         if tok_r(3) = '1' then
           ma_r <= op(mc_cur_ki_ts_c, ki_fmt_c, ma_bits_c);
+          iss_r <= '1';
           mb_r <= op(e_q_r, e_fmt_c, mb_bits_c);
         end if;
         if tok_r(13) = '1' or tok_r(21) = '1' then
           ma_r <= signed(resize(b_q_r, ma_bits_c));
+          iss_r <= '1';
           mb_r <= signed(resize(b_q_r, mb_bits_c));
         end if;
         if tok_r(22) = '1' then
           ma_r <= signed(resize(b_d_r, ma_bits_c));
+          iss_r <= '1';
           mb_r <= signed(resize(scale_c, mb_bits_c));
         end if;
         if tok_r(23) = '1' then
           ma_r <= signed(resize(b_q_r, ma_bits_c));
+          iss_r <= '1';
           mb_r <= signed(resize(scale_c, mb_bits_c));
         end if;
 
@@ -395,6 +404,7 @@ begin
           b_q_r <= resize(shift_right(a_q_r, k_r), b_bits_c);
           big_r <= '1' when k_r > 0 else '0';
           ma_r  <= signed(resize(b_v, ma_bits_c));
+          iss_r <= '1';
           mb_r  <= signed(resize(b_v, mb_bits_c));
         end if;
         -- the circle test: over = k > 0 or b_d**2 + b_q**2 > vl2, as b_q**2 > vl2 - b_d**2

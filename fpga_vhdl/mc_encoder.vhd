@@ -113,7 +113,7 @@ begin
 
   u_mult : entity work.mc_mult
     generic map (a_w => gw_c, b_w => dw_c)
-    port map (clk => clk, a => g_op_c, b => signed(dw_r), p => p);
+    port map (clk => clk, en => v1_r, a => g_op_c, b => signed(dw_r), p => p);
 
   assert c_fmt_c.s = 0 and c_fmt_c.i = 0 and c_fmt_c.f = mc_encoder_bits_c
          and pos_fmt_c.s = 1 and pos_fmt_c.f = c_fmt_c.f
@@ -168,8 +168,17 @@ begin
       end if;
       v1_r <= in_valid when unsigned(axis) < axes_g else '0';
       -- stages 2-4: the product; the angle and position delayed with it
-      thp_r  <= th1_r & thp_r(2 to 4);
-      posp_r <= pos1_r & posp_r(2 to 4);
+      -- (each stage loads with its valid bit: an idle one holds)
+      if v1_r = '1' then
+        thp_r(2)  <= th1_r;
+        posp_r(2) <= pos1_r;
+      end if;
+      for k in 2 to 4 loop
+        if vp_r(k) = '1' then
+          thp_r(k + 1)  <= thp_r(k);
+          posp_r(k + 1) <= posp_r(k);
+        end if;
+      end loop;
       vp_r   <= v1_r & vp_r(2 to 4);
       -- stage 6: the speed (mc_fix_mult's rounding of the exact product), the output registers
       if vp_r(5) = '1' then

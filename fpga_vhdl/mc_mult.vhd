@@ -20,6 +20,18 @@
 -- An operand of one digit skips an add, never a stage: the latency is 3
 -- (4 with in_reg_g) clocks whatever the widths, one product per clock.
 --
+-- en marks the clocks whose operands are a product to form (the caller's
+-- valid bit; default '1'): each stage loads only when the stage before it
+-- holds such a product, so an idle multiplier holds its registers (clock
+-- enables: an FPGA's FFs have them for free, and a simulator then does not
+-- update a few hundred register bits every clock).  A product issued with
+-- en = '1' is on p exactly the latency later, whatever the clocks between
+-- issues; p is meaningful only then.
+--
+-- The sums add the upper word only: x + (y << 17) = ((y + (x >> 17)) << 17)
+-- with x's low 17 bits below, exactly (fewer adder bits, in the fabric and
+-- in a simulator).
+--
 -- Scaling and overflow: exact (p has a_w + b_w bits).
 
 library ieee;
@@ -34,6 +46,7 @@ entity mc_mult is
   );
   port (
     clk : in  std_logic;
+    en  : in  std_logic := '1';   -- a and b are a product to form in this clock
     a   : in  signed(a_w - 1 downto 0);
     b   : in  signed(b_w - 1 downto 0);
     p   : out signed(a_w + b_w - 1 downto 0)   -- a * b, 4 clocks later (3 without in_reg_g)
@@ -63,12 +76,24 @@ architecture rtl of mc_mult is
   type pp_t is array (0 to 3) of signed(35 downto 0);
   signal a_i      : signed(a_w - 1 downto 0);   -- the multipliers' operands
   signal b_i      : signed(b_w - 1 downto 0);
+  signal v_i      : std_logic;                  -- a_i, b_i hold a product to form
+  signal v_r      : std_logic_vector(1 to 2) := (others => '0');   -- pp_r, q_r hold one
   signal pp, pp_r : pp_t := (others => (others => '0'));
   signal q0, q1   : signed(pw_c - 1 downto 0);
   signal pq       : signed(pw_c - 1 downto 0);
   signal q0_r     : signed(pw_c - 1 downto 0) := (others => '0');
   signal q1_r     : signed(pw_c - 1 downto 0) := (others => '0');
   signal p_r      : signed(pw_c - 1 downto 0) := (others => '0');
+
+  -- x + y 2**d_c in w bits (x of at least d_c bits): the low d_c bits are x's, the add is
+  -- over the upper word only
+  function add_hi(x, y : signed; w : natural) return signed is
+    variable r : signed(w - 1 downto 0);
+  begin
+    r(d_c - 1 downto 0)     := x(x'low + d_c - 1 downto x'low);
+    r(w - 1 downto d_c)     := resize(y, w - d_c) + resize(shift_right(x, d_c), w - d_c);
+    return r;
+  end function;
 begin
 
   assert a_w <= 2 * d_c + 1 and b_w <= 2 * d_c + 1
@@ -81,14 +106,18 @@ begin
     p_in : process (clk)
     begin
       if rising_edge(clk) then
-        a_i <= a;
-        b_i <= b;
+        if en = '1' then
+          a_i <= a;
+          b_i <= b;
+        end if;
+        v_i <= en;
       end if;
     end process p_in;
   end generate;
   g_no_in : if not in_reg_g generate
     a_i <= a;
     b_i <= b;
+    v_i <= en;
   end generate;
 
   -- stage 1: the digit products (i: digit of a, j: digit of b at pp(2 j + i))
@@ -110,20 +139,27 @@ begin
     q1 <= resize(pp_r(2), pw_c);
   end generate;
   g_q2 : if na_c = 2 generate
-    q0 <= resize(resize(pp_r(0), pw_c + 36) + shift_left(resize(pp_r(1), pw_c + 36), d_c), pw_c);
-    q1 <= resize(resize(pp_r(2), pw_c + 36) + shift_left(resize(pp_r(3), pw_c + 36), d_c), pw_c);
+    q0 <= add_hi(pp_r(0), pp_r(1), pw_c);
+    q1 <= add_hi(pp_r(2), pp_r(3), pw_c);
   end generate;
 
   -- stage 3: the product
-  pq <= q0_r when nb_c = 1 else q0_r + shift_left(q1_r, d_c);
+  pq <= q0_r when nb_c = 1 else add_hi(q0_r, q1_r, pw_c);
 
   p_reg : process (clk)
   begin
     if rising_edge(clk) then
-      pp_r <= pp;
-      q0_r <= q0;
-      q1_r <= q1;
-      p_r  <= pq;
+      if v_i = '1' then
+        pp_r <= pp;
+      end if;
+      if v_r(1) = '1' then
+        q0_r <= q0;
+        q1_r <= q1;
+      end if;
+      if v_r(2) = '1' then
+        p_r <= pq;
+      end if;
+      v_r <= v_i & v_r(1);
     end if;
   end process p_reg;
 

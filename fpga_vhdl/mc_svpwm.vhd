@@ -102,10 +102,10 @@ begin
   -- cycles 1-4: exact products X = G A, Y = P B (Y's 2**Fg is wiring)
   u_x : entity work.mc_mult
     generic map (a_w => wv_c, b_w => wg_c + 1)
-    port map (clk => clk, a => signed(v_alpha), b => gop_c, p => xp);
+    port map (clk => clk, en => in_valid, a => signed(v_alpha), b => gop_c, p => xp);
   u_y : entity work.mc_mult
     generic map (a_w => wv_c, b_w => wp_c + 1)
-    port map (clk => clk, a => signed(v_beta), b => pop_c, p => yp);
+    port map (clk => clk, en => in_valid, a => signed(v_beta), b => pop_c, p => yp);
 
   p_reg : process (clk)
     variable x_v, y_v, mx, mn : word_t;
