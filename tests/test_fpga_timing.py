@@ -2,11 +2,12 @@
 (:mod:`firmware_model.verify.fpga_timing`), the latch repair of GHDL's netlist
 (:mod:`firmware_model.verify.synth`) and the pinned tool versions.
 
-The flow test places the entities (all but the current PI, timed inside the top)
-and the three-axis top at ECP5 speed grade 6 (seed 1) and asserts closure with the
-10 % margin and the resource counts: ~6 min on a quiet core, most of it the top.
-The other seeds, grade 8 and the PI alone are ``bench/bench_fpga_timing.py``.  A missing tool fails
-the tests with the install hint (scripts/setup.sh), never skips them.
+In the suite (CI): the three-axis top placed and routed at ECP5 speed grade 6, seed 1,
+closing at the spec's 100 MHz with the resource counts (2 min on a lightly loaded machine,
+5-8 min with the load average at 5-6: README, Tests).  On request (``pytest -m pnr``):
+every entity and the top at seeds 1-3, each >= 110 MHz (~12-14 min per seed with the load
+average at ~5).  Grade 8 is ``bench/bench_fpga_timing.py``.  A missing tool fails the tests with the install
+hint (scripts/setup.sh), never skips them.
 """
 
 from __future__ import annotations
@@ -103,36 +104,57 @@ def test_unpipelined_block_is_reported_failing_with_its_path(tmp_path):
     assert "NO" in (tmp_path / "timing.txt").read_text()
 
 
-#: placed alone in CI: every entity but the current PI, whose paths are all timed inside the top
-#: (alone it adds ~3 min; ``hilkit fpga timing --block mc_current_pi`` and the bench place it)
-CI_ENTITIES = tuple(e for e in ft.ENTITIES if e != "mc_current_pi")
+#: the spec's clock, which the CI test asks the three-axis top to meet (the issue's closure)
+SPEC_MHZ = 100
+#: placement seeds of the on-request sweep (the issue: >= 110 MHz over three seeds)
+SWEEP_SEEDS = (1, 2, 3)
+
+
+def _check_top_resources(top: dict) -> None:
+    # one time-shared chain for the three axes: the multipliers do not grow with the axes
+    assert top["mult18"] <= BUDGET_MULT18
+    assert top["mult18"] == 16 and top["ebr"] == 4  # the sin/cos table
+    assert top["lut4"] < BUDGET_LE and top["ff"] < BUDGET_LE
+    assert top["latches"] == 0
+
+
+@pytest.mark.ghdl
+@pytest.mark.slow
+@pytest.mark.usefixtures("_tools")
+def test_three_axis_top_closes_at_100_mhz_grade_6(tmp_path):
+    """In every run of the suite: mc_current_loop with axes_g = 3 synthesised, placed and
+    routed at ECP5 grade 6, seed 1 (nextpnr is deterministic for a seed): the spec's 100 MHz
+    met (slack >= 0 against it), no latch, 16 MULT18 (the EP2C20 has 26), the sine table's
+    4 EBR, LUT4 and FF within its 18 752 logic elements."""
+    res = ft.run_timing(tmp_path, axes=3, speed=6, seed=1, block=ft.TOP)
+    data = json.loads((tmp_path / "timing.json").read_text())
+    assert data["entities"] == {} and set(data["top"]) == set(ft.Timing.KEYS)
+    top = data["top"]
+    print("\n" + res["report"].split("\n\ncritical", 1)[0])
+    assert top["fmax_mhz"] >= SPEC_MHZ and top["slack_ns"] >= 0, top
+    _check_top_resources(top)
 
 
 @pytest.mark.ghdl
 @pytest.mark.slow
 @pytest.mark.pnr
 @pytest.mark.usefixtures("_tools")
-def test_every_block_and_the_three_axis_top_close_at_grade_6(tmp_path):
-    """Post-route at ECP5 grade 6, seed 1: the entities and mc_current_loop (axes_g = 3) at
-    >= 110 MHz, no latch, the multipliers and the logic within the EP2C20's budget."""
-    need = 100 * (1 + ft.MARGIN)
-    rows, reports = {}, []
-    for name in (*CI_ENTITIES, ft.TOP):
-        res = ft.run_timing(tmp_path / name, axes=3, speed=6, seed=1, block=name)
-        data = json.loads((tmp_path / name / "timing.json").read_text())
-        assert set(data) == {"top", "entities"}
-        row = data["top"] if name == ft.TOP else data["entities"][name]
-        assert set(row) == set(ft.Timing.KEYS), name
-        rows[name] = row
-        reports.append(res["report"].split("\n\ncritical", 1)[0].splitlines()[-1])
-    print("\n" + "\n".join(reports))
+@pytest.mark.parametrize("seed", SWEEP_SEEDS)
+def test_every_block_and_the_three_axis_top_close_at_grade_6(tmp_path, seed):
+    """On request (-m pnr): every entity alone and mc_current_loop (axes_g = 3) post-route at
+    ECP5 grade 6 at each seed, >= 110 MHz (the 10 % margin), no latch, the multipliers and
+    the logic within the EP2C20's budget."""
+    need = SPEC_MHZ * (1 + ft.MARGIN)
+    res = ft.run_timing(tmp_path, axes=3, speed=6, seed=seed)
+    data = json.loads((tmp_path / "timing.json").read_text())
+    assert set(data) == {"top", "entities"} and set(data["entities"]) == set(ft.ENTITIES)
+    rows = {**data["entities"], ft.TOP: data["top"]}
+    assert all(set(r) == set(ft.Timing.KEYS) for r in rows.values())
+    print("\n" + res["report"].split("\n\ncritical", 1)[0])
     slow = {n: r["fmax_mhz"] for n, r in rows.items() if r["fmax_mhz"] < need}
-    assert not slow, f"below {need} MHz at grade 6: {slow}"
+    assert not slow, f"below {need} MHz at grade 6, seed {seed}: {slow}"
     assert all(r["latches"] == 0 for r in rows.values())
-    top = rows[ft.TOP]
-    # one time-shared chain for the three axes: the multipliers do not grow with the axes
-    assert top["mult18"] <= BUDGET_MULT18
-    assert top["mult18"] == 16 and top["ebr"] == 4  # the sin/cos table
-    assert top["lut4"] < BUDGET_LE and top["ff"] < BUDGET_LE
+    assert res["passed"]
+    _check_top_resources(rows[ft.TOP])
     assert rows["mc_park_ipark"]["mult18"] == 4 and rows["mc_svpwm"]["mult18"] == 3
     assert rows["mc_adc_scale"]["mult18"] == 0 and rows["mc_pwm"]["mult18"] == 0
