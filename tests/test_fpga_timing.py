@@ -3,8 +3,8 @@
 (:mod:`firmware_model.verify.synth`) and the pinned tool versions.
 
 In the suite (CI): the three-axis top placed and routed at ECP5 speed grade 6, seed 1,
-closing at the spec's 100 MHz with the resource counts (2 min on a lightly loaded machine,
-5-8 min with the load average at 5-6: README, Tests).  On request (``pytest -m pnr``):
+closing at the spec's 100 MHz with the resource counts (218 s measured with the other core
+running GHDL: README, Tests).  On request (``pytest -m pnr``):
 every entity and the top at seeds 1-3, each >= 110 MHz (~12-14 min per seed with the load
 average at ~5).  Grade 8 is ``bench/bench_fpga_timing.py``.  A missing tool fails the tests with the install
 hint (scripts/setup.sh), never skips them.
