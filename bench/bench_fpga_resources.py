@@ -47,7 +47,6 @@ import argparse
 import json
 import math
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -55,7 +54,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # the checkout's firmware_model (the Verilog repair)
+sys.path.insert(0, str(REPO))  # the checkout's firmware_model (the Verilog netlist)
+
+from firmware_model.verify.synth import ghdl_verilog  # noqa: E402
+
 FPGA_DIR = REPO / "fpga_vhdl"
 #: the EP2C20's embedded 18x18 multipliers
 BUDGET_MULT = 26
@@ -81,31 +83,6 @@ YOSYS_PASSES = (
 )
 ADDERS = ("$add", "$sub", "$neg")
 COMPARES = ("$lt", "$le", "$gt", "$ge", "$eq", "$ne")
-
-
-def compile_order() -> list[Path]:
-    files = []
-    for raw in (FPGA_DIR / "compile_order.txt").read_text().splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if line:
-            files.append(FPGA_DIR / line)
-    return files
-
-
-def ghdl_binary() -> str:
-    for b in ("ghdl-llvm", "ghdl", "ghdl-mcode"):
-        if shutil.which(b):
-            return b
-    raise SystemExit("ghdl not found")
-
-
-def _fix_verilog(text: str) -> str:
-    """GHDL 2.0's Verilog made readable by yosys (abs, assertions) and its one-hot
-    ``case`` given a default, so that no latch is inferred:
-    :func:`firmware_model.verify.synth.fix_verilog`."""
-    from firmware_model.verify.synth import fix_verilog
-
-    return fix_verilog(text)
 
 
 @dataclass
@@ -241,28 +218,8 @@ def synth(entity: str, generics: dict | None = None, keep: Path | None = None) -
     with tempfile.TemporaryDirectory(prefix="hilkit-res-") as tmp:
         work = Path(keep) if keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        gargs = [f"-g{k}={v}" for k, v in generics.items()]
-        proc = subprocess.run(
-            [
-                ghdl_binary(),
-                "--synth",
-                "--std=08",
-                f"--workdir={work}",
-                "--out=verilog",
-                *gargs,
-                *map(str, compile_order()),
-                "-e",
-                entity,
-            ],
-            cwd=work,
-            text=True,
-            capture_output=True,
-            check=False,
-        )
-        if proc.returncode != 0:
-            raise RuntimeError(f"ghdl --synth {entity} failed:\n{proc.stderr[-3000:]}")
         vfile, jfile = work / f"{entity}.v", work / f"{entity}.json"
-        vfile.write_text(_fix_verilog(proc.stdout))
+        ghdl_verilog(entity, generics, out=vfile)  # GHDL's Verilog, repaired (no latch)
         ys = subprocess.run(
             ["yosys", "-q", "-p", f"read_verilog {vfile}; " + YOSYS_PASSES.format(top=entity, json=jfile)],
             cwd=work,
