@@ -21,9 +21,12 @@ def test_verify_unknown_block_is_refused(capsys):
 
 @pytest.mark.ghdl
 def test_verify_vhdl_one_block(capsys):
-    """Real GHDL through the CLI: one block, a few vectors, 0 mismatches."""
+    """Real GHDL through the CLI: one block, a few vectors, 0 mismatches, the model's latency."""
+    from firmware_model.fpga import mc_clarke
+
     assert cli.main(["verify", "vhdl", "--block", "mc_clarke", "--vectors", "500"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].split()[:4] == ["block", "vectors", "mismatches", "latency"]
     row = out[1].split()
-    assert row[0] == "mc_clarke" and int(row[1]) >= 500 and row[2] == "0" and row[3] == "2"
+    assert row[0] == "mc_clarke" and int(row[1]) >= 500 and row[2] == "0"
+    assert int(row[3]) == mc_clarke().LATENCY == 6  # the pipelined product (mc_mult) and its rounding
