@@ -128,6 +128,18 @@ class Str(Domain):
         return None
 
 
+@dataclass(frozen=True)
+class OneOf(Domain):
+    """One of a fixed set of strings (a design choice named in words)."""
+
+    choices: tuple[str, ...] = ()
+
+    def check(self, v: Any) -> str | None:
+        if not isinstance(v, str) or v not in self.choices:
+            return f"must be one of {', '.join(map(repr, self.choices))}, got {v!r}"
+        return None
+
+
 def checked(where: str | Path, key: str, v: Any, domain: Domain):
     """``v`` if it lies in ``domain`` (a TOML integer is a real too), else :class:`InputError`."""
     why = domain.check(v)

@@ -188,7 +188,7 @@ def test_loop_state_layout():
         + ["rcsmc.w_ref_prev", "rcsmc.w_ref_primed", "rcsmc.s1"]
         + [f"csmc.ma.e_hist[{j}]" for j in range(ma)]
         + ["csmc.w_ref_prev", "csmc.w_ref_primed", "csmc.s1"]
-        + ["vel_pi.w_ref_prev", "vel_pi.w_ref_primed", "vel_pi.s1", "eso.z1", "eso.z2"]
+        + ["vel_pi.w_ref_prev", "vel_pi.w_ref_primed", "vel_pi.s1", "eso.z1", "eso.z2", "eso.u"]
     )
     assert all(v.dtype == np.int64 and v.shape == (2,) for v in fw.loop_state().values())
 

@@ -363,3 +363,30 @@ def test_the_eso_is_retuned_at_run_time_up_to_10000_rad_s(w0, tmp_path):
     )
     run_lockstep("rcsmc", "velocity", 600, seed=5, on_step=lambda k, m: iq_old.append(m.iq_ref.copy()))
     assert not np.array_equal(np.array(iq_new), np.array(iq_old)), "the observer's retune changed no iq_ref"
+
+
+@pytest.mark.gcc
+def test_the_eso_input_is_a_run_time_choice(tmp_path):
+    """dsp.eso_input = "aligned" (with a fast observer, w0 = 5000 rad/s) derives with the
+    firmware's build hash: the choice is the coefficient eso_input, written with the gains;
+    model and C take it alike and run the RCSMC identically, every loop-state word -- and the
+    aligned input changes what the observer does."""
+    base = default_spec_path().read_text()
+    fast = base
+    for a, b in {"lambda1 = 40000.0  ": "lambda1 = 25000000.0  ", "lambda2 = 400.0  ": "lambda2 = 10000.0  "}.items():
+        assert fast.count(a) == 1, a
+        fast = fast.replace(a, b)
+    assert fast.count('eso_input = "iq_ref"') == 1
+    aligned = fast.replace('eso_input = "iq_ref"', 'eso_input = "aligned"')
+    (tmp_path / "fast.toml").write_text(fast)
+    (tmp_path / "aligned.toml").write_text(aligned)
+    q_fast, q_al = load_params(tmp_path / "fast.toml"), load_params(tmp_path / "aligned.toml")
+    assert build_hash(q_al) == build_hash(P) and q_al.coefs["eso_input"].code == 1 and P.coefs["eso_input"].code == 0
+    runs = {}
+    for name, q in (("iq_ref", q_fast), ("aligned", q_al)):
+        model, fw = _pair()
+        assert (_write_both(model, fw, table_codes(q)) == ERR_OK).all()
+        words = []
+        run_lockstep("rcsmc", "velocity", 600, seed=5, model=model, fw=fw, on_step=lambda k, m: words.append(m.loop_words()))
+        runs[name] = np.array(words)
+    assert not np.array_equal(runs["iq_ref"], runs["aligned"]), "the ESO's input choice changed nothing"

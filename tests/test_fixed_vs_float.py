@@ -364,6 +364,48 @@ def test_eso_fixed_vs_float():
     check(np.abs(z_x[..., 1] - z_f[..., 1]), bound[..., 1], "ESO z2")
 
 
+def test_eso_alignment_fixed_vs_float():
+    """The ESO's aligned input u (iq_ref one period late through the current loop's first-order
+    model): the error d = u_fix - u_flt obeys d[k+1] = (1 - a) d[k] + eta[k] with
+    |eta| <= 2**-31 (the product rounded to eso_u) + |d a| |iq_ref - u_fix|; so
+    |d[k]| <= sum_m (1 - a)**m |eta[k-m]|.  And the float ESO, told eso_input = aligned,
+    drives z1 with u, not with iq_ref."""
+    rng = np.random.default_rng(5)
+    kk = 200
+    iq_c = code(rng.uniform(-0.4, 0.4, (B, kk)), S["iq_ref"])
+    iq_c[:, ::7] = code(rng.uniform(-1.0, 1.0, (B, (kk + 6) // 7)), S["iq_ref"])  # steps
+    m = mc_eso()
+    st = m.reset(B)
+    u_x = np.zeros((B, kk))
+    for k in range(kk):
+        m.step(st, np.zeros(B, np.int64), iq_c[:, k])
+        u_x[:, k] = real(st.u, S["eso_u"])
+    prm = GAINS.velocity_params(TS)
+    a = prm[14]
+    u_f = np.zeros((B, kk))
+    for b in range(B):
+        st_f = np.zeros(cf.V_HIST + N_MA)
+        for k in range(kk):
+            cf.eso_update(prm, st_f, 0.0, real(iq_c[b, k], S["iq_ref"]) * IB)
+            u_f[b, k] = st_f[cf.V_EU] / IB
+    u_prev = np.concatenate([np.zeros((B, 1)), u_x[:, :-1]], axis=1)
+    eta = half(S["eso_u"]) + dc("eso_align") * np.abs(real(iq_c, S["iq_ref"]) - u_prev) + FLOAT_STEP
+    bound = np.zeros((B, kk))
+    acc = np.zeros(B)
+    for k in range(kk):
+        acc = (1 - a) * acc + eta[:, k]
+        bound[:, k] = acc
+    check(np.abs(u_x - u_f), bound, "ESO aligned input u")
+    assert abs(a - cv("eso_align")) <= dc("eso_align") + 1e-15
+    for mode, want in ((0.0, 3.0), (1.0, 1.0)):  # z1 from zero, omega 0: ts g x
+        p2 = prm.copy()
+        p2[13] = mode
+        st_f = np.zeros(cf.V_HIST + N_MA)
+        st_f[cf.V_EU] = 1.0
+        cf.eso_update(p2, st_f, 0.0, 3.0)
+        assert st_f[cf.V_Z1] == TS * (prm[9] * want)
+
+
 # --- position PI ------------------------------------------------------------------------
 
 

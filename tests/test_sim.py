@@ -183,6 +183,32 @@ def test_check_warns_of_an_observer_slower_than_its_loop_and_not_of_a_faster_one
     assert any("ESO: slowest pole 500 rad/s is slower" in w for w in check.report(SPEC, gains=slow)[1])
 
 
+def test_check_models_each_eso_input_and_states_the_gain_tolerance():
+    """A fast observer (w0 = 5000 rad/s) fed this period's iq_ref is nearly unstable in the
+    linearised cascade (the ~0.3 ms misalignment); fed the aligned input it has margins and
+    tolerates a lighter plant.  Each loop's tolerance is its stability boundary in J."""
+    fast = dataclasses.replace(cf.Gains.of(SPEC), lambda1=5000.0**2, lambda2=10000.0)
+    reps = {}
+    for k, name in enumerate(("iq_ref", "aligned")):
+        rcsmc = check.velocity_loops(SPEC, dataclasses.replace(fast, eso_input=k))[2]
+        assert rcsmc.notes[0] == f"ESO input: {name} (dsp.eso_input)"
+        other = "aligned" if k == 0 else "iq_ref"
+        assert any(n.startswith(f"with eso_input = {other} instead: max |z| = ") for n in rcsmc.notes)
+        reps[name] = rcsmc
+    assert reps["iq_ref"].phase_margin_deg < 5 and reps["iq_ref"].gain_margin < 1.1
+    assert reps["aligned"].phase_margin_deg > 25 and reps["aligned"].gain_margin > 1.5
+    assert 0.5 < reps["aligned"].j_min < 0.7 < 0.95 < reps["iq_ref"].j_min < 1.0
+    gn = cf.Gains.of(SPEC)
+    ts = 1.0 / SPEC["rates"]["velocity_loop_hz"]
+    for rep, (kp, ki, eso) in zip(
+        check.velocity_loops(SPEC, gn), ((gn.c4, gn.c5, None), (gn.c2, 0.0, None), (gn.c0, 0.0, check.eso_loop(gn, ts)))
+    ):
+        assert 0.1 < rep.j_min < 1.0 and any(n.startswith("gain tolerance: stable for a plant inertia down to J x") for n in rep.notes)
+        for js, want in ((rep.j_min * 1.01, True), (rep.j_min * 0.99, False)):
+            a, b, c = check._velocity_open(check._lifted(SPEC, gn, False, js), gn.g, ts, kp, ki, eso)
+            assert (np.max(np.abs(np.linalg.eigvals(check._close(a, b, c)))) < 1.0) == want, (rep.name, js)
+
+
 def test_check_passes_a_stable_design():
     for rep in (
         check.current_loop(SPEC, STABLE),

@@ -4,16 +4,19 @@
  * firmware_model/dsp/mc_eso.py; algorithm: docs/algorithms.md.
  *
  * Inputs omega (MC_FMT_OMEGA), iq_ref (MC_FMT_IQ_REF, the realised output of
- * this step); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2).  Call after the
- * controller of the same step, which reads z2[k].
+ * this step); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2), u (MC_FMT_ESO_U:
+ * iq_ref one period late through the closed current loop's first-order
+ * model, u += eso_align (iq_ref - u), in iq_ref's format).  The model is
+ * driven with iq_ref itself (coefficient eso_input 0) or with u (1,
+ * "aligned").  Call after the controller of the same step, which reads z2[k].
  *
  * Scaling and overflow:
- *     eps = z1 - omega is exact.  Each product (eso_l2_ts*eps,
- *     eso_g_ts*iq_ref, eso_l1_ts2*eps) is formed exactly and rounded HALF_UP
- *     to the fractional bits of its state (saturating, SAT, at the product's
- *     own integer range); the sums are exact and saturated (SAT) once to
- *     eso_z1 and eso_z2.  No intermediate exceeds 63 bits (checked from the
- *     formats when the block is built).
+ *     eps = z1 - omega is exact.  Each product (eso_l2_ts*eps, eso_g_ts*x,
+ *     eso_l1_ts2*eps, eso_align*(iq_ref - u)) is formed exactly and rounded
+ *     HALF_UP to the fractional bits of its state (saturating, SAT, at the
+ *     product's own integer range); the sums are exact and saturated (SAT)
+ *     once to eso_z1, eso_z2 and eso_u.  No intermediate exceeds 63 bits
+ *     (checked from the formats when the block is built).
  */
 #ifndef MC_ESO_H
 #define MC_ESO_H
@@ -30,6 +33,7 @@ extern "C" {
 typedef struct {
     int64_t z1; /**< estimated speed, eso_z1 */
     int64_t z2; /**< estimated disturbance per period, eso_z2 */
+    int64_t u;  /**< iq_ref aligned to the current loop, eso_u */
 } mc_eso_t;
 
 void mc_eso_reset(mc_eso_t *state);

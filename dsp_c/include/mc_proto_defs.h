@@ -282,7 +282,7 @@
 
 /* parameter table: X(index, NAME) in firmware_model.spec.params.COEFFICIENTS order; the
  * code and format of NAME are MC_NAME and MC_NAME_FMT of mc_params.h */
-#define MC_PROTO_N_PARAMS 26u
+#define MC_PROTO_N_PARAMS 28u
 #define MC_PROTO_PARAMS(X) \
     X(0, PWM_PERIOD) \
     X(1, DEAD_TIME) \
@@ -301,14 +301,16 @@
     X(14, ESO_L1_TS2) \
     X(15, ESO_L2_TS) \
     X(16, ESO_G_TS) \
-    X(17, INV_G_TS) \
-    X(18, RCSMC_C0) \
-    X(19, RCSMC_C0_TS) \
-    X(20, RCSMC_C1_TS) \
-    X(21, CSMC_C2) \
-    X(22, CSMC_C2_TS) \
-    X(23, CSMC_C3_TS) \
-    X(24, PI_C4) \
-    X(25, PI_C5_TS) \
+    X(17, ESO_ALIGN) \
+    X(18, ESO_INPUT) \
+    X(19, INV_G_TS) \
+    X(20, RCSMC_C0) \
+    X(21, RCSMC_C0_TS) \
+    X(22, RCSMC_C1_TS) \
+    X(23, CSMC_C2) \
+    X(24, CSMC_C2_TS) \
+    X(25, CSMC_C3_TS) \
+    X(26, PI_C4) \
+    X(27, PI_C5_TS) \
 
 #endif /* MC_PROTO_DEFS_H */

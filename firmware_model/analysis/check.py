@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_model.control.reference import Gains
-from firmware_model.spec.schema import Spec
+from firmware_model.spec.schema import ESO_INPUTS, Spec
 
 
 @dataclass
@@ -46,6 +46,7 @@ class LoopReport:
     phase_margin_deg: float
     notes: list[str] = field(default_factory=list)
     crossover_rad_s: float = float("nan")
+    j_min: float = float("nan")  # gain tolerance: the smallest J factor still stable (j_tolerance)
 
     @property
     def max_abs_pole(self) -> float:
@@ -135,17 +136,19 @@ def _zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray
     return e[:n, :n], e[:n, n:]
 
 
-def _mech(spec: Spec):
+def _mech(spec: Spec, j_scale: float = 1.0):
+    """(Rs, Lq, Kt, J, B) of the plant, its inertia ``j_scale`` times the spec's (the
+    controllers keep the spec's: a plant that is not the one they were tuned for)."""
     m = spec["motor"]
     kt = m["pole_pairs"] * m["psi_f_wb"]
-    return m["rs_ohm"], m["lq_h"], kt, m["j_kgm2"], m["b_nms_per_rad"]
+    return m["rs_ohm"], m["lq_h"], kt, j_scale * m["j_kgm2"], m["b_nms_per_rad"]
 
 
-def current_closed(spec: Spec, gn: Gains) -> tuple[np.ndarray, np.ndarray, int]:
+def current_closed(spec: Spec, gn: Gains, j_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, int]:
     """The current loop over one current period: states [iq, w, theta, s, v_pending]
     (v_pending: the voltage computed last period, applied in this one), input iq_ref.
     Returns (A, B, index of theta)."""
-    rs, lq, kt, j, b = _mech(spec)
+    rs, lq, kt, j, b = _mech(spec, j_scale)
     ts = 1.0 / spec["rates"]["current_loop_hz"]
     ap = np.array([[-rs / lq, -kt / lq, 0.0], [kt / j, -b / j, 0.0], [0.0, 1.0, 0.0]])
     ad, bd = _zoh(ap, np.array([[1.0 / lq], [0.0], [0.0]]), ts)
@@ -157,9 +160,9 @@ def current_closed(spec: Spec, gn: Gains) -> tuple[np.ndarray, np.ndarray, int]:
     return a, bv, 2
 
 
-def _ideal_current(spec: Spec) -> tuple[np.ndarray, np.ndarray, int]:
+def _ideal_current(spec: Spec, j_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, int]:
     """iq = iq_ref, held over one current period: states [w, theta]."""
-    _rs, _lq, kt, j, b = _mech(spec)
+    _rs, _lq, kt, j, b = _mech(spec, j_scale)
     ts = 1.0 / spec["rates"]["current_loop_hz"]
     a, bb = _zoh(np.array([[-b / j, 0.0], [1.0, 0.0]]), np.array([[kt / j], [0.0]]), ts)
     return a, bb, 1
@@ -178,12 +181,13 @@ def _lift(a, b, th, n):
 
 def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Open loop at the velocity rate from the applied iq_ref v to the controller output u
-    (before the one-period delay).  States [plant..., w_meas, (s1), (z1, z2)]; w_meas is the
-    encoder difference over the last period; u = (kp e + s1 + ki Ts e - z2) / g with
-    e = -w_meas (reference 0)."""
+    (before the one-period delay).  States [plant..., w_meas, (s1), (z1, z2, y)]; w_meas is
+    the encoder difference over the last period; u = (kp e + s1 + ki Ts e - z2) / g with
+    e = -w_meas (reference 0).  ``eso`` = (lambda1, lambda2, eso_input, a): the ESO driven
+    with u (eso_input 0) or with y, u one period late through the first-order lag a (1)."""
     a4, b4, cd, dd = lifted
     nz = a4.shape[0]
-    n = nz + 1 + (1 if ki else 0) + (2 if eso else 0)
+    n = nz + 1 + (1 if ki else 0) + (3 if eso else 0)
     a, bm, c = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
     a[:nz, :nz], bm[:nz] = a4, b4
     iw = nz
@@ -198,11 +202,16 @@ def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndar
         c[0, k] += 1.0 / g
         k += 1
     if eso:
-        l1, l2 = eso
-        iz1, iz2 = k, k + 1
+        l1, l2, aligned, lag = eso
+        iz1, iz2, iy = k, k + 1, k + 2
         c[0, iz2] -= 1.0 / g
-        # eq. (15), forward Euler, with this step's output u (docs/algorithms.md)
-        a[iz1, :] += ts * (-l2 * e + g * c[0, :])
+        u = c[0, :].copy()
+        # the aligned input: y[k+1] = y[k] + a (u[k] - y[k])
+        a[iy, :] += lag * u
+        a[iy, iy] += 1.0 - lag
+        x = np.eye(n)[iy] if aligned else u
+        # eq. (15), forward Euler, with this step's output u or with y (docs/algorithms.md)
+        a[iz1, :] += ts * (-l2 * e + g * x)
         a[iz1, iz1] += 1.0 - ts * l2
         a[iz1, iz2] += ts
         a[iz2, :] += -ts * l1 * e
@@ -247,14 +256,47 @@ def _ss_margins(a, b, c, ts):
     return np.linalg.eigvals(_close(a, b, c)), lo, pm, wc
 
 
+def _lifted(spec: Spec, gn: Gains, ideal: bool, j_scale: float = 1.0):
+    per = spec["rates"]["current_loop_hz"] // spec["rates"]["velocity_loop_hz"]
+    return _lift(*(_ideal_current(spec, j_scale) if ideal else current_closed(spec, gn, j_scale)), per)
+
+
+def j_tolerance(spec: Spec, gn: Gains, ideal: bool, kp: float, ki: float, eso=None) -> float:
+    """The smallest plant inertia, as a factor on the spec's J, at which the sampled loop is
+    still stable with the controller unchanged (below it: a sustained oscillation).  The
+    loop gain grows as 1/J; NaN if it is unstable at the spec's J, 0.01 if stable down to it."""
+    ts = 1.0 / spec["rates"]["velocity_loop_hz"]
+
+    def stable(js: float) -> bool:
+        a, b, c = _velocity_open(_lifted(spec, gn, ideal, js), gn.g, ts, kp, ki, eso)
+        return float(np.max(np.abs(np.linalg.eigvals(_close(a, b, c))))) < 1.0
+
+    if not stable(1.0):
+        return float("nan")
+    lo, hi = 0.01, 1.0
+    if stable(lo):
+        return lo
+    for _ in range(30):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if stable(mid) else (mid, hi)
+    return hi
+
+
+def eso_loop(gn: Gains, ts: float, eso_input: int | None = None) -> tuple:
+    """The ESO as :func:`_velocity_open` takes it: (lambda1, lambda2, eso_input, lag a)."""
+    k = gn.eso_input if eso_input is None else eso_input
+    return (gn.lambda1, gn.lambda2, k, 1.0 - math.exp(-gn.current_bw_rad_s * ts))
+
+
 def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
-    """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade."""
+    """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade,
+    each with its gain tolerance (:func:`j_tolerance`); the RCSMC also with the ESO input the
+    spec does not choose, for comparison."""
     r = spec["rates"]
     ts = 1.0 / r["velocity_loop_hz"]
-    per = r["current_loop_hz"] // r["velocity_loop_hz"]
     cur = current_loop(spec, gn)
     ideal = not cur.stable
-    lifted = _lift(*(_ideal_current(spec) if ideal else current_closed(spec, gn)), per)
+    lifted = _lifted(spec, gn, ideal)
     against = (
         "against an IDEAL current loop (the spec's is unstable)"
         if ideal
@@ -286,7 +328,7 @@ def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
             "RCSMC linearised (eq. 33, ESO in the loop)",
             gn.c0,
             0.0,
-            (gn.lambda1, gn.lambda2),
+            eso_loop(gn, ts),
             (
                 f"terminal term at its equivalent gain c0*|e0|^(alpha-1) = c0 = {gn.c0:.4g} 1/s at |e0| = 1 rad/s; "
                 f"switching integral c1: {gn.c1 * ts / gn.g:.3g} A per period"
@@ -295,15 +337,39 @@ def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
     ):
         poles, gm, pm, wc = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, eso), ts)
         rep = LoopReport(name, 1 / ts, poles, gm, pm, [note, against], crossover_rad_s=wc)
-        if eso and gm > 0:
-            amp = _power(gm, 1.0 / (gn.alpha - 1.0))
-            rep.notes.append(
-                f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
-                f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
-                "(describing-function estimate of the chatter)"
-            )
+        rep.j_min = j_tolerance(spec, gn, ideal, kp, ki, eso)
+        rep.notes.append(_tolerance_note(rep.j_min))
+        if eso:
+            rep.notes.insert(0, f"ESO input: {ESO_INPUTS[eso[2]]} (dsp.eso_input)")
+            other = (1 - eso[2],)
+            for k in other:
+                alt = eso_loop(gn, ts, k)
+                p2, gm2, pm2, wc2 = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, alt), ts)
+                alt_rep = LoopReport(name, 1 / ts, p2, gm2, pm2, crossover_rad_s=wc2)
+                rep.notes.append(
+                    f"with eso_input = {ESO_INPUTS[k]} instead: {_verdict(alt_rep)}; "
+                    + _tolerance_note(j_tolerance(spec, gn, ideal, kp, ki, alt))
+                )
+            if gm > 0:
+                amp = _power(gm, 1.0 / (gn.alpha - 1.0))
+                rep.notes.append(
+                    f"the equivalent gain grows as |e| -> 0: the linearised loop loses stability for "
+                    f"|e| < GM^(1/(alpha-1)) = {amp:.3g} rad/s = {amp * 60 / (2 * np.pi):.3g} rpm "
+                    "(describing-function estimate of the chatter)"
+                )
         out.append(rep)
     return out
+
+
+def _tolerance_note(j_min: float) -> str:
+    if math.isnan(j_min):
+        return "gain tolerance: none (unstable at the spec's J)"
+    if j_min <= 0.01:
+        return "gain tolerance: stable for a plant inertia down to J x0.01 and below"
+    return (
+        f"gain tolerance: stable for a plant inertia down to J x{j_min:.3g} with the controller unchanged "
+        "(the loop gain grows as 1/J); below, a sustained oscillation"
+    )
 
 
 def position_loop(spec: Spec, gn: Gains) -> LoopReport:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from firmware_model.spec.schema import RPM, Spec
+from firmware_model.spec.schema import ESO_INPUTS, RPM, Spec
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,8 @@ class Gains:
     v_limit_v: float  # voltage-circle radius
     w_limit_rad_s: float  # speed-reference limit of the position loop
     ma_len: int
+    eso_input: int  # index in ESO_INPUTS: 0 iq_ref, 1 aligned
+    current_bw_rad_s: float  # kp/Lq: the closed current loop as a first-order lag (eso_input aligned)
 
     @staticmethod
     def of(spec: Spec, printed: bool = False) -> Gains:
@@ -71,6 +73,8 @@ class Gains:
             spec["inverter"]["modulation_limit"] * spec["inverter"]["vdc_v"] / np.sqrt(3.0),
             spec["base"]["speed_rpm"] * RPM,
             spec["dsp"]["moving_average_len"],
+            ESO_INPUTS.index(spec["dsp"]["eso_input"]),
+            gn["current_kp"] / m["lq_h"],
         )
 
     def velocity_params(self, ts: float) -> np.ndarray:
@@ -89,6 +93,8 @@ class Gains:
                 self.i_limit_a,
                 float(self.ma_len),
                 ts,
+                float(self.eso_input),
+                1.0 - np.exp(-self.current_bw_rad_s * ts),
             ]
         )
 
@@ -103,8 +109,8 @@ class Gains:
 
 KIND = {"rcsmc": 0, "csmc": 1, "pi": 2}
 # velocity-state columns (one row per drive); the moving-average history follows
-V_S1, V_WPREV, V_HAVE, V_E, V_SIGMA, V_U, V_Z1, V_Z2, V_MAPOS, V_HIST = range(10)
-VELOCITY_STATE = ("s1", "w_ref_prev", "have_prev", "e", "sigma", "u", "eso_z1", "eso_z2", "ma_pos")
+V_S1, V_WPREV, V_HAVE, V_E, V_SIGMA, V_U, V_Z1, V_Z2, V_EU, V_MAPOS, V_HIST = range(11)
+VELOCITY_STATE = ("s1", "w_ref_prev", "have_prev", "e", "sigma", "u", "eso_z1", "eso_z2", "eso_u", "ma_pos")
 
 
 @njit(cache=True)
@@ -129,12 +135,15 @@ def cond_int(others, s_prev, inc, limit):
 
 @njit(cache=True)
 def eso_update(prm, st, omega, iq_ref):
-    """Eq. (15), forward Euler, with the realised current reference."""
+    """Eq. (15), forward Euler, driven by the realised current reference (eso_input 0) or by
+    it one period late through the closed current loop's first-order lag (1: aligned)."""
     ts = prm[12]
+    x = st[V_EU] if prm[13] == 1.0 else iq_ref
     err = st[V_Z1] - omega
-    z1 = st[V_Z1] + ts * (st[V_Z2] - prm[7] * err + prm[9] * iq_ref)
+    z1 = st[V_Z1] + ts * (st[V_Z2] - prm[7] * err + prm[9] * x)
     st[V_Z2] = st[V_Z2] - ts * prm[6] * err
     st[V_Z1] = z1
+    st[V_EU] += prm[14] * (iq_ref - st[V_EU])
 
 
 @njit(cache=True)

@@ -41,7 +41,9 @@ from dataclasses import replace
 import numpy as np
 from numba import njit, prange
 
+from firmware_model.compiled.numba_cache import drop_stale
 from firmware_model.control import reference as cf
+from firmware_model.plant import drive as plant_drive
 from firmware_model.plant.drive import (
     P_POLES,
     PlantParams,
@@ -214,6 +216,8 @@ def _kernel_py(
 # a few drives) and across the cores for batches
 _kernel = njit(cache=True)(_kernel_py)
 _kernel_parallel = njit(cache=True, parallel=True)(_kernel_py)
+# the loop runs the controllers and the plant of other files, which numba's cache does not watch
+drop_stale(_kernel_py, (cf.__file__, plant_drive.__file__))
 PARALLEL_FROM = 16
 
 

@@ -28,7 +28,7 @@ from fractions import Fraction
 import numpy as np
 
 from firmware_model.mc_fix import FixFmt, Rnd, quantise_exact, to_real
-from firmware_model.spec.schema import Spec, SpecError
+from firmware_model.spec.schema import ESO_INPUTS, Spec, SpecError
 
 #: Coefficients are rounded to nearest, ties toward +inf, at generation time.
 COEF_RND = Rnd.HALF_UP
@@ -241,6 +241,22 @@ COEFFICIENTS: tuple[CoefDef, ...] = (
         "pu speed/pu A per period",
         "ESO input gain: g Ts_v I_BASE / W_BASE",
         lambda s, d: d.g * d.ts_velocity_s * d.i_base_a / d.w_base_rad_s,
+    ),
+    CoefDef(
+        "eso_align",
+        "dsp",
+        "",
+        "ESO input alignment (dsp.eso_input = aligned): the closed current loop as a first-order "
+        "lag of bandwidth kp/Lq over one velocity period, 1 - exp(-kp/Lq Ts_v)",
+        lambda s, d: 1.0 - math.exp(-s["gains"]["current_kp"] / s["motor"]["lq_h"] * d.ts_velocity_s),
+    ),
+    CoefDef(
+        "eso_input",
+        "dsp",
+        "",
+        "the current the ESO is driven with (dsp.eso_input): "
+        + ", ".join(f"{k} {name}" for k, name in enumerate(ESO_INPUTS)),
+        lambda s, d: ESO_INPUTS.index(s["dsp"]["eso_input"]),
     ),
     CoefDef(
         "inv_g_ts",

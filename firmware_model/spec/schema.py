@@ -18,7 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from firmware_model.inputs import InputError, Int, Real, Str
+from firmware_model.inputs import InputError, Int, OneOf, Real, Str
 from firmware_model.mc_fix import BUDGET_BITS, FixFmt, to_real
 
 #: rad/s per rpm: speeds in the spec, the scenarios and the traces are in rpm
@@ -41,6 +41,9 @@ GAIN = Real(gt=0)
 #: (L i, L i omega, ...) stay finite; the lower side is bounded by the PWM (check_motor_vs_pwm)
 MOTOR = Real(gt=0, le=1e9)
 MOTOR0 = Real(ge=0, le=1e9)
+
+#: The ESO's input choices (dsp.eso_input), by their code in the firmware (MC_ESO_INPUT).
+ESO_INPUTS = ("iq_ref", "aligned")
 
 #: section -> key -> (type, unit, meaning).  Units are also in the key names.
 SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
@@ -97,6 +100,12 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
     },
     "dsp": {
         "moving_average_len": (Int(ge=1, le=256), "samples", "Note 4 moving-average derivative length"),
+        "eso_input": (
+            OneOf(choices=ESO_INPUTS),
+            "",
+            "the current the ESO's model is driven with: iq_ref (this period's output), aligned "
+            "(iq_ref one period late through the closed current loop's first-order model)",
+        ),
     },
     "tables": {
         "sin_bits": (Int(ge=4, le=16), "bit", "sine table has 2**bits entries per turn"),
@@ -127,6 +136,7 @@ REQUIRED_SIGNALS = (
     "iq_ref",
     "eso_z1",
     "eso_z2",
+    "eso_u",
     "integrator",
     # DSP outer-loop internals (firmware_model/dsp, dsp_c/src/mc_*.c)
     "omega_err",
@@ -212,8 +222,8 @@ def validate(doc: dict[str, Any], file: str | Path) -> Spec:
 def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, SignalFmt], file) -> None:
     """Formats whose codes are a sensor's or a counter's own integers, not per-unit values: the
     model hands the ADC's raw codes to the FPGA and the compares to the PWM as they are, so
-    another scaling would silently misread them; and the current PI's circle limit puts
-    v_limit itself into v_dq."""
+    another scaling would silently misread them; the current PI's circle limit puts
+    v_limit itself into v_dq; and the ESO takes eso_u in place of iq_ref."""
     adc = signals["adc_code"].fmt
     bits = v["sensors"]["adc_bits"]
     if adc.s or adc.f or adc.i < bits:
@@ -228,6 +238,13 @@ def _check_edge_formats(v: dict[str, dict[str, Any]], signals: dict[str, SignalF
             file,
             "formats.signals.pwm_compare.sif",
             f"{cmp} must be unsigned with F = 0: its codes are FPGA clock counts",
+        )
+    if signals["eso_u"].fmt != signals["iq_ref"].fmt:
+        raise SpecError(
+            file,
+            "formats.signals.eso_u.sif",
+            f"{signals['eso_u'].fmt} must be iq_ref's format {signals['iq_ref'].fmt}: the ESO reads "
+            "either as its input (dsp.eso_input)",
         )
     vdq, limit = signals["v_dq"].fmt, v["inverter"]["modulation_limit"]
     if to_real(vdq.max_code, vdq) < limit:

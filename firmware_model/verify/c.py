@@ -23,7 +23,7 @@ import numpy as np
 from firmware_model.dsp import BLOCKS
 from firmware_model.verify import cbridge
 
-from ..dsp._common import field_names, state_to_words, words_to_state
+from ..dsp._common import field_names, field_signals, state_to_words, words_to_state
 from ..mc_fix import FixFmt
 
 # --- stimulus ----------------------------------------------------------------
@@ -84,20 +84,6 @@ def _input_fmts(m) -> list[FixFmt]:
     return [m.params.signals[k].fmt for k in INPUT_SIGNALS[m.name]]
 
 
-def _field_fmt(m, field: str) -> FixFmt | None:
-    s = m.params.signals
-    base = field.split("[")[0].split(".")[-1]
-    return {
-        "e_hist": s["omega_err"].fmt,
-        "w_ref_prev": s["omega"].fmt,
-        "w_ref_primed": None,
-        "s1": s["integrator"].fmt,
-        "z1": s["eso_z1"].fmt,
-        "z2": s["eso_z2"].fmt,
-        "s": s["omega_integrator"].fmt,
-    }[base]
-
-
 def _specials(m, fmt: FixFmt) -> list[int]:
     """Codes near the blocks' thresholds: 1.0 (table end, speed limit), the current limit."""
     out = [1 << fmt.f if fmt.f >= 0 and fmt.i >= 1 else 0]
@@ -112,10 +98,9 @@ def random_state(m, rng: np.random.Generator, n: int) -> np.ndarray | None:
     """(n, words) random valid states of block ``m`` (None for a stateless block)."""
     if not m.STATEFUL:
         return None
-    names = field_names(m.reset(1))
     cols = []
-    for name in names:
-        fmt = _field_fmt(m, name)
+    for _name, signal in field_signals(m.reset(1)):  # each field's format, declared where it is
+        fmt = None if signal is None else m.params.signals[signal].fmt
         cols.append(
             rng.integers(0, 2, size=n, dtype=np.int64) if fmt is None else codes(rng, fmt, n, _specials(m, fmt))
         )

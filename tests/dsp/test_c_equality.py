@@ -75,6 +75,29 @@ def test_c_equals_model_random(lib, model, name):
     assert n == 0, report
 
 
+@pytest.mark.gcc
+def test_c_equals_model_with_the_aligned_eso_input(lib):
+    """mc_eso driven by its aligned input (coefficient eso_input = 1, what a spec's
+    dsp.eso_input = "aligned" or a run-time write sets): random vectors and sequences, every
+    state field, == -- and the input really changes z1."""
+    base = BLOCKS["mc_eso"]()
+    m = BLOCKS["mc_eso"](_common.retuned(base.params, {"eso_input": 1}))
+    assert m.aligned and not base.aligned
+    rng = np.random.default_rng(12)
+    st, ins = random_state(m, rng, N_VECTORS), random_inputs(m, rng, N_VECTORS)
+    want, _ = model_case(m, st, ins)
+    got, _ = c_case(m, st, ins, handle=lib)
+    n, report = compare(m, got, want, "random vectors, aligned input")
+    assert n == 0, report
+    s0, seq = _seq(m, 13, N_STEPS)
+    want, _ = model_case(m, s0, seq)
+    got, _ = c_case(m, s0, seq, handle=lib)
+    n, report = compare(m, got, want, "sequences, aligned input")
+    assert n == 0, report
+    (_, trace_base, _), _ = model_case(base, s0, seq)
+    assert not np.array_equal(trace_base, want[1])  # the other input gives other estimates
+
+
 # --- 2. stateful sequences: every state field after every step --------------------
 
 
