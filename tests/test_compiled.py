@@ -12,6 +12,9 @@ sequences from reset.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -269,3 +272,30 @@ def test_a_compiled_block_refuses_to_run_under_a_range_monitor():
             c.step(c.reset(2), np.zeros(2, np.int64), np.zeros(2, np.int64))
         m.step(m.reset(2), np.array([5, -5]), np.array([100, -100]))
     assert "eso_z1" in mon.stats
+
+
+def test_a_changed_dependency_drops_the_stale_numba_cache(tmp_path):
+    """numba keys a cached kernel on its own file only: a kernel calling a jitted function of
+    another file keeps the old code when that file changes (shown: run 2).  drop_stale, called
+    at import with the files the kernels depend on, removes such a cache (run 3)."""
+    (tmp_path / "dep.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef f():\n    return 1\n")
+    (tmp_path / "loop.py").write_text(
+        "import os\nfrom numba import njit\nimport dep\n"
+        "from firmware_model.compiled.numba_cache import drop_stale\n\n"
+        "@njit(cache=True)\ndef k():\n    return dep.f()\n\n"
+        "if os.environ.get('DROP'):\n    drop_stale(k.py_func, [dep.__file__])\n"
+        "print(k())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}  # numba's in-tree cache
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(Path(__file__).resolve().parents[1])])
+
+    def run(drop: bool) -> str:
+        e = {**env, **({"DROP": "1"} if drop else {})}
+        return subprocess.run(
+            [sys.executable, str(tmp_path / "loop.py")], env=e, capture_output=True, text=True, check=True
+        ).stdout.strip()
+
+    assert run(True) == "1"
+    (tmp_path / "dep.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef f():\n    return 2\n")
+    assert run(False) == "1"  # numba's own cache: the old dep
+    assert run(True) == "2"

@@ -387,6 +387,8 @@ def test_the_eso_input_is_a_run_time_choice(tmp_path):
         model, fw = _pair()
         assert (_write_both(model, fw, table_codes(q)) == ERR_OK).all()
         words = []
-        run_lockstep("rcsmc", "velocity", 600, seed=5, model=model, fw=fw, on_step=lambda k, m: words.append(m.loop_words()))
+        run_lockstep(
+            "rcsmc", "velocity", 600, seed=5, model=model, fw=fw, on_step=lambda k, m: words.append(m.loop_words())
+        )
         runs[name] = np.array(words)
     assert not np.array_equal(runs["iq_ref"], runs["aligned"]), "the ESO's input choice changed nothing"

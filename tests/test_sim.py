@@ -203,7 +203,9 @@ def test_check_models_each_eso_input_and_states_the_gain_tolerance():
     for rep, (kp, ki, eso) in zip(
         check.velocity_loops(SPEC, gn), ((gn.c4, gn.c5, None), (gn.c2, 0.0, None), (gn.c0, 0.0, check.eso_loop(gn, ts)))
     ):
-        assert 0.1 < rep.j_min < 1.0 and any(n.startswith("gain tolerance: stable for a plant inertia down to J x") for n in rep.notes)
+        assert 0.1 < rep.j_min < 1.0 and any(
+            n.startswith("gain tolerance: stable for a plant inertia down to J x") for n in rep.notes
+        )
         for js, want in ((rep.j_min * 1.01, True), (rep.j_min * 0.99, False)):
             a, b, c = check._velocity_open(check._lifted(SPEC, gn, False, js), gn.g, ts, kp, ki, eso)
             assert (np.max(np.abs(np.linalg.eigvals(check._close(a, b, c)))) < 1.0) == want, (rep.name, js)

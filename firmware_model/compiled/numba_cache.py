@@ -15,6 +15,7 @@ import hashlib
 import inspect
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from numba.core.caching import CacheImpl
 
@@ -23,7 +24,8 @@ def cache_dir(py_func) -> Path | None:
     """Where numba caches ``py_func``'s machine code: the first of its locators that applies
     (the order numba itself tries them in)."""
     source = inspect.getfile(py_func)
-    for cls in CacheImpl._locator_classes:
+    locators: list[Any] = list(CacheImpl._locator_classes)
+    for cls in locators:
         loc = cls.from_function(py_func, source)
         if loc is not None:
             return Path(loc.get_cache_path())
