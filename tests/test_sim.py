@@ -200,9 +200,7 @@ def test_check_models_each_eso_input_and_states_the_gain_tolerance():
     assert 0.5 < reps["aligned"].j_min < 0.7 < 0.95 < reps["iq_ref"].j_min < 1.0
     gn = cf.Gains.of(SPEC)
     ts = 1.0 / SPEC["rates"]["velocity_loop_hz"]
-    for rep, (kp, ki, eso) in zip(
-        check.velocity_loops(SPEC, gn), ((gn.c4, gn.c5, None), (gn.c2, 0.0, None), (gn.c0, 0.0, check.eso_loop(gn, ts)))
-    ):
+    for rep, (_, kp, ki, eso, _) in zip(check.velocity_loops(SPEC, gn), check.velocity_terms(gn, ts)):
         assert 0.1 < rep.j_min < 1.0 and any(
             n.startswith("gain tolerance: stable for a plant inertia down to J x") for n in rep.notes
         )

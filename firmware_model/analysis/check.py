@@ -47,6 +47,7 @@ class LoopReport:
     notes: list[str] = field(default_factory=list)
     crossover_rad_s: float = float("nan")
     j_min: float = float("nan")  # gain tolerance: the smallest J factor still stable (j_tolerance)
+    j2_stable: bool = True  # still stable with twice the spec's J
 
     @property
     def max_abs_pole(self) -> float:
@@ -261,24 +262,26 @@ def _lifted(spec: Spec, gn: Gains, ideal: bool, j_scale: float = 1.0):
     return _lift(*(_ideal_current(spec, j_scale) if ideal else current_closed(spec, gn, j_scale)), per)
 
 
-def j_tolerance(spec: Spec, gn: Gains, ideal: bool, kp: float, ki: float, eso=None) -> float:
-    """The smallest plant inertia, as a factor on the spec's J, at which the sampled loop is
-    still stable with the controller unchanged (below it: a sustained oscillation).  The
-    loop gain grows as 1/J; NaN if it is unstable at the spec's J, 0.01 if stable down to it."""
+def _stable_at(spec: Spec, gn: Gains, ideal: bool, term, j_scale: float) -> bool:
     ts = 1.0 / spec["rates"]["velocity_loop_hz"]
+    _name, kp, ki, eso, _note = term
+    a, b, c = _velocity_open(_lifted(spec, gn, ideal, j_scale), gn.g, ts, kp, ki, eso)
+    return float(np.max(np.abs(np.linalg.eigvals(_close(a, b, c))))) < 1.0
 
-    def stable(js: float) -> bool:
-        a, b, c = _velocity_open(_lifted(spec, gn, ideal, js), gn.g, ts, kp, ki, eso)
-        return float(np.max(np.abs(np.linalg.eigvals(_close(a, b, c))))) < 1.0
 
-    if not stable(1.0):
+def j_tolerance(spec: Spec, gn: Gains, ideal: bool, term) -> float:
+    """The smallest plant inertia, as a factor on the spec's J, at which the sampled loop of
+    ``term`` (:func:`velocity_terms`) is still stable with the controller unchanged (below it:
+    a sustained oscillation).  The loop gain grows as 1/J; NaN if it is unstable at the spec's
+    J, 0.01 if stable down to it."""
+    if not _stable_at(spec, gn, ideal, term, 1.0):
         return float("nan")
     lo, hi = 0.01, 1.0
-    if stable(lo):
+    if _stable_at(spec, gn, ideal, term, lo):
         return lo
     for _ in range(30):
         mid = math.sqrt(lo * hi)
-        lo, hi = (lo, mid) if stable(mid) else (mid, hi)
+        lo, hi = (lo, mid) if _stable_at(spec, gn, ideal, term, mid) else (mid, hi)
     return hi
 
 
@@ -288,22 +291,13 @@ def eso_loop(gn: Gains, ts: float, eso_input: int | None = None) -> tuple:
     return (gn.lambda1, gn.lambda2, k, 1.0 - math.exp(-gn.current_bw_rad_s * ts))
 
 
-def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
-    """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade,
-    each with its gain tolerance (:func:`j_tolerance`); the RCSMC also with the ESO input the
-    spec does not choose, for comparison."""
-    r = spec["rates"]
-    ts = 1.0 / r["velocity_loop_hz"]
-    cur = current_loop(spec, gn)
-    ideal = not cur.stable
-    lifted = _lifted(spec, gn, ideal)
-    against = (
-        "against an IDEAL current loop (the spec's is unstable)"
-        if ideal
-        else "with the current loop, the encoder-difference speed and one period of delay"
-    )
-    out = []
-    for name, kp, ki, eso, note in (
+#: the velocity controllers' loops, in :func:`velocity_terms`' order
+VELOCITY_LOOPS = ("pi", "csmc", "rcsmc")
+
+
+def velocity_terms(gn: Gains, ts: float) -> list[tuple]:
+    """(name, kp, ki, eso, note) of the PI, the CSMC's linear part and the linearised RCSMC."""
+    return [
         (
             "velocity PI (eq. 49)",
             gn.c4,
@@ -334,21 +328,44 @@ def velocity_loops(spec: Spec, gn: Gains) -> list[LoopReport]:
                 f"switching integral c1: {gn.c1 * ts / gn.g:.3g} A per period"
             ),
         ),
-    ):
+    ]
+
+
+def velocity_loops(spec: Spec, gn: Gains, only: str | None = None) -> list[LoopReport]:
+    """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade
+    (``only``: the loop of that controller alone), each with its gain tolerance
+    (:func:`j_tolerance`) and whether it holds at twice the spec's J (``j2_stable``); the RCSMC
+    also with the ESO input the spec does not choose, for comparison."""
+    r = spec["rates"]
+    ts = 1.0 / r["velocity_loop_hz"]
+    cur = current_loop(spec, gn)
+    ideal = not cur.stable
+    lifted = _lifted(spec, gn, ideal)
+    against = (
+        "against an IDEAL current loop (the spec's is unstable)"
+        if ideal
+        else "with the current loop, the encoder-difference speed and one period of delay"
+    )
+    out = []
+    for which, term in zip(VELOCITY_LOOPS, velocity_terms(gn, ts)):
+        if only is not None and which != only:
+            continue
+        name, kp, ki, eso, note = term
         poles, gm, pm, wc = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, eso), ts)
         rep = LoopReport(name, 1 / ts, poles, gm, pm, [note, against], crossover_rad_s=wc)
-        rep.j_min = j_tolerance(spec, gn, ideal, kp, ki, eso)
+        rep.j_min = j_tolerance(spec, gn, ideal, term)
+        rep.j2_stable = _stable_at(spec, gn, ideal, term, 2.0)
         rep.notes.append(_tolerance_note(rep.j_min))
         if eso:
             rep.notes.insert(0, f"ESO input: {ESO_INPUTS[eso[2]]} (dsp.eso_input)")
-            other = (1 - eso[2],)
-            for k in other:
-                alt = eso_loop(gn, ts, k)
-                p2, gm2, pm2, wc2 = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, alt), ts)
+            if only is None:
+                k = 1 - eso[2]
+                alt_term = (name, kp, ki, eso_loop(gn, ts, k), note)
+                p2, gm2, pm2, wc2 = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, alt_term[3]), ts)
                 alt_rep = LoopReport(name, 1 / ts, p2, gm2, pm2, crossover_rad_s=wc2)
                 rep.notes.append(
                     f"with eso_input = {ESO_INPUTS[k]} instead: {_verdict(alt_rep)}; "
-                    + _tolerance_note(j_tolerance(spec, gn, ideal, kp, ki, alt))
+                    + _tolerance_note(j_tolerance(spec, gn, ideal, alt_term))
                 )
             if gm > 0:
                 amp = _power(gm, 1.0 / (gn.alpha - 1.0))

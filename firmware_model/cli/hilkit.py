@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from firmware_model import __version__
-from firmware_model.cli import board, calibration, compare, fpga, sim, spec, verify
+from firmware_model.cli import board, calibration, compare, fpga, sim, spec, tune, verify
 from firmware_model.inputs import EXIT_BAD_INPUT, InputError, Parser
 
 
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"hilkit {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    for group in (spec, sim, verify, fpga, compare, board, calibration):
+    for group in (spec, sim, tune, verify, fpga, compare, board, calibration):
         group.add_parser(sub)
     return ap
 
