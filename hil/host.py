@@ -52,6 +52,10 @@ ACTING = (
 )
 #: the smallest capture block the read-out shrinks to (bytes, a multiple of 4)
 MIN_BLOCK = 32
+#: read-outs again from the start after a whole capture fails its CRC-32.  A CRC-16 passes a
+#: broken packet with probability 2**-16; at 1e-3 faults per byte a 12 kB read-out receives
+#: ~80 broken ones, so about one read-out in 800 holds a wrong block (seen in the fault tests)
+CAPTURE_REREADS = 2
 
 
 class BoardTimeout(TimeoutError):
@@ -135,7 +139,7 @@ class Board:
         # a random start: a new host process does not repeat the last one's (seq, packet),
         # which the board would answer from its reply cache
         self.seq = int.from_bytes(os.urandom(1), "little")
-        self.stats = {"requests": 0, "retries": 0, "bad_packets": 0, "stale": 0, "reconnects": 0}
+        self.stats = {"requests": 0, "retries": 0, "bad_packets": 0, "stale": 0, "reconnects": 0, "capture_rereads": 0}
         self.last_rtt_s = 0.0
         self.last_answer_t = -float("inf")  # monotonic time of the last valid answer
         #: per state-changing command: [answered ok, sent without an answer]
@@ -420,7 +424,11 @@ class Board:
         The block size follows the link's error rate: halved after each failed attempt (at
         1e-3 faults per byte a 484-byte block is lost 40 % of the time, a 120-byte one 13 %),
         grown by a quarter after each good block, between :data:`MIN_BLOCK` and what one
-        packet of the link holds; the next read starts from where this one ended."""
+        packet of the link holds; the next read starts from where this one ended.
+
+        A whole that fails its CRC-32 (a block that passed its CRC-16 with wrong bytes) is read
+        again from the start, up to :data:`CAPTURE_REREADS` times (``stats["capture_rereads"]``),
+        before :class:`BoardError`."""
         s = status or self.capture_status()
         if s["state"] != 3:
             raise BoardError("capture_read", protocol.PROTO.errors["not_ready"])
@@ -428,6 +436,30 @@ class Board:
         total, chans = s["n_bytes"], list(s["channels"])
         top = protocol.PROTO.payload_response(self.t.bulk_packet) - protocol.PROTO.command("capture_read").response.size
         top -= top % 4
+        for attempt in range(CAPTURE_REREADS + 1):
+            data = self._read_blocks(total, top, partial if attempt == 0 else b"", bound)
+            if protocol.crc32(data) == s["crc32"]:
+                break
+            # a block that passed its CRC-16 wrongly (a 2**-16 chance per broken packet, which
+            # a noisy link sends by the hundred): read the whole capture again
+            self.stats["capture_rereads"] += 1
+        else:
+            raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
+        words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()
+        names = {c.id: c.name for c in protocol.PROTO.channels.values()}
+        return Capture(
+            [names[c] for c in chans],
+            words,
+            s["pre_trigger"],
+            s["decimation"],
+            s["sample_hz"],
+            s["trigger_t_us"],
+            s["crc32"],
+        )
+
+    def _read_blocks(self, total: int, top: int, partial: bytes, bound: float) -> bytes:
+        """The capture's bytes from ``len(partial)`` to ``total``, each block CRC-16-checked
+        (see :meth:`read_capture`)."""
         block = min(self.capture_block or top, top)
         # a broken answer ends its attempt once the link is quiet for the rest of a packet:
         # on half-duplex RS485 the host must not talk over the board's tail
@@ -454,19 +486,7 @@ class Board:
             last_good = last_reopen = time.monotonic()
             block = min(top, (block + max(4, block // 4)) // 4 * 4)
             self.capture_block = block
-        if protocol.crc32(bytes(data)) != s["crc32"]:
-            raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
-        words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()
-        names = {c.id: c.name for c in protocol.PROTO.channels.values()}
-        return Capture(
-            [names[c] for c in chans],
-            words,
-            s["pre_trigger"],
-            s["decimation"],
-            s["sample_hz"],
-            s["trigger_t_us"],
-            s["crc32"],
-        )
+        return bytes(data)
 
     def read_log(self, first: int = 0) -> list[dict]:
         out = []

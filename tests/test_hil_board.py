@@ -363,3 +363,42 @@ def test_vendor_tool_that_fails_may_have_acted(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     assert main(["board", "flash", str(img), "--bench", str(bench)]) == 3
     assert "may have acted" not in capsys.readouterr().err
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("forged", [1, 3])
+def test_a_block_with_wrong_bytes_and_a_valid_crc16_is_read_again(forged):
+    """What a CRC-16 lets through now and then on a noisy link (a broken packet that happens
+    to pass: 2**-16 each): the first capture_read answer of a read-out with a data byte changed
+    and its CRC-16 re-sealed.  The whole's CRC-32 catches it and the capture is read again from the start;
+    forged in every read-out, the host gives up after CAPTURE_REREADS re-reads."""
+    from hil.host import CAPTURE_REREADS
+
+    left = {"n": forged}
+    dec = protocol.CobsDecoder()
+
+    def forge(data: bytes) -> bytes:
+        out = bytearray()
+        for pkt in dec.feed(data):
+            rsp = protocol.parse_response(pkt)
+            first = rsp.payload[:4] == bytes(4)  # offset 0: the first block of a read-out
+            if rsp.cmd == protocol.PROTO.command("capture_read").id and first and left["n"] > 0:
+                left["n"] -= 1
+                body = bytearray(pkt[:-2])
+                body[-1] ^= 0xFE  # the block's last data byte
+                pkt = protocol._seal(bytes(body))
+            out += protocol.cobs_encode(pkt)
+        return bytes(out)
+
+    board, link, url = _start("rs485", mangle_tx=forge)
+    with BoardThread(board, [link], speed=2.0), Board(open_transport(url), timeout=0.2, retries=3) as host:
+        host.arm(["theta", "omega"], trigger="omega", edge="immediate", length=600)
+        st = host.wait_capture(timeout=5.0)
+        if forged <= CAPTURE_REREADS:
+            cap = host.read_capture(st)
+            assert cap.crc32 == protocol.crc32(cap.words.astype("<i4").tobytes()) == st["crc32"]
+            assert host.stats["capture_rereads"] == forged and left["n"] == 0
+        else:
+            with pytest.raises(BoardError, match="CRC-32 of the whole capture"):
+                host.read_capture(st)
+            assert host.stats["capture_rereads"] == CAPTURE_REREADS + 1
