@@ -127,7 +127,7 @@ def test_closed_loop_tracks_the_step_and_rejects_the_load(tmp_path):
     assert abs(tr["omega"][-1] - 1000.0) < 10.0
     assert np.max(np.abs(tr["iq_ref"])) == pytest.approx(SPEC["inverter"]["current_limit_a"])  # it saturated
     long_load = tmp_path / "long_load.toml"
-    long_load.write_text(scenario.builtin("load").read_text().replace("duration_s = 0.03", "duration_s = 0.08"))
+    long_load.write_text(scenario.builtin("load").read_text().replace("duration_s = 0.045", "duration_s = 0.095"))
     ld = sim.run_float(SPEC, scenario.load(long_load), "rcsmc", gains=STABLE)
     m = SPEC["motor"]
     h = -(1.2 + m["b_nms_per_rad"] * ld["omega"][-1] * 2 * np.pi / 60) / m["j_kgm2"]  # eq. (12), iq = iq_ref

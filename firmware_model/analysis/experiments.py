@@ -9,7 +9,9 @@ these are the usual ones, stated so they can be checked):
   ``settling_time_s`` = time from the step until w stays within 2 % of w_ref.
 - load: ``max_drop_rpm`` = w_ref - min w after the load step;
   ``restabilized_at_s`` = the time (absolute, as the paper gives it) after
-  which w stays within ``BAND_RPM`` of w_ref (nan: never); ``fluctuation_rpm`` =
+  which w stays within ``BAND_RPM`` of w_ref (nan: never; the paper's load hits at
+  ~12.5 ms, load.toml's once every controller has settled: metrics.md shifts the paper's
+  figure to that clock); ``fluctuation_rpm`` =
   peak to peak of w from then to the end -- nan (null in metrics.json) when w never
   re-stabilises, since there is no settled band to fluctuate in.
 - noise: over the steady window (after ``NOISE_WINDOW_S``), with the error
@@ -53,6 +55,9 @@ PAPER: dict[str, dict[str, dict[str, float]]] = {
         "pi": {"max_error_rpm": 56, "std_error_rpm": 34},
     },
 }
+#: when the paper's load step hits (Fig. 6, read off the figure): its restabilized_at_s figures
+#: are on that clock; metrics.md shifts them to the load scenario's (:func:`paper_figure`)
+PAPER_LOAD_T_S = 0.0125
 SETTLE_FRAC = 0.02
 BAND_RPM = 10.0
 NOISE_WINDOW_S = 0.015
@@ -181,11 +186,20 @@ def markdown(results: dict, columns: dict[str, dict] | None = None) -> str:
                 for col in columns.values():
                     v = col.get(s, {}).get(c, {}).get(m)
                     vals.append("—" if v is None else (f"{v:.4g}" if np.isfinite(v) else "never"))
-                paper = per_c[c].get(m)
+                paper = paper_figure(s, c, m)
                 lines.append(
                     f"| {s} | {m} | {c} | " + " | ".join(vals) + f" | {'—' if paper is None else f'{paper:g}'} |"
                 )
     return "\n".join(lines) + "\n"
+
+
+def paper_figure(scenario: str, controller: str, metric: str) -> float | None:
+    """The paper's figure of a metric, on hilkit's clock: restabilized_at_s shifted from the
+    paper's load instant (:data:`PAPER_LOAD_T_S`) to load.toml's."""
+    v = PAPER[scenario][controller].get(metric)
+    if v is None or metric != "restabilized_at_s":
+        return v
+    return v - PAPER_LOAD_T_S + float(scen.load("load").load.t[0])
 
 
 def strict_metrics(ms: dict[str, float]) -> dict:
@@ -299,7 +313,10 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
         + ([about, ""] if about else [])
         + [
             "Scenarios: " + "; ".join(f"{s}: {Path(scen.load(s).path).name}" for s in results) + ". "
-            "Metric definitions: firmware_model/analysis/experiments.py; the analysis: docs/paper_gains.md.",
+            "Metric definitions: firmware_model/analysis/experiments.py; the analysis: docs/paper_gains.md. "
+            f"The paper's restabilized_at_s figures are set on load.toml's clock: its load hits at "
+            f"{float(scen.load('load').load.t[0]) * 1e3:g} ms, once every controller has settled, the "
+            f"paper's at ~{PAPER_LOAD_T_S * 1e3:g} ms.",
             "",
             markdown(results),
             "",

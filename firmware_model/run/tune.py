@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.analysis import check
-from firmware_model.analysis.experiments import PAPER, metrics
+from firmware_model.analysis.experiments import PAPER, PAPER_LOAD_T_S, metrics
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
 from firmware_model.inputs import InputError
@@ -58,10 +58,10 @@ METRICS = {s: tuple(PAPER[s]["pi"]) for s in ("step", "load", "noise")}
 #: when load.toml's load step hits (s)
 T_LOAD = float(scen.load("load").load.t[0])
 #: each metric's scale in the objective: the paper's PI figure (restabilized_at_s: its time
-#: after the load step, the paper's 17.5 ms less load.toml's 12.5 ms)
+#: after the paper's load step)
 NORM = {
     **{m: float(v) for s in METRICS for m, v in PAPER[s]["pi"].items()},
-    "restabilized_at_s": PAPER["load"]["pi"]["restabilized_at_s"] - T_LOAD,
+    "restabilized_at_s": PAPER["load"]["pi"]["restabilized_at_s"] - PAPER_LOAD_T_S,
 }
 #: a metric that never settles counts this many times its scale
 NEVER = 10.0
