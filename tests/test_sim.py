@@ -445,5 +445,7 @@ def test_paper_monte_carlo_counts_the_ranking_per_drive(tmp_path):
     assert doc["batch"] == 8 and doc["spreads"] == {"j": 0.3, "rs": 0.3} and len(doc["plant_scales"]["j"]) == 8
     od = doc["metrics"]["step"]["overshoot_pct"]
     assert 0.0 <= od["ranking_holds_fraction"] <= 1.0 and od["pi"]["min"] <= od["pi"]["mean"] <= od["pi"]["max"]
+    lo, hi = od["ranking_holds_ci95"]
+    assert lo <= od["ranking_holds_fraction"] <= hi and hi - lo > 0.2  # 8 drives: a wide interval
     assert od["pi"]["min"] < od["pi"]["max"]  # the drives differ
     assert "| step | overshoot_pct |" in (tmp_path / "mc" / "montecarlo.md").read_text()

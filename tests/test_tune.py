@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from firmware_model.analysis import experiments
 from firmware_model.build import load_spec
 from firmware_model.cli.hilkit import main
 from firmware_model.control.reference import Gains
@@ -87,7 +88,7 @@ def test_objective_and_wilson_by_hand():
     vals["restabilized_at_s"] = np.array([tn.T_LOAD + tn.NORM["restabilized_at_s"], np.nan])
     # every metric at the paper's PI figure (1.0) but one drive never re-stabilises (NEVER)
     assert tn.objective(vals) == pytest.approx((6 + (1 + tn.NEVER) / 2) / 7)
-    lo, hi = tn.wilson(8, 10)
+    lo, hi = experiments.wilson(8, 10)
     assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
 
 

@@ -329,6 +329,17 @@ def run_paper(run, out_dir: Path, scenarios=("step", "load", "noise"), log=print
     return results
 
 
+def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
+    """The Wilson score interval of ``k`` successes in ``n`` trials (95 % for z = 1.96)."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
 def batch_metrics(name: str, tr: Trace, sc: scen.Scenario) -> list[dict[str, float]]:
     """:func:`metrics` of every drive of a batch trace."""
     n = int(tr.meta.get("batch", 1))
@@ -359,6 +370,7 @@ def monte_carlo(
             holds = (fin["rcsmc"] < fin["csmc"]) & (fin["csmc"] < fin["pi"])
             res[s][m] = {
                 "ranking_holds_fraction": float(np.mean(holds)),
+                "ranking_holds_ci95": wilson(int(holds.sum()), int(holds.size)),
                 **{
                     c: {
                         "mean": float(np.nanmean(x)) if np.isfinite(x).any() else None,
@@ -387,7 +399,8 @@ def monte_carlo(
         f"{batch} drives; each drive's Rs, J and B are the spec's times a uniform draw in "
         "[1 - spread, 1 + spread] ("
         + ", ".join(f"{k} ±{v:g}" for k, v in spreads.items())
-        + f"; seed {seed}), the same drive for the three controllers.  Cells: mean [min, max].",
+        + f"; seed {seed}), the same drive for the three controllers.  Cells: mean [min, max]; "
+        "the ranking's fraction with its 95 % Wilson interval.",
         "",
         "| scenario | metric | RCSMC | CSMC | PI | RCSMC < CSMC < PI in |",
         "|---|---|---|---|---|---|",
@@ -397,7 +410,8 @@ def monte_carlo(
             md.append(
                 f"| {s} | {m} | "
                 + " | ".join(cell(r[c]) for c in CONTROLLERS)
-                + f" | {r['ranking_holds_fraction'] * 100:.0f} % of drives |"
+                + f" | {r['ranking_holds_fraction'] * 100:.0f} % of drives "
+                f"[{r['ranking_holds_ci95'][0] * 100:.0f}, {r['ranking_holds_ci95'][1] * 100:.0f}] |"
             )
     (out_dir / "montecarlo.md").write_text("\n".join(md) + "\n")
     return doc

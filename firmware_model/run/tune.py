@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.analysis import check
-from firmware_model.analysis.experiments import PAPER, PAPER_LOAD_T_S, metrics
+from firmware_model.analysis.experiments import PAPER, PAPER_LOAD_T_S, metrics, wilson
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
 from firmware_model.inputs import InputError
@@ -283,17 +283,6 @@ def ranking(held: dict[str, dict[str, np.ndarray]]) -> dict[str, dict]:
         holds = (v["rcsmc"] < v["csmc"]) & (v["csmc"] < v["pi"])
         out[m] = {"fraction": float(np.mean(holds)), "ci95": wilson(int(holds.sum()), holds.size), "n": int(holds.size)}
     return out
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
-    """The Wilson score interval of k successes in n."""
-    if n == 0:
-        return [0.0, 1.0]
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
 
 
 def tune(
