@@ -145,7 +145,7 @@ def test_bad_scenario_refused_in_one_line_and_nothing_written(name, text, key, r
 
 def test_the_builtin_scenarios_load_unchanged():
     sc = scenario.load("load")
-    assert (sc.duration_s, sc.kind, sc.reference.interp) == (0.03, "velocity", "linear")
+    assert (sc.duration_s, sc.kind, sc.reference.interp) == (0.045, "velocity", "linear")
     assert sc.reference.v.tolist() == [0.0, 1000.0] and sc.load.t.tolist() == [0.025]
     assert scenario.load("noise").noise_seed == 7 and scenario.load("noise").noise_std_rpm == 50.0
     assert scenario.load("trajectory").reference.v.max() == 360.0

@@ -16,6 +16,7 @@ from firmware_model.sim import scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import load
 
+#: the default spec: the uniform reading of the printed gains (docs/paper_gains.md sections 3-7)
 SPEC = load()
 L, R = SPEC["motor"]["lq_h"], SPEC["motor"]["rs_ohm"]
 WC = 2 * np.pi * 1000.0
@@ -171,7 +172,7 @@ def test_check_reports_the_spec_gains_stable_with_margins_beside_the_printed_one
     assert "with the current loop, the encoder-difference speed and one period of delay" in reps[1].notes
     assert "The paper's printed gains ([gains.paper]) beside the spec's" in text
     assert "printed: max |z| = 53.22 UNSTABLE" in text
-    assert "current kp*Ts/L 2857 -> 0.3141; c4*Ts = c2*Ts 30 -> 0.2" in text
+    assert "current kp*Ts/L 2857 -> 0.3141; c4*Ts 30 -> 0.2; c2*Ts 30 -> 0.2" in text
     assert "ESO poles: printed -3990, -10.03 rad/s -> spec -200, -200 rad/s" in text
     assert "terminal-term limit cycle: printed 537.1 rpm" in text
 

@@ -103,3 +103,34 @@ def test_cli_writes_the_three_files_and_refuses_bad_options(tmp_path, capsys):
         assert e.value.code == 2
         err = capsys.readouterr().err
         assert bad[0] in err
+
+
+#: RCSMC < CSMC < PI per metric with the tuned gains (paper_drive_tuned.toml) at the hardware
+#: rates, as docs/paper_gains.md section 8 reports it
+RANKING_TUNED = {
+    "step": {"overshoot_pct": True, "settling_time_s": False},
+    "load": {"max_drop_rpm": False, "restabilized_at_s": False, "fluctuation_rpm": False},
+    "noise": {"max_error_rpm": False, "std_error_rpm": False},
+}
+
+
+def test_the_tuned_spec_is_the_tuners_set_within_its_constraints(tmp_path):
+    """paper_drive_tuned.toml runs the set `hilkit tune --budget 150 --drives 16 --loads 3
+    --seed 1` found from the default spec (the uniform reading); each controller meets the
+    constraints it was tuned under.  The paper's experiments with it: the ranking pattern of
+    docs/paper_gains.md section 8."""
+    tuned = load_spec(SPEC.path.replace("paper_drive.toml", "paper_drive_tuned.toml"))
+    u, t = SPEC["gains"], tuned["gains"]
+    assert (u["c0"], u["c2"], u["c4"], u["lambda1"], u["alpha"]) == (1000.0, 2000.0, 2000.0, 40000.0, 0.5)
+    assert (t["c0"], t["c1"], t["alpha"], t["lambda1"], t["lambda2"]) == (2118.0, 157200.0, 0.7303, 868.0**2, 2 * 868.0)
+    assert (t["c2"], t["c3"], t["c4"], t["c5"]) == (1288.0, 1374000.0, 1446.0, 458400.0)
+    for c in ("rcsmc", "csmc", "pi"):
+        cons = tn.constraints(tuned, c)
+        assert cons["feasible"], (c, cons)
+    for name in ("current_kp", "current_ki", "position_kp", "position_ki"):
+        assert t[name] == u[name]  # only the velocity controllers were tuned
+    from firmware_model.sim import float_loop
+
+    res = experiments.run_paper(lambda sc, c: float_loop.run_float(tuned, sc, c), tmp_path, log=lambda *_: None)
+    assert experiments.ranking_holds(res) == RANKING_TUNED
+    assert "| rcsmc |" in (tmp_path / "metrics.md").read_text()

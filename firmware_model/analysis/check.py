@@ -457,8 +457,8 @@ def comparison(spec: Spec, gn: Gains, printed: Gains) -> list[str]:
         out += [f"  {a.name}:", f"      printed: {_verdict(a)}{ideal}", f"      spec:    {_verdict(b)}"]
     out.append(
         f"  per-period gains: current kp*Ts/L {printed.current_kp * ts_i / lq:.4g} -> "
-        f"{gn.current_kp * ts_i / lq:.4g}; c4*Ts = c2*Ts {printed.c4 * ts_v:.4g} -> {gn.c4 * ts_v:.4g}; "
-        f"c0*Ts {printed.c0 * ts_v:.4g} -> {gn.c0 * ts_v:.4g}"
+        f"{gn.current_kp * ts_i / lq:.4g}; c4*Ts {printed.c4 * ts_v:.4g} -> {gn.c4 * ts_v:.4g}; "
+        f"c2*Ts {printed.c2 * ts_v:.4g} -> {gn.c2 * ts_v:.4g}; c0*Ts {printed.c0 * ts_v:.4g} -> {gn.c0 * ts_v:.4g}"
     )
     ep, es = eso(spec, printed), eso(spec, gn)
     out.append(
