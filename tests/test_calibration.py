@@ -4,6 +4,7 @@ board captures as MF4 (asammdf) and ``hilkit compare`` reading them."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -381,21 +382,21 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]
         counts = dict(zip(*[iter(r.stdout.split())] * 2))
         assert int(counts["packets"]) == 1_000_000
-        # every kind of answer happened, and many uploads were checked byte for byte
+        # every kind of answer happened, many uploads were checked byte for byte, many staged
+        # DOWNLOADs reached the write callback (only ever with whole words of the range)
         assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 10_000
+        assert int(counts["writes"]) > 10_000
 
 
-@pytest.mark.gcc
-def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
-    """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
-    CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
-    to the board's table, also after the bench protocol wrote a changed set; a MEASUREMENT
-    (omega_ref) during a step."""
+@contextlib.contextmanager
+def _xcp_board(tmp_path: Path):
+    """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus,
+    pyxcp, unmodified, as the XCP master (its own ``interface = "virtual"`` configuration) and the
+    bench protocol's host beside it: yields (params, elf, A2L text, xcp master, host, board)."""
     import logging
 
     from pyxcp.config import create_application_from_config
     from pyxcp.master import Master
-    from pyxcp.master.errorhandler import SystemExit as XcpFatal
 
     from firmware_model.sim.firmware import board_symbol_address
     from hil.emulator import BoardThread, CanLink, EmulatedBoard
@@ -406,8 +407,7 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
     elf = board_image(params)
     out = tmp_path / "board.a2l"
     a2l.write(params, out, elf)
-    addr = {n: a for n, (kind, a, _) in _objects(out.read_text()).items() if kind == "CHARACTERISTIC"}
-    chan, node = f"xcp_{os.getpid()}", protocol.PROTO.node_default
+    chan, node = f"xcp_{os.getpid()}_{tmp_path.name}", protocol.PROTO.node_default
     x = protocol.PROTO.xcp
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf))
     app = create_application_from_config(
@@ -423,44 +423,59 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
         },
         log_level=logging.WARNING,
     )
-
-    def read_table(xm) -> list[int]:
-        codes = []
-        for name in params.coefs:  # an int64 is 8 bytes: 7 + 1 in classical CAN's 8-byte CTOs
-            codes.append(
-                int.from_bytes(
-                    bytes(xm.shortUpload(7, addr[name])) + bytes(xm.shortUpload(1, addr[name] + 7)),
-                    "little",
-                    signed=True,
-                )
-            )
-        return codes
-
     with BoardThread(board, [CanLink("virtual", chan)], speed=1.0):
         with (
             Master("can", config=app) as xm,
             Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
         ):
-            res = xm.connect()
-            assert (res.maxCto, res.maxDto) == (8, 8)
-            assert xm.getStatus().resourceProtectionStatus.calpag is False
-            assert read_table(xm) == board.params_table() == [c.code for c in params.coefs.values()]
-            xm.setMta(addr["pos_kp"])
-            assert int.from_bytes(bytes(xm.upload(7)) + bytes(xm.upload(1)), "little") == params.coefs["pos_kp"].code
-            changed = [c.code - (1 if c.runtime and c.code > 0 else 0) for c in params.coefs.values()]
-            assert host.write_params(changed, identity.build_hash32(params)) == len(changed)
-            assert read_table(xm) == board.params_table() == changed  # XCP sees the live table
-            # outside the firmware instance: refused with ERR_ACCESS_DENIED (pyxcp's error handler
-            # gives up on it: its own SystemExit, not the builtin)
-            with pytest.raises(XcpFatal) as e:
-                xm.shortUpload(4, board_symbol_address(elf) - 16)
-            assert "ERR_ACCESS_DENIED" in str(e.value.error_code)
-            assert read_table(xm) == changed  # and the session goes on
-            # a MEASUREMENT at its A2L address: the velocity reference of a running step
-            meas = {n: a for n, (kind, a, _) in _objects(out.read_text()).items() if kind == "MEASUREMENT"}
-            target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
-            host.start("velocity", target)
-            word = bytes(xm.shortUpload(7, meas["omega_ref"])) + bytes(xm.shortUpload(1, meas["omega_ref"] + 7))
-            host.stop()
-            assert int.from_bytes(word, "little", signed=True) == target
-            xm.disconnect()
+            yield params, elf, out.read_text(), xm, host, board
+
+
+def _read_table(xm, params, addr: dict[str, int]) -> list[int]:
+    """Every CHARACTERISTIC by SHORT_UPLOAD at its A2L address (an int64 is 8 bytes: 7 + 1 in
+    classical CAN's 8-byte CTOs)."""
+    return [
+        int.from_bytes(
+            bytes(xm.shortUpload(7, addr[name])) + bytes(xm.shortUpload(1, addr[name] + 7)), "little", signed=True
+        )
+        for name in params.coefs
+    ]
+
+
+@pytest.mark.gcc
+def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
+    """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
+    CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
+    to the board's table, also after the bench protocol wrote a changed set; a MEASUREMENT
+    (omega_ref) during a step."""
+    from pyxcp.master.errorhandler import SystemExit as XcpFatal
+
+    from firmware_model.sim.firmware import board_symbol_address
+
+    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+        addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
+        read_table = lambda xm: _read_table(xm, params, addr)  # noqa: E731
+        res = xm.connect()
+        assert (res.maxCto, res.maxDto) == (8, 8)
+        assert res.resource.calpag is True  # calibration: DOWNLOAD into param[]
+        assert xm.getStatus().resourceProtectionStatus.calpag is False  # nothing locked
+        assert read_table(xm) == board.params_table() == [c.code for c in params.coefs.values()]
+        xm.setMta(addr["pos_kp"])
+        assert int.from_bytes(bytes(xm.upload(7)) + bytes(xm.upload(1)), "little") == params.coefs["pos_kp"].code
+        changed = [c.code - (1 if c.runtime and c.code > 0 else 0) for c in params.coefs.values()]
+        assert host.write_params(changed, identity.build_hash32(params)) == len(changed)
+        assert read_table(xm) == board.params_table() == changed  # XCP sees the live table
+        # outside the firmware instance: refused with ERR_ACCESS_DENIED (pyxcp's error handler
+        # gives up on it: its own SystemExit, not the builtin)
+        with pytest.raises(XcpFatal) as e:
+            xm.shortUpload(4, board_symbol_address(elf) - 16)
+        assert "ERR_ACCESS_DENIED" in str(e.value.error_code)
+        assert read_table(xm) == changed  # and the session goes on
+        # a MEASUREMENT at its A2L address: the velocity reference of a running step
+        meas = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "MEASUREMENT"}
+        target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+        host.start("velocity", target)
+        word = bytes(xm.shortUpload(7, meas["omega_ref"])) + bytes(xm.shortUpload(1, meas["omega_ref"] + 7))
+        host.stop()
+        assert int.from_bytes(word, "little", signed=True) == target
+        xm.disconnect()

@@ -1,19 +1,48 @@
 /*
  * mc_xcp_fuzz.c -- random and mutated XCP command packets into mc_xcp_command (host-only; built
  * with UBSan + ASan by tests/test_calibration.py): nothing may crash or read outside the window,
- * every answer fits a CTO, every positive UPLOAD / SHORT_UPLOAD answer holds the window's bytes.
+ * every answer fits a CTO, every positive UPLOAD / SHORT_UPLOAD answer holds the window's bytes;
+ * DOWNLOAD into the calibration range [WR_OFF, WR_OFF + WR_SIZE): the write callback is called
+ * only with whole aligned words inside the range (it applies them to the window, refusing a
+ * write whose first byte is 0xEE); a positive DOWNLOAD moves the MTA past its bytes, a refused
+ * one leaves it.
  *
- *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U"
+ *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W"
  */
 #include <stdio.h>
 #include <stdlib.h>
 
 #include "mc_xcp.h"
 
+#define MC_XCP_ERR_GENERIC_FUZZ 0x31u
+
 #define WINDOW 300u
 #define BASE 0x9000u
+#define WR_OFF 40u
+#define WR_SIZE 64u
 
 static uint32_t rng_state;
+
+static unsigned long writes, bad_calls;
+
+static uint32_t fuzz_write(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n)
+{
+    unsigned char *mem = (unsigned char *)ctx;
+    uint32_t i;
+    if (n == 0u || n % MC_XCP_WORD != 0u || off < WR_OFF || (off - WR_OFF) % MC_XCP_WORD != 0u ||
+        off - WR_OFF > WR_SIZE || n > WR_SIZE - (off - WR_OFF)) {
+        bad_calls++;
+        return MC_XCP_ERR_GENERIC_FUZZ;
+    }
+    if (bytes[0] == 0xEEu) {
+        return MC_XCP_ERR_OUT_OF_RANGE;
+    }
+    for (i = 0; i < n; i++) {
+        mem[off + i] = bytes[i];
+    }
+    writes++;
+    return 0;
+}
 
 static uint32_t rnd(void)
 {
@@ -35,11 +64,15 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_SHORT_UPLOAD, 4, 0, 0, 0x28, 0x91, 0, 0 },
         { MC_XCP_CMD_SYNCH },
         { MC_XCP_CMD_DISCONNECT },
+        { MC_XCP_CMD_SET_MTA, 0, 0, 0, 0x28, 0x90, 0, 0 },
+        { MC_XCP_CMD_DOWNLOAD, 6, 1, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_DOWNLOAD, 2, 7, 8 },
+        { MC_XCP_CMD_DOWNLOAD, 6, 0xEE, 2, 3, 4, 5, 6 },
     };
     mc_xcp_t x;
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
     unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0;
-    uint32_t i;
+    uint32_t i, script = 0, mta0;
     if (argc != 3 || mem == NULL) {
         fprintf(stderr, "usage: mc_xcp_fuzz N SEED\n");
         return 2;
@@ -50,9 +83,34 @@ int main(int argc, char **argv)
         mem[i] = (unsigned char)((i * 37u + 11u) & 0xFFu);
     }
     mc_xcp_init(&x, mem, WINDOW, BASE);
+    mc_xcp_calibration(&x, WR_OFF, WR_SIZE, fuzz_write, mem);
     for (k = 0; k < n_total; k++) {
-        uint32_t n, r, kind = rnd() % 4u;
-        if (kind == 0u) { /* random bytes */
+        uint32_t n, r, kind = script > 0u ? 4u : rnd() % 5u;
+        if (kind == 4u) { /* a calibration write: SET_MTA near the range (mostly on a word), 6 + 2 bytes */
+            if (script == 0u) {
+                uint32_t a = BASE + WR_OFF - 16u + rnd() % (WR_SIZE + 32u);
+                if (rnd() % 4u != 0u) {
+                    a -= (a - BASE) % MC_XCP_WORD;
+                }
+                cto[0] = MC_XCP_CMD_SET_MTA;
+                cto[1] = cto[2] = cto[3] = 0;
+                mc_proto_put_u32(cto + 4, a);
+                n = 8u;
+                script = 2u;
+            } else {
+                n = script == 2u ? 6u : 2u;
+                cto[0] = MC_XCP_CMD_DOWNLOAD;
+                cto[1] = (mc_proto_byte_t)n;
+                for (i = 0; i < n; i++) {
+                    cto[2u + i] = (mc_proto_byte_t)(rnd() & 0xFFu);
+                }
+                if (rnd() % 8u == 0u) {
+                    cto[2] = 0xEEu; /* refused by the callback */
+                }
+                n += 2u;
+                script--;
+            }
+        } else if (kind == 0u) { /* random bytes */
             n = rnd() % 9u;
             for (i = 0; i < n; i++) {
                 cto[i] = (mc_proto_byte_t)(rnd() & 0xFFu);
@@ -72,7 +130,13 @@ int main(int argc, char **argv)
                 cto[rnd() % 8u] = (mc_proto_byte_t)(rnd() & 0xFFu);
             }
         }
+        mta0 = x.mta;
         r = mc_xcp_command(&x, cto, n, res);
+        if (r > 0u && n >= 2u && cto[0] == MC_XCP_CMD_DOWNLOAD &&
+            x.mta != (res[0] == MC_XCP_PID_RES ? mta0 + cto[1] : mta0)) {
+            fprintf(stderr, "packet %lu: DOWNLOAD moved the MTA wrongly\n", k);
+            return 1;
+        }
         if (r > MC_XCP_MAX_CTO) {
             fprintf(stderr, "packet %lu: answer of %u bytes\n", k, r);
             return 1;
@@ -100,8 +164,12 @@ int main(int argc, char **argv)
             return 1;
         }
     }
-    printf("packets %lu answered %lu positive %lu errors %lu uploads %lu\n", n_total, answered, positive, errors,
-           uploads);
+    if (bad_calls != 0u) {
+        fprintf(stderr, "%lu write callbacks outside whole words of the range\n", bad_calls);
+        return 1;
+    }
+    printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu\n", n_total, answered, positive,
+           errors, uploads, writes);
     free(mem);
     return 0;
 }

@@ -1,13 +1,25 @@
 /*
  * mc_xcp.h -- the board's XCP slave (ASAM MCD-1 XCP 1.x), command processor: one CTO in, one
- * response out, over a memory window.  First slice: CONNECT, DISCONNECT, GET_STATUS, SYNCH,
- * SET_MTA, UPLOAD, SHORT_UPLOAD (read-only measurement); DOWNLOAD (calibration through the
- * parameter write's checks) and DAQ are next.
+ * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH, SET_MTA, UPLOAD,
+ * SHORT_UPLOAD (measurement), DOWNLOAD (calibration, standard mode); DAQ is next.
  *
  * Addresses: an XCP address A (address extension 0) is byte A - base of the window mem[0 ..
  * size): the firmware opens its own mc_fw_t (mc_fw.c) with base = the link address of the
  * instance, so the A2L's addresses (hilkit a2l: the DWARF of the board image) reach the same
  * members on the target and on the emulated board.  Nothing outside the window is readable.
+ *
+ * Writes (DOWNLOAD): the slave never stores into the window itself.  Only the calibration range
+ * [wr_off, wr_off + wr_size) of the window is writable (mc_xcp_calibration; none after
+ * mc_xcp_init), in whole MC_XCP_WORD-byte words aligned to the range's start; elsewhere a
+ * DOWNLOAD is refused: ERR_ACCESS_DENIED outside the window, ERR_WRITE_PROTECTED inside it.  A
+ * word is 8 bytes and a CAN DOWNLOAD carries at most 6, so the bytes of successive DOWNLOADs
+ * are staged: the first must start on a word of the range (else ERR_OUT_OF_RANGE), each next
+ * one continue at the MTA where the last ended; when a DOWNLOAD ends on a word boundary, the
+ * staged words go to the write callback in one call, which checks and applies them all or
+ * nothing (its refusal is this DOWNLOAD's error).  Until then nothing in the window changed.
+ * Any other command (and a DOWNLOAD that does not continue the stage) drops a pending stage:
+ * an unfinished word is never written.  A refused DOWNLOAD changes nothing: neither the window,
+ * nor the MTA, nor the stage (a repeated DOWNLOAD gets the same answer).
  * Byte addressing (ADDRESS_GRANULARITY_BYTE), Intel byte order, MAX_CTO = MAX_DTO = 8 (XCP on
  * classical CAN), no block mode.  On a C28x (16-bit addressable unit) the slave belongs on the
  * Cortex-M3 master core with the window in shared RAM.
@@ -37,13 +49,31 @@ extern "C" {
 #define MC_XCP_CMD_SET_MTA 0xF6u
 #define MC_XCP_CMD_UPLOAD 0xF5u
 #define MC_XCP_CMD_SHORT_UPLOAD 0xF4u
+#define MC_XCP_CMD_DOWNLOAD 0xF0u
 #define MC_XCP_PID_RES 0xFFu
 #define MC_XCP_PID_ERR 0xFEu
 #define MC_XCP_ERR_CMD_SYNCH 0x00u
 #define MC_XCP_ERR_CMD_UNKNOWN 0x20u
 #define MC_XCP_ERR_CMD_SYNTAX 0x21u
 #define MC_XCP_ERR_OUT_OF_RANGE 0x22u
+#define MC_XCP_ERR_WRITE_PROTECTED 0x23u
 #define MC_XCP_ERR_ACCESS_DENIED 0x24u
+#define MC_XCP_ERR_MEMORY_OVERFLOW 0x30u
+#define MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33u
+/** CONNECT's RESOURCE byte: calibration and paging (CAL/PAG, bit 0) */
+#define MC_XCP_RESOURCE_CAL_PAG 0x01u
+
+/** The write granularity of the calibration range: whole int64 codes. */
+#define MC_XCP_WORD 8u
+/** Bytes one staged write may hold (a larger one: ERR_MEMORY_OVERFLOW, nothing written). */
+#ifndef MC_XCP_STAGE_MAX
+#define MC_XCP_STAGE_MAX 256u
+#endif
+
+/** The write callback: words bytes[0 .. n) for window offsets [off, off + n) (off and n whole
+ * words inside the calibration range).  Checks and applies all or nothing; returns 0, or the
+ * MC_XCP_ERR_* code of the refusal (then nothing changed). */
+typedef uint32_t (*mc_xcp_write_fn)(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n);
 
 typedef struct {
     uint32_t connected;
@@ -51,10 +81,20 @@ typedef struct {
     uint32_t base; /**< XCP address of mem[0] */
     uint32_t size; /**< bytes in the window */
     const void *mem;
+    /* calibration (DOWNLOAD): the writable range and its callback; wr_size 0: read-only */
+    uint32_t wr_off, wr_size;
+    mc_xcp_write_fn write;
+    void *ctx;
+    uint32_t stage_addr; /**< XCP address of the staged write's first byte */
+    uint32_t stage_n;    /**< bytes staged, 0: none */
+    unsigned char stage[MC_XCP_STAGE_MAX];
 } mc_xcp_t;
 
-/** Disconnected, the window mem[0 .. size) at XCP address base. */
+/** Disconnected, the window mem[0 .. size) at XCP address base, read-only (no calibration). */
 void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base);
+/** Open window bytes [wr_off, wr_off + wr_size) for DOWNLOAD through write(ctx, ...); the range
+ * is clipped to the window and to whole words.  CONNECT then advertises CAL/PAG. */
+void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx);
 /** One command packet cto[0 .. n) (n <= 8 on CAN): writes the response to res (room for
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */

@@ -5,6 +5,7 @@
  */
 #include "mc_fw.h"
 
+#include <stddef.h>
 #include <string.h>
 
 #include "mc_dsp_util.h"
@@ -55,6 +56,8 @@ static int32_t mc_fw_u32_to_i32(uint32_t u)
 }
 
 /* --- init ----------------------------------------------------------------------------- */
+
+static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base);
 
 /* The running loops' coefficient set from the parameter table (every dsp coefficient; a
  * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
@@ -112,7 +115,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->cap_trig_t_us = 0;
     fw->log_next = 0;
     fw->boot = 0;
-    mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, 0);
+    mc_fw_xcp_open(fw, 0);
     mc_fw_log(fw, MC_PROTO_EV_BOOT, (MC_FW_VERSION_MAJOR << 8) | MC_FW_VERSION_MINOR,
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
 }
@@ -226,13 +229,13 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
     return MC_PROTO_PARAM_READ_RSP_SIZE + 8u * count;
 }
 
-int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+/* The one check-and-apply of a parameter write, for both ways in (the param_write command
+ * and XCP DOWNLOAD, mc_fw_xcp_write): table range, no motion running, every code inside its
+ * format; then all codes stored and applied to coefs, or none.  hash: the build hash the
+ * request carried, checked by the caller and only logged here. */
+static int32_t mc_fw_param_apply(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
 {
     uint32_t k;
-    if (hash != MC_PARAMS_BUILD_HASH32) { /* another build: formats, tables, rates or FPGA codes */
-        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_HASH_MISMATCH, mc_fw_u32_to_i32(hash));
-        return (int32_t)MC_PROTO_ERR_HASH_MISMATCH;
-    }
     if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
         return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
     }
@@ -256,6 +259,56 @@ int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t c
     mc_fw_apply_params(fw);
     mc_fw_log(fw, MC_PROTO_EV_PARAM_WRITE, count, (int32_t)first);
     return 0;
+}
+
+int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+{
+    if (hash != MC_PARAMS_BUILD_HASH32) { /* another build: formats, tables, rates or FPGA codes */
+        mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_HASH_MISMATCH, mc_fw_u32_to_i32(hash));
+        return (int32_t)MC_PROTO_ERR_HASH_MISMATCH;
+    }
+    return mc_fw_param_apply(fw, hash, first, count, codes);
+}
+
+/* MC_FW_RUNTIME_<k>: 1 for the table entries the DSP runs with (every MC_DSP_COEFS name) */
+#define MC_FW_RUNTIME_ENTRY(NAME, field) [MC_FW_P_##NAME] = 1u,
+static const unsigned char mc_fw_param_runtime[MC_PROTO_N_PARAMS] = { MC_DSP_COEFS(MC_FW_RUNTIME_ENTRY) };
+#undef MC_FW_RUNTIME_ENTRY
+
+/* The XCP slave's write callback (mc_xcp.h): whole staged int64 codes at byte offset off of
+ * *fw, inside param[] (the slave's calibration range).  The runtime DSP coefficients only --
+ * the FPGA's entries are fixed by the build (the A2L's READ_ONLY; their codes are in the build
+ * hash a bench write carries): ERR_WRITE_PROTECTED.  Then the bench write's own check and
+ * apply (mc_fw_param_apply), without the build hash: XCP's guard against an A2L of another
+ * build is the tool's EPK check (not implemented yet). */
+static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n)
+{
+    mc_fw_t *fw = (mc_fw_t *)ctx;
+    int64_t codes[MC_PROTO_N_PARAMS];
+    uint32_t first = (off - (uint32_t)offsetof(mc_fw_t, param)) / (uint32_t)sizeof(int64_t);
+    uint32_t count = n / (uint32_t)sizeof(int64_t), k;
+    int32_t r;
+    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
+        return MC_XCP_ERR_WRITE_PROTECTED; /* not reached: the range is param[] */
+    }
+    for (k = 0; k < count; k++) {
+        if (!mc_fw_param_runtime[first + k]) {
+            return MC_XCP_ERR_WRITE_PROTECTED;
+        }
+    }
+    memcpy(codes, bytes, (size_t)count * sizeof(int64_t)); /* the object representation */
+    r = mc_fw_param_apply(fw, MC_PARAMS_BUILD_HASH32, first, count, codes);
+    if (r == (int32_t)MC_PROTO_ERR_BUSY) {
+        return MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE;
+    }
+    return r == 0 ? 0u : MC_XCP_ERR_OUT_OF_RANGE;
+}
+
+static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base)
+{
+    mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
+    mc_xcp_calibration(&fw->xcp, (uint32_t)offsetof(mc_fw_t, param), (uint32_t)sizeof fw->param, mc_fw_xcp_write,
+                       fw);
 }
 
 static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
@@ -680,7 +733,7 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
 
 void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base)
 {
-    mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
+    mc_fw_xcp_open(fw, base);
 }
 
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)

@@ -10,6 +10,25 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     x->base = base;
     x->size = size;
     x->mem = mem;
+    x->wr_off = x->wr_size = 0;
+    x->write = 0;
+    x->ctx = 0;
+    x->stage_addr = x->stage_n = 0;
+}
+
+void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx)
+{
+    if (wr_off > x->size) {
+        wr_off = x->size;
+    }
+    if (wr_size > x->size - wr_off) {
+        wr_size = x->size - wr_off;
+    }
+    x->wr_off = wr_off;
+    x->wr_size = write != 0 ? wr_size - wr_size % MC_XCP_WORD : 0u;
+    x->write = write;
+    x->ctx = ctx;
+    x->stage_n = 0;
 }
 
 static uint32_t mc_xcp_err(mc_proto_byte_t *res, uint32_t code)
@@ -38,6 +57,56 @@ static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_
     return 1u + n;
 }
 
+/* DOWNLOAD of cto[2 .. 2 + cto[1]) at the MTA (see mc_xcp.h: staged whole words) */
+static uint32_t mc_xcp_download(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
+{
+    uint32_t len, off, woff, start, have, i;
+    if (n < 2u) {
+        return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+    }
+    len = cto[1] & 0xFFu;
+    if (len == 0u || len > MC_XCP_MAX_CTO - 2u) { /* no block mode */
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+    }
+    if (n < 2u + len) {
+        return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+    }
+    off = x->mta - x->base; /* modular, as in mc_xcp_read */
+    if (off >= x->size || len > x->size - off) {
+        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+    }
+    woff = off - x->wr_off;
+    if (x->wr_size == 0u || off < x->wr_off || woff >= x->wr_size || len > x->wr_size - woff) {
+        return mc_xcp_err(res, MC_XCP_ERR_WRITE_PROTECTED);
+    }
+    /* a continuation of the stage, or a new write (which must start on a word) */
+    have = (x->stage_n > 0u && x->mta == x->stage_addr + x->stage_n) ? x->stage_n : 0u;
+    if (have == 0u && woff % MC_XCP_WORD != 0u) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+    }
+    if (len > MC_XCP_STAGE_MAX - have) {
+        return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
+    }
+    start = have > 0u ? x->stage_addr : x->mta;
+    /* bytes past stage_n count only once accepted: a refusal leaves the stage as it was */
+    for (i = 0; i < len; i++) {
+        x->stage[have + i] = (unsigned char)(cto[2u + i] & 0xFFu);
+    }
+    if ((have + len) % MC_XCP_WORD == 0u) {
+        uint32_t e = x->write(x->ctx, start - x->base, x->stage, have + len);
+        if (e != 0u) {
+            return mc_xcp_err(res, e);
+        }
+        x->stage_n = 0;
+    } else {
+        x->stage_addr = start;
+        x->stage_n = have + len;
+    }
+    x->mta += len;
+    res[0] = MC_XCP_PID_RES;
+    return 1u;
+}
+
 uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
 {
     uint32_t cmd, len;
@@ -45,13 +114,17 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         return 0;
     }
     cmd = cto[0] & 0xFFu;
+    if (cmd != MC_XCP_CMD_DOWNLOAD) {
+        x->stage_n = 0; /* any other command drops an unfinished write */
+    }
     if (cmd == MC_XCP_CMD_CONNECT) {
         if (n < 2u) {
             return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
         }
         x->connected = 1u;
         res[0] = MC_XCP_PID_RES;
-        res[1] = 0;    /* RESOURCE: no CAL/PAG, DAQ, STIM, PGM yet */
+        /* RESOURCE: CAL/PAG once a calibration range is open; no DAQ, STIM, PGM yet */
+        res[1] = x->wr_size > 0u ? MC_XCP_RESOURCE_CAL_PAG : 0u;
         res[2] = 0;    /* COMM_MODE_BASIC: Intel byte order, byte granularity, no block mode */
         res[3] = MC_XCP_MAX_CTO;
         mc_proto_put_u16(res + 4, MC_XCP_MAX_DTO);
@@ -107,6 +180,8 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
             x->mta = mc_proto_get_u32(cto + 4) + (cto[1] & 0xFFu);
         }
         return len;
+    case MC_XCP_CMD_DOWNLOAD:
+        return mc_xcp_download(x, cto, n, res);
     default:
         return mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
     }
