@@ -46,8 +46,9 @@ _NOT_INT64 = {"pos_div": "ULONG"}
 #: XCP TIME_UNIT codes (UNIT_1NS = 0 ...) and their length in ns, for an EVENT's cycle
 _TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
 #: what the board's XCP slave (dsp_c/src/mc_xcp.c) answers besides the mandatory CONNECT,
-#: DISCONNECT, GET_STATUS, SYNCH; DOWNLOAD and the DAQ commands come with calibration and DAQ
-_OPTIONAL_CMDS = ("SET_MTA", "UPLOAD", "SHORT_UPLOAD")
+#: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes); the DAQ
+#: commands come with DAQ
+_OPTIONAL_CMDS = ("GET_COMM_MODE_INFO", "SET_MTA", "UPLOAD", "SHORT_UPLOAD", "DOWNLOAD")
 
 
 class A2lToolError(RuntimeError):

@@ -479,3 +479,236 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
         host.stop()
         assert int.from_bytes(word, "little", signed=True) == target
         xm.disconnect()
+
+
+# --- XCP DOWNLOAD: calibration of param[] through the parameter write's checks -------------------
+
+
+@contextlib.contextmanager
+def _raw_errors():
+    """pyxcp without its error handler (which repeats or gives up by the ASAM table): a negative
+    answer raises XcpResponseError with the slave's own code."""
+    from pyxcp.master.errorhandler import disable_error_handling
+
+    disable_error_handling(True)
+    try:
+        yield
+    finally:
+        disable_error_handling(False)
+
+
+def _refusal(call) -> int:
+    """The XCP error code of ``call()``'s negative answer (AssertionError if it was positive)."""
+    from pyxcp.types import XcpResponseError
+
+    with _raw_errors():
+        try:
+            call()
+        except XcpResponseError as e:
+            return int(e.get_error_code())
+    raise AssertionError("answered positively")
+
+
+def _download(xm, address: int, data: bytes) -> None:
+    """SET_MTA + DOWNLOADs of at most MAX_CTO - 2 = 6 bytes each, as a calibration tool writes an
+    object on classical CAN."""
+    xm.setMta(address)
+    for k in range(0, len(data), 6):
+        xm.download(data[k : k + 6])
+
+
+def _code_bytes(*codes: int) -> bytes:
+    return b"".join(c.to_bytes(8, "little", signed=True) for c in codes)
+
+
+ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = 0x22, 0x23, 0x24
+ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE = 0x33
+
+
+@pytest.fixture()
+def xcp_cal(tmp_path):
+    """A connected pyxcp session on the emulated board, with the A2L's CHARACTERISTIC addresses and
+    the address and size of the coefficient set ``coefs`` (gcc's offsetof, the board image's nm):
+    (params, xm, host, board, addr, (coefs address, size))."""
+    from firmware_model.sim.firmware import board_symbol_address
+
+    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+        addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
+        off = _offsets(["mc_fw_board.coefs", "mc_fw_board.motion"], tmp_path)
+        coefs = (
+            board_symbol_address(elf) + off["mc_fw_board.coefs"],
+            off["mc_fw_board.motion"] - off["mc_fw_board.coefs"],
+        )
+        res = xm.connect()
+        assert res.resource.calpag is True
+        yield params, xm, host, board, addr, coefs
+        xm.disconnect()
+
+
+def _window(xm, params, addr, coefs) -> bytes:
+    """The bytes of param[] and of coefs as XCP reads them (SET_MTA + UPLOADs of 7)."""
+    out = b""
+    for start, size in ((addr[next(iter(params.coefs))], 8 * len(params.coefs)), coefs):
+        xm.setMta(start)
+        while size > 0:
+            n = min(7, size)
+            out += bytes(xm.upload(n))
+            size -= n
+    return out
+
+
+def _log_names(host) -> list[tuple[str, int, int]]:
+    return [(e["name"], e["arg16"], e["arg"]) for e in host.read_log() if e["name"].startswith("param_")]
+
+
+@pytest.mark.gcc
+def test_pyxcp_downloads_a_runtime_coefficient_and_the_bench_protocol_reads_it(xcp_cal):
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    old = params.coefs["eso_l2_ts"].code
+    new = old + 1234
+    assert new <= params.coefs["eso_l2_ts"].fmt.max_code
+    before = _window(xm, params, addr, coefs)
+    _download(xm, addr["eso_l2_ts"], _code_bytes(new))  # 6 + 2 bytes
+    # read back by XCP, by the bench protocol and from the board's table: the same code
+    got = int.from_bytes(
+        bytes(xm.shortUpload(7, addr["eso_l2_ts"])) + bytes(xm.shortUpload(1, addr["eso_l2_ts"] + 7)),
+        "little",
+        signed=True,
+    )
+    assert got == new
+    build, table = host.read_params()
+    assert build == identity.build_hash32(params)
+    expect = [c.code for c in params.coefs.values()]
+    expect[k] = new
+    assert table == board.params_table() == expect
+    # applied to coefs through the same function as param_write: its field eso_l2_ts changed,
+    # no other byte of param[] or coefs did
+    after = _window(xm, params, addr, coefs)
+    diff = [i for i in range(len(before)) if before[i] != after[i]]
+    assert diff and all(8 * k <= i < 8 * k + 8 or i >= 8 * len(names) for i in diff), diff
+    assert after[8 * len(names) :].count(_code_bytes(new)) == 1  # coefs holds the new code
+    assert _log_names(host)[-1] == ("param_write", 1, k)
+    # two neighbours in one write (6 + 6 + 4 bytes): applied together, one param_write entry
+    i = names.index("pos_kp")
+    assert names[i + 1] == "pos_ki_ts"
+    kp, ki = params.coefs["pos_kp"].code + 5, params.coefs["pos_ki_ts"].code - 7
+    _download(xm, addr["pos_kp"], _code_bytes(kp, ki))
+    expect[i : i + 2] = [kp, ki]
+    assert host.read_params()[1] == _read_table(xm, params, addr) == expect
+    assert _log_names(host)[-1] == ("param_write", 2, i)
+    # GET_COMM_MODE_INFO: standard mode only (no master block mode, so no DOWNLOAD_NEXT); pyxcp
+    # 0.29's push() is not used: in standard mode it sends its full chunks as block requests
+    # without waiting for their answers
+    info = xm.getCommModeInfo()
+    assert info.commModeOptional.masterBlockMode is False and info.maxBs == 0
+    _download(xm, addr["eso_l2_ts"], _code_bytes(old))
+    expect[k] = old
+    assert _read_table(xm, params, addr) == host.read_params()[1] == expect
+
+
+@pytest.mark.gcc
+def test_xcp_downloads_outside_the_runtime_table_are_refused_and_change_nothing(xcp_cal):
+    from pyxcp.master.errorhandler import SystemExit as XcpFatal
+
+    from firmware_model.sim.firmware import board_symbol_address
+
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    before, log0 = _window(xm, params, addr, coefs), _log_names(host)
+    base = addr[names[0]]
+    # coefs (the running set: only through param[]) and a loop-state MEASUREMENT: write protected
+    assert _refusal(lambda: _download(xm, coefs[0], b"\x00" * 6)) == ERR_WRITE_PROTECTED
+    assert _refusal(lambda: _download(xm, base - 8, b"\x00" * 6)) == ERR_WRITE_PROTECTED
+    # past the table's end: the last word's 6 + 6 bytes run out of it
+    last = addr[names[-1]]
+    xm.setMta(last)
+    xm.download(b"\x01" * 6)
+    assert _refusal(lambda: xm.download(b"\x01" * 6)) == ERR_WRITE_PROTECTED
+    # outside the firmware instance: access denied; pyxcp's handler gives up on it (DISPLAY_ERROR)
+    outside = board_symbol_address(board_image(params)) - 16
+    assert _refusal(lambda: _download(xm, outside, b"\x00" * 6)) == ERR_ACCESS_DENIED
+    with pytest.raises(XcpFatal) as e:
+        _download(xm, outside, b"\x00" * 6)
+    assert "ERR_ACCESS_DENIED" in str(e.value.error_code)
+    # an FPGA entry (READ_ONLY in the A2L, fixed by the build): the whole code is refused
+    assert not params.coefs["pwm_period"].runtime
+    code = _code_bytes(params.coefs["pwm_period"].code + 1)
+    assert _refusal(lambda: _download(xm, addr["pwm_period"], code)) == ERR_WRITE_PROTECTED
+    # misaligned: a write that starts inside a word
+    assert _refusal(lambda: _download(xm, addr["eso_l2_ts"] + 4, b"\x00" * 4)) == ERR_OUT_OF_RANGE
+    assert _refusal(lambda: _download(xm, addr["eso_l2_ts"] + 1, _code_bytes(7))) == ERR_OUT_OF_RANGE
+    # partial: 6 bytes of a word, then anything but its continuation drops them; the rest
+    # alone is a write starting inside the word
+    xm.setMta(addr["eso_l2_ts"])
+    xm.download(b"\x11" * 6)
+    assert _window(xm, params, addr, coefs) == before  # (SET_MTA + UPLOAD: the stage dropped)
+    xm.setMta(addr["eso_l2_ts"] + 6)
+    assert _refusal(lambda: xm.download(b"\x00\x00")) == ERR_OUT_OF_RANGE
+    xm.setMta(addr["eso_l2_ts"])
+    xm.download(b"\x11" * 6)
+    xm.getStatus()
+    assert _refusal(lambda: xm.download(b"\x00\x00")) == ERR_OUT_OF_RANGE
+    # a DOWNLOAD longer than a CTO holds (no block mode): refused
+    xm.setMta(addr["eso_l2_ts"])
+    with _raw_errors():
+        from pyxcp.types import Command, XcpResponseError
+
+        with pytest.raises(XcpResponseError) as r:
+            xm.transport.request(Command.DOWNLOAD, 8, 1, 2, 3, 4, 5, 6)
+    assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE
+    # nothing changed: no byte of param[] or coefs, no write logged
+    assert _window(xm, params, addr, coefs) == before
+    assert board.params_table() == host.read_params()[1] == [c.code for c in params.coefs.values()]
+    assert _log_names(host) == log0
+
+
+@pytest.mark.gcc
+def test_xcp_download_of_an_out_of_format_code_is_refused_by_the_parameter_check(xcp_cal):
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    before = _window(xm, params, addr, coefs)
+    f = params.coefs["eso_l2_ts"].fmt
+    for bad in (f.max_code + 1, f.min_code - 1):
+        assert _refusal(lambda: _download(xm, addr["eso_l2_ts"], _code_bytes(bad))) == ERR_OUT_OF_RANGE
+    # a two-word write with one bad code: neither applied (all or nothing)
+    kp = params.coefs["pos_kp"].code + 1
+    bad_ki = params.coefs["pos_ki_ts"].fmt.max_code + 1
+    assert _refusal(lambda: _download(xm, addr["pos_kp"], _code_bytes(kp, bad_ki))) == ERR_OUT_OF_RANGE
+    assert _window(xm, params, addr, coefs) == before
+    assert host.read_params()[1] == [c.code for c in params.coefs.values()]
+    # refused by the bench write's own check: its log entry, error range, the bad code's index
+    rng = protocol.PROTO.errors["range"]
+    assert _log_names(host) == [
+        ("param_refused", rng, names.index("eso_l2_ts")),
+        ("param_refused", rng, names.index("eso_l2_ts")),
+        ("param_refused", rng, names.index("pos_ki_ts")),
+    ]
+    # the format's own limit is taken
+    _download(xm, addr["eso_l2_ts"], _code_bytes(f.max_code))
+    assert host.read_params()[1][names.index("eso_l2_ts")] == f.max_code
+
+
+@pytest.mark.gcc
+def test_xcp_download_while_a_motion_runs_is_refused(xcp_cal):
+    params, xm, host, board, addr, coefs = xcp_cal
+    k = list(params.coefs).index("eso_l2_ts")
+    new = params.coefs["eso_l2_ts"].code + 99
+    target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+    host.start("velocity", target)
+    try:
+        before = _window(xm, params, addr, coefs)
+        assert _refusal(lambda: _download(xm, addr["eso_l2_ts"], _code_bytes(new))) == (
+            ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE
+        )
+        assert host.read_params()[1][k] == params.coefs["eso_l2_ts"].code
+        assert _window(xm, params, addr, coefs) == before
+        # refused by the bench write's own check (its busy entry; the hash logged is the board's own)
+        h = identity.build_hash32(params)
+        assert _log_names(host)[-1] == ("param_refused", protocol.PROTO.errors["busy"], h - (h >> 31 << 32))
+    finally:
+        host.stop()
+    # stopped: the same write goes through
+    _download(xm, addr["eso_l2_ts"], _code_bytes(new))
+    assert host.read_params()[1][k] == new

@@ -63,6 +63,7 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_UPLOAD, 7 },
         { MC_XCP_CMD_SHORT_UPLOAD, 4, 0, 0, 0x28, 0x91, 0, 0 },
         { MC_XCP_CMD_SYNCH },
+        { MC_XCP_CMD_GET_COMM_MODE_INFO },
         { MC_XCP_CMD_DISCONNECT },
         { MC_XCP_CMD_SET_MTA, 0, 0, 0, 0x28, 0x90, 0, 0 },
         { MC_XCP_CMD_DOWNLOAD, 6, 1, 2, 3, 4, 5, 6 },

@@ -1,7 +1,8 @@
 /*
  * mc_xcp.h -- the board's XCP slave (ASAM MCD-1 XCP 1.x), command processor: one CTO in, one
- * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH, SET_MTA, UPLOAD,
- * SHORT_UPLOAD (measurement), DOWNLOAD (calibration, standard mode); DAQ is next.
+ * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH,
+ * GET_COMM_MODE_INFO, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD (calibration, standard
+ * mode); DAQ is next.
  *
  * Addresses: an XCP address A (address extension 0) is byte A - base of the window mem[0 ..
  * size): the firmware opens its own mc_fw_t (mc_fw.c) with base = the link address of the
@@ -46,6 +47,7 @@ extern "C" {
 #define MC_XCP_CMD_DISCONNECT 0xFEu
 #define MC_XCP_CMD_GET_STATUS 0xFDu
 #define MC_XCP_CMD_SYNCH 0xFCu
+#define MC_XCP_CMD_GET_COMM_MODE_INFO 0xFBu
 #define MC_XCP_CMD_SET_MTA 0xF6u
 #define MC_XCP_CMD_UPLOAD 0xF5u
 #define MC_XCP_CMD_SHORT_UPLOAD 0xF4u

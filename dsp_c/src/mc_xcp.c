@@ -149,6 +149,16 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         return 6u;
     case MC_XCP_CMD_SYNCH:
         return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNCH);
+    case MC_XCP_CMD_GET_COMM_MODE_INFO:
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0;
+        res[2] = 0; /* COMM_MODE_OPTIONAL: no master block mode, no interleaved mode */
+        res[3] = 0;
+        res[4] = 0; /* MAX_BS */
+        res[5] = 0; /* MIN_ST */
+        res[6] = 0; /* QUEUE_SIZE */
+        res[7] = 0x10u; /* XCP driver version 1.0 */
+        return 8u;
     case MC_XCP_CMD_SET_MTA:
         if (n < 8u) {
             return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
