@@ -36,6 +36,17 @@
  * carries the same build hash and is accepted; one of another build is refused.  identify
  * reports both hashes (MC_PARAMS_SPEC_HASH32 names the spec compiled in), param_read the
  * build hash.
+ *   XCP DOWNLOAD (a calibration tool, by the A2L's addresses) is the second way in, through the
+ * same check and apply (mc_fw_param_apply in mc_fw.c): the slave stages the bytes of successive
+ * DOWNLOADs and passes whole int64 codes of param[] at once (mc_xcp.h); the runtime DSP entries
+ * only (an FPGA entry, READ_ONLY in the A2L: ERR_WRITE_PROTECTED); then table range, no motion
+ * (ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE), every code in its format (ERR_OUT_OF_RANGE), all or
+ * nothing, applied to coefs.  Every other byte of mc_fw_t stays read-only.  There is no build
+ * hash in a DOWNLOAD: what the hash guards (formats, tables, FPGA codes) is what the A2L was
+ * generated from, and the guard meant for it is the A2L's EPK checked by the tool against the
+ * board at CONNECT -- not there yet (neither an EPK in the A2L nor GET_ID / an EPK address on the
+ * board).  Until then a tool with the A2L of another build writes in-format codes, possibly to the
+ * wrong entries; the FPGA codes (those the hash covers) are never written over XCP.
  */
 #ifndef MC_FW_H
 #define MC_FW_H
@@ -129,7 +140,8 @@ typedef struct {
     /* bootloader (mc_boot.c), NULL: none (flash commands answer not_ready) */
     mc_boot_t *boot;
 
-    /* XCP slave (mc_xcp.c) on CAN: its window is this mc_fw_t, read-only */
+    /* XCP slave (mc_xcp.c) on CAN: its window is this mc_fw_t, read-only but for DOWNLOAD into
+     * the runtime entries of param[] (see the parameter paragraph above) */
     mc_xcp_t xcp;
 } mc_fw_t;
 
