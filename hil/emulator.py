@@ -277,13 +277,16 @@ class EmulatedBoard:
         flash: bytearray | mmap.mmap | FlashFile | None = None,
         plant: str = "ideal",
         xcp_base: int = 0,
+        xcp_epk: int | None = None,
     ):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
         (see the module doc).  ``xcp_base``: the XCP address of the firmware instance, the
         A2L's (:func:`~firmware_model.sim.firmware.board_symbol_address` of the board image);
-        0: XCP addresses are offsets into ``mc_fw_t``."""
+        0: XCP addresses are offsets into ``mc_fw_t``.  ``xcp_epk``: the XCP address of the EPK
+        (``mc_fw_epk``, the A2L's ADDR_EPK: the image's address of
+        :data:`~firmware_model.sim.firmware.EPK_SYMBOL`); None: past the instance."""
         if plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
         from firmware_model.build import load_params
@@ -295,6 +298,7 @@ class EmulatedBoard:
         self.sample_hz = int(self.params.spec["rates"]["velocity_loop_hz"])
         self.dt = 1.0 / self.sample_hz
         self._mem = ctypes.create_string_buffer(self.lib.mc_fw_emu_sizeof())
+        self.xcp_epk = xcp_base + ctypes.sizeof(self._mem) if xcp_epk is None else xcp_epk
         self.h = ctypes.cast(self._mem, ctypes.c_void_p)
         n = self.lib.mc_fw_emu_flash_bytes()
         if isinstance(flash, FlashFile):
@@ -314,7 +318,7 @@ class EmulatedBoard:
 
     def _boot(self) -> None:
         self.lib.mc_fw_emu_init(self.h, self.node, self.sample_hz)
-        self.lib.mc_fw_emu_xcp_base(self.h, self.xcp_base)
+        self.lib.mc_fw_emu_xcp_base(self.h, self.xcp_base, self.xcp_epk)
         self.lib.mc_fw_emu_boot(self.h, ctypes.cast(self.flash, ctypes.c_void_p), len(self.flash))
 
     def reset(self) -> None:

@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware_model.sim.firmware import FW_SOURCES
+from firmware_model.sim.firmware import FW_SOURCES, firmware_version
 from firmware_model.verify import gcc
 
 from . import image as _image
@@ -84,13 +84,6 @@ def require_tools(*tools: str) -> None:
             f"{', '.join(missing)} not found on PATH: the qemu-m3 board needs the Debian packages "
             f"gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (scripts/setup.sh installs them)"
         )
-
-
-def firmware_version() -> str:
-    """MC_FW_VERSION_MAJOR.MINOR.PATCH of dsp_c/include/mc_fw.h (the default image version)."""
-    text = (gcc.INCLUDE / "mc_fw.h").read_text()
-    parts = [re.search(rf"#define MC_FW_VERSION_{k} (\d+)u", text) for k in ("MAJOR", "MINOR", "PATCH")]
-    return ".".join(m.group(1) if m else "0" for m in parts)
 
 
 def _c_double(x: float) -> str:

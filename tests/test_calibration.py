@@ -386,6 +386,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         # DOWNLOADs reached the write callback (only ever with whole words of the range)
         assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 10_000
         assert int(counts["writes"]) > 10_000
+        # GET_ID answered (always naming the identification), its bytes uploaded and checked
+        assert int(counts["ids"]) > 5_000 and int(counts["id_uploads"]) > 1_000
 
 
 @contextlib.contextmanager

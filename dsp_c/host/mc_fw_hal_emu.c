@@ -131,7 +131,7 @@ static int32_t mc_fw_emu_flash_program(void *ctx, uint32_t addr, const mc_proto_
 /* --- ctypes entry points ------------------------------------------------------------------ */
 
 uint32_t mc_fw_emu_sizeof(void);
-void mc_fw_emu_xcp_base(mc_fw_emu_t *e, uint32_t base);
+void mc_fw_emu_xcp_base(mc_fw_emu_t *e, uint32_t base, uint32_t epk);
 void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz);
 void mc_fw_emu_set_time_us(mc_fw_emu_t *e, uint64_t t_us);
 void mc_fw_emu_rx_uart(mc_fw_emu_t *e, const mc_proto_byte_t *d, uint32_t n);
@@ -180,10 +180,11 @@ void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz)
 }
 
 /* the XCP window's address: the board image's mc_fw_board, so the A2L's addresses reach the
- * emulated board's members (the host's mc_fw_t has the image's layout: the same gcc) */
-void mc_fw_emu_xcp_base(mc_fw_emu_t *e, uint32_t base)
+ * emulated board's members (the host's mc_fw_t has the image's layout: the same gcc); the EPK's:
+ * the image's mc_fw_epk, the A2L's ADDR_EPK */
+void mc_fw_emu_xcp_base(mc_fw_emu_t *e, uint32_t base, uint32_t epk)
 {
-    mc_fw_xcp_base(&e->fw, base);
+    mc_fw_xcp_base(&e->fw, base, epk);
 }
 
 void mc_fw_emu_set_time_us(mc_fw_emu_t *e, uint64_t t_us)

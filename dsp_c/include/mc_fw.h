@@ -43,10 +43,13 @@
  * (ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE), every code in its format (ERR_OUT_OF_RANGE), all or
  * nothing, applied to coefs.  Every other byte of mc_fw_t stays read-only.  There is no build
  * hash in a DOWNLOAD: what the hash guards (formats, tables, FPGA codes) is what the A2L was
- * generated from, and the guard meant for it is the A2L's EPK checked by the tool against the
- * board at CONNECT -- not there yet (neither an EPK in the A2L nor GET_ID / an EPK address on the
- * board).  Until then a tool with the A2L of another build writes in-format codes, possibly to the
- * wrong entries; the FPGA codes (those the hash covers) are never written over XCP.
+ * generated from, and the guard for it is the EPK: mc_fw_epk ("hilkit mc_fw <version> build
+ * <build hash32 in hex>"), which the A2L of hilkit a2l carries as MOD_PAR EPK with its address
+ * ADDR_EPK.  A calibration tool reads the board's EPK at CONNECT (SHORT_UPLOAD at ADDR_EPK, or
+ * GET_ID + UPLOAD) and refuses to calibrate with an A2L whose EPK differs.  That check is the
+ * tool's: the firmware does not refuse a DOWNLOAD from a master that never read the EPK (ASAM
+ * does not ask it to); a master that skips the check writes in-format codes, possibly to the
+ * wrong entries, and the FPGA codes (those the hash covers) are never written over XCP.
  */
 #ifndef MC_FW_H
 #define MC_FW_H
@@ -69,6 +72,15 @@ extern "C" {
 #define MC_FW_VERSION_MAJOR 0u
 #define MC_FW_VERSION_MINOR 1u
 #define MC_FW_VERSION_PATCH 0u
+/** The same version as text, MAJOR.MINOR.PATCH (in mc_fw_epk; tests/test_calibration.py checks
+ * it against the numbers above, which identify reports) */
+#define MC_FW_VERSION_STRING "0.1.0"
+
+/** The build's identification, the XCP EPK: "hilkit mc_fw <MC_FW_VERSION_STRING> build
+ * <MC_PARAMS_BUILD_HASH32 as 8 hex digits>", NUL-terminated (the EPK is the text without it).
+ * One global constant of the firmware, at a fixed link address (the A2L's ADDR_EPK); XCP reads
+ * it by GET_ID and by SHORT_UPLOAD at that address (mc_fw_xcp_base). */
+extern const char mc_fw_epk[];
 
 /** Capture RAM: 32-bit words (channels interleaved).  A board with less RAM builds with
  * -DMC_FW_RING_WORDS=N (identify reports it; the host sizes captures from it). */
@@ -149,9 +161,10 @@ typedef struct {
 void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz);
 /** Attach the bootloader (after mc_boot_init): flash commands, the running image in identify. */
 void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot);
-/** The XCP address of this instance (the link address of the board's mc_fw_t, as the A2L has
- * it): XCP address base + k is byte k of *fw.  0 after mc_fw_init. */
-void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base);
+/** The XCP addresses of this instance and of the EPK (the link addresses of the board's mc_fw_t
+ * and of mc_fw_epk, as the A2L has them): XCP address base + k is byte k of *fw, epk + k byte k
+ * of mc_fw_epk.  After mc_fw_init: base 0, epk sizeof(mc_fw_t). */
+void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base, uint32_t epk);
 /** Bytes received on the RS485 link. */
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
 /** One classical CAN frame received: the bench protocol's (MC_PROTO_CAN_REQUEST_BASE + node) or

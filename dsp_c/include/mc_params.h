@@ -24,6 +24,9 @@
    the runtime DSP codes): a parameter write must carry it, so a set derived from a spec
    that differs only in runtime gains is accepted and one of another build is refused. */
 #define MC_PARAMS_BUILD_HASH32 UINT32_C(0xf7d50990)
+/* The same 32 bits as 8 hex digits, for the firmware's identification string (the XCP
+   EPK, mc_fw_epk: the A2L of hilkit a2l carries the same one). */
+#define MC_PARAMS_BUILD_HASH32_HEX "f7d50990"
 
 /* Sizes and loop-rate ratios. */
 #define MC_ADC_BITS 12 /* phase-current ADC resolution */

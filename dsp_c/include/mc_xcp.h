@@ -1,13 +1,24 @@
 /*
  * mc_xcp.h -- the board's XCP slave (ASAM MCD-1 XCP 1.x), command processor: one CTO in, one
  * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH,
- * GET_COMM_MODE_INFO, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD (calibration, standard
- * mode); DAQ is next.
+ * GET_COMM_MODE_INFO, GET_ID, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD (calibration,
+ * standard mode); DAQ is next.
  *
  * Addresses: an XCP address A (address extension 0) is byte A - base of the window mem[0 ..
  * size): the firmware opens its own mc_fw_t (mc_fw.c) with base = the link address of the
  * instance, so the A2L's addresses (hilkit a2l: the DWARF of the board image) reach the same
- * members on the target and on the emulated board.  Nothing outside the window is readable.
+ * members on the target and on the emulated board.  Nothing outside the window is readable but
+ * the identification (below).
+ *
+ * Identification (GET_ID, the EPK): a second, read-only region, the build's identification
+ * string (mc_xcp_identification: the firmware's mc_fw_epk) at its own XCP address id_addr (its
+ * link address, the A2L's ADDR_EPK).  GET_ID of type 0 (ASCII text) or 5 (EPK, XCP 1.3) answers
+ * transfer mode 0 and the string's length and sets the MTA to id_addr: the master UPLOADs it.
+ * SHORT_UPLOAD at id_addr reads the same bytes (how a tool compares the A2L's EPK with the
+ * slave's).  Other types (the A2L's file name, a URL, ...) are not held: ERR_OUT_OF_RANGE; so is
+ * every type before an identification is set.  The region is never writable
+ * (ERR_WRITE_PROTECTED); a read that is neither wholly in the window nor wholly in the region
+ * is ERR_ACCESS_DENIED.
  *
  * Writes (DOWNLOAD): the slave never stores into the window itself.  Only the calibration range
  * [wr_off, wr_off + wr_size) of the window is writable (mc_xcp_calibration; none after
@@ -48,6 +59,7 @@ extern "C" {
 #define MC_XCP_CMD_GET_STATUS 0xFDu
 #define MC_XCP_CMD_SYNCH 0xFCu
 #define MC_XCP_CMD_GET_COMM_MODE_INFO 0xFBu
+#define MC_XCP_CMD_GET_ID 0xFAu
 #define MC_XCP_CMD_SET_MTA 0xF6u
 #define MC_XCP_CMD_UPLOAD 0xF5u
 #define MC_XCP_CMD_SHORT_UPLOAD 0xF4u
@@ -62,6 +74,9 @@ extern "C" {
 #define MC_XCP_ERR_ACCESS_DENIED 0x24u
 #define MC_XCP_ERR_MEMORY_OVERFLOW 0x30u
 #define MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33u
+/** GET_ID's requested identification types that the slave answers: ASCII text, the EPK */
+#define MC_XCP_ID_ASCII 0u
+#define MC_XCP_ID_EPK 5u
 /** CONNECT's RESOURCE byte: calibration and paging (CAL/PAG, bit 0) */
 #define MC_XCP_RESOURCE_CAL_PAG 0x01u
 
@@ -90,13 +105,20 @@ typedef struct {
     uint32_t stage_addr; /**< XCP address of the staged write's first byte */
     uint32_t stage_n;    /**< bytes staged, 0: none */
     unsigned char stage[MC_XCP_STAGE_MAX];
+    /* identification (GET_ID, the EPK): read-only bytes id[0 .. id_size) at XCP address id_addr */
+    const char *id;
+    uint32_t id_size, id_addr;
 } mc_xcp_t;
 
-/** Disconnected, the window mem[0 .. size) at XCP address base, read-only (no calibration). */
+/** Disconnected, the window mem[0 .. size) at XCP address base, read-only (no calibration), no
+ * identification. */
 void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base);
 /** Open window bytes [wr_off, wr_off + wr_size) for DOWNLOAD through write(ctx, ...); the range
  * is clipped to the window and to whole words.  CONNECT then advertises CAL/PAG. */
 void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx);
+/** The identification id[0 .. size) (the EPK, without its NUL), readable at XCP address addr
+ * and named by GET_ID; it should not overlap the window (where it does, the window is read). */
+void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr);
 /** One command packet cto[0 .. n) (n <= 8 on CAN): writes the response to res (room for
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */

@@ -12,6 +12,10 @@
 #include "mc_fw_hal.h"
 #include "mc_params.h"
 
+/* The build's identification (the XCP EPK; mc_fw.h): the version of mc_fw.h and the build hash of
+ * the generated mc_params.h, both from their macros. */
+const char mc_fw_epk[] = "hilkit mc_fw " MC_FW_VERSION_STRING " build " MC_PARAMS_BUILD_HASH32_HEX;
+
 /* --- tables from the generated lists ------------------------------------------------ */
 
 #define MC_FW_PARAM_CODE(k, NAME) MC_##NAME,
@@ -57,7 +61,7 @@ static int32_t mc_fw_u32_to_i32(uint32_t u)
 
 /* --- init ----------------------------------------------------------------------------- */
 
-static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base);
+static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk);
 
 /* The running loops' coefficient set from the parameter table (every dsp coefficient; a
  * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
@@ -115,7 +119,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->cap_trig_t_us = 0;
     fw->log_next = 0;
     fw->boot = 0;
-    mc_fw_xcp_open(fw, 0);
+    mc_fw_xcp_open(fw, 0, (uint32_t)sizeof *fw); /* offsets into *fw, the EPK just past it */
     mc_fw_log(fw, MC_PROTO_EV_BOOT, (MC_FW_VERSION_MAJOR << 8) | MC_FW_VERSION_MINOR,
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
 }
@@ -280,7 +284,7 @@ static const unsigned char mc_fw_param_runtime[MC_PROTO_N_PARAMS] = { MC_DSP_COE
  * the FPGA's entries are fixed by the build (the A2L's READ_ONLY; their codes are in the build
  * hash a bench write carries): ERR_WRITE_PROTECTED.  Then the bench write's own check and
  * apply (mc_fw_param_apply), without the build hash: XCP's guard against an A2L of another
- * build is the tool's EPK check (not implemented yet). */
+ * build is the tool's EPK check (the A2L's EPK against mc_fw_epk at its ADDR_EPK). */
 static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n)
 {
     mc_fw_t *fw = (mc_fw_t *)ctx;
@@ -304,11 +308,12 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
     return r == 0 ? 0u : MC_XCP_ERR_OUT_OF_RANGE;
 }
 
-static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base)
+static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
     mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
     mc_xcp_calibration(&fw->xcp, (uint32_t)offsetof(mc_fw_t, param), (uint32_t)sizeof fw->param, mc_fw_xcp_write,
                        fw);
+    mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
 }
 
 static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
@@ -731,9 +736,9 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
     }
 }
 
-void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base)
+void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
-    mc_fw_xcp_open(fw, base);
+    mc_fw_xcp_open(fw, base, epk);
 }
 
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)

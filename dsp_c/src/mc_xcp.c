@@ -14,6 +14,22 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     x->write = 0;
     x->ctx = 0;
     x->stage_addr = x->stage_n = 0;
+    x->id = 0;
+    x->id_size = x->id_addr = 0;
+}
+
+void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr)
+{
+    x->id = id;
+    x->id_size = id != 0 ? size : 0u;
+    x->id_addr = addr;
+}
+
+/* 1 if [a, a + n) lies wholly in the identification region (n > 0) */
+static uint32_t mc_xcp_in_id(const mc_xcp_t *x, uint32_t a, uint32_t n)
+{
+    uint32_t off = a - x->id_addr; /* modular, as the window's offset */
+    return (x->id_size > 0u && off < x->id_size && n <= x->id_size - off) ? 1u : 0u;
 }
 
 void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx)
@@ -38,8 +54,9 @@ static uint32_t mc_xcp_err(mc_proto_byte_t *res, uint32_t code)
     return 2u;
 }
 
-/* n bytes from XCP address a into res + 1 (the window's bytes, masked to 8 bits); the response
- * length, or an error when [a, a + n) leaves the window or n does not fit one CTO */
+/* n bytes from XCP address a into res + 1 (the window's or the identification's bytes, masked to
+ * 8 bits); the response length, or an error when [a, a + n) lies in neither or n does not fit
+ * one CTO */
 static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_byte_t *res)
 {
     const unsigned char *m = (const unsigned char *)x->mem;
@@ -48,7 +65,11 @@ static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_
         return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
     }
     if (off >= x->size || n > x->size - off) {
-        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+        if (!mc_xcp_in_id(x, a, n)) {
+            return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+        }
+        m = (const unsigned char *)x->id;
+        off = a - x->id_addr;
     }
     res[0] = MC_XCP_PID_RES;
     for (i = 0; i < n; i++) {
@@ -73,7 +94,9 @@ static uint32_t mc_xcp_download(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_
     }
     off = x->mta - x->base; /* modular, as in mc_xcp_read */
     if (off >= x->size || len > x->size - off) {
-        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+        /* the identification is readable, never writable */
+        return mc_xcp_err(res, mc_xcp_in_id(x, x->mta, len) ? MC_XCP_ERR_WRITE_PROTECTED
+                                                             : MC_XCP_ERR_ACCESS_DENIED);
     }
     woff = off - x->wr_off;
     if (x->wr_size == 0u || off < x->wr_off || woff >= x->wr_size || len > x->wr_size - woff) {
@@ -158,6 +181,21 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         res[5] = 0; /* MIN_ST */
         res[6] = 0; /* QUEUE_SIZE */
         res[7] = 0x10u; /* XCP driver version 1.0 */
+        return 8u;
+    case MC_XCP_CMD_GET_ID:
+        if (n < 2u) {
+            return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+        }
+        len = cto[1] & 0xFFu; /* the requested identification type */
+        if (x->id_size == 0u || (len != MC_XCP_ID_ASCII && len != MC_XCP_ID_EPK)) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        x->mta = x->id_addr; /* transfer mode 0: the master UPLOADs the string from the MTA */
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0; /* mode */
+        res[2] = 0;
+        res[3] = 0;
+        mc_proto_put_u32(res + 4, x->id_size);
         return 8u;
     case MC_XCP_CMD_SET_MTA:
         if (n < 8u) {

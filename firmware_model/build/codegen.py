@@ -92,7 +92,10 @@ def render_c(params: Params) -> str:
             "   format, table code, rate and size here and every non-runtime coefficient code, not",
             "   the runtime DSP codes): a parameter write must carry it, so a set derived from a spec",
             "   that differs only in runtime gains is accepted and one of another build is refused. */",
-            f"#define MC_PARAMS_BUILD_HASH32 UINT32_C(0x{build_hash32(params):08x})", "",
+            f"#define MC_PARAMS_BUILD_HASH32 UINT32_C(0x{build_hash32(params):08x})",
+            "/* The same 32 bits as 8 hex digits, for the firmware's identification string (the XCP",
+            "   EPK, mc_fw_epk: the A2L of hilkit a2l carries the same one). */",
+            f'#define MC_PARAMS_BUILD_HASH32_HEX "{build_hash32(params):08x}"', "",
             "/* Sizes and loop-rate ratios. */"]
     for name, value, doc in _sizes(params):
         out.append(f"#define MC_{name.upper()} {value} /* {doc} */")

@@ -44,6 +44,7 @@ differs only in DSP gains) are written at construction, so both twins start from
 from __future__ import annotations
 
 import ctypes
+import re
 import subprocess
 from pathlib import Path
 
@@ -79,6 +80,8 @@ EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c", gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c")
 #: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
 BOARD_SYMBOL = "mc_fw_board"
+#: The firmware's identification string, the XCP EPK (dsp_c/src/mc_fw.c): the A2L's ADDR_EPK.
+EPK_SYMBOL = "mc_fw_epk"
 
 #: motion_start arguments -> the firmware's codes (MC_FW_MODE_*, MC_FW_CTRL_* of mc_fw.h)
 MODES = {"position": 0, "velocity": 1}
@@ -114,7 +117,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
         i32, u32, i64, u64, vp = ctypes.c_int32, ctypes.c_uint32, ctypes.c_int64, ctypes.c_uint64, ctypes.c_void_p
         sig_ = {
             "mc_fw_emu_sizeof": (u32, []),
-            "mc_fw_emu_xcp_base": (None, [vp, u32]),
+            "mc_fw_emu_xcp_base": (None, [vp, u32, u32]),
             "mc_fw_emu_init": (None, [vp, u32, u32]),
             "mc_fw_emu_set_time_us": (None, [vp, u64]),
             "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
@@ -167,6 +170,21 @@ def board_image(params: Params | None = None) -> Path:
         )
     hz = int(p.spec["rates"]["velocity_loop_hz"])
     return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
+
+
+def firmware_version() -> str:
+    """MC_FW_VERSION_MAJOR.MINOR.PATCH of dsp_c/include/mc_fw.h (the default image version)."""
+    text = (gcc.INCLUDE / "mc_fw.h").read_text()
+    parts = [re.search(rf"#define MC_FW_VERSION_{k} (\d+)u", text) for k in ("MAJOR", "MINOR", "PATCH")]
+    return ".".join(m.group(1) if m else "0" for m in parts)
+
+
+def board_epk(params: Params | None = None) -> str:
+    """The EPK of the firmware built from ``params`` (``mc_fw_epk`` of dsp_c/src/mc_fw.c): "hilkit
+    mc_fw <version> build <build hash32 as 8 hex digits>".  What the A2L's MOD_PAR EPK says and
+    what a calibration tool compares with the board's."""
+    p = params or default_params()
+    return f"hilkit mc_fw {firmware_version()} build {identity.build_hash32(p):08x}"
 
 
 def board_symbol_address(elf: Path, symbol: str = BOARD_SYMBOL) -> int:

@@ -136,17 +136,30 @@ def cmd_emulate(args) -> int:
             flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
-    xcp_base, xcp_where = 0, "offsets into mc_fw_t"
+    xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
     if args.can:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
-        from firmware_model.sim.firmware import BOARD_SYMBOL, SpecMismatchError, board_image, board_symbol_address
+        from firmware_model.sim.firmware import (
+            BOARD_SYMBOL,
+            EPK_SYMBOL,
+            SpecMismatchError,
+            board_image,
+            board_symbol_address,
+        )
 
         try:
-            xcp_base = board_symbol_address(board_image(params))
-            xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X} as in hilkit a2l"
+            image = board_image(params)
+            xcp_base, xcp_epk = board_symbol_address(image), board_symbol_address(image, EPK_SYMBOL)
+            xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
         except SpecMismatchError:
             xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
     board = EmulatedBoard(
-        params, node=args.node, load_nm=args.load_nm, flash=flash, plant=args.plant, xcp_base=xcp_base
+        params,
+        node=args.node,
+        load_nm=args.load_nm,
+        flash=flash,
+        plant=args.plant,
+        xcp_base=xcp_base,
+        xcp_epk=xcp_epk,
     )
     links: list[PtyLink | CanLink] = []
     where: list[str] = []
