@@ -15,10 +15,17 @@ What it declares, each from its one definition:
   velocity-loop and current-loop EVENTs at the spec's rates, and the commands the board's slave
   answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI and DAQ are declared for the slave to come).
 
+* the build's identification, MOD_PAR's EPK (:func:`~firmware_model.sim.firmware.board_epk`:
+  "hilkit mc_fw <version> build <build hash32>", the firmware's ``mc_fw_epk``) and its address
+  ADDR_EPK: a calibration tool reads the board's EPK there at CONNECT and refuses an A2L whose
+  EPK differs (the A2L of another build).
+
 Addresses are not computed here: each object carries a SYMBOL_LINK into the board image's one
 firmware instance (``mc_fw_board``, ``dsp_c/host/mc_fw_board.c``) and ``a2ltool -e ELF --update``
 fills address and type from the ELF's DWARF, in its strict update mode (a symbol the ELF lacks
-is an error, not a zero address).  The result must pass ``a2ltool --check --strict``.
+is an error, not a zero address).  ADDR_EPK has no SYMBOL_LINK in A2L: it is the ELF's symbol
+``mc_fw_epk`` (``nm``), and the image's bytes there must be the spec's EPK (an image of another
+build is refused).  The result must pass ``a2ltool --check --strict``.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import math
 import os
 import re
 import shutil
+import struct
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -35,7 +43,7 @@ from pathlib import Path
 from firmware_model.build import identity
 from firmware_model.inputs import InputError
 from firmware_model.mc_fix import FixFmt
-from firmware_model.sim.firmware import BOARD_SYMBOL, loop_state_signals
+from firmware_model.sim.firmware import BOARD_SYMBOL, EPK_SYMBOL, board_epk, board_symbol_address, loop_state_signals
 from firmware_model.spec.params import Params
 
 from .protocol import PROTO
@@ -238,8 +246,9 @@ def _if_data_xcp(params: Params) -> list[str]:
     return lines
 
 
-def render(params: Params) -> str:
-    """The A2L text before a2ltool fills in addresses (every ECU_ADDRESS / address 0)."""
+def render(params: Params, addr_epk: int = 0) -> str:
+    """The A2L text before a2ltool fills in addresses (every ECU_ADDRESS / address 0; ADDR_EPK
+    ``addr_epk``)."""
     chars, meas = characteristics(params), measurements(params)
     h32 = identity.build_hash32(params)
     lines = [
@@ -248,6 +257,10 @@ def render(params: Params) -> str:
         "ASAP2_VERSION 1 71",
         '/begin PROJECT hilkit "servo drive: one axis of the DSP firmware (dsp_c/src/mc_fw.c)"',
         f"  /begin MODULE mc_fw {_q(f'parameter table and outer-loop state of {BOARD_SYMBOL}, build 0x{h32:08x}')}",
+        f"    /begin MOD_PAR {_q(f'the firmware build; the EPK is {EPK_SYMBOL} of the image')}",
+        f"      ADDR_EPK 0x{addr_epk:X}",
+        f"      EPK {_q(board_epk(params))}",
+        "    /end MOD_PAR",
         '    /begin MOD_COMMON "" BYTE_ORDER MSB_LAST ALIGNMENT_BYTE 1 ALIGNMENT_WORD 2 ALIGNMENT_LONG 4',
         "      ALIGNMENT_INT64 8 ALIGNMENT_FLOAT32_IEEE 4 ALIGNMENT_FLOAT64_IEEE 8",
         "    /end MOD_COMMON",
@@ -348,16 +361,70 @@ def check_elf(elf: str | os.PathLike, option: str = "--elf") -> Path:
     return p
 
 
+_MOD_PAR_EPK = re.compile(r'/begin MOD_PAR .*?ADDR_EPK (0x[0-9A-Fa-f]+).*?EPK "((?:[^"\\]|\\.)*)".*?/end MOD_PAR', re.S)
+
+
+def mod_par_epk(text: str) -> tuple[str, int]:
+    """(EPK, ADDR_EPK) of an A2L's MOD_PAR: what a calibration tool compares with the bytes it
+    reads from the board at ADDR_EPK (ValueError if the A2L has none)."""
+    m = _MOD_PAR_EPK.search(text)
+    if m is None:
+        raise ValueError("the A2L has no MOD_PAR with ADDR_EPK and EPK")
+    return re.sub(r"\\(.)", r"\1", m.group(2)), int(m.group(1), 16)
+
+
+def elf_bytes(elf: str | os.PathLike, address: int, n: int) -> bytes:
+    """``n`` bytes of ``elf``'s loaded image at ``address`` (from the file contents of its
+    PT_LOAD segments; ELF32 or ELF64, either byte order).  ValueError if no segment holds them."""
+    data = Path(elf).read_bytes()
+    if data[:4] != b"\x7fELF" or data[4] not in (1, 2) or data[5] not in (1, 2):
+        raise ValueError(f"{elf}: not an ELF file")
+    bo = "<" if data[5] == 1 else ">"
+    if data[4] == 1:  # ELF32: (type, offset, vaddr, paddr, filesz, ...)
+        phoff, phentsize, phnum = struct.unpack_from(bo + "I", data, 28)[0], *struct.unpack_from(bo + "HH", data, 42)
+        ph = lambda at: struct.unpack_from(bo + "IIIII", data, at)  # noqa: E731
+        seg = lambda p: (p[0], p[1], p[2], p[4])  # noqa: E731
+    else:  # ELF64: (type, flags, offset, vaddr, paddr, filesz, ...)
+        phoff, phentsize, phnum = struct.unpack_from(bo + "Q", data, 32)[0], *struct.unpack_from(bo + "HH", data, 54)
+        ph = lambda at: struct.unpack_from(bo + "IIQQQQ", data, at)  # noqa: E731
+        seg = lambda p: (p[0], p[2], p[3], p[5])  # noqa: E731
+    for k in range(phnum):
+        ptype, offset, vaddr, filesz = seg(ph(phoff + k * phentsize))
+        if ptype == 1 and vaddr <= address and address + n <= vaddr + filesz:
+            return data[offset + address - vaddr : offset + address - vaddr + n]
+    raise ValueError(f"{elf}: no loaded segment holds 0x{address:X} .. 0x{address + n:X}")
+
+
+def image_epk(elf: str | os.PathLike, length: int) -> tuple[bytes, int]:
+    """(the ``length`` bytes at the image's EPK symbol, its address): :class:`InputError` of
+    ``--elf`` if the image has no EPK."""
+    try:
+        addr = board_symbol_address(Path(elf), EPK_SYMBOL)
+        return elf_bytes(elf, addr, length), addr
+    except ValueError as e:
+        raise InputError("--elf", "", f"{elf}: no EPK ({e})") from None
+
+
 def write(params: Params, out: str | os.PathLike, elf: str | os.PathLike) -> str:
     """Write the A2L of ``params`` to ``out`` with every address from ``elf``'s DWARF
-    (``a2ltool --update FULL --update-mode STRICT``), checked ``--check --strict``; ``out`` is
-    replaced only by a file that passed.  Returns a2ltool's check output.  A symbol the ELF
-    does not have (an image of another build) is an :class:`InputError` of ``--elf``."""
+    (``a2ltool --update FULL --update-mode STRICT``) and ADDR_EPK its EPK symbol's address,
+    checked ``--check --strict``; ``out`` is replaced only by a file that passed.  Returns
+    a2ltool's check output.  An image of another build -- its EPK is not the one of ``params``,
+    or it lacks a symbol -- is an :class:`InputError` of ``--elf``."""
     out = Path(out)
+    epk = board_epk(params)
+    got, addr_epk = image_epk(elf, len(epk))
+    if got != epk.encode():
+        raise InputError(
+            "--elf",
+            "",
+            f"{elf}: its EPK {got.decode(errors='replace')!r} is not the spec's {epk!r}: an image of another "
+            "build (give its spec, or the image built from this one)",
+        )
     draft = out.with_name(f".{out.name}.{os.getpid()}.draft")
     done = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        draft.write_text(render(params))
+        draft.write_text(render(params, addr_epk))
         try:
             run_a2ltool(
                 str(draft), "--insert-a2ml", "-e", str(elf), "--update", "FULL", "--update-mode", "STRICT",

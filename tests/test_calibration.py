@@ -19,7 +19,7 @@ import pytest
 
 from firmware_model.build import identity, load_params
 from firmware_model.cli.hilkit import main
-from firmware_model.sim.firmware import BOARD_SYMBOL, board_image, loop_state_signals
+from firmware_model.sim.firmware import BOARD_SYMBOL, EPK_SYMBOL, board_epk, board_image, loop_state_signals
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify import gcc
@@ -87,6 +87,16 @@ def test_a2l_passes_a2ltool_strict_and_every_address_is_the_elf_symbols(tmp_path
     # the table in its order: param[k] at 8 k bytes from param[0]
     addrs = [objs[n][1] for n in params.coefs]
     assert addrs == [addrs[0] + 8 * k for k in range(len(addrs))]
+    # MOD_PAR: the build's EPK (version of mc_fw.h, build hash32) at the image's mc_fw_epk, whose
+    # bytes there are that text (NUL-terminated)
+    epk, addr_epk = a2l.mod_par_epk(text)
+    version = ".".join(
+        re.search(rf"#define MC_FW_VERSION_{k} (\d+)u", (gcc.INCLUDE / "mc_fw.h").read_text()).group(1)
+        for k in ("MAJOR", "MINOR", "PATCH")
+    )
+    assert epk == board_epk(params) == f"hilkit mc_fw {version} build {identity.build_hash32(params):08x}"
+    assert addr_epk == _nm_address(elf, EPK_SYMBOL) != 0
+    assert a2l.elf_bytes(elf, addr_epk, len(epk) + 1) == epk.encode() + b"\0"
 
 
 def test_a2l_conversions_are_the_formats():
@@ -133,6 +143,7 @@ def test_a_changed_format_changes_the_compu_method(tmp_path):
         ("elf_not_elf", "--elf"),
         ("elf_no_dwarf", "--elf"),
         ("spec_other_build", "--spec"),
+        ("elf_other_build", "--elf"),
     ],
 )
 def test_a2l_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case, named):
@@ -158,7 +169,9 @@ def test_a2l_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case, n
         shutil.copy(board_image(load_params(None)), stripped)
         subprocess.run(["strip", "--strip-debug", str(stripped)], check=True)
         args += ["--elf", str(stripped)]
-    elif case == "spec_other_build":  # a format is fixed by the build: the sources' image is of another
+    elif case in ("spec_other_build", "elf_other_build"):
+        # a format is fixed by the build: the sources' image is of another; given as --elf, its EPK
+        # is not the spec's
         spec = tmp_path / "other.toml"
         spec.write_text(
             default_spec_path()
@@ -166,6 +179,8 @@ def test_a2l_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case, n
             .replace("cur_limit      = { sif = [0, 1, 30] }", "cur_limit      = { sif = [0, 1, 24] }")
         )
         args += ["--spec", str(spec)]
+        if case == "elf_other_build":
+            args += ["--elf", str(board_image(load_params(None)))]
     rc = main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
@@ -411,7 +426,9 @@ def _xcp_board(tmp_path: Path):
     a2l.write(params, out, elf)
     chan, node = f"xcp_{os.getpid()}_{tmp_path.name}", protocol.PROTO.node_default
     x = protocol.PROTO.xcp
-    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf))
+    board = EmulatedBoard(
+        params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL)
+    )
     app = create_application_from_config(
         {
             "Transport": {
@@ -714,3 +731,87 @@ def test_xcp_download_while_a_motion_runs_is_refused(xcp_cal):
     # stopped: the same write goes through
     _download(xm, addr["eso_l2_ts"], _code_bytes(new))
     assert host.read_params()[1][k] == new
+
+
+# --- the EPK: the build's identification, the tool's guard against an A2L of another build -------
+
+
+def _other_build_image(tmp_path: Path, spec: Path) -> Path:
+    """The board image of another build: the firmware sources with the header generated from
+    ``spec`` (a copy of dsp_c/, built as board_image builds the sources' one: -g, strict flags)."""
+    root = tmp_path / "other"
+    shutil.copytree(gcc.DSP_C, root / "dsp_c")
+    (root / "fpga_vhdl").mkdir()
+    assert main(["gen", "--spec", str(spec), "--root", str(root)]) == 0
+    from firmware_model.sim.firmware import BOARD_SOURCES
+
+    hz = int(load_params(spec).spec["rates"]["velocity_loop_hz"])
+    exe = root / "mc_fw_board"
+    srcs = [str(root / "dsp_c" / Path(s).relative_to(gcc.DSP_C)) for s in BOARD_SOURCES]
+    subprocess.run(
+        ["gcc", *gcc.BASE_FLAGS, "-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u", f"-I{root / 'dsp_c' / 'include'}", *srcs,
+         "-o", str(exe)],  # fmt: skip
+        check=True,
+    )
+    return exe
+
+
+def _upload_epk(xm, address: int, n: int) -> bytes:
+    """n bytes at ``address`` by SHORT_UPLOADs of at most 7 (how a tool reads the EPK at ADDR_EPK)."""
+    return b"".join(bytes(xm.shortUpload(min(7, n - k), address + k)) for k in range(0, n, 7))
+
+
+@pytest.mark.gcc
+def test_the_board_s_epk_at_the_a2l_s_addr_epk_identifies_the_build(tmp_path, capsys):
+    """pyxcp as the master does what a calibration tool does at CONNECT: reads the board's EPK at
+    the A2L's ADDR_EPK and compares it with the A2L's EPK.  Equal for the A2L of the board's
+    build (also by GET_ID, types ASCII and EPK); the A2L of another build (a changed format: its
+    own image, its own A2L) has an EPK the board's differs from.  The firmware itself does not
+    refuse a DOWNLOAD to a master that skipped the check: the check is the tool's."""
+    from pyxcp.types import XcpGetIdType
+
+    spec = tmp_path / "other.toml"
+    spec.write_text(
+        default_spec_path()
+        .read_text()
+        .replace("cur_limit      = { sif = [0, 1, 30] }", "cur_limit      = { sif = [0, 1, 24] }")
+    )
+    other_elf = _other_build_image(tmp_path, spec)
+    other_a2l = tmp_path / "other.a2l"
+    assert main(["a2l", "--out", str(other_a2l), "--spec", str(spec), "--elf", str(other_elf)]) == 0
+    capsys.readouterr()
+    other = load_params(spec)
+    assert identity.build_hash32(other) != identity.build_hash32(load_params(None))
+    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+        epk, addr_epk = a2l.mod_par_epk(text)
+        xm.connect()
+        # the matching build: the bytes at ADDR_EPK are the A2L's EPK
+        assert _upload_epk(xm, addr_epk, len(epk)) == epk.encode()
+        # GET_ID (transfer mode 0: length, then UPLOAD from the MTA): ASCII text and EPK, the same
+        assert xm.identifier(XcpGetIdType.ASCII_TEXT) == epk
+        assert xm.identifier(XcpGetIdType.EPK) == epk
+        gid = xm.getId(XcpGetIdType.EPK)
+        assert (gid.mode, gid.length) == (0, len(epk))
+        # what the board does not hold: the A2L's file name (the tool names the file it writes)
+        assert _refusal(lambda: xm.getId(XcpGetIdType.FILENAME)) == ERR_OUT_OF_RANGE
+        # the EPK names what identify reports: the firmware version and the build hash
+        ident = host.identify()
+        assert epk == f"hilkit mc_fw {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']} build " + (
+            f"{ident['build_hash32']:08x}"
+        )
+        # read-only: a DOWNLOAD there is write protected, the EPK unchanged
+        assert _refusal(lambda: _download(xm, addr_epk, b"x" * 6)) == ERR_WRITE_PROTECTED
+        assert _upload_epk(xm, addr_epk, len(epk)) == epk.encode()
+        # the A2L of another build: its EPK is not what the board holds at its ADDR_EPK
+        other_epk, other_addr = a2l.mod_par_epk(other_a2l.read_text())
+        assert other_epk == board_epk(other) != epk
+        with _raw_errors():
+            from pyxcp.types import XcpResponseError
+
+            try:
+                got = _upload_epk(xm, other_addr, len(other_epk))
+            except XcpResponseError:  # another layout: the address is not even the board's EPK
+                got = None
+        assert got != other_epk.encode()
+        assert other_addr == addr_epk and got == epk.encode()  # the same layout: only the hash digits differ
+        xm.disconnect()
