@@ -56,7 +56,7 @@ _TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100
 #: what the board's XCP slave (dsp_c/src/mc_xcp.c) answers besides the mandatory CONNECT,
 #: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes); the DAQ
 #: commands come with DAQ
-_OPTIONAL_CMDS = ("GET_COMM_MODE_INFO", "SET_MTA", "UPLOAD", "SHORT_UPLOAD", "DOWNLOAD")
+_OPTIONAL_CMDS = ("GET_COMM_MODE_INFO", "GET_ID", "SET_MTA", "UPLOAD", "SHORT_UPLOAD", "DOWNLOAD")
 
 
 class A2lToolError(RuntimeError):

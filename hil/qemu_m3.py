@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import shutil
 import signal
 import socket

@@ -426,9 +426,7 @@ def _xcp_board(tmp_path: Path):
     a2l.write(params, out, elf)
     chan, node = f"xcp_{os.getpid()}_{tmp_path.name}", protocol.PROTO.node_default
     x = protocol.PROTO.xcp
-    board = EmulatedBoard(
-        params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL)
-    )
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
     app = create_application_from_config(
         {
             "Transport": {
@@ -749,8 +747,16 @@ def _other_build_image(tmp_path: Path, spec: Path) -> Path:
     exe = root / "mc_fw_board"
     srcs = [str(root / "dsp_c" / Path(s).relative_to(gcc.DSP_C)) for s in BOARD_SOURCES]
     subprocess.run(
-        ["gcc", *gcc.BASE_FLAGS, "-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u", f"-I{root / 'dsp_c' / 'include'}", *srcs,
-         "-o", str(exe)],  # fmt: skip
+        [
+            "gcc",
+            *gcc.BASE_FLAGS,
+            "-g",
+            f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u",
+            f"-I{root / 'dsp_c' / 'include'}",
+            *srcs,
+            "-o",
+            str(exe),
+        ],
         check=True,
     )
     return exe

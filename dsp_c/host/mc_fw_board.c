@@ -3,7 +3,8 @@
  * the global mc_fw_board, so that a calibration tool reaches the parameter table
  * (mc_fw_board.param[k], MC_PROTO_PARAMS order) and the outer-loop state (mc_fw_board.theta_ref,
  * ..., mc_fw_board.eso.z2: the words of mc_fw_loop_state) by address.  hilkit a2l fills the A2L's
- * addresses from the DWARF of this image (hil/a2l.py).
+ * addresses from the DWARF of this image (hil/a2l.py), and its ADDR_EPK from the image's symbol
+ * mc_fw_epk (the firmware's EPK, a constant of mc_fw.c, which every image links).
  *
  * mc_fw.c keeps no globals (the caller owns every mc_fw_t: the emulated board runs several); a
  * target's main owns its one instance as this file does.  The HAL here is the smallest that
