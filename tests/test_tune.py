@@ -35,6 +35,9 @@ def test_the_same_seed_gives_the_same_result(tmp_path):
     assert (da / "tuned.toml").read_text() == (db / "tuned.toml").read_text()
     assert len(a["controllers"]["pi"]["trials"]) == 5  # the budget, exactly
     assert a["controllers"]["pi"]["trials"][0]["point"] == tn.spec_point(SPEC, "pi")  # the spec's own first
+    e = a["controllers"]["pi"]
+    assert e["objective_spec"] == e["trials"][0]["objective"] >= e["best"]["objective"]
+    assert f"| {e['objective_spec']:.4g} -> {e['best']['objective']:.4g} |" in (da / "tune.md").read_text()
 
 
 def test_a_candidate_violating_a_constraint_is_never_the_best(tmp_path):
@@ -45,7 +48,7 @@ def test_a_candidate_violating_a_constraint_is_never_the_best(tmp_path):
     r, _ = _run(tmp_path, "bad", spec=bad, budget=8)
     e = r["controllers"]["pi"]
     trials = e["trials"]
-    assert not trials[0]["feasible"] and trials[0]["objective"] == tn.INFEASIBLE
+    assert not trials[0]["feasible"] and trials[0]["objective"] == tn.INFEASIBLE and e["objective_spec"] is None
     for t in trials:
         cons = tn.constraints(tn.with_gains(bad, t["point"]), "pi")
         assert cons["feasible"] == t["feasible"]

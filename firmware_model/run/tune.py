@@ -307,7 +307,12 @@ def tune(
     for c in controllers:
         res = tune_controller(spec, c, budget, train, seed, executor, log)
         best = res["best"]
-        entry: dict[str, Any] = {"trials": res["trials"], "feasible_trials": sum(h["feasible"] for h in res["trials"])}
+        first = res["trials"][0]  # the spec's own gains: what tuning is measured against
+        entry: dict[str, Any] = {
+            "trials": res["trials"],
+            "feasible_trials": sum(h["feasible"] for h in res["trials"]),
+            "objective_spec": first["objective"] if first["feasible"] else None,
+        }
         if best is None:
             entry["best"] = None
             doc[c] = entry
@@ -389,7 +394,7 @@ def markdown(r: dict) -> str:
         f"{r['held_out']['drives']} other drives (seed {r['held_out']['seed']}), load factors "
         f"{', '.join(f'{x:.3g}' for x in r['held_out']['load_scales'])}.",
         "",
-        "| controller | gains | feasible trials | objective train | objective held out |",
+        "| controller | gains | feasible trials | objective train: spec's gains -> tuned | objective held out |",
         "|---|---|---|---|---|",
     ]
     for c, e in r["controllers"].items():
@@ -397,9 +402,11 @@ def markdown(r: dict) -> str:
         if b is None:
             lines.append(f"| {c} | none feasible | 0 | | |")
             continue
+        spec_obj = "infeasible" if e["objective_spec"] is None else f"{e['objective_spec']:.4g}"
         g = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in b["point"].items())
         lines.append(
-            f"| {c} | {g} | {e['feasible_trials']} | {b['objective_train']:.4g} | {b['objective_held_out']:.4g} |"
+            f"| {c} | {g} | {e['feasible_trials']} | {spec_obj} -> {b['objective_train']:.4g} "
+            f"| {b['objective_held_out']:.4g} |"
         )
     lines += ["", "| metric | controller | nominal | held out: mean ± std [min, max] |", "|---|---|---|---|"]
     for m in ms:
