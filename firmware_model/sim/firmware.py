@@ -11,10 +11,16 @@ implementations that must agree bit for bit (``==``, outputs and every state wor
 
 Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 
-- ``motion_start(mode, controller, target)``: mode "position" (target in ``position``
+- ``motion_start(mode, controller, target, hold=0)``: mode "position" (target in ``position``
   codes) or "velocity" (``omega`` codes); controller "rcsmc", "csmc" or "pi".  Resets the
-  loops.  Returns the firmware's error code per element (0, or ``ERR_BAD_ARGUMENT`` for a
-  target out of its format: that element keeps its previous motion).
+  loops.  ``hold`` (iq_ref codes; the model only, so far): the motion holds that torque from
+  its first step -- a brake release with the load's torque fed forward: iq_ref = hold and the
+  velocity controller's memory of it, the RCSMC's through the ESO's disturbance estimate
+  z2 = -(eso_g_ts * hold) (HALF_UP, SAT, then negated with SAT: the disturbance hold balances
+  at rest, the ESO's own equilibrium), the CSMC's and the PI's through their integral
+  s1 = hold (exact in the integrator's format).  Returns the firmware's error code per element
+  (0, or ``ERR_BAD_ARGUMENT`` for a target or hold out of its format: that element keeps its
+  previous motion).
 - ``motion_stop()``: loops reset, iq_ref 0 from the next step.
 - ``set_reference(theta_ref, omega_ref)``: a streamed set-point without loop reset; position
   motions take theta_ref, velocity motions omega_ref (both must be in format).  Returns 0,
@@ -46,6 +52,7 @@ from __future__ import annotations
 import ctypes
 import re
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +73,7 @@ from firmware_model.dsp.mc_eso import mc_eso
 from firmware_model.dsp.mc_pos_pi import mc_pos_pi
 from firmware_model.dsp.mc_rcsmc import mc_rcsmc
 from firmware_model.dsp.mc_vel_pi import mc_vel_pi
-from firmware_model.mc_fix import unmonitored
+from firmware_model.mc_fix import Ovf, Rnd, mc_fix_mult, mc_fix_neg, mc_fix_resize, unmonitored
 from firmware_model.spec.params import Params, default_params
 from firmware_model.verify import gcc
 from firmware_model.verify.cbridge import DSP_SOURCES
@@ -244,6 +251,7 @@ class _DspFirmware:
         self.params = params or default_params()
         self.batch = batch
         self.th_fmt, self.w_fmt = sig(self.params, "position"), sig(self.params, "omega")
+        self.iq_fmt = sig(self.params, "iq_ref")
         self.names = loop_state_names(self.params)
         self.param_names = list(self.params.coefs)  # the parameter table (MC_PROTO_PARAMS order)
         self.coef_names = dsp_coef_names(self.params)  # mc_dsp_coefs_t fields
@@ -336,6 +344,23 @@ class DspFirmwareModel(_DspFirmware):
             setattr(self, name, zeros(batch))
         self.st = {prefix: blk.reset(batch) for prefix, blk in self.blocks.items()}
 
+    @classmethod
+    def of_axes(cls, axes: Sequence[Params], engine: str = "numpy") -> DspFirmwareModel:
+        """The firmware of several axes at power-on, element k running axis k's runtime DSP
+        codes (``axes``: each axis's Params, of one build: build.accept_system), as the C
+        firmware of N axes starts from the generated per-axis tables."""
+        if not axes:
+            raise ValueError("no axes")
+        h = identity.build_hash32(axes[0])
+        for k, p in enumerate(axes):
+            if identity.build_hash32(p) != h:
+                raise ValueError(f"axis {k}: of build hash32 {identity.build_hash32(p):#010x}, axis 0 of {h:#010x}")
+        fw = cls(axes[0], len(axes), engine)
+        for k, p in enumerate(axes):
+            fw.table[k] = [c.code for c in p.coefs.values()]
+            fw.set_of[k] = fw._set_index(fw.table[k])
+        return fw
+
     @property
     def blocks(self) -> dict:
         """The block models of the power-on set (state layouts are the same for every set)."""
@@ -411,10 +436,11 @@ class DspFirmwareModel(_DspFirmware):
                     o[m] = r
         return out
 
-    def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
+    def motion_start(self, mode: str, controller: str, target, hold=0) -> np.ndarray:
         m, c = self._mode(mode, controller)
-        target = self._codes(target, "target")
+        target, hold = self._codes(target, "target"), self._codes(hold, "hold")
         ok = self._position_ok(target) if m == MODES["position"] else self._omega_ok(target)
+        ok &= (hold >= self.iq_fmt.min_code) & (hold <= self.iq_fmt.max_code)
         self._loops_reset(ok)
         self.controller[ok] = c
         if m == MODES["position"]:
@@ -422,6 +448,7 @@ class DspFirmwareModel(_DspFirmware):
         else:
             self.theta_ref[ok], self.omega_ref[ok] = self.theta[ok], target[ok]
         self.motion[ok] = m + 1
+        self._hold(ok & (hold != 0), hold)
         return np.where(ok, ERR_OK, ERR_BAD_ARGUMENT).astype(np.int64)
 
     def motion_stop(self) -> None:
@@ -431,6 +458,20 @@ class DspFirmwareModel(_DspFirmware):
     def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
         theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
         return self._reference(theta_ref, omega_ref)
+
+    def _hold(self, ok: np.ndarray, iq: np.ndarray) -> None:
+        """motion_start's hold on the elements ``ok`` (see the module doc)."""
+        rc = ok & (self.controller == CONTROLLERS["rcsmc"])
+        for g, blocks in enumerate(self._sets):
+            eso = blocks["eso"]
+            z2 = mc_fix_mult(eso.g, eso.g_fmt, iq, eso.iq_fmt, eso.z2_fmt, Rnd.HALF_UP, Ovf.SAT)
+            z2 = mc_fix_neg(z2, eso.z2_fmt, eso.z2_fmt, Rnd.FLOOR, Ovf.SAT)
+            self.st["eso"].z2 = np.where(rc & (self.set_of == g), z2, self.st["eso"].z2)
+        s1 = mc_fix_resize(iq, self.iq_fmt, self.params.signals["integrator"].fmt, Rnd.FLOOR, Ovf.SAT)
+        for c, prefix in ((CONTROLLERS["csmc"], "csmc"), (CONTROLLERS["pi"], "vel_pi")):
+            m = ok & (self.controller == c)
+            self.st[prefix].s1 = np.where(m, s1, self.st[prefix].s1)
+        self.iq_ref = np.where(ok, iq, self.iq_ref)
 
     def _reference(self, theta_ref, omega_ref):
         """mc_fw_set_reference on checked codes.  It and :meth:`_control` are written for

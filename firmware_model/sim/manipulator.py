@@ -183,7 +183,7 @@ def run_manipulator(
     par = arm.params
     fric = np.array([par.coulomb_band, *par.viscous, *par.coulomb])
     cpl = (gear, arm.offset, fric, th, v, tau_d, minv, h)
-    _joint_state(x, prm_plant, *cpl)
+    joint_state(x, prm_plant, *cpl)
     step = _entry(_position_period, (0, 1, *cpl, *args))
     dyn = arm_dynamics(plant.coupled)
     t0 = time.perf_counter()
@@ -278,7 +278,7 @@ def arm_dynamics(arm: Arm):
 
 
 @njit(cache=False)
-def _joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h):
+def joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h):
     """The joints' DH angles and speeds from the drives' rotors, and the torques the drives
     apply to the joints: N (T_e - B w) less the joint friction."""
     nj = gear.shape[0]
@@ -289,6 +289,24 @@ def _joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h):
         t_e = prm[P_POLES] * (prm[P_PSI] * x[b, 1] + (prm[P_LD] - prm[P_LQ]) * x[b, 0] * x[b, 1])
         f = fric[1 + b] * v[b] + fric[1 + nj + b] * np.tanh(v[b] / fric[0])
         tau_d[b] = gear[b] * (t_e - prm[P_B] * x[b, 2]) - f
+
+
+@njit(cache=False)
+def couple(gear, tau_d, minv, h, prm_plant, x, load):
+    """One PWM period's coupling at its start: the joints' accelerations qdd = M^-1 (tau_d - h),
+    and into ``load`` each motor's load torque, the one that makes its own mechanics give that
+    acceleration, T_load = T_e - B w - J N qdd, with J = 1 / (N^2 (M^-1)_ii) (written into
+    its plant row: the inertia it sees for a change of its own torque)."""
+    nj = gear.shape[0]
+    for b in range(nj):
+        qdd = 0.0
+        for c in range(nj):
+            qdd += minv[min(b, c), max(b, c)] * (tau_d[c] - h[c])  # symmetric
+        prm = prm_plant[b]
+        j_row = 1.0 / (gear[b] * gear[b] * minv[b, b])
+        prm[P_J] = j_row
+        t_e = prm[P_POLES] * (prm[P_PSI] * x[b, 1] + (prm[P_LD] - prm[P_LQ]) * x[b, 0] * x[b, 1])
+        load[b] = t_e - prm[P_B] * x[b, 2] - j_row * gear[b] * qdd
 
 
 # Not cached on disk, unlike the float kernel they call: numba's cache knows only this file's
@@ -334,17 +352,8 @@ def _position_period(
     (so a change of T_e within the period moves the joints as the arm would, to first
     order); the float kernel over the period; the joint state at the next period's start.
     M^-1 and h are the caller's, at n0's state."""
-    nj = gear.shape[0]
     for n in range(n0, n1):
-        for b in range(nj):
-            qdd = 0.0
-            for c in range(nj):
-                qdd += minv[min(b, c), max(b, c)] * (tau_d[c] - h[c])  # symmetric
-            prm = prm_plant[b]
-            j_row = 1.0 / (gear[b] * gear[b] * minv[b, b])
-            prm[P_J] = j_row
-            t_e = prm[P_POLES] * (prm[P_PSI] * x[b, 1] + (prm[P_LD] - prm[P_LQ]) * x[b, 0] * x[b, 1])
-            load[n, b] = t_e - prm[P_B] * x[b, 2] - j_row * gear[b] * qdd
+        couple(gear, tau_d, minv, h, prm_plant, x, load[n])
         float_loop._kernel(
             n,
             n + 1,
@@ -369,7 +378,7 @@ def _position_period(
             io,
             rec,
         )
-        _joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h)
+        joint_state(x, prm_plant, gear, offset, fric, th, v, tau_d, minv, h)
 
 
 def _entry(fn, example):

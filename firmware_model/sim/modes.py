@@ -141,15 +141,31 @@ def firmware_loop(
     rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
         spec, scenario, params, batch, first
     )
+    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
+    kept = yield from firmware_periods(
+        plant, lambda n: plant.advance(load[n]), dsp, ref, is_position, noise_code, noise_hold, rates,
+        params.signals["omega"].fmt, n_steps,
+    )  # fmt: skip
+    return _firmware_trace(
+        spec, scenario, controller, params, pp, rates, t_axis, load, *kept, batch, first
+    )  # fmt: skip
+
+
+def firmware_periods(
+    plant, advance, dsp, ref, is_position: bool, noise_code, noise_hold: int, rates: dict, w_fmt, n_steps: int
+) -> Generator[dict, tuple[dict, dict], tuple]:
+    """PWM periods 0 .. n_steps-1 of a firmware loop (the module doc's order) whose motion
+    ``dsp`` has started: ``plant`` senses (DrivePlant.sense) and takes the compares
+    (set_compares), ``advance(n)`` runs period n's plant; ``ref`` (n, batch) the set-points
+    (position or omega codes).  Yields the FPGA inputs as :func:`firmware_loop` does; returns
+    what it kept per period: (codes {name: (n, batch)}, plant states (n, batch, 4), active
+    iq_ref (n, batch), applied voltages (n, batch, 2))."""
     cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
     vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
-    w_fmt = params.signals["omega"].fmt
     x = plant.x
-
-    zeros = np.zeros(batch, np.int64)
-    iq_next = iq_active = zeros.copy()
-    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
+    zeros = np.zeros(x.shape[0], np.int64)
     dsp_state = dsp.loop_state()
+    iq_next = iq_active = dsp_state["iq_ref"]  # the FPGA's reference register: the DSP's last iq_ref
     # the FPGA's outputs and state words: bound at n = 0, the first current-loop period
     out: dict[str, np.ndarray]
     st: dict[str, np.ndarray]
@@ -187,27 +203,11 @@ def firmware_loop(
         for name, v in dsp_state.items():
             put("dsp." + name, v)
         # --- the inverter over this period at the compares of the last period; then this period's ---
-        plant.advance(load[n])
+        advance(n)
         vab.append(plant.v_ab.copy())
         if n % cur_div == 0:
             plant.set_compares(out)
-
-    return _firmware_trace(
-        spec,
-        scenario,
-        controller,
-        params,
-        pp,
-        rates,
-        t_axis,
-        load,
-        {k: np.stack(v) for k, v in codes.items()},
-        np.stack(xs),
-        np.stack(iq_rec),
-        np.stack(vab),
-        batch,
-        first,
-    )
+    return {k: np.stack(v) for k, v in codes.items()}, np.stack(xs), np.stack(iq_rec), np.stack(vab)
 
 
 def _loop_setup(spec: Spec, scenario: Scenario, params: Params, batch: int, first: int):
@@ -325,41 +325,13 @@ def _firmware_trace(
     the plant states ``xa`` (n, batch, 4), the active iq_ref codes ``iq_a`` and the applied
     voltages ``vab`` (n, batch, 2); the SI signals are formed here, once."""
     d, sig = params.derived, params.signals
-    w_fmt, th_fmt, iq_fmt = sig["omega"].fmt, sig["position"].fmt, sig["iq_ref"].fmt
+    w_fmt, iq_fmt = sig["omega"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
     w_rpm = d.w_base_rad_s / RPM
-    si = {
-        "w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm,
-        "omega": xa[:, :, 2] / RPM,
-        "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm,
-        "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
-        "i_d": xa[:, :, 0],
-        "i_q": xa[:, :, 1],
-        "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v,
-        "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
-        "t_load": np.repeat(load[:, None], batch, axis=1),
-        "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
-        "theta": np.degrees(xa[:, :, 3]),
-        **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params),
-    }
-    # the float loop's frame: the rotor at the period's start
-    si["v_d_applied"], si["v_q_applied"] = dq_of(
-        np.ascontiguousarray(vab[:, :, 0]), np.ascontiguousarray(vab[:, :, 1]), pp.pole_pairs * xa[:, :, 3]
-    )
+    si = firmware_si(params, pp, controller, c, xa, iq_a, vab, np.repeat(load[:, None], batch, axis=1))
     signals = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **c}.items()}
     units = {k: sim.SIGNALS.get(k, "code") for k in signals}
-    fmts = {
-        "adc_a": sig["adc_code"].fmt,
-        "adc_b": sig["adc_code"].fmt,
-        "enc_count": sig["theta_mech"].fmt,
-        "dsp.iq_ref": iq_fmt,
-        "dsp.omega": w_fmt,
-        "dsp.omega_ref": w_fmt,
-        "dsp.theta": th_fmt,
-        "dsp.theta_ref": th_fmt,
-    }
-    top = fpga_top(params)
-    fmts.update({f"fpga.{port}": top.fmt(s) for port, s in top.OUTPUTS})
+    fmts = code_formats(params)
     meta = {
         "scenario": scenario.name,
         "controller": controller,
@@ -385,6 +357,55 @@ def _firmware_trace(
     if scenario.spread:
         meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch, first).items()}
     return Trace(t_axis, signals, units, meta)
+
+
+def code_formats(params: Params) -> dict:
+    """The (S, I, F) format of each code signal a firmware trace names in its meta."""
+    sig = params.signals
+    th_fmt, w_fmt = sig["position"].fmt, sig["omega"].fmt
+    fmts = {
+        "adc_a": sig["adc_code"].fmt,
+        "adc_b": sig["adc_code"].fmt,
+        "enc_count": sig["theta_mech"].fmt,
+        "dsp.iq_ref": sig["iq_ref"].fmt,
+        "dsp.omega": w_fmt,
+        "dsp.omega_ref": w_fmt,
+        "dsp.theta": th_fmt,
+        "dsp.theta_ref": th_fmt,
+    }
+    top = fpga_top(params)
+    fmts.update({f"fpga.{port}": top.fmt(s) for port, s in top.OUTPUTS})
+    return fmts
+
+
+def firmware_si(
+    params: Params, pp: PlantParams, controller: str, c: dict, xa: np.ndarray, iq_a: np.ndarray, vab, t_load
+) -> dict[str, np.ndarray]:
+    """The float reference's signals (sim.SIGNALS but ``sigma``, SI units, (n, batch)) of a
+    firmware loop's codes ``c``, plant states ``xa``, active iq_ref ``iq_a``, applied voltages
+    ``vab`` and load torques ``t_load`` (n, batch)."""
+    d, sig = params.derived, params.signals
+    w_fmt, iq_fmt, v_fmt = sig["omega"].fmt, sig["iq_ref"].fmt, sig["v_dq"].fmt
+    w_rpm = d.w_base_rad_s / RPM
+    si = {
+        "w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm,
+        "omega": xa[:, :, 2] / RPM,
+        "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm,
+        "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
+        "i_d": xa[:, :, 0],
+        "i_q": xa[:, :, 1],
+        "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v,
+        "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
+        "t_load": t_load,
+        "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
+        "theta": np.degrees(xa[:, :, 3]),
+        **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params),
+    }
+    # the float loop's frame: the rotor at the period's start
+    si["v_d_applied"], si["v_q_applied"] = dq_of(
+        np.ascontiguousarray(vab[:, :, 0]), np.ascontiguousarray(vab[:, :, 1]), pp.pole_pairs * xa[:, :, 3]
+    )
+    return si
 
 
 def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarray]:

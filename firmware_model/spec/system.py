@@ -8,6 +8,10 @@ they move.  One TOML file::
                                    # inverter, sensors, gains, formats (shared); a path relative
                                    # to this file, or a spec shipped with hilkit
     axes = 6
+    fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]
+                                   # optional: the current loops' FPGAs, each the joints it
+                                   # runs in its time-multiplexed order (lanes 0, 1, 2); at most
+                                   # FPGA_AXES per FPGA; default consecutive groups of FPGA_AXES
 
     [arm]                          # the rigid-body model (plant/arm.py), its source cited
     source = "..."
@@ -18,6 +22,10 @@ they move.  One TOML file::
     coulomb_band_rad_s = 1e-3
     [arm.payload]
     mass_kg = 6.0; com_m = [...]; inertia_kgm2 = [...]
+
+    [formats.coefficients]         # optional: formats where the system's build differs from the
+    inv_g_ts = { sif = [0, 9, 14] }  # drive's (one build runs every axis: each joint's codes
+                                   # must fit), merged over the drive's [formats] for every axis
 
     [[joint]]                      # one per axis, base to wrist
     name = "base"
@@ -62,6 +70,11 @@ SYSTEM = {
     "drive": Str(nonempty=True),
     "axes": Int(ge=1, le=64),
 }
+#: optional [system] keys
+SYSTEM_OPTIONAL = ("fpgas",)
+#: axes one FPGA runs: the paper's two EP2C20 each run three current loops (mc_current_loop with
+#: axes_g = 3 time-shares one chain; the resource count and the timing flow are of three)
+FPGA_AXES = 3
 #: [[joint]] scalar keys (plus the tables motor and gains)
 JOINT = {
     "name": Str(nonempty=True),
@@ -113,6 +126,8 @@ class System:
     drive: Spec
     joints: tuple[Joint, ...]
     arm: dict[str, Any] | None
+    #: the FPGAs, each its axes (indices into ``joints``) in lane order
+    fpgas: tuple[tuple[int, ...], ...] = ()
 
     @property
     def axes(self) -> int:
@@ -167,11 +182,11 @@ def load_system(path: str | Path | None = None) -> System:
         drive = validate(doc, p)
         m = drive["motor"]
         joint = Joint(drive["drive"]["name"], 1.0, 0.0, 0.0, m["j_kgm2"], drive)
-        return System(str(p), drive["drive"]["name"], drive, (joint,), None)
+        return System(str(p), drive["drive"]["name"], drive, (joint,), None, ((0,),))
     for s in doc:
-        if s not in ("system", "arm", "joint"):
-            raise SpecError(p, s, "unknown section (known: system, arm, joint)")
-    sy = _table(p, "system", doc["system"], SYSTEM)
+        if s not in ("system", "arm", "joint", "formats"):
+            raise SpecError(p, s, "unknown section (known: system, arm, joint, formats)")
+    sy = _table(p, "system", doc["system"], (*SYSTEM, *SYSTEM_OPTIONAL))
     for k, dom in SYSTEM.items():
         if k not in sy:
             raise SpecError(p, f"system.{k}", "missing key")
@@ -183,6 +198,18 @@ def load_system(path: str | Path | None = None) -> System:
     except SpecError as e:
         raise SpecError(p, "system.drive", f"{drive_path}: {': '.join(x for x in (e.key, e.reason) if x)}") from None
     n = sy["axes"]
+    if "formats" in doc:  # the system's build: its formats over the drive's, for every axis
+        over = _table(p, "formats", doc["formats"], ("signals", "coefficients"))
+        drive_doc = copy.deepcopy(drive_doc)
+        base = drive_doc.setdefault("formats", {})
+        for sub, table in over.items():
+            known = base.get(sub, {})
+            _table(p, f"formats.{sub}", table, list(known))
+            base[sub] = {**known, **table}
+        try:
+            validate(drive_doc, drive_path)
+        except SpecError as e:
+            raise SpecError(p, e.key, e.reason) from None
     joints_doc = doc.get("joint", [])
     if not isinstance(joints_doc, list) or not all(isinstance(j, dict) for j in joints_doc):
         raise SpecError(p, "joint", "must be an array of tables [[joint]]")
@@ -194,7 +221,35 @@ def load_system(path: str | Path | None = None) -> System:
         if n != ARM_AXES:
             raise SpecError(p, "system.axes", f"{n} axes: the arm ([arm]) is a {ARM_AXES}-axis serial manipulator")
         arm = _arm(p, doc["arm"], n)
-    return System(str(p), sy["name"], drive, joints, arm)
+    return System(str(p), sy["name"], drive, joints, arm, _fpgas(p, sy.get("fpgas"), joints))
+
+
+def _fpgas(p: Path, v: Any, joints: tuple[Joint, ...]) -> tuple[tuple[int, ...], ...]:
+    """``system.fpgas``: every joint on exactly one FPGA, at most FPGA_AXES on one; default the
+    joints in consecutive groups of FPGA_AXES."""
+    n = len(joints)
+    if v is None:
+        return tuple(tuple(range(a, min(n, a + FPGA_AXES))) for a in range(0, n, FPGA_AXES))
+    names = [j.name for j in joints]
+    if not isinstance(v, list) or not v or not all(isinstance(f, list) and f for f in v):
+        raise SpecError(p, "system.fpgas", f"must be a list of FPGAs, each a non-empty list of joint names, got {v!r}")
+    out, seen = [], set()
+    for i, f in enumerate(v):
+        if len(f) > FPGA_AXES:
+            raise SpecError(p, f"system.fpgas[{i}]", f"{len(f)} axes on one FPGA: it runs at most {FPGA_AXES}")
+        axes = []
+        for name in f:
+            if name not in names:
+                raise SpecError(p, f"system.fpgas[{i}]", f"{name!r} is no joint (joints: {', '.join(names)})")
+            if name in seen:
+                raise SpecError(p, f"system.fpgas[{i}]", f"joint {name!r} is on two FPGAs")
+            seen.add(name)
+            axes.append(names.index(name))
+        out.append(tuple(axes))
+    missing = [x for x in names if x not in seen]
+    if missing:
+        raise SpecError(p, "system.fpgas", f"joints on no FPGA: {', '.join(missing)}")
+    return tuple(out)
 
 
 def _drive_path(p: Path, name: str) -> Path:

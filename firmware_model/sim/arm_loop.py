@@ -1,0 +1,288 @@
+"""The manipulator's firmware in closed loop: ``hilkit sim manipulator --mode fixed|sil``.
+
+The paper's system: one DSP runs the position PI and the velocity controller of all six joints,
+two FPGAs run three current loops each.  Here, per mode:
+
+=====  =================================================  ======================================
+mode   DSP (six axes)                                      FPGAs (``system.fpgas``)
+=====  =================================================  ======================================
+fixed  the bit-true firmware model of six axes             one mc_current_loop model per FPGA,
+       (DspFirmwareModel.of_axes: axis k runs joint k's    ``axes`` = its joints, stepping its
+       runtime codes, one build)                           lanes 0, 1, 2 every current period
+sil    the firmware C of six axes (one mc_fw_t)            the same models
+=====  =================================================  ======================================
+
+The loop is :func:`firmware_model.sim.modes.firmware_periods` -- the drive's own, period for
+period -- over a batch of the six axes, with the drives coupled through the arm as the float
+reference couples them (firmware_model.sim.manipulator: ``couple`` every PWM period from the
+state at its start, pinocchio's M^-1 and C q' + g every position period, ``joint_state``
+after the period): the float and the bit-true runs differ in the controllers' arithmetic and
+the start (below) only.
+
+The start: at rest at the path's first vertex, held.  The plant's currents are the gravity
+torque's (as in the float run); the firmware starts its position motion with that torque held
+(``hold``: the velocity controller's integral, or for the RCSMC the ESO's disturbance estimate,
+preset so its first iq_ref is the hold current at zero error) -- the brake release with gravity
+feed-forward of the float run.  The FPGA's current PI starts from zero (the float run presets
+its integrators: the difference is the ~2 V of R i_q the integrator takes ~1 ms to reach).
+The encoders are single-turn: the FPGA's multi-turn position starts in turn 0 of each motor's
+start angle, so the set-points are given in that frame (the whole turns at the start, which a
+drive's homing knows, taken off the motor-side reference).
+
+The trace has the float manipulator trace's signals (sim.manipulator.run_manipulator; ``sigma``
+is NaN, the bit-true blocks do not form it) and every integer the firmware holds or exchanges
+per axis, ``{code}_j{k}`` (unit ``code``), at the record rate ``record_div``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Generator
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.build import accept_system, build_hash32
+from firmware_model.fpga.mc_current_loop import mc_current_loop
+from firmware_model.mc_fix import to_code
+from firmware_model.plant.drive import PlantParams
+from firmware_model.sim import manipulator as manip
+from firmware_model.sim.float_loop import SIGNALS, loop_rates
+from firmware_model.sim.modes import DrivePlant, code_formats, firmware_periods, firmware_si
+from firmware_model.sim.trace import Trace
+from firmware_model.sim.trajectory import CuboidScenario, JointPath
+from firmware_model.spec.params import Params
+from firmware_model.spec.system import System
+
+#: the bit-true modes of the manipulator (float: sim.manipulator)
+ARM_MODES = ("fixed", "sil")
+
+
+class ArmPlant(DrivePlant):
+    """The six drives behind their sensors and inverters (DrivePlant, one per axis) with the
+    arm as their load: :meth:`advance` runs PWM period ``n`` of the coupled mechanics."""
+
+    def __init__(self, system: System, params: Params, plant: manip.Plant, pos_div: int, n_steps: int):
+        pps = [PlantParams.of(j.spec) for j in system.joints]
+        super().__init__(system.joints[0].spec, params, pps[0], len(pps), pps)
+        self.pps, self.pos_div = pps, pos_div
+        nax = len(pps)
+        par = plant.arm.params
+        fric = np.array([par.coulomb_band, *par.viscous, *par.coulomb])
+        self.th, self.v, self.tau_d = np.zeros(nax), np.zeros(nax), np.zeros(nax)
+        self.minv, self.h = np.zeros((nax, nax)), np.zeros(nax)
+        self.cpl = (plant.gear, plant.arm.offset, fric, self.th, self.v, self.tau_d, self.minv, self.h)
+        self.load = np.zeros((n_steps, nax))  # each motor's load torque per period (the trace's t_load)
+        self._dyn = manip.arm_dynamics(plant.coupled)
+
+    def start(self, theta: np.ndarray, i_q: np.ndarray) -> None:
+        """At rest: each rotor at ``theta`` (rad), its q-axis current ``i_q`` (A)."""
+        self.x[:] = 0.0
+        self.x[:, 3], self.x[:, 1] = theta, i_q
+        manip.joint_state(self.x, self.prm, *self.cpl)
+
+    def advance_period(self, n: int) -> None:
+        gear, _, _, th, v, tau_d, minv, h = self.cpl
+        if n % self.pos_div == 0:
+            self._dyn(th, v, minv, h)
+        manip.couple(gear, tau_d, minv, h, self.prm, self.x, self.load[n])
+        self.advance(self.load[n])
+        manip.joint_state(self.x, self.prm, *self.cpl)
+
+
+def fpga_models(system: System, params: Params) -> list[tuple[mc_current_loop, tuple[int, ...]]]:
+    """One current-loop top per FPGA of ``system.fpgas`` (axes = its joints), with its axes."""
+    return [(mc_current_loop(params, axes=len(axes)), axes) for axes in system.fpgas]
+
+
+def drive_fpgas(loop: Generator[dict, tuple[dict, dict], tuple], fpgas, nax: int) -> tuple:
+    """Run ``loop`` (its FPGA inputs per axis, (nax,)) with each FPGA's model stepping its
+    lanes: the inputs of its axes in lane order, each lane its own state."""
+    states = [top.reset(len(axes)) for top, axes in fpgas]
+    ports = [p for p, _ in mc_current_loop.OUTPUTS]
+    inputs = next(loop)
+    while True:
+        out = {p: np.zeros(nax, np.int64) for p in ports}
+        st: dict[str, np.ndarray] = {}
+        for (top, axes), state in zip(fpgas, states):
+            idx = np.asarray(axes)
+            ins = [inputs[p][idx] for p, _ in mc_current_loop.INPUTS]
+            if top.axes > 1:
+                ins = [np.arange(len(axes), dtype=np.int64), *ins]
+            res = top.step(state, *ins)
+            for p, r in zip(ports, res):
+                out[p][idx] = r
+            for lane, a in enumerate(axes):
+                for name, w in top.state_words(state, lane).items():
+                    st.setdefault(name, np.zeros(nax, np.int64))[a] = w[lane]
+        try:
+            inputs = loop.send((out, st))
+        except StopIteration as stop:
+            return stop.value
+
+
+@dataclass
+class ArmRun:
+    """What a bit-true manipulator run starts from."""
+
+    system: System
+    sc: CuboidScenario
+    plant: manip.Plant
+    path: JointPath
+    params: tuple[Params, ...]  # per axis, one build
+    rates: dict
+    n_steps: int
+    ref_rad: np.ndarray  # (n, axes) motor-side position references (rad), held per position period
+    turn0: np.ndarray  # (axes,) whole motor turns at the start: the encoders' frame
+    hold_a: np.ndarray  # (axes,) the gravity hold current (A)
+
+
+def arm_run(system: System, sc: CuboidScenario, duration_s: float | None = None, plant=None, path=None) -> ArmRun:
+    """The setup of a bit-true run of ``system`` along ``sc`` (refused, SpecError, when its
+    axes are not of one build)."""
+    params = accept_system(system)
+    duration_s = sc.duration_s if duration_s is None else duration_s
+    plant = plant or manip.plant_of(system, sc)
+    path = path or manip.reference_path(system, sc, plant, duration_s)
+    r = loop_rates(system.drive)
+    pos_div = r["pwm_hz"] // r["position_loop_hz"]
+    n_steps = min(len(path.t) * pos_div, int(round(duration_s * r["pwm_hz"])))
+    if n_steps < 1:
+        raise ValueError("nothing to simulate: the duration is shorter than one PWM period")
+    ref = np.ascontiguousarray(np.repeat(path.q * plant.gear, pos_div, axis=0)[:n_steps])
+    turn0 = np.floor(ref[0] / (2 * math.pi))
+    hold = plant.arm.gravity(path.q[0]) / plant.gear / plant.kt
+    return ArmRun(system, sc, plant, path, params, r, n_steps, ref, turn0, hold)
+
+
+def run_arm(
+    system: System,
+    sc: CuboidScenario,
+    controller: str,
+    mode: str = "fixed",
+    duration_s: float | None = None,
+    plant=None,
+    path=None,
+    record_div: int | None = None,
+    engine: str = "compiled",
+) -> Trace:
+    """``system`` along ``sc`` with ``controller`` in ``mode`` (ARM_MODES) for ``duration_s``
+    (default: the scenario's), its bit-true models run by ``engine`` (compiled: one kernel,
+    sim.compiled_arm; numpy: the models stepped from Python, the reference); the trace at every
+    ``record_div``-th PWM period (default: the float manipulator trace's rate)."""
+    from firmware_model.sim.modes import ENGINES
+
+    if mode not in ARM_MODES:
+        raise ValueError(f"mode {mode!r} (known: {', '.join(ARM_MODES)})")
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r} (known: {', '.join(ENGINES)})")
+    run = arm_run(system, sc, duration_s, plant, path)
+    r, n_steps, nax = run.rates, run.n_steps, system.axes
+    pos_div = r["pwm_hz"] // r["position_loop_hz"]
+    rec_div = record_div or pos_div * manip.RECORD_PER_POSITION
+    p0 = run.params[0]
+    pos_fmt, iq_fmt, w_fmt = p0.signals["position"].fmt, p0.signals["iq_ref"].fmt, p0.signals["omega"].fmt
+    dsp = arm_dsp(mode, run.params)
+    arm = ArmPlant(system, p0, run.plant, pos_div, n_steps)
+    arm.start(run.ref_rad[0], run.hold_a)
+    ref = np.ascontiguousarray(to_code(run.ref_rad / (2 * math.pi) - run.turn0, pos_fmt))
+    hold = to_code(run.hold_a / np.array([p.derived.i_base_a for p in run.params]), iq_fmt)
+    err = dsp.motion_start("position", controller, ref[0].copy(), hold)
+    if err.any():
+        raise ValueError(f"the firmware refused the motion start (errors per axis: {err.tolist()})")
+    t0 = time.perf_counter()
+    if engine == "numpy":
+        vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
+        noise = np.zeros((n_steps // vel_div + 2, nax), np.int64)  # the manipulator scenario has none
+        loop = firmware_periods(arm, arm.advance_period, dsp, ref, True, noise, 1, r, w_fmt, n_steps)
+        codes, xs, iq, vab = drive_fpgas(loop, fpga_models(system, p0), nax)
+        idx = slice(0, n_steps, rec_div)
+        kept = ({k: v[idx] for k, v in codes.items()}, xs[idx], iq[idx], vab[idx])
+    else:
+        kept = _compiled(arm, dsp, p0, r, ref, n_steps, rec_div, w_fmt)
+    wall = time.perf_counter() - t0
+    return arm_trace(run, controller, mode, arm, kept, rec_div, {"wall_s": wall, "periods": n_steps, "engine": engine})
+
+
+def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt):
+    """The compiled engine's run: one kernel call per position period; every ``rec_div``-th
+    period's records kept, as the numpy path keeps them."""
+    from firmware_model.sim.compiled_arm import arm_loop_of
+
+    nax, pos_div = arm.x.shape[0], arm.pos_div
+    loop = arm_loop_of(params, dsp, r)
+    st = loop.start(dsp, nax)
+    n_rec = len(loop.kernel.records)
+    win = {
+        "REC": np.zeros((nax, pos_div, n_rec), np.int64),
+        "XS": np.zeros((nax, pos_div, 4)),
+        "IQREC": np.zeros((nax, pos_div), np.int64),
+        "VAB": np.zeros((nax, pos_div, 2)),
+    }
+    keep = np.arange(0, n_steps, rec_div)
+    rec = np.zeros((len(keep), nax, n_rec), np.int64)
+    xs, iq, vab = np.zeros((len(keep), nax, 4)), np.zeros((len(keep), nax), np.int64), np.zeros((len(keep), nax, 2))
+    gear, _, _, th, v, tau_d, minv, h = arm.cpl
+    j = 0
+    for n0 in range(0, n_steps, pos_div):
+        n1 = min(n_steps, n0 + pos_div)
+        arm._dyn(th, v, minv, h)
+        loop.run(st, arm, ref, n0, n1, w_fmt, win)
+        while j < len(keep) and keep[j] < n1:
+            w = keep[j] - n0
+            rec[j], xs[j], iq[j], vab[j] = win["REC"][:, w], win["XS"][:, w], win["IQREC"][:, w], win["VAB"][:, w]
+            j += 1
+    codes = {}
+    for k, (name, kind) in enumerate(loop.kernel.records):
+        codes[name] = rec[:, :, k] != 0 if kind == "b" else rec[:, :, k]
+    return codes, xs, iq, vab
+
+
+def arm_dsp(mode: str, params: tuple[Params, ...]):
+    """The six-axis DSP of ``mode``: the bit-true model (fixed) or the firmware C (sil)."""
+    from firmware_model.sim.firmware import DspFirmwareModel
+
+    if mode == "fixed":
+        return DspFirmwareModel.of_axes(params)
+    raise ValueError(f"mode {mode!r}: no six-axis DSP for it")
+
+
+def arm_trace(run: ArmRun, controller: str, mode: str, arm: ArmPlant, kept, rec_div: int, timing: dict) -> Trace:
+    """The manipulator trace (sim.manipulator's) of a firmware loop's per-period records."""
+    codes, xs, iq, vab = kept  # at the record rate
+    r, n_steps = run.rates, run.n_steps
+    nax = run.system.axes
+    idx = np.arange(0, n_steps, rec_div)
+    rec = np.full((nax, len(idx), len(SIGNALS)), np.nan)
+    for b in range(nax):
+        one = {k: v[:, b : b + 1] for k, v in codes.items()}
+        si = firmware_si(
+            run.params[b], arm.pps[b], controller, one, xs[:, b : b + 1], iq[:, b : b + 1], vab[:, b : b + 1],
+            arm.load[idx, b : b + 1],
+        )  # fmt: skip
+        for k, name in enumerate(SIGNALS):
+            if name in si:
+                rec[b, :, k] = si[name][:, 0]
+    pos_div = r["pwm_hz"] // r["position_loop_hz"]
+    tr = manip._trace(
+        run.system, run.sc, controller, run.plant, run.path, rec, run.ref_rad, n_steps, rec_div, pos_div,
+        1.0 / r["pwm_hz"], r, timing,
+    )  # fmt: skip
+    fmts = code_formats(run.params[0])
+    formats = {}
+    for name, v in codes.items():
+        for b in range(nax):
+            key = f"{name}_j{b + 1}"
+            tr.signals[key], tr.units[key] = v[:, b], "code"
+            if name in fmts:
+                f = fmts[name]
+                formats[key] = [f.s, f.i, f.f]
+    tr.meta.update(
+        mode=mode,
+        formats=formats,
+        fpgas=[[run.system.joints[a].name for a in axes] for axes in run.system.fpgas],
+        turn0=run.turn0.tolist(),
+        build_hash32=f"{build_hash32(run.params[0]):08x}",
+    )
+    return tr
