@@ -229,6 +229,36 @@ SYSTEM_CASES = {
     "motor inertia negative": ("j_kgm2 = 2.0e-4", "j_kgm2 = -2.0e-4", r"joint\[1\]\.motor\.j_kgm2: must be > 0"),
     "friction negative": ("coulomb_nm = 3.0", "coulomb_nm = -3.0", r"joint\[1\]\.coulomb_nm: must be >= 0"),
     "unknown key": ("[system]\n", "[system]\ncolour = 1\n", r"system\.colour: unknown key"),
+    "four axes on one FPGA": (
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]',
+        'fpgas = [["base", "shoulder", "elbow", "wrist1"], ["wrist2", "wrist3"]]',
+        r"system\.fpgas\[0\]: 4 axes on one FPGA: it runs at most 3",
+    ),
+    "a joint on two FPGAs": (
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]',
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "base"]]',
+        r"system\.fpgas\[1\]: joint 'base' is on two FPGAs",
+    ),
+    "a joint on no FPGA": (
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]',
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2"]]',
+        r"system\.fpgas: joints on no FPGA: wrist3",
+    ),
+    "an FPGA of an unknown joint": (
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]',
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist4"]]',
+        r"system\.fpgas\[1\]: 'wrist4' is no joint",
+    ),
+    "FPGAs not a list": (
+        'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]',
+        "fpgas = 2",
+        r"system\.fpgas: must be a list of FPGAs",
+    ),
+    "a system format that does not exist": (
+        "inv_g_ts = { sif = [0, 9, 14] }",
+        "inv_g_tz = { sif = [0, 9, 14] }",
+        r"formats\.coefficients\.inv_g_tz: unknown key",
+    ),
 }
 SCENARIO_CASES = {
     "vertex out of reach": (
@@ -296,7 +326,7 @@ def test_a_drive_spec_is_no_manipulator(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, named",
     [
-        (["--mode", "fixed"], "--mode"),
+        (["--mode", "cosim"], "--mode"),
         (["--batch", "4"], "--batch"),
         (["--gains", "paper"], "--gains/--continuous"),
         (["--duration", "0"], "--duration"),

@@ -78,10 +78,13 @@ def metrics(tr: Trace, axes: int, t_from: float = 0.0) -> dict:
     }
 
 
-def markdown(results: dict, system: System, sc: trajectory.CuboidScenario, duration_s: float) -> str:
+def markdown(
+    results: dict, system: System, sc: trajectory.CuboidScenario, duration_s: float, mode: str = "float"
+) -> str:
     names = [j.name for j in system.joints]
+    what = {"float": "float reference", "fixed": "bit-true firmware model", "sil": "firmware C in the loop"}
     lines = [
-        "# The manipulator along the cuboid (float reference)",
+        f"# The manipulator along the cuboid ({what.get(mode, mode)})",
         "",
         f"System {system.path} ({system.axes} axes: {', '.join(names)}), scenario {sc.path}: "
         f"{'-'.join(sc.order)}, {sc.cycles} cycle(s) of {sc.cycle_s:.3f} s after a {sc.hold_s:g} s hold, "
@@ -222,12 +225,28 @@ def run(
     progress: bool = False,
     log=print,
     argv: list[str] | None = None,
+    modes: list[str] | tuple[str, ...] = ("float",),
+    engine: str = "compiled",
 ) -> dict:
-    """The experiment for ``controllers`` (None: the scenario's): traces, figures, metrics.json, metrics.md and
-    manifest.json in ``out`` (see the module doc).  Returns the metrics."""
+    """The experiment for ``controllers`` (None: the scenario's) in ``modes`` (float, and the
+    bit-true modes of sim.arm_loop, run by ``engine``): traces, figures, metrics.json, metrics.md
+    and manifest.json in ``out`` -- with several modes one folder per mode and ``modes.md`` /
+    ``modes.json`` side by side (see the module doc).  Returns the metrics ({mode: {controller:
+    ...}} with several modes, {controller: ...} with one)."""
+    from firmware_model.build import accept_system
+    from firmware_model.sim.arm_loop import ARM_MODES, run_arm
+
     t_start = time.perf_counter()
     system, sc, plant = prepare(spec, scenario, cycles)
+    for m in modes:
+        if m != "float" and m not in ARM_MODES:
+            raise ValueError(f"mode {m!r}: the manipulator runs float, {', '.join(ARM_MODES)}")
+    if set(modes) - {"float"}:
+        accept_system(system)  # refused before anything is written
     controllers = list(controllers) if controllers is not None else [sc.controller]
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"unknown controller {c!r}")
     dur = sc.duration_s if duration_s is None else min(duration_s, sc.duration_s)
     r = system.drive["rates"]
     if int(round(dur * r["position_loop_hz"])) < 1:
@@ -235,37 +254,52 @@ def run(
     path = reference_path(system, sc, plant, dur)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    traces, results, outputs = {}, {}, []
+    outputs: list[str] = []
+    by_mode: dict[str, dict] = {}
+    traces_by_mode: dict[str, dict[str, Trace]] = {}
 
     def wrote(path: Path) -> None:
         outputs.append(str(path))
         log(f"wrote {path}")
 
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r}")
-        tr = run_manipulator(system, sc, c, dur, plant, path, progress=progress)
-        traces[c] = tr
-        results[c] = metrics(tr, system.axes)
-        e = results[c]["end_effector"]
-        log(
-            f"{c}: end effector max {e['max_error_mm']:.4f} mm, std {e['std_error_mm']:.4f} mm "
-            f"(paper 0.11 / 0.04); {tr.meta['duration_s']:.3f} s simulated in {tr.meta['wall_s']:.2f} s"
-        )
-        wrote(tr.save(out / f"{sc.name}_{c}.npz"))
-        wrote(joints_figure(tr, [j.name for j in system.joints], out / f"{sc.name}_{c}_joints.png"))
-    wrote(end_effector_figure(traces, sc, out / f"{sc.name}_end_effector.png"))
-    (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
-    wrote(out / "metrics.json")
-    (out / "metrics.md").write_text(markdown(results, system, sc, dur))
-    wrote(out / "metrics.md")
+    for m in modes:
+        d = out if len(modes) == 1 else out / m
+        d.mkdir(parents=True, exist_ok=True)
+        traces, results = {}, {}
+        for c in controllers:
+            if m == "float":
+                tr = run_manipulator(system, sc, c, dur, plant, path, progress=progress)
+            else:
+                tr = run_arm(system, sc, c, m, dur, plant, path, engine=engine)
+            traces[c] = tr
+            results[c] = metrics(tr, system.axes)
+            e = results[c]["end_effector"]
+            log(
+                f"{m} {c}: end effector max {e['max_error_mm']:.4f} mm, std {e['std_error_mm']:.4f} mm "
+                f"(paper 0.11 / 0.04); {tr.meta['duration_s']:.3f} s simulated in {tr.meta['wall_s']:.2f} s"
+            )
+            wrote(tr.save(d / f"{sc.name}_{c}.npz"))
+            wrote(joints_figure(tr, [j.name for j in system.joints], d / f"{sc.name}_{c}_joints.png"))
+        wrote(end_effector_figure(traces, sc, d / f"{sc.name}_end_effector.png"))
+        (d / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
+        wrote(d / "metrics.json")
+        (d / "metrics.md").write_text(markdown(results, system, sc, dur, m))
+        wrote(d / "metrics.md")
+        by_mode[m], traces_by_mode[m] = results, traces
+    if len(modes) > 1:
+        table = modes_table(by_mode, traces_by_mode, system)
+        (out / "modes.json").write_text(json.dumps(table, indent=2) + "\n")
+        wrote(out / "modes.json")
+        (out / "modes.md").write_text(modes_markdown(table, system, sc, dur))
+        wrote(out / "modes.md")
     manifest = {
         "command": argv if argv is not None else sys.argv,
         "system": {"path": system.path, "sha256": hashlib.sha256(Path(system.path).read_bytes()).hexdigest()},
         "scenario": {"path": sc.path, "sha256": hashlib.sha256(Path(sc.path).read_bytes()).hexdigest()},
         "study": {
             "kind": "manipulator",
-            "modes": ["float"],
+            "modes": list(modes),
+            "engine": engine,
             "controllers": list(controllers),
             "cycles": sc.cycles,
             "duration_s": dur,
@@ -275,7 +309,101 @@ def run(
         "outputs": outputs,
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
-    return results
+    return by_mode if len(modes) > 1 else by_mode[modes[0]]
+
+
+#: the codes two bit-true modes must agree on, every recorded period: every integer per axis
+def _code_names(tr: Trace) -> list[str]:
+    return [k for k, u in tr.units.items() if u == "code"]
+
+
+def first_difference(a: Trace, b: Trace) -> dict | None:
+    """The first recorded period at which two bit-true traces differ in a code, as
+    {period, t_s, axis, signal, values}; None when every code of every axis is equal."""
+    names = _code_names(a)
+    if names != _code_names(b) or len(a.t) != len(b.t):
+        return {"period": None, "signal": "the traces record different signals or lengths"}
+    div = a.meta.get("record_div", 1)
+    best = None
+    for name in names:
+        x, y = a[name], b[name]
+        bad = np.flatnonzero(x != y)
+        if bad.size and (best is None or bad[0] < best[0]):
+            best = (int(bad[0]), name)
+    if best is None:
+        return None
+    i, name = best
+    base, _, axis = name.rpartition("_j")
+    return {"period": i * div, "t_s": float(a.t[i]), "axis": int(axis), "signal": base,
+            "values": [int(a[name][i]), int(b[name][i])]}  # fmt: skip
+
+
+def modes_table(by_mode: dict[str, dict], traces: dict[str, dict[str, Trace]], system: System) -> dict:
+    """modes.json: per mode and controller the metrics; per bit-true mode how far it is from
+    float (the end-effector error's and each joint's motor angle's largest difference, over the
+    recorded samples); with fixed and sil both, whether they agree in every code."""
+    table: dict = {"metrics": by_mode, "vs_float": {}, "fixed_equals_sil": None}
+    if "float" in traces:
+        for m, trs in traces.items():
+            if m == "float":
+                continue
+            table["vs_float"][m] = {}
+            for c, tr in trs.items():
+                fl = traces["float"][c]
+                table["vs_float"][m][c] = {
+                    "ee_error_max_diff_mm": float(np.max(np.abs(tr["ee_error"] - fl["ee_error"]))),
+                    "theta_max_diff_deg": [
+                        float(np.max(np.abs(tr[f"theta_j{k}"] - fl[f"theta_j{k}"]))) for k in range(1, system.axes + 1)
+                    ],
+                }
+    if "fixed" in traces and "sil" in traces:
+        table["fixed_equals_sil"] = {c: first_difference(traces["fixed"][c], traces["sil"][c]) is None
+                                     for c in traces["fixed"]}  # fmt: skip
+        table["first_difference"] = {c: first_difference(traces["fixed"][c], traces["sil"][c]) for c in traces["fixed"]}
+    return table
+
+
+def modes_markdown(table: dict, system: System, sc: trajectory.CuboidScenario, duration_s: float) -> str:
+    ms = table["metrics"]
+    ctrls = list(next(iter(ms.values())))
+    lines = [
+        "# The manipulator along the cuboid in every mode",
+        "",
+        f"System {system.path} ({system.axes} axes), scenario {sc.path}, {duration_s:.3f} s simulated. "
+        "fixed: the six-axis firmware model and one current-loop model per FPGA "
+        f"({', '.join('/'.join(system.joints[a].name for a in f) for f in system.fpgas)}); "
+        "sil: the firmware C for six axes and the same FPGA models.",
+        "",
+        "## End effector (mm): max / std / rms",
+        "",
+        "| controller | " + " | ".join(ms) + " |",
+        "|---|" + "---|" * len(ms),
+    ]
+    for c in ctrls:
+        cells = [f"{r[c]['end_effector']['max_error_mm']:.4f} / {r[c]['end_effector']['std_error_mm']:.4f} / "
+                 f"{r[c]['end_effector']['rms_error_mm']:.4f}" for r in ms.values()]  # fmt: skip
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    lines += ["", "## Joints: max position error (deg, motor side)", "",
+              "| controller | joint | " + " | ".join(ms) + " |", "|---|---|" + "---|" * len(ms)]  # fmt: skip
+    for c in ctrls:
+        for k, j in enumerate(system.joints):
+            cells = [f"{r[c]['joints'][k]['max_position_error_deg']:.4g}" for r in ms.values()]
+            lines.append(f"| {c} | J{k + 1} {j.name} | " + " | ".join(cells) + " |")
+    if table["vs_float"]:
+        lines += ["", "## Against the float reference (largest difference over the recorded samples)", "",
+                  "| mode | controller | end-effector error (mm) | motor angles J1..J6 (deg) |", "|---|---|---|---|"]  # fmt: skip
+        for m, rs in table["vs_float"].items():
+            for c, d in rs.items():
+                lines.append(f"| {m} | {c} | {d['ee_error_max_diff_mm']:.4g} | "
+                             + ", ".join(f"{x:.3g}" for x in d["theta_max_diff_deg"]) + " |")  # fmt: skip
+    if table["fixed_equals_sil"] is not None:
+        lines += ["", "## fixed == sil (every code of every axis, every recorded period)", ""]
+        for c, same in table["fixed_equals_sil"].items():
+            d = table["first_difference"][c]
+            lines.append(f"- {c}: " + ("equal" if same else f"DIFFER first at period {d['period']}, axis {d['axis']}, "
+                                         f"{d['signal']}: {d['values'][0]} (fixed) vs {d['values'][1]} (sil)"))  # fmt: skip
+    lines.append("")
+    return "\n".join(lines)
 
 
 def _versions() -> dict:

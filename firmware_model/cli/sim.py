@@ -44,17 +44,22 @@ def _check_sim_options(args) -> None:
 
 
 def _check_manipulator_options(args) -> None:
-    """What a manipulator run refuses: it runs the float reference of the six coupled axes,
-    its controllers one after the other in this process (one run is a few seconds)."""
+    """What a manipulator run refuses: it runs the six coupled axes in float and the bit-true
+    modes of sim.arm_loop, its controllers one after the other in this process."""
+    from firmware_model.sim.arm_loop import ARM_MODES
+
+    known = ("float", *ARM_MODES)
+    for m in args.mode:
+        if m not in known:
+            raise InputError("--mode", m, f"is not a manipulator mode (known: {', '.join(known)})")
     for flag, given in (
-        ("--mode", args.mode != ["float"]),
         ("--batch", args.batch != 1),
         ("--spread/--seed", bool(args.spread) or args.seed != 1),
         ("--gains/--continuous", args.gains != "spec" or args.continuous),
         ("--executor/--workers", args.executor != "process" or args.workers is not None),
     ):
         if given:
-            raise InputError(flag, "", f"is not for the manipulator scenario {args.scenario!r} (it runs --mode float)")
+            raise InputError(flag, "", f"is not for the manipulator scenario {args.scenario!r}")
 
 
 def cmd_manipulator(args) -> int:
@@ -75,6 +80,8 @@ def cmd_manipulator(args) -> int:
         duration_s=args.duration,
         progress=args.progress and sys.stderr.isatty(),
         argv=args.argv,
+        modes=args.mode,
+        engine=args.engine,
     )
     return 0
 

@@ -56,7 +56,7 @@ from firmware_model.spec.params import Params
 from firmware_model.spec.system import System
 
 #: the bit-true modes of the manipulator (float: sim.manipulator)
-ARM_MODES = ("fixed", "sil")
+ARM_MODES = ("fixed",)
 
 
 class ArmPlant(DrivePlant):
