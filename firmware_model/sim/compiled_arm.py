@@ -10,8 +10,10 @@ inner one, every state in arrays indexed by the axis.  What is traced is the sam
   the single-axis program on each axis's state -- tests/test_arm_loop.py checks it against the
   numpy reference, which steps each FPGA's ``mc_current_loop(axes=3)`` on its lanes;
 - the DSP: ``DspFirmwareModel._reference`` and ``_control`` traced once per coefficient set
-  (each axis runs its joint's runtime codes, baked into its program as the drive's kernel bakes
-  its one set), the axis's set chosen per axis;
+  with the coefficient codes loaded per axis (each axis runs its joint's runtime codes): the
+  blocks of any set, their codes made traced loads, give the same program, so one program
+  serves every axis; sets whose blocks branch otherwise (another ESO input) are traced each
+  with their codes baked in, as the drive's kernel bakes its one set, the axis's chosen per axis;
 - the plant and the arm: the float code of firmware_model.plant.drive (``sense_one``,
   ``apply_period_one``) and firmware_model.sim.manipulator (``couple``, ``joint_state``) called
   as they are; pinocchio's M^-1 and C q' + g between calls, every position period.
@@ -41,6 +43,7 @@ from firmware_model.compiled.kernel import (
 )
 from firmware_model.compiled.trace import Program, Sym, TraceError, lit
 from firmware_model.dsp._common import state_columns
+from firmware_model.mc_fix import FixFmt
 from firmware_model.plant import drive as plant_drive
 from firmware_model.sim import manipulator as manip
 from firmware_model.sim.compiled_loop import _Locals, _word, dsp_state, masked_step
@@ -49,6 +52,7 @@ from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
 #: the kernel's arguments after the tables and the state leaves
 ARGS = (
     "SET",  # (axes,) the coefficient set each axis runs
+    "KV",  # (sets, slots) each set's coefficient codes (no slots: the codes are in the programs)
     "X", "PRM", "IABC", "DUTY",  # plant states, parameter rows, sensed phase currents, duties
     "FO", "FW", "DW",  # per axis: FPGA outputs, FPGA state words, DSP loop-state words
     "IQA", "IQN",  # per axis: the FPGA's active iq_ref, the DSP's next
@@ -71,11 +75,36 @@ class ArmKernel:
     n_fo: int
     n_fw: int
     n_dw: int
+    kv: np.ndarray  # the KV argument
 
 
-def _dsp_set_lines(prog: Program, dsp: Any, g: int, layout) -> tuple[list[str], list[str], list[tuple[str, str]]]:
-    """Coefficient set ``g`` of ``dsp`` traced: (loads, the lines of a velocity period ending in
-    the new state's variables and iq_next, the loop-state words as (variable, kind))."""
+def coefficient_slots(blocks: dict) -> list[tuple[str, str]]:
+    """The (block prefix, attribute) of every coefficient code the DSP blocks hold: an int
+    attribute beside its format (``x`` and ``x_fmt``, as the blocks read them from the spec)."""
+    out = []
+    for prefix, blk in blocks.items():
+        for attr, v in vars(blk).items():
+            if (
+                isinstance(v, (int, np.integer))
+                and not isinstance(v, bool)
+                and isinstance(getattr(blk, f"{attr}_fmt", None), FixFmt)
+            ):
+                out.append((prefix, attr))
+    return out
+
+
+def _symbolic_blocks(prog: Program, blocks: dict, slots: list[tuple[str, str]]) -> dict:
+    """Copies of ``blocks`` whose coefficient codes are the traced loads ``kv{k}`` (KV[b, k])."""
+    out = {prefix: copy.copy(blk) for prefix, blk in blocks.items()}
+    for k, (prefix, attr) in enumerate(slots):
+        setattr(out[prefix], attr, Sym(prog, f"kv{k}", "i"))
+    return out
+
+
+def _dsp_set_lines(prog: Program, dsp: Any, blocks: dict, layout) -> tuple[list[str], list[str], list[tuple[str, str]]]:
+    """``dsp``'s velocity period with the block models ``blocks`` traced: (loads, the lines of
+    a velocity period ending in the new state's variables and iq_next, the loop-state words as
+    (variable, kind))."""
     primed = dsp_state(dsp)
     loads: list[str] = []
     sym = symbolic_state(primed, prog, layout, loads, "ds", "DL")
@@ -83,7 +112,7 @@ def _dsp_set_lines(prog: Program, dsp: Any, g: int, layout) -> tuple[list[str], 
     for name, v in sym["sc"].items():
         setattr(fw, name, v)
     fw.st = sym["st"]
-    fw._step = masked_step(fw, dsp._sets[g])
+    fw._step = masked_step(fw, blocks)
     words = [_word(sym["sc"][n], f"dsp.{n}") for n in SCALARS]
     for prefix, _ in BLOCK_STATES:
         words += [_word(c, f"dsp.{prefix}") for c in state_columns(sym["st"][prefix])]
@@ -125,7 +154,24 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     f_fw = [f"FW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(f_words)]
     # --- the DSP, one program per coefficient set ---
     d_layout = leaves(dsp_state(dsp))
-    sets = [_dsp_set_lines(prog, dsp, g, d_layout) for g in range(len(dsp._sets))]
+    # One program for every axis when the sets differ in their codes only: the codes are then
+    # traced as loads of the axis's row of KV (its set's codes), and every set's program is the
+    # same text.  Sets whose blocks branch otherwise (another ESO input) get a program each.
+    slots = coefficient_slots(dsp._sets[0])
+    kv = np.array([[getattr(blocks[p], attr) for p, attr in slots] for blocks in dsp._sets], np.int64)
+
+    def alone(blocks: dict) -> tuple:
+        q = Program()
+        lines = _dsp_set_lines(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
+        return lines, [t.tolist() for t in q.tables]
+
+    one = all(alone(blocks) == alone(dsp._sets[0]) for blocks in dsp._sets[1:])
+    if one:
+        sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[0], slots), d_layout)]
+    else:  # a program per set, each with its own codes baked in
+        slots, kv = [], np.zeros((len(dsp._sets), 0), np.int64)
+        sets = [_dsp_set_lines(prog, dsp, blocks, d_layout) for blocks in dsp._sets]
+    kv_loads = [f"kv{k} = KV[SET[b], {k}]" for k in range(len(slots))]
     d_loads, _, d_words = sets[0]
     d_dw = [f"DW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(d_words)]
     d_store = _Locals(d_layout, "ds").store_back("DL")
@@ -139,8 +185,8 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     n_fo, n_fw, n_dw = len(ports), len(f_words), len(d_words)
 
     ind = " " * 4
-    dsp_branches: list[str] = []
-    for g, (_, lines, _) in enumerate(sets):
+    dsp_branches: list[str] = list(sets[0][1]) if len(sets) == 1 else []
+    for g, (_, lines, _) in enumerate(sets if len(sets) > 1 else []):
         dsp_branches.append(("if" if g == 0 else "elif") + f" SET[b] == {g}:")
         dsp_branches += [ind + s for s in lines]
     rec_lines = ["REC[b, w, 0], REC[b, w, 1], REC[b, w, 2] = SENSE[b, 0], SENSE[b, 1], SENSE[b, 2]"]
@@ -172,6 +218,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
         2 * ind + "for b in range(nax):",
         *(3 * ind + s for s in [
             *d_loads,
+            *kv_loads,
             f"omega_in = min(max(FO[b, {k_omega}], w_min), w_max)",
             f"pos_in = FO[b, {k_pos}]",
             "th_ref_in, w_ref_in = REF[n, b], 0",
@@ -213,7 +260,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
             "",
         ]
     )
-    return ArmKernel(src, prog.tables, f_layout, d_layout, records, n_fo, n_fw, n_dw)
+    return ArmKernel(src, prog.tables, f_layout, d_layout, records, n_fo, n_fw, n_dw, kv)
 
 
 class CompiledArm:
@@ -249,7 +296,7 @@ class CompiledArm:
         records into the window arrays of ``out`` (REC, XS, IQREC, VAB)."""
         gear, offset, fric, th, v, tau_d, minv, h = arm.cpl
         self._fn(
-            *self.kernel.tables, *st["f"], *st["d"], st["SET"], arm.x, arm.prm, arm._i_abc, arm.duty,
+            *self.kernel.tables, *st["f"], *st["d"], st["SET"], self.kernel.kv, arm.x, arm.prm, arm._i_abc, arm.duty,
             st["FO"], st["FW"], st["DW"], st["IQA"], st["IQN"], ref, arm.load, out["REC"], out["XS"],
             out["IQREC"], out["VAB"], n0, n1, arm.adc_bits, float(arm.adc_fs), arm.enc_lsb, 1 << arm.enc_bits,
             w_fmt.min_code, w_fmt.max_code, arm.period, arm.pp.vdc_v, arm.pp.dead_time_s, arm.t_pwm,
