@@ -179,3 +179,26 @@ def test_the_command_writes_every_mode_side_by_side(tmp_path):
     assert (out / "fixed" / "manipulator_rcsmc.npz").exists() and (out / "float" / "metrics.json").exists()
     assert "| rcsmc |" in (out / "modes.md").read_text()
     assert len(table["vs_float"]["fixed"]["rcsmc"]["theta_max_diff_deg"]) == 6
+
+
+def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario, monkeypatch):
+    """Axis 3 with the aligned ESO input (its blocks take another branch): the kernel traces two
+    programs, and still equals the numpy reference every period."""
+    from firmware_model.dsp._common import retuned
+    from firmware_model.sim import compiled_arm
+
+    orig = arm_loop.arm_dsp
+
+    def aligned(mode, params):
+        p = list(params)
+        p[2] = retuned(p[2], {"eso_input": 1})
+        return orig(mode, tuple(p))
+
+    monkeypatch.setattr(arm_loop, "arm_dsp", aligned)
+    a = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1, engine="compiled")
+    b = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1, engine="numpy")
+    assert first_difference(a, b) is None
+    loops = [lp for lp in compiled_arm._LOOPS.values() if lp.kernel.prog_of.max() == 1]
+    assert loops and loops[0].kernel.prog_of.tolist() == [0, 0, 1, 0, 0, 0]
+    assert "elif PROG[SET[b]] == 1:" in loops[0].kernel.source
+    assert np.any(a["dsp.eso.u_j3"] != 0)  # the aligned input's state moves on axis 3

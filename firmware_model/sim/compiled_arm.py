@@ -12,8 +12,8 @@ inner one, every state in arrays indexed by the axis.  What is traced is the sam
 - the DSP: ``DspFirmwareModel._reference`` and ``_control`` traced once per coefficient set
   with the coefficient codes loaded per axis (each axis runs its joint's runtime codes): the
   blocks of any set, their codes made traced loads, give the same program, so one program
-  serves every axis; sets whose blocks branch otherwise (another ESO input) are traced each
-  with their codes baked in, as the drive's kernel bakes its one set, the axis's chosen per axis;
+  serves every axis; sets whose blocks branch otherwise (another ESO input) get one program per
+  distinct branching, chosen per axis;
 - the plant and the arm: the float code of firmware_model.plant.drive (``sense_one``,
   ``apply_period_one``) and firmware_model.sim.manipulator (``couple``, ``joint_state``) called
   as they are; pinocchio's M^-1 and C q' + g between calls, every position period.
@@ -52,7 +52,8 @@ from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
 #: the kernel's arguments after the tables and the state leaves
 ARGS = (
     "SET",  # (axes,) the coefficient set each axis runs
-    "KV",  # (sets, slots) each set's coefficient codes (no slots: the codes are in the programs)
+    "KV",  # (sets, slots) each set's coefficient codes
+    "PROG",  # (sets,) the program each set runs
     "X", "PRM", "IABC", "DUTY",  # plant states, parameter rows, sensed phase currents, duties
     "FO", "FW", "DW",  # per axis: FPGA outputs, FPGA state words, DSP loop-state words
     "IQA", "IQN",  # per axis: the FPGA's active iq_ref, the DSP's next
@@ -76,6 +77,7 @@ class ArmKernel:
     n_fw: int
     n_dw: int
     kv: np.ndarray  # the KV argument
+    prog_of: np.ndarray  # the PROG argument
 
 
 def coefficient_slots(blocks: dict) -> list[tuple[str, str]]:
@@ -154,9 +156,9 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     f_fw = [f"FW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(f_words)]
     # --- the DSP, one program per coefficient set ---
     d_layout = leaves(dsp_state(dsp))
-    # One program for every axis when the sets differ in their codes only: the codes are then
-    # traced as loads of the axis's row of KV (its set's codes), and every set's program is the
-    # same text.  Sets whose blocks branch otherwise (another ESO input) get a program each.
+    # The coefficient codes are traced as loads of the axis's set's row of KV, so the blocks of
+    # every set give the same program unless they branch otherwise (another ESO input): one
+    # program per distinct text, PROG[set] choosing it.
     slots = coefficient_slots(dsp._sets[0])
     kv = np.array([[getattr(blocks[p], attr) for p, attr in slots] for blocks in dsp._sets], np.int64)
 
@@ -165,12 +167,15 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
         lines = _dsp_set_lines(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
         return lines, [t.tolist() for t in q.tables]
 
-    one = all(alone(blocks) == alone(dsp._sets[0]) for blocks in dsp._sets[1:])
-    if one:
-        sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[0], slots), d_layout)]
-    else:  # a program per set, each with its own codes baked in
-        slots, kv = [], np.zeros((len(dsp._sets), 0), np.int64)
-        sets = [_dsp_set_lines(prog, dsp, blocks, d_layout) for blocks in dsp._sets]
+    texts: list[tuple] = []
+    prog_of = []
+    for blocks in dsp._sets:
+        t = alone(blocks)
+        if t not in texts:
+            texts.append(t)
+        prog_of.append(texts.index(t))
+    first = [prog_of.index(i) for i in range(len(texts))]  # a set of each program
+    sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[g], slots), d_layout) for g in first]
     kv_loads = [f"kv{k} = KV[SET[b], {k}]" for k in range(len(slots))]
     d_loads, _, d_words = sets[0]
     d_dw = [f"DW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(d_words)]
@@ -187,7 +192,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     ind = " " * 4
     dsp_branches: list[str] = list(sets[0][1]) if len(sets) == 1 else []
     for g, (_, lines, _) in enumerate(sets if len(sets) > 1 else []):
-        dsp_branches.append(("if" if g == 0 else "elif") + f" SET[b] == {g}:")
+        dsp_branches.append(("if" if g == 0 else "elif") + f" PROG[SET[b]] == {g}:")
         dsp_branches += [ind + s for s in lines]
     rec_lines = ["REC[b, w, 0], REC[b, w, 1], REC[b, w, 2] = SENSE[b, 0], SENSE[b, 1], SENSE[b, 2]"]
     rec_lines += [f"REC[b, w, {3 + k}] = FO[b, {k}]" for k in range(n_fo)]
@@ -260,7 +265,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
             "",
         ]
     )
-    return ArmKernel(src, prog.tables, f_layout, d_layout, records, n_fo, n_fw, n_dw, kv)
+    return ArmKernel(src, prog.tables, f_layout, d_layout, records, n_fo, n_fw, n_dw, kv, np.array(prog_of, np.int64))
 
 
 class CompiledArm:
@@ -296,7 +301,7 @@ class CompiledArm:
         records into the window arrays of ``out`` (REC, XS, IQREC, VAB)."""
         gear, offset, fric, th, v, tau_d, minv, h = arm.cpl
         self._fn(
-            *self.kernel.tables, *st["f"], *st["d"], st["SET"], self.kernel.kv, arm.x, arm.prm, arm._i_abc, arm.duty,
+            *self.kernel.tables, *st["f"], *st["d"], st["SET"], self.kernel.kv, self.kernel.prog_of, arm.x, arm.prm, arm._i_abc, arm.duty,
             st["FO"], st["FW"], st["DW"], st["IQA"], st["IQN"], ref, arm.load, out["REC"], out["XS"],
             out["IQREC"], out["VAB"], n0, n1, arm.adc_bits, float(arm.adc_fs), arm.enc_lsb, 1 << arm.enc_bits,
             w_fmt.min_code, w_fmt.max_code, arm.period, arm.pp.vdc_v, arm.pp.dead_time_s, arm.t_pwm,
