@@ -3,13 +3,13 @@
 
 What it declares, each from its one definition:
 
-* every entry of the parameter table (``param_write``'s, ``mc_fw_t.param[k]`` in
+* every entry of axis 0's parameter table (``param_write``'s, ``mc_fw_t.axis[0].param[k]`` in
   :data:`~firmware_model.spec.params.COEFFICIENTS` order) as a CHARACTERISTIC: an int64 code with
   a LINEAR COMPU_METHOD ``physical = code * 2**-F`` of its ``(S,I,F)`` format, the coefficient's
   unit, and limits the format's code range (the FPGA's entries READ_ONLY: the FPGA takes its codes
   from ``mc_params_pkg``; the table only stores them);
 * every word of the outer-loop state (:func:`~firmware_model.sim.firmware.loop_state_signals`,
-  the ``mc_fw_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
+  axis 0's ``mc_fw_axis_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
   conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event;
 * the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node) with the
   velocity-loop and current-loop EVENTs at the spec's rates, and the commands the board's slave
@@ -26,6 +26,9 @@ fills address and type from the ELF's DWARF, in its strict update mode (a symbol
 is an error, not a zero address).  ADDR_EPK has no SYMBOL_LINK in A2L: it is the ELF's symbol
 ``mc_fw_epk`` (``nm``), and the image's bytes there must be the spec's EPK (an image of another
 build is refused).  The result must pass ``a2ltool --check --strict``.
+
+Axis 0 only: the board image is the committed one-axis build, and the protocol and XCP's
+calibration range address axis 0 (``dsp_c/include/mc_fw.h``).
 """
 
 from __future__ import annotations
@@ -43,7 +46,14 @@ from pathlib import Path
 from firmware_model.build import identity
 from firmware_model.inputs import InputError
 from firmware_model.mc_fix import FixFmt
-from firmware_model.sim.firmware import BOARD_SYMBOL, EPK_SYMBOL, board_epk, board_symbol_address, loop_state_signals
+from firmware_model.sim.firmware import (
+    BOARD_SYMBOL,
+    EPK_SYMBOL,
+    board_axis_symbol,
+    board_epk,
+    board_symbol_address,
+    loop_state_signals,
+)
 from firmware_model.spec.params import Params
 
 from .protocol import PROTO
@@ -72,7 +82,7 @@ class A2lObject:
     """One CHARACTERISTIC or MEASUREMENT: its name, the C object it links to, its conversion."""
 
     name: str
-    symbol: str  # member path in the image (mc_fw_board.param[3], mc_fw_board.eso.z1)
+    symbol: str  # member path in the image (mc_fw_board.axis[0].param[3], mc_fw_board.axis[0].eso.z1)
     fmt: FixFmt | None  # None: an integer shown as is (IDENTICAL)
     lo: int  # code range (limits: lo * 2**-F .. hi * 2**-F)
     hi: int
@@ -102,13 +112,14 @@ def _num(x: float) -> str:
 
 
 def characteristics(params: Params) -> list[A2lObject]:
-    """The parameter table, in its order (index k at ``mc_fw_board.param[k]``)."""
+    """Axis 0's parameter table, in its order (index k at ``mc_fw_board.axis[0].param[k]``): the
+    protocol's and XCP's one axis."""
     out = []
     for k, c in enumerate(params.coefs.values()):
         out.append(
             A2lObject(
                 c.name,
-                f"{BOARD_SYMBOL}.param[{k}]",
+                f"{board_axis_symbol(0)}.param[{k}]",
                 c.fmt,
                 c.fmt.min_code,
                 c.fmt.max_code,
@@ -121,7 +132,7 @@ def characteristics(params: Params) -> list[A2lObject]:
 
 
 def measurements(params: Params) -> list[A2lObject]:
-    """The outer-loop state words, in ``mc_fw_loop_state`` order."""
+    """Axis 0's outer-loop state words, in ``mc_fw_loop_state`` order."""
     ratio = params.derived.position_per_velocity_ratio
     ranges = {"sat": (-1, 1), "pos_div": (0, ratio - 1)}
     out = []
@@ -136,7 +147,7 @@ def measurements(params: Params) -> list[A2lObject]:
             out.append(
                 A2lObject(
                     name,
-                    f"{BOARD_SYMBOL}.{name}",
+                    f"{board_axis_symbol(0)}.{name}",
                     None,
                     lo,
                     hi,
@@ -151,7 +162,7 @@ def measurements(params: Params) -> list[A2lObject]:
         out.append(
             A2lObject(
                 name,
-                f"{BOARD_SYMBOL}.{name}",
+                f"{board_axis_symbol(0)}.{name}",
                 sig.fmt,
                 sig.fmt.min_code,
                 sig.fmt.max_code,

@@ -551,11 +551,9 @@ def xcp_cal(tmp_path):
 
     with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
-        off = _offsets(["mc_fw_board.coefs", "mc_fw_board.motion"], tmp_path)
-        coefs = (
-            board_symbol_address(elf) + off["mc_fw_board.coefs"],
-            off["mc_fw_board.motion"] - off["mc_fw_board.coefs"],
-        )
+        links = ["mc_fw_board.axis[0].coefs", "mc_fw_board.axis[0].motion"]
+        off = _offsets(links, tmp_path)
+        coefs = (board_symbol_address(elf) + off[links[0]], off[links[1]] - off[links[0]])
         res = xm.connect()
         assert res.resource.calpag is True
         yield params, xm, host, board, addr, coefs

@@ -36,7 +36,7 @@ def test_check_detects_stale_and_gen_rewrites_only_changes(tmp_path, capsys):
     assert cli.main(["gen", "--root", str(tmp_path)]) == 0
     assert cli.main(["gen", "--check", "--root", str(tmp_path)]) == 0
     assert cli.main(["gen", "--root", str(tmp_path)]) == 0
-    assert capsys.readouterr().out.count("unchanged: ") == 2
+    assert capsys.readouterr().out.count("unchanged: ") == 3
     # a changed spec makes both files stale
     spec = tmp_path / "drive.toml"
     spec.write_text(default_spec_path().read_text().replace("c1 = 15000.0", "c1 = 16000.0"))

@@ -1,8 +1,9 @@
 /*
  * mc_fw_board.c -- the firmware linked as a board's image: one mc_fw_t at a fixed address,
  * the global mc_fw_board, so that a calibration tool reaches the parameter table
- * (mc_fw_board.param[k], MC_PROTO_PARAMS order) and the outer-loop state (mc_fw_board.theta_ref,
- * ..., mc_fw_board.eso.z2: the words of mc_fw_loop_state) by address.  hilkit a2l fills the A2L's
+ * (mc_fw_board.axis[a].param[k], MC_PROTO_PARAMS order) and the outer-loop state
+ * (mc_fw_board.axis[a].theta_ref, ..., mc_fw_board.axis[a].eso.z2: the words of mc_fw_loop_state)
+ * by address.  hilkit a2l fills the A2L's
  * addresses from the DWARF of this image (hil/a2l.py), and its ADDR_EPK from the image's symbol
  * mc_fw_epk (the firmware's EPK, a constant of mc_fw.c, which every image links).
  *
@@ -44,8 +45,9 @@ void mc_fw_hal_reset(void *hal)
 
 int main(void)
 {
+    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, iq_ref[MC_AXES];
     mc_fw_init(&mc_fw_board, NULL, MC_PROTO_NODE_DEFAULT, MC_FW_BOARD_SAMPLE_HZ);
     mc_fw_board_t_us += 1000000u / MC_FW_BOARD_SAMPLE_HZ;
-    (void)mc_fw_control_step(&mc_fw_board, 0, 0);
-    return mc_fw_board.motion == 0u ? 0 : 1;
+    mc_fw_control_step(&mc_fw_board, theta, omega, iq_ref);
+    return mc_fw_board.axis[0].motion == 0u ? 0 : 1;
 }

@@ -155,6 +155,19 @@ int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega
 uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
 int32_t mc_fw_emu_param_write(mc_fw_emu_t *e, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes);
 uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out);
+uint32_t mc_fw_emu_axis_coefs(const mc_fw_emu_t *e, uint32_t axis, int64_t *out);
+uint32_t mc_fw_emu_axes(void);
+void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, int64_t *iq_ref);
+int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
+                                    int64_t target);
+int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis);
+int32_t mc_fw_emu_axis_set_reference(mc_fw_emu_t *e, uint32_t axis, int64_t theta_ref, int64_t omega_ref);
+void mc_fw_emu_set_reference_axes(mc_fw_emu_t *e, const int64_t *theta_ref, const int64_t *omega_ref, int32_t *err);
+int32_t mc_fw_emu_axis_param_write(mc_fw_emu_t *e, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
+                                   const int64_t *codes);
+uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
+uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words);
+void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out);
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
                       int64_t *iq_ref);
 void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
@@ -202,10 +215,16 @@ void mc_fw_emu_rx_can(mc_fw_emu_t *e, uint32_t id, const mc_proto_byte_t *d, uin
     mc_fw_rx_can(&e->fw, id, d, dlc);
 }
 
+/* one period with axis 0 measured (the protocol's one axis); any other axis of the build at
+ * rest (theta 0, omega 0) */
 int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega)
 {
+    int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, iq[MC_AXES];
+    th[0] = theta;
+    w[0] = omega;
     e->t_us = t_us;
-    return mc_fw_control_step(&e->fw, theta, omega);
+    mc_fw_control_step(&e->fw, th, w, iq);
+    return iq[0];
 }
 
 uint32_t mc_fw_emu_take_uart(mc_fw_emu_t *e, mc_proto_byte_t *out, uint32_t max)
@@ -258,7 +277,7 @@ void mc_fw_emu_read_params(const mc_fw_emu_t *e, int64_t *out)
 {
     uint32_t k;
     for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
-        out[k] = e->fw.param[k];
+        out[k] = e->fw.axis[0].param[k];
     }
 }
 
@@ -312,40 +331,124 @@ uint32_t mc_fw_emu_build_hash32(void)
     return MC_PARAMS_BUILD_HASH32;
 }
 
+/* the one-axis forms act on axis 0 (hil/emulator.py, DspFirmwareC, compiled_loop.py) */
 int32_t mc_fw_emu_motion_start(mc_fw_emu_t *e, uint32_t mode, uint32_t controller, int64_t target)
 {
-    return mc_fw_motion_start(&e->fw, mode, controller, target);
+    return mc_fw_motion_start(&e->fw, 0u, mode, controller, target);
 }
 
 void mc_fw_emu_motion_stop(mc_fw_emu_t *e)
 {
-    mc_fw_motion_stop(&e->fw);
+    (void)mc_fw_motion_stop(&e->fw, 0u);
 }
 
 int32_t mc_fw_emu_set_reference(mc_fw_emu_t *e, int64_t theta_ref, int64_t omega_ref)
 {
-    return mc_fw_set_reference(&e->fw, theta_ref, omega_ref);
+    return mc_fw_set_reference(&e->fw, 0u, theta_ref, omega_ref);
 }
 
 uint32_t mc_fw_emu_loop_state(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words)
 {
-    return mc_fw_loop_state(&e->fw, words, max_words);
+    return mc_fw_loop_state(&e->fw, 0u, words, max_words);
 }
 
 int32_t mc_fw_emu_param_write(mc_fw_emu_t *e, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
 {
-    return mc_fw_param_write(&e->fw, hash, first, count, codes);
+    return mc_fw_param_write(&e->fw, 0u, hash, first, count, codes);
 }
 
-/** The running coefficient set (mc_fw_t.coefs) as MC_DSP_N_COEFS int64 words, field order;
- * returns the word count. */
-uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out)
+/** The running coefficient set of axis (mc_fw_axis_t.coefs) as MC_DSP_N_COEFS int64 words,
+ * field order; returns the word count, 0 for no such axis. */
+uint32_t mc_fw_emu_axis_coefs(const mc_fw_emu_t *e, uint32_t axis, int64_t *out)
 {
     uint32_t k = 0;
-#define MC_FW_EMU_COEF(NAME, field) out[k++] = e->fw.coefs.field;
+    if (axis >= MC_AXES) {
+        return 0;
+    }
+#define MC_FW_EMU_COEF(NAME, field) out[k++] = e->fw.axis[axis].coefs.field;
     MC_DSP_COEFS(MC_FW_EMU_COEF)
 #undef MC_FW_EMU_COEF
     return k;
+}
+
+uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out)
+{
+    return mc_fw_emu_axis_coefs(e, 0u, out);
+}
+
+/* --- every axis of one board (SIL of a system: DspFirmwareAxesC) ------------------------------
+ * theta, omega, iq_ref: MC_AXES codes, axis order; words: axis a's loop state at
+ * a * max_words; out (params): axis a's table at a * MC_PROTO_N_PARAMS. */
+
+uint32_t mc_fw_emu_axes(void)
+{
+    return MC_AXES;
+}
+
+void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, int64_t *iq_ref)
+{
+    e->t_us = t_us;
+    mc_fw_control_step(&e->fw, theta, omega, iq_ref);
+}
+
+int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
+                                    int64_t target)
+{
+    return mc_fw_motion_start(&e->fw, axis, mode, controller, target);
+}
+
+int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis)
+{
+    return mc_fw_motion_stop(&e->fw, axis);
+}
+
+int32_t mc_fw_emu_axis_set_reference(mc_fw_emu_t *e, uint32_t axis, int64_t theta_ref, int64_t omega_ref)
+{
+    return mc_fw_set_reference(&e->fw, axis, theta_ref, omega_ref);
+}
+
+/** mc_fw_set_reference of every axis: err[a] per axis. */
+void mc_fw_emu_set_reference_axes(mc_fw_emu_t *e, const int64_t *theta_ref, const int64_t *omega_ref, int32_t *err)
+{
+    uint32_t a;
+    for (a = 0; a < MC_AXES; a++) {
+        err[a] = mc_fw_set_reference(&e->fw, a, theta_ref[a], omega_ref[a]);
+    }
+}
+
+int32_t mc_fw_emu_axis_param_write(mc_fw_emu_t *e, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
+                                   const int64_t *codes)
+{
+    return mc_fw_param_write(&e->fw, axis, hash, first, count, codes);
+}
+
+/** Every axis's loop state; returns the words per axis (0: max_words too small). */
+uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words)
+{
+    uint32_t a, m = 0;
+    for (a = 0; a < MC_AXES; a++) {
+        m = mc_fw_loop_state(&e->fw, a, words + (size_t)a * max_words, max_words);
+        if (m == 0u) {
+            return 0;
+        }
+    }
+    return m;
+}
+
+uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words)
+{
+    return mc_fw_loop_state(&e->fw, axis, words, max_words);
+}
+
+/** Every axis's parameter table. */
+void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out)
+{
+    uint32_t a, k;
+    for (a = 0; a < MC_AXES; a++) {
+        for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
+            out[(size_t)a * MC_PROTO_N_PARAMS + k] = e->fw.axis[a].param[k];
+        }
+    }
 }
 
 /* Batched forms over an array of n boards (one ctypes call per step of a batch, not per
@@ -366,7 +469,7 @@ void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_
 {
     uint32_t i;
     for (i = 0; i < n; i++) {
-        err[i] = mc_fw_set_reference(&e[i].fw, theta_ref[i], omega_ref[i]);
+        err[i] = mc_fw_set_reference(&e[i].fw, 0u, theta_ref[i], omega_ref[i]);
     }
 }
 
@@ -374,7 +477,7 @@ uint32_t mc_fw_emu_loop_state_n(const mc_fw_emu_t *e, uint32_t n, int64_t *words
 {
     uint32_t i, m = 0;
     for (i = 0; i < n; i++) {
-        m = mc_fw_loop_state(&e[i].fw, words + (size_t)i * max_words, max_words);
+        m = mc_fw_loop_state(&e[i].fw, 0u, words + (size_t)i * max_words, max_words);
         if (m == 0u) {
             return 0;
         }

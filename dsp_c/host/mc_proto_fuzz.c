@@ -120,7 +120,10 @@ int main(int argc, char **argv)
                 omega = omega > INT32_MAX ? 0 : (omega < -INT32_MAX ? 0 : omega); /* valid omega codes */
                 theta += omega >> 12;
                 theta = theta > INT64_C(0xFFFFFFFF) || theta < -INT64_C(0xFFFFFFFF) ? 0 : theta; /* position */
-                (void)mc_fw_control_step(&fw, theta, omega);
+                int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, iq[MC_AXES];
+                th[0] = theta;
+                w[0] = omega;
+                mc_fw_control_step(&fw, th, w, iq);
             }
         }
     }

@@ -1,7 +1,21 @@
 /*
- * mc_fw.h -- the bench firmware of one axis: protocol handler, parameter table, triggered
- * capture into a RAM ring, event log, and the outer loops (position PI, RCSMC / CSMC / PI
- * velocity controller, ESO) calling the mc_* DSP blocks.
+ * mc_fw.h -- the bench firmware of MC_AXES axes: protocol handler, parameter tables, triggered
+ * capture into a RAM ring, event log, and per axis the outer loops (position PI, RCSMC / CSMC /
+ * PI velocity controller, ESO) calling the mc_* DSP blocks.
+ *
+ * Axes: MC_AXES (1 .. 6) and each axis's power-on parameter table come from the generated
+ * mc_axes.h (hilkit gen: one axis for a drive spec, one per joint for a system spec; every axis
+ * of one build hash, MC_PARAMS_BUILD_HASH32, checked at compile time).  Each axis has its own
+ * mc_fw_axis_t: parameter table, coefficient set, motion, references and block states; axes
+ * share no state.  mc_fw_control_step takes MC_AXES positions and speeds and returns MC_AXES
+ * current references; per axis, in order 0 .. MC_AXES-1, its position loop (every
+ * MC_POSITION_PER_VELOCITY-th period of its own motion) and its velocity controller and ESO.
+ * The motion, parameter and loop-state functions take an axis index (outside 0 .. MC_AXES-1:
+ * MC_PROTO_ERR_BAD_ARGUMENT, nothing changed).
+ *   The bench protocol (mc_proto, hil/protocol.toml) and XCP still address one axis: every
+ * command -- identify, status, param_read / param_write, motion_start / motion_stop, the
+ * capture channels -- and the XCP calibration range act on axis 0 (reset is refused while any
+ * axis moves).  Axis addressing in the protocol is a later step.
  *
  * Everything lives in one mc_fw_t the caller owns (no malloc, no globals); the board
  * reaches the outside world only through the HAL seam of mc_fw_hal.h (bytes out on RS485,
@@ -12,14 +26,14 @@
  * On the emulated board (dsp_c/host/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
  * owns simulated time.
  *
- * Parameters: the table param[] holds every coefficient code (mc_params.h, order of
- * mc_proto_defs.h MC_PROTO_PARAMS), the spec's at power-on.  A write (the param_write
+ * Parameters: each axis's table param[] holds every coefficient code (mc_params.h, order of
+ * mc_proto_defs.h MC_PROTO_PARAMS), its joint's (mc_axes.h) at power-on.  A write (the param_write
  * command, mc_fw_param_write) is checked -- build hash, table range, no motion running, every
  * code inside its format, all or nothing -- and an accepted one is applied at once to
- * coefs, the mc_dsp_coefs_t the DSP blocks read every step: the next motion runs with the
- * written gains.  Formats stay compile-time (MC_<NAME>_FMT, the datapath contract), so any
+ * coefs, the axis's mc_dsp_coefs_t its DSP blocks read every step: the next motion runs with
+ * the written gains.  Formats stay compile-time (MC_<NAME>_FMT, the datapath contract), so any
  * in-format code keeps every intermediate within 63 bits.  Writes stay refused during a
- * motion: a set changed between steps of a running loop would need bumpless transfer of the
+ * motion of that axis: a set changed between steps of a running loop would need bumpless transfer of the
  * integrators (and a shadow/active copy against a torn set); not needed for a bench retune.
  *   Read-only in effect (stored and read back, applied by nothing on the DSP): the FPGA
  * coefficients (target fpga: pwm_period, dead_time, adc_offset, adc_scale, cur_kp,
@@ -65,6 +79,14 @@
 #include "mc_vel_pi.h"
 #include "mc_xcp.h"
 
+/* The axis count and each axis's parameter table: the generated mc_axes.h; a build of another
+ * system names its own with -DMC_AXES_HEADER="<path>" (firmware_model.build.axes renders it). */
+#ifdef MC_AXES_HEADER
+#include MC_AXES_HEADER
+#else
+#include "mc_axes.h"
+#endif
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -103,6 +125,25 @@ typedef struct {
     int32_t arg;
 } mc_fw_log_t;
 
+/** One axis of the DSP: its parameter table, the coefficient set its loops run with, its motion
+ * and its outer-loop state.  Axes share nothing but the protocol and the capture (mc_fw_t). */
+typedef struct {
+    /* parameters */
+    int64_t param[MC_PROTO_N_PARAMS];
+    mc_dsp_coefs_t coefs; /**< what the DSP blocks run with: the dsp codes of param[] */
+
+    /* motion and outer loops */
+    uint32_t motion;     /**< 0 off, 1 position step, 2 velocity step */
+    uint32_t controller; /**< 0 rcsmc, 1 csmc, 2 pi */
+    uint32_t pos_div;
+    int64_t theta_ref, omega_ref, theta, omega, iq_ref, sat;
+    mc_pos_pi_t pos;
+    mc_rcsmc_t rcsmc;
+    mc_csmc_t csmc;
+    mc_vel_pi_t vel_pi;
+    mc_eso_t eso;
+} mc_fw_axis_t;
+
 typedef struct {
     void *hal;    /**< passed to every mc_fw_hal_* call */
     uint32_t node;
@@ -120,22 +161,10 @@ typedef struct {
     uint64_t last_t_us;
     uint32_t reset_requested; /**< the reset command was accepted: restart after its answer */
 
-    /* parameters */
-    int64_t param[MC_PROTO_N_PARAMS];
-    mc_dsp_coefs_t coefs; /**< what the DSP blocks run with: the dsp codes of param[] */
+    /* the axes, 0 .. MC_AXES-1 (mc_axes.h), stepped in that order */
+    mc_fw_axis_t axis[MC_AXES];
 
-    /* motion and outer loops */
-    uint32_t motion;     /**< 0 off, 1 position step, 2 velocity step */
-    uint32_t controller; /**< 0 rcsmc, 1 csmc, 2 pi */
-    uint32_t pos_div;
-    int64_t theta_ref, omega_ref, theta, omega, iq_ref, sat;
-    mc_pos_pi_t pos;
-    mc_rcsmc_t rcsmc;
-    mc_csmc_t csmc;
-    mc_vel_pi_t vel_pi;
-    mc_eso_t eso;
-
-    /* capture */
+    /* capture (of axis 0) */
     uint32_t cap_state; /**< 0 idle, 1 armed, 2 triggered, 3 done */
     uint32_t cap_ch[MC_PROTO_N_CHANNELS];
     uint32_t cap_n_ch, cap_trig_ch, cap_edge, cap_decimation, cap_dec_count;
@@ -157,7 +186,7 @@ typedef struct {
     mc_xcp_t xcp;
 } mc_fw_t;
 
-/** Power-on state: default parameter table, loops off, capture idle, a boot log entry. */
+/** Power-on state: every axis's table from mc_axes.h, loops off, capture idle, a boot log entry. */
 void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz);
 /** Attach the bootloader (after mc_boot_init): flash commands, the running image in identify. */
 void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot);
@@ -171,15 +200,17 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
  * an XCP command (MC_PROTO_XCP_CAN_ID_MASTER_BASE + node, answered on ..._SLAVE_BASE + node);
  * frames on other ids are ignored. */
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
-/** One velocity-loop period: theta (MC_FMT_POSITION) and omega (MC_FMT_OMEGA) measured;
- * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture. */
-int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
-/** Write codes[0 .. count-1] to parameters first .. (the core of the param_write command):
- * returns 0 (written and applied to coefs), or MC_PROTO_ERR_HASH_MISMATCH (hash is not
- * MC_PARAMS_BUILD_HASH32), _BAD_ARGUMENT (outside the table), _BUSY (a motion runs), _RANGE
- * (a code outside its format); nothing changed on an error.  codes is read only on success
- * of the first three checks. */
-int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes);
+/** One velocity-loop period of every axis: theta[a] (MC_FMT_POSITION) and omega[a]
+ * (MC_FMT_OMEGA) measured on axis a, a = 0 .. MC_AXES-1; writes iq_ref[a] (MC_FMT_IQ_REF) for
+ * its current loop; then runs the capture. */
+void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, int64_t *iq_ref);
+/** Write codes[0 .. count-1] to parameters first .. of axis (the core of the param_write
+ * command): returns 0 (written and applied to the axis's coefs), or MC_PROTO_ERR_BAD_ARGUMENT
+ * (no such axis), _HASH_MISMATCH (hash is not MC_PARAMS_BUILD_HASH32), _BAD_ARGUMENT (outside
+ * the table), _BUSY (a motion of the axis runs), _RANGE (a code outside its format), checked in
+ * that order; nothing changed on an error.  codes is read only on success of the first checks. */
+int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
+                          const int64_t *codes);
 /** Handle one raw packet from link (exposed for the fuzz runner). */
 void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n);
 
@@ -188,37 +219,40 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
 /** mc_fw_motion_start modes (the motion_start request's mode byte). */
 #define MC_FW_MODE_POSITION 0u /**< step of theta_ref; the position PI makes omega_ref */
 #define MC_FW_MODE_VELOCITY 1u /**< step of omega_ref */
-/** mc_fw_motion_start controllers (the request's controller byte, mc_fw_t.controller). */
+/** mc_fw_motion_start controllers (the request's controller byte, mc_fw_axis_t.controller). */
 #define MC_FW_CTRL_RCSMC 0u
 #define MC_FW_CTRL_CSMC 1u
 #define MC_FW_CTRL_PI 2u
 
 /** int64 words of a struct made only of int64_t fields (sizeof counts chars: 16-bit on C28x). */
 #define MC_FW_WORDS(type) ((uint32_t)(sizeof(type) / sizeof(int64_t)))
-/** Words written by mc_fw_loop_state: 7 scalars, then the block states. */
+/** Words written by mc_fw_loop_state per axis: 7 scalars, then the block states. */
 #define MC_FW_LOOP_STATE_WORDS                                                                    \
     (7u + MC_FW_WORDS(mc_pos_pi_t) + MC_FW_WORDS(mc_rcsmc_t) + MC_FW_WORDS(mc_csmc_t) +           \
      MC_FW_WORDS(mc_vel_pi_t) + MC_FW_WORDS(mc_eso_t))
 
-/** Start a motion (the core of the motion_start command): mode MC_FW_MODE_*, controller
- * MC_FW_CTRL_*, target in MC_FMT_POSITION (position) or MC_FMT_OMEGA (velocity, |target| <=
- * max code so that -target exists).  Resets every loop state; position: theta_ref = target,
- * omega_ref = 0 until the position PI runs; velocity: omega_ref = target, theta_ref = the last
- * measured theta.  Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (nothing changed). */
-int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t mode, uint32_t controller, int64_t target);
-/** Stop the motion (the motion_stop command): loops reset, iq_ref 0 from now on. */
-void mc_fw_motion_stop(mc_fw_t *fw);
-/** A streamed set-point during a running motion, without a loop reset (the controllers see a
- * reference change, with its feed-forward): position mode takes theta_ref, velocity mode
- * omega_ref; the other is ignored but must be valid too.  Returns 0; MC_PROTO_ERR_NOT_READY
- * when no motion runs, MC_PROTO_ERR_RANGE when theta_ref is outside MC_FMT_POSITION or
- * |omega_ref| > max code of MC_FMT_OMEGA; the references are unchanged on an error. */
-int32_t mc_fw_set_reference(mc_fw_t *fw, int64_t theta_ref, int64_t omega_ref);
-/** The outer-loop state as MC_FW_LOOP_STATE_WORDS int64 words: theta_ref, omega_ref, theta,
- * omega, iq_ref, sat, pos_div, then the words of pos, rcsmc, csmc, vel_pi, eso (each struct's
- * fields in order, the layout of the Python models' state_to_words).  Returns the word count,
- * or 0 (nothing written) when max_words is too small. */
-uint32_t mc_fw_loop_state(const mc_fw_t *fw, int64_t *words, uint32_t max_words);
+/** Start a motion of axis (the core of the motion_start command): mode MC_FW_MODE_*,
+ * controller MC_FW_CTRL_*, target in MC_FMT_POSITION (position) or MC_FMT_OMEGA (velocity,
+ * |target| <= max code so that -target exists).  Resets the axis's loop states; position:
+ * theta_ref = target, omega_ref = 0 until the position PI runs; velocity: omega_ref = target,
+ * theta_ref = the last measured theta.  Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (no such axis,
+ * or a bad mode, controller or target; nothing changed). */
+int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t controller, int64_t target);
+/** Stop the motion of axis (the motion_stop command): its loops reset, its iq_ref 0 from now on.
+ * Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (no such axis; nothing changed). */
+int32_t mc_fw_motion_stop(mc_fw_t *fw, uint32_t axis);
+/** A streamed set-point of axis during its running motion, without a loop reset (the
+ * controllers see a reference change, with its feed-forward): position mode takes theta_ref,
+ * velocity mode omega_ref; the other is ignored but must be valid too.  Returns 0;
+ * MC_PROTO_ERR_BAD_ARGUMENT (no such axis), MC_PROTO_ERR_NOT_READY when no motion of the axis
+ * runs, MC_PROTO_ERR_RANGE when theta_ref is outside MC_FMT_POSITION or |omega_ref| > max code
+ * of MC_FMT_OMEGA; the references are unchanged on an error. */
+int32_t mc_fw_set_reference(mc_fw_t *fw, uint32_t axis, int64_t theta_ref, int64_t omega_ref);
+/** The outer-loop state of axis as MC_FW_LOOP_STATE_WORDS int64 words: theta_ref, omega_ref,
+ * theta, omega, iq_ref, sat, pos_div, then the words of pos, rcsmc, csmc, vel_pi, eso (each
+ * struct's fields in order, the layout of the Python models' state_to_words).  Returns the word
+ * count, or 0 (nothing written) when max_words is too small or there is no such axis. */
+uint32_t mc_fw_loop_state(const mc_fw_t *fw, uint32_t axis, int64_t *words, uint32_t max_words);
 
 #ifdef __cplusplus
 }

@@ -1,5 +1,5 @@
 /*
- * mc_fw.c -- the bench firmware of one axis (see mc_fw.h).  Packet layouts, codes and
+ * mc_fw.c -- the bench firmware of MC_AXES axes (see mc_fw.h).  Packet layouts, codes and
  * offsets come from the generated mc_proto_defs.h (hil/protocol.toml); nothing here
  * restates them.
  */
@@ -18,9 +18,15 @@ const char mc_fw_epk[] = "hilkit mc_fw " MC_FW_VERSION_STRING " build " MC_PARAM
 
 /* --- tables from the generated lists ------------------------------------------------ */
 
-#define MC_FW_PARAM_CODE(k, NAME) MC_##NAME,
-static const int64_t mc_fw_param_default[MC_PROTO_N_PARAMS] = { MC_PROTO_PARAMS(MC_FW_PARAM_CODE) };
-#undef MC_FW_PARAM_CODE
+/* every axis's power-on table (mc_axes.h), of this build: the axes header and mc_params.h must
+ * come from one build (formats, tables, rates, FPGA codes), the runtime codes are per axis */
+#if MC_AXES < 1 || MC_AXES > 6
+#error "MC_AXES (mc_axes.h) must be 1 .. 6"
+#endif
+#if MC_AXES_BUILD_HASH32 != MC_PARAMS_BUILD_HASH32
+#error "mc_axes.h is of another build than mc_params.h: generate both from one spec (hilkit gen)"
+#endif
+static const int64_t mc_fw_param_default[MC_AXES][MC_PROTO_N_PARAMS] = MC_AXES_PARAMS;
 
 /* the formats are compound literals (not constant initialisers): a switch instead of a table */
 #define MC_FW_PARAM_FMT(k, NAME) case k: return MC_##NAME##_FMT;
@@ -66,28 +72,40 @@ static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk);
 /* The running loops' coefficient set from the parameter table (every dsp coefficient; a
  * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
  * read back only: the FPGA current loop has its own (mc_params_pkg). */
-static void mc_fw_apply_params(mc_fw_t *fw)
+static void mc_fw_apply_params(mc_fw_axis_t *ax)
 {
-#define MC_FW_COEF_FROM_PARAM(NAME, field) fw->coefs.field = fw->param[MC_FW_P_##NAME];
+#define MC_FW_COEF_FROM_PARAM(NAME, field) ax->coefs.field = ax->param[MC_FW_P_##NAME];
     MC_DSP_COEFS(MC_FW_COEF_FROM_PARAM)
 #undef MC_FW_COEF_FROM_PARAM
 }
 
-static void mc_fw_loops_reset(mc_fw_t *fw)
+static void mc_fw_loops_reset(mc_fw_axis_t *ax)
 {
-    mc_pos_pi_reset(&fw->pos);
-    mc_rcsmc_reset(&fw->rcsmc);
-    mc_csmc_reset(&fw->csmc);
-    mc_vel_pi_reset(&fw->vel_pi);
-    mc_eso_reset(&fw->eso);
-    fw->pos_div = 0;
-    fw->iq_ref = 0;
-    fw->sat = 0;
+    mc_pos_pi_reset(&ax->pos);
+    mc_rcsmc_reset(&ax->rcsmc);
+    mc_csmc_reset(&ax->csmc);
+    mc_vel_pi_reset(&ax->vel_pi);
+    mc_eso_reset(&ax->eso);
+    ax->pos_div = 0;
+    ax->iq_ref = 0;
+    ax->sat = 0;
+}
+
+/* 1 while a motion runs on any axis (a reset must not drop a moving axis) */
+static int32_t mc_fw_any_motion(const mc_fw_t *fw)
+{
+    uint32_t a;
+    for (a = 0; a < MC_AXES; a++) {
+        if (fw->axis[a].motion != 0u) {
+            return 1;
+        }
+    }
+    return 0;
 }
 
 void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
 {
-    uint32_t k;
+    uint32_t k, a;
     fw->hal = hal;
     fw->node = node & 0xFFu;
     fw->sample_hz = sample_hz;
@@ -97,14 +115,17 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->last_valid = fw->last_seq = fw->last_crc = fw->last_len = 0;
     fw->last_t_us = 0;
     fw->reset_requested = 0;
-    for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
-        fw->param[k] = mc_fw_param_default[k];
+    for (a = 0; a < MC_AXES; a++) {
+        mc_fw_axis_t *ax = &fw->axis[a];
+        for (k = 0; k < MC_PROTO_N_PARAMS; k++) {
+            ax->param[k] = mc_fw_param_default[a][k];
+        }
+        mc_fw_apply_params(ax);
+        ax->motion = 0;
+        ax->controller = 0;
+        ax->theta_ref = ax->omega_ref = ax->theta = ax->omega = 0;
+        mc_fw_loops_reset(ax);
     }
-    mc_fw_apply_params(fw);
-    fw->motion = 0;
-    fw->controller = 0;
-    fw->theta_ref = fw->omega_ref = fw->theta = fw->omega = 0;
-    mc_fw_loops_reset(fw);
     fw->cap_state = 0;
     fw->cap_n_ch = 0;
     for (k = 0; k < MC_PROTO_N_CHANNELS; k++) {
@@ -194,8 +215,8 @@ static uint32_t mc_fw_cmd_status(mc_fw_t *fw, mc_proto_byte_t *p)
     uint64_t t = mc_fw_hal_time_us(fw->hal);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_LO, (uint32_t)(t & 0xFFFFFFFFu));
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_HI, (uint32_t)(t >> 32));
-    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_MOTION, fw->motion);
-    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CONTROLLER, fw->controller);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_MOTION, fw->axis[0].motion);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CONTROLLER, fw->axis[0].controller);
     mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE, fw->cap_state);
     mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE + 1u, 0);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_PACKETS, fw->rx_packets);
@@ -203,9 +224,9 @@ static uint32_t mc_fw_cmd_status(mc_fw_t *fw, mc_proto_byte_t *p)
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_FRAMING_ERRORS, fw->rx_framing_errors);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_TX_PACKETS, fw->tx_packets);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_LOG_NEXT, fw->log_next);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_THETA, fw->theta);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_OMEGA, fw->omega);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_IQ_REF, fw->iq_ref);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_THETA, fw->axis[0].theta);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_OMEGA, fw->axis[0].omega);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_IQ_REF, fw->axis[0].iq_ref);
     return MC_PROTO_STATUS_RSP_SIZE;
 }
 
@@ -228,22 +249,23 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_FIRST, first);
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_COUNT, count);
     for (k = 0; k < count; k++) {
-        mc_proto_put_i64(p + MC_PROTO_PARAM_READ_RSP_CODES + 8u * k, fw->param[first + k]);
+        mc_proto_put_i64(p + MC_PROTO_PARAM_READ_RSP_CODES + 8u * k, fw->axis[0].param[first + k]);
     }
     return MC_PROTO_PARAM_READ_RSP_SIZE + 8u * count;
 }
 
 /* The one check-and-apply of a parameter write, for both ways in (the param_write command
- * and XCP DOWNLOAD, mc_fw_xcp_write): table range, no motion running, every code inside its
- * format; then all codes stored and applied to coefs, or none.  hash: the build hash the
- * request carried, checked by the caller and only logged here. */
-static int32_t mc_fw_param_apply(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+ * and XCP DOWNLOAD, mc_fw_xcp_write): table range, no motion of the axis running, every code
+ * inside its format; then all codes stored and applied to the axis's coefs, or none.  hash: the
+ * build hash the request carried, checked by the caller and only logged here. */
+static int32_t mc_fw_param_apply(mc_fw_t *fw, mc_fw_axis_t *ax, uint32_t hash, uint32_t first, uint32_t count,
+                                 const int64_t *codes)
 {
     uint32_t k;
     if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
         return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
     }
-    if (fw->motion != 0u) {
+    if (ax->motion != 0u) {
         mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_BUSY, mc_fw_u32_to_i32(hash));
         return (int32_t)MC_PROTO_ERR_BUSY;
     }
@@ -255,23 +277,27 @@ static int32_t mc_fw_param_apply(mc_fw_t *fw, uint32_t hash, uint32_t first, uin
         }
     }
     for (k = 0; k < count; k++) {
-        fw->param[first + k] = codes[k];
+        ax->param[first + k] = codes[k];
     }
     /* Applied at once: no running motion reads the set (a write during one is refused
      * above, and motion_start runs in this same context), so a control step that
      * preempts these stores sees motion 0 and uses none of it. */
-    mc_fw_apply_params(fw);
+    mc_fw_apply_params(ax);
     mc_fw_log(fw, MC_PROTO_EV_PARAM_WRITE, count, (int32_t)first);
     return 0;
 }
 
-int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t hash, uint32_t first, uint32_t count, const int64_t *codes)
+int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
+                          const int64_t *codes)
 {
+    if (axis >= MC_AXES) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
+    }
     if (hash != MC_PARAMS_BUILD_HASH32) { /* another build: formats, tables, rates or FPGA codes */
         mc_fw_log(fw, MC_PROTO_EV_PARAM_REFUSED, MC_PROTO_ERR_HASH_MISMATCH, mc_fw_u32_to_i32(hash));
         return (int32_t)MC_PROTO_ERR_HASH_MISMATCH;
     }
-    return mc_fw_param_apply(fw, hash, first, count, codes);
+    return mc_fw_param_apply(fw, &fw->axis[axis], hash, first, count, codes);
 }
 
 /* MC_FW_RUNTIME_<k>: 1 for the table entries the DSP runs with (every MC_DSP_COEFS name) */
@@ -289,7 +315,7 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
 {
     mc_fw_t *fw = (mc_fw_t *)ctx;
     int64_t codes[MC_PROTO_N_PARAMS];
-    uint32_t first = (off - (uint32_t)offsetof(mc_fw_t, param)) / (uint32_t)sizeof(int64_t);
+    uint32_t first = (off - (uint32_t)(offsetof(mc_fw_t, axis) + offsetof(mc_fw_axis_t, param))) / (uint32_t)sizeof(int64_t);
     uint32_t count = n / (uint32_t)sizeof(int64_t), k;
     int32_t r;
     if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
@@ -301,7 +327,7 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
         }
     }
     memcpy(codes, bytes, (size_t)count * sizeof(int64_t)); /* the object representation */
-    r = mc_fw_param_apply(fw, MC_PARAMS_BUILD_HASH32, first, count, codes);
+    r = mc_fw_param_apply(fw, &fw->axis[0], MC_PARAMS_BUILD_HASH32, first, count, codes);
     if (r == (int32_t)MC_PROTO_ERR_BUSY) {
         return MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE;
     }
@@ -311,8 +337,8 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
 static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
     mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
-    mc_xcp_calibration(&fw->xcp, (uint32_t)offsetof(mc_fw_t, param), (uint32_t)sizeof fw->param, mc_fw_xcp_write,
-                       fw);
+    mc_xcp_calibration(&fw->xcp, (uint32_t)(offsetof(mc_fw_t, axis) + offsetof(mc_fw_axis_t, param)), (uint32_t)sizeof fw->axis[0].param,
+                       mc_fw_xcp_write, fw);
     mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
 }
 
@@ -336,7 +362,7 @@ static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uin
     for (k = 0; k < count && k < MC_PROTO_N_PARAMS; k++) {
         codes[k] = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
     }
-    *err = (uint32_t)mc_fw_param_write(fw, hash, first, count, codes);
+    *err = (uint32_t)mc_fw_param_write(fw, 0u, hash, first, count, codes);
     if (*err != MC_PROTO_ERR_OK) {
         return 0;
     }
@@ -356,46 +382,57 @@ static int32_t mc_fw_omega_ok(int64_t omega)
     return omega >= -mc_fix_max_code(MC_FMT_OMEGA) && omega <= mc_fix_max_code(MC_FMT_OMEGA);
 }
 
-int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t mode, uint32_t controller, int64_t target)
+int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t controller, int64_t target)
 {
-    if (mode > MC_FW_MODE_VELOCITY || controller > MC_FW_CTRL_PI ||
+    mc_fw_axis_t *ax;
+    if (axis >= MC_AXES || mode > MC_FW_MODE_VELOCITY || controller > MC_FW_CTRL_PI ||
         !(mode == MC_FW_MODE_POSITION ? mc_fw_position_ok(target) : mc_fw_omega_ok(target))) {
         return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
     }
-    mc_fw_loops_reset(fw);
-    fw->controller = controller;
+    ax = &fw->axis[axis];
+    mc_fw_loops_reset(ax);
+    ax->controller = controller;
     if (mode == MC_FW_MODE_POSITION) {
-        fw->theta_ref = target;
-        fw->omega_ref = 0;
+        ax->theta_ref = target;
+        ax->omega_ref = 0;
     } else {
-        fw->theta_ref = fw->theta;
-        fw->omega_ref = target;
+        ax->theta_ref = ax->theta;
+        ax->omega_ref = target;
     }
-    fw->motion = mode + 1u;
+    ax->motion = mode + 1u;
     mc_fw_log(fw, MC_PROTO_EV_MOTION_START, mode,
               (int32_t)(target > INT32_MAX ? INT32_MAX : (target < INT32_MIN ? INT32_MIN : target)));
     return 0;
 }
 
-void mc_fw_motion_stop(mc_fw_t *fw)
+int32_t mc_fw_motion_stop(mc_fw_t *fw, uint32_t axis)
 {
-    fw->motion = 0;
-    mc_fw_loops_reset(fw);
+    if (axis >= MC_AXES) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
+    }
+    fw->axis[axis].motion = 0;
+    mc_fw_loops_reset(&fw->axis[axis]);
     mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, 0, 0);
+    return 0;
 }
 
-int32_t mc_fw_set_reference(mc_fw_t *fw, int64_t theta_ref, int64_t omega_ref)
+int32_t mc_fw_set_reference(mc_fw_t *fw, uint32_t axis, int64_t theta_ref, int64_t omega_ref)
 {
-    if (fw->motion == 0u) {
+    mc_fw_axis_t *ax;
+    if (axis >= MC_AXES) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
+    }
+    ax = &fw->axis[axis];
+    if (ax->motion == 0u) {
         return (int32_t)MC_PROTO_ERR_NOT_READY;
     }
     if (!mc_fw_position_ok(theta_ref) || !mc_fw_omega_ok(omega_ref)) {
         return (int32_t)MC_PROTO_ERR_RANGE;
     }
-    if (fw->motion == MC_FW_MODE_POSITION + 1u) {
-        fw->theta_ref = theta_ref; /* omega_ref stays the position PI's output */
+    if (ax->motion == MC_FW_MODE_POSITION + 1u) {
+        ax->theta_ref = theta_ref; /* omega_ref stays the position PI's output */
     } else {
-        fw->omega_ref = omega_ref;
+        ax->omega_ref = omega_ref;
     }
     return 0;
 }
@@ -414,24 +451,26 @@ static int64_t *mc_fw_put_words(int64_t *w, const void *state, size_t size)
     return w + size / sizeof(int64_t);
 }
 
-uint32_t mc_fw_loop_state(const mc_fw_t *fw, int64_t *words, uint32_t max_words)
+uint32_t mc_fw_loop_state(const mc_fw_t *fw, uint32_t axis, int64_t *words, uint32_t max_words)
 {
     int64_t *w = words;
-    if (max_words < MC_FW_LOOP_STATE_WORDS) {
+    const mc_fw_axis_t *ax;
+    if (axis >= MC_AXES || max_words < MC_FW_LOOP_STATE_WORDS) {
         return 0;
     }
-    *w++ = fw->theta_ref;
-    *w++ = fw->omega_ref;
-    *w++ = fw->theta;
-    *w++ = fw->omega;
-    *w++ = fw->iq_ref;
-    *w++ = fw->sat;
-    *w++ = (int64_t)fw->pos_div;
-    w = mc_fw_put_words(w, &fw->pos, sizeof fw->pos);
-    w = mc_fw_put_words(w, &fw->rcsmc, sizeof fw->rcsmc);
-    w = mc_fw_put_words(w, &fw->csmc, sizeof fw->csmc);
-    w = mc_fw_put_words(w, &fw->vel_pi, sizeof fw->vel_pi);
-    (void)mc_fw_put_words(w, &fw->eso, sizeof fw->eso);
+    ax = &fw->axis[axis];
+    *w++ = ax->theta_ref;
+    *w++ = ax->omega_ref;
+    *w++ = ax->theta;
+    *w++ = ax->omega;
+    *w++ = ax->iq_ref;
+    *w++ = ax->sat;
+    *w++ = (int64_t)ax->pos_div;
+    w = mc_fw_put_words(w, &ax->pos, sizeof ax->pos);
+    w = mc_fw_put_words(w, &ax->rcsmc, sizeof ax->rcsmc);
+    w = mc_fw_put_words(w, &ax->csmc, sizeof ax->csmc);
+    w = mc_fw_put_words(w, &ax->vel_pi, sizeof ax->vel_pi);
+    (void)mc_fw_put_words(w, &ax->eso, sizeof ax->eso);
     return MC_FW_LOOP_STATE_WORDS;
 }
 
@@ -441,7 +480,7 @@ static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, ui
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
     }
-    *err = (uint32_t)mc_fw_motion_start(fw, mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE),
+    *err = (uint32_t)mc_fw_motion_start(fw, 0u, mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE),
                                         mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER),
                                         mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET));
     return 0;
@@ -645,7 +684,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
             err = MC_PROTO_ERR_BAD_LENGTH;
         } else if (mc_proto_get_u32(q + MC_PROTO_RESET_REQ_KEY) != MC_PROTO_RESET_KEY) {
             err = MC_PROTO_ERR_BAD_ARGUMENT;
-        } else if (fw->motion != 0u) {
+        } else if (mc_fw_any_motion(fw)) {
             err = MC_PROTO_ERR_BUSY; /* stop the drive first: a reset must not drop a moving axis */
         } else {
             fw->reset_requested = 1u;
@@ -664,7 +703,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         if (qn != MC_PROTO_MOTION_STOP_REQ_SIZE) {
             err = MC_PROTO_ERR_BAD_LENGTH;
         } else {
-            mc_fw_motion_stop(fw);
+            (void)mc_fw_motion_stop(fw, 0u);
         }
         break;
     case MC_PROTO_CMD_CAPTURE_ARM:
@@ -766,17 +805,19 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 
 /* --- control and capture ------------------------------------------------------------------ */
 
+/* the capture channels are axis 0's (the protocol's one axis) */
 static int64_t mc_fw_channel_code(const mc_fw_t *fw, uint32_t ch)
 {
+    const mc_fw_axis_t *ax = &fw->axis[0];
     switch (ch) {
-    case 0: return fw->theta;
-    case 1: return fw->theta_ref;
-    case 2: return fw->omega;
-    case 3: return fw->omega_ref;
-    case 4: return fw->iq_ref;
-    case 5: return fw->eso.z1;
-    case 6: return fw->eso.z2;
-    default: return fw->sat;
+    case 0: return ax->theta;
+    case 1: return ax->theta_ref;
+    case 2: return ax->omega;
+    case 3: return ax->omega_ref;
+    case 4: return ax->iq_ref;
+    case 5: return ax->eso.z1;
+    case 6: return ax->eso.z2;
+    default: return ax->sat;
     }
 }
 
@@ -840,36 +881,52 @@ static void mc_fw_capture_sample(mc_fw_t *fw)
     }
 }
 
-int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega)
+/* One velocity period of one axis: its position loop (its own period), velocity controller and
+ * ESO, on its own state and coefficient set only.  MC_FW_SHARED_STATE_BUG (test builds only)
+ * makes axis 1 read axis 0's ESO estimate: the fault the six-axis cross-check must catch. */
+static void mc_fw_axis_step(mc_fw_axis_t *ax, const mc_fw_axis_t *z2_of, int64_t theta, int64_t omega)
 {
-    fw->theta = theta;
-    fw->omega = omega;
-    if (fw->motion == 0u) {
-        fw->iq_ref = 0;
-        fw->sat = 0;
+    ax->theta = theta;
+    ax->omega = omega;
+    if (ax->motion == 0u) {
+        ax->iq_ref = 0;
+        ax->sat = 0;
     } else {
         int64_t iq = 0, sat = 0, psat = 0;
-        if (fw->motion == 1u) {
-            if (fw->pos_div == 0u) {
-                mc_pos_pi_step(&fw->pos, &fw->coefs, fw->theta_ref, theta, &fw->omega_ref, &psat);
+        if (ax->motion == 1u) {
+            if (ax->pos_div == 0u) {
+                mc_pos_pi_step(&ax->pos, &ax->coefs, ax->theta_ref, theta, &ax->omega_ref, &psat);
             }
-            fw->pos_div = (fw->pos_div + 1u) % (uint32_t)MC_POSITION_PER_VELOCITY;
+            ax->pos_div = (ax->pos_div + 1u) % (uint32_t)MC_POSITION_PER_VELOCITY;
         }
-        switch (fw->controller) {
+        switch (ax->controller) {
         case 1u:
-            mc_csmc_step(&fw->csmc, &fw->coefs, fw->omega_ref, omega, &iq, &sat);
+            mc_csmc_step(&ax->csmc, &ax->coefs, ax->omega_ref, omega, &iq, &sat);
             break;
         case 2u:
-            mc_vel_pi_step(&fw->vel_pi, &fw->coefs, fw->omega_ref, omega, &iq, &sat);
+            mc_vel_pi_step(&ax->vel_pi, &ax->coefs, ax->omega_ref, omega, &iq, &sat);
             break;
         default:
-            mc_rcsmc_step(&fw->rcsmc, &fw->coefs, fw->omega_ref, omega, fw->eso.z2, &iq, &sat);
+            mc_rcsmc_step(&ax->rcsmc, &ax->coefs, ax->omega_ref, omega, z2_of->eso.z2, &iq, &sat);
             break;
         }
-        mc_eso_step(&fw->eso, &fw->coefs, omega, iq);
-        fw->iq_ref = iq;
-        fw->sat = sat;
+        mc_eso_step(&ax->eso, &ax->coefs, omega, iq);
+        ax->iq_ref = iq;
+        ax->sat = sat;
+    }
+}
+
+void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, int64_t *iq_ref)
+{
+    uint32_t a;
+    for (a = 0; a < MC_AXES; a++) {
+#if defined(MC_FW_SHARED_STATE_BUG) && MC_AXES > 1
+        const mc_fw_axis_t *z2_of = &fw->axis[a == 1u ? 0u : a];
+#else
+        const mc_fw_axis_t *z2_of = &fw->axis[a];
+#endif
+        mc_fw_axis_step(&fw->axis[a], z2_of, theta[a], omega[a]);
+        iq_ref[a] = fw->axis[a].iq_ref;
     }
     mc_fw_capture_sample(fw);
-    return fw->iq_ref;
 }

@@ -7,36 +7,38 @@ import json
 import sys
 from pathlib import Path
 
-from firmware_model.build import codegen, load_params
+from firmware_model.build import axes, codegen, load_params
 from firmware_model.cli.options import add_spec
 from firmware_model.inputs import Arg, InputError, Real, output_file
 from firmware_model.spec.params import Params, canonical
 from firmware_model.spec.schema import SCHEMA
 
 
-def _targets(args) -> tuple[Path, Path]:
+def _targets(args) -> tuple[Path, Path, Path]:
     root = Path(args.root)
     c_out = Path(args.c_out) if args.c_out else root / codegen.C_HEADER
     v_out = Path(args.vhdl_out) if args.vhdl_out else root / codegen.VHDL_PACKAGE
-    for out, flag in ((c_out, "--c-out"), (v_out, "--vhdl-out")):
+    a_out = Path(args.axes_out) if args.axes_out else root / axes.AXES_HEADER
+    for out, flag in ((c_out, "--c-out"), (v_out, "--vhdl-out"), (a_out, "--axes-out")):
         given = getattr(args, flag[2:].replace("-", "_"))
         try:
             output_file(out, flag if given else "--root", (out.suffix,))
         except InputError as e:
             raise InputError(e.file, "", f"{e.reason} (run from the project root, or give --root or {flag})") from None
-    return c_out, v_out
+    return c_out, v_out, a_out
 
 
 def cmd_gen(args) -> int:
-    params = load_params(args.spec)
-    c_out, v_out = _targets(args)
-    files = codegen.render(params, c_out, v_out)
+    sb = axes.load_system_build(args.spec)  # a drive spec: one axis; a system spec: its joints
+    params = sb.drive
+    c_out, v_out, a_out = _targets(args)
+    files = [*codegen.render(params, c_out, v_out), codegen.Generated(a_out, axes.render_axes_c(sb))]
     if args.check:
         stale = [g.path for g in files if g.stale]
         for path in stale:
-            print(f"stale: {path} (regenerate with: {codegen.regen_command(params)})", file=sys.stderr)
+            print(f"stale: {path} (regenerate with: {axes.regen_command(sb)})", file=sys.stderr)
         if not stale:
-            print(f"up to date: {c_out}, {v_out} (spec sha256 {params.spec_hash[:16]}...)")
+            print(f"up to date: {c_out}, {v_out}, {a_out} (spec sha256 {params.spec_hash[:16]}...)")
         return 1 if stale else 0
     written = codegen.write(files)
     for g in files:
@@ -117,15 +119,24 @@ def add_parser(sub) -> None:
     """Add ``gen``, ``spec`` and ``check`` to the ``hilkit`` subcommands ``sub``."""
     g = sub.add_parser(
         "gen",
-        help="generate the C header and VHDL package from the spec",
-        description="Write dsp_c/include/mc_params.h and fpga_vhdl/mc_params_pkg.vhd "
-        "from the spec (only files whose text changed are rewritten, "
-        "atomically; a bad spec writes nothing).",
+        help="generate the C headers and VHDL package from the spec",
+        description="Write dsp_c/include/mc_params.h, dsp_c/include/mc_axes.h and "
+        "fpga_vhdl/mc_params_pkg.vhd from the spec (only files whose text changed are rewritten, "
+        "atomically; a bad spec writes nothing).  A drive spec is one axis; a system spec "
+        "(e.g. paper_manipulator.toml) gives one axis per joint, every joint of one build "
+        "(only runtime DSP gains may differ), mc_params.h from its drive.",
     )
-    add_spec(g)
+    g.add_argument(
+        "--spec",
+        metavar="FILE",
+        type=Path,
+        default=None,
+        help="drive or system spec (TOML); default: the paper's drive (one axis)",
+    )
     g.add_argument("--root", default=".", help="project root holding dsp_c/ and fpga_vhdl/ (default: .)")
     g.add_argument("--c-out", metavar="PATH", help=f"C header path (default: ROOT/{codegen.C_HEADER})")
     g.add_argument("--vhdl-out", metavar="PATH", help=f"VHDL package path (default: ROOT/{codegen.VHDL_PACKAGE})")
+    g.add_argument("--axes-out", metavar="PATH", help=f"axes header path (default: ROOT/{axes.AXES_HEADER})")
     g.add_argument("--check", action="store_true", help="write nothing; exit 1 if a generated file is stale")
     g.set_defaults(func=cmd_gen)
 

@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.build import identity
+from firmware_model.build.axes import SystemBuild, render_axes_c
 from firmware_model.dsp._common import (
     coef_words,
     dsp_coef_names,
@@ -80,6 +81,11 @@ EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c", gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c")
 #: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
 BOARD_SYMBOL = "mc_fw_board"
+#: Axis ``a`` of the board image (its parameter table and loop state), as a member path.
+def board_axis_symbol(axis: int = 0) -> str:
+    return f"{BOARD_SYMBOL}.axis[{axis}]"
+
+
 #: The firmware's identification string, the XCP EPK (dsp_c/src/mc_fw.c): the A2L's ADDR_EPK.
 EPK_SYMBOL = "mc_fw_epk"
 
@@ -144,6 +150,18 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_loop_state_n": (u32, [vp, u32, vp, u32]),
             "mc_fw_emu_param_write": (i32, [vp, u32, u32, u32, vp]),
             "mc_fw_emu_coefs": (u32, [vp, vp]),
+            # every axis of one board (DspFirmwareAxesC)
+            "mc_fw_emu_axes": (u32, []),
+            "mc_fw_emu_axis_coefs": (u32, [vp, u32, vp]),
+            "mc_fw_emu_step_axes": (None, [vp, u64, vp, vp, vp]),
+            "mc_fw_emu_axis_motion_start": (i32, [vp, u32, u32, u32, i64]),
+            "mc_fw_emu_axis_motion_stop": (i32, [vp, u32]),
+            "mc_fw_emu_axis_set_reference": (i32, [vp, u32, i64, i64]),
+            "mc_fw_emu_set_reference_axes": (None, [vp, vp, vp, vp]),
+            "mc_fw_emu_axis_param_write": (i32, [vp, u32, u32, u32, u32, vp]),
+            "mc_fw_emu_loop_state_axes": (u32, [vp, vp, u32]),
+            "mc_fw_emu_axis_loop_state": (u32, [vp, u32, vp, u32]),
+            "mc_fw_emu_read_params_axes": (None, [vp, vp]),
         }
         for name, (res, args) in sig_.items():
             fn = getattr(lib, name)
@@ -577,3 +595,126 @@ class DspFirmwareC(_DspFirmware):
     def loop_words(self) -> np.ndarray:
         self.lib.mc_fw_emu_loop_state_n(self.h, self.batch, self._words.ctypes.data, len(self.names))
         return self._words.copy()
+
+
+def axes_lib(sb: SystemBuild, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
+    """The emulated board built for the axes of ``sb``: its ``mc_axes.h`` rendered into the build
+    cache (:func:`~firmware_model.verify.gcc.generated_header`) and compiled in by
+    ``-DMC_AXES_HEADER`` in place of the committed one, beside the committed ``mc_params.h`` (the
+    build the axes share; another build fails to compile, its reason named).  ``extra_flags``:
+    test variants (``-DMC_FW_SHARED_STATE_BUG``)."""
+    hdr = gcc.generated_header("mc_axes.h", render_axes_c(sb))
+    path = gcc.build_shared(
+        EMU_SOURCES,
+        f"mc_fw_emu_axes{sb.system.axes}",
+        include_dirs=(hdr.parent,),
+        extra_flags=(f'-DMC_AXES_HEADER="{hdr}"', *extra_flags),
+    )
+    return firmware_lib(path)
+
+
+class DspFirmwareAxesC(_DspFirmware):
+    """One gcc-built firmware (mc_fw.c) running every axis of a system: ONE ``mc_fw_t`` of
+    ``MC_AXES`` axes, the batch index being the axis.  The interface of :class:`DspFirmwareModel`
+    (module doc) over axes -- ``control_step(theta[N], omega[N]) -> iq_ref[N]`` is one
+    ``mc_fw_control_step`` of all axes, axis 0 first; ``motion_start``, ``motion_stop``,
+    ``set_reference``, ``write_params``, ``loop_state``, ``param_table``, ``coefs`` act on every
+    axis -- and per axis: :meth:`motion_start_axis`, :meth:`motion_stop_axis`,
+    :meth:`set_reference_axis`, :meth:`write_params_axis` (the firmware's own checks, an axis
+    outside the build included: ``ERR_BAD_ARGUMENT``).
+
+    At power-on each axis runs its joint's parameter table (the generated header's), so axis k
+    equals a model of ``sb.axes[k]``."""
+
+    def __init__(self, sb: SystemBuild, lib: ctypes.CDLL | None = None, node: int = 1):
+        super().__init__(sb.drive, sb.system.axes)
+        self.sb = sb
+        self.lib = lib or axes_lib(sb)
+        c_hash, n = self.lib.mc_fw_emu_build_hash32(), int(self.lib.mc_fw_emu_axes())
+        if c_hash != sb.build_hash32 or n != self.batch:
+            raise SpecMismatchError(
+                f"the C firmware has {n} axes of build hash32 0x{c_hash:08x}, the system {sb.system.path} "
+                f"{self.batch} of 0x{sb.build_hash32:08x}: build it with axes_lib(system build)"
+            )
+        self.axes = self.batch
+        self.sample_hz = int(self.params.spec["rates"]["velocity_loop_hz"])
+        self._mem = np.zeros(-(-int(self.lib.mc_fw_emu_sizeof()) // 8), dtype=np.int64)  # 8-byte aligned
+        self.h = self._mem.ctypes.data
+        self.lib.mc_fw_emu_init(self.h, node, self.sample_hz)
+        self.k = 0  # velocity-loop periods stepped (simulated time for the log/capture)
+        self._words = np.zeros((self.axes, len(self.names)), dtype=np.int64)
+        self._iq = zeros(self.axes)
+        self._err = np.zeros(self.axes, dtype=np.int32)
+        if self.lib.mc_fw_emu_loop_state_axes(self.h, self._words.ctypes.data, len(self.names)) != len(self.names):
+            raise RuntimeError("mc_fw_loop_state and the models' layout disagree: the C structs and the models differ")
+        self._table = np.zeros((self.axes, int(self.lib.mc_fw_emu_n_params())), dtype=np.int64)
+        want = np.array([[c.code for c in p.coefs.values()] for p in sb.axes], dtype=np.int64)
+        if not np.array_equal(self.param_table(), want):
+            raise RuntimeError("the firmware's power-on tables are not its joints' codes: mc_axes.h is stale")
+
+    def _axis(self, axis: int) -> int:
+        """An axis index as the firmware's uint32 (any int: the firmware checks the range)."""
+        return int(axis) & 0xFFFFFFFF
+
+    def motion_start_axis(self, axis: int, mode: str, controller: str, target: int) -> int:
+        m, c = self._mode(mode, controller)
+        return int(self.lib.mc_fw_emu_axis_motion_start(self.h, self._axis(axis), m, c, int(target)))
+
+    def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
+        target = self._codes(target, "target")
+        return np.array(
+            [self.motion_start_axis(a, mode, controller, int(target[a])) for a in range(self.axes)], dtype=np.int64
+        )
+
+    def motion_stop_axis(self, axis: int) -> int:
+        return int(self.lib.mc_fw_emu_axis_motion_stop(self.h, self._axis(axis)))
+
+    def motion_stop(self) -> None:
+        for a in range(self.axes):
+            self.motion_stop_axis(a)
+
+    def set_reference_axis(self, axis: int, theta_ref: int, omega_ref: int) -> int:
+        return int(self.lib.mc_fw_emu_axis_set_reference(self.h, self._axis(axis), int(theta_ref), int(omega_ref)))
+
+    def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
+        theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
+        self.lib.mc_fw_emu_set_reference_axes(self.h, theta_ref.ctypes.data, omega_ref.ctypes.data, self._err.ctypes.data)
+        return self._err.astype(np.int64)
+
+    def write_params_axis(self, axis: int, codes, build_hash32=None, first: int = 0) -> int:
+        codes, h, first = self._write_args(codes, build_hash32, first)
+        return int(self.lib.mc_fw_emu_axis_param_write(self.h, self._axis(axis), h, first, len(codes), codes.ctypes.data))
+
+    def write_params(self, codes, build_hash32=None, first: int = 0) -> np.ndarray:
+        return np.array(
+            [self.write_params_axis(a, codes, build_hash32, first) for a in range(self.axes)], dtype=np.int64
+        )
+
+    def param_table(self) -> np.ndarray:
+        self.lib.mc_fw_emu_read_params_axes(self.h, self._table.ctypes.data)
+        return self._table.copy()
+
+    def coefs(self) -> np.ndarray:
+        """Each axis's running set (mc_fw_axis_t.coefs), not derived from its table."""
+        out = np.zeros((self.axes, len(self.coef_names)), dtype=np.int64)
+        for a in range(self.axes):
+            if self.lib.mc_fw_emu_axis_coefs(self.h, a, out[a].ctypes.data) != len(self.coef_names):
+                raise RuntimeError("mc_dsp_coefs_t and the models' dsp coefficients disagree")
+        return out
+
+    def control_step(self, theta, omega) -> np.ndarray:
+        theta, omega = self._measured(theta, omega)
+        t_us = self.k * 1_000_000 // self.sample_hz
+        self.lib.mc_fw_emu_step_axes(self.h, t_us, theta.ctypes.data, omega.ctypes.data, self._iq.ctypes.data)
+        self.k += 1
+        return self._iq.copy()
+
+    def loop_words(self) -> np.ndarray:
+        self.lib.mc_fw_emu_loop_state_axes(self.h, self._words.ctypes.data, len(self.names))
+        return self._words.copy()
+
+    def loop_words_axis(self, axis: int) -> np.ndarray | None:
+        """Axis ``axis``'s loop-state words, or None when the firmware refuses the index."""
+        w = np.zeros(len(self.names), dtype=np.int64)
+        n = self.lib.mc_fw_emu_axis_loop_state(self.h, self._axis(axis), w.ctypes.data, len(self.names))
+        return w if n == len(self.names) else None

@@ -203,6 +203,21 @@ def build_exe(
     return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc, deps)
 
 
+def generated_header(name: str, text: str) -> Path:
+    """``text`` as the header ``name`` in a directory of the build cache named by the text's
+    sha256, written atomically once: a build of another system's header (``-DMC_AXES_HEADER``)
+    includes this path and leaves the committed one alone; equal texts share one file, so the
+    build key (flags and included headers) follows the content."""
+    d = build_dir() / f"gen-{hashlib.sha256(text.encode()).hexdigest()[:16]}"
+    out = d / name
+    if not out.exists():
+        d.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{name}.{os.getpid()}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, out)
+    return out
+
+
 # --- mc_fix: arrays in, arrays out --------------------------------------------
 
 MC_FIX_VEC_SOURCES = (HOST / "mc_fix_vec.c",)

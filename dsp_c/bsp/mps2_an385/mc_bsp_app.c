@@ -123,10 +123,11 @@ static void mc_bsp_tx_pump(void)
 
 static void mc_bsp_step(void)
 {
-    int64_t theta, omega, iq_ref;
-    mc_plant_ideal_codes(&mc_bsp_keep.plant, &theta, &omega);
-    iq_ref = mc_fw_control_step(&mc_bsp_fw, theta, omega);
-    mc_plant_ideal_step(&mc_bsp_keep.plant, iq_ref);
+    /* the plant moves axis 0 (the protocol's axis); any other axis of the build sees rest */
+    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, iq_ref[MC_AXES];
+    mc_plant_ideal_codes(&mc_bsp_keep.plant, &theta[0], &omega[0]);
+    mc_fw_control_step(&mc_bsp_fw, theta, omega, iq_ref);
+    mc_plant_ideal_step(&mc_bsp_keep.plant, iq_ref[0]);
     mc_bsp_keep.steps++;
 }
 

@@ -1,7 +1,7 @@
 /*
  * mc_bsp_count.c -- the DSP budget on target code: instructions of mc_fw_control_step per
- * velocity period, for each controller, during a velocity step with the plant of the image
- * (mc_plant_ideal.c).  Run under QEMU with -icount shift=0 (one instruction = 1 ns of virtual
+ * velocity period (all MC_AXES axes), for each controller, during a velocity step of every axis,
+ * each with its own plant of the image (mc_plant_ideal.c).  Run under QEMU with -icount shift=0 (one instruction = 1 ns of virtual
  * time): SysTick on the 25 MHz processor clock then counts one tick per 40 instructions, read
  * around each step and averaged over MC_BSP_COUNT_STEPS steps (the reading's own cost, from
  * an empty bracket, subtracted).  Prints one line per controller on UART0 and "end"
@@ -78,22 +78,28 @@ void mc_bsp_main(void)
     MC_BSP_REG(MC_BSP_SYST_CVR) = 0u;
     MC_BSP_REG(MC_BSP_SYST_CSR) = 5u; /* processor clock, enabled, no interrupt */
     for (c = 0; c < 3u; c++) {
-        mc_plant_ideal_t plant;
+        mc_plant_ideal_t plant[MC_AXES]; /* every axis its own plant, every axis moving */
         uint64_t ticks = 0, empty = 0;
-        uint32_t lo = 0xFFFFFFFFu, hi = 0;
-        mc_plant_ideal_init(&plant);
+        uint32_t lo = 0xFFFFFFFFu, hi = 0, a;
         mc_bsp_count_steps = 0;
         mc_fw_init(&mc_bsp_count_fw, 0, MC_PROTO_NODE_DEFAULT, MC_PLANT_SAMPLE_HZ);
-        (void)mc_fw_motion_start(&mc_bsp_count_fw, MC_FW_MODE_VELOCITY, c, MC_BSP_COUNT_TARGET);
+        for (a = 0; a < MC_AXES; a++) {
+            mc_plant_ideal_init(&plant[a]);
+            (void)mc_fw_motion_start(&mc_bsp_count_fw, a, MC_FW_MODE_VELOCITY, c, MC_BSP_COUNT_TARGET);
+        }
         for (k = 0; k < MC_BSP_COUNT_STEPS; k++) {
-            int64_t theta, omega, iq_ref;
+            int64_t theta[MC_AXES], omega[MC_AXES], iq_ref[MC_AXES];
             uint32_t t0, t1, t2, d;
-            mc_plant_ideal_codes(&plant, &theta, &omega);
+            for (a = 0; a < MC_AXES; a++) {
+                mc_plant_ideal_codes(&plant[a], &theta[a], &omega[a]);
+            }
             t0 = MC_BSP_REG(MC_BSP_SYST_CVR);
             t1 = MC_BSP_REG(MC_BSP_SYST_CVR);
-            iq_ref = mc_fw_control_step(&mc_bsp_count_fw, theta, omega);
+            mc_fw_control_step(&mc_bsp_count_fw, theta, omega, iq_ref);
             t2 = MC_BSP_REG(MC_BSP_SYST_CVR);
-            mc_plant_ideal_step(&plant, iq_ref);
+            for (a = 0; a < MC_AXES; a++) {
+                mc_plant_ideal_step(&plant[a], iq_ref[a]);
+            }
             mc_bsp_count_steps++;
             d = mc_bsp_ticks_between(t1, t2);
             ticks += d;
