@@ -13,6 +13,11 @@ callgrind.
   the model's (must be identical).
 * callgrind: ``dsp_c/host/mc_axis_bench.c`` built with gcc -O2, run for S1 and
   S2 steps; instructions per axis step = (Ir(S2) - Ir(S1)) / (S2 - S1).
+* the N-axis budget: ``dsp_c/host/mc_fw_axes_bench.c`` (the firmware's ``mc_fw_control_step``
+  of all axes, position motions on every axis) built for 1 and 6 axes of the paper's drive
+  (``-DMC_AXES_HEADER``), per controller the same difference of callgrind counts: host
+  instructions per control period of N axes, against the 150 MHz C28x's 15 000 cycles per
+  10 kHz period (host instructions are not C28x cycles: a scale, not a proof).
 """
 
 from __future__ import annotations
@@ -87,6 +92,40 @@ def callgrind(steps=(2000, 12000)) -> float | None:
     return (ir[1] - ir[0]) / (steps[1] - steps[0])
 
 
+#: the C28x's cycles per velocity period: 150 MHz / 10 kHz
+C28X_CYCLES = 150_000_000 // 10_000
+
+
+def fw_axes_callgrind(axes: int, controller: int, steps=(1000, 5000)) -> float:
+    """Host instructions per ``mc_fw_control_step`` of ``axes`` axes (the paper's drive on each)."""
+    from firmware_model.build.axes import render_axes_c, replicated
+
+    hdr = gcc.generated_header("mc_axes.h", render_axes_c(replicated(None, axes)))
+    srcs = [
+        gcc.HOST / "mc_fw_axes_bench.c",
+        gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c",
+        *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_fw", "mc_proto", "mc_boot", "mc_xcp")),
+        *cbridge.DSP_SOURCES,
+    ]
+    exe = gcc.build_exe(
+        srcs, f"mc_fw_axes_bench{axes}", include_dirs=(hdr.parent,), extra_flags=(f'-DMC_AXES_HEADER="{hdr}"',)
+    )
+    ir = []
+    with tempfile.TemporaryDirectory() as d:
+        for s in steps:
+            out = Path(d) / f"cg.{s}"
+            p = subprocess.run(
+                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(controller), str(s)],
+                capture_output=True,
+                text=True,
+            )
+            m = re.search(r"Collected\s*:\s*(\d+)", p.stderr)
+            if p.returncode != 0 or not m:
+                raise RuntimeError(p.stderr[-2000:])
+            ir.append(int(m.group(1)))
+    return (ir[1] - ir[0]) / (steps[1] - steps[0])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=1_000_000)
@@ -114,6 +153,16 @@ def main(argv=None) -> int:
                 f"callgrind: {ipc:.0f} host instructions per axis step (position PI + RCSMC + ESO, gcc -O2; "
                 f"target < 2000)"
             )
+            print(
+                "callgrind, mc_fw_control_step of N axes (position motion on every axis, gcc -O2), host "
+                f"instructions per 10 kHz period against the C28x's {C28X_CYCLES} cycles:"
+            )
+            for c, name in enumerate(("rcsmc", "csmc", "pi")):
+                one, six = fw_axes_callgrind(1, c), fw_axes_callgrind(6, c)
+                print(
+                    f"  {name:5s}: 1 axis {one:6.0f} ({one / C28X_CYCLES:5.1%}), 6 axes {six:6.0f} "
+                    f"({six / C28X_CYCLES:5.1%}; {six / one:.2f} x one axis)"
+                )
     return 0 if ok else 1
 
 

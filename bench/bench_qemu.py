@@ -7,8 +7,11 @@ with ``--load`` busy processes beside it.
     python bench/bench_qemu.py [--n 300] [--load 2]
 
 QEMU's CMSDK UART model has no line timing (it moves a byte per pass of QEMU's main loop), so
-the fraction of 921 600 baud is what the emulation reaches, not a wire limit.  The six-axis
-firmware does not exist yet: one axis only.  Instruction counts do not depend on the host;
+the fraction of 921 600 baud is what the emulation reaches, not a wire limit.  The N-axis
+budget: the firmware built for 1 and 6 axes of the paper's drive (mc_axes.h rendered into the
+build cache), a 0.25-turn position step on every axis (the position PI runs every second
+period, on all axes at once: max is that period), against the 150 MHz C28x's 15 000 cycles per
+10 kHz period (M3 instructions are not C28x cycles: a scale).  Instruction counts do not depend on the host;
 the round trip and throughput do (the machines are shared: read them within one run).
 """
 
@@ -54,6 +57,23 @@ def main() -> None:
     for opt in qemu_m3.OPTS:
         counts = qemu_m3.count_instructions(params, opt)
         print("  " + opt + ": " + ", ".join(f"{c} {m:.0f} [{lo}, {hi}]" for c, (m, lo, hi) in counts.items()))
+    from firmware_model.build.axes import replicated
+
+    cycles = 150_000_000 // 10_000
+    print(
+        f"N-axis budget: instructions per mc_fw_control_step of N axes (position step; mean [min, max]; "
+        f"share of the C28x's {cycles} cycles per period):"
+    )
+    for opt in qemu_m3.OPTS:
+        for n in (1, 6):
+            counts = qemu_m3.count_instructions(params, opt, axes=replicated(None, n), turns=0.25)
+            print(
+                f"  {opt} {n} axis{'es' if n > 1 else ''}: "
+                + ", ".join(
+                    f"{c} {m:.0f} [{lo}, {hi}] ({m / cycles:.1%}, max {hi / cycles:.1%})"
+                    for c, (m, lo, hi) in counts.items()
+                )
+            )
     b = qemu_m3.build(params)
     rows = [("idle host", link_figures(b, a.n, params))]
     if a.load:

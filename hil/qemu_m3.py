@@ -209,11 +209,23 @@ COUNT_SOURCES = (
 COUNT_CONTROLLERS = ("rcsmc", "csmc", "pi")
 
 
-def count_instructions(params=None, opt: str = "-O2", steps: int = 2000, rpm: float = 1000.0, timeout_s: float = 120):
+def count_instructions(
+    params=None,
+    opt: str = "-O2",
+    steps: int = 2000,
+    rpm: float = 1000.0,
+    timeout_s: float = 120,
+    axes=None,
+    turns: float | None = None,
+):
     """Instructions per ``mc_fw_control_step`` of each controller on the M3 (mean, min, max
     over ``steps`` periods of a ``rpm`` velocity step), counted by QEMU's ``-icount shift=0``
     (dsp_c/bsp/mps2_an385/mc_bsp_count.c): {controller: (mean, min, max)}.  The reading is in
-    SysTick ticks of 40 instructions: min and max are +-40, the mean over many steps ~+-1."""
+    SysTick ticks of 40 instructions: min and max are +-40, the mean over many steps ~+-1.
+    ``axes`` (a :class:`~firmware_model.build.axes.SystemBuild`): the firmware of its axes, every
+    axis moving with its own plant (default: the committed one-axis header); ``turns``: a
+    position step of that many turns on every axis instead (the position PI runs every
+    MC_POSITION_PER_VELOCITY-th period, on all axes at once: the max is that period)."""
     from firmware_model.build import load_params
 
     from .protocol import channel_code
@@ -222,11 +234,24 @@ def count_instructions(params=None, opt: str = "-O2", steps: int = 2000, rpm: fl
     if opt not in OPTS:
         raise ValueError(f"optimisation {opt!r}: expected one of {', '.join(OPTS)}")
     params = params or load_params(None)
-    target = channel_code(params, "omega", rpm)
-    defines = (f"-DMC_BSP_COUNT_TARGET=INT64_C({target})", f"-DMC_BSP_COUNT_STEPS={int(steps)}u")
-    elf = _elf(
-        COUNT_SOURCES, "mc_bsp_count", BOARD / "mc_bsp_app.ld", opt, (BSP, BOARD, plant_include_dir(params)), defines
+    if turns is None:
+        target, mode = channel_code(params, "omega", rpm), "MC_FW_MODE_VELOCITY"
+    else:
+        target, mode = channel_code(params, "theta", turns), "MC_FW_MODE_POSITION"
+    defines = (
+        f"-DMC_BSP_COUNT_TARGET=INT64_C({target})",
+        f"-DMC_BSP_COUNT_STEPS={int(steps)}u",
+        f"-DMC_BSP_COUNT_MODE={mode}",
     )
+    incs: tuple[Path, ...] = (BSP, BOARD, plant_include_dir(params))
+    name = "mc_bsp_count"
+    if axes is not None:
+        from firmware_model.build.axes import render_axes_c
+
+        hdr = gcc.generated_header("mc_axes.h", render_axes_c(axes))
+        incs, defines = (*incs, hdr.parent), (*defines, f'-DMC_AXES_HEADER="{hdr}"')
+        name = f"mc_bsp_count{len(axes.axes)}"
+    elf = _elf(COUNT_SOURCES, name, BOARD / "mc_bsp_app.ld", opt, incs, defines)
     boot = build(params, opt).boot_elf  # it starts the program at MC_BSP_APP_BASE, as the factory image
     cmd = [QEMU, "-M", MACHINE, "-kernel", str(boot), "-device", f"loader,file={elf}", "-icount", "shift=0"]
     cmd += ["-display", "none", "-monitor", "none", "-serial", "stdio"]

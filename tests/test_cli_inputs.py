@@ -60,6 +60,7 @@ FILES = {
     "write_spec": OUT,
     "c_out": OUT,
     "vhdl_out": OUT,
+    "axes_out": OUT,
     "root": OUT,
     "flash": OUT,
     "rs485": OUT,

@@ -52,7 +52,7 @@ LAYOUT_C = r"""
 #include "mc_fw.h"
 int main(void)
 {
-    printf("%zu %zu %zu %zu %zu %zu %zu %zu %zu\n", offsetof(mc_fw_t, param), offsetof(mc_fw_t, motion),
+    printf("%zu %zu %zu %zu %zu %zu %zu %zu %zu\n", offsetof(mc_fw_t, axis[0].param), offsetof(mc_fw_t, axis[0].motion),
            offsetof(mc_fw_t, cap_state), offsetof(mc_fw_t, ring), offsetof(mc_fw_t, log),
            offsetof(mc_fw_t, boot), sizeof(mc_boot_t), offsetof(mc_boot_t, errors),
            sizeof(((mc_boot_t *)0)->errors));

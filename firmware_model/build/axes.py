@@ -21,7 +21,15 @@ from firmware_model.spec.params import Params
 from firmware_model.spec.schema import SpecError
 from firmware_model.spec.system import System, load_system
 
-__all__ = ["AXES_HEADER", "MAX_AXES", "SystemBuild", "load_system_build", "render_axes_c", "system_build"]
+__all__ = [
+    "AXES_HEADER",
+    "MAX_AXES",
+    "SystemBuild",
+    "load_system_build",
+    "render_axes_c",
+    "replicated",
+    "system_build",
+]
 
 AXES_HEADER = Path("dsp_c/include/mc_axes.h")
 #: What the firmware's one DSP runs (mc_fw.c refuses more at compile time): the paper's six joints.
@@ -75,6 +83,18 @@ def load_system_build(path: str | Path | None = None) -> SystemBuild:
     from firmware_model.spec.schema import default_spec_path
 
     return system_build(load_system(path if path is not None else default_spec_path()))
+
+
+def replicated(path: str | Path | None = None, axes: int = MAX_AXES) -> SystemBuild:
+    """The drive spec at ``path`` (default: the paper's) on ``axes`` identical axes: a firmware of
+    that many axes without a system file (the DSP budget: the cost per period does not depend
+    on the gains)."""
+    one = load_system_build(path)
+    if len(one.axes) != 1:
+        raise SpecError(one.system.path, "system", "a drive spec (one axis) expected")
+    sy = one.system
+    system = System(sy.path, sy.name, sy.drive, sy.joints * axes, None)
+    return system_build(system)
 
 
 def regen_command(sb: SystemBuild) -> str:

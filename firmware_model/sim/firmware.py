@@ -81,8 +81,10 @@ EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 BOARD_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_board.c", gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c")
 #: The global ``mc_fw_t`` of the board image (dsp_c/host/mc_fw_board.c).
 BOARD_SYMBOL = "mc_fw_board"
-#: Axis ``a`` of the board image (its parameter table and loop state), as a member path.
+
+
 def board_axis_symbol(axis: int = 0) -> str:
+    """Axis ``axis`` of the board image (its parameter table and loop state) as a member path."""
     return f"{BOARD_SYMBOL}.axis[{axis}]"
 
 
@@ -678,12 +680,16 @@ class DspFirmwareAxesC(_DspFirmware):
 
     def set_reference(self, theta_ref, omega_ref) -> np.ndarray:
         theta_ref, omega_ref = self._codes(theta_ref, "theta_ref"), self._codes(omega_ref, "omega_ref")
-        self.lib.mc_fw_emu_set_reference_axes(self.h, theta_ref.ctypes.data, omega_ref.ctypes.data, self._err.ctypes.data)
+        self.lib.mc_fw_emu_set_reference_axes(
+            self.h, theta_ref.ctypes.data, omega_ref.ctypes.data, self._err.ctypes.data
+        )
         return self._err.astype(np.int64)
 
     def write_params_axis(self, axis: int, codes, build_hash32=None, first: int = 0) -> int:
         codes, h, first = self._write_args(codes, build_hash32, first)
-        return int(self.lib.mc_fw_emu_axis_param_write(self.h, self._axis(axis), h, first, len(codes), codes.ctypes.data))
+        return int(
+            self.lib.mc_fw_emu_axis_param_write(self.h, self._axis(axis), h, first, len(codes), codes.ctypes.data)
+        )
 
     def write_params(self, codes, build_hash32=None, first: int = 0) -> np.ndarray:
         return np.array(

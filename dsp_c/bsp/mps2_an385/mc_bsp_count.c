@@ -19,6 +19,11 @@
 #ifndef MC_BSP_COUNT_STEPS
 #define MC_BSP_COUNT_STEPS 2000u
 #endif
+/* the motion of every axis: a velocity step (MC_FW_MODE_VELOCITY, target in MC_FMT_OMEGA) or a
+ * position step (MC_FW_MODE_POSITION, target in MC_FMT_POSITION: the position PI runs too) */
+#ifndef MC_BSP_COUNT_MODE
+#define MC_BSP_COUNT_MODE MC_FW_MODE_VELOCITY
+#endif
 
 static mc_fw_t mc_bsp_count_fw;
 static uint64_t mc_bsp_count_steps;
@@ -85,7 +90,7 @@ void mc_bsp_main(void)
         mc_fw_init(&mc_bsp_count_fw, 0, MC_PROTO_NODE_DEFAULT, MC_PLANT_SAMPLE_HZ);
         for (a = 0; a < MC_AXES; a++) {
             mc_plant_ideal_init(&plant[a]);
-            (void)mc_fw_motion_start(&mc_bsp_count_fw, a, MC_FW_MODE_VELOCITY, c, MC_BSP_COUNT_TARGET);
+            (void)mc_fw_motion_start(&mc_bsp_count_fw, a, MC_BSP_COUNT_MODE, c, MC_BSP_COUNT_TARGET);
         }
         for (k = 0; k < MC_BSP_COUNT_STEPS; k++) {
             int64_t theta[MC_AXES], omega[MC_AXES], iq_ref[MC_AXES];
