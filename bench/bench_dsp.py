@@ -76,12 +76,18 @@ def callgrind(steps=(2000, 12000)) -> float | None:
         ],
         "mc_axis_bench",
     )
+    return _per_step(exe, (), steps)
+
+
+def _per_step(exe: Path, args: tuple[str, ...], steps: tuple[int, int]) -> float:
+    """Instructions per step of ``exe ARGS... STEPS``: the difference of callgrind's counts at the
+    two step counts (start-up cost cancels)."""
     ir = []
     with tempfile.TemporaryDirectory() as d:
         for s in steps:
             out = Path(d) / f"cg.{s}"
             p = subprocess.run(
-                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(s)],
+                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), *args, str(s)],
                 capture_output=True,
                 text=True,
             )
@@ -110,20 +116,7 @@ def fw_axes_callgrind(axes: int, controller: int, steps=(1000, 5000)) -> float:
     exe = gcc.build_exe(
         srcs, f"mc_fw_axes_bench{axes}", include_dirs=(hdr.parent,), extra_flags=(f'-DMC_AXES_HEADER="{hdr}"',)
     )
-    ir = []
-    with tempfile.TemporaryDirectory() as d:
-        for s in steps:
-            out = Path(d) / f"cg.{s}"
-            p = subprocess.run(
-                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(controller), str(s)],
-                capture_output=True,
-                text=True,
-            )
-            m = re.search(r"Collected\s*:\s*(\d+)", p.stderr)
-            if p.returncode != 0 or not m:
-                raise RuntimeError(p.stderr[-2000:])
-            ir.append(int(m.group(1)))
-    return (ir[1] - ir[0]) / (steps[1] - steps[0])
+    return _per_step(exe, (str(controller),), steps)
 
 
 def main(argv=None) -> int:

@@ -68,7 +68,7 @@ def main() -> None:
         for n in (1, 6):
             counts = qemu_m3.count_instructions(params, opt, axes=replicated(None, n), turns=0.25)
             print(
-                f"  {opt} {n} axis{'es' if n > 1 else ''}: "
+                f"  {opt} {n} {'axes' if n > 1 else 'axis'}: "
                 + ", ".join(
                     f"{c} {m:.0f} [{lo}, {hi}] ({m / cycles:.1%}, max {hi / cycles:.1%})"
                     for c, (m, lo, hi) in counts.items()

@@ -238,7 +238,7 @@ def count_instructions(
         target, mode = channel_code(params, "omega", rpm), "MC_FW_MODE_VELOCITY"
     else:
         target, mode = channel_code(params, "theta", turns), "MC_FW_MODE_POSITION"
-    defines = (
+    defines: tuple[str, ...] = (
         f"-DMC_BSP_COUNT_TARGET=INT64_C({target})",
         f"-DMC_BSP_COUNT_STEPS={int(steps)}u",
         f"-DMC_BSP_COUNT_MODE={mode}",

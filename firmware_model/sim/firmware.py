@@ -555,7 +555,7 @@ class DspFirmwareC(_DspFirmware):
         return self._table.copy()
 
     def coefs(self) -> np.ndarray:
-        """The firmware's own running set (mc_fw_t.coefs), not derived from the table."""
+        """The firmware's own running set (axis 0's mc_fw_axis_t.coefs), not derived from the table."""
         out = np.zeros((self.batch, len(self.coef_names)), dtype=np.int64)
         for i in range(self.batch):
             if self.lib.mc_fw_emu_coefs(self._board(i), out[i].ctypes.data) != len(self.coef_names):
