@@ -300,3 +300,16 @@ def test_six_axis_loops_clean_under_sanitizers():
     for controller in range(3):
         r = subprocess.run([str(exe), str(controller), "1000"], capture_output=True, text=True)
         assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]
+
+
+def test_more_axes_than_one_dsp_runs_refused(tmp_path, capsys):
+    text = SIX.read_text().replace("axes = 6", "axes = 7")
+    joint = text[text.index("[[joint]]") : text.index("[[joint]]", text.index("[[joint]]") + 1)]
+    path = tmp_path / "seven.toml"
+    path.write_text(text + "\n" + joint.replace('name = "a0"', 'name = "a6"'))
+    with pytest.raises(SpecError) as e:
+        load_system_build(path)
+    assert e.value.key == "system.axes" and "1 .. 6" in e.value.reason
+    assert main(["gen", "--check", "--spec", str(path), "--root", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "system.axes" in err[0], err
