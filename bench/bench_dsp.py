@@ -104,18 +104,16 @@ C28X_CYCLES = 150_000_000 // 10_000
 
 def fw_axes_callgrind(axes: int, controller: int, steps=(1000, 5000)) -> float:
     """Host instructions per ``mc_fw_control_step`` of ``axes`` axes (the paper's drive on each)."""
-    from firmware_model.build.axes import render_axes_c, replicated
+    from firmware_model.build.axes import firmware_headers, replicated
 
-    hdr = gcc.generated_header("mc_axes.h", render_axes_c(replicated(None, axes)))
+    root = gcc.generated_include(firmware_headers(replicated(None, axes)))
     srcs = [
         gcc.HOST / "mc_fw_axes_bench.c",
         gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c",
         *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_fw", "mc_proto", "mc_boot", "mc_xcp")),
         *cbridge.DSP_SOURCES,
     ]
-    exe = gcc.build_exe(
-        srcs, f"mc_fw_axes_bench{axes}", include_dirs=(hdr.parent,), extra_flags=(f'-DMC_AXES_HEADER="{hdr}"',)
-    )
+    exe = gcc.build_exe(srcs, f"mc_fw_axes_bench{axes}", include_root=root)
     return _per_step(exe, (str(controller),), steps)
 
 

@@ -181,7 +181,7 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
     return Build(boot, app, binf, opt, ring_words)
 
 
-def _elf(sources, name: str, ld: Path, opt: str, incs, defines=(), extra_flags=()) -> Path:
+def _elf(sources, name: str, ld: Path, opt: str, incs, defines=(), extra_flags=(), include_root=None) -> Path:
     flags = [
         *CPU_FLAGS,
         opt,
@@ -195,7 +195,9 @@ def _elf(sources, name: str, ld: Path, opt: str, incs, defines=(), extra_flags=(
         *defines,
         *extra_flags,
     ]
-    return gcc.build_exe(sources, name, include_dirs=incs, extra_flags=flags, cc=CC, deps=(ld,))
+    return gcc.build_exe(
+        sources, name, include_dirs=incs, extra_flags=flags, cc=CC, deps=(ld,), include_root=include_root
+    )
 
 
 COUNT_SOURCES = (
@@ -244,14 +246,13 @@ def count_instructions(
         f"-DMC_BSP_COUNT_MODE={mode}",
     )
     incs: tuple[Path, ...] = (BSP, BOARD, plant_include_dir(params))
-    name = "mc_bsp_count"
+    name, root = "mc_bsp_count", None
     if axes is not None:
-        from firmware_model.build.axes import render_axes_c
+        from firmware_model.build.axes import firmware_headers
 
-        hdr = gcc.generated_header("mc_axes.h", render_axes_c(axes))
-        incs, defines = (*incs, hdr.parent), (*defines, f'-DMC_AXES_HEADER="{hdr}"')
+        root = gcc.generated_include(firmware_headers(axes))
         name = f"mc_bsp_count{len(axes.axes)}"
-    elf = _elf(COUNT_SOURCES, name, BOARD / "mc_bsp_app.ld", opt, incs, defines)
+    elf = _elf(COUNT_SOURCES, name, BOARD / "mc_bsp_app.ld", opt, incs, defines, include_root=root)
     boot = build(params, opt).boot_elf  # it starts the program at MC_BSP_APP_BASE, as the factory image
     cmd = [QEMU, "-M", MACHINE, "-kernel", str(boot), "-device", f"loader,file={elf}", "-icount", "shift=0"]
     cmd += ["-display", "none", "-monitor", "none", "-serial", "stdio"]

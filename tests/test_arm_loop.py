@@ -4,6 +4,8 @@ FPGA assignment; the first-difference report; the six-axis refusals."""
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import re
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 
 from firmware_model.analysis.manipulator import first_difference
-from firmware_model.build import accept_system
+from firmware_model.build.axes import system_build
 from firmware_model.cli.hilkit import main
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.sim import arm_loop
@@ -60,7 +62,7 @@ def test_compiled_equals_the_numpy_reference_every_period(system, scenario, cont
 
 
 def test_the_axes_run_their_own_coefficient_sets(system):
-    params = accept_system(system)
+    params = system_build(system).axes
     from firmware_model.sim.firmware import DspFirmwareModel
 
     fw = DspFirmwareModel.of_axes(params)
@@ -73,10 +75,10 @@ def test_a_swapped_pair_of_axes_is_reported_with_period_axis_signal_and_values(s
     good = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1)
     orig = arm_loop.arm_dsp
 
-    def swapped(mode, params):  # axes 2 and 3 run each other's gains
-        p = list(params)
+    def swapped(mode, sb):  # axes 2 and 3 run each other's gains
+        p = list(sb.axes)
         p[1], p[2] = p[2], p[1]
-        return orig(mode, tuple(p))
+        return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
 
     monkeypatch.setattr(arm_loop, "arm_dsp", swapped)
     bad = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1)
@@ -154,7 +156,7 @@ def test_the_hold_starts_every_axis_at_its_gravity_current(system, scenario):
 def test_a_system_whose_axes_are_of_two_builds_is_refused(tmp_path, scenario):
     spec = _edit(tmp_path, "[joint.motor]\nj_kgm2 = 5.5e-4", "[joint.motor]\nj_kgm2 = 5.5e-4\npole_pairs = 5")
     with pytest.raises(
-        SpecError, match=r"joint\[2\]: its build differs from joint\[1\]'s \(FPGA \(build-time\) codes: "
+        SpecError, match=r"joint\[2\]: joint 'shoulder' differs from the drive .* \(FPGA \(build-time\) codes: "
     ):
         arm_loop.run_arm(load_system(spec), scenario, "pi", "fixed", 0.001)
 
@@ -189,10 +191,10 @@ def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario,
 
     orig = arm_loop.arm_dsp
 
-    def aligned(mode, params):
-        p = list(params)
+    def aligned(mode, sb):
+        p = list(sb.axes)
         p[2] = retuned(p[2], {"eso_input": 1})
-        return orig(mode, tuple(p))
+        return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
 
     monkeypatch.setattr(arm_loop, "arm_dsp", aligned)
     a = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1, engine="compiled")
@@ -202,3 +204,41 @@ def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario,
     assert loops and loops[0].kernel.prog_of.tolist() == [0, 0, 1, 0, 0, 0]
     assert "elif PROG[SET[b]] == 1:" in loops[0].kernel.source
     assert np.any(a["dsp.eso.u_j3"] != 0)  # the aligned input's state moves on axis 3
+
+
+#: seconds of the fixed == sil check: 0.25 s in CI (5000 PWM periods: the 0.1 s hold and 0.15 s
+#: of the first edge); HILKIT_ARM_SECONDS=2.0 on request covers the cuboid's whole first edge
+#: (A to B ends at 1.975 s: the hold and 1.875 s of motion)
+ARM_SECONDS = float(os.environ.get("HILKIT_ARM_SECONDS", "0.25"))
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("controller", ["rcsmc", "csmc", "pi"])
+def test_fixed_equals_sil_every_period_and_axis(system, scenario, controller):
+    """The six-axis firmware C (one mc_fw_t of six axes, built from the system's generated
+    mc_params.h and mc_axes.h) against the bit-true model: every code of every axis, every PWM
+    period; the compiled loops and the numpy reference alike."""
+    fx = arm_loop.run_arm(system, scenario, controller, "fixed", ARM_SECONDS, record_div=1)
+    sil = arm_loop.run_arm(system, scenario, controller, "sil", ARM_SECONDS, record_div=1)
+    assert len(fx.t) == round(ARM_SECONDS * 20_000)
+    assert first_difference(fx, sil) is None
+    assert all(np.array_equal(fx[n], sil[n]) for n in _codes(fx))
+    moving = [k for k in range(1, 7) if np.ptp(fx[f"q_ref_j{k}"]) > 1e-9]  # edge A-B holds the wrist2
+    assert len(moving) == 5 and all(np.ptp(fx[f"dsp.theta_ref_j{k}"]) > 0 for k in moving)
+    ref = arm_loop.run_arm(system, scenario, controller, "sil", 0.02, record_div=1, engine="numpy")
+    assert first_difference(arm_loop.run_arm(system, scenario, controller, "sil", 0.02, record_div=1), ref) is None
+
+
+@pytest.mark.gcc
+def test_a_sil_shared_state_bug_is_reported(system, scenario, monkeypatch):
+    """The C built with axis 1's RCSMC reading axis 0's ESO disturbance (-DMC_FW_SHARED_STATE_BUG):
+    the fixed == sil check names the period, axis 2 (J2) and the signal."""
+    from firmware_model.sim import firmware
+
+    fx = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.02, record_div=1)
+    orig = firmware.axes_lib
+    monkeypatch.setattr(firmware, "axes_lib", lambda sb, extra_flags=(): orig(sb, ("-DMC_FW_SHARED_STATE_BUG",)))
+    bad = arm_loop.run_arm(system, scenario, "rcsmc", "sil", 0.02, record_div=1, engine="numpy")
+    d = first_difference(fx, bad)
+    assert d is not None and d["axis"] == 2, d
+    assert d["signal"].startswith("dsp.") and d["values"][0] != d["values"][1]

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from firmware_model.build import build_hash32
-from firmware_model.build.axes import load_system_build, render_axes_c, replicated
+from firmware_model.build.axes import firmware_headers, load_system_build, render_axes_c, replicated
 from firmware_model.cli.hilkit import main
 from firmware_model.dsp._common import sig
 from firmware_model.sim.firmware import (
@@ -153,17 +153,7 @@ def test_committed_header_is_one_axis_of_the_default_spec():
     assert f"#define MC_AXES_BUILD_HASH32 0x{build_hash32(p):08x}u" in text
 
 
-PAPER_MANIPULATOR_NOT_A_BUILD = pytest.mark.xfail(
-    raises=SpecError,
-    strict=True,
-    reason="paper_manipulator.toml: the base, shoulder and elbow joints' inv_g_ts (174.5, 480.0, 139.6) do not "
-    "fit the drive's (0,7,16); once the spec holds them this passes and the mark goes",
-)
-
-
-@pytest.mark.parametrize(
-    "system", [SIX, pytest.param(default_system_path(), marks=PAPER_MANIPULATOR_NOT_A_BUILD)], ids=lambda p: p.stem
-)
+@pytest.mark.parametrize("system", [SIX, default_system_path()], ids=lambda p: p.stem)
 def test_six_axes_equal_six_models_every_word_every_period(system):
     six = load_system_build(system)
     fw = DspFirmwareAxesC(six)
@@ -287,16 +277,14 @@ def test_gen_writes_the_axes_of_a_system(tmp_path, capsys):
 def test_six_axis_loops_clean_under_sanitizers():
     """The six-axis control period under UBSan + ASan (no out-of-bounds axis, no overflow): the
     host bench runner of bench/bench_dsp.py, every controller, every axis moving."""
-    hdr = gcc.generated_header("mc_axes.h", render_axes_c(replicated(None, 6)))
+    root = gcc.generated_include(firmware_headers(replicated(None, 6)))
     srcs = [
         gcc.HOST / "mc_fw_axes_bench.c",
         gcc.DSP_C / "bsp" / "mc_fw_hal_mute.c",
         *(gcc.DSP_C / "src" / f"{b}.c" for b in ("mc_fw", "mc_proto", "mc_boot", "mc_xcp")),
         *DSP_SOURCES,
     ]
-    exe = gcc.build_exe(
-        srcs, "mc_fw_axes_bench6", include_dirs=(hdr.parent,), extra_flags=(f'-DMC_AXES_HEADER="{hdr}"',), sanitize=True
-    )
+    exe = gcc.build_exe(srcs, "mc_fw_axes_bench6", include_root=root, sanitize=True)
     for controller in range(3):
         r = subprocess.run([str(exe), str(controller), "1000"], capture_output=True, text=True)
         assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]

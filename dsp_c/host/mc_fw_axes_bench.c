@@ -8,7 +8,7 @@
  * CONTROLLER 0 rcsmc, 1 csmc, 2 pi (MC_FW_CTRL_*).  Every axis runs a position motion with that
  * controller on pseudo-random measurements (an LCG, so nothing folds).  bench/bench_dsp.py runs
  * it at two step counts and takes the difference of the instruction counts per period (start-up
- * cost cancels); built once per axes header (-DMC_AXES_HEADER).
+ * cost cancels); built once per system (its generated headers: firmware_model.build.axes).
  */
 #include <stdint.h>
 #include <stdio.h>

@@ -159,13 +159,16 @@ uint32_t mc_fw_emu_axis_coefs(const mc_fw_emu_t *e, uint32_t axis, int64_t *out)
 uint32_t mc_fw_emu_axes(void);
 void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, int64_t *iq_ref);
 int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
-                                    int64_t target);
+                                    int64_t target, int64_t iq_hold);
 int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis);
 int32_t mc_fw_emu_axis_set_reference(mc_fw_emu_t *e, uint32_t axis, int64_t theta_ref, int64_t omega_ref);
 void mc_fw_emu_set_reference_axes(mc_fw_emu_t *e, const int64_t *theta_ref, const int64_t *omega_ref, int32_t *err);
 int32_t mc_fw_emu_axis_param_write(mc_fw_emu_t *e, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
                                    const int64_t *codes);
 uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
+void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
+                           const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
+                           uint32_t max_words);
 uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words);
 void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out);
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
@@ -392,9 +395,9 @@ void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, co
 }
 
 int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
-                                    int64_t target)
+                                    int64_t target, int64_t iq_hold)
 {
-    return mc_fw_motion_start(&e->fw, axis, mode, controller, target);
+    return mc_fw_motion_start_hold(&e->fw, axis, mode, controller, target, iq_hold);
 }
 
 int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis)
@@ -433,6 +436,22 @@ uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_
         }
     }
     return m;
+}
+
+/* One velocity period of every axis as a compiled loop runs it (firmware_model/sim/compiled_arm.py):
+ * the set-points (mc_fw_set_reference; a refused one leaves that axis's reference, as the host's
+ * set_reference does), the control step at t_us, then every axis's loop-state words (rows of
+ * max_words). */
+void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
+                           const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
+                           uint32_t max_words)
+{
+    uint32_t a;
+    for (a = 0; a < MC_AXES; a++) {
+        (void)mc_fw_set_reference(&e->fw, a, theta_ref[a], omega_ref[a]);
+    }
+    mc_fw_emu_step_axes(e, t_us, theta, omega, iq_ref);
+    (void)mc_fw_emu_loop_state_axes(e, words, max_words);
 }
 
 uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words)

@@ -5,8 +5,8 @@
  * Regenerate: hilkit gen   (check: hilkit gen --check)
  * Build sha256: f7d50990df8b10dff5ce0b44ccd8190efe5a02f3cdc179844d86377cc6142f84 (every axis's; mc_params.h must be of it)
  * Each axis's table holds its joint's codes (MC_PROTO_PARAMS order); the axes differ only
- * in runtime DSP codes.  A six-axis build of another system: firmware_model.sim.firmware
- * renders its header into the build directory (-DMC_AXES_HEADER).
+ * in runtime DSP codes.  A build of another system compiles against its own generated
+ * headers (firmware_model.build.axes.firmware_headers, in the build directory).
  */
 #ifndef MC_AXES_H
 #define MC_AXES_H

@@ -79,13 +79,9 @@
 #include "mc_vel_pi.h"
 #include "mc_xcp.h"
 
-/* The axis count and each axis's parameter table: the generated mc_axes.h; a build of another
- * system names its own with -DMC_AXES_HEADER="<path>" (firmware_model.build.axes renders it). */
-#ifdef MC_AXES_HEADER
-#include MC_AXES_HEADER
-#else
+/* The axis count and each axis's parameter table: the generated mc_axes.h (a build of another
+ * system compiles against its own generated mc_params.h and mc_axes.h: firmware_model.build.axes) */
 #include "mc_axes.h"
-#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -238,6 +234,16 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
  * theta_ref = the last measured theta.  Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (no such axis,
  * or a bad mode, controller or target; nothing changed). */
 int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t controller, int64_t target);
+/** mc_fw_motion_start holding the torque of iq_hold (MC_FMT_IQ_REF) from the first step: a brake
+ * release with the load's torque fed forward (a joint held against gravity).  iq_ref = iq_hold,
+ * and the velocity controller remembers it -- the RCSMC through the ESO's disturbance estimate,
+ * z2 = -(eso_g_ts * iq_hold) (HALF_UP, SAT, negated with SAT: the disturbance iq_hold balances
+ * at rest), the CSMC and the PI through their integral s1 = iq_hold (exact in
+ * MC_FMT_INTEGRATOR).  iq_hold = 0 is mc_fw_motion_start.  Returns 0, or
+ * MC_PROTO_ERR_BAD_ARGUMENT (iq_hold outside its format, or mc_fw_motion_start's; nothing
+ * changed).  The bit-true twin: DspFirmwareModel.motion_start(..., hold). */
+int32_t mc_fw_motion_start_hold(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t controller, int64_t target,
+                                int64_t iq_hold);
 /** Stop the motion of axis (the motion_stop command): its loops reset, its iq_ref 0 from now on.
  * Returns 0, or MC_PROTO_ERR_BAD_ARGUMENT (no such axis; nothing changed). */
 int32_t mc_fw_motion_stop(mc_fw_t *fw, uint32_t axis);

@@ -405,6 +405,33 @@ int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t c
     return 0;
 }
 
+int32_t mc_fw_motion_start_hold(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t controller, int64_t target,
+                                int64_t iq_hold)
+{
+    const mc_fix_fmt_t iq_fmt = MC_FMT_IQ_REF;
+    const mc_fix_fmt_t z2_fmt = MC_FMT_ESO_Z2;
+    mc_fw_axis_t *ax;
+    int32_t err;
+    if (iq_hold < mc_fix_min_code(iq_fmt) || iq_hold > mc_fix_max_code(iq_fmt)) {
+        return (int32_t)MC_PROTO_ERR_BAD_ARGUMENT;
+    }
+    err = mc_fw_motion_start(fw, axis, mode, controller, target);
+    if (err != 0) {
+        return err;
+    }
+    ax = &fw->axis[axis];
+    if (controller == MC_FW_CTRL_RCSMC) { /* the disturbance iq_hold balances at rest: the ESO's equilibrium */
+        int64_t z2 = mc_fix_mult(ax->coefs.eso_g_ts, MC_ESO_G_TS_FMT, iq_hold, iq_fmt, z2_fmt, MC_HALF_UP, MC_SAT);
+        ax->eso.z2 = mc_fix_neg(z2, z2_fmt, z2_fmt, MC_FLOOR, MC_SAT);
+    } else if (controller == MC_FW_CTRL_CSMC) {
+        ax->csmc.s1 = mc_fix_resize(iq_hold, iq_fmt, MC_FMT_INTEGRATOR, MC_FLOOR, MC_SAT);
+    } else {
+        ax->vel_pi.s1 = mc_fix_resize(iq_hold, iq_fmt, MC_FMT_INTEGRATOR, MC_FLOOR, MC_SAT);
+    }
+    ax->iq_ref = iq_hold;
+    return 0;
+}
+
 int32_t mc_fw_motion_stop(mc_fw_t *fw, uint32_t axis)
 {
     if (axis >= MC_AXES) {

@@ -233,7 +233,7 @@ def run(
     and manifest.json in ``out`` -- with several modes one folder per mode and ``modes.md`` /
     ``modes.json`` side by side (see the module doc).  Returns the metrics ({mode: {controller:
     ...}} with several modes, {controller: ...} with one)."""
-    from firmware_model.build import accept_system
+    from firmware_model.build.axes import system_build
     from firmware_model.sim.arm_loop import ARM_MODES, run_arm
 
     t_start = time.perf_counter()
@@ -242,7 +242,7 @@ def run(
         if m != "float" and m not in ARM_MODES:
             raise ValueError(f"mode {m!r}: the manipulator runs float, {', '.join(ARM_MODES)}")
     if set(modes) - {"float"}:
-        accept_system(system)  # refused before anything is written
+        system_build(system)  # refused before anything is written
     controllers = list(controllers) if controllers is not None else [sc.controller]
     for c in controllers:
         if c not in CONTROLLERS:

@@ -15,16 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.block import Block
-from firmware_model.build.identity import build_diff
 from firmware_model.dsp import BLOCKS
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.mc_fix import FixBudgetError, FixFmt
 from firmware_model.spec import schema
 from firmware_model.spec.params import Params, derive
 from firmware_model.spec.schema import SCHEMA, Spec, SpecError
-from firmware_model.spec.system import System
 
-__all__ = ["accept", "accept_system", "check_blocks", "load_params", "load_spec"]
+__all__ = ["accept", "check_blocks", "load_params", "load_spec"]
 
 
 def accept(spec: Spec) -> Params:
@@ -35,23 +33,6 @@ def accept(spec: Spec) -> Params:
     if not spec.__dict__.get("_accepted"):
         check_blocks(params)
         object.__setattr__(spec, "_accepted", True)
-    return params
-
-
-def accept_system(system: System) -> tuple[Params, ...]:
-    """Each axis's Params of a :class:`~firmware_model.spec.system.System`, once every axis is
-    accepted and all are of one build: one firmware build (the DSP's formats and tables, the
-    FPGA's codes) runs every axis, each with its own runtime DSP codes.  SpecError naming the
-    system file and the first joint whose build differs (and what differs) otherwise."""
-    params = tuple(accept(j.spec) for j in system.joints)
-    for k, p in enumerate(params[1:], start=2):
-        diff = build_diff(params[0], p)
-        if diff:
-            raise SpecError(
-                system.path,
-                f"joint[{k}]",
-                f"its build differs from joint[1]'s ({'; '.join(diff)}): one firmware build runs every axis",
-            )
     return params
 
 

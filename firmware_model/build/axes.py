@@ -25,6 +25,7 @@ __all__ = [
     "AXES_HEADER",
     "MAX_AXES",
     "SystemBuild",
+    "firmware_headers",
     "load_system_build",
     "render_axes_c",
     "replicated",
@@ -97,6 +98,15 @@ def replicated(path: str | Path | None = None, axes: int = MAX_AXES) -> SystemBu
     return system_build(system)
 
 
+def firmware_headers(sb: SystemBuild) -> dict[str, str]:
+    """The generated C headers of ``sb``'s firmware, name -> text: mc_params.h (of its drive:
+    the build every axis shares, a system's ``[formats]`` included) and mc_axes.h.  A build of
+    them goes through :func:`firmware_model.verify.gcc.generated_include`."""
+    from firmware_model.build.codegen import render_c
+
+    return {"mc_params.h": render_c(sb.drive), "mc_axes.h": render_axes_c(sb)}
+
+
 def regen_command(sb: SystemBuild) -> str:
     from firmware_model.spec.schema import default_spec_path
 
@@ -118,8 +128,8 @@ def render_axes_c(sb: SystemBuild) -> str:
         f" * Regenerate: {regen_command(sb)}   (check: hilkit gen --check)",
         f" * Build sha256: {build_hash(sb.drive)} (every axis's; mc_params.h must be of it)",
         " * Each axis's table holds its joint's codes (MC_PROTO_PARAMS order); the axes differ only",
-        " * in runtime DSP codes.  A six-axis build of another system: firmware_model.sim.firmware",
-        " * renders its header into the build directory (-DMC_AXES_HEADER).",
+        " * in runtime DSP codes.  A build of another system compiles against its own generated",
+        " * headers (firmware_model.build.axes.firmware_headers, in the build directory).",
         " */",
         "#ifndef MC_AXES_H",
         "#define MC_AXES_H",

@@ -43,7 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.build import accept_system, build_hash32
+from firmware_model.build import build_hash32
+from firmware_model.build.axes import SystemBuild, system_build
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.mc_fix import to_code
 from firmware_model.plant.drive import PlantParams
@@ -56,7 +57,7 @@ from firmware_model.spec.params import Params
 from firmware_model.spec.system import System
 
 #: the bit-true modes of the manipulator (float: sim.manipulator)
-ARM_MODES = ("fixed",)
+ARM_MODES = ("fixed", "sil")
 
 
 class ArmPlant(DrivePlant):
@@ -130,7 +131,8 @@ class ArmRun:
     sc: CuboidScenario
     plant: manip.Plant
     path: JointPath
-    params: tuple[Params, ...]  # per axis, one build
+    build: SystemBuild  # the firmware build of every axis
+    params: tuple[Params, ...]  # per axis (build.axes)
     rates: dict
     n_steps: int
     ref_rad: np.ndarray  # (n, axes) motor-side position references (rad), held per position period
@@ -141,7 +143,8 @@ class ArmRun:
 def arm_run(system: System, sc: CuboidScenario, duration_s: float | None = None, plant=None, path=None) -> ArmRun:
     """The setup of a bit-true run of ``system`` along ``sc`` (refused, SpecError, when its
     axes are not of one build)."""
-    params = accept_system(system)
+    sb = system_build(system)
+    params = sb.axes
     duration_s = sc.duration_s if duration_s is None else duration_s
     plant = plant or manip.plant_of(system, sc)
     path = path or manip.reference_path(system, sc, plant, duration_s)
@@ -153,7 +156,7 @@ def arm_run(system: System, sc: CuboidScenario, duration_s: float | None = None,
     ref = np.ascontiguousarray(np.repeat(path.q * plant.gear, pos_div, axis=0)[:n_steps])
     turn0 = np.floor(ref[0] / (2 * math.pi))
     hold = plant.arm.gravity(path.q[0]) / plant.gear / plant.kt
-    return ArmRun(system, sc, plant, path, params, r, n_steps, ref, turn0, hold)
+    return ArmRun(system, sc, plant, path, sb, params, r, n_steps, ref, turn0, hold)
 
 
 def run_arm(
@@ -183,7 +186,7 @@ def run_arm(
     rec_div = record_div or pos_div * manip.RECORD_PER_POSITION
     p0 = run.params[0]
     pos_fmt, iq_fmt, w_fmt = p0.signals["position"].fmt, p0.signals["iq_ref"].fmt, p0.signals["omega"].fmt
-    dsp = arm_dsp(mode, run.params)
+    dsp = arm_dsp(mode, run.build)
     arm = ArmPlant(system, p0, run.plant, pos_div, n_steps)
     arm.start(run.ref_rad[0], run.hold_a)
     ref = np.ascontiguousarray(to_code(run.ref_rad / (2 * math.pi) - run.turn0, pos_fmt))
@@ -233,19 +236,23 @@ def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_st
             w = keep[j] - n0
             rec[j], xs[j], iq[j], vab[j] = win["REC"][:, w], win["XS"][:, w], win["IQREC"][:, w], win["VAB"][:, w]
             j += 1
+    loop.finish(st, dsp, n_steps, r["pwm_hz"] // r["velocity_loop_hz"])
     codes = {}
     for k, (name, kind) in enumerate(loop.kernel.records):
         codes[name] = rec[:, :, k] != 0 if kind == "b" else rec[:, :, k]
     return codes, xs, iq, vab
 
 
-def arm_dsp(mode: str, params: tuple[Params, ...]):
-    """The six-axis DSP of ``mode``: the bit-true model (fixed) or the firmware C (sil)."""
-    from firmware_model.sim.firmware import DspFirmwareModel
+def arm_dsp(mode: str, sb: SystemBuild):
+    """The DSP of every axis of ``sb`` in ``mode``: the bit-true model (fixed) or the firmware C
+    built for the system (sil: one mc_fw_t of its axes, its generated headers)."""
+    from firmware_model.sim.firmware import DspFirmwareAxesC, DspFirmwareModel
 
     if mode == "fixed":
-        return DspFirmwareModel.of_axes(params)
-    raise ValueError(f"mode {mode!r}: no six-axis DSP for it")
+        return DspFirmwareModel.of_axes(sb.axes)
+    if mode == "sil":
+        return DspFirmwareAxesC(sb)
+    raise ValueError(f"mode {mode!r} (known: {', '.join(ARM_MODES)})")
 
 
 def arm_trace(run: ArmRun, controller: str, mode: str, arm: ArmPlant, kept, rec_div: int, timing: dict) -> Trace:

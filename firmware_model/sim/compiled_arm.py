@@ -25,6 +25,7 @@ The order of a period is sim.modes.firmware_periods'.  The kernel runs PWM perio
 from __future__ import annotations
 
 import copy
+import ctypes
 import dataclasses
 import hashlib
 import inspect
@@ -49,11 +50,12 @@ from firmware_model.sim import manipulator as manip
 from firmware_model.sim.compiled_loop import _Locals, _word, dsp_state, masked_step
 from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
 
-#: the kernel's arguments after the tables and the state leaves
+#: the C firmware's part: the board's memory, its period entry point, the loop-state words per
+#: axis, the velocity periods stepped before the run and the rate (the log's clock)
+C_ARGS = ("H", "F_PERIOD", "N_WORDS", "k0", "sample_hz")
+#: the kernel's arguments after the tables, the FPGA state leaves and the DSP part
 ARGS = (
-    "SET",  # (axes,) the coefficient set each axis runs
-    "KV",  # (sets, slots) each set's coefficient codes
-    "PROG",  # (sets,) the program each set runs
+    "SET",  # (axes,) the coefficient set each axis runs (the model's; the C's are its own)
     "X", "PRM", "IABC", "DUTY",  # plant states, parameter rows, sensed phase currents, duties
     "FO", "FW", "DW",  # per axis: FPGA outputs, FPGA state words, DSP loop-state words
     "IQA", "IQN",  # per axis: the FPGA's active iq_ref, the DSP's next
@@ -72,6 +74,7 @@ class ArmKernel:
     tables: list[np.ndarray]
     fpga_layout: list
     dsp_layout: list
+    dsp_args: list[str]  # the DSP part's arguments: the model's KV, PROG and state, or C_ARGS
     records: list[tuple[str, str]]  # (record name, 'i' | 'b') in REC order
     n_fo: int
     n_fw: int
@@ -131,8 +134,12 @@ def _dsp_set_lines(prog: Program, dsp: Any, blocks: dict, layout) -> tuple[list[
 
 def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     """The kernel source of the arm's loop: ``fpga`` a single-axis mc_current_loop, ``dsp`` a
-    numpy-engine DspFirmwareModel of the axes (any number of coefficient sets)."""
-    if dsp.engine != "numpy":
+    numpy-engine DspFirmwareModel of the axes (any number of coefficient sets) or the firmware C
+    of the axes (DspFirmwareAxesC: one call per velocity period, mc_fw_emu_period_axes)."""
+    from firmware_model.sim.firmware import DspFirmwareAxesC
+
+    is_c = isinstance(dsp, DspFirmwareAxesC)
+    if not is_c and dsp.engine != "numpy":
         raise TraceError("the loop traces a numpy-engine DspFirmwareModel")
     prog = Program()
     # --- the FPGA top, one axis ---
@@ -154,86 +161,107 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     f_update = _Locals(f_layout, "fs").update(f_st, "nf")
     f_store = _Locals(f_layout, "fs").store_back("FL")
     f_fw = [f"FW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(f_words)]
-    # --- the DSP, one program per coefficient set ---
-    d_layout = leaves(dsp_state(dsp))
-    # The coefficient codes are traced as loads of the axis's set's row of KV, so the blocks of
-    # every set give the same program unless they branch otherwise (another ESO input): one
-    # program per distinct text, PROG[set] choosing it.
-    slots = coefficient_slots(dsp._sets[0])
-    kv = np.array([[getattr(blocks[p], attr) for p, attr in slots] for blocks in dsp._sets], np.int64)
+    k_omega, k_pos = ports.index("omega"), ports.index("position")
+    ind = " " * 4
+    # --- the DSP: every axis's velocity period ---
+    if is_c:  # one call for every axis: set-points, control step, loop-state words
+        d_layout: list = []
+        d_args = list(C_ARGS)
+        kv, prog_of = np.zeros((1, 0), np.int64), [0]
+        n_dw = len(dsp.names)
+        d_kinds = ["i"] * n_dw
+        d_pre = ["TH_REF, W_REF = np.zeros(nax, np.int64), np.zeros(nax, np.int64)",
+                 "POS_IN, OMEGA_IN = np.zeros(nax, np.int64), np.zeros(nax, np.int64)"]  # fmt: skip
+        d_period = [
+            "for b in range(nax):",
+            ind + f"OMEGA_IN[b] = min(max(FO[b, {k_omega}], w_min), w_max)",
+            ind + f"POS_IN[b] = FO[b, {k_pos}]",
+            ind + "TH_REF[b] = REF[n, b]",
+            f"t_us = (k0 + n // {vel_div}) * 1000000 // sample_hz",
+            "call_v_p_u64_6w_u32(F_PERIOD, H, t_us, TH_REF, W_REF, POS_IN, OMEGA_IN, IQN, DW, np.uint32(N_WORDS))",
+        ]
+    else:
+        d_layout = leaves(dsp_state(dsp))
+        # The coefficient codes are traced as loads of the axis's set's row of KV, so the blocks
+        # of every set give the same program unless they branch otherwise (another ESO input):
+        # one program per distinct text, PROG[set] choosing it.
+        slots = coefficient_slots(dsp._sets[0])
+        kv = np.array([[getattr(blocks[p], attr) for p, attr in slots] for blocks in dsp._sets], np.int64)
 
-    def alone(blocks: dict) -> tuple:
-        q = Program()
-        lines = _dsp_set_lines(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
-        return lines, [t.tolist() for t in q.tables]
+        def alone(blocks: dict) -> tuple:
+            q = Program()
+            lines = _dsp_set_lines(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
+            return lines, [t.tolist() for t in q.tables]
 
-    texts: list[tuple] = []
-    prog_of = []
-    for blocks in dsp._sets:
-        t = alone(blocks)
-        if t not in texts:
-            texts.append(t)
-        prog_of.append(texts.index(t))
-    first = [prog_of.index(i) for i in range(len(texts))]  # a set of each program
-    sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[g], slots), d_layout) for g in first]
-    kv_loads = [f"kv{k} = KV[SET[b], {k}]" for k in range(len(slots))]
-    d_loads, _, d_words = sets[0]
-    d_dw = [f"DW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(d_words)]
-    d_store = _Locals(d_layout, "ds").store_back("DL")
+        texts: list[tuple] = []
+        prog_of = []
+        for blocks in dsp._sets:
+            t = alone(blocks)
+            if t not in texts:
+                texts.append(t)
+            prog_of.append(texts.index(t))
+        first = [prog_of.index(i) for i in range(len(texts))]  # a set of each program
+        sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[g], slots), d_layout) for g in first]
+        d_loads, _, d_words = sets[0]
+        n_dw = len(d_words)
+        d_kinds = [k for _, k in d_words]
+        branches: list[str] = list(sets[0][1]) if len(sets) == 1 else []
+        for g, (_, lines, _) in enumerate(sets if len(sets) > 1 else []):
+            branches.append(("if" if g == 0 else "elif") + f" PROG[SET[b]] == {g}:")
+            branches += [ind + x for x in lines]
+        d_args = ["KV", "PROG", *(f"DL{j}" for j in range(len(d_layout)))]
+        d_pre = []
+        d_period = [
+            "for b in range(nax):",
+            *(ind + x for x in [
+                *d_loads,
+                *(f"kv{k} = KV[SET[b], {k}]" for k in range(len(slots))),
+                f"omega_in = min(max(FO[b, {k_omega}], w_min), w_max)",
+                f"pos_in = FO[b, {k_pos}]",
+                "th_ref_in, w_ref_in = REF[n, b], 0",
+                *branches,
+                "IQN[b] = iq_next",
+                *(f"DW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(d_words)),
+                *_Locals(d_layout, "ds").store_back("DL"),
+            ]),
+        ]  # fmt: skip
     # --- records, in firmware_periods' order ---
     records = [("adc_a", "i"), ("adc_b", "i"), ("enc_count", "i")]
     records += [(f"fpga.{p}", out_kinds[p]) for p in ports]
     records += [(f"fpga.{n}", k) for n, (_, k) in zip(word_names, f_words)]
-    records += [(f"dsp.{n}", k) for n, (_, k) in zip(dsp.names, d_words)]
-    k_omega, k_pos = ports.index("omega"), ports.index("position")
+    records += [(f"dsp.{n}", k) for n, k in zip(dsp.names, d_kinds)]
     k_cmp = [ports.index(c) for c in ("cmp_a", "cmp_b", "cmp_c")]
-    n_fo, n_fw, n_dw = len(ports), len(f_words), len(d_words)
-
-    ind = " " * 4
-    dsp_branches: list[str] = list(sets[0][1]) if len(sets) == 1 else []
-    for g, (_, lines, _) in enumerate(sets if len(sets) > 1 else []):
-        dsp_branches.append(("if" if g == 0 else "elif") + f" PROG[SET[b]] == {g}:")
-        dsp_branches += [ind + s for s in lines]
+    n_fo, n_fw = len(ports), len(f_words)
     rec_lines = ["REC[b, w, 0], REC[b, w, 1], REC[b, w, 2] = SENSE[b, 0], SENSE[b, 1], SENSE[b, 2]"]
     rec_lines += [f"REC[b, w, {3 + k}] = FO[b, {k}]" for k in range(n_fo)]
     rec_lines += [f"REC[b, w, {3 + n_fo + k}] = FW[b, {k}]" for k in range(n_fw)]
     rec_lines += [f"REC[b, w, {3 + n_fo + n_fw + k}] = DW[b, {k}]" for k in range(n_dw)]
     tables = [f"T{t}" for t in range(len(prog.tables))]
-    args = [*tables, *(f"FL{j}" for j in range(len(f_layout))), *(f"DL{j}" for j in range(len(d_layout))), *ARGS]
+    args = [*tables, *(f"FL{j}" for j in range(len(f_layout))), *d_args, *ARGS]
     body = [
         "nax = X.shape[0]",
         "SENSE = np.zeros((nax, 3), np.int64)",
+        *d_pre,
         "for n in range(n0, n1):",
         ind + "w = n - n0",
         ind + "couple(gear, tau_d, minv, h, PRM, X, LOAD[n])",
         ind + "for b in range(nax):",
-        *(2 * ind + s for s in [
+        *(2 * ind + x for x in [
             "x = X[b]",
             "a_a, a_b, e_c = sense_one(x, PRM[b], adc_bits, adc_fs, enc_lsb, IABC[b])",
             "SENSE[b, 0], SENSE[b, 1], SENSE[b, 2] = np.int64(a_a), np.int64(a_b), np.int64(e_c) % enc_mod",
             f"if n % {vel_div} == 0:",
             ind + "IQA[b] = IQN[b]",
             f"if n % {cur_div} == 0:",
-            *(ind + s for s in f_loads),
+            *(ind + y for y in f_loads),
             ind + "in_adc_a, in_adc_b, in_enc_count = SENSE[b, 0], SENSE[b, 1], SENSE[b, 2]",
             ind + "in_i_d_ref, in_i_q_ref = 0, IQA[b]",
-            *(ind + s for s in f_lines + f_out + f_update + f_fw + f_store),
+            *(ind + y for y in f_lines + f_out + f_update + f_fw + f_store),
         ]),
         ind + f"if n % {vel_div} == 0:",
-        2 * ind + "for b in range(nax):",
-        *(3 * ind + s for s in [
-            *d_loads,
-            *kv_loads,
-            f"omega_in = min(max(FO[b, {k_omega}], w_min), w_max)",
-            f"pos_in = FO[b, {k_pos}]",
-            "th_ref_in, w_ref_in = REF[n, b], 0",
-            *dsp_branches,
-            "IQN[b] = iq_next",
-            *d_dw,
-            *d_store,
-        ]),
+        *(2 * ind + x for x in d_period),
         ind + "for b in range(nax):",
-        *(2 * ind + s for s in [
+        *(2 * ind + x for x in [
             *rec_lines,
             "for i in range(4):",
             ind + "XS[b, w, i] = X[b, i]",
@@ -255,6 +283,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
             "import numpy as np",
             "from numba import njit",
             "",
+            "from firmware_model.compiled.ccall import call_v_p_u64_6w_u32",
             "from firmware_model.plant.drive import apply_period_one, sense_one",
             "from firmware_model.sim.manipulator import couple, joint_state",
             "",
@@ -265,7 +294,8 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
             "",
         ]
     )
-    return ArmKernel(src, prog.tables, f_layout, d_layout, records, n_fo, n_fw, n_dw, kv, np.array(prog_of, np.int64))
+    return ArmKernel(src, prog.tables, f_layout, d_layout, d_args, records, n_fo, n_fw, n_dw, kv,
+                     np.array(prog_of, np.int64))  # fmt: skip
 
 
 class CompiledArm:
@@ -276,32 +306,46 @@ class CompiledArm:
         self._fn = load_kernel(self.kernel.source)
         self.fpga = fpga
 
-    def start(self, dsp: Any, nax: int):
-        """The kernel's state arrays: the FPGA tops at reset, the DSP model's state now."""
+    def start(self, dsp: Any, nax: int) -> dict:
+        """The kernel's state arrays: the FPGA tops at reset, the DSP's state now (the model's
+        leaves; the C keeps its own in its mc_fw_t)."""
         k = self.kernel
         f_state = full_reset(self.fpga, k.fpga_layout, nax)
-        d_state = dsp_state(dsp)
         f_arrays = [np.ascontiguousarray(get(f_state, leaf.path)) for leaf in k.fpga_layout]
-        d_arrays = [np.ascontiguousarray(get(d_state, leaf.path)).copy() for leaf in k.dsp_layout]
-        words = dsp.loop_words()
         iq = dsp.loop_state()["iq_ref"]
-        return {
+        st = {
             "f": f_arrays,
-            "d": d_arrays,
             "FO": np.zeros((nax, k.n_fo), np.int64),
             "FW": np.zeros((nax, k.n_fw), np.int64),
-            "DW": np.ascontiguousarray(words),
+            "DW": np.ascontiguousarray(dsp.loop_words()),
             "IQA": iq.copy(),
             "IQN": iq.copy(),
-            "SET": np.ascontiguousarray(dsp.set_of, np.int64),
         }
+        if k.dsp_args == list(C_ARGS):
+            addr = ctypes.cast(dsp.lib.mc_fw_emu_period_axes, ctypes.c_void_p).value
+            st["d"] = [dsp.h, addr, k.n_dw, dsp.k, dsp.sample_hz]
+            st["SET"] = np.zeros(nax, np.int64)
+        else:
+            d_state = dsp_state(dsp)
+            st["d"] = [
+                k.kv,
+                k.prog_of,
+                *(np.ascontiguousarray(get(d_state, leaf.path)).copy() for leaf in k.dsp_layout),
+            ]
+            st["SET"] = np.ascontiguousarray(dsp.set_of, np.int64)
+        return st
+
+    def finish(self, st: dict, dsp: Any, n_steps: int, vel_div: int) -> None:
+        """After a run of ``n_steps`` periods: the C firmware's clock (velocity periods stepped)."""
+        if self.kernel.dsp_args == list(C_ARGS):
+            dsp.k = st["d"][3] + -(-n_steps // vel_div)
 
     def run(self, st: dict, arm, ref, n0: int, n1: int, w_fmt, out: dict) -> None:
         """Periods n0..n1-1 on the states ``st`` (updated) and the ArmPlant ``arm``; their
         records into the window arrays of ``out`` (REC, XS, IQREC, VAB)."""
         gear, offset, fric, th, v, tau_d, minv, h = arm.cpl
         self._fn(
-            *self.kernel.tables, *st["f"], *st["d"], st["SET"], self.kernel.kv, self.kernel.prog_of, arm.x, arm.prm, arm._i_abc, arm.duty,
+            *self.kernel.tables, *st["f"], *st["d"], st["SET"], arm.x, arm.prm, arm._i_abc, arm.duty,
             st["FO"], st["FW"], st["DW"], st["IQA"], st["IQN"], ref, arm.load, out["REC"], out["XS"],
             out["IQREC"], out["VAB"], n0, n1, arm.adc_bits, float(arm.adc_fs), arm.enc_lsb, 1 << arm.enc_bits,
             w_fmt.min_code, w_fmt.max_code, arm.period, arm.pp.vdc_v, arm.pp.dead_time_s, arm.t_pwm,
@@ -319,7 +363,8 @@ def arm_loop_of(params: Any, dsp: Any, rates: dict) -> CompiledArm:
 
     cur_div = rates["pwm_hz"] // rates["current_loop_hz"]
     vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
-    key = (params.spec_hash, tuple(c.code for c in params.coefs.values()), tuple(dsp._set_keys), cur_div, vel_div)
+    sets = tuple(dsp._set_keys) if hasattr(dsp, "_set_keys") else ()  # the C's codes are its own
+    key = (type(dsp).__name__, params.spec_hash, tuple(c.code for c in params.coefs.values()), sets, cur_div, vel_div)
     if key not in _LOOPS:
         _LOOPS[key] = CompiledArm(fpga_top(params), dsp, cur_div, vel_div)
     return _LOOPS[key]

@@ -13,8 +13,9 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 
 - ``motion_start(mode, controller, target, hold=0)``: mode "position" (target in ``position``
   codes) or "velocity" (``omega`` codes); controller "rcsmc", "csmc" or "pi".  Resets the
-  loops.  ``hold`` (iq_ref codes; the model only, so far): the motion holds that torque from
-  its first step -- a brake release with the load's torque fed forward: iq_ref = hold and the
+  loops.  ``hold`` (iq_ref codes; mc_fw_motion_start_hold: the model and the axes' C handle,
+  DspFirmwareAxesC): the motion holds that torque from its first step -- a brake release with
+  the load's torque fed forward: iq_ref = hold and the
   velocity controller's memory of it, the RCSMC's through the ESO's disturbance estimate
   z2 = -(eso_g_ts * hold) (HALF_UP, SAT, then negated with SAT: the disturbance hold balances
   at rest, the ESO's own equilibrium), the CSMC's and the PI's through their integral
@@ -58,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.build import identity
-from firmware_model.build.axes import SystemBuild, render_axes_c
+from firmware_model.build.axes import SystemBuild, firmware_headers
 from firmware_model.dsp._common import (
     coef_words,
     dsp_coef_names,
@@ -163,7 +164,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_axes": (u32, []),
             "mc_fw_emu_axis_coefs": (u32, [vp, u32, vp]),
             "mc_fw_emu_step_axes": (None, [vp, u64, vp, vp, vp]),
-            "mc_fw_emu_axis_motion_start": (i32, [vp, u32, u32, u32, i64]),
+            "mc_fw_emu_axis_motion_start": (i32, [vp, u32, u32, u32, i64, i64]),
             "mc_fw_emu_axis_motion_stop": (i32, [vp, u32]),
             "mc_fw_emu_axis_set_reference": (i32, [vp, u32, i64, i64]),
             "mc_fw_emu_set_reference_axes": (None, [vp, vp, vp, vp]),
@@ -367,7 +368,7 @@ class DspFirmwareModel(_DspFirmware):
     @classmethod
     def of_axes(cls, axes: Sequence[Params], engine: str = "numpy") -> DspFirmwareModel:
         """The firmware of several axes at power-on, element k running axis k's runtime DSP
-        codes (``axes``: each axis's Params, of one build: build.accept_system), as the C
+        codes (``axes``: each axis's Params, of one build: build.axes.system_build), as the C
         firmware of N axes starts from the generated per-axis tables."""
         if not axes:
             raise ValueError("no axes")
@@ -646,12 +647,11 @@ def axes_lib(sb: SystemBuild, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
     ``-DMC_AXES_HEADER`` in place of the committed one, beside the committed ``mc_params.h`` (the
     build the axes share; another build fails to compile, its reason named).  ``extra_flags``:
     test variants (``-DMC_FW_SHARED_STATE_BUG``)."""
-    hdr = gcc.generated_header("mc_axes.h", render_axes_c(sb))
     path = gcc.build_shared(
         EMU_SOURCES,
         f"mc_fw_emu_axes{sb.system.axes}",
-        include_dirs=(hdr.parent,),
-        extra_flags=(f'-DMC_AXES_HEADER="{hdr}"', *extra_flags),
+        include_root=gcc.generated_include(firmware_headers(sb)),
+        extra_flags=extra_flags,
     )
     return firmware_lib(path)
 
@@ -699,14 +699,16 @@ class DspFirmwareAxesC(_DspFirmware):
         """An axis index as the firmware's uint32 (any int: the firmware checks the range)."""
         return int(axis) & 0xFFFFFFFF
 
-    def motion_start_axis(self, axis: int, mode: str, controller: str, target: int) -> int:
+    def motion_start_axis(self, axis: int, mode: str, controller: str, target: int, hold: int = 0) -> int:
+        """mc_fw_motion_start_hold of one axis (``hold`` 0: mc_fw_motion_start)."""
         m, c = self._mode(mode, controller)
-        return int(self.lib.mc_fw_emu_axis_motion_start(self.h, self._axis(axis), m, c, int(target)))
+        return int(self.lib.mc_fw_emu_axis_motion_start(self.h, self._axis(axis), m, c, int(target), int(hold)))
 
-    def motion_start(self, mode: str, controller: str, target) -> np.ndarray:
-        target = self._codes(target, "target")
+    def motion_start(self, mode: str, controller: str, target, hold=0) -> np.ndarray:
+        target, hold = self._codes(target, "target"), self._codes(hold, "hold")
         return np.array(
-            [self.motion_start_axis(a, mode, controller, int(target[a])) for a in range(self.axes)], dtype=np.int64
+            [self.motion_start_axis(a, mode, controller, int(target[a]), int(hold[a])) for a in range(self.axes)],
+            dtype=np.int64,
         )
 
     def motion_stop_axis(self, axis: int) -> int:

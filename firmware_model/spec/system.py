@@ -118,8 +118,9 @@ class Joint:
 
 @dataclass(frozen=True)
 class System:
-    """A validated system: its axes' drive specs (``joints``) and, for a manipulator, the arm
-    (``arm``: the plain values of ``[arm]``, lists as given)."""
+    """A validated system: its drive (the drive spec with the system's ``[formats]`` over it),
+    its axes' drive specs (``joints``) and, for a manipulator, the arm (``arm``: the plain
+    values of ``[arm]``, lists as given)."""
 
     path: str
     name: str
@@ -207,9 +208,11 @@ def load_system(path: str | Path | None = None) -> System:
             _table(p, f"formats.{sub}", table, list(known))
             base[sub] = {**known, **table}
         try:
-            validate(drive_doc, drive_path)
+            merged = validate(drive_doc, drive_path)
         except SpecError as e:
             raise SpecError(p, e.key, e.reason) from None
+        # the drive of this system's build: what mc_params.h of its firmware is generated from
+        drive = Spec(f"{p}#drive", merged.values, merged.signals, merged.coef_fmts)
     joints_doc = doc.get("joint", [])
     if not isinstance(joints_doc, list) or not all(isinstance(j, dict) for j in joints_doc):
         raise SpecError(p, "joint", "must be an array of tables [[joint]]")

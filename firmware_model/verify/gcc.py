@@ -122,6 +122,7 @@ def _build(
     sanitize: bool,
     cc: str | None,
     deps: Sequence = (),
+    include_root: Path | None = None,
 ) -> Path:
     cc = cc or compiler()
     _gcc_path(cc)
@@ -131,7 +132,7 @@ def _build(
     for s in srcs:
         if not s.is_file():
             raise CBuildError(f"{kind} {name!r}: source {s} does not exist")
-    incs = [INCLUDE, *(Path(d).resolve() for d in include_dirs)]
+    incs = [Path(include_root or INCLUDE).resolve(), *(Path(d).resolve() for d in include_dirs)]
     flags = [*BASE_FLAGS, *(SANITIZE_FLAGS if sanitize else ()), *extra_flags]
     if kind == "shared":
         flags += ["-fPIC", "-shared"]
@@ -165,11 +166,13 @@ def build_shared(
     extra_flags: Sequence[str] = (),
     sanitize: bool = False,
     cc: str | None = None,
+    include_root: Path | None = None,
 ) -> Path:
     """Compile ``sources`` into a shared library ``name`` and return its path.
 
     Always with ``-std=c99 -O2`` and strict warnings as errors, ``-fPIC
-    -shared`` and ``-I dsp_c/include`` (plus ``include_dirs``).  Rebuilds
+    -shared`` and ``-I dsp_c/include`` (or ``include_root``: a :func:`generated_include`), plus
+    ``include_dirs``.  Rebuilds
     only when a source, a header of an include directory, a flag or the
     compiler changed.  ``sanitize=True`` adds UBSan/ASan; such a library can
     only be loaded by a process started with the ASan runtime preloaded, so
@@ -178,7 +181,7 @@ def build_shared(
     Raises :class:`CBuildError` (naming gcc and the command) when gcc is
     missing or the compilation fails.
     """
-    return _build("shared", sources, name, include_dirs, extra_flags, sanitize, cc)
+    return _build("shared", sources, name, include_dirs, extra_flags, sanitize, cc, include_root=include_root)
 
 
 def build_exe(
@@ -190,6 +193,7 @@ def build_exe(
     sanitize: bool = False,
     cc: str | None = None,
     deps: Sequence = (),
+    include_root: Path | None = None,
 ) -> Path:
     """Compile ``sources`` into an executable ``name`` and return its path.
 
@@ -200,22 +204,30 @@ def build_exe(
     (a linker script), hashed into the cache key like the sources.  ``cc``: a
     cross compiler builds a target executable the same way (an ELF).
     """
-    return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc, deps)
+    return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc, deps, include_root)
 
 
-def generated_header(name: str, text: str) -> Path:
-    """``text`` as the header ``name`` in a directory of the build cache named by the text's
-    sha256, written atomically once: a build of another system's header (``-DMC_AXES_HEADER``)
-    includes this path and leaves the committed one alone; equal texts share one file, so the
-    build key (flags and included headers) follows the content."""
-    d = build_dir() / f"gen-{hashlib.sha256(text.encode()).hexdigest()[:16]}"
-    out = d / name
-    if not out.exists():
+def generated_include(headers: dict[str, str]) -> Path:
+    """A copy of dsp_c/include with the generated ``headers`` (name -> text: another system's
+    mc_params.h and mc_axes.h) in place of the committed ones, in a directory of the build cache
+    named by the content's sha256, written once: a build given it as ``include_root`` compiles
+    that system's firmware and leaves the committed headers alone (the headers include their
+    neighbours by ``"..."``, so the whole directory is the unit)."""
+    files = {h.name: h.read_text(encoding="utf-8") for h in sorted(INCLUDE.glob("*.h"))}
+    unknown = set(headers) - set(files)
+    if unknown:
+        raise ValueError(f"generated headers {sorted(unknown)} are not headers of {INCLUDE}")
+    files.update(headers)
+    digest = hashlib.sha256("\0".join(f"{k}\0{v}" for k, v in sorted(files.items())).encode()).hexdigest()[:16]
+    d = build_dir() / f"include-{digest}"
+    if not (d / ".complete").exists():
         d.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{name}.{os.getpid()}.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out)
-    return out
+        for name, text in files.items():
+            tmp = d / f".{name}.{os.getpid()}.tmp"
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, d / name)
+        (d / ".complete").touch()
+    return d
 
 
 # --- mc_fix: arrays in, arrays out --------------------------------------------
