@@ -11,9 +11,12 @@ What it declares, each from its one definition:
 * every word of the outer-loop state (:func:`~firmware_model.sim.firmware.loop_state_signals`,
   the ``mc_fw_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
   conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event;
-* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node) with the
-  velocity-loop and current-loop EVENTs at the spec's rates, and the commands the board's slave
-  answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI and DAQ are declared for the slave to come).
+* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node), the
+  commands the board's slave answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI is declared for the
+  slave to come) and its DAQ as the slave reports it: dynamic lists from pools of the sizes
+  ``mc_xcp.h`` defines, absolute ODT numbers, overload in the PID's MSB, prescaler, DTO CTR,
+  a 4-byte 1 us timestamp, and the velocity-loop EVENT at the spec's rate (the current loop runs in
+  the FPGA: no DSP event samples it).
 
 * the build's identification, MOD_PAR's EPK (:func:`~firmware_model.sim.firmware.board_epk`:
   "hilkit mc_fw <version> build <build hash32>", the firmware's ``mc_fw_epk``) and its address
@@ -38,6 +41,7 @@ import struct
 import subprocess
 import sys
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 from firmware_model.build import identity
@@ -54,9 +58,46 @@ _NOT_INT64 = {"pos_div": "ULONG"}
 #: XCP TIME_UNIT codes (UNIT_1NS = 0 ...) and their length in ns, for an EVENT's cycle
 _TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
 #: what the board's XCP slave (dsp_c/src/mc_xcp.c) answers besides the mandatory CONNECT,
-#: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes); the DAQ
-#: commands come with DAQ
-_OPTIONAL_CMDS = ("GET_COMM_MODE_INFO", "GET_ID", "SET_MTA", "UPLOAD", "SHORT_UPLOAD", "DOWNLOAD")
+#: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes; DAQ:
+#: dynamic configuration)
+_OPTIONAL_CMDS = (
+    "GET_COMM_MODE_INFO",
+    "GET_ID",
+    "SET_MTA",
+    "UPLOAD",
+    "SHORT_UPLOAD",
+    "DOWNLOAD",
+    "SET_DAQ_PTR",
+    "WRITE_DAQ",
+    "SET_DAQ_LIST_MODE",
+    "GET_DAQ_LIST_MODE",
+    "START_STOP_DAQ_LIST",
+    "START_STOP_SYNCH",
+    "GET_DAQ_CLOCK",
+    "GET_DAQ_PROCESSOR_INFO",
+    "GET_DAQ_RESOLUTION_INFO",
+    "GET_DAQ_EVENT_INFO",
+    "FREE_DAQ",
+    "ALLOC_DAQ",
+    "ALLOC_ODT",
+    "ALLOC_ODT_ENTRY",
+    "DTO_CTR_PROPERTIES",
+)
+#: the slave's header: its CTO/DTO sizes and DAQ pools are read from it, not restated
+_XCP_H = Path(__file__).resolve().parent.parent / "dsp_c" / "include" / "mc_xcp.h"
+
+
+def xcp_limits() -> dict[str, int]:
+    """The slave's compile-time sizes as ``mc_xcp.h`` defines them (MAX_CTO, MAX_DTO, the DAQ pools,
+    event channels, timestamp bytes): ``{"MAX_DTO": 8, "DAQ_LISTS": 4, ...}``."""
+    text = _XCP_H.read_text()
+    out = {}
+    for key in ("MAX_CTO", "MAX_DTO", "DAQ_LISTS", "DAQ_ODTS", "DAQ_ENTRIES", "DAQ_EVENTS", "TIMESTAMP_SIZE"):
+        m = re.search(rf"^#define MC_XCP_{key} (\d+)u$", text, re.M)
+        if m is None:
+            raise RuntimeError(f"{_XCP_H}: no '#define MC_XCP_{key} <n>u'")
+        out[key] = int(m.group(1))
+    return out
 
 
 class A2lToolError(RuntimeError):
@@ -177,17 +218,18 @@ def _limits(o: A2lObject) -> tuple[str, str]:
     return _num(o.lo * scale), _num(o.hi * scale)
 
 
-def _event_cycle(hz: int) -> tuple[int, int]:
-    """(TIME_CYCLE, TIME_UNIT) of a period of 1/hz s: the finest unit whose cycle fits a byte
-    exactly, else the one nearest."""
-    period_ns = 1e9 / hz
+def event_cycle(hz: int) -> tuple[int, int]:
+    """(TIME_CYCLE, TIME_UNIT) of a period of 1/hz s: the finest unit whose cycle is a whole number
+    up to 255, else the first whose cycle fits a byte, rounded half up (the slave's
+    ``mc_xcp_daq_event_period`` answers GET_DAQ_EVENT_INFO by the same rule)."""
+    period_ns = Fraction(10**9, hz)
     for unit, ns in enumerate(_TIME_UNITS_NS):
         cycle = period_ns / ns
-        if cycle <= 255 and cycle == int(cycle):
+        if cycle <= 255 and cycle.denominator == 1:
             return int(cycle), unit
     for unit, ns in enumerate(_TIME_UNITS_NS):
         if period_ns / ns <= 255:
-            return max(1, round(period_ns / ns)), unit
+            return max(1, math.floor(period_ns / ns + Fraction(1, 2))), unit
     return 255, len(_TIME_UNITS_NS) - 1
 
 
@@ -205,27 +247,34 @@ def _protocol_layer(max_cto: int, max_dto: int, indent: str) -> list[str]:
 
 
 def _if_data_xcp(params: Params) -> list[str]:
-    rates = params.spec["rates"]
-    events = (
-        # (name, short name <= 8 chars, rate): the DSP's step, and the FPGA's (its signals live in
-        # the FPGA, not in the DSP's RAM: no MEASUREMENT names it yet)
-        ("velocity loop", "vel_loop", int(rates["velocity_loop_hz"])),
-        ("current loop", "cur_loop", int(rates["current_loop_hz"])),
-    )
+    lim = xcp_limits()
+    # (name, short name <= 8 chars, rate): the DSP's step, mc_fw_control_step; the current loop
+    # runs in the FPGA, whose signals are not in the DSP's RAM: no event of the slave
+    events = (("velocity loop", "vel_loop", int(params.spec["rates"]["velocity_loop_hz"])),)
+    assert len(events) == lim["DAQ_EVENTS"], "mc_xcp.h's MC_XCP_DAQ_EVENTS and the A2L's EVENTs"
+    ts = {1: "SIZE_BYTE", 2: "SIZE_WORD", 4: "SIZE_DWORD"}[lim["TIMESTAMP_SIZE"]]
     x, node = PROTO.xcp, PROTO.node_default
-    lines = ["    /begin IF_DATA XCP", *_protocol_layer(8, 8, "      ")]
+    cto, dto = lim["MAX_CTO"], lim["MAX_DTO"]
+    lines = ["    /begin IF_DATA XCP", *_protocol_layer(cto, dto, "      ")]
     lines += [
         "      /begin DAQ",
-        # dynamic DAQ lists, MAX_DAQ, MAX_EVENT_CHANNEL, MIN_DAQ, ..., an ODT entry up to one int64 word
-        f"        DYNAMIC 4 {len(events)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE "
-        "IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE 8 NO_OVERLOAD_INDICATION",
-        "        /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US /end TIMESTAMP_SUPPORTED",
+        # dynamic lists: MAX_DAQ (the pool), MAX_EVENT_CHANNEL, MIN_DAQ, optimisation, one address
+        # extension (0), PID = absolute ODT number, byte granularity, an ODT entry up to a DTO
+        # after its PID, overload in the PID's MSB
+        f"        DYNAMIC {lim['DAQ_LISTS']} {len(events)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_DAQ "
+        f"IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE {dto - 1} OVERLOAD_INDICATION_PID",
+        "        PRESCALER_SUPPORTED",
+        f"        /begin TIMESTAMP_SUPPORTED 0x1 {ts} UNIT_1US /end TIMESTAMP_SUPPORTED",
+        "        DTO_CTR_FIELD_SUPPORTED",
     ]
     for k, (name, short, hz) in enumerate(events):
-        cycle, unit = _event_cycle(hz)
-        lines.append(
-            f"        /begin EVENT {_q(f'{name} {hz} Hz')} {_q(short)} {k} DAQ 0xFF {cycle} {unit} 0 /end EVENT"
-        )
+        cycle, unit = event_cycle(hz)
+        # MAX_DAQ_LIST: the pool; priority 0; every list of the event sampled in the same step
+        lines += [
+            f"        /begin EVENT {_q(f'{name} {hz} Hz')} {_q(short)} {k} DAQ {lim['DAQ_LISTS']} {cycle} {unit} 0",
+            "          CONSISTENCY EVENT",
+            "        /end EVENT",
+        ]
     lines += [
         "      /end DAQ",
         "      /begin XCP_ON_CAN",
@@ -233,7 +282,7 @@ def _if_data_xcp(params: Params) -> list[str]:
         f"        CAN_ID_MASTER 0x{x['can_id_master_base'] + node:X}",
         f"        CAN_ID_SLAVE 0x{x['can_id_slave_base'] + node:X}",
         f"        BAUDRATE {x['can_bitrate']}",
-        *_protocol_layer(8, 8, "        "),
+        *_protocol_layer(cto, dto, "        "),
         "      /end XCP_ON_CAN",
         "      /begin XCP_ON_SxI",
         f"        0x0100 {x['sxi_baudrate']}",

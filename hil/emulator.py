@@ -390,6 +390,27 @@ class EmulatedBoard:
             raw = self._cdata.raw
         return [(self._ids[i], raw[i * 8 : i * 8 + self._dlcs[i]]) for i in range(n)]
 
+    def loop_state(self) -> list[int]:
+        """The firmware's outer-loop state words now (``mc_fw_loop_state``: the order of
+        :func:`~firmware_model.sim.firmware.loop_state_names`)."""
+        out = np.zeros(64, dtype=np.int64)
+        with self.lock:
+            n = self.lib.mc_fw_emu_loop_state(self.h, out.ctypes.data_as(ctypes.c_void_p), len(out))
+        return out[:n].tolist()
+
+    def memory(self, off: int, n: int) -> bytes:
+        """Bytes ``off .. off + n`` of the firmware instance (``mc_fw_t``, the XCP window: the
+        emulated board's RAM as a debugger reads it)."""
+        with self.lock:
+            return self._mem.raw[off : off + n]
+
+    def xcp_daq_counts(self) -> tuple[int, int]:
+        """(DTOs queued, DTOs lost to a full CAN buffer) by the XCP slave since power-on."""
+        lost = ctypes.c_uint32()
+        with self.lock:
+            sent = self.lib.mc_fw_emu_xcp_daq_counts(self.h, ctypes.byref(lost))
+        return sent, lost.value
+
     def params_table(self) -> list[int]:
         out = np.zeros(self.lib.mc_fw_emu_n_params(), dtype=np.int64)
         self.lib.mc_fw_emu_read_params(self.h, out.ctypes.data_as(ctypes.c_void_p))

@@ -19,7 +19,14 @@ import pytest
 
 from firmware_model.build import identity, load_params
 from firmware_model.cli.hilkit import main
-from firmware_model.sim.firmware import BOARD_SYMBOL, EPK_SYMBOL, board_epk, board_image, loop_state_signals
+from firmware_model.sim.firmware import (
+    BOARD_SYMBOL,
+    EPK_SYMBOL,
+    board_epk,
+    board_image,
+    loop_state_names,
+    loop_state_signals,
+)
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify import gcc
@@ -112,8 +119,9 @@ def test_a2l_conversions_are_the_formats():
         assert unit == f'"{o.unit}"'
     c = params.coefs["cur_limit"]
     assert f"CM_cur_limit {c.fmt.min_code * 2.0**-c.fmt.f!r} {c.fmt.max_code * 2.0**-c.fmt.f!r}" in text
-    assert '"velocity loop 10000 Hz" "vel_loop" 0 DAQ 0xFF 100 3 0' in text  # 100 us
-    assert '"current loop 20000 Hz" "cur_loop" 1 DAQ 0xFF 50 3 0' in text
+    # 100 us; up to the slave's MC_XCP_DAQ_LISTS lists; no event of the current loop (in the FPGA)
+    assert '"velocity loop 10000 Hz" "vel_loop" 0 DAQ 4 100 3 0' in text
+    assert text.count("/begin EVENT") == 1
 
 
 def test_a_changed_format_changes_the_compu_method(tmp_path):
@@ -403,13 +411,23 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["writes"]) > 10_000
         # GET_ID answered (always naming the identification), its bytes uploaded and checked
         assert int(counts["ids"]) > 5_000 and int(counts["id_uploads"]) > 1_000
+        # DAQ: configuration commands accepted, DTOs of running lists checked against their
+        # configuration, DTOs refused by the transmitter counted as overloads
+        assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
+
+
+def _xcp_channel(tmp_path: Path) -> str:
+    """The python-can ``virtual`` channel of :func:`_xcp_board` (a sniffer joins it by name)."""
+    return f"xcp_{os.getpid()}_{tmp_path.name}"
 
 
 @contextlib.contextmanager
-def _xcp_board(tmp_path: Path):
+def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
     """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus,
     pyxcp, unmodified, as the XCP master (its own ``interface = "virtual"`` configuration) and the
-    bench protocol's host beside it: yields (params, elf, A2L text, xcp master, host, board)."""
+    bench protocol's host beside it: yields (params, elf, A2L text, xcp master, host, board).
+    ``speed`` 0: the board's time stands still (its links are served) and the test steps it;
+    ``policy_for``: pyxcp's frame policy (a DAQ decoder) made from the A2L's text."""
     import logging
 
     from pyxcp.config import create_application_from_config
@@ -424,7 +442,7 @@ def _xcp_board(tmp_path: Path):
     elf = board_image(params)
     out = tmp_path / "board.a2l"
     a2l.write(params, out, elf)
-    chan, node = f"xcp_{os.getpid()}_{tmp_path.name}", protocol.PROTO.node_default
+    chan, node = _xcp_channel(tmp_path), protocol.PROTO.node_default
     x = protocol.PROTO.xcp
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
     app = create_application_from_config(
@@ -440,9 +458,9 @@ def _xcp_board(tmp_path: Path):
         },
         log_level=logging.WARNING,
     )
-    with BoardThread(board, [CanLink("virtual", chan)], speed=1.0):
+    with BoardThread(board, [CanLink("virtual", chan)], speed=speed):
         with (
-            Master("can", config=app) as xm,
+            Master("can", config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
             Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
         ):
             yield params, elf, out.read_text(), xm, host, board
@@ -729,6 +747,362 @@ def test_xcp_download_while_a_motion_runs_is_refused(xcp_cal):
     # stopped: the same write goes through
     _download(xm, addr["eso_l2_ts"], _code_bytes(new))
     assert host.read_params()[1][k] == new
+
+
+# --- XCP DAQ: the velocity-loop event sampled by pyxcp, by the A2L's names ----------------------
+
+#: loop-state words measured by DAQ: their A2L MEASUREMENT names
+_DAQ_SIGNALS = ("omega", "iq_ref", "theta")
+ERR_DAQ_ACTIVE, ERR_SEQUENCE, ERR_DAQ_CONFIG, ERR_MEMORY_OVERFLOW = 0x11, 0x29, 0x2A, 0x30
+
+
+def _measurements(text: str) -> dict[str, int]:
+    return {n: a for n, (kind, a, _) in _objects(text).items() if kind == "MEASUREMENT"}
+
+
+def _wait_for(cond, what: str, timeout_s: float = 10.0) -> None:
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.002)
+
+
+def _velocity_target(params) -> int:
+    return round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+
+
+def _a2l_daq(text: str) -> dict:
+    """The DAQ part of the A2L's IF_DATA XCP: DYNAMIC's fields, the timestamp, the EVENTs."""
+    dyn = re.search(r"DYNAMIC (\d+) (\d+) (\d+) \S+ (\S+) (\S+) \S+ (\d+) (\S+)", text)
+    ts = re.search(r"/begin TIMESTAMP_SUPPORTED (\S+) (\S+) (\S+) /end TIMESTAMP_SUPPORTED", text)
+    events = re.findall(r'/begin EVENT "[^"]*" "[^"]*" (\d+) DAQ (\d+) (\d+) (\d+) (\d+)', text)
+    assert dyn and ts and events
+    return {
+        "max_daq": int(dyn[1]),
+        "max_event": int(dyn[2]),
+        "address_extension": dyn[4],
+        "id_field": dyn[5],
+        "max_entry": int(dyn[6]),
+        "overload": dyn[7],
+        "ts": (int(ts[1], 0), ts[2], ts[3]),
+        "events": [tuple(int(v) for v in e) for e in events],
+    }
+
+
+@pytest.mark.gcc
+def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(tmp_path, monkeypatch):
+    """pyxcp's own DAQ (DaqOnlinePolicy: FREE/ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY, SET_DAQ_PTR,
+    WRITE_DAQ, SET_DAQ_LIST_MODE, START_STOP_DAQ_LIST, START_STOP_SYNCH) of omega, iq_ref and theta,
+    their addresses from the A2L, during a velocity step of the emulated board, stepped by the test:
+    every step's sample equals (==) the firmware's loop-state words after that step, its timestamp
+    is the step's time (100 us apart: the A2L's event cycle), no DTO lost; the slave's DAQ
+    processor, resolution and event answers are the A2L's, whose IF_DATA a2ltool parses."""
+    from pyxcp.daq_stim import DaqList, DaqOnlinePolicy
+
+    class Samples(DaqOnlinePolicy):
+        def __init__(self, daq_lists):
+            super().__init__(daq_lists)
+            self.rows: list[tuple[int, int, list[int]]] = []
+
+        def initialize(self):
+            pass
+
+        def finalize(self):
+            pass
+
+        def on_daq_list(self, daq_list, timestamp0, timestamp1, payload):
+            self.rows.append((daq_list, timestamp1, list(payload)))
+
+    def policy_for(text: str) -> Samples:
+        # an int64 code is 8 bytes and an ODT on classical CAN carries 7 after its PID: pyxcp packs
+        # whole objects, so each code is measured as its two 4-byte halves (little endian)
+        meas = _measurements(text)
+        halves = []
+        for s in _DAQ_SIGNALS:
+            halves += [(f"{s}.lo", meas[s], 0, "U32"), (f"{s}.hi", meas[s] + 4, 0, "I32")]
+        lists = [DaqList("loop", 0, False, True, halves, 0, 1)]
+        return Samples(lists)
+
+    # pyxcp's DAQ processor reads its application's configuration, which parses sys.argv
+    monkeypatch.setattr("sys.argv", ["pyxcp"])
+    with _xcp_board(tmp_path, speed=0.0, policy_for=policy_for) as (params, elf, text, xm, host, board):
+        policy = xm.transport.policy
+        res = xm.connect()
+        assert res.resource.daq is True and res.resource.calpag is True
+        # the slave's DAQ as the A2L describes it
+        daq = _a2l_daq(text)
+        lim = a2l.xcp_limits()
+        proc = xm.getDaqProcessorInfo()
+        assert proc.daqProperties.daqConfigType == "DYNAMIC" and proc.minDaq == 0
+        assert proc.daqProperties.overloadMsb is True and daq["overload"] == "OVERLOAD_INDICATION_PID"
+        assert proc.daqProperties.prescalerSupported is True and proc.daqProperties.timestampSupported is True
+        assert proc.maxEventChannel == daq["max_event"] == len(daq["events"]) == lim["DAQ_EVENTS"]
+        id_field = proc.daqKeyByte.Identification_Field
+        assert id_field == "IDF_ABS_ODT_NUMBER" and daq["id_field"] == "IDENTIFICATION_FIELD_TYPE_ABSOLUTE"
+        assert proc.daqKeyByte.Address_Extension == "AE_SAME_FOR_ALL_DAQ" and daq["address_extension"] == (
+            "ADDRESS_EXTENSION_DAQ"
+        )
+        resol = xm.getDaqResolutionInfo()
+        assert resol.maxOdtEntrySizeDaq == daq["max_entry"] == lim["MAX_DTO"] - 1
+        ts_mode = resol.timestampMode
+        assert (resol.timestampTicks, ts_mode.size, ts_mode.unit) == (1, "S4", "DAQ_TIMESTAMP_UNIT_1US")
+        assert daq["ts"] == (1, "SIZE_DWORD", "UNIT_1US") and resol.timestampMode.fixed is False
+        ev = xm.getDaqEventInfo(0)
+        a2l_ev = daq["events"][0]  # channel, MAX_DAQ_LIST, cycle, unit, priority
+        assert (0, ev.maxDaqList, ev.eventChannelTimeCycle, int(ev.eventChannelTimeUnit), 0) == a2l_ev
+        assert a2l_ev == (0, daq["max_daq"], 100, 3, 0) and daq["max_daq"] == lim["DAQ_LISTS"]
+        assert ev.daqEventProperties.daq is True and ev.daqEventProperties.consistency == "CONSISTENCY_EVENTCHANNEL"
+        # a2ltool parses every IF_DATA of the file by its A2ML (a block it cannot read is "not valid")
+        a2l_path = tmp_path / "board.a2l"
+        shown = a2l.run_a2ltool(str(a2l_path), "--show-xcp")
+        assert "not valid" not in shown and "CAN id slave" in shown
+
+        policy.setup()
+        n_odts = len(policy.daq_lists[0].measurements_opt)
+        assert n_odts == 7  # the timestamp's ODT (4 of its 7 bytes: no room for a half) + 6 halves
+        host.start("velocity", _velocity_target(params))
+        policy.start()
+        names = loop_state_names(params)
+        k0, states = board.k, []
+        for _ in range(40):  # 1000 periods, 25 at a time: 175 DTOs, within the board's CAN buffer
+            for _ in range(25):
+                board.run(1)
+                states.append(board.loop_state())
+            _wait_for(lambda: len(policy.rows) == len(states), "the DAQ samples")
+        policy.stop()
+        host.stop()
+        headers = [h[0] for h in policy.daq_lists[0].headers]
+        got = []
+        for daq_list, _, payload in policy.rows:
+            v = dict(zip(headers, payload))
+            assert daq_list == 0
+            got.append([v[f"{s}.lo"] | v[f"{s}.hi"] << 32 for s in _DAQ_SIGNALS])
+        want = [[st[names.index(s)] for s in _DAQ_SIGNALS] for st in states]
+        assert got == want
+        omega = [w[0] for w in want]
+        assert omega[0] < omega[-1] and len(set(omega)) > 100  # a motion, not a constant
+        # timestamps: the DAQ clock (the board's us) of each step; one event cycle apart
+        assert [ts for _, ts, _ in policy.rows] == [(k0 + i) * 100 * 1000 for i in range(len(states))]
+        assert board.xcp_daq_counts() == (n_odts * len(states), 0)
+        assert xm.getStatus().sessionStatus.daqRunning is False
+        xm.disconnect()
+
+
+def _pack(addrs: list[int], first_room: int, room: int) -> list[list[tuple[int, int]]]:
+    """ODT entries (address, size) carrying the 8 bytes of each code at addrs in order, ODT after
+    ODT: first_room data bytes in the first, room in the others."""
+    odts: list[list[tuple[int, int]]] = [[]]
+    free = first_room
+    for a in addrs:
+        off = 0
+        while off < 8:
+            if free == 0:
+                odts.append([])
+                free = room
+            n = min(free, 8 - off)
+            odts[-1].append((a + off, n))
+            off, free = off + n, free - n
+    return odts
+
+
+def _configure(xm, odts: list[list[tuple[int, int]]], mode: int, prescaler: int = 1) -> int:
+    """One DAQ list of these ODTs on the velocity-loop event, selected: its FIRST_PID."""
+    xm.freeDaq()
+    xm.allocDaq(1)
+    xm.allocOdt(0, len(odts))
+    for j, entries in enumerate(odts):
+        xm.allocOdtEntry(0, j, len(entries))
+    for j, entries in enumerate(odts):
+        xm.setDaqPtr(0, j, 0)
+        for a, n in entries:
+            xm.writeDaq(0xFF, n, 0, a)
+    xm.setDaqListMode(mode, 0, 0, prescaler, 0)
+    return int(xm.startStopDaqList(0x02, 0).firstPid)
+
+
+@pytest.mark.gcc
+def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
+    """pyxcp's commands configure a list with the DTO CTR and the timestamp (pyxcp's decoder knows
+    no DTO CTR: the DTOs are read off the bus): for 1 s of board time (10 000 periods) every
+    sample == the firmware's loop state of its step, its counter the event's (+1 mod 256 a step:
+    no gap), its timestamp 100 us on; a burst that
+    overfills the board's CAN buffer loses DTOs, each counted, and the next DTO sent carries the
+    PID's MSB, its counter telling the periods missed."""
+    import can
+
+    with (
+        _xcp_board(tmp_path, speed=0.0) as (params, elf, text, xm, host, board),
+        can.Bus(interface="virtual", channel=_xcp_channel(tmp_path)) as sniffer,
+    ):
+        slave = protocol.PROTO.xcp["can_id_slave_base"] + protocol.PROTO.node_default
+        meas = _measurements(text)
+        xm.connect()
+        odts = _pack([meas[s] for s in _DAQ_SIGNALS], 8 - 1 - 1 - 4, 7)
+        assert [sum(n for _, n in e) for e in odts] == [2, 7, 7, 7, 1]
+        first = _configure(xm, odts, 0x18)  # DTO_CTR | TIMESTAMP
+        mode = xm.getDaqListMode(0)
+        assert mode.currentMode.selected is True and mode.currentMode.running is False
+        xm.startStopSynch(0x01)
+        mode = xm.getDaqListMode(0)
+        assert (mode.currentMode.running, mode.currentMode.timestamp, mode.currentMode.selected) == (True, True, False)
+        assert xm.getStatus().sessionStatus.daqRunning is True
+        host.start("velocity", _velocity_target(params))
+        names = loop_state_names(params)
+        dtos: list[bytes] = []
+
+        def take(n: int) -> None:
+            while len(dtos) < n:
+                msg = sniffer.recv(timeout=5.0)
+                assert msg is not None, f"{len(dtos)} of {n} DTOs"
+                if msg.arbitration_id == slave and msg.data[0] < 0xFC:  # a DTO, not RES/ERR/EV/SERV
+                    dtos.append(bytes(msg.data))
+
+        def samples(frames: list[bytes]) -> list[tuple[int, int, int, list[int]]]:
+            """(PID byte, CTR, timestamp, codes) of each sample: the first ODT, then the others"""
+            out = []
+            for j in range(0, len(frames), len(odts)):
+                f = frames[j : j + len(odts)]
+                assert [d[0] & 0x7F for d in f] == [first + i for i in range(len(odts))]
+                data = f[0][6:] + b"".join(d[1:] for d in f[1:])
+                codes = [int.from_bytes(data[8 * i : 8 * i + 8], "little", signed=True) for i in range(3)]
+                out.append((f[0][0], f[0][1], int.from_bytes(f[0][2:6], "little"), codes))
+            return out
+
+        k0, states = board.k, []
+        for _ in range(400):  # 10 000 periods, 1 s of board time, 25 at a time
+            for _ in range(25):
+                board.run(1)
+                states.append(board.loop_state())
+            take(len(states) * len(odts))
+        got = samples(dtos)
+        assert [c for *_, c in got] == [[st[names.index(s)] for s in _DAQ_SIGNALS] for st in states]
+        assert [t for _, _, t, _ in got] == [(k0 + i) * 100 for i in range(len(states))]
+        ctrs = [c for _, c, _, _ in got]
+        assert all((b - a) % 256 == 1 for a, b in zip(ctrs, ctrs[1:]))
+        assert all(p == first for p, *_ in got)  # no overload flag while nothing was lost
+
+        # a burst of 400 periods with the links not served in between: the board's CAN buffer
+        # (1024 frames) takes the first 1024 DTOs; the other 2000 - 1024 are lost and counted
+        sent0, lost0 = board.xcp_daq_counts()
+        assert lost0 == 0
+        n0 = len(dtos)
+        board.run(400)
+        sent, lost = board.xcp_daq_counts()
+        assert (sent - sent0, lost) == (1024, 400 * len(odts) - 1024)
+        take(n0 + 1024)
+        assert all(d[0] & 0x80 == 0 for d in dtos[n0:])  # sent before the loss
+        # the burst's whole samples: its first 1024 // 5 periods, in order
+        whole = 1024 // len(odts)
+        burst = samples(dtos[n0 : n0 + whole * len(odts)])
+        k1 = k0 + len(states)
+        assert [t for _, _, t, _ in burst] == [(k1 + i) * 100 for i in range(whole)]
+        assert [(c - ctrs[-1]) % 256 for _, c, _, _ in burst] == [(i + 1) % 256 for i in range(whole)]
+        # the next period: its first DTO carries the MSB, the others not; its counter tells the
+        # periods since the last whole sample (the master sees what it missed), its timestamp its time
+        board.run(1)
+        k_next = board.k - 1
+        take(n0 + 1024 + len(odts))
+        after = dtos[n0 + 1024 :]
+        assert after[0][0] == first | 0x80 and [d[0] for d in after[1:]] == [first + i for i in range(1, len(odts))]
+        assert (after[0][1] - burst[-1][1]) % 256 == (k_next - (k1 + whole - 1)) % 256
+        assert int.from_bytes(after[0][2:6], "little") == k_next * 100
+        assert board.xcp_daq_counts()[1] == lost
+        host.stop()
+        xm.startStopSynch(0x00)
+        assert xm.getDaqListMode(0).currentMode.running is False
+        xm.disconnect()
+
+
+@pytest.mark.gcc
+def test_refused_daq_configurations_give_their_xcp_error_and_change_nothing(tmp_path):
+    """Each refused configuration answers its exact XCP error and leaves the slave's DAQ state
+    (lists, ODTs, entries, pointer: the bytes of mc_fw_t's xcp from daq_seq to overload_pending, gcc's
+    offsetof) as it was: an entry outside the window, an entry longer than a DTO's data, an ODT
+    longer than CAN's 8 bytes, a timestamp and counter that no longer fit the first ODT, more ODTs,
+    entries or lists than the pools hold, the standard's allocation order, an event the slave has
+    not, a write to a running list; the accepted configuration then runs as configured."""
+    from firmware_model.sim.firmware import board_symbol_address
+
+    off = _offsets(["mc_fw_board.xcp.daq_seq", "mc_fw_board.xcp.overload_pending"], tmp_path)
+    a, b = off["mc_fw_board.xcp.daq_seq"], off["mc_fw_board.xcp.overload_pending"]
+    lim = a2l.xcp_limits()
+    with _xcp_board(tmp_path, speed=0.0) as (params, elf, text, xm, host, board):
+        meas = _measurements(text)
+        state = lambda: board.memory(a, b - a)  # noqa: E731
+
+        def refused(call, code: int) -> None:
+            before = state()
+            assert _refusal(call) == code
+            assert state() == before
+
+        xm.connect()
+        base = board_symbol_address(elf)
+        # the pools: more lists, ODTs, entries than they hold
+        xm.freeDaq()
+        refused(lambda: xm.allocDaq(lim["DAQ_LISTS"] + 1), ERR_MEMORY_OVERFLOW)
+        refused(lambda: xm.allocOdt(0, 1), ERR_SEQUENCE)  # ALLOC_ODT straight after FREE_DAQ
+        xm.allocDaq(2)
+        refused(lambda: xm.allocOdt(2, 1), ERR_OUT_OF_RANGE)  # no such list
+        xm.allocOdt(0, lim["DAQ_ODTS"] - 4)
+        refused(lambda: xm.allocOdt(1, 5), ERR_MEMORY_OVERFLOW)
+        xm.allocOdt(1, 4)
+        refused(lambda: xm.allocDaq(1), ERR_SEQUENCE)  # ALLOC_DAQ after ALLOC_ODT
+        refused(lambda: xm.allocOdtEntry(0, 0, lim["MAX_DTO"]), ERR_OUT_OF_RANGE)  # more than a DTO's bytes
+        full = lim["DAQ_ENTRIES"] // 7
+        for j in range(full):
+            xm.allocOdtEntry(0, j, 7)
+        refused(lambda: xm.allocOdtEntry(0, full, lim["DAQ_ENTRIES"] - 7 * full + 1), ERR_MEMORY_OVERFLOW)
+        refused(lambda: xm.allocOdt(1, 1), ERR_SEQUENCE)  # ALLOC_ODT after ALLOC_ODT_ENTRY
+
+        # a configuration the refusals below try to break: ODT 0 omega's low 3 bytes after the
+        # timestamp (1 + 4 + 3 = 8), ODT 1 iq_ref's low 7 in the first of its 2 entries
+        xm.freeDaq()
+        xm.allocDaq(1)
+        xm.allocOdt(0, 2)
+        xm.allocOdtEntry(0, 0, 2)
+        xm.allocOdtEntry(0, 1, 2)
+        xm.setDaqListMode(0x10, 0, 0, 1, 0)
+        xm.setDaqPtr(0, 0, 0)
+        xm.writeDaq(0xFF, 3, 0, meas["omega"])
+        refused(lambda: xm.writeDaq(0xFF, 1, 0, meas["omega"] + 3), ERR_DAQ_CONFIG)  # 9 bytes
+        refused(lambda: xm.setDaqListMode(0x18, 0, 0, 1, 0), ERR_DAQ_CONFIG)  # + the counter: 9 bytes
+        xm.setDaqPtr(0, 1, 0)
+        refused(lambda: xm.writeDaq(0xFF, lim["MAX_DTO"], 0, meas["iq_ref"]), ERR_OUT_OF_RANGE)  # > 7 bytes
+        refused(lambda: xm.writeDaq(0xFF, 4, 0, base - 2), ERR_ACCESS_DENIED)  # starts below mc_fw_board
+        refused(lambda: xm.writeDaq(0xFF, 4, 0, 0x10), ERR_ACCESS_DENIED)  # far outside
+        refused(lambda: xm.writeDaq(0xFF, 4, 1, meas["iq_ref"]), ERR_OUT_OF_RANGE)  # address extension 1
+        refused(lambda: xm.writeDaq(3, 1, 0, meas["iq_ref"]), ERR_OUT_OF_RANGE)  # a bit entry
+        xm.writeDaq(0xFF, 7, 0, meas["iq_ref"])
+        refused(lambda: xm.writeDaq(0xFF, 1, 0, meas["iq_ref"] + 7), ERR_DAQ_CONFIG)  # 1 + 7 + 1 bytes
+        xm.writeDaq(0xFF, 0, 0, 0)  # an empty entry is no data
+        refused(lambda: xm.writeDaq(0xFF, 1, 0, meas["iq_ref"]), ERR_OUT_OF_RANGE)  # past the ODT's entries
+        refused(lambda: xm.setDaqListMode(0x10, 0, 1, 1, 0), ERR_OUT_OF_RANGE)  # no event 1
+        refused(lambda: xm.setDaqListMode(0x10, 0, 0, 0, 0), ERR_OUT_OF_RANGE)  # prescaler 0
+        refused(lambda: xm.setDaqListMode(0x12, 0, 0, 1, 0), ERR_OUT_OF_RANGE)  # STIM
+        refused(lambda: xm.setDaqListMode(0x30, 0, 0, 1, 0), ERR_OUT_OF_RANGE)  # PID_OFF
+        xm.startStopDaqList(0x01, 0)
+        refused(lambda: xm.setDaqPtr(0, 0, 0), ERR_DAQ_ACTIVE)
+        refused(lambda: xm.setDaqListMode(0x10, 0, 0, 1, 0), ERR_DAQ_ACTIVE)
+        refused(lambda: xm.allocDaq(1), ERR_DAQ_ACTIVE)
+        # the accepted configuration runs as it was configured: omega's low 3 bytes with the
+        # timestamp, then iq_ref's low 7
+        import can
+
+        with can.Bus(interface="virtual", channel=_xcp_channel(tmp_path)) as sniffer:
+            board.run(1)
+            frames = []
+            while len(frames) < 2:
+                msg = sniffer.recv(timeout=5.0)
+                assert msg is not None
+                frames.append(bytes(msg.data))
+        st = board.loop_state()
+        names = loop_state_names(params)
+        w = [st[names.index(s)].to_bytes(8, "little", signed=True) for s in ("omega", "iq_ref")]
+        t = (board.k - 1) * 100
+        assert frames == [bytes([0]) + t.to_bytes(4, "little") + w[0][:3], bytes([1]) + w[1][:7]]
+        xm.startStopDaqList(0x00, 0)
+        xm.disconnect()
 
 
 # --- the EPK: the build's identification, the tool's guard against an A2L of another build -------

@@ -15,10 +15,11 @@ void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
     (void)n;
 }
 
-void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
 {
     (void)hal;
     (void)id;
     (void)d;
     (void)dlc;
+    return 1u; /* discarded, not lost to a full queue */
 }

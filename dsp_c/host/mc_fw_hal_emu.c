@@ -49,13 +49,13 @@ void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
     }
 }
 
-void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
 {
     mc_fw_emu_t *e = (mc_fw_emu_t *)hal;
     uint32_t i;
     if (e->can_n >= MC_FW_EMU_CAN_BUF || dlc > 8u) {
         e->overflows++;
-        return;
+        return 0;
     }
     e->can_id[e->can_n] = id;
     e->can_dlc[e->can_n] = dlc;
@@ -63,6 +63,7 @@ void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t
         e->can_data[e->can_n * 8u + i] = d[i];
     }
     e->can_n++;
+    return 1u;
 }
 
 uint64_t mc_fw_hal_time_us(void *hal)
@@ -160,6 +161,7 @@ void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *
 void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
                                int32_t *err);
 uint32_t mc_fw_emu_loop_state_n(const mc_fw_emu_t *e, uint32_t n, int64_t *words, uint32_t max_words);
+uint32_t mc_fw_emu_xcp_daq_counts(const mc_fw_emu_t *e, uint32_t *overloads);
 
 uint32_t mc_fw_emu_sizeof(void)
 {
@@ -296,6 +298,14 @@ uint32_t mc_fw_emu_flash_counts(const mc_fw_emu_t *e, uint32_t *erases)
 {
     *erases = e->flash_erases;
     return e->flash_programs;
+}
+
+/** The XCP slave's DAQ counts since power-on: DTOs queued (returned) and *overloads, DTOs lost to
+ * a full CAN buffer. */
+uint32_t mc_fw_emu_xcp_daq_counts(const mc_fw_emu_t *e, uint32_t *overloads)
+{
+    *overloads = e->fw.xcp.daq_overloads;
+    return e->fw.xcp.daq_dtos;
 }
 
 /* --- the outer loops without the protocol (SIL: firmware_model/sim/firmware.py) ------------ */

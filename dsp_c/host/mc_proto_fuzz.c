@@ -36,7 +36,7 @@ void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
     }
 }
 
-void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
+uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
 {
     fuzz_hal_t *h = (fuzz_hal_t *)hal;
     uint32_t i, s = id;
@@ -44,6 +44,7 @@ void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t
         s += (uint32_t)(d[i] & 0xFFu);
     }
     h->tx_frames += 1u + (uint64_t)(s & 0u);
+    return 1u;
 }
 
 uint64_t mc_fw_hal_time_us(void *hal)

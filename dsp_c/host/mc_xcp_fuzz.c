@@ -7,10 +7,14 @@
  * DOWNLOAD into the calibration range [WR_OFF, WR_OFF + WR_SIZE): the write callback is called
  * only with whole aligned words inside the range (it applies them to the window, refusing a
  * write whose first byte is 0xEE); a positive DOWNLOAD moves the MTA past its bytes, a refused
- * one leaves it.
+ * one leaves it.  DAQ: the configuration commands (valid sequences, cut short, mutated, entries
+ * around the window) and an event every few packets: every DTO fits MAX_DTO, its PID names an
+ * ODT of a running list (the MSB only right after a lost DTO), its counter is the event's, its
+ * timestamp the one given, its bytes the window's or the identification's at the entries;
+ * the transmitter refuses every 7th DTO (a full queue): each refusal is counted as an overload.
  *
  *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W
- *                            ids I id_uploads J"
+ *                            ids I id_uploads J daq_ok D dtos T overloads O"
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -27,6 +31,69 @@
 #define ID_SIZE 33u
 
 static uint32_t rng_state;
+
+/* the DAQ side: the slave, the window and identification it samples, the event's state */
+static const mc_xcp_t *fx;
+static const unsigned char *fmem;
+static const char *fid;
+static uint32_t fts, fctr, fexpect_msb, fbad;
+static unsigned long dtos, refused;
+
+/* every DTO checked against the configuration it was sampled from */
+static uint32_t fuzz_dto(void *ctx, const mc_proto_byte_t *d, uint32_t n)
+{
+    uint32_t pid, l, j, e, k, p;
+    (void)ctx;
+    if (n == 0u || n > MC_XCP_MAX_DTO) {
+        fbad |= 1u;
+        return 1u;
+    }
+    pid = d[0] & 0x7Fu;
+    if (((d[0] & MC_XCP_PID_OVERLOAD) != 0u) != (fexpect_msb != 0u)) {
+        fbad |= 2u;
+    }
+    for (l = 0; l < fx->n_lists; l++) {
+        const mc_xcp_daq_list_t *dl = &fx->list[l];
+        if (pid >= dl->first_odt && pid < dl->first_odt + dl->n_odts && dl->running) {
+            break;
+        }
+    }
+    if (l == fx->n_lists) {
+        fbad |= 4u;
+        return 1u;
+    }
+    j = pid - fx->list[l].first_odt;
+    p = 1u;
+    if (j == 0u && (fx->list[l].mode & MC_XCP_DAQ_MODE_DTO_CTR) != 0u) {
+        fbad |= d[p++] != (mc_proto_byte_t)(fctr & 0xFFu) ? 8u : 0u;
+    }
+    if (j == 0u && (fx->list[l].mode & MC_XCP_DAQ_MODE_TIMESTAMP) != 0u) {
+        fbad |= mc_proto_get_u32(d + p) != fts ? 16u : 0u;
+        p += 4u;
+    }
+    for (e = 0; e < fx->odt[pid].n_entries; e++) {
+        const mc_xcp_odt_entry_t *en = &fx->entry[fx->odt[pid].first_entry + e];
+        for (k = 0; k < en->size; k++) {
+            unsigned char want = en->id ? (unsigned char)fid[en->off + k] : fmem[en->off + k];
+            fbad |= (p >= n || d[p] != want) ? 32u : 0u;
+            p++;
+        }
+    }
+    fbad |= p != n ? 64u : 0u;
+    if (++dtos % 7u == 0u) {
+        refused++;
+        fexpect_msb = 1u;
+        return 0; /* the queue is full */
+    }
+    fexpect_msb = 0;
+    return 1u;
+}
+
+static uint32_t fuzz_clock(void *ctx)
+{
+    (void)ctx;
+    return fts;
+}
 
 static unsigned long writes, bad_calls, ids, id_uploads;
 
@@ -80,10 +147,42 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_SHORT_UPLOAD, 7, 0, 0, 0x3C, 0x91, 0, 0 },
         { MC_XCP_CMD_UPLOAD, 3 },
     };
+    /* DAQ: a configuration of two lists, sent in order (mutated) by the DAQ script; then the
+     * queries, also among the single valid commands */
+    static const mc_proto_byte_t daq[][8] = {
+        { MC_XCP_CMD_START_STOP_SYNCH, 0 },
+        { MC_XCP_CMD_FREE_DAQ },
+        { MC_XCP_CMD_ALLOC_DAQ, 0, 2, 0 },
+        { MC_XCP_CMD_ALLOC_ODT, 0, 0, 0, 3 },
+        { MC_XCP_CMD_ALLOC_ODT, 0, 1, 0, 1 },
+        { MC_XCP_CMD_ALLOC_ODT_ENTRY, 0, 0, 0, 0, 2 },
+        { MC_XCP_CMD_ALLOC_ODT_ENTRY, 0, 0, 0, 1, 3 },
+        { MC_XCP_CMD_ALLOC_ODT_ENTRY, 0, 1, 0, 0, 7 },
+        { MC_XCP_CMD_SET_DAQ_LIST_MODE, 0x18, 0, 0, 0, 0, 1, 0 },
+        { MC_XCP_CMD_SET_DAQ_LIST_MODE, 0x10, 1, 0, 0, 0, 2, 0 },
+        { MC_XCP_CMD_SET_DAQ_PTR, 0, 0, 0, 0, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 1, 0, 0x10, 0x90, 0, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 1, 0, 0x3C, 0x91, 0, 0 },
+        { MC_XCP_CMD_SET_DAQ_PTR, 0, 0, 0, 1, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 4, 0, 0x00, 0x90, 0, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 3, 0, 0x28, 0x91, 0, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 1, 0, 0x30, 0x91, 0, 0 },
+        { MC_XCP_CMD_SET_DAQ_PTR, 0, 1, 0, 0, 0 },
+        { MC_XCP_CMD_WRITE_DAQ, 0xFF, 3, 0, 0x20, 0x91, 0, 0 },
+        { MC_XCP_CMD_START_STOP_DAQ_LIST, 2, 0, 0 },
+        { MC_XCP_CMD_START_STOP_DAQ_LIST, 1, 1, 0 },
+        { MC_XCP_CMD_START_STOP_SYNCH, 1 },
+        { MC_XCP_CMD_GET_DAQ_LIST_MODE, 0, 0, 0 },
+        { MC_XCP_CMD_GET_DAQ_CLOCK },
+        { MC_XCP_CMD_GET_DAQ_PROCESSOR_INFO },
+        { MC_XCP_CMD_GET_DAQ_RESOLUTION_INFO },
+        { MC_XCP_CMD_GET_DAQ_EVENT_INFO, 0, 0, 0 },
+        { MC_XCP_CMD_DTO_CTR_PROPERTIES, 0, 0, 0, 0, 0, 0 },
+    };
     mc_xcp_t x;
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
-    unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0;
-    uint32_t i, script = 0, mta0;
+    unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0, daq_ok = 0;
+    uint32_t i, script = 0, dscript = 0, mta0;
     if (argc != 3 || mem == NULL || id == NULL) {
         fprintf(stderr, "usage: mc_xcp_fuzz N SEED\n");
         return 2;
@@ -99,9 +198,36 @@ int main(int argc, char **argv)
     mc_xcp_init(&x, mem, WINDOW, BASE);
     mc_xcp_calibration(&x, WR_OFF, WR_SIZE, fuzz_write, mem);
     mc_xcp_identification(&x, id, ID_SIZE, ID_ADDR);
+    mc_xcp_daq_io(&x, fuzz_dto, fuzz_clock, 0);
+    mc_xcp_daq_event_period(&x, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), 10000u);
+    fx = &x;
+    fmem = mem;
+    fid = id;
     for (k = 0; k < n_total; k++) {
-        uint32_t n, r, kind = script > 0u ? 4u : rnd() % 5u;
-        if (kind == 4u) { /* a calibration write: SET_MTA near the range (mostly on a word), 6 + 2 bytes */
+        uint32_t n, r, kind = rnd() % 64u;
+        kind = script > 0u ? 4u : (dscript > 0u || kind == 0u ? 5u : kind % 5u); /* a DAQ script 1 in 64 */
+        if (kind == 5u) { /* the DAQ configuration in order: entries around the window, modes, counts */
+            const mc_proto_byte_t *v;
+            if (dscript == 0u) {
+                dscript = (uint32_t)(sizeof daq / sizeof daq[0]);
+            }
+            v = daq[sizeof daq / sizeof daq[0] - dscript];
+            dscript--;
+            n = 8u;
+            for (i = 0; i < 8u; i++) {
+                cto[i] = v[i];
+            }
+            if (cto[0] == MC_XCP_CMD_WRITE_DAQ && rnd() % 2u == 0u) {
+                uint32_t a = BASE - 8u + rnd() % (WINDOW + 24u + ID_SIZE + 16u);
+                cto[2] = (mc_proto_byte_t)(rnd() % 9u);
+                mc_proto_put_u32(cto + 4, a);
+            } else if (cto[0] == MC_XCP_CMD_SET_DAQ_LIST_MODE && rnd() % 4u == 0u) {
+                cto[1] = (mc_proto_byte_t)(rnd() & 0xFFu);
+                cto[6] = (mc_proto_byte_t)(rnd() % 4u);
+            } else if (rnd() % 16u == 0u) {
+                cto[1u + rnd() % 7u] = (mc_proto_byte_t)(rnd() & 0xFFu);
+            }
+        } else if (kind == 4u) { /* a calibration write: SET_MTA near the range (mostly on a word), 6 + 2 bytes */
             if (script == 0u) {
                 uint32_t a = BASE + WR_OFF - 16u + rnd() % (WR_SIZE + 32u);
                 if (rnd() % 4u != 0u) {
@@ -131,7 +257,8 @@ int main(int argc, char **argv)
                 cto[i] = (mc_proto_byte_t)(rnd() & 0xFFu);
             }
         } else { /* a valid command, cut short or with bytes flipped, addresses near the window */
-            const mc_proto_byte_t *v = valid[rnd() % (sizeof valid / sizeof valid[0])];
+            const mc_proto_byte_t *v = rnd() % 4u != 0u ? valid[rnd() % (uint32_t)(sizeof valid / sizeof valid[0])]
+                                                        : daq[rnd() % (uint32_t)(sizeof daq / sizeof daq[0])];
             n = 1u + rnd() % 8u;
             for (i = 0; i < 8u; i++) {
                 cto[i] = v[i];
@@ -145,8 +272,25 @@ int main(int argc, char **argv)
                 cto[rnd() % 8u] = (mc_proto_byte_t)(rnd() & 0xFFu);
             }
         }
+        if (k % 5u == 4u) { /* a period of the event between commands */
+            fctr = x.ev_ctr[0];
+            mc_xcp_daq_event(&x, rnd() % 8u == 0u ? 1u : MC_XCP_EVENT_VELOCITY_LOOP, fts);
+            fts += 100u;
+            if (fbad != 0u) {
+                fprintf(stderr, "packet %lu: a DTO differs from its configuration (0x%X)\n", k, (unsigned)fbad);
+                return 1;
+            }
+        }
         mta0 = x.mta;
         r = mc_xcp_command(&x, cto, n, res);
+        if (x.n_lists > MC_XCP_DAQ_LISTS || x.n_odts > MC_XCP_DAQ_ODTS || x.n_entries > MC_XCP_DAQ_ENTRIES) {
+            fprintf(stderr, "packet %lu: a DAQ pool overran\n", k);
+            return 1;
+        }
+        if (r > 0u && res[0] == MC_XCP_PID_RES && n > 0u && cto[0] >= MC_XCP_CMD_ALLOC_ODT_ENTRY &&
+            cto[0] <= MC_XCP_CMD_SET_DAQ_PTR) {
+            daq_ok++;
+        }
         if (r > 0u && n >= 2u && cto[0] == MC_XCP_CMD_DOWNLOAD &&
             x.mta != (res[0] == MC_XCP_PID_RES ? mta0 + cto[1] : mta0)) {
             fprintf(stderr, "packet %lu: DOWNLOAD moved the MTA wrongly\n", k);
@@ -188,12 +332,17 @@ int main(int argc, char **argv)
             return 1;
         }
     }
+    if (refused != x.daq_overloads || dtos - refused != x.daq_dtos) {
+        fprintf(stderr, "DTOs: %lu refused, %u overloads counted\n", refused, (unsigned)x.daq_overloads);
+        return 1;
+    }
     if (bad_calls != 0u) {
         fprintf(stderr, "%lu write callbacks outside whole words of the range\n", bad_calls);
         return 1;
     }
-    printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu\n",
-           n_total, answered, positive, errors, uploads, writes, ids, id_uploads);
+    printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu "
+           "daq_ok %lu dtos %lu overloads %lu\n",
+           n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused);
     free(mem);
     free(id);
     return 0;

@@ -23,8 +23,10 @@ extern "C" {
 
 /** Queue n bytes for the RS485 transmitter (the HAL drives DE/RE around them). */
 void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n);
-/** Queue one classical CAN frame (11-bit id, dlc <= 8). */
-void mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
+/** Queue one classical CAN frame (11-bit id, dlc <= 8): 1 when queued (or discarded by a board
+ * without CAN), 0 when the transmit queue is full and the frame is lost (XCP DAQ counts it as an
+ * overload rather than waiting). */
+uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
 /** Microseconds since power-on (64-bit: never wraps in practice). */
 uint64_t mc_fw_hal_time_us(void *hal);
 /** Restart the board (the reset command): called right after the answer was queued, so a

@@ -2,7 +2,7 @@
  * mc_xcp.h -- the board's XCP slave (ASAM MCD-1 XCP 1.x), command processor: one CTO in, one
  * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH,
  * GET_COMM_MODE_INFO, GET_ID, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD (calibration,
- * standard mode); DAQ is next.
+ * standard mode), dynamic DAQ (below).
  *
  * Addresses: an XCP address A (address extension 0) is byte A - base of the window mem[0 ..
  * size): the firmware opens its own mc_fw_t (mc_fw.c) with base = the link address of the
@@ -32,6 +32,26 @@
  * Any other command (and a DOWNLOAD that does not continue the stage) drops a pending stage:
  * an unfinished word is never written.  A refused DOWNLOAD changes nothing: neither the window,
  * nor the MTA, nor the stage (a repeated DOWNLOAD gets the same answer).
+ * DAQ (synchronous measurement; mc_xcp_daq_io opens it, CONNECT then advertises DAQ): dynamic
+ * configuration only -- FREE_DAQ, ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY in the standard's
+ * sequence (else ERR_SEQUENCE), SET_DAQ_PTR, WRITE_DAQ, SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE,
+ * START_STOP_DAQ_LIST, START_STOP_SYNCH, GET_DAQ_CLOCK, GET_DAQ_PROCESSOR_INFO,
+ * GET_DAQ_RESOLUTION_INFO, GET_DAQ_EVENT_INFO, DTO_CTR_PROPERTIES -- from fixed pools of
+ * MC_XCP_DAQ_LISTS lists, MC_XCP_DAQ_ODTS ODTs and MC_XCP_DAQ_ENTRIES ODT entries shared by all
+ * lists (a request past a pool: ERR_MEMORY_OVERFLOW, nothing allocated).  An ODT entry is 1 ..
+ * MC_XCP_ODT_ENTRY_MAX bytes (extension 0, no bit entries) wholly inside the window or the
+ * identification, the region a SHORT_UPLOAD reads (else ERR_ACCESS_DENIED); an ODT holds at
+ * most MAX_DTO bytes with its PID and, in the first ODT of a list, the counter and timestamp its
+ * mode asks for (else ERR_DAQ_CONFIG).  A refused configuration command changes nothing.  The
+ * firmware calls mc_xcp_daq_event(event) once per period of the event: every ODT of every
+ * running list on that event is sampled then and sent as one DTO through the dto callback:
+ * identification field "absolute ODT number" (PID = the list's FIRST_PID + relative ODT, 1 byte,
+ * so an ODT carries 7 data bytes on classical CAN), then in the first ODT of a list the DTO CTR
+ * (mode DTO_CTR: the event's cycle counter, mod 256, counting every period) and the timestamp
+ * (mode TIMESTAMP: the DAQ clock, 4 bytes of 1 us).  Overload: a DTO the transmitter does not
+ * take is counted (daq_overloads) and the next DTO sent carries the MSB of its PID set
+ * (OVERLOAD_MSB), so absolute ODT numbers stay below 0x7C; nothing blocks.
+ *
  * Byte addressing (ADDRESS_GRANULARITY_BYTE), Intel byte order, MAX_CTO = MAX_DTO = 8 (XCP on
  * classical CAN), no block mode.  On a C28x (16-bit addressable unit) the slave belongs on the
  * Cortex-M3 master core with the window in shared RAM.
@@ -64,14 +84,32 @@ extern "C" {
 #define MC_XCP_CMD_UPLOAD 0xF5u
 #define MC_XCP_CMD_SHORT_UPLOAD 0xF4u
 #define MC_XCP_CMD_DOWNLOAD 0xF0u
+#define MC_XCP_CMD_GET_DAQ_LIST_MODE 0xDFu
+#define MC_XCP_CMD_SET_DAQ_PTR 0xE2u
+#define MC_XCP_CMD_WRITE_DAQ 0xE1u
+#define MC_XCP_CMD_SET_DAQ_LIST_MODE 0xE0u
+#define MC_XCP_CMD_START_STOP_DAQ_LIST 0xDEu
+#define MC_XCP_CMD_START_STOP_SYNCH 0xDDu
+#define MC_XCP_CMD_GET_DAQ_CLOCK 0xDCu
+#define MC_XCP_CMD_GET_DAQ_PROCESSOR_INFO 0xDAu
+#define MC_XCP_CMD_GET_DAQ_RESOLUTION_INFO 0xD9u
+#define MC_XCP_CMD_GET_DAQ_EVENT_INFO 0xD7u
+#define MC_XCP_CMD_FREE_DAQ 0xD6u
+#define MC_XCP_CMD_ALLOC_DAQ 0xD5u
+#define MC_XCP_CMD_ALLOC_ODT 0xD4u
+#define MC_XCP_CMD_ALLOC_ODT_ENTRY 0xD3u
+#define MC_XCP_CMD_DTO_CTR_PROPERTIES 0xC5u
 #define MC_XCP_PID_RES 0xFFu
 #define MC_XCP_PID_ERR 0xFEu
 #define MC_XCP_ERR_CMD_SYNCH 0x00u
+#define MC_XCP_ERR_DAQ_ACTIVE 0x11u
 #define MC_XCP_ERR_CMD_UNKNOWN 0x20u
 #define MC_XCP_ERR_CMD_SYNTAX 0x21u
 #define MC_XCP_ERR_OUT_OF_RANGE 0x22u
 #define MC_XCP_ERR_WRITE_PROTECTED 0x23u
 #define MC_XCP_ERR_ACCESS_DENIED 0x24u
+#define MC_XCP_ERR_SEQUENCE 0x29u
+#define MC_XCP_ERR_DAQ_CONFIG 0x2Au
 #define MC_XCP_ERR_MEMORY_OVERFLOW 0x30u
 #define MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33u
 /** GET_ID's requested identification types that the slave answers: ASCII text, the EPK */
@@ -79,6 +117,36 @@ extern "C" {
 #define MC_XCP_ID_EPK 5u
 /** CONNECT's RESOURCE byte: calibration and paging (CAL/PAG, bit 0) */
 #define MC_XCP_RESOURCE_CAL_PAG 0x01u
+#define MC_XCP_RESOURCE_DAQ 0x04u
+/** DAQ list mode bits (SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE) */
+#define MC_XCP_DAQ_MODE_SELECTED 0x01u
+#define MC_XCP_DAQ_MODE_DTO_CTR 0x08u
+#define MC_XCP_DAQ_MODE_TIMESTAMP 0x10u
+#define MC_XCP_DAQ_MODE_RUNNING 0x40u
+/** GET_STATUS session status: a DAQ list runs */
+#define MC_XCP_SESSION_DAQ_RUNNING 0x40u
+/** The MSB of a DTO's PID: DTOs were lost before this one (OVERLOAD_MSB) */
+#define MC_XCP_PID_OVERLOAD 0x80u
+
+/** DAQ pools (the slave's RAM: no malloc).  Absolute ODT numbers are 0 .. MC_XCP_DAQ_ODTS - 1,
+ * below 0x7C with the overload in the PID's MSB. */
+#ifndef MC_XCP_DAQ_LISTS
+#define MC_XCP_DAQ_LISTS 4u
+#endif
+#ifndef MC_XCP_DAQ_ODTS
+#define MC_XCP_DAQ_ODTS 32u
+#endif
+#ifndef MC_XCP_DAQ_ENTRIES
+#define MC_XCP_DAQ_ENTRIES 128u
+#endif
+/** Event channels: 0, the velocity loop (mc_fw_control_step).  The current loop runs in the
+ * FPGA: no DSP event. */
+#define MC_XCP_DAQ_EVENTS 1u
+#define MC_XCP_EVENT_VELOCITY_LOOP 0u
+/** Bytes of the DTO timestamp (1 us ticks of the DAQ clock, the low bits of the board's time) */
+#define MC_XCP_TIMESTAMP_SIZE 4u
+/** Largest ODT entry: one DTO's bytes after its PID */
+#define MC_XCP_ODT_ENTRY_MAX (MC_XCP_MAX_DTO - 1u)
 
 /** The write granularity of the calibration range: whole int64 codes. */
 #define MC_XCP_WORD 8u
@@ -91,6 +159,30 @@ extern "C" {
  * words inside the calibration range).  Checks and applies all or nothing; returns 0, or the
  * MC_XCP_ERR_* code of the refusal (then nothing changed). */
 typedef uint32_t (*mc_xcp_write_fn)(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n);
+
+/** The DTO transmitter: queue dto[0 .. n) (n <= MC_XCP_MAX_DTO) on the slave's CAN id; returns 1
+ * when queued, 0 when the queue is full (the DTO is lost: counted, never waited for). */
+typedef uint32_t (*mc_xcp_dto_fn)(void *ctx, const mc_proto_byte_t *dto, uint32_t n);
+/** The DAQ clock now, in 1 us ticks (GET_DAQ_CLOCK; the timestamps mc_xcp_daq_event is given). */
+typedef uint32_t (*mc_xcp_clock_fn)(void *ctx);
+
+typedef struct {
+    uint32_t off;    /**< byte offset in the window, or in the identification (id = 1) */
+    uint32_t size;   /**< bytes, 0: empty (as allocated) */
+    uint32_t id;
+} mc_xcp_odt_entry_t;
+
+typedef struct {
+    uint32_t first_entry, n_entries;
+} mc_xcp_odt_t;
+
+typedef struct {
+    uint32_t first_odt, n_odts; /**< first_odt: the list's FIRST_PID */
+    uint32_t mode;              /**< MC_XCP_DAQ_MODE_DTO_CTR | _TIMESTAMP as set */
+    uint32_t event;             /**< event channel, MC_XCP_DAQ_EVENTS: none set yet */
+    uint32_t prescaler, priority, presc_count;
+    uint32_t selected, running;
+} mc_xcp_daq_list_t;
 
 typedef struct {
     uint32_t connected;
@@ -108,6 +200,21 @@ typedef struct {
     /* identification (GET_ID, the EPK): read-only bytes id[0 .. id_size) at XCP address id_addr */
     const char *id;
     uint32_t id_size, id_addr;
+    /* DAQ (mc_xcp_daq_io; dto 0: no DAQ) */
+    mc_xcp_dto_fn dto;
+    mc_xcp_clock_fn clock;
+    void *daq_ctx;
+    uint32_t ev_cycle[MC_XCP_DAQ_EVENTS], ev_unit[MC_XCP_DAQ_EVENTS]; /**< GET_DAQ_EVENT_INFO's */
+    uint32_t ev_ctr[MC_XCP_DAQ_EVENTS]; /**< periods of each event so far (the DTO CTR, mod 256) */
+    uint32_t daq_seq;                   /**< 0 freed, 1 lists, 2 ODTs, 3 entries allocated */
+    uint32_t n_lists, n_odts, n_entries;
+    uint32_t ptr_list, ptr_odt, ptr_entry, ptr_valid; /**< the DAQ pointer (SET_DAQ_PTR) */
+    mc_xcp_daq_list_t list[MC_XCP_DAQ_LISTS];
+    mc_xcp_odt_t odt[MC_XCP_DAQ_ODTS];
+    mc_xcp_odt_entry_t entry[MC_XCP_DAQ_ENTRIES];
+    uint32_t overload_pending; /**< a DTO was lost: the next one sent carries the PID's MSB */
+    uint32_t daq_overloads;    /**< DTOs lost to a full transmit queue since mc_xcp_init */
+    uint32_t daq_dtos;         /**< DTOs queued since mc_xcp_init */
 } mc_xcp_t;
 
 /** Disconnected, the window mem[0 .. size) at XCP address base, read-only (no calibration), no
@@ -119,6 +226,16 @@ void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_w
 /** The identification id[0 .. size) (the EPK, without its NUL), readable at XCP address addr
  * and named by GET_ID; it should not overlap the window (where it does, the window is read). */
 void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr);
+/** Open DAQ: DTOs go to dto(ctx, ...), GET_DAQ_CLOCK reads clock(ctx); CONNECT then advertises
+ * DAQ.  Frees any DAQ configuration. */
+void mc_xcp_daq_io(mc_xcp_t *x, mc_xcp_dto_fn dto, mc_xcp_clock_fn clock, void *ctx);
+/** The period of event channel `event` in ns (GET_DAQ_EVENT_INFO's cycle and unit: the finest
+ * unit whose cycle is a whole number up to 255, else the first whose cycle fits a byte,
+ * rounded half up; hil/a2l.py writes the A2L's EVENT by the same rule).  0: not cyclic. */
+void mc_xcp_daq_event_period(mc_xcp_t *x, uint32_t event, uint64_t period_ns_num, uint64_t period_ns_den);
+/** One period of event channel `event` (the firmware's step, after its computation): samples and
+ * sends every ODT of every running list on it; timestamp: the DAQ clock now (1 us ticks). */
+void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp);
 /** One command packet cto[0 .. n) (n <= 8 on CAN): writes the response to res (room for
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */

@@ -143,7 +143,7 @@ static void mc_fw_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, u
         mc_proto_byte_t f[8];
         uint32_t k, dlc;
         for (k = 0; (dlc = mc_proto_can_segment(pkt, n, k, f)) > 0u; k++) {
-            mc_fw_hal_can_tx(fw->hal, MC_PROTO_CAN_RESPONSE_BASE + fw->node, f, dlc);
+            (void)mc_fw_hal_can_tx(fw->hal, MC_PROTO_CAN_RESPONSE_BASE + fw->node, f, dlc);
         }
     }
     fw->tx_packets++;
@@ -308,12 +308,27 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
     return r == 0 ? 0u : MC_XCP_ERR_OUT_OF_RANGE;
 }
 
+/* The XCP slave's DTO transmitter and DAQ clock (mc_xcp.h): DTOs on the slave's CAN id, the
+ * clock the board's time in us (its low 32 bits, the DTO timestamps). */
+static uint32_t mc_fw_xcp_dto(void *ctx, const mc_proto_byte_t *dto, uint32_t n)
+{
+    mc_fw_t *fw = (mc_fw_t *)ctx;
+    return mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, dto, n);
+}
+
+static uint32_t mc_fw_xcp_clock(void *ctx)
+{
+    return (uint32_t)(mc_fw_hal_time_us(((mc_fw_t *)ctx)->hal) & 0xFFFFFFFFu);
+}
+
 static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
     mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
     mc_xcp_calibration(&fw->xcp, (uint32_t)offsetof(mc_fw_t, param), (uint32_t)sizeof fw->param, mc_fw_xcp_write,
                        fw);
     mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
+    mc_xcp_daq_io(&fw->xcp, mc_fw_xcp_dto, mc_fw_xcp_clock, fw);
+    mc_xcp_daq_event_period(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), fw->sample_hz);
 }
 
 static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
@@ -748,7 +763,7 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
         mc_proto_byte_t res[MC_XCP_MAX_CTO];
         uint32_t n = mc_xcp_command(&fw->xcp, d, dlc < MC_XCP_MAX_CTO ? dlc : MC_XCP_MAX_CTO, res);
         if (n > 0u) {
-            mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, res, n);
+            (void)mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, res, n);
         }
         return;
     }
@@ -871,5 +886,7 @@ int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega)
         fw->sat = sat;
     }
     mc_fw_capture_sample(fw);
+    /* XCP DAQ of the velocity-loop event: this step's state, after its computation */
+    mc_xcp_daq_event(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, mc_fw_xcp_clock(fw));
     return fw->iq_ref;
 }

@@ -3,8 +3,24 @@
  */
 #include "mc_xcp.h"
 
+#if MC_XCP_DAQ_ODTS > 0x7Cu
+#error "MC_XCP_DAQ_ODTS: absolute ODT numbers must stay below 0x7C (the overload flag is the PID's MSB)"
+#endif
+#if MC_XCP_DAQ_LISTS > 0xFFFFu || MC_XCP_DAQ_ENTRIES > 0xFFFFu
+#error "MC_XCP_DAQ_LISTS / MC_XCP_DAQ_ENTRIES: counted in 16 bits"
+#endif
+
+/* FREE_DAQ: no list, ODT or entry allocated, nothing running */
+static void mc_xcp_daq_free(mc_xcp_t *x)
+{
+    x->daq_seq = 0;
+    x->n_lists = x->n_odts = x->n_entries = 0;
+    x->ptr_list = x->ptr_odt = x->ptr_entry = x->ptr_valid = 0;
+}
+
 void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
 {
+    uint32_t k;
     x->connected = 0;
     x->mta = base;
     x->base = base;
@@ -16,6 +32,14 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     x->stage_addr = x->stage_n = 0;
     x->id = 0;
     x->id_size = x->id_addr = 0;
+    x->dto = 0;
+    x->clock = 0;
+    x->daq_ctx = 0;
+    for (k = 0; k < MC_XCP_DAQ_EVENTS; k++) {
+        x->ev_cycle[k] = x->ev_unit[k] = x->ev_ctr[k] = 0;
+    }
+    x->overload_pending = x->daq_overloads = x->daq_dtos = 0;
+    mc_xcp_daq_free(x);
 }
 
 void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr)
@@ -57,24 +81,46 @@ static uint32_t mc_xcp_err(mc_proto_byte_t *res, uint32_t code)
 /* n bytes from XCP address a into res + 1 (the window's or the identification's bytes, masked to
  * 8 bits); the response length, or an error when [a, a + n) lies in neither or n does not fit
  * one CTO */
+/* Where [a, a + n) is readable (n > 0): 1 and *id, *off (the window, id 0, at byte *off; the
+ * identification, id 1), or 0 when it lies wholly in neither.  The one rule for reads: UPLOAD,
+ * SHORT_UPLOAD and the ODT entries of DAQ. */
+static uint32_t mc_xcp_locate(const mc_xcp_t *x, uint32_t a, uint32_t n, uint32_t *id, uint32_t *off)
+{
+    uint32_t o = a - x->base; /* modular: an address below base is a huge offset */
+    if (o < x->size && n <= x->size - o) {
+        *id = 0;
+        *off = o;
+        return 1u;
+    }
+    if (mc_xcp_in_id(x, a, n)) {
+        *id = 1u;
+        *off = a - x->id_addr;
+        return 1u;
+    }
+    return 0;
+}
+
+/* n readable bytes (mc_xcp_locate's region and offset) into out, masked to 8 bits */
+static void mc_xcp_copy(const mc_xcp_t *x, uint32_t id, uint32_t off, uint32_t n, mc_proto_byte_t *out)
+{
+    const unsigned char *m = id != 0u ? (const unsigned char *)x->id : (const unsigned char *)x->mem;
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        out[i] = (mc_proto_byte_t)(m[off + i] & 0xFFu);
+    }
+}
+
 static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_byte_t *res)
 {
-    const unsigned char *m = (const unsigned char *)x->mem;
-    uint32_t off = a - x->base, i; /* modular: an address below base is a huge offset */
+    uint32_t id, off;
     if (n == 0u || n > MC_XCP_MAX_CTO - 1u) {
         return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
     }
-    if (off >= x->size || n > x->size - off) {
-        if (!mc_xcp_in_id(x, a, n)) {
-            return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
-        }
-        m = (const unsigned char *)x->id;
-        off = a - x->id_addr;
+    if (!mc_xcp_locate(x, a, n, &id, &off)) {
+        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
     }
     res[0] = MC_XCP_PID_RES;
-    for (i = 0; i < n; i++) {
-        res[1u + i] = (mc_proto_byte_t)(m[off + i] & 0xFFu);
-    }
+    mc_xcp_copy(x, id, off, n, res + 1);
     return 1u + n;
 }
 
@@ -130,6 +176,432 @@ static uint32_t mc_xcp_download(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_
     return 1u;
 }
 
+/* --- DAQ ------------------------------------------------------------------------------------ */
+
+void mc_xcp_daq_io(mc_xcp_t *x, mc_xcp_dto_fn dto, mc_xcp_clock_fn clock, void *ctx)
+{
+    x->dto = dto;
+    x->clock = clock;
+    x->daq_ctx = ctx;
+    mc_xcp_daq_free(x);
+}
+
+void mc_xcp_daq_event_period(mc_xcp_t *x, uint32_t event, uint64_t num, uint64_t den)
+{
+    /* XCP's time units (UNIT_1NS = 0 ... UNIT_1S = 9) in ns; the period is num / den ns */
+    static const uint32_t unit_ns[10] = { 1u, 10u, 100u, 1000u, 10000u, 100000u, 1000000u, 10000000u,
+                                          100000000u, 1000000000u };
+    uint32_t u, cycle = 0, unit = 0;
+    if (event >= MC_XCP_DAQ_EVENTS) {
+        return;
+    }
+    if (num > 0u && den > 0u && den <= UINT64_C(0xFFFFFFFF)) {
+        for (u = 0; u < 10u && cycle == 0u; u++) { /* a whole cycle in the finest unit */
+            uint64_t d = den * unit_ns[u];
+            if (num % d == 0u && num / d <= 255u) {
+                cycle = (uint32_t)(num / d);
+                unit = u;
+            }
+        }
+        for (u = 0; u < 10u && cycle == 0u; u++) { /* else the first unit it fits, rounded half up */
+            uint64_t d = den * unit_ns[u];
+            if ((num + 254u) / 255u <= d) {
+                uint64_t c = (2u * num + d) / (2u * d);
+                cycle = c > 0u ? (uint32_t)c : 1u;
+                unit = u;
+            }
+        }
+        if (cycle == 0u) {
+            cycle = 255u;
+            unit = 9u;
+        }
+    }
+    x->ev_cycle[event] = cycle;
+    x->ev_unit[event] = unit;
+}
+
+static uint32_t mc_xcp_daq_running(const mc_xcp_t *x)
+{
+    uint32_t l;
+    for (l = 0; l < x->n_lists; l++) {
+        if (x->list[l].running) {
+            return 1u;
+        }
+    }
+    return 0;
+}
+
+/* bytes of ODT o (relative number j of list l) in its DTO: the PID, in the first ODT the
+ * counter and timestamp of mode, its entries */
+static uint32_t mc_xcp_odt_bytes(const mc_xcp_t *x, uint32_t o, uint32_t j, uint32_t mode)
+{
+    uint32_t n = 1u, e;
+    if (j == 0u) {
+        n += (mode & MC_XCP_DAQ_MODE_DTO_CTR) != 0u ? 1u : 0u;
+        n += (mode & MC_XCP_DAQ_MODE_TIMESTAMP) != 0u ? MC_XCP_TIMESTAMP_SIZE : 0u;
+    }
+    for (e = 0; e < x->odt[o].n_entries; e++) {
+        n += x->entry[x->odt[o].first_entry + e].size;
+    }
+    return n;
+}
+
+static uint32_t mc_xcp_ok(mc_proto_byte_t *res)
+{
+    res[0] = MC_XCP_PID_RES;
+    return 1u;
+}
+
+/* FREE_DAQ, ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY (cto[0] = cmd; n checked by the caller) */
+static uint32_t mc_xcp_daq_alloc(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    uint32_t l, count, k;
+    if (cmd == MC_XCP_CMD_FREE_DAQ) {
+        mc_xcp_daq_free(x); /* stops every list: nothing is left to run */
+        return mc_xcp_ok(res);
+    }
+    if (mc_xcp_daq_running(x)) {
+        return mc_xcp_err(res, MC_XCP_ERR_DAQ_ACTIVE);
+    }
+    if (cmd == MC_XCP_CMD_ALLOC_DAQ) {
+        count = mc_proto_get_u16(cto + 2);
+        if (x->daq_seq > 1u) {
+            return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+        }
+        if (count > MC_XCP_DAQ_LISTS - x->n_lists) {
+            return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
+        }
+        for (l = x->n_lists; l < x->n_lists + count; l++) {
+            mc_xcp_daq_list_t *d = &x->list[l];
+            d->first_odt = d->n_odts = 0;
+            d->mode = 0;
+            d->event = MC_XCP_DAQ_EVENTS;
+            d->prescaler = 1u;
+            d->priority = d->presc_count = d->selected = d->running = 0;
+        }
+        x->n_lists += count;
+        x->daq_seq = 1u;
+        return mc_xcp_ok(res);
+    }
+    l = mc_proto_get_u16(cto + 2);
+    count = cto[cmd == MC_XCP_CMD_ALLOC_ODT ? 4 : 5] & 0xFFu;
+    if (cmd == MC_XCP_CMD_ALLOC_ODT) {
+        if (x->daq_seq != 1u && x->daq_seq != 2u) {
+            return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+        }
+        if (l >= x->n_lists) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (x->list[l].n_odts > 0u) {
+            return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE); /* one ALLOC_ODT per list: its ODTs adjacent */
+        }
+        if (count > MC_XCP_DAQ_ODTS - x->n_odts) {
+            return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
+        }
+        for (k = x->n_odts; k < x->n_odts + count; k++) {
+            x->odt[k].first_entry = x->odt[k].n_entries = 0;
+        }
+        x->list[l].first_odt = x->n_odts;
+        x->list[l].n_odts = count;
+        x->n_odts += count;
+        x->daq_seq = 2u;
+        return mc_xcp_ok(res);
+    }
+    /* ALLOC_ODT_ENTRY */
+    if (x->daq_seq != 2u && x->daq_seq != 3u) {
+        return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+    }
+    k = cto[4] & 0xFFu; /* relative ODT */
+    if (l >= x->n_lists || k >= x->list[l].n_odts || count > MC_XCP_ODT_ENTRY_MAX) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* more entries than an ODT has bytes */
+    }
+    k += x->list[l].first_odt;
+    if (x->odt[k].n_entries > 0u) {
+        return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+    }
+    if (count > MC_XCP_DAQ_ENTRIES - x->n_entries) {
+        return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
+    }
+    x->odt[k].first_entry = x->n_entries;
+    x->odt[k].n_entries = count;
+    for (l = x->n_entries; l < x->n_entries + count; l++) {
+        x->entry[l].off = x->entry[l].size = x->entry[l].id = 0;
+    }
+    x->n_entries += count;
+    x->daq_seq = 3u;
+    return mc_xcp_ok(res);
+}
+
+/* SET_DAQ_PTR and WRITE_DAQ */
+static uint32_t mc_xcp_daq_write(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    uint32_t l, o, e, size, id = 0, off = 0, before, after;
+    mc_xcp_daq_list_t *d;
+    if (cmd == MC_XCP_CMD_SET_DAQ_PTR) {
+        l = mc_proto_get_u16(cto + 2);
+        o = cto[4] & 0xFFu;
+        e = cto[5] & 0xFFu;
+        if (l >= x->n_lists || o >= x->list[l].n_odts || e >= x->odt[x->list[l].first_odt + o].n_entries) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (x->list[l].running) {
+            return mc_xcp_err(res, MC_XCP_ERR_DAQ_ACTIVE);
+        }
+        x->ptr_list = l;
+        x->ptr_odt = o;
+        x->ptr_entry = e;
+        x->ptr_valid = 1u;
+        return mc_xcp_ok(res);
+    }
+    /* WRITE_DAQ: the entry the pointer names (it moves on to the next entry of the same ODT) */
+    if (!x->ptr_valid || x->ptr_list >= x->n_lists) {
+        return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+    }
+    d = &x->list[x->ptr_list];
+    o = d->first_odt + x->ptr_odt;
+    if (x->ptr_entry >= x->odt[o].n_entries) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* past the ODT's last entry */
+    }
+    if (d->running) {
+        return mc_xcp_err(res, MC_XCP_ERR_DAQ_ACTIVE);
+    }
+    size = cto[2] & 0xFFu;
+    if ((cto[1] & 0xFFu) != 0xFFu || (cto[3] & 0xFFu) != 0u || size > MC_XCP_ODT_ENTRY_MAX) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* no bit entries, one address space */
+    }
+    if (size > 0u && !mc_xcp_locate(x, mc_proto_get_u32(cto + 4), size, &id, &off)) {
+        return mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED);
+    }
+    e = x->odt[o].first_entry + x->ptr_entry;
+    before = mc_xcp_odt_bytes(x, o, x->ptr_odt, d->mode);
+    after = before - x->entry[e].size + size;
+    if (after > MC_XCP_MAX_DTO) {
+        return mc_xcp_err(res, MC_XCP_ERR_DAQ_CONFIG); /* the ODT would not fit one DTO */
+    }
+    x->entry[e].off = off;
+    x->entry[e].size = size;
+    x->entry[e].id = id;
+    x->ptr_entry++;
+    return mc_xcp_ok(res);
+}
+
+/* SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE, START_STOP_DAQ_LIST, START_STOP_SYNCH */
+static uint32_t mc_xcp_daq_mode(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    uint32_t l, mode, event, presc;
+    mc_xcp_daq_list_t *d;
+    if (cmd == MC_XCP_CMD_START_STOP_SYNCH) {
+        mode = cto[1] & 0xFFu;
+        if (mode > 3u) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        for (l = 0; l < x->n_lists && mode != 3u; l++) { /* 3: prepare, nothing to do here */
+            d = &x->list[l];
+            if (mode == 0u || (mode == 2u && d->selected)) {
+                d->running = 0;
+            } else if (mode == 1u && d->selected) {
+                d->running = 1u;
+                d->presc_count = d->prescaler - 1u; /* sampled at the next period */
+            }
+            d->selected = 0; /* the selection is used up (but by a prepare) */
+        }
+        return mc_xcp_ok(res);
+    }
+    l = mc_proto_get_u16(cto + 2);
+    if (l >= x->n_lists) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+    }
+    d = &x->list[l];
+    if (cmd == MC_XCP_CMD_GET_DAQ_LIST_MODE) {
+        res[0] = MC_XCP_PID_RES;
+        res[1] = (mc_proto_byte_t)(d->mode | (d->selected ? MC_XCP_DAQ_MODE_SELECTED : 0u) |
+                                   (d->running ? MC_XCP_DAQ_MODE_RUNNING : 0u));
+        mc_proto_put_u16(res + 2, 0);
+        mc_proto_put_u16(res + 4, d->event < MC_XCP_DAQ_EVENTS ? d->event : 0u);
+        res[6] = (mc_proto_byte_t)d->prescaler;
+        res[7] = (mc_proto_byte_t)d->priority;
+        return 8u;
+    }
+    if (cmd == MC_XCP_CMD_START_STOP_DAQ_LIST) {
+        mode = cto[1] & 0xFFu;
+        if (mode > 2u) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (mode != 0u && (d->event >= MC_XCP_DAQ_EVENTS || d->n_odts == 0u)) {
+            return mc_xcp_err(res, MC_XCP_ERR_DAQ_CONFIG); /* no event set, or nothing to send */
+        }
+        if (mode == 0u) {
+            d->running = d->selected = 0;
+        } else if (mode == 1u) {
+            d->running = 1u;
+            d->presc_count = d->prescaler - 1u;
+        } else {
+            d->selected = 1u;
+        }
+        res[0] = MC_XCP_PID_RES;
+        res[1] = (mc_proto_byte_t)d->first_odt; /* FIRST_PID: absolute ODT numbers */
+        return 2u;
+    }
+    /* SET_DAQ_LIST_MODE */
+    mode = cto[1] & 0xFFu;
+    event = mc_proto_get_u16(cto + 4);
+    presc = cto[6] & 0xFFu;
+    if (d->running) {
+        return mc_xcp_err(res, MC_XCP_ERR_DAQ_ACTIVE);
+    }
+    /* DAQ direction only: no alternating display, STIM or PID_OFF; no bits the standard reserves */
+    if ((mode & ~(MC_XCP_DAQ_MODE_DTO_CTR | MC_XCP_DAQ_MODE_TIMESTAMP)) != 0u || event >= MC_XCP_DAQ_EVENTS ||
+        presc == 0u) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+    }
+    if (d->n_odts > 0u && mc_xcp_odt_bytes(x, d->first_odt, 0, mode) > MC_XCP_MAX_DTO) {
+        return mc_xcp_err(res, MC_XCP_ERR_DAQ_CONFIG); /* counter + timestamp no longer fit */
+    }
+    d->mode = mode;
+    d->event = event;
+    d->prescaler = presc;
+    d->priority = cto[7] & 0xFFu; /* every list is sent in its period: the priority orders nothing */
+    return mc_xcp_ok(res);
+}
+
+/* GET_DAQ_CLOCK, GET_DAQ_PROCESSOR_INFO, GET_DAQ_RESOLUTION_INFO, GET_DAQ_EVENT_INFO,
+ * DTO_CTR_PROPERTIES */
+static uint32_t mc_xcp_daq_info(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    uint32_t ev;
+    res[0] = MC_XCP_PID_RES;
+    switch (cmd) {
+    case MC_XCP_CMD_GET_DAQ_CLOCK:
+        res[1] = 0;
+        res[2] = 0;    /* TRIGGER_INFO */
+        res[3] = 0x01; /* PAYLOAD_FMT: the slave's clock as a DWORD (the legacy format) */
+        mc_proto_put_u32(res + 4, x->clock != 0 ? x->clock(x->daq_ctx) : 0u);
+        return 8u;
+    case MC_XCP_CMD_GET_DAQ_PROCESSOR_INFO:
+        /* dynamic, prescaler, timestamps, overload in the PID's MSB */
+        res[1] = 0x01u | 0x02u | 0x10u | 0x40u;
+        mc_proto_put_u16(res + 2, x->n_lists); /* MAX_DAQ = MIN_DAQ + DAQ_COUNT (dynamic) */
+        mc_proto_put_u16(res + 4, MC_XCP_DAQ_EVENTS);
+        res[6] = 0;     /* MIN_DAQ: no predefined lists */
+        res[7] = 0x30u; /* absolute ODT numbers, one address extension for all, OM_DEFAULT */
+        return 8u;
+    case MC_XCP_CMD_GET_DAQ_RESOLUTION_INFO:
+        res[1] = 1u; /* granularity of a DAQ entry: a byte */
+        res[2] = (mc_proto_byte_t)MC_XCP_ODT_ENTRY_MAX;
+        res[3] = 1u;
+        res[4] = 0; /* no STIM */
+        res[5] = (mc_proto_byte_t)((3u << 4) | MC_XCP_TIMESTAMP_SIZE); /* UNIT_1US, 4 bytes, not fixed */
+        mc_proto_put_u16(res + 6, 1u);                                 /* ticks per unit */
+        return 8u;
+    default: /* GET_DAQ_EVENT_INFO, DTO_CTR_PROPERTIES: an event channel */
+        ev = mc_proto_get_u16(cto + 2);
+        if (ev >= MC_XCP_DAQ_EVENTS) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (cmd == MC_XCP_CMD_DTO_CTR_PROPERTIES) {
+            /* the event has a cycle counter that DTO_CTR inserts; nothing is modifiable (the
+             * MODIFIER is ignored: the answer shows every property fixed) */
+            res[1] = 0x80u | 0x10u | 0x04u | 0x02u | 0x01u;
+            mc_proto_put_u16(res + 2, ev);
+            res[4] = 0; /* INSERT_COUNTER: the event's own */
+            return 5u;
+        }
+        res[1] = 0x04u | 0x80u; /* DAQ lists; consistent per event: all its lists sampled in one step */
+        res[2] = (mc_proto_byte_t)MC_XCP_DAQ_LISTS;
+        res[3] = 0; /* no name here: the A2L's EVENT has it */
+        res[4] = (mc_proto_byte_t)x->ev_cycle[ev];
+        res[5] = (mc_proto_byte_t)x->ev_unit[ev];
+        res[6] = 0; /* priority */
+        return 7u;
+    }
+}
+
+/* the DAQ commands: their minimum lengths, and ERR_CMD_UNKNOWN while DAQ is not open; 0 for a
+ * command that is not one */
+static uint32_t mc_xcp_daq_command(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, uint32_t n,
+                                   mc_proto_byte_t *res, uint32_t *len)
+{
+    uint32_t need;
+    switch (cmd) {
+    case MC_XCP_CMD_FREE_DAQ:
+    case MC_XCP_CMD_GET_DAQ_CLOCK:
+    case MC_XCP_CMD_GET_DAQ_PROCESSOR_INFO:
+    case MC_XCP_CMD_GET_DAQ_RESOLUTION_INFO: need = 1u; break;
+    case MC_XCP_CMD_START_STOP_SYNCH: need = 2u; break;
+    case MC_XCP_CMD_ALLOC_DAQ:
+    case MC_XCP_CMD_GET_DAQ_LIST_MODE:
+    case MC_XCP_CMD_START_STOP_DAQ_LIST:
+    case MC_XCP_CMD_GET_DAQ_EVENT_INFO: need = 4u; break;
+    case MC_XCP_CMD_ALLOC_ODT: need = 5u; break;
+    case MC_XCP_CMD_SET_DAQ_PTR:
+    case MC_XCP_CMD_ALLOC_ODT_ENTRY: need = 6u; break;
+    case MC_XCP_CMD_DTO_CTR_PROPERTIES: need = 7u; break;
+    case MC_XCP_CMD_WRITE_DAQ:
+    case MC_XCP_CMD_SET_DAQ_LIST_MODE: need = 8u; break;
+    default: return 0;
+    }
+    if (x->dto == 0) {
+        *len = mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
+    } else if (n < need) {
+        *len = mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+    } else if (cmd == MC_XCP_CMD_FREE_DAQ || cmd == MC_XCP_CMD_ALLOC_DAQ || cmd == MC_XCP_CMD_ALLOC_ODT ||
+               cmd == MC_XCP_CMD_ALLOC_ODT_ENTRY) {
+        *len = mc_xcp_daq_alloc(x, cmd, cto, res);
+    } else if (cmd == MC_XCP_CMD_SET_DAQ_PTR || cmd == MC_XCP_CMD_WRITE_DAQ) {
+        *len = mc_xcp_daq_write(x, cmd, cto, res);
+    } else if (cmd == MC_XCP_CMD_SET_DAQ_LIST_MODE || cmd == MC_XCP_CMD_GET_DAQ_LIST_MODE ||
+               cmd == MC_XCP_CMD_START_STOP_DAQ_LIST || cmd == MC_XCP_CMD_START_STOP_SYNCH) {
+        *len = mc_xcp_daq_mode(x, cmd, cto, res);
+    } else {
+        *len = mc_xcp_daq_info(x, cmd, cto, res);
+    }
+    return 1u;
+}
+
+void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp)
+{
+    mc_proto_byte_t dto[MC_XCP_MAX_DTO];
+    uint32_t l, j, e, ctr;
+    if (event >= MC_XCP_DAQ_EVENTS) {
+        return;
+    }
+    ctr = x->ev_ctr[event]++ & 0xFFu; /* this period's number: counts every period, DAQ or not */
+    if (x->dto == 0 || !x->connected) {
+        return;
+    }
+    for (l = 0; l < x->n_lists; l++) {
+        mc_xcp_daq_list_t *d = &x->list[l];
+        if (!d->running || d->event != event || ++d->presc_count < d->prescaler) {
+            continue;
+        }
+        d->presc_count = 0;
+        for (j = 0; j < d->n_odts; j++) {
+            const mc_xcp_odt_t *o = &x->odt[d->first_odt + j];
+            uint32_t n = 1u;
+            dto[0] = (mc_proto_byte_t)((d->first_odt + j) | (x->overload_pending ? MC_XCP_PID_OVERLOAD : 0u));
+            if (j == 0u && (d->mode & MC_XCP_DAQ_MODE_DTO_CTR) != 0u) {
+                dto[n++] = (mc_proto_byte_t)ctr;
+            }
+            if (j == 0u && (d->mode & MC_XCP_DAQ_MODE_TIMESTAMP) != 0u) {
+                mc_proto_put_u32(dto + n, timestamp);
+                n += MC_XCP_TIMESTAMP_SIZE;
+            }
+            for (e = 0; e < o->n_entries; e++) { /* WRITE_DAQ kept the sum within MAX_DTO */
+                const mc_xcp_odt_entry_t *en = &x->entry[o->first_entry + e];
+                mc_xcp_copy(x, en->id, en->off, en->size, dto + n);
+                n += en->size;
+            }
+            if (x->dto(x->daq_ctx, dto, n)) {
+                x->overload_pending = 0;
+                x->daq_dtos++;
+            } else {
+                x->overload_pending = 1u;
+                x->daq_overloads++;
+            }
+        }
+    }
+}
+
 uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
 {
     uint32_t cmd, len;
@@ -146,8 +618,10 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         }
         x->connected = 1u;
         res[0] = MC_XCP_PID_RES;
-        /* RESOURCE: CAL/PAG once a calibration range is open; no DAQ, STIM, PGM yet */
-        res[1] = x->wr_size > 0u ? MC_XCP_RESOURCE_CAL_PAG : 0u;
+        /* RESOURCE: CAL/PAG once a calibration range is open, DAQ once a transmitter is; no
+         * STIM, PGM */
+        res[1] = (mc_proto_byte_t)((x->wr_size > 0u ? MC_XCP_RESOURCE_CAL_PAG : 0u) |
+                                   (x->dto != 0 ? MC_XCP_RESOURCE_DAQ : 0u));
         res[2] = 0;    /* COMM_MODE_BASIC: Intel byte order, byte granularity, no block mode */
         res[3] = MC_XCP_MAX_CTO;
         mc_proto_put_u16(res + 4, MC_XCP_MAX_DTO);
@@ -158,14 +632,20 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
     if (!x->connected) {
         return 0; /* a disconnected slave is silent (XCP part 2, CONNECT) */
     }
+    if (mc_xcp_daq_command(x, cmd, cto, n, res, &len)) {
+        return len;
+    }
     switch (cmd) {
     case MC_XCP_CMD_DISCONNECT:
         x->connected = 0;
+        for (len = 0; len < x->n_lists; len++) { /* the session's measurement ends with it */
+            x->list[len].running = x->list[len].selected = 0;
+        }
         res[0] = MC_XCP_PID_RES;
         return 1u;
     case MC_XCP_CMD_GET_STATUS:
         res[0] = MC_XCP_PID_RES;
-        res[1] = 0; /* session status */
+        res[1] = (mc_proto_byte_t)(mc_xcp_daq_running(x) ? MC_XCP_SESSION_DAQ_RUNNING : 0u); /* session status */
         res[2] = 0; /* resource protection: nothing locked */
         res[3] = 0;
         mc_proto_put_u16(res + 4, 0); /* session configuration id */

@@ -144,6 +144,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_loop_state_n": (u32, [vp, u32, vp, u32]),
             "mc_fw_emu_param_write": (i32, [vp, u32, u32, u32, vp]),
             "mc_fw_emu_coefs": (u32, [vp, vp]),
+            "mc_fw_emu_xcp_daq_counts": (u32, [vp, vp]),
         }
         for name, (res, args) in sig_.items():
             fn = getattr(lib, name)
