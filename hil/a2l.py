@@ -49,6 +49,7 @@ from firmware_model.inputs import InputError
 from firmware_model.mc_fix import FixFmt
 from firmware_model.sim.firmware import BOARD_SYMBOL, EPK_SYMBOL, board_epk, board_symbol_address, loop_state_signals
 from firmware_model.spec.params import Params
+from firmware_model.verify.gcc import INCLUDE
 
 from .protocol import PROTO
 
@@ -84,7 +85,7 @@ _OPTIONAL_CMDS = (
     "DTO_CTR_PROPERTIES",
 )
 #: the slave's header: its CTO/DTO sizes and DAQ pools are read from it, not restated
-_XCP_H = Path(__file__).resolve().parent.parent / "dsp_c" / "include" / "mc_xcp.h"
+_XCP_H = INCLUDE / "mc_xcp.h"
 
 
 def xcp_limits() -> dict[str, int]:
@@ -411,6 +412,16 @@ def check_elf(elf: str | os.PathLike, option: str = "--elf") -> Path:
 
 
 _MOD_PAR_EPK = re.compile(r'/begin MOD_PAR .*?ADDR_EPK (0x[0-9A-Fa-f]+).*?EPK "((?:[^"\\]|\\.)*)".*?/end MOD_PAR', re.S)
+
+
+def measurement_addresses(text: str) -> dict[str, int]:
+    """Each MEASUREMENT's ECU_ADDRESS in an A2L's text (what a DAQ list is configured from)."""
+    return {
+        m.group(1): int(m.group(2), 16)
+        for m in re.finditer(
+            r"/begin MEASUREMENT (\S+) [^\n]*\n(?:(?!/end MEASUREMENT).)*?ECU_ADDRESS (0x[0-9A-Fa-f]+)", text, re.S
+        )
+    }
 
 
 def mod_par_epk(text: str) -> tuple[str, int]:

@@ -30,7 +30,7 @@ from firmware_model.sim.firmware import (
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import default_spec_path
 from firmware_model.verify import gcc
-from hil import a2l, dbc, protocol
+from hil import a2l, dbc, protocol, xcp_daq
 from hil.protocol import Layout
 
 _OBJ = re.compile(
@@ -443,21 +443,8 @@ def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
     out = tmp_path / "board.a2l"
     a2l.write(params, out, elf)
     chan, node = _xcp_channel(tmp_path), protocol.PROTO.node_default
-    x = protocol.PROTO.xcp
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
-    app = create_application_from_config(
-        {
-            "Transport": {
-                "CAN": {
-                    "interface": "virtual",
-                    "channel": chan,
-                    "can_id_master": x["can_id_master_base"] + node,
-                    "can_id_slave": x["can_id_slave_base"] + node,
-                }
-            }
-        },
-        log_level=logging.WARNING,
-    )
+    app = create_application_from_config(xcp_daq.pyxcp_can_config("virtual", chan, node), log_level=logging.WARNING)
     with BoardThread(board, [CanLink("virtual", chan)], speed=speed):
         with (
             Master("can", config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
@@ -757,7 +744,11 @@ ERR_DAQ_ACTIVE, ERR_SEQUENCE, ERR_DAQ_CONFIG, ERR_MEMORY_OVERFLOW = 0x11, 0x29, 
 
 
 def _measurements(text: str) -> dict[str, int]:
-    return {n: a for n, (kind, a, _) in _objects(text).items() if kind == "MEASUREMENT"}
+    """The MEASUREMENTs' addresses as a master reads them from the A2L (hil.a2l), checked against
+    this file's own reading."""
+    addr = a2l.measurement_addresses(text)
+    assert addr == {n: a for n, (kind, a, _) in _objects(text).items() if kind == "MEASUREMENT"}
+    return addr
 
 
 def _wait_for(cond, what: str, timeout_s: float = 10.0) -> None:
@@ -889,38 +880,7 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
         xm.disconnect()
 
 
-def _pack(addrs: list[int], first_room: int, room: int) -> list[list[tuple[int, int]]]:
-    """ODT entries (address, size) carrying the 8 bytes of each code at addrs in order, ODT after
-    ODT: first_room data bytes in the first, room in the others."""
-    odts: list[list[tuple[int, int]]] = [[]]
-    free = first_room
-    for a in addrs:
-        off = 0
-        while off < 8:
-            if free == 0:
-                odts.append([])
-                free = room
-            n = min(free, 8 - off)
-            odts[-1].append((a + off, n))
-            off, free = off + n, free - n
-    return odts
-
-
-def _configure(xm, odts: list[list[tuple[int, int]]], mode: int, prescaler: int = 1) -> int:
-    """One DAQ list of these ODTs on the velocity-loop event, selected: its FIRST_PID."""
-    xm.freeDaq()
-    xm.allocDaq(1)
-    xm.allocOdt(0, len(odts))
-    for j, entries in enumerate(odts):
-        xm.allocOdtEntry(0, j, len(entries))
-    for j, entries in enumerate(odts):
-        xm.setDaqPtr(0, j, 0)
-        for a, n in entries:
-            xm.writeDaq(0xFF, n, 0, a)
-    xm.setDaqListMode(mode, 0, 0, prescaler, 0)
-    return int(xm.startStopDaqList(0x02, 0).firstPid)
-
-
+@pytest.mark.slow
 @pytest.mark.gcc
 def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
     """pyxcp's commands configure a list with the DTO CTR and the timestamp (pyxcp's decoder knows
@@ -938,14 +898,15 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
         slave = protocol.PROTO.xcp["can_id_slave_base"] + protocol.PROTO.node_default
         meas = _measurements(text)
         xm.connect()
-        odts = _pack([meas[s] for s in _DAQ_SIGNALS], 8 - 1 - 1 - 4, 7)
-        assert [sum(n for _, n in e) for e in odts] == [2, 7, 7, 7, 1]
-        first = _configure(xm, odts, 0x18)  # DTO_CTR | TIMESTAMP
-        mode = xm.getDaqListMode(0)
-        assert mode.currentMode.selected is True and mode.currentMode.running is False
+        mode = xcp_daq.DTO_CTR | xcp_daq.TIMESTAMP
+        odts = xcp_daq.odt_entries([meas[s] for s in _DAQ_SIGNALS], mode)
+        assert [sum(n for _, n in e) for e in odts] == [2, 7, 7, 7, 1]  # 24 bytes after PID, CTR, time
+        first = xcp_daq.configure(xm, odts, mode)
+        lm = xm.getDaqListMode(0)
+        assert lm.currentMode.selected is True and lm.currentMode.running is False
         xm.startStopSynch(0x01)
-        mode = xm.getDaqListMode(0)
-        assert (mode.currentMode.running, mode.currentMode.timestamp, mode.currentMode.selected) == (True, True, False)
+        lm = xm.getDaqListMode(0)
+        assert (lm.currentMode.running, lm.currentMode.timestamp, lm.currentMode.selected) == (True, True, False)
         assert xm.getStatus().sessionStatus.daqRunning is True
         host.start("velocity", _velocity_target(params))
         names = loop_state_names(params)
@@ -958,16 +919,8 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
                 if msg.arbitration_id == slave and msg.data[0] < 0xFC:  # a DTO, not RES/ERR/EV/SERV
                     dtos.append(bytes(msg.data))
 
-        def samples(frames: list[bytes]) -> list[tuple[int, int, int, list[int]]]:
-            """(PID byte, CTR, timestamp, codes) of each sample: the first ODT, then the others"""
-            out = []
-            for j in range(0, len(frames), len(odts)):
-                f = frames[j : j + len(odts)]
-                assert [d[0] & 0x7F for d in f] == [first + i for i in range(len(odts))]
-                data = f[0][6:] + b"".join(d[1:] for d in f[1:])
-                codes = [int.from_bytes(data[8 * i : 8 * i + 8], "little", signed=True) for i in range(3)]
-                out.append((f[0][0], f[0][1], int.from_bytes(f[0][2:6], "little"), codes))
-            return out
+        def samples(frames: list[bytes]) -> list[xcp_daq.Sample]:
+            return xcp_daq.decode(frames, first, len(odts), mode, len(_DAQ_SIGNALS))
 
         k0, states = board.k, []
         for _ in range(400):  # 10 000 periods, 1 s of board time, 25 at a time
@@ -976,11 +929,11 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
                 states.append(board.loop_state())
             take(len(states) * len(odts))
         got = samples(dtos)
-        assert [c for *_, c in got] == [[st[names.index(s)] for s in _DAQ_SIGNALS] for st in states]
-        assert [t for _, _, t, _ in got] == [(k0 + i) * 100 for i in range(len(states))]
-        ctrs = [c for _, c, _, _ in got]
+        assert [g.codes for g in got] == [[st[names.index(s)] for s in _DAQ_SIGNALS] for st in states]
+        assert [g.t_us for g in got] == [(k0 + i) * 100 for i in range(len(states))]
+        ctrs = [g.ctr for g in got]
         assert all((b - a) % 256 == 1 for a, b in zip(ctrs, ctrs[1:]))
-        assert all(p == first for p, *_ in got)  # no overload flag while nothing was lost
+        assert not any(g.overload for g in got)  # no overload flag while nothing was lost
 
         # a burst of 400 periods with the links not served in between: the board's CAN buffer
         # (1024 frames) takes the first 1024 DTOs; the other 2000 - 1024 are lost and counted
@@ -991,27 +944,44 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
         sent, lost = board.xcp_daq_counts()
         assert (sent - sent0, lost) == (1024, 400 * len(odts) - 1024)
         take(n0 + 1024)
-        assert all(d[0] & 0x80 == 0 for d in dtos[n0:])  # sent before the loss
-        # the burst's whole samples: its first 1024 // 5 periods, in order
+        # the burst's whole samples: its first 1024 // 5 periods, in order, none flagged
         whole = 1024 // len(odts)
         burst = samples(dtos[n0 : n0 + whole * len(odts)])
         k1 = k0 + len(states)
-        assert [t for _, _, t, _ in burst] == [(k1 + i) * 100 for i in range(whole)]
-        assert [(c - ctrs[-1]) % 256 for _, c, _, _ in burst] == [(i + 1) % 256 for i in range(whole)]
+        assert [g.t_us for g in burst] == [(k1 + i) * 100 for i in range(whole)]
+        assert [(g.ctr - ctrs[-1]) % 256 for g in burst] == [(i + 1) % 256 for i in range(whole)]
+        assert not any(d[0] & xcp_daq.PID_OVERLOAD for d in dtos[n0 : n0 + 1024])
         # the next period: its first DTO carries the MSB, the others not; its counter tells the
         # periods since the last whole sample (the master sees what it missed), its timestamp its time
         board.run(1)
         k_next = board.k - 1
         take(n0 + 1024 + len(odts))
         after = dtos[n0 + 1024 :]
-        assert after[0][0] == first | 0x80 and [d[0] for d in after[1:]] == [first + i for i in range(1, len(odts))]
-        assert (after[0][1] - burst[-1][1]) % 256 == (k_next - (k1 + whole - 1)) % 256
-        assert int.from_bytes(after[0][2:6], "little") == k_next * 100
+        assert after[0][0] == first | xcp_daq.PID_OVERLOAD
+        assert [d[0] for d in after[1:]] == [first + i for i in range(1, len(odts))]
+        (nxt,) = samples(after)
+        assert nxt.overload and (nxt.ctr - burst[-1].ctr) % 256 == (k_next - (k1 + whole - 1)) % 256
+        assert nxt.t_us == k_next * 100 and nxt.codes == [board.loop_state()[names.index(s)] for s in _DAQ_SIGNALS]
         assert board.xcp_daq_counts()[1] == lost
         host.stop()
         xm.startStopSynch(0x00)
         assert xm.getDaqListMode(0).currentMode.running is False
         xm.disconnect()
+
+
+def _frames_of_periods(board, tmp_path: Path, periods: int, n: int) -> list[bytes]:
+    """The n frames the board sends while it runs ``periods`` velocity periods (and none more)."""
+    import can
+
+    with can.Bus(interface="virtual", channel=_xcp_channel(tmp_path)) as sniffer:
+        board.run(periods)
+        frames = []
+        while len(frames) < n:
+            msg = sniffer.recv(timeout=5.0)
+            assert msg is not None, f"{len(frames)} of {n} frames"
+            frames.append(bytes(msg.data))
+        assert sniffer.recv(timeout=0.2) is None
+    return frames
 
 
 @pytest.mark.gcc
@@ -1087,20 +1057,20 @@ def test_refused_daq_configurations_give_their_xcp_error_and_change_nothing(tmp_
         refused(lambda: xm.allocDaq(1), ERR_DAQ_ACTIVE)
         # the accepted configuration runs as it was configured: omega's low 3 bytes with the
         # timestamp, then iq_ref's low 7
-        import can
-
-        with can.Bus(interface="virtual", channel=_xcp_channel(tmp_path)) as sniffer:
-            board.run(1)
-            frames = []
-            while len(frames) < 2:
-                msg = sniffer.recv(timeout=5.0)
-                assert msg is not None
-                frames.append(bytes(msg.data))
+        frames = _frames_of_periods(board, tmp_path, 1, 2)
         st = board.loop_state()
         names = loop_state_names(params)
         w = [st[names.index(s)].to_bytes(8, "little", signed=True) for s in ("omega", "iq_ref")]
         t = (board.k - 1) * 100
         assert frames == [bytes([0]) + t.to_bytes(4, "little") + w[0][:3], bytes([1]) + w[1][:7]]
+        # the prescaler: every 3rd period, the first right at the start
+        xm.startStopDaqList(0x00, 0)
+        xm.setDaqListMode(0x10, 0, 0, 3, 0)
+        assert xm.getDaqListMode(0).currentPrescaler == 3
+        xm.startStopDaqList(0x01, 0)
+        k1 = board.k
+        frames = _frames_of_periods(board, tmp_path, 9, 6)
+        assert [int.from_bytes(f[1:5], "little") for f in frames[::2]] == [(k1 + i) * 100 for i in (0, 3, 6)]
         xm.startStopDaqList(0x00, 0)
         xm.disconnect()
 

@@ -1,0 +1,112 @@
+"""XCP DAQ from the master's side, for the board's slave on classical CAN (``dsp_c/src/mc_xcp.c``):
+lay int64 codes into ODT entries, configure one dynamic DAQ list through a pyxcp ``Master``'s
+commands, and read the list's samples back from its DTOs.
+
+pyxcp's own DAQ processor (``pyxcp.daq_stim.DaqOnlinePolicy``) packs whole objects into ODTs and
+knows no DTO CTR field: an int64 code (8 bytes) does not fit an ODT of classical CAN (7 bytes after
+the PID), so with it a code is measured as two 4-byte halves.  Here a code's bytes may run on into
+the next ODT: the slave samples every ODT of a list in the same step (its event's consistency is
+EVENT), so the bytes of one sample belong together.
+
+DTO layout (absolute ODT numbers): ``PID`` (the list's FIRST_PID + relative ODT; its MSB set on
+the first DTO after lost ones), then in the first ODT the DTO CTR (mode :data:`DTO_CTR`) and the
+4-byte timestamp in us (mode :data:`TIMESTAMP`), then the entries' bytes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .protocol import PROTO
+
+#: SET_DAQ_LIST_MODE bits
+DTO_CTR, TIMESTAMP = 0x08, 0x10
+#: the MSB of a DTO's PID: DTOs were lost before it
+PID_OVERLOAD = 0x80
+#: classical CAN: bytes of a DTO, bytes of a code, of the timestamp
+MAX_DTO, CODE_BYTES, TIMESTAMP_BYTES = 8, 8, 4
+
+
+def pyxcp_can_config(interface: str, channel: str, node: int | None = None) -> dict:
+    """pyxcp's configuration (``create_application_from_config``) of XCP on CAN with the board at
+    ``node`` (default: the protocol's): python-can ``interface`` and ``channel``, the CAN ids of
+    ``[xcp]`` in ``hil/protocol.toml``."""
+    x, n = PROTO.xcp, PROTO.node_default if node is None else node
+    can_ids = {"can_id_master": x["can_id_master_base"] + n, "can_id_slave": x["can_id_slave_base"] + n}
+    return {"Transport": {"CAN": {"interface": interface, "channel": channel, **can_ids}}}
+
+
+def first_odt_room(mode: int) -> int:
+    """Data bytes of a list's first ODT in ``mode``: a DTO less its PID, counter and timestamp."""
+    return MAX_DTO - 1 - (1 if mode & DTO_CTR else 0) - (TIMESTAMP_BYTES if mode & TIMESTAMP else 0)
+
+
+def odt_entries(addresses: list[int], mode: int) -> list[list[tuple[int, int]]]:
+    """ODT entries ``(address, size)`` carrying the 8 bytes of each code at ``addresses`` in order,
+    ODT after ODT (the first with :func:`first_odt_room` bytes, the others 7)."""
+    odts: list[list[tuple[int, int]]] = [[]]
+    free = first_odt_room(mode)
+    for a in addresses:
+        off = 0
+        while off < CODE_BYTES:
+            if free == 0:
+                odts.append([])
+                free = MAX_DTO - 1
+            n = min(free, CODE_BYTES - off)
+            odts[-1].append((a + off, n))
+            off, free = off + n, free - n
+    return odts
+
+
+def configure(xm, odts: list[list[tuple[int, int]]], mode: int, event: int = 0, prescaler: int = 1) -> int:
+    """One DAQ list of these ODT entries on ``event``, selected for START_STOP_SYNCH (FREE_DAQ,
+    ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY, SET_DAQ_PTR + WRITE_DAQ, SET_DAQ_LIST_MODE,
+    START_STOP_DAQ_LIST select): returns its FIRST_PID."""
+    xm.freeDaq()
+    xm.allocDaq(1)
+    xm.allocOdt(0, len(odts))
+    for j, entries in enumerate(odts):
+        xm.allocOdtEntry(0, j, len(entries))
+    for j, entries in enumerate(odts):
+        xm.setDaqPtr(0, j, 0)
+        for a, n in entries:
+            xm.writeDaq(0xFF, n, 0, a)
+    xm.setDaqListMode(mode, 0, event, prescaler, 0)
+    return int(xm.startStopDaqList(0x02, 0).firstPid)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One sample of the list: its counter (None without DTO_CTR), timestamp in us (None without
+    TIMESTAMP), the codes, and whether its first DTO carried the overload flag."""
+
+    ctr: int | None
+    t_us: int | None
+    codes: list[int]
+    overload: bool
+
+
+def decode(dtos: list[bytes], first_pid: int, n_odts: int, mode: int, n_codes: int) -> list[Sample]:
+    """The samples in ``dtos`` (the list's DTOs in order, whole samples: ``n_odts`` each); raises
+    ValueError on a DTO out of its place (a lost one)."""
+    if len(dtos) % n_odts:
+        raise ValueError(f"{len(dtos)} DTOs are not whole samples of {n_odts}")
+    out = []
+    for j in range(0, len(dtos), n_odts):
+        frames = dtos[j : j + n_odts]
+        pids = [d[0] & ~PID_OVERLOAD & 0xFF for d in frames]
+        if pids != list(range(first_pid, first_pid + n_odts)):
+            raise ValueError(f"DTOs {j}..: PIDs {pids}, not {first_pid}..{first_pid + n_odts - 1}")
+        head = frames[0]
+        p = 1
+        ctr = t_us = None
+        if mode & DTO_CTR:
+            ctr, p = head[p], p + 1
+        if mode & TIMESTAMP:
+            t_us, p = int.from_bytes(head[p : p + TIMESTAMP_BYTES], "little"), p + TIMESTAMP_BYTES
+        data = head[p:] + b"".join(d[1:] for d in frames[1:])
+        codes = [
+            int.from_bytes(data[CODE_BYTES * i : CODE_BYTES * (i + 1)], "little", signed=True) for i in range(n_codes)
+        ]
+        out.append(Sample(ctr, t_us, codes, bool(head[0] & PID_OVERLOAD)))
+    return out
