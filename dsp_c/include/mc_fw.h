@@ -8,7 +8,8 @@
  * frames out on CAN, time).  The board's main loop calls
  *     mc_fw_rx_uart() / mc_fw_rx_can()   for received bytes / frames (any context that
  *                                        does not preempt mc_fw_control_step),
- *     mc_fw_control_step()               once per velocity-loop period (10 kHz).
+ *     mc_fw_control_step()               once per velocity-loop period (10 kHz); it also
+ *                                        samples the XCP DAQ lists of that event.
  * On the emulated board (dsp_c/host/mc_fw_hal_emu.c, hil/emulator.py) Python calls them and
  * owns simulated time.
  *
@@ -153,7 +154,8 @@ typedef struct {
     mc_boot_t *boot;
 
     /* XCP slave (mc_xcp.c) on CAN: its window is this mc_fw_t, read-only but for DOWNLOAD into
-     * the runtime entries of param[] (see the parameter paragraph above) */
+     * the runtime entries of param[] (see the parameter paragraph above); DAQ lists sample it at
+     * the velocity-loop event (its DTOs on the slave's CAN id, a full queue an overload) */
     mc_xcp_t xcp;
 } mc_fw_t;
 
@@ -172,7 +174,8 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
  * frames on other ids are ignored. */
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
 /** One velocity-loop period: theta (MC_FMT_POSITION) and omega (MC_FMT_OMEGA) measured;
- * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture. */
+ * returns iq_ref (MC_FMT_IQ_REF) for the current loop; runs the capture, then the XCP DAQ of the
+ * velocity-loop event (this step's state). */
 int64_t mc_fw_control_step(mc_fw_t *fw, int64_t theta, int64_t omega);
 /** Write codes[0 .. count-1] to parameters first .. (the core of the param_write command):
  * returns 0 (written and applied to coefs), or MC_PROTO_ERR_HASH_MISMATCH (hash is not
