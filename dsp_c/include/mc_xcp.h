@@ -38,7 +38,9 @@
  * START_STOP_DAQ_LIST, START_STOP_SYNCH, GET_DAQ_CLOCK, GET_DAQ_PROCESSOR_INFO,
  * GET_DAQ_RESOLUTION_INFO, GET_DAQ_EVENT_INFO, DTO_CTR_PROPERTIES -- from fixed pools of
  * MC_XCP_DAQ_LISTS lists, MC_XCP_DAQ_ODTS ODTs and MC_XCP_DAQ_ENTRIES ODT entries shared by all
- * lists (a request past a pool: ERR_MEMORY_OVERFLOW, nothing allocated).  An ODT entry is 1 ..
+ * lists (a request past a pool: ERR_MEMORY_OVERFLOW, nothing allocated; GET_DAQ_PROCESSOR_INFO's
+ * MAX_DAQ is the lists allocated, MIN_DAQ + DAQ_COUNT as the standard has it for dynamic lists,
+ * the A2L's DYNAMIC the pool).  An ODT entry is 1 ..
  * MC_XCP_ODT_ENTRY_MAX bytes (extension 0, no bit entries) wholly inside the window or the
  * identification, the region a SHORT_UPLOAD reads (else ERR_ACCESS_DENIED); an ODT holds at
  * most MAX_DTO bytes with its PID and, in the first ODT of a list, the counter and timestamp its
