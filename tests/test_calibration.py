@@ -969,6 +969,27 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
         xm.disconnect()
 
 
+@pytest.mark.gcc
+def test_the_slave_s_event_cycle_is_the_a2l_s_rule_at_any_rate(tmp_path):
+    """GET_DAQ_EVENT_INFO's (cycle, unit) from mc_xcp_daq_event_period == hil.a2l.event_cycle, the
+    A2L's EVENT, for rates of whole and of rounded cycles (the rule lives in both languages)."""
+    rates = [1, 3, 7, 50, 1000, 3000, 7000, 10000, 20000, 33333, 44100, 65536, 1_000_000, 3_000_001]
+    src = tmp_path / "cycle.c"
+    src.write_text(
+        '#include <stdio.h>\n#include "mc_xcp.h"\nint main(void)\n{\n    static mc_xcp_t x;\n'
+        f"    static const uint64_t hz[] = {{ {', '.join(f'{r}u' for r in rates)} }};\n"
+        "    unsigned k;\n    mc_xcp_init(&x, 0, 0, 0);\n"
+        "    for (k = 0; k < sizeof hz / sizeof hz[0]; k++) {\n"
+        "        mc_xcp_daq_event_period(&x, 0, UINT64_C(1000000000), hz[k]);\n"
+        '        printf("%u %u\\n", (unsigned)x.ev_cycle[0], (unsigned)x.ev_unit[0]);\n    }\n    return 0;\n}\n'
+    )
+    exe = gcc.build_exe([src, gcc.DSP_C / "src" / "mc_xcp.c"], "xcp_event_cycle")
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split("\n")
+    got = [tuple(int(v) for v in line.split()) for line in out if line]
+    assert got == [a2l.event_cycle(r) for r in rates]
+    assert a2l.event_cycle(3000) == (33, 4) and a2l.event_cycle(10000) == (100, 3)  # 33.3 x 10 us rounded; whole
+
+
 def _frames_of_periods(board, tmp_path: Path, periods: int, n: int) -> list[bytes]:
     """The n frames the board sends while it runs ``periods`` velocity periods (and none more)."""
     import can
