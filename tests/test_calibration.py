@@ -80,9 +80,12 @@ def test_a2l_passes_a2ltool_strict_and_every_address_is_the_elf_symbols(tmp_path
     text = out.read_text()
     objs = _objects(text)
     params = load_params(None)
-    # every parameter-table entry and every loop-state word, nothing else
+    # every parameter-table entry, every loop-state word and the slave's DAQ counters, nothing else
     assert [n for n, o in objs.items() if o[0] == "CHARACTERISTIC"] == list(params.coefs)
-    assert [n for n, o in objs.items() if o[0] == "MEASUREMENT"] == [n for n, _ in loop_state_signals(params)]
+    assert [n for n, o in objs.items() if o[0] == "MEASUREMENT"] == [n for n, _ in loop_state_signals(params)] + [
+        "xcp_daq_dtos",
+        "xcp_daq_overloads",
+    ]
     elf = board_image(params)
     base = _nm_address(elf, BOARD_SYMBOL)
     offsets = _offsets([o[2] for o in objs.values()], tmp_path)
@@ -963,6 +966,11 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
         assert nxt.overload and (nxt.ctr - burst[-1].ctr) % 256 == (k_next - (k1 + whole - 1)) % 256
         assert nxt.t_us == k_next * 100 and nxt.codes == [board.loop_state()[names.index(s)] for s in _DAQ_SIGNALS]
         assert board.xcp_daq_counts()[1] == lost
+        # a tool reads the slave's counters at their A2L addresses
+        counters = [
+            int.from_bytes(bytes(xm.shortUpload(4, meas[n])), "little") for n in ("xcp_daq_dtos", "xcp_daq_overloads")
+        ]
+        assert counters == list(board.xcp_daq_counts()) and counters[1] == lost
         host.stop()
         xm.startStopSynch(0x00)
         assert xm.getDaqListMode(0).currentMode.running is False
