@@ -847,6 +847,9 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
         assert (0, ev.maxDaqList, ev.eventChannelTimeCycle, int(ev.eventChannelTimeUnit), 0) == a2l_ev
         assert a2l_ev == (0, daq["max_daq"], 100, 3, 0) and daq["max_daq"] == lim["DAQ_LISTS"]
         assert ev.daqEventProperties.daq is True and ev.daqEventProperties.consistency == "CONSISTENCY_EVENTCHANNEL"
+        # the DAQ clock: the board's time in us (standing still here), the timestamps' clock
+        board.run(3)
+        assert xm.getDaqClock().timestamp == board.t_us == board.k * 100
         # a2ltool parses every IF_DATA of the file by its A2ML (a block it cannot read is "not valid")
         a2l_path = tmp_path / "board.a2l"
         shown = a2l.run_a2ltool(str(a2l_path), "--show-xcp")
@@ -858,7 +861,7 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
         host.start("velocity", _velocity_target(params))
         policy.start()
         names = loop_state_names(params)
-        k0, states = board.k, []
+        states = []
         for _ in range(40):  # 1000 periods, 25 at a time: 175 DTOs, within the board's CAN buffer
             for _ in range(25):
                 board.run(1)
@@ -876,8 +879,9 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
         assert got == want
         omega = [w[0] for w in want]
         assert omega[0] < omega[-1] and len(set(omega)) > 100  # a motion, not a constant
-        # timestamps: the DAQ clock (the board's us) of each step; one event cycle apart
-        assert [ts for _, ts, _ in policy.rows] == [(k0 + i) * 100 * 1000 for i in range(len(states))]
+        # timestamps one event cycle apart (pyxcp's decoder gives each in ns from the first sample's,
+        # the 32-bit wrap unfolded; their absolute value, the board's us, is the next test's)
+        assert [ts for _, ts, _ in policy.rows] == [i * 100 * 1000 for i in range(len(states))]
         assert board.xcp_daq_counts() == (n_odts * len(states), 0)
         assert xm.getStatus().sessionStatus.daqRunning is False
         xm.disconnect()
@@ -904,6 +908,11 @@ def test_daq_counter_timestamps_and_overload_on_the_bus(tmp_path):
         mode = xcp_daq.DTO_CTR | xcp_daq.TIMESTAMP
         odts = xcp_daq.odt_entries([meas[s] for s in _DAQ_SIGNALS], mode)
         assert [sum(n for _, n in e) for e in odts] == [2, 7, 7, 7, 1]  # 24 bytes after PID, CTR, time
+        # the event has a cycle counter, which DTO_CTR inserts (INSERT_COUNTER); nothing modifiable
+        props = xm.dtoCtrProperties(0, 0, 0, 0)
+        assert (props.properties.evtCtrPresent, props.properties.daqModePresent) == (True, True)
+        assert (props.properties.daqModeFixed, props.properties.relatedEventFixed) == (True, True)
+        assert (props.relatedEventChannel, props.mode.daqMode) == (0, False)
         first = xcp_daq.configure(xm, odts, mode)
         lm = xm.getDaqListMode(0)
         assert lm.currentMode.selected is True and lm.currentMode.running is False
