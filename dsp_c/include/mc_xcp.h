@@ -32,6 +32,7 @@
  * Any other command (and a DOWNLOAD that does not continue the stage) drops a pending stage:
  * an unfinished word is never written.  A refused DOWNLOAD changes nothing: neither the window,
  * nor the MTA, nor the stage (a repeated DOWNLOAD gets the same answer).
+ *
  * DAQ (synchronous measurement; mc_xcp_daq_io opens it, CONNECT then advertises DAQ): dynamic
  * configuration only -- FREE_DAQ, ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY in the standard's
  * sequence (else ERR_SEQUENCE), SET_DAQ_PTR, WRITE_DAQ, SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE,
