@@ -10,10 +10,14 @@ What it declares, each from its one definition:
   from ``mc_params_pkg``; the table only stores them);
 * every word of the outer-loop state (:func:`~firmware_model.sim.firmware.loop_state_signals`,
   axis 0's ``mc_fw_axis_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
-  conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event;
-* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node) with the
-  velocity-loop and current-loop EVENTs at the spec's rates, and the commands the board's slave
-  answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI and DAQ are declared for the slave to come).
+  conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event; and the XCP
+  slave's DAQ counters (DTOs queued, DTOs lost to overload);
+* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node), the
+  commands the board's slave answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI is declared for the
+  slave to come) and its DAQ as the slave reports it: dynamic lists from pools of the sizes
+  ``mc_xcp.h`` defines, absolute ODT numbers, overload in the PID's MSB, prescaler, DTO CTR,
+  a 4-byte 1 us timestamp, and the velocity-loop EVENT at the spec's rate (the current loop runs in
+  the FPGA: no DSP event samples it).
 
 * the build's identification, MOD_PAR's EPK (:func:`~firmware_model.sim.firmware.board_epk`:
   "hilkit mc_fw <version> build <build hash32>", the firmware's ``mc_fw_epk``) and its address
@@ -41,6 +45,7 @@ import struct
 import subprocess
 import sys
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 from firmware_model.build import identity
@@ -55,6 +60,7 @@ from firmware_model.sim.firmware import (
     loop_state_signals,
 )
 from firmware_model.spec.params import Params
+from firmware_model.verify.gcc import INCLUDE
 
 from .protocol import PROTO
 
@@ -64,9 +70,46 @@ _NOT_INT64 = {"pos_div": "ULONG"}
 #: XCP TIME_UNIT codes (UNIT_1NS = 0 ...) and their length in ns, for an EVENT's cycle
 _TIME_UNITS_NS = (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
 #: what the board's XCP slave (dsp_c/src/mc_xcp.c) answers besides the mandatory CONNECT,
-#: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes); the DAQ
-#: commands come with DAQ
-_OPTIONAL_CMDS = ("GET_COMM_MODE_INFO", "GET_ID", "SET_MTA", "UPLOAD", "SHORT_UPLOAD", "DOWNLOAD")
+#: DISCONNECT, GET_STATUS, SYNCH (DOWNLOAD: the runtime entries of param[], whole codes; DAQ:
+#: dynamic configuration)
+_OPTIONAL_CMDS = (
+    "GET_COMM_MODE_INFO",
+    "GET_ID",
+    "SET_MTA",
+    "UPLOAD",
+    "SHORT_UPLOAD",
+    "DOWNLOAD",
+    "SET_DAQ_PTR",
+    "WRITE_DAQ",
+    "SET_DAQ_LIST_MODE",
+    "GET_DAQ_LIST_MODE",
+    "START_STOP_DAQ_LIST",
+    "START_STOP_SYNCH",
+    "GET_DAQ_CLOCK",
+    "GET_DAQ_PROCESSOR_INFO",
+    "GET_DAQ_RESOLUTION_INFO",
+    "GET_DAQ_EVENT_INFO",
+    "FREE_DAQ",
+    "ALLOC_DAQ",
+    "ALLOC_ODT",
+    "ALLOC_ODT_ENTRY",
+    "DTO_CTR_PROPERTIES",
+)
+#: the slave's header: its CTO/DTO sizes and DAQ pools are read from it, not restated
+_XCP_H = INCLUDE / "mc_xcp.h"
+
+
+def xcp_limits() -> dict[str, int]:
+    """The slave's compile-time sizes as ``mc_xcp.h`` defines them (MAX_CTO, MAX_DTO, the DAQ pools,
+    event channels, timestamp bytes): ``{"MAX_DTO": 8, "DAQ_LISTS": 4, ...}``."""
+    text = _XCP_H.read_text()
+    out = {}
+    for key in ("MAX_CTO", "MAX_DTO", "DAQ_LISTS", "DAQ_ODTS", "DAQ_ENTRIES", "DAQ_EVENTS", "TIMESTAMP_SIZE"):
+        m = re.search(rf"^#define MC_XCP_{key} (\d+)u$", text, re.M)
+        if m is None:
+            raise RuntimeError(f"{_XCP_H}: no '#define MC_XCP_{key} <n>u'")
+        out[key] = int(m.group(1))
+    return out
 
 
 class A2lToolError(RuntimeError):
@@ -174,6 +217,21 @@ def measurements(params: Params) -> list[A2lObject]:
     return out
 
 
+#: the XCP slave's own counters (mc_xcp_t of mc_fw_t.xcp): what a tool watches beside its samples
+_SLAVE_COUNTERS = (
+    ("xcp_daq_dtos", "daq_dtos", "DTOs the XCP slave queued since power-on"),
+    ("xcp_daq_overloads", "daq_overloads", "DTOs lost to a full CAN transmit queue since power-on (DAQ overload)"),
+)
+
+
+def slave_measurements() -> list[A2lObject]:
+    """The XCP slave's DAQ counters (32-bit, wrapping), readable like any MEASUREMENT."""
+    return [
+        A2lObject(name, f"{BOARD_SYMBOL}.xcp.{member}", None, 0, 2**32 - 1, "", doc, "ULONG")
+        for name, member, doc in _SLAVE_COUNTERS
+    ]
+
+
 def _display(fmt: FixFmt | None) -> str:
     """FORMAT "%L.P": every fractional bit shown (P decimals resolve 2**-F), L the widest value."""
     if fmt is None:
@@ -188,17 +246,18 @@ def _limits(o: A2lObject) -> tuple[str, str]:
     return _num(o.lo * scale), _num(o.hi * scale)
 
 
-def _event_cycle(hz: int) -> tuple[int, int]:
-    """(TIME_CYCLE, TIME_UNIT) of a period of 1/hz s: the finest unit whose cycle fits a byte
-    exactly, else the one nearest."""
-    period_ns = 1e9 / hz
+def event_cycle(hz: int) -> tuple[int, int]:
+    """(TIME_CYCLE, TIME_UNIT) of a period of 1/hz s: the finest unit whose cycle is a whole number
+    up to 255, else the first whose cycle fits a byte, rounded half up (the slave's
+    ``mc_xcp_daq_event_period`` answers GET_DAQ_EVENT_INFO by the same rule)."""
+    period_ns = Fraction(10**9, hz)
     for unit, ns in enumerate(_TIME_UNITS_NS):
         cycle = period_ns / ns
-        if cycle <= 255 and cycle == int(cycle):
+        if cycle <= 255 and cycle.denominator == 1:
             return int(cycle), unit
     for unit, ns in enumerate(_TIME_UNITS_NS):
         if period_ns / ns <= 255:
-            return max(1, round(period_ns / ns)), unit
+            return max(1, math.floor(period_ns / ns + Fraction(1, 2))), unit
     return 255, len(_TIME_UNITS_NS) - 1
 
 
@@ -216,27 +275,34 @@ def _protocol_layer(max_cto: int, max_dto: int, indent: str) -> list[str]:
 
 
 def _if_data_xcp(params: Params) -> list[str]:
-    rates = params.spec["rates"]
-    events = (
-        # (name, short name <= 8 chars, rate): the DSP's step, and the FPGA's (its signals live in
-        # the FPGA, not in the DSP's RAM: no MEASUREMENT names it yet)
-        ("velocity loop", "vel_loop", int(rates["velocity_loop_hz"])),
-        ("current loop", "cur_loop", int(rates["current_loop_hz"])),
-    )
+    lim = xcp_limits()
+    # (name, short name <= 8 chars, rate): the DSP's step, mc_fw_control_step; the current loop
+    # runs in the FPGA, whose signals are not in the DSP's RAM: no event of the slave
+    events = (("velocity loop", "vel_loop", int(params.spec["rates"]["velocity_loop_hz"])),)
+    assert len(events) == lim["DAQ_EVENTS"], "mc_xcp.h's MC_XCP_DAQ_EVENTS and the A2L's EVENTs"
+    ts = {1: "SIZE_BYTE", 2: "SIZE_WORD", 4: "SIZE_DWORD"}[lim["TIMESTAMP_SIZE"]]
     x, node = PROTO.xcp, PROTO.node_default
-    lines = ["    /begin IF_DATA XCP", *_protocol_layer(8, 8, "      ")]
+    cto, dto = lim["MAX_CTO"], lim["MAX_DTO"]
+    lines = ["    /begin IF_DATA XCP", *_protocol_layer(cto, dto, "      ")]
     lines += [
         "      /begin DAQ",
-        # dynamic DAQ lists, MAX_DAQ, MAX_EVENT_CHANNEL, MIN_DAQ, ..., an ODT entry up to one int64 word
-        f"        DYNAMIC 4 {len(events)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE "
-        "IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE 8 NO_OVERLOAD_INDICATION",
-        "        /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US /end TIMESTAMP_SUPPORTED",
+        # dynamic lists: MAX_DAQ (the pool), MAX_EVENT_CHANNEL, MIN_DAQ, optimisation, one address
+        # extension (0), PID = absolute ODT number, byte granularity, an ODT entry up to a DTO
+        # after its PID, overload in the PID's MSB
+        f"        DYNAMIC {lim['DAQ_LISTS']} {len(events)} 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_DAQ "
+        f"IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE {dto - 1} OVERLOAD_INDICATION_PID",
+        "        PRESCALER_SUPPORTED",
+        f"        /begin TIMESTAMP_SUPPORTED 0x1 {ts} UNIT_1US /end TIMESTAMP_SUPPORTED",
+        "        DTO_CTR_FIELD_SUPPORTED",
     ]
     for k, (name, short, hz) in enumerate(events):
-        cycle, unit = _event_cycle(hz)
-        lines.append(
-            f"        /begin EVENT {_q(f'{name} {hz} Hz')} {_q(short)} {k} DAQ 0xFF {cycle} {unit} 0 /end EVENT"
-        )
+        cycle, unit = event_cycle(hz)
+        # MAX_DAQ_LIST: the pool; priority 0; every list of the event sampled in the same step
+        lines += [
+            f"        /begin EVENT {_q(f'{name} {hz} Hz')} {_q(short)} {k} DAQ {lim['DAQ_LISTS']} {cycle} {unit} 0",
+            "          CONSISTENCY EVENT",
+            "        /end EVENT",
+        ]
     lines += [
         "      /end DAQ",
         "      /begin XCP_ON_CAN",
@@ -244,7 +310,7 @@ def _if_data_xcp(params: Params) -> list[str]:
         f"        CAN_ID_MASTER 0x{x['can_id_master_base'] + node:X}",
         f"        CAN_ID_SLAVE 0x{x['can_id_slave_base'] + node:X}",
         f"        BAUDRATE {x['can_bitrate']}",
-        *_protocol_layer(8, 8, "        "),
+        *_protocol_layer(cto, dto, "        "),
         "      /end XCP_ON_CAN",
         "      /begin XCP_ON_SxI",
         f"        0x0100 {x['sxi_baudrate']}",
@@ -260,7 +326,7 @@ def _if_data_xcp(params: Params) -> list[str]:
 def render(params: Params, addr_epk: int = 0) -> str:
     """The A2L text before a2ltool fills in addresses (every ECU_ADDRESS / address 0; ADDR_EPK
     ``addr_epk``)."""
-    chars, meas = characteristics(params), measurements(params)
+    chars, meas, slave = characteristics(params), measurements(params), slave_measurements()
     h32 = identity.build_hash32(params)
     lines = [
         f"/* Generated by hilkit a2l from spec {Path(params.spec.path).name} (sha256 {params.spec_hash}),",
@@ -295,7 +361,7 @@ def render(params: Params, addr_epk: int = 0) -> str:
             f'      SYMBOL_LINK "{o.symbol}" 0',
             "    /end CHARACTERISTIC",
         ]
-    for o in meas:
+    for o in meas + slave:
         lo, hi = _limits(o)
         lines += [
             f"    /begin MEASUREMENT {o.name} {_q(o.doc)} {o.datatype} {o.compu_method} 0 0 {lo} {hi}",
@@ -319,6 +385,7 @@ def render(params: Params, addr_epk: int = 0) -> str:
             [o for o in chars if o.read_only],
         ),
         ("loop_state", "outer-loop state (mc_fw_loop_state), at the velocity-loop event", "REF_MEASUREMENT", meas),
+        ("xcp_slave", "the XCP slave's DAQ counters", "REF_MEASUREMENT", slave),
     )
     for name, doc, ref, objs in groups:
         lines += [f"    /begin GROUP {name} {_q(doc)} ROOT", f"      /begin {ref}"]
@@ -373,6 +440,16 @@ def check_elf(elf: str | os.PathLike, option: str = "--elf") -> Path:
 
 
 _MOD_PAR_EPK = re.compile(r'/begin MOD_PAR .*?ADDR_EPK (0x[0-9A-Fa-f]+).*?EPK "((?:[^"\\]|\\.)*)".*?/end MOD_PAR', re.S)
+
+
+def measurement_addresses(text: str) -> dict[str, int]:
+    """Each MEASUREMENT's ECU_ADDRESS in an A2L's text (what a DAQ list is configured from)."""
+    return {
+        m.group(1): int(m.group(2), 16)
+        for m in re.finditer(
+            r"/begin MEASUREMENT (\S+) [^\n]*\n(?:(?!/end MEASUREMENT).)*?ECU_ADDRESS (0x[0-9A-Fa-f]+)", text, re.S
+        )
+    }
 
 
 def mod_par_epk(text: str) -> tuple[str, int]:
