@@ -153,7 +153,7 @@ def firmware_loop(
 
 def firmware_periods(
     plant, advance, dsp, ref, is_position: bool, noise_code, noise_hold: int, rates: dict, w_fmt, n_steps: int
-) -> Generator[dict, tuple[dict, dict], tuple]:
+) -> Generator[dict, tuple[dict, dict], tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]]:
     """PWM periods 0 .. n_steps-1 of a firmware loop (the module doc's order) whose motion
     ``dsp`` has started: ``plant`` senses (DrivePlant.sense) and takes the compares
     (set_compares), ``advance(n)`` runs period n's plant; ``ref`` (n, batch) the set-points
