@@ -64,3 +64,19 @@ def pytest_sessionfinish(session, exitstatus) -> None:
     _job["log"].close()
     shutil.rmtree(_job["out"], ignore_errors=True)
     _job.clear()
+
+
+@pytest.fixture(scope="module")
+def system():
+    """The paper's manipulator system spec (tests of the manipulator)."""
+    from firmware_model.spec.system import load_system
+
+    return load_system()
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    """The built-in cuboid scenario of the manipulator."""
+    from firmware_model.sim import trajectory
+
+    return trajectory.load("manipulator")

@@ -17,23 +17,12 @@ from firmware_model.build.axes import system_build
 from firmware_model.cli.hilkit import main
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.sim import arm_loop
-from firmware_model.sim import trajectory as tj
 from firmware_model.sim.manipulator import run_manipulator
 from firmware_model.spec.schema import SpecError
 from firmware_model.spec.system import default_system_path, load_system
 
 SYSTEM = default_system_path()
 FPGAS = 'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]'
-
-
-@pytest.fixture(scope="module")
-def system():
-    return load_system()
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return tj.load("manipulator")
 
 
 def _codes(tr):

@@ -25,16 +25,6 @@ SCENARIO = tj.builtin()
 
 
 @pytest.fixture(scope="module")
-def system():
-    return load_system()
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return tj.load("manipulator")
-
-
-@pytest.fixture(scope="module")
 def plant(system, scenario):
     return mp.plant_of(system, scenario)
 

@@ -39,16 +39,13 @@ from firmware_model.compiled.kernel import (
     leaves,
     load_kernel,
     primed_state,
-    store_line,
     symbolic_state,
 )
 from firmware_model.compiled.trace import Program, Sym, TraceError, lit
-from firmware_model.dsp._common import state_columns
 from firmware_model.mc_fix import FixFmt
 from firmware_model.plant import drive as plant_drive
 from firmware_model.sim import manipulator as manip
-from firmware_model.sim.compiled_loop import _Locals, _word, dsp_state, masked_step
-from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
+from firmware_model.sim.compiled_loop import _Locals, _word, dsp_state, trace_dsp_period
 
 #: the C firmware's part: the board's memory, its period entry point, the loop-state words per
 #: axis, the velocity periods stepped before the run and the rate (the log's clock)
@@ -104,32 +101,6 @@ def _symbolic_blocks(prog: Program, blocks: dict, slots: list[tuple[str, str]]) 
     for k, (prefix, attr) in enumerate(slots):
         setattr(out[prefix], attr, Sym(prog, f"kv{k}", "i"))
     return out
-
-
-def _dsp_set_lines(prog: Program, dsp: Any, blocks: dict, layout) -> tuple[list[str], list[str], list[tuple[str, str]]]:
-    """``dsp``'s velocity period with the block models ``blocks`` traced: (loads, the lines of
-    a velocity period ending in the new state's variables and iq_next, the loop-state words as
-    (variable, kind))."""
-    primed = dsp_state(dsp)
-    loads: list[str] = []
-    sym = symbolic_state(primed, prog, layout, loads, "ds", "DL")
-    fw = copy.copy(dsp)
-    for name, v in sym["sc"].items():
-        setattr(fw, name, v)
-    fw.st = sym["st"]
-    fw._step = masked_step(fw, blocks)
-    words = [_word(sym["sc"][n], f"dsp.{n}") for n in SCALARS]
-    for prefix, _ in BLOCK_STATES:
-        words += [_word(c, f"dsp.{prefix}") for c in state_columns(sym["st"][prefix])]
-    if len(words) != len(dsp.names):
-        raise TraceError(f"{len(words)} DSP state words traced, {len(dsp.names)} in the loop state")
-    a = len(prog.lines)
-    fw._reference(Sym(prog, "th_ref_in", "i"), Sym(prog, "w_ref_in", "i"))
-    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
-    lines = prog.lines[a:]
-    new = {"sc": {n: getattr(fw, n) for n in primed["sc"]}, "st": fw.st}
-    lines += _Locals(layout, "ds").update(new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
-    return loads, lines, words
 
 
 def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
@@ -190,7 +161,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
 
         def alone(blocks: dict) -> tuple:
             q = Program()
-            lines = _dsp_set_lines(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
+            lines = trace_dsp_period(q, dsp, _symbolic_blocks(q, blocks, slots), d_layout)[1]
             return lines, [t.tolist() for t in q.tables]
 
         texts: list[tuple] = []
@@ -201,7 +172,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
                 texts.append(t)
             prog_of.append(texts.index(t))
         first = [prog_of.index(i) for i in range(len(texts))]  # a set of each program
-        sets = [_dsp_set_lines(prog, dsp, _symbolic_blocks(prog, dsp._sets[g], slots), d_layout) for g in first]
+        sets = [trace_dsp_period(prog, dsp, _symbolic_blocks(prog, dsp._sets[g], slots), d_layout) for g in first]
         d_loads, _, d_words = sets[0]
         n_dw = len(d_words)
         d_kinds = [k for _, k in d_words]

@@ -192,19 +192,19 @@ class _DspPart:
     store_back: list[str]
 
 
-def _dsp_model_part(prog: Program, dsp: Any) -> _DspPart:
-    """DspFirmwareModel._reference and _control traced (see the module doc)."""
-    if dsp.engine != "numpy" or len(dsp._sets) != 1:
-        raise TraceError("the loop traces a numpy-engine DspFirmwareModel with one coefficient set")
+def trace_dsp_period(prog: Program, dsp: Any, blocks: dict, layout: list[Leaf]) -> tuple[list[str], list[str], list]:
+    """``dsp``'s velocity period (DspFirmwareModel._reference and _control) with the block models
+    ``blocks`` traced: (the loads of its state, the lines of a period -- reading th_ref_in,
+    w_ref_in, pos_in, omega_in; ending in the new state's variables and iq_next --, the
+    loop-state words as (variable, kind))."""
     primed = dsp_state(dsp)
-    layout = leaves(primed)
     loads: list[str] = []
     sym = symbolic_state(primed, prog, layout, loads, "ds", "DL")
     fw = copy.copy(dsp)
     for name, v in sym["sc"].items():
         setattr(fw, name, v)
     fw.st = sym["st"]
-    fw._step = masked_step(fw, dsp._sets[0])
+    fw._step = masked_step(fw, blocks)
     words = [_word(sym["sc"][n], f"dsp.{n}") for n in SCALARS]
     for prefix, _ in BLOCK_STATES:
         words += [_word(c, f"dsp.{prefix}") for c in state_columns(sym["st"][prefix])]
@@ -215,9 +215,17 @@ def _dsp_model_part(prog: Program, dsp: Any) -> _DspPart:
     iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
     lines = prog.lines[a:]
     new = {"sc": {n: getattr(fw, n) for n in primed["sc"]}, "st": fw.st}
-    loc = _Locals(layout, "ds")
-    lines += loc.update(new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
-    return _DspPart([f"DL{j}" for j in range(len(layout))], loads, lines, words, loc.store_back("DL"))
+    lines += _Locals(layout, "ds").update(new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
+    return loads, lines, words
+
+
+def _dsp_model_part(prog: Program, dsp: Any) -> _DspPart:
+    """DspFirmwareModel._reference and _control traced (see the module doc)."""
+    if dsp.engine != "numpy" or len(dsp._sets) != 1:
+        raise TraceError("the loop traces a numpy-engine DspFirmwareModel with one coefficient set")
+    layout = leaves(dsp_state(dsp))
+    loads, lines, words = trace_dsp_period(prog, dsp, dsp._sets[0], layout)
+    return _DspPart([f"DL{j}" for j in range(len(layout))], loads, lines, words, _Locals(layout, "ds").store_back("DL"))
 
 
 #: the C firmware's part: the boards' memory, the entry points' addresses, the step count
