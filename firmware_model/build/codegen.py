@@ -27,7 +27,8 @@ VHDL_PACKAGE = Path("fpga_vhdl/mc_params_pkg.vhd")
 def regen_command(params: Params) -> str:
     if Path(params.spec.path) == default_spec_path():
         return "hilkit gen"
-    return f"hilkit gen --spec {Path(params.spec.path).name}"
+    # a system's drive is "<system file>#drive": the file is what hilkit gen takes
+    return f"hilkit gen --spec {Path(str(params.spec.path).split('#')[0]).name}"
 
 
 def _banner_lines(params: Params) -> list[str]:
