@@ -1,4 +1,4 @@
-"""The manipulator in the float reference: six drives coupled through the arm, on one core.
+"""The manipulator: six drives coupled through the arm, on one core, in float and bit-true.
 
 Prints, in one run:
 
@@ -8,7 +8,9 @@ Prints, in one run:
   not see a change of the kernel it calls);
 - the inverse kinematics of one cuboid cycle at the position-loop rate (done once per
   ``hilkit sim manipulator``, shared by the controllers);
-- one cuboid cycle per controller: simulated seconds per wall second (target >= 5);
+- one cuboid cycle per controller: simulated seconds per wall second (target >= 5), float and,
+  side by side, the bit-true modes of the firmware (fixed: the six-axis model; sil: the
+  six-axis firmware C; compiled engine, its kernel built beforehand; target >= 1);
 - the arm's dynamics per plant step: pinocchio's M^-1 and C v + g (refreshed every
   position period) in microseconds per PWM period, and their share of the loop; ABA and
   RNEA per call for reference.
@@ -29,6 +31,7 @@ import time
 
 import numpy as np
 
+from firmware_model.sim import arm_loop
 from firmware_model.sim import manipulator as mp
 from firmware_model.sim import trajectory as tj
 from firmware_model.spec.system import load_system
@@ -100,6 +103,17 @@ def main() -> None:
             f"{dur / best:.1f}x real time (target 5x); {best / tr.meta['periods'] * 1e6:.2f} us per PWM period "
             "of six drives"
         )
+
+    for mode in arm_loop.ARM_MODES:
+        arm_loop.run_arm(system, sc, "rcsmc", mode, 0.002, plant, path)  # its kernel and C built
+        for c in ("rcsmc", "csmc", "pi"):
+            best = min(
+                arm_loop.run_arm(system, sc, c, mode, dur, plant, path).meta["wall_s"] for _ in range(args.repeats)
+            )
+            print(
+                f"{mode} {c}: {dur:.3f} s simulated in {best:.2f} s wall: {dur / best:.1f}x real time "
+                f"(float {dur / walls[c]:.1f}x; target 1x)"
+            )
 
     dyn = mp.arm_dynamics(plant.coupled)
     q = np.deg2rad(np.array([tr[f"q_j{k}"][-1] for k in range(1, 7)])) + plant.arm.offset
