@@ -82,7 +82,8 @@ def markdown(
     results: dict, system: System, sc: trajectory.CuboidScenario, duration_s: float, mode: str = "float"
 ) -> str:
     names = [j.name for j in system.joints]
-    what = {"float": "float reference", "fixed": "bit-true firmware model", "sil": "firmware C in the loop"}
+    what = {"float": "float reference", "fixed": "bit-true firmware model", "sil": "firmware C in the loop",
+            "cosim": "both FPGAs as the VHDL in GHDL"}  # fmt: skip
     lines = [
         f"# The manipulator along the cuboid ({what.get(mode, mode)})",
         "",
@@ -227,9 +228,10 @@ def run(
     argv: list[str] | None = None,
     modes: list[str] | tuple[str, ...] = ("float",),
     engine: str = "compiled",
+    dsp: str = "model",
 ) -> dict:
     """The experiment for ``controllers`` (None: the scenario's) in ``modes`` (float, and the
-    bit-true modes of sim.arm_loop, run by ``engine``): traces, figures, metrics.json, metrics.md
+    bit-true modes of sim.arm_loop, run by ``engine``; cosim's DSP ``dsp``): traces, figures, metrics.json, metrics.md
     and manifest.json in ``out`` -- with several modes one folder per mode and ``modes.md`` /
     ``modes.json`` side by side (see the module doc).  Returns the metrics ({mode: {controller:
     ...}} with several modes, {controller: ...} with one)."""
@@ -270,7 +272,7 @@ def run(
             if m == "float":
                 tr = run_manipulator(system, sc, c, dur, plant, path, progress=progress)
             else:
-                tr = run_arm(system, sc, c, m, dur, plant, path, engine=engine)
+                tr = run_arm(system, sc, c, m, dur, plant, path, engine=engine, dsp=dsp)
             traces[c] = tr
             results[c] = metrics(tr, system.axes)
             e = results[c]["end_effector"]
@@ -300,6 +302,7 @@ def run(
             "kind": "manipulator",
             "modes": list(modes),
             "engine": engine,
+            "dsp": dsp,
             "controllers": list(controllers),
             "cycles": sc.cycles,
             "duration_s": dur,
@@ -341,8 +344,8 @@ def first_difference(a: Trace, b: Trace) -> dict | None:
 def modes_table(by_mode: dict[str, dict], traces: dict[str, dict[str, Trace]], system: System) -> dict:
     """modes.json: per mode and controller the metrics; per bit-true mode how far it is from
     float (the end-effector error's and each joint's motor angle's largest difference, over the
-    recorded samples); with fixed and sil both, whether they agree in every code."""
-    table: dict = {"metrics": by_mode, "vs_float": {}, "fixed_equals_sil": None}
+    recorded samples); with fixed and sil (cosim) both, whether they agree in every code."""
+    table: dict = {"metrics": by_mode, "vs_float": {}, "fixed_equals_sil": None, "fixed_equals_cosim": None}
     if "float" in traces:
         for m, trs in traces.items():
             if m == "float":
@@ -356,10 +359,11 @@ def modes_table(by_mode: dict[str, dict], traces: dict[str, dict[str, Trace]], s
                         float(np.max(np.abs(tr[f"theta_j{k}"] - fl[f"theta_j{k}"]))) for k in range(1, system.axes + 1)
                     ],
                 }
-    if "fixed" in traces and "sil" in traces:
-        table["fixed_equals_sil"] = {c: first_difference(traces["fixed"][c], traces["sil"][c]) is None
-                                     for c in traces["fixed"]}  # fmt: skip
-        table["first_difference"] = {c: first_difference(traces["fixed"][c], traces["sil"][c]) for c in traces["fixed"]}
+    for m in ("sil", "cosim"):  # every bit-true mode against the model, code for code
+        if "fixed" in traces and m in traces:
+            diff = {c: first_difference(traces["fixed"][c], traces[m][c]) for c in traces["fixed"]}
+            table[f"fixed_equals_{m}"] = {c: d is None for c, d in diff.items()}
+            table["first_difference" if m == "sil" else f"first_difference_{m}"] = diff
     return table
 
 
@@ -372,7 +376,7 @@ def modes_markdown(table: dict, system: System, sc: trajectory.CuboidScenario, d
         f"System {system.path} ({system.axes} axes), scenario {sc.path}, {duration_s:.3f} s simulated. "
         "fixed: the six-axis firmware model and one current-loop model per FPGA "
         f"({', '.join('/'.join(system.joints[a].name for a in f) for f in system.fpgas)}); "
-        "sil: the firmware C for six axes and the same FPGA models.",
+        "sil: the firmware C for six axes and the same FPGA models; cosim: the FPGAs as the VHDL in GHDL.",
         "",
         "## End effector (mm): max / std / rms",
         "",
@@ -396,12 +400,15 @@ def modes_markdown(table: dict, system: System, sc: trajectory.CuboidScenario, d
             for c, d in rs.items():
                 lines.append(f"| {m} | {c} | {d['ee_error_max_diff_mm']:.4g} | "
                              + ", ".join(f"{x:.3g}" for x in d["theta_max_diff_deg"]) + " |")  # fmt: skip
-    if table["fixed_equals_sil"] is not None:
-        lines += ["", "## fixed == sil (every code of every axis, every recorded period)", ""]
-        for c, same in table["fixed_equals_sil"].items():
-            d = table["first_difference"][c]
+    for m in ("sil", "cosim"):
+        if table[f"fixed_equals_{m}"] is None:
+            continue
+        firsts = table["first_difference" if m == "sil" else f"first_difference_{m}"]
+        lines += ["", f"## fixed == {m} (every code of every axis, every recorded period)", ""]
+        for c, same in table[f"fixed_equals_{m}"].items():
+            d = firsts[c]
             lines.append(f"- {c}: " + ("equal" if same else f"DIFFER first at period {d['period']}, axis {d['axis']}, "
-                                         f"{d['signal']}: {d['values'][0]} (fixed) vs {d['values'][1]} (sil)"))  # fmt: skip
+                                         f"{d['signal']}: {d['values'][0]} (fixed) vs {d['values'][1]} ({m})"))  # fmt: skip
     lines.append("")
     return "\n".join(lines)
 

@@ -82,6 +82,7 @@ def cmd_manipulator(args) -> int:
         argv=args.argv,
         modes=args.mode,
         engine=args.engine,
+        dsp=args.dsp,
     )
     return 0
 

@@ -57,7 +57,7 @@ from firmware_model.spec.params import Params
 from firmware_model.spec.system import System
 
 #: the bit-true modes of the manipulator (float: sim.manipulator)
-ARM_MODES = ("fixed", "sil")
+ARM_MODES = ("fixed", "sil", "cosim")
 
 
 class ArmPlant(DrivePlant):
@@ -97,26 +97,38 @@ def fpga_models(system: System, params: Params) -> list[tuple[mc_current_loop, t
     return [(mc_current_loop(params, axes=len(axes)), axes) for axes in system.fpgas]
 
 
+def lane_inputs(inputs: dict, axes: tuple[int, ...]) -> list[np.ndarray]:
+    """An FPGA's inputs (mc_current_loop.INPUTS order), lane l carrying axis ``axes[l]``'s."""
+    idx = np.asarray(axes)
+    return [inputs[p][idx] for p, _ in mc_current_loop.INPUTS]
+
+
+def put_lanes(out: dict, st: dict, axes: tuple[int, ...], res, states: list[dict], nax: int) -> None:
+    """An FPGA's results into the per-axis arrays: ``res`` its outputs (OUTPUTS order), lane l
+    axis ``axes[l]``'s; ``states[l]`` lane l's state words."""
+    idx = np.asarray(axes)
+    for (p, _), r in zip(mc_current_loop.OUTPUTS, res):
+        out.setdefault(p, np.zeros(nax, np.int64))[idx] = r
+    for a, words in zip(axes, states):
+        for name, w in words.items():
+            st.setdefault(name, np.zeros(nax, np.int64))[a] = w
+
+
 def drive_fpgas(loop: Generator[dict, tuple[dict, dict], tuple], fpgas, nax: int) -> tuple:
     """Run ``loop`` (its FPGA inputs per axis, (nax,)) with each FPGA's model stepping its
     lanes: the inputs of its axes in lane order, each lane its own state."""
     states = [top.reset(len(axes)) for top, axes in fpgas]
-    ports = [p for p, _ in mc_current_loop.OUTPUTS]
     inputs = next(loop)
     while True:
-        out = {p: np.zeros(nax, np.int64) for p in ports}
+        out: dict[str, np.ndarray] = {}
         st: dict[str, np.ndarray] = {}
         for (top, axes), state in zip(fpgas, states):
-            idx = np.asarray(axes)
-            ins = [inputs[p][idx] for p, _ in mc_current_loop.INPUTS]
+            ins = lane_inputs(inputs, axes)
             if top.axes > 1:
                 ins = [np.arange(len(axes), dtype=np.int64), *ins]
             res = top.step(state, *ins)
-            for p, r in zip(ports, res):
-                out[p][idx] = r
-            for lane, a in enumerate(axes):
-                for name, w in top.state_words(state, lane).items():
-                    st.setdefault(name, np.zeros(nax, np.int64))[a] = w[lane]
+            words = [{k: w[lane] for k, w in top.state_words(state, lane).items()} for lane in range(len(axes))]
+            put_lanes(out, st, axes, res, words, nax)
         try:
             inputs = loop.send((out, st))
         except StopIteration as stop:
@@ -159,6 +171,47 @@ def arm_run(system: System, sc: CuboidScenario, duration_s: float | None = None,
     return ArmRun(system, sc, plant, path, sb, params, r, n_steps, ref, turn0, hold)
 
 
+def arm_start(system: System, sc: CuboidScenario, controller: str, mode: str, duration_s=None, plant=None, path=None):
+    """A bit-true run at its start: (run, the DSP of ``mode`` (arm_dsp) with its motion
+    started, the arm at rest at the path's first vertex, the set-point codes (n, axes))."""
+    run = arm_run(system, sc, duration_s, plant, path)
+    r, p0 = run.rates, run.params[0]
+    pos_div = r["pwm_hz"] // r["position_loop_hz"]
+    pos_fmt, iq_fmt = p0.signals["position"].fmt, p0.signals["iq_ref"].fmt
+    dsp = arm_dsp(mode, run.build)
+    arm = ArmPlant(system, p0, run.plant, pos_div, run.n_steps)
+    arm.start(run.ref_rad[0], run.hold_a)
+    ref = np.ascontiguousarray(to_code(run.ref_rad / (2 * math.pi) - run.turn0, pos_fmt))
+    hold = to_code(run.hold_a / np.array([p.derived.i_base_a for p in run.params]), iq_fmt)
+    err = dsp.motion_start("position", controller, ref[0].copy(), hold)
+    if err.any():
+        raise ValueError(f"the firmware refused the motion start (errors per axis: {err.tolist()})")
+    return run, dsp, arm, ref
+
+
+def arm_periods(run: ArmRun, dsp, arm: ArmPlant, ref: np.ndarray) -> Generator[dict, tuple[dict, dict], tuple]:
+    """The period loop of a started run (modes.firmware_periods over the six axes): yields
+    the FPGA inputs of every axis, takes their outputs and state words back."""
+    r, nax = run.rates, run.system.axes
+    vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
+    noise = np.zeros((run.n_steps // vel_div + 2, nax), np.int64)  # the manipulator scenario has none
+    w_fmt = run.params[0].signals["omega"].fmt
+    return firmware_periods(arm, arm.advance_period, dsp, ref, True, noise, 1, r, w_fmt, run.n_steps)
+
+
+def record_div_of(run: ArmRun, record_div: int | None) -> int:
+    """The trace's record rate: ``record_div`` or the float manipulator trace's."""
+    r = run.rates
+    return record_div or r["pwm_hz"] // r["position_loop_hz"] * manip.RECORD_PER_POSITION
+
+
+def kept_records(per_period: tuple, n_steps: int, rec_div: int) -> tuple:
+    """Every ``rec_div``-th period of firmware_periods' result."""
+    codes, xs, iq, vab = per_period
+    idx = slice(0, n_steps, rec_div)
+    return {k: v[idx] for k, v in codes.items()}, xs[idx], iq[idx], vab[idx]
+
+
 def run_arm(
     system: System,
     sc: CuboidScenario,
@@ -169,41 +222,33 @@ def run_arm(
     path=None,
     record_div: int | None = None,
     engine: str = "compiled",
+    dsp: str = "model",
 ) -> Trace:
     """``system`` along ``sc`` with ``controller`` in ``mode`` (ARM_MODES) for ``duration_s``
     (default: the scenario's), its bit-true models run by ``engine`` (compiled: one kernel,
     sim.compiled_arm; numpy: the models stepped from Python, the reference); the trace at every
-    ``record_div``-th PWM period (default: the float manipulator trace's rate)."""
+    ``record_div``-th PWM period (default: the float manipulator trace's rate).  cosim: the
+    FPGAs in GHDL (sim.cosim_ghdl.run_cosim_arm), the DSP ``dsp`` (model or c); ``engine`` does not apply."""
     from firmware_model.sim.modes import ENGINES
 
     if mode not in ARM_MODES:
         raise ValueError(f"mode {mode!r} (known: {', '.join(ARM_MODES)})")
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r} (known: {', '.join(ENGINES)})")
-    run = arm_run(system, sc, duration_s, plant, path)
+    if mode == "cosim":
+        from firmware_model.sim.cosim_ghdl import run_cosim_arm
+
+        return run_cosim_arm(system, sc, controller, duration_s, record_div, dsp)
+    run, fw, arm, ref = arm_start(system, sc, controller, mode, duration_s, plant, path)
     r, n_steps, nax = run.rates, run.n_steps, system.axes
-    pos_div = r["pwm_hz"] // r["position_loop_hz"]
-    rec_div = record_div or pos_div * manip.RECORD_PER_POSITION
+    rec_div = record_div_of(run, record_div)
     p0 = run.params[0]
-    pos_fmt, iq_fmt, w_fmt = p0.signals["position"].fmt, p0.signals["iq_ref"].fmt, p0.signals["omega"].fmt
-    dsp = arm_dsp(mode, run.build)
-    arm = ArmPlant(system, p0, run.plant, pos_div, n_steps)
-    arm.start(run.ref_rad[0], run.hold_a)
-    ref = np.ascontiguousarray(to_code(run.ref_rad / (2 * math.pi) - run.turn0, pos_fmt))
-    hold = to_code(run.hold_a / np.array([p.derived.i_base_a for p in run.params]), iq_fmt)
-    err = dsp.motion_start("position", controller, ref[0].copy(), hold)
-    if err.any():
-        raise ValueError(f"the firmware refused the motion start (errors per axis: {err.tolist()})")
     t0 = time.perf_counter()
     if engine == "numpy":
-        vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
-        noise = np.zeros((n_steps // vel_div + 2, nax), np.int64)  # the manipulator scenario has none
-        loop = firmware_periods(arm, arm.advance_period, dsp, ref, True, noise, 1, r, w_fmt, n_steps)
-        codes, xs, iq, vab = drive_fpgas(loop, fpga_models(system, p0), nax)
-        idx = slice(0, n_steps, rec_div)
-        kept = ({k: v[idx] for k, v in codes.items()}, xs[idx], iq[idx], vab[idx])
+        per_period = drive_fpgas(arm_periods(run, fw, arm, ref), fpga_models(system, p0), nax)
+        kept = kept_records(per_period, n_steps, rec_div)
     else:
-        kept = _compiled(arm, dsp, p0, r, ref, n_steps, rec_div, w_fmt)
+        kept = _compiled(arm, fw, p0, r, ref, n_steps, rec_div, p0.signals["omega"].fmt)
     wall = time.perf_counter() - t0
     return arm_trace(run, controller, mode, arm, kept, rec_div, {"wall_s": wall, "periods": n_steps, "engine": engine})
 

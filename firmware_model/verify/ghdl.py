@@ -155,8 +155,10 @@ class HilkitGhdl(Ghdl):
 # --- sources -----------------------------------------------------------------------
 
 
-def compile_order(path: Path = COMPILE_ORDER) -> list[Path]:
-    """Synthesisable sources in compile order (``#`` starts a comment)."""
+def compile_order(path: Path = COMPILE_ORDER, generated: dict[str, Path] | None = None) -> list[Path]:
+    """Synthesisable sources in compile order (``#`` starts a comment); ``generated``: a
+    listed name -> the file analysed in its place (another spec's ``mc_params_pkg.vhd``)."""
+    generated = dict(generated or {})
     if not path.is_file():
         require(path.parent, "the VHDL checks")  # an installed hilkit without its sources
     files = []
@@ -164,10 +166,12 @@ def compile_order(path: Path = COMPILE_ORDER) -> list[Path]:
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
-        p = path.parent / line
+        p = generated.pop(line, path.parent / line)
         if not p.is_file():
             raise GhdlError(f"{path}:{n}: listed source {line!r} does not exist")
         files.append(p)
+    if generated:
+        raise GhdlError(f"generated sources {sorted(generated)} are not listed in {path}")
     return files
 
 
@@ -211,12 +215,17 @@ class RunResult:
 
 
 def build(
-    toplevel: str, bench_sources: list[Path], backend: str | None = None, with_compile_order: bool = True
+    toplevel: str,
+    bench_sources: list[Path],
+    backend: str | None = None,
+    with_compile_order: bool = True,
+    generated: dict[str, Path] | None = None,
 ) -> Build:
-    """Analyse and elaborate ``toplevel`` (VHDL-2008) into its build directory."""
+    """Analyse and elaborate ``toplevel`` (VHDL-2008) into its build directory (``generated``:
+    sources of the compile order replaced, :func:`compile_order`)."""
     backend, binary = choose_backend(backend)
     build_dir = build_root() / f"{toplevel}-{backend}"
-    sources = (compile_order() if with_compile_order else []) + [Path(s) for s in bench_sources]
+    sources = (compile_order(generated=generated) if with_compile_order else []) + [Path(s) for s in bench_sources]
     runner = HilkitGhdl(binary)
     t0 = time.perf_counter()
     log = build_dir / "build.log"

@@ -76,16 +76,41 @@ def _code(handle, signed: bool) -> int:
     return v.to_signed() if signed else v.to_unsigned()
 
 
-async def reset(dut) -> None:
+class Instance:
+    """One mc_current_loop inside a simulation wrapper with several (a generated wrapper's
+    instance ``u_f{k}``, its ports ``f{k}_<port>``, one reset for all and the wrapper's own
+    clock ``clk`` of :data:`CLK_NS`): passed as ``dut`` to :func:`reset`, :func:`step` and
+    :func:`read_state` with its ``model``."""
+
+    def __init__(self, dut, k: int, model: mc_current_loop) -> None:
+        self._dut, self._pre, self._inst, self.model = dut, f"f{k}_", getattr(dut, f"u_f{k}"), model
+
+    def __getattr__(self, name: str):
+        if name in ("clk", "rst"):
+            return getattr(self._dut, name)
+        if name.startswith("u_"):
+            return getattr(self._inst, name)
+        return getattr(self._dut, self._pre + name)
+
+
+def _model_of(dut) -> mc_current_loop:
+    return dut.model if isinstance(dut, Instance) else model()
+
+
+async def reset(dut, *more) -> None:
     """Start the clock (once), hold ``rst`` for :data:`RESET_CYCLES` clocks
     with ``in_valid = '0'`` and the inputs at zero; returns after a falling
-    edge with ``rst = '0'``: the state is cleared (the model's reset)."""
-    _ensure_clock(dut)
+    edge with ``rst = '0'``: the state is cleared (the model's reset).
+    ``more``: further :class:`Instance` s of the same clock and reset."""
+    duts = (dut, *more)
+    if not isinstance(dut, Instance):  # (a wrapper clocks its instances itself)
+        _ensure_clock(dut)
     await FallingEdge(dut.clk)
     dut.rst.value = 1
-    dut.in_valid.value = 0
-    for port in model().in_fmts():
-        getattr(dut, port).value = 0
+    for d in duts:
+        d.in_valid.value = 0
+        for port in _model_of(d).in_fmts():
+            getattr(d, port).value = 0
     for _ in range(RESET_CYCLES):
         await FallingEdge(dut.clk)
     dut.rst.value = 0
@@ -96,22 +121,34 @@ async def step(dut, inputs: dict[str, int]) -> dict[str, int]:
     for one clock, await ``out_valid``; returns the ten outputs (and
     ``out_axis``; ints, signed where the format is).  Call after :func:`reset`; back-to-back calls start a period
     every ``mc_current_loop_latency_c`` clocks (II = LATENCY)."""
-    m = model()
-    await FallingEdge(dut.clk)
-    for port, f in m.in_fmts().items():
-        getattr(dut, port).value = int(inputs[port]) & ((1 << f.width) - 1)
-    dut.in_valid.value = 1
-    await RisingEdge(dut.clk)
+    return (await step_all([dut], [inputs]))[0]
+
+
+async def step_all(duts: list, inputs: list[dict[str, int]]) -> list[dict[str, int]]:
+    """:func:`step` of several tops of one clock at once (each its own inputs, all in the same
+    input cycle): the outputs of each, in the cycle of their ``out_valid``."""
+    ms = [_model_of(d) for d in duts]
+    await FallingEdge(duts[0].clk)
+    for d, m, ins in zip(duts, ms, inputs):
+        for port, f in m.in_fmts().items():
+            getattr(d, port).value = int(ins[port]) & ((1 << f.width) - 1)
+        d.in_valid.value = 1
+    await RisingEdge(duts[0].clk)
     t_in = get_sim_time(unit="ns")
-    dut.in_valid.value = 0
-    edge = RisingEdge(dut.out_valid)
-    got = await First(edge, Timer((m.LATENCY + 4) * CLK_NS, unit="ns"))
+    for d in duts:
+        d.in_valid.value = 0
+    lat = ms[0].LATENCY  # the tops of one spec: one latency, out_valid in the same cycle
+    edge = RisingEdge(duts[0].out_valid)
+    got = await First(edge, Timer((lat + 4) * CLK_NS, unit="ns"))
     if got is not edge:
-        raise AssertionError(f"mc_current_loop: no out_valid within {m.LATENCY + 4} clocks of in_valid")
+        raise AssertionError(f"mc_current_loop: no out_valid within {lat + 4} clocks of in_valid")
     global last_latency
     last_latency = round((get_sim_time(unit="ns") - t_in) / CLK_NS) + 1
     await ReadOnly()
-    return {port: _code(getattr(dut, port), f.s == 1) for port, f in m.out_fmts().items()}
+    late = [k for k, d in enumerate(duts) if int(d.out_valid.value) != 1]
+    if late:
+        raise AssertionError(f"mc_current_loop: tops {late} without out_valid in the cycle of top 0's")
+    return [{port: _code(getattr(d, port), f.s == 1) for port, f in m.out_fmts().items()} for d, m in zip(duts, ms)]
 
 
 def _slice(handle, axis: int, width: int, signed: bool) -> int:
@@ -122,7 +159,7 @@ def _slice(handle, axis: int, width: int, signed: bool) -> int:
 def read_state(dut, axis: int = 0) -> dict[str, int]:
     """The state words of ``axis`` by hierarchy, keyed like
     ``mc_current_loop.state_words``."""
-    m = model()
+    m = _model_of(dut)
     enc = dut.u_enc
     b, w = m.encoder.c_fmt.width, m.encoder.window
     out = {f"enc.hist[{k}]": _slice(enc.hist_r, axis * w + k, b, False) for k in range(w)}
