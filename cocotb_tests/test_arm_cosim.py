@@ -85,15 +85,22 @@ def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, s
     print(f"\nswapped lanes: {d}")
 
 
-def test_the_command_runs_fixed_and_cosim_side_by_side(tmp_path):
+@pytest.mark.gcc
+def test_the_command_runs_fixed_and_cosim_with_the_firmware_c_side_by_side(tmp_path):
+    """``--mode fixed,cosim --dsp c``: the six-axis firmware C and both FPGAs in GHDL against the
+    model, in the command's modes table (10 ms: every recorded period, 1 kHz)."""
     from firmware_model.cli.hilkit import main
+    from firmware_model.sim.trace import Trace
 
     out = tmp_path / "out"
-    assert main(["sim", "manipulator", "--mode", "fixed,cosim", "--duration", "0.002", "--out", str(out)]) == 0
+    argv = ["sim", "manipulator", "--mode", "fixed,cosim", "--dsp", "c", "--duration", "0.01", "--out", str(out)]
+    assert main(argv) == 0
     table = json.loads((out / "modes.json").read_text())
     assert table["fixed_equals_cosim"] == {"rcsmc": True} and table["fixed_equals_sil"] is None
     assert "## fixed == cosim" in (out / "modes.md").read_text()
-    assert (out / "cosim" / "manipulator_rcsmc.npz").exists()
+    tr = Trace.load(out / "cosim" / "manipulator_rcsmc.npz")
+    assert tr.meta["mode"] == "cosim" and tr.meta["dsp"] == "c" and len(tr.t) == 10
+    assert json.loads((out / "manifest.json").read_text())["study"]["dsp"] == "c"
 
 
 if cocotb is not None:

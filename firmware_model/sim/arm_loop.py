@@ -1,4 +1,4 @@
-"""The manipulator's firmware in closed loop: ``hilkit sim manipulator --mode fixed|sil``.
+"""The manipulator's firmware in closed loop: ``hilkit sim manipulator --mode fixed|sil|cosim``.
 
 The paper's system: one DSP runs the position PI and the velocity controller of all six joints,
 two FPGAs run three current loops each.  Here, per mode:
@@ -10,6 +10,8 @@ fixed  the bit-true firmware model of six axes             one mc_current_loop m
        (DspFirmwareModel.of_axes: axis k runs joint k's    ``axes`` = its joints, stepping its
        runtime codes, one build)                           lanes 0, 1, 2 every current period
 sil    the firmware C of six axes (one mc_fw_t)            the same models
+cosim  the model or the C (``dsp``)                        every FPGA as the VHDL, one GHDL
+                                                           simulation (sim.cosim_ghdl.run_cosim_arm)
 =====  =================================================  ======================================
 
 The loop is :func:`firmware_model.sim.modes.firmware_periods` -- the drive's own, period for

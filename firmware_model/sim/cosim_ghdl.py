@@ -86,7 +86,8 @@ def fpgas_vhdl(system: System, params: Params) -> str:
     mc_current_loop_io.Instance drives them)."""
     from firmware_model.fpga.mc_current_loop import mc_current_loop
 
-    ports, insts = ["    rst : in std_logic;"], []
+    # inputs default to reset and zero: no metavalue before cocotb first drives them
+    ports, insts = ["    rst : in std_logic := '1';"], []
     for k, axes in enumerate(system.fpgas):
         m = mc_current_loop(params, axes=len(axes))
         maps = ["clk => clk", "rst => rst"]
@@ -94,7 +95,8 @@ def fpgas_vhdl(system: System, params: Params) -> str:
         for d, fmts in sides:
             for p, f in fmts.items():
                 kind = "std_logic" if f is None else f"std_logic_vector({f.width - 1} downto 0)"
-                ports.append(f"    f{k}_{p} : {d} {kind};")
+                init = "" if d == "out" else " := '0'" if f is None else " := (others => '0')"
+                ports.append(f"    f{k}_{p} : {d} {kind}{init};")
                 maps.append(f"{p} => f{k}_{p}")
         insts.append(
             f"  u_f{k}: entity work.mc_current_loop generic map (axes_g => {len(axes)})\n"
