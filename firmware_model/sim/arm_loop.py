@@ -299,7 +299,7 @@ def arm_dsp(mode: str, sb: SystemBuild):
         return DspFirmwareModel.of_axes(sb.axes)
     if mode == "sil":
         return DspFirmwareAxesC(sb)
-    raise ValueError(f"mode {mode!r} (known: {', '.join(ARM_MODES)})")
+    raise ValueError(f"mode {mode!r}: the DSP of fixed or sil")
 
 
 def arm_trace(run: ArmRun, controller: str, mode: str, arm: ArmPlant, kept, rec_div: int, timing: dict) -> Trace:
