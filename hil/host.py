@@ -43,6 +43,7 @@ ACTING = (
     "param_write",
     "motion_start",
     "motion_stop",
+    "motion_set",
     "capture_arm",
     "reset",
     "flash_begin",
@@ -99,6 +100,19 @@ class BoardError(RuntimeError):
 
 class HashMismatch(ValueError):
     pass
+
+
+class VersionMismatch(BoardError):
+    """The board speaks another protocol version than this host (hil/protocol.toml)."""
+
+    def __init__(self, version: int):
+        self.cmd, self.code, self.name = "identify", -1, "version"
+        self.version = version
+        RuntimeError.__init__(
+            self,
+            f"the board speaks protocol {version}, this host {protocol.PROTO.version} (hil/protocol.toml): "
+            f"flash a firmware of this protocol or use the host of the board's",
+        )
 
 
 MOTION_MODES = {"position": 0, "velocity": 1}
@@ -242,7 +256,12 @@ class Board:
 
     # --- commands ---------------------------------------------------------------------
     def identify(self) -> dict:
-        return self.request("identify")
+        """The board's identify; :class:`VersionMismatch` when it speaks another protocol
+        version (its layouts, the axis fields of protocol 4, would be misread)."""
+        ident = self.request("identify")
+        if ident["proto_version"] != protocol.PROTO.version:
+            raise VersionMismatch(ident["proto_version"])
+        return ident
 
     def reset(self, timeout: float = 5.0, poll_s: float = 0.05) -> dict:
         """Restart the board (refused while a motion runs: :class:`BoardError` busy) and wait
@@ -259,25 +278,27 @@ class Board:
                     ) from None
                 time.sleep(poll_s)
 
-    def status(self) -> dict:
-        s = self.request("status")
+    def status(self, axis: int = 0) -> dict:
+        """Time, capture state, link counters, and the motion and live signals of ``axis``."""
+        s = self.request("status", axis=axis)
         s["t_us"] = s.pop("t_us_lo") | (s.pop("t_us_hi") << 32)
         return s
 
-    def read_params(self) -> tuple[int | None, list[int]]:
-        """(build_hash32, codes) of the whole table (build_hash32 None: a board without parameters)."""
+    def read_params(self, axis: int = 0) -> tuple[int | None, list[int]]:
+        """(build_hash32, codes) of the whole table of ``axis`` (build_hash32 None: a board
+        without parameters)."""
         n = self.identify()["n_params"]
         per = (protocol.PROTO.max_payload_response - protocol.PROTO.command("param_read").response.size) // 8
         codes: list[int] = []
         h: int | None = None
         for first in range(0, n, per):
-            r = self.request("param_read", first=first, count=min(per, n - first))
+            r = self.request("param_read", axis=axis, first=first, count=min(per, n - first))
             h = r["build_hash32"]
             codes += r["codes"]
         return h, codes
 
-    def write_params(self, codes, build_hash32: int, first: int = 0) -> int:
-        """Write ``codes`` (from index ``first``) made for a build of ``build_hash32``
+    def write_params(self, codes, build_hash32: int, first: int = 0, axis: int = 0) -> int:
+        """Write ``codes`` (from index ``first``, into the table of ``axis``) made for a build of ``build_hash32``
         (:func:`~firmware_model.build.build_hash32`); refused here, before anything is
         sent, unless the board reports the same build hash."""
         ident = self.identify()
@@ -287,14 +308,14 @@ class Board:
                 f"runs a build of hash {ident['build_hash32']:#010x} "
                 f"(spec hash {ident['spec_hash32']:#010x})"
             )
-        return self._param_write(codes, build_hash32, first)
+        return self._param_write(codes, build_hash32, first, axis)
 
-    def _param_write(self, codes, build_hash32: int, first: int) -> int:
-        return self.request("param_write", build_hash32=build_hash32, first=first, count=len(codes), codes=list(codes))[
-            "written"
-        ]
+    def _param_write(self, codes, build_hash32: int, first: int, axis: int) -> int:
+        return self.request(
+            "param_write", build_hash32=build_hash32, axis=axis, first=first, count=len(codes), codes=list(codes)
+        )["written"]
 
-    def write_param_set(self, params) -> int:
+    def write_param_set(self, params, axis: int = 0) -> int:
         """Write a :class:`firmware_model.spec.params.Params` coefficient set under its build hash.
         Accepted by a board of the same build (same formats, tables, rates, sizes and FPGA
         codes): a set of a spec that differs only in runtime DSP gains retunes the board.
@@ -309,7 +330,7 @@ class Board:
                 f"(spec hash {ident['spec_hash32']:#010x}); "
                 f"differs: {'; '.join(self._build_differences(params, ident))}"
             )
-        return self._param_write([c.code for c in params.coefs.values()], build_hash32(params), 0)
+        return self._param_write([c.code for c in params.coefs.values()], build_hash32(params), 0, axis)
 
     def _build_differences(self, params, ident: dict) -> list[str]:
         """What differs between the board's build and ``params``', as far as the host can tell:
@@ -345,13 +366,23 @@ class Board:
             out.append("formats, tables or sizes (not reported by the board)")
         return out
 
-    def start(self, mode: str, target_code: int, controller: str = "rcsmc") -> None:
+    def start(self, mode: str, target_code: int, controller: str = "rcsmc", axis: int = 0, hold: int = 0) -> None:
+        """Start a step of ``axis``; ``hold``: the torque held from its first step (iq_ref code)."""
         self.request(
-            "motion_start", mode=MOTION_MODES[mode], controller=CONTROLLERS[controller], target=int(target_code)
+            "motion_start",
+            axis=axis,
+            mode=MOTION_MODES[mode],
+            controller=CONTROLLERS[controller],
+            target=int(target_code),
+            hold=int(hold),
         )
 
-    def stop(self) -> None:
-        self.request("motion_stop")
+    def stop(self, axis: int = 0) -> None:
+        self.request("motion_stop", axis=axis)
+
+    def set_point(self, axis: int, theta_ref: int, omega_ref: int = 0) -> None:
+        """A set-point of the running motion of ``axis`` (codes; no loop reset)."""
+        self.request("motion_set", axis=axis, theta_ref=int(theta_ref), omega_ref=int(omega_ref))
 
     def arm(
         self,
@@ -363,10 +394,11 @@ class Board:
         length: int = 1000,
         decimation: int = 1,
     ) -> int:
-        ids = [protocol.PROTO.channels[c].id for c in channels]
+        """Arm a capture of ``channels`` (names ``NAME`` or ``NAME@AXIS``, protocol.channel_id)."""
+        ids = [protocol.channel_id(c) for c in channels]
         return self.request(
             "capture_arm",
-            trig_channel=protocol.PROTO.channels[trigger].id,
+            trig_channel=protocol.channel_id(trigger),
             edge=EDGES[edge],
             decimation=decimation,
             pre_trigger=pre_trigger,
@@ -446,9 +478,8 @@ class Board:
         else:
             raise BoardError("capture_read (CRC-32 of the whole capture)", -1)
         words = np.frombuffer(bytes(data), dtype="<i4").reshape(-1, len(chans)).copy()
-        names = {c.id: c.name for c in protocol.PROTO.channels.values()}
         return Capture(
-            [names[c] for c in chans],
+            [protocol.channel_name(c) for c in chans],
             words,
             s["pre_trigger"],
             s["decimation"],
@@ -516,7 +547,7 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
     t = (np.arange(n) - cap.pre_trigger) * cap.decimation / cap.sample_hz
     sig, units = {}, {}
     for k, name in enumerate(cap.channels):
-        ch = protocol.PROTO.channels[name]
+        ch = protocol.channel_axis(name)[0]
         code = cap.words[:, k].astype(np.int64) << ch.shift
         sig[f"{name}_code"] = code
         units[f"{name}_code"] = f"code {params.signals[ch.signal].fmt}" if ch.signal else "code"
@@ -534,7 +565,7 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
         "sample_hz": cap.sample_hz,
         "trigger_t_us": cap.trigger_t_us,
         "crc32": f"{cap.crc32:#010x}",
-        "shifts": {c: protocol.PROTO.channels[c].shift for c in cap.channels},
+        "shifts": {c: protocol.channel_axis(c)[0].shift for c in cap.channels},
         **(meta or {}),
     }
     return Trace(t, sig, units, m)

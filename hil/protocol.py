@@ -209,9 +209,37 @@ RETRIES = Int(ge=0, le=1000)
 BAUDRATE = Int(ge=50, le=20_000_000)
 
 
+#: the axis of a capture channel name: ``omega@3`` is axis 3's omega, ``omega`` axis 0's
+AXIS_SEP = "@"
+
+
+def channel_axis(name: str) -> tuple[Channel, int]:
+    """(the channel, its axis) of a capture channel name ``NAME`` or ``NAME@AXIS``;
+    :class:`KeyError` naming it when the channel is unknown or the axis is not a number."""
+    base, sep, ax = name.partition(AXIS_SEP)
+    if base not in PROTO.channels or (sep and not (ax.isdigit() and ax.isascii())):
+        raise KeyError(name)
+    return PROTO.channels[base], int(ax) if sep else 0
+
+
+def channel_id(name: str, n_channels: int | None = None) -> int:
+    """The wire id of channel name ``NAME[@AXIS]``: axis * n_channels + the channel's id
+    (protocol.toml; ``n_channels`` of identify, default the protocol's)."""
+    ch, axis = channel_axis(name)
+    return axis * (len(PROTO.channels) if n_channels is None else n_channels) + ch.id
+
+
+def channel_name(cid: int, n_channels: int | None = None) -> str:
+    """The name of wire id ``cid`` (``NAME`` on axis 0, ``NAME@AXIS`` on the others)."""
+    n = len(PROTO.channels) if n_channels is None else n_channels
+    axis, k = divmod(cid, n)
+    base = next(c.name for c in PROTO.channels.values() if c.id == k)
+    return base if axis == 0 else f"{base}{AXIS_SEP}{axis}"
+
+
 def channel_scale(params, name: str) -> tuple[float, int]:
-    """(codes per unit of channel ``name``, its largest code) under ``params``."""
-    ch = PROTO.channels[name]
+    """(codes per unit of channel ``name`` (any axis), its largest code) under ``params``."""
+    ch = channel_axis(name)[0]
     if not ch.signal:
         return 1.0, 2**31 - 1
     fmt = params.signals[ch.signal].fmt
@@ -222,7 +250,7 @@ def channel_code(params, name: str, value: float) -> int:
     """``value`` in channel ``name``'s unit as the code the board holds for it under ``params``
     (a trigger level, a velocity or position target); :class:`ValueError` (the reason) when it
     is outside the channel's format, taken symmetric so that ``-code`` fits too."""
-    ch = PROTO.channels[name]
+    ch = channel_axis(name)[0]
     per_unit, hi = channel_scale(params, name)
     code = round(value * per_unit)
     if not -hi <= code <= hi:

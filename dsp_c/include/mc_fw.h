@@ -12,10 +12,12 @@
  * MC_POSITION_PER_VELOCITY-th period of its own motion) and its velocity controller and ESO.
  * The motion, parameter and loop-state functions take an axis index (outside 0 .. MC_AXES-1:
  * MC_PROTO_ERR_BAD_ARGUMENT, nothing changed).
- *   The bench protocol (mc_proto, hil/protocol.toml) and XCP still address one axis: every
- * command -- identify, status, param_read / param_write, motion_start / motion_stop, the
- * capture channels -- and the XCP calibration range act on axis 0 (reset is refused while any
- * axis moves).  Axis addressing in the protocol is a later step.
+ *   The bench protocol (mc_proto, hil/protocol.toml, version 4) addresses the axes: status,
+ * param_read / param_write, motion_start / motion_stop / motion_set carry an axis field, and
+ * the capture channels are numbered per axis (id = axis * MC_PROTO_N_CHANNELS + channel, so
+ * one capture mixes axes); an axis outside 0 .. MC_AXES-1 is bad_argument, nothing changed.
+ * identify reports MC_AXES.  Reset is refused while any axis moves; the XCP calibration range
+ * is axis 0's table.
  *
  * Everything lives in one mc_fw_t the caller owns (no malloc, no globals); the board
  * reaches the outside world only through the HAL seam of mc_fw_hal.h (bytes out on RS485,
@@ -106,6 +108,9 @@ extern const char mc_fw_epk[];
 #ifndef MC_FW_RING_WORDS
 #define MC_FW_RING_WORDS 16384u
 #endif
+/** Capture channel ids of the build: every channel of every axis (a capture holds at most
+ * this many columns). */
+#define MC_FW_CAP_CHANNELS (MC_PROTO_N_CHANNELS * MC_AXES)
 /** Event log entries kept (a ring). */
 #define MC_FW_LOG_LEN 64u
 /** A repeated (seq, crc) is answered from the reply cache only this soon after the
@@ -161,9 +166,9 @@ typedef struct {
     /* the axes, 0 .. MC_AXES-1 (mc_axes.h), stepped in that order */
     mc_fw_axis_t axis[MC_AXES];
 
-    /* capture (of axis 0) */
+    /* capture (channels of any axis: id = axis * MC_PROTO_N_CHANNELS + channel) */
     uint32_t cap_state; /**< 0 idle, 1 armed, 2 triggered, 3 done */
-    uint32_t cap_ch[MC_PROTO_N_CHANNELS];
+    uint32_t cap_ch[MC_FW_CAP_CHANNELS];
     uint32_t cap_n_ch, cap_trig_ch, cap_edge, cap_decimation, cap_dec_count;
     uint32_t cap_pre, cap_len, cap_wr, cap_filled, cap_post_left, cap_start, cap_crc32;
     int32_t cap_prev_valid;

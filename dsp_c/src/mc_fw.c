@@ -128,7 +128,7 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     }
     fw->cap_state = 0;
     fw->cap_n_ch = 0;
-    for (k = 0; k < MC_PROTO_N_CHANNELS; k++) {
+    for (k = 0; k < MC_FW_CAP_CHANNELS; k++) {
         fw->cap_ch[k] = 0;
     }
     fw->cap_trig_ch = fw->cap_edge = fw->cap_dec_count = 0;
@@ -197,7 +197,7 @@ static uint32_t mc_fw_cmd_identify(mc_fw_t *fw, mc_proto_byte_t *p)
     mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_SAMPLE_HZ, fw->sample_hz);
     mc_proto_put_u16(p + MC_PROTO_IDENTIFY_RSP_MAX_PACKET, MC_PROTO_MAX_PACKET);
     mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE, fw->node);
-    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_NODE + 1u, 0);
+    mc_proto_put_u8(p + MC_PROTO_IDENTIFY_RSP_N_AXES, MC_AXES);
     {
         const mc_boot_image_t *img = fw->boot ? mc_boot_running(fw->boot) : 0;
         mc_proto_put_u32(p + MC_PROTO_IDENTIFY_RSP_IMAGE_VERSION, img ? img->version : 0u);
@@ -210,13 +210,35 @@ static uint32_t mc_fw_cmd_identify(mc_fw_t *fw, mc_proto_byte_t *p)
     return MC_PROTO_IDENTIFY_RSP_SIZE;
 }
 
-static uint32_t mc_fw_cmd_status(mc_fw_t *fw, mc_proto_byte_t *p)
+/* The axis field of a request (every command that acts on one axis): outside the build it
+ * is bad_argument, checked before anything else of the request is applied. */
+static const mc_fw_axis_t *mc_fw_req_axis(const mc_fw_t *fw, const mc_proto_byte_t *field, uint32_t *err)
+{
+    uint32_t a = mc_proto_get_u8(field);
+    if (a >= MC_AXES) {
+        *err = MC_PROTO_ERR_BAD_ARGUMENT;
+        return 0;
+    }
+    return &fw->axis[a];
+}
+
+static uint32_t mc_fw_cmd_status(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                 uint32_t *err)
 {
     uint64_t t = mc_fw_hal_time_us(fw->hal);
+    const mc_fw_axis_t *ax;
+    if (qn != MC_PROTO_STATUS_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    ax = mc_fw_req_axis(fw, q + MC_PROTO_STATUS_REQ_AXIS, err);
+    if (ax == 0) {
+        return 0;
+    }
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_LO, (uint32_t)(t & 0xFFFFFFFFu));
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_T_US_HI, (uint32_t)(t >> 32));
-    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_MOTION, fw->axis[0].motion);
-    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CONTROLLER, fw->axis[0].controller);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_MOTION, ax->motion);
+    mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CONTROLLER, ax->controller);
     mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE, fw->cap_state);
     mc_proto_put_u8(p + MC_PROTO_STATUS_RSP_CAPTURE_STATE + 1u, 0);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_PACKETS, fw->rx_packets);
@@ -224,9 +246,9 @@ static uint32_t mc_fw_cmd_status(mc_fw_t *fw, mc_proto_byte_t *p)
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_RX_FRAMING_ERRORS, fw->rx_framing_errors);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_TX_PACKETS, fw->tx_packets);
     mc_proto_put_u32(p + MC_PROTO_STATUS_RSP_LOG_NEXT, fw->log_next);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_THETA, fw->axis[0].theta);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_OMEGA, fw->axis[0].omega);
-    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_IQ_REF, fw->axis[0].iq_ref);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_THETA, ax->theta);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_OMEGA, ax->omega);
+    mc_proto_put_i64(p + MC_PROTO_STATUS_RSP_IQ_REF, ax->iq_ref);
     return MC_PROTO_STATUS_RSP_SIZE;
 }
 
@@ -234,8 +256,13 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
                                      uint32_t *err)
 {
     uint32_t first, count, k;
+    const mc_fw_axis_t *ax;
     if (qn != MC_PROTO_PARAM_READ_REQ_SIZE) {
         *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    ax = mc_fw_req_axis(fw, q + MC_PROTO_PARAM_READ_REQ_AXIS, err);
+    if (ax == 0) {
         return 0;
     }
     first = mc_proto_get_u16(q + MC_PROTO_PARAM_READ_REQ_FIRST);
@@ -246,10 +273,12 @@ static uint32_t mc_fw_cmd_param_read(mc_fw_t *fw, const mc_proto_byte_t *q, uint
         return 0;
     }
     mc_proto_put_u32(p + MC_PROTO_PARAM_READ_RSP_BUILD_HASH32, MC_PARAMS_BUILD_HASH32);
+    mc_proto_put_u8(p + MC_PROTO_PARAM_READ_RSP_AXIS, mc_proto_get_u8(q + MC_PROTO_PARAM_READ_REQ_AXIS));
+    mc_proto_put_u8(p + MC_PROTO_PARAM_READ_RSP_AXIS + 1u, 0);
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_FIRST, first);
     mc_proto_put_u16(p + MC_PROTO_PARAM_READ_RSP_COUNT, count);
     for (k = 0; k < count; k++) {
-        mc_proto_put_i64(p + MC_PROTO_PARAM_READ_RSP_CODES + 8u * k, fw->axis[0].param[first + k]);
+        mc_proto_put_i64(p + MC_PROTO_PARAM_READ_RSP_CODES + 8u * k, ax->param[first + k]);
     }
     return MC_PROTO_PARAM_READ_RSP_SIZE + 8u * count;
 }
@@ -377,7 +406,8 @@ static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uin
     for (k = 0; k < count && k < MC_PROTO_N_PARAMS; k++) {
         codes[k] = mc_proto_get_i64(q + MC_PROTO_PARAM_WRITE_REQ_CODES + 8u * k);
     }
-    *err = (uint32_t)mc_fw_param_write(fw, 0u, hash, first, count, codes);
+    *err = (uint32_t)mc_fw_param_write(fw, mc_proto_get_u8(q + MC_PROTO_PARAM_WRITE_REQ_AXIS), hash, first, count,
+                                       codes);
     if (*err != MC_PROTO_ERR_OK) {
         return 0;
     }
@@ -415,7 +445,7 @@ int32_t mc_fw_motion_start(mc_fw_t *fw, uint32_t axis, uint32_t mode, uint32_t c
         ax->omega_ref = target;
     }
     ax->motion = mode + 1u;
-    mc_fw_log(fw, MC_PROTO_EV_MOTION_START, mode,
+    mc_fw_log(fw, MC_PROTO_EV_MOTION_START, axis << 8 | mode,
               (int32_t)(target > INT32_MAX ? INT32_MAX : (target < INT32_MIN ? INT32_MIN : target)));
     return 0;
 }
@@ -454,7 +484,7 @@ int32_t mc_fw_motion_stop(mc_fw_t *fw, uint32_t axis)
     }
     fw->axis[axis].motion = 0;
     mc_fw_loops_reset(&fw->axis[axis]);
-    mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, 0, 0);
+    mc_fw_log(fw, MC_PROTO_EV_MOTION_STOP, axis, 0);
     return 0;
 }
 
@@ -522,16 +552,30 @@ static uint32_t mc_fw_cmd_motion_start(mc_fw_t *fw, const mc_proto_byte_t *q, ui
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
     }
-    *err = (uint32_t)mc_fw_motion_start(fw, 0u, mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE),
-                                        mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER),
-                                        mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET));
+    *err = (uint32_t)mc_fw_motion_start_hold(fw, mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_AXIS),
+                                             mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_MODE),
+                                             mc_proto_get_u8(q + MC_PROTO_MOTION_START_REQ_CONTROLLER),
+                                             mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_TARGET),
+                                             mc_proto_get_i64(q + MC_PROTO_MOTION_START_REQ_HOLD));
+    return 0;
+}
+
+static uint32_t mc_fw_cmd_motion_set(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+{
+    if (qn != MC_PROTO_MOTION_SET_REQ_SIZE) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    *err = (uint32_t)mc_fw_set_reference(fw, mc_proto_get_u8(q + MC_PROTO_MOTION_SET_REQ_AXIS),
+                                         mc_proto_get_i64(q + MC_PROTO_MOTION_SET_REQ_THETA_REF),
+                                         mc_proto_get_i64(q + MC_PROTO_MOTION_SET_REQ_OMEGA_REF));
     return 0;
 }
 
 static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
                                       uint32_t *err)
 {
-    uint32_t n_ch, trig, edge, dec, pre, len, k, ch[MC_PROTO_N_CHANNELS];
+    uint32_t n_ch, trig, edge, dec, pre, len, k, ch[MC_FW_CAP_CHANNELS];
     if (qn < MC_PROTO_CAPTURE_ARM_REQ_SIZE) {
         *err = MC_PROTO_ERR_BAD_LENGTH;
         return 0;
@@ -542,7 +586,7 @@ static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uin
     dec = mc_proto_get_u16(q + MC_PROTO_CAPTURE_ARM_REQ_DECIMATION);
     pre = mc_proto_get_u32(q + MC_PROTO_CAPTURE_ARM_REQ_PRE_TRIGGER);
     len = mc_proto_get_u32(q + MC_PROTO_CAPTURE_ARM_REQ_LENGTH);
-    if (n_ch == 0u || n_ch > MC_PROTO_N_CHANNELS || trig >= MC_PROTO_N_CHANNELS || edge > 3u || dec == 0u ||
+    if (n_ch == 0u || n_ch > MC_FW_CAP_CHANNELS || trig >= MC_FW_CAP_CHANNELS || edge > 3u || dec == 0u ||
         len == 0u || len > MC_FW_RING_WORDS / n_ch || pre >= len) {
         *err = MC_PROTO_ERR_BAD_ARGUMENT;
         return 0;
@@ -551,7 +595,7 @@ static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uin
      * done or running capture (its CRC-32 would still pass) */
     for (k = 0; k < n_ch; k++) {
         ch[k] = mc_proto_get_u8(q + MC_PROTO_CAPTURE_ARM_REQ_CHANNELS + k);
-        if (ch[k] >= MC_PROTO_N_CHANNELS) {
+        if (ch[k] >= MC_FW_CAP_CHANNELS) {
             *err = MC_PROTO_ERR_BAD_ARGUMENT;
             return 0;
         }
@@ -715,11 +759,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         }
         break;
     case MC_PROTO_CMD_STATUS:
-        if (qn != MC_PROTO_STATUS_REQ_SIZE) {
-            err = MC_PROTO_ERR_BAD_LENGTH;
-        } else {
-            len = mc_fw_cmd_status(fw, p);
-        }
+        len = mc_fw_cmd_status(fw, q, qn, p, &err);
         break;
     case MC_PROTO_CMD_RESET:
         if (qn != MC_PROTO_RESET_REQ_SIZE) {
@@ -745,8 +785,11 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         if (qn != MC_PROTO_MOTION_STOP_REQ_SIZE) {
             err = MC_PROTO_ERR_BAD_LENGTH;
         } else {
-            (void)mc_fw_motion_stop(fw, 0u);
+            err = (uint32_t)mc_fw_motion_stop(fw, mc_proto_get_u8(q + MC_PROTO_MOTION_STOP_REQ_AXIS));
         }
+        break;
+    case MC_PROTO_CMD_MOTION_SET:
+        len = mc_fw_cmd_motion_set(fw, q, qn, &err);
         break;
     case MC_PROTO_CMD_CAPTURE_ARM:
         len = mc_fw_cmd_capture_arm(fw, q, qn, p, &err);
@@ -847,11 +890,11 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 
 /* --- control and capture ------------------------------------------------------------------ */
 
-/* the capture channels are axis 0's (the protocol's one axis) */
-static int64_t mc_fw_channel_code(const mc_fw_t *fw, uint32_t ch)
+/* capture channel id = axis * MC_PROTO_N_CHANNELS + the channel of that axis (protocol.toml) */
+static int64_t mc_fw_channel_code(const mc_fw_t *fw, uint32_t id)
 {
-    const mc_fw_axis_t *ax = &fw->axis[0];
-    switch (ch) {
+    const mc_fw_axis_t *ax = &fw->axis[id / MC_PROTO_N_CHANNELS];
+    switch (id % MC_PROTO_N_CHANNELS) {
     case 0: return ax->theta;
     case 1: return ax->theta_ref;
     case 2: return ax->omega;
@@ -883,7 +926,7 @@ static void mc_fw_capture_sample(mc_fw_t *fw)
     base = fw->cap_wr * fw->cap_n_ch;
     for (k = 0; k < fw->cap_n_ch; k++) {
         uint32_t c = fw->cap_ch[k];
-        fw->ring[base + k] = mc_fw_to_word(mc_fw_channel_code(fw, c), mc_fw_ch_shift[c]);
+        fw->ring[base + k] = mc_fw_to_word(mc_fw_channel_code(fw, c), mc_fw_ch_shift[c % MC_PROTO_N_CHANNELS]);
     }
     x = mc_fw_channel_code(fw, fw->cap_trig_ch);
     if (fw->cap_state == 1u) {
