@@ -266,7 +266,8 @@ class FlashFile:
 
 
 class EmulatedBoard:
-    """One axis: the firmware library instance, the plant and simulated time."""
+    """The firmware library instance (one axis, or the axes it was built for), the plant and
+    simulated time."""
 
     def __init__(
         self,
@@ -275,19 +276,22 @@ class EmulatedBoard:
         load_nm: float = 0.0,
         lib: ctypes.CDLL | None = None,
         flash: bytearray | mmap.mmap | FlashFile | None = None,
-        plant: str = "ideal",
+        plant="ideal",
         xcp_base: int = 0,
         xcp_epk: int | None = None,
     ):
         """``flash``: the board's flash region (MC_BOOT_FLASH_BYTES, erased = 0xFF), a writable
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
-        (see the module doc).  ``xcp_base``: the XCP address of the firmware instance, the
+        (see the module doc), or a plant object of the board's axes (``measure() -> (theta[N],
+        omega[N])``, ``step(iq_ref[N])``, ``power_cut()``, ``codes()``, and optionally
+        ``brake(moving[N])`` called before each period with the axes whose motion runs:
+        :class:`hil.arm_board.ArmFpgaPlant`).  ``xcp_base``: the XCP address of the firmware instance, the
         A2L's (:func:`~firmware_model.sim.firmware.board_symbol_address` of the board image);
         0: XCP addresses are offsets into ``mc_fw_t``.  ``xcp_epk``: the XCP address of the EPK
         (``mc_fw_epk``, the A2L's ADDR_EPK: the image's address of
         :data:`~firmware_model.sim.firmware.EPK_SYMBOL`); None: past the instance."""
-        if plant not in PLANTS:
+        if isinstance(plant, str) and plant not in PLANTS:
             raise ValueError(f"plant {plant!r} (known: {', '.join(PLANTS)})")
         from firmware_model.build import load_params
 
@@ -307,7 +311,11 @@ class EmulatedBoard:
         if flash is None:
             ctypes.memset(self.flash, 0xFF, n)
         self._boot()
-        self.plant = PLANTS[plant](self.params, load_nm)
+        self.axes = int(self.lib.mc_fw_emu_axes())
+        self.plant = PLANTS[plant](self.params, load_nm) if isinstance(plant, str) else plant
+        if self.axes > 1 and isinstance(plant, str):
+            raise ValueError(f"a board of {self.axes} axes needs a plant of its axes, not {plant!r}")
+        self._iq = np.zeros(self.axes, np.int64)
         self.k = 0  # velocity-loop periods since power-on
         self.iq_ref_code = 0
         self._ubuf = ctypes.create_string_buffer(16384)
@@ -361,11 +369,33 @@ class EmulatedBoard:
     def run(self, n: int) -> None:
         """Advance ``n`` velocity-loop periods: measure, run the firmware, hand iq_ref over."""
         lib, h, plant = self.lib, self.h, self.plant
+        if self.axes > 1:
+            self._run_axes(n)
+            return
         with self.lock:
             for _ in range(n):
                 th, w = plant.measure()
                 self.iq_ref_code = lib.mc_fw_emu_step(h, self.t_us, th, w)
                 plant.step(self.iq_ref_code)
+                self.k += 1
+
+    def moving(self) -> np.ndarray:
+        """Per axis, whether its motion runs (the firmware's motion state)."""
+        return np.array([self.lib.mc_fw_emu_axis_motion(self.h, a) != 0 for a in range(self.axes)])
+
+    def _run_axes(self, n: int) -> None:
+        """:meth:`run` of a board of several axes: one mc_fw_control_step of every axis per period."""
+        lib, h, plant, iq = self.lib, self.h, self.plant, self._iq
+        brake = getattr(plant, "brake", None)
+        with self.lock:
+            for _ in range(n):
+                if brake is not None:
+                    brake(self.moving())
+                th, w = plant.measure()
+                th, w = np.ascontiguousarray(th, np.int64), np.ascontiguousarray(w, np.int64)
+                lib.mc_fw_emu_step_axes(h, self.t_us, th.ctypes.data, w.ctypes.data, iq.ctypes.data)
+                self.iq_ref_code = int(iq[0])
+                plant.step(iq.copy())
                 self.k += 1
 
     # --- link side ---------------------------------------------------------------------
@@ -411,10 +441,11 @@ class EmulatedBoard:
             sent = self.lib.mc_fw_emu_xcp_daq_counts(self.h, ctypes.byref(lost))
         return sent, lost.value
 
-    def params_table(self) -> list[int]:
-        out = np.zeros(self.lib.mc_fw_emu_n_params(), dtype=np.int64)
-        self.lib.mc_fw_emu_read_params(self.h, out.ctypes.data_as(ctypes.c_void_p))
-        return out.tolist()
+    def params_table(self, axis: int = 0) -> list[int]:
+        """The parameter table of ``axis`` now."""
+        out = np.zeros((self.axes, self.lib.mc_fw_emu_n_params()), dtype=np.int64)
+        self.lib.mc_fw_emu_read_params_axes(self.h, out.ctypes.data_as(ctypes.c_void_p))
+        return out[axis].tolist()
 
 
 class PtyLink:
@@ -571,10 +602,12 @@ def serve(
 class BoardThread:
     """An emulated board served from a background thread (tests, examples)."""
 
-    def __init__(self, board: EmulatedBoard, links, speed: float = 1.0):
+    def __init__(self, board: EmulatedBoard, links, speed: float = 1.0, max_chunk_s: float = 0.005):
         self.board, self.links, self.speed = board, list(links), speed
         self.stop = threading.Event()
-        self.thread = threading.Thread(target=serve, args=(board, self.links, self.stop, speed), daemon=True)
+        self.thread = threading.Thread(
+            target=serve, args=(board, self.links, self.stop, speed, max_chunk_s), daemon=True
+        )
 
     def __enter__(self):
         self.thread.start()

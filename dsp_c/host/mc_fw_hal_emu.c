@@ -162,6 +162,7 @@ void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, co
 int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
                                     int64_t target, int64_t iq_hold);
 int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis);
+uint32_t mc_fw_emu_axis_motion(const mc_fw_emu_t *e, uint32_t axis);
 int32_t mc_fw_emu_axis_set_reference(mc_fw_emu_t *e, uint32_t axis, int64_t theta_ref, int64_t omega_ref);
 void mc_fw_emu_set_reference_axes(mc_fw_emu_t *e, const int64_t *theta_ref, const int64_t *omega_ref, int32_t *err);
 int32_t mc_fw_emu_axis_param_write(mc_fw_emu_t *e, uint32_t axis, uint32_t hash, uint32_t first, uint32_t count,
@@ -413,6 +414,13 @@ int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode
 int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis)
 {
     return mc_fw_motion_stop(&e->fw, axis);
+}
+
+/** The motion of axis (0 off, 1 position, 2 velocity; 0 outside the build): the emulated
+ * arm's brakes (hil/arm_board.py) hold while an axis is off. */
+uint32_t mc_fw_emu_axis_motion(const mc_fw_emu_t *e, uint32_t axis)
+{
+    return axis < MC_AXES ? e->fw.axis[axis].motion : 0u;
 }
 
 int32_t mc_fw_emu_axis_set_reference(mc_fw_emu_t *e, uint32_t axis, int64_t theta_ref, int64_t omega_ref)

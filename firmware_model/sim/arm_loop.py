@@ -116,21 +116,29 @@ def put_lanes(out: dict, st: dict, axes: tuple[int, ...], res, states: list[dict
             st.setdefault(name, np.zeros(nax, np.int64))[a] = w
 
 
+def step_fpgas(fpgas, states: list, inputs: dict, nax: int) -> tuple[dict, dict]:
+    """One current-loop period of every FPGA of ``fpgas`` (:func:`fpga_models`) from its
+    ``states`` (stepped in place): the inputs per axis, (nax,), its axes in lane order, each
+    lane its own state; returns the outputs and the state words per axis."""
+    out: dict[str, np.ndarray] = {}
+    st: dict[str, np.ndarray] = {}
+    for (top, axes), state in zip(fpgas, states):
+        ins = lane_inputs(inputs, axes)
+        if top.axes > 1:
+            ins = [np.arange(len(axes), dtype=np.int64), *ins]
+        res = top.step(state, *ins)
+        words = [{k: w[lane] for k, w in top.state_words(state, lane).items()} for lane in range(len(axes))]
+        put_lanes(out, st, axes, res, words, nax)
+    return out, st
+
+
 def drive_fpgas(loop: Generator[dict, tuple[dict, dict], tuple], fpgas, nax: int) -> tuple:
     """Run ``loop`` (its FPGA inputs per axis, (nax,)) with each FPGA's model stepping its
-    lanes: the inputs of its axes in lane order, each lane its own state."""
+    lanes (:func:`step_fpgas`)."""
     states = [top.reset(len(axes)) for top, axes in fpgas]
     inputs = next(loop)
     while True:
-        out: dict[str, np.ndarray] = {}
-        st: dict[str, np.ndarray] = {}
-        for (top, axes), state in zip(fpgas, states):
-            ins = lane_inputs(inputs, axes)
-            if top.axes > 1:
-                ins = [np.arange(len(axes), dtype=np.int64), *ins]
-            res = top.step(state, *ins)
-            words = [{k: w[lane] for k, w in top.state_words(state, lane).items()} for lane in range(len(axes))]
-            put_lanes(out, st, axes, res, words, nax)
+        out, st = step_fpgas(fpgas, states, inputs, nax)
         try:
             inputs = loop.send((out, st))
         except StopIteration as stop:

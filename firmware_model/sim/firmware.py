@@ -167,6 +167,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_step_axes": (None, [vp, u64, vp, vp, vp]),
             "mc_fw_emu_axis_motion_start": (i32, [vp, u32, u32, u32, i64, i64]),
             "mc_fw_emu_axis_motion_stop": (i32, [vp, u32]),
+            "mc_fw_emu_axis_motion": (u32, [vp, u32]),
             "mc_fw_emu_axis_set_reference": (i32, [vp, u32, i64, i64]),
             "mc_fw_emu_set_reference_axes": (None, [vp, vp, vp, vp]),
             "mc_fw_emu_axis_param_write": (i32, [vp, u32, u32, u32, u32, vp]),

@@ -1,0 +1,133 @@
+"""The emulated board of a manipulator system spec: the six-axis firmware (the system's build,
+``firmware_model.sim.firmware.axes_lib``) with the arm as its plant.
+
+:class:`ArmFpgaPlant` is the plant of ``hilkit sim manipulator --mode sil``
+(``firmware_model.sim.arm_loop``): the six drives coupled through the arm
+(:class:`~firmware_model.sim.arm_loop.ArmPlant`) behind the bit-true FPGA current loops of
+``system.fpgas`` (:func:`~firmware_model.sim.arm_loop.fpga_models`, stepped by
+:func:`~firmware_model.sim.arm_loop.step_fpgas`), in the period order of
+``modes.firmware_periods`` -- as :class:`hil.emulator.FpgaPlant` runs one drive.
+
+Brakes.  A real arm holds its joints by brakes while its drives are off; so here: while any
+axis's motion is off the plant does not move (the mechanics and the FPGAs are held, the
+FPGAs in reset), and the DSP reads the position and speed registers a reset FPGA reads first
+at that pose.  The brakes release in the period in which every axis runs a motion (started
+with the gravity hold, ``motion_start``'s ``hold``); from then on the plant runs as
+``run_arm`` runs it from its start -- at rest at the pose, the motor currents the gravity
+torque's, every FPGA from reset.  A stop of any axis engages them again at the pose reached.
+The power-on pose is the scenario's first vertex (the cuboid's A).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_model.sim import arm_loop
+from firmware_model.sim import trajectory
+
+
+class ArmFpgaPlant:
+    """The arm behind its FPGAs, held by brakes while an axis is off (module doc)."""
+
+    def __init__(self, system, sc=None):
+        sc = sc or trajectory.load(trajectory.BUILTIN)
+        r = arm_loop.loop_rates(system.drive)
+        # one position period of the path: its first vertex, the power-on pose
+        self.run = arm_loop.arm_run(system, sc, 1.0 / r["position_loop_hz"])
+        self.system, self.nax = system, system.axes
+        self.vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
+        self.cur_div = r["pwm_hz"] // r["current_loop_hz"]
+        self.pos_div = r["pwm_hz"] // r["position_loop_hz"]
+        p0 = self.run.params[0]
+        # the plant's load rows are scratch (advance_period(n % pos_div)): a board runs unbounded
+        self.arm = arm_loop.ArmPlant(system, p0, self.run.plant, self.pos_div, self.pos_div)
+        self.fpgas = arm_loop.fpga_models(system, p0)
+        self.released = False
+        self.releases = 0  # how often the brakes released since power-on
+        self._rest(self.run.ref_rad[0])
+
+    def hold_current(self, theta_rad: np.ndarray) -> np.ndarray:
+        """The q-axis currents (A) that hold the arm at rest against gravity with the motors at
+        ``theta_rad`` (rad, motor side), as ``arm_run`` holds its start."""
+        pl = self.run.plant
+        return pl.arm.gravity(theta_rad / pl.gear) / pl.gear / pl.kt
+
+    def _rest(self, theta_rad: np.ndarray) -> None:
+        """Held at rest at ``theta_rad``: the plant at its start, the FPGAs in reset, the
+        registers a reset FPGA reads first there."""
+        self.arm.start(theta_rad, self.hold_current(theta_rad))
+        self.n = 0
+        self.iq_next = np.zeros(self.nax, np.int64)
+        self.states = [top.reset(len(axes)) for top, axes in self.fpgas]
+        first = [top.reset(len(axes)) for top, axes in self.fpgas]
+        self.out, _ = arm_loop.step_fpgas(self.fpgas, first, self._inputs(self.iq_next), self.nax)
+
+    def _inputs(self, iq_active: np.ndarray) -> dict:
+        return {**self.arm.sense(), "i_d_ref": np.zeros(self.nax, np.int64), "i_q_ref": iq_active}
+
+    def brake(self, moving: np.ndarray) -> None:
+        """Before each velocity period: release when every axis moves, engage when one stops."""
+        if not self.released and moving.all():
+            self.released = True
+            self.releases += 1
+            iq = self.iq_next  # the DSP's last iq_ref (the holds): the FPGAs' first reference
+            self._rest(self.arm.x[:, 3].copy())
+            self.iq_next = iq
+        elif self.released and not moving.all():
+            self.released = False
+            self._rest(self.arm.x[:, 3].copy())
+
+    def power_cut(self) -> None:
+        """The board restarts: every axis is off, the brakes hold the arm where it is."""
+        self.released = False
+        self._rest(self.arm.x[:, 3].copy())
+
+    def codes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The FPGAs' (position, omega) registers as the DSP reads them now."""
+        return self.out["position"].copy(), self.out["omega"].copy()
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.released:
+            self.iq_active = self.iq_next
+            self.out, _ = arm_loop.step_fpgas(self.fpgas, self.states, self._inputs(self.iq_active), self.nax)
+        return self.codes()
+
+    def step(self, iq_ref: np.ndarray) -> None:
+        """The DSP's iq_ref (every axis) reaches the FPGAs at the next velocity period; the
+        period's PWM periods run (modes.firmware_periods' order)."""
+        self.iq_next = np.asarray(iq_ref, np.int64)
+        if not self.released:
+            return
+        for j in range(self.vel_div):
+            if j > 0:
+                if j % self.cur_div == 0:
+                    self.out, _ = arm_loop.step_fpgas(self.fpgas, self.states, self._inputs(self.iq_active), self.nax)
+                else:
+                    self.arm.sense()  # the currents at the period's start (the inverter's dead time)
+            self.arm.advance_period(self.n % self.pos_div)
+            self.n += 1
+            if j % self.cur_div == 0:
+                self.arm.set_compares(self.out)
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        """The motors' angles now (rad, multi-turn)."""
+        return self.arm.x[:, 3].copy()
+
+    def turn0(self) -> np.ndarray:
+        """The whole motor turns of the pose the FPGAs' multi-turn positions count from."""
+        return np.floor(self.theta_rad / (2 * math.pi))
+
+
+def arm_board(system, sc=None, node: int | None = None, flash=None):
+    """An :class:`~hil.emulator.EmulatedBoard` of ``system``'s axes (its build's firmware) with
+    the arm (:class:`ArmFpgaPlant`) as its plant."""
+    from firmware_model.build.axes import system_build
+    from firmware_model.sim.firmware import axes_lib
+
+    from .emulator import EmulatedBoard
+
+    sb = system_build(system)
+    return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc))
