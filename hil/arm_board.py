@@ -24,8 +24,7 @@ import math
 
 import numpy as np
 
-from firmware_model.sim import arm_loop
-from firmware_model.sim import trajectory
+from firmware_model.sim import arm_loop, trajectory
 
 
 class ArmFpgaPlant:
@@ -131,3 +130,24 @@ def arm_board(system, sc=None, node: int | None = None, flash=None):
 
     sb = system_build(system)
     return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc))
+
+
+def system_of(path) -> object | None:
+    """The system of a spec file with a ``[system]`` section (a manipulator's: its board is
+    :func:`arm_board`), else None (a drive spec).  ``paper_manipulator.toml``, when no such
+    file is here, names the built-in one."""
+    import tomllib
+    from pathlib import Path
+
+    from firmware_model.spec.system import default_system_path, load_system
+
+    if path is None:
+        return None
+    p = Path(path)
+    if not p.exists() and p.name == p.as_posix() == default_system_path().name:
+        p = default_system_path()
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None  # the drive spec's own loader names what is wrong with it
+    return load_system(p) if "system" in doc else None

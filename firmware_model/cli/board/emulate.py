@@ -17,6 +17,7 @@ from hil.transport import Link
 from ._common import spec_option, spec_params
 
 PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
+ARM_TEXT = "the arm: six drives coupled through its dynamics behind the bit-true FPGAs, braked while an axis is off"
 
 
 def _qemu_rs485(value: str | None) -> int:
@@ -127,7 +128,22 @@ def cmd_emulate(args) -> int:
             port = serial.serial_for_url(args.rs485, timeout=0)
         except (serial.SerialException, OSError, ValueError) as e:
             raise InputError("--rs485", "", f"{rs485}: cannot open it as a serial port ({e})") from None
-    params = spec_params(args)
+    from firmware_model.spec.schema import SpecError
+    from hil.arm_board import arm_board, system_of
+
+    try:
+        system = system_of(args.spec)
+    except SpecError as e:
+        raise InputError("--spec", "", str(e)) from None
+    if system is not None:
+        for opt, bad in (("--plant", args.plant != "ideal"), ("--load-nm", args.load_nm != 0.0)):
+            if bad:
+                raise InputError(opt, "", f"not with a system spec ({args.spec}): the arm is the plant")
+        from firmware_model.build.axes import system_build
+
+        params = system_build(system).axes[0]
+    else:
+        params = spec_params(args)
     flash = None
     if args.flash is not None:  # the board's flash in a file, written through: it survives a kill
         from hil.emulator import FlashFile, FlashFileError, firmware_lib
@@ -137,7 +153,7 @@ def cmd_emulate(args) -> int:
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
-    if args.can:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
+    if args.can and system is None:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
         from firmware_model.sim.firmware import (
             BOARD_SYMBOL,
             EPK_SYMBOL,
@@ -152,15 +168,20 @@ def cmd_emulate(args) -> int:
             xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
         except SpecMismatchError:
             xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
-    board = EmulatedBoard(
-        params,
-        node=args.node,
-        load_nm=args.load_nm,
-        flash=flash,
-        plant=args.plant,
-        xcp_base=xcp_base,
-        xcp_epk=xcp_epk,
-    )
+    if system is not None:
+        board = arm_board(system, node=args.node, flash=flash)
+        plant_text = f"{system.axes} axes of {Path(system.path).name}; {ARM_TEXT}"
+    else:
+        board = EmulatedBoard(
+            params,
+            node=args.node,
+            load_nm=args.load_nm,
+            flash=flash,
+            plant=args.plant,
+            xcp_base=xcp_base,
+            xcp_epk=xcp_epk,
+        )
+        plant_text = PLANT_TEXT[args.plant]
     links: list[PtyLink | CanLink] = []
     where: list[str] = []
     if port is not None:
@@ -182,11 +203,12 @@ def cmd_emulate(args) -> int:
             f"XCP 0x{xcp['can_id_master_base'] + args.node:03X}/0x{xcp['can_id_slave_base'] + args.node:03X} "
             f"({xcp_where})"
         )
-    bt = BoardThread(board, links, speed=args.speed)
+    # the arm's bit-true plant runs slower than real time: its links are polled every period
+    bt = BoardThread(board, links, speed=args.speed, max_chunk_s=1e-4 if system is not None else 0.005)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(
         f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
-        f"{' '.join(where)} ({PLANT_TEXT[args.plant]} plant)",
+        f"{' '.join(where)} ({plant_text} plant)",
         flush=True,
     )
     with bt:
@@ -211,7 +233,9 @@ def add(bs) -> None:
         "or the bit-true FPGA current loop and the float PMSM (--plant fpga: the "
         "simulator's sil loop, ~20x slower than real time).  --target qemu-m3: the same "
         "firmware as Cortex-M3 machine code under QEMU (mps2-an385), the ideal-current "
-        "plant inside the image, RS485 on a TCP socket; no CAN.",
+        "plant inside the image, RS485 on a TCP socket; no CAN.  --spec of a system spec "
+        "(e.g. paper_manipulator.toml): the firmware of its axes (its build) with the arm as "
+        "its plant (the simulator's sil manipulator loop, its joints braked while an axis is off).",
     )
     spec_option(em)
     em.add_argument(
