@@ -66,14 +66,15 @@ class ArmFpgaPlant:
     def _inputs(self, iq_active: np.ndarray) -> dict:
         return {**self.arm.sense(), "i_d_ref": np.zeros(self.nax, np.int64), "i_q_ref": iq_active}
 
-    def brake(self, moving: np.ndarray) -> None:
-        """Before each velocity period: release when every axis moves, engage when one stops."""
+    def brake(self, moving: np.ndarray, iq_refs) -> None:
+        """Before each velocity period: release when every axis moves, engage when one stops.
+        ``iq_refs()``: the firmware's iq_ref words now -- at a release the motion starts' holds,
+        the FPGAs' first reference (as run_arm's, the DSP's iq_ref after its motion start)."""
         if not self.released and moving.all():
             self.released = True
             self.releases += 1
-            iq = self.iq_next  # the DSP's last iq_ref (the holds): the FPGAs' first reference
             self._rest(self.arm.x[:, 3].copy())
-            self.iq_next = iq
+            self.iq_next = np.asarray(iq_refs(), np.int64)
         elif self.released and not moving.all():
             self.released = False
             self._rest(self.arm.x[:, 3].copy())

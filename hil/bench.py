@@ -196,23 +196,28 @@ class _Run:
         self.error = error
 
 
-def _open_link(c: _Run) -> None:
-    """The link, its every byte (RS485) or frame (CAN) logged into the run's folder."""
+def open_logged(b, folder: Path) -> tuple[Transport, Callable[[], None], Board, str]:
+    """The link of bench ``b`` (its ``link``, ``node``, ``bus_log``, ``baudrate``,
+    ``rs485_mode``, ``timeout_s``, ``retries``), its every byte (RS485) or frame (CAN) logged
+    into ``folder``: (transport, closing the log, the host, the log's file name)."""
     import can
 
-    b = c.bench
     kind, _, chan = b.link.partition(":")
+    t: Transport
     if kind == "can":
-        logger = can.Logger(str(c.tmp / f"bus-can.{b.bus_log}"))
-        c.close_log = logger.stop
-        c.t = LoggedCanTransport(chan, logger, node=b.node)
-        c.summary["bus_log"] = f"bus-can.{b.bus_log}"
+        logger = can.Logger(str(folder / f"bus-can.{b.bus_log}"))
+        close, name = logger.stop, f"bus-can.{b.bus_log}"
+        t = LoggedCanTransport(chan, logger, node=b.node)
     else:
-        bytelog = ByteLog(c.tmp / "bus-rs485.log", b.link)
-        c.close_log = bytelog.close
-        c.t = LoggedRs485Transport(chan, bytelog, baudrate=b.baudrate, rs485=b.rs485_mode)
-        c.summary["bus_log"] = "bus-rs485.log"
-    c.h = Board(c.t, node=b.node, timeout=b.timeout_s, retries=b.retries)
+        bytelog = ByteLog(folder / "bus-rs485.log", b.link)
+        close, name = bytelog.close, "bus-rs485.log"
+        t = LoggedRs485Transport(chan, bytelog, baudrate=b.baudrate, rs485=b.rs485_mode)
+    return t, close, Board(t, node=b.node, timeout=b.timeout_s, retries=b.retries), name
+
+
+def _open_link(c: _Run) -> None:
+    """The link, its every byte (RS485) or frame (CAN) logged into the run's folder."""
+    c.t, c.close_log, c.h, c.summary["bus_log"] = open_logged(c.bench, c.tmp)
 
 
 def _identify(c: _Run) -> None:

@@ -285,7 +285,8 @@ class EmulatedBoard:
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
         (see the module doc), or a plant object of the board's axes (``measure() -> (theta[N],
         omega[N])``, ``step(iq_ref[N])``, ``power_cut()``, ``codes()``, and optionally
-        ``brake(moving[N])`` called before each period with the axes whose motion runs:
+        ``brake(moving[N], iq_refs)`` called before each period with the axes whose motion runs
+        and a function giving the firmware's iq_ref words now:
         :class:`hil.arm_board.ArmFpgaPlant`).  ``xcp_base``: the XCP address of the firmware instance, the
         A2L's (:func:`~firmware_model.sim.firmware.board_symbol_address` of the board image);
         0: XCP addresses are offsets into ``mc_fw_t``.  ``xcp_epk``: the XCP address of the EPK
@@ -383,6 +384,13 @@ class EmulatedBoard:
         """Per axis, whether its motion runs (the firmware's motion state)."""
         return np.array([self.lib.mc_fw_emu_axis_motion(self.h, a) != 0 for a in range(self.axes)])
 
+    def iq_refs(self) -> np.ndarray:
+        """Every axis's iq_ref word now (the firmware's loop state; a motion start's hold is
+        there before the next control step)."""
+        words = np.zeros((self.axes, 128), np.int64)
+        self.lib.mc_fw_emu_loop_state_axes(self.h, words.ctypes.data, 128)
+        return words[:, 4].copy()  # mc_fw_loop_state: theta_ref, omega_ref, theta, omega, iq_ref, ...
+
     def _run_axes(self, n: int) -> None:
         """:meth:`run` of a board of several axes: one mc_fw_control_step of every axis per period."""
         lib, h, plant, iq = self.lib, self.h, self.plant, self._iq
@@ -390,7 +398,7 @@ class EmulatedBoard:
         with self.lock:
             for _ in range(n):
                 if brake is not None:
-                    brake(self.moving())
+                    brake(self.moving(), self.iq_refs)
                 th, w = plant.measure()
                 th, w = np.ascontiguousarray(th, np.int64), np.ascontiguousarray(w, np.int64)
                 lib.mc_fw_emu_step_axes(h, self.t_us, th.ctypes.data, w.ctypes.data, iq.ctypes.data)

@@ -44,6 +44,8 @@ ACTING = (
     "motion_start",
     "motion_stop",
     "motion_set",
+    "motion_set_axes",
+    "motion_start_axes",
     "capture_arm",
     "reset",
     "flash_begin",
@@ -377,12 +379,28 @@ class Board:
             hold=int(hold),
         )
 
+    def start_axes(self, mode: str, targets, controller: str = "rcsmc", holds=None) -> None:
+        """Start a step of every axis in one period: ``targets[a]`` (codes) of axis a, holding
+        ``holds[a]`` (iq_ref codes; default none); one of each per axis of the board."""
+        holds = [0] * len(targets) if holds is None else holds
+        self.request(
+            "motion_start_axes",
+            mode=MOTION_MODES[mode],
+            controller=CONTROLLERS[controller],
+            refs=[int(x) for x in targets] + [int(x) for x in holds],
+        )
+
     def stop(self, axis: int = 0) -> None:
         self.request("motion_stop", axis=axis)
 
     def set_point(self, axis: int, theta_ref: int, omega_ref: int = 0) -> None:
         """A set-point of the running motion of ``axis`` (codes; no loop reset)."""
         self.request("motion_set", axis=axis, theta_ref=int(theta_ref), omega_ref=int(omega_ref))
+
+    def set_points(self, refs) -> None:
+        """Set-points of every axis in one period (``refs[a]``: theta_ref or omega_ref codes by
+        axis a's motion; one per axis of the board)."""
+        self.request("motion_set_axes", refs=[int(x) for x in refs])
 
     def arm(
         self,

@@ -572,6 +572,67 @@ static uint32_t mc_fw_cmd_motion_set(mc_fw_t *fw, const mc_proto_byte_t *q, uint
     return 0;
 }
 
+/* every axis's motion started in the same period (their position loops then run in one
+ * phase); every axis checked as mc_fw_motion_start_hold checks it before any starts */
+static uint32_t mc_fw_cmd_motion_start_axes(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+{
+    const mc_fix_fmt_t iq_fmt = MC_FMT_IQ_REF;
+    uint32_t a, mode, controller;
+    if (qn != MC_PROTO_MOTION_START_AXES_REQ_SIZE + 16u * MC_AXES) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    mode = mc_proto_get_u8(q + MC_PROTO_MOTION_START_AXES_REQ_MODE);
+    controller = mc_proto_get_u8(q + MC_PROTO_MOTION_START_AXES_REQ_CONTROLLER);
+    for (a = 0; a < MC_AXES; a++) {
+        int64_t target = mc_proto_get_i64(q + MC_PROTO_MOTION_START_AXES_REQ_REFS + 8u * a);
+        int64_t hold = mc_proto_get_i64(q + MC_PROTO_MOTION_START_AXES_REQ_REFS + 8u * (MC_AXES + a));
+        if (mode > MC_FW_MODE_VELOCITY || controller > MC_FW_CTRL_PI ||
+            !(mode == MC_FW_MODE_POSITION ? mc_fw_position_ok(target) : mc_fw_omega_ok(target)) ||
+            hold < mc_fix_min_code(iq_fmt) || hold > mc_fix_max_code(iq_fmt)) {
+            *err = MC_PROTO_ERR_BAD_ARGUMENT;
+            return 0;
+        }
+    }
+    for (a = 0; a < MC_AXES; a++) {
+        (void)mc_fw_motion_start_hold(fw, a, mode, controller,
+                                      mc_proto_get_i64(q + MC_PROTO_MOTION_START_AXES_REQ_REFS + 8u * a),
+                                      mc_proto_get_i64(q + MC_PROTO_MOTION_START_AXES_REQ_REFS + 8u * (MC_AXES + a)));
+    }
+    return 0;
+}
+
+/* every axis's set-point in the same period (one request: a coordinated move's axes do not
+ * drift apart by the requests' spacing); every axis checked before any is changed */
+static uint32_t mc_fw_cmd_motion_set_axes(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+{
+    uint32_t a;
+    if (qn != MC_PROTO_MOTION_SET_AXES_REQ_SIZE + 8u * MC_AXES) {
+        *err = MC_PROTO_ERR_BAD_LENGTH;
+        return 0;
+    }
+    for (a = 0; a < MC_AXES; a++) {
+        if (fw->axis[a].motion == 0u) {
+            *err = MC_PROTO_ERR_NOT_READY;
+            return 0;
+        }
+    }
+    for (a = 0; a < MC_AXES; a++) {
+        int64_t v = mc_proto_get_i64(q + MC_PROTO_MOTION_SET_AXES_REQ_REFS + 8u * a);
+        if (!(fw->axis[a].motion == MC_FW_MODE_POSITION + 1u ? mc_fw_position_ok(v) : mc_fw_omega_ok(v))) {
+            *err = MC_PROTO_ERR_RANGE;
+            return 0;
+        }
+    }
+    for (a = 0; a < MC_AXES; a++) {
+        const mc_fw_axis_t *ax = &fw->axis[a];
+        int64_t v = mc_proto_get_i64(q + MC_PROTO_MOTION_SET_AXES_REQ_REFS + 8u * a);
+        int32_t pos = ax->motion == MC_FW_MODE_POSITION + 1u;
+        (void)mc_fw_set_reference(fw, a, pos ? v : ax->theta_ref, pos ? ax->omega_ref : v);
+    }
+    return 0;
+}
+
 static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
                                       uint32_t *err)
 {
@@ -790,6 +851,12 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         break;
     case MC_PROTO_CMD_MOTION_SET:
         len = mc_fw_cmd_motion_set(fw, q, qn, &err);
+        break;
+    case MC_PROTO_CMD_MOTION_START_AXES:
+        len = mc_fw_cmd_motion_start_axes(fw, q, qn, &err);
+        break;
+    case MC_PROTO_CMD_MOTION_SET_AXES:
+        len = mc_fw_cmd_motion_set_axes(fw, q, qn, &err);
         break;
     case MC_PROTO_CMD_CAPTURE_ARM:
         len = mc_fw_cmd_capture_arm(fw, q, qn, p, &err);

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hil.arm_bench import ArmBench
+    from hil.bench_file import Bench
 
 
 def cmd_run(args) -> int:
@@ -16,7 +21,13 @@ def cmd_run(args) -> int:
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
 
+    from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
+
+    bench: Bench | ArmBench
     try:
+        if is_arm_bench(args.bench):  # an [arm] section: the manipulator's bench (hil/arm_bench.py)
+            bench = load_arm_bench(args.bench, out=args.out)
+            return run_arm_bench(bench, quiet=args.quiet)
         bench = load_bench(args.bench, out=args.out)
         return run(bench, quiet=args.quiet, force_flash=args.force_flash)
     except BenchError as e:
@@ -43,7 +54,9 @@ def add(bs) -> None:
         help="a bench run from a bench file: flash, parameters, step, capture, compare, limits",
         description="Flash the image (skipped when the board has it), write and check the parameter "
         "set, run the step, read the capture out, simulate the step with the bit-true "
-        "model and compare; traces, bus log and report in the output folder.",
+        "model and compare; traces, bus log and report in the output folder.  A bench file with an "
+        "[arm] section moves a system's arm along part of the cuboid's first edge and compares "
+        "every axis's capture with run_arm's replay (hil/README.md).",
     )
     p.add_argument("bench", type=Path, help="bench file (TOML; see hil/README.md)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
