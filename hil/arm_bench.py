@@ -36,6 +36,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -46,6 +47,11 @@ from .bench import Check, _discard, _first_missing, _keep, _Progress, _wait_boar
 from .bench_file import BOOL, DURATION, NAME, BenchError, Key, OneOf, in_domain, read_toml
 from .host import CONTROLLERS, BoardTimeout
 from .transport import Link
+
+if TYPE_CHECKING:
+    from firmware_model.sim.arm_loop import ArmRun
+    from firmware_model.sim.trajectory import CuboidScenario
+    from firmware_model.spec.system import System
 
 #: the channels captured of every axis
 ARM_CHANNELS = ("theta", "theta_ref", "iq_ref")
@@ -80,7 +86,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wait_s": Key(Real(gt=0, le=3600), 120.0, meaning="wall seconds for the capture"),
     },
     "limits": {
-        "theta_err_max_deg": Key(Real(ge=0, le=1e6), meaning="max |theta_board - theta_model|, motor degrees, any axis"),
+        "theta_err_max_deg": Key(
+            Real(ge=0, le=1e6), meaning="max |theta_board - theta_model|, motor degrees, any axis"
+        ),
         "iq_err_max_a": Key(Real(ge=0, le=1e4), meaning="max |iq_ref_board - iq_ref_model|, any axis"),
         "readout_complete": Key(BOOL, True, meaning="every sample read out, CRC-32 checked"),
     },
@@ -102,8 +110,8 @@ class ArmBench:
     path: Path
     name: str
     out: Path
-    system: object  # firmware_model.spec.system.System
-    sc: object  # firmware_model.sim.trajectory.CuboidScenario
+    system: System
+    sc: CuboidScenario
     link: str
     node: int
     timeout_s: float
@@ -122,7 +130,7 @@ class ArmBench:
 
     @property
     def axes(self) -> int:
-        return self.system.axes  # type: ignore[attr-defined]
+        return self.system.axes
 
 
 def load_arm_bench(path: str | Path, out: str | Path | None = None) -> ArmBench:
@@ -193,7 +201,7 @@ def load_arm_bench(path: str | Path, out: str | Path | None = None) -> ArmBench:
 class ArmMove:
     """What the board is sent and the model replays: codes per axis at A and at the target T."""
 
-    run: object  # arm_loop.ArmRun at A
+    run: ArmRun  # at A
     q_a: np.ndarray  # joint angles (rad) at A and at T
     q_t: np.ndarray
     x_t: np.ndarray  # the tool at T (m)
@@ -209,12 +217,12 @@ def arm_move(bench: ArmBench) -> ArmMove:
     from firmware_model.sim.trajectory import IK_TOL
 
     system, sc = bench.system, bench.sc
-    r = arm_loop.loop_rates(system.drive)  # type: ignore[attr-defined]
-    run = arm_loop.arm_run(system, sc, 1.0 / r["position_loop_hz"])  # type: ignore[arg-type]
-    a, b = sc.order[0], sc.order[1]  # type: ignore[attr-defined]
-    x_t = sc.vertices[a] + bench.fraction * (sc.vertices[b] - sc.vertices[a])  # type: ignore[attr-defined]
+    r = arm_loop.loop_rates(system.drive)
+    run = arm_loop.arm_run(system, sc, 1.0 / r["position_loop_hz"])
+    a, b = sc.order[0], sc.order[1]
+    x_t = sc.vertices[a] + bench.fraction * (sc.vertices[b] - sc.vertices[a])
     q_a = run.path.q[0]
-    q_t, ok, _ = run.plant.arm.ik(x_t, sc.tool_rot, q_a, tol=IK_TOL, iters=200)  # type: ignore[attr-defined]
+    q_t, ok, _ = run.plant.arm.ik(x_t, sc.tool_rot, q_a, tol=IK_TOL, iters=200)
     if not ok:
         raise BenchError(bench.path, "arm.fraction", f"the point {bench.fraction:g} along {a} -> {b} is out of reach")
     p0 = run.params[0]
@@ -232,23 +240,23 @@ def model_replay(bench: ArmBench, mv: ArmMove, hold_periods: int, n_after: int):
     from firmware_model.sim import arm_loop
     from firmware_model.sim.trajectory import JointPath
 
-    r = mv.run.rates  # type: ignore[attr-defined]
+    r = mv.run.rates
     vel_per_pos = r["velocity_loop_hz"] // r["position_loop_hz"]
     n_pos = hold_periods + -(-n_after // vel_per_pos) + 1
     q = np.repeat(mv.q_a[None, :], n_pos, axis=0)
     q[hold_periods:] = mv.q_t
-    x = np.repeat(bench.sc.vertices[bench.sc.order[0]][None, :], n_pos, axis=0)  # type: ignore[attr-defined]
+    x = np.repeat(bench.sc.vertices[bench.sc.order[0]][None, :], n_pos, axis=0)
     x[hold_periods:] = mv.x_t
     t = np.arange(n_pos) / r["position_loop_hz"]
     path = JointPath(t, q, np.zeros_like(q), x, np.zeros_like(x))
     vel_div = r["pwm_hz"] // r["velocity_loop_hz"]
     return arm_loop.run_arm(
-        bench.system,  # type: ignore[arg-type]
-        bench.sc,  # type: ignore[arg-type]
+        bench.system,
+        bench.sc,
         bench.controller,
         "fixed",
         n_pos / r["position_loop_hz"],
-        plant=mv.run.plant,  # type: ignore[attr-defined]
+        plant=mv.run.plant,
         path=path,
         record_div=vel_div,
     )
@@ -266,7 +274,7 @@ def compared_traces(bench: ArmBench, mv: ArmMove, cap, model, k_step_model: int)
     theta_ref_j{k} in motor degrees, iq_ref_j{k} in A), t = 0 at the trigger / the model's step."""
     from firmware_model.sim.trace import Trace
 
-    params = mv.run.params  # type: ignore[attr-defined]
+    params = mv.run.params
     hz = cap.sample_hz
     tb = (np.arange(cap.words.shape[0]) - cap.pre_trigger) / hz
     sig_b, sig_m, units = {}, {}, {}
@@ -313,7 +321,7 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
     t, close, h, summary["bus_log"] = open_logged(bench, tmp)
     acted = False
     try:
-        sb = system_build(bench.system)  # type: ignore[arg-type]
+        sb = system_build(bench.system)
         ident = h.identify()
         prog.step(f"{bench.link}: {ident['n_axes']} axes, build hash {ident['build_hash32']:#010x}")
         if ident["n_axes"] != bench.axes or ident["build_hash32"] != sb.build_hash32:
@@ -332,7 +340,7 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
                 f"{n_samples} samples x {n_ch} channels do not fit the board's ring of {ident['ring_words']} words",
             )
         mv = arm_move(bench)
-        p0 = mv.run.params[0]  # type: ignore[attr-defined]
+        p0 = mv.run.params[0]
         pos_fmt = p0.signals["position"].fmt
         theta = np.array([h.status(axis=a)["theta"] for a in range(bench.axes)])
         off = np.abs((theta - mv.code_a) * float(pos_fmt.lsb) * 360.0)
@@ -340,7 +348,7 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
             raise BenchError(
                 bench.path,
                 "arm.rest_tol_deg",
-                f"the arm does not rest at {bench.sc.order[0]}: axis {int(off.argmax())} is "  # type: ignore[attr-defined]
+                f"the arm does not rest at {bench.sc.order[0]}: axis {int(off.argmax())} is "
                 f"{off.max():.3g} motor degrees from it (an emulated board starts there)",
             )
         acted = True
@@ -360,8 +368,8 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
         _wait_board_time(h, (bench.pre + 2) / ident["sample_hz"], timeout_s=bench.wait_s)
         _set_all(h, bench, mv.code_t)
         prog.step(
-            f"held A {bench.settle_s * 1e3:g} ms, step {bench.fraction:g} along {bench.sc.order[0]} -> "  # type: ignore[attr-defined]
-            f"{bench.sc.order[1]} ({bench.controller}): motor steps "  # type: ignore[attr-defined]
+            f"held A {bench.settle_s * 1e3:g} ms, step {bench.fraction:g} along {bench.sc.order[0]} -> "
+            f"{bench.sc.order[1]} ({bench.controller}): motor steps "
             + ", ".join(f"{(x * float(pos_fmt.lsb) * 360):.1f}" for x in mv.code_t - mv.code_a)
             + " deg"
         )
@@ -377,9 +385,10 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
             _wait_board_time(h, bench.settle_s, timeout_s=bench.wait_s)
             for a in range(bench.axes):
                 h.stop(axis=a)
+            prog.say("  back at A, every axis stopped (the brakes hold the arm)")
         checks.append(Check("readout_complete", complete, True, complete))
         # the model held A as long as the board: last motion start -> trigger, in position periods
-        r = mv.run.rates  # type: ignore[attr-defined]
+        r = mv.run.rates
         vel_per_pos = r["velocity_loop_hz"] // r["position_loop_hz"]
         held = (st["trigger_t_us"] - t_release) * ident["sample_hz"] / 1e6
         k_step = round(held)  # the board's step period from its start (the model's time axis)
@@ -402,7 +411,9 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False) -> int:
             compare={n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit} for n, x in mt.items()},
             step_deg=[float(to_real(int(x), pos_fmt)) * 360.0 for x in mv.code_t - mv.code_a],
         )
-        prog.step(f"model: run_arm fixed (held {hold_periods} position periods); max theta err {th:.4g} deg, iq {iq:.4g} A")
+        prog.step(
+            f"model: run_arm fixed (held {hold_periods} position periods); max theta err {th:.4g} deg, iq {iq:.4g} A"
+        )
         for k, val, unit in (("theta_err_max_deg", th, "deg"), ("iq_err_max_a", iq, "A")):
             if k in bench.limits:
                 checks.append(Check(k, float(val), bench.limits[k], bool(val <= bench.limits[k]), unit))

@@ -21,10 +21,14 @@ The power-on pose is the scenario's first vertex (the cuboid's A).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_model.sim import arm_loop, trajectory
+
+if TYPE_CHECKING:
+    from firmware_model.spec.system import System
 
 
 class ArmFpgaPlant:
@@ -133,7 +137,7 @@ def arm_board(system, sc=None, node: int | None = None, flash=None):
     return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc))
 
 
-def system_of(path) -> object | None:
+def system_of(path) -> System | None:
     """The system of a spec file with a ``[system]`` section (a manipulator's: its board is
     :func:`arm_board`), else None (a drive spec).  ``paper_manipulator.toml``, when no such
     file is here, names the built-in one."""

@@ -33,6 +33,7 @@ import stat
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -313,7 +314,7 @@ class EmulatedBoard:
             ctypes.memset(self.flash, 0xFF, n)
         self._boot()
         self.axes = int(self.lib.mc_fw_emu_axes())
-        self.plant = PLANTS[plant](self.params, load_nm) if isinstance(plant, str) else plant
+        self.plant: Any = PLANTS[plant](self.params, load_nm) if isinstance(plant, str) else plant
         if self.axes > 1 and isinstance(plant, str):
             raise ValueError(f"a board of {self.axes} axes needs a plant of its axes, not {plant!r}")
         self._iq = np.zeros(self.axes, np.int64)

@@ -54,7 +54,7 @@ def rig(request, arm):
 def _axis_state(board) -> dict:
     """Every axis's parameter table, coefficient set and loop state, and what moves."""
     lib, h = board.lib, board.h
-    out = {"moving": board.moving().tolist()}
+    out: dict = {"moving": board.moving().tolist()}
     for a in range(board.axes):
         coefs = np.zeros(64, np.int64)
         n = lib.mc_fw_emu_axis_coefs(h, a, coefs.ctypes.data)

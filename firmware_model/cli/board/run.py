@@ -16,12 +16,11 @@ def cmd_run(args) -> int:
     file (refused before the board is asked to change anything -- at most identify and status
     were read -- and nothing written), 3 link or board error (the board may have acted)."""
     import hil.flash
+    from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
     from hil.bench import run
     from hil.bench_file import BenchError, load_bench
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
-
-    from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
 
     bench: Bench | ArmBench
     try:
