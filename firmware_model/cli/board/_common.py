@@ -17,10 +17,25 @@ LINK = Arg(Link())
 LINK_LOSS = Arg(Real(gt=0, le=600))  # seconds a read-out or a flash rides out a silent or dropped link
 
 
-def spec_params(args):
+def spec_params(args, axis: int = 0):
+    """The Params of ``--spec``: a drive spec's, or of a system spec (hil.arm_board.system_of)
+    its joint ``axis``'s (every joint of one build: its formats are all the board's)."""
     from firmware_model.build import load_params
+    from firmware_model.spec.schema import SpecError
+    from hil.arm_board import system_of
 
-    return load_params(getattr(args, "spec", None))
+    try:
+        system = system_of(getattr(args, "spec", None))
+    except SpecError as e:
+        raise InputError("--spec", "", str(e)) from None
+    if system is None:
+        return load_params(getattr(args, "spec", None))
+    from firmware_model.build.axes import system_build
+
+    axes = system_build(system).axes
+    if axis >= len(axes):
+        raise InputError("--axis", "", f"{axis}: the system {args.spec} has {len(axes)} axes (0..{len(axes) - 1})")
+    return axes[axis]
 
 
 def open_board(args):

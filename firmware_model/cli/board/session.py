@@ -45,16 +45,25 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def _board_axis(h, axis: int) -> int:
+    """``--axis`` checked against the board's axes (identify) before anything is sent to it."""
+    n = h.identify()["n_axes"]
+    if axis >= n:
+        raise InputError("--axis", "", f"{axis}: the board has {n} axes (0..{n - 1})")
+    return axis
+
+
 @board_command
 def cmd_params(args) -> int:
-    params = spec_params(args)
+    params = spec_params(args, args.axis)
     with open_board(args) as h:
+        axis = _board_axis(h, args.axis)
         if args.write:
-            n = h.write_param_set(params)
+            n = h.write_param_set(params, axis=axis)
             print(
                 f"wrote {n} parameters (build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x})"
             )
-        hsh, codes = h.read_params()
+        hsh, codes = h.read_params(axis=axis)
         want = [c.code for c in params.coefs.values()]
         bad = 0
         for c, code in zip(params.coefs.values(), codes):
@@ -77,7 +86,7 @@ def cmd_step(args) -> int:
     else:
         mode, code = "position", option_code(params, "theta_ref", args.position_turns, "--position-turns")
     with open_board(args) as h:
-        h.start(mode, code, args.controller)
+        h.start(mode, code, args.controller, axis=_board_axis(h, args.axis))
         print("started")
     return 0
 
@@ -98,19 +107,29 @@ def cmd_reset(args) -> int:
 @board_command
 def cmd_stop(args) -> int:
     with open_board(args) as h:
-        h.stop()
+        h.stop(axis=_board_axis(h, args.axis))
         print("stopped")
     return 0
 
 
 def _channels(text: str) -> list[str]:
-    """The --channels list: known capture channels, each once."""
+    """The --channels list: known capture channels (NAME or NAME@AXIS), each once."""
     chans = [c.strip() for c in text.split(",") if c.strip()]
-    bad = [c for c in chans if c not in protocol.PROTO.channels]
+    bad = [c for c in chans if not _known(c)]
     if bad or not chans or len(set(chans)) != len(chans):
         why = f"unknown channel {bad[0]!r}" if bad else "a channel named twice" if chans else "no channel"
-        raise InputError("--channels", "", f"{why} (known: {', '.join(protocol.PROTO.channels)})")
+        raise InputError(
+            "--channels", "", f"{why} (known: {', '.join(protocol.PROTO.channels)}, each as NAME@AXIS too)"
+        )
     return chans
+
+
+def _known(name: str) -> bool:
+    try:
+        protocol.channel_axis(name)
+    except KeyError:
+        return False
+    return True
 
 
 @board_command
@@ -121,6 +140,12 @@ def cmd_capture(args) -> int:
 
     params = spec_params(args)
     chans = _channels(args.channels)
+    if not _known(args.trigger):
+        raise InputError(
+            "--trigger",
+            "",
+            f"unknown channel {args.trigger!r} (known: {', '.join(protocol.PROTO.channels)}, each as NAME@AXIS too)",
+        )
     if args.pre >= args.length:
         raise InputError(
             "--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}"
@@ -144,7 +169,11 @@ def cmd_capture(args) -> int:
             if st["state"] in (1, 2):
                 st = h.wait_capture(args.wait)
         else:
-            ring = h.identify()["ring_words"]  # what only the board can tell, before it is armed
+            ident = h.identify()  # what only the board can tell, before it is armed
+            ring = ident["ring_words"]
+            for opt, c in [("--channels", c) for c in chans] + [("--trigger", args.trigger)]:
+                if protocol.channel_axis(c)[1] >= ident["n_axes"]:
+                    raise InputError(opt, "", f"{c}: the board has {ident['n_axes']} axes (0..{ident['n_axes'] - 1})")
             if args.length * len(chans) > ring:
                 raise InputError(
                     "--length",
@@ -195,6 +224,12 @@ def cmd_log(args) -> int:
     return 0
 
 
+def axis_option(p) -> None:
+    p.add_argument(
+        "--axis", type=Arg(Int(ge=0, le=255)), default=0, help="the axis (0 .. the board's axes - 1; default 0)"
+    )
+
+
 def add(bs) -> None:
     from hil.host import CONTROLLERS, EDGES
 
@@ -211,6 +246,7 @@ def add(bs) -> None:
         help="write the spec's set first (refused unless the board's build hash is the spec's: "
         "a spec differing only in runtime DSP gains is accepted)",
     )
+    axis_option(p)
     p.set_defaults(func=cmd_params)
 
     p = bs.add_parser("step", help="start a step (velocity or position)")
@@ -220,10 +256,12 @@ def add(bs) -> None:
     g.add_argument("--velocity-rpm", type=FINITE)
     g.add_argument("--position-turns", type=FINITE)
     p.add_argument("--controller", choices=list(CONTROLLERS), default="rcsmc")
+    axis_option(p)
     p.set_defaults(func=cmd_step)
 
     p = bs.add_parser("stop", help="stop the motion (iq_ref = 0)")
     link_options(p)
+    axis_option(p)
     p.set_defaults(func=cmd_stop)
 
     p = bs.add_parser(
@@ -236,9 +274,11 @@ def add(bs) -> None:
     link_options(p)
     spec_option(p)
     p.add_argument(
-        "--channels", default="omega,omega_ref,iq_ref", help=f"comma list of {', '.join(protocol.PROTO.channels)}"
+        "--channels",
+        default="omega,omega_ref,iq_ref",
+        help=f"comma list of {', '.join(protocol.PROTO.channels)} (axis 0's; NAME@AXIS: that axis's)",
     )
-    p.add_argument("--trigger", default="omega", choices=list(protocol.PROTO.channels))
+    p.add_argument("--trigger", default="omega", help="a channel (NAME or NAME@AXIS)")
     p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
     p.add_argument("--edge", choices=list(EDGES), default="rising")
     p.add_argument("--pre", type=Arg(Int(ge=0, le=2**31)), default=100, help="samples before the trigger")
