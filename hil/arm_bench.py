@@ -42,11 +42,10 @@ import numpy as np
 
 from firmware_model.inputs import Int, Real
 
-from . import protocol
+from . import bench_file, protocol
 from .bench import Check, _discard, _first_missing, _keep, _Progress, _wait_board_time, open_logged
 from .bench_file import BOOL, DURATION, NAME, BenchError, Key, OneOf, in_domain, read_toml
 from .host import CONTROLLERS, BoardTimeout
-from .transport import Link
 
 if TYPE_CHECKING:
     from firmware_model.sim.arm_loop import ArmRun
@@ -62,15 +61,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "out": Key(NAME, None, meaning="output folder (default: bench-out/NAME)"),
         "spec": Key(NAME, required=True, meaning="the system spec (a [system] section: its axes, its build)"),
     },
-    "board": {
-        "link": Key(Link(), required=True, meaning='"rs485:PORT" or "can:INTERFACE:CHANNEL"'),
-        "node": Key(protocol.NODE, protocol.PROTO.node_default, meaning="the board's node"),
-        "timeout_s": Key(protocol.TIMEOUT_S, 1.0, meaning="per attempt (the arm's board is slow)"),
-        "retries": Key(protocol.RETRIES, protocol.PROTO.retries, meaning="repeats after a timeout"),
-        "baudrate": Key(protocol.BAUDRATE, 115200, meaning="RS485"),
-        "rs485_mode": Key(OneOf(("auto", "on", "off")), "auto", meaning="RS485: RTS direction control"),
-        "bus_log": Key(OneOf(("asc", "blf")), "asc", meaning="CAN: python-can's can.Logger format"),
-    },
+    "board": bench_file.SCHEMA["board"],  # the link as a bench file names it
     "arm": {
         "fraction": Key(
             Real(gt=0, le=1), required=True, meaning="how far along the first edge (A -> B) the tool steps"

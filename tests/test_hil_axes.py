@@ -3,7 +3,7 @@ pair for RS485, python-can ``virtual`` for CAN): the six-axis board of the paper
 manipulator (its build's firmware, the arm as its plant: hil/arm_board.py) and the one-axis
 board.  identify reports the axes; a request for an axis outside the build -- every request
 that takes one, and capture channels of such an axis -- is refused (bad_argument) and
-changes nothing; a parameter write to one axis changes that axis's table and coefficient set
+changes nothing, as is a request of every axis with one value too few or too many; a parameter write to one axis changes that axis's table and coefficient set
 only; a capture records channels of several axes."""
 
 from __future__ import annotations
@@ -115,6 +115,20 @@ def test_axis_outside_the_build_refused_and_nothing_changes(rig):
     assert _axis_state(board) == before
     assert host.capture_status() == cap0
     assert len(refused) == 2 * len(_requests(0, board))
+    # the requests of every axis: one value per axis (and hold) exactly, all or nothing
+    iq_max = board.params.signals["iq_ref"].fmt.max_code
+    for name, fields, why in (
+        ("motion_start_axes", {"refs": [0] * 11}, "bad_length"),
+        ("motion_start_axes", {"refs": [0] * 13}, "bad_length"),
+        ("motion_start_axes", {"refs": [0] * 11 + [iq_max + 1]}, "bad_argument"),  # axis 5's hold
+        ("motion_start_axes", {"mode": 2, "refs": [0] * 12}, "bad_argument"),
+        ("motion_set_axes", {"refs": [0] * 7}, "bad_length"),
+        ("motion_set_axes", {"refs": [0] * 6}, "not_ready"),  # no axis moves
+    ):
+        with pytest.raises(BoardError) as e:
+            host.request(name, **fields)
+        assert e.value.name == why, (name, fields, e.value.name)
+    assert _axis_state(board) == before
     # the same requests for axis 5 are the board's (the refusal above is the axis, not the rest)
     assert host.request("param_read", axis=5, first=0, count=4)["axis"] == 5
     assert host.status(axis=5)["motion"] == 0
