@@ -19,7 +19,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware_model.inputs import Int, Real
+from firmware_model.inputs import Domain, Int, Real
 
 PROTOCOL_FILE = Path(__file__).with_name("protocol.toml")
 
@@ -220,6 +220,22 @@ def channel_axis(name: str) -> tuple[Channel, int]:
     if base not in PROTO.channels or (sep and not (ax.isdigit() and ax.isascii())):
         raise KeyError(name)
     return PROTO.channels[base], int(ax) if sep else 0
+
+
+class ChannelName(Domain):
+    """A capture channel name, ``NAME`` or ``NAME@AXIS`` (an option's or a bench key's domain)."""
+
+    def check(self, v) -> str | None:
+        try:
+            if isinstance(v, str) and channel_axis(v):
+                return None
+        except KeyError:
+            pass
+        return f"{v!r} is no capture channel (known: {', '.join(PROTO.channels)}, each also as NAME@AXIS)"
+
+
+#: the domain of a channel name
+CHANNEL = ChannelName()
 
 
 def channel_id(name: str, n_channels: int | None = None) -> int:

@@ -140,12 +140,6 @@ def cmd_capture(args) -> int:
 
     params = spec_params(args)
     chans = _channels(args.channels)
-    if not _known(args.trigger):
-        raise InputError(
-            "--trigger",
-            "",
-            f"unknown channel {args.trigger!r} (known: {', '.join(protocol.PROTO.channels)}, each as NAME@AXIS too)",
-        )
     if args.pre >= args.length:
         raise InputError(
             "--pre", "", f"{args.pre} samples before the trigger must be fewer than --length {args.length}"
@@ -278,7 +272,7 @@ def add(bs) -> None:
         default="omega,omega_ref,iq_ref",
         help=f"comma list of {', '.join(protocol.PROTO.channels)} (axis 0's; NAME@AXIS: that axis's)",
     )
-    p.add_argument("--trigger", default="omega", help="a channel (NAME or NAME@AXIS)")
+    p.add_argument("--trigger", type=Arg(protocol.CHANNEL), default="omega", help="a channel (NAME or NAME@AXIS)")
     p.add_argument("--level", type=FINITE, default=0.0, help="trigger level in the channel's unit")
     p.add_argument("--edge", choices=list(EDGES), default="rising")
     p.add_argument("--pre", type=Arg(Int(ge=0, le=2**31)), default=100, help="samples before the trigger")
