@@ -95,7 +95,7 @@ def is_arm_bench(path: str | Path) -> bool:
 
 
 @dataclass
-class ArmBench:
+class ArmBench(bench_file.BoardLink):
     """A checked arm bench file."""
 
     path: Path
@@ -103,13 +103,6 @@ class ArmBench:
     out: Path
     system: System
     sc: CuboidScenario
-    link: str
-    node: int
-    timeout_s: float
-    retries: int
-    baudrate: int
-    rs485_mode: str
-    bus_log: str
     fraction: float
     controller: str
     settle_s: float
@@ -170,13 +163,7 @@ def load_arm_bench(path: str | Path, out: str | Path | None = None) -> ArmBench:
         out=Path(out) if out is not None else Path(v["bench.out"] or f"bench-out/{name}"),
         system=system,
         sc=sc,
-        link=v["board.link"],
-        node=v["board.node"],
-        timeout_s=v["board.timeout_s"],
-        retries=v["board.retries"],
-        baudrate=v["board.baudrate"],
-        rs485_mode=v["board.rs485_mode"],
-        bus_log=v["board.bus_log"],
+        **bench_file.BoardLink.of(v),
         fraction=float(v["arm.fraction"]),
         controller=v["arm.controller"],
         settle_s=float(v["arm.settle_s"]),

@@ -294,13 +294,9 @@ def check_document(f: Path, doc: dict) -> dict:
 
 
 @dataclass
-class Bench:
-    """A checked bench file (see the module doc); paths resolved."""
+class BoardLink:
+    """The [board] section of a bench file (a bench file's and an arm bench's): how to reach it."""
 
-    path: Path
-    name: str
-    out: Path
-    params: Params
     link: str
     node: int
     timeout_s: float
@@ -308,6 +304,21 @@ class Bench:
     baudrate: int
     rs485_mode: str
     bus_log: str
+
+    @classmethod
+    def of(cls, v: dict) -> dict:
+        """The fields from a bench file's values ``{"board.KEY": value}``."""
+        return {k: v[f"board.{k}"] for k in cls.__dataclass_fields__}
+
+
+@dataclass
+class Bench(BoardLink):
+    """A checked bench file (see the module doc); paths resolved."""
+
+    path: Path
+    name: str
+    out: Path
+    params: Params
     image: image.Image | None
     image_force: bool
     image_reset: bool
@@ -374,13 +385,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
         name=v["bench.name"],
         out=_out_dir(f, out, v["bench.out"]),
         params=r.params,
-        link=v["board.link"],
-        node=v["board.node"],
-        timeout_s=v["board.timeout_s"],
-        retries=v["board.retries"],
-        baudrate=v["board.baudrate"],
-        rs485_mode=v["board.rs485_mode"],
-        bus_log=v["board.bus_log"],
+        **BoardLink.of(v),
         image=r.image,
         image_force=v["image.force"],
         image_reset=v["image.reset"],

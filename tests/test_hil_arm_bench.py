@@ -38,6 +38,7 @@ def _bench_file(tmp_path: Path, link: str, edits: dict | None = None) -> Path:
 
 
 @pytest.mark.gcc
+@pytest.mark.slow  # 10-30 s per link by the machine's load: the arm's bit-true plant, the report's PNGs
 @pytest.mark.parametrize("kind", ["rs485", "can"])
 def test_arm_bench_equals_the_replay(system, tmp_path, kind, capsys):
     from hil.arm_board import arm_board
