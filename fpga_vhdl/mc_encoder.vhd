@@ -24,11 +24,16 @@
 -- open (its default is axis 0).
 --
 -- Timing (the contract of firmware_model/fpga/_block.py): latency 6 cycles,
--- one count per clock (of any axes in any order).  Cycle 1: the state update
--- of the selected bank (history, position: the only loop, one adder), the
--- angle product and the W-step difference into registers; cycles 2-5: the
--- exact speed product (mc_mult); cycle 6: its rounding and saturation, and
--- the output registers.
+-- one count per clock (of any axes in any order).  Cycle 1: the history
+-- update of the selected bank, the angle product, the one-step and the
+-- W-step differences and the axis' position read into registers; cycle 2:
+-- the position update (one adder: its operand is the bank's position read in
+-- cycle 1, or the one being written in this cycle when the count before was
+-- of the same axis) into the bank; cycles 2-5: the exact speed product
+-- (mc_mult); cycle 6: its rounding and saturation, and the output
+-- registers.  (In one cycle, the bank's multiplexer by the axis input, the
+-- difference and the position's add were the three-axis top's critical
+-- path: 109.9 MHz at grade 6, seed 1.)
 -- Outputs hold while out_valid = '0'.
 
 library ieee;
@@ -81,10 +86,18 @@ architecture rtl of mc_encoder is
   signal primed_r   : std_logic_vector(axes_g - 1 downto 0) := (others => '0');
   signal position_r : std_logic_vector(axes_g * p_c - 1 downto 0) := (others => '0');
   -- stage 1
+  subtype ax_word_t  is std_logic_vector(mc_axis_width(axes_g) - 1 downto 0);
   signal th1_r      : th_word_t;
   signal dw_r       : d_word_t;
-  signal pos1_r     : pos_word_t;
+  signal d1_r       : d_word_t;     -- the one-step difference
+  signal c1_r       : c_word_t;     -- the count (the position of a first step)
+  signal posrd_r    : pos_word_t;   -- the axis' position as the bank held it
+  signal first1_r   : std_logic;    -- the axis' first step after rst
+  signal fwd1_r     : std_logic;    -- the count before was of the same axis: its position is pos2_r
+  signal ax1_r      : ax_word_t := (others => '0');
   signal v1_r       : std_logic := '0';
+  -- stage 2: the position update
+  signal pos2_r     : pos_word_t;
   -- stages 2-5: the speed product (mc_mult), the angle and position delayed with it
   constant g_fmt_c  : mc_fix_fmt_t := mc_enc_speed_gain_fmt_c;
   constant gw_c     : natural := mc_fix_width(g_fmt_c) + 1 - g_fmt_c.s;   -- the gain as a signed operand
@@ -100,7 +113,7 @@ architecture rtl of mc_encoder is
   constant g_op_c   : signed(gw_c - 1 downto 0) := g_op;
   signal p          : signed(gw_c + dw_c - 1 downto 0);
   type th_pipe_t  is array (2 to 5) of th_word_t;
-  type pos_pipe_t is array (2 to 5) of pos_word_t;
+  type pos_pipe_t is array (3 to 5) of pos_word_t;
   signal thp_r      : th_pipe_t;
   signal posp_r     : pos_pipe_t;
   signal vp_r       : std_logic_vector(2 to 5) := (others => '0');
@@ -123,10 +136,11 @@ begin
     variable h0_v, hl_v : c_word_t;
     variable h_v, hn_v  : h_word_t;
     variable pos_v      : pos_word_t;
+    variable pa_v, pb_v : pos_word_t;
     variable pr_v       : std_logic;
   begin
     if rising_edge(clk) then
-      -- stage 1: the state update of the axis' bank, the angle, the W-step difference
+      -- stage 1: the history update of the axis' bank, the angle, the differences, the position read
       if in_valid = '1' then
         -- the bank of the axis (constant slices only: a mux per bank)
         h_v   := (others => '0');
@@ -139,41 +153,61 @@ begin
             pr_v  := primed_r(a);
           end if;
         end loop;
+        h0_v := h_v(b_c - 1 downto 0);   -- (d1 of a first step is not used: position = the count)
         if pr_v = '1' then
-          h0_v  := h_v(b_c - 1 downto 0);
-          hl_v  := h_v(h_c - 1 downto h_c - b_c);
-          pos_v := mc_fix_add(pos_v, pos_fmt_c,
-                              mc_fix_sub(enc_count, c_fmt_c, h0_v, c_fmt_c, d_fmt_c,
-                                         mc_fix_rnd_floor, mc_fix_ovf_wrap), d_fmt_c,
-                              pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-          hn_v  := h_v(h_c - b_c - 1 downto 0) & enc_count;   -- (a null slice for W = 1)
+          hl_v := h_v(h_c - 1 downto h_c - b_c);
+          hn_v := h_v(h_c - b_c - 1 downto 0) & enc_count;   -- (a null slice for W = 1)
         else
-          hl_v  := enc_count;
-          pos_v := mc_fix_resize(enc_count, c_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+          hl_v := enc_count;
           for k in 0 to window_c - 1 loop
             hn_v((k + 1) * b_c - 1 downto k * b_c) := enc_count;
           end loop;
         end if;
         for a in 0 to axes_g - 1 loop
           if unsigned(axis) = a then
-            hist_r((a + 1) * h_c - 1 downto a * h_c)     <= hn_v;
-            position_r((a + 1) * p_c - 1 downto a * p_c) <= pos_v;
+            hist_r((a + 1) * h_c - 1 downto a * h_c) <= hn_v;
             primed_r(a) <= '1';
           end if;
         end loop;
-        pos1_r <= pos_v;
-        dw_r  <= mc_fix_sub(enc_count, c_fmt_c, hl_v, c_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
-        th1_r <= mc_fix_mult(enc_count, c_fmt_c, mc_pole_pairs_c, mc_pole_pairs_fmt_c, th_fmt_c,
-                             mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        d1_r     <= mc_fix_sub(enc_count, c_fmt_c, h0_v, c_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        dw_r     <= mc_fix_sub(enc_count, c_fmt_c, hl_v, c_fmt_c, d_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        c1_r     <= enc_count;
+        posrd_r  <= pos_v;
+        first1_r <= not pr_v;
+        fwd1_r   <= v1_r when ax1_r = axis else '0';
+        ax1_r    <= axis;
+        th1_r    <= mc_fix_mult(enc_count, c_fmt_c, mc_pole_pairs_c, mc_pole_pairs_fmt_c, th_fmt_c,
+                                mc_fix_rnd_floor, mc_fix_ovf_wrap);
       end if;
       v1_r <= in_valid when unsigned(axis) < axes_g else '0';
-      -- stages 2-4: the product; the angle and position delayed with it
-      -- (each stage loads with its valid bit: an idle one holds)
+      -- stage 2: the position update, position + d1 (WRAP), or the count itself on a first step
       if v1_r = '1' then
-        thp_r(2)  <= th1_r;
-        posp_r(2) <= pos1_r;
+        if first1_r = '1' then
+          pa_v := (others => '0');
+          pb_v := mc_fix_resize(c1_r, c_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        else
+          pa_v := posrd_r;
+          if fwd1_r = '1' then
+            pa_v := pos2_r;
+          end if;
+          pb_v := mc_fix_resize(d1_r, d_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        end if;
+        pos_v := mc_fix_add(pa_v, pos_fmt_c, pb_v, pos_fmt_c, pos_fmt_c, mc_fix_rnd_floor, mc_fix_ovf_wrap);
+        for a in 0 to axes_g - 1 loop
+          if unsigned(ax1_r) = a then
+            position_r((a + 1) * p_c - 1 downto a * p_c) <= pos_v;
+          end if;
+        end loop;
+        pos2_r   <= pos_v;
+        thp_r(2) <= th1_r;
       end if;
-      for k in 2 to 4 loop
+      -- stages 3-5: the product; the angle and position delayed with it
+      -- (each stage loads with its valid bit: an idle one holds)
+      if vp_r(2) = '1' then
+        thp_r(3)  <= thp_r(2);
+        posp_r(3) <= pos2_r;
+      end if;
+      for k in 3 to 4 loop
         if vp_r(k) = '1' then
           thp_r(k + 1)  <= thp_r(k);
           posp_r(k + 1) <= posp_r(k);
