@@ -71,6 +71,50 @@ def test_shell_drives_every_port_from_a_register():
     assert ".x(sh_i[4:1])" in v and ".y(o[2:0])" in v and ".clk(clk)" in v
 
 
+def _mult_netlist(ff_params: dict, extra_load: bool = False) -> dict:
+    """A module with one MULT18X18D whose P0, P1 feed two flip-flops (clock 2, enable 3)."""
+    dirs = {"A0": "input", "P0": "output", "P1": "output"}
+    cells = {
+        "m": {
+            "type": "MULT18X18D",
+            "parameters": {},
+            "port_directions": dirs,
+            "connections": {"A0": [4], "P0": [10], "P1": [11]},
+        },
+    }
+    for k, (d, q) in enumerate(((10, 20), (11, 21))):
+        cells[f"r{k}"] = {
+            "type": "TRELLIS_FF",
+            "parameters": {"CEMUX": "CE", "CLKMUX": "CLK", "GSR": "DISABLED", "LSRMUX": "LSR", **ff_params},
+            "port_directions": {"CLK": "input", "CE": "input", "LSR": "input", "DI": "input", "Q": "output"},
+            "connections": {"CLK": [2], "CE": [3], "LSR": ["0"], "DI": [d], "Q": [q]},
+        }
+    if extra_load:
+        cells["l"] = {"type": "LUT4", "parameters": {}, "port_directions": {"A": "input"}, "connections": {"A": [11]}}
+    return {"modules": {"core": {"ports": {"y": {"direction": "output", "bits": [20, 21]}}, "cells": cells}}}
+
+
+def test_products_register_is_packed_into_the_multiplier():
+    """A register that takes only a product becomes the MULT18X18D's output register (its Q
+    the product pin's net, its clock and enable the multiplier's CLK0 / CE0); one with another
+    load on a product bit, or with a reset, stays in the fabric."""
+    n = _mult_netlist({})
+    assert ft.pack_mult_output_registers(n, "core") == 2
+    cells = n["modules"]["core"]["cells"]
+    m = cells["m"]
+    assert set(cells) == {"m"}
+    assert m["connections"]["P0"] == [20] and m["connections"]["P1"] == [21]
+    assert m["connections"]["CLK0"] == [2] and m["connections"]["CE0"] == [3] and m["connections"]["RST0"] == ["0"]
+    assert m["parameters"]["REG_OUTPUT_CLK"] == "CLK0" and m["parameters"]["REG_OUTPUT_CE"] == "CE0"
+    for kept in (_mult_netlist({}, extra_load=True), _mult_netlist({"CEMUX": "INV"})):
+        assert ft.pack_mult_output_registers(kept, "core") == 0
+        assert {"r0", "r1"} <= set(kept["modules"]["core"]["cells"])
+        assert "REG_OUTPUT_CLK" not in kept["modules"]["core"]["cells"]["m"]["parameters"]
+    reset = _mult_netlist({})
+    reset["modules"]["core"]["cells"]["r1"]["connections"]["LSR"] = [5]
+    assert ft.pack_mult_output_registers(reset, "core") == 0
+
+
 @pytest.mark.ghdl
 def test_no_latch_in_any_netlist_debian_yosys(tmp_path):
     """Every entity and the three-axis top through Debian's yosys (the resource count's):
