@@ -23,7 +23,9 @@
 --
 -- Timing (the contract of firmware_model/fpga/_block.py): latency 9 cycles,
 -- one vector per clock.  Cycles 1-4: the products X, Y (mc_mult); cycle 5:
--- a, b, c; cycle 6: the three pairwise compares; cycle 7: max + min
+-- a, b, c; cycle 6: the pairwise compares (c > b is -X - Y > Y - X, i.e.
+-- Y < 0: Y's sign, no compare -- its 51-bit compare was the critical path of
+-- the block and of the three-axis top at grade 6, seeds 2 and 3); cycle 7: max + min
 -- (selected by the compares) and 2x + K per phase; cycle 8: 2x + K - max -
 -- min; cycle 9: rounding and clamping into the output registers.  Outputs
 -- hold while out_valid = '0'.
@@ -90,6 +92,7 @@ architecture rtl of mc_svpwm is
 
   signal a_r, b_r, c_r        : word_t := (others => '0');
   signal ab_r, ac_r, bc_r     : std_logic := '0';            -- b > a, c > a, c > b
+  signal yn_r                 : std_logic := '0';            -- Y < 0 (c > b)
   signal a6_r, b6_r, c6_r     : word_t := (others => '0');
   signal a7_r, b7_r, c7_r     : word_t := (others => '0');   -- 2x + K
   signal mm_r                 : word_t := (others => '0');
@@ -119,6 +122,7 @@ begin
         a_r <= shift_left(x_v, 1);
         b_r <= y_v - x_v;
         c_r <= -x_v - y_v;
+        yn_r <= yp(yp'high);
       end if;
       v4_r <= vp_r(4);
       -- cycles 6-8 load only with their valid bit (clock enables: an idle stage holds,
@@ -127,7 +131,7 @@ begin
       if v4_r = '1' then
         ab_r <= '1' when b_r > a_r else '0';
         ac_r <= '1' when c_r > a_r else '0';
-        bc_r <= '1' when c_r > b_r else '0';
+        bc_r <= yn_r;
         a6_r <= a_r;
         b6_r <= b_r;
         c6_r <= c_r;
