@@ -3,7 +3,7 @@
 (:mod:`firmware_model.verify.synth`) and the pinned tool versions.
 
 In the suite (CI): the three-axis top placed and routed at ECP5 speed grade 6, seed 1,
-closing at the spec's 100 MHz with the resource counts (218 s measured with the other core
+closing at the spec's 100 MHz with the 10 % margin and the resource counts (218 s measured with the other core
 running GHDL: README, Tests).  On request (``pytest -m pnr``):
 every entity and the top at seeds 1-3, each >= 110 MHz (~12-14 min per seed with the load
 average at ~5).  Grade 8 is ``bench/bench_fpga_timing.py``.  A missing tool fails the tests with the install
@@ -168,14 +168,15 @@ def _check_top_resources(top: dict) -> None:
 def test_three_axis_top_closes_at_100_mhz_grade_6(top_pnr):
     """In every run of the suite: mc_current_loop with axes_g = 3 synthesised, placed and
     routed at ECP5 grade 6, seed 1 (nextpnr is deterministic for a seed): the spec's 100 MHz
-    met (slack >= 0 against it), no latch, 16 MULT18 (the EP2C20 has 26), the sine table's
-    4 EBR, LUT4 and FF within its 18 752 logic elements.  The flow ran in the background from
-    the session's start (tests/conftest.py: it overlaps the single-threaded tests)."""
+    met with the 10 % margin (>= 110 MHz), no latch, 16 MULT18 (the EP2C20 has 26), the sine
+    table's 4 EBR, LUT4 and FF within its 18 752 logic elements.  The flow ran in the
+    background from the session's start (tests/conftest.py: it overlaps the single-threaded
+    tests)."""
     data = json.loads((top_pnr / "timing.json").read_text())
     assert data["entities"] == {} and set(data["top"]) == set(ft.Timing.KEYS)
     top = data["top"]
     print("\n" + (top_pnr / "timing.txt").read_text().split("\n\ncritical", 1)[0])
-    assert top["fmax_mhz"] >= SPEC_MHZ and top["slack_ns"] >= 0, top
+    assert top["fmax_mhz"] >= SPEC_MHZ * (1 + ft.MARGIN) and top["slack_ns"] >= 0, top
     _check_top_resources(top)
 
 
