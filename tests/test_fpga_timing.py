@@ -3,7 +3,7 @@
 (:mod:`firmware_model.verify.synth`) and the pinned tool versions.
 
 In the suite (CI): the three-axis top placed and routed at ECP5 speed grade 6, seed 1,
-closing at the spec's 100 MHz with the resource counts (218 s measured with the other core
+closing at the spec's 100 MHz with the 10 % margin and the resource counts (218 s measured with the other core
 running GHDL: README, Tests).  On request (``pytest -m pnr``):
 every entity and the top at seeds 1-3, each >= 110 MHz (~12-14 min per seed with the load
 average at ~5).  Grade 8 is ``bench/bench_fpga_timing.py``.  A missing tool fails the tests with the install
@@ -71,6 +71,50 @@ def test_shell_drives_every_port_from_a_register():
     assert ".x(sh_i[4:1])" in v and ".y(o[2:0])" in v and ".clk(clk)" in v
 
 
+def _mult_netlist(ff_params: dict, extra_load: bool = False) -> dict:
+    """A module with one MULT18X18D whose P0, P1 feed two flip-flops (clock 2, enable 3)."""
+    dirs = {"A0": "input", "P0": "output", "P1": "output"}
+    cells = {
+        "m": {
+            "type": "MULT18X18D",
+            "parameters": {},
+            "port_directions": dirs,
+            "connections": {"A0": [4], "P0": [10], "P1": [11]},
+        },
+    }
+    for k, (d, q) in enumerate(((10, 20), (11, 21))):
+        cells[f"r{k}"] = {
+            "type": "TRELLIS_FF",
+            "parameters": {"CEMUX": "CE", "CLKMUX": "CLK", "GSR": "DISABLED", "LSRMUX": "LSR", **ff_params},
+            "port_directions": {"CLK": "input", "CE": "input", "LSR": "input", "DI": "input", "Q": "output"},
+            "connections": {"CLK": [2], "CE": [3], "LSR": ["0"], "DI": [d], "Q": [q]},
+        }
+    if extra_load:
+        cells["l"] = {"type": "LUT4", "parameters": {}, "port_directions": {"A": "input"}, "connections": {"A": [11]}}
+    return {"modules": {"core": {"ports": {"y": {"direction": "output", "bits": [20, 21]}}, "cells": cells}}}
+
+
+def test_products_register_is_packed_into_the_multiplier():
+    """A register that takes only a product becomes the MULT18X18D's output register (its Q
+    the product pin's net, its clock and enable the multiplier's CLK0 / CE0); one with another
+    load on a product bit, or with a reset, stays in the fabric."""
+    n = _mult_netlist({})
+    assert ft.pack_mult_output_registers(n, "core") == 2
+    cells = n["modules"]["core"]["cells"]
+    m = cells["m"]
+    assert set(cells) == {"m"}
+    assert m["connections"]["P0"] == [20] and m["connections"]["P1"] == [21]
+    assert m["connections"]["CLK0"] == [2] and m["connections"]["CE0"] == [3] and m["connections"]["RST0"] == ["0"]
+    assert m["parameters"]["REG_OUTPUT_CLK"] == "CLK0" and m["parameters"]["REG_OUTPUT_CE"] == "CE0"
+    for kept in (_mult_netlist({}, extra_load=True), _mult_netlist({"CEMUX": "INV"})):
+        assert ft.pack_mult_output_registers(kept, "core") == 0
+        assert {"r0", "r1"} <= set(kept["modules"]["core"]["cells"])
+        assert "REG_OUTPUT_CLK" not in kept["modules"]["core"]["cells"]["m"]["parameters"]
+    reset = _mult_netlist({})
+    reset["modules"]["core"]["cells"]["r1"]["connections"]["LSR"] = [5]
+    assert ft.pack_mult_output_registers(reset, "core") == 0
+
+
 @pytest.mark.ghdl
 def test_no_latch_in_any_netlist_debian_yosys(tmp_path):
     """Every entity and the three-axis top through Debian's yosys (the resource count's):
@@ -124,14 +168,15 @@ def _check_top_resources(top: dict) -> None:
 def test_three_axis_top_closes_at_100_mhz_grade_6(top_pnr):
     """In every run of the suite: mc_current_loop with axes_g = 3 synthesised, placed and
     routed at ECP5 grade 6, seed 1 (nextpnr is deterministic for a seed): the spec's 100 MHz
-    met (slack >= 0 against it), no latch, 16 MULT18 (the EP2C20 has 26), the sine table's
-    4 EBR, LUT4 and FF within its 18 752 logic elements.  The flow ran in the background from
-    the session's start (tests/conftest.py: it overlaps the single-threaded tests)."""
+    met with the 10 % margin (>= 110 MHz), no latch, 16 MULT18 (the EP2C20 has 26), the sine
+    table's 4 EBR, LUT4 and FF within its 18 752 logic elements.  The flow ran in the
+    background from the session's start (tests/conftest.py: it overlaps the single-threaded
+    tests)."""
     data = json.loads((top_pnr / "timing.json").read_text())
     assert data["entities"] == {} and set(data["top"]) == set(ft.Timing.KEYS)
     top = data["top"]
     print("\n" + (top_pnr / "timing.txt").read_text().split("\n\ncritical", 1)[0])
-    assert top["fmax_mhz"] >= SPEC_MHZ and top["slack_ns"] >= 0, top
+    assert top["fmax_mhz"] >= SPEC_MHZ * (1 + ft.MARGIN) and top["slack_ns"] >= 0, top
     _check_top_resources(top)
 
 
