@@ -316,7 +316,7 @@ def test_a_drive_spec_is_no_manipulator(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, named",
     [
-        (["--mode", "cosim"], "--mode"),
+        (["--mode", "fast"], "--mode"),
         (["--batch", "4"], "--batch"),
         (["--gains", "paper"], "--gains/--continuous"),
         (["--duration", "0"], "--duration"),
