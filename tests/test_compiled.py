@@ -94,6 +94,31 @@ def test_fpga_block_compiled_equals_model(name):
     assert bad == 0
 
 
+def test_a_wide_format_shifts_by_64_or_more_as_numpy_does(tmp_path):
+    """v_pi_sum at the 63-bit budget: mc_current_pi's rounding then shifts by 64 and more, which
+    numpy defines (the sign, or 0) and LLVM's shift does not; the compiled block equals the
+    model (before the fix it returned 0 where the model saturated)."""
+    from firmware_model.spec.params import derive
+    from firmware_model.spec.schema import default_spec_path, load
+
+    text = default_spec_path().read_text(encoding="utf-8")
+    old = "v_pi_sum       = { sif = [1, 19, 28]"
+    assert old in text
+    spec = tmp_path / "wide.toml"
+    spec.write_text(text.replace(old, "v_pi_sum       = { sif = [1, 34, 28]"), encoding="utf-8")
+    m = FPGA["mc_current_pi"](derive(load(spec)))
+    c = compile_block(m)
+    assert any(">> 63" in ln for ln in c.kernel.source.splitlines())  # the clamped shift is in it
+    seq = m.sequences(20000, seed=3)
+    n_seq, steps = next(iter(seq.values())).shape
+    sa, sb = m.reset(n_seq), c.reset(n_seq)
+    bad = 0
+    for t in range(steps):
+        args = [seq[p][:, t] for p, _ in m.INPUTS]
+        bad += _diff(m.step(sa, *args), c.step(sb, *args)) + _same_state(m, c, sa, sb)
+    assert bad == 0
+
+
 def test_a_changed_rounding_in_one_compiled_primitive_is_caught(monkeypatch):
     """The kernel of mc_eso traced with its first HALF_UP rounding turned into FLOOR (a
     mutant of one primitive call): the equality check above must see it."""

@@ -363,10 +363,16 @@ ACCEPTED_EXTREMES = [
 ]
 
 
+#: the extremes the compiled engine is also run on (its int64 arithmetic at the 63-bit budget
+#: and a code of negative F), compared with the reference; each one costs a kernel build
+COMPILED_EXTREMES = ("v_pi_sum 63 bits", "pole_pairs code of negative F")
+
+
 @pytest.mark.parametrize("name,pattern,repl", ACCEPTED_EXTREMES, ids=[a[0] for a in ACCEPTED_EXTREMES])
 def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
     """What the loader accepts the bit-true firmware runs (position and velocity), with finite
-    signals (the C and the VHDL of these specs were checked equal to the model by hand: sil and
+    signals, on the numpy reference; at two extremes the compiled engine equals it on every
+    signal (the C and the VHDL of these specs were checked equal to the model by hand: sil and
     cosim need the spec's generated files in the tree)."""
     from firmware_model.sim import modes, scenario
 
@@ -375,8 +381,14 @@ def test_a_spec_gen_accepts_runs_in_fixed_mode(name, pattern, repl, tmp_path):
     sp = load(spec)
     for text in (SHORT, SHORT.replace("[reference]\n", '[reference]\nkind = "position"\n')):
         (tmp_path / "s.toml").write_text(text)
-        tr = modes.run(sp, scenario.load(tmp_path / "s.toml"), "rcsmc", mode="fixed")
+        sc = scenario.load(tmp_path / "s.toml")
+        tr = modes.run(sp, sc, "rcsmc", mode="fixed", engine="numpy")
         assert all(np.isfinite(tr[n]).all() for n in ("omega", "i_q", "iq_ref", "theta"))
+        if name in COMPILED_EXTREMES:
+            tc = modes.run(sp, sc, "rcsmc", mode="fixed", engine="compiled")
+            assert tc.signals.keys() == tr.signals.keys()
+            for k in tr.signals:
+                assert np.array_equal(tc[k], tr[k]), (name, k)
 
 
 def test_the_velocity_loop_at_20_khz_is_a_spec_choice(tmp_path):

@@ -133,12 +133,27 @@ def binop(op: str, a: Value, b: Value) -> Sym:
             if op in ("right_shift", "left_shift", "remainder"):
                 raise TraceError(f"{op} of a float")
             return prog.emit(f"{ea} {_ARITH[op]} {eb}", "f")
+        if op in ("right_shift", "left_shift"):
+            return _shift(prog, op, _as_int(ea, ka), _as_int(eb, kb), b)
         return prog.emit(f"{_as_int(ea, ka)} {_ARITH[op]} {_as_int(eb, kb)}", "i")
     if op in ("maximum", "minimum"):
         fn = "max" if op == "maximum" else "min"
         kind = "f" if "f" in (ka, kb) else "i"
         return prog.emit(f"{fn}({_as_int(ea, ka)}, {_as_int(eb, kb)})", kind)
     raise TraceError(f"numpy {op} is not traced")
+
+
+def _shift(prog: Program, op: str, ea: str, eb: str, count: Value) -> Sym:
+    """numpy's int64 shift, whose count may reach 64 or more (a wide format's rounding shifts
+    by I + F): numpy then gives the sign (right) or 0 (left), where LLVM's shift is undefined."""
+    if isinstance(count, Sym):
+        if op == "right_shift":
+            return prog.emit(f"{ea} >> min({eb}, 63)", "i")
+        return prog.emit(f"({ea} << {eb}) if {eb} < 64 else 0", "i")
+    n = int(count)
+    if op == "right_shift":
+        return prog.emit(f"{ea} >> {min(n, 63)}", "i")
+    return prog.emit(f"{ea} << {n}" if n < 64 else "0", "i")
 
 
 def unop(op: str, a: Sym) -> Sym | tuple[Sym, Sym]:
