@@ -140,18 +140,8 @@ class Build:
 
 
 def plant_include_dir(params) -> Path:
-    """The folder of ``mc_plant_ideal_params.h`` for ``params`` (written once per content)."""
-    text = plant_header(params)
-    import hashlib
-
-    d = gcc.build_dir() / "qemu-m3-gen" / hashlib.sha256(text.encode()).hexdigest()[:16]
-    f = d / "mc_plant_ideal_params.h"
-    if not f.exists():
-        d.mkdir(parents=True, exist_ok=True)
-        tmp = f.with_name(f".{f.name}.{os.getpid()}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, f)
-    return d
+    """The folder of ``mc_plant_ideal_params.h`` for ``params`` (gcc.header_dir)."""
+    return gcc.header_dir({"mc_plant_ideal_params.h": plant_header(params)}, "qemu-m3-gen")
 
 
 def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_flags=()) -> Build:

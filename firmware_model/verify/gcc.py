@@ -207,19 +207,12 @@ def build_exe(
     return _build("exe", sources, name, include_dirs, extra_flags, sanitize, cc, deps, include_root)
 
 
-def generated_include(headers: dict[str, str]) -> Path:
-    """A copy of dsp_c/include with the generated ``headers`` (name -> text: another system's
-    mc_params.h and mc_axes.h) in place of the committed ones, in a directory of the build cache
-    named by the content's sha256, written once: a build given it as ``include_root`` compiles
-    that system's firmware and leaves the committed headers alone (the headers include their
-    neighbours by ``"..."``, so the whole directory is the unit)."""
-    files = {h.name: h.read_text(encoding="utf-8") for h in sorted(INCLUDE.glob("*.h"))}
-    unknown = set(headers) - set(files)
-    if unknown:
-        raise ValueError(f"generated headers {sorted(unknown)} are not headers of {INCLUDE}")
-    files.update(headers)
+def header_dir(files: dict[str, str], prefix: str) -> Path:
+    """A directory of the build cache holding ``files`` (name -> text), named ``prefix`` and the
+    content's sha256 and written once (a ``.complete`` marker last, so a reader never sees part
+    of it): generated headers that a build puts on its include path."""
     digest = hashlib.sha256("\0".join(f"{k}\0{v}" for k, v in sorted(files.items())).encode()).hexdigest()[:16]
-    d = build_dir() / f"include-{digest}"
+    d = build_dir() / f"{prefix}-{digest}"
     if not (d / ".complete").exists():
         d.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():
@@ -228,6 +221,20 @@ def generated_include(headers: dict[str, str]) -> Path:
             os.replace(tmp, d / name)
         (d / ".complete").touch()
     return d
+
+
+def generated_include(headers: dict[str, str]) -> Path:
+    """A copy of dsp_c/include with the generated ``headers`` (name -> text: another system's
+    mc_params.h and mc_axes.h) in place of the committed ones (:func:`header_dir`): a build
+    given it as ``include_root`` compiles that system's firmware and leaves the committed
+    headers alone (the headers include their neighbours by ``"..."``, so the whole directory is
+    the unit)."""
+    files = {h.name: h.read_text(encoding="utf-8") for h in sorted(INCLUDE.glob("*.h"))}
+    unknown = set(headers) - set(files)
+    if unknown:
+        raise ValueError(f"generated headers {sorted(unknown)} are not headers of {INCLUDE}")
+    files.update(headers)
+    return header_dir(files, "include")
 
 
 # --- mc_fix: arrays in, arrays out --------------------------------------------
