@@ -5,7 +5,9 @@ one's ratio to serial; the traces of every executor are checked equal to serial'
     python bench/bench_run.py [--workers 2] [--batch 64] [--modes float,fixed] [--no-dask]
 
 Studies: the paper's nine runs (one drive each) and a ``--batch``-drive Monte Carlo of the
-step scenario (RCSMC and PI, plant spreads), in each of ``--modes``.  The pool and cluster
+step scenario (RCSMC and PI, plant spreads), in each of ``--modes``; the Monte Carlo twice:
+keeping the traces, and keeping each drive's metrics only (``simulate(..., reduce=)``, what
+``hilkit sim paper --batch`` does: a worker then sends back figures, not full-rate traces).  The pool and cluster
 start-up is inside the figure (that is what a user waits for).  The machine is shared: read
 the ratios within one run.
 """
@@ -14,19 +16,26 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import numpy as np
 
 from firmware_model.build import load_spec
 from firmware_model.run import Study, open_executor, simulate
-from firmware_model.run.study import runs_of, scenarios_of
+from firmware_model.run.study import drive_metrics, runs_of, scenarios_of
 from firmware_model.sim import scenario
 
 
 def _same(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(
-        np.array_equal(a[k][n], b[k][n], equal_nan=True) for k in a for n in a[k].signals
-    )
+    if a.keys() != b.keys():
+        return False
+    if all(isinstance(v, list) for v in a.values()):  # per-drive metrics
+        return all(np.array_equal(_table(a[k]), _table(b[k]), equal_nan=True) for k in a)
+    return all(np.array_equal(a[k][n], b[k][n], equal_nan=True) for k in a for n in a[k].signals)
+
+
+def _table(drives: list[dict]) -> np.ndarray:
+    return np.array([[d[m] for m in sorted(d)] for d in drives], dtype=np.float64)
 
 
 def main() -> None:
@@ -39,11 +48,11 @@ def main() -> None:
     sp = load_spec()
     modes = tuple(args.modes.split(","))
     step = scenario.load("step")
+    mc = Study(sp, ((step, "rcsmc"), (step, "pi")), modes, args.batch).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 1)
     studies = {
-        "paper (9 runs x 1 drive)": Study(sp, tuple(runs_of(scenarios_of("paper"), "all")), modes),
-        f"Monte Carlo ({args.batch} drives x 2 runs)": Study(
-            sp, ((step, "rcsmc"), (step, "pi")), modes, args.batch
-        ).with_spread({"rs": 0.3, "j": 0.2, "b": 0.5}, 1),
+        "paper (9 runs x 1 drive)": (Study(sp, tuple(runs_of(scenarios_of("paper"), "all")), modes), None),
+        f"Monte Carlo ({args.batch} drives x 2 runs)": (mc, None),
+        "  the same, metrics only": (mc, partial(drive_metrics, {})),
     }
     executors = ["serial", "process"] + ([] if args.no_dask else ["dask"])
     with open_executor("serial") as ex:  # compile the kernels once, outside the figures
@@ -56,12 +65,12 @@ def main() -> None:
         + " ".join(f"{e + '/serial':>15s}" for e in executors[1:])
         + "  equal"
     )
-    for name, study in studies.items():
+    for name, (study, reduce) in studies.items():
         walls, ref, equal = {}, None, True
         for e in executors:
             t0 = time.perf_counter()
             with open_executor(e, args.workers if e != "serial" else None) as ex:
-                out = simulate(study, ex)
+                out = simulate(study, ex, reduce=reduce)
             walls[e] = time.perf_counter() - t0
             if ref is None:
                 ref = out

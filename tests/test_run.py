@@ -82,6 +82,30 @@ def test_split_batch_equals_whole():
     _assert_same(whole, simulate(study, Split(), parts=3))
 
 
+def test_a_reduce_runs_in_the_worker_and_joins_the_parts_in_drive_order():
+    """simulate(..., reduce=drive_metrics): the per-drive metrics of a batch cut in three parts,
+    computed where each part ran (a process pool), equal the metrics of the whole batch's
+    trace, drive by drive; what the pool sends back is the list, not a trace."""
+    from functools import partial
+
+    from firmware_model.analysis.experiments import batch_metrics
+    from firmware_model.run.study import drive_metrics
+
+    study = _montecarlo(modes=("fixed",), batch=5)
+    with open_executor("serial") as ex:
+        whole = simulate(study, ex)
+    with open_executor("process", workers=2) as ex:
+        per = simulate(study, ex, parts=3, reduce=partial(drive_metrics, {}))
+    assert per.keys() == whole.keys()
+    for (name, c, mode), tr in whole.items():
+        got = per[(name, c, mode)]
+        assert isinstance(got, list) and len(got) == 5
+        want = batch_metrics(name, tr, study.runs[0][0])
+        assert got == want, (name, c)
+    # the drives differ, so a part joined out of order could not pass
+    assert len({d["overshoot_pct"] for d in per[("step", "rcsmc", "fixed")]}) > 1
+
+
 def _die_once(marker: str) -> int:
     if not os.path.exists(marker):
         Path(marker).write_text("died")

@@ -353,7 +353,8 @@ def monte_carlo(
     ({"rs"|"j"|"b": relative half-width}, ``seed``): drive k is the same plant for the three
     controllers.  Per metric: each controller's mean, min and max over the drives, and the
     fraction of drives in which RCSMC < CSMC < PI holds.  Writes ``montecarlo.json`` and
-    ``montecarlo.md``; ``run(scenario, controller) -> Trace`` runs the batch."""
+    ``montecarlo.md``; ``run(scenario, controller)`` gives the batch's per-drive metrics
+    (:func:`batch_metrics`)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     res: dict = {}
@@ -362,7 +363,7 @@ def monte_carlo(
         spread_kw: dict[str, Any] = {f"{k}_spread": float(v) for k, v in spreads.items()}
         sc = dataclasses.replace(scen.load(s), spread_seed=seed, **spread_kw)
         scales = {k: v.tolist() for k, v in sc.plant_scales(batch).items()}
-        per = {c: batch_metrics(s, run(sc, c), sc) for c in CONTROLLERS}
+        per = {c: run(sc, c) for c in CONTROLLERS}
         res[s] = {}
         for m in PAPER[s]["rcsmc"]:
             v = {c: np.array([d[m] for d in per[c]]) for c in CONTROLLERS}

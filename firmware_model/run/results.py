@@ -21,13 +21,14 @@ import json
 import platform
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from firmware_model import __version__
 from firmware_model.analysis import experiments
 from firmware_model.build import accept, build_hash
-from firmware_model.run.study import Study, simulate
+from firmware_model.run.study import Study, drive_metrics, simulate
 
 __all__ = ["MANIFEST", "run_study"]
 
@@ -50,7 +51,9 @@ def run_study(
     draw of a Monte Carlo batch).  Returns the manifest."""
     out = Path(out)
     t0 = time.perf_counter()
-    traces = simulate(study, executor, progress)
+    montecarlo = paper and study.batch > 1
+    # a Monte Carlo keeps its drives' metrics, computed where each part ran
+    traces = simulate(study, executor, progress, reduce=partial(drive_metrics, {}) if montecarlo else None)
     outputs = []
 
     def wrote(line: str) -> None:
@@ -61,7 +64,7 @@ def run_study(
     for mode in modes:
         d = out if len(modes) == 1 else out / mode
         run = (lambda m: lambda sc, c: traces[(sc.name, c, m)])(mode)
-        if paper and study.batch > 1:
+        if montecarlo:
             experiments.monte_carlo(run, d, study.batch, spreads or {}, seed, log=log)
             wrote(f"wrote {d}/montecarlo.json, {d}/montecarlo.md")
         elif paper:

@@ -110,8 +110,14 @@ class Study:
         return dataclasses.replace(self, runs=runs)
 
 
-def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
-    """The trace of one float, fixed or sil job (what a worker runs)."""
+def run_job(study: Study, job: Job, progress: bool = False, reduce=None) -> Any:
+    """The trace of one float, fixed or sil job (what a worker runs), or ``reduce(job, trace)``
+    (see :func:`simulate`)."""
+    tr = _trace_of(study, job, progress)
+    return tr if reduce is None else reduce(job, tr)
+
+
+def _trace_of(study: Study, job: Job, progress: bool) -> Trace:
     if job.mode == "float":
         gains = Gains.of(study.spec, printed=study.gains == "paper")
         return modes.run(
@@ -138,21 +144,24 @@ def run_job(study: Study, job: Job, progress: bool = False) -> Trace:
 
 
 def simulate(
-    study: Study, executor, progress: bool = False, parts: int | None = None
-) -> dict[tuple[str, str, str], Trace]:
+    study: Study, executor, progress: bool = False, parts: int | None = None, reduce=None
+) -> dict[tuple[str, str, str], Any]:
     """Every run of ``study``: (scenario, controller, mode) -> its trace, the parts of a batch
     put back together (:meth:`Trace.concat`).  ``executor`` (:mod:`.executors`) runs the float,
     fixed and sil jobs; the cosim jobs run in one GHDL build here.  ``parts``: cut each batch
-    into that many (default :meth:`Study.parts_for` the executor's workers)."""
+    into that many (default :meth:`Study.parts_for` the executor's workers).
+
+    ``reduce(job, trace) -> list`` (picklable: a module function or a partial of one), when
+    given, runs where the job ran and replaces its trace, one item per drive of the part
+    (per-drive metrics): the parts' lists are joined in drive order.  A worker then sends back
+    its drives' figures, not their full-rate traces, so a Monte Carlo scales with workers."""
     jobs = study.jobs(parts or study.parts_for(executor.workers))
     ghdl = [j for j in jobs if j.mode == "cosim"]
     rest = [j for j in jobs if j.mode != "cosim"]
-    pieces: dict[tuple[str, str, str], list[Trace]] = {}
+    pieces: dict[tuple[str, str, str], list] = {}
     runner = executor if len(rest) > 1 else SERIAL  # one job: no worker to start for it
-    for job, tr in zip(
-        rest,
-        runner.map(run_job, [(study, j, progress and runner.workers == 1) for j in rest], [j.describe() for j in rest]),
-    ):
+    args = [(study, j, progress and runner.workers == 1, reduce) for j in rest]
+    for job, tr in zip(rest, runner.map(run_job, args, [j.describe() for j in rest])):
         pieces.setdefault(job.run, []).append(tr)
     if ghdl:
         from firmware_model.sim.cosim_ghdl import run_cosim
@@ -160,5 +169,16 @@ def simulate(
         for job, tr in zip(
             ghdl, run_cosim(study.spec, [(j.scenario, j.controller) for j in ghdl], accept(study.spec), study.dsp)
         ):
-            pieces.setdefault(job.run, []).append(tr)
+            pieces.setdefault(job.run, []).append(tr if reduce is None else reduce(job, tr))
+    if reduce is not None:
+        return {run: [item for p in ps for item in p] for run, ps in pieces.items()}
     return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in pieces.items()}
+
+
+def drive_metrics(families: dict[str, str], job: Job, tr: Trace) -> list[dict[str, float]]:
+    """A ``reduce`` for :func:`simulate`: the paper's metrics of every drive of the part, the
+    metric family of each scenario name from ``families`` (a scenario of the paper's: its name)."""
+    from firmware_model.analysis.experiments import batch_metrics
+
+    name = job.scenario.name
+    return batch_metrics(families.get(name, name), tr, job.scenario)

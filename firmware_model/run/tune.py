@@ -37,13 +37,14 @@ import dataclasses
 import json
 import math
 import re
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from firmware_model.analysis import check
-from firmware_model.analysis.experiments import PAPER, PAPER_LOAD_T_S, metrics, wilson
+from firmware_model.analysis.experiments import PAPER, PAPER_LOAD_T_S, wilson
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
 from firmware_model.inputs import InputError
@@ -51,7 +52,7 @@ from firmware_model.sim import scenario as scen
 from firmware_model.sim.scenario import CONTROLLERS
 from firmware_model.spec.schema import ESO_INPUTS, Spec, SpecError
 
-from .study import Study, simulate
+from .study import Study, drive_metrics, simulate
 
 #: the paper's seven metrics by experiment (the ranked ones)
 METRICS = {s: tuple(PAPER[s]["pi"]) for s in ("step", "load", "noise")}
@@ -198,12 +199,10 @@ def evaluate(spec: Spec, controller: str, plants: PlantSet, executor) -> dict[st
     from one float study through the run layer's ``executor``."""
     runs = plants.scenarios()
     study = Study(spec=spec, runs=tuple((sc, controller) for _, sc in runs), batch=plants.drives)
-    traces = simulate(study, executor)
+    per = simulate(study, executor, reduce=partial(drive_metrics, {sc.name: family for family, sc in runs}))
     vals: dict[str, list[float]] = {m: [] for ms in METRICS.values() for m in ms}
     for family, sc in runs:
-        tr = traces[(sc.name, controller, "float")]
-        for b in range(plants.drives):
-            ms = metrics(family, tr.drive(b) if plants.drives > 1 else tr, sc)
+        for ms in per[(sc.name, controller, "float")]:
             for m in METRICS[family]:
                 vals[m].append(ms[m])
     return {m: np.array(v, dtype=np.float64) for m, v in vals.items()}
