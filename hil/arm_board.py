@@ -16,10 +16,22 @@ with the gravity hold, ``motion_start``'s ``hold``); from then on the plant runs
 ``run_arm`` runs it from its start -- at rest at the pose, the motor currents the gravity
 torque's, every FPGA from reset.  A stop of any axis engages them again at the pose reached.
 The power-on pose is the scenario's first vertex (the cuboid's A).
+
+Engines (``engine=``).  ``compiled`` (the default): while the brakes are released the board's
+firmware and this plant run as one kernel, the loop of ``hilkit sim manipulator --mode sil``
+(:mod:`firmware_model.sim.compiled_arm`, traced from the same FPGA and plant models), with the
+board's own ``mc_fw_t`` called through ``mc_fw_emu_board_period_axes`` (the firmware keeps the
+set-points its requests gave it); one kernel call per position period, the pinocchio dynamics
+between calls.  ``numpy``: the models stepped from Python per period (the reference, ~100x
+slower).  Both give the same board, word for word (tests/test_hil_arm_bench.py): a board takes
+requests only between :meth:`~hil.emulator.EmulatedBoard.run` calls, and the brakes change only
+by a request (a motion start or stop), so the brakes are checked once per run and a run's
+periods need no link in between.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import TYPE_CHECKING
 
@@ -34,7 +46,13 @@ if TYPE_CHECKING:
 class ArmFpgaPlant:
     """The arm behind its FPGAs, held by brakes while an axis is off (module doc)."""
 
-    def __init__(self, system, sc=None):
+    ENGINES = ("compiled", "numpy")
+
+    def __init__(self, system, sc=None, engine: str = "compiled"):
+        if engine not in self.ENGINES:
+            raise ValueError(f"engine {engine!r} (known: {', '.join(self.ENGINES)})")
+        self.engine = engine
+        self._loop = None  # the compiled loop and its window, built at the first released run
         sc = sc or trajectory.load(trajectory.BUILTIN)
         r = arm_loop.loop_rates(system.drive)
         # one position period of the path: its first vertex, the power-on pose
@@ -61,6 +79,8 @@ class ArmFpgaPlant:
         """Held at rest at ``theta_rad``: the plant at its start, the FPGAs in reset, the
         registers a reset FPGA reads first there."""
         self.arm.start(theta_rad, self.hold_current(theta_rad))
+        self.arm.duty = np.full((self.nax, 3), 0.5)  # the inverters off, as a run's start has them
+        self.st = None  # the compiled loop's state: made at the release (its first run)
         self.n = 0
         self.iq_next = np.zeros(self.nax, np.int64)
         self.states = [top.reset(len(axes)) for top, axes in self.fpgas]
@@ -90,7 +110,64 @@ class ArmFpgaPlant:
 
     def codes(self) -> tuple[np.ndarray, np.ndarray]:
         """The FPGAs' (position, omega) registers as the DSP reads them now."""
+        if self.st is not None:
+            fo, (kp, kw) = self.st["FO"], self._loop["ports"]
+            return fo[:, kp].copy(), fo[:, kw].copy()
         return self.out["position"].copy(), self.out["omega"].copy()
+
+    def run_firmware(self, board, n: int) -> bool:
+        """``n`` velocity periods of ``board``'s firmware with this plant in one compiled loop
+        (module doc); False, nothing run, unless the brakes are released and the engine is
+        compiled (the board then steps the periods itself: :meth:`measure`, :meth:`step`)."""
+        if self.engine != "compiled" or not self.released:
+            return False
+        lp = self._loop or self._compiled(board)
+        loop, win, ref = lp["loop"], lp["win"], lp["ref"]
+        if self.st is None:  # the release: the FPGAs from reset, the firmware's hold as iq_ref
+            self.st = loop.start(lp["view"], self.nax, entry="mc_fw_emu_board_period_axes")
+        st, arm = self.st, self.arm
+        gear, _, _, th, v, tau_d, minv, h = arm.cpl
+        left = n * self.vel_div
+        while left:
+            n0 = self.n % self.pos_div
+            if n0 == 0:
+                arm._dyn(th, v, minv, h)  # the arm's M^-1 and C q' + g, every position period
+            m = min(left, self.pos_div - n0)  # whole velocity periods (pos_div, n0: multiples)
+            st["d"][3] = board.k - n0 // self.vel_div  # the kernel's clock: period n0 is board.k's
+            loop.run(st, arm, ref, n0, n0 + m, lp["w_fmt"], win)
+            self.n += m
+            board.k += m // self.vel_div
+            left -= m
+        board.iq_ref_code = int(st["IQN"][0])
+        return True
+
+    def _compiled(self, board) -> dict:
+        """The compiled loop of sil (``arm_loop_of``: one per process) bound to ``board``'s
+        firmware instance, and its scratch arrays."""
+        from firmware_model.fpga.mc_current_loop import mc_current_loop
+        from firmware_model.sim.compiled_arm import arm_loop_of
+        from firmware_model.sim.firmware import DspFirmwareAxesC
+
+        view = DspFirmwareAxesC(self.run.build, lib=board.lib)
+        view.h = ctypes.cast(board.h, ctypes.c_void_p).value  # a view of the board's mc_fw_t
+        p0 = self.run.params[0]
+        loop = arm_loop_of(p0, view, self.run.rates)
+        ports = [p for p, _ in mc_current_loop.OUTPUTS]
+        nax, pd, nrec = self.nax, self.pos_div, len(loop.kernel.records)
+        self._loop = {
+            "loop": loop,
+            "view": view,
+            "ports": (ports.index("position"), ports.index("omega")),
+            "w_fmt": p0.signals["omega"].fmt,
+            "ref": np.zeros((pd, nax), np.int64),  # not read: the board's set-points are its own
+            "win": {
+                "REC": np.zeros((nax, pd, nrec), np.int64),
+                "XS": np.zeros((nax, pd, 4)),
+                "IQREC": np.zeros((nax, pd), np.int64),
+                "VAB": np.zeros((nax, pd, 2)),
+            },
+        }
+        return self._loop
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         if self.released:
@@ -125,16 +202,16 @@ class ArmFpgaPlant:
         return np.floor(self.theta_rad / (2 * math.pi))
 
 
-def arm_board(system, sc=None, node: int | None = None, flash=None):
+def arm_board(system, sc=None, node: int | None = None, flash=None, engine: str = "compiled"):
     """An :class:`~hil.emulator.EmulatedBoard` of ``system``'s axes (its build's firmware) with
-    the arm (:class:`ArmFpgaPlant`) as its plant."""
+    the arm (:class:`ArmFpgaPlant`, run by ``engine``) as its plant."""
     from firmware_model.build.axes import system_build
     from firmware_model.sim.firmware import axes_lib
 
     from .emulator import EmulatedBoard
 
     sb = system_build(system)
-    return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc))
+    return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc, engine))
 
 
 def system_of(path) -> System | None:

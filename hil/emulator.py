@@ -286,8 +286,9 @@ class EmulatedBoard:
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
         (see the module doc), or a plant object of the board's axes (``measure() -> (theta[N],
         omega[N])``, ``step(iq_ref[N])``, ``power_cut()``, ``codes()``, and optionally
-        ``brake(moving[N], iq_refs)`` called before each period with the axes whose motion runs
-        and a function giving the firmware's iq_ref words now:
+        ``brake(moving[N], iq_refs)`` called before each run with the axes whose motion runs
+        and a function giving the firmware's iq_ref words now, and ``run_firmware(board, n)``
+        that may run the run's periods itself (True):
         :class:`hil.arm_board.ArmFpgaPlant`).  ``xcp_base``: the XCP address of the firmware instance, the
         A2L's (:func:`~firmware_model.sim.firmware.board_symbol_address` of the board image);
         0: XCP addresses are offsets into ``mc_fw_t``.  ``xcp_epk``: the XCP address of the EPK
@@ -396,10 +397,13 @@ class EmulatedBoard:
         """:meth:`run` of a board of several axes: one mc_fw_control_step of every axis per period."""
         lib, h, plant, iq = self.lib, self.h, self.plant, self._iq
         brake = getattr(plant, "brake", None)
+        run_firmware = getattr(plant, "run_firmware", None)
         with self.lock:
+            if brake is not None:  # a motion changes only by a request, taken between runs: once a run
+                brake(self.moving(), self.iq_refs)
+            if run_firmware is not None and run_firmware(self, n):  # the plant ran them (compiled)
+                return
             for _ in range(n):
-                if brake is not None:
-                    brake(self.moving(), self.iq_refs)
                 th, w = plant.measure()
                 th, w = np.ascontiguousarray(th, np.int64), np.ascontiguousarray(w, np.int64)
                 lib.mc_fw_emu_step_axes(h, self.t_us, th.ctypes.data, w.ctypes.data, iq.ctypes.data)

@@ -397,10 +397,12 @@ class Board:
         """A set-point of the running motion of ``axis`` (codes; no loop reset)."""
         self.request("motion_set", axis=axis, theta_ref=int(theta_ref), omega_ref=int(omega_ref))
 
-    def set_points(self, refs) -> None:
+    def set_points(self, refs) -> int:
         """Set-points of every axis in one period (``refs[a]``: theta_ref or omega_ref codes by
-        axis a's motion; one per axis of the board)."""
-        self.request("motion_set_axes", refs=[int(x) for x in refs])
+        axis a's motion; one per axis of the board); returns the board time (us) they took
+        effect at: the control period they first act in."""
+        r = self.request("motion_set_axes", refs=[int(x) for x in refs])
+        return r["t_us_lo"] | (r["t_us_hi"] << 32)
 
     def arm(
         self,

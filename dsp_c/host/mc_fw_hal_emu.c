@@ -172,6 +172,9 @@ void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_r
                            const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
                            uint32_t max_words);
 uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words);
+void mc_fw_emu_board_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
+                                 const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
+                                 uint32_t max_words);
 void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out);
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
                       int64_t *iq_ref);
@@ -468,6 +471,18 @@ void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_r
     for (a = 0; a < MC_AXES; a++) {
         (void)mc_fw_set_reference(&e->fw, a, theta_ref[a], omega_ref[a]);
     }
+    mc_fw_emu_step_axes(e, t_us, theta, omega, iq_ref);
+    (void)mc_fw_emu_loop_state_axes(e, words, max_words);
+}
+
+/* mc_fw_emu_period_axes of a board: its set-points are the ones its requests gave it, so
+ * theta_ref / omega_ref are not applied (the same signature: one compiled loop calls either) */
+void mc_fw_emu_board_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
+                                 const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
+                                 uint32_t max_words)
+{
+    (void)theta_ref;
+    (void)omega_ref;
     mc_fw_emu_step_axes(e, t_us, theta, omega, iq_ref);
     (void)mc_fw_emu_loop_state_axes(e, words, max_words);
 }

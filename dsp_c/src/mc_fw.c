@@ -604,8 +604,10 @@ static uint32_t mc_fw_cmd_motion_start_axes(mc_fw_t *fw, const mc_proto_byte_t *
 
 /* every axis's set-point in the same period (one request: a coordinated move's axes do not
  * drift apart by the requests' spacing); every axis checked before any is changed */
-static uint32_t mc_fw_cmd_motion_set_axes(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, uint32_t *err)
+static uint32_t mc_fw_cmd_motion_set_axes(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
+                                          uint32_t *err)
 {
+    uint64_t t = mc_fw_hal_time_us(fw->hal);
     uint32_t a;
     if (qn != MC_PROTO_MOTION_SET_AXES_REQ_SIZE + 8u * MC_AXES) {
         *err = MC_PROTO_ERR_BAD_LENGTH;
@@ -630,7 +632,9 @@ static uint32_t mc_fw_cmd_motion_set_axes(mc_fw_t *fw, const mc_proto_byte_t *q,
         int32_t pos = ax->motion == MC_FW_MODE_POSITION + 1u;
         (void)mc_fw_set_reference(fw, a, pos ? v : ax->theta_ref, pos ? ax->omega_ref : v);
     }
-    return 0;
+    mc_proto_put_u32(p + MC_PROTO_MOTION_SET_AXES_RSP_T_US_LO, (uint32_t)(t & 0xFFFFFFFFu));
+    mc_proto_put_u32(p + MC_PROTO_MOTION_SET_AXES_RSP_T_US_HI, (uint32_t)(t >> 32));
+    return MC_PROTO_MOTION_SET_AXES_RSP_SIZE;
 }
 
 static uint32_t mc_fw_cmd_capture_arm(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,
@@ -856,7 +860,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
         len = mc_fw_cmd_motion_start_axes(fw, q, qn, &err);
         break;
     case MC_PROTO_CMD_MOTION_SET_AXES:
-        len = mc_fw_cmd_motion_set_axes(fw, q, qn, &err);
+        len = mc_fw_cmd_motion_set_axes(fw, q, qn, p, &err);
         break;
     case MC_PROTO_CMD_CAPTURE_ARM:
         len = mc_fw_cmd_capture_arm(fw, q, qn, p, &err);

@@ -277,9 +277,10 @@ class CompiledArm:
         self._fn = load_kernel(self.kernel.source)
         self.fpga = fpga
 
-    def start(self, dsp: Any, nax: int) -> dict:
+    def start(self, dsp: Any, nax: int, entry: str = "mc_fw_emu_period_axes") -> dict:
         """The kernel's state arrays: the FPGA tops at reset, the DSP's state now (the model's
-        leaves; the C keeps its own in its mc_fw_t)."""
+        leaves; the C keeps its own in its mc_fw_t).  ``entry``: the C's period function (its
+        signature; mc_fw_emu_board_period_axes: a board's, which keeps its own set-points)."""
         k = self.kernel
         f_state = full_reset(self.fpga, k.fpga_layout, nax)
         f_arrays = [np.ascontiguousarray(get(f_state, leaf.path)) for leaf in k.fpga_layout]
@@ -293,7 +294,7 @@ class CompiledArm:
             "IQN": iq.copy(),
         }
         if k.dsp_args == list(C_ARGS):
-            addr = ctypes.cast(dsp.lib.mc_fw_emu_period_axes, ctypes.c_void_p).value
+            addr = ctypes.cast(getattr(dsp.lib, entry), ctypes.c_void_p).value
             st["d"] = [dsp.h, addr, k.n_dw, dsp.k, dsp.sample_hz]
             st["SET"] = np.zeros(nax, np.int64)
         else:
