@@ -190,6 +190,11 @@ class _Run:
         assert self.h is not None, "the link is not open"
         return self.h
 
+    def check_ident(self, ident: dict) -> None:
+        """What the board runs after a reset into a flashed image must still fit the bench file
+        (:func:`_reset_into`; an arm bench checks its axes and build)."""
+        check_board(self.bench, ident)
+
     def end(self, error: str, *checks: Check) -> None:
         """End the run early as failed (exit 1): ``error`` in its summary, ``checks`` with the others."""
         self.checks += checks
@@ -235,7 +240,7 @@ def _identify(c: _Run) -> None:
 
 
 def _flash_image(c: _Run) -> None:
-    c.summary["flash"] = _flash(c)
+    c.summary["flash"] = flash_step(c)
 
 
 def _write_params(c: _Run) -> None:
@@ -471,7 +476,7 @@ def _stage(bench: Bench, quiet: bool, force_flash: bool) -> _Run:
     return _Run(bench, prog, force_flash, tmp, made, summary)
 
 
-def _flash(c: _Run) -> dict:
+def flash_step(c: _Run) -> dict:
     """Flash ``bench.image`` unless the board runs it, or has it committed; then (``reset``,
     the default) restart the board into it and check that it runs it."""
     b, h, prog, img = c.bench, c.host, c.prog, c.bench.image
@@ -523,7 +528,7 @@ def _reset_into(c: _Run, img) -> dict:
             f"not the flashed {img.version_str} ({img.crc32:#010x})"
         )
     try:  # the image now running was checked against the one before it: its sizes may differ
-        check_board(c.bench, ident)
+        c.check_ident(ident)
     except BenchError as e:
         raise flash.FlashError(
             f"the board was flashed and reset, and the image it now runs does not fit the bench "
@@ -567,30 +572,36 @@ def _close(c: _Run) -> None:
         c.close_log()
 
 
-def _board_log(c: _Run) -> None:
+def board_log(h: Board, folder: Path, prog: _Progress) -> None:
     """board-log.txt: the board's event log (its loss must not hide the result)."""
     try:
-        log = c.host.read_log()
-        (c.tmp / "board-log.txt").write_text(
+        log = h.read_log()
+        (folder / "board-log.txt").write_text(
             "".join(f"{e['seq']:6d} {e['t_us'] / 1e6:12.6f} s  {e['text']}\n" for e in log), encoding="utf-8"
         )
     except Exception as e:  # noqa: BLE001 -- the log is a convenience: its loss must not hide the result
-        c.prog.say(f"  board log not read: {e}")
+        prog.say(f"  board log not read: {e}")
+
+
+def decode_bus_log(folder: Path, summary: dict, node: int) -> None:
+    """A CAN run's bus log read through the protocol's DBC (:mod:`hil.dbc`) into
+    bus-can-decoded.txt, named in ``summary``; an RS485 run's is left as it is."""
+    if summary.get("bus_log", "").startswith("bus-can."):
+        from . import dbc
+
+        decoded = dbc.decode_log(folder / summary["bus_log"], dbc.database((node,)))
+        (folder / "bus-can-decoded.txt").write_text("\n".join(decoded) + "\n", encoding="utf-8")
+        summary["bus_decoded"] = "bus-can-decoded.txt"
 
 
 def _finish(c: _Run) -> int:
     """Board log, summary.json, the summary on stdout; the finished folder replaces ``bench.out``."""
     b, summary = c.bench, c.summary
-    _board_log(c)
+    board_log(c.host, c.tmp, c.prog)
     assert c.t is not None  # opened with h by _open_link
     summary["link_stats"] = {**c.host.stats, **c.t.stats}
     _close(c)
-    if summary.get("bus_log", "").startswith("bus-can."):  # the CAN log read through the DBC
-        from . import dbc
-
-        decoded = dbc.decode_log(c.tmp / summary["bus_log"], dbc.database((b.node,)))
-        (c.tmp / "bus-can-decoded.txt").write_text("\n".join(decoded) + "\n", encoding="utf-8")
-        summary["bus_decoded"] = "bus-can-decoded.txt"
+    decode_bus_log(c.tmp, summary, b.node)
     ok = c.error is None and all(x.ok for x in c.checks)
     summary["checks"] = [dataclasses.asdict(x) for x in c.checks]
     summary["error"] = c.error

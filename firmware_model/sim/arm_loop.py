@@ -263,9 +263,12 @@ def run_arm(
     return arm_trace(run, controller, mode, arm, kept, rec_div, {"wall_s": wall, "periods": n_steps, "engine": engine})
 
 
-def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt):
+def _compiled(
+    arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt, keep=None
+):
     """The compiled engine's run: one kernel call per position period; every ``rec_div``-th
-    period's records kept, as the numpy path keeps them."""
+    period's records kept, as the numpy path keeps them (``keep``: those of these PWM periods
+    instead, ascending: a bench's samples of a long run)."""
     from firmware_model.sim.compiled_arm import arm_loop_of
 
     nax, pos_div = arm.x.shape[0], arm.pos_div
@@ -278,7 +281,7 @@ def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_st
         "IQREC": np.zeros((nax, pos_div), np.int64),
         "VAB": np.zeros((nax, pos_div, 2)),
     }
-    keep = np.arange(0, n_steps, rec_div)
+    keep = np.arange(0, n_steps, rec_div) if keep is None else np.asarray(keep, np.int64)
     rec = np.zeros((len(keep), nax, n_rec), np.int64)
     xs, iq, vab = np.zeros((len(keep), nax, 4)), np.zeros((len(keep), nax), np.int64), np.zeros((len(keep), nax, 2))
     gear, _, _, th, v, tau_d, minv, h = arm.cpl

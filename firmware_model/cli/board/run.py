@@ -26,7 +26,7 @@ def cmd_run(args) -> int:
     try:
         if is_arm_bench(args.bench):  # an [arm] section: the manipulator's bench (hil/arm_bench.py)
             bench = load_arm_bench(args.bench, out=args.out)
-            return run_arm_bench(bench, quiet=args.quiet)
+            return run_arm_bench(bench, quiet=args.quiet, force_flash=args.force_flash)
         bench = load_bench(args.bench, out=args.out)
         return run(bench, quiet=args.quiet, force_flash=args.force_flash)
     except BenchError as e:
