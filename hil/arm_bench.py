@@ -90,6 +90,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key(NAME, None, meaning="names the run (default: the file's stem)"),
         "out": Key(NAME, None, meaning="output folder (default: bench-out/NAME)"),
         "spec": Key(NAME, required=True, meaning="the system spec (a [system] section: its axes, its build)"),
+        "plots": Key(BOOL, True, meaning="index.html with a PNG per compared signal (false: compare.json only)"),
     },
     "board": bench_file.SCHEMA["board"],  # the link as a bench file names it
     "image": bench_file.SCHEMA["image"],  # the flash step, as the one-axis bench's
@@ -151,6 +152,7 @@ class ArmBench(bench_file.BoardLink):
     pre: int
     wait_s: float
     limits: dict
+    plots: bool = True
 
     @property
     def axes(self) -> int:
@@ -238,6 +240,7 @@ def load_arm_bench(path: str | Path, out: str | Path | None = None) -> ArmBench:
         pre=int(v["capture.pre"]),
         wait_s=float(v["capture.wait_s"]),
         limits=limits,
+        plots=v["bench.plots"],
     )
 
 
@@ -536,7 +539,11 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
             tr.save(tmp / f"{nm}.csv")
         signals = [f"{c}_j{a + 1}" for a in range(bench.axes) for c in ("theta", "iq_ref")]
         res = compare(model_tr, board_tr, signals=signals, delay=0.0)
-        write_report(res, tmp, "model (arm loop, fixed)", "board")
+        labels = ("model (arm loop, fixed)", "board")
+        if bench.plots:
+            write_report(res, tmp, *labels)
+        else:  # the figures take seconds each on a loaded machine
+            (tmp / "compare.json").write_text(json.dumps(res.to_dict(*labels), indent=2) + "\n", encoding="utf-8")
         mt = res.metrics
         th = max(mt[f"theta_j{a + 1}"].max_abs_err for a in range(bench.axes))
         iq = max(mt[f"iq_ref_j{a + 1}"].max_abs_err for a in range(bench.axes))

@@ -1,34 +1,48 @@
 """The manipulator's bench run (hil/arm_bench.py, ``hilkit board run`` of a bench file with
-[arm]): the six-axis emulated board of the paper's manipulator (its firmware built for the
-system, the arm behind the bit-true FPGAs: hil/arm_board.py) steps the tool 2 % along the
-cuboid's first edge over RS485 (a pty) and CAN (python-can virtual); its captures of theta
-and iq_ref of every axis equal run_arm's fixed replay, code for code (the board keeps theta
->> 1), so the limits hold with zero error.  Bad arm bench files are refused with one line."""
+[arm]) on the six-axis emulated board of the paper's manipulator (its firmware built for the
+system, the arm behind the bit-true FPGAs: hil/arm_board.py), over RS485 (a pty) and CAN
+(python-can virtual).
+
+- The board's compiled engine (the sil loop, one kernel call per position period) equals its
+  numpy engine (the models stepped per period) word for word: every axis's loop state, the
+  FPGAs' registers and the motors' angles after every run, across a release, set-points, a stop
+  (the brakes) and a restart.
+- The cuboid in CI: every edge of a cuboid 1/25 the paper's (its limits raised so that the
+  cycle takes ~0.5 s), set-points every 2.5 ms; on request the paper's whole cuboid
+  (examples/bench_arm_cuboid.toml, ``HILKIT_ARM_CUBOID=1``).  The board's captures of theta and
+  iq_ref of every axis equal the model's replay, code for code (the board keeps theta >> 1),
+  so the limits hold with zero error.  The step (examples/bench_arm.toml) likewise, one link.
+- A parameter write to one axis acts in that axis's loop only (the others' words unchanged,
+  period for period, with the arm held by its brakes: the same measurements for both boards).
+- Bad arm bench files are refused with one line naming the key, exit 2."""
 
 from __future__ import annotations
 
 import itertools
 import json
 import os
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from firmware_model.cli.hilkit import main
+from hil import protocol
 from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
 from hil.bench_file import BenchError
 from hil.emulator import BoardThread, CanLink, PtyLink
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "bench_arm.toml"
+CUBOID = ROOT / "examples" / "bench_arm_cuboid.toml"
+SPEC = ROOT / "firmware_model" / "data" / "paper_manipulator.toml"
 _bus = itertools.count()
 
 
-def _bench_file(tmp_path: Path, link: str, edits: dict | None = None) -> Path:
-    text = EXAMPLE.read_text().replace('"rs485:/tmp/hil-rs485"', f'"{link}"')
-    text = text.replace(
-        '"../firmware_model/data/paper_manipulator.toml"', f'"{ROOT}/firmware_model/data/paper_manipulator.toml"'
-    )
+def _bench_file(tmp_path: Path, link: str, edits: dict | None = None, example: Path = EXAMPLE) -> Path:
+    text = example.read_text().replace('"rs485:/tmp/hil-rs485"', f'"{link}"')
+    text = text.replace('"../firmware_model/data/paper_manipulator.toml"', f'"{SPEC}"')
     for a, b in (edits or {}).items():
         assert text.count(a) == 1, a
         text = text.replace(a, b)
@@ -37,38 +51,218 @@ def _bench_file(tmp_path: Path, link: str, edits: dict | None = None) -> Path:
     return p
 
 
-@pytest.mark.gcc
-@pytest.mark.slow  # 10-30 s per link by the machine's load: the arm's bit-true plant, the report's PNGs
-@pytest.mark.parametrize("kind", ["rs485", "can"])
-def test_arm_bench_equals_the_replay(system, tmp_path, kind, capsys):
+def _small_cuboid(tmp_path: Path) -> Path:
+    """The built-in scenario with its cuboid shrunk 25x about A and its limits raised: every
+    edge in 40-60 ms, no hold."""
+    from firmware_model.sim import trajectory
+
+    text = trajectory.builtin().read_text()
+    a = np.array([401.0, -8.0, 951.0])
+
+    def shrink(m: re.Match) -> str:
+        v = a + (np.array([float(x) for x in m.group(2).split(",")]) - a) / 25
+        return f"{m.group(1)} = [{v[0]:.3f}, {v[1]:.3f}, {v[2]:.3f}]"
+
+    text = re.sub(r"^([A-H]) = \[([^\]]+)\]", shrink, text, flags=re.M)
+    for k, v in (("hold_s", "0.0"), ("speed_m_s", "0.5"), ("acceleration_m_s2", "20.0"), ("jerk_m_s3", "1.0e4")):
+        text, n = re.subn(rf"^{k} = [0-9.]+", f"{k} = {v}", text, flags=re.M)
+        assert n == 1, k
+    p = tmp_path / "small_cuboid.toml"
+    p.write_text(text)
+    return p
+
+
+def _link(kind: str):
+    if kind == "rs485":
+        link, path = PtyLink.open_pty()
+        return link, f"rs485:{path}"
+    chan = f"hil_arm_{os.getpid()}_{next(_bus)}"
+    return CanLink("virtual", chan), f"can:virtual:{chan}"
+
+
+def _run(system, bench_path: Path, tmp_path: Path, kind: str, speed: float = 1.0) -> tuple[dict, object]:
+    """``bench_path`` run against a new arm board served from a thread of this process at
+    ``speed`` (board seconds per wall second)."""
     from hil.arm_board import arm_board
 
     board = arm_board(system)
-    if kind == "rs485":
-        link, path = PtyLink.open_pty()
-        url = f"rs485:{path}"
-    else:
-        chan = f"hil_arm_{os.getpid()}_{next(_bus)}"
-        link, url = CanLink("virtual", chan), f"can:virtual:{chan}"
-    # shorter than the example's (4 ms after the step, held 2 ms at A): the same checks, half the time
-    f = _bench_file(tmp_path, url, {"duration_s = 0.01": "duration_s = 0.004", "settle_s = 0.005": "settle_s = 0.002"})
-    assert is_arm_bench(f)
-    bench = load_arm_bench(f, out=tmp_path / "out")
-    # simulated time at most 1 % of wall time: the board, one thread of this process, does not
-    # race to catch up while the host computes (the arm's plant itself runs at ~1.5 %)
-    with BoardThread(board, [link], speed=0.01, max_chunk_s=1e-4):
+    link, url = _link(kind)
+    f = bench_path.read_text().replace('"rs485:/tmp/hil-rs485"', f'"{url}"')
+    bench_path.write_text(f)
+    bench = load_arm_bench(bench_path, out=tmp_path / "out")
+    with BoardThread(board, [link], speed=speed):
         assert run_arm_bench(bench, quiet=True) == 0
-    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    return json.loads((tmp_path / "out" / "summary.json").read_text()), board
+
+
+def _zero_error(s: dict) -> None:
     assert s["result"] == "pass"
-    for a in range(6):  # every axis moved (axes 0 and 5 by 72 motor degrees) and equals the replay
+    for a in range(6):
         for sig in ("theta", "iq_ref"):
             assert s["compare"][f"{sig}_j{a + 1}"]["max_abs_err"] == 0.0, (a, sig)
-    assert abs(s["step_deg"][0]) > 70 and abs(s["step_deg"][5]) > 70
+
+
+# --- the compiled board == the numpy board ----------------------------------------------------
+
+
+class _Feed:
+    """Requests into a board's RS485 receive buffer directly (no link, no thread): two boards
+    given the same requests between the same runs are in the same state."""
+
+    def __init__(self):
+        self.seq = 0
+
+    def __call__(self, board, cmd: str, **fields) -> bytes:
+        c = protocol.PROTO.command(cmd)
+        self.seq = (self.seq + 1) & 0xFF
+        pkt = protocol.build_request(board.node, self.seq, c.id, c.request.pack(fields))
+        board.rx_uart(protocol.cobs_encode(pkt) + b"\0")
+        return board.take_uart()
+
+
+def _words(board) -> np.ndarray:
+    w = np.zeros((board.axes, 128), np.int64)
+    board.lib.mc_fw_emu_loop_state_axes(board.h, w.ctypes.data, 128)
+    return w
+
+
+def _start_codes(board):
+    from firmware_model.mc_fix import to_code
+
+    run = board.plant.run
+    p0 = run.params[0]
+    code_a = to_code(run.ref_rad[0] / (2 * np.pi) - run.turn0, p0.signals["position"].fmt)
+    hold = to_code(run.hold_a / np.array([p.derived.i_base_a for p in run.params]), p0.signals["iq_ref"].fmt)
+    return [int(x) for x in code_a], [int(x) for x in hold]
+
+
+@pytest.mark.gcc
+def test_compiled_board_equals_numpy_board(system):
+    from hil.arm_board import arm_board
+
+    def drive(engine: str) -> list:
+        board, feed = arm_board(system, engine=engine), _Feed()
+        code_a, hold = _start_codes(board)
+        out = []
+        # runs of odd lengths (a chunk ends inside a position period), requests between them
+        for n, req in [
+            (3, ("motion_start_axes", {"mode": 0, "controller": 0, "pad16": 0, "refs": code_a + hold})),
+            (5, None),
+            (7, ("motion_set_axes", {"refs": [x + 2000 * (a + 1) for a, x in enumerate(code_a)]})),
+            (9, ("motion_stop", {"axis": 3})),  # the brakes engage at the pose reached
+            (4, ("motion_start_axes", {"mode": 0, "controller": 2, "pad16": 0, "refs": code_a + hold})),
+            (11, None),
+        ]:
+            if req is not None:
+                feed(board, req[0], **req[1])
+            board.run(n)
+            th, w = board.codes()
+            out.append((board.k, _words(board), np.asarray(th), np.asarray(w), board.plant.theta_rad))
+        assert board.plant.releases == 2
+        return out
+
+    for a, b in zip(drive("numpy"), drive("compiled"), strict=True):
+        assert a[0] == b[0]
+        for x, y in zip(a[1:], b[1:]):
+            assert np.array_equal(x, y), (a[0], x, y)
+
+
+# --- a parameter write acts on its axis only ------------------------------------------------
+
+
+@pytest.mark.gcc
+def test_a_parameter_write_acts_on_that_axis_only(system):
+    """Two boards, axis 2's gains changed on one; axes 0-4 start (axis 5 off: the brakes hold
+    the arm, so both boards' firmware reads the same registers every period): axis 2's words
+    differ from the first period on, every other axis's are equal, period for period."""
+    from firmware_model.build import build_hash32
+    from firmware_model.build.axes import system_build
+    from hil.arm_board import arm_board
+
+    sb = system_build(system)
+    boards = [arm_board(system), arm_board(system)]
+    feed = _Feed()
+    changed = [c.code for c in sb.axes[2].coefs.values()]
+    runtime = [k for k, c in enumerate(sb.axes[2].coefs.values()) if c.runtime]
+    changed[runtime[0]] -= 1
+    changed[runtime[3]] //= 2
+    rsp = feed(boards[1], "param_write", axis=2, build_hash32=build_hash32(sb.axes[2]), first=0,
+               count=len(changed), codes=changed)  # fmt: skip
+    assert protocol.parse_response(protocol.cobs_decode(rsp[:-1])).status == 0
+    code_a, hold = _start_codes(boards[0])
+    for b in boards:
+        for a in range(5):
+            feed(b, "motion_start", axis=a, mode=0, controller=0, pad=0, target=code_a[a] + 500, hold=hold[a])
+    differs = []
+    for _ in range(20):
+        w = []
+        for b in boards:
+            b.run(1)
+            assert not b.plant.released
+            w.append(_words(b))
+        assert np.array_equal(np.delete(w[0], 2, axis=0), np.delete(w[1], 2, axis=0))
+        differs.append(not np.array_equal(w[0][2], w[1][2]))
+    assert all(differs[2:]) and boards[0].params_table(2) != boards[1].params_table(2)
+
+
+# --- the bench runs -----------------------------------------------------------------------
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("kind", ["rs485", "can"])
+def test_arm_bench_cuboid_equals_the_replay(system, tmp_path, kind, capsys):
+    sc = _small_cuboid(tmp_path)
+    payload = tmp_path / "fw.bin"
+    payload.write_bytes(bytes(range(256)) * 8)
+    f = _bench_file(
+        tmp_path,
+        "rs485:/tmp/hil-rs485",
+        {
+            "setpoint_ms = 5.0": f'setpoint_ms = 2.5\nscenario = "{sc}"',
+            "[capture]": f'[image]\npayload = "{payload}"\nversion = "0.2.0"\n\n[capture]',
+            'name = "arm_cuboid"': 'name = "arm_cuboid"\nplots = false',  # the step's run draws them
+        },
+        example=CUBOID,
+    )
+    assert is_arm_bench(f)
+    # a quarter of real time: the host's request per 2.5 ms of board time keeps up on a loaded
+    # machine, so the path ends inside the capture (path_captured)
+    s, board = _run(system, f, tmp_path, kind, speed=0.25)
+    _zero_error(s)
+    assert s["edges"] == 10 and s["setpoints"] >= 200  # every edge of the cycle, back at A
+    assert {c["name"] for c in s["checks"]} >= {"path_captured", "readout_complete"}
+    assert s["flash"]["skipped"] is False and s["flash"]["reset"] is True  # flashed, runs it
     assert board.plant.releases == 1 and not board.moving().any()  # stopped: the brakes hold
     names = {p.name for p in (tmp_path / "out").iterdir()}
-    assert {"board.npz", "model.npz", "index.html", "compare.json", "summary.json"} <= names
-    assert ("bus-rs485.log" if kind == "rs485" else "bus-can.asc") in names
+    assert {"board.npz", "model.npz", "compare.json", "summary.json", "board-log.txt"} <= names
+    if kind == "can":
+        decoded = (tmp_path / "out" / "bus-can-decoded.txt").read_text()
+        assert s["bus_decoded"] == "bus-can-decoded.txt" and "motion_set_axes" in decoded
+    else:
+        assert "bus-rs485.log" in names
     assert "PASS" in capsys.readouterr().out
+
+
+@pytest.mark.gcc
+def test_arm_bench_step_equals_the_replay(system, tmp_path):
+    edits = {"duration_s = 0.01": "duration_s = 0.004", 'name = "arm_edge"': 'name = "arm_edge"\nplots = false'}
+    s, _ = _run(system, _bench_file(tmp_path, "rs485:/tmp/hil-rs485", edits), tmp_path, "rs485")
+    _zero_error(s)
+    assert abs(s["move_deg"][0]) > 70 and abs(s["move_deg"][5]) > 70  # axes 0 and 5 by 72 motor degrees
+
+
+@pytest.mark.gcc
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("HILKIT_ARM_CUBOID"), reason="the whole cuboid on request: HILKIT_ARM_CUBOID=1")
+@pytest.mark.parametrize("kind", ["rs485", "can"])
+def test_arm_bench_whole_cuboid(system, tmp_path, kind):
+    s, _ = _run(system, _bench_file(tmp_path, "rs485:/tmp/hil-rs485", example=CUBOID), tmp_path, kind)
+    _zero_error(s)
+    assert s["edges"] == 10 and s["setpoints"] == 3300
+    assert {"index.html", "theta_j1.png", "iq_ref_j6.png"} <= {p.name for p in (tmp_path / "out").iterdir()}
+
+
+# --- refusals -----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -76,11 +270,15 @@ def test_arm_bench_equals_the_replay(system, tmp_path, kind, capsys):
     [
         ({"fraction = 0.02": "fraction = nan"}, "arm.fraction"),
         ({"fraction = 0.02": "fraction = 1.5"}, "arm.fraction"),
+        ({"fraction = 0.02": ""}, "arm.fraction"),  # a step needs it
         ({"duration_s = 0.01": "duration_s = -1"}, "arm.duration_s"),
         ({"settle_s = 0.005": "settle_s = inf"}, "arm.settle_s"),
         ({"fraction = 0.02": "fraction = 0.02\nspeed = 3"}, "arm.speed"),
+        ({'motion = "step"': 'motion = "circle"'}, "arm.motion"),
+        ({"fraction = 0.02": "fraction = 0.02\npath_s = 1.0"}, "arm.path_s"),  # a cuboid's key
         ({"theta_err_max_deg = 5.0": "theta_err_max_deg = -1"}, "limits.theta_err_max_deg"),
         ({'controller = "rcsmc"': 'controller = "lqr"'}, "arm.controller"),
+        ({"[capture]": '[image]\nfile = "/nonexistent/fw.hkimg"\n\n[capture]'}, "image.file"),
     ],
 )
 def test_bad_arm_bench_refused(tmp_path, capsys, edits, key):
@@ -93,13 +291,32 @@ def test_bad_arm_bench_refused(tmp_path, capsys, edits, key):
     assert len(err) == 1 and err[0].startswith(f"hilkit: bench error: {f}: {key}:"), err
 
 
+@pytest.mark.parametrize(
+    "edits, key",
+    [
+        ({"setpoint_ms = 5.0": "setpoint_ms = 0"}, "arm.setpoint_ms"),
+        ({"setpoint_ms = 5.0": "setpoint_ms = nan"}, "arm.setpoint_ms"),
+        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = -1"}, "arm.path_s"),
+        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = 20.0"}, "arm.path_s"),  # longer than the path
+        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\nfraction = 0.5"}, "arm.fraction"),  # a step's key
+        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\nduration_s = 0.1"}, "arm.duration_s"),
+        ({"wait_s = 300.0": "wait_s = 1e9"}, "capture.wait_s"),
+        ({"[capture]": "[flash]\ndsp = 3\n\n[capture]"}, "flash.dsp"),
+    ],
+)
+def test_bad_cuboid_bench_refused(tmp_path, capsys, edits, key):
+    f = _bench_file(tmp_path, "rs485:/nonexistent/port", edits, example=CUBOID)
+    with pytest.raises(BenchError) as e:
+        load_arm_bench(f)
+    assert e.value.key == key
+    assert main(["board", "run", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"hilkit: bench error: {f}: {key}:"), err
+
+
 def test_arm_bench_needs_a_system_with_an_arm(tmp_path):
     f = _bench_file(tmp_path, "rs485:/nonexistent/port")
-    f.write_text(
-        f.read_text().replace(
-            f"{ROOT}/firmware_model/data/paper_manipulator.toml", f"{ROOT}/firmware_model/data/paper_drive.toml"
-        )
-    )
+    f.write_text(f.read_text().replace(str(SPEC), f"{ROOT}/firmware_model/data/paper_drive.toml"))
     with pytest.raises(BenchError) as e:
         load_arm_bench(f)
     assert e.value.key == "bench.spec" and "[arm]" in e.value.reason

@@ -17,7 +17,7 @@ from hil.transport import Link
 from ._common import spec_option, spec_params
 
 PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
-ARM_TEXT = "the arm: six drives coupled through its dynamics behind the bit-true FPGAs, braked while an axis is off"
+ARM_TEXT = "the arm: six drives coupled through its dynamics behind the bit-true FPGAs (the compiled sil loop), braked while an axis is off"
 
 
 def _qemu_rs485(value: str | None) -> int:
@@ -203,8 +203,9 @@ def cmd_emulate(args) -> int:
             f"XCP 0x{xcp['can_id_master_base'] + args.node:03X}/0x{xcp['can_id_slave_base'] + args.node:03X} "
             f"({xcp_where})"
         )
-    # the arm's bit-true plant runs slower than real time: its links are polled every period
-    bt = BoardThread(board, links, speed=args.speed, max_chunk_s=1e-4 if system is not None else 0.005)
+    # the links are polled every 5 ms of board time (the arm's compiled loop runs those 50
+    # periods in one call per position period, ~4x faster than real time)
+    bt = BoardThread(board, links, speed=args.speed, max_chunk_s=0.005)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(
         f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
