@@ -45,8 +45,7 @@ def arm(system):
 @pytest.fixture(params=["rs485", "can"])
 def rig(request, arm):
     link, url = _link(request.param)
-    # one period per pass: the arm's bit-true plant is slower than real time once it moves
-    with BoardThread(arm, [link], speed=1.0, max_chunk_s=1e-4):
+    with BoardThread(arm, [link], speed=1.0):
         with Board(open_transport(url), timeout=0.3, retries=3) as host:
             yield arm, host
 
