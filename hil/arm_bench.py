@@ -423,24 +423,29 @@ def _until(h, t_us: float, deadline: float) -> None:
         time.sleep(min(0.002, (t_us - now) / 4e6))
 
 
-def _stream(h, bench: ArmBench, mv: ArmMove, prog: _Progress) -> list[int]:
-    """The cuboid's set-points, each when due (board time); their landing times (us)."""
+def _stream(h, bench: ArmBench, mv: ArmMove, prog: _Progress) -> list[tuple[int, int]]:
+    """The cuboid's set-points, each when due by the board's clock; a host behind it sends the
+    latest one due (those skipped are not sent: the replay has what was).  Returns (landing
+    time in us, set-point index) of each sent."""
     sc = bench.sc
     knots = np.cumsum(np.tile(sc.edge_times(), sc.cycles))  # path time at each vertex after A
     names = list(sc.order[1:]) * sc.cycles
     t0 = h.status()["t_us"]
+    due = t0 + (mv.t_s - mv.t_s[0]) * 1e6
     deadline = time.monotonic() + bench.wait_s
-    landed: list[int] = []
-    edge = 0
-    for i, (c, t) in enumerate(zip(mv.codes, mv.t_s)):
-        due = t0 + (t - mv.t_s[0]) * 1e6
-        if not landed or landed[-1] < due:
-            _until(h, due, deadline)
-        landed.append(h.set_points(c[: bench.axes]))
-        while edge < len(knots) and t >= knots[edge] - 1e-9:
-            prog.say(f"  set-point at {names[edge]} ({t:.3f} s along the path, {i + 1} set-points)")
+    sent: list[tuple[int, int]] = []
+    edge, i, n = 0, 0, len(mv.codes)
+    while i < n:
+        if sent and sent[-1][0] >= due[i]:  # behind: on to the latest due by the last landing
+            i = max(i, int(np.searchsorted(due, sent[-1][0], side="right")) - 1)
+        else:
+            _until(h, due[i], deadline)
+        sent.append((h.set_points(mv.codes[i][: bench.axes]), i))
+        while edge < len(knots) and mv.t_s[i] >= knots[edge] - 1e-9:
+            prog.say(f"  set-point at {names[edge]} ({mv.t_s[i]:.3f} s along the path, {len(sent)} sent)")
             edge += 1
-    return landed
+        i += 1
+    return sent
 
 
 def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = False) -> int:
@@ -499,7 +504,7 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
                 level = int(mv.code_a[0] + d0 // 2)
                 h.arm(chans, "theta_ref", level, "rising" if d0 > 0 else "falling", bench.pre, n_samples)
                 _wait_board_time(h, (bench.pre + 2) / hz, timeout_s=bench.wait_s)
-                landed = [h.set_points(mv.codes[0])]
+                sent = [(h.set_points(mv.codes[0]), 0)]
                 prog.step(
                     f"held A {bench.settle_s * 1e3:g} ms, step {bench.fraction:g} along {bench.sc.order[0]} -> "
                     f"{bench.sc.order[1]} ({bench.controller}): motor steps "
@@ -509,10 +514,11 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
             else:
                 h.arm(chans, "theta_ref", 0, "immediate", bench.pre, n_samples, dec)
                 t0 = time.monotonic()
-                landed = _stream(h, bench, mv, prog)
+                sent = _stream(h, bench, mv, prog)
                 prog.step(
                     f"held A {bench.settle_s * 1e3:g} ms, then {bench.path_s:g} s of the cuboid's path "
-                    f"({bench.controller}): {len(landed)} set-points every {bench.setpoint_s * 1e3:g} ms in "
+                    f"({bench.controller}): {len(sent)} of {len(mv.codes)} set-points (every "
+                    f"{bench.setpoint_s * 1e3:g} ms) in "
                     f"{time.monotonic() - t0:.2f} s, captured every {dec} periods"
                 )
             st = h.wait_capture(bench.wait_s)
@@ -528,11 +534,11 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
             prog.say("  back at A, every axis stopped (the brakes hold the arm)")
         checks.append(Check("readout_complete", complete, True, complete))
         # the model: from the release on, periods counted as the board's (its clock, us)
-        m_of = [round((x - t_release) * hz / 1e6) for x in landed]
+        m_of = [round((x - t_release) * hz / 1e6) for x, _ in sent]
         m_trig = round((st["trigger_t_us"] - t_release) * hz / 1e6)
         m_rows = m_trig + (np.arange(cap.words.shape[0]) - cap.pre_trigger) * cap.decimation
         rows = np.flatnonzero(m_rows >= 0)  # a sample before the release has no model
-        codes = model_codes(bench, mv, list(zip(m_of, range(len(m_of)))), m_rows[rows])
+        codes = model_codes(bench, mv, [(m, i) for m, (_, i) in zip(m_of, sent)], m_rows[rows])
         board_tr, model_tr = compared_traces(bench, mv, cap, codes, rows, hz)
         for tr, nm in ((board_tr, "board"), (model_tr, "model")):
             tr.save(tmp / f"{nm}.npz")
@@ -549,7 +555,8 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
         iq = max(mt[f"iq_ref_j{a + 1}"].max_abs_err for a in range(bench.axes))
         summary.update(
             identify=ident,
-            setpoints=len(landed),
+            setpoints=len(sent),
+            setpoints_due=len(mv.codes),
             setpoint_periods=m_of,
             decimation=cap.decimation,
             samples_compared=len(rows),

@@ -229,7 +229,8 @@ def test_arm_bench_cuboid_equals_the_replay(system, tmp_path, kind, capsys):
     # machine, so the path ends inside the capture (path_captured)
     s, board = _run(system, f, tmp_path, kind, speed=0.25)
     _zero_error(s)
-    assert s["edges"] == 10 and s["setpoints"] >= 200  # every edge of the cycle, back at A
+    assert s["edges"] == 10 and s["setpoints_due"] == 202  # every edge of the cycle, back at A
+    assert 150 <= s["setpoints"] <= 202  # a host behind the board's clock skips to the latest due
     assert {c["name"] for c in s["checks"]} >= {"path_captured", "readout_complete"}
     assert s["flash"]["skipped"] is False and s["flash"]["reset"] is True  # flashed, runs it
     assert board.plant.releases == 1 and not board.moving().any()  # stopped: the brakes hold
@@ -258,7 +259,7 @@ def test_arm_bench_step_equals_the_replay(system, tmp_path):
 def test_arm_bench_whole_cuboid(system, tmp_path, kind):
     s, _ = _run(system, _bench_file(tmp_path, "rs485:/tmp/hil-rs485", example=CUBOID), tmp_path, kind)
     _zero_error(s)
-    assert s["edges"] == 10 and s["setpoints"] == 3300
+    assert s["edges"] == 10 and s["setpoints_due"] == 3300 and s["setpoints"] >= 2000
     assert {"index.html", "theta_j1.png", "iq_ref_j6.png"} <= {p.name for p in (tmp_path / "out").iterdir()}
 
 
