@@ -174,7 +174,7 @@ def test_compiled_board_equals_numpy_board(system):
 def test_a_parameter_write_acts_on_that_axis_only(system):
     """Two boards, axis 2's gains changed on one; axes 0-4 start (axis 5 off: the brakes hold
     the arm, so both boards' firmware reads the same registers every period): axis 2's words
-    differ from the first period on, every other axis's are equal, period for period."""
+    differ from the second period on, every other axis's are equal, period for period."""
     from firmware_model.build import build_hash32
     from firmware_model.build.axes import system_build
     from hil.arm_board import arm_board
@@ -202,7 +202,8 @@ def test_a_parameter_write_acts_on_that_axis_only(system):
             w.append(_words(b))
         assert np.array_equal(np.delete(w[0], 2, axis=0), np.delete(w[1], 2, axis=0))
         differs.append(not np.array_equal(w[0][2], w[1][2]))
-    assert all(differs[2:]) and boards[0].params_table(2) != boards[1].params_table(2)
+    # measured: axis 2's first-period words are equal on both, every later period's differ
+    assert all(differs[1:]) and boards[0].params_table(2) != boards[1].params_table(2)
 
 
 # --- the bench runs -----------------------------------------------------------------------
