@@ -188,8 +188,8 @@ def load_arm_bench(path: str | Path, out: str | Path | None = None) -> ArmBench:
                     raise BenchError(f, f"{s}.{k}", "missing key")
                 v[f"{s}.{k}"] = key.default
     motion, given = v["arm.motion"], doc.get("arm", {})
-    for other, keys in ONLY.items():
-        for k in keys:
+    for other, only in ONLY.items():
+        for k in only:
             if other != motion and k in given:
                 raise BenchError(f, f"arm.{k}", f'only with motion = "{other}" (this bench: "{motion}")')
     if motion == "step" and v["arm.fraction"] is None:
@@ -279,13 +279,16 @@ def arm_move(bench: ArmBench) -> ArmMove:
     system, sc = bench.system, bench.sc
     r = arm_loop.loop_rates(system.drive)
     pos_hz = r["position_loop_hz"]
+    t_s: np.ndarray
     if bench.motion == "step":
         run = arm_loop.arm_run(system, sc, 1.0 / pos_hz)
         a, b = sc.order[0], sc.order[1]
         x = (sc.vertices[a] + bench.fraction * (sc.vertices[b] - sc.vertices[a]))[None, :]
         q_t, ok, _ = run.plant.arm.ik(x[0], sc.tool_rot, run.path.q[0], tol=IK_TOL, iters=200)
         if not ok:
-            raise BenchError(bench.path, "arm.fraction", f"the point {bench.fraction:g} along {a} -> {b} is out of reach")
+            raise BenchError(
+                bench.path, "arm.fraction", f"the point {bench.fraction:g} along {a} -> {b} is out of reach"
+            )
         q, t_s = np.asarray(q_t)[None, :], np.zeros(1)
     else:
         assert bench.path_s is not None
@@ -538,8 +541,8 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
         m_trig = round((st["trigger_t_us"] - t_release) * hz / 1e6)
         m_rows = m_trig + (np.arange(cap.words.shape[0]) - cap.pre_trigger) * cap.decimation
         rows = np.flatnonzero(m_rows >= 0)  # a sample before the release has no model
-        codes = model_codes(bench, mv, [(m, i) for m, (_, i) in zip(m_of, sent)], m_rows[rows])
-        board_tr, model_tr = compared_traces(bench, mv, cap, codes, rows, hz)
+        model = model_codes(bench, mv, [(m, i) for m, (_, i) in zip(m_of, sent)], m_rows[rows])
+        board_tr, model_tr = compared_traces(bench, mv, cap, model, rows, hz)
         for tr, nm in ((board_tr, "board"), (model_tr, "model")):
             tr.save(tmp / f"{nm}.npz")
             tr.save(tmp / f"{nm}.csv")
@@ -563,11 +566,11 @@ def run_arm_bench(bench: ArmBench, quiet: bool = False, force_flash: bool = Fals
             compare={n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit} for n, x in mt.items()},
             move_deg=[float(to_real(int(x), pos_fmt)) * 360.0 for x in mv.codes[-1] - mv.code_a],
         )
-        if bench.motion == "cuboid":
+        if bench.path_s is not None:  # the cuboid
             # the whole path inside the capture: its last set-point before the last sample
             inside = bool(m_of[-1] <= m_rows[-1])
             checks.append(Check("path_captured", inside, True, inside))
-            knots = np.cumsum(bench.sc.edge_times())
+            knots = np.cumsum(np.tile(bench.sc.edge_times(), bench.sc.cycles))
             summary["edges"] = int(np.sum(knots <= bench.path_s + 1e-9))
         prog.step(f"model: the fixed arm loop from the release; max theta err {th:.4g} deg, iq {iq:.4g} A")
         for k, val, unit in (("theta_err_max_deg", th, "deg"), ("iq_err_max_a", iq, "A")):

@@ -52,7 +52,7 @@ class ArmFpgaPlant:
         if engine not in self.ENGINES:
             raise ValueError(f"engine {engine!r} (known: {', '.join(self.ENGINES)})")
         self.engine = engine
-        self._loop = None  # the compiled loop and its window, built at the first released run
+        self._loop: dict | None = None  # the compiled loop and its window, built at the first released run
         sc = sc or trajectory.load(trajectory.BUILTIN)
         r = arm_loop.loop_rates(system.drive)
         # one position period of the path: its first vertex, the power-on pose
@@ -80,7 +80,7 @@ class ArmFpgaPlant:
         registers a reset FPGA reads first there."""
         self.arm.start(theta_rad, self.hold_current(theta_rad))
         self.arm.duty = np.full((self.nax, 3), 0.5)  # the inverters off, as a run's start has them
-        self.st = None  # the compiled loop's state: made at the release (its first run)
+        self.st: dict | None = None  # the compiled loop's state: made at the release (its first run)
         self.n = 0
         self.iq_next = np.zeros(self.nax, np.int64)
         self.states = [top.reset(len(axes)) for top, axes in self.fpgas]
@@ -110,7 +110,7 @@ class ArmFpgaPlant:
 
     def codes(self) -> tuple[np.ndarray, np.ndarray]:
         """The FPGAs' (position, omega) registers as the DSP reads them now."""
-        if self.st is not None:
+        if self.st is not None and self._loop is not None:
             fo, (kp, kw) = self.st["FO"], self._loop["ports"]
             return fo[:, kp].copy(), fo[:, kw].copy()
         return self.out["position"].copy(), self.out["omega"].copy()
@@ -123,9 +123,10 @@ class ArmFpgaPlant:
             return False
         lp = self._loop or self._compiled(board)
         loop, win, ref = lp["loop"], lp["win"], lp["ref"]
-        if self.st is None:  # the release: the FPGAs from reset, the firmware's hold as iq_ref
-            self.st = loop.start(lp["view"], self.nax, entry="mc_fw_emu_board_period_axes")
-        st, arm = self.st, self.arm
+        st = self.st
+        if st is None:  # the release: the FPGAs from reset, the firmware's hold as iq_ref
+            st = self.st = loop.start(lp["view"], self.nax, entry="mc_fw_emu_board_period_axes")
+        arm = self.arm
         gear, _, _, th, v, tau_d, minv, h = arm.cpl
         left = n * self.vel_div
         while left:
@@ -149,12 +150,12 @@ class ArmFpgaPlant:
         from firmware_model.sim.firmware import DspFirmwareAxesC
 
         view = DspFirmwareAxesC(self.run.build, lib=board.lib)
-        view.h = ctypes.cast(board.h, ctypes.c_void_p).value  # a view of the board's mc_fw_t
+        view.h = int(ctypes.cast(board.h, ctypes.c_void_p).value or 0)  # a view of the board's mc_fw_t
         p0 = self.run.params[0]
         loop = arm_loop_of(p0, view, self.run.rates)
         ports = [p for p, _ in mc_current_loop.OUTPUTS]
         nax, pd, nrec = self.nax, self.pos_div, len(loop.kernel.records)
-        self._loop = {
+        lp = {
             "loop": loop,
             "view": view,
             "ports": (ports.index("position"), ports.index("omega")),
@@ -167,7 +168,8 @@ class ArmFpgaPlant:
                 "VAB": np.zeros((nax, pd, 2)),
             },
         }
-        return self._loop
+        self._loop = lp
+        return lp
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         if self.released:

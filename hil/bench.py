@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -476,7 +476,20 @@ def _stage(bench: Bench, quiet: bool, force_flash: bool) -> _Run:
     return _Run(bench, prog, force_flash, tmp, made, summary)
 
 
-def flash_step(c: _Run) -> dict:
+class FlashContext(Protocol):
+    """What :func:`flash_step` reads of a run (a bench's :class:`_Run`, an arm bench's)."""
+
+    bench: Any  # image, image_force, image_reset, flash
+    prog: _Progress
+    force_flash: bool
+
+    @property
+    def host(self) -> Board: ...
+
+    def check_ident(self, ident: dict) -> None: ...
+
+
+def flash_step(c: FlashContext) -> dict:
     """Flash ``bench.image`` unless the board runs it, or has it committed; then (``reset``,
     the default) restart the board into it and check that it runs it."""
     b, h, prog, img = c.bench, c.host, c.prog, c.bench.image
@@ -516,7 +529,7 @@ def flash_step(c: _Run) -> dict:
     }
 
 
-def _reset_into(c: _Run, img) -> dict:
+def _reset_into(c: FlashContext, img) -> dict:
     """Restart the board into the committed ``img`` (``[image] reset``); a board that comes
     back running another image is a :class:`~hil.flash.FlashError`."""
     if not c.bench.image_reset:
