@@ -305,12 +305,18 @@ def check_vendor_section(path, target: str, sec) -> None:
 
 def load_bench(path: str | Path) -> dict:
     """The bench file ``path`` (``hilkit board flash --bench``), checked as ``hilkit board run``
-    checks it (:func:`hil.bench_file.check_document`); raises :class:`~hil.bench_file.BenchError`."""
+    checks it (:func:`hil.bench_file.check_document`, an arm bench's
+    :func:`hil.arm_bench.load_arm_bench`); raises :class:`~hil.bench_file.BenchError`."""
     from .bench_file import check_document, read_toml
 
     path = Path(path)
     d = read_toml(path)
-    check_document(path, d)
+    if "arm" in d:  # an arm bench (hil.arm_bench): its own sections, [flash] the same
+        from .arm_bench import load_arm_bench
+
+        load_arm_bench(path)
+    else:
+        check_document(path, d)
     d["_path"] = str(path)
     return d
 

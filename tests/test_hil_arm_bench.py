@@ -322,3 +322,20 @@ def test_arm_bench_needs_a_system_with_an_arm(tmp_path):
     with pytest.raises(BenchError) as e:
         load_arm_bench(f)
     assert e.value.key == "bench.spec" and "[arm]" in e.value.reason
+
+
+def test_board_flash_reads_an_arm_bench(tmp_path, capsys):
+    """``hilkit board flash --bench`` reads an arm bench as ``board run`` does: its [flash]
+    tools are used (a missing tool: exit 3 naming it), a bad key of it is refused (exit 2)."""
+    from hil import image
+
+    f = _bench_file(
+        tmp_path, "rs485:/nonexistent/port", {"[capture]": '[flash.fpga]\ntool = "openfpgaloader"\n\n[capture]'}
+    )
+    img = image.Image("fpga", 1, b"\x02" * 64).save(tmp_path / "fpga.hkimg")
+    assert main(["board", "flash", str(img), "--bench", str(f)]) == 3
+    assert "openFPGALoader" in capsys.readouterr().err
+    f.write_text(f.read_text().replace("fraction = 0.02", "fraction = 2.0"))
+    assert main(["board", "flash", str(img), "--bench", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{f}: arm.fraction:" in err[0], err
