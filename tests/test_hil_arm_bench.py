@@ -29,7 +29,7 @@ import pytest
 
 from firmware_model.cli.hilkit import main
 from hil import protocol
-from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
+from hil.arm_bench import is_arm_bench, load_arm_bench
 from hil.bench_file import BenchError
 from hil.emulator import BoardThread, CanLink, PtyLink
 
@@ -81,17 +81,16 @@ def _link(kind: str):
 
 
 def _run(system, bench_path: Path, tmp_path: Path, kind: str, speed: float = 1.0) -> tuple[dict, object]:
-    """``bench_path`` run against a new arm board served from a thread of this process at
-    ``speed`` (board seconds per wall second)."""
+    """``hilkit board run bench_path`` against a new arm board served from a thread of this
+    process at ``speed`` (board seconds per wall second)."""
     from hil.arm_board import arm_board
 
     board = arm_board(system)
     link, url = _link(kind)
     f = bench_path.read_text().replace('"rs485:/tmp/hil-rs485"', f'"{url}"')
     bench_path.write_text(f)
-    bench = load_arm_bench(bench_path, out=tmp_path / "out")
-    with BoardThread(board, [link], speed=speed):
-        assert run_arm_bench(bench, quiet=True) == 0
+    with BoardThread(board, [link], speed=speed):  # hilkit board run, in this process (CAN: virtual)
+        assert main(["board", "run", str(bench_path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     return json.loads((tmp_path / "out" / "summary.json").read_text()), board
 
 
