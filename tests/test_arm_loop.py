@@ -62,14 +62,7 @@ def test_the_axes_run_their_own_coefficient_sets(system):
 
 def test_a_swapped_pair_of_axes_is_reported_with_period_axis_signal_and_values(system, scenario, monkeypatch):
     good = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1)
-    orig = arm_loop.arm_dsp
-
-    def swapped(mode, sb):  # axes 2 and 3 run each other's gains
-        p = list(sb.axes)
-        p[1], p[2] = p[2], p[1]
-        return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
-
-    monkeypatch.setattr(arm_loop, "arm_dsp", swapped)
+    _swap_axes(monkeypatch, lambda mode, k: True)  # axes 2 and 3 run each other's gains
     bad = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1)
     d = first_difference(good, bad)
     assert d is not None and d["axis"] in (2, 3), d
@@ -195,39 +188,164 @@ def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario,
     assert np.any(a["dsp.eso.u_j3"] != 0)  # the aligned input's state moves on axis 3
 
 
-#: seconds of the fixed == sil check: 0.25 s in CI (5000 PWM periods: the 0.1 s hold and 0.15 s
-#: of the first edge); HILKIT_ARM_SECONDS=2.0 on request covers the cuboid's whole first edge
-#: (A to B ends at 1.975 s: the hold and 1.875 s of motion)
+#: seconds of the fixed == sil check, on edge A-B of the tilted cuboid (every joint moves from
+#: the first period: the scenario has no hold): 0.25 s in CI (5000 PWM periods); on request
+#: HILKIT_ARM_SECONDS=1.875 the whole edge A-B (37 500 periods), 16.5 the whole cycle (330 000)
 ARM_SECONDS = float(os.environ.get("HILKIT_ARM_SECONDS", "0.25"))
+#: the least an axis must move over a compared window, in encoder counts (2^-17 turn: the
+#: codes of dsp.theta_ref and fpga.position): 20 counts are 20 changes of every loop's
+#: position input, so no axis passes by standing still (the tilted edge's first 50 ms move
+#: every reference >= 29 counts, every measured position >= 53)
+MIN_COUNTS = 20
+
+
+@pytest.fixture(scope="module")
+def tilted():
+    """The paper's cuboid with the tool tilted 30 deg: all six joints move on edge A-B."""
+    from firmware_model.sim import trajectory
+
+    return trajectory.load("manipulator_tilted")
+
+
+def assert_every_axis_moved(moved: dict, least: int = MIN_COUNTS) -> None:
+    """Every axis's position reference and measured position spanned ``least`` counts or more."""
+    for name, spans in moved.items():
+        assert len(spans) == 6 and min(spans) >= least, (name, spans, least)
+
+
+def test_the_tilted_edge_moves_every_joint_and_the_paper_one_holds_wrist2(system, scenario, tilted):
+    """Why the checks run the tilted cuboid: with the tool's axis vertical wrist2 is held over
+    the whole cycle (q5 = -90 deg; sampled at 100 Hz); tilted, every joint travels more than a
+    degree along A-B, each one way all along it (1 kHz)."""
+    from firmware_model.sim.manipulator import plant_of
+    from firmware_model.sim.trajectory import joint_path
+
+    q = joint_path(plant_of(system, scenario).arm, scenario, np.arange(0.0, scenario.duration_s, 0.01)).q
+    assert np.ptp(q[:, 4]) < 1e-9 and min(np.ptp(q[:, k]) for k in (0, 1, 2, 3, 5)) > 0.1
+    edge = joint_path(plant_of(system, tilted).arm, tilted, np.arange(0.0, tilted.edge_times()[0], 0.001)).q
+    travel = edge[-1] - edge[0]
+    assert np.all(np.abs(np.rad2deg(travel)) > 1.0), np.rad2deg(travel)
+    assert np.all(np.diff(edge, axis=0) * np.sign(travel) >= 0)
 
 
 @pytest.mark.gcc
 @pytest.mark.parametrize("controller", ["rcsmc", "csmc", "pi"])
-def test_fixed_equals_sil_every_period_and_axis(system, scenario, controller):
+def test_fixed_equals_sil_every_period_and_axis(system, tilted, controller):
     """The six-axis firmware C (one mc_fw_t of six axes, built from the system's generated
-    mc_params.h and mc_axes.h) against the bit-true model: every code of every axis, every PWM
-    period; the compiled loops and the numpy reference alike."""
-    fx = arm_loop.run_arm(system, scenario, controller, "fixed", ARM_SECONDS, record_div=1)
-    sil = arm_loop.run_arm(system, scenario, controller, "sil", ARM_SECONDS, record_div=1)
-    assert len(fx.t) == round(ARM_SECONDS * 20_000)
-    assert first_difference(fx, sil) is None
-    assert all(np.array_equal(fx[n], sil[n]) for n in _codes(fx))
-    moving = [k for k in range(1, 7) if np.ptp(fx[f"q_ref_j{k}"]) > 1e-9]  # edge A-B holds the wrist2
-    assert len(moving) == 5 and all(np.ptp(fx[f"dsp.theta_ref_j{k}"]) > 0 for k in moving)
-    ref = arm_loop.run_arm(system, scenario, controller, "sil", 0.02, record_div=1, engine="numpy")
-    assert first_difference(arm_loop.run_arm(system, scenario, controller, "sil", 0.02, record_div=1), ref) is None
+    mc_params.h and mc_axes.h) against the bit-true model, in lock-step chunks (nothing kept but
+    the first difference): every code of every axis, the plant's state, the FPGA's active
+    iq_ref and the inverter's voltages, every PWM period, every axis moving; and sil's compiled
+    loop against its numpy reference."""
+    from firmware_model.analysis.manipulator import lockstep_difference
+
+    res = lockstep_difference(system, tilted, controller, ("fixed", "sil"), ARM_SECONDS)
+    n = round(ARM_SECONDS * 20_000)
+    assert res["first_difference"] is None, res["first_difference"]
+    assert res["periods"] == res["of"] == n
+    assert_every_axis_moved(res["moved"])
+    print(
+        f"\nfixed == sil ({controller}): {n} periods in {res['wall_s']:.1f} s, chunk buffers "
+        f"{res['buffer_bytes'] / 1e6:.1f} MB, moved (counts) {res['moved']}"
+    )
+    ref = arm_loop.run_arm(system, tilted, controller, "sil", 0.02, record_div=1, engine="numpy")
+    assert first_difference(arm_loop.run_arm(system, tilted, controller, "sil", 0.02, record_div=1), ref) is None
+
+
+def test_the_lockstep_compare_reports_what_the_traces_show(system, tilted, monkeypatch):
+    """A fixed run whose J4 set-point is one count higher from period 203 on, against the right
+    one: the lock-step compare (chunks of 52 periods) names the same period, axis, signal and
+    values as the first difference of the two every-period traces, and stops there."""
+    from firmware_model.analysis.manipulator import lockstep_difference
+
+    orig, started = arm_loop.arm_start, []
+
+    def late_step(*a, **k):  # the second run started since
+        run, dsp, arm, ref = orig(*a, **k)
+        started.append(1)
+        if len(started) % 2 == 0:
+            ref[203:, 3] += 1
+        return run, dsp, arm, ref
+
+    monkeypatch.setattr(arm_loop, "arm_start", late_step)
+    good = arm_loop.run_arm(system, tilted, "pi", "fixed", 0.02, record_div=1)
+    bad = arm_loop.run_arm(system, tilted, "pi", "fixed", 0.02, record_div=1)
+    d = first_difference(good, bad)
+    res = lockstep_difference(system, tilted, "pi", ("fixed", "fixed"), 0.02, chunk=52)
+    assert d is not None and d["axis"] == 4 and d["period"] >= 203, d
+    assert res["first_difference"] == d and res["periods"] == d["period"], (d, res)
+
+
+def _swap_axes(monkeypatch, which) -> None:
+    """The DSPs built (arm_loop.arm_dsp) while ``which(mode, k)`` (k: the k-th built since) run
+    axes 2 and 3 (J2, J3) with each other's gains."""
+    orig, built = arm_loop.arm_dsp.__wrapped__ if hasattr(arm_loop.arm_dsp, "__wrapped__") else arm_loop.arm_dsp, []
+
+    def swapped(mode, sb):
+        built.append(mode)
+        if not which(mode, len(built) - 1):
+            return orig(mode, sb)
+        p = list(sb.axes)
+        p[1], p[2] = p[2], p[1]
+        return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
+
+    swapped.__wrapped__ = orig
+    monkeypatch.setattr(arm_loop, "arm_dsp", swapped)
+
+
+def _assert_reported(d: dict, axes: tuple[int, ...], prefix: str) -> None:
+    assert d is not None and d["axis"] in axes and d["signal"].startswith(prefix), d
+    assert isinstance(d["period"], int) and d["period"] >= 0 and d["values"][0] != d["values"][1], d
 
 
 @pytest.mark.gcc
-def test_a_sil_shared_state_bug_is_reported(system, scenario, monkeypatch):
+def test_a_swapped_axis_in_sil_is_reported(system, tilted, monkeypatch):
+    """The C built with J2 and J3's parameter tables swapped (its generated mc_axes.h): the
+    fixed == sil lock-step compare names the period, J2 or J3, the signal and both values."""
+    from firmware_model.analysis.manipulator import lockstep_difference
+
+    _swap_axes(monkeypatch, lambda mode, k: mode == "sil")
+    res = lockstep_difference(system, tilted, "rcsmc", ("fixed", "sil"), 0.02)
+    d = res["first_difference"]
+    _assert_reported(d, (2, 3), "dsp.")
+    assert res["periods"] == d["period"]
+    print(f"\nswapped J2/J3 in sil: {d}")
+
+
+@pytest.mark.gcc
+def test_a_sil_shared_state_bug_is_reported(system, tilted, monkeypatch):
     """The C built with axis 1's RCSMC reading axis 0's ESO disturbance (-DMC_FW_SHARED_STATE_BUG):
-    the fixed == sil check names the period, axis 2 (J2) and the signal."""
+    the fixed == sil lock-step compare names the period, axis 2 (J2), the signal and both values,
+    as the every-period traces' first difference does."""
+    from firmware_model.analysis.manipulator import lockstep_difference
     from firmware_model.sim import firmware
 
-    fx = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.02, record_div=1)
+    fx = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", 0.02, record_div=1)
     orig = firmware.axes_lib
     monkeypatch.setattr(firmware, "axes_lib", lambda sb, extra_flags=(): orig(sb, ("-DMC_FW_SHARED_STATE_BUG",)))
-    bad = arm_loop.run_arm(system, scenario, "rcsmc", "sil", 0.02, record_div=1, engine="numpy")
-    d = first_difference(fx, bad)
-    assert d is not None and d["axis"] == 2, d
-    assert d["signal"].startswith("dsp.") and d["values"][0] != d["values"][1]
+    res = lockstep_difference(system, tilted, "rcsmc", ("fixed", "sil"), 0.02)
+    d = res["first_difference"]
+    _assert_reported(d, (2,), "dsp.")
+    bad = arm_loop.run_arm(system, tilted, "rcsmc", "sil", 0.02, record_div=1, engine="numpy")
+    assert first_difference(fx, bad) == d
+    print(f"\nshared ESO state in sil: {d}")
+
+
+@pytest.mark.skipif(os.environ.get("HILKIT_ARM_CYCLE") != "1", reason="on request: HILKIT_ARM_CYCLE=1 (~10 min)")
+@pytest.mark.gcc
+@pytest.mark.parametrize("controller", ["rcsmc", "csmc", "pi"])
+def test_fixed_equals_sil_every_period_over_the_whole_cycle(system, tilted, controller):
+    """The whole tilted cycle (16.5 s, 330 000 PWM periods of six axes), every period, in
+    lock-step chunks: its wall time and memory (the process's peak RSS) printed."""
+    import resource
+
+    from firmware_model.analysis.manipulator import lockstep_difference
+
+    res = lockstep_difference(system, tilted, controller, ("fixed", "sil"))
+    assert res["first_difference"] is None, res["first_difference"]
+    assert res["periods"] == res["of"] == round(tilted.duration_s * 20_000)
+    assert_every_axis_moved(res["moved"], 2**17)  # every motor a whole turn or more
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(
+        f"\nfixed == sil over the cycle ({controller}): {res['periods']} periods in {res['wall_s']:.1f} s, "
+        f"chunk buffers {res['buffer_bytes'] / 1e6:.1f} MB, peak RSS {rss:.0f} MB"
+    )

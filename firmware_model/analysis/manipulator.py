@@ -341,6 +341,86 @@ def first_difference(a: Trace, b: Trace) -> dict | None:
             "values": [int(a[name][i]), int(b[name][i])]}  # fmt: skip
 
 
+#: the signals whose span per axis tells a lock-step compare how far each axis moved: the
+#: DSP's position reference and the FPGA's measured position (codes of 2^-17 turn: counts)
+MOTION = ("dsp.theta_ref", "fpga.position")
+#: PWM periods per chunk of a lock-step compare (both modes' buffers ~22 MB for six axes)
+LOCKSTEP_CHUNK = 4000
+
+
+def _chunk_difference(n0: int, a: dict, b: dict, records: list, t_pwm: float) -> dict | None:
+    """The first difference of two chunks of compiled_chunks' records: the earliest period,
+    then (as :func:`first_difference`) the earliest signal, then the lowest axis; codes first."""
+    from firmware_model.sim.arm_loop import PLANT_RECORDS
+
+    groups = [("REC", [n for n, _ in records]), *PLANT_RECORDS.items()]
+    best = None
+    for key, names in groups:
+        x, y = a[key], b[key]
+        x, y = (x, y) if x.ndim == 3 else (x[:, :, None], y[:, :, None])
+        ne = x != y  # (m, axes, signals)
+        per = np.flatnonzero(ne.any(axis=(1, 2)))
+        if per.size and (best is None or per[0] < best[0]):
+            p = int(per[0])
+            col = int(np.flatnonzero(ne[p].any(axis=0))[0])
+            ax = int(np.flatnonzero(ne[p, :, col])[0])
+            cast = int if x.dtype.kind in "iub" else float
+            best = (p, {"period": n0 + p, "t_s": (n0 + p) * t_pwm, "axis": ax + 1, "signal": names[col],
+                        "values": [cast(x[p, ax, col]), cast(y[p, ax, col])]})  # fmt: skip
+    return None if best is None else best[1]
+
+
+def lockstep_difference(
+    system: System,
+    sc: trajectory.CuboidScenario,
+    controller: str,
+    modes: tuple[str, str] = ("fixed", "sil"),
+    duration_s: float | None = None,
+    chunk: int = LOCKSTEP_CHUNK,
+    plant=None,
+    path=None,
+) -> dict:
+    """Two bit-true modes (sim.arm_loop's compiled engine: fixed, sil) run side by side chunk by
+    chunk and compared every PWM period: every code of every axis, the plant's state, the
+    FPGA's active iq_ref and the inverter's voltages, with ``==``; only the first difference
+    and each axis's span of :data:`MOTION` are kept, so a whole cycle fits in memory.  Stops at
+    the chunk of the first difference.  Returns {periods (compared), of (the run's),
+    first_difference (as first_difference's, None when equal), moved {signal: per axis span,
+    counts}, wall_s, chunk, buffer_bytes}."""
+    from firmware_model.sim.arm_loop import arm_chunks
+
+    plant = plant or plant_of(system, sc)
+    path = path or reference_path(system, sc, plant, sc.duration_s if duration_s is None else duration_s)
+    t0 = time.perf_counter()
+    (run, rec_a, ch_a), (_, rec_b, ch_b) = (
+        arm_chunks(system, sc, controller, m, duration_s, chunk, plant, path) for m in modes
+    )
+    out: dict = {"modes": list(modes), "controller": controller, "periods": 0, "of": run.n_steps,
+                 "first_difference": None, "moved": {}, "chunk": chunk, "buffer_bytes": 0}  # fmt: skip
+    if rec_a != rec_b:
+        out["first_difference"] = {"period": None, "signal": "the modes record different signals"}
+        return out
+    cols = [k for k, (n, _) in enumerate(rec_a) if n in MOTION]
+    lo = hi = None
+    t_pwm = 1.0 / run.rates["pwm_hz"]
+    for (n0, a), (m0, b) in zip(ch_a, ch_b):
+        assert n0 == m0, (n0, m0)
+        m = len(a["REC"])
+        w = a["REC"][:, :, cols]
+        lo = w.min(axis=0) if lo is None else np.minimum(lo, w.min(axis=0))
+        hi = w.max(axis=0) if hi is None else np.maximum(hi, w.max(axis=0))
+        out["buffer_bytes"] = max(out["buffer_bytes"], 2 * sum(x.nbytes for x in a.values()))
+        d = _chunk_difference(n0, a, b, rec_a, t_pwm)
+        out["periods"] = n0 + m if d is None else d["period"]
+        if d is not None:
+            out["first_difference"] = d
+            break
+    if lo is not None:
+        out["moved"] = {rec_a[c][0]: (hi[:, j] - lo[:, j]).tolist() for j, c in enumerate(cols)}
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
 def modes_table(by_mode: dict[str, dict], traces: dict[str, dict[str, Trace]], system: System) -> dict:
     """modes.json: per mode and controller the metrics; per bit-true mode how far it is from
     float (the end-effector error's and each joint's motor angle's largest difference, over the

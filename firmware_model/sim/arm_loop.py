@@ -263,39 +263,79 @@ def run_arm(
     return arm_trace(run, controller, mode, arm, kept, rec_div, {"wall_s": wall, "periods": n_steps, "engine": engine})
 
 
-def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt):
-    """The compiled engine's run: one kernel call per position period; every ``rec_div``-th
-    period's records kept, as the numpy path keeps them."""
+#: PWM periods a compiled run keeps in its chunk buffers (~11 MB of records for six axes)
+RUN_CHUNK = 4000
+#: the float records of a chunk beside the codes (REC): the plant's state, the FPGA's active
+#: iq_ref, the inverter's voltages -- what the trace's SI signals are derived from
+PLANT_RECORDS = {
+    "XS": ("plant.i_d", "plant.i_q", "plant.omega", "plant.theta"),
+    "IQREC": ("fpga.iq_ref_active",),
+    "VAB": ("inverter.v_alpha", "inverter.v_beta"),
+}
+
+
+def compiled_chunks(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, chunk: int, w_fmt):
+    """The compiled engine's run, ``chunk`` PWM periods at a time (rounded up to whole position
+    periods; one kernel call per position period, pinocchio's M^-1 and h between calls):
+    (the REC columns, (name, 'i' | 'b'), and a generator of (n0, records) -- the records of
+    periods n0 .. n0 + m - 1, {REC: (m, axes, columns) int64, XS: (m, axes, 4), IQREC: (m, axes)
+    int64, VAB: (m, axes, 2)}, views of buffers the next chunk reuses)."""
     from firmware_model.sim.compiled_arm import arm_loop_of
 
     nax, pos_div = arm.x.shape[0], arm.pos_div
     loop = arm_loop_of(params, dsp, r)
-    st = loop.start(dsp, nax)
     n_rec = len(loop.kernel.records)
-    win = {
-        "REC": np.zeros((nax, pos_div, n_rec), np.int64),
-        "XS": np.zeros((nax, pos_div, 4)),
-        "IQREC": np.zeros((nax, pos_div), np.int64),
-        "VAB": np.zeros((nax, pos_div, 2)),
-    }
+    chunk = -(-max(1, chunk) // pos_div) * pos_div  # whole position periods: M^-1 and h refresh on them
+
+    def shapes(m: int) -> dict:
+        return {"REC": ((nax, m, n_rec), np.int64), "XS": ((nax, m, 4), float), "IQREC": ((nax, m), np.int64),
+                "VAB": ((nax, m, 2), float)}  # fmt: skip
+
+    def chunks():
+        st = loop.start(dsp, nax)
+        win = {k: np.zeros(sh, t) for k, (sh, t) in shapes(pos_div).items()}
+        buf = {k: np.zeros(sh, t) for k, (sh, t) in shapes(min(chunk, n_steps)).items()}
+        gear, _, _, th, v, tau_d, minv, h = arm.cpl
+        for c0 in range(0, n_steps, chunk):
+            c1 = min(n_steps, c0 + chunk)
+            for n0 in range(c0, c1, pos_div):
+                n1 = min(c1, n0 + pos_div)
+                arm._dyn(th, v, minv, h)
+                loop.run(st, arm, ref, n0, n1, w_fmt, win)
+                for k, a in buf.items():
+                    a[:, n0 - c0 : n1 - c0] = win[k][:, : n1 - n0]
+            yield c0, {k: np.moveaxis(a[:, : c1 - c0], 0, 1) for k, a in buf.items()}
+        loop.finish(st, dsp, n_steps, r["pwm_hz"] // r["velocity_loop_hz"])
+
+    return list(loop.kernel.records), chunks()
+
+
+def _compiled(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt):
+    """The compiled engine's run (:func:`compiled_chunks`); every ``rec_div``-th period's
+    records kept, as the numpy path keeps them."""
+    records, chunks = compiled_chunks(arm, dsp, params, r, ref, n_steps, RUN_CHUNK, w_fmt)
     keep = np.arange(0, n_steps, rec_div)
-    rec = np.zeros((len(keep), nax, n_rec), np.int64)
+    nax = arm.x.shape[0]
+    rec = np.zeros((len(keep), nax, len(records)), np.int64)
     xs, iq, vab = np.zeros((len(keep), nax, 4)), np.zeros((len(keep), nax), np.int64), np.zeros((len(keep), nax, 2))
-    gear, _, _, th, v, tau_d, minv, h = arm.cpl
-    j = 0
-    for n0 in range(0, n_steps, pos_div):
-        n1 = min(n_steps, n0 + pos_div)
-        arm._dyn(th, v, minv, h)
-        loop.run(st, arm, ref, n0, n1, w_fmt, win)
-        while j < len(keep) and keep[j] < n1:
-            w = keep[j] - n0
-            rec[j], xs[j], iq[j], vab[j] = win["REC"][:, w], win["XS"][:, w], win["IQREC"][:, w], win["VAB"][:, w]
-            j += 1
-    loop.finish(st, dsp, n_steps, r["pwm_hz"] // r["velocity_loop_hz"])
+    for c0, got in chunks:
+        j0, j1 = np.searchsorted(keep, [c0, c0 + len(got["REC"])])
+        w = keep[j0:j1] - c0
+        rec[j0:j1], xs[j0:j1], iq[j0:j1], vab[j0:j1] = got["REC"][w], got["XS"][w], got["IQREC"][w], got["VAB"][w]
     codes = {}
-    for k, (name, kind) in enumerate(loop.kernel.records):
+    for k, (name, kind) in enumerate(records):
         codes[name] = rec[:, :, k] != 0 if kind == "b" else rec[:, :, k]
     return codes, xs, iq, vab
+
+
+def arm_chunks(system: System, sc: CuboidScenario, controller: str, mode: str, duration_s=None, chunk=RUN_CHUNK,
+               plant=None, path=None):  # fmt: skip
+    """A fixed or sil run of the compiled engine chunk by chunk (nothing kept): (its ArmRun,
+    the REC columns and the chunks of :func:`compiled_chunks`)."""
+    run, fw, arm, ref = arm_start(system, sc, controller, mode, duration_s, plant, path)
+    p0 = run.params[0]
+    records, chunks = compiled_chunks(arm, fw, p0, run.rates, ref, run.n_steps, chunk, p0.signals["omega"].fmt)
+    return run, records, chunks
 
 
 def arm_dsp(mode: str, sb: SystemBuild):

@@ -1,7 +1,8 @@
 """The manipulator's scenario: a Cartesian path along a cuboid's edges, and its joint angles.
 
 A scenario file (``[scenario]``, ``[path]``, ``[path.vertices_mm]``, ``[limits]``,
-``[payload]``; the built-in ``manipulator`` is the paper's, ``data/manipulator/``) names the
+``[payload]``; the built-ins are ``data/manipulator/``'s: ``manipulator`` the paper's,
+``manipulator_tilted`` its cuboid with the tool tilted so that all six joints move) names the
 vertices, the order they are visited in (a closed cycle: it ends where it starts), the number
 of cycles, the tool's orientation (held constant), the path's limits and the payload.
 
@@ -125,10 +126,15 @@ def builtin(name: str = BUILTIN) -> Path:
     return Path(str(resources.files("firmware_model") / "data" / "manipulator" / f"{name}.toml"))
 
 
+def builtins() -> tuple[str, ...]:
+    """The names of the built-in manipulator scenarios (``data/manipulator/*.toml``)."""
+    return tuple(sorted(p.stem for p in builtin().parent.glob("*.toml")))
+
+
 def is_manipulator(name: str) -> bool:
-    """Whether a scenario argument names a manipulator scenario: the built-in name, or a
+    """Whether a scenario argument names a manipulator scenario: a built-in name, or a
     file with a ``[path]`` section (a drive scenario has none)."""
-    if name == BUILTIN:
+    if name in builtins():
         return True
     p = Path(name)
     if p.suffix != ".toml" or not p.is_file():
@@ -163,9 +169,9 @@ def _section(doc, name, file) -> dict:
 
 
 def load(path: str | Path) -> CuboidScenario:
-    """Read a manipulator scenario file (``manipulator``: the built-in one); every value is
+    """Read a manipulator scenario file (a bare built-in name: that one); every value is
     checked, anything else is one :class:`ScenarioError`."""
-    p = builtin() if str(path) == BUILTIN else Path(path)
+    p = builtin(str(path)) if str(path) in builtins() else Path(path)
     doc = read_document(p, KEYS)
     sc, pa, li, pl = (_section(doc, s, p) for s in KEYS)
     name = sc.get("name", p.stem)
