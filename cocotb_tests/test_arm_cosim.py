@@ -1,18 +1,19 @@
 """The manipulator in ``cosim`` (sim.arm_loop, cosim_ghdl.run_cosim_arm): both FPGAs as the
 VHDL in one GHDL simulation against the bit-true model (fixed), every code of every axis,
-every PWM period, with the arm moving; a swapped lane reported; the command's modes table.
+every PWM period, with all six axes moving; a swapped lane and a shared lane state reported;
+the command's modes table.
 
-The runs start from the scenario with its hold shortened to 10 ms (the arm at rest at A either
-way: only the time before the motion changes), so that every period after the first 200 is
-in motion (five joints move on edge A-B, wrist2 does not).  HILKIT_ARM_COSIM_SECONDS sets the
-length: 0.05 s in CI (1000 periods, 800 moving); on request 0.11 (2000 moving periods) or
-1.885 (the whole edge A-B: 37 500 moving periods), e.g.
-``HILKIT_ARM_COSIM_SECONDS=0.11 .venv/bin/python -m pytest cocotb_tests/test_arm_cosim.py -k equals``.
+The runs are on edge A-B of the tilted cuboid (``manipulator_tilted``: the paper's cuboid with
+the tool 30 deg off the vertical, no hold), where every joint moves from the first period --
+on the paper's own scenario wrist2 is held on every edge.  Each run asserts that every axis's
+position reference and measured position moved by MIN_COUNTS encoder counts or more over the
+compared periods.  HILKIT_ARM_COSIM_SECONDS sets the length: 0.05 s in CI (1000 periods, all
+moving); on request 0.1 (2000) or 1.875 (the whole edge A-B: 37 500 periods), e.g.
+``HILKIT_ARM_COSIM_SECONDS=0.1 .venv/bin/python -m pytest cocotb_tests/test_arm_cosim.py -k equals``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 
@@ -31,9 +32,11 @@ from firmware_model.sim.cosim_ghdl import run_cosim_arm
 pytestmark = pytest.mark.ghdl
 
 COCOTB_MODULE = "cocotb_tests.test_arm_cosim"
-#: the hold before the motion (s) of these runs
-HOLD_S = 0.01
 SECONDS = float(os.environ.get("HILKIT_ARM_COSIM_SECONDS", "0.05"))
+#: the least each axis moves over a compared run, in encoder counts (2^-17 turn: the codes of
+#: dsp.theta_ref and fpga.position), as tests/test_arm_loop.py asks (the tilted edge's first
+#: 50 ms: references >= 29 counts, measured positions >= 53)
+MIN_COUNTS = 20
 
 
 @pytest.fixture(scope="module")
@@ -44,38 +47,43 @@ def system():
 
 
 @pytest.fixture(scope="module")
-def short_hold():
+def tilted():
     from firmware_model.sim import trajectory
 
-    return dataclasses.replace(trajectory.load("manipulator"), hold_s=HOLD_S)
+    sc = trajectory.load("manipulator_tilted")
+    assert sc.hold_s == 0.0  # every period in motion
+    return sc
 
 
-def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, short_hold):
-    fx = arm_loop.run_arm(system, short_hold, "rcsmc", "fixed", SECONDS, record_div=1)
-    co = arm_loop.run_arm(system, short_hold, "rcsmc", "cosim", SECONDS, record_div=1)
+def moved_counts(tr) -> dict[str, list[int]]:
+    """Each axis's span of its position reference and measured position (counts) over ``tr``."""
+    return {s: [int(np.ptp(tr[f"{s}_j{k}"])) for k in range(1, 7)] for s in ("dsp.theta_ref", "fpga.position")}
+
+
+def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, tilted):
+    fx = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", SECONDS, record_div=1)
+    co = arm_loop.run_arm(system, tilted, "rcsmc", "cosim", SECONDS, record_div=1)
     n = round(SECONDS * 20_000)
     assert len(co.t) == n and co.meta["mode"] == "cosim" and co.meta["fpga"].startswith("vhdl")
     codes = [k for k, u in fx.units.items() if u == "code"]
     assert len(codes) == 6 * 55 and all(f"fpga.pi.s_q_j{k}" in codes for k in range(1, 7))
     assert first_difference(fx, co) is None, first_difference(fx, co)
     assert all(np.array_equal(fx[c], co[c]) for c in codes)
-    moving = fx.t >= HOLD_S
-    turning = [k for k in range(1, 7) if np.ptp(fx[f"q_ref_j{k}"][moving]) > 1e-9]
-    assert turning == [1, 2, 3, 4, 6], turning  # edge A-B holds the wrist2
-    assert all(np.ptp(co[f"fpga.enc.position_j{k}"][moving]) > 0 for k in turning)
+    moved = moved_counts(co)
+    assert all(min(v) >= MIN_COUNTS for v in moved.values()), moved  # all six axes moving
     print(
-        f"\narm cosim == fixed: {n} periods ({int(moving.sum())} moving), {len(codes)} codes each; "
+        f"\narm cosim == fixed: {n} periods, all six axes moving (counts {moved}), {len(codes)} codes each; "
         f"the loop {co.meta['periods_per_s']:.1f} periods/s, the run {co.meta['cosim_wall_s']:.1f} s; "
         f"one edge (37 500 periods) {37_500 / co.meta['periods_per_s'] / 60:.1f} min at this rate"
     )
 
 
-def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, short_hold):
+def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, tilted):
     """The lanes of FPGA 1 fed axes 4 and 5 (J5, J4) the other way round, their results taken
     in the model's order (the cocotb test below): the first difference names the period, one of
     the two axes, the signal and both values."""
-    good = arm_loop.run_arm(system, short_hold, "rcsmc", "fixed", 0.005, record_div=1)
-    bad = run_cosim_arm(system, short_hold, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE)
+    good = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", 0.005, record_div=1)
+    bad = run_cosim_arm(system, tilted, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE)
     d = first_difference(good, bad)
     assert d is not None and d["axis"] in (4, 5), d
     name, i = f"{d['signal']}_j{d['axis']}", d["period"]
@@ -83,6 +91,21 @@ def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, s
     codes = [k for k, u in good.units.items() if u == "code"]
     assert all(np.array_equal(good[c][:i], bad[c][:i]) for c in codes)  # nothing differs before
     print(f"\nswapped lanes: {d}")
+
+
+def test_a_shared_lane_state_is_reported_with_period_axis_signal_and_values(system, tilted):
+    """Both FPGAs' lanes stepping one state in the VHDL (every lane select 0:
+    cocotb_tests/arm_cosim_shared.py): the first difference names the period, the axis, an FPGA
+    signal and both values, nothing different before."""
+    good = arm_loop.run_arm(system, tilted, "pi", "fixed", 0.002, record_div=1)
+    bad = run_cosim_arm(system, tilted, "pi", 0.002, 1, cocotb_module="cocotb_tests.arm_cosim_shared")
+    d = first_difference(good, bad)
+    assert d is not None and 1 <= d["axis"] <= 6 and d["signal"].startswith("fpga."), d
+    name, i = f"{d['signal']}_j{d['axis']}", d["period"]
+    assert d["values"] == [int(good[name][i]), int(bad[name][i])] and d["values"][0] != d["values"][1]
+    codes = [k for k, u in good.units.items() if u == "code"]
+    assert all(np.array_equal(good[c][:i], bad[c][:i]) for c in codes)
+    print(f"\nshared lane state: {d}")
 
 
 @pytest.mark.gcc

@@ -102,25 +102,50 @@ def test_the_fpga_assignment_moves_no_code(system, scenario, tmp_path):
     assert b.meta["fpgas"] == [["wrist3", "base"], ["elbow", "wrist1"], ["shoulder", "wrist2"]]
 
 
+#: the PI's bound (deg at the motor) on each scenario's first 0.3 s: 0.05 on the paper's (18
+#: counts; measured 0.03), 0.1 on the tilted one (36 counts; measured 0.067, wrist2: the joint
+#: the paper's path holds, here moving and loaded by the tilted payload's moment)
+PI_BOUND_DEG = {"manipulator": 0.05, "manipulator_tilted": 0.1}
+
+
+@pytest.mark.parametrize("name", ["manipulator", "manipulator_tilted"])
 @pytest.mark.parametrize("controller", ["rcsmc", "csmc", "pi"])
-def test_fixed_tracks_float(system, scenario, controller):
-    """0.3 s along the first edge.  The bounds: the PI is continuous, so fixed stays within
-    0.05 deg of float at every motor (18 encoder counts; measured 0.03); the RCSMC and CSMC
-    switch on sgn(sigma), so the smallest difference moves the phase of their chattering: the
-    two runs are two orbits in the same band around the reference, at most the sum of their
-    widths apart -- each motor within three times the float run's own largest tracking error
-    of that joint (measured up to 2.1 times).  The end effector's max and std error: within
-    5 % of float's (measured 0.4 %)."""
+def test_fixed_tracks_float(system, name, controller):
+    """0.3 s along the first edge, of the paper's cuboid (wrist2 held) and of the tilted one
+    (all six moving).  The bounds, per joint: the PI is continuous, so fixed stays within
+    PI_BOUND_DEG of float at every motor; the RCSMC and CSMC switch on sgn(sigma), so the
+    smallest difference moves the phase of their chattering: the two runs are two orbits in the
+    same band around the reference, at most the sum of their widths apart -- each motor within
+    three times the float run's own largest tracking error of that joint (measured up to 2.1
+    times).  The end effector: its error's max and std within 5 % of float's (measured up to
+    3.1 %, the RCSMC's std on the paper's edge), and its error at every sample within what the
+    joints' bounds allow: |e_fixed - e_float| <= |x_fixed - x_float| (the triangle inequality)
+    <= sum over the joints of the tool's distance from the joint's axis times the joint's angle
+    difference -- the distance at most the DH lengths beyond the joint and the TCP's, 1.70 m at
+    the base to 0.11 m at wrist3 (the PI: measured 0.8 / 1.2 um against 43 / 86 um; the
+    switching controllers: up to 16 um against 2.7-5.8 mm, their joints' bounds being wide)."""
+    from firmware_model.sim import trajectory
+
+    scenario = trajectory.load(name)
     fx = arm_loop.run_arm(system, scenario, controller, "fixed", 0.3)
     fl = run_manipulator(system, scenario, controller, 0.3)
     assert np.array_equal(fx.t, fl.t)
+    bounds = []
     for k in range(1, 7):
         diff = np.max(np.abs(fx[f"theta_j{k}"] - fl[f"theta_j{k}"]))
-        bound = 0.05 if controller == "pi" else 3 * np.max(np.abs(fl[f"theta_err_j{k}"]))
+        bound = PI_BOUND_DEG[name] if controller == "pi" else 3 * np.max(np.abs(fl[f"theta_err_j{k}"]))
         assert diff <= bound, (k, diff, bound)
+        bounds.append(bound)
     for m in (np.max, np.std):
         a, b = m(fx["ee_error"]), m(fl["ee_error"])
         assert abs(a - b) <= 0.05 * b, (m.__name__, a, b)
+    arm = system.arm
+    lengths = np.abs(arm["dh_a_m"]) + np.abs(arm["dh_d_m"])
+    reach = [lengths[k:].sum() + np.linalg.norm(arm["tool_xyz_m"]) for k in range(6)]  # m
+    joint_rad = np.deg2rad(bounds) / np.array([j.gear_ratio for j in system.joints])
+    ee_bound = 1e3 * float(np.dot(reach, joint_rad))  # mm
+    ee_diff = float(np.max(np.abs(fx["ee_error"] - fl["ee_error"])))
+    assert ee_diff <= ee_bound, (ee_diff, ee_bound)
 
 
 def test_the_hold_starts_every_axis_at_its_gravity_current(system, scenario):
