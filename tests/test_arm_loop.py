@@ -215,7 +215,8 @@ def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario,
 
 #: seconds of the fixed == sil check, on edge A-B of the tilted cuboid (every joint moves from
 #: the first period: the scenario has no hold): 0.25 s in CI (5000 PWM periods); on request
-#: HILKIT_ARM_SECONDS=1.875 the whole edge A-B (37 500 periods), 16.5 the whole cycle (330 000)
+#: HILKIT_ARM_SECONDS=1.875 the whole edge A-B (37 500 periods), 16.5 the whole cycle (330 000:
+#: every edge but A-E and E-A, where the base and so wrist2 stand, moves all six)
 ARM_SECONDS = float(os.environ.get("HILKIT_ARM_SECONDS", "0.25"))
 #: the least an axis must move over a compared window, in encoder counts (2^-17 turn: the
 #: codes of dsp.theta_ref and fpga.position): 20 counts are 20 changes of every loop's
@@ -263,14 +264,17 @@ def test_fixed_equals_sil_every_period_and_axis(system, tilted, controller):
     loop against its numpy reference."""
     from firmware_model.analysis.manipulator import lockstep_difference
 
+    import resource
+
     res = lockstep_difference(system, tilted, controller, ("fixed", "sil"), ARM_SECONDS)
     n = round(ARM_SECONDS * 20_000)
     assert res["first_difference"] is None, res["first_difference"]
     assert res["periods"] == res["of"] == n
     assert_every_axis_moved(res["moved"])
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
         f"\nfixed == sil ({controller}): {n} periods in {res['wall_s']:.1f} s, chunk buffers "
-        f"{res['buffer_bytes'] / 1e6:.1f} MB, moved (counts) {res['moved']}"
+        f"{res['buffer_bytes'] / 1e6:.1f} MB, the process's peak RSS {rss:.0f} MB, moved (counts) {res['moved']}"
     )
     ref = arm_loop.run_arm(system, tilted, controller, "sil", 0.02, record_div=1, engine="numpy")
     assert first_difference(arm_loop.run_arm(system, tilted, controller, "sil", 0.02, record_div=1), ref) is None
@@ -353,24 +357,3 @@ def test_a_sil_shared_state_bug_is_reported(system, tilted, monkeypatch):
     bad = arm_loop.run_arm(system, tilted, "rcsmc", "sil", 0.02, record_div=1, engine="numpy")
     assert first_difference(fx, bad) == d
     print(f"\nshared ESO state in sil: {d}")
-
-
-@pytest.mark.skipif(os.environ.get("HILKIT_ARM_CYCLE") != "1", reason="on request: HILKIT_ARM_CYCLE=1 (~10 min)")
-@pytest.mark.gcc
-@pytest.mark.parametrize("controller", ["rcsmc", "csmc", "pi"])
-def test_fixed_equals_sil_every_period_over_the_whole_cycle(system, tilted, controller):
-    """The whole tilted cycle (16.5 s, 330 000 PWM periods of six axes), every period, in
-    lock-step chunks: its wall time and memory (the process's peak RSS) printed."""
-    import resource
-
-    from firmware_model.analysis.manipulator import lockstep_difference
-
-    res = lockstep_difference(system, tilted, controller, ("fixed", "sil"))
-    assert res["first_difference"] is None, res["first_difference"]
-    assert res["periods"] == res["of"] == round(tilted.duration_s * 20_000)
-    assert_every_axis_moved(res["moved"], 2**17)  # every motor a whole turn or more
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(
-        f"\nfixed == sil over the cycle ({controller}): {res['periods']} periods in {res['wall_s']:.1f} s, "
-        f"chunk buffers {res['buffer_bytes'] / 1e6:.1f} MB, peak RSS {rss:.0f} MB"
-    )

@@ -342,6 +342,22 @@ def test_cycles_and_duration_belong_to_the_manipulator(tmp_path, capsys):
     assert "--duration" in capsys.readouterr().err and not out.exists()
 
 
+def test_the_built_in_manipulator_scenarios_load_by_name_and_a_misspelt_one_is_refused(tmp_path, capsys):
+    """Every file of data/manipulator/ is a built-in name (the tilted cuboid the bit-true checks
+    run); a name that is none is one line naming both lists, nothing written."""
+    assert tj.builtins() == ("manipulator", "manipulator_tilted")
+    for name in tj.builtins():
+        a, b = tj.load(name), tj.load(tj.builtin(name))
+        assert tj.is_manipulator(name) and a.path == b.path and np.array_equal(a.tool_rot, b.tool_rot)
+    sc = tj.load("manipulator_tilted")
+    assert sc.hold_s == 0.0 and sc.vertices.keys() == tj.load("manipulator").vertices.keys()
+    assert np.isclose(np.degrees(np.arccos(-sc.tool_rot[2, 2])), 30.0)  # the tool's axis off the vertical
+    out = tmp_path / "out"
+    _refused(capsys, ["sim", "manipulator_tiltd", "--out", str(out)], out,
+             r"manipulator_tiltd\.toml: cannot read .*; built-in: .*; manipulator: manipulator, manipulator_tilted$",
+             "scenario error")  # fmt: skip
+
+
 def test_an_arm_without_reach_names_the_vertex(system):
     sc = tj.load("manipulator")
     far = dataclasses.replace(sc, vertices={**sc.vertices, "C": np.array([0.0, 0.0, 2.5])})

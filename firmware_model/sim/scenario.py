@@ -284,7 +284,8 @@ def load(path: str | Path) -> Scenario:
     if not p.suffix and not p.exists():
         p = builtin(str(path))
     known = ", ".join(sorted(q.stem for q in builtin_dir().glob("*.toml")))
-    doc = read_document(p, KEYS, f"; built-in: {known}")
+    arm = ", ".join(sorted(q.stem for q in (builtin_dir().parent / "manipulator").glob("*.toml")))
+    doc = read_document(p, KEYS, f"; built-in: {known}; manipulator: {arm}")
     sc, ref, ld, noise, pert = (_section(doc, s, p) for s in KEYS)
     name = sc.get("name", p.stem)
     if "name" in sc and not (isinstance(name, str) and NAME.match(name)):
