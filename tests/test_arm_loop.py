@@ -262,9 +262,9 @@ def test_fixed_equals_sil_every_period_and_axis(system, tilted, controller):
     the first difference): every code of every axis, the plant's state, the FPGA's active
     iq_ref and the inverter's voltages, every PWM period, every axis moving; and sil's compiled
     loop against its numpy reference."""
-    from firmware_model.analysis.manipulator import lockstep_difference
-
     import resource
+
+    from firmware_model.analysis.manipulator import lockstep_difference
 
     res = lockstep_difference(system, tilted, controller, ("fixed", "sil"), ARM_SECONDS)
     n = round(ARM_SECONDS * 20_000)

@@ -415,7 +415,7 @@ def lockstep_difference(
         if d is not None:
             out["first_difference"] = d
             break
-    if lo is not None:
+    if lo is not None and hi is not None:
         out["moved"] = {rec_a[c][0]: (hi[:, j] - lo[:, j]).tolist() for j, c in enumerate(cols)}
     out["wall_s"] = time.perf_counter() - t0
     return out
