@@ -22,6 +22,7 @@ from firmware_model.spec.schema import SpecError
 from firmware_model.spec.system import default_system_path, load_system
 
 SYSTEM = default_system_path()
+_ARM_DSP = arm_loop.arm_dsp  # the unpatched one (monkeypatch restores it after each test)
 FPGAS = 'fpgas = [["base", "shoulder", "elbow"], ["wrist1", "wrist2", "wrist3"]]'
 
 
@@ -307,7 +308,7 @@ def test_the_lockstep_compare_reports_what_the_traces_show(system, tilted, monke
 def _swap_axes(monkeypatch, which) -> None:
     """The DSPs built (arm_loop.arm_dsp) while ``which(mode, k)`` (k: the k-th built since) run
     axes 2 and 3 (J2, J3) with each other's gains."""
-    orig, built = arm_loop.arm_dsp.__wrapped__ if hasattr(arm_loop.arm_dsp, "__wrapped__") else arm_loop.arm_dsp, []
+    orig, built = _ARM_DSP, []
 
     def swapped(mode, sb):
         built.append(mode)
@@ -317,7 +318,6 @@ def _swap_axes(monkeypatch, which) -> None:
         p[1], p[2] = p[2], p[1]
         return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
 
-    swapped.__wrapped__ = orig
     monkeypatch.setattr(arm_loop, "arm_dsp", swapped)
 
 
