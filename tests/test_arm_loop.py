@@ -189,6 +189,40 @@ def test_the_command_writes_every_mode_side_by_side(tmp_path):
     assert (out / "fixed" / "manipulator_rcsmc.npz").exists() and (out / "float" / "metrics.json").exists()
     assert "| rcsmc |" in (out / "modes.md").read_text()
     assert len(table["vs_float"]["fixed"]["rcsmc"]["theta_max_diff_deg"]) == 6
+    assert "fixed_equals_sil_every_period" not in table  # no sil: nothing to compare
+
+
+def test_the_command_compares_fixed_and_sil_every_period(tmp_path, monkeypatch):
+    """--mode fixed,sil: modes.json says whether every code agreed at every PWM period (the two
+    modes run again side by side, chunk by chunk), beside the record-rate comparison; a sil
+    whose J2 set-point is one count off from period 41 on is reported there with its period
+    and axis."""
+    import json
+
+    out = tmp_path / "out"
+    args = ["sim", "manipulator", "--mode", "fixed,sil", "--controller", "pi", "--duration", "0.01", "--out"]
+    assert main([*args, str(out)]) == 0
+    table = json.loads((out / "modes.json").read_text())
+    assert table["fixed_equals_sil_every_period"] == {"pi": True} and table["fixed_equals_sil"] == {"pi": True}
+    assert table["lockstep_sil"]["pi"]["periods"] == table["lockstep_sil"]["pi"]["of"] == 200
+    assert "every PWM period" in (out / "modes.md").read_text()
+
+    orig = arm_loop.arm_start
+
+    def off(system, sc, controller, mode, *a, **k):  # the sil's J2 set-point one count off
+        run, dsp, arm, ref = orig(system, sc, controller, mode, *a, **k)
+        if mode == "sil":
+            ref[41:, 1] += 1
+        return run, dsp, arm, ref
+
+    monkeypatch.setattr(arm_loop, "arm_start", off)
+    out2 = tmp_path / "out2"
+    main([*args, str(out2)])
+    table = json.loads((out2 / "modes.json").read_text())
+    assert table["fixed_equals_sil_every_period"] == {"pi": False} and table["fixed_equals_sil"] == {"pi": False}
+    d = table["lockstep_sil"]["pi"]["first_difference"]
+    assert d["axis"] == 2 and 41 <= d["period"] < 200, d
+    assert table["lockstep_sil"]["pi"]["periods"] == d["period"]
 
 
 def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario, monkeypatch):

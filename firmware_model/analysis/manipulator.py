@@ -290,6 +290,17 @@ def run(
         by_mode[m], traces_by_mode[m] = results, traces
     if len(modes) > 1:
         table = modes_table(by_mode, traces_by_mode, system)
+        if {"fixed", "sil"} <= set(modes) and engine == "compiled":
+            # the traces agree at the record rate; this compares every PWM period, chunk by chunk
+            steps = {c: lockstep_difference(system, sc, c, ("fixed", "sil"), dur, plant=plant, path=path)
+                     for c in controllers}  # fmt: skip
+            table["fixed_equals_sil_every_period"] = {c: d["first_difference"] is None for c, d in steps.items()}
+            table["lockstep_sil"] = {
+                c: {k: d[k] for k in ("periods", "of", "first_difference", "wall_s")} for c, d in steps.items()
+            }
+            for c, d in steps.items():
+                log(f"fixed == sil {c}, every period: {'equal' if d['first_difference'] is None else 'DIFFER'} "
+                    f"over {d['periods']} of {d['of']} periods ({d['wall_s']:.1f} s)")  # fmt: skip
         (out / "modes.json").write_text(json.dumps(table, indent=2) + "\n")
         wrote(out / "modes.json")
         (out / "modes.md").write_text(modes_markdown(table, system, sc, dur))
@@ -480,6 +491,13 @@ def modes_markdown(table: dict, system: System, sc: trajectory.CuboidScenario, d
             for c, d in rs.items():
                 lines.append(f"| {m} | {c} | {d['ee_error_max_diff_mm']:.4g} | "
                              + ", ".join(f"{x:.3g}" for x in d["theta_max_diff_deg"]) + " |")  # fmt: skip
+    if "fixed_equals_sil_every_period" in table:
+        lines += ["", "## fixed == sil, every PWM period (run again side by side, compared chunk by chunk)", ""]
+        for c, st in table["lockstep_sil"].items():
+            d = st["first_difference"]
+            lines.append(f"- {c}: " + (f"equal over all {st['periods']} periods" if d is None else
+                                         f"DIFFER first at period {d['period']}, axis {d.get('axis')}, "
+                                         f"{d['signal']}: {d.get('values')}"))  # fmt: skip
     for m in ("sil", "cosim"):
         if table[f"fixed_equals_{m}"] is None:
             continue
