@@ -12,9 +12,9 @@ What it declares, each from its one definition:
   axis 0's ``mc_fw_axis_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
   conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event; and the XCP
   slave's DAQ counters (DTOs queued, DTOs lost to overload);
-* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node), the
-  commands the board's slave answers (``dsp_c/src/mc_xcp.c``: on CAN; SxI is declared for the
-  slave to come) and its DAQ as the slave reports it: dynamic lists from pools of the sizes
+* the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node; SxI's
+  frame :data:`hil.xcp_daq.SXI_HEADER` / :data:`~hil.xcp_daq.SXI_CHECKSUM` on the RS485 link), the
+  commands the board's slave answers on both (``dsp_c/src/mc_xcp.c``) and its DAQ as the slave reports it: dynamic lists from pools of the sizes
   ``mc_xcp.h`` defines, absolute ODT numbers, overload in the PID's MSB, prescaler, DTO CTR,
   a 4-byte 1 us timestamp, and the velocity-loop EVENT at the spec's rate (the current loop runs in
   the FPGA: no DSP event samples it).
@@ -62,6 +62,7 @@ from firmware_model.sim.firmware import (
 from firmware_model.spec.params import Params
 from firmware_model.verify.gcc import INCLUDE
 
+from . import xcp_daq
 from .protocol import PROTO
 
 #: the C type of each loop-state word that is not int64_t (mc_fw_t, dsp_c/include/mc_fw.h);
@@ -315,8 +316,9 @@ def _if_data_xcp(params: Params) -> list[str]:
         "      /begin XCP_ON_SxI",
         f"        0x0100 {x['sxi_baudrate']}",
         "        ASYNCH_FULL_DUPLEX_MODE PARITY_NONE ONE_STOP_BIT",
-        "        HEADER_LEN_CTR_WORD CHECKSUM_WORD",
-        *_protocol_layer(255, 255, "        "),
+        f"        {xcp_daq.SXI_HEADER} {xcp_daq.SXI_CHECKSUM}",
+        # the slave's packets are those of CAN on SxI too (mc_xcp.h): MAX_CTO = MAX_DTO = 8
+        *_protocol_layer(cto, dto, "        "),
         "      /end XCP_ON_SxI",
         "    /end IF_DATA",
     ]

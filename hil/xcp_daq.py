@@ -1,4 +1,5 @@
-"""XCP DAQ from the master's side, for the board's slave on classical CAN (``dsp_c/src/mc_xcp.c``):
+"""XCP DAQ from the master's side, for the board's slave (``dsp_c/src/mc_xcp.c``; on CAN and on SxI the
+same 8-byte packets):
 lay int64 codes into ODT entries, configure one dynamic DAQ list through a pyxcp ``Master``'s
 commands, and read the list's samples back from its DTOs.
 
@@ -25,6 +26,21 @@ DTO_CTR, TIMESTAMP = 0x08, 0x10
 PID_OVERLOAD = 0x80
 #: classical CAN: bytes of a DTO, bytes of a code, of the timestamp
 MAX_DTO, CODE_BYTES, TIMESTAMP_BYTES = 8, 8, 4
+
+
+#: XCP on SxI's frame (the A2L's XCP_ON_SxI, pyxcp's ``header_format`` / ``tail_format``) as the
+#: board's transport layer frames it (``mc_xcp_sxi_*`` in ``dsp_c/include/mc_xcp.h``): LEN and CTR
+#: of 2 bytes each -- LEN's high byte 0 is what tells an SxI frame from a COBS frame of the bench
+#: protocol on the same link -- and a 16-bit sum of the frame's words
+SXI_HEADER, SXI_CHECKSUM = "HEADER_LEN_CTR_WORD", "CHECKSUM_WORD"
+
+
+def pyxcp_sxi_config(port: str) -> dict:
+    """pyxcp's configuration of XCP on SxI to the board's RS485 link on serial ``port`` (a device, a
+    pty): the line rate of ``[xcp]`` in ``hil/protocol.toml``, 8N1, the frame of :data:`SXI_HEADER`
+    and :data:`SXI_CHECKSUM`."""
+    sxi = {"port": port, "bitrate": PROTO.xcp["sxi_baudrate"], "header_format": SXI_HEADER, "tail_format": SXI_CHECKSUM}
+    return {"Transport": {"SxI": sxi}}
 
 
 def pyxcp_can_config(interface: str, channel: str, node: int | None = None) -> dict:

@@ -424,20 +424,26 @@ def _xcp_channel(tmp_path: Path) -> str:
     return f"xcp_{os.getpid()}_{tmp_path.name}"
 
 
+#: the transports pyxcp reaches the board's slave on: python-can ``virtual``, SxI on a real pty
+XCP_TRANSPORTS = ("can", "sxi")
+
+
 @contextlib.contextmanager
-def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
-    """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus,
-    pyxcp, unmodified, as the XCP master (its own ``interface = "virtual"`` configuration) and the
-    bench protocol's host beside it: yields (params, elf, A2L text, xcp master, host, board).
-    ``speed`` 0: the board's time stands still (its links are served) and the test steps it;
-    ``policy_for``: pyxcp's frame policy (a DAQ decoder) made from the A2L's text."""
+def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None, transport: str = "can"):
+    """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus
+    (and, ``transport`` "sxi", its RS485 link on a pty), pyxcp, unmodified, as the XCP master (its
+    own ``interface = "virtual"`` configuration, or its SxI transport through pyserial on the pty
+    with the A2L's XCP_ON_SxI frame) and the bench protocol's host beside it on CAN: yields
+    (params, elf, A2L text, xcp master, host, board).  ``speed`` 0: the board's time stands still
+    (its links are served) and the test steps it; ``policy_for``: pyxcp's frame policy (a DAQ
+    decoder) made from the A2L's text."""
     import logging
 
     from pyxcp.config import create_application_from_config
     from pyxcp.master import Master
 
     from firmware_model.sim.firmware import board_symbol_address
-    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
     from hil.host import Board
     from hil.transport import open_transport
 
@@ -447,10 +453,17 @@ def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
     a2l.write(params, out, elf)
     chan, node = _xcp_channel(tmp_path), protocol.PROTO.node_default
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
-    app = create_application_from_config(xcp_daq.pyxcp_can_config("virtual", chan, node), log_level=logging.WARNING)
-    with BoardThread(board, [CanLink("virtual", chan)], speed=speed):
+    links: list = [CanLink("virtual", chan)]
+    if transport == "sxi":
+        pty, path = PtyLink.open_pty()
+        links.append(pty)
+        config = xcp_daq.pyxcp_sxi_config(path)
+    else:
+        config = xcp_daq.pyxcp_can_config("virtual", chan, node)
+    app = create_application_from_config(config, log_level=logging.WARNING)
+    with BoardThread(board, links, speed=speed):
         with (
-            Master("can", config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
+            Master(transport, config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
             Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
         ):
             yield params, elf, out.read_text(), xm, host, board
@@ -468,8 +481,9 @@ def _read_table(xm, params, addr: dict[str, int]) -> list[int]:
 
 
 @pytest.mark.gcc
-def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
-    """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path, transport):
+    """pyxcp, unmodified, as the master over python-can ``virtual`` and over SxI: CONNECT, GET_STATUS, every
     CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
     to the board's table, also after the bench protocol wrote a changed set; a MEASUREMENT
     (omega_ref) during a step."""
@@ -477,7 +491,7 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
 
     from firmware_model.sim.firmware import board_symbol_address
 
-    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
         read_table = lambda xm: _read_table(xm, params, addr)  # noqa: E731
         res = xm.connect()
@@ -550,14 +564,14 @@ ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = 0x22, 0x23, 0x24
 ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE = 0x33
 
 
-@pytest.fixture()
-def xcp_cal(tmp_path):
+@pytest.fixture(params=XCP_TRANSPORTS)
+def xcp_cal(tmp_path, request):
     """A connected pyxcp session on the emulated board, with the A2L's CHARACTERISTIC addresses and
     the address and size of the coefficient set ``coefs`` (gcc's offsetof, the board image's nm):
     (params, xm, host, board, addr, (coefs address, size))."""
     from firmware_model.sim.firmware import board_symbol_address
 
-    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, transport=request.param) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
         links = ["mc_fw_board.axis[0].coefs", "mc_fw_board.axis[0].motion"]
         off = _offsets(links, tmp_path)
@@ -783,7 +797,8 @@ def _a2l_daq(text: str) -> dict:
 
 
 @pytest.mark.gcc
-def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(tmp_path, monkeypatch):
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(tmp_path, monkeypatch, transport):
     """pyxcp's own DAQ (DaqOnlinePolicy: FREE/ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY, SET_DAQ_PTR,
     WRITE_DAQ, SET_DAQ_LIST_MODE, START_STOP_DAQ_LIST, START_STOP_SYNCH) of omega, iq_ref and theta,
     their addresses from the A2L, during a velocity step of the emulated board, stepped by the test:
@@ -818,7 +833,14 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
 
     # pyxcp's DAQ processor reads its application's configuration, which parses sys.argv
     monkeypatch.setattr("sys.argv", ["pyxcp"])
-    with _xcp_board(tmp_path, speed=0.0, policy_for=policy_for) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, speed=0.0, policy_for=policy_for, transport=transport) as (
+        params,
+        elf,
+        text,
+        xm,
+        host,
+        board,
+    ):
         policy = xm.transport.policy
         res = xm.connect()
         assert res.resource.daq is True and res.resource.calpag is True
@@ -1201,3 +1223,124 @@ def test_the_board_s_epk_at_the_a2l_s_addr_epk_identifies_the_build(tmp_path, ca
         assert got != other_epk.encode()
         assert other_addr == addr_epk and got == epk.encode()  # the same layout: only the hash digits differ
         xm.disconnect()
+
+
+# --- XCP on SxI: the RS485 link shared with the bench protocol ----------------------------------
+
+
+def _sxi_framing():
+    """pyxcp's own SxI framer and receiver (its C++ transport layer) in the A2L's frame: (framer,
+    the (packet, CTR) pairs received, receiver)."""
+    from pyxcp.transport.base import parse_header_format
+    from pyxcp.transport.sxi import get_receiver_class
+    from pyxcp.transport.transport_ext import ChecksumType, XcpFraming, XcpFramingConfig, XcpTransportLayerType
+
+    n_len, n_ctr, n_fill = parse_header_format(xcp_daq.SXI_HEADER)
+    tail = {"NO_CHECKSUM": "NO_CHECKSUM", "CHECKSUM_BYTE": "BYTE_CHECKSUM", "CHECKSUM_WORD": "WORD_CHECKSUM"}
+    cfg = XcpFramingConfig(
+        transport_layer_type=XcpTransportLayerType.SXI,
+        header_len=n_len,
+        header_ctr=n_ctr,
+        header_fill=n_fill,
+        tail_fill=False,
+        tail_cs=getattr(ChecksumType, tail[xcp_daq.SXI_CHECKSUM]),
+    )
+    got: list[tuple[bytes, int]] = []
+    rx = get_receiver_class(xcp_daq.SXI_HEADER, xcp_daq.SXI_CHECKSUM)(lambda d, n, c: got.append((bytes(d), c)))
+    return XcpFraming(cfg), got, rx
+
+
+def _sxi_size(frame_start: bytes) -> int:
+    """Bytes of the SxI frame beginning so: header, packet, fill to a word, 16-bit checksum."""
+    n = int.from_bytes(frame_start[:2], "little")
+    return 4 + n + n % 2 + 2
+
+
+@pytest.mark.gcc
+def test_sxi_and_bench_frames_share_the_rs485_link_frame_by_frame():
+    """SxI frames (pyxcp's framer) and the bench protocol's COBS frames in one byte stream, whole
+    and byte by byte: each answered in its own framing, in order; the slave's CTR counts its
+    frames; what pyxcp's receiver takes is the slave's answer (its checksum holds)."""
+    from hil.emulator import EmulatedBoard
+
+    node = protocol.PROTO.node_default
+    for chunk in (None, 1):
+        board = EmulatedBoard(load_params(None))
+        fr, got, rx = _sxi_framing()
+        stream = (
+            fr.prepare_request(0xFF, 0)  # CONNECT
+            + protocol.cobs_encode(protocol.build_request(node, 7, "identify"))
+            + fr.prepare_request(0xFD)  # GET_STATUS
+            + fr.prepare_request(0xF4, 4, 0, 0, 0, 0, 0, 0)  # SHORT_UPLOAD 4 bytes at 0
+        )
+        for k in range(0, len(stream), chunk or len(stream)):
+            board.rx_uart(stream[k : k + (chunk or len(stream))])
+        out = board.take_uart()
+        n = _sxi_size(out)
+        rx.feed_bytes(out[:n])
+        end = out.index(0, n) + 1  # the COBS answer ends at its delimiter
+        (pkt,) = protocol.CobsDecoder().feed(out[n:end])
+        ans = protocol.parse_response(pkt)
+        assert (ans.seq, ans.status) == (7, 0)
+        rx.feed_bytes(out[end:])
+        assert [c for _, c in got] == [0, 1, 2]  # the slave's frame counter
+        connect, status, upload = (p for p, _ in got)
+        assert connect[0] == 0xFF and connect[3] == 8  # RES, MAX_CTO
+        assert status[0] == 0xFF and len(status) == 6
+        assert upload == b"\xff" + board.memory(0, 4)  # offsets into mc_fw_t (xcp_base 0)
+        assert _sxi_size(out[end:]) + _sxi_size(out[end + _sxi_size(out[end:]) :]) == len(out) - end
+
+
+def _framing_errors(board) -> int:
+    """The board's framing-error count, by the bench protocol's status on the RS485 link (a new
+    seq each time: a repeated request is answered from the reply cache)."""
+    board.status_seq = getattr(board, "status_seq", 0) + 1
+    req = protocol.build_request(protocol.PROTO.node_default, board.status_seq, "status", bytes(1))
+    board.rx_uart(protocol.cobs_encode(req))
+    (pkt,) = protocol.CobsDecoder().feed(board.take_uart())
+    ans = protocol.parse_response(pkt)
+    return protocol.PROTO.command("status").response.unpack(ans.payload)["rx_framing_errors"]
+
+
+@pytest.mark.gcc
+def test_a_bad_sxi_frame_is_dropped_and_the_link_finds_the_next_frame():
+    """A corrupted checksum: no answer, a framing error, the next frame answered.  A frame cut
+    short (a lost byte): after the link's silence (MC_FW_UART_GAP_US, 100 ms of board time) the
+    next frame is answered -- without the silence the cut frame swallows it (no answer, the
+    master's retry after its timeout is answered)."""
+    from hil.emulator import EmulatedBoard
+
+    board = EmulatedBoard(load_params(None))
+    fr, got, rx = _sxi_framing()
+    board.rx_uart(fr.prepare_request(0xFF, 0))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 1
+    e0 = _framing_errors(board)
+    bad = bytearray(fr.prepare_request(0xFD))
+    bad[-1] ^= 0x40
+    board.rx_uart(bytes(bad))
+    assert board.take_uart() == b"" and _framing_errors(board) == e0 + 1
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 2 and got[-1][0][0] == 0xFF
+    # a frame cut short, then silence: dropped as stale, the next frame answered
+    cut = fr.prepare_request(0xFD)[:-2]
+    board.rx_uart(cut)
+    board.run(999)  # 99.9 ms: not yet silence
+    board.rx_uart(b"")
+    assert board.take_uart() == b""
+    board.run(2)
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 3 and _framing_errors(board) == e0 + 2
+    # cut short and followed at once: the next frame is lost in it; after the silence the master's
+    # retry is answered
+    board.rx_uart(cut)
+    board.rx_uart(fr.prepare_request(0xFD))
+    lost = board.take_uart()
+    rx.feed_bytes(lost)
+    assert len(got) == 3
+    board.run(1001)
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 4 and got[-1][0][0] == 0xFF

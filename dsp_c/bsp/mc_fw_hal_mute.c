@@ -8,11 +8,12 @@
 
 #include "mc_fw_hal.h"
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
 {
     (void)hal;
     (void)d;
     (void)n;
+    return 1u; /* discarded, not lost to a full queue */
 }
 
 uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)

@@ -36,17 +36,18 @@ typedef struct {
     mc_boot_t boot;
 } mc_fw_emu_t;
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
 {
     mc_fw_emu_t *e = (mc_fw_emu_t *)hal;
     uint32_t i;
-    for (i = 0; i < n; i++) {
-        if (e->uart_len < MC_FW_EMU_UART_BUF) {
-            e->uart[e->uart_len++] = d[i];
-        } else {
-            e->overflows++;
-        }
+    if (n > MC_FW_EMU_UART_BUF - e->uart_len) {
+        e->overflows++;
+        return 0;
     }
+    for (i = 0; i < n; i++) {
+        e->uart[e->uart_len++] = d[i];
+    }
+    return 1u;
 }
 
 uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)

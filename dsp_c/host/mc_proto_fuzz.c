@@ -27,13 +27,14 @@ typedef struct {
     uint64_t tx_bytes, tx_frames, resets;
 } fuzz_hal_t;
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
 {
     fuzz_hal_t *h = (fuzz_hal_t *)hal;
     uint32_t i;
     for (i = 0; i < n; i++) {
         h->tx_bytes += (uint64_t)(d[i] & 0xFFu) * 0u + 1u; /* read every byte (ASan checks it) */
     }
+    return 1u;
 }
 
 uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)

@@ -119,6 +119,14 @@ extern const char mc_fw_epk[];
 /** Links a request can arrive on (the answer goes back on the same one). */
 #define MC_FW_LINK_UART 0u
 #define MC_FW_LINK_CAN 1u
+/** A partial frame on the RS485 link (SxI or COBS) whose last byte came longer ago than this is
+ * dropped (a framing error) before the next byte is read: SxI frames carry no delimiter, so after
+ * a lost or corrupted byte the link's silence is what restores the frame boundary -- a lost byte
+ * costs the master one timeout, not the alignment of every later frame.  Far above a byte's time
+ * on the wire and a host's jitter, below a master's timeout (the A2L's T1, 200 ms). */
+#ifndef MC_FW_UART_GAP_US
+#define MC_FW_UART_GAP_US UINT64_C(100000)
+#endif
 
 typedef struct {
     uint32_t t_us;
@@ -183,10 +191,16 @@ typedef struct {
     /* bootloader (mc_boot.c), NULL: none (flash commands answer not_ready) */
     mc_boot_t *boot;
 
-    /* XCP slave (mc_xcp.c) on CAN: its window is this mc_fw_t, read-only but for DOWNLOAD into
-     * the runtime entries of param[] (see the parameter paragraph above); DAQ lists sample it at
-     * the velocity-loop event (its DTOs on the slave's CAN id, a full queue an overload) */
+    /* XCP slave (mc_xcp.c) on CAN and on SxI over the RS485 link: its window is this mc_fw_t,
+     * read-only but for DOWNLOAD into the runtime entries of param[] (see the parameter paragraph
+     * above); DAQ lists sample it at the velocity-loop event (its DTOs on the session's link, a
+     * full transmit queue an overload).  One session: its link is the link of the last XCP
+     * command (xcp_link, MC_FW_LINK_*). */
     mc_xcp_t xcp;
+    uint32_t xcp_link;
+    mc_xcp_sxi_rx_t sxi;  /**< the XCP-on-SxI frame being received on the RS485 link */
+    uint64_t uart_t_us;   /**< when the RS485 link's last byte came */
+    uint32_t sxi_tx_ctr;  /**< the CTR of the slave's next SxI frame (responses and DTOs) */
 } mc_fw_t;
 
 /** Power-on state: every axis's table from mc_axes.h, loops off, capture idle, a boot log entry. */
@@ -197,7 +211,14 @@ void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot);
  * and of mc_fw_epk, as the A2L has them): XCP address base + k is byte k of *fw, epk + k byte k
  * of mc_fw_epk.  After mc_fw_init: base 0, epk sizeof(mc_fw_t). */
 void mc_fw_xcp_base(mc_fw_t *fw, uint32_t base, uint32_t epk);
-/** Bytes received on the RS485 link. */
+/** Bytes received on the RS485 link: the bench protocol's COBS frames and XCP on SxI, frame by
+ * frame.  At a frame boundary (the link's start, a COBS delimiter, the end of an SxI frame) the
+ * bytes L, 0 with 1 <= L <= MC_XCP_MAX_CTO begin an SxI frame (mc_xcp_sxi_starts: LEN's high
+ * byte 0), anything else a COBS frame: COBS never puts a 0 inside a frame and a bench packet is
+ * never empty, so no bench frame begins so.  An SxI command is answered in SxI on this link;
+ * a bench request in COBS.  Between frames either protocol may follow (one master at a time on
+ * the link: the answers are not told apart by the host's reader but by what it asked).  A
+ * partial frame older than MC_FW_UART_GAP_US is dropped. */
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
 /** One classical CAN frame received: the bench protocol's (MC_PROTO_CAN_REQUEST_BASE + node) or
  * an XCP command (MC_PROTO_XCP_CAN_ID_MASTER_BASE + node, answered on ..._SLAVE_BASE + node);

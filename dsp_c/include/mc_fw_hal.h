@@ -21,8 +21,11 @@
 extern "C" {
 #endif
 
-/** Queue n bytes for the RS485 transmitter (the HAL drives DE/RE around them). */
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n);
+/** Queue n bytes (one frame) for the RS485 transmitter (the HAL drives DE/RE around them): 1 when
+ * queued whole (or discarded by a board without a link), 0 when the queue lacks room for all n
+ * and nothing was queued (never part of a frame: the receiver would lose the next frame's start
+ * too; XCP DAQ on SxI counts it as an overload). */
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n);
 /** Queue one classical CAN frame (11-bit id, dlc <= 8): 1 when queued (or discarded by a board
  * without CAN), 0 when the transmit queue is full and the frame is lost (XCP DAQ counts it as an
  * overload rather than waiting). */

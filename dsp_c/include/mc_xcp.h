@@ -56,7 +56,16 @@
  * (OVERLOAD_MSB), so absolute ODT numbers stay below 0x7C; nothing blocks.
  *
  * Byte addressing (ADDRESS_GRANULARITY_BYTE), Intel byte order, MAX_CTO = MAX_DTO = 8 (XCP on
- * classical CAN), no block mode.  On a C28x (16-bit addressable unit) the slave belongs on the
+ * classical CAN, and the same packets on SxI), no block mode.
+ *
+ * XCP on SxI (the transport layer on a serial link, mc_xcp_sxi_*): each packet travels in a frame
+ * of the A2L's XCP_ON_SxI HEADER_LEN_CTR_WORD CHECKSUM_WORD -- LEN (2 bytes, little-endian: the
+ * packet's length), CTR (2 bytes: the sender's frame counter, mod 2**16), the packet, one fill
+ * byte 0 when the packet's length is odd, then CHECKSUM: the sum mod 2**16 of every preceding byte
+ * pair read as a little-endian word (header, packet, fill).  A receiver takes a frame whose LEN is
+ * 1 .. MAX_CTO and whose checksum holds; anything else is a framing error and the bytes after it
+ * start a new frame.  A frame start is recognisable by its first two bytes (mc_xcp_sxi_starts):
+ * LEN's high byte is 0 -- what lets the bench protocol's COBS frames share the link (mc_fw.h).  On a C28x (16-bit addressable unit) the slave belongs on the
  * Cortex-M3 master core with the window in shared RAM.
  *
  * Portability as mc_proto.h: C99, no malloc, no globals; every input accepted (lengths checked
@@ -151,6 +160,11 @@ extern "C" {
 /** Largest ODT entry: one DTO's bytes after its PID */
 #define MC_XCP_ODT_ENTRY_MAX (MC_XCP_MAX_DTO - 1u)
 
+/** XCP on SxI: header (LEN, CTR: 2 bytes each), checksum (2 bytes), and the largest frame */
+#define MC_XCP_SXI_HEADER 4u
+#define MC_XCP_SXI_CHECKSUM 2u
+#define MC_XCP_SXI_MAX (MC_XCP_SXI_HEADER + MC_XCP_MAX_CTO + 1u + MC_XCP_SXI_CHECKSUM)
+
 /** The write granularity of the calibration range: whole int64 codes. */
 #define MC_XCP_WORD 8u
 /** Bytes one staged write may hold (a larger one: ERR_MEMORY_OVERFLOW, nothing written). */
@@ -243,6 +257,27 @@ void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp);
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */
 uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res);
+
+/* --- XCP on SxI: the frame (see above) ----------------------------------------------------- */
+
+/** The frame of packet pkt[0 .. n) (1 <= n <= MC_XCP_MAX_CTO) with counter ctr into out (room for
+ * MC_XCP_SXI_MAX bytes); returns its length, 0 for an n out of range. */
+uint32_t mc_xcp_sxi_frame(uint32_t ctr, const mc_proto_byte_t *pkt, uint32_t n, mc_proto_byte_t *out);
+/** 1 when the bytes b0, b1 can begin a frame (LEN 1 .. MC_XCP_MAX_CTO: its high byte 0). */
+uint32_t mc_xcp_sxi_starts(uint32_t b0, uint32_t b1);
+
+/** Streaming receiver of one frame at a time. */
+typedef struct {
+    mc_proto_byte_t buf[MC_XCP_SXI_MAX];
+    uint32_t len; /**< bytes of the frame so far, 0: between frames */
+} mc_xcp_sxi_rx_t;
+
+void mc_xcp_sxi_rx_reset(mc_xcp_sxi_rx_t *rx);
+/** Feed one byte.  Returns 1 when a frame ended with a good checksum (its packet at rx->buf +
+ * MC_XCP_SXI_HEADER, of *n bytes; the counter in *ctr), -1 when it ended as a framing error (a LEN
+ * out of range: at once; a bad checksum), 0 otherwise.  After 1 or -1 the receiver is between
+ * frames. */
+int32_t mc_xcp_sxi_rx_byte(mc_xcp_sxi_rx_t *rx, mc_proto_byte_t b, uint32_t *n, uint32_t *ctr);
 
 #ifdef __cplusplus
 }

@@ -111,6 +111,10 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
     fw->sample_hz = sample_hz;
     mc_proto_cobs_rx_reset(&fw->cobs);
     mc_proto_can_rx_reset(&fw->can);
+    mc_xcp_sxi_rx_reset(&fw->sxi);
+    fw->uart_t_us = 0;
+    fw->sxi_tx_ctr = 0;
+    fw->xcp_link = MC_FW_LINK_CAN;
     fw->rx_packets = fw->rx_crc_errors = fw->rx_framing_errors = fw->tx_packets = 0;
     fw->last_valid = fw->last_seq = fw->last_crc = fw->last_len = 0;
     fw->last_t_us = 0;
@@ -158,7 +162,7 @@ static void mc_fw_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, u
     if (link == MC_FW_LINK_UART) {
         uint32_t m = mc_proto_cobs_encode(pkt, n, fw->frame, (uint32_t)sizeof fw->frame);
         if (m > 0u) {
-            mc_fw_hal_uart_tx(fw->hal, fw->frame, m);
+            (void)mc_fw_hal_uart_tx(fw->hal, fw->frame, m);
         }
     } else {
         mc_proto_byte_t f[8];
@@ -363,12 +367,41 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
     return r == 0 ? 0u : MC_XCP_ERR_OUT_OF_RANGE;
 }
 
-/* The XCP slave's DTO transmitter and DAQ clock (mc_xcp.h): DTOs on the slave's CAN id, the
+/* One XCP packet of the slave (a response or a DTO) on link: on CAN the slave's id, on RS485 an
+ * SxI frame with the slave's next CTR.  1 when queued whole, 0 when the transmitter had no room
+ * (nothing queued: never half a frame). */
+static uint32_t mc_fw_xcp_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt, uint32_t n)
+{
+    if (link == MC_FW_LINK_UART) {
+        mc_proto_byte_t f[MC_XCP_SXI_MAX];
+        uint32_t m = mc_xcp_sxi_frame(fw->sxi_tx_ctr, pkt, n, f);
+        if (m == 0u || !mc_fw_hal_uart_tx(fw->hal, f, m)) {
+            return 0;
+        }
+        fw->sxi_tx_ctr = (fw->sxi_tx_ctr + 1u) & 0xFFFFu;
+        return 1u;
+    }
+    return mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, pkt, n);
+}
+
+/* One XCP command packet from link: the slave's answer goes back on it, and the session (its
+ * DTOs) is on it from now on. */
+static void mc_fw_xcp_command(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *cto, uint32_t n)
+{
+    mc_proto_byte_t res[MC_XCP_MAX_CTO];
+    uint32_t m = mc_xcp_command(&fw->xcp, cto, n < MC_XCP_MAX_CTO ? n : MC_XCP_MAX_CTO, res);
+    fw->xcp_link = link;
+    if (m > 0u) {
+        (void)mc_fw_xcp_send(fw, link, res, m);
+    }
+}
+
+/* The XCP slave's DTO transmitter and DAQ clock (mc_xcp.h): DTOs on the session's link, the
  * clock the board's time in us (its low 32 bits, the DTO timestamps). */
 static uint32_t mc_fw_xcp_dto(void *ctx, const mc_proto_byte_t *dto, uint32_t n)
 {
     mc_fw_t *fw = (mc_fw_t *)ctx;
-    return mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, dto, n);
+    return mc_fw_xcp_send(fw, fw->xcp_link, dto, n);
 }
 
 static uint32_t mc_fw_xcp_clock(void *ctx)
@@ -913,16 +946,54 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
     }
 }
 
+static void mc_fw_uart_framing_error(mc_fw_t *fw)
+{
+    fw->rx_framing_errors++;
+    mc_fw_log(fw, MC_PROTO_EV_FRAMING_ERROR, MC_FW_LINK_UART, (int32_t)fw->rx_framing_errors);
+}
+
+static void mc_fw_rx_cobs(mc_fw_t *fw, mc_proto_byte_t b)
+{
+    uint32_t m = 0;
+    int32_t r = mc_proto_cobs_rx_byte(&fw->cobs, b, fw->pkt, &m);
+    if (r == 1) {
+        mc_fw_handle_packet(fw, MC_FW_LINK_UART, fw->pkt, m);
+    } else if (r < 0) {
+        mc_fw_uart_framing_error(fw);
+    }
+}
+
 void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
 {
-    uint32_t i, m = 0;
+    uint32_t i, m, ctr;
+    uint64_t now = mc_fw_hal_time_us(fw->hal);
+    if (n > 0u && (fw->sxi.len > 0u || fw->cobs.len > 0u) && now - fw->uart_t_us > MC_FW_UART_GAP_US) {
+        mc_fw_uart_framing_error(fw); /* a stale partial frame: the next byte starts a frame */
+        mc_xcp_sxi_rx_reset(&fw->sxi);
+        mc_proto_cobs_rx_reset(&fw->cobs);
+    }
+    if (n > 0u) {
+        fw->uart_t_us = now;
+    }
     for (i = 0; i < n; i++) {
-        int32_t r = mc_proto_cobs_rx_byte(&fw->cobs, d[i], fw->pkt, &m);
+        mc_proto_byte_t b = (mc_proto_byte_t)(d[i] & 0xFFu);
+        int32_t r;
+        if (fw->sxi.len == 1u && !mc_xcp_sxi_starts(fw->sxi.buf[0], b)) {
+            /* not an SxI frame after all: both bytes are the COBS frame's */
+            mc_fw_rx_cobs(fw, fw->sxi.buf[0]);
+            mc_xcp_sxi_rx_reset(&fw->sxi);
+            mc_fw_rx_cobs(fw, b);
+            continue;
+        }
+        if (fw->sxi.len == 0u && (fw->cobs.len > 0u || fw->cobs.overflow || b == 0u || b > MC_XCP_MAX_CTO)) {
+            mc_fw_rx_cobs(fw, b); /* inside a COBS frame, or a byte no SxI frame begins with */
+            continue;
+        }
+        r = mc_xcp_sxi_rx_byte(&fw->sxi, b, &m, &ctr);
         if (r == 1) {
-            mc_fw_handle_packet(fw, MC_FW_LINK_UART, fw->pkt, m);
+            mc_fw_xcp_command(fw, MC_FW_LINK_UART, fw->sxi.buf + MC_XCP_SXI_HEADER, m);
         } else if (r < 0) {
-            fw->rx_framing_errors++;
-            mc_fw_log(fw, MC_PROTO_EV_FRAMING_ERROR, MC_FW_LINK_UART, (int32_t)fw->rx_framing_errors);
+            mc_fw_uart_framing_error(fw);
         }
     }
 }
@@ -936,11 +1007,7 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 {
     int32_t r;
     if (id == MC_PROTO_XCP_CAN_ID_MASTER_BASE + fw->node) {
-        mc_proto_byte_t res[MC_XCP_MAX_CTO];
-        uint32_t n = mc_xcp_command(&fw->xcp, d, dlc < MC_XCP_MAX_CTO ? dlc : MC_XCP_MAX_CTO, res);
-        if (n > 0u) {
-            (void)mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, res, n);
-        }
+        mc_fw_xcp_command(fw, MC_FW_LINK_CAN, d, dlc);
         return;
     }
     if (id != MC_PROTO_CAN_REQUEST_BASE + fw->node) {

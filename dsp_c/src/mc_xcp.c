@@ -714,3 +714,76 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         return mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
     }
 }
+
+/* --- XCP on SxI ------------------------------------------------------------------------------- */
+
+/* the frame's bytes before its checksum: header, packet and the fill to a whole word */
+static uint32_t mc_xcp_sxi_body(uint32_t n)
+{
+    return MC_XCP_SXI_HEADER + n + (n & 1u);
+}
+
+/* CHECKSUM_WORD: the sum of the little-endian words of d[0 .. n) (n even), mod 2**16 */
+static uint32_t mc_xcp_sxi_sum(const mc_proto_byte_t *d, uint32_t n)
+{
+    uint32_t i, s = 0;
+    for (i = 0; i + 1u < n; i += 2u) {
+        s = (s + mc_proto_get_u16(d + i)) & 0xFFFFu;
+    }
+    return s;
+}
+
+uint32_t mc_xcp_sxi_frame(uint32_t ctr, const mc_proto_byte_t *pkt, uint32_t n, mc_proto_byte_t *out)
+{
+    uint32_t i, body;
+    if (n == 0u || n > MC_XCP_MAX_CTO) {
+        return 0;
+    }
+    mc_proto_put_u16(out, n);
+    mc_proto_put_u16(out + 2, ctr & 0xFFFFu);
+    for (i = 0; i < n; i++) {
+        out[MC_XCP_SXI_HEADER + i] = (mc_proto_byte_t)(pkt[i] & 0xFFu);
+    }
+    body = mc_xcp_sxi_body(n);
+    if ((n & 1u) != 0u) {
+        out[MC_XCP_SXI_HEADER + n] = 0;
+    }
+    mc_proto_put_u16(out + body, mc_xcp_sxi_sum(out, body));
+    return body + MC_XCP_SXI_CHECKSUM;
+}
+
+uint32_t mc_xcp_sxi_starts(uint32_t b0, uint32_t b1)
+{
+    b0 &= 0xFFu;
+    return (b0 >= 1u && b0 <= MC_XCP_MAX_CTO && (b1 & 0xFFu) == 0u) ? 1u : 0u;
+}
+
+void mc_xcp_sxi_rx_reset(mc_xcp_sxi_rx_t *rx)
+{
+    rx->len = 0;
+}
+
+int32_t mc_xcp_sxi_rx_byte(mc_xcp_sxi_rx_t *rx, mc_proto_byte_t b, uint32_t *n, uint32_t *ctr)
+{
+    uint32_t len, body;
+    rx->buf[rx->len++] = (mc_proto_byte_t)(b & 0xFFu);
+    if (rx->len == 2u && !mc_xcp_sxi_starts(rx->buf[0], rx->buf[1])) {
+        rx->len = 0; /* LEN out of range: no frame (and nothing to wait for) */
+        return -1;
+    }
+    if (rx->len < MC_XCP_SXI_HEADER) {
+        return 0;
+    }
+    len = mc_proto_get_u16(rx->buf); /* 1 .. MAX_CTO: the check above */
+    body = mc_xcp_sxi_body(len);
+    if (rx->len < body + MC_XCP_SXI_CHECKSUM) {
+        return 0;
+    }
+    rx->len = 0;
+    if (mc_xcp_sxi_sum(rx->buf, body) != mc_proto_get_u16(rx->buf + body)) {
+        return -1;
+    }
+    *n = len;
+    *ctr = mc_proto_get_u16(rx->buf + 2);
+    return 1;
+}

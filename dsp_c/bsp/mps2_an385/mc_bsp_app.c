@@ -45,17 +45,18 @@ volatile uint32_t mc_bsp_missed, mc_bsp_rx_overflows, mc_bsp_tx_overflows, mc_bs
 
 /* --- HAL (mc_fw_hal.h) ------------------------------------------------------------------ */
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
 {
     uint32_t i;
     (void)hal;
-    for (i = 0; i < n; i++) {
-        if (mc_bsp_tx_head - mc_bsp_tx_tail < MC_BSP_TX_RING) {
-            mc_bsp_tx[mc_bsp_tx_head++ % MC_BSP_TX_RING] = d[i];
-        } else {
-            mc_bsp_tx_overflows++;
-        }
+    if (n > MC_BSP_TX_RING - (mc_bsp_tx_head - mc_bsp_tx_tail)) {
+        mc_bsp_tx_overflows++; /* the whole frame, never part of one */
+        return 0;
     }
+    for (i = 0; i < n; i++) {
+        mc_bsp_tx[mc_bsp_tx_head++ % MC_BSP_TX_RING] = d[i];
+    }
+    return 1u;
 }
 
 uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
