@@ -454,6 +454,53 @@ def measurement_addresses(text: str) -> dict[str, int]:
     }
 
 
+@dataclass(frozen=True)
+class Calibration:
+    """A CHARACTERISTIC as a master reads it from an A2L: address, LINEAR conversion ``physical =
+    factor * code + offset`` (IDENTICAL: 1, 0), limits (physical), unit, READ_ONLY."""
+
+    name: str
+    address: int
+    factor: float
+    offset: float
+    lower: float
+    upper: float
+    unit: str
+    read_only: bool
+
+    def code_range(self) -> tuple[int, int]:
+        """The codes inside the limits."""
+        return math.ceil((self.lower - self.offset) / self.factor), math.floor((self.upper - self.offset) / self.factor)
+
+
+_CHARACTERISTIC = re.compile(
+    r'/begin CHARACTERISTIC (\S+) "(?:[^"\\]|\\.)*" VALUE (0x[0-9A-Fa-f]+) \S+ \S+ (\S+) (\S+) (\S+)(.*?)/end CHARACTERISTIC',
+    re.S,
+)
+_COMPU_METHOD = re.compile(
+    r'/begin COMPU_METHOD (\S+) "(?:[^"\\]|\\.)*" (\S+) "[^"]*" "((?:[^"\\]|\\.)*)"(?: COEFFS_LINEAR (\S+) (\S+))? /end COMPU_METHOD'
+)
+
+
+def calibrations(text: str) -> dict[str, Calibration]:
+    """Every CHARACTERISTIC of an A2L's text by name (what ``hilkit board params --protocol xcp``
+    resolves names through); ValueError naming what is missing."""
+    cms = {m[1]: (m[2], m[3], m[4], m[5]) for m in _COMPU_METHOD.finditer(text)}
+    out = {}
+    for m in _CHARACTERISTIC.finditer(text):
+        name, addr, cm, lo, hi, body = m[1], int(m[2], 16), m[3], float(m[4]), float(m[5]), m[6]
+        if cm not in cms:
+            raise ValueError(f"CHARACTERISTIC {name}: no COMPU_METHOD {cm}")
+        kind, unit, a, b = cms[cm]
+        factor, offset = (float(a), float(b)) if kind == "LINEAR" else (1.0, 0.0)
+        if kind not in ("LINEAR", "IDENTICAL") or factor == 0:
+            raise ValueError(f"COMPU_METHOD {cm}: {kind} with factor {factor} (LINEAR or IDENTICAL expected)")
+        out[name] = Calibration(name, addr, factor, offset, lo, hi, unit, "READ_ONLY" in body.split())
+    if not out:
+        raise ValueError("the A2L has no CHARACTERISTIC")
+    return out
+
+
 def mod_par_epk(text: str) -> tuple[str, int]:
     """(EPK, ADDR_EPK) of an A2L's MOD_PAR: what a calibration tool compares with the bytes it
     reads from the board at ADDR_EPK (ValueError if the A2L has none)."""

@@ -417,6 +417,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         # DAQ: configuration commands accepted, DTOs of running lists checked against their
         # configuration, DTOs refused by the transmitter counted as overloads
         assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
+        # XCP on SxI: the packets' frames round-tripped, every changed byte past LEN caught
+        assert int(counts["sxi_frames"]) > 800_000 and int(counts["sxi_caught"]) > 80_000
 
 
 def _xcp_channel(tmp_path: Path) -> str:
@@ -1344,3 +1346,92 @@ def test_a_bad_sxi_frame_is_dropped_and_the_link_finds_the_next_frame():
     board.rx_uart(fr.prepare_request(0xFD))
     rx.feed_bytes(board.take_uart())
     assert len(got) == 4 and got[-1][0][0] == 0xFF
+
+
+# --- hilkit board params --protocol xcp: the host's calibration through pyxcp by A2L name --------
+
+
+@pytest.fixture(scope="module")
+def xcp_rig(tmp_path_factory):
+    """The emulated board at the A2L's addresses on python-can ``virtual`` and on a pty, its A2L:
+    (params, board, {"can": link, "sxi": link}, A2L path)."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+
+    tmp = tmp_path_factory.mktemp("xcp_rig")
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp / "board.a2l", elf)
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    chan = f"xcp_rig_{os.getpid()}"
+    pty, path = PtyLink.open_pty()
+    with BoardThread(board, [CanLink("virtual", chan), pty]):
+        yield params, board, {"can": f"can:virtual:{chan}", "sxi": f"rs485:{path}"}, tmp / "board.a2l"
+
+
+def _physical(params, name: str, code: int) -> str:
+    return repr(code * float(params.coefs[name].fmt.lsb))
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_hilkit_board_params_calibrates_by_a2l_name_through_pyxcp(xcp_rig, transport, capsys):
+    """``--protocol xcp --a2l``: --set NAME=VALUE calibrates that coefficient (the board applies the
+    code, the bench protocol reads it back), the read-out compares with the spec (exit 1: differs),
+    --write restores the spec's runtime set by XCP (exit 0)."""
+    params, board, links, a2l_path = xcp_rig
+    link = links[transport]
+    spec = [c.code for c in params.coefs.values()]
+    assert board.params_table() == spec
+    k = list(params.coefs).index("eso_l2_ts")
+    new = spec[k] + 4321
+    xcp = ["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(a2l_path)]
+    assert main([*xcp, "--set", f"eso_l2_ts={_physical(params, 'eso_l2_ts', new)}"]) == 1
+    out = capsys.readouterr().out
+    assert "set eso_l2_ts = " in out and f"(code {new})" in out and "DIFFERENT (1 codes)" in out
+    assert f"over XCP on {'SXI' if transport == 'sxi' else 'CAN'}" in out
+    want = list(spec)
+    want[k] = new
+    assert board.params_table() == want
+    assert main(["board", "params", "--link", links["can"]]) == 1  # the bench protocol sees it
+    assert f"{new:>20d}   spec: {spec[k]}" in capsys.readouterr().out
+    assert main([*xcp, "--write"]) == 0
+    assert "wrote 1 parameters by XCP" in capsys.readouterr().out
+    assert board.params_table() == spec
+
+
+@pytest.mark.gcc
+def test_hilkit_board_params_over_xcp_refuses_bad_input_and_another_build_s_a2l(xcp_rig, tmp_path, capsys):
+    """Bad --a2l / --set / --protocol combinations: one line naming the option, exit 2, nothing sent;
+    an A2L whose EPK is not the board's: exit 1 before any DOWNLOAD."""
+    params, board, links, a2l_path = xcp_rig
+    spec = [c.code for c in params.coefs.values()]
+    xcp = ["board", "params", "--link", links["sxi"], "--protocol", "xcp"]
+    garbage = tmp_path / "garbage.a2l"
+    garbage.write_bytes(bytes(range(256)))
+    bad = [
+        (xcp, "--a2l"),
+        ([*xcp, "--a2l", str(tmp_path / "missing.a2l")], "--a2l"),
+        ([*xcp, "--a2l", str(garbage)], "--a2l"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pwm_period=3"], "--set"),  # READ_ONLY
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=16"], "--set"),  # past the format's limit
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=-1e-9"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=inf"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=1", "--set", "no_such=1"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--axis", "1", "--set", "pos_kp=1"], "--a2l"),  # a one-axis A2L
+        (["board", "params", "--link", links["sxi"], "--set", "pos_kp=1"], "--set"),  # bench: no names
+        (["board", "params", "--link", links["sxi"], "--a2l", str(a2l_path)], "--a2l"),
+    ]
+    for argv, named in bad:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and named in err[0], (argv, err)
+    assert board.params_table() == spec
+    other = tmp_path / "other.a2l"
+    text = a2l_path.read_text()
+    epk, _ = a2l.mod_par_epk(text)
+    other.write_text(text.replace(f'EPK "{epk}"', f'EPK "{epk[:-8]}00000000"'))
+    assert main([*xcp, "--a2l", str(other), "--set", "pos_kp=1"]) == 1
+    err = capsys.readouterr().err
+    assert "an A2L of another build" in err and "may have acted" not in err
+    assert board.params_table() == spec

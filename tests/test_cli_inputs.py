@@ -45,6 +45,7 @@ STRINGS = {
     "version": ["a.b.c", "1.2.99999", "1.2.3.4", "-1.0.0", ""],
     "name": ["x" * 40, "\u00e9t\u00e9"],
     "link": ["rs485:", "nope", "can:no_such_interface:x"],
+    "set": ["pos_kp", "=1", "no_such=1", "pos_kp=nan"],
 }
 FILES = {
     "spec": IN,
@@ -54,6 +55,7 @@ FILES = {
     "b": IN,
     "image": IN,
     "elf": IN,
+    "a2l": IN,
     "bench": IN,
     "file": "payload",
     "out": OUT,

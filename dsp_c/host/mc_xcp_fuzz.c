@@ -12,9 +12,12 @@
  * ODT of a running list (the MSB only right after a lost DTO), its counter is the event's, its
  * timestamp the one given, its bytes the window's or the identification's at the entries;
  * the transmitter refuses every 7th DTO (a full queue): each refusal is counted as an overload.
+ * XCP on SxI: every packet also goes through mc_xcp_sxi_frame and the receiver, one frame in 8
+ * with a byte changed: an intact frame comes out as sent, a changed one (LEN kept) never.
  *
  *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W
- *                            ids I id_uploads J daq_ok D dtos T overloads O"
+ *                            ids I id_uploads J daq_ok D dtos T overloads O sxi_frames F
+ *                            sxi_caught C"
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -180,6 +183,8 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_DTO_CTR_PROPERTIES, 0, 0, 0, 0, 0, 0 },
     };
     mc_xcp_t x;
+    mc_xcp_sxi_rx_t sx;
+    unsigned long sxi_frames = 0, sxi_caught = 0;
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
     unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0, daq_ok = 0;
     uint32_t i, script = 0, dscript = 0, mta0;
@@ -196,6 +201,7 @@ int main(int argc, char **argv)
         id[i] = (char)('A' + (char)(i % 26u));
     }
     mc_xcp_init(&x, mem, WINDOW, BASE);
+    mc_xcp_sxi_rx_reset(&sx);
     mc_xcp_calibration(&x, WR_OFF, WR_SIZE, fuzz_write, mem);
     mc_xcp_identification(&x, id, ID_SIZE, ID_ADDR);
     mc_xcp_daq_io(&x, fuzz_dto, fuzz_clock, 0);
@@ -281,6 +287,44 @@ int main(int argc, char **argv)
                 return 1;
             }
         }
+        if (n > 0u) {
+            /* through XCP on SxI: the packet framed, one frame in 8 with a byte changed; an intact
+             * frame comes out as it went in, a changed one whose LEN stayed never comes out (the
+             * receiver starts afresh after each, as after the link's silence) */
+            mc_proto_byte_t f[MC_XCP_SXI_MAX];
+            uint32_t m = mc_xcp_sxi_frame((uint32_t)k & 0xFFFFu, cto, n, f), got_n = 0, got_ctr = 0, at = 0;
+            uint32_t flip = rnd() % 8u == 0u;
+            int32_t rr = 0;
+            if (m != 4u + n + n % 2u + 2u) {
+                fprintf(stderr, "packet %lu: SxI frame of %u bytes for %u\n", k, m, n);
+                return 1;
+            }
+            if (flip) {
+                at = rnd() % m;
+                f[at] = (mc_proto_byte_t)((f[at] ^ (1u + rnd() % 255u)) & 0xFFu);
+            }
+            for (i = 0; i < m && rr == 0; i++) {
+                rr = mc_xcp_sxi_rx_byte(&sx, f[i], &got_n, &got_ctr);
+            }
+            if (!flip) {
+                uint32_t same = rr == 1 && got_n == n && got_ctr == ((uint32_t)k & 0xFFFFu);
+                for (i = 0; same && i < n; i++) {
+                    same = sx.buf[MC_XCP_SXI_HEADER + i] == cto[i];
+                }
+                if (!same) {
+                    fprintf(stderr, "packet %lu: an intact SxI frame did not come out as sent\n", k);
+                    return 1;
+                }
+                sxi_frames++;
+            } else if (at >= 2u) {
+                if (rr == 1) {
+                    fprintf(stderr, "packet %lu: a changed SxI frame (byte %u) passed its checksum\n", k, at);
+                    return 1;
+                }
+                sxi_caught++;
+            }
+            mc_xcp_sxi_rx_reset(&sx);
+        }
         mta0 = x.mta;
         r = mc_xcp_command(&x, cto, n, res);
         if (x.n_lists > MC_XCP_DAQ_LISTS || x.n_odts > MC_XCP_DAQ_ODTS || x.n_entries > MC_XCP_DAQ_ENTRIES) {
@@ -341,8 +385,9 @@ int main(int argc, char **argv)
         return 1;
     }
     printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu "
-           "daq_ok %lu dtos %lu overloads %lu\n",
-           n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused);
+           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu\n",
+           n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused, sxi_frames,
+           sxi_caught);
     free(mem);
     free(id);
     return 0;

@@ -84,7 +84,7 @@ def outcome_line(args) -> str | None:
         return None
     link = f"--link {args.link}" + (f" --node {args.node}" if args.node != protocol.PROTO.node_default else "")
     checks = [f"`hilkit board log {link}`"]
-    if "param_write" in merged:
+    if "param_write" in merged or "xcp calibration" in merged:
         checks.append(f"`hilkit board params {link}`")
     if "reset" in merged or any(c.startswith("flash_") for c in merged):
         checks.append(f"`hilkit board identify {link}`")
@@ -99,13 +99,14 @@ def board_command(fn):
     def wrapped(args):
         from hil.host import BoardError, BoardTimeout, HashMismatch
         from hil.transport import TransportError
+        from hil.xcp_host import EpkMismatch, XcpRefused, XcpTimeout
 
         vars(args)["_boards"] = []
         try:
             return fn(args)
-        except HashMismatch as e:
+        except (HashMismatch, EpkMismatch) as e:
             msg, rc = f"hilkit: board: {e}", 1
-        except (BoardTimeout, BoardError, TransportError) as e:
+        except (BoardTimeout, BoardError, TransportError, XcpRefused, XcpTimeout) as e:
             msg, rc = f"hilkit: board: {e}", 3
         except (KeyError, ValueError) as e:
             msg, rc = f"hilkit: board: bad argument: {e}", 2

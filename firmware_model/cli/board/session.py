@@ -53,9 +53,118 @@ def _board_axis(h, axis: int) -> int:
     return axis
 
 
+def _a2l_calibrations(args) -> tuple[str, dict]:
+    """``--a2l``'s text and its CHARACTERISTICs (hil.a2l.calibrations), or the refusal naming it."""
+    from hil import a2l
+
+    if args.a2l is None:
+        raise InputError("--a2l", "", "--protocol xcp resolves the parameters' names through the board's A2L: give it")
+    try:
+        text = args.a2l.read_text()
+        cal = a2l.calibrations(text)
+        a2l.mod_par_epk(text)
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError("--a2l", "", f"{args.a2l}: {e}") from None
+    return text, cal
+
+
+def xcp_name(cal: dict, name: str, axis: int) -> str | None:
+    """The A2L's name of coefficient ``name`` of ``axis``: NAME_axisK in an A2L of several axes,
+    NAME (axis 0) in one of one axis; None when the A2L has neither."""
+    for n in (f"{name}_axis{axis}", name if axis == 0 else None):
+        if n in cal:
+            return n
+    return None
+
+
+def _xcp_sets(args, cal: dict, params) -> list[tuple[str, int]]:
+    """``--set NAME=VALUE`` as (A2L name, code), every one checked against the A2L (a runtime
+    CHARACTERISTIC of the axis, the value inside its limits) before anything is sent."""
+    import math
+
+    out = []
+    for item in args.set or []:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise InputError("--set", "", f"{item!r}: expected NAME=VALUE")
+        if name not in params.coefs:
+            raise InputError("--set", "", f"{name!r}: not a coefficient (known: {', '.join(params.coefs)})")
+        a2l_name = xcp_name(cal, name, args.axis)
+        if a2l_name is None:
+            raise InputError("--set", "", f"{name}: the A2L {args.a2l} has no CHARACTERISTIC of axis {args.axis}")
+        c = cal[a2l_name]
+        try:
+            value = float(text)
+        except ValueError:
+            raise InputError("--set", "", f"{item!r}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise InputError("--set", "", f"{item!r}: not finite")
+        if c.read_only:
+            raise InputError("--set", "", f"{a2l_name} is READ_ONLY in the A2L (fixed by the build)")
+        if not c.lower <= value <= c.upper:
+            raise InputError("--set", "", f"{item!r}: outside {a2l_name}'s limits {c.lower} .. {c.upper} {c.unit}")
+        code = math.floor((value - c.offset) / c.factor + 0.5)  # the nearest code, half up
+        out.append((a2l_name, min(max(code, c.code_range()[0]), c.code_range()[1])))
+    return out
+
+
+def _cmd_params_xcp(args, params) -> int:
+    """``params --protocol xcp``: read (and --write / --set) the table through pyxcp by the A2L's
+    names; the spec's runtime coefficients are what --write calibrates (the FPGA's are READ_ONLY)."""
+    from hil.xcp_host import XcpBoard
+
+    text, cal = _a2l_calibrations(args)
+    names = {n: xcp_name(cal, n, args.axis) for n in params.coefs}
+    missing = [n for n, a in names.items() if a is None]
+    if missing:
+        raise InputError("--a2l", "", f"{args.a2l}: no CHARACTERISTIC of axis {args.axis} for {', '.join(missing)}")
+    sets = _xcp_sets(args, cal, params)
+    with XcpBoard(args.link, text, node=args.node, timeout=args.timeout) as xb:
+        vars(args)["_boards"].append(xb)
+        if args.write:
+            wrote = 0
+            for c in params.coefs.values():
+                if c.runtime and xb.read(names[c.name]) != c.code:
+                    xb.write(names[c.name], c.code)
+                    wrote += 1
+            print(f"wrote {wrote} parameters by XCP (the spec's runtime coefficients that differed)")
+        for a2l_name, code in sets:
+            xb.write(a2l_name, code)
+            print(
+                f"set {a2l_name} = {code * cal[a2l_name].factor + cal[a2l_name].offset:g} {cal[a2l_name].unit} (code {code})"
+            )
+        codes = [xb.read(names[n]) for n in params.coefs]
+        print(f"board EPK {xb.epk!r} (the A2L's), over XCP on {xb.transport.upper()}")
+    return _params_report(params, codes, None)
+
+
+def _params_report(params, codes: list[int], hsh: int | None) -> int:
+    """Each code beside the spec's; 0 when all equal (and the build hash, when read)."""
+    want = [c.code for c in params.coefs.values()]
+    bad = 0
+    for c, code in zip(params.coefs.values(), codes):
+        mark = "" if code == c.code else f"   spec: {c.code}"
+        bad += bool(mark)
+        print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
+    same = codes == want and (hsh is None or hsh == build_hash32(params))
+    if hsh is None:
+        print(f"board table and spec: {'equal' if same else f'DIFFERENT ({bad} codes)'}")
+    else:
+        print(
+            f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
+            f"{'equal' if same else f'DIFFERENT ({bad} codes)'}"
+        )
+    return 0 if same else 1
+
+
 @board_command
 def cmd_params(args) -> int:
     params = spec_params(args, args.axis)
+    if args.protocol == "xcp":
+        return _cmd_params_xcp(args, params)
+    for opt, given in (("--set", args.set), ("--a2l", args.a2l)):
+        if given:
+            raise InputError(opt, "", "names parameters through the A2L: with --protocol xcp only")
     with open_board(args) as h:
         axis = _board_axis(h, args.axis)
         if args.write:
@@ -64,18 +173,7 @@ def cmd_params(args) -> int:
                 f"wrote {n} parameters (build hash {build_hash32(params):#010x}, spec hash {params.spec_hash32:#010x})"
             )
         hsh, codes = h.read_params(axis=axis)
-        want = [c.code for c in params.coefs.values()]
-        bad = 0
-        for c, code in zip(params.coefs.values(), codes):
-            mark = "" if code == c.code else f"   spec: {c.code}"
-            bad += bool(mark)
-            print(f"  {c.name:18s} {str(c.fmt):10s} {code:>20d}{mark}")
-        same = hsh == build_hash32(params) and codes == want
-        print(
-            f"board build hash {hsh:#010x}, spec's {build_hash32(params):#010x}: "
-            f"{'equal' if same else f'DIFFERENT ({bad} codes)'}"
-        )
-    return 0 if same else 1
+    return _params_report(params, codes, hsh)
 
 
 @board_command
@@ -241,6 +339,22 @@ def add(bs) -> None:
         "a spec differing only in runtime DSP gains is accepted)",
     )
     axis_option(p)
+    p.add_argument(
+        "--protocol",
+        choices=["bench", "xcp"],
+        default="bench",
+        help="bench: the board's own protocol (default); xcp: pyxcp as the XCP master (SxI on rs485:, "
+        "XCP on CAN on can:), every name through --a2l, the A2L's EPK checked against the board's",
+    )
+    p.add_argument(
+        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="calibrate one coefficient to VALUE (its A2L unit) by XCP DOWNLOAD (--protocol xcp; repeatable)",
+    )
     p.set_defaults(func=cmd_params)
 
     p = bs.add_parser("step", help="start a step (velocity or position)")

@@ -1,0 +1,174 @@
+"""The host's XCP master: pyxcp, unmodified, on the board's slave (``dsp_c/src/mc_xcp.c``), with
+every name resolved through the board's A2L (:mod:`hil.a2l`).
+
+The link picks pyxcp's transport: ``rs485:PORT`` XCP on SxI (the A2L's XCP_ON_SxI frame,
+:func:`hil.xcp_daq.pyxcp_sxi_config`), ``can:INTERFACE:CHANNEL`` XCP on CAN (the A2L's ids for the
+node).  A session connects, reads the board's EPK at the A2L's ADDR_EPK and refuses an A2L whose
+EPK differs (:class:`EpkMismatch`: the A2L of another build) before anything is written.
+
+What XCP covers here: reading and calibrating the parameter table (SHORT_UPLOAD, SET_MTA +
+DOWNLOAD: the slave stages a code's bytes and applies whole codes through the bench write's
+check) and measurement (DAQ, :mod:`hil.xcp_daq`).  What it does not -- motion commands, the
+keyed reset, capture into the board's ring, flash, the event log -- stays the bench protocol's
+(:mod:`hil.host`), on the same links.
+
+pyxcp's error handler (which repeats a command after a timeout) is off for a session: a DOWNLOAD
+repeated after a lost answer would continue at the moved MTA.  A negative answer raises
+:class:`XcpRefused` with the slave's code; a timeout :class:`XcpTimeout`; :attr:`XcpBoard.outcome`
+counts calibrations answered and those whose last DOWNLOAD (the one that applies the code) went
+without an answer (``hilkit board``'s "may have acted" line).
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import ExitStack
+
+from . import a2l, xcp_daq
+from .transport import TransportError
+
+#: the negative answers' names (XCP part 2) the slave gives
+ERRORS = {
+    0x00: "ERR_CMD_SYNCH",
+    0x11: "ERR_DAQ_ACTIVE",
+    0x20: "ERR_CMD_UNKNOWN",
+    0x21: "ERR_CMD_SYNTAX",
+    0x22: "ERR_OUT_OF_RANGE",
+    0x23: "ERR_WRITE_PROTECTED",
+    0x24: "ERR_ACCESS_DENIED",
+    0x29: "ERR_SEQUENCE",
+    0x2A: "ERR_DAQ_CONFIG",
+    0x30: "ERR_MEMORY_OVERFLOW",
+    0x33: "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE",
+}
+#: bytes of one code, of a SHORT_UPLOAD and of a DOWNLOAD in the slave's 8-byte CTOs
+CODE_BYTES, UPLOAD_MAX, DOWNLOAD_MAX = 8, 7, 6
+
+
+class XcpRefused(RuntimeError):
+    """The slave answered a command negatively (``code``: its XCP error code)."""
+
+    def __init__(self, what: str, code: int):
+        self.code, self.name = code, ERRORS.get(code, f"error 0x{code:02X}")
+        super().__init__(f"the board refused {what}: {self.name} (XCP 0x{code:02X})")
+
+
+class XcpTimeout(TimeoutError):
+    pass
+
+
+class EpkMismatch(ValueError):
+    """The board's EPK is not the A2L's: the A2L describes another build."""
+
+
+def pyxcp_config(link: str, node: int | None = None) -> tuple[str, dict]:
+    """(pyxcp transport name, configuration) reaching the board over ``link``."""
+    kind, _, chan = link.partition(":")
+    if kind == "rs485":
+        return "sxi", xcp_daq.pyxcp_sxi_config(chan)
+    if kind == "can":
+        iface, _, channel = chan.partition(":")
+        return "can", xcp_daq.pyxcp_can_config(iface, channel, node)
+    raise ValueError(f"link {link!r}: XCP runs on rs485:PORT (SxI) or can:INTERFACE:CHANNEL")
+
+
+class XcpBoard:
+    """A pyxcp session with the board, its names from an A2L's text (see the module doc)."""
+
+    def __init__(self, link: str, a2l_text: str, node: int | None = None, timeout: float | None = None):
+        self.link = link
+        self.cal = a2l.calibrations(a2l_text)
+        self.epk, self.addr_epk = a2l.mod_par_epk(a2l_text)
+        self.transport, self.config = pyxcp_config(link, node)
+        if timeout is not None:
+            self.config["Transport"]["timeout"] = timeout
+        self.outcome: dict[str, list[int]] = {}
+        self._stack = ExitStack()
+        self.xm = None
+
+    def __enter__(self) -> XcpBoard:
+        from pyxcp.config import create_application_from_config
+        from pyxcp.master import Master
+        from pyxcp.master.errorhandler import disable_error_handling
+
+        try:
+            app = create_application_from_config(self.config, log_level=logging.ERROR)
+            disable_error_handling(True)
+            self._stack.callback(disable_error_handling, False)
+            try:
+                self.xm = self._stack.enter_context(Master(self.transport, config=app))
+            except Exception as e:  # serial.SerialException, can.CanError, OSError: pyxcp's opening
+                raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
+            self._call("CONNECT", self.xm.connect)
+            self._stack.callback(self._disconnect)
+            got = self.upload(self.addr_epk, len(self.epk.encode()))
+            if got != self.epk.encode():
+                raise EpkMismatch(
+                    f"the board on {self.link} is build {got.decode(errors='replace')!r}, the A2L's EPK "
+                    f"{self.epk!r}: an A2L of another build (generate it from the board's image: hilkit a2l)"
+                )
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+
+    def _disconnect(self) -> None:
+        try:
+            self.xm.disconnect()
+        except Exception:  # noqa: BLE001 -- leaving must not hide what went wrong before
+            pass
+
+    def _call(self, what: str, fn, *args):
+        from pyxcp.types import XcpResponseError, XcpTimeoutError
+
+        try:
+            return fn(*args)
+        except XcpResponseError as e:
+            raise XcpRefused(what, int(e.get_error_code())) from None
+        except XcpTimeoutError as e:
+            raise XcpTimeout(f"no answer to {what} from the board on {self.link}: {str(e).splitlines()[0]}") from None
+
+    def upload(self, address: int, n: int) -> bytes:
+        """``n`` bytes at XCP address ``address`` (SHORT_UPLOADs of at most 7)."""
+        out = b""
+        while len(out) < n:
+            k = min(UPLOAD_MAX, n - len(out))
+            out += bytes(self._call("SHORT_UPLOAD", self.xm.shortUpload, k, address + len(out)))
+        return out
+
+    def calibration(self, name: str) -> a2l.Calibration:
+        try:
+            return self.cal[name]
+        except KeyError:
+            raise KeyError(f"{name!r}: no CHARACTERISTIC of that name in the A2L") from None
+
+    def read(self, name: str) -> int:
+        """The code of CHARACTERISTIC ``name`` (int64, little-endian)."""
+        return int.from_bytes(self.upload(self.calibration(name).address, CODE_BYTES), "little", signed=True)
+
+    def write(self, name: str, code: int) -> None:
+        """Calibrate CHARACTERISTIC ``name`` to ``code``: SET_MTA + DOWNLOADs of its 8 bytes (6 +
+        2), applied by the board once whole.  A READ_ONLY object or a code outside the A2L's limits
+        is refused here (ValueError), before anything is sent; the board's own refusal raises
+        :class:`XcpRefused` with nothing applied."""
+        c = self.calibration(name)
+        lo, hi = c.code_range()
+        if c.read_only:
+            raise ValueError(f"{name} is READ_ONLY in the A2L (fixed by the build)")
+        if not lo <= code <= hi:
+            raise ValueError(f"{name}: code {code} outside the A2L's limits {lo} .. {hi}")
+        data = code.to_bytes(CODE_BYTES, "little", signed=True)
+        self._call("SET_MTA", self.xm.setMta, c.address)
+        chunks = [data[k : k + DOWNLOAD_MAX] for k in range(0, CODE_BYTES, DOWNLOAD_MAX)]
+        for chunk in chunks[:-1]:  # staged only: nothing acts before the last
+            self._call(f"DOWNLOAD of {name}", self.xm.download, chunk)
+        counts = self.outcome.setdefault("xcp calibration", [0, 0])
+        try:
+            self._call(f"DOWNLOAD of {name}", self.xm.download, chunks[-1])
+        except XcpTimeout:
+            counts[1] += 1
+            raise
+        counts[0] += 1
