@@ -3,13 +3,13 @@
 
 What it declares, each from its one definition:
 
-* every entry of axis 0's parameter table (``param_write``'s, ``mc_fw_t.axis[0].param[k]`` in
+* every entry of each axis's parameter table (``param_write``'s, ``mc_fw_t.axis[a].param[k]`` in
   :data:`~firmware_model.spec.params.COEFFICIENTS` order) as a CHARACTERISTIC: an int64 code with
   a LINEAR COMPU_METHOD ``physical = code * 2**-F`` of its ``(S,I,F)`` format, the coefficient's
   unit, and limits the format's code range (the FPGA's entries READ_ONLY: the FPGA takes its codes
   from ``mc_params_pkg``; the table only stores them);
 * every word of the outer-loop state (:func:`~firmware_model.sim.firmware.loop_state_signals`,
-  axis 0's ``mc_fw_axis_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
+  each axis's ``mc_fw_axis_t`` members of ``mc_fw_loop_state``) as a MEASUREMENT with its signal format's
   conversion (flags and counts: IDENTICAL), sampled at the velocity-loop event; and the XCP
   slave's DAQ counters (DTOs queued, DTOs lost to overload);
 * the XCP IF_DATA of CAN and SxI (``[xcp]`` of ``hil/protocol.toml``, the default node; SxI's
@@ -31,8 +31,12 @@ is an error, not a zero address).  ADDR_EPK has no SYMBOL_LINK in A2L: it is the
 ``mc_fw_epk`` (``nm``), and the image's bytes there must be the spec's EPK (an image of another
 build is refused).  The result must pass ``a2ltool --check --strict``.
 
-Axis 0 only: the board image is the committed one-axis build, and the protocol and XCP's
-calibration range address axis 0 (``dsp_c/include/mc_fw.h``).
+Axes: the A2L of a drive spec describes the committed one-axis build (objects named as above);
+the A2L of a system spec (a manipulator's six joints, one build) every axis's table and loop
+state, named ``NAME_axisK`` (:func:`axis_suffix`: ``pos_kp_axis3`` is
+``mc_fw_board.axis[3].param[k]``), from the system's board image
+(:func:`~firmware_model.sim.firmware.axes_board_image`); XCP calibrates every axis's table
+(``dsp_c/include/mc_fw.h``).
 """
 
 from __future__ import annotations
@@ -155,15 +159,21 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
-def characteristics(params: Params) -> list[A2lObject]:
-    """Axis 0's parameter table, in its order (index k at ``mc_fw_board.axis[0].param[k]``): the
-    protocol's and XCP's one axis."""
-    out = []
+def axis_suffix(axis: int, n_axes: int) -> str:
+    """What an object's name carries of its axis: nothing on a board of one axis, ``_axisK`` on
+    one of several (``pos_kp_axis3``: axis 3's pos_kp)."""
+    return "" if n_axes == 1 else f"_axis{axis}"
+
+
+def characteristics(params: Params, axis: int = 0, n_axes: int = 1) -> list[A2lObject]:
+    """Axis ``axis``'s parameter table (``params``: that axis's), in its order (index k at
+    ``mc_fw_board.axis[axis].param[k]``), named with :func:`axis_suffix`."""
+    out, sfx = [], axis_suffix(axis, n_axes)
     for k, c in enumerate(params.coefs.values()):
         out.append(
             A2lObject(
-                c.name,
-                f"{board_axis_symbol(0)}.param[{k}]",
+                c.name + sfx,
+                f"{board_axis_symbol(axis)}.param[{k}]",
                 c.fmt,
                 c.fmt.min_code,
                 c.fmt.max_code,
@@ -175,11 +185,12 @@ def characteristics(params: Params) -> list[A2lObject]:
     return out
 
 
-def measurements(params: Params) -> list[A2lObject]:
-    """Axis 0's outer-loop state words, in ``mc_fw_loop_state`` order."""
+def measurements(params: Params, axis: int = 0, n_axes: int = 1) -> list[A2lObject]:
+    """Axis ``axis``'s outer-loop state words, in ``mc_fw_loop_state`` order, named with
+    :func:`axis_suffix`."""
     ratio = params.derived.position_per_velocity_ratio
     ranges = {"sat": (-1, 1), "pos_div": (0, ratio - 1)}
-    out = []
+    out, sfx = [], axis_suffix(axis, n_axes)
     for name, signal in loop_state_signals(params):
         leaf = name.rsplit(".", 1)[-1]
         if signal is None:
@@ -190,8 +201,8 @@ def measurements(params: Params) -> list[A2lObject]:
             }
             out.append(
                 A2lObject(
-                    name,
-                    f"{board_axis_symbol(0)}.{name}",
+                    name + sfx,
+                    f"{board_axis_symbol(axis)}.{name}",
                     None,
                     lo,
                     hi,
@@ -205,8 +216,8 @@ def measurements(params: Params) -> list[A2lObject]:
         unit = sig.one.split(" (")[0]  # what 1.0 means, without the remark
         out.append(
             A2lObject(
-                name,
-                f"{board_axis_symbol(0)}.{name}",
+                name + sfx,
+                f"{board_axis_symbol(axis)}.{name}",
                 sig.fmt,
                 sig.fmt.min_code,
                 sig.fmt.max_code,
@@ -325,16 +336,24 @@ def _if_data_xcp(params: Params) -> list[str]:
     return lines
 
 
-def render(params: Params, addr_epk: int = 0) -> str:
+def render(params: Params, addr_epk: int = 0, axes: list[Params] | None = None) -> str:
     """The A2L text before a2ltool fills in addresses (every ECU_ADDRESS / address 0; ADDR_EPK
-    ``addr_epk``)."""
-    chars, meas, slave = characteristics(params), measurements(params), slave_measurements()
+    ``addr_epk``).  ``axes``: every axis's Params of a system's build (one build: ``params`` is
+    axis 0's), each axis's objects named with :func:`axis_suffix`; None: one axis."""
+    axes = axes or [params]
+    n = len(axes)
+    chars = [o for k, p in enumerate(axes) for o in characteristics(p, k, n)]
+    meas = [o for k, p in enumerate(axes) for o in measurements(p, k, n)]
+    slave = slave_measurements()
     h32 = identity.build_hash32(params)
+    if any(identity.build_hash32(p) != h32 for p in axes):
+        raise ValueError("the axes of one A2L are of one build (one board image)")
+    what = "one axis" if n == 1 else f"{n} axes (objects NAME_axisK)"
     lines = [
         f"/* Generated by hilkit a2l from spec {Path(params.spec.path).name} (sha256 {params.spec_hash}),",
         f"   build hash32 0x{h32:08x} -- DO NOT EDIT; regenerate: hilkit a2l --out FILE [--spec SPEC] [--elf ELF] */",
         "ASAP2_VERSION 1 71",
-        '/begin PROJECT hilkit "servo drive: one axis of the DSP firmware (dsp_c/src/mc_fw.c)"',
+        f"/begin PROJECT hilkit {_q(f'servo drive: {what} of the DSP firmware (dsp_c/src/mc_fw.c)')}",
         f"  /begin MODULE mc_fw {_q(f'parameter table and outer-loop state of {BOARD_SYMBOL}, build 0x{h32:08x}')}",
         f"    /begin MOD_PAR {_q(f'the firmware build; the EPK is {EPK_SYMBOL} of the image')}",
         f"      ADDR_EPK 0x{addr_epk:X}",
@@ -446,58 +465,114 @@ _MOD_PAR_EPK = re.compile(r'/begin MOD_PAR .*?ADDR_EPK (0x[0-9A-Fa-f]+).*?EPK "(
 
 def measurement_addresses(text: str) -> dict[str, int]:
     """Each MEASUREMENT's ECU_ADDRESS in an A2L's text (what a DAQ list is configured from)."""
-    return {
-        m.group(1): int(m.group(2), 16)
-        for m in re.finditer(
-            r"/begin MEASUREMENT (\S+) [^\n]*\n(?:(?!/end MEASUREMENT).)*?ECU_ADDRESS (0x[0-9A-Fa-f]+)", text, re.S
-        )
-    }
+    return {n: q.address for n, q in measured(text).items()}
 
 
 @dataclass(frozen=True)
-class Calibration:
-    """A CHARACTERISTIC as a master reads it from an A2L: address, LINEAR conversion ``physical =
-    factor * code + offset`` (IDENTICAL: 1, 0), limits (physical), unit, READ_ONLY."""
+class Quantity:
+    """A CHARACTERISTIC or MEASUREMENT as a master reads it from an A2L: address, data type, LINEAR
+    conversion ``physical = factor * code + offset`` (IDENTICAL: 1, 0) with its ``(S,I,F)`` format
+    when the COMPU_METHOD names one, limits (physical), unit, READ_ONLY."""
 
     name: str
     address: int
+    datatype: str
     factor: float
     offset: float
     lower: float
     upper: float
     unit: str
-    read_only: bool
+    fmt: str  # "(S,I,F)" of a fixed-point conversion, "" for an integer as it is
+    read_only: bool = False
+
+    @property
+    def size(self) -> int:
+        """Bytes of one value."""
+        return _DATATYPE_BYTES[self.datatype.removeprefix("A_")]
+
+    @property
+    def signed(self) -> bool:
+        return self.datatype.removeprefix("A_") in ("SBYTE", "SWORD", "SLONG", "INT64")
 
     def code_range(self) -> tuple[int, int]:
         """The codes inside the limits."""
         return math.ceil((self.lower - self.offset) / self.factor), math.floor((self.upper - self.offset) / self.factor)
 
+    def physical(self, code):
+        return code * self.factor + self.offset
 
+
+_DATATYPE_BYTES = {"UBYTE": 1, "SBYTE": 1, "UWORD": 2, "SWORD": 2, "ULONG": 4, "SLONG": 4, "UINT64": 8, "INT64": 8}
+_STR = r'"(?:[^"\\]|\\.)*"'
 _CHARACTERISTIC = re.compile(
-    r'/begin CHARACTERISTIC (\S+) "(?:[^"\\]|\\.)*" VALUE (0x[0-9A-Fa-f]+) \S+ \S+ (\S+) (\S+) (\S+)(.*?)/end CHARACTERISTIC',
+    rf"/begin CHARACTERISTIC (\S+) {_STR} VALUE (0x[0-9A-Fa-f]+) (\S+) \S+ (\S+) (\S+) (\S+)(.*?)/end CHARACTERISTIC",
     re.S,
 )
+_MEASUREMENT = re.compile(
+    rf"/begin MEASUREMENT (\S+) {_STR} (\S+) (\S+) \S+ \S+ (\S+) (\S+)(.*?)/end MEASUREMENT", re.S
+)
 _COMPU_METHOD = re.compile(
-    r'/begin COMPU_METHOD (\S+) "(?:[^"\\]|\\.)*" (\S+) "[^"]*" "((?:[^"\\]|\\.)*)"(?: COEFFS_LINEAR (\S+) (\S+))? /end COMPU_METHOD'
+    rf'/begin COMPU_METHOD (\S+) ({_STR}) (\S+) "[^"]*" "((?:[^"\\]|\\.)*)"(?: COEFFS_LINEAR (\S+) (\S+))? /end COMPU_METHOD'
 )
 
 
-def calibrations(text: str) -> dict[str, Calibration]:
+def _quantity(cms: dict, name: str, addr: int, datatype: str, cm: str, lo: str, hi: str, body: str) -> Quantity:
+    if cm not in cms:
+        raise ValueError(f"{name}: no COMPU_METHOD {cm}")
+    doc, kind, unit, a, b = cms[cm]
+    factor, offset = (float(a), float(b)) if kind == "LINEAR" else (1.0, 0.0)
+    if kind not in ("LINEAR", "IDENTICAL") or factor == 0:
+        raise ValueError(f"COMPU_METHOD {cm}: {kind} with factor {factor} (LINEAR or IDENTICAL expected)")
+    dt = datatype.removeprefix("A_")
+    if dt not in _DATATYPE_BYTES and not dt.startswith("RL_"):
+        raise ValueError(f"{name}: data type {datatype} (an integer expected)")
+    fmt = re.match(r'"(\(\d+,-?\d+,\d+\))', doc)
+    return Quantity(
+        name,
+        addr,
+        datatype,
+        factor,
+        offset,
+        float(lo),
+        float(hi),
+        unit,
+        fmt[1] if fmt else "",
+        "READ_ONLY" in body.split(),
+    )
+
+
+def _compu_methods(text: str) -> dict:
+    return {m[1]: (m[2], m[3], m[4], m[5], m[6]) for m in _COMPU_METHOD.finditer(text)}
+
+
+def calibrations(text: str) -> dict[str, Quantity]:
     """Every CHARACTERISTIC of an A2L's text by name (what ``hilkit board params --protocol xcp``
-    resolves names through); ValueError naming what is missing."""
-    cms = {m[1]: (m[2], m[3], m[4], m[5]) for m in _COMPU_METHOD.finditer(text)}
+    resolves names through; the board's are int64 codes, RL_A_INT64); ValueError naming what is
+    missing or not understood."""
+    cms = _compu_methods(text)
     out = {}
     for m in _CHARACTERISTIC.finditer(text):
-        name, addr, cm, lo, hi, body = m[1], int(m[2], 16), m[3], float(m[4]), float(m[5]), m[6]
-        if cm not in cms:
-            raise ValueError(f"CHARACTERISTIC {name}: no COMPU_METHOD {cm}")
-        kind, unit, a, b = cms[cm]
-        factor, offset = (float(a), float(b)) if kind == "LINEAR" else (1.0, 0.0)
-        if kind not in ("LINEAR", "IDENTICAL") or factor == 0:
-            raise ValueError(f"COMPU_METHOD {cm}: {kind} with factor {factor} (LINEAR or IDENTICAL expected)")
-        out[name] = Calibration(name, addr, factor, offset, lo, hi, unit, "READ_ONLY" in body.split())
+        layout = m[3]
+        if layout != "RL_A_INT64":
+            raise ValueError(f"CHARACTERISTIC {m[1]}: record layout {layout} (RL_A_INT64 expected)")
+        out[m[1]] = _quantity(cms, m[1], int(m[2], 16), "A_INT64", m[4], m[5], m[6], m[7])
     if not out:
         raise ValueError("the A2L has no CHARACTERISTIC")
+    return out
+
+
+def measured(text: str) -> dict[str, Quantity]:
+    """Every MEASUREMENT of an A2L's text by name, with its ECU_ADDRESS (what ``hilkit board daq``
+    configures its DAQ list from); ValueError naming what is missing or not understood."""
+    cms = _compu_methods(text)
+    out = {}
+    for m in _MEASUREMENT.finditer(text):
+        addr = re.search(r"ECU_ADDRESS (0x[0-9A-Fa-f]+)", m[6])
+        if addr is None:
+            raise ValueError(f"MEASUREMENT {m[1]}: no ECU_ADDRESS")
+        out[m[1]] = _quantity(cms, m[1], int(addr[1], 16), m[2], m[3], m[4], m[5], m[6])
+    if not out:
+        raise ValueError("the A2L has no MEASUREMENT")
     return out
 
 
@@ -542,7 +617,7 @@ def image_epk(elf: str | os.PathLike, length: int) -> tuple[bytes, int]:
         raise InputError("--elf", "", f"{elf}: no EPK ({e})") from None
 
 
-def write(params: Params, out: str | os.PathLike, elf: str | os.PathLike) -> str:
+def write(params: Params, out: str | os.PathLike, elf: str | os.PathLike, axes: list[Params] | None = None) -> str:
     """Write the A2L of ``params`` to ``out`` with every address from ``elf``'s DWARF
     (``a2ltool --update FULL --update-mode STRICT``) and ADDR_EPK its EPK symbol's address,
     checked ``--check --strict``; ``out`` is replaced only by a file that passed.  Returns
@@ -561,7 +636,7 @@ def write(params: Params, out: str | os.PathLike, elf: str | os.PathLike) -> str
     draft = out.with_name(f".{out.name}.{os.getpid()}.draft")
     done = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        draft.write_text(render(params, addr_epk))
+        draft.write_text(render(params, addr_epk, axes))
         try:
             run_a2ltool(
                 str(draft), "--insert-a2ml", "-e", str(elf), "--update", "FULL", "--update-mode", "STRICT",

@@ -57,18 +57,19 @@ def first_odt_room(mode: int) -> int:
     return MAX_DTO - 1 - (1 if mode & DTO_CTR else 0) - (TIMESTAMP_BYTES if mode & TIMESTAMP else 0)
 
 
-def odt_entries(addresses: list[int], mode: int) -> list[list[tuple[int, int]]]:
-    """ODT entries ``(address, size)`` carrying the 8 bytes of each code at ``addresses`` in order,
-    ODT after ODT (the first with :func:`first_odt_room` bytes, the others 7)."""
+def odt_entries(addresses: list[int], mode: int, sizes: list[int] | None = None) -> list[list[tuple[int, int]]]:
+    """ODT entries ``(address, size)`` carrying the bytes of each value at ``addresses`` in order
+    (``sizes`` bytes each, default the 8 of a code), ODT after ODT (the first with
+    :func:`first_odt_room` bytes, the others 7)."""
     odts: list[list[tuple[int, int]]] = [[]]
     free = first_odt_room(mode)
-    for a in addresses:
+    for a, size in zip(addresses, sizes or [CODE_BYTES] * len(addresses)):
         off = 0
-        while off < CODE_BYTES:
+        while off < size:
             if free == 0:
                 odts.append([])
                 free = MAX_DTO - 1
-            n = min(free, CODE_BYTES - off)
+            n = min(free, size - off)
             odts[-1].append((a + off, n))
             off, free = off + n, free - n
     return odts
@@ -102,9 +103,19 @@ class Sample:
     overload: bool
 
 
-def decode(dtos: list[bytes], first_pid: int, n_odts: int, mode: int, n_codes: int) -> list[Sample]:
-    """The samples in ``dtos`` (the list's DTOs in order, whole samples: ``n_odts`` each); raises
-    ValueError on a DTO out of its place (a lost one)."""
+def decode(
+    dtos: list[bytes],
+    first_pid: int,
+    n_odts: int,
+    mode: int,
+    n_codes: int,
+    sizes: list[tuple[int, bool]] | None = None,
+) -> list[Sample]:
+    """The samples in ``dtos`` (the list's DTOs in order, whole samples: ``n_odts`` each) of
+    ``n_codes`` values of (bytes, signed) ``sizes`` (default int64 codes); raises ValueError on a
+    DTO out of its place (a lost one)."""
+    sizes = sizes or [(CODE_BYTES, True)] * n_codes
+    offs = [sum(n for n, _ in sizes[:i]) for i in range(n_codes)]
     if len(dtos) % n_odts:
         raise ValueError(f"{len(dtos)} DTOs are not whole samples of {n_odts}")
     out = []
@@ -121,8 +132,6 @@ def decode(dtos: list[bytes], first_pid: int, n_odts: int, mode: int, n_codes: i
         if mode & TIMESTAMP:
             t_us, p = int.from_bytes(head[p : p + TIMESTAMP_BYTES], "little"), p + TIMESTAMP_BYTES
         data = head[p:] + b"".join(d[1:] for d in frames[1:])
-        codes = [
-            int.from_bytes(data[CODE_BYTES * i : CODE_BYTES * (i + 1)], "little", signed=True) for i in range(n_codes)
-        ]
+        codes = [int.from_bytes(data[o : o + n], "little", signed=signed) for o, (n, signed) in zip(offs, sizes)]
         out.append(Sample(ctr, t_us, codes, bool(head[0] & PID_OVERLOAD)))
     return out

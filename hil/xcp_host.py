@@ -78,8 +78,11 @@ class XcpBoard:
     def __init__(self, link: str, a2l_text: str, node: int | None = None, timeout: float | None = None):
         self.link = link
         self.cal = a2l.calibrations(a2l_text)
+        self.meas = a2l.measured(a2l_text)
         self.epk, self.addr_epk = a2l.mod_par_epk(a2l_text)
         self.transport, self.config = pyxcp_config(link, node)
+        # pyxcp's Master sets its error handling from this when it starts (see the module doc)
+        self.config["General"] = {"disable_error_handling": True}
         if timeout is not None:
             self.config["Transport"]["timeout"] = timeout
         self.outcome: dict[str, list[int]] = {}
@@ -93,10 +96,10 @@ class XcpBoard:
 
         try:
             app = create_application_from_config(self.config, log_level=logging.ERROR)
-            disable_error_handling(True)
-            self._stack.callback(disable_error_handling, False)
+            self._stack.callback(disable_error_handling, False)  # pyxcp's default for who comes next
+            self.recorder = _dto_recorder()
             try:
-                self.xm = self._stack.enter_context(Master(self.transport, config=app))
+                self.xm = self._stack.enter_context(Master(self.transport, config=app, policy=self.recorder))
             except Exception as e:  # serial.SerialException, can.CanError, OSError: pyxcp's opening
                 raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
             self._call("CONNECT", self.xm.connect)
@@ -139,11 +142,17 @@ class XcpBoard:
             out += bytes(self._call("SHORT_UPLOAD", self.xm.shortUpload, k, address + len(out)))
         return out
 
-    def calibration(self, name: str) -> a2l.Calibration:
+    def calibration(self, name: str) -> a2l.Quantity:
         try:
             return self.cal[name]
         except KeyError:
             raise KeyError(f"{name!r}: no CHARACTERISTIC of that name in the A2L") from None
+
+    def measurement(self, name: str) -> a2l.Quantity:
+        try:
+            return self.meas[name]
+        except KeyError:
+            raise KeyError(f"{name!r}: no MEASUREMENT of that name in the A2L") from None
 
     def read(self, name: str) -> int:
         """The code of CHARACTERISTIC ``name`` (int64, little-endian)."""
@@ -172,3 +181,96 @@ class XcpBoard:
             counts[1] += 1
             raise
         counts[0] += 1
+
+
+def _dto_recorder():
+    """A pyxcp frame policy keeping every DTO (PID first) as it arrives, in order."""
+    from pyxcp.transport.transport_ext import FrameAcquisitionPolicy, FrameCategory
+
+    class DtoRecorder(FrameAcquisitionPolicy):
+        def __init__(self):
+            super().__init__(None)
+            self.dtos: list[bytes] = []
+
+        def feed(self, category, counter, timestamp, payload):
+            if category == FrameCategory.DAQ:
+                self.dtos.append(bytes(payload))
+
+        def finalize(self):
+            pass
+
+    return DtoRecorder()
+
+
+class DaqRecording:
+    """One DAQ list of A2L MEASUREMENTs on the velocity-loop event (event 0), each sample with the
+    DTO CTR and the slave's 1 us timestamp, configured by pyxcp's commands (:func:`hil.xcp_daq.configure`),
+    read from the DTOs pyxcp received.  :meth:`trace` is the recording as a Trace (units and
+    conversions the A2L's): ``Trace.save("x.mf4")`` writes it as MF4."""
+
+    MODE = xcp_daq.DTO_CTR | xcp_daq.TIMESTAMP
+
+    def __init__(self, xb: XcpBoard, names: list[str], prescaler: int = 1):
+        self.xb, self.names, self.prescaler = xb, list(names), prescaler
+        self.q = [xb.measurement(n) for n in self.names]
+        self.odts = xcp_daq.odt_entries([q.address for q in self.q], self.MODE, [q.size for q in self.q])
+        self.first = 0
+
+    def start(self) -> None:
+        xm = self.xb.xm
+        self.xb.recorder.dtos.clear()
+        self.first = self.xb._call("the DAQ list", xcp_daq.configure, xm, self.odts, self.MODE, 0, self.prescaler)
+        self.xb._call("START_STOP_SYNCH", xm.startStopSynch, 0x01)
+
+    def stop(self) -> None:
+        self.xb._call("START_STOP_SYNCH", self.xb.xm.startStopSynch, 0x00)
+
+    def samples(self) -> tuple[list[xcp_daq.Sample], int]:
+        """(the whole samples received, DTOs dropped as parts of an incomplete sample)."""
+        n, dtos = len(self.odts), [d for d in self.xb.recorder.dtos if d]
+        pid = lambda d: d[0] & ~xcp_daq.PID_OVERLOAD & 0xFF  # noqa: E731
+        sizes = [(q.size, q.signed) for q in self.q]
+        out, dropped, k = [], 0, 0
+        while k < len(dtos):
+            group = dtos[k : k + n]
+            if [pid(d) for d in group] == list(range(self.first, self.first + n)):
+                out += xcp_daq.decode(group, self.first, n, self.MODE, len(self.q), sizes)
+                k += n
+            else:
+                dropped, k = dropped + 1, k + 1
+        return out, dropped
+
+    def trace(self):
+        """The recording: per MEASUREMENT ``NAME`` (physical, the A2L's conversion and unit) and
+        ``NAME_code`` (the code, unit ``code (S,I,F)`` of the conversion's format: MF4 keeps the
+        conversion), ``daq_ctr`` (the DTO CTR); t from the timestamps (0 at the first sample)."""
+        import numpy as np
+
+        from firmware_model.sim.trace import Trace
+
+        got, dropped = self.samples()
+        ts = np.array([g.t_us for g in got], dtype=np.int64)
+        t_us = np.concatenate([[0], np.cumsum(np.diff(ts) % 2**32)]) if len(ts) else ts  # the 32-bit wrap unfolded
+        sig, units = {}, {}
+        for i, (name, q) in enumerate(zip(self.names, self.q)):
+            code = np.array([g.codes[i] for g in got], dtype=np.int64)
+            if q.fmt and q.factor != 2.0 ** -int(q.fmt.strip("()").split(",")[2]):
+                raise ValueError(f"MEASUREMENT {name}: factor {q.factor} is not 2**-F of {q.fmt}")
+            sig[name], units[name] = q.physical(code.astype(np.float64)), q.unit
+            sig[f"{name}_code"], units[f"{name}_code"] = code, f"code {q.fmt}" if q.fmt else "code"
+        sig["daq_ctr"], units["daq_ctr"] = np.array([g.ctr for g in got], dtype=np.int64), ""
+        ctr = sig["daq_ctr"]
+        gaps = int(np.count_nonzero((np.diff(ctr) % 256) != self.prescaler % 256)) if len(ctr) > 1 else 0
+        meta = {
+            "source": "xcp daq",
+            "link": self.xb.link,
+            "epk": self.xb.epk,
+            "event": "velocity loop",
+            "prescaler": self.prescaler,
+            "t0_us": int(ts[0]) if len(ts) else 0,
+            "samples": len(got),
+            "dtos_dropped": dropped,
+            "counter_gaps": gaps,
+            "overloads": sum(g.overload for g in got),
+        }
+        return Trace(t_us * 1e-6, sig, units, meta)

@@ -1435,3 +1435,191 @@ def test_hilkit_board_params_over_xcp_refuses_bad_input_and_another_build_s_a2l(
     err = capsys.readouterr().err
     assert "an A2L of another build" in err and "may have acted" not in err
     assert board.params_table() == spec
+
+
+# --- DAQ into MF4: a recording by A2L names, its units and conversions the A2L's ----------------
+
+
+@contextlib.contextmanager
+def _served_board(tmp_path: Path, speed: float):
+    """The emulated board at the A2L's addresses on python-can ``virtual`` and on a pty, the bench
+    host on CAN: (params, A2L text, board, {"can": link, "sxi": link}, host)."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    chan = _xcp_channel(tmp_path)
+    pty, path = PtyLink.open_pty()
+    links = {"can": f"can:virtual:{chan}", "sxi": f"rs485:{path}"}
+    with BoardThread(board, [CanLink("virtual", chan), pty], speed=speed):
+        with Board(open_transport(links["can"]), timeout=0.2, retries=3) as host:
+            yield params, (tmp_path / "board.a2l").read_text(), board, links, host
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_a_daq_recording_by_a2l_names_round_trips_through_mf4(tmp_path, transport):
+    """hil.xcp_host.DaqRecording of omega, omega_ref, iq_ref (int64 codes) and pos_div (a ULONG)
+    during a velocity step, the board stepped by the test: every sample == the firmware's loop
+    state of its step, t 100 us apart, the DTO CTR without a gap; written as MF4 and read back
+    (Trace.load and asammdf itself): the same values, the A2L's units, the codes' conversion."""
+    from asammdf import MDF
+
+    from hil.xcp_host import DaqRecording, XcpBoard
+
+    names = ["omega", "omega_ref", "iq_ref", "pos_div"]
+    with _served_board(tmp_path, speed=0.0) as (params, text, board, links, host):
+        meas = a2l.measured(text)
+        with XcpBoard(links[transport], text) as xb:
+            rec = DaqRecording(xb, names)
+            assert [sum(n for _, n in o) for o in rec.odts] == [2, 7, 7, 7, 5]  # 8 + 8 + 8 + 4 bytes
+            rec.start()
+            host.start("velocity", _velocity_target(params))
+            states, order = [], loop_state_names(params)
+            for _ in range(20):  # 500 periods, 25 at a time
+                for _ in range(25):
+                    board.run(1)
+                    states.append(board.loop_state())
+                _wait_for(lambda: len(xb.recorder.dtos) >= len(states) * len(rec.odts), "the DTOs")
+            rec.stop()
+            host.stop()
+            tr = rec.trace()
+    assert tr.meta["samples"] == len(states) and tr.meta["counter_gaps"] == tr.meta["dtos_dropped"] == 0
+    for name in names:
+        assert tr[f"{name}_code"].tolist() == [st[order.index(name)] for st in states]
+        assert tr.units[name] == meas[name].unit and np.array_equal(tr[name], tr[f"{name}_code"] * meas[name].factor)
+    assert len(set(tr["omega_code"].tolist())) > 50  # a motion
+    assert np.array_equal(tr.t, np.arange(len(states)) * 100 * 1e-6)
+    assert all((b - a) % 256 == 1 for a, b in zip(tr["daq_ctr"], tr["daq_ctr"][1:]))
+    path = tr.save(tmp_path / "daq.mf4")
+    back = Trace.load(path)
+    assert back.names == tr.names and back.units == tr.units and back.meta == tr.meta
+    assert all(np.array_equal(back[n], tr[n]) for n in tr.names) and np.array_equal(back.t, tr.t)
+    with MDF(path) as mdf:
+        omega = mdf.get("omega_code")  # a viewer's value: the A2L's conversion of the code
+        assert omega.unit == "code (1,1,30)" and np.array_equal(omega.samples, tr["omega_code"] * 2.0**-30)
+        assert mdf.get("omega").unit == meas["omega"].unit == "speed_rpm"
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_hilkit_board_daq_writes_an_mf4_of_a2l_measurements(tmp_path, transport, capsys):
+    """``hilkit board daq`` on the board in real time (prescaler 10: 1 kHz): exit 0, no sample lost
+    (the counter advances by the prescaler), the MF4 read back with the A2L's units; bad input:
+    one line, exit 2, nothing recorded."""
+    with _served_board(tmp_path, speed=1.0) as (params, text, board, links, host):
+        a2l_path = str(tmp_path / "board.a2l")
+        assert main(["board", "step", "--link", links["can"], "--velocity-rpm", "300"]) == 0
+        out = tmp_path / "daq.mf4"
+        argv = ["board", "daq", "--link", links[transport], "--a2l", a2l_path, "--seconds", "0.5"]
+        assert main([*argv, "--prescaler", "10", "--out", str(out)]) == 0
+        said = capsys.readouterr().out
+        assert "0 counter gaps, 0 DTOs dropped, 0 overload flags" in said and f"wrote: {out}" in said
+        for bad, named in (
+            (["--signals", "omega,no_such"], "--signals"),
+            (["--signals", "omega,omega"], "--signals"),
+            (["--out", str(tmp_path / "daq.txt")], "--out"),
+            (["--prescaler", "0"], "--prescaler"),
+            (["--seconds", "nan"], "--seconds"),
+        ):
+            try:
+                rc = main([*argv, *bad])
+            except SystemExit as e:  # argparse's refusal of an option's domain
+                rc = e.code
+            assert rc == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert named in err[-1] and (len(err) == 1 or err[0].startswith("usage:")), err
+        host.stop()
+    tr = Trace.load(out)
+    meas = a2l.measured(text)
+    assert 300 <= tr.meta["samples"] <= 600 and tr.meta["prescaler"] == 10
+    assert set(np.diff(tr["daq_ctr"]) % 256) == {10} and set(np.round(np.diff(tr.t) * 1e6)) == {1000}
+    assert all(tr.units[n] == meas[n].unit for n in ("omega", "omega_ref", "iq_ref"))
+    target = _velocity_target(params)
+    # the step reached its speed before the recording: omega holds at omega_ref within 0.1 %
+    assert set(tr["omega_ref_code"].tolist()) == {target} and np.abs(tr["omega_code"] - target).max() < target * 1e-3
+
+
+# --- per-axis A2L of a system spec: XCP calibration reaching axis K --------------------------------
+
+
+@pytest.mark.gcc
+def test_a_system_s_a2l_names_every_axis_and_xcp_calibrates_axis_k(tmp_path, system, capsys):
+    """``hilkit a2l --spec`` of the six-axis manipulator: a2ltool's strict check passes, every axis's
+    table and loop state as NAME_axisK at its axis's addresses (one stride apart, the ELF's
+    symbol); on the emulated six-axis board ``hilkit board params --protocol xcp --axis 3 --set``
+    changes axis 3's table only (the bench protocol reads it back), a DOWNLOAD between two axes'
+    tables is ERR_WRITE_PROTECTED, one into a moving axis's table
+    ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE while another axis's is applied."""
+    from firmware_model.build.axes import system_build
+    from firmware_model.sim.firmware import axes_board_image, axes_lib, board_symbol_address
+    from hil.arm_board import ArmFpgaPlant
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.transport import open_transport
+    from hil.xcp_host import XcpBoard, XcpRefused
+
+    sb = system_build(system)
+    out = tmp_path / "arm.a2l"
+    assert main(["a2l", "--spec", str(system.path), "--out", str(out)]) == 0
+    assert "6 axes, 168 characteristics" in capsys.readouterr().out
+    text = out.read_text()
+    cal, meas = a2l.calibrations(text), a2l.measured(text)
+    names = list(sb.axes[0].coefs)
+    assert set(cal) == {f"{n}_axis{k}" for n in names for k in range(6)}
+    elf = axes_board_image(sb)
+    base = board_symbol_address(elf)
+    stride = cal["pos_kp_axis1"].address - cal["pos_kp_axis0"].address
+    for k in range(6):
+        assert [cal[f"{n}_axis{k}"].address for n in names] == [
+            cal[f"{names[0]}_axis0"].address + k * stride + 8 * i for i in range(len(names))
+        ]
+        assert meas[f"omega_axis{k}"].address == meas["omega_axis0"].address + k * stride
+    assert cal[f"{names[0]}_axis0"].address > base and stride % 8 == 0
+
+    board = EmulatedBoard(
+        sb.axes[0], lib=axes_lib(sb), plant=ArmFpgaPlant(system), xcp_base=base,
+        xcp_epk=board_symbol_address(elf, EPK_SYMBOL),
+    )  # fmt: skip
+    tables = [board.params_table(k) for k in range(6)]
+    assert tables == [[c.code for c in p.coefs.values()] for p in sb.axes]
+    pty, path = PtyLink.open_pty()
+    chan = _xcp_channel(tmp_path)
+    i = names.index("pos_kp")
+    with BoardThread(board, [pty, CanLink("virtual", chan)], speed=0.0):
+        new = tables[3][i] + 777
+        value = repr(new * float(sb.axes[3].coefs["pos_kp"].fmt.lsb))
+        argv = ["board", "params", "--link", f"rs485:{path}", "--spec", str(system.path), "--protocol", "xcp"]
+        assert main([*argv, "--a2l", str(out), "--axis", "3", "--set", f"pos_kp={value}"]) == 1
+        assert "set pos_kp_axis3 = " in capsys.readouterr().out
+        tables[3][i] = new
+        assert [board.params_table(k) for k in range(6)] == tables
+        with Board(open_transport(f"can:virtual:{chan}"), timeout=0.3, retries=3) as host:
+            assert host.read_params(axis=3)[1] == tables[3]
+            with XcpBoard(f"rs485:{path}", text) as xb:
+                # the bytes between axis 0's table and axis 1's: another member of axis 0
+                gap = cal[f"{names[-1]}_axis0"].address + 8
+                assert gap < cal[f"{names[0]}_axis1"].address
+                xb._call("SET_MTA", xb.xm.setMta, gap)
+                xb._call("DOWNLOAD", xb.xm.download, bytes(6))
+                with pytest.raises(XcpRefused) as e:
+                    xb._call("DOWNLOAD", xb.xm.download, bytes(2))
+                assert e.value.code == 0x23
+                host.start("velocity", 1000, axis=3)
+                with pytest.raises(XcpRefused) as e:
+                    xb.write("pos_kp_axis3", new + 1)
+                assert e.value.code == 0x33
+                xb.write("pos_kp_axis2", tables[2][i] + 1)  # axis 2 does not move
+                tables[2][i] += 1
+                host.stop(axis=3)
+                xb.write("pos_kp_axis3", tables[3][i] - 777)
+                tables[3][i] -= 777
+                assert [xb.read(f"pos_kp_axis{k}") for k in range(6)] == [t[i] for t in tables]
+            assert (
+                [host.read_params(axis=k)[1] for k in range(6)] == tables == [board.params_table(k) for k in range(6)]
+            )

@@ -234,7 +234,12 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
         OUT: [str(fixtures / "a_file" / "below_a_file.npz")],
     }
     files["payload"] = files[IN][:3]  # any bytes are a payload: garbage is not bad input there
+    from firmware_model.sim.firmware import board_image
+    from hil import a2l
+
+    a2l.write(load_params(None), fixtures / "board.a2l", board_image())  # the board's A2L: --a2l's valid value
     valid = {
+        "a2l": str(fixtures / "board.a2l"),
         "scenario": "load",
         "run": "load",
         "target": "c",

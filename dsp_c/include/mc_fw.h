@@ -16,8 +16,9 @@
  * param_read / param_write, motion_start / motion_stop / motion_set carry an axis field, and
  * the capture channels are numbered per axis (id = axis * MC_PROTO_N_CHANNELS + channel, so
  * one capture mixes axes); an axis outside 0 .. MC_AXES-1 is bad_argument, nothing changed.
- * identify reports MC_AXES.  Reset is refused while any axis moves; the XCP calibration range
- * is axis 0's table.
+ * identify reports MC_AXES.  Reset is refused while any axis moves; XCP calibrates every axis's
+ * table (a DOWNLOAD inside one axis's param[], refused while that axis moves; the A2L of a
+ * system names them NAME_axisK).
  *
  * Everything lives in one mc_fw_t the caller owns (no malloc, no globals); the board
  * reaches the outside world only through the HAL seam of mc_fw_hal.h (bytes out on RS485,

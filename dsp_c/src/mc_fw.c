@@ -338,21 +338,32 @@ int32_t mc_fw_param_write(mc_fw_t *fw, uint32_t axis, uint32_t hash, uint32_t fi
 static const unsigned char mc_fw_param_runtime[MC_PROTO_N_PARAMS] = { MC_DSP_COEFS(MC_FW_RUNTIME_ENTRY) };
 #undef MC_FW_RUNTIME_ENTRY
 
+/* The XCP calibration range: from axis 0's param[] to the end of the last axis's (the axes'
+ * other members between them are refused by mc_fw_xcp_write) */
+#define MC_FW_XCP_CAL_OFF ((uint32_t)(offsetof(mc_fw_t, axis) + offsetof(mc_fw_axis_t, param)))
+#define MC_FW_XCP_CAL_SIZE ((uint32_t)((MC_AXES - 1u) * sizeof(mc_fw_axis_t) + sizeof(((mc_fw_axis_t *)0)->param)))
+/* every axis's param[] on the range's word grid (mc_xcp.h: words from the range's start) */
+typedef char mc_fw_axis_whole_words[(sizeof(mc_fw_axis_t) % MC_XCP_WORD == 0u) ? 1 : -1];
+
 /* The XCP slave's write callback (mc_xcp.h): whole staged int64 codes at byte offset off of
- * *fw, inside param[] (the slave's calibration range).  The runtime DSP coefficients only --
- * the FPGA's entries are fixed by the build (the A2L's READ_ONLY; their codes are in the build
- * hash a bench write carries): ERR_WRITE_PROTECTED.  Then the bench write's own check and
- * apply (mc_fw_param_apply), without the build hash: XCP's guard against an A2L of another
- * build is the tool's EPK check (the A2L's EPK against mc_fw_epk at its ADDR_EPK). */
+ * *fw, inside the calibration range: all of them inside one axis's param[] (the A2L's
+ * NAME_axisK), else ERR_WRITE_PROTECTED.  The runtime DSP coefficients only -- the FPGA's
+ * entries are fixed by the build (the A2L's READ_ONLY; their codes are in the build hash a bench
+ * write carries): ERR_WRITE_PROTECTED.  Then the bench write's own check and apply
+ * (mc_fw_param_apply: that axis not moving, every code in its format), without the build hash:
+ * XCP's guard against an A2L of another build is the tool's EPK check (the A2L's EPK against
+ * mc_fw_epk at its ADDR_EPK). */
 static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n)
 {
     mc_fw_t *fw = (mc_fw_t *)ctx;
     int64_t codes[MC_PROTO_N_PARAMS];
-    uint32_t first = (off - (uint32_t)(offsetof(mc_fw_t, axis) + offsetof(mc_fw_axis_t, param))) / (uint32_t)sizeof(int64_t);
+    uint32_t rel = off - MC_FW_XCP_CAL_OFF; /* the range's bytes from axis 0's param[0] */
+    uint32_t axis = rel / (uint32_t)sizeof(mc_fw_axis_t);
+    uint32_t first = (rel % (uint32_t)sizeof(mc_fw_axis_t)) / (uint32_t)sizeof(int64_t);
     uint32_t count = n / (uint32_t)sizeof(int64_t), k;
     int32_t r;
-    if (first > MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
-        return MC_XCP_ERR_WRITE_PROTECTED; /* not reached: the range is param[] */
+    if (axis >= MC_AXES || first >= MC_PROTO_N_PARAMS || count > MC_PROTO_N_PARAMS - first) {
+        return MC_XCP_ERR_WRITE_PROTECTED; /* between two axes' tables, or across one's end */
     }
     for (k = 0; k < count; k++) {
         if (!mc_fw_param_runtime[first + k]) {
@@ -360,7 +371,7 @@ static uint32_t mc_fw_xcp_write(void *ctx, uint32_t off, const unsigned char *by
         }
     }
     memcpy(codes, bytes, (size_t)count * sizeof(int64_t)); /* the object representation */
-    r = mc_fw_param_apply(fw, &fw->axis[0], MC_PARAMS_BUILD_HASH32, first, count, codes);
+    r = mc_fw_param_apply(fw, &fw->axis[axis], MC_PARAMS_BUILD_HASH32, first, count, codes);
     if (r == (int32_t)MC_PROTO_ERR_BUSY) {
         return MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE;
     }
@@ -412,8 +423,7 @@ static uint32_t mc_fw_xcp_clock(void *ctx)
 static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
     mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
-    mc_xcp_calibration(&fw->xcp, (uint32_t)(offsetof(mc_fw_t, axis) + offsetof(mc_fw_axis_t, param)), (uint32_t)sizeof fw->axis[0].param,
-                       mc_fw_xcp_write, fw);
+    mc_xcp_calibration(&fw->xcp, MC_FW_XCP_CAL_OFF, MC_FW_XCP_CAL_SIZE, mc_fw_xcp_write, fw);
     mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
     mc_xcp_daq_io(&fw->xcp, mc_fw_xcp_dto, mc_fw_xcp_clock, fw);
     mc_xcp_daq_event_period(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), fw->sample_hz);

@@ -18,26 +18,43 @@ EXIT_TOOL = 3
 
 
 def cmd_a2l(args) -> int:
-    from firmware_model.sim.firmware import SpecMismatchError, board_image
+    from firmware_model.sim.firmware import SpecMismatchError, axes_board_image, board_image
+    from firmware_model.spec.schema import SpecError
     from firmware_model.verify.gcc import CBuildError
     from hil import a2l
+    from hil.arm_board import system_of
 
-    params = load_params(args.spec)
+    try:
+        system = system_of(args.spec)
+    except SpecError as e:
+        raise InputError("--spec", "", str(e)) from None
+    if system is None:
+        params, axes, sb = load_params(args.spec), None, None
+    else:  # a system: every axis of its one build, NAME_axisK
+        from firmware_model.build.axes import system_build
+
+        sb = system_build(system)
+        params, axes = sb.axes[0], list(sb.axes)
     out = output_file(args.out, "--out", ())
     try:
         if args.elf is not None:
             elf = a2l.check_elf(args.elf, "--elf")
         else:
             try:
-                elf = board_image(params)
+                elf = board_image(params) if sb is None else axes_board_image(sb)
             except SpecMismatchError as e:
                 raise InputError("--spec", "", str(e)) from None
-        report = a2l.write(params, out, elf)
+        report = a2l.write(params, out, elf, axes)
     except (CBuildError, a2l.A2lToolError) as e:
         print(f"hilkit: error: {' '.join(str(e).split())}", file=sys.stderr)
         return EXIT_TOOL
-    n_c, n_m = len(a2l.characteristics(params)), len(a2l.measurements(params))
-    print(f"wrote: {out} ({out.stat().st_size} bytes: {n_c} characteristics, {n_m} measurements, addresses from {elf})")
+    each = axes or [params]
+    n_c = sum(len(a2l.characteristics(p)) for p in each)
+    n_m = sum(len(a2l.measurements(p)) for p in each)
+    print(
+        f"wrote: {out} ({out.stat().st_size} bytes: {len(each)} axes, {n_c} characteristics, {n_m} measurements, "
+        f"addresses from {elf})"
+    )
     print(f"a2ltool --check --strict: {report}")
     return 0
 

@@ -202,6 +202,19 @@ def board_image(params: Params | None = None) -> Path:
     return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
 
 
+def axes_board_image(sb: SystemBuild) -> Path:
+    """The board image of the axes of ``sb`` (one mc_fw_t of ``sb.system.axes`` axes, its
+    generated ``mc_axes.h`` as :func:`axes_lib` builds it): the ELF whose DWARF the system's A2L
+    takes its addresses from (``mc_fw_board.axis[k]``)."""
+    hz = int(sb.axes[0].spec["rates"]["velocity_loop_hz"])
+    return gcc.build_exe(
+        BOARD_SOURCES,
+        f"mc_fw_board_axes{sb.system.axes}",
+        include_root=gcc.generated_include(firmware_headers(sb)),
+        extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"),
+    )
+
+
 def firmware_version() -> str:
     """MC_FW_VERSION_MAJOR.MINOR.PATCH of dsp_c/include/mc_fw.h (the default image version)."""
     text = (gcc.INCLUDE / "mc_fw.h").read_text()

@@ -7,6 +7,8 @@
     hilkit board capture --link rs485:/tmp/hil-rs485 --channels omega,iq_ref --trigger omega \\
         --level 50 --pre 200 --length 2000 --step-velocity-rpm 300 --out cap.npz
     hilkit board log --link rs485:/tmp/hil-rs485
+    hilkit board params --link rs485:/tmp/hil-rs485 --protocol xcp --a2l board.a2l --set pos_kp=1.5
+    hilkit board daq --link rs485:/tmp/hil-rs485 --a2l board.a2l --signals omega,iq_ref --out daq.mf4
     hilkit board image fw.bin --target dsp --version 0.2.0 --out fw.hkimg   # pack an image
     hilkit board flash fw.hkimg --link can:virtual:hil0 [--bench bench.toml]
     hilkit board run examples/bench.toml [--out DIR] [--force-flash] [--quiet]  # flash, step, capture, compare
@@ -25,10 +27,10 @@ or down for up to ``--link-loss`` s (default 10): they reopen it and resume.
 
 from __future__ import annotations
 
-from . import emulate, flash, run, session
+from . import daq, emulate, flash, run, session
 
 #: the modules of the subcommands, in --help order
-COMMANDS = (emulate, session, flash, run)
+COMMANDS = (emulate, session, daq, flash, run)
 
 
 def add_parser(sub) -> None:

@@ -53,7 +53,7 @@ def _board_axis(h, axis: int) -> int:
     return axis
 
 
-def _a2l_calibrations(args) -> tuple[str, dict]:
+def read_a2l(args) -> tuple[str, dict]:
     """``--a2l``'s text and its CHARACTERISTICs (hil.a2l.calibrations), or the refusal naming it."""
     from hil import a2l
 
@@ -113,7 +113,7 @@ def _cmd_params_xcp(args, params) -> int:
     names; the spec's runtime coefficients are what --write calibrates (the FPGA's are READ_ONLY)."""
     from hil.xcp_host import XcpBoard
 
-    text, cal = _a2l_calibrations(args)
+    text, cal = read_a2l(args)
     names = {n: xcp_name(cal, n, args.axis) for n in params.coefs}
     missing = [n for n, a in names.items() if a is None]
     if missing:
