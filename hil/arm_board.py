@@ -125,16 +125,20 @@ class ArmFpgaPlant:
         return np.floor(self.theta_rad / (2 * math.pi))
 
 
-def arm_board(system, sc=None, node: int | None = None, flash=None):
+def arm_board(system, sc=None, node: int | None = None, flash=None, xcp_base: int = 0, xcp_epk: int | None = None):
     """An :class:`~hil.emulator.EmulatedBoard` of ``system``'s axes (its build's firmware) with
-    the arm (:class:`ArmFpgaPlant`) as its plant."""
+    the arm (:class:`ArmFpgaPlant`) as its plant; ``xcp_base`` / ``xcp_epk`` as the board's (the
+    system's A2L: :func:`~firmware_model.sim.firmware.axes_board_image`)."""
     from firmware_model.build.axes import system_build
     from firmware_model.sim.firmware import axes_lib
 
     from .emulator import EmulatedBoard
 
     sb = system_build(system)
-    return EmulatedBoard(sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc))
+    return EmulatedBoard(
+        sb.axes[0], node=node, lib=axes_lib(sb), flash=flash, plant=ArmFpgaPlant(system, sc), xcp_base=xcp_base,
+        xcp_epk=xcp_epk,
+    )  # fmt: skip
 
 
 def system_of(path) -> System | None:

@@ -1623,3 +1623,48 @@ def test_a_system_s_a2l_names_every_axis_and_xcp_calibrates_axis_k(tmp_path, sys
             assert (
                 [host.read_params(axis=k)[1] for k in range(6)] == tables == [board.params_table(k) for k in range(6)]
             )
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_a_pyxcp_script_from_the_a2l_alone_tunes_and_measures_hilkit_board_emulate_over_serial(tmp_path, capsys):
+    """What a calibration engineer does: ``hilkit a2l`` and ``hilkit board emulate --rs485`` (its
+    own process), then pyxcp by the A2L alone over the pty -- its XCP_ON_SxI frame, its EPK, its
+    names: a coefficient calibrated (and restored), a DAQ recording into MF4."""
+    import select
+    import subprocess
+    import sys
+
+    out = tmp_path / "board.a2l"
+    assert main(["a2l", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert f"{xcp_daq.SXI_HEADER} {xcp_daq.SXI_CHECKSUM}" in text
+    pty = tmp_path / "hil-rs485"
+    cmd = [sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--rs485", str(pty)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        seen: list[str] = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any("ready" in ln for ln in seen):
+            if select.select([proc.stdout], [], [], 1.0)[0]:
+                seen.append(proc.stdout.readline())
+        assert any("ready" in ln for ln in seen) and any("EPK at" in ln for ln in seen), seen
+        link = f"rs485:{pty}"
+        params = load_params(None)
+        value = repr((params.coefs["pos_kp"].code + 99) * float(params.coefs["pos_kp"].fmt.lsb))
+        assert (
+            main(
+                ["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(out), "--set", f"pos_kp={value}"]
+            )
+            == 1
+        )
+        assert f"(code {params.coefs['pos_kp'].code + 99})" in capsys.readouterr().out
+        assert main(["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(out), "--write"]) == 0
+        daq = tmp_path / "daq.mf4"
+        argv = ["board", "daq", "--link", link, "--a2l", str(out), "--seconds", "0.3", "--prescaler", "20"]
+        assert main([*argv, "--out", str(daq)]) == 0
+        tr = Trace.load(daq)
+        assert tr.meta["samples"] > 50 and tr.meta["counter_gaps"] == 0 and tr.units["omega"] == "speed_rpm"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

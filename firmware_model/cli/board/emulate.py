@@ -153,23 +153,24 @@ def cmd_emulate(args) -> int:
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
-    if args.can and system is None:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
+    if args.can or args.rs485:  # XCP (CAN, SxI) at the addresses of the A2L hilkit a2l writes from the sources' image
         from firmware_model.sim.firmware import (
             BOARD_SYMBOL,
             EPK_SYMBOL,
             SpecMismatchError,
+            axes_board_image,
             board_image,
             board_symbol_address,
         )
 
         try:
-            image = board_image(params)
+            image = board_image(params) if system is None else axes_board_image(system_build(system))
             xcp_base, xcp_epk = board_symbol_address(image), board_symbol_address(image, EPK_SYMBOL)
             xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
         except SpecMismatchError:
             xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
     if system is not None:
-        board = arm_board(system, node=args.node, flash=flash)
+        board = arm_board(system, node=args.node, flash=flash, xcp_base=xcp_base, xcp_epk=xcp_epk)
         plant_text = f"{system.axes} axes of {Path(system.path).name}; {ARM_TEXT}"
     else:
         board = EmulatedBoard(
@@ -194,6 +195,8 @@ def cmd_emulate(args) -> int:
         os.symlink(slave, rs485)
         links.append(link)
         where.append(f"rs485={rs485} -> {slave}")
+    if links:  # the RS485 link: the bench protocol and XCP on SxI, frame by frame
+        where.append(f"with XCP on SxI ({xcp_where})")
     if args.can:
         iface, _, chan = args.can.partition(":")
         links.append(CanLink(iface, chan, frame_gap_s=args.frame_gap_us * 1e-6))
