@@ -83,8 +83,7 @@ class XcpBoard:
         self.transport, self.config = pyxcp_config(link, node)
         # pyxcp's Master sets its error handling from this when it starts (see the module doc)
         self.config["General"] = {"disable_error_handling": True}
-        if timeout is not None:
-            self.config["Transport"]["timeout"] = timeout
+        self.timeout = timeout
         self.outcome: dict[str, list[int]] = {}
         self._stack = ExitStack()
         self.xm = None
@@ -96,6 +95,8 @@ class XcpBoard:
 
         try:
             app = create_application_from_config(self.config, log_level=logging.ERROR)
+            if self.timeout is not None:  # a Transport-level key: create_application_from_config sets only the layers'
+                app.transport.timeout = self.timeout
             self._stack.callback(disable_error_handling, False)  # pyxcp's default for who comes next
             self.recorder = _dto_recorder()
             try:
@@ -132,7 +133,20 @@ class XcpBoard:
         except XcpResponseError as e:
             raise XcpRefused(what, int(e.get_error_code())) from None
         except XcpTimeoutError as e:
+            self._resync()
             raise XcpTimeout(f"no answer to {what} from the board on {self.link}: {str(e).splitlines()[0]}") from None
+
+    def _resync(self) -> None:
+        """After a timeout on SxI: a new receiver for pyxcp's transport.  Its SxI receiver has no
+        resynchronisation of its own: after a lost byte it reads the next frame's first bytes as
+        the rest of the cut one, then a LEN from inside a frame, and waits for up to 1 KiB before
+        it starts afresh -- dozens of answers lost.  The line is quiet after a timeout, so the next
+        byte begins a frame (the board drops its partial frame after the same silence)."""
+        t = self.xm.transport
+        if self.transport == "sxi" and hasattr(t, "receiver"):
+            from pyxcp.transport.sxi import get_receiver_class
+
+            t.receiver = get_receiver_class(t.config.header_format, t.config.tail_format)(t.frame_dispatcher)
 
     def upload(self, address: int, n: int) -> bytes:
         """``n`` bytes at XCP address ``address`` (SHORT_UPLOADs of at most 7)."""

@@ -1668,3 +1668,59 @@ def test_a_pyxcp_script_from_the_a2l_alone_tunes_and_measures_hilkit_board_emula
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
+    """pyxcp over SxI through hil.proxy's RS485 proxy dropping and corrupting bytes both ways: every
+    read that answers equals the board's table (the checksum lets no changed frame through), a
+    failed exchange is a timeout the session survives once the link was silent (the board's time
+    stands still here: the test lets 100 ms pass); a calibration that times out leaves the code old
+    or new, never another."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, EmulatedBoard, PtyLink
+    from hil.proxy import FaultPlan, Rs485Proxy
+    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    text = (tmp_path / "board.a2l").read_text()
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    link, board_path = PtyLink.open_pty()
+    proxy = Rs485Proxy(board_path, plan=FaultPlan(drop=1e-3, corrupt=1e-3, seed=5))
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    ok = failed = 0
+    outcomes = set()
+    with BoardThread(board, [link], speed=0.0), proxy:
+        proxy.quiet()
+        with XcpBoard(f"rs485:{proxy.host_path}", text, timeout=0.2) as xb:
+            proxy.noisy()
+            for r in range(300):
+                name = names[r % len(names)]
+                try:
+                    got = xb.read(name)
+                except (XcpTimeout, XcpRefused):
+                    failed += 1
+                    board.run(1001)  # the link's silence
+                    continue
+                assert got == board.params_table()[names.index(name)], name
+                ok += 1
+            old = params.coefs["eso_l2_ts"].code
+            for r in range(60):
+                new = old + 1 + r
+                try:
+                    xb.write("eso_l2_ts", new)
+                    outcomes.add("applied")
+                    assert board.params_table()[k] == new
+                except (XcpTimeout, XcpRefused):
+                    outcomes.add("failed")
+                    assert board.params_table()[k] in (old, new)
+                    board.run(1001)
+                old = board.params_table()[k]
+    injected = proxy.injected
+    print(f"[xcp sxi faults] {ok} reads right, {failed} timed out; calibrations {sorted(outcomes)}; injected {injected}")
+    assert injected["dropped"] + injected["corrupted"] > 10, injected
+    assert failed > 3 and ok > 240 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
