@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from contextlib import ExitStack
+from typing import Any
 
 from . import a2l, xcp_daq
 from .transport import TransportError
@@ -86,7 +87,7 @@ class XcpBoard:
         self.timeout = timeout
         self.outcome: dict[str, list[int]] = {}
         self._stack = ExitStack()
-        self.xm = None
+        self.xm: Any = None  # pyxcp's Master once entered
 
     def __enter__(self) -> XcpBoard:
         from pyxcp.config import create_application_from_config

@@ -1721,6 +1721,8 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
                     board.run(1001)
                 old = board.params_table()[k]
     injected = proxy.injected
-    print(f"[xcp sxi faults] {ok} reads right, {failed} timed out; calibrations {sorted(outcomes)}; injected {injected}")
+    print(
+        f"[xcp sxi faults] {ok} reads right, {failed} timed out; calibrations {sorted(outcomes)}; injected {injected}"
+    )
     assert injected["dropped"] + injected["corrupted"] > 10, injected
     assert failed > 3 and ok > 240 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)

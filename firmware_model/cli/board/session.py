@@ -114,8 +114,9 @@ def _cmd_params_xcp(args, params) -> int:
     from hil.xcp_host import XcpBoard
 
     text, cal = read_a2l(args)
-    names = {n: xcp_name(cal, n, args.axis) for n in params.coefs}
-    missing = [n for n, a in names.items() if a is None]
+    found = {n: xcp_name(cal, n, args.axis) for n in params.coefs}
+    names = {n: a for n, a in found.items() if a is not None}
+    missing = [n for n in found if n not in names]
     if missing:
         raise InputError("--a2l", "", f"{args.a2l}: no CHARACTERISTIC of axis {args.axis} for {', '.join(missing)}")
     sets = _xcp_sets(args, cal, params)
