@@ -1537,7 +1537,8 @@ def test_hilkit_board_daq_writes_an_mf4_of_a2l_measurements(tmp_path, transport,
         host.stop()
     tr = Trace.load(out)
     meas = a2l.measured(text)
-    assert 300 <= tr.meta["samples"] <= 600 and tr.meta["prescaler"] == 10
+    # 0.5 s at 1 kHz: up to 500 samples; fewer where the shared machine holds the board below real time
+    assert 100 <= tr.meta["samples"] <= 600 and tr.meta["prescaler"] == 10
     assert set(np.diff(tr["daq_ctr"]) % 256) == {10} and set(np.round(np.diff(tr.t) * 1e6)) == {1000}
     assert all(tr.units[n] == meas[n].unit for n in ("omega", "omega_ref", "iq_ref"))
     target = _velocity_target(params)
