@@ -106,7 +106,13 @@ class XcpBoard:
                 raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
             self._call("CONNECT", self.xm.connect)
             self._stack.callback(self._disconnect)
-            got = self.upload(self.addr_epk, len(self.epk.encode()))
+            try:
+                got = self.upload(self.addr_epk, len(self.epk.encode()))
+            except XcpRefused as e:  # nothing readable there: not the image the A2L was made from
+                raise EpkMismatch(
+                    f"the board on {self.link} has no EPK at the A2L's ADDR_EPK 0x{self.addr_epk:X} ({e.name}): "
+                    "an A2L of another build (generate it from the board's image: hilkit a2l)"
+                ) from None
             if got != self.epk.encode():
                 raise EpkMismatch(
                     f"the board on {self.link} is build {got.decode(errors='replace')!r}, the A2L's EPK "

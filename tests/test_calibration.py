@@ -1434,6 +1434,11 @@ def test_hilkit_board_params_over_xcp_refuses_bad_input_and_another_build_s_a2l(
     assert main([*xcp, "--a2l", str(other), "--set", "pos_kp=1"]) == 1
     err = capsys.readouterr().err
     assert "an A2L of another build" in err and "may have acted" not in err
+    _, addr_epk = a2l.mod_par_epk(text)
+    other.write_text(text.replace(f"ADDR_EPK 0x{addr_epk:X}", "ADDR_EPK 0x10"))  # nothing readable there
+    assert main([*xcp, "--a2l", str(other), "--set", "pos_kp=1"]) == 1
+    err = capsys.readouterr().err
+    assert "no EPK at the A2L's ADDR_EPK 0x10 (ERR_ACCESS_DENIED)" in err and "may have acted" not in err
     assert board.params_table() == spec
 
 
