@@ -1,4 +1,5 @@
-"""XCP DAQ from the master's side, for the board's slave on classical CAN (``dsp_c/src/mc_xcp.c``):
+"""XCP DAQ from the master's side, for the board's slave (``dsp_c/src/mc_xcp.c``; on CAN and on SxI the
+same 8-byte packets):
 lay int64 codes into ODT entries, configure one dynamic DAQ list through a pyxcp ``Master``'s
 commands, and read the list's samples back from its DTOs.
 
@@ -27,6 +28,21 @@ PID_OVERLOAD = 0x80
 MAX_DTO, CODE_BYTES, TIMESTAMP_BYTES = 8, 8, 4
 
 
+#: XCP on SxI's frame (the A2L's XCP_ON_SxI, pyxcp's ``header_format`` / ``tail_format``) as the
+#: board's transport layer frames it (``mc_xcp_sxi_*`` in ``dsp_c/include/mc_xcp.h``): LEN and CTR
+#: of 2 bytes each -- LEN's high byte 0 is what tells an SxI frame from a COBS frame of the bench
+#: protocol on the same link -- and a 16-bit sum of the frame's words
+SXI_HEADER, SXI_CHECKSUM = "HEADER_LEN_CTR_WORD", "CHECKSUM_WORD"
+
+
+def pyxcp_sxi_config(port: str) -> dict:
+    """pyxcp's configuration of XCP on SxI to the board's RS485 link on serial ``port`` (a device, a
+    pty): the line rate of ``[xcp]`` in ``hil/protocol.toml``, 8N1, the frame of :data:`SXI_HEADER`
+    and :data:`SXI_CHECKSUM`."""
+    sxi = {"port": port, "bitrate": PROTO.xcp["sxi_baudrate"], "header_format": SXI_HEADER, "tail_format": SXI_CHECKSUM}
+    return {"Transport": {"SxI": sxi}}
+
+
 def pyxcp_can_config(interface: str, channel: str, node: int | None = None) -> dict:
     """pyxcp's configuration (``create_application_from_config``) of XCP on CAN with the board at
     ``node`` (default: the protocol's): python-can ``interface`` and ``channel``, the CAN ids of
@@ -41,18 +57,19 @@ def first_odt_room(mode: int) -> int:
     return MAX_DTO - 1 - (1 if mode & DTO_CTR else 0) - (TIMESTAMP_BYTES if mode & TIMESTAMP else 0)
 
 
-def odt_entries(addresses: list[int], mode: int) -> list[list[tuple[int, int]]]:
-    """ODT entries ``(address, size)`` carrying the 8 bytes of each code at ``addresses`` in order,
-    ODT after ODT (the first with :func:`first_odt_room` bytes, the others 7)."""
+def odt_entries(addresses: list[int], mode: int, sizes: list[int] | None = None) -> list[list[tuple[int, int]]]:
+    """ODT entries ``(address, size)`` carrying the bytes of each value at ``addresses`` in order
+    (``sizes`` bytes each, default the 8 of a code), ODT after ODT (the first with
+    :func:`first_odt_room` bytes, the others 7)."""
     odts: list[list[tuple[int, int]]] = [[]]
     free = first_odt_room(mode)
-    for a in addresses:
+    for a, size in zip(addresses, sizes or [CODE_BYTES] * len(addresses)):
         off = 0
-        while off < CODE_BYTES:
+        while off < size:
             if free == 0:
                 odts.append([])
                 free = MAX_DTO - 1
-            n = min(free, CODE_BYTES - off)
+            n = min(free, size - off)
             odts[-1].append((a + off, n))
             off, free = off + n, free - n
     return odts
@@ -86,9 +103,19 @@ class Sample:
     overload: bool
 
 
-def decode(dtos: list[bytes], first_pid: int, n_odts: int, mode: int, n_codes: int) -> list[Sample]:
-    """The samples in ``dtos`` (the list's DTOs in order, whole samples: ``n_odts`` each); raises
-    ValueError on a DTO out of its place (a lost one)."""
+def decode(
+    dtos: list[bytes],
+    first_pid: int,
+    n_odts: int,
+    mode: int,
+    n_codes: int,
+    sizes: list[tuple[int, bool]] | None = None,
+) -> list[Sample]:
+    """The samples in ``dtos`` (the list's DTOs in order, whole samples: ``n_odts`` each) of
+    ``n_codes`` values of (bytes, signed) ``sizes`` (default int64 codes); raises ValueError on a
+    DTO out of its place (a lost one)."""
+    sizes = sizes or [(CODE_BYTES, True)] * n_codes
+    offs = [sum(n for n, _ in sizes[:i]) for i in range(n_codes)]
     if len(dtos) % n_odts:
         raise ValueError(f"{len(dtos)} DTOs are not whole samples of {n_odts}")
     out = []
@@ -105,8 +132,6 @@ def decode(dtos: list[bytes], first_pid: int, n_odts: int, mode: int, n_codes: i
         if mode & TIMESTAMP:
             t_us, p = int.from_bytes(head[p : p + TIMESTAMP_BYTES], "little"), p + TIMESTAMP_BYTES
         data = head[p:] + b"".join(d[1:] for d in frames[1:])
-        codes = [
-            int.from_bytes(data[CODE_BYTES * i : CODE_BYTES * (i + 1)], "little", signed=True) for i in range(n_codes)
-        ]
+        codes = [int.from_bytes(data[o : o + n], "little", signed=signed) for o, (n, signed) in zip(offs, sizes)]
         out.append(Sample(ctr, t_us, codes, bool(head[0] & PID_OVERLOAD)))
     return out

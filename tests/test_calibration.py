@@ -417,6 +417,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         # DAQ: configuration commands accepted, DTOs of running lists checked against their
         # configuration, DTOs refused by the transmitter counted as overloads
         assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
+        # XCP on SxI: the packets' frames round-tripped, every changed byte past LEN caught
+        assert int(counts["sxi_frames"]) > 800_000 and int(counts["sxi_caught"]) > 80_000
 
 
 def _xcp_channel(tmp_path: Path) -> str:
@@ -424,20 +426,26 @@ def _xcp_channel(tmp_path: Path) -> str:
     return f"xcp_{os.getpid()}_{tmp_path.name}"
 
 
+#: the transports pyxcp reaches the board's slave on: python-can ``virtual``, SxI on a real pty
+XCP_TRANSPORTS = ("can", "sxi")
+
+
 @contextlib.contextmanager
-def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
-    """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus,
-    pyxcp, unmodified, as the XCP master (its own ``interface = "virtual"`` configuration) and the
-    bench protocol's host beside it: yields (params, elf, A2L text, xcp master, host, board).
-    ``speed`` 0: the board's time stands still (its links are served) and the test steps it;
-    ``policy_for``: pyxcp's frame policy (a DAQ decoder) made from the A2L's text."""
+def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None, transport: str = "can"):
+    """The emulated board (the firmware C) at the A2L's addresses on a python-can ``virtual`` bus
+    (and, ``transport`` "sxi", its RS485 link on a pty), pyxcp, unmodified, as the XCP master (its
+    own ``interface = "virtual"`` configuration, or its SxI transport through pyserial on the pty
+    with the A2L's XCP_ON_SxI frame) and the bench protocol's host beside it on CAN: yields
+    (params, elf, A2L text, xcp master, host, board).  ``speed`` 0: the board's time stands still
+    (its links are served) and the test steps it; ``policy_for``: pyxcp's frame policy (a DAQ
+    decoder) made from the A2L's text."""
     import logging
 
     from pyxcp.config import create_application_from_config
     from pyxcp.master import Master
 
     from firmware_model.sim.firmware import board_symbol_address
-    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
     from hil.host import Board
     from hil.transport import open_transport
 
@@ -447,10 +455,17 @@ def _xcp_board(tmp_path: Path, speed: float = 1.0, policy_for=None):
     a2l.write(params, out, elf)
     chan, node = _xcp_channel(tmp_path), protocol.PROTO.node_default
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
-    app = create_application_from_config(xcp_daq.pyxcp_can_config("virtual", chan, node), log_level=logging.WARNING)
-    with BoardThread(board, [CanLink("virtual", chan)], speed=speed):
+    links: list = [CanLink("virtual", chan)]
+    if transport == "sxi":
+        pty, path = PtyLink.open_pty()
+        links.append(pty)
+        config = xcp_daq.pyxcp_sxi_config(path)
+    else:
+        config = xcp_daq.pyxcp_can_config("virtual", chan, node)
+    app = create_application_from_config(config, log_level=logging.WARNING)
+    with BoardThread(board, links, speed=speed):
         with (
-            Master("can", config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
+            Master(transport, config=app, policy=policy_for(out.read_text()) if policy_for else None) as xm,
             Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
         ):
             yield params, elf, out.read_text(), xm, host, board
@@ -468,8 +483,9 @@ def _read_table(xm, params, addr: dict[str, int]) -> list[int]:
 
 
 @pytest.mark.gcc
-def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path):
-    """pyxcp, unmodified, as the master over python-can ``virtual``: CONNECT, GET_STATUS, every
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(tmp_path, transport):
+    """pyxcp, unmodified, as the master over python-can ``virtual`` and over SxI: CONNECT, GET_STATUS, every
     CHARACTERISTIC of the A2L read by SHORT_UPLOAD (and SET_MTA + UPLOAD) at its A2L address, equal
     to the board's table, also after the bench protocol wrote a changed set; a MEASUREMENT
     (omega_ref) during a step."""
@@ -477,7 +493,7 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
 
     from firmware_model.sim.firmware import board_symbol_address
 
-    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
         read_table = lambda xm: _read_table(xm, params, addr)  # noqa: E731
         res = xm.connect()
@@ -550,14 +566,14 @@ ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED, ERR_ACCESS_DENIED = 0x22, 0x23, 0x24
 ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE = 0x33
 
 
-@pytest.fixture()
-def xcp_cal(tmp_path):
+@pytest.fixture(params=XCP_TRANSPORTS)
+def xcp_cal(tmp_path, request):
     """A connected pyxcp session on the emulated board, with the A2L's CHARACTERISTIC addresses and
     the address and size of the coefficient set ``coefs`` (gcc's offsetof, the board image's nm):
     (params, xm, host, board, addr, (coefs address, size))."""
     from firmware_model.sim.firmware import board_symbol_address
 
-    with _xcp_board(tmp_path) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, transport=request.param) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
         links = ["mc_fw_board.axis[0].coefs", "mc_fw_board.axis[0].motion"]
         off = _offsets(links, tmp_path)
@@ -783,7 +799,8 @@ def _a2l_daq(text: str) -> dict:
 
 
 @pytest.mark.gcc
-def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(tmp_path, monkeypatch):
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(tmp_path, monkeypatch, transport):
     """pyxcp's own DAQ (DaqOnlinePolicy: FREE/ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY, SET_DAQ_PTR,
     WRITE_DAQ, SET_DAQ_LIST_MODE, START_STOP_DAQ_LIST, START_STOP_SYNCH) of omega, iq_ref and theta,
     their addresses from the A2L, during a velocity step of the emulated board, stepped by the test:
@@ -818,7 +835,14 @@ def test_pyxcp_daq_samples_every_velocity_loop_step_equal_to_the_firmware_state(
 
     # pyxcp's DAQ processor reads its application's configuration, which parses sys.argv
     monkeypatch.setattr("sys.argv", ["pyxcp"])
-    with _xcp_board(tmp_path, speed=0.0, policy_for=policy_for) as (params, elf, text, xm, host, board):
+    with _xcp_board(tmp_path, speed=0.0, policy_for=policy_for, transport=transport) as (
+        params,
+        elf,
+        text,
+        xm,
+        host,
+        board,
+    ):
         policy = xm.transport.policy
         res = xm.connect()
         assert res.resource.daq is True and res.resource.calpag is True
@@ -1201,3 +1225,510 @@ def test_the_board_s_epk_at_the_a2l_s_addr_epk_identifies_the_build(tmp_path, ca
         assert got != other_epk.encode()
         assert other_addr == addr_epk and got == epk.encode()  # the same layout: only the hash digits differ
         xm.disconnect()
+
+
+# --- XCP on SxI: the RS485 link shared with the bench protocol ----------------------------------
+
+
+def _sxi_framing():
+    """pyxcp's own SxI framer and receiver (its C++ transport layer) in the A2L's frame: (framer,
+    the (packet, CTR) pairs received, receiver)."""
+    from pyxcp.transport.base import parse_header_format
+    from pyxcp.transport.sxi import get_receiver_class
+    from pyxcp.transport.transport_ext import ChecksumType, XcpFraming, XcpFramingConfig, XcpTransportLayerType
+
+    n_len, n_ctr, n_fill = parse_header_format(xcp_daq.SXI_HEADER)
+    tail = {"NO_CHECKSUM": "NO_CHECKSUM", "CHECKSUM_BYTE": "BYTE_CHECKSUM", "CHECKSUM_WORD": "WORD_CHECKSUM"}
+    cfg = XcpFramingConfig(
+        transport_layer_type=XcpTransportLayerType.SXI,
+        header_len=n_len,
+        header_ctr=n_ctr,
+        header_fill=n_fill,
+        tail_fill=False,
+        tail_cs=getattr(ChecksumType, tail[xcp_daq.SXI_CHECKSUM]),
+    )
+    got: list[tuple[bytes, int]] = []
+    rx = get_receiver_class(xcp_daq.SXI_HEADER, xcp_daq.SXI_CHECKSUM)(lambda d, n, c: got.append((bytes(d), c)))
+    return XcpFraming(cfg), got, rx
+
+
+def _sxi_size(frame_start: bytes) -> int:
+    """Bytes of the SxI frame beginning so: header, packet, fill to a word, 16-bit checksum."""
+    n = int.from_bytes(frame_start[:2], "little")
+    return 4 + n + n % 2 + 2
+
+
+@pytest.mark.gcc
+def test_sxi_and_bench_frames_share_the_rs485_link_frame_by_frame():
+    """SxI frames (pyxcp's framer) and the bench protocol's COBS frames in one byte stream, whole
+    and byte by byte: each answered in its own framing, in order; the slave's CTR counts its
+    frames; what pyxcp's receiver takes is the slave's answer (its checksum holds)."""
+    from hil.emulator import EmulatedBoard
+
+    node = protocol.PROTO.node_default
+    for chunk in (None, 1):
+        board = EmulatedBoard(load_params(None))
+        fr, got, rx = _sxi_framing()
+        stream = (
+            fr.prepare_request(0xFF, 0)  # CONNECT
+            + protocol.cobs_encode(protocol.build_request(node, 7, "identify"))
+            + fr.prepare_request(0xFD)  # GET_STATUS
+            + fr.prepare_request(0xF4, 4, 0, 0, 0, 0, 0, 0)  # SHORT_UPLOAD 4 bytes at 0
+        )
+        for k in range(0, len(stream), chunk or len(stream)):
+            board.rx_uart(stream[k : k + (chunk or len(stream))])
+        out = board.take_uart()
+        n = _sxi_size(out)
+        rx.feed_bytes(out[:n])
+        end = out.index(0, n) + 1  # the COBS answer ends at its delimiter
+        (pkt,) = protocol.CobsDecoder().feed(out[n:end])
+        ans = protocol.parse_response(pkt)
+        assert (ans.seq, ans.status) == (7, 0)
+        rx.feed_bytes(out[end:])
+        assert [c for _, c in got] == [0, 1, 2]  # the slave's frame counter
+        connect, status, upload = (p for p, _ in got)
+        assert connect[0] == 0xFF and connect[3] == 8  # RES, MAX_CTO
+        assert status[0] == 0xFF and len(status) == 6
+        assert upload == b"\xff" + board.memory(0, 4)  # offsets into mc_fw_t (xcp_base 0)
+        assert _sxi_size(out[end:]) + _sxi_size(out[end + _sxi_size(out[end:]) :]) == len(out) - end
+
+
+def _framing_errors(board) -> int:
+    """The board's framing-error count, by the bench protocol's status on the RS485 link (a new
+    seq each time: a repeated request is answered from the reply cache)."""
+    board.status_seq = getattr(board, "status_seq", 0) + 1
+    req = protocol.build_request(protocol.PROTO.node_default, board.status_seq, "status", bytes(1))
+    board.rx_uart(protocol.cobs_encode(req))
+    (pkt,) = protocol.CobsDecoder().feed(board.take_uart())
+    ans = protocol.parse_response(pkt)
+    return protocol.PROTO.command("status").response.unpack(ans.payload)["rx_framing_errors"]
+
+
+@pytest.mark.gcc
+def test_a_bad_sxi_frame_is_dropped_and_the_link_finds_the_next_frame():
+    """A corrupted checksum: no answer, a framing error, the next frame answered.  A frame cut
+    short (a lost byte): after the link's silence (MC_FW_UART_GAP_US, 100 ms of board time) the
+    next frame is answered -- without the silence the cut frame swallows it (no answer, the
+    master's retry after its timeout is answered)."""
+    from hil.emulator import EmulatedBoard
+
+    board = EmulatedBoard(load_params(None))
+    fr, got, rx = _sxi_framing()
+    board.rx_uart(fr.prepare_request(0xFF, 0))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 1
+    e0 = _framing_errors(board)
+    bad = bytearray(fr.prepare_request(0xFD))
+    bad[-1] ^= 0x40
+    board.rx_uart(bytes(bad))
+    assert board.take_uart() == b"" and _framing_errors(board) == e0 + 1
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 2 and got[-1][0][0] == 0xFF
+    # a frame cut short, then silence: dropped as stale, the next frame answered
+    cut = fr.prepare_request(0xFD)[:-2]
+    board.rx_uart(cut)
+    board.run(999)  # 99.9 ms: not yet silence
+    board.rx_uart(b"")
+    assert board.take_uart() == b""
+    board.run(2)
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 3 and _framing_errors(board) == e0 + 2
+    # cut short and followed at once: the next frame is lost in it; after the silence the master's
+    # retry is answered
+    board.rx_uart(cut)
+    board.rx_uart(fr.prepare_request(0xFD))
+    lost = board.take_uart()
+    rx.feed_bytes(lost)
+    assert len(got) == 3
+    board.run(1001)
+    board.rx_uart(fr.prepare_request(0xFD))
+    rx.feed_bytes(board.take_uart())
+    assert len(got) == 4 and got[-1][0][0] == 0xFF
+
+
+# --- hilkit board params --protocol xcp: the host's calibration through pyxcp by A2L name --------
+
+
+@pytest.fixture(scope="module")
+def xcp_rig(tmp_path_factory):
+    """The emulated board at the A2L's addresses on python-can ``virtual`` and on a pty, its A2L:
+    (params, board, {"can": link, "sxi": link}, A2L path)."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+
+    tmp = tmp_path_factory.mktemp("xcp_rig")
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp / "board.a2l", elf)
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    chan = f"xcp_rig_{os.getpid()}"
+    pty, path = PtyLink.open_pty()
+    with BoardThread(board, [CanLink("virtual", chan), pty]):
+        yield params, board, {"can": f"can:virtual:{chan}", "sxi": f"rs485:{path}"}, tmp / "board.a2l"
+
+
+def _physical(params, name: str, code: int) -> str:
+    return repr(code * float(params.coefs[name].fmt.lsb))
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_hilkit_board_params_calibrates_by_a2l_name_through_pyxcp(xcp_rig, transport, capsys):
+    """``--protocol xcp --a2l``: --set NAME=VALUE calibrates that coefficient (the board applies the
+    code, the bench protocol reads it back), the read-out compares with the spec (exit 1: differs),
+    --write restores the spec's runtime set by XCP (exit 0)."""
+    params, board, links, a2l_path = xcp_rig
+    link = links[transport]
+    spec = [c.code for c in params.coefs.values()]
+    assert board.params_table() == spec
+    k = list(params.coefs).index("eso_l2_ts")
+    new = spec[k] + 4321
+    xcp = ["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(a2l_path)]
+    assert main([*xcp, "--set", f"eso_l2_ts={_physical(params, 'eso_l2_ts', new)}"]) == 1
+    out = capsys.readouterr().out
+    assert "set eso_l2_ts = " in out and f"(code {new})" in out and "DIFFERENT (1 codes)" in out
+    assert f"over XCP on {'SXI' if transport == 'sxi' else 'CAN'}" in out
+    want = list(spec)
+    want[k] = new
+    assert board.params_table() == want
+    assert main(["board", "params", "--link", links["can"]]) == 1  # the bench protocol sees it
+    assert f"{new:>20d}   spec: {spec[k]}" in capsys.readouterr().out
+    assert main([*xcp, "--write"]) == 0
+    assert "wrote 1 parameters by XCP" in capsys.readouterr().out
+    assert board.params_table() == spec
+
+
+@pytest.mark.gcc
+def test_hilkit_board_params_over_xcp_refuses_bad_input_and_another_build_s_a2l(xcp_rig, tmp_path, capsys):
+    """Bad --a2l / --set / --protocol combinations: one line naming the option, exit 2, nothing sent;
+    an A2L whose EPK is not the board's: exit 1 before any DOWNLOAD."""
+    params, board, links, a2l_path = xcp_rig
+    spec = [c.code for c in params.coefs.values()]
+    xcp = ["board", "params", "--link", links["sxi"], "--protocol", "xcp"]
+    garbage = tmp_path / "garbage.a2l"
+    garbage.write_bytes(bytes(range(256)))
+    bad = [
+        (xcp, "--a2l"),
+        ([*xcp, "--a2l", str(tmp_path / "missing.a2l")], "--a2l"),
+        ([*xcp, "--a2l", str(garbage)], "--a2l"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pwm_period=3"], "--set"),  # READ_ONLY
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=16"], "--set"),  # past the format's limit
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=-1e-9"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=inf"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--set", "pos_kp=1", "--set", "no_such=1"], "--set"),
+        ([*xcp, "--a2l", str(a2l_path), "--axis", "1", "--set", "pos_kp=1"], "--a2l"),  # a one-axis A2L
+        (["board", "params", "--link", links["sxi"], "--set", "pos_kp=1"], "--set"),  # bench: no names
+        (["board", "params", "--link", links["sxi"], "--a2l", str(a2l_path)], "--a2l"),
+    ]
+    for argv, named in bad:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and named in err[0], (argv, err)
+    assert board.params_table() == spec
+    other = tmp_path / "other.a2l"
+    text = a2l_path.read_text()
+    epk, _ = a2l.mod_par_epk(text)
+    other.write_text(text.replace(f'EPK "{epk}"', f'EPK "{epk[:-8]}00000000"'))
+    assert main([*xcp, "--a2l", str(other), "--set", "pos_kp=1"]) == 1
+    err = capsys.readouterr().err
+    assert "an A2L of another build" in err and "may have acted" not in err
+    _, addr_epk = a2l.mod_par_epk(text)
+    other.write_text(text.replace(f"ADDR_EPK 0x{addr_epk:X}", "ADDR_EPK 0x10"))  # nothing readable there
+    assert main([*xcp, "--a2l", str(other), "--set", "pos_kp=1"]) == 1
+    err = capsys.readouterr().err
+    assert "no EPK at the A2L's ADDR_EPK 0x10 (ERR_ACCESS_DENIED)" in err and "may have acted" not in err
+    assert board.params_table() == spec
+
+
+# --- DAQ into MF4: a recording by A2L names, its units and conversions the A2L's ----------------
+
+
+@contextlib.contextmanager
+def _served_board(tmp_path: Path, speed: float):
+    """The emulated board at the A2L's addresses on python-can ``virtual`` and on a pty, the bench
+    host on CAN: (params, A2L text, board, {"can": link, "sxi": link}, host)."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    chan = _xcp_channel(tmp_path)
+    pty, path = PtyLink.open_pty()
+    links = {"can": f"can:virtual:{chan}", "sxi": f"rs485:{path}"}
+    with BoardThread(board, [CanLink("virtual", chan), pty], speed=speed):
+        with Board(open_transport(links["can"]), timeout=0.2, retries=3) as host:
+            yield params, (tmp_path / "board.a2l").read_text(), board, links, host
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_a_daq_recording_by_a2l_names_round_trips_through_mf4(tmp_path, transport):
+    """hil.xcp_host.DaqRecording of omega, omega_ref, iq_ref (int64 codes) and pos_div (a ULONG)
+    during a velocity step, the board stepped by the test: every sample == the firmware's loop
+    state of its step, t 100 us apart, the DTO CTR without a gap; written as MF4 and read back
+    (Trace.load and asammdf itself): the same values, the A2L's units, the codes' conversion."""
+    from asammdf import MDF
+
+    from hil.xcp_host import DaqRecording, XcpBoard
+
+    names = ["omega", "omega_ref", "iq_ref", "pos_div"]
+    with _served_board(tmp_path, speed=0.0) as (params, text, board, links, host):
+        meas = a2l.measured(text)
+        with XcpBoard(links[transport], text) as xb:
+            rec = DaqRecording(xb, names)
+            assert [sum(n for _, n in o) for o in rec.odts] == [2, 7, 7, 7, 5]  # 8 + 8 + 8 + 4 bytes
+            rec.start()
+            host.start("velocity", _velocity_target(params))
+            states, order = [], loop_state_names(params)
+            for _ in range(20):  # 500 periods, 25 at a time
+                for _ in range(25):
+                    board.run(1)
+                    states.append(board.loop_state())
+                _wait_for(lambda: len(xb.recorder.dtos) >= len(states) * len(rec.odts), "the DTOs")
+            rec.stop()
+            host.stop()
+            tr = rec.trace()
+    assert tr.meta["samples"] == len(states) and tr.meta["counter_gaps"] == tr.meta["dtos_dropped"] == 0
+    for name in names:
+        assert tr[f"{name}_code"].tolist() == [st[order.index(name)] for st in states]
+        assert tr.units[name] == meas[name].unit and np.array_equal(tr[name], tr[f"{name}_code"] * meas[name].factor)
+    assert len(set(tr["omega_code"].tolist())) > 50  # a motion
+    assert np.array_equal(tr.t, np.arange(len(states)) * 100 * 1e-6)
+    assert all((b - a) % 256 == 1 for a, b in zip(tr["daq_ctr"], tr["daq_ctr"][1:]))
+    path = tr.save(tmp_path / "daq.mf4")
+    back = Trace.load(path)
+    assert back.names == tr.names and back.units == tr.units and back.meta == tr.meta
+    assert all(np.array_equal(back[n], tr[n]) for n in tr.names) and np.array_equal(back.t, tr.t)
+    with MDF(path) as mdf:
+        omega = mdf.get("omega_code")  # a viewer's value: the A2L's conversion of the code
+        assert omega.unit == "code (1,1,30)" and np.array_equal(omega.samples, tr["omega_code"] * 2.0**-30)
+        assert mdf.get("omega").unit == meas["omega"].unit == "speed_rpm"
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_hilkit_board_daq_writes_an_mf4_of_a2l_measurements(tmp_path, transport, capsys):
+    """``hilkit board daq`` on the board in real time (prescaler 10: 1 kHz): exit 0, no sample lost
+    (the counter advances by the prescaler), the MF4 read back with the A2L's units; bad input:
+    one line, exit 2, nothing recorded."""
+    with _served_board(tmp_path, speed=1.0) as (params, text, board, links, host):
+        a2l_path = str(tmp_path / "board.a2l")
+        assert main(["board", "step", "--link", links["can"], "--velocity-rpm", "300"]) == 0
+        out = tmp_path / "daq.mf4"
+        argv = ["board", "daq", "--link", links[transport], "--a2l", a2l_path, "--seconds", "0.5"]
+        assert main([*argv, "--prescaler", "10", "--out", str(out)]) == 0
+        said = capsys.readouterr().out
+        assert "0 counter gaps, 0 DTOs dropped, 0 overload flags" in said and f"wrote: {out}" in said
+        for bad, named in (
+            (["--signals", "omega,no_such"], "--signals"),
+            (["--signals", "omega,omega"], "--signals"),
+            (["--out", str(tmp_path / "daq.txt")], "--out"),
+            (["--prescaler", "0"], "--prescaler"),
+            (["--seconds", "nan"], "--seconds"),
+        ):
+            try:
+                rc = main([*argv, *bad])
+            except SystemExit as e:  # argparse's refusal of an option's domain
+                rc = e.code
+            assert rc == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert named in err[-1] and (len(err) == 1 or err[0].startswith("usage:")), err
+        host.stop()
+    tr = Trace.load(out)
+    meas = a2l.measured(text)
+    # 0.5 s at 1 kHz: up to 500 samples; fewer where the shared machine holds the board below real time
+    assert 100 <= tr.meta["samples"] <= 600 and tr.meta["prescaler"] == 10
+    assert set(np.diff(tr["daq_ctr"]) % 256) == {10} and set(np.round(np.diff(tr.t) * 1e6)) == {1000}
+    assert all(tr.units[n] == meas[n].unit for n in ("omega", "omega_ref", "iq_ref"))
+    target = _velocity_target(params)
+    # the step reached its speed before the recording: omega holds at omega_ref within 0.1 %
+    assert set(tr["omega_ref_code"].tolist()) == {target} and np.abs(tr["omega_code"] - target).max() < target * 1e-3
+
+
+# --- per-axis A2L of a system spec: XCP calibration reaching axis K --------------------------------
+
+
+@pytest.mark.gcc
+def test_a_system_s_a2l_names_every_axis_and_xcp_calibrates_axis_k(tmp_path, system, capsys):
+    """``hilkit a2l --spec`` of the six-axis manipulator: a2ltool's strict check passes, every axis's
+    table and loop state as NAME_axisK at its axis's addresses (one stride apart, the ELF's
+    symbol); on the emulated six-axis board ``hilkit board params --protocol xcp --axis 3 --set``
+    changes axis 3's table only (the bench protocol reads it back), a DOWNLOAD between two axes'
+    tables is ERR_WRITE_PROTECTED, one into a moving axis's table
+    ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE while another axis's is applied."""
+    from firmware_model.build.axes import system_build
+    from firmware_model.sim.firmware import axes_board_image, axes_lib, board_symbol_address
+    from hil.arm_board import ArmFpgaPlant
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.transport import open_transport
+    from hil.xcp_host import XcpBoard, XcpRefused
+
+    sb = system_build(system)
+    out = tmp_path / "arm.a2l"
+    assert main(["a2l", "--spec", str(system.path), "--out", str(out)]) == 0
+    assert "6 axes, 168 characteristics" in capsys.readouterr().out
+    text = out.read_text()
+    cal, meas = a2l.calibrations(text), a2l.measured(text)
+    names = list(sb.axes[0].coefs)
+    assert set(cal) == {f"{n}_axis{k}" for n in names for k in range(6)}
+    elf = axes_board_image(sb)
+    base = board_symbol_address(elf)
+    stride = cal["pos_kp_axis1"].address - cal["pos_kp_axis0"].address
+    for k in range(6):
+        assert [cal[f"{n}_axis{k}"].address for n in names] == [
+            cal[f"{names[0]}_axis0"].address + k * stride + 8 * i for i in range(len(names))
+        ]
+        assert meas[f"omega_axis{k}"].address == meas["omega_axis0"].address + k * stride
+    assert cal[f"{names[0]}_axis0"].address > base and stride % 8 == 0
+
+    board = EmulatedBoard(
+        sb.axes[0], lib=axes_lib(sb), plant=ArmFpgaPlant(system), xcp_base=base,
+        xcp_epk=board_symbol_address(elf, EPK_SYMBOL),
+    )  # fmt: skip
+    tables = [board.params_table(k) for k in range(6)]
+    assert tables == [[c.code for c in p.coefs.values()] for p in sb.axes]
+    pty, path = PtyLink.open_pty()
+    chan = _xcp_channel(tmp_path)
+    i = names.index("pos_kp")
+    with BoardThread(board, [pty, CanLink("virtual", chan)], speed=0.0):
+        new = tables[3][i] + 777
+        value = repr(new * float(sb.axes[3].coefs["pos_kp"].fmt.lsb))
+        argv = ["board", "params", "--link", f"rs485:{path}", "--spec", str(system.path), "--protocol", "xcp"]
+        assert main([*argv, "--a2l", str(out), "--axis", "3", "--set", f"pos_kp={value}"]) == 1
+        assert "set pos_kp_axis3 = " in capsys.readouterr().out
+        tables[3][i] = new
+        assert [board.params_table(k) for k in range(6)] == tables
+        with Board(open_transport(f"can:virtual:{chan}"), timeout=0.3, retries=3) as host:
+            assert host.read_params(axis=3)[1] == tables[3]
+            with XcpBoard(f"rs485:{path}", text) as xb:
+                # the bytes between axis 0's table and axis 1's: another member of axis 0
+                gap = cal[f"{names[-1]}_axis0"].address + 8
+                assert gap < cal[f"{names[0]}_axis1"].address
+                xb._call("SET_MTA", xb.xm.setMta, gap)
+                xb._call("DOWNLOAD", xb.xm.download, bytes(6))
+                with pytest.raises(XcpRefused) as e:
+                    xb._call("DOWNLOAD", xb.xm.download, bytes(2))
+                assert e.value.code == 0x23
+                host.start("velocity", 1000, axis=3)
+                with pytest.raises(XcpRefused) as e:
+                    xb.write("pos_kp_axis3", new + 1)
+                assert e.value.code == 0x33
+                xb.write("pos_kp_axis2", tables[2][i] + 1)  # axis 2 does not move
+                tables[2][i] += 1
+                host.stop(axis=3)
+                xb.write("pos_kp_axis3", tables[3][i] - 777)
+                tables[3][i] -= 777
+                assert [xb.read(f"pos_kp_axis{k}") for k in range(6)] == [t[i] for t in tables]
+            assert (
+                [host.read_params(axis=k)[1] for k in range(6)] == tables == [board.params_table(k) for k in range(6)]
+            )
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_a_pyxcp_script_from_the_a2l_alone_tunes_and_measures_hilkit_board_emulate_over_serial(tmp_path, capsys):
+    """What a calibration engineer does: ``hilkit a2l`` and ``hilkit board emulate --rs485`` (its
+    own process), then pyxcp by the A2L alone over the pty -- its XCP_ON_SxI frame, its EPK, its
+    names: a coefficient calibrated (and restored), a DAQ recording into MF4."""
+    import select
+    import subprocess
+    import sys
+
+    out = tmp_path / "board.a2l"
+    assert main(["a2l", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert f"{xcp_daq.SXI_HEADER} {xcp_daq.SXI_CHECKSUM}" in text
+    pty = tmp_path / "hil-rs485"
+    cmd = [sys.executable, "-m", "firmware_model.cli.hilkit", "board", "emulate", "--rs485", str(pty)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        seen: list[str] = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any("ready" in ln for ln in seen):
+            if select.select([proc.stdout], [], [], 1.0)[0]:
+                seen.append(proc.stdout.readline())
+        assert any("ready" in ln for ln in seen) and any("EPK at" in ln for ln in seen), seen
+        link = f"rs485:{pty}"
+        params = load_params(None)
+        value = repr((params.coefs["pos_kp"].code + 99) * float(params.coefs["pos_kp"].fmt.lsb))
+        assert (
+            main(
+                ["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(out), "--set", f"pos_kp={value}"]
+            )
+            == 1
+        )
+        assert f"(code {params.coefs['pos_kp'].code + 99})" in capsys.readouterr().out
+        assert main(["board", "params", "--link", link, "--protocol", "xcp", "--a2l", str(out), "--write"]) == 0
+        daq = tmp_path / "daq.mf4"
+        argv = ["board", "daq", "--link", link, "--a2l", str(out), "--seconds", "0.3", "--prescaler", "20"]
+        assert main([*argv, "--out", str(daq)]) == 0
+        tr = Trace.load(daq)
+        assert tr.meta["samples"] > 50 and tr.meta["counter_gaps"] == 0 and tr.units["omega"] == "speed_rpm"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
+    """pyxcp over SxI through hil.proxy's RS485 proxy dropping and corrupting bytes both ways: every
+    read that answers equals the board's table (the checksum lets no changed frame through), a
+    failed exchange is a timeout the session survives once the link was silent (the board's time
+    stands still here: the test lets 100 ms pass); a calibration that times out leaves the code old
+    or new, never another."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, EmulatedBoard, PtyLink
+    from hil.proxy import FaultPlan, Rs485Proxy
+    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    text = (tmp_path / "board.a2l").read_text()
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    link, board_path = PtyLink.open_pty()
+    proxy = Rs485Proxy(board_path, plan=FaultPlan(drop=1e-3, corrupt=1e-3, seed=5))
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    ok = failed = 0
+    outcomes = set()
+    with BoardThread(board, [link], speed=0.0), proxy:
+        proxy.quiet()
+        with XcpBoard(f"rs485:{proxy.host_path}", text, timeout=0.2) as xb:
+            proxy.noisy()
+            for r in range(300):
+                name = names[r % len(names)]
+                try:
+                    got = xb.read(name)
+                except (XcpTimeout, XcpRefused):
+                    failed += 1
+                    board.run(1001)  # the link's silence
+                    continue
+                assert got == board.params_table()[names.index(name)], name
+                ok += 1
+            old = params.coefs["eso_l2_ts"].code
+            for r in range(60):
+                new = old + 1 + r
+                try:
+                    xb.write("eso_l2_ts", new)
+                    outcomes.add("applied")
+                    assert board.params_table()[k] == new
+                except (XcpTimeout, XcpRefused):
+                    outcomes.add("failed")
+                    assert board.params_table()[k] in (old, new)
+                    board.run(1001)
+                old = board.params_table()[k]
+    injected = proxy.injected
+    print(
+        f"[xcp sxi faults] {ok} reads right, {failed} timed out; calibrations {sorted(outcomes)}; injected {injected}"
+    )
+    assert injected["dropped"] + injected["corrupted"] > 10, injected
+    assert failed > 3 and ok > 240 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
