@@ -294,13 +294,13 @@ def run(
             # the traces agree at the record rate; this compares every PWM period, chunk by chunk
             steps = {c: lockstep_difference(system, sc, c, ("fixed", "sil"), dur, plant=plant, path=path)
                      for c in controllers}  # fmt: skip
-            table["fixed_equals_sil_every_period"] = {c: d["first_difference"] is None for c, d in steps.items()}
+            table["fixed_equals_sil_every_period"] = {c: st["first_difference"] is None for c, st in steps.items()}
             table["lockstep_sil"] = {
-                c: {k: d[k] for k in ("periods", "of", "first_difference", "wall_s")} for c, d in steps.items()
+                c: {k: st[k] for k in ("periods", "of", "first_difference", "wall_s")} for c, st in steps.items()
             }
-            for c, d in steps.items():
-                log(f"fixed == sil {c}, every period: {'equal' if d['first_difference'] is None else 'DIFFER'} "
-                    f"over {d['periods']} of {d['of']} periods ({d['wall_s']:.1f} s)")  # fmt: skip
+            for c, st in steps.items():
+                log(f"fixed == sil {c}, every period: {'equal' if st['first_difference'] is None else 'DIFFER'} "
+                    f"over {st['periods']} of {st['of']} periods ({st['wall_s']:.1f} s)")  # fmt: skip
         (out / "modes.json").write_text(json.dumps(table, indent=2) + "\n")
         wrote(out / "modes.json")
         (out / "modes.md").write_text(modes_markdown(table, system, sc, dur))
