@@ -92,6 +92,10 @@ class ArmFpgaPlant:
         """The FPGAs' (position, omega) registers as the DSP reads them now."""
         return self.out["position"].copy(), self.out["omega"].copy()
 
+    def i_q(self) -> np.ndarray:
+        """The FPGAs' i_q registers (their Park outputs of the period :meth:`measure` ran)."""
+        return self.out["i_q"].copy()
+
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         if self.released:
             self.iq_active = self.iq_next

@@ -8,12 +8,14 @@ Plants (``plant=``):
   ideal current loop -- the motor current equals the firmware's iq_ref at once -- and the
   mechanics of the spec, w' = (kt iq - B w - T_load) / J with kt = p psi_f (the paper's
   eq. 8 torque), integrated exactly over each velocity-loop period (zero-order hold of
-  iq_ref); the firmware reads the exact angle and speed, as codes.
+  iq_ref); the firmware reads the exact angle and speed, as codes, and as its measured current
+  i_q the iq_ref held over the period that just ended (the FPGA's HALF_UP, SAT conversion to
+  i_dq; zero after a power cut).
 - ``"fpga"`` (:class:`FpgaPlant`): the drive behind the DSP as the firmware modes of the
   simulator have it (firmware_model/sim/modes.py) -- the bit-true FPGA (``mc_current_loop``:
   encoder acquisition, current PI, SVPWM) at the PWM rate and the float PMSM with its
-  inverter, ADC and encoder; the firmware reads the FPGA's speed and position registers and
-  its iq_ref reaches the FPGA at the next velocity period.  The same loop as ``hilkit sim
+  inverter, ADC and encoder; the firmware reads the FPGA's speed, position and i_q registers
+  and its iq_ref reaches the FPGA at the next velocity period.  The same loop as ``hilkit sim
   --mode sil``, ~20x slower than real time (the bit-true model's speed).
 
 Links: :class:`PtyLink` (RS485 bytes on a pty master, or any pyserial port),
@@ -37,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_model.mc_fix import Ovf, Rnd, mc_fix_resize
 from firmware_model.sim.firmware import EMU_SOURCES, FW_SOURCES, SRC, firmware_lib
 
 from . import protocol
@@ -78,6 +81,12 @@ class IdealCurrentPlant:
         self.load_nm = load_nm
         self.w = 0.0  # rad/s, mechanical
         self.theta = 0.0  # rad, multi-turn
+        self.iq = 0  # the iq_ref code held: the current flowing
+        self._iq_fmt, self._i_fmt = sig["iq_ref"].fmt, sig["i_dq"].fmt
+
+    def i_q(self) -> int:
+        """The measured current i_q (i_dq code) now: the current held over the last period."""
+        return int(mc_fix_resize(self.iq, self._iq_fmt, self._i_fmt, Rnd.HALF_UP, Ovf.SAT))
 
     def codes(self) -> tuple[int, int]:
         """(position, omega) codes of the exact angle and speed (HALF_UP, saturated)."""
@@ -89,11 +98,13 @@ class IdealCurrentPlant:
         return self.codes()
 
     def power_cut(self) -> None:
-        """The board restarts; the rotor turns on (no electronics state here)."""
+        """The board restarts; the rotor turns on, no current flows."""
+        self.iq = 0
 
     def step(self, iq_ref_code: int) -> None:
         """One velocity period with iq = iq_ref held."""
         self.advance(iq_ref_code * self._iq_scale, self.dt)
+        self.iq = int(iq_ref_code)
 
     def advance(self, iq_a: float, dt: float) -> None:
         a = (self.kt * iq_a - self.load_nm) / self.j  # rad/s^2 at w = 0
@@ -157,6 +168,10 @@ class FpgaPlant:
     def codes(self) -> tuple[int, int]:
         """The FPGA's (position, omega) registers as the DSP reads them now."""
         return int(self.out["position"][0]), int(self.out["omega"][0])
+
+    def i_q(self) -> int:
+        """The FPGA's i_q register (its Park output of the period :meth:`measure` ran)."""
+        return int(self.out["i_q"][0])
 
     def measure(self) -> tuple[int, int]:
         self.iq_active = self.iq_next
@@ -285,7 +300,8 @@ class EmulatedBoard:
         buffer (bytearray, mmap) or a :class:`FlashFile`; it is kept across :meth:`reset` (a
         power cut) and may be shared with another board.  ``plant``: a key of :data:`PLANTS`
         (see the module doc), or a plant object of the board's axes (``measure() -> (theta[N],
-        omega[N])``, ``step(iq_ref[N])``, ``power_cut()``, ``codes()``, and optionally
+        omega[N])``, ``i_q() -> i_q[N]`` (the measured currents of that period), ``step(iq_ref[N])``,
+        ``power_cut()``, ``codes()``, and optionally
         ``brake(moving[N], iq_refs)`` called before each period with the axes whose motion runs
         and a function giving the firmware's iq_ref words now:
         :class:`hil.arm_board.ArmFpgaPlant`).  ``xcp_base``: the XCP address of the firmware instance, the
@@ -377,7 +393,7 @@ class EmulatedBoard:
         with self.lock:
             for _ in range(n):
                 th, w = plant.measure()
-                self.iq_ref_code = lib.mc_fw_emu_step(h, self.t_us, th, w)
+                self.iq_ref_code = lib.mc_fw_emu_step(h, self.t_us, th, w, plant.i_q())
                 plant.step(self.iq_ref_code)
                 self.k += 1
 
@@ -402,7 +418,8 @@ class EmulatedBoard:
                     brake(self.moving(), self.iq_refs)
                 th, w = plant.measure()
                 th, w = np.ascontiguousarray(th, np.int64), np.ascontiguousarray(w, np.int64)
-                lib.mc_fw_emu_step_axes(h, self.t_us, th.ctypes.data, w.ctypes.data, iq.ctypes.data)
+                i_q = np.ascontiguousarray(plant.i_q(), np.int64)
+                lib.mc_fw_emu_step_axes(h, self.t_us, th.ctypes.data, w.ctypes.data, i_q.ctypes.data, iq.ctypes.data)
                 self.iq_ref_code = int(iq[0])
                 plant.step(iq.copy())
                 self.k += 1

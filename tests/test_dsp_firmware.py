@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from firmware_model.build import build_hash32
-from firmware_model.dsp._common import sig
+from firmware_model.dsp._common import retuned, sig
 from firmware_model.sim.firmware import (
     CONTROLLERS,
     ERR_BAD_ARGUMENT,
@@ -30,11 +30,12 @@ from firmware_model.sim.firmware import (
     loop_state_names,
 )
 from firmware_model.spec.params import default_params
+from firmware_model.spec.schema import ESO_INPUTS
 
 N_STEPS = int(os.environ.get("HILKIT_SIL_STEPS", "3000"))
 BATCH = 4
 P = default_params()
-TH, W = sig(P, "position"), sig(P, "omega")
+TH, W, IQ = sig(P, "position"), sig(P, "omega"), sig(P, "i_dq")
 
 
 def first_divergence(k: int, names, words_m: np.ndarray, words_c: np.ndarray) -> str | None:
@@ -63,12 +64,17 @@ class Stimulus:
         self.rng = np.random.default_rng(seed)
         self.theta = np.zeros(BATCH, dtype=np.int64)
         self.omega = np.zeros(BATCH, dtype=np.int64)
+        self.i_q = np.zeros(BATCH, dtype=np.int64)
 
     def _extreme(self, fmt, n):
         return self.rng.choice([fmt.min_code, fmt.max_code, -fmt.max_code, 0, 1, -1], n)
 
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r = self.rng
+        step = np.round(r.standard_normal(BATCH) * 2.0 ** r.uniform(0, 15, BATCH)).astype(np.int64)
+        self.i_q = np.clip(self.i_q + step, IQ.min_code, IQ.max_code)
+        jump = r.random(BATCH) < 0.01
+        self.i_q[jump] = self._extreme(IQ, int(jump.sum()))
         step = np.round(r.standard_normal(BATCH) * 2.0 ** r.uniform(0, 29, BATCH)).astype(np.int64)
         self.omega = np.clip(self.omega + step, W.min_code, W.max_code)
         jump = r.random(BATCH) < 0.01
@@ -77,7 +83,7 @@ class Stimulus:
         self.theta = np.clip(self.theta + dth, TH.min_code, TH.max_code)
         jump = r.random(BATCH) < 0.003
         self.theta[jump] = self._extreme(TH, int(jump.sum()))
-        return self.theta.copy(), self.omega.copy()
+        return self.theta.copy(), self.omega.copy(), self.i_q.copy()
 
     def reference(self, fmt) -> np.ndarray:
         r = self.rng
@@ -93,9 +99,11 @@ class Stimulus:
         return self.rng.choice([fmt.max_code + 1, lo, 2**62, -(2**62)], BATCH)
 
 
-def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=None, on_step=None) -> dict:
-    model = model or DspFirmwareModel(P, BATCH)
-    fw = fw or DspFirmwareC(P, BATCH)
+def run_lockstep(
+    controller: str, mode: str, n: int, seed: int, model=None, fw=None, on_step=None, params=P
+) -> dict:
+    model = model or DspFirmwareModel(params, BATCH)
+    fw = fw or DspFirmwareC(params, BATCH)
     stim = Stimulus(seed)
     ref_fmt = TH if mode == "position" else W
     seen_sat, seen_iq = set(), False
@@ -141,8 +149,8 @@ def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=N
             else:
                 err = stream(*good, k)
                 assert (err[model.motion != 0] == ERR_OK).all()
-        theta, omega = stim.measure()
-        iq_m, iq_c = model.control_step(theta, omega), fw.control_step(theta, omega)
+        theta, omega, i_q = stim.measure()
+        iq_m, iq_c = model.control_step(theta, omega, i_q), fw.control_step(theta, omega, i_q)
         if on_step:
             on_step(k, model)
         check_step(k, model, fw, iq_m, iq_c)
@@ -160,6 +168,21 @@ def test_lockstep_model_equals_c(controller, mode):
     # the stimulus must have driven the loop into both current limits, not only idled
     assert seen["iq"], "iq_ref stayed 0: the motion never ran"
     assert {-1, 1} <= seen["sat"], f"sat values seen {sorted(seen['sat'])}: the limits were never reached"
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("eso_input", ["aligned", "measured"])
+def test_lockstep_model_equals_c_with_the_other_eso_inputs(eso_input):
+    """The ESO driven by its aligned input or by the measured i_q (eso_input 1, 2: a
+    retuned set the C firmware takes by its parameter write): every word, every step, ==;
+    and the input acts (the ESO's estimates differ from those of the default input)."""
+    params = retuned(P, {"eso_input": ESO_INPUTS.index(eso_input)})
+    z1: dict[str, list] = {"other": [], "default": []}
+    for name, p in (("other", params), ("default", P)):
+        run_lockstep(
+            "rcsmc", "velocity", N_STEPS // 4, 77, params=p, on_step=lambda k, m, z=z1[name]: z.append(m.st["eso"].z1)
+        )
+    assert not np.array_equal(np.array(z1["other"]), np.array(z1["default"]))
 
 
 @pytest.mark.gcc

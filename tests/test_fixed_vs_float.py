@@ -34,10 +34,13 @@ loose to pass) fails.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from firmware_model.control import reference as cf
 from firmware_model.dsp import mc_csmc, mc_eso, mc_pos_pi, mc_power, mc_rcsmc, mc_vel_pi
+from firmware_model.dsp._common import retuned
 from firmware_model.spec.params import default_params
+from firmware_model.spec.schema import ESO_INPUTS
 
 P = default_params()
 SPEC = P.spec
@@ -166,7 +169,8 @@ def run_float_velocity(kind: int, wr_c, w_c, z2_c=None):
             if z2_c is not None:  # the ESO estimate as the bit-true block gets it (rad/s^2)
                 st[cf.V_Z2] = real(z2_c[b, k], S["eso_z2"]) * W / TS
             iq[b, k] = (
-                cf.velocity_step(kind, prm, st, real(wr_c[b, k], S["omega"]) * W, real(w_c[b, k], S["omega"]) * W) / IB
+                cf.velocity_step(kind, prm, st, real(wr_c[b, k], S["omega"]) * W, real(w_c[b, k], S["omega"]) * W, 0.0)
+                / IB
             )
             s1[b, k] = st[cf.V_S1] / G / IB
             sig[b, k] = st[cf.V_SIGMA] * TS / W
@@ -312,8 +316,10 @@ def test_rcsmc_fixed_vs_float():
 # --- ESO -------------------------------------------------------------------------------
 
 
-def test_eso_fixed_vs_float():
-    """The error d = (z1_fix - z1_flt, z2_fix - z2_flt) obeys, exactly,
+@pytest.mark.parametrize("eso_input", ["iq_ref", "measured"])
+def test_eso_fixed_vs_float(eso_input):
+    """The ESO driven by iq_ref, or by the measured i_q (the FPGA's i_dq word, exact in
+    iq_ref's format): the error d = (z1_fix - z1_flt, z2_fix - z2_flt) obeys, exactly,
         d[k+1] = A d[k] + eta[k],   A = [[1 - l2, 1], [-l1, 1]]  (the realised l1, l2),
     with the local error |eta1| <= 2 * 2**-41 (the two products rounded to eso_z1)
     + |d l2| |eps| + |d g| |iq|, |eta2| <= 2**-41 + |d l1| |eps| (eps = z1 - omega of
@@ -324,20 +330,24 @@ def test_eso_fixed_vs_float():
     w = 0.2 * np.sin(2 * np.pi * np.arange(kk) / rng.uniform(50, 300, (B, 1))) + rng.uniform(-0.3, 0.3, (B, 1))
     w_c = code(w + rng.uniform(-1e-4, 1e-4, (B, kk)), S["omega"])
     iq_c = code(rng.uniform(-0.4, 0.4, (B, kk)), S["iq_ref"])
-    m = mc_eso()
+    i_q_c = code(rng.uniform(-0.4, 0.4, (B, kk)), S["i_dq"])
+    k_in = ESO_INPUTS.index(eso_input)
+    m = mc_eso(retuned(P, {"eso_input": k_in}))
+    x = real(i_q_c, S["i_dq"]) if eso_input == "measured" else real(iq_c, S["iq_ref"])  # the input, pu
     st = m.reset(B)
     z_x = np.zeros((B, kk, 2))
     for k in range(kk):
-        m.step(st, w_c[:, k], iq_c[:, k])
+        m.step(st, w_c[:, k], iq_c[:, k], i_q_c[:, k])
         z_x[:, k] = np.stack([real(st.z1, S["eso_z1"]), real(st.z2, S["eso_z2"])], axis=1)
     prm = GAINS.velocity_params(TS)
+    prm[13] = float(k_in)
     z_f, eps = np.zeros((B, kk, 2)), np.zeros((B, kk))
     for b in range(B):
         st_f = np.zeros(cf.V_HIST + N_MA)
         for k in range(kk):
             w_si = real(w_c[b, k], S["omega"]) * W
             eps[b, k] = (st_f[cf.V_Z1] - w_si) / W
-            cf.eso_update(prm, st_f, w_si, real(iq_c[b, k], S["iq_ref"]) * IB)
+            cf.eso_update(prm, st_f, w_si, real(iq_c[b, k], S["iq_ref"]) * IB, real(i_q_c[b, k], S["i_dq"]) * IB)
             z_f[b, k] = st_f[cf.V_Z1] / W, st_f[cf.V_Z2] * TS / W
 
     eta = (
@@ -345,7 +355,7 @@ def test_eso_fixed_vs_float():
             [
                 2 * half(S["eso_z1"])
                 + dc("eso_l2_ts") * np.abs(eps)
-                + dc("eso_g_ts") * np.abs(real(iq_c, S["iq_ref"])),
+                + dc("eso_g_ts") * np.abs(x),
                 half(S["eso_z2"]) + dc("eso_l1_ts2") * np.abs(eps),
             ],
             axis=2,
@@ -378,7 +388,7 @@ def test_eso_alignment_fixed_vs_float():
     st = m.reset(B)
     u_x = np.zeros((B, kk))
     for k in range(kk):
-        m.step(st, np.zeros(B, np.int64), iq_c[:, k])
+        m.step(st, np.zeros(B, np.int64), iq_c[:, k], np.zeros(B, np.int64))
         u_x[:, k] = real(st.u, S["eso_u"])
     prm = GAINS.velocity_params(TS)
     a = prm[14]
@@ -386,7 +396,7 @@ def test_eso_alignment_fixed_vs_float():
     for b in range(B):
         st_f = np.zeros(cf.V_HIST + N_MA)
         for k in range(kk):
-            cf.eso_update(prm, st_f, 0.0, real(iq_c[b, k], S["iq_ref"]) * IB)
+            cf.eso_update(prm, st_f, 0.0, real(iq_c[b, k], S["iq_ref"]) * IB, 0.0)
             u_f[b, k] = st_f[cf.V_EU] / IB
     u_prev = np.concatenate([np.zeros((B, 1)), u_x[:, :-1]], axis=1)
     eta = half(S["eso_u"]) + dc("eso_align") * np.abs(real(iq_c, S["iq_ref"]) - u_prev) + FLOAT_STEP
@@ -397,12 +407,12 @@ def test_eso_alignment_fixed_vs_float():
         bound[:, k] = acc
     check(np.abs(u_x - u_f), bound, "ESO aligned input u")
     assert abs(a - cv("eso_align")) <= dc("eso_align") + 1e-15
-    for mode, want in ((0.0, 3.0), (1.0, 1.0)):  # z1 from zero, omega 0: ts g x
+    for mode, want in ((0.0, 3.0), (1.0, 1.0), (2.0, -2.0)):  # z1 from zero, omega 0: ts g x
         p2 = prm.copy()
         p2[13] = mode
         st_f = np.zeros(cf.V_HIST + N_MA)
         st_f[cf.V_EU] = 1.0
-        cf.eso_update(p2, st_f, 0.0, 3.0)
+        cf.eso_update(p2, st_f, 0.0, 3.0, -2.0)
         assert st_f[cf.V_Z1] == TS * (prm[9] * want)
 
 

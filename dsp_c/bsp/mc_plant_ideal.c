@@ -4,12 +4,20 @@
  */
 #include "mc_plant_ideal.h"
 
+#include "mc_fix.h"
+#include "mc_params.h"
 #include "mc_plant_ideal_params.h"
 
 void mc_plant_ideal_init(mc_plant_ideal_t *p)
 {
     p->w = 0.0;
     p->theta = 0.0;
+    p->iq = 0;
+}
+
+void mc_plant_ideal_power_cut(mc_plant_ideal_t *p)
+{
+    p->iq = 0;
 }
 
 /* Python's round() of a double (half to even), x already within +-lim (< 2**53): exact */
@@ -33,8 +41,9 @@ static int64_t mc_plant_round(double x, int64_t lim)
     return t;
 }
 
-void mc_plant_ideal_codes(const mc_plant_ideal_t *p, int64_t *theta, int64_t *omega)
+void mc_plant_ideal_codes(const mc_plant_ideal_t *p, int64_t *theta, int64_t *omega, int64_t *i_q)
 {
+    *i_q = mc_fix_resize(p->iq, MC_FMT_IQ_REF, MC_FMT_I_DQ, MC_HALF_UP, MC_SAT);
     *theta = mc_plant_round(p->theta * MC_PLANT_THETA_SCALE, MC_PLANT_THETA_LIM);
     *omega = mc_plant_round(p->w * MC_PLANT_W_SCALE, MC_PLANT_W_LIM);
 }
@@ -55,4 +64,5 @@ void mc_plant_ideal_step(mc_plant_ideal_t *p, int64_t iq_ref)
     p->theta += w_inf * dt + (p->w - w_inf) * (1.0 - e) / k;
 #endif
     p->w = w1;
+    p->iq = iq_ref; /* held over this period: what the next sample measures */
 }

@@ -32,7 +32,7 @@ static void step_mc_ma_deriv(int64_t *state, const mc_dsp_coefs_t *coefs, const 
 static void step_mc_eso(int64_t *state, const mc_dsp_coefs_t *coefs, const int64_t *x, int64_t *y)
 {
     (void)y;
-    mc_eso_step((mc_eso_t *)(void *)state, coefs, x[0], x[1]);
+    mc_eso_step((mc_eso_t *)(void *)state, coefs, x[0], x[1], x[2]);
 }
 
 static void step_mc_rcsmc(int64_t *state, const mc_dsp_coefs_t *coefs, const int64_t *x, int64_t *y)
@@ -61,7 +61,7 @@ static const struct {
 } BLOCK[MC_DSP_N_BLOCKS] = {
     [MC_POWER_ID] = {step_mc_power, 0, 1, 1, 0},
     [MC_MA_DERIV_ID] = {step_mc_ma_deriv, WORDS(mc_ma_deriv_t), 1, 1, 0},
-    [MC_ESO_ID] = {step_mc_eso, WORDS(mc_eso_t), 2, 0, 1},
+    [MC_ESO_ID] = {step_mc_eso, WORDS(mc_eso_t), 3, 0, 1},
     [MC_RCSMC_ID] = {step_mc_rcsmc, WORDS(mc_rcsmc_t), 3, 2, 1},
     [MC_CSMC_ID] = {step_mc_csmc, WORDS(mc_csmc_t), 2, 2, 1},
     [MC_VEL_PI_ID] = {step_mc_vel_pi, WORDS(mc_vel_pi_t), 2, 2, 1},

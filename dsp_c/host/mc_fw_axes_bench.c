@@ -44,7 +44,7 @@ int main(int argc, char **argv)
 {
     uint64_t x = 1;
     int64_t k, steps, sum = 0;
-    int64_t theta[MC_AXES], omega[MC_AXES], iq_ref[MC_AXES];
+    int64_t theta[MC_AXES], omega[MC_AXES], i_q[MC_AXES], iq_ref[MC_AXES];
     uint32_t a, controller;
     if (argc != 3) {
         fprintf(stderr, "usage: mc_fw_axes_bench CONTROLLER STEPS\n");
@@ -63,9 +63,10 @@ int main(int argc, char **argv)
         for (a = 0; a < MC_AXES; a++) {
             theta[a] = (int64_t)(lcg(&x) & 0x3ffff) - 0x20000;          /* +-1 turn */
             omega[a] = (int64_t)(lcg(&x) & 0x3ffffff) - 0x2000000;      /* +-1/32 of full speed */
+            i_q[a] = (int64_t)(lcg(&x) & 0xffff) - 0x8000;              /* +-1/4 of full current */
         }
         mc_fw_axes_bench_t_us += 100u;
-        mc_fw_control_step(&fw, theta, omega, iq_ref);
+        mc_fw_control_step(&fw, theta, omega, i_q, iq_ref);
         for (a = 0; a < MC_AXES; a++) {
             sum += iq_ref[a];
         }

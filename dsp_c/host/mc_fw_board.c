@@ -45,9 +45,9 @@ void mc_fw_hal_reset(void *hal)
 
 int main(void)
 {
-    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, iq_ref[MC_AXES];
+    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, i_q[MC_AXES] = { 0 }, iq_ref[MC_AXES];
     mc_fw_init(&mc_fw_board, NULL, MC_PROTO_NODE_DEFAULT, MC_FW_BOARD_SAMPLE_HZ);
     mc_fw_board_t_us += 1000000u / MC_FW_BOARD_SAMPLE_HZ;
-    mc_fw_control_step(&mc_fw_board, theta, omega, iq_ref);
+    mc_fw_control_step(&mc_fw_board, theta, omega, i_q, iq_ref);
     return mc_fw_board.axis[0].motion == 0u ? 0 : 1;
 }

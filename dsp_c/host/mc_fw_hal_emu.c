@@ -137,7 +137,7 @@ void mc_fw_emu_init(mc_fw_emu_t *e, uint32_t node, uint32_t sample_hz);
 void mc_fw_emu_set_time_us(mc_fw_emu_t *e, uint64_t t_us);
 void mc_fw_emu_rx_uart(mc_fw_emu_t *e, const mc_proto_byte_t *d, uint32_t n);
 void mc_fw_emu_rx_can(mc_fw_emu_t *e, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
-int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega);
+int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega, int64_t i_q);
 uint32_t mc_fw_emu_take_uart(mc_fw_emu_t *e, mc_proto_byte_t *out, uint32_t max);
 uint32_t mc_fw_emu_take_can(mc_fw_emu_t *e, uint32_t *ids, uint32_t *dlcs, mc_proto_byte_t *data, uint32_t max);
 uint32_t mc_fw_emu_overflows(const mc_fw_emu_t *e);
@@ -158,7 +158,8 @@ int32_t mc_fw_emu_param_write(mc_fw_emu_t *e, uint32_t hash, uint32_t first, uin
 uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out);
 uint32_t mc_fw_emu_axis_coefs(const mc_fw_emu_t *e, uint32_t axis, int64_t *out);
 uint32_t mc_fw_emu_axes(void);
-void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, int64_t *iq_ref);
+void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, const int64_t *i_q,
+                         int64_t *iq_ref);
 int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
                                     int64_t target, int64_t iq_hold);
 int32_t mc_fw_emu_axis_motion_stop(mc_fw_emu_t *e, uint32_t axis);
@@ -169,12 +170,12 @@ int32_t mc_fw_emu_axis_param_write(mc_fw_emu_t *e, uint32_t axis, uint32_t hash,
                                    const int64_t *codes);
 uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_t max_words);
 void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
-                           const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
-                           uint32_t max_words);
+                           const int64_t *theta, const int64_t *omega, const int64_t *i_q, int64_t *iq_ref,
+                           int64_t *words, uint32_t max_words);
 uint32_t mc_fw_emu_axis_loop_state(const mc_fw_emu_t *e, uint32_t axis, int64_t *words, uint32_t max_words);
 void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out);
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
-                      int64_t *iq_ref);
+                      const int64_t *i_q, int64_t *iq_ref);
 void mc_fw_emu_set_reference_n(mc_fw_emu_t *e, uint32_t n, const int64_t *theta_ref, const int64_t *omega_ref,
                                int32_t *err);
 uint32_t mc_fw_emu_loop_state_n(const mc_fw_emu_t *e, uint32_t n, int64_t *words, uint32_t max_words);
@@ -222,14 +223,15 @@ void mc_fw_emu_rx_can(mc_fw_emu_t *e, uint32_t id, const mc_proto_byte_t *d, uin
 }
 
 /* one period with axis 0 measured (the protocol's one axis); any other axis of the build at
- * rest (theta 0, omega 0) */
-int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega)
+ * rest (theta 0, omega 0, i_q 0) */
+int64_t mc_fw_emu_step(mc_fw_emu_t *e, uint64_t t_us, int64_t theta, int64_t omega, int64_t i_q)
 {
-    int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, iq[MC_AXES];
+    int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, cur[MC_AXES] = { 0 }, iq[MC_AXES];
     th[0] = theta;
     w[0] = omega;
+    cur[0] = i_q;
     e->t_us = t_us;
-    mc_fw_control_step(&e->fw, th, w, iq);
+    mc_fw_control_step(&e->fw, th, w, cur, iq);
     return iq[0];
 }
 
@@ -391,7 +393,7 @@ uint32_t mc_fw_emu_coefs(const mc_fw_emu_t *e, int64_t *out)
 }
 
 /* --- every axis of one board (SIL of a system: DspFirmwareAxesC) ------------------------------
- * theta, omega, iq_ref: MC_AXES codes, axis order; words: axis a's loop state at
+ * theta, omega, i_q, iq_ref: MC_AXES codes, axis order; words: axis a's loop state at
  * a * max_words; out (params): axis a's table at a * MC_PROTO_N_PARAMS. */
 
 uint32_t mc_fw_emu_axes(void)
@@ -399,10 +401,11 @@ uint32_t mc_fw_emu_axes(void)
     return MC_AXES;
 }
 
-void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, int64_t *iq_ref)
+void mc_fw_emu_step_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta, const int64_t *omega, const int64_t *i_q,
+                         int64_t *iq_ref)
 {
     e->t_us = t_us;
-    mc_fw_control_step(&e->fw, theta, omega, iq_ref);
+    mc_fw_control_step(&e->fw, theta, omega, i_q, iq_ref);
 }
 
 int32_t mc_fw_emu_axis_motion_start(mc_fw_emu_t *e, uint32_t axis, uint32_t mode, uint32_t controller,
@@ -461,14 +464,14 @@ uint32_t mc_fw_emu_loop_state_axes(const mc_fw_emu_t *e, int64_t *words, uint32_
  * set_reference does), the control step at t_us, then every axis's loop-state words (rows of
  * max_words). */
 void mc_fw_emu_period_axes(mc_fw_emu_t *e, uint64_t t_us, const int64_t *theta_ref, const int64_t *omega_ref,
-                           const int64_t *theta, const int64_t *omega, int64_t *iq_ref, int64_t *words,
-                           uint32_t max_words)
+                           const int64_t *theta, const int64_t *omega, const int64_t *i_q, int64_t *iq_ref,
+                           int64_t *words, uint32_t max_words)
 {
     uint32_t a;
     for (a = 0; a < MC_AXES; a++) {
         (void)mc_fw_set_reference(&e->fw, a, theta_ref[a], omega_ref[a]);
     }
-    mc_fw_emu_step_axes(e, t_us, theta, omega, iq_ref);
+    mc_fw_emu_step_axes(e, t_us, theta, omega, i_q, iq_ref);
     (void)mc_fw_emu_loop_state_axes(e, words, max_words);
 }
 
@@ -489,15 +492,15 @@ void mc_fw_emu_read_params_axes(const mc_fw_emu_t *e, int64_t *out)
 }
 
 /* Batched forms over an array of n boards (one ctypes call per step of a batch, not per
- * board): element i takes theta[i], omega[i] ... and writes iq_ref[i], err[i], or the words
+ * board): element i takes theta[i], omega[i], i_q[i] ... and writes iq_ref[i], err[i], or the words
  * i*max_words .. of its loop state. */
 
 void mc_fw_emu_step_n(mc_fw_emu_t *e, uint32_t n, uint64_t t_us, const int64_t *theta, const int64_t *omega,
-                      int64_t *iq_ref)
+                      const int64_t *i_q, int64_t *iq_ref)
 {
     uint32_t i;
     for (i = 0; i < n; i++) {
-        iq_ref[i] = mc_fw_emu_step(e + i, t_us, theta[i], omega[i]);
+        iq_ref[i] = mc_fw_emu_step(e + i, t_us, theta[i], omega[i], i_q[i]);
     }
 }
 

@@ -121,10 +121,11 @@ int main(int argc, char **argv)
                 omega = omega > INT32_MAX ? 0 : (omega < -INT32_MAX ? 0 : omega); /* valid omega codes */
                 theta += omega >> 12;
                 theta = theta > INT64_C(0xFFFFFFFF) || theta < -INT64_C(0xFFFFFFFF) ? 0 : theta; /* position */
-                int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, iq[MC_AXES];
+                int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, cur[MC_AXES] = { 0 }, iq[MC_AXES];
                 th[0] = theta;
                 w[0] = omega;
-                mc_fw_control_step(&fw, th, w, iq);
+                cur[0] = (int64_t)((n_rec * 40503u) & 0x3FFFFu) - 0x20000; /* i_q codes (1,1,16) */
+                mc_fw_control_step(&fw, th, w, cur, iq);
             }
         }
     }

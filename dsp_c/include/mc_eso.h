@@ -4,11 +4,13 @@
  * firmware_model/dsp/mc_eso.py; algorithm: docs/algorithms.md.
  *
  * Inputs omega (MC_FMT_OMEGA), iq_ref (MC_FMT_IQ_REF, the realised output of
- * this step); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2), u (MC_FMT_ESO_U:
+ * this step), i_q (MC_FMT_I_DQ, the FPGA's measured i_q of the period omega came
+ * from: its Park output of the currents sampled as omega's window closes); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2), u (MC_FMT_ESO_U:
  * iq_ref one period late through the closed current loop's first-order
  * model, u += eso_align (iq_ref - u), in iq_ref's format).  The model is
- * driven with iq_ref itself (coefficient eso_input 0) or with u (1,
- * "aligned").  Call after the controller of the same step, which reads z2[k].
+ * driven with iq_ref itself (coefficient eso_input 0), with u (1,
+ * "aligned") or with i_q resized HALF_UP, SAT to iq_ref's format (2,
+ * "measured"; exact for the paper's formats).  Call after the controller of the same step, which reads z2[k].
  *
  * Scaling and overflow:
  *     eps = z1 - omega is exact.  Each product (eso_l2_ts*eps, eso_g_ts*x,
@@ -38,7 +40,7 @@ typedef struct {
 
 void mc_eso_reset(mc_eso_t *state);
 /** One step with the coefficient codes *coefs (their formats are MC_<NAME>_FMT). */
-void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref);
+void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref, int64_t i_q);
 
 #ifdef __cplusplus
 }

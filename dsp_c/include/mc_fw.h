@@ -7,8 +7,8 @@
  * mc_axes.h (hilkit gen: one axis for a drive spec, one per joint for a system spec; every axis
  * of one build hash, MC_PARAMS_BUILD_HASH32, checked at compile time).  Each axis has its own
  * mc_fw_axis_t: parameter table, coefficient set, motion, references and block states; axes
- * share no state.  mc_fw_control_step takes MC_AXES positions and speeds and returns MC_AXES
- * current references; per axis, in order 0 .. MC_AXES-1, its position loop (every
+ * share no state.  mc_fw_control_step takes MC_AXES positions, speeds and measured currents i_q
+ * and returns MC_AXES current references; per axis, in order 0 .. MC_AXES-1, its position loop (every
  * MC_POSITION_PER_VELOCITY-th period of its own motion) and its velocity controller and ESO.
  * The motion, parameter and loop-state functions take an axis index (outside 0 .. MC_AXES-1:
  * MC_PROTO_ERR_BAD_ARGUMENT, nothing changed).
@@ -203,11 +203,14 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n);
  * an XCP command (MC_PROTO_XCP_CAN_ID_MASTER_BASE + node, answered on ..._SLAVE_BASE + node);
  * frames on other ids are ignored. */
 void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc);
-/** One velocity-loop period of every axis: theta[a] (MC_FMT_POSITION) and omega[a]
- * (MC_FMT_OMEGA) measured on axis a, a = 0 .. MC_AXES-1; writes iq_ref[a] (MC_FMT_IQ_REF) for
- * its current loop; then runs the capture, then the XCP DAQ of the velocity-loop event (this
- * step's state). */
-void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, int64_t *iq_ref);
+/** One velocity-loop period of every axis: theta[a] (MC_FMT_POSITION), omega[a] (MC_FMT_OMEGA)
+ * and i_q[a] (MC_FMT_I_DQ) measured on axis a, a = 0 .. MC_AXES-1 -- the FPGA's words of one
+ * current-loop period: its encoder's position and speed and its Park output of the currents
+ * sampled with that encoder count (the ESO reads i_q when eso_input is 2, measured); writes
+ * iq_ref[a] (MC_FMT_IQ_REF) for its current loop; then runs the capture, then the XCP DAQ of the
+ * velocity-loop event (this step's state). */
+void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, const int64_t *i_q,
+                        int64_t *iq_ref);
 /** Write codes[0 .. count-1] to parameters first .. of axis (the core of the param_write
  * command): returns 0 (written and applied to the axis's coefs), or MC_PROTO_ERR_BAD_ARGUMENT
  * (no such axis), _HASH_MISMATCH (hash is not MC_PARAMS_BUILD_HASH32), _BAD_ARGUMENT (outside

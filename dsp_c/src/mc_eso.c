@@ -11,14 +11,17 @@ void mc_eso_reset(mc_eso_t *state)
     state->u = 0;
 }
 
-void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref)
+void mc_eso_step(mc_eso_t *state, const mc_dsp_coefs_t *coefs, int64_t omega, int64_t iq_ref, int64_t i_q)
 {
     const mc_fix_fmt_t w_fmt = MC_FMT_OMEGA;
     const mc_fix_fmt_t iq_fmt = MC_FMT_IQ_REF;
     const mc_fix_fmt_t z1_fmt = MC_FMT_ESO_Z1;
     const mc_fix_fmt_t z2_fmt = MC_FMT_ESO_Z2;
     const mc_fix_fmt_t u_fmt = MC_FMT_ESO_U;
-    const int64_t x = coefs->eso_input == 1 ? state->u : iq_ref; /* both in iq_ref's format */
+    /* the input coefficient eso_input chooses, in iq_ref's format */
+    const int64_t x = coefs->eso_input == 2
+                          ? mc_fix_resize(i_q, MC_FMT_I_DQ, iq_fmt, MC_HALF_UP, MC_SAT)
+                          : (coefs->eso_input == 1 ? state->u : iq_ref);
     const mc_fix_fmt_t eps_fmt = mc_fix_sub_fmt(z1_fmt, w_fmt);
     const mc_fix_fmt_t a_fmt = mc_fix_fmt(1, mc_fix_mult_fmt(MC_ESO_L2_TS_FMT, eps_fmt).i, z1_fmt.f);
     const mc_fix_fmt_t b_fmt = mc_fix_fmt(1, mc_fix_mult_fmt(MC_ESO_G_TS_FMT, iq_fmt).i, z1_fmt.f);

@@ -1036,7 +1036,7 @@ static void mc_fw_capture_sample(mc_fw_t *fw)
 /* One velocity period of one axis: its position loop (its own period), velocity controller and
  * ESO, on its own state and coefficient set only.  MC_FW_SHARED_STATE_BUG (test builds only)
  * makes axis 1 read axis 0's ESO estimate: the fault the six-axis cross-check must catch. */
-static void mc_fw_axis_step(mc_fw_axis_t *ax, const mc_fw_axis_t *z2_of, int64_t theta, int64_t omega)
+static void mc_fw_axis_step(mc_fw_axis_t *ax, const mc_fw_axis_t *z2_of, int64_t theta, int64_t omega, int64_t i_q)
 {
     ax->theta = theta;
     ax->omega = omega;
@@ -1062,13 +1062,14 @@ static void mc_fw_axis_step(mc_fw_axis_t *ax, const mc_fw_axis_t *z2_of, int64_t
             mc_rcsmc_step(&ax->rcsmc, &ax->coefs, ax->omega_ref, omega, z2_of->eso.z2, &iq, &sat);
             break;
         }
-        mc_eso_step(&ax->eso, &ax->coefs, omega, iq);
+        mc_eso_step(&ax->eso, &ax->coefs, omega, iq, i_q);
         ax->iq_ref = iq;
         ax->sat = sat;
     }
 }
 
-void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, int64_t *iq_ref)
+void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega, const int64_t *i_q,
+                        int64_t *iq_ref)
 {
     uint32_t a;
     for (a = 0; a < MC_AXES; a++) {
@@ -1077,7 +1078,7 @@ void mc_fw_control_step(mc_fw_t *fw, const int64_t *theta, const int64_t *omega,
 #else
         const mc_fw_axis_t *z2_of = &fw->axis[a];
 #endif
-        mc_fw_axis_step(&fw->axis[a], z2_of, theta[a], omega[a]);
+        mc_fw_axis_step(&fw->axis[a], z2_of, theta[a], omega[a], i_q[a]);
         iq_ref[a] = fw->axis[a].iq_ref;
     }
     mc_fw_capture_sample(fw);

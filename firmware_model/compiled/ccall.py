@@ -22,12 +22,12 @@ def _fn(builder, addr, ret, params):
 
 
 @intrinsic
-def call_i64_p_i64_i64_i64(typingctx, fn, p, a, b, c):
-    """``int64_t f(void *p, int64_t a, int64_t b, int64_t c)`` at address ``fn``."""
-    sig = types.int64(types.int64, types.int64, types.int64, types.int64, types.int64)
+def call_i64_p_i64_i64_i64_i64(typingctx, fn, p, a, b, c, d):
+    """``int64_t f(void *p, int64_t a, int64_t b, int64_t c, int64_t d)`` at address ``fn``."""
+    sig = types.int64(types.int64, types.int64, types.int64, types.int64, types.int64, types.int64)
 
     def codegen(context, builder, signature, args):
-        f = _fn(builder, args[0], _I64, [_VOIDP, _I64, _I64, _I64])
+        f = _fn(builder, args[0], _I64, [_VOIDP, _I64, _I64, _I64, _I64])
         return builder.call(f, [builder.inttoptr(args[1], _VOIDP), *args[2:]])
 
     return sig, codegen
@@ -62,18 +62,18 @@ def call_u32_p_words_u32(typingctx, fn, p, words, n):
 
 
 @intrinsic
-def call_v_p_u64_6w_u32(typingctx, fn, p, t, a, b, c, d, e, f, n):
-    """``void f(void *p, uint64_t t, int64_t *a, ..., int64_t *f, uint32_t n)`` at address ``fn``,
-    ``a`` .. ``f`` C-contiguous int64 arrays (any dimension)."""
-    arrays = (a, b, c, d, e, f)
+def call_v_p_u64_7w_u32(typingctx, fn, p, t, a, b, c, d, e, f, g, n):
+    """``void f(void *p, uint64_t t, int64_t *a, ..., int64_t *g, uint32_t n)`` at address ``fn``,
+    ``a`` .. ``g`` C-contiguous int64 arrays (any dimension)."""
+    arrays = (a, b, c, d, e, f, g)
     if not all(isinstance(x, types.Array) and x.dtype == types.int64 and x.layout == "C" for x in arrays):
         return None
     sig = types.void(types.int64, types.int64, types.int64, *arrays, types.uint32)
 
     def codegen(context, builder, signature, args):
-        g = _fn(builder, args[0], ir.VoidType(), [_VOIDP, _I64, *([_I64.as_pointer()] * 6), _I32])
-        data = [context.make_array(signature.args[3 + i])(context, builder, args[3 + i]).data for i in range(6)]
-        builder.call(g, [builder.inttoptr(args[1], _VOIDP), args[2], *data, args[9]])
+        h = _fn(builder, args[0], ir.VoidType(), [_VOIDP, _I64, *([_I64.as_pointer()] * 7), _I32])
+        data = [context.make_array(signature.args[3 + i])(context, builder, args[3 + i]).data for i in range(7)]
+        builder.call(h, [builder.inttoptr(args[1], _VOIDP), args[2], *data, args[10]])
         return context.get_dummy_value()
 
     return sig, codegen

@@ -43,7 +43,7 @@ class Gains:
     v_limit_v: float  # voltage-circle radius
     w_limit_rad_s: float  # speed-reference limit of the position loop
     ma_len: int
-    eso_input: int  # index in ESO_INPUTS: 0 iq_ref, 1 aligned
+    eso_input: int  # index in ESO_INPUTS: 0 iq_ref, 1 aligned, 2 measured
     current_bw_rad_s: float  # kp/Lq: the closed current loop as a first-order lag (eso_input aligned)
 
     @staticmethod
@@ -134,11 +134,13 @@ def cond_int(others, s_prev, inc, limit):
 
 
 @njit(cache=True)
-def eso_update(prm, st, omega, iq_ref):
-    """Eq. (15), forward Euler, driven by the realised current reference (eso_input 0) or by
-    it one period late through the closed current loop's first-order lag (1: aligned)."""
+def eso_update(prm, st, omega, iq_ref, i_q):
+    """Eq. (15), forward Euler, driven by the realised current reference (eso_input 0), by
+    it one period late through the closed current loop's first-order lag (1: aligned) or by
+    the measured current ``i_q`` (2: the current loop's Park output of the currents sampled
+    with the encoder angle that closes omega's window)."""
     ts = prm[12]
-    x = st[V_EU] if prm[13] == 1.0 else iq_ref
+    x = i_q if prm[13] == 2.0 else (st[V_EU] if prm[13] == 1.0 else iq_ref)
     err = st[V_Z1] - omega
     z1 = st[V_Z1] + ts * (st[V_Z2] - prm[7] * err + prm[9] * x)
     st[V_Z2] = st[V_Z2] - ts * prm[6] * err
@@ -147,8 +149,9 @@ def eso_update(prm, st, omega, iq_ref):
 
 
 @njit(cache=True)
-def velocity_step(kind, prm, st, w_ref, omega):
-    """One velocity-loop step of RCSMC (0), CSMC (1) or PI (2); returns iq_ref (A)."""
+def velocity_step(kind, prm, st, w_ref, omega, i_q):
+    """One velocity-loop step of RCSMC (0), CSMC (1) or PI (2) on the measured speed ``omega``
+    and current ``i_q`` (A, the ESO's input when measured); returns iq_ref (A)."""
     c0, c1, c2, c3, c4, c5 = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
     alpha, g, ilim, n, ts = prm[8], prm[9], prm[10], int(prm[11]), prm[12]
     e = w_ref - omega
@@ -174,7 +177,7 @@ def velocity_step(kind, prm, st, w_ref, omega):
     st[V_S1] = s_new * g
     st[V_E], st[V_SIGMA], st[V_U] = e, sigma, iq
     if kind == 0:
-        eso_update(prm, st, omega, iq)
+        eso_update(prm, st, omega, iq, i_q)
     return iq
 
 
@@ -231,15 +234,15 @@ def conditional_integration(others, s_prev, inc, limit):
 
 
 @njit(cache=True)
-def _velocity_batch(kind, prm, st, w_ref, omega, out):
+def _velocity_batch(kind, prm, st, w_ref, omega, i_q, out):
     for b in range(st.shape[0]):
-        out[b] = velocity_step(kind, prm, st[b], w_ref[b], omega[b])
+        out[b] = velocity_step(kind, prm, st[b], w_ref[b], omega[b], i_q[b])
 
 
 @njit(cache=True)
-def _eso_batch(prm, st, omega, iq_ref):
+def _eso_batch(prm, st, omega, iq_ref, i_q):
     for b in range(st.shape[0]):
-        eso_update(prm, st[b], omega[b], iq_ref[b])
+        eso_update(prm, st[b], omega[b], iq_ref[b], i_q[b])
 
 
 class _VelocityController:
@@ -253,16 +256,12 @@ class _VelocityController:
     def reset(self):
         self.st[:] = 0.0
 
-    def step(self, w_ref, omega):
+    def _row(self, x):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), (self.batch,)))
+
+    def step(self, w_ref, omega, i_q=0.0):
         out = np.empty(self.batch)
-        _velocity_batch(
-            self.kind,
-            self.prm,
-            self.st,
-            np.ascontiguousarray(np.broadcast_to(np.asarray(w_ref, np.float64), (self.batch,))),
-            np.ascontiguousarray(np.broadcast_to(np.asarray(omega, np.float64), (self.batch,))),
-            out,
-        )
+        _velocity_batch(self.kind, self.prm, self.st, self._row(w_ref), self._row(omega), self._row(i_q), out)
         return out
 
     def state(self):
@@ -293,8 +292,8 @@ VELOCITY_CONTROLLERS = {"rcsmc": Rcsmc, "csmc": Csmc, "pi": VelPi}
 class Eso(_VelocityController):
     """The ESO of eq. (15) alone (its columns of the velocity state)."""
 
-    def update(self, omega, iq_ref):
-        _eso_batch(self.prm, self.st, np.asarray(omega, np.float64), np.asarray(iq_ref, np.float64))
+    def update(self, omega, iq_ref, i_q=0.0):
+        _eso_batch(self.prm, self.st, self._row(omega), self._row(iq_ref), self._row(i_q))
 
     @property
     def z1(self):

@@ -132,7 +132,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
     f_update = _Locals(f_layout, "fs").update(f_st, "nf")
     f_store = _Locals(f_layout, "fs").store_back("FL")
     f_fw = [f"FW[b, {k}] = " + (f"np.int64({v})" if kind == "b" else v) for k, (v, kind) in enumerate(f_words)]
-    k_omega, k_pos = ports.index("omega"), ports.index("position")
+    k_omega, k_pos, k_iq = ports.index("omega"), ports.index("position"), ports.index("i_q")
     ind = " " * 4
     # --- the DSP: every axis's velocity period ---
     if is_c:  # one call for every axis: set-points, control step, loop-state words
@@ -142,14 +142,14 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
         n_dw = len(dsp.names)
         d_kinds = ["i"] * n_dw
         d_pre = ["TH_REF, W_REF = np.zeros(nax, np.int64), np.zeros(nax, np.int64)",
-                 "POS_IN, OMEGA_IN = np.zeros(nax, np.int64), np.zeros(nax, np.int64)"]  # fmt: skip
+                 "POS_IN, OMEGA_IN, I_Q_IN = np.zeros(nax, np.int64), np.zeros(nax, np.int64), np.zeros(nax, np.int64)"]  # fmt: skip
         d_period = [
             "for b in range(nax):",
             ind + f"OMEGA_IN[b] = min(max(FO[b, {k_omega}], w_min), w_max)",
-            ind + f"POS_IN[b] = FO[b, {k_pos}]",
+            ind + f"POS_IN[b], I_Q_IN[b] = FO[b, {k_pos}], FO[b, {k_iq}]",
             ind + "TH_REF[b] = REF[n, b]",
             f"t_us = (k0 + n // {vel_div}) * 1000000 // sample_hz",
-            "call_v_p_u64_6w_u32(F_PERIOD, H, t_us, TH_REF, W_REF, POS_IN, OMEGA_IN, IQN, DW, np.uint32(N_WORDS))",
+            "call_v_p_u64_7w_u32(F_PERIOD, H, t_us, TH_REF, W_REF, POS_IN, OMEGA_IN, I_Q_IN, IQN, DW, np.uint32(N_WORDS))",
         ]
     else:
         d_layout = leaves(dsp_state(dsp))
@@ -188,7 +188,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
                 *d_loads,
                 *(f"kv{k} = KV[SET[b], {k}]" for k in range(len(slots))),
                 f"omega_in = min(max(FO[b, {k_omega}], w_min), w_max)",
-                f"pos_in = FO[b, {k_pos}]",
+                f"pos_in, i_q_in = FO[b, {k_pos}], FO[b, {k_iq}]",
                 "th_ref_in, w_ref_in = REF[n, b], 0",
                 *branches,
                 "IQN[b] = iq_next",
@@ -254,7 +254,7 @@ def trace_arm(fpga: Any, dsp: Any, cur_div: int, vel_div: int) -> ArmKernel:
             "import numpy as np",
             "from numba import njit",
             "",
-            "from firmware_model.compiled.ccall import call_v_p_u64_6w_u32",
+            "from firmware_model.compiled.ccall import call_v_p_u64_7w_u32",
             "from firmware_model.plant.drive import apply_period_one, sense_one",
             "from firmware_model.sim.manipulator import couple, joint_state",
             "",

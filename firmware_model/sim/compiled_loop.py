@@ -182,7 +182,7 @@ def dsp_state(dsp: Any) -> dict:
 @dataclasses.dataclass
 class _DspPart:
     """The DSP's share of the kernel: its arguments, the lines at the start of a drive, the
-    lines of a velocity period (reading th_ref_in, w_ref_in, pos_in, omega_in; setting
+    lines of a velocity period (reading th_ref_in, w_ref_in, pos_in, omega_in, i_q_in; setting
     iq_next), its loop-state words as (variable, kind) and the lines storing its state back."""
 
     args: list[str]
@@ -195,7 +195,7 @@ class _DspPart:
 def trace_dsp_period(prog: Program, dsp: Any, blocks: dict, layout: list[Leaf]) -> tuple[list[str], list[str], list]:
     """``dsp``'s velocity period (DspFirmwareModel._reference and _control) with the block models
     ``blocks`` traced: (the loads of its state, the lines of a period -- reading th_ref_in,
-    w_ref_in, pos_in, omega_in; ending in the new state's variables and iq_next --, the
+    w_ref_in, pos_in, omega_in, i_q_in; ending in the new state's variables and iq_next --, the
     loop-state words as (variable, kind))."""
     primed = dsp_state(dsp)
     loads: list[str] = []
@@ -212,7 +212,7 @@ def trace_dsp_period(prog: Program, dsp: Any, blocks: dict, layout: list[Leaf]) 
         raise TraceError(f"{len(words)} DSP state words traced, {len(dsp.names)} in the loop state")
     a = len(prog.lines)
     fw._reference(Sym(prog, "th_ref_in", "i"), Sym(prog, "w_ref_in", "i"))
-    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"))
+    iq = fw._control(Sym(prog, "pos_in", "i"), Sym(prog, "omega_in", "i"), Sym(prog, "i_q_in", "i"))
     lines = prog.lines[a:]
     new = {"sc": {n: getattr(fw, n) for n in primed["sc"]}, "st": fw.st}
     lines += _Locals(layout, "ds").update(new, "nd") + [store_line("iq_next", iq, np.dtype(np.int64))]
@@ -244,7 +244,7 @@ def _dsp_c_part(dsp: Any) -> _DspPart:
         [
             "call_i32_p_i64_i64(F_REF, board, th_ref_in, w_ref_in)",
             "t_us = (k0 + n // VEL) * 1000000 // sample_hz",
-            "iq_next = call_i64_p_i64_i64_i64(F_STEP, board, t_us, pos_in, omega_in)",
+            "iq_next = call_i64_p_i64_i64_i64_i64(F_STEP, board, t_us, pos_in, omega_in, i_q_in)",
             state,
         ],
         [(f"W[{j}]", "i") for j in range(len(dsp.names))],
@@ -330,7 +330,7 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
                 *(ind + s for s in f_lines + f_out_lines + f_update),
                 f"if n % {vel_div} == 0:",
                 ind + f"omega_in = min(max(fo_omega + NOISE[(n // {vel_div}) // noise_hold, b], w_min), w_max)",
-                ind + "pos_in = fo_position",
+                ind + "pos_in, i_q_in = fo_position, fo_i_q",
                 ind + "th_ref_in, w_ref_in = (REF[n], 0) if is_position else (0, REF[n])",
                 *(ind + s.replace("VEL", str(vel_div)) for s in dp.lines),
                 *(rec(k, var) for k, (_, var) in enumerate(records)),
@@ -353,7 +353,7 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
             "import numpy as np",
             "from numba import njit",
             "",
-            "from firmware_model.compiled.ccall import call_i32_p_i64_i64, call_i64_p_i64_i64_i64, call_u32_p_words_u32",
+            "from firmware_model.compiled.ccall import call_i32_p_i64_i64, call_i64_p_i64_i64_i64_i64, call_u32_p_words_u32",
             "from firmware_model.plant.drive import apply_period_one, sense_one",
             "",
             "",

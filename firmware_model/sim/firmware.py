@@ -26,8 +26,10 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 - ``set_reference(theta_ref, omega_ref)``: a streamed set-point without loop reset; position
   motions take theta_ref, velocity motions omega_ref (both must be in format).  Returns 0,
   ``ERR_NOT_READY`` (no motion) or ``ERR_RANGE`` per element; refused elements are unchanged.
-- ``control_step(theta, omega) -> iq_ref``: one velocity-loop period (``position`` and
-  ``omega`` codes in, ``iq_ref`` codes out).
+- ``control_step(theta, omega, i_q=0) -> iq_ref``: one velocity-loop period (``position``,
+  ``omega`` and ``i_dq`` codes in -- the FPGA's encoder position and speed and its Park output
+  i_q of the same current-loop period, which the ESO reads when eso_input is 2, measured --,
+  ``iq_ref`` codes out).
 - ``loop_state() -> {name: codes}``: the outer-loop state in ``mc_fw_loop_state`` order
   (:func:`loop_state_names`): theta_ref, omega_ref, theta, omega, iq_ref, sat (of the last
   step), pos_div, then ``pos.*``, ``rcsmc.*``, ``csmc.*``, ``vel_pi.*``, ``eso.*``.
@@ -138,7 +140,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_set_time_us": (None, [vp, u64]),
             "mc_fw_emu_rx_uart": (None, [vp, ctypes.c_char_p, u32]),
             "mc_fw_emu_rx_can": (None, [vp, u32, ctypes.c_char_p, u32]),
-            "mc_fw_emu_step": (i64, [vp, u64, i64, i64]),
+            "mc_fw_emu_step": (i64, [vp, u64, i64, i64, i64]),
             "mc_fw_emu_take_uart": (u32, [vp, vp, u32]),
             "mc_fw_emu_take_can": (u32, [vp, vp, vp, vp, u32]),
             "mc_fw_emu_overflows": (u32, [vp]),
@@ -155,7 +157,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             "mc_fw_emu_motion_stop": (None, [vp]),
             "mc_fw_emu_set_reference": (i32, [vp, i64, i64]),
             "mc_fw_emu_loop_state": (u32, [vp, vp, u32]),
-            "mc_fw_emu_step_n": (None, [vp, u32, u64, vp, vp, vp]),
+            "mc_fw_emu_step_n": (None, [vp, u32, u64, vp, vp, vp, vp]),
             "mc_fw_emu_set_reference_n": (None, [vp, u32, vp, vp, vp]),
             "mc_fw_emu_loop_state_n": (u32, [vp, u32, vp, u32]),
             "mc_fw_emu_param_write": (i32, [vp, u32, u32, u32, vp]),
@@ -164,7 +166,7 @@ def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
             # every axis of one board (DspFirmwareAxesC)
             "mc_fw_emu_axes": (u32, []),
             "mc_fw_emu_axis_coefs": (u32, [vp, u32, vp]),
-            "mc_fw_emu_step_axes": (None, [vp, u64, vp, vp, vp]),
+            "mc_fw_emu_step_axes": (None, [vp, u64, vp, vp, vp, vp]),
             "mc_fw_emu_axis_motion_start": (i32, [vp, u32, u32, u32, i64, i64]),
             "mc_fw_emu_axis_motion_stop": (i32, [vp, u32]),
             "mc_fw_emu_axis_motion": (u32, [vp, u32]),
@@ -274,7 +276,7 @@ class _DspFirmware:
         self.params = params or default_params()
         self.batch = batch
         self.th_fmt, self.w_fmt = sig(self.params, "position"), sig(self.params, "omega")
-        self.iq_fmt = sig(self.params, "iq_ref")
+        self.iq_fmt, self.i_fmt = sig(self.params, "iq_ref"), sig(self.params, "i_dq")
         self.names = loop_state_names(self.params)
         self.param_names = list(self.params.coefs)  # the parameter table (MC_PROTO_PARAMS order)
         self.coef_names = dsp_coef_names(self.params)  # mc_dsp_coefs_t fields
@@ -301,14 +303,14 @@ class _DspFirmware:
         """|omega| <= max code (mc_fw_omega_ok): symmetric, so -omega_ref exists."""
         return (omega >= -self.w_fmt.max_code) & (omega <= self.w_fmt.max_code)
 
-    def _measured(self, theta, omega) -> tuple[np.ndarray, np.ndarray]:
+    def _measured(self, theta, omega, i_q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measurements must be codes of their formats (what a sensor edge can produce)."""
-        theta, omega = self._codes(theta, "theta"), self._codes(omega, "omega")
-        for name, v, f in (("theta", theta, self.th_fmt), ("omega", omega, self.w_fmt)):
+        theta, omega, i_q = self._codes(theta, "theta"), self._codes(omega, "omega"), self._codes(i_q, "i_q")
+        for name, v, f in (("theta", theta, self.th_fmt), ("omega", omega, self.w_fmt), ("i_q", i_q, self.i_fmt)):
             bad = (v < f.min_code) | (v > f.max_code)
             if bad.any():
                 raise ValueError(f"{name} code {int(v[bad][0])} outside its format {f}")
-        return theta, omega
+        return theta, omega, i_q
 
     def _write_args(self, codes, build_hash32, first) -> tuple[np.ndarray, int, int]:
         """(codes int64, hash, first) of a write_params call; malformed calls raise (they
@@ -510,12 +512,12 @@ class DspFirmwareModel(_DspFirmware):
         self.omega_ref = np.where(ok & (self.motion == 2), omega_ref, self.omega_ref)
         return err.astype(np.int64)
 
-    def control_step(self, theta, omega) -> np.ndarray:
+    def control_step(self, theta, omega, i_q=0) -> np.ndarray:
         """mc_fw_control_step (without the capture)."""
-        theta, omega = self._measured(theta, omega)
-        return self._control(theta.copy(), omega.copy()).copy()
+        theta, omega, i_q = self._measured(theta, omega, i_q)
+        return self._control(theta.copy(), omega.copy(), i_q.copy()).copy()
 
-    def _control(self, theta, omega):
+    def _control(self, theta, omega, i_q):
         """mc_fw_control_step's loops on checked codes (see :meth:`_reference`)."""
         self.theta, self.omega = theta, omega
         run = self.motion != 0
@@ -531,7 +533,7 @@ class DspFirmwareModel(_DspFirmware):
             extra = (z2,) if prefix == "rcsmc" else ()
             iq_c, sat_c = self._step(prefix, m, self.omega_ref, omega, *extra)
             iq, sat = np.where(m, iq_c, iq), np.where(m, sat_c, sat)
-        self._step("eso", run, omega, iq)  # every controller: the ESO sees the realised iq_ref
+        self._step("eso", run, omega, iq, i_q)  # every controller: the ESO sees the realised iq_ref
         self.iq_ref, self.sat = iq, sat
         return iq
 
@@ -625,14 +627,15 @@ class DspFirmwareC(_DspFirmware):
         )
         return self._err.astype(np.int64)
 
-    def control_step(self, theta, omega) -> np.ndarray:
-        theta, omega = self._measured(theta, omega)
+    def control_step(self, theta, omega, i_q=0) -> np.ndarray:
+        theta, omega, i_q = self._measured(theta, omega, i_q)
         self.lib.mc_fw_emu_step_n(
             self.h,
             self.batch,
             self.k * 1_000_000 // self.sample_hz,
             theta.ctypes.data,
             omega.ctypes.data,
+            i_q.ctypes.data,
             self._iq.ctypes.data,
         )
         self.k += 1
@@ -661,7 +664,7 @@ def axes_lib(sb: SystemBuild, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
 class DspFirmwareAxesC(_DspFirmware):
     """One gcc-built firmware (mc_fw.c) running every axis of a system: ONE ``mc_fw_t`` of
     ``MC_AXES`` axes, the batch index being the axis.  The interface of :class:`DspFirmwareModel`
-    (module doc) over axes -- ``control_step(theta[N], omega[N]) -> iq_ref[N]`` is one
+    (module doc) over axes -- ``control_step(theta[N], omega[N], i_q[N]) -> iq_ref[N]`` is one
     ``mc_fw_control_step`` of all axes, axis 0 first; ``motion_start``, ``motion_stop``,
     ``set_reference``, ``write_params``, ``loop_state``, ``param_table``, ``coefs`` act on every
     axis -- and per axis: :meth:`motion_start_axis`, :meth:`motion_stop_axis`,
@@ -753,10 +756,12 @@ class DspFirmwareAxesC(_DspFirmware):
                 raise RuntimeError("mc_dsp_coefs_t and the models' dsp coefficients disagree")
         return out
 
-    def control_step(self, theta, omega) -> np.ndarray:
-        theta, omega = self._measured(theta, omega)
+    def control_step(self, theta, omega, i_q=0) -> np.ndarray:
+        theta, omega, i_q = self._measured(theta, omega, i_q)
         t_us = self.k * 1_000_000 // self.sample_hz
-        self.lib.mc_fw_emu_step_axes(self.h, t_us, theta.ctypes.data, omega.ctypes.data, self._iq.ctypes.data)
+        self.lib.mc_fw_emu_step_axes(
+            self.h, t_us, theta.ctypes.data, omega.ctypes.data, i_q.ctypes.data, self._iq.ctypes.data
+        )
         self.k += 1
         return self._iq.copy()
 

@@ -139,6 +139,7 @@ def _kernel_py(
     r3 = np.sqrt(3.0)
     for b in prange(x.shape[0]):  # drives are independent: one core each
         duty = np.empty(3)
+        c = s = i_d_m = i_q_m = 0.0  # set in the first period (a current-loop period)
         xs, reg = x[b], io[b]
         p = prm_plant[b, P_POLES]
         col = b if ref.shape[1] > 1 else 0  # this drive's reference and load column
@@ -155,6 +156,12 @@ def _kernel_py(
             else:
                 i_a_m, i_b_m = _adc(i_a, adc_bits, adc_fs), _adc(i_b, adc_bits, adc_fs)
                 theta_enc = encoder_turns(xs[3], enc_lsb) * enc_lsb
+            if n % cur_div == 0:  # the current loop's Clarke and Park of this period's samples
+                th_e = p * theta_enc
+                c, s = np.cos(th_e), np.sin(th_e)
+                i_alpha = i_a_m
+                i_beta = (i_a_m + 2.0 * i_b_m) / r3
+                i_d_m, i_q_m = i_alpha * c + i_beta * s, -i_alpha * s + i_beta * c
             # --- position and velocity loops (DSP) --------------------------------
             if n % vel_div == 0:
                 reg[2], reg[4] = reg[3], reg[5]  # last step's outputs take effect now
@@ -173,17 +180,13 @@ def _kernel_py(
                 else:
                     w_cmd = ref[n, col]
                     reg[4] = w_cmd
-                reg[3] = cf.velocity_step(kind, pv, st_v[b], w_cmd, reg[7] + reg[8])
+                # the current loop's Park output of this period (a velocity period starts a
+                # current period): the measured i_q, sampled with the angle that closes omega's window
+                reg[3] = cf.velocity_step(kind, pv, st_v[b], w_cmd, reg[7] + reg[8], i_q_m)
             # --- current loop (FPGA) -------------------------------------------------
             v_alpha, v_beta = reg[0], reg[1]  # computed last period: applied now
             if n % cur_div == 0:
-                th_e = p * theta_enc
-                c, s = np.cos(th_e), np.sin(th_e)
-                i_alpha = i_a_m
-                i_beta = (i_a_m + 2.0 * i_b_m) / r3
-                v_d, v_q = cf.current_step(
-                    pi_, st_i[b], 0.0, reg[2], i_alpha * c + i_beta * s, -i_alpha * s + i_beta * c
-                )
+                v_d, v_q = cf.current_step(pi_, st_i[b], 0.0, reg[2], i_d_m, i_q_m)
                 reg[0] = v_d * c - v_q * s
                 reg[1] = v_d * s + v_q * c
             cf.svpwm_one(v_alpha, v_beta, vdc, duty)

@@ -27,7 +27,10 @@ Timing per PWM period n, as sim.run_float (the float reference):
 3. the FPGA runs once per current-loop period on the sensor codes:
    encoder -> omega, position; current PI -> compares;
 4. every velocity period the DSP steps on the FPGA's omega (plus the
-   scenario's feedback noise, quantised to omega codes) and position;
+   scenario's feedback noise, quantised to omega codes), position and i_q
+   (its Park output of this period: the currents sampled in step 1, with the
+   encoder count that closes omega's window; the ESO reads it when
+   dsp.eso_input is measured);
 5. the compares of the last current period set the inverter's duty
    (cmp / pwm_period) over this PWM period, and the plant advances.
 
@@ -190,7 +193,7 @@ def firmware_periods(
                 dsp.set_reference(ref[n].copy(), zeros)
             else:
                 dsp.set_reference(zeros, ref[n].copy())
-            iq_next = dsp.control_step(out["position"], omega_in)
+            iq_next = dsp.control_step(out["position"], omega_in, out["i_q"])
             dsp_state = dsp.loop_state()
         xs.append(x.copy())
         iq_rec.append(iq_active)

@@ -43,7 +43,7 @@ MOTOR = Real(gt=0, le=1e9)
 MOTOR0 = Real(ge=0, le=1e9)
 
 #: The ESO's input choices (dsp.eso_input), by their code in the firmware (MC_ESO_INPUT).
-ESO_INPUTS = ("iq_ref", "aligned")
+ESO_INPUTS = ("iq_ref", "aligned", "measured")
 
 #: section -> key -> (type, unit, meaning).  Units are also in the key names.
 SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
@@ -104,7 +104,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
             OneOf(choices=ESO_INPUTS),
             "",
             "the current the ESO's model is driven with: iq_ref (this period's output), aligned "
-            "(iq_ref one period late through the closed current loop's first-order model)",
+            "(iq_ref one period late through the closed current loop's first-order model), measured "
+            "(the FPGA's i_q, Park of the currents sampled with the encoder count behind omega)",
         ),
     },
     "tables": {

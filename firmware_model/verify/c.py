@@ -68,20 +68,9 @@ def codes(rng: np.random.Generator, fmt: FixFmt, n: int, specials=()) -> np.ndar
     return out.astype(np.int64)
 
 
-#: signal format of each input of each block
-INPUT_SIGNALS = {
-    "mc_power": ("omega_err",),
-    "mc_ma_deriv": ("omega_err",),
-    "mc_eso": ("omega", "iq_ref"),
-    "mc_rcsmc": ("omega", "omega", "eso_z2"),
-    "mc_csmc": ("omega", "omega"),
-    "mc_vel_pi": ("omega", "omega"),
-    "mc_pos_pi": ("position", "position"),
-}
-
-
 def _input_fmts(m) -> list[FixFmt]:
-    return [m.params.signals[k].fmt for k in INPUT_SIGNALS[m.name]]
+    """The format of each input of block ``m`` (its INPUTS' signals)."""
+    return [m.params.signals[signal].fmt for _, signal in m.INPUTS]
 
 
 def _specials(m, fmt: FixFmt) -> list[int]:
@@ -155,7 +144,13 @@ def sequences(m, rng: np.random.Generator, steps: int, batch: int) -> np.ndarray
         ins = [ref - meas]
     if m.name == "mc_eso":
         iq = m.params.signals["iq_ref"].fmt
-        ins = [meas, np.where(t >= t0, rng.uniform(-0.4, 0.4, size=batch)[None, :] * (1 << iq.f), 0.0)]
+        cur = np.where(t >= t0, rng.uniform(-0.4, 0.4, size=batch)[None, :], 0.0)
+        # the measured current: the reference through a first-order lag, plus ADC-like noise
+        i_q = np.zeros_like(cur)
+        for k in range(1, steps):
+            i_q[k] = i_q[k - 1] + 0.5 * (cur[k - 1] - i_q[k - 1])
+        i_q = (i_q + rng.normal(0, 1e-3, size=(steps, batch))) * (1 << fmts[2].f)
+        ins = [meas, cur * (1 << iq.f), i_q]
     if m.name == "mc_rcsmc":
         z2 = fmts[2]
         ins.append(np.cumsum(rng.normal(0, 1e-7 * (1 << z2.f), size=(steps, batch)), axis=0))

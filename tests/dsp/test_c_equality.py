@@ -27,6 +27,7 @@ import pytest
 
 from firmware_model.dsp import BLOCKS, _common
 from firmware_model.mc_fix import FixFmt
+from firmware_model.spec.schema import ESO_INPUTS
 from firmware_model.verify import cbridge, gcc
 from firmware_model.verify.c import c_case, compare, model_case, random_inputs, random_state, sequences, verify_c
 
@@ -76,23 +77,25 @@ def test_c_equals_model_random(lib, model, name):
 
 
 @pytest.mark.gcc
-def test_c_equals_model_with_the_aligned_eso_input(lib):
-    """mc_eso driven by its aligned input (coefficient eso_input = 1, what a spec's
-    dsp.eso_input = "aligned" or a run-time write sets): random vectors and sequences, every
-    state field, == -- and the input really changes z1."""
+@pytest.mark.parametrize("eso_input", ["aligned", "measured"])
+def test_c_equals_model_with_the_other_eso_inputs(lib, eso_input):
+    """mc_eso driven by its aligned (coefficient eso_input = 1) or measured (2: the FPGA's
+    i_q) input, what a spec's dsp.eso_input or a run-time write sets: random vectors and
+    sequences, every state field, == -- and the input really changes z1."""
     base = BLOCKS["mc_eso"]()
-    m = BLOCKS["mc_eso"](_common.retuned(base.params, {"eso_input": 1}))
-    assert m.aligned and not base.aligned
-    rng = np.random.default_rng(12)
+    k = ESO_INPUTS.index(eso_input)
+    m = BLOCKS["mc_eso"](_common.retuned(base.params, {"eso_input": k}))
+    assert m.input == k and base.input == 0
+    rng = np.random.default_rng(12 + k)
     st, ins = random_state(m, rng, N_VECTORS), random_inputs(m, rng, N_VECTORS)
     want, _ = model_case(m, st, ins)
     got, _ = c_case(m, st, ins, handle=lib)
-    n, report = compare(m, got, want, "random vectors, aligned input")
+    n, report = compare(m, got, want, f"random vectors, {eso_input} input")
     assert n == 0, report
-    s0, seq = _seq(m, 13, N_STEPS)
+    s0, seq = _seq(m, 13 + k, N_STEPS)
     want, _ = model_case(m, s0, seq)
     got, _ = c_case(m, s0, seq, handle=lib)
-    n, report = compare(m, got, want, "sequences, aligned input")
+    n, report = compare(m, got, want, f"sequences, {eso_input} input")
     assert n == 0, report
     (_, trace_base, _), _ = model_case(base, s0, seq)
     assert not np.array_equal(trace_base, want[1])  # the other input gives other estimates

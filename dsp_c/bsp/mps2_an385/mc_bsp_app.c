@@ -125,9 +125,9 @@ static void mc_bsp_tx_pump(void)
 static void mc_bsp_step(void)
 {
     /* the plant moves axis 0 (the protocol's axis); any other axis of the build sees rest */
-    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, iq_ref[MC_AXES];
-    mc_plant_ideal_codes(&mc_bsp_keep.plant, &theta[0], &omega[0]);
-    mc_fw_control_step(&mc_bsp_fw, theta, omega, iq_ref);
+    int64_t theta[MC_AXES] = { 0 }, omega[MC_AXES] = { 0 }, i_q[MC_AXES] = { 0 }, iq_ref[MC_AXES];
+    mc_plant_ideal_codes(&mc_bsp_keep.plant, &theta[0], &omega[0], &i_q[0]);
+    mc_fw_control_step(&mc_bsp_fw, theta, omega, i_q, iq_ref);
     mc_plant_ideal_step(&mc_bsp_keep.plant, iq_ref[0]);
     mc_bsp_keep.steps++;
 }
@@ -151,6 +151,7 @@ void mc_bsp_main(void)
         mc_bsp_keep.steps = 0;
         mc_plant_ideal_init(&mc_bsp_keep.plant);
     }
+    mc_plant_ideal_power_cut(&mc_bsp_keep.plant); /* the rotor kept, its current not */
     mc_fw_init(&mc_bsp_fw, 0, MC_PROTO_NODE_DEFAULT, MC_PLANT_SAMPLE_HZ);
     mc_bsp_flash_ops(&mc_bsp_flash);
     mc_boot_init(&mc_bsp_boot_state, &mc_bsp_flash, MC_BSP_TARGET);

@@ -93,14 +93,14 @@ void mc_bsp_main(void)
             (void)mc_fw_motion_start(&mc_bsp_count_fw, a, MC_BSP_COUNT_MODE, c, MC_BSP_COUNT_TARGET);
         }
         for (k = 0; k < MC_BSP_COUNT_STEPS; k++) {
-            int64_t theta[MC_AXES], omega[MC_AXES], iq_ref[MC_AXES];
+            int64_t theta[MC_AXES], omega[MC_AXES], i_q[MC_AXES], iq_ref[MC_AXES];
             uint32_t t0, t1, t2, d;
             for (a = 0; a < MC_AXES; a++) {
-                mc_plant_ideal_codes(&plant[a], &theta[a], &omega[a]);
+                mc_plant_ideal_codes(&plant[a], &theta[a], &omega[a], &i_q[a]);
             }
             t0 = MC_BSP_REG(MC_BSP_SYST_CVR);
             t1 = MC_BSP_REG(MC_BSP_SYST_CVR);
-            mc_fw_control_step(&mc_bsp_count_fw, theta, omega, iq_ref);
+            mc_fw_control_step(&mc_bsp_count_fw, theta, omega, i_q, iq_ref);
             t2 = MC_BSP_REG(MC_BSP_SYST_CVR);
             for (a = 0; a < MC_AXES; a++) {
                 mc_plant_ideal_step(&plant[a], iq_ref[a]);
