@@ -202,3 +202,29 @@ def test_batch_refused_for_one_drive_modes(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--batch: is for the float and fixed modes" in err[0]
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.gcc
+def test_the_measured_eso_input_runs_identically_in_fixed_and_sil_on_both_engines():
+    """dsp.eso_input = measured (a runtime code: the FPGA's i_q beside the speed) on the load
+    experiment: fixed and sil, numpy and compiled, every signal every period identical; the
+    DSP's ESO follows the FPGA's i_q (its estimates differ from the iq_ref input's run)."""
+    from firmware_model.build import accept
+    from firmware_model.dsp._common import retuned
+
+    sc = scenario.load("load")
+    p = retuned(accept(SPEC), {"eso_input": 2})
+    runs = [
+        modes.run(SPEC, sc, "rcsmc", mode=m, params=p, engine=e)
+        for m in ("fixed", "sil")
+        for e in ("numpy", "compiled")
+    ]
+    for tr in runs[1:]:
+        assert first_divergence(runs[0], tr) is None, (
+            tr.meta["mode"],
+            tr.meta["engine"],
+            first_divergence(runs[0], tr),
+        )
+    base = modes.run(SPEC, sc, "rcsmc", mode="fixed")
+    assert not np.array_equal(base["dsp.eso.z1"], runs[0]["dsp.eso.z1"])
+    assert np.array_equal(base["fpga.i_q"][:1], runs[0]["fpga.i_q"][:1]) and np.ptp(runs[0]["fpga.i_q"]) > 1000

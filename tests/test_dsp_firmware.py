@@ -99,9 +99,7 @@ class Stimulus:
         return self.rng.choice([fmt.max_code + 1, lo, 2**62, -(2**62)], BATCH)
 
 
-def run_lockstep(
-    controller: str, mode: str, n: int, seed: int, model=None, fw=None, on_step=None, params=P
-) -> dict:
+def run_lockstep(controller: str, mode: str, n: int, seed: int, model=None, fw=None, on_step=None, params=P) -> dict:
     model = model or DspFirmwareModel(params, BATCH)
     fw = fw or DspFirmwareC(params, BATCH)
     stim = Stimulus(seed)

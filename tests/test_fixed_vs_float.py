@@ -353,9 +353,7 @@ def test_eso_fixed_vs_float(eso_input):
     eta = (
         np.stack(
             [
-                2 * half(S["eso_z1"])
-                + dc("eso_l2_ts") * np.abs(eps)
-                + dc("eso_g_ts") * np.abs(x),
+                2 * half(S["eso_z1"]) + dc("eso_l2_ts") * np.abs(eps) + dc("eso_g_ts") * np.abs(x),
                 half(S["eso_z2"]) + dc("eso_l1_ts2") * np.abs(eps),
             ],
             axis=2,

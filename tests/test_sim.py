@@ -14,7 +14,7 @@ from firmware_model.control import reference as cf
 from firmware_model.sim import float_loop as sim
 from firmware_model.sim import scenario
 from firmware_model.sim.trace import Trace
-from firmware_model.spec.schema import load
+from firmware_model.spec.schema import ESO_INPUTS, load
 
 #: the default spec: the uniform reading of the printed gains (docs/paper_gains.md sections 3-7)
 SPEC = load()
@@ -187,18 +187,29 @@ def test_check_warns_of_an_observer_slower_than_its_loop_and_not_of_a_faster_one
 def test_check_models_each_eso_input_and_states_the_gain_tolerance():
     """A fast observer (w0 = 5000 rad/s) fed this period's iq_ref is nearly unstable in the
     linearised cascade (the ~0.3 ms misalignment); fed the aligned input it has margins and
-    tolerates a lighter plant.  Each loop's tolerance is its stability boundary in J."""
+    tolerates a lighter plant; fed the measured current (the plant's iq at the velocity
+    instant) more still.  Each loop's tolerance is its stability boundary in J."""
     fast = dataclasses.replace(cf.Gains.of(SPEC), lambda1=5000.0**2, lambda2=10000.0)
     reps = {}
-    for k, name in enumerate(("iq_ref", "aligned")):
+    for k, name in enumerate(ESO_INPUTS):
         rcsmc = check.velocity_loops(SPEC, dataclasses.replace(fast, eso_input=k))[2]
         assert rcsmc.notes[0] == f"ESO input: {name} (dsp.eso_input)"
-        other = "aligned" if k == 0 else "iq_ref"
-        assert any(n.startswith(f"with eso_input = {other} instead: max |z| = ") for n in rcsmc.notes)
+        for other in ESO_INPUTS:
+            said = any(n.startswith(f"with eso_input = {other} instead: max |z| = ") for n in rcsmc.notes)
+            assert said == (other != name), (name, other)
         reps[name] = rcsmc
     assert reps["iq_ref"].phase_margin_deg < 5 and reps["iq_ref"].gain_margin < 1.1
     assert reps["aligned"].phase_margin_deg > 25 and reps["aligned"].gain_margin > 1.5
-    assert 0.5 < reps["aligned"].j_min < 0.7 < 0.95 < reps["iq_ref"].j_min < 1.0
+    assert reps["measured"].phase_margin_deg > 60 and reps["measured"].gain_margin > 4
+    assert 0.45 < reps["measured"].j_min < 0.55 < reps["aligned"].j_min < 0.7 < 0.95 < reps["iq_ref"].j_min < 1.0
+    # against an ideal current loop the measured current is the v applied over the last period
+    # (one more state, v_prev): one period behind the aligned input with lag 1, y = v
+    ts_v = 1.0 / SPEC["rates"]["velocity_loop_hz"]
+    ideal = check._lifted(SPEC, fast, True)
+    meas = check._velocity_open(ideal, fast.g, ts_v, fast.c0, 0.0, (fast.lambda1, fast.lambda2, 2, 0.5))
+    lag1 = check._velocity_open(ideal, fast.g, ts_v, fast.c0, 0.0, (fast.lambda1, fast.lambda2, 1, 1.0))
+    assert meas[0].shape[0] == lag1[0].shape[0] + 1 and meas[1][-1, 0] == 1.0
+    assert np.max(np.abs(np.linalg.eigvals(check._close(*meas)))) < 1.0
     gn = cf.Gains.of(SPEC)
     ts = 1.0 / SPEC["rates"]["velocity_loop_hz"]
     for rep, (_, kp, ki, eso, _) in zip(check.velocity_loops(SPEC, gn), check.velocity_terms(gn, ts)):

@@ -185,10 +185,15 @@ def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndar
     (before the one-period delay).  States [plant..., w_meas, (s1), (z1, z2, y)]; w_meas is
     the encoder difference over the last period; u = (kp e + s1 + ki Ts e - z2) / g with
     e = -w_meas (reference 0).  ``eso`` = (lambda1, lambda2, eso_input, a): the ESO driven
-    with u (eso_input 0) or with y, u one period late through the first-order lag a (1)."""
+    with u (eso_input 0), with y, u one period late through the first-order lag a (1), or
+    with the measured current (2): the plant's iq at the velocity instant -- the lifted
+    current loop's first state, sampled with the encoder angle that closes w_meas's period --
+    or, against an ideal current loop (states [w] only), the v applied over the last period
+    (one more state, v_prev)."""
     a4, b4, cd, dd = lifted
     nz = a4.shape[0]
-    n = nz + 1 + (1 if ki else 0) + (3 if eso else 0)
+    prev = bool(eso) and eso[2] == 2 and nz == 1  # the ideal loop's measured current: v_prev
+    n = nz + 1 + (1 if ki else 0) + (3 if eso else 0) + (1 if prev else 0)
     a, bm, c = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
     a[:nz, :nz], bm[:nz] = a4, b4
     iw = nz
@@ -203,14 +208,20 @@ def _velocity_open(lifted, g, ts, kp, ki, eso=None) -> tuple[np.ndarray, np.ndar
         c[0, k] += 1.0 / g
         k += 1
     if eso:
-        l1, l2, aligned, lag = eso
+        l1, l2, which, lag = eso
         iz1, iz2, iy = k, k + 1, k + 2
         c[0, iz2] -= 1.0 / g
         u = c[0, :].copy()
         # the aligned input: y[k+1] = y[k] + a (u[k] - y[k])
         a[iy, :] += lag * u
         a[iy, iy] += 1.0 - lag
-        x = np.eye(n)[iy] if aligned else u
+        if which == 2 and prev:
+            bm[k + 3] = 1.0  # v_prev[k+1] = v[k]
+            x = np.eye(n)[k + 3]
+        elif which == 2:
+            x = np.eye(n)[0]  # iq, the current loop's first state
+        else:
+            x = np.eye(n)[iy] if which == 1 else u
         # eq. (15), forward Euler, with this step's output u or with y (docs/algorithms.md)
         a[iz1, :] += ts * (-l2 * e + g * x)
         a[iz1, iz1] += 1.0 - ts * l2
@@ -335,7 +346,7 @@ def velocity_loops(spec: Spec, gn: Gains, only: str | None = None) -> list[LoopR
     """PI, CSMC (linear part) and RCSMC (linearised, with the ESO) in the sampled cascade
     (``only``: the loop of that controller alone), each with its gain tolerance
     (:func:`j_tolerance`) and whether it holds at twice the spec's J (``j2_stable``); the RCSMC
-    also with the ESO input the spec does not choose, for comparison."""
+    also with each ESO input the spec does not choose, for comparison."""
     r = spec["rates"]
     ts = 1.0 / r["velocity_loop_hz"]
     cur = current_loop(spec, gn)
@@ -358,8 +369,9 @@ def velocity_loops(spec: Spec, gn: Gains, only: str | None = None) -> list[LoopR
         rep.notes.append(_tolerance_note(rep.j_min))
         if eso:
             rep.notes.insert(0, f"ESO input: {ESO_INPUTS[eso[2]]} (dsp.eso_input)")
-            if only is None:
-                k = 1 - eso[2]
+            for k in range(len(ESO_INPUTS)) if only is None else ():
+                if k == eso[2]:
+                    continue
                 alt_term = (name, kp, ki, eso_loop(gn, ts, k), note)
                 p2, gm2, pm2, wc2 = _ss_margins(*_velocity_open(lifted, gn.g, ts, kp, ki, alt_term[3]), ts)
                 alt_rep = LoopReport(name, 1 / ts, p2, gm2, pm2, crossover_rad_s=wc2)

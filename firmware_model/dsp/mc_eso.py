@@ -39,7 +39,16 @@ import numpy as np
 
 from firmware_model.spec.params import Params
 
-from ..mc_fix import FixFmt, mc_fix_add, mc_fix_resize, mc_fix_add_fmt, mc_fix_mult, mc_fix_mult_fmt, mc_fix_sub, mc_fix_sub_fmt
+from ..mc_fix import (
+    FixFmt,
+    mc_fix_add,
+    mc_fix_add_fmt,
+    mc_fix_mult,
+    mc_fix_mult_fmt,
+    mc_fix_resize,
+    mc_fix_sub,
+    mc_fix_sub_fmt,
+)
 from ._common import FLOOR, HALF_UP, SAT, WRAP, DspBlock, coef, sig, state_field, zeros
 
 

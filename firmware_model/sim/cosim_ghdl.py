@@ -14,6 +14,8 @@ from __future__ import annotations
 import json
 import time
 
+from firmware_model.build import accept
+from firmware_model.dsp._common import dsp_coef_names
 from firmware_model.sim.scenario import Scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.sim.trajectory import CuboidScenario
@@ -29,6 +31,12 @@ COCOTB_MODULE = "firmware_model.sim.cosim_loop"
 TOPLEVEL = "mc_current_loop"
 #: the DSP of a cosim run: the bit-true model or the firmware C
 DSPS = ("model", "c")
+
+
+def runtime_codes(params: Params) -> dict[str, int]:
+    """The DSP coefficient codes of ``params`` that differ from those of its spec."""
+    base = accept(params.spec)
+    return {n: params.coefs[n].code for n in dsp_coef_names(params) if params.coefs[n].code != base.coefs[n].code}
 
 
 def run_cosim(
@@ -56,6 +64,9 @@ def run_cosim(
         job = {
             "spec": str(spec.path),
             "dsp": dsp,
+            # the runtime DSP codes of ``params`` where they differ from the spec's (a retuned
+            # set, as sil's firmware takes them by a parameter write)
+            "retune": runtime_codes(params),
             "runs": [{"scenario": runs[k][0].path, "controller": runs[k][1], "out": str(outs[k])} for k in mine],
         }
         path = work / f"job{s}.json"

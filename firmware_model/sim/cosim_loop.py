@@ -2,8 +2,8 @@
 the closed loop of firmware_model.sim.modes.firmware_loop with the DUT
 ``mc_current_loop`` as the FPGA, one period per handshake.
 
-The job file (``HILKIT_COSIM_JOB``) names the spec, the DSP implementation
-and the runs; each run starts from reset and saves its trace to its ``out``.
+The job file (``HILKIT_COSIM_JOB``) names the spec, the runtime DSP codes that differ
+from the spec's (``retune``), the DSP implementation and the runs; each run starts from reset and saves its trace to its ``out``.
 :func:`cosim_arm`: the manipulator's loop (sim.arm_loop) with every FPGA of the
 system, the toplevel cosim_ghdl's generated wrapper.
 """
@@ -19,6 +19,7 @@ import cocotb
 import numpy as np
 
 from firmware_model.build import accept, load_spec
+from firmware_model.dsp._common import retuned
 from firmware_model.fpga.mc_current_loop import mc_current_loop
 from firmware_model.sim import scenario as scenario_mod
 from firmware_model.sim.modes import firmware_loop, make_dsp
@@ -29,7 +30,7 @@ from firmware_model.verify.mc_current_loop_io import Instance, read_state, reset
 async def cosim(dut):
     job = json.loads(Path(os.environ["HILKIT_COSIM_JOB"]).read_text())
     spec = load_spec(job["spec"])
-    params = accept(spec)
+    params = retuned(accept(spec), job.get("retune", {}))  # the run's runtime DSP codes
     for run in job["runs"]:
         t0 = time.perf_counter()
         await reset(dut)  # (starts the clock once)
