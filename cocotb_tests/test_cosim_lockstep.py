@@ -45,3 +45,20 @@ def test_cosim_with_the_firmware_c_as_dsp():
     b = modes.run(sp, sc, "csmc", mode="cosim", dsp="c")
     assert b.meta["dsp"] == "c"
     assert first_divergence(a, b) is None, first_divergence(a, b)
+
+
+@pytest.mark.gcc
+def test_cosim_with_the_measured_eso_input():
+    """dsp.eso_input = measured (a retuned runtime code the cosim job carries): the DSP's ESO
+    reads the VHDL top's i_q port, and the loop equals the model's, DSP as model and as C."""
+    from firmware_model.build import accept
+    from firmware_model.dsp._common import retuned
+
+    sp = spec_mod.load()
+    sc = scenario.load("load")
+    p = retuned(accept(sp), {"eso_input": 2})
+    a = modes.run(sp, sc, "rcsmc", mode="fixed", params=p)
+    for dsp in ("model", "c"):
+        b = modes.run(sp, sc, "rcsmc", mode="cosim", params=p, dsp=dsp)
+        assert first_divergence(a, b) is None, (dsp, first_divergence(a, b))
+    assert first_divergence(a, modes.run(sp, sc, "rcsmc", mode="fixed")) is not None  # the input acts

@@ -172,9 +172,11 @@ def test_the_command_writes_every_mode_side_by_side(tmp_path):
     assert len(table["vs_float"]["fixed"]["rcsmc"]["theta_max_diff_deg"]) == 6
 
 
-def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario, monkeypatch):
-    """Axis 3 with the aligned ESO input (its blocks take another branch): the kernel traces two
-    programs, and still equals the numpy reference every period."""
+@pytest.mark.parametrize("eso_input", [1, pytest.param(2, marks=pytest.mark.gcc)])
+def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario, monkeypatch, eso_input):
+    """Axis 3 with the aligned or the measured ESO input (its blocks take another branch): the
+    kernel traces two programs, and still equals the numpy reference every period; measured,
+    also the six-axis firmware C (axis 3 reads its FPGA's i_q)."""
     from firmware_model.dsp._common import retuned
     from firmware_model.sim import compiled_arm
 
@@ -182,13 +184,16 @@ def test_axes_whose_blocks_branch_otherwise_get_a_program_each(system, scenario,
 
     def aligned(mode, sb):
         p = list(sb.axes)
-        p[2] = retuned(p[2], {"eso_input": 1})
+        p[2] = retuned(p[2], {"eso_input": eso_input})
         return orig(mode, dataclasses.replace(sb, axes=tuple(p)))
 
     monkeypatch.setattr(arm_loop, "arm_dsp", aligned)
     a = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1, engine="compiled")
     b = arm_loop.run_arm(system, scenario, "rcsmc", "fixed", 0.005, record_div=1, engine="numpy")
     assert first_difference(a, b) is None
+    if eso_input == 2:
+        sil = arm_loop.run_arm(system, scenario, "rcsmc", "sil", 0.005, record_div=1)
+        assert first_difference(a, sil) is None
     loops = [lp for lp in compiled_arm._LOOPS.values() if lp.kernel.prog_of.max() == 1]
     assert loops and loops[0].kernel.prog_of.tolist() == [0, 0, 1, 0, 0, 0]
     assert "elif PROG[SET[b]] == 1:" in loops[0].kernel.source

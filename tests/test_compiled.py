@@ -269,8 +269,8 @@ def test_a_compiled_block_refuses_to_run_under_a_range_monitor():
     c = compile_block(m)
     with mc_fix.RangeMonitor({"eso_z1": m.z1_fmt}) as mon:
         with pytest.raises(RuntimeError, match="range monitor"):
-            c.step(c.reset(2), np.zeros(2, np.int64), np.zeros(2, np.int64))
-        m.step(m.reset(2), np.array([5, -5]), np.array([100, -100]))
+            c.step(c.reset(2), np.zeros(2, np.int64), np.zeros(2, np.int64), np.zeros(2, np.int64))
+        m.step(m.reset(2), np.array([5, -5]), np.array([100, -100]), np.array([3, -3]))
     assert "eso_z1" in mon.stats
 
 

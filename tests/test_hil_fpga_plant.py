@@ -8,28 +8,37 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from firmware_model.build import accept, build_hash32
+from firmware_model.dsp._common import retuned
 from firmware_model.sim import modes, scenario
 from firmware_model.sim.firmware import CONTROLLERS, MODES
 from firmware_model.spec import schema as spec_mod
+from firmware_model.spec.schema import ESO_INPUTS
 from hil.emulator import EmulatedBoard
 
 SPEC = spec_mod.load()
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("controller", ["rcsmc", "pi"])
-def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
+@pytest.mark.parametrize(("controller", "eso_input"), [("rcsmc", "iq_ref"), ("pi", "iq_ref"), ("rcsmc", "measured")])
+def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller, eso_input):
+    """A velocity step on the board equals the fixed loop code for code, also with the ESO fed
+    the FPGA's i_q (eso_input measured, written to the board as a runtime parameter): the board
+    hands the firmware the FPGA's i_q register beside its speed and position."""
+    params = retuned(accept(SPEC), {"eso_input": ESO_INPUTS.index(eso_input)})
     p = tmp_path / "step0.toml"
     p.write_text(
         '[scenario]\nname = "step0"\nduration_s = 0.01\n\n[reference]\nkind = "velocity"\n'
         'interp = "step"\npoints = [[0.0, 800.0]]\n\n[load]\npoints = [[0.0, 0.0]]\n'
     )
-    tr = modes.run(SPEC, scenario.load(p), controller, mode="fixed")
+    tr = modes.run(SPEC, scenario.load(p), controller, mode="fixed", params=params)
     board = EmulatedBoard(plant="fpga")
+    codes = np.array([c.code for c in params.coefs.values()], np.int64)
+    assert board.lib.mc_fw_emu_param_write(board.h, build_hash32(params), 0, len(codes), codes.ctypes.data) == 0
     target = int(tr["dsp.omega_ref"][0])
     assert board.lib.mc_fw_emu_motion_start(board.h, MODES["velocity"], CONTROLLERS[controller], target) == 0
     n_vel = len(tr.t) // 2
-    got = {"dsp.iq_ref": [], "fpga.omega": [], "fpga.position": [], "fpga.cmp_a": []}
+    got = {"dsp.iq_ref": [], "fpga.omega": [], "fpga.position": [], "fpga.cmp_a": [], "fpga.i_q": []}
     for _ in range(n_vel):
         board.run(1)
         got["dsp.iq_ref"].append(board.iq_ref_code)
@@ -37,6 +46,7 @@ def test_board_with_fpga_plant_is_the_firmware_loop(tmp_path, controller):
         got["fpga.omega"].append(w)
         got["fpga.position"].append(th)
         got["fpga.cmp_a"].append(int(board.plant.out["cmp_a"][0]))
+        got["fpga.i_q"].append(board.plant.i_q())
     for name, v in got.items():
         # after board.run(1) of velocity step k: the DSP's output of period 2k and the FPGA's
         # registers of its last run, period 2k + 1 (the current loop runs every PWM period)

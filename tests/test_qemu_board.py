@@ -28,6 +28,7 @@ import pytest
 
 from firmware_model.cli.hilkit import main
 from firmware_model.sim.trace import Trace
+from firmware_model.spec.schema import default_spec_path
 from hil import flash, image, protocol, qemu_m3
 from hil.emulator import BoardThread, EmulatedBoard, PtyLink
 from hil.host import Board, BoardError, BoardTimeout
@@ -54,10 +55,11 @@ def test_missing_toolchain_names_setup_sh(monkeypatch):
         qemu_m3.build()
 
 
-def _bench(d: Path, link: str, name: str, scenario: str) -> Path:
+def _bench(d: Path, link: str, name: str, scenario: str, spec: Path | None = None) -> Path:
     f = d / f"{name}.toml"
+    spec_line = f'spec = "{spec}"\n' if spec else ""
     f.write_text(
-        f'[bench]\nname = "{name}"\nout = "{d / ("out-" + name)}"\n\n[board]\nlink = "{link}"\ntimeout_s = 0.3\n\n'
+        f'[bench]\nname = "{name}"\nout = "{d / ("out-" + name)}"\n{spec_line}\n[board]\nlink = "{link}"\ntimeout_s = 0.3\n\n'
         f"[scenario]\n{scenario}\nduration_s = 0.03\n\n"
         '[capture]\npre = 100\nchannels = ["sat"]\n\n[limits]\nreadout_complete = true\n'
     )
@@ -68,18 +70,25 @@ CODES = ("omega_code", "omega_ref_code", "iq_ref_code", "sat_code")
 SCENARIOS = {
     "velocity-rcsmc": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
     "position-csmc": 'mode = "position"\ntarget = 0.25\ncontroller = "csmc"',
+    # the ESO fed the plant's measured i_q (the spec's runtime choice, written by the bench)
+    "velocity-rcsmc-measured": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
 }
 
 
 @pytest.mark.gcc
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
-    text = SCENARIOS[scenario]
+    text, spec = SCENARIOS[scenario], None
+    if scenario.endswith("-measured"):
+        spec = tmp_path / "measured.toml"
+        paper = default_spec_path().read_text()
+        assert paper.count('eso_input = "iq_ref"') == 1
+        spec.write_text(paper.replace('eso_input = "iq_ref"', 'eso_input = "measured"'))
     link, path = PtyLink.open_pty()
     with BoardThread(EmulatedBoard(), [link]):
-        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc", text)), "--quiet"]) == 0
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc", text, spec)), "--quiet"]) == 0
     with qemu_m3.QemuBoard(built[0], tmp_path / "flash.bin") as q:
-        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{q.url}", "qemu", text)), "--quiet"]) == 0
+        assert main(["board", "run", str(_bench(tmp_path, f"rs485:{q.url}", "qemu", text, spec)), "--quiet"]) == 0
     g, m = Trace.load(tmp_path / "out-gcc" / "board.npz"), Trace.load(tmp_path / "out-qemu" / "board.npz")
     assert g["omega_code"].shape == (400,)
     codes = sorted(k for k in g.units if k.endswith("_code"))
@@ -88,6 +97,11 @@ def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
         assert np.array_equal(g[k], m[k]), k
     assert np.count_nonzero(np.diff(m["omega_code"])) > 250  # a real step response, not a flat line
     assert g.meta["crc32"] == m.meta["crc32"]  # the board's own CRC-32 of the ring
+    if spec is not None:  # the measured input acts: the same step with the spec's default input differs
+        link, path = PtyLink.open_pty()
+        with BoardThread(EmulatedBoard(), [link]):
+            assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc0", text)), "--quiet"]) == 0
+        assert not np.array_equal(Trace.load(tmp_path / "out-gcc0" / "board.npz")["iq_ref_code"], g["iq_ref_code"])
 
 
 def test_identify_params_log_reset(tmp_path, built):
@@ -380,8 +394,9 @@ def test_capture_and_flash_through_the_fault_proxy(tmp_path, built):
 @pytest.mark.gcc
 def test_c_plant_is_the_python_plant_step_for_step():
     """dsp_c/bsp/mc_plant_ideal.c (host gcc here; the QEMU tests run it as M3 soft-float) ==
-    hil.emulator.IdealCurrentPlant: the state doubles and the codes after every step of a
-    random current sequence that also drives the speed code into saturation."""
+    hil.emulator.IdealCurrentPlant: the state doubles and the codes (position, omega and the
+    measured i_q, into saturation too) after every step of a random current sequence that also
+    drives the speed code into saturation, and across a power cut."""
     import ctypes
 
     from firmware_model.build import load_params
@@ -401,21 +416,25 @@ def test_c_plant_is_the_python_plant_step_for_step():
     )
 
     class State(ctypes.Structure):
-        _fields_ = [("w", ctypes.c_double), ("theta", ctypes.c_double)]
+        _fields_ = [("w", ctypes.c_double), ("theta", ctypes.c_double), ("iq", ctypes.c_int64)]
 
     c, py = State(), IdealCurrentPlant(params)
     lib.mc_plant_ideal_init(ctypes.byref(c))
     lib.mc_plant_ideal_step.argtypes = [ctypes.POINTER(State), ctypes.c_int64]
-    th, w = ctypes.c_int64(), ctypes.c_int64()
+    th, w, i_q = ctypes.c_int64(), ctypes.c_int64(), ctypes.c_int64()
     rng = np.random.default_rng(19)
     lim = 2 ** (params.signals["iq_ref"].fmt.i + params.signals["iq_ref"].fmt.f) - 1
     iq = np.concatenate([rng.integers(-lim, lim, 3000), np.full(3000, lim), rng.integers(-lim // 50, lim // 50, 3000)])
-    saturated = 0
-    for code in iq.tolist():
-        lib.mc_plant_ideal_codes(ctypes.byref(c), ctypes.byref(th), ctypes.byref(w))
-        assert (th.value, w.value) == py.codes()
-        assert (c.w, c.theta) == (py.w, py.theta)
+    saturated, i_q_lim, i_q_seen = 0, params.signals["i_dq"].fmt.max_code, set()
+    for k, code in enumerate(iq.tolist()):
+        if k == 4500:
+            lib.mc_plant_ideal_power_cut(ctypes.byref(c))
+            py.power_cut()
+        lib.mc_plant_ideal_codes(ctypes.byref(c), ctypes.byref(th), ctypes.byref(w), ctypes.byref(i_q))
+        assert (th.value, w.value, i_q.value) == (*py.codes(), py.i_q())
+        assert (c.w, c.theta, c.iq) == (py.w, py.theta, py.iq)
         saturated += abs(w.value) == py._w_lim
+        i_q_seen.add(i_q.value)
         lib.mc_plant_ideal_step(ctypes.byref(c), code)
         py.step(code)
-    assert saturated > 100
+    assert saturated > 100 and i_q_lim in i_q_seen and 0 in i_q_seen and len(i_q_seen) > 5000

@@ -43,7 +43,7 @@ static int64_t mc_plant_round(double x, int64_t lim)
 
 void mc_plant_ideal_codes(const mc_plant_ideal_t *p, int64_t *theta, int64_t *omega, int64_t *i_q)
 {
-    *i_q = mc_fix_resize(p->iq, MC_FMT_IQ_REF, MC_FMT_I_DQ, MC_HALF_UP, MC_SAT);
+    *i_q = mc_fix_resize(p->iq, MC_FMT_IQ_REF, MC_FMT_I_DQ, MC_FIX_RND_HALF_UP, MC_FIX_OVF_SAT);
     *theta = mc_plant_round(p->theta * MC_PLANT_THETA_SCALE, MC_PLANT_THETA_LIM);
     *omega = mc_plant_round(p->w * MC_PLANT_W_SCALE, MC_PLANT_W_LIM);
 }

@@ -117,14 +117,15 @@ class FixedVelocity:
         w_ref, _ = self.pos.step(self.st_pos, tr, th)
         return float(to_real(w_ref, self.w_fmt)[0]) * self.w_base
 
-    def step(self, w_ref: float, omega: float) -> float:
+    def step(self, w_ref: float, omega: float, i_q: float = 0.0) -> float:
+        """``i_q``: the measured current (A; ``i_dq`` codes), the ESO's input when measured."""
         wr = to_code([w_ref / self.w_base], self.w_fmt)
         w = to_code([omega / self.w_base], self.w_fmt)
         self._e = float(to_real(wr - w, self.w_fmt)[0]) * self.w_base
         if self.eso:
             assert self.st_eso is not None  # reset() gives an ESO its state
             iq, _ = self.ctl.step(self.st, wr, w, self.st_eso.z2)
-            self.eso.step(self.st_eso, w, iq)
+            self.eso.step(self.st_eso, w, iq, to_code([i_q / self.i_base], self.eso.i_fmt))
         else:
             iq, _ = self.ctl.step(self.st, wr, w)
         return float(to_real(iq, self.iq_fmt)[0]) * self.i_base
@@ -163,8 +164,8 @@ class FloatVelocity:
     def position_step(self, theta_ref: float, theta: float) -> float:
         return float(cf.position_step(self.prm_pos, self.st_pos, theta_ref, theta))
 
-    def step(self, w_ref: float, omega: float) -> float:
-        return float(self.ctl.step(w_ref, omega)[0])
+    def step(self, w_ref: float, omega: float, i_q: float = 0.0) -> float:
+        return float(self.ctl.step(w_ref, omega, i_q)[0])
 
     def state(self) -> dict[str, float]:
         s = self.ctl.state()
@@ -241,6 +242,7 @@ def run_outer(spec: Spec, scenario: Scenario, controller, current: str = "ideal"
     iq_next = 0.0
     enc_prev = w_meas = 0.0
     for k in range(n):
+        i_meas = x[X_IQ]  # the current sampled at t_k, before the new reference acts
         x[X_IQREF] = iq_next  # last step's output takes effect now
         if current == "ideal":
             x[X_IQ] = iq_next
@@ -256,7 +258,7 @@ def run_outer(spec: Spec, scenario: Scenario, controller, current: str = "ideal"
                 w_next = controller.position_step(float(ref[k]), enc)
         else:
             w_active = float(ref[k])
-        iq_next = controller.step(w_active, w_meas)
+        iq_next = controller.step(w_active, w_meas, i_meas)
         st = controller.state()
         for name, v in (
             ("w_ref", w_active / RPM),
