@@ -228,3 +228,28 @@ def test_the_measured_eso_input_runs_identically_in_fixed_and_sil_on_both_engine
     base = modes.run(SPEC, sc, "rcsmc", mode="fixed")
     assert not np.array_equal(base["dsp.eso.z1"], runs[0]["dsp.eso.z1"])
     assert np.array_equal(base["fpga.i_q"][:1], runs[0]["fpga.i_q"][:1]) and np.ptp(runs[0]["fpga.i_q"]) > 1000
+
+
+def test_fixed_tracks_the_float_reference_with_the_measured_eso_input(tmp_path):
+    """The float reference's measured input is the fixed loop's: the current loop's Park output
+    of the samples the velocity step starts with.  With a fast observer (w0 = 5000 rad/s, where
+    the input decides stability) the fixed drive follows the float drive on the load test within
+    the default input's tolerances (measured: 2.7 rpm), where the float drive with the aligned
+    input is tens of rpm away."""
+    text = spec_mod.default_spec_path().read_text()
+    for a, b in {
+        "lambda1 = 40000.0  ": "lambda1 = 25000000.0  ",
+        "lambda2 = 400.0  ": "lambda2 = 10000.0  ",
+        'eso_input = "iq_ref"': 'eso_input = "measured"',
+    }.items():
+        assert text.count(a) == 1, a
+        text = text.replace(a, b)
+    (tmp_path / "measured.toml").write_text(text)
+    (tmp_path / "aligned.toml").write_text(text.replace('eso_input = "measured"', 'eso_input = "aligned"'))
+    sp, al = spec_mod.load(tmp_path / "measured.toml"), spec_mod.load(tmp_path / "aligned.toml")
+    sc = scenario.load("load")
+    fl, fx = (modes.run(sp, sc, "rcsmc", mode=m) for m in ("float", "fixed"))
+    assert np.max(np.abs(fl["omega"] - fx["omega"])) < 10.0
+    assert np.max(np.abs(fl["i_q"] - fx["i_q"])) < 0.5
+    # the check discriminates: fed another input the float drive is tens of rpm away (measured: 41)
+    assert np.max(np.abs(modes.run(al, sc, "rcsmc", mode="float")["omega"] - fl["omega"])) > 20.0
