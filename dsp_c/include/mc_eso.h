@@ -8,12 +8,13 @@
  * from: its Park output of the currents sampled as omega's window closes); state z1 (MC_FMT_ESO_Z1), z2 (MC_FMT_ESO_Z2), u (MC_FMT_ESO_U:
  * iq_ref one period late through the closed current loop's first-order
  * model, u += eso_align (iq_ref - u), in iq_ref's format).  The model is
- * driven with iq_ref itself (coefficient eso_input 0), with u (1,
+ * driven with iq_ref itself (coefficient eso_input 0, and the unused 3), with u (1,
  * "aligned") or with i_q resized HALF_UP, SAT to iq_ref's format (2,
  * "measured"; exact for the paper's formats).  Call after the controller of the same step, which reads z2[k].
  *
  * Scaling and overflow:
- *     eps = z1 - omega is exact.  Each product (eso_l2_ts*eps, eso_g_ts*x,
+ *     eps = z1 - omega is exact; i_q is resized HALF_UP, SAT to iq_ref's
+ *     format.  Each product (eso_l2_ts*eps, eso_g_ts*x,
  *     eso_l1_ts2*eps, eso_align*(iq_ref - u)) is formed exactly and rounded
  *     HALF_UP to the fractional bits of its state (saturating, SAT, at the
  *     product's own integer range); the sums are exact and saturated (SAT)

@@ -7,7 +7,8 @@ held per period (z2 = h Ts / W_BASE):
     u[k+1]  = u[k] + eso_align*(iq_ref[k] - u[k])
 
 x is the input the coefficient eso_input chooses (the spec's dsp.eso_input,
-retunable at run time): iq_ref[k] itself (0, "iq_ref"), u[k] (1,
+retunable at run time): iq_ref[k] itself (0, "iq_ref", and the unused code
+3 of the format), u[k] (1,
 "aligned": iq_ref one period late through the closed current loop's
 first-order model, the current that acts over the period omega[k+1]
 averages), or i_q[k] (2, "measured": the FPGA's Park output of the
@@ -23,7 +24,8 @@ i_q of the period omega came from); state ``z1`` (``eso_z1``), ``z2``
 controller of the same step, which reads z2[k].
 
 Scaling and overflow:
-    eps = z1 - omega is exact.  Each product (eso_l2_ts*eps, eso_g_ts*x,
+    eps = z1 - omega is exact; i_q is resized HALF_UP, SAT to iq_ref's
+    format.  Each product (eso_l2_ts*eps, eso_g_ts*x,
     eso_l1_ts2*eps, eso_align*(iq_ref - u)) is formed exactly and rounded
     HALF_UP to the fractional bits of its state (saturating, SAT, at the
     product's own integer range); the sums are exact and saturated (SAT)
