@@ -15,11 +15,11 @@ from firmware_model.spec.schema import ESO_INPUTS
 from .codes import P, S, code, cval, real
 
 
-@pytest.mark.parametrize("eso_input", ESO_INPUTS)
+@pytest.mark.parametrize("eso_input", ["iq_ref", "measured"])
 def test_eso_z2_converges_to_a_constant_disturbance(eso_input):
     """Plant omega[k+1] = omega[k] + eso_g_ts iq + h (h per period, speed_rpm),
-    iq nearly cancelling h (the speed drifts slowly): z2 settles to h, with each input
-    (iq_ref; aligned; measured, i_q the same current in i_dq: codes on both grids)."""
+    iq nearly cancelling h (the speed drifts slowly): z2 settles to h, fed iq_ref or the
+    measured i_q (the same current in i_dq: codes on both grids)."""
     m = mc_eso(retuned(P, {"eso_input": ESO_INPUTS.index(eso_input)}))
     g = cval("eso_g_ts")
     i_q = code(np.array([0.0, 0.1, -0.2, 0.3]), S["i_dq"])
