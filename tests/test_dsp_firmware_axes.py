@@ -25,7 +25,7 @@ import pytest
 from firmware_model.build import build_hash32
 from firmware_model.build.axes import firmware_headers, load_system_build, render_axes_c, replicated
 from firmware_model.cli.hilkit import main
-from firmware_model.dsp._common import sig
+from firmware_model.dsp._common import retuned, sig
 from firmware_model.sim.firmware import (
     ERR_BAD_ARGUMENT,
     ERR_OK,
@@ -64,7 +64,8 @@ def first_mismatch(k: int, names: list[str], c: np.ndarray, m: np.ndarray) -> st
 
 class Plant:
     """One rigid motor per axis (float): omega' = g_a iq, theta' = omega, with the axis's own g
-    (its joint's design inertia); measurements rounded to codes, a few LSB of noise on omega."""
+    (its joint's design inertia); measurements rounded to codes, a few LSB of noise on omega and
+    on the measured current i_q (the last iq_ref in i_dq)."""
 
     def __init__(self, sb, seed: int):
         p = sb.drive
@@ -75,17 +76,23 @@ class Plant:
         self.rng = np.random.default_rng(seed)
         self.w = np.zeros(len(self.g))  # rad/s
         self.th = np.zeros(len(self.g))  # turns
+        self.i_fmt, self.iq = sig(p, "i_dq"), np.zeros(len(self.g))  # A
 
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w = np.round(self.w / self.w_base * 2.0**self.w_fmt.f) + self.rng.integers(-3, 4, len(self.g))
         th = np.floor(self.th * 2.0**self.th_fmt.f)
         return (
             np.clip(th, self.th_fmt.min_code, self.th_fmt.max_code).astype(np.int64),
             np.clip(w, -self.w_fmt.max_code, self.w_fmt.max_code).astype(np.int64),
+            self.i_q(),
         )
 
+    def i_q(self) -> np.ndarray:
+        i = np.round(self.iq / self.i_base * 2.0**self.i_fmt.f) + self.rng.integers(-3, 4, len(self.g))
+        return np.clip(i, self.i_fmt.min_code, self.i_fmt.max_code).astype(np.int64)
+
     def step(self, iq_ref: np.ndarray) -> None:
-        iq = iq_ref / 2.0**self.iq_fmt.f * self.i_base
+        iq = self.iq = iq_ref / 2.0**self.iq_fmt.f * self.i_base
         self.w = np.clip(self.w + self.g * iq * self.ts, -self.w_base, self.w_base)
         self.th += self.w * self.ts / (2 * math.pi)
 
@@ -123,9 +130,9 @@ def run_lockstep(sb, fw: DspFirmwareAxesC, n: int, seed: int, schedule=None) -> 
             em = np.array([m.set_reference(ref[a], 0)[0] for a, m in enumerate(models)])
             if not np.array_equal(ec, em):
                 return f"period {k}: set_reference C {ec.tolist()} != model {em.tolist()}", seen
-        theta, omega = plant.measure()
-        iq_c = fw.control_step(theta, omega)
-        iq_m = np.array([m.control_step(theta[a], omega[a])[0] for a, m in enumerate(models)])
+        theta, omega, i_q = plant.measure()
+        iq_c = fw.control_step(theta, omega, i_q)
+        iq_m = np.array([m.control_step(theta[a], omega[a], i_q[a])[0] for a, m in enumerate(models)])
         wc = fw.loop_words()
         wm = np.concatenate([m.loop_words() for m in models])
         msg = first_mismatch(k, names, wc, wm)
@@ -168,6 +175,16 @@ def test_six_axes_equal_six_models_every_word_every_period(system):
     assert seen["controllers"] == {(a, c) for a in range(6) for c in CONTROLLERS}
     assert seen["iq_nonzero"].all()
     assert seen["sat"] == {-1, 0, 1}
+
+
+def test_six_axes_with_the_measured_eso_input(six):
+    """Every axis's ESO fed its own FPGA's i_q (eso_input measured in every joint's table, the
+    generated mc_axes.h): the firmware's axis a reads i_q[a], every word equals its model's."""
+    meas = dataclasses.replace(six, axes=tuple(retuned(p, {"eso_input": 2}) for p in six.axes))
+    fw = DspFirmwareAxesC(meas)
+    assert (fw.param_table()[:, list(six.drive.coefs).index("eso_input")] == 2).all()
+    msg, _ = run_lockstep(meas, fw, 600, seed=9, schedule=lambda a, s: "rcsmc")
+    assert msg is None, msg
 
 
 def test_swapped_axis_coefficient_sets_are_caught(six):
