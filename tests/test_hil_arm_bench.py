@@ -135,9 +135,29 @@ def _start_codes(board):
     return [int(x) for x in code_a], [int(x) for x in hold]
 
 
+def _measured_system(d):
+    """The paper's manipulator with every joint's ESO fed its FPGA lane's i_q."""
+    from firmware_model.spec.schema import default_spec_path
+    from firmware_model.spec.system import default_system_path, load_system
+
+    (d / "drive.toml").write_text(
+        default_spec_path().read_text().replace('eso_input = "iq_ref"', 'eso_input = "measured"')
+    )
+    (d / "system.toml").write_text(default_system_path().read_text().replace('"paper_drive.toml"', '"drive.toml"'))
+    return load_system(d / "system.toml")
+
+
 @pytest.mark.gcc
-def test_compiled_board_equals_numpy_board(system):
+@pytest.mark.parametrize("eso_input", ["iq_ref", "measured"])
+def test_compiled_board_equals_numpy_board(system, tmp_path, eso_input):
+    """The compiled board equals the numpy board word for word (and its FPGAs' registers, the
+    measured i_q among them), with the spec's ESO input and with every joint's ESO fed its
+    FPGA lane's i_q."""
     from hil.arm_board import arm_board
+
+    if eso_input == "measured":
+        system = _measured_system(tmp_path)
+        assert system.drive["dsp"]["eso_input"] == "measured"
 
     def drive(engine: str) -> list:
         board, feed = arm_board(system, engine=engine), _Feed()
@@ -156,7 +176,8 @@ def test_compiled_board_equals_numpy_board(system):
                 feed(board, req[0], **req[1])
             board.run(n)
             th, w = board.codes()
-            out.append((board.k, _words(board), np.asarray(th), np.asarray(w), board.plant.theta_rad))
+            i_q = board.plant.i_q()
+            out.append((board.k, _words(board), np.asarray(th), np.asarray(w), i_q, board.plant.theta_rad))
         assert board.plant.releases == 2
         return out
 
