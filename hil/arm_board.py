@@ -115,6 +115,12 @@ class ArmFpgaPlant:
             return fo[:, kp].copy(), fo[:, kw].copy()
         return self.out["position"].copy(), self.out["omega"].copy()
 
+    def i_q(self) -> np.ndarray:
+        """The FPGAs' i_q registers (their Park outputs of the period :meth:`measure` ran)."""
+        if self.st is not None and self._loop is not None:
+            return self.st["FO"][:, self._loop["i_q_port"]].copy()
+        return self.out["i_q"].copy()
+
     def run_firmware(self, board, n: int) -> bool:
         """``n`` velocity periods of ``board``'s firmware with this plant in one compiled loop
         (module doc); False, nothing run, unless the brakes are released and the engine is
@@ -159,6 +165,7 @@ class ArmFpgaPlant:
             "loop": loop,
             "view": view,
             "ports": (ports.index("position"), ports.index("omega")),
+            "i_q_port": ports.index("i_q"),
             "w_fmt": p0.signals["omega"].fmt,
             "ref": np.zeros((pd, nax), np.int64),  # not read: the board's set-points are its own
             "win": {
