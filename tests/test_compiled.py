@@ -86,12 +86,19 @@ def test_fpga_block_compiled_equals_model(name):
     seq = m.sequences(N, seed=3)
     n_seq, steps = next(iter(seq.values())).shape
     assert n_seq * steps >= N
+    assert _sequence_mismatches(m, c, seq) == 0
+
+
+def _sequence_mismatches(m, c, seq: dict) -> int:
+    """Outputs and state words that differ between the model ``m`` and its compiled ``c`` stepped
+    through the input sequences ``seq`` ({port: (sequences, steps)})."""
+    n_seq, steps = next(iter(seq.values())).shape
     sa, sb = m.reset(n_seq), c.reset(n_seq)
     bad = 0
     for t in range(steps):
         args = [seq[p][:, t] for p, _ in m.INPUTS]
         bad += _diff(m.step(sa, *args), c.step(sb, *args)) + _same_state(m, c, sa, sb)
-    assert bad == 0
+    return bad
 
 
 def test_a_wide_format_shifts_by_64_or_more_as_numpy_does(tmp_path):
@@ -109,14 +116,7 @@ def test_a_wide_format_shifts_by_64_or_more_as_numpy_does(tmp_path):
     m = FPGA["mc_current_pi"](derive(load(spec)))
     c = compile_block(m)
     assert any(">> 63" in ln for ln in c.kernel.source.splitlines())  # the clamped shift is in it
-    seq = m.sequences(20000, seed=3)
-    n_seq, steps = next(iter(seq.values())).shape
-    sa, sb = m.reset(n_seq), c.reset(n_seq)
-    bad = 0
-    for t in range(steps):
-        args = [seq[p][:, t] for p, _ in m.INPUTS]
-        bad += _diff(m.step(sa, *args), c.step(sb, *args)) + _same_state(m, c, sa, sb)
-    assert bad == 0
+    assert _sequence_mismatches(m, c, m.sequences(20000, seed=3)) == 0
 
 
 def test_a_changed_rounding_in_one_compiled_primitive_is_caught(monkeypatch):

@@ -288,46 +288,31 @@ def test_arm_bench_whole_cuboid(system, tmp_path, kind):
 
 
 @pytest.mark.parametrize(
-    "edits, key",
+    "example, edits, key",
     [
-        ({"fraction = 0.02": "fraction = nan"}, "arm.fraction"),
-        ({"fraction = 0.02": "fraction = 1.5"}, "arm.fraction"),
-        ({"fraction = 0.02": ""}, "arm.fraction"),  # a step needs it
-        ({"duration_s = 0.01": "duration_s = -1"}, "arm.duration_s"),
-        ({"settle_s = 0.005": "settle_s = inf"}, "arm.settle_s"),
-        ({"fraction = 0.02": "fraction = 0.02\nspeed = 3"}, "arm.speed"),
-        ({'motion = "step"': 'motion = "circle"'}, "arm.motion"),
-        ({"fraction = 0.02": "fraction = 0.02\npath_s = 1.0"}, "arm.path_s"),  # a cuboid's key
-        ({"theta_err_max_deg = 5.0": "theta_err_max_deg = -1"}, "limits.theta_err_max_deg"),
-        ({'controller = "rcsmc"': 'controller = "lqr"'}, "arm.controller"),
-        ({"[capture]": '[image]\nfile = "/nonexistent/fw.hkimg"\n\n[capture]'}, "image.file"),
+        (EXAMPLE, {"fraction = 0.02": "fraction = nan"}, "arm.fraction"),
+        (EXAMPLE, {"fraction = 0.02": "fraction = 1.5"}, "arm.fraction"),
+        (EXAMPLE, {"fraction = 0.02": ""}, "arm.fraction"),  # a step needs it
+        (EXAMPLE, {"duration_s = 0.01": "duration_s = -1"}, "arm.duration_s"),
+        (EXAMPLE, {"settle_s = 0.005": "settle_s = inf"}, "arm.settle_s"),
+        (EXAMPLE, {"fraction = 0.02": "fraction = 0.02\nspeed = 3"}, "arm.speed"),
+        (EXAMPLE, {'motion = "step"': 'motion = "circle"'}, "arm.motion"),
+        (EXAMPLE, {"fraction = 0.02": "fraction = 0.02\npath_s = 1.0"}, "arm.path_s"),  # a cuboid's key
+        (EXAMPLE, {"theta_err_max_deg = 5.0": "theta_err_max_deg = -1"}, "limits.theta_err_max_deg"),
+        (EXAMPLE, {'controller = "rcsmc"': 'controller = "lqr"'}, "arm.controller"),
+        (EXAMPLE, {"[capture]": '[image]\nfile = "/nonexistent/fw.hkimg"\n\n[capture]'}, "image.file"),
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = 0"}, "arm.setpoint_ms"),
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = nan"}, "arm.setpoint_ms"),
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = -1"}, "arm.path_s"),
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = 20.0"}, "arm.path_s"),  # longer than the path
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = 5.0\nfraction = 0.5"}, "arm.fraction"),  # a step's key
+        (CUBOID, {"setpoint_ms = 5.0": "setpoint_ms = 5.0\nduration_s = 0.1"}, "arm.duration_s"),
+        (CUBOID, {"wait_s = 300.0": "wait_s = 1e9"}, "capture.wait_s"),
+        (CUBOID, {"[capture]": "[flash]\ndsp = 3\n\n[capture]"}, "flash.dsp"),
     ],
 )
-def test_bad_arm_bench_refused(tmp_path, capsys, edits, key):
-    f = _bench_file(tmp_path, "rs485:/nonexistent/port", edits)
-    with pytest.raises(BenchError) as e:
-        load_arm_bench(f)
-    assert e.value.key == key
-    assert main(["board", "run", str(f)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith(f"hilkit: bench error: {f}: {key}:"), err
-
-
-@pytest.mark.parametrize(
-    "edits, key",
-    [
-        ({"setpoint_ms = 5.0": "setpoint_ms = 0"}, "arm.setpoint_ms"),
-        ({"setpoint_ms = 5.0": "setpoint_ms = nan"}, "arm.setpoint_ms"),
-        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = -1"}, "arm.path_s"),
-        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\npath_s = 20.0"}, "arm.path_s"),  # longer than the path
-        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\nfraction = 0.5"}, "arm.fraction"),  # a step's key
-        ({"setpoint_ms = 5.0": "setpoint_ms = 5.0\nduration_s = 0.1"}, "arm.duration_s"),
-        ({"wait_s = 300.0": "wait_s = 1e9"}, "capture.wait_s"),
-        ({"[capture]": "[flash]\ndsp = 3\n\n[capture]"}, "flash.dsp"),
-    ],
-)
-def test_bad_cuboid_bench_refused(tmp_path, capsys, edits, key):
-    f = _bench_file(tmp_path, "rs485:/nonexistent/port", edits, example=CUBOID)
+def test_bad_arm_bench_refused(tmp_path, capsys, example, edits, key):
+    f = _bench_file(tmp_path, "rs485:/nonexistent/port", edits, example=example)
     with pytest.raises(BenchError) as e:
         load_arm_bench(f)
     assert e.value.key == key
