@@ -4,7 +4,10 @@ Every VHDL check does the same three things, so they live here:
 
 * :func:`build` analyses ``fpga_vhdl/compile_order.txt`` plus the bench's own
   sources with ``cocotb_tools.runner`` into one build directory per bench and
-  GHDL backend (``build/sim/<toplevel>-<backend>``, ignored by git);
+  GHDL backend (``build/sim/<toplevel>-<backend>``, ignored by git), once: a
+  build whose sources (by content), options and GHDL binary are those of the
+  directory's last build is skipped (a rebuild is 2-8 s of CPU, and a test
+  session builds the same bench for several tests);
 * :func:`run` runs one cocotb simulation of a built bench in its own test
   directory, with optional waveforms;
 * :func:`run_many` runs several simulations at once (one per core), which is
@@ -31,6 +34,7 @@ with the install hint.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -214,6 +218,29 @@ class RunResult:
         return "\n".join(text[-lines:])
 
 
+#: what a build directory was last built from (:func:`build` skips a build that matches)
+STAMP = "build.stamp"
+#: analysis/elaboration options of every build
+BUILD_ARGS = ["--std=08"]
+
+
+def _build_key(toplevel: str, binary: str, sources: list[Path]) -> str:
+    """The build's inputs: the toplevel, the options, the GHDL binary (path, size, mtime)
+    and every source's path and content hash."""
+    exe = Path(shutil.which(binary) or binary)
+    st = exe.stat() if exe.exists() else None
+    lines = [toplevel, " ".join(BUILD_ARGS), f"{exe} {st.st_size if st else '?'} {st.st_mtime_ns if st else '?'}"]
+    lines += [f"{Path(s).resolve()} {hashlib.sha1(Path(s).read_bytes()).hexdigest()}" for s in sources]
+    return "\n".join(lines) + "\n"
+
+
+def _built(build_dir: Path, toplevel: str, backend: str) -> bool:
+    """The elaborated bench is there: the executable (llvm, gcc) or the library (mcode)."""
+    if backend in ("llvm", "gcc"):
+        return (build_dir / toplevel).is_file()
+    return any(build_dir.glob("*.cf"))
+
+
 def build(
     toplevel: str,
     bench_sources: list[Path],
@@ -222,19 +249,26 @@ def build(
     generated: dict[str, Path] | None = None,
 ) -> Build:
     """Analyse and elaborate ``toplevel`` (VHDL-2008) into its build directory (``generated``:
-    sources of the compile order replaced, :func:`compile_order`)."""
+    sources of the compile order replaced, :func:`compile_order`); nothing to do when the
+    directory's :data:`STAMP` says it was built from the same sources, options and GHDL."""
     backend, binary = choose_backend(backend)
     build_dir = build_root() / f"{toplevel}-{backend}"
     sources = (compile_order(generated=generated) if with_compile_order else []) + [Path(s) for s in bench_sources]
-    runner = HilkitGhdl(binary)
     t0 = time.perf_counter()
+    stamp = build_dir / STAMP
+    key = _build_key(toplevel, binary, sources)
+    if _built(build_dir, toplevel, backend) and stamp.is_file() and stamp.read_text() == key:
+        # the same sources, flags and GHDL: GHDL's -m would still re-elaborate and relink
+        return Build(toplevel, backend, binary, build_dir, time.perf_counter() - t0)
+    stamp.unlink(missing_ok=True)
+    runner = HilkitGhdl(binary)
     log = build_dir / "build.log"
     build_dir.mkdir(parents=True, exist_ok=True)
     try:
         runner.build(
             sources=sources,
             hdl_toplevel=toplevel,
-            build_args=["--std=08"],
+            build_args=BUILD_ARGS,
             build_dir=build_dir,
             always=True,
             log_file=log,
@@ -244,6 +278,7 @@ def build(
             f"GHDL ({binary}) build of {toplevel} failed: {e}\n"
             f"{log.read_text(errors='replace')[-4000:] if log.exists() else ''}"
         ) from None
+    stamp.write_text(key)
     return Build(toplevel, backend, binary, build_dir, time.perf_counter() - t0)
 
 
