@@ -1,5 +1,6 @@
 """The manipulator in ``cosim`` (sim.arm_loop, cosim_ghdl.run_cosim_arm): both FPGAs as the
-VHDL in one GHDL simulation against the bit-true model (fixed), every code of every axis,
+VHDL in GHDL (one lock-stepped simulation per core; all in one with ``sims=1``) against the
+bit-true model (fixed), every code of every axis,
 every PWM period, with the arm moving; a swapped lane reported; the command's modes table.
 
 The runs start from the scenario with its hold shortened to 10 ms (the arm at rest at A either
@@ -27,6 +28,7 @@ except ImportError:  # pragma: no cover
 from firmware_model.analysis.manipulator import first_difference
 from firmware_model.sim import arm_loop
 from firmware_model.sim.cosim_ghdl import run_cosim_arm
+from firmware_model.verify import ghdl
 
 pytestmark = pytest.mark.ghdl
 
@@ -55,6 +57,7 @@ def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, short_hol
     co = arm_loop.run_arm(system, short_hold, "rcsmc", "cosim", SECONDS, record_div=1)
     n = round(SECONDS * 20_000)
     assert len(co.t) == n and co.meta["mode"] == "cosim" and co.meta["fpga"].startswith("vhdl")
+    assert co.meta["cosim_sims"] == min(ghdl.jobs(), len(system.fpgas))  # a simulation per core
     codes = [k for k, u in fx.units.items() if u == "code"]
     assert len(codes) == 6 * 55 and all(f"fpga.pi.s_q_j{k}" in codes for k in range(1, 7))
     assert first_difference(fx, co) is None, first_difference(fx, co)
@@ -73,9 +76,11 @@ def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, short_hol
 def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, short_hold):
     """The lanes of FPGA 1 fed axes 4 and 5 (J5, J4) the other way round, their results taken
     in the model's order (the cocotb test below): the first difference names the period, one of
-    the two axes, the signal and both values."""
+    the two axes, the signal and both values.  Both FPGAs in one simulation (sims=1; the
+    other tests run one per core)."""
     good = arm_loop.run_arm(system, short_hold, "rcsmc", "fixed", 0.005, record_div=1)
-    bad = run_cosim_arm(system, short_hold, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE)
+    bad = run_cosim_arm(system, short_hold, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE, sims=1)
+    assert bad.meta["cosim_sims"] == 1
     d = first_difference(good, bad)
     assert d is not None and d["axis"] in (4, 5), d
     name, i = f"{d['signal']}_j{d['axis']}", d["period"]

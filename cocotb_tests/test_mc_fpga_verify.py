@@ -151,3 +151,38 @@ end architecture sim;
         assert p.returncode == 0, p.stdout + p.stderr
     assert f"conversions ok: {len(cases)} codes" in p.stdout + p.stderr
     assert len(cases) > 100
+
+
+@pytest.mark.ghdl
+def test_a_build_is_redone_only_when_a_source_changes(tmp_path, monkeypatch):
+    """ghdl.build skips a bench built from the same sources (the stamp), and builds again
+    when a source's content changes: the new code is what runs."""
+    monkeypatch.setenv("HILKIT_SIM_BUILD", str(tmp_path / "sim"))
+    src = tmp_path / "tstamp.vhd"
+
+    def write(n: int) -> None:
+        src.write_text(
+            "entity tstamp is end entity tstamp;\n"
+            f'architecture sim of tstamp is begin\n  assert false report "build {n}" severity note;\nend architecture sim;\n'
+        )
+
+    def output(b) -> str:
+        import subprocess
+
+        exe = b.build_dir / "tstamp" if b.backend in ("llvm", "gcc") else None
+        cmd = [str(exe)] if exe else [b.binary, "-r", "--std=08", f"--workdir={b.build_dir}", "tstamp"]
+        return subprocess.run(cmd, cwd=b.build_dir, capture_output=True, text=True).stdout
+
+    write(1)
+    b1 = ghdl.build("tstamp", [src], with_compile_order=False)
+    log = b1.build_dir / "build.log"
+    first = log.stat().st_mtime_ns
+    assert "build 1" in output(b1)
+    b2 = ghdl.build("tstamp", [src], with_compile_order=False)
+    assert log.stat().st_mtime_ns == first and b2.seconds < 0.5  # not rebuilt
+    write(2)
+    b3 = ghdl.build("tstamp", [src], with_compile_order=False)
+    assert log.stat().st_mtime_ns != first and "build 2" in output(b3)
+    (b3.build_dir / ghdl.STAMP).unlink()  # no stamp (an older checkout's build): built again
+    ghdl.build("tstamp", [src], with_compile_order=False)
+    assert (b3.build_dir / ghdl.STAMP).is_file()
