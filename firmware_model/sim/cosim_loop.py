@@ -4,8 +4,10 @@ the closed loop of firmware_model.sim.modes.firmware_loop with the DUT
 
 The job file (``HILKIT_COSIM_JOB``) names the spec, the DSP implementation
 and the runs; each run starts from reset and saves its trace to its ``out``.
-:func:`cosim_arm`: the manipulator's loop (sim.arm_loop) with every FPGA of the
-system, the toplevel cosim_ghdl's generated wrapper.
+:func:`cosim_arm`: the manipulator's loop (sim.arm_loop) with the FPGAs of the
+system in the toplevel (cosim_ghdl's generated wrapper), and those of the other
+simulations of a split run through :func:`cosim_arm_peer` (one simulation per
+core, lock-stepped a period at a time over a Unix socket).
 """
 
 from __future__ import annotations
