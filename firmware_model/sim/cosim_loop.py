@@ -76,7 +76,7 @@ async def step_lanes(tops: dict, lanes: list) -> dict:
     return {k: (r, [read_state(tops[k], lane) for lane in range(len(r))]) for k, r in res.items()}
 
 
-async def drive_vhdl(loop, tops: dict, fpgas: tuple[tuple[int, ...], ...], nax: int, peers: tuple = ()) -> tuple:
+async def drive_vhdl(loop, tops: dict, fpgas: tuple[tuple[int, ...], ...], nax: int, peers: list | tuple = ()) -> tuple:
     """:func:`firmware_model.sim.arm_loop.drive_fpgas` with the VHDL: ``tops`` the FPGAs of
     this simulation (number -> io.Instance), ``peers`` the connections to the simulations of
     the others (:func:`cosim_arm_peer`), ``fpgas`` every FPGA's axes.  Every period the peers
@@ -127,7 +127,7 @@ def _listen(path: str, peers: list[tuple[int, ...]]) -> list:
     srv.bind(path)
     srv.listen(len(peers))
     srv.settimeout(PEER_TIMEOUT_S)
-    got = {}
+    got: dict[int, object] = {}
     try:
         while len(got) < len(peers):
             s, _ = srv.accept()
