@@ -45,6 +45,7 @@ STRINGS = {
     "version": ["a.b.c", "1.2.99999", "1.2.3.4", "-1.0.0", ""],
     "name": ["x" * 40, "\u00e9t\u00e9"],
     "link": ["rs485:", "nope", "can:no_such_interface:x"],
+    "set": ["pos_kp", "=1", "no_such=1", "pos_kp=nan"],
 }
 FILES = {
     "spec": IN,
@@ -54,6 +55,7 @@ FILES = {
     "b": IN,
     "image": IN,
     "elf": IN,
+    "a2l": IN,
     "bench": IN,
     "file": "payload",
     "out": OUT,
@@ -232,7 +234,12 @@ def test_every_option_refuses_bad_values(rig, tmp_path, monkeypatch):
         OUT: [str(fixtures / "a_file" / "below_a_file.npz")],
     }
     files["payload"] = files[IN][:3]  # any bytes are a payload: garbage is not bad input there
+    from firmware_model.sim.firmware import board_image
+    from hil import a2l
+
+    a2l.write(load_params(None), fixtures / "board.a2l", board_image())  # the board's A2L: --a2l's valid value
     valid = {
+        "a2l": str(fixtures / "board.a2l"),
         "scenario": "load",
         "run": "load",
         "target": "c",

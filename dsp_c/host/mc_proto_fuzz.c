@@ -27,13 +27,14 @@ typedef struct {
     uint64_t tx_bytes, tx_frames, resets;
 } fuzz_hal_t;
 
-void mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
+uint32_t mc_fw_hal_uart_tx(void *hal, const mc_proto_byte_t *d, uint32_t n)
 {
     fuzz_hal_t *h = (fuzz_hal_t *)hal;
     uint32_t i;
     for (i = 0; i < n; i++) {
         h->tx_bytes += (uint64_t)(d[i] & 0xFFu) * 0u + 1u; /* read every byte (ASan checks it) */
     }
+    return 1u;
 }
 
 uint32_t mc_fw_hal_can_tx(void *hal, uint32_t id, const mc_proto_byte_t *d, uint32_t dlc)
@@ -121,10 +122,11 @@ int main(int argc, char **argv)
                 omega = omega > INT32_MAX ? 0 : (omega < -INT32_MAX ? 0 : omega); /* valid omega codes */
                 theta += omega >> 12;
                 theta = theta > INT64_C(0xFFFFFFFF) || theta < -INT64_C(0xFFFFFFFF) ? 0 : theta; /* position */
-                int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, iq[MC_AXES];
+                int64_t th[MC_AXES] = { 0 }, w[MC_AXES] = { 0 }, cur[MC_AXES] = { 0 }, iq[MC_AXES];
                 th[0] = theta;
                 w[0] = omega;
-                mc_fw_control_step(&fw, th, w, iq);
+                cur[0] = (int64_t)((n_rec * 40503u) & 0x3FFFFu) - 0x20000; /* i_q codes (1,1,16) */
+                mc_fw_control_step(&fw, th, w, cur, iq);
             }
         }
     }

@@ -17,7 +17,7 @@ from hil.transport import Link
 from ._common import spec_option, spec_params
 
 PLANT_TEXT = {"ideal": "ideal current loop", "fpga": "bit-true FPGA current loop + float PMSM"}
-ARM_TEXT = "the arm: six drives coupled through its dynamics behind the bit-true FPGAs, braked while an axis is off"
+ARM_TEXT = "the arm: six drives coupled through its dynamics behind the bit-true FPGAs (the compiled sil loop), braked while an axis is off"
 
 
 def _qemu_rs485(value: str | None) -> int:
@@ -153,23 +153,24 @@ def cmd_emulate(args) -> int:
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
-    if args.can and system is None:  # XCP at the addresses of the A2L that hilkit a2l writes from the sources' image
+    if args.can or args.rs485:  # XCP (CAN, SxI) at the addresses of the A2L hilkit a2l writes from the sources' image
         from firmware_model.sim.firmware import (
             BOARD_SYMBOL,
             EPK_SYMBOL,
             SpecMismatchError,
+            axes_board_image,
             board_image,
             board_symbol_address,
         )
 
         try:
-            image = board_image(params)
+            image = board_image(params) if system is None else axes_board_image(system_build(system))
             xcp_base, xcp_epk = board_symbol_address(image), board_symbol_address(image, EPK_SYMBOL)
             xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
         except SpecMismatchError:
             xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
     if system is not None:
-        board = arm_board(system, node=args.node, flash=flash)
+        board = arm_board(system, node=args.node, flash=flash, xcp_base=xcp_base, xcp_epk=xcp_epk)
         plant_text = f"{system.axes} axes of {Path(system.path).name}; {ARM_TEXT}"
     else:
         board = EmulatedBoard(
@@ -194,6 +195,8 @@ def cmd_emulate(args) -> int:
         os.symlink(slave, rs485)
         links.append(link)
         where.append(f"rs485={rs485} -> {slave}")
+    if links:  # the RS485 link: the bench protocol and XCP on SxI, frame by frame
+        where.append(f"with XCP on SxI ({xcp_where})")
     if args.can:
         iface, _, chan = args.can.partition(":")
         links.append(CanLink(iface, chan, frame_gap_s=args.frame_gap_us * 1e-6))
@@ -203,8 +206,9 @@ def cmd_emulate(args) -> int:
             f"XCP 0x{xcp['can_id_master_base'] + args.node:03X}/0x{xcp['can_id_slave_base'] + args.node:03X} "
             f"({xcp_where})"
         )
-    # the arm's bit-true plant runs slower than real time: its links are polled every period
-    bt = BoardThread(board, links, speed=args.speed, max_chunk_s=1e-4 if system is not None else 0.005)
+    # the links are polled every 5 ms of board time (the arm's compiled loop runs those 50
+    # periods in one call per position period, ~4x faster than real time)
+    bt = BoardThread(board, links, speed=args.speed, max_chunk_s=0.005)
     signal.signal(signal.SIGTERM, lambda *_: bt.stop.set())
     print(
         f"ready: emulated board node {args.node}, spec hash {params.spec_hash32:#010x}, "
