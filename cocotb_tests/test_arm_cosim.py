@@ -1,7 +1,7 @@
 """The manipulator in ``cosim`` (sim.arm_loop, cosim_ghdl.run_cosim_arm): both FPGAs as the
-VHDL in one GHDL simulation against the bit-true model (fixed), every code of every axis,
-every PWM period, with all six axes moving; a swapped lane and a shared lane state reported;
-the command's modes table.
+VHDL in GHDL (one lock-stepped simulation per core; all in one with ``sims=1``) against the
+bit-true model (fixed), every code of every axis, every PWM period, with all six axes moving;
+a swapped lane and a shared lane state reported; the command's modes table.
 
 The runs are on edge A-B of the tilted cuboid (``manipulator_tilted``: the paper's cuboid with
 the tool 30 deg off the vertical, no hold), where every joint moves from the first period --
@@ -28,6 +28,7 @@ except ImportError:  # pragma: no cover
 from firmware_model.analysis.manipulator import first_difference
 from firmware_model.sim import arm_loop
 from firmware_model.sim.cosim_ghdl import run_cosim_arm
+from firmware_model.verify import ghdl
 
 pytestmark = pytest.mark.ghdl
 
@@ -65,6 +66,7 @@ def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, tilted):
     co = arm_loop.run_arm(system, tilted, "rcsmc", "cosim", SECONDS, record_div=1)
     n = round(SECONDS * 20_000)
     assert len(co.t) == n and co.meta["mode"] == "cosim" and co.meta["fpga"].startswith("vhdl")
+    assert co.meta["cosim_sims"] == min(ghdl.jobs(), len(system.fpgas))  # a simulation per core
     codes = [k for k, u in fx.units.items() if u == "code"]
     assert len(codes) == 6 * 55 and all(f"fpga.pi.s_q_j{k}" in codes for k in range(1, 7))
     assert first_difference(fx, co) is None, first_difference(fx, co)
@@ -81,9 +83,11 @@ def test_cosim_equals_fixed_every_period_and_axis_while_moving(system, tilted):
 def test_a_swapped_lane_is_reported_with_period_axis_signal_and_values(system, tilted):
     """The lanes of FPGA 1 fed axes 4 and 5 (J5, J4) the other way round, their results taken
     in the model's order (the cocotb test below): the first difference names the period, one of
-    the two axes, the signal and both values."""
+    the two axes, the signal and both values.  Both FPGAs in one simulation (sims=1; the
+    other tests run one per core)."""
     good = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", 0.005, record_div=1)
-    bad = run_cosim_arm(system, tilted, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE)
+    bad = run_cosim_arm(system, tilted, "rcsmc", 0.005, 1, cocotb_module=COCOTB_MODULE, sims=1)
+    assert bad.meta["cosim_sims"] == 1
     d = first_difference(good, bad)
     assert d is not None and d["axis"] in (4, 5), d
     name, i = f"{d['signal']}_j{d['axis']}", d["period"]
@@ -98,7 +102,8 @@ def test_a_shared_lane_state_is_reported_with_period_axis_signal_and_values(syst
     cocotb_tests/arm_cosim_shared.py): the first difference names the period, the axis, an FPGA
     signal and both values, nothing different before."""
     good = arm_loop.run_arm(system, tilted, "pi", "fixed", 0.002, record_div=1)
-    bad = run_cosim_arm(system, tilted, "pi", 0.002, 1, cocotb_module="cocotb_tests.arm_cosim_shared")
+    # one simulation: the module's step_all patch reaches both FPGAs
+    bad = run_cosim_arm(system, tilted, "pi", 0.002, 1, cocotb_module="cocotb_tests.arm_cosim_shared", sims=1)
     d = first_difference(good, bad)
     assert d is not None and 1 <= d["axis"] <= 6 and d["signal"].startswith("fpga."), d
     name, i = f"{d['signal']}_j{d['axis']}", d["period"]
