@@ -152,7 +152,7 @@ if cocotb is not None:
             arm_loop.lane_inputs = orig
 
 
-def test_cosim_equals_fixed_with_the_measured_eso_input(tmp_path, short_hold):
+def test_cosim_equals_fixed_with_the_measured_eso_input(tmp_path, tilted):
     """Every joint's ESO fed its own FPGA lane's i_q (a system whose drive says dsp.eso_input =
     measured): the VHDL FPGAs' i_q ports reach the six axes, cosim == fixed every code."""
     from firmware_model.spec.schema import default_spec_path
@@ -166,8 +166,8 @@ def test_cosim_equals_fixed_with_the_measured_eso_input(tmp_path, short_hold):
     (tmp_path / "system.toml").write_text(text.replace('drive = "paper_drive.toml"', 'drive = "drive.toml"'))
     system = load_system(tmp_path / "system.toml")
     seconds = 0.02
-    fx = arm_loop.run_arm(system, short_hold, "rcsmc", "fixed", seconds, record_div=1)
-    co = arm_loop.run_arm(system, short_hold, "rcsmc", "cosim", seconds, record_div=1)
+    fx = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", seconds, record_div=1)
+    co = arm_loop.run_arm(system, tilted, "rcsmc", "cosim", seconds, record_div=1)
     assert first_difference(fx, co) is None, first_difference(fx, co)
-    base = arm_loop.run_arm(load_system(), short_hold, "rcsmc", "fixed", seconds, record_div=1)
+    base = arm_loop.run_arm(load_system(), tilted, "rcsmc", "fixed", seconds, record_div=1)
     assert first_difference(fx, base) is not None  # the input acts
