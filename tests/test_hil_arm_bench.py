@@ -9,7 +9,7 @@ system, the arm behind the bit-true FPGAs: hil/arm_board.py), over RS485 (a pty)
   (the brakes) and a restart.
 - The cuboid in CI: every edge of a cuboid 1/25 the paper's (its limits raised so that the
   cycle takes ~0.5 s), set-points every 2.5 ms; on request the paper's whole cuboid
-  (examples/bench_arm_cuboid.toml, ``HILKIT_ARM_CUBOID=1``).  The board's captures of theta and
+  (examples/bench_arm_cuboid.toml, the ``long`` marker: ``pytest -m long``).  The board's captures of theta and
   iq_ref of every axis equal the model's replay, code for code (the board keeps theta >> 1),
   so the limits hold with zero error.  The step (examples/bench_arm.toml) likewise, one link.
 - A parameter write to one axis acts in that axis's loop only (the others' words unchanged,
@@ -275,7 +275,7 @@ def test_arm_bench_step_equals_the_replay(system, tmp_path):
 
 @pytest.mark.gcc
 @pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("HILKIT_ARM_CUBOID"), reason="the whole cuboid on request: HILKIT_ARM_CUBOID=1")
+@pytest.mark.long
 @pytest.mark.parametrize("kind", ["rs485", "can"])
 def test_arm_bench_whole_cuboid(system, tmp_path, kind):
     s, _ = _run(system, _bench_file(tmp_path, "rs485:/tmp/hil-rs485", example=CUBOID), tmp_path, kind)
