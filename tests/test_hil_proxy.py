@@ -645,8 +645,11 @@ def test_outcome_reported_and_retries_act_once(tmp_path, capsys):
         assert "the board may have acted: capture_arm answered -- check with" in lines[1], err
         assert not (tmp_path / "never.npz").exists()
         # the link is down before anything that acts was sent: exit 3, and it says so
-        rig.proxy.blackout(1.5)
-        rc, _, err, _ = _cli(["board", "params", "--write", *link], capsys)
+        rig.proxy.blackout(1e9)  # until cleared: however long the command takes to start
+        try:
+            rc, _, err, _ = _cli(["board", "params", "--write", *link], capsys)
+        finally:
+            rig.proxy.clear()
         lines = err.strip().splitlines()
         assert rc == 3 and " to identify (4 attempts" in lines[0], err
         assert lines[1] == "hilkit: board: the board did not act: no request that changes its state was sent"

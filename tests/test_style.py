@@ -9,7 +9,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RUFF = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
-TREE = ["firmware_model", "hil", "tests", "cocotb_tests", "bench", "scripts"]
+TREE = ["firmware_model", "hil", "tests", "cocotb_tests", "bench", "scripts", "conftest.py", "setup.py"]
 
 
 def _ruff(*args: str) -> subprocess.CompletedProcess:
