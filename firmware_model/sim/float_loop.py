@@ -142,11 +142,14 @@ def _kernel_py(
         c = s = i_d_m = i_q_m = 0.0  # set in the first period (a current-loop period)
         xs, reg = x[b], io[b]
         p = prm_plant[b, P_POLES]
-        col = b if ref.shape[1] > 1 else 0  # this drive's reference and load column
+        # a parfor index compiled in a pool worker can be uint64, and min(uint64, int64) or
+        # (uint64 if .. else 0) types as a float64, no index: the row and column as int64
+        d = np.int64(b)
+        col = d if ref.shape[1] > 1 else 0  # this drive's reference and load column
         pv, pi_, pp_ = (
-            prm_v[min(b, prm_v.shape[0] - 1)],
-            prm_i[min(b, prm_i.shape[0] - 1)],
-            prm_p[min(b, prm_p.shape[0] - 1)],
+            prm_v[min(d, prm_v.shape[0] - 1)],
+            prm_i[min(d, prm_i.shape[0] - 1)],
+            prm_p[min(d, prm_p.shape[0] - 1)],
         )
         for n in range(n0, n1):
             # --- sample the sensors ---------------------------------------------
