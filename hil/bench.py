@@ -5,7 +5,7 @@ The run: open the link (every byte or frame logged, :mod:`hil.logged`) -> identi
 image unless the board already runs it or has it committed -> write and read back the spec's
 parameter set (refused on a build-hash mismatch) -> park the rotor (hold 0 rpm, stop) -> arm a
 capture triggered by the step -> start the step -> read the capture out -> simulate the same step
-with the bit-true model (:func:`firmware_model.sim.fixed_loop.run_fixed`, ideal current loop) ->
+with the bench's model of the board (the bit-true DSP on the plant the bench file names: [model] plant) ->
 :func:`firmware_model.analysis.compare.compare` (model = A, board = B) and its report -> limits.
 
 Exit codes: 0 every limit holds; 1 a limit (or the parameter check) failed; 2 bad bench file
@@ -33,15 +33,14 @@ from firmware_model.analysis.experiments import step_response
 from firmware_model.build import build_hash32
 from firmware_model.mc_fix import to_real
 
-from . import flash
+from . import flash, protocol
 from .bench_file import MODEL_NAMES, Bench, BenchError, check_board, target_code
-from .host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
+from .host import Board, BoardError, BoardTimeout, Capture, HashMismatch, capture_to_trace
 from .logged import ByteLog, LoggedCanTransport, LoggedRs485Transport
 
 if TYPE_CHECKING:
     from firmware_model.sim.trace import Trace
 
-    from .host import Capture
     from .transport import Transport
 
 # --- what the run computes and how it waits ------------------------------------------------
@@ -82,10 +81,30 @@ def board_compare_trace(tr, bench: Bench, theta0_turns: float = 0.0):
     return Trace(tr.t, sig, units, {**tr.meta, "source": "hil board (bench run)"})
 
 
-def model_trace(bench: Bench, target_code: int):
-    """The same step in :func:`firmware_model.sim.fixed_loop.run_fixed` (bit-true controller, ideal
-    current loop, rigid rotor), from rest, the step at t = 0 with the board's quantised target."""
-    from firmware_model.sim.fixed_loop import run_fixed
+def _ideal_plant_states(bench: Bench, target_code: int, n: int) -> list[dict[str, np.ndarray]]:
+    """The loop state after each of the first ``n`` velocity steps: the bit-true DSP on the
+    emulated board's own ideal-current plant (hil.emulator.IdealCurrentPlant), in the board's
+    order -- measure, step the firmware, hold its iq_ref over the period."""
+    from firmware_model.sim.firmware import DspFirmwareModel
+
+    from .emulator import IdealCurrentPlant
+
+    p = bench.params
+    dsp, plant = DspFirmwareModel(p), IdealCurrentPlant(p)
+    dsp.motion_start(bench.mode, bench.controller, target_code)
+    out = []
+    for _ in range(n):
+        th, w = plant.measure()
+        iq = dsp.control_step(th, w, plant.i_q())
+        out.append(dsp.loop_state())
+        plant.step(int(iq[0]))
+    return out
+
+
+def _fpga_plant_states(bench: Bench, target_code: int, n: int) -> list[dict[str, np.ndarray]]:
+    """The same from the simulator's fixed mode (the bit-true DSP and FPGA, the float motor and
+    inverter): the loop that hil.emulator.FpgaPlant runs behind the board's firmware."""
+    from firmware_model.sim import modes
     from firmware_model.sim.scenario import Profile, Scenario
 
     p = bench.params
@@ -94,7 +113,8 @@ def model_trace(bench: Bench, target_code: int):
     else:
         ref = float(to_real(target_code, p.signals["position"].fmt)) * 360.0  # degrees
     empty = Profile(np.zeros(0), np.zeros(0), "step")
-    n = bench.post * bench.decimation
+    rates = p.spec["rates"]
+    vel_div = rates["pwm_hz"] // rates["velocity_loop_hz"]
     sc = Scenario(
         name=f"bench {bench.name}",
         path=str(bench.path),
@@ -110,8 +130,37 @@ def model_trace(bench: Bench, target_code: int):
         j_scale=1.0,
         b_scale=1.0,
     )
-    tr = run_fixed(p.spec, sc, bench.controller, current="ideal", params=p)
-    tr.meta.update({"source": "model: firmware_model.sim.fixed_loop.run_fixed (ideal current loop)"})
+    tr = modes.run(p.spec, sc, bench.controller, mode="fixed", params=p)
+    # the DSP's words after velocity step k: PWM period k * vel_div's row
+    return [{name: tr[f"dsp.{name}"][k * vel_div : k * vel_div + 1] for name in _STATE_OF.values()} for k in range(n)]
+
+
+#: the bench's model of each board plant (bench file [model] plant)
+MODEL_PLANTS = {"ideal": _ideal_plant_states, "fpga": _fpga_plant_states}
+#: capture channel -> the loop-state word it records (mc_fw_channel_code)
+_STATE_OF = {c: c.replace("eso_", "eso.") for c in protocol.PROTO.channels}
+
+
+def model_trace(bench: Bench, target_code: int):
+    """The same step in the bench's model of the board (:data:`MODEL_PLANTS`, ``[model] plant``):
+    the bit-true DSP from rest, the step at t = 0 with the board's quantised target, sampled as
+    the board's capture samples it (every ``decimation``-th step, each channel's low ``shift``
+    bits dropped) and scaled by the same code (host.capture_to_trace), so a board that runs
+    this plant compares equal."""
+    p = bench.params
+    n = bench.post * bench.decimation
+    states = MODEL_PLANTS[bench.plant](bench, target_code, n)[:: bench.decimation]
+    chans = list(MODEL_NAMES)
+    words = np.array(
+        [[int(s[_STATE_OF[ch]][0]) >> protocol.channel_axis(ch)[0].shift for ch in chans] for s in states], np.int64
+    )
+    cap = Capture(
+        chans, np.clip(words, -(2**31), 2**31 - 1).astype(np.int32), 0, bench.decimation, bench.sample_hz, 0, 0
+    )
+    tr = board_compare_trace(capture_to_trace(cap, p), bench)
+    tr.meta.update(
+        {"source": f"model: the bit-true DSP on the {bench.plant} plant (hil.bench.MODEL_PLANTS)", "plant": bench.plant}
+    )
     return tr
 
 
@@ -358,7 +407,7 @@ def _compare(c: _Run) -> None:
     c.compared = board_compare_trace(c.board, b, float(to_real(c.theta0, b.params.signals["position"].fmt)))
     r = compare(c.model, c.compared, signals=b.compare_signals, delay=b.delay)
     r.a_path, r.b_path = "model.npz", "board.npz"
-    write_report(r, c.tmp, "model (run_fixed, ideal current loop)", "board")
+    write_report(r, c.tmp, f"model (bit-true DSP, {b.plant} plant)", "board")
     c.metrics = mt = r.metrics
     c.summary["compare"] = {
         n: {"max_abs_err": x.max_abs_err, "rms_err": x.rms_err, "unit": x.unit, "t_max_err_s": x.t_max_err}
@@ -366,7 +415,7 @@ def _compare(c: _Run) -> None:
     }
     c.summary["compare_delay_s"] = r.delay_s
     c.prog.step(
-        "model: fixed_loop.run_fixed, ideal current loop; compare: "
+        f"model: bit-true DSP, {b.plant} plant; compare: "
         + ", ".join(f"{n} max {x.max_abs_err:.4g} {x.unit} (rms {x.rms_err:.3g})" for n, x in mt.items())
     )
 

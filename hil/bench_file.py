@@ -37,6 +37,8 @@ from .transport import Link
 if TYPE_CHECKING:
     from firmware_model.spec.params import Params
 
+#: the plants a bench model can put behind the bit-true DSP (hil.emulator.PLANTS' names)
+PLANTS = ("ideal", "fpga")
 #: the model names of the board's channels, for the comparison
 MODEL_NAMES = {"omega": "omega", "omega_ref": "w_ref", "iq_ref": "iq_ref", "theta": "theta"}
 
@@ -224,6 +226,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "delay": Key(AutoOr(Real()), 0.0, meaning='s, or "auto"; |delay| <= duration_s / 2'),
     },
+    # the model the board is compared with: the plant behind the board's firmware
+    "model": {
+        "plant": Key(
+            OneOf(PLANTS),
+            "ideal",
+            meaning='the board\'s plant: "ideal" (`hilkit board emulate`: ideal current loop, exact '
+            'speed) or "fpga" (the bit-true FPGA and the motor: `board emulate --plant fpga`, a bench '
+            "board on its motor); the model runs the bit-true DSP on it",
+        ),
+    },
     # each optional (no default); a run passes when every given one holds
     "limits": {
         "omega_err_max_rpm": Key(RPM_ERR, meaning="max |omega_board - omega_model|"),
@@ -335,6 +347,7 @@ class Bench(BoardLink):
     wait_s: float
     compare_signals: list[str]
     delay: str | float
+    plant: str = "ideal"
     limits: dict = field(default_factory=dict)
     settling_band_pct: float = 2.0
     #: the key that sets duration_s: scenario.duration_s, or scenario.file when the file's is used
@@ -402,6 +415,7 @@ def load_bench(path: str | Path, out: str | Path | None = None) -> Bench:
         wait_s=v["capture.wait_s"],
         compare_signals=list(v["compare.signals"]),
         delay=v["compare.delay"],
+        plant=v["model.plant"],
         limits=r.limits,
         settling_band_pct=v["limits.settling_band_pct"],
         duration_key=r.duration_key,

@@ -99,6 +99,7 @@ def _base(tmp_path: Path, link: str = NOWHERE) -> dict:
         "scenario": {"mode": "velocity", "target": 1000.0, "controller": "rcsmc", "duration_s": 0.03},
         "capture": {"channels": ["sat"], "pre": 100, "decimation": 1, "wait_s": 10.0},
         "compare": {"signals": ["omega", "w_ref", "iq_ref"], "delay": 0.0},
+        "model": {"plant": "ideal"},
         "limits": {
             "omega_err_max_rpm": 12.0,
             "omega_err_rms_rpm": 3.0,
@@ -137,6 +138,14 @@ def test_base_file_is_valid(tmp_path, capsys):
     rc, err, _ = _run(tmp_path, _base(tmp_path), capsys)
     assert rc == 3 and "cannot open rs485:/nonexistent/tty" in err, err
     assert set(_base(tmp_path)) | {"flash"} == set(bench_file.SCHEMA)
+
+
+def test_model_plants_are_the_emulated_boards():
+    """[model] plant names a plant of the emulated board, and the bench has a model of each."""
+    import hil.bench
+    import hil.emulator
+
+    assert set(bench_file.PLANTS) == set(hil.emulator.PLANTS) == set(hil.bench.MODEL_PLANTS)
 
 
 def _numeric_keys():

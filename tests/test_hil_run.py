@@ -1,14 +1,13 @@
 """``hilkit board run BENCH.toml`` end to end against the emulated board (the firmware C, gcc):
 over a real pty to a ``hilkit board emulate`` subprocess, and over a python-can ``virtual``
-bus to an in-process board.  Checks the files, the board-vs-model agreement (a bound derived
-from the two timing models, not fitted), the bus logs, flash skipped on the second run, the
+bus to an in-process board.  Checks the files, the board-vs-model agreement (equal from a rotor
+at rest: the model runs the bit-true DSP on the board's own plant, ideal or fpga), the bus logs, flash skipped on the second run, the
 exit codes of a failed limit, a refused parameter set and of bad bench files."""
 
 from __future__ import annotations
 
 import itertools
 import json
-import math
 import os
 import select
 import subprocess
@@ -40,32 +39,21 @@ def _bench(
     limits: str = "",
     scenario: str | None = None,
     image: bool = True,
+    model: str = "",
 ) -> Path:
     scen = scenario or 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.03\n'
     img = f'[image]\npayload = "{PAYLOAD}"\ntarget = "dsp"\nversion = "0.2.0"\nname = "mc_fw test"\n' if image else ""
     f = tmp_path / f"{name}.toml"
     f.write_text(
         f'[bench]\nname = "{name}"\nout = "{tmp_path / ("out-" + name)}"\n\n[board]\nlink = "{link}"\n'
-        f"timeout_s = 0.3\n{extra}\n{img}\n[scenario]\n{scen}\n[capture]\npre = 100\n\n"
+        f"timeout_s = 0.3\n{extra}\n{img}\n[scenario]\n{scen}\n[capture]\npre = 100\n\n[model]\n{model}\n\n"
         f"[limits]\nreadout_complete = true\n{limits}"
     )
     return f
 
 
-def _step_bound_rpm(board: Trace) -> float:
-    """The largest board-vs-model |omega| difference the two timing models allow.
-
-    The emulated board applies iq_ref in the period it is computed and feeds the true speed;
-    run_fixed applies it one period later (and measures the encoder difference).  So in the
-    first period after the step the board's speed rises by kt iq0 / J Ts while the model's
-    has not moved yet; afterwards both accelerate alike and the gap shrinks.  Plus whatever
-    speed the parked rotor still had."""
-    m = PARAMS.spec["motor"]
-    kt, j = m["pole_pairs"] * m["psi_f_wb"], m["j_kgm2"]
-    ts = 1.0 / PARAMS.spec["rates"]["velocity_loop_hz"]
-    k0 = int(np.flatnonzero(board.t == 0)[0])
-    dw = kt * abs(board["iq_ref"][k0]) / j * ts * 60 / (2 * math.pi)
-    return dw + float(np.max(np.abs(board["omega"][: k0 + 1]))) + 1e-6
+#: the park's threshold (hil.bench: |omega| < 0.5 rpm five polls in a row), examples/bench.toml's limit
+PARKED_RPM = 0.5
 
 
 def _check_outputs(out: Path, kind: str) -> dict:
@@ -97,22 +85,24 @@ def _check_outputs(out: Path, kind: str) -> dict:
     n = 100 + 300  # pre + 30 ms at 10 kHz
     assert board["omega"].shape == (n,) and board.t[100] == 0.0
     assert board["omega_ref"][99] == 0 and board["omega_ref"][100] == pytest.approx(1000.0, abs=0.01)
-    assert model.meta["current_model"] == "ideal" and len(model.t) == 300
+    assert model.meta["plant"] == "ideal" and len(model.t) == 300
     cmp = json.loads((out / "compare.json").read_text())
     assert cmp["n_samples"] == 300 and cmp["delay_s"] == 0.0
-    # the agreement: bounded by one period of acceleration at the step (~9.8 rpm) ...
-    err = cmp["signals"]["omega"]["max_abs_err"]
-    bound = _step_bound_rpm(board)
-    assert 9.0 < bound < 10.5 and err <= bound, (err, bound)
-    assert cmp["signals"]["omega"]["t_max_err"] == pytest.approx(1e-4)  # ... in the first period
-    # ... and once both have settled (2 % at ~18.4 ms, both; from 25 ms on) they differ by no more
-    # than their ripples: the model's from its encoder-quantised speed (one count per period is
-    # 45.8 rpm), the board's sliding-mode chatter on the exact speed
-    late = board.t >= 0.025
-    w_model = np.interp(board.t[late], model.t, model["omega"])
-    ripple = np.ptp(w_model) + np.ptp(board["omega"][late])
-    assert 0.1 < ripple < 2.0 and np.max(np.abs(board["omega"][late] - w_model)) <= ripple
     assert cmp["signals"]["w_ref"]["max_abs_err"] == 0.0  # the same quantised target
+    # the model is the bit-true DSP on the board's own plant, from rest: a board whose rotor
+    # rests exactly (a fresh one) gives the model's speed and current in every sample; a rotor
+    # parked by an earlier run still turns (< PARKED_RPM) and the difference it seeds is
+    # carried by the sliding mode's chatter (measured 0.27 rpm, from 0.08 at the step)
+    k0 = int(np.flatnonzero(board.t == 0)[0])
+    rest = float(np.max(np.abs(board["omega"][: k0 + 1])))
+    err = {n: cmp["signals"][n]["max_abs_err"] for n in ("omega", "iq_ref")}
+    if rest == 0.0:
+        assert err == {"omega": 0.0, "iq_ref": 0.0}, err
+        assert np.array_equal(board["omega"][k0:], model["omega"]) and np.array_equal(
+            board["iq_ref"][k0:], model["iq_ref"]
+        )
+    else:
+        assert rest < PARKED_RPM and 0.0 < err["omega"] <= PARKED_RPM, (rest, err)
     assert s["readout"]["complete"] and s["params"]["equal"]
     assert s["response"]["board"]["settling_s"] == pytest.approx(s["response"]["model"]["settling_s"], abs=5e-4)
     return s
@@ -140,7 +130,7 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
     pty = tmp_path / "hil-rs485"
     proc = _emulate_subprocess(pty)
     try:
-        f = _bench(tmp_path, f"rs485:{pty}", limits="omega_err_max_rpm = 12.0\nsettling_ms_max = 20.0\n")
+        f = _bench(tmp_path, f"rs485:{pty}", limits=f"omega_err_max_rpm = {PARKED_RPM}\nsettling_ms_max = 20.0\n")
         t0 = time.monotonic()
         assert main(["board", "run", str(f)]) == 0
         wall = time.monotonic() - t0
@@ -182,7 +172,7 @@ def test_run_rs485_pty_subprocess(tmp_path, capsys):
         )
         print(
             f"\n[board run rs485] {wall:.2f} s wall; omega board vs model max "
-            f"{s['compare']['omega']['max_abs_err']:.3f} rpm (bound {_step_bound_rpm(Trace.load(out / 'board.npz')):.3f}), "
+            f"{s['compare']['omega']['max_abs_err']:.3f} rpm, "
             f"rms {s['compare']['omega']['rms_err']:.3f} rpm"
         )
     finally:
@@ -206,7 +196,7 @@ def _frames(path: Path) -> list[can.Message]:
 @pytest.mark.gcc
 def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
     board, link = can_board
-    f = _bench(tmp_path, link, extra='bus_log = "asc"', limits="omega_err_max_rpm = 12.0\n")
+    f = _bench(tmp_path, link, extra='bus_log = "asc"', limits=f"omega_err_max_rpm = {PARKED_RPM}\n")
     assert main(["board", "run", str(f)]) == 0
     out = tmp_path / "out-b"
     s = _check_outputs(out, "can")
@@ -242,6 +232,35 @@ def test_run_can_virtual_bus_logs_and_reset_skip(tmp_path, can_board, capsys):
 
 
 @pytest.mark.gcc
+def test_run_fpga_plant_board_equals_its_model(tmp_path, capsys):
+    """A board on the drive's physics (the bit-true FPGA and the motor behind its firmware)
+    against the bench model of that plant, [model] plant = "fpga" (the simulator's fixed
+    mode): every sample of speed, reference and current equal, limits 0."""
+    chan = f"hil_run_{os.getpid()}_{next(_bus)}"
+    board = EmulatedBoard(PARAMS, plant="fpga")
+    board.run(1)  # the bit-true FPGA's first period builds its blocks (~1 s): before identify's timeout runs
+    # ~20x slower than real time: polled every 1 ms of board time, so an answer comes within 0.3 s
+    with BoardThread(board, [CanLink("virtual", chan)], max_chunk_s=0.001):
+        f = _bench(
+            tmp_path,
+            f"can:virtual:{chan}",
+            image=False,
+            scenario='mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"\nduration_s = 0.01\n',
+            limits="omega_err_max_rpm = 0.0\niq_err_max_a = 0.0\n",
+            model='plant = "fpga"',
+        )
+        assert main(["board", "run", str(f), "--quiet"]) == 0
+    cmp = json.loads((tmp_path / "out-b" / "compare.json").read_text())
+    assert cmp["n_samples"] == 100 and {n: x["max_abs_err"] for n, x in cmp["signals"].items()} == {
+        "omega": 0.0,
+        "w_ref": 0.0,
+        "iq_ref": 0.0,
+    }
+    board = Trace.load(tmp_path / "out-b" / "board.npz")
+    assert np.ptp(board["omega"]) > 100.0  # and it moved
+
+
+@pytest.mark.gcc
 def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
     _, link = can_board
     f = _bench(
@@ -250,6 +269,7 @@ def test_scenario_file_and_failed_limit_exit_1(tmp_path, can_board, capsys):
         scenario='file = "step"\n',
         image=False,
         limits="omega_err_max_rpm = 1.0\novershoot_pct_max = 5.0\n",
+        model='plant = "fpga"',  # the model of another plant than the board's: caught
     )
     assert main(["board", "run", str(f), "--quiet"]) == 1
     o = capsys.readouterr().out
