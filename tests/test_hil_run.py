@@ -1,8 +1,9 @@
 """``hilkit board run BENCH.toml`` end to end against the emulated board (the firmware C, gcc):
 over a real pty to a ``hilkit board emulate`` subprocess, and over a python-can ``virtual``
 bus to an in-process board.  Checks the files, the board-vs-model agreement (equal from a rotor
-at rest: the model runs the bit-true DSP on the board's own plant, ideal or fpga), the bus logs, flash skipped on the second run, the
-exit codes of a failed limit, a refused parameter set and of bad bench files."""
+at rest: the model runs the bit-true DSP on the board's own plant, ideal or fpga), the bus
+logs, flash skipped on the second run, the exit codes of a failed limit, a refused parameter
+set and of bad bench files."""
 
 from __future__ import annotations
 
