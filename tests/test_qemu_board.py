@@ -15,6 +15,7 @@ No skips: without the toolchain or QEMU every test fails naming scripts/setup.sh
 
 from __future__ import annotations
 
+import json
 import random
 import select
 import subprocess
@@ -300,6 +301,9 @@ def test_cli_image_emulate_and_bench_qemu_toml(tmp_path):
         assert main(["board", "run", str(bench), "--quiet"]) == 0
         s = (tmp_path / "out" / "summary.json").read_text()
         assert '"skipped": false' in s  # flashed the real image, reset into it
+        # the machine code on its C plant against the bit-true DSP on the Python one: equal
+        cmp = json.loads((tmp_path / "out" / "compare.json").read_text())
+        assert {n: x["max_abs_err"] for n, x in cmp["signals"].items()} == {"omega": 0.0, "w_ref": 0.0, "iq_ref": 0.0}
         assert main(["board", "run", str(bench), "--quiet"]) == 0  # runs it: not flashed again
     finally:
         proc.terminate()
