@@ -98,6 +98,10 @@ def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
         assert np.array_equal(g[k], m[k]), k
     assert np.count_nonzero(np.diff(m["omega_code"])) > 250  # a real step response, not a flat line
     assert g.meta["crc32"] == m.meta["crc32"]  # the board's own CRC-32 of the ring
+    # and both equal the bench's model (the bit-true DSP on the ideal plant), every signal compared
+    for out in ("out-gcc", "out-qemu"):
+        cmp = json.loads((tmp_path / out / "compare.json").read_text())["signals"]
+        assert cmp and all(x["max_abs_err"] == 0.0 for x in cmp.values()), (out, cmp)
     if spec is not None:  # the measured input acts: the same step with the spec's default input differs
         link, path = PtyLink.open_pty()
         with BoardThread(EmulatedBoard(), [link]):
