@@ -125,7 +125,13 @@ def test_the_tuned_spec_is_the_tuners_set_within_its_constraints(tmp_path):
     tuned = load_spec(SPEC.path.replace("paper_drive.toml", "paper_drive_tuned.toml"))
     u, t = SPEC["gains"], tuned["gains"]
     assert (u["c0"], u["c2"], u["c4"], u["lambda1"], u["alpha"]) == (1000.0, 2000.0, 2000.0, 40000.0, 0.5)
-    assert (t["c0"], t["c1"], t["alpha"], t["lambda1"], t["lambda2"]) == (2272.0, 11840.0, 0.6843, 1057.0**2, 2 * 1057.0)
+    assert (t["c0"], t["c1"], t["alpha"], t["lambda1"], t["lambda2"]) == (
+        2272.0,
+        11840.0,
+        0.6843,
+        1057.0**2,
+        2 * 1057.0,
+    )
     assert (SPEC["dsp"]["eso_input"], tuned["dsp"]["eso_input"]) == ("iq_ref", "measured")
     assert (t["c2"], t["c3"], t["c4"], t["c5"]) == (1288.0, 1374000.0, 1446.0, 458400.0)
     for c in ("rcsmc", "csmc", "pi"):
