@@ -146,7 +146,8 @@ def model_trace(bench: Bench, target_code: int):
     the bit-true DSP from rest, the step at t = 0 with the board's quantised target, sampled as
     the board's capture samples it (every ``decimation``-th step, each channel's low ``shift``
     bits dropped) and scaled by the same code (host.capture_to_trace), so a board that runs
-    this plant compares equal."""
+    this plant compares equal (with decimation 1: above it the board's trigger sample may be
+    any of the step's first ``decimation`` periods, which the host does not learn)."""
     p = bench.params
     n = bench.post * bench.decimation
     states = MODEL_PLANTS[bench.plant](bench, target_code, n)[:: bench.decimation]
