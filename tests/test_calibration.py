@@ -410,7 +410,7 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["packets"]) == 1_000_000
         # every kind of answer happened, many uploads were checked byte for byte, many staged
         # DOWNLOADs reached the write callback (only ever with whole words of the range)
-        assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 10_000
+        assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 8_000
         assert int(counts["writes"]) > 10_000
         # GET_ID answered (always naming the identification), its bytes uploaded and checked
         assert int(counts["ids"]) > 5_000 and int(counts["id_uploads"]) > 1_000
@@ -419,6 +419,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
         # XCP on SxI: the packets' frames round-tripped, every changed byte past LEN caught
         assert int(counts["sxi_frames"]) > 800_000 and int(counts["sxi_caught"]) > 80_000
+        # the same SxI frame twice (its CTR and bytes): answered alike, never executed again
+        assert int(counts["copies"]) > 50_000
 
 
 def _xcp_channel(tmp_path: Path) -> str:
@@ -689,14 +691,16 @@ def test_xcp_downloads_outside_the_runtime_table_are_refused_and_change_nothing(
     xm.download(b"\x11" * 6)
     xm.getStatus()
     assert _refusal(lambda: xm.download(b"\x00\x00")) == ERR_OUT_OF_RANGE
-    # a DOWNLOAD longer than a CTO holds (no block mode): refused
-    xm.setMta(addr["eso_l2_ts"])
+    # a DOWNLOAD longer than a CTO holds opens a block: not of whole words, or longer than
+    # MAX_BS packets: refused at once
     with _raw_errors():
         from pyxcp.types import Command, XcpResponseError
 
-        with pytest.raises(XcpResponseError) as r:
-            xm.transport.request(Command.DOWNLOAD, 8, 1, 2, 3, 4, 5, 6)
-    assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE
+        for count in (7, 12, 248):
+            xm.setMta(addr["eso_l2_ts"])
+            with pytest.raises(XcpResponseError) as r:
+                xm.transport.request(Command.DOWNLOAD, count, 1, 2, 3, 4, 5, 6)
+            assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE, count
     # nothing changed: no byte of param[] or coefs, no write logged
     assert _window(xm, params, addr, coefs) == before
     assert board.params_table() == host.read_params()[1] == [c.code for c in params.coefs.values()]

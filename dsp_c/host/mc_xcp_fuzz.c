@@ -7,7 +7,9 @@
  * DOWNLOAD into the calibration range [WR_OFF, WR_OFF + WR_SIZE): the write callback is called
  * only with whole aligned words inside the range (it applies them to the window, refusing a
  * write whose first byte is 0xEE); a positive DOWNLOAD moves the MTA past its bytes, a refused
- * one leaves it.  DAQ: the configuration commands (valid sequences, cut short, mutated, entries
+ * one leaves it; master block mode (DOWNLOAD of a whole block + DOWNLOAD_NEXTs, counts mutated)
+ * the same.  Every packet goes through mc_xcp_command_ctr with its frame's CTR, one in 16
+ * twice: the copy is answered as the first was and changes no byte of the slave's state.  DAQ: the configuration commands (valid sequences, cut short, mutated, entries
  * around the window) and an event every few packets: every DTO fits MAX_DTO, its PID names an
  * ODT of a running list (the MSB only right after a lost DTO), its counter is the event's, its
  * timestamp the one given, its bytes the window's or the identification's at the entries;
@@ -17,10 +19,11 @@
  *
  *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W
  *                            ids I id_uploads J daq_ok D dtos T overloads O sxi_frames F
- *                            sxi_caught C"
+ *                            sxi_caught C copies K"
  */
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "mc_xcp.h"
 
@@ -145,6 +148,9 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_DOWNLOAD, 6, 1, 2, 3, 4, 5, 6 },
         { MC_XCP_CMD_DOWNLOAD, 2, 7, 8 },
         { MC_XCP_CMD_DOWNLOAD, 6, 0xEE, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_DOWNLOAD, 16, 1, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_DOWNLOAD_NEXT, 10, 1, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_DOWNLOAD_NEXT, 4, 1, 2, 3, 4 },
         { MC_XCP_CMD_GET_ID, MC_XCP_ID_ASCII },
         { MC_XCP_CMD_GET_ID, MC_XCP_ID_EPK },
         { MC_XCP_CMD_SHORT_UPLOAD, 7, 0, 0, 0x3C, 0x91, 0, 0 },
@@ -184,10 +190,12 @@ int main(int argc, char **argv)
     };
     mc_xcp_t x;
     mc_xcp_sxi_rx_t sx;
-    unsigned long sxi_frames = 0, sxi_caught = 0;
+    unsigned long sxi_frames = 0, sxi_caught = 0, copies = 0;
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
     unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0, daq_ok = 0;
-    uint32_t i, script = 0, dscript = 0, mta0;
+    uint32_t i, script = 0, dscript = 0, mta0, block = 0, rep_n = 0, rep_r = 0;
+    mc_proto_byte_t rep_cto[8], rep_res[MC_XCP_MAX_CTO];
+    static mc_xcp_t before; /* the slave's state before a copied frame */
     if (argc != 3 || mem == NULL || id == NULL) {
         fprintf(stderr, "usage: mc_xcp_fuzz N SEED\n");
         return 2;
@@ -233,8 +241,10 @@ int main(int argc, char **argv)
             } else if (rnd() % 16u == 0u) {
                 cto[1u + rnd() % 7u] = (mc_proto_byte_t)(rnd() & 0xFFu);
             }
-        } else if (kind == 4u) { /* a calibration write: SET_MTA near the range (mostly on a word), 6 + 2 bytes */
+        } else if (kind == 4u) { /* a calibration write: SET_MTA near the range (mostly on a word),
+                                  * 6 + 2 bytes, or a block of 2 words: 16 = 6 + 6 + 4 (counts 16, 10, 4) */
             if (script == 0u) {
+                block = rnd() % 2u;
                 uint32_t a = BASE + WR_OFF - 16u + rnd() % (WR_SIZE + 32u);
                 if (rnd() % 4u != 0u) {
                     a -= (a - BASE) % MC_XCP_WORD;
@@ -243,11 +253,22 @@ int main(int argc, char **argv)
                 cto[1] = cto[2] = cto[3] = 0;
                 mc_proto_put_u32(cto + 4, a);
                 n = 8u;
-                script = 2u;
+                script = block ? 3u : 2u;
             } else {
-                n = script == 2u ? 6u : 2u;
-                cto[0] = MC_XCP_CMD_DOWNLOAD;
-                cto[1] = (mc_proto_byte_t)n;
+                uint32_t cnt;
+                if (block) {
+                    static const uint32_t counts[3] = { 4u, 10u, 16u };
+                    cnt = counts[script - 1u];
+                    n = cnt < 6u ? cnt : 6u;
+                    cto[0] = script == 3u ? MC_XCP_CMD_DOWNLOAD : MC_XCP_CMD_DOWNLOAD_NEXT;
+                    if (rnd() % 16u == 0u) {
+                        cnt = rnd() % 20u; /* a lost or copied packet: the count is not the slave's */
+                    }
+                } else {
+                    n = cnt = script == 2u ? 6u : 2u;
+                    cto[0] = MC_XCP_CMD_DOWNLOAD;
+                }
+                cto[1] = (mc_proto_byte_t)cnt;
                 for (i = 0; i < n; i++) {
                     cto[2u + i] = (mc_proto_byte_t)(rnd() & 0xFFu);
                 }
@@ -326,7 +347,23 @@ int main(int argc, char **argv)
             mc_xcp_sxi_rx_reset(&sx);
         }
         mta0 = x.mta;
-        r = mc_xcp_command(&x, cto, n, res);
+        r = mc_xcp_command_ctr(&x, (uint32_t)k & 0xFFFFu, cto, n, res);
+        if (n > 0u && cto[0] != MC_XCP_CMD_CONNECT && rnd() % 16u == 0u) {
+            /* the same frame again (a retransmission): the same answer, the state unchanged */
+            before = x;
+            rep_n = n;
+            for (i = 0; i < n; i++) {
+                rep_cto[i] = cto[i];
+            }
+            rep_r = mc_xcp_command_ctr(&x, (uint32_t)k & 0xFFFFu, rep_cto, rep_n, rep_res);
+            for (i = 0; i < rep_r && i < r && rep_res[i] == res[i]; i++) {
+            }
+            if (rep_r != r || i != r || memcmp(&before, &x, sizeof x) != 0) {
+                fprintf(stderr, "packet %lu: a copied frame was executed again\n", k);
+                return 1;
+            }
+            copies++;
+        }
         if (x.n_lists > MC_XCP_DAQ_LISTS || x.n_odts > MC_XCP_DAQ_ODTS || x.n_entries > MC_XCP_DAQ_ENTRIES) {
             fprintf(stderr, "packet %lu: a DAQ pool overran\n", k);
             return 1;
@@ -335,8 +372,8 @@ int main(int argc, char **argv)
             cto[0] <= MC_XCP_CMD_SET_DAQ_PTR) {
             daq_ok++;
         }
-        if (r > 0u && n >= 2u && cto[0] == MC_XCP_CMD_DOWNLOAD &&
-            x.mta != (res[0] == MC_XCP_PID_RES ? mta0 + cto[1] : mta0)) {
+        if (r > 0u && n >= 2u && (cto[0] == MC_XCP_CMD_DOWNLOAD || cto[0] == MC_XCP_CMD_DOWNLOAD_NEXT) &&
+            x.mta != (res[0] == MC_XCP_PID_RES ? mta0 + (cto[1] < 6u ? cto[1] : 6u) : mta0)) {
             fprintf(stderr, "packet %lu: DOWNLOAD moved the MTA wrongly\n", k);
             return 1;
         }
@@ -369,7 +406,7 @@ int main(int argc, char **argv)
                     return 1;
                 }
             }
-        } else if (res[0] == MC_XCP_PID_ERR && r == 2u) {
+        } else if (res[0] == MC_XCP_PID_ERR && (r == 2u || (r == 3u && res[1] == MC_XCP_ERR_SEQUENCE))) {
             errors++;
         } else {
             fprintf(stderr, "packet %lu: answer PID 0x%02X\n", k, (unsigned)res[0]);
@@ -385,9 +422,9 @@ int main(int argc, char **argv)
         return 1;
     }
     printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu "
-           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu\n",
+           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu copies %lu\n",
            n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused, sxi_frames,
-           sxi_caught);
+           sxi_caught, copies);
     free(mem);
     free(id);
     return 0;

@@ -1,8 +1,8 @@
 /*
  * mc_xcp.h -- the board's XCP slave (ASAM MCD-1 XCP 1.x), command processor: one CTO in, one
  * response out, over a memory window.  CONNECT, DISCONNECT, GET_STATUS, SYNCH,
- * GET_COMM_MODE_INFO, GET_ID, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD (calibration,
- * standard mode), dynamic DAQ (below).
+ * GET_COMM_MODE_INFO, GET_ID, SET_MTA, UPLOAD, SHORT_UPLOAD (measurement), DOWNLOAD and
+ * DOWNLOAD_NEXT (calibration, standard and master block mode), dynamic DAQ (below).
  *
  * Addresses: an XCP address A (address extension 0) is byte A - base of the window mem[0 ..
  * size): the firmware opens its own mc_fw_t (mc_fw.c) with base = the link address of the
@@ -33,6 +33,44 @@
  * an unfinished word is never written.  A refused DOWNLOAD changes nothing: neither the window,
  * nor the MTA, nor the stage (a repeated DOWNLOAD gets the same answer).
  *
+ * Master block mode (GET_COMM_MODE_INFO: MAX_BS MC_XCP_MAX_BS, MIN_ST 0): a DOWNLOAD whose count
+ * exceeds the packet's MAX_CTO - 2 bytes opens a block of that many bytes, a whole write: whole
+ * words (at most MC_XCP_BLOCK_MAX), starting on a word of the range, wholly inside it (else its
+ * error at once, as for a standard DOWNLOAD; nothing opened).  It and every DOWNLOAD_NEXT but
+ * the last are not answered; each DOWNLOAD_NEXT carries the count still to come, which must be
+ * the slave's (else ERR_SEQUENCE with the expected count in byte 2, and the block dropped: a
+ * lost or duplicated packet never completes a block).  The last packet hands the block to the
+ * write callback (all or nothing) and is answered with its result; a refused block is dropped
+ * whole.  A standard DOWNLOAD that carries exactly the rest at the block's MTA also ends it
+ * (pyxcp 0.29's push sends the rest of a block of one full packet so); any other DOWNLOAD while
+ * a block is open is ERR_SEQUENCE and drops it, any other command drops it silently.
+ *
+ * A DOWNLOAD repeated after a lost answer.  A master whose DOWNLOAD went unanswered does not
+ * know whether the slave acted; the standard's recovery is SYNCH, SET_MTA to that DOWNLOAD's
+ * address, the same DOWNLOAD again.  Two guards make that safe:
+ *  - the write's completing DOWNLOAD (the one that applied it) is remembered with its address:
+ *    the same bytes again at that address, with no other DOWNLOAD between, are answered
+ *    positively and not applied again.  It is unambiguous on any transport: a completing
+ *    DOWNLOAD of at most 6 bytes ends on a word, so it starts inside one, where no new write may
+ *    start.  (A repeat of a non-completing DOWNLOAD finds its stage dropped by the SYNCH: the
+ *    rest is ERR_OUT_OF_RANGE and nothing is applied; the master restarts the write.)
+ *  - on XCP on SxI the frame's CTR tells a copy of a frame from a new one (mc_xcp_command_ctr:
+ *    a master counts its frames, pyxcp does): a command frame with the previous one's CTR and
+ *    bytes -- a retransmitted or duplicated frame -- gets the previous answer again (or none,
+ *    as the first had) and is not executed: a DOWNLOAD not continued at the moved MTA, an
+ *    UPLOAD or a WRITE_DAQ not applied to the next address.  CONNECT is always executed (a new
+ *    master starts its count anew).
+ * On CAN nothing in a frame counts: a copy of a standard DOWNLOAD (CAN's retransmission after
+ * an error in the last bit can deliver one twice) is the next DOWNLOAD at the moved MTA.  For
+ * one or two codes (6 + 2, 6 + 6 + 4 bytes) a copy can never end a write on a word with its
+ * bytes shifted -- it leaves the code old, answered positively: a master that must know reads
+ * back -- but from three codes on it can; so larger writes belong in block mode, where the
+ * remaining counts catch a copy.  pyxcp 0.29's own error handler repeats a DOWNLOAD after
+ * SET_MTA to the start of the whole transfer (its last SET_MTA), not to the lost DOWNLOAD's
+ * address: after a lost final answer its repeat is staged as a new write and the code stands
+ * as applied once; after a lost final request it stays old though answered positively -- which
+ * is why hilkit's host turns that handler off and reports a timeout instead.
+ *
  * DAQ (synchronous measurement; mc_xcp_daq_io opens it, CONNECT then advertises DAQ): dynamic
  * configuration only -- FREE_DAQ, ALLOC_DAQ, ALLOC_ODT, ALLOC_ODT_ENTRY in the standard's
  * sequence (else ERR_SEQUENCE), SET_DAQ_PTR, WRITE_DAQ, SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE,
@@ -56,7 +94,9 @@
  * (OVERLOAD_MSB), so absolute ODT numbers stay below 0x7C; nothing blocks.
  *
  * Byte addressing (ADDRESS_GRANULARITY_BYTE), Intel byte order, MAX_CTO = MAX_DTO = 8 (XCP on
- * classical CAN, and the same packets on SxI), no block mode.
+ * classical CAN, and the same packets on SxI); master block mode for DOWNLOAD (above), no
+ * slave block mode, no interleaved mode.  SHORT_DOWNLOAD is not answered (ERR_CMD_UNKNOWN): its
+ * 8-byte header leaves no data byte in an 8-byte CTO.
  *
  * XCP on SxI (the transport layer on a serial link, mc_xcp_sxi_*): each packet travels in a frame
  * of the A2L's XCP_ON_SxI HEADER_LEN_CTR_WORD CHECKSUM_WORD -- LEN (2 bytes, little-endian: the
@@ -96,6 +136,7 @@ extern "C" {
 #define MC_XCP_CMD_UPLOAD 0xF5u
 #define MC_XCP_CMD_SHORT_UPLOAD 0xF4u
 #define MC_XCP_CMD_DOWNLOAD 0xF0u
+#define MC_XCP_CMD_DOWNLOAD_NEXT 0xEFu
 #define MC_XCP_CMD_GET_DAQ_LIST_MODE 0xDFu
 #define MC_XCP_CMD_SET_DAQ_PTR 0xE2u
 #define MC_XCP_CMD_WRITE_DAQ 0xE1u
@@ -171,6 +212,14 @@ extern "C" {
 #ifndef MC_XCP_STAGE_MAX
 #define MC_XCP_STAGE_MAX 256u
 #endif
+/** Master block mode: packets of one block (GET_COMM_MODE_INFO's MAX_BS), and so its bytes.  40
+ * packets of 6 bytes: 240 = 30 codes, a whole number of words (pyxcp's push cuts a longer write
+ * into blocks of MAX_BS * 6 bytes, so each starts on a word) within the stage. */
+#define MC_XCP_MAX_BS 40u
+#define MC_XCP_BLOCK_MAX (MC_XCP_MAX_BS * (MC_XCP_MAX_CTO - 2u))
+/** COMM_MODE_BASIC: GET_COMM_MODE_INFO has more; COMM_MODE_OPTIONAL: master block mode */
+#define MC_XCP_COMM_MODE_OPTIONAL 0x80u
+#define MC_XCP_MASTER_BLOCK_MODE 0x01u
 
 /** The write callback: words bytes[0 .. n) for window offsets [off, off + n) (off and n whole
  * words inside the calibration range).  Checks and applies all or nothing; returns 0, or the
@@ -214,6 +263,13 @@ typedef struct {
     uint32_t stage_addr; /**< XCP address of the staged write's first byte */
     uint32_t stage_n;    /**< bytes staged, 0: none */
     unsigned char stage[MC_XCP_STAGE_MAX];
+    uint32_t block_left; /**< bytes the open block still expects (DOWNLOAD_NEXT), 0: none */
+    /* the completing DOWNLOAD of the last write applied (a repeat of it is not applied again) */
+    uint32_t done_addr, done_n; /**< its XCP address and bytes, done_n 0: none */
+    unsigned char done[MC_XCP_MAX_CTO];
+    /* the last command frame on SxI (mc_xcp_command_ctr): its CTR, packet and answer */
+    uint32_t rec_ctr, rec_n, rec_res_n; /**< rec_n 0: none (a command came without a CTR) */
+    unsigned char rec_cto[MC_XCP_MAX_CTO], rec_res[MC_XCP_MAX_CTO];
     /* identification (GET_ID, the EPK): read-only bytes id[0 .. id_size) at XCP address id_addr */
     const char *id;
     uint32_t id_size, id_addr;
@@ -257,6 +313,11 @@ void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp);
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */
 uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res);
+/** The same for a packet whose transport counts its frames (XCP on SxI: the frame's CTR): a
+ * frame with the previous one's CTR and bytes is that frame again -- answered as it was (the
+ * same bytes, or nothing) and not executed; CONNECT always executes.  mc_xcp_command forgets
+ * the previous frame (a CAN command in between). */
+uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res);
 
 /* --- XCP on SxI: the frame (see above) ----------------------------------------------------- */
 

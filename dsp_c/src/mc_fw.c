@@ -395,12 +395,15 @@ static uint32_t mc_fw_xcp_send(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t
     return mc_fw_hal_can_tx(fw->hal, MC_PROTO_XCP_CAN_ID_SLAVE_BASE + fw->node, pkt, n);
 }
 
-/* One XCP command packet from link: the slave's answer goes back on it, and the session (its
- * DTOs) is on it from now on. */
-static void mc_fw_xcp_command(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *cto, uint32_t n)
+/* One XCP command packet from link (on RS485 with its SxI frame's CTR: a copy of the previous
+ * frame is answered, not executed, mc_xcp.h): the slave's answer goes back on it, and the
+ * session (its DTOs) is on it from now on. */
+static void mc_fw_xcp_command(mc_fw_t *fw, uint32_t link, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n)
 {
     mc_proto_byte_t res[MC_XCP_MAX_CTO];
-    uint32_t m = mc_xcp_command(&fw->xcp, cto, n < MC_XCP_MAX_CTO ? n : MC_XCP_MAX_CTO, res);
+    uint32_t k = n < MC_XCP_MAX_CTO ? n : MC_XCP_MAX_CTO;
+    uint32_t m = link == MC_FW_LINK_UART ? mc_xcp_command_ctr(&fw->xcp, ctr, cto, k, res)
+                                         : mc_xcp_command(&fw->xcp, cto, k, res);
     fw->xcp_link = link;
     if (m > 0u) {
         (void)mc_fw_xcp_send(fw, link, res, m);
@@ -1005,7 +1008,7 @@ void mc_fw_rx_uart(mc_fw_t *fw, const mc_proto_byte_t *d, uint32_t n)
         }
         r = mc_xcp_sxi_rx_byte(&fw->sxi, b, &m, &ctr);
         if (r == 1) {
-            mc_fw_xcp_command(fw, MC_FW_LINK_UART, fw->sxi.buf + MC_XCP_SXI_HEADER, m);
+            mc_fw_xcp_command(fw, MC_FW_LINK_UART, ctr, fw->sxi.buf + MC_XCP_SXI_HEADER, m);
         } else if (r < 0) {
             mc_fw_uart_framing_error(fw);
         }
@@ -1021,7 +1024,7 @@ void mc_fw_rx_can(mc_fw_t *fw, uint32_t id, const mc_proto_byte_t *d, uint32_t d
 {
     int32_t r;
     if (id == MC_PROTO_XCP_CAN_ID_MASTER_BASE + fw->node) {
-        mc_fw_xcp_command(fw, MC_FW_LINK_CAN, d, dlc);
+        mc_fw_xcp_command(fw, MC_FW_LINK_CAN, 0, d, dlc);
         return;
     }
     if (id != MC_PROTO_CAN_REQUEST_BASE + fw->node) {

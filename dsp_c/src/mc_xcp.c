@@ -6,6 +6,9 @@
 #if MC_XCP_DAQ_ODTS > 0x7Cu
 #error "MC_XCP_DAQ_ODTS: absolute ODT numbers must stay below 0x7C (the overload flag is the PID's MSB)"
 #endif
+#if MC_XCP_BLOCK_MAX > MC_XCP_STAGE_MAX || MC_XCP_BLOCK_MAX % MC_XCP_WORD != 0u || MC_XCP_BLOCK_MAX > 0xFFu
+#error "MC_XCP_MAX_BS: a block is staged whole, in whole words, and counted in a byte"
+#endif
 #if MC_XCP_DAQ_LISTS > 0xFFFFu || MC_XCP_DAQ_ENTRIES > 0xFFFFu
 #error "MC_XCP_DAQ_LISTS / MC_XCP_DAQ_ENTRIES: counted in 16 bits"
 #endif
@@ -29,7 +32,9 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     x->wr_off = x->wr_size = 0;
     x->write = 0;
     x->ctx = 0;
-    x->stage_addr = x->stage_n = 0;
+    x->stage_addr = x->stage_n = x->block_left = 0;
+    x->done_addr = x->done_n = 0;
+    x->rec_ctr = x->rec_n = x->rec_res_n = 0;
     x->id = 0;
     x->id_size = x->id_addr = 0;
     x->dto = 0;
@@ -68,7 +73,7 @@ void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_w
     x->wr_size = write != 0 ? wr_size - wr_size % MC_XCP_WORD : 0u;
     x->write = write;
     x->ctx = ctx;
-    x->stage_n = 0;
+    x->stage_n = x->block_left = x->done_n = 0;
 }
 
 static uint32_t mc_xcp_err(mc_proto_byte_t *res, uint32_t code)
@@ -124,49 +129,122 @@ static uint32_t mc_xcp_read(const mc_xcp_t *x, uint32_t a, uint32_t n, mc_proto_
     return 1u + n;
 }
 
-/* DOWNLOAD of cto[2 .. 2 + cto[1]) at the MTA (see mc_xcp.h: staged whole words) */
-static uint32_t mc_xcp_download(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
+/* ERR_SEQUENCE in block mode: the block dropped; byte 2 the count the slave expected (0: no
+ * block open) */
+static uint32_t mc_xcp_block_err(mc_xcp_t *x, mc_proto_byte_t *res)
 {
-    uint32_t len, off, woff, start, have, i;
+    res[0] = MC_XCP_PID_ERR;
+    res[1] = (mc_proto_byte_t)MC_XCP_ERR_SEQUENCE;
+    res[2] = (mc_proto_byte_t)x->block_left;
+    x->stage_n = x->block_left = 0;
+    return 3u;
+}
+
+/* 0 when [mta, mta + n) may be written (inside the calibration range), else its error */
+static uint32_t mc_xcp_writable(const mc_xcp_t *x, uint32_t n)
+{
+    uint32_t off = x->mta - x->base; /* modular, as in mc_xcp_read */
+    uint32_t woff = off - x->wr_off;
+    if (off >= x->size || n > x->size - off) {
+        /* the identification is readable, never writable */
+        return mc_xcp_in_id(x, x->mta, n) ? MC_XCP_ERR_WRITE_PROTECTED : MC_XCP_ERR_ACCESS_DENIED;
+    }
+    if (x->wr_size == 0u || off < x->wr_off || woff >= x->wr_size || n > x->wr_size - woff) {
+        return MC_XCP_ERR_WRITE_PROTECTED;
+    }
+    return 0;
+}
+
+/* DOWNLOAD (next 0) or DOWNLOAD_NEXT (next 1) of cto[2 ..) at the MTA (see mc_xcp.h: staged
+ * whole words, master block mode, the repeat of a write's completing DOWNLOAD); 0: no answer
+ * (a block continues) */
+static uint32_t mc_xcp_download(mc_xcp_t *x, uint32_t next, const mc_proto_byte_t *cto, uint32_t n,
+                                mc_proto_byte_t *res)
+{
+    uint32_t cnt, len, start, have, i, e, block, inblock, done = x->done_n;
+    x->done_n = 0; /* remembered only until the next DOWNLOAD (but its repeat) */
     if (n < 2u) {
         return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
     }
-    len = cto[1] & 0xFFu;
-    if (len == 0u || len > MC_XCP_MAX_CTO - 2u) { /* no block mode */
+    cnt = cto[1] & 0xFFu; /* DOWNLOAD: the bytes of the write (a block's whole); NEXT: the rest */
+    len = cnt < MC_XCP_MAX_CTO - 2u ? cnt : MC_XCP_MAX_CTO - 2u; /* the bytes in this packet */
+    if (cnt == 0u) {
         return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
     }
     if (n < 2u + len) {
         return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
     }
-    off = x->mta - x->base; /* modular, as in mc_xcp_read */
-    if (off >= x->size || len > x->size - off) {
-        /* the identification is readable, never writable */
-        return mc_xcp_err(res, mc_xcp_in_id(x, x->mta, len) ? MC_XCP_ERR_WRITE_PROTECTED
-                                                             : MC_XCP_ERR_ACCESS_DENIED);
+    if (next || x->block_left > 0u) {
+        /* inside a block: DOWNLOAD_NEXT with the count still expected, or a standard DOWNLOAD
+         * carrying exactly the rest (pyxcp's push) */
+        if (x->block_left == 0u || cnt != x->block_left || (!next && cnt > MC_XCP_MAX_CTO - 2u)) {
+            return mc_xcp_block_err(x, res);
+        }
+        have = x->stage_n;
+        start = x->stage_addr;
+    } else {
+        block = cnt > MC_XCP_MAX_CTO - 2u;
+        if (block && (cnt % MC_XCP_WORD != 0u || cnt > MC_XCP_BLOCK_MAX)) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        e = mc_xcp_writable(x, cnt);
+        if (e != 0u) {
+            return mc_xcp_err(res, e);
+        }
+        /* a continuation of the stage, or a new write (which must start on a word) */
+        have = (!block && x->stage_n > 0u && x->mta == x->stage_addr + x->stage_n) ? x->stage_n : 0u;
+        if (have == 0u && (x->mta - x->base - x->wr_off) % MC_XCP_WORD != 0u) {
+            /* inside a word: a new write cannot start here, the repeat of the last write's
+             * completing DOWNLOAD can (answered, not applied again) */
+            if (done == len && x->mta == x->done_addr) {
+                for (i = 0; i < len && x->done[i] == (cto[2u + i] & 0xFFu); i++) {
+                }
+                if (i == len) {
+                    x->done_n = done; /* a second repeat is the same */
+                    x->mta += len;
+                    res[0] = MC_XCP_PID_RES;
+                    return 1u;
+                }
+            }
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (len > MC_XCP_STAGE_MAX - have) {
+            return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
+        }
+        start = have > 0u ? x->stage_addr : x->mta;
+        if (block) { /* a new write of cnt bytes: what was staged before is dropped */
+            x->stage_addr = start;
+            x->stage_n = 0;
+            x->block_left = cnt;
+        }
     }
-    woff = off - x->wr_off;
-    if (x->wr_size == 0u || off < x->wr_off || woff >= x->wr_size || len > x->wr_size - woff) {
-        return mc_xcp_err(res, MC_XCP_ERR_WRITE_PROTECTED);
-    }
-    /* a continuation of the stage, or a new write (which must start on a word) */
-    have = (x->stage_n > 0u && x->mta == x->stage_addr + x->stage_n) ? x->stage_n : 0u;
-    if (have == 0u && woff % MC_XCP_WORD != 0u) {
-        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
-    }
-    if (len > MC_XCP_STAGE_MAX - have) {
-        return mc_xcp_err(res, MC_XCP_ERR_MEMORY_OVERFLOW);
-    }
-    start = have > 0u ? x->stage_addr : x->mta;
     /* bytes past stage_n count only once accepted: a refusal leaves the stage as it was */
     for (i = 0; i < len; i++) {
         x->stage[have + i] = (unsigned char)(cto[2u + i] & 0xFFu);
     }
+    inblock = x->block_left > 0u;
+    if (inblock) {
+        x->block_left -= len;
+        if (x->block_left > 0u) { /* not the last packet: staged, not answered */
+            x->stage_n = have + len;
+            x->mta += len;
+            return 0;
+        }
+    }
     if ((have + len) % MC_XCP_WORD == 0u) {
-        uint32_t e = x->write(x->ctx, start - x->base, x->stage, have + len);
+        e = x->write(x->ctx, start - x->base, x->stage, have + len);
         if (e != 0u) {
+            if (inblock) {
+                x->stage_n = 0; /* a refused block is dropped whole */
+            }
             return mc_xcp_err(res, e);
         }
         x->stage_n = 0;
+        x->done_addr = x->mta; /* this DOWNLOAD completed the write: a repeat is recognised */
+        x->done_n = len;
+        for (i = 0; i < len; i++) {
+            x->done[i] = (unsigned char)(cto[2u + i] & 0xFFu);
+        }
     } else {
         x->stage_addr = start;
         x->stage_n = have + len;
@@ -608,21 +686,25 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
     if (n == 0u) {
         return 0;
     }
+    x->rec_n = 0; /* a command without a CTR: the SxI record no longer the previous frame */
     cmd = cto[0] & 0xFFu;
-    if (cmd != MC_XCP_CMD_DOWNLOAD) {
-        x->stage_n = 0; /* any other command drops an unfinished write */
+    if (cmd != MC_XCP_CMD_DOWNLOAD && cmd != MC_XCP_CMD_DOWNLOAD_NEXT) {
+        x->stage_n = x->block_left = 0; /* any other command drops an unfinished write */
     }
     if (cmd == MC_XCP_CMD_CONNECT) {
         if (n < 2u) {
             return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
         }
         x->connected = 1u;
+        x->done_n = 0; /* a new session: no DOWNLOAD of it to repeat */
         res[0] = MC_XCP_PID_RES;
         /* RESOURCE: CAL/PAG once a calibration range is open, DAQ once a transmitter is; no
          * STIM, PGM */
         res[1] = (mc_proto_byte_t)((x->wr_size > 0u ? MC_XCP_RESOURCE_CAL_PAG : 0u) |
                                    (x->dto != 0 ? MC_XCP_RESOURCE_DAQ : 0u));
-        res[2] = 0;    /* COMM_MODE_BASIC: Intel byte order, byte granularity, no block mode */
+        /* COMM_MODE_BASIC: Intel byte order, byte granularity, no slave block mode; more in
+         * GET_COMM_MODE_INFO (master block mode) */
+        res[2] = (mc_proto_byte_t)MC_XCP_COMM_MODE_OPTIONAL;
         res[3] = MC_XCP_MAX_CTO;
         mc_proto_put_u16(res + 4, MC_XCP_MAX_DTO);
         res[6] = 1u;   /* protocol layer version 1.x */
@@ -655,10 +737,10 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
     case MC_XCP_CMD_GET_COMM_MODE_INFO:
         res[0] = MC_XCP_PID_RES;
         res[1] = 0;
-        res[2] = 0; /* COMM_MODE_OPTIONAL: no master block mode, no interleaved mode */
+        res[2] = (mc_proto_byte_t)MC_XCP_MASTER_BLOCK_MODE; /* COMM_MODE_OPTIONAL: no interleaved mode */
         res[3] = 0;
-        res[4] = 0; /* MAX_BS */
-        res[5] = 0; /* MIN_ST */
+        res[4] = (mc_proto_byte_t)MC_XCP_MAX_BS;
+        res[5] = 0; /* MIN_ST: the slave takes packets back to back */
         res[6] = 0; /* QUEUE_SIZE */
         res[7] = 0x10u; /* XCP driver version 1.0 */
         return 8u;
@@ -709,10 +791,42 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         }
         return len;
     case MC_XCP_CMD_DOWNLOAD:
-        return mc_xcp_download(x, cto, n, res);
+        return mc_xcp_download(x, 0, cto, n, res);
+    case MC_XCP_CMD_DOWNLOAD_NEXT:
+        return mc_xcp_download(x, 1u, cto, n, res);
     default:
         return mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
     }
+}
+
+uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
+{
+    uint32_t i, m;
+    ctr &= 0xFFFFu;
+    if (n > MC_XCP_MAX_CTO) {
+        n = MC_XCP_MAX_CTO;
+    }
+    if (n > 0u && x->rec_n == n && x->rec_ctr == ctr && (cto[0] & 0xFFu) != MC_XCP_CMD_CONNECT) {
+        for (i = 0; i < n && x->rec_cto[i] == (cto[i] & 0xFFu); i++) {
+        }
+        if (i == n) { /* the previous frame again: its answer again, nothing executed */
+            for (i = 0; i < x->rec_res_n; i++) {
+                res[i] = (mc_proto_byte_t)x->rec_res[i];
+            }
+            return x->rec_res_n;
+        }
+    }
+    m = mc_xcp_command(x, cto, n, res);
+    x->rec_ctr = ctr;
+    x->rec_n = n;
+    x->rec_res_n = m;
+    for (i = 0; i < n; i++) {
+        x->rec_cto[i] = (unsigned char)(cto[i] & 0xFFu);
+    }
+    for (i = 0; i < m; i++) {
+        x->rec_res[i] = (unsigned char)(res[i] & 0xFFu);
+    }
+    return m;
 }
 
 /* --- XCP on SxI ------------------------------------------------------------------------------- */
