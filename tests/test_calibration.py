@@ -639,11 +639,6 @@ def test_pyxcp_downloads_a_runtime_coefficient_and_the_bench_protocol_reads_it(x
     expect[i : i + 2] = [kp, ki]
     assert host.read_params()[1] == _read_table(xm, params, addr) == expect
     assert _log_names(host)[-1] == ("param_write", 2, i)
-    # GET_COMM_MODE_INFO: standard mode only (no master block mode, so no DOWNLOAD_NEXT); pyxcp
-    # 0.29's push() is not used: in standard mode it sends its full chunks as block requests
-    # without waiting for their answers
-    info = xm.getCommModeInfo()
-    assert info.commModeOptional.masterBlockMode is False and info.maxBs == 0
     _download(xm, addr["eso_l2_ts"], _code_bytes(old))
     expect[k] = old
     assert _read_table(xm, params, addr) == host.read_params()[1] == expect
@@ -755,6 +750,196 @@ def test_xcp_download_while_a_motion_runs_is_refused(xcp_cal):
     # stopped: the same write goes through
     _download(xm, addr["eso_l2_ts"], _code_bytes(new))
     assert host.read_params()[1][k] == new
+
+
+def _runtime_run(params, n: int) -> int:
+    """Index of the first of ``n`` neighbouring runtime coefficients of the table."""
+    rt = [c.runtime for c in params.coefs.values()]
+    return next(i for i in range(len(rt) - n + 1) if all(rt[i : i + n]))
+
+
+def _drain(xm, settle_s: float = 0.05) -> list[bytes]:
+    """The answers pyxcp holds that no request took (to blocks' refusals, to copies), removed."""
+    time.sleep(settle_s)
+    q = xm.transport.resQueue
+    got = list(q)
+    q.clear()
+    return [bytes(a) for a in got]
+
+
+@pytest.mark.gcc
+def test_pyxcp_push_writes_in_master_block_mode_and_a_broken_block_changes_nothing(xcp_cal):
+    """GET_COMM_MODE_INFO states master block mode (MAX_BS 40, MIN_ST 0); pyxcp's own push() then
+    writes one code (DOWNLOAD 8 + its rest), three (DOWNLOAD 24 + DOWNLOAD_NEXT 18, 12, 6) and a
+    block refused whole by the parameter check, past the table, over an FPGA entry, during a
+    motion; a block with a lost or a copied DOWNLOAD_NEXT is ERR_SEQUENCE -- and no refused block
+    changes a byte of param[] or coefs."""
+    from pyxcp.types import Command, XcpResponseError
+
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    info = xm.getCommModeInfo()
+    assert info.commModeOptional.masterBlockMode is True and (info.maxBs, info.minSt) == (40, 0)
+    i = _runtime_run(params, 3)
+    base = [c.code for c in params.coefs.values()]
+    one = base[i] + 3
+    xm.push(addr[names[i]], 0, _code_bytes(one))
+    expect = list(base)
+    expect[i] = one
+    assert board.params_table() == host.read_params()[1] == _read_table(xm, params, addr) == expect
+    assert _log_names(host)[-1] == ("param_write", 1, i)
+    three = [base[i + j] + 1 + j for j in range(3)]
+    xm.push(addr[names[i]], 0, _code_bytes(*three))
+    expect[i : i + 3] = three
+    assert board.params_table() == _read_table(xm, params, addr) == expect
+    assert _log_names(host)[-1] == ("param_write", 3, i)
+
+    before, log0 = _window(xm, params, addr, coefs), _log_names(host)
+    bad = params.coefs[names[i + 1]].fmt.max_code + 1
+    with _raw_errors():
+        # the parameter check refuses the block whole (all or nothing)
+        with pytest.raises(XcpResponseError) as r:
+            xm.push(addr[names[i]], 0, _code_bytes(three[0] + 1, bad, three[2] + 1))
+        assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE
+        # past the table's end, over an FPGA entry (READ_ONLY), outside the instance
+        for start, count, code in (
+            (addr[names[-1]], 16, ERR_WRITE_PROTECTED),
+            (addr["pwm_period"], 8, ERR_WRITE_PROTECTED),
+            (coefs[0], 24, ERR_WRITE_PROTECTED),
+            (addr[names[0]] + 0x100000, 16, ERR_ACCESS_DENIED),
+        ):
+            with pytest.raises(XcpResponseError) as r:
+                xm.push(start, 0, b"\x00" * count)
+            assert int(r.value.get_error_code()) == code, start
+            # the packets pyxcp sent on after a refused block start: no block, ERR_SEQUENCE each
+            assert all(a == bytes([0xFE, ERR_SEQUENCE, 0]) for a in _drain(xm))
+        # a DOWNLOAD_NEXT lost (the last comes with a count the slave does not expect), then one
+        # copied (its count no longer the slave's, and the block gone for the packet after it)
+        data = _code_bytes(three[0] + 7, three[1] + 7)
+        for nexts in ([(4, data[12:16])], [(10, data[6:12]), (10, data[6:12]), (4, data[12:16])]):
+            xm.setMta(addr[names[i]])
+            xm.transport.block_request(Command.DOWNLOAD, 16, *data[:6])
+            for count, part in nexts[:-1]:
+                xm.transport.block_request(Command.DOWNLOAD_NEXT, count, *part)
+            with pytest.raises(XcpResponseError) as r:
+                xm.transport.request(Command.DOWNLOAD_NEXT, nexts[-1][0], *nexts[-1][1])
+            assert int(r.value.get_error_code()) == ERR_SEQUENCE
+            assert all(a[:2] == bytes([0xFE, ERR_SEQUENCE]) for a in _drain(xm))
+        # a DOWNLOAD_NEXT without a block
+        with pytest.raises(XcpResponseError) as r:
+            xm.transport.request(Command.DOWNLOAD_NEXT, 2, 0, 0)
+        assert int(r.value.get_error_code()) == ERR_SEQUENCE
+    target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+    host.start("velocity", target)
+    try:
+        with _raw_errors(), pytest.raises(XcpResponseError) as r:
+            xm.push(addr[names[i]], 0, _code_bytes(*base[i : i + 3]))
+        assert int(r.value.get_error_code()) == ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE
+    finally:
+        host.stop()
+    assert _window(xm, params, addr, coefs) == before
+    assert board.params_table() == host.read_params()[1] == expect
+    assert [e[0] for e in _log_names(host)[len(log0) :]] == ["param_refused", "param_refused"]
+    xm.push(addr[names[i]], 0, _code_bytes(*base[i : i + 3]))  # stopped: the block goes through
+    assert board.params_table() == base
+
+
+def _recording_sends(xm) -> list[bytes]:
+    """Every frame pyxcp's transport sends from now on, as it went on the link (SxI frame or CAN
+    payload), appended to the list returned."""
+    sent: list[bytes] = []
+    send = xm.transport.send
+
+    def record(frame):
+        sent.append(bytes(frame))
+        send(frame)
+
+    xm.transport.send = record
+    return sent
+
+
+@pytest.mark.gcc
+def test_a_download_repeated_after_a_lost_answer_is_not_applied_twice(xcp_cal):
+    """The standard's recovery after a DOWNLOAD whose answer was lost -- SYNCH, SET_MTA to that
+    DOWNLOAD's address, the same DOWNLOAD -- on both transports: the repeat of the completing
+    DOWNLOAD is answered positively and not applied again (one param_write, the code new); the
+    same address with other bytes is ERR_OUT_OF_RANGE; a repeat of a non-completing one finds
+    its stage dropped and applies nothing."""
+    from pyxcp.types import Command
+
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    a = addr["eso_l2_ts"]
+    new = params.coefs["eso_l2_ts"].code + 21
+    data = _code_bytes(new)
+    log0 = len(_log_names(host))
+    xm.setMta(a)
+    xm.download(data[:6])
+    xm.transport.block_request(Command.DOWNLOAD, 2, *data[6:])  # sent; its answer never read
+    assert _drain(xm) == [b"\xff"]  # (the answer the master lost)
+    assert board.params_table()[k] == new
+    xm.synch()
+    xm.setMta(a + 6)
+    xm.download(data[6:])  # the repeat: positive
+    xm.synch()
+    xm.setMta(a + 6)
+    xm.download(data[6:])  # and a second (pyxcp's table repeats twice)
+    assert _log_names(host)[log0:] == [("param_write", 1, k)]
+    assert board.params_table()[k] == host.read_params()[1][k] == new
+    # other bytes at that address are no repeat: a write cannot start inside a code
+    xm.setMta(a + 6)
+    assert _refusal(lambda: xm.download(b"\x01\x02")) == ERR_OUT_OF_RANGE
+    # a lost answer of the first DOWNLOAD: the SYNCH drops its stage, the repeat of the rest is
+    # refused, nothing applied; the master writes the code again
+    before = board.params_table()
+    xm.setMta(a)
+    xm.transport.block_request(Command.DOWNLOAD, 6, *_code_bytes(new + 1)[:6])
+    _drain(xm)
+    xm.synch()
+    xm.setMta(a + 6)
+    assert _refusal(lambda: xm.download(_code_bytes(new + 1)[6:])) == ERR_OUT_OF_RANGE
+    assert board.params_table() == before
+    _download(xm, a, _code_bytes(params.coefs["eso_l2_ts"].code))
+    assert board.params_table()[k] == params.coefs["eso_l2_ts"].code
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_a_copied_download_frame_on_sxi_is_not_executed_on_can_it_leaves_the_code_old(tmp_path, transport):
+    """The same frame twice through the real transport, as a link that repeats a frame delivers
+    it (pyxcp's own bytes sent again).  SxI: the copy has the first's CTR, so the slave answers it
+    again and does not execute it -- the 6 + 2 write of a code is applied once and right, a
+    copied completing DOWNLOAD does not move the MTA.  CAN: nothing tells a copy from the next
+    DOWNLOAD; a copy of the 6 bytes continues at the moved MTA and the code stays old though
+    every DOWNLOAD was answered positively (never another value)."""
+    from pyxcp.types import Command
+
+    with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
+        addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
+        names = list(params.coefs)
+        k = names.index("eso_l2_ts")
+        old, new = params.coefs["eso_l2_ts"].code, params.coefs["eso_l2_ts"].code + 5
+        data = _code_bytes(new)
+        xm.connect()
+        log0 = len(_log_names(host))
+        sent = _recording_sends(xm)
+        xm.setMta(addr["eso_l2_ts"])
+        xm.download(data[:6])
+        xm.transport.send(sent[-1])  # the same DOWNLOAD frame again
+        assert _drain(xm) == [b"\xff"]  # answered (SxI: from the record; CAN: executed)
+        xm.download(data[6:])
+        if transport == "sxi":
+            assert board.params_table()[k] == host.read_params()[1][k] == new
+            assert _log_names(host)[log0:] == [("param_write", 1, k)]
+            xm.transport.send(sent[-1])  # the completing DOWNLOAD again: not applied, MTA kept
+            assert _drain(xm) == [b"\xff"]
+            assert bytes(xm.upload(1)) == _code_bytes(board.params_table()[k + 1])[:1]
+            assert _log_names(host)[log0:] == [("param_write", 1, k)]
+        else:
+            assert board.params_table()[k] == host.read_params()[1][k] == old
+            assert _log_names(host)[log0:] == []
+        xm.disconnect()
 
 
 # --- XCP DAQ: the velocity-loop event sampled by pyxcp, by the A2L's names ----------------------
