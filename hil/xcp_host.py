@@ -8,12 +8,18 @@ EPK differs (:class:`EpkMismatch`: the A2L of another build) before anything is 
 
 What XCP covers here: reading and calibrating the parameter table (SHORT_UPLOAD, SET_MTA +
 DOWNLOAD: the slave stages a code's bytes and applies whole codes through the bench write's
-check) and measurement (DAQ, :mod:`hil.xcp_daq`).  What it does not -- motion commands, the
+check; in master block mode when the slave states it, as this board's does) and measurement
+(DAQ, :mod:`hil.xcp_daq`).  What it does not -- motion commands, the
 keyed reset, capture into the board's ring, flash, the event log -- stays the bench protocol's
 (:mod:`hil.host`), on the same links.
 
-pyxcp's error handler (which repeats a command after a timeout) is off for a session: a DOWNLOAD
-repeated after a lost answer would continue at the moved MTA.  A negative answer raises
+pyxcp's error handler (which repeats a command after a timeout) is off for a session: it repeats
+a DOWNLOAD after SET_MTA to the start of the whole write, not to the lost DOWNLOAD's address
+(mc_xcp.h).  A code goes as one block (DOWNLOAD of 8 + DOWNLOAD_NEXT of the rest): a lost or
+copied packet is the slave's ERR_SEQUENCE, nothing applied, and only the last packet acts.
+Answers no request took (a late one after a timeout, a copy from the link, the slave's answers
+to the packets sent after a refused block start) are dropped before each command, so none is
+read as the next command's.  A negative answer raises
 :class:`XcpRefused` with the slave's code; a timeout :class:`XcpTimeout`; :attr:`XcpBoard.outcome`
 counts calibrations answered and those whose last DOWNLOAD (the one that applies the code) went
 without an answer (``hilkit board``'s "may have acted" line).
@@ -86,6 +92,7 @@ class XcpBoard:
         self.config["General"] = {"disable_error_handling": True}
         self.timeout = timeout
         self.outcome: dict[str, list[int]] = {}
+        self.block = False  # the slave takes master block mode (GET_COMM_MODE_INFO)
         self._stack = ExitStack()
         self.xm: Any = None  # pyxcp's Master once entered
 
@@ -104,8 +111,11 @@ class XcpBoard:
                 self.xm = self._stack.enter_context(Master(self.transport, config=app, policy=self.recorder))
             except Exception as e:  # serial.SerialException, can.CanError, OSError: pyxcp's opening
                 raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
-            self._call("CONNECT", self.xm.connect)
+            res = self._call("CONNECT", self.xm.connect)
             self._stack.callback(self._disconnect)
+            if res.commModeBasic.optional:
+                info = self._call("GET_COMM_MODE_INFO", self.xm.getCommModeInfo)
+                self.block = bool(info.commModeOptional.masterBlockMode) and info.maxBs >= 2
             try:
                 got = self.upload(self.addr_epk, len(self.epk.encode()))
             except XcpRefused as e:  # nothing readable there: not the image the A2L was made from
@@ -132,9 +142,11 @@ class XcpBoard:
         except Exception:  # noqa: BLE001 -- leaving must not hide what went wrong before
             pass
 
-    def _call(self, what: str, fn, *args):
+    def _call(self, what: str, fn, *args, inside_block: bool = False):
         from pyxcp.types import XcpResponseError, XcpTimeoutError
 
+        if not inside_block:  # inside a block the answer held may be its start's refusal
+            self._drop_stale()
         try:
             return fn(*args)
         except XcpResponseError as e:
@@ -142,6 +154,12 @@ class XcpBoard:
         except XcpTimeoutError as e:
             self._resync()
             raise XcpTimeout(f"no answer to {what} from the board on {self.link}: {str(e).splitlines()[0]}") from None
+
+    def _drop_stale(self) -> None:
+        """Drop the answers pyxcp holds that no request took (see the module doc)."""
+        t = self.xm.transport
+        with t.resQueue_condition:
+            t.resQueue.clear()
 
     def _resync(self) -> None:
         """After a timeout on SxI: a new receiver for pyxcp's transport.  Its SxI receiver has no
@@ -157,10 +175,20 @@ class XcpBoard:
 
     def upload(self, address: int, n: int) -> bytes:
         """``n`` bytes at XCP address ``address`` (SHORT_UPLOADs of at most 7)."""
+        from pyxcp.types import Command
+
         out = b""
         while len(out) < n:
             k = min(UPLOAD_MAX, n - len(out))
-            out += bytes(self._call("SHORT_UPLOAD", self.xm.shortUpload, k, address + len(out)))
+            # the answer whole (pyxcp's shortUpload cuts it to the length asked): one of another
+            # length is another command's (a copy arriving late), never data.  Reads of 7 and 1
+            # alternate, so such an answer is met by a request of another length
+            a = (address + len(out)).to_bytes(4, "little")
+            got = bytes(self._call("SHORT_UPLOAD", self.xm.transport.request, Command.SHORT_UPLOAD, k, 0, 0, *a))
+            if len(got) != k:
+                self._resync()
+                raise XcpTimeout(f"an answer out of step for SHORT_UPLOAD on {self.link} ({len(got)} bytes for {k})")
+            out += got
         return out
 
     def calibration(self, name: str) -> a2l.Quantity:
@@ -180,10 +208,11 @@ class XcpBoard:
         return int.from_bytes(self.upload(self.calibration(name).address, CODE_BYTES), "little", signed=True)
 
     def write(self, name: str, code: int) -> None:
-        """Calibrate CHARACTERISTIC ``name`` to ``code``: SET_MTA + DOWNLOADs of its 8 bytes (6 +
-        2), applied by the board once whole.  A READ_ONLY object or a code outside the A2L's limits
-        is refused here (ValueError), before anything is sent; the board's own refusal raises
-        :class:`XcpRefused` with nothing applied."""
+        """Calibrate CHARACTERISTIC ``name`` to ``code``: SET_MTA + its 8 bytes as one block
+        (DOWNLOAD 8 with 6, DOWNLOAD_NEXT 2), or standard DOWNLOADs of 6 + 2 where the slave has no
+        block mode; applied by the board once whole.  A READ_ONLY object or a code outside the
+        A2L's limits is refused here (ValueError), before anything is sent; the board's own
+        refusal raises :class:`XcpRefused` with nothing applied."""
         c = self.calibration(name)
         lo, hi = c.code_range()
         if c.read_only:
@@ -194,10 +223,15 @@ class XcpBoard:
         self._call("SET_MTA", self.xm.setMta, c.address)
         chunks = [data[k : k + DOWNLOAD_MAX] for k in range(0, CODE_BYTES, DOWNLOAD_MAX)]
         for chunk in chunks[:-1]:  # staged only: nothing acts before the last
-            self._call(f"DOWNLOAD of {name}", self.xm.download, chunk)
+            # in a block not answered: a refusal of it is the answer to the last packet
+            self._call(f"DOWNLOAD of {name}", self.xm.download, chunk, CODE_BYTES if self.block else None)
         counts = self.outcome.setdefault("xcp calibration", [0, 0])
+        if self.block:
+            last = (self.xm.downloadNext, chunks[-1], len(chunks[-1]), True)
+        else:
+            last = (self.xm.download, chunks[-1])
         try:
-            self._call(f"DOWNLOAD of {name}", self.xm.download, chunks[-1])
+            self._call(f"DOWNLOAD of {name}", *last, inside_block=self.block)
         except XcpTimeout:
             counts[1] += 1
             raise

@@ -1921,3 +1921,69 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
     )
     assert injected["dropped"] + injected["corrupted"] > 10, injected
     assert failed > 3 and ok > 240 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
+    """pyxcp over XCP on CAN through hil.proxy's CAN proxy dropping, copying and delaying frames
+    both ways (no corruption: CAN's CRC turns a changed frame into a lost one, and a frame repeated
+    after an error in its last bit is the copy): every read that answers equals the board's
+    table, a failed one is a timeout (or an answer out of step) the session survives; a
+    calibration -- one block, DOWNLOAD 8 + DOWNLOAD_NEXT 2 -- that answers is applied, one that
+    fails leaves the code old or new, never another."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.proxy import CanProxy, FaultPlan
+    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    text = (tmp_path / "board.a2l").read_text()
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    hchan, bchan = _xcp_channel(tmp_path) + "_host", _xcp_channel(tmp_path) + "_board"
+    plan = FaultPlan(drop=0.02, duplicate=0.02, delay=0.02, delay_s=0.01, seed=7)
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    ok = failed = 0
+    outcomes, refusals = set(), set()
+    with BoardThread(board, [CanLink("virtual", bchan)], speed=1.0), CanProxy(
+        ("virtual", hchan), ("virtual", bchan), plan=plan
+    ) as proxy:
+        proxy.quiet()
+        with XcpBoard(f"can:virtual:{hchan}", text, timeout=0.1) as xb:
+            assert xb.block
+            proxy.noisy()
+            for r in range(300):
+                name = names[r % len(names)]
+                try:
+                    got = xb.read(name)
+                except (XcpTimeout, XcpRefused):
+                    failed += 1
+                    continue
+                assert got == board.params_table()[names.index(name)], name
+                ok += 1
+            old = params.coefs["eso_l2_ts"].code
+            for r in range(100):
+                new = old + 1 + r
+                try:
+                    xb.write("eso_l2_ts", new)
+                    outcomes.add("applied")
+                    assert board.params_table()[k] == new
+                except XcpRefused as e:
+                    outcomes.add("failed")
+                    refusals.add(e.name)
+                    assert board.params_table()[k] in (old, new)
+                except XcpTimeout:
+                    outcomes.add("failed")
+                    time.sleep(0.05)  # a late answer lands before the next command (dropped then)
+                    assert board.params_table()[k] in (old, new)
+                old = board.params_table()[k]
+        injected = proxy.injected
+    print(
+        f"[xcp can faults] {ok} reads right, {failed} failed; calibrations {sorted(outcomes)} "
+        f"(refusals {sorted(refusals)}); injected {injected}"
+    )
+    assert injected["dropped"] > 10 and injected["duplicated"] > 10, injected
+    assert failed > 3 and ok > 200 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
