@@ -1987,3 +1987,55 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     )
     assert injected["dropped"] > 10 and injected["duplicated"] > 10, injected
     assert failed > 3 and ok > 200 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("lost", ["answer", "request"])
+def test_pyxcp_s_own_repeat_of_a_lost_final_download_as_mc_xcp_h_states(tmp_path, lost):
+    """pyxcp 0.29's error handler on, SxI through hil.proxy's RS485 proxy, the final DOWNLOAD of a
+    6 + 2 write lost one way: the handler's SYNCH, SET_MTA to the write's start and repeat of the
+    2 bytes there are answered positively.  A lost answer: the code is new, applied once.  A lost
+    request: the code stays old -- the outcome mc_xcp.h states, and why hil.xcp_host turns the
+    handler off and writes a code as one block."""
+    import logging
+
+    from pyxcp.config import create_application_from_config
+    from pyxcp.master import Master
+
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.proxy import Rs485Proxy
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    addr = {n: a for n, (kind, a, _) in _objects((tmp_path / "board.a2l").read_text()).items()}
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    link, board_path = PtyLink.open_pty()
+    chan = _xcp_channel(tmp_path)
+    k = list(params.coefs).index("eso_l2_ts")
+    old = params.coefs["eso_l2_ts"].code
+    data = _code_bytes(old + 9)
+    with BoardThread(board, [link, CanLink("virtual", chan)], speed=1.0), Rs485Proxy(board_path) as proxy:
+        app = create_application_from_config(xcp_daq.pyxcp_sxi_config(proxy.host_path), log_level=logging.CRITICAL)
+        app.transport.timeout = 0.3
+        with (
+            Master("sxi", config=app) as xm,
+            Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
+        ):
+            xm.connect()
+            log0 = len(_log_names(host))
+            xm.setMta(addr["eso_l2_ts"])
+            xm.download(data[:6])
+            proxy.blackout(0.15, "to_host" if lost == "answer" else "to_board")
+            xm.download(data[6:])  # times out, then the handler's recovery: answered positively
+            assert proxy.stats["blackout_lost"] > 0
+            if lost == "answer":
+                assert board.params_table()[k] == old + 9
+                assert _log_names(host)[log0:] == [("param_write", 1, k)]
+            else:
+                assert board.params_table()[k] == old
+                assert _log_names(host)[log0:] == []
+            xm.disconnect()
