@@ -226,10 +226,9 @@ class XcpBoard:
             # in a block not answered: a refusal of it is the answer to the last packet
             self._call(f"DOWNLOAD of {name}", self.xm.download, chunk, CODE_BYTES if self.block else None)
         counts = self.outcome.setdefault("xcp calibration", [0, 0])
+        last: tuple[Any, ...] = (self.xm.download, chunks[-1])
         if self.block:
             last = (self.xm.downloadNext, chunks[-1], len(chunks[-1]), True)
-        else:
-            last = (self.xm.download, chunks[-1])
         try:
             self._call(f"DOWNLOAD of {name}", *last, inside_block=self.block)
         except XcpTimeout:

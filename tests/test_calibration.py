@@ -913,7 +913,6 @@ def test_a_copied_download_frame_on_sxi_is_not_executed_on_can_it_leaves_the_cod
     copied completing DOWNLOAD does not move the MTA.  CAN: nothing tells a copy from the next
     DOWNLOAD; a copy of the 6 bytes continues at the moved MTA and the code stays old though
     every DOWNLOAD was answered positively (never another value)."""
-    from pyxcp.types import Command
 
     with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
         addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
@@ -1948,9 +1947,10 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     k = names.index("eso_l2_ts")
     ok = failed = 0
     outcomes, refusals = set(), set()
-    with BoardThread(board, [CanLink("virtual", bchan)], speed=1.0), CanProxy(
-        ("virtual", hchan), ("virtual", bchan), plan=plan
-    ) as proxy:
+    with (
+        BoardThread(board, [CanLink("virtual", bchan)], speed=1.0),
+        CanProxy(("virtual", hchan), ("virtual", bchan), plan=plan) as proxy,
+    ):
         proxy.quiet()
         with XcpBoard(f"can:virtual:{hchan}", text, timeout=0.1) as xb:
             assert xb.block
