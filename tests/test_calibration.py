@@ -501,6 +501,7 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
         res = xm.connect()
         assert (res.maxCto, res.maxDto) == (8, 8)
         assert res.resource.calpag is True  # calibration: DOWNLOAD into param[]
+        assert res.commModeBasic.optional is True  # GET_COMM_MODE_INFO has more: block mode
         assert xm.getStatus().resourceProtectionStatus.calpag is False  # nothing locked
         assert read_table(xm) == board.params_table() == [c.code for c in params.coefs.values()]
         xm.setMta(addr["pos_kp"])

@@ -8,9 +8,10 @@
  * only with whole aligned words inside the range (it applies them to the window, refusing a
  * write whose first byte is 0xEE); a positive DOWNLOAD moves the MTA past its bytes, a refused
  * one leaves it; master block mode (DOWNLOAD of a whole block + DOWNLOAD_NEXTs, counts mutated)
- * the same.  Every packet goes through mc_xcp_command_ctr with its frame's CTR, one in 16
- * twice: the copy is answered as the first was and changes no byte of the slave's state.  DAQ: the configuration commands (valid sequences, cut short, mutated, entries
- * around the window) and an event every few packets: every DTO fits MAX_DTO, its PID names an
+ * the same (an ERR_SEQUENCE names the count the block expected and drops it).  Every packet
+ * goes through mc_xcp_command_ctr with its frame's CTR, one in 16 twice: the copy is answered as
+ * the first was and changes no byte of the slave's state.  DAQ: the configuration commands
+ * (valid sequences, cut short, mutated, entries around the window) and an event every few packets: every DTO fits MAX_DTO, its PID names an
  * ODT of a running list (the MSB only right after a lost DTO), its counter is the event's, its
  * timestamp the one given, its bytes the window's or the identification's at the entries;
  * the transmitter refuses every 7th DTO (a full queue): each refusal is counted as an overload.
@@ -193,7 +194,7 @@ int main(int argc, char **argv)
     unsigned long sxi_frames = 0, sxi_caught = 0, copies = 0;
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
     unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0, daq_ok = 0;
-    uint32_t i, script = 0, dscript = 0, mta0, block = 0, rep_n = 0, rep_r = 0;
+    uint32_t i, script = 0, dscript = 0, mta0, left0, block = 0, rep_n = 0, rep_r = 0;
     mc_proto_byte_t rep_cto[8], rep_res[MC_XCP_MAX_CTO];
     static mc_xcp_t before; /* the slave's state before a copied frame */
     if (argc != 3 || mem == NULL || id == NULL) {
@@ -347,6 +348,7 @@ int main(int argc, char **argv)
             mc_xcp_sxi_rx_reset(&sx);
         }
         mta0 = x.mta;
+        left0 = x.block_left;
         r = mc_xcp_command_ctr(&x, (uint32_t)k & 0xFFFFu, cto, n, res);
         if (n > 0u && cto[0] != MC_XCP_CMD_CONNECT && rnd() % 16u == 0u) {
             /* the same frame again (a retransmission): the same answer, the state unchanged */
@@ -407,6 +409,11 @@ int main(int argc, char **argv)
                 }
             }
         } else if (res[0] == MC_XCP_PID_ERR && (r == 2u || (r == 3u && res[1] == MC_XCP_ERR_SEQUENCE))) {
+            if (r == 3u && (res[2] != left0 || x.block_left != 0u || x.stage_n != 0u)) {
+                fprintf(stderr, "packet %lu: ERR_SEQUENCE names %u bytes for %u, or kept the block\n", k,
+                        (unsigned)res[2], (unsigned)left0);
+                return 1;
+            }
             errors++;
         } else {
             fprintf(stderr, "packet %lu: answer PID 0x%02X\n", k, (unsigned)res[0]);
