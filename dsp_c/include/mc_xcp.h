@@ -317,7 +317,8 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
  * frame with the previous one's CTR and bytes is that frame again -- answered as it was (the
  * same bytes, or nothing) and not executed; CONNECT always executes.  mc_xcp_command forgets
  * the previous frame (a CAN command in between). */
-uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res);
+uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n,
+                            mc_proto_byte_t *res);
 
 /* --- XCP on SxI: the frame (see above) ----------------------------------------------------- */
 

@@ -799,7 +799,8 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
     }
 }
 
-uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
+uint32_t mc_xcp_command_ctr(mc_xcp_t *x, uint32_t ctr, const mc_proto_byte_t *cto, uint32_t n,
+                            mc_proto_byte_t *res)
 {
     uint32_t i, m;
     ctr &= 0xFFFFu;
