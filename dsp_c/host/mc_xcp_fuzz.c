@@ -13,7 +13,8 @@
  * the first was and changes no byte of the slave's state.  DAQ: the configuration commands
  * (valid sequences, cut short, mutated, entries around the window) and an event every few
  * packets: every DTO fits MAX_DTO, its PID names an ODT of a running list (the MSB only right
- * after a lost DTO), its counter is the event's, its timestamp the one given, its bytes the window's or the identification's at the entries;
+ * after a lost DTO), its counter is the event's, its timestamp the one given, its bytes the
+ * window's or the identification's at the entries;
  * the transmitter refuses every 7th DTO (a full queue): each refusal is counted as an overload.
  * XCP on SxI: every packet also goes through mc_xcp_sxi_frame and the receiver, one frame in 8
  * with a byte changed: an intact frame comes out as sent, a changed one (LEN kept) never.
