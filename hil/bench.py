@@ -4,7 +4,8 @@
 The run: open the link (every byte or frame logged, :mod:`hil.logged`) -> identify -> flash the
 image unless the board already runs it or has it committed -> write and read back the spec's
 parameter set (refused on a build-hash mismatch) -> park the rotor (hold 0 rpm, stop) -> arm a
-capture triggered by the step -> start the step -> read the capture out -> simulate the same step
+capture triggered by the step (or, ``xcp_a2l`` set, start an XCP DAQ recording of the same
+channels) -> start the step -> read the capture out (stop the DAQ) -> simulate the same step
 with the bit-true model (:func:`firmware_model.sim.fixed_loop.run_fixed`, ideal current loop) ->
 :func:`firmware_model.analysis.compare.compare` (model = A, board = B) and its report -> limits.
 
@@ -35,7 +36,7 @@ from firmware_model.mc_fix import to_real
 
 from . import flash
 from .bench_file import MODEL_NAMES, Bench, BenchError, check_board, target_code
-from .host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace
+from .host import Board, BoardError, BoardTimeout, HashMismatch, capture_to_trace, channels_to_trace
 from .logged import ByteLog, LoggedCanTransport, LoggedRs485Transport
 
 if TYPE_CHECKING:
@@ -177,6 +178,9 @@ class _Run:
     code: int = 0  # the code the board was sent (position: absolute)
     theta0: int = 0  # where the rotor rested (position code)
     cap: Capture | None = None
+    xcp: Any = None  # the XCP session (hil.xcp_host.XcpBoard) of a run measuring over DAQ
+    daq: Any = None  # its DaqRecording
+    daq_codes: dict | None = None  # channel -> codes, pre samples before the step's
     # traces: the capture in the board's names, it in the model's names and units, and the model's
     board: Trace | None = None
     compared: Trace | None = None
@@ -282,27 +286,57 @@ def _start_step(c: _Run) -> None:
     c.code = c.step_code + (c.theta0 if b.mode == "position" else 0)
     sign = 1 if b.target > 0 else -1
     level = c.code // 2 if b.mode == "velocity" else sign  # omega_ref: half the step, or its first code
-    n = h.arm(
-        b.channels,
-        trigger="omega_ref",
-        level_code=level,
-        edge="rising" if sign > 0 else "falling",
-        pre_trigger=b.pre,
-        length=b.samples,
-        decimation=b.decimation,
-    )  # fits the board's ring: check_board
+    if b.xcp_a2l is not None:
+        n = _start_daq(c)
+        if c.error is not None:
+            return
+    else:
+        n = h.arm(
+            b.channels,
+            trigger="omega_ref",
+            level_code=level,
+            edge="rising" if sign > 0 else "falling",
+            pre_trigger=b.pre,
+            length=b.samples,
+            decimation=b.decimation,
+        )  # fits the board's ring: check_board
     history_s = (b.pre + 2) * b.decimation / b.sample_hz  # the pre-trigger history
     _wait_board_time(h, history_s, timeout_s=10.0 + 2.0 * history_s)
     h.start(b.mode, c.code, b.controller)
     c.prog.step(
         f"{b.mode} step to {b.target:g} {'rpm' if b.mode == 'velocity' else 'turn'} "
-        f"({b.controller}, rotor at rest: {w_rest:.2g} rpm); capture {n} samples x "
+        f"({b.controller}, rotor at rest: {w_rest:.2g} rpm); {'XCP DAQ of' if c.daq else 'capture'} {n} samples x "
         f"{len(b.channels)} channels ({', '.join(b.channels)})"
     )
 
 
+def _start_daq(c: _Run) -> int:
+    """An XCP session on the bench's link (the A2L's EPK checked) and a DAQ list of the channels'
+    A2L MEASUREMENTs at the velocity-loop event, every ``decimation``-th period, from now on: DAQ
+    has no trigger, the step is found in the samples (:func:`_read_out_daq`)."""
+    from .xcp_host import DaqRecording, EpkMismatch, XcpBoard, channel_measurement
+
+    b = c.bench
+    assert b.xcp_a2l is not None
+    xb = XcpBoard(b.link, b.xcp_a2l, node=b.node, timeout=b.timeout_s)
+    try:
+        c.xcp = xb.__enter__()
+    except EpkMismatch as e:
+        c.end(f"xcp: {e}", Check("xcp_epk", False, True, False))
+        return 0
+    names = [channel_measurement(xb.meas, ch) for ch in b.channels]
+    assert None not in names  # board run --protocol xcp checked the A2L against the channels
+    c.daq = DaqRecording(xb, [n for n in names if n is not None], prescaler=b.decimation)
+    c.daq.start()
+    c.summary["measured"] = "xcp daq"
+    return b.samples
+
+
 def _read_out(c: _Run) -> None:
     """Wait for the capture and read it out (CRC-32 checked); the motion stops in any case."""
+    if c.daq is not None:
+        _read_out_daq(c)
+        return
     b, h = c.bench, c.host
     complete, why = False, ""
     try:
@@ -325,15 +359,52 @@ def _read_out(c: _Run) -> None:
         c.end(f"capture: {why}")
 
 
-def _board_trace(c: _Run) -> None:
-    """The capture as a trace, t = 0 at the step sample on both traces: board.npz, board.csv, board.mf4."""
-    b = c.bench
-    assert c.cap is not None  # else _read_out ended the run
-    tr = capture_to_trace(
-        c.cap,
-        b.params,
-        {"link": b.link, "bench": str(b.path), "mode": b.mode, "controller": b.controller, "target_code": c.code},
+def _read_out_daq(c: _Run) -> None:
+    """Wait for the step's samples, stop the DAQ and the motion; the recording cut to ``pre``
+    samples before the step's first (omega_ref no longer 0) and ``post`` from it, complete when
+    no DTO was dropped and the DTO CTR steps by the prescaler throughout."""
+    b, h = c.bench, c.host
+    try:
+        _wait_board_time(h, (b.post + 2) * b.decimation / b.sample_hz, timeout_s=b.wait_s)
+        c.daq.stop()
+    finally:
+        h.stop()
+    time.sleep(0.05)  # the last DTOs on their way to pyxcp's queue
+    got, dropped = c.daq.samples()
+    ref = b.channels.index("omega_ref")
+    steps = [k for k, g in enumerate(got) if g.codes[ref] != 0]
+    k0 = steps[0] - b.pre if steps else -1
+    window = got[k0 : k0 + b.samples] if k0 >= 0 else []
+    ctr = np.array([g.ctr for g in window], dtype=np.int64)
+    gaps = int(np.count_nonzero(np.diff(ctr) % 256 != b.decimation % 256))
+    complete = len(window) == b.samples and gaps == 0 and dropped == 0
+    why = (
+        ""
+        if complete
+        else f"{len(window)} of {b.samples} samples around the step, {gaps} counter gaps, {dropped} DTOs dropped"
     )
+    c.prog.say(f"  DAQ: {len(got)} samples received, {dropped} DTOs dropped, {gaps} counter gaps in the window")
+    c.summary["readout"] = {"complete": complete, "reason": why, "daq_samples": len(got), "dtos_dropped": dropped}
+    if b.limits.get("readout_complete", True) or not complete:
+        c.checks.append(Check("readout_complete", complete, True, complete))
+    if not complete:
+        c.end(f"daq: {why}")
+        return
+    c.daq_codes = {ch: np.array([g.codes[i] for g in window], dtype=np.int64) for i, ch in enumerate(b.channels)}
+
+
+def _board_trace(c: _Run) -> None:
+    """The capture (or the DAQ recording) as a trace, t = 0 at the step sample on both traces:
+    board.npz, board.csv, board.mf4."""
+    b = c.bench
+    meta = {"link": b.link, "bench": str(b.path), "mode": b.mode, "controller": b.controller, "target_code": c.code}
+    if c.daq_codes is not None:
+        t = (np.arange(b.samples) - b.pre) * b.decimation / b.sample_hz
+        meta = {"source": "xcp daq", "pre_trigger": b.pre, "decimation": b.decimation, "sample_hz": b.sample_hz, **meta}
+        tr = channels_to_trace(t, c.daq_codes, b.params, meta)
+    else:
+        assert c.cap is not None  # else _read_out ended the run
+        tr = capture_to_trace(c.cap, b.params, meta)
     k_step = int(np.flatnonzero(np.asarray(tr["omega_ref"]) != 0)[0]) if np.any(tr["omega_ref"] != 0) else -1
     if k_step != b.pre:
         c.prog.say(f"  note: the step is at sample {k_step}, not the trigger sample {b.pre}")
@@ -579,6 +650,9 @@ def _keep(tmp: Path, dest: Path) -> None:
 
 
 def _close(c: _Run) -> None:
+    if c.xcp is not None:
+        xb, c.xcp = c.xcp, None
+        xb.__exit__(None, None, None)
     if c.t is not None:
         c.t.close()
     if c.close_log is not None:

@@ -339,6 +339,8 @@ class Bench(BoardLink):
     settling_band_pct: float = 2.0
     #: the key that sets duration_s: scenario.duration_s, or scenario.file when the file's is used
     duration_key: str = "scenario.duration_s"
+    #: the board's A2L text when the run measures over XCP DAQ (``board run --protocol xcp``)
+    xcp_a2l: str | None = None
 
     @property
     def sample_hz(self) -> int:

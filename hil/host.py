@@ -561,23 +561,12 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
     """A :class:`firmware_model.sim.trace.Trace`: each channel scaled to its unit (``name``) and
     its code (``name_code``, the signal's code format, low ``shift`` bits dropped by the board);
     t = 0 at the trigger sample."""
-    from firmware_model.sim.trace import Trace
-
     n = cap.words.shape[0]
     t = (np.arange(n) - cap.pre_trigger) * cap.decimation / cap.sample_hz
-    sig, units = {}, {}
-    for k, name in enumerate(cap.channels):
-        ch = protocol.channel_axis(name)[0]
-        code = cap.words[:, k].astype(np.int64) << ch.shift
-        sig[f"{name}_code"] = code
-        units[f"{name}_code"] = f"code {params.signals[ch.signal].fmt}" if ch.signal else "code"
-        if ch.signal:
-            lsb = float(params.signals[ch.signal].fmt.lsb)
-            base = params.spec["base"][ch.base] if ch.base else 1.0
-            sig[name] = code * lsb * base
-        else:
-            sig[name] = code.astype(float)
-        units[name] = ch.unit
+    codes = {
+        name: cap.words[:, k].astype(np.int64) << protocol.channel_axis(name)[0].shift
+        for k, name in enumerate(cap.channels)
+    }
     m = {
         "source": "hil capture",
         "pre_trigger": cap.pre_trigger,
@@ -588,4 +577,25 @@ def capture_to_trace(cap: Capture, params, meta: dict | None = None):
         "shifts": {c: protocol.channel_axis(c)[0].shift for c in cap.channels},
         **(meta or {}),
     }
-    return Trace(t, sig, units, m)
+    return channels_to_trace(t, codes, params, m)
+
+
+def channels_to_trace(t, codes: dict, params, meta: dict):
+    """A Trace of capture channels' whole codes (``codes``: channel name -> int64 array): each
+    scaled to its unit (``name``) and as its code (``name_code``); a capture's and an XCP DAQ
+    recording's alike."""
+    from firmware_model.sim.trace import Trace
+
+    sig, units = {}, {}
+    for name, code in codes.items():
+        ch = protocol.channel_axis(name)[0]
+        sig[f"{name}_code"] = code
+        units[f"{name}_code"] = f"code {params.signals[ch.signal].fmt}" if ch.signal else "code"
+        if ch.signal:
+            lsb = float(params.signals[ch.signal].fmt.lsb)
+            base = params.spec["base"][ch.base] if ch.base else 1.0
+            sig[name] = code * lsb * base
+        else:
+            sig[name] = code.astype(float)
+        units[name] = ch.unit
+    return Trace(t, sig, units, meta)

@@ -237,6 +237,15 @@ class XcpBoard:
         counts[0] += 1
 
 
+def channel_measurement(meas: dict, channel: str) -> str | None:
+    """The A2L MEASUREMENT of capture channel ``channel`` (``eso_z1``: ``eso.z1``), None when the
+    A2L has none."""
+    for name in (channel, channel.replace("_", ".", 1)):
+        if name in meas:
+            return name
+    return None
+
+
 def _dto_recorder():
     """A pyxcp frame policy keeping every DTO (PID first) as it arrives, in order."""
     from pyxcp.transport.transport_ext import FrameAcquisitionPolicy, FrameCategory

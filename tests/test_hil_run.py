@@ -357,3 +357,71 @@ def test_link_error_exit_3(tmp_path, capsys):
     assert main(["board", "run", str(f)]) == 3
     assert "cannot open rs485:/nonexistent/tty" in capsys.readouterr().err
     assert not (tmp_path / "out-b").exists()
+
+
+@pytest.fixture
+def xcp_can_board(tmp_path):
+    """The emulated board at the A2L's addresses on a python-can ``virtual`` bus, and its A2L."""
+    from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address
+    from hil import a2l
+
+    elf = board_image(PARAMS)
+    a2l.write(PARAMS, tmp_path / "board.a2l", elf)
+    chan = f"hil_run_{os.getpid()}_{next(_bus)}"
+    board = EmulatedBoard(PARAMS, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    with BoardThread(board, [CanLink("virtual", chan)]):
+        yield board, f"can:virtual:{chan}", tmp_path / "board.a2l"
+
+
+@pytest.mark.gcc
+def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_can_board, capsys):
+    """``board run --protocol xcp --a2l``: the step measured by pyxcp's DAQ of the channels' A2L
+    MEASUREMENTs instead of the capture ring: the same files, the same agreement with the model
+    (the same bound), every sample whole (no DTO dropped, the DTO CTR +1 each period)."""
+    board, link, a2l_file = xcp_can_board
+    f = _bench(tmp_path, link, limits="omega_err_max_rpm = 12.0\n")
+    assert main(["board", "run", str(f), "--protocol", "xcp", "--a2l", str(a2l_file)]) == 0
+    out = tmp_path / "out-b"
+    s = _check_outputs(out, "can")
+    assert s["measured"] == "xcp daq" and s["readout"]["dtos_dropped"] == 0
+    tr = Trace.load(out / "board.npz")
+    assert tr.meta["source"] == "xcp daq" and "crc32" not in tr.meta
+    assert "XCP DAQ of 400 samples" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "opts, named",
+    [
+        (["--protocol", "xcp"], "--a2l"),
+        (["--a2l", "x.a2l"], "--a2l"),
+        (["--protocol", "xcp", "--a2l", "missing.a2l"], "--a2l"),
+        (["--protocol", "xcp", "--a2l", "{bench}"], "--a2l"),
+    ],
+)
+def test_run_over_xcp_refuses_bad_options_in_one_line(tmp_path, capsys, opts, named):
+    f = _bench(tmp_path, "can:virtual:nobody")
+    opts = [o.replace("{bench}", str(f)) for o in opts]
+    assert main(["board", "run", str(f), *opts]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0], err
+    assert not (tmp_path / "out-b").exists()
+
+
+@pytest.mark.gcc
+def test_run_over_xcp_refuses_an_rs485_link_and_an_a2l_without_the_channels(tmp_path, capsys):
+    from firmware_model.sim.firmware import board_image
+    from hil import a2l
+
+    a2l.write(PARAMS, tmp_path / "board.a2l", board_image(PARAMS))
+    for link, extra, named in (
+        ("rs485:/dev/null", "", "--protocol"),
+        ("can:virtual:nobody", "", "--a2l"),
+    ):
+        text = (tmp_path / "board.a2l").read_text()
+        if named == "--a2l":  # the A2L of a board without omega_ref
+            (tmp_path / "board.a2l").write_text(text.replace("MEASUREMENT omega_ref ", "MEASUREMENT omega_rf "))
+        f = _bench(tmp_path, link, extra=extra)
+        assert main(["board", "run", str(f), "--protocol", "xcp", "--a2l", str(tmp_path / "board.a2l")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and named in err[0], err
+        assert not (tmp_path / "out-b").exists()

@@ -14,13 +14,19 @@ if TYPE_CHECKING:
 def cmd_run(args) -> int:
     """A bench run (:mod:`hil.bench`): exit 0 every limit holds, 1 a limit failed, 2 bad bench
     file (refused before the board is asked to change anything -- at most identify and status
-    were read -- and nothing written), 3 link or board error (the board may have acted)."""
+    were read -- and nothing written), 3 link or board error (the board may have acted).
+    ``--protocol xcp --a2l FILE``: the step measured over XCP DAQ instead of the capture ring."""
+    import dataclasses
+
     import hil.flash
     from hil.arm_bench import is_arm_bench, load_arm_bench, run_arm_bench
     from hil.bench import run
     from hil.bench_file import BenchError, load_bench
     from hil.host import BoardError, BoardTimeout
     from hil.transport import TransportError
+    from hil.xcp_host import XcpRefused, XcpTimeout
+
+    a2l_text = _xcp_a2l(args)  # the options' refusals, before the bench file is read
 
     bench: Bench | ArmBench
     try:
@@ -28,11 +34,14 @@ def cmd_run(args) -> int:
             bench = load_arm_bench(args.bench, out=args.out)
             return run_arm_bench(bench, quiet=args.quiet, force_flash=args.force_flash)
         bench = load_bench(args.bench, out=args.out)
+        if a2l_text is not None:
+            _check_xcp_bench(args, bench, a2l_text)
+            bench = dataclasses.replace(bench, xcp_a2l=a2l_text)
         return run(bench, quiet=args.quiet, force_flash=args.force_flash)
     except BenchError as e:
         print(f"hilkit: bench error: {e}", file=sys.stderr)
         return 2
-    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
+    except (BoardTimeout, BoardError, TransportError, hil.flash.FlashError, XcpRefused, XcpTimeout) as e:
         partial = bench.out.with_name(bench.out.name + ".partial")
         print(
             f"hilkit: board run: {e}"
@@ -45,6 +54,46 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
         return 3
+
+
+def _xcp_a2l(args) -> str | None:
+    """``--a2l``'s text for ``--protocol xcp`` (None for the bench protocol), or the refusal."""
+    from firmware_model.inputs import InputError
+    from hil import a2l
+
+    if args.protocol != "xcp":
+        if args.a2l is not None:
+            raise InputError("--a2l", "", "only with --protocol xcp (the run measures over XCP DAQ then)")
+        return None
+    if args.a2l is None:
+        raise InputError("--a2l", "", "--protocol xcp measures the A2L's MEASUREMENTs: give the board's A2L")
+    try:
+        text = args.a2l.read_text()
+        a2l.measured(text)
+        a2l.mod_par_epk(text)
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError("--a2l", "", f"{args.a2l}: {e}") from None
+    return text
+
+
+def _check_xcp_bench(args, bench, text: str) -> None:
+    """What --protocol xcp needs of the bench file: a CAN link (on RS485 the bench protocol's
+    host holds the port that pyxcp's SxI reader would share) and a MEASUREMENT for every
+    channel, on one axis."""
+    from firmware_model.inputs import InputError
+    from hil import a2l
+    from hil.xcp_host import channel_measurement
+
+    if not bench.link.startswith("can:"):
+        raise InputError(
+            "--protocol",
+            "",
+            f"xcp: the bench's link {bench.link} is not CAN (on RS485 the bench protocol holds the port)",
+        )
+    meas = a2l.measured(text)
+    for ch in bench.channels:
+        if "@" in ch or channel_measurement(meas, ch) is None:
+            raise InputError("--a2l", "", f"{args.a2l}: no MEASUREMENT of capture channel {ch!r}")
 
 
 def add(bs) -> None:
@@ -61,4 +110,13 @@ def add(bs) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
     p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")
     p.add_argument("--quiet", action="store_true", help="the summary only")
+    p.add_argument(
+        "--protocol",
+        choices=("bench", "xcp"),
+        default="bench",
+        help="how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp, CAN links)",
+    )
+    p.add_argument(
+        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), with --protocol xcp"
+    )
     p.set_defaults(func=cmd_run)
