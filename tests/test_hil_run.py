@@ -387,6 +387,16 @@ def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_can_board, capsys):
     tr = Trace.load(out / "board.npz")
     assert tr.meta["source"] == "xcp daq" and "crc32" not in tr.meta
     assert "XCP DAQ of 400 samples" in capsys.readouterr().out
+    # the A2L of another build (its EPK's hash digits changed): the run fails before the step
+    from hil import a2l
+
+    epk, _ = a2l.mod_par_epk(a2l_file.read_text())
+    other = epk[:-1] + ("0" if epk[-1] != "0" else "1")
+    a2l_file.write_text(a2l_file.read_text().replace(f'"{epk}"', f'"{other}"'))
+    assert main(["board", "run", str(f), "--protocol", "xcp", "--a2l", str(a2l_file)]) == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert "an A2L of another build" in s["error"] and s["checks"][-1]["name"] == "xcp_epk"
+    assert "board.npz" not in {p.name for p in out.iterdir()}
 
 
 @pytest.mark.parametrize(
