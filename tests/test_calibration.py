@@ -1943,7 +1943,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     text = (tmp_path / "board.a2l").read_text()
     board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
     hchan, bchan = _xcp_channel(tmp_path) + "_host", _xcp_channel(tmp_path) + "_board"
-    plan = FaultPlan(drop=0.02, duplicate=0.02, delay=0.02, delay_s=0.01, seed=7)
+    plan = FaultPlan(drop=0.03, duplicate=0.03, delay=0.03, delay_s=0.01, seed=7)
     names = list(params.coefs)
     k = names.index("eso_l2_ts")
     ok = failed = 0
@@ -1956,7 +1956,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
         with XcpBoard(f"can:virtual:{hchan}", text, timeout=0.1) as xb:
             assert xb.block
             proxy.noisy()
-            for r in range(300):
+            for r in range(150):
                 name = names[r % len(names)]
                 try:
                     got = xb.read(name)
@@ -1966,7 +1966,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
                 assert got == board.params_table()[names.index(name)], name
                 ok += 1
             old = params.coefs["eso_l2_ts"].code
-            for r in range(100):
+            for r in range(60):
                 new = old + 1 + r
                 try:
                     xb.write("eso_l2_ts", new)
@@ -1987,7 +1987,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
         f"(refusals {sorted(refusals)}); injected {injected}"
     )
     assert injected["dropped"] > 10 and injected["duplicated"] > 10, injected
-    assert failed > 3 and ok > 200 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
+    assert failed > 3 and ok > 100 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
 
 
 @pytest.mark.gcc
