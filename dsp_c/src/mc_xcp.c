@@ -196,7 +196,7 @@ static uint32_t mc_xcp_download(mc_xcp_t *x, uint32_t next, const mc_proto_byte_
         if (have == 0u && (x->mta - x->base - x->wr_off) % MC_XCP_WORD != 0u) {
             /* inside a word: a new write cannot start here, the repeat of the last write's
              * completing DOWNLOAD can (answered, not applied again) */
-            if (done == len && x->mta == x->done_addr) {
+            if (!block && done == len && x->mta == x->done_addr) {
                 for (i = 0; i < len && x->done[i] == (cto[2u + i] & 0xFFu); i++) {
                 }
                 if (i == len) {
