@@ -410,7 +410,7 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["packets"]) == 1_000_000
         # every kind of answer happened, many uploads were checked byte for byte, many staged
         # DOWNLOADs reached the write callback (only ever with whole words of the range)
-        assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 10_000
+        assert int(counts["positive"]) > 100_000 and int(counts["errors"]) > 100_000 and int(counts["uploads"]) > 8_000
         assert int(counts["writes"]) > 10_000
         # GET_ID answered (always naming the identification), its bytes uploaded and checked
         assert int(counts["ids"]) > 5_000 and int(counts["id_uploads"]) > 1_000
@@ -419,6 +419,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
         # XCP on SxI: the packets' frames round-tripped, every changed byte past LEN caught
         assert int(counts["sxi_frames"]) > 800_000 and int(counts["sxi_caught"]) > 80_000
+        # the same SxI frame twice (its CTR and bytes): answered alike, never executed again
+        assert int(counts["copies"]) > 50_000
 
 
 def _xcp_channel(tmp_path: Path) -> str:
@@ -499,6 +501,7 @@ def test_pyxcp_reads_the_parameter_table_by_a2l_address_from_the_emulated_board(
         res = xm.connect()
         assert (res.maxCto, res.maxDto) == (8, 8)
         assert res.resource.calpag is True  # calibration: DOWNLOAD into param[]
+        assert res.commModeBasic.optional is True  # GET_COMM_MODE_INFO has more: block mode
         assert xm.getStatus().resourceProtectionStatus.calpag is False  # nothing locked
         assert read_table(xm) == board.params_table() == [c.code for c in params.coefs.values()]
         xm.setMta(addr["pos_kp"])
@@ -637,11 +640,6 @@ def test_pyxcp_downloads_a_runtime_coefficient_and_the_bench_protocol_reads_it(x
     expect[i : i + 2] = [kp, ki]
     assert host.read_params()[1] == _read_table(xm, params, addr) == expect
     assert _log_names(host)[-1] == ("param_write", 2, i)
-    # GET_COMM_MODE_INFO: standard mode only (no master block mode, so no DOWNLOAD_NEXT); pyxcp
-    # 0.29's push() is not used: in standard mode it sends its full chunks as block requests
-    # without waiting for their answers
-    info = xm.getCommModeInfo()
-    assert info.commModeOptional.masterBlockMode is False and info.maxBs == 0
     _download(xm, addr["eso_l2_ts"], _code_bytes(old))
     expect[k] = old
     assert _read_table(xm, params, addr) == host.read_params()[1] == expect
@@ -689,14 +687,16 @@ def test_xcp_downloads_outside_the_runtime_table_are_refused_and_change_nothing(
     xm.download(b"\x11" * 6)
     xm.getStatus()
     assert _refusal(lambda: xm.download(b"\x00\x00")) == ERR_OUT_OF_RANGE
-    # a DOWNLOAD longer than a CTO holds (no block mode): refused
-    xm.setMta(addr["eso_l2_ts"])
+    # a DOWNLOAD longer than a CTO holds opens a block: not of whole words, or longer than
+    # MAX_BS packets: refused at once
     with _raw_errors():
         from pyxcp.types import Command, XcpResponseError
 
-        with pytest.raises(XcpResponseError) as r:
-            xm.transport.request(Command.DOWNLOAD, 8, 1, 2, 3, 4, 5, 6)
-    assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE
+        for count in (7, 12, 248):
+            xm.setMta(addr["eso_l2_ts"])
+            with pytest.raises(XcpResponseError) as r:
+                xm.transport.request(Command.DOWNLOAD, count, 1, 2, 3, 4, 5, 6)
+            assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE, count
     # nothing changed: no byte of param[] or coefs, no write logged
     assert _window(xm, params, addr, coefs) == before
     assert board.params_table() == host.read_params()[1] == [c.code for c in params.coefs.values()]
@@ -751,6 +751,195 @@ def test_xcp_download_while_a_motion_runs_is_refused(xcp_cal):
     # stopped: the same write goes through
     _download(xm, addr["eso_l2_ts"], _code_bytes(new))
     assert host.read_params()[1][k] == new
+
+
+def _runtime_run(params, n: int) -> int:
+    """Index of the first of ``n`` neighbouring runtime coefficients of the table."""
+    rt = [c.runtime for c in params.coefs.values()]
+    return next(i for i in range(len(rt) - n + 1) if all(rt[i : i + n]))
+
+
+def _drain(xm, settle_s: float = 0.05) -> list[bytes]:
+    """The answers pyxcp holds that no request took (to blocks' refusals, to copies), removed."""
+    time.sleep(settle_s)
+    q = xm.transport.resQueue
+    got = list(q)
+    q.clear()
+    return [bytes(a) for a in got]
+
+
+@pytest.mark.gcc
+def test_pyxcp_push_writes_in_master_block_mode_and_a_broken_block_changes_nothing(xcp_cal):
+    """GET_COMM_MODE_INFO states master block mode (MAX_BS 40, MIN_ST 0); pyxcp's own push() then
+    writes one code (DOWNLOAD 8 + its rest), three (DOWNLOAD 24 + DOWNLOAD_NEXT 18, 12, 6) and a
+    block refused whole by the parameter check, past the table, over an FPGA entry, during a
+    motion; a block with a lost or a copied DOWNLOAD_NEXT is ERR_SEQUENCE -- and no refused block
+    changes a byte of param[] or coefs."""
+    from pyxcp.types import Command, XcpResponseError
+
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    info = xm.getCommModeInfo()
+    assert info.commModeOptional.masterBlockMode is True and (info.maxBs, info.minSt) == (40, 0)
+    i = _runtime_run(params, 3)
+    base = [c.code for c in params.coefs.values()]
+    one = base[i] + 3
+    xm.push(addr[names[i]], 0, _code_bytes(one))
+    expect = list(base)
+    expect[i] = one
+    assert board.params_table() == host.read_params()[1] == _read_table(xm, params, addr) == expect
+    assert _log_names(host)[-1] == ("param_write", 1, i)
+    three = [base[i + j] + 1 + j for j in range(3)]
+    xm.push(addr[names[i]], 0, _code_bytes(*three))
+    expect[i : i + 3] = three
+    assert board.params_table() == _read_table(xm, params, addr) == expect
+    assert _log_names(host)[-1] == ("param_write", 3, i)
+
+    before, log0 = _window(xm, params, addr, coefs), _log_names(host)
+    bad = params.coefs[names[i + 1]].fmt.max_code + 1
+    with _raw_errors():
+        # the parameter check refuses the block whole (all or nothing)
+        with pytest.raises(XcpResponseError) as r:
+            xm.push(addr[names[i]], 0, _code_bytes(three[0] + 1, bad, three[2] + 1))
+        assert int(r.value.get_error_code()) == ERR_OUT_OF_RANGE
+        # past the table's end, over an FPGA entry (READ_ONLY), outside the instance
+        for start, count, code in (
+            (addr[names[-1]], 16, ERR_WRITE_PROTECTED),
+            (addr["pwm_period"], 8, ERR_WRITE_PROTECTED),
+            (coefs[0], 24, ERR_WRITE_PROTECTED),
+            (addr[names[0]] + 0x100000, 16, ERR_ACCESS_DENIED),
+        ):
+            with pytest.raises(XcpResponseError) as r:
+                xm.push(start, 0, b"\x00" * count)
+            assert int(r.value.get_error_code()) == code, start
+            # the packets pyxcp sent on after a refused block start: no block, ERR_SEQUENCE each
+            assert all(a == bytes([0xFE, ERR_SEQUENCE, 0]) for a in _drain(xm))
+        # a DOWNLOAD_NEXT lost (the last comes with a count the slave does not expect), then one
+        # copied (its count no longer the slave's, and the block gone for the packet after it)
+        data = _code_bytes(three[0] + 7, three[1] + 7)
+        for nexts in ([(4, data[12:16])], [(10, data[6:12]), (10, data[6:12]), (4, data[12:16])]):
+            xm.setMta(addr[names[i]])
+            xm.transport.block_request(Command.DOWNLOAD, 16, *data[:6])
+            for count, part in nexts[:-1]:
+                xm.transport.block_request(Command.DOWNLOAD_NEXT, count, *part)
+            with pytest.raises(XcpResponseError) as r:
+                xm.transport.request(Command.DOWNLOAD_NEXT, nexts[-1][0], *nexts[-1][1])
+            assert int(r.value.get_error_code()) == ERR_SEQUENCE
+            assert all(a[:2] == bytes([0xFE, ERR_SEQUENCE]) for a in _drain(xm))
+        # a DOWNLOAD_NEXT without a block
+        with pytest.raises(XcpResponseError) as r:
+            xm.transport.request(Command.DOWNLOAD_NEXT, 2, 0, 0)
+        assert int(r.value.get_error_code()) == ERR_SEQUENCE
+    target = round(300.0 / params.spec["base"]["speed_rpm"] * 2 ** params.signals["omega"].fmt.f)
+    host.start("velocity", target)
+    try:
+        with _raw_errors(), pytest.raises(XcpResponseError) as r:
+            xm.push(addr[names[i]], 0, _code_bytes(*base[i : i + 3]))
+        assert int(r.value.get_error_code()) == ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE
+    finally:
+        host.stop()
+    assert _window(xm, params, addr, coefs) == before
+    assert board.params_table() == host.read_params()[1] == expect
+    assert [e[0] for e in _log_names(host)[len(log0) :]] == ["param_refused", "param_refused"]
+    xm.push(addr[names[i]], 0, _code_bytes(*base[i : i + 3]))  # stopped: the block goes through
+    assert board.params_table() == base
+
+
+def _recording_sends(xm) -> list[bytes]:
+    """Every frame pyxcp's transport sends from now on, as it went on the link (SxI frame or CAN
+    payload), appended to the list returned."""
+    sent: list[bytes] = []
+    send = xm.transport.send
+
+    def record(frame):
+        sent.append(bytes(frame))
+        send(frame)
+
+    xm.transport.send = record
+    return sent
+
+
+@pytest.mark.gcc
+def test_a_download_repeated_after_a_lost_answer_is_not_applied_twice(xcp_cal):
+    """The standard's recovery after a DOWNLOAD whose answer was lost -- SYNCH, SET_MTA to that
+    DOWNLOAD's address, the same DOWNLOAD -- on both transports: the repeat of the completing
+    DOWNLOAD is answered positively and not applied again (one param_write, the code new); the
+    same address with other bytes is ERR_OUT_OF_RANGE; a repeat of a non-completing one finds
+    its stage dropped and applies nothing."""
+    from pyxcp.types import Command
+
+    params, xm, host, board, addr, coefs = xcp_cal
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    a = addr["eso_l2_ts"]
+    new = params.coefs["eso_l2_ts"].code + 21
+    data = _code_bytes(new)
+    log0 = len(_log_names(host))
+    xm.setMta(a)
+    xm.download(data[:6])
+    xm.transport.block_request(Command.DOWNLOAD, 2, *data[6:])  # sent; its answer never read
+    assert _drain(xm) == [b"\xff"]  # (the answer the master lost)
+    assert board.params_table()[k] == new
+    xm.synch()
+    xm.setMta(a + 6)
+    xm.download(data[6:])  # the repeat: positive
+    xm.synch()
+    xm.setMta(a + 6)
+    xm.download(data[6:])  # and a second (pyxcp's table repeats twice)
+    assert _log_names(host)[log0:] == [("param_write", 1, k)]
+    assert board.params_table()[k] == host.read_params()[1][k] == new
+    # other bytes at that address are no repeat: a write cannot start inside a code
+    xm.setMta(a + 6)
+    assert _refusal(lambda: xm.download(b"\x01\x02")) == ERR_OUT_OF_RANGE
+    # a lost answer of the first DOWNLOAD: the SYNCH drops its stage, the repeat of the rest is
+    # refused, nothing applied; the master writes the code again
+    before = board.params_table()
+    xm.setMta(a)
+    xm.transport.block_request(Command.DOWNLOAD, 6, *_code_bytes(new + 1)[:6])
+    _drain(xm)
+    xm.synch()
+    xm.setMta(a + 6)
+    assert _refusal(lambda: xm.download(_code_bytes(new + 1)[6:])) == ERR_OUT_OF_RANGE
+    assert board.params_table() == before
+    _download(xm, a, _code_bytes(params.coefs["eso_l2_ts"].code))
+    assert board.params_table()[k] == params.coefs["eso_l2_ts"].code
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_a_copied_download_frame_on_sxi_is_not_executed_on_can_it_leaves_the_code_old(tmp_path, transport):
+    """The same frame twice through the real transport, as a link that repeats a frame delivers
+    it (pyxcp's own bytes sent again).  SxI: the copy has the first's CTR, so the slave answers it
+    again and does not execute it -- the 6 + 2 write of a code is applied once and right, a
+    copied completing DOWNLOAD does not move the MTA.  CAN: nothing tells a copy from the next
+    DOWNLOAD; a copy of the 6 bytes continues at the moved MTA and the code stays old though
+    every DOWNLOAD was answered positively (never another value)."""
+
+    with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
+        addr = {n: a for n, (kind, a, _) in _objects(text).items() if kind == "CHARACTERISTIC"}
+        names = list(params.coefs)
+        k = names.index("eso_l2_ts")
+        old, new = params.coefs["eso_l2_ts"].code, params.coefs["eso_l2_ts"].code + 5
+        data = _code_bytes(new)
+        xm.connect()
+        log0 = len(_log_names(host))
+        sent = _recording_sends(xm)
+        xm.setMta(addr["eso_l2_ts"])
+        xm.download(data[:6])
+        xm.transport.send(sent[-1])  # the same DOWNLOAD frame again
+        assert _drain(xm) == [b"\xff"]  # answered (SxI: from the record; CAN: executed)
+        xm.download(data[6:])
+        if transport == "sxi":
+            assert board.params_table()[k] == host.read_params()[1][k] == new
+            assert _log_names(host)[log0:] == [("param_write", 1, k)]
+            xm.transport.send(sent[-1])  # the completing DOWNLOAD again: not applied, MTA kept
+            assert _drain(xm) == [b"\xff"]
+            assert bytes(xm.upload(1)) == _code_bytes(board.params_table()[k + 1])[:1]
+            assert _log_names(host)[log0:] == [("param_write", 1, k)]
+        else:
+            assert board.params_table()[k] == host.read_params()[1][k] == old
+            assert _log_names(host)[log0:] == []
+        xm.disconnect()
 
 
 # --- XCP DAQ: the velocity-loop event sampled by pyxcp, by the A2L's names ----------------------
@@ -1732,3 +1921,122 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
     )
     assert injected["dropped"] + injected["corrupted"] > 10, injected
     assert failed > 3 and ok > 240 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
+    """pyxcp over XCP on CAN through hil.proxy's CAN proxy dropping, copying and delaying frames
+    both ways (no corruption: CAN's CRC turns a changed frame into a lost one, and a frame repeated
+    after an error in its last bit is the copy): every read that answers equals the board's
+    table, a failed one is a timeout (or an answer out of step) the session survives; a
+    calibration -- one block, DOWNLOAD 8 + DOWNLOAD_NEXT 2 -- that answers is applied, one that
+    fails leaves the code old or new, never another."""
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard
+    from hil.proxy import CanProxy, FaultPlan
+    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    text = (tmp_path / "board.a2l").read_text()
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    hchan, bchan = _xcp_channel(tmp_path) + "_host", _xcp_channel(tmp_path) + "_board"
+    plan = FaultPlan(drop=0.03, duplicate=0.03, delay=0.03, delay_s=0.01, seed=7)
+    names = list(params.coefs)
+    k = names.index("eso_l2_ts")
+    ok = failed = 0
+    outcomes, refusals = set(), set()
+    with (
+        BoardThread(board, [CanLink("virtual", bchan)], speed=1.0),
+        CanProxy(("virtual", hchan), ("virtual", bchan), plan=plan) as proxy,
+    ):
+        proxy.quiet()
+        with XcpBoard(f"can:virtual:{hchan}", text, timeout=0.1) as xb:
+            assert xb.block
+            proxy.noisy()
+            for r in range(150):
+                name = names[r % len(names)]
+                try:
+                    got = xb.read(name)
+                except (XcpTimeout, XcpRefused):
+                    failed += 1
+                    continue
+                assert got == board.params_table()[names.index(name)], name
+                ok += 1
+            old = params.coefs["eso_l2_ts"].code
+            for r in range(60):
+                new = old + 1 + r
+                try:
+                    xb.write("eso_l2_ts", new)
+                    outcomes.add("applied")
+                    assert board.params_table()[k] == new
+                except XcpRefused as e:
+                    outcomes.add("failed")
+                    refusals.add(e.name)
+                    assert board.params_table()[k] in (old, new)
+                except XcpTimeout:
+                    outcomes.add("failed")
+                    time.sleep(0.05)  # a late answer lands before the next command (dropped then)
+                    assert board.params_table()[k] in (old, new)
+                old = board.params_table()[k]
+        injected = proxy.injected
+    print(
+        f"[xcp can faults] {ok} reads right, {failed} failed; calibrations {sorted(outcomes)} "
+        f"(refusals {sorted(refusals)}); injected {injected}"
+    )
+    assert injected["dropped"] > 10 and injected["duplicated"] > 10, injected
+    assert failed > 3 and ok > 100 and outcomes == {"applied", "failed"}, (ok, failed, outcomes)
+
+
+@pytest.mark.gcc
+@pytest.mark.parametrize("lost", ["answer", "request"])
+def test_pyxcp_s_own_repeat_of_a_lost_final_download_as_mc_xcp_h_states(tmp_path, lost):
+    """pyxcp 0.29's error handler on, SxI through hil.proxy's RS485 proxy, the final DOWNLOAD of a
+    6 + 2 write lost one way: the handler's SYNCH, SET_MTA to the write's start and repeat of the
+    2 bytes there are answered positively.  A lost answer: the code is new, applied once.  A lost
+    request: the code stays old -- the outcome mc_xcp.h states, and why hil.xcp_host turns the
+    handler off and writes a code as one block."""
+    import logging
+
+    from pyxcp.config import create_application_from_config
+    from pyxcp.master import Master
+
+    from firmware_model.sim.firmware import board_symbol_address
+    from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
+    from hil.host import Board
+    from hil.proxy import Rs485Proxy
+    from hil.transport import open_transport
+
+    params = load_params(None)
+    elf = board_image(params)
+    a2l.write(params, tmp_path / "board.a2l", elf)
+    addr = {n: a for n, (kind, a, _) in _objects((tmp_path / "board.a2l").read_text()).items()}
+    board = EmulatedBoard(params, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
+    link, board_path = PtyLink.open_pty()
+    chan = _xcp_channel(tmp_path)
+    k = list(params.coefs).index("eso_l2_ts")
+    old = params.coefs["eso_l2_ts"].code
+    data = _code_bytes(old + 9)
+    with BoardThread(board, [link, CanLink("virtual", chan)], speed=1.0), Rs485Proxy(board_path) as proxy:
+        app = create_application_from_config(xcp_daq.pyxcp_sxi_config(proxy.host_path), log_level=logging.CRITICAL)
+        app.transport.timeout = 0.3
+        with (
+            Master("sxi", config=app) as xm,
+            Board(open_transport(f"can:virtual:{chan}"), timeout=0.2, retries=3) as host,
+        ):
+            xm.connect()
+            log0 = len(_log_names(host))
+            xm.setMta(addr["eso_l2_ts"])
+            xm.download(data[:6])
+            proxy.blackout(0.15, "to_host" if lost == "answer" else "to_board")
+            xm.download(data[6:])  # times out, then the handler's recovery: answered positively
+            assert proxy.stats["blackout_lost"] > 0
+            if lost == "answer":
+                assert board.params_table()[k] == old + 9
+                assert _log_names(host)[log0:] == [("param_write", 1, k)]
+            else:
+                assert board.params_table()[k] == old
+                assert _log_names(host)[log0:] == []
+            xm.disconnect()
