@@ -19,7 +19,10 @@ a DOWNLOAD after SET_MTA to the start of the whole write, not to the lost DOWNLO
 copied packet is the slave's ERR_SEQUENCE, nothing applied, and only the last packet acts.
 Answers no request took (a late one after a timeout, a copy from the link, the slave's answers
 to the packets sent after a refused block start) are dropped before each command, so none is
-read as the next command's.  A negative answer raises
+read as the next command's; after a timeout the next command is preceded by SYNCH and every
+answer before the slave's ERR_CMD_SYNCH is dropped: the slave answers in order, so a late answer
+of the command that timed out comes before it however late it is (a stray ERR_CMD_SYNCH taken
+as a command's answer -- a SYNCH of its own that timed out -- is an answer out of step, a timeout).  A negative answer raises
 :class:`XcpRefused` with the slave's code; a timeout :class:`XcpTimeout`; :attr:`XcpBoard.outcome`
 counts calibrations answered and those whose last DOWNLOAD (the one that applies the code) went
 without an answer (``hilkit board``'s "may have acted" line).
@@ -93,6 +96,7 @@ class XcpBoard:
         self.timeout = timeout
         self.outcome: dict[str, list[int]] = {}
         self.block = False  # the slave takes master block mode (GET_COMM_MODE_INFO)
+        self._out_of_step = False  # a command went without its answer: SYNCH before the next
         self._stack = ExitStack()
         self.xm: Any = None  # pyxcp's Master once entered
 
@@ -146,14 +150,42 @@ class XcpBoard:
         from pyxcp.types import XcpResponseError, XcpTimeoutError
 
         if not inside_block:  # inside a block the answer held may be its start's refusal
+            if self._out_of_step:
+                self._synch()
             self._drop_stale()
         try:
             return fn(*args)
         except XcpResponseError as e:
+            if int(e.get_error_code()) == 0x00:  # ERR_CMD_SYNCH: the answer to a SYNCH, not to this
+                self._lost_step()
+                raise XcpTimeout(f"an answer out of step for {what} on {self.link} (ERR_CMD_SYNCH)") from None
             raise XcpRefused(what, int(e.get_error_code())) from None
         except XcpTimeoutError as e:
-            self._resync()
+            self._lost_step()
             raise XcpTimeout(f"no answer to {what} from the board on {self.link}: {str(e).splitlines()[0]}") from None
+
+    def _lost_step(self) -> None:
+        """A command went without its answer: the link is resynchronised before the next one."""
+        self._resync()
+        self._out_of_step = True
+
+    def _synch(self) -> None:
+        """SYNCH, and the answers before the slave's ERR_CMD_SYNCH dropped (see the module doc)."""
+        from pyxcp.transport.base import EmptyFrameError
+        from pyxcp.types import Command
+
+        t = self.xm.transport
+        self._drop_stale()
+        t.block_request(Command.SYNCH)  # sent without taking an answer: they are read here
+        while True:
+            try:
+                pdu = t.get()
+            except EmptyFrameError:
+                self._resync()
+                raise XcpTimeout(f"no answer to SYNCH from the board on {self.link}") from None
+            if len(pdu) >= 2 and pdu[0] == 0xFE and pdu[1] == 0x00:
+                break
+        self._out_of_step = False
 
     def _drop_stale(self) -> None:
         """Drop the answers pyxcp holds that no request took (see the module doc)."""
@@ -186,7 +218,7 @@ class XcpBoard:
             a = (address + len(out)).to_bytes(4, "little")
             got = bytes(self._call("SHORT_UPLOAD", self.xm.transport.request, Command.SHORT_UPLOAD, k, 0, 0, *a))
             if len(got) != k:
-                self._resync()
+                self._lost_step()
                 raise XcpTimeout(f"an answer out of step for SHORT_UPLOAD on {self.link} ({len(got)} bytes for {k})")
             out += got
         return out
