@@ -85,39 +85,45 @@ P_POLES, P_LD, P_LQ, P_RS, P_PSI, P_J, P_B = range(7)
 
 
 @njit(cache=True)
-def _deriv_one(x, v_alpha, v_beta, t_load, prm, out):
-    """dx/dt of eq. (8) and the mechanics for one drive."""
+def deriv(i_d, i_q, w, theta, v_alpha, v_beta, t_load, prm):
+    """dx/dt of eq. (8) and the mechanics for one drive at the state (i_d, i_q, w, theta)."""
     p, ld, lq, rs, psi = prm[P_POLES], prm[P_LD], prm[P_LQ], prm[P_RS], prm[P_PSI]
-    i_d, i_q, w = x[0], x[1], x[2]
-    th_e = p * x[3]
+    th_e = p * theta
     c, s = np.cos(th_e), np.sin(th_e)
     u_d = v_alpha * c + v_beta * s
     u_q = -v_alpha * s + v_beta * c
     w_e = p * w
-    out[0] = (u_d - rs * i_d + w_e * lq * i_q) / ld
-    out[1] = (u_q - rs * i_q - w_e * ld * i_d - w_e * psi) / lq
     t_e = p * (psi * i_q + (ld - lq) * i_d * i_q)
-    out[2] = (t_e - prm[P_B] * w - t_load) / prm[P_J]
-    out[3] = w
+    return (
+        (u_d - rs * i_d + w_e * lq * i_q) / ld,
+        (u_q - rs * i_q - w_e * ld * i_d - w_e * psi) / lq,
+        (t_e - prm[P_B] * w - t_load) / prm[P_J],
+        w,
+    )
+
+
+@njit(cache=True)
+def _deriv_one(x, v_alpha, v_beta, t_load, prm, out):
+    """:func:`deriv` of the state ``x`` (4,) into ``out`` (4,)."""
+    out[0], out[1], out[2], out[3] = deriv(x[0], x[1], x[2], x[3], v_alpha, v_beta, t_load, prm)
 
 
 @njit(cache=True)
 def rk4_one(x, v_alpha, v_beta, t_load, h, steps, prm):
-    """``steps`` RK4 steps of size ``h`` for one drive, inputs held."""
-    k1, k2, k3, k4, tmp = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    """``steps`` RK4 steps of size ``h`` for one drive, inputs held.  The stages are scalars:
+    four small arrays per call were heap allocations per drive and period, a fifth of the
+    compiled closed loop's time."""
     for _ in range(steps):
-        _deriv_one(x, v_alpha, v_beta, t_load, prm, k1)
-        for i in range(4):
-            tmp[i] = x[i] + 0.5 * h * k1[i]
-        _deriv_one(tmp, v_alpha, v_beta, t_load, prm, k2)
-        for i in range(4):
-            tmp[i] = x[i] + 0.5 * h * k2[i]
-        _deriv_one(tmp, v_alpha, v_beta, t_load, prm, k3)
-        for i in range(4):
-            tmp[i] = x[i] + h * k3[i]
-        _deriv_one(tmp, v_alpha, v_beta, t_load, prm, k4)
-        for i in range(4):
-            x[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        a0, a1, a2, a3 = deriv(x[0], x[1], x[2], x[3], v_alpha, v_beta, t_load, prm)
+        g = 0.5 * h
+        b0, b1, b2, b3 = deriv(x[0] + g * a0, x[1] + g * a1, x[2] + g * a2, x[3] + g * a3, v_alpha, v_beta, t_load, prm)
+        c0, c1, c2, c3 = deriv(x[0] + g * b0, x[1] + g * b1, x[2] + g * b2, x[3] + g * b3, v_alpha, v_beta, t_load, prm)
+        d0, d1, d2, d3 = deriv(x[0] + h * c0, x[1] + h * c1, x[2] + h * c2, x[3] + h * c3, v_alpha, v_beta, t_load, prm)
+        k = h / 6.0
+        x[0] += k * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x[1] += k * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x[2] += k * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x[3] += k * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
 
 
 @njit(cache=True)
