@@ -27,6 +27,7 @@ import ctypes
 import dataclasses
 import hashlib
 import inspect
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,7 @@ from firmware_model.dsp._common import state_columns
 from firmware_model.mc_fix import monitor
 from firmware_model.plant import drive as plant_drive
 from firmware_model.sim.firmware import BLOCK_STATES, SCALARS
+from firmware_model.sim.modes import RAW_PLANT, RAW_VOLTS
 
 #: the kernel's arguments after the tables and the state leaves
 ARGS = (
@@ -45,10 +47,10 @@ ARGS = (
     "REF",  # (n,) reference codes (position or omega)
     "LOAD",  # (n,) load torque, N m
     "NOISE",  # (n_noise, batch) feedback noise, omega codes
-    "REC",  # (batch, n, signals) int64: every recorded code (a drive's period contiguous)
-    "XS",  # (batch, n, 4) plant states at each period's start
-    "IQREC",  # (batch, n) the active iq_ref
-    "VAB",  # (batch, n, 2) the applied voltage (v_alpha, v_beta) over each period
+    "REC",  # (rows, width) int64: the recorded codes, row r's drive b at [r, b * n_steps:] (_rows)
+    "RS",  # (int records,) the REC row of each (LoopKernel.records); a record not kept: the sink row
+    "FREC",  # (rows, width) float64: the plant state at each period's start, the applied voltage
+    "FS",  # (float records,) the FREC row of each (LoopKernel.floats)
     "n_steps",
     "noise_hold",
     "is_position",
@@ -168,7 +170,8 @@ class LoopKernel:
     tables: list[np.ndarray]
     fpga_layout: list[Leaf]
     dsp: _DspPart
-    records: list[tuple[str, str]]  # (trace name, 'i' | 'b') in REC order
+    records: list[tuple[str, str]]  # (record name, 'i' | 'b'), the int records in RS order
+    floats: list[str]  # the float records' names, in FS order
     probes: list[str]  # the range monitor's names, in P order (empty: traced without a monitor)
 
 
@@ -297,12 +300,15 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
     records += [(f"fpga.{p}", f"fo_{p}") for p, _ in fpga.OUTPUTS]
     records += [(f"fpga.{n}", v) for n, (v, _) in f_words.items()]
     records += [(f"dsp.{n}", v) for n, (v, _) in zip(dsp.names, d_words)]
-    kinds = {"adc_a": "i", "adc_b": "i", "enc_count": "i", **{f"fo_{p}": k for p, k in out_kinds.items()}}
+    records.append(("iq_active", "iq_active"))
+    kinds = {"adc_a": "i", "adc_b": "i", "enc_count": "i", "iq_active": "i"}
+    kinds.update({f"fo_{p}": k for p, k in out_kinds.items()})
     kinds.update({v: k for v, k in f_words.values()})
     kinds.update({v: k for v, k in d_words})
+    floats = [*RAW_PLANT, *RAW_VOLTS]  # x[0..3] at the period's start, then (va, vb) of apply_period_one
 
     def rec(k: int, var: str) -> str:
-        return f"REC[b, n, {k}] = " + (f"np.int64({var})" if kinds[var] == "b" else var)
+        return f"REC[r{k}, o + n] = " + (f"np.int64({var})" if kinds[var] == "b" else var)
 
     plant_src = inspect.getsource(plant_drive)
     tables = [f"T{t}" for t in range(len(prog.tables))]
@@ -310,8 +316,11 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
     ind = " " * 4
     body = [
         "batch = X.shape[0]",
+        *(f"r{k} = RS[{k}]" for k in range(len(records))),
+        *(f"q{k} = FS[{k}]" for k in range(len(floats))),
         "for b in range(batch):",
         *(ind + s for s in ["x = X[b]", "prm = PRM[b]", "i_abc = np.zeros(3)", "duty = np.full(3, 0.5)"]),
+        ind + "o = b * n_steps",
         *(ind + s for s in f_loads + dp.loads),
         *(ind + f"fo_{p} = {'False' if out_kinds[p] == 'b' else '0'}" for p, _ in fpga.OUTPUTS),
         ind + "iq_next = 0",
@@ -334,10 +343,9 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
                 ind + "th_ref_in, w_ref_in = (REF[n], 0) if is_position else (0, REF[n])",
                 *(ind + s.replace("VEL", str(vel_div)) for s in dp.lines),
                 *(rec(k, var) for k, (_, var) in enumerate(records)),
-                "for i in range(4):",
-                ind + "XS[b, n, i] = x[i]",
-                "IQREC[b, n] = iq_active",
-                "VAB[b, n, 0], VAB[b, n, 1] = apply_period_one(x, duty, i_abc, LOAD[n], prm, vdc, dead_time_s, t_pwm_s, 1)",
+                *(f"FREC[q{i}, o + n] = x[{i}]" for i in range(4)),
+                "va, vb = apply_period_one(x, duty, i_abc, LOAD[n], prm, vdc, dead_time_s, t_pwm_s, 1)",
+                "FREC[q4, o + n], FREC[q5, o + n] = va, vb",
                 f"if n % {cur_div} == 0:",
                 ind + "duty[0], duty[1], duty[2] = fo_cmp_a / period, fo_cmp_b / period, fo_cmp_c / period",
             ]
@@ -363,7 +371,8 @@ def _trace_loop(prog: Program, fpga: Any, dsp: Any, cur_div: int, vel_div: int, 
             "",
         ]
     )
-    return LoopKernel(src, prog.tables, f_layout, dp, [(name, kinds[var]) for name, var in records], list(prog.probes))
+    recs = [(name, kinds[var]) for name, var in records]
+    return LoopKernel(src, prog.tables, f_layout, dp, recs, floats, list(prog.probes))
 
 
 class CompiledLoop:
@@ -386,10 +395,11 @@ class CompiledLoop:
         is_position: bool,
         n_steps: int,
         w_fmt: Any,
-    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        record: Collection[str] | None = None,
+    ) -> dict[str, np.ndarray]:
         """``n_steps`` periods from the states of ``fpga_state``, the DSP model ``dsp`` and ``plant``
-        (all updated); returns (codes {name: (n, batch)}, plant states (n, batch, 4), active
-        iq_ref (n, batch), applied voltages (n, batch, 2)) as firmware_loop keeps them."""
+        (all updated); returns the records ``record`` (None: all; modes.raw_records' keys but
+        t_load), each (n, batch) as firmware_loop keeps them."""
         batch = plant.x.shape[0]
         f_arrays = [get(fpga_state, leaf.path) for leaf in self.kernel.fpga_layout]
         checked = list(zip(self.kernel.fpga_layout, f_arrays))
@@ -410,19 +420,21 @@ class CompiledLoop:
                 isinstance(arr, np.ndarray) and arr.shape == want and arr.dtype == leaf.dtype and arr.flags.c_contiguous
             ):
                 raise ValueError(f"state {'.'.join(map(str, leaf.path))} is not a {leaf.dtype} {want} array")
+        ints, floats = [n for n, _ in self.kernel.records], self.kernel.floats
+        unknown = sorted(set(record or ()) - set(ints) - set(floats))
+        if unknown:
+            raise ValueError(f"no record {', '.join(unknown)} in the loop")
+        rs, rec, int_rows = _rows(ints, record, batch, n_steps, np.int64)
+        fs, frec, float_rows = _rows(floats, record, batch, n_steps, np.float64)
         mon = monitor()
         if bool(self.kernel.probes) != (mon is not None):
             raise RuntimeError("a range monitor is active only for a loop traced under one")
         probes = np.zeros((len(self.kernel.probes), 5), np.int64)
         probes[:, 0], probes[:, 1] = np.iinfo(np.int64).max, np.iinfo(np.int64).min
-        rec = np.zeros((batch, n_steps, len(self.kernel.records)), np.int64)
-        xs = np.zeros((batch, n_steps, 4))
-        iq = np.zeros((batch, n_steps), np.int64)
-        vab = np.zeros((batch, n_steps, 2))
         self._fn(
             *self.kernel.tables, *f_arrays, *d_args,
             plant.x, plant.prm, np.ascontiguousarray(ref, np.int64), np.ascontiguousarray(load, np.float64),
-            np.ascontiguousarray(noise, np.int64), rec, xs, iq, vab,
+            np.ascontiguousarray(noise, np.int64), rec, rs, frec, fs,
             n_steps, noise_hold, bool(is_position), plant.adc_bits, float(plant.adc_fs), plant.enc_lsb,
             1 << plant.enc_bits, w_fmt.min_code, w_fmt.max_code, plant.period, plant.pp.vdc_v, plant.pp.dead_time_s,
             plant.t_pwm, probes,
@@ -432,8 +444,31 @@ class CompiledLoop:
                 mon.merge(name, *row)
         if self.kernel.dsp.args == list(C_ARGS):
             dsp.k += len(range(0, n_steps, self.vel_div))
-        codes = {
-            name: (rec[:, :, k].T != 0 if kind == "b" else rec[:, :, k].T)
-            for k, (name, kind) in enumerate(self.kernel.records)
-        }
-        return codes, xs.transpose(1, 0, 2), iq.T, vab.transpose(1, 0, 2)
+        # (n, batch) views, each a contiguous (batch, n) block: the conversion reads them in one pass
+        kinds = dict(self.kernel.records)
+        size = batch * n_steps
+
+        def view(buf, r):
+            return buf[r, :size].reshape(batch, n_steps).T
+
+        out = {name: (view(rec, r) != 0 if kinds[name] == "b" else view(rec, r)) for name, r in int_rows.items()}
+        out.update({name: view(frec, r) for name, r in float_rows.items()})
+        return out
+
+
+def _rows(
+    names: list[str], record: Collection[str] | None, batch: int, n_steps: int, dtype
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """The kernel's row of each of ``names`` (RS, FS), the buffer (rows, width) and the kept
+    names' rows: those of ``record`` (None: all) in order, then one sink row the others all
+    write into when some are not kept.  A row holds drive b's periods at [b * n_steps:]; its
+    width is a multiple of 4 KiB plus one cache line, so the rows the kernel writes at once
+    fall into different cache sets (rows 2 MiB apart, as 64 drives x 4000 periods make them,
+    all map to one set and evict each other: twice the kernel's time)."""
+    kept = [n for n in names if record is None or n in record]
+    rows = {n: k for k, n in enumerate(kept)}
+    sink = len(kept)
+    index = np.array([rows.get(n, sink) for n in names], np.int64)
+    width = -(-batch * n_steps // 512) * 512 + 8
+    # every kept row is written at every period: no need to clear it
+    return index, np.empty((sink + (len(kept) < len(names)), width), dtype), rows

@@ -48,7 +48,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Generator
+from collections.abc import Callable, Collection, Generator
+from typing import Any
 
 import numpy as np
 
@@ -133,14 +134,21 @@ class DrivePlant:
 
 
 def firmware_loop(
-    spec: Spec, scenario: Scenario, controller: str, dsp, params: Params, batch: int = 1, first: int = 0
+    spec: Spec,
+    scenario: Scenario,
+    controller: str,
+    dsp,
+    params: Params,
+    batch: int = 1,
+    first: int = 0,
+    signals: Collection[str] | None = None,
 ) -> Generator[dict, tuple[dict, dict], Trace]:
     """The closed loop of ``scenario`` with ``controller`` on the DSP ``dsp``
     (sim.firmware interface); yields the FPGA inputs (mc_current_loop port
     name -> codes (batch,)) once per current-loop period and expects
     ``(outputs, state words)`` back (mc_current_loop port / state name ->
     codes (batch,)).  ``first``: the batch is drives ``first ..`` of a larger one.  Returns the
-    trace (see the module doc)."""
+    trace (see the module doc), of the signals ``signals`` only when given."""
     rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
         spec, scenario, params, batch, first
     )
@@ -149,8 +157,10 @@ def firmware_loop(
         plant, lambda n: plant.advance(load[n]), dsp, ref, is_position, noise_code, noise_hold, rates,
         params.signals["omega"].fmt, n_steps,
     )  # fmt: skip
+    codes, xs, iq, vab = kept
+    raw = raw_records(codes, xs, iq, vab, np.broadcast_to(load[:, None], iq.shape))
     return _firmware_trace(
-        spec, scenario, controller, params, pp, rates, t_axis, load, *kept, batch, first
+        spec, scenario, controller, params, pp, rates, t_axis, raw, list(codes), batch, first, signals
     )  # fmt: skip
 
 
@@ -228,11 +238,18 @@ def _loop_setup(spec: Spec, scenario: Scenario, params: Params, batch: int, firs
 
 
 def compiled_run(
-    spec: Spec, scenario: Scenario, controller: str, params: Params, impl: str, batch: int = 1, first: int = 0
+    spec: Spec,
+    scenario: Scenario,
+    controller: str,
+    params: Params,
+    impl: str,
+    batch: int = 1,
+    first: int = 0,
+    signals: Collection[str] | None = None,
 ) -> Trace:
     """Fixed (``impl`` "model") or sil ("c") as one compiled kernel
     (firmware_model.sim.compiled_loop): the same trace as ``drive(firmware_loop(...))`` with the
-    numpy models."""
+    numpy models.  ``signals``: the kernel records only what these need (records_for)."""
     from firmware_model.compiled.kernel import full_reset
 
     rates, pp, plant, n_steps, t_axis, is_position, ref, load, noise_code, noise_hold = _loop_setup(
@@ -240,14 +257,17 @@ def compiled_run(
     )
     fpga = fpga_top(params)
     dsp = make_dsp(impl, params, batch, "numpy")
-    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     loop = _compiled_loop(fpga, dsp, rates)
+    record = None if signals is None else records_for(params, pp, controller, signals)
+    dsp.motion_start("position" if is_position else "velocity", controller, ref[0].copy())
     state = full_reset(fpga, loop.kernel.fpga_layout, batch)
-    codes, xs, iq, vab = loop.run(
-        state, dsp, plant, ref[:, 0], load, noise_code, noise_hold, is_position, n_steps, params.signals["omega"].fmt
-    )
+    raw = loop.run(
+        state, dsp, plant, ref[:, 0], load, noise_code, noise_hold, is_position, n_steps, params.signals["omega"].fmt,
+        record,
+    )  # fmt: skip
+    raw["t_load"] = np.broadcast_to(load[:, None], (n_steps, batch))
     return _firmware_trace(
-        spec, scenario, controller, params, pp, rates, t_axis, load, codes, xs, iq, vab, batch, first
+        spec, scenario, controller, params, pp, rates, t_axis, raw, code_names(params), batch, first, signals
     )
 
 
@@ -316,24 +336,23 @@ def _firmware_trace(
     pp: PlantParams,
     rates: dict,
     t_axis: np.ndarray,
-    load: np.ndarray,
-    c: dict[str, np.ndarray],
-    xa: np.ndarray,
-    iq_a: np.ndarray,
-    vab: np.ndarray,
+    raw: dict[str, np.ndarray],
+    codes: list[str],
     batch: int,
     first: int,
+    signals: Collection[str] | None = None,
 ) -> Trace:
-    """The trace of a firmware loop from what it kept per period: the codes ``c`` (n, batch),
-    the plant states ``xa`` (n, batch, 4), the active iq_ref codes ``iq_a`` and the applied
-    voltages ``vab`` (n, batch, 2); the SI signals are formed here, once."""
+    """The trace of a firmware loop from what it kept per period: ``raw``
+    (:func:`raw_records`, (n, batch) each), whose code signals are ``codes`` in the trace's
+    order; the SI signals are formed here, once.  ``signals``: only these (None: all)."""
     d, sig = params.derived, params.signals
     w_fmt, iq_fmt = sig["omega"].fmt, sig["iq_ref"].fmt
     v_fmt, i_fmt = sig["v_dq"].fmt, sig["i_dq"].fmt
     w_rpm = d.w_base_rad_s / RPM
-    si = firmware_si(params, pp, controller, c, xa, iq_a, vab, np.repeat(load[:, None], batch, axis=1))
-    signals = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **c}.items()}
-    units = {k: sim.SIGNALS.get(k, "code") for k in signals}
+    si = si_signals(params, pp, controller, raw, signals)
+    kept = {k: raw[k] for k in codes if signals is None or k in signals}
+    out = {k: (v[:, 0] if batch == 1 else v) for k, v in {**si, **kept}.items()}
+    units = {k: sim.SIGNALS.get(k, "code") for k in out}
     fmts = code_formats(params)
     meta = {
         "scenario": scenario.name,
@@ -359,7 +378,7 @@ def _firmware_trace(
         meta["first"] = first
     if scenario.spread:
         meta["plant_scales"] = {k: v.tolist() for k, v in scenario.plant_scales(batch, first).items()}
-    return Trace(t_axis, signals, units, meta)
+    return Trace(t_axis, out, units, meta)
 
 
 def code_formats(params: Params) -> dict:
@@ -381,44 +400,119 @@ def code_formats(params: Params) -> dict:
     return fmts
 
 
+#: the raw values a firmware loop keeps per period beside its codes (see firmware_periods):
+#: the plant state at the period's start, the active iq_ref, the voltage applied over it
+RAW_PLANT = ("x.i_d", "x.i_q", "x.omega", "x.theta")
+RAW_VOLTS = ("v_alpha", "v_beta")
+
+
+def raw_records(c: dict, xa: np.ndarray, iq_a: np.ndarray, vab: np.ndarray, t_load) -> dict[str, np.ndarray]:
+    """A firmware loop's records as one mapping (the codes ``c``, the plant states ``xa``
+    (n, batch, 4), the active iq_ref ``iq_a``, the applied voltages ``vab`` (n, batch, 2) and
+    the load torques ``t_load`` (n, batch)): what :func:`si_signals` reads."""
+    return {
+        **c,
+        **{k: xa[:, :, i] for i, k in enumerate(RAW_PLANT)},
+        "iq_active": iq_a,
+        **{k: vab[:, :, i] for i, k in enumerate(RAW_VOLTS)},
+        "t_load": t_load,
+    }
+
+
 def firmware_si(
     params: Params, pp: PlantParams, controller: str, c: dict, xa: np.ndarray, iq_a: np.ndarray, vab, t_load
 ) -> dict[str, np.ndarray]:
     """The float reference's signals (sim.SIGNALS but ``sigma``, SI units, (n, batch)) of a
     firmware loop's codes ``c``, plant states ``xa``, active iq_ref ``iq_a``, applied voltages
     ``vab`` and load torques ``t_load`` (n, batch)."""
+    return si_signals(params, pp, controller, raw_records(c, xa, iq_a, vab, t_load))
+
+
+def si_signals(
+    params: Params, pp: PlantParams, controller: str, raw, names: Collection[str] | None = None
+) -> dict[str, np.ndarray]:
+    """:func:`firmware_si` of the records ``raw`` (:func:`raw_records`), only the signals
+    ``names`` (None: all), each formed in one vectorised pass over the whole run."""
     d, sig = params.derived, params.signals
     w_fmt, iq_fmt, v_fmt = sig["omega"].fmt, sig["iq_ref"].fmt, sig["v_dq"].fmt
     w_rpm = d.w_base_rad_s / RPM
-    si = {
-        "w_ref": to_real(c["dsp.omega_ref"], w_fmt) * w_rpm,
-        "omega": xa[:, :, 2] / RPM,
-        "omega_meas": to_real(c["dsp.omega"], w_fmt) * w_rpm,
-        "iq_ref": to_real(iq_a, iq_fmt) * d.i_base_a,
-        "i_d": xa[:, :, 0],
-        "i_q": xa[:, :, 1],
-        "v_d": to_real(c["fpga.v_d"], v_fmt) * d.v_base_v,
-        "v_q": to_real(c["fpga.v_q"], v_fmt) * d.v_base_v,
-        "t_load": t_load,
-        "t_e": pp.pole_pairs * (pp.psi_f_wb * xa[:, :, 1] + (pp.ld_h - pp.lq_h) * xa[:, :, 0] * xa[:, :, 1]),
-        "theta": np.degrees(xa[:, :, 3]),
-        **_dsp_si({k[4:]: v for k, v in c.items() if k.startswith("dsp.")}, controller, params),
-    }
-    # the float loop's frame: the rotor at the period's start
-    si["v_d_applied"], si["v_q_applied"] = dq_of(
-        np.ascontiguousarray(vab[:, :, 0]), np.ascontiguousarray(vab[:, :, 1]), pp.pole_pairs * xa[:, :, 3]
-    )
-    return si
+
+    def applied(r):  # the float loop's frame: the rotor at the period's start
+        # (batch, n) blocks: the compiled loop's records as they are, a copy of the numpy loop's
+        c = [np.ascontiguousarray(x.T) for x in (r["v_alpha"], r["v_beta"], pp.pole_pairs * r["x.theta"])]
+        return tuple(v.T for v in dq_of(*c))
+
+    s1 = CONTROLLER_STATE[controller] + ".s1"
+    formulas: list[tuple[tuple[str, ...], Callable[[Any], tuple]]] = [
+        (("w_ref",), lambda r: (to_real(r["dsp.omega_ref"], w_fmt) * w_rpm,)),
+        (("omega",), lambda r: (r["x.omega"] / RPM,)),
+        (("omega_meas",), lambda r: (to_real(r["dsp.omega"], w_fmt) * w_rpm,)),
+        (("iq_ref",), lambda r: (to_real(r["iq_active"], iq_fmt) * d.i_base_a,)),
+        (("i_d",), lambda r: (r["x.i_d"],)),
+        (("i_q",), lambda r: (r["x.i_q"],)),
+        (("v_d",), lambda r: (to_real(r["fpga.v_d"], v_fmt) * d.v_base_v,)),
+        (("v_q",), lambda r: (to_real(r["fpga.v_q"], v_fmt) * d.v_base_v,)),
+        (("t_load",), lambda r: (np.array(r["t_load"]),)),  # (a broadcast view in the records)
+        (("t_e",), lambda r: (pp.pole_pairs * (pp.psi_f_wb * r["x.i_q"] + (pp.ld_h - pp.lq_h) * r["x.i_d"] * r["x.i_q"]),)),
+        (("theta",), lambda r: (np.degrees(r["x.theta"]),)),
+        (("e",), lambda r: (to_real(r["dsp.omega_ref"] - r["dsp.omega"], w_fmt) * w_rpm,)),
+        (("s1",), lambda r: (to_real(r["dsp." + s1], sig["integrator"].fmt) * d.i_base_a * d.g,)),
+        (("eso_z1",), lambda r: (to_real(r["dsp.eso.z1"], sig["eso_z1"].fmt) * w_rpm,)),
+        (("eso_z2",), lambda r: (to_real(r["dsp.eso.z2"], sig["eso_z2"].fmt) * d.w_base_rad_s / d.ts_velocity_s,)),
+        (("v_d_applied", "v_q_applied"), applied),
+    ]
+    out: dict[str, np.ndarray] = {}
+    for group, f in formulas:
+        if names is None or any(n in names for n in group):
+            out.update(zip(group, f(raw)))
+    return out if names is None else {k: v for k, v in out.items() if k in names}
 
 
-def _dsp_si(state: dict, controller: str, params: Params) -> dict[str, np.ndarray]:
-    """e, s1, eso_z1, eso_z2 of the DSP loop state in the float reference's units."""
-    d, sig = params.derived, params.signals
-    e = to_real(state["omega_ref"] - state["omega"], sig["omega"].fmt) * (d.w_base_rad_s / RPM)
-    s1 = to_real(state[CONTROLLER_STATE[controller] + ".s1"], sig["integrator"].fmt) * d.i_base_a * d.g
-    z1 = to_real(state["eso.z1"], sig["eso_z1"].fmt) * (d.w_base_rad_s / RPM)
-    z2 = to_real(state["eso.z2"], sig["eso_z2"].fmt) * d.w_base_rad_s / d.ts_velocity_s
-    return {"e": e, "s1": s1, "eso_z1": z1, "eso_z2": z2}
+class _Reads(dict):
+    """A stand-in for a run's records that notes the keys read (one 1 x 1 record each)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.read: set[str] = set()
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        self.read.add(key)
+        return np.zeros((1, 1))
+
+
+def code_names(params: Params) -> list[str]:
+    """The code signals of a firmware trace, in its order: the sensors, the FPGA top's outputs
+    and state words, the DSP's loop-state words."""
+    from firmware_model.sim.firmware import loop_state_names
+
+    top = fpga_top(params)
+    return [
+        "adc_a",
+        "adc_b",
+        "enc_count",
+        *(f"fpga.{p}" for p, _ in top.OUTPUTS),
+        *(f"fpga.{n}" for n in top.state_words(top.reset(1))),
+        *(f"dsp.{n}" for n in loop_state_names(params)),
+    ]
+
+
+def check_signals(names: Collection[str], params: Params) -> None:
+    """ValueError unless every one of ``names`` is a signal of a firmware trace of ``params``."""
+    if isinstance(names, str) or not names:
+        raise ValueError("signals: a non-empty list of signal names expected")
+    known = set(code_names(params)) | set(sim.SIGNALS) - {"sigma"}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"signals: no {', '.join(map(repr, unknown))} in a firmware trace")
+
+
+def records_for(params: Params, pp: PlantParams, controller: str, names: Collection[str]) -> set[str]:
+    """The records (:func:`raw_records`' keys) a trace of the signals ``names`` needs: the
+    code signals among them and what their SI formulas read (found by forming them once on
+    1 x 1 stand-ins, so the formulas are the one statement of it)."""
+    reads = _Reads()
+    si_signals(params, pp, controller, reads, names)
+    return reads.read | (set(names) & set(code_names(params)))
 
 
 def drive(loop: Generator[dict, tuple[dict, dict], Trace], fpga, batch: int) -> Trace:
@@ -444,12 +538,14 @@ def run(
     dsp: str | None = None,
     first: int = 0,
     engine: str = "compiled",
+    signals: Collection[str] | None = None,
     **float_kw,
 ) -> Trace:
     """``scenario`` in ``mode`` (MODES); ``dsp`` picks the DSP of a cosim
     run ("model" or "c"; fixed is always the model, sil always C); ``first``: the batch is
     drives ``first ..`` of a larger one; ``engine`` (ENGINES) runs the bit-true models of
-    fixed and sil."""
+    fixed and sil; ``signals``: a fixed or sil trace of these signals only (what a caller
+    reads: the compiled loop then records only what they need; None: every signal)."""
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r} (known: {', '.join(ENGINES)})")
     controller = controller or scenario.controller
@@ -462,12 +558,15 @@ def run(
         from firmware_model.sim.cosim_ghdl import run_cosim
 
         return run_cosim(spec, [(scenario, controller)], params, dsp or "model")[0]
+    if signals is not None:
+        check_signals(signals, params)
     impl = "model" if mode == "fixed" else "c"
     t0 = time.perf_counter()
     if engine == "compiled":  # the whole loop as one kernel (sim.compiled_loop)
-        tr = compiled_run(spec, scenario, controller, params, impl, batch, first)
+        tr = compiled_run(spec, scenario, controller, params, impl, batch, first, signals)
     else:  # the models as written, stepped from Python: the reference
-        loop = firmware_loop(spec, scenario, controller, make_dsp(impl, params, batch, "numpy"), params, batch, first)
+        dsp_ = make_dsp(impl, params, batch, "numpy")
+        loop = firmware_loop(spec, scenario, controller, dsp_, params, batch, first, signals)
         tr = drive(loop, fpga_top(params), batch)
     tr.meta.update(mode=mode, dsp=impl, fpga="model", engine=engine, wall_s=time.perf_counter() - t0)
     return tr
