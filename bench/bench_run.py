@@ -6,8 +6,9 @@ one's ratio to serial; the traces of every executor are checked equal to serial'
 
 Studies: the paper's nine runs (one drive each) and a ``--batch``-drive Monte Carlo of the
 step scenario (RCSMC and PI, plant spreads), in each of ``--modes``; the Monte Carlo twice:
-keeping the traces, and keeping each drive's metrics only (``simulate(..., reduce=)``, what
-``hilkit sim paper --batch`` does: a worker then sends back figures, not full-rate traces).  The pool and cluster
+keeping the traces, and keeping each drive's metrics only (``simulate(..., reduce=, signals=)``,
+what ``hilkit sim paper --batch`` does: the compiled loop records only the signals the metrics
+read, and a worker sends back figures, not full-rate traces).  The pool and cluster
 start-up is inside the figure (that is what a user waits for).  The machine is shared: read
 the ratios within one run.
 """
@@ -22,7 +23,7 @@ import numpy as np
 
 from firmware_model.build import load_spec
 from firmware_model.run import Study, open_executor, simulate
-from firmware_model.run.study import drive_metrics, runs_of, scenarios_of
+from firmware_model.run.study import DRIVE_METRIC_SIGNALS, drive_metrics, runs_of, scenarios_of
 from firmware_model.sim import scenario
 
 
@@ -70,7 +71,7 @@ def main() -> None:
         for e in executors:
             t0 = time.perf_counter()
             with open_executor(e, args.workers if e != "serial" else None) as ex:
-                out = simulate(study, ex, reduce=reduce)
+                out = simulate(study, ex, reduce=reduce, signals=DRIVE_METRIC_SIGNALS if reduce else None)
             walls[e] = time.perf_counter() - t0
             if ref is None:
                 ref = out

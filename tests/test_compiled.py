@@ -229,6 +229,56 @@ def test_a_monte_carlo_batch_in_fixed_mode_is_identical_on_both_engines(paper_sp
     assert _same_traces(a, b) == []
 
 
+#: a subset a caller may ask for: SI signals of one record (w_ref), of several (t_e, e), of
+#: the voltages (v_q_applied), of the controller's state (s1), codes of the FPGA and the DSP
+SOME = ("w_ref", "t_e", "e", "v_q_applied", "s1", "fpga.enc.primed", "dsp.eso.z2")
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_a_trace_of_some_signals_equals_those_of_the_whole_trace(paper_spec, engine):
+    """modes.run(..., signals=): the trace holds those signals only, in the whole trace's order,
+    each equal (values and dtype) to the whole trace's; the compiled loop recorded only the
+    records they read, and the whole trace is the numpy engine's."""
+    import dataclasses
+
+    from firmware_model.sim import modes, scenario
+    from firmware_model.sim.compiled_loop import CompiledLoop
+
+    sp, p = paper_spec
+    sc = dataclasses.replace(scenario.load("load"), duration_s=0.01, j_spread=0.3)
+    whole = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine="numpy", batch=2)
+    rows = []
+    run = CompiledLoop.run
+
+    def counting(self, *a):
+        out = run(self, *a)
+        rows.append(sorted(out))
+        return out
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(CompiledLoop, "run", counting)
+    try:
+        part = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine=engine, batch=2, signals=SOME)
+    finally:
+        mp.undo()
+    assert list(part.signals) == [k for k in whole.signals if k in SOME]
+    assert [k for k in SOME if part[k].dtype != whole[k].dtype or not np.array_equal(part[k], whole[k])] == []
+    if engine == "compiled":  # what the formulas read, and the codes asked for: no other row
+        assert rows == [
+            sorted(["dsp.omega_ref", "dsp.omega", "dsp.rcsmc.s1", "dsp.eso.z2", "fpga.enc.primed"]
+                   + ["x.i_d", "x.i_q", "x.theta", "v_alpha", "v_beta"])
+        ]  # fmt: skip
+
+
+@pytest.mark.parametrize("signals", [("omega", "nope"), ("sigma",), (), "omega"])
+def test_unknown_signals_are_refused_before_anything_runs(paper_spec, signals):
+    from firmware_model.sim import modes, scenario
+
+    sp, p = paper_spec
+    with pytest.raises(ValueError, match="^signals: "):
+        modes.run(sp, scenario.load("load"), "pi", mode="fixed", params=p, signals=signals)
+
+
 def test_the_loop_kernel_is_recompiled_when_the_plant_changes(paper_spec):
     """numba's disk cache watches only the kernel's own file: the loop's source carries the
     plant module's hash, so a changed plant is a new kernel file, never a stale machine code."""

@@ -83,19 +83,20 @@ def test_split_batch_equals_whole():
 
 
 def test_a_reduce_runs_in_the_worker_and_joins_the_parts_in_drive_order():
-    """simulate(..., reduce=drive_metrics): the per-drive metrics of a batch cut in three parts,
-    computed where each part ran (a process pool), equal the metrics of the whole batch's
-    trace, drive by drive; what the pool sends back is the list, not a trace."""
+    """simulate(..., reduce=drive_metrics, signals=DRIVE_METRIC_SIGNALS): the per-drive metrics of
+    a batch cut in three parts, computed where each part ran (a process pool) on traces that
+    recorded only the metrics' signals, equal the metrics of the whole batch's full trace,
+    drive by drive; what the pool sends back is the list, not a trace."""
     from functools import partial
 
     from firmware_model.analysis.experiments import batch_metrics
-    from firmware_model.run.study import drive_metrics
+    from firmware_model.run.study import DRIVE_METRIC_SIGNALS, drive_metrics
 
     study = _montecarlo(modes=("fixed",), batch=5)
     with open_executor("serial") as ex:
         whole = simulate(study, ex)
     with open_executor("process", workers=2) as ex:
-        per = simulate(study, ex, parts=3, reduce=partial(drive_metrics, {}))
+        per = simulate(study, ex, parts=3, reduce=partial(drive_metrics, {}), signals=DRIVE_METRIC_SIGNALS)
     assert per.keys() == whole.keys()
     for (name, c, mode), tr in whole.items():
         got = per[(name, c, mode)]

@@ -85,6 +85,10 @@ def step_response(t: np.ndarray, y: np.ndarray, target: float, band: float, t0: 
     return over, _stays_within(t, y - target, band, t0) - t0
 
 
+#: the signals :func:`metrics` reads (a run for metrics only records these)
+METRIC_SIGNALS = ("omega", "w_ref")
+
+
 def metrics(name: str, tr: Trace, sc: scen.Scenario) -> dict[str, float]:
     t, w, w_ref = tr.t, tr["omega"], tr["w_ref"]
     if name == "step":

@@ -28,7 +28,7 @@ from typing import Any
 from firmware_model import __version__
 from firmware_model.analysis import experiments
 from firmware_model.build import accept, build_hash
-from firmware_model.run.study import Study, drive_metrics, simulate
+from firmware_model.run.study import DRIVE_METRIC_SIGNALS, Study, drive_metrics, simulate
 
 __all__ = ["MANIFEST", "run_study"]
 
@@ -53,7 +53,10 @@ def run_study(
     t0 = time.perf_counter()
     montecarlo = paper and study.batch > 1
     # a Monte Carlo keeps its drives' metrics, computed where each part ran
-    traces = simulate(study, executor, progress, reduce=partial(drive_metrics, {}) if montecarlo else None)
+    if montecarlo:  # (recording only the signals the metrics read)
+        traces = simulate(study, executor, progress, reduce=partial(drive_metrics, {}), signals=DRIVE_METRIC_SIGNALS)
+    else:
+        traces = simulate(study, executor, progress)
     outputs = []
 
     def wrote(line: str) -> None:

@@ -17,6 +17,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_model.analysis.experiments import METRIC_SIGNALS
 from firmware_model.build import accept
 from firmware_model.control.reference import Gains
 from firmware_model.run.executors import SERIAL
@@ -25,7 +26,7 @@ from firmware_model.sim.scenario import CONTROLLERS, Scenario
 from firmware_model.sim.trace import Trace
 from firmware_model.spec.schema import Spec
 
-__all__ = ["PAPER_SCENARIOS", "Job", "Study", "run_job", "runs_of", "scenarios_of", "simulate"]
+__all__ = ["DRIVE_METRIC_SIGNALS", "PAPER_SCENARIOS", "Job", "Study", "run_job", "runs_of", "scenarios_of", "simulate"]
 
 #: the paper's three experiments (hilkit sim paper)
 PAPER_SCENARIOS = ("step", "load", "noise")
@@ -110,14 +111,14 @@ class Study:
         return dataclasses.replace(self, runs=runs)
 
 
-def run_job(study: Study, job: Job, progress: bool = False, reduce=None) -> Any:
+def run_job(study: Study, job: Job, progress: bool = False, reduce=None, signals=None) -> Any:
     """The trace of one float, fixed or sil job (what a worker runs), or ``reduce(job, trace)``
     (see :func:`simulate`)."""
-    tr = _trace_of(study, job, progress)
+    tr = _trace_of(study, job, progress, signals)
     return tr if reduce is None else reduce(job, tr)
 
 
-def _trace_of(study: Study, job: Job, progress: bool) -> Trace:
+def _trace_of(study: Study, job: Job, progress: bool, signals=None) -> Trace:
     if job.mode == "float":
         gains = Gains.of(study.spec, printed=study.gains == "paper")
         return modes.run(
@@ -140,11 +141,17 @@ def _trace_of(study: Study, job: Job, progress: bool) -> Trace:
         batch=job.batch,
         first=job.first,
         engine=study.engine,
+        signals=signals,
     )
 
 
 def simulate(
-    study: Study, executor, progress: bool = False, parts: int | None = None, reduce=None
+    study: Study,
+    executor,
+    progress: bool = False,
+    parts: int | None = None,
+    reduce=None,
+    signals: tuple[str, ...] | None = None,
 ) -> dict[tuple[str, str, str], Any]:
     """Every run of ``study``: (scenario, controller, mode) -> its trace, the parts of a batch
     put back together (:meth:`Trace.concat`).  ``executor`` (:mod:`.executors`) runs the float,
@@ -154,13 +161,17 @@ def simulate(
     ``reduce(job, trace) -> list`` (picklable: a module function or a partial of one), when
     given, runs where the job ran and replaces its trace, one item per drive of the part
     (per-drive metrics): the parts' lists are joined in drive order.  A worker then sends back
-    its drives' figures, not their full-rate traces, so a Monte Carlo scales with workers."""
+    its drives' figures, not their full-rate traces, so a Monte Carlo scales with workers.
+
+    ``signals``: the signals a fixed or sil trace keeps (what ``reduce`` reads:
+    :data:`DRIVE_METRIC_SIGNALS` for :func:`drive_metrics`); the compiled loop then records
+    only what they need.  None: every signal."""
     jobs = study.jobs(parts or study.parts_for(executor.workers))
     ghdl = [j for j in jobs if j.mode == "cosim"]
     rest = [j for j in jobs if j.mode != "cosim"]
     pieces: dict[tuple[str, str, str], list] = {}
     runner = executor if len(rest) > 1 else SERIAL  # one job: no worker to start for it
-    args = [(study, j, progress and runner.workers == 1, reduce) for j in rest]
+    args = [(study, j, progress and runner.workers == 1, reduce, signals) for j in rest]
     for job, tr in zip(rest, runner.map(run_job, args, [j.describe() for j in rest])):
         pieces.setdefault(job.run, []).append(tr)
     if ghdl:
@@ -175,9 +186,14 @@ def simulate(
     return {run: (ps[0] if len(ps) == 1 else Trace.concat(ps)) for run, ps in pieces.items()}
 
 
+#: the signals :func:`drive_metrics` reads (simulate's ``signals`` beside it)
+DRIVE_METRIC_SIGNALS = METRIC_SIGNALS
+
+
 def drive_metrics(families: dict[str, str], job: Job, tr: Trace) -> list[dict[str, float]]:
     """A ``reduce`` for :func:`simulate`: the paper's metrics of every drive of the part, the
-    metric family of each scenario name from ``families`` (a scenario of the paper's: its name)."""
+    metric family of each scenario name from ``families`` (a scenario of the paper's: its name);
+    it reads :data:`DRIVE_METRIC_SIGNALS` only."""
     from firmware_model.analysis.experiments import batch_metrics
 
     name = job.scenario.name

@@ -52,7 +52,7 @@ from firmware_model.sim import scenario as scen
 from firmware_model.sim.scenario import CONTROLLERS
 from firmware_model.spec.schema import ESO_INPUTS, Spec, SpecError
 
-from .study import Study, drive_metrics, simulate
+from .study import DRIVE_METRIC_SIGNALS, Study, drive_metrics, simulate
 
 #: the paper's seven metrics by experiment (the ranked ones)
 METRICS = {s: tuple(PAPER[s]["pi"]) for s in ("step", "load", "noise")}
@@ -199,7 +199,8 @@ def evaluate(spec: Spec, controller: str, plants: PlantSet, executor) -> dict[st
     from one float study through the run layer's ``executor``."""
     runs = plants.scenarios()
     study = Study(spec=spec, runs=tuple((sc, controller) for _, sc in runs), batch=plants.drives)
-    per = simulate(study, executor, reduce=partial(drive_metrics, {sc.name: family for family, sc in runs}))
+    families = {sc.name: family for family, sc in runs}
+    per = simulate(study, executor, reduce=partial(drive_metrics, families), signals=DRIVE_METRIC_SIGNALS)
     vals: dict[str, list[float]] = {m: [] for ms in METRICS.values() for m in ms}
     for family, sc in runs:
         for ms in per[(sc.name, controller, "float")]:

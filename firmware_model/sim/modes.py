@@ -453,7 +453,10 @@ def si_signals(
         (("v_d",), lambda r: (to_real(r["fpga.v_d"], v_fmt) * d.v_base_v,)),
         (("v_q",), lambda r: (to_real(r["fpga.v_q"], v_fmt) * d.v_base_v,)),
         (("t_load",), lambda r: (np.array(r["t_load"]),)),  # (a broadcast view in the records)
-        (("t_e",), lambda r: (pp.pole_pairs * (pp.psi_f_wb * r["x.i_q"] + (pp.ld_h - pp.lq_h) * r["x.i_d"] * r["x.i_q"]),)),
+        (
+            ("t_e",),
+            lambda r: (pp.pole_pairs * (pp.psi_f_wb * r["x.i_q"] + (pp.ld_h - pp.lq_h) * r["x.i_d"] * r["x.i_q"]),),
+        ),
         (("theta",), lambda r: (np.degrees(r["x.theta"]),)),
         (("e",), lambda r: (to_real(r["dsp.omega_ref"] - r["dsp.omega"], w_fmt) * w_rpm,)),
         (("s1",), lambda r: (to_real(r["dsp." + s1], sig["integrator"].fmt) * d.i_base_a * d.g,)),
