@@ -2,7 +2,9 @@
 
 Closed loop (``hilkit sim --mode fixed|sil``, sim/compiled_loop.py): simulated seconds per wall
 second of one drive and drive-seconds per second of a 64-drive batch, on both engines side by
-side; ``hilkit ranges`` of the paper's runs; the cold compile of the loop kernel.  Blocks:
+side, the batch keeping every signal and keeping only the metrics' (``signals=``, what a Monte
+Carlo's ``simulate(..., reduce=drive_metrics)`` records); ``hilkit ranges`` of the paper's runs;
+the cold compile of the loop kernel.  Blocks:
 microseconds per step of the FPGA top (mc_current_loop) and of each DSP block at batch 1 and 64,
 and the cost of building the block kernels (cold and from the disk cache).  The machine is
 shared: read the ratios within one run.
@@ -79,6 +81,7 @@ def closed_loop(repeats: int, duration: float) -> None:
 
     from firmware_model.analysis import ranges
     from firmware_model.build import accept, load_spec
+    from firmware_model.run.study import DRIVE_METRIC_SIGNALS
     from firmware_model.sim import modes, scenario
 
     sp = load_spec()
@@ -86,14 +89,25 @@ def closed_loop(repeats: int, duration: float) -> None:
     move = dataclasses.replace(scenario.load("trajectory"), duration_s=duration)
     print(f"closed loop: {duration:g} s of the trajectory scenario (RCSMC), best of {repeats}")
     print(f"{'run':28s} {'numpy':>12s} {'compiled':>12s} {'ratio':>7s}")
-    for mode, batch in (("fixed", 1), ("sil", 1), ("fixed", 64), ("sil", 64)):
+    for mode, batch, signals in (
+        ("fixed", 1, None),
+        ("sil", 1, None),
+        ("fixed", 64, None),
+        ("fixed", 64, DRIVE_METRIC_SIGNALS),
+        ("sil", 64, None),
+        ("sil", 64, DRIVE_METRIC_SIGNALS),
+    ):
         walls = [
-            _wall(lambda e=e: modes.run(sp, move, "rcsmc", mode=mode, params=p, batch=batch, engine=e), repeats)
+            _wall(
+                lambda e=e: modes.run(sp, move, "rcsmc", mode=mode, params=p, batch=batch, engine=e, signals=signals),
+                repeats,
+            )
             for e in ("numpy", "compiled")
         ]
         unit = "x real time" if batch == 1 else "drive-s/s"
         a, b = (batch * duration / w for w in walls)
-        print(f"{mode + f' batch {batch} ({unit})':28s} {a:12.2f} {b:12.2f} {b / a:6.0f}x")
+        what = f"{mode} batch {batch}" + (", metrics" if signals else "")
+        print(f"{what + f' ({unit})':28s} {a:12.2f} {b:12.2f} {b / a:6.0f}x")
     runs = [(scenario.load(n), c) for n in ("step", "load", "noise") for c in ("rcsmc", "csmc", "pi")]
     walls = [_wall(lambda e=e: ranges.measure(sp, runs, p, engine=e), 1) for e in ("numpy", "compiled")]
     print(f"{'ranges, nine runs (s)':28s} {walls[0]:12.2f} {walls[1]:12.2f} {walls[0] / walls[1]:6.0f}x")
