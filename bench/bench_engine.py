@@ -3,8 +3,8 @@
 Closed loop (``hilkit sim --mode fixed|sil``, sim/compiled_loop.py): simulated seconds per wall
 second of one drive and drive-seconds per second of a 64-drive batch, on both engines side by
 side, the batch keeping every signal and keeping only the metrics' (``signals=``, what a Monte
-Carlo's ``simulate(..., reduce=drive_metrics)`` records); ``hilkit ranges`` of the paper's runs;
-the cold compile of the loop kernel.  Blocks:
+Carlo's ``simulate(..., reduce=drive_metrics)`` records), and the compiled figure again on the
+process's CPU time; ``hilkit ranges`` of the paper's runs; the cold compile of the loop kernel.  Blocks:
 microseconds per step of the FPGA top (mc_current_loop) and of each DSP block at batch 1 and 64,
 and the cost of building the block kernels (cold and from the disk cache).  The machine is
 shared: read the ratios within one run.
@@ -76,6 +76,17 @@ def _wall(fn, repeats: int) -> float:
     return best_of(fn, repeats)
 
 
+def _cpu(fn, repeats: int) -> float:
+    """The best of ``repeats`` in this process's CPU seconds: what the run takes on a core of
+    its own, which a shared machine's wall time hides (the run is one process)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
 def closed_loop(repeats: int, duration: float) -> None:
     import dataclasses
 
@@ -88,7 +99,7 @@ def closed_loop(repeats: int, duration: float) -> None:
     p = accept(sp)
     move = dataclasses.replace(scenario.load("trajectory"), duration_s=duration)
     print(f"closed loop: {duration:g} s of the trajectory scenario (RCSMC), best of {repeats}")
-    print(f"{'run':28s} {'numpy':>12s} {'compiled':>12s} {'ratio':>7s}")
+    print(f"{'run':36s} {'numpy':>9s} {'compiled':>9s} {'ratio':>7s} {'compiled, on CPU time':>22s}")
     for mode, batch, signals in (
         ("fixed", 1, None),
         ("sil", 1, None),
@@ -97,20 +108,19 @@ def closed_loop(repeats: int, duration: float) -> None:
         ("sil", 64, None),
         ("sil", 64, DRIVE_METRIC_SIGNALS),
     ):
-        walls = [
-            _wall(
-                lambda e=e: modes.run(sp, move, "rcsmc", mode=mode, params=p, batch=batch, engine=e, signals=signals),
-                repeats,
-            )
+        runs = {
+            e: lambda e=e: modes.run(sp, move, "rcsmc", mode=mode, params=p, batch=batch, engine=e, signals=signals)
             for e in ("numpy", "compiled")
-        ]
+        }
+        walls = [_wall(fn, repeats) for fn in runs.values()]
         unit = "x real time" if batch == 1 else "drive-s/s"
         a, b = (batch * duration / w for w in walls)
+        c = batch * duration / _cpu(runs["compiled"], repeats)
         what = f"{mode} batch {batch}" + (", metrics" if signals else "")
-        print(f"{what + f' ({unit})':28s} {a:12.2f} {b:12.2f} {b / a:6.0f}x")
+        print(f"{what + f' ({unit})':36s} {a:9.2f} {b:9.2f} {b / a:6.0f}x {c:22.2f}")
     runs = [(scenario.load(n), c) for n in ("step", "load", "noise") for c in ("rcsmc", "csmc", "pi")]
     walls = [_wall(lambda e=e: ranges.measure(sp, runs, p, engine=e), 1) for e in ("numpy", "compiled")]
-    print(f"{'ranges, nine runs (s)':28s} {walls[0]:12.2f} {walls[1]:12.2f} {walls[0] / walls[1]:6.0f}x")
+    print(f"{'ranges, nine runs (s)':36s} {walls[0]:9.2f} {walls[1]:9.2f} {walls[0] / walls[1]:6.0f}x")
     with tempfile.TemporaryDirectory() as d:
         env = {**os.environ, "HILKIT_JIT_DIR": d}
         cold = float(
