@@ -234,8 +234,11 @@ def test_a_monte_carlo_batch_in_fixed_mode_is_identical_on_both_engines(paper_sp
 SOME = ("w_ref", "t_e", "e", "v_q_applied", "s1", "fpga.enc.primed", "dsp.eso.z2")
 
 
-@pytest.mark.parametrize("engine", ["numpy", "compiled"])
-def test_a_trace_of_some_signals_equals_those_of_the_whole_trace(paper_spec, engine):
+@pytest.mark.parametrize(
+    "mode,engine",
+    [("fixed", "numpy"), ("fixed", "compiled"), pytest.param("sil", "compiled", marks=pytest.mark.gcc)],
+)
+def test_a_trace_of_some_signals_equals_those_of_the_whole_trace(paper_spec, mode, engine):
     """modes.run(..., signals=): the trace holds those signals only, in the whole trace's order,
     each equal (values and dtype) to the whole trace's; the compiled loop recorded only the
     records they read, and the whole trace is the numpy engine's."""
@@ -246,7 +249,7 @@ def test_a_trace_of_some_signals_equals_those_of_the_whole_trace(paper_spec, eng
 
     sp, p = paper_spec
     sc = dataclasses.replace(scenario.load("load"), duration_s=0.01, j_spread=0.3)
-    whole = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine="numpy", batch=2)
+    whole = modes.run(sp, sc, "rcsmc", mode=mode, params=p, engine="numpy", batch=2)
     rows = []
     run = CompiledLoop.run
 
@@ -258,7 +261,7 @@ def test_a_trace_of_some_signals_equals_those_of_the_whole_trace(paper_spec, eng
     mp = pytest.MonkeyPatch()
     mp.setattr(CompiledLoop, "run", counting)
     try:
-        part = modes.run(sp, sc, "rcsmc", mode="fixed", params=p, engine=engine, batch=2, signals=SOME)
+        part = modes.run(sp, sc, "rcsmc", mode=mode, params=p, engine=engine, batch=2, signals=SOME)
     finally:
         mp.undo()
     assert list(part.signals) == [k for k in whole.signals if k in SOME]
