@@ -329,7 +329,7 @@ def model_codes(bench: ArmBench, mv: ArmMove, landed: list[tuple[int, int]], kee
         system, bench.sc, bench.controller, "fixed", n_pos / r["position_loop_hz"], plant=mv.run.plant, path=path
     )
     p0 = run.params[0]
-    codes, _, _, _ = arm_loop._compiled(
+    codes, _, _, _ = arm_loop.compiled_records(
         arm, fw, p0, r, ref, run.n_steps, vel_div, p0.signals["omega"].fmt, keep=keep_m * vel_div
     )
     return codes

@@ -258,7 +258,7 @@ def run_arm(
         per_period = drive_fpgas(arm_periods(run, fw, arm, ref), fpga_models(system, p0), nax)
         kept = kept_records(per_period, n_steps, rec_div)
     else:
-        kept = _compiled(arm, fw, p0, r, ref, n_steps, rec_div, p0.signals["omega"].fmt)
+        kept = compiled_records(arm, fw, p0, r, ref, n_steps, rec_div, p0.signals["omega"].fmt)
     wall = time.perf_counter() - t0
     return arm_trace(run, controller, mode, arm, kept, rec_div, {"wall_s": wall, "periods": n_steps, "engine": engine})
 
@@ -310,7 +310,7 @@ def compiled_chunks(arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray
     return list(loop.kernel.records), chunks()
 
 
-def _compiled(
+def compiled_records(
     arm: ArmPlant, dsp, params: Params, r: dict, ref: np.ndarray, n_steps: int, rec_div: int, w_fmt, keep=None
 ):
     """The compiled engine's run (:func:`compiled_chunks`); every ``rec_div``-th period's
