@@ -1,6 +1,6 @@
 """Hooks of the whole suite (tests/ and cocotb_tests/).
 
-Under pytest-xdist (the README's test command runs ``-n auto``) each worker simulates in a
+Under pytest-xdist (the README's test command runs ``-n 2``) each worker simulates in a
 GHDL build root of its own: a build directory, its run directories (``cosim0``, ``bench``, ...)
 and the cosim work files have fixed names, so two processes sharing one root would rebuild or
 overwrite each other's files under a running simulation.  The C builds and the compiled
