@@ -42,6 +42,7 @@ from firmware_model.verify import mc_fix_vectors as mv
 
 TOPLEVEL = "tb_mc_fix"
 BENCH_VHD = Path(__file__).resolve().parent / "tb_mc_fix.vhd"
+SIM_BENCH_VHD = Path(__file__).resolve().parent / "tb_mc_fix_sim.vhd"
 PKG_VHD = ghdl.FPGA_DIR / "mc_fix_pkg.vhd"
 CLK_NS = 10
 VECTORS_PER_CLK = 256
@@ -464,3 +465,25 @@ def test_mc_fix_pkg_synthesises(tmp_path):
     )
     assert proc.returncode == 0, f"ghdl --synth failed:\n{proc.stderr[-4000:]}"
     assert "entity mc_fix_synth_probe" in proc.stdout
+
+
+@pytest.mark.ghdl
+@pytest.mark.parametrize(("mutate", "max_w", "random"), [(False, 36, 24), (True, 6, 2)])
+def test_simulation_forms_equal_numeric_std(tmp_path, mutate, max_w, random):
+    """What a simulator runs of mc_fix_smul / mc_fix_sadd / mc_fix_ssub (their
+    integer forms, translate_off) equals numeric_std's ``*`` / ``+`` / ``-``, what
+    synthesis sees: every pair of widths 1..36 at the corners and at random, the
+    metavalues, past the integer form's width limit.  With ``mutate_g`` (a wrong
+    expected sum) the bench reports every sum as a mismatch."""
+    _, binary = ghdl.choose_backend()
+    sources = [str(ghdl.FPGA_DIR / "mc_fix_pkg.vhd"), str(SIM_BENCH_VHD)]
+    gen = [f"-gmax_w_g={max_w}", f"-grandom_g={random}", f"-gmutate_g={str(mutate).lower()}"]
+    opts = ["--std=08", f"--workdir={tmp_path}"]
+    for cmd in (["-a", *opts, *sources], ["-e", *opts, "tb_mc_fix_sim"], ["-r", *opts, "tb_mc_fix_sim", *gen]):
+        proc = subprocess.run([binary, *cmd], cwd=tmp_path, text=True, capture_output=True)
+        assert proc.returncode == 0, f"ghdl {cmd[0]} failed:\n{(proc.stdout + proc.stderr)[-3000:]}"
+    m = re.search(r"tb_mc_fix_sim: (\d+) checked, (\d+) mismatches", proc.stdout + proc.stderr)
+    assert m, (proc.stdout + proc.stderr)[-3000:]
+    pairs = max_w * max_w * (7 * 7 + random) + 20   # corners crossed, random, the wide pairs
+    assert int(m[1]) == pairs + 5                   # + 4 metavalues + H/L
+    assert int(m[2]) == (pairs if mutate else 0)

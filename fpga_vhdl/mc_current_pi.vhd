@@ -244,9 +244,9 @@ architecture rtl of mc_current_pi is
     variable x_v, t1_v, t2_v, t3_v : signed(rw_c downto 0);
   begin
     x_v  := signed('0' & rm(rw_c - 3 downto 0) & rd(qw_c - 1 downto qw_c - 2));
-    t1_v := x_v - signed('0' & r1);
-    t2_v := x_v - signed('0' & r2);
-    t3_v := x_v - signed('0' & r3);
+    t1_v := mc_fix_ssub(x_v, signed('0' & r1));
+    t2_v := mc_fix_ssub(x_v, signed('0' & r2));
+    t3_v := mc_fix_ssub(x_v, signed('0' & r3));
     rd   <= shift_left(rd, 2);
     if t3_v >= 0 then
       rm <= unsigned(t3_v(rw_c - 1 downto 0));
@@ -307,7 +307,20 @@ begin
           tok_r  <= (1 => '1', others => '0');
         end if;
       else
-        tok_r <= '0' & tok_r(1 to latency_c - 2);
+        -- (a simulator assigns only the bits that change -- the token's two -- where
+        -- hardware shifts them all: the same values, 2 transactions a clock, not 67)
+        if mc_fix_sim_c then
+          for c in latency_c - 1 downto 2 loop
+            if tok_r(c) /= tok_r(c - 1) then
+              tok_r(c) <= tok_r(c - 1);
+            end if;
+          end loop;
+          if tok_r(1) /= '0' then
+            tok_r(1) <= '0';
+          end if;
+        else
+          tok_r <= '0' & tok_r(1 to latency_c - 2);
+        end if;
         -- the multiplier's operands (each product read 4 clocks after its issue)
         if tok_r(1) = '1' then
           ma_r <= op(mc_cur_kp_c, kp_fmt_c, ma_bits_c);
@@ -478,7 +491,7 @@ begin
           trial_v := shift_left(root_r, 2) or to_unsigned(1, trial_v'length);
           x_r     <= shift_left(x_r, 2);
           if rem_v >= trial_v then
-            rem_r  <= rem_v - trial_v;
+            rem_r  <= unsigned(mc_fix_ssub(signed(rem_v), signed(trial_v)));
             root_r <= shift_left(root_r, 1) or to_unsigned(1, root_r'length);
           else
             rem_r  <= rem_v;

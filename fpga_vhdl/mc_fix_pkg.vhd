@@ -49,6 +49,14 @@ package mc_fix_pkg is
   -- The widest intermediate any primitive may form, sign bit included.
   constant mc_fix_budget_bits_c : natural := 63;
 
+  -- True in a simulator, false in synthesis (which skips translate_off): code
+  -- written only to simulate faster tests it, and synthesis never sees it.
+  constant mc_fix_sim_c : boolean := false
+    -- pragma translate_off
+    or true
+    -- pragma translate_on
+    ;
+
   -- Fixed-point format (S, I, F); s is 0 (unsigned) or 1 (signed).
   type mc_fix_fmt_t is record
     s : natural;
@@ -119,6 +127,21 @@ package mc_fix_pkg is
   -- |a| in r_fmt.
   function mc_fix_abs(a : std_logic_vector; a_fmt, r_fmt : mc_fix_fmt_t;
                       rnd : mc_fix_rnd_t; ovf : mc_fix_ovf_t) return std_logic_vector;
+
+  -- The exact product a b (a'length + b'length bits): numeric_std's "*" for
+  -- synthesis (the blocks' multipliers).  A simulator runs an integer form
+  -- instead (translate_off), bit-identical, 'X' for any metavalue: numeric_std's
+  -- "*" is one ripple add of std_logic per operand bit, which was half of the
+  -- current PI's simulated time (perf).  cocotb_tests/test_mc_fix.py proves the
+  -- two equal.
+  function mc_fix_smul(a, b : signed) return signed;
+
+  -- a + b and a - b, numeric_std's "+" and "-" on signed (max(a'length,
+  -- b'length) bits, wrapping) for synthesis; simulated with an integer carry
+  -- instead of numeric_std's std_logic gates per bit (translate_off, as
+  -- mc_fix_smul; proved equal by the same test).
+  function mc_fix_sadd(a, b : signed) return signed;
+  function mc_fix_ssub(a, b : signed) return signed;
 
   -- a * 2**n in r_fmt (n may be negative).
   function mc_fix_shift(a : std_logic_vector; a_fmt : mc_fix_fmt_t; n : integer;
@@ -335,7 +358,7 @@ package body mc_fix_pkg is
           end if;
       end case;
       if rnd /= mc_fix_rnd_floor then
-        y_v := y_v + c_v;   -- cannot overflow: one bit of headroom
+        y_v := mc_fix_sadd(y_v, c_v);   -- cannot overflow: one bit of headroom
       end if;
       q_v := y_v(yw_c - 1 downto she_c);   -- floor division by 2**she
     elsif sh_c < 0 then
@@ -405,7 +428,7 @@ package body mc_fix_pkg is
     variable x_v    : signed(fw_c - 1 downto 0);
   begin
     check_budget(full_c, "mc_fix_add");
-    x_v := align(to_sgn(a, a_fmt), a_fmt.f, full_c.f, fw_c) + align(to_sgn(b, b_fmt), b_fmt.f, full_c.f, fw_c);
+    x_v := mc_fix_sadd(align(to_sgn(a, a_fmt), a_fmt.f, full_c.f, fw_c), align(to_sgn(b, b_fmt), b_fmt.f, full_c.f, fw_c));
     return resize_sgn(x_v, full_c, r_fmt, rnd, ovf, "mc_fix_add");
   end function;
 
@@ -417,8 +440,132 @@ package body mc_fix_pkg is
     variable x_v    : signed(fw_c - 1 downto 0);
   begin
     check_budget(full_c, "mc_fix_sub");
-    x_v := align(to_sgn(a, a_fmt), a_fmt.f, full_c.f, fw_c) - align(to_sgn(b, b_fmt), b_fmt.f, full_c.f, fw_c);
+    x_v := mc_fix_ssub(align(to_sgn(a, a_fmt), a_fmt.f, full_c.f, fw_c), align(to_sgn(b, b_fmt), b_fmt.f, full_c.f, fw_c));
     return resize_sgn(x_v, full_c, r_fmt, rnd, ovf, "mc_fix_sub");
+  end function;
+
+  function mc_fix_smul(a, b : signed) return signed is
+    -- pragma translate_off
+    constant n_c  : natural := a'length + b'length;
+    -- limbs of 14 bits: a limb product is < 2**28, so a column of up to 7 of
+    -- them and its carry stays within a 32-bit integer (n_c <= 98)
+    constant lb_c : natural := 14;
+    constant nl_c : natural := (n_c + lb_c - 1) / lb_c;
+    type limbs_t is array (0 to nl_c) of natural;
+    alias a_n     : signed(a'length - 1 downto 0) is a;
+    alias b_n     : signed(b'length - 1 downto 0) is b;
+    variable la, lb, lp : limbs_t;
+    variable r    : signed(n_c - 1 downto 0);
+    variable c, w : natural;
+    variable xa, xb : std_logic;
+    -- pragma translate_on
+  begin
+    -- pragma translate_off
+    if a'length > 0 and b'length > 0 and nl_c <= 7 then
+      -- a and b sign-extended to n_c bits, as limbs: the low n_c bits of their
+      -- product are a b (it fits n_c bits signed)
+      la := (others => 0);
+      lb := (others => 0);
+      w  := 1;
+      for k in 0 to n_c - 1 loop
+        if k mod lb_c = 0 then
+          w := 1;
+        end if;
+        xa := a_n(minimum(k, a'length - 1));
+        xb := b_n(minimum(k, b'length - 1));
+        case xa is   -- numeric_std's TO_01: 'H' is '1', 'L' is '0'
+          when '1' | 'H' => la(k / lb_c) := la(k / lb_c) + w;
+          when '0' | 'L' => null;
+          when others    => return (n_c - 1 downto 0 => 'X');
+        end case;
+        case xb is
+          when '1' | 'H' => lb(k / lb_c) := lb(k / lb_c) + w;
+          when '0' | 'L' => null;
+          when others    => return (n_c - 1 downto 0 => 'X');
+        end case;
+        w := 2 * w;
+      end loop;
+      -- the low nl_c limbs of the product, column by column with the carry
+      c := 0;
+      for k in 0 to nl_c - 1 loop
+        for i in 0 to k loop
+          c := c + la(i) * lb(k - i);
+        end loop;
+        lp(k) := c mod 2**lb_c;
+        c     := c / 2**lb_c;
+      end loop;
+      for k in 0 to n_c - 1 loop
+        if lp(k / lb_c) mod 2 = 1 then
+          r(k) := '1';
+        else
+          r(k) := '0';
+        end if;
+        lp(k / lb_c) := lp(k / lb_c) / 2;
+      end loop;
+      return r;
+    end if;
+    -- pragma translate_on
+    return a * b;
+  end function;
+
+  -- pragma translate_off
+  -- a + b (sub: a - b = a + not b + 1) of numeric_std in a simulator: one pass
+  -- over the bits with an integer carry; 'X' for any metavalue
+  function add_sim(a, b : signed; sub : boolean) return signed is
+    constant n_c : natural := maximum(a'length, b'length);
+    alias a_n    : signed(a'length - 1 downto 0) is a;
+    alias b_n    : signed(b'length - 1 downto 0) is b;
+    variable r   : signed(n_c - 1 downto 0);
+    variable c   : natural := 0;
+    variable xb  : std_logic;
+  begin
+    if sub then
+      c := 1;
+    end if;
+    for k in 0 to n_c - 1 loop
+      xb := b_n(minimum(k, b'length - 1));
+      if sub then
+        xb := not xb;
+      end if;
+      case a_n(minimum(k, a'length - 1)) is
+        when '1' | 'H' => c := c + 1;
+        when '0' | 'L' => null;
+        when others    => return (n_c - 1 downto 0 => 'X');
+      end case;
+      case xb is
+        when '1' | 'H' => c := c + 1;
+        when '0' | 'L' => null;
+        when others    => return (n_c - 1 downto 0 => 'X');
+      end case;
+      if c mod 2 = 1 then
+        r(k) := '1';
+      else
+        r(k) := '0';
+      end if;
+      c := c / 2;
+    end loop;
+    return r;
+  end function;
+  -- pragma translate_on
+
+  function mc_fix_sadd(a, b : signed) return signed is
+  begin
+    -- pragma translate_off
+    if a'length > 0 and b'length > 0 then
+      return add_sim(a, b, false);
+    end if;
+    -- pragma translate_on
+    return a + b;
+  end function;
+
+  function mc_fix_ssub(a, b : signed) return signed is
+  begin
+    -- pragma translate_off
+    if a'length > 0 and b'length > 0 then
+      return add_sim(a, b, true);
+    end if;
+    -- pragma translate_on
+    return a - b;
   end function;
 
   function mc_fix_mult(a : std_logic_vector; a_fmt : mc_fix_fmt_t;
@@ -430,7 +577,7 @@ package body mc_fix_pkg is
     variable p_v    : signed(sgn_width(a_fmt) + sgn_width(b_fmt) - 1 downto 0);
   begin
     check_budget(full_c, "mc_fix_mult");
-    p_v := to_sgn(a, a_fmt) * to_sgn(b, b_fmt);
+    p_v := mc_fix_smul(to_sgn(a, a_fmt), to_sgn(b, b_fmt));
     return resize_sgn(p_v(fw_c - 1 downto 0), full_c, r_fmt, rnd, ovf, "mc_fix_mult");
   end function;
 

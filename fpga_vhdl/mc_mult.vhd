@@ -38,6 +38,9 @@ library ieee;
 use ieee.std_logic_1164.all;
 use ieee.numeric_std.all;
 
+library work;
+use work.mc_fix_pkg.all;
+
 entity mc_mult is
   generic (
     a_w      : positive;        -- signed operand widths, at most 35 bits each
@@ -91,7 +94,7 @@ architecture rtl of mc_mult is
     variable r : signed(w - 1 downto 0);
   begin
     r(d_c - 1 downto 0)     := x(x'low + d_c - 1 downto x'low);
-    r(w - 1 downto d_c)     := resize(y, w - d_c) + resize(shift_right(x, d_c), w - d_c);
+    r(w - 1 downto d_c)     := mc_fix_sadd(resize(y, w - d_c), resize(shift_right(x, d_c), w - d_c));
     return r;
   end function;
 begin
@@ -127,7 +130,7 @@ begin
     pp_v := (others => (others => '0'));
     for j in 0 to nb_c - 1 loop
       for i in 0 to na_c - 1 loop
-        pp_v(2 * j + i) := digit(a_i, a_w, na_c, i) * digit(b_i, b_w, nb_c, j);
+        pp_v(2 * j + i) := mc_fix_smul(digit(a_i, a_w, na_c, i), digit(b_i, b_w, nb_c, j));
       end loop;
     end loop;
     pp <= pp_v;
