@@ -38,6 +38,11 @@
 --     bit and is not a wrap.
 --   * All functions are synthesisable when the formats and modes are
 --     constants (generics, or constants of a generated package).
+--   * The products and sums go through mc_fix_smul / mc_fix_sadd /
+--     mc_fix_ssub: numeric_std's operators in synthesis, an integer form of
+--     the same bits in a simulator (translate_off; GHDL runs numeric_std bit
+--     by bit through std_logic gate functions, 3-4x slower for the blocks).
+--     mc_fix_sim_c tells the two apart for code that only simulates faster.
 --   * Conventions (open-logic): _t types, _c constants, _g generics.
 
 library ieee;
