@@ -79,12 +79,7 @@ def _wall(fn, repeats: int) -> float:
 def _cpu(fn, repeats: int) -> float:
     """The best of ``repeats`` in this process's CPU seconds: what the run takes on a core of
     its own, which a shared machine's wall time hides (the run is one process)."""
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t0)
-    return best
+    return best_of(fn, repeats, time.process_time)
 
 
 def closed_loop(repeats: int, duration: float) -> None:

@@ -27,12 +27,13 @@ from firmware_model.sim import scenario
 from firmware_model.spec import schema as spec
 
 
-def best_of(fn, repeats):
+def best_of(fn, repeats, clock=time.perf_counter):
+    """The shortest of ``repeats`` runs of ``fn`` on ``clock`` (wall time, or the process's CPU)."""
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 

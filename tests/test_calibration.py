@@ -1865,6 +1865,25 @@ def test_a_pyxcp_script_from_the_a2l_alone_tunes_and_measures_hilkit_board_emula
         proc.wait(timeout=10)
 
 
+def _reads_through_faults(xb, board, names: list, n: int, after_failure=lambda: None) -> tuple[int, int]:
+    """``n`` reads by name through a faulty link: each answered one equal to the board's table;
+    (answered, failed -- timed out or refused, ``after_failure`` called after each)."""
+    from hil.xcp_host import XcpRefused, XcpTimeout
+
+    ok = failed = 0
+    for r in range(n):
+        name = names[r % len(names)]
+        try:
+            got = xb.read(name)
+        except (XcpTimeout, XcpRefused):
+            failed += 1
+            after_failure()
+            continue
+        assert got == board.params_table()[names.index(name)], name
+        ok += 1
+    return ok, failed
+
+
 @pytest.mark.slow
 @pytest.mark.gcc
 def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
@@ -1887,22 +1906,12 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
     proxy = Rs485Proxy(board_path, plan=FaultPlan(drop=1e-3, corrupt=1e-3, seed=5))
     names = list(params.coefs)
     k = names.index("eso_l2_ts")
-    ok = failed = 0
     outcomes = set()
     with BoardThread(board, [link], speed=0.0), proxy:
         proxy.quiet()
         with XcpBoard(f"rs485:{proxy.host_path}", text, timeout=0.2) as xb:
             proxy.noisy()
-            for r in range(300):
-                name = names[r % len(names)]
-                try:
-                    got = xb.read(name)
-                except (XcpTimeout, XcpRefused):
-                    failed += 1
-                    board.run(1001)  # the link's silence
-                    continue
-                assert got == board.params_table()[names.index(name)], name
-                ok += 1
+            ok, failed = _reads_through_faults(xb, board, names, 300, lambda: board.run(1001))  # the link's silence
             old = params.coefs["eso_l2_ts"].code
             for r in range(60):
                 new = old + 1 + r
@@ -1946,7 +1955,6 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     plan = FaultPlan(drop=0.03, duplicate=0.03, delay=0.03, delay_s=0.01, seed=7)
     names = list(params.coefs)
     k = names.index("eso_l2_ts")
-    ok = failed = 0
     outcomes, refusals = set(), set()
     with (
         BoardThread(board, [CanLink("virtual", bchan)], speed=1.0),
@@ -1956,15 +1964,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
         with XcpBoard(f"can:virtual:{hchan}", text, timeout=0.1) as xb:
             assert xb.block
             proxy.noisy()
-            for r in range(150):
-                name = names[r % len(names)]
-                try:
-                    got = xb.read(name)
-                except (XcpTimeout, XcpRefused):
-                    failed += 1
-                    continue
-                assert got == board.params_table()[names.index(name)], name
-                ok += 1
+            ok, failed = _reads_through_faults(xb, board, names, 150)
             old = params.coefs["eso_l2_ts"].code
             for r in range(60):
                 new = old + 1 + r
