@@ -484,6 +484,6 @@ def test_simulation_forms_equal_numeric_std(tmp_path, mutate, max_w, random):
         assert proc.returncode == 0, f"ghdl {cmd[0]} failed:\n{(proc.stdout + proc.stderr)[-3000:]}"
     m = re.search(r"tb_mc_fix_sim: (\d+) checked, (\d+) mismatches", proc.stdout + proc.stderr)
     assert m, (proc.stdout + proc.stderr)[-3000:]
-    pairs = max_w * max_w * (7 * 7 + random) + 20   # corners crossed, random, the wide pairs
-    assert int(m[1]) == pairs + 5                   # + 4 metavalues + H/L
+    pairs = max_w * max_w * (7 * 7 + random) + 20  # corners crossed, random, the wide pairs
+    assert int(m[1]) == pairs + 5  # + 4 metavalues + H/L
     assert int(m[2]) == (pairs if mutate else 0)
