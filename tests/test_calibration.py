@@ -1884,6 +1884,20 @@ def _reads_through_faults(xb, board, names: list, n: int, after_failure=lambda: 
     return ok, failed
 
 
+def _answers_again(xb, board, tries: int = 50) -> None:
+    """Read until a read answers (the board's time moved on by the link's silence after each
+    failure): the host has resynchronised and the board has taken every earlier request."""
+    from hil.xcp_host import XcpRefused, XcpTimeout
+
+    for _ in range(tries):
+        try:
+            xb.read("pos_kp")
+            return
+        except (XcpTimeout, XcpRefused):
+            board.run(1001)
+    raise AssertionError(f"no read answered in {tries} tries")
+
+
 @pytest.mark.slow
 @pytest.mark.gcc
 def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
@@ -1921,8 +1935,11 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
                     assert board.params_table()[k] == new
                 except (XcpTimeout, XcpRefused):
                     outcomes.add("failed")
-                    assert board.params_table()[k] in (old, new)
                     board.run(1001)
+                    # judged once a command answers again: the board has then taken every request
+                    # sent before it (a loaded board may take the timed-out DOWNLOAD after the timeout)
+                    _answers_again(xb, board)
+                    assert board.params_table()[k] in (old, new)
                 old = board.params_table()[k]
     injected = proxy.injected
     print(
