@@ -107,6 +107,53 @@ def test_a_reduce_runs_in_the_worker_and_joins_the_parts_in_drive_order():
     assert len({d["overshoot_pct"] for d in per[("step", "rcsmc", "fixed")]}) > 1
 
 
+def test_process_pool_traces_come_back_through_files_and_leave_none():
+    """The pool's results come back through its folder (on /dev/shm where it exists): the traces
+    equal serial's, their arrays are writable (private pages of the mapping), no file is left
+    after the map and the folder goes with the pool."""
+    study = _montecarlo(modes=("fixed",), batch=6)
+    with open_executor("serial") as ex:
+        serial = simulate(study, ex)
+    with open_executor("process", workers=2) as ex:
+        folder = Path(ex.folder)
+        assert folder.is_dir() and (str(folder).startswith("/dev/shm/") or not os.access("/dev/shm", os.W_OK))
+        pooled = simulate(study, ex, parts=2)
+        assert list(folder.iterdir()) == []
+        one = ex.map(_trace_part, [(study,)], [{"job": "one"}])[0]
+        assert list(folder.iterdir()) == []
+    assert not folder.exists()
+    _assert_same(serial, pooled)
+    whole = serial[("step", "rcsmc", "fixed")]
+    assert all(np.array_equal(one[n], whole[n], equal_nan=True) for n in whole.signals)
+    omega = one["omega"]  # one part, no concat's copy: the mapped pages themselves
+    assert not omega.flags.owndata
+    omega[0, 0] = 1.5
+    assert omega[0, 0] == 1.5
+
+
+def _trace_part(study: Study):
+    from firmware_model.run.study import run_job
+
+    return run_job(study, study.jobs(1)[0])
+
+
+def test_a_result_the_folder_cannot_take_comes_back_through_the_pipe(tmp_path):
+    """A folder that refuses the file (here: gone; a full /dev/shm alike): the result is pickled
+    whole, as without a folder, and unpacks to the same arrays."""
+    from firmware_model.run.executors import _unpack, _ViaFile
+
+    arrays = {"a": np.arange(10.0), "b": np.arange(6, dtype=np.int64).reshape(2, 3)}
+    ok = _ViaFile(dict, str(tmp_path))(arrays)
+    assert ok[1] is not None and Path(ok[1]).exists()
+    gone = _ViaFile(dict, str(tmp_path / "gone"))(arrays)
+    assert gone[1] is None
+    for packed in (ok, gone):
+        back = _unpack(packed)
+        assert back.keys() == arrays.keys() and all(np.array_equal(back[k], arrays[k]) for k in arrays)
+        assert back["b"].dtype == np.int64 and back["b"].shape == (2, 3)
+    assert not Path(ok[1]).exists()  # unlinked once mapped
+
+
 def _die_once(marker: str) -> int:
     if not os.path.exists(marker):
         Path(marker).write_text("died")

@@ -11,6 +11,8 @@ the run layer compares them ``==``).
   do not survive a plain ``fork``).  A worker
   that dies (killed, out of memory) breaks the pool; the jobs it left unfinished are run
   once more on a fresh pool, and if a worker dies again :class:`WorkerLostError` names them.
+  A result's arrays come back through a file in a folder of the pool's (on ``/dev/shm`` where
+  it exists), not through the pool's pipe (:class:`_ViaFile`).
 - ``dask``: an embedded ``distributed.LocalCluster`` of ``workers`` single-threaded worker
   processes; ``dask://HOST:PORT`` (or ``tcp://HOST:PORT``): an existing scheduler.  Jobs go
   through Dask's own ``Client.get_executor()`` with one retry each; a job whose workers keep
@@ -19,8 +21,12 @@ the run layer compares them ``==``).
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing
 import os
+import pickle
+import shutil
+import tempfile
 from concurrent.futures import Executor, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -74,22 +80,72 @@ class _Serial:
 SERIAL = _Serial()
 
 
-class _Futures:
-    """``map`` over a concurrent.futures Executor, re-running what a dead worker left."""
+class _ViaFile:
+    """``fn`` run in a pool worker, its result's array buffers written to a file in ``folder``
+    and only the rest pickled back.  The pool's result pipe moves ~200 MB/s here (a 128-drive
+    0.5 s fixed trace, 0.74 GB, took 3.5 s, four times its simulation); a file on tmpfs is a
+    memory copy, and the parent maps it (:func:`_unpack`).  Pickle protocol 5 gives the buffers
+    out of band, so this holds for any result, not only a :class:`Trace`.  A folder that cannot
+    take the file (a small ``/dev/shm``) sends the result through the pipe as before."""
 
-    def __init__(self, name: str, make, workers: int, lost):
-        self.name, self.make, self.workers, self.lost = name, make, workers, lost
+    def __init__(self, fn, folder: str):
+        self.fn, self.folder = fn, folder
+
+    def __call__(self, *args):
+        result = self.fn(*args)
+        buffers: list[pickle.PickleBuffer] = []
+        head = pickle.dumps(result, protocol=5, buffer_callback=buffers.append)
+        sizes = [b.raw().nbytes for b in buffers]
+        if not sum(sizes):
+            return pickle.dumps(result, protocol=5), None, ()
+        path = None
+        try:
+            fd, path = tempfile.mkstemp(dir=self.folder, suffix=".buffers")
+            with os.fdopen(fd, "wb") as f:
+                for b in buffers:
+                    f.write(b.raw())
+        except OSError:
+            if path is not None:
+                os.unlink(path)
+            return pickle.dumps(result, protocol=5), None, ()
+        return head, path, sizes
+
+
+def _unpack(packed):
+    """The result :class:`_ViaFile` sent: its arrays on private (copy-on-write) pages of the
+    file's mapping, the file itself unlinked at once (the mapping keeps it while arrays use it)."""
+    head, path, sizes = packed
+    if path is None:
+        return pickle.loads(head)
+    with open(path, "rb") as f:
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
+    os.unlink(path)
+    views, at = [], 0
+    for n in sizes:
+        views.append(memoryview(mapped)[at : at + n])
+        at += n
+    return pickle.loads(head, buffers=views)
+
+
+class _Futures:
+    """``map`` over a concurrent.futures Executor, re-running what a dead worker left;
+    with a ``folder``, results come back through it (:class:`_ViaFile`)."""
+
+    def __init__(self, name: str, make, workers: int, lost, folder: str | None = None):
+        self.name, self.make, self.workers, self.lost, self.folder = name, make, workers, lost, folder
         self.pool: Executor = make()
 
     def map(self, fn, args, labels):
         args, results = list(args), {}
         todo = list(range(len(args)))
+        if self.folder is not None:
+            fn = _ViaFile(fn, self.folder)
         for attempt in range(RETRIES + 1):
             futures = {i: self.pool.submit(fn, *args[i]) for i in todo}
             failed = []
             for i, f in futures.items():
                 try:
-                    results[i] = f.result()
+                    results[i] = f.result() if self.folder is None else _unpack(f.result())
                 except self.lost:
                     failed.append(i)
             if not failed:
@@ -133,13 +189,20 @@ def open_executor(name: str = "process", workers: int | None = None):
         # (spawn would import it per worker; fork would copy the float kernel's threads)
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["firmware_model.run.study"])
+        shm = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
+        folder = tempfile.mkdtemp(prefix="hilkit-results-", dir=shm)
         ex = _Futures(
-            name, lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx), workers, BrokenProcessPool
+            name,
+            lambda: ProcessPoolExecutor(max_workers=workers, mp_context=ctx),
+            workers,
+            BrokenProcessPool,
+            folder,
         )
         try:
             yield ex
         finally:
             ex.pool.shutdown(wait=True, cancel_futures=True)
+            shutil.rmtree(folder, ignore_errors=True)  # what a killed worker left half-written
         return
     try:
         from distributed import Client, LocalCluster
