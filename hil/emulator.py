@@ -315,7 +315,7 @@ class EmulatedBoard:
         from firmware_model.build import load_params
 
         self.params = params or load_params(None)
-        self.lib = lib or firmware_lib()
+        self.lib = lib or firmware_lib(params=self.params)
         self.node = protocol.PROTO.node_default if node is None else node
         self.xcp_base = xcp_base
         self.sample_hz = int(self.params.spec["rates"]["velocity_loop_hz"])

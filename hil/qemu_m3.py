@@ -36,7 +36,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware_model.sim.firmware import FW_SOURCES, firmware_version
+from firmware_model.build.axes import drive_build
+from firmware_model.sim.firmware import FW_SOURCES, firmware_include, firmware_version
 from firmware_model.verify import gcc
 
 from . import image as _image
@@ -156,10 +157,11 @@ def build(params=None, opt: str = "-O2", ring_words: int | None = None, extra_fl
     params = params or load_params(None)
     gen = plant_include_dir(params)
     incs = (BSP, BOARD, gen)
+    root = firmware_include(drive_build(params))  # the spec's own build, not only the default's
 
-    boot = _elf(BOOT_SOURCES, "mc_bsp_boot", BOARD / "mc_bsp_boot.ld", opt, incs, (), extra_flags)
+    boot = _elf(BOOT_SOURCES, "mc_bsp_boot", BOARD / "mc_bsp_boot.ld", opt, incs, (), extra_flags, root)
     defines = (f"-DMC_FW_RING_WORDS={int(ring_words)}u",) if ring_words else ()
-    app = _elf(APP_SOURCES, "mc_bsp_app", BOARD / "mc_bsp_app.ld", opt, incs, defines, extra_flags)
+    app = _elf(APP_SOURCES, "mc_bsp_app", BOARD / "mc_bsp_app.ld", opt, incs, defines, extra_flags, root)
     binf = app.with_name(app.name + ".bin")
     if not binf.exists():
         tmp = binf.with_name(f".{binf.name}.{os.getpid()}.tmp")
@@ -215,7 +217,7 @@ def count_instructions(
     (dsp_c/bsp/mps2_an385/mc_bsp_count.c): {controller: (mean, min, max)}.  The reading is in
     SysTick ticks of 40 instructions: min and max are +-40, the mean over many steps ~+-1.
     ``axes`` (a :class:`~firmware_model.build.axes.SystemBuild`): the firmware of its axes, every
-    axis moving with its own plant (default: the committed one-axis header); ``turns``: a
+    axis moving with its own plant (default: ``params``'s one-axis build); ``turns``: a
     position step of that many turns on every axis instead (the position PI runs every
     MC_POSITION_PER_VELOCITY-th period, on all axes at once: the max is that period)."""
     from firmware_model.build import load_params
@@ -236,12 +238,8 @@ def count_instructions(
         f"-DMC_BSP_COUNT_MODE={mode}",
     )
     incs: tuple[Path, ...] = (BSP, BOARD, plant_include_dir(params))
-    name, root = "mc_bsp_count", None
-    if axes is not None:
-        from firmware_model.build.axes import firmware_headers
-
-        root = gcc.generated_include(firmware_headers(axes))
-        name = f"mc_bsp_count{len(axes.axes)}"
+    root = firmware_include(axes if axes is not None else drive_build(params))
+    name = "mc_bsp_count" if axes is None else f"mc_bsp_count{len(axes.axes)}"
     elf = _elf(COUNT_SOURCES, name, BOARD / "mc_bsp_app.ld", opt, incs, defines, include_root=root)
     boot = build(params, opt).boot_elf  # it starts the program at MC_BSP_APP_BASE, as the factory image
     cmd = [QEMU, "-M", MACHINE, "-kernel", str(boot), "-device", f"loader,file={elf}", "-icount", "shift=0"]

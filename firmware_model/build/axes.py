@@ -19,12 +19,13 @@ from firmware_model.build.accept import accept
 from firmware_model.build.identity import build_diff, build_hash, build_hash32
 from firmware_model.spec.params import Params
 from firmware_model.spec.schema import SpecError
-from firmware_model.spec.system import System, load_system
+from firmware_model.spec.system import System, drive_system, load_system
 
 __all__ = [
     "AXES_HEADER",
     "MAX_AXES",
     "SystemBuild",
+    "drive_build",
     "firmware_headers",
     "load_system_build",
     "render_axes_c",
@@ -84,6 +85,12 @@ def load_system_build(path: str | Path | None = None) -> SystemBuild:
     from firmware_model.spec.schema import default_spec_path
 
     return system_build(load_system(path if path is not None else default_spec_path()))
+
+
+def drive_build(params: Params) -> SystemBuild:
+    """The one-axis build of ``params``'s drive spec (its power-on table the spec's codes; a
+    retuned Params is the same build, its codes written at run time)."""
+    return system_build(drive_system(params.spec))
 
 
 def replicated(path: str | Path | None = None, axes: int = MAX_AXES) -> SystemBuild:

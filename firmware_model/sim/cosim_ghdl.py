@@ -27,9 +27,9 @@ from firmware_model.sim.trajectory import CuboidScenario
 from firmware_model.spec.params import Params
 from firmware_model.spec.schema import Spec
 from firmware_model.spec.system import System
-from firmware_model.verify import ghdl
+from firmware_model.verify import gcc, ghdl
 from firmware_model.verify.mc_current_loop_io import CLK_NS
-from firmware_model.verify.vhdl import check_package_current
+from firmware_model.verify.sources import FPGA_VHDL
 
 #: the cocotb module (inside the simulator) with the closed loop
 COCOTB_MODULE = "firmware_model.sim.cosim_loop"
@@ -44,6 +44,25 @@ def runtime_codes(params: Params) -> dict[str, int]:
     return {n: params.coefs[n].code for n in dsp_coef_names(params) if params.coefs[n].code != base.coefs[n].code}
 
 
+def _abs(path: str) -> str:
+    """A file's path for the simulator (its own working directory); a built-in name as it is."""
+    return str(Path(path).resolve()) if Path(path).is_file() else path
+
+
+def params_package(params: Params) -> dict[str, Path]:
+    """The ``generated`` sources of a GHDL build (:func:`~firmware_model.verify.ghdl.build`) of
+    ``params``'s build: none when its ``mc_params_pkg.vhd`` is the committed one (the default
+    spec), else its own rendered into the content-addressed build cache (as sil compiles a
+    spec's own mc_params.h: :func:`firmware_model.sim.firmware.firmware_include`)."""
+    from firmware_model.build.codegen import VHDL_PACKAGE, render_vhdl
+
+    text = render_vhdl(params)
+    committed = FPGA_VHDL / VHDL_PACKAGE.name
+    if committed.is_file() and committed.read_text(encoding="utf-8") == text:
+        return {}
+    return {VHDL_PACKAGE.name: gcc.header_dir({VHDL_PACKAGE.name: text}, "vhdl") / VHDL_PACKAGE.name}
+
+
 def run_cosim(
     spec: Spec,
     runs: list[tuple[Scenario, str]],
@@ -53,10 +72,10 @@ def run_cosim(
     shards: int | None = None,
 ) -> list[Trace]:
     """Each (scenario, controller) of ``runs`` with the VHDL current loop;
-    ``dsp`` "model" or "c".  Returns the traces in the order of ``runs``."""
-    check_package_current(params)
+    ``dsp`` "model" or "c".  The VHDL is built with the spec's own ``mc_params_pkg``
+    (:func:`params_package`).  Returns the traces in the order of ``runs``."""
     t0 = time.perf_counter()
-    b = ghdl.build(TOPLEVEL, [], backend=backend)
+    b = ghdl.build(TOPLEVEL, [], backend=backend, generated=params_package(accept(spec)))
     shards = max(1, min(shards or ghdl.jobs(), len(runs)))
     work = ghdl.build_root() / "cosim"
     work.mkdir(parents=True, exist_ok=True)
@@ -67,12 +86,12 @@ def run_cosim(
     for s in range(shards):
         mine = [k for k in range(len(runs)) if k % shards == s]
         job = {
-            "spec": str(spec.path),
+            "spec": str(Path(spec.path).resolve()),  # the simulator runs in its own directory
             "dsp": dsp,
             # the runtime DSP codes of ``params`` where they differ from the spec's (a retuned
             # set, as sil's firmware takes them by a parameter write)
             "retune": runtime_codes(params),
-            "runs": [{"scenario": runs[k][0].path, "controller": runs[k][1], "out": str(outs[k])} for k in mine],
+            "runs": [{"scenario": _abs(runs[k][0].path), "controller": runs[k][1], "out": str(outs[k])} for k in mine],
         }
         path = work / f"job{s}.json"
         path.write_text(json.dumps(job, indent=1))
@@ -189,7 +208,6 @@ def run_cosim_arm(
     over a Unix socket).  The simulation sets the run up itself (sim.arm_loop.arm_start) from
     the system's and the scenario's files and ``sc``'s :func:`scalar_fields`."""
     from firmware_model.build.axes import system_build
-    from firmware_model.build.codegen import render_vhdl
 
     if dsp not in DSPS:
         raise ValueError(f"dsp {dsp!r} (known: {', '.join(DSPS)})")
@@ -197,11 +215,7 @@ def run_cosim_arm(
     t0 = time.perf_counter()
     work = ghdl.build_root() / "cosim"
     work.mkdir(parents=True, exist_ok=True)
-    # the system's package (the build its axes share; as sil compiles its mc_params.h)
-    pkg = work / "arm_mc_params_pkg.vhd"
-    text = render_vhdl(sb.drive)
-    if not pkg.is_file() or pkg.read_text() != text:  # unchanged: the build is not redone
-        pkg.write_text(text)
+    pkg = params_package(sb.drive)  # the build the system's axes share
     groups = sim_groups(system, sims)
     builds = []
     for g, only in enumerate(groups):
@@ -210,7 +224,7 @@ def run_cosim_arm(
         text = fpgas_vhdl(system, sb.axes[0], None if len(groups) == 1 else only, name)
         if not top.is_file() or top.read_text() != text:
             top.write_text(text)
-        builds.append(ghdl.build(name, [top], backend=backend, generated={"mc_params_pkg.vhd": pkg}))
+        builds.append(ghdl.build(name, [top], backend=backend, generated=pkg))
     out = work / f"arm_{sc.name}_{controller}.npz"
     out.unlink(missing_ok=True)
     # a short path in the temporary directory: a Unix socket's is at most ~100 bytes

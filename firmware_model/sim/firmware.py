@@ -44,9 +44,11 @@ Interface (codes are int64 arrays of shape ``(batch,)``; a scalar broadcasts):
 - ``param_table()`` (batch, parameters) and ``coefs()`` (batch, ``mc_dsp_coefs_t`` words):
   the written table and the set the loops run with.
 
-The C library's formats and default codes are compiled in from ``dsp_c/include/mc_params.h``:
-:class:`DspFirmwareC` refuses Params of another build (build hash, :class:`SpecMismatchError`);
-Params of the same build with other runtime codes (:func:`._common.retuned`, or a spec that
+The C library's formats and default codes are compiled in from the generated headers of the
+Params' spec (:func:`firmware_include`: the committed ``dsp_c/include/mc_params.h`` for the
+default spec, the spec's own rendered into the build cache for another build); a library given
+explicitly of another build is refused (build hash, :class:`SpecMismatchError`); Params of the
+same build with other runtime codes (:func:`._common.retuned`, or a spec that
 differs only in DSP gains) are written at construction, so both twins start from the same set.
 """
 
@@ -61,7 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.build import identity
-from firmware_model.build.axes import SystemBuild, firmware_headers
+from firmware_model.build.axes import SystemBuild, drive_build, firmware_headers
 from firmware_model.dsp._common import (
     coef_words,
     dsp_coef_names,
@@ -126,9 +128,24 @@ CONTROLLER_BLOCK = ("rcsmc", "csmc", "vel_pi")
 _lib_cache: dict[Path, ctypes.CDLL] = {}
 
 
-def firmware_lib(path: Path | None = None) -> ctypes.CDLL:
-    """ctypes handle of the emulated board's shared library (built on demand)."""
-    path = path or gcc.build_shared(EMU_SOURCES, "mc_fw_emu")
+def firmware_include(sb: SystemBuild) -> Path | None:
+    """The include root the firmware of ``sb`` compiles against: None (the committed
+    dsp_c/include) when ``sb``'s generated headers are the committed ones, else a copy with its
+    own rendered into the content-addressed build cache (:func:`~firmware_model.verify.gcc.generated_include`).
+    Every firmware build goes through it, so a spec of another build runs its own firmware
+    and the committed headers stay the default spec's."""
+    headers = firmware_headers(sb)
+    committed = all(
+        (gcc.INCLUDE / name).is_file() and (gcc.INCLUDE / name).read_text(encoding="utf-8") == text
+        for name, text in headers.items()
+    )
+    return None if committed else gcc.generated_include(headers)
+
+
+def firmware_lib(path: Path | None = None, params: Params | None = None) -> ctypes.CDLL:
+    """ctypes handle of the emulated board's shared library (built on demand): the library at
+    ``path``, or the one-axis firmware of ``params``'s spec (default: the default spec's)."""
+    path = path or emu_lib_path(drive_build(params or default_params()))
     lib = _lib_cache.get(path)
     if lib is None:
         lib = ctypes.CDLL(str(path))
@@ -189,30 +206,22 @@ class SpecMismatchError(ValueError):
 
 
 def board_image(params: Params | None = None) -> Path:
-    """The board image as an ELF with DWARF (``-g``), built by gcc on demand: the firmware with its
-    one instance :data:`BOARD_SYMBOL`, at the spec's velocity-loop rate.  It compiles the committed
-    ``mc_params.h``: Params of another build raise :class:`SpecMismatchError`."""
-    p = params or default_params()
-    c_hash = firmware_lib().mc_fw_emu_build_hash32()
-    if c_hash != identity.build_hash32(p):
-        raise SpecMismatchError(
-            f"the firmware sources hold dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x}, the spec "
-            f"{p.spec.path!s} is of build hash32 0x{identity.build_hash32(p):08x}: generate the header from "
-            "it (hilkit gen --spec) or give the image built from it"
-        )
-    hz = int(p.spec["rates"]["velocity_loop_hz"])
-    return gcc.build_exe(BOARD_SOURCES, "mc_fw_board", extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"))
+    """The board image as an ELF with DWARF (``-g``), built by gcc on demand: the firmware of
+    ``params``'s spec (default: the default spec) with its one instance :data:`BOARD_SYMBOL`
+    (:func:`axes_board_image` of its one-axis build)."""
+    return axes_board_image(drive_build(params or default_params()))
 
 
 def axes_board_image(sb: SystemBuild) -> Path:
-    """The board image of the axes of ``sb`` (one mc_fw_t of ``sb.system.axes`` axes, its
-    generated ``mc_axes.h`` as :func:`axes_lib` builds it): the ELF whose DWARF the system's A2L
-    takes its addresses from (``mc_fw_board.axis[k]``)."""
+    """The board image of the axes of ``sb`` (one mc_fw_t of ``sb.system.axes`` axes, compiled
+    against :func:`firmware_include`), at the spec's velocity-loop rate: the ELF whose DWARF
+    the system's A2L takes its addresses from (``mc_fw_board.axis[k]``)."""
     hz = int(sb.axes[0].spec["rates"]["velocity_loop_hz"])
+    name = "mc_fw_board" if sb.system.axes == 1 else f"mc_fw_board_axes{sb.system.axes}"
     return gcc.build_exe(
         BOARD_SOURCES,
-        f"mc_fw_board_axes{sb.system.axes}",
-        include_root=gcc.generated_include(firmware_headers(sb)),
+        name,
+        include_root=firmware_include(sb),
         extra_flags=("-g", f"-DMC_FW_BOARD_SAMPLE_HZ={hz}u"),
     )
 
@@ -561,16 +570,16 @@ class DspFirmwareC(_DspFirmware):
 
     def __init__(self, params: Params | None = None, batch: int = 1, lib: ctypes.CDLL | None = None, node: int = 1):
         super().__init__(params, batch)
-        self.lib = lib or firmware_lib()
+        self.lib = lib or firmware_lib(params=self.params)
         p = self.params
         c_hash = self.lib.mc_fw_emu_build_hash32()
         if c_hash != identity.build_hash32(p):
             raise SpecMismatchError(
-                f"the C firmware was compiled with dsp_c/include/mc_params.h of build hash32 0x{c_hash:08x} "
+                f"the C firmware was compiled with an mc_params.h of build hash32 0x{c_hash:08x} "
                 f"(spec hash32 0x{self.lib.mc_fw_emu_spec_hash32():08x}), but the Params are of spec "
                 f"{p.spec.path!s} (build hash32 0x{identity.build_hash32(p):08x}, spec hash32 0x{p.spec_hash32:08x}): "
-                f"another build (formats, tables, rates, sizes or FPGA codes); run `hilkit gen` "
-                f"(with that spec) to regenerate the header; the library rebuilds from it"
+                f"another build (formats, tables, rates, sizes or FPGA codes): give the library of that "
+                f"spec (firmware_lib(params=...)) or none"
             )
         self.sample_hz = int(p.spec["rates"]["velocity_loop_hz"])
         self.size = int(self.lib.mc_fw_emu_sizeof())
@@ -659,19 +668,17 @@ class DspFirmwareC(_DspFirmware):
         return self._words.copy()
 
 
+def emu_lib_path(sb: SystemBuild, extra_flags: tuple[str, ...] = ()) -> Path:
+    """The emulated board's shared library for the axes of ``sb``, compiled against
+    :func:`firmware_include` (the committed headers, or ``sb``'s own from the build cache).
+    ``extra_flags``: test variants (``-DMC_FW_SHARED_STATE_BUG``)."""
+    name = "mc_fw_emu" if sb.system.axes == 1 else f"mc_fw_emu_axes{sb.system.axes}"
+    return gcc.build_shared(EMU_SOURCES, name, include_root=firmware_include(sb), extra_flags=extra_flags)
+
+
 def axes_lib(sb: SystemBuild, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
-    """The emulated board built for the axes of ``sb``: its ``mc_axes.h`` rendered into the build
-    cache (:func:`~firmware_model.verify.gcc.generated_header`) and compiled in by
-    ``-DMC_AXES_HEADER`` in place of the committed one, beside the committed ``mc_params.h`` (the
-    build the axes share; another build fails to compile, its reason named).  ``extra_flags``:
-    test variants (``-DMC_FW_SHARED_STATE_BUG``)."""
-    path = gcc.build_shared(
-        EMU_SOURCES,
-        f"mc_fw_emu_axes{sb.system.axes}",
-        include_root=gcc.generated_include(firmware_headers(sb)),
-        extra_flags=extra_flags,
-    )
-    return firmware_lib(path)
+    """The emulated board built for the axes of ``sb`` (:func:`emu_lib_path`)."""
+    return firmware_lib(emu_lib_path(sb, extra_flags))
 
 
 class DspFirmwareAxesC(_DspFirmware):

@@ -174,16 +174,20 @@ def _vector(file, key: str, v: Any, n: int, domain) -> list[float]:
     return [_check(file, f"{key}[{k}]", x, domain) for k, x in enumerate(v)]
 
 
+def drive_system(drive: Spec) -> System:
+    """A validated drive spec as a one-axis system (no gear, no arm): the system its firmware
+    build is of."""
+    joint = Joint(drive["drive"]["name"], 1.0, 0.0, 0.0, drive["motor"]["j_kgm2"], drive)
+    return System(str(drive.path), drive["drive"]["name"], drive, (joint,), None, ((0,),))
+
+
 def load_system(path: str | Path | None = None) -> System:
     """Read and validate a system spec (the paper's manipulator when ``path`` is None); a
     drive spec alone is a one-axis system."""
     p = Path(path) if path is not None else default_system_path()
     doc = _read(p)
     if "system" not in doc:  # a drive spec: one axis, no arm
-        drive = validate(doc, p)
-        m = drive["motor"]
-        joint = Joint(drive["drive"]["name"], 1.0, 0.0, 0.0, m["j_kgm2"], drive)
-        return System(str(p), drive["drive"]["name"], drive, (joint,), None, ((0,),))
+        return drive_system(validate(doc, p))
     for s in doc:
         if s not in ("system", "arm", "joint", "formats"):
             raise SpecError(p, s, "unknown section (known: system, arm, joint, formats)")

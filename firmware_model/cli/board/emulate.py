@@ -149,7 +149,7 @@ def cmd_emulate(args) -> int:
         from hil.emulator import FlashFile, FlashFileError, firmware_lib
 
         try:
-            flash = FlashFile(args.flash, firmware_lib().mc_fw_emu_flash_bytes())
+            flash = FlashFile(args.flash, firmware_lib(params=params).mc_fw_emu_flash_bytes())
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
