@@ -16,7 +16,7 @@ from firmware_model.cli.hilkit import main
 from firmware_model.sim import manipulator as mp
 from firmware_model.sim import trajectory as tj
 from firmware_model.sim.trajectory import QUINTIC_PEAKS, JointPath
-from firmware_model.spec.schema import SpecError
+from firmware_model.spec.schema import SpecError, uniform_spec_path
 from firmware_model.spec.schema import load as load_drive
 from firmware_model.spec.system import default_system_path, load_system
 
@@ -37,7 +37,7 @@ def test_the_drive_spec_is_a_one_axis_system_unchanged():
 
 
 def test_each_axis_is_the_drive_with_its_joints_motor(system):
-    drive = load_drive()
+    drive = load_drive(uniform_spec_path())  # the manipulator's drive: the uniform reading
     for j in system.joints:
         v = j.spec.values
         assert {k: v[k] for k in v if k != "motor"} == {k: drive.values[k] for k in v if k != "motor"}
@@ -197,7 +197,9 @@ def _edit(src: Path, dst: Path, old: str, new: str) -> Path:
     assert old in text, old
     text = text.replace(old, new, 1)
     if src.parent != dst.parent:  # the system's drive is found beside it or in the package
-        text = text.replace('drive = "paper_drive.toml"', f'drive = "{SYSTEM.parent / "paper_drive.toml"}"')
+        text = text.replace(
+            'drive = "paper_drive_uniform.toml"', f'drive = "{SYSTEM.parent / "paper_drive_uniform.toml"}"'
+        )
     dst.write_text(text)
     return dst
 
@@ -381,7 +383,7 @@ def _free_arm(tmp_path: Path, rate_scale: int) -> Path:
     """A system whose motors make (next to) no torque (psi_f 1e-9 Wb: 4e-9 N*m/A) and nothing
     rubs (motor, joint): the arm falls and swings freely; ``rate_scale`` multiplies every loop
     rate."""
-    drive = (SYSTEM.parent / "paper_drive.toml").read_text()
+    drive = (SYSTEM.parent / "paper_drive_uniform.toml").read_text()
     for old, new in (
         ("psi_f_wb = 0.09 ", "psi_f_wb = 1e-9 "),
         ("b_nms_per_rad = 1.0e-4 ", "b_nms_per_rad = 0.0 "),
@@ -393,7 +395,7 @@ def _free_arm(tmp_path: Path, rate_scale: int) -> Path:
         assert old in drive, old
         drive = drive.replace(old, new)
     (tmp_path / f"free{rate_scale}.toml").write_text(drive)
-    text = SYSTEM.read_text().replace('drive = "paper_drive.toml"', f'drive = "free{rate_scale}.toml"')
+    text = SYSTEM.read_text().replace('drive = "paper_drive_uniform.toml"', f'drive = "free{rate_scale}.toml"')
     text = re.sub(r"viscous_nms_per_rad = [0-9.]+", "viscous_nms_per_rad = 0.0", text)
     text = re.sub(r"coulomb_nm = [0-9.]+", "coulomb_nm = 0.0", text)
     path = tmp_path / f"sys{rate_scale}.toml"

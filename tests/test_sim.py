@@ -14,10 +14,11 @@ from firmware_model.control import reference as cf
 from firmware_model.sim import float_loop as sim
 from firmware_model.sim import scenario
 from firmware_model.sim.trace import Trace
-from firmware_model.spec.schema import ESO_INPUTS, load
+from firmware_model.spec.schema import ESO_INPUTS, load, uniform_spec_path
 
-#: the default spec: the uniform reading of the printed gains (docs/paper_gains.md sections 3-7)
-SPEC = load()
+#: the uniform reading of the printed gains (docs/paper_gains.md sections 3-7), by name: what
+#: these figures are of (the default spec runs the tuned set: tests/test_tune.py)
+SPEC = load(uniform_spec_path())
 L, R = SPEC["motor"]["lq_h"], SPEC["motor"]["rs_ohm"]
 WC = 2 * np.pi * 1000.0
 #: A stable sampled design (current loop by pole-zero cancellation at 1 kHz,
@@ -442,14 +443,15 @@ def test_paper_monte_carlo_counts_the_ranking_per_drive(tmp_path):
             for s in ("step", "load", "noise")
         }
     )
-    assert cli.main(["sim", "paper", "--batch", "2", "--out", str(tmp_path / "same")]) == 0
+    assert cli.main(["sim", "paper", "--spec", SPEC.path, "--batch", "2", "--out", str(tmp_path / "same")]) == 0
     doc = json.loads((tmp_path / "same" / "montecarlo.json").read_text())
     for s, ms in nominal.items():
         for m, ok in ms.items():
             assert doc["metrics"][s][m]["ranking_holds_fraction"] == (1.0 if ok else 0.0), (s, m)
     assert (
         cli.main(
-            ["sim", "paper", "--batch", "8", "--spread", "j=0.3,rs=0.3", "--seed", "2", "--out", str(tmp_path / "mc")]
+            ["sim", "paper", "--spec", SPEC.path, "--batch", "8", "--spread", "j=0.3,rs=0.3", "--seed", "2"]
+            + ["--out", str(tmp_path / "mc")]
         )
         == 0
     )

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware_model.cli import hilkit as cli
-from firmware_model.spec.schema import default_spec_path, load
+from firmware_model.spec.schema import default_spec_path, load, uniform_spec_path
 
 PAPER = default_spec_path().read_text(encoding="utf-8")
 
@@ -58,7 +58,7 @@ BAD = [
         "must be > 0, got -0.0035",
     ),
     ("zero inductance", lambda: _sub(r"^lq_h = 3.5e-3", "lq_h = 0.0"), "motor.lq_h", "must be > 0, got 0.0"),
-    ("alpha outside (0,1)", lambda: _sub(r"^alpha = 0.5", "alpha = 1.0"), "gains.alpha", "must be < 1, got 1.0"),
+    ("alpha outside (0,1)", lambda: _sub(r"^alpha = [0-9.]+", "alpha = 1.0"), "gains.alpha", "must be < 1, got 1.0"),
     (
         "pwm not a divisor of the clock",
         lambda: _sub(r"^pwm_hz = 20_000", "pwm_hz = 30_000"),
@@ -293,7 +293,28 @@ def test_paper_spec_loads_with_its_values():
         4000.0,
     )
     assert (pg["current_kp"], pg["current_ki"]) == (200000.0, 25000.0)
-    assert (s["gains"]["c0"], s["gains"]["c2"], s["gains"]["lambda2"]) == (1000.0, 2000.0, 400.0)
+    # the default runs the tuned set (docs/paper_gains.md section 8); the uniform reading of the
+    # printed gains (sections 3-7) is the named alternative, the same drive otherwise
+    g = s["gains"]
+    assert (g["c0"], g["c2"], g["lambda2"], g["alpha"], s["dsp"]["eso_input"]) == (
+        2272.0,
+        1288.0,
+        2114.0,
+        0.6843,
+        "measured",
+    )
+    u = load(uniform_spec_path())
+    gu = u["gains"]
+    assert (gu["c0"], gu["c2"], gu["lambda2"], gu["alpha"], u["dsp"]["eso_input"]) == (
+        1000.0,
+        2000.0,
+        400.0,
+        0.5,
+        "iq_ref",
+    )
+    tuned = ("c0", "c1", "c2", "c3", "c4", "c5", "lambda1", "lambda2", "alpha")
+    assert {k: v for k, v in u["gains"].items() if k not in tuned} == {k: v for k, v in g.items() if k not in tuned}
+    assert u["motor"] == s["motor"] and u["rates"] == s["rates"] and u.signals == s.signals
     assert s.signals["i_phase"].fmt.width == 18
 
 

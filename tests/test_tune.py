@@ -16,6 +16,7 @@ from firmware_model.control.reference import Gains
 from firmware_model.inputs import InputError
 from firmware_model.run import open_executor
 from firmware_model.run import tune as tn
+from firmware_model.spec.schema import uniform_spec_path
 
 SPEC = load_spec(None)
 TRAIN = tn.PlantSet(2, {"rs": 0.5, "j": 0.3, "b": 0.5}, 1, 2.0, 5)
@@ -108,7 +109,7 @@ def test_cli_writes_the_three_files_and_refuses_bad_options(tmp_path, capsys):
         assert bad[0] in err
 
 
-#: RCSMC < CSMC < PI per metric with the tuned gains (paper_drive_tuned.toml) at the hardware
+#: RCSMC < CSMC < PI per metric with the tuned gains (the default spec) at the hardware
 #: rates, as docs/paper_gains.md section 8 reports it
 RANKING_TUNED = {
     "step": {"overshoot_pct": True, "settling_time_s": False},
@@ -118,12 +119,12 @@ RANKING_TUNED = {
 
 
 def test_the_tuned_spec_is_the_tuners_set_within_its_constraints(tmp_path):
-    """paper_drive_tuned.toml runs the set `hilkit tune --budget 150 --drives 16 --loads 3
-    --seed 1` found from the default spec (the uniform reading); each controller meets the
+    """The default spec runs the set `hilkit tune --budget 150 --drives 16 --loads 3 --seed 1`
+    found from the uniform reading (paper_drive_uniform.toml); each controller meets the
     constraints it was tuned under.  The paper's experiments with it: the ranking pattern of
     docs/paper_gains.md section 8."""
-    tuned = load_spec(SPEC.path.replace("paper_drive.toml", "paper_drive_tuned.toml"))
-    u, t = SPEC["gains"], tuned["gains"]
+    tuned, uniform = SPEC, load_spec(uniform_spec_path())
+    u, t = uniform["gains"], tuned["gains"]
     assert (u["c0"], u["c2"], u["c4"], u["lambda1"], u["alpha"]) == (1000.0, 2000.0, 2000.0, 40000.0, 0.5)
     assert (t["c0"], t["c1"], t["alpha"], t["lambda1"], t["lambda2"]) == (
         2272.0,
@@ -132,7 +133,7 @@ def test_the_tuned_spec_is_the_tuners_set_within_its_constraints(tmp_path):
         1057.0**2,
         2 * 1057.0,
     )
-    assert (SPEC["dsp"]["eso_input"], tuned["dsp"]["eso_input"]) == ("iq_ref", "measured")
+    assert (uniform["dsp"]["eso_input"], tuned["dsp"]["eso_input"]) == ("iq_ref", "measured")
     assert (t["c2"], t["c3"], t["c4"], t["c5"]) == (1288.0, 1374000.0, 1446.0, 458400.0)
     for c in ("rcsmc", "csmc", "pi"):
         cons = tn.constraints(tuned, c)

@@ -24,7 +24,10 @@ from firmware_model.mc_fix import BUDGET_BITS, FixFmt, to_real
 #: rad/s per rpm: speeds in the spec, the scenarios and the traces are in rpm
 RPM = 2 * math.pi / 60
 
+#: the default drive: the paper's, its velocity controllers tuned alike (docs/paper_gains.md §8)
 DEFAULT_SPEC = "paper_drive.toml"
+#: the same drive with the uniform reading of the printed gains (§3-7): another firmware build
+UNIFORM_SPEC = "paper_drive_uniform.toml"
 
 
 class SpecError(InputError):
@@ -173,6 +176,10 @@ class Spec:
 
 def default_spec_path() -> Path:
     return Path(str(resources.files("firmware_model") / "data" / DEFAULT_SPEC))
+
+
+def uniform_spec_path() -> Path:
+    return default_spec_path().with_name(UNIFORM_SPEC)
 
 
 def load(path: str | Path | None = None) -> Spec:
