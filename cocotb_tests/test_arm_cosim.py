@@ -155,15 +155,15 @@ if cocotb is not None:
 def test_cosim_equals_fixed_with_the_measured_eso_input(tmp_path, tilted):
     """Every joint's ESO fed its own FPGA lane's i_q (a system whose drive says dsp.eso_input =
     measured): the VHDL FPGAs' i_q ports reach the six axes, cosim == fixed every code."""
-    from firmware_model.spec.schema import default_spec_path
+    from firmware_model.spec.schema import uniform_spec_path
     from firmware_model.spec.system import default_system_path, load_system
 
-    drive = default_spec_path().read_text()
+    drive = uniform_spec_path().read_text()  # the manipulator's drive
     assert drive.count('eso_input = "iq_ref"') == 1
     (tmp_path / "drive.toml").write_text(drive.replace('eso_input = "iq_ref"', 'eso_input = "measured"'))
     text = default_system_path().read_text()
-    assert text.count('drive = "paper_drive.toml"') == 1
-    (tmp_path / "system.toml").write_text(text.replace('drive = "paper_drive.toml"', 'drive = "drive.toml"'))
+    assert text.count('drive = "paper_drive_uniform.toml"') == 1
+    (tmp_path / "system.toml").write_text(text.replace('drive = "paper_drive_uniform.toml"', 'drive = "drive.toml"'))
     system = load_system(tmp_path / "system.toml")
     seconds = 0.02
     fx = arm_loop.run_arm(system, tilted, "rcsmc", "fixed", seconds, record_div=1)

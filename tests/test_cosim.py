@@ -238,9 +238,8 @@ def test_fixed_tracks_the_float_reference_with_the_measured_eso_input(tmp_path):
     input is tens of rpm away."""
     text = spec_mod.default_spec_path().read_text()
     for a, b in {
-        "lambda1 = 40000.0  ": "lambda1 = 25000000.0  ",
-        "lambda2 = 400.0  ": "lambda2 = 10000.0  ",
-        'eso_input = "iq_ref"': 'eso_input = "measured"',
+        "lambda1 = 1117249.0  ": "lambda1 = 25000000.0  ",
+        "lambda2 = 2114.0  ": "lambda2 = 10000.0  ",
     }.items():
         assert text.count(a) == 1, a
         text = text.replace(a, b)

@@ -169,18 +169,19 @@ def test_lockstep_model_equals_c(controller, mode):
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("eso_input", ["aligned", "measured"])
-def test_lockstep_model_equals_c_with_the_other_eso_inputs(eso_input):
-    """The ESO driven by its aligned input or by the measured i_q (eso_input 1, 2: a
+@pytest.mark.parametrize("eso_input", ESO_INPUTS)
+def test_lockstep_model_equals_c_with_each_eso_input(eso_input):
+    """The ESO driven by each input (eso_input 0 iq_ref, 1 aligned, 2 the measured i_q: a
     retuned set the C firmware takes by its parameter write): every word, every step, ==;
-    and the input acts (the ESO's estimates differ from those of the default input)."""
-    params = retuned(P, {"eso_input": ESO_INPUTS.index(eso_input)})
-    z1: dict[str, list] = {"other": [], "default": []}
-    for name, p in (("other", params), ("default", P)):
+    and the input acts (the ESO's estimates differ from those of the next input)."""
+    k = ESO_INPUTS.index(eso_input)
+    params = retuned(P, {"eso_input": k})
+    z1: dict[str, list] = {"this": [], "next": []}
+    for name, p in (("this", params), ("next", retuned(P, {"eso_input": (k + 1) % len(ESO_INPUTS)}))):
         run_lockstep(
             "rcsmc", "velocity", N_STEPS // 4, 77, params=p, on_step=lambda k, m, z=z1[name]: z.append(m.st["eso"].z1)
         )
-    assert not np.array_equal(np.array(z1["other"]), np.array(z1["default"]))
+    assert not np.array_equal(np.array(z1["this"]), np.array(z1["next"]))
 
 
 @pytest.mark.gcc
@@ -273,7 +274,9 @@ def test_build_hash_mismatch_refused():
     codes[1] += 1
     other = dataclasses.replace(P, tables={**P.tables, "sin_table": dataclasses.replace(sin, codes=codes)})
     assert build_hash32(other) != build_hash32(P) and other.spec_hash32 == P.spec_hash32
-    with pytest.raises(SpecMismatchError, match=r"run `hilkit gen`") as exc:
+    # Params not of their spec's build (an in-memory table): the firmware is built from the
+    # spec's headers, so they are refused, both hashes named
+    with pytest.raises(SpecMismatchError, match=r"build hash32") as exc:
         DspFirmwareC(other)
     assert f"0x{build_hash32(P):08x}" in str(exc.value) and f"0x{build_hash32(other):08x}" in str(exc.value)
     DspFirmwareC(P)  # the committed header's own build is accepted

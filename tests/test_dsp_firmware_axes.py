@@ -34,7 +34,7 @@ from firmware_model.sim.firmware import (
     axes_lib,
 )
 from firmware_model.spec.params import default_params
-from firmware_model.spec.schema import SpecError
+from firmware_model.spec.schema import SpecError, uniform_spec_path
 from firmware_model.spec.system import default_system_path
 from firmware_model.verify import gcc
 from firmware_model.verify.cbridge import DSP_SOURCES
@@ -285,9 +285,14 @@ def test_gen_writes_the_axes_of_a_system(tmp_path, capsys):
     assert main(["gen", "--spec", str(SIX), "--root", str(root)]) == 0
     text = (root / "dsp_c/include/mc_axes.h").read_text()
     assert re.search(r"#define MC_AXES 6u\b", text) and text.count("/* axis ") == 6
-    # mc_params.h of the system's drive: the committed one (the joints are of its build)
-    committed = Path(__file__).resolve().parents[1] / "dsp_c/include/mc_params.h"
-    assert (root / "dsp_c/include/mc_params.h").read_text() == committed.read_text()
+    # mc_params.h of the system's drive, as `hilkit gen` writes it for the drive alone (the
+    # joints are of its build)
+    drive = tmp_path / "drive"
+    (drive / "dsp_c/include").mkdir(parents=True)
+    (drive / "fpga_vhdl").mkdir()
+    assert main(["gen", "--spec", str(uniform_spec_path()), "--root", str(drive)]) == 0
+    header = (root / "dsp_c/include/mc_params.h").read_text()
+    assert header == (drive / "dsp_c/include/mc_params.h").read_text()
     assert main(["gen", "--check", "--spec", str(SIX), "--root", str(root)]) == 0
 
 

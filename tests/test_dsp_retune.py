@@ -19,6 +19,7 @@ Checked with ``==`` only:
 from __future__ import annotations
 
 import ctypes
+import re
 
 import numpy as np
 import pytest
@@ -42,7 +43,7 @@ from firmware_model.sim.firmware import (
     DspFirmwareModel,
 )
 from firmware_model.spec.params import default_params
-from firmware_model.spec.schema import default_spec_path
+from firmware_model.spec.schema import default_spec_path, uniform_spec_path
 from firmware_model.verify import cbridge
 from firmware_model.verify.c import c_case, compare, model_case, sequences
 
@@ -50,23 +51,29 @@ from .test_dsp_firmware import BATCH, check_step, run_lockstep
 
 P = default_params()
 N_STEPS = 1500
-#: spec lines changed for the retuned set (each must occur once)
+#: spec keys set for the retuned set (each a runtime code of the default spec's build)
 EDITS = {
-    "c2 = 2000.0 ": "c2 = 4000.0 ",  # CSMC proportional doubled
-    "c0 = 1000.0 ": "c0 = 1500.0 ",  # RCSMC terminal gain
-    "lambda1 = 40000.0  ": "lambda1 = 22500.0  ",  # ESO w0 = 150 rad/s
-    "position_kp = 100.0 ": "position_kp = 150.0 ",
-    "current_limit_a = 9.7 ": "current_limit_a = 7.0 ",
+    "c2": 4000.0,  # CSMC proportional
+    "c0": 1500.0,  # RCSMC terminal gain
+    "lambda1": 22500.0,  # ESO w0 = 150 rad/s
+    "position_kp": 150.0,
+    "current_limit_a": 7.0,
 }
+
+
+def spec_set(text: str, edits: dict) -> str:
+    """``text`` (a spec) with each key's value replaced (its one ``key = value`` line)."""
+    for key, value in edits.items():
+        v = f'"{value}"' if isinstance(value, str) else repr(float(value))
+        text, n = re.subn(rf'^({key} = )("[^"]*"|[-+0-9._e]+)', rf"\g<1>{v}", text, count=1, flags=re.M)
+        assert n == 1, key
+    return text
 
 
 @pytest.fixture(scope="module")
 def tuned(tmp_path_factory):
     """Params of the modified spec (its own spec hash, the firmware's build hash)."""
-    text = default_spec_path().read_text()
-    for a, b in EDITS.items():
-        assert text.count(a) == 1, a
-        text = text.replace(a, b)
+    text = spec_set(default_spec_path().read_text(), EDITS)
     path = tmp_path_factory.mktemp("retune") / "retuned.toml"
     path.write_text(text)
     q = load_params(path)
@@ -232,20 +239,27 @@ def test_retuned_params_at_construction(tuned):
 
 
 @pytest.mark.gcc
-def test_set_of_another_build_refused_by_the_twins(tmp_path):
-    """Params whose build differs (alpha -> the power table) are refused by both twins'
-    write_params (their build hash) and by DspFirmwareC's construction."""
-    from firmware_model.sim.firmware import SpecMismatchError
+def test_set_of_another_build_refused_by_the_twins_and_run_by_its_own_firmware():
+    """Params of another build (the uniform reading: alpha 0.5, another x^alpha table) are
+    refused by both twins' write_params (their build hash) and by a library of the default
+    build; the firmware built from their own headers (the build cache, not the committed ones)
+    runs them, model == C in lock step."""
+    from firmware_model.build.axes import drive_build
+    from firmware_model.sim.firmware import SpecMismatchError, firmware_include
 
-    path = tmp_path / "alpha.toml"
-    path.write_text(default_spec_path().read_text().replace("alpha = 0.5", "alpha = 0.6", 1))
-    q = load_params(path)
+    q = load_params(uniform_spec_path())
     assert build_hash32(q) != build_hash32(P)
     model, fw = _pair(2)
     assert (_write_both(model, fw, q) == ERR_HASH_MISMATCH).all()
     assert (fw.param_table() == table_codes(P)).all()
     with pytest.raises(SpecMismatchError, match="build hash32"):
-        DspFirmwareC(q)
+        DspFirmwareC(q, lib=fw.lib)
+    assert firmware_include(drive_build(P)) is None  # the default spec: the committed headers
+    assert firmware_include(drive_build(q)) is not None
+    own = DspFirmwareC(q, BATCH)
+    assert own.lib.mc_fw_emu_build_hash32() == build_hash32(q) and (own.param_table() == table_codes(q)).all()
+    for controller in CONTROLLERS:
+        run_lockstep(controller, "velocity", 300, seed=3, params=q)
 
 
 # --- over the protocol to the emulated board ---------------------------------------------------
@@ -284,10 +298,12 @@ def test_protocol_write_retunes_the_board(kind, tuned):
     # the board's closed loop (its plant) against the retuned model fed the same measurements
     new, old = DspFirmwareModel(P, 1), DspFirmwareModel(P, 1)
     assert new.write_params(tuned)[0] == ERR_OK  # its own build hash: the firmware's
-    th, w = board.codes()  # one idle period: the motion takes theta_ref from the last measurement
+    # one idle period: the motion takes theta_ref from the last measurement; the measured i_q
+    # is what the board's plant hands the firmware with them (the ESO's input when measured)
+    th, w, i_q = *board.codes(), board.plant.i_q()
     board.run(1)
     for impl in (new, old):
-        impl.control_step(th, w)
+        impl.control_step(th, w, i_q)
     target = 1 << 26
     assert board.lib.mc_fw_emu_motion_start(board.h, 1, CONTROLLERS["csmc"], target) == ERR_OK
     for impl in (new, old):
@@ -295,13 +311,13 @@ def test_protocol_write_retunes_the_board(kind, tuned):
     words = np.zeros((1, len(new.names)), dtype=np.int64)
     differs = False
     for k in range(800):
-        th, w = board.codes()
+        th, w, i_q = *board.codes(), board.plant.i_q()
         board.run(1)
-        iq = new.control_step(th, w)
+        iq = new.control_step(th, w, i_q)
         assert iq[0] == board.iq_ref_code, f"step {k}: model {iq[0]} != board {board.iq_ref_code}"
         board.lib.mc_fw_emu_loop_state(board.h, words.ctypes.data_as(ctypes.c_void_p), words.shape[1])
         assert np.array_equal(words, new.loop_words()), f"step {k}: loop state differs"
-        differs = differs or old.control_step(th, w)[0] != iq[0]
+        differs = differs or old.control_step(th, w, i_q)[0] != iq[0]
     assert differs, "the untuned model predicts the board as well: the retune did nothing"
 
 
@@ -342,10 +358,7 @@ def test_the_eso_is_retuned_at_run_time_up_to_10000_rad_s(w0, tmp_path):
     """The ESO's gains (eso_l1_ts2 = (w0 Ts)^2, eso_l2_ts = 2 w0 Ts) have formats for any w0 up
     to 10 000 rad/s: a spec at w0 derives with the firmware's build hash, the write is taken by
     model and C alike, and the RCSMC with that observer runs identically on both."""
-    text = default_spec_path().read_text()
-    for a, b in {"lambda1 = 40000.0  ": f"lambda1 = {w0**2}  ", "lambda2 = 400.0  ": f"lambda2 = {2 * w0}  "}.items():
-        assert text.count(a) == 1, a
-        text = text.replace(a, b)
+    text = spec_set(default_spec_path().read_text(), {"lambda1": w0**2, "lambda2": 2 * w0})
     path = tmp_path / "eso.toml"
     path.write_text(text)
     q = load_params(path)
@@ -371,17 +384,14 @@ def test_the_eso_input_is_a_run_time_choice(tmp_path):
     firmware's build hash: the choice is the coefficient eso_input, written with the gains;
     model and C take it alike and run the RCSMC identically, every loop-state word -- and the
     aligned input changes what the observer does."""
-    base = default_spec_path().read_text()
-    fast = base
-    for a, b in {"lambda1 = 40000.0  ": "lambda1 = 25000000.0  ", "lambda2 = 400.0  ": "lambda2 = 10000.0  "}.items():
-        assert fast.count(a) == 1, a
-        fast = fast.replace(a, b)
-    assert fast.count('eso_input = "iq_ref"') == 1
-    aligned = fast.replace('eso_input = "iq_ref"', 'eso_input = "aligned"')
+    fast = spec_set(default_spec_path().read_text(), {"lambda1": 25e6, "lambda2": 1e4, "eso_input": "iq_ref"})
+    aligned = spec_set(fast, {"eso_input": "aligned"})
     (tmp_path / "fast.toml").write_text(fast)
     (tmp_path / "aligned.toml").write_text(aligned)
     q_fast, q_al = load_params(tmp_path / "fast.toml"), load_params(tmp_path / "aligned.toml")
-    assert build_hash(q_al) == build_hash(P) and q_al.coefs["eso_input"].code == 1 and P.coefs["eso_input"].code == 0
+    assert (
+        build_hash(q_al) == build_hash(P) and q_al.coefs["eso_input"].code == 1 and q_fast.coefs["eso_input"].code == 0
+    )
     runs = {}
     for name, q in (("iq_ref", q_fast), ("aligned", q_al)):
         model, fw = _pair()

@@ -47,13 +47,17 @@ import numpy as np
 import pytest
 
 from firmware_model.analysis import experiments as ex
+from firmware_model.build import load_params
 from firmware_model.plant.drive import PlantParams
 from firmware_model.sim import fixed_loop as fl
 from firmware_model.sim import float_loop as sim
 from firmware_model.sim import scenario as scen
-from firmware_model.spec.params import default_params
+from firmware_model.spec.schema import uniform_spec_path
 
-SPEC = default_params().spec
+#: the uniform reading of the printed gains (docs/paper_gains.md sections 3-7), by name: the
+#: figures below are of it
+PARAMS = load_params(uniform_spec_path())
+SPEC = PARAMS.spec
 TS = 1.0 / SPEC["rates"]["velocity_loop_hz"]
 ENC_COUNT_RPM = 2 * math.pi / 2 ** SPEC["sensors"]["encoder_bits"] / TS / fl.RPM  # 4.58 rpm
 PI_SPEED_BOUND_RPM = 1e-3
@@ -65,7 +69,9 @@ def runs():
     sc = scen.load("step")
     t0 = time.monotonic()
     out = {
-        (cur, c, impl): (fl.run_fixed if impl == "fixed" else fl.run_float_outer)(SPEC, sc, c, cur)
+        (cur, c, impl): fl.run_fixed(SPEC, sc, c, cur, params=PARAMS)
+        if impl == "fixed"
+        else fl.run_float_outer(SPEC, sc, c, cur)
         for cur in fl.CURRENT_MODELS
         for c in CONTROLLERS
         for impl in ("fixed", "float")
@@ -164,7 +170,7 @@ def test_position_loop_fixed_follows_float(tmp_path, c):
     p = tmp_path / "position_step.toml"
     p.write_text(POSITION_STEP)
     sc = scen.load(p)
-    a, b = fl.run_fixed(SPEC, sc, c, "lag"), fl.run_float_outer(SPEC, sc, c, "lag")
+    a, b = fl.run_fixed(SPEC, sc, c, "lag", params=PARAMS), fl.run_float_outer(SPEC, sc, c, "lag")
     assert np.abs(a["omega"] - b["omega"]).max() <= ENC_COUNT_RPM
     assert np.abs(a["theta"] - b["theta"]).max() <= ENC_COUNT_RPM * 6.0 * sc.duration_s  # rpm -> deg/s: x6
     for tr in (a, b):

@@ -36,13 +36,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from firmware_model.build import load_params
 from firmware_model.control import reference as cf
 from firmware_model.dsp import mc_csmc, mc_eso, mc_pos_pi, mc_power, mc_rcsmc, mc_vel_pi
 from firmware_model.dsp._common import retuned
-from firmware_model.spec.params import default_params
-from firmware_model.spec.schema import ESO_INPUTS
+from firmware_model.spec.schema import ESO_INPUTS, uniform_spec_path
 
-P = default_params()
+#: the uniform reading of the printed gains (alpha 0.5), by name: the stimuli below are sized
+#: for its gains (the tuned RCSMC's larger c0 saturates on them)
+P = load_params(uniform_spec_path())
 SPEC = P.spec
 D = P.derived
 W, IB, TS, G = D.w_base_rad_s, D.i_base_a, D.ts_velocity_s, D.g
@@ -129,7 +131,7 @@ def t_err_bound(a: np.ndarray) -> np.ndarray:
 
 
 def test_power_table_pointwise_bound_near_zero_and_away():
-    m = mc_power()
+    m = mc_power(P)
     alpha = float(SPEC["gains"]["alpha"])
     rng = np.random.default_rng(11)
     # dense near 0 (the first intervals, where the chord error dominates), then the rest
@@ -217,7 +219,7 @@ def test_vel_pi_fixed_vs_float():
     e = rng.uniform(-5e-3, 5e-3, (B, K))
     wr_c, w_c = speed_sequences(rng, e)
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(mc_vel_pi(), wr_c, w_c)
+    iq_x, s1_x = run_fixed_velocity(mc_vel_pi(P), wr_c, w_c)
     iq_f, s1_f, _ = run_float_velocity(cf.KIND["pi"], wr_c, w_c)
 
     h40 = half(S["integrator"])  # inc rounded to integrator; the u terms to iq_sum (same F = 40)
@@ -249,7 +251,7 @@ def test_csmc_fixed_vs_float():
     e += rng.uniform(-1e-5, 1e-5, (B, K))
     wr_c, w_c = speed_sequences(rng, e)
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(mc_csmc(), wr_c, w_c)
+    iq_x, s1_x = run_fixed_velocity(mc_csmc(P), wr_c, w_c)
     iq_f, s1_f, sig_f = run_float_velocity(cf.KIND["csmc"], wr_c, w_c)
 
     sig_bound = dc("csmc_c2_ts") * e_r + FLOAT_STEP
@@ -289,7 +291,7 @@ def test_rcsmc_fixed_vs_float():
     wr_c, w_c = speed_sequences(rng, e)
     z2_c = code(rng.uniform(-1e-4, 1e-4, (B, K)), S["eso_z2"])
     e_r = np.abs(real(wr_c - w_c, S["omega"]))
-    iq_x, s1_x = run_fixed_velocity(mc_rcsmc(), wr_c, w_c, z2_c)
+    iq_x, s1_x = run_fixed_velocity(mc_rcsmc(P), wr_c, w_c, z2_c)
     iq_f, s1_f, sig_f = run_float_velocity(cf.KIND["rcsmc"], wr_c, w_c, z2_c)
 
     tb, ta = t_err_bound(e_r), e_r**alpha
@@ -382,7 +384,7 @@ def test_eso_alignment_fixed_vs_float():
     kk = 200
     iq_c = code(rng.uniform(-0.4, 0.4, (B, kk)), S["iq_ref"])
     iq_c[:, ::7] = code(rng.uniform(-1.0, 1.0, (B, (kk + 6) // 7)), S["iq_ref"])  # steps
-    m = mc_eso()
+    m = mc_eso(P)
     st = m.reset(B)
     u_x = np.zeros((B, kk))
     for k in range(kk):
@@ -427,7 +429,7 @@ def test_pos_pi_fixed_vs_float():
     e = rng.uniform(-0.2, 0.2, (B, K))
     ref_c = code(ref, th)
     th_c = ref_c - code(e, th)
-    m = mc_pos_pi()
+    m = mc_pos_pi(P)
     st = m.reset(B)
     w_x, s_x = np.zeros((B, K)), np.zeros((B, K))
     for k in range(K):

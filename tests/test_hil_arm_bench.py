@@ -137,13 +137,15 @@ def _start_codes(board):
 
 def _measured_system(d):
     """The paper's manipulator with every joint's ESO fed its FPGA lane's i_q."""
-    from firmware_model.spec.schema import default_spec_path
+    from firmware_model.spec.schema import uniform_spec_path
     from firmware_model.spec.system import default_system_path, load_system
 
     (d / "drive.toml").write_text(
-        default_spec_path().read_text().replace('eso_input = "iq_ref"', 'eso_input = "measured"')
+        uniform_spec_path().read_text().replace('eso_input = "iq_ref"', 'eso_input = "measured"')
     )
-    (d / "system.toml").write_text(default_system_path().read_text().replace('"paper_drive.toml"', '"drive.toml"'))
+    (d / "system.toml").write_text(
+        default_system_path().read_text().replace('"paper_drive_uniform.toml"', '"drive.toml"')
+    )
     return load_system(d / "system.toml")
 
 

@@ -129,7 +129,7 @@ def _spec_variant(tmp_path, name: str, edits: dict):
             {"csmc_c2        = { sif = [0, 12, 16] }": "csmc_c2        = { sif = [0, 13, 16] }"},
             "formats: formats.coefficients.csmc_c2",
         ),
-        ({"alpha = 0.5": "alpha = 0.6"}, "tables: power_table"),
+        ({"alpha = 0.6843": "alpha = 0.6"}, "tables: power_table"),
         ({"current_kp = 21.99 ": "current_kp = 25.0 "}, "FPGA (build-time) codes: cur_kp"),
     ],
 )

@@ -312,7 +312,7 @@ def test_parameter_set_of_a_gains_only_retune_written(tmp_path, can_board, capsy
     board, link = can_board
     spec = (ROOT / "firmware_model" / "data" / "paper_drive.toml").read_text()
     other = tmp_path / "retuned.toml"
-    other.write_text(spec.replace("c2 = 2000.0 ", "c2 = 3000.0 ", 1))
+    other.write_text(spec.replace("c2 = 1288.0 ", "c2 = 3000.0 ", 1))
     q = load_params(other)
     assert q.spec_hash32 != PARAMS.spec_hash32 and build_hash32(q) == build_hash32(PARAMS)
     f = _bench(

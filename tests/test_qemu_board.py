@@ -71,8 +71,9 @@ CODES = ("omega_code", "omega_ref_code", "iq_ref_code", "sat_code")
 SCENARIOS = {
     "velocity-rcsmc": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
     "position-csmc": 'mode = "position"\ntarget = 0.25\ncontroller = "csmc"',
-    # the ESO fed the plant's measured i_q (the spec's runtime choice, written by the bench)
-    "velocity-rcsmc-measured": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
+    # the ESO fed this period's iq_ref (the default spec feeds it the plant's measured i_q): the
+    # spec's runtime choice, written by the bench
+    "velocity-rcsmc-iq_ref": 'mode = "velocity"\ntarget = 1000.0\ncontroller = "rcsmc"',
 }
 
 
@@ -80,11 +81,11 @@ SCENARIOS = {
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
     text, spec = SCENARIOS[scenario], None
-    if scenario.endswith("-measured"):
-        spec = tmp_path / "measured.toml"
+    if scenario.endswith("-iq_ref"):
+        spec = tmp_path / "iq_ref.toml"
         paper = default_spec_path().read_text()
-        assert paper.count('eso_input = "iq_ref"') == 1
-        spec.write_text(paper.replace('eso_input = "iq_ref"', 'eso_input = "measured"'))
+        assert paper.count('eso_input = "measured"') == 1
+        spec.write_text(paper.replace('eso_input = "measured"', 'eso_input = "iq_ref"'))
     link, path = PtyLink.open_pty()
     with BoardThread(EmulatedBoard(), [link]):
         assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc", text, spec)), "--quiet"]) == 0
@@ -102,7 +103,7 @@ def test_bench_run_capture_equals_gcc_board(tmp_path, built, scenario):
     for out in ("out-gcc", "out-qemu"):
         cmp = json.loads((tmp_path / out / "compare.json").read_text())["signals"]
         assert cmp and all(x["max_abs_err"] == 0.0 for x in cmp.values()), (out, cmp)
-    if spec is not None:  # the measured input acts: the same step with the spec's default input differs
+    if spec is not None:  # the input acts: the same step with the spec's default input differs
         link, path = PtyLink.open_pty()
         with BoardThread(EmulatedBoard(), [link]):
             assert main(["board", "run", str(_bench(tmp_path, f"rs485:{path}", "gcc0", text)), "--quiet"]) == 0

@@ -77,15 +77,16 @@ def test_c_equals_model_random(lib, model, name):
 
 
 @pytest.mark.gcc
-@pytest.mark.parametrize("eso_input", ["aligned", "measured"])
-def test_c_equals_model_with_the_other_eso_inputs(lib, eso_input):
-    """mc_eso driven by its aligned (coefficient eso_input = 1) or measured (2: the FPGA's
-    i_q) input, what a spec's dsp.eso_input or a run-time write sets: random vectors and
-    sequences, every state field, == -- and the input really changes z1."""
+@pytest.mark.parametrize("eso_input", ESO_INPUTS)
+def test_c_equals_model_with_each_eso_input(lib, eso_input):
+    """mc_eso driven by each input (coefficient eso_input: 0 iq_ref, 1 aligned, 2 measured,
+    the FPGA's i_q), what a spec's dsp.eso_input or a run-time write sets: random vectors and
+    sequences, every state field, == -- and the input really changes z1 (against the next one)."""
     base = BLOCKS["mc_eso"]()
     k = ESO_INPUTS.index(eso_input)
     m = BLOCKS["mc_eso"](_common.retuned(base.params, {"eso_input": k}))
-    assert m.input == k and base.input == 0
+    other = BLOCKS["mc_eso"](_common.retuned(base.params, {"eso_input": (k + 1) % len(ESO_INPUTS)}))
+    assert m.input == k and other.input != k
     rng = np.random.default_rng(12 + k)
     st, ins = random_state(m, rng, N_VECTORS), random_inputs(m, rng, N_VECTORS)
     want, _ = model_case(m, st, ins)
@@ -97,8 +98,8 @@ def test_c_equals_model_with_the_other_eso_inputs(lib, eso_input):
     got, _ = c_case(m, s0, seq, handle=lib)
     n, report = compare(m, got, want, f"sequences, {eso_input} input")
     assert n == 0, report
-    (_, trace_base, _), _ = model_case(base, s0, seq)
-    assert not np.array_equal(trace_base, want[1])  # the other input gives other estimates
+    (_, trace_other, _), _ = model_case(other, s0, seq)
+    assert not np.array_equal(trace_other, want[1])  # the other input gives other estimates
 
 
 # --- 2. stateful sequences: every state field after every step --------------------
