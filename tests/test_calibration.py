@@ -153,7 +153,6 @@ def test_a_changed_format_changes_the_compu_method(tmp_path):
         ("elf_folder", "--elf"),
         ("elf_not_elf", "--elf"),
         ("elf_no_dwarf", "--elf"),
-        ("spec_other_build", "--spec"),
         ("elf_other_build", "--elf"),
     ],
 )
@@ -180,18 +179,16 @@ def test_a2l_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case, n
         shutil.copy(board_image(load_params(None)), stripped)
         subprocess.run(["strip", "--strip-debug", str(stripped)], check=True)
         args += ["--elf", str(stripped)]
-    elif case in ("spec_other_build", "elf_other_build"):
-        # a format is fixed by the build: the sources' image is of another; given as --elf, its EPK
-        # is not the spec's
+    elif case == "elf_other_build":
+        # a format is fixed by the build: the default spec's image is of another; given as --elf,
+        # its EPK is not the spec's (without --elf the spec's own image is built)
         spec = tmp_path / "other.toml"
         spec.write_text(
             default_spec_path()
             .read_text()
             .replace("cur_limit      = { sif = [0, 1, 30] }", "cur_limit      = { sif = [0, 1, 24] }")
         )
-        args += ["--spec", str(spec)]
-        if case == "elf_other_build":
-            args += ["--elf", str(board_image(load_params(None)))]
+        args += ["--spec", str(spec), "--elf", str(board_image(load_params(None)))]
     rc = main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2

@@ -18,7 +18,7 @@ EXIT_TOOL = 3
 
 
 def cmd_a2l(args) -> int:
-    from firmware_model.sim.firmware import SpecMismatchError, axes_board_image, board_image
+    from firmware_model.sim.firmware import axes_board_image, board_image
     from firmware_model.spec.schema import SpecError
     from firmware_model.verify.gcc import CBuildError
     from hil import a2l
@@ -40,10 +40,7 @@ def cmd_a2l(args) -> int:
         if args.elf is not None:
             elf = a2l.check_elf(args.elf, "--elf")
         else:
-            try:
-                elf = board_image(params) if sb is None else axes_board_image(sb)
-            except SpecMismatchError as e:
-                raise InputError("--spec", "", str(e)) from None
+            elf = board_image(params) if sb is None else axes_board_image(sb)  # the spec's own build
         report = a2l.write(params, out, elf, axes)
     except (CBuildError, a2l.A2lToolError) as e:
         print(f"hilkit: error: {' '.join(str(e).split())}", file=sys.stderr)

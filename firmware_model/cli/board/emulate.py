@@ -153,22 +153,18 @@ def cmd_emulate(args) -> int:
         except FlashFileError as e:
             raise InputError("--flash", "", str(e)) from None
     xcp_base, xcp_epk, xcp_where = 0, None, "offsets into mc_fw_t"
-    if args.can or args.rs485:  # XCP (CAN, SxI) at the addresses of the A2L hilkit a2l writes from the sources' image
+    if args.can or args.rs485:  # XCP (CAN, SxI) at the addresses of the A2L hilkit a2l writes from the spec's image
         from firmware_model.sim.firmware import (
             BOARD_SYMBOL,
             EPK_SYMBOL,
-            SpecMismatchError,
             axes_board_image,
             board_image,
             board_symbol_address,
         )
 
-        try:
-            image = board_image(params) if system is None else axes_board_image(system_build(system))
-            xcp_base, xcp_epk = board_symbol_address(image), board_symbol_address(image, EPK_SYMBOL)
-            xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
-        except SpecMismatchError:
-            xcp_where = "offsets into mc_fw_t: the spec is of another build than the sources' image"
+        image = board_image(params) if system is None else axes_board_image(system_build(system))
+        xcp_base, xcp_epk = board_symbol_address(image), board_symbol_address(image, EPK_SYMBOL)
+        xcp_where = f"{BOARD_SYMBOL} at 0x{xcp_base:X}, EPK at 0x{xcp_epk:X} as in hilkit a2l"
     if system is not None:
         board = arm_board(system, node=args.node, flash=flash, xcp_base=xcp_base, xcp_epk=xcp_epk)
         plant_text = f"{system.axes} axes of {Path(system.path).name}; {ARM_TEXT}"
