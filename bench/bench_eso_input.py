@@ -37,7 +37,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--w0", type=float, nargs="+", default=[5000.0])
     a = ap.parse_args()
-    spec = schema.load()
+    spec = schema.load(schema.uniform_spec_path())  # the uniform reading (section 8 varies its ESO)
     base = cf.Gains.of(spec)
     print(
         "| ESO | linearised loop (hilkit check) | J tolerance | load drop rpm | re-stab. after load ms | noise RMS rpm |"
