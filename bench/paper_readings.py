@@ -78,7 +78,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--continuous", action="store_true", help="also the printed gains in near-continuous time")
     args = ap.parse_args()
-    sp = spec.load()
+    sp = spec.load(spec.uniform_spec_path())  # sections 3 and 7 are of the uniform reading
     rows = list(readings(sp).items())
     print("| reading | c2 = c4 | c3 = c5 | w0 | margins: current | PI | CSMC lin | RCSMC lin |")
     print("|---|---|---|---|---|---|---|---|")

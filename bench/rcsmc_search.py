@@ -97,7 +97,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=6000)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
-    sp = spec.load()
+    sp = spec.load(spec.uniform_spec_path())  # sections 3 and 7 are of the uniform reading
     g0 = Gains.of(sp)
     scs = {n: scenario.load(n) for n in ("step", "load", "noise")}
     base = {c: flat(run(sp, scs, c, g0)) for c in ("csmc", "pi")}

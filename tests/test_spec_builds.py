@@ -65,3 +65,30 @@ def test_cosim_of_another_build_equals_its_fixed_model(tmp_path):
     b = modes.run(UNIFORM, sc, "rcsmc", mode="cosim", dsp="c")
     assert b.meta["dsp"] == "c" and b.meta["fpga"].startswith("vhdl")
     assert first_divergence(a, b) is None, first_divergence(a, b)
+
+
+@pytest.mark.gcc
+def test_the_emulated_board_of_another_build_runs_it():
+    """`board emulate --spec`'s board: the firmware of the spec's build, its table the spec's."""
+    from hil.emulator import EmulatedBoard
+
+    q = accept(UNIFORM)
+    board = EmulatedBoard(q)
+    assert board.lib.mc_fw_emu_build_hash32() == build_hash32(q)
+    assert board.params_table() == [c.code for c in q.coefs.values()]
+
+
+@pytest.mark.gcc
+@pytest.mark.qemu
+@pytest.mark.slow
+def test_the_qemu_board_of_another_build_runs_it(tmp_path):
+    """`board emulate --target qemu-m3 --spec`'s image: Cortex-M3 code of the spec's build."""
+    from hil import qemu_m3
+    from hil.host import Board
+    from hil.transport import open_transport
+
+    q = accept(UNIFORM)
+    with qemu_m3.QemuBoard(qemu_m3.build(q), tmp_path / "flash.bin") as board:
+        with Board(open_transport(f"rs485:{board.url}"), timeout=0.3, retries=2) as host:
+            i = host.identify()
+    assert (i["spec_hash32"], i["build_hash32"]) == (q.spec_hash32, build_hash32(q))
