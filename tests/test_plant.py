@@ -10,7 +10,7 @@ import pytest
 
 from firmware_model.control import reference as cf
 from firmware_model.plant.drive import PlantParams, PmsmPlant, inverter_voltages
-from firmware_model.spec.schema import load
+from firmware_model.spec.schema import ESO_INPUTS, load
 
 SPEC = load()
 PP = PlantParams.of(SPEC)
@@ -121,7 +121,8 @@ def test_eso_z2_converges_to_a_constant_disturbance():
     """w' = g iq + h with h constant: z2 -> h, z1 -> w (eq. 15, forward Euler)."""
     g = cf.Gains.of(SPEC)
     ts = 1e-4
-    g = dataclasses.replace(g, lambda1=400.0**2, lambda2=800.0)  # omega0 = 400 rad/s
+    # omega0 = 400 rad/s, fed this period's current (eq. 15 as written: eso_input iq_ref)
+    g = dataclasses.replace(g, lambda1=400.0**2, lambda2=800.0, eso_input=ESO_INPUTS.index("iq_ref"))
     eso = cf.Eso(g, ts, 1)
     h, iq, w = -1.2 / PP.j_kgm2, 2.0, 0.0
     for _ in range(2000):
