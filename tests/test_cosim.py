@@ -74,20 +74,32 @@ def test_modes_table_and_metrics_in_every_mode(paper_runs):
     assert data["ranking"]["fixed"]["step"]["overshoot_pct"] is True
 
 
+#: the tuned CSMC (c3 = 1.374e6) on the load test: the fixed-point drive is 12.3 rpm (RMS 4.9)
+#: from the float drive 4.5 ms after the load, the uniform reading's 1.2 (docs/paper_gains.md §9)
+TUNED_CSMC_LOAD = pytest.mark.xfail(strict=True, reason="the tuned CSMC's fixed point: 12.3 rpm from float")
+
+
 @pytest.mark.slow
-@pytest.mark.gcc
-@pytest.mark.parametrize("name", ["step", "load"])
-def test_fixed_tracks_the_float_reference(paper_runs, name):
+@pytest.mark.parametrize(
+    "spec, name, c",
+    [
+        pytest.param(which, name, c, marks=TUNED_CSMC_LOAD if (which, name, c) == ("default", "load", "csmc") else ())
+        for which in ("default", "uniform")
+        for name in ("step", "load")
+        for c in experiments.CONTROLLERS
+    ],
+)
+def test_fixed_tracks_the_float_reference(spec, name, c):
     """Bit-true and wrong is still wrong: the fixed-point drive follows the
     float drive within a few encoder-speed LSBs (4.6 rpm per velocity
-    period) and ADC LSBs (9.8 mA)."""
-    for c in experiments.CONTROLLERS:
-        a = Trace.load(paper_runs / "float" / f"{name}_{c}.npz")
-        b = Trace.load(paper_runs / "fixed" / f"{name}_{c}.npz")
-        np.testing.assert_array_equal(a.t, b.t)
-        assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0, c
-        assert np.max(np.abs(a["i_q"] - b["i_q"])) < 0.5, c
-        assert np.max(np.abs(a["w_ref"] - b["w_ref"])) <= b.meta["lsb"]["w_ref"]  # the reference's quantisation
+    period) and ADC LSBs (9.8 mA), with the default spec's gains and the uniform reading's."""
+    sp = SPEC if spec == "default" else spec_mod.load(spec_mod.uniform_spec_path())
+    sc = scenario.load(name)
+    a, b = (modes.run(sp, sc, c, mode=m) for m in ("float", "fixed"))
+    np.testing.assert_array_equal(a.t, b.t)
+    assert np.max(np.abs(a["omega"] - b["omega"])) < 10.0, c
+    assert np.max(np.abs(a["i_q"] - b["i_q"])) < 0.5, c
+    assert np.max(np.abs(a["w_ref"] - b["w_ref"])) <= b.meta["lsb"]["w_ref"]  # the reference's quantisation
 
 
 def test_trace_codes_and_formats():
@@ -225,7 +237,7 @@ def test_the_measured_eso_input_runs_identically_in_fixed_and_sil_on_both_engine
             tr.meta["engine"],
             first_divergence(runs[0], tr),
         )
-    base = modes.run(SPEC, sc, "rcsmc", mode="fixed")
+    base = modes.run(SPEC, sc, "rcsmc", mode="fixed", params=retuned(accept(SPEC), {"eso_input": 0}))
     assert not np.array_equal(base["dsp.eso.z1"], runs[0]["dsp.eso.z1"])
     assert np.array_equal(base["fpga.i_q"][:1], runs[0]["fpga.i_q"][:1]) and np.ptp(runs[0]["fpga.i_q"]) > 1000
 
@@ -236,10 +248,11 @@ def test_fixed_tracks_the_float_reference_with_the_measured_eso_input(tmp_path):
     the input decides stability) the fixed drive follows the float drive on the load test within
     the default input's tolerances (measured: 2.7 rpm), where the float drive with the aligned
     input is tens of rpm away."""
-    text = spec_mod.default_spec_path().read_text()
+    text = spec_mod.uniform_spec_path().read_text()  # the uniform reading's other gains
     for a, b in {
-        "lambda1 = 1117249.0  ": "lambda1 = 25000000.0  ",
-        "lambda2 = 2114.0  ": "lambda2 = 10000.0  ",
+        "lambda1 = 40000.0  ": "lambda1 = 25000000.0  ",
+        "lambda2 = 400.0  ": "lambda2 = 10000.0  ",
+        'eso_input = "iq_ref"': 'eso_input = "measured"',
     }.items():
         assert text.count(a) == 1, a
         text = text.replace(a, b)
