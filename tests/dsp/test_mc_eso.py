@@ -40,7 +40,7 @@ def test_measured_input_is_i_q_and_only_i_q():
     """eso_input = measured: z1 moves by eso_g_ts * i_q (i_q resized exactly to iq_ref's
     format), whatever iq_ref; the other inputs ignore i_q."""
     meas = mc_eso(retuned(P, {"eso_input": 2}))
-    ref = mc_eso()
+    ref = mc_eso(retuned(P, {"eso_input": 0}))  # iq_ref: ignores i_q
     i_q = code(np.array([0.25, -0.5]), S["i_dq"])
     iq_ref = code(np.array([-0.1, 0.3]), S["iq_ref"])
     for m, a, b in ((meas, (iq_ref, i_q), (-iq_ref, i_q)), (ref, (iq_ref, i_q), (iq_ref, -i_q))):
