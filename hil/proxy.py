@@ -13,7 +13,8 @@ client on an ordinary pty or CAN bus.
 Faults (:class:`FaultPlan`, seeded RNG, one stream per direction so a run is repeatable for
 the same traffic), per *unit* -- a byte on RS485, a frame on CAN:
 
-``drop`` (lost), ``corrupt`` (one random bit flipped), ``duplicate`` (sent twice),
+``drop`` (lost), ``corrupt`` (one random bit flipped; on CAN, with ``can_corrupt="crc"``, what
+the bus's CRC makes of that: the frame rejected and repeated, late), ``duplicate`` (sent twice),
 ``delay`` (the link stalls ``delay_s``: this and every later unit wait, order kept),
 ``reorder`` (CAN: the frame is held back and sent after the next one, or after
 ``reorder_hold_s``); and link events, from the plan's ``schedule`` (at a time since start, or
@@ -101,6 +102,13 @@ class FaultPlan:
     delay_s: float = 0.02
     reorder: float = 0.0  # CAN only
     reorder_hold_s: float = 0.005
+    # CAN: what ``corrupt`` does to a frame -- "flip": one bit of its data changed and delivered
+    # (a fault past the bus's CRC: a gateway, an adapter; the bench protocol's CRC-16 catches it);
+    # "crc": what a bus does with a frame hit on the wire -- every receiver's CRC check fails, an
+    # error frame, the sender's automatic retransmission: the frame arrives once, unchanged,
+    # ``can_retry_s`` late, the frames after it behind it (XCP on CAN relies on exactly this)
+    can_corrupt: str = "flip"
+    can_retry_s: float = 0.00025  # an error frame and a classical frame again at 1 Mbit/s
     seed: int = 0
     directions: tuple[str, ...] = DIRECTIONS
     schedule: list[Scheduled] = field(default_factory=list)
@@ -110,6 +118,10 @@ class FaultPlan:
             v = getattr(self, k)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"fault rate {k}={v} outside [0, 1]")
+        if self.can_corrupt not in ("flip", "crc"):
+            raise ValueError(f"can_corrupt {self.can_corrupt!r}: 'flip' or 'crc'")
+        if not 0.0 <= self.can_retry_s <= 1.0:
+            raise ValueError(f"can_retry_s={self.can_retry_s} outside [0, 1] s")
         bad = set(self.directions) - set(DIRECTIONS)
         if bad:
             raise ValueError(f"unknown directions {sorted(bad)} (use {', '.join(DIRECTIONS)})")
@@ -318,7 +330,7 @@ class _Proxy:
                 self._count("dropped", direction)
                 return []
             if p.corrupt and r.random() < p.corrupt:
-                flipped = self._flip(unit, r)
+                flipped = self._corrupted(unit, r, direction, now)
                 if flipped is not None:
                     out = [flipped]
                     self._count("corrupted", direction)
@@ -353,6 +365,10 @@ class _Proxy:
     def _next_release(self) -> float | None:
         ts = [q[0][0] for q in self._queue.values() if q]
         return min(ts) if ts else None
+
+    def _corrupted(self, unit, rng, direction: str, now: float):
+        """``unit`` as a corruption delivers it (None: it cannot be corrupted)."""
+        return self._flip(unit, rng)
 
     @staticmethod
     def _flip(unit, rng):  # pragma: no cover - per link
@@ -585,6 +601,13 @@ class CanProxy(_Proxy):
                 bus.shutdown()
             self._down_until[s] = time.monotonic() + pause_s
 
+    def _corrupted(self, msg, rng, direction: str, now: float):
+        if self.plan.can_corrupt == "flip":
+            return self._flip(msg, rng)
+        # "crc": the bus's CRC rejects it, the sender repeats it; the link behind it waits
+        self._stall[direction] = max(self._stall[direction], now) + self.plan.can_retry_s
+        return msg
+
     @staticmethod
     def _flip(msg, rng):
         if not msg.dlc:
@@ -723,6 +746,13 @@ def build_parser() -> argparse.ArgumentParser:
     ):
         p.add_argument(f"--{k}", type=float, default=0.0, help=h)
     p.add_argument("--delay-ms", type=float, default=20.0, help="length of a stall")
+    p.add_argument(
+        "--can-corrupt",
+        choices=["flip", "crc"],
+        default="flip",
+        help="CAN: flip = one data bit changed and delivered (a fault past the bus's CRC); crc = the bus's "
+        "CRC rejects the frame and the sender repeats it (delivered once, unchanged, late)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--direction",
@@ -760,6 +790,7 @@ def main(argv=None) -> int:
             delay=args.delay,
             delay_s=args.delay_ms / 1e3,
             reorder=args.reorder,
+            can_corrupt=args.can_corrupt,
             seed=args.seed,
             directions=DIRECTIONS if args.direction == "both" else (args.direction.replace("-", "_"),),
             schedule=[Scheduled.parse(s) for s in args.schedule],

@@ -135,3 +135,67 @@ def decode(
         codes = [int.from_bytes(data[o : o + n], "little", signed=signed) for o, (n, signed) in zip(offs, sizes)]
         out.append(Sample(ctr, t_us, codes, bool(head[0] & PID_OVERLOAD)))
     return out
+
+
+@dataclass
+class Assembly:
+    """The samples a list's DTO stream yields, and what was left out (:func:`assemble`): DTOs
+    dropped as copies, DTOs of no whole sample (a DTO of theirs lost, or out of order), and whole
+    samples not taken because a loss next to them leaves it open which samples their DTOs are of."""
+
+    samples: list[Sample]
+    copies: int = 0
+    dropped: int = 0
+    unconfirmed: int = 0
+
+
+def assemble(
+    dtos: list[bytes],
+    first_pid: int,
+    n_odts: int,
+    mode: int,
+    sizes: list[tuple[int, bool]],
+    prescaler: int = 1,
+    ctrs: list[int] | None = None,
+    none_lost: bool = False,
+) -> Assembly:
+    """The list's samples from its DTOs as received, on a link that may lose, copy, delay or
+    reorder them (``mode`` with :data:`DTO_CTR`).  A DTO equal to the one before it is a copy
+    (the first ODT carries the DTO CTR, so two DTOs of a list are never alike) and is dropped.  A
+    sample is ``n_odts`` DTOs with the list's PIDs in order; its ODTs after the first carry no
+    counter, so after a lost first ODT the next sample's later ODTs could complete a sample whose
+    own were lost: a sample is taken only when that cannot be -- its frames' transport counters
+    (``ctrs``: XCP on SxI's CTR) are consecutive, or the DTO after it is the next sample's first
+    ODT with the DTO CTR on by ``prescaler``, or nothing was lost (``none_lost``: the slave's count
+    of DTOs sent equals those received), or the list has one ODT."""
+    out = Assembly([])
+    keep, kctr = [], []
+    for j, d in enumerate(dtos):
+        c = None if ctrs is None else ctrs[j]
+        if keep and d == keep[-1] and (c is None or c == kctr[-1]):
+            out.copies += 1
+            continue
+        keep.append(d)
+        kctr.append(c)
+    pid = lambda d: d[0] & ~PID_OVERLOAD & 0xFF  # noqa: E731
+    want = list(range(first_pid, first_pid + n_odts))
+    k = 0
+    while k < len(keep):
+        group = keep[k : k + n_odts]
+        if len(group) < n_odts or [pid(d) for d in group] != want:
+            out.dropped, k = out.dropped + 1, k + 1
+            continue
+        (s,) = decode(group, first_pid, n_odts, mode, len(sizes), sizes)
+        nxt = keep[k + n_odts] if k + n_odts < len(keep) else None
+        sure = n_odts == 1 or none_lost
+        if not sure and ctrs is not None:
+            cs = kctr[k : k + n_odts]
+            sure = all((b - a) % 0x10000 == 1 for a, b in zip(cs, cs[1:]))  # type: ignore[operator]
+        if not sure and nxt is not None and pid(nxt) == first_pid and s.ctr is not None:
+            sure = nxt[1] == (s.ctr + prescaler) % 256
+        if sure:
+            out.samples.append(s)
+        else:
+            out.unconfirmed += 1
+        k += n_odts
+    return out

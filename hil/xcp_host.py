@@ -36,6 +36,7 @@ from typing import Any
 
 from . import a2l, xcp_daq
 from .transport import TransportError
+from .xcp_sxi import SxiReader
 
 #: the negative answers' names (XCP part 2) the slave gives
 ERRORS = {
@@ -99,6 +100,7 @@ class XcpBoard:
         self._out_of_step = False  # a command went without its answer: SYNCH before the next
         self._stack = ExitStack()
         self.xm: Any = None  # pyxcp's Master once entered
+        self.sxi: SxiReader | None = None  # the SxI link's reader (pyxcp's transport's receiver)
 
     def __enter__(self) -> XcpBoard:
         from pyxcp.config import create_application_from_config
@@ -115,6 +117,9 @@ class XcpBoard:
                 self.xm = self._stack.enter_context(Master(self.transport, config=app, policy=self.recorder))
             except Exception as e:  # serial.SerialException, can.CanError, OSError: pyxcp's opening
                 raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
+            self.sxi = None
+            if self.transport == "sxi":  # pyxcp's receiver never resynchronises: hil.xcp_sxi's
+                self.sxi = self.xm.transport.receiver = SxiReader(self.xm.transport.frame_dispatcher)
             res = self._call("CONNECT", self.xm.connect)
             self._stack.callback(self._disconnect)
             if res.commModeBasic.optional:
@@ -194,16 +199,11 @@ class XcpBoard:
             t.resQueue.clear()
 
     def _resync(self) -> None:
-        """After a timeout on SxI: a new receiver for pyxcp's transport.  Its SxI receiver has no
-        resynchronisation of its own: after a lost byte it reads the next frame's first bytes as
-        the rest of the cut one, then a LEN from inside a frame, and waits for up to 1 KiB before
-        it starts afresh -- dozens of answers lost.  The line is quiet after a timeout, so the next
-        byte begins a frame (the board drops its partial frame after the same silence)."""
-        t = self.xm.transport
-        if self.transport == "sxi" and hasattr(t, "receiver"):
-            from pyxcp.transport.sxi import get_receiver_class
-
-            t.receiver = get_receiver_class(t.config.header_format, t.config.tail_format)(t.frame_dispatcher)
+        """After a timeout on SxI: the line is quiet, so the next byte begins a frame (the board
+        drops its partial frame after the same silence; :class:`hil.xcp_sxi.SxiReader` also
+        hunts for the next frame by itself)."""
+        if self.sxi is not None:
+            self.sxi.reset()
 
     def upload(self, address: int, n: int) -> bytes:
         """``n`` bytes at XCP address ``address`` (SHORT_UPLOADs of at most 7)."""
@@ -279,16 +279,19 @@ def channel_measurement(meas: dict, channel: str) -> str | None:
 
 
 def _dto_recorder():
-    """A pyxcp frame policy keeping every DTO (PID first) as it arrives, in order."""
+    """A pyxcp frame policy keeping every DTO (PID first) as it arrives, in order, with its
+    transport counter."""
     from pyxcp.transport.transport_ext import FrameAcquisitionPolicy, FrameCategory
 
     class DtoRecorder(FrameAcquisitionPolicy):
         def __init__(self):
             super().__init__(None)
             self.dtos: list[bytes] = []
+            self.ctrs: list[int] = []  # each DTO's transport counter (SxI: the frame's CTR)
 
         def feed(self, category, counter, timestamp, payload):
             if category == FrameCategory.DAQ:
+                self.ctrs.append(int(counter))
                 self.dtos.append(bytes(payload))
 
         def finalize(self):
@@ -311,29 +314,71 @@ class DaqRecording:
         self.odts = xcp_daq.odt_entries([q.address for q in self.q], self.MODE, [q.size for q in self.q])
         self.first = 0
 
+    #: the slave's count of DTOs queued (an A2L MEASUREMENT): read before and after, it tells the
+    #: DTOs the link lost
+    SENT = "xcp_daq_dtos"
+
+    def _sent(self) -> int | None:
+        q = self.xb.meas.get(self.SENT)
+        if q is None:
+            return None
+        return int.from_bytes(self.xb.upload(q.address, q.size), "little")
+
     def start(self) -> None:
         xm = self.xb.xm
-        self.xb.recorder.dtos.clear()
         self.first = self.xb._call("the DAQ list", xcp_daq.configure, xm, self.odts, self.MODE, 0, self.prescaler)
+        self.sent0, self.sent = self._sent(), None
+        self.xb.recorder.dtos.clear()
+        self.xb.recorder.ctrs.clear()
         self.xb._call("START_STOP_SYNCH", xm.startStopSynch, 0x01)
 
     def stop(self) -> None:
+        """Stop the list; the slave's DTO count then tells how many it sent (its answer comes after
+        the last DTO)."""
         self.xb._call("START_STOP_SYNCH", self.xb.xm.startStopSynch, 0x00)
+        now = self._sent()
+        if now is not None and self.sent0 is not None:
+            self.sent = (now - self.sent0) % 2**32
+
+    def assembly(self) -> xcp_daq.Assembly:
+        """The samples received (:func:`hil.xcp_daq.assemble`: copies dropped, a sample taken only
+        when its DTOs are surely its own)."""
+        rec = self.xb.recorder
+        got = [(d, c) for d, c in zip(list(rec.dtos), list(rec.ctrs)) if d]
+        dtos = [d for d, _ in got]
+        ctrs = [c for _, c in got] if self.xb.sxi is not None else None
+        sizes = [(q.size, q.signed) for q in self.q]
+        unique = len(dtos) - sum(1 for a, b in zip(dtos, dtos[1:]) if a == b)
+        none_lost = self.sent is not None and self.sent == unique
+        return xcp_daq.assemble(dtos, self.first, len(self.odts), self.MODE, sizes, self.prescaler, ctrs, none_lost)
 
     def samples(self) -> tuple[list[xcp_daq.Sample], int]:
-        """(the whole samples received, DTOs dropped as parts of an incomplete sample)."""
-        n, dtos = len(self.odts), [d for d in self.xb.recorder.dtos if d]
-        pid = lambda d: d[0] & ~xcp_daq.PID_OVERLOAD & 0xFF  # noqa: E731
-        sizes = [(q.size, q.signed) for q in self.q]
-        out, dropped, k = [], 0, 0
-        while k < len(dtos):
-            group = dtos[k : k + n]
-            if [pid(d) for d in group] == list(range(self.first, self.first + n)):
-                out += xcp_daq.decode(group, self.first, n, self.MODE, len(self.q), sizes)
-                k += n
-            else:
-                dropped, k = dropped + 1, k + 1
-        return out, dropped
+        """(the whole samples taken, DTOs not in one: parts of an incomplete or unconfirmed sample)."""
+        a = self.assembly()
+        return a.samples, a.dropped + a.unconfirmed * len(self.odts)
+
+    def losses(self, a: xcp_daq.Assembly | None = None) -> dict[str, int | None]:
+        """What the recording lost, as a master reports it: samples missed by the DTO CTR's steps
+        (periods between samples taken, by the prescaler; a run of 256 or more missed counts mod
+        256), DTOs lost on the link (the slave's count of DTOs sent less the DTOs received once;
+        None where the A2L has no count), copies dropped, DTOs of no whole sample, whole samples
+        not taken (unconfirmed), and the slave's overload flags."""
+        a = a or self.assembly()
+        ctr = [g.ctr for g in a.samples]
+        p = self.prescaler
+        missed = sum(((b - c) % 256) // p - 1 for c, b in zip(ctr, ctr[1:]) if (b - c) % 256 != p % 256)
+        received = len([d for d in self.xb.recorder.dtos if d]) - a.copies
+        return {
+            "samples": len(a.samples),
+            "samples_missed": missed,
+            "counter_gaps": sum(1 for c, b in zip(ctr, ctr[1:]) if (b - c) % 256 != p % 256),
+            "dtos_sent": self.sent,
+            "dtos_lost": None if self.sent is None else self.sent - received,
+            "dtos_copied": a.copies,
+            "dtos_dropped": a.dropped,
+            "samples_unconfirmed": a.unconfirmed,
+            "overloads": sum(g.overload for g in a.samples),
+        }
 
     def trace(self):
         """The recording: per MEASUREMENT ``NAME`` (physical, the A2L's conversion and unit) and
@@ -343,7 +388,8 @@ class DaqRecording:
 
         from firmware_model.sim.trace import Trace
 
-        got, dropped = self.samples()
+        a = self.assembly()
+        got, lost = a.samples, self.losses(a)
         ts = np.array([g.t_us for g in got], dtype=np.int64)
         t_us = np.concatenate([[0], np.cumsum(np.diff(ts) % 2**32)]) if len(ts) else ts  # the 32-bit wrap unfolded
         sig, units = {}, {}
@@ -354,8 +400,6 @@ class DaqRecording:
             sig[name], units[name] = q.physical(code.astype(np.float64)), q.unit
             sig[f"{name}_code"], units[f"{name}_code"] = code, f"code {q.fmt}" if q.fmt else "code"
         sig["daq_ctr"], units["daq_ctr"] = np.array([g.ctr for g in got], dtype=np.int64), ""
-        ctr = sig["daq_ctr"]
-        gaps = int(np.count_nonzero((np.diff(ctr) % 256) != self.prescaler % 256)) if len(ctr) > 1 else 0
         meta = {
             "source": "xcp daq",
             "link": self.xb.link,
@@ -363,9 +407,6 @@ class DaqRecording:
             "event": "velocity loop",
             "prescaler": self.prescaler,
             "t0_us": int(ts[0]) if len(ts) else 0,
-            "samples": len(got),
-            "dtos_dropped": dropped,
-            "counter_gaps": gaps,
-            "overloads": sum(g.overload for g in got),
+            **{k: -1 if v is None else v for k, v in lost.items()},
         }
         return Trace(t_us * 1e-6, sig, units, meta)

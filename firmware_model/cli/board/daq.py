@@ -44,10 +44,13 @@ def cmd_daq(args) -> int:
     print(
         f"recorded {m['samples']} samples of {', '.join(names)} over XCP on {xb.transport.upper()} "
         f"(velocity-loop event, prescaler {args.prescaler}, {len(rec.odts)} DTOs each): "
-        f"{m['counter_gaps']} counter gaps, {m['dtos_dropped']} DTOs dropped, {m['overloads']} overload flags"
+        f"{m['counter_gaps']} counter gaps ({m['samples_missed']} samples missed), "
+        f"{'?' if m['dtos_lost'] < 0 else m['dtos_lost']} DTOs lost on the link, {m['dtos_copied']} copies dropped, "
+        f"{m['dtos_dropped']} DTOs dropped, {m['samples_unconfirmed']} samples unconfirmed, {m['overloads']} overload flags"
     )
     print(f"wrote: {path}")
-    return 0 if m["samples"] and not (m["counter_gaps"] or m["dtos_dropped"] or m["overloads"]) else 1
+    lost = ("counter_gaps", "dtos_dropped", "samples_unconfirmed", "overloads")
+    return 0 if m["samples"] and not any(m[k] for k in lost) and m["dtos_lost"] <= 0 else 1
 
 
 def add(bs) -> None:

@@ -1,0 +1,155 @@
+"""The host's reader of the RS485 link for XCP on SxI: the frames of the A2L's XCP_ON_SxI
+(``HEADER_LEN_CTR_WORD CHECKSUM_WORD``, :data:`hil.xcp_daq.SXI_HEADER`) found in the byte stream,
+checked and handed on, and -- on a link shared with the bench protocol -- its COBS frames told
+apart at frame boundaries by the rule the board's own reader uses (``mc_fw_rx_uart``).
+
+Why not pyxcp's receiver: it never resynchronises.  After a lost or an extra byte it takes the next
+frame's first bytes as the rest of the cut one, then a LEN from inside a frame, and waits for up
+to 1 KiB before it starts afresh; a DAQ stream has no quiet in which to start afresh, so under a
+single lost byte dozens of DTOs go.  Here a frame that fails (LEN out of 1 .. MAX_CTO, or its
+checksum) makes the reader hunt: it slides one byte and tries again, so the next whole frame is
+found within one frame's bytes.
+
+What a frame found by hunting must show besides its checksum: a CTR within :data:`CTR_WINDOW` after
+the last frame taken (the slave counts every response and DTO, so frames lost between are few).
+A window of bytes from inside two frames thus passes only if its checksum and its CTR both fit
+(about 2**-16 x 2**-8 a try) -- the 16-bit checksum alone, tried at every offset of a hunt, would
+let one through in a few 10 000 hunts.  The gaps in the CTR of the frames taken count the frames
+lost (:attr:`SxiReader.frames_lost`): a dropped, corrupted or cut frame is counted, never data.
+As on the board, a partial frame whose last byte came more than :data:`GAP_S` ago is dropped
+(the line's silence marks a boundary) and the reader takes the next frame on its checksum alone.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from .xcp_daq import MAX_DTO as MAX_PACKET  # MAX_CTO = MAX_DTO: the packets of CAN
+
+#: XCP on SxI's header (LEN, CTR) and checksum, bytes
+HEADER, CHECKSUM = 4, 2
+#: a frame found by hunting is taken only with a CTR this close after the last one taken
+CTR_WINDOW = 256
+#: a hunt this long without a frame in the window: the window is dropped (a long blackout)
+HUNT_LIMIT = 4096
+#: a partial frame older than this is dropped before the next byte (the board's is 100 ms)
+GAP_S = 0.05
+
+
+def sum16(data: bytes | bytearray) -> int:
+    """CHECKSUM_WORD: the sum mod 2**16 of the little-endian words of ``data`` (even length)."""
+    return sum(int.from_bytes(data[i : i + 2], "little") for i in range(0, len(data), 2)) & 0xFFFF
+
+
+def frame(ctr: int, packet: bytes) -> bytes:
+    """``packet`` (1 .. 8 bytes) framed with counter ``ctr`` as the board frames it
+    (``mc_xcp_sxi_frame``)."""
+    if not 1 <= len(packet) <= MAX_PACKET:
+        raise ValueError(f"an SxI packet of {len(packet)} bytes (1 .. {MAX_PACKET})")
+    body = len(packet).to_bytes(2, "little") + (ctr & 0xFFFF).to_bytes(2, "little") + packet
+    body += b"\0" * (len(packet) & 1)
+    return body + sum16(body).to_bytes(2, "little")
+
+
+def _starts(b0: int, b1: int) -> bool:
+    """The first two bytes of an SxI frame (``mc_xcp_sxi_starts``): LEN 1 .. MAX_CTO, high byte 0."""
+    return 1 <= b0 <= MAX_PACKET and b1 == 0
+
+
+class SxiReader:
+    """A byte-stream reader with pyxcp's receiver interface (``feed_bytes``; ``on_frame(packet,
+    length, ctr)`` for each frame taken).  ``on_cobs(frame)``, if given, takes each COBS frame (its
+    bytes and the 0 that ends it) met at a frame boundary while the reader is in step; without it
+    (a link XCP has to itself) such bytes are a framing error like any other."""
+
+    def __init__(self, on_frame: Callable[[bytes, int, int], None], on_cobs: Callable[[bytes], None] | None = None):
+        self.on_frame, self.on_cobs = on_frame, on_cobs
+        self.frames = 0  # frames taken
+        self.frames_lost = 0  # by the CTR's gaps between frames taken
+        self.framing_errors = 0  # hunts started: a failed frame, a stray byte, a partial frame dropped
+        self.bytes_skipped = 0
+        self._buf = bytearray()
+        self._cobs: bytearray | None = None  # inside a COBS frame
+        self._hunting = False
+        self._hunted = 0
+        self._expect: int | None = None  # the CTR of the next frame
+        self._last = 0.0
+
+    def reset(self) -> None:
+        """The line is quiet: what is held is no frame, the next byte begins one."""
+        if self._buf or self._cobs:
+            self.framing_errors += 1
+            self.bytes_skipped += len(self._buf) + len(self._cobs or b"")
+        self._buf.clear()
+        self._cobs, self._hunting, self._hunted = None, False, 0
+
+    def feed_bytes(self, data: bytes) -> None:
+        now = time.monotonic()
+        if now - self._last > GAP_S:
+            self.reset()
+        self._last = now
+        self._buf += data
+        self._scan()
+
+    def _skip(self, i: int) -> int:
+        if not self._hunting:
+            self.framing_errors += 1
+            self._hunting = True
+        self.bytes_skipped += 1
+        self._hunted += 1
+        if self._hunted > HUNT_LIMIT:  # lost for long: take the next frame on its checksum
+            self._expect = None
+        return i + 1
+
+    def _scan(self) -> None:
+        buf, i = self._buf, 0
+        while i < len(buf):
+            if self._cobs is not None:
+                j = buf.find(0, i)
+                if j < 0:
+                    self._cobs += buf[i:]
+                    i = len(buf)
+                    break
+                got, self._cobs = bytes(self._cobs + buf[i : j + 1]), None
+                i = j + 1
+                assert self.on_cobs is not None
+                self.on_cobs(got)
+                continue
+            if len(buf) - i < 2:
+                break
+            if not _starts(buf[i], buf[i + 1]):
+                if self.on_cobs is not None and not self._hunting:
+                    self._cobs = bytearray()
+                    continue
+                i = self._skip(i)
+                continue
+            n = buf[i]
+            body = HEADER + n + (n & 1)
+            if len(buf) - i < body + CHECKSUM:
+                break
+            ctr = int.from_bytes(buf[i + 2 : i + 4], "little")
+            ok = sum16(buf[i : i + body]) == int.from_bytes(buf[i + body : i + body + CHECKSUM], "little")
+            if ok and self._hunting and self._expect is not None:
+                ok = (ctr - self._expect) % 0x10000 < CTR_WINDOW
+            if not ok:
+                i = self._skip(i)
+                continue
+            if self._expect is not None:
+                self.frames_lost += (ctr - self._expect) % 0x10000
+            self._expect = (ctr + 1) & 0xFFFF
+            self._hunting, self._hunted = False, 0
+            self.frames += 1
+            packet = bytes(buf[i + HEADER : i + HEADER + n])
+            i += body + CHECKSUM
+            self.on_frame(packet, n, ctr)
+        del buf[:i]
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "sxi_frames": self.frames,
+            "sxi_frames_lost": self.frames_lost,
+            "sxi_framing_errors": self.framing_errors,
+            "sxi_bytes_skipped": self.bytes_skipped,
+        }
+
