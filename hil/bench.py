@@ -361,14 +361,16 @@ def _start_step(c: _Run) -> None:
 
 
 def _start_daq(c: _Run) -> int:
-    """An XCP session on the bench's link (the A2L's EPK checked) and a DAQ list of the channels'
+    """An XCP session on the bench's link (CAN, or SxI on RS485 beside the bench protocol; the
+    A2L's EPK checked) and a DAQ list of the channels'
     A2L MEASUREMENTs at the velocity-loop event, every ``decimation``-th period, from now on: DAQ
     has no trigger, the step is found in the samples (:func:`_read_out_daq`)."""
     from .xcp_host import DaqRecording, EpkMismatch, XcpBoard, channel_measurement
 
     b = c.bench
     assert b.xcp_a2l is not None
-    xb = XcpBoard(b.link, b.xcp_a2l, node=b.node, timeout=b.timeout_s)
+    # on RS485 XCP on SxI shares the bench protocol's port, as the board shares the link
+    xb = XcpBoard(b.link, b.xcp_a2l, node=b.node, timeout=b.timeout_s, shared=c.t if b.link.startswith("rs485:") else None)
     try:
         c.xcp = xb.__enter__()
     except EpkMismatch as e:
@@ -421,20 +423,33 @@ def _read_out_daq(c: _Run) -> None:
         h.stop()
     time.sleep(0.05)  # the last DTOs on their way to pyxcp's queue
     got, dropped = c.daq.samples()
+    lost = c.daq.losses()  # against the slave's count of DTOs sent (None: the A2L has no count)
     ref = b.channels.index("omega_ref")
     steps = [k for k, g in enumerate(got) if g.codes[ref] != 0]
     k0 = steps[0] - b.pre if steps else -1
     window = got[k0 : k0 + b.samples] if k0 >= 0 else []
     ctr = np.array([g.ctr for g in window], dtype=np.int64)
     gaps = int(np.count_nonzero(np.diff(ctr) % 256 != b.decimation % 256))
-    complete = len(window) == b.samples and gaps == 0 and dropped == 0
+    complete = len(window) == b.samples and gaps == 0 and dropped == 0 and not lost["dtos_lost"]
     why = (
         ""
         if complete
-        else f"{len(window)} of {b.samples} samples around the step, {gaps} counter gaps, {dropped} DTOs dropped"
+        else f"{len(window)} of {b.samples} samples around the step, {gaps} counter gaps, {dropped} DTOs dropped, "
+        f"{lost['dtos_lost']} lost on the link"
     )
-    c.prog.say(f"  DAQ: {len(got)} samples received, {dropped} DTOs dropped, {gaps} counter gaps in the window")
-    c.summary["readout"] = {"complete": complete, "reason": why, "daq_samples": len(got), "dtos_dropped": dropped}
+    c.prog.say(
+        f"  DAQ: {len(got)} samples received, {dropped} DTOs dropped, {lost['dtos_lost']} lost on the link, "
+        f"{gaps} counter gaps in the window"
+    )
+    c.summary["readout"] = {
+        "complete": complete,
+        "reason": why,
+        "daq_samples": len(got),
+        "dtos_dropped": dropped,
+        "dtos_sent": lost["dtos_sent"],
+        "dtos_lost": lost["dtos_lost"],
+        "dtos_copied": lost["dtos_copied"],
+    }
     if b.limits.get("readout_complete", True) or not complete:
         c.checks.append(Check("readout_complete", complete, True, complete))
     if not complete:

@@ -36,7 +36,7 @@ from typing import Any
 
 from . import a2l, xcp_daq
 from .transport import TransportError
-from .xcp_sxi import SxiReader
+from .xcp_sxi import SharedLink, SxiReader
 
 #: the negative answers' names (XCP part 2) the slave gives
 ERRORS = {
@@ -86,8 +86,13 @@ def pyxcp_config(link: str, node: int | None = None) -> tuple[str, dict]:
 class XcpBoard:
     """A pyxcp session with the board, its names from an A2L's text (see the module doc)."""
 
-    def __init__(self, link: str, a2l_text: str, node: int | None = None, timeout: float | None = None):
+    def __init__(
+        self, link: str, a2l_text: str, node: int | None = None, timeout: float | None = None, shared: Any = None
+    ):
+        """``shared``: the bench protocol's open transport on the same RS485 link (a bench run
+        measuring over DAQ): the two share its port (:class:`hil.xcp_sxi.SharedLink`)."""
         self.link = link
+        self.shared = shared
         self.cal = a2l.calibrations(a2l_text)
         self.meas = a2l.measured(a2l_text)
         self.epk, self.addr_epk = a2l.mod_par_epk(a2l_text)
@@ -113,8 +118,14 @@ class XcpBoard:
                 app.transport.timeout = self.timeout
             self._stack.callback(disable_error_handling, False)  # pyxcp's default for who comes next
             self.recorder = _dto_recorder()
+            port = None
+            if self.shared is not None and self.transport == "sxi":
+                shared = SharedLink(self.shared)
+                self._stack.callback(shared.close)  # after pyxcp's Master has left
+                port = shared.sxi
             try:
-                self.xm = self._stack.enter_context(Master(self.transport, config=app, policy=self.recorder))
+                master = Master(self.transport, config=app, policy=self.recorder, transport_layer_interface=port)
+                self.xm = self._stack.enter_context(master)
             except Exception as e:  # serial.SerialException, can.CanError, OSError: pyxcp's opening
                 raise TransportError(f"cannot open {self.link} for XCP: {e}") from e
             self.sxi = None

@@ -22,6 +22,7 @@ As on the board, a partial frame whose last byte came more than :data:`GAP_S` ag
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
@@ -153,3 +154,90 @@ class SxiReader:
             "sxi_bytes_skipped": self.bytes_skipped,
         }
 
+
+
+class _View:
+    """One protocol's side of a :class:`SharedLink`: a pyserial-like port (``read`` with the port's
+    timeout, ``in_waiting``, ``write``) whose reads are that protocol's frames only."""
+
+    def __init__(self, link: SharedLink, timeout: float):
+        self._link, self.timeout = link, timeout
+        self._buf = bytearray()
+        self._cond = threading.Condition()
+        self.portstr = link.name
+        self.is_open = True
+
+    def push(self, data: bytes) -> None:
+        with self._cond:
+            self._buf += data
+            self._cond.notify_all()
+
+    @property
+    def in_waiting(self) -> int:
+        with self._cond:
+            return len(self._buf)
+
+    def read(self, n: int = 1) -> bytes:
+        with self._cond:
+            if not self._buf:
+                self._cond.wait(self.timeout)
+            got = bytes(self._buf[:n])
+            del self._buf[:n]
+            return got
+
+    def write(self, data) -> int:
+        return self._link.write(bytes(data))
+
+    def flush(self) -> None:
+        self._link.flush()
+
+    def reset_input_buffer(self) -> None:
+        with self._cond:
+            self._buf.clear()
+
+    def close(self) -> None:
+        pass
+
+
+class SharedLink:
+    """The host's side of the RS485 link shared by the bench protocol and XCP on SxI, as the board
+    shares it (frame by frame, no mode switch): one thread reads the port and sorts its frames with
+    an :class:`SxiReader` -- SxI frames to :attr:`sxi` (pyxcp's SxI transport's port), COBS frames
+    to the bench protocol's transport -- and both write whole frames through one lock.  Made on the
+    bench transport ``t`` (:class:`hil.transport.Rs485Transport`, its ``ser`` perhaps logged: every
+    byte stays in the run's byte log); :meth:`close` gives ``t`` its port back."""
+
+    def __init__(self, t):
+        self.t, self.port = t, t.ser
+        self.name = getattr(self.port, "portstr", t.channel)
+        self._wlock = threading.Lock()
+        self.sxi = _View(self, 0.1)
+        self.cobs = _View(self, t.POLL_S)
+        self.reader = SxiReader(lambda p, n, c: self.sxi.push(frame(c, p)), on_cobs=self.cobs.push)
+        self._stop = threading.Event()
+        t.ser = self.cobs
+        self._thread = threading.Thread(target=self._run, name="rs485-shared", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.port.read(max(1, self.port.in_waiting))  # blocks the port's timeout at most
+            except Exception:  # noqa: BLE001 -- the port closed under the reader: the link is gone
+                return
+            if data:
+                self.reader.feed_bytes(data)
+
+    def write(self, data: bytes) -> int:
+        with self._wlock:  # a frame whole: the other protocol's frame before or after it
+            n = self.port.write(data)
+            self.port.flush()
+            return n
+
+    def flush(self) -> None:
+        pass  # each write flushed under the lock
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.t.ser = self.port

@@ -381,33 +381,54 @@ def test_link_error_exit_3(tmp_path, capsys):
 
 
 @pytest.fixture
-def xcp_can_board(tmp_path):
-    """The emulated board at the A2L's addresses on a python-can ``virtual`` bus, and its A2L."""
+def xcp_board(tmp_path, request):
+    """The emulated board at the A2L's addresses on a python-can ``virtual`` bus (``request.param``
+    "can") or on a pty ("rs485"), and its A2L."""
     from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address
     from hil import a2l
+    from hil.emulator import PtyLink
 
     elf = board_image(PARAMS)
     a2l.write(PARAMS, tmp_path / "board.a2l", elf)
-    chan = f"hil_run_{os.getpid()}_{next(_bus)}"
     board = EmulatedBoard(PARAMS, xcp_base=board_symbol_address(elf), xcp_epk=board_symbol_address(elf, EPK_SYMBOL))
-    with BoardThread(board, [CanLink("virtual", chan)]):
-        yield board, f"can:virtual:{chan}", tmp_path / "board.a2l"
+    if request.param == "rs485":
+        link, path = PtyLink.open_pty()
+        links, name = [link], f"rs485:{path}"
+    else:
+        chan = f"hil_run_{os.getpid()}_{next(_bus)}"
+        links, name = [CanLink("virtual", chan)], f"can:virtual:{chan}"
+    with BoardThread(board, links):
+        yield board, name, tmp_path / "board.a2l"
 
 
 @pytest.mark.gcc
-def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_can_board, capsys):
+@pytest.mark.parametrize("xcp_board", ["can", "rs485"], indirect=True)
+def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_board, capsys):
     """``board run --protocol xcp --a2l``: the step measured by pyxcp's DAQ of the channels' A2L
-    MEASUREMENTs instead of the capture ring: the same files, the same agreement with the model
-    (the same bound), every sample whole (no DTO dropped, the DTO CTR +1 each period)."""
-    board, link, a2l_file = xcp_can_board
+    MEASUREMENTs instead of the capture ring, over XCP on CAN or on SxI sharing the RS485 link with
+    the bench protocol (parameters, motion and status polls in COBS between the DTOs): the same
+    files, the same agreement with the model (the same bound), every sample whole (no DTO dropped,
+    none lost on the link, the DTO CTR +1 each period); on RS485 the byte log holds both."""
+    from hil.xcp_sxi import SxiReader
+
+    board, link, a2l_file = xcp_board
+    kind = link.partition(":")[0]
     f = _bench(tmp_path, link, limits="omega_err_max_rpm = 12.0\n")
     assert main(["board", "run", str(f), "--protocol", "xcp", "--a2l", str(a2l_file)]) == 0
     out = tmp_path / "out-b"
-    s = _check_outputs(out, "can")
-    assert s["measured"] == "xcp daq" and s["readout"]["dtos_dropped"] == 0
+    s = _check_outputs(out, kind)
+    assert s["measured"] == "xcp daq" and s["readout"]["dtos_dropped"] == 0 and s["readout"]["dtos_lost"] == 0
     tr = Trace.load(out / "board.npz")
     assert tr.meta["source"] == "xcp daq" and "crc32" not in tr.meta
     assert "XCP DAQ of 400 samples" in capsys.readouterr().out
+    if kind == "rs485":  # the board's bytes as logged: SxI frames (every DTO) and COBS answers
+        sxi, cobs = [], []
+        reader = SxiReader(lambda p, n, c: sxi.append(p), on_cobs=cobs.append)
+        for ln in (out / "bus-rs485.log").read_text().splitlines():
+            if not ln.startswith("#") and ln.split()[1] == "RX":
+                reader.feed_bytes(bytes.fromhex(ln.split()[2]))
+        assert reader.frames_lost == 0 and len([p for p in sxi if p[0] < 0xFC]) >= s["readout"]["daq_samples"] * 5
+        assert len(cobs) > 10
     # the A2L of another build (its EPK's hash digits changed): the run fails before the step
     from hil import a2l
 
@@ -439,15 +460,12 @@ def test_run_over_xcp_refuses_bad_options_in_one_line(tmp_path, capsys, opts, na
 
 
 @pytest.mark.gcc
-def test_run_over_xcp_refuses_an_rs485_link_and_an_a2l_without_the_channels(tmp_path, capsys):
+def test_run_over_xcp_refuses_an_a2l_without_the_channels(tmp_path, capsys):
     from firmware_model.sim.firmware import board_image
     from hil import a2l
 
     a2l.write(PARAMS, tmp_path / "board.a2l", board_image(PARAMS))
-    for link, extra, named in (
-        ("rs485:/dev/null", "", "--protocol"),
-        ("can:virtual:nobody", "", "--a2l"),
-    ):
+    for link, extra, named in (("can:virtual:nobody", "", "--a2l"),):
         text = (tmp_path / "board.a2l").read_text()
         if named == "--a2l":  # the A2L of a board without omega_ref
             (tmp_path / "board.a2l").write_text(text.replace("MEASUREMENT omega_ref ", "MEASUREMENT omega_rf "))

@@ -77,19 +77,12 @@ def _xcp_a2l(args) -> str | None:
 
 
 def _check_xcp_bench(args, bench, text: str) -> None:
-    """What --protocol xcp needs of the bench file: a CAN link (on RS485 the bench protocol's
-    host holds the port that pyxcp's SxI reader would share) and a MEASUREMENT for every
-    channel, on one axis."""
+    """What --protocol xcp needs of the bench file: a MEASUREMENT for every channel, on one axis
+    (the link either: XCP on CAN, or on SxI sharing the RS485 port with the bench protocol)."""
     from firmware_model.inputs import InputError
     from hil import a2l
     from hil.xcp_host import channel_measurement
 
-    if not bench.link.startswith("can:"):
-        raise InputError(
-            "--protocol",
-            "",
-            f"xcp: the bench's link {bench.link} is not CAN (on RS485 the bench protocol holds the port)",
-        )
     meas = a2l.measured(text)
     for ch in bench.channels:
         if "@" in ch or channel_measurement(meas, ch) is None:
@@ -114,7 +107,7 @@ def add(bs) -> None:
         "--protocol",
         choices=("bench", "xcp"),
         default="bench",
-        help="how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp, CAN links)",
+        help="how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp: XCP on CAN, or on SxI beside the bench protocol on RS485)",
     )
     p.add_argument(
         "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), with --protocol xcp"
