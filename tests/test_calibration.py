@@ -1713,7 +1713,11 @@ def test_hilkit_board_daq_writes_an_mf4_of_a2l_measurements(tmp_path, transport,
         argv = ["board", "daq", "--link", links[transport], "--a2l", a2l_path, "--seconds", "0.5"]
         assert main([*argv, "--prescaler", "10", "--out", str(out)]) == 0
         said = capsys.readouterr().out
-        assert "0 counter gaps, 0 DTOs dropped, 0 overload flags" in said and f"wrote: {out}" in said
+        clean = (
+            "0 counter gaps (0 samples missed), 0 DTOs lost on the link, 0 copies dropped, 0 DTOs dropped, "
+            "0 samples unconfirmed, 0 overload flags"
+        )
+        assert clean in said and f"wrote: {out}" in said
         for bad, named in (
             (["--signals", "omega,no_such"], "--signals"),
             (["--signals", "omega,omega"], "--signals"),
@@ -1733,6 +1737,8 @@ def test_hilkit_board_daq_writes_an_mf4_of_a2l_measurements(tmp_path, transport,
     meas = a2l.measured(text)
     # 0.5 s at 1 kHz: up to 500 samples; fewer where the shared machine holds the board below real time
     assert 100 <= tr.meta["samples"] <= 600 and tr.meta["prescaler"] == 10
+    # the slave's count of DTOs sent, read before and after: every one arrived
+    assert tr.meta["dtos_sent"] == 5 * tr.meta["samples"] and tr.meta["dtos_lost"] == 0
     assert set(np.diff(tr["daq_ctr"]) % 256) == {10} and set(np.round(np.diff(tr.t) * 1e6)) == {1000}
     assert all(tr.units[n] == meas[n].unit for n in ("omega", "omega_ref", "iq_ref"))
     target = _velocity_target(params)
