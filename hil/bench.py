@@ -369,8 +369,9 @@ def _start_daq(c: _Run) -> int:
 
     b = c.bench
     assert b.xcp_a2l is not None
-    # on RS485 XCP on SxI shares the bench protocol's port, as the board shares the link
-    xb = XcpBoard(b.link, b.xcp_a2l, node=b.node, timeout=b.timeout_s, shared=c.t if b.link.startswith("rs485:") else None)
+    # on RS485 XCP on SxI shares the bench protocol's port, as the board shares the link; on CAN
+    # pyxcp's frames join the run's bus log
+    xb = XcpBoard(b.link, b.xcp_a2l, node=b.node, timeout=b.timeout_s, shared=c.t)
     try:
         c.xcp = xb.__enter__()
     except EpkMismatch as e:

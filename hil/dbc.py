@@ -14,6 +14,12 @@ multiplexed on the frame type ``pci`` (the high nibble of byte 0):
   ``cmd``, ``status``, then ``ff_byteK``;
 * consecutive frame (2): the index ``cf_index`` and ``cf_byte1`` ... ``cf_byte7``.
 
+XCP on CAN (the ids of ``[xcp]``: master ``can_id_master_base + node``, slave
+``can_id_slave_base + node``) has a packet per frame: byte 0 is its PID -- a CTO's command (the
+master's names, pyxcp's), the slave's RES / ERR / EV / SERV, or a DTO's absolute ODT number (its
+MSB the overload flag) -- then ``byte1`` ... ``byte7``; a DTO's entries are the A2L's, not the
+DBC's, so they stay bytes.
+
 Payload fields cross frames, so they are not signals here: the bytes are, and the packet they
 make is the protocol's (:func:`packet_bytes` rebuilds a frame's share of it from the decoded
 signals; the tests check it against :class:`~hil.protocol.CanReassembler`).  Frames shorter than
@@ -22,6 +28,7 @@ signals; the tests check it against :class:`~hil.protocol.CanReassembler`).  Fra
 
 from __future__ import annotations
 
+import functools
 import os
 from collections import OrderedDict
 from pathlib import Path
@@ -80,9 +87,51 @@ def message(direction: str, node: int) -> Message:
     )
 
 
+#: the slave's packet kinds by PID (XCP part 3); a PID below 0xFC is a DTO's
+XCP_SLAVE_PIDS = {0xFF: "RES", 0xFE: "ERR", 0xFD: "EV", 0xFC: "SERV"}
+
+
+@functools.lru_cache(maxsize=1)
+def _xcp_commands() -> dict[int, str]:
+    from pyxcp.types import Command
+
+    return {int(c.value): c.name for c in Command if int(c.value) <= 0xFF}
+
+
+def xcp_message(direction: str, node: int) -> Message:
+    """XCP on CAN of ``node``: the master's CTOs (``direction`` "cto") or the slave's packets ("slave")."""
+    cto = direction == "cto"
+    x = PROTO.xcp
+    frame_id = (x["can_id_master_base"] if cto else x["can_id_slave_base"]) + node
+    who = ("host", "board") if cto else ("board", "host")
+    choices = _xcp_commands() if cto else XCP_SLAVE_PIDS
+    sigs = [_sig("pid", 0, 8, choices=choices)] + [_sig(f"byte{b}", 8 * b, 8) for b in range(1, 8)]
+    for sg in sigs:
+        sg.receivers = [who[1]]
+    what = "the master's CTOs" if cto else "the slave's RES / ERR / EV / SERV and DTOs"
+    return Message(frame_id, f"xcp_{direction}_node{node}", 8, sigs, senders=[who[0]], comment=f"XCP on CAN: {what}, node {node}")
+
+
+def _xcp_note(name: str, data: bytes) -> str:
+    """What an XCP frame is, for the decoded log."""
+    from .xcp_host import ERRORS
+
+    if not data:
+        return ""
+    pid = data[0]
+    if name.startswith("xcp_cto"):
+        return f"  => XCP {_xcp_commands().get(pid, f'command 0x{pid:02X}')}"
+    if pid == 0xFE and len(data) > 1:
+        return f"  => XCP {ERRORS.get(data[1], f'error 0x{data[1]:02X}')}"
+    if pid in XCP_SLAVE_PIDS:
+        return f"  => XCP {XCP_SLAVE_PIDS[pid]}"
+    return f"  => XCP DTO of ODT {pid & 0x7F}" + (" (overload: DTOs lost before it)" if pid & 0x80 else "")
+
+
 def database(nodes: tuple[int, ...] = (PROTO.node_default,)) -> Database:
-    """The DBC of the boards ``nodes``: every frame they send or receive."""
+    """The DBC of the boards ``nodes``: every frame they send or receive (the bench protocol's and XCP on CAN's)."""
     msgs = [message(d, n) for n in nodes for d in ("request", "response")]
+    msgs += [xcp_message(d, n) for n in nodes for d in ("cto", "slave")]
     return Database(messages=msgs, nodes=[Node("host"), Node("board")], version=f"hilkit protocol {PROTO.version}")
 
 
@@ -122,6 +171,9 @@ def decode_log(path: str | os.PathLike, db: Database | None = None) -> list[str]
             dec = cast(dict, m.decode(data, allow_truncated=True))  # a plain message, not a container: a dict
             fields = " ".join(f"{k}={v}" for k, v in dec.items())
             line = f"{msg.timestamp:.6f} 0x{fid:03X} {m.name} {fields}"
+            if m.name.startswith("xcp_"):
+                lines.append(line + _xcp_note(m.name, data))
+                continue
             pkt = streams.setdefault(fid, CanReassembler()).feed(data)
             if pkt is not None:
                 try:

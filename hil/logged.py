@@ -6,6 +6,7 @@ transport sent and received, retries and reconnects included."""
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -81,16 +82,18 @@ class LoggedRs485Transport(Rs485Transport):
 class _TapBus:
     """A python-can bus whose sent and received frames go to a ``can.Logger`` too."""
 
-    def __init__(self, bus, logger, channel: str):
+    def __init__(self, bus, logger, channel: str, lock=None):
         self._bus, self._logger, self._channel = bus, logger, channel
+        self._lock = lock or threading.Lock()  # python-can's writers are not thread-safe: one lock a log
         self.n = {"tx": 0, "rx": 0}
 
     def send(self, msg, timeout=None):
         self._bus.send(msg, timeout)
         m = _copy_msg(msg)
         m.timestamp, m.is_rx, m.channel = time.time(), False, self._channel
-        self._logger.on_message_received(m)
-        self.n["tx"] += 1
+        with self._lock:
+            self._logger.on_message_received(m)
+            self.n["tx"] += 1
 
     def recv(self, timeout=None):
         msg = self._bus.recv(timeout)
@@ -99,8 +102,9 @@ class _TapBus:
             m.is_rx, m.channel = True, self._channel
             if not m.timestamp:
                 m.timestamp = time.time()
-            self._logger.on_message_received(m)
-            self.n["rx"] += 1
+            with self._lock:
+                self._logger.on_message_received(m)
+                self.n["rx"] += 1
         return msg
 
     def __getattr__(self, name):
@@ -127,10 +131,23 @@ class LoggedCanTransport(CanTransport):
 
     def __init__(self, channel: str, logger, **config):
         self._logger = logger
+        self._log_lock = threading.Lock()  # this link's taps and tap_bus's write one log
         self.tap_counts = {"tx": 0, "rx": 0}
         super().__init__(channel, **config)
 
     def _open(self) -> None:
         super()._open()
-        self.bus = _TapBus(self.bus, self._logger, self.channel)
+        self.bus = _TapBus(self.bus, self._logger, self.channel, self._log_lock)
         self.bus.n = self.tap_counts
+
+    def tap_bus(self) -> _TapBus:
+        """Another bus on this link's channel, its frames logged beside the bench protocol's
+        (pyxcp's XCP on CAN in a bench run: the whole bus traffic in one log)."""
+        import can
+
+        from .transport import host_local
+
+        iface, _, chan = self.channel.partition(":")
+        kw = {k: v for k, v in self.config.items() if k == "bitrate"}
+        bus = can.Bus(interface=iface, channel=chan or None, **host_local(iface), **kw)
+        return _TapBus(bus, self._logger, self.channel, self._log_lock)

@@ -89,8 +89,9 @@ class XcpBoard:
     def __init__(
         self, link: str, a2l_text: str, node: int | None = None, timeout: float | None = None, shared: Any = None
     ):
-        """``shared``: the bench protocol's open transport on the same RS485 link (a bench run
-        measuring over DAQ): the two share its port (:class:`hil.xcp_sxi.SharedLink`)."""
+        """``shared``: the bench protocol's open transport on the same link (a bench run measuring
+        over DAQ): on RS485 the two share its port (:class:`hil.xcp_sxi.SharedLink`); on a logged
+        CAN link pyxcp's frames go to its log too (``tap_bus``)."""
         self.link = link
         self.shared = shared
         self.cal = a2l.calibrations(a2l_text)
@@ -123,6 +124,9 @@ class XcpBoard:
                 shared = SharedLink(self.shared)
                 self._stack.callback(shared.close)  # after pyxcp's Master has left
                 port = shared.sxi
+            elif self.shared is not None and hasattr(self.shared, "tap_bus"):  # a logged CAN link
+                port = self.shared.tap_bus()
+                self._stack.callback(port.shutdown)
             try:
                 master = Master(self.transport, config=app, policy=self.recorder, transport_layer_interface=port)
                 self.xm = self._stack.enter_context(master)

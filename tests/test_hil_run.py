@@ -408,7 +408,9 @@ def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_board, capsys):
     MEASUREMENTs instead of the capture ring, over XCP on CAN or on SxI sharing the RS485 link with
     the bench protocol (parameters, motion and status polls in COBS between the DTOs): the same
     files, the same agreement with the model (the same bound), every sample whole (no DTO dropped,
-    none lost on the link, the DTO CTR +1 each period); on RS485 the byte log holds both."""
+    none lost on the link, the DTO CTR +1 each period); the run's bus log holds both protocols'
+    traffic: on CAN pyxcp's frames decoded through the DBC (commands, answers, DTOs), on RS485
+    the SxI and COBS frames in the byte log."""
     from hil.xcp_sxi import SxiReader
 
     board, link, a2l_file = xcp_board
@@ -421,13 +423,21 @@ def test_run_measures_the_step_over_xcp_daq(tmp_path, xcp_board, capsys):
     tr = Trace.load(out / "board.npz")
     assert tr.meta["source"] == "xcp daq" and "crc32" not in tr.meta
     assert "XCP DAQ of 400 samples" in capsys.readouterr().out
+    dtos = 5 * s["readout"]["daq_samples"]  # 3 channels with counter and timestamp: 5 DTOs a sample
+    if kind == "can":  # pyxcp's frames in the run's bus log, decoded through the DBC beside the bench protocol's
+        decoded = (out / "bus-can-decoded.txt").read_text().splitlines()
+        xcp = [ln.split("=> XCP ")[1] for ln in decoded if "=> XCP " in ln]
+        assert {"CONNECT", "ALLOC_DAQ", "WRITE_DAQ", "START_STOP_SYNCH", "RES", "DISCONNECT"} <= set(xcp)
+        assert xcp.count("RES") > 20 and "ERR" not in " ".join(xcp)
+        assert sum(x.startswith("DTO of ODT ") for x in xcp) >= dtos
+        assert any("=> request motion_start" in ln for ln in decoded)  # the bench protocol's, in the same log
     if kind == "rs485":  # the board's bytes as logged: SxI frames (every DTO) and COBS answers
         sxi, cobs = [], []
         reader = SxiReader(lambda p, n, c: sxi.append(p), on_cobs=cobs.append)
         for ln in (out / "bus-rs485.log").read_text().splitlines():
             if not ln.startswith("#") and ln.split()[1] == "RX":
                 reader.feed_bytes(bytes.fromhex(ln.split()[2]))
-        assert reader.frames_lost == 0 and len([p for p in sxi if p[0] < 0xFC]) >= s["readout"]["daq_samples"] * 5
+        assert reader.frames_lost == 0 and len([p for p in sxi if p[0] < 0xFC]) >= dtos
         assert len(cobs) > 10
     # the A2L of another build (its EPK's hash digits changed): the run fails before the step
     from hil import a2l
