@@ -109,7 +109,9 @@ def xcp_message(direction: str, node: int) -> Message:
     for sg in sigs:
         sg.receivers = [who[1]]
     what = "the master's CTOs" if cto else "the slave's RES / ERR / EV / SERV and DTOs"
-    return Message(frame_id, f"xcp_{direction}_node{node}", 8, sigs, senders=[who[0]], comment=f"XCP on CAN: {what}, node {node}")
+    return Message(
+        frame_id, f"xcp_{direction}_node{node}", 8, sigs, senders=[who[0]], comment=f"XCP on CAN: {what}, node {node}"
+    )
 
 
 def _xcp_note(name: str, data: bytes) -> str:

@@ -169,7 +169,8 @@ def assemble(
     ODT with the DTO CTR on by ``prescaler``, or nothing was lost (``none_lost``: the slave's count
     of DTOs sent equals those received), or the list has one ODT."""
     out = Assembly([])
-    keep, kctr = [], []
+    keep: list[bytes] = []
+    kctr: list[int | None] = []
     for j, d in enumerate(dtos):
         c = None if ctrs is None else ctrs[j]
         if keep and d == keep[-1] and (c is None or c == kctr[-1]):

@@ -328,6 +328,8 @@ class DaqRecording:
         self.q = [xb.measurement(n) for n in self.names]
         self.odts = xcp_daq.odt_entries([q.address for q in self.q], self.MODE, [q.size for q in self.q])
         self.first = 0
+        self.sent0: int | None = None  # the slave's DTO count at the start
+        self.sent: int | None = None  # DTOs it sent from start to stop
 
     #: the slave's count of DTOs queued (an A2L MEASUREMENT): read before and after, it tells the
     #: DTOs the link lost
@@ -379,7 +381,7 @@ class DaqRecording:
         None where the A2L has no count), copies dropped, DTOs of no whole sample, whole samples
         not taken (unconfirmed), and the slave's overload flags."""
         a = a or self.assembly()
-        ctr = [g.ctr for g in a.samples]
+        ctr = [g.ctr or 0 for g in a.samples]  # the list's mode has DTO_CTR: never None
         p = self.prescaler
         missed = sum(((b - c) % 256) // p - 1 for c, b in zip(ctr, ctr[1:]) if (b - c) % 256 != p % 256)
         received = len([d for d in self.xb.recorder.dtos if d]) - a.copies

@@ -155,7 +155,6 @@ class SxiReader:
         }
 
 
-
 class _View:
     """One protocol's side of a :class:`SharedLink`: a pyserial-like port (``read`` with the port's
     timeout, ``in_waiting``, ``write``) whose reads are that protocol's frames only."""

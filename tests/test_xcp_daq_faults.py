@@ -14,7 +14,7 @@ import pytest
 
 from firmware_model.build import load_params
 from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address, loop_state_names
-from hil import a2l
+from hil import a2l, xcp_daq
 from hil.xcp_sxi import SxiReader, frame, sum16
 
 from .test_calibration import _velocity_target, _xcp_channel
@@ -77,6 +77,26 @@ def test_the_sxi_reader_takes_every_whole_frame_and_counts_each_lost_one(fault):
     assert r.framing_errors >= len(hit) // 2
 
 
+def test_a_frame_found_inside_another_by_hunting_needs_its_ctr_in_the_window():
+    """A packet that holds a whole SxI frame (valid LEN and checksum) with a CTR far off: when a
+    lost byte sends the reader hunting through it, the inner frame is not taken (its CTR is not
+    within CTR_WINDOW of the next expected); the frames after it are, and the loss is counted."""
+    from hil.xcp_sxi import CTR_WINDOW
+
+    inner = frame(0x4000, b"\xaa\xbb")  # 8 bytes: the whole packet of the frame that carries it
+    assert (0x4000 - 2) % 0x10000 >= CTR_WINDOW
+    fs = [frame(0, b"\x01"), frame(1, inner), frame(2, b"\x02\x03"), frame(3, b"\x04")]
+    got: list[tuple[bytes, int]] = []
+    r = SxiReader(lambda p, n, c: got.append((p, c)))
+    r.feed_bytes(fs[0] + fs[1][1:] + fs[2] + fs[3])  # frame 1's first byte lost
+    assert got == [(b"\x01", 0), (b"\x02\x03", 2), (b"\x04", 3)] and r.frames_lost == 1
+    # the same frames on a line that was quiet before it (no frame taken yet): nothing to hold the
+    # inner frame against, but it is found only by a hunt, which the first byte's loss starts
+    r2 = SxiReader(lambda p, n, c: None)
+    r2.feed_bytes(fs[1] + fs[2])
+    assert r2.frames == 2 and r2.framing_errors == 0
+
+
 def test_the_sxi_reader_passes_cobs_frames_of_a_shared_link():
     """On a link shared with the bench protocol (on_cobs given): a COBS frame at a boundary goes
     to the bench side whole (to its 0), the SxI frames around it to pyxcp's side."""
@@ -89,6 +109,52 @@ def test_the_sxi_reader_passes_cobs_frames_of_a_shared_link():
     fs = _frames(4)
     r.feed_bytes(fs[0] + bench + fs[1] + fs[2] + bench + bench + fs[3])
     assert sxi == [0, 1, 2, 3] and cobs == [bench, bench, bench]
+
+
+# --- a list's samples from a faulty DTO stream (hil.xcp_daq.assemble) ----------------------------
+
+MODE = xcp_daq.DTO_CTR | xcp_daq.TIMESTAMP
+SIZES = [(8, True), (8, True)]  # two int64 codes: ODTs of 2 + 7 + 7 bytes after PID, CTR, time
+FIRST = 4
+
+
+def _sample_dtos(k: int) -> list[bytes]:
+    """The DTOs of period k of a list of two codes (k * 1000 + 1, -(k * 1000 + 2))."""
+    data = (k * 1000 + 1).to_bytes(8, "little", signed=True) + (-(k * 1000 + 2)).to_bytes(8, "little", signed=True)
+    head = bytes([FIRST, k % 256]) + (k * 100).to_bytes(4, "little") + data[:2]
+    return [head, bytes([FIRST + 1]) + data[2:9], bytes([FIRST + 2]) + data[9:]]
+
+
+def _assemble(dtos, **kw):
+    return xcp_daq.assemble(dtos, FIRST, 3, MODE, SIZES, **kw)
+
+
+def test_assemble_takes_no_sample_that_two_periods_could_have_made():
+    """Periods 0..3; period 0's last ODT and period 1's first two lost: period 0's first two
+    ODTs and period 1's last have a sample's PIDs in order, but no counter says whose the last
+    is -- not taken, counted unconfirmed, on CAN (the next first ODT's counter is 2, not 1) and
+    on SxI (the frames' CTRs have a gap); a copy is dropped; each sample taken is its period's."""
+    per = [_sample_dtos(k) for k in range(4)]
+    dtos = per[0][:2] + per[1][2:] + per[2] + [per[2][2]] + per[3]
+    ctrs = [0, 1, 5, 6, 7, 8, 8, 9, 10, 11]  # SxI's frame counters: 2, 3, 4 lost; the copy's
+    a = _assemble(dtos)
+    assert [s.t_us for s in a.samples] == [200] and a.samples[0].codes == [2001, -2002]
+    assert (a.copies, a.unconfirmed, a.dropped) == (1, 2, 0)  # period 3 too: nothing after it tells
+    a = _assemble(dtos, ctrs=ctrs)  # SxI: period 3's CTRs are consecutive, the mixed ones not
+    assert [s.t_us for s in a.samples] == [200, 300] and a.samples[1].codes == [3001, -3002]
+    assert (a.copies, a.unconfirmed, a.dropped) == (1, 1, 0)
+    # with the slave's count of DTOs sent equal to those received (none lost), period 3 is taken;
+    # on SxI consecutive CTRs prove it by themselves
+    whole = per[2] + per[3]
+    assert [s.t_us for s in _assemble(whole, none_lost=True).samples] == [200, 300]
+    assert [s.t_us for s in _assemble(whole, ctrs=list(range(6))).samples] == [200, 300]
+    assert [s.t_us for s in _assemble(whole).samples] == [200]  # period 3 unconfirmed
+    # prescaler 2: the next first ODT's counter is 2 on
+    a = _assemble(per[0] + per[2], prescaler=2)
+    assert [s.t_us for s in a.samples] == [0] and a.unconfirmed == 1
+    # a DTO out of order breaks its sample: none taken from it, its DTOs counted
+    a = _assemble(per[0] + [per[1][0], per[1][2], per[1][1]] + per[2] + per[3], none_lost=True)
+    assert [s.t_us for s in a.samples] == [0, 200, 300] and a.dropped == 3
 
 
 # --- the board through the proxy ---------------------------------------------------------------
