@@ -28,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
@@ -417,6 +418,44 @@ def test_schedule_and_plan_parsing():
     with pytest.raises(ValueError, match="directions"):
         FaultPlan(directions=("sideways",))
     assert main(["--rs485", "nocolon"]) == 2
+    for bad in ({"can_corrupt": "bits"}, {"can_retry_s": float("nan")}, {"can_retry_s": -1e-3}):
+        with pytest.raises(ValueError, match="can_"):
+            FaultPlan(**bad)
+    with pytest.raises(SystemExit) as e:  # argparse's refusal of a choice: exit 2, the option named
+        main(["--can", "virtual:a,virtual:b", "--can-corrupt", "bits"])
+    assert e.value.code == 2
+
+
+def test_can_corrupt_crc_delivers_every_frame_once_unchanged_in_order_late():
+    """``can_corrupt="crc"``: a frame hit on the wire is what the bus makes of it -- rejected by
+    every receiver's CRC check and sent again by its sender: it arrives once, unchanged, in its
+    place, ``can_retry_s`` later (the frames after it behind it); ``flip`` changes a data bit."""
+    chan = f"crc_{os.getpid()}"
+    for mode in ("crc", "flip"):
+        plan = FaultPlan(corrupt=1.0, can_corrupt=mode, can_retry_s=0.02, directions=("to_board",))
+        with (
+            can.Bus(interface="virtual", channel=chan + "_h") as host,
+            can.Bus(interface="virtual", channel=chan + "_b") as board,
+            CanProxy(("virtual", chan + "_h"), ("virtual", chan + "_b"), plan=plan) as px,
+        ):
+            sent = [bytes([k, 0x55, 0xAA, k]) for k in range(10)]
+            t0 = time.monotonic()
+            for d in sent:
+                host.send(can.Message(arbitration_id=0x123, data=d, is_extended_id=False))
+            got = []
+            while len(got) < len(sent):
+                m = board.recv(timeout=2.0)
+                assert m is not None, got
+                got.append(bytes(m.data))
+            dt = time.monotonic() - t0
+            assert px.stats["to_board.corrupted"] == len(sent)
+        if mode == "crc":
+            assert got == sent and dt >= len(sent) * 0.02
+        else:
+            assert all(g != d and len(g) == len(d) for g, d in zip(got, sent))
+            assert all(
+                bin(int.from_bytes(g, "big") ^ int.from_bytes(d, "big")).count("1") == 1 for g, d in zip(got, sent)
+            )
 
 
 @pytest.mark.gcc
