@@ -111,6 +111,33 @@ def test_the_sxi_reader_passes_cobs_frames_of_a_shared_link():
     assert sxi == [0, 1, 2, 3] and cobs == [bench, bench, bench]
 
 
+def test_xcp_on_can_frames_decode_through_the_dbc_and_back(tmp_path):
+    """The DBC's XCP on CAN messages (hilkit dbc): a CTO's command, the slave's RES / ERR and DTOs
+    (with the overload MSB) decode by name and re-encode to the same 8 bytes; the decoded log's
+    note says what each is."""
+    import cantools
+
+    from hil import dbc, protocol
+
+    db = cantools.database.load_file(str(dbc.write(tmp_path / "board.dbc")))
+    node, x = protocol.PROTO.node_default, protocol.PROTO.xcp
+    cto, slave = x["can_id_master_base"] + node, x["can_id_slave_base"] + node
+    cases = [
+        (cto, bytes([0xFF, 0, 0, 0, 0, 0, 0, 0]), "CONNECT", "XCP CONNECT"),
+        (cto, bytes([0xF4, 7, 0, 0, 0x10, 0x20, 0, 0]), "SHORT_UPLOAD", "XCP SHORT_UPLOAD"),
+        (slave, bytes([0xFF, 1, 2, 3, 4, 5, 6, 7]), "RES", "XCP RES"),
+        (slave, bytes([0xFE, 0x22, 0, 0, 0, 0, 0, 0]), "ERR", "XCP ERR_OUT_OF_RANGE"),
+        (slave, bytes([0x03, 9, 8, 7, 6, 5, 4, 3]), 3, "XCP DTO of ODT 3"),
+        (slave, bytes([0x83, 9, 8, 7, 6, 5, 4, 3]), 0x83, "XCP DTO of ODT 3 (overload: DTOs lost before it)"),
+    ]
+    for fid, data, pid, note in cases:
+        m = db.get_message_by_frame_id(fid)
+        dec = db.decode_message(fid, data)
+        assert (str(dec["pid"]) if isinstance(pid, str) else dec["pid"]) == pid
+        assert db.encode_message(fid, db.decode_message(fid, data, decode_choices=False)) == data
+        assert dbc._xcp_note(m.name, data) == f"  => {note}"
+
+
 # --- a list's samples from a faulty DTO stream (hil.xcp_daq.assemble) ----------------------------
 
 MODE = xcp_daq.DTO_CTR | xcp_daq.TIMESTAMP
