@@ -16,8 +16,10 @@ A window of bytes from inside two frames thus passes only if its checksum and it
 (about 2**-16 x 2**-8 a try) -- the 16-bit checksum alone, tried at every offset of a hunt, would
 let one through in a few 10 000 hunts.  The gaps in the CTR of the frames taken count the frames
 lost (:attr:`SxiReader.frames_lost`): a dropped, corrupted or cut frame is counted, never data.
-As on the board, a partial frame whose last byte came more than :data:`GAP_S` ago is dropped
-(the line's silence marks a boundary) and the reader takes the next frame on its checksum alone.
+As on the board, the line's silence marks a boundary: a partial frame held over more than
+:data:`GAP_S` without bytes is dropped once a whole frame follows the silence -- not before, so a
+frame whose bytes merely waited for a starved reader thread (the time seen is the reader's, not
+the line's) is completed as it was.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ HEADER, CHECKSUM = 4, 2
 CTR_WINDOW = 256
 #: a hunt this long without a frame in the window: the window is dropped (a long blackout)
 HUNT_LIMIT = 4096
-#: a partial frame older than this is dropped before the next byte (the board's is 100 ms)
+#: a silence this long may end a partial frame (the board's is 100 ms)
 GAP_S = 0.05
 
 
@@ -76,6 +78,7 @@ class SxiReader:
         self._hunted = 0
         self._expect: int | None = None  # the CTR of the next frame
         self._last = 0.0
+        self._split: int | None = None  # where the bytes after a silence begin in _buf
 
     def reset(self) -> None:
         """The line is quiet: what is held is no frame, the next byte begins one."""
@@ -83,15 +86,32 @@ class SxiReader:
             self.framing_errors += 1
             self.bytes_skipped += len(self._buf) + len(self._cobs or b"")
         self._buf.clear()
-        self._cobs, self._hunting, self._hunted = None, False, 0
+        self._cobs, self._hunting, self._hunted, self._split = None, False, 0, None
 
     def feed_bytes(self, data: bytes) -> None:
         now = time.monotonic()
-        if now - self._last > GAP_S:
-            self.reset()
+        if self._buf and now - self._last > GAP_S:
+            self._split = len(self._buf)  # a frame may begin here: the line was quiet
         self._last = now
         self._buf += data
         self._scan()
+
+    def _frame_at(self, j: int) -> tuple[int, int] | None:
+        """(LEN, CTR) of a whole frame at ``j`` whose checksum holds (and, when hunting, whose CTR
+        is in the window), None when there is none (yet)."""
+        buf = self._buf
+        if len(buf) - j < 2 or not _starts(buf[j], buf[j + 1]):
+            return None
+        n = buf[j]
+        body = HEADER + n + (n & 1)
+        if len(buf) - j < body + CHECKSUM:
+            return None
+        if sum16(buf[j : j + body]) != int.from_bytes(buf[j + body : j + body + CHECKSUM], "little"):
+            return None
+        ctr = int.from_bytes(buf[j + 2 : j + 4], "little")
+        if self._hunting and self._expect is not None and (ctr - self._expect) % 0x10000 >= CTR_WINDOW:
+            return None
+        return n, ctr
 
     def _skip(self, i: int) -> int:
         if not self._hunting:
@@ -126,25 +146,32 @@ class SxiReader:
                 i = self._skip(i)
                 continue
             n = buf[i]
-            body = HEADER + n + (n & 1)
-            if len(buf) - i < body + CHECKSUM:
+            if len(buf) - i < HEADER + n + (n & 1) + CHECKSUM:  # the frame's rest not here (yet)
+                split = self._split
+                if split is not None and i < split and self._frame_at(split) is not None:
+                    # held over a silence and a whole frame after it: what was held is no frame
+                    if not self._hunting:
+                        self.framing_errors += 1
+                    self.bytes_skipped += split - i
+                    i, self._hunting = split, False
+                    continue
                 break
-            ctr = int.from_bytes(buf[i + 2 : i + 4], "little")
-            ok = sum16(buf[i : i + body]) == int.from_bytes(buf[i + body : i + body + CHECKSUM], "little")
-            if ok and self._hunting and self._expect is not None:
-                ok = (ctr - self._expect) % 0x10000 < CTR_WINDOW
-            if not ok:
+            got = self._frame_at(i)
+            if got is None:
                 i = self._skip(i)
                 continue
+            n, ctr = got
             if self._expect is not None:
                 self.frames_lost += (ctr - self._expect) % 0x10000
             self._expect = (ctr + 1) & 0xFFFF
             self._hunting, self._hunted = False, 0
             self.frames += 1
             packet = bytes(buf[i + HEADER : i + HEADER + n])
-            i += body + CHECKSUM
+            i += HEADER + n + (n & 1) + CHECKSUM
             self.on_frame(packet, n, ctr)
         del buf[:i]
+        if self._split is not None:
+            self._split = self._split - i if self._split > i else None
 
     def stats(self) -> dict[str, int]:
         return {

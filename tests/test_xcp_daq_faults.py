@@ -97,6 +97,28 @@ def test_a_frame_found_inside_another_by_hunting_needs_its_ctr_in_the_window():
     assert r2.frames == 2 and r2.framing_errors == 0
 
 
+def test_a_silence_ends_a_partial_frame_only_when_a_whole_frame_follows(monkeypatch):
+    """The line's silence (GAP_S without bytes) marks a boundary: a frame cut short, then silence,
+    then a frame -- the cut one is dropped (counted) and the next taken at once, not after it
+    has filled the cut frame's length; a frame whose two halves merely came across a silence (a
+    starved reader thread) is completed as it was."""
+    from hil import xcp_sxi
+
+    clock = [100.0]
+    monkeypatch.setattr(xcp_sxi.time, "monotonic", lambda: clock[0])
+    got: list[int] = []
+    r = SxiReader(lambda p, n, c: got.append(c))
+    fs = [frame(0, bytes(8)), frame(1, b"\x01\x02"), frame(2, b"\x03\x04\x05")]
+    r.feed_bytes(fs[0][:5])  # LEN 8: 14 bytes to come, 5 came
+    clock[0] += 2 * xcp_sxi.GAP_S
+    r.feed_bytes(fs[1])  # 8 bytes: 13 held, the cut frame would need 14
+    assert got == [1] and r.framing_errors == 1 and r.bytes_skipped == 5
+    r.feed_bytes(fs[2][:4])
+    clock[0] += 2 * xcp_sxi.GAP_S
+    r.feed_bytes(fs[2][4:])
+    assert got == [1, 2] and r.framing_errors == 1 and r.frames_lost == 0
+
+
 def test_the_sxi_reader_passes_cobs_frames_of_a_shared_link():
     """On a link shared with the bench protocol (on_cobs given): a COBS frame at a boundary goes
     to the bench side whole (to its 0), the SxI frames around it to pyxcp's side."""
