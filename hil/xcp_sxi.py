@@ -156,11 +156,11 @@ class SxiReader:
                     i, self._hunting = split, False
                     continue
                 break
-            got = self._frame_at(i)
-            if got is None:
+            hit = self._frame_at(i)
+            if hit is None:
                 i = self._skip(i)
                 continue
-            n, ctr = got
+            n, ctr = hit
             if self._expect is not None:
                 self.frames_lost += (ctr - self._expect) % 0x10000
             self._expect = (ctr + 1) & 0xFFFF
