@@ -1,19 +1,22 @@
 """XCP DAQ under the fault-injection proxy (hil/proxy.py) between pyxcp and the emulated board, on
 SxI (an RS485 pty: bytes dropped, corrupted, duplicated, delayed) and on XCP on CAN (python-can
 ``virtual``: frames dropped, duplicated, delayed, reordered, and hit on the wire -- the bus's CRC
-rejects them and the sender repeats them): every sample taken == the firmware's loop state of its
-step, and every loss is reported exactly.  The host's SxI reader (hil/xcp_sxi.py) by itself."""
+rejects them and the sender repeats them): every sample taken == the model's loop state of its
+step (the bit-true DSP's replay of the same step), and every loss is reported exactly.  The
+host's SxI reader (hil/xcp_sxi.py), the samples' assembly (hil/xcp_daq.py) and the DBC's XCP
+messages by themselves."""
 
 from __future__ import annotations
 
 import contextlib
 import random
 import time
+import types
 
 import pytest
 
 from firmware_model.build import load_params
-from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address, loop_state_names
+from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address
 from hil import a2l, xcp_daq
 from hil.xcp_sxi import SxiReader, frame, sum16
 
@@ -255,24 +258,26 @@ def _settled(count, quiet_s: float = 0.04, timeout_s: float = 5.0) -> None:
 def _record_through_faults(tmp_path, transport: str, plan, periods: int):
     """A DaqRecording of :data:`NAMES` during a velocity step, the proxy's faults on while the
     DTOs stream (off for the commands, whose faults the read and calibration tests cover): (the
-    recording, its losses, {board time in us: the loop state of that step}, the proxy's counts,
-    the SxI reader's counts or None)."""
+    recording, its losses, {board time in us: the model's loop state of that step}, the proxy's
+    counts, the SxI reader's counts or None).  The model's replay: the bit-true DSP (Python) on
+    the emulated board's own ideal plant from rest, the same step (hil.bench's model of a run),
+    its state after step j that of the board's j-th period since the motion started."""
+    from hil.bench import _ideal_plant_states
     from hil.xcp_host import DaqRecording, XcpBoard
 
     with _board_behind(tmp_path, transport, plan) as (params, text, board, link, proxy, host):
-        order = loop_state_names(params)
+        target = _velocity_target(params)
+        run = types.SimpleNamespace(params=params, mode="velocity", controller="rcsmc")
+        model = _ideal_plant_states(run, target, periods)  # type: ignore[arg-type]
         with XcpBoard(link, text, timeout=0.5) as xb:
             rec = DaqRecording(xb, NAMES)
             rec.start()
-            host.start("velocity", _velocity_target(params))
-            state_at = {}
+            host.start("velocity", target, "rcsmc")
+            k0 = board.k
+            state_at = {(k0 + j) * 100: [int(m[n][0]) for n in NAMES] for j, m in enumerate(model)}
             proxy.noisy()
             for _ in range(periods // 25):
-                for _ in range(25):
-                    t = board.k * 100
-                    board.run(1)
-                    st = board.loop_state()
-                    state_at[t] = [st[order.index(n)] for n in NAMES]
+                board.run(25)
                 _settled(lambda: len(xb.recorder.dtos))
             proxy.quiet()
             _settled(lambda: len(xb.recorder.dtos))
@@ -286,7 +291,7 @@ def _record_through_faults(tmp_path, transport: str, plan, periods: int):
 
 
 def _check_samples(got, losses, state_at, n_odts: int) -> None:
-    """Every sample taken == the loop state of its step (its timestamp names the step), in order,
+    """Every sample taken == the model's loop state of its step (its timestamp names the step), in order,
     its DTO CTR the step's; the samples missed by the counter's steps are exactly the steps
     between the first and the last sample taken that were not taken."""
     ts = [s.t_us for s in got.samples]
@@ -305,8 +310,9 @@ def _check_samples(got, losses, state_at, n_odts: int) -> None:
 def test_xcp_daq_on_sxi_through_the_fault_proxy_takes_no_wrong_sample_and_counts_every_loss(tmp_path):
     """pyxcp over SxI through hil.proxy's RS485 proxy (bytes to the host dropped, corrupted,
     duplicated and delayed 10 ms, 4e-4 each, seed 3): over 1000 periods every sample taken ==
-    its step's state -- a corrupted or a cut frame fails its checksum, a frame found again after a
-    lost or an extra byte carries its CTR -- and the losses are exact: the DTOs the slave sent
+    its step's state in the model's replay -- a corrupted or a cut frame fails its checksum, a
+    frame found again after a lost or an extra byte carries its CTR -- and the losses are
+    exact: the DTOs the slave sent
     less those received == the frames the SxI reader's CTR shows lost, the samples missed by the
     DTO CTR == the steps not taken."""
     from hil.proxy import FaultPlan
@@ -332,8 +338,8 @@ def test_xcp_daq_on_can_through_the_fault_proxy_takes_no_wrong_sample_and_counts
     duplicated, delayed 5 ms, reordered, 2 % each, and 2 % hit on the wire -- ``can_corrupt="crc"``:
     the bus's CRC rejects a frame and its sender repeats it, so it arrives once, late, unchanged:
     XCP on CAN has no checksum of its own and needs none; seed 11): over 1000 periods every sample
-    taken == its step's state, and the losses are exact: DTOs lost == the frames the proxy
-    dropped, copies dropped == the frames it duplicated, the samples missed by the DTO CTR == the
+    taken == its step's state in the model's replay, and the losses are exact: DTOs lost == the
+    frames the proxy dropped, copies dropped == the frames it duplicated, the samples missed by the DTO CTR == the
     steps not taken; a sample with a DTO out of order is not taken (counted)."""
     from hil.proxy import FaultPlan
 
