@@ -362,9 +362,9 @@ def _start_step(c: _Run) -> None:
 
 def _start_daq(c: _Run) -> int:
     """An XCP session on the bench's link (CAN, or SxI on RS485 beside the bench protocol; the
-    A2L's EPK checked) and a DAQ list of the channels'
-    A2L MEASUREMENTs at the velocity-loop event, every ``decimation``-th period, from now on: DAQ
-    has no trigger, the step is found in the samples (:func:`_read_out_daq`)."""
+    A2L's EPK checked) and a DAQ list of the channels' A2L MEASUREMENTs at the velocity-loop
+    event, every ``decimation``-th period, from now on: DAQ has no trigger, the step is found in
+    the samples (:func:`_read_out_daq`)."""
     from .xcp_host import DaqRecording, EpkMismatch, XcpBoard, channel_measurement
 
     b = c.bench

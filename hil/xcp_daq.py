@@ -157,7 +157,7 @@ def assemble(
     sizes: list[tuple[int, bool]],
     prescaler: int = 1,
     ctrs: list[int] | None = None,
-    none_lost: bool = False,
+    sent: int | None = None,
 ) -> Assembly:
     """The list's samples from its DTOs as received, on a link that may lose, copy, delay or
     reorder them (``mode`` with :data:`DTO_CTR`).  A DTO equal to the one before it is a copy
@@ -166,8 +166,8 @@ def assemble(
     counter, so after a lost first ODT the next sample's later ODTs could complete a sample whose
     own were lost: a sample is taken only when that cannot be -- its frames' transport counters
     (``ctrs``: XCP on SxI's CTR) are consecutive, or the DTO after it is the next sample's first
-    ODT with the DTO CTR on by ``prescaler``, or nothing was lost (``none_lost``: the slave's count
-    of DTOs sent equals those received), or the list has one ODT."""
+    ODT with the DTO CTR on by ``prescaler``, or nothing was lost (``sent``, the slave's count of
+    DTOs sent, equals the DTOs received less the copies), or the list has one ODT."""
     out = Assembly([])
     keep: list[bytes] = []
     kctr: list[int | None] = []
@@ -178,6 +178,7 @@ def assemble(
             continue
         keep.append(d)
         kctr.append(c)
+    none_lost = sent is not None and sent == len(keep)
     pid = lambda d: d[0] & ~PID_OVERLOAD & 0xFF  # noqa: E731
     want = list(range(first_pid, first_pid + n_odts))
     k = 0

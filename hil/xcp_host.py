@@ -365,9 +365,7 @@ class DaqRecording:
         dtos = [d for d, _ in got]
         ctrs = [c for _, c in got] if self.xb.sxi is not None else None
         sizes = [(q.size, q.signed) for q in self.q]
-        unique = len(dtos) - sum(1 for a, b in zip(dtos, dtos[1:]) if a == b)
-        none_lost = self.sent is not None and self.sent == unique
-        return xcp_daq.assemble(dtos, self.first, len(self.odts), self.MODE, sizes, self.prescaler, ctrs, none_lost)
+        return xcp_daq.assemble(dtos, self.first, len(self.odts), self.MODE, sizes, self.prescaler, ctrs, self.sent)
 
     def samples(self) -> tuple[list[xcp_daq.Sample], int]:
         """(the whole samples taken, DTOs not in one: parts of an incomplete or unconfirmed sample)."""

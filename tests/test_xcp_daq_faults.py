@@ -198,14 +198,14 @@ def test_assemble_takes_no_sample_that_two_periods_could_have_made():
     # with the slave's count of DTOs sent equal to those received (none lost), period 3 is taken;
     # on SxI consecutive CTRs prove it by themselves
     whole = per[2] + per[3]
-    assert [s.t_us for s in _assemble(whole, none_lost=True).samples] == [200, 300]
+    assert [s.t_us for s in _assemble(whole, sent=6).samples] == [200, 300]
     assert [s.t_us for s in _assemble(whole, ctrs=list(range(6))).samples] == [200, 300]
     assert [s.t_us for s in _assemble(whole).samples] == [200]  # period 3 unconfirmed
     # prescaler 2: the next first ODT's counter is 2 on
     a = _assemble(per[0] + per[2], prescaler=2)
     assert [s.t_us for s in a.samples] == [0] and a.unconfirmed == 1
     # a DTO out of order breaks its sample: none taken from it, its DTOs counted
-    a = _assemble(per[0] + [per[1][0], per[1][2], per[1][1]] + per[2] + per[3], none_lost=True)
+    a = _assemble(per[0] + [per[1][0], per[1][2], per[1][1]] + per[2] + per[3], sent=12)
     assert [s.t_us for s in a.samples] == [0, 200, 300] and a.dropped == 3
 
 
