@@ -49,6 +49,8 @@ ERRORS = {
     0x29: "ERR_SEQUENCE",
     0x2A: "ERR_DAQ_CONFIG",
     0x30: "ERR_MEMORY_OVERFLOW",
+    0x31: "ERR_GENERIC",
+    0x32: "ERR_VERIFY",
     0x33: "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE",
 }
 #: bytes of one code, of a SHORT_UPLOAD and of a DOWNLOAD in the slave's 8-byte CTOs
@@ -97,6 +99,7 @@ class XcpBoard:
         self.outcome: dict[str, list[int]] = {}
         self.block = False  # the slave takes master block mode (GET_COMM_MODE_INFO)
         self._out_of_step = False  # a command went without its answer: SYNCH before the next
+        self.gone = False  # the board restarted (PROGRAM_RESET): no DISCONNECT to send
         self._stack = ExitStack()
         self.xm: Any = None  # pyxcp's Master once entered
 
@@ -141,6 +144,8 @@ class XcpBoard:
         self._stack.close()
 
     def _disconnect(self) -> None:
+        if self.gone:  # a restarted slave is disconnected and silent
+            return
         try:
             self.xm.disconnect()
         except Exception:  # noqa: BLE001 -- leaving must not hide what went wrong before

@@ -93,6 +93,54 @@
  * take is counted (daq_overloads) and the next DTO sent carries the MSB of its PID set
  * (OVERLOAD_MSB), so absolute ODT numbers stay below 0x7C; nothing blocks.
  *
+ * PGM (flash programming; mc_xcp_pgm opens it, CONNECT then advertises PGM) is a mapping onto
+ * the board's bootloader (mc_boot.h): every flash operation is the bootloader protocol's own
+ * command run through mc_boot_command -- flash_begin, flash_write, flash_verify, flash_commit --
+ * so the A/B banks, the read-back of every block, the CRC-32 before the commit record and the
+ * boot of the newest valid bank are the same whichever protocol flashed.
+ *  - Addresses (extension 0): the flash region as the Cortex-M3 board maps it, region byte r at
+ *    XCP address MC_XCP_PGM_BASE + r (dsp_c/bsp/mps2_an385/mc_bsp.h: MC_BSP_FLASH_BASE); every
+ *    board answers the same addresses (the A2L's SECTORs).  Sector k (GET_SECTOR_INFO, k = 0 for
+ *    bank A, 1 for B; GET_PGM_PROCESSOR_INFO: MAX_SECTOR 2, absolute access mode only, sequential
+ *    programming) is the bank's image file as it lies there: its 64-byte header
+ *    (hil/image.py) in the last 64 bytes of the bank's record sector, the payload from the
+ *    bank's image area on -- MC_XCP_PGM_SECTOR_START(k), MC_XCP_PGM_SECTOR_BYTES bytes.  The
+ *    header is not programmed: it is the bootloader's flash_begin (target, version, length,
+ *    CRC-32); the commit record is the bootloader's.  Only the bank that does not run may be
+ *    programmed: its GET_SECTOR_INFO answers CLEAR_SEQUENCE_NUMBER 0 and PROGRAM_SEQUENCE_NUMBER
+ *    1, the running bank's 0xFF and 0xFF (PROGRAM_CLEAR there: ERR_ACCESS_DENIED).  Mode 2
+ *    (sector names) is not held: ERR_OUT_OF_RANGE.
+ *  - PROGRAM_START: refused while a motion runs (the busy callback; ERR_GENERIC, nothing
+ *    changes); answers COMM_MODE_PGM master block mode, MAX_CTO_PGM 8, MAX_BS_PGM
+ *    MC_XCP_PGM_MAX_BS, MIN_ST_PGM 0, QUEUE_SIZE_PGM 0, and (re)starts the sequence.
+ *  - PROGRAM_CLEAR (mode 0, absolute; else ERR_OUT_OF_RANGE) at the MTA: the MTA must be a
+ *    sector's start (an address outside both sectors or inside one: ERR_OUT_OF_RANGE) and the
+ *    range 1 .. MC_XCP_PGM_SECTOR_BYTES.  It takes the range; the erase itself is flash_begin's,
+ *    run as soon as the header (the range's first 64 bytes) has been programmed and checked --
+ *    before any payload byte is programmed.  The MTA is not moved.
+ *  - PROGRAM (and PROGRAM_NEXT: master block mode as for DOWNLOAD, the count the rest of the
+ *    block, ERR_SEQUENCE with the expected count on a mismatch) at the MTA, which must continue
+ *    where the last PROGRAM ended (else ERR_SEQUENCE) inside the cleared range and the image
+ *    (else ERR_OUT_OF_RANGE: nothing taken, the bank's bytes unchanged).  The header's 64th byte
+ *    runs flash_begin (a header that is not a good one -- magic, format, its CRC-32 -- or of
+ *    another target: ERR_GENERIC; an image longer than the cleared range or than the packet's
+ *    bytes after the header: ERR_OUT_OF_RANGE; nothing erased either way); then every
+ *    MC_BOOT_BLOCK payload bytes (and the last, shorter block) go to flash_write, retried
+ *    MC_XCP_PGM_RETRIES times while its read-back differs (a flash fault: then ERR_GENERIC).  A
+ *    PROGRAM of 0 bytes ends a segment: answered, nothing else.  A refused PROGRAM takes none of
+ *    its bytes and leaves the MTA; a master may start again with PROGRAM_START: the bootloader
+ *    resumes a session of the same header and takes again the blocks it holds with the same data.
+ *  - PROGRAM_VERIFY: mode 0 runs flash_verify (the CRC-32 of the staged payload against the
+ *    header's); mode 1 first compares the master's value (its CRC-32 of the payload, any
+ *    verification type) with the header's.  A payload not complete: ERR_SEQUENCE; a CRC that
+ *    differs: ERR_VERIFY; nothing committed either way.
+ *  - PROGRAM_RESET: refused while a motion runs (ERR_GENERIC).  Once a header was taken it runs
+ *    flash_commit (which reads the bank's CRC-32 once more before the record): its refusal is
+ *    the answer (not verified: ERR_SEQUENCE, a CRC that differs: ERR_VERIFY) and nothing is
+ *    committed or reset; then (or with nothing programmed) it answers and asks for the reset
+ *    (mc_xcp_pgm_reset_due): the bootloader boots the newest valid bank, the new one.
+ *  - No seed and key: GET_STATUS's resource protection shows nothing locked, and nothing is.
+ *
  * Byte addressing (ADDRESS_GRANULARITY_BYTE), Intel byte order, MAX_CTO = MAX_DTO = 8 (XCP on
  * classical CAN, and the same packets on SxI); master block mode for DOWNLOAD (above), no
  * slave block mode, no interleaved mode.  SHORT_DOWNLOAD is not answered (ERR_CMD_UNKNOWN): its
@@ -117,6 +165,7 @@
 
 #include <stdint.h>
 
+#include "mc_boot.h"
 #include "mc_proto.h"
 
 #ifdef __cplusplus
@@ -152,6 +201,15 @@ extern "C" {
 #define MC_XCP_CMD_ALLOC_ODT 0xD4u
 #define MC_XCP_CMD_ALLOC_ODT_ENTRY 0xD3u
 #define MC_XCP_CMD_DTO_CTR_PROPERTIES 0xC5u
+/* PGM (XCP part 2) */
+#define MC_XCP_CMD_PROGRAM_START 0xD2u
+#define MC_XCP_CMD_PROGRAM_CLEAR 0xD1u
+#define MC_XCP_CMD_PROGRAM 0xD0u
+#define MC_XCP_CMD_PROGRAM_RESET 0xCFu
+#define MC_XCP_CMD_GET_PGM_PROCESSOR_INFO 0xCEu
+#define MC_XCP_CMD_GET_SECTOR_INFO 0xCDu
+#define MC_XCP_CMD_PROGRAM_NEXT 0xCAu
+#define MC_XCP_CMD_PROGRAM_VERIFY 0xC8u
 #define MC_XCP_PID_RES 0xFFu
 #define MC_XCP_PID_ERR 0xFEu
 #define MC_XCP_ERR_CMD_SYNCH 0x00u
@@ -164,6 +222,8 @@ extern "C" {
 #define MC_XCP_ERR_SEQUENCE 0x29u
 #define MC_XCP_ERR_DAQ_CONFIG 0x2Au
 #define MC_XCP_ERR_MEMORY_OVERFLOW 0x30u
+#define MC_XCP_ERR_GENERIC 0x31u
+#define MC_XCP_ERR_VERIFY 0x32u
 #define MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33u
 /** GET_ID's requested identification types that the slave answers: ASCII text, the EPK */
 #define MC_XCP_ID_ASCII 0u
@@ -171,6 +231,7 @@ extern "C" {
 /** CONNECT's RESOURCE byte: calibration and paging (CAL/PAG, bit 0) */
 #define MC_XCP_RESOURCE_CAL_PAG 0x01u
 #define MC_XCP_RESOURCE_DAQ 0x04u
+#define MC_XCP_RESOURCE_PGM 0x10u
 /** DAQ list mode bits (SET_DAQ_LIST_MODE, GET_DAQ_LIST_MODE) */
 #define MC_XCP_DAQ_MODE_SELECTED 0x01u
 #define MC_XCP_DAQ_MODE_DTO_CTR 0x08u
@@ -220,6 +281,22 @@ extern "C" {
 /** COMM_MODE_BASIC: GET_COMM_MODE_INFO has more; COMM_MODE_OPTIONAL: master block mode */
 #define MC_XCP_COMM_MODE_OPTIONAL 0x80u
 #define MC_XCP_MASTER_BLOCK_MODE 0x01u
+
+/** PGM (above): the flash region's XCP address (the Cortex-M3 board's MC_BSP_FLASH_BASE), the
+ * image header, sector k's start and bytes (the image file in bank k), and master block mode's
+ * packets (MAX_BS_PGM: a block's count fits PROGRAM's byte). */
+#define MC_XCP_PGM_BASE UINT32_C(0x21000000)
+#define MC_XCP_PGM_HEADER 64u
+#define MC_XCP_PGM_SECTORS 2u
+#define MC_XCP_PGM_SECTOR_START(k) (MC_XCP_PGM_BASE + (k) * MC_BOOT_BANK_STRIDE + MC_BOOT_SECTOR - MC_XCP_PGM_HEADER)
+#define MC_XCP_PGM_SECTOR_BYTES (MC_XCP_PGM_HEADER + MC_BOOT_BANK_BYTES)
+#define MC_XCP_PGM_MAX_BS 42u
+#define MC_XCP_PGM_RETRIES 3u
+/** GET_SECTOR_INFO's sequence numbers of the bank that runs (not to be programmed) */
+#define MC_XCP_PGM_SEQ_NONE 0xFFu
+
+/** PGM's busy test: nonzero while PROGRAM_START and PROGRAM_RESET must be refused (a motion runs). */
+typedef uint32_t (*mc_xcp_busy_fn)(void *ctx);
 
 /** The write callback: words bytes[0 .. n) for window offsets [off, off + n) (off and n whole
  * words inside the calibration range).  Checks and applies all or nothing; returns 0, or the
@@ -288,6 +365,20 @@ typedef struct {
     uint32_t overload_pending; /**< a DTO was lost: the next one sent carries the PID's MSB */
     uint32_t daq_overloads;    /**< DTOs lost to a full transmit queue since mc_xcp_init */
     uint32_t daq_dtos;         /**< DTOs queued since mc_xcp_init */
+    /* PGM (mc_xcp_pgm; boot 0: no PGM) */
+    mc_boot_t *boot;
+    mc_xcp_busy_fn busy;
+    void *pgm_ctx;
+    uint32_t pgm_state;     /**< 0 none, 1 started, 2 cleared, 3 header taken (a bootloader session) */
+    uint32_t pgm_sector;    /**< the sector cleared */
+    uint32_t pgm_clear;     /**< bytes cleared from its start */
+    uint32_t pgm_n;         /**< bytes of the image file taken (header, then payload) */
+    uint32_t pgm_length;    /**< the header's payload length (state 3) */
+    uint32_t pgm_crc32;     /**< the header's payload CRC-32 (state 3) */
+    uint32_t pgm_block_left; /**< bytes the open PROGRAM block still expects, 0: none */
+    uint32_t pgm_reset;     /**< PROGRAM_RESET answered: the caller resets the board */
+    unsigned char pgm_hdr[MC_XCP_PGM_HEADER];
+    unsigned char pgm_blk[MC_BOOT_BLOCK]; /**< the payload block being gathered */
 } mc_xcp_t;
 
 /** Disconnected, the window mem[0 .. size) at XCP address base, read-only (no calibration), no
@@ -309,6 +400,11 @@ void mc_xcp_daq_event_period(mc_xcp_t *x, uint32_t event, uint64_t period_ns_num
 /** One period of event channel `event` (the firmware's step, after its computation): samples and
  * sends every ODT of every running list on it; timestamp: the DAQ clock now (1 us ticks). */
 void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp);
+/** Open PGM on bootloader boot (after mc_boot_init): PROGRAM_START and PROGRAM_RESET are refused
+ * while busy(ctx) is nonzero.  CONNECT then advertises PGM. */
+void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, void *ctx);
+/** 1 once after a PROGRAM_RESET was answered: the caller resets the board when the answer is out. */
+uint32_t mc_xcp_pgm_reset_due(mc_xcp_t *x);
 /** One command packet cto[0 .. n) (n <= 8 on CAN): writes the response to res (room for
  * MC_XCP_MAX_CTO bytes) and returns its length, 0 for no response (any command but CONNECT
  * while disconnected, or an empty packet). */

@@ -68,6 +68,7 @@ static int32_t mc_fw_u32_to_i32(uint32_t u)
 /* --- init ----------------------------------------------------------------------------- */
 
 static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk);
+static uint32_t mc_fw_xcp_busy(void *ctx);
 
 /* The running loops' coefficient set from the parameter table (every dsp coefficient; a
  * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
@@ -149,9 +150,16 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
 }
 
+/* The XCP slave's PGM busy test (mc_xcp.h): no flashing, no reset while a motion runs */
+static uint32_t mc_fw_xcp_busy(void *ctx)
+{
+    return mc_fw_any_motion((const mc_fw_t *)ctx) ? 1u : 0u;
+}
+
 void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot)
 {
     fw->boot = boot;
+    mc_xcp_pgm(&fw->xcp, boot, mc_fw_xcp_busy, fw); /* XCP PGM: this bootloader's commands */
     mc_fw_log(fw, MC_PROTO_EV_BOOT_IMAGE, boot->run_bank, mc_fw_u32_to_i32(mc_boot_running(boot)->version));
 }
 
@@ -408,6 +416,9 @@ static void mc_fw_xcp_command(mc_fw_t *fw, uint32_t link, uint32_t ctr, const mc
     if (m > 0u) {
         (void)mc_fw_xcp_send(fw, link, res, m);
     }
+    if (mc_xcp_pgm_reset_due(&fw->xcp)) {
+        mc_fw_hal_reset(fw->hal); /* PROGRAM_RESET, answered: the bootloader boots the new bank */
+    }
 }
 
 /* The XCP slave's DTO transmitter and DAQ clock (mc_xcp.h): DTOs on the session's link, the
@@ -430,6 +441,9 @@ static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
     mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
     mc_xcp_daq_io(&fw->xcp, mc_fw_xcp_dto, mc_fw_xcp_clock, fw);
     mc_xcp_daq_event_period(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), fw->sample_hz);
+    if (fw->boot != 0) {
+        mc_xcp_pgm(&fw->xcp, fw->boot, mc_fw_xcp_busy, fw);
+    }
 }
 
 static uint32_t mc_fw_cmd_param_write(mc_fw_t *fw, const mc_proto_byte_t *q, uint32_t qn, mc_proto_byte_t *p,

@@ -45,6 +45,10 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     }
     x->overload_pending = x->daq_overloads = x->daq_dtos = 0;
     mc_xcp_daq_free(x);
+    x->boot = 0;
+    x->busy = 0;
+    x->pgm_ctx = 0;
+    x->pgm_state = x->pgm_block_left = x->pgm_reset = 0;
 }
 
 void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr)
@@ -680,6 +684,309 @@ void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp)
     }
 }
 
+/* --- PGM: the bootloader's commands behind XCP's (mc_xcp.h) --------------------------------- */
+
+void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, void *ctx)
+{
+    x->boot = boot;
+    x->busy = busy;
+    x->pgm_ctx = ctx;
+    x->pgm_state = x->pgm_block_left = x->pgm_reset = 0;
+}
+
+uint32_t mc_xcp_pgm_reset_due(mc_xcp_t *x)
+{
+    uint32_t r = x->pgm_reset;
+    x->pgm_reset = 0;
+    return r;
+}
+
+/* one bootloader command (MC_PROTO_CMD_FLASH_*) with request q[0 .. qn), as the bench protocol
+ * runs it: its MC_PROTO_ERR_* code */
+static uint32_t mc_xcp_pgm_run(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *q, uint32_t qn)
+{
+    mc_proto_byte_t p[MC_PROTO_FLASH_STATUS_RSP_SIZE + MC_PROTO_FLASH_BEGIN_RSP_SIZE];
+    uint32_t err = MC_PROTO_ERR_OK;
+    (void)mc_boot_command(x->boot, cmd, q, qn, p, (uint32_t)sizeof p, &err);
+    return err;
+}
+
+/* the bootloader's refusal as XCP's error (0: done) */
+static uint32_t mc_xcp_pgm_code(uint32_t err)
+{
+    switch (err) {
+    case MC_PROTO_ERR_OK: return 0;
+    case MC_PROTO_ERR_NOT_READY: return MC_XCP_ERR_SEQUENCE;
+    case MC_PROTO_ERR_VERIFY_FAILED: return MC_XCP_ERR_VERIFY;
+    default: return MC_XCP_ERR_GENERIC; /* a flash fault, another target, a conflict */
+    }
+}
+
+static uint32_t mc_xcp_pgm_boot(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *q, uint32_t qn)
+{
+    return mc_xcp_pgm_code(mc_xcp_pgm_run(x, cmd, q, qn));
+}
+
+/* the image header (hil/image.py: magic "HKIM", format 1, 64 bytes, its CRC-32 over bytes
+ * 0 .. 59) as flash_begin, which erases the bank; 0 or XCP's error (nothing erased) */
+static uint32_t mc_xcp_pgm_begin(mc_xcp_t *x)
+{
+    mc_proto_byte_t h[MC_XCP_PGM_HEADER], q[MC_PROTO_FLASH_BEGIN_REQ_SIZE];
+    uint32_t i, e;
+    for (i = 0; i < MC_XCP_PGM_HEADER; i++) {
+        h[i] = (mc_proto_byte_t)x->pgm_hdr[i];
+    }
+    if (mc_proto_get_u32(h) != UINT32_C(0x4D494B48) || mc_proto_get_u16(h + 4) != 1u ||
+        mc_proto_get_u16(h + 6) != MC_XCP_PGM_HEADER ||
+        ~mc_proto_crc32_update(UINT32_C(0xFFFFFFFF), h, 60u) != mc_proto_get_u32(h + 60)) {
+        return MC_XCP_ERR_GENERIC;
+    }
+    for (i = 0; i < MC_PROTO_FLASH_BEGIN_REQ_SIZE; i++) {
+        q[i] = 0;
+    }
+    mc_proto_put_u8(q + MC_PROTO_FLASH_BEGIN_REQ_TARGET, mc_proto_get_u8(h + 8));
+    mc_proto_put_u32(q + MC_PROTO_FLASH_BEGIN_REQ_VERSION, mc_proto_get_u32(h + 12));
+    mc_proto_put_u32(q + MC_PROTO_FLASH_BEGIN_REQ_LENGTH, mc_proto_get_u32(h + 16));
+    mc_proto_put_u32(q + MC_PROTO_FLASH_BEGIN_REQ_CRC32, mc_proto_get_u32(h + 20));
+    e = mc_xcp_pgm_boot(x, MC_PROTO_CMD_FLASH_BEGIN, q, MC_PROTO_FLASH_BEGIN_REQ_SIZE);
+    if (e == 0u) {
+        x->pgm_length = mc_proto_get_u32(h + 16);
+        x->pgm_crc32 = mc_proto_get_u32(h + 20);
+        x->pgm_state = 3u;
+    }
+    return e;
+}
+
+/* flash_write of the gathered block, n bytes at payload offset off; again while its read-back
+ * differs (the block is in RAM: a second program pulse clears the bits the first left set) */
+static uint32_t mc_xcp_pgm_write(mc_xcp_t *x, uint32_t off, uint32_t n)
+{
+    mc_proto_byte_t q[MC_PROTO_FLASH_WRITE_REQ_SIZE + MC_BOOT_BLOCK];
+    uint32_t i, err = MC_PROTO_ERR_BLOCK_CRC;
+    mc_proto_put_u32(q + MC_PROTO_FLASH_WRITE_REQ_OFFSET, off);
+    for (i = 0; i < n; i++) {
+        q[MC_PROTO_FLASH_WRITE_REQ_DATA + i] = (mc_proto_byte_t)x->pgm_blk[i];
+    }
+    /* XCP carries no block CRC: the CRC-16 checks the read-back */
+    mc_proto_put_u16(q + MC_PROTO_FLASH_WRITE_REQ_BLOCK_CRC16,
+                     mc_proto_crc16(q + MC_PROTO_FLASH_WRITE_REQ_DATA, n, 0xFFFFu));
+    for (i = 0; i <= MC_XCP_PGM_RETRIES && err == MC_PROTO_ERR_BLOCK_CRC; i++) {
+        err = mc_xcp_pgm_run(x, MC_PROTO_CMD_FLASH_WRITE, q, MC_PROTO_FLASH_WRITE_REQ_SIZE + n);
+    }
+    return mc_xcp_pgm_code(err);
+}
+
+/* PROGRAM's bytes d[0 .. len) at the MTA: checked first (sequence, range), then the header's
+ * (its last byte opens the bootloader's session), then the payload's into blocks; 0 or XCP's
+ * error.  A refusal takes none of them: pgm_n, which says how much of the header and of the
+ * block gathered holds, stays. */
+static uint32_t mc_xcp_pgm_take(mc_xcp_t *x, const mc_proto_byte_t *d, uint32_t len)
+{
+    uint32_t at = x->mta - MC_XCP_PGM_SECTOR_START(x->pgm_sector); /* modular: below is huge */
+    uint32_t end = x->pgm_state == 3u ? MC_XCP_PGM_HEADER + x->pgm_length : x->pgm_clear;
+    uint32_t i, k, e, hn = 0;
+    if (x->pgm_state < 2u) {
+        return MC_XCP_ERR_SEQUENCE;
+    }
+    if (at >= x->pgm_clear || at > end || len > end - at) {
+        return MC_XCP_ERR_OUT_OF_RANGE; /* outside what was cleared, or past the image's end */
+    }
+    if (at != x->pgm_n) {
+        return MC_XCP_ERR_SEQUENCE; /* sequential programming only */
+    }
+    if (at < MC_XCP_PGM_HEADER) {
+        hn = MC_XCP_PGM_HEADER - at < len ? MC_XCP_PGM_HEADER - at : len;
+        for (i = 0; i < hn; i++) {
+            x->pgm_hdr[at + i] = (unsigned char)(d[i] & 0xFFu);
+        }
+        if (at + hn == MC_XCP_PGM_HEADER) { /* the whole header: the image must fit the range */
+            uint32_t length = ((uint32_t)x->pgm_hdr[16] | (uint32_t)x->pgm_hdr[17] << 8 |
+                               (uint32_t)x->pgm_hdr[18] << 16 | (uint32_t)x->pgm_hdr[19] << 24);
+            if (length > x->pgm_clear - MC_XCP_PGM_HEADER || len - hn > length) {
+                return MC_XCP_ERR_OUT_OF_RANGE;
+            }
+            e = mc_xcp_pgm_begin(x);
+            if (e != 0u) {
+                return e;
+            }
+        }
+    }
+    for (i = hn; i < len; i++) {
+        k = at + i - MC_XCP_PGM_HEADER; /* the payload's byte */
+        x->pgm_blk[k % MC_BOOT_BLOCK] = (unsigned char)(d[i] & 0xFFu);
+        if (k % MC_BOOT_BLOCK == MC_BOOT_BLOCK - 1u || k + 1u == x->pgm_length) {
+            e = mc_xcp_pgm_write(x, k - k % MC_BOOT_BLOCK, k % MC_BOOT_BLOCK + 1u);
+            if (e != 0u) {
+                return e;
+            }
+        }
+    }
+    x->pgm_n = at + len;
+    x->mta += len;
+    return 0;
+}
+
+/* PROGRAM (next 0) or PROGRAM_NEXT (next 1): standard, or master block mode as for DOWNLOAD;
+ * 0: no answer (a block continues) */
+static uint32_t mc_xcp_pgm_program(mc_xcp_t *x, uint32_t next, const mc_proto_byte_t *cto, uint32_t n,
+                                   mc_proto_byte_t *res)
+{
+    uint32_t cnt = cto[1] & 0xFFu, len = cnt < MC_XCP_MAX_CTO - 2u ? cnt : MC_XCP_MAX_CTO - 2u, e;
+    if (n < 2u + len) {
+        x->pgm_block_left = 0;
+        return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+    }
+    if (next || x->pgm_block_left > 0u) {
+        if (!next || cnt != x->pgm_block_left) {
+            res[0] = MC_XCP_PID_ERR;
+            res[1] = (mc_proto_byte_t)MC_XCP_ERR_SEQUENCE;
+            res[2] = (mc_proto_byte_t)x->pgm_block_left; /* the count expected; the block dropped */
+            x->pgm_block_left = 0;
+            return 3u;
+        }
+    } else if (cnt == 0u) {
+        return mc_xcp_ok(res); /* the end of a segment: every byte is programmed as it comes */
+    } else if (cnt > MC_XCP_MAX_CTO - 2u) {
+        if (cnt > MC_XCP_PGM_MAX_BS * (MC_XCP_MAX_CTO - 2u)) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        x->pgm_block_left = cnt; /* a block: its packets are answered at its end */
+    }
+    e = mc_xcp_pgm_take(x, cto + 2, len);
+    if (e != 0u) {
+        x->pgm_block_left = 0; /* a refused packet ends its block */
+        return mc_xcp_err(res, e);
+    }
+    if (x->pgm_block_left > 0u) {
+        x->pgm_block_left -= len;
+        if (x->pgm_block_left > 0u) {
+            return 0;
+        }
+    }
+    return mc_xcp_ok(res);
+}
+
+/* GET_SECTOR_INFO mode 0 / 1 of sector cto[2] */
+static uint32_t mc_xcp_pgm_sector(const mc_xcp_t *x, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    uint32_t mode = cto[1] & 0xFFu, k = cto[2] & 0xFFu, running = k == x->boot->run_bank;
+    if (mode > 1u || k >= MC_XCP_PGM_SECTORS) {
+        return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* no sector names (mode 2) */
+    }
+    res[0] = MC_XCP_PID_RES;
+    res[1] = (mc_proto_byte_t)(running ? MC_XCP_PGM_SEQ_NONE : 0u); /* clear first, */
+    res[2] = (mc_proto_byte_t)(running ? MC_XCP_PGM_SEQ_NONE : 1u); /* then program */
+    res[3] = 0;                                                     /* sequential programming */
+    mc_proto_put_u32(res + 4, mode == 0u ? MC_XCP_PGM_SECTOR_START(k) : MC_XCP_PGM_SECTOR_BYTES);
+    return 8u;
+}
+
+/* PROGRAM_VERIFY (mode 0: the slave's check; 1: the master's CRC-32 first) and PROGRAM_RESET
+ * (the commit, then the reset): the bootloader's flash_verify and flash_commit */
+static uint32_t mc_xcp_pgm_finish(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
+{
+    mc_proto_byte_t q[MC_PROTO_FLASH_COMMIT_REQ_SIZE + MC_PROTO_FLASH_VERIFY_REQ_SIZE] = { 0 };
+    uint32_t e;
+    if (cmd == MC_XCP_CMD_PROGRAM_VERIFY) {
+        if ((cto[1] & 0xFFu) > 1u) {
+            return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
+        }
+        if (x->pgm_state != 3u) {
+            return mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+        }
+        if ((cto[1] & 0xFFu) == 1u && mc_proto_get_u32(cto + 4) != x->pgm_crc32) {
+            return mc_xcp_err(res, MC_XCP_ERR_VERIFY);
+        }
+        e = mc_xcp_pgm_boot(x, MC_PROTO_CMD_FLASH_VERIFY, q, MC_PROTO_FLASH_VERIFY_REQ_SIZE);
+        return e != 0u ? mc_xcp_err(res, e) : mc_xcp_ok(res);
+    }
+    if (x->busy != 0 && x->busy(x->pgm_ctx)) {
+        return mc_xcp_err(res, MC_XCP_ERR_GENERIC); /* a reset must not drop a moving axis */
+    }
+    if (x->pgm_state == 3u) {
+        mc_proto_put_u32(q + MC_PROTO_FLASH_COMMIT_REQ_CRC32, x->pgm_crc32);
+        e = mc_xcp_pgm_boot(x, MC_PROTO_CMD_FLASH_COMMIT, q, MC_PROTO_FLASH_COMMIT_REQ_SIZE);
+        if (e != 0u) {
+            return mc_xcp_err(res, e);
+        }
+    }
+    x->pgm_state = 0;
+    x->pgm_reset = 1u;
+    return mc_xcp_ok(res);
+}
+
+/* the PGM commands: their minimum lengths, ERR_CMD_UNKNOWN while PGM is not open; 0 for a
+ * command that is not one */
+static uint32_t mc_xcp_pgm_command(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *cto, uint32_t n,
+                                   mc_proto_byte_t *res, uint32_t *len)
+{
+    uint32_t need, k, a;
+    switch (cmd) {
+    case MC_XCP_CMD_PROGRAM_START:
+    case MC_XCP_CMD_PROGRAM_RESET:
+    case MC_XCP_CMD_GET_PGM_PROCESSOR_INFO: need = 1u; break;
+    case MC_XCP_CMD_PROGRAM:
+    case MC_XCP_CMD_PROGRAM_NEXT: need = 2u; break;
+    case MC_XCP_CMD_GET_SECTOR_INFO: need = 3u; break;
+    case MC_XCP_CMD_PROGRAM_CLEAR:
+    case MC_XCP_CMD_PROGRAM_VERIFY: need = 8u; break;
+    default: return 0;
+    }
+    if (cmd != MC_XCP_CMD_PROGRAM_NEXT) {
+        x->pgm_block_left = 0; /* any other command drops an open block */
+    }
+    if (x->boot == 0) {
+        *len = mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
+    } else if (n < need) {
+        *len = mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
+    } else if (cmd == MC_XCP_CMD_PROGRAM_START) {
+        if (x->busy != 0 && x->busy(x->pgm_ctx)) {
+            *len = mc_xcp_err(res, MC_XCP_ERR_GENERIC); /* no flashing while a motion runs */
+            return 1u;
+        }
+        x->pgm_state = 1u;
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0;
+        res[2] = (mc_proto_byte_t)MC_XCP_MASTER_BLOCK_MODE; /* COMM_MODE_PGM */
+        res[3] = (mc_proto_byte_t)MC_XCP_MAX_CTO;           /* MAX_CTO_PGM */
+        res[4] = (mc_proto_byte_t)MC_XCP_PGM_MAX_BS;
+        res[5] = 0; /* MIN_ST_PGM */
+        res[6] = 0; /* QUEUE_SIZE_PGM */
+        *len = 7u;
+    } else if (cmd == MC_XCP_CMD_PROGRAM_CLEAR) {
+        a = mc_proto_get_u32(cto + 4); /* the range */
+        for (k = 0; k < MC_XCP_PGM_SECTORS && x->mta != MC_XCP_PGM_SECTOR_START(k); k++) {
+        }
+        if ((cto[1] & 0xFFu) != 0u || k == MC_XCP_PGM_SECTORS || a == 0u || a > MC_XCP_PGM_SECTOR_BYTES) {
+            *len = mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* absolute mode, one sector from its start */
+        } else if (x->pgm_state == 0u) {
+            *len = mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
+        } else if (k != (x->boot->run_bank == 0u ? 1u : 0u)) {
+            *len = mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED); /* the running bank */
+        } else {
+            x->pgm_state = 2u;
+            x->pgm_sector = k;
+            x->pgm_clear = a;
+            x->pgm_n = 0;
+            *len = mc_xcp_ok(res);
+        }
+    } else if (cmd == MC_XCP_CMD_PROGRAM || cmd == MC_XCP_CMD_PROGRAM_NEXT) {
+        *len = mc_xcp_pgm_program(x, cmd == MC_XCP_CMD_PROGRAM_NEXT, cto, n, res);
+    } else if (cmd == MC_XCP_CMD_GET_PGM_PROCESSOR_INFO) {
+        res[0] = MC_XCP_PID_RES;
+        res[1] = 0x01u; /* PGM_PROPERTIES: absolute access mode; no compression, encryption, */
+        res[2] = (mc_proto_byte_t)MC_XCP_PGM_SECTORS; /* non-sequential programming */
+        *len = 3u;
+    } else if (cmd == MC_XCP_CMD_GET_SECTOR_INFO) {
+        *len = mc_xcp_pgm_sector(x, cto, res);
+    } else if (x->pgm_state == 0u) {
+        *len = mc_xcp_err(res, MC_XCP_ERR_SEQUENCE); /* PROGRAM_VERIFY, PROGRAM_RESET: no sequence */
+    } else {
+        *len = mc_xcp_pgm_finish(x, cmd, cto, res);
+    }
+    return 1u;
+}
+
 uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_proto_byte_t *res)
 {
     uint32_t cmd, len;
@@ -698,10 +1005,11 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         x->connected = 1u;
         x->done_n = 0; /* a new session: no DOWNLOAD of it to repeat */
         res[0] = MC_XCP_PID_RES;
-        /* RESOURCE: CAL/PAG once a calibration range is open, DAQ once a transmitter is; no
-         * STIM, PGM */
+        /* RESOURCE: CAL/PAG once a calibration range is open, DAQ once a transmitter is, PGM
+         * once a bootloader is; no STIM */
         res[1] = (mc_proto_byte_t)((x->wr_size > 0u ? MC_XCP_RESOURCE_CAL_PAG : 0u) |
-                                   (x->dto != 0 ? MC_XCP_RESOURCE_DAQ : 0u));
+                                   (x->dto != 0 ? MC_XCP_RESOURCE_DAQ : 0u) |
+                                   (x->boot != 0 ? MC_XCP_RESOURCE_PGM : 0u));
         /* COMM_MODE_BASIC: Intel byte order, byte granularity, no slave block mode; more in
          * GET_COMM_MODE_INFO (master block mode) */
         res[2] = (mc_proto_byte_t)MC_XCP_COMM_MODE_OPTIONAL;
@@ -715,6 +1023,9 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         return 0; /* a disconnected slave is silent (XCP part 2, CONNECT) */
     }
     if (mc_xcp_daq_command(x, cmd, cto, n, res, &len)) {
+        return len;
+    }
+    if (mc_xcp_pgm_command(x, cmd, cto, n, res, &len)) {
         return len;
     }
     switch (cmd) {
