@@ -22,6 +22,7 @@ from firmware_model.cli.hilkit import main
 from firmware_model.sim.firmware import (
     BOARD_SYMBOL,
     EPK_SYMBOL,
+    XCP_SOURCES,
     board_epk,
     board_image,
     loop_state_names,
@@ -402,7 +403,7 @@ def test_the_bus_of_a_board_session_decodes_through_the_dbc(board_session, tmp_p
 
 @pytest.mark.gcc
 def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
-    exe = gcc.build_exe([gcc.HOST / "mc_xcp_fuzz.c", gcc.DSP_C / "src" / "mc_xcp.c"], "mc_xcp_fuzz", sanitize=True)
+    exe = gcc.build_exe([gcc.HOST / "mc_xcp_fuzz.c", *XCP_SOURCES], "mc_xcp_fuzz", sanitize=True)
     for seed in (1, 2):
         r = subprocess.run([str(exe), "1000000", str(seed)], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]
@@ -421,6 +422,10 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["sxi_frames"]) > 800_000 and int(counts["sxi_caught"]) > 80_000
         # the same SxI frame twice (its CTR and bytes): answered alike, never executed again
         assert int(counts["copies"]) > 50_000
+        # PGM: its commands answered positively, and whole scripts (start, clear, the image by
+        # PROGRAM, verify, reset) whose image then runs; no erase or program outside the bank
+        # that does not run (the harness fails on one)
+        assert int(counts["pgm_ok"]) > 2_000 and int(counts["flashed"]) > 20
 
 
 def _xcp_channel(tmp_path: Path) -> str:
@@ -1211,7 +1216,7 @@ def test_the_slave_s_event_cycle_is_the_a2l_s_rule_at_any_rate(tmp_path):
         "        mc_xcp_daq_event_period(&x, 0, UINT64_C(1000000000), hz[k]);\n"
         '        printf("%u %u\\n", (unsigned)x.ev_cycle[0], (unsigned)x.ev_unit[0]);\n    }\n    return 0;\n}\n'
     )
-    exe = gcc.build_exe([src, gcc.DSP_C / "src" / "mc_xcp.c"], "xcp_event_cycle")
+    exe = gcc.build_exe([src, *XCP_SOURCES], "xcp_event_cycle")
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split("\n")
     got = [tuple(int(v) for v in line.split()) for line in out if line]
     assert got == [a2l.event_cycle(r) for r in rates]

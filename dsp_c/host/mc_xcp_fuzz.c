@@ -18,10 +18,18 @@
  * the transmitter refuses every 7th DTO (a full queue): each refusal is counted as an overload.
  * XCP on SxI: every packet also goes through mc_xcp_sxi_frame and the receiver, one frame in 8
  * with a byte changed: an intact frame comes out as sent, a changed one (LEN kept) never.
+ * PGM on a bootloader (mc_boot.c) over a RAM flash: 1 packet in 64 a PGM command (cut short or
+ * mutated), and
+ * 1 packet in 4096 starts a PGM script -- PROGRAM_START, SET_MTA, PROGRAM_CLEAR, the image
+ * (a good hil/image.py header and a payload) by PROGRAM (standard or master block mode),
+ * PROGRAM_VERIFY, PROGRAM_RESET -- its packets mutated now and then; the busy test refuses 1 in 8.
+ * The flash seam refuses (and counts as a failure) any erase or program outside the bank that does
+ * not run; a PROGRAM_START while busy must be ERR_GENERIC; after an answered PROGRAM_RESET the
+ * board "restarts" (mc_boot_init): a script that ran unmutated must then run the image.
  *
  *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W
  *                            ids I id_uploads J daq_ok D dtos T overloads O sxi_frames F
- *                            sxi_caught C copies K"
+ *                            sxi_caught C copies K pgm_ok G flashed L"
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -132,6 +140,138 @@ static uint32_t rnd(void)
     return rng_state;
 }
 
+/* --- PGM: the bootloader on a RAM flash, NOR semantics; writes only to the bank that does not run */
+static mc_proto_byte_t *pflash;
+static mc_boot_t pboot;
+static unsigned long pgm_bad;
+
+static uint32_t pgm_outside(uint32_t addr, uint32_t n)
+{
+    uint32_t stage = pboot.run_bank == 0u ? 1u : 0u, lo = stage * MC_BOOT_BANK_STRIDE;
+    return addr < lo || n > MC_BOOT_BANK_STRIDE || addr - lo > MC_BOOT_BANK_STRIDE - n;
+}
+
+static int32_t pgm_read(void *ctx, uint32_t addr, mc_proto_byte_t *d, uint32_t n)
+{
+    (void)ctx;
+    if (addr > MC_BOOT_FLASH_BYTES || n > MC_BOOT_FLASH_BYTES - addr) {
+        return -1;
+    }
+    memcpy(d, pflash + addr, n);
+    return 0;
+}
+
+static int32_t pgm_erase(void *ctx, uint32_t addr)
+{
+    (void)ctx;
+    if (addr % MC_BOOT_SECTOR != 0u || pgm_outside(addr, MC_BOOT_SECTOR)) {
+        pgm_bad++;
+        return -1;
+    }
+    memset(pflash + addr, 0xFF, MC_BOOT_SECTOR);
+    return 0;
+}
+
+static int32_t pgm_program(void *ctx, uint32_t addr, const mc_proto_byte_t *d, uint32_t n)
+{
+    uint32_t i;
+    (void)ctx;
+    if (pgm_outside(addr, n)) {
+        pgm_bad++;
+        return -1;
+    }
+    for (i = 0; i < n; i++) {
+        pflash[addr + i] &= d[i];
+    }
+    return 0;
+}
+
+static uint32_t pgm_busy_now;
+static uint32_t pgm_busy(void *ctx)
+{
+    (void)ctx;
+    return pgm_busy_now;
+}
+
+/* the image file the scripts program: a good header (hil/image.py) and PGM_PAYLOAD bytes */
+#define PGM_PAYLOAD 200u
+#define PGM_FILE (MC_XCP_PGM_HEADER + PGM_PAYLOAD)
+static mc_proto_byte_t pfile[PGM_FILE];
+
+static void pgm_image(void)
+{
+    uint32_t i;
+    memset(pfile, 0, sizeof pfile);
+    memcpy(pfile, "HKIM", 4);
+    mc_proto_put_u16(pfile + 4, 1u);
+    mc_proto_put_u16(pfile + 6, MC_XCP_PGM_HEADER);
+    pfile[8] = MC_BOOT_TARGET_DSP;
+    mc_proto_put_u32(pfile + 12, 0x010203u);
+    mc_proto_put_u32(pfile + 16, PGM_PAYLOAD);
+    for (i = 0; i < PGM_PAYLOAD; i++) {
+        pfile[MC_XCP_PGM_HEADER + i] = (mc_proto_byte_t)(rnd() & 0xFFu);
+    }
+    mc_proto_put_u32(pfile + 20, ~mc_proto_crc32_update(UINT32_C(0xFFFFFFFF), pfile + MC_XCP_PGM_HEADER, PGM_PAYLOAD));
+    mc_proto_put_u32(pfile + 60, ~mc_proto_crc32_update(UINT32_C(0xFFFFFFFF), pfile, 60u));
+}
+
+/* packet j of the PGM script (block: PROGRAM in master block mode) into cto; its length, 0 past
+ * the end */
+static uint32_t pgm_script(uint32_t j, uint32_t block, mc_proto_byte_t *cto)
+{
+    uint32_t stage = pboot.run_bank == 0u ? 1u : 0u, per = MC_XCP_MAX_CTO - 2u, off, i, len, cnt;
+    uint32_t bs = block ? 252u : per, n_prog = 0, b;
+    memset(cto, 0, 8);
+    for (b = 0; b < PGM_FILE; b += bs) { /* packets of PROGRAM(_NEXT) */
+        n_prog += ((PGM_FILE - b < bs ? PGM_FILE - b : bs) + per - 1u) / per;
+    }
+    if (j == 0u) {
+        cto[0] = MC_XCP_CMD_PROGRAM_START;
+        return 1u;
+    }
+    if (j == 1u || j == 3u) {
+        cto[0] = MC_XCP_CMD_SET_MTA;
+        mc_proto_put_u32(cto + 4, MC_XCP_PGM_SECTOR_START(stage));
+        return 8u;
+    }
+    if (j == 2u) {
+        cto[0] = MC_XCP_CMD_PROGRAM_CLEAR;
+        mc_proto_put_u32(cto + 4, PGM_FILE);
+        return 8u;
+    }
+    j -= 4u;
+    if (j < n_prog) { /* the j-th PROGRAM packet: its offset in the file and its block */
+        for (b = 0, off = 0; b < PGM_FILE; b += bs) {
+            uint32_t bl = PGM_FILE - b < bs ? PGM_FILE - b : bs, np = (bl + per - 1u) / per;
+            if (j < np) {
+                off = b + j * per;
+                cnt = bl - j * per;
+                cto[0] = j == 0u ? MC_XCP_CMD_PROGRAM : MC_XCP_CMD_PROGRAM_NEXT;
+                len = cnt < per ? cnt : per;
+                cto[1] = (mc_proto_byte_t)cnt;
+                for (i = 0; i < len; i++) {
+                    cto[2u + i] = pfile[off + i];
+                }
+                return 2u + len;
+            }
+            j -= np;
+        }
+    }
+    j -= n_prog;
+    if (j == 0u) {
+        cto[0] = MC_XCP_CMD_PROGRAM_VERIFY;
+        cto[1] = (mc_proto_byte_t)(block ? 1u : 0u);
+        mc_proto_put_u16(cto + 2, 2u);
+        mc_proto_put_u32(cto + 4, mc_proto_get_u32(pfile + 20));
+        return 8u;
+    }
+    if (j == 1u) {
+        cto[0] = MC_XCP_CMD_PROGRAM_RESET;
+        return 1u;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     /* exactly WINDOW bytes on the heap: ASan reports any read past them */
@@ -157,6 +297,21 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_GET_ID, MC_XCP_ID_EPK },
         { MC_XCP_CMD_SHORT_UPLOAD, 7, 0, 0, 0x3C, 0x91, 0, 0 },
         { MC_XCP_CMD_UPLOAD, 3 },
+    };
+    /* PGM: single commands (1 packet in 64, cut short or mutated), and the scripts' */
+    static const mc_proto_byte_t pgmv[][8] = {
+        { MC_XCP_CMD_PROGRAM_START },
+        { MC_XCP_CMD_GET_PGM_PROCESSOR_INFO },
+        { MC_XCP_CMD_GET_SECTOR_INFO, 0, 1 },
+        { MC_XCP_CMD_GET_SECTOR_INFO, 1, 0 },
+        { MC_XCP_CMD_SET_MTA, 0, 0, 0, 0xC0, 0x0F, 0x00, 0x21 },
+        { MC_XCP_CMD_SET_MTA, 0, 0, 0, 0x00, 0x10, 0x06, 0x21 },
+        { MC_XCP_CMD_PROGRAM_CLEAR, 0, 0, 0, 0x00, 0x01, 0, 0 },
+        { MC_XCP_CMD_PROGRAM, 6, 'H', 'K', 'I', 'M', 1, 0 },
+        { MC_XCP_CMD_PROGRAM, 20, 1, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_PROGRAM_NEXT, 14, 1, 2, 3, 4, 5, 6 },
+        { MC_XCP_CMD_PROGRAM_VERIFY, 0, 2, 0, 0, 0, 0, 0 },
+        { MC_XCP_CMD_PROGRAM_RESET },
     };
     /* DAQ: a configuration of two lists, sent in order (mutated) by the DAQ script; then the
      * queries, also among the single valid commands */
@@ -196,9 +351,13 @@ int main(int argc, char **argv)
     mc_proto_byte_t cto[8], res[MC_XCP_MAX_CTO];
     unsigned long n_total, k, answered = 0, positive = 0, errors = 0, uploads = 0, daq_ok = 0;
     uint32_t i, script = 0, dscript = 0, mta0, left0, block = 0, rep_n = 0, rep_r = 0;
+    uint32_t pscript = 0, pblock = 0, pmutated = 0, pleft0, pstate0;
+    unsigned long pgm_ok = 0, flashed = 0;
+    mc_boot_flash_t pops;
     mc_proto_byte_t rep_cto[8], rep_res[MC_XCP_MAX_CTO];
     static mc_xcp_t before; /* the slave's state before a copied frame */
-    if (argc != 3 || mem == NULL || id == NULL) {
+    pflash = (mc_proto_byte_t *)malloc(MC_BOOT_FLASH_BYTES);
+    if (argc != 3 || mem == NULL || id == NULL || pflash == NULL) {
         fprintf(stderr, "usage: mc_xcp_fuzz N SEED\n");
         return 2;
     }
@@ -216,13 +375,46 @@ int main(int argc, char **argv)
     mc_xcp_identification(&x, id, ID_SIZE, ID_ADDR);
     mc_xcp_daq_io(&x, fuzz_dto, fuzz_clock, 0);
     mc_xcp_daq_event_period(&x, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), 10000u);
+    memset(pflash, 0xFF, MC_BOOT_FLASH_BYTES);
+    pops.ctx = 0;
+    pops.read = pgm_read;
+    pops.erase = pgm_erase;
+    pops.program = pgm_program;
+    mc_boot_init(&pboot, &pops, MC_BOOT_TARGET_DSP);
+    mc_xcp_pgm(&x, &pboot, pgm_busy, 0);
+    pgm_image();
     fx = &x;
     fmem = mem;
     fid = id;
     for (k = 0; k < n_total; k++) {
-        uint32_t n, r, kind = rnd() % 64u;
+        uint32_t n, r, kind = rnd() % 64u, pstart = script == 0u && dscript == 0u && rnd() % 4096u == 0u;
         kind = script > 0u ? 4u : (dscript > 0u || kind == 0u ? 5u : kind % 5u); /* a DAQ script 1 in 64 */
-        if (kind == 5u) { /* the DAQ configuration in order: entries around the window, modes, counts */
+        pgm_busy_now = rnd() % 8u == 0u;
+        if (pscript > 0u || pstart) { /* a PGM script: the image programmed, verified, committed */
+            if (pscript == 0u) {
+                pblock = rnd() % 2u;
+                pmutated = 0;
+            }
+            pgm_busy_now = 0;
+            n = pgm_script(pscript - (pscript > 0u ? 1u : 0u), pblock, cto);
+            pscript = n > 0u ? pscript + (pscript > 0u ? 1u : 2u) : 0u;
+            if (n > 0u && rnd() % 256u == 0u) {
+                cto[rnd() % n] = (mc_proto_byte_t)(rnd() & 0xFFu);
+                pmutated = 1u;
+            }
+            if (n == 0u) {
+                continue;
+            }
+        } else if (script == 0u && dscript == 0u && rnd() % 64u == 0u) { /* a PGM command, cut short or with a byte changed */
+            const mc_proto_byte_t *v = pgmv[rnd() % (uint32_t)(sizeof pgmv / sizeof pgmv[0])];
+            n = 1u + rnd() % 8u;
+            for (i = 0; i < 8u; i++) {
+                cto[i] = v[i];
+            }
+            if (rnd() % 2u == 0u) {
+                cto[1u + rnd() % 7u] = (mc_proto_byte_t)(rnd() & 0xFFu);
+            }
+        } else if (kind == 5u) { /* the DAQ configuration in order: entries around the window, modes, counts */
             const mc_proto_byte_t *v;
             if (dscript == 0u) {
                 dscript = (uint32_t)(sizeof daq / sizeof daq[0]);
@@ -350,7 +542,29 @@ int main(int argc, char **argv)
         }
         mta0 = x.mta;
         left0 = x.block_left;
+        pleft0 = x.pgm_block_left;
+        pstate0 = x.pgm_state;
         r = mc_xcp_command_ctr(&x, (uint32_t)k & 0xFFFFu, cto, n, res);
+        if (n > 0u && cto[0] == MC_XCP_CMD_PROGRAM_START && x.connected && pgm_busy_now &&
+            (r != 2u || res[1] != MC_XCP_ERR_GENERIC)) {
+            fprintf(stderr, "packet %lu: PROGRAM_START while busy was not refused\n", k);
+            return 1;
+        }
+        if (r > 0u && res[0] == MC_XCP_PID_RES && n > 0u && cto[0] >= MC_XCP_CMD_PROGRAM_VERIFY &&
+            cto[0] <= MC_XCP_CMD_PROGRAM_START) {
+            pgm_ok++;
+        }
+        if (mc_xcp_pgm_reset_due(&x)) { /* PROGRAM_RESET answered: the board restarts */
+            uint32_t ran = pstate0 == 3u && pscript > 0u && !pmutated;
+            mc_boot_init(&pboot, &pops, MC_BOOT_TARGET_DSP);
+            mc_xcp_pgm(&x, &pboot, pgm_busy, 0);
+            if (ran && (!mc_boot_running(&pboot)->valid ||
+                        mc_boot_running(&pboot)->crc32 != mc_proto_get_u32(pfile + 20))) {
+                fprintf(stderr, "packet %lu: the image programmed and committed does not run\n", k);
+                return 1;
+            }
+            flashed += ran ? 1u : 0u;
+        }
         if (n > 0u && cto[0] != MC_XCP_CMD_CONNECT && rnd() % 16u == 0u) {
             /* the same frame again (a retransmission): the same answer, the state unchanged */
             before = x;
@@ -378,6 +592,11 @@ int main(int argc, char **argv)
         if (r > 0u && n >= 2u && (cto[0] == MC_XCP_CMD_DOWNLOAD || cto[0] == MC_XCP_CMD_DOWNLOAD_NEXT) &&
             x.mta != (res[0] == MC_XCP_PID_RES ? mta0 + (cto[1] < 6u ? cto[1] : 6u) : mta0)) {
             fprintf(stderr, "packet %lu: DOWNLOAD moved the MTA wrongly\n", k);
+            return 1;
+        }
+        if (n >= 2u && (cto[0] == MC_XCP_CMD_PROGRAM || cto[0] == MC_XCP_CMD_PROGRAM_NEXT) && x.connected &&
+            x.mta != ((r == 0u || res[0] == MC_XCP_PID_RES) ? mta0 + (cto[1] < 6u ? cto[1] : 6u) : mta0)) {
+            fprintf(stderr, "packet %lu: PROGRAM moved the MTA wrongly\n", k);
             return 1;
         }
         if (r > MC_XCP_MAX_CTO) {
@@ -410,7 +629,13 @@ int main(int argc, char **argv)
                 }
             }
         } else if (res[0] == MC_XCP_PID_ERR && (r == 2u || (r == 3u && res[1] == MC_XCP_ERR_SEQUENCE))) {
-            if (r == 3u && (res[2] != left0 || x.block_left != 0u || x.stage_n != 0u)) {
+            uint32_t pgm = cto[0] == MC_XCP_CMD_PROGRAM || cto[0] == MC_XCP_CMD_PROGRAM_NEXT;
+            if (r == 3u && pgm && (res[2] != pleft0 || x.pgm_block_left != 0u)) {
+                fprintf(stderr, "packet %lu: PGM's ERR_SEQUENCE names %u bytes for %u, or kept the block\n", k,
+                        (unsigned)res[2], (unsigned)pleft0);
+                return 1;
+            }
+            if (r == 3u && !pgm && (res[2] != left0 || x.block_left != 0u || x.stage_n != 0u)) {
                 fprintf(stderr, "packet %lu: ERR_SEQUENCE names %u bytes for %u, or kept the block\n", k,
                         (unsigned)res[2], (unsigned)left0);
                 return 1;
@@ -425,15 +650,20 @@ int main(int argc, char **argv)
         fprintf(stderr, "DTOs: %lu refused, %u overloads counted\n", refused, (unsigned)x.daq_overloads);
         return 1;
     }
+    if (pgm_bad != 0u) {
+        fprintf(stderr, "%lu erases or programs outside the bank that does not run\n", pgm_bad);
+        return 1;
+    }
     if (bad_calls != 0u) {
         fprintf(stderr, "%lu write callbacks outside whole words of the range\n", bad_calls);
         return 1;
     }
     printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu "
-           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu copies %lu\n",
+           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu copies %lu pgm_ok %lu flashed %lu\n",
            n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused, sxi_frames,
-           sxi_caught, copies);
+           sxi_caught, copies, pgm_ok, flashed);
     free(mem);
     free(id);
+    free(pflash);
     return 0;
 }

@@ -85,6 +85,8 @@ from firmware_model.verify.cbridge import DSP_SOURCES
 SRC = gcc.DSP_C / "src"
 #: The firmware proper (portable C99): protocol handler, bootloader, outer loops, DSP blocks.
 FW_SOURCES = (SRC / "mc_fw.c", SRC / "mc_proto.c", SRC / "mc_boot.c", SRC / "mc_xcp.c", *DSP_SOURCES)
+#: the XCP slave alone (its PGM runs the bootloader's commands: mc_xcp.h)
+XCP_SOURCES = (SRC / "mc_xcp.c", SRC / "mc_boot.c", SRC / "mc_proto.c")
 #: The emulated board: the firmware behind the host HAL and its ctypes entry points.
 EMU_SOURCES = (*FW_SOURCES, gcc.HOST / "mc_fw_hal_emu.c")
 #: The board image: the firmware with one global instance, what a calibration tool addresses.

@@ -18,6 +18,9 @@
 #include "mc_plant_ideal.h"
 #include "mc_plant_ideal_params.h"
 
+/* XCP PGM's addresses are the flash region as this board maps it (mc_xcp.h) */
+typedef char mc_bsp_xcp_pgm_base[(MC_BSP_FLASH_BASE == MC_XCP_PGM_BASE) ? 1 : -1];
+
 #define MC_BSP_RX_RING 2048u /* powers of two */
 #define MC_BSP_TX_RING 8192u
 #define MC_BSP_KEEP_MAGIC UINT32_C(0x5045454B) /* "KEEP" */
