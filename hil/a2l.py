@@ -17,7 +17,9 @@ What it declares, each from its one definition:
   commands the board's slave answers on both (``dsp_c/src/mc_xcp.c``) and its DAQ as the slave reports it: dynamic lists from pools of the sizes
   ``mc_xcp.h`` defines, absolute ODT numbers, overload in the PID's MSB, prescaler, DTO CTR,
   a 4-byte 1 us timestamp, and the velocity-loop EVENT at the spec's rate (the current loop runs in
-  the FPGA: no DSP event samples it).
+  the FPGA: no DSP event samples it); and its PGM (flash through the bootloader): absolute access
+  mode, master block mode, the two SECTORs of :func:`pgm_sectors` (each bank's image file at the
+  flash region's address as the Cortex-M3 board maps it, ``mc_xcp.h``'s, not restated here).
 
 * the build's identification, MOD_PAR's EPK (:func:`~firmware_model.sim.firmware.board_epk`:
   "hilkit mc_fw <version> build <build hash32>", the firmware's ``mc_fw_epk``) and its address
@@ -99,6 +101,15 @@ _OPTIONAL_CMDS = (
     "ALLOC_ODT",
     "ALLOC_ODT_ENTRY",
     "DTO_CTR_PROPERTIES",
+    # PGM: the bootloader's commands behind XCP's (mc_xcp.h)
+    "PROGRAM_START",
+    "PROGRAM_CLEAR",
+    "PROGRAM",
+    "PROGRAM_RESET",
+    "GET_PGM_PROCESSOR_INFO",
+    "GET_SECTOR_INFO",
+    "PROGRAM_NEXT",
+    "PROGRAM_VERIFY",
 )
 #: the slave's header: its CTO/DTO sizes and DAQ pools are read from it, not restated
 _XCP_H = INCLUDE / "mc_xcp.h"
@@ -109,12 +120,43 @@ def xcp_limits() -> dict[str, int]:
     event channels, timestamp bytes): ``{"MAX_DTO": 8, "DAQ_LISTS": 4, ...}``."""
     text = _XCP_H.read_text()
     out = {}
-    for key in ("MAX_CTO", "MAX_DTO", "DAQ_LISTS", "DAQ_ODTS", "DAQ_ENTRIES", "DAQ_EVENTS", "TIMESTAMP_SIZE"):
+    for key in ("MAX_CTO", "MAX_DTO", "DAQ_LISTS", "DAQ_ODTS", "DAQ_ENTRIES", "DAQ_EVENTS", "TIMESTAMP_SIZE", "PGM_MAX_BS"):
         m = re.search(rf"^#define MC_XCP_{key} (\d+)u$", text, re.M)
         if m is None:
             raise RuntimeError(f"{_XCP_H}: no '#define MC_XCP_{key} <n>u'")
         out[key] = int(m.group(1))
     return out
+
+
+def _c_defines(*headers: Path) -> dict[str, int]:
+    """The object-like ``#define NAME <integer expression>`` of ``headers`` whose expressions are
+    integers, ``u`` suffixes, ``UINT32_C()``, + - * and names defined before: their values."""
+    import ast
+
+    out: dict[str, int] = {}
+    for h in headers:
+        for name, expr in re.findall(r"^#define (MC_\w+) ([^\n/]+?)\s*(?:/\*.*)?$", h.read_text(), re.M):
+            e = re.sub(r"UINT32_C\((\w+)\)", r"\1", expr)
+            e = re.sub(r"\b(0x[0-9A-Fa-f]+|\d+)u\b", r"\1", e)
+            e = re.sub(r"\bMC_\w+\b", lambda m: str(out.get(m.group(0), m.group(0))), e)
+            try:
+                tree = ast.parse(e, mode="eval")
+            except SyntaxError:
+                continue
+            ok = (ast.Expression, ast.BinOp, ast.Constant, ast.Add, ast.Sub, ast.Mult)
+            if all(isinstance(n, ok) for n in ast.walk(tree)):
+                out[name] = int(eval(compile(tree, h.name, "eval")))  # noqa: S307 -- integers and + - * only
+    return out
+
+
+def pgm_sectors() -> list[tuple[str, int, int]]:
+    """The slave's PGM sectors as ``mc_xcp.h`` defines them (its GET_SECTOR_INFO answers): (name,
+    start address, bytes) of bank A's and bank B's image file."""
+    d = _c_defines(INCLUDE / "mc_boot.h", _XCP_H)
+    return [
+        (f"bank {'AB'[k]}", d["MC_XCP_PGM_SECTOR0"] + k * d["MC_BOOT_BANK_STRIDE"], d["MC_XCP_PGM_SECTOR_BYTES"])
+        for k in range(d["MC_XCP_PGM_SECTORS"])
+    ]
 
 
 class A2lToolError(RuntimeError):
@@ -317,6 +359,16 @@ def _if_data_xcp(params: Params) -> list[str]:
         ]
     lines += [
         "      /end DAQ",
+        # PGM: absolute access mode, the sectors (the bank that runs answers no sequence:
+        # GET_SECTOR_INFO), master block mode of MAX_BS_PGM packets
+        f"      /begin PGM PGM_MODE_ABSOLUTE {len(pgm_sectors())} {cto}",
+    ]
+    for k, (name, start, size) in enumerate(pgm_sectors()):
+        # number, address, length, CLEAR_SEQUENCE_NUMBER, PROGRAM_SEQUENCE_NUMBER, PROGRAM_METHOD (sequential)
+        lines.append(f"        /begin SECTOR {_q(name)} {k} 0x{start:08X} 0x{size:X} 0 1 0 /end SECTOR")
+    lines += [
+        f"        COMMUNICATION_MODE_SUPPORTED BLOCK MASTER {lim['PGM_MAX_BS']} 0",
+        "      /end PGM",
         "      /begin XCP_ON_CAN",
         "        0x0100",
         f"        CAN_ID_MASTER 0x{x['can_id_master_base'] + node:X}",
