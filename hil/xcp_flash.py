@@ -51,7 +51,7 @@ def sectors(xb: XcpBoard) -> list[dict]:
 
 def flash_xcp(xb: XcpBoard, img, progress=None, commit: bool = True) -> FlashResult:
     """Program ``img`` (an :class:`~hil.image.Image`, its bytes or a path) through the XCP session
-    ``xb`` (see the module doc).  ``progress(done, total)`` in bytes; ``commit`` False: verified,
+    ``xb`` (see the module doc).  ``progress(done, total)`` in blocks; ``commit`` False: verified,
     no PROGRAM_RESET (nothing committed).  ``FlashResult.bank`` is the sector (bank) programmed."""
     import time
 
@@ -94,7 +94,7 @@ def flash_xcp(xb: XcpBoard, img, progress=None, commit: bool = True) -> FlashRes
         res.blocks_sent += 1
         res.bytes_sent += len(chunk)
         if progress:
-            progress(off + len(chunk), len(data))
+            progress(res.blocks_sent, res.blocks_total)
     xb._call("PROGRAM_VERIFY", xm.programVerify, VERIFY_VALUE, VERIFY_CODE, img.crc32)
     if commit:
         resets = xb.outcome.setdefault("xcp program_reset", [0, 0])

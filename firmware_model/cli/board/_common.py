@@ -86,7 +86,7 @@ def outcome_line(args) -> str | None:
     checks = [f"`hilkit board log {link}`"]
     if "param_write" in merged or "xcp calibration" in merged:
         checks.append(f"`hilkit board params {link}`")
-    if "reset" in merged or any(c.startswith("flash_") for c in merged):
+    if "reset" in merged or any(c.startswith(("flash_", "xcp program")) for c in merged):
         checks.append(f"`hilkit board identify {link}`")
     moving = f"; the axis may be moving: `hilkit board stop {link}`" if "motion_start" in merged else ""
     return f"hilkit: board: the board may have acted: {', '.join(acted)} -- check with {' or '.join(checks)}{moving}"

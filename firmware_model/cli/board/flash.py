@@ -112,11 +112,73 @@ def _flash_failed(args) -> int:
     what = (
         "flash_commit was sent: the new image may run after the next restart"
         if "flash_commit" in merged
+        else "PROGRAM_RESET was sent: the board may have committed the new image and restarted into it"
+        if "xcp program_reset" in merged
         else "nothing was committed, the board boots the image it had; the same command resumes the session "
         "until the board restarts"
     )
     print(f"{acted}; {what}", file=sys.stderr)
     return EXIT_MAY_HAVE_ACTED
+
+
+def _flash_xcp(args, img) -> int:
+    """``--protocol xcp``: skip when the board runs the image (identify, the bench protocol's),
+    else XCP PGM through pyxcp (hil.xcp_flash: the bootloader's own commands behind XCP's), then
+    identify once the board has restarted into the new bank."""
+    import hil.flash
+    from hil.host import BoardError, BoardTimeout
+    from hil.transport import TransportError
+    from hil.xcp_flash import flash_xcp
+    from hil.xcp_host import EpkMismatch, XcpBoard, XcpRefused, XcpTimeout
+
+    from .session import read_a2l
+
+    text, _ = read_a2l(args)  # a bad A2L: one line, exit 2, before anything is sent
+    vars(args).setdefault("_boards", [])
+    try:
+        with open_board(args) as h:
+            ident = h.identify()
+        same = (ident["image_crc32"], ident["image_length"], ident["image_version"]) == (img.crc32, img.length, img.version)
+        if not args.force and ident["image_bank"] != 0xFF and same:
+            print(
+                f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank "
+                f"{'AB'[ident['image_bank']]}: skipped"
+            )
+            return 0
+        with XcpBoard(args.link, text, node=args.node, timeout=args.timeout) as xb:
+            args._boards.append(xb)
+            r = flash_xcp(xb, img, progress=hil.flash.progress_line(not args.quiet), commit=not args.no_commit)
+    except EpkMismatch as e:
+        print(f"hilkit: board flash: {e}", file=sys.stderr)
+        return 1
+    except (XcpRefused, XcpTimeout, BoardTimeout, BoardError, TransportError, hil.flash.FlashError) as e:
+        print(f"\nhilkit: board flash: {e}", file=sys.stderr)
+        return _flash_failed(args)
+    for n in r.notes:
+        print(n)
+    rate = r.bytes_sent / r.seconds / 1e3 if r.seconds else 0.0
+    print(
+        f"flashed {img} to bank {'AB'[r.bank]} by XCP PGM: {r.bytes_sent} bytes in {r.blocks_sent} blocks in "
+        f"{r.seconds:.2f} s ({rate:.0f} kB/s); "
+        + ("verified, not committed (no PROGRAM_RESET)" if args.no_commit else "committed by PROGRAM_RESET")
+    )
+    if args.no_commit:
+        return 0
+    try:
+        with open_board(args) as h:  # the board restarted: its retries ride out the restart
+            i = h.identify()
+    except (BoardTimeout, BoardError, TransportError) as e:
+        print(f"hilkit: board flash: after PROGRAM_RESET: {e}", file=sys.stderr)
+        return _flash_failed(args)
+    if i["image_crc32"] != img.crc32 or i["image_bank"] != r.bank:
+        print(
+            f"hilkit: board flash: after PROGRAM_RESET the board runs image CRC-32 {i['image_crc32']:#010x} "
+            f"from bank {i['image_bank']}, not {img.crc32:#010x} from {'AB'[r.bank]}",
+            file=sys.stderr,
+        )
+        return _flash_failed(args)
+    print(f"reset: running {img} from bank {'AB'[i['image_bank']]}")
+    return 0
 
 
 def cmd_flash(args) -> int:
@@ -131,6 +193,10 @@ def cmd_flash(args) -> int:
     except hil.image.ImageError as e:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         return 2
+    if args.protocol == "xcp" and args.bench:
+        raise InputError("--protocol", "", "xcp flashes through the board's bootloader: not with --bench's vendor tools")
+    if args.a2l is not None and args.protocol != "xcp":
+        raise InputError("--a2l", "", "the board's A2L is for --protocol xcp")
     ran = []
 
     def run_tool(cmd, **kw):  # a tool that ran may have programmed the target even if it failed
@@ -167,6 +233,8 @@ def cmd_flash(args) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.protocol == "xcp":
+        return _flash_xcp(args, img)
     try:
         with open_board(args) as h:
             r = hil.flash.flash_with_resume(
@@ -249,6 +317,16 @@ def add(bs) -> None:
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
     p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--protocol",
+        choices=["bench", "xcp"],
+        default="bench",
+        help="bench: the bootloader's own commands (default); xcp: XCP PGM through pyxcp (SxI on rs485:, "
+        "XCP on CAN on can:), the A2L's EPK checked first; PROGRAM_RESET commits and restarts the board",
+    )
+    p.add_argument(
+        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
+    )
     link_loss_option(
         p,
         "seconds the link may stay silent or down: it reopens the link and resumes the session "
