@@ -120,7 +120,16 @@ def xcp_limits() -> dict[str, int]:
     event channels, timestamp bytes): ``{"MAX_DTO": 8, "DAQ_LISTS": 4, ...}``."""
     text = _XCP_H.read_text()
     out = {}
-    for key in ("MAX_CTO", "MAX_DTO", "DAQ_LISTS", "DAQ_ODTS", "DAQ_ENTRIES", "DAQ_EVENTS", "TIMESTAMP_SIZE", "PGM_MAX_BS"):
+    for key in (
+        "MAX_CTO",
+        "MAX_DTO",
+        "DAQ_LISTS",
+        "DAQ_ODTS",
+        "DAQ_ENTRIES",
+        "DAQ_EVENTS",
+        "TIMESTAMP_SIZE",
+        "PGM_MAX_BS",
+    ):
         m = re.search(rf"^#define MC_XCP_{key} (\d+)u$", text, re.M)
         if m is None:
             raise RuntimeError(f"{_XCP_H}: no '#define MC_XCP_{key} <n>u'")

@@ -77,6 +77,20 @@ def _as_image(img) -> image.Image:
     return image.load(img)
 
 
+def runs_image(ident: dict, img: image.Image) -> bool:
+    """The board of ``ident`` (its identify) runs ``img`` (CRC-32, length and version)."""
+    return (
+        ident["image_bank"] != 0xFF
+        and ident["image_crc32"] == img.crc32
+        and ident["image_length"] == img.length
+        and ident["image_version"] == img.version
+    )
+
+
+def skipped_note(ident: dict, img: image.Image) -> str:
+    return f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank {'AB'[ident['image_bank']]}: skipped"
+
+
 def missing_blocks(board: Board, n_blocks: int) -> list[int]:
     out, first = [], 0
     while first < n_blocks:
@@ -118,18 +132,10 @@ def flash_image(
             f"after the link came back, the board on {board.t} identifies differently ({what}): "
             f"not resumed, nothing written to it"
         )
-    if (
-        skip_same
-        and ident["image_bank"] != 0xFF
-        and ident["image_crc32"] == img.crc32
-        and ident["image_length"] == img.length
-        and ident["image_version"] == img.version
-    ):
+    if skip_same and runs_image(ident, img):
         res.skipped = True
         res.bank = ident["image_bank"]
-        res.notes.append(
-            f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank {'AB'[res.bank]}: skipped"
-        )
+        res.notes.append(skipped_note(ident, img))
         res.seconds += time.monotonic() - t0
         return res
     b = board.request(

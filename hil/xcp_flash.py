@@ -111,4 +111,3 @@ def flash_xcp(xb: XcpBoard, img, progress=None, commit: bool = True) -> FlashRes
         f"{len(data)} bytes in blocks of {block}"
     )
     return res
-

@@ -138,12 +138,8 @@ def _flash_xcp(args, img) -> int:
     try:
         with open_board(args) as h:
             ident = h.identify()
-        same = (ident["image_crc32"], ident["image_length"], ident["image_version"]) == (img.crc32, img.length, img.version)
-        if not args.force and ident["image_bank"] != 0xFF and same:
-            print(
-                f"board already runs {img.version_str} (CRC-32 {img.crc32:#010x}) from bank "
-                f"{'AB'[ident['image_bank']]}: skipped"
-            )
+        if not args.force and hil.flash.runs_image(ident, img):
+            print(hil.flash.skipped_note(ident, img))
             return 0
         with XcpBoard(args.link, text, node=args.node, timeout=args.timeout) as xb:
             args._boards.append(xb)
@@ -194,7 +190,9 @@ def cmd_flash(args) -> int:
         print(f"hilkit: board flash: {e}", file=sys.stderr)
         return 2
     if args.protocol == "xcp" and args.bench:
-        raise InputError("--protocol", "", "xcp flashes through the board's bootloader: not with --bench's vendor tools")
+        raise InputError(
+            "--protocol", "", "xcp flashes through the board's bootloader: not with --bench's vendor tools"
+        )
     if args.a2l is not None and args.protocol != "xcp":
         raise InputError("--a2l", "", "the board's A2L is for --protocol xcp")
     ran = []
