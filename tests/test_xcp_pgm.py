@@ -30,6 +30,8 @@ _bus = itertools.count()
 ERR_OUT_OF_RANGE, ERR_ACCESS_DENIED, ERR_SEQUENCE, ERR_GENERIC, ERR_VERIFY = 0x22, 0x24, 0x29, 0x31, 0x32
 #: mc_boot.h: a bank's commit-record sector, then its image area
 SECTOR, STRIDE = 4096, 4096 + 96 * 4096
+#: s an XCP command may wait for its answer: a loaded CI machine, not the board, sets it
+TIMEOUT = 2.0
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +78,19 @@ def test_pyxcp_programs_an_image_and_the_board_runs_it(a2l_elf, tmp_path, capsys
         for k, bank in enumerate((0, 1)):  # an empty board stages bank A; then A runs and B is staged
             img = _img(3000 + 777 * k, f"1.{k}.0", seed=k)
             f = img.save(tmp_path / f"fw{k}.hkimg")
-            args = ["board", "flash", str(f), "--link", url, "--protocol", "xcp", "--a2l", str(a2l_elf[0])]
+            args = [
+                "board",
+                "flash",
+                str(f),
+                "--link",
+                url,
+                "--protocol",
+                "xcp",
+                "--a2l",
+                str(a2l_elf[0]),
+                "--timeout",
+                str(TIMEOUT),
+            ]
             assert main([*args, "--quiet"]) == 0
             out = capsys.readouterr().out
             assert f"to bank {'AB'[bank]} by XCP PGM" in out and f"reset: running {img} from bank {'AB'[bank]}" in out
@@ -98,7 +112,7 @@ def test_pyxcp_programs_an_image_and_the_board_runs_it(a2l_elf, tmp_path, capsys
 
 @contextmanager
 def _session(a2l_elf, board_url):
-    with XcpBoard(board_url, Path(a2l_elf[0]).read_text(), timeout=0.5) as xb:
+    with XcpBoard(board_url, Path(a2l_elf[0]).read_text(), timeout=TIMEOUT) as xb:
         yield xb
 
 
@@ -120,7 +134,19 @@ def test_program_start_while_a_motion_runs_is_refused(a2l_elf, tmp_path, capsys)
             counts = board.flash_counts()
             with _session(a2l_elf, url) as xb:
                 assert _refused(lambda: xb._call("PROGRAM_START", xb.xm.programStart)) == ERR_GENERIC
-            args = ["board", "flash", str(f), "--link", url, "--protocol", "xcp", "--a2l", str(a2l_elf[0])]
+            args = [
+                "board",
+                "flash",
+                str(f),
+                "--link",
+                url,
+                "--protocol",
+                "xcp",
+                "--a2l",
+                str(a2l_elf[0]),
+                "--timeout",
+                str(TIMEOUT),
+            ]
             assert main([*args, "--quiet"]) == 3  # refused before anything was written
             err = capsys.readouterr().err
             assert "ERR_GENERIC" in err and "the board did not act" in err
