@@ -9,9 +9,9 @@ EPK differs (:class:`EpkMismatch`: the A2L of another build) before anything is 
 What XCP covers here: reading and calibrating the parameter table (SHORT_UPLOAD, SET_MTA +
 DOWNLOAD: the slave stages a code's bytes and applies whole codes through the bench write's
 check; in master block mode when the slave states it, as this board's does) and measurement
-(DAQ, :mod:`hil.xcp_daq`).  What it does not -- motion commands, the
-keyed reset, capture into the board's ring, flash, the event log -- stays the bench protocol's
-(:mod:`hil.host`), on the same links.
+(DAQ, :mod:`hil.xcp_daq`), and flashing by PGM (:mod:`hil.xcp_flash`).  What it does not --
+motion commands, the keyed reset, capture into the board's ring, the event log -- stays the bench
+protocol's (:mod:`hil.host`), on the same links.
 
 pyxcp's error handler (which repeats a command after a timeout) is off for a session: it repeats
 a DOWNLOAD after SET_MTA to the start of the whole write, not to the lost DOWNLOAD's address
