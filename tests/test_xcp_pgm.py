@@ -66,6 +66,24 @@ def _img(n: int, version: str, seed: int) -> image.Image:
     return image.Image("dsp", image.parse_version(version), random.Random(seed).randbytes(n), f"mc_fw {version}")
 
 
+def _cli_flash(image_file, url: str, a2l_elf) -> list[str]:
+    """``hilkit board flash`` of ``image_file`` by XCP PGM on ``url`` (its arguments)."""
+    a2l_file = str(a2l_elf[0])
+    return [
+        "board",
+        "flash",
+        str(image_file),
+        "--link",
+        url,
+        "--protocol",
+        "xcp",
+        "--a2l",
+        a2l_file,
+        "--timeout",
+        str(TIMEOUT),
+    ]
+
+
 def _bank_area(board, bank: int, n: int) -> bytes:
     a = bank * STRIDE + SECTOR
     return bytes(board.flash[a : a + n])
@@ -78,19 +96,7 @@ def test_pyxcp_programs_an_image_and_the_board_runs_it(a2l_elf, tmp_path, capsys
         for k, bank in enumerate((0, 1)):  # an empty board stages bank A; then A runs and B is staged
             img = _img(3000 + 777 * k, f"1.{k}.0", seed=k)
             f = img.save(tmp_path / f"fw{k}.hkimg")
-            args = [
-                "board",
-                "flash",
-                str(f),
-                "--link",
-                url,
-                "--protocol",
-                "xcp",
-                "--a2l",
-                str(a2l_elf[0]),
-                "--timeout",
-                str(TIMEOUT),
-            ]
+            args = _cli_flash(f, url, a2l_elf)
             assert main([*args, "--quiet"]) == 0
             out = capsys.readouterr().out
             assert f"to bank {'AB'[bank]} by XCP PGM" in out and f"reset: running {img} from bank {'AB'[bank]}" in out
@@ -134,19 +140,7 @@ def test_program_start_while_a_motion_runs_is_refused(a2l_elf, tmp_path, capsys)
             counts = board.flash_counts()
             with _session(a2l_elf, url) as xb:
                 assert _refused(lambda: xb._call("PROGRAM_START", xb.xm.programStart)) == ERR_GENERIC
-            args = [
-                "board",
-                "flash",
-                str(f),
-                "--link",
-                url,
-                "--protocol",
-                "xcp",
-                "--a2l",
-                str(a2l_elf[0]),
-                "--timeout",
-                str(TIMEOUT),
-            ]
+            args = _cli_flash(f, url, a2l_elf)
             assert main([*args, "--quiet"]) == 3  # refused before anything was written
             err = capsys.readouterr().err
             assert "ERR_GENERIC" in err and "the board did not act" in err

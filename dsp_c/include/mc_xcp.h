@@ -123,17 +123,20 @@
  *    where the last PROGRAM ended (else ERR_SEQUENCE) inside the cleared range and the image
  *    (else ERR_OUT_OF_RANGE: nothing taken, the bank's bytes unchanged).  The header's 64th byte
  *    runs flash_begin (a header that is not a good one -- magic, format, its CRC-32 -- or of
- *    another target: ERR_GENERIC; an image longer than the cleared range or than the packet's
- *    bytes after the header: ERR_OUT_OF_RANGE; nothing erased either way); then every
+ *    another target: ERR_GENERIC; an image longer than the cleared range, or a packet whose
+ *    bytes after the header pass the image's end: ERR_OUT_OF_RANGE; nothing erased either way);
+ *    then every
  *    MC_BOOT_BLOCK payload bytes (and the last, shorter block) go to flash_write, retried
  *    MC_XCP_PGM_RETRIES times while its read-back differs (a flash fault: then ERR_GENERIC).  A
  *    PROGRAM of 0 bytes ends a segment: answered, nothing else.  A refused PROGRAM takes none of
- *    its bytes and leaves the MTA; a master may start again with PROGRAM_START: the bootloader
- *    resumes a session of the same header and takes again the blocks it holds with the same data.
+ *    its bytes and leaves the MTA (a flash fault in the packet that also ended the header leaves
+ *    the session flash_begin opened); a master may start again with PROGRAM_START: the bootloader
+ *    resumes a session of the same header and takes again the blocks it holds with the same data
+ *    (other data: ERR_GENERIC, the bootloader's conflict).
  *  - PROGRAM_VERIFY: mode 0 runs flash_verify (the CRC-32 of the staged payload against the
  *    header's); mode 1 first compares the master's value (its CRC-32 of the payload, any
- *    verification type) with the header's.  A payload not complete: ERR_SEQUENCE; a CRC that
- *    differs: ERR_VERIFY; nothing committed either way.
+ *    verification type) with the header's.  No header taken, or a payload not complete:
+ *    ERR_SEQUENCE; a CRC that differs: ERR_VERIFY; nothing committed either way.
  *  - PROGRAM_RESET: refused while a motion runs (ERR_GENERIC).  Once a header was taken it runs
  *    flash_commit (which reads the bank's CRC-32 once more before the record): its refusal is
  *    the answer (not verified: ERR_SEQUENCE, a CRC that differs: ERR_VERIFY) and nothing is
