@@ -18,7 +18,7 @@ import pytest
 from firmware_model.build import load_params
 from firmware_model.cli.hilkit import main
 from firmware_model.sim.firmware import EPK_SYMBOL, board_image, board_symbol_address
-from hil import a2l, image
+from hil import a2l, image, protocol
 from hil.emulator import BoardThread, CanLink, EmulatedBoard, PtyLink
 from hil.host import Board
 from hil.transport import open_transport
@@ -185,6 +185,11 @@ def test_a_payload_that_fails_its_checksum_is_refused_and_nothing_committed(a2l_
             st = h.request("flash_status")
             assert st["state"] != 3 and st["next_bank"] == 0  # not committed: bank A boots next
             assert h.identify() == before
+            # the event log has XCP's flash as it has the bench protocol's: the session on bank B,
+            # the refused verify (and no commit)
+            events = [(e["name"], e["arg16"]) for e in h.read_log()]
+            assert ("flash_begin", 1) in events and ("flash_error", protocol.PROTO.errors["verify_failed"]) in events
+            assert not any(name == "flash_commit" for name, _ in events), events
         board.reset()  # a power cut: the bootloader boots what it had
         with host() as h:
             assert h.identify()["image_crc32"] == good.crc32
@@ -199,6 +204,8 @@ def test_an_address_outside_the_sectors_is_refused_and_nothing_written(a2l_elf):
             flash_xcp(xb, img)  # bank A runs: B is the sector to program
         with _session(a2l_elf, url) as xb:
             xm = xb.xm
+            # CONNECT named PGM; nothing is protected (no seed and key), PGM included
+            assert xm.slaveProperties.supportsPgm and not xm.getStatus().resourceProtectionStatus.pgm
             secs = sectors(xb)
             a, b = secs[0]["address"], secs[1]["address"]
             assert (secs[0]["clear"], secs[1]["clear"]) == (0xFF, 0)

@@ -186,6 +186,16 @@ static int32_t pgm_program(void *ctx, uint32_t addr, const mc_proto_byte_t *d, u
     return 0;
 }
 
+/* the record of every bootloader command PGM runs: a flash command (else a failure) */
+static void pgm_log(void *ctx, uint32_t cmd, uint32_t err, const mc_proto_byte_t *q, const mc_proto_byte_t *p)
+{
+    (void)ctx;
+    (void)err;
+    (void)q;
+    (void)p;
+    pgm_bad += mc_boot_is_command(cmd) ? 0u : 1u;
+}
+
 static uint32_t pgm_busy_now;
 static uint32_t pgm_busy(void *ctx)
 {
@@ -381,7 +391,7 @@ int main(int argc, char **argv)
     pops.erase = pgm_erase;
     pops.program = pgm_program;
     mc_boot_init(&pboot, &pops, MC_BOOT_TARGET_DSP);
-    mc_xcp_pgm(&x, &pboot, pgm_busy, 0);
+    mc_xcp_pgm(&x, &pboot, pgm_busy, pgm_log, 0);
     pgm_image();
     fx = &x;
     fmem = mem;
@@ -557,7 +567,7 @@ int main(int argc, char **argv)
         if (mc_xcp_pgm_reset_due(&x)) { /* PROGRAM_RESET answered: the board restarts */
             uint32_t ran = pstate0 == 3u && pscript > 0u && !pmutated;
             mc_boot_init(&pboot, &pops, MC_BOOT_TARGET_DSP);
-            mc_xcp_pgm(&x, &pboot, pgm_busy, 0);
+            mc_xcp_pgm(&x, &pboot, pgm_busy, pgm_log, 0);
             if (ran && (!mc_boot_running(&pboot)->valid ||
                         mc_boot_running(&pboot)->crc32 != mc_proto_get_u32(pfile + 20))) {
                 fprintf(stderr, "packet %lu: the image programmed and committed does not run\n", k);
@@ -651,7 +661,8 @@ int main(int argc, char **argv)
         return 1;
     }
     if (pgm_bad != 0u) {
-        fprintf(stderr, "%lu erases or programs outside the bank that does not run\n", pgm_bad);
+        fprintf(stderr, "%lu erases or programs outside the bank that does not run, or records of no flash command\n",
+                pgm_bad);
         return 1;
     }
     if (bad_calls != 0u) {

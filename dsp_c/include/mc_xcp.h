@@ -301,6 +301,10 @@ extern "C" {
 
 /** PGM's busy test: nonzero while PROGRAM_START and PROGRAM_RESET must be refused (a motion runs). */
 typedef uint32_t (*mc_xcp_busy_fn)(void *ctx);
+/** PGM's record of each bootloader command it ran: cmd (MC_PROTO_CMD_FLASH_*), its MC_PROTO_ERR_*
+ * code, request q and response p (the firmware's event log, as for the bench protocol's). */
+typedef void (*mc_xcp_pgm_log_fn)(void *ctx, uint32_t cmd, uint32_t err, const mc_proto_byte_t *q,
+                                  const mc_proto_byte_t *p);
 
 /** The write callback: words bytes[0 .. n) for window offsets [off, off + n) (off and n whole
  * words inside the calibration range).  Checks and applies all or nothing; returns 0, or the
@@ -372,6 +376,7 @@ typedef struct {
     /* PGM (mc_xcp_pgm; boot 0: no PGM) */
     mc_boot_t *boot;
     mc_xcp_busy_fn busy;
+    mc_xcp_pgm_log_fn pgm_log;
     void *pgm_ctx;
     uint32_t pgm_state;     /**< 0 none, 1 started, 2 cleared, 3 header taken (a bootloader session) */
     uint32_t pgm_sector;    /**< the sector cleared */
@@ -405,8 +410,9 @@ void mc_xcp_daq_event_period(mc_xcp_t *x, uint32_t event, uint64_t period_ns_num
  * sends every ODT of every running list on it; timestamp: the DAQ clock now (1 us ticks). */
 void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp);
 /** Open PGM on bootloader boot (after mc_boot_init): PROGRAM_START and PROGRAM_RESET are refused
- * while busy(ctx) is nonzero.  CONNECT then advertises PGM. */
-void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, void *ctx);
+ * while busy(ctx) is nonzero; log(ctx, ...) (0: none) after each bootloader command.  CONNECT
+ * then advertises PGM. */
+void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, mc_xcp_pgm_log_fn log, void *ctx);
 /** 1 once after a PROGRAM_RESET was answered: the caller resets the board when the answer is out. */
 uint32_t mc_xcp_pgm_reset_due(mc_xcp_t *x);
 /** One command packet cto[0 .. n) (n <= 8 on CAN): writes the response to res (room for

@@ -68,7 +68,6 @@ static int32_t mc_fw_u32_to_i32(uint32_t u)
 /* --- init ----------------------------------------------------------------------------- */
 
 static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk);
-static uint32_t mc_fw_xcp_busy(void *ctx);
 
 /* The running loops' coefficient set from the parameter table (every dsp coefficient; a
  * dsp name missing from the table fails to compile).  The table's FPGA codes are stored and
@@ -150,6 +149,29 @@ void mc_fw_init(mc_fw_t *fw, void *hal, uint32_t node, uint32_t sample_hz)
               mc_fw_u32_to_i32(MC_PARAMS_SPEC_HASH32));
 }
 
+/* The event log of one bootloader command, from either protocol (the bench one's flash_* and
+ * XCP's PGM, mc_xcp.h): its flash errors, a session opened, a commit */
+static void mc_fw_log_flash(mc_fw_t *fw, uint32_t cmd, uint32_t err, const mc_proto_byte_t *q,
+                            const mc_proto_byte_t *p)
+{
+    if (err == MC_PROTO_ERR_BLOCK_CRC || err == MC_PROTO_ERR_FLASH_FAILED || err == MC_PROTO_ERR_CONFLICT ||
+        err == MC_PROTO_ERR_VERIFY_FAILED) {
+        mc_fw_log(fw, MC_PROTO_EV_FLASH_ERROR, err,
+                  cmd == MC_PROTO_CMD_FLASH_WRITE ? mc_fw_u32_to_i32(mc_proto_get_u32(q)) : -1);
+    } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_BEGIN) {
+        mc_fw_log(fw, MC_PROTO_EV_FLASH_BEGIN, fw->boot->stage, mc_fw_u32_to_i32(fw->boot->length));
+    } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_COMMIT) {
+        mc_fw_log(fw, MC_PROTO_EV_FLASH_COMMIT, fw->boot->stage,
+                  mc_fw_u32_to_i32(mc_proto_get_u32(p + MC_PROTO_FLASH_COMMIT_RSP_SEQ)));
+    }
+}
+
+static void mc_fw_xcp_flash_log(void *ctx, uint32_t cmd, uint32_t err, const mc_proto_byte_t *q,
+                                const mc_proto_byte_t *p)
+{
+    mc_fw_log_flash((mc_fw_t *)ctx, cmd, err, q, p);
+}
+
 /* The XCP slave's PGM busy test (mc_xcp.h): no flashing, no reset while a motion runs */
 static uint32_t mc_fw_xcp_busy(void *ctx)
 {
@@ -159,7 +181,7 @@ static uint32_t mc_fw_xcp_busy(void *ctx)
 void mc_fw_attach_boot(mc_fw_t *fw, mc_boot_t *boot)
 {
     fw->boot = boot;
-    mc_xcp_pgm(&fw->xcp, boot, mc_fw_xcp_busy, fw); /* XCP PGM: this bootloader's commands */
+    mc_xcp_pgm(&fw->xcp, boot, mc_fw_xcp_busy, mc_fw_xcp_flash_log, fw); /* XCP PGM: this bootloader's commands */
     mc_fw_log(fw, MC_PROTO_EV_BOOT_IMAGE, boot->run_bank, mc_fw_u32_to_i32(mc_boot_running(boot)->version));
 }
 
@@ -442,7 +464,7 @@ static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
     mc_xcp_daq_io(&fw->xcp, mc_fw_xcp_dto, mc_fw_xcp_clock, fw);
     mc_xcp_daq_event_period(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), fw->sample_hz);
     if (fw->boot != 0) {
-        mc_xcp_pgm(&fw->xcp, fw->boot, mc_fw_xcp_busy, fw);
+        mc_xcp_pgm(&fw->xcp, fw->boot, mc_fw_xcp_busy, mc_fw_xcp_flash_log, fw);
     }
 }
 
@@ -945,16 +967,7 @@ void mc_fw_handle_packet(mc_fw_t *fw, uint32_t link, const mc_proto_byte_t *pkt,
             err = MC_PROTO_ERR_NOT_READY;
         } else {
             len = mc_boot_command(fw->boot, cmd, q, qn, p, MC_FW_RSP_ROOM, &err);
-            if (err == MC_PROTO_ERR_BLOCK_CRC || err == MC_PROTO_ERR_FLASH_FAILED || err == MC_PROTO_ERR_CONFLICT ||
-                err == MC_PROTO_ERR_VERIFY_FAILED) {
-                mc_fw_log(fw, MC_PROTO_EV_FLASH_ERROR, err,
-                          cmd == MC_PROTO_CMD_FLASH_WRITE ? mc_fw_u32_to_i32(mc_proto_get_u32(q)) : -1);
-            } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_BEGIN) {
-                mc_fw_log(fw, MC_PROTO_EV_FLASH_BEGIN, fw->boot->stage, mc_fw_u32_to_i32(fw->boot->length));
-            } else if (err == MC_PROTO_ERR_OK && cmd == MC_PROTO_CMD_FLASH_COMMIT) {
-                mc_fw_log(fw, MC_PROTO_EV_FLASH_COMMIT, fw->boot->stage,
-                          mc_fw_u32_to_i32(mc_proto_get_u32(p + MC_PROTO_FLASH_COMMIT_RSP_SEQ)));
-            }
+            mc_fw_log_flash(fw, cmd, err, q, p);
         }
         break;
     }

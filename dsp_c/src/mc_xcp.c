@@ -47,6 +47,7 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base)
     mc_xcp_daq_free(x);
     x->boot = 0;
     x->busy = 0;
+    x->pgm_log = 0;
     x->pgm_ctx = 0;
     x->pgm_state = x->pgm_block_left = x->pgm_reset = 0;
 }
@@ -686,10 +687,11 @@ void mc_xcp_daq_event(mc_xcp_t *x, uint32_t event, uint32_t timestamp)
 
 /* --- PGM: the bootloader's commands behind XCP's (mc_xcp.h) --------------------------------- */
 
-void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, void *ctx)
+void mc_xcp_pgm(mc_xcp_t *x, mc_boot_t *boot, mc_xcp_busy_fn busy, mc_xcp_pgm_log_fn log, void *ctx)
 {
     x->boot = boot;
     x->busy = busy;
+    x->pgm_log = log;
     x->pgm_ctx = ctx;
     x->pgm_state = x->pgm_block_left = x->pgm_reset = 0;
 }
@@ -708,6 +710,9 @@ static uint32_t mc_xcp_pgm_run(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t 
     mc_proto_byte_t p[MC_PROTO_FLASH_STATUS_RSP_SIZE + MC_PROTO_FLASH_BEGIN_RSP_SIZE];
     uint32_t err = MC_PROTO_ERR_OK;
     (void)mc_boot_command(x->boot, cmd, q, qn, p, (uint32_t)sizeof p, &err);
+    if (x->pgm_log != 0) {
+        x->pgm_log(x->pgm_ctx, cmd, err, q, p);
+    }
     return err;
 }
 
