@@ -132,7 +132,11 @@
  *    its bytes and leaves the MTA (a flash fault in the packet that also ended the header leaves
  *    the session flash_begin opened); a master may start again with PROGRAM_START: the bootloader
  *    resumes a session of the same header and takes again the blocks it holds with the same data
- *    (other data: ERR_GENERIC, the bootloader's conflict).
+ *    (other data: ERR_GENERIC, the bootloader's conflict).  A copied PROGRAM frame: on SxI its
+ *    CTR tells it (answered again, not taken); on CAN a copy of a standard PROGRAM is taken as
+ *    the next bytes at the moved MTA -- the payload's CRC-32 then refuses the image at
+ *    PROGRAM_VERIFY and PROGRAM_RESET, nothing committed -- and in block mode a copied
+ *    PROGRAM_NEXT carries a count that is not the slave's (ERR_SEQUENCE).
  *  - PROGRAM_VERIFY: mode 0 runs flash_verify (the CRC-32 of the staged payload against the
  *    header's); mode 1 first compares the master's value (its CRC-32 of the payload, any
  *    verification type) with the header's.  No header taken, or a payload not complete:
