@@ -150,6 +150,14 @@ def link_options(p, required: bool = True) -> None:
     )
 
 
+def protocol_options(p, what: str) -> None:
+    """--protocol bench|xcp (``what``: the help) and --a2l FILE, the board's A2L for xcp."""
+    p.add_argument("--protocol", choices=["bench", "xcp"], default="bench", help=what)
+    p.add_argument(
+        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
+    )
+
+
 def link_loss_option(p, what: str) -> None:
     from hil.host import LINK_LOSS_S
 

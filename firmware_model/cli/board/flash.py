@@ -15,6 +15,7 @@ from ._common import (
     link_options,
     open_board,
     outcome_line,
+    protocol_options,
     spec_option,
     spec_params,
 )
@@ -315,15 +316,10 @@ def add(bs) -> None:
     p.add_argument("--no-commit", action="store_true", help="stage and verify only")
     p.add_argument("--reset", action="store_true", help="restart the board into the committed image (reset command)")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument(
-        "--protocol",
-        choices=["bench", "xcp"],
-        default="bench",
-        help="bench: the bootloader's own commands (default); xcp: XCP PGM through pyxcp (SxI on rs485:, "
+    protocol_options(
+        p,
+        "bench: the bootloader's own commands (default); xcp: XCP PGM through pyxcp (SxI on rs485:, "
         "XCP on CAN on can:), the A2L's EPK checked first; PROGRAM_RESET commits and restarts the board",
-    )
-    p.add_argument(
-        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
     )
     link_loss_option(
         p,

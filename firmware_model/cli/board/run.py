@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ._common import protocol_options
+
 if TYPE_CHECKING:
     from hil.arm_bench import ArmBench
     from hil.bench_file import Bench
@@ -110,13 +112,7 @@ def add(bs) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the bench file's bench.out)")
     p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")
     p.add_argument("--quiet", action="store_true", help="the summary only")
-    p.add_argument(
-        "--protocol",
-        choices=("bench", "xcp"),
-        default="bench",
-        help="how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp, CAN links)",
-    )
-    p.add_argument(
-        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), with --protocol xcp"
+    protocol_options(
+        p, "how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp, CAN links)"
     )
     p.set_defaults(func=cmd_run)

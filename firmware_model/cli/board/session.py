@@ -17,6 +17,7 @@ from ._common import (
     link_options,
     open_board,
     option_code,
+    protocol_options,
     spec_option,
     spec_params,
 )
@@ -340,15 +341,10 @@ def add(bs) -> None:
         "a spec differing only in runtime DSP gains is accepted)",
     )
     axis_option(p)
-    p.add_argument(
-        "--protocol",
-        choices=["bench", "xcp"],
-        default="bench",
-        help="bench: the board's own protocol (default); xcp: pyxcp as the XCP master (SxI on rs485:, "
+    protocol_options(
+        p,
+        "bench: the board's own protocol (default); xcp: pyxcp as the XCP master (SxI on rs485:, "
         "XCP on CAN on can:), every name through --a2l, the A2L's EPK checked against the board's",
-    )
-    p.add_argument(
-        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
     )
     p.add_argument(
         "--set",
