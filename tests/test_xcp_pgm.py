@@ -165,6 +165,8 @@ def test_a_payload_that_fails_its_checksum_is_refused_and_nothing_committed(a2l_
     bad[64 + 700] ^= 0x01  # one payload bit: the header's CRC-32 no longer holds
     with _rig(a2l_elf) as (board, url, host):
         with _session(a2l_elf, url) as xb:
+            # a board that runs nothing offers bank A, and only A
+            assert [(s["clear"], s["program"]) for s in sectors(xb)] == [(0, 1), (0xFF, 0xFF)]
             flash_xcp(xb, good)  # bank A runs the good image: a refusal must leave it running
         with host() as h:
             before = h.identify()

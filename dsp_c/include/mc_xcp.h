@@ -107,8 +107,9 @@
  *    bank's image area on -- MC_XCP_PGM_SECTOR_START(k), MC_XCP_PGM_SECTOR_BYTES bytes.  The
  *    header is not programmed: it is the bootloader's flash_begin (target, version, length,
  *    CRC-32); the commit record is the bootloader's.  Only the bank that does not run may be
- *    programmed: its GET_SECTOR_INFO answers CLEAR_SEQUENCE_NUMBER 0 and PROGRAM_SEQUENCE_NUMBER
- *    1, the running bank's 0xFF and 0xFF (PROGRAM_CLEAR there: ERR_ACCESS_DENIED).  Mode 2
+ *    programmed (bank A on a board that runs none): its GET_SECTOR_INFO answers
+ *    CLEAR_SEQUENCE_NUMBER 0 and PROGRAM_SEQUENCE_NUMBER 1, the other bank's 0xFF and 0xFF
+ *    (PROGRAM_CLEAR there: ERR_ACCESS_DENIED).  Mode 2
  *    (sector names) is not held: ERR_OUT_OF_RANGE.
  *  - PROGRAM_START: refused while a motion runs (the busy callback; ERR_GENERIC, nothing
  *    changes); answers COMM_MODE_PGM master block mode, MAX_CTO_PGM 8, MAX_BS_PGM
@@ -119,7 +120,8 @@
  *    run as soon as the header (the range's first 64 bytes) has been programmed and checked --
  *    before any payload byte is programmed.  The MTA is not moved.
  *  - PROGRAM (and PROGRAM_NEXT: master block mode as for DOWNLOAD, the count the rest of the
- *    block, ERR_SEQUENCE with the expected count on a mismatch) at the MTA, which must continue
+ *    block, ERR_SEQUENCE with the expected count on a mismatch; any other command drops an open
+ *    block, its packets taken so far stay taken) at the MTA, which must continue
  *    where the last PROGRAM ended (else ERR_SEQUENCE) inside the cleared range and the image
  *    (else ERR_OUT_OF_RANGE: nothing taken, the bank's bytes unchanged).  The header's 64th byte
  *    runs flash_begin (a header that is not a good one -- magic, format, its CRC-32 -- or of

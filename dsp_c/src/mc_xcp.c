@@ -703,6 +703,12 @@ uint32_t mc_xcp_pgm_reset_due(mc_xcp_t *x)
     return r;
 }
 
+/* the sector to program: the bank that does not run, the one flash_begin stages (mc_boot.c) */
+static uint32_t mc_xcp_pgm_stage(const mc_xcp_t *x)
+{
+    return x->boot->run_bank == 0u ? 1u : 0u;
+}
+
 /* one bootloader command (MC_PROTO_CMD_FLASH_*) with request q[0 .. qn), as the bench protocol
  * runs it: its MC_PROTO_ERR_* code */
 static uint32_t mc_xcp_pgm_run(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t *q, uint32_t qn)
@@ -841,8 +847,8 @@ static uint32_t mc_xcp_pgm_program(mc_xcp_t *x, uint32_t next, const mc_proto_by
         x->pgm_block_left = 0;
         return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
     }
-    if (next || x->pgm_block_left > 0u) {
-        if (!next || cnt != x->pgm_block_left) {
+    if (next) { /* an open block's next packet (any other command dropped the block) */
+        if (cnt != x->pgm_block_left) {
             res[0] = MC_XCP_PID_ERR;
             res[1] = (mc_proto_byte_t)MC_XCP_ERR_SEQUENCE;
             res[2] = (mc_proto_byte_t)x->pgm_block_left; /* the count expected; the block dropped */
@@ -874,7 +880,7 @@ static uint32_t mc_xcp_pgm_program(mc_xcp_t *x, uint32_t next, const mc_proto_by
 /* GET_SECTOR_INFO mode 0 / 1 of sector cto[2] */
 static uint32_t mc_xcp_pgm_sector(const mc_xcp_t *x, const mc_proto_byte_t *cto, mc_proto_byte_t *res)
 {
-    uint32_t mode = cto[1] & 0xFFu, k = cto[2] & 0xFFu, running = k == x->boot->run_bank;
+    uint32_t mode = cto[1] & 0xFFu, k = cto[2] & 0xFFu, running = k != mc_xcp_pgm_stage(x);
     if (mode > 1u || k >= MC_XCP_PGM_SECTORS) {
         return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* no sector names (mode 2) */
     }
@@ -937,9 +943,6 @@ static uint32_t mc_xcp_pgm_command(mc_xcp_t *x, uint32_t cmd, const mc_proto_byt
     case MC_XCP_CMD_PROGRAM_VERIFY: need = 8u; break;
     default: return 0;
     }
-    if (cmd != MC_XCP_CMD_PROGRAM_NEXT) {
-        x->pgm_block_left = 0; /* any other command drops an open block */
-    }
     if (x->boot == 0) {
         *len = mc_xcp_err(res, MC_XCP_ERR_CMD_UNKNOWN);
     } else if (n < need) {
@@ -966,7 +969,7 @@ static uint32_t mc_xcp_pgm_command(mc_xcp_t *x, uint32_t cmd, const mc_proto_byt
             *len = mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE); /* absolute mode, one sector from its start */
         } else if (x->pgm_state == 0u) {
             *len = mc_xcp_err(res, MC_XCP_ERR_SEQUENCE);
-        } else if (k != (x->boot->run_bank == 0u ? 1u : 0u)) {
+        } else if (k != mc_xcp_pgm_stage(x)) {
             *len = mc_xcp_err(res, MC_XCP_ERR_ACCESS_DENIED); /* the running bank */
         } else {
             x->pgm_state = 2u;
@@ -1002,6 +1005,9 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
     cmd = cto[0] & 0xFFu;
     if (cmd != MC_XCP_CMD_DOWNLOAD && cmd != MC_XCP_CMD_DOWNLOAD_NEXT) {
         x->stage_n = x->block_left = 0; /* any other command drops an unfinished write */
+    }
+    if (cmd != MC_XCP_CMD_PROGRAM_NEXT) {
+        x->pgm_block_left = 0; /* and an open PROGRAM block */
     }
     if (cmd == MC_XCP_CMD_CONNECT) {
         if (n < 2u) {
