@@ -9,9 +9,9 @@ EPK differs (:class:`EpkMismatch`: the A2L of another build) before anything is 
 What XCP covers here: reading and calibrating the parameter table (SHORT_UPLOAD, SET_MTA +
 DOWNLOAD: the slave stages a code's bytes and applies whole codes through the bench write's
 check; in master block mode when the slave states it, as this board's does) and measurement
-(DAQ, :mod:`hil.xcp_daq`).  What it does not -- motion commands, the
-keyed reset, capture into the board's ring, flash, the event log -- stays the bench protocol's
-(:mod:`hil.host`), on the same links.
+(DAQ, :mod:`hil.xcp_daq`), and flashing by PGM (:mod:`hil.xcp_flash`).  What it does not --
+motion commands, the keyed reset, capture into the board's ring, the event log -- stays the bench
+protocol's (:mod:`hil.host`), on the same links.
 
 pyxcp's error handler (which repeats a command after a timeout) is off for a session: it repeats
 a DOWNLOAD after SET_MTA to the start of the whole write, not to the lost DOWNLOAD's address
@@ -50,6 +50,8 @@ ERRORS = {
     0x29: "ERR_SEQUENCE",
     0x2A: "ERR_DAQ_CONFIG",
     0x30: "ERR_MEMORY_OVERFLOW",
+    0x31: "ERR_GENERIC",
+    0x32: "ERR_VERIFY",
     0x33: "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE",
 }
 #: bytes of one code, of a SHORT_UPLOAD and of a DOWNLOAD in the slave's 8-byte CTOs
@@ -104,6 +106,7 @@ class XcpBoard:
         self.outcome: dict[str, list[int]] = {}
         self.block = False  # the slave takes master block mode (GET_COMM_MODE_INFO)
         self._out_of_step = False  # a command went without its answer: SYNCH before the next
+        self.gone = False  # the board restarted (PROGRAM_RESET): no DISCONNECT to send
         self._stack = ExitStack()
         self.xm: Any = None  # pyxcp's Master once entered
         self.sxi: SxiReader | None = None  # the SxI link's reader (pyxcp's transport's receiver)
@@ -161,6 +164,8 @@ class XcpBoard:
         self._stack.close()
 
     def _disconnect(self) -> None:
+        if self.gone:  # a restarted slave is disconnected and silent
+            return
         try:
             self.xm.disconnect()
         except Exception:  # noqa: BLE001 -- leaving must not hide what went wrong before

@@ -86,7 +86,7 @@ def outcome_line(args) -> str | None:
     checks = [f"`hilkit board log {link}`"]
     if "param_write" in merged or "xcp calibration" in merged:
         checks.append(f"`hilkit board params {link}`")
-    if "reset" in merged or any(c.startswith("flash_") for c in merged):
+    if "reset" in merged or any(c.startswith(("flash_", "xcp program")) for c in merged):
         checks.append(f"`hilkit board identify {link}`")
     moving = f"; the axis may be moving: `hilkit board stop {link}`" if "motion_start" in merged else ""
     return f"hilkit: board: the board may have acted: {', '.join(acted)} -- check with {' or '.join(checks)}{moving}"
@@ -147,6 +147,14 @@ def link_options(p, required: bool = True) -> None:
         choices=["auto", "on", "off"],
         default="auto",
         help="RS485 RTS direction control (ptys refuse it; auto falls back)",
+    )
+
+
+def protocol_options(p, what: str) -> None:
+    """--protocol bench|xcp (``what``: the help) and --a2l FILE, the board's A2L for xcp."""
+    p.add_argument("--protocol", choices=["bench", "xcp"], default="bench", help=what)
+    p.add_argument(
+        "--a2l", type=Path, metavar="FILE", default=None, help="the board's A2L (hilkit a2l), for --protocol xcp"
     )
 
 
