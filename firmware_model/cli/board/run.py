@@ -106,6 +106,7 @@ def add(bs) -> None:
     p.add_argument("--force-flash", action="store_true", help="flash even if the board has this image")
     p.add_argument("--quiet", action="store_true", help="the summary only")
     protocol_options(
-        p, "how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp: XCP on CAN, or on SxI beside the bench protocol on RS485)"
+        p,
+        "how the step is measured: the board's capture ring (bench protocol), or XCP DAQ (pyxcp: XCP on CAN, or on SxI beside the bench protocol on RS485)",
     )
     p.set_defaults(func=cmd_run)
