@@ -49,16 +49,21 @@ def test_cosim_with_the_firmware_c_as_dsp():
 
 @pytest.mark.gcc
 def test_cosim_with_the_measured_eso_input():
-    """dsp.eso_input = measured (a retuned runtime code the cosim job carries): the DSP's ESO
-    reads the VHDL top's i_q port, and the loop equals the model's, DSP as model and as C."""
+    """dsp.eso_input = measured (the default spec's): the DSP's ESO reads the VHDL top's i_q
+    port, and the loop equals the model's, DSP as model and as C; retuned at run time to iq_ref
+    (a runtime code the cosim job carries) it equals the model's again, and differs."""
     from firmware_model.build import accept
     from firmware_model.dsp._common import retuned
 
     sp = spec_mod.load()
+    assert sp["dsp"]["eso_input"] == "measured"
     sc = scenario.load("load")
-    p = retuned(accept(sp), {"eso_input": 2})
-    a = modes.run(sp, sc, "rcsmc", mode="fixed", params=p)
+    a = modes.run(sp, sc, "rcsmc", mode="fixed")
     for dsp in ("model", "c"):
-        b = modes.run(sp, sc, "rcsmc", mode="cosim", params=p, dsp=dsp)
+        b = modes.run(sp, sc, "rcsmc", mode="cosim", dsp=dsp)
         assert first_divergence(a, b) is None, (dsp, first_divergence(a, b))
-    assert first_divergence(a, modes.run(sp, sc, "rcsmc", mode="fixed")) is not None  # the input acts
+    p = retuned(accept(sp), {"eso_input": 0})
+    r = modes.run(sp, sc, "rcsmc", mode="fixed", params=p)
+    b = modes.run(sp, sc, "rcsmc", mode="cosim", params=p, dsp="c")
+    assert first_divergence(r, b) is None, first_divergence(r, b)
+    assert first_divergence(a, r) is not None  # the input acts
