@@ -312,6 +312,14 @@ def test_six_axis_loops_clean_under_sanitizers():
         assert r.returncode == 0 and not r.stderr, r.stderr[-2000:]
 
 
+def test_the_axis_step_bench_runner_builds_and_runs_clean():
+    """bench/bench_dsp.py's one-axis runner (position PI, RCSMC, ESO on pseudo-random inputs)
+    builds against the blocks' headers as they are, and runs under UBSan + ASan."""
+    exe = gcc.build_exe([gcc.HOST / "mc_axis_bench.c", *DSP_SOURCES], "mc_axis_bench", sanitize=True)
+    r = subprocess.run([str(exe), "1000"], capture_output=True, text=True)
+    assert r.returncode == 0 and not r.stderr and re.fullmatch(r"-?\d+\n", r.stdout), r.stderr[-2000:]
+
+
 def test_more_axes_than_one_dsp_runs_refused(tmp_path, capsys):
     text = SIX.read_text().replace("axes = 6", "axes = 7")
     joint = text[text.index("[[joint]]") : text.index("[[joint]]", text.index("[[joint]]") + 1)]

@@ -42,9 +42,10 @@ int main(int argc, char **argv)
         int64_t theta_ref = (int64_t)lcg(&x) - (INT64_C(1) << 30);
         int64_t theta = theta_ref + ((int64_t)(lcg(&x) & 0xffff) - 0x8000);
         int64_t w = (int64_t)lcg(&x) - (INT64_C(1) << 30);
+        int64_t i_q = (int64_t)(lcg(&x) & 0xffff) - 0x8000; /* the measured input's current */
         mc_pos_pi_step(&pos, &coefs, theta_ref, theta, &w_ref, &sat);
         mc_rcsmc_step(&vel, &coefs, w_ref, w, eso.z2, &iq, &sat);
-        mc_eso_step(&eso, &coefs, w, iq);
+        mc_eso_step(&eso, &coefs, w, iq, i_q);
         sum += iq + sat;
     }
     printf("%lld\n", (long long)sum);
