@@ -23,6 +23,7 @@ from firmware_model.sim.firmware import (
     BOARD_SYMBOL,
     EPK_SYMBOL,
     XCP_SOURCES,
+    board_a2l_name,
     board_epk,
     board_image,
     loop_state_names,
@@ -108,6 +109,11 @@ def test_a2l_passes_a2ltool_strict_and_every_address_is_the_elf_symbols(tmp_path
     assert epk == board_epk(params) == f"hilkit mc_fw {version} build {identity.build_hash32(params):08x}"
     assert addr_epk == _nm_address(elf, EPK_SYMBOL) != 0
     assert a2l.elf_bytes(elf, addr_epk, len(epk) + 1) == epk.encode() + b"\0"
+    # then the A2L's name (its MODULE: GET_ID type 1) and the event names (its EVENTs'), the same
+    # version and hash, each NUL-terminated: the slave's identification strings (mc_xcp.h)
+    assert a2l.module_name(text) == board_a2l_name(params) == f"mc_fw_{version}_{identity.build_hash32(params):08x}"
+    ids = b"".join(t.encode() + b"\0" for t in (epk, a2l.module_name(text), *a2l.event_channels(text).values()))
+    assert a2l.elf_bytes(elf, addr_epk, len(ids)) == ids
 
 
 def test_a2l_conversions_are_the_formats():
@@ -412,6 +418,8 @@ def test_the_xcp_command_parser_survives_a_million_random_and_mutated_packets():
         assert int(counts["writes"]) > 10_000
         # GET_ID answered (always naming the identification), its bytes uploaded and checked
         assert int(counts["ids"]) > 5_000 and int(counts["id_uploads"]) > 1_000
+        # the names (GET_ID of the A2L's name, GET_DAQ_EVENT_INFO) answered with their strings
+        assert int(counts["names"]) > 1_000
         # DAQ: configuration commands accepted, DTOs of running lists checked against their
         # configuration, DTOs refused by the transmitter counted as overloads
         assert int(counts["daq_ok"]) > 50_000 and int(counts["dtos"]) > 20_000 and int(counts["overloads"]) > 2_000
@@ -1220,6 +1228,42 @@ def test_the_slave_s_event_cycle_is_the_a2l_s_rule_at_any_rate(tmp_path):
     assert a2l.event_cycle(3000) == (33, 4) and a2l.event_cycle(10000) == (100, 3)  # 33.3 x 10 us rounded; whole
 
 
+@pytest.mark.gcc
+@pytest.mark.parametrize("transport", XCP_TRANSPORTS)
+def test_get_id_names_the_a2l_and_get_daq_event_info_its_events(tmp_path, transport):
+    """pyxcp, unmodified, reads what a tool matches an A2L by: GET_ID type 1 (transfer mode 0, its
+    length, then UPLOAD from the MTA) is the A2L's MODULE name, the build's (the file found as
+    ``<name>.a2l``); GET_DAQ_EVENT_INFO's name length and UPLOAD from the MTA give each EVENT's
+    name (pyxcp's getDaqInfo).  The types the board does not hold stay ERR_OUT_OF_RANGE."""
+    from pyxcp.types import XcpGetIdType
+
+    with _xcp_board(tmp_path, transport=transport) as (params, elf, text, xm, host, board):
+        name = a2l.module_name(text)
+        assert name == board_a2l_name(params)
+        xm.connect()
+        gid = xm.getId(XcpGetIdType.FILENAME)
+        assert (gid.mode, gid.length) == (0, len(name))
+        assert xm.identifier(XcpGetIdType.FILENAME) == name
+        # the MTA is where the name lies in the identification, read-only, past the EPK
+        epk, addr_epk = a2l.mod_par_epk(text)
+        xm.getId(XcpGetIdType.FILENAME)
+        assert _upload_epk(xm, addr_epk + len(epk) + 1, len(name)) == name.encode()
+        assert _refusal(lambda: _download(xm, addr_epk + len(epk) + 1, b"x" * 6)) == ERR_WRITE_PROTECTED
+        # the EPK still answers types 0 and 5 (the MTA moved back to it)
+        assert xm.identifier(XcpGetIdType.ASCII_TEXT) == xm.identifier(XcpGetIdType.EPK) == epk
+        for t in (XcpGetIdType.FILE_AND_PATH, XcpGetIdType.URL, XcpGetIdType.FILE_TO_UPLOAD, XcpGetIdType.ECU, 0x80):
+            assert _refusal(lambda t=t: xm.getId(t)) == ERR_OUT_OF_RANGE, t
+        # the event names: the A2L's EVENTs, from mc_xcp.h's one definition
+        events = a2l.event_channels(text)
+        assert events == dict(enumerate(a2l.event_names())) == {0: "velocity loop"}
+        ev = xm.getDaqEventInfo(0)
+        assert ev.eventChannelNameLength == len(events[0])
+        info = xm.getDaqInfo()
+        assert info["valid"]["events"] is True
+        assert {k: c["name"] for k, c in enumerate(info["channels"])} == events
+        xm.disconnect()
+
+
 def _frames_of_periods(board, tmp_path: Path, periods: int, n: int) -> list[bytes]:
     """The n frames the board sends while it runs ``periods`` velocity periods (and none more)."""
     import can
@@ -1393,8 +1437,8 @@ def test_the_board_s_epk_at_the_a2l_s_addr_epk_identifies_the_build(tmp_path, ca
         assert xm.identifier(XcpGetIdType.EPK) == epk
         gid = xm.getId(XcpGetIdType.EPK)
         assert (gid.mode, gid.length) == (0, len(epk))
-        # what the board does not hold: the A2L's file name (the tool names the file it writes)
-        assert _refusal(lambda: xm.getId(XcpGetIdType.FILENAME)) == ERR_OUT_OF_RANGE
+        # the A2L's name (GET_ID type 1): the A2L's MODULE; the other build's A2L has another
+        assert xm.identifier(XcpGetIdType.FILENAME) == a2l.module_name(text) != a2l.module_name(other_a2l.read_text())
         # the EPK names what identify reports: the firmware version and the build hash
         ident = host.identify()
         assert epk == f"hilkit mc_fw {ident['fw_major']}.{ident['fw_minor']}.{ident['fw_patch']} build " + (

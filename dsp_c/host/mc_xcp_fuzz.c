@@ -3,7 +3,9 @@
  * with UBSan + ASan by tests/test_calibration.py): nothing may crash or read outside the window
  * and the identification (ID_SIZE bytes at ID_ADDR, just past the window), every answer fits a
  * CTO, every positive UPLOAD / SHORT_UPLOAD answer holds the window's or the identification's
- * bytes, every positive GET_ID names the identification (MTA at ID_ADDR, length ID_SIZE);
+ * bytes, every positive GET_ID names its identification string (ID_EPK_* for ASCII and EPK,
+ * ID_NAME_* for the A2L's name: its MTA and length; no other type answered) and every positive
+ * GET_DAQ_EVENT_INFO the event's name (ID_EVENT_*, the region's last string, unterminated);
  * DOWNLOAD into the calibration range [WR_OFF, WR_OFF + WR_SIZE): the write callback is called
  * only with whole aligned words inside the range (it applies them to the window, refusing a
  * write whose first byte is 0xEE); a positive DOWNLOAD moves the MTA past its bytes, a refused
@@ -29,7 +31,7 @@
  *
  *     mc_xcp_fuzz N SEED     prints "packets N answered A positive P errors E uploads U writes W
  *                            ids I id_uploads J daq_ok D dtos T overloads O sxi_frames F
- *                            sxi_caught C copies K pgm_ok G flashed L"
+ *                            sxi_caught C copies K pgm_ok G flashed L names M"
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,6 +47,14 @@
 #define WR_SIZE 64u
 #define ID_ADDR (BASE + WINDOW + 24u)
 #define ID_SIZE 33u
+/* its strings (mc_xcp.h): the EPK [0, 14), NUL, the A2L's name [15, 25), NUL, event 0's name
+ * [26, 33) without a NUL (the region's end ends it) */
+#define ID_EPK_OFF 0u
+#define ID_EPK_LEN 14u
+#define ID_NAME_OFF 15u
+#define ID_NAME_LEN 10u
+#define ID_EVENT_OFF 26u
+#define ID_EVENT_LEN 7u
 
 static uint32_t rng_state;
 
@@ -111,7 +121,7 @@ static uint32_t fuzz_clock(void *ctx)
     return fts;
 }
 
-static unsigned long writes, bad_calls, ids, id_uploads;
+static unsigned long writes, bad_calls, ids, id_uploads, names;
 
 static uint32_t fuzz_write(void *ctx, uint32_t off, const unsigned char *bytes, uint32_t n)
 {
@@ -305,6 +315,8 @@ int main(int argc, char **argv)
         { MC_XCP_CMD_DOWNLOAD_NEXT, 4, 1, 2, 3, 4 },
         { MC_XCP_CMD_GET_ID, MC_XCP_ID_ASCII },
         { MC_XCP_CMD_GET_ID, MC_XCP_ID_EPK },
+        { MC_XCP_CMD_GET_ID, MC_XCP_ID_A2L_NAME },
+        { MC_XCP_CMD_GET_ID, 2u },
         { MC_XCP_CMD_SHORT_UPLOAD, 7, 0, 0, 0x3C, 0x91, 0, 0 },
         { MC_XCP_CMD_UPLOAD, 3 },
     };
@@ -379,6 +391,7 @@ int main(int argc, char **argv)
     for (i = 0; i < ID_SIZE; i++) {
         id[i] = (char)('A' + (char)(i % 26u));
     }
+    id[ID_NAME_OFF - 1u] = id[ID_EVENT_OFF - 1u] = 0;
     mc_xcp_init(&x, mem, WINDOW, BASE);
     mc_xcp_sxi_rx_reset(&sx);
     mc_xcp_calibration(&x, WR_OFF, WR_SIZE, fuzz_write, mem);
@@ -633,11 +646,21 @@ int main(int argc, char **argv)
             }
             if (n > 0u && cto[0] == MC_XCP_CMD_GET_ID) {
                 ids++;
-                if (r != 8u || res[1] != 0u || mc_proto_get_u32(res + 4) != ID_SIZE || x.mta != ID_ADDR) {
-                    fprintf(stderr, "packet %lu: GET_ID does not name the identification\n", k);
+                uint32_t name = cto[1] == MC_XCP_ID_A2L_NAME;
+                names += name;
+                if (r != 8u || res[1] != 0u || (cto[1] != MC_XCP_ID_ASCII && cto[1] != MC_XCP_ID_EPK && !name) ||
+                    mc_proto_get_u32(res + 4) != (name ? ID_NAME_LEN : ID_EPK_LEN) ||
+                    x.mta != ID_ADDR + (name ? ID_NAME_OFF : ID_EPK_OFF)) {
+                    fprintf(stderr, "packet %lu: GET_ID does not name its identification string\n", k);
                     return 1;
                 }
             }
+            if (n > 0u && cto[0] == MC_XCP_CMD_GET_DAQ_EVENT_INFO &&
+                (r != 7u || res[3] != ID_EVENT_LEN || x.mta != ID_ADDR + ID_EVENT_OFF)) {
+                fprintf(stderr, "packet %lu: GET_DAQ_EVENT_INFO does not name the event\n", k);
+                return 1;
+            }
+            names += n > 0u && cto[0] == MC_XCP_CMD_GET_DAQ_EVENT_INFO;
         } else if (res[0] == MC_XCP_PID_ERR && (r == 2u || (r == 3u && res[1] == MC_XCP_ERR_SEQUENCE))) {
             uint32_t pgm = cto[0] == MC_XCP_CMD_PROGRAM || cto[0] == MC_XCP_CMD_PROGRAM_NEXT;
             if (r == 3u && pgm && (res[2] != pleft0 || x.pgm_block_left != 0u)) {
@@ -670,9 +693,9 @@ int main(int argc, char **argv)
         return 1;
     }
     printf("packets %lu answered %lu positive %lu errors %lu uploads %lu writes %lu ids %lu id_uploads %lu "
-           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu copies %lu pgm_ok %lu flashed %lu\n",
+           "daq_ok %lu dtos %lu overloads %lu sxi_frames %lu sxi_caught %lu copies %lu pgm_ok %lu flashed %lu names %lu\n",
            n_total, answered, positive, errors, uploads, writes, ids, id_uploads, daq_ok, dtos, refused, sxi_frames,
-           sxi_caught, copies, pgm_ok, flashed);
+           sxi_caught, copies, pgm_ok, flashed, names);
     free(mem);
     free(id);
     free(pflash);

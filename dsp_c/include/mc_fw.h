@@ -98,10 +98,13 @@ extern "C" {
  * it against the numbers above, which identify reports) */
 #define MC_FW_VERSION_STRING "0.1.0"
 
-/** The build's identification, the XCP EPK: "hilkit mc_fw <MC_FW_VERSION_STRING> build
- * <MC_PARAMS_BUILD_HASH32 as 8 hex digits>", NUL-terminated (the EPK is the text without it).
- * One global constant of the firmware, at a fixed link address (the A2L's ADDR_EPK); XCP reads
- * it by GET_ID and by SHORT_UPLOAD at that address (mc_fw_xcp_base). */
+/** The build's identification, the XCP slave's strings (mc_xcp.h), each NUL-terminated: the EPK
+ * "hilkit mc_fw <MC_FW_VERSION_STRING> build <MC_PARAMS_BUILD_HASH32 as 8 hex digits>" (so the
+ * constant read as a C string is the EPK); the A2L's name "mc_fw_<version>_<hash digits>", GET_ID
+ * type 1, which hilkit a2l writes as the A2L's MODULE name (a tool that looks the A2L up by it
+ * finds the file written as <name>.a2l); the event names (MC_XCP_EVENT_NAMES).  One global
+ * constant of the firmware, at a fixed link address (the A2L's ADDR_EPK); XCP reads it by GET_ID,
+ * GET_DAQ_EVENT_INFO and by SHORT_UPLOAD at that address (mc_fw_xcp_base). */
 extern const char mc_fw_epk[];
 
 /** Capture RAM: 32-bit words (channels interleaved).  A board with less RAM builds with

@@ -10,13 +10,20 @@
  * members on the target and on the emulated board.  Nothing outside the window is readable but
  * the identification (below).
  *
- * Identification (GET_ID, the EPK): a second, read-only region, the build's identification
- * string (mc_xcp_identification: the firmware's mc_fw_epk) at its own XCP address id_addr (its
- * link address, the A2L's ADDR_EPK).  GET_ID of type 0 (ASCII text) or 5 (EPK, XCP 1.3) answers
- * transfer mode 0 and the string's length and sets the MTA to id_addr: the master UPLOADs it.
- * SHORT_UPLOAD at id_addr reads the same bytes (how a tool compares the A2L's EPK with the
- * slave's).  Other types (the A2L's file name, a URL, ...) are not held: ERR_OUT_OF_RANGE; so is
- * every type before an identification is set.  The region is never writable
+ * Identification (GET_ID, the EPK, the names): a second, read-only region at its own XCP address
+ * id_addr (mc_xcp_identification: the firmware's mc_fw_epk at its link address, the A2L's
+ * ADDR_EPK), NUL-terminated strings back to back: the EPK, the A2L's name, then the name of each
+ * event channel (MC_XCP_EVENT_NAMES; hil/a2l.py writes the A2L's EVENTs from the same macro).
+ * GET_ID answers transfer mode 0 (mode bit 0 clear: the identification is not in the answer --
+ * an 8-byte CTO has no room past its length) and the string's length without its NUL, and sets
+ * the MTA to the string: the master UPLOADs it.  Type 0 (ASCII text) and 5 (EPK, XCP 1.3): the
+ * EPK, the MTA id_addr (SHORT_UPLOAD at id_addr reads the same bytes: how a tool compares the
+ * A2L's EPK with the slave's); type 1 (ASAM-MC2 file name without path and extension): the A2L's
+ * name (mc_fw.h: the name hilkit a2l writes as the A2L's MODULE).  Other types (the name with
+ * path, a URL, the file itself, user types), and a type whose string is missing or empty, are
+ * not held: ERR_OUT_OF_RANGE; so is every type before an identification is set.
+ * GET_DAQ_EVENT_INFO answers the event's name length the same way and sets the MTA to it (length
+ * 0, the MTA unchanged, when the region holds no name for it).  The region is never writable
  * (ERR_WRITE_PROTECTED); a read that is neither wholly in the window nor wholly in the region
  * is ERR_ACCESS_DENIED.
  *
@@ -234,9 +241,15 @@ extern "C" {
 #define MC_XCP_ERR_GENERIC 0x31u
 #define MC_XCP_ERR_VERIFY 0x32u
 #define MC_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33u
-/** GET_ID's requested identification types that the slave answers: ASCII text, the EPK */
+/** GET_ID's requested identification types that the slave answers: ASCII text, the A2L's name
+ * (without path and extension), the EPK */
 #define MC_XCP_ID_ASCII 0u
+#define MC_XCP_ID_A2L_NAME 1u
 #define MC_XCP_ID_EPK 5u
+/** The identification's strings (above): the EPK, the A2L's name, then event e's name */
+#define MC_XCP_IDS_EPK 0u
+#define MC_XCP_IDS_A2L_NAME 1u
+#define MC_XCP_IDS_EVENT0 2u
 /** CONNECT's RESOURCE byte: calibration and paging (CAL/PAG, bit 0) */
 #define MC_XCP_RESOURCE_CAL_PAG 0x01u
 #define MC_XCP_RESOURCE_DAQ 0x04u
@@ -266,6 +279,9 @@ extern "C" {
  * FPGA: no DSP event. */
 #define MC_XCP_DAQ_EVENTS 1u
 #define MC_XCP_EVENT_VELOCITY_LOOP 0u
+/** The event channels' names in channel order, NUL-separated (the identification's strings after
+ * the A2L's name; the A2L's EVENT names: hil/a2l.py reads this line) */
+#define MC_XCP_EVENT_NAMES "velocity loop"
 /** Bytes of the DTO timestamp (1 us ticks of the DAQ clock, the low bits of the board's time) */
 #define MC_XCP_TIMESTAMP_SIZE 4u
 /** Largest ODT entry: one DTO's bytes after its PID */
@@ -402,8 +418,9 @@ void mc_xcp_init(mc_xcp_t *x, const void *mem, uint32_t size, uint32_t base);
 /** Open window bytes [wr_off, wr_off + wr_size) for DOWNLOAD through write(ctx, ...); the range
  * is clipped to the window and to whole words.  CONNECT then advertises CAL/PAG. */
 void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx);
-/** The identification id[0 .. size) (the EPK, without its NUL), readable at XCP address addr
- * and named by GET_ID; it should not overlap the window (where it does, the window is read). */
+/** The identification id[0 .. size) (NUL-terminated strings: the EPK, the A2L's name, the event
+ * names; a last one may lack its NUL), readable at XCP address addr and named by GET_ID and
+ * GET_DAQ_EVENT_INFO; it should not overlap the window (where it does, the window is read). */
 void mc_xcp_identification(mc_xcp_t *x, const char *id, uint32_t size, uint32_t addr);
 /** Open DAQ: DTOs go to dto(ctx, ...), GET_DAQ_CLOCK reads clock(ctx); CONNECT then advertises
  * DAQ.  Frees any DAQ configuration. */

@@ -12,9 +12,11 @@
 #include "mc_fw_hal.h"
 #include "mc_params.h"
 
-/* The build's identification (the XCP EPK; mc_fw.h): the version of mc_fw.h and the build hash of
- * the generated mc_params.h, both from their macros. */
-const char mc_fw_epk[] = "hilkit mc_fw " MC_FW_VERSION_STRING " build " MC_PARAMS_BUILD_HASH32_HEX;
+/* The build's identification (mc_fw.h), the XCP slave's strings (mc_xcp.h): the EPK and the A2L's
+ * name -- the version of mc_fw.h and the build hash of the generated mc_params.h, both from their
+ * macros -- and the event names. */
+const char mc_fw_epk[] = "hilkit mc_fw " MC_FW_VERSION_STRING " build " MC_PARAMS_BUILD_HASH32_HEX "\0"
+                         "mc_fw_" MC_FW_VERSION_STRING "_" MC_PARAMS_BUILD_HASH32_HEX "\0" MC_XCP_EVENT_NAMES;
 
 /* --- tables from the generated lists ------------------------------------------------ */
 
@@ -460,7 +462,7 @@ static void mc_fw_xcp_open(mc_fw_t *fw, uint32_t base, uint32_t epk)
 {
     mc_xcp_init(&fw->xcp, fw, (uint32_t)sizeof *fw, base);
     mc_xcp_calibration(&fw->xcp, MC_FW_XCP_CAL_OFF, MC_FW_XCP_CAL_SIZE, mc_fw_xcp_write, fw);
-    mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)(sizeof mc_fw_epk - 1u), epk);
+    mc_xcp_identification(&fw->xcp, mc_fw_epk, (uint32_t)sizeof mc_fw_epk, epk); /* every string with its NUL */
     mc_xcp_daq_io(&fw->xcp, mc_fw_xcp_dto, mc_fw_xcp_clock, fw);
     mc_xcp_daq_event_period(&fw->xcp, MC_XCP_EVENT_VELOCITY_LOOP, UINT64_C(1000000000), fw->sample_hz);
     if (fw->boot != 0) {

@@ -66,6 +66,41 @@ static uint32_t mc_xcp_in_id(const mc_xcp_t *x, uint32_t a, uint32_t n)
     return (x->id_size > 0u && off < x->id_size && n <= x->id_size - off) ? 1u : 0u;
 }
 
+/* String k of the identification (mc_xcp.h: NUL-terminated strings back to back): 1 and its
+ * byte offset and length without the NUL, or 0 when the region holds fewer strings */
+static uint32_t mc_xcp_id_string(const mc_xcp_t *x, uint32_t k, uint32_t *off, uint32_t *len)
+{
+    uint32_t i, start = 0;
+    for (i = 0; i <= x->id_size; i++) {
+        if (i == x->id_size || (x->id[i] & 0xFF) == 0) {
+            if (k == 0u) {
+                *off = start;
+                *len = i - start;
+                return i > start || i < x->id_size ? 1u : 0u; /* a region's end is no empty string */
+            }
+            if (i == x->id_size) {
+                return 0;
+            }
+            k--;
+            start = i + 1u;
+        }
+    }
+    return 0;
+}
+
+/* GET_ID's and GET_DAQ_EVENT_INFO's transfer: identification string k's length (at most max) and
+ * the MTA set to it for UPLOAD; 0 and the MTA unchanged when there is no such string, or an
+ * empty or longer one */
+static uint32_t mc_xcp_id_mta(mc_xcp_t *x, uint32_t k, uint32_t max)
+{
+    uint32_t off, len;
+    if (!mc_xcp_id_string(x, k, &off, &len) || len == 0u || len > max) {
+        return 0;
+    }
+    x->mta = x->id_addr + off;
+    return len;
+}
+
 void mc_xcp_calibration(mc_xcp_t *x, uint32_t wr_off, uint32_t wr_size, mc_xcp_write_fn write, void *ctx)
 {
     if (wr_off > x->size) {
@@ -591,7 +626,7 @@ static uint32_t mc_xcp_daq_info(mc_xcp_t *x, uint32_t cmd, const mc_proto_byte_t
         }
         res[1] = 0x04u | 0x80u; /* DAQ lists; consistent per event: all its lists sampled in one step */
         res[2] = (mc_proto_byte_t)MC_XCP_DAQ_LISTS;
-        res[3] = 0; /* no name here: the A2L's EVENT has it */
+        res[3] = (mc_proto_byte_t)mc_xcp_id_mta(x, MC_XCP_IDS_EVENT0 + ev, 0xFFu); /* the name, by UPLOAD */
         res[4] = (mc_proto_byte_t)x->ev_cycle[ev];
         res[5] = (mc_proto_byte_t)x->ev_unit[ev];
         res[6] = 0; /* priority */
@@ -1070,16 +1105,21 @@ uint32_t mc_xcp_command(mc_xcp_t *x, const mc_proto_byte_t *cto, uint32_t n, mc_
         if (n < 2u) {
             return mc_xcp_err(res, MC_XCP_ERR_CMD_SYNTAX);
         }
-        len = cto[1] & 0xFFu; /* the requested identification type */
-        if (x->id_size == 0u || (len != MC_XCP_ID_ASCII && len != MC_XCP_ID_EPK)) {
+        switch (cto[1] & 0xFFu) { /* the requested identification type: the string that answers it */
+        case MC_XCP_ID_ASCII:
+        case MC_XCP_ID_EPK: len = mc_xcp_id_mta(x, MC_XCP_IDS_EPK, 0xFFFFFFFFu); break;
+        case MC_XCP_ID_A2L_NAME: len = mc_xcp_id_mta(x, MC_XCP_IDS_A2L_NAME, 0xFFFFFFFFu); break;
+        default: len = 0; /* not held */
+        }
+        if (len == 0u) {
             return mc_xcp_err(res, MC_XCP_ERR_OUT_OF_RANGE);
         }
-        x->mta = x->id_addr; /* transfer mode 0: the master UPLOADs the string from the MTA */
+        /* transfer mode 0: the master UPLOADs the string from the MTA */
         res[0] = MC_XCP_PID_RES;
         res[1] = 0; /* mode */
         res[2] = 0;
         res[3] = 0;
-        mc_proto_put_u32(res + 4, x->id_size);
+        mc_proto_put_u32(res + 4, len);
         return 8u;
     case MC_XCP_CMD_SET_MTA:
         if (n < 8u) {

@@ -243,6 +243,15 @@ def board_epk(params: Params | None = None) -> str:
     return f"hilkit mc_fw {firmware_version()} build {identity.build_hash32(p):08x}"
 
 
+def board_a2l_name(params: Params | None = None) -> str:
+    """The A2L's name of the firmware built from ``params`` (the second string of ``mc_fw_epk``,
+    GET_ID type 1, the A2L's MODULE name): "mc_fw_<version>_<build hash32 as 8 hex digits>", the
+    EPK's two parts, so it names one build as the EPK does.  A tool that looks the A2L up by
+    GET_ID finds the file written as ``<name>.a2l``."""
+    p = params or default_params()
+    return f"mc_fw_{firmware_version()}_{identity.build_hash32(p):08x}"
+
+
 def board_symbol_address(elf: Path, symbol: str = BOARD_SYMBOL) -> int:
     """The link address of ``symbol`` in ``elf`` (binutils' ``nm``, beside gcc): the XCP address
     of the firmware instance an A2L made from ``elf`` points into."""
