@@ -424,7 +424,7 @@ class DaqRecording:
             "source": "xcp daq",
             "link": self.xb.link,
             "epk": self.xb.epk,
-            "event": "velocity loop",
+            "event": a2l.event_names()[0],  # the velocity-loop event (MC_XCP_EVENT_VELOCITY_LOOP)
             "prescaler": self.prescaler,
             "t0_us": int(ts[0]) if len(ts) else 0,
             **{k: -1 if v is None else v for k, v in lost.items()},
