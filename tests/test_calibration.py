@@ -129,8 +129,9 @@ def test_a2l_conversions_are_the_formats():
         assert unit == f'"{o.unit}"'
     c = params.coefs["cur_limit"]
     assert f"CM_cur_limit {c.fmt.min_code * 2.0**-c.fmt.f!r} {c.fmt.max_code * 2.0**-c.fmt.f!r}" in text
-    # 100 us; up to the slave's MC_XCP_DAQ_LISTS lists; no event of the current loop (in the FPGA)
-    assert '"velocity loop 10000 Hz" "vel_loop" 0 DAQ 4 100 3 0' in text
+    # the slave's name (GET_DAQ_EVENT_INFO), 100 us; up to the slave's MC_XCP_DAQ_LISTS lists; no
+    # event of the current loop (in the FPGA)
+    assert '"velocity loop" "vel_loop" 0 DAQ 4 100 3 0' in text
     assert text.count("/begin EVENT") == 1
 
 
@@ -146,7 +147,8 @@ def test_a_changed_format_changes_the_compu_method(tmp_path):
     assert "COEFFS_LINEAR 5.960464477539063e-08 0" in cm(narrow)  # 2**-24
     assert cm(base) != cm(narrow)
     diff = {ln for ln in narrow.splitlines()} ^ {ln for ln in base.splitlines()}
-    assert all("cur_limit" in ln or "sha256" in ln or "build" in ln for ln in diff), diff
+    names = (board_a2l_name(load_params(None)), board_a2l_name(load_params(spec)))  # the build's A2L name
+    assert all("cur_limit" in ln or "sha256" in ln or "build" in ln or any(n in ln for n in names) for ln in diff), diff
 
 
 @pytest.mark.gcc
