@@ -70,7 +70,11 @@ def main() -> None:
     one = best_of(lambda: sim.run_float(sp, sc, "rcsmc"), args.repeats)
     many = best_of(lambda: sim.run_float(sp, sc, "rcsmc", batch=64), args.repeats)
     periods = 200
-    ivp = solve_ivp_baseline(sp, sc, periods) / periods * round(dur * sp["rates"]["pwm_hz"])
+    try:  # the baseline needs the bench extra's scipy, nothing else here does
+        ivp = solve_ivp_baseline(sp, sc, periods) / periods * round(dur * sp["rates"]["pwm_hz"])
+    except ModuleNotFoundError as e:
+        ivp = None
+        why = f"{e.name} not installed: pip install -e '.[bench]'"
     print(
         f"paper load experiment: {dur * 1e3:g} ms simulated, {round(dur * sp['rates']['pwm_hz'])} PWM periods, "
         f"RK4 x1 per period; best of {args.repeats}"
@@ -78,7 +82,10 @@ def main() -> None:
     print(f"{'run':34s} {'wall [s]':>10s} {'sim-s/wall-s':>14s} {'drive-s/wall-s':>15s}")
     print(f"{'one drive (compiled loop)':34s} {one:10.4f} {dur / one:14.1f} {dur / one:15.1f}")
     print(f"{'batch of 64 (compiled, 2 cores)':34s} {many:10.4f} {dur / many:14.2f} {64 * dur / many:15.1f}")
-    print(f"{'solve_ivp per period (plant only)':34s} {ivp:10.4f} {dur / ivp:14.3f} {dur / ivp:15.3f}")
+    if ivp is None:
+        print(f"{'solve_ivp per period (plant only)':34s} skipped ({why})")
+    else:
+        print(f"{'solve_ivp per period (plant only)':34s} {ivp:10.4f} {dur / ivp:14.3f} {dur / ivp:15.3f}")
     import dataclasses
 
     from firmware_model.control.reference import Gains
@@ -93,7 +100,8 @@ def main() -> None:
         f"{short.duration_s / cont:15.4f}   ({n_cont / cont / 1e6:.1f} M periods/s)"
     )
     print(
-        f"one drive vs solve_ivp: x{ivp / one:.0f};  targets: one drive >= 5x real time "
+        (f"one drive vs solve_ivp: x{ivp / one:.0f};  " if ivp is not None else "")
+        + f"targets: one drive >= 5x real time "
         f"({'met' if dur / one >= 5 else 'NOT met'}), batch of 64 >= 100 drive-s/s "
         f"({'met' if 64 * dur / many >= 100 else 'NOT met'})"
     )
