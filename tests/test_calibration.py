@@ -1938,6 +1938,29 @@ def _reads_through_faults(xb, board, names: list, n: int, after_failure=lambda: 
     return ok, failed
 
 
+def _writes_through_faults(xb, board, name: str, n: int, recover) -> set[str]:
+    """``n`` calibrations of ``name`` through a faulty link, each a new code: one that answers is
+    applied, one that fails (timed out or refused: ``recover(error)`` called first) leaves the
+    code old or new, never another; the outcomes seen ("applied", "failed")."""
+    from hil.xcp_host import XcpRefused, XcpTimeout
+
+    k = list(board.params.coefs).index(name)
+    outcomes = set()
+    old = board.params_table()[k]
+    for r in range(n):
+        new = old + 1 + r
+        try:
+            xb.write(name, new)
+            outcomes.add("applied")
+            assert board.params_table()[k] == new
+        except (XcpTimeout, XcpRefused) as e:
+            outcomes.add("failed")
+            recover(e)
+            assert board.params_table()[k] in (old, new)
+        old = board.params_table()[k]
+    return outcomes
+
+
 def _answers_again(xb, board, tries: int = 50) -> None:
     """Read until a read answers (the board's time moved on by the link's silence after each
     failure): the host has resynchronised and the board has taken every earlier request."""
@@ -1963,7 +1986,7 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
     from firmware_model.sim.firmware import board_symbol_address
     from hil.emulator import BoardThread, EmulatedBoard, PtyLink
     from hil.proxy import FaultPlan, Rs485Proxy
-    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+    from hil.xcp_host import XcpBoard
 
     params = load_params(None)
     elf = board_image(params)
@@ -1973,28 +1996,19 @@ def test_xcp_on_sxi_through_the_fault_proxy_is_right_or_reports(tmp_path):
     link, board_path = PtyLink.open_pty()
     proxy = Rs485Proxy(board_path, plan=FaultPlan(drop=1e-3, corrupt=1e-3, seed=5))
     names = list(params.coefs)
-    k = names.index("eso_l2_ts")
-    outcomes = set()
     with BoardThread(board, [link], speed=0.0), proxy:
         proxy.quiet()
         with XcpBoard(f"rs485:{proxy.host_path}", text, timeout=0.2) as xb:
             proxy.noisy()
             ok, failed = _reads_through_faults(xb, board, names, 300, lambda: board.run(1001))  # the link's silence
-            old = params.coefs["eso_l2_ts"].code
-            for r in range(60):
-                new = old + 1 + r
-                try:
-                    xb.write("eso_l2_ts", new)
-                    outcomes.add("applied")
-                    assert board.params_table()[k] == new
-                except (XcpTimeout, XcpRefused):
-                    outcomes.add("failed")
-                    board.run(1001)
-                    # judged once a command answers again: the board has then taken every request
-                    # sent before it (a loaded board may take the timed-out DOWNLOAD after the timeout)
-                    _answers_again(xb, board)
-                    assert board.params_table()[k] in (old, new)
-                old = board.params_table()[k]
+
+            def recover(_e):
+                # judged once a command answers again: the board has then taken every request
+                # sent before it (a loaded board may take the timed-out DOWNLOAD after the timeout)
+                board.run(1001)
+                _answers_again(xb, board)
+
+            outcomes = _writes_through_faults(xb, board, "eso_l2_ts", 60, recover)
     injected = proxy.injected
     print(
         f"[xcp sxi faults] {ok} reads right, {failed} timed out; calibrations {sorted(outcomes)}; injected {injected}"
@@ -2015,7 +2029,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     from firmware_model.sim.firmware import board_symbol_address
     from hil.emulator import BoardThread, CanLink, EmulatedBoard
     from hil.proxy import CanProxy, FaultPlan
-    from hil.xcp_host import XcpBoard, XcpRefused, XcpTimeout
+    from hil.xcp_host import XcpBoard, XcpRefused
 
     params = load_params(None)
     elf = board_image(params)
@@ -2025,8 +2039,7 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
     hchan, bchan = _xcp_channel(tmp_path) + "_host", _xcp_channel(tmp_path) + "_board"
     plan = FaultPlan(drop=0.03, duplicate=0.03, delay=0.03, delay_s=0.01, seed=7)
     names = list(params.coefs)
-    k = names.index("eso_l2_ts")
-    outcomes, refusals = set(), set()
+    refusals: set[str] = set()
     with (
         BoardThread(board, [CanLink("virtual", bchan)], speed=1.0),
         CanProxy(("virtual", hchan), ("virtual", bchan), plan=plan) as proxy,
@@ -2036,22 +2049,14 @@ def test_xcp_on_can_through_the_fault_proxy_is_right_or_reports(tmp_path):
             assert xb.block
             proxy.noisy()
             ok, failed = _reads_through_faults(xb, board, names, 150)
-            old = params.coefs["eso_l2_ts"].code
-            for r in range(60):
-                new = old + 1 + r
-                try:
-                    xb.write("eso_l2_ts", new)
-                    outcomes.add("applied")
-                    assert board.params_table()[k] == new
-                except XcpRefused as e:
-                    outcomes.add("failed")
+
+            def recover(e):
+                if isinstance(e, XcpRefused):
                     refusals.add(e.name)
-                    assert board.params_table()[k] in (old, new)
-                except XcpTimeout:
-                    outcomes.add("failed")
+                else:
                     time.sleep(0.05)  # a late answer lands before the next command (dropped then)
-                    assert board.params_table()[k] in (old, new)
-                old = board.params_table()[k]
+
+            outcomes = _writes_through_faults(xb, board, "eso_l2_ts", 60, recover)
         injected = proxy.injected
     print(
         f"[xcp can faults] {ok} reads right, {failed} failed; calibrations {sorted(outcomes)} "
